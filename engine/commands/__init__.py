@@ -1,0 +1,1 @@
+"""Subcommands of the ``mien`` CLI, one module each (see :mod:`engine.cli`)."""

@@ -1,0 +1,33 @@
+"""The engine's error types: one base class the CLI turns into a one-line message and exit code 2."""
+
+
+class MienError(Exception):
+    """Base class of every error the engine raises on purpose (bad input, bad model, bad data)."""
+
+
+class ImageError(MienError):
+    """An image could not be read, decoded or written."""
+
+
+class ShapeError(MienError):
+    """A landmark shape is malformed: wrong point count, NaN/inf, degenerate."""
+
+
+class ParseError(MienError):
+    """A landmark or metadata file could not be parsed."""
+
+
+class SchemeError(MienError):
+    """A landmark scheme is unknown or inconsistent."""
+
+
+class DatasetError(MienError):
+    """A dataset folder is malformed or insufficient for the requested job."""
+
+
+class ModelError(MienError):
+    """A model file is missing, foreign, corrupt, of the wrong format version or the wrong scheme."""
+
+
+class FitError(MienError):
+    """A fit could not start or failed (e.g. no face found)."""

@@ -1,0 +1,81 @@
+"""Versioned model files: one ``.npz`` holding named arrays plus a JSON metadata record; never pickle."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from engine.atomic import atomic_write_bytes
+from engine.constants import MODEL_FORMAT_VERSION
+from engine.errors import ModelError
+
+MODEL_FORMAT = "mien-model"
+META_KEY = "__meta__"
+
+
+def save_model(path: str | Path, kind: str, meta: dict, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` and ``meta`` (JSON-serialisable) as a Mien model of ``kind``, atomically."""
+    record = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "kind": kind, **meta}
+    blob = np.frombuffer(json.dumps(record, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    for name, arr in arrays.items():
+        if np.asarray(arr).dtype == object:
+            raise TypeError(f"array {name!r} has dtype object; models never store Python objects")
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{META_KEY: blob}, **{k: np.asarray(v) for k, v in arrays.items()})
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_model(path: str | Path, kind: str, *, scheme: str | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+    """Read a Mien model of ``kind`` (optionally checking its scheme); returns (meta, arrays)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ModelError(f"{path}: no such model file") from None
+    except OSError as exc:
+        raise ModelError(f"{path}: cannot read model ({exc})") from None
+    if data[:2] == b"\x80\x04" or data[:1] == b"\x80" or data[:2] == b"\x80\x02":
+        raise ModelError(f"{path}: is a Python pickle, not a Mien model; pickles are never loaded")
+    if not zipfile.is_zipfile(io.BytesIO(data)):
+        raise ModelError(f"{path}: not a Mien model (.npz) file")
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            if META_KEY not in npz.files:
+                raise ModelError(f"{path}: .npz without Mien metadata (not a Mien model)")
+            meta = json.loads(npz[META_KEY].tobytes().decode("utf-8"))
+            arrays = {k: npz[k] for k in npz.files if k != META_KEY}
+    except ModelError:
+        raise
+    except ValueError as exc:
+        if "pickle" in str(exc).lower():
+            raise ModelError(f"{path}: holds pickled objects; refused") from None
+        raise ModelError(f"{path}: corrupt model file ({exc})") from None
+    except (zipfile.BadZipFile, OSError, EOFError, KeyError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelError(f"{path}: corrupt or truncated model file ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
+        raise ModelError(f"{path}: not a Mien model")
+    if meta.get("format_version") != MODEL_FORMAT_VERSION:
+        raise ModelError(
+            f"{path}: model format version {meta.get('format_version')!r}; this Mien reads version {MODEL_FORMAT_VERSION}"
+        )
+    if meta.get("kind") != kind:
+        raise ModelError(f"{path}: is a {meta.get('kind')!r} model, expected a {kind!r} model")
+    if scheme is not None and meta.get("scheme") != scheme:
+        raise ModelError(f"{path}: model is for scheme {meta.get('scheme')!r}, expected {scheme!r}")
+    return meta, arrays
+
+
+def require(arrays: dict[str, np.ndarray], path, name: str, shape: tuple | None = None) -> np.ndarray:
+    """Fetch array ``name`` from a loaded model, checking it is finite and (optionally) its shape."""
+    if name not in arrays:
+        raise ModelError(f"{path}: model lacks array {name!r}")
+    arr = arrays[name]
+    if shape is not None and (arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape))):
+        raise ModelError(f"{path}: array {name!r} has shape {arr.shape}, expected {shape}")
+    if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+        raise ModelError(f"{path}: array {name!r} holds NaN or inf (tampered or corrupt)")
+    return arr

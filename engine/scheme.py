@@ -1,0 +1,292 @@
+"""Landmark schemes: named points, groups, contours, mirror pairs and derivation rules, loaded from JSON data."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+import resources
+from engine.errors import SchemeError
+from engine.validation import check_shape
+
+SCHEME_FORMAT = "mien-scheme"
+SCHEME_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Contour:
+    """An ordered run of landmark indices, open or closed; used for drawing and for profile normals."""
+
+    name: str
+    indices: tuple[int, ...]
+    closed: bool
+
+
+@dataclass(frozen=True)
+class Derivation:
+    """A linear map from another scheme's points to this scheme's: ``target = weights @ source``."""
+
+    source: str
+    weights: np.ndarray  # (n_target, n_source)
+    derived: tuple[int, ...]  # target indices that are derived (not observed) points
+
+
+@dataclass(frozen=True, eq=False)
+class LandmarkScheme:
+    """A landmark layout: names, groups, contours, mirror permutation, normalising and stable points."""
+
+    name: str
+    names: tuple[str, ...]
+    groups: dict[str, tuple[int, ...]]
+    contours: tuple[Contour, ...]
+    mirror: tuple[int, ...] | None
+    normalisation: tuple[int, int]
+    stable: tuple[int, ...]
+    derivations: dict[str, Derivation] = field(default_factory=dict)
+    description: str = ""
+
+    @property
+    def n_points(self) -> int:
+        """Number of landmarks in the scheme."""
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        """Index of the landmark called ``name``."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise SchemeError(f"scheme {self.name!r} has no landmark named {name!r}") from None
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "LandmarkScheme":
+        """Build and validate a scheme from its JSON dictionary."""
+        if not isinstance(data, dict) or data.get("format") != SCHEME_FORMAT:
+            raise SchemeError("not a Mien landmark scheme (missing 'format': 'mien-scheme')")
+        if data.get("format_version") != SCHEME_FORMAT_VERSION:
+            raise SchemeError(
+                f"scheme format version {data.get('format_version')!r} is not supported "
+                f"(expected {SCHEME_FORMAT_VERSION})"
+            )
+        try:
+            names = tuple(str(n) for n in data["names"])
+            n = len(names)
+            if n < 3 or len(set(names)) != n:
+                raise SchemeError("a scheme needs at least 3 uniquely named points")
+
+            def idx(seq) -> tuple[int, ...]:
+                out = tuple(int(i) for i in seq)
+                if any(i < 0 or i >= n for i in out):
+                    raise SchemeError(f"index out of range 0..{n - 1} in {list(seq)}")
+                return out
+
+            groups = {str(k): idx(v) for k, v in data.get("groups", {}).items()}
+            contours = tuple(
+                Contour(str(c["name"]), idx(c["indices"]), bool(c.get("closed", False)))
+                for c in data.get("contours", [])
+            )
+            mirror = data.get("mirror")
+            if mirror is not None:
+                mirror = idx(mirror)
+                if len(mirror) != n or sorted(mirror) != list(range(n)):
+                    raise SchemeError("'mirror' must be a permutation of all point indices")
+                if any(mirror[mirror[i]] != i for i in range(n)):
+                    raise SchemeError("'mirror' must be an involution (pairs swap both ways)")
+            normalisation = idx(data["normalisation"])
+            if len(normalisation) != 2 or normalisation[0] == normalisation[1]:
+                raise SchemeError("'normalisation' must name two different points")
+            stable = idx(data.get("stable", []))
+            derivations = {}
+            for source, spec in data.get("derivations", {}).items():
+                rules = spec["rules"]
+                n_source = 1 + max(int(s) for r in rules for s, _ in r["from"])
+                weights = np.zeros((n, n_source))
+                seen = set()
+                for r in rules:
+                    t = idx([r["index"]])[0]
+                    seen.add(t)
+                    for s, w in r["from"]:
+                        weights[t, int(s)] += float(w)
+                if seen != set(range(n)):
+                    raise SchemeError(f"derivation from {source!r} does not define every point")
+                if not np.allclose(weights.sum(axis=1), 1.0):
+                    raise SchemeError(f"derivation weights from {source!r} must sum to 1 per point")
+                derivations[str(source)] = Derivation(str(source), weights, idx(spec.get("derived", [])))
+        except SchemeError:
+            raise
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SchemeError(f"malformed scheme: {exc!r}") from None
+        return cls(
+            name=str(data.get("name", "unnamed")),
+            names=names,
+            groups=groups,
+            contours=contours,
+            mirror=mirror,
+            normalisation=(normalisation[0], normalisation[1]),
+            stable=stable,
+            derivations=derivations,
+            description=str(data.get("description", "")),
+        )
+
+    def to_dict(self) -> dict:
+        """The scheme as its JSON dictionary (inverse of :meth:`from_dict`)."""
+        derivations = {}
+        for source, d in self.derivations.items():
+            rules = [
+                {"index": t, "from": [[int(s), float(d.weights[t, s])] for s in np.flatnonzero(d.weights[t])]}
+                for t in range(self.n_points)
+            ]
+            derivations[source] = {"rules": rules, "derived": list(d.derived)}
+        return {
+            "format": SCHEME_FORMAT,
+            "format_version": SCHEME_FORMAT_VERSION,
+            "name": self.name,
+            "description": self.description,
+            "names": list(self.names),
+            "groups": {k: list(v) for k, v in self.groups.items()},
+            "contours": [{"name": c.name, "indices": list(c.indices), "closed": c.closed} for c in self.contours],
+            "mirror": None if self.mirror is None else list(self.mirror),
+            "normalisation": list(self.normalisation),
+            "stable": list(self.stable),
+            "derivations": derivations,
+        }
+
+    def derive_from(self, shape: np.ndarray, source: str | int) -> tuple[np.ndarray, np.ndarray]:
+        """Map a shape of another scheme (by name or point count) into this one; returns (shape, derived mask)."""
+        d = self._derivation(source)
+        shape = check_shape(shape, d.weights.shape[1], allow_nan=True)
+        out = d.weights @ np.nan_to_num(shape, nan=0.0)
+        # A target point is missing if any source point it uses is missing.
+        missing = (np.abs(d.weights) > 0) @ np.isnan(shape[:, 0]).astype(float) > 0
+        out[missing] = np.nan
+        mask = np.zeros(self.n_points, dtype=bool)
+        mask[list(d.derived)] = True
+        return out, mask
+
+    def _derivation(self, source: str | int) -> Derivation:
+        if isinstance(source, str):
+            if source in self.derivations:
+                return self.derivations[source]
+        else:
+            for d in self.derivations.values():
+                if d.weights.shape[1] == source:
+                    return d
+        raise SchemeError(f"scheme {self.name!r} has no derivation from {source!r}")
+
+    def can_derive_from(self, n_points: int) -> bool:
+        """Whether shapes with ``n_points`` points can be mapped into this scheme."""
+        return any(d.weights.shape[1] == n_points for d in self.derivations.values())
+
+    def coerce(self, shape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``shape`` in this scheme (deriving from another scheme by point count) and its derived mask."""
+        shape = np.asarray(shape, dtype=float)
+        if shape.ndim == 2 and shape.shape[0] == self.n_points:
+            return check_shape(shape, self.n_points, allow_nan=True), np.zeros(self.n_points, bool)
+        if shape.ndim == 2 and self.can_derive_from(shape.shape[0]):
+            return self.derive_from(shape, shape.shape[0])
+        n = shape.shape[0] if shape.ndim == 2 else shape.shape
+        known = [self.n_points] + [d.weights.shape[1] for d in self.derivations.values()]
+        raise SchemeError(f"shape has {n} points; scheme {self.name!r} takes {' or '.join(map(str, known))}")
+
+    def project_to(self, shape: np.ndarray, source: str) -> np.ndarray:
+        """Export a shape of this scheme to ``source``'s points (e.g. face78 → ibug68 drops 68–77)."""
+        d = self._derivation(source)
+        shape = check_shape(shape, self.n_points, allow_nan=True)
+        n_src = d.weights.shape[1]
+        out = np.full((n_src, 2), np.nan)
+        for t in range(self.n_points):
+            nz = np.flatnonzero(d.weights[t])
+            if len(nz) == 1 and np.isclose(d.weights[t, nz[0]], 1.0):
+                out[nz[0]] = shape[t]
+        return out
+
+    def mirror_shape(self, shape: np.ndarray, width: float) -> np.ndarray:
+        """The shape of the horizontally flipped image (x → width − 1 − x, left/right labels swapped)."""
+        if self.mirror is None:
+            raise SchemeError(f"scheme {self.name!r} defines no mirror pairs")
+        shape = check_shape(shape, self.n_points, allow_nan=True)
+        flipped = shape.copy()
+        flipped[:, 0] = width - 1 - flipped[:, 0]
+        return flipped[list(self.mirror)]
+
+    def contour_of(self) -> list[tuple[Contour, int] | None]:
+        """For each point, the first contour holding it and its position there (None for free points)."""
+        out: list[tuple[Contour, int] | None] = [None] * self.n_points
+        for c in self.contours:
+            if len(c.indices) < 2:
+                continue
+            for k, i in enumerate(c.indices):
+                if out[i] is None:
+                    out[i] = (c, k)
+        return out
+
+    def normals(self, shape: np.ndarray) -> np.ndarray:
+        """Unit normals per point from the scheme's contours; points on no contour get (0, 1) (vertical)."""
+        shape = check_shape(shape, self.n_points)
+        prev_idx, next_idx, on = _neighbour_table(self)
+        tangent = shape[next_idx] - shape[prev_idx]
+        normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+        length = np.linalg.norm(normal, axis=1)
+        ok = on & (length > 1e-9)
+        out = np.tile([0.0, 1.0], (self.n_points, 1))
+        out[ok] = normal[ok] / length[ok, None]
+        return out
+
+
+@lru_cache(maxsize=32)
+def _neighbour_table(scheme: LandmarkScheme) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Previous and next contour neighbour of each point, and whether it lies on a contour."""
+    n = scheme.n_points
+    prev_idx = np.arange(n)
+    next_idx = np.arange(n)
+    on = np.zeros(n, dtype=bool)
+    for i, entry in enumerate(scheme.contour_of()):
+        if entry is None:
+            continue
+        c, k = entry
+        m = len(c.indices)
+        if c.closed:
+            prev_idx[i], next_idx[i] = c.indices[(k - 1) % m], c.indices[(k + 1) % m]
+        else:
+            prev_idx[i], next_idx[i] = c.indices[max(k - 1, 0)], c.indices[min(k + 1, m - 1)]
+        on[i] = True
+    return prev_idx, next_idx, on
+
+
+def scheme_path(name: str) -> Path:
+    """Path of a bundled scheme's JSON file."""
+    return resources.path("schemes", f"{name}.json")
+
+
+@lru_cache(maxsize=None)
+def _load_bundled(name: str) -> LandmarkScheme:
+    return load_scheme_file(scheme_path(name))
+
+
+def load_scheme(name_or_path: str | Path) -> LandmarkScheme:
+    """Load a bundled scheme by name (``face78``, ``ibug68``, ``face22``) or a scheme JSON file by path."""
+    p = Path(name_or_path)
+    if p.suffix == ".json" or p.exists():
+        return load_scheme_file(p)
+    if not scheme_path(str(name_or_path)).exists():
+        raise SchemeError(f"unknown landmark scheme {str(name_or_path)!r} (bundled: {', '.join(bundled_schemes())})")
+    return _load_bundled(str(name_or_path))
+
+
+def load_scheme_file(path: Path) -> LandmarkScheme:
+    """Load a scheme JSON file."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SchemeError(f"{path}: no such scheme file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SchemeError(f"{path}: not a readable scheme JSON file ({exc})") from None
+    return LandmarkScheme.from_dict(data)
+
+
+def bundled_schemes() -> list[str]:
+    """Names of the schemes shipped in ``resources/schemes``."""
+    return sorted(p.stem for p in resources.path("schemes").glob("*.json"))

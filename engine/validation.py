@@ -1,0 +1,55 @@
+"""Input validation in one place: shapes, strengths, expression ids."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from engine.constants import EXPRESSIONS, MAX_STRENGTH
+from engine.errors import MienError, ShapeError
+
+
+def check_shape(shape, n_points: int | None = None, *, allow_nan: bool = False, what: str = "shape") -> np.ndarray:
+    """Return ``shape`` as a float64 ``(n_points, 2)`` array or raise :class:`ShapeError` saying what is wrong."""
+    try:
+        arr = np.array(shape, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError(f"{what} is not a numeric array") from None
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ShapeError(f"{what} must be an (n_points, 2) array of (x, y), got shape {arr.shape}")
+    if n_points is not None and arr.shape[0] != n_points:
+        raise ShapeError(f"{what} has {arr.shape[0]} points, expected {n_points}")
+    if np.isinf(arr).any():
+        raise ShapeError(f"{what} contains infinite coordinates")
+    if not allow_nan and np.isnan(arr).any():
+        bad = np.flatnonzero(np.isnan(arr).any(axis=1))
+        raise ShapeError(f"{what} has NaN (missing) coordinates at points {bad[:10].tolist()}")
+    return arr
+
+
+def check_nondegenerate(shape: np.ndarray, what: str = "shape") -> np.ndarray:
+    """Raise :class:`ShapeError` if the points are (nearly) all equal or all collinear."""
+    centred = shape - shape.mean(axis=0)
+    s = np.linalg.svd(centred, compute_uv=False)
+    if s[0] < 1e-9:
+        raise ShapeError(f"{what} is degenerate: all points coincide")
+    if s[1] < 1e-6 * s[0]:
+        raise ShapeError(f"{what} is degenerate: all points are collinear")
+    return shape
+
+
+def check_expression(expression: str) -> str:
+    """Return a valid expression id or raise :class:`MienError` listing the valid ones."""
+    if expression not in EXPRESSIONS:
+        raise MienError(f"unknown expression {expression!r}; expected one of: {', '.join(EXPRESSIONS)}")
+    return expression
+
+
+def check_strength(strength: float, *, what: str = "strength") -> float:
+    """Return a finite strength in [0, MAX_STRENGTH] or raise :class:`MienError`."""
+    try:
+        s = float(strength)
+    except (TypeError, ValueError):
+        raise MienError(f"{what} {strength!r} is not a number") from None
+    if not np.isfinite(s) or s < 0 or s > MAX_STRENGTH:
+        raise MienError(f"{what} {strength!r} is outside 0 … {MAX_STRENGTH}")
+    return s

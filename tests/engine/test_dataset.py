@@ -1,0 +1,50 @@
+import json
+
+import numpy as np
+import pytest
+
+from engine.constants import EXPRESSIONS
+from engine.dataset import Dataset
+from engine.errors import DatasetError
+from engine.shapes_io import write_landmarks
+
+
+def write_person(root, person, expressions, rng):
+    for e in expressions:
+        write_landmarks(root / person / f"{e}.pts", rng.uniform(0, 100, (68, 2)))
+
+
+def test_scan_lists_people_and_problems(tmp_path, rng):
+    write_person(tmp_path, "A", ["neutral", "happy-extreme"], rng)
+    write_person(tmp_path, "B", ["neutral", "grumpy"], rng)
+    ds = Dataset.open(tmp_path)
+    assert ds.people == ["A", "B"]
+    assert ds.expressions_of("A") == ["neutral", "happy-extreme"]
+    assert any("grumpy" in p for p in ds.problems)
+    tensor, observed, people = ds.shape_tensor()
+    assert tensor.shape == (2, 13, 78, 2)
+    assert observed.sum() == 3 and np.isnan(tensor[~observed]).all()
+
+
+def test_dataset_json_path_outside_is_refused(tmp_path):
+    (tmp_path / "dataset.json").write_text(json.dumps(
+        {"entries": [{"person": "A", "expression": "neutral", "landmarks": "../../etc/passwd"}]}))
+    with pytest.raises(DatasetError, match="outside"):
+        Dataset.open(tmp_path)
+
+
+def test_incomplete_dataset_not_trainable(tmp_path, rng):
+    write_person(tmp_path, "A", ["neutral"], rng)
+    with pytest.raises(DatasetError, match="at least 2"):
+        Dataset.open(tmp_path).check_trainable()
+    write_person(tmp_path, "B", ["neutral"], rng)
+    with pytest.raises(DatasetError, match="nobody shows"):
+        Dataset.open(tmp_path).check_trainable()
+
+
+def test_ckplus_layout(ckplus):
+    ds = Dataset.open(ckplus)
+    assert len(ds.people) == 52
+    assert len(ds.expressions_of("S011")) == len(EXPRESSIONS)
+    assert sum(1 for _ in ds.samples) == 420
+    ds.check_trainable()

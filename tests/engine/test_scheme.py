@@ -1,0 +1,106 @@
+import json
+
+import numpy as np
+import pytest
+
+from engine.errors import SchemeError
+from engine.scheme import LandmarkScheme, bundled_schemes, load_scheme
+
+
+@pytest.mark.parametrize("name", ["face78", "ibug68", "face22"])
+def test_bundled_scheme_round_trips_through_json(name):
+    s = load_scheme(name)
+    again = LandmarkScheme.from_dict(json.loads(json.dumps(s.to_dict())))
+    assert again.names == s.names and again.contours == s.contours and again.mirror == s.mirror
+    for k, d in s.derivations.items():
+        np.testing.assert_allclose(again.derivations[k].weights, d.weights)
+
+
+def test_bundled_schemes_listed():
+    assert {"face78", "ibug68", "face22"} <= set(bundled_schemes())
+
+
+def test_face78_matches_definition():
+    s = load_scheme("face78")
+    assert s.n_points == 78
+    # Mirror pairs from docs/face78.md
+    for a, b in [(0, 16), (17, 26), (36, 45), (48, 54), (68, 69), (70, 72), (71, 73), (74, 77), (75, 76)]:
+        assert s.mirror[a] == b and s.mirror[b] == a
+    assert s.mirror[8] == 8 and s.mirror[30] == 30
+    assert s.normalisation == (36, 45)
+
+
+def test_face78_derivation_rules_by_hand(rng):
+    s = load_scheme("face78")
+    p = rng.uniform(0, 500, (68, 2))
+    out, derived = s.derive_from(p, "ibug68")
+    np.testing.assert_allclose(out[:68], p)
+    np.testing.assert_allclose(out[68], p[36:42].mean(axis=0))
+    np.testing.assert_allclose(out[69], p[42:48].mean(axis=0))
+    np.testing.assert_allclose(out[70], (p[37] + p[38]) / 2)
+    np.testing.assert_allclose(out[73], (p[46] + p[47]) / 2)
+    np.testing.assert_allclose(out[74], p[18] + 0.15 * (p[37] - p[18]))
+    np.testing.assert_allclose(out[77], p[25] + 0.15 * (p[44] - p[25]))
+    assert derived[68:].all() and not derived[:68].any()
+    np.testing.assert_allclose(s.project_to(out, "ibug68"), p)
+
+
+def test_derivation_propagates_missing_points(rng):
+    s = load_scheme("face78")
+    p = rng.uniform(0, 500, (68, 2))
+    p[37] = np.nan
+    out, _ = s.derive_from(p, "ibug68")
+    assert np.isnan(out[37]).all() and np.isnan(out[68]).all() and np.isnan(out[70]).all()
+    assert np.isfinite(out[69]).all()
+
+
+def test_mirror_shape_is_an_involution(rng):
+    s = load_scheme("face78")
+    p = rng.uniform(0, 300, (78, 2))
+    np.testing.assert_allclose(s.mirror_shape(s.mirror_shape(p, 300), 300), p)
+
+
+def test_mirror_of_symmetric_face_is_itself():
+    s = load_scheme("ibug68")
+    # A synthetic symmetric face: take random right-side points and mirror them.
+    rng = np.random.default_rng(3)
+    p = np.zeros((68, 2))
+    width = 201.0
+    for i in range(68):
+        j = s.mirror[i]
+        if i < j:
+            p[i] = rng.uniform(0, 90, 2)
+            p[j] = [width - 1 - p[i, 0], p[i, 1]]
+        elif i == j:
+            p[i] = [(width - 1) / 2, rng.uniform(0, 200)]
+    np.testing.assert_allclose(s.mirror_shape(p, width), p)
+
+
+def test_normals_are_unit_and_perpendicular_on_a_circle():
+    s = load_scheme("ibug68")
+    t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    shape = np.zeros((68, 2)) + np.arange(68)[:, None] * [3.0, 0.0]  # a line for the other points
+    shape[48:60] = np.stack([100 + 10 * np.cos(t), 100 + 10 * np.sin(t)], axis=1)
+    n = s.normals(shape)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0)
+    radial = shape[48:60] - [100, 100]
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.abs((n[48:60] * radial).sum(axis=1)), 1.0, atol=1e-9)
+
+
+def test_unknown_and_malformed_schemes_are_refused(tmp_path):
+    with pytest.raises(SchemeError, match="unknown landmark scheme"):
+        load_scheme("nope")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "mien-scheme", "format_version": 1, "names": ["a", "b", "c"], "normalisation": [0, 9]}')
+    with pytest.raises(SchemeError, match="out of range"):
+        load_scheme(bad)
+    bad.write_text("{not json")
+    with pytest.raises(SchemeError, match="not a readable"):
+        load_scheme(bad)
+
+
+def test_coerce_rejects_wrong_point_count():
+    s = load_scheme("face78")
+    with pytest.raises(SchemeError, match="50 points"):
+        s.coerce(np.zeros((50, 2)))
