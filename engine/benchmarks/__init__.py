@@ -1,0 +1,1 @@
+"""Benchmarks run by ``mien bench`` (engine side)."""

@@ -1,0 +1,40 @@
+"""``mien bench NAME``: run a benchmark and print its medians (``--json`` for machine-readable output).
+
+Benchmarks are modules registered under the ``mien.benchmarks`` entry-point group (so the GUI can contribute one
+without the engine importing it). Each defines ``HELP``, ``add_arguments(parser)`` and ``run(args) -> dict``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from importlib.metadata import entry_points
+
+HELP = "run a benchmark (warp, preview, …) and print median timings"
+
+
+def _benchmarks() -> dict[str, str]:
+    return {ep.name: ep.value for ep in sorted(entry_points(group="mien.benchmarks"), key=lambda e: e.name)}
+
+
+def add_arguments(parser) -> None:
+    """Register one sub-parser per benchmark."""
+    sub = parser.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
+    for name, modname in _benchmarks().items():
+        mod = importlib.import_module(modname)
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        p.add_argument("--json", action="store_true", help="print the results as one JSON object")
+        mod.add_arguments(p)
+        p.set_defaults(_bench_module=modname)
+
+
+def run(args) -> int:
+    """Run the chosen benchmark and print its results."""
+    results = importlib.import_module(args._bench_module).run(args)
+    if args.json:
+        print(json.dumps(results, sort_keys=True))
+    else:
+        width = max(map(len, results)) if results else 0
+        for k, v in results.items():
+            print(f"{k:<{width}}  {v:.3f}" if isinstance(v, float) else f"{k:<{width}}  {v}")
+    return 0
