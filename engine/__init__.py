@@ -4,4 +4,12 @@ Never imports Qt or :mod:`gui`. Landmark arrays are ``(n_points, 2)`` float64 in
 origin at the top-left corner of the image.
 """
 
+import os as _os
+
+# The engine's linear algebra is many small solves (RBF warps ~120², PDM fits); multi-threaded OpenBLAS makes each
+# 10–100× slower on a busy 2-core machine (1 MP preview warp: 60–195 ms threaded vs 6–14 ms single-threaded).
+# Set before numpy is first imported; an explicit environment setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_var, "1")
+
 __version__ = "0.1.0"
