@@ -1,8 +1,32 @@
-"""The main window: a tab per view (Dataset browser, Label canvas; more views plug in with :meth:`MainWindow.add_view`)."""
+"""The main window: a tab per view (Dataset browser, Label canvas; more views plug in with :meth:`MainWindow.add_view`).
+
+It owns the open :class:`~gui.workspace.Workspace`, the QUndoStack (undo/redo across image switches), autosave
+(every edit is journalled at once and saved a moment later; nothing asks "save?") and the trained models.
+"""
 
 from __future__ import annotations
 
-from PySide6.QtWidgets import QMainWindow, QTabWidget, QWidget
+from pathlib import Path
+
+from PySide6.QtCore import Qt, QTimer
+from PySide6.QtGui import QUndoStack
+from PySide6.QtWidgets import (QFileDialog, QInputDialog, QLabel, QMainWindow, QMessageBox, QTabWidget, QToolBar,
+                               QWidget)
+
+from engine.constants import EXPRESSIONS
+from engine.errors import MienError
+from engine.imageio import read_image, to_bgr8
+from gui.actions import ACTIONS, build_actions, menus
+from gui.browser_view import DatasetBrowserView
+from gui.dialogs import AddPhotoDialog
+from gui.document import Diff
+from gui.labelling_view import LabellingView
+from gui.training import TrainDialog, TrainingWorker, model_paths
+from gui.undo import DiffCommand
+from gui.workspace import Workspace
+
+AUTOSAVE_DELAY_MS = 300
+TOOLBAR = ("open_dataset_dialog", "add_person", "add_photo", "import_folder", "train_models", None, "undo", "redo")
 
 
 class MainWindow(QMainWindow):
@@ -15,6 +39,42 @@ class MainWindow(QMainWindow):
         self._tabs.setDocumentMode(True)
         self.setCentralWidget(self._tabs)
         self._views: dict[str, QWidget] = {}
+        self.workspace: Workspace | None = None
+        self.models: dict[str, object] = {}  # "asm", "expression": models trained here, used at once
+        self.undo_stack = QUndoStack(self)
+        self._autosave = QTimer(self)
+        self._autosave.setSingleShot(True)
+        self._autosave.setInterval(AUTOSAVE_DELAY_MS)
+        self._autosave.timeout.connect(self.flush)
+        self._image_cache: tuple[Path, int, object] | None = None
+
+        self.browser = DatasetBrowserView(self)
+        self.browser.open_cell.connect(self.open_image)
+        self.browser.image_dropped.connect(lambda p, e, f: self.add_image(p, e, Path(f)))
+        self.labelling = LabellingView(self, asm_provider=self.asm)
+        self.labelling.message.connect(self.say)
+        self.add_view("Dataset", self.browser)
+        self.add_view("Label", self.labelling)
+
+        self.actions_by_name = build_actions({"window": self, "label": self.labelling},
+                                             tuple(s for s in ACTIONS if s.scope == "window"))
+        self.actions_by_name.update(self.labelling.actions_by_name)
+        self.undo_stack.canUndoChanged.connect(self.actions_by_name["undo"].setEnabled)
+        self.undo_stack.canRedoChanged.connect(self.actions_by_name["redo"].setEnabled)
+        self.actions_by_name["undo"].setEnabled(False)
+        self.actions_by_name["redo"].setEnabled(False)
+        for title, names in menus():
+            menu = self.menuBar().addMenu(title)
+            for n in names:
+                menu.addAction(self.actions_by_name[n])
+        bar = QToolBar("Main", self)
+        bar.setObjectName("main_toolbar")
+        bar.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextOnly)
+        for n in TOOLBAR:
+            bar.addSeparator() if n is None else bar.addAction(self.actions_by_name[n])
+        self.addToolBar(bar)
+        self.saved_label = QLabel("No dataset open", self)
+        self.statusBar().addPermanentWidget(self.saved_label)
 
     # -- views -------------------------------------------------------------------------------------------------
     def add_view(self, name: str, widget: QWidget) -> None:
@@ -50,3 +110,281 @@ class MainWindow(QMainWindow):
             hook = getattr(w, "prepare_screenshot", None)
             if callable(hook):
                 hook()
+
+    def say(self, text: str, ms: int = 8000) -> None:
+        """Show a message in the status bar."""
+        self.statusBar().showMessage(text, ms)
+
+    def _error(self, title: str, exc: Exception) -> None:
+        self.say(f"{title}: {exc}")
+        if self.isVisible() and not getattr(self, "quiet", False):
+            QMessageBox.warning(self, title, str(exc))
+
+    # -- dataset -------------------------------------------------------------------------------------------------
+    def open_dataset(self, path: str | Path, *, create: bool = False) -> Workspace:
+        """Open (or create) a dataset folder; a crashed session's journalled edits are restored first."""
+        self.flush()
+        ws = Workspace.open(Path(path), create=create)
+        self.workspace = ws
+        self.undo_stack.clear()
+        self.models = {}
+        self.labelling.set_cell(None, None, None)
+        self.browser.set_workspace(ws)
+        self.setWindowTitle(f"Mien — {ws.root}")
+        self._load_trained_models()
+        self.saved_label.setText("All changes saved")
+        if ws.recovered:
+            self.say(f"Restored unsaved edits of {len(ws.recovered)} image(s) from the recovery journal.", 15000)
+        self.show_view("Dataset")
+        return ws
+
+    def _load_trained_models(self) -> None:
+        ws = self.workspace
+        for kind, path in model_paths(ws.root, ws.scheme.name).items():
+            if not path.exists():
+                continue
+            try:
+                if kind == "asm":
+                    from engine.asm import ActiveShapeModel as cls
+                else:
+                    from engine.expression import ExpressionModel as cls
+                self.models[kind] = cls.load(path)
+            except (ImportError, MienError) as exc:
+                self.say(f"{path.name}: not loaded ({exc})")
+
+    def new_dataset(self) -> None:
+        """Ask for a folder and create an empty dataset there."""
+        path = QFileDialog.getExistingDirectory(self, "Create the dataset in (an empty) folder")
+        if path:
+            try:
+                self.open_dataset(Path(path), create=True)
+            except MienError as exc:
+                self._error("New dataset", exc)
+
+    def open_dataset_dialog(self) -> None:
+        """Ask for a dataset folder and open it."""
+        path = QFileDialog.getExistingDirectory(self, "Open a dataset folder")
+        if path:
+            try:
+                self.open_dataset(Path(path))
+            except MienError as exc:
+                self._error("Open dataset", exc)
+
+    def _need_workspace(self) -> Workspace | None:
+        if self.workspace is None:
+            self.say("Open or create a dataset first (File ▸ Open dataset…).")
+        return self.workspace
+
+    def add_person(self, name: str | None = None) -> str | None:
+        """Add a person row (asks for the id when ``name`` is None)."""
+        if (ws := self._need_workspace()) is None:
+            return None
+        if name is None:
+            name, ok = QInputDialog.getText(self, "Add person", "Person id (letters, digits, _ . -):")
+            if not ok or not name.strip():
+                return None
+        try:
+            name = ws.add_person(name)
+        except MienError as exc:
+            self._error("Add person", exc)
+            return None
+        self.browser.refresh()
+        self.say(f"Added {name}: drop photos on its row, or Dataset ▸ Add photo…")
+        return name
+
+    def add_photo(self) -> None:
+        """Ask for a photo and the cell it belongs to, and add it."""
+        if (ws := self._need_workspace()) is None:
+            return
+        cell = self.browser.current_cell() or (None, None)
+        dlg = AddPhotoDialog(ws.people(), *cell, parent=self)
+        if dlg.exec():
+            self.add_image(*dlg.values())
+
+    def add_image(self, person: str, expression: str, path: Path) -> Path | None:
+        """Copy a photo into a cell (drag-and-drop and the dialog end here)."""
+        if (ws := self._need_workspace()) is None:
+            return None
+        try:
+            target = ws.add_image(person, expression, path)
+        except MienError as exc:
+            self._error("Add photo", exc)
+            return None
+        self.browser.refresh()
+        self.browser.select_cell(person, expression)
+        self.say(f"Added {path.name} as {person}/{expression}.")
+        return target
+
+    def import_folder(self, folder: Path | None = None) -> int:
+        """Import a folder of .pts / LJSON / CK+-style labels (asks for it when None); returns the count."""
+        if (ws := self._need_workspace()) is None:
+            return 0
+        if folder is None:
+            chosen = QFileDialog.getExistingDirectory(self, "Import labels from a folder")
+            if not chosen:
+                return 0
+            folder = Path(chosen)
+        try:
+            done = ws.import_folder(folder)
+        except MienError as exc:
+            self._error("Import", exc)
+            return 0
+        self.browser.refresh()
+        self.say(f"Imported {len(done)} labelled cell(s) from {folder}.")
+        return len(done)
+
+    def export(self, fmt: str, folder: Path | None = None) -> int:
+        """Export the labels as ``pts``, ``ljson`` or ``coco`` (asks for a folder when None); returns the count."""
+        if (ws := self._need_workspace()) is None:
+            return 0
+        self.flush()
+        if folder is None:
+            chosen = QFileDialog.getExistingDirectory(self, f"Export {fmt} into a folder")
+            if not chosen:
+                return 0
+            folder = Path(chosen)
+        try:
+            n = ws.export(folder, fmt)
+        except MienError as exc:
+            self._error("Export", exc)
+            return 0
+        self.say(f"Exported {n} cell(s) as {fmt} to {folder}.")
+        return n
+
+    # -- labelling -----------------------------------------------------------------------------------------------
+    def open_image(self, person: str, expression: str) -> bool:
+        """Show a cell in the labelling view (its points are kept across switches); False if it has no photo."""
+        if (ws := self._need_workspace()) is None:
+            return False
+        path = ws.image_path(person, expression)
+        if path is None:
+            self.say(f"{person}/{expression} has no photo yet: drop one on the cell or use Dataset ▸ Add photo….")
+            return False
+        try:
+            image = self._read(path)
+        except MienError as exc:
+            self._error("Open photo", exc)
+            return False
+        key = (person, expression)
+        doc = ws.document(person, expression)
+        doc.recorder = lambda diff, k=key: self._record(k, diff)
+        self.labelling.set_cell(key, doc, image)
+        self.browser.select_cell(person, expression)
+        self.show_view("Label")
+        return True
+
+    def _read(self, path: Path):
+        stamp = path.stat().st_mtime_ns
+        if self._image_cache is None or self._image_cache[:2] != (path, stamp):
+            self._image_cache = (path, stamp, to_bgr8(read_image(path)))
+        return self._image_cache[2]
+
+    def _cells_with_photos(self) -> list[tuple[str, str]]:
+        ws = self.workspace
+        return [(p, e) for p in ws.people() for e in EXPRESSIONS if ws.image_path(p, e) is not None]
+
+    def _step_image(self, step: int) -> None:
+        if self._need_workspace() is None:
+            return
+        cells = self._cells_with_photos()
+        if not cells:
+            self.say("No photos in this dataset yet.")
+            return
+        cur = self.labelling.key
+        k = cells.index(cur) + step if cur in cells else 0
+        self.open_image(*cells[k % len(cells)])
+
+    def next_image(self) -> None:
+        """Label the next cell that has a photo."""
+        self._step_image(1)
+
+    def previous_image(self) -> None:
+        """Label the previous cell that has a photo."""
+        self._step_image(-1)
+
+    def _record(self, key: tuple[str, str], diff: Diff) -> None:
+        self.undo_stack.push(DiffCommand(key, diff, self._apply_diff))
+        self._edited(key)
+
+    def _apply_diff(self, key: tuple[str, str], diff: Diff, reverse: bool) -> None:
+        if self.labelling.key != key and not self.open_image(*key):
+            self.workspace.document(*key).apply(diff, reverse=reverse)  # photo gone: still keep the labels right
+        else:
+            self.labelling.doc.apply(diff, reverse=reverse)
+        self._edited(key)
+
+    def _edited(self, key: tuple[str, str]) -> None:
+        self.workspace.record(*key)  # journalled and fsynced now; the files follow after AUTOSAVE_DELAY_MS
+        self.saved_label.setText("Saving…")
+        self._autosave.start()
+
+    def flush(self) -> None:
+        """Save every edited cell now (autosave calls this)."""
+        self._autosave.stop()
+        ws = self.workspace
+        if ws is None:
+            return
+        dirty = ws.dirty
+        try:
+            ws.flush()
+        except (MienError, OSError) as exc:
+            self.saved_label.setText("NOT SAVED (edits kept in the journal)")
+            self._error("Autosave", exc)
+            return
+        for key in dirty:
+            self.browser.refresh_key(*key)
+        self.saved_label.setText("All changes saved")
+
+    def undo(self) -> None:
+        """Undo the last edit, switching to its image if needed."""
+        self.undo_stack.undo()
+
+    def redo(self) -> None:
+        """Redo the last undone edit."""
+        self.undo_stack.redo()
+
+    # -- models --------------------------------------------------------------------------------------------------
+    def asm(self):
+        """The ASM for auto-fit: trained here, else the bundled default; raises MienError when there is none."""
+        if "asm" in self.models:
+            return self.models["asm"]
+        try:
+            from engine.asm import load_default_asm
+        except ImportError:
+            raise MienError("no ASM model (the engine has no ASM yet)") from None
+        try:
+            return load_default_asm()
+        except MienError as exc:
+            raise MienError(f"no ASM model ({exc}); train one with Dataset ▸ Train models…") from None
+
+    def train_models(self, jobs: tuple[str, ...] = ("asm", "expression")) -> TrainDialog | None:
+        """Train the models from this dataset in a worker thread with a cancellable progress dialog."""
+        if (ws := self._need_workspace()) is None:
+            return None
+        self.flush()
+        worker = TrainingWorker(ws.root, ws.scheme.name, jobs)
+        dlg = TrainDialog(worker, self)
+        worker.finished.connect(lambda models, notes: self._trained(dlg, models, notes))
+        worker.failed.connect(lambda msg: self._train_ended(dlg, f"Training failed: {msg}"))
+        worker.cancelled.connect(lambda: self._train_ended(dlg, "Training cancelled; models unchanged."))
+        self._training = dlg
+        dlg.show()
+        dlg.start()
+        return dlg
+
+    def _trained(self, dlg: TrainDialog, models: dict, notes: list) -> None:
+        self.models.update(models)
+        self._train_ended(dlg, "; ".join(notes) or "nothing trained")
+
+    def _train_ended(self, dlg: TrainDialog, text: str) -> None:
+        dlg.outcome = text
+        dlg.close()
+        self.say(text, 20000)
+
+    def closeEvent(self, event) -> None:  # noqa: N802 (Qt)
+        self.flush()
+        dlg = getattr(self, "_training", None)
+        if dlg is not None and dlg.thread_.isRunning():
+            dlg.worker.cancel()
+            dlg.wait(10_000)
+        super().closeEvent(event)

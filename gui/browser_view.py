@@ -1,0 +1,197 @@
+"""The dataset browser: people × the 13 expressions, a thumbnail and a labelling state per cell.
+
+Double-click (or Enter) opens a cell for labelling; dropping an image file on a cell adds it as that cell's photo.
+The view reads cell states from the workspace and asks the main window to change anything (signals).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from PySide6.QtCore import QSize, Qt, Signal
+from PySide6.QtGui import QBrush, QColor, QIcon, QImageReader, QPixmap
+from PySide6.QtWidgets import QAbstractItemView, QHeaderView, QLabel, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget
+
+from engine.constants import EXPRESSIONS
+from engine.dataset import IMAGE_EXTENSIONS
+from gui.workspace import CellState, Workspace
+
+THUMB = QSize(72, 72)
+CELL_COLOURS = {
+    CellState.NO_IMAGE: QColor(236, 236, 236),
+    CellState.UNLABELLED: QColor(255, 255, 255),
+    CellState.PARTIAL: QColor(255, 243, 196),
+    CellState.UNCONFIRMED: QColor(255, 222, 180),
+    CellState.LABELLED: QColor(206, 240, 206),
+}
+
+
+def cell_text(state: CellState, n_done: int, n_points: int) -> str:
+    """The short state text of a cell."""
+    return {
+        CellState.NO_IMAGE: "no image",
+        CellState.UNLABELLED: "unlabelled",
+        CellState.PARTIAL: f"{n_done}/{n_points}",
+        CellState.UNCONFIRMED: f"{n_done}/{n_points}\nderived ?",
+        CellState.LABELLED: f"✓ {n_points}/{n_points}",
+    }[state]
+
+
+def column_title(expression: str) -> str:
+    """Two-line header: ``happy`` over ``moderate``."""
+    return expression.replace("-", "\n")
+
+
+class _Grid(QTableWidget):
+    """The table, accepting image files dropped on a cell."""
+
+    dropped = Signal(int, int, str)
+
+    def __init__(self, parent=None) -> None:
+        super().__init__(parent)
+        self.setAcceptDrops(True)
+        self.viewport().setAcceptDrops(True)
+        self.setDragDropMode(QAbstractItemView.DragDropMode.DropOnly)
+
+    @staticmethod
+    def _image_urls(event) -> list[str]:
+        md = event.mimeData()
+        if not md.hasUrls():
+            return []
+        return [u.toLocalFile() for u in md.urls() if Path(u.toLocalFile()).suffix.lower() in IMAGE_EXTENSIONS]
+
+    def dragEnterEvent(self, event) -> None:  # noqa: N802 (Qt)
+        event.acceptProposedAction() if self._image_urls(event) else event.ignore()
+
+    def dragMoveEvent(self, event) -> None:  # noqa: N802
+        ok = self._image_urls(event) and self.indexAt(event.position().toPoint()).isValid()
+        event.acceptProposedAction() if ok else event.ignore()
+
+    def dropEvent(self, event) -> None:  # noqa: N802
+        files = self._image_urls(event)
+        index = self.indexAt(event.position().toPoint())
+        if files and index.isValid():
+            self.dropped.emit(index.row(), index.column(), files[0])
+            event.acceptProposedAction()
+
+
+class DatasetBrowserView(QWidget):
+    """The people × expressions grid of a workspace."""
+
+    open_cell = Signal(str, str)
+    image_dropped = Signal(str, str, str)  # person, expression, file
+
+    def __init__(self, parent=None) -> None:
+        super().__init__(parent)
+        self.workspace: Workspace | None = None
+        self._thumbs: dict[tuple[str, int], QIcon] = {}
+        self._people: list[str] = []
+        self.heading = QLabel("No dataset open: File ▸ Open dataset… (Ctrl+O) or New dataset… (Ctrl+N)", self)
+        self.heading.setStyleSheet("font-size: 12pt; padding: 4px;")
+        self.grid = _Grid(self)
+        self.grid.setColumnCount(len(EXPRESSIONS))
+        self.grid.setHorizontalHeaderLabels([column_title(e) for e in EXPRESSIONS])
+        self.grid.setIconSize(THUMB)
+        self.grid.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
+        self.grid.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
+        self.grid.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
+        self.grid.horizontalHeader().setMinimumSectionSize(96)
+        self.grid.verticalHeader().setDefaultSectionSize(THUMB.height() + 12)
+        self.grid.cellDoubleClicked.connect(self._activated)
+        self.grid.cellActivated.connect(self._activated)
+        self.grid.dropped.connect(self._dropped)
+        self.legend = QLabel(self)
+        self.legend.setTextFormat(Qt.TextFormat.RichText)
+        self.legend.setText("  ".join(
+            f"<span style='background:{CELL_COLOURS[s].name()}; border:1px solid #999'>&nbsp;&nbsp;&nbsp;&nbsp;</span> "
+            f"{s.value}" for s in CellState) + " &nbsp;·&nbsp; double-click a cell to label it; drop a photo on a cell "
+            "to add it")
+        lay = QVBoxLayout(self)
+        lay.addWidget(self.heading)
+        lay.addWidget(self.grid, 1)
+        lay.addWidget(self.legend)
+
+    def set_workspace(self, ws: Workspace | None) -> None:
+        """Show ``ws``'s grid."""
+        self.workspace = ws
+        self._thumbs.clear()
+        self.refresh()
+
+    def people(self) -> list[str]:
+        """The rows, top to bottom."""
+        return list(self._people)
+
+    def refresh(self) -> None:
+        """Re-read every cell's state and thumbnail."""
+        ws = self.workspace
+        self._people = [] if ws is None else ws.people()
+        people = self.people()
+        self.grid.setRowCount(len(people))
+        self.grid.setVerticalHeaderLabels(people)
+        if ws is None:
+            return
+        n_labelled = 0
+        for r, person in enumerate(people):
+            for c, expr in enumerate(EXPRESSIONS):
+                self.refresh_cell(r, c)
+                n_labelled += self._state_of(person, expr) == CellState.LABELLED
+        self.heading.setText(f"{ws.dataset.name} — {ws.root}   ·   {len(people)} people, {n_labelled} of "
+                             f"{len(people) * len(EXPRESSIONS)} cells labelled   ·   scheme {ws.scheme.name}")
+
+    def _state_of(self, person: str, expr: str) -> CellState:
+        return self.workspace.status(person, expr).state
+
+    def refresh_cell(self, row: int, col: int) -> None:
+        """Re-read one cell."""
+        ws = self.workspace
+        person, expr = self._people[row], EXPRESSIONS[col]
+        st = ws.status(person, expr)
+        item = self.grid.item(row, col)
+        if item is None:
+            item = QTableWidgetItem()
+            self.grid.setItem(row, col, item)
+        item.setText(cell_text(st.state, st.n_done, st.n_points))
+        item.setBackground(QBrush(CELL_COLOURS[st.state]))
+        item.setForeground(QBrush(QColor(30, 30, 30)))
+        item.setToolTip(f"{person} / {expr}: {st.state.value}")
+        item.setIcon(self._thumbnail(ws.image_path(person, expr)))
+        item.setTextAlignment(Qt.AlignmentFlag.AlignVCenter | Qt.AlignmentFlag.AlignLeft)
+
+    def refresh_key(self, person: str, expression: str) -> None:
+        """Re-read the cell of ``person`` × ``expression``."""
+        people = self.people()
+        if person in people:
+            self.refresh_cell(people.index(person), EXPRESSIONS.index(expression))
+
+    def _thumbnail(self, path: Path | None) -> QIcon:
+        if path is None:
+            return QIcon()
+        key = (str(path), path.stat().st_mtime_ns)
+        if key not in self._thumbs:
+            reader = QImageReader(str(path))
+            reader.setAutoTransform(True)
+            size = reader.size()
+            if size.isValid():
+                reader.setScaledSize(size.scaled(THUMB, Qt.AspectRatioMode.KeepAspectRatio))
+            self._thumbs[key] = QIcon(QPixmap.fromImage(reader.read()))
+        return self._thumbs[key]
+
+    def current_cell(self) -> tuple[str, str] | None:
+        """The selected cell's person and expression."""
+        idx = self.grid.currentIndex()
+        people = self.people()
+        if not idx.isValid() or idx.row() >= len(people):
+            return None
+        return people[idx.row()], EXPRESSIONS[idx.column()]
+
+    def select_cell(self, person: str, expression: str) -> None:
+        """Select the cell of ``person`` × ``expression``."""
+        people = self.people()
+        if person in people:
+            self.grid.setCurrentCell(people.index(person), EXPRESSIONS.index(expression))
+
+    def _activated(self, row: int, col: int) -> None:
+        self.open_cell.emit(self.people()[row], EXPRESSIONS[col])
+
+    def _dropped(self, row: int, col: int, path: str) -> None:
+        self.image_dropped.emit(self.people()[row], EXPRESSIONS[col], path)

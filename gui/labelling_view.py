@@ -1,0 +1,228 @@
+"""The labelling view: canvas, template panel and the labelling commands (skip, occlude, mirror, derive, auto-fit).
+
+It shows one cell's :class:`~gui.document.LandmarkDocument` at a time; the main window owns the documents (through
+the workspace), the undo stack and autosave. Messages go out through ``message`` (shown in the status bar): no modal
+dialogs in the labelling loop.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import QGridLayout, QLabel, QSizePolicy, QSplitter, QToolButton, QVBoxLayout, QWidget
+
+from engine.errors import MienError
+from gui.actions import ACTIONS, build_actions
+from gui.canvas_view import LabelCanvasView, qimage_from_bgr
+from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
+from gui.hit_test import nudge_delta
+from gui.suggestions import derived_suggestions, mirror_suggestions
+from gui.template_panel import TemplatePanel
+
+#: Buttons of the side panel (action names), two per row.
+PANEL_BUTTONS = ("skip_point", "toggle_occluded", "suggest_mirror", "suggest_derived", "accept_suggestions",
+                 "auto_fit", "delete_points", "fit_to_window")
+
+LEGEND = ("<span style='color:#3cdc5a'>●</span> placed &nbsp; <span style='color:#ffa01e'>●</span> suggested "
+          "&nbsp; <span style='color:#50aaff'>●</span> occluded &nbsp; <span style='color:#e65a5a'>●</span> skipped "
+          "&nbsp; <span style='color:#969696'>●</span> to do")
+
+
+class LabellingView(QWidget):
+    """Label one photo: guided placement on the canvas, with the template diagram beside it."""
+
+    message = Signal(str)
+
+    def __init__(self, parent=None, *, asm_provider: Callable[[], object] | None = None) -> None:
+        super().__init__(parent)
+        self.asm_provider = asm_provider
+        self.canvas = LabelCanvasView(self)
+        self.template = TemplatePanel(self)
+        self.title = QLabel("No photo open", self)
+        self.title.setTextFormat(Qt.TextFormat.PlainText)
+        self.title.setStyleSheet("font-size: 13pt; font-weight: bold; padding: 2px 4px;")
+        self.progress = QLabel("", self)
+        self.progress.setStyleSheet("padding: 2px 4px;")
+        self.hint = QLabel(self)
+        self.hint.setWordWrap(True)
+        self.hint.setText("Click places the next point · drag moves · arrows nudge (Shift ×10) · wheel zooms · "
+                          "Space/middle-drag pans · S skip · O occluded · M mirror · D derived · Enter accepts")
+        self.hint.setStyleSheet("color: #888; padding: 2px 4px;")
+        legend = QLabel(LEGEND, self)
+        legend.setTextFormat(Qt.TextFormat.RichText)
+        legend.setWordWrap(True)
+        self.actions_by_name = build_actions({"label": self, "window": self},
+                                             tuple(s for s in ACTIONS if s.scope == "label"))
+        grid = QGridLayout()
+        for k, name in enumerate(PANEL_BUTTONS):
+            b = QToolButton(self)
+            b.setDefaultAction(self.actions_by_name[name])
+            b.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextOnly)
+            b.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Fixed)
+            grid.addWidget(b, k // 2, k % 2)
+        side = QWidget(self)
+        col = QVBoxLayout(side)
+        col.setContentsMargins(4, 4, 4, 4)
+        col.addWidget(self.template, 1)
+        col.addWidget(legend)
+        col.addLayout(grid)
+        col.addWidget(self.hint)
+        left = QWidget(self)
+        lcol = QVBoxLayout(left)
+        lcol.setContentsMargins(0, 0, 0, 0)
+        top = QWidget(self)
+        trow = QVBoxLayout(top)
+        trow.setContentsMargins(0, 0, 0, 0)
+        trow.setSpacing(0)
+        trow.addWidget(self.title)
+        trow.addWidget(self.progress)
+        lcol.addWidget(top)
+        lcol.addWidget(self.canvas, 1)
+        split = QSplitter(Qt.Orientation.Horizontal, self)
+        split.addWidget(left)
+        split.addWidget(side)
+        split.setStretchFactor(0, 3)
+        split.setStretchFactor(1, 1)
+        split.setSizes([900, 340])
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.addWidget(split)
+        self.doc: LandmarkDocument | None = None
+        self.image: np.ndarray | None = None
+        self.key: tuple[str, str] | None = None
+
+    # -- content -------------------------------------------------------------------------------------------------
+    def set_cell(self, key: tuple[str, str] | None, doc: LandmarkDocument | None, image: np.ndarray | None) -> None:
+        """Show a cell's document on its photo (8-bit BGR array); None clears the view."""
+        if self.doc is not None:
+            self.doc.remove_observer(self._on_change)
+        self.key, self.doc, self.image = key, doc, image
+        self.canvas.set_content(doc, None if image is None else qimage_from_bgr(image))
+        self.template.set_document(doc)
+        if doc is not None:
+            doc.add_observer(self._on_change)
+        self.title.setText("No photo open" if key is None else f"{key[0]} / {key[1]}")
+        self._update_progress()
+        self.canvas.setFocus()
+
+    def _on_change(self, _what: str) -> None:
+        self._update_progress()
+
+    def _update_progress(self) -> None:
+        doc = self.doc
+        if doc is None:
+            self.progress.setText("Double-click a cell of the Dataset tab to label it.")
+            return
+        parts = [f"{doc.n_done}/{doc.n_points} done"]
+        for st in (PointState.SUGGESTED, PointState.OCCLUDED, PointState.SKIPPED):
+            if doc.count(st):
+                parts.append(f"{doc.count(st)} {st.value}")
+        parts.append("place mode" if doc.mode == Mode.PLACE else "edit mode")
+        self.progress.setText(" · ".join(parts))
+
+    def prepare_screenshot(self) -> None:
+        """Fit the photo before a screenshot."""
+        self.canvas.fit_to_window()
+
+    def _need_doc(self) -> LandmarkDocument | None:
+        if self.doc is None:
+            self.message.emit("No photo open: double-click a cell in the Dataset tab.")
+        return self.doc
+
+    # -- commands (the label actions of gui.actions) -------------------------------------------------------------
+    def skip_point(self) -> None:
+        """Skip the current point."""
+        if (doc := self._need_doc()) is not None and doc.skip_current() is None:
+            self.message.emit("Nothing left to skip.")
+
+    def toggle_occluded(self) -> None:
+        """Mark the selection occluded (or the next placement)."""
+        if (doc := self._need_doc()) is not None:
+            doc.toggle_occluded()
+            self.template.update()
+
+    def delete_points(self) -> None:
+        """Delete the selected points."""
+        if (doc := self._need_doc()) is not None and doc.delete() is None:
+            self.message.emit("Select points first (click, Shift+click or drag a box in edit mode).")
+
+    def accept_suggestions(self) -> None:
+        """Confirm the selected suggestions, or all of them when none is selected."""
+        if (doc := self._need_doc()) is None:
+            return
+        sel = [i for i in doc.selection if doc.state(i) == PointState.SUGGESTED]
+        if doc.accept(sel or None) is None:
+            self.message.emit("No suggested points to accept.")
+
+    def suggest_mirror(self) -> None:
+        """Suggest the missing side by mirroring the placed side about the face's axis."""
+        if (doc := self._need_doc()) is None:
+            return
+        try:
+            pts = mirror_suggestions(doc.scheme, np.array(doc.points))
+        except MienError as exc:
+            self.message.emit(str(exc))
+            return
+        if doc.suggest(pts, "mirror") is None:
+            self.message.emit("Mirror: no open point has a placed partner.")
+
+    def suggest_derived(self) -> None:
+        """Suggest the derived points from their neighbours."""
+        if (doc := self._need_doc()) is None:
+            return
+        pts, mask = derived_suggestions(doc.scheme, np.array(doc.points))
+        if doc.suggest(pts, "derive points", mask) is None:
+            self.message.emit("Derived points need their neighbours placed first (eyes and brows).")
+
+    def auto_fit(self) -> None:
+        """Place every open point with the ASM (placed points are kept and pinned)."""
+        if (doc := self._need_doc()) is None or self.image is None:
+            return
+        try:
+            if self.asm_provider is None:
+                raise MienError("no ASM model")
+            asm = self.asm_provider()
+            pinned = {i: (float(x), float(y)) for i, (x, y) in enumerate(doc.points)
+                      if doc.state(i) in (PointState.PLACED, PointState.OCCLUDED)}
+            result = asm.fit(self.image, pinned=pinned or None)
+        except MienError as exc:
+            self.message.emit(f"Auto-fit: {exc}")
+            return
+        doc.suggest(np.asarray(result.shape), "auto-fit")
+        self.message.emit("Auto-fit placed the open points as suggestions: correct them, then Enter accepts.")
+
+    def select_all(self) -> None:
+        """Select every positioned point."""
+        if (doc := self._need_doc()) is not None:
+            doc.select([i for i, s in enumerate(doc.states) if s in POSITIONED])
+
+    def step_current(self, step: int) -> None:
+        """Move the point-to-place one step along the scheme."""
+        if (doc := self._need_doc()) is not None:
+            cur = doc.current if doc.current is not None else (-1 if step > 0 else 0)
+            doc.set_current((cur + step) % doc.n_points)
+
+    def place_mode(self) -> None:
+        """Clicks place points."""
+        if (doc := self._need_doc()) is not None:
+            doc.set_mode(Mode.PLACE)
+
+    def edit_mode(self) -> None:
+        """Clicks select points."""
+        if (doc := self._need_doc()) is not None:
+            doc.set_mode(Mode.EDIT)
+
+    def toggle_labels(self) -> None:
+        """Show or hide point numbers."""
+        self.canvas.set_labels_visible(not self.canvas.labels_visible)
+
+    def fit_to_window(self) -> None:
+        """Show the whole photo."""
+        self.canvas.fit_to_window()
+
+    def nudge(self, direction: str, fast: bool) -> None:
+        """Move the selection by 1 px (10 px when ``fast``)."""
+        if (doc := self._need_doc()) is not None and doc.selection:
+            doc.nudge(nudge_delta(direction, fast))

@@ -1,0 +1,46 @@
+"""Suggested positions for open points, computed by the engine: derived points and the mirror helper."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from engine.errors import MienError
+from engine.procrustes import SimilarityTransform
+from engine.scheme import LandmarkScheme
+
+#: Minimum number of point pairs known on both sides before the mirror helper trusts its axis.
+MIN_MIRROR_PAIRS = 3
+
+
+def derived_suggestions(scheme: LandmarkScheme, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions of the scheme's derived points (e.g. face78's 68–77 from iBUG-68 neighbours) and their mask."""
+    out = np.full((scheme.n_points, 2), np.nan)
+    mask = np.zeros(scheme.n_points, dtype=bool)
+    for source in scheme.derivations:
+        shape, derived = scheme.derive_from(scheme.project_to(points, source), source)
+        take = derived & ~mask
+        out[take] = shape[take]
+        mask |= derived
+    return out, mask & np.isfinite(out).all(axis=1)
+
+
+def mirror_suggestions(scheme: LandmarkScheme, points: np.ndarray) -> np.ndarray:
+    """Positions for points whose mirror partner is placed, reflected about the face's own symmetry axis.
+
+    The scheme's mirror (x-flip + relabelling) is aligned back onto the placed points with a similarity
+    transform; that composite is the reflection about the face's axis. Raises MienError when too few
+    points are known on both sides to find the axis.
+    """
+    if scheme.mirror is None:
+        raise MienError(f"scheme {scheme.name!r} defines no mirror pairs")
+    pts = np.asarray(points, dtype=float)
+    flipped = scheme.mirror_shape(pts, width=0.0)
+    both = np.isfinite(flipped).all(axis=1) & np.isfinite(pts).all(axis=1)
+    if both.sum() < MIN_MIRROR_PAIRS:
+        raise MienError(f"mirror needs at least {MIN_MIRROR_PAIRS} points known on both sides or on the midline "
+                        f"(e.g. nose bridge, chin); {int(both.sum())} known")
+    t = SimilarityTransform.estimate(flipped[both], pts[both])
+    out = np.full_like(pts, np.nan)
+    want = np.isfinite(flipped).all(axis=1) & ~np.isfinite(pts).all(axis=1)
+    out[want] = t(flipped[want])
+    return out

@@ -1,0 +1,347 @@
+"""A dataset folder opened for labelling: documents per cell, autosave, recovery journal, import/export — no Qt.
+
+Files (all written atomically, temp + fsync + rename, by the engine):
+- ``<person>/<expression>.pts`` (or the cell's existing landmark file): written whenever every point of the cell
+  has a position, so the engine's :class:`~engine.dataset.Dataset` and training see only complete shapes; removed
+  while a cell is incomplete (the sidecar keeps the work).
+- ``.mien/labels/<person>/<expression>.json``: the full labelling state (positions with null, per-point states).
+- ``.mien/journal.jsonl``: one line per edit, appended and fsynced at once; the sidecars are written shortly after
+  (debounced by the GUI) and the journal is then emptied. On open, a non-empty journal (a crash) is replayed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+
+from engine.atomic import atomic_write_bytes, atomic_write_text
+from engine.constants import DEFAULT_SCHEME, EXPRESSIONS
+from engine.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset
+from engine.errors import DatasetError, MienError
+from engine.scheme import LandmarkScheme, load_scheme
+from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
+from gui.document import LandmarkDocument, PointState
+
+STATE_DIR = ".mien"
+JOURNAL = "journal.jsonl"
+_PERSON_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+Key = tuple[str, str]
+
+
+class CellState(Enum):
+    """What the browser shows for one person × expression cell."""
+
+    NO_IMAGE = "no image"
+    UNLABELLED = "unlabelled"
+    PARTIAL = "partly labelled"
+    UNCONFIRMED = "derived points unconfirmed"
+    LABELLED = "labelled"
+
+
+@dataclass(frozen=True)
+class CellStatus:
+    """State of one cell, with how many points are settled out of the scheme's."""
+
+    state: CellState
+    n_done: int
+    n_points: int
+    has_image: bool
+
+
+def check_person_id(name: str) -> str:
+    """Validate a person id (letters, digits, ``_.-``; used as a folder name)."""
+    name = name.strip()
+    if not _PERSON_RE.match(name):
+        raise DatasetError(f"person id {name!r}: use 1–64 letters, digits, '_', '.' or '-', starting with a letter or digit")
+    return name
+
+
+class Workspace:
+    """A dataset folder being labelled."""
+
+    def __init__(self, root: Path, scheme: LandmarkScheme) -> None:
+        self.root = Path(root)
+        self.scheme = scheme
+        self._docs: dict[Key, LandmarkDocument] = {}
+        self._dirty: set[Key] = set()
+        self.recovered: list[Key] = []
+        self.dataset = Dataset.open(self.root, scheme)
+
+    # -- opening -------------------------------------------------------------------------------------------------
+    @classmethod
+    def open(cls, root: str | Path, *, create: bool = False, scheme: str | None = None) -> "Workspace":
+        """Open a dataset folder (``create`` makes an empty one) and replay the journal of a crashed session."""
+        root = Path(root)
+        if not root.exists():
+            if not create:
+                raise DatasetError(f"{root}: no such dataset folder")
+            root.mkdir(parents=True)
+            atomic_write_text(root / DATASET_FILE, json.dumps(
+                {"format": "mien-dataset", "name": root.name, "scheme": scheme or DEFAULT_SCHEME}, indent=1) + "\n")
+        if not root.is_dir():
+            raise DatasetError(f"{root}: not a folder")
+        meta_scheme = scheme
+        if meta_scheme is None and (root / DATASET_FILE).exists():
+            meta_scheme = Dataset.open(root).scheme.name
+        ws = cls(root, load_scheme(meta_scheme or DEFAULT_SCHEME))
+        ws.recover()
+        return ws
+
+    def refresh(self) -> None:
+        """Rescan the folder (after files were added)."""
+        self.dataset = Dataset.open(self.root, self.scheme)
+
+    # -- cells ---------------------------------------------------------------------------------------------------
+    def people(self) -> list[str]:
+        """Person folders, including people without any files yet."""
+        dirs = {p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")}
+        return sorted(dirs | set(self.dataset.people))
+
+    def image_path(self, person: str, expression: str) -> Path | None:
+        """The cell's photo, if any."""
+        s = self.dataset.samples.get((person, expression))
+        return None if s is None else s.image
+
+    def landmark_path(self, person: str, expression: str) -> Path | None:
+        """The cell's landmark file, if any."""
+        s = self.dataset.samples.get((person, expression))
+        return None if s is None else s.landmarks
+
+    def sidecar_path(self, person: str, expression: str) -> Path:
+        """Where the cell's full labelling state is kept."""
+        return self.root / STATE_DIR / "labels" / person / f"{expression}.json"
+
+    @property
+    def journal_path(self) -> Path:
+        """The recovery journal."""
+        return self.root / STATE_DIR / JOURNAL
+
+    def document(self, person: str, expression: str) -> LandmarkDocument:
+        """The cell's labelling document (loaded once, then kept: switching cells never drops points)."""
+        key = (person, expression)
+        if key not in self._docs:
+            self._docs[key] = self._load(person, expression)
+        return self._docs[key]
+
+    def loaded(self, person: str, expression: str) -> LandmarkDocument | None:
+        """The cell's document if it is loaded already."""
+        return self._docs.get((person, expression))
+
+    def _load(self, person: str, expression: str) -> LandmarkDocument:
+        side = self.sidecar_path(person, expression)
+        marks = self.landmark_path(person, expression)
+        if side.exists() and (marks is None or side.stat().st_mtime_ns >= marks.stat().st_mtime_ns):
+            try:
+                return LandmarkDocument.from_dict(self.scheme, json.loads(side.read_text(encoding="utf-8")))
+            except (ValueError, OSError, json.JSONDecodeError) as exc:
+                if marks is None:
+                    raise DatasetError(f"{side}: unreadable labels ({exc})") from None
+        if marks is not None:
+            shape, derived = load_shape(marks, self.scheme, allow_missing=True)
+            states = [PointState.MISSING if not np.isfinite(p).all() else
+                      PointState.SUGGESTED if d else PointState.PLACED for p, d in zip(shape, derived)]
+            return LandmarkDocument(self.scheme, shape, states)
+        return LandmarkDocument(self.scheme)
+
+    def status(self, person: str, expression: str) -> CellStatus:
+        """Cell state for the browser (reads the sidecar or landmark file; loaded documents win)."""
+        n = self.scheme.n_points
+        has_image = self.image_path(person, expression) is not None
+        doc = self._docs.get((person, expression))
+        if doc is None and (self.sidecar_path(person, expression).exists()
+                            or self.landmark_path(person, expression) is not None):
+            try:
+                doc = self._load(person, expression)
+            except MienError:
+                doc = None
+        if doc is None or doc.count(PointState.MISSING) == n and not doc.has_unconfirmed:
+            state = CellState.UNLABELLED if has_image else CellState.NO_IMAGE
+            return CellStatus(state, 0, n, has_image)
+        if doc.has_unconfirmed:
+            state = CellState.UNCONFIRMED
+        elif doc.count(PointState.MISSING) == 0:
+            state = CellState.LABELLED
+        else:
+            state = CellState.PARTIAL
+        return CellStatus(state, doc.n_done, n, has_image)
+
+    # -- autosave ------------------------------------------------------------------------------------------------
+    def record(self, person: str, expression: str) -> None:
+        """Journal the cell's current state at once (fsynced) and mark it for saving by :meth:`flush`."""
+        doc = self.document(person, expression)
+        line = json.dumps({"person": person, "expression": expression, "labels": doc.to_dict()}) + "\n"
+        self.journal_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.journal_path, "a", encoding="utf-8") as fh:
+            fh.write(line)
+            fh.flush()
+            os.fsync(fh.fileno())
+        self._dirty.add((person, expression))
+
+    @property
+    def dirty(self) -> set[Key]:
+        """Cells edited since the last flush."""
+        return set(self._dirty)
+
+    def flush(self) -> None:
+        """Save every edited cell (sidecar + landmark file), then empty the journal."""
+        for key in sorted(self._dirty):
+            self.save(*key)
+        self._dirty.clear()
+        if self.journal_path.exists() and self.journal_path.stat().st_size:
+            atomic_write_text(self.journal_path, "")
+
+    def save(self, person: str, expression: str, doc: LandmarkDocument | None = None) -> None:
+        """Write one cell: the sidecar always, the dataset landmark file iff every point has a position."""
+        doc = doc or self.document(person, expression)
+        atomic_write_text(self.sidecar_path(person, expression), json.dumps(doc.to_dict()) + "\n")
+        marks = self.landmark_path(person, expression)
+        if doc.is_complete:
+            target = marks or (self.root / person / f"{expression}.pts")
+            write_landmarks(target, np.array(doc.points), self.scheme)
+        elif marks is not None:
+            marks.unlink(missing_ok=True)
+        self.refresh()
+
+    def recover(self) -> list[Key]:
+        """Replay the journal left by a session that did not flush (a crash): the last state per cell wins."""
+        path = self.journal_path
+        if not path.exists() or not path.stat().st_size:
+            return []
+        last: dict[Key, dict] = {}
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                entry = json.loads(line)
+                last[(str(entry["person"]), str(entry["expression"]))] = entry["labels"]
+            except (json.JSONDecodeError, KeyError, TypeError):
+                continue  # a line torn by the crash
+        for (person, expression), data in last.items():
+            try:
+                doc = LandmarkDocument.from_dict(self.scheme, data)
+            except ValueError:
+                continue
+            self.save(person, expression, doc)
+            self._docs.pop((person, expression), None)
+        atomic_write_text(path, "")
+        self.recovered = sorted(last)
+        return self.recovered
+
+    # -- adding content ------------------------------------------------------------------------------------------
+    def add_person(self, name: str) -> str:
+        """Create a person folder; returns the validated id."""
+        name = check_person_id(name)
+        (self.root / name).mkdir(exist_ok=True)
+        return name
+
+    def add_image(self, person: str, expression: str, source: str | Path) -> Path:
+        """Copy a photo into the cell (replacing its previous photo); returns the new path."""
+        source = Path(source)
+        if expression not in EXPRESSIONS:
+            raise DatasetError(f"unknown expression id {expression!r}; use one of {', '.join(EXPRESSIONS)}")
+        ext = source.suffix.lower()
+        if ext not in IMAGE_EXTENSIONS:
+            raise DatasetError(f"{source}: not an image file ({', '.join(IMAGE_EXTENSIONS)})")
+        if not source.is_file():
+            raise DatasetError(f"{source}: no such file")
+        person = self.add_person(person)
+        old = self.image_path(person, expression)
+        target = self.root / person / f"{expression}{ext}"
+        tmp = target.with_name(f".{target.name}.copy")
+        shutil.copyfile(source, tmp)
+        os.replace(tmp, target)
+        if old is not None and old != target:
+            old.unlink(missing_ok=True)
+        self.refresh()
+        return target
+
+    def import_folder(self, folder: str | Path) -> list[Key]:
+        """Import landmark files (and images beside them) from a CK+-style tree ``<person>/<expression>.<ext>``
+        or a flat folder of ``<person>_<expression>.<ext>``; cells already labelled here are left alone."""
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise DatasetError(f"{folder}: not a folder")
+        found: dict[Key, dict[str, Path]] = {}
+        for f in sorted(folder.rglob("*")):
+            if not f.is_file() or f.name.startswith(".") or STATE_DIR in f.parts:
+                continue
+            ext = f.suffix.lower()
+            kind = "marks" if ext in LANDMARK_EXTENSIONS and f.name != DATASET_FILE else \
+                "image" if ext in IMAGE_EXTENSIONS else None
+            if kind is None:
+                continue
+            if f.parent != folder and f.stem in EXPRESSIONS:
+                key = (f.parent.name, f.stem)
+            else:
+                person, _, expr = f.stem.rpartition("_")
+                if expr not in EXPRESSIONS:
+                    m = next((e for e in EXPRESSIONS if f.stem.endswith("_" + e)), None)
+                    if m is None:
+                        continue
+                    person, expr = f.stem[: -len(m) - 1], m
+                key = (person, expr)
+            found.setdefault(key, {}).setdefault(kind, f)
+        imported = []
+        for (person, expr), files in sorted(found.items()):
+            if "marks" not in files:
+                continue
+            person = check_person_id(person)
+            if self.landmark_path(person, expr) is not None or self.sidecar_path(person, expr).exists():
+                continue
+            load_shape(files["marks"], self.scheme, allow_missing=True)  # validate before copying
+            ext = files["marks"].suffix.lower()
+            target = self.root / person / f"{expr}{'.ljson' if ext == '.json' else ext}"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(target, files["marks"].read_bytes())  # as is: 68-point files stay derivable
+            self.refresh()
+            if "image" in files and self.image_path(person, expr) is None:
+                self.add_image(person, expr, files["image"])
+            imported.append((person, expr))
+        self.refresh()
+        return imported
+
+    # -- export --------------------------------------------------------------------------------------------------
+    def labelled_cells(self) -> list[tuple[Key, LandmarkDocument]]:
+        """Cells with at least one positioned point, in people × expression order."""
+        out = []
+        for person in self.people():
+            for expr in EXPRESSIONS:
+                st = self.status(person, expr)
+                if st.state in (CellState.UNLABELLED, CellState.NO_IMAGE):
+                    continue
+                out.append(((person, expr), self.document(person, expr)))
+        return out
+
+    def export(self, folder: str | Path, fmt: str) -> int:
+        """Export every labelled cell to ``folder`` as ``pts``, ``ljson`` or ``coco``; returns the count."""
+        from engine.coco import CocoItem, write_coco
+        from engine.imageio import read_image
+
+        folder = Path(folder)
+        cells = self.labelled_cells()
+        if fmt in ("pts", "ljson"):
+            n = 0
+            for (person, expr), doc in cells:
+                if fmt == "pts" and not doc.is_complete:
+                    continue  # .pts cannot hold missing points
+                write_landmarks(folder / person / f"{expr}.{fmt}", np.array(doc.points), self.scheme)
+                n += 1
+            return n
+        if fmt == "coco":
+            items = []
+            for (person, expr), doc in cells:
+                img = self.image_path(person, expr)
+                if img is None:
+                    continue
+                h, w = read_image(img).shape[:2]
+                visible = np.array([s != PointState.OCCLUDED for s in doc.states])
+                items.append(CocoItem(str(img.relative_to(self.root)), w, h, np.array(doc.points), visible))
+            write_coco(folder / "keypoints.json", items, self.scheme)
+            return len(items)
+        raise MienError(f"unknown export format {fmt!r}; use pts, ljson or coco")

@@ -1,0 +1,147 @@
+"""Drive the real labelling canvas with mouse and keys; check the document, the undo stack and the files."""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6.QtCore import QPoint, QPointF, Qt
+from PySide6.QtGui import QMouseEvent
+from PySide6.QtWidgets import QApplication
+
+from gui.document import PointState
+
+
+def click(qtbot, canvas, xy, modifier=Qt.KeyboardModifier.NoModifier):
+    """Click the canvas viewport at scene point ``xy``."""
+    qtbot.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, modifier, canvas.viewport_pos(xy))
+
+
+def send_mouse(canvas, kind, xy, buttons=Qt.MouseButton.LeftButton):
+    """Send a press/move/release event at scene point ``xy`` (qtbot.mouseMove does not carry buttons)."""
+    pos = QPointF(canvas.viewport_pos(xy))
+    button = Qt.MouseButton.NoButton if kind == QMouseEvent.Type.MouseMove else Qt.MouseButton.LeftButton
+    ev = QMouseEvent(kind, pos, canvas.viewport().mapToGlobal(pos), button, buttons, Qt.KeyboardModifier.NoModifier)
+    QApplication.sendEvent(canvas.viewport(), ev)
+
+
+def test_clicks_place_points_in_order_and_advance(qtbot, window):
+    assert window.open_image("einstein", "neutral")
+    view = window.labelling
+    canvas, doc = view.canvas, view.doc
+    targets = [(100.0, 200.0), (110.5, 260.25), (300.0, 150.0)]
+    for xy in targets:
+        click(qtbot, canvas, xy)
+    # A click lands on a whole viewport pixel: the placed point is within one screen pixel of the target.
+    tol = 1.0 / canvas.zoom + 1e-6
+    np.testing.assert_allclose(doc.points[:3], targets, atol=tol)
+    assert doc.states[:3] == (PointState.PLACED,) * 3
+    assert doc.current == 3
+    assert window.undo_stack.count() == 3
+
+
+def test_drag_moves_a_point_as_one_undo_step(qtbot, window):
+    window.open_image("einstein", "neutral")
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    click(qtbot, canvas, (120.0, 150.0))
+    start = doc.points[0].copy()
+    n_before = window.undo_stack.count()
+    send_mouse(canvas, QMouseEvent.Type.MouseButtonPress, tuple(start))
+    for k in range(1, 6):
+        send_mouse(canvas, QMouseEvent.Type.MouseMove, (start[0] + 8 * k, start[1] + 4 * k))
+    send_mouse(canvas, QMouseEvent.Type.MouseButtonRelease, (start[0] + 40, start[1] + 20),
+               Qt.MouseButton.NoButton)
+    assert window.undo_stack.count() == n_before + 1  # five moves, one step
+    tol = 1.0 / canvas.zoom + 1e-6
+    np.testing.assert_allclose(doc.points[0], start + [40, 20], atol=2 * tol)
+    assert doc.current == 1  # dragging did not place anything
+    window.undo()
+    np.testing.assert_allclose(doc.points[0], start)
+    window.redo()
+    np.testing.assert_allclose(doc.points[0], start + [40, 20], atol=2 * tol)
+
+
+def test_undo_redo_across_image_switches_and_points_survive_switching(qtbot, window):
+    window.open_image("einstein", "neutral")
+    canvas = window.labelling.canvas
+    click(qtbot, canvas, (100.0, 100.0))
+    click(qtbot, canvas, (150.0, 100.0))
+    first = window.labelling.doc.points[:2].copy()
+    window.open_image("einstein", "happy-moderate")
+    click(qtbot, window.labelling.canvas, (50.0, 60.0))
+    assert window.labelling.key == ("einstein", "happy-moderate")
+    window.open_image("einstein", "neutral")  # switch back: nothing dropped or reset
+    np.testing.assert_allclose(window.labelling.doc.points[:2], first)
+    window.undo()  # undoes the edit of the other image and shows it
+    assert window.labelling.key == ("einstein", "happy-moderate")
+    assert window.labelling.doc.state(0) == PointState.MISSING
+    window.undo()
+    assert window.labelling.key == ("einstein", "neutral")
+    assert window.labelling.doc.state(1) == PointState.MISSING
+    assert window.labelling.doc.state(0) == PointState.PLACED
+    window.redo()
+    np.testing.assert_allclose(window.labelling.doc.points[1], first[1])
+
+
+def test_keys_skip_occlude_nudge_delete(qtbot, window):
+    window.open_image("einstein", "neutral")
+    view = window.labelling
+    canvas, doc = view.canvas, view.doc
+    canvas.setFocus()
+    qtbot.keyClick(canvas, Qt.Key.Key_S)  # skip point 0
+    assert doc.state(0) == PointState.SKIPPED and doc.current == 1
+    click(qtbot, canvas, (200.0, 200.0))  # point 1
+    p1 = doc.points[1].copy()
+    click(qtbot, canvas, tuple(p1))  # clicking a marker selects it (does not place)
+    assert doc.selection == {1} and doc.current == 2
+    qtbot.keyClick(canvas, Qt.Key.Key_Right)
+    qtbot.keyClick(canvas, Qt.Key.Key_Down, Qt.KeyboardModifier.ShiftModifier)
+    np.testing.assert_allclose(doc.points[1], p1 + [1, 10])
+    qtbot.keyClick(canvas, Qt.Key.Key_O)
+    assert doc.state(1) == PointState.OCCLUDED
+    qtbot.keyClick(canvas, Qt.Key.Key_Delete)
+    assert doc.state(1) == PointState.MISSING and doc.current == 1
+    for _ in range(4):
+        window.undo()
+    np.testing.assert_allclose(doc.points[1], p1)
+
+
+def test_derived_and_mirror_suggestions_then_accept(qtbot, window, face78, einstein_shape):
+    from engine.procrustes import SimilarityTransform
+
+    # An exactly symmetric face: Einstein averaged with his mirror image, then tilted 10° and shifted.
+    sym = (einstein_shape + face78.mirror_shape(einstein_shape, width=400.0)) / 2
+    truth = SimilarityTransform(1.1, np.deg2rad(10.0), (15.0, -8.0))(sym)
+    window.open_image("einstein", "neutral")
+    doc = window.labelling.doc
+    mirror = np.array(face78.mirror)
+    axis = [i for i in range(68) if mirror[i] == i]
+    one_side = [i for i in range(68) if mirror[i] != i and einstein_shape[i, 0] < einstein_shape[mirror[i], 0]]
+    for i in axis + one_side:
+        doc.place(i, tuple(truth[i]))
+    window.labelling.suggest_mirror()
+    other_side = sorted(mirror[one_side])
+    assert [i for i in range(68) if doc.state(i) == PointState.SUGGESTED] == other_side
+    np.testing.assert_allclose(doc.points[other_side], truth[other_side], atol=1e-6)
+    window.labelling.suggest_derived()
+    assert all(doc.state(i) == PointState.SUGGESTED for i in range(68, 78))
+    derived, _ = face78.derive_from(truth[:68], "ibug68")
+    np.testing.assert_allclose(doc.points[68:], derived[68:], atol=1e-6)
+    qtbot.keyClick(window.labelling.canvas, Qt.Key.Key_Return)
+    assert doc.is_complete and not doc.has_unconfirmed
+    window.undo()  # accepting is one step
+    assert doc.count(PointState.SUGGESTED) == len(other_side) + 10
+
+
+def test_wheel_zoom_keeps_the_point_under_the_cursor(qtbot, window):
+    window.open_image("einstein", "neutral")
+    canvas = window.labelling.canvas
+    z0 = canvas.zoom
+    at = canvas.viewport_pos((200.0, 180.0))
+    from PySide6.QtGui import QWheelEvent
+    ev = QWheelEvent(QPointF(at), QPointF(canvas.viewport().mapToGlobal(at)), QPoint(0, 0), QPoint(0, 240),
+                     Qt.MouseButton.NoButton, Qt.KeyboardModifier.NoModifier, Qt.ScrollPhase.NoScrollPhase, False)
+    QApplication.sendEvent(canvas.viewport(), ev)
+    assert canvas.zoom > z0 * 1.3
+    back = canvas.mapToScene(at)
+    assert abs(back.x() - 200.0) < 2 / canvas.zoom + 1 and abs(back.y() - 180.0) < 2 / canvas.zoom + 1
+    canvas.fit_to_window()
+    assert abs(canvas.zoom - z0) < 1e-6
