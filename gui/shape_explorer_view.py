@@ -9,6 +9,7 @@ from PySide6.QtWidgets import (QGridLayout, QHBoxLayout, QLabel, QPushButton, QS
                                QWidget)
 
 from engine.constants import PDM_CLAMP_SIGMAS
+from engine.errors import MienError
 from engine.pdm import PointDistributionModel
 from engine.scheme import LandmarkScheme
 
@@ -100,6 +101,25 @@ class ShapeExplorerView(QWidget):
         layout.addWidget(self.canvas, 1)
         layout.addWidget(panel)
         if pdm is not None:
+            self.set_model(pdm, scheme, title=title)
+
+    def set_model_loader(self, loader) -> None:
+        """``loader() -> (pdm, scheme, title)`` is called the first time the view is shown without a model."""
+        self._loader = loader
+
+    def showEvent(self, event) -> None:  # noqa: N802 (Qt override)
+        super().showEvent(event)
+        self.prepare_screenshot()
+
+    def prepare_screenshot(self) -> None:
+        """Load the model through the loader if none is shown yet."""
+        loader, self._loader = getattr(self, "_loader", None), None
+        if self.pdm is None and loader is not None:
+            try:
+                pdm, scheme, title = loader()
+            except MienError as exc:
+                self.title.setText(f"no shape model: {exc}")
+                return
             self.set_model(pdm, scheme, title=title)
 
     def set_model(self, pdm: PointDistributionModel, scheme: LandmarkScheme | None = None, *, title: str = "") -> None:

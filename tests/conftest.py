@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import engine  # noqa: F401  (first: it makes BLAS single-threaded before numpy loads; see engine/__init__.py)
 import numpy as np
 import pytest
 

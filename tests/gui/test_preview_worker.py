@@ -7,6 +7,8 @@ import threading
 import numpy as np
 import pytest
 
+from engine.constants import BASE_EXPRESSIONS
+
 from gui.preview import LatestWins, PreviewParams, PreviewWorker, qimage_from_array
 
 
@@ -105,7 +107,8 @@ def test_qimage_wraps_the_pixels_in_bgr_order():
 
 
 def test_params_blend_targets_scaled_by_master_and_capped():
+    zero = dict.fromkeys(BASE_EXPRESSIONS, 0.0)
     p = PreviewParams({"happy": 0.8, "sad": 0.0, "surprise": 1.2}, master=1.5)
-    assert p.targets() == pytest.approx({"happy": 1.2, "surprise": 1.5})
-    assert p.scaled(0.5).targets() == pytest.approx({"happy": 0.6, "surprise": 0.9})
-    assert PreviewParams({"happy": 1.0}, master=0.0).targets() == {}
+    assert p.targets() == pytest.approx({**zero, "happy": 1.2, "surprise": 1.5})
+    assert p.scaled(0.5).targets() == pytest.approx({**zero, "happy": 0.6, "surprise": 0.9})
+    assert PreviewParams({"happy": 1.0}, master=0.0).targets() == zero

@@ -1,0 +1,127 @@
+"""``mien bench preview``: time from a slider value to a paint-ready preview frame, through the GUI's own code path.
+
+An offscreen :class:`~gui.synthesis_view.SynthesisView` on the bundled Einstein photo, rescaled to ``size²`` pixels
+(1 MP = 1024², 4 MP = 2048²). Each sample moves the real "happy" ``QSlider`` (``setValue`` → ``valueChanged`` →
+worker thread: expression model target shape, fast warp, ``QImage``) and waits until the view has received the frame
+for that value on the GUI thread. Reports the median and 95th percentile, plus the median of each stage measured
+on its own (``target_ms``: expression model, ``render_ms``: engine session render = target + fast warp, ``warp_ms``:
+their difference, ``qimage_ms``: wrapping the pixels) so a slow run says where the time goes.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+HELP = "time from a slider value to a paint-ready synthesis preview frame (GUI code path, offscreen)"
+
+ROOT = Path(__file__).resolve().parents[1]
+PHOTO = ROOT / "resources" / "samples" / "einstein.jpg"
+DEFAULT_SIZES = (1024, 2048)
+
+
+def add_arguments(p) -> None:
+    """Options of ``mien bench preview``."""
+    p.add_argument("--size", type=int, metavar="PX", help="image of PX² pixels only (default: 1024 and 2048)")
+    p.add_argument("--frames", type=int, default=60, metavar="N", help="slider moves timed per size (default 60)")
+    p.add_argument("--photo", type=Path, default=PHOTO, help="photo with NAME.pts beside it (default Einstein)")
+
+
+def _label(size: int) -> str:
+    return f"{max(1, round(size * size / 1e6))}mp"
+
+
+def _subject(photo: Path, size: int):
+    """The photo and its face78 shape, resampled to about ``size²`` pixels (aspect kept)."""
+    import cv2
+
+    from engine.imageio import read_image
+    from engine.scheme import load_scheme
+    from engine.shapes_io import load_shape
+
+    image = read_image(photo)
+    shape, _ = load_shape(photo.with_suffix(".pts"), load_scheme("face78"))
+    h, w = image.shape[:2]
+    s = size / (h * w) ** 0.5
+    out = cv2.resize(image, (round(w * s), round(h * s)), interpolation=cv2.INTER_CUBIC)
+    return out, shape * [out.shape[1] / w, out.shape[0] / h]
+
+
+def _percentile(values: list[float], q: float) -> float:
+    v = sorted(values)
+    k = (len(v) - 1) * q / 100.0
+    lo, hi = int(k), min(int(k) + 1, len(v) - 1)
+    return v[lo] + (v[hi] - v[lo]) * (k - lo)
+
+
+def measure(size: int, n_frames: int = 60, photo: Path = PHOTO) -> dict[str, float]:
+    """Median/p95 slider → frame latency (ms) at ``size²`` pixels, and the stages' medians."""
+    from PySide6.QtWidgets import QApplication
+
+    from gui.preview import PreviewParams, qimage_from_array
+    from gui.synthesis_view import TICKS, SynthesisView
+
+    app = QApplication.instance() or QApplication([])
+    image, shape = _subject(photo, size)
+    view = SynthesisView()
+    try:
+        view.resize(1200, 800)
+        view.set_subject(image, shape)
+        view.wait_for_preview()
+        slider = view.sliders["happy"]
+        values = [round(TICKS * (0.05 + 1.4 * abs((k % 20) - 10) / 10)) for k in range(n_frames + 5)]
+        latencies = []
+        for k, v in enumerate(values):
+            if v == slider.value():
+                v += 1
+            t0 = time.perf_counter()
+            slider.setValue(v)  # valueChanged → submit to the worker
+            view.wait_for_preview()
+            dt = time.perf_counter() - t0
+            if view.frame.params.strengths["happy"] != v / TICKS:
+                raise RuntimeError("the preview frame does not show the slider's value")
+            if k >= 5:  # the first moves warm caches up
+                latencies.append(1000 * dt)
+        # The stages on their own, same engine objects as the worker uses.
+        params = view.params()
+        session = view.preview.session(params)
+        stages = {"target": [], "render": [], "qimage": []}
+        for _ in range(max(10, n_frames // 3)):
+            t0 = time.perf_counter()
+            session.target_shape(params.targets())
+            t1 = time.perf_counter()
+            warped = session.render(params.targets(), exact=False).image  # target shape + fast warp
+            t2 = time.perf_counter()
+            qimage_from_array(warped)
+            t3 = time.perf_counter()
+            stages["target"].append(1000 * (t1 - t0))
+            stages["render"].append(1000 * (t2 - t1))
+            stages["qimage"].append(1000 * (t3 - t2))
+        app.processEvents()
+    finally:
+        view.close()
+        view.deleteLater()
+    lab = _label(size)
+    out = {f"median_ms_{lab}": _percentile(latencies, 50), f"p95_ms_{lab}": _percentile(latencies, 95)}
+    for name, v in stages.items():
+        out[f"{name}_ms_{lab}"] = _percentile(v, 50)
+    out[f"warp_ms_{lab}"] = out[f"render_ms_{lab}"] - out[f"target_ms_{lab}"]
+    out[f"pixels_{lab}"] = int(image.shape[0] * image.shape[1])
+    return out
+
+
+def run(args) -> dict:
+    """Run the benchmark at the requested sizes; returns the timings."""
+    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    from engine.errors import MienError
+
+    sizes = (args.size,) if args.size else DEFAULT_SIZES
+    if any(s < 64 or s > 8192 for s in sizes):
+        raise MienError(f"--size {args.size}: expected 64 … 8192 pixels per side")
+    if args.frames < 5:
+        raise MienError(f"--frames {args.frames}: expected at least 5")
+    results: dict = {}
+    for s in sizes:
+        results.update(measure(s, args.frames, args.photo))
+    return results

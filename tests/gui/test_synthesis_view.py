@@ -1,0 +1,206 @@
+"""The live synthesis view: real sliders drive off-thread previews that equal the engine's own renders; export."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from PySide6.QtCore import Qt
+
+import resources
+from engine.errors import ModelError
+from engine.imageio import read_image
+from engine.shapes_io import read_landmarks
+from engine.synthesis import SynthesisSession, synthesize
+from engine.warp import warp_image
+from gui.preview import PreviewFrame, PreviewParams, SynthesisPreview, qimage_from_array
+from gui.synthesis_view import TICKS, SynthesisView
+
+
+@pytest.fixture(scope="module")
+def expression_model():
+    """The bundled expression model, or one trained on CK+ for the test (skips where neither exists)."""
+    from engine.expression import ExpressionModel, load_default_expression_model
+
+    try:
+        return load_default_expression_model()
+    except ModelError:
+        from engine.dataset import Dataset
+        from tests.conftest import shared_path
+
+        return ExpressionModel.from_dataset(Dataset.open(shared_path("data", "ckplus-expressions"), "face78"))
+
+
+@pytest.fixture
+def photo():
+    """Einstein, shrunk to 512 px for speed and tinted so the colour channels differ."""
+    grey = cv2.resize(read_image(resources.path("samples", "einstein.jpg")), (410, 512), interpolation=cv2.INTER_AREA)
+    return (cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR) * [0.7, 0.85, 1.0]).astype(np.uint8)
+
+
+@pytest.fixture
+def shape(einstein_shape):
+    return einstein_shape * [410 / 817, 512 / 1024]
+
+
+@pytest.fixture
+def view(qtbot, expression_model, photo, shape):
+    v = SynthesisView(model=expression_model)
+    qtbot.addWidget(v)
+    v.resize(1100, 700)
+    v.show()
+    v.set_subject(photo, shape)
+    v.wait_for_preview()
+    yield v
+    v.close()
+
+
+def engine_render(model, photo, shape, params: PreviewParams):
+    session = SynthesisSession(photo, shape, model, source=params.source, mode=params.mode, kernel=params.kernel)
+    return session.render(params.targets(), exact=False)
+
+
+def test_moving_a_slider_changes_the_preview_to_the_engines_render(view, expression_model, photo, shape, tmp_path):
+    first = view.frame
+    assert np.array_equal(first.result.image, engine_render(expression_model, photo, shape, view.params()).image)
+    view.sliders["happy"].setValue(80)  # the real QSlider: valueChanged → worker thread
+    frame = view.wait_for_preview()
+    assert frame.params.targets()["happy"] == pytest.approx(0.8) and sum(frame.params.targets().values()) == 0.8
+    expected = engine_render(expression_model, photo, shape, frame.params)
+    assert np.array_equal(frame.result.image, expected.image)
+    assert np.allclose(frame.result.target_shape, expected.target_shape)
+    # the face moved (the mouth region changed), and what is painted is that frame
+    assert np.abs(frame.result.image.astype(int) - first.result.image).mean() > 0.1
+    assert view.canvas.image() is frame.qimage
+    painted = frame.qimage
+    c = painted.pixelColor(205, 300)
+    assert (c.blue(), c.green(), c.red()) == tuple(int(v) for v in frame.result.image[300, 205])
+    view.grab().save(str(tmp_path / "synthesis.png"))
+
+
+def test_blends_master_mode_and_kernel_reach_the_engine(view, expression_model, photo, shape):
+    view.set_strengths({"happy": 0.6, "surprise": 0.5}, master=1.2)
+    view.kernel_box.setCurrentText("gaussian")
+    view.mode_box.setCurrentText("paper")
+    frame = view.wait_for_preview()
+    p = frame.params
+    assert (p.kernel, p.mode) == ("gaussian", "paper")
+    assert {k: v for k, v in p.targets().items() if v} == pytest.approx({"happy": 0.72, "surprise": 0.6})
+    assert np.array_equal(frame.result.image, engine_render(expression_model, photo, shape, p).image)
+
+
+def test_a_drag_is_coalesced_and_ends_on_the_last_value(view):
+    n_before = view.worker.stats[0]
+    for v in range(1, 121):  # 120 valueChanged events without returning to the event loop, like a fast drag
+        view.sliders["surprise"].setValue(v)
+    frame = view.wait_for_preview()
+    rendered, dropped = view.worker.stats
+    assert frame.params.strengths["surprise"] == pytest.approx(1.2)
+    assert rendered - n_before < 120 and dropped > 0
+
+
+def test_holding_space_shows_the_original(view, qtbot, photo):
+    view.sliders["happy"].setValue(100)
+    frame = view.wait_for_preview()
+    view.setFocus()
+    qtbot.keyPress(view, Qt.Key.Key_Space)
+    assert view.canvas.image() is not frame.qimage and view.canvas.message == "before"
+    c = view.canvas.image().pixelColor(205, 300)
+    assert c.red() == photo[300, 205, 2]
+    qtbot.keyRelease(view, Qt.Key.Key_Space)
+    assert view.canvas.image() is frame.qimage and view.canvas.message == ""
+
+
+def test_overlays_follow_the_target_shape(view):
+    view.sliders["happy"].setValue(100)
+    frame = view.wait_for_preview()
+    view.landmarks_box.setChecked(True)
+    view.grid_box.setChecked(True)
+    assert np.allclose(view.canvas.overlays["landmarks"].points, frame.result.warp.target_shape)
+    lines = view.canvas.overlays["grid"].polylines
+    assert len(lines) == 24 and all(np.isfinite(line).all() for line in lines)
+    view.set_before(True)  # before: the undeformed grid, the source landmarks
+    assert np.allclose(view.canvas.overlays["landmarks"].points, view.shape)
+    straight = view.canvas.overlays["grid"].polylines[0]
+    assert np.ptp(straight[:, 0]) == 0
+    view.landmarks_box.setChecked(False)
+    assert "landmarks" not in view.canvas.overlays
+
+
+def test_foldover_warning_appears_when_the_warp_folds(view, photo, shape):
+    folded = shape.copy()
+    folded[48], folded[54] = shape[54], shape[48]  # mouth corners swapped: the map must fold
+    warp = warp_image(photo, shape, folded)
+    assert warp.foldover
+    from engine.synthesis import SynthesisResult
+
+    frame = PreviewFrame(view.params(), SynthesisResult(warp.image, shape, folded, warp), qimage_from_array(warp.image),
+                         0.0)
+    view.worker.frameReady.emit(view.worker.latest, frame.params, frame)
+    view.wait_for_preview()
+    from PySide6.QtWidgets import QApplication
+
+    QApplication.processEvents()
+    assert "folds" in view.foldover_label.text()
+    view.sliders["happy"].setValue(20)
+    view.wait_for_preview()
+    assert view.foldover_label.text() == ""
+
+
+def test_export_image_landmarks_and_animation(view, expression_model, photo, shape, tmp_path):
+    from engine.scheme import load_scheme
+    from engine.shapes_io import load_shape
+
+    view.set_strengths({"happy": 0.8})
+    view.wait_for_preview()
+    res = view.export_image(tmp_path / "out.png")
+    back = read_image(tmp_path / "out.png")
+    assert back.shape == photo.shape and back.dtype == np.uint8
+    exact = synthesize(photo, shape, expression_model, targets={"happy": 0.8}, exact=True)
+    assert np.array_equal(back, exact.image) and np.array_equal(res.image, exact.image)
+    view.export_image(tmp_path / "out.jpg")
+    jpg = read_image(tmp_path / "out.jpg")
+    assert jpg.shape == photo.shape and np.abs(jpg.astype(int) - exact.image).mean() < 4
+
+    target = view.export_landmarks(tmp_path / "target.pts")
+    assert np.allclose(read_landmarks(tmp_path / "target.pts"), target, atol=1e-4)
+    assert np.allclose(target, exact.target_shape)
+    view.export_landmarks(tmp_path / "target.ljson")
+    assert np.allclose(load_shape(tmp_path / "target.ljson", load_scheme("face78"))[0], target, atol=1e-9)
+
+    assert view.export_animation(tmp_path / "anim.gif", n_frames=5, dialog=False) == 5
+    ok, anim = cv2.imreadanimation(str(tmp_path / "anim.gif"))
+    assert ok and len(anim.frames) == 5 and anim.frames[0].shape[:2] == photo.shape[:2]
+    assert view.export_animation(tmp_path / "anim.mp4", n_frames=6) == 6  # under the progress dialog
+    cap = cv2.VideoCapture(str(tmp_path / "anim.mp4"))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    assert n == 6 and int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) == photo.shape[1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.gif", "anim.mp4", "out.jpg", "out.png",
+                                                          "target.ljson", "target.pts"]  # no temporaries left
+
+
+def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo, shape, tmp_path):
+    from gui.export import ExportCancelled, export_animation
+
+    calls = []
+
+    def progress(done, total, message=""):
+        calls.append(done)
+        if done == 2:
+            raise ExportCancelled("cancelled")
+
+    with pytest.raises(ExportCancelled):
+        export_animation(tmp_path / "a.gif", SynthesisPreview(photo, shape, expression_model),
+                         PreviewParams({"happy": 1.0}), n_frames=8, progress=progress)
+    assert calls == [1, 2] and list(tmp_path.iterdir()) == []
+
+
+def test_bad_export_paths_are_clear_errors(view, tmp_path):
+    from engine.errors import MienError
+
+    with pytest.raises(MienError, match="gif or .mp4"):
+        view.export_animation(tmp_path / "a.avi", n_frames=2, dialog=False)
+    with pytest.raises(MienError, match="unknown landmark format"):
+        view.export_landmarks(tmp_path / "a.txt")
