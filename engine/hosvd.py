@@ -1,0 +1,99 @@
+"""Higher-order SVD (De Lathauwer et al. 2000): unfoldings, mode-n products, full and truncated HOSVD.
+
+Conventions: ``unfold(A, n)`` puts mode ``n`` on the rows and the remaining modes, in their original order, on the
+columns with the *last* index varying fastest (C order), so ``fold(unfold(A, n), n, A.shape) == A``. The mode-n
+product ``A ×_n M`` multiplies every mode-``n`` fibre by ``M`` (``M`` has shape ``(J, I_n)``). HOSVD writes
+``A = S ×_1 U_1 ×_2 U_2 … ×_N U_N`` with orthonormal ``U_n`` (left singular vectors of the unfoldings) and an
+all-orthogonal core ``S``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from engine.errors import MienError
+
+
+def _check_mode(tensor: np.ndarray, mode: int) -> int:
+    if not -tensor.ndim <= mode < tensor.ndim:
+        raise MienError(f"mode {mode} out of range for a tensor of order {tensor.ndim}")
+    return mode % tensor.ndim
+
+
+def unfold(tensor: np.ndarray, mode: int) -> np.ndarray:
+    """Mode-``mode`` unfolding: an ``(I_mode, ∏ other I)`` matrix whose columns are the mode-``mode`` fibres."""
+    tensor = np.asarray(tensor)
+    mode = _check_mode(tensor, mode)
+    return np.moveaxis(tensor, mode, 0).reshape(tensor.shape[mode], -1)
+
+
+def fold(matrix: np.ndarray, mode: int, shape: Sequence[int]) -> np.ndarray:
+    """Inverse of :func:`unfold`: rebuild the tensor of ``shape`` from its mode-``mode`` unfolding."""
+    shape = tuple(int(s) for s in shape)
+    mode = mode % len(shape)
+    moved = (shape[mode],) + shape[:mode] + shape[mode + 1:]
+    matrix = np.asarray(matrix)
+    if matrix.size != int(np.prod(shape)) or matrix.shape[0] != shape[mode]:
+        raise MienError(f"cannot fold a {matrix.shape} matrix into mode {mode} of shape {shape}")
+    return np.moveaxis(matrix.reshape(moved), 0, mode)
+
+
+def mode_n_product(tensor: np.ndarray, matrix: np.ndarray, mode: int) -> np.ndarray:
+    """``tensor ×_mode matrix``: replace each mode-``mode`` fibre ``f`` by ``matrix @ f``."""
+    tensor = np.asarray(tensor)
+    matrix = np.asarray(matrix)
+    mode = _check_mode(tensor, mode)
+    if matrix.ndim != 2 or matrix.shape[1] != tensor.shape[mode]:
+        raise MienError(f"matrix {matrix.shape} does not match mode {mode} of size {tensor.shape[mode]}")
+    return np.moveaxis(np.tensordot(matrix, tensor, axes=(1, mode)), 0, mode)
+
+
+def hosvd(tensor: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Full HOSVD: ``(core, factors)`` with ``tensor == reconstruct(core, factors)``; factor ``n`` is ``I_n × r_n``."""
+    tensor = np.asarray(tensor, dtype=float)
+    return truncated_hosvd(tensor, [min(s, int(np.prod(tensor.shape)) // s) for s in tensor.shape])
+
+
+def truncated_hosvd(tensor: np.ndarray, ranks: Sequence[int | None]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """HOSVD keeping ``ranks[n]`` leading singular vectors per mode (None = full rank of that unfolding)."""
+    tensor = np.asarray(tensor, dtype=float)
+    if len(ranks) != tensor.ndim:
+        raise MienError(f"need {tensor.ndim} ranks, got {len(ranks)}")
+    if not np.isfinite(tensor).all():
+        raise MienError("tensor for HOSVD contains NaN or inf")
+    factors = []
+    for n, r in enumerate(ranks):
+        mat = unfold(tensor, n)
+        full = min(mat.shape)
+        r = full if r is None else int(r)
+        if not 1 <= r <= full:
+            raise MienError(f"rank {r} for mode {n} must be within 1 … {full}")
+        factors.append(_leading_left_singular_vectors(mat, r))
+    core = tensor
+    for n, u in enumerate(factors):
+        core = mode_n_product(core, u.T, n)
+    return core, factors
+
+
+def _leading_left_singular_vectors(mat: np.ndarray, r: int) -> np.ndarray:
+    """The ``r`` leading left singular vectors of ``mat``, by the eigenvectors of ``mat·matᵀ`` when it is wide."""
+    if mat.shape[0] * 4 <= mat.shape[1]:
+        w, v = np.linalg.eigh(mat @ mat.T)
+        u = v[:, ::-1][:, :r]
+    else:
+        u = np.linalg.svd(mat, full_matrices=False)[0][:, :r]
+    # Fix the sign (largest-magnitude entry positive) so factors are reproducible across LAPACK builds.
+    signs = np.sign(u[np.argmax(np.abs(u), axis=0), np.arange(u.shape[1])])
+    return u * np.where(signs == 0, 1.0, signs)
+
+
+def reconstruct(core: np.ndarray, factors: Sequence[np.ndarray]) -> np.ndarray:
+    """``core ×_1 U_1 ×_2 U_2 … ×_N U_N``."""
+    out = np.asarray(core, dtype=float)
+    if len(factors) != out.ndim:
+        raise MienError(f"need {out.ndim} factors, got {len(factors)}")
+    for n, u in enumerate(factors):
+        out = mode_n_product(out, u, n)
+    return out
