@@ -1,0 +1,129 @@
+"""``mien bench warp``: median time of the fast and exact warp paths at 1 MP and 12 MP, and the fast path's error.
+
+The field is face-like: the bundled Einstein photo's landmarks (iBUG-68 → face78) in a portrait crop (face ≈ a third
+of the width) scaled to the image size, moved by an expression-like displacement (mouth corners up and out with the
+lips following, brows up). Deviations are measured against the RBF evaluated at every pixel in float64
+(``exact="pixel"``): over the whole 1 MP image, and on a random sample of the face region's pixels at 12 MP.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from engine.scheme import load_scheme
+from engine.shapes_io import load_shape
+from engine.warp import Warper, warp_image
+
+HELP = "time the RBF warp (fast and exact paths, 1 MP and 12 MP) and the fast path's deviation from exact"
+SAMPLES = Path(__file__).resolve().parents[2] / "resources" / "samples"
+SIZES = {"1mp": (866, 1155), "12mp": (3000, 4000)}  # (width, height), 3:4 portrait
+
+
+def add_arguments(p) -> None:
+    """Options: repetitions and which sizes to run."""
+    p.add_argument("--repeat", type=int, default=15, help="timed runs of the fast path (exact: a third, ≥ 3)")
+    p.add_argument("--quick", action="store_true", help="1 MP only (skip the 12 MP runs)")
+
+
+def face_scene(width: int, height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(image, source shape, target shape): the Einstein portrait at ``width``×``height`` and a smiling target."""
+    scheme = load_scheme("face78")
+    shape, _ = load_shape(SAMPLES / "einstein.pts", scheme)
+    photo = cv2.imread(str(SAMPLES / "einstein.jpg"), cv2.IMREAD_COLOR)
+    lo, hi = shape.min(axis=0), shape.max(axis=0)
+    centre, face_w = (lo + hi) / 2, hi[0] - lo[0]
+    crop_w = 3.0 * face_w
+    crop_h = crop_w * height / width
+    x0, y0 = centre[0] - crop_w / 2, centre[1] - 0.45 * crop_h
+    k = width / crop_w
+    affine = np.array([[k, 0, -k * x0], [0, k, -k * y0]])
+    image = cv2.warpAffine(photo, affine, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    source = shape * k - k * np.array([x0, y0])
+    return image, source, expression_target(source, scheme)
+
+
+def expression_target(source: np.ndarray, scheme) -> np.ndarray:
+    """A smile-and-raised-brows target: mouth corners 6 % of the face width out and 8 % up, lips following
+    smoothly (quadratic in their distance from the mouth centre), brows up 6 %."""
+    g = scheme.groups
+    width = source[:, 0].max() - source[:, 0].min()
+    target = source.copy()
+    mouth = np.array(g["outer_lip"] + g["inner_lip"])
+    centre = source[mouth].mean(axis=0)
+    half = 0.5 * (source[scheme.index("mouth_left_corner"), 0] - source[scheme.index("mouth_right_corner"), 0])
+    u = (source[mouth, 0] - centre[0]) / half
+    target[mouth, 0] += 0.06 * width * u
+    target[mouth, 1] -= 0.08 * width * u * u
+    brows = np.array(g["right_brow"] + g["left_brow"])
+    target[brows, 1] -= 0.06 * width
+    return target
+
+
+def _median_ms(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def _deviation(result, truth_x, truth_y, ys=None, xs=None) -> np.ndarray:
+    if ys is None:
+        return np.hypot(result.map_x - truth_x, result.map_y - truth_y).ravel()
+    return np.hypot(result.map_x[ys, xs] - truth_x, result.map_y[ys, xs] - truth_y)
+
+
+def run(args) -> dict:
+    """Run the timings and the deviation measurements; return the results."""
+    repeat = max(int(args.repeat), 1)
+    out: dict = {}
+    for label, (w, h) in SIZES.items():
+        if args.quick and label != "1mp":
+            continue
+        image, source, target = face_scene(w, h)
+        warper = Warper(image, source)
+        fast = warper.warp(target)
+        out[f"fast_{label}_ms"] = _median_ms(lambda: warper.warp(target), repeat if label == "1mp" else max(3, repeat // 3))
+        out[f"fast_{label}_oneshot_ms"] = _median_ms(lambda: warp_image(image, source, target), max(3, repeat // 3))
+        exact = warp_image(image, source, target, exact=True)
+        out[f"exact_{label}_ms"] = _median_ms(lambda: warp_image(image, source, target, exact=True),
+                                              max(3, repeat // 5))
+        if label == "1mp":
+            truth = warper.warp(target, exact="pixel")
+            tx, ty = truth.map_x, truth.map_y
+            dev = _deviation(fast, tx, ty)
+            out["fast_mean_dev_px"] = float(dev.mean())
+            out["fast_p99_dev_px"] = float(np.percentile(dev, 99))
+            out["fast_max_dev_px"] = float(dev.max())
+            ring = _face_mask(source, h, w).ravel()
+            out["fast_face_mean_dev_px"] = float(dev[ring].mean())
+            out["fast_face_p99_dev_px"] = float(np.percentile(dev[ring], 99))
+            edev = _deviation(exact, tx, ty)
+            out["exact_mean_dev_px"] = float(edev.mean())
+            out["exact_max_dev_px"] = float(edev.max())
+            out["min_jacobian"] = float(fast.min_jacobian)
+        else:
+            rng = np.random.default_rng(0)
+            ys, xs = np.nonzero(_face_mask(source, h, w))
+            pick = rng.choice(len(ys), size=min(len(ys), 200_000), replace=False)
+            ys, xs = ys[pick], xs[pick]
+            truth = exact.transform(np.column_stack([xs, ys]).astype(np.float64))
+            out["fast_12mp_face_mean_dev_px"] = float(_deviation(fast, truth[:, 0], truth[:, 1], ys, xs).mean())
+            edev = _deviation(exact, truth[:, 0], truth[:, 1], ys, xs)
+            out["exact_12mp_face_max_dev_px"] = float(edev.max())
+    return out
+
+
+def _face_mask(source: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Pixels inside the innermost fixed ring (where the warp moves anything)."""
+    from engine.warp import RING_FACTORS, face_ring
+
+    ring = face_ring(source, factor=RING_FACTORS[0])
+    mask = np.zeros((height, width), dtype=np.uint8)
+    cv2.fillPoly(mask, [np.rint(ring).astype(np.int32)], 1)
+    return mask.astype(bool)

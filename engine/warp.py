@@ -1,0 +1,382 @@
+"""Image warping by RBF transforms: move the picture content at a source shape to a target shape.
+
+The warp is a backward map (output pixel → input pixel): an :class:`~engine.rbf.RBFTransform` fitted from the target
+points to the source points, plus fixed control points (anchors) on the image border and on a ring around the face
+so the background stays put. It is evaluated on a regular grid of nodes, upsampled bilinearly with ``cv2.resize``
+(nodes are placed so the upsampling is exact linear interpolation over the whole image, no edge clamping) and applied
+with one ``cv2.remap`` (border: replicate).
+
+* fast path (``exact=False``): nodes every :data:`FAST_SPACING` px, float32 — live previews;
+* exact path (``exact=True``): nodes every :data:`EXACT_SPACING` px, float64 kernels, bicubic resampling of the
+  image — final renders. Bilinear interpolation of the map between nodes that close is within 0.01 px of evaluating
+  the RBF at every pixel on face-like fields (measured by ``mien bench warp``: ``exact_max_dev_px``);
+* ``exact="pixel"``: the RBF evaluated at every pixel (float64, chunked) — the reference, slow at 12 MP.
+
+The Jacobian determinant of the map is checked on the grid; where it is ≤ 0 the map folds over (content would be
+mirrored and duplicated). The result reports it, and by default the displacement is damped (the target moved back
+towards the source by a factor found by bisection) until the Jacobian stays above :data:`JACOBIAN_FLOOR`.
+
+For live previews, :class:`Warper` keeps the image, source shape, grid and kernel columns of the fixed anchors, so
+each new target costs one small linear solve, one kernel block for the shape points, a resize and a remap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from engine.errors import ImageError, MienError, ShapeError
+from engine.rbf import DEFAULT_KERNEL, RBFTransform, get_kernel, matmul, squared_distances
+from engine.validation import check_shape
+
+#: Grid spacing (px) of the fast path's map nodes.
+FAST_SPACING = 8
+#: Grid spacing (px) of the exact path's map nodes.
+EXACT_SPACING = 2
+#: Around each target point, pixels within this radius (px) get the RBF evaluated exactly, feathered into the
+#: grid's map: the kernels are least smooth at their centres, where bilinear interpolation of the map errs most.
+FAST_PATCH_RADIUS = 4
+EXACT_PATCH_RADIUS = 8
+#: After damping, the map's Jacobian determinant stays at least this (1 = area-preserving, ≤ 0 = fold-over).
+JACOBIAN_FLOOR = 0.1
+#: Bisection steps when damping a folding displacement (precision 2⁻ⁿ of the displacement).
+DAMPING_STEPS = 7
+#: Border anchors per image side, corners included.
+BORDER_ANCHORS_PER_SIDE = 5
+#: The ring of fixed points around the face: its number of points and its size relative to the face's extent.
+RING_POINTS = 24
+RING_FACTOR = 1.6
+#: Three rings: one ring pinned at zero displacement lets the field bulge out between its points.
+RING_FACTORS = (1.5, 1.8, 2.2)
+#: Gaussian σ and Wendland support radius as fractions of the face size (√ of its bounding-box area).
+KERNEL_SCALE = {"gaussian": 0.2, "wendland": 0.8}
+#: Pixel types cv2.remap handles directly.
+_REMAP_DTYPES = (np.uint8, np.uint16, np.int16, np.float32, np.float64)
+
+
+@dataclass(frozen=True)
+class WarpResult:
+    """A warped image with the fold-over diagnosis of the map that produced it.
+
+    ``foldover``, ``foldover_fraction`` (share of grid cells with Jacobian ≤ 0) and ``min_jacobian`` describe the
+    map for the requested target; ``damping`` is the factor the displacement was scaled by to avoid the fold-over
+    (1 = the target as asked) and ``final_min_jacobian`` the Jacobian of the map actually applied.
+    ``map_x``/``map_y`` (H, W) float32 give, for each output pixel, the input pixel it samples.
+    """
+
+    image: np.ndarray
+    foldover: bool
+    min_jacobian: float
+    foldover_fraction: float
+    map_x: np.ndarray | None = None
+    map_y: np.ndarray | None = None
+    damping: float = 1.0
+    final_min_jacobian: float = float("nan")
+    target_shape: np.ndarray | None = field(default=None, repr=False)
+    transform: RBFTransform | None = field(default=None, repr=False)
+
+
+def warp_image(image: np.ndarray, source_shape, target_shape, *, kernel: str = DEFAULT_KERNEL,
+               exact: bool | str = False, anchors: bool = True, avoid_foldover: bool = True) -> WarpResult:
+    """Warp ``image`` so that the content at ``source_shape`` (n, 2) moves to ``target_shape`` (n, 2).
+
+    ``exact``: False (fast grid), True (dense grid, final quality) or ``"pixel"`` (RBF at every pixel).
+    ``anchors``: fix the image border and a ring around the face. Works for grey, BGR, BGRA (any channel count),
+    uint8/uint16/int16/float32/float64 images of any size; the result has the input's shape and dtype.
+    """
+    return Warper(image, source_shape, kernel=kernel, anchors=anchors, precompute=False).warp(
+        target_shape, exact=exact, avoid_foldover=avoid_foldover)
+
+
+def border_anchors(height: int, width: int, per_side: int | None = None) -> np.ndarray:
+    """Fixed points along the image border (corners included), (k, 2)."""
+    per_side = BORDER_ANCHORS_PER_SIDE if per_side is None else per_side
+    xs = np.linspace(0.0, width - 1.0, per_side)
+    ys = np.linspace(0.0, height - 1.0, per_side)
+    top = np.column_stack([xs, np.zeros_like(xs)])
+    bottom = np.column_stack([xs, np.full_like(xs, height - 1.0)])
+    left = np.column_stack([np.zeros_like(ys[1:-1]), ys[1:-1]])
+    right = np.column_stack([np.full_like(ys[1:-1], width - 1.0), ys[1:-1]])
+    return np.unique(np.vstack([top, bottom, left, right]), axis=0)
+
+
+def face_ring(shape: np.ndarray, n_points: int | None = None, factor: float | None = None) -> np.ndarray:
+    """Fixed points on an ellipse around the shape: ``factor`` × its bounding box's half-size, raised and taller
+    by a fifth (the face78 shape stops at the brows; the forehead moves with them)."""
+    n_points = RING_POINTS if n_points is None else n_points
+    factor = RING_FACTOR if factor is None else factor
+    lo, hi = shape.min(axis=0), shape.max(axis=0)
+    half = np.maximum((hi - lo) / 2, 1.0)
+    centre = (lo + hi) / 2 - [0.0, 0.2 * half[1]]
+    t = np.linspace(0.0, 2 * np.pi, n_points, endpoint=False)
+    return np.column_stack([np.cos(t), np.sin(t)]) * (factor * half * [1.0, 1.2]) + centre
+
+
+def face_size(shape: np.ndarray) -> float:
+    """√ of the shape's bounding-box area (px), at least 1."""
+    extent = shape.max(axis=0) - shape.min(axis=0)
+    return float(max(np.sqrt(max(extent[0], 1.0) * max(extent[1], 1.0)), 1.0))
+
+
+class _Grid:
+    """Map nodes every ``spacing`` px placed so ``cv2.resize`` by ``spacing`` is linear interpolation on the image.
+
+    ``cv2.resize`` puts source sample j at destination ``(j + ½)·s − ½``; with a ``pad = s // 2`` px margin cropped
+    off, node j sits at image coordinate ``j·s + (s − 1)/2 − pad`` ≤ 0 for j = 0, and the last node lies beyond
+    the last pixel, so every pixel is interpolated between nodes, never clamped.
+    """
+
+    def __init__(self, height: int, width: int, spacing: int):
+        self.height, self.width, self.spacing = height, width, int(spacing)
+        s = self.spacing
+        self.pad = s // 2
+        first = (s - 1) / 2 - self.pad
+        self.nx = int(np.ceil((width - 1 - first) / s)) + 1
+        self.ny = int(np.ceil((height - 1 - first) / s)) + 1
+        self.xs = first + s * np.arange(self.nx)
+        self.ys = first + s * np.arange(self.ny)
+
+    def nodes(self) -> np.ndarray:
+        """(ny·nx, 2) node coordinates, row-major."""
+        gx, gy = np.meshgrid(self.xs, self.ys)
+        return np.column_stack([gx.ravel(), gy.ravel()])
+
+    def upsample(self, coarse: np.ndarray) -> np.ndarray:
+        """(ny, nx, 2) float32 map at the nodes → (H, W, 2) float32 map at every pixel (a view into the resize)."""
+        s = self.spacing
+        if s == 1:
+            return coarse[: self.height, : self.width]
+        full = cv2.resize(coarse, (self.nx * s, self.ny * s), interpolation=cv2.INTER_LINEAR)
+        return full[self.pad: self.pad + self.height, self.pad: self.pad + self.width]
+
+
+def jacobian_stats(coarse: np.ndarray, spacing: float) -> tuple[float, float]:
+    """(min Jacobian determinant, fraction of cells ≤ 0) of a map sampled on a grid (ny, nx, 2), per cell."""
+    if coarse.shape[0] < 2 or coarse.shape[1] < 2:
+        return 1.0, 0.0
+    m = coarse.astype(np.float64)
+    dx = np.diff(m, axis=1) / spacing  # (ny, nx-1, 2)
+    dy = np.diff(m, axis=0) / spacing  # (ny-1, nx, 2)
+    dx = 0.5 * (dx[1:] + dx[:-1])  # per cell
+    dy = 0.5 * (dy[:, 1:] + dy[:, :-1])
+    det = dx[..., 0] * dy[..., 1] - dy[..., 0] * dx[..., 1]
+    return float(det.min()), float((det <= 0).mean())
+
+
+class Warper:
+    """Reusable warp of one image from one source shape to many targets (live previews).
+
+    Caches what does not depend on the target: the image in the layout ``cv2.remap`` handles fastest, the fast
+    grid's nodes, the anchors and their kernel columns on that grid (float32), the normalised frame.
+
+    >>> warper = Warper(image, source_shape)            # doctest: +SKIP
+    >>> result = warper.warp(target_shape)             # doctest: +SKIP
+    """
+
+    def __init__(self, image: np.ndarray, source_shape, *, kernel: str = DEFAULT_KERNEL, anchors: bool = True,
+                 precompute: bool = True):
+        self._kernel = get_kernel(kernel)
+        self.image = _check_image(image)
+        self.height, self.width = self.image.shape[:2]
+        self.source_shape = check_shape(source_shape, what="source shape")
+        if len(self.source_shape) == 0:
+            raise ShapeError("source shape has no points")
+        self.kernel = kernel
+        self.anchors = anchors
+        fixed = [np.empty((0, 2))]
+        if anchors:
+            fixed = [border_anchors(self.height, self.width)] + [face_ring(self.source_shape, factor=f) for f in RING_FACTORS]
+        self.fixed_points = np.vstack(fixed)
+        size = face_size(self.source_shape)
+        self.scale = KERNEL_SCALE.get(kernel, 1.0) * size
+        every = np.vstack([self.fixed_points, self.source_shape])
+        offset = every.mean(axis=0)
+        self.frame = (offset, float(np.sqrt(((every - offset) ** 2).sum(axis=1).mean())) or 1.0)
+        self._src_image, self._restore = _remap_layout(self.image)
+        self._fast = None
+        if precompute:
+            self._prepare_fast()
+
+    # -- the fast grid, cached ------------------------------------------------------------------------------------
+    def _prepare_fast(self):
+        if self._fast is not None:
+            return self._fast
+        grid = _Grid(self.height, self.width, FAST_SPACING)
+        offset, norm = self.frame
+        u = (grid.nodes() - offset) / norm
+        fixed_u = (self.fixed_points - offset) / norm
+        h = self.scale / norm
+        cols = self._kernel.phi(squared_distances(u, fixed_u, np.float32), h) if len(fixed_u) else None
+        left = np.empty((len(u), 4), dtype=np.float32)  # [u, v, |u|², 1] so r² to new centres is one product
+        left[:, :2] = u
+        left[:, 2] = (u * u).sum(axis=1)
+        left[:, 3] = 1.0
+        base = grid.nodes().astype(np.float32).reshape(grid.ny, grid.nx, 2)
+        self._fast = (grid, u.astype(np.float32), left, cols, base)
+        return self._fast
+
+    def _fast_map(self, tform: RBFTransform) -> np.ndarray:
+        """(ny, nx, 2) float32 absolute map at the fast grid's nodes."""
+        grid, u, left, cols, base = self._prepare_fast()
+        n_fixed = len(self.fixed_points)
+        idx = tform.source_index
+        fixed_sel, new_sel = idx < n_fixed, idx >= n_fixed
+        w = tform.weights.astype(np.float32)
+        disp = matmul(u, tform.affine[:2].astype(np.float32))
+        disp += tform.affine[2].astype(np.float32)
+        if fixed_sel.any():
+            if fixed_sel.sum() == n_fixed:
+                disp += matmul(cols, w[fixed_sel])
+            else:
+                disp += matmul(cols[:, idx[fixed_sel]], w[fixed_sel])
+        if new_sel.any():
+            c = tform.normalised(tform.centres[new_sel])
+            right = np.empty((4, len(c)), dtype=np.float32)
+            right[:2] = -2.0 * c.T
+            right[2] = 1.0
+            right[3] = (c * c).sum(axis=1)
+            r2 = matmul(left, right)  # the kernels clamp r² ≥ 0 themselves
+            disp += matmul(self._kernel.phi(r2, tform.scale / tform.norm), w[new_sel])
+        disp *= np.float32(tform.norm)
+        return base + disp.reshape(base.shape)
+
+    def _dense_map(self, tform: RBFTransform, grid: _Grid) -> np.ndarray:
+        nodes = grid.nodes()
+        return (nodes + tform.displacement(nodes)).astype(np.float32).reshape(grid.ny, grid.nx, 2)
+
+    def _patches(self, tform: RBFTransform, target: np.ndarray, radius: int, dtype) -> _Patches:
+        """The RBF evaluated exactly at the pixels within ``radius`` of each target point (where the kernels are
+        least smooth and the grid's bilinear interpolation errs most), with feathering weights."""
+        ys, xs, weight = patch_pixels(target, radius, self.height, self.width)
+        pts = np.column_stack([xs, ys]).astype(np.float64)
+        values = (pts + tform.displacement(pts, dtype=dtype)).astype(np.float32)
+        return _Patches(ys, xs, weight, values)
+
+    def _evaluate(self, target: np.ndarray, exact: bool | str, grid: _Grid):
+        """(transform, coarse map, patches, min Jacobian, fold-over fraction) for one target."""
+        tform = self.transform(target)
+        if exact is False:
+            coarse = self._fast_map(tform)
+            patches = self._patches(tform, target, FAST_PATCH_RADIUS, np.float32)
+        else:
+            coarse = self._dense_map(tform, grid)
+            patches = None if grid.spacing == 1 else self._patches(tform, target, EXACT_PATCH_RADIUS, np.float64)
+        min_jac, fraction = jacobian_stats(coarse, grid.spacing)
+        if exact is not False and patches is not None and len(patches.xs):
+            # Folds that start within a grid cell of a control point: check the analytic Jacobian there.
+            pts = np.column_stack([patches.xs, patches.ys]).astype(np.float64)
+            jac = tform.jacobian(pts)
+            det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
+            min_jac = min(min_jac, float(det.min()))
+        return tform, coarse, patches, min_jac, fraction
+
+    # -- public -----------------------------------------------------------------------------------------------------
+    def transform(self, target_shape) -> RBFTransform:
+        """The backward transform (target → source) for ``target_shape``, anchors included."""
+        target = check_shape(target_shape, len(self.source_shape), what="target shape")
+        src = np.vstack([self.fixed_points, target])
+        dst = np.vstack([self.fixed_points, self.source_shape])
+        return RBFTransform.estimate(src, dst, kernel=self.kernel, scale=self.scale, frame=self.frame)
+
+    def warp(self, target_shape, exact: bool | str = False, *, avoid_foldover: bool = True) -> WarpResult:
+        """Warp the image so the source shape's content lands on ``target_shape``; see :func:`warp_image`."""
+        target = check_shape(target_shape, len(self.source_shape), what="target shape")
+        if exact not in (False, True, "pixel"):
+            raise MienError(f"exact must be False, True or 'pixel', got {exact!r}")
+        if exact is False:
+            grid = self._prepare_fast()[0]
+        else:
+            grid = _Grid(self.height, self.width, 1 if exact == "pixel" else EXACT_SPACING)
+        tform, coarse, patches, min_jac, fraction = self._evaluate(target, exact, grid)
+        damping, final_jac, used = 1.0, min_jac, target
+        if avoid_foldover and min_jac <= 0:
+            lo, hi, best = 0.0, 1.0, None
+            for _ in range(DAMPING_STEPS):
+                mid = 0.5 * (lo + hi)
+                trial = self._evaluate(self.source_shape + mid * (target - self.source_shape), exact, grid)
+                if trial[3] >= JACOBIAN_FLOOR:
+                    lo, best = mid, trial
+                else:
+                    hi = mid
+            if best is None:  # even a tiny displacement folds: leave the picture as it is
+                lo = 0.0
+                best = self._evaluate(self.source_shape, exact, grid)
+            tform, coarse, patches, final_jac, _ = best
+            damping = lo
+            used = self.source_shape + lo * (target - self.source_shape)
+        full = grid.upsample(coarse)
+        if patches is not None and len(patches.xs):
+            grid_values = full[patches.ys, patches.xs]
+            full[patches.ys, patches.xs] = grid_values + patches.weight[:, None] * (patches.values - grid_values)
+        interpolation = cv2.INTER_LINEAR if exact is False else cv2.INTER_CUBIC
+        image = self._restore(_remap(self._src_image, full, interpolation))
+        return WarpResult(image, bool(min_jac <= 0), min_jac, fraction, full[..., 0], full[..., 1], damping,
+                          final_jac, used, tform)
+
+
+@dataclass(frozen=True)
+class _Patches:
+    ys: np.ndarray
+    xs: np.ndarray
+    weight: np.ndarray
+    values: np.ndarray
+
+
+def patch_pixels(points: np.ndarray, radius: int, height: int, width: int):
+    """(ys, xs, weight) of the image pixels within ``radius`` of any of ``points``, each once, weight 1 at a point
+    falling smoothly to 0 at distance ``radius`` (smoothstep of the distance to the nearest point)."""
+    empty = np.empty(0, dtype=np.intp)
+    if radius <= 0 or len(points) == 0:
+        return empty, empty, np.empty(0, dtype=np.float32)
+    lo = np.maximum(np.floor(points.min(axis=0)) - radius, 0).astype(int)
+    hi = np.minimum(np.ceil(points.max(axis=0)) + radius, [width - 1, height - 1]).astype(int)
+    if (hi < lo).any():
+        return empty, empty, np.empty(0, dtype=np.float32)
+    # Rasterise the weights into the points' bounding box (max over points), then keep the non-zero pixels.
+    box = np.zeros((hi[1] - lo[1] + 1, hi[0] - lo[0] + 1), dtype=np.float32)
+    off = np.arange(-radius, radius + 1)
+    ox, oy = np.meshgrid(off, off)
+    base = np.rint(points).astype(np.intp)
+    xs = (base[:, 0:1] + ox.ravel()).ravel()
+    ys = (base[:, 1:2] + oy.ravel()).ravel()
+    n_off = off.size ** 2
+    dist = np.hypot(xs - np.repeat(points[:, 0], n_off), ys - np.repeat(points[:, 1], n_off))
+    ok = (xs >= lo[0]) & (xs <= hi[0]) & (ys >= lo[1]) & (ys <= hi[1]) & (dist < radius)
+    t = 1.0 - dist[ok] / radius
+    np.maximum.at(box, (ys[ok] - lo[1], xs[ok] - lo[0]), (t * t * (3.0 - 2.0 * t)).astype(np.float32))
+    by, bx = np.nonzero(box)
+    return by + lo[1], bx + lo[0], box[by, bx]
+
+
+def _check_image(image) -> np.ndarray:
+    if not isinstance(image, np.ndarray):
+        raise ImageError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.ndim not in (2, 3) or image.shape[0] < 1 or image.shape[1] < 1 or (image.ndim == 3 and image.shape[2] < 1):
+        raise ImageError(f"image must be (H, W) or (H, W, C) with H, W, C ≥ 1, got shape {image.shape}")
+    if image.dtype.type not in _REMAP_DTYPES:
+        raise ImageError(f"unsupported pixel type {image.dtype}; expected uint8, uint16, int16, float32 or float64")
+    if image.shape[0] >= 32767 or image.shape[1] >= 32767:
+        raise ImageError(f"image {image.shape[1]}×{image.shape[0]} too large to warp (max 32766 px a side)")
+    return image
+
+
+def _remap_layout(image: np.ndarray):
+    """The image in the layout cv2.remap is fastest on, and a function turning a remapped result back."""
+    if image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8:
+        # OpenCV's remap has SIMD paths for 1 and 4 channels, not 3: BGRA is ~3× faster, even with the conversions.
+        return cv2.cvtColor(image, cv2.COLOR_BGR2BGRA), lambda out: cv2.cvtColor(out, cv2.COLOR_BGRA2BGR)
+    if image.ndim == 3 and image.shape[2] == 1:
+        return np.ascontiguousarray(image[:, :, 0]), lambda out: out[:, :, None]
+    return np.ascontiguousarray(image), lambda out: out
+
+
+def _remap(image: np.ndarray, full_map: np.ndarray, interpolation: int) -> np.ndarray:
+    if image.ndim == 3 and image.shape[2] > 4:
+        return np.dstack([_remap(image[:, :, k:k + 4], full_map, interpolation) for k in range(0, image.shape[2], 4)])
+    src = np.ascontiguousarray(image)
+    out = cv2.remap(src, full_map, None, interpolation, borderMode=cv2.BORDER_REPLICATE)
+    if image.ndim == 3 and out.ndim == 2:
+        out = out[:, :, None]
+    return out
