@@ -26,6 +26,7 @@ def add_arguments(p) -> None:
     p.add_argument("--size", type=int, metavar="PX", help="image of PX² pixels only (default: 1024 and 2048)")
     p.add_argument("--frames", type=int, default=60, metavar="N", help="slider moves timed per size (default 60)")
     p.add_argument("--photo", type=Path, default=PHOTO, help="photo with NAME.pts beside it (default Einstein)")
+    p.add_argument("--model", type=Path, metavar="FILE", help="expression model (default: the bundled one)")
 
 
 def _label(size: int) -> str:
@@ -55,7 +56,7 @@ def _percentile(values: list[float], q: float) -> float:
     return v[lo] + (v[hi] - v[lo]) * (k - lo)
 
 
-def measure(size: int, n_frames: int = 60, photo: Path = PHOTO) -> dict[str, float]:
+def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> dict[str, float]:
     """Median/p95 slider → frame latency (ms) at ``size²`` pixels, and the stages' medians."""
     from PySide6.QtWidgets import QApplication
 
@@ -64,7 +65,7 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO) -> dict[str, flo
 
     app = QApplication.instance() or QApplication([])
     image, shape = _subject(photo, size)
-    view = SynthesisView()
+    view = SynthesisView(model=model)
     try:
         view.resize(1200, 800)
         view.set_subject(image, shape)
@@ -121,7 +122,12 @@ def run(args) -> dict:
         raise MienError(f"--size {args.size}: expected 64 … 8192 pixels per side")
     if args.frames < 5:
         raise MienError(f"--frames {args.frames}: expected at least 5")
+    model = None
+    if args.model is not None:
+        from engine.expression import ExpressionModel
+
+        model = ExpressionModel.load(args.model)
     results: dict = {}
     for s in sizes:
-        results.update(measure(s, args.frames, args.photo))
+        results.update(measure(s, args.frames, args.photo, model))
     return results

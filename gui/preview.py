@@ -247,6 +247,15 @@ class SynthesisPreview:
 
 
 
+def face_rect(points: np.ndarray, image_shape: tuple[int, ...], margin: float = 0.6) -> tuple[float, float, float, float]:
+    """Bounding box of ``points`` grown by ``margin`` of its size on each side, clipped to the image (zoom)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    pad = margin * (hi - lo)
+    lo = np.maximum(lo - pad, 0)
+    hi = np.minimum(hi + pad, [image_shape[1], image_shape[0]])
+    return float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])
+
+
 @dataclass
 class Overlay:
     """Something drawn over the photo in image pixel coordinates: points, polylines and/or a box."""

@@ -19,22 +19,14 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, Q
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL
 from engine.errors import MienError
-from gui.preview import Overlay, PhotoCanvas, PreviewFrame, PreviewParams, PreviewWorker, SynthesisPreview, qimage_from_array
+from gui.preview import (Overlay, PhotoCanvas, PreviewFrame, PreviewParams, PreviewWorker, SynthesisPreview, face_rect,
+                         qimage_from_array)
 
 VIEW_NAME = "Synthesis"
 #: Slider ticks per unit of strength (sliders are integers).
 TICKS = 100
 GRID_LINES = 12  # deformation grid: lines across the face box each way
 GRID_SAMPLES = 40  # points per grid line
-
-
-def face_rect(shape: np.ndarray, image_shape: tuple[int, ...], margin: float = 0.6) -> tuple[float, float, float, float]:
-    """The face's bounding box grown by ``margin`` of its size on each side, clipped to the image (zoom region)."""
-    lo, hi = shape.min(axis=0), shape.max(axis=0)
-    pad = margin * (hi - lo)
-    lo = np.maximum(lo - pad, 0)
-    hi = np.minimum(hi + pad, [image_shape[1], image_shape[0]])
-    return float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])
 
 
 def _mode_names() -> tuple[str, ...]:

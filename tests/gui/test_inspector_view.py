@@ -1,0 +1,162 @@
+"""The fit inspector: fit over a photo, replay of the history, fit vs manual, drag-to-correct with pinned refits."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+from PySide6.QtGui import QMouseEvent
+from PySide6.QtWidgets import QApplication
+
+from engine.errors import ModelError
+from engine.imageio import read_image, write_image
+from engine.scheme import load_scheme
+from engine.shapes_io import load_shape, read_landmarks
+from gui.inspector_view import InspectorView
+
+
+@pytest.fixture(scope="module")
+def asm():
+    """The bundled ASM, or a small classic one trained on 40 HELEN faces (skips where neither exists)."""
+    from engine.asm import ActiveShapeModel, load_default_asm
+
+    try:
+        return load_default_asm()
+    except ModelError:
+        from engine.dataset import labelled_images
+        from tests.conftest import shared_path
+
+        items = labelled_images(shared_path("data", "faces", "helen-train"))[:40]
+        return ActiveShapeModel.from_images(items, refine=False, n_detect=20)
+
+
+@pytest.fixture
+def photo(helen_test, tmp_path):
+    """A HELEN test face with its manual 68-point labelling beside it (copied to tmp)."""
+    from engine.dataset import labelled_images
+
+    item = labelled_images(helen_test)[0]
+    dst = tmp_path / f"face{item.image.suffix}"
+    shutil.copyfile(item.image, dst)
+    shutil.copyfile(item.landmarks, tmp_path / "face.pts")
+    return dst
+
+
+@pytest.fixture
+def view(qtbot, asm, photo):
+    v = InspectorView(asm=asm)
+    qtbot.addWidget(v)
+    v.resize(1100, 720)
+    v.show()
+    qtbot.waitExposed(v)
+    v.open_photo(photo)
+    assert v.wait_for_fit() is not None, v.status.text()
+    yield v
+    v.close()
+
+
+def widget_pos(view, x, y) -> QPoint:
+    return view.canvas.image_to_widget(x, y).toPoint()
+
+
+def drag(qtbot, canvas, start: QPoint, end: QPoint) -> None:
+    """A real left-button drag: press, two moves with the button held, release."""
+    qtbot.mousePress(canvas, Qt.MouseButton.LeftButton, pos=start)
+    for t in (0.5, 1.0):
+        p = QPointF(start + (end - start) * t)
+        ev = QMouseEvent(QEvent.Type.MouseMove, p, canvas.mapToGlobal(p), Qt.MouseButton.NoButton,
+                         Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier)
+        QApplication.sendEvent(canvas, ev)
+    qtbot.mouseRelease(canvas, Qt.MouseButton.LeftButton, pos=end)
+
+
+def test_fit_is_drawn_with_quality_colours_and_detection_box(view, tmp_path):
+    fit = view.fit
+    assert fit.shape.shape == (view.scheme.n_points, 2)
+    ov = view.canvas.overlays["fit"]
+    assert np.array_equal(ov.points, fit.shape) and len(ov.colours) == len(fit.shape)
+    best, worst = int(np.argmin(fit.quality)), int(np.argmax(fit.quality))
+    assert ov.colours[best].hueF() == pytest.approx(0.33, abs=0.01)  # green
+    assert ov.colours[worst].hueF() == pytest.approx(0.0, abs=0.01)  # red
+    assert view.canvas.overlays["detection"].box == fit.detection.box
+    view.grab().save(str(tmp_path / "inspector.png"))
+
+
+def test_replay_slider_steps_through_the_history(view):
+    h = view.fit.history
+    assert len(h) >= 2 and view.replay.maximum() == len(h)
+    for k in (0, len(h) // 2, len(h) - 1):
+        view.replay.setValue(k)
+        assert np.array_equal(view.canvas.overlays["fit"].points, h[k].shape)
+        assert f"level {h[k].level} · iteration {h[k].iteration}" in view.replay_label.text()
+    view.replay.setValue(len(h))
+    assert np.array_equal(view.canvas.overlays["fit"].points, view.fit.shape)
+    assert "final fit" in view.replay_label.text()
+
+
+def test_fit_vs_manual_error_and_nme_by_hand(view, photo):
+    scheme = load_scheme("face78")
+    manual, _ = load_shape(photo.with_suffix(".pts"), scheme)
+    err = np.sqrt(((view.fit.shape - manual) ** 2).sum(axis=1))
+    iod = np.hypot(*(manual[36] - manual[45]))  # outer eye corners
+    c = view.comparison
+    assert np.allclose(c.errors, err) and c.nme == pytest.approx(err.mean() / iod)
+    assert f"NME {100 * c.nme:.2f}%" in view.info.text()
+    assert len(view.canvas.overlays["manual"].polylines) == scheme.n_points  # one error vector per point
+
+
+def test_dragging_a_point_pins_it_and_refits_the_rest(view, qtbot, asm):
+    i = 8  # the chin
+    before = view.fit.shape.copy()
+    face_h = np.ptp(before[:, 1])
+    target = before[i] + [0.0, 0.06 * face_h]  # pull the chin down
+    start, end = widget_pos(view, *before[i]), widget_pos(view, *target)
+    drop = np.array(view.canvas.widget_to_image(QPointF(end)))
+    with qtbot.waitSignal(view.fitShown, timeout=30000):
+        drag(qtbot, view.canvas, start, end)
+    after = view.fit.shape
+    assert view.pinned == {i: tuple(drop)}
+    assert np.allclose(after[i], drop, atol=1e-9)  # the dragged point is exactly where it was dropped
+    # The refit is the engine's own pinned fit from the corrected shape.
+    init = before.copy()
+    init[i] = drop
+    expected = asm.fit(read_image(view.photo), init=init, pinned={i: tuple(drop)})
+    assert np.allclose(after, expected.shape)
+    # The rest followed consistently: the neighbouring jaw points moved down with the chin, the shape stayed whole.
+    jaw = [i - 2, i - 1, i + 1, i + 2]
+    assert (after[jaw, 1] - before[jaw, 1]).mean() > 0
+    others = np.delete(np.arange(len(after)), i)
+    assert np.linalg.norm(after[others] - before[others], axis=1).max() < 0.5 * face_h
+
+
+def test_accept_writes_the_labelling_atomically(view, photo):
+    view.move_point(30, *(view.shape[30] + [2.0, 0.0]))
+    view.wait_for_fit()
+    out = view.accept(confirm=False)
+    assert out == photo.with_suffix(".pts")
+    assert np.allclose(read_landmarks(out), view.shape, atol=1e-4)
+    assert sorted(p.name for p in photo.parent.iterdir()) == sorted([photo.name, "face.pts"])  # no temporaries
+
+
+def test_no_face_found_asks_for_a_box_and_fits_in_it(qtbot, asm, tmp_path):
+    import resources
+
+    photo = tmp_path / "einstein.jpg"  # the detector misses Einstein's small, tilted face
+    shutil.copyfile(resources.path("samples", "einstein.jpg"), photo)
+    v = InspectorView(asm=asm)
+    qtbot.addWidget(v)
+    v.resize(900, 600)
+    v.show()
+    v.open_photo(photo)
+    assert v.detection is None and v.fit is None and "box" in v.status.text()
+    start, end = widget_pos(v, 345, 270), widget_pos(v, 445, 380)
+    corner = v.canvas.widget_to_image(QPointF(start))  # before the view zooms onto the fit
+    with qtbot.waitSignal(v.fitShown, timeout=30000):
+        drag(qtbot, v.canvas, start, end)
+    x, y, w, h = v.canvas.overlays["detection"].box
+    assert (x, y) == pytest.approx(corner)
+    assert v.fit is not None and v.comparison is None  # no einstein.pts beside this copy
+    assert ((v.fit.shape >= [x - w, y - h]) & (v.fit.shape <= [x + 2 * w, y + 2 * h])).all()
+    v.close()
