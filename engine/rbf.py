@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from engine.errors import MienError, ShapeError
@@ -126,17 +125,6 @@ def get_kernel(name: str) -> Kernel:
         raise MienError(f"unknown RBF kernel {name!r}; expected one of: {', '.join(KERNELS)}") from None
 
 
-def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b`` for 2-D float32/float64 arrays through ``cv2.gemm``.
-
-    On this project's shared 2-core machine OpenBLAS's threads spin against the other processes and make the thin
-    products of a warp (n × 4 by 4 × k, n × k by k × 2) 3-10× slower than OpenCV's single-pass gemm.
-    """
-    if a.dtype == b.dtype and a.dtype in (np.float32, np.float64) and a.ndim == b.ndim == 2 and a.size and b.size:
-        return cv2.gemm(np.ascontiguousarray(a), np.ascontiguousarray(b), 1.0, None, 0.0)
-    return a @ b
-
-
 def squared_distances(points: np.ndarray, centres: np.ndarray, dtype=np.float64) -> np.ndarray:
     """``(m, n)`` matrix of squared distances, by one matrix product (``|p|² − 2 p·c + |c|²``), clipped at 0."""
     p = np.asarray(points, dtype=np.float64)
@@ -149,7 +137,7 @@ def squared_distances(points: np.ndarray, centres: np.ndarray, dtype=np.float64)
     right[:2] = -2.0 * c.T
     right[2] = 1.0
     right[3] = (c * c).sum(axis=1)
-    r2 = matmul(left, right)
+    r2 = left @ right
     np.maximum(r2, 0.0, out=r2)
     return r2
 
@@ -279,8 +267,8 @@ class RBFTransform:
         for start in range(0, len(pts), chunk):
             u = self.normalised(pts[start:start + chunk])
             phi = k.phi(squared_distances(u, c, dtype), h)
-            block = matmul(phi, w)
-            block += matmul(u.astype(dtype), a[:2])
+            block = phi @ w
+            block += u.astype(dtype) @ a[:2]
             block += a[2]
             out[start:start + chunk] = block
         out *= self.norm

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from engine.errors import ImageError, MienError, ShapeError
-from engine.rbf import DEFAULT_KERNEL, RBFTransform, get_kernel, matmul, squared_distances
+from engine.rbf import DEFAULT_KERNEL, RBFTransform, get_kernel, squared_distances
 from engine.validation import check_shape
 
 #: Grid spacing (px) of the fast path's map nodes.
@@ -38,7 +38,7 @@ EXACT_SPACING = 2
 #: Around each target point, pixels within this radius (px) get the RBF evaluated exactly, feathered into the
 #: grid's map: the kernels are least smooth at their centres, where bilinear interpolation of the map errs most.
 FAST_PATCH_RADIUS = 4
-EXACT_PATCH_RADIUS = 8
+EXACT_PATCH_RADIUS = 16
 #: After damping, the map's Jacobian determinant stays at least this (1 = area-preserving, ≤ 0 = fold-over).
 JACOBIAN_FLOOR = 0.1
 #: Bisection steps when damping a folding displacement (precision 2⁻ⁿ of the displacement).
@@ -51,7 +51,7 @@ RING_FACTOR = 1.6
 #: Three rings: one ring pinned at zero displacement lets the field bulge out between its points.
 RING_FACTORS = (1.5, 1.8, 2.2)
 #: Gaussian σ and Wendland support radius as fractions of the face size (√ of its bounding-box area).
-KERNEL_SCALE = {"gaussian": 0.2, "wendland": 0.8}
+KERNEL_SCALE = {"gaussian": 0.1, "wendland": 0.8}  # Gaussian σ ≥ 0.15 folds on smiles (ill-conditioned)
 #: Pixel types cv2.remap handles directly.
 _REMAP_DTYPES = (np.uint8, np.uint16, np.int16, np.float32, np.float64)
 
@@ -224,21 +224,21 @@ class Warper:
         idx = tform.source_index
         fixed_sel, new_sel = idx < n_fixed, idx >= n_fixed
         w = tform.weights.astype(np.float32)
-        disp = matmul(u, tform.affine[:2].astype(np.float32))
+        disp = u @ tform.affine[:2].astype(np.float32)
         disp += tform.affine[2].astype(np.float32)
         if fixed_sel.any():
             if fixed_sel.sum() == n_fixed:
-                disp += matmul(cols, w[fixed_sel])
+                disp += cols @ w[fixed_sel]
             else:
-                disp += matmul(cols[:, idx[fixed_sel]], w[fixed_sel])
+                disp += cols[:, idx[fixed_sel]] @ w[fixed_sel]
         if new_sel.any():
             c = tform.normalised(tform.centres[new_sel])
             right = np.empty((4, len(c)), dtype=np.float32)
             right[:2] = -2.0 * c.T
             right[2] = 1.0
             right[3] = (c * c).sum(axis=1)
-            r2 = matmul(left, right)  # the kernels clamp r² ≥ 0 themselves
-            disp += matmul(self._kernel.phi(r2, tform.scale / tform.norm), w[new_sel])
+            r2 = left @ right  # the kernels clamp r² ≥ 0 themselves
+            disp += self._kernel.phi(r2, tform.scale / tform.norm) @ w[new_sel]
         disp *= np.float32(tform.norm)
         return base + disp.reshape(base.shape)
 
