@@ -33,8 +33,15 @@ from engine.validation import check_shape
 
 #: Grid spacing (px) of the fast path's map nodes.
 FAST_SPACING = 8
-#: Grid spacing (px) of the exact path's map nodes.
-EXACT_SPACING = 2
+#: The exact path: nodes every EXACT_OUTER_SPACING px over the image, and over the face region every
+#: face size / EXACT_FACE_PX_PER_SPACING px (1 … EXACT_MAX_SPACING), the RBF in EXACT_DTYPE there (float32 is
+#: within 0.003 px of float64 on face-like fields; the patches around the control points stay float64).
+EXACT_OUTER_SPACING = 16
+EXACT_FACE_PX_PER_SPACING = 140
+EXACT_MAX_SPACING = 4
+EXACT_DTYPE = np.float32
+#: Points per chunk when evaluating the RBF on many nodes (keeps the kernel block in cache).
+EVAL_CHUNK = 2048
 #: Around each target point, pixels within this radius (px) get the RBF evaluated exactly, feathered into the
 #: grid's map: the kernels are least smooth at their centres, where bilinear interpolation of the map errs most.
 FAST_PATCH_RADIUS = 4
@@ -242,9 +249,11 @@ class Warper:
         disp *= np.float32(tform.norm)
         return base + disp.reshape(base.shape)
 
-    def _dense_map(self, tform: RBFTransform, grid: _Grid) -> np.ndarray:
-        nodes = grid.nodes()
-        return (nodes + tform.displacement(nodes)).astype(np.float32).reshape(grid.ny, grid.nx, 2)
+    def _grid_map(self, tform: RBFTransform, grid: _Grid, offset=(0, 0), dtype=np.float64) -> np.ndarray:
+        """(ny, nx, 2) float32 absolute map at ``grid``'s nodes (shifted by ``offset``), RBF in ``dtype``."""
+        nodes = grid.nodes() + offset
+        return (nodes + tform.displacement(nodes, dtype=dtype, chunk=EVAL_CHUNK)).astype(np.float32).reshape(
+            grid.ny, grid.nx, 2)
 
     def _patches(self, tform: RBFTransform, target: np.ndarray, radius: int, dtype) -> _Patches:
         """The RBF evaluated exactly at the pixels within ``radius`` of each target point (where the kernels are
@@ -254,23 +263,64 @@ class Warper:
         values = (pts + tform.displacement(pts, dtype=dtype)).astype(np.float32)
         return _Patches(ys, xs, weight, values)
 
-    def _evaluate(self, target: np.ndarray, exact: bool | str, grid: _Grid):
-        """(transform, coarse map, patches, min Jacobian, fold-over fraction) for one target."""
+    def exact_spacing(self) -> int:
+        """Node spacing of the exact path's face region: bilinear error grows as spacing² / face size, so larger
+        faces afford sparser nodes (1 px below 140 px faces, 4 px from 560 px; ≤ 0.03 px on face-like fields)."""
+        return int(np.clip(face_size(self.source_shape) // EXACT_FACE_PX_PER_SPACING, 1, EXACT_MAX_SPACING))
+
+    def _face_box(self, target: np.ndarray) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1): the image part inside the outer ring of anchors (or around both shapes), + margin."""
+        pts = np.vstack([self.source_shape, target] + ([face_ring(self.source_shape, factor=RING_FACTORS[-1])]
+                                                       if self.anchors else []))
+        lo = np.floor(pts.min(axis=0)) - EXACT_OUTER_SPACING
+        hi = np.ceil(pts.max(axis=0)) + EXACT_OUTER_SPACING + 1
+        x0, y0 = (int(v) for v in np.clip(lo, 0, [self.width, self.height]))
+        x1, y1 = (int(v) for v in np.clip(hi, 0, [self.width, self.height]))
+        return x0, y0, x1, y1
+
+    def _evaluate(self, target: np.ndarray, exact: bool | str) -> _Maps:
+        """The maps for one target: grid(s), patches and the Jacobian diagnosis."""
         tform = self.transform(target)
+        roi = None
         if exact is False:
+            grid = self._prepare_fast()[0]
             coarse = self._fast_map(tform)
             patches = self._patches(tform, target, FAST_PATCH_RADIUS, np.float32)
+        elif exact == "pixel":
+            grid = _Grid(self.height, self.width, 1)
+            coarse = self._grid_map(tform, grid)
+            patches = None
         else:
-            coarse = self._dense_map(tform, grid)
-            patches = None if grid.spacing == 1 else self._patches(tform, target, EXACT_PATCH_RADIUS, np.float64)
+            # Sparse nodes where the map is smooth and nearly the identity, dense ones over the face.
+            grid = _Grid(self.height, self.width, EXACT_OUTER_SPACING)
+            coarse = self._grid_map(tform, grid)
+            x0, y0, x1, y1 = self._face_box(target)
+            if x1 > x0 and y1 > y0:
+                roi_grid = _Grid(y1 - y0, x1 - x0, self.exact_spacing())
+                roi = (x0, y0, roi_grid, self._grid_map(tform, roi_grid, (x0, y0), EXACT_DTYPE))
+            patches = self._patches(tform, target, EXACT_PATCH_RADIUS, np.float64)
         min_jac, fraction = jacobian_stats(coarse, grid.spacing)
-        if exact is not False and patches is not None and len(patches.xs):
+        if roi is not None:
+            roi_jac, roi_fraction = jacobian_stats(roi[3], roi[2].spacing)
+            min_jac = min(min_jac, roi_jac)
+            fraction = max(fraction, roi_fraction * roi[2].height * roi[2].width / (self.height * self.width))
+        if exact is True and len(patches.xs):
             # Folds that start within a grid cell of a control point: check the analytic Jacobian there.
-            pts = np.column_stack([patches.xs, patches.ys]).astype(np.float64)
-            jac = tform.jacobian(pts)
-            det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
-            min_jac = min(min_jac, float(det.min()))
-        return tform, coarse, patches, min_jac, fraction
+            jac = tform.jacobian(np.column_stack([patches.xs, patches.ys]).astype(np.float64))
+            min_jac = min(min_jac, float((jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]).min()))
+        return _Maps(tform, grid, coarse, roi, patches, min_jac, fraction)
+
+    def _assemble(self, maps: _Maps) -> np.ndarray:
+        """(H, W, 2) float32 per-pixel map from the evaluated grids and patches."""
+        full = maps.grid.upsample(maps.coarse)
+        if maps.roi is not None:
+            x0, y0, roi_grid, roi_coarse = maps.roi
+            full[y0:y0 + roi_grid.height, x0:x0 + roi_grid.width] = roi_grid.upsample(roi_coarse)
+        p = maps.patches
+        if p is not None and len(p.xs):
+            grid_values = full[p.ys, p.xs]
+            full[p.ys, p.xs] = grid_values + p.weight[:, None] * (p.values - grid_values)
+        return full
 
     # -- public -----------------------------------------------------------------------------------------------------
     def transform(self, target_shape) -> RBFTransform:
@@ -285,35 +335,37 @@ class Warper:
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         if exact not in (False, True, "pixel"):
             raise MienError(f"exact must be False, True or 'pixel', got {exact!r}")
-        if exact is False:
-            grid = self._prepare_fast()[0]
-        else:
-            grid = _Grid(self.height, self.width, 1 if exact == "pixel" else EXACT_SPACING)
-        tform, coarse, patches, min_jac, fraction = self._evaluate(target, exact, grid)
-        damping, final_jac, used = 1.0, min_jac, target
-        if avoid_foldover and min_jac <= 0:
+        maps = self._evaluate(target, exact)
+        asked, used, damping = maps, target, 1.0
+        if avoid_foldover and maps.min_jacobian <= 0:
             lo, hi, best = 0.0, 1.0, None
             for _ in range(DAMPING_STEPS):
                 mid = 0.5 * (lo + hi)
-                trial = self._evaluate(self.source_shape + mid * (target - self.source_shape), exact, grid)
-                if trial[3] >= JACOBIAN_FLOOR:
+                trial = self._evaluate(self.source_shape + mid * (target - self.source_shape), exact)
+                if trial.min_jacobian >= JACOBIAN_FLOOR:
                     lo, best = mid, trial
                 else:
                     hi = mid
             if best is None:  # even a tiny displacement folds: leave the picture as it is
-                lo = 0.0
-                best = self._evaluate(self.source_shape, exact, grid)
-            tform, coarse, patches, final_jac, _ = best
-            damping = lo
+                lo, best = 0.0, self._evaluate(self.source_shape, exact)
+            maps, damping = best, lo
             used = self.source_shape + lo * (target - self.source_shape)
-        full = grid.upsample(coarse)
-        if patches is not None and len(patches.xs):
-            grid_values = full[patches.ys, patches.xs]
-            full[patches.ys, patches.xs] = grid_values + patches.weight[:, None] * (patches.values - grid_values)
+        full = self._assemble(maps)
         interpolation = cv2.INTER_LINEAR if exact is False else cv2.INTER_CUBIC
         image = self._restore(_remap(self._src_image, full, interpolation))
-        return WarpResult(image, bool(min_jac <= 0), min_jac, fraction, full[..., 0], full[..., 1], damping,
-                          final_jac, used, tform)
+        return WarpResult(image, bool(asked.min_jacobian <= 0), asked.min_jacobian, asked.foldover_fraction,
+                          full[..., 0], full[..., 1], damping, maps.min_jacobian, used, maps.tform)
+
+
+@dataclass(frozen=True)
+class _Maps:
+    tform: RBFTransform
+    grid: _Grid
+    coarse: np.ndarray
+    roi: tuple | None  # (x0, y0, grid, coarse map) of the dense face region (exact path)
+    patches: "_Patches | None"
+    min_jacobian: float
+    foldover_fraction: float
 
 
 @dataclass(frozen=True)

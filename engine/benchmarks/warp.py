@@ -2,7 +2,7 @@
 
 The field is face-like: the bundled Einstein photo's landmarks (iBUG-68 → face78) in a portrait crop (face ≈ a third
 of the width) scaled to the image size, moved by an expression-like displacement (mouth corners up and out with the
-lips following, brows up). Deviations are measured against the RBF evaluated at every pixel in float64
+cheeks and lips following smoothly, brows up). Deviations are measured against the RBF evaluated at every pixel in float64
 (``exact="pixel"``): over the whole 1 MP image, and on a random sample of the face region's pixels at 12 MP.
 """
 
@@ -47,19 +47,17 @@ def face_scene(width: int, height: int) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def expression_target(source: np.ndarray, scheme) -> np.ndarray:
-    """A smile-and-raised-brows target: mouth corners 6 % of the face width out and 8 % up, lips following
-    smoothly (quadratic in their distance from the mouth centre), brows up 6 %."""
-    g = scheme.groups
+    """A smile with raised brows: every point moves by a Gaussian bump (radius a third of the mouth width) of its
+    distance to each mouth corner, the corners 5 % of the face width out and 7 % up; brows up 5 %."""
     width = source[:, 0].max() - source[:, 0].min()
+    corners = source[[scheme.index("mouth_right_corner"), scheme.index("mouth_left_corner")]]
+    radius = abs(corners[1, 0] - corners[0, 0]) / 3
     target = source.copy()
-    mouth = np.array(g["outer_lip"] + g["inner_lip"])
-    centre = source[mouth].mean(axis=0)
-    half = 0.5 * (source[scheme.index("mouth_left_corner"), 0] - source[scheme.index("mouth_right_corner"), 0])
-    u = (source[mouth, 0] - centre[0]) / half
-    target[mouth, 0] += 0.06 * width * u
-    target[mouth, 1] -= 0.08 * width * u * u
-    brows = np.array(g["right_brow"] + g["left_brow"])
-    target[brows, 1] -= 0.06 * width
+    for corner, push in zip(corners, ([-0.05, -0.07], [0.05, -0.07])):
+        bump = np.exp(-((source - corner) ** 2).sum(axis=1) / (2 * radius ** 2))
+        target += bump[:, None] * np.multiply(push, width)
+    brows = np.array(scheme.groups["right_brow"] + scheme.groups["left_brow"])
+    target[brows, 1] -= 0.05 * width
     return target
 
 
