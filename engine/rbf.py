@@ -147,8 +147,7 @@ def _merge_groups(points: np.ndarray, tol: float) -> np.ndarray:
     n = len(points)
     if n < 2 or tol <= 0:
         return np.arange(n)
-    d2 = ((points[:, None, :] - points[None, :, :]) ** 2).sum(axis=2)
-    close = d2 <= tol * tol
+    close = squared_distances(points, points) <= tol * tol
     np.fill_diagonal(close, False)
     if not close.any():
         return np.arange(n)

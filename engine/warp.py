@@ -145,6 +145,16 @@ class _Grid:
         self.xs = first + s * np.arange(self.nx)
         self.ys = first + s * np.arange(self.ny)
 
+    def sample(self, coarse: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation of a node map (ny, nx, 2) at image points (n, 2), as the upsampling does."""
+        fx = np.clip((points[:, 0] - self.xs[0]) / self.spacing, 0, self.nx - 1 - 1e-9)
+        fy = np.clip((points[:, 1] - self.ys[0]) / self.spacing, 0, self.ny - 1 - 1e-9)
+        ix, iy = fx.astype(int), fy.astype(int)
+        ix1, iy1 = np.minimum(ix + 1, self.nx - 1), np.minimum(iy + 1, self.ny - 1)
+        tx, ty = (fx - ix)[:, None], (fy - iy)[:, None]
+        c = coarse.astype(np.float64)
+        return ((1 - ty) * ((1 - tx) * c[iy, ix] + tx * c[iy, ix1]) + ty * ((1 - tx) * c[iy1, ix] + tx * c[iy1, ix1]))
+
     def nodes(self) -> np.ndarray:
         """(ny·nx, 2) node coordinates, row-major."""
         gx, gy = np.meshgrid(self.xs, self.ys)
@@ -263,6 +273,13 @@ class Warper:
         values = (pts + tform.displacement(pts, dtype=dtype)).astype(np.float32)
         return _Patches(ys, xs, weight, values)
 
+    def _residual_patches(self, grid: _Grid, coarse: np.ndarray, target: np.ndarray, radius: int) -> _Patches:
+        """Feathered corrections around each target point by the grid map's error *at* that point, which needs no
+        kernel evaluation: the RBF sends each target point to its source point exactly."""
+        ys, xs, weight, nearest = patch_pixels(target, radius, self.height, self.width, nearest=True)
+        residual = (self.source_shape - grid.sample(coarse, target)).astype(np.float32)  # (n, 2)
+        return _Patches(ys, xs, weight, residual[nearest], additive=True)
+
     def exact_spacing(self) -> int:
         """Node spacing of the exact path's face region: bilinear error grows as spacing² / face size, so larger
         faces afford sparser nodes (1 px below 140 px faces, 4 px from 560 px; ≤ 0.03 px on face-like fields)."""
@@ -285,7 +302,7 @@ class Warper:
         if exact is False:
             grid = self._prepare_fast()[0]
             coarse = self._fast_map(tform)
-            patches = self._patches(tform, target, FAST_PATCH_RADIUS, np.float32)
+            patches = self._residual_patches(grid, coarse, target, FAST_PATCH_RADIUS)
         elif exact == "pixel":
             grid = _Grid(self.height, self.width, 1)
             coarse = self._grid_map(tform, grid)
@@ -305,9 +322,12 @@ class Warper:
             min_jac = min(min_jac, roi_jac)
             fraction = max(fraction, roi_fraction * roi[2].height * roi[2].width / (self.height * self.width))
         if exact is True and len(patches.xs):
-            # Folds that start within a grid cell of a control point: check the analytic Jacobian there.
-            jac = tform.jacobian(np.column_stack([patches.xs, patches.ys]).astype(np.float64))
-            min_jac = min(min_jac, float((jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]).min()))
+            # Folds that start within two grid cells of a control point: check the analytic Jacobian there.
+            t = max(0.0, 1.0 - 2.0 * (roi[2].spacing if roi else grid.spacing) / EXACT_PATCH_RADIUS)
+            near = patches.weight >= t * t * (3.0 - 2.0 * t)
+            jac = tform.jacobian(np.column_stack([patches.xs[near], patches.ys[near]]).astype(np.float64))
+            if len(jac):
+                min_jac = min(min_jac, float((jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]).min()))
         return _Maps(tform, grid, coarse, roi, patches, min_jac, fraction)
 
     def _assemble(self, maps: _Maps) -> np.ndarray:
@@ -317,7 +337,9 @@ class Warper:
             x0, y0, roi_grid, roi_coarse = maps.roi
             full[y0:y0 + roi_grid.height, x0:x0 + roi_grid.width] = roi_grid.upsample(roi_coarse)
         p = maps.patches
-        if p is not None and len(p.xs):
+        if p is not None and len(p.xs) and p.additive:
+            full[p.ys, p.xs] += p.weight[:, None] * p.values
+        elif p is not None and len(p.xs):
             grid_values = full[p.ys, p.xs]
             full[p.ys, p.xs] = grid_values + p.weight[:, None] * (p.values - grid_values)
         return full
@@ -373,33 +395,47 @@ class _Patches:
     ys: np.ndarray
     xs: np.ndarray
     weight: np.ndarray
-    values: np.ndarray
+    values: np.ndarray  # the map's values there, or (additive) corrections to add
+    additive: bool = False
 
 
-def patch_pixels(points: np.ndarray, radius: int, height: int, width: int):
+def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *, nearest: bool = False):
     """(ys, xs, weight) of the image pixels within ``radius`` of any of ``points``, each once, weight 1 at a point
-    falling smoothly to 0 at distance ``radius`` (smoothstep of the distance to the nearest point)."""
+    falling smoothly to 0 at distance ``radius`` (smoothstep of the distance to the nearest point); with
+    ``nearest``, also the index of that nearest point per pixel."""
     empty = np.empty(0, dtype=np.intp)
+    none = (empty, empty, np.empty(0, dtype=np.float32)) + ((empty,) if nearest else ())
     if radius <= 0 or len(points) == 0:
-        return empty, empty, np.empty(0, dtype=np.float32)
+        return none
     lo = np.maximum(np.floor(points.min(axis=0)) - radius, 0).astype(int)
     hi = np.minimum(np.ceil(points.max(axis=0)) + radius, [width - 1, height - 1]).astype(int)
     if (hi < lo).any():
-        return empty, empty, np.empty(0, dtype=np.float32)
-    # Rasterise the weights into the points' bounding box (max over points), then keep the non-zero pixels.
-    box = np.zeros((hi[1] - lo[1] + 1, hi[0] - lo[0] + 1), dtype=np.float32)
+        return none
     off = np.arange(-radius, radius + 1)
     ox, oy = np.meshgrid(off, off)
     base = np.rint(points).astype(np.intp)
     xs = (base[:, 0:1] + ox.ravel()).ravel()
     ys = (base[:, 1:2] + oy.ravel()).ravel()
     n_off = off.size ** 2
-    dist = np.hypot(xs - np.repeat(points[:, 0], n_off), ys - np.repeat(points[:, 1], n_off))
-    ok = (xs >= lo[0]) & (xs <= hi[0]) & (ys >= lo[1]) & (ys <= hi[1]) & (dist < radius)
-    t = 1.0 - dist[ok] / radius
-    np.maximum.at(box, (ys[ok] - lo[1], xs[ok] - lo[0]), (t * t * (3.0 - 2.0 * t)).astype(np.float32))
-    by, bx = np.nonzero(box)
-    return by + lo[1], bx + lo[0], box[by, bx]
+    owner = np.repeat(np.arange(len(points)), n_off)
+    dist = np.hypot(xs - points[owner, 0], ys - points[owner, 1])
+    ok = np.flatnonzero((xs >= lo[0]) & (xs <= hi[0]) & (ys >= lo[1]) & (ys <= hi[1]) & (dist < radius))
+    # Rasterise into the points' bounding box, nearest point last so that its write wins (numpy assigns
+    # repeated indices in order), then keep the pixels written.
+    ok = ok[np.argsort(-dist[ok], kind="stable")]
+    shape = (hi[1] - lo[1] + 1, hi[0] - lo[0] + 1)
+    flat = (ys[ok] - lo[1]) * shape[1] + (xs[ok] - lo[0])
+    box_d = np.full(shape[0] * shape[1], np.inf)
+    box_d[flat] = dist[ok]
+    by = np.flatnonzero(np.isfinite(box_d))
+    t = 1.0 - box_d[by] / radius
+    weight = (t * t * (3.0 - 2.0 * t)).astype(np.float32)
+    out = (by // shape[1] + lo[1], by % shape[1] + lo[0], weight)
+    if nearest:
+        box_i = np.empty(shape[0] * shape[1], dtype=np.intp)
+        box_i[flat] = owner[ok]
+        out += (box_i[by],)
+    return out
 
 
 def _check_image(image) -> np.ndarray:
