@@ -1,23 +1,28 @@
 """Image warping by RBF transforms: move the picture content at a source shape to a target shape.
 
 The warp is a backward map (output pixel → input pixel): an :class:`~engine.rbf.RBFTransform` fitted from the target
-points to the source points, plus fixed control points (anchors) on the image border and on a ring around the face
-so the background stays put. It is evaluated on a regular grid of nodes, upsampled bilinearly with ``cv2.resize``
-(nodes are placed so the upsampling is exact linear interpolation over the whole image, no edge clamping) and applied
-with one ``cv2.remap`` (border: replicate).
+points to the source points, plus fixed control points (anchors) on the image border and on three rings around the
+face so the background stays put. It is evaluated on a regular grid of nodes, upsampled bilinearly with
+``cv2.resize`` (nodes are placed so the upsampling is exact linear interpolation over the whole image, no edge
+clamping) and applied with one ``cv2.remap`` (border: replicate).
 
-* fast path (``exact=False``): nodes every :data:`FAST_SPACING` px, float32 — live previews;
-* exact path (``exact=True``): nodes every :data:`EXACT_SPACING` px, float64 kernels, bicubic resampling of the
-  image — final renders. Bilinear interpolation of the map between nodes that close is within 0.01 px of evaluating
-  the RBF at every pixel on face-like fields (measured by ``mien bench warp``: ``exact_max_dev_px``);
+* fast path (``exact=False``): nodes every :data:`FAST_SPACING` px, float32, the kernel columns of the fixed anchors
+  cached; around each target point the map is corrected by its (known) error at that point, feathered over
+  :data:`FAST_PATCH_RADIUS` px; bilinear image resampling — live previews;
+* exact path (``exact=True``): nodes every :data:`EXACT_OUTER_SPACING` px over the image and every 1–4 px (by face
+  size) over the face region, the RBF itself (float64) at every pixel within :data:`EXACT_PATCH_RADIUS` px of a
+  target point, bicubic image resampling — final renders. Measured within 0.035 px of the RBF at every pixel on
+  face-like fields (``mien bench warp``: ``exact_max_dev_px``; the test suite checks ≤ 0.05 px);
 * ``exact="pixel"``: the RBF evaluated at every pixel (float64, chunked) — the reference, slow at 12 MP.
 
-The Jacobian determinant of the map is checked on the grid; where it is ≤ 0 the map folds over (content would be
-mirrored and duplicated). The result reports it, and by default the displacement is damped (the target moved back
-towards the source by a factor found by bisection) until the Jacobian stays above :data:`JACOBIAN_FLOOR`.
+The Jacobian determinant of the map is checked on the grid(s) (and, exact path, analytically next to the control
+points); where it is ≤ 0 the map folds over (content would be mirrored and duplicated). The result reports it, and
+by default the displacement is damped (the target moved back towards the source by a factor found by bisection)
+until the Jacobian stays above :data:`JACOBIAN_FLOOR`.
 
-For live previews, :class:`Warper` keeps the image, source shape, grid and kernel columns of the fixed anchors, so
-each new target costs one small linear solve, one kernel block for the shape points, a resize and a remap.
+For live previews, :class:`Warper` keeps the image (as BGRA if BGR: OpenCV remaps 4 channels ~3× faster than 3),
+the source shape, the anchors, the fast grid and the anchors' kernel columns on it, so each new target costs one
+small linear solve, one kernel block for the shape points, a resize and a remap.
 """
 
 from __future__ import annotations
@@ -121,6 +126,11 @@ def face_ring(shape: np.ndarray, n_points: int | None = None, factor: float | No
     return np.column_stack([np.cos(t), np.sin(t)]) * (factor * half * [1.0, 1.2]) + centre
 
 
+def anchor_points(height: int, width: int, source_shape: np.ndarray) -> np.ndarray:
+    """The fixed control points of a warp of a ``height``×``width`` image: border anchors and the face rings."""
+    return np.vstack([border_anchors(height, width)] + [face_ring(source_shape, factor=f) for f in RING_FACTORS])
+
+
 def face_size(shape: np.ndarray) -> float:
     """√ of the shape's bounding-box area (px), at least 1."""
     extent = shape.max(axis=0) - shape.min(axis=0)
@@ -204,7 +214,7 @@ class Warper:
         self.anchors = anchors
         fixed = [np.empty((0, 2))]
         if anchors:
-            fixed = [border_anchors(self.height, self.width)] + [face_ring(self.source_shape, factor=f) for f in RING_FACTORS]
+            fixed = [anchor_points(self.height, self.width, self.source_shape)]
         self.fixed_points = np.vstack(fixed)
         size = face_size(self.source_shape)
         self.scale = KERNEL_SCALE.get(kernel, 1.0) * size
@@ -348,9 +358,17 @@ class Warper:
     def transform(self, target_shape) -> RBFTransform:
         """The backward transform (target → source) for ``target_shape``, anchors included."""
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
-        src = np.vstack([self.fixed_points, target])
-        dst = np.vstack([self.fixed_points, self.source_shape])
-        return RBFTransform.estimate(src, dst, kernel=self.kernel, scale=self.scale, frame=self.frame)
+        return self._fit(target, self.source_shape)
+
+    def forward(self, target_shape) -> RBFTransform:
+        """The forward transform (source → target) with the same anchors and kernel, e.g. to draw a deformed grid."""
+        target = check_shape(target_shape, len(self.source_shape), what="target shape")
+        return self._fit(self.source_shape, target)
+
+    def _fit(self, src: np.ndarray, dst: np.ndarray) -> RBFTransform:
+        """RBF from ``src`` to ``dst`` shape points, the fixed anchors mapped to themselves (listed first)."""
+        return RBFTransform.estimate(np.vstack([self.fixed_points, src]), np.vstack([self.fixed_points, dst]),
+                                     kernel=self.kernel, scale=self.scale, frame=self.frame)
 
     def warp(self, target_shape, exact: bool | str = False, *, avoid_foldover: bool = True) -> WarpResult:
         """Warp the image so the source shape's content lands on ``target_shape``; see :func:`warp_image`."""

@@ -246,6 +246,18 @@ def test_warper_reuse_matches_one_shot_warps(face, scheme, rng):
     np.testing.assert_array_equal(warper.warp(b, exact=True).image, warp_image(image, face, b, exact=True).image)
 
 
+def test_forward_transform_carries_source_to_target_and_keeps_anchors(face, scheme):
+    warper = Warper(np.zeros((H, W), np.uint8), face)
+    target = smile(face, scheme)
+    forward = warper.forward(target)
+    np.testing.assert_allclose(forward(face), target, atol=1e-4)
+    np.testing.assert_allclose(forward(warper.fixed_points), warper.fixed_points, atol=1e-4)
+    # Near the face, forward ∘ backward is close to the identity (they are different interpolants, not inverses).
+    back = warper.transform(target)
+    inner = face[[30, 33, 39, 42]]
+    assert np.abs(forward(back(inner)) - inner).max() < 0.5
+
+
 def test_without_anchors_the_far_field_is_free(face, rng):
     image = texture(rng)
     result = warp_image(image, face, face + [4.0, 0.0], anchors=False)
