@@ -19,6 +19,7 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
     os.close(fd)
     tmp_path = Path(tmp)
     try:
+        os.chmod(tmp_path, _mode_for(target))
         yield tmp_path
         with open(tmp_path, "rb+") as fh:
             fh.flush()
@@ -45,6 +46,16 @@ def atomic_write_with(target: str | Path, writer: Callable[[Path], None], suffix
     """Call ``writer(tmp_path)`` and move the result onto ``target`` atomically."""
     with atomic_path(target, suffix=suffix) as tmp:
         writer(tmp)
+
+
+def _mode_for(target: Path) -> int:
+    """The target's current permissions, or the usual ones for a new file (mkstemp would leave 0600)."""
+    try:
+        return target.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 def _fsync_dir(folder: Path) -> None:

@@ -241,3 +241,17 @@ def test_sigkill_mid_save_leaves_old_or_new_version(tmp_path):
         pts = read_landmarks(target)  # always complete and parseable
         assert pts.shape == (5000, 2)
         assert np.unique(pts).size == 1 and pts[0, 0] in (0.0, 1.0)
+
+
+def test_atomic_write_keeps_usual_permissions(tmp_path):
+    from engine.atomic import atomic_write_text
+
+    umask = os.umask(0o022)
+    try:
+        atomic_write_text(tmp_path / "new.txt", "x")
+        assert (tmp_path / "new.txt").stat().st_mode & 0o777 == 0o644
+        os.chmod(tmp_path / "new.txt", 0o600)
+        atomic_write_text(tmp_path / "new.txt", "y")  # an existing file keeps its mode
+        assert (tmp_path / "new.txt").stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(umask)
