@@ -6,7 +6,10 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
+import threading
 from typing import Callable, Iterator
+
+_UMASK_LOCK = threading.Lock()
 
 
 @contextlib.contextmanager
@@ -48,14 +51,20 @@ def atomic_write_with(target: str | Path, writer: Callable[[Path], None], suffix
         writer(tmp)
 
 
+def _current_umask() -> int:
+    """The process umask (read by setting and restoring it; brief, so done under a lock)."""
+    with _UMASK_LOCK:
+        umask = os.umask(0o077)
+        os.umask(umask)
+    return umask
+
+
 def _mode_for(target: Path) -> int:
     """The target's current permissions, or the usual ones for a new file (mkstemp would leave 0600)."""
     try:
         return target.stat().st_mode & 0o7777
     except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
+        return 0o666 & ~_current_umask()
 
 
 def _fsync_dir(folder: Path) -> None:
