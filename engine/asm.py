@@ -38,12 +38,14 @@ METHODS = ("sdm", "classic")
 DEFAULT_METHOD = "sdm"
 #: Weight of a pinned point relative to the others in the PDM fit.
 PIN_WEIGHT = 200.0
+#: A level has converged when this fraction of points found their best match within the central half of the search.
+CONVERGED_FRACTION = 0.9
 
 TRAIN_DEFAULTS = dict(
-    n_levels=3, half_length=4, eye_distance=50.0, variance_kept=0.99, mirror=True, n_detect=300, n_starts=3,
-    cells=(14, 10, 7, 5), grid=2, n_bins=8, ridge=0.02, refine=True, seed=0,
+    n_levels=3, half_length=4, eye_distance=50.0, variance_kept=0.99, mirror=True, n_detect=150, n_starts=3,
+    cells=(14, 10, 7, 5), grid=2, n_bins=8, ridge=1.5, refine=True, seed=0,
 )
-FIT_DEFAULTS = dict(n_search=3, max_iter=6)
+FIT_DEFAULTS = dict(n_search=3, max_iter=6, search_2d=False)
 
 
 @dataclass(frozen=True)
@@ -168,7 +170,7 @@ class ActiveShapeModel:
     refiner: CascadeRegressor | None
     box_map: np.ndarray  # (4,) reference pose from a face box
     eye_map: np.ndarray  # (4,) reference pose from the two eye centres
-    use_eyes: bool
+    use_eyes: bool  # whether an eye-based start is tried besides the box
     fallback_box: np.ndarray  # (3,) centre x, y (fractions of the image) and side (fraction of the shorter side)
     info: dict
 
@@ -233,7 +235,7 @@ class ActiveShapeModel:
         with_eyes = [(i, d) for i, d in records if d.eyes is not None]
         eye_map = (np.median([_eye_params(poses[i], d.eyes, anchor) for i, d in with_eyes], axis=0)
                    if len(with_eyes) >= 5 else np.zeros(4))
-        residuals, use_eyes = _init_residuals(frame, poses, records, box_map, eye_map, anchor)
+        residuals, use_eyes = _init_residuals(poses, records, box_map, eye_map, anchor)
         refiner = None
         if opt["refine"]:
             greys, truths = _prescale(frame, sch, greys, truths)
@@ -247,20 +249,20 @@ class ActiveShapeModel:
         return cls(sch.name, pdm, frame, profiles, refiner, box_map, eye_map, use_eyes, fallback, info)
 
     # ---------------------------------------------------------------------------------------------------- fitting
-    def initial_shape(self, image_shape: tuple[int, ...], init=None, detection: FaceDetection | None = None
-                      ) -> np.ndarray:
-        """The start shape in image pixels from a detection, a box ``(x, y, w, h)`` or a given shape."""
+    def initial_shapes(self, init) -> list[np.ndarray]:
+        """Start shapes (image pixels) from a FaceDetection (box, plus eyes when found), a box or a shape."""
         anchor = self.frame.centre
-        if detection is not None:
-            if self.use_eyes and detection.eyes is not None:
-                return _from_eyes(self.eye_map, detection.eyes, anchor)(self.frame.reference)
-            return _from_box(self.box_map, detection.box, anchor)(self.frame.reference)
+        if isinstance(init, FaceDetection):
+            starts = [_from_box(self.box_map, init.box, anchor)(self.frame.reference)]
+            if self.use_eyes and init.eyes is not None:
+                starts.append(_from_eyes(self.eye_map, init.eyes, anchor)(self.frame.reference))
+            return starts
         arr = np.asarray(init, float)
         if arr.shape == (4,):
             if not np.isfinite(arr).all() or arr[2] <= 0 or arr[3] <= 0:
                 raise FitError(f"initial box must be x, y, w, h with positive size, got {arr.tolist()}")
-            return _from_box(self.box_map, tuple(arr), anchor)(self.frame.reference)
-        return check_shape(arr, self.n_points, what="initial shape").copy()
+            return [_from_box(self.box_map, tuple(arr), anchor)(self.frame.reference)]
+        return [check_shape(arr, self.n_points, what="initial shape").copy()]
 
     def centre_box(self, image_shape: tuple[int, ...]) -> tuple[float, float, float, float]:
         """The face box typical of the training photos, placed in an image of this size (detector-miss fallback)."""
@@ -273,7 +275,8 @@ class ActiveShapeModel:
         """Fit the landmarks to ``image``; ``init`` None (detect), a box, a FaceDetection or a shape.
 
         Options: ``method`` ("sdm" default, "classic"), ``n_search``, ``max_iter`` (classic).
-        Pinned points stay exactly where given; the rest follows the model.
+        Pinned points stay exactly where given; the rest follows the model. With a detection that found both eyes,
+        the fit runs from the box and from the eyes and keeps the result with the lower mean profile distance.
         """
         method = options.pop("method", None) or (DEFAULT_METHOD if self.refiner is not None else "classic")
         if method not in self.methods:
@@ -286,20 +289,24 @@ class ActiveShapeModel:
         if image.ndim not in (2, 3) or image.size == 0:
             raise FitError(f"expected a grey or colour image, got an array of shape {image.shape}")
         grey = image if image.dtype == np.float32 and image.ndim == 2 else to_grey_float(image)
-        detection = init if isinstance(init, FaceDetection) else None
         if init is None:
-            detection = detect_face(image)
-            if detection is None:
+            init = detect_face(image)
+            if init is None:
                 raise FitError("no face found in the image (give an initial box or shape)")
-        start = self.initial_shape(image.shape, None if detection is not None else init, detection)
+        detection = init if isinstance(init, FaceDetection) else None
         pins = self._pins(pinned)
-        if pins is not None:
-            start[pins[0]] = pins[1]
-        if method == "classic":
-            shape, history, converged = self._classic(grey, start, pins, opt)
-        else:
-            shape, history, converged = self._refine(grey, start, pins)
-        return FitResult(shape, self.quality(grey, shape), tuple(history), start, detection, converged, method)
+        best = None
+        for start in self.initial_shapes(init):  # box and eye starts: keep the fit whose profiles match best
+            if pins is not None:
+                start[pins[0]] = pins[1]
+            if method == "classic":
+                shape, history, converged = self._classic(grey, start, pins, opt)
+            else:
+                shape, history, converged = self._refine(grey, start, pins)
+            quality = self.quality(grey, shape)
+            if best is None or quality.mean() < best.quality.mean():
+                best = FitResult(shape, quality, tuple(history), start, detection, converged, method)
+        return best
 
     def _pins(self, pinned) -> tuple[np.ndarray, np.ndarray] | None:
         if not pinned:
@@ -357,7 +364,7 @@ class ActiveShapeModel:
     def _classic(self, grey, start, pins, opt):
         frame, prof, sch = self.frame, self.profiles, load_scheme(self.scheme)
         ns, m = int(opt["n_search"]), prof.half_length
-        free = ~_on_contour(sch)
+        free = np.ones(self.n_points, bool) if opt["search_2d"] else ~_on_contour(sch)
         t0 = frame.to_frame(start)
         _, b0 = constrain_shapes(self.pdm, t0(start))
         history = [FitStep(self.n_levels - 1, 0, start.copy(), b0, 0)]
@@ -379,10 +386,11 @@ class ActiveShapeModel:
                 offsets = np.zeros(len(lp))
                 target = lp.copy()
                 on = ~free
-                wins = profile_windows(img, lp[on], normals[on], m, ns)
-                best = np.argmin(prof.cost(level, wins, 0, on), axis=1) - ns
-                target[on] += best[:, None] * normals[on]
-                offsets[on] = best
+                if on.any():
+                    wins = profile_windows(img, lp[on], normals[on], m, ns)
+                    best = np.argmin(prof.cost(level, wins, 0, on), axis=1) - ns
+                    target[on] += best[:, None] * normals[on]
+                    offsets[on] = best
                 if free.any():
                     cen = (lp[free][:, None, :] + grid[None, :, 0, None] * normals[free][:, None, :]
                            + grid[None, :, 1, None] * tang[free][:, None, :]).reshape(-1, 2)
@@ -399,7 +407,7 @@ class ActiveShapeModel:
                 history.append(step)
                 pts = new
                 shape = step.shape.copy()
-                if (np.abs(offsets) <= ns / 2).mean() >= 0.9 or step.n_moved == 0:
+                if (np.abs(offsets) <= ns / 2).mean() >= CONVERGED_FRACTION or step.n_moved == 0:
                     done = True
                     break
             converged.append(done)
@@ -531,27 +539,17 @@ def _residual(t_true: SimilarityTransform, t_init: SimilarityTransform) -> Simil
     return t_true.inverse().compose(t_init)
 
 
-def _init_residuals(frame, poses, records, box_map, eye_map, anchor) -> tuple[list, bool]:
-    """Residual transforms of the learnt initialisation on the detected training faces, and whether eyes help."""
-    by_box, by_eyes, box_where_eyes = [], [], []
+def _init_residuals(poses, records, box_map, eye_map, anchor) -> tuple[list, bool]:
+    """Residual transforms of the learnt box (and eye) starts on the detected training faces; whether eyes are used."""
+    by_box, by_eyes = [], []
     for i, det in records:
         e_box = _residual(poses[i], _from_box(box_map, det.box, anchor))
         by_box.append(e_box)
         if det.eyes is not None and eye_map[0] > 0:
             by_eyes.append(_residual(poses[i], _from_eyes(eye_map, det.eyes, anchor)))
-            box_where_eyes.append(e_box)
     if len(by_eyes) < 5:
         return by_box, False
-    error = lambda es: float(np.mean([_pose_error(e, frame) for e in es]))  # noqa: E731
-    if error(by_eyes) >= error(box_where_eyes):
-        return by_box, False
-    it = iter(by_eyes)
-    return [next(it) if det.eyes is not None else e for (_, det), e in zip(records, by_box)], True
-
-
-def _pose_error(e: SimilarityTransform, frame: FaceFrame) -> float:
-    """Mean point displacement (frame pixels) a reference → reference error transform causes."""
-    return float(np.linalg.norm(e(frame.reference) - frame.reference, axis=1).mean())
+    return by_box + by_eyes, True  # both starts are tried when fitting, so the cascade learns from both
 
 
 def _sample_starts(frame: FaceFrame, truths: np.ndarray, residuals, n_starts: int, rng) -> list[tuple[int, np.ndarray]]:

@@ -1,0 +1,80 @@
+"""``mien fit IMAGE``: fit the landmarks with the Active Shape Model, write them and/or an overlay picture."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from engine.errors import MienError
+
+HELP = "fit face landmarks to a photo with the Active Shape Model"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Register the fit options."""
+    p.add_argument("image", type=Path, help="the photo")
+    p.add_argument("-o", "--output", type=Path, default=None, help="write the landmarks (.pts/.ljson/.csv)")
+    p.add_argument("--show", type=Path, default=None, metavar="OUT.png", help="write the photo with the fitted points")
+    p.add_argument("--init-box", default=None, metavar="x,y,w,h", help="start from this face box instead of detecting")
+    p.add_argument("--model", type=Path, default=None, help="ASM model (.npz); default: the bundled one")
+    p.add_argument("--method", default=None, help="sdm (default: trained refinement) or classic (Cootes 1995)")
+
+
+def parse_box(text: str) -> tuple[float, float, float, float]:
+    """``"x,y,w,h"`` → a box with positive size."""
+    try:
+        box = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        box = ()
+    if len(box) != 4 or box[2] <= 0 or box[3] <= 0:
+        raise MienError(f"--init-box {text!r}: expected x,y,w,h with positive width and height")
+    return box  # type: ignore[return-value]
+
+
+def load_asm(path: Path | None):
+    """The model at ``path`` or the bundled default."""
+    from engine.asm import ActiveShapeModel, load_default_asm
+
+    return load_default_asm() if path is None else ActiveShapeModel.load(path)
+
+
+def draw_shape(image, shape, scheme):
+    """An 8-bit BGR copy of ``image`` with the scheme's contours and the points drawn on it."""
+    import cv2
+    import numpy as np
+
+    from engine.imageio import to_bgr8
+
+    out = to_bgr8(image).copy()
+    r = max(1, int(round(max(out.shape[:2]) / 300)))
+    pts = np.round(shape * 16).astype(np.int32)  # 4 fractional bits for sub-pixel drawing
+    for c in scheme.contours:
+        cv2.polylines(out, [pts[list(c.indices)]], c.closed, (255, 200, 0), r, cv2.LINE_AA, shift=4)
+    for p in pts:
+        cv2.circle(out, (int(p[0]), int(p[1])), 16 * (r + 1), (0, 0, 255), -1, cv2.LINE_AA, shift=4)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fit, then write the outputs (nothing written on error)."""
+    from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
+    from engine.scheme import load_scheme
+    from engine.shapes_io import LANDMARK_EXTENSIONS, write_landmarks
+
+    if args.output is not None and args.output.suffix.lower() not in LANDMARK_EXTENSIONS:
+        raise MienError(f"{args.output}: unsupported landmark format; use .pts, .ljson or .csv")
+    if args.show is not None and args.show.suffix.lower() not in WRITE_EXTENSIONS:
+        raise MienError(f"{args.show}: unsupported image format; use one of {', '.join(WRITE_EXTENSIONS)}")
+    init = parse_box(args.init_box) if args.init_box else None
+    model = load_asm(args.model)
+    image = read_image(args.image)
+    result = model.fit(image, init, method=args.method)
+    scheme = load_scheme(model.scheme)
+    if args.output is not None:
+        write_landmarks(args.output, result.shape, scheme)
+    if args.show is not None:
+        write_image(args.show, draw_shape(image, result.shape, scheme))
+    if args.output is None and args.show is None:
+        for x, y in result.shape:
+            print(f"{x:.3f} {y:.3f}")
+    return 0

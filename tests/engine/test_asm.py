@@ -1,0 +1,153 @@
+"""Active Shape Model: synthetic recovery, pinned points, history, model files, detection failures, real accuracy."""
+
+import cv2
+import numpy as np
+import pytest
+
+from engine.asm import ActiveShapeModel, FitResult, constrain_shapes, load_default_asm
+from engine.dataset import labelled_images
+from engine.errors import FitError, ModelError
+from engine.imageio import read_image
+from engine.scheme import load_scheme
+from engine.shapes_io import load_shape, read_landmarks
+
+SCHEME = load_scheme("face78")
+
+
+def _drawn(shape: np.ndarray, size: int) -> np.ndarray:
+    """A synthetic 'face': the scheme's contours drawn bright on grey, pupils as dots, slightly blurred."""
+    img = np.full((size, size), 90, np.uint8)
+    pts = np.round(shape * 16).astype(np.int32)
+    for c in SCHEME.contours:
+        cv2.polylines(img, [pts[list(c.indices)]], c.closed, 230, 2, cv2.LINE_AA, shift=4)
+    for i in (68, 69):
+        cv2.circle(img, tuple(int(v) for v in pts[i]), 16 * 4, 20, -1, cv2.LINE_AA, shift=4)
+    return cv2.GaussianBlur(img, (0, 0), 1.0)
+
+
+@pytest.fixture(scope="module")
+def real_shapes():
+    from conftest import shared_path
+
+    items = labelled_images(shared_path("data", "faces", "helen-train"))[:60]
+    return [load_shape(it.landmarks, SCHEME)[0] for it in items], items
+
+
+@pytest.fixture(scope="module")
+def small_model(real_shapes):
+    """A small model trained on 40 helen-train faces at reduced settings (a few seconds)."""
+    _, items = real_shapes
+    return ActiveShapeModel.from_images(items[:40], n_detect=20, n_starts=1, cells=(12, 6), seed=1)
+
+
+def test_classic_search_recovers_a_drawn_shape_from_a_perturbed_start(real_shapes):
+    shapes, _ = real_shapes
+    size = 260
+    train = [(_drawn(s, size), s) for s in shapes[:40]]
+    model = ActiveShapeModel.from_images(train, refine=False, n_detect=0)
+    assert model.methods == ("classic",)
+    errors_before, errors_after = [], []
+    for truth in shapes[40:50]:
+        c = truth.mean(axis=0)
+        start = (truth - c) * 1.06 + c + [4.0, -3.0]
+        result = model.fit(_drawn(truth, size), start)
+        errors_before.append(np.linalg.norm(start - truth, axis=1).mean())
+        errors_after.append(np.linalg.norm(result.shape - truth, axis=1).mean())
+    assert np.mean(errors_after) < 0.62 * np.mean(errors_before)  # measured 0.55 (along-normal search only)
+
+
+def test_history_is_complete_and_starts_at_the_init(small_model, real_shapes, helen_train):
+    _, items = real_shapes
+    image = read_image(items[45].image)
+    box = (40.0, 40.0, 140.0, 140.0)
+    r = small_model.fit(image, box, method="classic")
+    assert isinstance(r, FitResult) and r.method == "classic"
+    np.testing.assert_array_equal(r.history[0].shape, r.init_shape)
+    assert r.history[0].iteration == 0
+    levels = [s.level for s in r.history[1:]]
+    assert levels == sorted(levels, reverse=True) and set(levels) == set(range(small_model.n_levels))
+    for level in range(small_model.n_levels):  # iterations of each level are numbered 1, 2, … without gaps
+        its = [s.iteration for s in r.history if s.level == level and s.iteration > 0]
+        assert its == list(range(1, len(its) + 1))
+    assert len(r.converged) == small_model.n_levels
+    np.testing.assert_array_equal(r.history[-1].shape, r.shape)
+    assert all(s.b.shape == (small_model.pdm.n_modes,) for s in r.history)
+    r2 = small_model.fit(image, box, method="sdm")
+    assert [s.level for s in r2.history] == [0] + list(range(small_model.refiner.n_stages))
+    np.testing.assert_array_equal(r2.history[-1].shape, r2.shape)
+    assert r2.quality.shape == (78,) and (r2.quality >= 0).all()
+
+
+@pytest.mark.parametrize("method", ["sdm", "classic"])
+def test_pinned_points_stay_exactly_where_pinned(small_model, real_shapes, method, helen_train):
+    shapes, items = real_shapes
+    image = read_image(items[50].image)
+    truth = shapes[50]
+    free = small_model.fit(image, (40.0, 40.0, 140.0, 140.0), method=method)
+    pinned = {36: tuple(truth[36]), 45: tuple(truth[45]), 8: tuple(truth[8] + [0.0, 3.0])}
+    r = small_model.fit(image, free.shape, pinned=pinned, method=method)
+    for i, xy in pinned.items():
+        assert tuple(r.shape[i]) == xy
+        assert all(tuple(s.shape[i]) == xy for s in r.history)
+    # The rest follows: the eye region moved towards the pinned corners (closer to the truth than the free fit).
+    eyes = list(range(37, 45))
+    assert np.linalg.norm(r.shape[eyes] - truth[eyes], axis=1).mean() < \
+        np.linalg.norm(free.shape[eyes] - truth[eyes], axis=1).mean() + 0.5
+
+
+def test_pinned_index_out_of_range_is_refused(small_model):
+    with pytest.raises(FitError, match="pinned"):
+        small_model.fit(np.zeros((100, 100), np.uint8), (10, 10, 80, 80), pinned={78: (1.0, 2.0)})
+
+
+def test_constrain_keeps_plausible_shapes_and_fixes_implausible_ones(small_model, real_shapes):
+    shapes, _ = real_shapes
+    truth = shapes[55]
+    out, b = constrain_shapes(small_model.pdm, truth)
+    scale = np.linalg.norm(truth[36] - truth[45])
+    assert np.linalg.norm(out - truth, axis=1).mean() < 0.05 * scale
+    broken = truth.copy()
+    broken[8] += [0.0, 0.6 * scale]  # chin dragged far down
+    fixed, _ = constrain_shapes(small_model.pdm, broken)
+    assert np.linalg.norm(fixed[8] - truth[8]) < 0.5 * np.linalg.norm(broken[8] - truth[8])
+
+
+def test_save_load_round_trip_and_foreign_files(small_model, real_shapes, tmp_path):
+    _, items = real_shapes
+    path = tmp_path / "asm.npz"
+    small_model.save(path)
+    loaded = ActiveShapeModel.load(path)
+    image = read_image(items[46].image)
+    a = small_model.fit(image, (40.0, 40.0, 140.0, 140.0))
+    b = loaded.fit(image, (40.0, 40.0, 140.0, 140.0))
+    np.testing.assert_allclose(a.shape, b.shape, atol=1e-6)
+    assert loaded.methods == small_model.methods and loaded.use_eyes == small_model.use_eyes
+    small_model.pdm.save(tmp_path / "pdm.npz")
+    with pytest.raises(ModelError, match="expected a 'asm' model"):
+        ActiveShapeModel.load(tmp_path / "pdm.npz")
+    (tmp_path / "junk.npz").write_bytes(b"\x80\x04not a model")
+    with pytest.raises(ModelError, match="pickle"):
+        ActiveShapeModel.load(tmp_path / "junk.npz")
+
+
+def test_no_face_raises_fit_error():
+    model = load_default_asm()
+    with pytest.raises(FitError, match="no face"):
+        model.fit(np.full((240, 320, 3), 128, np.uint8))
+
+
+def test_default_model_beats_the_mean_shape_start_on_helen_test(helen_test):
+    model = load_default_asm()
+    init_err, fit_err = [], []
+    for item in labelled_images(helen_test)[:30]:
+        image, truth = read_image(item.image), read_landmarks(item.landmarks)
+        d = np.linalg.norm(truth[36] - truth[45])
+        box = model.centre_box(image.shape)
+        from engine.detect import detect_face
+
+        det = detect_face(image)
+        r = model.fit(image, det if det is not None else box)
+        init_err.append(np.linalg.norm(r.init_shape[:68] - truth, axis=1).mean() / d)
+        fit_err.append(np.linalg.norm(r.shape[:68] - truth, axis=1).mean() / d)
+    assert np.mean(fit_err) < 0.6 * np.mean(init_err)
+    assert np.mean(fit_err) < 0.06  # measured 0.044 on these 30 faces (mean-shape start: 0.121)

@@ -1,0 +1,89 @@
+"""NME, the evaluation summary and the fit / eval-asm / train-asm CLIs (one-line errors, exit 2)."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from engine.asm_eval import INTERIOR_23, FaceScore, nme, summarise
+from engine.cli import main
+from engine.dataset import labelled_images
+from engine.errors import DatasetError
+from engine.shapes_io import read_landmarks
+
+
+def test_nme_is_mean_error_over_outer_eye_corner_distance(rng):
+    truth = rng.uniform(0, 100, (68, 2))
+    truth[36], truth[45] = (10.0, 50.0), (50.0, 80.0)  # 50 px apart
+    pred = truth + [3.0, 4.0]  # every point 5 px off
+    assert nme(pred, truth) == pytest.approx(0.1)
+    pred2 = truth.copy()
+    pred2[0] += [0.0, 68 * 0.5]  # one point 34 px off → mean 0.5 px
+    assert nme(pred2, truth) == pytest.approx(0.01)
+    assert nme(pred2, truth, INTERIOR_23) == 0.0  # point 0 (jaw) is not interior
+
+
+def test_interior_points_are_the_23_named_ones():
+    assert len(INTERIOR_23) == 23 == len(set(INTERIOR_23))
+    assert {31, 33, 35, 36, 51, 54, 57, 62, 66} <= set(INTERIOR_23) and 0 not in INTERIOR_23
+
+
+def test_summary_counts_failures_and_misses():
+    scores = [FaceScore("a", 0.05, 0.03, True, 10.0, 5.0), FaceScore("b", 0.20, 0.15, False, 12.0, 7.0),
+              FaceScore("c", 0.07, 0.04, True, 11.0, 6.0), FaceScore("d", 0.04, 0.02, True, 30.0, 9.0)]
+    s = summarise(scores)
+    assert s["n"] == 4 and s["detector_misses"] == 1
+    assert s["failure_rate"] == 0.25 and s["failure_rate_detected"] == 0.0
+    assert s["nme_mean"] == pytest.approx(0.09) and s["nme_median"] == pytest.approx(0.06)
+    assert s["nme_mean_detected"] == pytest.approx(0.16 / 3)
+    assert s["detect_ms_median"] == 11.5 and s["fit_ms_median"] == 6.5
+    with pytest.raises(DatasetError):
+        summarise([])
+
+
+def test_fit_cli_writes_landmarks_and_overlay(helen_test, tmp_path):
+    item = labelled_images(helen_test)[3]
+    out, show = tmp_path / "face.pts", tmp_path / "face.png"
+    assert main(["fit", str(item.image), "-o", str(out), "--show", str(show)]) == 0
+    shape, truth = read_landmarks(out), read_landmarks(item.landmarks)
+    assert shape.shape == (78, 2)
+    assert nme(shape[:68], truth) < 0.15
+    overlay = cv2.imread(str(show))
+    assert overlay.shape[:2] == cv2.imread(str(item.image)).shape[:2]
+    assert ((overlay[..., 2] > 200) & (overlay[..., 1] < 60)).any()  # red landmark dots drawn
+
+
+def test_fit_cli_blank_image_exits_2_unless_a_box_is_given(tmp_path, capsys):
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((200, 200, 3), 128, np.uint8))
+    out = tmp_path / "blank.pts"
+    assert main(["fit", str(blank), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no face found" in err[0]
+    assert not out.exists()
+    assert main(["fit", str(blank), "-o", str(out), "--init-box", "40,40,120,120"]) == 0
+    assert read_landmarks(out).shape == (78, 2)
+    assert main(["fit", str(blank), "--init-box", "40,40,-5,120"]) == 2
+
+
+def test_eval_asm_json_keys(helen_test, capsys):
+    assert main(["eval-asm", str(helen_test), "--json", "--limit", "4"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("n", "nme_mean", "nme_median", "nme_interior23", "failure_rate", "detector_misses",
+                "detect_ms_median", "fit_ms_median"):
+        assert key in out
+    assert out["n"] == 4 and 0 < out["nme_mean"] < 0.2
+
+
+def test_train_asm_cli_on_a_small_set(helen_train, tmp_path, capsys):
+    # 12 faces copied by link, classic only: checks the command end to end, not accuracy.
+    folder = tmp_path / "faces"
+    folder.mkdir()
+    for item in labelled_images(helen_train)[:12]:
+        (folder / item.image.name).symlink_to(item.image)
+        (folder / item.landmarks.name).symlink_to(item.landmarks)
+    model = tmp_path / "m.npz"
+    assert main(["train-asm", str(folder), "-o", str(model), "--classic-only"]) == 0
+    assert model.exists() and "trained on 12 faces" in capsys.readouterr().out
+    assert main(["train-asm", str(tmp_path / "nothing"), "-o", str(model)]) == 2
