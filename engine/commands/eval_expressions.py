@@ -1,0 +1,42 @@
+"""``mien eval-expressions DATASET [--test DATASET] [--json]``: landmark NME of expression prediction per method."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+HELP = "leave-one-person-out (or train/test) landmark NME of expression prediction: none, mean-delta, paper, transfer"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Register the eval-expressions options."""
+    p.add_argument("dataset", type=Path, help="training dataset <person>/<expression>.pts")
+    p.add_argument("--test", type=Path, default=None, help="separate test dataset (default: leave-one-person-out)")
+    p.add_argument("--scheme", default=None, help="landmark scheme (default: the dataset's, else face78)")
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object (NME as fractions)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate and print a table (or JSON)."""
+    from engine.dataset import Dataset
+    from engine.expression_eval import METHODS, evaluate
+    from engine.progress import text_progress
+
+    train = Dataset.open(args.dataset, args.scheme)
+    test = Dataset.open(args.test, train.scheme) if args.test is not None else None
+    result = evaluate(train, test, progress=None if args.json else text_progress("eval-expressions"))
+    if args.json:
+        print(json.dumps(result, sort_keys=True))
+        return 0
+    protocol = "train/test" if test is not None else "leave-one-person-out"
+    print(f"NME (% of outer-eye-corner distance), {protocol}, {result['n_pairs']['from_any']} pairs")
+    print(f"{'':<22}" + "".join(f"{m:>12}" for m in METHODS))
+    for key in ("from_neutral", "from_any"):
+        print(f"{key:<22}" + "".join(f"{100 * result[key][m]:>11.2f}%" for m in METHODS))
+    for e, per in result["per_expression"].items():
+        row = per["from_any"]
+        if row["none"] is None:
+            continue
+        print(f"  → {e:<18}" + "".join(f"{100 * row[m]:>11.2f}%" for m in METHODS))
+    return 0

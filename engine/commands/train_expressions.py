@@ -1,0 +1,39 @@
+"""``mien train-expressions DATASET -o MODEL.npz``: train the HOSVD expression model on a ``<person>/<expression>`` set."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "train the expression model (HOSVD of person × expression × shape) from a <person>/<expression>.pts dataset"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Register the train-expressions options."""
+    p.add_argument("dataset", type=Path, help="dataset folder <person>/<expression>.pts (68-point files derive face78)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="model file to write (.npz)")
+    p.add_argument("--scheme", default=None, help="landmark scheme (default: the dataset's, else face78)")
+    p.add_argument("--person-rank", type=int, default=None, help="rank of the person mode of the HOSVD")
+    p.add_argument("--regularisation", type=float, default=None,
+                   help="fix λ of the person-vector prior instead of cross-validating it")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train, save atomically and print a one-line summary."""
+    from engine.dataset import Dataset
+    from engine.expression import ExpressionModel
+    from engine.progress import text_progress
+
+    dataset = Dataset.open(args.dataset, args.scheme)
+    options = {}
+    if args.person_rank is not None:
+        options["person_rank"] = args.person_rank
+    if args.regularisation is not None:
+        options["regularisation"] = args.regularisation
+    model = ExpressionModel.from_dataset(dataset, progress=text_progress("train-expressions"), **options)
+    model.save(args.output)
+    n_cells = model.imputed.size
+    print(f"{args.output}: {model.scheme} expression model, {len(model.people)} people, "
+          f"{int(model.imputed.sum())}/{n_cells} cells imputed, λ(paper) = {model.regularisation['paper']:g}, "
+          f"deviation scale = {model.regularisation['deviation_scale']:g}, {args.output.stat().st_size / 1e6:.2f} MB")
+    return 0
