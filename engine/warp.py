@@ -10,8 +10,8 @@ clamping) and applied with one ``cv2.remap`` (border: replicate).
   cached; around each target point the map is corrected by its (known) error at that point, feathered over
   :data:`FAST_PATCH_RADIUS` px; bilinear image resampling — live previews;
 * exact path (``exact=True``): nodes every :data:`EXACT_OUTER_SPACING` px over the image and every 1–4 px (by face
-  size) over the face region, the RBF itself (float64) at every pixel within :data:`EXACT_PATCH_RADIUS` px of a
-  target point, bicubic image resampling — final renders. Measured within 0.035 px of the RBF at every pixel on
+  size) over the face region, the RBF itself (float64) at every pixel within :data:`EXACT_PATCH_CELLS` node spacings of
+  a target point, bicubic image resampling — final renders. Measured within 0.035 px of the RBF at every pixel on
   face-like fields (``mien bench warp``: ``exact_max_dev_px``; the test suite checks ≤ 0.05 px);
 * ``exact="pixel"``: the RBF evaluated at every pixel (float64, chunked) — the reference, slow at 12 MP.
 
@@ -50,7 +50,8 @@ EVAL_CHUNK = 2048
 #: Around each target point, pixels within this radius (px) get the RBF evaluated exactly, feathered into the
 #: grid's map: the kernels are least smooth at their centres, where bilinear interpolation of the map errs most.
 FAST_PATCH_RADIUS = 4
-EXACT_PATCH_RADIUS = 16
+#: Exact path: the RBF itself at every pixel within this many face-region node spacings of a target point.
+EXACT_PATCH_CELLS = 4
 #: After damping, the map's Jacobian determinant stays at least this (1 = area-preserving, ≤ 0 = fold-over).
 JACOBIAN_FLOOR = 0.1
 #: Bisection steps when damping a folding displacement (precision 2⁻ⁿ of the displacement).
@@ -221,7 +222,7 @@ class Warper:
         every = np.vstack([self.fixed_points, self.source_shape])
         offset = every.mean(axis=0)
         self.frame = (offset, float(np.sqrt(((every - offset) ** 2).sum(axis=1).mean())) or 1.0)
-        self._src_image, self._restore = _remap_layout(self.image)
+        self._layouts: dict[int, tuple] = {}
         self._fast = None
         if precompute:
             self._prepare_fast()
@@ -230,6 +231,7 @@ class Warper:
     def _prepare_fast(self):
         if self._fast is not None:
             return self._fast
+        self._layouts.setdefault(cv2.INTER_LINEAR, _remap_layout(self.image, cv2.INTER_LINEAR))
         grid = _Grid(self.height, self.width, FAST_SPACING)
         offset, norm = self.frame
         u = (grid.nodes() - offset) / norm
@@ -280,7 +282,7 @@ class Warper:
         least smooth and the grid's bilinear interpolation errs most), with feathering weights."""
         ys, xs, weight = patch_pixels(target, radius, self.height, self.width)
         pts = np.column_stack([xs, ys]).astype(np.float64)
-        values = (pts + tform.displacement(pts, dtype=dtype)).astype(np.float32)
+        values = (pts + tform.displacement(pts, dtype=dtype, chunk=EVAL_CHUNK)).astype(np.float32)
         return _Patches(ys, xs, weight, values)
 
     def _residual_patches(self, grid: _Grid, coarse: np.ndarray, target: np.ndarray, radius: int) -> _Patches:
@@ -325,7 +327,8 @@ class Warper:
             if x1 > x0 and y1 > y0:
                 roi_grid = _Grid(y1 - y0, x1 - x0, self.exact_spacing())
                 roi = (x0, y0, roi_grid, self._grid_map(tform, roi_grid, (x0, y0), EXACT_DTYPE))
-            patches = self._patches(tform, target, EXACT_PATCH_RADIUS, np.float64)
+            radius = EXACT_PATCH_CELLS * (roi[2].spacing if roi is not None else 1)
+            patches = self._patches(tform, target, radius, np.float64)
         min_jac, fraction = jacobian_stats(coarse, grid.spacing)
         if roi is not None:
             roi_jac, roi_fraction = jacobian_stats(roi[3], roi[2].spacing)
@@ -333,7 +336,7 @@ class Warper:
             fraction = max(fraction, roi_fraction * roi[2].height * roi[2].width / (self.height * self.width))
         if exact is True and len(patches.xs):
             # Folds that start within two grid cells of a control point: check the analytic Jacobian there.
-            t = max(0.0, 1.0 - 2.0 * (roi[2].spacing if roi else grid.spacing) / EXACT_PATCH_RADIUS)
+            t = max(0.0, 1.0 - 2.0 / EXACT_PATCH_CELLS)
             near = patches.weight >= t * t * (3.0 - 2.0 * t)
             jac = tform.jacobian(np.column_stack([patches.xs[near], patches.ys[near]]).astype(np.float64))
             if len(jac):
@@ -392,7 +395,10 @@ class Warper:
             used = self.source_shape + lo * (target - self.source_shape)
         full = self._assemble(maps)
         interpolation = cv2.INTER_LINEAR if exact is False else cv2.INTER_CUBIC
-        image = self._restore(_remap(self._src_image, full, interpolation))
+        if interpolation not in self._layouts:
+            self._layouts[interpolation] = _remap_layout(self.image, interpolation)
+        src, restore = self._layouts[interpolation]
+        image = restore(_remap(src, full, interpolation))
         return WarpResult(image, bool(asked.min_jacobian <= 0), asked.min_jacobian, asked.foldover_fraction,
                           full[..., 0], full[..., 1], damping, maps.min_jacobian, used, maps.tform)
 
@@ -468,10 +474,11 @@ def _check_image(image) -> np.ndarray:
     return image
 
 
-def _remap_layout(image: np.ndarray):
+def _remap_layout(image: np.ndarray, interpolation: int):
     """The image in the layout cv2.remap is fastest on, and a function turning a remapped result back."""
-    if image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8:
-        # OpenCV's remap has SIMD paths for 1 and 4 channels, not 3: BGRA is ~3× faster, even with the conversions.
+    if image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8 and interpolation == cv2.INTER_LINEAR:
+        # OpenCV's bilinear remap has SIMD paths for 1 and 4 channels, not 3: BGRA is ~3× faster, conversions
+        # included (not so for bicubic, where BGR is faster).
         return cv2.cvtColor(image, cv2.COLOR_BGR2BGRA), lambda out: cv2.cvtColor(out, cv2.COLOR_BGRA2BGR)
     if image.ndim == 3 and image.shape[2] == 1:
         return np.ascontiguousarray(image[:, :, 0]), lambda out: out[:, :, None]

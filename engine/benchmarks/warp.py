@@ -106,14 +106,20 @@ def run(args) -> dict:
             out["exact_max_dev_px"] = float(edev.max())
             out["min_jacobian"] = float(fast.min_jacobian)
         else:
+            # Per-pixel truth on samples: 200k pixels of the face region and 100k anywhere in the image.
             rng = np.random.default_rng(0)
-            ys, xs = np.nonzero(_face_mask(source, h, w))
-            pick = rng.choice(len(ys), size=min(len(ys), 200_000), replace=False)
-            ys, xs = ys[pick], xs[pick]
+            fy, fx = np.nonzero(_face_mask(source, h, w))
+            pick = rng.choice(len(fy), size=min(len(fy), 200_000), replace=False)
+            ys = np.concatenate([fy[pick], rng.integers(0, h, 100_000)])
+            xs = np.concatenate([fx[pick], rng.integers(0, w, 100_000)])
             truth = exact.transform(np.column_stack([xs, ys]).astype(np.float64))
-            out["fast_12mp_face_mean_dev_px"] = float(_deviation(fast, truth[:, 0], truth[:, 1], ys, xs).mean())
+            face = np.arange(len(ys)) < len(pick)
+            dev = _deviation(fast, truth[:, 0], truth[:, 1], ys, xs)
+            out["fast_12mp_face_mean_dev_px"] = float(dev[face].mean())
+            out["fast_12mp_mean_dev_px"] = float(dev[~face].mean())
+            out["fast_12mp_p99_dev_px"] = float(np.percentile(dev[~face], 99))
             edev = _deviation(exact, truth[:, 0], truth[:, 1], ys, xs)
-            out["exact_12mp_face_max_dev_px"] = float(edev.max())
+            out["exact_12mp_max_dev_px"] = float(edev.max())
     return out
 
 
