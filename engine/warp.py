@@ -36,8 +36,11 @@ from engine.errors import ImageError, MienError, ShapeError
 from engine.rbf import DEFAULT_KERNEL, RBFTransform, get_kernel, squared_distances
 from engine.validation import check_shape
 
-#: Grid spacing (px) of the fast path's map nodes.
+#: Grid spacing (px) of the fast path's map nodes; beyond the face box (the outer ring + margin), when that box is
+#: less than FAST_SPLIT_FRACTION of the image, every FAST_OUTER_SPACING px.
 FAST_SPACING = 8
+FAST_OUTER_SPACING = 32
+FAST_SPLIT_FRACTION = 0.7
 #: The exact path: nodes every EXACT_OUTER_SPACING px over the image, and over the face region every
 #: face size / EXACT_FACE_PX_PER_SPACING px (1 … EXACT_MAX_SPACING), the RBF in EXACT_DTYPE there (float32 is
 #: within 0.003 px of float64 on face-like fields; the patches around the control points stay float64).
@@ -228,48 +231,90 @@ class Warper:
             self._prepare_fast()
 
     # -- the fast grid, cached ------------------------------------------------------------------------------------
-    def _prepare_fast(self):
+    def _prepare_fast(self) -> "_FastGrids":
+        """The fast path's node grids with everything that does not depend on the target (built once)."""
         if self._fast is not None:
             return self._fast
         self._layouts.setdefault(cv2.INTER_LINEAR, _remap_layout(self.image, cv2.INTER_LINEAR))
-        grid = _Grid(self.height, self.width, FAST_SPACING)
-        offset, norm = self.frame
-        u = (grid.nodes() - offset) / norm
-        fixed_u = (self.fixed_points - offset) / norm
-        h = self.scale / norm
-        cols = self._kernel.phi(squared_distances(u, fixed_u, np.float32), h) if len(fixed_u) else None
+        box = None
+        if self.anchors:
+            ring = face_ring(self.source_shape, factor=RING_FACTORS[-1])
+            lo = np.clip(np.floor(ring.min(axis=0)) - 2 * FAST_OUTER_SPACING, 0, [self.width, self.height])
+            hi = np.clip(np.ceil(ring.max(axis=0)) + 2 * FAST_OUTER_SPACING, 0, [self.width, self.height])
+            x0, y0, x1, y1 = (int(v) for v in (*lo, *hi))
+            if (x1 - x0) * (y1 - y0) < FAST_SPLIT_FRACTION * self.width * self.height:
+                box = (x0, y0, x1, y1)
+        if box is None:
+            self._fast = _FastGrids(self._node_cache(_Grid(self.height, self.width, FAST_SPACING)), None)
+        else:
+            # Beyond the outer ring the map is within ~0.1 px of the identity and smooth: sparse nodes there.
+            x0, y0, x1, y1 = box
+            self._fast = _FastGrids(self._node_cache(_Grid(self.height, self.width, FAST_OUTER_SPACING)),
+                                    self._node_cache(_Grid(y1 - y0, x1 - x0, FAST_SPACING), (x0, y0)))
+        return self._fast
+
+    def _node_cache(self, grid: _Grid, offset=(0, 0)) -> "_NodeCache":
+        offset_n, norm = self.frame
+        nodes = grid.nodes() + offset
+        u = (nodes - offset_n) / norm
+        fixed_u = (self.fixed_points - offset_n) / norm
+        cols = self._kernel.phi(squared_distances(u, fixed_u, np.float32), self.scale / norm) if len(fixed_u) else None
         left = np.empty((len(u), 4), dtype=np.float32)  # [u, v, |u|², 1] so r² to new centres is one product
         left[:, :2] = u
         left[:, 2] = (u * u).sum(axis=1)
         left[:, 3] = 1.0
-        base = grid.nodes().astype(np.float32).reshape(grid.ny, grid.nx, 2)
-        self._fast = (grid, u.astype(np.float32), left, cols, base)
-        return self._fast
+        base = nodes.astype(np.float32).reshape(grid.ny, grid.nx, 2)
+        return _NodeCache(grid, tuple(offset), u.astype(np.float32), left, cols, base)
 
-    def _fast_map(self, tform: RBFTransform) -> np.ndarray:
-        """(ny, nx, 2) float32 absolute map at the fast grid's nodes."""
-        grid, u, left, cols, base = self._prepare_fast()
+    def _cached_map(self, tform: RBFTransform, cache: "_NodeCache") -> np.ndarray:
+        """(ny, nx, 2) float32 absolute map at a cached grid's nodes."""
         n_fixed = len(self.fixed_points)
         idx = tform.source_index
         fixed_sel, new_sel = idx < n_fixed, idx >= n_fixed
         w = tform.weights.astype(np.float32)
-        disp = u @ tform.affine[:2].astype(np.float32)
+        disp = cache.u @ tform.affine[:2].astype(np.float32)
         disp += tform.affine[2].astype(np.float32)
         if fixed_sel.any():
             if fixed_sel.sum() == n_fixed:
-                disp += cols @ w[fixed_sel]
+                disp += cache.cols @ w[fixed_sel]
             else:
-                disp += cols[:, idx[fixed_sel]] @ w[fixed_sel]
+                disp += cache.cols[:, idx[fixed_sel]] @ w[fixed_sel]
         if new_sel.any():
             c = tform.normalised(tform.centres[new_sel])
             right = np.empty((4, len(c)), dtype=np.float32)
             right[:2] = -2.0 * c.T
             right[2] = 1.0
             right[3] = (c * c).sum(axis=1)
-            r2 = left @ right  # the kernels clamp r² ≥ 0 themselves
+            r2 = cache.left @ right  # the kernels clamp r² ≥ 0 themselves
             disp += self._kernel.phi(r2, tform.scale / tform.norm) @ w[new_sel]
         disp *= np.float32(tform.norm)
-        return base + disp.reshape(base.shape)
+        return cache.base + disp.reshape(cache.base.shape)
+
+    def _in_face_box(self, target: np.ndarray) -> bool:
+        """Whether every target point lies well inside the fast path's dense face box."""
+        inner = self._prepare_fast().inner
+        (x0, y0), g = inner.offset, inner.grid
+        margin = FAST_PATCH_RADIUS + FAST_SPACING
+        return bool(((target >= [x0 + margin, y0 + margin])
+                     & (target <= [x0 + g.width - margin, y0 + g.height - margin])).all())
+
+    def _fast_maps(self, tform: RBFTransform, target: np.ndarray):
+        """(grid, coarse map, roi or None, patches) of the fast path."""
+        fast = self._prepare_fast()
+        roi = None
+        if fast.inner is None:
+            cache = fast.outer
+        else:
+            if not self._in_face_box(target):  # a target point left the face box: dense nodes everywhere
+                grid = _Grid(self.height, self.width, FAST_SPACING)
+                coarse = self._grid_map(tform, grid)
+                return grid, coarse, None, self._residual_patches(grid, coarse, (0, 0), target)
+            cache = fast.inner
+            roi = (*cache.offset, cache.grid, self._cached_map(tform, cache))
+        coarse = self._cached_map(tform, fast.outer)
+        local_grid, local_map = (fast.outer.grid, coarse) if roi is None else (roi[2], roi[3])
+        patches = self._residual_patches(local_grid, local_map, cache.offset, target)
+        return fast.outer.grid, coarse, roi, patches
 
     def _grid_map(self, tform: RBFTransform, grid: _Grid, offset=(0, 0), dtype=np.float64) -> np.ndarray:
         """(ny, nx, 2) float32 absolute map at ``grid``'s nodes (shifted by ``offset``), RBF in ``dtype``."""
@@ -285,11 +330,11 @@ class Warper:
         values = (pts + tform.displacement(pts, dtype=dtype, chunk=EVAL_CHUNK)).astype(np.float32)
         return _Patches(ys, xs, weight, values)
 
-    def _residual_patches(self, grid: _Grid, coarse: np.ndarray, target: np.ndarray, radius: int) -> _Patches:
+    def _residual_patches(self, grid: _Grid, coarse: np.ndarray, offset, target: np.ndarray) -> _Patches:
         """Feathered corrections around each target point by the grid map's error *at* that point, which needs no
         kernel evaluation: the RBF sends each target point to its source point exactly."""
-        ys, xs, weight, nearest = patch_pixels(target, radius, self.height, self.width, nearest=True)
-        residual = (self.source_shape - grid.sample(coarse, target)).astype(np.float32)  # (n, 2)
+        ys, xs, weight, nearest = patch_pixels(target, FAST_PATCH_RADIUS, self.height, self.width, nearest=True)
+        residual = (self.source_shape - grid.sample(coarse, target - offset)).astype(np.float32)  # (n, 2)
         return _Patches(ys, xs, weight, residual[nearest], additive=True)
 
     def exact_spacing(self) -> int:
@@ -312,9 +357,7 @@ class Warper:
         tform = self.transform(target)
         roi = None
         if exact is False:
-            grid = self._prepare_fast()[0]
-            coarse = self._fast_map(tform)
-            patches = self._residual_patches(grid, coarse, target, FAST_PATCH_RADIUS)
+            grid, coarse, roi, patches = self._fast_maps(tform, target)
         elif exact == "pixel":
             grid = _Grid(self.height, self.width, 1)
             coarse = self._grid_map(tform, grid)
@@ -401,6 +444,25 @@ class Warper:
         image = restore(_remap(src, full, interpolation))
         return WarpResult(image, bool(asked.min_jacobian <= 0), asked.min_jacobian, asked.foldover_fraction,
                           full[..., 0], full[..., 1], damping, maps.min_jacobian, used, maps.tform)
+
+
+@dataclass(frozen=True)
+class _NodeCache:
+    """A grid of map nodes (image offset ``offset``) with their normalised coordinates and the fixed anchors'
+    kernel columns, float32."""
+
+    grid: _Grid
+    offset: tuple
+    u: np.ndarray
+    left: np.ndarray
+    cols: np.ndarray | None
+    base: np.ndarray
+
+
+@dataclass(frozen=True)
+class _FastGrids:
+    outer: _NodeCache  # the whole image (every FAST_SPACING px, or FAST_OUTER_SPACING when ``inner`` is set)
+    inner: _NodeCache | None  # the face box, every FAST_SPACING px
 
 
 @dataclass(frozen=True)

@@ -137,6 +137,25 @@ def test_exact_path_is_within_005_px_of_the_rbf_at_every_pixel(face, scheme):
     assert dev.mean() < 0.25
 
 
+def test_small_face_in_a_large_photo_fast_path_matches_per_pixel_rbf(face, scheme, monkeypatch):
+    # Face box ≪ image: the fast path uses sparse nodes beyond the outer ring; it must stay close to the RBF.
+    big_h, big_w = 900, 1000
+    shifted = face + [400, 300]
+    warper = Warper(np.zeros((big_h, big_w), np.uint8), shifted)
+    target = smile(shifted, scheme, amount=1.5)
+    fast, truth = warper.warp(target), warper.warp(target, exact="pixel")
+    dev = np.hypot(fast.map_x - truth.map_x, fast.map_y - truth.map_y)
+    assert dev.mean() < 0.05 and np.percentile(dev, 99.9) < 0.5
+    sampled = np.column_stack([bilinear(fast.map_x, target), bilinear(fast.map_y, target)])
+    assert np.hypot(*(sampled - shifted).T).max() < 0.5
+    # A target leaving the face box takes the uncached route (dense nodes everywhere), as accurate.
+    monkeypatch.setattr(Warper, "_in_face_box", lambda self, target: False)
+    dense = warper.warp(target)
+    dev = np.hypot(dense.map_x - truth.map_x, dense.map_y - truth.map_y)
+    assert dev.mean() < 0.05 and np.percentile(dev, 99.9) < 0.5
+    assert np.abs(dense.map_x - fast.map_x).max() > 1e-3  # it did take the other route
+
+
 def test_far_background_is_unchanged(face, scheme, rng):
     big_h, big_w = 600, 700
     shifted = face + [200, 120]
