@@ -58,6 +58,7 @@ ACTIONS: tuple[ActionSpec, ...] = (
     ActionSpec("edit_mode", "&Edit mode", ("E",), "Clicks select; drag a box to select several", "&Label", "label"),
     ActionSpec("toggle_labels", "Show point &numbers", ("L",), "Show or hide point numbers", "&View", "label"),
     ActionSpec("fit_to_window", "&Fit to window", ("F", "Ctrl+0"), "Show the whole photo", "&View", "label"),
+    ActionSpec("fit_to_points", "&Zoom to landmarks", ("Z",), "Zoom onto the placed landmarks", "&View", "label"),
     ActionSpec("nudge_left", "Nudge left", ("Left",), "", "", "label", "nudge", ("left", False)),
     ActionSpec("nudge_right", "Nudge right", ("Right",), "", "", "label", "nudge", ("right", False)),
     ActionSpec("nudge_up", "Nudge up", ("Up",), "", "", "label", "nudge", ("up", False)),

@@ -68,6 +68,8 @@ class LabelCanvasView(QGraphicsView):
         self.setResizeAnchor(QGraphicsView.ViewportAnchor.AnchorViewCenter)
         self.setBackgroundBrush(style.CANVAS_BACKGROUND)
         self.setMouseTracking(True)
+        self.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)  # pan with Space/middle-drag
+        self.setVerticalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         self._pixmap = self.scene().addPixmap(QPixmap())
         self._pixmap.setTransformationMode(Qt.TransformationMode.SmoothTransformation)
@@ -110,7 +112,7 @@ class LabelCanvasView(QGraphicsView):
                 self._markers.append(m)
             doc.add_observer(self._on_change)
             self._refresh()
-        self.fit_to_window()
+        self.fit_to_points()
 
     def _on_change(self, what: str) -> None:
         if what in ("points", "selection"):
@@ -158,6 +160,19 @@ class LabelCanvasView(QGraphicsView):
             return
         self.fitInView(rect, Qt.AspectRatioMode.KeepAspectRatio)
         self._fitted = True
+
+    def fit_to_points(self, margin: float = 0.35) -> None:
+        """Zoom onto the positioned landmarks (with ``margin`` × their size around); the whole photo if none."""
+        doc = self.doc
+        pts = None if doc is None else np.array(doc.points)[[s in POSITIONED for s in doc.states]]
+        if pts is None or len(pts) < 2:
+            self.fit_to_window()
+            return
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = max(float((hi - lo).max()) * margin, 20.0)
+        self.fitInView(QRectF(lo[0] - pad, lo[1] - pad, hi[0] - lo[0] + 2 * pad, hi[1] - lo[1] + 2 * pad),
+                       Qt.AspectRatioMode.KeepAspectRatio)
+        self._fitted = False
 
     def zoom_by(self, factor: float, anchor: QPoint | None = None) -> None:
         """Zoom by ``factor`` (clamped) keeping the scene point under viewport position ``anchor`` in place."""

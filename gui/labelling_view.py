@@ -23,7 +23,7 @@ from gui.template_panel import TemplatePanel
 
 #: Buttons of the side panel (action names), two per row.
 PANEL_BUTTONS = ("skip_point", "toggle_occluded", "suggest_mirror", "suggest_derived", "accept_suggestions",
-                 "auto_fit", "delete_points", "fit_to_window")
+                 "auto_fit", "delete_points", "fit_to_window", "fit_to_points", "toggle_labels")
 
 LEGEND = ("<span style='color:#3cdc5a'>●</span> placed &nbsp; <span style='color:#ffa01e'>●</span> suggested "
           "&nbsp; <span style='color:#50aaff'>●</span> occluded &nbsp; <span style='color:#e65a5a'>●</span> skipped "
@@ -123,8 +123,8 @@ class LabellingView(QWidget):
         self.progress.setText(" · ".join(parts))
 
     def prepare_screenshot(self) -> None:
-        """Fit the photo before a screenshot."""
-        self.canvas.fit_to_window()
+        """Frame the landmarks (or the photo) before a screenshot."""
+        self.canvas.fit_to_points()
 
     def _need_doc(self) -> LandmarkDocument | None:
         if self.doc is None:
@@ -221,6 +221,10 @@ class LabellingView(QWidget):
     def fit_to_window(self) -> None:
         """Show the whole photo."""
         self.canvas.fit_to_window()
+
+    def fit_to_points(self) -> None:
+        """Zoom onto the placed landmarks."""
+        self.canvas.fit_to_points()
 
     def nudge(self, direction: str, fast: bool) -> None:
         """Move the selection by 1 px (10 px when ``fast``)."""

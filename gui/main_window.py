@@ -357,28 +357,23 @@ class MainWindow(QMainWindow):
         except MienError as exc:
             raise MienError(f"no ASM model ({exc}); train one with Dataset ▸ Train models…") from None
 
-    def train_models(self, jobs: tuple[str, ...] = ("asm", "expression")) -> TrainDialog | None:
-        """Train the models from this dataset in a worker thread with a cancellable progress dialog."""
+    def train_models(self, jobs: tuple[str, ...] = ("asm", "expression"),
+                     options: dict[str, dict] | None = None) -> TrainDialog | None:
+        """Train the models from this dataset in a worker thread with a cancellable progress dialog
+        (``options``: per job, keyword options of the engine constructors)."""
         if (ws := self._need_workspace()) is None:
             return None
         self.flush()
-        worker = TrainingWorker(ws.root, ws.scheme.name, jobs)
+        worker = TrainingWorker(ws.root, ws.scheme.name, jobs, options)
         dlg = TrainDialog(worker, self)
-        worker.finished.connect(lambda models, notes: self._trained(dlg, models, notes))
-        worker.failed.connect(lambda msg: self._train_ended(dlg, f"Training failed: {msg}"))
-        worker.cancelled.connect(lambda: self._train_ended(dlg, "Training cancelled; models unchanged."))
+        dlg.ended.connect(self._trained)
         self._training = dlg
         dlg.show()
         dlg.start()
         return dlg
 
-    def _trained(self, dlg: TrainDialog, models: dict, notes: list) -> None:
+    def _trained(self, models: dict, text: str) -> None:
         self.models.update(models)
-        self._train_ended(dlg, "; ".join(notes) or "nothing trained")
-
-    def _train_ended(self, dlg: TrainDialog, text: str) -> None:
-        dlg.outcome = text
-        dlg.close()
         self.say(text, 20000)
 
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt)

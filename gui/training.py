@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from PySide6.QtCore import QObject, QThread, Signal, Slot
+from PySide6.QtCore import QObject, Qt, QThread, Signal, Slot
 from PySide6.QtWidgets import QProgressDialog, QWidget
 
 from engine.errors import MienError
@@ -35,9 +35,11 @@ class TrainingWorker(QObject):
     failed = Signal(str)
     cancelled = Signal()
 
-    def __init__(self, root: Path, scheme: str, jobs: tuple[str, ...] = ("asm", "expression")) -> None:
+    def __init__(self, root: Path, scheme: str, jobs: tuple[str, ...] = ("asm", "expression"),
+                 options: dict[str, dict] | None = None) -> None:
         super().__init__()
         self.root, self.scheme, self.jobs = Path(root), scheme, jobs
+        self.options = options or {}  # per job: keyword options of the engine's from_… constructor
         self._cancel = False
 
     def cancel(self) -> None:
@@ -90,17 +92,24 @@ class TrainingWorker(QObject):
                     items.append((read_image(s.image), dataset.load_shape(person, expr)[0]))
             if len(items) < 2:
                 raise MienError(f"needs at least 2 labelled photos; the dataset has {len(items)}")
-            return ActiveShapeModel.from_images(items, scheme=self.scheme, progress=self._callback("ASM"))
+            return ActiveShapeModel.from_images(items, scheme=self.scheme, progress=self._callback("ASM"),
+                                                 **self.options.get("asm", {}))
         if job == "expression":
             from engine.expression import ExpressionModel
 
             dataset.check_trainable()
-            return ExpressionModel.from_dataset(dataset, progress=self._callback("expression model"))
+            return ExpressionModel.from_dataset(dataset, progress=self._callback("expression model"),
+                                                **self.options.get("expression", {}))
         raise ValueError(f"unknown training job {job!r}")
 
 
 class TrainDialog(QProgressDialog):
-    """A progress dialog that runs a :class:`TrainingWorker` in a QThread; Cancel stops it."""
+    """A progress dialog that runs a :class:`TrainingWorker` in a QThread; Cancel stops it.
+
+    ``ended(models, text)`` is emitted in the GUI thread when the worker is done, failed or cancelled.
+    """
+
+    ended = Signal(dict, str)
 
     def __init__(self, worker: TrainingWorker, parent: QWidget | None = None) -> None:
         super().__init__("Training models…", "Cancel", 0, 0, parent)
@@ -114,10 +123,14 @@ class TrainDialog(QProgressDialog):
         worker.moveToThread(self.thread_)
         self.thread_.started.connect(worker.run)
         worker.progress.connect(self._progress)
-        for sig in (worker.finished, worker.failed, worker.cancelled):
-            sig.connect(self.thread_.quit)
+        for sig in (worker.finished, worker.failed, worker.cancelled):  # direct: works while the GUI thread waits
+            sig.connect(self.thread_.quit, Qt.ConnectionType.DirectConnection)
+        worker.finished.connect(self._finished)  # bound methods of this GUI-thread object: queued, GUI thread
+        worker.failed.connect(self._failed)
+        worker.cancelled.connect(self._cancelled)
         self.canceled.connect(self._cancel)
         self.outcome: str = "running"
+        self.models: dict = {}
 
     def start(self) -> None:
         """Start training in the worker thread."""
@@ -127,6 +140,21 @@ class TrainDialog(QProgressDialog):
         self.setMaximum(max(total, 1))
         self.setValue(min(done, max(total, 1)))
         self.setLabelText(message)
+
+    def _finished(self, models: dict, notes: list) -> None:
+        self.models = models
+        self._end("; ".join(notes) or "nothing trained")
+
+    def _failed(self, message: str) -> None:
+        self._end(f"Training failed: {message}")
+
+    def _cancelled(self) -> None:
+        self._end("Training cancelled; models unchanged.")
+
+    def _end(self, text: str) -> None:
+        self.outcome = text
+        self.close()
+        self.ended.emit(self.models, text)
 
     def _cancel(self) -> None:
         self.setLabelText("Cancelling at the next step…")

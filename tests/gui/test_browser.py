@@ -1,0 +1,88 @@
+"""The dataset browser: grid states, adding people and photos (drag and drop), opening a cell."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
+from PySide6.QtGui import QDragEnterEvent, QDragMoveEvent, QDropEvent
+from PySide6.QtWidgets import QApplication
+
+from engine.constants import EXPRESSIONS
+from gui.browser_view import cell_text
+from gui.workspace import CellState
+
+
+def cell(window, person, expr):
+    return window.browser.grid.item(window.browser.people().index(person), EXPRESSIONS.index(expr))
+
+
+def test_grid_shows_people_expressions_and_states(window):
+    b = window.browser
+    assert b.people() == ["bob", "einstein"]
+    assert b.grid.columnCount() == 13
+    assert cell(window, "einstein", "neutral").text() == "unlabelled"
+    assert cell(window, "einstein", "sad-moderate").text() == "no image"
+    assert cell(window, "bob", "neutral").text() == cell_text(CellState.UNCONFIRMED, 68, 78)
+    assert not cell(window, "einstein", "neutral").icon().isNull()  # thumbnail
+
+
+def test_editing_updates_the_cell_state(qtbot, window, einstein_shape):
+    window.open_image("einstein", "neutral")
+    for i in range(5):
+        window.labelling.doc.place_current(tuple(einstein_shape[i]))
+    window.flush()
+    assert cell(window, "einstein", "neutral").text() == "5/78"
+    window.open_image("bob", "neutral")
+    window.labelling.accept_suggestions()
+    window.flush()
+    assert cell(window, "bob", "neutral").text().startswith("✓")
+
+
+def test_add_person_and_drop_a_photo_on_a_cell(qtbot, window, dataset_dir):
+    assert window.add_person("zoe") == "zoe"
+    assert window.add_person("../x") is None  # refused with a message, nothing created
+    assert not (dataset_dir.parent / "x").exists()
+    grid = window.browser.grid
+    row, col = window.browser.people().index("zoe"), EXPRESSIONS.index("surprise-extreme")
+    grid.scrollTo(grid.model().index(row, col))
+    rect = grid.visualRect(grid.model().index(row, col))
+    md = QMimeData()
+    md.setUrls([QUrl.fromLocalFile(str(dataset_dir / "bob" / "neutral.png"))])
+    a, b, m = Qt.DropAction.CopyAction, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier
+    with warnings.catch_warnings():  # Qt 6 marks the QPoint constructors deprecated; they are what a drag sends
+        warnings.simplefilter("ignore", DeprecationWarning)
+        enter = QDragEnterEvent(rect.center(), a, md, b, m)
+        move = QDragMoveEvent(rect.center(), a, md, b, m)
+    for ev in (enter, move):
+        QApplication.sendEvent(grid.viewport(), ev)
+        assert ev.isAccepted()
+    QApplication.sendEvent(grid.viewport(), QDropEvent(QPointF(rect.center()), a, md, b, m))
+    assert (dataset_dir / "zoe" / "surprise-extreme.png").exists()
+    assert cell(window, "zoe", "surprise-extreme").text() == "unlabelled"
+    assert window.open_image("zoe", "surprise-extreme")
+    assert window.current_view_name() == "Label"
+
+
+def test_double_click_opens_the_cell(qtbot, window):
+    grid = window.browser.grid
+    row, col = window.browser.people().index("einstein"), EXPRESSIONS.index("happy-moderate")
+    rect = grid.visualRect(grid.model().index(row, col))
+    qtbot.mouseClick(grid.viewport(), Qt.MouseButton.LeftButton, pos=rect.center())  # a real double-click
+    qtbot.mouseDClick(grid.viewport(), Qt.MouseButton.LeftButton, pos=rect.center())
+    assert window.labelling.key == ("einstein", "happy-moderate")
+    assert window.labelling.image.shape == (240, 200, 3)
+
+
+def test_next_image_walks_the_cells_with_photos(window):
+    window.next_image()
+    first = window.labelling.key
+    seen = [first]
+    for _ in range(3):
+        window.next_image()
+        seen.append(window.labelling.key)
+    assert seen == [("bob", "neutral"), ("einstein", "neutral"), ("einstein", "happy-moderate"), ("bob", "neutral")]
+    window.previous_image()
+    assert window.labelling.key == ("einstein", "happy-moderate")
+    assert np.isnan(window.labelling.doc.points).all()

@@ -1,0 +1,56 @@
+"""``mien gui``: options, the window it builds, and ``--screenshot`` rendering offscreen."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import pytest
+
+from gui import cli
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def parse(*argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    cli.add_arguments(p)
+    return p.parse_args(list(argv))
+
+
+def test_build_window_opens_the_cell_and_screenshot_writes_a_png(qtbot, dataset_dir, tmp_path):
+    args = parse(str(dataset_dir), "--image", "bob/neutral", "--size", "1200x700")
+    w = cli.build_window(args)
+    qtbot.addWidget(w)
+    assert w.labelling.key == ("bob", "neutral") and w.current_view_name() == "Label"
+    out = tmp_path / "shot.png"
+    cli.screenshot(w, out)
+    img = cv2.imread(str(out))
+    assert img.shape[:2] == (700, 1200)
+    assert img.std() > 10  # a real rendering, not a blank frame
+
+
+def test_view_option_and_bad_values(qtbot, dataset_dir):
+    w = cli.build_window(parse(str(dataset_dir), "--view", "Dataset"))
+    qtbot.addWidget(w)
+    assert w.current_view_name() == "Dataset"
+    for bad in (["--image", "nobody"], ["--size", "12x9000"], ["--size", "big"]):
+        with pytest.raises(SystemExit):
+            parse(*bad)
+
+
+def test_mien_gui_screenshot_subprocess_creates_a_dataset(tmp_path):
+    out, ds = tmp_path / "grid.png", tmp_path / "new-dataset"
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    res = subprocess.run([sys.executable, "-m", "engine.cli", "gui", str(ds), "--screenshot", str(out)],
+                         capture_output=True, text=True, cwd=ROOT, env=env, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert cv2.imread(str(out)).shape[:2] == (cli.DEFAULT_SIZE[1], cli.DEFAULT_SIZE[0])
+    assert (ds / "dataset.json").exists()
+    res = subprocess.run([sys.executable, "-m", "engine.cli", "gui", str(ds), "--screenshot", str(tmp_path / "x.jpg")],
+                         capture_output=True, text=True, cwd=ROOT, env=env, timeout=60)
+    assert res.returncode == 2 and "must be a .png" in res.stderr

@@ -1,0 +1,88 @@
+"""Training from the GUI: both models in a worker thread, saved next to the dataset, used at once; cancel works."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from engine.asm import default_model_path
+from engine.constants import EXPRESSIONS
+from engine.errors import MienError
+from engine.shapes_io import read_landmarks
+from gui.training import model_paths
+
+FAST = {"asm": {"refine": False, "n_levels": 2, "mirror": False, "n_detect": 40, "n_starts": 1},
+        "expression": {"regularisation": 1.0, "person_rank": 3, "n_iter": 30}}
+
+
+@pytest.fixture
+def train_dir(tmp_path, ckplus, helen_train):
+    """CK+ people covering all 13 expressions (landmarks only) plus three HELEN photos with labels."""
+    src = tmp_path / "src"
+    covered: set[str] = set()
+    for person in sorted(p.name for p in ckplus.iterdir() if p.is_dir()):
+        files = {f.stem for f in (ckplus / person).glob("*.pts")}
+        if files - covered or len(covered) < 5:
+            shutil.copytree(ckplus / person, src / person)
+            covered |= files
+        if covered >= set(EXPRESSIONS) and len(list(src.iterdir())) >= 4:
+            break
+    for k, jpg in enumerate(sorted(helen_train.glob("*.jpg"))[:3]):
+        (src / f"helen{k}").mkdir()
+        shutil.copyfile(jpg, src / f"helen{k}" / "neutral.jpg")
+        shutil.copyfile(jpg.with_suffix(".pts"), src / f"helen{k}" / "neutral.pts")
+    return src
+
+
+def test_train_models_saves_and_uses_them(qtbot, train_dir, tmp_path):
+    from gui.main_window import MainWindow
+
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "ds", create=True)
+    assert w.import_folder(train_dir) > 10
+    if not default_model_path().exists():
+        with pytest.raises(MienError, match="no ASM model"):
+            w.asm()
+    dlg = w.train_models(options=FAST)
+    assert dlg.wait(60_000)
+    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
+    assert "saved" in dlg.outcome, dlg.outcome
+    paths = model_paths(w.workspace.root, "face78")
+    assert paths["asm"].exists() and paths["expression"].exists()
+    assert w.asm() is w.models["asm"]  # used at once
+    assert set(w.models["expression"].people) >= {"helen0"}
+    # Auto-fit with the new ASM on one of its own training photos lands near the labels.
+    w.open_image("helen0", "neutral")
+    doc = w.labelling.doc
+    doc.delete(range(doc.n_points))
+    w.labelling.auto_fit()
+    truth = w.workspace.scheme.coerce(read_landmarks(train_dir / "helen0" / "neutral.pts"))[0]
+    eye = np.linalg.norm(truth[45] - truth[36])
+    err = np.linalg.norm(np.array(doc.points) - truth, axis=1).mean()
+    assert err < 0.25 * eye, err / eye
+    # A new window on the same folder picks the trained models up from disk.
+    w2 = MainWindow()
+    qtbot.addWidget(w2)
+    w2.open_dataset(w.workspace.root)
+    assert set(w2.models) == {"asm", "expression"}
+
+
+def test_cancel_stops_training_and_keeps_no_model(qtbot, train_dir, tmp_path):
+    from gui.main_window import MainWindow
+
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "ds", create=True)
+    w.import_folder(train_dir)
+    dlg = w.train_models(jobs=("expression",), options={"expression": {"regularisation": 1.0}})
+    dlg.worker.cancel()  # as if Cancel was pressed before the first progress report
+    assert dlg.wait(30_000)
+    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
+    assert "cancelled" in dlg.outcome
+    assert not model_paths(w.workspace.root, "face78")["expression"].exists()
+    assert "expression" not in w.models
