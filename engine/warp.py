@@ -2,32 +2,36 @@
 
 The warp is a backward map (output pixel → input pixel): an :class:`~engine.rbf.RBFTransform` fitted from the target
 points to the source points, plus fixed control points (anchors) on the image border and on three rings around the
-face so the background stays put. It is evaluated on a regular grid of nodes, upsampled bilinearly with
-``cv2.resize`` (nodes are placed so the upsampling is exact linear interpolation over the whole image, no edge
-clamping) and applied with one ``cv2.remap`` (border: replicate).
+face so the background stays put. Beyond the outer ring the map is within ~0.1 px of the identity; it tapers to
+exactly the identity at the edge of the *face box* (the outer ring's bounding box + a margin), and the pixels
+beyond are copied untouched. Inside the box the map is evaluated on a regular grid of nodes, upsampled bilinearly
+with ``cv2.resize`` (nodes placed so the upsampling is exact linear interpolation, no edge clamping) and applied with
+one ``cv2.remap`` of the box (border: replicate).
 
-* fast path (``exact=False``): nodes every :data:`FAST_SPACING` px, float32, the kernel columns of the fixed anchors
-  cached; around each target point the map is corrected by its (known) error at that point, feathered over
+* fast path (``exact=False``): nodes every :data:`FAST_SPACING` px, float32, the anchors' kernel columns cached;
+  around each target point the map is corrected by its (known) error at that point, feathered over
   :data:`FAST_PATCH_RADIUS` px; bilinear image resampling — live previews;
-* exact path (``exact=True``): nodes every :data:`EXACT_OUTER_SPACING` px over the image and every 1–4 px (by face
-  size) over the face region, the RBF itself (float64) at every pixel within :data:`EXACT_PATCH_CELLS` node spacings of
-  a target point, bicubic image resampling — final renders. Measured within 0.035 px of the RBF at every pixel on
-  face-like fields (``mien bench warp``: ``exact_max_dev_px``; the test suite checks ≤ 0.05 px);
+* exact path (``exact=True``): nodes every 1–4 px (by face size, :meth:`Warper.exact_spacing`), the RBF itself
+  (float64) at every pixel within :data:`EXACT_PATCH_CELLS` node spacings of a target point, bicubic image
+  resampling — final renders. Measured within 0.035 px of the RBF at every pixel on face-like fields
+  (``mien bench warp``: ``exact_max_dev_px``; the test suite checks ≤ 0.05 px);
 * ``exact="pixel"``: the RBF evaluated at every pixel (float64, chunked) — the reference, slow at 12 MP.
 
-The Jacobian determinant of the map is checked on the grid(s) (and, exact path, analytically next to the control
+The Jacobian determinant of the map is checked on the grid (and, exact path, analytically next to the control
 points); where it is ≤ 0 the map folds over (content would be mirrored and duplicated). The result reports it, and
 by default the displacement is damped (the target moved back towards the source by a factor found by bisection)
 until the Jacobian stays above :data:`JACOBIAN_FLOOR`.
 
-For live previews, :class:`Warper` keeps the image (as BGRA if BGR: OpenCV remaps 4 channels ~3× faster than 3),
-the source shape, the anchors, the fast grid and the anchors' kernel columns on it, so each new target costs one
-small linear solve, one kernel block for the shape points, a resize and a remap.
+For live previews, :class:`Warper` keeps the image (as BGRA if BGR: OpenCV's bilinear remap is ~3× faster on 4
+channels than on 3), the source shape, the anchors, the face box, the fast grid and the anchors' kernel columns on
+it, so each new target costs one small linear solve, one kernel block for the shape points, a resize and a remap of
+the box.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -36,18 +40,18 @@ from engine.errors import ImageError, MienError, ShapeError
 from engine.rbf import DEFAULT_KERNEL, RBFTransform, get_kernel, squared_distances
 from engine.validation import check_shape
 
-#: Grid spacing (px) of the fast path's map nodes; beyond the face box (the outer ring + margin), when that box is
-#: less than FAST_SPLIT_FRACTION of the image, every FAST_OUTER_SPACING px.
+#: Grid spacing (px) of the fast path's map nodes.
 FAST_SPACING = 8
-FAST_OUTER_SPACING = 32
-FAST_SPLIT_FRACTION = 0.7
-#: The exact path: nodes every EXACT_OUTER_SPACING px over the image, and over the face region every
-#: face size / EXACT_FACE_PX_PER_SPACING px (1 … EXACT_MAX_SPACING), the RBF in EXACT_DTYPE there (float32 is
-#: within 0.003 px of float64 on face-like fields; the patches around the control points stay float64).
-EXACT_OUTER_SPACING = 16
+#: The exact path's node spacing is face size / EXACT_FACE_PX_PER_SPACING px (1 … EXACT_MAX_SPACING), the RBF in
+#: EXACT_DTYPE there (float32 is within 0.003 px of float64 on face-like fields; the patches stay float64).
 EXACT_FACE_PX_PER_SPACING = 140
 EXACT_MAX_SPACING = 4
 EXACT_DTYPE = np.float32
+#: The face box (with anchors): the outer ring's bounding box plus a margin of max(BOX_MARGIN_PX, BOX_MARGIN_FACE ×
+#: face size) over which the displacement (≤ 0.1–0.25 px out there) tapers smoothly to 0; beyond it the warp is
+#: the identity and the pixels are copied, so grids, resizes and remaps cover the box only.
+BOX_MARGIN_PX = 32
+BOX_MARGIN_FACE = 0.1
 #: Points per chunk when evaluating the RBF on many nodes (keeps the kernel block in cache).
 EVAL_CHUNK = 2048
 #: Around each target point, pixels within this radius (px) get the RBF evaluated exactly, feathered into the
@@ -76,22 +80,44 @@ _REMAP_DTYPES = (np.uint8, np.uint16, np.int16, np.float32, np.float64)
 class WarpResult:
     """A warped image with the fold-over diagnosis of the map that produced it.
 
-    ``foldover``, ``foldover_fraction`` (share of grid cells with Jacobian ≤ 0) and ``min_jacobian`` describe the
-    map for the requested target; ``damping`` is the factor the displacement was scaled by to avoid the fold-over
-    (1 = the target as asked) and ``final_min_jacobian`` the Jacobian of the map actually applied.
-    ``map_x``/``map_y`` (H, W) float32 give, for each output pixel, the input pixel it samples.
+    ``foldover``, ``foldover_fraction`` (share of the image whose map cells have Jacobian ≤ 0) and ``min_jacobian``
+    describe the map for the requested target; ``damping`` is the factor the displacement was scaled by to avoid the
+    fold-over (1 = the target as asked) and ``final_min_jacobian`` the Jacobian of the map actually applied.
+    The map is the identity outside ``box`` (x0, y0, x1, y1); ``box_map`` (y1−y0, x1−x0, 2) float32 holds it inside,
+    and ``map_x``/``map_y`` (H, W) float32 give, for each output pixel, the input pixel it samples (built on demand).
     """
 
     image: np.ndarray
     foldover: bool
     min_jacobian: float
     foldover_fraction: float
-    map_x: np.ndarray | None = None
-    map_y: np.ndarray | None = None
     damping: float = 1.0
     final_min_jacobian: float = float("nan")
     target_shape: np.ndarray | None = field(default=None, repr=False)
     transform: RBFTransform | None = field(default=None, repr=False)
+    box: tuple[int, int, int, int] = (0, 0, 0, 0)
+    box_map: np.ndarray | None = field(default=None, repr=False)
+
+    @cached_property
+    def map(self) -> np.ndarray:
+        """(H, W, 2) float32 backward map: output pixel → input (x, y)."""
+        h, w = self.image.shape[:2]
+        gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        full = np.dstack([gx, gy])
+        if self.box_map is not None:
+            x0, y0, x1, y1 = self.box
+            full[y0:y1, x0:x1] = self.box_map
+        return full
+
+    @property
+    def map_x(self) -> np.ndarray:
+        """(H, W) float32: the input x each output pixel samples."""
+        return self.map[..., 0]
+
+    @property
+    def map_y(self) -> np.ndarray:
+        """(H, W) float32: the input y each output pixel samples."""
+        return self.map[..., 1]
 
 
 def warp_image(image: np.ndarray, source_shape, target_shape, *, kernel: str = DEFAULT_KERNEL,
@@ -99,8 +125,9 @@ def warp_image(image: np.ndarray, source_shape, target_shape, *, kernel: str = D
     """Warp ``image`` so that the content at ``source_shape`` (n, 2) moves to ``target_shape`` (n, 2).
 
     ``exact``: False (fast grid), True (dense grid, final quality) or ``"pixel"`` (RBF at every pixel).
-    ``anchors``: fix the image border and a ring around the face. Works for grey, BGR, BGRA (any channel count),
-    uint8/uint16/int16/float32/float64 images of any size; the result has the input's shape and dtype.
+    ``anchors``: fix the image border and rings around the face (and leave the image beyond the face box as it is).
+    Works for grey, BGR, BGRA (any channel count), uint8/uint16/int16/float32/float64 images of any size; the result
+    has the input's shape and dtype.
     """
     return Warper(image, source_shape, kernel=kernel, anchors=anchors, precompute=False).warp(
         target_shape, exact=exact, avoid_foldover=avoid_foldover)
@@ -196,11 +223,74 @@ def jacobian_stats(coarse: np.ndarray, spacing: float) -> tuple[float, float]:
     return float(det.min()), float((det <= 0).mean())
 
 
+@dataclass(frozen=True)
+class _Region:
+    """Where a warp moves pixels: the box (x0, y0, x1, y1) and which of its sides taper the displacement to 0
+    over ``margin`` px (sides on the image border do not: the border anchors hold them)."""
+
+    box: tuple[int, int, int, int]
+    taper: tuple[bool, bool, bool, bool]  # left, top, right, bottom
+    margin: float
+
+    def window(self, points: np.ndarray) -> np.ndarray | None:
+        """(n,) smooth weights in [0, 1] at image points (1 in the box's core), or None if nothing tapers."""
+        if not any(self.taper) or self.margin <= 0:
+            return None
+        x0, y0, x1, y1 = self.box
+        w = np.ones(len(points))
+        dists = (points[:, 0] - x0, points[:, 1] - y0, x1 - 1 - points[:, 0], y1 - 1 - points[:, 1])
+        for tapered, d in zip(self.taper, dists):
+            if tapered:
+                t = np.clip(d / self.margin, 0.0, 1.0)
+                w *= t * t * (3.0 - 2.0 * t)
+        return w
+
+    def core_contains(self, points: np.ndarray, inset: float) -> bool:
+        """Whether all points lie in the untapered core of the box, ``inset`` px away from its edges."""
+        x0, y0, x1, y1 = self.box
+        lo = np.array([x0 + inset + self.margin * self.taper[0], y0 + inset + self.margin * self.taper[1]])
+        hi = np.array([x1 - 1 - inset - self.margin * self.taper[2], y1 - 1 - inset - self.margin * self.taper[3]])
+        return bool(((points >= lo) & (points <= hi)).all())
+
+
+@dataclass(frozen=True)
+class _NodeCache:
+    """The fast path's grid of map nodes over the face box, with everything that does not depend on the target:
+    normalised node coordinates, [u, v, |u|², 1] rows, the fixed anchors' kernel columns, the taper window."""
+
+    grid: _Grid
+    u: np.ndarray
+    left: np.ndarray
+    cols: np.ndarray | None
+    base: np.ndarray
+    window: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class _Patches:
+    ys: np.ndarray
+    xs: np.ndarray
+    weight: np.ndarray
+    values: np.ndarray  # the map's values there, or (additive) corrections to add
+    additive: bool = False
+
+
+@dataclass(frozen=True)
+class _Maps:
+    tform: RBFTransform
+    region: _Region
+    grid: _Grid
+    coarse: np.ndarray  # (ny, nx, 2) map at the grid's nodes (grid placed at the box's origin)
+    patches: _Patches | None
+    min_jacobian: float
+    foldover_fraction: float
+
+
 class Warper:
     """Reusable warp of one image from one source shape to many targets (live previews).
 
-    Caches what does not depend on the target: the image in the layout ``cv2.remap`` handles fastest, the fast
-    grid's nodes, the anchors and their kernel columns on that grid (float32), the normalised frame.
+    Caches what does not depend on the target: the image in the layout ``cv2.remap`` handles fastest, the anchors,
+    the face box, the fast grid's nodes over it with the anchors' kernel columns (float32), the normalised frame.
 
     >>> warper = Warper(image, source_shape)            # doctest: +SKIP
     >>> result = warper.warp(target_shape)             # doctest: +SKIP
@@ -216,46 +306,48 @@ class Warper:
             raise ShapeError("source shape has no points")
         self.kernel = kernel
         self.anchors = anchors
-        fixed = [np.empty((0, 2))]
-        if anchors:
-            fixed = [anchor_points(self.height, self.width, self.source_shape)]
-        self.fixed_points = np.vstack(fixed)
+        self.fixed_points = anchor_points(self.height, self.width, self.source_shape) if anchors else np.empty((0, 2))
         size = face_size(self.source_shape)
         self.scale = KERNEL_SCALE.get(kernel, 1.0) * size
         every = np.vstack([self.fixed_points, self.source_shape])
         offset = every.mean(axis=0)
         self.frame = (offset, float(np.sqrt(((every - offset) ** 2).sum(axis=1).mean())) or 1.0)
+        self._whole = _Region((0, 0, self.width, self.height), (False,) * 4, 0.0)
+        self._face = self._face_region() if anchors else self._whole
         self._layouts: dict[int, tuple] = {}
-        self._fast = None
+        self._fast: _NodeCache | None = None
         if precompute:
             self._prepare_fast()
 
-    # -- the fast grid, cached ------------------------------------------------------------------------------------
-    def _prepare_fast(self) -> "_FastGrids":
-        """The fast path's node grids with everything that does not depend on the target (built once)."""
+    def _face_region(self) -> _Region:
+        """The outer ring's bounding box plus a margin in which the (tiny) displacement tapers to 0."""
+        pts = np.vstack([self.source_shape, face_ring(self.source_shape, factor=RING_FACTORS[-1])])
+        margin = max(BOX_MARGIN_PX, BOX_MARGIN_FACE * face_size(self.source_shape))
+        lo = np.floor(pts.min(axis=0) - margin)
+        hi = np.ceil(pts.max(axis=0) + margin) + 1
+        x0, y0 = (int(v) for v in np.clip(lo, 0, [self.width, self.height]))
+        x1, y1 = (int(v) for v in np.clip(hi, 0, [self.width, self.height]))
+        if x1 <= x0 or y1 <= y0:
+            return self._whole
+        taper = (x0 > 0, y0 > 0, x1 < self.width, y1 < self.height)
+        return _Region((x0, y0, x1, y1), taper, margin)
+
+    def _region(self, target: np.ndarray, inset: float) -> _Region:
+        """The face box if the target stays in its core, else the whole image (no taper)."""
+        if self._face is not self._whole and self._face.core_contains(target, inset):
+            return self._face
+        return self._whole
+
+    # -- maps at grid nodes -------------------------------------------------------------------------------------
+    def _prepare_fast(self) -> _NodeCache:
+        """The fast path's cached grid over the face box (built once)."""
         if self._fast is not None:
             return self._fast
         self._layouts.setdefault(cv2.INTER_LINEAR, _remap_layout(self.image, cv2.INTER_LINEAR))
-        box = None
-        if self.anchors:
-            ring = face_ring(self.source_shape, factor=RING_FACTORS[-1])
-            lo = np.clip(np.floor(ring.min(axis=0)) - 2 * FAST_OUTER_SPACING, 0, [self.width, self.height])
-            hi = np.clip(np.ceil(ring.max(axis=0)) + 2 * FAST_OUTER_SPACING, 0, [self.width, self.height])
-            x0, y0, x1, y1 = (int(v) for v in (*lo, *hi))
-            if (x1 - x0) * (y1 - y0) < FAST_SPLIT_FRACTION * self.width * self.height:
-                box = (x0, y0, x1, y1)
-        if box is None:
-            self._fast = _FastGrids(self._node_cache(_Grid(self.height, self.width, FAST_SPACING)), None)
-        else:
-            # Beyond the outer ring the map is within ~0.1 px of the identity and smooth: sparse nodes there.
-            x0, y0, x1, y1 = box
-            self._fast = _FastGrids(self._node_cache(_Grid(self.height, self.width, FAST_OUTER_SPACING)),
-                                    self._node_cache(_Grid(y1 - y0, x1 - x0, FAST_SPACING), (x0, y0)))
-        return self._fast
-
-    def _node_cache(self, grid: _Grid, offset=(0, 0)) -> "_NodeCache":
+        x0, y0, x1, y1 = self._face.box
+        grid = _Grid(y1 - y0, x1 - x0, FAST_SPACING)
         offset_n, norm = self.frame
-        nodes = grid.nodes() + offset
+        nodes = grid.nodes() + [x0, y0]
         u = (nodes - offset_n) / norm
         fixed_u = (self.fixed_points - offset_n) / norm
         cols = self._kernel.phi(squared_distances(u, fixed_u, np.float32), self.scale / norm) if len(fixed_u) else None
@@ -263,11 +355,14 @@ class Warper:
         left[:, :2] = u
         left[:, 2] = (u * u).sum(axis=1)
         left[:, 3] = 1.0
-        base = nodes.astype(np.float32).reshape(grid.ny, grid.nx, 2)
-        return _NodeCache(grid, tuple(offset), u.astype(np.float32), left, cols, base)
+        window = self._face.window(nodes)
+        self._fast = _NodeCache(grid, u.astype(np.float32), left, cols,
+                                nodes.astype(np.float32).reshape(grid.ny, grid.nx, 2),
+                                None if window is None else window.astype(np.float32)[:, None])
+        return self._fast
 
-    def _cached_map(self, tform: RBFTransform, cache: "_NodeCache") -> np.ndarray:
-        """(ny, nx, 2) float32 absolute map at a cached grid's nodes."""
+    def _cached_map(self, tform: RBFTransform, cache: _NodeCache) -> np.ndarray:
+        """(ny, nx, 2) float32 absolute map at the cached grid's nodes."""
         n_fixed = len(self.fixed_points)
         idx = tform.source_index
         fixed_sel, new_sel = idx < n_fixed, idx >= n_fixed
@@ -288,117 +383,84 @@ class Warper:
             r2 = cache.left @ right  # the kernels clamp r² ≥ 0 themselves
             disp += self._kernel.phi(r2, tform.scale / tform.norm) @ w[new_sel]
         disp *= np.float32(tform.norm)
+        if cache.window is not None:
+            disp *= cache.window
         return cache.base + disp.reshape(cache.base.shape)
 
-    def _in_face_box(self, target: np.ndarray) -> bool:
-        """Whether every target point lies well inside the fast path's dense face box."""
-        inner = self._prepare_fast().inner
-        (x0, y0), g = inner.offset, inner.grid
-        margin = FAST_PATCH_RADIUS + FAST_SPACING
-        return bool(((target >= [x0 + margin, y0 + margin])
-                     & (target <= [x0 + g.width - margin, y0 + g.height - margin])).all())
+    def _grid_map(self, tform: RBFTransform, region: _Region, spacing: int, dtype=np.float64):
+        """(grid, (ny, nx, 2) float32 absolute map) over ``region``'s box, the RBF evaluated at every node."""
+        x0, y0, x1, y1 = region.box
+        grid = _Grid(y1 - y0, x1 - x0, spacing)
+        nodes = grid.nodes() + [x0, y0]
+        disp = tform.displacement(nodes, dtype=dtype, chunk=EVAL_CHUNK)
+        window = region.window(nodes)
+        if window is not None:
+            disp *= window[:, None].astype(disp.dtype)
+        return grid, (nodes + disp).astype(np.float32).reshape(grid.ny, grid.nx, 2)
 
-    def _fast_maps(self, tform: RBFTransform, target: np.ndarray):
-        """(grid, coarse map, roi or None, patches) of the fast path."""
-        fast = self._prepare_fast()
-        roi = None
-        if fast.inner is None:
-            cache = fast.outer
-        else:
-            if not self._in_face_box(target):  # a target point left the face box: dense nodes everywhere
-                grid = _Grid(self.height, self.width, FAST_SPACING)
-                coarse = self._grid_map(tform, grid)
-                return grid, coarse, None, self._residual_patches(grid, coarse, (0, 0), target)
-            cache = fast.inner
-            roi = (*cache.offset, cache.grid, self._cached_map(tform, cache))
-        coarse = self._cached_map(tform, fast.outer)
-        local_grid, local_map = (fast.outer.grid, coarse) if roi is None else (roi[2], roi[3])
-        patches = self._residual_patches(local_grid, local_map, cache.offset, target)
-        return fast.outer.grid, coarse, roi, patches
-
-    def _grid_map(self, tform: RBFTransform, grid: _Grid, offset=(0, 0), dtype=np.float64) -> np.ndarray:
-        """(ny, nx, 2) float32 absolute map at ``grid``'s nodes (shifted by ``offset``), RBF in ``dtype``."""
-        nodes = grid.nodes() + offset
-        return (nodes + tform.displacement(nodes, dtype=dtype, chunk=EVAL_CHUNK)).astype(np.float32).reshape(
-            grid.ny, grid.nx, 2)
-
-    def _patches(self, tform: RBFTransform, target: np.ndarray, radius: int, dtype) -> _Patches:
-        """The RBF evaluated exactly at the pixels within ``radius`` of each target point (where the kernels are
-        least smooth and the grid's bilinear interpolation errs most), with feathering weights."""
+    def _patches(self, tform: RBFTransform, target: np.ndarray, radius: int) -> _Patches:
+        """The RBF evaluated exactly (float64) at the pixels within ``radius`` of each target point (where the
+        kernels are least smooth and the grid's bilinear interpolation errs most), with feathering weights."""
         ys, xs, weight = patch_pixels(target, radius, self.height, self.width)
         pts = np.column_stack([xs, ys]).astype(np.float64)
-        values = (pts + tform.displacement(pts, dtype=dtype, chunk=EVAL_CHUNK)).astype(np.float32)
+        values = (pts + tform.displacement(pts, chunk=EVAL_CHUNK)).astype(np.float32)
         return _Patches(ys, xs, weight, values)
 
-    def _residual_patches(self, grid: _Grid, coarse: np.ndarray, offset, target: np.ndarray) -> _Patches:
+    def _residual_patches(self, grid: _Grid, coarse: np.ndarray, origin, target: np.ndarray) -> _Patches:
         """Feathered corrections around each target point by the grid map's error *at* that point, which needs no
         kernel evaluation: the RBF sends each target point to its source point exactly."""
         ys, xs, weight, nearest = patch_pixels(target, FAST_PATCH_RADIUS, self.height, self.width, nearest=True)
-        residual = (self.source_shape - grid.sample(coarse, target - offset)).astype(np.float32)  # (n, 2)
+        residual = (self.source_shape - grid.sample(coarse, target - origin)).astype(np.float32)  # (n, 2)
         return _Patches(ys, xs, weight, residual[nearest], additive=True)
 
     def exact_spacing(self) -> int:
-        """Node spacing of the exact path's face region: bilinear error grows as spacing² / face size, so larger
-        faces afford sparser nodes (1 px below 140 px faces, 4 px from 560 px; ≤ 0.03 px on face-like fields)."""
+        """Node spacing of the exact path: bilinear error grows as spacing² / face size, so larger faces afford
+        sparser nodes (1 px below 140 px faces, 4 px from 560 px; ≤ 0.035 px on face-like fields)."""
         return int(np.clip(face_size(self.source_shape) // EXACT_FACE_PX_PER_SPACING, 1, EXACT_MAX_SPACING))
 
-    def _face_box(self, target: np.ndarray) -> tuple[int, int, int, int]:
-        """(x0, y0, x1, y1): the image part inside the outer ring of anchors (or around both shapes), + margin."""
-        pts = np.vstack([self.source_shape, target] + ([face_ring(self.source_shape, factor=RING_FACTORS[-1])]
-                                                       if self.anchors else []))
-        lo = np.floor(pts.min(axis=0)) - EXACT_OUTER_SPACING
-        hi = np.ceil(pts.max(axis=0)) + EXACT_OUTER_SPACING + 1
-        x0, y0 = (int(v) for v in np.clip(lo, 0, [self.width, self.height]))
-        x1, y1 = (int(v) for v in np.clip(hi, 0, [self.width, self.height]))
-        return x0, y0, x1, y1
-
     def _evaluate(self, target: np.ndarray, exact: bool | str) -> _Maps:
-        """The maps for one target: grid(s), patches and the Jacobian diagnosis."""
+        """The maps for one target: the grid over the region that moves, patches and the Jacobian diagnosis."""
         tform = self.transform(target)
-        roi = None
         if exact is False:
-            grid, coarse, roi, patches = self._fast_maps(tform, target)
-        elif exact == "pixel":
-            grid = _Grid(self.height, self.width, 1)
-            coarse = self._grid_map(tform, grid)
-            patches = None
+            region = self._region(target, FAST_PATCH_RADIUS + FAST_SPACING)
+            if region is self._face:
+                cache = self._prepare_fast()
+                grid, coarse = cache.grid, self._cached_map(tform, cache)
+            else:  # a target point left the face box: dense nodes over the whole image (not cached)
+                grid, coarse = self._grid_map(tform, region, FAST_SPACING)
+            patches = self._residual_patches(grid, coarse, region.box[:2], target)
         else:
-            # Sparse nodes where the map is smooth and nearly the identity, dense ones over the face.
-            grid = _Grid(self.height, self.width, EXACT_OUTER_SPACING)
-            coarse = self._grid_map(tform, grid)
-            x0, y0, x1, y1 = self._face_box(target)
-            if x1 > x0 and y1 > y0:
-                roi_grid = _Grid(y1 - y0, x1 - x0, self.exact_spacing())
-                roi = (x0, y0, roi_grid, self._grid_map(tform, roi_grid, (x0, y0), EXACT_DTYPE))
-            radius = EXACT_PATCH_CELLS * (roi[2].spacing if roi is not None else 1)
-            patches = self._patches(tform, target, radius, np.float64)
+            spacing = 1 if exact == "pixel" else self.exact_spacing()
+            radius = EXACT_PATCH_CELLS * spacing
+            region = self._region(target, radius + spacing)
+            grid, coarse = self._grid_map(tform, region, spacing, np.float64 if spacing == 1 else EXACT_DTYPE)
+            patches = None if spacing == 1 else self._patches(tform, target, radius)
         min_jac, fraction = jacobian_stats(coarse, grid.spacing)
-        if roi is not None:
-            roi_jac, roi_fraction = jacobian_stats(roi[3], roi[2].spacing)
-            min_jac = min(min_jac, roi_jac)
-            fraction = max(fraction, roi_fraction * roi[2].height * roi[2].width / (self.height * self.width))
-        if exact is True and len(patches.xs):
+        fraction *= grid.height * grid.width / (self.height * self.width)
+        if patches is not None and exact is True and len(patches.xs):
             # Folds that start within two grid cells of a control point: check the analytic Jacobian there.
             t = max(0.0, 1.0 - 2.0 / EXACT_PATCH_CELLS)
             near = patches.weight >= t * t * (3.0 - 2.0 * t)
             jac = tform.jacobian(np.column_stack([patches.xs[near], patches.ys[near]]).astype(np.float64))
             if len(jac):
                 min_jac = min(min_jac, float((jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]).min()))
-        return _Maps(tform, grid, coarse, roi, patches, min_jac, fraction)
+        return _Maps(tform, region, grid, coarse, patches, min_jac, fraction)
 
     def _assemble(self, maps: _Maps) -> np.ndarray:
-        """(H, W, 2) float32 per-pixel map from the evaluated grids and patches."""
-        full = maps.grid.upsample(maps.coarse)
-        if maps.roi is not None:
-            x0, y0, roi_grid, roi_coarse = maps.roi
-            full[y0:y0 + roi_grid.height, x0:x0 + roi_grid.width] = roi_grid.upsample(roi_coarse)
+        """(box height, box width, 2) float32 per-pixel map over the region's box."""
+        box_map = maps.grid.upsample(maps.coarse)
         p = maps.patches
-        if p is not None and len(p.xs) and p.additive:
-            full[p.ys, p.xs] += p.weight[:, None] * p.values
-        elif p is not None and len(p.xs):
-            grid_values = full[p.ys, p.xs]
-            full[p.ys, p.xs] = grid_values + p.weight[:, None] * (p.values - grid_values)
-        return full
+        if p is not None and len(p.xs):
+            x0, y0 = maps.region.box[:2]
+            ys, xs = p.ys - y0, p.xs - x0
+            inside = (ys >= 0) & (ys < box_map.shape[0]) & (xs >= 0) & (xs < box_map.shape[1])
+            ys, xs, weight, values = ys[inside], xs[inside], p.weight[inside, None], p.values[inside]
+            if p.additive:
+                box_map[ys, xs] += weight * values
+            else:
+                grid_values = box_map[ys, xs]
+                box_map[ys, xs] = grid_values + weight * (values - grid_values)
+        return box_map
 
     # -- public -----------------------------------------------------------------------------------------------------
     def transform(self, target_shape) -> RBFTransform:
@@ -415,6 +477,16 @@ class Warper:
         """RBF from ``src`` to ``dst`` shape points, the fixed anchors mapped to themselves (listed first)."""
         return RBFTransform.estimate(np.vstack([self.fixed_points, src]), np.vstack([self.fixed_points, dst]),
                                      kernel=self.kernel, scale=self.scale, frame=self.frame)
+
+    def backward_map(self, target_shape, points) -> np.ndarray:
+        """The exact backward map for ``target_shape`` at image ``points`` (n, 2): the input point each samples
+        (the RBF, tapered to the identity at the face box's edge), float64 — what ``exact="pixel"`` renders."""
+        target = check_shape(target_shape, len(self.source_shape), what="target shape")
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        region = self._region(target, EXACT_PATCH_CELLS + 1)
+        disp = self.transform(target).displacement(pts, chunk=EVAL_CHUNK)
+        window = region.window(pts)
+        return pts + (disp if window is None else disp * window[:, None])
 
     def warp(self, target_shape, exact: bool | str = False, *, avoid_foldover: bool = True) -> WarpResult:
         """Warp the image so the source shape's content lands on ``target_shape``; see :func:`warp_image`."""
@@ -436,53 +508,20 @@ class Warper:
                 lo, best = 0.0, self._evaluate(self.source_shape, exact)
             maps, damping = best, lo
             used = self.source_shape + lo * (target - self.source_shape)
-        full = self._assemble(maps)
+        box_map = self._assemble(maps)
         interpolation = cv2.INTER_LINEAR if exact is False else cv2.INTER_CUBIC
         if interpolation not in self._layouts:
             self._layouts[interpolation] = _remap_layout(self.image, interpolation)
         src, restore = self._layouts[interpolation]
-        image = restore(_remap(src, full, interpolation))
-        return WarpResult(image, bool(asked.min_jacobian <= 0), asked.min_jacobian, asked.foldover_fraction,
-                          full[..., 0], full[..., 1], damping, maps.min_jacobian, used, maps.tform)
-
-
-@dataclass(frozen=True)
-class _NodeCache:
-    """A grid of map nodes (image offset ``offset``) with their normalised coordinates and the fixed anchors'
-    kernel columns, float32."""
-
-    grid: _Grid
-    offset: tuple
-    u: np.ndarray
-    left: np.ndarray
-    cols: np.ndarray | None
-    base: np.ndarray
-
-
-@dataclass(frozen=True)
-class _FastGrids:
-    outer: _NodeCache  # the whole image (every FAST_SPACING px, or FAST_OUTER_SPACING when ``inner`` is set)
-    inner: _NodeCache | None  # the face box, every FAST_SPACING px
-
-
-@dataclass(frozen=True)
-class _Maps:
-    tform: RBFTransform
-    grid: _Grid
-    coarse: np.ndarray
-    roi: tuple | None  # (x0, y0, grid, coarse map) of the dense face region (exact path)
-    patches: "_Patches | None"
-    min_jacobian: float
-    foldover_fraction: float
-
-
-@dataclass(frozen=True)
-class _Patches:
-    ys: np.ndarray
-    xs: np.ndarray
-    weight: np.ndarray
-    values: np.ndarray  # the map's values there, or (additive) corrections to add
-    additive: bool = False
+        moved = restore(_remap(src, box_map, interpolation))
+        x0, y0, x1, y1 = maps.region.box
+        if (x0, y0, x1, y1) == (0, 0, self.width, self.height):
+            image = moved
+        else:  # beyond the face box the map is the identity: the pixels stay as they are
+            image = self.image.copy()
+            image[y0:y1, x0:x1] = moved
+        return WarpResult(image, bool(asked.min_jacobian <= 0), asked.min_jacobian, asked.foldover_fraction, damping,
+                          maps.min_jacobian, used, maps.tform, maps.region.box, box_map)
 
 
 def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *, nearest: bool = False):

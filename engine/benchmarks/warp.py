@@ -112,7 +112,7 @@ def run(args) -> dict:
             pick = rng.choice(len(fy), size=min(len(fy), 200_000), replace=False)
             ys = np.concatenate([fy[pick], rng.integers(0, h, 100_000)])
             xs = np.concatenate([fx[pick], rng.integers(0, w, 100_000)])
-            truth = exact.transform(np.column_stack([xs, ys]).astype(np.float64))
+            truth = warper.backward_map(target, np.column_stack([xs, ys]))
             face = np.arange(len(ys)) < len(pick)
             dev = _deviation(fast, truth[:, 0], truth[:, 1], ys, xs)
             out["fast_12mp_face_mean_dev_px"] = float(dev[face].mean())

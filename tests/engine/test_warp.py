@@ -132,6 +132,11 @@ def test_exact_path_is_within_005_px_of_the_rbf_at_every_pixel(face, scheme):
     truth = warper.warp(target, exact="pixel")
     dev = np.hypot(exact.map_x - truth.map_x, exact.map_y - truth.map_y)
     assert dev.max() < 0.05
+    # "pixel" is the backward map evaluated at every pixel.
+    gx, gy = identity_maps(H, W)
+    some = np.column_stack([gx.ravel(), gy.ravel()])[::97]
+    np.testing.assert_allclose(warper.backward_map(target, some),
+                               np.column_stack([truth.map_x.ravel(), truth.map_y.ravel()])[::97], atol=1e-3)
     fast = warper.warp(target)
     dev = np.hypot(fast.map_x - truth.map_x, fast.map_y - truth.map_y)
     assert dev.mean() < 0.25
@@ -149,7 +154,7 @@ def test_small_face_in_a_large_photo_fast_path_matches_per_pixel_rbf(face, schem
     sampled = np.column_stack([bilinear(fast.map_x, target), bilinear(fast.map_y, target)])
     assert np.hypot(*(sampled - shifted).T).max() < 0.5
     # A target leaving the face box takes the uncached route (dense nodes everywhere), as accurate.
-    monkeypatch.setattr(Warper, "_in_face_box", lambda self, target: False)
+    monkeypatch.setattr(Warper, "_region", lambda self, target, inset: self._whole)
     dense = warper.warp(target)
     dev = np.hypot(dense.map_x - truth.map_x, dense.map_y - truth.map_y)
     assert dev.mean() < 0.05 and np.percentile(dev, 99.9) < 0.5
@@ -170,6 +175,13 @@ def test_far_background_is_unchanged(face, scheme, rng):
     assert moved[far].max() < 0.25
     diff = np.abs(result.image.astype(int) - image.astype(int))
     assert diff[far].mean() < 0.2
+    # Beyond the face box the warp is the identity: those pixels are the input's, bit for bit.
+    x0, y0, x1, y1 = result.box
+    assert 0 < x0 < x1 < big_w and 0 < y0 < y1 < big_h
+    outside = np.ones((big_h, big_w), bool)
+    outside[y0:y1, x0:x1] = False
+    np.testing.assert_array_equal(result.image[outside], image[outside])
+    assert (moved[outside] == 0).all()
     assert moved[~far].max() > 3  # while the face did move
 
 
