@@ -70,7 +70,8 @@ def test_moving_a_slider_changes_the_preview_to_the_engines_render(view, express
     assert np.array_equal(frame.result.image, expected.image)
     assert np.allclose(frame.result.target_shape, expected.target_shape)
     # the face moved (the mouth region changed), and what is painted is that frame
-    assert np.abs(frame.result.image.astype(int) - first.result.image).mean() > 0.1
+    lo, hi = shape.min(axis=0).astype(int), shape.max(axis=0).astype(int)  # the face (the background stays put)
+    assert np.abs(frame.result.image.astype(int) - first.result.image)[lo[1]:hi[1], lo[0]:hi[0]].mean() > 0.1
     assert view.canvas.image() is frame.qimage
     painted = frame.qimage
     c = painted.pixelColor(205, 300)
