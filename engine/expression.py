@@ -47,12 +47,13 @@ DEFAULT_OPTIONS = {
     "expression_rank": N_EXPRESSIONS,
     "feature_rank": None,  # None = all features
     "feature_variance": 0.9999,  # PCA variance kept for the feature vectors
-    "n_iter": 50,  # imputation iterations at most
+    "n_iter": 30,  # imputation iterations at most
     "tol": 1e-5,  # relative change of the imputed cells that ends the imputation
     "regularisation": None,  # None = cross-validate over `lambdas`; a number fixes λ for both modes
-    "lambdas": (1.0, 3.0, 10.0, 30.0, 100.0, 300.0),
+    "lambdas": (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0),
     "cv_folds": 4,
     # Transfer mode: Gaussian identity + expression-deviation model (shrinkage towards a scaled identity matrix).
+    "robust_means": True,  # expression displacements as per-point geometric medians (else means)
     "identity_shrinkage": 0.5,
     "deviation_shrinkage": 0.5,
     "deviation_scales": (0.5, 1.0, 2.0),  # candidates for the prior scale of expression deviations (cross-validated)
@@ -197,12 +198,12 @@ def _fit_arrays(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme
     up = factors[0]
     prior_mean = up.mean(axis=0)
     prior_cov = np.cov(up.T, bias=False).reshape(up.shape[1], up.shape[1]) + 1e-9 * np.eye(up.shape[1])
-    recon = np.einsum("ip,pel->iel", up, mode_n_product(mode_n_product(core, factors[1], 1), factors[2], 2))
-    resid = (A - recon)[observed]
-    noise = max(float((resid ** 2).mean()), 1e-12 * float((A[observed] ** 2).mean()) + 1e-300)
+    # The noise unit is the mean variance per feature of the centred observed cells (not the in-sample residual,
+    # which vanishes when the person rank reaches the number of people); λ scales it.
+    noise = max(float((A[observed] ** 2).mean()), 1e-300)
     offsets = fmean[None] + emean @ basis.T
     return _Fit(pdm_mean, fmean, basis, filled, core, tuple(factors), prior_mean, prior_cov, noise, n_iter, offsets,
-                Deviations.from_shapes(raw, observed))
+                Deviations.from_shapes(raw, observed, basis if opts["robust_means"] else None))
 
 
 @dataclass(frozen=True)
@@ -221,8 +222,13 @@ class Deviations:
     beta: np.ndarray  # (13, 13): regression of deviation t on deviation s for the same base expression
 
     @classmethod
-    def from_shapes(cls, X: np.ndarray, observed: np.ndarray) -> "Deviations":
-        """Estimate from model-frame shapes ``X`` (m, 13, 2n) with an observed mask."""
+    def from_shapes(cls, X: np.ndarray, observed: np.ndarray, basis: np.ndarray | None = None) -> "Deviations":
+        """Estimate from feature vectors ``X`` (m, 13, d) with an observed mask.
+
+        With ``basis`` (coordinates = basis @ features), each expression's displacement ``d_e`` is the per-point
+        geometric median of the paired displacements (it minimises the mean point distance, the measure of NME)
+        rather than their mean.
+        """
         n0 = EXPR_INDEX[NEUTRAL]
         has0 = observed[:, n0]
         neutral = X[has0, n0] if has0.sum() >= 2 else X[observed]
@@ -235,7 +241,7 @@ class Deviations:
                 continue
             if both.any():
                 disp = X[both, e] - X[both, n0]
-                d[e] = disp.mean(axis=0)
+                d[e] = disp.mean(axis=0) if basis is None else basis.T @ _point_medians(disp @ basis.T)
                 dev_rows[e] = disp - d[e]
             else:  # nobody shows e together with neutral: raw mean displacement, no deviation statistics
                 d[e] = X[observed[:, e], e].mean(axis=0) - nbar
@@ -282,6 +288,17 @@ class Deviations:
         P, mu, Pinv = eigen if eigen is not None else self.gain_eigen(identity_shrinkage, deviation_shrinkage)
         g = scale * mu / (1.0 + scale * mu)
         return (P * g[:, None, :]) @ Pinv
+
+
+def _point_medians(rows: np.ndarray, n_iter: int = 20) -> np.ndarray:
+    """Per-point geometric median of flattened (k, 2n) point displacements (Weiszfeld), flattened (2n,)."""
+    px, py = rows[:, 0::2], rows[:, 1::2]
+    mx, my = px.mean(axis=0), py.mean(axis=0)
+    for _ in range(n_iter):
+        w = 1.0 / np.maximum(np.sqrt((px - mx) ** 2 + (py - my) ** 2), 1e-12)  # (k, n)
+        ws = w.sum(axis=0)
+        mx, my = (w * px).sum(axis=0) / ws, (w * py).sum(axis=0) / ws
+    return np.stack([mx, my], axis=1).reshape(-1)
 
 
 def _shrunk(factor: np.ndarray, shrinkage: float) -> np.ndarray:
@@ -417,7 +434,7 @@ class ExpressionModel:
     feature_factor: np.ndarray  # (n_features, r_feat)
     prior_mean: np.ndarray  # (r_person,)
     prior_cov: np.ndarray  # (r_person, r_person)
-    noise: float  # σ²: residual variance of observed cells per feature
+    noise: float  # σ²: mean variance per feature of the centred observed cells (λ scales it)
     deviations: Deviations  # Gaussian identity/deviation statistics for ``transfer``
     regularisation: Mapping[str, float]  # "paper": λ; "deviation_scale", "identity_shrinkage", "deviation_shrinkage"
     align_indices: np.ndarray  # points that fix the model frame (stable points), or all points if empty
@@ -535,6 +552,15 @@ class ExpressionModel:
         K, k = self._paper_estimator
         e = EXPR_INDEX[expression]
         return K[e] @ x + k[e]
+
+    def cell_shapes(self) -> np.ndarray:
+        """(n_people, 13, n_points, 2) the model's shape for every training cell (model frame); imputed ones included."""
+        out = np.einsum("edp,ip->ied", self._maps, self.person_factor) + self.offsets[None]
+        return out.reshape(len(self.people), N_EXPRESSIONS, -1, 2)
+
+    def to_model_frame(self, shape: np.ndarray) -> np.ndarray:
+        """An image-frame shape moved into the model frame (similarity on the stable points)."""
+        return self._normalise(check_shape(shape, self.n_points))[0].reshape(-1, 2)
 
     def _model_frame_all(self, x: np.ndarray, e: int, mode: str) -> np.ndarray:
         """(13, 2n) every expression of the person in model-frame shape ``x`` (showing ``e``)."""

@@ -94,6 +94,18 @@ class ProcrustesResult:
     n_iterations: int
 
 
+def _align_all(shapes: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Every shape of ``(k, n, 2)`` moved onto ``target`` by its least-squares similarity (vectorised Umeyama)."""
+    c = np.array([1.0, 1j])
+    za = (shapes - shapes.mean(axis=1, keepdims=True)) @ c
+    zt = (target - target.mean(axis=0)) @ c
+    var = (np.abs(za) ** 2).sum(axis=1)
+    if (var < 1e-18).any():
+        raise ShapeError("cannot estimate a similarity from coincident points")
+    moved = ((np.conj(za) @ zt) / var)[:, None] * za
+    return np.stack([moved.real, moved.imag], axis=-1) + target.mean(axis=0)
+
+
 def generalised_procrustes(shapes: np.ndarray, *, tol: float = 1e-10, max_iter: int = 100) -> ProcrustesResult:
     """Align shapes to their iteratively re-estimated mean (centred, unit norm; rotation fixed by the first shape)."""
     shapes = np.asarray(shapes, dtype=float)
@@ -105,8 +117,7 @@ def generalised_procrustes(shapes: np.ndarray, *, tol: float = 1e-10, max_iter: 
     aligned = shapes.copy()
     it = 0
     for it in range(1, max_iter + 1):
-        transforms = [SimilarityTransform.estimate(s, mean) for s in shapes]
-        aligned = np.stack([t(s) for t, s in zip(transforms, shapes)])
+        aligned = _align_all(shapes, mean)
         new_mean = aligned.mean(axis=0)
         # Re-anchor the new mean to the old: fixes rotation drift, then unit norm.
         new_mean = normalise_shape(align(new_mean, mean))
