@@ -42,10 +42,10 @@ PIN_WEIGHT = 200.0
 CONVERGED_FRACTION = 0.9
 
 TRAIN_DEFAULTS = dict(
-    n_levels=3, half_length=4, eye_distance=50.0, variance_kept=0.99, mirror=True, n_detect=150, n_starts=3,
-    cells=(14, 10, 7, 5), grid=2, n_bins=8, ridge=1.5, refine=True, seed=0,
+    n_levels=3, half_length=4, eye_distance=60.0, variance_kept=0.99, mirror=True, n_detect=150, n_starts=3,
+    cells=(17, 12, 8, 6, 5), grid=2, n_bins=8, ridge=1.5, refine=True, seed=0,
 )
-FIT_DEFAULTS = dict(n_search=3, max_iter=6, search_2d=False)
+FIT_DEFAULTS = dict(n_search=3, max_iter=6, search_2d=False, constrain_last=True)
 
 
 @dataclass(frozen=True)
@@ -302,7 +302,7 @@ class ActiveShapeModel:
             if method == "classic":
                 shape, history, converged = self._classic(grey, start, pins, opt)
             else:
-                shape, history, converged = self._refine(grey, start, pins)
+                shape, history, converged = self._refine(grey, start, pins, opt)
             quality = self.quality(grey, shape)
             if best is None or quality.mean() < best.quality.mean():
                 best = FitResult(shape, quality, tuple(history), start, detection, converged, method)
@@ -342,7 +342,7 @@ class ActiveShapeModel:
         moved = int((np.linalg.norm(after - before, axis=1) > 0.5).sum())
         return FitStep(level, iteration, shape_img, np.asarray(b, float), moved)
 
-    def _refine(self, grey, start, pins):
+    def _refine(self, grey, start, pins, opt):
         frame, reg = self.frame, self.refiner
         t0 = frame.to_frame(start)
         _, b0 = constrain_shapes(self.pdm, t0(start))
@@ -354,6 +354,8 @@ class ActiveShapeModel:
             pts = t(shape)
             moved = reg.step(k, frame, grey, t, pts)
             new, b = self._constrain(moved, pins, t)
+            if k == reg.n_stages - 1 and not opt["constrain_last"]:
+                new = moved if pins is None else _pinned(moved, pins, t)
             shape = t.inverse()(new)
             step = self._step(k, 1, shape.copy(), b, pts, new, pins)
             shape = step.shape.copy()
@@ -567,6 +569,13 @@ def _sample_starts(frame: FaceFrame, truths: np.ndarray, residuals, n_starts: in
                                 c + rng.normal(0, 1.5, 2), c)
             starts.append((i, t_true.compose(e.compose(jitter))(frame.reference)))
     return starts
+
+
+def _pinned(points: np.ndarray, pins, to_frame: SimilarityTransform) -> np.ndarray:
+    """Frame points with the pinned ones (image pixels) put exactly in place."""
+    out = points.copy()
+    out[pins[0]] = to_frame(pins[1])
+    return out
 
 
 def _on_contour(sch: LandmarkScheme) -> np.ndarray:

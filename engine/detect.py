@@ -13,6 +13,8 @@ from engine.imageio import to_grey_float
 
 #: Images are searched at most this large (longest side, pixels); boxes are scaled back.
 DETECT_MAX_SIDE = 640
+#: Smallest face searched for, as a fraction of the (searched) image's shorter side.
+MIN_FACE_FRACTION = 0.06
 #: Cascades tried in turn until one finds a face.
 FACE_CASCADES = (("haarcascade_frontalface_default.xml", 4), ("haarcascade_frontalface_alt2.xml", 2))
 EYE_CASCADE = "haarcascade_eye.xml"
@@ -54,16 +56,16 @@ def detect_face(image: np.ndarray) -> FaceDetection | None:
     h, w = grey.shape
     f = min(1.0, DETECT_MAX_SIDE / max(h, w))
     small = cv2.resize(grey, (max(1, round(w * f)), max(1, round(h * f))), interpolation=cv2.INTER_AREA) if f < 1 else grey
-    min_side = max(24, int(0.12 * min(small.shape)))
-    faces = np.zeros((0, 4))
+    min_side = max(24, int(MIN_FACE_FRACTION * min(small.shape)))
     for name, neighbours in FACE_CASCADES:
         faces = _cascade(name).detectMultiScale(small, 1.1, neighbours, minSize=(min_side, min_side))
         if len(faces):
             break
-    if not len(faces):
+    else:
         return None
-    x, y, bw, bh = (float(v) / f for v in max(faces, key=lambda r: r[2] * r[3]))
-    return FaceDetection((x, y, bw, bh), _eyes(grey, (x, y, bw, bh)))
+    best = max(range(len(faces)), key=lambda k: int(faces[k][2]))  # the largest face
+    box = tuple(float(v) / f for v in faces[best])
+    return FaceDetection(box, _eyes(grey, box))  # type: ignore[arg-type]
 
 
 def _eyes(grey: np.ndarray, box: tuple[float, float, float, float]):
