@@ -478,6 +478,24 @@ class Warper:
         return RBFTransform.estimate(np.vstack([self.fixed_points, src]), np.vstack([self.fixed_points, dst]),
                                      kernel=self.kernel, scale=self.scale, frame=self.frame)
 
+    def _damp(self, target: np.ndarray, exact: bool | str, hi: float) -> tuple[_Maps, float]:
+        """The maps and factor α ∈ [0, hi] of the largest damped target ``source + α (target − source)`` (by
+        bisection) whose Jacobian stays ≥ JACOBIAN_FLOOR; α = 0 (the picture as it is) if none does."""
+        lo, best = 0.0, None
+        top = self._evaluate(self.source_shape + hi * (target - self.source_shape), exact) if hi < 1.0 else None
+        if top is not None and top.min_jacobian >= JACOBIAN_FLOOR:
+            return top, hi
+        for _ in range(DAMPING_STEPS):
+            mid = 0.5 * (lo + hi)
+            trial = self._evaluate(self.source_shape + mid * (target - self.source_shape), exact)
+            if trial.min_jacobian >= JACOBIAN_FLOOR:
+                lo, best = mid, trial
+            else:
+                hi = mid
+        if best is None:
+            return self._evaluate(self.source_shape, exact), 0.0
+        return best, lo
+
     def backward_map(self, target_shape, points) -> np.ndarray:
         """The exact backward map for ``target_shape`` at image ``points`` (n, 2): the input point each samples
         (the RBF, tapered to the identity at the face box's edge), float64 — what ``exact="pixel"`` renders."""
@@ -496,18 +514,14 @@ class Warper:
         maps = self._evaluate(target, exact)
         asked, used, damping = maps, target, 1.0
         if avoid_foldover and maps.min_jacobian <= 0:
-            lo, hi, best = 0.0, 1.0, None
-            for _ in range(DAMPING_STEPS):
-                mid = 0.5 * (lo + hi)
-                trial = self._evaluate(self.source_shape + mid * (target - self.source_shape), exact)
-                if trial.min_jacobian >= JACOBIAN_FLOOR:
-                    lo, best = mid, trial
-                else:
-                    hi = mid
-            if best is None:  # even a tiny displacement folds: leave the picture as it is
-                lo, best = 0.0, self._evaluate(self.source_shape, exact)
-            maps, damping = best, lo
-            used = self.source_shape + lo * (target - self.source_shape)
+            hi = 1.0
+            if exact is not False:
+                # Bisect on the cheap fast grid first; the dense maps then only confirm (or refine below) it.
+                _, hi = self._damp(target, False, 1.0)
+                hi = min(1.0, hi + 2.0 ** -DAMPING_STEPS)
+            best, damping = self._damp(target, exact, hi)
+            maps = best
+            used = self.source_shape + damping * (target - self.source_shape)
         box_map = self._assemble(maps)
         interpolation = cv2.INTER_LINEAR if exact is False else cv2.INTER_CUBIC
         if interpolation not in self._layouts:
