@@ -8,15 +8,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from PySide6.QtCore import QSize, Qt, Signal
-from PySide6.QtGui import QBrush, QColor, QIcon, QImageReader, QPixmap
-from PySide6.QtWidgets import QAbstractItemView, QHeaderView, QLabel, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget
+from PySide6.QtCore import QRect, QSize, Qt, Signal
+from PySide6.QtGui import QBrush, QColor, QIcon, QImageIOHandler, QImageReader, QPixmap
+from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QLabel, QStyledItemDelegate, QStyleOptionViewItem,
+                               QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
 from engine.constants import EXPRESSIONS
 from engine.dataset import IMAGE_EXTENSIONS
 from gui.workspace import CellState, Workspace
 
-THUMB = QSize(72, 72)
+THUMB = QSize(84, 64)
+ROW_HEIGHT = THUMB.height() + 44  # thumbnail over two lines of state text
 CELL_COLOURS = {
     CellState.NO_IMAGE: QColor(236, 236, 236),
     CellState.UNLABELLED: QColor(255, 255, 255),
@@ -26,15 +28,31 @@ CELL_COLOURS = {
 }
 
 
-def cell_text(state: CellState, n_done: int, n_points: int) -> str:
-    """The short state text of a cell."""
-    return {
+def cell_text(state: CellState, n_done: int, n_points: int, n_suggested: int = 0, has_image: bool = True) -> str:
+    """The short state text of a cell (two lines at most)."""
+    text = {
         CellState.NO_IMAGE: "no image",
         CellState.UNLABELLED: "unlabelled",
         CellState.PARTIAL: f"{n_done}/{n_points}",
-        CellState.UNCONFIRMED: f"{n_done}/{n_points}\nderived ?",
+        CellState.UNCONFIRMED: f"{n_done}/{n_points}\n{n_suggested} to confirm",
         CellState.LABELLED: f"✓ {n_points}/{n_points}",
     }[state]
+    if state == CellState.PARTIAL and n_suggested:
+        text += f"\n+{n_suggested} suggested"
+    if not has_image and state not in (CellState.NO_IMAGE, CellState.UNLABELLED):
+        text += " · no image"
+    return text
+
+
+class _CellDelegate(QStyledItemDelegate):
+    """Draws a cell's thumbnail centred above its state text."""
+
+    def initStyleOption(self, option, index) -> None:  # noqa: N802 (Qt)
+        super().initStyleOption(option, index)
+        option.decorationPosition = QStyleOptionViewItem.Position.Top
+        option.decorationAlignment = Qt.AlignmentFlag.AlignHCenter
+        option.displayAlignment = Qt.AlignmentFlag.AlignHCenter | (
+            Qt.AlignmentFlag.AlignVCenter if option.icon.isNull() else Qt.AlignmentFlag.AlignTop)
 
 
 def column_title(expression: str) -> str:
@@ -84,7 +102,7 @@ class DatasetBrowserView(QWidget):
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
         self.workspace: Workspace | None = None
-        self._thumbs: dict[tuple[str, int], QIcon] = {}
+        self._thumbs: dict[tuple, QIcon] = {}
         self._people: list[str] = []
         self.heading = QLabel("No dataset open: File ▸ Open dataset… (Ctrl+O) or New dataset… (Ctrl+N)", self)
         self.heading.setStyleSheet("font-size: 12pt; padding: 4px;")
@@ -96,15 +114,17 @@ class DatasetBrowserView(QWidget):
         self.grid.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         self.grid.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
         self.grid.horizontalHeader().setMinimumSectionSize(96)
-        self.grid.verticalHeader().setDefaultSectionSize(THUMB.height() + 12)
+        self.grid.verticalHeader().setDefaultSectionSize(ROW_HEIGHT)
+        self.grid.setItemDelegate(_CellDelegate(self.grid))
+        self.grid.setWordWrap(True)
         self.grid.cellDoubleClicked.connect(self._activated)
         self.grid.cellActivated.connect(self._activated)
         self.grid.dropped.connect(self._dropped)
         self.legend = QLabel(self)
         self.legend.setTextFormat(Qt.TextFormat.RichText)
-        self.legend.setText("  ".join(
-            f"<span style='background:{CELL_COLOURS[s].name()}; border:1px solid #999'>&nbsp;&nbsp;&nbsp;&nbsp;</span> "
-            f"{s.value}" for s in CellState) + " &nbsp;·&nbsp; double-click a cell to label it; drop a photo on a cell "
+        self.legend.setText(" &nbsp; ".join(
+            f"<span style='color:{CELL_COLOURS[s].darker(112).name()}; font-size:15pt'>■</span> {s.value}"
+            for s in CellState) + " &nbsp;·&nbsp; double-click a cell to label it; drop a photo on a cell "
             "to add it")
         lay = QVBoxLayout(self)
         lay.addWidget(self.heading)
@@ -150,12 +170,11 @@ class DatasetBrowserView(QWidget):
         if item is None:
             item = QTableWidgetItem()
             self.grid.setItem(row, col, item)
-        item.setText(cell_text(st.state, st.n_done, st.n_points))
+        item.setText(cell_text(st.state, st.n_done, st.n_points, st.n_suggested, st.has_image))
         item.setBackground(QBrush(CELL_COLOURS[st.state]))
         item.setForeground(QBrush(QColor(30, 30, 30)))
         item.setToolTip(f"{person} / {expr}: {st.state.value}")
-        item.setIcon(self._thumbnail(ws.image_path(person, expr)))
-        item.setTextAlignment(Qt.AlignmentFlag.AlignVCenter | Qt.AlignmentFlag.AlignLeft)
+        item.setIcon(self._thumbnail(ws.image_path(person, expr), st.box))
 
     def refresh_key(self, person: str, expression: str) -> None:
         """Re-read the cell of ``person`` × ``expression``."""
@@ -163,14 +182,23 @@ class DatasetBrowserView(QWidget):
         if person in people:
             self.refresh_cell(people.index(person), EXPRESSIONS.index(expression))
 
-    def _thumbnail(self, path: Path | None) -> QIcon:
+    def _thumbnail(self, path: Path | None, box: tuple[float, float, float, float] | None = None) -> QIcon:
+        """The photo scaled into THUMB, cropped around the landmarks (``box``) when the cell has some."""
         if path is None:
             return QIcon()
-        key = (str(path), path.stat().st_mtime_ns)
+        key = (str(path), path.stat().st_mtime_ns, box)
         if key not in self._thumbs:
             reader = QImageReader(str(path))
             reader.setAutoTransform(True)
             size = reader.size()
+            if box is not None and reader.transformation() == QImageIOHandler.Transformation.TransformationNone:
+                x, y, w, h = box
+                pad = 0.25 * max(w, h)
+                crop = QRect(int(x - pad), int(y - pad), int(w + 2 * pad), int(h + 2 * pad)).intersected(
+                    QRect(0, 0, size.width(), size.height()))
+                if crop.width() > 4 and crop.height() > 4:
+                    reader.setClipRect(crop)
+                    size = crop.size()
             if size.isValid():
                 reader.setScaledSize(size.scaled(THUMB, Qt.AspectRatioMode.KeepAspectRatio))
             self._thumbs[key] = QIcon(QPixmap.fromImage(reader.read()))

@@ -19,7 +19,7 @@ from engine.errors import MienError
 HELP = "open the GUI: dataset browser, guided 78-point labelling, training (--screenshot OUT.png renders offscreen)"
 
 #: Modules that add views to the main window (see the module docstring). Order = tab order.
-PLUGINS: tuple[str, ...] = ()
+PLUGINS: tuple[str, ...] = ("gui.inspector_view", "gui.synthesis_view")
 
 DEFAULT_SIZE = (1400, 900)
 
@@ -53,6 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--view", metavar="NAME", help="view to show first (tab name, e.g. Dataset, Label)")
     p.add_argument("--screenshot", type=Path, metavar="OUT.png",
                    help="render the window offscreen to OUT.png and exit (nothing is edited)")
+    p.add_argument("--demo", action="store_true",
+                   help="first fill DATASET (a new folder) with a demo dataset made from the bundled samples")
     p.add_argument("--size", type=_size, default=DEFAULT_SIZE, metavar="WxH",
                    help=f"window size (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
     for mod in _plugins():
@@ -66,6 +68,14 @@ def build_window(args: argparse.Namespace):
 
     window = MainWindow()
     window.resize(*args.size)
+    if args.demo:
+        from gui.demo import build_demo
+
+        if not args.dataset:
+            raise MienError("--demo needs a DATASET folder to create")
+        if Path(args.dataset).exists() and any(Path(args.dataset).iterdir()):
+            raise MienError(f"--demo: {args.dataset} is not empty; give a new folder")
+        build_demo(Path(args.dataset))
     if args.dataset:
         window.open_dataset(Path(args.dataset), create=True)
     if args.image:

@@ -18,16 +18,17 @@ from gui.actions import ACTIONS, build_actions
 from gui.canvas_view import LabelCanvasView, qimage_from_bgr
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import nudge_delta
-from gui.suggestions import derived_suggestions, mirror_suggestions
-from gui.template_panel import TemplatePanel
+from gui.suggestions import derived_suggestions, initial_shape, mirror_suggestions
+from gui.template_panel import TemplatePanel, template_shape
 
 #: Buttons of the side panel (action names), two per row.
 PANEL_BUTTONS = ("skip_point", "toggle_occluded", "suggest_mirror", "suggest_derived", "accept_suggestions",
                  "auto_fit", "delete_points", "fit_to_window", "fit_to_points", "toggle_labels")
 
-LEGEND = ("<span style='color:#3cdc5a'>●</span> placed &nbsp; <span style='color:#ffa01e'>●</span> suggested "
-          "&nbsp; <span style='color:#50aaff'>●</span> occluded &nbsp; <span style='color:#e65a5a'>●</span> skipped "
-          "&nbsp; <span style='color:#969696'>●</span> to do")
+LEGEND = " &nbsp; ".join(
+    f"<span style='white-space:nowrap'><span style='color:{c}'>●</span>&nbsp;{t}</span>"
+    for c, t in (("#3cdc5a", "placed"), ("#ffa01e", "suggested"), ("#50aaff", "occluded"), ("#e65a5a", "skipped"),
+                 ("#969696", "to&nbsp;do")))
 
 
 class LabellingView(QWidget):
@@ -177,16 +178,19 @@ class LabellingView(QWidget):
             self.message.emit("Derived points need their neighbours placed first (eyes and brows).")
 
     def auto_fit(self) -> None:
-        """Place every open point with the ASM (placed points are kept and pinned)."""
+        """Place every open point with the ASM: placed points are kept and pinned, and with three or more placed
+        the fit starts from them (else from the face detector)."""
         if (doc := self._need_doc()) is None or self.image is None:
             return
         try:
             if self.asm_provider is None:
                 raise MienError("no ASM model")
             asm = self.asm_provider()
-            pinned = {i: (float(x), float(y)) for i, (x, y) in enumerate(doc.points)
-                      if doc.state(i) in (PointState.PLACED, PointState.OCCLUDED)}
-            result = asm.fit(self.image, pinned=pinned or None)
+            placed = np.array([s in (PointState.PLACED, PointState.OCCLUDED) for s in doc.states])
+            pinned = {int(i): (float(doc.points[i, 0]), float(doc.points[i, 1])) for i in np.flatnonzero(placed)}
+            mean = template_shape(doc.scheme.name)
+            init = None if mean is None else initial_shape(mean, np.array(doc.points), placed)
+            result = asm.fit(self.image, init=init, pinned=pinned or None)
         except MienError as exc:
             self.message.emit(f"Auto-fit: {exc}")
             return

@@ -44,3 +44,16 @@ def mirror_suggestions(scheme: LandmarkScheme, points: np.ndarray) -> np.ndarray
     want = np.isfinite(flipped).all(axis=1) & ~np.isfinite(pts).all(axis=1)
     out[want] = t(flipped[want])
     return out
+
+
+#: Points placed by hand before auto-fit starts from them instead of the face detector.
+MIN_INIT_POINTS = 3
+
+
+def initial_shape(mean: np.ndarray, points: np.ndarray, placed: np.ndarray) -> np.ndarray | None:
+    """A whole-face start for a fit: the canonical ``mean`` shape aligned onto the placed points (None if too few)."""
+    placed = np.asarray(placed, dtype=bool) & np.isfinite(points).all(axis=1)
+    if placed.sum() < MIN_INIT_POINTS:
+        return None
+    t = SimilarityTransform.estimate(np.asarray(mean, dtype=float)[placed], np.asarray(points, dtype=float)[placed])
+    return t(mean)

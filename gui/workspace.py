@@ -54,6 +54,8 @@ class CellStatus:
     n_done: int
     n_points: int
     has_image: bool
+    n_suggested: int = 0
+    box: tuple[float, float, float, float] | None = None  # (x, y, w, h) around the positioned points
 
 
 def check_person_id(name: str) -> str:
@@ -165,13 +167,19 @@ class Workspace:
         if doc is None or doc.count(PointState.MISSING) == n and not doc.has_unconfirmed:
             state = CellState.UNLABELLED if has_image else CellState.NO_IMAGE
             return CellStatus(state, 0, n, has_image)
-        if doc.has_unconfirmed:
-            state = CellState.UNCONFIRMED
-        elif doc.count(PointState.MISSING) == 0:
-            state = CellState.LABELLED
-        else:
+        if doc.count(PointState.MISSING):
             state = CellState.PARTIAL
-        return CellStatus(state, doc.n_done, n, has_image)
+        elif doc.has_unconfirmed:
+            state = CellState.UNCONFIRMED
+        else:
+            state = CellState.LABELLED
+        pts = np.array(doc.points)
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        box = None
+        if len(pts) >= 2:
+            (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
+            box = (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
+        return CellStatus(state, doc.n_done, n, has_image, doc.count(PointState.SUGGESTED), box)
 
     # -- autosave ------------------------------------------------------------------------------------------------
     def record(self, person: str, expression: str) -> None:

@@ -10,8 +10,6 @@ from PySide6.QtGui import QDragEnterEvent, QDragMoveEvent, QDropEvent
 from PySide6.QtWidgets import QApplication
 
 from engine.constants import EXPRESSIONS
-from gui.browser_view import cell_text
-from gui.workspace import CellState
 
 
 def cell(window, person, expr):
@@ -24,7 +22,7 @@ def test_grid_shows_people_expressions_and_states(window):
     assert b.grid.columnCount() == 13
     assert cell(window, "einstein", "neutral").text() == "unlabelled"
     assert cell(window, "einstein", "sad-moderate").text() == "no image"
-    assert cell(window, "bob", "neutral").text() == cell_text(CellState.UNCONFIRMED, 68, 78)
+    assert cell(window, "bob", "neutral").text() == "68/78\n10 to confirm"  # 68-point file: 68–77 derived
     assert not cell(window, "einstein", "neutral").icon().isNull()  # thumbnail
 
 

@@ -54,3 +54,17 @@ def test_mien_gui_screenshot_subprocess_creates_a_dataset(tmp_path):
     res = subprocess.run([sys.executable, "-m", "engine.cli", "gui", str(ds), "--screenshot", str(tmp_path / "x.jpg")],
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=60)
     assert res.returncode == 2 and "must be a .png" in res.stderr
+
+
+def test_demo_dataset_shows_every_cell_state(qtbot, tmp_path):
+    from gui.workspace import CellState
+
+    w = cli.build_window(parse(str(tmp_path / "demo"), "--demo"))
+    qtbot.addWidget(w)
+    ws = w.workspace
+    states = {e: ws.status("einstein", e).state for e in ("neutral", "happy-extreme", "surprise-moderate", "sad-moderate")}
+    assert states == {"neutral": CellState.PARTIAL, "happy-extreme": CellState.LABELLED,
+                      "surprise-moderate": CellState.UNCONFIRMED, "sad-moderate": CellState.UNLABELLED}
+    assert ws.status("new-person", "neutral").state == CellState.NO_IMAGE
+    with pytest.raises(Exception, match="not empty"):
+        cli.build_window(parse(str(tmp_path / "demo"), "--demo"))

@@ -145,3 +145,40 @@ def test_wheel_zoom_keeps_the_point_under_the_cursor(qtbot, window):
     assert abs(back.x() - 200.0) < 2 / canvas.zoom + 1 and abs(back.y() - 180.0) < 2 / canvas.zoom + 1
     canvas.fit_to_window()
     assert abs(canvas.zoom - z0) < 1e-6
+
+
+def test_auto_fit_from_three_clicked_points_with_the_default_asm(qtbot, window, einstein_shape):
+    import pytest
+    from engine.asm import default_model_path
+
+    if not default_model_path().exists():
+        pytest.skip("no bundled ASM model")
+    window.open_image("einstein", "neutral")
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    anchors = [36, 45, 33]  # outer eye corners and the nose base: the photo also shows a second face
+    for i in anchors:
+        doc.set_current(i)
+        click(qtbot, canvas, tuple(einstein_shape[i]))
+    n_steps = window.undo_stack.count()
+    window.labelling.auto_fit()
+    assert window.undo_stack.count() == n_steps + 1  # the whole fit is one undoable step
+    free = [i for i in range(78) if i not in anchors]
+    assert all(doc.state(i) == PointState.SUGGESTED for i in free)
+    eye = np.linalg.norm(einstein_shape[45] - einstein_shape[36])
+    nme = np.linalg.norm(doc.points[free] - einstein_shape[free], axis=1).mean() / eye
+    assert nme < 0.10, nme  # measured 0.061
+    window.undo()
+    assert doc.count(PointState.SUGGESTED) == 0
+
+
+def test_auto_fit_without_a_model_says_so(qtbot, window):
+    from engine.errors import MienError
+
+    def no_model():
+        raise MienError("no ASM model")
+
+    window.labelling.asm_provider = no_model
+    window.open_image("einstein", "neutral")
+    window.labelling.auto_fit()
+    assert "no ASM model" in window.statusBar().currentMessage()
+    assert window.undo_stack.count() == 0

@@ -50,7 +50,7 @@ def test_train_models_saves_and_uses_them(qtbot, train_dir, tmp_path):
     dlg = w.train_models(options=FAST)
     assert dlg.wait(60_000)
     qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
-    assert "saved" in dlg.outcome, dlg.outcome
+    assert dlg.outcome.count("saved") == 2, dlg.outcome  # both jobs
     paths = model_paths(w.workspace.root, "face78")
     assert paths["asm"].exists() and paths["expression"].exists()
     assert w.asm() is w.models["asm"]  # used at once

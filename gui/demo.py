@@ -1,0 +1,51 @@
+"""A demo dataset built from the bundled samples, for trying the GUI and for the README screenshots.
+
+``einstein`` gets all 13 expressions, synthesised from the sample photo by the engine, in every labelling state
+(partly labelled with mirror suggestions, labelled, derived points unconfirmed, unlabelled); ``astronaut`` has a
+neutral photo; ``new-person`` has no photo yet.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import resources
+from engine.constants import EXPRESSIONS, NEUTRAL
+from engine.imageio import read_image, write_image
+from engine.shapes_io import read_landmarks, write_landmarks
+from gui.suggestions import mirror_suggestions
+from gui.workspace import Workspace
+
+#: Einstein's labelling progress on the neutral photo of the demo: the jaw, brows, nose and right eye.
+DEMO_PLACED = tuple(range(0, 41))
+
+
+def build_demo(root: str | Path) -> Workspace:
+    """Create the demo dataset in ``root`` (an empty or missing folder) and return it opened."""
+    from engine.synthesis import synthesize
+
+    root = Path(root)
+    ws = Workspace.open(root, create=True)
+    photo = read_image(resources.path("samples", "einstein.jpg"))
+    shape = ws.scheme.coerce(read_landmarks(resources.path("samples", "einstein.pts")))[0]
+    ws.add_image("einstein", NEUTRAL, resources.path("samples", "einstein.jpg"))
+    targets = {}
+    for expr in EXPRESSIONS[1:]:
+        base, intensity = expr.split("-")
+        result = synthesize(photo, shape, targets={base: 0.5 if intensity == "moderate" else 1.0})
+        write_image(root / "einstein" / f"{expr}.jpg", result.image, quality=90)
+        targets[expr] = result.target_shape
+    ws.add_image("astronaut", NEUTRAL, resources.path("samples", "astronaut.png"))
+    ws.add_person("new-person")
+    write_landmarks(root / "einstein" / "happy-extreme.pts", targets["happy-extreme"])
+    write_landmarks(root / "einstein" / "surprise-moderate.pts", targets["surprise-moderate"][:68])
+    ws.refresh()
+    doc = ws.document("einstein", NEUTRAL)
+    for i in DEMO_PLACED:
+        doc.place(i, tuple(shape[i]))
+    doc.suggest(mirror_suggestions(ws.scheme, np.array(doc.points)), "mirror")
+    ws.record("einstein", NEUTRAL)
+    ws.flush()
+    return ws
