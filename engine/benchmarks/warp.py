@@ -8,6 +8,7 @@ cheeks and lips following smoothly, brows up). Deviations are measured against t
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -61,13 +62,20 @@ def expression_target(source: np.ndarray, scheme) -> np.ndarray:
     return target
 
 
-def _median_ms(fn, repeat: int) -> float:
+def _times_ms(fn, repeat: int) -> np.ndarray:
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+    return 1e3 * np.array(times)
+
+
+def _time(out: dict, key: str, fn, repeat: int) -> None:
+    """``key_ms``: median of ``repeat`` runs; ``key_best_ms``: the fastest (closest to an idle machine)."""
+    times = _times_ms(fn, repeat)
+    out[f"{key}_ms"] = float(np.median(times))
+    out[f"{key}_best_ms"] = float(times.min())
 
 
 def _deviation(result, truth_x, truth_y, ys=None, xs=None) -> np.ndarray:
@@ -79,18 +87,17 @@ def _deviation(result, truth_x, truth_y, ys=None, xs=None) -> np.ndarray:
 def run(args) -> dict:
     """Run the timings and the deviation measurements; return the results."""
     repeat = max(int(args.repeat), 1)
-    out: dict = {}
+    out: dict = {"load_average_1min": os.getloadavg()[0]}  # other jobs on this machine inflate the medians
     for label, (w, h) in SIZES.items():
         if args.quick and label != "1mp":
             continue
         image, source, target = face_scene(w, h)
         warper = Warper(image, source)
         fast = warper.warp(target)
-        out[f"fast_{label}_ms"] = _median_ms(lambda: warper.warp(target), repeat if label == "1mp" else max(3, repeat // 3))
-        out[f"fast_{label}_oneshot_ms"] = _median_ms(lambda: warp_image(image, source, target), max(3, repeat // 3))
+        _time(out, f"fast_{label}", lambda: warper.warp(target), repeat if label == "1mp" else max(3, repeat // 3))
+        _time(out, f"fast_{label}_oneshot", lambda: warp_image(image, source, target), max(3, repeat // 3))
         exact = warp_image(image, source, target, exact=True)
-        out[f"exact_{label}_ms"] = _median_ms(lambda: warp_image(image, source, target, exact=True),
-                                              max(3, repeat // 5))
+        _time(out, f"exact_{label}", lambda: warp_image(image, source, target, exact=True), max(3, repeat // 5))
         if label == "1mp":
             truth = warper.warp(target, exact="pixel")
             tx, ty = truth.map_x, truth.map_y
