@@ -54,8 +54,8 @@ BOX_MARGIN_PX = 32
 BOX_MARGIN_FACE = 0.1
 #: Points per chunk when evaluating the RBF on many nodes (keeps the kernel block in cache).
 EVAL_CHUNK = 2048
-#: Around each target point, pixels within this radius (px) get the RBF evaluated exactly, feathered into the
-#: grid's map: the kernels are least smooth at their centres, where bilinear interpolation of the map errs most.
+#: Fast path: pixels within this radius (px) of a target point get the grid map's error at that point taken off,
+#: feathered: the kernels are least smooth at their centres, where bilinear interpolation of the map errs most.
 FAST_PATCH_RADIUS = 4
 #: Exact path: the RBF itself at every pixel within this many face-region node spacings of a target point.
 EXACT_PATCH_CELLS = 4
@@ -65,10 +65,11 @@ JACOBIAN_FLOOR = 0.1
 DAMPING_STEPS = 7
 #: Border anchors per image side, corners included.
 BORDER_ANCHORS_PER_SIDE = 5
-#: The ring of fixed points around the face: its number of points and its size relative to the face's extent.
+#: The rings of fixed points around the face: points per ring, default size relative to the face's extent, and the
+#: sizes used — three rings, because one ring pinned at zero displacement lets the field bulge out between its points
+#: (up to the face's own displacement), three keep it below ~0.1 px.
 RING_POINTS = 24
 RING_FACTOR = 1.6
-#: Three rings: one ring pinned at zero displacement lets the field bulge out between its points.
 RING_FACTORS = (1.5, 1.8, 2.2)
 #: Gaussian σ and Wendland support radius as fractions of the face size (√ of its bounding-box area).
 KERNEL_SCALE = {"gaussian": 0.1, "wendland": 0.8}  # Gaussian σ ≥ 0.15 folds on smiles (ill-conditioned)

@@ -161,6 +161,18 @@ def test_small_face_in_a_large_photo_fast_path_matches_per_pixel_rbf(face, schem
     assert np.abs(dense.map_x - fast.map_x).max() > 1e-3  # it did take the other route
 
 
+def test_exact_path_on_a_larger_face_with_sparser_nodes_stays_within_005_px(face, scheme):
+    # A 300 px face: the exact path uses 2 px nodes plus per-pixel patches; compare with the RBF at every pixel.
+    big = (face - face.mean(axis=0)) * 2.5 + [280, 300]
+    warper = Warper(np.zeros((560, 560), np.uint8), big)
+    assert warper.exact_spacing() == 2
+    target = smile(big, scheme, amount=2.5)
+    exact, truth = warper.warp(target, exact=True), warper.warp(target, exact="pixel")
+    assert not exact.foldover
+    dev = np.hypot(exact.map_x - truth.map_x, exact.map_y - truth.map_y)
+    assert dev.max() < 0.05
+
+
 def test_far_background_is_unchanged(face, scheme, rng):
     big_h, big_w = 600, 700
     shifted = face + [200, 120]
