@@ -245,6 +245,9 @@ class LabelCanvasView(QGraphicsView):
             self._band.setRect(QRectF(self._press_scene, self._press_scene))
             self._band.setVisible(True)
 
+    def mouseDoubleClickEvent(self, event) -> None:  # noqa: N802
+        self.mousePressEvent(event)  # fast labelling: a second click in quick succession is just another click
+
     def mouseMoveEvent(self, event) -> None:  # noqa: N802
         if self._pan_from is not None:
             d = event.position() - self._pan_from

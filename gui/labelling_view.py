@@ -190,7 +190,9 @@ class LabellingView(QWidget):
             pinned = {int(i): (float(doc.points[i, 0]), float(doc.points[i, 1])) for i in np.flatnonzero(placed)}
             mean = template_shape(doc.scheme.name)
             init = None if mean is None else initial_shape(mean, np.array(doc.points), placed)
-            result = asm.fit(self.image, init=init, pinned=pinned or None)
+            # A start aligned from a few points is rough: run the whole search from it, not just the last stage.
+            options = {} if init is None else {"refine_only": False}
+            result = asm.fit(self.image, init=init, pinned=pinned or None, **options)
         except MienError as exc:
             self.message.emit(f"Auto-fit: {exc}")
             return

@@ -74,6 +74,7 @@ class Workspace:
         self.scheme = scheme
         self._docs: dict[Key, LandmarkDocument] = {}
         self._dirty: set[Key] = set()
+        self._status_cache: dict[Key, tuple[tuple, CellStatus]] = {}
         self.recovered: list[Key] = []
         self.dataset = Dataset.open(self.root, scheme)
 
@@ -155,15 +156,35 @@ class Workspace:
 
     def status(self, person: str, expression: str) -> CellStatus:
         """Cell state for the browser (reads the sidecar or landmark file; loaded documents win)."""
-        n = self.scheme.n_points
-        has_image = self.image_path(person, expression) is not None
         doc = self._docs.get((person, expression))
-        if doc is None and (self.sidecar_path(person, expression).exists()
-                            or self.landmark_path(person, expression) is not None):
+        if doc is not None:
+            return self._status(person, expression, doc)
+        stamp = self._stamp(person, expression)
+        cached = self._status_cache.get((person, expression))
+        if cached is not None and cached[0] == stamp:
+            return cached[1]
+        if stamp[1] is not None or stamp[2] is not None:
             try:
                 doc = self._load(person, expression)
             except MienError:
                 doc = None
+        status = self._status(person, expression, doc)
+        self._status_cache[(person, expression)] = (stamp, status)
+        return status
+
+    def _stamp(self, person: str, expression: str) -> tuple:
+        """What a cell's status depends on: its files and their modification times."""
+        def mtime(p: Path | None) -> int | None:
+            try:
+                return None if p is None else p.stat().st_mtime_ns
+            except FileNotFoundError:
+                return None
+        image, marks = self.image_path(person, expression), self.landmark_path(person, expression)
+        return (image, mtime(self.sidecar_path(person, expression)), marks and (marks, mtime(marks)))
+
+    def _status(self, person: str, expression: str, doc: LandmarkDocument | None) -> CellStatus:
+        n = self.scheme.n_points
+        has_image = self.image_path(person, expression) is not None
         if doc is None or doc.count(PointState.MISSING) == n and not doc.has_unconfirmed:
             state = CellState.UNLABELLED if has_image else CellState.NO_IMAGE
             return CellStatus(state, 0, n, has_image)

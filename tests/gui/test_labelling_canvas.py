@@ -182,3 +182,49 @@ def test_auto_fit_without_a_model_says_so(qtbot, window):
     window.labelling.auto_fit()
     assert "no ASM model" in window.statusBar().currentMessage()
     assert window.undo_stack.count() == 0
+
+
+def test_quick_successive_clicks_each_place_a_point(qtbot, window):
+    window.open_image("einstein", "neutral")
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    qtbot.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, pos=canvas.viewport_pos((100.0, 100.0)))
+    qtbot.mouseDClick(canvas.viewport(), Qt.MouseButton.LeftButton, pos=canvas.viewport_pos((160.0, 100.0)))
+    assert doc.n_done >= 2 and doc.state(1) == PointState.PLACED
+
+
+def test_middle_drag_pans_without_editing(qtbot, window):
+    window.open_image("einstein", "neutral")
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    canvas.zoom_by(3.0)
+    centre = canvas.viewport().rect().center()
+    before = canvas.mapToScene(centre)
+    mid = Qt.MouseButton.MiddleButton
+    for kind, pos, button, buttons in ((QMouseEvent.Type.MouseButtonPress, centre, mid, mid),
+                                       (QMouseEvent.Type.MouseMove, centre + QPoint(-60, -30), Qt.MouseButton.NoButton, mid),
+                                       (QMouseEvent.Type.MouseButtonRelease, centre + QPoint(-60, -30), mid,
+                                        Qt.MouseButton.NoButton)):
+        p = QPointF(pos)
+        QApplication.sendEvent(canvas.viewport(), QMouseEvent(kind, p, canvas.viewport().mapToGlobal(p), button,
+                                                              buttons, Qt.KeyboardModifier.NoModifier))
+    after = canvas.mapToScene(centre)
+    assert abs((after.x() - before.x()) * canvas.zoom - 60) <= 2 and abs((after.y() - before.y()) * canvas.zoom - 30) <= 2
+    assert doc.n_done == 0 and window.undo_stack.count() == 0
+
+
+def test_box_selection_in_edit_mode_and_labels_toggle(qtbot, window):
+    window.open_image("einstein", "neutral")
+    view = window.labelling
+    canvas, doc = view.canvas, view.doc
+    for xy in ((100.0, 100.0), (140.0, 120.0), (400.0, 400.0)):
+        click(qtbot, canvas, xy)
+    qtbot.keyClick(canvas, Qt.Key.Key_E)
+    send_mouse(canvas, QMouseEvent.Type.MouseButtonPress, (80.0, 80.0))
+    send_mouse(canvas, QMouseEvent.Type.MouseMove, (200.0, 200.0))
+    send_mouse(canvas, QMouseEvent.Type.MouseButtonRelease, (200.0, 200.0), Qt.MouseButton.NoButton)
+    assert doc.selection == {0, 1} and doc.n_done == 3  # edit mode: the press on empty canvas placed nothing
+    click(qtbot, canvas, (300.0, 100.0))
+    assert doc.selection == set() and doc.n_done == 3
+    marker = canvas._markers[0]
+    assert marker.label.isVisible()
+    qtbot.keyClick(canvas, Qt.Key.Key_L)
+    assert not marker.label.isVisible()
