@@ -12,7 +12,7 @@ A transform is estimated from point pairs and called on ``(n, 2)`` point arrays,
 The map is ``x ↦ x + A·[x, 1] + Σ_i w_i φ(|x − c_i|)`` with an affine part ``A`` and the side conditions
 ``Σ w_i = 0, Σ w_i c_i = 0`` (Bookstein 1989). It is fitted to the displacements ``dst − src`` in a normalised frame
 (points centred and scaled to unit RMS radius), which keeps the linear system well conditioned and the weights small,
-so float32 evaluation of the displacement is accurate to ~1e-4 px. Duplicated control points are merged (their
+so float32 evaluation of the displacement is accurate to ~1e-3 px. Duplicated control points are merged (their
 targets averaged) and a small ridge ``λ·I`` on the kernel matrix keeps near-duplicates from making it singular.
 
 References: F. L. Bookstein, "Principal warps: thin-plate splines and the decomposition of deformations", IEEE PAMI

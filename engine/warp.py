@@ -59,6 +59,9 @@ EVAL_CHUNK = 2048
 FAST_PATCH_RADIUS = 4
 #: Exact path: the RBF itself at every pixel within this many face-region node spacings of a target point.
 EXACT_PATCH_CELLS = 4
+#: Control points closer than this (px) are merged (their sources averaged); closer but distinct ones make the map
+#: steep there, which the Jacobian check catches.
+MERGE_PX = 0.25
 #: After damping, the map's Jacobian determinant stays at least this (1 = area-preserving, ≤ 0 = fold-over).
 JACOBIAN_FLOOR = 0.1
 #: Bisection steps when damping a folding displacement (precision 2⁻ⁿ of the displacement).
@@ -477,7 +480,8 @@ class Warper:
     def _fit(self, src: np.ndarray, dst: np.ndarray) -> RBFTransform:
         """RBF from ``src`` to ``dst`` shape points, the fixed anchors mapped to themselves (listed first)."""
         return RBFTransform.estimate(np.vstack([self.fixed_points, src]), np.vstack([self.fixed_points, dst]),
-                                     kernel=self.kernel, scale=self.scale, frame=self.frame)
+                                     kernel=self.kernel, scale=self.scale, frame=self.frame,
+                                     merge_tolerance=MERGE_PX / self.frame[1])
 
     def _damp(self, target: np.ndarray, exact: bool | str, hi: float) -> tuple[_Maps, float]:
         """The maps and factor α ∈ [0, hi] of the largest damped target ``source + α (target − source)`` (by
