@@ -587,7 +587,7 @@ class ExpressionModel:
         """
         shape = self._check_input(shape, source)
         mode = _check_mode(mode)
-        if not isinstance(targets, Mapping) or not targets:
+        if not isinstance(targets, Mapping):  # an empty blend is the person's neutral face
             raise MienError("targets must map base expressions (e.g. 'happy') to strengths")
         weights = []
         for base, s in targets.items():

@@ -127,8 +127,13 @@ def test_strengths_and_blends_follow_the_rebuilt_shapes(truth, complete):
     shape = truth.posed(truth.people(1))[0, 0]
     rebuilt = model.rebuild(shape, "neutral", "transfer")
     idx = {e: k for k, e in enumerate(EXPRESSIONS)}
-    # s = 0 from neutral: the face is unchanged.
+    # s = 0 from neutral, or an empty blend: the face is unchanged.
     np.testing.assert_allclose(model.target_shape(shape, "neutral", {"happy": 0.0}, clamp=False), shape, atol=1e-8)
+    np.testing.assert_allclose(model.target_shape(shape, "neutral", {}, clamp=False), shape, atol=1e-8)
+    # From another expression, an empty blend is the person's neutral face as rebuilt.
+    other = truth.posed(truth.people(1))[0, 8]
+    np.testing.assert_allclose(model.target_shape(other, EXPRESSIONS[8], {}, clamp=False),
+                               align_batch(model.rebuild(other, EXPRESSIONS[8], "transfer")[0], other, STABLE), atol=1e-8)
     # s = 1 and s = 0.5: the extreme and moderate shapes (up to the final stable-point alignment).
     for s, e in ((1.0, "happy-extreme"), (0.5, "happy-moderate")):
         got = model.target_shape(shape, "neutral", {"happy": s}, clamp=False)
@@ -217,7 +222,7 @@ def test_bad_inputs_raise_clear_errors(truth, complete):
     with pytest.raises(MienError, match="mode"):
         model.target_shape(shape, "neutral", {"happy": 1.0}, mode="magic")
     with pytest.raises(MienError, match="targets"):
-        model.target_shape(shape, "neutral", {})
+        model.target_shape(shape, "neutral", [("happy", 1.0)])
     nan = shape.copy()
     nan[3] = np.nan
     with pytest.raises(ShapeError, match="NaN"):
