@@ -37,15 +37,19 @@ KIND = "asm"
 METHODS = ("sdm", "classic")
 DEFAULT_METHOD = "sdm"
 #: Weight of a pinned point relative to the others in the PDM fit.
-PIN_WEIGHT = 200.0
+PIN_WEIGHT = 10.0
 #: A level has converged when this fraction of points found their best match within the central half of the search.
 CONVERGED_FRACTION = 0.9
+#: Prior weight on ``b`` (× 1/λ) in the weighted PDM fit with pinned points, in model-frame units. Weight and prior
+#: were chosen on a helen-train hold-out: pinning the 3 worst points of a fit to the truth brings the other points'
+#: NME from 4.48 % to 3.91 % (weight 200 and a negligible prior made it 6.7 %: the pins dictated the whole shape).
+PIN_PRIOR = 1e-4
 
 TRAIN_DEFAULTS = dict(
     n_levels=3, half_length=4, eye_distance=60.0, variance_kept=0.99, mirror=True, n_detect=150, n_starts=3,
     cells=(17, 12, 8, 6, 5), grid=2, n_bins=8, ridge=1.5, refine=True, seed=0,
 )
-FIT_DEFAULTS = dict(n_search=3, max_iter=6, search_2d=False, constrain_last=True)
+FIT_DEFAULTS = dict(n_search=3, max_iter=6, search_2d=False, constrain_last=True, refine_only=None)
 
 
 @dataclass(frozen=True)
@@ -120,7 +124,7 @@ def _from_eyes(p: np.ndarray, eyes, anchor) -> SimilarityTransform:
 
 
 def constrain_shapes(pdm: PointDistributionModel, shapes: np.ndarray, weights: np.ndarray | None = None, *,
-                     n_iter: int = 3, sigmas: float = PDM_CLAMP_SIGMAS) -> tuple[np.ndarray, np.ndarray]:
+                     n_iter: int = 3, sigmas: float = PDM_CLAMP_SIGMAS, prior: float = PIN_PRIOR) -> tuple[np.ndarray, np.ndarray]:
     """Batch PDM constraint of ``(N, n, 2)`` shapes: weighted pose + clamped ``b``; returns (shapes, b (N, k))."""
     X = np.asarray(shapes, float)
     single = X.ndim == 2
@@ -133,15 +137,14 @@ def constrain_shapes(pdm: PointDistributionModel, shapes: np.ndarray, weights: n
     mean = pdm.mean.reshape(-1)
     lim = sigmas * np.sqrt(pdm.eigenvalues)
     zx = X[..., 0] + 1j * X[..., 1]
-    mux = zx @ w
     b = np.zeros((n_shapes, pdm.n_modes))
     if weights is not None:
         w2 = np.repeat(w * n, 2)
-        gram = P.T @ (w2[:, None] * P) + 1e-6 * np.diag(1.0 / np.maximum(pdm.eigenvalues, 1e-12))
+        gram = P.T @ (w2[:, None] * P) + prior * np.diag(1.0 / np.maximum(pdm.eigenvalues, 1e-12))
     for _ in range(n_iter + 1):
         m = (mean + b @ P.T).reshape(n_shapes, n, 2)
         zm = m[..., 0] + 1j * m[..., 1]
-        mum = zm @ w
+        mux, mum = zx @ w, zm @ w
         dm = zm - mum[:, None]
         a = ((w * np.conj(dm)) * (zx - mux[:, None])).sum(axis=1) / (w * np.abs(dm) ** 2).sum(axis=1)
         if _ == n_iter:
@@ -274,7 +277,10 @@ class ActiveShapeModel:
             **options) -> FitResult:
         """Fit the landmarks to ``image``; ``init`` None (detect), a box, a FaceDetection or a shape.
 
-        Options: ``method`` ("sdm" default, "classic"), ``n_search``, ``max_iter`` (classic).
+        Options: ``method`` ("sdm" default, "classic"); ``refine_only`` (default: True when ``init`` is a shape) runs
+        only the finest level (classic) or the last stage (sdm), so re-fitting a fitted shape (the GUI after a drag)
+        does not move it away; classic: ``n_search``, ``max_iter``, ``search_2d`` (2-D search for every point);
+        sdm: ``constrain_last`` (PDM after the last stage, default True).
         Pinned points stay exactly where given; the rest follows the model. With a detection that found both eyes,
         the fit runs from the box and from the eyes and keeps the result with the lower mean profile distance.
         """
@@ -294,6 +300,8 @@ class ActiveShapeModel:
             if init is None:
                 raise FitError("no face found in the image (give an initial box or shape)")
         detection = init if isinstance(init, FaceDetection) else None
+        if opt["refine_only"] is None:  # a start shape is (nearly) fitted already: only the finest level / last stage
+            opt["refine_only"] = np.ndim(init) == 2
         pins = self._pins(pinned)
         best = None
         for start in self.initial_shapes(init):  # box and eye starts: keep the fit whose profiles match best
@@ -346,10 +354,10 @@ class ActiveShapeModel:
         frame, reg = self.frame, self.refiner
         t0 = frame.to_frame(start)
         _, b0 = constrain_shapes(self.pdm, t0(start))
-        history = [FitStep(0, 0, start.copy(), b0, 0)]
+        history = [FitStep(reg.n_stages - 1 if opt["refine_only"] else 0, 0, start.copy(), b0, 0)]
         shape = start.copy()
         converged = []
-        for k in range(reg.n_stages):
+        for k in range(reg.n_stages - 1 if opt["refine_only"] else 0, reg.n_stages):
             t = frame.to_frame(shape)
             pts = t(shape)
             moved = reg.step(k, frame, grey, t, pts)
@@ -369,11 +377,11 @@ class ActiveShapeModel:
         free = np.ones(self.n_points, bool) if opt["search_2d"] else ~_on_contour(sch)
         t0 = frame.to_frame(start)
         _, b0 = constrain_shapes(self.pdm, t0(start))
-        history = [FitStep(self.n_levels - 1, 0, start.copy(), b0, 0)]
+        history = [FitStep(0 if opt["refine_only"] else self.n_levels - 1, 0, start.copy(), b0, 0)]
         shape = start.copy()
         converged = []
         grid = np.stack(np.meshgrid(np.arange(-ns, ns + 1), np.arange(-ns, ns + 1)), -1).reshape(-1, 2).astype(float)
-        for level in range(self.n_levels - 1, -1, -1):
+        for level in range(0 if opt["refine_only"] else self.n_levels - 1, -1, -1):
             t = frame.to_frame(shape)
             img = frame.warp(grey, t)
             for _ in range(level):

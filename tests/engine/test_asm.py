@@ -151,3 +151,32 @@ def test_default_model_beats_the_mean_shape_start_on_helen_test(helen_test):
         fit_err.append(np.linalg.norm(r.shape[:68] - truth, axis=1).mean() / d)
     assert np.mean(fit_err) < 0.6 * np.mean(init_err)
     assert np.mean(fit_err) < 0.06  # measured 0.044 on these 30 faces (mean-shape start: 0.121)
+
+
+@pytest.mark.parametrize("method", ["sdm", "classic"])
+def test_refitting_a_fitted_shape_keeps_it(helen_test, method):
+    model = load_default_asm()
+    item = labelled_images(helen_test)[5]
+    image, truth = read_image(item.image), read_landmarks(item.landmarks)
+    first = model.fit(image, method=method)
+    again = model.fit(image, first.shape, method=method)  # what the GUI does after a drag, without pins
+    d = np.linalg.norm(truth[36] - truth[45])
+    assert np.linalg.norm(again.shape - first.shape, axis=1).mean() < 0.02 * d
+    assert again.history[0].level == (model.refiner.n_stages - 1 if method == "sdm" else 0)
+
+
+def test_pinning_the_worst_points_to_the_truth_improves_the_others(helen_test):
+    model = load_default_asm()
+    before, after = [], []
+    for item in labelled_images(helen_test)[10:22]:
+        image, truth68 = read_image(item.image), read_landmarks(item.landmarks)
+        truth = load_shape(item.landmarks, SCHEME)[0]
+        fit = model.fit(image, model.centre_box(image.shape))
+        worst = np.argsort(np.linalg.norm(fit.shape[:68] - truth68, axis=1))[-3:]
+        rest = np.setdiff1d(np.arange(68), worst)
+        r = model.fit(image, fit.shape, pinned={int(i): tuple(truth[i]) for i in worst})
+        np.testing.assert_array_equal(r.shape[worst], truth[worst])
+        d = np.linalg.norm(truth68[36] - truth68[45])
+        before.append(np.linalg.norm(fit.shape[rest] - truth68[rest], axis=1).mean() / d)
+        after.append(np.linalg.norm(r.shape[rest] - truth68[rest], axis=1).mean() / d)
+    assert np.mean(after) < 0.9 * np.mean(before)  # measured 0.084 → 0.066
