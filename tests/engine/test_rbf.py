@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.interpolate import RBFInterpolator
 
 from engine.errors import MienError, ShapeError
@@ -165,3 +167,20 @@ def test_bad_input_raises_specific_errors():
         RBFTransform.estimate([[0, 0], [1, 0]], [[0, 0], [1, 0]], regularisation=-1)
     with pytest.raises(MienError, match="positive scale"):
         RBFTransform.estimate([[0, 0], [1, 0]], [[0, 0], [1, 0]], kernel="gaussian", scale=0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 25), duplicates=st.integers(0, 5),
+       kernel=st.sampled_from(ALL))
+def test_any_point_set_gives_a_finite_map_through_its_distinct_points(seed, n, duplicates, kernel):
+    rng = np.random.default_rng(seed)
+    src = rng.uniform(0, 100, (n, 2))
+    dst = src + rng.normal(0, 2, (n, 2))
+    dup = rng.integers(0, n, duplicates)
+    src2, dst2 = np.vstack([src, src[dup]]), np.vstack([dst, dst[dup]])  # exact duplicates, same targets
+    tform = RBFTransform.estimate(src2, dst2, kernel=kernel)
+    q = rng.uniform(-50, 150, (200, 2))
+    assert np.isfinite(tform(q)).all()
+    far_apart = np.sqrt(((src[:, None] - src[None]) ** 2).sum(-1) + np.eye(n) * 1e9).min() > 1.0
+    if far_apart and (n >= 3 and np.linalg.matrix_rank(src - src.mean(0)) == 2 or n == 1):
+        np.testing.assert_allclose(tform(src), dst, atol=1e-3)
