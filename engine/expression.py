@@ -58,6 +58,8 @@ DEFAULT_OPTIONS = {
     "deviation_shrinkage": 0.5,
     "deviation_scales": (0.5, 1.0, 2.0),  # candidates for the prior scale of expression deviations (cross-validated)
 }
+DEFAULT_LAMBDA = 1.0  # λ and deviation scale when cross-validation is impossible (CK+ chooses 3 and 1)
+DEFAULT_DEVIATION_SCALE = 1.0
 EXPR_INDEX = {e: k for k, e in enumerate(EXPRESSIONS)}
 
 
@@ -392,8 +394,10 @@ def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, don
         paper, transfer, count = paper + p, transfer + t, count + c
         if progress is not None:
             progress(done + f + 1, total, f"cross-validation fold {f + 1}/{folds}")
-    if count == 0:
-        raise DatasetError("cross-validation found no held-out person with two expressions; fix `regularisation`")
+    if count == 0:  # too few people to hold any out: keep the defaults and say so
+        return {"lambdas": list(lams), "deviation_scales": list(scales), "n_pairs": 0,
+                "paper": DEFAULT_LAMBDA, "deviation_scale": DEFAULT_DEVIATION_SCALE,
+                "note": "too few people for cross-validation; default λ and deviation scale used"}
     return {"lambdas": list(lams), "paper_errors": (paper / count).tolist(), "deviation_scales": list(scales),
             "transfer_errors": (transfer / count).tolist(), "n_pairs": count,
             "paper": lams[int(paper.argmin())], "deviation_scale": scales[int(transfer.argmin())]}

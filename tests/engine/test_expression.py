@@ -242,3 +242,19 @@ def test_default_model_is_bundled_and_cached():
     assert default_model_path().stat().st_size < 5_000_000
     out = model.target_shape(EINSTEIN, "neutral", {"happy": 0.8})  # 68 points: face78 derives the rest
     assert out.shape == (78, 2) and np.isfinite(out).all()
+
+
+def test_tiny_datasets_train_and_synthesise(truth):
+    # Two complete people: too few to cross-validate, the defaults are used and recorded.
+    two = ExpressionModel.from_tensor(truth.posed(truth.people(2)), np.ones((2, N_EXPRESSIONS), bool), SCHEME)
+    assert "note" in two.info["cross_validation"]
+    # Three people, one of them showing neutral only.
+    shapes = truth.posed(truth.people(3))
+    observed = np.ones((3, N_EXPRESSIONS), bool)
+    observed[2, 1:] = False
+    three = ExpressionModel.from_tensor(np.where(observed[..., None, None], shapes, np.nan), observed, SCHEME)
+    assert three.imputed.sum() == 12
+    for model in (two, three):
+        for mode in ("paper", "transfer"):
+            out = model.target_shape(shapes[0, 0], "neutral", {"happy": 1.0, "sad": 0.4}, mode=mode)
+            assert out.shape == (22, 2) and np.isfinite(out).all()
