@@ -104,6 +104,9 @@ class LandmarkDocument:
         self.recorder: Callable[[Diff], None] = self.history.record
         self._drag: tuple[tuple[int, ...], np.ndarray, tuple[PointState, ...]] | None = None
         self.occlude_next = False
+        #: ``auto_suggest(points) -> (positions, mask)``: suggestions refreshed after every edit, in the same diff
+        #: (the labelling view installs the scheme's derived points here).
+        self.auto_suggest: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
 
     # -- observation ---------------------------------------------------------------------------------------------
     def add_observer(self, callback: Observer) -> None:
@@ -220,10 +223,36 @@ class LandmarkDocument:
         same_p = np.array_equal(before_p, after_p, equal_nan=True)
         if same_p and before_s == after_s:
             return None
-        diff = Diff(label, idx, before_p, before_s, after_p, after_s)
         self._write(idx, after_p, after_s)
+        idx, before_p, before_s, after_p, after_s = self._with_auto_suggestions(idx, before_p, before_s)
+        diff = Diff(label, idx, before_p, before_s, after_p, after_s)
         self.recorder(diff)
         return diff
+
+    def _with_auto_suggestions(self, idx, before_p, before_s):
+        """Refresh the automatic suggestions (e.g. derived points) after an edit, inside the same diff."""
+        extra = []
+        if self.auto_suggest is not None:
+            proposal, mask = self.auto_suggest(self._points.copy())
+            ok = np.asarray(mask, bool) & np.isfinite(proposal).all(axis=1)
+            for i in np.flatnonzero(ok):
+                i = int(i)
+                if i in idx or self._states[i] not in OPEN:
+                    continue
+                if self._states[i] == PointState.SUGGESTED and np.array_equal(self._points[i], proposal[i]):
+                    continue
+                extra.append((i, self._points[i].copy(), self._states[i]))
+                self._points[i] = proposal[i]
+                self._states[i] = PointState.SUGGESTED
+            if extra:
+                self._notify("points")
+        all_idx = tuple(idx) + tuple(i for i, _, _ in extra)
+        if extra:
+            before_p = np.vstack([before_p, [p for _, p, _ in extra]])
+            before_s = tuple(before_s) + tuple(s for _, _, s in extra)
+        after_p = self._points[list(all_idx)].copy()
+        after_s = tuple(self._states[i] for i in all_idx)
+        return all_idx, before_p, before_s, after_p, after_s
 
     def _write(self, idx: tuple[int, ...], points: np.ndarray, states: tuple[PointState, ...]) -> None:
         self._points[list(idx)] = points

@@ -93,6 +93,7 @@ class LabellingView(QWidget):
         self.doc: LandmarkDocument | None = None
         self.image: np.ndarray | None = None
         self.key: tuple[str, str] | None = None
+        self._update_progress()
 
     # -- content -------------------------------------------------------------------------------------------------
     def set_cell(self, key: tuple[str, str] | None, doc: LandmarkDocument | None, image: np.ndarray | None) -> None:
@@ -100,6 +101,8 @@ class LabellingView(QWidget):
         if self.doc is not None:
             self.doc.remove_observer(self._on_change)
         self.key, self.doc, self.image = key, doc, image
+        if doc is not None and doc.scheme.derivations:
+            doc.auto_suggest = lambda pts, scheme=doc.scheme: derived_suggestions(scheme, pts)
         self.canvas.set_content(doc, None if image is None else qimage_from_bgr(image))
         self.template.set_document(doc)
         if doc is not None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from PySide6.QtCore import Qt, QTimer
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QUndoStack
 from PySide6.QtWidgets import (QFileDialog, QInputDialog, QLabel, QMainWindow, QMessageBox, QTabWidget, QToolBar,
                                QWidget)
@@ -26,11 +26,17 @@ from gui.undo import DiffCommand
 from gui.workspace import Workspace
 
 AUTOSAVE_DELAY_MS = 300
-TOOLBAR = ("open_dataset_dialog", "add_person", "add_photo", "import_folder", "train_models", None, "undo", "redo")
+TOOLBAR = ("new_dataset", "open_dataset_dialog", "add_person", "add_photo", "import_folder", "train_models", None, "undo", "redo")
 
 
 class MainWindow(QMainWindow):
-    """Mien's main window; views are tabs, added by name."""
+    """Mien's main window; views are tabs, added by name.
+
+    ``models_changed(models)`` is emitted when models are trained here or loaded with a dataset (``models`` maps
+    ``"asm"`` / ``"expression"`` to the engine objects), so other views can switch to them at once.
+    """
+
+    models_changed = Signal(dict)
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -151,6 +157,8 @@ class MainWindow(QMainWindow):
                 self.models[kind] = cls.load(path)
             except (ImportError, MienError) as exc:
                 self.say(f"{path.name}: not loaded ({exc})")
+        if self.models:
+            self.models_changed.emit(dict(self.models))
 
     def new_dataset(self) -> None:
         """Ask for a folder and create an empty dataset there."""
@@ -266,7 +274,11 @@ class MainWindow(QMainWindow):
             self._error("Open photo", exc)
             return False
         key = (person, expression)
-        doc = ws.document(person, expression)
+        try:
+            doc = ws.document(person, expression)
+        except MienError as exc:
+            self._error("Open labels", exc)
+            return False
         doc.recorder = lambda diff, k=key: self._record(k, diff)
         self.labelling.set_cell(key, doc, image)
         self.browser.select_cell(person, expression)
@@ -375,6 +387,8 @@ class MainWindow(QMainWindow):
     def _trained(self, models: dict, text: str) -> None:
         self.models.update(models)
         self.say(text, 20000)
+        if models:
+            self.models_changed.emit(dict(self.models))
 
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt)
         self.flush()

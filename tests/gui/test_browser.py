@@ -84,3 +84,17 @@ def test_next_image_walks_the_cells_with_photos(window):
     window.previous_image()
     assert window.labelling.key == ("einstein", "happy-moderate")
     assert np.isnan(window.labelling.doc.points).all()
+
+
+def test_add_photo_dialog_defaults_to_the_selected_cell(qtbot, window, dataset_dir):
+    from gui.dialogs import AddPhotoDialog
+
+    window.browser.select_cell("einstein", "fear-extreme")
+    dlg = AddPhotoDialog(window.workspace.people(), *window.browser.current_cell())
+    qtbot.addWidget(dlg)
+    dlg.file.setText(str(dataset_dir / "bob" / "neutral.png"))
+    person, expr, path = dlg.values()
+    assert (person, expr) == ("einstein", "fear-extreme")
+    assert window.add_image(person, expr, path) == dataset_dir / "einstein" / "fear-extreme.png"
+    assert window.add_image("einstein", "fear-extreme", dataset_dir / "nope.png") is None  # refused, said why
+    assert "no such file" in window.statusBar().currentMessage()

@@ -114,3 +114,22 @@ def test_round_trip_through_dict(doc, face78):
     assert again.states == doc.states
     with pytest.raises(ValueError):
         LandmarkDocument.from_dict(face78, {**doc.to_dict(), "scheme": "ibug68"})
+
+
+def test_auto_suggestions_join_the_edit_that_enables_them(doc, face78, einstein_shape):
+    from gui.suggestions import derived_suggestions
+
+    doc.auto_suggest = lambda pts: derived_suggestions(face78, pts)
+    right_eye = [36, 37, 38, 39, 40, 41]  # the right pupil (68) is derived from these
+    for i in right_eye[:-1]:
+        doc.place(i, tuple(einstein_shape[i]))
+    assert doc.state(68) == PointState.MISSING
+    diff = doc.place(41, tuple(einstein_shape[41]))
+    assert 68 in diff.indices and doc.state(68) == PointState.SUGGESTED
+    np.testing.assert_allclose(doc.points[68], einstein_shape[68])
+    doc.nudge((2.0, 0.0), right_eye)  # the suggestion follows its neighbours, in the same step
+    np.testing.assert_allclose(doc.points[68], einstein_shape[68] + [2.0, 0.0])
+    doc.undo()
+    np.testing.assert_allclose(doc.points[68], einstein_shape[68])
+    doc.undo()  # undoing the placement that enabled it removes the suggestion too
+    assert doc.state(68) == PointState.MISSING and doc.state(41) == PointState.MISSING

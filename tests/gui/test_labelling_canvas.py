@@ -228,3 +228,20 @@ def test_box_selection_in_edit_mode_and_labels_toggle(qtbot, window):
     assert marker.label.isVisible()
     qtbot.keyClick(canvas, Qt.Key.Key_L)
     assert not marker.label.isVisible()
+
+
+def test_space_drag_pans(qtbot, window):
+    window.open_image("einstein", "neutral")
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    canvas.zoom_by(3.0)
+    centre = canvas.viewport().rect().center()
+    before = canvas.mapToScene(centre)
+    qtbot.keyPress(canvas, Qt.Key.Key_Space)
+    send_mouse(canvas, QMouseEvent.Type.MouseButtonPress, (before.x(), before.y()))
+    send_mouse(canvas, QMouseEvent.Type.MouseMove, (before.x() + 20 / canvas.zoom, before.y()))
+    send_mouse(canvas, QMouseEvent.Type.MouseButtonRelease, (before.x() + 20 / canvas.zoom, before.y()),
+               Qt.MouseButton.NoButton)
+    qtbot.keyRelease(canvas, Qt.Key.Key_Space)
+    after = canvas.mapToScene(centre)
+    assert abs((before.x() - after.x()) * canvas.zoom - 20) <= 2
+    assert doc.n_done == 0  # the press panned instead of placing

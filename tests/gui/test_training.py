@@ -47,6 +47,8 @@ def test_train_models_saves_and_uses_them(qtbot, train_dir, tmp_path):
     if not default_model_path().exists():
         with pytest.raises(MienError, match="no ASM model"):
             w.asm()
+    heard = []
+    w.models_changed.connect(heard.append)
     dlg = w.train_models(options=FAST)
     assert dlg.wait(60_000)
     qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
@@ -54,6 +56,7 @@ def test_train_models_saves_and_uses_them(qtbot, train_dir, tmp_path):
     paths = model_paths(w.workspace.root, "face78")
     assert paths["asm"].exists() and paths["expression"].exists()
     assert w.asm() is w.models["asm"]  # used at once
+    assert set(heard[-1]) == {"asm", "expression"}  # and announced to the other views
     assert set(w.models["expression"].people) >= {"helen0"}
     # Auto-fit with the new ASM on one of its own training photos lands near the labels.
     w.open_image("helen0", "neutral")
