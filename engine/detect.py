@@ -12,7 +12,7 @@ from engine.errors import FitError
 from engine.imageio import to_grey_float
 
 #: Images are searched at most this large (longest side, pixels); boxes are scaled back.
-DETECT_MAX_SIDE = 640
+DETECT_MAX_SIDE = 480
 #: Smallest face searched for, as a fraction of the (searched) image's shorter side.
 MIN_FACE_FRACTION = 0.06
 #: Cascades tried in turn until one finds a face.

@@ -46,12 +46,14 @@ def draw_shape(image, shape, scheme):
     from engine.imageio import to_bgr8
 
     out = to_bgr8(image).copy()
-    r = max(1, int(round(max(out.shape[:2]) / 300)))
+    size = float(np.linalg.norm(shape.max(axis=0) - shape.min(axis=0)))  # face diagonal sets the marks' size
+    width = max(1, int(round(size / 250)))
+    radius = int(round(16 * max(1.0, size / 130)))  # in 1/16 px
     pts = np.round(shape * 16).astype(np.int32)  # 4 fractional bits for sub-pixel drawing
     for c in scheme.contours:
-        cv2.polylines(out, [pts[list(c.indices)]], c.closed, (255, 200, 0), r, cv2.LINE_AA, shift=4)
+        cv2.polylines(out, [pts[list(c.indices)]], c.closed, (255, 200, 0), width, cv2.LINE_AA, shift=4)
     for p in pts:
-        cv2.circle(out, (int(p[0]), int(p[1])), 16 * (r + 1), (0, 0, 255), -1, cv2.LINE_AA, shift=4)
+        cv2.circle(out, (int(p[0]), int(p[1])), radius, (0, 0, 255), -1, cv2.LINE_AA, shift=4)
     return out
 
 
