@@ -4,19 +4,22 @@ Training (:meth:`ExpressionModel.from_dataset`):
 
 1. every observed shape is moved into the *model frame* (similarity onto the PDM mean, estimated on the scheme's
    stable points) and described by its PCA coordinates (``feature = Bᵀ (x − x̄)``);
-2. the tensor ``A`` (people × 13 × features) has holes where a person lacks an expression (CK+); they are filled by
-   person mean + expression mean, then refilled from the truncated-HOSVD reconstruction until it converges
-   (``imputed`` says which cells were filled);
+2. the tensor ``A`` (people × 13 × features), centred per expression, has holes where a person lacks an expression
+   (CK+); they are filled by person mean + expression mean, then refilled from the truncated-HOSVD reconstruction
+   until it settles (``imputed`` says which cells were filled);
 3. ``A ≈ S ×1 U_person ×2 U_expr ×3 U_feat``; with ``T = S ×2 U_expr ×3 U_feat`` each person is a row vector ``u``
-   and shape ``e`` is ``x̄ + B T_eᵀ u``;
+   and shape ``e`` is ``x̄ + B (m_e + T_eᵀ u)``;
 4. a person vector from one shape is the MAP estimate under a Gaussian prior learned from the training people's rows
-   of ``U_person`` (mean μ, covariance C) with isotropic noise ``λ σ²``; ``λ`` is chosen per mode by
-   cross-validation over training people and recorded.
+   of ``U_person`` (mean μ, covariance C) with isotropic noise ``λ σ²``; ``λ`` is cross-validated over the
+   training people and recorded;
+5. for ``transfer``, :class:`Deviations`: a Gaussian model of identity and of each person's deviation from the mean
+   expression displacement, whose prior scale is cross-validated too.
 
-Synthesis (:meth:`ExpressionModel.target_shape`): ``paper`` rebuilds the target from the model; ``transfer`` adds
-the model's (target − source) difference to the observed shape. Strengths follow :mod:`engine.strength`, blends
-add displacements, the result is clamped to the PDM (only the parameters beyond ``±3√λ_j`` move) and aligned back
-onto the source on its stable points.
+Synthesis (:meth:`ExpressionModel.target_shape`): ``paper`` rebuilds the target from the person vector (the paper's
+method); ``transfer`` (default) keeps the observed shape and moves it by the predicted displacement: the source's
+own expression (posterior mean) is taken off, the target's mean displacement added. Strengths follow
+:mod:`engine.strength`, blends add displacements, the result is clamped to the PDM (only the parameters beyond
+``±3√λ_j`` move) and aligned back onto the source on its stable points.
 """
 
 from __future__ import annotations
@@ -362,11 +365,14 @@ def _pair_errors(fit: _Fit, x: np.ndarray, observed: np.ndarray, lams: Sequence[
     eigen = fit.deviations.gain_eigen(opts["identity_shrinkage"], opts["deviation_shrinkage"])
     for k, scale in enumerate(scales):
         W = fit.deviations.gains(0, 0, scale, eigen)
-        for i, obs in people:
+        dev = fit.deviations
+        for i, obs in people:  # _transfer_predictions for every observed source at once
             xs = x[i, obs]
             fs = (xs - fit.feature_mean) @ fit.basis
-            pred = np.stack([xs[a] + (_transfer_predictions(fit.deviations, W, fs[a], s)[obs] - fs[a]) @ fit.basis.T
-                             for a, s in enumerate(obs)])
+            v = np.einsum("oij,oj->oi", W[obs], fs - dev.neutral_mean - dev.means[obs])
+            neutral = fs - dev.means[obs] - v
+            pred_f = neutral[:, None] + dev.means[obs][None] + dev.beta[np.ix_(obs, obs)][..., None] * v[:, None]
+            pred = xs[:, None] + (pred_f - fs[:, None]) @ fit.basis.T
             transfer[k] += err(pred, xs, ~np.eye(len(obs), dtype=bool))
     count = sum(len(obs) * (len(obs) - 1) for _, obs in people)
     return paper, transfer, count
