@@ -14,6 +14,7 @@ from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import QGridLayout, QLabel, QSizePolicy, QSplitter, QToolButton, QVBoxLayout, QWidget
 
 from engine.errors import MienError
+from gui import style
 from gui.actions import ACTIONS, build_actions
 from gui.canvas_view import LabelCanvasView, qimage_from_bgr
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
@@ -26,9 +27,11 @@ PANEL_BUTTONS = ("skip_point", "toggle_occluded", "suggest_mirror", "suggest_der
                  "auto_fit", "delete_points", "fit_to_window", "fit_to_points", "toggle_labels")
 
 LEGEND = " &nbsp; ".join(
-    f"<span style='white-space:nowrap'><span style='color:{c}'>●</span>&nbsp;{t}</span>"
-    for c, t in (("#3cdc5a", "placed"), ("#ffa01e", "suggested"), ("#50aaff", "occluded"), ("#e65a5a", "skipped"),
-                 ("#969696", "to&nbsp;do")))
+    f"<span style='white-space:nowrap'><span style='color:{style.STATE_COLOURS[state].name()}'>●</span>"
+    f"&nbsp;{text}</span>"
+    for state, text in ((PointState.PLACED, "placed"), (PointState.SUGGESTED, "suggested"),
+                        (PointState.OCCLUDED, "occluded"), (PointState.SKIPPED, "skipped"),
+                        (PointState.MISSING, "to&nbsp;do")))
 
 
 class LabellingView(QWidget):

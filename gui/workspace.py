@@ -2,8 +2,8 @@
 
 Files (all written atomically, temp + fsync + rename, by the engine):
 - ``<person>/<expression>.pts`` (or the cell's existing landmark file): written whenever every point of the cell
-  has a position, so the engine's :class:`~engine.dataset.Dataset` and training see only complete shapes; removed
-  while a cell is incomplete (the sidecar keeps the work).
+  has a position, so the engine's :class:`~engine.dataset.Dataset` and training see only complete shapes; while a
+  cell is incomplete it is moved to ``.mien/previous/<person>/`` (the sidecar holds the work in progress).
 - ``.mien/labels/<person>/<expression>.json``: the full labelling state (positions with null, per-point states).
 - ``.mien/journal.jsonl``: one line per edit, appended and fsynced at once; the sidecars are written shortly after
   (debounced by the GUI) and the journal is then emptied. On open, a non-empty journal (a crash) is replayed.
@@ -235,8 +235,10 @@ class Workspace:
         if doc.is_complete:
             target = marks or (self.root / person / f"{expression}.pts")
             write_landmarks(target, np.array(doc.points), self.scheme)
-        elif marks is not None:
-            marks.unlink(missing_ok=True)
+        elif marks is not None and marks.exists():
+            backup = self.root / STATE_DIR / "previous" / person / marks.name
+            backup.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(marks, backup)  # kept, out of the dataset's sight while the cell is incomplete
         self.refresh()
 
     def recover(self) -> list[Key]:

@@ -82,6 +82,8 @@ def test_autosave_writes_pts_when_complete_and_dataset_sees_it(qtbot, window, ei
     doc.delete([5])  # incomplete again: the dataset must not see a shape with a hole
     window.flush()
     assert not pts.exists()
+    moved = window.workspace.root / ".mien" / "previous" / "einstein" / "neutral.pts"
+    np.testing.assert_allclose(read_landmarks(moved), einstein_shape, atol=1e-4)  # the last whole shape is kept
     side = json.loads(window.workspace.sidecar_path("einstein", "neutral").read_text())
     assert side["points"][5] is None and side["states"][5] == "missing"
     window.undo()

@@ -192,12 +192,17 @@ def test_quick_successive_clicks_each_place_a_point(qtbot, window):
     assert doc.n_done >= 2 and doc.state(1) == PointState.PLACED
 
 
-def test_middle_drag_pans_without_editing(qtbot, window):
+def zoomed_in(window):
+    """Open Einstein zoomed ×3; return the canvas, document, viewport centre and the scene point there."""
     window.open_image("einstein", "neutral")
-    canvas, doc = window.labelling.canvas, window.labelling.doc
+    canvas = window.labelling.canvas
     canvas.zoom_by(3.0)
     centre = canvas.viewport().rect().center()
-    before = canvas.mapToScene(centre)
+    return canvas, window.labelling.doc, centre, canvas.mapToScene(centre)
+
+
+def test_middle_drag_pans_without_editing(qtbot, window):
+    canvas, doc, centre, before = zoomed_in(window)
     mid = Qt.MouseButton.MiddleButton
     for kind, pos, button, buttons in ((QMouseEvent.Type.MouseButtonPress, centre, mid, mid),
                                        (QMouseEvent.Type.MouseMove, centre + QPoint(-60, -30), Qt.MouseButton.NoButton, mid),
@@ -231,11 +236,7 @@ def test_box_selection_in_edit_mode_and_labels_toggle(qtbot, window):
 
 
 def test_space_drag_pans(qtbot, window):
-    window.open_image("einstein", "neutral")
-    canvas, doc = window.labelling.canvas, window.labelling.doc
-    canvas.zoom_by(3.0)
-    centre = canvas.viewport().rect().center()
-    before = canvas.mapToScene(centre)
+    canvas, doc, centre, before = zoomed_in(window)
     qtbot.keyPress(canvas, Qt.Key.Key_Space)
     send_mouse(canvas, QMouseEvent.Type.MouseButtonPress, (before.x(), before.y()))
     send_mouse(canvas, QMouseEvent.Type.MouseMove, (before.x() + 20 / canvas.zoom, before.y()))
