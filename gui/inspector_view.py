@@ -84,6 +84,9 @@ class InspectorView(QWidget):
 
         self.open_button = QPushButton("Open photo…", self)
         self.refit_button = QPushButton("Fit again", self)
+        self.box_button = QPushButton("Draw face box", self)
+        self.box_button.setCheckable(True)
+        self.box_button.setToolTip("then drag a box around the face: the fit starts over from it")
         self.unpin_button = QPushButton("Unpin all", self)
         self.accept_button = QPushButton("Accept as labelling", self)
         self.replay = QSlider(Qt.Orientation.Horizontal, self)
@@ -104,9 +107,13 @@ class InspectorView(QWidget):
         legend.setWordWrap(True)
         self.status = QLabel("", self)
         self.status.setStyleSheet("color: #555;")
+        self.status.setWordWrap(True)
 
         side = QVBoxLayout()
-        side.addWidget(self.open_button)
+        row0 = QHBoxLayout()
+        row0.addWidget(self.open_button)
+        row0.addWidget(self.box_button)
+        side.addLayout(row0)
         side.addWidget(QLabel("Replay the search (level · iteration):", self))
         side.addWidget(self.replay)
         side.addWidget(self.replay_label)
@@ -137,7 +144,7 @@ class InspectorView(QWidget):
         self.replay.valueChanged.connect(self._redraw)
         self.manual_box.toggled.connect(self._redraw)
         self.box_box.toggled.connect(self._redraw)
-        self.zoom_box.toggled.connect(self._redraw)
+        self.zoom_box.toggled.connect(self._zoom)
         self._set_enabled(False)
 
     def _set_enabled(self, on: bool) -> None:
@@ -180,6 +187,7 @@ class InspectorView(QWidget):
         self.detection = detect_face(self.image)
         self.canvas.message = ""
         self.canvas.set_image(qimage_from_array(self.image))
+        self._zoom()
         self._redraw()
         if self.detection is None:
             self.status.setText("No face found by the detector: drag a box around the face to fit.")
@@ -194,6 +202,7 @@ class InspectorView(QWidget):
 
         self.detection = FaceDetection(tuple(float(v) for v in box))
         self.pinned = {}
+        self.fit, self.shape = None, None
         self.canvas.message = ""
         self._redraw()
         return self.request_fit(np.array(box, dtype=float), None)
@@ -227,6 +236,7 @@ class InspectorView(QWidget):
             return
         self._shown_seq = seq
         result, ms = payload
+        first = self.fit is None
         self.fit = result
         self.shape = np.array(result.shape, dtype=float)
         if result.detection is not None:
@@ -238,6 +248,8 @@ class InspectorView(QWidget):
         self._set_enabled(True)
         pins = f", {len(req.pinned)} pinned" if req.pinned else ""
         self.status.setText(f"fit in {ms} ms{pins}")
+        if first:  # zoom onto the first fit only: corrections must not move the view under the mouse
+            self._zoom()
         self._redraw()
         self.fitShown.emit(result)
 
@@ -276,7 +288,6 @@ class InspectorView(QWidget):
 
     def _redraw(self) -> None:
         c = self.canvas
-        self._zoom()
         box = self.detection.box if (self.detection is not None and self.box_box.isChecked()) else None
         c.set_overlay("detection", Overlay(box=box) if box is not None else None)
         shape = self.shown_shape()
@@ -335,7 +346,7 @@ class InspectorView(QWidget):
     def _press(self, x: float, y: float) -> None:
         if self.image is None or self.replay_step() is not None:
             return
-        if self.shape is None:
+        if self.shape is None or self.box_button.isChecked():
             self._box_start = (x, y)
             return
         self._drag = pick_point(self.shape, (x, y), scale=1.0 / self.canvas.pixels_per_screen_pixel())
@@ -353,7 +364,10 @@ class InspectorView(QWidget):
         if self._box_start is not None:
             box, self._box_start = _box(self._box_start, (x, y)), None
             if min(box[2], box[3]) >= 8:
+                self.box_button.setChecked(False)
                 self.fit_in_box(box)
+            else:
+                self._redraw()
             return
         if self._drag is None:
             return
@@ -408,6 +422,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("fit inspector")
     g.add_argument("--inspect", type=Path, metavar="PHOTO", help="open PHOTO in the fit inspector and fit it")
     g.add_argument("--replay", type=int, metavar="STEP", help="with --inspect: show history step STEP of the fit")
+    g.add_argument("--asm", type=Path, metavar="FILE",
+                   help="active shape model to use (default: the bundled resources/models/asm-face78.npz)")
     g.add_argument("--box", type=_box_arg, metavar="X,Y,W,H",
                    help="with --inspect: start the fit from this face box instead of the detector's")
 
@@ -426,9 +442,14 @@ def install(window, args: argparse.Namespace) -> InspectorView:
     """Add the inspector and the shape-model explorer to ``window``; act on ``--inspect``."""
     from gui.shape_explorer_view import ShapeExplorerView
 
-    view = InspectorView(window)
+    asm = None
+    if getattr(args, "asm", None):
+        from engine.asm import ActiveShapeModel
+
+        asm = ActiveShapeModel.load(args.asm)
+    view = InspectorView(window, asm=asm)
     window.add_view(VIEW_NAME, view)
-    explorer = ShapeExplorerView(window)
+    explorer = ShapeExplorerView(parent=window)
     explorer.set_model_loader(lambda: (view.asm.pdm, view.scheme,
                                        "The ASM's point distribution model: each slider moves one mode over ±3σ."))
     window.add_view(EXPLORER_VIEW_NAME, explorer)

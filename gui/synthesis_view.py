@@ -99,6 +99,7 @@ class SynthesisView(QWidget):
         self.foldover_label.setStyleSheet("color: #b00020; font-weight: bold;")
         self.status = QLabel("", self)
         self.status.setStyleSheet("color: #555;")
+        self.status.setWordWrap(True)
         self.export_image_button = QPushButton("Export image…", self)
         self.export_landmarks_button = QPushButton("Export landmarks…", self)
         self.export_animation_button = QPushButton("Export animation…", self)
@@ -428,11 +429,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="expression the --synth photo shows (default neutral)")
     g.add_argument("--before", action="store_true", help="with --screenshot: show the original (before) photo")
     g.add_argument("--overlay", choices=("landmarks", "grid", "both"), help="overlays to switch on")
+    g.add_argument("--expression-model", type=Path, metavar="FILE",
+                   help="expression model to use (default: the bundled resources/models/expressions-face78.npz)")
 
 
 def install(window, args: argparse.Namespace) -> SynthesisView:
     """Add the synthesis view to ``window`` and act on ``--synth``/``--expression``."""
-    view = SynthesisView(window)
+    model = None
+    if getattr(args, "expression_model", None):
+        from engine.expression import ExpressionModel
+
+        model = ExpressionModel.load(args.expression_model)
+    view = SynthesisView(window, model=model)
     window.add_view(VIEW_NAME, view)
     if getattr(args, "synth", None):
         view.open_photo(args.synth, args.landmarks, source=args.source)

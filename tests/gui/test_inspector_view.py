@@ -140,23 +140,32 @@ def test_accept_writes_the_labelling_atomically(view, photo):
     assert sorted(p.name for p in photo.parent.iterdir()) == sorted([photo.name, "face.pts"])  # no temporaries
 
 
-def test_no_face_found_asks_for_a_box_and_fits_in_it(qtbot, asm, tmp_path):
-    import resources
-
-    photo = tmp_path / "einstein.jpg"  # the detector misses Einstein's small, tilted face
-    shutil.copyfile(resources.path("samples", "einstein.jpg"), photo)
+def test_no_face_found_asks_for_a_box_and_fits_in_it(qtbot, asm, photo, tmp_path):
+    face = read_image(photo)
+    h, w = face.shape[:2]
+    ramp = np.linspace(60, 200, 3 * w, dtype=np.uint8)
+    page = np.repeat(np.repeat(ramp[None, :, None], 2 * h, axis=0), 3, axis=2)  # a smooth ramp: no face
+    path = tmp_path / "blank.png"
+    write_image(path, page)
     v = InspectorView(asm=asm)
     qtbot.addWidget(v)
     v.resize(900, 600)
     v.show()
-    v.open_photo(photo)
+    v.open_photo(path)
     assert v.detection is None and v.fit is None and "box" in v.status.text()
-    start, end = widget_pos(v, 345, 270), widget_pos(v, 445, 380)
+    start, end = widget_pos(v, w, h // 2), widget_pos(v, 2 * w, h // 2 + h)
     corner = v.canvas.widget_to_image(QPointF(start))  # before the view zooms onto the fit
     with qtbot.waitSignal(v.fitShown, timeout=30000):
         drag(qtbot, v.canvas, start, end)
-    x, y, w, h = v.canvas.overlays["detection"].box
-    assert (x, y) == pytest.approx(corner)
-    assert v.fit is not None and v.comparison is None  # no einstein.pts beside this copy
-    assert ((v.fit.shape >= [x - w, y - h]) & (v.fit.shape <= [x + 2 * w, y + 2 * h])).all()
+    x, y, bw, bh = v.canvas.overlays["detection"].box
+    assert (x, y) == pytest.approx(corner) and bw == pytest.approx(w, rel=0.05)
+    assert v.fit is not None and v.comparison is None  # no labelling beside this photo
+    assert ((v.fit.shape >= [x - bw, y - bh]) & (v.fit.shape <= [x + 2 * bw, y + 2 * bh])).all()
+    # "Draw face box" starts over from a new box even when a fit is shown
+    v.box_button.setChecked(True)
+    start2, end2 = widget_pos(v, x + 10, y + 10), widget_pos(v, x + 10 + 0.8 * bw, y + 10 + 0.8 * bh)
+    corner2 = v.canvas.widget_to_image(QPointF(start2))
+    with qtbot.waitSignal(v.fitShown, timeout=30000):
+        drag(qtbot, v.canvas, start2, end2)
+    assert v.canvas.overlays["detection"].box[:2] == pytest.approx(corner2) and not v.box_button.isChecked()
     v.close()

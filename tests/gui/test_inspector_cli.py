@@ -1,0 +1,27 @@
+"""``mien gui --screenshot OUT.png --inspect PHOTO``: the fit inspector (and the shape-model tab) offscreen."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import resources
+from engine.cli import main
+from engine.imageio import read_image
+from tests.gui.test_inspector_view import asm  # noqa: F401  (fixture)
+
+
+def test_inspect_screenshot_with_a_box_and_the_explorer(qapp, tmp_path, asm):  # noqa: F811
+    model = tmp_path / "asm.npz"
+    asm.save(model)
+    out = tmp_path / "inspect.png"
+    assert main(["gui", "--screenshot", str(out), "--size", "1000x640", "--asm", str(model), "--inspect",
+                 str(resources.path("samples", "einstein.jpg")), "--box", "345,270,100,110"]) == 0
+    img = read_image(out)
+    assert img.shape[:2] == (640, 1000)
+    # quality-coloured points: saturated green and red pixels appear over the (grey) photo
+    b, g, r = (img[..., k].astype(int) for k in range(3))
+    assert ((g - r > 80) & (g - b > 80)).sum() > 20 and ((r - g > 80) & (r - b > 80)).sum() > 20
+    out2 = tmp_path / "explorer.png"
+    assert main(["gui", "--screenshot", str(out2), "--size", "1000x640", "--asm", str(model), "--view",
+                 "Shape model"]) == 0
+    assert np.abs(read_image(out2).astype(int) - img).mean() > 5
