@@ -17,7 +17,7 @@ from engine.constants import EXPRESSIONS
 from engine.dataset import IMAGE_EXTENSIONS
 from gui.workspace import CellState, Workspace
 
-THUMB = QSize(84, 64)
+THUMB = QSize(80, 60)
 ROW_HEIGHT = THUMB.height() + 44  # thumbnail over two lines of state text
 CELL_COLOURS = {
     CellState.NO_IMAGE: QColor(236, 236, 236),
@@ -113,7 +113,7 @@ class DatasetBrowserView(QWidget):
         self.grid.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.grid.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         self.grid.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
-        self.grid.horizontalHeader().setMinimumSectionSize(96)
+        self.grid.horizontalHeader().setMinimumSectionSize(84)
         self.grid.verticalHeader().setDefaultSectionSize(ROW_HEIGHT)
         self.grid.setItemDelegate(_CellDelegate(self.grid))
         self.grid.setWordWrap(True)

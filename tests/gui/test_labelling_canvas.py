@@ -246,3 +246,14 @@ def test_space_drag_pans(qtbot, window):
     after = canvas.mapToScene(centre)
     assert abs((before.x() - after.x()) * canvas.zoom - 20) <= 2
     assert doc.n_done == 0  # the press panned instead of placing
+
+
+def test_clicking_the_template_chooses_the_next_point(qtbot, window):
+    window.open_image("einstein", "neutral")
+    panel, doc = window.labelling.template, window.labelling.doc
+    panel.repaint()
+    target = panel._screen[48]  # outer lip, right corner, where the diagram drew it
+    qtbot.mouseClick(panel, Qt.MouseButton.LeftButton, pos=QPoint(round(target[0]), round(target[1])))
+    assert doc.current == 48
+    click(qtbot, window.labelling.canvas, (250.0, 300.0))
+    assert doc.state(48) == PointState.PLACED and doc.current == 49
