@@ -262,11 +262,13 @@ class LandmarkDocument:
 
     def apply(self, diff: Diff, *, reverse: bool = False) -> None:
         """Apply a recorded diff (``reverse`` = undo it); not recorded again."""
-        if reverse:
-            self._write(diff.indices, diff.before_points, diff.before_states)
-        else:
-            self._write(diff.indices, diff.after_points, diff.after_states)
-        self._current = self._next_missing(0) if self._current is None else self._current
+        states = diff.before_states if reverse else diff.after_states
+        self._write(diff.indices, diff.before_points if reverse else diff.after_points, states)
+        reopened = [i for i, s in zip(diff.indices, states) if s == PointState.MISSING]
+        if reopened:  # undoing a placement makes that point the next one to place again
+            self._current = min(reopened)
+        elif self._current is None or self._states[self._current] != PointState.MISSING:
+            self._current = self._next_missing(0 if self._current is None else self._current)
         self._notify("current")
 
     def undo(self) -> bool:

@@ -133,3 +133,13 @@ def test_auto_suggestions_join_the_edit_that_enables_them(doc, face78, einstein_
     np.testing.assert_allclose(doc.points[68], einstein_shape[68])
     doc.undo()  # undoing the placement that enabled it removes the suggestion too
     assert doc.state(68) == PointState.MISSING and doc.state(41) == PointState.MISSING
+
+
+def test_undo_makes_the_unplaced_point_current_and_redo_moves_on(doc):
+    for k in range(4):
+        doc.place_current((10.0 * k, 5.0))
+    assert doc.current == 4
+    doc.undo()
+    assert doc.current == 3  # the point just taken back is the next to place
+    doc.redo()
+    assert doc.current == 4
