@@ -109,7 +109,9 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
     """Fill the unobserved cells of ``A`` (people × expressions × features) by iterated truncated-HOSVD refits.
 
     Starts from person mean + expression mean offset (or ``start``) and alternates low-rank reconstruction ↔ refill
-    until the filled cells change by less than ``tol`` (relative). Returns (filled tensor, iterations used).
+    until the filled cells change by less than ``tol`` (relative). Returns (filled tensor, iterations used). The
+    reconstruction is the sequentially truncated HOSVD: each truncated mode in turn is projected on its leading
+    left singular vectors (eigenvectors of the unfolding's Gram matrix); full-rank modes project to themselves.
     """
     m, n_e, _ = A.shape
     F = np.array(A, dtype=float)
@@ -122,7 +124,6 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
         expr_mean = np.stack([A[observed[:, e], e].mean(axis=0) for e in range(n_e)])
         offset = np.stack([(A[i, observed[i]] - expr_mean[observed[i]]).mean(axis=0) for i in range(m)])
         F[missing] = (expr_mean[None] + offset[:, None])[missing]
-    projectors = [None] * 3
     it = 0
     for it in range(1, n_iter + 1):
         R = F
@@ -132,7 +133,6 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
             mat = np.moveaxis(R, n, 0).reshape(F.shape[n], -1)
             _, v = np.linalg.eigh(mat @ mat.T)
             u = v[:, ::-1][:, :r]
-            projectors[n] = u
             R = np.moveaxis((u @ (u.T @ mat)).reshape(np.moveaxis(R, n, 0).shape), 0, n)
         change = np.linalg.norm(R[missing] - F[missing]) / max(np.linalg.norm(F), 1e-300)
         F[missing] = R[missing]
