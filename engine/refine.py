@@ -52,10 +52,11 @@ class CascadeRegressor:
 
     @classmethod
     def train(cls, frame: FaceFrame, greys: Sequence[np.ndarray], truths: np.ndarray,
-              starts: Sequence[tuple[int, np.ndarray]], *, cells: Sequence[int] = (14, 10, 7, 5), grid: int = 2,
-              n_bins: int = 8, ridge: float = 0.02, constrain: Constrain | None = None,
+              starts: Sequence[tuple[int, np.ndarray]], *, cells: Sequence[int] = (17, 12, 8, 6, 5), grid: int = 2,
+              n_bins: int = 8, ridge: float | Sequence[float] = 1.5, constrain: Constrain | None = None,
               progress: ProgressCallback | None = None) -> "CascadeRegressor":
-        """Learn the cascade from training ``starts`` = (image index, initial image-frame shape) pairs."""
+        """Learn the cascade from ``starts`` = (image index, initial image shape) pairs; ``ridge`` (per stage or one
+        value) scales the mean diagonal of ``ΦᵀΦ`` added to it."""
         n_samples = len(starts)
         idx = np.array([i for i, _ in starts])
         current = np.stack([np.asarray(s, float) for _, s in starts])
@@ -81,7 +82,7 @@ class CascadeRegressor:
             phi -= mu
             bias = target.mean(axis=0)
             gram = phi.T @ phi
-            lam = ridge * float(np.trace(gram)) / d
+            lam = (ridge[k] if np.ndim(ridge) else ridge) * float(np.trace(gram)) / d
             gram[np.diag_indices_from(gram)] += lam
             w = np.linalg.solve(gram.astype(np.float64), (phi.T @ (target - bias)).astype(np.float64))
             w = w.astype(np.float32)
