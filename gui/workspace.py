@@ -23,7 +23,7 @@ import numpy as np
 
 from engine.atomic import atomic_write_bytes, atomic_write_text
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS
-from engine.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset
+from engine.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset, Sample
 from engine.errors import DatasetError, MienError
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
@@ -233,13 +233,22 @@ class Workspace:
         atomic_write_text(self.sidecar_path(person, expression), json.dumps(doc.to_dict()) + "\n")
         marks = self.landmark_path(person, expression)
         if doc.is_complete:
-            target = marks or (self.root / person / f"{expression}.pts")
-            write_landmarks(target, np.array(doc.points), self.scheme)
-        elif marks is not None and marks.exists():
-            backup = self.root / STATE_DIR / "previous" / person / marks.name
-            backup.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(marks, backup)  # kept, out of the dataset's sight while the cell is incomplete
-        self.refresh()
+            marks = marks or (self.root / person / f"{expression}.pts")
+            write_landmarks(marks, np.array(doc.points), self.scheme)
+        elif marks is not None:
+            if marks.exists():
+                backup = self.root / STATE_DIR / "previous" / person / marks.name
+                backup.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(marks, backup)  # kept, out of the dataset's sight while the cell is incomplete
+            marks = None
+        self._set_sample(person, expression, marks, self.image_path(person, expression))
+
+    def _set_sample(self, person: str, expression: str, marks: Path | None, image: Path | None) -> None:
+        """Update one cell of the scanned dataset (cheaper than rescanning the folder after every save)."""
+        if marks is None and image is None:
+            self.dataset.samples.pop((person, expression), None)
+        else:
+            self.dataset.samples[(person, expression)] = Sample(person, expression, marks, image)
 
     def recover(self) -> list[Key]:
         """Replay the journal left by a session that did not flush (a crash): the last state per cell wins."""
