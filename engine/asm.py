@@ -265,6 +265,8 @@ class ActiveShapeModel:
             if not np.isfinite(arr).all() or arr[2] <= 0 or arr[3] <= 0:
                 raise FitError(f"initial box must be x, y, w, h with positive size, got {arr.tolist()}")
             return [_from_box(self.box_map, tuple(arr), anchor)(self.frame.reference)]
+        if arr.ndim == 2 and arr.shape[0] != self.n_points:  # e.g. a 68-point start for a face78 model
+            arr = load_scheme(self.scheme).coerce(arr)[0]
         return [check_shape(arr, self.n_points, what="initial shape").copy()]
 
     def centre_box(self, image_shape: tuple[int, ...]) -> tuple[float, float, float, float]:

@@ -180,3 +180,13 @@ def test_pinning_the_worst_points_to_the_truth_improves_the_others(helen_test):
         before.append(np.linalg.norm(fit.shape[rest] - truth68[rest], axis=1).mean() / d)
         after.append(np.linalg.norm(r.shape[rest] - truth68[rest], axis=1).mean() / d)
     assert np.mean(after) < 0.9 * np.mean(before)  # measured 0.084 → 0.066
+
+
+def test_a_68_point_start_is_derived_to_face78(helen_test):
+    model = load_default_asm()
+    item = labelled_images(helen_test)[7]
+    image, truth = read_image(item.image), read_landmarks(item.landmarks)
+    r = model.fit(image, truth)  # 68 iBUG points as the start
+    assert r.shape.shape == (78, 2) and r.init_shape.shape == (78, 2)
+    np.testing.assert_allclose(r.init_shape[68], truth[36:42].mean(axis=0))  # derived pupil
+    assert np.linalg.norm(r.shape[:68] - truth, axis=1).mean() / np.linalg.norm(truth[36] - truth[45]) < 0.04
