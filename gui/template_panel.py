@@ -21,15 +21,48 @@ from gui.document import LandmarkDocument, PointState
 from gui.hit_test import pick_point
 
 
-@lru_cache(maxsize=8)
-def template_shape(scheme_name: str) -> np.ndarray | None:
-    """A canonical mean shape for drawing ``scheme_name`` (unit box), or None if none is shipped."""
+#: Schemes with a shipped template file; other schemes borrow theirs through the schemes' derivation rules.
+TEMPLATE_SCHEMES = ("face78",)
+
+
+def _shipped_template(scheme_name: str) -> np.ndarray | None:
     path = resources.path("models", f"{scheme_name}-template.json")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        return np.asarray(data["mean"], dtype=float)
+        return np.asarray(json.loads(path.read_text(encoding="utf-8"))["mean"], dtype=float)
     except (OSError, KeyError, ValueError, TypeError):
-        pass
+        return None
+
+
+def _borrowed_template(scheme_name: str) -> np.ndarray | None:
+    """A shipped template carried into ``scheme_name`` by the engine's derivation rules (e.g. face78 → iBUG-68)."""
+    from engine.errors import MienError
+    from engine.scheme import load_scheme
+
+    try:
+        target = load_scheme(scheme_name)
+        for name in TEMPLATE_SCHEMES:
+            mean, source = _shipped_template(name), load_scheme(name)
+            if mean is None:
+                continue
+            if scheme_name in source.derivations:  # the template holds the target's points: project them out
+                return source.project_to(mean, scheme_name)
+            for via in target.derivations:  # the target derives from the template's scheme, or from one it holds
+                base = mean if via == name else source.project_to(mean, via) if via in source.derivations else None
+                if base is not None:
+                    return target.coerce(base)[0]
+    except MienError:
+        return None
+    return None
+
+
+@lru_cache(maxsize=8)
+def template_shape(scheme_name: str) -> np.ndarray | None:
+    """A canonical mean shape for drawing ``scheme_name`` (unit box), or None if none can be found."""
+    mean = _shipped_template(scheme_name)
+    if mean is None:
+        mean = _borrowed_template(scheme_name)
+    if mean is not None:
+        return mean
     try:  # the ASM's own mean, when the ASM of this scheme is bundled
         from engine.asm import load_default_asm
 

@@ -121,3 +121,33 @@ def test_bad_person_ids_are_refused(dataset_dir, bad):
 
     with pytest.raises(DatasetError, match="person id"):
         Workspace.open(dataset_dir).add_person(bad)
+
+
+def test_other_schemes_label_and_save_too(qtbot, tmp_path, einstein_shape):
+    from gui.main_window import MainWindow
+
+    ws = Workspace.open(tmp_path / "ib", create=True, scheme="ibug68")
+    ws.add_image("einstein", "neutral", dataset_image())
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "ib")
+    w.show()
+    qtbot.waitExposed(w)
+    assert w.workspace.scheme.name == "ibug68"
+    w.open_image("einstein", "neutral")
+    doc = w.labelling.doc
+    assert doc.n_points == 68
+    w.labelling.template.grab()  # paints it
+    assert w.labelling.template._screen.shape == (68, 2)  # the face78 template, projected to iBUG-68
+    for i in range(68):
+        doc.place_current(tuple(einstein_shape[i]))
+    w.flush()
+    np.testing.assert_allclose(read_landmarks(tmp_path / "ib" / "einstein" / "neutral.pts"), einstein_shape[:68],
+                               atol=1e-4)
+
+
+def dataset_image():
+    import resources
+
+    return resources.path("samples", "einstein.jpg")

@@ -251,7 +251,7 @@ def test_space_drag_pans(qtbot, window):
 def test_clicking_the_template_chooses_the_next_point(qtbot, window):
     window.open_image("einstein", "neutral")
     panel, doc = window.labelling.template, window.labelling.doc
-    panel.repaint()
+    panel.grab()  # paints it
     target = panel._screen[48]  # outer lip, right corner, where the diagram drew it
     qtbot.mouseClick(panel, Qt.MouseButton.LeftButton, pos=QPoint(round(target[0]), round(target[1])))
     assert doc.current == 48
