@@ -27,6 +27,8 @@ def add_arguments(p) -> None:
     p.add_argument("--frames", type=int, default=60, metavar="N", help="slider moves timed per size (default 60)")
     p.add_argument("--photo", type=Path, default=PHOTO, help="photo with NAME.pts beside it (default Einstein)")
     p.add_argument("--model", type=Path, metavar="FILE", help="expression model (default: the bundled one)")
+    p.add_argument("--refit", action="store_true",
+                   help="also time the fit inspector's pinned re-fit (drop a dragged point → refitted shape shown)")
 
 
 def _label(size: int) -> str:
@@ -80,8 +82,8 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
             slider.setValue(v)  # valueChanged → submit to the worker
             view.wait_for_preview()
             dt = time.perf_counter() - t0
-            if view.frame.params.strengths["happy"] != v / TICKS:
-                raise RuntimeError("the preview frame does not show the slider's value")
+            if view.frame.params.strengths["happy"] != v / TICKS or view.frame.result.image.shape != image.shape:
+                raise RuntimeError("the preview frame does not show the slider's value on the whole photo")
             if k >= 5:  # the first moves warm caches up
                 latencies.append(1000 * dt)
         # The stages on their own, same engine objects as the worker uses.
@@ -112,6 +114,48 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
     return out
 
 
+def measure_refit(size: int, n_refits: int = 15, photo: Path = PHOTO) -> dict[str, float]:
+    """Median/p95 time (ms) from dropping a dragged point to the pinned re-fit being shown, at ``size²`` pixels."""
+    import tempfile
+
+    import numpy as np
+    from PySide6.QtWidgets import QApplication
+
+    from engine.imageio import write_image
+    from gui.inspector_view import InspectorView
+
+    app = QApplication.instance() or QApplication([])
+    image, shape = _subject(photo, size)
+    view = InspectorView()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "photo.png"  # no labelling beside it: the inspector fits from scratch
+            write_image(path, image)
+            view.open_photo(path)
+            lo, hi = shape.min(axis=0), shape.max(axis=0)
+            view.fit_in_box((*lo, *(hi - lo)))  # the face box of the photo's labels: no detector luck involved
+            if view.wait_for_fit() is None:
+                raise RuntimeError(f"the inspector's first fit failed: {view.status.text()}")
+            rng = np.random.default_rng(0)
+            times = []
+            for _ in range(n_refits + 2):
+                i = int(rng.integers(0, len(view.shape)))
+                x, y = view.shape[i] + rng.normal(0, 0.01 * size, 2)
+                t0 = time.perf_counter()
+                view.move_point(i, x, y)
+                fit = view.wait_for_fit()
+                times.append(1000 * (time.perf_counter() - t0))
+                if not np.allclose(fit.shape[i], (x, y)):
+                    raise RuntimeError(f"the pinned re-fit did not arrive: {view.status.text()}")
+        app.processEvents()
+    finally:
+        view.close()
+        view.deleteLater()
+    times = times[2:]
+    lab = _label(size)
+    return {f"refit_median_ms_{lab}": _percentile(times, 50), f"refit_p95_ms_{lab}": _percentile(times, 95)}
+
+
 def run(args) -> dict:
     """Run the benchmark at the requested sizes; returns the timings."""
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
@@ -130,4 +174,6 @@ def run(args) -> dict:
     results: dict = {}
     for s in sizes:
         results.update(measure(s, args.frames, args.photo, model))
+        if args.refit:
+            results.update(measure_refit(s, max(5, args.frames // 4), args.photo))
     return results

@@ -37,7 +37,8 @@ CONTOUR = QColor(255, 255, 255, 110)
 class FitRequest:
     """One ASM fit to run off the GUI thread."""
 
-    init: Any  # None (detect), a box or an initial shape
+    image: np.ndarray
+    init: Any  # None (detect), a FaceDetection, a box or an initial shape
     pinned: Mapping[int, tuple[float, float]] | None
 
 
@@ -72,6 +73,7 @@ class InspectorView(QWidget):
         self._drag: int | None = None
         self._box_start: tuple[float, float] | None = None  # dragging a face box (when nothing is fitted)
         self._shown_seq = 0
+        self._restart_seq = 0  # fits requested before this one (another photo or box) are stale
         self.worker = PreviewWorker(self._run_fit, self, name="asm-fit")
         self.worker.frameReady.connect(self._on_fit)
         self.worker.failed.connect(self._on_failed)
@@ -174,6 +176,7 @@ class InspectorView(QWidget):
         from engine.imageio import read_image
         from engine.shapes_io import load_shape
 
+        self._restart_seq = self.worker.latest + 1  # whatever is in flight belongs to the previous photo
         self.photo = Path(photo)
         self.image = read_image(self.photo) if image is None else image
         self.fit, self.shape, self.comparison, self.pinned = None, None, None, {}
@@ -184,6 +187,7 @@ class InspectorView(QWidget):
                 self.manual, _ = load_shape(manual_path, self.scheme)
             except MienError as exc:
                 self.status.setText(f"manual labelling ignored: {exc}")
+        self.manual_box.setEnabled(self.manual is not None)
         self.detection = detect_face(self.image)
         self.canvas.message = ""
         self.canvas.set_image(qimage_from_array(self.image))
@@ -194,7 +198,7 @@ class InspectorView(QWidget):
             self.canvas.message = "drag a box around the face"
             self.canvas.update()
             return
-        self.request_fit(self.detection, None)
+        self._restart_seq = self.request_fit(self.detection, None)
 
     def fit_in_box(self, box: tuple[float, float, float, float]) -> int:
         """Fit starting from a face box ``(x, y, w, h)`` (when the detector found none, or to start over)."""
@@ -205,20 +209,21 @@ class InspectorView(QWidget):
         self.fit, self.shape = None, None
         self.canvas.message = ""
         self._redraw()
-        return self.request_fit(np.array(box, dtype=float), None)
+        self._restart_seq = self.request_fit(np.array(box, dtype=float), None)
+        return self._restart_seq
 
     def request_fit(self, init: Any, pinned: Mapping[int, tuple[float, float]] | None) -> int:
         """Start an ASM fit off the GUI thread (latest request wins); returns its sequence number."""
         self.status.setText("fitting…")
         if isinstance(init, (np.ndarray, list, tuple)):
             init = np.array(init, dtype=float)  # a snapshot: the GUI keeps editing its own copy
-        return self.worker.submit(FitRequest(init, dict(pinned) if pinned else None))
+        return self.worker.submit(FitRequest(self.image, init, dict(pinned) if pinned else None))
 
     def _run_fit(self, req: FitRequest):
         """Worker thread: the ASM fit and how long it took."""
         timer = QElapsedTimer()
         timer.start()
-        result = self.asm.fit(self.image, init=req.init, pinned=req.pinned)
+        result = self.asm.fit(req.image, init=req.init, pinned=req.pinned)
         return result, timer.elapsed()
 
     def wait_for_fit(self, timeout_ms: int = 30000):
@@ -232,7 +237,7 @@ class InspectorView(QWidget):
             self.wait_for_fit()
 
     def _on_fit(self, seq: int, req: FitRequest, payload) -> None:
-        if seq < self._shown_seq:
+        if seq < self._shown_seq or seq < self._restart_seq:
             return
         self._shown_seq = seq
         result, ms = payload
@@ -254,6 +259,8 @@ class InspectorView(QWidget):
         self.fitShown.emit(result)
 
     def _on_failed(self, seq: int, req: FitRequest, message: str) -> None:
+        if seq < self._restart_seq:
+            return
         self._shown_seq = max(self._shown_seq, seq)
         self.status.setText(f"fit failed: {message}")
 

@@ -42,7 +42,7 @@ def test_bad_expression_option_is_a_clear_error(qapp, tmp_path, capsys):
         main(["gui", "--screenshot", str(tmp_path / "x.png"), "--synth", "x.jpg", "--expression", "joy=0.5"])
     assert "unknown 'joy'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        main(["gui", "--synth", "x.jpg", "--expression", "happy=2"])
+        main(["gui", "--screenshot", str(tmp_path / "x.png"), "--synth", "x.jpg", "--expression", "happy=2"])
 
 
 def test_missing_photo_is_one_line_and_exit_2(qapp, tmp_path, capsys, model_file):
