@@ -238,7 +238,10 @@ class MainWindow(QMainWindow):
             self._error("Import", exc)
             return 0
         self.browser.refresh()
-        self.say(f"Imported {len(done)} labelled cell(s) from {folder}.")
+        skipped = ws.import_problems
+        self.say(f"Imported {len(done)} labelled cell(s) from {folder}"
+                 + (f"; skipped {len(skipped)}: {skipped[0]}" + (" …" if len(skipped) > 1 else "") if skipped else "."),
+                 20000)
         return len(done)
 
     def export(self, fmt: str, folder: Path | None = None) -> int:

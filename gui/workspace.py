@@ -75,6 +75,7 @@ class Workspace:
         self._docs: dict[Key, LandmarkDocument] = {}
         self._dirty: set[Key] = set()
         self._status_cache: dict[Key, tuple[tuple, CellStatus]] = {}
+        self.import_problems: list[str] = []  # files the last import skipped, and why
         self.recovered: list[Key] = []
         self.dataset = Dataset.open(self.root, scheme)
 
@@ -303,7 +304,8 @@ class Workspace:
 
     def import_folder(self, folder: str | Path) -> list[Key]:
         """Import landmark files (and images beside them) from a CK+-style tree ``<person>/<expression>.<ext>``
-        or a flat folder of ``<person>_<expression>.<ext>``; cells already labelled here are left alone."""
+        or a flat folder of ``<person>_<expression>.<ext>``; cells already labelled here are left alone, unreadable
+        files are skipped (listed in :attr:`import_problems`)."""
         folder = Path(folder)
         if not folder.is_dir():
             raise DatasetError(f"{folder}: not a folder")
@@ -328,13 +330,18 @@ class Workspace:
                 key = (person, expr)
             found.setdefault(key, {}).setdefault(kind, f)
         imported = []
+        self.import_problems = []
         for (person, expr), files in sorted(found.items()):
             if "marks" not in files:
                 continue
-            person = check_person_id(person)
+            try:
+                person = check_person_id(person)
+                load_shape(files["marks"], self.scheme, allow_missing=True)  # validate before copying
+            except MienError as exc:
+                self.import_problems.append(f"{files['marks']}: skipped ({exc})")
+                continue
             if self.landmark_path(person, expr) is not None or self.sidecar_path(person, expr).exists():
                 continue
-            load_shape(files["marks"], self.scheme, allow_missing=True)  # validate before copying
             ext = files["marks"].suffix.lower()
             target = self.root / person / f"{expr}{'.ljson' if ext == '.json' else ext}"
             target.parent.mkdir(parents=True, exist_ok=True)

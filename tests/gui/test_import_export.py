@@ -42,8 +42,11 @@ def test_flat_folder_import_with_images_and_ljson_export_keeps_missing_points(tm
     shutil.copyfile(dataset_dir / "bob" / "neutral.png", flat / "carol_sad-extreme.png")
     write_landmarks(flat / "dave_neutral.pts", einstein_shape[:68])
     (flat / "notes_whatever.pts").write_text("1 2\n")  # no expression id: ignored
+    (flat / "erin_happy-moderate.pts").write_text("version: 1\nn_points: 3\n{\n1 2\n")  # broken: skipped, said
+    (flat / "_neutral.pts").write_text("1 2\n3 4\n")  # no person id: skipped, said
     ws = Workspace.open(dataset_dir)
     assert ws.import_folder(flat) == [("carol", "sad-extreme"), ("dave", "neutral")]
+    assert len(ws.import_problems) == 2 and any("erin_happy-moderate.pts" in p for p in ws.import_problems)
     assert ws.image_path("carol", "sad-extreme").name == "sad-extreme.png"
     doc = ws.document("carol", "sad-extreme")
     assert [i for i, s in enumerate(doc.states) if s == PointState.MISSING] == [3, 40, 70]
