@@ -60,7 +60,7 @@ def column_title(expression: str) -> str:
     return expression.replace("-", "\n")
 
 
-class _Grid(QTableWidget):
+class _DropGridView(QTableWidget):
     """The table, accepting image files dropped on a cell."""
 
     dropped = Signal(int, int, str)
@@ -106,7 +106,7 @@ class DatasetBrowserView(QWidget):
         self._people: list[str] = []
         self.heading = QLabel("No dataset open: File ▸ Open dataset… (Ctrl+O) or New dataset… (Ctrl+N)", self)
         self.heading.setStyleSheet("font-size: 12pt; padding: 4px;")
-        self.grid = _Grid(self)
+        self.grid = _DropGridView(self)
         self.grid.setColumnCount(len(EXPRESSIONS))
         self.grid.setHorizontalHeaderLabels([column_title(e) for e in EXPRESSIONS])
         self.grid.setIconSize(THUMB)

@@ -47,6 +47,7 @@ class MainWindow(QMainWindow):
         self._views: dict[str, QWidget] = {}
         self.workspace: Workspace | None = None
         self.models: dict[str, object] = {}  # "asm", "expression": models trained here, used at once
+        self.quiet = False  # True: errors go to the status bar only, never a message box (tests, scripting)
         self.undo_stack = QUndoStack(self)
         self._autosave = QTimer(self)
         self._autosave.setSingleShot(True)
@@ -123,7 +124,7 @@ class MainWindow(QMainWindow):
 
     def _error(self, title: str, exc: Exception) -> None:
         self.say(f"{title}: {exc}")
-        if self.isVisible() and not getattr(self, "quiet", False):
+        if self.isVisible() and not self.quiet:
             QMessageBox.warning(self, title, str(exc))
 
     # -- dataset -------------------------------------------------------------------------------------------------
