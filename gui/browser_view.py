@@ -1,6 +1,7 @@
 """The dataset browser: people × the 13 expressions, a thumbnail and a labelling state per cell.
 
-Double-click (or Enter) opens a cell for labelling; dropping an image file on a cell adds it as that cell's photo.
+Double-click (or Enter) opens a cell for labelling; dropping an image file on a cell adds it as that cell's photo
+(several files fill the row from that cell on, in file-name order).
 The view reads cell states from the workspace and asks the main window to change anything (signals).
 """
 
@@ -63,7 +64,7 @@ def column_title(expression: str) -> str:
 class _DropGridView(QTableWidget):
     """The table, accepting image files dropped on a cell."""
 
-    dropped = Signal(int, int, str)
+    dropped = Signal(int, int, list)
 
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
@@ -89,7 +90,7 @@ class _DropGridView(QTableWidget):
         files = self._image_urls(event)
         index = self.indexAt(event.position().toPoint())
         if files and index.isValid():
-            self.dropped.emit(index.row(), index.column(), files[0])
+            self.dropped.emit(index.row(), index.column(), sorted(files))
             event.acceptProposedAction()
 
 
@@ -221,5 +222,7 @@ class DatasetBrowserView(QWidget):
     def _activated(self, row: int, col: int) -> None:
         self.open_cell.emit(self.people()[row], EXPRESSIONS[col])
 
-    def _dropped(self, row: int, col: int, path: str) -> None:
-        self.image_dropped.emit(self.people()[row], EXPRESSIONS[col], path)
+    def _dropped(self, row: int, col: int, paths: list) -> None:
+        """Several photos dropped at once fill the row's cells from the drop cell on, in file-name order."""
+        for k, path in enumerate(paths[: len(EXPRESSIONS) - col]):
+            self.image_dropped.emit(self.people()[row], EXPRESSIONS[col + k], path)

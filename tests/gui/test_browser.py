@@ -43,11 +43,11 @@ def test_add_person_and_drop_a_photo_on_a_cell(qtbot, window, dataset_dir):
     assert window.add_person("../x") is None  # refused with a message, nothing created
     assert not (dataset_dir.parent / "x").exists()
     grid = window.browser.grid
-    row, col = window.browser.people().index("zoe"), EXPRESSIONS.index("surprise-extreme")
+    row, col = window.browser.people().index("zoe"), EXPRESSIONS.index("surprise-moderate")
     grid.scrollTo(grid.model().index(row, col))
     rect = grid.visualRect(grid.model().index(row, col))
     md = QMimeData()
-    md.setUrls([QUrl.fromLocalFile(str(dataset_dir / "bob" / "neutral.png"))])
+    md.setUrls([QUrl.fromLocalFile(str(dataset_dir / "einstein" / f)) for f in ("neutral.jpg", "happy-moderate.png")])
     a, b, m = Qt.DropAction.CopyAction, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier
     with warnings.catch_warnings():  # Qt 6 marks the QPoint constructors deprecated; they are what a drag sends
         warnings.simplefilter("ignore", DeprecationWarning)
@@ -57,7 +57,9 @@ def test_add_person_and_drop_a_photo_on_a_cell(qtbot, window, dataset_dir):
         QApplication.sendEvent(grid.viewport(), ev)
         assert ev.isAccepted()
     QApplication.sendEvent(grid.viewport(), QDropEvent(QPointF(rect.center()), a, md, b, m))
-    assert (dataset_dir / "zoe" / "surprise-extreme.png").exists()
+    # Two files dropped on one cell fill it and the next one, in file-name order.
+    assert (dataset_dir / "zoe" / "surprise-moderate.png").exists()
+    assert (dataset_dir / "zoe" / "surprise-extreme.jpg").exists()
     assert cell(window, "zoe", "surprise-extreme").text() == "unlabelled"
     assert window.open_image("zoe", "surprise-extreme")
     assert window.current_view_name() == "Label"
