@@ -15,8 +15,10 @@ from engine.imageio import to_grey_float
 DETECT_MAX_SIDE = 480
 #: Smallest face searched for, as a fraction of the (searched) image's shorter side.
 MIN_FACE_FRACTION = 0.06
-#: Cascades tried in turn until one finds a face.
-FACE_CASCADES = (("haarcascade_frontalface_default.xml", 4), ("haarcascade_frontalface_alt2.xml", 2))
+#: (cascade, min neighbours, scale step) tried in turn until one finds a face; the last, finer and more lenient pass
+#: finds 12 of the 21 helen-train faces the first two miss (11 correctly: box around the nose).
+FACE_CASCADES = (("haarcascade_frontalface_default.xml", 4, 1.1), ("haarcascade_frontalface_alt2.xml", 2, 1.1),
+                 ("haarcascade_frontalface_default.xml", 2, 1.05))
 EYE_CASCADE = "haarcascade_eye.xml"
 
 
@@ -57,8 +59,8 @@ def detect_face(image: np.ndarray) -> FaceDetection | None:
     f = min(1.0, DETECT_MAX_SIDE / max(h, w))
     small = cv2.resize(grey, (max(1, round(w * f)), max(1, round(h * f))), interpolation=cv2.INTER_AREA) if f < 1 else grey
     min_side = max(24, int(MIN_FACE_FRACTION * min(small.shape)))
-    for name, neighbours in FACE_CASCADES:
-        faces = _cascade(name).detectMultiScale(small, 1.1, neighbours, minSize=(min_side, min_side))
+    for name, neighbours, step in FACE_CASCADES:
+        faces = _cascade(name).detectMultiScale(small, step, neighbours, minSize=(min_side, min_side))
         if len(faces):
             break
     else:
