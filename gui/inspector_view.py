@@ -58,6 +58,7 @@ class InspectorView(QWidget):
     """Inspect, replay and correct an ASM fit on one photo."""
 
     fitShown = Signal(object)  # the FitResult just shown
+    synthesiseRequested = Signal(object, object, str)  # image, shape, photo name: "Synthesise with this fit"
 
     def __init__(self, parent: QWidget | None = None, *, asm: Any = None) -> None:
         super().__init__(parent)
@@ -91,6 +92,8 @@ class InspectorView(QWidget):
         self.box_button.setToolTip("then drag a box around the face: the fit starts over from it")
         self.unpin_button = QPushButton("Unpin all", self)
         self.accept_button = QPushButton("Accept as labelling", self)
+        self.synth_button = QPushButton("Synthesise with this fit", self)
+        self.synth_button.setToolTip("open the photo and the shape shown here in the Synthesis view")
         self.replay = QSlider(Qt.Orientation.Horizontal, self)
         self.replay.setRange(0, 0)
         self.replay_label = QLabel("", self)
@@ -131,6 +134,7 @@ class InspectorView(QWidget):
         row.addWidget(self.unpin_button)
         side.addLayout(row)
         side.addWidget(self.accept_button)
+        side.addWidget(self.synth_button)
         side.addWidget(self.status)
         panel = QWidget(self)
         panel.setLayout(side)
@@ -143,6 +147,7 @@ class InspectorView(QWidget):
         self.refit_button.clicked.connect(lambda: self.request_fit(self.shape, self.pinned))
         self.unpin_button.clicked.connect(self.unpin_all)
         self.accept_button.clicked.connect(lambda: self.accept())
+        self.synth_button.clicked.connect(self.synthesise)
         self.replay.valueChanged.connect(self._redraw)
         self.manual_box.toggled.connect(self._redraw)
         self.box_box.toggled.connect(self._redraw)
@@ -150,7 +155,7 @@ class InspectorView(QWidget):
         self._set_enabled(False)
 
     def _set_enabled(self, on: bool) -> None:
-        for w in (self.refit_button, self.unpin_button, self.accept_button, self.replay):
+        for w in (self.refit_button, self.unpin_button, self.accept_button, self.synth_button, self.replay):
             w.setEnabled(on)
 
     @property
@@ -408,6 +413,11 @@ class InspectorView(QWidget):
         write_landmarks(target, self.shape, self.scheme)
         self.status.setText(f"wrote {target}")
         return target
+
+    def synthesise(self) -> None:
+        """Hand the photo and the (corrected) fit to the synthesis view (``synthesiseRequested``)."""
+        if self.shape is not None:
+            self.synthesiseRequested.emit(self.image, self.shape.copy(), self.photo.name if self.photo else "")
 
     def _open_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open photo", "", "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")

@@ -442,6 +442,15 @@ def install(window, args: argparse.Namespace) -> SynthesisView:
         model = ExpressionModel.load(args.expression_model)
     view = SynthesisView(window, model=model)
     window.add_view(VIEW_NAME, view)
+    if "Inspector" in window.view_names():  # the fit inspector hands its fits over
+        def from_inspector(image, shape, name):
+            try:
+                view.set_subject(image, shape, name=name)
+            except MienError as exc:
+                view.status.setText(f"cannot synthesise on this fit: {exc}")
+            window.show_view(VIEW_NAME)
+
+        window.view("Inspector").synthesiseRequested.connect(from_inspector)
     if getattr(args, "synth", None):
         view.open_photo(args.synth, args.landmarks, source=args.source)
         for blend in args.expression or []:

@@ -25,3 +25,24 @@ def test_inspect_screenshot_with_a_box_and_the_explorer(qapp, tmp_path, asm):  #
     assert main(["gui", "--screenshot", str(out2), "--size", "1000x640", "--asm", str(model), "--view",
                  "Shape model"]) == 0
     assert np.abs(read_image(out2).astype(int) - img).mean() > 5
+
+
+def test_synthesise_with_this_fit_opens_it_in_the_synthesis_view(qapp, qtbot, tmp_path, asm):  # noqa: F811
+    import argparse
+
+    from gui.cli import add_arguments, build_window
+
+    model = tmp_path / "asm.npz"
+    asm.save(model)
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    window = build_window(p.parse_args(["--asm", str(model), "--inspect",
+                                        str(resources.path("samples", "einstein.jpg")), "--box", "340,262,110,125"]))
+    qtbot.addWidget(window)
+    inspector, synth = window.view("Inspector"), window.view("Synthesis")
+    inspector.synth_button.click()
+    assert window.current_view_name() == "Synthesis"
+    assert np.array_equal(synth.shape, inspector.shape) and synth.image is inspector.image
+    synth.set_strengths({"happy": 0.5})
+    assert synth.wait_for_preview().result.image.shape == inspector.image.shape
+    window.close()
