@@ -102,7 +102,7 @@ class LandmarkScheme:
             derivations = {}
             for source, spec in data.get("derivations", {}).items():
                 rules = spec["rules"]
-                n_source = 1 + max(int(s) for r in rules for s, _ in r["from"])
+                n_source = int(spec.get("n_source", 1 + max(int(s) for r in rules for s, _ in r["from"])))
                 weights = np.zeros((n, n_source))
                 seen = set()
                 for r in rules:
@@ -139,7 +139,7 @@ class LandmarkScheme:
                 {"index": t, "from": [[int(s), float(d.weights[t, s])] for s in np.flatnonzero(d.weights[t])]}
                 for t in range(self.n_points)
             ]
-            derivations[source] = {"rules": rules, "derived": list(d.derived)}
+            derivations[source] = {"n_source": int(d.weights.shape[1]), "rules": rules, "derived": list(d.derived)}
         return {
             "format": SCHEME_FORMAT,
             "format_version": SCHEME_FORMAT_VERSION,

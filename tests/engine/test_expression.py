@@ -15,9 +15,8 @@ from engine.procrustes import SimilarityTransform
 
 SCHEME = load_scheme("face22")
 STABLE = list(SCHEME.stable)
-# face22's derivation from ibug68 reads points 0…66 (it infers 67 source points from the highest index used).
 EINSTEIN = read_landmarks(default_model_path().parents[1] / "samples" / "einstein.pts")
-BASE = SCHEME.derive_from(EINSTEIN[:67], "ibug68")[0]
+BASE = SCHEME.derive_from(EINSTEIN, "ibug68")[0]
 FACE = np.linalg.norm(BASE[SCHEME.normalisation[0]] - BASE[SCHEME.normalisation[1]])
 
 
@@ -258,3 +257,21 @@ def test_tiny_datasets_train_and_synthesise(truth):
         for mode in ("paper", "transfer"):
             out = model.target_shape(shapes[0, 0], "neutral", {"happy": 1.0, "sad": 0.4}, mode=mode)
             assert out.shape == (22, 2) and np.isfinite(out).all()
+
+
+def test_strength_zero_leaves_an_out_of_range_face_unchanged():
+    """The PDM clamp never distorts the input: Einstein's turned head lies outside CK+'s ±3σ box."""
+    from engine.expression import load_default_expression_model
+    from engine.scheme import load_scheme
+    from engine.shapes_io import load_shape
+
+    import resources
+
+    model = load_default_expression_model()
+    x, _ = load_shape(resources.path("samples", "einstein.pts"), load_scheme(model.scheme))
+    b, _ = model.pdm.fit(x, sigmas=np.inf)
+    assert (np.abs(b) > 3 * np.sqrt(model.pdm.eigenvalues)).any()  # the premise: outside the box
+    np.testing.assert_allclose(model.target_shape(x, "neutral", {}), x, atol=1e-6)
+    eye = np.linalg.norm(x[36] - x[45])
+    moved = np.linalg.norm(model.target_shape(x, "neutral", {"happy": 1.0}) - x, axis=1)
+    assert moved[48:68].mean() > 0.03 * eye
