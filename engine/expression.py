@@ -626,19 +626,26 @@ class ExpressionModel:
                 y += wm * (G[em] @ u + self.offsets[em] - base) + wf * (G[ef] @ u + self.offsets[ef] - base)
         y = y.reshape(-1, 2)
         if clamp:
-            y = self._clamp(y)
+            y = self._clamp(y, x.reshape(-1, 2))
         # Align back onto the source (in the model frame) on the stable points, then to the image frame.
         y = align_batch(y, x.reshape(-1, 2), self._idx)
         z, ca, cb = params
         return apply_similarity(y, 1.0 / z, cb, ca)
 
-    def _clamp(self, y: np.ndarray) -> np.ndarray:
-        """Move only the PDM parameters beyond ``±3√λ_j`` back to the limit (the residual detail stays)."""
+    def _clamp(self, y: np.ndarray, source: np.ndarray) -> np.ndarray:
+        """Move only the PDM parameters beyond ``±3√λ_j`` back to the limit (the residual detail stays).
+
+        A face that is itself outside the training range (a turned head, an odd jaw) keeps its own parameters: the
+        limit of each mode is widened to the source's ``|b_j|``, so strength 0 never distorts the input.
+        """
         pdm = self.pdm
+        mean = pdm.mean.reshape(-1)
         params = similarity_params(y, pdm.mean)
         yp = apply_similarity(y, *params).reshape(-1)
-        b = pdm.components.T @ (yp - pdm.mean.reshape(-1))
-        bc = pdm.clamp(b, PDM_CLAMP_SIGMAS)
+        b = pdm.components.T @ (yp - mean)
+        b_src = pdm.components.T @ (apply_similarity(source, *similarity_params(source, pdm.mean)).reshape(-1) - mean)
+        limit = np.maximum(PDM_CLAMP_SIGMAS * np.sqrt(pdm.eigenvalues), np.abs(b_src))
+        bc = np.clip(b, -limit, limit)
         if np.array_equal(b, bc):
             return y
         yp = (yp + pdm.components @ (bc - b)).reshape(-1, 2)
