@@ -1,0 +1,110 @@
+"""``mien synth``: synthesise an expression on a photo and write the result (and optionally its landmarks)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
+from engine.errors import MienError
+
+HELP = "synthesise a facial expression on a photo (same photo, new expression)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Register the synth options."""
+    p.add_argument("image", type=Path, help="the photo (any size, grey/colour, 8/16-bit)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--landmarks", type=Path, help="landmarks of the face (.pts/.ljson/.csv; 68-point files are derived to face78)")
+    src.add_argument("--fit", action="store_true", help="fit the landmarks with the bundled Active Shape Model")
+    p.add_argument("--from", dest="source", default=NEUTRAL, metavar="EXPRESSION",
+                   help=f"expression the photo shows (default neutral): {', '.join(EXPRESSIONS)}")
+    p.add_argument("--expression", default="happy",
+                   help=f"target expression: {', '.join(BASE_EXPRESSIONS)} (or BASE-moderate/-extreme), or neutral")
+    p.add_argument("--strength", type=float, default=None,
+                   help="strength 0 (neutral) … 0.5 (moderate) … 1 (extreme) … 1.5 (exaggerated); default 1")
+    p.add_argument("--blend", action="append", default=[], metavar="EXPR=S",
+                   help="add another expression at its own strength (repeatable), e.g. surprise=0.3")
+    p.add_argument("--mode", choices=("transfer", "paper"), default="transfer",
+                   help="transfer: observed shape + model difference (default); paper: rebuild from the model")
+    p.add_argument("--kernel", default="tps", help="RBF kernel: tps (default), gaussian, wendland")
+    p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
+    p.add_argument("--fast", action="store_true", help="use the fast preview warp instead of the exact one")
+    p.add_argument("-o", "--output", type=Path, required=True, help="output image (.png, .jpg, .tif …)")
+    p.add_argument("--save-landmarks", type=Path, default=None, help="also write the target landmarks (.pts/.ljson/.csv)")
+
+
+def parse_targets(expression: str, strength: float | None, blends: list[str]) -> dict[str, float]:
+    """Turn ``--expression/--strength/--blend`` into a ``{base: strength}`` blend."""
+    targets: dict[str, float] = {}
+    base, _, intensity = expression.partition("-")
+    if expression == NEUTRAL:
+        if strength not in (None, 0.0):
+            raise MienError("--strength makes no sense with --expression neutral")
+    elif base in BASE_EXPRESSIONS and (not intensity or intensity in INTENSITIES):
+        default = STRENGTH_OF[intensity] if intensity else 1.0
+        targets[base] = default if strength is None else strength
+    else:
+        raise MienError(f"unknown expression {expression!r}; expected neutral or one of: {', '.join(BASE_EXPRESSIONS)}"
+                        " (optionally with -moderate/-extreme)")
+    for item in blends:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise MienError(f"--blend {item!r}: expected EXPRESSION=STRENGTH, e.g. surprise=0.3")
+        try:
+            s = float(value)
+        except ValueError:
+            raise MienError(f"--blend {item!r}: strength {value!r} is not a number") from None
+        if name in targets:
+            raise MienError(f"--blend {item!r}: {name} is given twice")
+        targets[name] = s
+    return targets
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate everything, synthesise, then write outputs atomically (nothing is written on error)."""
+    from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
+    from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
+    from engine.synthesis import check_targets, synthesize
+
+    targets = check_targets(parse_targets(args.expression, args.strength, args.blend))
+    if args.output.suffix.lower() not in WRITE_EXTENSIONS:
+        raise MienError(f"{args.output}: unsupported output format; use one of {', '.join(WRITE_EXTENSIONS)}")
+    if args.save_landmarks is not None and args.save_landmarks.suffix.lower() not in LANDMARK_EXTENSIONS:
+        raise MienError(f"{args.save_landmarks}: unsupported landmark format; use .pts, .ljson or .csv")
+    model = _load_model(args.model)
+    image = read_image(args.image)
+    from engine.scheme import load_scheme
+
+    scheme = load_scheme(model.scheme)
+    if args.fit:
+        from engine.asm import load_default_asm
+
+        shape = load_default_asm().fit(image).shape
+    else:
+        shape, _ = load_shape(args.landmarks, scheme)
+    result = synthesize(image, shape, model, source=args.source, targets=targets, mode=args.mode,
+                        kernel=args.kernel, exact=not args.fast)
+    write_image(args.output, result.image)
+    if args.save_landmarks is not None:
+        out = result.target_shape
+        if args.save_landmarks.suffix.lower() == ".pts" and args.landmarks is not None and scheme.can_derive_from(68) \
+                and _n_points(args.landmarks) == 68:
+            out = scheme.project_to(out, "ibug68")  # answer in the scheme the user gave
+        write_landmarks(args.save_landmarks, out, scheme if len(out) == scheme.n_points else None)
+    if result.warp.foldover:
+        print(f"mien synth: warning: the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _n_points(path: Path) -> int:
+    from engine.shapes_io import read_landmarks
+
+    return len(read_landmarks(path))
+
+
+def _load_model(path: Path | None):
+    from engine.expression import ExpressionModel, load_default_expression_model
+
+    return load_default_expression_model() if path is None else ExpressionModel.load(path)

@@ -1,0 +1,91 @@
+"""Expression synthesis on a photo: expression model → target shape → RBF warp of the source photo itself."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Mapping
+
+import numpy as np
+
+from engine.constants import BASE_EXPRESSIONS
+from engine.errors import MienError, ShapeError
+from engine.validation import check_expression, check_nondegenerate, check_shape, check_strength
+
+if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are heavy
+    from engine.expression import ExpressionModel
+    from engine.warp import WarpResult
+
+MODES = ("transfer", "paper")
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    """A synthesised photo with the shapes that produced it (so callers can overlay them)."""
+
+    image: np.ndarray
+    source_shape: np.ndarray
+    target_shape: np.ndarray
+    warp: "WarpResult"
+
+
+def check_targets(targets: Mapping[str, float]) -> dict[str, float]:
+    """Validate a ``{base expression: strength}`` blend and return it as a plain dict."""
+    out = {}
+    for name, s in dict(targets).items():
+        if name not in BASE_EXPRESSIONS:
+            raise MienError(f"unknown expression {name!r} to synthesise; expected one of: {', '.join(BASE_EXPRESSIONS)}")
+        out[name] = check_strength(s, what=f"strength of {name}")
+    return out
+
+
+def _check_inputs(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel", source: str, mode: str) -> np.ndarray:
+    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or min(image.shape[:2]) < 1:
+        raise MienError("image must be a non-empty 2-D (grey) or 3-D (colour) array")
+    from engine.scheme import load_scheme
+
+    scheme = load_scheme(model.scheme)
+    shape = check_shape(shape, scheme.n_points, what="source shape")
+    check_nondegenerate(shape, "source shape")
+    check_expression(source)
+    if mode not in MODES:
+        raise MienError(f"unknown mode {mode!r}; expected one of: {', '.join(MODES)}")
+    h, w = image.shape[:2]
+    margin = max(h, w)
+    if (shape < -margin).any() or (shape[:, 0] > w + margin).any() or (shape[:, 1] > h + margin).any():
+        raise ShapeError(f"source shape lies far outside the {w}×{h} image; are the landmarks for this photo?")
+    return shape
+
+
+def synthesize(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,
+               source: str = "neutral", targets: Mapping[str, float] | None = None, mode: str = "transfer",
+               kernel: str = "tps", exact: bool = True) -> SynthesisResult:
+    """Render ``image`` (whose face has landmarks ``shape`` showing ``source``) with the blended ``targets``."""
+    return SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel).render(
+        targets if targets is not None else {"happy": 1.0}, exact=exact)
+
+
+class SynthesisSession:
+    """Synthesis for one photo and shape, caching everything that does not depend on the sliders (live previews)."""
+
+    def __init__(self, image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,
+                 source: str = "neutral", mode: str = "transfer", kernel: str = "tps") -> None:
+        from engine.expression import load_default_expression_model
+        from engine.warp import Warper
+
+        self.model = model if model is not None else load_default_expression_model()
+        self.shape = _check_inputs(image, shape, self.model, source, mode)
+        self.image = image
+        self.source = source
+        self.mode = mode
+        self.kernel = kernel
+        self._warper = Warper(image, self.shape, kernel=kernel)
+
+    def target_shape(self, targets: Mapping[str, float]) -> np.ndarray:
+        """The target shape for a blend, in the photo's pixel frame."""
+        return self.model.target_shape(self.shape, self.source, check_targets(targets), mode=self.mode)
+
+    def render(self, targets: Mapping[str, float], *, exact: bool = False) -> SynthesisResult:
+        """Warp the photo to the blend's target shape (fast path for previews, exact for final renders)."""
+        target = self.target_shape(targets)
+        warp = self._warper.warp(target, exact=exact)
+        return SynthesisResult(warp.image, self.shape, target, warp)

@@ -1,0 +1,73 @@
+"""`mien synth` end to end on the bundled sample, and its one-line errors (exit 2, nothing written)."""
+
+import numpy as np
+import pytest
+
+import resources
+from engine.cli import main
+from engine.commands.synth import parse_targets
+from engine.errors import MienError
+from engine.imageio import read_image
+from engine.shapes_io import read_landmarks
+
+EINSTEIN = resources.path("samples", "einstein.jpg")
+EINSTEIN_PTS = resources.path("samples", "einstein.pts")
+
+
+def test_parse_targets():
+    assert parse_targets("happy", 0.8, ["surprise=0.3"]) == {"happy": 0.8, "surprise": 0.3}
+    assert parse_targets("sad-moderate", None, []) == {"sad": 0.5}
+    assert parse_targets("neutral", None, []) == {}
+    with pytest.raises(MienError, match="unknown expression"):
+        parse_targets("grumpy", 1, [])
+    with pytest.raises(MienError, match="EXPRESSION=STRENGTH"):
+        parse_targets("happy", 1, ["surprise"])
+
+
+def test_synth_on_the_sample(tmp_path, capsys):
+    out, pts = tmp_path / "happy.png", tmp_path / "happy.pts"
+    rc = main(["synth", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--expression", "happy", "--strength",
+               "0.8", "-o", str(out), "--save-landmarks", str(pts)])
+    assert rc == 0, capsys.readouterr().err
+    src, res = read_image(EINSTEIN), read_image(out)
+    assert res.shape == src.shape and res.dtype == src.dtype
+    before, after = read_landmarks(EINSTEIN_PTS), read_landmarks(pts)
+    assert after.shape == (68, 2)  # answered in the scheme the user gave
+    moved = np.linalg.norm(after - before, axis=1)
+    eye = np.linalg.norm(before[36] - before[45])
+    assert moved[48:68].mean() > 0.02 * eye  # the mouth moves
+    assert moved[27:31].mean() < moved[48:68].mean()  # the nose bridge moves less than the mouth
+    # Far background (image corners) is unchanged.
+    diff = np.abs(res.astype(int) - src.astype(int))
+    assert diff[:40, :40].max() <= 2 and diff[-40:, -40:].max() <= 2
+    # The mouth region changed.
+    x0, y0 = before[48:60].min(axis=0).astype(int)
+    x1, y1 = before[48:60].max(axis=0).astype(int)
+    assert diff[y0:y1, x0:x1].mean() > 3
+
+
+@pytest.mark.parametrize("case", ["text_as_jpg", "wrong_count", "nan", "unknown_expression", "strength"])
+def test_synth_errors_are_one_line_exit_2_and_write_nothing(tmp_path, capsys, case):
+    image, marks, expr, strength = EINSTEIN, EINSTEIN_PTS, "happy", "0.8"
+    if case == "text_as_jpg":
+        image = tmp_path / "fake.jpg"
+        image.write_text("not an image")
+    elif case == "wrong_count":
+        marks = tmp_path / "few.pts"
+        marks.write_text("1 2\n3 4\n5 6\n")
+    elif case == "nan":
+        marks = tmp_path / "nan.pts"
+        lines = EINSTEIN_PTS.read_text().splitlines()
+        lines[5] = "nan nan"
+        marks.write_text("\n".join(lines))
+    elif case == "unknown_expression":
+        expr = "grumpy"
+    elif case == "strength":
+        strength = "7"
+    out = tmp_path / "out.png"
+    rc = main(["synth", str(image), "--landmarks", str(marks), "--expression", expr, "--strength", strength,
+               "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and "error" in err
+    assert not out.exists() and list(tmp_path.glob(".out*")) == []
