@@ -79,6 +79,12 @@ class LabelCanvasView(QGraphicsView):
         self._band.setPen(QPen(style.SELECTED_COLOUR, 1, Qt.PenStyle.DashLine))
         self._band.setVisible(False)
         self.scene().addItem(self._band)
+        self._ghost = QGraphicsEllipseItem(-9, -9, 18, 18)  # where the next point probably goes
+        self._ghost.setFlag(QGraphicsItem.GraphicsItemFlag.ItemIgnoresTransformations)
+        self._ghost.setPen(QPen(style.CURRENT_COLOUR, 2.0, Qt.PenStyle.DashLine))
+        self._ghost.setZValue(20)
+        self._ghost.setVisible(False)
+        self.scene().addItem(self._ghost)
         self.doc: LandmarkDocument | None = None
         self.labels_visible = True
         self._press_scene: QPointF | None = None
@@ -140,6 +146,17 @@ class LabelCanvasView(QGraphicsView):
                 else:
                     pen_down = False
             item.setPath(path)
+
+    def set_ghost(self, xy: tuple[float, float] | None) -> None:
+        """Show a dashed ring where the next point is expected (None hides it)."""
+        self._ghost.setVisible(xy is not None)
+        if xy is not None:
+            self._ghost.setPos(float(xy[0]), float(xy[1]))
+
+    @property
+    def ghost(self) -> tuple[float, float] | None:
+        """Position of the expected-next-point ring, if shown."""
+        return (self._ghost.pos().x(), self._ghost.pos().y()) if self._ghost.isVisible() else None
 
     def set_labels_visible(self, visible: bool) -> None:
         """Show or hide point numbers."""

@@ -112,10 +112,24 @@ class LabellingView(QWidget):
             doc.add_observer(self._on_change)
         self.title.setText("No photo open" if key is None else f"{key[0]} / {key[1]}")
         self._update_progress()
+        self._update_ghost()
         self.canvas.setFocus()
 
-    def _on_change(self, _what: str) -> None:
+    def _on_change(self, what: str) -> None:
         self._update_progress()
+        if what in ("points", "current"):
+            self._update_ghost()
+
+    def _update_ghost(self) -> None:
+        """Predict the next point from the template aligned on the placed ones (three or more)."""
+        doc = self.doc
+        mean = None if doc is None or doc.current is None else template_shape(doc.scheme.name)
+        guess = None
+        if mean is not None and not doc.dragging:
+            placed = np.array([s in (PointState.PLACED, PointState.OCCLUDED) for s in doc.states])
+            shape = initial_shape(mean, np.array(doc.points), placed)
+            guess = None if shape is None else tuple(shape[doc.current])
+        self.canvas.set_ghost(guess)
 
     def _update_progress(self) -> None:
         doc = self.doc

@@ -257,3 +257,17 @@ def test_clicking_the_template_chooses_the_next_point(qtbot, window):
     assert doc.current == 48
     click(qtbot, window.labelling.canvas, (250.0, 300.0))
     assert doc.state(48) == PointState.PLACED and doc.current == 49
+
+
+def test_a_ring_shows_where_the_next_point_probably_goes(qtbot, window, einstein_shape):
+    window.open_image("einstein", "neutral")
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    assert canvas.ghost is None  # nothing to align the template on yet
+    for i in (36, 45, 33):
+        doc.set_current(i)
+        click(qtbot, canvas, tuple(einstein_shape[i]))
+    doc.set_current(39)
+    eye = np.linalg.norm(einstein_shape[45] - einstein_shape[36])
+    assert np.linalg.norm(np.array(canvas.ghost) - einstein_shape[39]) < 0.3 * eye
+    doc.set_current(8)  # the chin is further from the anchors: a looser guess, but on the face
+    assert np.linalg.norm(np.array(canvas.ghost) - einstein_shape[8]) < 0.6 * eye
