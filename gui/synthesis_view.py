@@ -64,6 +64,8 @@ class SynthesisView(QWidget):
         self.canvas.message = "open a photo with landmarks (or fit them in the Inspector)"
 
         # -- controls ---------------------------------------------------------------------------------------------
+        self.open_button = QPushButton("Open photo…", self)
+        self.open_button.setToolTip("a photo; its landmarks from NAME.pts beside it, else an ASM fit")
         self.source_box = QComboBox(self)
         self.source_box.addItems(list(EXPRESSIONS))
         self.source_box.setToolTip("the expression the photo shows")
@@ -113,6 +115,7 @@ class SynthesisView(QWidget):
         exports.addWidget(self.export_animation_button, 1, 0, 1, 2)
 
         side = QVBoxLayout()
+        side.addWidget(self.open_button)
         side.addLayout(form)
         side.addWidget(strengths)
         side.addLayout(overlays)
@@ -139,6 +142,7 @@ class SynthesisView(QWidget):
         self.before_button.pressed.connect(lambda: self.set_before(True))
         self.before_button.released.connect(lambda: self.set_before(False))
         self.reset_button.clicked.connect(self.reset_strengths)
+        self.open_button.clicked.connect(self._open_dialog)
         self.export_image_button.clicked.connect(self._export_image_dialog)
         self.export_landmarks_button.clicked.connect(self._export_landmarks_dialog)
         self.export_animation_button.clicked.connect(self._export_animation_dialog)
@@ -371,6 +375,15 @@ class SynthesisView(QWidget):
             return export_animation(path, self.preview, self.params(), n_frames=n_frames, fps=fps, progress=progress)
 
         return run_with_progress(self, "Exporting animation", job) if dialog else job()
+
+    def _open_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open photo", "", "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")
+        if not path:
+            return
+        try:
+            self.open_photo(path, source=self.source_box.currentText())
+        except MienError as exc:
+            QMessageBox.warning(self, "Open photo", str(exc))
 
     def _export_dialog(self, title: str, filters: str, action) -> None:
         path, _ = QFileDialog.getSaveFileName(self, title, "", filters)
