@@ -25,19 +25,25 @@ def _drawn(shape: np.ndarray, size: int) -> np.ndarray:
     return cv2.GaussianBlur(img, (0, 0), 1.0)
 
 
-@pytest.fixture(scope="module")
-def real_shapes():
-    from conftest import shared_path
-
-    items = labelled_images(shared_path("data", "faces", "helen-train"))[:60]
-    return [load_shape(it.landmarks, SCHEME)[0] for it in items], items
+_CACHE: dict = {}  # built once per session: the fixtures below are function-scoped because helen_train is
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
+def real_shapes(helen_train):
+    """The first 60 helen-train faces (LabelledImage) and their face78 shapes."""
+    if "shapes" not in _CACHE:
+        items = labelled_images(helen_train)[:60]
+        _CACHE["shapes"] = [load_shape(it.landmarks, SCHEME)[0] for it in items], items
+    return _CACHE["shapes"]
+
+
+@pytest.fixture
 def small_model(real_shapes):
     """A small model trained on 40 helen-train faces at reduced settings (a few seconds)."""
-    _, items = real_shapes
-    return ActiveShapeModel.from_images(items[:40], n_detect=20, n_starts=1, cells=(12, 6), seed=1)
+    if "model" not in _CACHE:
+        _, items = real_shapes
+        _CACHE["model"] = ActiveShapeModel.from_images(items[:40], n_detect=20, n_starts=1, cells=(12, 6), seed=1)
+    return _CACHE["model"]
 
 
 def test_classic_search_recovers_a_drawn_shape_from_a_perturbed_start(real_shapes):
