@@ -5,7 +5,9 @@ An offscreen :class:`~gui.synthesis_view.SynthesisView` on the bundled Einstein 
 worker thread: expression model target shape, fast warp, ``QImage``) and waits until the view has received the frame
 for that value on the GUI thread. Reports the median and 95th percentile, plus the median of each stage measured
 on its own (``target_ms``: expression model, ``render_ms``: engine session render = target + fast warp, ``warp_ms``:
-their difference, ``qimage_ms``: wrapping the pixels) so a slow run says where the time goes.
+their difference, ``qimage_ms``: wrapping the pixels) so a slow run says where the time goes, and a continuous
+125 Hz drag (``drag_frames_per_s``: frames shown; ``drag_gui_stall_ms``: the GUI thread's longest delay serving the
+drag timer beyond its period — a frozen GUI shows here).
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ HELP = "time from a slider value to a paint-ready synthesis preview frame (GUI c
 ROOT = Path(__file__).resolve().parents[1]
 PHOTO = ROOT / "resources" / "samples" / "einstein.jpg"
 DEFAULT_SIZES = (1024, 2048)
+DRAG_SECONDS = 1.5  # length of the simulated continuous drag
+DRAG_HZ = 125.0  # slider moves per second during it
 
 
 def add_arguments(p) -> None:
@@ -86,6 +90,7 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
                 raise RuntimeError("the preview frame does not show the slider's value on the whole photo")
             if k >= 5:  # the first moves warm caches up
                 latencies.append(1000 * dt)
+        drag = _drag(view, slider)
         # The stages on their own, same engine objects as the worker uses.
         params = view.params()
         session = view.preview.session(params)
@@ -111,7 +116,45 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
         out[f"{name}_ms_{lab}"] = _percentile(v, 50)
     out[f"warp_ms_{lab}"] = out[f"render_ms_{lab}"] - out[f"target_ms_{lab}"]
     out[f"pixels_{lab}"] = int(image.shape[0] * image.shape[1])
+    out.update({f"{k}_{lab}": v for k, v in drag.items()})
     return out
+
+
+def _drag(view, slider, seconds: float | None = None, hz: float = DRAG_HZ) -> dict[str, float]:
+    """A continuous drag: the slider moves at ``hz`` from a GUI timer for ``seconds``. Reports the frames shown per
+    second and the longest the GUI thread went without serving the timer beyond its period (a freeze shows here)."""
+    from PySide6.QtCore import QEventLoop, QTimer
+
+    from gui.synthesis_view import TICKS
+
+    seconds = DRAG_SECONDS if seconds is None else seconds
+    ticks, frames = [], []
+
+    def shown(_frame) -> None:
+        frames.append(time.perf_counter())
+
+    view.frameShown.connect(shown)
+    timer = QTimer()
+    timer.setInterval(round(1000 / hz))
+
+    def tick() -> None:
+        ticks.append(time.perf_counter())
+        k = len(ticks)
+        slider.setValue(round(TICKS * (0.05 + 1.4 * abs((k % 60) - 30) / 30)))
+
+    timer.timeout.connect(tick)
+    loop = QEventLoop()
+    QTimer.singleShot(round(1000 * seconds), loop.quit)
+    t0 = time.perf_counter()
+    timer.start()
+    loop.exec()
+    timer.stop()
+    t1 = time.perf_counter()
+    view.wait_for_preview()
+    view.frameShown.disconnect(shown)
+    gaps = [b - a for a, b in zip(ticks, ticks[1:])] or [0.0]
+    return {"drag_frames_per_s": sum(t0 <= t <= t1 for t in frames) / (t1 - t0), "drag_gui_stall_ms": 1000 * max(0.0, max(gaps) - 1 / hz),
+            "drag_moves": len(ticks)}
 
 
 def measure_refit(size: int, n_refits: int = 15, photo: Path = PHOTO) -> dict[str, float]:

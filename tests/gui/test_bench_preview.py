@@ -10,12 +10,19 @@ from gui import bench_preview
 from tests.gui.test_synthesis_view import expression_model  # noqa: F401  (fixture)
 
 
+@pytest.fixture(autouse=True)
+def short_drag(monkeypatch):
+    monkeypatch.setattr(bench_preview, "DRAG_SECONDS", 0.25)
+
+
 def test_measure_times_real_slider_moves_and_reports_stages(qtbot, expression_model):  # noqa: F811
     out = bench_preview.measure(256, n_frames=5, model=expression_model)
-    assert set(out) == {f"{k}_ms_1mp" for k in ("median", "p95", "target", "render", "warp", "qimage")} | {"pixels_1mp"}
+    assert set(out) == ({f"{k}_ms_1mp" for k in ("median", "p95", "target", "render", "warp", "qimage")}
+                        | {"pixels_1mp", "drag_frames_per_s_1mp", "drag_gui_stall_ms_1mp", "drag_moves_1mp"})
     assert abs(out["pixels_1mp"] - 256 * 256) < 600
     assert 0 < out["median_ms_1mp"] <= out["p95_ms_1mp"]
     assert out["render_ms_1mp"] >= out["target_ms_1mp"] > 0
+    assert out["drag_moves_1mp"] > 10 and 0 < out["drag_frames_per_s_1mp"]
 
 
 def test_cli_json_keys(qtbot, expression_model, tmp_path, capsys, monkeypatch):  # noqa: F811
