@@ -50,7 +50,7 @@ def _grey8(image: np.ndarray) -> np.ndarray:
 
 
 def detect_face(image: np.ndarray) -> FaceDetection | None:
-    """The largest frontal face in ``image`` (grey or BGR), with its eyes when both are found; None if no face."""
+    """The most face-like frontal face in ``image`` (grey or BGR), with its eyes when both are found; None if none."""
     image = np.asarray(image)
     if image.ndim not in (2, 3) or min(image.shape[:2]) < 16:
         return None
@@ -60,14 +60,22 @@ def detect_face(image: np.ndarray) -> FaceDetection | None:
     small = cv2.resize(grey, (max(1, round(w * f)), max(1, round(h * f))), interpolation=cv2.INTER_AREA) if f < 1 else grey
     min_side = max(24, int(MIN_FACE_FRACTION * min(small.shape)))
     for name, neighbours, step in FACE_CASCADES:
-        faces = _cascade(name).detectMultiScale(small, step, neighbours, minSize=(min_side, min_side))
+        faces, _, weights = _cascade(name).detectMultiScale3(small, step, neighbours, minSize=(min_side, min_side),
+                                                             outputRejectLevels=True)
         if len(faces):
             break
     else:
         return None
-    best = max(range(len(faces)), key=lambda k: int(faces[k][2]))  # the largest face
-    box = tuple(float(v) / f for v in faces[best])
-    return FaceDetection(box, _eyes(grey, box))  # type: ignore[arg-type]
+    # Candidates with two plausible eyes first, then the cascade's confidence, then size: the largest box alone
+    # picked the space shuttle beside the astronaut in the bundled sample.
+    candidates = []
+    for k, face in enumerate(faces):
+        box = tuple(float(v) / f for v in face)
+        eyes = _eyes(grey, box)  # type: ignore[arg-type]
+        weight = float(np.ravel(weights)[k]) if len(np.ravel(weights)) > k else 0.0
+        candidates.append(((eyes is not None, weight, box[2]), box, eyes))
+    _, box, eyes = max(candidates, key=lambda c: c[0])
+    return FaceDetection(box, eyes)  # type: ignore[arg-type]
 
 
 def _eyes(grey: np.ndarray, box: tuple[float, float, float, float]):
