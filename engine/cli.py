@@ -26,16 +26,22 @@ def _command_modules() -> dict[str, str]:
     return dict(sorted(found.items()))
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
-    """The argument parser with every subcommand registered (modules imported lazily at run time)."""
+def build_parser(argv: list[str] | None = None) -> tuple[argparse.ArgumentParser, dict[str, str]]:
+    """The argument parser: every subcommand listed, only the one named in ``argv`` given its options.
+
+    Registering a command's options may be costly (``gui`` imports Qt for its views' options), so the other
+    commands are listed with their one-line help alone; ``argv=None`` registers every command fully.
+    """
     parser = argparse.ArgumentParser(prog="mien", description="Facial expression synthesis on real photos.")
     parser.add_argument("--version", action="version", version=f"mien {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     mods = _command_modules()
+    chosen = next((a for a in argv if a in mods), None) if argv is not None else None
     for name, modname in mods.items():
         mod = _import(modname)
         p = sub.add_parser(name, help=getattr(mod, "HELP", ""), description=getattr(mod, "HELP", ""))
-        mod.add_arguments(p)
+        if argv is None or name == chosen:
+            mod.add_arguments(p)
         p.set_defaults(_module=modname)
     return parser, mods
 
@@ -46,7 +52,8 @@ def _import(modname: str) -> ModuleType:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mien`` script."""
-    parser, _ = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser, _ = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "_module", None):
         parser.print_help()
