@@ -19,6 +19,7 @@ from __future__ import annotations
 import threading
 import time
 import traceback
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
@@ -29,6 +30,9 @@ from PySide6.QtWidgets import QSizePolicy, QWidget
 
 from engine.constants import BASE_EXPRESSIONS, MAX_STRENGTH, NEUTRAL
 from engine.imageio import to_bgr8
+
+#: Engine sessions kept per photo (one per source/mode/kernel combination in use), least recently used dropped.
+MAX_SESSIONS = 4
 
 
 class LatestWins:
@@ -211,7 +215,8 @@ class PreviewFrame:
 
 
 class SynthesisPreview:
-    """Slider state → preview frame for one photo and shape; keeps one engine session per (source, mode, kernel)."""
+    """Slider state → preview frame for one photo and shape; keeps the engine sessions of the last
+    :data:`MAX_SESSIONS` (source, mode, kernel) combinations used."""
 
     def __init__(self, image: np.ndarray, shape: np.ndarray, model: Any = None) -> None:
         from engine.expression import load_default_expression_model
@@ -219,7 +224,7 @@ class SynthesisPreview:
         self.image = image
         self.shape = np.asarray(shape, dtype=float)
         self.model = model if model is not None else load_default_expression_model()
-        self._sessions: dict[tuple[str, str, str], Any] = {}
+        self._sessions: OrderedDict[tuple[str, str, str], Any] = OrderedDict()  # most recently used last
         self._lock = threading.Lock()
 
     def session(self, params: PreviewParams):
@@ -233,6 +238,9 @@ class SynthesisPreview:
                 s = SynthesisSession(self.image, self.shape, self.model, source=params.source, mode=params.mode,
                                      kernel=params.kernel)
                 self._sessions[key] = s
+                while len(self._sessions) > MAX_SESSIONS:  # each holds a warp grid (tens of MB at 12 MP)
+                    self._sessions.popitem(last=False)
+            self._sessions.move_to_end(key)
             return s
 
     def render(self, params: PreviewParams, *, exact: bool = False) -> PreviewFrame:

@@ -205,3 +205,20 @@ def test_bad_export_paths_are_clear_errors(view, tmp_path):
         view.export_animation(tmp_path / "a.avi", n_frames=2, dialog=False)
     with pytest.raises(MienError, match="unknown landmark format"):
         view.export_landmarks(tmp_path / "a.txt")
+
+
+def test_sessions_are_reused_and_the_least_recently_used_dropped(expression_model, photo, shape):
+    from gui.preview import MAX_SESSIONS
+
+    preview = SynthesisPreview(photo, shape, expression_model)
+    first = preview.session(PreviewParams())
+    assert preview.session(PreviewParams({"happy": 1.0})) is first  # strengths do not need a new session
+    kernels = ("gaussian", "wendland")
+    sources = ("happy-moderate", "sad-extreme")
+    for k in kernels:
+        for src in sources:
+            preview.session(PreviewParams(source=src, kernel=k))
+    assert len(preview._sessions) == MAX_SESSIONS
+    assert preview.session(PreviewParams()) is not first  # dropped, rebuilt
+    frame = preview.render(PreviewParams({"happy": 0.5}, source="sad-extreme", kernel="wendland"))
+    assert frame.result.image.shape == photo.shape
