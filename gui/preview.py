@@ -163,10 +163,16 @@ class PreviewWorker(QObject):
         self.delivered = max(self.delivered, seq)
 
     def _done(self, seq: int, request: Any, result: Any) -> None:
-        self.frameReady.emit(seq, request, result)
+        try:
+            self.frameReady.emit(seq, request, result)
+        except RuntimeError:  # the widget (and this QObject) was deleted while the job ran: nobody to tell
+            self._core.close()
 
     def _error(self, seq: int, request: Any, exc: BaseException) -> None:
-        self.failed.emit(seq, request, str(exc) or type(exc).__name__)
+        try:
+            self.failed.emit(seq, request, str(exc) or type(exc).__name__)
+        except RuntimeError:
+            self._core.close()
 
 
 def qimage_from_array(image: np.ndarray) -> QImage:

@@ -112,3 +112,25 @@ def test_params_blend_targets_scaled_by_master_and_capped():
     assert p.targets() == pytest.approx({**zero, "happy": 1.2, "surprise": 1.5})
     assert p.scaled(0.5).targets() == pytest.approx({**zero, "happy": 0.6, "surprise": 0.9})
     assert PreviewParams({"happy": 1.0}, master=0.0).targets() == zero
+
+
+def test_deleting_the_worker_mid_render_stops_the_thread_quietly(qtbot, monkeypatch):
+    import shiboken6
+
+    crashes = []
+    monkeypatch.setattr(threading, "excepthook", crashes.append)
+    gate, started = threading.Event(), threading.Event()
+
+    def render(x):
+        started.set()
+        gate.wait(5)
+        return x
+
+    w = PreviewWorker(render)
+    core = w._core
+    w.submit(1)
+    assert started.wait(5)
+    shiboken6.delete(w)  # the widget owning it went away while a frame was being rendered
+    gate.set()
+    core._thread.join(5)
+    assert not core._thread.is_alive() and crashes == []
