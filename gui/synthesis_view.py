@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import QEvent, Qt, Signal
 from PySide6.QtGui import QColor
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, QGridLayout, QGroupBox,
                                QHBoxLayout, QLabel, QMessageBox, QPushButton, QSlider, QVBoxLayout, QWidget)
@@ -147,6 +147,15 @@ class SynthesisView(QWidget):
         self.export_landmarks_button.clicked.connect(self._export_landmarks_dialog)
         self.export_animation_button.clicked.connect(self._export_animation_dialog)
         self._set_enabled(False)
+        for w in self.findChildren(QWidget):  # Space means "before" wherever the focus is (not "press this button")
+            w.installEventFilter(self)
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 (Qt override)
+        if event.type() in (QEvent.Type.KeyPress, QEvent.Type.KeyRelease) and event.key() == Qt.Key.Key_Space:
+            if not event.isAutoRepeat():
+                self.set_before(event.type() == QEvent.Type.KeyPress)
+            return True
+        return super().eventFilter(obj, event)
 
     def _slider(self, grid: QGridLayout, row: int, name: str, value: int) -> QSlider:
         s = QSlider(Qt.Orientation.Horizontal, self)

@@ -110,6 +110,12 @@ def test_holding_space_shows_the_original(view, qtbot, photo):
     assert c.red() == photo[300, 205, 2]
     qtbot.keyRelease(view, Qt.Key.Key_Space)
     assert view.canvas.image() is frame.qimage and view.canvas.message == ""
+    # with a checkbox focused, Space still means "before" and does not toggle the checkbox
+    view.grid_box.setFocus()
+    qtbot.keyPress(view.grid_box, Qt.Key.Key_Space)
+    assert view.canvas.message == "before"
+    qtbot.keyRelease(view.grid_box, Qt.Key.Key_Space)
+    assert view.canvas.message == "" and not view.grid_box.isChecked()
 
 
 def test_overlays_follow_the_target_shape(view):
