@@ -60,20 +60,19 @@ def detect_face(image: np.ndarray) -> FaceDetection | None:
     small = cv2.resize(grey, (max(1, round(w * f)), max(1, round(h * f))), interpolation=cv2.INTER_AREA) if f < 1 else grey
     min_side = max(24, int(MIN_FACE_FRACTION * min(small.shape)))
     for name, neighbours, step in FACE_CASCADES:
-        faces, _, weights = _cascade(name).detectMultiScale3(small, step, neighbours, minSize=(min_side, min_side),
-                                                             outputRejectLevels=True)
+        faces = _cascade(name).detectMultiScale(small, step, neighbours, minSize=(min_side, min_side))
         if len(faces):
             break
     else:
         return None
-    # Candidates with two plausible eyes first, then the cascade's confidence, then size: the largest box alone
-    # picked the space shuttle beside the astronaut in the bundled sample.
+    # Candidates with two plausible eyes first, then the largest: the largest box alone picked the space shuttle
+    # beside the astronaut in the bundled sample. (Ranking by the cascade's confidence instead of size made the
+    # helen-train hold-out fits much worse, NME 4.95 → 5.96 %, interior-23 3.30 → 4.27 %.)
     candidates = []
-    for k, face in enumerate(faces):
+    for face in faces:
         box = tuple(float(v) / f for v in face)
         eyes = _eyes(grey, box)  # type: ignore[arg-type]
-        weight = float(np.ravel(weights)[k]) if len(np.ravel(weights)) > k else 0.0
-        candidates.append(((eyes is not None, weight, box[2]), box, eyes))
+        candidates.append(((eyes is not None, box[2]), box, eyes))
     _, box, eyes = max(candidates, key=lambda c: c[0])
     return FaceDetection(box, eyes)  # type: ignore[arg-type]
 
