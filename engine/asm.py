@@ -31,7 +31,7 @@ from engine.progress import ProgressCallback
 from engine.refine import CascadeRegressor
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import load_shape
-from engine.validation import check_shape
+from engine.validation import check_in_image, check_nondegenerate, check_shape
 
 KIND = "asm"
 METHODS = ("sdm", "classic")
@@ -486,11 +486,14 @@ def _load_items(items, sch: LandmarkScheme, progress) -> tuple[list, list, list]
         if isinstance(item, LabelledImage):
             image = read_image(item.image)
             shape, _ = load_shape(item.landmarks, sch)
+            what = str(item.landmarks)
         else:
             image, pts = item
             shape, _ = sch.coerce(np.asarray(pts, float))
-            shape = check_shape(shape, sch.n_points)
+            what = f"training shape {j}"
+            shape = check_nondegenerate(check_shape(shape, sch.n_points, what=what), what)
         image = np.asarray(image)
+        check_in_image(shape, image.shape, what)
         colour.append(image)
         greys.append(to_grey_float(image))
         shapes.append(shape)

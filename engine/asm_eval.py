@@ -20,6 +20,7 @@ from engine.imageio import read_image
 from engine.progress import ProgressCallback
 from engine.scheme import load_scheme
 from engine.shapes_io import read_landmarks
+from engine.validation import check_in_image, check_nondegenerate, check_shape
 
 #: Interior points where other fitters' schemes agree with iBUG: nose base, eyes, brows, mouth corners and centres.
 INTERIOR_23 = (31, 33, 35, *range(36, 52), 54, 57, 62, 66)
@@ -61,6 +62,10 @@ def evaluate_faces(model: ActiveShapeModel, folder: str | Path, *, method: str |
         if truth.shape[0] != 68:
             raise DatasetError(f"{item.landmarks}: has {truth.shape[0]} points; evaluation needs the 68 iBUG points")
         image = read_image(item.image)
+        what = str(item.landmarks)  # a truth with NaN, coinciding eye corners or off the photo gives no score
+        check_in_image(check_nondegenerate(check_shape(truth, 68, what=what), what), image.shape, what)
+        if np.linalg.norm(truth[EYE_CORNERS[0]] - truth[EYE_CORNERS[1]]) < 1e-6:
+            raise DatasetError(f"{item.landmarks}: outer eye corners coincide; the error cannot be normalised")
         t0 = time.perf_counter()
         det = detect_face(image)
         t1 = time.perf_counter()

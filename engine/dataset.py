@@ -120,6 +120,13 @@ class Dataset:
             samples[(person, expr)] = Sample(person, expr, cell.get("landmarks"), cell.get("image"))
         return cls(root, scheme, samples, str(meta.get("name", root.name)), problems)
 
+    def warn_problems(self, command: str) -> None:
+        """Print each skipped file (unknown expression id, duplicate) as one warning line on stderr."""
+        import sys
+
+        for problem in self.problems:
+            print(f"mien {command}: warning: {problem}", file=sys.stderr)
+
     def check_trainable(self, *, min_people: int = 2) -> None:
         """Raise :class:`DatasetError` if the data cannot train an expression model."""
         people = self.people

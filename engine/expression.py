@@ -36,7 +36,7 @@ from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, N_EXPRESSIONS, NEUTR
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, ShapeError
 from engine.hosvd import mode_n_product, truncated_hosvd
-from engine.model_io import load_model, require, save_model
+from engine.model_io import load_model, require, require_scheme, save_model
 from engine.pdm import PointDistributionModel
 from engine.progress import ProgressCallback
 from engine.scheme import LandmarkScheme, load_scheme
@@ -703,6 +703,7 @@ class ExpressionModel:
                          ident, require(arrays, path, "dev_deviation_factors", (ne, nf, ident.shape[1])),
                          require(arrays, path, "dev_beta", (ne, ne)))
         pdm = PointDistributionModel.from_arrays(arrays, meta, path, prefix="pdm_")
+        require_scheme(meta, path, n)
         if pdm.n_points != n or imputed.dtype != bool or idx.dtype.kind not in "iu" or \
                 (idx.size and (idx.min() < 0 or idx.max() >= n)):
             raise ModelError(f"{path}: inconsistent expression-model arrays (tampered or corrupt)")

@@ -39,7 +39,7 @@ def read_image(path: str | Path, *, max_pixels: int = MAX_IMAGE_PIXELS) -> np.nd
     except cv2.error as exc:
         raise ImageError(f"{path}: cannot decode image ({str(exc).strip().splitlines()[-1]})") from None
     if image is None or image.size == 0:
-        raise ImageError(f"{path}: not a readable image (unknown format or corrupt data)")
+        raise ImageError(f"{path}: not a readable image ({_why_undecodable(data)})")
     if image.shape[0] * image.shape[1] > max_pixels:
         raise ImageError(f"{path}: {image.shape[1]}×{image.shape[0]} exceeds the limit of {max_pixels} pixels")
     image = _apply_exif_orientation(data, image)
@@ -121,9 +121,47 @@ def _declared_size(data: bytes) -> tuple[int, int] | None:
                 return w, h
             i += 2 + seg_len
         return None
+    if data[:4] in (b"II*\x00", b"MM\x00*"):
+        return _tiff_declared_size(data)
+    if data[:4] == b"RIFF" and data[8:12] == b"WEBP" and len(data) >= 30:
+        chunk = data[12:16]
+        if chunk == b"VP8X":
+            return 1 + int.from_bytes(data[24:27], "little"), 1 + int.from_bytes(data[27:30], "little")
+        if chunk == b"VP8 ":
+            return int.from_bytes(data[26:28], "little") & 0x3FFF, int.from_bytes(data[28:30], "little") & 0x3FFF
+        if chunk == b"VP8L":
+            bits = int.from_bytes(data[21:25], "little")
+            return 1 + (bits & 0x3FFF), 1 + ((bits >> 14) & 0x3FFF)
+        return None
     if data[:2] == b"BM" and len(data) >= 26:
         return abs(int.from_bytes(data[18:22], "little", signed=True)), abs(int.from_bytes(data[22:26], "little", signed=True))
     return None
+
+
+def _tiff_declared_size(data: bytes) -> tuple[int, int] | None:
+    """ImageWidth × ImageLength of a (classic) TIFF's first IFD."""
+    order = "little" if data[:2] == b"II" else "big"
+    ifd = int.from_bytes(data[4:8], order)
+    if ifd + 2 > len(data):
+        return None
+    size = {}
+    for k in range(int.from_bytes(data[ifd:ifd + 2], order)):
+        e = ifd + 2 + 12 * k
+        if e + 12 > len(data):
+            break
+        tag, typ = int.from_bytes(data[e:e + 2], order), int.from_bytes(data[e + 2:e + 4], order)
+        if tag in (256, 257) and typ in (3, 4):
+            size[tag] = int.from_bytes(data[e + 8:e + (10 if typ == 3 else 12)], order)
+    return (size[256], size[257]) if len(size) == 2 else None
+
+
+def _why_undecodable(data: bytes) -> str:
+    """The likeliest reason the decoder gave up: a truncated JPEG/PNG, or an unknown format / corrupt data."""
+    if data[:2] == b"\xff\xd8" and data.rfind(b"\xff\xd9") < data.rfind(b"\xff\xda"):
+        return "truncated JPEG: the data ends before the end-of-image marker"
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-12:]:
+        return "truncated PNG: the data ends before the IEND chunk"
+    return "unknown format or corrupt data"
 
 
 def _apply_exif_orientation(data: bytes, image: np.ndarray) -> np.ndarray:

@@ -69,6 +69,20 @@ def load_model(path: str | Path, kind: str, *, scheme: str | None = None) -> tup
     return meta, arrays
 
 
+def require_scheme(meta: dict, path, n_points: int):
+    """The bundled scheme a model's metadata names, checked to have the model's point count."""
+    from engine.errors import SchemeError
+    from engine.scheme import load_scheme
+
+    try:
+        scheme = load_scheme(str(meta.get("scheme")))
+    except SchemeError as exc:
+        raise ModelError(f"{path}: model names an unusable landmark scheme ({exc})") from None
+    if scheme.n_points != n_points:
+        raise ModelError(f"{path}: scheme {scheme.name!r} has {scheme.n_points} points, the model {n_points}")
+    return scheme
+
+
 def require(arrays: dict[str, np.ndarray], path, name: str, shape: tuple | None = None) -> np.ndarray:
     """Fetch array ``name`` from a loaded model, checking it is finite and (optionally) its shape."""
     if name not in arrays:

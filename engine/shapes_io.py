@@ -17,7 +17,7 @@ import numpy as np
 from engine.atomic import atomic_write_text
 from engine.errors import ParseError, SchemeError, ShapeError
 from engine.scheme import LandmarkScheme
-from engine.validation import check_shape
+from engine.validation import check_nondegenerate, check_shape
 
 LANDMARK_EXTENSIONS = (".pts", ".ljson", ".json", ".csv")
 MAX_POINTS = 100_000
@@ -212,8 +212,8 @@ def load_shape(path: str | Path, scheme: LandmarkScheme, *, allow_missing: bool 
     pts = read_landmarks(path)
     try:
         shape, derived = scheme.coerce(pts)
-        if not allow_missing:
-            check_shape(shape, scheme.n_points)
+        if not allow_missing:  # a complete shape must also span an area (all-equal or collinear files are broken)
+            check_nondegenerate(check_shape(shape, scheme.n_points))
     except (SchemeError, ShapeError) as exc:
         raise type(exc)(f"{path}: {exc}") from None
     return shape, derived

@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Mapping
 import numpy as np
 
 from engine.constants import BASE_EXPRESSIONS
-from engine.errors import MienError, ShapeError
-from engine.validation import check_expression, check_nondegenerate, check_shape, check_strength
+from engine.errors import MienError
+from engine.validation import check_expression, check_in_image, check_nondegenerate, check_shape, check_strength
 
 if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are heavy
     from engine.expression import ExpressionModel
@@ -49,11 +49,7 @@ def _check_inputs(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel"
     check_expression(source)
     if mode not in MODES:
         raise MienError(f"unknown mode {mode!r}; expected one of: {', '.join(MODES)}")
-    h, w = image.shape[:2]
-    margin = max(h, w)
-    if (shape < -margin).any() or (shape[:, 0] > w + margin).any() or (shape[:, 1] > h + margin).any():
-        raise ShapeError(f"source shape lies far outside the {w}×{h} image; are the landmarks for this photo?")
-    return shape
+    return check_in_image(shape, image.shape, "source shape")
 
 
 def synthesize(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,

@@ -37,6 +37,15 @@ def check_nondegenerate(shape: np.ndarray, what: str = "shape") -> np.ndarray:
     return shape
 
 
+def check_in_image(shape: np.ndarray, image_shape: tuple[int, ...], what: str = "shape") -> np.ndarray:
+    """Raise :class:`ShapeError` if points lie farther outside the image than the image's own size (wrong photo)."""
+    h, w = image_shape[:2]
+    margin = max(h, w)
+    if (shape < -margin).any() or (shape[:, 0] > w + margin).any() or (shape[:, 1] > h + margin).any():
+        raise ShapeError(f"{what} lies far outside the {w}×{h} image; are the landmarks for this photo?")
+    return shape
+
+
 def check_expression(expression: str) -> str:
     """Return a valid expression id or raise :class:`MienError` listing the valid ones."""
     if expression not in EXPRESSIONS:

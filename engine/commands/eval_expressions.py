@@ -25,6 +25,9 @@ def run(args: argparse.Namespace) -> int:
 
     train = Dataset.open(args.dataset, args.scheme)
     test = Dataset.open(args.test, train.scheme) if args.test is not None else None
+    for ds in (train, test):
+        if ds is not None:
+            ds.warn_problems("eval-expressions")
     result = evaluate(train, test, progress=None if args.json else text_progress("eval-expressions"))
     if args.json:
         print(json.dumps(result, sort_keys=True))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from engine.errors import MienError
+from engine.errors import FitError, MienError
 
 HELP = "fit face landmarks to a photo with the Active Shape Model"
 
@@ -70,7 +70,10 @@ def run(args: argparse.Namespace) -> int:
     init = parse_box(args.init_box) if args.init_box else None
     model = load_asm(args.model)
     image = read_image(args.image)
-    result = model.fit(image, init, method=args.method)
+    try:
+        result = model.fit(image, init, method=args.method)
+    except FitError as exc:
+        raise FitError(f"{args.image}: {exc}") from None
     scheme = load_scheme(model.scheme)
     if args.output is not None:
         write_landmarks(args.output, result.shape, scheme)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
-from engine.errors import MienError
+from engine.errors import FitError, MienError, ShapeError
 
 HELP = "synthesise a facial expression on a photo (same photo, new expression)"
 
@@ -80,11 +80,17 @@ def run(args: argparse.Namespace) -> int:
     if args.fit:
         from engine.asm import load_default_asm
 
-        shape = load_default_asm().fit(image).shape
+        try:
+            shape = load_default_asm().fit(image).shape
+        except FitError as exc:
+            raise FitError(f"{args.image}: {exc}") from None
     else:
         shape, _ = load_shape(args.landmarks, scheme)
-    result = synthesize(image, shape, model, source=args.source, targets=targets, mode=args.mode,
-                        kernel=args.kernel, exact=not args.fast)
+    try:
+        result = synthesize(image, shape, model, source=args.source, targets=targets, mode=args.mode,
+                            kernel=args.kernel, exact=not args.fast)
+    except ShapeError as exc:  # the shape does not suit this photo: name both files
+        raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
     write_image(args.output, result.image)
     if args.save_landmarks is not None:
         out = result.target_shape

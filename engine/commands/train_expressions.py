@@ -25,6 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from engine.progress import text_progress
 
     dataset = Dataset.open(args.dataset, args.scheme)
+    dataset.warn_problems("train-expressions")
     options = {}
     if args.person_rank is not None:
         options["person_rank"] = args.person_rank

@@ -1,0 +1,268 @@
+"""Every CLI command against the folder of bad files (conftest.py): one-line error naming the file, exit 2, nothing
+written; or, where the input is valid but unusual, a correct result."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from engine.cli import main
+from engine.imageio import read_image, to_grey_float
+from engine.shapes_io import read_landmarks
+
+IMAGE_COMMANDS = ("synth", "fit", "eval-asm", "train-asm")
+BAD_IMAGES = ("zero-byte.jpg", "truncated.jpg", "truncated.png", "text.jpg", "bomb.png", "bomb.jpg", "bomb.tiff",
+              "one-pixel.png")
+ODD_IMAGES = ("face-u16.png", "face-u16.tiff", "face-f32.tiff", "face-grey.png", "face-bgra.png", "face-exif6.jpg")
+BAD_SHAPES = ("wrong-count.pts", "nan.pts", "inf.pts", "all-equal.pts", "collinear.pts", "far-outside.pts")
+
+
+def run_cli(capsys, args) -> tuple[int, str, str]:
+    rc = main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def error_line(err: str) -> str:
+    """The error line (progress bars may precede it on stderr); asserts there is exactly one."""
+    lines = [ln for ln in err.splitlines() if "error:" in ln]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def assert_refused(rc: int, err: str, names: Path, reason: str) -> None:
+    line = error_line(err)
+    assert rc == 2, err
+    assert str(names) in line, line
+    assert re.search(reason, line), line
+    assert "Traceback" not in err
+
+
+def command_for(cmd: str, bad, out: Path, *, image: Path | None = None, shape: Path | None = None,
+                model: Path | None = None) -> list:
+    """The command line running ``cmd`` on the face with one input replaced, writing into ``out``."""
+    image, shape = image or bad.face, shape or bad.face_pts
+    args = {"synth": ["synth", image, "--landmarks", shape, "-o", out / "out.png", "--save-landmarks", out / "o.pts"],
+            "fit": ["fit", image, "-o", out / "fit.pts", "--show", out / "fit.png"],
+            "eval-asm": ["eval-asm", bad.folder_with(f"{image.name}+{shape.name}", image, shape), "--json"],
+            "train-asm": ["train-asm", bad.folder_with(f"{image.name}+{shape.name}", image, shape),
+                          "-o", out / "asm.npz", "--classic-only"]}[cmd]
+    return args + (["--model", model] if model is not None else [])
+
+
+def leftovers(out: Path) -> list[str]:
+    return sorted(p.name for p in out.iterdir())
+
+
+# ------------------------------------------------------------------------------------------------ images
+
+
+@pytest.mark.parametrize("name", BAD_IMAGES)
+@pytest.mark.parametrize("cmd", IMAGE_COMMANDS)
+def test_bad_image_is_refused_naming_the_file(bad, tmp_path, capsys, cmd, name):
+    path, reason = bad.bad_images[name]
+    args = command_for(cmd, bad, tmp_path, image=path)
+    rc, _, err = run_cli(capsys, args)
+    named = path if cmd in ("synth", "fit") else Path(args[1]) / f"a{path.suffix}"
+    if name == "one-pixel.png" and cmd != "fit":  # the image is valid; its landmarks cannot be on it
+        named = bad.face_pts if cmd == "synth" else Path(args[1]) / "a.pts"
+    assert_refused(rc, err, named, reason)
+    assert leftovers(tmp_path) == []  # no output, no temporary file
+
+
+def _face_like(image: np.ndarray) -> np.ndarray:
+    """Grey float in 0…255 for comparing encodings of the same photo."""
+    return to_grey_float(image)
+
+
+@pytest.mark.parametrize("name", ODD_IMAGES)
+def test_odd_but_valid_images_give_correct_results(bad, tmp_path, capsys, name):
+    path = bad.odd_images[name]
+    src = read_image(path)
+    assert src.shape[:2] == bad.face_image.shape[:2]  # EXIF rotation applied: upright like the landmarks
+    assert np.abs(_face_like(src) - _face_like(bad.face_image)).mean() < 2.0
+    # synth: same size, depth and channels as the photo; background untouched; no NaN.
+    ext = path.suffix if path.suffix in (".png", ".tiff") else ".png"
+    out = tmp_path / f"synth{ext}"
+    rc, _, err = run_cli(capsys, ["synth", path, "--landmarks", bad.face_pts, "-o", out])
+    assert rc == 0, err
+    res = read_image(out)
+    expected_dtype = src.dtype if ext == ".tiff" or src.dtype != np.float32 else np.uint8
+    assert res.shape == src.shape and res.dtype == expected_dtype
+    diff = np.abs(_face_like(res) - _face_like(src))
+    assert np.isfinite(diff).all()
+    assert diff[:25, :25].max() <= 2.0 and diff[-25:, -25:].max() <= 2.0
+    # fit: the same landmarks as on the plain colour photo.
+    rc, _, err = run_cli(capsys, ["fit", path, "-o", tmp_path / "odd.pts"])
+    assert rc == 0, err
+    rc, _, err = run_cli(capsys, ["fit", bad.face, "-o", tmp_path / "plain.pts"])
+    assert rc == 0, err
+    odd, plain = read_landmarks(tmp_path / "odd.pts"), read_landmarks(tmp_path / "plain.pts")
+    eye = np.linalg.norm(bad.face_shape[36] - bad.face_shape[45])
+    assert np.linalg.norm(odd - plain, axis=1).mean() < 0.05 * eye
+    # eval-asm: scores the photo like its plain version.
+    rc, out_text, err = run_cli(capsys, ["eval-asm", bad.folder_with(f"odd-{name}", path), "--json"])
+    assert rc == 0, err
+    rc, plain_text, err = run_cli(capsys, ["eval-asm", bad.folder_with("good"), "--json"])
+    assert abs(json.loads(out_text)["nme_mean"] - json.loads(plain_text)["nme_mean"]) < 0.02
+
+
+def test_train_asm_on_odd_encodings(bad, tmp_path, capsys):
+    """A training folder mixing 16-bit, float, grey, BGRA and EXIF-rotated photos trains a model that fits."""
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    for k, path in enumerate(bad.odd_images.values()):
+        (folder / f"f{k}{path.suffix}").write_bytes(path.read_bytes())
+        (folder / f"f{k}.pts").write_bytes(bad.face_pts.read_bytes())
+    model = tmp_path / "asm.npz"
+    rc, _, err = run_cli(capsys, ["train-asm", folder, "-o", model, "--classic-only"])
+    assert rc == 0, err
+    rc, out, err = run_cli(capsys, ["eval-asm", folder, "--model", model, "--method", "classic", "--json"])
+    assert rc == 0, err
+    assert json.loads(out)["n"] == len(bad.odd_images)
+
+
+# ------------------------------------------------------------------------------------------------ shapes
+
+
+@pytest.mark.parametrize("name", BAD_SHAPES)
+@pytest.mark.parametrize("cmd", ("synth", "eval-asm", "train-asm"))
+def test_bad_shape_is_refused_naming_the_file(bad, tmp_path, capsys, cmd, name):
+    path, reason = bad.bad_shapes[name]
+    args = command_for(cmd, bad, tmp_path, shape=path)
+    rc, _, err = run_cli(capsys, args)
+    named = path if cmd == "synth" else Path(args[1]) / "a.pts"
+    assert_refused(rc, err, named, reason)
+    assert leftovers(tmp_path) == []
+
+
+def test_duplicated_control_points_are_regularised(bad, tmp_path, capsys):
+    """Two landmarks on one spot make the TPS system singular: the photo must still warp sensibly."""
+    rc, _, err = run_cli(capsys, ["synth", bad.face, "--landmarks", bad.duplicated_shape, "-o", tmp_path / "dup.png"])
+    assert rc == 0, err
+    rc, _, err = run_cli(capsys, ["synth", bad.face, "--landmarks", bad.face_pts, "-o", tmp_path / "clean.png"])
+    assert rc == 0, err
+    src, dup, clean = (read_image(p).astype(float) for p in (bad.face, tmp_path / "dup.png", tmp_path / "clean.png"))
+    assert np.isfinite(dup).all() and dup.std() > 0.5 * src.std()  # not a grey or flat image
+    x0, y0 = bad.face_shape.min(axis=0).astype(int)
+    x1, y1 = bad.face_shape.max(axis=0).astype(int)
+    away = np.ones(src.shape[:2], bool)
+    away[max(0, y0 - 20):y1 + 20, max(0, x0 - 20):x1 + 20] = False
+    assert np.abs(dup - src)[away].mean() < 1.0  # the background stays the photo
+    assert np.abs(dup - clean)[~away].mean() < 6.0  # the face looks like the clean render
+
+
+def test_duplicated_points_in_the_rbf_and_warp(bad):
+    from engine.rbf import RBFTransform
+    from engine.warp import warp_image
+
+    src = bad.face_shape.copy()
+    src[31] = src[30]
+    dst = src.copy()
+    dst[31] += (3.0, 2.0)  # the same source point asked to go to two places
+    for kernel in ("tps", "gaussian", "wendland"):
+        tf = RBFTransform.estimate(src, dst, kernel=kernel)
+        moved = tf(src)
+        assert np.isfinite(moved).all()
+        assert np.abs(moved - dst).max() < 10.0
+    result = warp_image(bad.face_image, src, dst, exact=True)
+    assert np.isfinite(result.image.astype(float)).all()
+    assert np.abs(result.image.astype(float) - bad.face_image).mean() < 3.0
+
+
+# ------------------------------------------------------------------------------------------------ model files
+
+MODEL_CASES = ("future-version", "other-scheme", "unknown-scheme", "other-kind", "nan-array", "wrong-shape",
+               "missing-array", "meta-not-object", "meta-garbage", "truncated", "bit-rot", "pickle", "empty")
+
+
+@pytest.mark.parametrize("case", MODEL_CASES)
+@pytest.mark.parametrize("cmd", ("synth", "fit", "eval-asm"))
+def test_bad_model_is_refused_with_model_error(bad, tmp_path, capsys, cmd, case):
+    from engine.asm import ActiveShapeModel
+    from engine.errors import ModelError
+    from engine.expression import ExpressionModel
+
+    kind = "expression" if cmd == "synth" else "asm"
+    path, reason = bad.models[kind][case]
+    with pytest.raises(ModelError) as info:  # the loader's own error type, not another MienError
+        (ExpressionModel if kind == "expression" else ActiveShapeModel).load(path)
+    rc, _, err = run_cli(capsys, command_for(cmd, bad, tmp_path, model=path))
+    assert_refused(rc, err, path, reason)
+    assert str(info.value) in err
+    assert leftovers(tmp_path) == []
+
+
+def test_another_kind_of_model_is_refused(bad, tmp_path, capsys):
+    from resources import path as resource
+
+    rc, _, err = run_cli(capsys, command_for("synth", bad, tmp_path, model=resource("models", "asm-face78.npz")))
+    assert_refused(rc, err, resource("models", "asm-face78.npz"), "'asm' model, expected a 'expression' model")
+    rc, _, err = run_cli(capsys, command_for("fit", bad, tmp_path,
+                                             model=resource("models", "expressions-face78.npz")))
+    assert_refused(rc, err, resource("models", "expressions-face78.npz"), "expected a 'asm' model")
+    assert leftovers(tmp_path) == []
+
+
+# ------------------------------------------------------------------------------------------------ datasets
+
+
+@pytest.mark.parametrize("name,reason,named", [
+    ("nobody-angry", "nobody shows expression 'angry-moderate'", ""),
+    ("bad-shape-file", "3 points", "p2/sad-extreme.pts"),
+    ("degenerate-shape", "coincide", "p1/surprise-extreme.pts"),
+    ("one-person", "1 people .* at least 2", ""),
+    ("outside-path", r"'\.\./secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
+])
+@pytest.mark.parametrize("cmd", ("train-expressions", "eval-expressions"))
+def test_bad_dataset_is_refused(bad, tmp_path, capsys, cmd, name, reason, named):
+    root = bad.datasets[name]
+    args = [cmd, root] + (["-o", tmp_path / "model.npz"] if cmd == "train-expressions" else ["--json"])
+    rc, out, err = run_cli(capsys, args)
+    assert_refused(rc, err, root / named if named else root, reason)
+    assert out == "" and leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("name,warning", [
+    ("missing-expressions", None),
+    ("person-without-neutral", None),
+    ("unknown-expression-ids", r"unknown expression id 'grumpy'"),
+    ("duplicate-files", r"duplicate landmarks for p1/happy-extreme"),
+    ("bad-image-in-cell", None),  # expression training reads landmarks only
+])
+def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys, name, warning):
+    from engine.constants import EXPRESSIONS
+    from engine.expression import ExpressionModel
+
+    model_path = tmp_path / "model.npz"
+    rc, _, err = run_cli(capsys, ["train-expressions", bad.datasets[name], "-o", model_path])
+    assert rc == 0, err
+    warnings = [ln for ln in err.splitlines() if "warning:" in ln]
+    if warning is None:
+        assert warnings == []
+    else:
+        assert any(re.search(warning, ln) for ln in warnings), err
+    model = ExpressionModel.load(model_path)
+    assert model.people == ("p0", "p1", "p2", "p3")
+    missing = {"missing-expressions": [("p1", "sad-moderate"), ("p2", "fear-extreme"), ("p3", "angry-moderate")],
+               "person-without-neutral": [("p2", "neutral")]}.get(name, [])
+    expected = np.zeros((4, len(EXPRESSIONS)), bool)
+    for person, e in missing:
+        expected[int(person[1]), EXPRESSIONS.index(e)] = True
+    np.testing.assert_array_equal(model.imputed, expected)  # exactly the absent cells were imputed
+    # The imputed neutral still gives a usable model: synthesis from p0's neutral is finite and moves the mouth.
+    neutral = read_landmarks(bad.good_dataset / "p0" / "neutral.pts")
+    target = model.target_shape(neutral, "neutral", {"happy": 1.0})
+    assert np.isfinite(target).all()
+    assert np.linalg.norm(target - neutral, axis=1)[48:68].mean() > 0.5
+
+
+def test_eval_expressions_handles_a_person_without_neutral(bad, capsys):
+    rc, out, err = run_cli(capsys, ["eval-expressions", bad.datasets["person-without-neutral"], "--json"])
+    assert rc == 0, err
+    result = json.loads(out)
+    assert all(np.isfinite(v) for v in result["from_any"].values())
