@@ -54,6 +54,26 @@ def quality_colours(quality: np.ndarray) -> list[QColor]:
     return [QColor.fromHsvF(0.33 * (1.0 - float(r)), 0.9, 0.95) for r in rank]
 
 
+_LEGEND_REST = ("; ○ white ring = pinned by you; <span style='color:#3cc8ff'>●</span> manual labelling, "
+                "<span style='color:#ff5ac8'>—</span> fit → manual")
+LEGEND_QUALITY = ("Points: <span style='color:#28dc5a'>●</span> best profile match … "
+                  "<span style='color:#f03228'>●</span> worst" + _LEGEND_REST)
+LEGEND_ERROR = ("Points: <span style='color:#28dc5a'>●</span> error ≤ 2 % … <span style='color:#f03228'>●</span> "
+                "≥ 10 % of the eye-corner distance" + _LEGEND_REST)
+
+#: Error-colour scale: green up to GOOD_NME of the normalising distance, red from POOR_NME on.
+GOOD_NME, POOR_NME = 0.02, 0.10
+
+
+def error_colours(errors: np.ndarray, normaliser: float) -> list[QColor]:
+    """A colour per point by its error vs the manual labelling: green ≤ 2 % … red ≥ 10 % of the eye distance
+    (grey where the manual point is missing)."""
+    share = np.asarray(errors, dtype=float) / normaliser
+    t = np.clip((share - GOOD_NME) / (POOR_NME - GOOD_NME), 0.0, 1.0)
+    return [QColor(150, 150, 150) if np.isnan(v) else QColor.fromHsvF(0.33 * (1.0 - float(v)), 0.9, 0.95)
+            for v in t]
+
+
 class InspectorView(QWidget):
     """Inspect, replay and correct an ASM fit on one photo."""
 
@@ -99,6 +119,9 @@ class InspectorView(QWidget):
         self.replay_label = QLabel("", self)
         self.manual_box = QCheckBox("Show manual labelling", self)
         self.manual_box.setChecked(True)
+        self.error_colour_box = QCheckBox("Colour points by error vs manual", self)
+        self.error_colour_box.setToolTip("instead of by profile quality: green ≤ 2 %, red ≥ 10 % of the "
+                                         "outer-eye-corner distance")
         self.box_box = QCheckBox("Show detection box", self)
         self.box_box.setChecked(True)
         self.zoom_box = QCheckBox("Zoom to face", self)
@@ -106,10 +129,8 @@ class InspectorView(QWidget):
         self.info = QLabel("", self)
         self.info.setWordWrap(True)
         self.info.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
-        legend = QLabel("Points: <span style='color:#28dc5a'>●</span> best profile match … "
-                        "<span style='color:#f03228'>●</span> worst; ○ white ring = pinned by you; "
-                        "<span style='color:#3cc8ff'>●</span> manual labelling, <span style='color:#ff5ac8'>—</span> fit → manual", self)
-        legend.setWordWrap(True)
+        self.legend = QLabel(LEGEND_QUALITY, self)
+        self.legend.setWordWrap(True)
         self.status = QLabel("", self)
         self.status.setStyleSheet("color: #555;")
         self.status.setWordWrap(True)
@@ -123,9 +144,10 @@ class InspectorView(QWidget):
         side.addWidget(self.replay)
         side.addWidget(self.replay_label)
         side.addWidget(self.manual_box)
+        side.addWidget(self.error_colour_box)
         side.addWidget(self.box_box)
         side.addWidget(self.zoom_box)
-        side.addWidget(legend)
+        side.addWidget(self.legend)
         side.addWidget(self.info)
         side.addStretch(1)
         side.addWidget(QLabel("Drag a point to correct it; the rest re-fits around it.", self))
@@ -150,6 +172,7 @@ class InspectorView(QWidget):
         self.synth_button.clicked.connect(self.synthesise)
         self.replay.valueChanged.connect(self._redraw)
         self.manual_box.toggled.connect(self._redraw)
+        self.error_colour_box.toggled.connect(self._redraw)
         self.box_box.toggled.connect(self._redraw)
         self.zoom_box.toggled.connect(self._zoom)
         self._set_enabled(False)
@@ -193,6 +216,7 @@ class InspectorView(QWidget):
             except MienError as exc:
                 self.status.setText(f"manual labelling ignored: {exc}")
         self.manual_box.setEnabled(self.manual is not None)
+        self.error_colour_box.setEnabled(self.manual is not None)
         self.detection = detect_face(self.image)
         self.canvas.message = ""
         self.canvas.set_image(qimage_from_array(self.image))
@@ -318,7 +342,12 @@ class InspectorView(QWidget):
                           line_colour=CONTOUR)
         else:
             self.replay_label.setText(f"final fit ({len(self.fit.history)} steps)" if self.fit is not None else "")
-            colours = quality_colours(self.fit.quality) if self.fit is not None else None
+            by_error = self.comparison is not None and self.error_colour_box.isChecked()
+            self.legend.setText(LEGEND_ERROR if by_error else LEGEND_QUALITY)
+            if by_error:
+                colours = error_colours(self.comparison.errors, self.comparison.normaliser)
+            else:
+                colours = quality_colours(self.fit.quality) if self.fit is not None else None
             fit = Overlay(points=shape, colours=colours, radius=3.5, polylines=self._contours(shape),
                           line_colour=CONTOUR)
         manual = None

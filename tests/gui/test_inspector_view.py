@@ -105,6 +105,16 @@ def test_fit_vs_manual_error_and_nme_by_hand(view, photo):
     assert np.allclose(c.errors, err) and c.nme == pytest.approx(err.mean() / iod)
     assert f"NME {100 * c.nme:.2f}%" in view.info.text()
     assert len(view.canvas.overlays["manual"].polylines) == scheme.n_points  # one error vector per point
+    view.error_colour_box.setChecked(True)  # per-point error as colour: green ≤ 2 %, red ≥ 10 % of the eye distance
+    colours = view.canvas.overlays["fit"].colours
+    for k in range(scheme.n_points):
+        share = err[k] / iod
+        if share <= 0.02:
+            assert colours[k].hueF() == pytest.approx(0.33, abs=0.01)
+        elif share >= 0.10:
+            assert colours[k].hueF() == pytest.approx(0.0, abs=0.01)
+        else:
+            assert 0.0 < colours[k].hueF() < 0.33
 
 
 def test_dragging_a_point_pins_it_and_refits_the_rest(view, qtbot, asm):
