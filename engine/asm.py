@@ -284,7 +284,8 @@ class ActiveShapeModel:
         does not move it away; classic: ``n_search``, ``max_iter``, ``search_2d`` (2-D search for every point);
         sdm: ``constrain_last`` (PDM after the last stage, default True).
         Pinned points stay exactly where given; the rest follows the model. With a detection that found both eyes,
-        the fit runs from the box and from the eyes and keeps the result with the lower mean profile distance.
+        the fit runs from the box and from the eyes and keeps the better (profile distance, and for sdm how far the
+        last stage would still move it).
         """
         method = options.pop("method", None) or (DEFAULT_METHOD if self.refiner is not None else "classic")
         if method not in self.methods:
@@ -305,18 +306,33 @@ class ActiveShapeModel:
         if opt["refine_only"] is None:  # a start shape is (nearly) fitted already: only the finest level / last stage
             opt["refine_only"] = np.ndim(init) == 2
         pins = self._pins(pinned)
-        best = None
-        for start in self.initial_shapes(init):  # box and eye starts: keep the fit whose profiles match best
+        results = []
+        for start in self.initial_shapes(init):  # box and (when found) eye starts
             if pins is not None:
                 start[pins[0]] = pins[1]
             if method == "classic":
                 shape, history, converged = self._classic(grey, start, pins, opt)
             else:
                 shape, history, converged = self._refine(grey, start, pins, opt)
-            quality = self.quality(grey, shape)
-            if best is None or quality.mean() < best.quality.mean():
-                best = FitResult(shape, quality, tuple(history), start, detection, converged, method)
-        return best
+            results.append(FitResult(shape, self.quality(grey, shape), tuple(history), start, detection, converged,
+                                     method))
+        if len(results) == 1:
+            return results[0]
+        # Keep the fit whose profiles match best and (sdm) that the last stage would move least, each relative to
+        # the candidates' mean: on the helen-train hold-out this picks better than profiles alone (NME 4.95 → 4.86 %).
+        q = np.array([r.quality.mean() for r in results])
+        score = q / q.mean()
+        if method == "sdm":
+            c = np.array([self._residual_move(grey, r.shape) for r in results])
+            score = score + c / max(c.mean(), 1e-9)
+        return results[int(np.argmin(score))]
+
+    def _residual_move(self, grey: np.ndarray, shape: np.ndarray) -> float:
+        """Mean move (frame pixels) the last regression stage would still apply to ``shape``."""
+        t = self.frame.to_frame(shape)
+        pts = t(shape)
+        moved = self.refiner.step(self.refiner.n_stages - 1, self.frame, grey, t, pts)
+        return float(np.linalg.norm(moved - pts, axis=1).mean())
 
     def _pins(self, pinned) -> tuple[np.ndarray, np.ndarray] | None:
         if not pinned:
