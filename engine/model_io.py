@@ -54,7 +54,7 @@ def load_model(path: str | Path, kind: str, *, scheme: str | None = None) -> tup
         if "pickle" in str(exc).lower():
             raise ModelError(f"{path}: holds pickled objects; refused") from None
         raise ModelError(f"{path}: corrupt model file ({exc})") from None
-    except (zipfile.BadZipFile, OSError, EOFError, KeyError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - zipfile/zlib/numpy raise many types on a damaged file; all mean corrupt
         raise ModelError(f"{path}: corrupt or truncated model file ({exc.__class__.__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
         raise ModelError(f"{path}: not a Mien model")

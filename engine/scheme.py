@@ -109,6 +109,8 @@ class LandmarkScheme:
                     t = idx([r["index"]])[0]
                     seen.add(t)
                     for s, w in r["from"]:
+                        if not 0 <= int(s) < n_source:
+                            raise SchemeError(f"derivation from {source!r}: source index {s} outside 0..{n_source - 1}")
                         weights[t, int(s)] += float(w)
                 if seen != set(range(n)):
                     raise SchemeError(f"derivation from {source!r} does not define every point")
@@ -117,7 +119,7 @@ class LandmarkScheme:
                 derivations[str(source)] = Derivation(str(source), weights, idx(spec.get("derived", [])))
         except SchemeError:
             raise
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
             raise SchemeError(f"malformed scheme: {exc!r}") from None
         return cls(
             name=str(data.get("name", "unnamed")),

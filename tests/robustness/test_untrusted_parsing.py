@@ -1,0 +1,169 @@
+"""Nothing is ever unpickled; fuzzed scheme JSON, image bytes and model bytes give a result or the module's own error."""
+
+from __future__ import annotations
+
+import ast
+import io
+import json
+import re
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import resources
+from engine.errors import ImageError, ModelError, SchemeError
+from engine.imageio import read_image
+from engine.model_io import load_model, save_model
+from engine.scheme import LandmarkScheme
+
+ROOT = Path(__file__).resolve().parents[2]
+SOURCES = [p for d in ("engine", "gui", "resources") for p in (ROOT / d).rglob("*.py")]
+
+
+def _calls(tree: ast.AST, dotted: str):
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            base = f.value.id if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) else ""
+            if f"{base}.{name}" == dotted or (not base and name == dotted.split(".")[-1] and "." not in dotted):
+                yield node
+
+
+def test_sources_never_unpickle():
+    """No np.load with allow_pickle=True, no pickle/joblib/dill load anywhere in the shipped code."""
+    assert len(SOURCES) > 20
+    offenders = []
+    for path in SOURCES:
+        text = path.read_text(encoding="utf-8")
+        tree = ast.parse(text)
+        for call in _calls(tree, "np.load"):
+            for kw in call.keywords:
+                if kw.arg == "allow_pickle" and not (isinstance(kw.value, ast.Constant) and kw.value.value is False):
+                    offenders.append(f"{path}:{call.lineno} np.load(allow_pickle={ast.unparse(kw.value)})")
+        for mod in ("pickle", "cPickle", "dill", "joblib", "torch"):
+            for fn in ("load", "loads"):
+                offenders += [f"{path}:{c.lineno} {mod}.{fn}" for c in _calls(tree, f"{mod}.{fn}")]
+        if re.search(r"allow_pickle\s*=\s*True", text):
+            offenders.append(f"{path}: allow_pickle=True")
+    assert offenders == []
+
+
+def test_loading_models_never_asks_numpy_for_pickles(monkeypatch, tmp_path):
+    """At run time too: every np.load while loading the bundled models (and a pickle) passes allow_pickle=False."""
+    import pickle
+
+    from engine.asm import ActiveShapeModel
+    from engine.expression import ExpressionModel
+
+    calls = []
+    real = np.load
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs.get("allow_pickle", "default"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(np, "load", spy)
+    ExpressionModel.load(resources.path("models", "expressions-face78.npz"))
+    ActiveShapeModel.load(resources.path("models", "asm-face78.npz"))
+    evil = tmp_path / "evil.npz"
+    buf = io.BytesIO()
+    np.savez(buf, __meta__=np.frombuffer(b'{"format": "mien-model"}', np.uint8), x=np.array([object()], dtype=object))
+    evil.write_bytes(buf.getvalue())
+    with pytest.raises(ModelError, match="pickle"):
+        load_model(evil, "pdm")
+    (tmp_path / "p.npz").write_bytes(pickle.dumps([1, 2]))
+    with pytest.raises(ModelError, match="pickle"):
+        load_model(tmp_path / "p.npz", "pdm")
+    assert calls and all(c is False for c in calls), calls
+
+
+# ------------------------------------------------------------------------------------------------ fuzzing
+
+FACE22 = json.loads((ROOT / "resources" / "schemes" / "face22.json").read_text())
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-5, 100) | st.floats(allow_nan=True) | st.text(max_size=6),
+    lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=6), c, max_size=3), max_leaves=12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.data())
+def test_scheme_from_dict_gives_a_scheme_or_scheme_error(data):
+    scheme = json.loads(json.dumps(FACE22))
+    keys = list(scheme)
+    for _ in range(data.draw(st.integers(1, 3))):
+        key = data.draw(st.sampled_from(keys + ["extra"]))
+        action = data.draw(st.sampled_from(["replace", "delete", "mutate"]))
+        if action == "delete":
+            scheme.pop(key, None)
+        elif action == "replace" or not isinstance(scheme.get(key), (list, dict)) or not scheme.get(key):
+            scheme[key] = data.draw(JSON_VALUES)
+        elif isinstance(scheme[key], list):
+            i = data.draw(st.integers(0, len(scheme[key]) - 1))
+            scheme[key][i] = data.draw(JSON_VALUES)
+        else:
+            sub = data.draw(st.sampled_from(sorted(scheme[key])))
+            scheme[key][sub] = data.draw(JSON_VALUES)
+    try:
+        result = LandmarkScheme.from_dict(scheme)
+    except SchemeError:
+        return
+    assert result.n_points >= 3 and len(set(result.names)) == result.n_points
+    assert all(0 <= i < result.n_points for c in result.contours for i in c.indices)
+
+
+def _encoded(ext: str) -> bytes:
+    img = np.random.default_rng(5).integers(0, 255, (24, 32, 3), np.uint8)
+    return cv2.imencode(ext, img)[1].tobytes()
+
+
+IMAGES = {ext: _encoded(ext) for ext in (".png", ".jpg", ".tiff", ".bmp", ".webp")}
+
+
+@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(sorted(IMAGES)), st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), max_size=6),
+       st.one_of(st.none(), st.integers(0, 4000)))
+def test_mutated_image_bytes_give_an_image_or_image_error(tmp_path, ext, flips, cut):
+    data = bytearray(IMAGES[ext])
+    for pos, value in flips:
+        data[pos % len(data)] = value
+    if cut is not None:
+        data = data[:cut]
+    path = tmp_path / f"fuzz{ext}"
+    path.write_bytes(bytes(data))
+    try:
+        image = read_image(path, max_pixels=10**6)  # a small limit: a flipped header must not allocate gigabytes
+    except ImageError as exc:
+        assert str(path) in str(exc)
+        return
+    assert image.ndim in (2, 3) and image.size > 0 and image.shape[0] * image.shape[1] <= 10**6
+
+
+@pytest.fixture(scope="module")
+def small_model(tmp_path_factory) -> bytes:
+    path = tmp_path_factory.mktemp("m") / "m.npz"
+    save_model(path, "pdm", {"scheme": "face78"}, {"mean": np.arange(20.0).reshape(10, 2), "k": np.arange(4)})
+    return path.read_bytes()
+
+
+@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), min_size=1, max_size=6),
+       st.one_of(st.none(), st.integers(0, 2000)))
+def test_mutated_model_bytes_give_a_model_or_model_error(tmp_path, small_model, flips, cut):
+    data = bytearray(small_model)
+    for pos, value in flips:
+        data[pos % len(data)] = value
+    if cut is not None:
+        data = data[:cut]
+    path = tmp_path / "fuzz.npz"
+    path.write_bytes(bytes(data))
+    try:
+        meta, arrays = load_model(path, "pdm")
+    except ModelError as exc:
+        assert str(path) in str(exc)
+        return
+    assert meta["kind"] == "pdm" and all(isinstance(a, np.ndarray) and a.dtype != object for a in arrays.values())
