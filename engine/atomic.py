@@ -9,6 +9,8 @@ from pathlib import Path
 import threading
 from typing import Callable, Iterator
 
+from engine.errors import MienError
+
 _UMASK_LOCK = threading.Lock()
 
 
@@ -16,9 +18,12 @@ _UMASK_LOCK = threading.Lock()
 def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; on success it is fsynced and renamed onto ``target``."""
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix or ".tmp",
-                               dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix or ".tmp",
+                                   dir=target.parent)
+    except OSError as exc:
+        raise MienError(f"{target}: cannot write ({exc.strerror or exc})") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -27,7 +32,10 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
         with open(tmp_path, "rb+") as fh:
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp_path, target)
+        try:
+            os.replace(tmp_path, target)
+        except OSError as exc:  # e.g. the target is a folder: the old content stays, the temporary file goes
+            raise MienError(f"{target}: cannot write ({exc.strerror or exc})") from None
         _fsync_dir(target.parent)
     finally:
         if tmp_path.exists():

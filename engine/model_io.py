@@ -15,6 +15,8 @@ from engine.errors import ModelError
 
 MODEL_FORMAT = "mien-model"
 META_KEY = "__meta__"
+#: Uncompressed size a model file may declare (the bundled ASM, the largest model, is about 30 MB).
+MAX_MODEL_BYTES = 1 << 30
 
 
 def save_model(path: str | Path, kind: str, meta: dict, arrays: dict[str, np.ndarray]) -> None:
@@ -29,7 +31,8 @@ def save_model(path: str | Path, kind: str, meta: dict, arrays: dict[str, np.nda
     atomic_write_bytes(path, buf.getvalue())
 
 
-def load_model(path: str | Path, kind: str, *, scheme: str | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+def load_model(path: str | Path, kind: str, *, scheme: str | None = None,
+               max_bytes: int = MAX_MODEL_BYTES) -> tuple[dict, dict[str, np.ndarray]]:
     """Read a Mien model of ``kind`` (optionally checking its scheme); returns (meta, arrays)."""
     path = Path(path)
     try:
@@ -43,6 +46,7 @@ def load_model(path: str | Path, kind: str, *, scheme: str | None = None) -> tup
     if not zipfile.is_zipfile(io.BytesIO(data)):
         raise ModelError(f"{path}: not a Mien model (.npz) file")
     try:
+        _check_declared_sizes(data, path, max_bytes)
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             if META_KEY not in npz.files:
                 raise ModelError(f"{path}: .npz without Mien metadata (not a Mien model)")
@@ -67,6 +71,25 @@ def load_model(path: str | Path, kind: str, *, scheme: str | None = None) -> tup
     if scheme is not None and meta.get("scheme") != scheme:
         raise ModelError(f"{path}: model is for scheme {meta.get('scheme')!r}, expected {scheme!r}")
     return meta, arrays
+
+
+def _check_declared_sizes(data: bytes, path, max_bytes: int) -> None:
+    """Refuse a zip bomb before decompressing: members' total size, and each array's header against its member."""
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        infos = zf.infolist()
+        total = sum(i.file_size for i in infos)
+        if total > max_bytes:
+            raise ModelError(f"{path}: declares {total} bytes uncompressed, over the limit of {max_bytes} (refused)")
+        for info in infos:
+            with zf.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                    np.lib.format.read_array_header_2_0
+                shape, _, dtype = read_header(fh, max_header_size=10_000)
+                if dtype.hasobject:
+                    raise ModelError(f"{path}: holds pickled objects; refused")
+                if int(np.prod(shape, dtype=object)) * dtype.itemsize > info.file_size:
+                    raise ModelError(f"{path}: array {info.filename!r} declares shape {shape}, more data than it holds")
 
 
 def require_scheme(meta: dict, path, n_points: int):

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 
 from engine.constants import EXPRESSIONS, MAX_STRENGTH
@@ -44,6 +47,21 @@ def check_in_image(shape: np.ndarray, image_shape: tuple[int, ...], what: str = 
     if (shape < -margin).any() or (shape[:, 0] > w + margin).any() or (shape[:, 1] > h + margin).any():
         raise ShapeError(f"{what} lies far outside the {w}×{h} image; are the landmarks for this photo?")
     return shape
+
+
+def check_output_path(path, what: str = "output") -> Path:
+    """Raise :class:`MienError` now, before any work, if ``path`` cannot be written (a folder, or under a file)."""
+    path = Path(path)
+    if path.is_dir():
+        raise MienError(f"{path}: {what} path is a folder")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise MienError(f"{path}: {what} path lies under {parent}, which is a file")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise MienError(f"{path}: {what} folder {parent} is not writable")
+            break
+    return path
 
 
 def check_expression(expression: str) -> str:

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from engine.errors import FitError, MienError
+from engine.validation import check_output_path
 
 HELP = "fit face landmarks to a photo with the Active Shape Model"
 
@@ -67,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
         raise MienError(f"{args.output}: unsupported landmark format; use .pts, .ljson or .csv")
     if args.show is not None and args.show.suffix.lower() not in WRITE_EXTENSIONS:
         raise MienError(f"{args.show}: unsupported image format; use one of {', '.join(WRITE_EXTENSIONS)}")
+    for path, what in ((args.output, "landmark output"), (args.show, "picture output")):
+        if path is not None:
+            check_output_path(path, what)
     init = parse_box(args.init_box) if args.init_box else None
     model = load_asm(args.model)
     image = read_image(args.image)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
 from engine.errors import FitError, MienError, ShapeError
+from engine.validation import check_output_path
 
 HELP = "synthesise a facial expression on a photo (same photo, new expression)"
 
@@ -72,6 +73,9 @@ def run(args: argparse.Namespace) -> int:
         raise MienError(f"{args.output}: unsupported output format; use one of {', '.join(WRITE_EXTENSIONS)}")
     if args.save_landmarks is not None and args.save_landmarks.suffix.lower() not in LANDMARK_EXTENSIONS:
         raise MienError(f"{args.save_landmarks}: unsupported landmark format; use .pts, .ljson or .csv")
+    check_output_path(args.output, "image output")
+    if args.save_landmarks is not None:
+        check_output_path(args.save_landmarks, "landmark output")
     model = _load_model(args.model)
     image = read_image(args.image)
     from engine.scheme import load_scheme

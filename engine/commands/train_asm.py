@@ -24,6 +24,9 @@ def run(args: argparse.Namespace) -> int:
     from engine.dataset import labelled_images
     from engine.progress import text_progress
 
+    from engine.validation import check_output_path
+
+    check_output_path(args.output, "model output")
     items = labelled_images(args.dataset)[: args.limit]
     t0 = time.perf_counter()
     model = ActiveShapeModel.from_images(items, scheme=args.scheme, progress=text_progress("train-asm"),

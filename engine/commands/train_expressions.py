@@ -24,6 +24,9 @@ def run(args: argparse.Namespace) -> int:
     from engine.expression import ExpressionModel
     from engine.progress import text_progress
 
+    from engine.validation import check_output_path
+
+    check_output_path(args.output, "model output")
     dataset = Dataset.open(args.dataset, args.scheme)
     dataset.warn_problems("train-expressions")
     options = {}

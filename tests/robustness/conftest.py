@@ -9,6 +9,7 @@ import io
 import json
 import pickle
 import struct
+import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,6 +98,20 @@ def write_npz(dst: Path, meta, arrays: dict[str, np.ndarray], *, raw_meta: bytes
     return dst
 
 
+def forge_array_header(src: bytes, member: str, shape: tuple[int, ...]) -> bytes:
+    """A copy of an .npz whose ``member`` keeps its few bytes of data but declares ``shape`` (an allocation bomb)."""
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(src)) as zin, zipfile.ZipFile(out, "w") as zout:
+        for info in zin.infolist():
+            body = zin.read(info)
+            if info.filename == member:
+                header = io.BytesIO()
+                np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": shape})
+                body = header.getvalue() + bytes(64)
+            zout.writestr(info.filename, body)
+    return out.getvalue()
+
+
 # ------------------------------------------------------------------------------------------------ the folder
 
 
@@ -117,15 +132,19 @@ class BadFiles:
     good_dataset: Path
     datasets: dict[str, Path]
 
-    def folder_with(self, name: str, image: Path | None = None, shape: Path | None = None) -> Path:
-        """A flat NAME.jpg + NAME.pts folder: the face twice (ASM training needs two), one pair replaced."""
-        folder = self.root / "flat" / name
+    def folder_with(self, name: str, image: Path | None = None, shape: Path | None = None, *,
+                    pair: bool = False) -> Path:
+        """A flat folder a.<ext> + a.pts (the face, or the given image/shape); ``pair`` adds the mirrored face as
+        b.png + b.pts (ASM training needs two photos)."""
+        folder = self.root / "flat" / f"{name}{'+pair' if pair else ''}"
         if folder.exists():
             return folder
         folder.mkdir(parents=True)
         img = image or self.face
         (folder / f"a{img.suffix}").write_bytes(img.read_bytes())
         (folder / "a.pts").write_bytes((shape or self.face_pts).read_bytes())
+        if not pair:
+            return folder
         mirrored = cv2.flip(self.face_image, 1)
         cv2.imwrite(str(folder / "b.png"), mirrored)
         mshape = self.face_shape.copy()
@@ -249,6 +268,7 @@ def _make_models(root: Path) -> dict:
             ("bit-rot", bytes(rot), "corrupt|truncated"),
             ("pickle", pickle.dumps({"format": "mien-model", "kind": kind}), "pickle"),
             ("empty", b"", "not a Mien model|empty"),
+            ("allocation-bomb", forge_array_header(data, f"{victim}.npy", (200_000, 200_000)), "more data than it holds"),
         ]:
             (d / f"{kind}-{name}.npz").write_bytes(content)
             out[kind][name] = (d / f"{kind}-{name}.npz", reason)

@@ -49,7 +49,7 @@ def command_for(cmd: str, bad, out: Path, *, image: Path | None = None, shape: P
     args = {"synth": ["synth", image, "--landmarks", shape, "-o", out / "out.png", "--save-landmarks", out / "o.pts"],
             "fit": ["fit", image, "-o", out / "fit.pts", "--show", out / "fit.png"],
             "eval-asm": ["eval-asm", bad.folder_with(f"{image.name}+{shape.name}", image, shape), "--json"],
-            "train-asm": ["train-asm", bad.folder_with(f"{image.name}+{shape.name}", image, shape),
+            "train-asm": ["train-asm", bad.folder_with(f"{image.name}+{shape.name}", image, shape, pair=True),
                           "-o", out / "asm.npz", "--classic-only"]}[cmd]
     return args + (["--model", model] if model is not None else [])
 
@@ -74,13 +74,24 @@ def test_bad_image_is_refused_naming_the_file(bad, tmp_path, capsys, cmd, name):
     assert leftovers(tmp_path) == []  # no output, no temporary file
 
 
+@pytest.fixture(scope="module")
+def plain(bad) -> dict:
+    """Fit and eval-asm figures of the plain 8-bit colour photo, to compare the odd encodings with."""
+    from engine.asm import load_default_asm
+    from engine.asm_eval import evaluate_faces, summarise
+
+    model = load_default_asm()
+    return {"fit": model.fit(bad.face_image).shape,
+            "nme": summarise(evaluate_faces(model, bad.folder_with("good")))["nme_mean"]}
+
+
 def _face_like(image: np.ndarray) -> np.ndarray:
     """Grey float in 0…255 for comparing encodings of the same photo."""
     return to_grey_float(image)
 
 
 @pytest.mark.parametrize("name", ODD_IMAGES)
-def test_odd_but_valid_images_give_correct_results(bad, tmp_path, capsys, name):
+def test_odd_but_valid_images_give_correct_results(bad, plain, tmp_path, capsys, name):
     path = bad.odd_images[name]
     src = read_image(path)
     assert src.shape[:2] == bad.face_image.shape[:2]  # EXIF rotation applied: upright like the landmarks
@@ -99,16 +110,13 @@ def test_odd_but_valid_images_give_correct_results(bad, tmp_path, capsys, name):
     # fit: the same landmarks as on the plain colour photo.
     rc, _, err = run_cli(capsys, ["fit", path, "-o", tmp_path / "odd.pts"])
     assert rc == 0, err
-    rc, _, err = run_cli(capsys, ["fit", bad.face, "-o", tmp_path / "plain.pts"])
-    assert rc == 0, err
-    odd, plain = read_landmarks(tmp_path / "odd.pts"), read_landmarks(tmp_path / "plain.pts")
+    odd = read_landmarks(tmp_path / "odd.pts")
     eye = np.linalg.norm(bad.face_shape[36] - bad.face_shape[45])
-    assert np.linalg.norm(odd - plain, axis=1).mean() < 0.05 * eye
+    assert np.linalg.norm(odd - plain["fit"], axis=1).mean() < 0.05 * eye
     # eval-asm: scores the photo like its plain version.
     rc, out_text, err = run_cli(capsys, ["eval-asm", bad.folder_with(f"odd-{name}", path), "--json"])
     assert rc == 0, err
-    rc, plain_text, err = run_cli(capsys, ["eval-asm", bad.folder_with("good"), "--json"])
-    assert abs(json.loads(out_text)["nme_mean"] - json.loads(plain_text)["nme_mean"]) < 0.02
+    assert abs(json.loads(out_text)["nme_mean"] - plain["nme"]) < 0.02
 
 
 def test_train_asm_on_odd_encodings(bad, tmp_path, capsys):
@@ -177,7 +185,8 @@ def test_duplicated_points_in_the_rbf_and_warp(bad):
 # ------------------------------------------------------------------------------------------------ model files
 
 MODEL_CASES = ("future-version", "other-scheme", "unknown-scheme", "other-kind", "nan-array", "wrong-shape",
-               "missing-array", "meta-not-object", "meta-garbage", "truncated", "bit-rot", "pickle", "empty")
+               "missing-array", "meta-not-object", "meta-garbage", "truncated", "bit-rot", "pickle", "empty",
+               "allocation-bomb")
 
 
 @pytest.mark.parametrize("case", MODEL_CASES)
@@ -206,6 +215,40 @@ def test_another_kind_of_model_is_refused(bad, tmp_path, capsys):
                                              model=resource("models", "expressions-face78.npz")))
     assert_refused(rc, err, resource("models", "expressions-face78.npz"), "expected a 'asm' model")
     assert leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("cmd,option", [("synth", "-o"), ("synth", "--save-landmarks"), ("fit", "-o"),
+                                        ("fit", "--show"), ("train-asm", "-o"), ("train-expressions", "-o")])
+@pytest.mark.parametrize("where", ["folder", "under-a-file"])
+def test_unwritable_output_is_refused_before_any_work(bad, tmp_path, capsys, cmd, option, where):
+    ext = {"--save-landmarks": ".pts", "--show": ".png"}.get(option, {"fit": ".pts", "synth": ".png"}.get(cmd, ".npz"))
+    target = tmp_path / f"target{ext}"
+    if where == "folder":
+        target.mkdir()
+    else:
+        (tmp_path / "file").write_text("I am a file")
+        target = tmp_path / "file" / f"target{ext}"
+    if cmd == "train-expressions":
+        args = [cmd, bad.good_dataset, "-o", target]
+    elif cmd == "train-asm":
+        args = [cmd, bad.folder_with("good", pair=True), "-o", target, "--classic-only"]
+    else:
+        args = command_for(cmd, bad, tmp_path)
+        args[args.index(option) + 1] = target
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    rc, _, err = run_cli(capsys, args)
+    assert_refused(rc, err, target, "is a folder|which is a file")
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing else written either
+
+
+def test_atomic_write_onto_a_folder_is_a_mien_error(tmp_path):
+    from engine.errors import MienError
+    from engine.imageio import write_image
+
+    (tmp_path / "x.png").mkdir()
+    with pytest.raises(MienError, match="cannot write"):
+        write_image(tmp_path / "x.png", np.zeros((4, 4), np.uint8))
+    assert [p.name for p in tmp_path.iterdir()] == ["x.png"] and not any((tmp_path / "x.png").iterdir())
 
 
 # ------------------------------------------------------------------------------------------------ datasets

@@ -82,6 +82,15 @@ def test_loading_models_never_asks_numpy_for_pickles(monkeypatch, tmp_path):
     assert calls and all(c is False for c in calls), calls
 
 
+def test_model_declaring_too_much_data_is_refused_before_decompressing(tmp_path):
+    path = tmp_path / "big.npz"
+    save_model(path, "pdm", {}, {"zeros": np.zeros((500, 500))})  # 2 MB of zeros compress to a few kB
+    assert path.stat().st_size < 20_000
+    assert load_model(path, "pdm")[1]["zeros"].shape == (500, 500)
+    with pytest.raises(ModelError, match="over the limit"):
+        load_model(path, "pdm", max_bytes=1_000_000)
+
+
 # ------------------------------------------------------------------------------------------------ fuzzing
 
 FACE22 = json.loads((ROOT / "resources" / "schemes" / "face22.json").read_text())
