@@ -97,7 +97,12 @@ class Dataset:
                 cell = found.setdefault((person, expr), {})
                 for key in ("landmarks", "image"):
                     if entry.get(key) is not None:
-                        cell[key] = _inside(resolved_root, str(entry[key]), root)
+                        path = _inside(resolved_root, str(entry[key]), root)
+                        if key in cell:  # the same rule as two files of one cell in a folder scan: first one wins
+                            problems.append(f"{root / DATASET_FILE}: entry {k} repeats the {key} of {person}/{expr}; "
+                                            f"using {cell[key].name}")
+                            continue
+                        cell[key] = path
         else:
             for person_dir in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
                 for f in sorted(person_dir.iterdir()):

@@ -66,6 +66,23 @@ def jpeg_declaring(width: int, height: int) -> bytes:
     return bytes(data)
 
 
+def webp_declaring(width: int, height: int) -> bytes:
+    """A small lossy WebP whose VP8 frame header declares ``width × height`` (14 bits each)."""
+    data = bytearray(cv2.imencode(".webp", np.full((8, 8, 3), 90, np.uint8), [cv2.IMWRITE_WEBP_QUALITY, 80])[1].tobytes())
+    assert data[12:16] == b"VP8 "
+    data[26:28] = width.to_bytes(2, "little")
+    data[28:30] = height.to_bytes(2, "little")
+    return bytes(data)
+
+
+def bmp_declaring(width: int, height: int) -> bytes:
+    """A small BMP whose info header declares ``width × height``."""
+    data = bytearray(cv2.imencode(".bmp", np.zeros((8, 8, 3), np.uint8))[1].tobytes())
+    data[18:22] = width.to_bytes(4, "little", signed=True)
+    data[22:26] = height.to_bytes(4, "little", signed=True)
+    return bytes(data)
+
+
 def tiff_declaring(width: int, height: int) -> bytes:
     """A small TIFF whose ImageWidth/ImageLength tags declare ``width × height``."""
     data = bytearray(cv2.imencode(".tiff", np.zeros((8, 8), np.uint8))[1].tobytes())
@@ -181,6 +198,8 @@ def _make_images(root: Path, face: np.ndarray) -> tuple[dict, dict]:
         "bomb.png": (png_declaring(BOMB_SIDE, BOMB_SIDE), "exceeds the limit"),
         "bomb.jpg": (jpeg_declaring(BOMB_SIDE, BOMB_SIDE), "exceeds the limit"),
         "bomb.tiff": (tiff_declaring(BOMB_SIDE, BOMB_SIDE), "exceeds the limit"),
+        "bomb.webp": (webp_declaring(16383, 16383), "exceeds the limit"),  # WebP's largest size: 268 Mpixel
+        "bomb.bmp": (bmp_declaring(BOMB_SIDE, BOMB_SIDE), "exceeds the limit"),
     }
     bad_images = {}
     for name, (data, reason) in bad.items():
@@ -322,9 +341,16 @@ def _make_datasets(root: Path, face78: np.ndarray) -> tuple[Path, dict]:
     secret = root / "datasets" / "secret.pts"
     secret.write_text(shape_text)
     entries = [{"person": p, "expression": e, "landmarks": f"{p}/{e}.pts"} for p in people for e in EXPRESSIONS]
-    entries[5]["landmarks"] = "../secret.pts"
-    (outside / "dataset.json").write_text(json.dumps({"format": "mien-dataset", "entries": entries}))
-    datasets["outside-path"] = outside
+    for name, path in (("outside-path", "../secret.pts"), ("outside-absolute", str(secret.resolve()))):
+        ds = outside if name == "outside-path" else write(name)
+        listed = [dict(e) for e in entries]
+        listed[5]["landmarks"] = path
+        (ds / "dataset.json").write_text(json.dumps({"format": "mien-dataset", "entries": listed}))
+        datasets[name] = ds
+    repeated = write("json-repeated-entry")
+    listed = entries + [{"person": "p0", "expression": "neutral", "landmarks": "p1/neutral.pts"}]
+    (repeated / "dataset.json").write_text(json.dumps({"format": "mien-dataset", "entries": listed}))
+    datasets["json-repeated-entry"] = repeated
     return good, datasets
 
 

@@ -16,7 +16,7 @@ from engine.shapes_io import read_landmarks
 
 IMAGE_COMMANDS = ("synth", "fit", "eval-asm", "train-asm")
 BAD_IMAGES = ("zero-byte.jpg", "truncated.jpg", "truncated.png", "text.jpg", "bomb.png", "bomb.jpg", "bomb.tiff",
-              "one-pixel.png")
+              "bomb.webp", "bomb.bmp", "one-pixel.png")
 ODD_IMAGES = ("face-u16.png", "face-u16.tiff", "face-f32.tiff", "face-grey.png", "face-bgra.png", "face-exif6.jpg")
 BAD_SHAPES = ("wrong-count.pts", "nan.pts", "inf.pts", "all-equal.pts", "collinear.pts", "far-outside.pts")
 
@@ -260,6 +260,7 @@ def test_atomic_write_onto_a_folder_is_a_mien_error(tmp_path):
     ("degenerate-shape", "coincide", "p1/surprise-extreme.pts"),
     ("one-person", "1 people .* at least 2", ""),
     ("outside-path", r"'\.\./secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
+    ("outside-absolute", r"secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
 ])
 @pytest.mark.parametrize("cmd", ("train-expressions", "eval-expressions"))
 def test_bad_dataset_is_refused(bad, tmp_path, capsys, cmd, name, reason, named):
@@ -275,6 +276,7 @@ def test_bad_dataset_is_refused(bad, tmp_path, capsys, cmd, name, reason, named)
     ("person-without-neutral", None),
     ("unknown-expression-ids", r"unknown expression id 'grumpy'"),
     ("duplicate-files", r"duplicate landmarks for p1/happy-extreme"),
+    ("json-repeated-entry", r"entry 52 repeats the landmarks of p0/neutral; using neutral\.pts"),
     ("bad-image-in-cell", None),  # expression training reads landmarks only
 ])
 def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys, name, warning):
