@@ -38,6 +38,7 @@ from engine.errors import DatasetError, MienError, ModelError, ShapeError
 from engine.hosvd import mode_n_product, truncated_hosvd
 from engine.model_io import load_model, require, require_scheme, save_model
 from engine.pdm import PointDistributionModel
+from engine.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.strength import lagrange_weights
@@ -67,32 +68,7 @@ EXPR_INDEX = {e: k for k, e in enumerate(EXPRESSIONS)}
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# Batch similarity alignment (vectorised Umeyama on complex numbers)
-
-
-def similarity_params(src: np.ndarray, dst: np.ndarray, idx=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Similarity ``z·(p − c_src) + c_dst`` (complex ``z``) mapping ``src[..., idx, :]`` onto ``dst[..., idx, :]``."""
-    a = src if idx is None else src[..., idx, :]
-    b = dst if idx is None else dst[..., idx, :]
-    ca, cb = a.mean(axis=-2, keepdims=True), b.mean(axis=-2, keepdims=True)
-    za = (a - ca) @ np.array([1.0, 1j])
-    zb = (b - cb) @ np.array([1.0, 1j])
-    den = (np.abs(za) ** 2).sum(axis=-1)
-    if np.any(den < 1e-18):
-        raise ShapeError("cannot align a shape whose alignment points coincide")
-    z = (np.conj(za) * zb).sum(axis=-1) / den
-    return z, ca, cb
-
-
-def apply_similarity(points: np.ndarray, z, ca, cb) -> np.ndarray:
-    """Apply parameters from :func:`similarity_params` to ``points`` (same leading dimensions)."""
-    zp = np.asarray(z)[..., None] * ((points - ca) @ np.array([1.0, 1j]))
-    return np.stack([zp.real, zp.imag], axis=-1) + cb
-
-
-def align_batch(src: np.ndarray, dst: np.ndarray, idx=None) -> np.ndarray:
-    """``src`` shapes moved onto ``dst`` by the similarity estimated on points ``idx`` (all when None)."""
-    return apply_similarity(src, *similarity_params(src, dst, idx))
+# The model frame
 
 
 def alignment_points(scheme: LandmarkScheme) -> np.ndarray | None:

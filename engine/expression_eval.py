@@ -21,7 +21,8 @@ import numpy as np
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
 from engine.dataset import Dataset
 from engine.errors import DatasetError
-from engine.expression import ExpressionModel, align_batch, alignment_points, apply_similarity, similarity_params
+from engine.expression import ExpressionModel, alignment_points
+from engine.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
 
 METHODS = ("none", "mean_delta", "paper", "transfer")

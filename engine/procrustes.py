@@ -29,23 +29,11 @@ class SimilarityTransform:
         """Least-squares similarity mapping ``src`` onto ``dst`` (Umeyama), optionally weighted per point."""
         src = check_shape(src, what="source points")
         dst = check_shape(dst, len(src), what="target points")
-        w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=float)
-        if w.shape != (len(src),) or (w < 0).any() or w.sum() <= 0:
-            raise ShapeError("weights must be non-negative, one per point, not all zero")
-        w = w / w.sum()
-        mu_s, mu_d = w @ src, w @ dst
-        a, b = src - mu_s, dst - mu_d
-        var_s = float(w @ (a ** 2).sum(axis=1))
-        if var_s < 1e-18:
-            raise ShapeError("cannot estimate a similarity from coincident points")
-        # Complex-number form: b ≈ z·a with z = s·e^{iθ}.
-        za = a[:, 0] + 1j * a[:, 1]
-        zb = b[:, 0] + 1j * b[:, 1]
-        z = (w * np.conj(za) * zb).sum() / var_s
+        z, c_src, c_dst = similarity_params(src, dst, weights=_check_weights(weights, len(src)))
         scale, rotation = float(abs(z)), float(np.angle(z))
         if scale < 1e-12:
             raise ShapeError("degenerate similarity (scale 0)")
-        t = mu_d - scale * _rot(rotation) @ mu_s
+        t = c_dst[0] - scale * _rot(rotation) @ c_src[0]
         return cls(scale, rotation, (float(t[0]), float(t[1])))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
@@ -68,6 +56,52 @@ class SimilarityTransform:
 def _rot(theta: float) -> np.ndarray:
     c, s = np.cos(theta), np.sin(theta)
     return np.array([[c, -s], [s, c]])
+
+
+def _check_weights(weights, n: int) -> np.ndarray | None:
+    """Per-point weights normalised to sum 1 (None stays None), or :class:`ShapeError`."""
+    if weights is None:
+        return None
+    try:
+        w = np.asarray(weights, dtype=float)
+    except (TypeError, ValueError):
+        raise ShapeError("weights must be numbers") from None
+    if w.shape != (n,) or not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+        raise ShapeError("weights must be finite, non-negative, one per point, not all zero")
+    return w / w.sum()
+
+
+_COMPLEX = np.array([1.0, 1j])
+
+
+def similarity_params(src: np.ndarray, dst: np.ndarray, idx=None, *,
+                      weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Batched least-squares similarity ``p ↦ z·(p − c_src) + c_dst`` (complex ``z``, Umeyama) mapping
+    ``src[..., idx, :]`` onto ``dst[..., idx, :]`` (leading dimensions broadcast; ``weights`` sum to 1, per point)."""
+    a = src if idx is None else src[..., idx, :]
+    b = dst if idx is None else dst[..., idx, :]
+    if weights is None:
+        ca, cb = a.mean(axis=-2, keepdims=True), b.mean(axis=-2, keepdims=True)
+    else:
+        ca, cb = (weights @ a)[..., None, :], (weights @ b)[..., None, :]
+    za = (a - ca) @ _COMPLEX
+    zb = (b - cb) @ _COMPLEX
+    w = 1.0 if weights is None else weights
+    den = (w * (za.real ** 2 + za.imag ** 2)).sum(axis=-1)
+    if np.any(den < 1e-18):
+        raise ShapeError("cannot estimate a similarity from coincident points")
+    return (w * np.conj(za) * zb).sum(axis=-1) / den, ca, cb
+
+
+def apply_similarity(points: np.ndarray, z, c_src, c_dst) -> np.ndarray:
+    """Apply parameters from :func:`similarity_params` to ``points`` (same leading dimensions)."""
+    zp = np.asarray(z)[..., None] * ((points - c_src) @ _COMPLEX)
+    return np.stack([zp.real, zp.imag], axis=-1) + c_dst
+
+
+def align_batch(src: np.ndarray, dst: np.ndarray, idx=None) -> np.ndarray:
+    """``src`` shapes ``(..., n, 2)`` moved onto ``dst`` by the similarity estimated on points ``idx`` (all: None)."""
+    return apply_similarity(src, *similarity_params(src, dst, idx))
 
 
 def normalise_shape(shape: np.ndarray) -> np.ndarray:
@@ -94,18 +128,6 @@ class ProcrustesResult:
     n_iterations: int
 
 
-def _align_all(shapes: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Every shape of ``(k, n, 2)`` moved onto ``target`` by its least-squares similarity (vectorised Umeyama)."""
-    c = np.array([1.0, 1j])
-    za = (shapes - shapes.mean(axis=1, keepdims=True)) @ c
-    zt = (target - target.mean(axis=0)) @ c
-    var = (np.abs(za) ** 2).sum(axis=1)
-    if (var < 1e-18).any():
-        raise ShapeError("cannot estimate a similarity from coincident points")
-    moved = ((np.conj(za) @ zt) / var)[:, None] * za
-    return np.stack([moved.real, moved.imag], axis=-1) + target.mean(axis=0)
-
-
 def generalised_procrustes(shapes: np.ndarray, *, tol: float = 1e-10, max_iter: int = 100) -> ProcrustesResult:
     """Align shapes to their iteratively re-estimated mean (centred, unit norm; rotation fixed by the first shape)."""
     shapes = np.asarray(shapes, dtype=float)
@@ -117,7 +139,7 @@ def generalised_procrustes(shapes: np.ndarray, *, tol: float = 1e-10, max_iter: 
     aligned = shapes.copy()
     it = 0
     for it in range(1, max_iter + 1):
-        aligned = _align_all(shapes, mean)
+        aligned = align_batch(shapes, mean)
         new_mean = aligned.mean(axis=0)
         # Re-anchor the new mean to the old: fixes rotation drift, then unit norm.
         new_mean = normalise_shape(align(new_mean, mean))

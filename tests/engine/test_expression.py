@@ -7,11 +7,11 @@ import pytest
 
 from engine.constants import EXPRESSIONS, N_EXPRESSIONS
 from engine.errors import MienError, ModelError, ShapeError
-from engine.expression import ExpressionModel, align_batch, default_model_path, load_default_expression_model
+from engine.expression import ExpressionModel, default_model_path, load_default_expression_model
 from engine.model_io import load_model, save_model
 from engine.scheme import load_scheme
 from engine.shapes_io import read_landmarks
-from engine.procrustes import SimilarityTransform
+from engine.procrustes import SimilarityTransform, align_batch
 
 SCHEME = load_scheme("face22")
 STABLE = list(SCHEME.stable)

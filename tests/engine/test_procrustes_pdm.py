@@ -3,7 +3,7 @@ import pytest
 
 from engine.errors import ModelError, ShapeError
 from engine.pdm import PointDistributionModel
-from engine.procrustes import SimilarityTransform, generalised_procrustes
+from engine.procrustes import SimilarityTransform, align_batch, generalised_procrustes, similarity_params
 
 
 def random_similarity(rng):
@@ -24,6 +24,37 @@ def test_inverse_and_compose(rng):
     np.testing.assert_allclose(t.inverse()(t(p)), p, atol=1e-9)
     np.testing.assert_allclose(t.compose(u)(p), t(u(p)), atol=1e-9)
     np.testing.assert_allclose(t.matrix @ np.r_[p[0], 1.0], np.r_[t(p[:1])[0], 1.0])
+
+
+def test_batch_alignment_recovers_known_transforms_on_chosen_points(rng):
+    """Each shape of a batch is a known similarity of the base plus noise off the alignment points: the batch
+    estimate, fitted on those points only, undoes it exactly there (and equals the one-shape estimator)."""
+    base = rng.normal(size=(12, 2))
+    idx = [0, 3, 4, 7, 9]
+    moves = [random_similarity(rng) for _ in range(6)]
+    shapes = np.stack([t(base) for t in moves])
+    off = np.setdiff1d(np.arange(12), idx)
+    shapes[:, off] += rng.normal(scale=5.0, size=(6, len(off), 2))
+    aligned = align_batch(shapes, base, idx)
+    np.testing.assert_allclose(aligned[:, idx], np.broadcast_to(base[idx], (6, len(idx), 2)), atol=1e-9)
+    for k, t in enumerate(moves):
+        np.testing.assert_allclose(aligned[k], t.inverse()(shapes[k]), atol=1e-9)
+        np.testing.assert_allclose(aligned[k], SimilarityTransform.estimate(shapes[k][idx], base[idx])(shapes[k]),
+                                   atol=1e-9)
+    with pytest.raises(ShapeError, match="coincident"):
+        similarity_params(np.ones((2, 12, 2)), base)
+
+
+def test_weighted_estimate_ignores_zero_weight_points_and_refuses_bad_weights(rng):
+    src = rng.normal(size=(10, 2))
+    t = random_similarity(rng)
+    dst = t(src)
+    dst[7:] += 50.0  # outliers with weight 0
+    est = SimilarityTransform.estimate(src, dst, weights=np.r_[np.ones(7), np.zeros(3)])
+    np.testing.assert_allclose(est(src[:7]), t(src[:7]), atol=1e-9)
+    for bad in (np.full(10, np.nan), -np.ones(10), np.zeros(10), np.ones(3), ["a"] * 10):
+        with pytest.raises(ShapeError, match="weights"):
+            SimilarityTransform.estimate(src, dst, weights=bad)
 
 
 def test_estimate_refuses_coincident_points():
