@@ -308,6 +308,7 @@ class ActiveShapeModel:
         pins = self._pins(pinned)
         results = []
         for start in self.initial_shapes(init):  # box and (when found) eye starts
+            check_in_image(start, image.shape, "the start shape (from the box or shape given)")
             if pins is not None:
                 start[pins[0]] = pins[1]
             if method == "classic":

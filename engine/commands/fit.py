@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from engine.errors import FitError, MienError
+from engine.errors import FitError, MienError, ShapeError
 from engine.validation import check_output_path
 
 HELP = "fit face landmarks to a photo with the Active Shape Model"
@@ -76,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
     image = read_image(args.image)
     try:
         result = model.fit(image, init, method=args.method)
-    except FitError as exc:
-        raise FitError(f"{args.image}: {exc}") from None
+    except (FitError, ShapeError) as exc:
+        raise type(exc)(f"{args.image}: {exc}") from None
     scheme = load_scheme(model.scheme)
     if args.output is not None:
         write_landmarks(args.output, result.shape, scheme)

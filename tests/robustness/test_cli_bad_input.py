@@ -148,6 +148,15 @@ def test_bad_shape_is_refused_naming_the_file(bad, tmp_path, capsys, cmd, name):
     assert leftovers(tmp_path) == []
 
 
+@pytest.mark.parametrize("box", ["100000,100000,50,50", "0,0,1e9,1e9", "-4000,10,80,80"])
+def test_fit_start_box_far_outside_the_photo_is_refused(bad, tmp_path, capsys, box):
+    rc, _, err = run_cli(capsys, ["fit", bad.face, f"--init-box={box}", "-o", tmp_path / "fit.pts"])
+    assert_refused(rc, err, bad.face, "start shape .* lies far outside the 327×410 image")
+    assert leftovers(tmp_path) == []
+    rc, _, err = run_cli(capsys, ["fit", bad.face, "--init-box", "60,80,200,200", "-o", tmp_path / "fit.pts"])
+    assert rc == 0, err  # a box on the photo still fits
+
+
 def test_duplicated_control_points_are_regularised(bad, tmp_path, capsys):
     """Two landmarks on one spot make the TPS system singular: the photo must still warp sensibly."""
     rc, _, err = run_cli(capsys, ["synth", bad.face, "--landmarks", bad.duplicated_shape, "-o", tmp_path / "dup.png"])
