@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from engine.constants import EXPRESSIONS, MAX_STRENGTH
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, SYNTHESIS_MODES
 from engine.errors import MienError, ShapeError
 
 
@@ -64,6 +65,13 @@ def check_output_path(path, what: str = "output") -> Path:
     return path
 
 
+def check_limit(limit: int | None, what: str = "--limit") -> int | None:
+    """A positive item count (or None for all) or :class:`MienError` (0 or a negative count selects nothing)."""
+    if limit is not None and limit < 1:
+        raise MienError(f"{what} {limit}: expected a positive number of items")
+    return limit
+
+
 def check_expression(expression: str) -> str:
     """Return a valid expression id or raise :class:`MienError` listing the valid ones."""
     if expression not in EXPRESSIONS:
@@ -80,3 +88,22 @@ def check_strength(strength: float, *, what: str = "strength") -> float:
     if not np.isfinite(s) or s < 0 or s > MAX_STRENGTH:
         raise MienError(f"{what} {strength!r} is outside 0 … {MAX_STRENGTH}")
     return s
+
+
+def check_targets(targets: Mapping[str, float]) -> dict[str, float]:
+    """Validate a ``{base expression: strength}`` blend and return it as a plain dict (empty = neutral)."""
+    if not isinstance(targets, Mapping):
+        raise MienError("targets must map base expressions (e.g. 'happy') to strengths")
+    out = {}
+    for name, s in targets.items():
+        if name not in BASE_EXPRESSIONS:
+            raise MienError(f"unknown base expression {name!r}; expected one of: {', '.join(BASE_EXPRESSIONS)}")
+        out[name] = check_strength(s, what=f"strength of {name}")
+    return out
+
+
+def check_mode(mode: str) -> str:
+    """Return a valid synthesis mode (``transfer``, ``paper``) or raise :class:`MienError` listing them."""
+    if mode not in SYNTHESIS_MODES:
+        raise MienError(f"unknown synthesis mode {mode!r}; expected one of: {', '.join(SYNTHESIS_MODES)}")
+    return mode

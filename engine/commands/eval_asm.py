@@ -24,8 +24,10 @@ def run(args: argparse.Namespace) -> int:
     from engine.commands.fit import load_asm
     from engine.progress import text_progress
 
+    from engine.validation import check_limit
+
     model = load_asm(args.model)
-    scores = evaluate_faces(model, args.folder, method=args.method, limit=args.limit,
+    scores = evaluate_faces(model, args.folder, method=args.method, limit=check_limit(args.limit),
                             progress=None if args.json else text_progress("eval-asm"))
     summary = summarise(scores)
     summary["method"] = args.method or model.methods[0]

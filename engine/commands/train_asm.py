@@ -24,10 +24,13 @@ def run(args: argparse.Namespace) -> int:
     from engine.dataset import labelled_images
     from engine.progress import text_progress
 
-    from engine.validation import check_output_path
+    from engine.errors import DatasetError
+    from engine.validation import check_limit, check_output_path
 
     check_output_path(args.output, "model output")
-    items = labelled_images(args.dataset)[: args.limit]
+    items = labelled_images(args.dataset)[: check_limit(args.limit)]
+    if len(items) < 2:
+        raise DatasetError(f"{args.dataset}: {len(items)} labelled photo; an ASM needs at least two")
     t0 = time.perf_counter()
     model = ActiveShapeModel.from_images(items, scheme=args.scheme, progress=text_progress("train-asm"),
                                          refine=not args.classic_only)

@@ -315,6 +315,26 @@ def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys
     assert np.linalg.norm(target - neutral, axis=1)[48:68].mean() > 0.5
 
 
+FLAT_CASES = {"one-photo": "1 labelled photo; an ASM needs at least two", "empty": "no image \\+ landmark file pairs",
+              "limit-0": "--limit 0: expected a positive", "limit-negative": "--limit -1: expected a positive"}
+
+
+@pytest.mark.parametrize("cmd,case", [(c, k) for c in ("train-asm", "eval-asm") for k in FLAT_CASES
+                                      if (c, k) != ("eval-asm", "one-photo")])  # one photo is a valid test set
+def test_flat_folder_too_small_is_refused(bad, tmp_path, capsys, cmd, case):
+    reason = FLAT_CASES[case]
+    folder = tmp_path / "empty" if case == "empty" else bad.folder_with("good")
+    folder.mkdir(exist_ok=True)
+    args = [cmd, folder] + (["-o", tmp_path / "asm.npz"] if cmd == "train-asm" else [])
+    args += {"limit-0": ["--limit", "0"], "limit-negative": ["--limit=-1"]}.get(case, [])
+    rc, _, err = run_cli(capsys, args)
+    line = error_line(err)
+    assert rc == 2 and re.search(reason, line), line
+    if case in ("one-photo", "empty"):
+        assert str(folder) in line
+    assert leftovers(tmp_path) == ([] if case != "empty" else ["empty"])
+
+
 def test_eval_expressions_handles_a_person_without_neutral(bad, capsys):
     rc, out, err = run_cli(capsys, ["eval-expressions", bad.datasets["person-without-neutral"], "--json"])
     assert rc == 0, err
