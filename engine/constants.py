@@ -12,6 +12,8 @@ N_EXPRESSIONS: Final = len(EXPRESSIONS)
 #: Strength of each intensity on the Lagrange interpolation axis.
 STRENGTH_OF: Final = {"neutral": 0.0, "moderate": 0.5, "extreme": 1.0}
 MAX_STRENGTH: Final = 1.5
+#: How a target shape is made: keep the observed shape and move it (default), or rebuild it from the HOSVD (paper).
+SYNTHESIS_MODES: Final = ("transfer", "paper")
 
 DEFAULT_SCHEME: Final = "face78"
 PDM_VARIANCE_KEPT: Final = 0.98

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import resources
-from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, N_EXPRESSIONS, NEUTRAL, PDM_CLAMP_SIGMAS
+from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL, PDM_CLAMP_SIGMAS
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, ShapeError
 from engine.hosvd import mode_n_product, truncated_hosvd
@@ -42,10 +42,9 @@ from engine.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.strength import lagrange_weights
-from engine.validation import check_expression, check_nondegenerate, check_shape, check_strength
+from engine.validation import check_expression, check_mode, check_nondegenerate, check_shape, check_targets
 
 KIND = "expression"
-MODES = ("transfer", "paper")
 DEFAULT_OPTIONS = {
     "person_rank": 8,  # rank of the person mode (≤ n_people)
     "expression_rank": N_EXPRESSIONS,
@@ -525,8 +524,8 @@ class ExpressionModel:
 
     def _check_input(self, shape, expression: str) -> np.ndarray:
         check_expression(expression)
-        arr = np.asarray(shape, dtype=float) if not isinstance(shape, np.ndarray) else shape
-        if arr.ndim == 2 and arr.shape[0] != self.n_points and self._scheme.can_derive_from(arr.shape[0]):
+        arr = check_shape(shape, allow_nan=True, what=f"{self.scheme} shape")
+        if arr.shape[0] != self.n_points and self._scheme.can_derive_from(arr.shape[0]):
             arr = self._scheme.coerce(arr)[0]
         arr = check_shape(arr, self.n_points, what=f"{self.scheme} shape")
         return check_nondegenerate(arr)
@@ -559,7 +558,7 @@ class ExpressionModel:
     def rebuild(self, shape: np.ndarray, expression: str, mode: str = "paper") -> np.ndarray:
         """All 13 shapes ``(13, n_points, 2)`` of the person in ``shape`` (showing ``expression``), in its frame."""
         shape = self._check_input(shape, expression)
-        mode = _check_mode(mode)
+        mode = check_mode(mode)
         x, (z, ca, cb) = self._normalise(shape)
         out = self._model_frame_all(x, EXPR_INDEX[expression], mode).reshape(N_EXPRESSIONS, -1, 2)
         return apply_similarity(out, 1.0 / z, cb, ca)
@@ -572,14 +571,10 @@ class ExpressionModel:
         displacements add up. Strengths above 1 extrapolate, then the PDM clamp keeps the shape plausible.
         """
         shape = self._check_input(shape, source)
-        mode = _check_mode(mode)
-        if not isinstance(targets, Mapping):  # an empty blend is the person's neutral face
-            raise MienError("targets must map base expressions (e.g. 'happy') to strengths")
+        mode = check_mode(mode)
         weights = []
-        for base, s in targets.items():
-            if base not in BASE_EXPRESSIONS:
-                raise MienError(f"unknown base expression {base!r}; expected one of: {', '.join(BASE_EXPRESSIONS)}")
-            _, wm, wf = lagrange_weights(check_strength(s, what=f"strength of {base}"))
+        for base, s in check_targets(targets).items():  # an empty blend is the person's neutral face
+            _, wm, wf = lagrange_weights(s)
             weights.append((EXPR_INDEX[f"{base}-moderate"], wm, EXPR_INDEX[f"{base}-extreme"], wf))
         x, params = self._normalise(shape)
         e = EXPR_INDEX[source]
@@ -695,12 +690,6 @@ class ExpressionModel:
             raise ModelError(f"{path}: prior covariance is not positive definite (tampered or corrupt)") from None
         return cls(str(meta["scheme"]), people, imputed, pdm, ref, fmean, basis, offsets, core, up, ue, uf, mu, cov,
                    noise, dev, reg, idx.astype(int), dict(meta.get("info", {})))
-
-
-def _check_mode(mode: str) -> str:
-    if mode not in MODES:
-        raise MienError(f"unknown synthesis mode {mode!r}; expected one of: {', '.join(MODES)}")
-    return mode
 
 
 def default_model_path() -> Path:

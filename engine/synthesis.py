@@ -7,15 +7,16 @@ from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
 
-from engine.constants import BASE_EXPRESSIONS
+from engine.constants import SYNTHESIS_MODES
 from engine.errors import MienError
-from engine.validation import check_expression, check_in_image, check_nondegenerate, check_shape, check_strength
+from engine.validation import (check_expression, check_in_image, check_mode, check_nondegenerate, check_shape,
+                               check_targets)
 
 if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are heavy
     from engine.expression import ExpressionModel
     from engine.warp import WarpResult
 
-MODES = ("transfer", "paper")
+MODES = SYNTHESIS_MODES
 
 
 @dataclass(frozen=True)
@@ -28,16 +29,6 @@ class SynthesisResult:
     warp: "WarpResult"
 
 
-def check_targets(targets: Mapping[str, float]) -> dict[str, float]:
-    """Validate a ``{base expression: strength}`` blend and return it as a plain dict."""
-    out = {}
-    for name, s in dict(targets).items():
-        if name not in BASE_EXPRESSIONS:
-            raise MienError(f"unknown expression {name!r} to synthesise; expected one of: {', '.join(BASE_EXPRESSIONS)}")
-        out[name] = check_strength(s, what=f"strength of {name}")
-    return out
-
-
 def _check_inputs(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel", source: str, mode: str) -> np.ndarray:
     if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or min(image.shape[:2]) < 1:
         raise MienError("image must be a non-empty 2-D (grey) or 3-D (colour) array")
@@ -47,8 +38,7 @@ def _check_inputs(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel"
     shape = check_shape(shape, scheme.n_points, what="source shape")
     check_nondegenerate(shape, "source shape")
     check_expression(source)
-    if mode not in MODES:
-        raise MienError(f"unknown mode {mode!r}; expected one of: {', '.join(MODES)}")
+    check_mode(mode)
     return check_in_image(shape, image.shape, "source shape")
 
 

@@ -228,6 +228,9 @@ def test_bad_inputs_raise_clear_errors(truth, complete):
         model.target_shape(nan, "neutral", {"happy": 1.0})
     with pytest.raises(ShapeError, match="21 points"):
         model.rebuild(shape[:21], "neutral")
+    for not_a_shape in ("abc", [[1.0, 2.0], [3.0]], np.zeros((2, 22, 2))):
+        with pytest.raises(ShapeError):
+            model.target_shape(not_a_shape, "neutral", {"happy": 1.0})
     with pytest.raises(ShapeError, match="coincide"):
         model.target_shape(np.ones((22, 2)), "neutral", {"happy": 1.0})
     with pytest.raises(MienError, match="unknown expression-model option"):
