@@ -20,6 +20,8 @@ def check_shape(shape, n_points: int | None = None, *, allow_nan: bool = False, 
         raise ShapeError(f"{what} is not a numeric array") from None
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise ShapeError(f"{what} must be an (n_points, 2) array of (x, y), got shape {arr.shape}")
+    if arr.shape[0] == 0:
+        raise ShapeError(f"{what} has no points")
     if n_points is not None and arr.shape[0] != n_points:
         raise ShapeError(f"{what} has {arr.shape[0]} points, expected {n_points}")
     if np.isinf(arr).any():
@@ -32,6 +34,8 @@ def check_shape(shape, n_points: int | None = None, *, allow_nan: bool = False, 
 
 def check_nondegenerate(shape: np.ndarray, what: str = "shape") -> np.ndarray:
     """Raise :class:`ShapeError` if the points are (nearly) all equal or all collinear."""
+    if len(shape) < 3:
+        raise ShapeError(f"{what} is degenerate: {len(shape)} points span no area")
     centred = shape - shape.mean(axis=0)
     s = np.linalg.svd(centred, compute_uv=False)
     if s[0] < 1e-9:

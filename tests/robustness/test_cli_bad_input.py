@@ -173,19 +173,23 @@ def test_duplicated_control_points_are_regularised(bad, tmp_path, capsys):
     assert np.abs(dup - clean)[~away].mean() < 6.0  # the face looks like the clean render
 
 
-def test_duplicated_points_in_the_rbf_and_warp(bad):
+@pytest.mark.parametrize("offset", [0.0, 1e-9, 1e-5])
+def test_duplicated_points_in_the_rbf_and_warp(bad, offset):
+    """Coinciding (or nearly coinciding) control points sent to two places: finite, moderate, photo preserved."""
     from engine.rbf import RBFTransform
     from engine.warp import warp_image
 
     src = bad.face_shape.copy()
-    src[31] = src[30]
+    src[31] = src[30] + offset
     dst = src.copy()
     dst[31] += (3.0, 2.0)  # the same source point asked to go to two places
     for kernel in ("tps", "gaussian", "wendland"):
         tf = RBFTransform.estimate(src, dst, kernel=kernel)
-        moved = tf(src)
+        grid = np.mgrid[0:bad.face_image.shape[1]:7, 0:bad.face_image.shape[0]:7].reshape(2, -1).T.astype(float)
+        moved = tf(grid)
         assert np.isfinite(moved).all()
-        assert np.abs(moved - dst).max() < 10.0
+        assert np.abs(moved - grid).max() < 10.0  # no point of the photo is thrown far away
+        assert np.abs(tf(src) - dst).max() < 3.0
     result = warp_image(bad.face_image, src, dst, exact=True)
     assert np.isfinite(result.image.astype(float)).all()
     assert np.abs(result.image.astype(float) - bad.face_image).mean() < 3.0

@@ -176,3 +176,48 @@ def test_mutated_model_bytes_give_a_model_or_model_error(tmp_path, small_model, 
         assert str(path) in str(exc)
         return
     assert meta["kind"] == "pdm" and all(isinstance(a, np.ndarray) and a.dtype != object for a in arrays.values())
+
+
+NAMES = st.sampled_from(["neutral", "happy-extreme", "sad-moderate", "grumpy", "Happy", "neutral.copy", ".hidden", ""])
+EXTS = st.sampled_from([".pts", ".ljson", ".csv", ".jpg", ".txt", ""])
+CONTENT = st.one_of(st.sampled_from(["version: 1\nn_points: 3\n{\n1 2\n3 4\n5 6\n}\n", "x,y\n1,2\n", "{}", "",
+                                     "version: 1\nn_points: 68\n{\n" + "1 1\n" * 68 + "}\n"]),
+                    st.text(max_size=60))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.sampled_from(["p0", "p1", "P 2", "..", "é"]), NAMES, EXTS, CONTENT), max_size=8))
+def test_dataset_scan_and_load_give_data_or_mien_error(tmp_path_factory, files):
+    """Random person folders of random files: Dataset.open, check_trainable and shape_tensor never crash."""
+    from engine.dataset import Dataset
+    from engine.errors import MienError
+
+    root = tmp_path_factory.mktemp("ds")
+    for person, name, ext, content in files:
+        folder = root / person
+        folder.mkdir(exist_ok=True)
+        if name + ext:
+            (folder / f"{name}{ext}").write_text(content, encoding="utf-8")
+    try:
+        ds = Dataset.open(root)
+        tensor, observed, people = ds.shape_tensor()
+        ds.check_trainable()
+    except MienError:
+        return
+    assert tensor.shape[:2] == observed.shape and np.isfinite(tensor[observed]).all()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.one_of(
+    st.lists(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=0, max_size=3), max_size=6),
+    st.lists(st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3)), min_size=0, max_size=6),
+    st.sampled_from(["abc", None, 3.0, [[1, "x"]], [[[1, 2]]], np.zeros((0, 2)), np.zeros((2, 2)), [[1, 2], [3, 5]]])))
+def test_shape_validation_gives_a_shape_or_shape_error(value):
+    from engine.errors import ShapeError
+    from engine.validation import check_nondegenerate, check_shape
+
+    try:
+        shape = check_nondegenerate(check_shape(value))
+    except ShapeError:
+        return
+    assert shape.dtype == np.float64 and shape.ndim == 2 and shape.shape[1] == 2 and np.isfinite(shape).all()
