@@ -34,13 +34,7 @@ class CocoItem:
 
 def skeleton(scheme: LandmarkScheme) -> list[list[int]]:
     """The scheme's contour edges as 1-based keypoint index pairs."""
-    edges = []
-    for c in scheme.contours:
-        idx = list(c.indices)
-        edges += [[a + 1, b + 1] for a, b in zip(idx, idx[1:])]
-        if c.closed and len(idx) > 2:
-            edges.append([idx[-1] + 1, idx[0] + 1])
-    return edges
+    return [[a + 1, b + 1] for a, b in scheme.edges()]
 
 
 def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:

@@ -214,6 +214,16 @@ class LandmarkScheme:
         flipped[:, 0] = width - 1 - flipped[:, 0]
         return flipped[list(self.mirror)]
 
+    def edges(self) -> list[tuple[int, int]]:
+        """The contours' segments as point index pairs (a closed contour of 3+ points also joins last to first)."""
+        out = []
+        for c in self.contours:
+            idx = list(c.indices)
+            out += list(zip(idx, idx[1:]))
+            if c.closed and len(idx) > 2:
+                out.append((idx[-1], idx[0]))
+        return out
+
     def contour_of(self) -> list[tuple[Contour, int] | None]:
         """For each point, the first contour holding it and its position there (None for free points)."""
         out: list[tuple[Contour, int] | None] = [None] * self.n_points

@@ -115,11 +115,7 @@ def format_ljson(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str
     labels, connectivity = [], []
     if scheme is not None and scheme.n_points == len(shape):
         labels = [{"label": k, "mask": list(v)} for k, v in scheme.groups.items()]
-        for c in scheme.contours:
-            idx = list(c.indices)
-            connectivity += [[a, b] for a, b in zip(idx, idx[1:])]
-            if c.closed and len(idx) > 2:
-                connectivity.append([idx[-1], idx[0]])
+        connectivity = [list(e) for e in scheme.edges()]
     if not labels:
         labels = [{"label": "all", "mask": list(range(len(shape)))}]
     return json.dumps({"version": 2, "labels": labels,

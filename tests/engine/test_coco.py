@@ -10,6 +10,7 @@ import pytest
 from engine.coco import CocoItem, coco_keypoints, read_coco, skeleton, write_coco
 from engine.errors import ParseError
 from engine.scheme import LandmarkScheme
+from engine.shapes_io import format_ljson
 
 TRIANGLE = LandmarkScheme.from_dict({
     "format": "mien-scheme", "format_version": 1, "name": "tri", "names": ["a", "b", "c", "d"],
@@ -49,3 +50,9 @@ def test_malformed_files_raise_parse_error(tmp_path, text):
     (tmp_path / "bad.json").write_text(text)
     with pytest.raises(ParseError, match="COCO"):
         read_coco(tmp_path / "bad.json")
+
+
+def test_ljson_connectivity_is_the_same_edges_zero_based():
+    shape = np.array([[1.0, 2.0], [5.0, 2.0], [4.0, 4.0], [3.0, 8.0]])
+    doc = json.loads(format_ljson(shape, TRIANGLE))
+    assert doc["landmarks"]["connectivity"] == [[0, 1], [1, 2], [2, 0], [2, 3]]
