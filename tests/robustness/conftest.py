@@ -8,6 +8,7 @@ from __future__ import annotations
 import io
 import json
 import pickle
+import shutil
 import struct
 import zipfile
 import zlib
@@ -373,5 +374,10 @@ def make_bad_files(root: Path) -> BadFiles:
     bad_shapes, dup = _make_shapes(root, shape, face.shape[:2])
     face78 = load_scheme("face78").coerce(shape)[0]
     good, datasets = _make_datasets(root, face78)
+    for name, (path, _) in bad_shapes.items():  # each bad shape file as one cell of an otherwise good dataset
+        ds = root / "datasets" / f"shape-{name}"
+        shutil.copytree(good, ds)
+        shutil.copy(path, ds / "p1" / "happy-extreme.pts")
+        datasets[f"shape-{name}"] = ds
     return BadFiles(root, root / "face.png", root / "face.pts", face, shape, bad_images, odd_images, bad_shapes, dup,
                     _make_models(root), good, datasets)

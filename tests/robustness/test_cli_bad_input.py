@@ -267,6 +267,16 @@ def test_atomic_write_onto_a_folder_is_a_mien_error(tmp_path):
 # ------------------------------------------------------------------------------------------------ datasets
 
 
+@pytest.mark.parametrize("name", [n for n in BAD_SHAPES if n != "far-outside.pts"])  # no photo to be outside of
+@pytest.mark.parametrize("cmd", ("train-expressions", "eval-expressions"))
+def test_bad_shape_in_a_dataset_is_refused_naming_the_file(bad, tmp_path, capsys, cmd, name):
+    root = bad.datasets[f"shape-{name}"]
+    args = [cmd, root] + (["-o", tmp_path / "model.npz"] if cmd == "train-expressions" else ["--json"])
+    rc, out, err = run_cli(capsys, args)
+    assert_refused(rc, err, root / "p1" / "happy-extreme.pts", bad.bad_shapes[name][1])
+    assert out == "" and leftovers(tmp_path) == []
+
+
 @pytest.mark.parametrize("name,reason,named", [
     ("nobody-angry", "nobody shows expression 'angry-moderate'", ""),
     ("bad-shape-file", "3 points", "p2/sad-extreme.pts"),
