@@ -141,10 +141,20 @@ def test_strengths_and_blends_follow_the_rebuilt_shapes(truth, complete):
     blend = model.target_shape(shape, "neutral", {"happy": 1.0, "surprise": 0.5}, clamp=False)
     summed = rebuilt[idx["happy-extreme"]] + rebuilt[idx["surprise-moderate"]] - rebuilt[0]
     np.testing.assert_allclose(blend, align_batch(summed, shape, STABLE), atol=1e-8)
-    # Exaggeration s = 1.5 runs and the clamp keeps it within the PDM limits.
-    big = model.target_shape(shape, "neutral", {"happy": 1.5, "surprise": 1.5, "angry": 1.5})
-    b, _ = model.pdm.fit(big)
-    assert np.all(np.abs(b) <= 3 * np.sqrt(model.pdm.eigenvalues) + 1e-6)
+    # Exaggeration s = 1.5 leaves the PDM's ±3√λ box (or the source's own |b|, if larger); the clamp puts back
+    # exactly the parameters beyond it, measured as Cootes defines b: tangent space of the aligned shape.
+    mean = model.pdm.mean.reshape(-1)
+
+    def params(y):
+        a = align_batch(y, model.pdm.mean).reshape(-1)
+        return model.pdm.components.T @ (a / (a @ mean) - mean)
+
+    limit = np.maximum(3 * np.sqrt(model.pdm.eigenvalues), np.abs(params(shape)))
+    blend = {"happy": 1.5, "surprise": 1.5, "angry": 1.5}
+    wild = params(model.target_shape(shape, "neutral", blend, clamp=False))
+    assert (np.abs(wild) > 1.5 * limit).any()  # the premise: the exaggeration does leave the box
+    np.testing.assert_allclose(params(model.target_shape(shape, "neutral", blend)), np.clip(wild, -limit, limit),
+                               atol=1e-9)
 
 
 def test_target_shape_is_in_the_image_frame_of_its_input(truth, complete):
