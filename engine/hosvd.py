@@ -16,23 +16,46 @@ import numpy as np
 from engine.errors import MienError
 
 
-def _check_mode(tensor: np.ndarray, mode: int) -> int:
-    if not -tensor.ndim <= mode < tensor.ndim:
-        raise MienError(f"mode {mode} out of range for a tensor of order {tensor.ndim}")
-    return mode % tensor.ndim
+def _check_mode(order: int, mode: int) -> int:
+    """``mode`` as an index 0 … order−1 (negative counts from the end), or :class:`MienError`."""
+    if not isinstance(mode, (int, np.integer)) or isinstance(mode, bool) or not -order <= mode < order:
+        raise MienError(f"mode {mode!r} out of range for a tensor of order {order}")
+    return int(mode) % order
+
+
+def _whole(value, what: str) -> int:
+    """``value`` as an int if it is a whole number (``3`` or ``3.0``), else :class:`MienError`."""
+    try:
+        out = int(value)
+    except (TypeError, ValueError, OverflowError):
+        raise MienError(f"{what} {value!r} is not a whole number") from None
+    if out != value:
+        raise MienError(f"{what} {value!r} is not a whole number")
+    return out
+
+
+def _as_tensor(tensor) -> np.ndarray:
+    """``tensor`` as a float64 array of at least one dimension with no empty mode, or :class:`MienError`."""
+    try:
+        arr = np.asarray(tensor, dtype=float)
+    except (TypeError, ValueError):
+        raise MienError("tensor is not a numeric array") from None
+    if arr.ndim < 1 or arr.size == 0:
+        raise MienError(f"tensor of shape {arr.shape} has no entries to decompose")
+    return arr
 
 
 def unfold(tensor: np.ndarray, mode: int) -> np.ndarray:
     """Mode-``mode`` unfolding: an ``(I_mode, ∏ other I)`` matrix whose columns are the mode-``mode`` fibres."""
     tensor = np.asarray(tensor)
-    mode = _check_mode(tensor, mode)
+    mode = _check_mode(tensor.ndim, mode)
     return np.moveaxis(tensor, mode, 0).reshape(tensor.shape[mode], -1)
 
 
 def fold(matrix: np.ndarray, mode: int, shape: Sequence[int]) -> np.ndarray:
     """Inverse of :func:`unfold`: rebuild the tensor of ``shape`` from its mode-``mode`` unfolding."""
     shape = tuple(int(s) for s in shape)
-    mode = mode % len(shape)
+    mode = _check_mode(len(shape), mode)
     moved = (shape[mode],) + shape[:mode] + shape[mode + 1:]
     matrix = np.asarray(matrix)
     if matrix.size != int(np.prod(shape)) or matrix.shape[0] != shape[mode]:
@@ -44,7 +67,7 @@ def mode_n_product(tensor: np.ndarray, matrix: np.ndarray, mode: int) -> np.ndar
     """``tensor ×_mode matrix``: replace each mode-``mode`` fibre ``f`` by ``matrix @ f``."""
     tensor = np.asarray(tensor)
     matrix = np.asarray(matrix)
-    mode = _check_mode(tensor, mode)
+    mode = _check_mode(tensor.ndim, mode)
     if matrix.ndim != 2 or matrix.shape[1] != tensor.shape[mode]:
         raise MienError(f"matrix {matrix.shape} does not match mode {mode} of size {tensor.shape[mode]}")
     return np.moveaxis(np.tensordot(matrix, tensor, axes=(1, mode)), 0, mode)
@@ -52,13 +75,13 @@ def mode_n_product(tensor: np.ndarray, matrix: np.ndarray, mode: int) -> np.ndar
 
 def hosvd(tensor: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     """Full HOSVD: ``(core, factors)`` with ``tensor == reconstruct(core, factors)``; factor ``n`` is ``I_n × r_n``."""
-    tensor = np.asarray(tensor, dtype=float)
+    tensor = _as_tensor(tensor)
     return truncated_hosvd(tensor, [min(s, int(np.prod(tensor.shape)) // s) for s in tensor.shape])
 
 
 def truncated_hosvd(tensor: np.ndarray, ranks: Sequence[int | None]) -> tuple[np.ndarray, list[np.ndarray]]:
     """HOSVD keeping ``ranks[n]`` leading singular vectors per mode (None = full rank of that unfolding)."""
-    tensor = np.asarray(tensor, dtype=float)
+    tensor = _as_tensor(tensor)
     if len(ranks) != tensor.ndim:
         raise MienError(f"need {tensor.ndim} ranks, got {len(ranks)}")
     if not np.isfinite(tensor).all():
@@ -67,7 +90,7 @@ def truncated_hosvd(tensor: np.ndarray, ranks: Sequence[int | None]) -> tuple[np
     for n, r in enumerate(ranks):
         mat = unfold(tensor, n)
         full = min(mat.shape)
-        r = full if r is None else int(r)
+        r = full if r is None else _whole(r, f"rank for mode {n}")
         if not 1 <= r <= full:
             raise MienError(f"rank {r} for mode {n} must be within 1 … {full}")
         factors.append(_leading_left_singular_vectors(mat, r))

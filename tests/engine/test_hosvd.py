@@ -34,6 +34,23 @@ def test_fold_inverts_unfold(rng):
         np.testing.assert_array_equal(fold(unfold(a, n), n, a.shape), a)
     with pytest.raises(MienError):
         fold(np.zeros((3, 7)), 0, (3, 4, 5))
+    # A mode past the order is refused, not wrapped round (fold(…, 3, …) silently meant mode 0).
+    for bad in (3, -4, 1.0, "1"):
+        with pytest.raises(MienError, match="mode"):
+            fold(unfold(a, 0), bad, a.shape)
+        with pytest.raises(MienError, match="mode"):
+            unfold(a, bad)
+
+
+def test_bad_tensors_and_ranks_raise_mien_errors():
+    for bad in (np.zeros((0, 3, 2)), [["a", "b"]], 3.0):
+        with pytest.raises(MienError, match="tensor"):
+            hosvd(bad)
+    with pytest.raises(MienError, match="whole number"):
+        truncated_hosvd(np.ones((2, 3)), ["a", None])
+    with pytest.raises(MienError, match="whole number"):
+        truncated_hosvd(np.ones((2, 3)), [1.5, None])
+    assert truncated_hosvd(np.ones((2, 3)), [1.0, None])[0].shape == (1, 2)  # mode 1: full rank min(3, 2)
 
 
 def test_mode_product_matches_unfolding_identity(rng):
