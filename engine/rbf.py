@@ -79,12 +79,17 @@ def _gaussian_dphi(r2: np.ndarray, h: float) -> np.ndarray:
     return _gaussian_phi(r2, h) * (-1.0 / (h * h))
 
 
-def _wendland_phi(r2: np.ndarray, h: float) -> np.ndarray:
-    # Wendland C² function ψ_{3,1}: (1 − q)⁴₊ (4q + 1), q = r / h; positive definite in ℝ² (and ℝ³).
+def _wendland_q(r2: np.ndarray, h: float) -> np.ndarray:
+    """``q = min(r / h, 1)`` for the Wendland kernel, in place on ``r2``."""
     np.maximum(r2, 0.0, out=r2)
     q = np.sqrt(r2, out=r2)
     q *= 1.0 / h
-    np.minimum(q, 1.0, out=q)
+    return np.minimum(q, 1.0, out=q)
+
+
+def _wendland_phi(r2: np.ndarray, h: float) -> np.ndarray:
+    # Wendland C² function ψ_{3,1}: (1 − q)⁴₊ (4q + 1), q = r / h; positive definite in ℝ² (and ℝ³).
+    q = _wendland_q(r2, h)
     t = 1.0 - q
     t *= t
     t *= t
@@ -96,11 +101,7 @@ def _wendland_phi(r2: np.ndarray, h: float) -> np.ndarray:
 
 def _wendland_dphi(r2: np.ndarray, h: float) -> np.ndarray:
     # d/dr (1 − q)⁴(4q + 1) = −20 q (1 − q)³ / h, so φ'(r)/r = −20 (1 − q)³ / h².
-    np.maximum(r2, 0.0, out=r2)
-    q = np.sqrt(r2, out=r2)
-    q *= 1.0 / h
-    np.minimum(q, 1.0, out=q)
-    t = 1.0 - q
+    t = 1.0 - _wendland_q(r2, h)
     out = t * t
     out *= t
     out *= -20.0 / (h * h)
@@ -125,8 +126,9 @@ def get_kernel(name: str) -> Kernel:
         raise MienError(f"unknown RBF kernel {name!r}; expected one of: {', '.join(KERNELS)}") from None
 
 
-def squared_distances(points: np.ndarray, centres: np.ndarray, dtype=np.float64) -> np.ndarray:
-    """``(m, n)`` matrix of squared distances, by one matrix product (``|p|² − 2 p·c + |c|²``), clipped at 0."""
+def distance_factors(points: np.ndarray, centres: np.ndarray, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
+    """``(left (m, 4), right (4, n))`` with ``left @ right`` = the squared distances ``|p|² − 2 p·c + |c|²``
+    (callers that meet the same points many times keep ``left``)."""
     p = np.asarray(points, dtype=np.float64)
     c = np.asarray(centres, dtype=np.float64)
     left = np.empty((len(p), 4), dtype=dtype)
@@ -137,6 +139,12 @@ def squared_distances(points: np.ndarray, centres: np.ndarray, dtype=np.float64)
     right[:2] = -2.0 * c.T
     right[2] = 1.0
     right[3] = (c * c).sum(axis=1)
+    return left, right
+
+
+def squared_distances(points: np.ndarray, centres: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """``(m, n)`` matrix of squared distances, by one matrix product (``|p|² − 2 p·c + |c|²``), clipped at 0."""
+    left, right = distance_factors(points, centres, dtype)
     r2 = left @ right
     np.maximum(r2, 0.0, out=r2)
     return r2

@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from engine.errors import ImageError, MienError, ShapeError
-from engine.rbf import DEFAULT_KERNEL, RBFTransform, get_kernel, squared_distances
+from engine.rbf import DEFAULT_KERNEL, RBFTransform, distance_factors, get_kernel, squared_distances
 from engine.validation import check_shape
 
 #: Grid spacing (px) of the fast path's map nodes.
@@ -355,10 +355,7 @@ class Warper:
         u = (nodes - offset_n) / norm
         fixed_u = (self.fixed_points - offset_n) / norm
         cols = self._kernel.phi(squared_distances(u, fixed_u, np.float32), self.scale / norm) if len(fixed_u) else None
-        left = np.empty((len(u), 4), dtype=np.float32)  # [u, v, |u|², 1] so r² to new centres is one product
-        left[:, :2] = u
-        left[:, 2] = (u * u).sum(axis=1)
-        left[:, 3] = 1.0
+        left, _ = distance_factors(u, np.empty((0, 2)), np.float32)  # [u, v, |u|², 1]: r² to new centres, one product
         window = self._face.window(nodes)
         self._fast = _NodeCache(grid, u.astype(np.float32), left, cols,
                                 nodes.astype(np.float32).reshape(grid.ny, grid.nx, 2),
@@ -379,11 +376,7 @@ class Warper:
             else:
                 disp += cache.cols[:, idx[fixed_sel]] @ w[fixed_sel]
         if new_sel.any():
-            c = tform.normalised(tform.centres[new_sel])
-            right = np.empty((4, len(c)), dtype=np.float32)
-            right[:2] = -2.0 * c.T
-            right[2] = 1.0
-            right[3] = (c * c).sum(axis=1)
+            _, right = distance_factors(np.empty((0, 2)), tform.normalised(tform.centres[new_sel]), np.float32)
             r2 = cache.left @ right  # the kernels clamp r² ≥ 0 themselves
             disp += self._kernel.phi(r2, tform.scale / tform.norm) @ w[new_sel]
         disp *= np.float32(tform.norm)
