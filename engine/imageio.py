@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import cv2
@@ -33,13 +34,17 @@ def read_image(path: str | Path, *, max_pixels: int = MAX_IMAGE_PIXELS) -> np.nd
         raise ImageError(
             f"{path}: declared size {header[0]}×{header[1]} exceeds the limit of {max_pixels} pixels"
         )
+    truncated = _truncation(data)
+    if truncated:  # refused before decoding: libpng would print its own complaint on stderr
+        raise ImageError(f"{path}: not a readable image ({truncated})")
     flags = cv2.IMREAD_UNCHANGED
     try:
-        image = cv2.imdecode(buf, flags)
+        with _quiet_opencv():  # the reason goes into the one-line error, not into OpenCV's log lines
+            image = cv2.imdecode(buf, flags)
     except cv2.error as exc:
         raise ImageError(f"{path}: cannot decode image ({str(exc).strip().splitlines()[-1]})") from None
     if image is None or image.size == 0:
-        raise ImageError(f"{path}: not a readable image ({_why_undecodable(data)})")
+        raise ImageError(f"{path}: not a readable image (unknown format or corrupt data)")
     if image.shape[0] * image.shape[1] > max_pixels:
         raise ImageError(f"{path}: {image.shape[1]}×{image.shape[0]} exceeds the limit of {max_pixels} pixels")
     image = _apply_exif_orientation(data, image)
@@ -155,13 +160,23 @@ def _tiff_declared_size(data: bytes) -> tuple[int, int] | None:
     return (size[256], size[257]) if len(size) == 2 else None
 
 
-def _why_undecodable(data: bytes) -> str:
-    """The likeliest reason the decoder gave up: a truncated JPEG/PNG, or an unknown format / corrupt data."""
+def _truncation(data: bytes) -> str | None:
+    """Why a JPEG/PNG is visibly cut short (no end-of-image marker after the last scan / no IEND chunk), or None."""
     if data[:2] == b"\xff\xd8" and data.rfind(b"\xff\xd9") < data.rfind(b"\xff\xda"):
         return "truncated JPEG: the data ends before the end-of-image marker"
-    if data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-12:]:
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-4096:]:
         return "truncated PNG: the data ends before the IEND chunk"
-    return "unknown format or corrupt data"
+    return None
+
+
+@contextlib.contextmanager
+def _quiet_opencv():
+    """Silence OpenCV's own logging (codec warnings on stderr) for the duration."""
+    previous = cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        cv2.utils.logging.setLogLevel(previous)
 
 
 def _apply_exif_orientation(data: bytes, image: np.ndarray) -> np.ndarray:

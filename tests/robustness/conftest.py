@@ -186,6 +186,10 @@ def _write_pts(path: Path, pts) -> Path:
     return path
 
 
+def _cut(data: bytes) -> bytes:
+    return data[: len(data) // 2]
+
+
 def _make_images(root: Path, face: np.ndarray) -> tuple[dict, dict]:
     d = root / "images"
     d.mkdir()
@@ -196,6 +200,9 @@ def _make_images(root: Path, face: np.ndarray) -> tuple[dict, dict]:
         "truncated.jpg": (jpeg_bytes(noise)[: len(jpeg_bytes(noise)) // 2], "truncated|corrupt|cannot decode"),
         "truncated.png": (png_bytes(noise)[: len(png_bytes(noise)) // 2], "truncated|corrupt|cannot decode"),
         "text.jpg": (b"this is a shopping list, not a photo\n", "not a readable image"),
+        "truncated.tiff": (_cut(cv2.imencode(".tiff", noise)[1].tobytes()), "not a readable image"),
+        "truncated.webp": (_cut(cv2.imencode(".webp", noise, [cv2.IMWRITE_WEBP_QUALITY, 80])[1].tobytes()),
+                           "not a readable image"),
         "bomb.png": (png_declaring(BOMB_SIDE, BOMB_SIDE), "exceeds the limit"),
         "bomb.jpg": (jpeg_declaring(BOMB_SIDE, BOMB_SIDE), "exceeds the limit"),
         "bomb.tiff": (tiff_declaring(BOMB_SIDE, BOMB_SIDE), "exceeds the limit"),

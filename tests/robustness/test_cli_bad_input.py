@@ -15,8 +15,8 @@ from engine.imageio import read_image, to_grey_float
 from engine.shapes_io import read_landmarks
 
 IMAGE_COMMANDS = ("synth", "fit", "eval-asm", "train-asm")
-BAD_IMAGES = ("zero-byte.jpg", "truncated.jpg", "truncated.png", "text.jpg", "bomb.png", "bomb.jpg", "bomb.tiff",
-              "bomb.webp", "bomb.bmp", "one-pixel.png")
+BAD_IMAGES = ("zero-byte.jpg", "truncated.jpg", "truncated.png", "truncated.tiff", "truncated.webp", "text.jpg",
+              "bomb.png", "bomb.jpg", "bomb.tiff", "bomb.webp", "bomb.bmp", "one-pixel.png")
 ODD_IMAGES = ("face-u16.png", "face-u16.tiff", "face-f32.tiff", "face-grey.png", "face-bgra.png", "face-exif6.jpg")
 BAD_SHAPES = ("wrong-count.pts", "nan.pts", "inf.pts", "all-equal.pts", "collinear.pts", "far-outside.pts")
 
@@ -39,7 +39,8 @@ def assert_refused(rc: int, err: str, names: Path, reason: str) -> None:
     assert rc == 2, err
     assert str(names) in line, line
     assert re.search(reason, line), line
-    assert "Traceback" not in err
+    others = [ln for ln in err.splitlines() if ln != line]  # only progress bars besides the error (no codec logs)
+    assert all(re.match(r"^[a-z-]+ \[[# ]+\] ", ln) for ln in others), err
 
 
 def command_for(cmd: str, bad, out: Path, *, image: Path | None = None, shape: Path | None = None,
@@ -63,10 +64,10 @@ def leftovers(out: Path) -> list[str]:
 
 @pytest.mark.parametrize("name", BAD_IMAGES)
 @pytest.mark.parametrize("cmd", IMAGE_COMMANDS)
-def test_bad_image_is_refused_naming_the_file(bad, tmp_path, capsys, cmd, name):
+def test_bad_image_is_refused_naming_the_file(bad, tmp_path, capfd, cmd, name):
     path, reason = bad.bad_images[name]
     args = command_for(cmd, bad, tmp_path, image=path)
-    rc, _, err = run_cli(capsys, args)
+    rc, _, err = run_cli(capfd, args)  # file-descriptor capture: also what OpenCV/libpng print from C
     named = path if cmd in ("synth", "fit") else Path(args[1]) / f"a{path.suffix}"
     if name == "one-pixel.png" and cmd != "fit":  # the image is valid; its landmarks cannot be on it
         named = bad.face_pts if cmd == "synth" else Path(args[1]) / "a.pts"
