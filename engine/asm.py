@@ -23,7 +23,7 @@ from engine.detect import FaceDetection, detect_face
 from engine.errors import FitError, ModelError, ShapeError
 from engine.frame import FaceFrame
 from engine.imageio import read_image, to_grey_float
-from engine.model_io import load_model, require, save_model
+from engine.model_io import load_model, meta_info, require, save_model
 from engine.pdm import PointDistributionModel
 from engine.procrustes import SimilarityTransform
 from engine.profiles import ProfileModel, profile_windows, profiles_at, tangents
@@ -489,7 +489,7 @@ class ActiveShapeModel:
             raise ModelError(f"{path}: scheme {sch.name!r} has {sch.n_points} points, the model {n}")
         return cls(sch.name, pdm, FaceFrame(reference, (int(size[0]), int(size[1]))), profiles, refiner,
                    require(arrays, path, "box_map", (4,)), require(arrays, path, "eye_map", (4,)),
-                   bool(meta.get("use_eyes")), require(arrays, path, "fallback_box", (3,)), dict(meta.get("info", {})))
+                   bool(meta.get("use_eyes")), require(arrays, path, "fallback_box", (3,)), meta_info(meta, path))
 
 
 # ----------------------------------------------------------------------------------------------------------------

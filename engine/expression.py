@@ -36,7 +36,7 @@ from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL, PDM_CLAMP_SIGM
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, ShapeError
 from engine.hosvd import mode_n_product, truncated_hosvd
-from engine.model_io import load_model, require, require_scheme, save_model
+from engine.model_io import load_model, meta_info, require, require_scheme, save_model
 from engine.pdm import PointDistributionModel
 from engine.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
@@ -696,7 +696,7 @@ class ExpressionModel:
         except np.linalg.LinAlgError:
             raise ModelError(f"{path}: prior covariance is not positive definite (tampered or corrupt)") from None
         return cls(str(meta["scheme"]), people, imputed, pdm, ref, fmean, basis, offsets, core, up, ue, uf, mu, cov,
-                   noise, dev, reg, idx.astype(int), dict(meta.get("info", {})))
+                   noise, dev, reg, idx.astype(int), meta_info(meta, path))
 
 
 def default_model_path() -> Path:

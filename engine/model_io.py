@@ -92,6 +92,14 @@ def _check_declared_sizes(data: bytes, path, max_bytes: int) -> None:
                     raise ModelError(f"{path}: array {info.filename!r} declares shape {shape}, more data than it holds")
 
 
+def meta_info(meta: dict, path) -> dict:
+    """The free-form ``info`` record of a model's metadata (a JSON object, or refused as tampered)."""
+    info = meta.get("info", {})
+    if not isinstance(info, dict):
+        raise ModelError(f"{path}: metadata 'info' must be a JSON object, got {type(info).__name__}")
+    return dict(info)
+
+
 def require_scheme(meta: dict, path, n_points: int):
     """The bundled scheme a model's metadata names, checked to have the model's point count."""
     from engine.errors import SchemeError

@@ -198,7 +198,7 @@ def test_duplicated_points_in_the_rbf_and_warp(bad, offset):
 
 # ------------------------------------------------------------------------------------------------ model files
 
-MODEL_CASES = ("future-version", "other-scheme", "unknown-scheme", "other-kind", "nan-array", "wrong-shape",
+MODEL_CASES = ("future-version", "other-scheme", "unknown-scheme", "other-kind", "info-not-object", "nan-array", "wrong-shape",
                "missing-array", "meta-not-object", "meta-garbage", "truncated", "bit-rot", "pickle", "empty",
                "allocation-bomb")
 

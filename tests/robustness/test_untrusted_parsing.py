@@ -221,3 +221,32 @@ def test_shape_validation_gives_a_shape_or_shape_error(value):
     except ShapeError:
         return
     assert shape.dtype == np.float64 and shape.ndim == 2 and shape.shape[1] == 2 and np.isfinite(shape).all()
+
+
+@pytest.fixture(scope="module")
+def bundled_contents():
+    from bad_files import read_npz
+
+    return {kind: read_npz(resources.path("models", name))
+            for kind, name in (("expression", "expressions-face78.npz"), ("asm", "asm-face78.npz"))}
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(["expression", "expression", "expression", "asm"]), st.data())
+def test_edited_model_metadata_gives_a_model_or_model_error(tmp_path, bundled_contents, kind, data):
+    """Any metadata value replaced by any JSON value: the loader answers with a model or a ModelError."""
+    from bad_files import write_npz
+    from engine.asm import ActiveShapeModel
+    from engine.expression import ExpressionModel
+
+    meta, arrays = bundled_contents[kind]
+    meta = json.loads(json.dumps(meta))
+    for key in data.draw(st.lists(st.sampled_from(sorted(meta)), min_size=1, max_size=3, unique=True)):
+        meta[key] = data.draw(JSON_VALUES)
+    path = write_npz(tmp_path / "edited.npz", meta, arrays)
+    try:
+        model = (ExpressionModel if kind == "expression" else ActiveShapeModel).load(path)
+    except ModelError as exc:
+        assert str(path) in str(exc)
+        return
+    assert model.pdm.n_points == 78
