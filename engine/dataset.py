@@ -46,6 +46,11 @@ class Dataset:
         """Sorted person ids."""
         return sorted({p for p, _ in self.samples})
 
+    @property
+    def labelled_people(self) -> list[str]:
+        """Sorted ids of the people with at least one landmark file (a folder of photos alone trains nothing)."""
+        return sorted({p for (p, _), s in self.samples.items() if s.landmarks is not None})
+
     def expressions_of(self, person: str) -> list[str]:
         """Expression ids present for ``person``, in canonical order."""
         return [e for e in EXPRESSIONS if (person, e) in self.samples]
@@ -63,8 +68,9 @@ class Dataset:
         return load_shape(s.landmarks, self.scheme, allow_missing=allow_missing)
 
     def shape_tensor(self) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """All shapes as ``(n_people, 13, n_points, 2)`` (NaN where missing), the observed mask and the people."""
-        people = self.people
+        """All shapes as ``(n_people, 13, n_points, 2)`` (NaN where missing), the observed mask and the people
+        (those with landmarks)."""
+        people = self.labelled_people
         tensor = np.full((len(people), len(EXPRESSIONS), self.scheme.n_points, 2), np.nan)
         observed = np.zeros((len(people), len(EXPRESSIONS)), dtype=bool)
         for i, p in enumerate(people):
@@ -134,7 +140,7 @@ class Dataset:
 
     def check_trainable(self, *, min_people: int = 2) -> None:
         """Raise :class:`DatasetError` if the data cannot train an expression model."""
-        people = self.people
+        people = self.labelled_people
         if len(people) < min_people:
             raise DatasetError(f"{self.root}: {len(people)} people with landmarks; at least {min_people} are needed")
         for e in EXPRESSIONS:

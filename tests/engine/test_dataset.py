@@ -48,3 +48,16 @@ def test_ckplus_layout(ckplus):
     assert len(ds.expressions_of("S011")) == len(EXPRESSIONS)
     assert sum(1 for _ in ds.samples) == 420
     ds.check_trainable()
+
+
+def test_people_with_photos_only_are_left_out_of_training(tmp_path, rng):
+    """A person folder holding a photo and no landmarks (not labelled yet) made training fail with NaN in the HOSVD."""
+    write_person(tmp_path, "A", ["neutral"], rng)
+    (tmp_path / "B").mkdir()
+    (tmp_path / "B" / "neutral.jpg").write_bytes(b"")
+    ds = Dataset.open(tmp_path)
+    assert ds.people == ["A", "B"] and ds.labelled_people == ["A"]
+    tensor, observed, people = ds.shape_tensor()
+    assert people == ["A"] and tensor.shape[0] == 1 and observed.all(axis=1).tolist() == [False]
+    with pytest.raises(DatasetError, match="1 people with landmarks"):
+        ds.check_trainable()
