@@ -223,19 +223,22 @@ class RBFTransform:
         dst = check_shape(dst, len(src), what="target points")
         if len(src) == 0:
             raise ShapeError("an RBF transform needs at least one control point")
-        regularisation = float(regularisation)
+        regularisation = _number(regularisation, "regularisation")
         if not np.isfinite(regularisation) or regularisation < 0:
             raise MienError(f"regularisation must be a finite number ≥ 0, got {regularisation!r}")
         if frame is None:
             offset = src.mean(axis=0)
             norm = float(np.sqrt(((src - offset) ** 2).sum(axis=1).mean()))
         else:
-            offset, norm = np.asarray(frame[0], dtype=float).reshape(2), float(frame[1])
+            try:
+                offset, norm = np.asarray(frame[0], dtype=float).reshape(2), float(frame[1])
+            except (TypeError, ValueError, IndexError):
+                raise MienError(f"frame must be (offset (x, y), norm), got {frame!r}") from None
         if not np.isfinite(norm) or norm <= 1e-12:
             norm = 1.0
         if scale is None:
             scale = _default_scale(k, src, norm)
-        scale = float(scale)
+        scale = _number(scale, "scale")
         if k.uses_scale and (not np.isfinite(scale) or scale <= 0):
             raise MienError(f"the {kernel} kernel needs a positive scale, got {scale!r}")
 
@@ -264,7 +267,7 @@ class RBFTransform:
 
     def displacement(self, points, *, dtype=np.float64, chunk: int = CHUNK_POINTS) -> np.ndarray:
         """``d(points)`` in pixels, (m, 2), evaluated in chunks; ``dtype=np.float32`` halves time and memory."""
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        pts = _points(points)
         out = np.empty((len(pts), 2), dtype=dtype)
         k = get_kernel(self.kernel)
         c = self.normalised(self.centres)
@@ -283,12 +286,12 @@ class RBFTransform:
 
     def __call__(self, points) -> np.ndarray:
         """Map ``(m, 2)`` points (float64)."""
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        pts = _points(points)
         return pts + self.displacement(pts)
 
     def jacobian(self, points) -> np.ndarray:
         """``(m, 2, 2)`` Jacobians ``∂(map)_i/∂x_j`` at ``points`` (analytic; the identity adds 1 on the diagonal)."""
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        pts = _points(points)
         k = get_kernel(self.kernel)
         c = self.normalised(self.centres)
         u = self.normalised(pts)
@@ -300,6 +303,25 @@ class RBFTransform:
         jac[:, 0, 0] += 1.0
         jac[:, 1, 1] += 1.0
         return jac
+
+
+def _number(value, what: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise MienError(f"{what} must be a number, got {value!r}") from None
+
+
+def _points(points) -> np.ndarray:
+    """Points as a float64 ``(m, 2)`` array (any leading shape flattened), or :class:`ShapeError` if the last axis
+    is not (x, y): a (3, 4) array would otherwise be read as six points."""
+    try:
+        pts = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError("points are not a numeric array") from None
+    if pts.ndim == 0 or pts.shape[-1] != 2:
+        raise ShapeError(f"points must be (m, 2) arrays of (x, y), got shape {pts.shape}")
+    return pts.reshape(-1, 2)
 
 
 def _default_scale(k: Kernel, src: np.ndarray, norm: float) -> float:

@@ -167,6 +167,16 @@ def test_bad_input_raises_specific_errors():
         RBFTransform.estimate([[0, 0], [1, 0]], [[0, 0], [1, 0]], regularisation=-1)
     with pytest.raises(MienError, match="positive scale"):
         RBFTransform.estimate([[0, 0], [1, 0]], [[0, 0], [1, 0]], kernel="gaussian", scale=0)
+    pts = [[0, 0], [1, 0], [0, 1]]
+    for kwargs, match in (({"regularisation": "a"}, "regularisation"), ({"kernel": "gaussian", "scale": "a"}, "scale"),
+                          ({"frame": (1.0, 2.0)}, "frame")):
+        with pytest.raises(MienError, match=match):
+            RBFTransform.estimate(pts, pts, **kwargs)
+    tform = RBFTransform.estimate(pts, pts)
+    for bad in (np.zeros((3, 4)), "ab", np.zeros((5, 3))):  # a (3, 4) array was silently read as six points
+        for call in (tform, tform.displacement, tform.jacobian):
+            with pytest.raises(ShapeError):
+                call(bad)
 
 
 @settings(max_examples=30, deadline=None)
