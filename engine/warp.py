@@ -214,6 +214,11 @@ class _Grid:
         return full[self.pad: self.pad + self.height, self.pad: self.pad + self.width]
 
 
+def smoothstep(t):
+    """``3t² − 2t³``: 0 at t = 0, 1 at t = 1, flat at both ends (``t`` in [0, 1]; scalar or array)."""
+    return t * t * (3.0 - 2.0 * t)
+
+
 def jacobian_stats(coarse: np.ndarray, spacing: float) -> tuple[float, float]:
     """(min Jacobian determinant, fraction of cells ≤ 0) of a map sampled on a grid (ny, nx, 2), per cell."""
     if coarse.shape[0] < 2 or coarse.shape[1] < 2:
@@ -246,7 +251,7 @@ class _Region:
         for tapered, d in zip(self.taper, dists):
             if tapered:
                 t = np.clip(d / self.margin, 0.0, 1.0)
-                w *= t * t * (3.0 - 2.0 * t)
+                w *= smoothstep(t)
         return w
 
     def core_contains(self, points: np.ndarray, inset: float) -> bool:
@@ -437,7 +442,7 @@ class Warper:
         if patches is not None and exact is True and len(patches.xs):
             # Folds that start within two grid cells of a control point: check the analytic Jacobian there.
             t = max(0.0, 1.0 - 2.0 / EXACT_PATCH_CELLS)
-            near = patches.weight >= t * t * (3.0 - 2.0 * t)
+            near = patches.weight >= smoothstep(t)
             jac = tform.jacobian(np.column_stack([patches.xs[near], patches.ys[near]]).astype(np.float64))
             if len(jac):
                 min_jac = min(min_jac, float((jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]).min()))
@@ -566,7 +571,7 @@ def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *, ne
     box_d[flat] = dist[ok]
     by = np.flatnonzero(np.isfinite(box_d))
     t = 1.0 - box_d[by] / radius
-    weight = (t * t * (3.0 - 2.0 * t)).astype(np.float32)
+    weight = smoothstep(t).astype(np.float32)
     out = (by // shape[1] + lo[1], by % shape[1] + lo[0], weight)
     if nearest:
         box_i = np.empty(shape[0] * shape[1], dtype=np.intp)
