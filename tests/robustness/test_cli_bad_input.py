@@ -51,7 +51,8 @@ def command_for(cmd: str, bad, out: Path, *, image: Path | None = None, shape: P
             "fit": ["fit", image, "-o", out / "fit.pts", "--show", out / "fit.png"],
             "eval-asm": ["eval-asm", bad.folder_with(f"{image.name}+{shape.name}", image, shape), "--json"],
             "train-asm": ["train-asm", bad.folder_with(f"{image.name}+{shape.name}", image, shape, pair=True),
-                          "-o", out / "asm.npz", "--classic-only"]}[cmd]
+                          "-o", out / "asm.npz", "--classic-only"],
+            "bench-asm": ["bench", "asm", "--repeat", "1"]}[cmd]
     return args + (["--model", model] if model is not None else [])
 
 
@@ -204,7 +205,7 @@ MODEL_CASES = ("future-version", "other-scheme", "unknown-scheme", "other-kind",
 
 
 @pytest.mark.parametrize("case", MODEL_CASES)
-@pytest.mark.parametrize("cmd", ("synth", "fit", "eval-asm"))
+@pytest.mark.parametrize("cmd", ("synth", "fit", "eval-asm", "bench-asm"))
 def test_bad_model_is_refused_with_model_error(bad, tmp_path, capsys, cmd, case):
     from engine.asm import ActiveShapeModel
     from engine.errors import ModelError
@@ -214,7 +215,8 @@ def test_bad_model_is_refused_with_model_error(bad, tmp_path, capsys, cmd, case)
     path, reason = bad.models[kind][case]
     with pytest.raises(ModelError) as info:  # the loader's own error type, not another MienError
         (ExpressionModel if kind == "expression" else ActiveShapeModel).load(path)
-    rc, _, err = run_cli(capsys, command_for(cmd, bad, tmp_path, model=path))
+    rc, out, err = run_cli(capsys, command_for(cmd, bad, tmp_path, model=path))
+    assert out == ""
     assert_refused(rc, err, path, reason)
     assert str(info.value) in err
     assert leftovers(tmp_path) == []
