@@ -78,12 +78,12 @@ def _mean_deltas(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
 
 
 def _predict_fold(model: ExpressionModel, train_x: np.ndarray, train_obs: np.ndarray, shapes: np.ndarray,
-                  observed: np.ndarray) -> dict[str, np.ndarray]:
-    """Predictions (m_test, 13 src, 13 tgt, n, 2) per method for held-out shapes (NaN where not applicable)."""
+                  observed: np.ndarray, idx: np.ndarray | None) -> dict[str, np.ndarray]:
+    """Predictions (m_test, 13 src, 13 tgt, n, 2) per method for held-out shapes (NaN where not applicable);
+    ``idx``: the points that fix the model frame."""
     deltas = _mean_deltas(train_x, train_obs)
     m, _, n, _ = shapes.shape
     out = {k: np.full((m, N_EXPRESSIONS, N_EXPRESSIONS, n, 2), np.nan) for k in METHODS}
-    idx = model._idx
     for i in range(m):
         for s in np.flatnonzero(observed[i]):
             src = shapes[i, s]
@@ -129,7 +129,7 @@ def evaluate(train: Dataset, test: Dataset | None = None, *, progress: ProgressC
         shapes = data.tensor[keep][t_obs]
         x = np.zeros(t_obs.shape + (scheme.n_points * 2,))
         x[t_obs] = align_batch(shapes, np.broadcast_to(model.reference, shapes.shape), idx).reshape(len(shapes), -1)
-        preds = _predict_fold(model, x, t_obs, held.tensor[rows], held.observed[rows])
+        preds = _predict_fold(model, x, t_obs, held.tensor[rows], held.observed[rows], idx)
         for r, i in enumerate(rows):
             obs = np.flatnonzero(held.observed[i])
             pairs = [(s, t) for s in obs for t in obs if s != t]
