@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from engine.errors import ShapeError
 from engine.validation import check_strength
 
 
@@ -20,4 +21,10 @@ def lagrange_weights(s: float) -> tuple[float, float, float]:
 def interpolate(s0, sm, sf, s: float) -> np.ndarray:
     """Shape (or any array) at strength ``s`` from the neutral ``s0``, moderate ``sm`` and extreme ``sf`` ones."""
     w0, wm, wf = lagrange_weights(s)
-    return w0 * np.asarray(s0, dtype=float) + wm * np.asarray(sm, dtype=float) + wf * np.asarray(sf, dtype=float)
+    try:
+        nodes = [np.asarray(v, dtype=float) for v in (s0, sm, sf)]
+    except (TypeError, ValueError):
+        raise ShapeError("the neutral, moderate and extreme shapes must be numeric arrays") from None
+    if not nodes[0].shape == nodes[1].shape == nodes[2].shape:
+        raise ShapeError(f"the neutral, moderate and extreme shapes differ in shape: {[v.shape for v in nodes]}")
+    return w0 * nodes[0] + wm * nodes[1] + wf * nodes[2]

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from engine.errors import MienError
+from engine.errors import MienError, ShapeError
 from engine.strength import interpolate, lagrange_weights
 
 
@@ -35,3 +35,10 @@ def test_strength_out_of_range_refused():
     for bad in (-0.1, 1.51, float("nan"), "x"):
         with pytest.raises(MienError):
             lagrange_weights(bad)
+
+
+def test_nodes_of_different_shapes_refused():
+    with pytest.raises(ShapeError, match="differ"):
+        interpolate(np.zeros((3, 2)), np.zeros((4, 2)), np.zeros((3, 2)), 0.5)
+    with pytest.raises(ShapeError, match="numeric"):
+        interpolate("a", "b", "c", 0.5)
