@@ -64,11 +64,18 @@ class PointDistributionModel:
         """Shape in the model frame for parameters ``b``: ``x̄ + P b``."""
         x = self.mean.reshape(-1)
         if b is not None:
-            b = np.asarray(b, dtype=float)
-            if b.shape != (self.n_modes,):
-                raise ShapeError(f"expected {self.n_modes} shape parameters, got {b.shape}")
-            x = x + self.components @ b
+            x = x + self.components @ self._check_params(b)
         return x.reshape(-1, 2)
+
+    def _check_params(self, b) -> np.ndarray:
+        """``b`` as a float array of ``n_modes`` parameters, or :class:`ShapeError`."""
+        try:
+            b = np.asarray(b, dtype=float)
+        except (TypeError, ValueError):
+            raise ShapeError("shape parameters must be numbers") from None
+        if b.shape != (self.n_modes,):
+            raise ShapeError(f"expected {self.n_modes} shape parameters, got {b.shape}")
+        return b
 
     def project(self, shape_in_model_frame: np.ndarray) -> np.ndarray:
         """Parameters ``b = Pᵀ (x − x̄)`` of a shape already in the model frame."""
@@ -78,7 +85,7 @@ class PointDistributionModel:
     def clamp(self, b: np.ndarray, sigmas: float = PDM_CLAMP_SIGMAS) -> np.ndarray:
         """Clamp each ``b_j`` to ``±sigmas·√λ_j``."""
         lim = sigmas * np.sqrt(self.eigenvalues)
-        return np.clip(b, -lim, lim)
+        return np.clip(self._check_params(b), -lim, lim)
 
     def fit(self, shape: np.ndarray, weights: np.ndarray | None = None, *, n_iter: int = 5,
             sigmas: float = PDM_CLAMP_SIGMAS) -> tuple[np.ndarray, SimilarityTransform]:

@@ -102,6 +102,11 @@ def test_clamp_limits_to_three_sigma(rng):
     b = 10 * np.sqrt(pdm.eigenvalues)
     np.testing.assert_allclose(pdm.clamp(b), 3 * np.sqrt(pdm.eigenvalues))
     np.testing.assert_allclose(pdm.clamp(-b), -3 * np.sqrt(pdm.eigenvalues))
+    for bad in (b[:-1], "x", np.ones((2, pdm.n_modes))):
+        with pytest.raises(ShapeError, match="parameters"):
+            pdm.clamp(bad)
+        with pytest.raises(ShapeError, match="parameters"):
+            pdm.instance(bad)
 
 
 def test_constrain_keeps_a_training_shape_and_fixes_a_wild_one(rng):
