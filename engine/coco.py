@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.atomic import atomic_write_text
-from engine.errors import ParseError
+from engine.errors import ParseError, ShapeError
 from engine.scheme import LandmarkScheme
 from engine.validation import check_shape
 
@@ -44,6 +44,12 @@ def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
         shape = check_shape(item.shape, scheme.n_points, allow_nan=True)
         has = np.isfinite(shape).all(axis=1)
         vis = np.ones(len(shape), bool) if item.visible is None else np.asarray(item.visible, bool)
+        if vis.shape != (len(shape),):
+            raise ShapeError(f"{item.file_name}: {vis.size} visibility flags for {len(shape)} points")
+        try:
+            size = {"width": int(item.width), "height": int(item.height)}
+        except (TypeError, ValueError):
+            raise ShapeError(f"{item.file_name}: image size {item.width!r}×{item.height!r} is not whole numbers") from None
         v = np.where(has, np.where(vis, 2, 1), 0)
         flat = np.column_stack([np.where(has, shape[:, 0], 0.0), np.where(has, shape[:, 1], 0.0), v])
         if has.any():
@@ -51,7 +57,7 @@ def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
             bbox = [float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])]
         else:
             bbox = [0.0, 0.0, 0.0, 0.0]
-        images.append({"id": k, "file_name": item.file_name, "width": int(item.width), "height": int(item.height)})
+        images.append({"id": k, "file_name": item.file_name, **size})
         annotations.append({
             "id": k, "image_id": k, "category_id": CATEGORY_ID, "iscrowd": 0,
             "keypoints": [float(x) if j < 2 else int(x) for row in flat for j, x in enumerate(row)],

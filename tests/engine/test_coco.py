@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from engine.coco import CocoItem, coco_keypoints, read_coco, skeleton, write_coco
-from engine.errors import ParseError
+from engine.errors import ParseError, ShapeError
 from engine.scheme import LandmarkScheme
 from engine.shapes_io import format_ljson
 
@@ -56,3 +56,11 @@ def test_ljson_connectivity_is_the_same_edges_zero_based():
     shape = np.array([[1.0, 2.0], [5.0, 2.0], [4.0, 4.0], [3.0, 8.0]])
     doc = json.loads(format_ljson(shape, TRIANGLE))
     assert doc["landmarks"]["connectivity"] == [[0, 1], [1, 2], [2, 0], [2, 3]]
+
+
+def test_items_that_do_not_fit_the_scheme_raise_shape_errors():
+    shape = np.zeros((4, 2)) + [[0, 0], [1, 0], [0, 1], [1, 1]]
+    for item in (CocoItem("a.png", 10, 10, shape[:3]), CocoItem("a.png", 10, 10, shape, np.ones(3, bool)),
+                 CocoItem("a.png", "wide", 10, shape)):
+        with pytest.raises(ShapeError):
+            coco_keypoints([item], TRIANGLE)
