@@ -168,7 +168,7 @@ class InspectorView(QWidget):
         self.open_button.clicked.connect(self._open_dialog)
         self.refit_button.clicked.connect(lambda: self.request_fit(self.shape, self.pinned))
         self.unpin_button.clicked.connect(self.unpin_all)
-        self.accept_button.clicked.connect(lambda: self.accept())
+        self.accept_button.clicked.connect(self._accept_clicked)
         self.synth_button.clicked.connect(self.synthesise)
         self.replay.valueChanged.connect(self._redraw)
         self.manual_box.toggled.connect(self._redraw)
@@ -385,7 +385,11 @@ class InspectorView(QWidget):
 
     # -- correcting -------------------------------------------------------------------------------------------
     def _press(self, x: float, y: float) -> None:
-        if self.image is None or self.replay_step() is not None:
+        if self.image is None:
+            return
+        if self.replay_step() is not None:
+            self.status.setText("Replaying the search: move the replay slider to the end (final fit) to correct "
+                                "points.")
             return
         if self.shape is None or self.box_button.isChecked():
             self._box_start = (x, y)
@@ -442,6 +446,13 @@ class InspectorView(QWidget):
         write_landmarks(target, self.shape, self.scheme)
         self.status.setText(f"wrote {target}")
         return target
+
+    def _accept_clicked(self) -> None:
+        try:
+            self.accept()
+        except (MienError, OSError) as exc:
+            self.status.setText(f"not written: {exc}")
+            QMessageBox.warning(self, "Accept as labelling", f"The fit was not written: {exc}")
 
     def synthesise(self) -> None:
         """Hand the photo and the (corrected) fit to the synthesis view (``synthesiseRequested``)."""

@@ -1,0 +1,65 @@
+"""Fixes from a user's review of the GUI, each driven through the real widgets on the bundled astronaut photo."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from PySide6.QtCore import Qt
+from PySide6.QtGui import QMouseEvent
+from PySide6.QtWidgets import QApplication, QMessageBox
+
+import resources
+
+ASTRONAUT = resources.path("samples", "astronaut.png")
+
+
+def send(canvas, kind, xy, buttons=Qt.MouseButton.LeftButton):
+    """A mouse event on a PhotoCanvas at image point ``xy``."""
+    pos = canvas.image_to_widget(*xy)
+    button = Qt.MouseButton.NoButton if kind == QMouseEvent.Type.MouseMove else Qt.MouseButton.LeftButton
+    ev = QMouseEvent(kind, pos, canvas.mapToGlobal(pos), button, buttons, Qt.KeyboardModifier.NoModifier)
+    QApplication.sendEvent(canvas, ev)
+
+
+@pytest.fixture
+def inspector(qtbot, tmp_path):
+    from gui.inspector_view import InspectorView
+
+    photo = tmp_path / "photos" / "astronaut.png"
+    photo.parent.mkdir()
+    shutil.copyfile(ASTRONAUT, photo)
+    v = InspectorView()
+    qtbot.addWidget(v)
+    v.resize(1000, 700)
+    v.show()
+    qtbot.waitExposed(v)
+    v.open_photo(photo)
+    assert v.wait_for_fit() is not None, v.status.text()
+    yield v
+    v.close()
+
+
+def test_inspector_drag_while_replaying_says_how_to_correct(inspector):
+    inspector.replay.setValue(0)
+    before = inspector.shape.copy()
+    start = np.asarray(inspector.shown_shape()[8])
+    send(inspector.canvas, QMouseEvent.Type.MouseButtonPress, start)
+    send(inspector.canvas, QMouseEvent.Type.MouseMove, start + (0, 10))
+    send(inspector.canvas, QMouseEvent.Type.MouseButtonRelease, start + (0, 10), Qt.MouseButton.NoButton)
+    assert inspector.pinned == {}  # a replayed step is not editable...
+    np.testing.assert_array_equal(inspector.shape, before)
+    assert "replay slider to the end" in inspector.status.text()  # ...and the user is told what to do
+
+
+def test_inspector_accept_button_reports_a_failed_write(inspector, monkeypatch):
+    warnings = []
+    monkeypatch.setattr(QMessageBox, "warning", lambda *a: warnings.append(a[2]))
+    monkeypatch.setattr(QMessageBox, "question", lambda *a: QMessageBox.StandardButton.Yes)
+    target = inspector.photo.with_suffix(".pts")
+    target.mkdir()  # something that cannot be replaced by a file stands where the labelling goes
+    inspector.accept_button.click()  # used to raise out of the slot: a traceback and no word to the user
+    assert "not written" in inspector.status.text()
+    assert len(warnings) == 1 and "not written" in warnings[0]
+    assert target.is_dir()
