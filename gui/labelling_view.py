@@ -217,6 +217,7 @@ class LabellingView(QWidget):
             self.message.emit(f"Auto-fit: {exc}")
             return
         doc.suggest(np.asarray(result.shape), "auto-fit")
+        self.canvas.fit_to_points()  # on a whole photo the 78 suggestions were a tiny, unreadable cluster
         self.message.emit("Auto-fit placed the open points as suggestions: correct them, then Enter accepts.")
 
     def select_all(self) -> None:

@@ -63,3 +63,36 @@ def test_inspector_accept_button_reports_a_failed_write(inspector, monkeypatch):
     assert "not written" in inspector.status.text()
     assert len(warnings) == 1 and "not written" in warnings[0]
     assert target.is_dir()
+
+
+@pytest.fixture
+def astronaut_window(qtbot, tmp_path):
+    """A main window on a new dataset holding only the astronaut photo as ``astro/neutral``, opened for labelling."""
+    from gui.main_window import MainWindow
+
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.resize(1200, 800)
+    w.open_dataset(tmp_path / "ds", create=True)
+    w.show()
+    qtbot.waitExposed(w)
+    assert w.add_person("astro") == "astro"
+    assert w.add_image("astro", "neutral", ASTRONAUT) is not None
+    assert w.open_image("astro", "neutral")
+    return w
+
+
+def test_auto_fit_zooms_onto_the_suggested_face(astronaut_window):
+    from gui.document import PointState
+
+    view = astronaut_window.labelling
+    view.fit_to_window()
+    whole_photo_zoom = view.canvas.zoom
+    view.auto_fit()
+    assert view.doc.count(PointState.SUGGESTED) == view.doc.n_points, astronaut_window.statusBar().currentMessage()
+    # The face (about 90 px wide on this 512 px photo) now fills the view instead of a few screen pixels of it.
+    assert view.canvas.zoom > 2 * whole_photo_zoom
+    visible = view.canvas.mapToScene(view.canvas.viewport().rect()).boundingRect()
+    pts = np.array(view.doc.points)
+    assert visible.contains(*pts.min(axis=0)) and visible.contains(*pts.max(axis=0))
