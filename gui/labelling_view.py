@@ -59,6 +59,9 @@ class LabellingView(QWidget):
         legend.setWordWrap(True)
         self.actions_by_name = build_actions({"label": self, "window": self},
                                              tuple(s for s in ACTIONS if s.scope == "label"))
+        # A toggle shows its state (checked = numbers shown): "Show point numbers" over visible numbers misled.
+        self.actions_by_name["toggle_labels"].setCheckable(True)
+        self.actions_by_name["toggle_labels"].setChecked(self.canvas.labels_visible)
         grid = QGridLayout()
         for k, name in enumerate(PANEL_BUTTONS):
             b = QToolButton(self)
@@ -244,6 +247,7 @@ class LabellingView(QWidget):
     def toggle_labels(self) -> None:
         """Show or hide point numbers."""
         self.canvas.set_labels_visible(not self.canvas.labels_visible)
+        self.actions_by_name["toggle_labels"].setChecked(self.canvas.labels_visible)
 
     def fit_to_window(self) -> None:
         """Show the whole photo."""

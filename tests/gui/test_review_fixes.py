@@ -96,3 +96,18 @@ def test_auto_fit_zooms_onto_the_suggested_face(astronaut_window):
     visible = view.canvas.mapToScene(view.canvas.viewport().rect()).boundingRect()
     pts = np.array(view.doc.points)
     assert visible.contains(*pts.min(axis=0)) and visible.contains(*pts.max(axis=0))
+
+
+def test_point_numbers_button_shows_whether_numbers_are_shown(qtbot, astronaut_window):
+    from PySide6.QtWidgets import QToolButton
+
+    view = astronaut_window.labelling
+    view.auto_fit()
+    button = next(b for b in view.findChildren(QToolButton) if b.defaultAction() is view.actions_by_name["toggle_labels"])
+    assert button.isCheckable() and button.isChecked() == view.canvas.labels_visible is True
+    qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
+    assert view.canvas.labels_visible is False and not button.isChecked()
+    assert not any(m.label.isVisible() for m in view.canvas._markers)
+    qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
+    assert view.canvas.labels_visible is True and button.isChecked()
+    assert all(m.label.isVisible() for m in view.canvas._markers)
