@@ -56,7 +56,8 @@ def target_of(expression: str) -> dict[str, float]:
     return {base: 0.5 if intensity == "moderate" else 1.0}
 
 
-def nme(pred: np.ndarray, truth: np.ndarray, stable, measured: np.ndarray, normalisation) -> np.ndarray:
+def nme(pred: np.ndarray, truth: np.ndarray, stable: np.ndarray | None, measured: np.ndarray,
+        normalisation: tuple[int, int]) -> np.ndarray:
     """NME of ``pred`` against ``truth`` (batched ``(..., n, 2)``): aligned on ``stable`` points, mean over ``measured``."""
     aligned = align_batch(pred, truth, stable)
     err = np.linalg.norm(aligned[..., measured, :] - truth[..., measured, :], axis=-1).mean(axis=-1)

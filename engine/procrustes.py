@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from engine.errors import ShapeError
 from engine.validation import check_shape
@@ -74,7 +75,7 @@ def _check_weights(weights, n: int) -> np.ndarray | None:
 _COMPLEX = np.array([1.0, 1j])
 
 
-def similarity_params(src: np.ndarray, dst: np.ndarray, idx=None, *,
+def similarity_params(src: np.ndarray, dst: np.ndarray, idx: ArrayLike | None = None, *,
                       weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batched least-squares similarity ``p ↦ z·(p − c_src) + c_dst`` (complex ``z``, Umeyama) mapping
     ``src[..., idx, :]`` onto ``dst[..., idx, :]`` (leading dimensions broadcast; ``weights`` sum to 1, per point)."""
@@ -93,13 +94,13 @@ def similarity_params(src: np.ndarray, dst: np.ndarray, idx=None, *,
     return (w * np.conj(za) * zb).sum(axis=-1) / den, ca, cb
 
 
-def apply_similarity(points: np.ndarray, z, c_src, c_dst) -> np.ndarray:
+def apply_similarity(points: np.ndarray, z: np.ndarray, c_src: np.ndarray, c_dst: np.ndarray) -> np.ndarray:
     """Apply parameters from :func:`similarity_params` to ``points`` (same leading dimensions)."""
     zp = np.asarray(z)[..., None] * ((points - c_src) @ _COMPLEX)
     return np.stack([zp.real, zp.imag], axis=-1) + c_dst
 
 
-def align_batch(src: np.ndarray, dst: np.ndarray, idx=None) -> np.ndarray:
+def align_batch(src: np.ndarray, dst: np.ndarray, idx: ArrayLike | None = None) -> np.ndarray:
     """``src`` shapes ``(..., n, 2)`` moved onto ``dst`` by the similarity estimated on points ``idx`` (all: None)."""
     return apply_similarity(src, *similarity_params(src, dst, idx))
 

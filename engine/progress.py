@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Callable
+from typing import Callable, TextIO
 
 ProgressCallback = Callable[[int, int, str], None]
 """``callback(done, total, message)``; may raise to cancel the job."""
 
 
-def text_progress(label: str, stream=None) -> ProgressCallback:
+def text_progress(label: str, stream: TextIO | None = None) -> ProgressCallback:
     """A callback that draws ``label [#####     ] done/total message`` on ``stream``."""
     stream = stream or sys.stderr
     start = time.perf_counter()

@@ -3,6 +3,7 @@
 A transform is estimated from point pairs and called on ``(n, 2)`` point arrays, like skimage's transforms::
 
     >>> import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
     >>> src = np.array([[0.0, 0.0], [10, 0], [0, 10], [10, 10], [5, 5]])
     >>> dst = src + [[0, 0], [0, 0], [0, 0], [0, 0], [1, 2]]
     >>> tform = RBFTransform.estimate(src, dst, kernel="tps")
@@ -126,7 +127,7 @@ def get_kernel(name: str) -> Kernel:
         raise MienError(f"unknown RBF kernel {name!r}; expected one of: {', '.join(KERNELS)}") from None
 
 
-def distance_factors(points: np.ndarray, centres: np.ndarray, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
+def distance_factors(points: np.ndarray, centres: np.ndarray, dtype: DTypeLike = np.float64) -> tuple[np.ndarray, np.ndarray]:
     """``(left (m, 4), right (4, n))`` with ``left @ right`` = the squared distances ``|p|² − 2 p·c + |c|²``
     (callers that meet the same points many times keep ``left``)."""
     p = np.asarray(points, dtype=np.float64)
@@ -142,7 +143,7 @@ def distance_factors(points: np.ndarray, centres: np.ndarray, dtype=np.float64) 
     return left, right
 
 
-def squared_distances(points: np.ndarray, centres: np.ndarray, dtype=np.float64) -> np.ndarray:
+def squared_distances(points: np.ndarray, centres: np.ndarray, dtype: DTypeLike = np.float64) -> np.ndarray:
     """``(m, n)`` matrix of squared distances, by one matrix product (``|p|² − 2 p·c + |c|²``), clipped at 0."""
     left, right = distance_factors(points, centres, dtype)
     r2 = left @ right
@@ -202,7 +203,7 @@ class RBFTransform:
     source_index: np.ndarray
 
     @classmethod
-    def estimate(cls, src, dst, kernel: str = DEFAULT_KERNEL, regularisation: float = DEFAULT_REGULARISATION, *,
+    def estimate(cls, src: ArrayLike, dst: ArrayLike, kernel: str = DEFAULT_KERNEL, regularisation: float = DEFAULT_REGULARISATION, *,
                  scale: float | None = None, merge_tolerance: float = DEFAULT_MERGE_TOLERANCE,
                  frame: tuple[np.ndarray, float] | None = None) -> "RBFTransform":
         """Fit the transform mapping ``src`` (n, 2) onto ``dst`` (n, 2).
@@ -261,11 +262,11 @@ class RBFTransform:
         """Number of kernel centres (control points after merging duplicates)."""
         return len(self.centres)
 
-    def normalised(self, points) -> np.ndarray:
+    def normalised(self, points: ArrayLike) -> np.ndarray:
         """Points in the transform's normalised frame."""
         return (np.asarray(points, dtype=np.float64) - self.offset) / self.norm
 
-    def displacement(self, points, *, dtype=np.float64, chunk: int = CHUNK_POINTS) -> np.ndarray:
+    def displacement(self, points: ArrayLike, *, dtype: DTypeLike = np.float64, chunk: int = CHUNK_POINTS) -> np.ndarray:
         """``d(points)`` in pixels, (m, 2), evaluated in chunks; ``dtype=np.float32`` halves time and memory."""
         pts = _points(points)
         out = np.empty((len(pts), 2), dtype=dtype)
@@ -284,12 +285,12 @@ class RBFTransform:
         out *= self.norm
         return out
 
-    def __call__(self, points) -> np.ndarray:
+    def __call__(self, points: ArrayLike) -> np.ndarray:
         """Map ``(m, 2)`` points (float64)."""
         pts = _points(points)
         return pts + self.displacement(pts)
 
-    def jacobian(self, points) -> np.ndarray:
+    def jacobian(self, points: ArrayLike) -> np.ndarray:
         """``(m, 2, 2)`` Jacobians ``∂(map)_i/∂x_j`` at ``points`` (analytic; the identity adds 1 on the diagonal)."""
         pts = _points(points)
         k = get_kernel(self.kernel)

@@ -7,6 +7,7 @@ parabola extrapolates (exaggeration, up to ``MAX_STRENGTH``); callers clamp the 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from engine.errors import ShapeError
 from engine.validation import check_strength
@@ -18,7 +19,7 @@ def lagrange_weights(s: float) -> tuple[float, float, float]:
     return 2.0 * (s - 0.5) * (s - 1.0), -4.0 * s * (s - 1.0), 2.0 * s * (s - 0.5)
 
 
-def interpolate(s0, sm, sf, s: float) -> np.ndarray:
+def interpolate(s0: ArrayLike, sm: ArrayLike, sf: ArrayLike, s: float) -> np.ndarray:
     """Shape (or any array) at strength ``s`` from the neutral ``s0``, moderate ``sm`` and extreme ``sf`` ones."""
     w0, wm, wf = lagrange_weights(s)
     try:

@@ -35,6 +35,7 @@ from functools import cached_property
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from engine.errors import ImageError, MienError, ShapeError
 from engine.rbf import DEFAULT_KERNEL, RBFTransform, distance_factors, get_kernel, squared_distances
@@ -124,7 +125,7 @@ class WarpResult:
         return self.map[..., 1]
 
 
-def warp_image(image: np.ndarray, source_shape, target_shape, *, kernel: str = DEFAULT_KERNEL,
+def warp_image(image: np.ndarray, source_shape: ArrayLike, target_shape: ArrayLike, *, kernel: str = DEFAULT_KERNEL,
                exact: bool | str = False, anchors: bool = True, avoid_foldover: bool = True) -> WarpResult:
     """Warp ``image`` so that the content at ``source_shape`` (n, 2) moves to ``target_shape`` (n, 2).
 
@@ -214,7 +215,7 @@ class _Grid:
         return full[self.pad: self.pad + self.height, self.pad: self.pad + self.width]
 
 
-def smoothstep(t):
+def smoothstep(t: np.ndarray | float) -> np.ndarray | float:
     """``3t² − 2t³``: 0 at t = 0, 1 at t = 1, flat at both ends (``t`` in [0, 1]; scalar or array)."""
     return t * t * (3.0 - 2.0 * t)
 
@@ -465,12 +466,12 @@ class Warper:
         return box_map
 
     # -- public -----------------------------------------------------------------------------------------------------
-    def transform(self, target_shape) -> RBFTransform:
+    def transform(self, target_shape: ArrayLike) -> RBFTransform:
         """The backward transform (target → source) for ``target_shape``, anchors included."""
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         return self._fit(target, self.source_shape)
 
-    def forward(self, target_shape) -> RBFTransform:
+    def forward(self, target_shape: ArrayLike) -> RBFTransform:
         """The forward transform (source → target) with the same anchors and kernel, e.g. to draw a deformed grid."""
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         return self._fit(self.source_shape, target)
@@ -499,7 +500,7 @@ class Warper:
             return self._evaluate(self.source_shape, exact), 0.0
         return best, lo
 
-    def backward_map(self, target_shape, points) -> np.ndarray:
+    def backward_map(self, target_shape: ArrayLike, points: ArrayLike) -> np.ndarray:
         """The exact backward map for ``target_shape`` at image ``points`` (n, 2): the input point each samples
         (the RBF, tapered to the identity at the face box's edge), float64 — what ``exact="pixel"`` renders."""
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
@@ -509,7 +510,7 @@ class Warper:
         window = region.window(pts)
         return pts + (disp if window is None else disp * window[:, None])
 
-    def warp(self, target_shape, exact: bool | str = False, *, avoid_foldover: bool = True) -> WarpResult:
+    def warp(self, target_shape: ArrayLike, exact: bool | str = False, *, avoid_foldover: bool = True) -> WarpResult:
         """Warp the image so the source shape's content lands on ``target_shape``; see :func:`warp_image`."""
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         if exact not in (False, True, "pixel"):
@@ -541,7 +542,8 @@ class Warper:
                           maps.min_jacobian, used, maps.tform, maps.region.box, box_map)
 
 
-def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *, nearest: bool = False):
+def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *,
+                 nearest: bool = False) -> tuple[np.ndarray, ...]:
     """(ys, xs, weight) of the image pixels within ``radius`` of any of ``points``, each once, weight 1 at a point
     falling smoothly to 0 at distance ``radius`` (smoothstep of the distance to the nearest point); with
     ``nearest``, also the index of that nearest point per pixel."""

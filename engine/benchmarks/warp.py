@@ -8,6 +8,7 @@ cheeks and lips following smoothly, brows up). Deviations are measured against t
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 from pathlib import Path
@@ -15,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from engine.scheme import load_scheme
+from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import load_shape
 from engine.warp import Warper, warp_image
 
@@ -24,7 +25,7 @@ SAMPLES = Path(__file__).resolve().parents[2] / "resources" / "samples"
 SIZES = {"1mp": (866, 1155), "12mp": (3000, 4000)}  # (width, height), 3:4 portrait
 
 
-def add_arguments(p) -> None:
+def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options: repetitions and which sizes to run."""
     p.add_argument("--repeat", type=int, default=15, help="timed runs of the fast path (exact: a third, ≥ 3)")
     p.add_argument("--quick", action="store_true", help="1 MP only (skip the 12 MP runs)")
@@ -47,7 +48,7 @@ def face_scene(width: int, height: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     return image, source, expression_target(source, scheme)
 
 
-def expression_target(source: np.ndarray, scheme) -> np.ndarray:
+def expression_target(source: np.ndarray, scheme: LandmarkScheme) -> np.ndarray:
     """A smile with raised brows: every point moves by a Gaussian bump (radius a third of the mouth width) of its
     distance to each mouth corner, the corners 5 % of the face width out and 7 % up; brows up 5 %."""
     width = source[:, 0].max() - source[:, 0].min()
@@ -84,7 +85,7 @@ def _deviation(result, truth_x, truth_y, ys=None, xs=None) -> np.ndarray:
     return np.hypot(result.map_x[ys, xs] - truth_x, result.map_y[ys, xs] - truth_y)
 
 
-def run(args) -> dict:
+def run(args: argparse.Namespace) -> dict:
     """Run the timings and the deviation measurements; return the results."""
     repeat = max(int(args.repeat), 1)
     out: dict = {"load_average_1min": os.getloadavg()[0]}  # other jobs on this machine inflate the medians

@@ -6,6 +6,7 @@ without the engine importing it). Each defines ``HELP``, ``add_arguments(parser)
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import json
 from importlib.metadata import entry_points
@@ -17,7 +18,7 @@ def _benchmarks() -> dict[str, str]:
     return {ep.name: ep.value for ep in sorted(entry_points(group="mien.benchmarks"), key=lambda e: e.name)}
 
 
-def add_arguments(parser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register one sub-parser per benchmark."""
     sub = parser.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
     for name, modname in _benchmarks().items():
@@ -28,7 +29,7 @@ def add_arguments(parser) -> None:
         p.set_defaults(_bench_module=modname)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark and print its results."""
     results = importlib.import_module(args._bench_module).run(args)
     if args.json:
