@@ -390,7 +390,7 @@ class MainWindow(QMainWindow):
 
     def _trained(self, models: dict, text: str) -> None:
         self.models.update(models)
-        self.say(text, 20000)
+        self.say(text, 0)  # stays until the next message: it may carry a warning about the new models
         if models:
             self.models_changed.emit(dict(self.models))
 

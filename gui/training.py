@@ -16,6 +16,9 @@ from engine.errors import MienError
 from engine.imageio import read_image
 
 MODELS_DIR = "models"
+#: Fewer labelled photos than this and the trained ASM is saved and used, with a warning that it may fit worse
+#: than the bundled one (trained on 870 HELEN faces): two photos of one person made auto-fit tilt every face.
+FEW_ASM_PHOTOS = 20
 
 
 class Cancelled(Exception):
@@ -41,6 +44,7 @@ class TrainingWorker(QObject):
         self.root, self.scheme, self.jobs = Path(root), scheme, jobs
         self.options = options or {}  # per job: keyword options of the engine's from_… constructor
         self._cancel = False
+        self.n_asm_photos: int | None = None  # labelled photos the last ASM was trained on
 
     def cancel(self) -> None:
         """Ask the running job to stop at its next progress report."""
@@ -73,7 +77,7 @@ class TrainingWorker(QObject):
                     continue
                 model.save(paths[job])
                 models[job] = model
-                notes.append(f"{job}: saved {paths[job]}")
+                notes.append(f"{job}: saved {paths[job]}" + self._caution(job))
         except Cancelled:
             self.cancelled.emit()
             return
@@ -81,6 +85,14 @@ class TrainingWorker(QObject):
             self.failed.emit(f"{type(exc).__name__}: {exc}")
             return
         self.finished.emit(models, notes)
+
+    def _caution(self, job: str) -> str:
+        n = self.n_asm_photos
+        if job != "asm" or n is None or n >= FEW_ASM_PHOTOS:
+            return ""
+        return (f" — trained on only {n} labelled photos: auto-fit in this dataset now uses it and may fit worse "
+                f"than the bundled model until about {FEW_ASM_PHOTOS} faces are labelled (delete that file to go "
+                "back to the bundled model)")
 
     def _train(self, job: str, dataset):
         if job == "asm":
@@ -90,6 +102,7 @@ class TrainingWorker(QObject):
             for (person, expr), s in sorted(dataset.samples.items()):
                 if s.image is not None and s.landmarks is not None:
                     items.append((read_image(s.image), dataset.load_shape(person, expr)[0]))
+            self.n_asm_photos = len(items)
             if len(items) < 2:
                 raise MienError(f"needs at least 2 labelled photos; the dataset has {len(items)}")
             return ActiveShapeModel.from_images(items, scheme=self.scheme, progress=self._callback("ASM"),

@@ -111,3 +111,30 @@ def test_point_numbers_button_shows_whether_numbers_are_shown(qtbot, astronaut_w
     qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
     assert view.canvas.labels_visible is True and button.isChecked()
     assert all(m.label.isVisible() for m in view.canvas._markers)
+
+
+def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, tmp_path):
+    from engine.asm import load_default_asm
+    from engine.imageio import read_image
+    from engine.shapes_io import write_landmarks
+    from gui.main_window import MainWindow
+
+    src = tmp_path / "src"
+    for person, photo in (("einstein", resources.path("samples", "einstein.jpg")), ("astro", ASTRONAUT)):
+        (src / person).mkdir(parents=True)
+        shutil.copyfile(photo, src / person / f"neutral{photo.suffix}")
+    shutil.copyfile(resources.path("samples", "einstein.pts"), src / "einstein" / "neutral.pts")
+    asm = load_default_asm()
+    write_landmarks(src / "astro" / "neutral.pts", asm.fit(read_image(ASTRONAUT)).shape, asm.scheme)
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "ds", create=True)
+    assert w.import_folder(src) == 2
+    dlg = w.train_models(jobs=("asm",), options={"asm": {"refine": False, "n_levels": 2, "mirror": False,
+                                                         "n_detect": 2, "n_starts": 1}})
+    assert dlg.wait(60_000)
+    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
+    assert "saved" in dlg.outcome and w.asm() is w.models["asm"]  # used at once, as before...
+    message = w.statusBar().currentMessage()
+    assert "only 2 labelled photos" in message and "bundled model" in message  # ...but the user is told
