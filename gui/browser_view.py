@@ -156,7 +156,12 @@ class DatasetBrowserView(QWidget):
             for c, expr in enumerate(EXPRESSIONS):
                 self.refresh_cell(r, c)
                 n_labelled += self._state_of(person, expr) == CellState.LABELLED
-        self.heading.setText(f"{ws.dataset.name} — {ws.root}   ·   {len(people)} people, {n_labelled} of "
+        if not people:  # an empty grid gave no clue how to begin (drops need a row to land on)
+            self.heading.setText(f"{ws.dataset.name} — {ws.root}   ·   empty: start with Dataset ▸ Add person… "
+                                 f"(Ctrl+P) or File ▸ Import labels… (Ctrl+I)   ·   scheme {ws.scheme.name}")
+            return
+        who = "1 person" if len(people) == 1 else f"{len(people)} people"
+        self.heading.setText(f"{ws.dataset.name} — {ws.root}   ·   {who}, {n_labelled} of "
                              f"{len(people) * len(EXPRESSIONS)} cells labelled   ·   scheme {ws.scheme.name}")
 
     def _state_of(self, person: str, expr: str) -> CellState:

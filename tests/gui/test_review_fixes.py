@@ -138,3 +138,16 @@ def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, 
     assert "saved" in dlg.outcome and w.asm() is w.models["asm"]  # used at once, as before...
     message = w.statusBar().currentMessage()
     assert "only 2 labelled photos" in message and "bundled model" in message  # ...but the user is told
+
+
+def test_an_empty_dataset_says_how_to_begin(qtbot, tmp_path):
+    from gui.main_window import MainWindow
+
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "new", create=True)
+    heading = w.browser.heading.text()
+    assert "Add person" in heading and "Import labels" in heading
+    w.add_person("p1")
+    assert "1 person," in w.browser.heading.text() and "Add person" not in w.browser.heading.text()
