@@ -35,7 +35,7 @@ import resources
 from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL, PDM_CLAMP_SIGMAS
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, ShapeError
-from engine.hosvd import mode_n_product, truncated_hosvd
+from engine.hosvd import mode_n_product, truncated_hosvd, truncated_reconstruction
 from engine.model_io import load_model, meta_info, require, require_scheme, save_model
 from engine.pdm import PointDistributionModel
 from engine.procrustes import align_batch, apply_similarity, similarity_params
@@ -85,8 +85,7 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
 
     Starts from person mean + expression mean offset (or ``start``) and alternates low-rank reconstruction ↔ refill
     until the filled cells change by less than ``tol`` (relative). Returns (filled tensor, iterations used). The
-    reconstruction is the sequentially truncated HOSVD: each truncated mode in turn is projected on its leading
-    left singular vectors (eigenvectors of the unfolding's Gram matrix); full-rank modes project to themselves.
+    reconstruction is :func:`engine.hosvd.truncated_reconstruction` (sequentially truncated HOSVD).
     """
     m, n_e, _ = A.shape
     F = np.array(A, dtype=float)
@@ -101,14 +100,7 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
         F[missing] = (expr_mean[None] + offset[:, None])[missing]
     it = 0
     for it in range(1, n_iter + 1):
-        R = F
-        for n, r in enumerate(ranks):
-            if r is None or r >= F.shape[n]:
-                continue
-            mat = np.moveaxis(R, n, 0).reshape(F.shape[n], -1)
-            _, v = np.linalg.eigh(mat @ mat.T)
-            u = v[:, ::-1][:, :r]
-            R = np.moveaxis((u @ (u.T @ mat)).reshape(np.moveaxis(R, n, 0).shape), 0, n)
+        R = truncated_reconstruction(F, ranks)
         change = np.linalg.norm(R[missing] - F[missing]) / max(np.linalg.norm(F), 1e-300)
         F[missing] = R[missing]
         if change < tol:

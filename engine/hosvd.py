@@ -100,6 +100,21 @@ def truncated_hosvd(tensor: np.ndarray, ranks: Sequence[int | None]) -> tuple[np
     return core, factors
 
 
+def truncated_reconstruction(tensor: np.ndarray, ranks: Sequence[int | None]) -> np.ndarray:
+    """The sequentially truncated HOSVD approximation of ``tensor``: each mode whose rank is below its size, in
+    turn, projected on the leading left singular vectors of the current unfolding (None or full rank: unchanged)."""
+    out = _as_tensor(tensor)
+    if len(ranks) != out.ndim:
+        raise MienError(f"need {out.ndim} ranks, got {len(ranks)}")
+    for n, r in enumerate(ranks):
+        if r is None or r >= out.shape[n]:
+            continue
+        mat = unfold(out, n)
+        u = _leading_left_singular_vectors(mat, _whole(r, f"rank for mode {n}"))
+        out = fold(u @ (u.T @ mat), n, out.shape)
+    return out
+
+
 def _leading_left_singular_vectors(mat: np.ndarray, r: int) -> np.ndarray:
     """The ``r`` leading left singular vectors of ``mat``, by the eigenvectors of ``mat·matᵀ`` when it is wide."""
     if mat.shape[0] * 4 <= mat.shape[1]:

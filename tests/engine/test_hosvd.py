@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from engine.errors import MienError
-from engine.hosvd import fold, hosvd, mode_n_product, reconstruct, truncated_hosvd, unfold
+from engine.hosvd import fold, hosvd, mode_n_product, reconstruct, truncated_hosvd, truncated_reconstruction, unfold
 
 # A 2×2×2 tensor with A[i, j, k] = 4i + 2j + k + 1, i.e. the numbers 1…8 in C order:
 #   A[0] = [[1, 2], [3, 4]]   A[1] = [[5, 6], [7, 8]]
@@ -110,3 +110,15 @@ def test_bad_ranks_and_nan_refused(rng):
     a[0, 0, 0] = np.nan
     with pytest.raises(MienError):
         hosvd(a)
+
+
+def test_truncated_reconstruction_keeps_a_tensor_of_that_multilinear_rank_and_shrinks_others(rng):
+    core = rng.normal(size=(2, 3, 2))
+    factors = [np.linalg.qr(rng.normal(size=(n, r)))[0] for n, r in zip((6, 5, 7), core.shape)]
+    low = reconstruct(core, factors)  # multilinear rank (2, 3, 2) by construction
+    np.testing.assert_allclose(truncated_reconstruction(low, (2, 3, 2)), low, atol=1e-10)
+    np.testing.assert_array_equal(truncated_reconstruction(low, (None, None, 7)), low)
+    noisy = low + rng.normal(scale=0.1, size=low.shape)
+    approx = truncated_reconstruction(noisy, (2, 3, 2))
+    assert np.linalg.matrix_rank(unfold(approx, 1), tol=1e-8) == 3
+    assert np.linalg.norm(approx - low) < np.linalg.norm(noisy - low)  # the projection removes noise
