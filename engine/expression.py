@@ -382,10 +382,15 @@ def resolve_options(options: Mapping) -> dict:
     if unknown:
         raise MienError(f"unknown expression-model option(s): {', '.join(sorted(unknown))}")
     opts = {**DEFAULT_OPTIONS, **options}
-    if int(opts["person_rank"]) < 1 or int(opts["expression_rank"]) < 1:
+    try:
+        ranks = [int(opts["person_rank"]), int(opts["expression_rank"])]
+        reg = None if opts["regularisation"] is None else float(opts["regularisation"])
+    except (TypeError, ValueError):
+        raise MienError("ranks must be whole numbers and regularisation a number") from None
+    if min(ranks) < 1:
         raise MienError("ranks must be at least 1")
-    if opts["regularisation"] is not None and not float(opts["regularisation"]) > 0:
-        raise MienError("regularisation must be a positive number")
+    if reg is not None and not (reg > 0 and np.isfinite(reg)):  # an infinite λ saved a model load() refuses
+        raise MienError("regularisation must be a positive finite number")
     return opts
 
 

@@ -245,6 +245,10 @@ def test_bad_inputs_raise_clear_errors(truth, complete):
         model.target_shape(np.ones((22, 2)), "neutral", {"happy": 1.0})
     with pytest.raises(MienError, match="unknown expression-model option"):
         ExpressionModel.from_tensor(truth.people(3), np.ones((3, 13), bool), SCHEME, rank=3)
+    for bad in ({"regularisation": float("inf")}, {"regularisation": 0.0}, {"regularisation": "a"},
+                {"person_rank": "a"}, {"person_rank": 0}):
+        with pytest.raises(MienError, match="rank|regularisation"):
+            ExpressionModel.from_tensor(truth.people(3), np.ones((3, 13), bool), SCHEME, **bad)
 
 
 def test_default_model_is_bundled_and_cached():
