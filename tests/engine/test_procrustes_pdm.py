@@ -115,8 +115,10 @@ def test_constrain_keeps_a_training_shape_and_fixes_a_wild_one(rng):
     np.testing.assert_allclose(pdm.constrain(shapes[3]), shapes[3], atol=1e-3 * np.ptp(shapes[3]))
     wild = shapes[3] + rng.normal(size=shapes[3].shape) * np.ptp(shapes[3])
     fixed = pdm.constrain(wild)
-    b, _ = pdm.fit(fixed)
-    assert (np.abs(b) <= 3 * np.sqrt(pdm.eigenvalues) + 1e-9).all()
+    limit = 3 * np.sqrt(pdm.eigenvalues)
+    # Re-fitted *without* a clamp (fit clamps by default, which made this check unable to fail).
+    assert (np.abs(pdm.fit(wild, sigmas=np.inf)[0]) > limit).any()  # the premise: the wild shape is out of range
+    assert (np.abs(pdm.fit(fixed, sigmas=np.inf)[0]) <= limit * (1 + 1e-9)).all()
 
 
 def test_pdm_save_load_round_trip(tmp_path, rng):
