@@ -107,6 +107,7 @@ class DatasetBrowserView(QWidget):
         self._people: list[str] = []
         self.heading = QLabel("No dataset open: File ▸ Open dataset… (Ctrl+O) or New dataset… (Ctrl+N)", self)
         self.heading.setStyleSheet("font-size: 12pt; padding: 4px;")
+        self.heading.setWordWrap(True)  # a long dataset path wraps instead of widening the whole window
         self.grid = _DropGridView(self)
         self.grid.setColumnCount(len(EXPRESSIONS))
         self.grid.setHorizontalHeaderLabels([column_title(e) for e in EXPRESSIONS])
