@@ -190,6 +190,15 @@ class InspectorView(QWidget):
             self._asm = load_default_asm()
         return self._asm
 
+    def set_asm(self, asm) -> None:
+        """Use ``asm`` from now on (e.g. one trained from the dataset); an open photo is fitted again with it."""
+        self._asm = asm
+        if self.image is None or self.detection is None:
+            return
+        self.fit, self.shape, self.pinned = None, None, {}
+        self._redraw()
+        self._restart_seq = self.request_fit(self.detection, None)
+
     @property
     def scheme(self):
         """The ASM's landmark scheme."""
@@ -510,6 +519,16 @@ def install(window, args: argparse.Namespace) -> InspectorView:
     explorer.set_model_loader(lambda: (view.asm.pdm, view.scheme,
                                        "The ASM's point distribution model: each slider moves one mode over ±3σ."))
     window.add_view(EXPLORER_VIEW_NAME, explorer)
+    if asm is None:  # no --asm: follow the models the main window trains or loads with a dataset
+
+        def use_models(models: dict) -> None:
+            if "asm" in models and models["asm"] is not view._asm:
+                view.set_asm(models["asm"])
+                explorer.set_model(view.asm.pdm, view.scheme,
+                                   title="The dataset's ASM (trained here): each slider moves one mode over ±3σ.")
+
+        window.models_changed.connect(use_models)
+        use_models(window.models)  # a dataset opened before this view was added
     if getattr(args, "inspect", None):
         view.open_photo(args.inspect)
         if args.box is not None:

@@ -151,3 +151,33 @@ def test_an_empty_dataset_says_how_to_begin(qtbot, tmp_path):
     assert "Add person" in heading and "Import labels" in heading
     w.add_person("p1")
     assert "1 person," in w.browser.heading.text() and "Add person" not in w.browser.heading.text()
+
+
+def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
+    import argparse
+
+    from engine.asm import ActiveShapeModel, default_model_path
+    from gui import inspector_view
+    from gui.main_window import MainWindow
+    from gui.training import model_paths
+
+    root = tmp_path / "ds"
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(root, create=True)
+    trained = model_paths(root, "face78")["asm"]
+    trained.parent.mkdir()
+    shutil.copyfile(default_model_path(), trained)  # a dataset with a model trained earlier
+    w.open_dataset(root)
+    args = argparse.Namespace(asm=None, inspect=None, box=None, replay=None)
+    view = inspector_view.install(w, args)
+    explorer = w.view(inspector_view.EXPLORER_VIEW_NAME)
+    assert view.asm is w.models["asm"]  # loaded with the dataset, before the view existed
+    view.open_photo(ASTRONAUT)
+    assert view.wait_for_fit() is not None
+    retrained = ActiveShapeModel.load(trained)  # as if Train models had just finished
+    w.models_changed.emit({"asm": retrained})
+    assert view.asm is retrained and explorer.pdm is retrained.pdm
+    assert view.wait_for_fit() is not None and view.shape is not None  # the open photo was fitted again
+    assert "dataset's ASM" in explorer.title.text()
