@@ -91,17 +91,24 @@ def write_image(path: str | Path, image: np.ndarray, *, quality: int = 95) -> No
     ext = path.suffix.lower()
     if ext not in WRITE_EXTENSIONS:
         raise ImageError(f"{path}: unsupported output format {ext or '(none)'}; use one of {', '.join(WRITE_EXTENSIONS)}")
+    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
+        raise ImageError(f"{path}: nothing to write: expected a non-empty (H, W) or (H, W, C) image array")
     img = image
-    if ext in (".jpg", ".jpeg", ".bmp", ".webp") and img.dtype != np.uint8:
-        img = to_bgr8(img)
-    if ext in (".jpg", ".jpeg") and img.ndim == 3 and img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
-    if ext == ".png" and img.dtype.kind == "f":
-        img = to_bgr8(img)
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext in (".jpg", ".jpeg") else []
-    ok, buf = cv2.imencode(ext, img, params)
+    try:
+        if ext in (".jpg", ".jpeg", ".bmp", ".webp") and img.dtype != np.uint8:
+            img = to_bgr8(img)
+        if ext in (".jpg", ".jpeg") and img.ndim == 3 and img.shape[2] == 4:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+        if ext == ".png" and img.dtype.kind == "f":
+            img = to_bgr8(img)
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext in (".jpg", ".jpeg") else []
+        ok, buf = cv2.imencode(ext, img, params)
+    except cv2.error:  # e.g. 2 or 5 channels, or a pixel type the encoder does not take
+        ok = False
     if not ok:
-        raise ImageError(f"{path}: could not encode image as {ext}")
+        channels = 1 if image.ndim == 2 else image.shape[2]
+        raise ImageError(f"{path}: could not encode a {image.dtype} image with {channels} channel(s) as {ext} "
+                         "(grey, BGR or BGRA; 8/16-bit or float)")
     atomic_write_bytes(path, buf.tobytes())
 
 

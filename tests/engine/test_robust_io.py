@@ -255,3 +255,13 @@ def test_atomic_write_keeps_usual_permissions(tmp_path):
         assert (tmp_path / "new.txt").stat().st_mode & 0o777 == 0o600
     finally:
         os.umask(umask)
+
+
+def test_unencodable_images_raise_image_error_and_write_nothing(tmp_path):
+    from engine.imageio import write_image
+
+    for image, ext in ((np.zeros((8, 9, 5), np.uint8), ".png"), (np.zeros((8, 9), np.int16), ".jpg"),
+                       (np.zeros((0, 9), np.uint8), ".png"), ([[0, 1]], ".png")):
+        with pytest.raises(ImageError):
+            write_image(tmp_path / f"out{ext}", image)
+    assert list(tmp_path.iterdir()) == []
