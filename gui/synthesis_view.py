@@ -55,6 +55,7 @@ class SynthesisView(QWidget):
         self.image: np.ndarray | None = None
         self.shape: np.ndarray | None = None
         self._original = None  # QImage of the photo
+        self._grid_warper = None  # ((id(image), kernel), engine Warper) for the deformation-grid overlay
         self._before = False
         self._shown_seq = 0
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
@@ -196,6 +197,7 @@ class SynthesisView(QWidget):
         self._original = qimage_from_array(image)
         self._subject_name = name
         self.frame = None
+        self._grid_warper = None
         self.canvas.message = ""
         self.canvas.set_image(self._original)
         self._update_zoom()
@@ -348,16 +350,15 @@ class SynthesisView(QWidget):
         lines += [np.column_stack([lo[0] + ts * (hi[0] - lo[0]), np.full_like(ts, y)]) for y in ys]
         if target is None:
             return lines
-        from engine.rbf import RBFTransform
-        from engine.warp import KERNEL_SCALE, border_anchors, face_ring, face_size
-
-        # The forward map source → target with the warp's own fixed anchors and kernel scale.
+        # The engine's forward map source → target (the warp's own anchors, kernel scale and frame): rebuilding it
+        # here with one face ring instead of the warp's rings drew the grid up to 3 px off on a 12 px smile.
         kernel = self.params().kernel
-        h, w = self.image.shape[:2]
-        fixed = np.vstack([border_anchors(h, w), face_ring(self.shape)])
-        forward = RBFTransform.estimate(np.vstack([fixed, self.shape]), np.vstack([fixed, target]), kernel=kernel,
-                                        scale=KERNEL_SCALE.get(kernel, 1.0) * face_size(self.shape))
-        flat = forward(np.concatenate(lines))
+        if self._grid_warper is None or self._grid_warper[0] != (id(self.image), kernel):
+            from engine.warp import Warper
+
+            self._grid_warper = ((id(self.image), kernel), Warper(self.image, self.shape, kernel=kernel,
+                                                                  precompute=False))
+        flat = self._grid_warper[1].forward(target)(np.concatenate(lines))
         return list(flat.reshape(len(lines), GRID_SAMPLES, 2))
 
     # -- export -----------------------------------------------------------------------------------------------

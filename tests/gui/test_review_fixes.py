@@ -181,3 +181,22 @@ def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
     assert view.asm is retrained and explorer.pdm is retrained.pdm
     assert view.wait_for_fit() is not None and view.shape is not None  # the open photo was fitted again
     assert "dataset's ASM" in explorer.title.text()
+
+
+@pytest.mark.parametrize("kernel", ["tps", "wendland"])
+def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
+    from engine.warp import Warper
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    v.kernel_box.setCurrentText(kernel)
+    v.grid_box.setChecked(True)
+    v.set_strengths({"happy": 1.0, "surprise": 0.8})
+    assert v.wait_for_preview() is not None
+    drawn = np.concatenate(v.canvas.overlays["grid"].polylines)
+    flat = np.concatenate(v._grid_lines(None))
+    truth = Warper(v.image, v.shape, kernel=kernel).forward(v._applied_target())(flat)
+    np.testing.assert_allclose(drawn, truth, atol=1e-6)
+    assert np.abs(truth - flat).max() > 5  # the grid really bends on this blend
