@@ -39,7 +39,10 @@ class PointDistributionModel:
     def from_shapes(cls, shapes: np.ndarray, *, variance_kept: float = PDM_VARIANCE_KEPT, scheme: str = "",
                     max_modes: int | None = None) -> "PointDistributionModel":
         """Train on ``(n_shapes, n_points, 2)`` shapes: GPA, then PCA keeping ``variance_kept`` of the variance."""
-        shapes = np.asarray(shapes, dtype=float)
+        try:
+            shapes = np.asarray(shapes, dtype=float)
+        except (TypeError, ValueError):
+            raise ShapeError("training shapes are not a numeric array") from None
         if shapes.ndim != 3 or len(shapes) < 2:
             raise ShapeError("a point distribution model needs at least two shapes")
         gpa = generalised_procrustes(shapes)

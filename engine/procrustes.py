@@ -107,6 +107,7 @@ def align_batch(src: np.ndarray, dst: np.ndarray, idx: ArrayLike | None = None) 
 
 def normalise_shape(shape: np.ndarray) -> np.ndarray:
     """Centre a shape at the origin and scale it to unit Frobenius norm."""
+    shape = check_shape(shape)
     centred = shape - shape.mean(axis=0)
     norm = np.linalg.norm(centred)
     if norm < 1e-12:
@@ -131,7 +132,10 @@ class ProcrustesResult:
 
 def generalised_procrustes(shapes: np.ndarray, *, tol: float = 1e-10, max_iter: int = 100) -> ProcrustesResult:
     """Align shapes to their iteratively re-estimated mean (centred, unit norm; rotation fixed by the first shape)."""
-    shapes = np.asarray(shapes, dtype=float)
+    try:
+        shapes = np.asarray(shapes, dtype=float)
+    except (TypeError, ValueError):
+        raise ShapeError("shapes for Procrustes alignment are not a numeric array") from None
     if shapes.ndim != 3 or shapes.shape[2] != 2 or len(shapes) < 1:
         raise ShapeError(f"expected (n_shapes, n_points, 2) shapes, got {shapes.shape}")
     if not np.isfinite(shapes).all():

@@ -138,3 +138,11 @@ def test_real_shapes_pdm(ckplus):
     lam = pdm.eigenvalues
     assert (np.cumsum(lam)[-1] / lam.sum()) == pytest.approx(1.0)
     assert 3 <= pdm.n_modes < len(shapes)
+
+
+def test_non_numeric_shapes_raise_shape_errors():
+    from engine.procrustes import normalise_shape
+
+    for call in (generalised_procrustes, PointDistributionModel.from_shapes, normalise_shape):
+        with pytest.raises(ShapeError):
+            call("abc")
