@@ -190,6 +190,9 @@ class SynthesisView(QWidget):
                                       kernel=self.kernel_box.currentText()))  # validates now, not on the worker
         if self.worker is not None:
             self.worker.close()
+        # A new worker numbers its frames from 1 again: keeping the old count dropped every frame of a second
+        # photo until its count caught up (the view went on showing the unwarped photo while sliders moved).
+        self._shown_seq = 0
         self.preview, self.image, self.shape = preview, image, preview.shape
         self.worker = PreviewWorker(preview.render, self, name="synthesis-preview")
         self.worker.frameReady.connect(self._on_frame)
@@ -268,7 +271,7 @@ class SynthesisView(QWidget):
 
     # -- frames -----------------------------------------------------------------------------------------------
     def _on_frame(self, seq: int, params: PreviewParams, frame: PreviewFrame) -> None:
-        if seq < self._shown_seq:
+        if seq < self._shown_seq or self.sender() not in (None, self.worker):  # late frame of a previous photo
             return
         self._shown_seq = seq
         self.frame = frame
@@ -286,6 +289,8 @@ class SynthesisView(QWidget):
         self.frameShown.emit(frame)
 
     def _on_failed(self, seq: int, params: PreviewParams, message: str) -> None:
+        if self.sender() not in (None, self.worker):
+            return
         self._shown_seq = max(self._shown_seq, seq)
         self.status.setText(f"preview failed: {message}")
 

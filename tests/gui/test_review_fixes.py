@@ -200,3 +200,21 @@ def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
     truth = Warper(v.image, v.shape, kernel=kernel).forward(v._applied_target())(flat)
     np.testing.assert_allclose(drawn, truth, atol=1e-6)
     assert np.abs(truth - flat).max() > 5  # the grid really bends on this blend
+
+
+def test_synthesis_previews_a_second_photo_at_once(qtbot):
+    from engine.imageio import read_image
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    for k in range(1, 6):  # a few slider moves: the first photo's worker counts up to 6 frames
+        v.set_strengths({"happy": k / 10})
+        assert v.wait_for_preview() is not None
+    einstein = resources.path("samples", "einstein.jpg")
+    v.open_photo(einstein)
+    frame = v.wait_for_preview()  # used to stay None (frames dropped) until the new worker's count caught up
+    assert frame is not None and frame.result.image.shape[:2] == read_image(einstein).shape[:2]
+    np.testing.assert_allclose(frame.result.source_shape, v.shape)
+    assert v.canvas.image() is frame.qimage  # and it is what the user sees
