@@ -49,6 +49,7 @@ class SynthesisView(QWidget):
     def __init__(self, parent: QWidget | None = None, *, model: Any = None) -> None:
         super().__init__(parent)
         self._model = model
+        self.asm_provider = None  # () -> ASM for photos without landmarks (the main window's); None: the bundled one
         self.preview: SynthesisPreview | None = None
         self.worker: PreviewWorker | None = None
         self.frame: PreviewFrame | None = None
@@ -225,8 +226,21 @@ class SynthesisView(QWidget):
         else:
             from engine.asm import load_default_asm
 
-            shape = load_default_asm().fit(image).shape
+            asm = self.asm_provider() if self.asm_provider is not None else load_default_asm()
+            shape = asm.fit(image).shape
         self.set_subject(image, shape, source=source, name=photo.name)
+
+    def set_model(self, model: Any) -> None:
+        """Synthesise with expression ``model`` from now on (e.g. one trained from the dataset); an open photo
+        is shown again with it."""
+        previous, self._model = self._model, model
+        if self.image is not None:
+            try:
+                self.set_subject(self.image, self.shape, source=self.source_box.currentText(),
+                                 name=self._subject_name)
+            except MienError:
+                self._model = previous  # keep synthesising with the model that works on this photo
+                raise
 
     def _scheme_name(self) -> str:
         if self._model is not None:
@@ -470,6 +484,18 @@ def install(window, args: argparse.Namespace) -> SynthesisView:
         model = ExpressionModel.load(args.expression_model)
     view = SynthesisView(window, model=model)
     window.add_view(VIEW_NAME, view)
+    view.asm_provider = window.asm  # photos without landmarks are fitted with the dataset's ASM, if trained
+    if model is None:  # no --expression-model: follow the models the main window trains or loads with a dataset
+
+        def use_models(models: dict) -> None:
+            if "expression" in models and models["expression"] is not view._model:
+                try:
+                    view.set_model(models["expression"])
+                except MienError as exc:
+                    view.status.setText(f"the dataset's expression model does not fit this photo: {exc}")
+
+        window.models_changed.connect(use_models)
+        use_models(window.models)  # a dataset opened before this view was added
     if "Inspector" in window.view_names():  # the fit inspector hands its fits over
         def from_inspector(image, shape, name):
             try:

@@ -202,6 +202,41 @@ def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
     assert np.abs(truth - flat).max() > 5  # the grid really bends on this blend
 
 
+def test_synthesis_follows_the_dataset_models(qtbot, tmp_path):
+    import argparse
+
+    from engine.asm import load_default_asm
+    from engine.expression import ExpressionModel, default_model_path
+    from gui import synthesis_view
+    from gui.main_window import MainWindow
+
+    class CountingASM:
+        """The bundled ASM, counting its fits."""
+
+        def __init__(self):
+            self.asm, self.n_fits = load_default_asm(), 0
+
+        def fit(self, *a, **k):
+            self.n_fits += 1
+            return self.asm.fit(*a, **k)
+
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "ds", create=True)
+    w.models["asm"] = spy = CountingASM()  # as if trained here
+    view = synthesis_view.install(w, argparse.Namespace(expression_model=None, synth=None))
+    view.open_photo(ASTRONAUT)  # no landmarks beside it: fitted with the dataset's ASM, not the bundled one
+    assert spy.n_fits == 1
+    view.set_strengths({"happy": 0.8})
+    assert view.wait_for_preview() is not None
+    retrained = ExpressionModel.load(default_model_path())
+    w.models_changed.emit({"expression": retrained})  # Train models just finished
+    assert view.preview.model is retrained
+    frame = view.wait_for_preview()
+    assert frame is not None and frame.params.strengths["happy"] == pytest.approx(0.8)  # same sliders, new model
+
+
 def test_synthesis_previews_a_second_photo_at_once(qtbot):
     from engine.imageio import read_image
     from gui.synthesis_view import SynthesisView
