@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS, NEUTRAL
-from engine.errors import DatasetError, MienError
+from engine.errors import DatasetError
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
 
@@ -204,11 +204,3 @@ def labelled_images(folder: str | Path) -> list[LabelledImage]:
         raise DatasetError(f"{folder}: no image + landmark file pairs (NAME.jpg + NAME.pts)")
     return out
 
-
-def is_expression_dataset(folder: str | Path) -> bool:
-    """Whether ``folder`` looks like a ``<person>/<expression>`` dataset (rather than a flat image folder)."""
-    try:
-        ds = Dataset.open(folder)
-    except MienError:
-        return False
-    return bool(ds.samples)
