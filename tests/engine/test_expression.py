@@ -292,3 +292,17 @@ def test_strength_zero_leaves_an_out_of_range_face_unchanged():
     eye = np.linalg.norm(x[36] - x[45])
     moved = np.linalg.norm(model.target_shape(x, "neutral", {"happy": 1.0}) - x, axis=1)
     assert moved[48:68].mean() > 0.03 * eye
+
+
+def test_person_vectors_of_one_person_agree_across_expressions(truth, complete):
+    """The MAP person vector (HOSVD person mode) depends on who it is more than on the expression it is read from:
+    each vector lies nearest the mean of its own person's *other* vectors, not another person's."""
+    model, _ = complete
+    posed = truth.posed(truth.people(6))
+    sources = (0, 4, 9, 12)
+    u = np.stack([[model.person_vector(posed[i, s], EXPRESSIONS[s]) for s in sources] for i in range(6)])
+    for i in range(6):
+        for k in range(len(sources)):
+            own = np.delete(u[i], k, axis=0).mean(axis=0)
+            others = np.delete(u, i, axis=0).mean(axis=1)
+            assert np.linalg.norm(u[i, k] - own) < np.linalg.norm(u[i, k] - others, axis=1).min(), (i, k)
