@@ -78,9 +78,7 @@ def check_limit(limit: int | None, what: str = "--limit") -> int | None:
 
 def check_expression(expression: str) -> str:
     """Return a valid expression id or raise :class:`MienError` listing the valid ones."""
-    if expression not in EXPRESSIONS:
-        raise MienError(f"unknown expression {expression!r}; expected one of: {', '.join(EXPRESSIONS)}")
-    return expression
+    return _check_choice(expression, EXPRESSIONS, "expression")
 
 
 def check_strength(strength: float, *, what: str = "strength") -> float:
@@ -100,14 +98,16 @@ def check_targets(targets: Mapping[str, float]) -> dict[str, float]:
         raise MienError("targets must map base expressions (e.g. 'happy') to strengths")
     out = {}
     for name, s in targets.items():
-        if name not in BASE_EXPRESSIONS:
-            raise MienError(f"unknown base expression {name!r}; expected one of: {', '.join(BASE_EXPRESSIONS)}")
-        out[name] = check_strength(s, what=f"strength of {name}")
+        out[_check_choice(name, BASE_EXPRESSIONS, "base expression")] = check_strength(s, what=f"strength of {name}")
     return out
 
 
 def check_mode(mode: str) -> str:
     """Return a valid synthesis mode (``transfer``, ``paper``) or raise :class:`MienError` listing them."""
-    if mode not in SYNTHESIS_MODES:
-        raise MienError(f"unknown synthesis mode {mode!r}; expected one of: {', '.join(SYNTHESIS_MODES)}")
-    return mode
+    return _check_choice(mode, SYNTHESIS_MODES, "synthesis mode")
+
+
+def _check_choice(value, choices: tuple[str, ...], what: str):
+    if value not in choices:
+        raise MienError(f"unknown {what} {value!r}; expected one of: {', '.join(choices)}")
+    return value
