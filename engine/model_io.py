@@ -41,7 +41,7 @@ def load_model(path: str | Path, kind: str, *, scheme: str | None = None,
         raise ModelError(f"{path}: no such model file") from None
     except OSError as exc:
         raise ModelError(f"{path}: cannot read model ({exc})") from None
-    if data[:2] == b"\x80\x04" or data[:1] == b"\x80" or data[:2] == b"\x80\x02":
+    if data[:1] == b"\x80":  # the pickle protocol 2+ opcode PROTO starts every such pickle
         raise ModelError(f"{path}: is a Python pickle, not a Mien model; pickles are never loaded")
     if not zipfile.is_zipfile(io.BytesIO(data)):
         raise ModelError(f"{path}: not a Mien model (.npz) file")
