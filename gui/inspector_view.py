@@ -88,6 +88,8 @@ class InspectorView(QWidget):
         self.fit = None  # engine.asm.FitResult of the last (re)fit
         self.shape: np.ndarray | None = None  # shape shown / to accept (fit, possibly dragged)
         self.pinned: dict[int, tuple[float, float]] = {}
+        #: ``(photo, shape) -> note | None``: takes an accepted fit when the photo is a cell of the open dataset
+        self.dataset_sink = None
         self.manual: np.ndarray | None = None
         self.comparison = None  # engine.fit_compare.FitComparison
         self.detection = None
@@ -446,6 +448,11 @@ class InspectorView(QWidget):
 
         if self.shape is None:
             raise MienError("nothing to accept: no fit yet")
+        if path is None and self.dataset_sink is not None:
+            note = self.dataset_sink(self.photo, self.shape.copy())
+            if note is not None:  # a dataset cell: through its document (undo, autosave, nothing overwritten)
+                self.status.setText(note)
+                return self.photo.with_suffix(".pts")
         target = Path(path) if path is not None else self.photo.with_suffix(".pts")
         if confirm and target.exists():
             answer = QMessageBox.question(self, "Accept fit", f"{target.name} exists (a manual labelling?). "
@@ -519,6 +526,7 @@ def install(window, args: argparse.Namespace) -> InspectorView:
     explorer.set_model_loader(lambda: (view.asm.pdm, view.scheme,
                                        "The ASM's point distribution model: each slider moves one mode over ±3σ."))
     window.add_view(EXPLORER_VIEW_NAME, explorer)
+    view.dataset_sink = lambda photo, shape: _accept_into_dataset(window, photo, shape)
     if asm is None:  # no --asm: follow the models the main window trains or loads with a dataset
 
         def use_models(models: dict) -> None:
@@ -538,3 +546,31 @@ def install(window, args: argparse.Namespace) -> InspectorView:
             view.replay.setValue(args.replay)
         window.show_view(VIEW_NAME)
     return view
+
+
+def _accept_into_dataset(window, photo: Path, shape: np.ndarray) -> str | None:
+    """Put an accepted fit into the open dataset's cell showing ``photo`` (None if it is not one): its open points
+    are filled and confirmed as undoable edits, the points already placed are kept. Writing the ``.pts`` behind
+    the workspace's back was lost at the cell's next autosave."""
+    from engine.constants import EXPRESSIONS
+    from gui.document import OPEN
+
+    ws = window.workspace
+    if ws is None:
+        return None
+    photo = Path(photo).resolve()
+    cell = next(((p, e) for p in ws.people() for e in EXPRESSIONS
+                 if (ip := ws.image_path(p, e)) is not None and ip.resolve() == photo), None)
+    if cell is None:
+        return None
+    back = window.current_view_name()
+    if not window.open_image(*cell):
+        return None
+    doc = window.labelling.doc
+    open_points = [i for i, st in enumerate(doc.states) if st in OPEN]
+    doc.suggest(shape, "inspector fit")
+    doc.accept(open_points)
+    window.show_view(back)
+    kept = doc.n_points - len(open_points)
+    return (f"accepted into {cell[0]}/{cell[1]}: {len(open_points)} points from the fit"
+            + (f", {kept} placed by hand kept" if kept else "") + " (Ctrl+Z undoes)")

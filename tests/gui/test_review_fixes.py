@@ -253,3 +253,43 @@ def test_synthesis_previews_a_second_photo_at_once(qtbot):
     assert frame is not None and frame.result.image.shape[:2] == read_image(einstein).shape[:2]
     np.testing.assert_allclose(frame.result.source_shape, v.shape)
     assert v.canvas.image() is frame.qimage  # and it is what the user sees
+
+
+def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_points(qtbot, astronaut_window):
+    import argparse
+
+    from PySide6.QtTest import QTest
+
+    from gui import inspector_view
+    from gui.document import PointState
+    from gui.main_window import MainWindow
+
+    w = astronaut_window
+    canvas = w.labelling.canvas
+    hand = [(180.0, 104.0), (181.0, 115.0), (182.0, 126.0)]
+    for xy in hand:
+        QTest.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
+                         canvas.viewport_pos(xy))
+    hand_pts = np.array(w.labelling.doc.points[:3])
+    view = inspector_view.install(w, argparse.Namespace(asm=None, inspect=None, box=None, replay=None))
+    view.open_photo(w.workspace.image_path("astro", "neutral"))
+    assert view.wait_for_fit() is not None
+    w.show_view("Inspector")
+    view.accept_button.click()
+    assert "accepted into astro/neutral" in view.status.text() and w.current_view_name() == "Inspector"
+    doc = w.workspace.document("astro", "neutral")
+    assert doc.states == (PointState.PLACED,) * doc.n_points
+    np.testing.assert_allclose(np.array(doc.points)[:3], hand_pts)  # the hand-placed points were kept
+    np.testing.assert_allclose(np.array(doc.points)[3:], view.shape[3:])
+    doc.nudge((1.0, 0.0), [40])  # a later edit of the cell (autosave) must not drop the accepted fit
+    w.flush()
+    w2 = MainWindow()
+    qtbot.addWidget(w2)
+    w2.open_dataset(w.workspace.root)
+    again = w2.workspace.document("astro", "neutral")
+    assert again.n_done == again.n_points
+    np.testing.assert_allclose(np.array(again.points)[3:40], view.shape[3:40], atol=1e-3)
+    w.undo()
+    w.undo()
+    w.undo()  # nudge, accept, suggest: back to the three hand-placed points
+    assert w.workspace.document("astro", "neutral").n_done == 3
