@@ -22,7 +22,7 @@ from PySide6.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QMes
 
 from engine.errors import MienError
 from gui.hit_test import pick_point
-from gui.preview import Overlay, PhotoCanvas, PreviewWorker, face_rect, qimage_from_array
+from gui.preview import Overlay, PhotoView, PreviewWorker, face_rect, qimage_from_array
 
 VIEW_NAME = "Inspector"
 EXPLORER_VIEW_NAME = "Shape model"
@@ -101,7 +101,7 @@ class InspectorView(QWidget):
         self.worker.frameReady.connect(self._on_fit)
         self.worker.failed.connect(self._on_failed)
 
-        self.canvas = PhotoCanvas(self)
+        self.canvas = PhotoView(self)
         self.canvas.message = "open a photo to fit"
         self.canvas.pressed.connect(self._press)
         self.canvas.dragged.connect(self._move)

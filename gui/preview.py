@@ -10,7 +10,7 @@ Three layers, each testable on its own:
 * :class:`PreviewWorker` — the Qt face of :class:`LatestWins`: ``submit()`` from the GUI thread, ``frameReady``
   delivered back on the GUI thread (queued signal), so the GUI never waits for a warp.
 
-:class:`PhotoCanvas` paints the frames (photo scaled to fit, overlays in image pixels) for the synthesis view and the
+:class:`PhotoView` paints the frames (photo scaled to fit, overlays in image pixels) for the synthesis view and the
 fit inspector.
 """
 
@@ -285,7 +285,7 @@ class Overlay:
     visible: bool = True
 
 
-class PhotoCanvas(QWidget):
+class PhotoView(QWidget):
     """Paints a ``QImage`` scaled to fit (aspect kept) with named overlays; reports mouse events in image pixels."""
 
     pressed = Signal(float, float)  # image x, y

@@ -18,7 +18,7 @@ TICKS_PER_SIGMA = 10
 DEFAULT_MODES = 6
 
 
-class ShapeCanvas(QWidget):
+class ShapeView(QWidget):
     """Draws one shape in the PDM's model frame (centred, unit norm), scaled to the widget with a fixed scale."""
 
     def __init__(self, parent: QWidget | None = None) -> None:
@@ -80,7 +80,7 @@ class ShapeExplorerView(QWidget):
         self._max_modes = n_modes
         self.pdm: PointDistributionModel | None = None
         self.scheme = scheme
-        self.canvas = ShapeCanvas(self)
+        self.canvas = ShapeView(self)
         self.title = QLabel(title, self)
         self.title.setWordWrap(True)
         self.sliders: list[QSlider] = []

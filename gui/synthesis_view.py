@@ -2,7 +2,7 @@
 
 Every control change submits the current :class:`~gui.preview.PreviewParams` to a :class:`~gui.preview.PreviewWorker`
 (warp off the GUI thread, latest request wins); frames come back on the GUI thread and are painted by a
-:class:`~gui.preview.PhotoCanvas`. Hold Space (or the "Before" button) to see the original photo.
+:class:`~gui.preview.PhotoView`. Hold Space (or the "Before" button) to see the original photo.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, Q
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL
 from engine.errors import MienError
-from gui.preview import (Overlay, PhotoCanvas, PreviewFrame, PreviewParams, PreviewWorker, SynthesisPreview, face_rect,
+from gui.preview import (Overlay, PhotoView, PreviewFrame, PreviewParams, PreviewWorker, SynthesisPreview, face_rect,
                          qimage_from_array)
 
 VIEW_NAME = "Synthesis"
@@ -61,7 +61,7 @@ class SynthesisView(QWidget):
         self._shown_seq = 0
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
 
-        self.canvas = PhotoCanvas(self)
+        self.canvas = PhotoView(self)
         self.canvas.setFocusProxy(self)
         self.canvas.message = "open a photo with landmarks (or fit them in the Inspector)"
 

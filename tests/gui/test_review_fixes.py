@@ -16,7 +16,7 @@ ASTRONAUT = resources.path("samples", "astronaut.png")
 
 
 def send(canvas, kind, xy, buttons=Qt.MouseButton.LeftButton):
-    """A mouse event on a PhotoCanvas at image point ``xy``."""
+    """A mouse event on a PhotoView at image point ``xy``."""
     pos = canvas.image_to_widget(*xy)
     button = Qt.MouseButton.NoButton if kind == QMouseEvent.Type.MouseMove else Qt.MouseButton.LeftButton
     ev = QMouseEvent(kind, pos, canvas.mapToGlobal(pos), button, buttons, Qt.KeyboardModifier.NoModifier)
@@ -293,3 +293,23 @@ def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_poi
     w.undo()
     w.undo()  # nudge, accept, suggest: back to the three hand-placed points
     assert w.workspace.document("astro", "neutral").n_done == 3
+
+
+def test_every_widget_class_is_named_view_panel_or_dialog():
+    import importlib
+    import inspect
+    import pkgutil
+
+    from PySide6.QtWidgets import QMainWindow, QWidget
+
+    import gui
+
+    bad = []
+    for info in pkgutil.iter_modules(gui.__path__, "gui."):
+        mod = importlib.import_module(info.name)
+        for name, cls in inspect.getmembers(mod, inspect.isclass):
+            if cls.__module__ != mod.__name__ or not issubclass(cls, QWidget) or issubclass(cls, QMainWindow):
+                continue
+            if not name.lstrip("_").endswith(("View", "Panel", "Dialog")):
+                bad.append(f"{mod.__name__}.{name}")
+    assert bad == []
