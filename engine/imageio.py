@@ -65,7 +65,7 @@ def to_grey_float(image: np.ndarray) -> np.ndarray:
     img = img.astype(np.float32)
     if image.dtype == np.uint16:
         img *= 255.0 / 65535.0
-    elif image.dtype.kind == "f" and img.size and img.max() <= 1.0 + 1e-6:
+    elif image.dtype.kind == "f" and _unit_range(img):
         img *= 255.0
     return img
 
@@ -76,13 +76,18 @@ def to_bgr8(image: np.ndarray) -> np.ndarray:
     if img.dtype == np.uint16:
         img = (img / 257.0).round().astype(np.uint8)
     elif img.dtype.kind == "f":
-        scale = 255.0 if img.size and img.max() <= 1.0 + 1e-6 else 1.0
+        scale = 255.0 if _unit_range(img) else 1.0
         img = np.clip(img * scale, 0, 255).round().astype(np.uint8)
     if img.ndim == 2:
         return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     if img.shape[2] == 4:
         return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
     return img
+
+
+def _unit_range(img: np.ndarray) -> bool:
+    """Whether a float image looks scaled to [0, 1] (not [0, 255]): its maximum is at most 1."""
+    return bool(img.size) and float(img.max()) <= 1.0 + 1e-6
 
 
 def write_image(path: str | Path, image: np.ndarray, *, quality: int = 95) -> None:
