@@ -39,7 +39,12 @@ class SimilarityTransform:
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Apply the transform to ``(n, 2)`` points."""
-        pts = np.asarray(points, dtype=float)
+        try:
+            pts = np.asarray(points, dtype=float)
+        except (TypeError, ValueError):
+            raise ShapeError("points to transform are not a numeric array") from None
+        if pts.ndim == 0 or pts.shape[-1] != 2:
+            raise ShapeError(f"points to transform must be (n, 2) arrays of (x, y), got shape {pts.shape}")
         return self.scale * pts @ _rot(self.rotation).T + np.asarray(self.translation)
 
     def inverse(self) -> "SimilarityTransform":

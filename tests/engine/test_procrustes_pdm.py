@@ -146,3 +146,10 @@ def test_non_numeric_shapes_raise_shape_errors():
     for call in (generalised_procrustes, PointDistributionModel.from_shapes, normalise_shape):
         with pytest.raises(ShapeError):
             call("abc")
+
+
+def test_transforming_points_that_are_not_x_y_pairs_raises_shape_error(rng):
+    t = random_similarity(rng)
+    for bad in (np.zeros((4, 3)), "ab", 3.0):
+        with pytest.raises(ShapeError, match="points to transform"):
+            t(bad)
