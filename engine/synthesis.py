@@ -30,11 +30,15 @@ class SynthesisResult:
 
 
 def _check_inputs(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel", source: str, mode: str) -> np.ndarray:
+    """The source shape in the model's scheme (derived from another scheme's point count if need be), checked."""
     if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or min(image.shape[:2]) < 1:
         raise MienError("image must be a non-empty 2-D (grey) or 3-D (colour) array")
     from engine.scheme import load_scheme
 
     scheme = load_scheme(model.scheme)
+    shape = check_shape(shape, allow_nan=True, what="source shape")
+    if len(shape) != scheme.n_points and scheme.can_derive_from(len(shape)):  # e.g. iBUG-68 → face78, as
+        shape = scheme.coerce(shape)[0]  # ExpressionModel.target_shape does
     shape = check_shape(shape, scheme.n_points, what="source shape")
     check_nondegenerate(shape, "source shape")
     check_expression(source)

@@ -71,3 +71,15 @@ def test_synth_errors_are_one_line_exit_2_and_write_nothing(tmp_path, capsys, ca
     assert rc == 2
     assert len(err.strip().splitlines()) == 1 and "error" in err
     assert not out.exists() and list(tmp_path.glob(".out*")) == []
+
+
+def test_synthesize_takes_a_68_point_shape_like_target_shape():
+    from engine.scheme import load_scheme
+    from engine.synthesis import synthesize
+
+    image, pts = read_image(EINSTEIN), read_landmarks(EINSTEIN_PTS)
+    derived = load_scheme("face78").derive_from(pts, "ibug68")[0]
+    got = synthesize(image, pts, targets={"happy": 0.8}, exact=False)
+    want = synthesize(image, derived, targets={"happy": 0.8}, exact=False)
+    np.testing.assert_array_equal(got.source_shape, derived)
+    np.testing.assert_array_equal(got.image, want.image)
