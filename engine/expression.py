@@ -521,11 +521,7 @@ class ExpressionModel:
 
     def _check_input(self, shape, expression: str) -> np.ndarray:
         check_expression(expression)
-        arr = check_shape(shape, allow_nan=True, what=f"{self.scheme} shape")
-        if arr.shape[0] != self.n_points and self._scheme.can_derive_from(arr.shape[0]):
-            arr = self._scheme.coerce(arr)[0]
-        arr = check_shape(arr, self.n_points, what=f"{self.scheme} shape")
-        return check_nondegenerate(arr)
+        return check_nondegenerate(self._scheme.complete_shape(shape, f"{self.scheme} shape"))
 
     def person_vector(self, shape: np.ndarray, expression: str) -> np.ndarray:
         """MAP person vector (HOSVD person mode, Gaussian prior) of an image-frame ``shape`` showing ``expression``."""

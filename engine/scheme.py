@@ -193,6 +193,14 @@ class LandmarkScheme:
         known = [self.n_points] + [d.weights.shape[1] for d in self.derivations.values()]
         raise SchemeError(f"shape has {n} points; scheme {self.name!r} takes {' or '.join(map(str, known))}")
 
+    def complete_shape(self, shape: np.ndarray, what: str = "shape") -> np.ndarray:
+        """``shape`` as a complete ``(n_points, 2)`` array of this scheme, derived from another scheme's point count
+        if need be (iBUG-68 → face78); :class:`ShapeError` if it is malformed or has missing points."""
+        arr = check_shape(shape, allow_nan=True, what=what)
+        if len(arr) != self.n_points and self.can_derive_from(len(arr)):
+            arr = self.coerce(arr)[0]
+        return check_shape(arr, self.n_points, what=what)
+
     def project_to(self, shape: np.ndarray, source: str) -> np.ndarray:
         """Export a shape of this scheme to ``source``'s points (e.g. face78 → ibug68 drops 68–77)."""
         d = self._derivation(source)

@@ -9,8 +9,7 @@ import numpy as np
 
 from engine.constants import SYNTHESIS_MODES
 from engine.errors import MienError
-from engine.validation import (check_expression, check_in_image, check_mode, check_nondegenerate, check_shape,
-                               check_targets)
+from engine.validation import check_expression, check_in_image, check_mode, check_nondegenerate, check_targets
 
 if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are heavy
     from engine.expression import ExpressionModel
@@ -36,10 +35,7 @@ def _check_inputs(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel"
     from engine.scheme import load_scheme
 
     scheme = load_scheme(model.scheme)
-    shape = check_shape(shape, allow_nan=True, what="source shape")
-    if len(shape) != scheme.n_points and scheme.can_derive_from(len(shape)):  # e.g. iBUG-68 → face78, as
-        shape = scheme.coerce(shape)[0]  # ExpressionModel.target_shape does
-    shape = check_shape(shape, scheme.n_points, what="source shape")
+    shape = scheme.complete_shape(shape, "source shape")
     check_nondegenerate(shape, "source shape")
     check_expression(source)
     check_mode(mode)

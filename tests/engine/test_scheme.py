@@ -104,3 +104,17 @@ def test_coerce_rejects_wrong_point_count():
     s = load_scheme("face78")
     with pytest.raises(SchemeError, match="50 points"):
         s.coerce(np.zeros((50, 2)))
+
+
+def test_complete_shape_derives_by_point_count_and_refuses_missing_points(rng):
+    from engine.errors import ShapeError
+
+    s = load_scheme("face78")
+    p = rng.uniform(0, 500, (68, 2))
+    np.testing.assert_array_equal(s.complete_shape(p), s.derive_from(p, "ibug68")[0])
+    full = s.derive_from(p, "ibug68")[0]
+    np.testing.assert_array_equal(s.complete_shape(full), full)
+    p[37] = np.nan  # an eye point: derived points 68 and 70 go missing too
+    for bad in (p, full[:50], "x"):
+        with pytest.raises(ShapeError):
+            s.complete_shape(bad)
