@@ -388,11 +388,15 @@ class SynthesisView(QWidget):
         return export_image(path, self.image, self.shape, self.params(), self.preview.model)
 
     def export_landmarks(self, path: str | Path) -> np.ndarray:
-        """Write the current target landmarks (.pts / .ljson / .csv)."""
+        """Write the landmarks of the exported image (.pts / .ljson / .csv): the target its exact warp applies."""
         from engine.scheme import load_scheme
         from gui.export import export_landmarks
 
-        target = self.preview.session(self.params()).target_shape(self.params().targets())
+        # The target the exact warp really applies (damped towards the source where the blend would fold), so the
+        # landmarks match the exported image: the raw target was up to 20 px off it on happy + surprise at 1.5.
+        params = self.params()
+        result = self.preview.session(params).render(params.targets(), exact=True)
+        target = result.warp.target_shape if result.warp.target_shape is not None else result.target_shape
         export_landmarks(path, target, load_scheme(self.preview.model.scheme))
         return target
 

@@ -313,3 +313,20 @@ def test_every_widget_class_is_named_view_panel_or_dialog():
             if not name.lstrip("_").endswith(("View", "Panel", "Dialog")):
                 bad.append(f"{mod.__name__}.{name}")
     assert bad == []
+
+
+def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path):
+    from engine.scheme import load_scheme
+    from engine.shapes_io import load_shape
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    v.set_strengths({"happy": 1.5, "surprise": 1.5}, master=1.5)  # folds: the warp damps the target
+    result = v.export_image(tmp_path / "out.png")
+    assert result.warp.damping < 1
+    v.export_landmarks(tmp_path / "out.pts")
+    written, _ = load_shape(tmp_path / "out.pts", load_scheme("face78"))
+    np.testing.assert_allclose(written, result.warp.target_shape, atol=1e-3)  # .pts keeps 3 decimals or so
+    assert np.abs(result.target_shape - result.warp.target_shape).max() > 5  # the raw target is elsewhere
