@@ -292,10 +292,14 @@ class SynthesisView(QWidget):
         if not self._before:
             self.canvas.set_image(frame.qimage)
         w = frame.result.warp
+        # Say when the face shown is not the blend asked for: the warp damps a folding target towards the source.
+        damped = f"shown damped to {100 * w.damping:.0f}% of its movement" if w.damping < 1 else ""
         if frame.foldover:
-            self.foldover_label.setText(f"⚠ The warp folds over ({100 * w.foldover_fraction:.1f}% of the face, "
-                                        f"min Jacobian {w.min_jacobian:.2f}): lower the strengths or try another "
-                                        "kernel.")
+            self.foldover_label.setText(f"⚠ This blend folds the warp over ({100 * w.foldover_fraction:.1f}% of the "
+                                        f"face, min Jacobian {w.min_jacobian:.2f})" + (f"; {damped}" if damped else "")
+                                        + ". Lower the strengths or try another kernel.")
+        elif damped:
+            self.foldover_label.setText(f"⚠ {damped[0].upper()}{damped[1:]} to keep the warp from folding.")
         else:
             self.foldover_label.setText("")
         self.status.setText(f"preview {1000 * frame.seconds:.1f} ms")

@@ -330,3 +330,19 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     written, _ = load_shape(tmp_path / "out.pts", load_scheme("face78"))
     np.testing.assert_allclose(written, result.warp.target_shape, atol=1e-3)  # .pts keeps 3 decimals or so
     assert np.abs(result.target_shape - result.warp.target_shape).max() > 5  # the raw target is elsewhere
+
+
+def test_fold_warning_says_the_preview_is_damped(qtbot):
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    v.set_strengths({"happy": 1.5, "surprise": 1.5})
+    warp = v.wait_for_preview().result.warp
+    assert warp.foldover and warp.damping < 1
+    text = v.foldover_label.text()
+    assert "folds" in text and f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
+    v.reset_strengths()
+    v.wait_for_preview()
+    assert v.foldover_label.text() == ""
