@@ -57,6 +57,7 @@ class SynthesisView(QWidget):
         self.shape: np.ndarray | None = None
         self._original = None  # QImage of the photo
         self._grid_warper = None  # ((id(image), kernel), engine Warper) for the deformation-grid overlay
+        self._subject_name = ""  # file name of the photo shown
         self._before = False
         self._shown_seq = 0
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
@@ -422,8 +423,16 @@ class SynthesisView(QWidget):
         except MienError as exc:
             QMessageBox.warning(self, "Open photo", str(exc))
 
-    def _export_dialog(self, title: str, filters: str, action) -> None:
-        path, _ = QFileDialog.getSaveFileName(self, title, "", filters)
+    def default_export_name(self, suffix: str) -> str:
+        """A file name saying what is exported, e.g. ``astronaut-happy0.80-surprise0.40.png``."""
+        stem = Path(self._subject_name).stem or "face"
+        blend = "-".join(f"{n}{s:.2f}" for n, s in self.params().targets().items() if s > 0) or "unchanged"
+        return f"{stem}-{blend}{suffix}"
+
+    def _export_dialog(self, title: str, filters: str, action, suffix: str) -> None:
+        path, _ = QFileDialog.getSaveFileName(self, title, self.default_export_name(suffix), filters)
+        if path and not Path(path).suffix:
+            path += suffix  # a name typed without an extension gets the default format, not an error
         if not path:
             return
         try:
@@ -434,13 +443,13 @@ class SynthesisView(QWidget):
             self.status.setText(f"wrote {path}")
 
     def _export_image_dialog(self) -> None:
-        self._export_dialog("Export image", "Images (*.png *.jpg *.jpeg)", self.export_image)
+        self._export_dialog("Export image", "Images (*.png *.jpg *.jpeg)", self.export_image, ".png")
 
     def _export_landmarks_dialog(self) -> None:
-        self._export_dialog("Export landmarks", "Landmarks (*.pts *.ljson *.csv)", self.export_landmarks)
+        self._export_dialog("Export landmarks", "Landmarks (*.pts *.ljson *.csv)", self.export_landmarks, ".pts")
 
     def _export_animation_dialog(self) -> None:
-        self._export_dialog("Export animation", "Animation (*.gif *.mp4)", self.export_animation)
+        self._export_dialog("Export animation", "Animation (*.gif *.mp4)", self.export_animation, ".gif")
 
     def closeEvent(self, event) -> None:  # noqa: N802
         if self.worker is not None:

@@ -346,3 +346,27 @@ def test_fold_warning_says_the_preview_is_damped(qtbot):
     v.reset_strengths()
     v.wait_for_preview()
     assert v.foldover_label.text() == ""
+
+
+def test_export_buttons_propose_a_name_and_add_a_missing_extension(qtbot, tmp_path, monkeypatch):
+    from PySide6.QtWidgets import QFileDialog
+
+    from engine.imageio import read_image
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    v.set_strengths({"happy": 0.8, "surprise": 0.4})
+    proposed = []
+
+    def save_dialog(parent, title, name, filters):
+        proposed.append(name)
+        return str(tmp_path / "mine"), filters  # the user typed a name without an extension
+
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", save_dialog)
+    v.export_image_button.click()
+    assert proposed == ["astronaut-happy0.80-surprise0.40.png"]
+    assert read_image(tmp_path / "mine.png").shape == read_image(ASTRONAUT).shape  # written, as PNG
+    v.export_landmarks_button.click()
+    assert proposed[-1].endswith(".pts") and (tmp_path / "mine.pts").exists()
