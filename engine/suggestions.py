@@ -1,4 +1,4 @@
-"""Suggested positions for open points, computed by the engine: derived points and the mirror helper."""
+"""Suggested positions for open landmarks (derived points, the mirror helper, a whole-face start for a fit)."""
 
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ import resources
 from engine.constants import EXPRESSIONS, NEUTRAL
 from engine.imageio import read_image, write_image
 from engine.shapes_io import read_landmarks, write_landmarks
-from gui.suggestions import mirror_suggestions
+from engine.suggestions import mirror_suggestions
 from gui.workspace import Workspace
 
 #: Einstein's labelling progress on the neutral photo of the demo: the jaw, brows, nose and right eye.

@@ -14,12 +14,12 @@ from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import QGridLayout, QLabel, QSizePolicy, QSplitter, QToolButton, QVBoxLayout, QWidget
 
 from engine.errors import MienError
+from engine.suggestions import derived_suggestions, initial_shape, mirror_suggestions
 from gui import style
 from gui.actions import ACTIONS, build_actions
 from gui.canvas_view import LabelCanvasView, qimage_from_bgr
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import nudge_delta
-from gui.suggestions import derived_suggestions, initial_shape, mirror_suggestions
 from gui.template_panel import TemplatePanel, template_shape
 
 #: Buttons of the side panel (action names), two per row.
