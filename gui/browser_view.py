@@ -105,6 +105,7 @@ class DatasetBrowserView(QWidget):
         self.workspace: Workspace | None = None
         self._thumbs: dict[tuple, QIcon] = {}
         self._people: list[str] = []
+        self._labelled: set[tuple[str, str]] = set()  # cells whose state is LABELLED (for the heading's count)
         self.heading = QLabel("No dataset open: File ▸ Open dataset… (Ctrl+O) or New dataset… (Ctrl+N)", self)
         self.heading.setStyleSheet("font-size: 12pt; padding: 4px;")
         self.heading.setWordWrap(True)  # a long dataset path wraps instead of widening the whole window
@@ -152,11 +153,14 @@ class DatasetBrowserView(QWidget):
         self.grid.setVerticalHeaderLabels(people)
         if ws is None:
             return
-        n_labelled = 0
-        for r, person in enumerate(people):
-            for c, expr in enumerate(EXPRESSIONS):
+        self._labelled = set()
+        for r in range(len(people)):
+            for c in range(len(EXPRESSIONS)):
                 self.refresh_cell(r, c)
-                n_labelled += self._state_of(person, expr) == CellState.LABELLED
+        self._update_heading()
+
+    def _update_heading(self) -> None:
+        ws, people, n_labelled = self.workspace, self.people(), len(self._labelled)
         if not people:  # an empty grid gave no clue how to begin (drops need a row to land on)
             self.heading.setText(f"{ws.dataset.name} — {ws.root}   ·   empty: start with Dataset ▸ Add person… "
                                  f"(Ctrl+P) or File ▸ Import labels… (Ctrl+I)   ·   scheme {ws.scheme.name}")
@@ -165,14 +169,12 @@ class DatasetBrowserView(QWidget):
         self.heading.setText(f"{ws.dataset.name} — {ws.root}   ·   {who}, {n_labelled} of "
                              f"{len(people) * len(EXPRESSIONS)} cells labelled   ·   scheme {ws.scheme.name}")
 
-    def _state_of(self, person: str, expr: str) -> CellState:
-        return self.workspace.status(person, expr).state
-
     def refresh_cell(self, row: int, col: int) -> None:
         """Re-read one cell."""
         ws = self.workspace
         person, expr = self._people[row], EXPRESSIONS[col]
         st = ws.status(person, expr)
+        (self._labelled.add if st.state == CellState.LABELLED else self._labelled.discard)((person, expr))
         item = self.grid.item(row, col)
         if item is None:
             item = QTableWidgetItem()
@@ -188,6 +190,7 @@ class DatasetBrowserView(QWidget):
         people = self.people()
         if person in people:
             self.refresh_cell(people.index(person), EXPRESSIONS.index(expression))
+            self._update_heading()  # the "n of m cells labelled" count stayed at its value when the grid was built
 
     def _thumbnail(self, path: Path | None, box: tuple[float, float, float, float] | None = None) -> QIcon:
         """The photo scaled into THUMB, cropped around the landmarks (``box``) when the cell has some."""

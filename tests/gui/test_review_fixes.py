@@ -370,3 +370,15 @@ def test_export_buttons_propose_a_name_and_add_a_missing_extension(qtbot, tmp_pa
     assert read_image(tmp_path / "mine.png").shape == read_image(ASTRONAUT).shape  # written, as PNG
     v.export_landmarks_button.click()
     assert proposed[-1].endswith(".pts") and (tmp_path / "mine.pts").exists()
+
+
+def test_browser_heading_counts_a_cell_labelled_in_this_session(astronaut_window):
+    w = astronaut_window
+    assert "0 of 13 cells labelled" in w.browser.heading.text()
+    w.labelling.auto_fit()
+    w.labelling.accept_suggestions()
+    w.flush()  # autosave
+    assert "1 of 13 cells labelled" in w.browser.heading.text()
+    w.undo()  # back to suggestions only
+    w.flush()
+    assert "0 of 13 cells labelled" in w.browser.heading.text()
