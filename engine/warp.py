@@ -17,10 +17,12 @@ one ``cv2.remap`` of the box (border: replicate).
   (``mien bench warp``: ``exact_max_dev_px``; the test suite checks ≤ 0.05 px);
 * ``exact="pixel"``: the RBF evaluated at every pixel (float64, chunked) — the reference, slow at 12 MP.
 
-The Jacobian determinant of the map is checked on the grid (and, exact path, analytically next to the control
-points); where it is ≤ 0 the map folds over (content would be mirrored and duplicated). The result reports it, and
-by default the displacement is damped (the target moved back towards the source by a factor found by bisection)
-until the Jacobian stays above :data:`JACOBIAN_FLOOR`.
+The Jacobian determinant of the map is checked on the grid and, analytically, at the same check points around the
+target points in every path (:meth:`Warper.check_points`: the fast grid alone misses folds a few px from them);
+where it is ≤ 0 the map folds over (content would be mirrored and duplicated). The result reports it, and by
+default the displacement is damped (the target moved back towards the source by a factor found by bisection) until
+the Jacobian stays above :data:`JACOBIAN_FLOOR` — the exact path takes the fast path's factor and only lowers it if
+its dense grid still finds a fold, so a preview is damped as its export is.
 
 For live previews, :class:`Warper` keeps the image (as BGRA if BGR: OpenCV's bilinear remap is ~3× faster on 4
 channels than on 3), the source shape, the anchors, the face box, the fast grid and the anchors' kernel columns on
@@ -67,6 +69,17 @@ MERGE_PX = 0.25
 JACOBIAN_FLOOR = 0.1
 #: Bisection steps when damping a folding displacement (precision 2⁻ⁿ of the displacement).
 DAMPING_STEPS = 7
+#: Fold-over check points, shared by every path so that preview and export damp alike: around each target point,
+#: CHECK_DIRECTIONS points on rings at these fractions of the face size (at least CHECK_MIN_PX px apart), then
+#: CHECK_REFINE rounds around the CHECK_WORST lowest Jacobians, each at half the previous step. Folds that the grids
+#: miss start there: the kernels are least smooth at their centres, and damped folds sit a few px from them.
+CHECK_RINGS = (0.02, 0.04, 0.06, 0.08, 0.1)
+CHECK_DIRECTIONS = 6
+CHECK_MIN_PX = 1.0
+CHECK_WORST = 12
+CHECK_REFINE = 3
+#: The check's kernel block in float32: about twice as fast, within ~3e-4 of float64 (far below JACOBIAN_FLOOR).
+CHECK_DTYPE = np.float32
 #: Border anchors per image side, corners included.
 BORDER_ANCHORS_PER_SIDE = 5
 #: The rings of fixed points around the face: points per ring, default size relative to the face's extent, and the
@@ -218,6 +231,22 @@ class _Grid:
 def smoothstep(t: np.ndarray | float) -> np.ndarray | float:
     """``3t² − 2t³``: 0 at t = 0, 1 at t = 1, flat at both ends (``t`` in [0, 1]; scalar or array)."""
     return t * t * (3.0 - 2.0 * t)
+
+
+def jacobian_determinants(tform: RBFTransform, points: np.ndarray) -> np.ndarray:
+    """(m,) analytic Jacobian determinants of ``tform`` at ``points`` (m, 2): ``Σ g_i (u − c_i) w_iᵀ`` as one
+    product ``g @ [w, c_x w, c_y w]`` (no (m, n) difference arrays), then the affine part and the identity."""
+    c = tform.normalised(tform.centres)
+    u = tform.normalised(points)
+    g = get_kernel(tform.kernel).dphi(squared_distances(u, c, CHECK_DTYPE), tform.scale / tform.norm)  # (m, n)
+    w = tform.weights
+    prod = (g @ np.hstack([w, c[:, :1] * w, c[:, 1:] * w]).astype(CHECK_DTYPE)).astype(np.float64)  # (m, 6)
+    a = tform.affine
+    j00 = u[:, 0] * prod[:, 0] - prod[:, 2] + a[0, 0] + 1.0  # ∂x'/∂x
+    j01 = u[:, 1] * prod[:, 0] - prod[:, 4] + a[1, 0]  # ∂x'/∂y
+    j10 = u[:, 0] * prod[:, 1] - prod[:, 3] + a[0, 1]  # ∂y'/∂x
+    j11 = u[:, 1] * prod[:, 1] - prod[:, 5] + a[1, 1] + 1.0
+    return j00 * j11 - j01 * j10
 
 
 def jacobian_stats(coarse: np.ndarray, spacing: float) -> tuple[float, float]:
@@ -440,14 +469,50 @@ class Warper:
             patches = None if spacing == 1 else self._patches(tform, target, radius)
         min_jac, fraction = jacobian_stats(coarse, grid.spacing)
         fraction *= grid.height * grid.width / (self.height * self.width)
-        if patches is not None and exact is True and len(patches.xs):
-            # Folds that start within two grid cells of a control point: check the analytic Jacobian there.
-            t = max(0.0, 1.0 - 2.0 / EXACT_PATCH_CELLS)
-            near = patches.weight >= smoothstep(t)
-            jac = tform.jacobian(np.column_stack([patches.xs[near], patches.ys[near]]).astype(np.float64))
-            if len(jac):
-                min_jac = min(min_jac, float((jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]).min()))
+        # Folds that start next to a control point, between grid nodes: the same analytic check in every path.
+        min_jac = min(min_jac, self._check_jacobian(tform, target))
         return _Maps(tform, region, grid, coarse, patches, min_jac, fraction)
+
+    def check_points(self, target_shape: ArrayLike) -> np.ndarray:
+        """(m, 2) points where every path checks the analytic Jacobian for fold-over: each target point and
+        rings around it (:data:`CHECK_RINGS`), inside the image."""
+        target = check_shape(target_shape, len(self.source_shape), what="target shape")
+        return self._check_offsets(target)[0]
+
+    def _check_offsets(self, target: np.ndarray) -> tuple[np.ndarray, float]:
+        """(check points, the rings' step in px)."""
+        size = face_size(self.source_shape)
+        step = max(CHECK_MIN_PX, CHECK_RINGS[0] * size)
+        radii = np.maximum(np.asarray(CHECK_RINGS) * size, step * np.arange(1, len(CHECK_RINGS) + 1))
+        t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False)
+        ring = np.column_stack([np.cos(t), np.sin(t)])
+        offsets = np.vstack([np.zeros((1, 2))] + [r * ring for r in radii])
+        pts = (target[:, None, :] + offsets[None]).reshape(-1, 2)
+        return self._inside(pts), step
+
+    def _inside(self, pts: np.ndarray) -> np.ndarray:
+        return pts[(pts[:, 0] >= 0) & (pts[:, 0] <= self.width - 1) & (pts[:, 1] >= 0) & (pts[:, 1] <= self.height - 1)]
+
+    def _check_jacobian(self, tform: RBFTransform, target: np.ndarray) -> float:
+        """Min analytic Jacobian determinant at the check points, refined around the lowest ones (the same for
+        every path: it depends on the transform and target only)."""
+        pts, step = self._check_offsets(target)
+        if not len(pts):
+            return float("inf")
+        det = jacobian_determinants(tform, pts)
+        t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False) + np.pi / CHECK_DIRECTIONS
+        ring = np.column_stack([np.cos(t), np.sin(t)])
+        best = float(det.min())
+        for _ in range(CHECK_REFINE):
+            step /= 2
+            worst = pts[np.argsort(det)[:CHECK_WORST]]
+            pts = self._inside((worst[:, None, :] + step * ring[None]).reshape(-1, 2))
+            if not len(pts):
+                break
+            det = np.concatenate([det[np.argsort(det)[:CHECK_WORST]], jacobian_determinants(tform, pts)])
+            pts = np.vstack([worst, pts])
+            best = min(best, float(det.min()))
+        return best
 
     def _assemble(self, maps: _Maps) -> np.ndarray:
         """(box height, box width, 2) float32 per-pixel map over the region's box."""
@@ -520,9 +585,9 @@ class Warper:
         if avoid_foldover and maps.min_jacobian <= 0:
             hi = 1.0
             if exact is not False:
-                # Bisect on the cheap fast grid first; the dense maps then only confirm (or refine below) it.
+                # Bisect on the cheap fast grid first (the preview's damping); the dense maps then only confirm it
+                # (or, should the dense grid find a fold the check points missed, refine below it).
                 _, hi = self._damp(target, False, 1.0)
-                hi = min(1.0, hi + 2.0 ** -DAMPING_STEPS)
             best, damping = self._damp(target, exact, hi)
             maps = best
             used = self.source_shape + damping * (target - self.source_shape)
