@@ -7,7 +7,8 @@ dialogs in the labelling loop.
 
 from __future__ import annotations
 
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 from PySide6.QtCore import Qt, Signal
@@ -20,6 +21,7 @@ from gui.actions import ACTIONS, build_actions
 from gui.canvas_view import LabelCanvasView, qimage_from_bgr
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import nudge_delta
+from gui.preview import PreviewWorker
 from gui.template_panel import TemplatePanel, template_shape
 
 #: Buttons of the side panel (action names), two per row.
@@ -32,6 +34,19 @@ LEGEND = " &nbsp; ".join(
     for state, text in ((PointState.PLACED, "placed"), (PointState.SUGGESTED, "suggested"),
                         (PointState.OCCLUDED, "occluded"), (PointState.SKIPPED, "skipped"),
                         (PointState.MISSING, "to&nbsp;do")))
+
+
+@dataclass(frozen=True, eq=False)
+class AutoFitRequest:
+    """One auto-fit job for the worker thread: the model, the photo, the start and the pinned points, and the
+    document it is for (a result for another document than the one shown is dropped)."""
+
+    asm: Any
+    image: np.ndarray
+    init: np.ndarray | None
+    pinned: dict[int, tuple[float, float]] | None
+    options: dict
+    doc: LandmarkDocument
 
 
 class LabellingView(QWidget):
@@ -99,6 +114,10 @@ class LabellingView(QWidget):
         self.doc: LandmarkDocument | None = None
         self.image: np.ndarray | None = None
         self.key: tuple[str, str] | None = None
+        # Auto-fit runs off the GUI thread (the fit takes 0.2 s and more on big photos); _fit_seq is the request
+        # whose result the view waits for (None: none, or the photo changed since).
+        self._fit_worker: PreviewWorker | None = None  # started on the first auto-fit
+        self._fit_seq: int | None = None
         self._update_progress()
 
     # -- content -------------------------------------------------------------------------------------------------
@@ -106,6 +125,9 @@ class LabellingView(QWidget):
         """Show a cell's document on its photo (8-bit BGR array); None clears the view."""
         if self.doc is not None:
             self.doc.remove_observer(self._on_change)
+        if self._fit_seq is not None and doc is not self.doc:
+            self._end_fit()
+            self.message.emit("Auto-fit dropped: the photo changed.")
         self.key, self.doc, self.image = key, doc, image
         if doc is not None and doc.scheme.derivations:
             doc.auto_suggest = lambda pts, scheme=doc.scheme: derived_suggestions(scheme, pts)
@@ -144,6 +166,8 @@ class LabellingView(QWidget):
             if doc.count(st):
                 parts.append(f"{doc.count(st)} {st.value}")
         parts.append("place mode" if doc.mode == Mode.PLACE else "edit mode")
+        if self._fit_seq is not None:
+            parts.append("auto-fitting…")
         self.progress.setText(" · ".join(parts))
 
     def prepare_screenshot(self) -> None:
@@ -200,28 +224,82 @@ class LabellingView(QWidget):
         if doc.suggest(pts, "derive points", mask) is None:
             self.message.emit("Derived points need their neighbours placed first (eyes and brows).")
 
-    def auto_fit(self) -> None:
-        """Place every open point with the ASM: placed points are kept and pinned, and with three or more placed
-        the fit starts from them (else from the face detector)."""
+    def auto_fit(self) -> int | None:
+        """Place every open point with the ASM, off the GUI thread: placed points are kept and pinned, and with
+        three or more placed the fit starts from them (else from the face detector). The points land as one undo
+        step when the fit is done (:meth:`wait_for_auto_fit`); returns the request's number, None if not started."""
         if (doc := self._need_doc()) is None or self.image is None:
-            return
+            return None
+        if self._fit_seq is not None:
+            self.message.emit("Auto-fit is already running.")
+            return None
         try:
             if self.asm_provider is None:
                 raise MienError("no ASM model")
             asm = self.asm_provider()
-            placed = np.array([s in (PointState.PLACED, PointState.OCCLUDED) for s in doc.states])
-            pinned = {int(i): (float(doc.points[i, 0]), float(doc.points[i, 1])) for i in np.flatnonzero(placed)}
-            mean = template_shape(doc.scheme.name)
-            init = None if mean is None else initial_shape(mean, np.array(doc.points), placed)
-            # A start aligned from a few points is rough: run the whole search from it, not just the last stage.
-            options = {} if init is None else {"refine_only": False}
-            result = asm.fit(self.image, init=init, pinned=pinned or None, **options)
         except MienError as exc:
             self.message.emit(f"Auto-fit: {exc}")
+            return None
+        placed = np.array([s in (PointState.PLACED, PointState.OCCLUDED) for s in doc.states])
+        pinned = {int(i): (float(doc.points[i, 0]), float(doc.points[i, 1])) for i in np.flatnonzero(placed)}
+        mean = template_shape(doc.scheme.name)
+        init = None if mean is None else initial_shape(mean, np.array(doc.points), placed)
+        # A start aligned from a few points is rough: run the whole search from it, not just the last stage.
+        options = {} if init is None else {"refine_only": False}
+        self._fit_seq = self.fit_worker.submit(AutoFitRequest(asm, self.image, init, pinned or None, options, doc))
+        self.actions_by_name["auto_fit"].setEnabled(False)
+        self.setCursor(Qt.CursorShape.BusyCursor)  # busy, yet the window takes clicks, pans and zooms meanwhile
+        self._update_progress()
+        self.message.emit("Auto-fit: fitting…")
+        return self._fit_seq
+
+    @property
+    def fit_worker(self) -> PreviewWorker:
+        """The auto-fit's background worker (the same pattern as the inspector's refits)."""
+        if self._fit_worker is None:
+            self._fit_worker = PreviewWorker(self._run_fit, self, name="auto-fit")
+            self._fit_worker.frameReady.connect(self._on_fit)
+            self._fit_worker.failed.connect(self._on_fit_failed)
+        return self._fit_worker
+
+    @staticmethod
+    def _run_fit(req: AutoFitRequest):
+        """Worker thread: the ASM fit."""
+        return req.asm.fit(req.image, init=req.init, pinned=req.pinned, **req.options)
+
+    def wait_for_auto_fit(self, timeout_ms: int = 30000) -> bool:
+        """Process events until the latest auto-fit has been delivered (tests, scripts); False on timeout."""
+        return self._fit_worker is None or self._fit_worker.wait_delivered(timeout_ms)
+
+    @property
+    def fitting(self) -> bool:
+        """Whether an auto-fit for the shown photo is running."""
+        return self._fit_seq is not None
+
+    def _end_fit(self) -> None:
+        self._fit_seq = None
+        self.actions_by_name["auto_fit"].setEnabled(True)
+        self.unsetCursor()
+        self._update_progress()
+
+    def _on_fit(self, seq: int, req: AutoFitRequest, result) -> None:
+        if seq != self._fit_seq or req.doc is not self.doc:  # the user switched photo meanwhile
             return
-        doc.suggest(np.asarray(result.shape), "auto-fit")
+        self._end_fit()
+        self.doc.suggest(np.asarray(result.shape), "auto-fit")
         self.canvas.fit_to_points()  # on a whole photo the 78 suggestions were a tiny, unreadable cluster
         self.message.emit("Auto-fit placed the open points as suggestions: correct them, then Enter accepts.")
+
+    def _on_fit_failed(self, seq: int, req: AutoFitRequest, text: str) -> None:
+        if seq != self._fit_seq:
+            return
+        self._end_fit()
+        self.message.emit(f"Auto-fit: {text}")
+
+    def closeEvent(self, event) -> None:  # noqa: N802 (Qt override)
+        if self._fit_worker is not None:
+            self._fit_worker.close()
+        super().closeEvent(event)
 
     def select_all(self) -> None:
         """Select every positioned point."""

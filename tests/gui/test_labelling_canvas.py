@@ -161,6 +161,7 @@ def test_auto_fit_from_three_clicked_points_with_the_default_asm(qtbot, window, 
         click(qtbot, canvas, tuple(einstein_shape[i]))
     n_steps = window.undo_stack.count()
     window.labelling.auto_fit()
+    assert window.labelling.wait_for_auto_fit()  # the fit runs off the GUI thread
     assert window.undo_stack.count() == n_steps + 1  # the whole fit is one undoable step
     free = [i for i in range(78) if i not in anchors]
     assert all(doc.state(i) == PointState.SUGGESTED for i in free)

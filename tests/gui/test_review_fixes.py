@@ -90,6 +90,7 @@ def test_auto_fit_zooms_onto_the_suggested_face(astronaut_window):
     view.fit_to_window()
     whole_photo_zoom = view.canvas.zoom
     view.auto_fit()
+    assert view.wait_for_auto_fit()  # the fit runs off the GUI thread
     assert view.doc.count(PointState.SUGGESTED) == view.doc.n_points, astronaut_window.statusBar().currentMessage()
     # The face (about 90 px wide on this 512 px photo) now fills the view instead of a few screen pixels of it.
     assert view.canvas.zoom > 2 * whole_photo_zoom
@@ -103,6 +104,7 @@ def test_point_numbers_button_shows_whether_numbers_are_shown(qtbot, astronaut_w
 
     view = astronaut_window.labelling
     view.auto_fit()
+    assert view.wait_for_auto_fit()  # the fit runs off the GUI thread
     button = next(b for b in view.findChildren(QToolButton) if b.defaultAction() is view.actions_by_name["toggle_labels"])
     assert button.isCheckable() and button.isChecked() == view.canvas.labels_visible is True
     qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
@@ -376,6 +378,7 @@ def test_browser_heading_counts_a_cell_labelled_in_this_session(astronaut_window
     w = astronaut_window
     assert "0 of 13 cells labelled" in w.browser.heading.text()
     w.labelling.auto_fit()
+    assert w.labelling.wait_for_auto_fit()  # the fit runs off the GUI thread
     w.labelling.accept_suggestions()
     w.flush()  # autosave
     assert "1 of 13 cells labelled" in w.browser.heading.text()

@@ -63,6 +63,7 @@ def test_train_models_saves_and_uses_them(qtbot, train_dir, tmp_path):
     doc = w.labelling.doc
     doc.delete(range(doc.n_points))
     w.labelling.auto_fit()
+    assert w.labelling.wait_for_auto_fit()  # the fit runs off the GUI thread
     truth = w.workspace.scheme.coerce(read_landmarks(train_dir / "helen0" / "neutral.pts"))[0]
     eye = np.linalg.norm(truth[45] - truth[36])
     err = np.linalg.norm(np.array(doc.points) - truth, axis=1).mean()
