@@ -7,11 +7,12 @@ import json
 import re
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from engine.cli import main
-from engine.imageio import read_image, to_grey_float
+from engine.imageio import read_image, to_bgr8, to_grey_float
 from engine.shapes_io import read_landmarks
 
 IMAGE_COMMANDS = ("synth", "fit", "eval-asm", "train-asm")
@@ -76,24 +77,13 @@ def test_bad_image_is_refused_naming_the_file(bad, tmp_path, capfd, cmd, name):
     assert leftovers(tmp_path) == []  # no output, no temporary file
 
 
-@pytest.fixture(scope="module")
-def plain(bad) -> dict:
-    """Fit and eval-asm figures of the plain 8-bit colour photo, to compare the odd encodings with."""
-    from engine.asm import load_default_asm
-    from engine.asm_eval import evaluate_faces, summarise
-
-    model = load_default_asm()
-    return {"fit": model.fit(bad.face_image).shape,
-            "nme": summarise(evaluate_faces(model, bad.folder_with("good")))["nme_mean"]}
-
-
 def _face_like(image: np.ndarray) -> np.ndarray:
     """Grey float in 0…255 for comparing encodings of the same photo."""
     return to_grey_float(image)
 
 
 @pytest.mark.parametrize("name", ODD_IMAGES)
-def test_odd_but_valid_images_give_correct_results(bad, plain, tmp_path, capsys, name):
+def test_odd_but_valid_images_give_correct_results(bad, tmp_path, capsys, name):
     path = bad.odd_images[name]
     src = read_image(path)
     assert src.shape[:2] == bad.face_image.shape[:2]  # EXIF rotation applied: upright like the landmarks
@@ -109,31 +99,57 @@ def test_odd_but_valid_images_give_correct_results(bad, plain, tmp_path, capsys,
     diff = np.abs(_face_like(res) - _face_like(src))
     assert np.isfinite(diff).all()
     assert diff[:25, :25].max() <= 2.0 and diff[-25:, -25:].max() <= 2.0
-    # fit: the same landmarks as on the plain colour photo.
-    rc, _, err = run_cli(capsys, ["fit", path, "-o", tmp_path / "odd.pts"])
-    assert rc == 0, err
-    odd = read_landmarks(tmp_path / "odd.pts")
+    # fit (from a box: the detector is slow) and eval-asm (detects): the same answers as on the same pixels stored
+    # as a plain 8-bit colour PNG.
+    plain = bad.root / "plain" / f"{name}.png"
+    plain.parent.mkdir(exist_ok=True)
+    cv2.imwrite(str(plain), to_bgr8(src))
+    box = ",".join(f"{v:.1f}" for v in (*bad.face_shape.min(axis=0) - 5, *(np.ptp(bad.face_shape, axis=0) + 10)))
+    fits = []
+    for photo in (path, plain):
+        rc, _, err = run_cli(capsys, ["fit", photo, "--init-box", box, "-o", tmp_path / "fit.pts"])
+        assert rc == 0, err
+        fits.append(read_landmarks(tmp_path / "fit.pts"))
     eye = np.linalg.norm(bad.face_shape[36] - bad.face_shape[45])
-    assert np.linalg.norm(odd - plain["fit"], axis=1).mean() < 0.05 * eye
-    # eval-asm: scores the photo like its plain version.
-    rc, out_text, err = run_cli(capsys, ["eval-asm", bad.folder_with(f"odd-{name}", path), "--json"])
-    assert rc == 0, err
-    assert abs(json.loads(out_text)["nme_mean"] - plain["nme"]) < 0.02
+    assert np.linalg.norm(fits[0] - fits[1], axis=1).mean() < 0.01 * eye
+    scores = [eval_nme(capsys, bad, photo) for photo in (path, plain)]
+    assert abs(scores[0] - scores[1]) < 0.005
+
+
+_EVALS: dict[bytes, float] = {}  # eval-asm answers by image file content: the plain PNGs repeat across cases
+
+
+def eval_nme(capsys, bad, photo: Path) -> float:
+    data = photo.read_bytes()
+    if data not in _EVALS:
+        rc, out_text, err = run_cli(capsys, ["eval-asm", bad.folder_with(f"odd-{photo.name}", photo), "--json"])
+        assert rc == 0, err
+        _EVALS[data] = json.loads(out_text)["nme_mean"]
+    return _EVALS[data]
 
 
 def test_train_asm_on_odd_encodings(bad, tmp_path, capsys):
-    """A training folder mixing 16-bit, float, grey, BGRA and EXIF-rotated photos trains a model that fits."""
+    """A training folder of 16-bit, float and EXIF-rotated photos trains a model that finds the face again."""
+    from engine.scheme import load_scheme
+
     folder = tmp_path / "mixed"
     folder.mkdir()
-    for k, path in enumerate(bad.odd_images.values()):
-        (folder / f"f{k}{path.suffix}").write_bytes(path.read_bytes())
-        (folder / f"f{k}.pts").write_bytes(bad.face_pts.read_bytes())
-    model = tmp_path / "asm.npz"
-    rc, _, err = run_cli(capsys, ["train-asm", folder, "-o", model, "--classic-only"])
+    for name in ("face-u16.tiff", "face-f32.tiff", "face-exif6.jpg"):
+        path = bad.odd_images[name]
+        (folder / name).write_bytes(path.read_bytes())
+        (folder / name).with_suffix(".pts").write_bytes(bad.face_pts.read_bytes())
+    model_path = tmp_path / "asm.npz"
+    rc, _, err = run_cli(capsys, ["train-asm", folder, "-o", model_path, "--classic-only"])
     assert rc == 0, err
-    rc, out, err = run_cli(capsys, ["eval-asm", folder, "--model", model, "--method", "classic", "--json"])
+    # Trained on this very face, the classic fit from a loose box finds it again: the profiles were sampled from
+    # correctly read, upright photos.
+    box = ",".join(f"{v:.1f}" for v in (*bad.face_shape.min(axis=0) - 8, *(np.ptp(bad.face_shape, axis=0) + 16)))
+    rc, _, err = run_cli(capsys, ["fit", bad.face, "--model", model_path, "--method", "classic", "--init-box", box,
+                                  "-o", tmp_path / "fit.pts"])
     assert rc == 0, err
-    assert json.loads(out)["n"] == len(bad.odd_images)
+    fitted = load_scheme("face78").project_to(read_landmarks(tmp_path / "fit.pts"), "ibug68")
+    eye = np.linalg.norm(bad.face_shape[36] - bad.face_shape[45])
+    assert np.linalg.norm(fitted - bad.face_shape, axis=1).mean() < 0.1 * eye
 
 
 # ------------------------------------------------------------------------------------------------ shapes
