@@ -70,7 +70,8 @@ JACOBIAN_FLOOR = 0.1
 #: Bisection steps when damping a folding displacement (precision 2⁻ⁿ of the displacement).
 DAMPING_STEPS = 7
 #: Fold-over check points, shared by every path so that preview and export damp alike: around each target point,
-#: CHECK_DIRECTIONS points on rings at these fractions of the face size (at least CHECK_MIN_PX px apart), then
+#: CHECK_DIRECTIONS points on rings at these fractions of the face size (at least CHECK_MIN_PX px apart; snapped to
+#: a lattice of that step, so that neighbouring points' rings share their check points), then
 #: CHECK_REFINE rounds around the CHECK_WORST lowest Jacobians, each at half the previous step. Folds that the grids
 #: miss start there: the kernels are least smooth at their centres, and damped folds sit a few px from them.
 CHECK_RINGS = (0.02, 0.04, 0.06, 0.08, 0.1)
@@ -475,7 +476,7 @@ class Warper:
 
     def check_points(self, target_shape: ArrayLike) -> np.ndarray:
         """(m, 2) points where every path checks the analytic Jacobian for fold-over: each target point and
-        rings around it (:data:`CHECK_RINGS`), inside the image."""
+        rings around it (:data:`CHECK_RINGS`, snapped to a lattice of the rings' step), inside the image."""
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         return self._check_offsets(target)[0]
 
@@ -486,9 +487,15 @@ class Warper:
         radii = np.maximum(np.asarray(CHECK_RINGS) * size, step * np.arange(1, len(CHECK_RINGS) + 1))
         t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False)
         ring = np.column_stack([np.cos(t), np.sin(t)])
-        offsets = np.vstack([np.zeros((1, 2))] + [r * ring for r in radii])
-        pts = (target[:, None, :] + offsets[None]).reshape(-1, 2)
-        return self._inside(pts), step
+        offsets = np.vstack([r * ring for r in radii])
+        rings = (target[:, None, :] + offsets[None]).reshape(-1, 2)
+        # Neighbouring points' rings overlap: snap them to a lattice of the rings' step, each lattice point once.
+        cells = np.rint(rings / step).astype(np.int64)
+        lo = cells.min(axis=0)
+        span = int(cells[:, 0].max() - lo[0]) + 1
+        keys = np.unique((cells[:, 1] - lo[1]) * span + (cells[:, 0] - lo[0]))  # one sort of integers
+        lattice = (np.column_stack([keys % span, keys // span]) + lo) * step
+        return self._inside(np.vstack([target, lattice])), step
 
     def _inside(self, pts: np.ndarray) -> np.ndarray:
         return pts[(pts[:, 0] >= 0) & (pts[:, 0] <= self.width - 1) & (pts[:, 1] >= 0) & (pts[:, 1] <= self.height - 1)]
@@ -505,12 +512,13 @@ class Warper:
         best = float(det.min())
         for _ in range(CHECK_REFINE):
             step /= 2
-            worst = pts[np.argsort(det)[:CHECK_WORST]]
-            pts = self._inside((worst[:, None, :] + step * ring[None]).reshape(-1, 2))
-            if not len(pts):
+            keep = np.argpartition(det, CHECK_WORST)[:CHECK_WORST] if len(det) > CHECK_WORST else slice(None)
+            worst, det = pts[keep], det[keep]
+            around = self._inside((worst[:, None, :] + step * ring[None]).reshape(-1, 2))
+            if not len(around):
                 break
-            det = np.concatenate([det[np.argsort(det)[:CHECK_WORST]], jacobian_determinants(tform, pts)])
-            pts = np.vstack([worst, pts])
+            det = np.concatenate([det, jacobian_determinants(tform, around)])
+            pts = np.vstack([worst, around])
             best = min(best, float(det.min()))
         return best
 
