@@ -110,9 +110,10 @@ def _eye_params(t: SimilarityTransform, eyes, anchor) -> np.ndarray:
     return np.array([s / de, r - phi, off[0], off[1]])
 
 
-def _from_box(p: np.ndarray, box, anchor) -> SimilarityTransform:
+def _from_box(p: np.ndarray, box, anchor, angle: float = 0.0) -> SimilarityTransform:
     x, y, w, h = box
-    return _pose_from(p[0] * w, p[1], np.array([x + w / 2 + p[2] * w, y + h / 2 + p[3] * w]), anchor)
+    q = np.array([x + w / 2, y + h / 2]) + _rotate(p[2:] * w, angle)  # a box turned by angle turns the pose with it
+    return _pose_from(p[0] * w, p[1] + angle, q, anchor)
 
 
 def _from_eyes(p: np.ndarray, eyes, anchor) -> SimilarityTransform:
@@ -256,7 +257,7 @@ class ActiveShapeModel:
         """Start shapes (image pixels) from a FaceDetection (box, plus eyes when found), a box or a shape."""
         anchor = self.frame.centre
         if isinstance(init, FaceDetection):
-            starts = [_from_box(self.box_map, init.box, anchor)(self.frame.reference)]
+            starts = [_from_box(self.box_map, init.box, anchor, init.angle)(self.frame.reference)]
             if self.use_eyes and init.eyes is not None:
                 starts.append(_from_eyes(self.eye_map, init.eyes, anchor)(self.frame.reference))
             return starts

@@ -20,14 +20,31 @@ MIN_FACE_FRACTION = 0.06
 FACE_CASCADES = (("haarcascade_frontalface_default.xml", 4, 1.1), ("haarcascade_frontalface_alt2.xml", 2, 1.1),
                  ("haarcascade_frontalface_default.xml", 2, 1.05))
 EYE_CASCADE = "haarcascade_eye.xml"
+#: In-plane rotations (degrees, counter-clockwise on screen) of the searched image tried, in turn, when no upright
+#: candidate has two plausible eyes: the frontal cascades miss faces tilted by more than about 15°.
+#: Face boxes found in a rotated copy are resampled at least this wide (pixels) before the eye search.
+EYE_SEARCH_WIDTH = 160.0
+#: Cascades run on each rotated copy: alt2 alone (it found Einstein's face at 15° where the default cascade gave
+#: only false boxes; on the helen-train hold-out alt2 alone did as well as alt2 + default at half the time).
+ROTATED_CASCADES = (FACE_CASCADES[1],)
+#: A face found in a rotated copy is dropped if its turned box leaves the image by more than this (box widths).
+ROTATED_BOX_MARGIN = 0.05
+#: Each group is searched whole; later groups only when the earlier found no face with eyes.
+ROTATED_SEARCH_DEGREES = ((15.0, -15.0), (30.0, -30.0))
 
 
 @dataclass(frozen=True)
 class FaceDetection:
-    """A face box ``(x, y, w, h)`` in image pixels and, if both were found, eye centres (image-left eye first)."""
+    """A face box ``(x, y, w, h)`` in image pixels, turned by ``angle`` about its centre, and eye centres if found.
+
+    ``angle`` (radians, image axes: positive turns x towards y, i.e. clockwise on screen) is the face's in-plane
+    rotation: 0 for upright faces; a face found in a rotated copy of the image carries the rotation it was found at.
+    Eyes are image-left eye first in the face's own frame.
+    """
 
     box: tuple[float, float, float, float]
     eyes: tuple[tuple[float, float], tuple[float, float]] | None = None
+    angle: float = 0.0
 
     @property
     def centre(self) -> np.ndarray:
@@ -44,9 +61,9 @@ def _cascade(name: str) -> cv2.CascadeClassifier:
     return c
 
 
-def _grey8(image: np.ndarray) -> np.ndarray:
+def _grey8(image: np.ndarray, equalise: bool = True) -> np.ndarray:
     g = image if image.dtype == np.uint8 and image.ndim == 2 else np.clip(to_grey_float(image), 0, 255).astype(np.uint8)
-    return cv2.equalizeHist(g)
+    return cv2.equalizeHist(g) if equalise else g
 
 
 def detect_face(image: np.ndarray) -> FaceDetection | None:
@@ -59,22 +76,120 @@ def detect_face(image: np.ndarray) -> FaceDetection | None:
     f = min(1.0, DETECT_MAX_SIDE / max(h, w))
     small = cv2.resize(grey, (max(1, round(w * f)), max(1, round(h * f))), interpolation=cv2.INTER_AREA) if f < 1 else grey
     min_side = max(24, int(MIN_FACE_FRACTION * min(small.shape)))
-    for name, neighbours, step in FACE_CASCADES:
+    faces = _find_faces(small, min_side, FACE_CASCADES)
+    if not len(faces):
+        best = None
+    else:
+        # Candidates with two plausible eyes first, then the largest: the largest box alone picked the space shuttle
+        # beside the astronaut in the bundled sample. (Ranking by the cascade's confidence instead of size made the
+        # helen-train hold-out fits much worse, NME 4.95 → 5.96 %, interior-23 3.30 → 4.27 %.)
+        best = max((_candidate(grey, tuple(float(v) / f for v in face)) for face in faces), key=lambda d: _rank(d))
+        if best.eyes is not None:
+            return best
+    rotated = _rotated_search(_grey8(image, equalise=False), small, f, min_side)
+    if rotated is not None:
+        return rotated
+    return best
+
+
+def _rank(d: FaceDetection) -> tuple[bool, float]:
+    return d.eyes is not None, d.box[2]
+
+
+def _find_faces(small: np.ndarray, min_side: int, cascades) -> np.ndarray:
+    """Boxes (in ``small``) of the first cascade pass that finds any."""
+    for name, neighbours, step in cascades:
         faces = _cascade(name).detectMultiScale(small, step, neighbours, minSize=(min_side, min_side))
         if len(faces):
-            break
-    else:
-        return None
-    # Candidates with two plausible eyes first, then the largest: the largest box alone picked the space shuttle
-    # beside the astronaut in the bundled sample. (Ranking by the cascade's confidence instead of size made the
-    # helen-train hold-out fits much worse, NME 4.95 → 5.96 %, interior-23 3.30 → 4.27 %.)
-    candidates = []
+            return faces
+    return np.zeros((0, 4))
+
+
+def _candidate(grey: np.ndarray, box: tuple[float, float, float, float]) -> FaceDetection:
+    return FaceDetection(box, _eyes(grey, box))  # type: ignore[arg-type]
+
+
+def _rotated_search(grey: np.ndarray, small: np.ndarray, f: float, min_side: int) -> FaceDetection | None:
+    """The best face with two eyes found in copies of ``small`` rotated by :data:`ROTATED_SEARCH_DEGREES`, or None.
+
+    Each copy is rotated about its centre onto a canvas that holds all of it; a face found there is mapped back to
+    the image (box centre, same size, ``angle``), its eyes are searched in a rotated crop of the full-size image.
+    """
+    for group in ROTATED_SEARCH_DEGREES:
+        found = [d for degrees in group for d in _turned_candidates(grey, small, f, min_side, degrees)]
+        if found:
+            return max(found, key=_rank)
+    return None
+
+
+def _turned_candidates(grey: np.ndarray, small: np.ndarray, f: float, min_side: int, degrees: float):
+    """Faces with two eyes found in ``small`` rotated by ``degrees``, mapped back to the image."""
+    h, w = small.shape
+    found = []
+    m = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), degrees, 1.0)
+    c, s = abs(m[0, 0]), abs(m[0, 1])
+    cw, ch = int(np.ceil(w * c + h * s)), int(np.ceil(w * s + h * c))
+    m[:, 2] += ((cw - w) / 2.0, (ch - h) / 2.0)
+    turned = cv2.warpAffine(small, m, (cw, ch), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # Image (full size) → rotated canvas at full size: the small-image rotation conjugated by the scale f.
+    full = np.vstack([m, [0.0, 0.0, 1.0]]) @ np.diag([f, f, 1.0])
+    full[:2] /= f
+    inverse = np.linalg.inv(full)
+    # Both cascades' boxes, not the first pass that finds any: at 15° the default cascade's false boxes on
+    # Einstein's lectern came first while alt2 found his face.
+    faces = [face for name, neighbours, step in ROTATED_CASCADES
+             for face in _cascade(name).detectMultiScale(turned, step, neighbours, minSize=(min_side, min_side))]
     for face in faces:
-        box = tuple(float(v) / f for v in face)
-        eyes = _eyes(grey, box)  # type: ignore[arg-type]
-        candidates.append(((eyes is not None, box[2]), box, eyes))
-    _, box, eyes = max(candidates, key=lambda c: c[0])
-    return FaceDetection(box, eyes)  # type: ignore[arg-type]
+        bx, by, bw, bh = (float(v) / f for v in face)
+        # Image → the box in the rotated image, enlarged to at least EYE_SEARCH_WIDTH px: the eye cascade's 20 px
+        # window is larger than the eyes of a face 100 px wide (Einstein's).
+        k = max(1.0, EYE_SEARCH_WIDTH / bw)
+        crop = np.array([[k, 0, -k * bx], [0, k, -k * by], [0, 0, 1.0]]) @ full
+        patch = cv2.warpAffine(grey, crop[:2], (int(np.ceil(k * bw)), int(np.ceil(k * bh))), flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REPLICATE)
+        eyes = _eye_pair(patch)
+        if eyes is None:
+            continue
+        crop_inv = np.linalg.inv(crop)
+        back = [tuple(float(v) for v in crop_inv[:2] @ [ex, ey, 1.0]) for ex, ey in eyes]
+        cx, cy = inverse[:2] @ [bx + bw / 2.0, by + bh / 2.0, 1.0]
+        # The eye line measures the tilt better than the search angle (steps of 15°): the box start turns with it.
+        angle = float(np.arctan2(back[1][1] - back[0][1], back[1][0] - back[0][0]))
+        corners = cv2.boxPoints(((float(cx), float(cy)), (bw, bh), float(np.degrees(angle))))
+        margin = ROTATED_BOX_MARGIN * bw
+        if (corners < -margin).any() or (corners > np.array(grey.shape[::-1]) + margin).any():
+            continue  # boxes leaving the photo were foreheads with "eyes" in the hair (helen-train hold-out)
+        found.append(FaceDetection((float(cx) - bw / 2.0, float(cy) - bh / 2.0, bw, bh),
+                                   (back[0], back[1]), angle))
+    return found
+
+
+def _eye_pair(patch: np.ndarray):
+    """The most symmetric plausible pair of eye-cascade hits in an upright face patch (the box), or None.
+
+    Used on faces found in rotated copies, where the false boxes are many: the pair must lie in the upper half,
+    one each side of the centre, 0.25–0.65 box widths apart, within 15° of level; the pair whose midpoint is
+    nearest the vertical centre line wins. (Einstein's eyes are deep under his brows: the image-wide histogram
+    equalisation hid them, and the innermost hit each side was his nose.)
+    """
+    h, w = patch.shape
+    y0, y1 = int(0.15 * h), int(0.6 * h)
+    side = max(8, int(0.12 * w))
+    hits = _cascade(EYE_CASCADE).detectMultiScale(patch[y0:y1], 1.05, 3, minSize=(side, side),
+                                                  maxSize=(w // 2,) * 2)
+    if len(hits) < 2:
+        return None
+    c = np.array([[ex + ew / 2.0, ey + eh / 2.0 + y0] for ex, ey, ew, eh in hits])
+    a, b = np.meshgrid(np.arange(len(c)), np.arange(len(c)), indexing="ij")
+    d = c[b] - c[a]
+    dist = np.hypot(d[..., 0], d[..., 1])
+    ok = ((c[a][..., 0] < w / 2) & (c[b][..., 0] >= w / 2) & (dist >= 0.25 * w) & (dist <= 0.65 * w)
+          & (np.abs(d[..., 1]) <= np.tan(np.radians(15)) * np.abs(d[..., 0])))
+    if not ok.any():
+        return None
+    offcentre = np.where(ok, np.abs((c[a][..., 0] + c[b][..., 0]) / 2 - w / 2), np.inf)
+    i, j = np.unravel_index(np.argmin(offcentre), offcentre.shape)
+    return (float(c[i, 0]), float(c[i, 1])), (float(c[j, 0]), float(c[j, 1]))
 
 
 def _eyes(grey: np.ndarray, box: tuple[float, float, float, float]):
