@@ -95,10 +95,11 @@ def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
-def _box_params(t: SimilarityTransform, box, anchor) -> np.ndarray:
+def _box_params(t: SimilarityTransform, box, anchor, angle: float = 0.0) -> np.ndarray:
     x, y, w, h = box
     s, r, q = _pose_params(t, anchor)
-    return np.array([s / w, r, (q[0] - x - w / 2) / w, (q[1] - y - h / 2) / w])
+    off = _rotate(q - np.array([x + w / 2, y + h / 2]), -angle) / w  # in the turned box's frame (inverse of _from_box)
+    return np.array([s / w, r - angle, off[0], off[1]])
 
 
 def _eye_params(t: SimilarityTransform, eyes, anchor) -> np.ndarray:
@@ -230,7 +231,7 @@ class ActiveShapeModel:
                 records.append((int(i), det))
         poses = {i: SimilarityTransform.estimate(frame.reference, truths[i]) for i, _ in records}
         if len(records) >= 5:
-            box_map = np.median([_box_params(poses[i], d.box, anchor) for i, d in records], axis=0)
+            box_map = np.median([_box_params(poses[i], d.box, anchor, d.angle) for i, d in records], axis=0)
             fallback = np.median([_relative_box(d.box, greys[i].shape) for i, d in records], axis=0)
         else:  # too few detections: map the truth's bounding box instead
             bp = [_box_params(SimilarityTransform.estimate(frame.reference, s), _bbox(s), anchor) for s in truths[:n_orig]]
@@ -576,7 +577,7 @@ def _init_residuals(poses, records, box_map, eye_map, anchor) -> tuple[list, boo
     """Residual transforms of the learnt box (and eye) starts on the detected training faces; whether eyes are used."""
     by_box, by_eyes = [], []
     for i, det in records:
-        e_box = _residual(poses[i], _from_box(box_map, det.box, anchor))
+        e_box = _residual(poses[i], _from_box(box_map, det.box, anchor, det.angle))
         by_box.append(e_box)
         if det.eyes is not None and eye_map[0] > 0:
             by_eyes.append(_residual(poses[i], _from_eyes(eye_map, det.eyes, anchor)))

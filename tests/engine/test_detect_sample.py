@@ -84,3 +84,14 @@ def test_box_start_turns_with_the_detection_angle():
     c, s = np.cos(angle), np.sin(angle)
     centre = np.array([box[0] + box[2] / 2, box[1] + box[3] / 2])
     np.testing.assert_allclose(turned, (upright - centre) @ np.array([[c, -s], [s, c]]).T + centre, atol=1e-9)
+
+
+def test_box_params_invert_the_turned_box_start():
+    from engine.asm import _box_params, _from_box
+
+    rng = np.random.default_rng(3)
+    anchor = np.array([30.0, 40.0])
+    for _ in range(5):
+        p = np.array([rng.uniform(0.5, 2.0), rng.uniform(-0.3, 0.3), *rng.uniform(-0.2, 0.2, 2)])
+        box, angle = tuple(rng.uniform(50, 200, 4)), rng.uniform(-0.6, 0.6)
+        np.testing.assert_allclose(_box_params(_from_box(p, box, anchor, angle), box, anchor, angle), p, atol=1e-9)
