@@ -32,7 +32,7 @@ the box.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import cv2
@@ -451,8 +451,10 @@ class Warper:
         sparser nodes (1 px below 140 px faces, 4 px from 560 px; ≤ 0.035 px on face-like fields)."""
         return int(np.clip(face_size(self.source_shape) // EXACT_FACE_PX_PER_SPACING, 1, EXACT_MAX_SPACING))
 
-    def _evaluate(self, target: np.ndarray, exact: bool | str) -> _Maps:
-        """The maps for one target: the grid over the region that moves, patches and the Jacobian diagnosis."""
+    def _evaluate(self, target: np.ndarray, exact: bool | str, *, trial: bool = False) -> _Maps:
+        """The maps for one target: the grid over the region that moves, patches and the Jacobian diagnosis.
+        A ``trial`` (a damping step, where only "Jacobian ≥ JACOBIAN_FLOOR or not" counts) has no patches
+        (:meth:`_with_patches` adds them to the one kept) and skips the point check once the grid failed."""
         tform = self.transform(target)
         if exact is False:
             region = self._region(target, FAST_PATCH_RADIUS + FAST_SPACING)
@@ -461,18 +463,28 @@ class Warper:
                 grid, coarse = cache.grid, self._cached_map(tform, cache)
             else:  # a target point left the face box: dense nodes over the whole image (not cached)
                 grid, coarse = self._grid_map(tform, region, FAST_SPACING)
-            patches = self._residual_patches(grid, coarse, region.box[:2], target)
         else:
             spacing = 1 if exact == "pixel" else self.exact_spacing()
-            radius = EXACT_PATCH_CELLS * spacing
-            region = self._region(target, radius + spacing)
+            region = self._region(target, (EXACT_PATCH_CELLS + 1) * spacing)
             grid, coarse = self._grid_map(tform, region, spacing, np.float64 if spacing == 1 else EXACT_DTYPE)
-            patches = None if spacing == 1 else self._patches(tform, target, radius)
         min_jac, fraction = jacobian_stats(coarse, grid.spacing)
         fraction *= grid.height * grid.width / (self.height * self.width)
-        # Folds that start next to a control point, between grid nodes: the same analytic check in every path.
-        min_jac = min(min_jac, self._check_jacobian(tform, target))
-        return _Maps(tform, region, grid, coarse, patches, min_jac, fraction)
+        if not (trial and min_jac < JACOBIAN_FLOOR):
+            # Folds that start next to a control point, between grid nodes: the same analytic check in every path.
+            min_jac = min(min_jac, self._check_jacobian(tform, target))
+        maps = _Maps(tform, region, grid, coarse, None, min_jac, fraction)
+        return maps if trial else self._with_patches(maps, target, exact)
+
+    def _with_patches(self, maps: _Maps, target: np.ndarray, exact: bool | str) -> _Maps:
+        """``maps`` with the patches around the target points: the grid map's known error taken off (fast path),
+        or the RBF itself near them (exact path; none where the grid is every pixel)."""
+        if exact is False:
+            patches = self._residual_patches(maps.grid, maps.coarse, maps.region.box[:2], target)
+        elif maps.grid.spacing == 1:
+            patches = None
+        else:
+            patches = self._patches(maps.tform, target, EXACT_PATCH_CELLS * maps.grid.spacing)
+        return replace(maps, patches=patches)
 
     def check_points(self, target_shape: ArrayLike) -> np.ndarray:
         """(m, 2) points where every path checks the analytic Jacobian for fold-over: each target point and
@@ -558,20 +570,23 @@ class Warper:
     def _damp(self, target: np.ndarray, exact: bool | str, hi: float) -> tuple[_Maps, float]:
         """The maps and factor α ∈ [0, hi] of the largest damped target ``source + α (target − source)`` (by
         bisection) whose Jacobian stays ≥ JACOBIAN_FLOOR; α = 0 (the picture as it is) if none does."""
+        def damped(alpha: float) -> np.ndarray:
+            return self.source_shape + alpha * (target - self.source_shape)
+
         lo, best = 0.0, None
-        top = self._evaluate(self.source_shape + hi * (target - self.source_shape), exact) if hi < 1.0 else None
+        top = self._evaluate(damped(hi), exact, trial=True) if hi < 1.0 else None
         if top is not None and top.min_jacobian >= JACOBIAN_FLOOR:
-            return top, hi
+            return self._with_patches(top, damped(hi), exact), hi
         for _ in range(DAMPING_STEPS):
             mid = 0.5 * (lo + hi)
-            trial = self._evaluate(self.source_shape + mid * (target - self.source_shape), exact)
+            trial = self._evaluate(damped(mid), exact, trial=True)
             if trial.min_jacobian >= JACOBIAN_FLOOR:
                 lo, best = mid, trial
             else:
                 hi = mid
         if best is None:
             return self._evaluate(self.source_shape, exact), 0.0
-        return best, lo
+        return self._with_patches(best, damped(lo), exact), lo
 
     def backward_map(self, target_shape: ArrayLike, points: ArrayLike) -> np.ndarray:
         """The exact backward map for ``target_shape`` at image ``points`` (n, 2): the input point each samples
