@@ -171,7 +171,9 @@ class LabellingView(QWidget):
         self.progress.setText(" · ".join(parts))
 
     def prepare_screenshot(self) -> None:
-        """Frame the landmarks (or the photo) before a screenshot."""
+        """Frame the landmarks (or the photo) before a screenshot, once a running auto-fit has landed."""
+        if self.fitting:
+            self.wait_for_auto_fit()
         self.canvas.fit_to_points()
 
     def _need_doc(self) -> LandmarkDocument | None:

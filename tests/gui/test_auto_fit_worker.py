@@ -109,3 +109,13 @@ def test_a_failing_fit_is_reported_and_ends_the_busy_state(qtbot, window):
     qtbot.waitUntil(lambda: not view.fitting, timeout=10000)
     assert "Auto-fit: no face found" in window.statusBar().currentMessage()
     assert view.doc.count(PointState.SUGGESTED) == 0 and window.undo_stack.count() == 0
+
+
+def test_a_screenshot_waits_for_the_running_fit(qtbot, window, slow_asm):
+    started, release = slow_asm
+    window.open_image("einstein", "neutral")
+    view = window.labelling
+    assert view.auto_fit() is not None
+    release.set()
+    window.prepare_screenshot()
+    assert not view.fitting and view.doc.count(PointState.SUGGESTED) == view.doc.n_points
