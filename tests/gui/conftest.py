@@ -48,16 +48,9 @@ def dataset_dir(tmp_path: Path) -> Path:
 @pytest.fixture
 def window(qtbot, dataset_dir):
     """A main window on ``dataset_dir`` (closed, and so flushed, at the end)."""
-    from gui.main_window import MainWindow
+    from tests.gui.widgets import open_window
 
-    w = MainWindow()
-    w.quiet = True
-    qtbot.addWidget(w)
-    w.resize(1200, 800)
-    w.open_dataset(dataset_dir)
-    w.show()
-    qtbot.waitExposed(w)
-    return w
+    return open_window(qtbot, dataset_dir)
 
 
 def write_shape(path: Path, shape: np.ndarray, scheme=None) -> None:

@@ -15,6 +15,7 @@ from engine.imageio import read_image, write_image
 from engine.scheme import load_scheme
 from engine.shapes_io import load_shape, read_landmarks
 from gui.inspector_view import InspectorView
+from tests.gui.widgets import open_inspector
 
 
 @pytest.fixture(scope="module")
@@ -46,13 +47,7 @@ def photo(helen_test, tmp_path):
 
 @pytest.fixture
 def view(qtbot, asm, photo):
-    v = InspectorView(asm=asm)
-    qtbot.addWidget(v)
-    v.resize(1100, 720)
-    v.show()
-    qtbot.waitExposed(v)
-    v.open_photo(photo)
-    assert v.wait_for_fit() is not None, v.status.text()
+    v = open_inspector(qtbot, photo, (1100, 720), asm)
     yield v
     v.close()
 

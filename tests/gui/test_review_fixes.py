@@ -11,6 +11,7 @@ from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QMessageBox
 
 import resources
+from tests.gui.widgets import open_inspector, open_window
 
 ASTRONAUT = resources.path("samples", "astronaut.png")
 
@@ -25,18 +26,10 @@ def send(canvas, kind, xy, buttons=Qt.MouseButton.LeftButton):
 
 @pytest.fixture
 def inspector(qtbot, tmp_path):
-    from gui.inspector_view import InspectorView
-
     photo = tmp_path / "photos" / "astronaut.png"
     photo.parent.mkdir()
     shutil.copyfile(ASTRONAUT, photo)
-    v = InspectorView()
-    qtbot.addWidget(v)
-    v.resize(1000, 700)
-    v.show()
-    qtbot.waitExposed(v)
-    v.open_photo(photo)
-    assert v.wait_for_fit() is not None, v.status.text()
+    v = open_inspector(qtbot, photo, (1000, 700))
     yield v
     v.close()
 
@@ -68,15 +61,7 @@ def test_inspector_accept_button_reports_a_failed_write(inspector, monkeypatch):
 @pytest.fixture
 def astronaut_window(qtbot, tmp_path):
     """A main window on a new dataset holding only the astronaut photo as ``astro/neutral``, opened for labelling."""
-    from gui.main_window import MainWindow
-
-    w = MainWindow()
-    w.quiet = True
-    qtbot.addWidget(w)
-    w.resize(1200, 800)
-    w.open_dataset(tmp_path / "ds", create=True)
-    w.show()
-    qtbot.waitExposed(w)
+    w = open_window(qtbot, tmp_path / "ds", create=True)
     assert w.add_person("astro") == "astro"
     assert w.add_image("astro", "neutral", ASTRONAUT) is not None
     assert w.open_image("astro", "neutral")
