@@ -22,7 +22,7 @@ from PySide6.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QMes
 
 from engine.errors import MienError
 from gui.hit_test import pick_point
-from gui.preview import Overlay, PhotoView, PreviewWorker, face_rect, qimage_from_array
+from gui.preview import Overlay, PhotoView, PreviewWorker, face_rect, lay_out_with_panel, qimage_from_array
 
 VIEW_NAME = "Inspector"
 EXPLORER_VIEW_NAME = "Shape model"
@@ -160,12 +160,7 @@ class InspectorView(QWidget):
         side.addWidget(self.accept_button)
         side.addWidget(self.synth_button)
         side.addWidget(self.status)
-        panel = QWidget(self)
-        panel.setLayout(side)
-        panel.setFixedWidth(340)
-        layout = QHBoxLayout(self)
-        layout.addWidget(self.canvas, 1)
-        layout.addWidget(panel)
+        lay_out_with_panel(self, self.canvas, side, width=340)
 
         self.open_button.clicked.connect(self._open_dialog)
         self.refit_button.clicked.connect(lambda: self.request_fit(self.shape, self.pinned))

@@ -26,7 +26,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from PySide6.QtCore import QObject, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QColor, QImage, QPainter, QPainterPath, QPen
-from PySide6.QtWidgets import QSizePolicy, QWidget
+from PySide6.QtWidgets import QHBoxLayout, QLayout, QSizePolicy, QWidget
 
 from engine.constants import BASE_EXPRESSIONS, MAX_STRENGTH, NEUTRAL
 from engine.imageio import to_bgr8
@@ -283,6 +283,19 @@ class Overlay:
     line_width: float = 1.5  # screen pixels
     box: tuple[float, float, float, float] | None = None  # x, y, w, h
     visible: bool = True
+
+
+def lay_out_with_panel(owner: QWidget, canvas: QWidget, side: QLayout, *, width: int, fixed: bool = True) -> None:
+    """Give ``owner`` the views' common layout: ``canvas`` stretching on the left, ``side`` in a panel on the right."""
+    panel = QWidget(owner)
+    panel.setLayout(side)
+    if fixed:
+        panel.setFixedWidth(width)
+    else:
+        panel.setMinimumWidth(width)
+    layout = QHBoxLayout(owner)
+    layout.addWidget(canvas, 1)
+    layout.addWidget(panel)
 
 
 class PhotoView(QWidget):

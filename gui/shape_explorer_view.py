@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtCore import QPointF, Qt, Signal
 from PySide6.QtGui import QColor, QPainter, QPainterPath, QPen
-from PySide6.QtWidgets import (QGridLayout, QHBoxLayout, QLabel, QPushButton, QSizePolicy, QSlider, QVBoxLayout,
+from PySide6.QtWidgets import (QGridLayout, QLabel, QPushButton, QSizePolicy, QSlider, QVBoxLayout,
                                QWidget)
 
 from engine.constants import PDM_CLAMP_SIGMAS
 from engine.errors import MienError
 from engine.pdm import PointDistributionModel
 from engine.scheme import LandmarkScheme
+from gui.preview import lay_out_with_panel
 
 #: Slider ticks per standard deviation (the slider runs over ±PDM_CLAMP_SIGMAS σ).
 TICKS_PER_SIGMA = 10
@@ -94,12 +95,7 @@ class ShapeExplorerView(QWidget):
         side.addLayout(self._grid)
         side.addWidget(self.reset_button)
         side.addStretch(1)
-        panel = QWidget(self)
-        panel.setLayout(side)
-        panel.setMinimumWidth(300)
-        layout = QHBoxLayout(self)
-        layout.addWidget(self.canvas, 1)
-        layout.addWidget(panel)
+        lay_out_with_panel(self, self.canvas, side, width=300, fixed=False)
         if pdm is not None:
             self.set_model(pdm, scheme, title=title)
 

@@ -20,7 +20,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, Q
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL
 from engine.errors import MienError
 from gui.preview import (Overlay, PhotoView, PreviewFrame, PreviewParams, PreviewWorker, SynthesisPreview, face_rect,
-                         qimage_from_array)
+                         lay_out_with_panel, qimage_from_array)
 
 VIEW_NAME = "Synthesis"
 #: Slider ticks per unit of strength (sliders are integers).
@@ -130,12 +130,7 @@ class SynthesisView(QWidget):
         side.addStretch(1)
         side.addLayout(exports)
         side.addWidget(self.status)
-        panel = QWidget(self)
-        panel.setLayout(side)
-        panel.setFixedWidth(380)
-        layout = QHBoxLayout(self)
-        layout.addWidget(self.canvas, 1)
-        layout.addWidget(panel)
+        lay_out_with_panel(self, self.canvas, side, width=380)
 
         for box in (self.source_box, self.mode_box, self.kernel_box):
             box.currentIndexChanged.connect(self.request_preview)
