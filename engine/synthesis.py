@@ -7,16 +7,12 @@ from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
 
-from engine.constants import SYNTHESIS_MODES
 from engine.errors import MienError
-from engine.validation import check_expression, check_in_image, check_mode, check_nondegenerate, check_targets
+from engine.validation import check_expression, check_in_image, check_mode, check_nondegenerate
 
 if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are heavy
     from engine.expression import ExpressionModel
     from engine.warp import WarpResult
-
-MODES = SYNTHESIS_MODES
-
 
 @dataclass(frozen=True)
 class SynthesisResult:
@@ -67,8 +63,8 @@ class SynthesisSession:
         self._warper = Warper(image, self.shape, kernel=kernel)
 
     def target_shape(self, targets: Mapping[str, float]) -> np.ndarray:
-        """The target shape for a blend, in the photo's pixel frame."""
-        return self.model.target_shape(self.shape, self.source, check_targets(targets), mode=self.mode)
+        """The target shape for a blend, in the photo's pixel frame (the model validates the blend)."""
+        return self.model.target_shape(self.shape, self.source, targets, mode=self.mode)
 
     def render(self, targets: Mapping[str, float], *, exact: bool = False) -> SynthesisResult:
         """Warp the photo to the blend's target shape (fast path for previews, exact for final renders)."""

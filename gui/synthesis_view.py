@@ -17,7 +17,7 @@ from PySide6.QtGui import QColor
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, QGridLayout, QGroupBox,
                                QHBoxLayout, QLabel, QMessageBox, QPushButton, QSlider, QVBoxLayout, QWidget)
 
-from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL, SYNTHESIS_MODES
 from engine.errors import MienError
 from gui.preview import (Overlay, PhotoView, PreviewFrame, PreviewParams, PreviewWorker, SynthesisPreview, face_rect,
                          lay_out_with_panel, qimage_from_array)
@@ -28,11 +28,6 @@ TICKS = 100
 GRID_LINES = 12  # deformation grid: lines across the face box each way
 GRID_SAMPLES = 40  # points per grid line
 
-
-def _mode_names() -> tuple[str, ...]:
-    from engine.synthesis import MODES
-
-    return MODES
 
 
 def _kernel_names() -> tuple[str, ...]:
@@ -73,7 +68,7 @@ class SynthesisView(QWidget):
         self.source_box.addItems(list(EXPRESSIONS))
         self.source_box.setToolTip("the expression the photo shows")
         self.mode_box = QComboBox(self)
-        self.mode_box.addItems(list(_mode_names()))
+        self.mode_box.addItems(list(SYNTHESIS_MODES))
         self.mode_box.setToolTip("transfer: move the face by the model's expression change; paper: Yu & Li's rebuild")
         self.kernel_box = QComboBox(self)
         self.kernel_box.addItems(list(_kernel_names()))

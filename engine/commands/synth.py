@@ -66,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
     """Validate everything, synthesise, then write outputs atomically (nothing is written on error)."""
     from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
-    from engine.synthesis import check_targets, synthesize
+    from engine.synthesis import synthesize
+    from engine.validation import check_targets
 
     targets = check_targets(parse_targets(args.expression, args.strength, args.blend))
     if args.output.suffix.lower() not in WRITE_EXTENSIONS:
