@@ -16,11 +16,16 @@ if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are hea
 
 @dataclass(frozen=True)
 class SynthesisResult:
-    """A synthesised photo with the shapes that produced it (so callers can overlay them)."""
+    """A synthesised photo with the shapes that produced it (so callers can overlay them).
+
+    ``target_shape`` is the shape the image shows (the applied target); ``requested_shape`` is what the expression
+    model asked for. They differ only where the warp had to hold the movement back (``warp.damping`` < 1).
+    """
 
     image: np.ndarray
     source_shape: np.ndarray
     target_shape: np.ndarray
+    requested_shape: np.ndarray
     warp: "WarpResult"
 
 
@@ -68,6 +73,7 @@ class SynthesisSession:
 
     def render(self, targets: Mapping[str, float], *, exact: bool = False) -> SynthesisResult:
         """Warp the photo to the blend's target shape (fast path for previews, exact for final renders)."""
-        target = self.target_shape(targets)
-        warp = self._warper.warp(target, exact=exact)
-        return SynthesisResult(warp.image, self.shape, target, warp)
+        requested = self.target_shape(targets)
+        warp = self._warper.warp(requested, exact=exact)
+        applied = warp.target_shape if warp.target_shape is not None else requested
+        return SynthesisResult(warp.image, self.shape, applied, requested, warp)

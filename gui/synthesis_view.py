@@ -348,8 +348,7 @@ class SynthesisView(QWidget):
 
     def _applied_target(self) -> np.ndarray:
         """The target the shown frame's warp really applied (damped towards the source if it would fold)."""
-        w = self.frame.result.warp
-        return w.target_shape if w.target_shape is not None else self.frame.result.target_shape
+        return self.frame.result.target_shape
 
     def _grid_lines(self, target: np.ndarray | None) -> list[np.ndarray]:
         """A regular grid over the face, carried to where the warp moves it (``target`` None: undeformed)."""
@@ -390,8 +389,7 @@ class SynthesisView(QWidget):
         # The target the exact warp really applies (damped towards the source where the blend would fold), so the
         # landmarks match the exported image: the raw target was up to 20 px off it on happy + surprise at 1.5.
         params = self.params()
-        result = self.preview.session(params).render(params.targets(), exact=True)
-        target = result.warp.target_shape if result.warp.target_shape is not None else result.target_shape
+        target = self.preview.session(params).render(params.targets(), exact=True).target_shape
         export_landmarks(path, target, load_scheme(self.preview.model.scheme))
         return target
 

@@ -316,7 +316,8 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     v.export_landmarks(tmp_path / "out.pts")
     written, _ = load_shape(tmp_path / "out.pts", load_scheme("face78"))
     np.testing.assert_allclose(written, result.warp.target_shape, atol=1e-3)  # .pts keeps 3 decimals or so
-    assert np.abs(result.target_shape - result.warp.target_shape).max() > 5  # the raw target is elsewhere
+    np.testing.assert_array_equal(result.target_shape, result.warp.target_shape)  # one meaning: the applied shape
+    assert np.abs(result.requested_shape - result.target_shape).max() > 5  # the request is kept beside it
 
 
 def test_fold_warning_says_the_preview_is_damped(qtbot):

@@ -141,8 +141,8 @@ def test_foldover_warning_appears_when_the_warp_folds(view, photo, shape):
     assert warp.foldover
     from engine.synthesis import SynthesisResult
 
-    frame = PreviewFrame(view.params(), SynthesisResult(warp.image, shape, folded, warp), qimage_from_array(warp.image),
-                         0.0)
+    result = SynthesisResult(warp.image, shape, folded, folded, warp)
+    frame = PreviewFrame(view.params(), result, qimage_from_array(warp.image), 0.0)
     view.worker.frameReady.emit(view.worker.latest, frame.params, frame)
     view.wait_for_preview()
     from PySide6.QtWidgets import QApplication
