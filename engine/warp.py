@@ -15,7 +15,8 @@ one ``cv2.remap`` of the box (border: replicate).
   (float64) at every pixel within :data:`EXACT_PATCH_CELLS` node spacings of a target point, bicubic image
   resampling — final renders. Measured within 0.035 px of the RBF at every pixel on face-like fields
   (``mien bench warp``: ``exact_max_dev_px``; the test suite checks ≤ 0.05 px);
-* ``exact="pixel"``: the RBF evaluated at every pixel (float64, chunked) — the reference, slow at 12 MP.
+* :meth:`Warper.reference`: the RBF evaluated at every pixel (float64, chunked) — the reference the other two are
+  measured against, slow at 12 MP.
 
 The Jacobian determinant of the map is checked on the grid and, analytically, at the same check points around the
 target points in every path (:meth:`Warper.check_points`: the fast grid alone misses folds a few px from them);
@@ -95,8 +96,41 @@ KERNEL_SCALE = {"gaussian": 0.1, "wendland": 0.8}  # Gaussian σ ≥ 0.15 folds 
 _REMAP_DTYPES = (np.uint8, np.uint16, np.int16, np.float32, np.float64)
 
 
+class BoxMap:
+    """The backward map of a warp result that is the identity outside ``box`` (x0, y0, x1, y1) and ``box_map``
+    (y1−y0, x1−x0, 2) float32 inside it (mixed into result dataclasses that have those fields and ``image``)."""
+
+    @cached_property
+    def map(self) -> np.ndarray:
+        """(H, W, 2) float32 backward map: output pixel → input (x, y)."""
+        h, w = self.image.shape[:2]
+        return self.map_region((0, 0, w, h))
+
+    def map_region(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """(h, w, 2) float32 backward map over an image ``box`` (x0, y0, x1, y1), without building the whole map."""
+        x0, y0, x1, y1 = box
+        gx, gy = np.meshgrid(np.arange(x0, x1, dtype=np.float32), np.arange(y0, y1, dtype=np.float32))
+        out = np.dstack([gx, gy])
+        if self.box_map is not None:
+            bx0, by0, bx1, by1 = self.box
+            ix0, iy0, ix1, iy1 = max(x0, bx0), max(y0, by0), min(x1, bx1), min(y1, by1)
+            if ix1 > ix0 and iy1 > iy0:
+                out[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0] = self.box_map[iy0 - by0:iy1 - by0, ix0 - bx0:ix1 - bx0]
+        return out
+
+    @property
+    def map_x(self) -> np.ndarray:
+        """(H, W) float32: the input x each output pixel samples."""
+        return self.map[..., 0]
+
+    @property
+    def map_y(self) -> np.ndarray:
+        """(H, W) float32: the input y each output pixel samples."""
+        return self.map[..., 1]
+
+
 @dataclass(frozen=True)
-class WarpResult:
+class WarpResult(BoxMap):
     """A warped image with the fold-over diagnosis of the map that produced it.
 
     ``foldover``, ``foldover_fraction`` (share of the image whose map cells have Jacobian ≤ 0) and ``min_jacobian``
@@ -117,33 +151,12 @@ class WarpResult:
     box: tuple[int, int, int, int] = (0, 0, 0, 0)
     box_map: np.ndarray | None = field(default=None, repr=False)
 
-    @cached_property
-    def map(self) -> np.ndarray:
-        """(H, W, 2) float32 backward map: output pixel → input (x, y)."""
-        h, w = self.image.shape[:2]
-        gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-        full = np.dstack([gx, gy])
-        if self.box_map is not None:
-            x0, y0, x1, y1 = self.box
-            full[y0:y1, x0:x1] = self.box_map
-        return full
-
-    @property
-    def map_x(self) -> np.ndarray:
-        """(H, W) float32: the input x each output pixel samples."""
-        return self.map[..., 0]
-
-    @property
-    def map_y(self) -> np.ndarray:
-        """(H, W) float32: the input y each output pixel samples."""
-        return self.map[..., 1]
-
-
 def warp_image(image: np.ndarray, source_shape: ArrayLike, target_shape: ArrayLike, *, kernel: str = DEFAULT_KERNEL,
-               exact: bool | str = False, anchors: bool = True, avoid_foldover: bool = True) -> WarpResult:
+               exact: bool = False, anchors: bool = True, avoid_foldover: bool = True) -> WarpResult:
     """Warp ``image`` so that the content at ``source_shape`` (n, 2) moves to ``target_shape`` (n, 2).
 
-    ``exact``: False (fast grid), True (dense grid, final quality) or ``"pixel"`` (RBF at every pixel).
+    ``exact``: False (fast grid) or True (dense grid, final quality); :meth:`Warper.reference` evaluates the RBF at
+    every pixel.
     ``anchors``: fix the image border and rings around the face (and leave the image beyond the face box as it is).
     Works for grey, BGR, BGRA (any channel count), uint8/uint16/int16/float32/float64 images of any size; the result
     has the input's shape and dtype.
@@ -152,11 +165,10 @@ def warp_image(image: np.ndarray, source_shape: ArrayLike, target_shape: ArrayLi
         target_shape, exact=exact, avoid_foldover=avoid_foldover)
 
 
-def border_anchors(height: int, width: int, per_side: int | None = None) -> np.ndarray:
-    """Fixed points along the image border (corners included), (k, 2)."""
-    per_side = BORDER_ANCHORS_PER_SIDE if per_side is None else per_side
-    xs = np.linspace(0.0, width - 1.0, per_side)
-    ys = np.linspace(0.0, height - 1.0, per_side)
+def border_anchors(height: int, width: int) -> np.ndarray:
+    """Fixed points along the image border (corners included), (k, 2): BORDER_ANCHORS_PER_SIDE per side."""
+    xs = np.linspace(0.0, width - 1.0, BORDER_ANCHORS_PER_SIDE)
+    ys = np.linspace(0.0, height - 1.0, BORDER_ANCHORS_PER_SIDE)
     top = np.column_stack([xs, np.zeros_like(xs)])
     bottom = np.column_stack([xs, np.full_like(xs, height - 1.0)])
     left = np.column_stack([np.zeros_like(ys[1:-1]), ys[1:-1]])
@@ -164,15 +176,14 @@ def border_anchors(height: int, width: int, per_side: int | None = None) -> np.n
     return np.unique(np.vstack([top, bottom, left, right]), axis=0)
 
 
-def face_ring(shape: np.ndarray, n_points: int | None = None, factor: float | None = None) -> np.ndarray:
+def face_ring(shape: np.ndarray, factor: float | None = None) -> np.ndarray:
     """Fixed points on an ellipse around the shape: ``factor`` × its bounding box's half-size, raised and taller
     by a fifth (the face78 shape stops at the brows; the forehead moves with them)."""
-    n_points = RING_POINTS if n_points is None else n_points
     factor = RING_FACTOR if factor is None else factor
     lo, hi = shape.min(axis=0), shape.max(axis=0)
     half = np.maximum((hi - lo) / 2, 1.0)
     centre = (lo + hi) / 2 - [0.0, 0.2 * half[1]]
-    t = np.linspace(0.0, 2 * np.pi, n_points, endpoint=False)
+    t = np.linspace(0.0, 2 * np.pi, RING_POINTS, endpoint=False)
     return np.column_stack([np.cos(t), np.sin(t)]) * (factor * half * [1.0, 1.2]) + centre
 
 
@@ -451,12 +462,12 @@ class Warper:
         sparser nodes (1 px below 140 px faces, 4 px from 560 px; ≤ 0.035 px on face-like fields)."""
         return int(np.clip(face_size(self.source_shape) // EXACT_FACE_PX_PER_SPACING, 1, EXACT_MAX_SPACING))
 
-    def _evaluate(self, target: np.ndarray, exact: bool | str, *, trial: bool = False) -> _Maps:
+    def _evaluate(self, target: np.ndarray, quality: str, *, trial: bool = False) -> _Maps:
         """The maps for one target: the grid over the region that moves, patches and the Jacobian diagnosis.
         A ``trial`` (a damping step, where only "Jacobian ≥ JACOBIAN_FLOOR or not" counts) has no patches
         (:meth:`_with_patches` adds them to the one kept) and skips the point check once the grid failed."""
         tform = self.transform(target)
-        if exact is False:
+        if quality == "fast":
             region = self._region(target, FAST_PATCH_RADIUS + FAST_SPACING)
             if region is self._face:
                 cache = self._prepare_fast()
@@ -464,7 +475,7 @@ class Warper:
             else:  # a target point left the face box: dense nodes over the whole image (not cached)
                 grid, coarse = self._grid_map(tform, region, FAST_SPACING)
         else:
-            spacing = 1 if exact == "pixel" else self.exact_spacing()
+            spacing = 1 if quality == "pixel" else self.exact_spacing()
             region = self._region(target, (EXACT_PATCH_CELLS + 1) * spacing)
             grid, coarse = self._grid_map(tform, region, spacing, np.float64 if spacing == 1 else EXACT_DTYPE)
         min_jac, fraction = jacobian_stats(coarse, grid.spacing)
@@ -473,12 +484,12 @@ class Warper:
             # Folds that start next to a control point, between grid nodes: the same analytic check in every path.
             min_jac = min(min_jac, self._check_jacobian(tform, target))
         maps = _Maps(tform, region, grid, coarse, None, min_jac, fraction)
-        return maps if trial else self._with_patches(maps, target, exact)
+        return maps if trial else self._with_patches(maps, target, quality)
 
-    def _with_patches(self, maps: _Maps, target: np.ndarray, exact: bool | str) -> _Maps:
+    def _with_patches(self, maps: _Maps, target: np.ndarray, quality: str) -> _Maps:
         """``maps`` with the patches around the target points: the grid map's known error taken off (fast path),
         or the RBF itself near them (exact path; none where the grid is every pixel)."""
-        if exact is False:
+        if quality == "fast":
             patches = self._residual_patches(maps.grid, maps.coarse, maps.region.box[:2], target)
         elif maps.grid.spacing == 1:
             patches = None
@@ -493,21 +504,9 @@ class Warper:
         return self._check_offsets(target)[0]
 
     def _check_offsets(self, target: np.ndarray) -> tuple[np.ndarray, float]:
-        """(check points, the rings' step in px)."""
-        size = face_size(self.source_shape)
-        step = max(CHECK_MIN_PX, CHECK_RINGS[0] * size)
-        radii = np.maximum(np.asarray(CHECK_RINGS) * size, step * np.arange(1, len(CHECK_RINGS) + 1))
-        t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False)
-        ring = np.column_stack([np.cos(t), np.sin(t)])
-        offsets = np.vstack([r * ring for r in radii])
-        rings = (target[:, None, :] + offsets[None]).reshape(-1, 2)
-        # Neighbouring points' rings overlap: snap them to a lattice of the rings' step, each lattice point once.
-        cells = np.rint(rings / step).astype(np.int64)
-        lo = cells.min(axis=0)
-        span = int(cells[:, 0].max() - lo[0]) + 1
-        keys = np.unique((cells[:, 1] - lo[1]) * span + (cells[:, 0] - lo[0]))  # one sort of integers
-        lattice = (np.column_stack([keys % span, keys // span]) + lo) * step
-        return self._inside(np.vstack([target, lattice])), step
+        """(check points inside the image, the rings' step in px)."""
+        pts, step = check_lattice(target, face_size(self.source_shape))
+        return self._inside(pts), step
 
     def _inside(self, pts: np.ndarray) -> np.ndarray:
         return pts[(pts[:, 0] >= 0) & (pts[:, 0] <= self.width - 1) & (pts[:, 1] >= 0) & (pts[:, 1] <= self.height - 1)]
@@ -518,21 +517,8 @@ class Warper:
         pts, step = self._check_offsets(target)
         if not len(pts):
             return float("inf")
-        det = jacobian_determinants(tform, pts)
-        t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False) + np.pi / CHECK_DIRECTIONS
-        ring = np.column_stack([np.cos(t), np.sin(t)])
-        best = float(det.min())
-        for _ in range(CHECK_REFINE):
-            step /= 2
-            keep = np.argpartition(det, CHECK_WORST)[:CHECK_WORST] if len(det) > CHECK_WORST else slice(None)
-            worst, det = pts[keep], det[keep]
-            around = self._inside((worst[:, None, :] + step * ring[None]).reshape(-1, 2))
-            if not len(around):
-                break
-            det = np.concatenate([det, jacobian_determinants(tform, around)])
-            pts = np.vstack([worst, around])
-            best = min(best, float(det.min()))
-        return best
+        _, det = refine_minimum(pts, lambda p: jacobian_determinants(tform, p), step, self._inside)
+        return float(det.min())
 
     def _assemble(self, maps: _Maps) -> np.ndarray:
         """(box height, box width, 2) float32 per-pixel map over the region's box."""
@@ -567,30 +553,30 @@ class Warper:
                                      kernel=self.kernel, scale=self.scale, frame=self.frame,
                                      merge_tolerance=MERGE_PX / self.frame[1])
 
-    def _damp(self, target: np.ndarray, exact: bool | str, hi: float) -> tuple[_Maps, float]:
+    def _damp(self, target: np.ndarray, quality: str, hi: float) -> tuple[_Maps, float]:
         """The maps and factor α ∈ [0, hi] of the largest damped target ``source + α (target − source)`` (by
         bisection) whose Jacobian stays ≥ JACOBIAN_FLOOR; α = 0 (the picture as it is) if none does."""
         def damped(alpha: float) -> np.ndarray:
             return self.source_shape + alpha * (target - self.source_shape)
 
         lo, best = 0.0, None
-        top = self._evaluate(damped(hi), exact, trial=True) if hi < 1.0 else None
+        top = self._evaluate(damped(hi), quality, trial=True) if hi < 1.0 else None
         if top is not None and top.min_jacobian >= JACOBIAN_FLOOR:
-            return self._with_patches(top, damped(hi), exact), hi
+            return self._with_patches(top, damped(hi), quality), hi
         for _ in range(DAMPING_STEPS):
             mid = 0.5 * (lo + hi)
-            trial = self._evaluate(damped(mid), exact, trial=True)
+            trial = self._evaluate(damped(mid), quality, trial=True)
             if trial.min_jacobian >= JACOBIAN_FLOOR:
                 lo, best = mid, trial
             else:
                 hi = mid
         if best is None:
-            return self._evaluate(self.source_shape, exact), 0.0
-        return self._with_patches(best, damped(lo), exact), lo
+            return self._evaluate(self.source_shape, quality), 0.0
+        return self._with_patches(best, damped(lo), quality), lo
 
     def backward_map(self, target_shape: ArrayLike, points: ArrayLike) -> np.ndarray:
         """The exact backward map for ``target_shape`` at image ``points`` (n, 2): the input point each samples
-        (the RBF, tapered to the identity at the face box's edge), float64 — what ``exact="pixel"`` renders."""
+        (the RBF, tapered to the identity at the face box's edge), float64 — what :meth:`reference` renders."""
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         region = self._region(target, EXACT_PATCH_CELLS + 1)
@@ -598,24 +584,32 @@ class Warper:
         window = region.window(pts)
         return pts + (disp if window is None else disp * window[:, None])
 
-    def warp(self, target_shape: ArrayLike, exact: bool | str = False, *, avoid_foldover: bool = True) -> WarpResult:
+    def warp(self, target_shape: ArrayLike, exact: bool = False, *, avoid_foldover: bool = True) -> WarpResult:
         """Warp the image so the source shape's content lands on ``target_shape``; see :func:`warp_image`."""
+        if exact not in (False, True):
+            raise MienError(f"exact must be False or True, got {exact!r}")
+        return self._warp(target_shape, "exact" if exact else "fast", avoid_foldover)
+
+    def reference(self, target_shape: ArrayLike, *, avoid_foldover: bool = True) -> WarpResult:
+        """The reference render: the RBF evaluated at every pixel (float64), bicubic resampling — what the fast and
+        exact paths are measured against; slow on large photos."""
+        return self._warp(target_shape, "pixel", avoid_foldover)
+
+    def _warp(self, target_shape: ArrayLike, quality: str, avoid_foldover: bool) -> WarpResult:
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
-        if exact not in (False, True, "pixel"):
-            raise MienError(f"exact must be False, True or 'pixel', got {exact!r}")
-        maps = self._evaluate(target, exact)
+        maps = self._evaluate(target, quality)
         asked, used, damping = maps, target, 1.0
         if avoid_foldover and maps.min_jacobian <= 0:
             hi = 1.0
-            if exact is not False:
+            if quality != "fast":
                 # Bisect on the cheap fast grid first (the preview's damping); the dense maps then only confirm it
                 # (or, should the dense grid find a fold the check points missed, refine below it).
-                _, hi = self._damp(target, False, 1.0)
-            best, damping = self._damp(target, exact, hi)
+                _, hi = self._damp(target, "fast", 1.0)
+            best, damping = self._damp(target, quality, hi)
             maps = best
             used = self.source_shape + damping * (target - self.source_shape)
         box_map = self._assemble(maps)
-        interpolation = cv2.INTER_LINEAR if exact is False else cv2.INTER_CUBIC
+        interpolation = cv2.INTER_LINEAR if quality == "fast" else cv2.INTER_CUBIC
         if interpolation not in self._layouts:
             self._layouts[interpolation] = _remap_layout(self.image, interpolation)
         src, restore = self._layouts[interpolation]
@@ -628,6 +622,47 @@ class Warper:
             image[y0:y1, x0:x1] = moved
         return WarpResult(image, bool(asked.min_jacobian <= 0), asked.min_jacobian, asked.foldover_fraction, damping,
                           maps.min_jacobian, used, maps.tform, maps.region.box, box_map)
+
+
+def check_lattice(points: np.ndarray, size: float) -> tuple[np.ndarray, float]:
+    """(m, 2) fold-over check points for a map whose control points are ``points``, and their step (px): the points
+    and rings around each (:data:`CHECK_RINGS` × ``size``, :data:`CHECK_DIRECTIONS` each), snapped to a lattice of
+    the rings' step (neighbouring points' rings overlap; each lattice point is kept once). Folds that grids miss
+    start there: the kernels are least smooth at their centres, and damped folds sit a few px from them."""
+    step = max(CHECK_MIN_PX, CHECK_RINGS[0] * size)
+    radii = np.maximum(np.asarray(CHECK_RINGS) * size, step * np.arange(1, len(CHECK_RINGS) + 1))
+    t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False)
+    ring = np.column_stack([np.cos(t), np.sin(t)])
+    offsets = np.vstack([r * ring for r in radii])
+    rings = (points[:, None, :] + offsets[None]).reshape(-1, 2)
+    cells = np.rint(rings / step).astype(np.int64)
+    lo = cells.min(axis=0)
+    span = int(cells[:, 0].max() - lo[0]) + 1
+    keys = np.unique((cells[:, 1] - lo[1]) * span + (cells[:, 0] - lo[0]))  # one sort of integers
+    lattice = (np.column_stack([keys % span, keys // span]) + lo) * step
+    return np.vstack([points, lattice]).astype(np.float64), step
+
+
+def refine_minimum(pts: np.ndarray, evaluate, step: float, keep=None) -> tuple[np.ndarray, np.ndarray]:
+    """(every point evaluated, its value): ``evaluate(pts)``, then CHECK_REFINE rounds, each around the CHECK_WORST
+    lowest values so far on a ring of half the previous step (``keep`` filters new points, e.g. to the image)."""
+    det = evaluate(pts)
+    t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False) + np.pi / CHECK_DIRECTIONS
+    ring = np.column_stack([np.cos(t), np.sin(t)])
+    seen_pts, seen_det = [pts], [det]
+    for _ in range(CHECK_REFINE):
+        step /= 2
+        worst = np.argpartition(det, CHECK_WORST)[:CHECK_WORST] if len(det) > CHECK_WORST else slice(None)
+        around = (pts[worst][:, None, :] + step * ring[None]).reshape(-1, 2)
+        if keep is not None:
+            around = keep(around)
+        if not len(around):
+            break
+        new = evaluate(around)
+        pts, det = np.vstack([pts[worst], around]), np.concatenate([det[worst], new])
+        seen_pts.append(around)
+        seen_det.append(new)
+    return np.vstack(seen_pts), np.concatenate(seen_det)
 
 
 def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *,

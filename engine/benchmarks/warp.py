@@ -3,7 +3,7 @@
 The field is face-like: the bundled Einstein photo's landmarks (iBUG-68 → face78) in a portrait crop (face ≈ a third
 of the width) scaled to the image size, moved by an expression-like displacement (mouth corners up and out with the
 cheeks and lips following smoothly, brows up). Deviations are measured against the RBF evaluated at every pixel in float64
-(``exact="pixel"``): over the whole 1 MP image, and on a random sample of the face region's pixels at 12 MP.
+(:meth:`~engine.warp.Warper.reference`): over the whole 1 MP image, and on a random sample of the face region's pixels at 12 MP.
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> dict:
         exact = warp_image(image, source, target, exact=True)
         _time(out, f"exact_{label}", lambda: warp_image(image, source, target, exact=True), max(3, repeat // 5))
         if label == "1mp":
-            truth = warper.warp(target, exact="pixel")
+            truth = warper.reference(target)
             tx, ty = truth.map_x, truth.map_y
             dev = _deviation(fast, tx, ty)
             out["fast_mean_dev_px"] = float(dev.mean())

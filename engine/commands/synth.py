@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from pathlib import Path
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
@@ -32,7 +34,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
     p.add_argument("--fast", action="store_true", help="use the fast preview warp instead of the exact one")
     p.add_argument("-o", "--output", type=Path, required=True, help="output image (.png, .jpg, .tif …)")
-    p.add_argument("--save-landmarks", type=Path, default=None, help="also write the target landmarks (.pts/.ljson/.csv)")
+    p.add_argument("--save-landmarks", type=Path, default=None,
+                   help="also write the landmarks the image shows (the applied target; .pts/.ljson/.csv)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object: requested and applied landmarks, damping, fold-over, delivered ratios")
 
 
 def parse_targets(expression: str, strength: float | None, blends: list[str]) -> dict[str, float]:
@@ -103,10 +108,39 @@ def run(args: argparse.Namespace) -> int:
                 and _n_points(args.landmarks) == 68:
             out = scheme.project_to(out, "ibug68")  # answer in the scheme the user gave
         write_landmarks(args.save_landmarks, out, scheme if len(out) == scheme.n_points else None)
-    if result.warp.foldover:
-        print(f"mien synth: warning: the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
-    print(f"wrote {args.output}")
+    for line in warnings(result):
+        print(f"mien synth: warning: {line}", file=sys.stderr)
+    if args.json:
+        record = {"output": str(args.output), "expression": targets, **result.summary()}
+        if args.save_landmarks is not None:
+            record["landmarks_output"] = str(args.save_landmarks)
+        print(json.dumps(record))
+    else:
+        print(f"wrote {args.output}")
     return 0
+
+
+#: Regions delivered below this share of the requested movement are named in a warning.
+DELIVERED_WARNING = 0.95
+
+
+def warnings(result) -> list[str]:
+    """One line per thing the synthesis did not deliver as asked: a global damping factor, points held back near a
+    fold, regions delivered below DELIVERED_WARNING, a map that still folds."""
+    out = []
+    w = result.warp
+    if result.damping < 1:
+        out.append(f"the whole expression was damped to {result.damping:.0%} of its movement (global factor "
+                   f"{result.damping:.3f}) to keep the warp from folding")
+    held = [i for i, k in enumerate(w.keep) if k < 1]
+    if held:
+        out.append(f"{len(held)} points near a fold were held back, down to {min(w.keep):.0%} of their movement")
+    low = {k: v for k, v in result.delivered.items() if v < DELIVERED_WARNING}
+    if low:
+        out.append("delivered less than asked: " + ", ".join(f"{k} {v:.0%}" for k, v in sorted(low.items())))
+    if result.foldover:
+        out.append(f"the warp still folds over (min Jacobian {w.final_min_jacobian:.3f})")
+    return out
 
 
 def _n_points(path: Path) -> int:

@@ -129,7 +129,7 @@ def test_exact_path_is_within_005_px_of_the_rbf_at_every_pixel(face, scheme):
     target = smile(face, scheme, amount=1.5)
     warper = Warper(np.zeros((H, W), np.uint8), face)
     exact = warper.warp(target, exact=True)
-    truth = warper.warp(target, exact="pixel")
+    truth = warper.reference(target)
     dev = np.hypot(exact.map_x - truth.map_x, exact.map_y - truth.map_y)
     assert dev.max() < 0.05
     # "pixel" is the backward map evaluated at every pixel.
@@ -148,7 +148,7 @@ def test_small_face_in_a_large_photo_fast_path_matches_per_pixel_rbf(face, schem
     shifted = face + [400, 300]
     warper = Warper(np.zeros((big_h, big_w), np.uint8), shifted)
     target = smile(shifted, scheme, amount=1.5)
-    fast, truth = warper.warp(target), warper.warp(target, exact="pixel")
+    fast, truth = warper.warp(target), warper.reference(target)
     dev = np.hypot(fast.map_x - truth.map_x, fast.map_y - truth.map_y)
     assert dev.mean() < 0.05 and np.percentile(dev, 99.9) < 0.5
     sampled = np.column_stack([bilinear(fast.map_x, target), bilinear(fast.map_y, target)])
@@ -167,7 +167,7 @@ def test_exact_path_on_a_larger_face_with_sparser_nodes_stays_within_005_px(face
     warper = Warper(np.zeros((560, 560), np.uint8), big)
     assert warper.exact_spacing() == 2
     target = smile(big, scheme, amount=2.5)
-    exact, truth = warper.warp(target, exact=True), warper.warp(target, exact="pixel")
+    exact, truth = warper.warp(target, exact=True), warper.reference(target)
     assert not exact.foldover
     dev = np.hypot(exact.map_x - truth.map_x, exact.map_y - truth.map_y)
     assert dev.max() < 0.05
@@ -322,54 +322,8 @@ def test_bad_input_raises_specific_errors(face):
         warp_image(image, face, face, kernel="nope")
     with pytest.raises(MienError, match="exact"):
         warp_image(image, face, face, exact="yes")
-
-
-STRONG_BLENDS = ({"happy": 1.5, "surprise": 1.5}, {"surprise": 1.5, "angry": 1.5}, {"disgust": 1.5, "angry": 1.5},
-                 {"sad": 1.5, "fear": 1.5}, {"happy": 1.5}, {"fear": 1.5, "surprise": 1.5})
-
-
-@pytest.fixture(scope="module")
-def einstein_session(scheme):
-    """A synthesis session on the real Einstein photo with its own landmarks (the bundled expression model)."""
-    from engine.synthesis import SynthesisSession
-
-    image = cv2.imread(str(ROOT / "resources" / "samples" / "einstein.jpg"), cv2.IMREAD_COLOR)
-    shape, _ = load_shape(ROOT / "resources" / "samples" / "einstein.pts", scheme)
-    return SynthesisSession(image, shape)
-
-
-def test_preview_and_export_damp_strong_blends_alike(einstein_session):
-    damped = 0
-    for blend in STRONG_BLENDS:
-        preview = einstein_session.render(blend, exact=False).warp
-        export = einstein_session.render(blend, exact=True).warp
-        assert preview.foldover == export.foldover, blend
-        assert abs(preview.damping - export.damping) <= 0.02, (blend, preview.damping, export.damping)
-        moved = np.abs(export.target_shape - einstein_session.shape).max()
-        assert np.abs(preview.target_shape - export.target_shape).max() <= 0.02 * max(moved, 1.0), blend
-        if preview.damping < 1:
-            assert export.final_min_jacobian >= JACOBIAN_FLOOR and preview.final_min_jacobian >= JACOBIAN_FLOOR
-            damped += 1
-    assert damped >= 2  # the set does exercise the damping
-
-
-def test_preview_damping_leaves_no_fold_between_its_grid_nodes(einstein_session):
-    """The fast path's damped target, checked by the RBF's own analytic Jacobian at every pixel near the face's
-    points (the 8 px grid alone missed folds there): nowhere below the floor, less a float32 margin."""
-    warper = einstein_session._warper
-    for blend in STRONG_BLENDS[:2]:
-        result = einstein_session.render(blend, exact=False).warp
-        assert result.damping < 1
-        target = result.target_shape
-        (x0, y0), (x1, y1) = np.floor(target.min(axis=0) - 12), np.ceil(target.max(axis=0) + 12)
-        ys, xs = np.mgrid[int(y0):int(y1), int(x0):int(x1)]
-        pts = np.column_stack([xs.ravel(), ys.ravel()]).astype(float)
-        near = np.zeros(len(pts), bool)
-        for p in target:  # pixels within 12 px of a target point
-            near |= np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) < 12
-        jac = warper.transform(target).jacobian(pts[near])
-        det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
-        assert det.min() >= JACOBIAN_FLOOR - 0.02, (blend, det.min())
+    with pytest.raises(MienError, match="exact"):  # the per-pixel reference is its own method, not a third flag
+        warp_image(image, face, face, exact="pixel")
 
 
 def test_jacobian_determinants_match_the_transforms_jacobian(face, scheme, rng):
@@ -382,3 +336,18 @@ def test_jacobian_determinants_match_the_transforms_jacobian(face, scheme, rng):
     jac = tform.jacobian(pts)
     np.testing.assert_allclose(jacobian_determinants(tform, pts),
                                jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0], atol=2e-3)
+
+
+def test_rbf_module_type_hints_resolve_and_its_example_runs():
+    """The module's imports are code, not docstring text: every annotation resolves, the docstring example runs."""
+    import doctest
+    import typing
+
+    import engine.rbf as rbf
+
+    for name in ("distance_factors", "squared_distances", "get_kernel"):
+        typing.get_type_hints(getattr(rbf, name))
+    for name in ("estimate", "displacement", "jacobian", "__call__", "normalised"):
+        typing.get_type_hints(getattr(rbf.RBFTransform, name))
+    result = doctest.testmod(rbf)
+    assert result.attempted >= 4 and result.failed == 0

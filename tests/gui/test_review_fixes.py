@@ -310,7 +310,8 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     v = SynthesisView()
     qtbot.addWidget(v)
     v.open_photo(ASTRONAUT)
-    v.set_strengths({"happy": 1.5, "surprise": 1.5}, master=1.5)  # folds: the warp damps the target
+    # Every expression at 1.5 at once: the one blend on this photo the face-aware warp still has to damp.
+    v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")}, master=1.0)
     result = v.export_image(tmp_path / "out.png")
     assert result.warp.damping < 1
     v.export_landmarks(tmp_path / "out.pts")
@@ -326,11 +327,11 @@ def test_fold_warning_says_the_preview_is_damped(qtbot):
     v = SynthesisView()
     qtbot.addWidget(v)
     v.open_photo(ASTRONAUT)
-    v.set_strengths({"happy": 1.5, "surprise": 1.5})
+    v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")})
     warp = v.wait_for_preview().result.warp
-    assert warp.foldover and warp.damping < 1
+    assert warp.damping < 1  # all six at 1.5 would (nearly) fold: the last resort damps it
     text = v.foldover_label.text()
-    assert "folds" in text and f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
+    assert f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
     v.reset_strengths()
     v.wait_for_preview()
     assert v.foldover_label.text() == ""

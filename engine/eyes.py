@@ -1,0 +1,162 @@
+"""The eyes as layers under the lids: a rigid iris disc on the eyeball, composed in each target eye opening.
+
+Per eye, once per photo (:class:`EyeSource`): the iris radius is measured from the photo (the dark-to-light edge
+along rays from the pupil landmark to either side, :func:`iris_radius`), the iris disc is cut out and completed
+where the lids hide it (mirrored across the eye's horizontal through the pupil, then its median colour), and the
+eyeball — the sclera with the iris taken out — is filled from the visible sclera beyond the eye's outline, so that
+widening the eye has something to reveal.
+
+For a target (:meth:`EyeSource.compose`) the eyeball moves rigidly with the skull and the iris disc rigidly to the
+target pupil: never scaled, never stretched; both are clipped to the target eye opening (the lids cover what
+they cover) with an anti-aliased, slightly soft edge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from engine.face_parts import EyeParts
+from engine.face_warp import SeamShape
+from engine.layers import Rigid, as_float, blend_into, fill, warp_rigid
+from engine.mouth import EDGE_SOFTNESS, _lightness
+
+#: Iris radius search range and default, as shares of the eye's width (corner to corner).
+IRIS_MIN, IRIS_MAX, IRIS_DEFAULT = 0.12, 0.32, 0.2
+#: Rays (degrees from the eye's horizontal, both sides) along which the iris edge is looked for.
+IRIS_RAYS = (-40, -25, -12, 0, 12, 25, 40)
+#: An edge counts if lightness rises by at least this much (CIELAB L, 0–100) across it.
+IRIS_EDGE = 4.0
+
+
+def iris_radius(crop: np.ndarray, visible: np.ndarray, pupil: np.ndarray, axes: np.ndarray, width: float) -> float:
+    """The iris radius (px) around ``pupil`` (crop coordinates): the median over rays of the radius where lightness
+    rises most steeply (iris → sclera), among rays that see such a rise; IRIS_DEFAULT × width if too few do."""
+    light = cv2.GaussianBlur(_lightness(crop), (0, 0), max(0.5, 0.01 * width))
+    h, w = visible.shape
+    radii = np.arange(IRIS_MIN * width * 0.6, IRIS_MAX * width * 1.2, 0.5)
+    found = []
+    for side in (0.0, 180.0):
+        for deg in IRIS_RAYS:
+            t = np.deg2rad(side + deg)
+            d = axes @ np.array([np.cos(t), np.sin(t)])
+            pts = pupil[None] + radii[:, None] * d[None]
+            xi, yi = np.rint(pts[:, 0]).astype(int), np.rint(pts[:, 1]).astype(int)
+            ok = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+            ok[ok] &= visible[yi[ok], xi[ok]]
+            run = np.flatnonzero(~ok)
+            stop = run[0] if len(run) else len(radii)  # the ray ends where the lids begin
+            if stop < 6:
+                continue
+            vals = cv2.remap(light, pts[:stop, 0].astype(np.float32).reshape(1, -1),
+                             pts[:stop, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR).ravel()
+            grad = np.gradient(vals) / 0.5
+            r = radii[:stop]
+            window = (r >= IRIS_MIN * width) & (r <= IRIS_MAX * width)
+            if not window.any():
+                continue
+            k = np.flatnonzero(window)[np.argmax(grad[window])]
+            rise = vals[min(k + 4, stop - 1)] - vals[max(k - 4, 0)]
+            if rise >= IRIS_EDGE:
+                found.append(r[k])
+    if len(found) >= 3:
+        return float(np.median(found))
+    return IRIS_DEFAULT * width
+
+
+@dataclass(frozen=True)
+class EyeSource:
+    """What the source photo shows of one eye, for composing it in any target opening."""
+
+    name: str
+    box: tuple[int, int, int, int]
+    eyeball: np.ndarray  # (h, w, C) float32 sclera (iris taken out, filled beyond the outline)
+    iris: np.ndarray | None  # (h, w, C) float32 the completed iris disc (crop coordinates)
+    iris_alpha: np.ndarray | None  # (h, w) float32
+    pupil: np.ndarray | None  # (2,) image px
+    radius: float
+    width: float
+
+    @classmethod
+    def from_photo(cls, image: np.ndarray, source: np.ndarray, eye: EyeParts, down: np.ndarray) -> "EyeSource | None":
+        """Analyse one eye of ``image`` with landmarks ``source``; None if its outline is degenerate."""
+        lids = eye.lids
+        seam = SeamShape.from_points(eye.name, source[list(lids.upper)], source[list(lids.lower)], down)
+        if seam is None or seam.area < 1.0:
+            return None
+        width = seam.length
+        pupil = source[eye.pupil] if eye.pupil is not None else None
+        radius = IRIS_DEFAULT * width
+        pad = max(3.0, 0.45 * width)
+        h_img, w_img = image.shape[:2]
+        poly = seam.polygon
+        lo = np.clip(np.floor(poly.min(axis=0) - pad), 0, [w_img, h_img]).astype(int)
+        hi = np.clip(np.ceil(poly.max(axis=0) + pad) + 1, 0, [w_img, h_img]).astype(int)
+        if (hi - lo < 3).any():
+            return None
+        box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+        crop = as_float(image[box[1]:box[3], box[0]:box[2]])
+        inside = (seam.opening_mask(box) > 0.5).astype(np.uint8)
+        visible = cv2.erode(inside, np.ones((3, 3), np.uint8)).astype(bool) if inside.sum() > 30 else inside > 0
+        iris = alpha = None
+        disc = np.zeros(visible.shape, bool)
+        if pupil is not None:
+            p = pupil - lo
+            radius = iris_radius(crop, visible, p, seam.axes, width)
+            ys, xs = np.mgrid[0:crop.shape[0], 0:crop.shape[1]]
+            dist = np.hypot(xs - p[0], ys - p[1])
+            alpha = np.clip(radius + 0.5 - dist, 0.0, 1.0).astype(np.float32)
+            disc = dist <= radius + 0.5  # the iris layer's support: at the source pupil it covers exactly this
+            iris = _complete_iris(crop, inside > 0, disc, p, seam.axes)
+        known = (inside > 0) & ~disc
+        eyeball = fill(crop, known)
+        return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width)
+
+    def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None) -> None:
+        """Compose this eye into ``out`` (the warped skin) in place, inside ``seam``'s opening: the eyeball moved
+        with ``skull``, the iris disc moved rigidly onto ``pupil`` (the target pupil)."""
+        if seam is None or seam.area < 0.05:
+            return
+        box = seam.box(out.shape, 3)
+        if box is None:
+            return
+        sigma = max(0.4, 0.5 * EDGE_SOFTNESS * self.width / 30.0)
+        alpha = cv2.GaussianBlur(seam.opening_mask(box), (0, 0), sigma)
+        if not (alpha > 0).any():
+            return
+        size = (box[2] - box[0], box[3] - box[1])
+        origin, to = np.array(self.box[:2], float), np.array(box[:2], float)
+        layer = warp_rigid(self.eyeball, skull.inverse_affine(origin, to), size)
+        if self.iris is not None and pupil is not None:
+            move = Rigid(skull.rotation, np.asarray(pupil, float) - skull.rotation @ self.pupil)
+            m = move.inverse_affine(origin, to)
+            a = warp_rigid(self.iris_alpha, m, size, constant=True)
+            layer = layer * (1 - a[..., None]) + warp_rigid(self.iris, m, size) * a[..., None]
+        blend_into(out, box, layer, alpha)
+
+
+def _complete_iris(crop: np.ndarray, visible: np.ndarray, disc: np.ndarray, pupil: np.ndarray,
+                   axes: np.ndarray) -> np.ndarray:
+    """The iris disc's pixels where visible, mirrored across the eye's horizontal through the pupil where the lids
+    hide them, the median visible iris colour where both are hidden."""
+    out = crop.copy()
+    seen = disc & visible
+    hidden = disc & ~visible
+    if not hidden.any():
+        return out
+    ys, xs = np.nonzero(hidden)
+    q = (np.column_stack([xs, ys]) - pupil) @ axes
+    mirror = (q * [1.0, -1.0]) @ axes.T + pupil
+    mx, my = np.rint(mirror[:, 0]).astype(int), np.rint(mirror[:, 1]).astype(int)
+    h, w = visible.shape
+    ok = (mx >= 0) & (mx < w) & (my >= 0) & (my < h)
+    ok[ok] &= seen[my[ok], mx[ok]]
+    out[ys[ok], xs[ok]] = crop[my[ok], mx[ok]]
+    rest = ~ok
+    if rest.any():
+        fill = np.median(crop[seen], axis=0) if seen.sum() >= 3 else np.percentile(
+            crop.reshape(-1, crop.shape[2]), 10, axis=0)
+        out[ys[rest], xs[rest]] = fill
+    return out

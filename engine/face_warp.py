@@ -1,0 +1,858 @@
+"""The face-aware warp: skin that is cut at the mouth and the eyes, confined to this face, checked for folds.
+
+A face is not one elastic sheet. Opening a closed mouth cannot be done by stretching the thin strip of lip pixels
+between the inner lip contours; closing an open one must not drag the teeth into the lips. So the backward map
+(output pixel → source pixel) is cut along each *seam* (:class:`engine.face_parts.Seam`: the inner lips, each
+eye's lids):
+
+* one thin-plate spline per side: the *upper* variant ``V0`` leaves out the lower chains of all seams, the variant
+  ``V_k`` of seam k leaves out its upper chain (and the other seams' lower chains). Each side of a seam is thus
+  moved by a smooth map that never sees the other side's points, and the two sides can part (or close) freely;
+* per output pixel a side weight ``s_k`` picks the variant: between the seam's corners ``s_k`` is 1 above the
+  middle of the target opening and 0 below (the jump lies inside the opening, which is composed, not warped); beyond
+  the corners it blends smoothly over a cone widening with the distance from the corner (:data:`CONE`). The
+  displacement is ``d = d0 + Σ_k (1 − s_k) (d_k − d0)``;
+* all variants share their kernel centres (the target points and fixed anchors), so one kernel block serves them
+  all (:class:`_Variants`).
+
+The map moves only this face: a window ``w`` is 1 inside the *core* — the convex hull of the source and target
+points and a forehead above the brows (:data:`FOREHEAD`), grown by :data:`CORE_FACE` — and falls smoothly to 0 over
+:data:`MARGIN_FACE` × face size, where fixed anchors hold the spline at zero displacement; beyond it the output is
+the input, bit for bit (:meth:`FaceWarper.support`).
+
+Fold-over is checked everywhere except inside the openings: on the map's grid cells, per pixel around each seam
+(:meth:`_Render.seam_boxes`) and analytically at rings of points around every target point (the same check in
+every path, so that a preview and its export agree). Folds that remain are resolved where they arise: the target
+points near the fold are moved back towards the source, step by step (:data:`DAMP_STEP`, within
+:data:`DAMP_RADIUS` × face size); a global damping factor is the last resort, and is reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from engine.consistency import ShapeRules, inside_polygon
+from engine.errors import MienError
+from engine.face_parts import FaceParts, Seam, face_frame
+from engine.rbf import DEFAULT_KERNEL, RBFTransform, get_kernel, squared_distances
+from engine.validation import check_shape
+from engine.warp import (EXACT_DTYPE, BoxMap, EXACT_FACE_PX_PER_SPACING, EXACT_MAX_SPACING, FAST_SPACING, JACOBIAN_FLOOR,
+                         KERNEL_SCALE, _check_image, _Grid, _remap, _remap_layout, check_lattice, face_size,
+                         patch_pixels, refine_minimum, smoothstep)
+
+#: The core (window 1) is the hull of source, target and forehead grown by this × face size; the window then falls
+#: to 0 over MARGIN_FACE × face size (at least MARGIN_PX), where the anchors sit.
+CORE_FACE = 0.06
+MARGIN_FACE = 0.15
+MARGIN_PX = 12.0
+#: Forehead points: the brows raised by this × the brow-to-chin height (the schemes stop at the brows).
+FOREHEAD = 0.35
+#: Anchors (zero displacement) on the outer edge of the window.
+ANCHOR_POINTS = 40
+#: Beyond a seam's corner the side weight blends over a band of half-width CONE × distance from the corner (+ CONE_PX).
+CONE = 1.0
+CONE_PX = 0.5
+#: Samples per chain of a seam's smoothed outline.
+SEAM_SAMPLES = 33
+#: Seam boxes are checked analytically on a lattice of this × face size (at least 1 px).
+BOX_CHECK_FACE = 0.01
+#: Local damping: target points within DAMP_RADIUS × face size of a fold move back towards the source by
+#: DAMP_STEP of their displacement per round (weighted by closeness), at most DAMP_ROUNDS rounds.
+DAMP_RADIUS = 0.15
+DAMP_STEP = 0.25
+DAMP_ROUNDS = 4
+#: Last resort: bisection steps of the global damping factor.
+GLOBAL_STEPS = 7
+#: Fast path: pixels within this radius of a target point get the grid map's error at that point taken off.
+FAST_PATCH_RADIUS = 4
+#: Exact path: the composite map evaluated exactly within this many node spacings of a target point.
+EXACT_PATCH_CELLS = 4
+#: Control points closer than this (px) merge.
+MERGE_PX = 0.25
+#: Points per chunk of exact evaluations.
+EVAL_CHUNK = 2048
+
+
+# -- seams in the target --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SeamShape:
+    """A seam as the target shows it: its frame (x from one corner to the other, y down the face), the smoothed
+    upper and lower outlines sampled at common x, and the side weight it imposes on the map."""
+
+    name: str
+    origin: np.ndarray  # the first corner
+    axes: np.ndarray  # (2, 2) columns: x axis, y axis (down the face)
+    length: float
+    xs: np.ndarray  # (q,) sample x in the seam frame, 0 … length
+    yu: np.ndarray  # (q,) upper outline y
+    yl: np.ndarray  # (q,) lower outline y (≥ yu)
+
+    @classmethod
+    def from_points(cls, name: str, upper: np.ndarray, lower: np.ndarray, down: np.ndarray) -> "SeamShape | None":
+        """The seam through chains ``upper`` and ``lower`` (k, 2) running between shared corners; ``down`` is the
+        face's downward direction. None if its corners coincide."""
+        c0, c1 = upper[0], upper[-1]
+        chord = c1 - c0
+        length = float(np.hypot(*chord))
+        if length < 1e-6:
+            return None
+        ax = chord / length
+        ay = np.array([-ax[1], ax[0]])
+        if ay @ down < 0:
+            ay = -ay
+        axes = np.column_stack([ax, ay])
+        xs = np.linspace(0.0, length, SEAM_SAMPLES)
+        yu = _smooth_chain((upper - c0) @ axes, xs)
+        yl = np.maximum(_smooth_chain((lower - c0) @ axes, xs), yu)
+        return cls(name, c0.copy(), axes, length, xs, yu, yl)
+
+    @property
+    def polygon(self) -> np.ndarray:
+        """(2q − 2, 2) the opening's outline in image px: the upper outline, then the lower one back."""
+        up = np.column_stack([self.xs, self.yu])
+        lo = np.column_stack([self.xs, self.yl])[-2:0:-1]
+        return np.vstack([up, lo]) @ self.axes.T + self.origin
+
+    @property
+    def area(self) -> float:
+        """Area of the opening (px²)."""
+        return float(np.trapezoid(self.yl - self.yu, self.xs)) if hasattr(np, "trapezoid") else float(
+            np.trapz(self.yl - self.yu, self.xs))
+
+    def box(self, image_shape: tuple[int, ...], pad: int) -> tuple[int, int, int, int] | None:
+        """The opening's bounding box grown by ``pad`` px, clipped to an image of ``image_shape``; None if empty."""
+        h, w = image_shape[:2]
+        poly = self.polygon
+        lo = np.clip(np.floor(poly.min(axis=0)) - pad, 0, [w, h]).astype(int)
+        hi = np.clip(np.ceil(poly.max(axis=0)) + pad + 1, 0, [w, h]).astype(int)
+        if (hi <= lo).any():
+            return None
+        return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+    def local(self, points: np.ndarray) -> np.ndarray:
+        """Points in the seam frame."""
+        return (points - self.origin) @ self.axes
+
+    def side(self, points: np.ndarray) -> np.ndarray:
+        """(m,) the upper side's weight at image ``points``: 1 above the opening's middle, 0 below, between the
+        corners; a smooth blend over a widening cone beyond them."""
+        return self.side_gradient(points, gradient=False)[0]
+
+    def side_gradient(self, points: np.ndarray, gradient: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """((m,) side weight, (m, 2) its gradient in image coordinates or None). Between the corners the weight is
+        a step (gradient 0 off the jump, which lies inside the opening)."""
+        q = (points - self.origin) @ self.axes
+        x, y = q[:, 0], q[:, 1]
+        mid = np.interp(x, self.xs, 0.5 * (self.yu + self.yl))
+        s = (y < mid).astype(np.float64)
+        grad = np.zeros((len(points), 2)) if gradient else None
+        beyond = np.flatnonzero((x < 0) | (x > self.length))
+        if len(beyond):
+            xb, yb = x[beyond], y[beyond]
+            left = xb < 0
+            a = np.where(left, -xb, xb - self.length)
+            h = CONE * a + CONE_PX
+            t = 0.5 - yb / (2 * h)
+            inside = (t > 0) & (t < 1)
+            tc = np.clip(t, 0.0, 1.0)
+            s[beyond] = smoothstep(tc)
+            if gradient:
+                ds = np.where(inside, 6 * tc * (1 - tc), 0.0)  # smoothstep'(t)
+                dt_dy = -1.0 / (2 * h)
+                dt_da = yb * CONE / (2 * h * h)
+                da_dx = np.where(left, -1.0, 1.0)
+                local = np.column_stack([ds * dt_da * da_dx, ds * dt_dy])
+                grad[beyond] = local @ self.axes.T
+        return s, grad
+
+    def opening_mask(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """(h, w) float32 coverage of the opening (anti-aliased) over ``box`` (x0, y0, x1, y1)."""
+        x0, y0, x1, y1 = box
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        if self.area > 1e-3:
+            poly = np.rint((self.polygon - [x0, y0]) * 16).astype(np.int32)
+            cv2.fillPoly(mask, [poly], 255, cv2.LINE_AA, 4)
+        return mask.astype(np.float32) / 255.0
+
+
+def _smooth_chain(local: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """A chain's y at ``xs`` (seam frame): the monotone cubic (Fritsch–Carlson, as PCHIP) through its points sorted by
+    x — smooth, and never beyond its points' own range between them (no overshoot across the opening)."""
+    order = np.argsort(local[:, 0], kind="stable")
+    x, y = local[order, 0], local[order, 1]
+    keep = np.concatenate([[True], np.diff(x) > 1e-6])
+    x, y = x[keep], y[keep]
+    if len(x) < 2:
+        return np.full_like(xs, y.mean() if len(y) else 0.0)
+    return monotone_cubic(x, y, np.clip(xs, x[0], x[-1]))
+
+
+def monotone_cubic(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Piecewise cubic Hermite interpolation of (x, y) (x increasing) at ``at``, with Fritsch–Carlson slopes: it
+    keeps every interval's values between its end values (the PCHIP of Fritsch & Carlson, SIAM J. Numer. Anal. 1980).
+    """
+    h = np.diff(x)
+    delta = np.diff(y) / h
+    m = np.zeros_like(y)
+    if len(x) == 2:
+        m[:] = delta[0]
+    else:
+        w1, w2 = 2 * h[1:] + h[:-1], h[1:] + 2 * h[:-1]
+        same = delta[:-1] * delta[1:] > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            harmonic = (w1 + w2) / (w1 / delta[:-1] + w2 / delta[1:])
+        m[1:-1] = np.where(same, harmonic, 0.0)
+        m[0], m[-1] = _end_slope(h[0], h[1], delta[0], delta[1]), _end_slope(h[-1], h[-2], delta[-1], delta[-2])
+    k = np.clip(np.searchsorted(x, at, side="right") - 1, 0, len(x) - 2)
+    t = (at - x[k]) / h[k]
+    t2, t3 = t * t, t * t * t
+    return ((2 * t3 - 3 * t2 + 1) * y[k] + (t3 - 2 * t2 + t) * h[k] * m[k] + (-2 * t3 + 3 * t2) * y[k + 1]
+            + (t3 - t2) * h[k] * m[k + 1])
+
+
+def _end_slope(h0: float, h1: float, d0: float, d1: float) -> float:
+    """The shape-preserving three-point end slope (as scipy's PCHIP)."""
+    m = ((2 * h0 + h1) * d0 - h0 * d1) / (h0 + h1)
+    if np.sign(m) != np.sign(d0):
+        return 0.0
+    if np.sign(d0) != np.sign(d1) and abs(m) > abs(3 * d0):
+        return 3 * d0
+    return m
+
+
+# -- the spline variants ------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Variants:
+    """The side variants of the backward spline for one target, on one shared set of kernel centres.
+
+    ``weights`` (n, 2V) and ``affine`` (3, 2V) hold variant v in columns 2v, 2v+1; a centre a variant leaves out
+    has zero weight there. Displacements are in px; the kernels are evaluated in the normalised frame
+    ``u = (p − offset) / norm``."""
+
+    kernel: str
+    centres: np.ndarray  # (n, 2) px: anchors, then the landmarks used by any variant
+    weights: np.ndarray
+    affine: np.ndarray
+    offset: np.ndarray
+    norm: float
+    scale: float  # kernel scale in px (Gaussian σ / Wendland support)
+    transforms: tuple[RBFTransform, ...]
+
+    @property
+    def n_variants(self) -> int:
+        """Number of variants (1 + number of seams)."""
+        return self.weights.shape[1] // 2
+
+    def displacements(self, points: np.ndarray, dtype=np.float64, chunk: int = EVAL_CHUNK) -> np.ndarray:
+        """(m, V, 2) every variant's displacement at ``points`` (m, 2)."""
+        k = get_kernel(self.kernel)
+        c = (self.centres - self.offset) / self.norm
+        h = self.scale / self.norm
+        w = self.weights.astype(dtype)
+        a = self.affine.astype(dtype)
+        out = np.empty((len(points), w.shape[1]), dtype=dtype)
+        for start in range(0, len(points), chunk):
+            u = (np.asarray(points[start:start + chunk], dtype=np.float64) - self.offset) / self.norm
+            block = k.phi(squared_distances(u, c, dtype), h) @ w
+            block += u.astype(dtype) @ a[:2]
+            block += a[2]
+            out[start:start + chunk] = block
+        out *= self.norm
+        return out.reshape(len(points), -1, 2)
+
+    def jacobians(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((m, V, 2) displacements, (m, V, 2, 2) their Jacobians ∂d_a/∂p_j) at ``points``, analytic."""
+        k = get_kernel(self.kernel)
+        c = (self.centres - self.offset) / self.norm
+        u = (np.asarray(points, dtype=np.float64) - self.offset) / self.norm
+        h = self.scale / self.norm
+        r2 = squared_distances(u, c, np.float32)
+        if self.kernel == "tps":  # φ = ½ r² log r², φ'/r = log r² + 1: one logarithm for both
+            np.maximum(r2, 1e-30, out=r2)
+            lg = np.log(r2)
+            phi, g = 0.5 * r2 * lg, lg + 1.0
+        else:
+            phi, g = k.phi(r2.copy(), h), k.dphi(r2, h)
+        w = self.weights.astype(np.float32)
+        disp = (phi @ w).astype(np.float64) + u @ self.affine[:2] + self.affine[2]
+        prod = (g @ np.hstack([w, c[:, :1] * w, c[:, 1:] * w]).astype(np.float32)).astype(np.float64)
+        nv2 = w.shape[1]
+        gw, gxw, gyw = prod[:, :nv2], prod[:, nv2:2 * nv2], prod[:, 2 * nv2:]
+        jx = u[:, :1] * gw - gxw + self.affine[0]  # ∂d/∂x for every column
+        jy = u[:, 1:] * gw - gyw + self.affine[1]
+        m = len(u)
+        jac = np.stack([jx.reshape(m, -1, 2), jy.reshape(m, -1, 2)], axis=-1)  # (m, V, 2 comps, 2 dirs)
+        return (disp * self.norm).reshape(m, -1, 2), jac
+
+
+# -- the window (this face only) ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Support:
+    """Where the warp may move pixels: 1 inside the core (a convex polygon grown by ``core`` px), falling smoothly to
+    0 at ``core + margin`` px from it, 0 beyond (the output is the input there)."""
+
+    hull: np.ndarray  # (k, 2) convex polygon, counter-clockwise in image coordinates
+    core: float
+    margin: float
+
+    @cached_property
+    def _planes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(k, 2) outward unit normals and (k,) offsets of the hull's edges: ``n · p − c`` is the signed distance to
+        each edge's line."""
+        a = self.hull
+        e = np.roll(a, -1, axis=0) - a
+        n = np.column_stack([e[:, 1], -e[:, 0]])
+        length = np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-12)
+        n = n / length[:, None]
+        if (n @ self.hull.mean(axis=0) - (n * a).sum(1)).mean() > 0:  # normals must point away from the centre
+            n = -n
+        return n, (n * a).sum(1)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """(m,) distance from ``points`` to the hull: the largest signed distance to its edges' lines, 0 inside
+        (the exact distance but near a vertex, where it is less by at most 1 − cos(half the turn) ≈ 1 %)."""
+        n, c = self._planes
+        return np.maximum(np.asarray(points, dtype=np.float64) @ n.T - c, 0.0).max(axis=1)
+
+    def window(self, points: np.ndarray) -> np.ndarray:
+        """(m,) the window at ``points``."""
+        t = np.clip((self.distance(points) - self.core) / self.margin, 0.0, 1.0)
+        return 1.0 - smoothstep(t)
+
+    def window_gradient(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((m,) window, (m, 2) its gradient) at ``points``."""
+        n, c = self._planes
+        signed = np.asarray(points, dtype=np.float64) @ n.T - c
+        k = signed.argmax(axis=1)
+        d = np.maximum(signed[np.arange(len(k)), k], 0.0)
+        t = np.clip((d - self.core) / self.margin, 0.0, 1.0)
+        slope = np.where((t > 0) & (t < 1), 6 * t * (1 - t) / self.margin, 0.0)
+        return 1.0 - smoothstep(t), -slope[:, None] * n[k]
+
+    def ring(self, n: int = ANCHOR_POINTS) -> np.ndarray:
+        """(n, 2) points on the window's outer edge (the hull grown by core + margin)."""
+        t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+        dirs = np.column_stack([np.cos(t), np.sin(t)])
+        far = self.hull[np.argmax(self.hull @ dirs.T, axis=0)]  # support point of the hull in each direction
+        # 5 % beyond the window's edge: the edge-line distance is a little less than the true one near a vertex.
+        return far + 1.05 * (self.core + self.margin) * dirs
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the region that may move."""
+        r = self.core + self.margin
+        return self.hull.min(axis=0) - r, self.hull.max(axis=0) + r
+
+
+def forehead_points(shape: np.ndarray, parts: FaceParts) -> np.ndarray:
+    """The brows raised by FOREHEAD × their height above the chin (empty if the scheme has no brows or jaw)."""
+    if not parts.brows or not parts.jaw:
+        return np.empty((0, 2))
+    _, rot = face_frame(shape, parts)
+    down = rot[:, 1]
+    brows = shape[list(parts.brows)]
+    height = float((shape[list(parts.jaw)] @ down).max() - (brows @ down).min())
+    return brows - FOREHEAD * max(height, 1.0) * down
+
+
+# -- results -------------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FaceWarpResult(BoxMap):
+    """A warped skin image and everything the warp did to get it.
+
+    ``target_shape`` is the applied target (consistent, locally and, as a last resort, globally damped);
+    ``requested_shape`` what was asked. ``foldover`` / ``min_jacobian`` / ``foldover_fraction`` describe the map
+    for the consistent target before any damping; ``final_min_jacobian`` the map applied. ``keep`` (n,) is each
+    point's local damping factor (1 = as asked), ``damping`` the global factor (1 unless the last resort was
+    needed). The map is the identity outside ``box``; ``box_map`` holds it inside."""
+
+    image: np.ndarray
+    target_shape: np.ndarray
+    requested_shape: np.ndarray
+    consistent_shape: np.ndarray
+    seams: tuple[SeamShape, ...]
+    foldover: bool
+    min_jacobian: float
+    foldover_fraction: float
+    final_min_jacobian: float
+    final_foldover: bool
+    damping: float
+    keep: np.ndarray
+    corrected: dict = field(default_factory=dict)
+    box: tuple[int, int, int, int] = (0, 0, 0, 0)
+    box_map: np.ndarray | None = field(default=None, repr=False)
+    support: Support | None = field(default=None, repr=False)
+    variants: _Variants | None = field(default=None, repr=False)
+
+
+# -- the warper ------------------------------------------------------------------------------------------------------
+
+@dataclass
+class _Maps:
+    """One evaluation: the variants, support, seams, grid, per-pixel box map and the fold diagnosis."""
+
+    target: np.ndarray
+    variants: _Variants
+    support: Support
+    seams: list
+    box: tuple[int, int, int, int]
+    grid: _Grid
+    coarse: np.ndarray  # (ny, nx, 2) composite at the nodes (absolute, image px)
+    coarse_var: np.ndarray  # (ny, nx, V, 2) variant displacements at the nodes
+    window: np.ndarray  # (ny, nx) window at the nodes
+    sides: np.ndarray  # (ny, nx, K) side weights at the nodes
+    min_jacobian: float = 1.0
+    fold_fraction: float = 0.0
+    folds: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
+    boxes: list = field(default_factory=list)
+    box_pixels: list = field(default_factory=list)
+
+
+class FaceWarper:
+    """The face-aware warp of one image from one source shape to many targets (live previews cache it).
+
+    >>> warper = FaceWarper(image, source_shape, parts)   # doctest: +SKIP
+    >>> result = warper.warp(target_shape)                # doctest: +SKIP
+    """
+
+    def __init__(self, image: np.ndarray, source_shape: ArrayLike, parts: FaceParts, *,
+                 kernel: str = DEFAULT_KERNEL) -> None:
+        self._kernel = get_kernel(kernel)
+        self.kernel = kernel
+        self.image = _check_image(image)
+        self.height, self.width = self.image.shape[:2]
+        self.source_shape = check_shape(source_shape, parts.n_points, what="source shape")
+        self.parts = parts
+        self.size = face_size(self.source_shape)
+        self.scale = KERNEL_SCALE.get(kernel, 1.0) * self.size
+        self.seams: list[tuple[str, Seam]] = []
+        if parts.mouth is not None:
+            self.seams.append(("mouth", parts.mouth))
+        self.seams += [(f"{e.name}_eye", e.lids) for e in parts.eyes]
+        _, self.rot = face_frame(self.source_shape, parts)
+        # Pupils are no control points of the skin: the eye layer carries them (their gaze is not the lids' motion).
+        self.controls = np.setdiff1d(np.arange(parts.n_points), parts.pupils if self.seams else ())
+        offset = self.source_shape.mean(axis=0)
+        self.frame = (offset, float(np.sqrt(((self.source_shape - offset) ** 2).sum(axis=1).mean())) or 1.0)
+        self.margin = max(MARGIN_PX, MARGIN_FACE * self.size)
+        self.core = CORE_FACE * self.size
+        self._forehead = forehead_points(self.source_shape, parts)
+        self._layouts: dict = {}
+        self.rules = ShapeRules(self.source_shape, parts)
+
+    # -- building blocks ------------------------------------------------------------------------------------------
+    def support(self, target: np.ndarray) -> Support:
+        """Where the warp to ``target`` may move pixels (hull of source, target and both foreheads + margins)."""
+        pts = np.vstack([self.source_shape, target, self._forehead, forehead_points(target, self.parts)])
+        hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+        return Support(hull, self.core, self.margin)
+
+    def seam_shapes(self, target: np.ndarray) -> list[SeamShape | None]:
+        """Each seam as the target shows it (None where its corners coincide)."""
+        down = self.rot[:, 1]
+        return [SeamShape.from_points(name, target[list(seam.upper)], target[list(seam.lower)], down)
+                for name, seam in self.seams]
+
+    def variants(self, target: np.ndarray, anchors: np.ndarray) -> _Variants:
+        """The side variants of the backward spline (target → source) with ``anchors`` fixed."""
+        n_a = len(anchors)
+        centres = np.vstack([anchors, target])
+        uppers = [set(seam.upper_only) for _, seam in self.seams]
+        lowers = [set(seam.lower_only) for _, seam in self.seams]
+        every_lower = set().union(*lowers) if lowers else set()
+        actives = [[i for i in self.controls if i not in every_lower]]
+        for k in range(len(self.seams)):
+            leave = uppers[k] | (every_lower - lowers[k])
+            actives.append([i for i in self.controls if i not in leave])
+        weights = np.zeros((len(centres), 2 * len(actives)))
+        affine = np.zeros((3, 2 * len(actives)))
+        transforms = []
+        for v, active in enumerate(actives):
+            src = np.vstack([anchors, target[active]])
+            dst = np.vstack([anchors, self.source_shape[active]])
+            t = RBFTransform.estimate(src, dst, kernel=self.kernel, scale=self.scale, frame=self.frame,
+                                      merge_tolerance=MERGE_PX / self.frame[1])
+            rows = np.concatenate([np.arange(n_a), n_a + np.asarray(active, dtype=int)])[t.source_index]
+            weights[rows, 2 * v: 2 * v + 2] = t.weights
+            affine[:, 2 * v: 2 * v + 2] = t.affine
+            transforms.append(t)
+        return _Variants(self.kernel, centres, weights, affine, np.asarray(self.frame[0]), self.frame[1], self.scale,
+                         tuple(transforms))
+
+    @staticmethod
+    def _sides(seams: list, points: np.ndarray) -> np.ndarray:
+        """(m, K) each seam's upper-side weight at ``points`` (1 where a seam is missing: it then uses V0)."""
+        out = np.ones((len(points), max(len(seams), 1)))
+        for k, seam in enumerate(seams):
+            if seam is not None:
+                out[:, k] = seam.side(points)
+        return out[:, :len(seams)]
+
+    @staticmethod
+    def _combine(disp: np.ndarray, sides: np.ndarray) -> np.ndarray:
+        """(m, 2) composite displacement ``d0 + Σ_k (1 − s_k)(d_k − d0)`` from (m, V, 2) variants and (m, K) sides."""
+        d = disp[:, 0].copy()
+        for k in range(sides.shape[1]):
+            d += (1.0 - sides[:, k])[:, None] * (disp[:, k + 1] - disp[:, 0])
+        return d
+
+    def _region(self, support: Support, spacing: int) -> tuple[int, int, int, int]:
+        lo, hi = support.bounds()
+        x0, y0 = (int(v) for v in np.clip(np.floor(lo) - spacing, 0, [self.width, self.height]))
+        x1, y1 = (int(v) for v in np.clip(np.ceil(hi) + spacing + 1, 0, [self.width, self.height]))
+        if x1 <= x0 or y1 <= y0:
+            return (0, 0, 0, 0)
+        return x0, y0, x1, y1
+
+    # -- evaluation ------------------------------------------------------------------------------------------------
+    def backward_map(self, target_shape: ArrayLike, points: ArrayLike) -> np.ndarray:
+        """The exact composite backward map for the (applied) ``target_shape`` at image ``points`` (m, 2), float64."""
+        target = check_shape(target_shape, self.parts.n_points, what="target shape")
+        support = self.support(target)
+        variants = self.variants(target, support.ring())
+        return self._exact(target, variants, support, self.seam_shapes(target), np.asarray(points, float).reshape(-1, 2))
+
+    def _exact(self, target, variants: _Variants, support: Support, seams: list, pts: np.ndarray) -> np.ndarray:
+        if not len(pts):
+            return pts.copy()
+        d = self._combine(variants.displacements(pts), self._sides(seams, pts))
+        return pts + d * support.window(pts)[:, None]
+
+    def _evaluate(self, target: np.ndarray, spacing: int, dtype=np.float32) -> _Maps:
+        """Variants, support, the grid of composite node values over the support's box, and the fold check."""
+        support = self.support(target)
+        variants = self.variants(target, support.ring())
+        seams = self.seam_shapes(target)
+        box = self._region(support, spacing)
+        x0, y0, x1, y1 = box
+        grid = _Grid(max(y1 - y0, 1), max(x1 - x0, 1), spacing)
+        nodes = grid.nodes() + [x0, y0]
+        disp = variants.displacements(nodes, dtype=dtype)
+        window = support.window(nodes)
+        sides = self._sides(seams, nodes)
+        d = self._combine(disp.astype(np.float64), sides) * window[:, None]
+        coarse = (nodes + d).astype(np.float32).reshape(grid.ny, grid.nx, 2)
+        maps = _Maps(target, variants, support, seams, box, grid, coarse,
+                     disp.astype(np.float32).reshape(grid.ny, grid.nx, -1, 2), window.reshape(grid.ny, grid.nx),
+                     sides.astype(np.float32).reshape(grid.ny, grid.nx, -1))
+        self._check(maps)
+        return maps
+
+    # -- seam boxes: the composite per pixel where the side weights jump ----------------------------------------------
+    def _seam_boxes(self, maps: _Maps) -> list[tuple[int, int, int, int]]:
+        """Image boxes around each seam (its opening and a band beyond the corners) where the map is composed per
+        pixel; clipped to the warp's box."""
+        out = []
+        bx0, by0, bx1, by1 = maps.box
+        s = maps.grid.spacing
+        for k, seam in enumerate(maps.seams):
+            if seam is None:
+                continue
+            poly = seam.polygon
+            pad = max(2 * s + 2, 0.35 * seam.length)
+            lo = np.floor(poly.min(axis=0) - pad)
+            hi = np.ceil(poly.max(axis=0) + pad) + 1
+            x0, y0 = int(max(lo[0], bx0)), int(max(lo[1], by0))
+            x1, y1 = int(min(hi[0], bx1)), int(min(hi[1], by1))
+            if x1 > x0 and y1 > y0:
+                out.append(((x0, y0, x1, y1), k))
+        return out
+
+    def _box_pixels(self, maps: _Maps, box: tuple[int, int, int, int], own: int) -> np.ndarray:
+        """(h, w, 2) float32 composite map over ``box`` around seam ``own``: the variants, window and the other
+        seams' side weights upsampled bilinearly from the nodes (smooth there), this seam's side weight per pixel."""
+        x0, y0, x1, y1 = box
+        gx0, gy0 = maps.box[:2]
+        ny, nx = maps.grid.ny, maps.grid.nx
+        stack = np.concatenate([maps.coarse_var.reshape(ny, nx, -1), maps.window[..., None], maps.sides], axis=2)
+        up = _upsample_part(np.ascontiguousarray(stack, dtype=np.float32), maps.grid,
+                            (x0 - gx0, y0 - gy0, x1 - gx0, y1 - gy0))
+        h, w = y1 - y0, x1 - x0
+        nv2 = maps.coarse_var.shape[2] * 2
+        flat = up.reshape(h * w, -1).astype(np.float64)
+        disp = flat[:, :nv2].reshape(h * w, -1, 2)
+        win = flat[:, nv2]
+        sides = flat[:, nv2 + 1:]
+        ys, xs = np.mgrid[y0:y1, x0:x1]
+        pts = np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64)
+        sides[:, own] = maps.seams[own].side(pts)
+        d = self._combine(disp, sides) * win[:, None]
+        return (pts + d).astype(np.float32).reshape(h, w, 2)
+
+    # -- fold check -------------------------------------------------------------------------------------------------
+    def _openings_mask(self, maps: _Maps, box, grow: float) -> np.ndarray:
+        """(h, w) bool: pixels of ``box`` inside an opening grown by ``grow`` px (excluded from the fold check)."""
+        x0, y0, x1, y1 = box
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        for seam in maps.seams:
+            if seam is not None and seam.area > 1e-3:
+                cv2.fillPoly(mask, [np.rint((seam.polygon - [x0, y0]) * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+        if grow > 0:
+            k = 2 * int(np.ceil(grow)) + 1
+            mask = cv2.dilate(mask, np.ones((k, k), np.uint8))
+        return mask.astype(bool)
+
+    def _check(self, maps: _Maps) -> None:
+        """Fold check outside the openings: grid cells (but the seam boxes), the analytic Jacobian on a fine lattice
+        over the seam boxes and at rings around the target points; sets ``min_jacobian``, ``fold_fraction`` and
+        ``folds`` (where the Jacobian is below JACOBIAN_FLOOR)."""
+        grid, coarse = maps.grid, maps.coarse
+        gx0, gy0 = maps.box[:2]
+        s = grid.spacing
+        boxed = self._seam_boxes(maps)
+        boxes = [b for b, _ in boxed]
+        maps.boxes = boxes
+        folds, bad_px, mins = [], 0.0, [np.inf]
+        if grid.nx >= 2 and grid.ny >= 2:
+            m = coarse.astype(np.float64)
+            dx = np.diff(m, axis=1) / s
+            dy = np.diff(m, axis=0) / s
+            dx = 0.5 * (dx[1:] + dx[:-1])
+            dy = 0.5 * (dy[:, 1:] + dy[:, :-1])
+            det = dx[..., 0] * dy[..., 1] - dy[..., 0] * dx[..., 1]
+            cx = grid.xs[:-1] + s / 2 + gx0
+            cy = grid.ys[:-1] + s / 2 + gy0
+            skip = np.zeros(det.shape, bool)
+            for x0, y0, x1, y1 in boxes:  # cells touching a seam box: checked per pixel below
+                skip[np.ix_((cy + s / 2 >= y0) & (cy - s / 2 < y1), (cx + s / 2 >= x0) & (cx - s / 2 < x1))] = True
+            checked = np.where(skip, np.inf, det)
+            mins.append(float(checked.min()))
+            iy, ix = np.nonzero(checked < JACOBIAN_FLOOR)
+            folds.append(np.column_stack([cx[ix], cy[iy]]))
+            bad_px += float((checked <= 0).sum()) * s * s
+        maps.box_pixels = [self._box_pixels(maps, box, k) for box, k in boxed]
+        # The seam boxes: the analytic Jacobian on a lattice (every pixel for small faces), outside the openings —
+        # the same points whatever the grid, so that the fast path decides as the exact one would.
+        step = max(1.0, BOX_CHECK_FACE * self.size)
+        for x0, y0, x1, y1 in boxes:
+            xs = np.arange(x0 + 0.5 * step, x1, step)
+            ys = np.arange(y0 + 0.5 * step, y1, step)
+            if not (len(xs) and len(ys)):
+                continue
+            gx, gy = np.meshgrid(xs, ys)
+            pts = np.column_stack([gx.ravel(), gy.ravel()])
+            inner = self._openings_mask(maps, (x0, y0, x1, y1), 1.5)
+            iy = np.clip((pts[:, 1] - y0).astype(int), 0, y1 - y0 - 1)
+            ix = np.clip((pts[:, 0] - x0).astype(int), 0, x1 - x0 - 1)
+            pts = pts[~inner[iy, ix]]
+            if not len(pts):
+                continue
+            det = self._composite_det(maps, pts)
+            mins.append(float(det.min()))
+            folds.append(pts[det < JACOBIAN_FLOOR])
+            bad_px += float((det <= 0).sum()) * step * step
+        pts_min, pts_folds = self._check_points(maps, boxes)
+        mins.append(pts_min)
+        folds.append(pts_folds)
+        maps.min_jacobian = float(min(mins))
+        maps.fold_fraction = bad_px / float(self.height * self.width)
+        maps.folds = np.vstack(folds) if folds else np.empty((0, 2))
+
+    def check_points(self, target_shape: ArrayLike) -> np.ndarray:
+        """(m, 2) the points around the target points where every path checks the analytic Jacobian."""
+        target = check_shape(target_shape, self.parts.n_points, what="target shape")
+        return self._ring_points(target[self.controls])[0]
+
+    def _ring_points(self, target: np.ndarray) -> tuple[np.ndarray, float]:
+        """The check lattice around ``target`` (:func:`engine.warp.check_lattice`), inside the image."""
+        pts, step = check_lattice(target, self.size)
+        return self._inside(pts), step
+
+    def _inside(self, pts: np.ndarray) -> np.ndarray:
+        return pts[(pts[:, 0] >= 0) & (pts[:, 0] <= self.width - 1) & (pts[:, 1] >= 0) & (pts[:, 1] <= self.height - 1)]
+
+    def _composite_det(self, maps: _Maps, pts: np.ndarray) -> np.ndarray:
+        """(m,) Jacobian determinant of the composite map at ``pts`` (analytic variants; side weights and window
+        by central differences, which are cheap: no kernels)."""
+        disp, jac = maps.variants.jacobians(pts)
+        k_seams = len(maps.seams)
+        sides = np.ones((len(pts), k_seams))
+        grad_s = np.zeros((len(pts), k_seams, 2))
+        for k, seam in enumerate(maps.seams):
+            if seam is not None:
+                sides[:, k], grad_s[:, k] = seam.side_gradient(pts)
+        win, grad_w = maps.support.window_gradient(pts)
+        d = disp[:, 0].copy()
+        j = jac[:, 0].copy()
+        for k in range(sides.shape[1]):
+            diff = disp[:, k + 1] - disp[:, 0]
+            d += (1 - sides[:, k])[:, None] * diff
+            j += (1 - sides[:, k])[:, None, None] * (jac[:, k + 1] - jac[:, 0])
+            j -= diff[:, :, None] * grad_s[:, k, None, :]
+        total = np.eye(2)[None] + win[:, None, None] * j + d[:, :, None] * grad_w[:, None, :]
+        return total[:, 0, 0] * total[:, 1, 1] - total[:, 0, 1] * total[:, 1, 0]
+
+    def _check_points(self, maps: _Maps, boxes) -> tuple[float, np.ndarray]:
+        """Min analytic Jacobian at the rings (outside the seam boxes and openings), refined around the worst."""
+        pts, step = self._ring_points(maps.target[self.controls])
+        keep = np.ones(len(pts), bool)
+        for x0, y0, x1, y1 in boxes:
+            keep &= ~((pts[:, 0] >= x0) & (pts[:, 0] < x1) & (pts[:, 1] >= y0) & (pts[:, 1] < y1))
+        for seam in maps.seams:
+            if seam is not None and seam.area > 1e-3:
+                keep &= ~inside_polygon(pts, seam.polygon)
+        pts = pts[keep]
+        if not len(pts):
+            return float("inf"), np.empty((0, 2))
+        p, d = refine_minimum(pts, lambda q: self._composite_det(maps, q), step, self._inside)
+        return float(d.min()), p[d < JACOBIAN_FLOOR]
+
+    # -- damping ----------------------------------------------------------------------------------------------------
+    def _targets(self, consistent: np.ndarray, keep: np.ndarray, alpha: float = 1.0) -> np.ndarray:
+        """The consistent target with each point's displacement kept by ``keep`` (and ``alpha``), made consistent
+        again (scaling two partners differently could cross them)."""
+        moved = self.source_shape + (alpha * keep)[:, None] * (consistent - self.source_shape)
+        return self.rules.apply(moved).shape
+
+    def _resolve(self, consistent: np.ndarray, spacing: int, dtype, *, avoid_foldover: bool, start=None):
+        """(maps of the applied target, keep, global factor, first maps): damp locally near folds, then globally."""
+        keep = np.ones(self.parts.n_points) if start is None else start[0].copy()
+        alpha = 1.0 if start is None else start[1]
+        target = self._targets(consistent, keep, alpha) if start is not None else consistent
+        maps = first = self._evaluate(target, spacing, dtype)
+        if not avoid_foldover:
+            return maps, keep, alpha, first
+        radius = DAMP_RADIUS * self.size
+        for _ in range(DAMP_ROUNDS):
+            if maps.min_jacobian >= JACOBIAN_FLOOR or not len(maps.folds):
+                return maps, keep, alpha, first
+            folds = maps.folds[:: max(1, len(maps.folds) // 256)]
+            dist = np.sqrt(squared_distances(maps.target, folds)).min(axis=1)
+            weight = smoothstep(np.clip(1.0 - dist / radius, 0.0, 1.0))
+            if not (weight > 0).any():  # a fold far from every point: the nearest ones take it
+                weight = (dist <= dist.min() + 1e-9).astype(float)
+            keep = np.clip(keep - DAMP_STEP * weight, 0.0, 1.0)
+            maps = self._evaluate(self._targets(consistent, keep, alpha), spacing, dtype)
+        if maps.min_jacobian >= JACOBIAN_FLOOR:
+            return maps, keep, alpha, first
+        lo, hi, best = 0.0, alpha, None
+        for _ in range(GLOBAL_STEPS):  # the last resort: one factor for the whole remaining displacement
+            mid = 0.5 * (lo + hi)
+            trial = self._evaluate(self._targets(consistent, keep, mid), spacing, dtype)
+            if trial.min_jacobian >= JACOBIAN_FLOOR:
+                lo, best = mid, trial
+            else:
+                hi = mid
+        if best is None:
+            return self._evaluate(self._targets(consistent, keep, 0.0), spacing, dtype), keep, 0.0, first
+        return best, keep, lo, first
+
+    # -- public -----------------------------------------------------------------------------------------------------
+    def exact_spacing(self) -> int:
+        """Node spacing of the exact path (1 px below 140 px faces, up to 4 px)."""
+        return int(np.clip(self.size // EXACT_FACE_PX_PER_SPACING, 1, EXACT_MAX_SPACING))
+
+    def warp(self, target_shape: ArrayLike, exact: bool = False, *, avoid_foldover: bool = True,
+             image: np.ndarray | None = None) -> FaceWarpResult:
+        """Warp ``image`` (default: the warper's) so the source shape's content lands on ``target_shape``.
+
+        The target is first made consistent (:func:`engine.consistency.consistent_shape`), folds are then resolved
+        locally (and globally as a last resort); ``exact`` renders with dense nodes, exact values near the points
+        and bicubic resampling, else the fast path (8 px nodes, bilinear) — both decide the damping alike."""
+        requested = check_shape(target_shape, self.parts.n_points, what="target shape")
+        if exact not in (False, True):
+            raise MienError(f"exact must be False or True, got {exact!r}")
+        img = self.image if image is None else _check_image(image)
+        if img.shape[:2] != self.image.shape[:2]:
+            raise MienError("the image to warp must have the warper's size")
+        fix = self.rules.apply(requested)
+        consistent = fix.shape
+        maps, keep, alpha, first = self._resolve(consistent, FAST_SPACING, np.float32, avoid_foldover=avoid_foldover)
+        if exact:  # the damping is the preview's (decided on the fast grid); the dense maps only render it
+            maps = self._evaluate(maps.target, self.exact_spacing(), EXACT_DTYPE)
+        box_map = self._assemble(maps, exact)
+        interpolation = cv2.INTER_CUBIC if exact else cv2.INTER_LINEAR
+        out = self._render(img, maps, box_map, interpolation)
+        return FaceWarpResult(out, maps.target, requested, consistent, tuple(s for s in maps.seams if s is not None),
+                              bool(first.min_jacobian <= 0), first.min_jacobian, first.fold_fraction,
+                              maps.min_jacobian, bool(maps.min_jacobian <= 0), alpha, keep, fix.moved,
+                              maps.box, box_map, maps.support, maps.variants)
+
+    def _assemble(self, maps: _Maps, exact: bool) -> np.ndarray:
+        """(box h, box w, 2) float32 per-pixel map: the upsampled nodes, the seam boxes per pixel, and the patches
+        around the target points (the grid's known error off, fast; the exact map, exact)."""
+        x0, y0, x1, y1 = maps.box
+        box_map = maps.grid.upsample(maps.coarse).copy()
+        for (bx0, by0, bx1, by1), pix in zip(maps.boxes, maps.box_pixels):
+            box_map[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0] = pix
+        pts = maps.target[self.controls]
+        if exact:
+            radius = EXACT_PATCH_CELLS * maps.grid.spacing
+            if maps.grid.spacing > 1:
+                ys, xs, weight = patch_pixels(pts, radius, self.height, self.width)
+                inside = (ys >= y0) & (ys < y1) & (xs >= x0) & (xs < x1)
+                ys, xs, weight = ys[inside], xs[inside], weight[inside]
+                values = self._exact(maps.target, maps.variants, maps.support, maps.seams,
+                                     np.column_stack([xs, ys]).astype(np.float64)).astype(np.float32)
+                cur = box_map[ys - y0, xs - x0]
+                box_map[ys - y0, xs - x0] = cur + weight[:, None] * (values - cur)
+        else:
+            ys, xs, weight, nearest = patch_pixels(pts, FAST_PATCH_RADIUS, self.height, self.width, nearest=True)
+            inside = (ys >= y0) & (ys < y1) & (xs >= x0) & (xs < x1)
+            ys, xs, weight, nearest = ys[inside], xs[inside], weight[inside], nearest[inside]
+            grid_at = _bilinear(box_map, pts - [x0, y0])
+            residual = (self.source_shape[self.controls] - grid_at).astype(np.float32)
+            residual[~np.isfinite(residual).all(axis=1)] = 0
+            # Seam chain points sit on an opening's edge: their correction would reach across it.
+            chain = np.isin(self.controls, [i for _, s in self.seams for i in s.upper_only + s.lower_only])
+            residual[chain] = 0
+            box_map[ys - y0, xs - x0] += weight[:, None] * residual[nearest]
+        return box_map
+
+    def _render(self, image: np.ndarray, maps: _Maps, box_map: np.ndarray, interpolation: int) -> np.ndarray:
+        """Remap the box; beyond the window the input pixels as they are."""
+        x0, y0, x1, y1 = maps.box
+        if x1 <= x0 or y1 <= y0:
+            return image.copy()
+        key = (id(image), interpolation)
+        if key not in self._layouts:
+            if len(self._layouts) > 4:
+                self._layouts.clear()
+            self._layouts[key] = (image, _remap_layout(image, interpolation))
+        src, restore = self._layouts[key][1]
+        moved = restore(_remap(src, box_map, interpolation))
+        win = maps.grid.upsample(maps.window[..., None].astype(np.float32))[..., 0]
+        still = win <= 0
+        out = image.copy()
+        region = out[y0:y1, x0:x1]
+        region[~still] = moved[~still]
+        return out
+
+
+def _upsample_part(coarse: np.ndarray, grid: _Grid, box: tuple[int, int, int, int]) -> np.ndarray:
+    """(h, w, c) the grid's bilinear upsampling (as :meth:`_Grid.upsample`) over ``box`` (x0, y0, x1, y1, relative to
+    the grid's origin) only: resize the nodes that cover it."""
+    s = grid.spacing
+    x0, y0, x1, y1 = box
+    if s == 1:
+        return coarse[y0:y1, x0:x1]
+    j0 = max(0, (x0 + grid.pad) // s - 1)
+    i0 = max(0, (y0 + grid.pad) // s - 1)
+    j1 = min(grid.nx, (x1 + grid.pad) // s + 2)
+    i1 = min(grid.ny, (y1 + grid.pad) // s + 2)
+    part = np.ascontiguousarray(coarse[i0:i1, j0:j1])
+    full = cv2.resize(part, ((j1 - j0) * s, (i1 - i0) * s), interpolation=cv2.INTER_LINEAR)
+    if full.ndim == 2:
+        full = full[..., None]
+    ox, oy = x0 - s * j0 + grid.pad, y0 - s * i0 + grid.pad
+    return full[oy:oy + (y1 - y0), ox:ox + (x1 - x0)]
+
+
+def _bilinear(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(k, c) bilinear samples of an (h, w, c) array at (k, 2) points (clamped to the array)."""
+    h, w = m.shape[:2]
+    x = np.clip(pts[:, 0], 0, w - 1.000001)
+    y = np.clip(pts[:, 1], 0, h - 1.000001)
+    x0, y0 = x.astype(int), y.astype(int)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    v = m.astype(np.float64)
+    return ((1 - fy) * ((1 - fx) * v[y0, x0] + fx * v[y0, x0 + 1]) + fy * ((1 - fx) * v[y0 + 1, x0]
+                                                                           + fx * v[y0 + 1, x0 + 1]))

@@ -1,0 +1,86 @@
+"""Pixel helpers shared by the composed layers (mouth, eyes): rigid motions, float crops, blending, filling."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Rigid:
+    """A rotation and translation ``p ↦ R p + t`` (no scale)."""
+
+    rotation: np.ndarray  # (2, 2)
+    translation: np.ndarray  # (2,)
+
+    @classmethod
+    def fit(cls, src: np.ndarray, dst: np.ndarray) -> "Rigid":
+        """Least-squares rotation + translation taking ``src`` (k, 2) onto ``dst`` (Kabsch)."""
+        cs, cd = src.mean(axis=0), dst.mean(axis=0)
+        h = (src - cs).T @ (dst - cd)
+        u, _, vt = np.linalg.svd(h)
+        r = (u @ vt).T
+        if np.linalg.det(r) < 0:
+            vt[-1] *= -1
+            r = (u @ vt).T
+        return cls(r, cd - r @ cs)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.rotation.T + self.translation
+
+    def inverse_affine(self, origin: np.ndarray, to: np.ndarray) -> np.ndarray:
+        """(2, 3) ``cv2.warpAffine`` matrix (WARP_INVERSE_MAP) sampling, for each pixel of a crop at ``to``, the
+        pixel of a crop at ``origin`` it comes from."""
+        rinv = self.rotation.T
+        # target crop pixel q ↦ image point q + to ↦ source point Rᵀ(q + to − t) ↦ source crop Rᵀ q + Rᵀ(to − t) − origin
+        return np.hstack([rinv, (rinv @ (to - self.translation) - origin)[:, None]])
+
+
+def as_float(pixels: np.ndarray) -> np.ndarray:
+    """(h, w, C) float32 copy of an image crop (grey crops get a channel axis)."""
+    p = pixels.astype(np.float32)
+    return p[..., None] if p.ndim == 2 else p
+
+
+def from_float(pixels: np.ndarray, dtype) -> np.ndarray:
+    """Float pixels back to ``dtype`` (rounded and clipped for integer types)."""
+    if np.issubdtype(dtype, np.integer):
+        info = np.iinfo(dtype)
+        return np.clip(np.rint(pixels), info.min, info.max).astype(dtype)
+    return pixels.astype(dtype)
+
+
+def warp_rigid(img: np.ndarray, matrix: np.ndarray, size: tuple[int, int], *, constant: bool = False) -> np.ndarray:
+    """``cv2.warpAffine`` (bilinear, inverse map) of an (h, w) or (h, w, C) float crop, any channel count."""
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    border = cv2.BORDER_CONSTANT if constant else cv2.BORDER_REPLICATE
+    if img.ndim == 2:
+        return cv2.warpAffine(img, matrix, size, flags=flags, borderMode=border, borderValue=0)
+    return np.dstack([cv2.warpAffine(np.ascontiguousarray(img[..., c]), matrix, size, flags=flags, borderMode=border,
+                                     borderValue=0) for c in range(img.shape[2])])
+
+
+def blend_into(out: np.ndarray, box: tuple[int, int, int, int], layer: np.ndarray, alpha: np.ndarray) -> None:
+    """``out[box] = out[box] (1 − alpha) + layer alpha`` in place, in ``out``'s dtype."""
+    x0, y0, x1, y1 = box
+    region = out[y0:y1, x0:x1]
+    mixed = as_float(region) * (1 - alpha[..., None]) + layer * alpha[..., None]
+    region[...] = from_float(mixed, out.dtype).reshape(region.shape)
+
+
+def fill(crop: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """The float crop with every pixel outside ``known`` filled from it (Telea inpainting per channel); with next to
+    nothing known, the known pixels' median (or a light grey of the crop's range)."""
+    if known.all():
+        return crop.copy()
+    if known.sum() < 6:
+        colour = np.median(crop[known], axis=0) if known.any() else np.percentile(
+            crop.reshape(-1, crop.shape[2]), 90, axis=0)
+        out = crop.copy()
+        out[~known] = colour
+        return out
+    mask = (~known).astype(np.uint8)
+    return np.dstack([cv2.inpaint(np.ascontiguousarray(crop[..., c]), mask, 3, cv2.INPAINT_TELEA)
+                      for c in range(crop.shape[2])]).astype(np.float32)

@@ -1,0 +1,295 @@
+"""The inside of the mouth as a layer: rigid teeth and a shaded cavity, composed in the target's opening.
+
+What the source shows between its inner lips is taken apart once per photo (:class:`MouthSource`):
+
+* **teeth**: pixels clearly whiter than the lips — the brighter class of an Otsu split of a whiteness score
+  (lightness less chroma, CIELAB) inside the opening, kept only where it is whiter than the lips by
+  :data:`TEETH_MARGIN` — split into an upper and a lower row at the darkest gap between them per column (or, where
+  there is none, by which lip the run touches);
+* **cavity colour**: the median of the opening's dark, non-teeth pixels where the photo shows enough of them, else
+  the lips' colour darkened (:data:`CAVITY_FROM_LIPS`);
+* **skin**: the photo with the opening (and the teeth next to it) filled from the lips around it, so that a
+  closing mouth shows lips, never teeth dragged into them.
+
+For a target (:meth:`MouthSource.compose`) the upper teeth move rigidly with the skull (rotation and translation of
+the stable points, never scaled), the lower teeth with the jaw (the same, from the lower jaw points), over a cavity
+that darkens towards the corners and the back; everything is clipped to the target opening with an anti-aliased,
+slightly soft edge (:data:`EDGE_SOFTNESS`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from engine.face_parts import FaceParts
+from engine.face_warp import SeamShape, smoothstep
+from engine.layers import Rigid, as_float, blend_into, warp_rigid
+
+#: Teeth must be whiter than the lips by this much (whiteness units ≈ CIELAB lightness, 0–255).
+TEETH_MARGIN = 12.0
+#: Weight of chroma in the whiteness score ``L − k·C``.
+CHROMA_WEIGHT = 1.5
+#: The cavity colour where the photo shows no inner mouth: the lips' colour times this (and never lighter than that
+#: where it does: what the photo shows of its inner mouth is mostly the lit part near the lips).
+CAVITY_FROM_LIPS = 0.16
+#: The rim of the cavity (the lips' wet inner side, their colour times RIM_SHADE) darkens to the cavity colour over
+#: this share of the opening's depth.
+RIM_DEPTH = 0.6
+RIM_SHADE = 0.5
+#: The photo's inner mouth counts as its cavity only if darker than this share of the lips' lightness.
+CAVITY_DARK = 0.6
+#: Fewest dark pixels of the opening (share of its area, and at least 12) to take the cavity colour from the photo.
+CAVITY_MIN_SHARE = 0.08
+#: Gaussian σ (px, per 100 px of mouth width, at least 0.5 px) softening the opening's edge.
+EDGE_SOFTNESS = 0.6
+#: The lips' edge inside the landmarks' outline: lip-coloured pixels (CIELAB distance below RIM_DE, lightness at
+#: least RIM_LIGHT of the lips') within RIM_PX_SHARE × mouth width of the outline stay lip.
+RIM_DE = 18.0
+RIM_LIGHT = 0.7
+RIM_PX_SHARE = 0.05
+#: The teeth split into two rows along an occlusal line only if at least this share of their columns show a gap.
+OCCLUSAL_SHARE = 0.3
+#: The source's inside (beyond teeth) counts only where its opening is this many px high on average.
+MIN_GAP_PX = 2.0
+#: Jaw points that carry the lower teeth: the middle of the jaw contour (this share of its points around the chin).
+JAW_SHARE = 0.55
+
+
+@dataclass(frozen=True)
+class MouthSource:
+    """What the source photo shows of its mouth, for composing any target's opening."""
+
+    parts: FaceParts
+    source: np.ndarray  # (n, 2) source shape
+    box: tuple[int, int, int, int]  # crop of the source holding the mouth
+    crop: np.ndarray  # (h, w, C) float32 source pixels over ``box``
+    upper_teeth: np.ndarray  # (h, w) float32 alpha of the upper teeth over ``box``
+    lower_teeth: np.ndarray  # (h, w) float32 alpha of the lower teeth
+    interior: np.ndarray  # (h, w) float32 alpha of the rest of what the opening shows (tongue, its dark back)
+    rim: np.ndarray  # (h, w) float32: lip inside the landmarks' opening (their outline overshoots the lips' edge)
+    cavity: np.ndarray  # (C,) float32 cavity colour
+    lip: np.ndarray  # (C,) float32 median lip colour
+    opening_area: float  # of the source's opening, px²
+    width: float  # mouth width (outer corners), px
+    teeth_area: float  # px² of teeth the source shows
+
+    @classmethod
+    def from_photo(cls, image: np.ndarray, source: np.ndarray, parts: FaceParts, down: np.ndarray) -> "MouthSource":
+        """Analyse the mouth of ``image`` (H, W[, C]) with landmarks ``source``; ``down`` is the face's downward
+        direction."""
+        seam = SeamShape.from_points("mouth", source[list(parts.mouth.upper)], source[list(parts.mouth.lower)], down)
+        outer = source[list(parts.outer_lips.polygon)] if parts.outer_lips is not None else seam.polygon
+        width = float(np.ptp(outer @ seam.axes[:, 0])) if seam is not None else float(np.ptp(outer[:, 0]))
+        pad = max(4.0, 0.25 * width)
+        h_img, w_img = image.shape[:2]
+        lo = np.clip(np.floor(outer.min(axis=0) - pad), 0, [w_img, h_img]).astype(int)
+        hi = np.clip(np.ceil(outer.max(axis=0) + pad) + 1, 0, [w_img, h_img]).astype(int)
+        box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+        crop = as_float(image[box[1]:box[3], box[0]:box[2]])
+        opening = seam.opening_mask(box) if seam is not None else np.zeros(crop.shape[:2], np.float32)
+        lips = np.zeros(crop.shape[:2], np.uint8)
+        cv2.fillPoly(lips, [np.rint((outer - lo) * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+        lip_px = (lips > 0) & (opening < 0.5)
+        lip = np.median(crop[lip_px], axis=0) if lip_px.sum() >= 4 else np.median(crop.reshape(-1, crop.shape[2]),
+                                                                                      axis=0)
+        inside = opening > 0.5
+        teeth = _teeth_mask(crop, inside, lip_px)
+        upper, lower = _split_rows(teeth, crop, seam, lo) if teeth.any() else (teeth, teeth)
+        rim = _lip_rim(crop, inside, teeth, lip, width)
+        inside &= ~rim
+        dark = inside & ~teeth
+        lightness = _lightness(crop)
+        cavity = None
+        if dark.sum() >= max(12, CAVITY_MIN_SHARE * inside.sum()) and inside.sum() > 0:
+            thr = np.percentile(lightness[dark], 50)
+            darkest = dark & (lightness <= thr)
+            lip_light = float(np.median(lightness[lip_px])) if lip_px.sum() >= 4 else 100.0
+            if darkest.sum() >= 6 and np.median(lightness[darkest]) < CAVITY_DARK * lip_light:
+                cavity = np.median(crop[darkest], axis=0)
+        if cavity is None:
+            cavity = CAVITY_FROM_LIPS * lip
+        else:  # the photo's own colour, but never lighter than a cavity seen in shadow
+            cavity = cavity * min(1.0, CAVITY_FROM_LIPS * float(np.linalg.norm(lip)) / max(
+                float(np.linalg.norm(cavity)), 1e-6))
+        soft = lambda m: cv2.GaussianBlur(m.astype(np.float32), (0, 0), 0.5)  # noqa: E731
+        # The rest of the opening (tongue, the dark back), a pixel away from the lips, where it is open at all.
+        rest = np.zeros_like(opening)
+        if seam is not None and seam.area >= MIN_GAP_PX * seam.length:
+            rest = np.clip(soft(inside) - soft(teeth), 0.0, 1.0)
+        return cls(parts, np.asarray(source, float), box, crop, soft(upper), soft(lower), rest, soft(rim),
+                   np.asarray(cavity, np.float32), np.asarray(lip, np.float32), seam.area if seam else 0.0, width,
+                   float(teeth.sum()))
+
+    def fill_mask(self, grow: int = 1) -> tuple[tuple[int, int, int, int], np.ndarray]:
+        """(box, (h, w) uint8 mask) of what the skin layer must not show: the source's teeth and inside (its
+        opening less the lip rim), grown by ``grow`` px."""
+        mask = (((self.upper_teeth + self.lower_teeth) > 0.05) | (self.interior > 0.05)).astype(np.uint8)
+        if grow > 0 and mask.any():
+            mask = cv2.dilate(mask, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
+        return self.box, mask & (self.rim < 0.5).astype(np.uint8)
+
+    def compose(self, out: np.ndarray, seam: SeamShape, skull: Rigid, jaw: Rigid, backward=None) -> None:
+        """Compose the mouth's inside into ``out`` (H, W[, C], the warped skin) in place, over ``seam``'s opening.
+        ``backward(box)`` gives the skin's backward map over a box ((h, w, 2) source px): where it brings the source's
+        lip rim into the opening, the lip stays."""
+        if seam is None or seam.area < 0.05:
+            return
+        box = seam.box(out.shape, 3)
+        if box is None:
+            return
+        sigma = max(0.5, EDGE_SOFTNESS * self.width / 100.0)
+        alpha = cv2.GaussianBlur(seam.opening_mask(box), (0, 0), sigma)
+        if backward is not None and (self.rim > 0).any():
+            m = backward(box) - np.array(self.box[:2], np.float32)
+            rim = cv2.remap(self.rim, np.ascontiguousarray(m[..., 0]), np.ascontiguousarray(m[..., 1]),
+                            cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            alpha = alpha * (1.0 - rim)
+        if not (alpha > 0).any():
+            return
+        layer = self._cavity(seam, box, seam.opening_mask(box))
+        size = (box[2] - box[0], box[3] - box[1])
+        origin = np.array(self.box[:2], float)
+        to = np.array(box[:2], float)
+        # Back to front: what else the source's opening shows (its tongue rests on the jaw), the lower teeth
+        # (jaw), the upper teeth (skull), which a bite puts in front of the lower ones.
+        for rigid, teeth_alpha in ((jaw, self.interior), (jaw, self.lower_teeth), (skull, self.upper_teeth)):
+            if not (teeth_alpha > 0).any():
+                continue
+            m = rigid.inverse_affine(origin, to)
+            a = warp_rigid(teeth_alpha, m, size, constant=True)
+            layer = layer * (1 - a[..., None]) + warp_rigid(self.crop, m, size) * a[..., None]
+        blend_into(out, box, layer, alpha)
+
+    def _cavity(self, seam: SeamShape, box, opening: np.ndarray) -> np.ndarray:
+        """(h, w, C) float32 the cavity over ``box``: the lips' wet inner side (their colour in shadow) at the rim,
+        darkening with the depth into the opening (distance from its outline over the deepest distance) to the
+        cavity colour, darker still towards the corners."""
+        inside = (opening > 0.5).astype(np.uint8)
+        depth = cv2.distanceTransform(cv2.copyMakeBorder(inside, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0),
+                                      cv2.DIST_L2, 3)[1:-1, 1:-1]
+        deepest = max(float(depth.max()), 1.0)
+        t = smoothstep(np.clip(depth / (RIM_DEPTH * deepest + 1.0), 0.0, 1.0))
+        x0, y0, x1, y1 = box
+        ys, xs = np.mgrid[y0:y1, x0:x1]
+        u = np.clip(seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))[:, 0] / seam.length,
+                    0.0, 1.0).reshape(t.shape)
+        corner = 0.65 + 0.35 * np.sqrt(np.sin(np.pi * u))  # darker towards the corners
+        rim = RIM_SHADE * self.lip
+        colour = rim[None, None] * (1 - t[..., None]) + self.cavity[None, None] * t[..., None]
+        return (colour * corner[..., None]).astype(np.float32)
+
+
+def _lab(crop: np.ndarray) -> np.ndarray:
+    """(h, w, 3) CIELAB (L 0–100, a, b) of a float crop in the photo's range; grey crops have a = b = 0."""
+    c = crop
+    peak = 255.0 if c.max() <= 255.0 else (65535.0 if c.max() <= 65535.0 else float(c.max()))
+    c = np.clip(c / peak, 0.0, 1.0).astype(np.float32)
+    if c.shape[2] == 1:
+        grey = cv2.cvtColor(np.repeat(c, 3, axis=2), cv2.COLOR_BGR2LAB)
+        grey[..., 1:] = 0
+        return grey
+    return cv2.cvtColor(np.ascontiguousarray(c[..., :3]), cv2.COLOR_BGR2LAB)
+
+
+def _lightness(crop: np.ndarray) -> np.ndarray:
+    return _lab(crop)[..., 0]
+
+
+def _whiteness(crop: np.ndarray) -> np.ndarray:
+    lab = _lab(crop)
+    return 2.55 * (lab[..., 0] - CHROMA_WEIGHT * np.hypot(lab[..., 1], lab[..., 2]))
+
+
+def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> np.ndarray:
+    """(h, w) bool: the opening's pixels clearly whiter than the lips (the whiter class of an Otsu split)."""
+    if inside.sum() < 8:
+        return np.zeros(inside.shape, bool)
+    white = _whiteness(crop)
+    vals = white[inside]
+    lip_white = float(np.median(white[lip_px])) if lip_px.sum() >= 4 else float(np.median(vals))
+    lo, hi = float(vals.min()), float(vals.max())
+    if hi - lo < 1e-6:
+        return np.zeros(inside.shape, bool)
+    scaled = np.clip((vals - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
+    t, _ = cv2.threshold(scaled.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    thr = max(lo + t / 255.0 * (hi - lo), lip_white + TEETH_MARGIN)
+    mask = (inside & (white > thr)).astype(np.uint8)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= max(3, 0.01 * inside.sum())
+    return keep[labels]
+
+
+def _lip_rim(crop: np.ndarray, inside: np.ndarray, teeth: np.ndarray, lip: np.ndarray, width: float) -> np.ndarray:
+    """(h, w) bool: pixels of the opening near its outline (within RIM_PX_SHARE × the mouth width) that look like lip
+    (within RIM_DE of the lips' colour in CIELAB, and not darker than RIM_LIGHT × theirs), not teeth."""
+    if not inside.any():
+        return np.zeros(inside.shape, bool)
+    lab = _lab(crop)
+    ref = _lab(lip.reshape(1, 1, -1).astype(np.float32))[0, 0]
+    close = np.linalg.norm(lab - ref, axis=2) < RIM_DE
+    light = lab[..., 0] >= RIM_LIGHT * ref[0]
+    depth = cv2.distanceTransform(inside.astype(np.uint8), cv2.DIST_L2, 3)
+    near = depth <= max(1.5, RIM_PX_SHARE * width)
+    return inside & near & close & light & ~teeth
+
+
+def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np.ndarray):
+    """(upper, lower) bool masks, split along one smooth occlusal line: in the columns (seam frame) where the teeth
+    show two runs with a gap between them, the gap's middle; a quadratic through those (outliers dropped) splits every
+    column. Too few such columns: one row, the upper one (what a smile shows) unless it sits in the lower half."""
+    h, w = teeth.shape
+    ys, xs = np.nonzero(teeth)
+    pts = np.column_stack([xs + origin[0], ys + origin[1]]).astype(np.float64)
+    q = seam.local(pts)
+    yu = np.interp(q[:, 0], seam.xs, seam.yu)
+    yl = np.interp(q[:, 0], seam.xs, seam.yl)
+    gap = np.maximum(yl - yu, 1e-6)
+    v = (q[:, 1] - yu) / gap  # 0 at the upper lip, 1 at the lower
+    col = np.rint(q[:, 0]).astype(int)
+    cols, splits = [], []
+    for c in np.unique(col):
+        sel = np.flatnonzero(col == c)
+        vv = np.sort(v[sel])
+        if len(vv) < 2:
+            continue
+        jumps = np.diff(vv) * float(np.median(gap[sel]))
+        k = int(np.argmax(jumps))
+        if jumps[k] > 1.5:  # two runs more than 1.5 px apart
+            cols.append(c)
+            splits.append(0.5 * (vv[k] + vv[k + 1]))
+    n_cols = len(np.unique(col))
+    if len(cols) >= max(3, OCCLUSAL_SHARE * n_cols):
+        cx, sv = np.asarray(cols, float), np.asarray(splits)
+        keep = np.ones(len(cx), bool)
+        for _ in range(2):
+            coef = np.polyfit(cx[keep], sv[keep], min(2, max(0, keep.sum() - 1)))
+            res = np.abs(np.polyval(coef, cx) - sv)
+            keep = res <= max(2.5 * np.median(res[keep]), 0.05)
+        upper = v < np.polyval(coef, q[:, 0])
+    else:
+        upper = np.full(len(v), bool(np.median(v) < 0.5))
+    up = np.zeros((h, w), bool)
+    lo = np.zeros((h, w), bool)
+    up[ys[upper], xs[upper]] = True
+    lo[ys[~upper], xs[~upper]] = True
+    return up, lo
+
+
+def skull_and_jaw(source: np.ndarray, target: np.ndarray, parts: FaceParts) -> tuple[Rigid, Rigid]:
+    """The rigid motions of the upper teeth (the stable points: skull) and lower teeth (the middle of the jaw)."""
+    stable = list(parts.stable) or list(range(len(source)))
+    skull = Rigid.fit(source[stable], target[stable])
+    jaw_idx = list(parts.jaw)
+    if len(jaw_idx) >= 3:
+        k = max(3, int(round(JAW_SHARE * len(jaw_idx))))
+        mid = len(jaw_idx) // 2
+        jaw_idx = jaw_idx[max(0, mid - k // 2): mid - k // 2 + k]
+        jaw = Rigid.fit(source[jaw_idx], target[jaw_idx])
+    else:
+        jaw = skull
+    return skull, jaw
