@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from engine.face_parts import FaceParts, Seam, face_frame
@@ -85,26 +86,32 @@ class ShapeRules:
         self.local_source = (np.asarray(source, dtype=np.float64) - self.origin) @ self.rot
         self.seams = ([parts.mouth] if parts.mouth is not None else []) + [e.lids for e in parts.eyes]
         self.triangles = _triangles(self.local_source, parts, self.seams)
+        # What the source itself does not obey, the target need not either (a fit's slightly crossed lips): slack.
+        self.seam_slack = [_seam_overlaps(self.local_source, seam) for seam in self.seams]
+        self.pupil_slack = [_pupil_outside(self.local_source, eye) if eye.pupil is not None else None
+                            for eye in parts.eyes]
 
     def apply(self, target: np.ndarray) -> Consistency:
         """``target`` (n, 2) made consistent."""
         target = np.asarray(target, dtype=np.float64)
         s, parts = self.local_source, self.parts
         f = (target - self.origin) @ self.rot
+        start = f.copy()
         moved: dict[str, set[int]] = {"seams": set(), "corners": set(), "pupils": set(), "triangles": set()}
         for _ in range(PASSES):
             before = f.copy()
-            for seam in self.seams:
-                _close_seam(f, seam, moved["seams"])
+            for seam, slack in zip(self.seams, self.seam_slack):
+                _close_seam(f, seam, moved["seams"], slack)
             _corners_inside(f, s, parts, moved["corners"])
-            for eye in parts.eyes:
-                if eye.pupil is not None:
-                    _pupil_inside(f, eye, moved["pupils"])
+            for eye, slack in zip(parts.eyes, self.pupil_slack):
+                if slack is not None:
+                    _pupil_inside(f, eye, moved["pupils"], slack)
             _keep_triangles(f, s, self.triangles, moved["triangles"])
             if np.array_equal(before, f):
                 break
-        shape = f @ self.rot.T + self.origin
-        changed = np.abs(shape - target).max(axis=1) > 1e-9
+        changed = (f != start).any(axis=1)
+        shape = target.copy()  # points no rule touched keep their coordinates bit for bit
+        shape[changed] = f[changed] @ self.rot.T + self.origin
         return Consistency(shape, {k: tuple(sorted(i for i in v if changed[i])) for k, v in moved.items()})
 
 
@@ -115,31 +122,39 @@ def _chain_y(f: np.ndarray, chain: tuple[int, ...], x: np.ndarray) -> np.ndarray
     return np.interp(x, pts[order, 0], pts[order, 1])
 
 
-def _close_seam(f: np.ndarray, seam: Seam, moved: set[int]) -> None:
-    """Per column, the lower chain no higher than the upper one: crossing points meet in the middle."""
+def _seam_overlaps(f: np.ndarray, seam: Seam) -> tuple[np.ndarray, np.ndarray]:
+    """(lower chain points' height above the upper chain, upper points' depth below the lower chain), ≥ 0 each."""
     lower, upper = list(seam.lower_only), list(seam.upper_only)
+    over_lower = np.maximum(_chain_y(f, seam.upper, f[lower, 0]) - f[lower, 1], 0.0)
+    over_upper = np.maximum(f[upper, 1] - _chain_y(f, seam.lower, f[upper, 0]), 0.0)
+    return over_lower, over_upper
+
+
+def _close_seam(f: np.ndarray, seam: Seam, moved: set[int], slack: tuple[np.ndarray, np.ndarray]) -> None:
+    """Per column, the lower chain no higher than the upper one (by more than the source itself crosses there,
+    ``slack``): crossing points meet in the middle."""
+    lower, upper = np.asarray(seam.lower_only), np.asarray(seam.upper_only)
+    slack_lower, slack_upper = slack
     for _ in range(SEAM_PASSES):
         done = True
-        over = _chain_y(f, seam.upper, f[lower, 0]) - f[lower, 1]  # > 0: lower point above the upper chain
+        over = _chain_y(f, seam.upper, f[lower, 0]) - f[lower, 1] - slack_lower  # > 0: lower point above the upper
         bad = over > 1e-9
         if bad.any():
             done = False
-            idx = np.asarray(lower)[bad]
-            f[idx, 1] += 0.5 * over[bad]
-            moved.update(idx.tolist())
-        over = f[upper, 1] - _chain_y(f, seam.lower, f[upper, 0])  # > 0: upper point below the lower chain
+            f[lower[bad], 1] += 0.5 * over[bad]
+            moved.update(lower[bad].tolist())
+        over = f[upper, 1] - _chain_y(f, seam.lower, f[upper, 0]) - slack_upper  # > 0: upper point below the lower
         bad = over > 1e-9
         if bad.any():
             done = False
-            idx = np.asarray(upper)[bad]
-            f[idx, 1] -= 0.5 * over[bad]
-            moved.update(idx.tolist())
+            f[upper[bad], 1] -= 0.5 * over[bad]
+            moved.update(upper[bad].tolist())
         if done:
             return
     # What the halving left (a hair): the lower points onto the upper chain.
-    over = _chain_y(f, seam.upper, f[lower, 0]) - f[lower, 1]
+    over = _chain_y(f, seam.upper, f[lower, 0]) - f[lower, 1] - slack_lower
     bad = over > 0
-    f[np.asarray(lower)[bad], 1] += over[bad]
+    f[lower[bad], 1] += over[bad]
 
 
 def _corners_inside(f: np.ndarray, s: np.ndarray, parts: FaceParts, moved: set[int]) -> None:
@@ -159,15 +174,28 @@ def _corners_inside(f: np.ndarray, s: np.ndarray, parts: FaceParts, moved: set[i
             moved.add(i)
 
 
-def _pupil_inside(f: np.ndarray, eye, moved: set[int]) -> None:
-    """The pupil between its eye's corners and lids (on the lid line where the eye is closed)."""
-    p = eye.pupil
+def _pupil_box(f: np.ndarray, eye) -> tuple[float, float, float, float]:
+    """(x0, x1, top, bottom) around the pupil's column: the eye's corners and lids there."""
     a, b = eye.lids.corners
     x0, x1 = sorted((f[a, 0], f[b, 0]))
-    x = float(np.clip(f[p, 0], x0, x1))
-    top = float(_chain_y(f, eye.lids.upper, np.array([x]))[0])
-    bottom = float(_chain_y(f, eye.lids.lower, np.array([x]))[0])
-    y = float(np.clip(f[p, 1], top, max(top, bottom)))
+    x = np.array([np.clip(f[eye.pupil, 0], x0, x1)])
+    return x0, x1, float(_chain_y(f, eye.lids.upper, x)[0]), float(_chain_y(f, eye.lids.lower, x)[0])
+
+
+def _pupil_outside(f: np.ndarray, eye) -> np.ndarray:
+    """(4,) how far the pupil lies beyond its eye's left corner, right corner, upper lid, lower lid (≥ 0 each)."""
+    x0, x1, top, bottom = _pupil_box(f, eye)
+    x, y = f[eye.pupil]
+    return np.maximum([x0 - x, x - x1, top - y, y - max(top, bottom)], 0.0)
+
+
+def _pupil_inside(f: np.ndarray, eye, moved: set[int], slack: np.ndarray) -> None:
+    """The pupil between its eye's corners and lids (on the lid line where the eye is closed), give or take the
+    source's own ``slack`` beyond them."""
+    p = eye.pupil
+    x0, x1, top, bottom = _pupil_box(f, eye)
+    x = float(np.clip(f[p, 0], x0 - slack[0], x1 + slack[1]))
+    y = float(np.clip(f[p, 1], top - slack[2], max(top, bottom) + slack[3]))
     if x != f[p, 0] or y != f[p, 1]:
         f[p] = (x, y)
         moved.add(p)
@@ -176,13 +204,11 @@ def _pupil_inside(f: np.ndarray, eye, moved: set[int]) -> None:
 def _triangles(s: np.ndarray, parts: FaceParts, seams: list[Seam]) -> np.ndarray:
     """(k, 3) source triangles whose orientation the target must keep: Delaunay over all points but the pupils,
     less slivers and the triangles inside or across a seam (those openings may close)."""
-    from scipy.spatial import Delaunay, QhullError
-
     keep = np.setdiff1d(np.arange(len(s)), parts.pupils)
-    try:
-        tri = keep[Delaunay(s[keep]).simplices]
-    except (QhullError, ValueError):
+    tri = delaunay(s[keep])
+    if not len(tri):
         return np.empty((0, 3), dtype=int)
+    tri = keep[tri]
     a, b, c = s[tri[:, 0]], s[tri[:, 1]], s[tri[:, 2]]
     area = 0.5 * np.abs(_cross(b - a, c - a))
     longest = np.max([((b - a) ** 2).sum(1), ((c - b) ** 2).sum(1), ((a - c) ** 2).sum(1)], axis=0)
@@ -193,6 +219,22 @@ def _triangles(s: np.ndarray, parts: FaceParts, seams: list[Seam]) -> np.ndarray
         across = np.array([bool(up & set(t)) and bool(lo & set(t)) for t in tri.tolist()], dtype=bool)
         ok &= ~across & ~inside_polygon(centroid, s[list(seam.polygon)])
     return tri[ok]
+
+
+def delaunay(points: np.ndarray) -> np.ndarray:
+    """(k, 3) indices of the Delaunay triangles of ``points`` (m, 2) (OpenCV's Subdiv2D; coincident points count
+    once)."""
+    lo, hi = points.min(axis=0) - 10, points.max(axis=0) + 10
+    sub = cv2.Subdiv2D((float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])))
+    for p in points:
+        sub.insert((float(p[0]), float(p[1])))
+    corners = sub.getTriangleList().reshape(-1, 3, 2)
+    inside = ((corners >= lo) & (corners <= hi)).all(axis=(1, 2))  # drop triangles on Subdiv2D's outer frame
+    corners = corners[inside]
+    if not len(corners):
+        return np.empty((0, 3), dtype=int)
+    d = ((corners.reshape(-1, 1, 2) - points[None].astype(np.float32)) ** 2).sum(axis=2)
+    return d.argmin(axis=1).reshape(-1, 3)
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -110,8 +110,11 @@ class EyeSource:
             alpha = np.clip(radius + 0.5 - dist, 0.0, 1.0).astype(np.float32)
             disc = dist <= radius + 0.5  # the iris layer's support: at the source pupil it covers exactly this
             iris = _complete_iris(crop, inside > 0, disc, p, seam.axes)
-        known = (inside > 0) & ~disc
-        eyeball = fill(crop, known)
+        # The eyeball is filled from the sclera a pixel away from the outline: at the lids it is shadowed (lashes,
+        # the lid's edge), and that shadow would stay in the eyeball as a dark line when the lid moves off it.
+        clean = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0 if inside.sum() > 30 else inside > 0
+        known = clean & ~disc
+        eyeball = _eyeball(crop, known)
         return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width)
 
     def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None) -> None:
@@ -135,6 +138,17 @@ class EyeSource:
             a = warp_rigid(self.iris_alpha, m, size, constant=True)
             layer = layer * (1 - a[..., None]) + warp_rigid(self.iris, m, size) * a[..., None]
         blend_into(out, box, layer, alpha)
+
+
+def _eyeball(crop: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """The crop where ``known`` (clean sclera), elsewhere the sclera's median colour, feathered over ~1.5 px: what
+    a widening eye reveals is plain sclera (inpainting from the few visible pixels would drag the lids' and lashes'
+    shadows into it)."""
+    if known.sum() < 6:
+        return fill(crop, known)
+    colour = np.median(crop[known], axis=0)
+    w = np.where(known, 1.0, cv2.GaussianBlur(known.astype(np.float32), (0, 0), 0.8))  # known pixels stay as they are
+    return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32)
 
 
 def _complete_iris(crop: np.ndarray, visible: np.ndarray, disc: np.ndarray, pupil: np.ndarray,

@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike
 from engine.consistency import ShapeRules, inside_polygon
 from engine.errors import MienError
 from engine.face_parts import FaceParts, Seam, face_frame
-from engine.rbf import DEFAULT_KERNEL, RBFTransform, get_kernel, squared_distances
+from engine.rbf import DEFAULT_KERNEL, get_kernel, solve_interpolant, squared_distances
 from engine.validation import check_shape
 from engine.warp import (EXACT_DTYPE, BoxMap, EXACT_FACE_PX_PER_SPACING, EXACT_MAX_SPACING, FAST_SPACING, JACOBIAN_FLOOR,
                          KERNEL_SCALE, _check_image, _Grid, _remap, _remap_layout, check_lattice, face_size,
@@ -59,8 +59,11 @@ CONE = 1.0
 CONE_PX = 0.5
 #: Samples per chain of a seam's smoothed outline.
 SEAM_SAMPLES = 33
-#: Seam boxes are checked analytically on a lattice of this × face size (at least 1 px).
-BOX_CHECK_FACE = 0.01
+#: The check points are refined around their worst only where the Jacobian there is below this (a smooth map's
+#: determinant cannot drop from here to the floor within half a ring step).
+REFINE_BELOW = 0.5
+#: The fold check leaves out the openings grown by this many px (the map jumps inside them; they are composed).
+OPENING_GROW = 1.5
 #: Local damping: target points within DAMP_RADIUS × face size of a fold move back towards the source by
 #: DAMP_STEP of their displacement per round (weighted by closeness), at most DAMP_ROUNDS rounds.
 DAMP_RADIUS = 0.15
@@ -138,6 +141,15 @@ class SeamShape:
     def local(self, points: np.ndarray) -> np.ndarray:
         """Points in the seam frame."""
         return (points - self.origin) @ self.axes
+
+    def contains(self, points: np.ndarray, grow: float = 0.0) -> np.ndarray:
+        """(m,) bool: which image ``points`` lie in the opening grown by ``grow`` px (in its frame's y, and beyond
+        its corners along x)."""
+        q = (points - self.origin) @ self.axes
+        x, y = q[:, 0], q[:, 1]
+        yu = np.interp(x, self.xs, self.yu)
+        yl = np.interp(x, self.xs, self.yl)
+        return (x >= -grow) & (x <= self.length + grow) & (y >= yu - grow) & (y <= yl + grow) & (yl - yu > 1e-3)
 
     def side(self, points: np.ndarray) -> np.ndarray:
         """(m,) the upper side's weight at image ``points``: 1 above the opening's middle, 0 below, between the
@@ -243,7 +255,6 @@ class _Variants:
     offset: np.ndarray
     norm: float
     scale: float  # kernel scale in px (Gaussian σ / Wendland support)
-    transforms: tuple[RBFTransform, ...]
 
     @property
     def n_variants(self) -> int:
@@ -447,6 +458,7 @@ class FaceWarper:
         self._forehead = forehead_points(self.source_shape, parts)
         self._layouts: dict = {}
         self.rules = ShapeRules(self.source_shape, parts)
+        self._active_sets = self._actives()
 
     # -- building blocks ------------------------------------------------------------------------------------------
     def support(self, target: np.ndarray) -> Support:
@@ -461,10 +473,9 @@ class FaceWarper:
         return [SeamShape.from_points(name, target[list(seam.upper)], target[list(seam.lower)], down)
                 for name, seam in self.seams]
 
-    def variants(self, target: np.ndarray, anchors: np.ndarray) -> _Variants:
-        """The side variants of the backward spline (target → source) with ``anchors`` fixed."""
-        n_a = len(anchors)
-        centres = np.vstack([anchors, target])
+    def _actives(self) -> list[np.ndarray]:
+        """Per variant, the landmarks it interpolates: V0 all controls but every seam's lower chain; V_k all but
+        seam k's upper chain and the other seams' lower chains."""
         uppers = [set(seam.upper_only) for _, seam in self.seams]
         lowers = [set(seam.lower_only) for _, seam in self.seams]
         every_lower = set().union(*lowers) if lowers else set()
@@ -472,20 +483,39 @@ class FaceWarper:
         for k in range(len(self.seams)):
             leave = uppers[k] | (every_lower - lowers[k])
             actives.append([i for i in self.controls if i not in leave])
-        weights = np.zeros((len(centres), 2 * len(actives)))
-        affine = np.zeros((3, 2 * len(actives)))
-        transforms = []
-        for v, active in enumerate(actives):
-            src = np.vstack([anchors, target[active]])
-            dst = np.vstack([anchors, self.source_shape[active]])
-            t = RBFTransform.estimate(src, dst, kernel=self.kernel, scale=self.scale, frame=self.frame,
-                                      merge_tolerance=MERGE_PX / self.frame[1])
-            rows = np.concatenate([np.arange(n_a), n_a + np.asarray(active, dtype=int)])[t.source_index]
-            weights[rows, 2 * v: 2 * v + 2] = t.weights
-            affine[:, 2 * v: 2 * v + 2] = t.affine
-            transforms.append(t)
-        return _Variants(self.kernel, centres, weights, affine, np.asarray(self.frame[0]), self.frame[1], self.scale,
-                         tuple(transforms))
+        return [np.asarray(a, dtype=int) for a in actives]
+
+    def variants(self, target: np.ndarray, anchors: np.ndarray) -> _Variants:
+        """The side variants of the backward spline (target → source) with ``anchors`` fixed: one kernel matrix
+        over all centres, one bordered solve per variant over its rows (control points closer than MERGE_PX
+        merge, their displacements averaged, as :meth:`engine.rbf.RBFTransform.estimate` does)."""
+        n_a = len(anchors)
+        centres = np.vstack([anchors, target])
+        offset, norm = np.asarray(self.frame[0]), self.frame[1]
+        u = (centres - offset) / norm
+        disp = np.zeros((len(centres), 2))
+        disp[n_a:] = (self.source_shape - target) / norm
+        r2 = squared_distances(u, u)
+        kmat = self._kernel.phi(r2.copy(), self.scale / norm)
+        tol2 = (MERGE_PX / norm) ** 2
+        n_var = len(self._active_sets)
+        weights = np.zeros((len(centres), 2 * n_var))
+        affine = np.zeros((3, 2 * n_var))
+        for v, active in enumerate(self._active_sets):
+            rows = np.concatenate([np.arange(n_a), n_a + active])
+            vals = disp[rows]
+            close = np.argwhere(np.triu(r2[np.ix_(rows, rows)] <= tol2, 1))
+            if len(close):  # merge near-duplicates onto the first of each pair (their displacements averaged)
+                drop = np.zeros(len(rows), bool)
+                for i, j in close:
+                    if not drop[i] and not drop[j]:
+                        vals[i] = 0.5 * (vals[i] + vals[j])
+                        drop[j] = True
+                rows, vals = rows[~drop], vals[~drop]
+            w, a = solve_interpolant(kmat[np.ix_(rows, rows)], u[rows], vals)
+            weights[rows, 2 * v: 2 * v + 2] = w
+            affine[:, 2 * v: 2 * v + 2] = a
+        return _Variants(self.kernel, centres, weights, affine, offset, norm, self.scale)
 
     @staticmethod
     def _sides(seams: list, points: np.ndarray) -> np.ndarray:
@@ -499,10 +529,10 @@ class FaceWarper:
     @staticmethod
     def _combine(disp: np.ndarray, sides: np.ndarray) -> np.ndarray:
         """(m, 2) composite displacement ``d0 + Σ_k (1 − s_k)(d_k − d0)`` from (m, V, 2) variants and (m, K) sides."""
-        d = disp[:, 0].copy()
-        for k in range(sides.shape[1]):
-            d += (1.0 - sides[:, k])[:, None] * (disp[:, k + 1] - disp[:, 0])
-        return d
+        coef = np.empty((len(disp), disp.shape[1]), dtype=disp.dtype)
+        coef[:, 1:] = 1.0 - sides
+        coef[:, 0] = 1.0 - coef[:, 1:].sum(axis=1)
+        return np.einsum("mv,mva->ma", coef, disp)
 
     def _region(self, support: Support, spacing: int) -> tuple[int, int, int, int]:
         lo, hi = support.bounds()
@@ -601,9 +631,10 @@ class FaceWarper:
         return mask.astype(bool)
 
     def _check(self, maps: _Maps) -> None:
-        """Fold check outside the openings: grid cells (but the seam boxes), the analytic Jacobian on a fine lattice
-        over the seam boxes and at rings around the target points; sets ``min_jacobian``, ``fold_fraction`` and
-        ``folds`` (where the Jacobian is below JACOBIAN_FLOOR)."""
+        """Fold check outside the openings: grid cells (but the seam boxes) and the analytic Jacobian at rings around
+        the target points (the same points whatever the grid, so that the fast path decides as the exact one
+        would); sets ``min_jacobian``, ``fold_fraction`` and ``folds`` (where the Jacobian is below
+        JACOBIAN_FLOOR)."""
         grid, coarse = maps.grid, maps.coarse
         gx0, gy0 = maps.box[:2]
         s = grid.spacing
@@ -629,27 +660,7 @@ class FaceWarper:
             folds.append(np.column_stack([cx[ix], cy[iy]]))
             bad_px += float((checked <= 0).sum()) * s * s
         maps.box_pixels = [self._box_pixels(maps, box, k) for box, k in boxed]
-        # The seam boxes: the analytic Jacobian on a lattice (every pixel for small faces), outside the openings —
-        # the same points whatever the grid, so that the fast path decides as the exact one would.
-        step = max(1.0, BOX_CHECK_FACE * self.size)
-        for x0, y0, x1, y1 in boxes:
-            xs = np.arange(x0 + 0.5 * step, x1, step)
-            ys = np.arange(y0 + 0.5 * step, y1, step)
-            if not (len(xs) and len(ys)):
-                continue
-            gx, gy = np.meshgrid(xs, ys)
-            pts = np.column_stack([gx.ravel(), gy.ravel()])
-            inner = self._openings_mask(maps, (x0, y0, x1, y1), 1.5)
-            iy = np.clip((pts[:, 1] - y0).astype(int), 0, y1 - y0 - 1)
-            ix = np.clip((pts[:, 0] - x0).astype(int), 0, x1 - x0 - 1)
-            pts = pts[~inner[iy, ix]]
-            if not len(pts):
-                continue
-            det = self._composite_det(maps, pts)
-            mins.append(float(det.min()))
-            folds.append(pts[det < JACOBIAN_FLOOR])
-            bad_px += float((det <= 0).sum()) * step * step
-        pts_min, pts_folds = self._check_points(maps, boxes)
+        pts_min, pts_folds = self._check_points(maps)
         mins.append(pts_min)
         folds.append(pts_folds)
         maps.min_jacobian = float(min(mins))
@@ -670,39 +681,49 @@ class FaceWarper:
         return pts[(pts[:, 0] >= 0) & (pts[:, 0] <= self.width - 1) & (pts[:, 1] >= 0) & (pts[:, 1] <= self.height - 1)]
 
     def _composite_det(self, maps: _Maps, pts: np.ndarray) -> np.ndarray:
-        """(m,) Jacobian determinant of the composite map at ``pts`` (analytic variants; side weights and window
-        by central differences, which are cheap: no kernels)."""
+        """(m,) Jacobian determinant of the composite map ``p + w(p) Σ_v c_v(p) d_v(p)`` at ``pts``, all analytic:
+        ``J = I + w Σ_v (c_v J_v + d_v ⊗ ∇c_v) + d ⊗ ∇w`` with the variants' weights ``c_0 = 1 − Σ_k (1 − s_k)``,
+        ``c_k = 1 − s_k``."""
         disp, jac = maps.variants.jacobians(pts)
-        k_seams = len(maps.seams)
-        sides = np.ones((len(pts), k_seams))
-        grad_s = np.zeros((len(pts), k_seams, 2))
+        m = len(pts)
+        coef = np.ones((m, disp.shape[1]))
+        grad = np.zeros((m, disp.shape[1], 2))
         for k, seam in enumerate(maps.seams):
             if seam is not None:
-                sides[:, k], grad_s[:, k] = seam.side_gradient(pts)
+                side, g = seam.side_gradient(pts)
+                coef[:, k + 1] = 1.0 - side
+                grad[:, k + 1] = -g
+        coef[:, 0] = 1.0 - coef[:, 1:].sum(axis=1)
+        grad[:, 0] = -grad[:, 1:].sum(axis=1)
         win, grad_w = maps.support.window_gradient(pts)
-        d = disp[:, 0].copy()
-        j = jac[:, 0].copy()
-        for k in range(sides.shape[1]):
-            diff = disp[:, k + 1] - disp[:, 0]
-            d += (1 - sides[:, k])[:, None] * diff
-            j += (1 - sides[:, k])[:, None, None] * (jac[:, k + 1] - jac[:, 0])
-            j -= diff[:, :, None] * grad_s[:, k, None, :]
-        total = np.eye(2)[None] + win[:, None, None] * j + d[:, :, None] * grad_w[:, None, :]
-        return total[:, 0, 0] * total[:, 1, 1] - total[:, 0, 1] * total[:, 1, 0]
+        d = np.einsum("mv,mva->ma", coef, disp)
+        j = np.einsum("mv,mvab->mab", coef, jac) + np.einsum("mva,mvb->mab", disp, grad)
+        j00 = 1.0 + win * j[:, 0, 0] + d[:, 0] * grad_w[:, 0]
+        j01 = win * j[:, 0, 1] + d[:, 0] * grad_w[:, 1]
+        j10 = win * j[:, 1, 0] + d[:, 1] * grad_w[:, 0]
+        j11 = 1.0 + win * j[:, 1, 1] + d[:, 1] * grad_w[:, 1]
+        return j00 * j11 - j01 * j10
 
-    def _check_points(self, maps: _Maps, boxes) -> tuple[float, np.ndarray]:
-        """Min analytic Jacobian at the rings (outside the seam boxes and openings), refined around the worst."""
+    def _check_points(self, maps: _Maps) -> tuple[float, np.ndarray]:
+        """Min analytic Jacobian of the composite map at the rings around the target points (seam boxes included:
+        the side weights' gradients are analytic too), outside the openings, refined around the worst."""
         pts, step = self._ring_points(maps.target[self.controls])
         keep = np.ones(len(pts), bool)
-        for x0, y0, x1, y1 in boxes:
-            keep &= ~((pts[:, 0] >= x0) & (pts[:, 0] < x1) & (pts[:, 1] >= y0) & (pts[:, 1] < y1))
         for seam in maps.seams:
-            if seam is not None and seam.area > 1e-3:
-                keep &= ~inside_polygon(pts, seam.polygon)
+            if seam is not None:
+                keep &= ~seam.contains(pts, OPENING_GROW)
         pts = pts[keep]
         if not len(pts):
             return float("inf"), np.empty((0, 2))
-        p, d = refine_minimum(pts, lambda q: self._composite_det(maps, q), step, self._inside)
+
+        def outside(p):
+            ok = np.ones(len(p), bool)
+            for seam in maps.seams:
+                if seam is not None:
+                    ok &= ~seam.contains(p, OPENING_GROW)
+            return self._inside(p[ok])
+
+        p, d = refine_minimum(pts, lambda q: self._composite_det(maps, q), step, outside, REFINE_BELOW)
         return float(d.min()), p[d < JACOBIAN_FLOOR]
 
     # -- damping ----------------------------------------------------------------------------------------------------
@@ -798,7 +819,7 @@ class FaceWarper:
             ys, xs, weight, nearest = patch_pixels(pts, FAST_PATCH_RADIUS, self.height, self.width, nearest=True)
             inside = (ys >= y0) & (ys < y1) & (xs >= x0) & (xs < x1)
             ys, xs, weight, nearest = ys[inside], xs[inside], weight[inside], nearest[inside]
-            grid_at = _bilinear(box_map, pts - [x0, y0])
+            grid_at = bilinear(box_map, pts - [x0, y0])
             residual = (self.source_shape[self.controls] - grid_at).astype(np.float32)
             residual[~np.isfinite(residual).all(axis=1)] = 0
             # Seam chain points sit on an opening's edge: their correction would reach across it.
@@ -846,13 +867,16 @@ def _upsample_part(coarse: np.ndarray, grid: _Grid, box: tuple[int, int, int, in
     return full[oy:oy + (y1 - y0), ox:ox + (x1 - x0)]
 
 
-def _bilinear(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
+def bilinear(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """(k, c) bilinear samples of an (h, w, c) array at (k, 2) points (clamped to the array)."""
     h, w = m.shape[:2]
     x = np.clip(pts[:, 0], 0, w - 1.000001)
     y = np.clip(pts[:, 1], 0, h - 1.000001)
     x0, y0 = x.astype(int), y.astype(int)
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    v = m.astype(np.float64)
-    return ((1 - fy) * ((1 - fx) * v[y0, x0] + fx * v[y0, x0 + 1]) + fy * ((1 - fx) * v[y0 + 1, x0]
-                                                                           + fx * v[y0 + 1, x0 + 1]))
+
+    def at(yy, xx):  # gathered, then widened: the field itself may be large
+        return m[yy, xx].astype(np.float64)
+
+    return ((1 - fy) * ((1 - fx) * at(y0, x0) + fx * at(y0, x0 + 1)) + fy * ((1 - fx) * at(y0 + 1, x0)
+                                                                             + fx * at(y0 + 1, x0 + 1)))

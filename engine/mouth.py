@@ -30,6 +30,8 @@ from engine.layers import Rigid, as_float, blend_into, warp_rigid
 
 #: Teeth must be whiter than the lips by this much (whiteness units ≈ CIELAB lightness, 0–255).
 TEETH_MARGIN = 12.0
+#: ... and lighter than the lips by this much (CIELAB L).
+TEETH_LIGHTER = 5.0
 #: Weight of chroma in the whiteness score ``L − k·C``.
 CHROMA_WEIGHT = 1.5
 #: The cavity colour where the photo shows no inner mouth: the lips' colour times this (and never lighter than that
@@ -46,12 +48,21 @@ CAVITY_MIN_SHARE = 0.08
 #: Gaussian σ (px, per 100 px of mouth width, at least 0.5 px) softening the opening's edge.
 EDGE_SOFTNESS = 0.6
 #: The lips' edge inside the landmarks' outline: lip-coloured pixels (CIELAB distance below RIM_DE, lightness at
-#: least RIM_LIGHT of the lips') within RIM_PX_SHARE × mouth width of the outline stay lip.
+#: least RIM_LIGHT of the lips') within RIM_DEPTH_SHARE of the opening's depth from its outline stay lip.
 RIM_DE = 18.0
 RIM_LIGHT = 0.7
-RIM_PX_SHARE = 0.05
+RIM_DEPTH_SHARE = 0.4
 #: The teeth split into two rows along an occlusal line only if at least this share of their columns show a gap.
 OCCLUSAL_SHARE = 0.3
+#: ... or where a dark line crosses a run this much darker (CIELAB L) than the teeth on either side of it.
+OCCLUSAL_DIP = 12.0
+#: A split is kept only if each row holds at least this share of the teeth.
+ROW_MIN_SHARE = 0.2
+#: The source's inside beyond its teeth is carried over only in pieces at least this share of the mouth width thick.
+INTERIOR_SOLID = 0.04
+#: A row of teeth is continued under its lip by this share of its own height, darkening to TEETH_EXTEND_SHADE.
+TEETH_EXTEND = 0.6
+TEETH_EXTEND_SHADE = 0.6
 #: The source's inside (beyond teeth) counts only where its opening is this many px high on average.
 MIN_GAP_PX = 2.0
 #: Jaw points that carry the lower teeth: the middle of the jaw contour (this share of its points around the chin).
@@ -70,11 +81,15 @@ class MouthSource:
     lower_teeth: np.ndarray  # (h, w) float32 alpha of the lower teeth
     interior: np.ndarray  # (h, w) float32 alpha of the rest of what the opening shows (tongue, its dark back)
     rim: np.ndarray  # (h, w) float32: lip inside the landmarks' opening (their outline overshoots the lips' edge)
+    rim_depth: float  # px: how far into the opening the rim reaches
     cavity: np.ndarray  # (C,) float32 cavity colour
     lip: np.ndarray  # (C,) float32 median lip colour
     opening_area: float  # of the source's opening, px²
     width: float  # mouth width (outer corners), px
     teeth_area: float  # px² of teeth the source shows
+    teeth_threshold: tuple[float, float]  # (whiteness, lightness) above which a pixel counts as teeth (this photo's)
+    seen_upper: np.ndarray  # (h, w) bool: the upper teeth the source shows (without their continuation)
+    seen_lower: np.ndarray  # (h, w) bool: the lower teeth the source shows
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, parts: FaceParts, down: np.ndarray) -> "MouthSource":
@@ -96,9 +111,9 @@ class MouthSource:
         lip = np.median(crop[lip_px], axis=0) if lip_px.sum() >= 4 else np.median(crop.reshape(-1, crop.shape[2]),
                                                                                       axis=0)
         inside = opening > 0.5
-        teeth = _teeth_mask(crop, inside, lip_px)
+        teeth, threshold = _teeth_mask(crop, inside, lip_px)
         upper, lower = _split_rows(teeth, crop, seam, lo) if teeth.any() else (teeth, teeth)
-        rim = _lip_rim(crop, inside, teeth, lip, width)
+        rim, rim_depth = _lip_rim(crop, inside, teeth, lip, width)
         inside &= ~rim
         dark = inside & ~teeth
         lightness = _lightness(crop)
@@ -115,13 +130,23 @@ class MouthSource:
             cavity = cavity * min(1.0, CAVITY_FROM_LIPS * float(np.linalg.norm(lip)) / max(
                 float(np.linalg.norm(cavity)), 1e-6))
         soft = lambda m: cv2.GaussianBlur(m.astype(np.float32), (0, 0), 0.5)  # noqa: E731
-        # The rest of the opening (tongue, the dark back), a pixel away from the lips, where it is open at all.
+        # The rest of the opening (tongue, the dark back) where it is open at all, in solid pieces: the thin dark
+        # lines between teeth and lips would float in the cavity once the jaw moves.
         rest = np.zeros_like(opening)
         if seam is not None and seam.area >= MIN_GAP_PX * seam.length:
-            rest = np.clip(soft(inside) - soft(teeth), 0.0, 1.0)
-        return cls(parts, np.asarray(source, float), box, crop, soft(upper), soft(lower), rest, soft(rim),
+            k = 2 * int(max(2, round(INTERIOR_SOLID * width))) + 1
+            solid = cv2.morphologyEx((inside & ~teeth).astype(np.uint8), cv2.MORPH_OPEN,
+                                     cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+            rest = np.clip(soft(solid) - soft(teeth), 0.0, 1.0)
+        # The upper teeth go on under the upper lip: where the row meets the lip, each column continues (darkening),
+        # so that a lip lifting off them shows more teeth, not a dark band. (Not the lower row: what the lower lip
+        # hides is mostly lip and gum behind it, and continued it reads as a grey curtain.)
+        crop = crop.copy()
+        seen_upper, seen_lower = upper, lower
+        upper = _extend_row(crop, upper, seam, lo, -1, rim_depth) if upper.any() else upper.astype(np.float32)
+        return cls(parts, np.asarray(source, float), box, crop, soft(upper), soft(lower), rest, soft(rim), rim_depth,
                    np.asarray(cavity, np.float32), np.asarray(lip, np.float32), seam.area if seam else 0.0, width,
-                   float(teeth.sum()))
+                   float(teeth.sum()), threshold, seen_upper, seen_lower)
 
     def fill_mask(self, grow: int = 1) -> tuple[tuple[int, int, int, int], np.ndarray]:
         """(box, (h, w) uint8 mask) of what the skin layer must not show: the source's teeth and inside (its
@@ -142,14 +167,18 @@ class MouthSource:
             return
         sigma = max(0.5, EDGE_SOFTNESS * self.width / 100.0)
         alpha = cv2.GaussianBlur(seam.opening_mask(box), (0, 0), sigma)
+        opening = seam.opening_mask(box)
         if backward is not None and (self.rim > 0).any():
+            # The source's lip rim, where the skin map brings it, stays lip — near the target's outline only: deeper
+            # in a wide opening a side's map runs on into the other lip, which is not there.
             m = backward(box) - np.array(self.box[:2], np.float32)
             rim = cv2.remap(self.rim, np.ascontiguousarray(m[..., 0]), np.ascontiguousarray(m[..., 1]),
                             cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            alpha = alpha * (1.0 - rim)
+            band = np.clip(self.rim_depth + 1.0 - _depth(opening > 0.5), 0.0, 1.0)
+            alpha = alpha * (1.0 - rim * band)
         if not (alpha > 0).any():
             return
-        layer = self._cavity(seam, box, seam.opening_mask(box))
+        layer = self._cavity(seam, box, opening)
         size = (box[2] - box[0], box[3] - box[1])
         origin = np.array(self.box[:2], float)
         to = np.array(box[:2], float)
@@ -167,9 +196,7 @@ class MouthSource:
         """(h, w, C) float32 the cavity over ``box``: the lips' wet inner side (their colour in shadow) at the rim,
         darkening with the depth into the opening (distance from its outline over the deepest distance) to the
         cavity colour, darker still towards the corners."""
-        inside = (opening > 0.5).astype(np.uint8)
-        depth = cv2.distanceTransform(cv2.copyMakeBorder(inside, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0),
-                                      cv2.DIST_L2, 3)[1:-1, 1:-1]
+        depth = _depth(opening > 0.5)
         deepest = max(float(depth.max()), 1.0)
         t = smoothstep(np.clip(depth / (RIM_DEPTH * deepest + 1.0), 0.0, 1.0))
         x0, y0, x1, y1 = box
@@ -203,20 +230,34 @@ def _whiteness(crop: np.ndarray) -> np.ndarray:
     return 2.55 * (lab[..., 0] - CHROMA_WEIGHT * np.hypot(lab[..., 1], lab[..., 2]))
 
 
-def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> np.ndarray:
-    """(h, w) bool: the opening's pixels clearly whiter than the lips (the whiter class of an Otsu split)."""
+def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
+    """((h, w) bool, (whiteness, lightness) thresholds): the opening's pixels clearly whiter than the lips — the
+    whiter class of an Otsu split of the whiteness inside the opening, at least TEETH_MARGIN above the lips' median
+    whiteness — and lighter than the lips by TEETH_LIGHTER (saturated lips score low on whiteness, and so does a dark
+    cavity: lightness tells teeth from both)."""
+    none = (float("inf"), float("inf"))
     if inside.sum() < 8:
-        return np.zeros(inside.shape, bool)
+        return np.zeros(inside.shape, bool), none
     white = _whiteness(crop)
     vals = white[inside]
+    light = _lightness(crop)
     lip_white = float(np.median(white[lip_px])) if lip_px.sum() >= 4 else float(np.median(vals))
+    lip_light = float(np.median(light[lip_px])) if lip_px.sum() >= 4 else float(np.median(light[inside]))
     lo, hi = float(vals.min()), float(vals.max())
     if hi - lo < 1e-6:
-        return np.zeros(inside.shape, bool)
+        return np.zeros(inside.shape, bool), none
     scaled = np.clip((vals - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
     t, _ = cv2.threshold(scaled.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    thr = max(lo + t / 255.0 * (hi - lo), lip_white + TEETH_MARGIN)
-    mask = (inside & (white > thr)).astype(np.uint8)
+    thr = (max(lo + t / 255.0 * (hi - lo), lip_white + TEETH_MARGIN), lip_light + TEETH_LIGHTER)
+    return segment_teeth(crop, inside, thr), thr
+
+
+def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple[float, float]) -> np.ndarray:
+    """(h, w) bool: pixels of ``inside`` whose whiteness and lightness exceed ``threshold``, specks (below 1 % of
+    the region, or 3 px) removed — the segmentation :class:`MouthSource` uses, to apply to an output as well."""
+    if not inside.any() or not np.isfinite(threshold[0]):
+        return np.zeros(inside.shape, bool)
+    mask = (inside & (_whiteness(crop) > threshold[0]) & (_lightness(crop) > threshold[1])).astype(np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     keep = np.zeros(n, bool)
@@ -224,24 +265,77 @@ def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> np.
     return keep[labels]
 
 
-def _lip_rim(crop: np.ndarray, inside: np.ndarray, teeth: np.ndarray, lip: np.ndarray, width: float) -> np.ndarray:
-    """(h, w) bool: pixels of the opening near its outline (within RIM_PX_SHARE × the mouth width) that look like lip
-    (within RIM_DE of the lips' colour in CIELAB, and not darker than RIM_LIGHT × theirs), not teeth."""
+def _lip_rim(crop: np.ndarray, inside: np.ndarray, teeth: np.ndarray, lip: np.ndarray,
+             width: float) -> tuple[np.ndarray, float]:
+    """((h, w) bool, its reach in px): the lips' edge inside the landmarks' outline — pixels of the opening that look like lip (within
+    RIM_DE of the lips' colour in CIELAB, not darker than RIM_LIGHT × theirs), not teeth, and near the outline
+    (within RIM_DEPTH_SHARE of the opening's depth, at least 1.5 px: a thin opening is all rim; a tongue deep in a
+    wide one is not)."""
     if not inside.any():
-        return np.zeros(inside.shape, bool)
+        return np.zeros(inside.shape, bool), 0.0
     lab = _lab(crop)
     ref = _lab(lip.reshape(1, 1, -1).astype(np.float32))[0, 0]
     close = np.linalg.norm(lab - ref, axis=2) < RIM_DE
     light = lab[..., 0] >= RIM_LIGHT * ref[0]
-    depth = cv2.distanceTransform(inside.astype(np.uint8), cv2.DIST_L2, 3)
-    near = depth <= max(1.5, RIM_PX_SHARE * width)
-    return inside & near & close & light & ~teeth
+    depth = _depth(inside)
+    reach = max(1.5, RIM_DEPTH_SHARE * float(depth.max()))
+    return inside & (depth <= reach) & close & light & ~teeth, reach
+
+
+def _depth(inside: np.ndarray) -> np.ndarray:
+    """(h, w) float32 distance (px) from each pixel of ``inside`` to the nearest pixel outside it (0 outside)."""
+    padded = cv2.copyMakeBorder(inside.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    return cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
+
+
+def _extend_row(crop: np.ndarray, row: np.ndarray, seam: SeamShape, origin: np.ndarray, direction: int,
+                slack: float = 0.0) -> np.ndarray:
+    """(h, w) float32 alpha of a teeth row continued beyond the edge where it meets its lip (``direction`` −1: up,
+    for the upper row; +1: down): per image column that reaches within 2 px of the lip's outline, its edge pixel
+    replicated over TEETH_EXTEND × the row's median height, darkening to TEETH_EXTEND_SHADE. Writes the texture into
+    ``crop`` there (under the lip, so nothing shows until a lip moves away)."""
+    alpha = row.astype(np.float32)
+    h, w = row.shape
+    cols = np.flatnonzero(row.any(axis=0))
+    heights = row[:, cols].sum(axis=0)
+    extent = max(1, int(round(TEETH_EXTEND * float(np.median(heights)))))
+    # The colour a column continues with: a little inside its edge (the edge pixel itself mixes in the lip),
+    # smoothed along the row so that single mixed pixels do not become streaks.
+    edge_y = np.zeros(w, int)
+    colour = np.zeros((w, crop.shape[2]), np.float32)
+    hidden = np.zeros(w, bool)
+    for c in cols:
+        ys = np.flatnonzero(row[:, c])
+        edge = ys.min() if direction < 0 else ys.max()
+        inner = ys[ys >= edge][:3] if direction < 0 else ys[ys <= edge][-3:]
+        colour[c] = crop[inner, c].mean(axis=0)
+        edge_y[c] = edge
+        q = seam.local(np.array([[c + origin[0], edge + origin[1]]], float))[0]
+        lip_y = np.interp(q[0], seam.xs, seam.yu if direction < 0 else seam.yl)
+        hidden[c] = abs(q[1] - lip_y) <= 2.0 + slack  # the lip hides the row's end (not a tooth's own tip)
+    def along_row(v):  # a Gaussian of 1.5 px along the row (columns are the first axis here)
+        return cv2.GaussianBlur(np.ascontiguousarray(v, dtype=np.float32).reshape(w, -1), (1, 0), 0, sigmaY=1.5,
+                                borderType=cv2.BORDER_REPLICATE)
+
+    weight = along_row(hidden)[:, 0]
+    smooth = along_row(colour * hidden[:, None]) / np.maximum(weight, 1e-6)[:, None]
+    for c in np.flatnonzero(hidden):
+        for k in range(1, extent + 1):
+            y = edge_y[c] + direction * k
+            if not 0 <= y < h or row[y, c]:
+                break
+            shade = 1.0 - (1.0 - TEETH_EXTEND_SHADE) * k / extent
+            crop[y, c] = smooth[c] * shade
+            alpha[y, c] = 1.0
+    return alpha
 
 
 def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np.ndarray):
     """(upper, lower) bool masks, split along one smooth occlusal line: in the columns (seam frame) where the teeth
-    show two runs with a gap between them, the gap's middle; a quadratic through those (outliers dropped) splits every
-    column. Too few such columns: one row, the upper one (what a smile shows) unless it sits in the lower half."""
+    show two runs with a gap between them, the gap's middle, or one run crossed in its middle by a dark line
+    (OCCLUSAL_DIP darker than either side: the upper teeth's edges over the lower ones), that line; a quadratic
+    through those (outliers dropped) splits every column. Too few such columns, or a row of less than ROW_MIN_SHARE
+    of the teeth: one row, the upper one (what a smile shows) unless it sits in the lower half."""
     h, w = teeth.shape
     ys, xs = np.nonzero(teeth)
     pts = np.column_stack([xs + origin[0], ys + origin[1]]).astype(np.float64)
@@ -251,10 +345,12 @@ def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np
     gap = np.maximum(yl - yu, 1e-6)
     v = (q[:, 1] - yu) / gap  # 0 at the upper lip, 1 at the lower
     col = np.rint(q[:, 0]).astype(int)
+    light = _lightness(crop)[ys, xs]
     cols, splits = [], []
     for c in np.unique(col):
         sel = np.flatnonzero(col == c)
-        vv = np.sort(v[sel])
+        order = sel[np.argsort(v[sel])]
+        vv = v[order]
         if len(vv) < 2:
             continue
         jumps = np.diff(vv) * float(np.median(gap[sel]))
@@ -262,6 +358,15 @@ def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np
         if jumps[k] > 1.5:  # two runs more than 1.5 px apart
             cols.append(c)
             splits.append(0.5 * (vv[k] + vv[k + 1]))
+        elif len(vv) >= 5:  # one run: a dark line across it (where the upper teeth's edges meet the lower teeth)
+            prof = np.convolve(light[order], np.ones(3) / 3, mode="same")
+            lo_k, hi_k = max(1, int(0.3 * len(vv))), min(len(vv) - 1, int(np.ceil(0.7 * len(vv))))
+            if hi_k > lo_k:
+                k = lo_k + int(np.argmin(prof[lo_k:hi_k]))
+                dip = min(prof[:k].max(), prof[k + 1:].max()) - prof[k]
+                if dip >= OCCLUSAL_DIP:
+                    cols.append(c)
+                    splits.append(float(vv[k]))
     n_cols = len(np.unique(col))
     if len(cols) >= max(3, OCCLUSAL_SHARE * n_cols):
         cx, sv = np.asarray(cols, float), np.asarray(splits)
@@ -271,8 +376,10 @@ def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np
             res = np.abs(np.polyval(coef, cx) - sv)
             keep = res <= max(2.5 * np.median(res[keep]), 0.05)
         upper = v < np.polyval(coef, q[:, 0])
-    else:
-        upper = np.full(len(v), bool(np.median(v) < 0.5))
+        if not ROW_MIN_SHARE <= upper.mean() <= 1 - ROW_MIN_SHARE:  # a sliver of a row: no split after all
+            upper = np.full(len(v), bool(np.percentile(v, 10) < 0.5))
+    else:  # one row: the upper teeth unless even its top lies in the opening's lower half
+        upper = np.full(len(v), bool(np.percentile(v, 10) < 0.5))
     up = np.zeros((h, w), bool)
     lo = np.zeros((h, w), bool)
     up[ys[upper], xs[upper]] = True

@@ -337,15 +337,40 @@ def _default_scale(k: Kernel, src: np.ndarray, norm: float) -> float:
 
 def _solve(k: Kernel, u: np.ndarray, disp: np.ndarray, h: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
     """Weights (n, 2) and affine part (3, 2) of the interpolant of ``disp`` at normalised centres ``u``."""
+    return solve_interpolant(k.phi(squared_distances(u, u), h), u, disp, lam)
+
+
+def solve_interpolant(kmat: np.ndarray, u: np.ndarray, values: np.ndarray,
+                      lam: float = DEFAULT_REGULARISATION) -> tuple[np.ndarray, np.ndarray]:
+    """Weights (n, 2) and affine part (3, 2) of the RBF interpolant with kernel matrix ``kmat`` (n, n) at
+    normalised centres ``u`` (n, 2) of ``values`` (n, 2): ``[[K + λI, P], [Pᵀ, 0]] [w; a] = [values; 0]``.
+
+    Parameters
+    ----------
+    kmat : (n, n) ndarray
+        Kernel values between the centres.
+    u : (n, 2) ndarray
+        The centres (normalised frame).
+    values : (n, 2) ndarray
+        Displacements to interpolate there.
+    lam : float
+        Ridge on the kernel matrix's diagonal.
+
+    Returns
+    -------
+    weights : (n, 2) ndarray
+    affine : (3, 2) ndarray
+        Rows for u, v and 1.
+    """
     n = len(u)
     system = np.zeros((n + 3, n + 3))
-    system[:n, :n] = k.phi(squared_distances(u, u), h)
+    system[:n, :n] = kmat
     system[:n, :n][np.diag_indices(n)] += lam
     system[:n, n:n + 2] = u
     system[:n, n + 2] = 1.0
     system[n:, :n] = system[:n, n:].T
     rhs = np.zeros((n + 3, 2))
-    rhs[:n] = disp
+    rhs[:n] = values
     if n >= 3 and np.linalg.matrix_rank(system[:n, n:], tol=1e-9) == 3:
         try:
             sol = np.linalg.solve(system, rhs)

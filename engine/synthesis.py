@@ -27,6 +27,9 @@ if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are hea
     from engine.expression import ExpressionModel
     from engine.face_warp import FaceWarpResult
 
+#: A target within this many px of the source is the source (the model's neutral of a neutral photo is the photo up
+#: to rounding): the photo itself is returned.
+IDENTITY_PX = 1e-6
 #: A region's delivered ratio is measured over its points that the request moves by more than this (px).
 MOVING_PX = 0.5
 
@@ -189,11 +192,11 @@ class SynthesisSession:
         warp = self._warper.warp(requested, exact=exact)
         applied = warp.target_shape
         delivered = delivered_ratios(self.shape, requested, applied, self.parts.regions())
-        if np.array_equal(applied, self.shape):  # nothing moves: the photo itself, not a re-render of it
+        if np.abs(applied - self.shape).max() < IDENTITY_PX:  # nothing moves: the photo itself, not a re-render of it
             from dataclasses import replace
 
-            warp = replace(warp, image=self.image.copy())
-            return SynthesisResult(warp.image, self.shape, applied, requested, warp, delivered)
+            warp = replace(warp, image=self.image.copy(), target_shape=self.shape.copy())
+            return SynthesisResult(warp.image, self.shape, warp.target_shape, requested, warp, delivered)
         image = warp.image
         skull, jaw = skull_and_jaw(self.shape, applied, self.parts)
         seams = {s.name: s for s in warp.seams}

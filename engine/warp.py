@@ -643,10 +643,14 @@ def check_lattice(points: np.ndarray, size: float) -> tuple[np.ndarray, float]:
     return np.vstack([points, lattice]).astype(np.float64), step
 
 
-def refine_minimum(pts: np.ndarray, evaluate, step: float, keep=None) -> tuple[np.ndarray, np.ndarray]:
-    """(every point evaluated, its value): ``evaluate(pts)``, then CHECK_REFINE rounds, each around the CHECK_WORST
-    lowest values so far on a ring of half the previous step (``keep`` filters new points, e.g. to the image)."""
+def refine_minimum(pts: np.ndarray, evaluate, step: float, keep=None,
+                   below: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """(every point evaluated, its value): ``evaluate(pts)``, then — if the lowest value is under ``below`` —
+    CHECK_REFINE rounds, each around the CHECK_WORST lowest values so far on a ring of half the previous step
+    (``keep`` filters new points, e.g. to the image)."""
     det = evaluate(pts)
+    if not len(det) or det.min() >= below:
+        return pts, det
     t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False) + np.pi / CHECK_DIRECTIONS
     ring = np.column_stack([np.cos(t), np.sin(t)])
     seen_pts, seen_det = [pts], [det]

@@ -83,3 +83,43 @@ def test_synthesize_takes_a_68_point_shape_like_target_shape():
     want = synthesize(image, derived, targets={"happy": 0.8}, exact=False)
     np.testing.assert_array_equal(got.source_shape, derived)
     np.testing.assert_array_equal(got.image, want.image)
+
+
+def test_synth_json_says_what_was_asked_and_what_was_done(tmp_path, capsys):
+    import json
+
+    out, pts = tmp_path / "s.png", tmp_path / "s.pts"
+    rc = main(["synth", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--expression", "surprise", "-o", str(out),
+               "--save-landmarks", str(pts), "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    record = json.loads(captured.out)  # one JSON object, nothing else on stdout
+    for key in ("requested_landmarks", "applied_landmarks", "damping", "foldover", "delivered"):
+        assert key in record
+    assert np.shape(record["applied_landmarks"]) == (78, 2) and np.shape(record["requested_landmarks"]) == (78, 2)
+    assert record["damping"] == 1.0 and record["foldover"] is False
+    assert record["delivered"]["all"] > 0.95 and {"mouth", "eyes", "jaw"} <= set(record["delivered"])
+    # The saved landmarks are the applied ones (answered in the user's 68-point scheme).
+    from engine.scheme import load_scheme
+
+    applied = load_scheme("face78").project_to(np.array(record["applied_landmarks"]), "ibug68")
+    np.testing.assert_allclose(read_landmarks(pts), applied, atol=2e-3)
+    assert all(line.startswith("mien synth: warning:") for line in captured.err.splitlines())
+
+
+def test_warnings_name_the_factor_and_the_regions():
+    from types import SimpleNamespace
+
+    from engine.commands.synth import warnings
+
+    keep = np.ones(78)
+    keep[[17, 18]] = 0.75
+    result = SimpleNamespace(damping=0.81, foldover=False, delivered={"all": 0.9, "brows": 0.7, "mouth": 0.99},
+                             warp=SimpleNamespace(keep=keep, final_min_jacobian=0.3))
+    text = "\n".join(warnings(result))
+    assert "81%" in text and "0.810" in text  # the global factor, named
+    assert "2 points" in text and "75%" in text  # the local damping, named
+    assert "brows 70%" in text and "mouth" not in text  # the regions below 95 %, and only those
+    delivered = SimpleNamespace(damping=1.0, foldover=False, delivered={"all": 1.0},
+                                warp=SimpleNamespace(keep=np.ones(78), final_min_jacobian=0.5))
+    assert warnings(delivered) == []

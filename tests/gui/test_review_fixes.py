@@ -302,7 +302,9 @@ def test_every_widget_class_is_named_view_panel_or_dialog():
     assert bad == []
 
 
-def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path):
+def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path, monkeypatch):
+    import engine.face_warp
+
     from engine.scheme import load_scheme
     from engine.shapes_io import load_shape
     from gui.synthesis_view import SynthesisView
@@ -310,7 +312,9 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     v = SynthesisView()
     qtbot.addWidget(v)
     v.open_photo(ASTRONAUT)
-    # Every expression at 1.5 at once: the one blend on this photo the face-aware warp still has to damp.
+    # Every expression at 1.5 at once nearly folds; with local damping switched off the warp's last resort, a
+    # global factor, has to hold it back.
+    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)
     v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")}, master=1.0)
     result = v.export_image(tmp_path / "out.png")
     assert result.warp.damping < 1
@@ -321,15 +325,18 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     assert np.abs(result.requested_shape - result.target_shape).max() > 5  # the request is kept beside it
 
 
-def test_fold_warning_says_the_preview_is_damped(qtbot):
+def test_fold_warning_says_the_preview_is_damped(qtbot, monkeypatch):
+    import engine.face_warp
     from gui.synthesis_view import SynthesisView
+
+    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)  # the global last resort only (see above)
 
     v = SynthesisView()
     qtbot.addWidget(v)
     v.open_photo(ASTRONAUT)
     v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")})
     warp = v.wait_for_preview().result.warp
-    assert warp.damping < 1  # all six at 1.5 would (nearly) fold: the last resort damps it
+    assert warp.damping < 1  # all six at 1.5 would (nearly) fold: the global last resort damps it
     text = v.foldover_label.text()
     assert f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
     v.reset_strengths()

@@ -1,0 +1,71 @@
+"""``mien eval-synthesis FOLDER``: what synthesis delivers on labelled photos, measured on the output pixels."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, NEUTRAL
+
+HELP = ("evaluate synthesis on NAME.jpg + NAME.pts faces: delivered movement, fold-over, teeth area, iris shape and "
+        "change beyond the face, measured on the outputs")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Register the eval-synthesis options."""
+    p.add_argument("folder", type=Path, help="folder of NAME.jpg + NAME.pts (manual landmarks)")
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    p.add_argument("--all", action="store_true", help="with --json, also every render's own measurements")
+    p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
+    p.add_argument("--from", dest="source", default=NEUTRAL, metavar="EXPRESSION",
+                   help=f"expression the photos show (default neutral): {', '.join(EXPRESSIONS)}")
+    p.add_argument("--expressions", default=",".join(BASE_EXPRESSIONS),
+                   help="comma-separated base expressions (default: all six)")
+    p.add_argument("--strengths", default="1,1.5", help="comma-separated strengths (default 1,1.5)")
+    p.add_argument("--limit", type=int, default=None, help="evaluate only the first N photos")
+    p.add_argument("--fast", action="store_true", help="measure the preview (fast) renders instead of the exports")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate and print the summary."""
+    from engine.commands.synth import _load_model
+    from engine.errors import MienError
+    from engine.progress import text_progress
+    from engine.synthesis_eval import evaluate_synthesis, scores_as_rows, summarise
+    from engine.validation import check_expression, check_limit, check_strength
+
+    expressions = tuple(e.strip() for e in args.expressions.split(",") if e.strip())
+    for e in expressions:
+        if e not in BASE_EXPRESSIONS:
+            raise MienError(f"--expressions: unknown base expression {e!r}; expected: {', '.join(BASE_EXPRESSIONS)}")
+    try:
+        strengths = tuple(check_strength(float(v)) for v in args.strengths.split(",") if v.strip())
+    except ValueError:
+        raise MienError(f"--strengths {args.strengths!r}: expected numbers, e.g. 1,1.5") from None
+    if not expressions or not strengths:
+        raise MienError("nothing to evaluate: give at least one expression and one strength")
+    check_expression(args.source)
+    scores = evaluate_synthesis(args.folder, model=_load_model(args.model), source=args.source,
+                                expressions=expressions, strengths=strengths, limit=check_limit(args.limit),
+                                exact=not args.fast, progress=text_progress("eval-synthesis"))
+    summary = summarise(scores)
+    if args.json:
+        if args.all:
+            summary["renders_scored"] = scores_as_rows(scores)
+        print(json.dumps(summary, sort_keys=True))
+        return 0
+    print(f"{summary['photos']} photos, {summary['renders']} renders (from {args.source})")
+    head = f"{'expression':<14}{'delivered med/p10':>18}{'folds':>7}{'damped':>8}{'teeth area':>12}" \
+           f"{'iris aspect':>13}{'outside':>9}{'ms':>8}"
+    print(head)
+    for key, v in summary["per_expression"].items():
+        d = v["delivered"]
+        teeth = f"{v['teeth_area_ratio']['median']:.2f}" if v["teeth_area_ratio"] else "—"
+        iris = f"{100 * v['iris_aspect_change']['median']:.1f}%" if v["iris_aspect_change"] else "—"
+        print(f"{key:<14}{d.get('median', float('nan')):>9.3f}/{d.get('p10', float('nan')):<8.3f}"
+              f"{v['foldover_photos']:>7}{v['damped_photos']:>8}{teeth:>12}{iris:>13}"
+              f"{v['outside_change']:>9.0f}{v['ms'].get('median', 0):>8.0f}")
+    print("targets met (strength 1): " + ", ".join(f"{k} {'yes' if ok else ('—' if ok is None else 'NO')}"
+                                                    for k, ok in summary["targets_met"].items()))
+    return 0

@@ -1,0 +1,209 @@
+"""The composed layers on synthetic faces (exact truth: we drew them) and synthesis on real HELEN faces: teeth
+segmented, rigid and never smeared, a dark cavity in a new opening, a rigid iris disc, and the whole session's
+promises — strength 0 is the photo, no fold, nothing moves beyond the face."""
+
+import cv2
+import numpy as np
+import pytest
+
+from engine.eyes import iris_radius
+from engine.face_parts import face_frame
+from engine.face_warp import FaceWarper, SeamShape
+from engine.layers import as_float
+from engine.mouth import MouthSource, _lightness, segment_teeth, skull_and_jaw
+from engine.synthesis_eval import (_find_iris, delivered_ratio, iris_aspect_change, located_points, map_folds,
+                                   outside_change, score_render, teeth_ratios)
+
+from tests.engine.synthetic_faces import (PARTS, TEETH, closed_mouth_target, draw_face, face_shape,
+                                          open_mouth_target, wide_eyes_target)
+
+
+class _Session:
+    """The parts of a SynthesisSession the layers and the evaluation need, over a synthetic face (no model)."""
+
+    def __init__(self, image, shape):
+        from engine.eyes import EyeSource
+        from engine.synthesis import SynthesisSession
+
+        self.image, self.shape, self.parts = image, shape, PARTS
+        _, rot = face_frame(shape, PARTS)
+        self._down = rot[:, 1]
+        self.mouth = MouthSource.from_photo(image, shape, PARTS, self._down)
+        self.eyes = {f"{e.name}_eye": EyeSource.from_photo(image, shape, e, self._down) for e in PARTS.eyes}
+        self.skin = SynthesisSession._skin(self)
+        self._warper = FaceWarper(self.skin, shape, PARTS)
+
+    def render_shape(self, target, exact=True):
+        from engine.synthesis import SynthesisSession
+
+        return SynthesisSession.render_shape(self, target, exact=exact)
+
+
+def white(image, box, inside):
+    x0, y0, x1, y1 = box
+    crop = image[y0:y1, x0:x1].astype(int)
+    return inside & (np.abs(crop - TEETH).max(axis=2) < 40)
+
+
+@pytest.fixture(scope="module")
+def toothy():
+    shape = face_shape(gap=14.0)
+    return _Session(draw_face(shape, teeth="both"), shape)
+
+
+def test_teeth_are_segmented_and_split_into_their_rows(toothy):
+    m = toothy.mouth
+    drawn = white(toothy.image, m.box, np.ones(m.crop.shape[:2], bool))
+    up, lo = m.seen_upper, m.seen_lower
+    assert abs((up | lo).sum() - drawn.sum()) <= 0.12 * drawn.sum()  # the teeth, not the cavity or the lips
+    ys_up, ys_lo = np.nonzero(up)[0], np.nonzero(lo)[0]
+    assert len(ys_up) > 0.3 * drawn.sum() and len(ys_lo) > 0.3 * drawn.sum()  # two rows…
+    assert np.median(ys_up) < np.median(ys_lo)  # … the upper above the lower
+
+
+def test_opening_wider_moves_the_lower_teeth_with_the_jaw_and_keeps_every_tooth_rigid(toothy):
+    target = open_mouth_target(toothy.shape, 12.0)
+    r = toothy.render_shape(target)
+    ratio, visible = teeth_ratios(toothy, r)
+    assert 0.9 <= ratio <= 1.15 and 0.8 <= visible <= 1.15  # neither stretched nor lost
+    m = toothy.mouth
+    x0, y0 = m.box[:2]
+    skull, jaw = skull_and_jaw(toothy.shape, r.target_shape, PARTS)
+    seam = next(s for s in r.warp.seams if s.name == "mouth")
+    box = seam.box(r.image.shape, 2)
+    inside = seam.opening_mask(box) > 0.5
+    teeth = segment_teeth(as_float(r.image[box[1]:box[3], box[0]:box[2]]), inside, m.teeth_threshold)
+    # Where the pixels show teeth is where the rows moved rigidly (upper with the skull, lower with the jaw) put them.
+    size = (box[2] - box[0], box[3] - box[1])
+    from engine.layers import warp_rigid
+
+    def moved(rigid, mask):
+        return warp_rigid(mask.astype(np.float32), rigid.inverse_affine(np.array([x0, y0], float),
+                                                                        np.array(box[:2], float)), size,
+                          constant=True) > 0.5
+
+    rigid = (moved(skull, m.seen_upper) | moved(jaw, m.seen_lower)) & inside
+    continued = moved(skull, (m.upper_teeth > 0.5) & ~m.seen_upper)  # the upper row's continuation under the lip
+    shown = teeth & ~continued
+    assert (shown & rigid).sum() / (shown | rigid).sum() > 0.75  # rows ~5 px tall: a pixel's edge costs ~15 %
+    c_lo = np.column_stack(np.nonzero(m.seen_lower)[::-1]).mean(axis=0) + [x0, y0]
+    c_up = np.column_stack(np.nonzero(m.seen_upper)[::-1]).mean(axis=0) + [x0, y0]
+    assert jaw(c_lo[None])[0, 1] - c_lo[1] > 5 and np.abs(skull(c_up[None])[0] - c_up).max() < 0.5
+    lower_out = teeth & moved(jaw, m.seen_lower)
+    assert np.ptp(np.nonzero(lower_out)[0]) <= np.ptp(np.nonzero(m.seen_lower)[0]) + 1  # never taller: not stretched
+
+
+def test_closing_an_open_mouth_hides_the_teeth_under_the_lips(toothy):
+    r = toothy.render_shape(closed_mouth_target(toothy.shape))
+    m = toothy.mouth
+    x0, y0, x1, y1 = m.box
+    everywhere = np.ones((y1 - y0, x1 - x0), bool)
+    assert white(r.image, m.box, everywhere).sum() <= 2  # no tooth smeared onto the lips
+    lips = np.abs(r.image[y0:y1, x0:x1].astype(int) - (90, 90, 190)).max(axis=2) < 40
+    assert lips.sum() > 0.5 * (np.abs(toothy.image[y0:y1, x0:x1].astype(int) - (90, 90, 190)).max(axis=2) < 40).sum()
+
+
+def test_a_closed_mouth_opens_onto_a_dark_cavity():
+    shape = face_shape()
+    s = _Session(draw_face(shape), shape)
+    r = s.render_shape(open_mouth_target(shape, 14.0))
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    box = seam.box(r.image.shape, 0)
+    inside = seam.opening_mask(box) > 0.99
+    light = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
+    lip = _lightness(np.array([[[90, 90, 190]]], np.float32))[0, 0]
+    assert inside.sum() > 200 and np.median(light[inside]) < 0.5 * lip
+    assert not map_folds(r)[0]
+
+
+def test_the_iris_radius_is_measured_from_the_photo():
+    shape = face_shape(width=220, centre=(200, 220))
+    for r_true in (4.5, 6.5, 8.0):
+        img = draw_face(shape, size=(440, 400), iris_radius=r_true)
+        eye = PARTS.eyes[0]
+        seam = SeamShape.from_points("e", shape[list(eye.lids.upper)], shape[list(eye.lids.lower)], np.array([0, 1.0]))
+        box = seam.box(img.shape, 12)
+        crop = as_float(img[box[1]:box[3], box[0]:box[2]])
+        visible = seam.opening_mask(box) > 0.5
+        got = iris_radius(crop, visible, shape[eye.pupil] - box[:2], seam.axes, seam.length)
+        assert abs(got - r_true) <= 0.12 * r_true + 0.5
+
+
+def test_the_iris_stays_a_rigid_disc_when_the_eyes_widen():
+    shape = face_shape(width=220, centre=(200, 220))
+    s = _Session(draw_face(shape, size=(440, 400)), shape)
+    target = wide_eyes_target(shape, 5.0)
+    r = s.render_shape(target)
+    for eye in PARTS.eyes:
+        src = s.eyes[f"{eye.name}_eye"]
+        found = _find_iris(src, r.image, target[eye.pupil])
+        np.testing.assert_allclose(found, target[eye.pupil], atol=0.5)  # the disc sits on the target pupil…
+        seam_s = SeamShape.from_points("s", shape[list(eye.lids.upper)], shape[list(eye.lids.lower)], s._down)
+        seam_t = next(x for x in r.warp.seams if x.name == f"{eye.name}_eye")
+        assert iris_aspect_change(src, s.image, seam_s, shape[eye.pupil]) <= 0.02  # the measure: 0 on the source
+        assert iris_aspect_change(src, r.image, seam_t, found) <= 0.05  # … and the disc is not stretched
+        # What the widened eye reveals above the iris is sclera (light), not stretched iris.
+        box = seam_t.box(r.image.shape, 0)
+        lit = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
+        new = (seam_t.opening_mask(box) > 0.99) & ~(seam_s.opening_mask(box) > 0.01)
+        ys, xs = np.nonzero(new)
+        far = np.hypot(xs + box[0] - target[eye.pupil, 0], ys + box[1] - target[eye.pupil, 1]) > src.radius + 1.5
+        assert far.sum() > 5 and np.median(lit[ys[far], xs[far]]) > 70
+
+
+# -- real photos ------------------------------------------------------------------------------------------------------
+
+REAL = ("2968784797_1", "3213270807_4", "305612849_1")  # closed mouth; a toothy smile; a second face beside
+
+
+@pytest.fixture(scope="module")
+def real_sessions(request):
+    from tests.conftest import shared_path
+
+    from engine.expression import load_default_expression_model
+    from engine.imageio import read_image
+    from engine.scheme import load_scheme
+    from engine.shapes_io import load_shape
+    from engine.synthesis import SynthesisSession
+
+    folder = shared_path("data", "faces", "helen-test")
+    model = load_default_expression_model()
+    out = {}
+    for name in REAL:
+        image = read_image(folder / f"{name}.jpg")
+        shape, _ = load_shape(folder / f"{name}.pts", load_scheme(model.scheme))
+        out[name] = SynthesisSession(image, shape, model)
+    return out
+
+
+def test_real_faces_strength_zero_gives_back_the_photo(real_sessions):
+    for s in real_sessions.values():
+        r = s.render({}, exact=True)
+        np.testing.assert_array_equal(r.image, s.image)
+        np.testing.assert_array_equal(r.target_shape, s.shape)
+
+
+@pytest.mark.parametrize("expression", ["happy", "sad", "angry", "fear", "disgust", "surprise"])
+def test_real_faces_deliver_every_expression_fold_free_and_only_on_the_face(real_sessions, expression):
+    for name, s in real_sessions.items():
+        score = score_render(s, {expression: 1.0}, name, exact=True)
+        assert not score.foldover, (name, score.min_jacobian)
+        assert score.outside_change == 0, name
+        assert score.damping == 1.0 and score.delivered >= 0.9, (name, score)
+        if score.teeth_area_ratio is not None:
+            assert 0.6 <= score.teeth_area_ratio <= 1.15, (name, score.teeth_area_ratio)
+
+
+def test_real_faces_the_applied_landmarks_are_where_the_pixels_went(real_sessions):
+    s = real_sessions["2968784797_1"]
+    r = s.render({"surprise": 1.0}, exact=True)
+    idx, found = located_points(s, r)
+    pupils = set(PARTS.pupils)
+    plain = np.array([k for k, i in enumerate(idx) if i not in pupils])
+    err = np.hypot(*(found[plain] - r.target_shape[idx[plain]]).T)
+    assert np.median(err) < 0.1 and err.max() < 0.5  # applied lands on the map within half a pixel
+    assert delivered_ratio(s.shape, r.requested_shape, idx, found) >= 0.95
+    # The second face beside the child in 305612849_1 does not move: everything beyond the support is the input.
+    s2 = real_sessions["305612849_1"]
+    r2 = s2.render({"surprise": 1.0}, exact=True)
+    assert outside_change(r2, s2.image) == 0
