@@ -127,39 +127,10 @@ def _from_eyes(p: np.ndarray, eyes, anchor) -> SimilarityTransform:
 
 def constrain_shapes(pdm: PointDistributionModel, shapes: np.ndarray, weights: np.ndarray | None = None, *,
                      n_iter: int = 3, sigmas: float = PDM_CLAMP_SIGMAS, prior: float = PIN_PRIOR) -> tuple[np.ndarray, np.ndarray]:
-    """Batch PDM constraint of ``(N, n, 2)`` shapes: weighted pose + clamped ``b``; returns (shapes, b (N, k))."""
-    X = np.asarray(shapes, float)
-    single = X.ndim == 2
-    if single:
-        X = X[None]
-    n_shapes, n = X.shape[:2]
-    w = np.ones(n) if weights is None else np.asarray(weights, float)
-    w = w / w.sum()
-    P = pdm.components
-    mean = pdm.mean.reshape(-1)
-    lim = sigmas * np.sqrt(pdm.eigenvalues)
-    zx = X[..., 0] + 1j * X[..., 1]
-    b = np.zeros((n_shapes, pdm.n_modes))
-    if weights is not None:
-        w2 = np.repeat(w * n, 2)
-        gram = P.T @ (w2[:, None] * P) + prior * np.diag(1.0 / np.maximum(pdm.eigenvalues, 1e-12))
-    for _ in range(n_iter + 1):
-        m = (mean + b @ P.T).reshape(n_shapes, n, 2)
-        zm = m[..., 0] + 1j * m[..., 1]
-        mux, mum = zx @ w, zm @ w
-        dm = zm - mum[:, None]
-        a = ((w * np.conj(dm)) * (zx - mux[:, None])).sum(axis=1) / (w * np.abs(dm) ** 2).sum(axis=1)
-        if _ == n_iter:
-            break
-        y = (zx - mux[:, None]) / a[:, None] + mum[:, None]
-        yf = np.stack([y.real, y.imag], axis=-1).reshape(n_shapes, -1)
-        yf = yf / (yf @ mean)[:, None]
-        r = yf - mean
-        b = r @ P if weights is None else np.linalg.solve(gram, (P.T @ (w2[:, None] * r.T))).T
-        b = np.clip(b, -lim, lim)
-    out = a[:, None] * (zm - mum[:, None]) + mux[:, None]
-    res = np.stack([out.real, out.imag], axis=-1)
-    return (res[0], b[0]) if single else (res, b)
+    """Batch PDM constraint of ``(N, n, 2)`` shapes (:meth:`PointDistributionModel.fit` with the ASM's iterations
+    and prior); returns (shapes, b (N, k))."""
+    fit = pdm.fit(shapes, weights, n_iter=n_iter, sigmas=sigmas, prior=prior)
+    return fit.shape, fit.b
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -346,23 +317,11 @@ class ActiveShapeModel:
         xy = check_shape([pinned[i] for i in pinned], what="pinned points")
         return idx, xy
 
-    def _weights(self, pins) -> np.ndarray | None:
-        if pins is None:
-            return None
-        w = np.ones(self.n_points)
-        w[pins[0]] = PIN_WEIGHT
-        return w
-
     def _constrain(self, pts: np.ndarray, pins, to_frame: SimilarityTransform) -> tuple[np.ndarray, np.ndarray]:
         """PDM-constrain frame points; pinned points (image pixels) are held and then reset exactly."""
-        if pins is None:
-            return constrain_shapes(self.pdm, pts)
-        pf = to_frame(pins[1])
-        pts = pts.copy()
-        pts[pins[0]] = pf
-        out, b = constrain_shapes(self.pdm, pts, self._weights(pins))
-        out[pins[0]] = pf
-        return out, b
+        fit = self.pdm.fit(pts, pins=None if pins is None else (pins[0], to_frame(pins[1])), pin_weight=PIN_WEIGHT,
+                           n_iter=3, prior=PIN_PRIOR)
+        return fit.shape, fit.b
 
     def _step(self, level: int, iteration: int, shape_img: np.ndarray, b, before: np.ndarray,
               after: np.ndarray, pins) -> FitStep:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import resources
-from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL, PDM_CLAMP_SIGMAS
+from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, ShapeError
 from engine.hosvd import mode_n_product, truncated_hosvd, truncated_reconstruction
@@ -602,26 +602,7 @@ class ExpressionModel:
         A face that is itself outside the training range (a turned head, an odd jaw) keeps its own parameters: the
         limit of each mode is widened to the source's ``|b_j|``, so strength 0 never distorts the input.
         """
-        pdm = self.pdm
-        params = similarity_params(y, pdm.mean)
-        yp = apply_similarity(y, *params).reshape(-1)
-        k = yp @ pdm.mean.reshape(-1)  # tangent-space scale: b is measured on yp / k, as the PDM was trained
-        b = self._tangent_params(yp)
-        b_src = self._tangent_params(apply_similarity(source, *similarity_params(source, pdm.mean)).reshape(-1))
-        limit = np.maximum(PDM_CLAMP_SIGMAS * np.sqrt(pdm.eigenvalues), np.abs(b_src))
-        bc = np.clip(b, -limit, limit)
-        if np.array_equal(b, bc):
-            return y
-        yp = (yp + k * (pdm.components @ (bc - b))).reshape(-1, 2)
-        z, ca, cb = params
-        return apply_similarity(yp, 1.0 / z, cb, ca)
-
-    def _tangent_params(self, aligned: np.ndarray) -> np.ndarray:
-        """PDM parameters ``b = Pᵀ (y/(y·x̄) − x̄)`` of a flattened shape aligned onto the PDM mean (Cootes' tangent
-        space: the components are orthogonal to x̄, its rotation and translations, so a change of ``b`` made there
-        survives re-alignment)."""
-        mean = self.pdm.mean.reshape(-1)
-        return self.pdm.components.T @ (aligned / (aligned @ mean) - mean)
+        return self.pdm.clamp_shape(y, limits=self.pdm.limits(at_least=self.pdm.tangent_params(source)))
 
     # -- persistence -----------------------------------------------------------------------------------------------
 

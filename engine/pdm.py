@@ -10,10 +10,47 @@ import numpy as np
 from engine.constants import PDM_CLAMP_SIGMAS, PDM_VARIANCE_KEPT
 from engine.errors import ModelError, ShapeError
 from engine.model_io import load_model, require, save_model
-from engine.procrustes import SimilarityTransform, generalised_procrustes
+from engine.procrustes import (SimilarityTransform, _check_weights, apply_similarity, generalised_procrustes,
+                               similarity_params)
 from engine.validation import check_shape
 
 KIND = "pdm"
+
+
+@dataclass(frozen=True, eq=False)
+class PDMFit:
+    """A shape (or batch) projected onto a PDM: parameters, the constrained shape in the input frame and the pose
+    ``p ↦ z·(p − c_model) + c_shape`` (complex ``z``: scale and rotation) from the model frame to the input frame."""
+
+    b: np.ndarray  # (n_modes,) or (N, n_modes)
+    shape: np.ndarray  # (n_points, 2) or (N, n_points, 2)
+    z: complex | np.ndarray
+    c_model: complex | np.ndarray
+    c_shape: complex | np.ndarray
+
+    @property
+    def pose(self) -> SimilarityTransform:
+        """Model → input frame of a single fit, as a :class:`SimilarityTransform`."""
+        if np.ndim(self.z):
+            raise ShapeError("a batch fit has one pose per shape; use z, c_model and c_shape")
+        z, cm, cs = complex(self.z), complex(self.c_model), complex(self.c_shape)
+        t = cs - z * cm
+        return SimilarityTransform(abs(z), float(np.angle(z)), (t.real, t.imag))
+
+
+def check_shapes(shapes, n_points: int) -> np.ndarray:
+    """One ``(n, 2)`` shape or a batch ``(N, n, 2)`` as float64, finite, ``n_points`` each, or :class:`ShapeError`."""
+    try:
+        arr = np.asarray(shapes, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError("shape is not a numeric array") from None
+    if arr.ndim == 2:
+        return check_shape(arr, n_points)
+    if arr.ndim != 3 or arr.shape[1:] != (n_points, 2):
+        raise ShapeError(f"expected a ({n_points}, 2) shape or a batch of them, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ShapeError("shapes contain NaN or infinite coordinates")
+    return arr
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,42 +122,169 @@ class PointDistributionModel:
         x = check_shape(shape_in_model_frame, self.n_points).reshape(-1)
         return self.components.T @ (x - self.mean.reshape(-1))
 
-    def clamp(self, b: np.ndarray, sigmas: float = PDM_CLAMP_SIGMAS) -> np.ndarray:
-        """Clamp each ``b_j`` to ``±sigmas·√λ_j``."""
+    # -- the one projection onto the model: tangent-space parameters, limits, clamps, weighted fits -----------------
+
+    def limits(self, sigmas: float = PDM_CLAMP_SIGMAS, *, at_least: np.ndarray | None = None) -> np.ndarray:
+        """Per-mode limits ``sigmas·√λ_j``, each widened to ``at_least[j]`` where that is larger.
+
+        Parameters
+        ----------
+        sigmas : float
+            Limit in standard deviations of each mode (``inf``: no limit).
+        at_least : array of shape (n_modes,), optional
+            Smallest acceptable limit per mode, e.g. a face's own ``|b_j|`` so it is never clamped below itself.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(n_modes,)`` non-negative limits.
+        """
         lim = sigmas * np.sqrt(self.eigenvalues)
+        return lim if at_least is None else np.maximum(lim, np.abs(self._check_params(at_least)))
+
+    def clamp(self, b: np.ndarray, sigmas: float = PDM_CLAMP_SIGMAS, *, limits: np.ndarray | None = None) -> np.ndarray:
+        """Clamp each ``b_j`` to ``±limits_j`` (default ``±sigmas·√λ_j``)."""
+        lim = self.limits(sigmas) if limits is None else limits
         return np.clip(self._check_params(b), -lim, lim)
 
-    def fit(self, shape: np.ndarray, weights: np.ndarray | None = None, *, n_iter: int = 5,
-            sigmas: float = PDM_CLAMP_SIGMAS) -> tuple[np.ndarray, SimilarityTransform]:
-        """Pose and clamped parameters best matching an image-frame shape: returns (b, model→image transform)."""
-        shape = check_shape(shape, self.n_points)
-        b = np.zeros(self.n_modes)
-        pose = SimilarityTransform.estimate(self.instance(b), shape, weights)
-        for _ in range(n_iter):
-            pose = SimilarityTransform.estimate(self.instance(b), shape, weights)
-            y = pose.inverse()(shape)
-            y = y / float(y.reshape(-1) @ self.mean.reshape(-1))  # tangent-space projection
-            if weights is None:
-                b = self.project(y)
-            else:
-                b = self._weighted_project(y, np.asarray(weights, dtype=float))
-            b = self.clamp(b, sigmas)
-        pose = SimilarityTransform.estimate(self.instance(b), shape, weights)
-        return b, pose
+    def tangent_params(self, shapes: np.ndarray) -> np.ndarray:
+        """Parameters of shapes ``(n, 2)`` or ``(N, n, 2)`` in any pose: Cootes' tangent-space projection
+        ``b = Pᵀ (y / (y·x̄) − x̄)`` of each shape ``y`` aligned onto the mean by one similarity (all points).
 
-    def _weighted_project(self, y: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """Weighted least-squares parameters (points with weight 0 are ignored), mildly regularised."""
-        w2 = np.repeat(weights, 2)
-        P = self.components
-        r = y.reshape(-1) - self.mean.reshape(-1)
-        A = P.T @ (w2[:, None] * P) + 1e-6 * np.diag(1.0 / np.maximum(self.eigenvalues, 1e-12)) * w2.mean()
-        return np.linalg.solve(A, P.T @ (w2 * r))
+        Parameters
+        ----------
+        shapes : array of shape (n_points, 2) or (N, n_points, 2)
+            Shapes in any frame (image pixels or model frame).
 
-    def constrain(self, shape: np.ndarray, weights: np.ndarray | None = None,
-                  sigmas: float = PDM_CLAMP_SIGMAS) -> np.ndarray:
-        """The nearest plausible shape: fit pose and ``b``, clamp, rebuild in the image frame."""
-        b, pose = self.fit(shape, weights, sigmas=sigmas)
-        return pose(self.instance(b))
+        Returns
+        -------
+        numpy.ndarray
+            ``(n_modes,)`` or ``(N, n_modes)`` parameters. The components are orthogonal to ``x̄``, its rotation
+            and translations, so a change of ``b`` made here survives re-alignment.
+        """
+        return self._tangent(self._aligned(shapes)[0])
+
+    def clamp_shape(self, shapes: np.ndarray, *, limits: np.ndarray | None = None,
+                    sigmas: float = PDM_CLAMP_SIGMAS) -> np.ndarray:
+        """Move only the parameters beyond ``±limits`` back to the limit, keeping the rest of each shape (its
+        residual detail outside the model included); a shape within the limits comes back unchanged (the same
+        array).
+
+        Parameters
+        ----------
+        shapes : array of shape (n_points, 2) or (N, n_points, 2)
+            Shapes in any frame.
+        limits : array of shape (n_modes,), optional
+            Per-mode limits (:meth:`limits`); default ``sigmas·√λ_j``.
+        sigmas : float
+            Used when ``limits`` is not given.
+
+        Returns
+        -------
+        numpy.ndarray
+            The clamped shapes, in the input frame.
+        """
+        yp, params = self._aligned(shapes)
+        k = np.einsum("...i,i->...", yp, self.mean.reshape(-1))  # b is measured on yp / k, as the PDM was trained
+        b = self._tangent(yp)
+        lim = self.limits(sigmas) if limits is None else limits
+        bc = np.clip(b, -lim, lim)
+        if np.array_equal(b, bc):
+            return shapes
+        yp = (yp + k[..., None] * ((bc - b) @ self.components.T)).reshape(np.shape(shapes))
+        z, ca, cb = params
+        return apply_similarity(yp, 1.0 / z, cb, ca)
+
+    def fit(self, shapes: np.ndarray, weights: np.ndarray | None = None, *,
+            pins: tuple[np.ndarray, np.ndarray] | None = None, pin_weight: float = 1.0, n_iter: int = 5,
+            sigmas: float = PDM_CLAMP_SIGMAS, limits: np.ndarray | None = None, prior: float = 1e-6) -> "PDMFit":
+        """The plausible shape nearest each of ``shapes``: alternately the pose (model → shape, weighted
+        similarity) and clamped tangent-space parameters ``b``, ``n_iter`` times.
+
+        Parameters
+        ----------
+        shapes : array of shape (n_points, 2) or (N, n_points, 2)
+            Shapes in any frame (image pixels, face frame).
+        weights : array of shape (n_points,), optional
+            Per-point weights (0 ignores a point); a weighted fit solves ``b`` by weighted least squares with a
+            Gaussian prior ``prior·Σ b_j²/λ_j`` (weights scaled to mean 1), an unweighted one projects.
+        pins : (indices, points), optional
+            Points held in place: set to ``points`` (in the shapes' frame), weighted ``pin_weight`` in the fit and
+            reset exactly in the returned shape.
+        pin_weight : float
+            Weight of a pinned point relative to weight 1.
+        n_iter : int
+            Pose / parameter alternations.
+        sigmas, limits
+            Clamp of ``b``: ``±limits`` per mode (:meth:`limits`), default ``±sigmas·√λ_j``.
+        prior : float
+            Weight of the prior on ``b`` in weighted fits, in model-frame units.
+
+        Returns
+        -------
+        PDMFit
+            Parameters, the constrained shape(s) in the input frame and the model → input pose.
+        """
+        X = check_shapes(shapes, self.n_points)
+        single = X.ndim == 2
+        if single:
+            X = X[None]
+        n_shapes, n = X.shape[:2]
+        if pins is not None:
+            idx, xy = np.asarray(pins[0], dtype=int), np.asarray(pins[1], dtype=float)
+            X = X.copy()
+            X[:, idx] = xy
+            w = np.ones(n) if weights is None else np.array(weights, dtype=float)
+            w[idx] = pin_weight
+        else:
+            w = None if weights is None else np.asarray(weights, dtype=float)
+        weighted = w is not None
+        w = np.full(n, 1.0 / n) if w is None else _check_weights(w, n)
+        P, mean = self.components, self.mean.reshape(-1)
+        lim = self.limits(sigmas) if limits is None else limits
+        zx = X[..., 0] + 1j * X[..., 1]
+        mux = zx @ w
+        b = np.zeros((n_shapes, self.n_modes))
+        if weighted:
+            w2 = np.repeat(w * n, 2)
+            gram = P.T @ (w2[:, None] * P) + prior * np.diag(1.0 / np.maximum(self.eigenvalues, 1e-12))
+        for it in range(n_iter + 1):
+            m = (mean + b @ P.T).reshape(n_shapes, n, 2)
+            zm = m[..., 0] + 1j * m[..., 1]
+            mum = zm @ w
+            dm = zm - mum[:, None]
+            a = ((w * np.conj(dm)) * (zx - mux[:, None])).sum(axis=1) / (w * np.abs(dm) ** 2).sum(axis=1)
+            if it == 0 and np.any(np.abs(a) < 1e-12):
+                raise ShapeError("cannot fit the shape model to a degenerate shape (its points coincide)")
+            if it == n_iter:
+                break
+            y = (zx - mux[:, None]) / a[:, None] + mum[:, None]  # the shapes in the model frame
+            yf = np.stack([y.real, y.imag], axis=-1).reshape(n_shapes, -1)
+            r = yf / (yf @ mean)[:, None] - mean  # tangent-space projection
+            b = r @ P if not weighted else np.linalg.solve(gram, P.T @ (w2[:, None] * r.T)).T
+            b = np.clip(b, -lim, lim)
+        out = a[:, None] * (zm - mum[:, None]) + mux[:, None]
+        res = np.stack([out.real, out.imag], axis=-1)
+        if pins is not None:
+            res[:, idx] = xy
+        if single:
+            return PDMFit(b[0], res[0], a[0], mum[0], mux[0])
+        return PDMFit(b, res, a, mum, mux)
+
+    def constrain(self, shapes: np.ndarray, weights: np.ndarray | None = None, **options) -> np.ndarray:
+        """The nearest plausible shape(s): :meth:`fit`'s shape (options as there)."""
+        return self.fit(shapes, weights, **options).shape
+
+    def _aligned(self, shapes):
+        """Shapes aligned onto the mean (flattened ``(…, 2n)``) and the similarity parameters used."""
+        X = check_shapes(shapes, self.n_points)
+        params = similarity_params(X, self.mean)
+        return apply_similarity(X, *params).reshape(*X.shape[:-2], -1), params
+
+    def _tangent(self, aligned: np.ndarray) -> np.ndarray:
+        mean = self.mean.reshape(-1)
+        k = np.einsum("...i,i->...", aligned, mean)
+        return (aligned / k[..., None] - mean) @ self.components
 
     def save(self, path: str | Path) -> None:
         """Save as a versioned ``.npz`` model."""

@@ -286,7 +286,7 @@ def test_strength_zero_leaves_an_out_of_range_face_unchanged():
 
     model = load_default_expression_model()
     x, _ = load_shape(resources.path("samples", "einstein.pts"), load_scheme(model.scheme))
-    b, _ = model.pdm.fit(x, sigmas=np.inf)
+    b = model.pdm.fit(x, sigmas=np.inf).b
     assert (np.abs(b) > 3 * np.sqrt(model.pdm.eigenvalues)).any()  # the premise: outside the box
     np.testing.assert_allclose(model.target_shape(x, "neutral", {}), x, atol=1e-6)
     eye = np.linalg.norm(x[36] - x[45])

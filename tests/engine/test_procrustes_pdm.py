@@ -117,8 +117,8 @@ def test_constrain_keeps_a_training_shape_and_fixes_a_wild_one(rng):
     fixed = pdm.constrain(wild)
     limit = 3 * np.sqrt(pdm.eigenvalues)
     # Re-fitted *without* a clamp (fit clamps by default, which made this check unable to fail).
-    assert (np.abs(pdm.fit(wild, sigmas=np.inf)[0]) > limit).any()  # the premise: the wild shape is out of range
-    assert (np.abs(pdm.fit(fixed, sigmas=np.inf)[0]) <= limit * (1 + 1e-9)).all()
+    assert (np.abs(pdm.fit(wild, sigmas=np.inf).b) > limit).any()  # the premise: the wild shape is out of range
+    assert (np.abs(pdm.fit(fixed, sigmas=np.inf).b) <= limit * (1 + 1e-9)).all()
 
 
 def test_pdm_save_load_round_trip(tmp_path, rng):
