@@ -46,3 +46,23 @@ def test_gui_holds_no_numerics():
         if bad:
             offenders[str(p.relative_to(ROOT))] = bad
     assert offenders == {}
+
+
+def test_every_widget_class_is_named_view_panel_or_dialog():
+    import importlib
+    import inspect
+    import pkgutil
+
+    from PySide6.QtWidgets import QMainWindow, QWidget
+
+    import gui
+
+    bad = []
+    for info in pkgutil.iter_modules(gui.__path__, "gui."):
+        mod = importlib.import_module(info.name)
+        for name, cls in inspect.getmembers(mod, inspect.isclass):
+            if cls.__module__ != mod.__name__ or not issubclass(cls, QWidget) or issubclass(cls, QMainWindow):
+                continue
+            if not name.lstrip("_").endswith(("View", "Panel", "Dialog")):
+                bad.append(f"{mod.__name__}.{name}")
+    assert bad == []

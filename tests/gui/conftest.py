@@ -56,3 +56,15 @@ def window(qtbot, dataset_dir):
 def write_shape(path: Path, shape: np.ndarray, scheme=None) -> None:
     """Write a landmark file (helper for tests)."""
     write_landmarks(path, shape, scheme)
+
+
+@pytest.fixture
+def astronaut_window(qtbot, tmp_path):
+    """A main window on a new dataset holding only the astronaut photo as ``astro/neutral``, opened for labelling."""
+    from tests.gui.widgets import ASTRONAUT, open_window
+
+    w = open_window(qtbot, tmp_path / "ds", create=True)
+    assert w.add_person("astro") == "astro"
+    assert w.add_image("astro", "neutral", ASTRONAUT) is not None
+    assert w.open_image("astro", "neutral")
+    return w

@@ -100,3 +100,29 @@ def test_add_photo_dialog_defaults_to_the_selected_cell(qtbot, window, dataset_d
     assert window.add_image(person, expr, path) == dataset_dir / "einstein" / "fear-extreme.png"
     assert window.add_image("einstein", "fear-extreme", dataset_dir / "nope.png") is None  # refused, said why
     assert "no such file" in window.statusBar().currentMessage()
+
+
+def test_an_empty_dataset_says_how_to_begin(qtbot, tmp_path):
+    from gui.main_window import MainWindow
+
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "new", create=True)
+    heading = w.browser.heading.text()
+    assert "Add person" in heading and "Import labels" in heading
+    w.add_person("p1")
+    assert "1 person," in w.browser.heading.text() and "Add person" not in w.browser.heading.text()
+
+
+def test_browser_heading_counts_a_cell_labelled_in_this_session(astronaut_window):
+    w = astronaut_window
+    assert "0 of 13 cells labelled" in w.browser.heading.text()
+    w.labelling.auto_fit()
+    assert w.labelling.wait_for_auto_fit()  # the fit runs off the GUI thread
+    w.labelling.accept_suggestions()
+    w.flush()  # autosave
+    assert "1 of 13 cells labelled" in w.browser.heading.text()
+    w.undo()  # back to suggestions only
+    w.flush()
+    assert "0 of 13 cells labelled" in w.browser.heading.text()

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
-from PySide6.QtWidgets import QApplication
+from PySide6.QtWidgets import QApplication, QMessageBox
 
 from engine.errors import ModelError
 from engine.imageio import read_image, write_image
 from engine.scheme import load_scheme
 from engine.shapes_io import load_shape, read_landmarks
 from gui.inspector_view import InspectorView
-from tests.gui.widgets import open_inspector
+from tests.gui.widgets import ASTRONAUT, open_inspector
 
 
 @pytest.fixture(scope="module")
@@ -174,3 +174,115 @@ def test_no_face_found_asks_for_a_box_and_fits_in_it(qtbot, asm, photo, tmp_path
         drag(qtbot, v.canvas, start2, end2)
     assert v.canvas.overlays["detection"].box[:2] == pytest.approx(corner2) and not v.box_button.isChecked()
     v.close()
+
+
+def send(canvas, kind, xy, buttons=Qt.MouseButton.LeftButton):
+    """A mouse event on a PhotoView at image point ``xy``."""
+    pos = canvas.image_to_widget(*xy)
+    button = Qt.MouseButton.NoButton if kind == QMouseEvent.Type.MouseMove else Qt.MouseButton.LeftButton
+    ev = QMouseEvent(kind, pos, canvas.mapToGlobal(pos), button, buttons, Qt.KeyboardModifier.NoModifier)
+    QApplication.sendEvent(canvas, ev)
+
+
+@pytest.fixture
+def inspector(qtbot, tmp_path):
+    photo = tmp_path / "photos" / "astronaut.png"
+    photo.parent.mkdir()
+    shutil.copyfile(ASTRONAUT, photo)
+    v = open_inspector(qtbot, photo, (1000, 700))
+    yield v
+    v.close()
+
+
+def test_inspector_drag_while_replaying_says_how_to_correct(inspector):
+    inspector.replay.setValue(0)
+    before = inspector.shape.copy()
+    start = np.asarray(inspector.shown_shape()[8])
+    send(inspector.canvas, QMouseEvent.Type.MouseButtonPress, start)
+    send(inspector.canvas, QMouseEvent.Type.MouseMove, start + (0, 10))
+    send(inspector.canvas, QMouseEvent.Type.MouseButtonRelease, start + (0, 10), Qt.MouseButton.NoButton)
+    assert inspector.pinned == {}  # a replayed step is not editable...
+    np.testing.assert_array_equal(inspector.shape, before)
+    assert "replay slider to the end" in inspector.status.text()  # ...and the user is told what to do
+
+
+def test_inspector_accept_button_reports_a_failed_write(inspector, monkeypatch):
+    warnings = []
+    monkeypatch.setattr(QMessageBox, "warning", lambda *a: warnings.append(a[2]))
+    monkeypatch.setattr(QMessageBox, "question", lambda *a: QMessageBox.StandardButton.Yes)
+    target = inspector.photo.with_suffix(".pts")
+    target.mkdir()  # something that cannot be replaced by a file stands where the labelling goes
+    inspector.accept_button.click()  # used to raise out of the slot: a traceback and no word to the user
+    assert "not written" in inspector.status.text()
+    assert len(warnings) == 1 and "not written" in warnings[0]
+    assert target.is_dir()
+
+
+def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
+    import argparse
+
+    from engine.asm import ActiveShapeModel, default_model_path
+    from gui import inspector_view
+    from gui.main_window import MainWindow
+    from gui.training import model_paths
+
+    root = tmp_path / "ds"
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(root, create=True)
+    trained = model_paths(root, "face78")["asm"]
+    trained.parent.mkdir()
+    shutil.copyfile(default_model_path(), trained)  # a dataset with a model trained earlier
+    w.open_dataset(root)
+    args = argparse.Namespace(asm=None, inspect=None, box=None, replay=None)
+    view = inspector_view.install(w, args)
+    explorer = w.view(inspector_view.EXPLORER_VIEW_NAME)
+    assert view.asm is w.models["asm"]  # loaded with the dataset, before the view existed
+    view.open_photo(ASTRONAUT)
+    assert view.wait_for_fit() is not None
+    retrained = ActiveShapeModel.load(trained)  # as if Train models had just finished
+    w.models_changed.emit({"asm": retrained})
+    assert view.asm is retrained and explorer.pdm is retrained.pdm
+    assert view.wait_for_fit() is not None and view.shape is not None  # the open photo was fitted again
+    assert "dataset's ASM" in explorer.title.text()
+
+
+def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_points(qtbot, astronaut_window):
+    import argparse
+
+    from PySide6.QtTest import QTest
+
+    from gui import inspector_view
+    from gui.document import PointState
+    from gui.main_window import MainWindow
+
+    w = astronaut_window
+    canvas = w.labelling.canvas
+    hand = [(180.0, 104.0), (181.0, 115.0), (182.0, 126.0)]
+    for xy in hand:
+        QTest.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
+                         canvas.viewport_pos(xy))
+    hand_pts = np.array(w.labelling.doc.points[:3])
+    view = inspector_view.install(w, argparse.Namespace(asm=None, inspect=None, box=None, replay=None))
+    view.open_photo(w.workspace.image_path("astro", "neutral"))
+    assert view.wait_for_fit() is not None
+    w.show_view("Inspector")
+    view.accept_button.click()
+    assert "accepted into astro/neutral" in view.status.text() and w.current_view_name() == "Inspector"
+    doc = w.workspace.document("astro", "neutral")
+    assert doc.states == (PointState.PLACED,) * doc.n_points
+    np.testing.assert_allclose(np.array(doc.points)[:3], hand_pts)  # the hand-placed points were kept
+    np.testing.assert_allclose(np.array(doc.points)[3:], view.shape[3:])
+    doc.nudge((1.0, 0.0), [40])  # a later edit of the cell (autosave) must not drop the accepted fit
+    w.flush()
+    w2 = MainWindow()
+    qtbot.addWidget(w2)
+    w2.open_dataset(w.workspace.root)
+    again = w2.workspace.document("astro", "neutral")
+    assert again.n_done == again.n_points
+    np.testing.assert_allclose(np.array(again.points)[3:40], view.shape[3:40], atol=1e-3)
+    w.undo()
+    w.undo()
+    w.undo()  # nudge, accept, suggest: back to the three hand-placed points
+    assert w.workspace.document("astro", "neutral").n_done == 3

@@ -272,3 +272,35 @@ def test_a_ring_shows_where_the_next_point_probably_goes(qtbot, window, einstein
     assert np.linalg.norm(np.array(canvas.ghost) - einstein_shape[39]) < 0.3 * eye
     doc.set_current(8)  # the chin is further from the anchors: a looser guess, but on the face
     assert np.linalg.norm(np.array(canvas.ghost) - einstein_shape[8]) < 0.6 * eye
+
+
+def test_auto_fit_zooms_onto_the_suggested_face(astronaut_window):
+    from gui.document import PointState
+
+    view = astronaut_window.labelling
+    view.fit_to_window()
+    whole_photo_zoom = view.canvas.zoom
+    view.auto_fit()
+    assert view.wait_for_auto_fit()  # the fit runs off the GUI thread
+    assert view.doc.count(PointState.SUGGESTED) == view.doc.n_points, astronaut_window.statusBar().currentMessage()
+    # The face (about 90 px wide on this 512 px photo) now fills the view instead of a few screen pixels of it.
+    assert view.canvas.zoom > 2 * whole_photo_zoom
+    visible = view.canvas.mapToScene(view.canvas.viewport().rect()).boundingRect()
+    pts = np.array(view.doc.points)
+    assert visible.contains(*pts.min(axis=0)) and visible.contains(*pts.max(axis=0))
+
+
+def test_point_numbers_button_shows_whether_numbers_are_shown(qtbot, astronaut_window):
+    from PySide6.QtWidgets import QToolButton
+
+    view = astronaut_window.labelling
+    view.auto_fit()
+    assert view.wait_for_auto_fit()  # the fit runs off the GUI thread
+    button = next(b for b in view.findChildren(QToolButton) if b.defaultAction() is view.actions_by_name["toggle_labels"])
+    assert button.isCheckable() and button.isChecked() == view.canvas.labels_visible is True
+    qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
+    assert view.canvas.labels_visible is False and not button.isChecked()
+    assert not any(m.label.isVisible() for m in view.canvas._markers)
+    qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
+    assert view.canvas.labels_visible is True and button.isChecked()
+    assert all(m.label.isVisible() for m in view.canvas._markers)

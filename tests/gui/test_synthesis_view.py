@@ -15,6 +15,7 @@ from engine.synthesis import SynthesisSession, synthesize
 from engine.warp import warp_image
 from gui.preview import PreviewFrame, PreviewParams, SynthesisPreview, qimage_from_array
 from gui.synthesis_view import TICKS, SynthesisView
+from tests.gui.widgets import ASTRONAUT
 
 
 @pytest.fixture(scope="module")
@@ -228,3 +229,133 @@ def test_sessions_are_reused_and_the_least_recently_used_dropped(expression_mode
     assert preview.session(PreviewParams()) is not first  # dropped, rebuilt
     frame = preview.render(PreviewParams({"happy": 0.5}, source="sad-extreme", kernel="wendland"))
     assert frame.result.image.shape == photo.shape
+
+
+@pytest.mark.parametrize("kernel", ["tps", "wendland"])
+def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
+    from engine.warp import Warper
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    v.kernel_box.setCurrentText(kernel)
+    v.grid_box.setChecked(True)
+    v.set_strengths({"happy": 1.0, "surprise": 0.8})
+    assert v.wait_for_preview() is not None
+    drawn = np.concatenate(v.canvas.overlays["grid"].polylines)
+    flat = np.concatenate(v._grid_lines(None))
+    truth = Warper(v.image, v.shape, kernel=kernel).forward(v._applied_target())(flat)
+    np.testing.assert_allclose(drawn, truth, atol=1e-6)
+    assert np.abs(truth - flat).max() > 5  # the grid really bends on this blend
+
+
+def test_synthesis_follows_the_dataset_models(qtbot, tmp_path):
+    import argparse
+
+    from engine.asm import load_default_asm
+    from engine.expression import ExpressionModel, default_model_path
+    from gui import synthesis_view
+    from gui.main_window import MainWindow
+
+    class CountingASM:
+        """The bundled ASM, counting its fits."""
+
+        def __init__(self):
+            self.asm, self.n_fits = load_default_asm(), 0
+
+        def fit(self, *a, **k):
+            self.n_fits += 1
+            return self.asm.fit(*a, **k)
+
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "ds", create=True)
+    w.models["asm"] = spy = CountingASM()  # as if trained here
+    view = synthesis_view.install(w, argparse.Namespace(expression_model=None, synth=None))
+    view.open_photo(ASTRONAUT)  # no landmarks beside it: fitted with the dataset's ASM, not the bundled one
+    assert spy.n_fits == 1
+    view.set_strengths({"happy": 0.8})
+    assert view.wait_for_preview() is not None
+    retrained = ExpressionModel.load(default_model_path())
+    w.models_changed.emit({"expression": retrained})  # Train models just finished
+    assert view.preview.model is retrained
+    frame = view.wait_for_preview()
+    assert frame is not None and frame.params.strengths["happy"] == pytest.approx(0.8)  # same sliders, new model
+
+
+def test_synthesis_previews_a_second_photo_at_once(qtbot):
+    from engine.imageio import read_image
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    for k in range(1, 6):  # a few slider moves: the first photo's worker counts up to 6 frames
+        v.set_strengths({"happy": k / 10})
+        assert v.wait_for_preview() is not None
+    einstein = resources.path("samples", "einstein.jpg")
+    v.open_photo(einstein)
+    frame = v.wait_for_preview()  # used to stay None (frames dropped) until the new worker's count caught up
+    assert frame is not None and frame.result.image.shape[:2] == read_image(einstein).shape[:2]
+    np.testing.assert_allclose(frame.result.source_shape, v.shape)
+    assert v.canvas.image() is frame.qimage  # and it is what the user sees
+
+
+def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path):
+    from engine.scheme import load_scheme
+    from engine.shapes_io import load_shape
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    v.set_strengths({"happy": 1.5, "surprise": 1.5}, master=1.5)  # folds: the warp damps the target
+    result = v.export_image(tmp_path / "out.png")
+    assert result.warp.damping < 1
+    v.export_landmarks(tmp_path / "out.pts")
+    written, _ = load_shape(tmp_path / "out.pts", load_scheme("face78"))
+    np.testing.assert_allclose(written, result.warp.target_shape, atol=1e-3)  # .pts keeps 3 decimals or so
+    np.testing.assert_array_equal(result.target_shape, result.warp.target_shape)  # one meaning: the applied shape
+    assert np.abs(result.requested_shape - result.target_shape).max() > 5  # the request is kept beside it
+
+
+def test_fold_warning_says_the_preview_is_damped(qtbot):
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    v.set_strengths({"happy": 1.5, "surprise": 1.5})
+    warp = v.wait_for_preview().result.warp
+    assert warp.foldover and warp.damping < 1
+    text = v.foldover_label.text()
+    assert "folds" in text and f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
+    v.reset_strengths()
+    v.wait_for_preview()
+    assert v.foldover_label.text() == ""
+
+
+def test_export_buttons_propose_a_name_and_add_a_missing_extension(qtbot, tmp_path, monkeypatch):
+    from PySide6.QtWidgets import QFileDialog
+
+    from engine.imageio import read_image
+    from gui.synthesis_view import SynthesisView
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.open_photo(ASTRONAUT)
+    v.set_strengths({"happy": 0.8, "surprise": 0.4})
+    proposed = []
+
+    def save_dialog(parent, title, name, filters):
+        proposed.append(name)
+        return str(tmp_path / "mine"), filters  # the user typed a name without an extension
+
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", save_dialog)
+    v.export_image_button.click()
+    assert proposed == ["astronaut-happy0.80-surprise0.40.png"]
+    assert read_image(tmp_path / "mine.png").shape == read_image(ASTRONAUT).shape  # written, as PNG
+    v.export_landmarks_button.click()
+    assert proposed[-1].endswith(".pts") and (tmp_path / "mine.pts").exists()

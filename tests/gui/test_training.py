@@ -7,11 +7,13 @@ import shutil
 import numpy as np
 import pytest
 
+import resources
 from engine.asm import default_model_path
 from engine.constants import EXPRESSIONS
 from engine.errors import MienError
 from engine.shapes_io import read_landmarks
 from gui.training import model_paths
+from tests.gui.widgets import ASTRONAUT
 
 FAST = {"asm": {"refine": False, "n_levels": 2, "mirror": False, "n_detect": 40, "n_starts": 1},
         "expression": {"regularisation": 1.0, "person_rank": 3, "n_iter": 30}}
@@ -90,3 +92,30 @@ def test_cancel_stops_training_and_keeps_no_model(qtbot, train_dir, tmp_path):
     assert "cancelled" in dlg.outcome
     assert not model_paths(w.workspace.root, "face78")["expression"].exists()
     assert "expression" not in w.models
+
+
+def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, tmp_path):
+    from engine.asm import load_default_asm
+    from engine.imageio import read_image
+    from engine.shapes_io import write_landmarks
+    from gui.main_window import MainWindow
+
+    src = tmp_path / "src"
+    for person, photo in (("einstein", resources.path("samples", "einstein.jpg")), ("astro", ASTRONAUT)):
+        (src / person).mkdir(parents=True)
+        shutil.copyfile(photo, src / person / f"neutral{photo.suffix}")
+    shutil.copyfile(resources.path("samples", "einstein.pts"), src / "einstein" / "neutral.pts")
+    asm = load_default_asm()
+    write_landmarks(src / "astro" / "neutral.pts", asm.fit(read_image(ASTRONAUT)).shape, asm.scheme)
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.open_dataset(tmp_path / "ds", create=True)
+    assert w.import_folder(src) == 2
+    dlg = w.train_models(jobs=("asm",), options={"asm": {"refine": False, "n_levels": 2, "mirror": False,
+                                                         "n_detect": 2, "n_starts": 1}})
+    assert dlg.wait(60_000)
+    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
+    assert "saved" in dlg.outcome and w.asm() is w.models["asm"]  # used at once, as before...
+    message = w.statusBar().currentMessage()
+    assert "only 2 labelled photos" in message and "bundled model" in message  # ...but the user is told

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import resources
+
+#: The bundled astronaut photo (no landmarks beside it).
+ASTRONAUT = resources.path("samples", "astronaut.png")
+
 
 def open_inspector(qtbot, photo: Path, size: tuple[int, int], asm=None):
     """An InspectorView shown at ``size`` with ``photo`` opened and its first fit finished."""
