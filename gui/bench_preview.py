@@ -66,7 +66,7 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
     """Median/p95 slider → frame latency (ms) at ``size²`` pixels, and the stages' medians."""
     from PySide6.QtWidgets import QApplication
 
-    from gui.preview import PreviewParams, qimage_from_array
+    from gui.photo_view import qimage_from_array
     from gui.synthesis_view import TICKS, SynthesisView
 
     app = QApplication.instance() or QApplication([])

@@ -1,31 +1,23 @@
 """``mien gui [DATASET]``: open the main window; ``--screenshot OUT.png`` renders it offscreen and exits.
 
-Views beyond the dataset browser and the labelling canvas plug in through :data:`PLUGINS`: each listed module may
-define ``add_arguments(parser)`` (its own options, e.g. ``--synth PHOTO``) and ``install(window, args)`` (create its
-view with ``window.add_view(name, widget)`` and act on its options, e.g. ``window.show_view(name)``). Adding a view
-to the command line is one line in that table; ``--screenshot`` then captures whatever view ``install`` shows.
+Every option of ``mien gui`` is declared here, the views' included (``--inspect PHOTO``, ``--synth PHOTO`` …), and
+:func:`build_window` acts on them through the main window's typed views (``window.inspector``, ``window.synthesis``);
+the main window wires the views to each other. ``--screenshot`` captures whatever view the options show.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 from pathlib import Path
 
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL
 from engine.errors import MienError
 
 HELP = "open the GUI: dataset browser, guided 78-point labelling, training (--screenshot OUT.png renders offscreen)"
 
-#: Modules that add views to the main window (see the module docstring). Order = tab order.
-PLUGINS: tuple[str, ...] = ("gui.inspector_view", "gui.synthesis_view")
-
 DEFAULT_SIZE = (1400, 900)
-
-
-def _plugins() -> list:
-    return [importlib.import_module(m) for m in PLUGINS]
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -45,8 +37,35 @@ def _cell(text: str) -> tuple[str, str]:
     return person, expression
 
 
+def _box(text: str) -> tuple[float, float, float, float]:
+    try:
+        x, y, w, h = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--box {text!r} is not X,Y,W,H (pixels), e.g. 330,180,120,140") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"--box {text!r}: width and height must be positive")
+    return x, y, w, h
+
+
+def _blend(text: str) -> dict[str, float]:
+    out = {}
+    for part in text.split(","):
+        name, sep, value = part.strip().partition("=")
+        try:
+            strength = float(value) if sep else 1.0
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--expression {text!r}: {value!r} is not a number") from None
+        if name not in BASE_EXPRESSIONS:
+            raise argparse.ArgumentTypeError(
+                f"--expression {text!r}: unknown {name!r}; expected one of: {', '.join(BASE_EXPRESSIONS)}")
+        if not 0 <= strength <= MAX_STRENGTH:
+            raise argparse.ArgumentTypeError(f"--expression {text!r}: strength outside 0 … {MAX_STRENGTH}")
+        out[name] = strength
+    return out
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Options of ``mien gui`` (the plugins' options included)."""
+    """Options of ``mien gui``."""
     p.add_argument("dataset", nargs="?", metavar="DATASET",
                    help="dataset folder (<person>/<expression>.pts + image); created if it does not exist")
     p.add_argument("--image", type=_cell, metavar="PERSON/EXPRESSION", help="open this cell in the labelling view")
@@ -57,17 +76,79 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="first fill DATASET (a new folder) with a demo dataset made from the bundled samples")
     p.add_argument("--size", type=_size, default=DEFAULT_SIZE, metavar="WxH",
                    help=f"window size (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
-    for mod in _plugins():
-        if hasattr(mod, "add_arguments"):
-            mod.add_arguments(p)
+
+    g = p.add_argument_group("fit inspector")
+    g.add_argument("--inspect", type=Path, metavar="PHOTO", help="open PHOTO in the fit inspector and fit it")
+    g.add_argument("--replay", type=int, metavar="STEP", help="with --inspect: show history step STEP of the fit")
+    g.add_argument("--asm", type=Path, metavar="FILE",
+                   help="active shape model to use (default: the dataset's, else the bundled "
+                        "resources/models/asm-face78.npz)")
+    g.add_argument("--box", type=_box, metavar="X,Y,W,H",
+                   help="with --inspect: start the fit from this face box instead of the detector's")
+
+    g = p.add_argument_group("synthesis view")
+    g.add_argument("--synth", type=Path, metavar="PHOTO", help="open PHOTO in the synthesis view")
+    g.add_argument("--landmarks", type=Path, metavar="FILE",
+                   help="landmarks of the --synth photo (default: PHOTO.pts beside it, else an ASM fit)")
+    g.add_argument("--expression", type=_blend, action="append", metavar="NAME=S[,NAME=S…]",
+                   help="strengths to set, e.g. happy=0.8 or happy=0.6,surprise=0.4 (repeatable)")
+    g.add_argument("--source", default=NEUTRAL, choices=EXPRESSIONS, metavar="EXPR",
+                   help="expression the --synth photo shows (default neutral)")
+    g.add_argument("--before", action="store_true", help="with --screenshot: show the original (before) photo")
+    g.add_argument("--overlay", choices=("landmarks", "grid", "both"), help="overlays to switch on")
+    g.add_argument("--expression-model", type=Path, metavar="FILE",
+                   help="expression model to use (default: the dataset's, else the bundled "
+                        "resources/models/expressions-face78.npz)")
+
+
+def _fixed_models(args: argparse.Namespace) -> dict[str, object]:
+    """The models named on the command line (they win over the dataset's)."""
+    models: dict[str, object] = {}
+    if getattr(args, "asm", None):
+        from engine.asm import ActiveShapeModel
+
+        models["asm"] = ActiveShapeModel.load(args.asm)
+    if getattr(args, "expression_model", None):
+        from engine.expression import ExpressionModel
+
+        models["expression"] = ExpressionModel.load(args.expression_model)
+    return models
+
+
+def _inspect(window, args: argparse.Namespace) -> None:
+    view = window.inspector
+    view.open_photo(args.inspect)
+    if args.box is not None:
+        view.fit_in_box(args.box)
+    view.wait_for_fit()
+    if args.replay is not None and view.fit is not None:
+        view.replay.setValue(args.replay)
+    window.show_view(window.INSPECTOR)
+
+
+def _synthesise(window, args: argparse.Namespace) -> None:
+    view = window.synthesis
+    view.open_photo(args.synth, args.landmarks, source=args.source)
+    for blend in args.expression or []:
+        view.set_strengths(blend)
+    if args.overlay in ("landmarks", "both"):
+        view.landmarks_box.setChecked(True)
+    if args.overlay in ("grid", "both"):
+        view.grid_box.setChecked(True)
+    view.wait_for_preview()
+    if args.before:
+        view.set_before(True)
+    window.show_view(window.SYNTHESIS)
 
 
 def build_window(args: argparse.Namespace):
-    """The main window set up as the options say (dataset, cell, plugins, first view); needs a QApplication."""
+    """The main window set up as the options say (models, dataset, cell, photos to inspect or synthesise, first
+    view); needs a QApplication."""
     from gui.main_window import MainWindow
 
     window = MainWindow()
     window.resize(*args.size)
+    window.use_fixed_models(**_fixed_models(args))
     if args.demo:
         from gui.demo import build_demo
 
@@ -80,9 +161,10 @@ def build_window(args: argparse.Namespace):
         window.open_dataset(Path(args.dataset), create=True)
     if args.image:
         window.open_image(*args.image)
-    for mod in _plugins():
-        if hasattr(mod, "install"):
-            mod.install(window, args)
+    if getattr(args, "inspect", None):
+        _inspect(window, args)
+    if getattr(args, "synth", None):
+        _synthesise(window, args)
     if args.view:
         window.show_view(args.view)
     return window

@@ -16,6 +16,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from engine.scheme import LandmarkScheme
+from gui.observable import Observable
 
 DOCUMENT_FORMAT = "mien-labels"
 DOCUMENT_FORMAT_VERSION = 1
@@ -74,15 +75,13 @@ class History:
         self.undone.clear()
 
 
-Observer = Callable[[str], None]
-"""``callback(what)`` with ``what`` in ``"points"``, ``"selection"``, ``"current"``, ``"mode"``."""
-
-
-class LandmarkDocument:
-    """Landmarks of one image being labelled in a scheme."""
+class LandmarkDocument(Observable[str]):
+    """Landmarks of one image being labelled in a scheme; observers are called with ``"points"``,
+    ``"selection"``, ``"current"`` or ``"mode"``."""
 
     def __init__(self, scheme: LandmarkScheme, points: np.ndarray | None = None,
                  states: Iterable[PointState] | None = None) -> None:
+        super().__init__()
         n = scheme.n_points
         self.scheme = scheme
         self._points = np.full((n, 2), np.nan) if points is None else np.array(points, dtype=float).reshape(n, 2)
@@ -99,7 +98,6 @@ class LandmarkDocument:
         self._selection: frozenset[int] = frozenset()
         self._mode = Mode.PLACE
         self._current: int | None = self._next_missing(0)
-        self._observers: list[Observer] = []
         self.history = History()
         self.recorder: Callable[[Diff], None] = self.history.record
         self._drag: tuple[tuple[int, ...], np.ndarray, tuple[PointState, ...]] | None = None
@@ -107,21 +105,6 @@ class LandmarkDocument:
         #: ``auto_suggest(points) -> (positions, mask)``: suggestions refreshed after every edit, in the same diff
         #: (the labelling view installs the scheme's derived points here).
         self.auto_suggest: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
-
-    # -- observation ---------------------------------------------------------------------------------------------
-    def add_observer(self, callback: Observer) -> None:
-        """Call ``callback(what)`` after every change."""
-        self._observers.append(callback)
-
-    def remove_observer(self, callback: Observer) -> None:
-        """Stop calling ``callback``."""
-        if callback in self._observers:
-            self._observers.remove(callback)
-
-    def _notify(self, *what: str) -> None:
-        for w in what:
-            for cb in list(self._observers):
-                cb(w)
 
     # -- read access ---------------------------------------------------------------------------------------------
     @property

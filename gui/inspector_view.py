@@ -1,15 +1,17 @@
 """Fit inspector: the ASM fit over a photo, coloured by quality; replay of the search; fit vs manual; correction.
 
 Open a photo: the face detection box, then the fit (each point coloured by its profile quality, green good → red
-poor). The replay slider steps through ``FitResult.history`` level by level, iteration by iteration. Where a manual
-labelling lies beside the photo (``NAME.pts``), the view shows fit vs manual: error vectors, per-point error and the
-NME. Drag any point to correct it: on release the rest is re-fitted with every dragged point pinned (off the GUI
-thread). "Accept" writes the shape beside the photo as its labelling (atomically).
+poor). The replay slider steps through the history of every fit since the last fresh start (the first fit's levels
+and iterations, then each pinned refit's). Where a manual labelling lies beside the photo (``NAME.pts``), the view
+shows fit vs manual: error vectors, per-point error and the NME. Drag any point to correct it: on release the rest
+is re-fitted with every dragged point pinned (off the GUI thread). "Accept" writes the shape beside the photo as its
+labelling (atomically), and the comparison then uses it.
+
+The view observes a :class:`~gui.fit_session.FitSession` (the state) and changes it only through its methods.
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -21,11 +23,12 @@ from PySide6.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QMes
                                QSlider, QVBoxLayout, QWidget)
 
 from engine.errors import MienError
+from gui.fit_session import FitEvent, FitSession, FitStart
 from gui.hit_test import pick_point
-from gui.preview import Overlay, PhotoView, PreviewWorker, face_rect, lay_out_with_panel, qimage_from_array
+from gui.layout import lay_out_with_panel
+from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
+from gui.worker import PreviewWorker
 
-VIEW_NAME = "Inspector"
-EXPLORER_VIEW_NAME = "Shape model"
 GOOD, POOR = QColor(40, 220, 90), QColor(240, 50, 40)
 PINNED = QColor(255, 255, 255)
 MANUAL = QColor(60, 200, 255)
@@ -40,6 +43,7 @@ class FitRequest:
     image: np.ndarray
     init: Any  # None (detect), a FaceDetection, a box or an initial shape
     pinned: Mapping[int, tuple[float, float]] | None
+    start: FitStart = FitStart.REFIT  # a fresh start replaces the session's fits; a refit adds to them
 
 
 def _box(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float, float, float]:
@@ -75,28 +79,20 @@ def error_colours(errors: np.ndarray, normaliser: float) -> list[QColor]:
 
 
 class InspectorView(QWidget):
-    """Inspect, replay and correct an ASM fit on one photo."""
+    """Inspect, replay and correct an ASM fit on one photo, over a :class:`FitSession`."""
 
     fitShown = Signal(object)  # the FitResult just shown
     synthesiseRequested = Signal(object, object, str)  # image, shape, photo name: "Synthesise with this fit"
 
-    def __init__(self, parent: QWidget | None = None, *, asm: Any = None) -> None:
+    def __init__(self, parent: QWidget | None = None, *, asm: Any = None, session: FitSession | None = None) -> None:
         super().__init__(parent)
         self._asm = asm
-        self.photo: Path | None = None
-        self.image: np.ndarray | None = None
-        self.fit = None  # engine.asm.FitResult of the last (re)fit
-        self.shape: np.ndarray | None = None  # shape shown / to accept (fit, possibly dragged)
-        self.pinned: dict[int, tuple[float, float]] = {}
-        #: ``(photo, shape) -> note | None``: takes an accepted fit when the photo is a cell of the open dataset
+        self.session = session if session is not None else FitSession()
+        #: ``(photo, shape) -> (note, labelling) | None``: takes an accepted fit when the photo is a cell of the open
+        #: dataset (the main window's), returning what to say and the cell's labelling now
         self.dataset_sink = None
-        self.manual: np.ndarray | None = None
-        self.comparison = None  # engine.fit_compare.FitComparison
-        self.detection = None
         self._drag: int | None = None
         self._box_start: tuple[float, float] | None = None  # dragging a face box (when nothing is fitted)
-        self._shown_seq = 0
-        self._restart_seq = 0  # fits requested before this one (another photo or box) are stale
         self.worker = PreviewWorker(self._run_fit, self, name="asm-fit")
         self.worker.frameReady.connect(self._on_fit)
         self.worker.failed.connect(self._on_failed)
@@ -142,7 +138,7 @@ class InspectorView(QWidget):
         row0.addWidget(self.open_button)
         row0.addWidget(self.box_button)
         side.addLayout(row0)
-        side.addWidget(QLabel("Replay the search (level · iteration):", self))
+        side.addWidget(QLabel("Replay the search (fit · level · iteration):", self))
         side.addWidget(self.replay)
         side.addWidget(self.replay_label)
         side.addWidget(self.manual_box)
@@ -167,16 +163,91 @@ class InspectorView(QWidget):
         self.unpin_button.clicked.connect(self.unpin_all)
         self.accept_button.clicked.connect(self._accept_clicked)
         self.synth_button.clicked.connect(self.synthesise)
-        self.replay.valueChanged.connect(self._redraw)
+        self.replay.valueChanged.connect(self._replay_moved)
         self.manual_box.toggled.connect(self._redraw)
         self.error_colour_box.toggled.connect(self._redraw)
         self.box_box.toggled.connect(self._redraw)
         self.zoom_box.toggled.connect(self._zoom)
+        self.session.add_observer(self._on_session)
         self._set_enabled(False)
 
     def _set_enabled(self, on: bool) -> None:
         for w in (self.refit_button, self.unpin_button, self.accept_button, self.synth_button, self.replay):
             w.setEnabled(on)
+
+    # -- the session (the state this view shows) ----------------------------------------------------------------
+    @property
+    def photo(self) -> Path | None:
+        """The photo's path."""
+        return self.session.photo
+
+    @property
+    def image(self) -> np.ndarray | None:
+        """The photo."""
+        return self.session.image
+
+    @property
+    def fit(self):
+        """The latest fit (engine FitResult) or None."""
+        return self.session.fit
+
+    @property
+    def shape(self) -> np.ndarray | None:
+        """The shape shown / to accept: the latest fit with the user's corrections."""
+        return self.session.shape
+
+    @property
+    def pinned(self) -> dict[int, tuple[float, float]]:
+        """The points pinned by the user's corrections."""
+        return self.session.pinned
+
+    @property
+    def manual(self) -> np.ndarray | None:
+        """The manual labelling compared with."""
+        return self.session.manual
+
+    @property
+    def comparison(self):
+        """Fit (or replayed step) vs the manual labelling (engine FitComparison) or None."""
+        return self.session.comparison
+
+    @property
+    def detection(self):
+        """The face box the fits start from."""
+        return self.session.detection
+
+    def _on_session(self, event: FitEvent) -> None:
+        if event is FitEvent.PHOTO:
+            self._enable_manual()
+            self.canvas.message = ""
+            self.canvas.set_image(qimage_from_array(self.session.image))
+            self._set_enabled(False)
+            self._sync_replay()
+            self._zoom()
+        elif event is FitEvent.FIT:
+            self._sync_replay()
+            self._set_enabled(self.session.fit is not None)
+        elif event is FitEvent.MANUAL:
+            self._enable_manual()
+        elif event is FitEvent.REPLAY:
+            self._sync_replay()
+        elif event in (FitEvent.COMPARISON, FitEvent.PINS, FitEvent.DETECTION):
+            self._redraw()
+
+    def _enable_manual(self) -> None:
+        has_manual = self.session.manual is not None
+        self.manual_box.setEnabled(has_manual)
+        self.error_colour_box.setEnabled(has_manual)
+
+    def _sync_replay(self) -> None:
+        n, k = self.session.n_steps, self.session.replay
+        self.replay.blockSignals(True)
+        self.replay.setRange(0, n)
+        self.replay.setValue(n if k is None else k)
+        self.replay.blockSignals(False)
+
+    def _replay_moved(self, value: int) -> None:
+        self.session.set_replay(None if value >= self.session.n_steps else value)
 
     @property
     def asm(self):
@@ -185,16 +256,18 @@ class InspectorView(QWidget):
             from engine.asm import load_default_asm
 
             self._asm = load_default_asm()
+            self.session.scheme = self.scheme
         return self._asm
 
     def set_asm(self, asm) -> None:
         """Use ``asm`` from now on (e.g. one trained from the dataset); an open photo is fitted again with it."""
         self._asm = asm
+        self.session.scheme = self.scheme
         if self.image is None or self.detection is None:
             return
-        self.fit, self.shape, self.pinned = None, None, {}
-        self._redraw()
-        self._restart_seq = self.request_fit(self.detection, None)
+        self.worker.restart()
+        self.session.restart()
+        self.request_fit(self.detection, None, start=FitStart.DETECTOR)
 
     @property
     def scheme(self):
@@ -210,49 +283,43 @@ class InspectorView(QWidget):
         from engine.imageio import read_image
         from engine.shapes_io import load_shape
 
-        self._restart_seq = self.worker.latest + 1  # whatever is in flight belongs to the previous photo
-        self.photo = Path(photo)
-        self.image = read_image(self.photo) if image is None else image
-        self.fit, self.shape, self.comparison, self.pinned = None, None, None, {}
-        self.manual = None
-        manual_path = self.photo.with_suffix(".pts")
+        photo = Path(photo)
+        image = read_image(photo) if image is None else image
+        scheme = self.scheme
+        self.session.scheme = scheme
+        manual = None
+        manual_path = photo.with_suffix(".pts")
         if manual_path.exists():
             try:
-                self.manual, _ = load_shape(manual_path, self.scheme)
+                manual, _ = load_shape(manual_path, scheme)
             except MienError as exc:
                 self.status.setText(f"manual labelling ignored: {exc}")
-        self.manual_box.setEnabled(self.manual is not None)
-        self.error_colour_box.setEnabled(self.manual is not None)
-        self.detection = detect_face(self.image)
-        self.canvas.message = ""
-        self.canvas.set_image(qimage_from_array(self.image))
-        self._zoom()
-        self._redraw()
-        if self.detection is None:
+        self.worker.restart()  # whatever is in flight belongs to the previous photo
+        detection = detect_face(image)
+        self.session.open(photo, image, manual=manual, manual_origin=manual_path.name, detection=detection)
+        if detection is None:
             self.status.setText("No face found by the detector: drag a box around the face to fit.")
             self.canvas.message = "drag a box around the face"
             self.canvas.update()
             return
-        self._restart_seq = self.request_fit(self.detection, None)
+        self.request_fit(detection, None, start=FitStart.DETECTOR)
 
     def fit_in_box(self, box: tuple[float, float, float, float]) -> int:
         """Fit starting from a face box ``(x, y, w, h)`` (when the detector found none, or to start over)."""
         from engine.detect import FaceDetection
 
-        self.detection = FaceDetection(tuple(float(v) for v in box))
-        self.pinned = {}
-        self.fit, self.shape = None, None
+        self.worker.restart()
         self.canvas.message = ""
-        self._redraw()
-        self._restart_seq = self.request_fit(np.array(box, dtype=float), None)
-        return self._restart_seq
+        self.session.restart(FaceDetection(tuple(float(v) for v in box)))
+        return self.request_fit(np.array(box, dtype=float), None, start=FitStart.BOX)
 
-    def request_fit(self, init: Any, pinned: Mapping[int, tuple[float, float]] | None) -> int:
+    def request_fit(self, init: Any, pinned: Mapping[int, tuple[float, float]] | None, *,
+                    start: FitStart = FitStart.REFIT) -> int:
         """Start an ASM fit off the GUI thread (latest request wins); returns its sequence number."""
         self.status.setText("fitting…")
         if isinstance(init, (np.ndarray, list, tuple)):
             init = np.array(init, dtype=float)  # a snapshot: the GUI keeps editing its own copy
-        return self.worker.submit(FitRequest(self.image, init, dict(pinned) if pinned else None))
+        return self.worker.submit(FitRequest(self.image, init, dict(pinned) if pinned else None, start))
 
     def _run_fit(self, req: FitRequest):
         """Worker thread: the ASM fit and how long it took."""
@@ -272,99 +339,86 @@ class InspectorView(QWidget):
             self.wait_for_fit()
 
     def _on_fit(self, seq: int, req: FitRequest, payload) -> None:
-        if seq < self._shown_seq or seq < self._restart_seq:
-            return
-        self._shown_seq = seq
         result, ms = payload
         first = self.fit is None
-        self.fit = result
-        self.shape = np.array(result.shape, dtype=float)
-        if result.detection is not None:
-            self.detection = result.detection
-        self.replay.blockSignals(True)
-        self.replay.setRange(0, len(result.history))
-        self.replay.setValue(len(result.history))
-        self.replay.blockSignals(False)
-        self._set_enabled(True)
         pins = f", {len(req.pinned)} pinned" if req.pinned else ""
         self.status.setText(f"fit in {ms} ms{pins}")
+        self.session.add_fit(result, req.start, req.pinned)
         if first:  # zoom onto the first fit only: corrections must not move the view under the mouse
             self._zoom()
-        self._redraw()
         self.fitShown.emit(result)
 
     def _on_failed(self, seq: int, req: FitRequest, message: str) -> None:
-        if seq < self._restart_seq:
-            return
-        self._shown_seq = max(self._shown_seq, seq)
         self.status.setText(f"fit failed: {message}")
 
-    def _compare(self, shape: np.ndarray | None, what: str) -> None:
-        from engine.fit_compare import compare_fit
-
-        self.comparison = None
-        if self.manual is None or shape is None:
-            self.info.setText("No manual labelling beside this photo." if shape is not None else "")
-            return
-        try:
-            self.comparison = c = compare_fit(shape, self.manual, self.scheme)
-        except MienError as exc:
-            self.info.setText(f"cannot compare with the manual labelling: {exc}")
-            return
+    def _info_text(self) -> str:
+        s, c = self.session, self.session.comparison
+        if c is None:
+            return s.comparison_note
+        step = s.replay_step()
+        what = "Fit" if step is None else "This step"
+        against = "manual labelling" if s.manual_origin.endswith(".pts") or not s.manual_origin else s.manual_origin
         worst = int(np.nanargmax(c.errors))
-        self.info.setText(f"<b>{what} vs manual labelling</b><br>NME {100 * c.nme:.2f}% (of the outer-eye-corner<br>"
-                          f"distance, {c.normaliser:.0f} px)<br>mean error {c.mean_error:.1f} px<br>worst point: "
-                          f"{self.scheme.names[worst]} ({c.errors[worst]:.1f} px)")
+        return (f"<b>{what} vs {against}</b><br>NME {100 * c.nme:.2f}% (of the outer-eye-corner<br>"
+                f"distance, {c.normaliser:.0f} px)<br>mean error {c.mean_error:.1f} px<br>worst point: "
+                f"{s.scheme.names[worst]} ({c.errors[worst]:.1f} px)")
 
     # -- replay and drawing ----------------------------------------------------------------------------------
     def replay_step(self):
-        """The history step the replay slider shows, or None at the final fit."""
-        if self.fit is None or self.replay.value() >= len(self.fit.history):
-            return None
-        return self.fit.history[self.replay.value()]
+        """The replay step shown (a :class:`~gui.fit_session.ReplayStep`), or None at the final fit."""
+        return self.session.replay_step()
 
     def shown_shape(self) -> np.ndarray | None:
         """The shape drawn now: a history step while replaying, else the (corrected) fit."""
-        step = self.replay_step()
-        return np.asarray(step.shape) if step is not None else self.shape
+        return self.session.shown_shape()
+
+    def _replay_text(self) -> str:
+        s = self.session
+        step = s.replay_step()
+        n_fits = len(s.fits)
+        if step is None:
+            if s.fit is None:
+                return ""
+            refits = f", {n_fits - 1} refit{'s' if n_fits > 2 else ''}" if n_fits > 1 else ""
+            return f"final fit ({s.n_steps} steps{refits})"
+        rec = step.record
+        which = "fit" if step.fit_index == 0 else f"refit {step.fit_index} ({len(rec.pinned)} pinned)"
+        return (f"{which} · level {step.step.level} · iteration {step.step.iteration} · {step.step.n_moved} points "
+                f"moved  ({s.replay + 1}/{s.n_steps})")
 
     def _redraw(self) -> None:
-        c = self.canvas
-        box = self.detection.box if (self.detection is not None and self.box_box.isChecked()) else None
+        c, s = self.canvas, self.session
+        box = s.detection.box if (s.detection is not None and self.box_box.isChecked()) else None
         c.set_overlay("detection", Overlay(box=box) if box is not None else None)
-        shape = self.shown_shape()
+        self.replay_label.setText(self._replay_text())
+        self.info.setText(self._info_text())
+        shape = s.shown_shape()
         if shape is None:
             for name in ("manual", "fit", "pinned"):
                 c.set_overlay(name, None)
-            self.replay_label.setText("")
             return
-        step = self.replay_step()
-        self._compare(shape, "Fit" if step is None else "This step")
+        step = s.replay_step()
         if step is not None:
-            self.replay_label.setText(f"level {step.level} · iteration {step.iteration} · "
-                                      f"{step.n_moved} points moved  ({self.replay.value() + 1}/"
-                                      f"{len(self.fit.history)})")
             fit = Overlay(points=shape, colour=QColor(255, 200, 40), radius=3.0, polylines=self._contours(shape),
                           line_colour=CONTOUR)
         else:
-            self.replay_label.setText(f"final fit ({len(self.fit.history)} steps)" if self.fit is not None else "")
-            by_error = self.comparison is not None and self.error_colour_box.isChecked()
+            by_error = s.comparison is not None and self.error_colour_box.isChecked()
             self.legend.setText(LEGEND_ERROR if by_error else LEGEND_QUALITY)
             if by_error:
-                colours = error_colours(self.comparison.errors, self.comparison.normaliser)
+                colours = error_colours(s.comparison.errors, s.comparison.normaliser)
             else:
-                colours = quality_colours(self.fit.quality) if self.fit is not None else None
+                colours = quality_colours(s.fit.quality) if s.fit is not None else None
             fit = Overlay(points=shape, colours=colours, radius=3.5, polylines=self._contours(shape),
                           line_colour=CONTOUR)
         manual = None
-        if self.manual is not None and self.manual_box.isChecked():
-            present = ~np.isnan(self.manual).any(axis=1)
-            vectors = [np.array([shape[i], self.manual[i]]) for i in np.flatnonzero(present)]
-            manual = Overlay(points=self.manual[present], colour=MANUAL, radius=2.0, polylines=vectors,
+        if s.manual is not None and self.manual_box.isChecked():
+            present = ~np.isnan(s.manual).any(axis=1)
+            vectors = [np.array([shape[i], s.manual[i]]) for i in np.flatnonzero(present)]
+            manual = Overlay(points=s.manual[present], colour=MANUAL, radius=2.0, polylines=vectors,
                              line_colour=ERROR_VECTOR, line_width=1.0)
         c.set_overlay("manual", manual)
         c.set_overlay("fit", fit)
-        pins = np.array([shape[i] for i in self.pinned]) if self.pinned and step is None else None
+        pins = np.array([shape[i] for i in s.pinned]) if s.pinned and step is None else None
         c.set_overlay("pinned", Overlay(points=pins, colour=QColor(255, 255, 255, 90), radius=7.0)
                       if pins is not None else None)
 
@@ -383,7 +437,7 @@ class InspectorView(QWidget):
 
     def _contours(self, shape: np.ndarray) -> list[np.ndarray]:
         out = []
-        for ct in self.scheme.contours:
+        for ct in self.session.scheme.contours:
             idx = list(ct.indices) + ([ct.indices[0]] if ct.closed and len(ct.indices) > 2 else [])
             if len(idx) > 1:
                 out.append(shape[idx])
@@ -408,8 +462,7 @@ class InspectorView(QWidget):
             return
         if self._drag is None:
             return
-        self.shape[self._drag] = (x, y)
-        self._redraw()
+        self.session.move_point(self._drag, (x, y))
 
     def _release(self, x: float, y: float) -> None:
         if self._box_start is not None:
@@ -427,26 +480,26 @@ class InspectorView(QWidget):
 
     def move_point(self, index: int, x: float, y: float) -> int:
         """Pin point ``index`` at (x, y) and re-fit the rest around every pinned point (off the GUI thread)."""
-        self.shape[index] = (x, y)
-        self.pinned[int(index)] = (float(x), float(y))
-        self._redraw()
+        self.session.pin(index, (x, y))
         return self.request_fit(self.shape, self.pinned)
 
     def unpin_all(self) -> None:
         """Forget the corrections' pins (the shape stays as it is)."""
-        self.pinned = {}
-        self._redraw()
+        self.session.unpin_all()
 
     def accept(self, path: str | Path | None = None, *, confirm: bool = True) -> Path:
-        """Write the shown shape as the photo's labelling (``NAME.pts`` beside it unless ``path``), atomically."""
+        """Write the shown shape as the photo's labelling (``NAME.pts`` beside it unless ``path``), atomically;
+        the comparison then uses it."""
         from engine.shapes_io import write_landmarks
 
         if self.shape is None:
             raise MienError("nothing to accept: no fit yet")
         if path is None and self.dataset_sink is not None:
-            note = self.dataset_sink(self.photo, self.shape.copy())
-            if note is not None:  # a dataset cell: through its document (undo, autosave, nothing overwritten)
+            taken = self.dataset_sink(self.photo, self.shape.copy())
+            if taken is not None:  # a dataset cell: through its document (undo, autosave, nothing overwritten)
+                note, labelling = taken
                 self.status.setText(note)
+                self.session.set_manual(labelling, "the cell's labelling (accepted)")
                 return self.photo.with_suffix(".pts")
         target = Path(path) if path is not None else self.photo.with_suffix(".pts")
         if confirm and target.exists():
@@ -456,6 +509,8 @@ class InspectorView(QWidget):
                 return target
         write_landmarks(target, self.shape, self.scheme)
         self.status.setText(f"wrote {target}")
+        if target == self.photo.with_suffix(".pts"):
+            self.session.set_manual(self.shape.copy(), f"{target.name} (accepted)")
         return target
 
     def _accept_clicked(self) -> None:
@@ -478,94 +533,10 @@ class InspectorView(QWidget):
             except MienError as exc:
                 QMessageBox.warning(self, "Open photo", str(exc))
 
-    def closeEvent(self, event) -> None:  # noqa: N802 (Qt override)
+    def shutdown(self) -> None:
+        """Stop the background fits (the window is closing)."""
         self.worker.close()
+
+    def closeEvent(self, event) -> None:  # noqa: N802 (Qt override)
+        self.shutdown()
         super().closeEvent(event)
-
-
-# -- `mien gui` plugin: --inspect PHOTO ------------------------------------------------------------------------------
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """``mien gui`` options of the fit inspector."""
-    g = p.add_argument_group("fit inspector")
-    g.add_argument("--inspect", type=Path, metavar="PHOTO", help="open PHOTO in the fit inspector and fit it")
-    g.add_argument("--replay", type=int, metavar="STEP", help="with --inspect: show history step STEP of the fit")
-    g.add_argument("--asm", type=Path, metavar="FILE",
-                   help="active shape model to use (default: the bundled resources/models/asm-face78.npz)")
-    g.add_argument("--box", type=_box_arg, metavar="X,Y,W,H",
-                   help="with --inspect: start the fit from this face box instead of the detector's")
-
-
-def _box_arg(text: str) -> tuple[float, float, float, float]:
-    try:
-        x, y, w, h = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--box {text!r} is not X,Y,W,H (pixels), e.g. 330,180,120,140") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"--box {text!r}: width and height must be positive")
-    return x, y, w, h
-
-
-def install(window, args: argparse.Namespace) -> InspectorView:
-    """Add the inspector and the shape-model explorer to ``window``; act on ``--inspect``."""
-    from gui.shape_explorer_view import ShapeExplorerView
-
-    asm = None
-    if getattr(args, "asm", None):
-        from engine.asm import ActiveShapeModel
-
-        asm = ActiveShapeModel.load(args.asm)
-    view = InspectorView(window, asm=asm)
-    window.add_view(VIEW_NAME, view)
-    explorer = ShapeExplorerView(parent=window)
-    explorer.set_model_loader(lambda: (view.asm.pdm, view.scheme,
-                                       "The ASM's point distribution model: each slider moves one mode over ±3σ."))
-    window.add_view(EXPLORER_VIEW_NAME, explorer)
-    view.dataset_sink = lambda photo, shape: _accept_into_dataset(window, photo, shape)
-    if asm is None:  # no --asm: follow the models the main window trains or loads with a dataset
-
-        def use_models(models: dict) -> None:
-            if "asm" in models and models["asm"] is not view._asm:
-                view.set_asm(models["asm"])
-                explorer.set_model(view.asm.pdm, view.scheme,
-                                   title="The dataset's ASM (trained here): each slider moves one mode over ±3σ.")
-
-        window.models_changed.connect(use_models)
-        use_models(window.models)  # a dataset opened before this view was added
-    if getattr(args, "inspect", None):
-        view.open_photo(args.inspect)
-        if args.box is not None:
-            view.fit_in_box(args.box)
-        view.wait_for_fit()
-        if args.replay is not None and view.fit is not None:
-            view.replay.setValue(args.replay)
-        window.show_view(VIEW_NAME)
-    return view
-
-
-def _accept_into_dataset(window, photo: Path, shape: np.ndarray) -> str | None:
-    """Put an accepted fit into the open dataset's cell showing ``photo`` (None if it is not one): its open points
-    are filled and confirmed as undoable edits, the points already placed are kept. Writing the ``.pts`` behind
-    the workspace's back was lost at the cell's next autosave."""
-    from engine.constants import EXPRESSIONS
-    from gui.document import OPEN
-
-    ws = window.workspace
-    if ws is None:
-        return None
-    photo = Path(photo).resolve()
-    cell = next(((p, e) for p in ws.people() for e in EXPRESSIONS
-                 if (ip := ws.image_path(p, e)) is not None and ip.resolve() == photo), None)
-    if cell is None:
-        return None
-    back = window.current_view_name()
-    if not window.open_image(*cell):
-        return None
-    doc = window.labelling.doc
-    open_points = [i for i, st in enumerate(doc.states) if st in OPEN]
-    doc.suggest(shape, "inspector fit")
-    doc.accept(open_points)
-    window.show_view(back)
-    kept = doc.n_points - len(open_points)
-    return (f"accepted into {cell[0]}/{cell[1]}: {len(open_points)} points from the fit"
-            + (f", {kept} placed by hand kept" if kept else "") + " (Ctrl+Z undoes)")

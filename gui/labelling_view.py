@@ -21,7 +21,7 @@ from gui.actions import ACTIONS, build_actions
 from gui.canvas_view import LabelCanvasView, qimage_from_bgr
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import nudge_delta
-from gui.preview import PreviewWorker
+from gui.worker import PreviewWorker
 from gui.template_panel import TemplatePanel, template_shape
 
 #: Buttons of the side panel (action names), two per row.
@@ -38,15 +38,13 @@ LEGEND = " &nbsp; ".join(
 
 @dataclass(frozen=True, eq=False)
 class AutoFitRequest:
-    """One auto-fit job for the worker thread: the model, the photo, the start and the pinned points, and the
-    document it is for (a result for another document than the one shown is dropped)."""
+    """One auto-fit job for the worker thread: the model, the photo, the start and the pinned points."""
 
     asm: Any
     image: np.ndarray
     init: np.ndarray | None
     pinned: dict[int, tuple[float, float]] | None
     options: dict
-    doc: LandmarkDocument
 
 
 class LabellingView(QWidget):
@@ -114,10 +112,9 @@ class LabellingView(QWidget):
         self.doc: LandmarkDocument | None = None
         self.image: np.ndarray | None = None
         self.key: tuple[str, str] | None = None
-        # Auto-fit runs off the GUI thread (the fit takes 0.2 s and more on big photos); _fit_seq is the request
-        # whose result the view waits for (None: none, or the photo changed since).
+        # Auto-fit runs off the GUI thread (the fit takes 0.2 s and more on big photos); the worker drops the
+        # result of a fit started on another photo (restart() when the photo changes).
         self._fit_worker: PreviewWorker | None = None  # started on the first auto-fit
-        self._fit_seq: int | None = None
         self._update_progress()
 
     # -- content -------------------------------------------------------------------------------------------------
@@ -125,7 +122,8 @@ class LabellingView(QWidget):
         """Show a cell's document on its photo (8-bit BGR array); None clears the view."""
         if self.doc is not None:
             self.doc.remove_observer(self._on_change)
-        if self._fit_seq is not None and doc is not self.doc:
+        if self.fitting and doc is not self.doc:
+            self._fit_worker.restart()
             self._end_fit()
             self.message.emit("Auto-fit dropped: the photo changed.")
         self.key, self.doc, self.image = key, doc, image
@@ -166,7 +164,7 @@ class LabellingView(QWidget):
             if doc.count(st):
                 parts.append(f"{doc.count(st)} {st.value}")
         parts.append("place mode" if doc.mode == Mode.PLACE else "edit mode")
-        if self._fit_seq is not None:
+        if self.fitting:
             parts.append("auto-fitting…")
         self.progress.setText(" · ".join(parts))
 
@@ -232,7 +230,7 @@ class LabellingView(QWidget):
         step when the fit is done (:meth:`wait_for_auto_fit`); returns the request's number, None if not started."""
         if (doc := self._need_doc()) is None or self.image is None:
             return None
-        if self._fit_seq is not None:
+        if self.fitting:
             self.message.emit("Auto-fit is already running.")
             return None
         try:
@@ -248,12 +246,12 @@ class LabellingView(QWidget):
         init = None if mean is None else initial_shape(mean, np.array(doc.points), placed)
         # A start aligned from a few points is rough: run the whole search from it, not just the last stage.
         options = {} if init is None else {"refine_only": False}
-        self._fit_seq = self.fit_worker.submit(AutoFitRequest(asm, self.image, init, pinned or None, options, doc))
+        seq = self.fit_worker.submit(AutoFitRequest(asm, self.image, init, pinned or None, options))
         self.actions_by_name["auto_fit"].setEnabled(False)
         self.setCursor(Qt.CursorShape.BusyCursor)  # busy, yet the window takes clicks, pans and zooms meanwhile
         self._update_progress()
         self.message.emit("Auto-fit: fitting…")
-        return self._fit_seq
+        return seq
 
     @property
     def fit_worker(self) -> PreviewWorker:
@@ -276,31 +274,30 @@ class LabellingView(QWidget):
     @property
     def fitting(self) -> bool:
         """Whether an auto-fit for the shown photo is running."""
-        return self._fit_seq is not None
+        return self._fit_worker is not None and self._fit_worker.busy
 
     def _end_fit(self) -> None:
-        self._fit_seq = None
         self.actions_by_name["auto_fit"].setEnabled(True)
         self.unsetCursor()
         self._update_progress()
 
     def _on_fit(self, seq: int, req: AutoFitRequest, result) -> None:
-        if seq != self._fit_seq or req.doc is not self.doc:  # the user switched photo meanwhile
-            return
         self._end_fit()
         self.doc.suggest(np.asarray(result.shape), "auto-fit")
         self.canvas.fit_to_points()  # on a whole photo the 78 suggestions were a tiny, unreadable cluster
         self.message.emit("Auto-fit placed the open points as suggestions: correct them, then Enter accepts.")
 
     def _on_fit_failed(self, seq: int, req: AutoFitRequest, text: str) -> None:
-        if seq != self._fit_seq:
-            return
         self._end_fit()
         self.message.emit(f"Auto-fit: {text}")
 
-    def closeEvent(self, event) -> None:  # noqa: N802 (Qt override)
+    def shutdown(self) -> None:
+        """Stop the background auto-fit (the window is closing)."""
         if self._fit_worker is not None:
             self._fit_worker.close()
+
+    def closeEvent(self, event) -> None:  # noqa: N802 (Qt override)
+        self.shutdown()
         super().closeEvent(event)
 
     def select_all(self) -> None:

@@ -1,7 +1,10 @@
-"""The main window: a tab per view (Dataset browser, Label canvas; more views plug in with :meth:`MainWindow.add_view`).
+"""The main window: a tab per view (Dataset, Label, Inspector, Shape model, Synthesis; more with :meth:`add_view`).
 
 It owns the open :class:`~gui.workspace.Workspace`, the QUndoStack (undo/redo across image switches), autosave
-(every edit is journalled at once and saved a moment later; nothing asks "save?") and the trained models.
+(every edit is journalled at once and saved a moment later; nothing asks "save?") and the models, and it wires the
+views to each other through their typed attributes (``window.inspector``, ``window.synthesis`` …): the inspector
+hands fits to the synthesis view and accepted fits to the dataset, every view follows the models the dataset
+trains or loads unless the command line fixed them.
 """
 
 from __future__ import annotations
@@ -19,8 +22,11 @@ from engine.imageio import read_image, to_bgr8
 from gui.actions import ACTIONS, build_actions, menus
 from gui.browser_view import DatasetBrowserView
 from gui.dialogs import AddPhotoDialog
-from gui.document import Diff
+from gui.document import OPEN, Diff
+from gui.inspector_view import InspectorView
 from gui.labelling_view import LabellingView
+from gui.shape_explorer_view import ShapeExplorerView
+from gui.synthesis_view import SynthesisView
 from gui.training import TrainDialog, TrainingWorker, model_paths
 from gui.undo import DiffCommand
 from gui.workspace import Workspace
@@ -38,6 +44,8 @@ class MainWindow(QMainWindow):
 
     models_changed = Signal(dict)
 
+    DATASET, LABEL, INSPECTOR, EXPLORER, SYNTHESIS = "Dataset", "Label", "Inspector", "Shape model", "Synthesis"
+
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.setWindowTitle("Mien")
@@ -47,6 +55,7 @@ class MainWindow(QMainWindow):
         self._views: dict[str, QWidget] = {}
         self.workspace: Workspace | None = None
         self.models: dict[str, object] = {}  # "asm", "expression": models trained here, used at once
+        self.fixed_models: dict[str, object] = {}  # models given on the command line: they win over the dataset's
         self.quiet = False  # True: errors go to the status bar only, never a message box (tests, scripting)
         self.undo_stack = QUndoStack(self)
         self._autosave = QTimer(self)
@@ -60,8 +69,15 @@ class MainWindow(QMainWindow):
         self.browser.image_dropped.connect(lambda p, e, f: self.add_image(p, e, Path(f)))
         self.labelling = LabellingView(self, asm_provider=self.asm)
         self.labelling.message.connect(self.say)
-        self.add_view("Dataset", self.browser)
-        self.add_view("Label", self.labelling)
+        self.inspector = InspectorView(self)
+        self.explorer = ShapeExplorerView(parent=self)
+        self.synthesis = SynthesisView(self)
+        self.add_view(self.DATASET, self.browser)
+        self.add_view(self.LABEL, self.labelling)
+        self.add_view(self.INSPECTOR, self.inspector)
+        self.add_view(self.EXPLORER, self.explorer)
+        self.add_view(self.SYNTHESIS, self.synthesis)
+        self._wire_views()
 
         self.actions_by_name = build_actions({"window": self, "label": self.labelling},
                                              tuple(s for s in ACTIONS if s.scope == "window"))
@@ -142,7 +158,7 @@ class MainWindow(QMainWindow):
         self.saved_label.setText("All changes saved")
         if ws.recovered:
             self.say(f"Restored unsaved edits of {len(ws.recovered)} image(s) from the recovery journal.", 15000)
-        self.show_view("Dataset")
+        self.show_view(self.DATASET)
         return ws
 
     def _load_trained_models(self) -> None:
@@ -286,7 +302,7 @@ class MainWindow(QMainWindow):
         doc.recorder = lambda diff, k=key: self._record(k, diff)
         self.labelling.set_cell(key, doc, image)
         self.browser.select_cell(person, expression)
-        self.show_view("Label")
+        self.show_view(self.LABEL)
         return True
 
     def _read(self, path: Path):
@@ -359,9 +375,80 @@ class MainWindow(QMainWindow):
         """Redo the last undone edit."""
         self.undo_stack.redo()
 
+    # -- wiring between the views ---------------------------------------------------------------------------------
+    def _wire_views(self) -> None:
+        self.inspector.dataset_sink = self.accept_fit_into_dataset
+        self.inspector.synthesiseRequested.connect(self._synthesise_fit)
+        self.synthesis.asm_provider = self.asm  # photos without landmarks are fitted with the dataset's ASM
+        self.explorer.set_model_loader(lambda: (self.inspector.asm.pdm, self.inspector.scheme,
+                                                "The ASM's point distribution model: each slider moves one mode "
+                                                "over ±3σ."))
+        self.models_changed.connect(self._follow_models)
+
+    def _synthesise_fit(self, image, shape, name: str) -> None:
+        """The inspector's "Synthesise with this fit": the photo and its corrected shape in the synthesis view."""
+        try:
+            self.synthesis.set_subject(image, shape, name=name)
+        except MienError as exc:
+            self.synthesis.status.setText(f"cannot synthesise on this fit: {exc}")
+        self.show_view(self.SYNTHESIS)
+
+    def use_fixed_models(self, **models) -> None:
+        """Use these models (``asm=…``, ``expression=…``) in every view, whatever the dataset trains or loads."""
+        self.fixed_models.update(models)
+        if "asm" in models:
+            self.inspector.set_asm(models["asm"])
+        if "expression" in models:
+            self.synthesis.set_model(models["expression"])
+
+    def _follow_models(self, models: dict) -> None:
+        """The dataset's models (loaded or trained here) replace the bundled ones, unless fixed."""
+        asm = models.get("asm")
+        if asm is not None and "asm" not in self.fixed_models and asm is not self.inspector._asm:
+            self.inspector.set_asm(asm)
+            self.explorer.set_model(asm.pdm, self.inspector.scheme,
+                                    title="The dataset's ASM (trained here): each slider moves one mode over ±3σ.")
+        model = models.get("expression")
+        if model is not None and "expression" not in self.fixed_models and model is not self.synthesis.state.model:
+            try:
+                self.synthesis.set_model(model)
+            except MienError as exc:
+                self.synthesis.status.setText(f"the dataset's expression model does not fit this photo: {exc}")
+
+    def accept_fit_into_dataset(self, photo: Path, shape) -> tuple[str, object] | None:
+        """Put an accepted fit into the open dataset's cell showing ``photo`` (None if it is not one): its open
+        points are filled and confirmed as undoable edits, the points already placed are kept. Returns what to say
+        and the cell's labelling now. Writing the ``.pts`` behind the workspace's back was lost at the cell's next
+        autosave."""
+        import numpy as np
+
+        ws = self.workspace
+        if ws is None:
+            return None
+        photo = Path(photo).resolve()
+        cell = next(((p, e) for p in ws.people() for e in EXPRESSIONS
+                     if (ip := ws.image_path(p, e)) is not None and ip.resolve() == photo), None)
+        if cell is None:
+            return None
+        back = self.current_view_name()
+        if not self.open_image(*cell):
+            return None
+        doc = self.labelling.doc
+        open_points = [i for i, st in enumerate(doc.states) if st in OPEN]
+        doc.suggest(shape, "inspector fit")
+        doc.accept(open_points)
+        self.show_view(back)
+        kept = doc.n_points - len(open_points)
+        note = (f"accepted into {cell[0]}/{cell[1]}: {len(open_points)} points from the fit"
+                + (f", {kept} placed by hand kept" if kept else "") + " (Ctrl+Z undoes)")
+        return note, np.array(doc.points)
+
     # -- models --------------------------------------------------------------------------------------------------
     def asm(self):
-        """The ASM for auto-fit: trained here, else the bundled default; raises MienError when there is none."""
+        """The ASM for auto-fit: given on the command line, else trained here, else the bundled default; raises
+        MienError when there is none."""
+        if "asm" in self.fixed_models:
+            return self.fixed_models["asm"]
         if "asm" in self.models:
             return self.models["asm"]
         try:
@@ -396,6 +483,8 @@ class MainWindow(QMainWindow):
 
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt)
         self.flush()
+        for view in (self.labelling, self.inspector, self.synthesis):
+            view.shutdown()  # their background threads stop
         dlg = getattr(self, "_training", None)
         if dlg is not None and dlg.thread_.isRunning():
             dlg.worker.cancel()

@@ -12,7 +12,7 @@ from engine.constants import PDM_CLAMP_SIGMAS
 from engine.errors import MienError
 from engine.pdm import PointDistributionModel
 from engine.scheme import LandmarkScheme
-from gui.preview import lay_out_with_panel
+from gui.layout import lay_out_with_panel
 
 #: Slider ticks per standard deviation (the slider runs over ±PDM_CLAMP_SIGMAS σ).
 TICKS_PER_SIGMA = 10

@@ -1,13 +1,15 @@
-"""Live synthesis view: strength sliders per base expression, master strength, source, mode, kernel; preview follows.
+"""Live synthesis view: a strength slider per base expression of the model, master strength, source, mode, kernel.
 
-Every control change submits the current :class:`~gui.preview.PreviewParams` to a :class:`~gui.preview.PreviewWorker`
-(warp off the GUI thread, latest request wins); frames come back on the GUI thread and are painted by a
-:class:`~gui.preview.PhotoView`. Hold Space (or the "Before" button) to see the original photo.
+The view observes a :class:`~gui.synthesis_state.SynthesisState` (subject, controls, applied result) and changes it
+only through its methods: a slider move sets a strength in the state, the state says its controls changed, the view
+submits them to a :class:`~gui.worker.PreviewWorker` (warp off the GUI thread, latest request wins) and the frame
+that comes back is applied to the state, which the view then paints (:class:`~gui.photo_view.PhotoView`). When the
+warp holds the movement back (a blend that would fold), the view says how much of the asked movement it shows and
+can draw the asked landmarks beside the applied ones. Hold Space (or the "Before" button) to see the original photo.
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -17,17 +19,20 @@ from PySide6.QtGui import QColor
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, QGridLayout, QGroupBox,
                                QHBoxLayout, QLabel, QMessageBox, QPushButton, QSlider, QVBoxLayout, QWidget)
 
-from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL, SYNTHESIS_MODES
+from engine.constants import MAX_STRENGTH, NEUTRAL, SYNTHESIS_MODES
 from engine.errors import MienError
-from gui.preview import (Overlay, PhotoView, PreviewFrame, PreviewParams, PreviewWorker, SynthesisPreview, face_rect,
-                         lay_out_with_panel, qimage_from_array)
+from gui.layout import lay_out_with_panel
+from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
+from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
+from gui.synthesis_state import SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
+from gui.worker import PreviewWorker
 
-VIEW_NAME = "Synthesis"
 #: Slider ticks per unit of strength (sliders are integers).
 TICKS = 100
 GRID_LINES = 12  # deformation grid: lines across the face box each way
 GRID_SAMPLES = 40  # points per grid line
-
+APPLIED = QColor(255, 210, 60)  # landmarks the frame shows
+ASKED = QColor(255, 255, 255, 150)  # landmarks the model asked for, where the frame shows less
 
 
 def _kernel_names() -> tuple[str, ...]:
@@ -36,25 +41,27 @@ def _kernel_names() -> tuple[str, ...]:
     return tuple(KERNELS)
 
 
+def _render(request: SynthesisRequest) -> PreviewFrame:
+    """Worker thread: one preview frame."""
+    return request.render()
+
+
 class SynthesisView(QWidget):
-    """The photo with its live preview and the synthesis controls."""
+    """The photo with its live preview and the synthesis controls, over a :class:`SynthesisState`."""
 
     frameShown = Signal(object)  # the PreviewFrame just painted
 
-    def __init__(self, parent: QWidget | None = None, *, model: Any = None) -> None:
+    def __init__(self, parent: QWidget | None = None, *, model: Any = None,
+                 state: SynthesisState | None = None) -> None:
         super().__init__(parent)
-        self._model = model
+        self.state = state if state is not None else SynthesisState(model, preview_factory=SynthesisPreview)
         self.asm_provider = None  # () -> ASM for photos without landmarks (the main window's); None: the bundled one
-        self.preview: SynthesisPreview | None = None
-        self.worker: PreviewWorker | None = None
-        self.frame: PreviewFrame | None = None
-        self.image: np.ndarray | None = None
-        self.shape: np.ndarray | None = None
+        self.worker = PreviewWorker(_render, self, name="synthesis-preview")
+        self.worker.frameReady.connect(self._on_frame)
+        self.worker.failed.connect(self._on_failed)
         self._original = None  # QImage of the photo
         self._grid_warper = None  # ((id(image), kernel), engine Warper) for the deformation-grid overlay
-        self._subject_name = ""  # file name of the photo shown
         self._before = False
-        self._shown_seq = 0
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
 
         self.canvas = PhotoView(self)
@@ -65,7 +72,7 @@ class SynthesisView(QWidget):
         self.open_button = QPushButton("Open photo…", self)
         self.open_button.setToolTip("a photo; its landmarks from NAME.pts beside it, else an ASM fit")
         self.source_box = QComboBox(self)
-        self.source_box.addItems(list(EXPRESSIONS))
+        self.source_box.addItems(list(source_expressions(self.state.model)))
         self.source_box.setToolTip("the expression the photo shows")
         self.mode_box = QComboBox(self)
         self.mode_box.addItems(list(SYNTHESIS_MODES))
@@ -80,23 +87,26 @@ class SynthesisView(QWidget):
 
         self.sliders: dict[str, QSlider] = {}
         self._value_labels: dict[str, QLabel] = {}
-        grid = QGridLayout()
-        for row, name in enumerate(BASE_EXPRESSIONS):
-            self.sliders[name] = self._slider(grid, row, name, 0)
-        self.master = self._slider(grid, len(BASE_EXPRESSIONS), "master", TICKS)
+        self._slider_grid = QGridLayout()
+        self._name_labels: dict[str, QLabel] = {}
+        self.master = self._slider("master")
         self.master.setToolTip("multiplies every strength (capped at the maximum strength)")
-        strengths = QGroupBox("Strengths (0 neutral · 0.5 moderate · 1 extreme · 1.5)", self)
-        strengths.setLayout(grid)
+        self.master.valueChanged.connect(lambda v: self.state.update(master=v / TICKS))
+        self._build_sliders()
+        self.strengths_box = QGroupBox("Strengths (0 neutral · 0.5 moderate · 1 extreme · 1.5)", self)
+        self.strengths_box.setLayout(self._slider_grid)
 
         self.zoom_box = QCheckBox("Zoom to face", self)
         self.zoom_box.setChecked(True)
         self.landmarks_box = QCheckBox("Landmarks", self)
+        self.landmarks_box.setToolTip("the landmarks the frame shows; where it shows less than asked, the asked "
+                                      "ones as white rings")
         self.grid_box = QCheckBox("Deformation grid", self)
         self.before_button = QPushButton("Before (hold Space)", self)
         self.reset_button = QPushButton("Reset strengths", self)
-        self.foldover_label = QLabel("", self)
-        self.foldover_label.setWordWrap(True)
-        self.foldover_label.setStyleSheet("color: #b00020; font-weight: bold;")
+        self.applied_label = QLabel("", self)
+        self.applied_label.setWordWrap(True)
+        self.applied_label.setStyleSheet("color: #b00020; font-weight: bold;")
         self.status = QLabel("", self)
         self.status.setStyleSheet("color: #555;")
         self.status.setWordWrap(True)
@@ -115,20 +125,21 @@ class SynthesisView(QWidget):
         side = QVBoxLayout()
         side.addWidget(self.open_button)
         side.addLayout(form)
-        side.addWidget(strengths)
+        side.addWidget(self.strengths_box)
         side.addLayout(overlays)
         buttons = QHBoxLayout()
         buttons.addWidget(self.before_button)
         buttons.addWidget(self.reset_button)
         side.addLayout(buttons)
-        side.addWidget(self.foldover_label)
+        side.addWidget(self.applied_label)
         side.addStretch(1)
         side.addLayout(exports)
         side.addWidget(self.status)
         lay_out_with_panel(self, self.canvas, side, width=380)
 
-        for box in (self.source_box, self.mode_box, self.kernel_box):
-            box.currentIndexChanged.connect(self.request_preview)
+        self.source_box.currentTextChanged.connect(lambda t: self.state.update(source=t))
+        self.mode_box.currentTextChanged.connect(lambda t: self.state.update(mode=t))
+        self.kernel_box.currentTextChanged.connect(lambda t: self.state.update(kernel=t))
         self.zoom_box.toggled.connect(self._update_zoom)
         self.landmarks_box.toggled.connect(self._update_overlays)
         self.grid_box.toggled.connect(self._update_overlays)
@@ -139,6 +150,8 @@ class SynthesisView(QWidget):
         self.export_image_button.clicked.connect(self._export_image_dialog)
         self.export_landmarks_button.clicked.connect(self._export_landmarks_dialog)
         self.export_animation_button.clicked.connect(self._export_animation_dialog)
+        self.state.add_observer(self._on_state)
+        self._sync_controls()
         self._set_enabled(False)
         for w in self.findChildren(QWidget):  # Space means "before" wherever the focus is (not "press this button")
             w.installEventFilter(self)
@@ -150,23 +163,54 @@ class SynthesisView(QWidget):
             return True
         return super().eventFilter(obj, event)
 
-    def _slider(self, grid: QGridLayout, row: int, name: str, value: int) -> QSlider:
+    # -- the sliders (one per base expression the model offers) -----------------------------------------------
+    def _slider(self, name: str) -> QSlider:
         s = QSlider(Qt.Orientation.Horizontal, self)
+        s.setObjectName(f"strength-{name}")
         s.setRange(0, int(MAX_STRENGTH * TICKS))
         s.setSingleStep(5)
         s.setPageStep(TICKS // 4)
         s.setTickInterval(TICKS // 2)
         s.setTickPosition(QSlider.TickPosition.TicksBelow)
-        s.setValue(value)
-        label = QLabel(f"{value / TICKS:.2f}", self)
+        self._value_labels[name] = label = QLabel("", self)
         label.setMinimumWidth(36)
-        s.valueChanged.connect(lambda v, lab=label: lab.setText(f"{v / TICKS:.2f}"))
-        s.valueChanged.connect(self.request_preview)
-        grid.addWidget(QLabel(name, self), row, 0)
-        grid.addWidget(s, row, 1)
-        grid.addWidget(label, row, 2)
-        self._value_labels[name] = label
+        self._name_labels[name] = QLabel(name, self)
         return s
+
+    def _build_sliders(self) -> None:
+        """One row per expression on offer (rebuilt when the model changes), the master strength last."""
+        for name in list(self.sliders):
+            for w in (self.sliders.pop(name), self._value_labels.pop(name), self._name_labels.pop(name)):
+                self._slider_grid.removeWidget(w)
+                w.deleteLater()
+        for row, name in enumerate(self.state.expressions):
+            s = self.sliders[name] = self._slider(name)
+            s.valueChanged.connect(lambda v, n=name: self.state.set_strengths({n: v / TICKS}))
+            s.installEventFilter(self)
+            self._slider_grid.addWidget(self._name_labels[name], row, 0)
+            self._slider_grid.addWidget(s, row, 1)
+            self._slider_grid.addWidget(self._value_labels[name], row, 2)
+        row = len(self.state.expressions)
+        for col, w in enumerate((self._name_labels["master"], self.master, self._value_labels["master"])):
+            self._slider_grid.addWidget(w, row, col)
+
+    def _sync_controls(self) -> None:
+        """Show the state's controls (signals blocked: the widgets follow the state, they do not edit it here)."""
+        p = self.state.params
+        for name, s in self.sliders.items():
+            value = float(p.strengths.get(name, 0.0))
+            s.blockSignals(True)
+            s.setValue(int(round(value * TICKS)))
+            s.blockSignals(False)
+            self._value_labels[name].setText(f"{value:.2f}")
+        self.master.blockSignals(True)
+        self.master.setValue(int(round(p.master * TICKS)))
+        self.master.blockSignals(False)
+        self._value_labels["master"].setText(f"{p.master:.2f}")
+        for box, text in ((self.source_box, p.source), (self.mode_box, p.mode), (self.kernel_box, p.kernel)):
+            box.blockSignals(True)
+            box.setCurrentText(text)
+            box.blockSignals(False)
 
     def _set_enabled(self, on: bool) -> None:
         for w in (*self.sliders.values(), self.master, self.source_box, self.mode_box, self.kernel_box,
@@ -174,33 +218,59 @@ class SynthesisView(QWidget):
                   self.export_animation_button):
             w.setEnabled(on)
 
-    # -- subject ----------------------------------------------------------------------------------------------
-    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str = NEUTRAL, name: str = "") -> None:
-        """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source``."""
-        preview = SynthesisPreview(image, shape, self._model)
-        preview.session(PreviewParams(source=source, mode=self.mode_box.currentText(),
-                                      kernel=self.kernel_box.currentText()))  # validates now, not on the worker
-        if self.worker is not None:
-            self.worker.close()
-        # A new worker numbers its frames from 1 again: keeping the old count dropped every frame of a second
-        # photo until its count caught up (the view went on showing the unwarped photo while sliders moved).
-        self._shown_seq = 0
-        self.preview, self.image, self.shape = preview, image, preview.shape
-        self.worker = PreviewWorker(preview.render, self, name="synthesis-preview")
-        self.worker.frameReady.connect(self._on_frame)
-        self.worker.failed.connect(self._on_failed)
-        self._original = qimage_from_array(image)
-        self._subject_name = name
-        self.frame = None
+    # -- the state's events ---------------------------------------------------------------------------------
+    def _on_state(self, event: SynthesisEvent) -> None:
+        if event is SynthesisEvent.EXPRESSIONS:
+            self._build_sliders()
+            self._set_enabled(self.state.subject is not None)
+            self._sync_controls()
+        elif event is SynthesisEvent.SUBJECT:
+            self._show_subject()
+        elif event is SynthesisEvent.PARAMS:
+            self._sync_controls()
+            self.request_preview()
+        elif event is SynthesisEvent.RESULT:
+            self._show_frame(self.state.frame)
+        elif event is SynthesisEvent.FAILED:
+            self.status.setText(f"preview failed: {self.state.error}")
+
+    def _show_subject(self) -> None:
+        self.worker.restart()  # whatever is in flight belongs to the previous photo (or model)
+        self._original = qimage_from_array(self.image)
         self._grid_warper = None
         self.canvas.message = ""
         self.canvas.set_image(self._original)
+        self.applied_label.setText("")
         self._update_zoom()
-        self.source_box.blockSignals(True)
-        self.source_box.setCurrentText(source)
-        self.source_box.blockSignals(False)
+        self._update_overlays()
+        self._sync_controls()
         self._set_enabled(True)
         self.request_preview()
+
+    # -- subject (delegated to the state) -------------------------------------------------------------------
+    @property
+    def preview(self) -> SynthesisPreview | None:
+        """The engine of the open photo (None without one)."""
+        return self.state.preview
+
+    @property
+    def frame(self) -> PreviewFrame | None:
+        """The applied frame: what the canvas shows when Before is not held."""
+        return self.state.frame
+
+    @property
+    def image(self) -> np.ndarray | None:
+        """The photo."""
+        return None if self.state.subject is None else self.state.subject.image
+
+    @property
+    def shape(self) -> np.ndarray | None:
+        """The photo's landmarks."""
+        return None if self.state.subject is None else self.state.subject.shape
+
+    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str = NEUTRAL, name: str = "") -> None:
+        """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source``."""
+        self.state.set_subject(image, shape, source=source, name=name)
 
     def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = NEUTRAL) -> None:
         """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit."""
@@ -223,51 +293,37 @@ class SynthesisView(QWidget):
 
     def set_model(self, model: Any) -> None:
         """Synthesise with expression ``model`` from now on (e.g. one trained from the dataset); an open photo
-        is shown again with it."""
-        previous, self._model = self._model, model
-        if self.image is not None:
-            try:
-                self.set_subject(self.image, self.shape, source=self.source_box.currentText(),
-                                 name=self._subject_name)
-            except MienError:
-                self._model = previous  # keep synthesising with the model that works on this photo
-                raise
+        is shown again with it (MienError, and the model in use kept, if it cannot synthesise on it)."""
+        self.state.set_model(model)
 
     def _scheme_name(self) -> str:
-        if self._model is not None:
-            return self._model.scheme
+        if self.state.model is not None:
+            return self.state.model.scheme
         from engine.constants import DEFAULT_SCHEME
 
         return DEFAULT_SCHEME
 
-    # -- controls ---------------------------------------------------------------------------------------------
-    def params(self) -> PreviewParams:
+    # -- controls (delegated to the state) ------------------------------------------------------------------
+    def params(self) -> SynthesisParams:
         """The controls' current state."""
-        return PreviewParams({n: s.value() / TICKS for n, s in self.sliders.items()}, self.master.value() / TICKS,
-                             self.source_box.currentText(), self.mode_box.currentText(), self.kernel_box.currentText())
+        return self.state.params
 
     def set_strengths(self, strengths: Mapping[str, float], master: float | None = None) -> None:
-        """Move the sliders (as a user would; one preview request per moved slider, coalesced by the worker)."""
-        for name, s in strengths.items():
-            if name not in self.sliders:
-                raise MienError(f"unknown expression {name!r}; expected one of: {', '.join(BASE_EXPRESSIONS)}")
-            self.sliders[name].setValue(int(round(float(s) * TICKS)))
-        if master is not None:
-            self.master.setValue(int(round(float(master) * TICKS)))
+        """Set strengths (and the master strength); the sliders follow."""
+        self.state.set_strengths(strengths, master)
 
     def reset_strengths(self) -> None:
         """All expression sliders to 0, master to 1."""
-        self.set_strengths({n: 0.0 for n in self.sliders}, master=1.0)
+        self.state.reset_strengths()
 
     def request_preview(self) -> None:
         """Ask the worker for a frame of the current controls (returns at once)."""
-        if self.worker is not None:
-            self.worker.submit(self.params())
+        if self.state.preview is not None:
+            self.worker.submit(SynthesisRequest(self.state.preview, self.state.params))
 
-    def wait_for_preview(self, timeout_ms: int = 10000) -> PreviewFrame | None:
+    def wait_for_preview(self, timeout_ms: int = 30000) -> PreviewFrame | None:
         """Process events until the frame for the latest request is shown (tests, screenshots)."""
-        if self.worker is not None:
-            self.worker.wait_delivered(timeout_ms)
+        self.worker.wait_delivered(timeout_ms)
         return self.frame
 
     def prepare_screenshot(self) -> None:
@@ -275,33 +331,35 @@ class SynthesisView(QWidget):
         self.wait_for_preview()
 
     # -- frames -----------------------------------------------------------------------------------------------
-    def _on_frame(self, seq: int, params: PreviewParams, frame: PreviewFrame) -> None:
-        if seq < self._shown_seq or self.sender() not in (None, self.worker):  # late frame of a previous photo
-            return
-        self._shown_seq = seq
-        self.frame = frame
+    def _on_frame(self, seq: int, request: SynthesisRequest, frame: PreviewFrame) -> None:
+        self.state.apply(frame)
+
+    def _on_failed(self, seq: int, request: SynthesisRequest, message: str) -> None:
+        self.state.fail(message)
+
+    def _show_frame(self, frame: PreviewFrame) -> None:
         if not self._before:
             self.canvas.set_image(frame.qimage)
-        w = frame.result.warp
-        # Say when the face shown is not the blend asked for: the warp damps a folding target towards the source.
-        damped = f"shown damped to {100 * w.damping:.0f}% of its movement" if w.damping < 1 else ""
-        if frame.foldover:
-            self.foldover_label.setText(f"⚠ This blend folds the warp over ({100 * w.foldover_fraction:.1f}% of the "
-                                        f"face, min Jacobian {w.min_jacobian:.2f})" + (f"; {damped}" if damped else "")
-                                        + ". Lower the strengths or try another kernel.")
-        elif damped:
-            self.foldover_label.setText(f"⚠ {damped[0].upper()}{damped[1:]} to keep the warp from folding.")
-        else:
-            self.foldover_label.setText("")
+        self.applied_label.setText(self.applied_text())
         self.status.setText(f"preview {1000 * frame.seconds:.1f} ms")
         self._update_overlays()
         self.frameShown.emit(frame)
 
-    def _on_failed(self, seq: int, params: PreviewParams, message: str) -> None:
-        if self.sender() not in (None, self.worker):
-            return
-        self._shown_seq = max(self._shown_seq, seq)
-        self.status.setText(f"preview failed: {message}")
+    def applied_text(self) -> str:
+        """What the frame shows when it is not what was asked (empty when it is)."""
+        frame, move = self.state.frame, self.state.movement()
+        if frame is None or move is None:
+            return ""
+        w = frame.result.warp
+        lines = []
+        if frame.foldover:
+            lines.append(f"⚠ This blend folds the warp over ({100 * w.foldover_fraction:.1f}% of the face, min "
+                         f"Jacobian {w.min_jacobian:.2f}). Lower the strengths or try another kernel.")
+        if move.differs:
+            lines.append(f"Shown damped to {100 * move.fraction:.0f}% of the asked movement: the largest landmark "
+                         f"move is {move.applied_px:.1f} px of {move.asked_px:.1f} px asked (more strength may "
+                         "show less).")
+        return "\n".join(lines)
 
     def set_before(self, on: bool) -> None:
         """Show the original photo (True) or the synthesised preview (False)."""
@@ -332,8 +390,17 @@ class SynthesisView(QWidget):
             return
         before = self._before or self.frame is None
         shown = self.shape if before else self._applied_target()
-        self.canvas.set_overlay("landmarks", Overlay(points=shown, radius=2.5, colour=QColor(255, 210, 60))
-                                if self.landmarks_box.isChecked() else None)
+        landmarks = asked = None
+        if self.landmarks_box.isChecked():
+            landmarks = Overlay(points=shown, radius=2.5, colour=APPLIED)
+            move = None if before else self.state.movement()
+            if move is not None and move.differs:  # where the frame shows less: the asked points, joined to it
+                req = np.asarray(self.frame.result.requested_shape)
+                asked = Overlay(points=req, radius=2.0, colour=QColor(0, 0, 0, 0),
+                                polylines=[np.array([a, b]) for a, b in zip(shown, req)], line_colour=ASKED,
+                                line_width=1.0)
+        self.canvas.set_overlay("asked", asked)
+        self.canvas.set_overlay("landmarks", landmarks)
         grid = None
         if self.grid_box.isChecked() and self.frame is not None:
             grid = Overlay(polylines=self._grid_lines(None if before else self._applied_target()),
@@ -347,7 +414,7 @@ class SynthesisView(QWidget):
         self.canvas.set_focus_rect(face_rect(self.shape, self.image.shape))
 
     def _applied_target(self) -> np.ndarray:
-        """The target the shown frame's warp really applied (damped towards the source if it would fold)."""
+        """The target the shown frame's warp really applied (what the photo shows)."""
         return self.frame.result.target_shape
 
     def _grid_lines(self, target: np.ndarray | None) -> list[np.ndarray]:
@@ -365,7 +432,7 @@ class SynthesisView(QWidget):
             return lines
         # The engine's forward map source → target (the warp's own anchors, kernel scale and frame): rebuilding it
         # here with one face ring instead of the warp's rings drew the grid up to 3 px off on a 12 px smile.
-        kernel = self.params().kernel
+        kernel = self.frame.params.kernel
         if self._grid_warper is None or self._grid_warper[0] != (id(self.image), kernel):
             from engine.warp import Warper
 
@@ -413,7 +480,8 @@ class SynthesisView(QWidget):
 
     def default_export_name(self, suffix: str) -> str:
         """A file name saying what is exported, e.g. ``astronaut-happy0.80-surprise0.40.png``."""
-        stem = Path(self._subject_name).stem or "face"
+        subject = self.state.subject
+        stem = Path(subject.name if subject is not None else "").stem or "face"
         blend = "-".join(f"{n}{s:.2f}" for n, s in self.params().targets().items() if s > 0) or "unchanged"
         return f"{stem}-{blend}{suffix}"
 
@@ -439,87 +507,10 @@ class SynthesisView(QWidget):
     def _export_animation_dialog(self) -> None:
         self._export_dialog("Export animation", "Animation (*.gif *.mp4)", self.export_animation, ".gif")
 
+    def shutdown(self) -> None:
+        """Stop the background previews (the window is closing)."""
+        self.worker.close()
+
     def closeEvent(self, event) -> None:  # noqa: N802
-        if self.worker is not None:
-            self.worker.close()
+        self.shutdown()
         super().closeEvent(event)
-
-
-# -- `mien gui` plugin: --synth PHOTO --expression happy=0.8 [--landmarks FILE] -------------------------------------
-
-def _blend(text: str) -> dict[str, float]:
-    out = {}
-    for part in text.split(","):
-        name, sep, value = part.strip().partition("=")
-        try:
-            strength = float(value) if sep else 1.0
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"--expression {text!r}: {value!r} is not a number") from None
-        if name not in BASE_EXPRESSIONS:
-            raise argparse.ArgumentTypeError(
-                f"--expression {text!r}: unknown {name!r}; expected one of: {', '.join(BASE_EXPRESSIONS)}")
-        if not 0 <= strength <= MAX_STRENGTH:
-            raise argparse.ArgumentTypeError(f"--expression {text!r}: strength outside 0 … {MAX_STRENGTH}")
-        out[name] = strength
-    return out
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """``mien gui`` options of the synthesis view."""
-    g = p.add_argument_group("synthesis view")
-    g.add_argument("--synth", type=Path, metavar="PHOTO", help="open PHOTO in the synthesis view")
-    g.add_argument("--landmarks", type=Path, metavar="FILE",
-                   help="landmarks of the --synth photo (default: PHOTO.pts beside it, else an ASM fit)")
-    g.add_argument("--expression", type=_blend, action="append", metavar="NAME=S[,NAME=S…]",
-                   help="strengths to set, e.g. happy=0.8 or happy=0.6,surprise=0.4 (repeatable)")
-    g.add_argument("--source", default=NEUTRAL, choices=EXPRESSIONS, metavar="EXPR",
-                   help="expression the --synth photo shows (default neutral)")
-    g.add_argument("--before", action="store_true", help="with --screenshot: show the original (before) photo")
-    g.add_argument("--overlay", choices=("landmarks", "grid", "both"), help="overlays to switch on")
-    g.add_argument("--expression-model", type=Path, metavar="FILE",
-                   help="expression model to use (default: the bundled resources/models/expressions-face78.npz)")
-
-
-def install(window, args: argparse.Namespace) -> SynthesisView:
-    """Add the synthesis view to ``window`` and act on ``--synth``/``--expression``."""
-    model = None
-    if getattr(args, "expression_model", None):
-        from engine.expression import ExpressionModel
-
-        model = ExpressionModel.load(args.expression_model)
-    view = SynthesisView(window, model=model)
-    window.add_view(VIEW_NAME, view)
-    view.asm_provider = window.asm  # photos without landmarks are fitted with the dataset's ASM, if trained
-    if model is None:  # no --expression-model: follow the models the main window trains or loads with a dataset
-
-        def use_models(models: dict) -> None:
-            if "expression" in models and models["expression"] is not view._model:
-                try:
-                    view.set_model(models["expression"])
-                except MienError as exc:
-                    view.status.setText(f"the dataset's expression model does not fit this photo: {exc}")
-
-        window.models_changed.connect(use_models)
-        use_models(window.models)  # a dataset opened before this view was added
-    if "Inspector" in window.view_names():  # the fit inspector hands its fits over
-        def from_inspector(image, shape, name):
-            try:
-                view.set_subject(image, shape, name=name)
-            except MienError as exc:
-                view.status.setText(f"cannot synthesise on this fit: {exc}")
-            window.show_view(VIEW_NAME)
-
-        window.view("Inspector").synthesiseRequested.connect(from_inspector)
-    if getattr(args, "synth", None):
-        view.open_photo(args.synth, args.landmarks, source=args.source)
-        for blend in args.expression or []:
-            view.set_strengths(blend)
-        if args.overlay in ("landmarks", "both"):
-            view.landmarks_box.setChecked(True)
-        if args.overlay in ("grid", "both"):
-            view.grid_box.setChecked(True)
-        view.wait_for_preview()
-        if args.before:
-            view.set_before(True)
-        window.show_view(VIEW_NAME)
-    return view

@@ -68,3 +68,19 @@ def test_demo_dataset_shows_every_cell_state(qtbot, tmp_path):
     assert ws.status("new-person", "neutral").state == CellState.NO_IMAGE
     with pytest.raises(Exception, match="not empty"):
         cli.build_window(parse(str(tmp_path / "demo"), "--demo"))
+
+
+def test_models_named_on_the_command_line_win_over_the_datasets(qtbot, tmp_path):
+    from engine.asm import ActiveShapeModel, default_model_path
+
+    w = cli.build_window(parse(str(tmp_path / "ds"), "--asm", str(default_model_path())))
+    qtbot.addWidget(w)
+    fixed = w.inspector.asm
+    assert w.asm() is fixed  # auto-fit uses it too
+    trained = ActiveShapeModel.load(default_model_path())
+    w.models_changed.emit({"asm": trained})  # as if Train models had just finished
+    assert w.inspector.asm is fixed and w.asm() is fixed
+    w2 = cli.build_window(parse(str(tmp_path / "ds2")))
+    qtbot.addWidget(w2)
+    w2.models_changed.emit({"asm": trained})
+    assert w2.inspector.asm is trained and w2.explorer.pdm is trained.pdm

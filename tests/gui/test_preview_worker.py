@@ -9,7 +9,9 @@ import pytest
 
 from engine.constants import BASE_EXPRESSIONS
 
-from gui.preview import LatestWins, PreviewParams, PreviewWorker, qimage_from_array
+from gui.photo_view import qimage_from_array
+from gui.synthesis_state import SynthesisParams
+from gui.worker import LatestWins, PreviewWorker
 
 
 def test_requests_arriving_while_busy_are_coalesced_to_the_latest():
@@ -108,10 +110,10 @@ def test_qimage_wraps_the_pixels_in_bgr_order():
 
 def test_params_blend_targets_scaled_by_master_and_capped():
     zero = dict.fromkeys(BASE_EXPRESSIONS, 0.0)
-    p = PreviewParams({"happy": 0.8, "sad": 0.0, "surprise": 1.2}, master=1.5)
+    p = SynthesisParams({**zero, "happy": 0.8, "surprise": 1.2}, master=1.5)
     assert p.targets() == pytest.approx({**zero, "happy": 1.2, "surprise": 1.5})
     assert p.scaled(0.5).targets() == pytest.approx({**zero, "happy": 0.6, "surprise": 0.9})
-    assert PreviewParams({"happy": 1.0}, master=0.0).targets() == zero
+    assert SynthesisParams({"happy": 1.0}, master=0.0).targets() == {"happy": 0.0}  # only the model's expressions
 
 
 def test_deleting_the_worker_mid_render_stops_the_thread_quietly(qtbot, monkeypatch):
@@ -134,3 +136,44 @@ def test_deleting_the_worker_mid_render_stops_the_thread_quietly(qtbot, monkeypa
     gate.set()
     core._thread.join(5)
     assert not core._thread.is_alive() and crashes == []
+
+
+def test_restart_drops_every_result_in_flight_and_later_ones_arrive(qtbot):
+    gate, started = threading.Event(), threading.Event()
+
+    def render(x):
+        if x == "slow":
+            started.set()
+            gate.wait(5)
+        return x
+
+    w = PreviewWorker(render)
+    got = []
+    w.frameReady.connect(lambda seq, req, res: got.append(res))
+    try:
+        w.submit("slow")
+        assert started.wait(5)
+        w.submit("old")  # waiting behind the slow one
+        w.restart()  # another photo: neither result may be delivered
+        assert not w.busy
+        gate.set()
+        assert w.wait_delivered(5000)
+        assert got == [] and w.n_stale == 2  # both were rendered, neither delivered
+        with qtbot.waitSignal(w.frameReady, timeout=5000):
+            w.submit("new")
+        assert got == ["new"] and not w.busy
+    finally:
+        gate.set()
+        w.close()
+
+
+def test_a_result_older_than_one_delivered_is_dropped(qtbot):
+    w = PreviewWorker(lambda x: x)
+    got = []
+    w.frameReady.connect(lambda seq, req, res: got.append(seq))
+    try:
+        w._deliver(2, "b", "b", True)  # results reach the GUI thread out of order (a queued signal of an old job)
+        w._deliver(1, "a", "a", True)
+        assert got == [2] and w.n_stale == 1
+    finally:
+        w.close()

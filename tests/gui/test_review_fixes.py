@@ -141,10 +141,7 @@ def test_an_empty_dataset_says_how_to_begin(qtbot, tmp_path):
 
 
 def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
-    import argparse
-
     from engine.asm import ActiveShapeModel, default_model_path
-    from gui import inspector_view
     from gui.main_window import MainWindow
     from gui.training import model_paths
 
@@ -157,10 +154,8 @@ def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
     trained.parent.mkdir()
     shutil.copyfile(default_model_path(), trained)  # a dataset with a model trained earlier
     w.open_dataset(root)
-    args = argparse.Namespace(asm=None, inspect=None, box=None, replay=None)
-    view = inspector_view.install(w, args)
-    explorer = w.view(inspector_view.EXPLORER_VIEW_NAME)
-    assert view.asm is w.models["asm"]  # loaded with the dataset, before the view existed
+    view, explorer = w.inspector, w.explorer
+    assert view.asm is w.models["asm"]  # loaded with the dataset
     view.open_photo(ASTRONAUT)
     assert view.wait_for_fit() is not None
     retrained = ActiveShapeModel.load(trained)  # as if Train models had just finished
@@ -190,11 +185,8 @@ def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
 
 
 def test_synthesis_follows_the_dataset_models(qtbot, tmp_path):
-    import argparse
-
     from engine.asm import load_default_asm
     from engine.expression import ExpressionModel, default_model_path
-    from gui import synthesis_view
     from gui.main_window import MainWindow
 
     class CountingASM:
@@ -212,7 +204,7 @@ def test_synthesis_follows_the_dataset_models(qtbot, tmp_path):
     qtbot.addWidget(w)
     w.open_dataset(tmp_path / "ds", create=True)
     w.models["asm"] = spy = CountingASM()  # as if trained here
-    view = synthesis_view.install(w, argparse.Namespace(expression_model=None, synth=None))
+    view = w.synthesis
     view.open_photo(ASTRONAUT)  # no landmarks beside it: fitted with the dataset's ASM, not the bundled one
     assert spy.n_fits == 1
     view.set_strengths({"happy": 0.8})
@@ -243,11 +235,8 @@ def test_synthesis_previews_a_second_photo_at_once(qtbot):
 
 
 def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_points(qtbot, astronaut_window):
-    import argparse
-
     from PySide6.QtTest import QTest
 
-    from gui import inspector_view
     from gui.document import PointState
     from gui.main_window import MainWindow
 
@@ -258,7 +247,7 @@ def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_poi
         QTest.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
                          canvas.viewport_pos(xy))
     hand_pts = np.array(w.labelling.doc.points[:3])
-    view = inspector_view.install(w, argparse.Namespace(asm=None, inspect=None, box=None, replay=None))
+    view = w.inspector
     view.open_photo(w.workspace.image_path("astro", "neutral"))
     assert view.wait_for_fit() is not None
     w.show_view("Inspector")
@@ -329,11 +318,11 @@ def test_fold_warning_says_the_preview_is_damped(qtbot):
     v.set_strengths({"happy": 1.5, "surprise": 1.5})
     warp = v.wait_for_preview().result.warp
     assert warp.foldover and warp.damping < 1
-    text = v.foldover_label.text()
+    text = v.applied_label.text()
     assert "folds" in text and f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
     v.reset_strengths()
     v.wait_for_preview()
-    assert v.foldover_label.text() == ""
+    assert v.applied_label.text() == ""
 
 
 def test_export_buttons_propose_a_name_and_add_a_missing_extension(qtbot, tmp_path, monkeypatch):

@@ -13,7 +13,9 @@ from engine.imageio import read_image
 from engine.shapes_io import read_landmarks
 from engine.synthesis import SynthesisSession, synthesize
 from engine.warp import warp_image
-from gui.preview import PreviewFrame, PreviewParams, SynthesisPreview, qimage_from_array
+from gui.photo_view import qimage_from_array
+from gui.synthesis_preview import PreviewFrame, SynthesisPreview
+from gui.synthesis_state import SynthesisParams
 from gui.synthesis_view import TICKS, SynthesisView
 
 
@@ -55,7 +57,7 @@ def view(qtbot, expression_model, photo, shape):
     v.close()
 
 
-def engine_render(model, photo, shape, params: PreviewParams):
+def engine_render(model, photo, shape, params: SynthesisParams):
     session = SynthesisSession(photo, shape, model, source=params.source, mode=params.mode, kernel=params.kernel)
     return session.render(params.targets(), exact=False)
 
@@ -148,10 +150,10 @@ def test_foldover_warning_appears_when_the_warp_folds(view, photo, shape):
     from PySide6.QtWidgets import QApplication
 
     QApplication.processEvents()
-    assert "folds" in view.foldover_label.text()
+    assert "folds" in view.applied_label.text()
     view.sliders["happy"].setValue(20)
     view.wait_for_preview()
-    assert view.foldover_label.text() == ""
+    assert view.applied_label.text() == ""
 
 
 def test_export_image_landmarks_and_animation(view, expression_model, photo, shape, tmp_path):
@@ -200,7 +202,7 @@ def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo,
 
     with pytest.raises(ExportCancelled):
         export_animation(tmp_path / "a.gif", SynthesisPreview(photo, shape, expression_model),
-                         PreviewParams({"happy": 1.0}), n_frames=8, progress=progress)
+                         SynthesisParams({"happy": 1.0}), n_frames=8, progress=progress)
     assert calls == [1, 2] and list(tmp_path.iterdir()) == []
 
 
@@ -214,17 +216,17 @@ def test_bad_export_paths_are_clear_errors(view, tmp_path):
 
 
 def test_sessions_are_reused_and_the_least_recently_used_dropped(expression_model, photo, shape):
-    from gui.preview import MAX_SESSIONS
+    from gui.synthesis_preview import MAX_SESSIONS
 
     preview = SynthesisPreview(photo, shape, expression_model)
-    first = preview.session(PreviewParams())
-    assert preview.session(PreviewParams({"happy": 1.0})) is first  # strengths do not need a new session
+    first = preview.session(SynthesisParams())
+    assert preview.session(SynthesisParams({"happy": 1.0})) is first  # strengths do not need a new session
     kernels = ("gaussian", "wendland")
     sources = ("happy-moderate", "sad-extreme")
     for k in kernels:
         for src in sources:
-            preview.session(PreviewParams(source=src, kernel=k))
+            preview.session(SynthesisParams(source=src, kernel=k))
     assert len(preview._sessions) == MAX_SESSIONS
-    assert preview.session(PreviewParams()) is not first  # dropped, rebuilt
-    frame = preview.render(PreviewParams({"happy": 0.5}, source="sad-extreme", kernel="wendland"))
+    assert preview.session(SynthesisParams()) is not first  # dropped, rebuilt
+    frame = preview.render(SynthesisParams({"happy": 0.5}, source="sad-extreme", kernel="wendland"))
     assert frame.result.image.shape == photo.shape

@@ -1,0 +1,89 @@
+"""Synthesis previews: slider state in, paint-ready frames out (the exact path the GUI paints and
+``mien bench preview`` times).
+
+:class:`SynthesisPreview` keeps the engine sessions (:class:`engine.synthesis.SynthesisSession`, fast warp path) of
+one photo and shape and turns :class:`~gui.synthesis_state.SynthesisParams` into a :class:`PreviewFrame`: the engine
+result and its ``QImage``. It runs on a :class:`~gui.worker.PreviewWorker` thread; :class:`SynthesisRequest` is what
+the synthesis view submits (the preview travels with the request, so a frame always belongs to its own photo).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from PySide6.QtGui import QImage
+
+from gui.photo_view import qimage_from_array
+from gui.synthesis_state import SynthesisParams
+
+#: Engine sessions kept per photo (one per source/mode/kernel combination in use), least recently used dropped.
+MAX_SESSIONS = 4
+
+
+@dataclass(frozen=True)
+class PreviewFrame:
+    """One rendered preview: the controls it shows, the engine result, the paint-ready image and how long it took."""
+
+    params: SynthesisParams
+    result: Any  # engine.synthesis.SynthesisResult
+    qimage: QImage
+    seconds: float
+
+    @property
+    def foldover(self) -> bool:
+        """Whether the warp folds over somewhere (the preview is then unreliable there)."""
+        return bool(self.result.warp.foldover)
+
+
+class SynthesisPreview:
+    """Slider state → preview frame for one photo and shape; keeps the engine sessions of the last
+    :data:`MAX_SESSIONS` (source, mode, kernel) combinations used."""
+
+    def __init__(self, image: np.ndarray, shape: np.ndarray, model: Any = None) -> None:
+        from engine.expression import load_default_expression_model
+
+        self.image = image
+        self.shape = np.asarray(shape, dtype=float)
+        self.model = model if model is not None else load_default_expression_model()
+        self._sessions: OrderedDict[tuple[str, str, str], Any] = OrderedDict()  # most recently used last
+        self._lock = threading.Lock()
+
+    def session(self, params: SynthesisParams):
+        """The cached :class:`engine.synthesis.SynthesisSession` for these controls."""
+        from engine.synthesis import SynthesisSession
+
+        key = (params.source, params.mode, params.kernel)
+        with self._lock:
+            s = self._sessions.get(key)
+            if s is None:
+                s = SynthesisSession(self.image, self.shape, self.model, source=params.source, mode=params.mode,
+                                     kernel=params.kernel)
+                self._sessions[key] = s
+                while len(self._sessions) > MAX_SESSIONS:  # each holds a warp grid (tens of MB at 12 MP)
+                    self._sessions.popitem(last=False)
+            self._sessions.move_to_end(key)
+            return s
+
+    def render(self, params: SynthesisParams, *, exact: bool = False) -> PreviewFrame:
+        """Render the preview for ``params`` (fast warp path unless ``exact``), ready to paint."""
+        t0 = time.perf_counter()
+        result = self.session(params).render(params.targets(), exact=exact)
+        qimg = qimage_from_array(result.image)
+        return PreviewFrame(params, result, qimg, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True, eq=False)
+class SynthesisRequest:
+    """One preview to render off the GUI thread: the photo's preview engine and the controls."""
+
+    preview: SynthesisPreview
+    params: SynthesisParams
+
+    def render(self) -> PreviewFrame:
+        """Worker thread: the frame."""
+        return self.preview.render(self.params)

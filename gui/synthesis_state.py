@@ -1,0 +1,226 @@
+"""The synthesis view's state, without Qt: the subject (photo and shape), the controls and the applied result.
+
+:class:`SynthesisState` is to the synthesis view what :class:`~gui.document.LandmarkDocument` is to labelling:
+widgets change it through its methods and observe it through :class:`SynthesisEvent` s; they never hold state of
+their own. The controls are one frozen :class:`SynthesisParams` whose ``strengths`` map *the model's* base
+expressions to strengths (a model that offers fewer expressions offers fewer sliders). The applied result is the
+last rendered frame: what the photo on screen shows (``result.target_shape``), beside what was asked
+(``result.requested_shape``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL
+from engine.errors import MienError
+from gui.observable import Observable
+
+
+def offered_expressions(model: Any) -> tuple[str, ...]:
+    """The base expressions ``model`` synthesises (one strength slider each)."""
+    return tuple(getattr(model, "base_expressions", BASE_EXPRESSIONS)) if model is not None else BASE_EXPRESSIONS
+
+
+def source_expressions(model: Any) -> tuple[str, ...]:
+    """The expressions a photo may show for ``model`` (the "Photo shows" choices)."""
+    return tuple(getattr(model, "expressions", EXPRESSIONS)) if model is not None else EXPRESSIONS
+
+
+@dataclass(frozen=True)
+class SynthesisParams:
+    """The synthesis controls: strength per base expression, master strength, source expression, mode and kernel."""
+
+    strengths: Mapping[str, float] = field(default_factory=dict)
+    master: float = 1.0
+    source: str = NEUTRAL
+    mode: str = "transfer"
+    kernel: str = "tps"
+
+    def targets(self) -> dict[str, float]:
+        """The blend passed to the engine: each strength times the master, capped at MAX_STRENGTH (zeros included:
+        they add nothing to the blend, and all zeros is the neutral face)."""
+        return {name: min(float(s) * float(self.master), MAX_STRENGTH) for name, s in self.strengths.items()}
+
+    def scaled(self, t: float) -> "SynthesisParams":
+        """The same controls with the master strength multiplied by ``t`` (animation frames)."""
+        return dataclasses.replace(self, strengths=dict(self.strengths), master=self.master * t)
+
+    def replace(self, **changes) -> "SynthesisParams":
+        """A copy with ``changes`` (field names of this class)."""
+        if "strengths" in changes:
+            changes["strengths"] = dict(changes["strengths"])
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True, eq=False)
+class Subject:
+    """The photo synthesised on: the image, its face's landmarks and a name for exports."""
+
+    image: np.ndarray
+    shape: np.ndarray  # (n_points, 2)
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class AppliedMovement:
+    """How much of the asked movement the shown frame applies: the warp's factor and the largest point moves."""
+
+    fraction: float  # the warp's damping: 1 = all of it
+    applied_px: float  # largest landmark move in the frame (pixels)
+    asked_px: float  # largest landmark move the model asked for (pixels)
+
+    @property
+    def differs(self) -> bool:
+        """Whether the frame shows less (or other) than was asked."""
+        return self.fraction < 1.0 or abs(self.applied_px - self.asked_px) > 0.05
+
+
+class SynthesisEvent(Enum):
+    """What changed in a :class:`SynthesisState`."""
+
+    SUBJECT = "subject"  # a new photo or shape, or a new model on the same photo: everything must be redrawn
+    EXPRESSIONS = "expressions"  # the base expressions on offer changed (another model)
+    PARAMS = "params"  # the controls changed: a new frame is needed
+    RESULT = "result"  # a rendered frame was applied
+    FAILED = "failed"  # the latest render failed (``error`` says why)
+
+
+
+class SynthesisState(Observable[SynthesisEvent]):
+    """Subject, controls and applied result of the synthesis view.
+
+    ``preview_factory(image, shape, model)`` builds the object that renders frames (the GUI passes
+    :class:`~gui.synthesis_preview.SynthesisPreview`); it must offer ``session(params)``, which validates.
+    """
+
+    def __init__(self, model: Any = None, *, preview_factory: Callable[..., Any] | None = None) -> None:
+        super().__init__()
+        self._model = model
+        self._factory = preview_factory
+        self.subject: Subject | None = None
+        self.preview: Any = None
+        self.frame: Any = None  # the applied frame (gui.synthesis_preview.PreviewFrame) or None
+        self.error = ""
+        self._expressions = offered_expressions(model)
+        self._params = SynthesisParams({name: 0.0 for name in self._expressions})
+
+    # -- read access ---------------------------------------------------------------------------------------------
+    @property
+    def params(self) -> SynthesisParams:
+        """The controls."""
+        return self._params
+
+    @property
+    def expressions(self) -> tuple[str, ...]:
+        """The base expressions on offer (the model's)."""
+        return self._expressions
+
+    @property
+    def model(self) -> Any:
+        """The expression model given, or None for the bundled default (``preview.model`` is the one in use)."""
+        return self._model
+
+    @property
+    def result(self) -> Any:
+        """The applied engine result (``engine.synthesis.SynthesisResult``) or None."""
+        return None if self.frame is None else self.frame.result
+
+    @property
+    def pending(self) -> bool:
+        """Whether the frame shown is not yet the one of the current controls."""
+        return self.subject is not None and (self.frame is None or self.frame.params != self._params)
+
+    def movement(self) -> AppliedMovement | None:
+        """Applied vs asked movement of the shown frame (None without one)."""
+        r = self.result
+        if r is None:
+            return None
+        applied = np.hypot(*(np.asarray(r.target_shape) - r.source_shape).T)
+        asked = np.hypot(*(np.asarray(r.requested_shape) - r.source_shape).T)
+        return AppliedMovement(float(getattr(r.warp, "damping", 1.0)), float(applied.max()), float(asked.max()))
+
+    # -- subject and model ---------------------------------------------------------------------------------------
+    def _make_preview(self, image: np.ndarray, shape: np.ndarray, model: Any, source: str):
+        factory = self._factory
+        if factory is None:
+            from gui.synthesis_preview import SynthesisPreview as factory
+        preview = factory(image, shape, model)
+        preview.session(self._params.replace(source=source))  # validates now (raises MienError), not on the worker
+        return preview
+
+    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str | None = None, name: str = "") -> None:
+        """Synthesise on ``image`` whose face has landmarks ``shape`` showing ``source`` (default: unchanged);
+        raises MienError (and changes nothing) when the model cannot synthesise on them."""
+        source = self._params.source if source is None else source
+        preview = self._make_preview(image, shape, self._model, source)
+        self.preview = preview
+        self.subject = Subject(image, preview.shape, name)
+        self._params = self._params.replace(source=source)
+        self.frame, self.error = None, ""
+        self._notify(SynthesisEvent.SUBJECT)
+
+    def set_model(self, model: Any) -> None:
+        """Synthesise with ``model`` from now on; an open photo is rebuilt with it. Raises MienError (keeping the
+        model in use) when it cannot synthesise on the open photo."""
+        if self.subject is not None:
+            preview = self._make_preview(self.subject.image, self.subject.shape, model, self._params.source)
+        self._model = model
+        expressions = offered_expressions(model)
+        changed = expressions != self._expressions
+        if changed:
+            self._expressions = expressions
+            old = self._params.strengths
+            self._params = self._params.replace(strengths={n: float(old.get(n, 0.0)) for n in expressions})
+            self._notify(SynthesisEvent.EXPRESSIONS)
+        if self.subject is not None:
+            self.preview = preview
+            self.frame, self.error = None, ""
+            self._notify(SynthesisEvent.SUBJECT)
+        elif changed:
+            self._notify(SynthesisEvent.PARAMS)
+
+    # -- controls ------------------------------------------------------------------------------------------------
+    def update(self, **changes) -> None:
+        """Change controls (``master=…``, ``source=…``, ``mode=…``, ``kernel=…``, ``strengths={…}`` merged)."""
+        if "strengths" in changes:
+            strengths = dict(self._params.strengths)
+            for name, s in changes["strengths"].items():
+                if name not in self._expressions:
+                    raise MienError(f"unknown expression {name!r}; expected one of: {', '.join(self._expressions)}")
+                s = float(s)
+                if not 0.0 <= s <= MAX_STRENGTH:
+                    raise MienError(f"strength of {name} {s:g} outside 0 … {MAX_STRENGTH:g}")
+                strengths[name] = s
+            changes["strengths"] = strengths
+        params = self._params.replace(**changes)
+        if params != self._params:
+            self._params = params
+            self._notify(SynthesisEvent.PARAMS)
+
+    def set_strengths(self, strengths: Mapping[str, float], master: float | None = None) -> None:
+        """Set some strengths (and the master strength)."""
+        changes: dict[str, Any] = {"strengths": strengths}
+        if master is not None:
+            changes["master"] = float(master)
+        self.update(**changes)
+
+    def reset_strengths(self) -> None:
+        """Every strength to 0, master to 1."""
+        self.set_strengths({n: 0.0 for n in self._expressions}, master=1.0)
+
+    # -- results -------------------------------------------------------------------------------------------------
+    def apply(self, frame: Any) -> None:
+        """A rendered frame arrived: it is what the view shows from now on."""
+        self.frame, self.error = frame, ""
+        self._notify(SynthesisEvent.RESULT)
+
+    def fail(self, message: str) -> None:
+        """The latest render failed."""
+        self.error = message
+        self._notify(SynthesisEvent.FAILED)
