@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -11,6 +12,9 @@ import numpy as np
 from engine.atomic import atomic_write_bytes
 from engine.constants import MAX_IMAGE_PIXELS
 from engine.errors import ImageError
+
+if TYPE_CHECKING:
+    from engine.metadata import PhotoMetadata
 
 WRITE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
 
@@ -90,8 +94,10 @@ def _unit_range(img: np.ndarray) -> bool:
     return bool(img.size) and float(img.max()) <= 1.0 + 1e-6
 
 
-def write_image(path: str | Path, image: np.ndarray, *, quality: int = 95) -> None:
-    """Encode ``image`` by the path's extension and write it atomically."""
+def write_image(path: str | Path, image: np.ndarray, *, quality: int = 95,
+                metadata: "PhotoMetadata | None" = None) -> None:
+    """Encode ``image`` by the path's extension and write it atomically, with the source photo's ``metadata``
+    (EXIF, ICC, DPI; :mod:`engine.metadata`) where the format carries it."""
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in WRITE_EXTENSIONS:
@@ -107,6 +113,9 @@ def write_image(path: str | Path, image: np.ndarray, *, quality: int = 95) -> No
         if ext == ".png" and img.dtype.kind == "f":
             img = to_bgr8(img)
         params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext in (".jpg", ".jpeg") else []
+        if ext in (".tif", ".tiff") and metadata is not None and metadata.dpi is not None:
+            params += [cv2.IMWRITE_TIFF_RESUNIT, 2, cv2.IMWRITE_TIFF_XDPI, int(round(metadata.dpi[0])),
+                       cv2.IMWRITE_TIFF_YDPI, int(round(metadata.dpi[1]))]
         ok, buf = cv2.imencode(ext, img, params)
     except cv2.error:  # e.g. 2 or 5 channels, or a pixel type the encoder does not take
         ok = False
@@ -114,7 +123,12 @@ def write_image(path: str | Path, image: np.ndarray, *, quality: int = 95) -> No
         channels = 1 if image.ndim == 2 else image.shape[2]
         raise ImageError(f"{path}: could not encode a {image.dtype} image with {channels} channel(s) as {ext} "
                          "(grey, BGR or BGRA; 8/16-bit or float)")
-    atomic_write_bytes(path, buf.tobytes())
+    data = buf.tobytes()
+    if metadata is not None:
+        from engine.metadata import embed_metadata
+
+        data = embed_metadata(data, ext, metadata, img.shape[1], img.shape[0], alpha=img.ndim == 3 and img.shape[2] == 4)
+    atomic_write_bytes(path, data)
 
 
 def _declared_size(data: bytes) -> tuple[int, int] | None:

@@ -96,7 +96,9 @@ def run(args: argparse.Namespace) -> int:
                             kernel=args.kernel, exact=not args.fast)
     except ShapeError as exc:  # the shape does not suit this photo: name both files
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
-    write_image(args.output, result.image)
+    from engine.metadata import read_metadata
+
+    write_image(args.output, result.image, metadata=read_metadata(args.image))
     if args.save_landmarks is not None:
         out = result.target_shape
         if args.save_landmarks.suffix.lower() == ".pts" and args.landmarks is not None and scheme.can_derive_from(68) \

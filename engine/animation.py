@@ -1,0 +1,333 @@
+"""Animations of a synthesis: the blends from the photo's own expression to the target, and their encoders.
+
+Video goes through OpenCV's FFmpeg backend. Which codecs it can really write depends on how OpenCV was built (the
+pip wheels carry no H.264 encoder), so :func:`video_codecs` probes each one by writing and decoding a tiny clip.
+Frames of odd width or height are padded by one replicated row/column (4:2:0 video needs even sizes; FFmpeg would
+otherwise crop them). GIFs are written by Pillow with one adaptive 256-colour palette for all frames (k-means
+refined from a median cut over the first and last frames, exact nearest-colour mapping, no dithering), so the
+background stays identical from frame to frame and frame 0 matches the photo to about 2 grey levels; grey photos
+get the 256 grey levels themselves, i.e. exactly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping
+from functools import cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from engine.atomic import atomic_write_with
+from engine.constants import BASE_EXPRESSIONS, NEUTRAL, STRENGTH_OF
+from engine.errors import ImageError, MienError
+
+ANIMATION_EXTENSIONS = (".gif", ".mp4", ".webm")
+#: codec name → (FourCC, containers it goes in), in order of preference per container.
+CODECS = {"h264": ("avc1", (".mp4",)), "vp9": ("VP90", (".webm", ".mp4")), "mp4v": ("mp4v", (".mp4",))}
+DEFAULT_CODEC = {".mp4": "h264", ".webm": "vp9"}
+
+
+# -- what the frames show -------------------------------------------------------------------------------------------
+
+
+def source_blend(source: str) -> dict[str, float]:
+    """The blend that reproduces the photo's own expression (``happy-moderate`` → ``{"happy": 0.5}``)."""
+    if source == NEUTRAL:
+        return {}
+    base, _, intensity = source.partition("-")
+    if base not in BASE_EXPRESSIONS or intensity not in STRENGTH_OF:
+        raise MienError(f"unknown source expression {source!r}")
+    return {base: STRENGTH_OF[intensity]}
+
+
+def animation_blends(source: str, targets: Mapping[str, float], n_frames: int) -> list[dict[str, float]]:
+    """Blends for ``n_frames`` frames from the photo as it is (t = 0: its own expression) to ``targets`` (t = 1).
+
+    Each base expression's strength goes linearly from its value in the source blend to its target, so the
+    Lagrange strength curve passes through the moderate shape on the way to the extreme one.
+    """
+    if n_frames < 2:
+        raise MienError(f"an animation needs at least 2 frames, got {n_frames}")
+    start = source_blend(source)
+    names = list(dict.fromkeys([*start, *targets]))
+    blends = []
+    for k in range(n_frames):
+        t = k / (n_frames - 1)
+        blends.append({n: (1 - t) * start.get(n, 0.0) + t * float(targets.get(n, 0.0)) for n in names})
+    return blends
+
+
+# -- video ----------------------------------------------------------------------------------------------------------
+
+
+@cache
+def video_codecs() -> dict[str, tuple[str, ...]]:
+    """Codec name → the containers this OpenCV really writes it in (a 2-frame clip written and decoded back)."""
+    found: dict[str, tuple[str, ...]] = {}
+    frame = np.zeros((32, 48, 3), np.uint8)
+    frame[8:24, 12:36] = (40, 160, 240)
+    with tempfile.TemporaryDirectory(prefix="mien-codec-") as tmp, _quiet_ffmpeg():
+        for name, (fourcc, containers) in CODECS.items():
+            ok = []
+            for ext in containers:
+                path = os.path.join(tmp, f"probe-{name}{ext}")
+                if _write_frames(path, fourcc, 12.0, [frame, frame]) and _decoded_frames(path, limit=3) == (2, (32, 48)):
+                    ok.append(ext)
+            if ok:
+                found[name] = tuple(ok)
+    return found
+
+
+def choose_codec(path: str | Path, codec: str | None = None) -> str:
+    """The codec for a video ``path`` (``codec``, else the container's default) or a :class:`MienError` that
+    says what this OpenCV cannot write and what it can."""
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in DEFAULT_CODEC:
+        raise MienError(f"{path}: not a video format; use .mp4 or .webm (or .gif)")
+    name = codec or DEFAULT_CODEC[ext]
+    if name not in CODECS:
+        raise MienError(f"unknown codec {name!r}; expected one of {', '.join(CODECS)}")
+    if ext not in CODECS[name][1]:
+        raise MienError(f"{path}: {name} does not go in {ext}; use {' or '.join(CODECS[name][1])}")
+    have = video_codecs()
+    if ext in have.get(name, ()):
+        return name
+    if name == "h264":
+        offers = [f"-o {path.with_suffix('.webm').name} (VP9, plays in browsers)" if ".webm" in have.get("vp9", ()) else "",
+                  "--codec vp9 (VP9 in MP4: Chrome, Firefox, Edge)" if ".mp4" in have.get("vp9", ()) else "",
+                  "--codec mp4v (MPEG-4 Part 2: desktop players, not browsers)" if ".mp4" in have.get("mp4v", ()) else ""]
+        raise MienError(f"{path}: this OpenCV {cv2.__version__} cannot encode H.264 (its FFmpeg has no H.264 "
+                        f"encoder); use {'; or '.join(o for o in offers if o) or 'a .gif'}")
+    raise MienError(f"{path}: this OpenCV {cv2.__version__} cannot write {name} in {ext}; it writes: "
+                    + (", ".join(f"{n} ({'/'.join(e)})" for n, e in have.items()) or "no video at all"))
+
+
+def even_size(width: int, height: int) -> tuple[int, int]:
+    """The frame size a 4:2:0 video needs: odd sides grow by one pixel (padding, never cropping)."""
+    return width + width % 2, height + height % 2
+
+
+def pad_to_even(frame: np.ndarray) -> np.ndarray:
+    """``frame`` with a replicated last column / row where its width / height is odd."""
+    h, w = frame.shape[:2]
+    if w % 2 == 0 and h % 2 == 0:
+        return frame
+    return cv2.copyMakeBorder(frame, 0, h % 2, 0, w % 2, cv2.BORDER_REPLICATE)
+
+
+def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None) -> int:
+    """Write 8-bit BGR ``frames`` as ``path`` (.mp4 / .webm) atomically; returns the number of frames written.
+
+    The codec must be one :func:`video_codecs` found (else a :class:`MienError` naming what works here); odd sizes
+    are padded to even; the written file is decoded back before it replaces ``path``.
+    """
+    path = Path(path)
+    name = choose_codec(path, codec)
+    fourcc = CODECS[name][0]
+    count = [0]
+
+    def write(tmp: Path) -> None:
+        it = iter(frames)
+        first = next(it, None)
+        if first is None:
+            raise ImageError(f"{path}: no frames to write")
+        size = first.shape[1::-1]
+
+        def padded() -> Iterator[np.ndarray]:
+            for f in _chain(first, it):
+                if f.shape[1::-1] != size or f.dtype != np.uint8 or f.ndim != 3 or f.shape[2] != 3:
+                    raise ImageError(f"{path}: frames must all be 8-bit BGR of one size ({size[0]}×{size[1]})")
+                count[0] += 1
+                yield np.ascontiguousarray(pad_to_even(f))
+
+        if not _write_frames(str(tmp), fourcc, fps, padded()):
+            raise ImageError(f"{path}: OpenCV could not open a {name} writer")
+        with _quiet_ffmpeg():
+            n, shape = _decoded_frames(str(tmp), limit=count[0] + 1)
+        if n != count[0] or shape != even_size(*size)[::-1]:
+            raise ImageError(f"{path}: the written {name} video does not decode back ({n} of {count[0]} frames)")
+
+    atomic_write_with(path, write, suffix=path.suffix)
+    return count[0]
+
+
+def _chain(first: np.ndarray, rest: Iterator[np.ndarray]) -> Iterator[np.ndarray]:
+    yield first
+    yield from rest
+
+
+def _write_frames(path: str, fourcc: str, fps: float, frames: Iterable[np.ndarray]) -> bool:
+    """Write frames with one FourCC; False if OpenCV cannot open that writer. The size comes from the first frame."""
+    writer = None
+    try:
+        for f in frames:
+            if writer is None:
+                h, w = f.shape[:2]
+                with _quiet_ffmpeg():
+                    writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*fourcc), float(fps), (w, h))
+                if not writer.isOpened():
+                    return False
+            writer.write(f)
+    finally:
+        if writer is not None:
+            writer.release()
+    return writer is not None
+
+
+def _decoded_frames(path: str, limit: int) -> tuple[int, tuple[int, int] | None]:
+    """How many frames (up to ``limit``) a video decodes to, and their (height, width)."""
+    cap = cv2.VideoCapture(path)
+    n, shape = 0, None
+    try:
+        while n < limit:
+            ok, f = cap.read()
+            if not ok:
+                break
+            n, shape = n + 1, f.shape[:2]
+    finally:
+        cap.release()
+    return n, shape
+
+
+@contextlib.contextmanager
+def _quiet_ffmpeg() -> Iterator[None]:
+    """Silence OpenCV's log and FFmpeg's own stderr lines ('tag not supported, falling back', 'could not find a
+    valid device') while a writer or reader opens: the chosen codec is reported by Mien, once."""
+    previous = cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable fd 2 (embedded interpreter): just the OpenCV log level then
+        saved = None
+    try:
+        if saved is not None:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            os.close(devnull)
+        yield
+    finally:
+        if saved is not None:
+            os.dup2(saved, 2)
+            os.close(saved)
+        cv2.utils.logging.setLogLevel(previous)
+
+
+def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np.ndarray]:
+    """The frames of a video file as 8-bit BGR arrays (a clear :class:`ImageError` if it cannot be opened)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ImageError(f"{path}: no such file")
+    with _quiet_ffmpeg():
+        cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise ImageError(f"{path}: not a readable video")
+    try:
+        n = 0
+        while limit is None or n < limit:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            n += 1
+            yield frame
+    finally:
+        cap.release()
+
+
+# -- GIF ------------------------------------------------------------------------------------------------------------
+
+
+def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int = 50_000,
+                n_iter: int = 8, seed: int = 0) -> np.ndarray:
+    """A (k, 3) uint8 RGB palette for BGR ``frames``: the distinct grey levels if every frame is grey and has at
+    most ``n_colours`` of them, else a median cut of the first and last frames refined by k-means (Lloyd)."""
+    from PIL import Image
+    from scipy.spatial import cKDTree
+
+    ends = [frames[0], frames[-1]] if len(frames) > 1 else [frames[0]]
+    if all(_is_grey(f) for f in ends):
+        levels = np.unique(np.concatenate([f[:, :, 0].ravel() for f in ends]))
+        if len(levels) <= n_colours:
+            return np.repeat(levels[:, None], 3, axis=1).astype(np.uint8)
+    rgb = np.concatenate([cv2.cvtColor(f, cv2.COLOR_BGR2RGB) for f in ends], axis=0)
+    start = Image.fromarray(rgb).quantize(n_colours, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    k = len(set(start.getdata())) if rgb.shape[0] * rgb.shape[1] < n_colours else n_colours
+    centres = np.asarray(start.getpalette()[:3 * k], float).reshape(-1, 3)
+    px = rgb.reshape(-1, 3).astype(np.float64)
+    rng = np.random.default_rng(seed)
+    pts = px[rng.choice(len(px), min(len(px), sample), replace=False)]
+    for _ in range(n_iter):
+        _, lab = cKDTree(centres).query(pts)
+        counts = np.bincount(lab, minlength=len(centres))
+        used = counts > 0
+        for c in range(3):
+            centres[used, c] = np.bincount(lab, weights=pts[:, c], minlength=len(centres))[used] / counts[used]
+    return np.unique(np.clip(np.round(centres), 0, 255).astype(np.uint8), axis=0)
+
+
+def _is_grey(bgr: np.ndarray) -> bool:
+    return bool((bgr[:, :, 0] == bgr[:, :, 1]).all() and (bgr[:, :, 1] == bgr[:, :, 2]).all())
+
+
+def palette_indices(frame: np.ndarray, palette: np.ndarray) -> np.ndarray:
+    """(h, w) uint8 index of the nearest palette colour (RGB Euclidean) of each pixel of a BGR frame."""
+    from scipy.spatial import cKDTree
+
+    rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB).reshape(-1, 3)
+    packed = (rgb[:, 0].astype(np.int32) << 16) | (rgb[:, 1].astype(np.int32) << 8) | rgb[:, 2]
+    colours, inverse = np.unique(packed, return_inverse=True)  # photos have far fewer colours than pixels
+    uniq = np.stack([colours >> 16, (colours >> 8) & 255, colours & 255], axis=1).astype(np.float64)
+    _, nearest = cKDTree(palette.astype(np.float64)).query(uniq)
+    return nearest.astype(np.uint8)[inverse.ravel()].reshape(frame.shape[:2])
+
+
+def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
+    """Write 8-bit BGR ``frames`` as a looping GIF with one adaptive palette, atomically; returns the frame count."""
+    from PIL import Image
+
+    path = Path(path)
+    frames = [np.ascontiguousarray(f) for f in frames]
+    if not frames:
+        raise ImageError(f"{path}: no frames to write")
+    size = frames[0].shape
+    if any(f.shape != size or f.dtype != np.uint8 for f in frames) or len(size) != 3 or size[2] != 3:
+        raise ImageError(f"{path}: frames must all be 8-bit BGR of one size")
+    if max(size[:2]) > 65535:
+        raise ImageError(f"{path}: {size[1]}×{size[0]} is too large for a GIF (65535 px a side at most)")
+    palette = gif_palette(frames)
+    flat = np.zeros((256, 3), np.uint8)
+    flat[:len(palette)] = palette
+    images = []
+    for f in frames:
+        im = Image.fromarray(palette_indices(f, palette), mode="P")
+        im.putpalette(flat.ravel().tobytes())
+        images.append(im)
+    duration = 10 * max(2, int(100.0 / fps + 0.5))  # GIF delays are centiseconds; browsers slow down < 2 cs
+
+    def write(tmp: Path) -> None:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0,
+                       optimize=False, disposal=1)
+
+    atomic_write_with(path, write, suffix=".gif")
+    return len(images)
+
+
+def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None) -> int:
+    """Write frames as ``.gif``, ``.mp4`` or ``.webm`` (by extension); returns the number of frames written."""
+    ext = Path(path).suffix.lower()
+    if ext not in ANIMATION_EXTENSIONS:
+        raise ImageError(f"{path}: unsupported animation format {ext or '(none)'}; use .gif, .mp4 or .webm")
+    if not (0 < fps <= 240):
+        raise MienError(f"frame rate must be in (0, 240] frames/s, got {fps}")
+    if ext == ".gif":
+        if codec is not None:
+            raise MienError("--codec applies to .mp4 / .webm, not to a GIF")
+        if fps > 50:
+            raise MienError(f"a GIF plays at most 50 frames/s (browsers show shorter delays at 10/s), got {fps}")
+        return write_gif(path, frames, fps)
+    return write_video(path, frames, fps, codec)
