@@ -1,0 +1,409 @@
+"""Batch synthesis: every photo of a folder fitted and rendered under several expressions, on a process pool or a
+Dask cluster; per-photo failures collected, never fatal; finished outputs skipped, so a stopped batch resumes.
+
+Each worker process imports the engine and loads the models once (:func:`_worker_state`) and then serves many
+photos: the ~0.6 s a ``mien synth`` call spends starting up is paid once per worker, not once per photo.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import TextIO
+
+from engine.constants import BASE_EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
+from engine.errors import MienError
+
+#: Photo files a batch picks up in the folders it is given.
+PHOTO_EXTENSIONS = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp")
+MANIFEST = ".mien-batch.json"
+FAILURES = "failures.tsv"
+
+
+# -- what to render ------------------------------------------------------------------------------------------------
+
+
+def parse_expressions(spec: str) -> list[tuple[str, dict[str, float]]]:
+    """``"happy=1,surprise=0.8,happy=0.5+sad=0.3"`` → one ``(label, blend)`` per output.
+
+    Commas separate outputs; ``+`` joins the expressions of one blend; ``happy-moderate`` stands for
+    ``happy=0.5``; ``neutral`` is the person's neutral face; ``all`` is every base expression at strength 1.
+    """
+    outputs: list[tuple[str, dict[str, float]]] = []
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            raise MienError(f"--expressions {spec!r}: empty item")
+        if item == "all":
+            outputs += [(f"{b}1", {b: 1.0}) for b in BASE_EXPRESSIONS]
+            continue
+        blend: dict[str, float] = {}
+        for part in item.split("+"):
+            name, sep, value = part.strip().partition("=")
+            base, _, intensity = name.partition("-")
+            if name == NEUTRAL and not sep:
+                continue
+            if base not in BASE_EXPRESSIONS or (intensity and intensity not in INTENSITIES) or (intensity and sep):
+                raise MienError(f"--expressions {item!r}: expected EXPRESSION=STRENGTH (e.g. happy=0.8), "
+                                f"BASE-moderate/-extreme or neutral; {name!r} is none of {', '.join(BASE_EXPRESSIONS)}")
+            if sep:
+                try:
+                    s = float(value)
+                except ValueError:
+                    raise MienError(f"--expressions {item!r}: strength {value!r} is not a number") from None
+            else:
+                s = STRENGTH_OF[intensity] if intensity else 1.0
+            if base in blend:
+                raise MienError(f"--expressions {item!r}: {base} is given twice in one blend")
+            blend[base] = s
+        outputs.append((blend_label(blend), blend))
+    labels = [label for label, _ in outputs]
+    if len(set(labels)) != len(labels):
+        raise MienError(f"--expressions {spec!r}: the same output is asked for twice")
+    return outputs
+
+
+def blend_label(blend: Mapping[str, float]) -> str:
+    """The file-name label of a blend: ``happy1``, ``happy0.5+surprise0.3``, ``neutral``."""
+    return "+".join(f"{b}{s:g}" for b, s in blend.items()) or NEUTRAL
+
+
+@dataclass(frozen=True)
+class BatchSettings:
+    """Everything a worker needs besides the photo (small and picklable: it travels to Dask workers)."""
+
+    outputs: tuple[tuple[str, tuple[tuple[str, float], ...]], ...]  # (label, blend items)
+    source: str = NEUTRAL
+    mode: str = "transfer"
+    kernel: str = "tps"
+    exact: bool = True
+    landmarks: str = "auto"  # "auto" (a file beside the photo, else fit) or "fit"
+    model: str | None = None  # expression model path; None = the bundled one
+    format: str | None = None  # output extension; None = the photo's own
+    save_landmarks: bool = False
+
+    @classmethod
+    def build(cls, outputs: Sequence[tuple[str, Mapping[str, float]]], **kw) -> "BatchSettings":
+        """Settings from ``(label, blend)`` pairs as :func:`parse_expressions` gives them."""
+        return cls(tuple((label, tuple(blend.items())) for label, blend in outputs), **kw)
+
+    def record(self) -> dict:
+        """What the manifest stores to recognise the same batch when it is resumed."""
+        d = asdict(self)
+        d["outputs"] = [[label, [list(i) for i in items]] for label, items in self.outputs]
+        return d
+
+
+@dataclass(frozen=True)
+class Job:
+    """One photo and the files it is to produce."""
+
+    photo: Path
+    outputs: tuple[Path, ...]
+    landmark_outputs: tuple[Path, ...] = ()
+
+    def done(self) -> bool:
+        """Whether every output exists (writes are atomic, so an existing file is complete)."""
+        return all(p.exists() for p in (*self.outputs, *self.landmark_outputs))
+
+
+@dataclass(frozen=True)
+class JobResult:
+    """What became of one photo."""
+
+    photo: Path
+    error: str | None = None
+    seconds: float = 0.0
+    landmarks_from: str = ""
+    written: int = 0
+
+    @property
+    def ok(self) -> bool:
+        """Whether every output was written."""
+        return self.error is None
+
+
+# -- planning ------------------------------------------------------------------------------------------------------
+
+
+def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> list[tuple[Path, Path]]:
+    """``(photo, path relative to its input)`` for every photo file given or found in the folders given
+    (recursively, sorted; hidden files and anything under ``exclude`` — the output folder — left out)."""
+    found: list[tuple[Path, Path]] = []
+    seen: set[Path] = set()
+    excl = exclude.resolve() if exclude is not None else None
+    for item in inputs:
+        root = Path(item)
+        if root.is_dir():
+            candidates = sorted(p for p in root.rglob("*") if p.suffix.lower() in PHOTO_EXTENSIONS and p.is_file()
+                                and not any(part.startswith(".") for part in p.relative_to(root).parts))
+            pairs = [(p, p.relative_to(root)) for p in candidates]
+        elif root.is_file():
+            pairs = [(root, Path(root.name))]
+        else:
+            raise MienError(f"{root}: no such file or folder")
+        for p, rel in pairs:
+            resolved = p.resolve()
+            if resolved in seen or (excl is not None and resolved.is_relative_to(excl)):
+                continue
+            seen.add(resolved)
+            found.append((p, rel))
+    return found
+
+
+def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> list[Job]:
+    """The jobs of a batch: per photo, ``OUT/<relative folder>/<stem>_<label><ext>`` for each output."""
+    jobs = []
+    targets: dict[Path, Path] = {}
+    for photo, rel in find_photos(inputs, exclude=out):
+        ext = settings.format or photo.suffix.lower()
+        stem = out / rel.parent / rel.stem
+        outputs = tuple(stem.with_name(f"{stem.name}_{label}{ext}") for label, _ in settings.outputs)
+        pts = tuple(p.with_suffix(".pts") for p in outputs) if settings.save_landmarks else ()
+        for o in outputs:
+            if o in targets:
+                raise MienError(f"{photo} and {targets[o]} would both write {o} (same name, other extension); "
+                                "use --format or separate folders")
+            targets[o] = photo
+        jobs.append(Job(photo, outputs, pts))
+    return jobs
+
+
+def check_manifest(out: Path, settings: BatchSettings, *, overwrite: bool = False) -> None:
+    """Refuse to resume into ``out`` if it holds a batch made with other settings; record these settings."""
+    from engine.atomic import atomic_write_text
+
+    path = out / MANIFEST
+    record = {"format": 1, "settings": settings.record()}
+    if path.exists() and not overwrite:
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            old = None
+        if not isinstance(old, dict) or old.get("settings") != record["settings"]:
+            raise MienError(f"{out}: holds a batch made with other settings ({path.name}); resuming would mix "
+                            "them: use another folder, the same options, or --overwrite to redo every photo")
+    atomic_write_text(path, json.dumps(record, indent=1) + "\n")
+
+
+# -- one photo -----------------------------------------------------------------------------------------------------
+
+
+@cache
+def _worker_state(model_path: str | None):
+    """Per process, once: the engine imported and the expression model loaded (the ASM loads on first fit)."""
+    import cv2
+
+    from engine.commands._common import load_model
+
+    cv2.setNumThreads(1)  # one photo per core: the pool is the parallelism
+    return load_model(Path(model_path) if model_path else None)
+
+
+def process(job: Job, settings: BatchSettings) -> JobResult:
+    """Fit and render one photo under every output blend; any error becomes the result's one-line reason."""
+    start = time.perf_counter()
+    how = ""
+    try:
+        from engine.imageio import write_image
+        from engine.shapes_io import write_landmarks
+        from engine.workflow import load_photo, synthesis_session
+
+        model = _worker_state(settings.model)
+        photo = load_photo(job.photo, model.scheme, landmarks=settings.landmarks)
+        how = photo.landmarks_from
+        session = synthesis_session(photo, model, settings.source, settings.mode, settings.kernel)
+        written = 0
+        pts_files = job.landmark_outputs or (None,) * len(job.outputs)
+        for (_, blend), out, pts in zip(settings.outputs, job.outputs, pts_files):
+            if out.exists() and (pts is None or pts.exists()):
+                continue  # finished by an earlier run
+            result = session.render(dict(blend), exact=settings.exact)
+            if pts is not None:
+                write_landmarks(pts, result.target_shape)
+            write_image(out, result.image, metadata=photo.metadata)
+            written += 1
+        return JobResult(job.photo, None, time.perf_counter() - start, how, written)
+    except MienError as exc:
+        return JobResult(job.photo, str(exc), time.perf_counter() - start, how)
+    except MemoryError:
+        return JobResult(job.photo, "out of memory", time.perf_counter() - start, how)
+    except Exception as exc:  # noqa: BLE001 — one photo's bug must not stop a batch of 10⁵; its reason is kept
+        return JobResult(job.photo, f"internal error: {type(exc).__name__}: {exc}", time.perf_counter() - start, how)
+
+
+# -- runners -------------------------------------------------------------------------------------------------------
+
+
+def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
+              on_result: Callable[[JobResult], None] | None = None) -> list[JobResult]:
+    """Process ``jobs`` in this process (``workers=1``) or on a pool of ``workers`` processes."""
+    results = []
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            results.append(process(job, settings))
+            if on_result:
+                on_result(results[-1])
+        return results
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: a fresh interpreter per worker (forking a process that holds OpenCV's and BLAS's threads can hang)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=_init_worker, initargs=(settings.model,)) as pool:
+        futures = [pool.submit(process, job, settings) for job in jobs]
+        try:
+            for fut in as_completed(futures):
+                results.append(fut.result())
+                if on_result:
+                    on_result(results[-1])
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+    return results
+
+
+def _init_worker(model_path: str | None) -> None:
+    import engine  # noqa: F401  (single-threaded BLAS before numpy loads)
+
+    _worker_state(model_path)
+
+
+def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result: Callable[[JobResult], None] | None = None,
+             *, window: int = 2000) -> list[JobResult]:
+    """Process ``jobs`` on a Dask cluster (``scheduler``: an address ``tcp://HOST:PORT`` or a ``Client``).
+
+    At most ``window`` photos are in flight at once, so a batch of 10⁶ photos never floods the scheduler. The
+    workers need Mien installed and the photos and the output folder at the same paths (a shared file system).
+    """
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        raise MienError("--scheduler needs Dask: pip install 'mien[dask]'") from None
+    own = not isinstance(scheduler, Client)
+    if own:
+        _check_reachable(str(scheduler))
+    try:
+        client = Client(scheduler, timeout=30) if own else scheduler
+    except OSError as exc:
+        raise MienError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    results: list[JobResult] = []
+    try:
+        it = iter(jobs)
+        pending = as_completed()
+        for job in _take(it, window):
+            pending.add(client.submit(process, job, settings, pure=False))
+        for fut in pending:
+            results.append(fut.result())
+            fut.release()
+            if on_result:
+                on_result(results[-1])
+            nxt = next(it, None)
+            if nxt is not None:
+                pending.add(client.submit(process, nxt, settings, pure=False))
+    finally:
+        if own:
+            client.close()
+    return results
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail at once, in one line, when nothing listens at a ``tcp://HOST:PORT`` scheduler address (Dask itself
+    would retry for its whole connect timeout)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    if parts.scheme not in ("tcp", "tls"):
+        return  # inproc:// and friends: Dask's own business
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host, port = None, None
+    if not host or not port:
+        raise MienError(f"--scheduler {address!r}: expected tcp://HOST:PORT")
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        raise MienError(f"cannot reach the Dask scheduler at {address}: {exc.strerror or exc}") from None
+
+
+def _take(it: Iterator, n: int) -> list:
+    out = []
+    for item in it:
+        out.append(item)
+        if len(out) >= n:
+            break
+    return out
+
+
+# -- progress ------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class BatchProgress:
+    """A progress line on stderr: done/total, failures, photos/s and the time left (ETA) at the current rate."""
+
+    total: int
+    stream: TextIO = field(default_factory=lambda: sys.stderr)
+    label: str = "batch"
+    done: int = 0
+    failed: int = 0
+    start: float = field(default_factory=time.perf_counter)
+    _last: float = -1e9
+
+    def __call__(self, result: JobResult) -> None:
+        """Count one finished photo and redraw (a terminal: in place; a log: every 5 s and at the end)."""
+        self.done += 1
+        self.failed += 0 if result.ok else 1
+        self.draw()
+
+    def line(self) -> str:
+        """The current progress line."""
+        elapsed = time.perf_counter() - self.start
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else float("nan")
+        width = 24
+        filled = int(width * self.done / max(self.total, 1))
+        fail = f", {self.failed} failed" if self.failed else ""
+        return (f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total}{fail} "
+                f"{rate:.2f} photos/s, {_duration(elapsed)} elapsed, ETA {_duration(left)}")
+
+    def draw(self, force: bool = False) -> None:
+        """Write the line if it is time to."""
+        now = time.perf_counter()
+        tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        end = self.done >= self.total
+        if not (tty or force or end or now - self._last >= 5.0):
+            return
+        self._last = now
+        self.stream.write(("\r" + self.line() + ("\n" if end else "")) if tty else self.line() + "\n")
+        self.stream.flush()
+
+
+def _duration(seconds: float) -> str:
+    if seconds != seconds or seconds == float("inf"):  # NaN: no rate yet
+        return "--:--"
+    s = int(round(seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+def write_failures(out: Path, results: Iterable[JobResult]) -> Path | None:
+    """``OUT/failures.tsv`` (photo, reason) for the failed photos of this run; removed when none failed."""
+    from engine.atomic import atomic_write_text
+
+    failed = [r for r in results if not r.ok]
+    path = out / FAILURES
+    if not failed:
+        if path.exists():
+            os.unlink(path)
+        return None
+    rows = ["photo\treason"] + [f"{r.photo}\t{' '.join(str(r.error).split())}" for r in failed]
+    atomic_write_text(path, "\n".join(rows) + "\n")
+    return path

@@ -1,0 +1,97 @@
+"""``mien batch``: fit and render every photo of folders under several expressions, on a process pool or Dask."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from engine.commands._common import add_landmark_arguments, add_model_arguments
+
+HELP = "synthesise expressions on every photo of a folder (process pool or Dask; resumable)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Register the batch options."""
+    p.add_argument("photos", nargs="+", type=Path, help="photos and/or folders of photos (searched recursively)")
+    p.add_argument("-o", "--output", type=Path, required=True,
+                   help="output folder: OUT/<sub-folder>/<stem>_<expression><ext>, the input's layout kept")
+    p.add_argument("--expressions", default="happy=1",
+                   help="outputs per photo, comma-separated; '+' blends: happy=1,surprise=0.8,happy=0.5+sad=0.3, "
+                        "happy-moderate, neutral, all (default happy=1)")
+    add_landmark_arguments(p, per_photo=True)
+    add_model_arguments(p)
+    p.add_argument("--format", choices=("png", "jpg", "tif", "webp"), default=None,
+                   help="output format (default: each photo's own, which keeps JPEGs small and their EXIF)")
+    p.add_argument("--save-landmarks", action="store_true", help="also write each output's landmarks (.pts)")
+    p.add_argument("--workers", type=int, default=None,
+                   help=f"worker processes (default: the {os.cpu_count()} cores); 1 runs in this process")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run on a Dask cluster instead (pip install 'mien[dask]'; workers need the same paths)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="redo every photo (default: resume, skipping photos whose outputs all exist)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Plan, skip what is finished, process the rest, list the failures; 1 if any photo failed."""
+    from engine.batch import (BatchProgress, BatchSettings, check_manifest, parse_expressions, plan, run_dask,
+                              run_local, write_failures)
+    from engine.errors import MienError
+    from engine.validation import check_expression, check_targets
+
+    outputs = parse_expressions(args.expressions)
+    for _, blend in outputs:
+        check_targets(blend)
+    check_expression(args.source)
+    if args.output.exists() and not args.output.is_dir():
+        raise MienError(f"{args.output}: exists and is not a folder")
+    if args.workers is not None and args.workers < 1:
+        raise MienError(f"--workers must be at least 1, got {args.workers}")
+    if args.model is not None:
+        from engine.commands._common import load_model
+
+        load_model(args.model)  # a bad model is one error now, not one per photo
+    settings = BatchSettings.build(outputs, source=args.source, mode=args.mode, kernel=args.kernel,
+                                   exact=not args.fast, landmarks="fit" if args.fit else "auto",
+                                   model=str(args.model.resolve()) if args.model else None,
+                                   format=f".{args.format}" if args.format else None,
+                                   save_landmarks=args.save_landmarks)
+    jobs = plan(args.photos, args.output, settings)
+    if not jobs:
+        raise MienError(f"no photos ({', '.join(e for e in ('.jpg', '.png', '.tif', '.webp', '.bmp'))}) in "
+                        + ", ".join(str(p) for p in args.photos))
+    args.output.mkdir(parents=True, exist_ok=True)
+    check_manifest(args.output, settings, overwrite=args.overwrite)
+    if args.overwrite:
+        for job in jobs:
+            for f in (*job.outputs, *job.landmark_outputs):
+                f.unlink(missing_ok=True)
+    todo = [j for j in jobs if not j.done()]
+    skipped = len(jobs) - len(todo)
+    where = f"Dask at {args.scheduler}" if args.scheduler else \
+        f"{min(args.workers or os.cpu_count() or 1, max(len(todo), 1))} worker process(es)"
+    print(f"mien batch: {len(jobs)} photos × {len(outputs)} outputs; {skipped} already done, {len(todo)} to do "
+          f"on {where}", file=sys.stderr)
+    progress = BatchProgress(len(todo))
+    try:
+        if args.scheduler:
+            results = run_dask(todo, settings, args.scheduler, progress)
+        else:
+            results = run_local(todo, settings, args.workers or os.cpu_count() or 1, progress)
+    except KeyboardInterrupt:
+        print(f"\nmien batch: interrupted after {progress.done} photos; run the same command again to resume",
+              file=sys.stderr)
+        return 130
+    failed = [r for r in results if not r.ok]
+    report = write_failures(args.output, results)
+    fitted = sum(r.landmarks_from == "fit" for r in results)
+    print(f"done: {len(results) - len(failed)} photos rendered ({fitted} fitted by the ASM), {len(failed)} failed, "
+          f"{skipped} skipped as finished; outputs in {args.output}")
+    if failed:
+        print(f"failed ({len(failed)}; also in {report}):", file=sys.stderr)
+        for r in sorted(failed, key=lambda r: str(r.photo)):
+            reason = str(r.error).removeprefix(f"{r.photo}: ")
+            print(f"  {r.photo}: {reason}", file=sys.stderr)
+        return 1
+    return 0
