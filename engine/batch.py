@@ -78,7 +78,7 @@ class BatchSettings:
     """Everything a worker needs besides the photo (small and picklable: it travels to Dask workers)."""
 
     outputs: tuple[tuple[str, tuple[tuple[str, float], ...]], ...]  # (label, blend items)
-    source: str = NEUTRAL
+    source: str = "auto"  # "auto": recognised per photo
     mode: str = "transfer"
     kernel: str = "tps"
     exact: bool = True
@@ -121,6 +121,7 @@ class JobResult:
     seconds: float = 0.0
     landmarks_from: str = ""
     written: int = 0
+    source: str = ""  # the expression the photo was taken to show (recognised where --from auto)
 
     @property
     def ok(self) -> bool:
@@ -212,12 +213,13 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
     try:
         from engine.imageio import write_image
         from engine.shapes_io import write_landmarks
-        from engine.workflow import load_photo, synthesis_session
+        from engine.workflow import load_photo, resolve_source, synthesis_session
 
         model = _worker_state(settings.model)
         photo = load_photo(job.photo, model.scheme, landmarks=settings.landmarks)
         how = photo.landmarks_from
-        session = synthesis_session(photo, model, settings.source, settings.mode, settings.kernel)
+        source, _ = resolve_source(settings.source, photo.shape, model)
+        session = synthesis_session(photo, model, source, settings.mode, settings.kernel)
         written = 0
         pts_files = job.landmark_outputs or (None,) * len(job.outputs)
         for (_, blend), out, pts in zip(settings.outputs, job.outputs, pts_files):
@@ -228,7 +230,7 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
                 write_landmarks(pts, result.target_shape)
             write_image(out, result.image, metadata=photo.metadata)
             written += 1
-        return JobResult(job.photo, None, time.perf_counter() - start, how, written)
+        return JobResult(job.photo, None, time.perf_counter() - start, how, written, source)
     except MienError as exc:
         return JobResult(job.photo, str(exc), time.perf_counter() - start, how)
     except MemoryError:

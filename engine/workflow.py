@@ -79,3 +79,19 @@ def synthesis_session(photo: Photo, model: "ExpressionModel", source: str, mode:
         return SynthesisSession(photo.image, photo.shape, model, source=source, mode=mode, kernel=kernel)
     except ShapeError as exc:
         raise ShapeError(f"{photo.path}: {exc}") from None
+
+
+AUTO = "auto"
+
+
+def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
+    """The expression a photo shows: ``source`` itself, or for ``"auto"`` the recognised one.
+
+    Returns ``(expression id, Recognition or None)``.
+    """
+    if source != AUTO:
+        return source, None
+    from engine.recognition import Recogniser
+
+    found = Recogniser(model).recognise(shape)
+    return found.expression, found

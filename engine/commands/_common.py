@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, NEUTRAL
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS
 
 
 def add_landmark_arguments(p: argparse.ArgumentParser, *, per_photo: bool = False) -> None:
@@ -29,8 +29,9 @@ def landmarks_choice(args: argparse.Namespace) -> str | Path:
 
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """``--from``, ``--mode``, ``--kernel``, ``--model``, ``--fast``."""
-    p.add_argument("--from", dest="source", default=NEUTRAL, metavar="EXPRESSION",
-                   help=f"expression the photo shows (default neutral): {', '.join(EXPRESSIONS)}")
+    p.add_argument("--from", dest="source", default="auto", metavar="EXPRESSION",
+                   help="expression the photo shows: auto (default: recognised from the landmarks, "
+                        f"`mien recognise`) or one of {', '.join(EXPRESSIONS)}")
     p.add_argument("--mode", choices=("transfer", "paper"), default="transfer",
                    help="transfer: observed shape + model difference (default); paper: rebuild from the model")
     p.add_argument("--kernel", default="tps", help="RBF kernel: tps (default), gaussian, wendland")
@@ -53,3 +54,10 @@ def load_model(path: Path | None):
     from engine.expression import ExpressionModel, load_default_expression_model
 
     return load_default_expression_model() if path is None else ExpressionModel.load(path)
+
+
+def check_source(source: str) -> str:
+    """``auto`` or a valid expression id."""
+    from engine.validation import check_expression
+
+    return source if source == "auto" else check_expression(source)

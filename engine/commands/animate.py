@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from engine.commands._common import (add_landmark_arguments, add_model_arguments, add_target_arguments,
-                                     landmarks_choice, load_model)
+                                     check_source, landmarks_choice, load_model)
 
 HELP = "animate a photo from its own expression to a target one (.mp4 H.264 / .webm VP9 / .gif)"
 
@@ -33,8 +33,8 @@ def run(args: argparse.Namespace) -> int:
     from engine.errors import MienError
     from engine.imageio import to_bgr8
     from engine.progress import text_progress
-    from engine.validation import check_expression, check_output_path, check_targets
-    from engine.workflow import load_photo, synthesis_session
+    from engine.validation import check_output_path, check_targets
+    from engine.workflow import load_photo, resolve_source, synthesis_session
 
     ext = args.output.suffix.lower()
     if ext not in ANIMATION_EXTENSIONS:
@@ -47,12 +47,13 @@ def run(args: argparse.Namespace) -> int:
         raise MienError(f"--frames must be between 2 and 10000, got {args.frames}")
     if not 0 < args.fps <= 240:
         raise MienError(f"--fps must be in (0, 240], got {args.fps}")
-    check_expression(args.source)
+    check_source(args.source)
     targets = check_targets(parse_targets(args.expression, args.strength, args.blend))
     model = load_model(args.model)
     photo = load_photo(args.image, model.scheme, landmarks=landmarks_choice(args))
-    session = synthesis_session(photo, model, args.source, args.mode, args.kernel)
-    blends = animation_blends(args.source, targets, args.frames)
+    source, found = resolve_source(args.source, photo.shape, model)
+    session = synthesis_session(photo, model, source, args.mode, args.kernel)
+    blends = animation_blends(source, targets, args.frames)
     progress = text_progress("rendering", sys.stderr)
 
     def frames():
@@ -70,5 +71,7 @@ def run(args: argparse.Namespace) -> int:
     note = ""
     if codec is not None and (w % 2 or h % 2):
         note = f", padded to {w + w % 2}×{h + h % 2} (video needs even sides)"
+    if found is not None:
+        note += f"; the photo taken as {source}: recognised, confidence {found.confidence:.2f}, --from to override"
     print(f"wrote {args.output} ({n} frames, {w}×{h}{note}, {codec or 'GIF'})")
     return 0

@@ -38,12 +38,13 @@ def run(args: argparse.Namespace) -> int:
     from engine.batch import (BatchProgress, BatchSettings, check_manifest, parse_expressions, plan, run_dask,
                               run_local, write_failures)
     from engine.errors import MienError
-    from engine.validation import check_expression, check_targets
+    from engine.commands._common import check_source
+    from engine.validation import check_targets
 
     outputs = parse_expressions(args.expressions)
     for _, blend in outputs:
         check_targets(blend)
-    check_expression(args.source)
+    check_source(args.source)
     if args.output.exists() and not args.output.is_dir():
         raise MienError(f"{args.output}: exists and is not a folder")
     if args.workers is not None and args.workers < 1:
@@ -86,6 +87,11 @@ def run(args: argparse.Namespace) -> int:
     failed = [r for r in results if not r.ok]
     report = write_failures(args.output, results)
     fitted = sum(r.landmarks_from == "fit" for r in results)
+    if settings.source == "auto" and len(results) > len(failed):
+        from collections import Counter
+
+        seen = Counter(r.source for r in results if r.ok)
+        print("recognised sources: " + ", ".join(f"{e} {n}" for e, n in seen.most_common()), file=sys.stderr)
     print(f"done: {len(results) - len(failed)} photos rendered ({fitted} fitted by the ASM), {len(failed)} failed, "
           f"{skipped} skipped as finished; outputs in {args.output}")
     if failed:

@@ -18,8 +18,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", type=Path, help="landmarks of the face (.pts/.ljson/.csv; 68-point files are derived to face78)")
     src.add_argument("--fit", action="store_true", help="fit the landmarks with the bundled Active Shape Model")
-    p.add_argument("--from", dest="source", default=NEUTRAL, metavar="EXPRESSION",
-                   help=f"expression the photo shows (default neutral): {', '.join(EXPRESSIONS)}")
+    p.add_argument("--from", dest="source", default="auto", metavar="EXPRESSION",
+                   help="expression the photo shows: auto (default: recognised from the landmarks) or one of "
+                        f"{', '.join(EXPRESSIONS)}")
     p.add_argument("--expression", default="happy",
                    help=f"target expression: {', '.join(BASE_EXPRESSIONS)} (or BASE-moderate/-extreme), or neutral")
     p.add_argument("--strength", type=float, default=None,
@@ -91,8 +92,14 @@ def run(args: argparse.Namespace) -> int:
             raise FitError(f"{args.image}: {exc}") from None
     else:
         shape, _ = load_shape(args.landmarks, scheme)
+    from engine.workflow import resolve_source
+
     try:
-        result = synthesize(image, shape, model, source=args.source, targets=targets, mode=args.mode,
+        source, found = resolve_source(args.source, shape, model)
+    except ShapeError as exc:
+        raise ShapeError(f"{args.landmarks or args.image}: {exc}") from None
+    try:
+        result = synthesize(image, shape, model, source=source, targets=targets, mode=args.mode,
                             kernel=args.kernel, exact=not args.fast)
     except ShapeError as exc:  # the shape does not suit this photo: name both files
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
@@ -107,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
         write_landmarks(args.save_landmarks, out, scheme if len(out) == scheme.n_points else None)
     if result.warp.foldover:
         print(f"mien synth: warning: the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
-    print(f"wrote {args.output}")
+    note = "" if found is None else \
+        f" (the photo taken as {source}: recognised, confidence {found.confidence:.2f}; --from to override)"
+    print(f"wrote {args.output}{note}")
     return 0
 
 

@@ -1,0 +1,85 @@
+"""``mien recognise SHAPE.pts|PHOTO|FOLDER [--json]``: which expression a face shows, how strongly, how surely."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from engine.commands._common import load_model
+
+HELP = "recognise the expression (13 classes) and its strength from landmarks or a photo"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Register the recognise options."""
+    p.add_argument("inputs", nargs="+", type=Path,
+                   help="landmark files (.pts/.ljson/.csv), photos (their landmarks beside them, else fitted) "
+                        "or folders of either (searched recursively)")
+    p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.add_argument("--method", choices=("transfer", "hosvd", "nearest-mean"), default="transfer",
+                   help="classifier (default transfer; see engine/recognition.py)")
+    p.add_argument("--fit", action="store_true", help="fit photos with the ASM even where landmarks lie beside them")
+    p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
+
+
+def find_inputs(inputs: list[Path]) -> list[Path]:
+    """Files to recognise: those given, and in folders every photo plus every landmark file without a photo."""
+    from engine.batch import find_photos
+    from engine.errors import MienError
+    from engine.shapes_io import LANDMARK_EXTENSIONS
+
+    out: list[Path] = []
+    for item in inputs:
+        if item.is_file():
+            out.append(item)
+            continue
+        if not item.is_dir():
+            raise MienError(f"{item}: no such file or folder")
+        photos = [p for p, _ in find_photos([item])]
+        stems = {p.with_suffix("") for p in photos}
+        shapes = sorted(p for p in item.rglob("*") if p.suffix.lower() in LANDMARK_EXTENSIONS and p.is_file()
+                        and p.with_suffix("") not in stems and p.name != "dataset.json"
+                        and not any(part.startswith(".") for part in p.relative_to(item).parts))
+        out += sorted(photos + shapes)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Recognise every input; a file that fails gets its one-line reason and the rest go on (exit 1 then)."""
+    from engine.errors import MienError
+    from engine.recognition import Recogniser
+    from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
+    from engine.workflow import load_photo
+
+    files = find_inputs(args.inputs)
+    if not files:
+        raise MienError("nothing to recognise in " + ", ".join(str(p) for p in args.inputs))
+    model = load_model(args.model)
+    rec = Recogniser(model, args.method)
+    single = len(files) == 1 and args.inputs[0].is_file()
+    failed = 0
+    for path in files:
+        try:
+            if path.suffix.lower() in LANDMARK_EXTENSIONS:
+                shape, _ = load_shape(path, rec._scheme)
+            else:
+                shape = load_photo(path, model.scheme, landmarks="fit" if args.fit else "auto").shape
+            result = rec.recognise(shape)
+        except MienError as exc:
+            if single:
+                raise
+            failed += 1
+            reason = str(exc).removeprefix(f"{path}: ")
+            if args.json:
+                print(json.dumps({"file": str(path), "error": reason}))
+            else:
+                print(f"{path}: error: {reason}", file=sys.stderr)
+            continue
+        if args.json:
+            print(json.dumps({"file": str(path), **result.as_dict()}))
+        else:
+            print(f"{path}: {result.expression} ({result.base}, strength {result.strength:.2f}, "
+                  f"confidence {result.confidence:.2f})")
+    return 1 if failed else 0
