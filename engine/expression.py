@@ -35,7 +35,7 @@ import resources
 from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL, PDM_CLAMP_SIGMAS
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, ShapeError
-from engine.hosvd import mode_n_product, truncated_hosvd, truncated_reconstruction
+from engine.hosvd import mode_n_product, truncated_hosvd, truncated_projection
 from engine.model_io import load_model, meta_info, require, require_scheme, save_model
 from engine.pdm import PointDistributionModel
 from engine.procrustes import align_batch, apply_similarity, similarity_params
@@ -61,6 +61,9 @@ DEFAULT_OPTIONS = {
     "deviation_shrinkage": 0.5,
     "deviation_scales": (0.5, 1.0, 2.0),  # candidates for the prior scale of expression deviations (cross-validated)
 }
+#: Large tensors (over :data:`engine.hosvd.EXACT_SIDE` people): subspace iterations per imputation step, each
+#: started from the previous step's subspace (the imputation is itself iterative; exact solves cost O(people³)).
+IMPUTATION_SUBSPACE_STEPS = 1
 DEFAULT_LAMBDA = 1.0  # λ and deviation scale when cross-validation is impossible (CK+ chooses 3 and 1)
 DEFAULT_DEVIATION_SCALE = 1.0
 EXPR_INDEX = {e: k for k, e in enumerate(EXPRESSIONS)}
@@ -85,7 +88,8 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
 
     Starts from person mean + expression mean offset (or ``start``) and alternates low-rank reconstruction ↔ refill
     until the filled cells change by less than ``tol`` (relative). Returns (filled tensor, iterations used). The
-    reconstruction is :func:`engine.hosvd.truncated_reconstruction` (sequentially truncated HOSVD).
+    reconstruction is :func:`engine.hosvd.truncated_projection` (sequentially truncated HOSVD), each iteration's
+    subspaces warm-starting the next.
     """
     m, n_e, _ = A.shape
     F = np.array(A, dtype=float)
@@ -99,8 +103,9 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
         offset = np.stack([(A[i, observed[i]] - expr_mean[observed[i]]).mean(axis=0) for i in range(m)])
         F[missing] = (expr_mean[None] + offset[:, None])[missing]
     it = 0
+    subspaces = None  # each iteration's leading subspaces start the next one's (large tensors: a few steps each)
     for it in range(1, n_iter + 1):
-        R = truncated_reconstruction(F, ranks)
+        R, subspaces = truncated_projection(F, ranks, subspaces, max_steps=IMPUTATION_SUBSPACE_STEPS)
         change = np.linalg.norm(R[missing] - F[missing]) / max(np.linalg.norm(F), 1e-300)
         F[missing] = R[missing]
         if change < tol:
@@ -143,9 +148,21 @@ class _Fit:
         return K, k
 
 
+@dataclass(frozen=True)
+class ImputationStart:
+    """Filled shapes of every cell (a whole set's imputation), to start the imputation of a subset of its people."""
+
+    reference: np.ndarray  # (n, 2) the frame of ``shapes``
+    shapes: np.ndarray  # (m, 13, 2n) flattened, model frame
+
+    def __getitem__(self, rows) -> "ImputationStart":
+        return ImputationStart(self.reference, self.shapes[rows])
+
+
 def _fit_arrays(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme, pdm_mean: np.ndarray,
-                opts: dict) -> _Fit:
-    """Train the decomposition on a (m, 13, n, 2) shape tensor with an observed mask."""
+                opts: dict, start: ImputationStart | None = None) -> _Fit:
+    """Train the decomposition on a (m, 13, n, 2) shape tensor with an observed mask (``start``: where the
+    imputation of the missing cells begins, instead of person mean + expression mean)."""
     idx = alignment_points(scheme)
     shapes = tensor[observed]
     aligned = align_batch(shapes, np.broadcast_to(pdm_mean, shapes.shape), idx).reshape(len(shapes), -1)
@@ -165,7 +182,12 @@ def _fit_arrays(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme
     A = np.where(observed[..., None], A - emean[None], 0.0)
     ranks = (min(opts["person_rank"], m), min(opts["expression_rank"], N_EXPRESSIONS),
              None if opts["feature_rank"] is None else min(opts["feature_rank"], l))
-    filled, n_iter = impute_tensor(A, observed, ranks, n_iter=opts["n_iter"], tol=opts["tol"])
+    first = None
+    if start is not None:  # the start's frame → this fit's frame, then its features
+        moved = apply_similarity(start.shapes.reshape(m, N_EXPRESSIONS, -1, 2),
+                                 *similarity_params(start.reference, pdm_mean, idx)).reshape(m, N_EXPRESSIONS, -1)
+        first = (moved - fmean) @ basis - emean[None]
+    filled, n_iter = impute_tensor(A, observed, ranks, n_iter=opts["n_iter"], tol=opts["tol"], start=first)
     core, factors = truncated_hosvd(filled, ranks)
     up = factors[0]
     prior_mean = up.mean(axis=0)
@@ -312,40 +334,57 @@ def _expression_means(A: np.ndarray, observed: np.ndarray) -> np.ndarray:
 
 def _pair_errors(fit: _Fit, x: np.ndarray, observed: np.ndarray, lams: Sequence[float],
                  scales: Sequence[float], opts: Mapping) -> tuple[np.ndarray, np.ndarray, int]:
-    """Summed point errors (model frame) over held-out observed pairs: paper per λ, transfer per deviation scale."""
+    """Summed point errors (model frame) over held-out observed pairs: paper per λ, transfer per deviation scale.
+
+    Vectorised over every (person, source, target) pair at once: the estimates are grouped by source (person
+    vectors, deviations) and by target (rebuilt shapes).
+    """
+    cells = np.argwhere(observed)  # (C, 2): person, expression of every observed cell
+    cell_of = -np.ones(observed.shape, dtype=int)
+    cell_of[observed] = np.arange(len(cells))
+    pair = observed[:, :, None] & observed[:, None, :] & ~np.eye(observed.shape[1], dtype=bool)[None]
+    person, s, t = np.nonzero(pair)
+    src, tgt = cell_of[person, s], cell_of[person, t]
+    xc = x[observed]  # (C, 2n) in the order of ``cells``
+    e_of = cells[:, 1]
+
+    def err(pred: np.ndarray, rows: np.ndarray) -> float:  # summed mean point distance to the target cells
+        return float(np.linalg.norm((pred - xc[tgt[rows]]).reshape(len(rows), -1, 2), axis=-1).mean(axis=-1).sum())
+
+    by_target = [np.flatnonzero(t == e) for e in range(observed.shape[1])]
     G = fit.person_maps
-    people = [np.flatnonzero(observed[i]) for i in range(len(x))]
-    people = [(i, obs) for i, obs in enumerate(people) if len(obs) >= 2]
-
-    def err(pred, xs, off):  # pred (src, tgt, 2n) against xs (tgt, 2n)
-        e = np.linalg.norm((pred - xs[None]).reshape(len(xs), len(xs), -1, 2), axis=-1).mean(axis=-1)
-        return float(e[off].sum())
-
     paper = np.zeros(len(lams))
     for k, lam in enumerate(lams):
         K, kk = fit.estimators(lam)
-        for i, obs in people:
-            xs = x[i, obs]
-            u = np.einsum("opd,od->op", K[obs], xs) + kk[obs]  # person vector from each observed source
-            paper[k] += err(np.einsum("edp,op->oed", G[obs], u) + fit.offsets[obs], xs, ~np.eye(len(obs), dtype=bool))
+        u = np.zeros((len(cells), K.shape[1]))
+        for e in np.unique(e_of):  # person vector from each observed source
+            rows = e_of == e
+            u[rows] = xc[rows] @ K[e].T + kk[e]
+        for e, rows in enumerate(by_target):
+            if len(rows):
+                paper[k] += err(u[src[rows]] @ G[e].T + fit.offsets[e], rows)
     transfer = np.zeros(len(scales))
-    eigen = fit.deviations.gain_eigen(opts["identity_shrinkage"], opts["deviation_shrinkage"])
+    dev = fit.deviations
+    eigen = dev.gain_eigen(opts["identity_shrinkage"], opts["deviation_shrinkage"])
+    fs = (xc - fit.feature_mean) @ fit.basis
+    shift = dev.means @ fit.basis.T  # (13, 2n) each expression's mean displacement in coordinates
+    gain = dev.beta[s, t] - 1.0  # the share of the source's deviation kept, less the deviation taken off
     for k, scale in enumerate(scales):
-        W = fit.deviations.gains(0, 0, scale, eigen)
-        dev = fit.deviations
-        for i, obs in people:  # _transfer_predictions for every observed source at once
-            xs = x[i, obs]
-            fs = (xs - fit.feature_mean) @ fit.basis
-            v = np.einsum("oij,oj->oi", W[obs], fs - dev.neutral_mean - dev.means[obs])
-            neutral = fs - dev.means[obs] - v
-            pred_f = neutral[:, None] + dev.means[obs][None] + dev.beta[np.ix_(obs, obs)][..., None] * v[:, None]
-            pred = xs[:, None] + (pred_f - fs[:, None]) @ fit.basis.T
-            transfer[k] += err(pred, xs, ~np.eye(len(obs), dtype=bool))
-    count = sum(len(obs) * (len(obs) - 1) for _, obs in people)
-    return paper, transfer, count
+        W = dev.gains(0, 0, scale, eigen)
+        v = np.zeros_like(fs)
+        for e in np.unique(e_of):
+            rows = e_of == e
+            v[rows] = (fs[rows] - dev.neutral_mean - dev.means[e]) @ W[e].T
+        vx = v @ fit.basis.T
+        # _transfer_predictions: x_s + (d_t − d_s) + (β_st − 1) v_s, in coordinates.
+        for lo in range(0, len(src), 65536):
+            rows = np.arange(lo, min(lo + 65536, len(src)))
+            pred = xc[src[rows]] + shift[t[rows]] - shift[s[rows]] + gain[rows, None] * vx[src[rows]]
+            transfer[k] += err(pred, rows)
+    return paper, transfer, len(src)
 
 
-def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, done=0, total=1) -> dict:
+def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, done=0, total=1, start=None) -> dict:
     """Choose λ (paper) and the deviation scale (transfer) by K-fold cross-validation over the training people."""
     lams = tuple(float(v) for v in opts["lambdas"])
     scales = tuple(float(v) for v in opts["deviation_scales"])
@@ -358,7 +397,7 @@ def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, don
         train, test = assign != f, assign == f
         if train.sum() < 2 or not all(observed[train][:, e].any() for e in range(N_EXPRESSIONS)):
             continue
-        fit = _fit_arrays(tensor[train], observed[train], scheme, pdm_mean, opts)
+        fit = _fit_arrays(tensor[train], observed[train], scheme, pdm_mean, opts, None if start is None else start[train])
         held = tensor[test]
         x = np.zeros(held.shape[:2] + (held.shape[2] * 2,))
         obs_t = observed[test]
@@ -374,6 +413,21 @@ def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, don
     return {"lambdas": list(lams), "paper_errors": (paper / count).tolist(), "deviation_scales": list(scales),
             "transfer_errors": (transfer / count).tolist(), "n_pairs": count,
             "paper": lams[int(paper.argmin())], "deviation_scale": scales[int(transfer.argmin())]}
+
+
+def _check_tensor(tensor, observed, scheme) -> tuple[LandmarkScheme, np.ndarray, np.ndarray]:
+    """The scheme, shapes and mask of training data, checked (or :class:`DatasetError`)."""
+    scheme = load_scheme(scheme) if isinstance(scheme, str) else scheme
+    tensor = np.asarray(tensor, dtype=float)
+    observed = np.asarray(observed, dtype=bool)
+    if tensor.ndim != 4 or tensor.shape[1:] != (N_EXPRESSIONS, scheme.n_points, 2) or \
+            observed.shape != tensor.shape[:2]:
+        raise DatasetError(f"expected shapes (people, {N_EXPRESSIONS}, {scheme.n_points}, 2) with a matching mask")
+    if not np.isfinite(tensor[observed]).all():
+        raise DatasetError("observed training shapes contain NaN or inf")
+    if len(tensor) < 2 or not observed.any(axis=0).all():
+        raise DatasetError("training needs two people at least and every expression shown by someone")
+    return scheme, tensor, observed
 
 
 def resolve_options(options: Mapping) -> dict:
@@ -436,22 +490,16 @@ class ExpressionModel:
     @classmethod
     def from_tensor(cls, tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme | str,
                     people: Sequence[str] | None = None, *, progress: ProgressCallback | None = None,
-                    **options) -> "ExpressionModel":
-        """Train on shapes ``(n_people, 13, n_points, 2)`` (NaN where ``observed`` is False)."""
+                    start: ImputationStart | None = None, **options) -> "ExpressionModel":
+        """Train on shapes ``(n_people, 13, n_points, 2)`` (NaN where ``observed`` is False); ``start``
+        (:meth:`imputation_start` of a superset, rows of these people) warm-starts the imputation."""
         opts = resolve_options(options)
-        scheme = load_scheme(scheme) if isinstance(scheme, str) else scheme
-        tensor = np.asarray(tensor, dtype=float)
-        observed = np.asarray(observed, dtype=bool)
-        if tensor.ndim != 4 or tensor.shape[1:] != (N_EXPRESSIONS, scheme.n_points, 2) or \
-                observed.shape != tensor.shape[:2]:
-            raise DatasetError(f"expected shapes (people, {N_EXPRESSIONS}, {scheme.n_points}, 2) with a matching mask")
-        if not np.isfinite(tensor[observed]).all():
-            raise DatasetError("observed training shapes contain NaN or inf")
-        if len(tensor) < 2 or not observed.any(axis=0).all():
-            raise DatasetError("training needs two people at least and every expression shown by someone")
+        scheme, tensor, observed = _check_tensor(tensor, observed, scheme)
         people = tuple(people) if people is not None else tuple(f"p{i:03d}" for i in range(len(tensor)))
         if len(people) != len(tensor):
             raise DatasetError(f"{len(people)} person names for {len(tensor)} people")
+        if start is not None and start.shapes.shape[:2] != observed.shape:
+            raise DatasetError(f"imputation start for {start.shapes.shape[:2]} cells, the data have {observed.shape}")
         cv = opts["regularisation"] is None
         total = 2 + (int(opts["cv_folds"]) if cv else 0)
         if progress is not None:
@@ -459,9 +507,9 @@ class ExpressionModel:
         pdm = PointDistributionModel.from_shapes(tensor[observed], scheme=scheme.name)
         if progress is not None:
             progress(1, total, "imputation and HOSVD")
-        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts)
+        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts, start)
         if cv:
-            record = _cross_validate(tensor, observed, scheme, pdm.mean, opts, progress, 1, total)
+            record = _cross_validate(tensor, observed, scheme, pdm.mean, opts, progress, 1, total, start)
             reg = {"paper": record["paper"], "deviation_scale": record["deviation_scale"]}
         else:
             record = {}
@@ -477,6 +525,27 @@ class ExpressionModel:
         if progress is not None:
             progress(total, total, "done")
         return model
+
+    @staticmethod
+    def imputation_start(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme | str,
+                         **options) -> ImputationStart:
+        """Every cell of ``tensor`` filled by one imputation over all its people, to warm-start trainings on subsets
+        of them (cross-validation: each fold's imputation then starts near where it ends).
+
+        Parameters
+        ----------
+        tensor, observed, scheme, **options
+            As for :meth:`from_tensor`.
+
+        Returns
+        -------
+        ImputationStart; index it by people (``start[rows]``) and pass it to :meth:`from_tensor` as ``start``.
+        """
+        opts = resolve_options(options)
+        scheme, tensor, observed = _check_tensor(tensor, observed, scheme)
+        pdm = PointDistributionModel.from_shapes(tensor[observed], scheme=scheme.name)
+        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts)
+        return ImputationStart(pdm.mean, fit.offsets[None] + fit.filled @ fit.basis.T)
 
     # -- precomputation (cached per model: target_shape is called on every slider move) ------------------------------
 
@@ -533,8 +602,13 @@ class ExpressionModel:
 
     def cell_shapes(self) -> np.ndarray:
         """(n_people, 13, n_points, 2) the model's shape for every training cell (model frame); imputed ones included."""
-        out = np.einsum("edp,ip->ied", self._maps, self.person_factor) + self.offsets[None]
-        return out.reshape(len(self.people), N_EXPRESSIONS, -1, 2)
+        return self.person_shapes(self.person_factor)
+
+    def person_shapes(self, u: np.ndarray) -> np.ndarray:
+        """Every expression of HOSVD person vectors ``u`` (..., r_person): shapes (..., 13, n_points, 2), model frame."""
+        u = np.asarray(u, dtype=float)
+        out = np.einsum("edp,...p->...ed", self._maps, u) + self.offsets
+        return out.reshape(u.shape[:-1] + (N_EXPRESSIONS, -1, 2))
 
     def to_model_frame(self, shape: np.ndarray) -> np.ndarray:
         """An image-frame shape moved into the model frame (similarity on the stable points)."""
@@ -565,63 +639,110 @@ class ExpressionModel:
         """
         shape = self._check_input(shape, source)
         mode = check_mode(mode)
-        weights = []
-        for base, s in check_targets(targets).items():  # an empty blend is the person's neutral face
-            _, wm, wf = lagrange_weights(s)
-            weights.append((EXPR_INDEX[f"{base}-moderate"], wm, EXPR_INDEX[f"{base}-extreme"], wf))
-        x, params = self._normalise(shape)
-        e = EXPR_INDEX[source]
-        n0 = EXPR_INDEX[NEUTRAL]
+        weights = self._blend_weights([targets])
+        return self._targets(shape[None], np.array([EXPR_INDEX[source]]), weights, mode, clamp)[0]
+
+    def target_shapes(self, shapes: np.ndarray, sources: Sequence[str], targets: Sequence[Mapping[str, float]], *,
+                      mode: str = "transfer", clamp: bool = True) -> np.ndarray:
+        """Batched :meth:`target_shape` (the same computation): row ``k`` moves ``shapes[k]``, showing
+        ``sources[k]``, to the blend ``targets[k]``.
+
+        Parameters
+        ----------
+        shapes : (B, n_points, 2) array
+            Complete shapes of the model's scheme, each in its own image frame.
+        sources : sequence of B expression ids
+        targets : sequence of B blends {base expression: strength}
+        mode, clamp : as for :meth:`target_shape`.
+
+        Returns
+        -------
+        (B, n_points, 2) array: the target shapes, each in its input's frame.
+        """
+        arr = np.asarray(shapes, dtype=float)
+        if arr.ndim != 3 or arr.shape[1:] != (self.n_points, 2):
+            raise ShapeError(f"shapes must be (B, {self.n_points}, 2), got {arr.shape}")
+        if len(sources) != len(arr) or len(targets) != len(arr):
+            raise MienError(f"{len(arr)} shapes need as many sources and targets ({len(sources)}, {len(targets)})")
+        if not np.isfinite(arr).all():
+            raise ShapeError("shapes contain NaN or inf")
+        e = np.array([EXPR_INDEX[check_expression(src)] for src in sources], dtype=int)
+        return self._targets(arr, e, self._blend_weights(targets), check_mode(mode), clamp)
+
+    @staticmethod
+    def _blend_weights(blends: Sequence[Mapping[str, float]]) -> np.ndarray:
+        """(B, 13) Lagrange weights of each blend on the moderate and extreme cells of its base expressions."""
+        w = np.zeros((len(blends), N_EXPRESSIONS))
+        rows: dict = {}  # a batch repeats few distinct blends: validate and weigh each once
+        for k, targets in enumerate(blends):
+            key = tuple(targets.items()) if isinstance(targets, Mapping) else id(targets)
+            if key not in rows:
+                row = np.zeros(N_EXPRESSIONS)
+                for base, s in check_targets(targets).items():  # an empty blend is the person's neutral face
+                    _, wm, wf = lagrange_weights(s)
+                    row[EXPR_INDEX[f"{base}-moderate"]] += wm
+                    row[EXPR_INDEX[f"{base}-extreme"]] += wf
+                rows[key] = row
+            w[k] = rows[key]
+        return w
+
+    def _targets(self, shapes: np.ndarray, e: np.ndarray, w: np.ndarray, mode: str, clamp: bool) -> np.ndarray:
+        """The computation behind :meth:`target_shape`: shapes (B, n, 2) showing cells ``e`` (B,) moved by the
+        blend weights ``w`` (B, 13) on the expression cells."""
+        params = similarity_params(shapes, self.reference, self._idx)
+        x = apply_similarity(shapes, *params).reshape(len(shapes), -1)  # (B, 2n) model frame
         if mode == "transfer":
             dev = self.deviations
-            f = self.basis.T @ (x - self.feature_mean)
-            v = self._gains[e] @ (f - dev.neutral_mean - dev.means[e])
-            change = -dev.means[e] - v  # to the person's neutral shape …
-            for em, wm, ef, wf in weights:  # … then each base expression's displacement
-                change += wm * (dev.means[em] + dev.beta[e, em] * v) + wf * (dev.means[ef] + dev.beta[e, ef] * v)
-            y = x + self.basis @ change
+            f = (x - self.feature_mean) @ self.basis
+            v = np.einsum("bij,bj->bi", self._gains[e], f - dev.neutral_mean - dev.means[e])
+            # To the person's neutral shape, then each base expression's displacement.
+            change = -dev.means[e] - v + w @ dev.means + (w * dev.beta[e]).sum(axis=1)[:, None] * v
+            y = x + change @ self.basis.T
         else:
             K, k = self._paper_estimator
-            u = K[e] @ x + k[e]
+            u = np.einsum("bpd,bd->bp", K[e], x) + k[e]
             G = self._maps
-            base = G[n0] @ u + self.offsets[n0]
-            y = base.copy()
-            for em, wm, ef, wf in weights:
-                y += wm * (G[em] @ u + self.offsets[em] - base) + wf * (G[ef] @ u + self.offsets[ef] - base)
-        y = y.reshape(-1, 2)
+            n0 = EXPR_INDEX[NEUTRAL]
+            y = (1.0 - w.sum(axis=1))[:, None] * (u @ G[n0].T + self.offsets[n0])
+            for t in np.flatnonzero(w.any(axis=0)):
+                y += w[:, t, None] * (u @ G[t].T + self.offsets[t])
+        y = y.reshape(shapes.shape)
+        xs = x.reshape(shapes.shape)
         if clamp:
-            y = self._clamp(y, x.reshape(-1, 2))
+            y = self._clamp(y, xs)
         # Align back onto the source (in the model frame) on the stable points, then to the image frame.
-        y = align_batch(y, x.reshape(-1, 2), self._idx)
+        y = align_batch(y, xs, self._idx)
         z, ca, cb = params
         return apply_similarity(y, 1.0 / z, cb, ca)
 
     def _clamp(self, y: np.ndarray, source: np.ndarray) -> np.ndarray:
-        """Move only the PDM parameters beyond ``±3√λ_j`` back to the limit (the residual detail stays).
+        """Move only the PDM parameters beyond ``±3√λ_j`` back to the limit (the residual detail stays); batched
+        over leading dimensions of ``y`` and ``source`` (..., n, 2).
 
         A face that is itself outside the training range (a turned head, an odd jaw) keeps its own parameters: the
         limit of each mode is widened to the source's ``|b_j|``, so strength 0 never distorts the input.
         """
         pdm = self.pdm
         params = similarity_params(y, pdm.mean)
-        yp = apply_similarity(y, *params).reshape(-1)
+        yp = apply_similarity(y, *params).reshape(y.shape[:-2] + (-1,))
         k = yp @ pdm.mean.reshape(-1)  # tangent-space scale: b is measured on yp / k, as the PDM was trained
         b = self._tangent_params(yp)
-        b_src = self._tangent_params(apply_similarity(source, *similarity_params(source, pdm.mean)).reshape(-1))
-        limit = np.maximum(PDM_CLAMP_SIGMAS * np.sqrt(pdm.eigenvalues), np.abs(b_src))
+        src = apply_similarity(source, *similarity_params(source, pdm.mean)).reshape(yp.shape)
+        limit = np.maximum(PDM_CLAMP_SIGMAS * np.sqrt(pdm.eigenvalues), np.abs(self._tangent_params(src)))
         bc = np.clip(b, -limit, limit)
-        if np.array_equal(b, bc):
+        changed = (b != bc).any(axis=-1)
+        if not changed.any():
             return y
-        yp = (yp + k * (pdm.components @ (bc - b))).reshape(-1, 2)
+        yp = (yp + k[..., None] * ((bc - b) @ pdm.components.T)).reshape(y.shape)
         z, ca, cb = params
-        return apply_similarity(yp, 1.0 / z, cb, ca)
+        return np.where(changed[..., None, None], apply_similarity(yp, 1.0 / z, cb, ca), y)
 
     def _tangent_params(self, aligned: np.ndarray) -> np.ndarray:
-        """PDM parameters ``b = Pᵀ (y/(y·x̄) − x̄)`` of a flattened shape aligned onto the PDM mean (Cootes' tangent
-        space: the components are orthogonal to x̄, its rotation and translations, so a change of ``b`` made there
-        survives re-alignment)."""
+        """PDM parameters ``b = Pᵀ (y/(y·x̄) − x̄)`` of flattened shapes (..., 2n) aligned onto the PDM mean (Cootes'
+        tangent space: the components are orthogonal to x̄, its rotation and translations, so a change of ``b``
+        made there survives re-alignment)."""
         mean = self.pdm.mean.reshape(-1)
-        return self.pdm.components.T @ (aligned / (aligned @ mean) - mean)
+        return (aligned / (aligned @ mean)[..., None] - mean) @ self.pdm.components
 
     # -- persistence -----------------------------------------------------------------------------------------------
 

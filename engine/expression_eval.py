@@ -1,15 +1,21 @@
-"""Landmark NME of expression prediction: leave-one-person-out (or train/test) on a ``<person>/<expression>`` set.
+"""Landmark NME of expression prediction: cross-validated by person (or train/test) on a ``<person>/<expression>`` set.
 
-For every held-out person, every observed source expression and every other observed target expression, each
-method predicts the target shape from the source shape alone:
+People are split into ``folds`` groups (person ``i`` in fold ``i mod k``; ``folds=None`` or as many folds as people:
+leave-one-person-out). For each fold a model is trained on the other people (its own cross-validation of λ and the
+deviation scale included) and, for every held-out person, every observed source expression and every other
+observed target expression, each method predicts the target shape from the source shape alone:
 
 - ``none``: the source shape unchanged;
 - ``mean_delta``: source + the average training displacement source → target (model frame);
-- ``paper`` / ``transfer``: :meth:`ExpressionModel.target_shape` in that mode (clamped, aligned back).
+- ``paper`` / ``transfer``: :meth:`ExpressionModel.target_shapes` in that mode (clamped, aligned back), the very
+  computation :meth:`ExpressionModel.target_shape` does for one shape.
 
 The prediction is aligned onto the true target by a similarity estimated on the scheme's stable points only, then
 the mean point error over the *observed* points (points derived from other schemes, e.g. face78's 68–77 from 68-point
 files, are left out) is divided by the distance of the scheme's normalisation points (outer eye corners).
+
+Cost: one training per fold (shapes are read once; each fold's imputation starts from the whole set's), every
+prediction of a fold in one batched call.
 """
 
 from __future__ import annotations
@@ -20,12 +26,17 @@ import numpy as np
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
 from engine.dataset import Dataset
-from engine.errors import DatasetError
+from engine.errors import DatasetError, MienError
 from engine.expression import ExpressionModel, alignment_points
 from engine.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
+from engine.scheme import LandmarkScheme
 
 METHODS = ("none", "mean_delta", "paper", "transfer")
+#: Folds by person unless asked otherwise (``folds=None``: leave-one-person-out).
+DEFAULT_FOLDS = 10
+#: Predictions per batched call (bounds the memory of a fold's predictions).
+BATCH = 4096
 
 
 @dataclass(frozen=True)
@@ -37,12 +48,17 @@ class _Data:
 
 
 def _load(dataset: Dataset) -> _Data:
-    tensor, observed, people = dataset.shape_tensor()
+    """Every shape of the dataset, read once, and which points are observed (not derived) in all of them."""
+    people = dataset.labelled_people
+    tensor = np.full((len(people), N_EXPRESSIONS, dataset.scheme.n_points, 2), np.nan)
+    observed = np.zeros((len(people), N_EXPRESSIONS), dtype=bool)
     derived = np.zeros(dataset.scheme.n_points, dtype=bool)
     for i, p in enumerate(people):
-        for e in dataset.expressions_of(p):
+        for j, e in enumerate(EXPRESSIONS):
             if dataset.has_landmarks(p, e):
-                derived |= dataset.load_shape(p, e)[1]
+                tensor[i, j], d = dataset.load_shape(p, e)
+                observed[i, j] = True
+                derived |= d
     if derived.all():
         raise DatasetError(f"{dataset.root}: every point is derived; nothing observed to measure")
     return _Data(tensor, observed, ~derived, people)
@@ -65,6 +81,26 @@ def nme(pred: np.ndarray, truth: np.ndarray, stable: np.ndarray | None, measured
     return err / np.linalg.norm(truth[..., a, :] - truth[..., b, :], axis=-1)
 
 
+def person_folds(n_people: int, folds: int | None = DEFAULT_FOLDS) -> np.ndarray:
+    """The fold of each person: person ``i`` in fold ``i mod k`` (``None`` or ``k ≥ n_people``: one person each).
+
+    Parameters
+    ----------
+    n_people : int
+    folds : int or None
+        Number of folds, at least 2; None means leave-one-person-out.
+
+    Returns
+    -------
+    (n_people,) int array of fold indices 0 … k−1.
+    """
+    if folds is None or folds >= n_people:
+        return np.arange(n_people)
+    if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
+        raise MienError(f"folds {folds!r}: expected a whole number of at least 2 (or leave-one-person-out)")
+    return np.arange(n_people) % int(folds)
+
+
 def _mean_deltas(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
     """(13, 13, 2n) average displacement s → t over people showing both; via neutral where nobody does."""
     obs = observed.astype(float)
@@ -78,81 +114,126 @@ def _mean_deltas(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
     return np.where(both[..., None] > 0, paired, via)
 
 
-def _predict_fold(model: ExpressionModel, train_x: np.ndarray, train_obs: np.ndarray, shapes: np.ndarray,
-                  observed: np.ndarray, idx: np.ndarray | None) -> dict[str, np.ndarray]:
-    """Predictions (m_test, 13 src, 13 tgt, n, 2) per method for held-out shapes (NaN where not applicable);
-    ``idx``: the points that fix the model frame."""
-    deltas = _mean_deltas(train_x, train_obs)
-    m, _, n, _ = shapes.shape
-    out = {k: np.full((m, N_EXPRESSIONS, N_EXPRESSIONS, n, 2), np.nan) for k in METHODS}
-    for i in range(m):
-        for s in np.flatnonzero(observed[i]):
-            src = shapes[i, s]
-            params = similarity_params(src, model.reference, idx)
-            xs = apply_similarity(src, *params)
-            for t in np.flatnonzero(observed[i]):
-                if t == s:
-                    continue
-                out["none"][i, s, t] = src
-                z, ca, cb = params
-                out["mean_delta"][i, s, t] = apply_similarity(xs + deltas[s, t].reshape(-1, 2), 1.0 / z, cb, ca)
-                for mode in ("paper", "transfer"):
-                    out[mode][i, s, t] = model.target_shape(src, EXPRESSIONS[s], target_of(EXPRESSIONS[t]), mode=mode)
+def _pairs(observed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every (person, source, target) with both observed and source ≠ target, as three index arrays."""
+    both = observed[:, :, None] & observed[:, None, :] & ~np.eye(observed.shape[1], dtype=bool)[None]
+    return np.nonzero(both)
+
+
+def _predict(model: ExpressionModel, deltas: np.ndarray, shapes: np.ndarray, person: np.ndarray, src: np.ndarray,
+             tgt: np.ndarray, idx: np.ndarray | None) -> dict[str, np.ndarray]:
+    """Predictions (P, n, 2) per method for the pairs (person, src, tgt) of held-out ``shapes`` (m, 13, n, 2)."""
+    source = shapes[person, src]
+    z, ca, cb = similarity_params(source, model.reference, idx)
+    xs = apply_similarity(source, z, ca, cb)
+    out = {"none": source,
+           "mean_delta": apply_similarity(xs + deltas[src, tgt].reshape(xs.shape), 1.0 / z, cb, ca)}
+    sources = [EXPRESSIONS[s] for s in src]
+    blends = [target_of(EXPRESSIONS[t]) for t in tgt]
+    for mode in ("paper", "transfer"):
+        out[mode] = np.concatenate([
+            model.target_shapes(source[k:k + BATCH], sources[k:k + BATCH], blends[k:k + BATCH], mode=mode)
+            for k in range(0, len(source), BATCH)]) if len(source) else source.copy()
     return out
 
 
-def evaluate(train: Dataset, test: Dataset | None = None, *, progress: ProgressCallback | None = None,
-             **options) -> dict:
+def evaluate(train: Dataset, test: Dataset | None = None, *, folds: int | None = DEFAULT_FOLDS,
+             progress: ProgressCallback | None = None, **options) -> dict:
     """NME per method from neutral and from any expression (fractions), and per target expression.
 
-    Without ``test``: leave-one-person-out on ``train``. With ``test``: train once on ``train``, measure on ``test``.
+    Without ``test``: cross-validation by person on ``train`` (``folds`` folds; None: leave-one-person-out). With
+    ``test``: train once on ``train``, measure on ``test``.
     """
     train.check_trainable()
     data = _load(train)
-    scheme = train.scheme
-    idx = alignment_points(scheme)
+    held = None
     if test is not None:
-        if test.scheme.name != scheme.name:
-            raise DatasetError(f"test set scheme {test.scheme.name!r} differs from the training set's {scheme.name!r}")
-        test_data = _load(test)
-        folds = [(np.ones(len(data.people), bool), test_data, np.arange(len(test_data.people)))]
-        measured = data.measured & test_data.measured
+        if test.scheme.name != train.scheme.name:
+            raise DatasetError(f"test set scheme {test.scheme.name!r} differs from the training set's {train.scheme.name!r}")
+        t = _load(test)
+        held = (t.tensor, t.observed, t.measured)
+    return evaluate_shapes(data.tensor, data.observed, train.scheme, measured=data.measured, test=held, folds=folds,
+                           progress=progress, people=data.people, **options)
+
+
+def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme, *,
+                    measured: np.ndarray | None = None, test: tuple | None = None, folds: int | None = DEFAULT_FOLDS,
+                    progress: ProgressCallback | None = None, people: list[str] | None = None, **options) -> dict:
+    """:func:`evaluate` on arrays: shapes ``(m, 13, n, 2)`` with their observed mask.
+
+    Parameters
+    ----------
+    tensor, observed : arrays
+        The training shapes (NaN where not observed) and the mask.
+    scheme : LandmarkScheme
+    measured : (n,) bool array, optional
+        The points the error is measured on (default all).
+    test : (tensor, observed, measured), optional
+        A separate test set: one model is trained on all of ``tensor`` and measured there.
+    folds : int or None
+        Cross-validation folds by person (None: leave-one-person-out); ignored with ``test``.
+    progress : callable, optional
+        ``progress(done, total, message)`` after each fold.
+    people : list of str, optional
+        Names of the training people (recorded in the models).
+    **options
+        Expression-model options (:data:`engine.expression.DEFAULT_OPTIONS`).
+
+    Returns
+    -------
+    dict as :func:`summarise`, plus ``"folds"``: the number of folds (1 with a test set), and ``"unmeasured"``:
+    the held-out people of folds whose training people miss an expression entirely (no model to measure).
+    """
+    idx = alignment_points(scheme)
+    m = len(tensor)
+    people = list(people) if people is not None else [f"p{i:04d}" for i in range(m)]
+    measured = np.ones(scheme.n_points, bool) if measured is None else np.asarray(measured, bool)
+    if test is not None:
+        t_tensor, t_obs, t_measured = test
+        plan = [(np.ones(m, bool), t_tensor, t_obs)]
+        measured = measured & np.asarray(t_measured, bool)
     else:
-        folds = [(np.arange(len(data.people)) != i, data, np.array([i])) for i in range(len(data.people))]
-        measured = data.measured
-    errors = {k: [] for k in METHODS}  # entries (src, tgt, nme)
-    for f, (keep, held, rows) in enumerate(folds):
-        t_obs = data.observed[keep]
-        if not t_obs.any(axis=0).all():
-            continue  # this training subset misses an expression entirely
-        model = ExpressionModel.from_tensor(data.tensor[keep], t_obs, scheme, [data.people[k] for k in np.flatnonzero(keep)],
-                                            **options)
-        shapes = data.tensor[keep][t_obs]
+        assign = person_folds(m, folds)
+        plan = [(assign != f, tensor[assign == f], observed[assign == f]) for f in range(int(assign.max()) + 1)]
+    # Each fold's imputation starts from the whole training set's filled cells (they converge from there in fewer
+    # steps; the held-out people's own cells are not part of the start, their rows being left out).
+    start = None if len(plan) == 1 else ExpressionModel.imputation_start(tensor, observed, scheme, **options)
+    errors = {k: [] for k in METHODS}  # arrays (src, tgt, nme)
+    unmeasured: list[str] = []
+    for f, (keep, h_tensor, h_obs) in enumerate(plan):
+        t_obs = observed[keep]
+        if not t_obs.any(axis=0).all():  # this training subset misses an expression entirely
+            unmeasured += [people[k] for k in np.flatnonzero(~keep)] if test is None else ["(test set)"]
+            continue
+        model = ExpressionModel.from_tensor(tensor[keep], t_obs, scheme, [people[k] for k in np.flatnonzero(keep)],
+                                            start=None if start is None else start[keep], **options)
+        shapes = tensor[keep][t_obs]
         x = np.zeros(t_obs.shape + (scheme.n_points * 2,))
         x[t_obs] = align_batch(shapes, np.broadcast_to(model.reference, shapes.shape), idx).reshape(len(shapes), -1)
-        preds = _predict_fold(model, x, t_obs, held.tensor[rows], held.observed[rows], idx)
-        for r, i in enumerate(rows):
-            obs = np.flatnonzero(held.observed[i])
-            pairs = [(s, t) for s in obs for t in obs if s != t]
-            if not pairs:
-                continue
-            src, tgt = np.array(pairs).T
-            truth = held.tensor[i, tgt]
-            for k in METHODS:
-                v = nme(preds[k][r, src, tgt], truth, idx, measured, scheme.normalisation)
-                errors[k].extend(zip(src.tolist(), tgt.tolist(), v.tolist()))
+        person, src, tgt = _pairs(h_obs)
+        preds = _predict(model, _mean_deltas(x, t_obs), h_tensor, person, src, tgt, idx)
+        truth = h_tensor[person, tgt]
+        for k in METHODS:
+            errors[k].append(np.stack([src, tgt, nme(preds[k], truth, idx, measured, scheme.normalisation)], axis=1))
         if progress is not None:
-            progress(f + 1, len(folds), "leave-one-person-out" if test is None else "train/test")
-    return summarise(errors)
+            progress(f + 1, len(plan), "train/test" if test is not None else
+                     f"fold {f + 1}/{len(plan)}" + (" (leave-one-person-out)" if len(plan) == m else ""))
+    out = summarise({k: np.concatenate(v) if v else np.zeros((0, 3)) for k, v in errors.items()})
+    out["folds"] = len(plan) if test is None else 1
+    out["unmeasured"] = unmeasured
+    return out
 
 
-def summarise(errors: dict[str, list[tuple[int, int, float]]]) -> dict:
-    """Means over all (person, source, target) pairs: from neutral, from any, and per target expression."""
+def summarise(errors: dict[str, np.ndarray]) -> dict:
+    """Means over all (person, source, target) pairs: from neutral, from any, and per target expression.
+
+    ``errors[method]`` holds rows ``(source index, target index, nme)``.
+    """
     out = {"from_neutral": {}, "from_any": {}, "per_expression": {}, "n_pairs": {}}
     for k, rows in errors.items():
-        if not rows:
+        arr = np.asarray(rows, dtype=float).reshape(-1, 3)
+        if not len(arr):
             raise DatasetError("no (source, target) pairs to evaluate: every held-out person shows one expression")
-        arr = np.array(rows)
         neutral = arr[arr[:, 0] == 0]
         out["from_neutral"][k] = float(neutral[:, 2].mean()) if len(neutral) else float("nan")
         out["from_any"][k] = float(arr[:, 2].mean())

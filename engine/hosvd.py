@@ -93,7 +93,7 @@ def truncated_hosvd(tensor: np.ndarray, ranks: Sequence[int | None]) -> tuple[np
         r = full if r is None else _whole(r, f"rank for mode {n}")
         if not 1 <= r <= full:
             raise MienError(f"rank {r} for mode {n} must be within 1 … {full}")
-        factors.append(_leading_left_singular_vectors(mat, r))
+        factors.append(leading_subspace(mat, r))
     core = tensor
     for n, u in enumerate(factors):
         core = mode_n_product(core, u.T, n)
@@ -103,28 +103,115 @@ def truncated_hosvd(tensor: np.ndarray, ranks: Sequence[int | None]) -> tuple[np
 def truncated_reconstruction(tensor: np.ndarray, ranks: Sequence[int | None]) -> np.ndarray:
     """The sequentially truncated HOSVD approximation of ``tensor``: each mode whose rank is below its size, in
     turn, projected on the leading left singular vectors of the current unfolding (None or full rank: unchanged)."""
+    return truncated_projection(tensor, ranks)[0]
+
+
+def truncated_projection(tensor: np.ndarray, ranks: Sequence[int | None],
+                         starts: Sequence[np.ndarray | None] | None = None, *,
+                         max_steps: int | None = None) -> tuple[np.ndarray, list]:
+    """:func:`truncated_reconstruction` that also returns the subspaces it projected on (None for untouched modes).
+
+    Parameters
+    ----------
+    tensor : array
+        The tensor to approximate.
+    ranks : sequence of int or None
+        Rank kept per mode (None or the full size: that mode is left as it is).
+    starts : sequence of arrays or None, optional
+        Per mode, a previous subspace (e.g. from the last call on a slightly changed tensor): large unfoldings then
+        converge in a few subspace iterations instead of a full eigendecomposition.
+    max_steps : int, optional
+        For large unfoldings with a start, at most this many subspace iterations (an inexact update, for iterative
+        callers that converge anyway, such as the imputation); None iterates to convergence.
+
+    Returns
+    -------
+    approximation : array
+        The truncated reconstruction, same shape as ``tensor``.
+    subspaces : list
+        Per mode the orthonormal ``(I_n, r_n)`` basis used, or None.
+    """
     out = _as_tensor(tensor)
     if len(ranks) != out.ndim:
         raise MienError(f"need {out.ndim} ranks, got {len(ranks)}")
+    subspaces: list = [None] * out.ndim
     for n, r in enumerate(ranks):
         if r is None or r >= out.shape[n]:
             continue
         mat = unfold(out, n)
-        u = _leading_left_singular_vectors(mat, _whole(r, f"rank for mode {n}"))
+        start = None if starts is None else starts[n]
+        kw = {} if max_steps is None or start is None else {"max_iter": max_steps}
+        u = leading_subspace(mat, _whole(r, f"rank for mode {n}"), start, **kw)
+        subspaces[n] = u
         out = fold(u @ (u.T @ mat), n, out.shape)
-    return out
+    return out, subspaces
+
+
+#: Unfoldings whose smaller side is at most this are decomposed exactly (eigendecomposition of the small Gram
+#: matrix); larger ones by block subspace iteration (cost O(rows · columns · rank) per step instead of O(size³)).
+EXACT_SIDE = 256
+
+
+def leading_subspace(mat: np.ndarray, r: int, start: np.ndarray | None = None, *, tol: float = 1e-12,
+                     max_iter: int = 500) -> np.ndarray:
+    """The ``r`` leading left singular vectors of ``mat`` (sign-fixed: each column's largest entry positive).
+
+    Parameters
+    ----------
+    mat : (m, n) array
+    r : int
+        Number of vectors, 1 … min(m, n).
+    start : (m, k) array, optional
+        A guess of the subspace (warm start) for large matrices; ignored for small ones.
+    tol : float
+        Large matrices: iterate until every wanted Ritz vector's residual ``‖M Mᵀ u − σ² u‖`` is below
+        ``tol · σ₁²`` (the exact vectors to about ``√tol``, the subspace projector much closer).
+    max_iter : int
+        Subspace iterations at most (large matrices).
+
+    Returns
+    -------
+    (m, r) array with orthonormal columns.
+    """
+    m, n = mat.shape
+    if min(m, n) <= EXACT_SIDE:
+        u = _leading_left_singular_vectors(mat, r)
+    else:
+        u = _subspace_iteration(mat, r, start, tol, max_iter)
+    signs = np.sign(u[np.argmax(np.abs(u), axis=0), np.arange(u.shape[1])])
+    return u * np.where(signs == 0, 1.0, signs)
+
+
+def _subspace_iteration(mat: np.ndarray, r: int, start: np.ndarray | None, tol: float, max_iter: int) -> np.ndarray:
+    """Block power iteration on ``M Mᵀ`` with Rayleigh–Ritz, block ``r + p`` (oversampled for a faster rate)."""
+    m = mat.shape[0]
+    b = min(r + 4, min(mat.shape))
+    rng = np.random.default_rng(0)  # deterministic: the same data give the same factors
+    q = rng.standard_normal((m, b))
+    if start is not None and start.shape[0] == m:
+        k = min(start.shape[1], b)
+        q[:, :k] = start[:, :k]
+    q = np.linalg.qr(q)[0]
+    for _ in range(max_iter):
+        z = mat.T @ q  # (n, b)
+        y = mat @ z  # (m, b) = M Mᵀ q
+        # Rayleigh–Ritz on span(q): H = qᵀ M Mᵀ q = zᵀ z.
+        w, v = np.linalg.eigh(z.T @ z)
+        w, v = w[::-1], v[:, ::-1]
+        ritz = q @ v
+        resid = np.linalg.norm(y @ v[:, :r] - ritz[:, :r] * w[:r], axis=0)
+        if resid.max() <= tol * max(w[0], 1e-300):
+            return ritz[:, :r]
+        q = np.linalg.qr(y @ v)[0]
+    return ritz[:, :r]
 
 
 def _leading_left_singular_vectors(mat: np.ndarray, r: int) -> np.ndarray:
     """The ``r`` leading left singular vectors of ``mat``, by the eigenvectors of ``mat·matᵀ`` when it is wide."""
     if mat.shape[0] * 4 <= mat.shape[1]:
         w, v = np.linalg.eigh(mat @ mat.T)
-        u = v[:, ::-1][:, :r]
-    else:
-        u = np.linalg.svd(mat, full_matrices=False)[0][:, :r]
-    # Fix the sign (largest-magnitude entry positive) so factors are reproducible across LAPACK builds.
-    signs = np.sign(u[np.argmax(np.abs(u), axis=0), np.arange(u.shape[1])])
-    return u * np.where(signs == 0, 1.0, signs)
+        return v[:, ::-1][:, :r]
+    return np.linalg.svd(mat, full_matrices=False)[0][:, :r]
 
 
 def reconstruct(core: np.ndarray, factors: Sequence[np.ndarray]) -> np.ndarray:

@@ -157,6 +157,10 @@ def generalised_procrustes(shapes: np.ndarray, *, tol: float = 1e-10, max_iter: 
         mean = new_mean
         if change < tol:
             break
-    transforms = [SimilarityTransform.estimate(s, mean) for s in shapes]
-    aligned = np.stack([t(s) for t, s in zip(transforms, shapes)])
-    return ProcrustesResult(aligned, mean, tuple(transforms), it)
+    # The final transforms in one batched estimate (a per-shape loop cost seconds for 10⁴ shapes).
+    z, ca, cb = similarity_params(shapes, np.broadcast_to(mean, shapes.shape))
+    aligned = apply_similarity(shapes, z, ca, cb)
+    t = (cb[:, 0] @ _COMPLEX) - z * (ca[:, 0] @ _COMPLEX)
+    transforms = tuple(SimilarityTransform(float(abs(zk)), float(np.angle(zk)), (float(tk.real), float(tk.imag)))
+                       for zk, tk in zip(z, t))
+    return ProcrustesResult(aligned, mean, transforms, it)

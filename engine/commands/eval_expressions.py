@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 HELP = "leave-one-person-out (or train/test) landmark NME of expression prediction: none, mean-delta, paper, transfer"
@@ -14,13 +15,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", type=Path, help="training dataset <person>/<expression>.pts")
     p.add_argument("--test", type=Path, default=None, help="separate test dataset (default: leave-one-person-out)")
     p.add_argument("--scheme", default=None, help="landmark scheme (default: the dataset's, else face78)")
-    p.add_argument("--json", action="store_true", help="print the figures as one JSON object (NME as fractions)")
+    p.add_argument("--folds", type=_folds, default=None, metavar="K|loo",
+                   help="cross-validation folds by person (default 10; 'loo': leave-one-person-out)")
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object (NME as fractions); "
+                   "progress still goes to stderr")
+
+
+def _folds(text: str):
+    """``--folds``: a whole number ≥ 2, or ``loo`` (leave-one-person-out, returned as 0)."""
+    if text.strip().lower() in ("loo", "leave-one-out", "leave-one-person-out"):
+        return 0
+    try:
+        k = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number of folds (≥ 2) or 'loo'") from None
+    if k < 2:
+        raise argparse.ArgumentTypeError(f"{k}: at least 2 folds (or 'loo')")
+    return k
 
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print a table (or JSON)."""
     from engine.dataset import Dataset
-    from engine.expression_eval import METHODS, evaluate
+    from engine.expression_eval import DEFAULT_FOLDS, METHODS, evaluate
     from engine.progress import text_progress
 
     train = Dataset.open(args.dataset, args.scheme)
@@ -28,11 +45,17 @@ def run(args: argparse.Namespace) -> int:
     for ds in (train, test):
         if ds is not None:
             ds.warn_problems("eval-expressions")
-    result = evaluate(train, test, progress=None if args.json else text_progress("eval-expressions"))
+    folds = DEFAULT_FOLDS if args.folds is None else (None if args.folds == 0 else args.folds)
+    result = evaluate(train, test, folds=folds, progress=text_progress("eval-expressions"))
+    if result["unmeasured"]:
+        print(f"mien eval-expressions: warning: {len(result['unmeasured'])} held-out people not measured (their "
+              f"fold's training people miss an expression): {', '.join(result['unmeasured'][:10])}", file=sys.stderr)
     if args.json:
         print(json.dumps(result, sort_keys=True))
         return 0
-    protocol = "train/test" if test is not None else "leave-one-person-out"
+    protocol = "train/test" if test is not None else \
+        "leave-one-person-out" if folds is None or result["folds"] == len(train.labelled_people) else \
+        f"{result['folds']}-fold by person"
     print(f"NME (% of outer-eye-corner distance), {protocol}, {result['n_pairs']['from_any']} pairs")
     print(f"{'':<22}" + "".join(f"{m:>12}" for m in METHODS))
     for key in ("from_neutral", "from_any"):

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from engine.cli import main
-from engine.constants import N_EXPRESSIONS
+from engine.constants import EXPRESSIONS, N_EXPRESSIONS
 from engine.dataset import Dataset
-from engine.expression_eval import METHODS, _mean_deltas, evaluate, nme, target_of
+from engine.errors import MienError
+from engine.expression_eval import METHODS, _mean_deltas, evaluate, nme, person_folds, target_of
 from engine.procrustes import SimilarityTransform
 
 #: A 6-point "face": eye corners 0 and 1 (10 apart) and 2, 3 stable; 4, 5 free.
@@ -59,8 +60,18 @@ def _check_margins(result):
     assert n["paper"] < n["none"] and a["paper"] < a["none"], (n, a)  # regularised rebuild beats no change
 
 
-def test_required_margins_leave_one_person_out_on_ckplus(ckplus):
-    result = evaluate(Dataset.open(ckplus))
+def test_person_folds_by_hand():
+    np.testing.assert_array_equal(person_folds(7, 3), [0, 1, 2, 0, 1, 2, 0])
+    np.testing.assert_array_equal(person_folds(4, None), [0, 1, 2, 3])  # leave-one-person-out
+    np.testing.assert_array_equal(person_folds(4, 10), [0, 1, 2, 3])  # more folds than people: one person each
+    for bad in (1, 0, -2, 2.5, True):
+        with pytest.raises(MienError):
+            person_folds(5, bad)
+
+
+def test_required_margins_cross_validated_by_person_on_ckplus(ckplus):
+    result = evaluate(Dataset.open(ckplus))  # 10 folds by person, the default
+    assert result["folds"] == 10
     # The baselines reproduce the issue's reference figures (none 4.7 % / 5.6 %, mean-delta 3.3 % / 3.75 %).
     assert result["from_neutral"]["none"] == pytest.approx(0.047, abs=0.001)
     assert result["from_any"]["none"] == pytest.approx(0.056, abs=0.001)
@@ -78,8 +89,47 @@ def test_required_margins_on_unseen_people_train_test_cli(ckplus, tmp_path, caps
         for f in (ckplus / person).glob("*.pts"):
             shutil.copy(f, dst / f.name)
     assert main(["eval-expressions", str(tmp_path / "train"), "--test", str(tmp_path / "test"), "--json"]) == 0
-    result = json.loads(capsys.readouterr().out)
+    out = capsys.readouterr()
+    result = json.loads(out.out)
+    assert "eval-expressions [" in out.err  # progress on stderr even under --json
     assert set(result) >= {"from_neutral", "from_any", "per_expression"}
     _check_margins(result)
     # And the other way round: fewer training people (21) than test people (31).
     _check_margins(evaluate(Dataset.open(tmp_path / "test"), Dataset.open(tmp_path / "train")))
+
+
+def test_leave_one_person_out_and_folds_from_the_cli_on_a_small_set(tmp_path, capsys):
+    """Six synthetic people in a dataset folder: --folds loo trains six models, --folds 3 three; both measure every
+    pair of every person once."""
+    from engine.benchmarks.expressions import synthetic_people
+    from engine.shapes_io import write_landmarks
+
+    tensor, observed = synthetic_people(6, seed=3, complete_every=2)  # people 0, 2, 4 show every expression
+    for i in range(6):
+        for e in np.flatnonzero(observed[i]):
+            write_landmarks(tmp_path / f"p{i}" / f"{EXPRESSIONS[e]}.pts", tensor[i, e])
+    n_pairs = int(sum(k * (k - 1) for k in observed.sum(axis=1)))
+    for folds, expect in (("loo", 6), ("3", 3)):
+        assert main(["eval-expressions", str(tmp_path), "--folds", folds, "--json"]) == 0
+        out = capsys.readouterr()
+        result = json.loads(out.out)
+        assert result["folds"] == expect and result["n_pairs"]["from_any"] == n_pairs
+        assert f"{expect}/{expect}" in out.err
+    with pytest.raises(SystemExit):
+        main(["eval-expressions", str(tmp_path), "--folds", "1"])
+    assert "at least 2 folds" in capsys.readouterr().err
+
+
+def test_batched_target_shapes_are_the_single_computation(ckplus):
+    """The evaluation's batched predictions are exactly what synthesis computes one shape at a time."""
+    from engine.expression import load_default_expression_model
+    from engine.shapes_io import load_shape
+
+    model = load_default_expression_model()
+    rows = [("S010", "neutral", {"happy": 1.0}), ("S011", "surprise-extreme", {"sad": 0.5, "angry": 0.3}),
+            ("S011", "happy-moderate", {}), ("S014", "neutral", {"fear": 1.4})]
+    shapes = np.stack([load_shape(ckplus / p / f"{e}.pts", model._scheme)[0] for p, e, _ in rows])
+    for mode in ("transfer", "paper"):
+        batch = model.target_shapes(shapes, [e for _, e, _ in rows], [t for _, _, t in rows], mode=mode)
+        for k, (_, e, t) in enumerate(rows):
+            np.testing.assert_allclose(batch[k], model.target_shape(shapes[k], e, t, mode=mode), atol=1e-9)

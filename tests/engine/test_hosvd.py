@@ -122,3 +122,18 @@ def test_truncated_reconstruction_keeps_a_tensor_of_that_multilinear_rank_and_sh
     approx = truncated_reconstruction(noisy, (2, 3, 2))
     assert np.linalg.matrix_rank(unfold(approx, 1), tol=1e-8) == 3
     assert np.linalg.norm(approx - low) < np.linalg.norm(noisy - low)  # the projection removes noise
+
+
+def test_leading_subspace_of_a_large_matrix_matches_the_svd(rng):
+    """Above EXACT_SIDE rows and columns the subspace iteration runs; its vectors are the SVD's, cold or warm."""
+    from engine.hosvd import EXACT_SIDE, leading_subspace
+
+    m, n, r = EXACT_SIDE + 60, EXACT_SIDE + 200, 5
+    low = rng.normal(size=(m, r)) @ np.diag([50.0, 30.0, 20.0, 12.0, 8.0]) @ rng.normal(size=(r, n))
+    mat = low + rng.normal(scale=0.5, size=(m, n))
+    truth = np.linalg.svd(mat, full_matrices=False)[0][:, :r]
+    for start in (None, truth + rng.normal(scale=0.05, size=truth.shape)):
+        u = leading_subspace(mat, r, start)
+        np.testing.assert_allclose(u.T @ u, np.eye(r), atol=1e-10)
+        np.testing.assert_allclose(np.abs(u.T @ truth), np.eye(r), atol=1e-6)  # same vectors up to sign
+        assert (u[np.argmax(np.abs(u), axis=0), np.arange(r)] > 0).all()  # sign fixed
