@@ -107,13 +107,13 @@ class PointDistributionModel:
             x = x + self.components @ self._check_params(b)
         return x.reshape(-1, 2)
 
-    def _check_params(self, b) -> np.ndarray:
-        """``b`` as a float array of ``n_modes`` parameters, or :class:`ShapeError`."""
+    def _check_params(self, b, *, batch: bool = False) -> np.ndarray:
+        """``b`` as a float array of ``n_modes`` parameters (rows of them with ``batch``), or :class:`ShapeError`."""
         try:
             b = np.asarray(b, dtype=float)
         except (TypeError, ValueError):
             raise ShapeError("shape parameters must be numbers") from None
-        if b.shape != (self.n_modes,):
+        if b.shape[-1:] != (self.n_modes,) or b.ndim > (2 if batch else 1):
             raise ShapeError(f"expected {self.n_modes} shape parameters, got {b.shape}")
         return b
 
@@ -131,16 +131,17 @@ class PointDistributionModel:
         ----------
         sigmas : float
             Limit in standard deviations of each mode (``inf``: no limit).
-        at_least : array of shape (n_modes,), optional
-            Smallest acceptable limit per mode, e.g. a face's own ``|b_j|`` so it is never clamped below itself.
+        at_least : array of shape (n_modes,) or (N, n_modes), optional
+            Smallest acceptable limit per mode, e.g. a face's own ``|b_j|`` so it is never clamped below itself
+            (one row per shape of a batch).
 
         Returns
         -------
         numpy.ndarray
-            ``(n_modes,)`` non-negative limits.
+            ``(n_modes,)`` (or ``(N, n_modes)``) non-negative limits.
         """
         lim = sigmas * np.sqrt(self.eigenvalues)
-        return lim if at_least is None else np.maximum(lim, np.abs(self._check_params(at_least)))
+        return lim if at_least is None else np.maximum(lim, np.abs(self._check_params(at_least, batch=True)))
 
     def clamp(self, b: np.ndarray, sigmas: float = PDM_CLAMP_SIGMAS, *, limits: np.ndarray | None = None) -> np.ndarray:
         """Clamp each ``b_j`` to ``±limits_j`` (default ``±sigmas·√λ_j``)."""
@@ -174,26 +175,27 @@ class PointDistributionModel:
         ----------
         shapes : array of shape (n_points, 2) or (N, n_points, 2)
             Shapes in any frame.
-        limits : array of shape (n_modes,), optional
-            Per-mode limits (:meth:`limits`); default ``sigmas·√λ_j``.
+        limits : array of shape (n_modes,) or (N, n_modes), optional
+            Per-mode limits (:meth:`limits`; one row per shape of a batch); default ``sigmas·√λ_j``.
         sigmas : float
             Used when ``limits`` is not given.
 
         Returns
         -------
         numpy.ndarray
-            The clamped shapes, in the input frame.
+            The clamped shapes, in the input frame; in a batch, each shape within its limits stays exactly as given.
         """
         yp, params = self._aligned(shapes)
         k = np.einsum("...i,i->...", yp, self.mean.reshape(-1))  # b is measured on yp / k, as the PDM was trained
         b = self._tangent(yp)
         lim = self.limits(sigmas) if limits is None else limits
         bc = np.clip(b, -lim, lim)
-        if np.array_equal(b, bc):
+        changed = (b != bc).any(axis=-1)
+        if not changed.any():
             return shapes
         yp = (yp + k[..., None] * ((bc - b) @ self.components.T)).reshape(np.shape(shapes))
         z, ca, cb = params
-        return apply_similarity(yp, 1.0 / z, cb, ca)
+        return np.where(changed[..., None, None], apply_similarity(yp, 1.0 / z, cb, ca), shapes)
 
     def fit(self, shapes: np.ndarray, weights: np.ndarray | None = None, *,
             pins: tuple[np.ndarray, np.ndarray] | None = None, pin_weight: float = 1.0, n_iter: int = 5,
