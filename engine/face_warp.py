@@ -424,7 +424,8 @@ class _Maps:
     fold_fraction: float = 0.0
     folds: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
     boxes: list = field(default_factory=list)
-    box_pixels: list = field(default_factory=list)
+    boxed: list = field(default_factory=list)
+    point_check: tuple = (float("inf"), None)
 
 
 class FaceWarper:
@@ -459,6 +460,7 @@ class FaceWarper:
         self._layouts: dict = {}
         self.rules = ShapeRules(self.source_shape, parts)
         self._active_sets = self._actives()
+        self._memo = None
 
     # -- building blocks ------------------------------------------------------------------------------------------
     def support(self, target: np.ndarray) -> Support:
@@ -556,11 +558,17 @@ class FaceWarper:
         d = self._combine(variants.displacements(pts), self._sides(seams, pts))
         return pts + d * support.window(pts)[:, None]
 
-    def _evaluate(self, target: np.ndarray, spacing: int, dtype=np.float32) -> _Maps:
-        """Variants, support, the grid of composite node values over the support's box, and the fold check."""
-        support = self.support(target)
-        variants = self.variants(target, support.ring())
-        seams = self.seam_shapes(target)
+    def _evaluate(self, target: np.ndarray, spacing: int, dtype=np.float32, points: tuple | None = None) -> _Maps:
+        """Variants, support, the grid of composite node values over the support's box, and the fold check
+        (``points``: the analytic check points' (min, folds) if already known — they do not depend on the grid)."""
+        key = target.tobytes()
+        if self._memo is not None and self._memo[0] == key:  # the same target again (the exact pass after the fast)
+            support, variants, seams = self._memo[1:]
+        else:
+            support = self.support(target)
+            variants = self.variants(target, support.ring())
+            seams = self.seam_shapes(target)
+            self._memo = (key, support, variants, seams)
         box = self._region(support, spacing)
         x0, y0, x1, y1 = box
         grid = _Grid(max(y1 - y0, 1), max(x1 - x0, 1), spacing)
@@ -573,7 +581,7 @@ class FaceWarper:
         maps = _Maps(target, variants, support, seams, box, grid, coarse,
                      disp.astype(np.float32).reshape(grid.ny, grid.nx, -1, 2), window.reshape(grid.ny, grid.nx),
                      sides.astype(np.float32).reshape(grid.ny, grid.nx, -1))
-        self._check(maps)
+        self._check(maps, points)
         return maps
 
     # -- seam boxes: the composite per pixel where the side weights jump ----------------------------------------------
@@ -630,7 +638,7 @@ class FaceWarper:
             mask = cv2.dilate(mask, np.ones((k, k), np.uint8))
         return mask.astype(bool)
 
-    def _check(self, maps: _Maps) -> None:
+    def _check(self, maps: _Maps, points: tuple | None = None) -> None:
         """Fold check outside the openings: grid cells (but the seam boxes) and the analytic Jacobian at rings around
         the target points (the same points whatever the grid, so that the fast path decides as the exact one
         would); sets ``min_jacobian``, ``fold_fraction`` and ``folds`` (where the Jacobian is below
@@ -659,8 +667,9 @@ class FaceWarper:
             iy, ix = np.nonzero(checked < JACOBIAN_FLOOR)
             folds.append(np.column_stack([cx[ix], cy[iy]]))
             bad_px += float((checked <= 0).sum()) * s * s
-        maps.box_pixels = [self._box_pixels(maps, box, k) for box, k in boxed]
-        pts_min, pts_folds = self._check_points(maps)
+        maps.boxed = boxed
+        pts_min, pts_folds = self._check_points(maps) if points is None else points
+        maps.point_check = (pts_min, pts_folds)
         mins.append(pts_min)
         folds.append(pts_folds)
         maps.min_jacobian = float(min(mins))
@@ -788,7 +797,7 @@ class FaceWarper:
         consistent = fix.shape
         maps, keep, alpha, first = self._resolve(consistent, FAST_SPACING, np.float32, avoid_foldover=avoid_foldover)
         if exact:  # the damping is the preview's (decided on the fast grid); the dense maps only render it
-            maps = self._evaluate(maps.target, self.exact_spacing(), EXACT_DTYPE)
+            maps = self._evaluate(maps.target, self.exact_spacing(), EXACT_DTYPE, maps.point_check)
         box_map = self._assemble(maps, exact)
         interpolation = cv2.INTER_CUBIC if exact else cv2.INTER_LINEAR
         out = self._render(img, maps, box_map, interpolation)
@@ -802,8 +811,8 @@ class FaceWarper:
         around the target points (the grid's known error off, fast; the exact map, exact)."""
         x0, y0, x1, y1 = maps.box
         box_map = maps.grid.upsample(maps.coarse).copy()
-        for (bx0, by0, bx1, by1), pix in zip(maps.boxes, maps.box_pixels):
-            box_map[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0] = pix
+        for (bx0, by0, bx1, by1), k in maps.boxed:
+            box_map[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0] = self._box_pixels(maps, (bx0, by0, bx1, by1), k)
         pts = maps.target[self.controls]
         if exact:
             radius = EXACT_PATCH_CELLS * maps.grid.spacing
