@@ -849,8 +849,8 @@ class FaceWarper:
             self._layouts[key] = (image, _remap_layout(image, interpolation))
         src, restore = self._layouts[key][1]
         moved = restore(_remap(src, box_map, interpolation))
-        win = maps.grid.upsample(maps.window[..., None].astype(np.float32))[..., 0]
-        still = win <= 0
+        win = maps.grid.upsample(np.ascontiguousarray(maps.window, dtype=np.float32))
+        still = (win <= 0).reshape(moved.shape[:2])
         out = image.copy()
         region = out[y0:y1, x0:x1]
         region[~still] = moved[~still]

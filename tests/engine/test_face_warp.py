@@ -233,3 +233,20 @@ def test_preview_and_export_apply_the_same_target(closed):
     np.testing.assert_array_equal(fast.target_shape, exact.target_shape)
     assert fast.damping == exact.damping and (fast.keep == exact.keep).all()
     assert map_folds(type("R", (), {"warp": exact})())[0] is False
+
+
+@pytest.mark.parametrize("exact", [False, True])
+def test_the_image_is_the_photo_remapped_through_the_reported_map(exact):
+    """Independent truth: OpenCV's own remap of the input with the map the result reports (a 300 px face, so that
+    both paths interpolate between nodes)."""
+    shape = face_shape(width=300, centre=(250, 300))
+    image = draw_face(shape, size=(560, 500))
+    warper = FaceWarper(image, shape, PARTS)
+    assert warper.exact_spacing() > 1
+    r = warper.warp(open_mouth_target(wide_eyes_target(shape, 4.0), 20.0), exact=exact)
+    interpolation = cv2.INTER_CUBIC if exact else cv2.INTER_LINEAR
+    ref = cv2.remap(image, np.ascontiguousarray(r.map_x), np.ascontiguousarray(r.map_y), interpolation,
+                    borderMode=cv2.BORDER_REPLICATE)
+    assert np.abs(r.image.astype(int) - ref).max() <= 1
+    moved = np.hypot(r.map_x - np.arange(image.shape[1]), r.map_y - np.arange(image.shape[0])[:, None])
+    assert (np.abs(r.image.astype(int) - image).max(axis=2)[moved > 2] > 0).mean() > 0.5  # and it did move
