@@ -141,12 +141,15 @@ class EyeSource:
 
 
 def _eyeball(crop: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """The crop where ``known`` (clean sclera), elsewhere the sclera's median colour, feathered over ~1.5 px: what
+    """The crop where ``known`` (clean sclera), elsewhere the sclera's colour, feathered over ~1.5 px: what
     a widening eye reveals is plain sclera (inpainting from the few visible pixels would drag the lids' and lashes'
     shadows into it)."""
     if known.sum() < 6:
         return fill(crop, known)
-    colour = np.median(crop[known], axis=0)
+    # The sclera's colour from its lighter half: at a few pixels per eye much of it mixes with lashes and iris.
+    light = _lightness(crop)
+    lit = known & (light >= np.median(light[known]))
+    colour = np.median(crop[lit if lit.sum() >= 3 else known], axis=0)
     w = np.where(known, 1.0, cv2.GaussianBlur(known.astype(np.float32), (0, 0), 0.8))  # known pixels stay as they are
     return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32)
 

@@ -32,6 +32,9 @@ from engine.layers import Rigid, as_float, blend_into, warp_rigid
 TEETH_MARGIN = 12.0
 #: ... and lighter than the lips by this much (CIELAB L).
 TEETH_LIGHTER = 5.0
+#: Teeth in shadow, joined to sure teeth: chroma below this share of the lips', lightness above this share of theirs.
+TEETH_WEAK_CHROMA = 0.6
+TEETH_WEAK_LIGHT = 0.55
 #: Weight of chroma in the whiteness score ``L − k·C``.
 CHROMA_WEIGHT = 1.5
 #: The cavity colour where the photo shows no inner mouth: the lips' colour times this (and never lighter than that
@@ -87,7 +90,7 @@ class MouthSource:
     opening_area: float  # of the source's opening, px²
     width: float  # mouth width (outer corners), px
     teeth_area: float  # px² of teeth the source shows
-    teeth_threshold: tuple[float, float]  # (whiteness, lightness) above which a pixel counts as teeth (this photo's)
+    teeth_threshold: tuple  # this photo's teeth thresholds (see segment_teeth)
     seen_upper: np.ndarray  # (h, w) bool: the upper teeth the source shows (without their continuation)
     seen_lower: np.ndarray  # (h, w) bool: the lower teeth the source shows
 
@@ -230,35 +233,49 @@ def _whiteness(crop: np.ndarray) -> np.ndarray:
     return 2.55 * (lab[..., 0] - CHROMA_WEIGHT * np.hypot(lab[..., 1], lab[..., 2]))
 
 
-def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
-    """((h, w) bool, (whiteness, lightness) thresholds): the opening's pixels clearly whiter than the lips — the
-    whiter class of an Otsu split of the whiteness inside the opening, at least TEETH_MARGIN above the lips' median
-    whiteness — and lighter than the lips by TEETH_LIGHTER (saturated lips score low on whiteness, and so does a dark
-    cavity: lightness tells teeth from both)."""
-    none = (float("inf"), float("inf"))
+def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> tuple[np.ndarray, tuple]:
+    """((h, w) bool, thresholds): the teeth in the opening, by hysteresis. Sure teeth: the whiter class of an Otsu
+    split of the whiteness inside the opening, at least TEETH_MARGIN above the lips' median whiteness and lighter
+    than the lips by TEETH_LIGHTER (saturated lips score low on whiteness, and so does a dark cavity: lightness
+    tells teeth from both). Then the teeth in shadow (the side teeth, the top under the lip) joined to them: pixels
+    with less than TEETH_WEAK_CHROMA of the lips' chroma and more than TEETH_WEAK_LIGHT of their lightness."""
+    none = (float("inf"), float("inf"), 0.0, float("inf"))
     if inside.sum() < 8:
         return np.zeros(inside.shape, bool), none
     white = _whiteness(crop)
     vals = white[inside]
-    light = _lightness(crop)
-    lip_white = float(np.median(white[lip_px])) if lip_px.sum() >= 4 else float(np.median(vals))
-    lip_light = float(np.median(light[lip_px])) if lip_px.sum() >= 4 else float(np.median(light[inside]))
+    lab = _lab(crop)
+    light, chroma = lab[..., 0], np.hypot(lab[..., 1], lab[..., 2])
+    ref = lip_px if lip_px.sum() >= 4 else inside
+    lip_white = float(np.median(white[ref]))
+    lip_light = float(np.median(light[ref]))
+    lip_chroma = float(np.median(chroma[ref]))
     lo, hi = float(vals.min()), float(vals.max())
     if hi - lo < 1e-6:
         return np.zeros(inside.shape, bool), none
     scaled = np.clip((vals - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
     t, _ = cv2.threshold(scaled.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    thr = (max(lo + t / 255.0 * (hi - lo), lip_white + TEETH_MARGIN), lip_light + TEETH_LIGHTER)
+    thr = (max(lo + t / 255.0 * (hi - lo), lip_white + TEETH_MARGIN), lip_light + TEETH_LIGHTER,
+           TEETH_WEAK_CHROMA * max(lip_chroma, 1.0), TEETH_WEAK_LIGHT * lip_light)
     return segment_teeth(crop, inside, thr), thr
 
 
-def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple[float, float]) -> np.ndarray:
-    """(h, w) bool: pixels of ``inside`` whose whiteness and lightness exceed ``threshold``, specks (below 1 % of
-    the region, or 3 px) removed — the segmentation :class:`MouthSource` uses, to apply to an output as well."""
+def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple) -> np.ndarray:
+    """(h, w) bool: the teeth in ``inside`` by the hysteresis :func:`_teeth_mask` describes (``threshold``: sure
+    whiteness, sure lightness, weak chroma ceiling, weak lightness floor), specks (below 1 % of the region, or 3 px)
+    removed — the segmentation :class:`MouthSource` uses, to apply to an output as well."""
     if not inside.any() or not np.isfinite(threshold[0]):
         return np.zeros(inside.shape, bool)
-    mask = (inside & (_whiteness(crop) > threshold[0]) & (_lightness(crop) > threshold[1])).astype(np.uint8)
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
+    lab = _lab(crop)
+    light, chroma = lab[..., 0], np.hypot(lab[..., 1], lab[..., 2])
+    sure = inside & (_whiteness(crop) > threshold[0]) & (light > threshold[1])
+    weak = inside & (chroma < threshold[2]) & (light > threshold[3])
+    sure = cv2.morphologyEx(sure.astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) > 0
+    n, labels = cv2.connectedComponents((sure | weak).astype(np.uint8), connectivity=8)
+    seeded = np.zeros(n, bool)
+    seeded[np.unique(labels[sure])] = True
+    seeded[0] = False
+    mask = seeded[labels].astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= max(3, 0.01 * inside.sum())
