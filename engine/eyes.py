@@ -117,12 +117,14 @@ class EyeSource:
         eyeball = _eyeball(crop, known)
         return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width)
 
-    def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None) -> None:
-        """Compose this eye into ``out`` (the warped skin) in place, inside ``seam``'s opening: the eyeball moved
+    def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None,
+                origin=(0, 0)) -> None:
+        """Compose this eye into ``out`` (the warped skin, a crop of the photo at ``origin``) in place, inside
+        ``seam``'s opening: the eyeball moved
         with ``skull``, the iris disc moved rigidly onto ``pupil`` (the target pupil)."""
         if seam is None or seam.area < 0.05:
             return
-        box = seam.box(out.shape, 3)
+        box = seam.box(out.shape, 3, origin)
         if box is None:
             return
         sigma = max(0.4, 0.5 * EDGE_SOFTNESS * self.width / 30.0)
@@ -130,14 +132,14 @@ class EyeSource:
         if not (alpha > 0).any():
             return
         size = (box[2] - box[0], box[3] - box[1])
-        origin, to = np.array(self.box[:2], float), np.array(box[:2], float)
-        layer = warp_rigid(self.eyeball, skull.inverse_affine(origin, to), size)
+        src_origin, to = np.array(self.box[:2], float), np.array(box[:2], float)
+        layer = warp_rigid(self.eyeball, skull.inverse_affine(src_origin, to), size)
         if self.iris is not None and pupil is not None:
             move = Rigid(skull.rotation, np.asarray(pupil, float) - skull.rotation @ self.pupil)
-            m = move.inverse_affine(origin, to)
+            m = move.inverse_affine(src_origin, to)
             a = warp_rigid(self.iris_alpha, m, size, constant=True)
             layer = layer * (1 - a[..., None]) + warp_rigid(self.iris, m, size) * a[..., None]
-        blend_into(out, box, layer, alpha)
+        blend_into(out, box, layer, alpha, origin)
 
 
 def _eyeball(crop: np.ndarray, known: np.ndarray) -> np.ndarray:

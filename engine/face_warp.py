@@ -128,12 +128,14 @@ class SeamShape:
         return float(np.trapezoid(self.yl - self.yu, self.xs)) if hasattr(np, "trapezoid") else float(
             np.trapz(self.yl - self.yu, self.xs))
 
-    def box(self, image_shape: tuple[int, ...], pad: int) -> tuple[int, int, int, int] | None:
-        """The opening's bounding box grown by ``pad`` px, clipped to an image of ``image_shape``; None if empty."""
+    def box(self, image_shape: tuple[int, ...], pad: int, origin=(0, 0)) -> tuple[int, int, int, int] | None:
+        """The opening's bounding box grown by ``pad`` px, clipped to an image of ``image_shape`` placed at
+        ``origin`` (a crop of the photo); None if empty."""
         h, w = image_shape[:2]
+        ox, oy = origin
         poly = self.polygon
-        lo = np.clip(np.floor(poly.min(axis=0)) - pad, 0, [w, h]).astype(int)
-        hi = np.clip(np.ceil(poly.max(axis=0)) + pad + 1, 0, [w, h]).astype(int)
+        lo = np.clip(np.floor(poly.min(axis=0)) - pad, [ox, oy], [ox + w, oy + h]).astype(int)
+        hi = np.clip(np.ceil(poly.max(axis=0)) + pad + 1, [ox, oy], [ox + w, oy + h]).astype(int)
         if (hi <= lo).any():
             return None
         return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
@@ -402,6 +404,52 @@ class FaceWarpResult(BoxMap):
     box_map: np.ndarray | None = field(default=None, repr=False)
     support: Support | None = field(default=None, repr=False)
     variants: _Variants | None = field(default=None, repr=False)
+    origin: tuple[int, int] = (0, 0)  # where ``image`` sits in the photo (a region render is a crop)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a warp applies for a request, decided once (fast grid and analytic check points): the consistent
+    target, each point's local damping ``keep``, the global ``damping``, and the fold diagnosis of the consistent
+    target (``foldover``, ``min_jacobian``, ``foldover_fraction``) and of the applied one (``final_min_jacobian``).
+    ``maps`` are the fast maps it was decided on (None for a decision carried over from another resolution)."""
+
+    requested: np.ndarray
+    consistent: np.ndarray
+    corrected: dict
+    applied: np.ndarray
+    keep: np.ndarray
+    damping: float
+    foldover: bool
+    min_jacobian: float
+    foldover_fraction: float
+    final_min_jacobian: float
+    point_check: tuple | None = None
+    maps: "_Maps | None" = None
+
+    def scaled(self, scale: np.ndarray) -> "Decision":
+        """The decision at another resolution: shapes mapped by ``p ↦ (p + ½) scale − ½`` (pixel centres), no maps."""
+        def f(p):
+            return (np.asarray(p) + 0.5) * scale - 0.5
+
+        return Decision(f(self.requested), f(self.consistent), self.corrected, f(self.applied), self.keep,
+                        self.damping, self.foldover, self.min_jacobian, self.foldover_fraction,
+                        self.final_min_jacobian, None, None)
+
+
+def _clip_box(box, width: int, height: int) -> tuple[int, int, int, int]:
+    x0, y0, x1, y1 = (int(v) for v in box)
+    x0, x1 = min(max(x0, 0), width), min(max(x1, 0), width)
+    y0, y1 = min(max(y0, 0), height), min(max(y1, 0), height)
+    if x1 <= x0 or y1 <= y0:
+        raise MienError(f"region {tuple(box)} lies outside the {width}×{height} image")
+    return x0, y0, x1, y1
+
+
+def _intersect(a, b) -> tuple[int, int, int, int]:
+    x0, y0 = max(a[0], b[0]), max(a[1], b[1])
+    x1, y1 = max(min(a[2], b[2]), x0), max(min(a[3], b[3]), y0)
+    return x0, y0, x1, y1
 
 
 # -- the warper ------------------------------------------------------------------------------------------------------
@@ -558,7 +606,8 @@ class FaceWarper:
         d = self._combine(variants.displacements(pts), self._sides(seams, pts))
         return pts + d * support.window(pts)[:, None]
 
-    def _evaluate(self, target: np.ndarray, spacing: int, dtype=np.float32, points: tuple | None = None) -> _Maps:
+    def _evaluate(self, target: np.ndarray, spacing: int, dtype=np.float32, points: tuple | None = None,
+                  region: tuple[int, int, int, int] | None = None) -> _Maps:
         """Variants, support, the grid of composite node values over the support's box, and the fold check
         (``points``: the analytic check points' (min, folds) if already known — they do not depend on the grid)."""
         key = target.tobytes()
@@ -570,6 +619,10 @@ class FaceWarper:
             seams = self.seam_shapes(target)
             self._memo = (key, support, variants, seams)
         box = self._region(support, spacing)
+        if region is not None:  # only the part shown, its nodes on the whole box's lattice (the same map values)
+            part = _intersect(box, region)
+            snap = lambda v, o: o + ((v - o) // spacing) * spacing  # noqa: E731
+            box = _intersect(box, (snap(part[0], box[0]), snap(part[1], box[1]), part[2], part[3]))
         x0, y0, x1, y1 = box
         grid = _Grid(max(y1 - y0, 1), max(x1 - x0, 1), spacing)
         nodes = grid.nodes() + [x0, y0]
@@ -781,30 +834,51 @@ class FaceWarper:
         return int(np.clip(self.size // EXACT_FACE_PX_PER_SPACING, 1, EXACT_MAX_SPACING))
 
     def warp(self, target_shape: ArrayLike, exact: bool = False, *, avoid_foldover: bool = True,
-             image: np.ndarray | None = None) -> FaceWarpResult:
+             image: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None) -> FaceWarpResult:
         """Warp ``image`` (default: the warper's) so the source shape's content lands on ``target_shape``.
 
         The target is first made consistent (:func:`engine.consistency.consistent_shape`), folds are then resolved
         locally (and globally as a last resort); ``exact`` renders with dense nodes, exact values near the points
-        and bicubic resampling, else the fast path (8 px nodes, bilinear) — both decide the damping alike."""
+        and bicubic resampling, else the fast path (8 px nodes, bilinear) — both decide the damping alike.
+        ``region`` (x0, y0, x1, y1): render only that part of the image (the result's ``image`` is that crop)."""
+        return self.render(self.decide(target_shape, avoid_foldover=avoid_foldover), exact, image=image,
+                           region=region)
+
+    def decide(self, target_shape: ArrayLike, *, avoid_foldover: bool = True) -> "Decision":
+        """What the warp will apply for ``target_shape``: consistent, folds resolved (on the fast grid and the
+        analytic check points, whatever the render's path, view or resolution)."""
         requested = check_shape(target_shape, self.parts.n_points, what="target shape")
+        fix = self.rules.apply(requested)
+        maps, keep, alpha, first = self._resolve(fix.shape, FAST_SPACING, np.float32, avoid_foldover=avoid_foldover)
+        return Decision(requested, fix.shape, fix.moved, maps.target, keep, alpha, bool(first.min_jacobian <= 0),
+                        first.min_jacobian, first.fold_fraction, maps.min_jacobian, maps.point_check, maps)
+
+    def render(self, decision: "Decision", exact: bool = False, *, image: np.ndarray | None = None,
+               region: tuple[int, int, int, int] | None = None) -> FaceWarpResult:
+        """Render a :meth:`decide`-d target (this warper's own decision, or one scaled from another resolution's:
+        a :class:`Decision` with only ``applied`` known renders as it is, unchecked)."""
         if exact not in (False, True):
             raise MienError(f"exact must be False or True, got {exact!r}")
         img = self.image if image is None else _check_image(image)
         if img.shape[:2] != self.image.shape[:2]:
             raise MienError("the image to warp must have the warper's size")
-        fix = self.rules.apply(requested)
-        consistent = fix.shape
-        maps, keep, alpha, first = self._resolve(consistent, FAST_SPACING, np.float32, avoid_foldover=avoid_foldover)
-        if exact:  # the damping is the preview's (decided on the fast grid); the dense maps only render it
-            maps = self._evaluate(maps.target, self.exact_spacing(), EXACT_DTYPE, maps.point_check)
-        box_map = self._assemble(maps, exact)
+        if region is not None:
+            region = _clip_box(region, self.width, self.height)
+        maps = decision.maps
+        points = decision.point_check if decision.point_check is not None else (float("inf"), np.empty((0, 2)))
+        if exact or maps is None or region is not None:  # the decided target, rendered on its own grid
+            spacing = self.exact_spacing() if exact else FAST_SPACING
+            maps = self._evaluate(decision.applied, spacing, EXACT_DTYPE if exact else np.float32, points, region)
+        empty = maps.box[2] <= maps.box[0] or maps.box[3] <= maps.box[1]
+        box_map = None if empty else self._assemble(maps, exact)
         interpolation = cv2.INTER_CUBIC if exact else cv2.INTER_LINEAR
-        out = self._render(img, maps, box_map, interpolation)
-        return FaceWarpResult(out, maps.target, requested, consistent, tuple(s for s in maps.seams if s is not None),
-                              bool(first.min_jacobian <= 0), first.min_jacobian, first.fold_fraction,
-                              maps.min_jacobian, bool(maps.min_jacobian <= 0), alpha, keep, fix.moved,
-                              maps.box, box_map, maps.support, maps.variants)
+        out = self._render(img, maps, box_map, interpolation, region)
+        low = min(maps.min_jacobian, decision.final_min_jacobian)
+        return FaceWarpResult(out, maps.target, decision.requested, decision.consistent,
+                              tuple(s for s in maps.seams if s is not None), decision.foldover, decision.min_jacobian,
+                              decision.foldover_fraction, low, bool(low <= 0), decision.damping, decision.keep,
+                              decision.corrected, maps.box, box_map, maps.support, maps.variants,
+                              (0, 0) if region is None else region[:2])
 
     def _assemble(self, maps: _Maps, exact: bool) -> np.ndarray:
         """(box h, box w, 2) float32 per-pixel map: the upsampled nodes, the seam boxes per pixel, and the patches
@@ -837,11 +911,13 @@ class FaceWarper:
             box_map[ys - y0, xs - x0] += weight[:, None] * residual[nearest]
         return box_map
 
-    def _render(self, image: np.ndarray, maps: _Maps, box_map: np.ndarray, interpolation: int) -> np.ndarray:
-        """Remap the box; beyond the window the input pixels as they are."""
+    def _render(self, image: np.ndarray, maps: _Maps, box_map: np.ndarray, interpolation: int,
+                region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """Remap the box; beyond the window the input pixels as they are (only ``region``'s crop, if given)."""
+        rx0, ry0, rx1, ry1 = region if region is not None else (0, 0, self.width, self.height)
         x0, y0, x1, y1 = maps.box
         if x1 <= x0 or y1 <= y0:
-            return image.copy()
+            return image[ry0:ry1, rx0:rx1].copy()
         key = (id(image), interpolation)
         if key not in self._layouts:
             if len(self._layouts) > 4:
@@ -851,9 +927,12 @@ class FaceWarper:
         moved = restore(_remap(src, box_map, interpolation))
         win = maps.grid.upsample(np.ascontiguousarray(maps.window, dtype=np.float32))
         still = (win <= 0).reshape(moved.shape[:2])
-        out = image.copy()
-        region = out[y0:y1, x0:x1]
-        region[~still] = moved[~still]
+        out = image[ry0:ry1, rx0:rx1].copy()
+        ix0, iy0, ix1, iy1 = max(x0, rx0), max(y0, ry0), min(x1, rx1), min(y1, ry1)  # the box may start before
+        if ix1 > ix0 and iy1 > iy0:
+            part = out[iy0 - ry0:iy1 - ry0, ix0 - rx0:ix1 - rx0]
+            keep = ~still[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0]
+            part[keep] = moved[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0][keep]
         return out
 
 

@@ -62,10 +62,13 @@ def warp_rigid(img: np.ndarray, matrix: np.ndarray, size: tuple[int, int], *, co
                                      borderValue=0) for c in range(img.shape[2])])
 
 
-def blend_into(out: np.ndarray, box: tuple[int, int, int, int], layer: np.ndarray, alpha: np.ndarray) -> None:
-    """``out[box] = out[box] (1 − alpha) + layer alpha`` in place, in ``out``'s dtype."""
+def blend_into(out: np.ndarray, box: tuple[int, int, int, int], layer: np.ndarray, alpha: np.ndarray,
+               origin=(0, 0)) -> None:
+    """``out[box] = out[box] (1 − alpha) + layer alpha`` in place, in ``out``'s dtype (``box`` in photo pixels,
+    ``out`` a crop of the photo at ``origin``)."""
     x0, y0, x1, y1 = box
-    region = out[y0:y1, x0:x1]
+    ox, oy = origin
+    region = out[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
     mixed = as_float(region) * (1 - alpha[..., None]) + layer * alpha[..., None]
     region[...] = from_float(mixed, out.dtype).reshape(region.shape)
 

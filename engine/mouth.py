@@ -159,13 +159,14 @@ class MouthSource:
             mask = cv2.dilate(mask, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
         return self.box, mask & (self.rim < 0.5).astype(np.uint8)
 
-    def compose(self, out: np.ndarray, seam: SeamShape, skull: Rigid, jaw: Rigid, backward=None) -> None:
-        """Compose the mouth's inside into ``out`` (H, W[, C], the warped skin) in place, over ``seam``'s opening.
+    def compose(self, out: np.ndarray, seam: SeamShape, skull: Rigid, jaw: Rigid, backward=None, origin=(0, 0)) -> None:
+        """Compose the mouth's inside into ``out`` (the warped skin, a crop of the photo at ``origin``) in place,
+        over ``seam``'s opening.
         ``backward(box)`` gives the skin's backward map over a box ((h, w, 2) source px): where it brings the source's
         lip rim into the opening, the lip stays."""
         if seam is None or seam.area < 0.05:
             return
-        box = seam.box(out.shape, 3)
+        box = seam.box(out.shape, 3, origin)
         if box is None:
             return
         sigma = max(0.5, EDGE_SOFTNESS * self.width / 100.0)
@@ -183,17 +184,17 @@ class MouthSource:
             return
         layer = self._cavity(seam, box, opening)
         size = (box[2] - box[0], box[3] - box[1])
-        origin = np.array(self.box[:2], float)
+        src_origin = np.array(self.box[:2], float)
         to = np.array(box[:2], float)
         # Back to front: what else the source's opening shows (its tongue rests on the jaw), the lower teeth
         # (jaw), the upper teeth (skull), which a bite puts in front of the lower ones.
         for rigid, teeth_alpha in ((jaw, self.interior), (jaw, self.lower_teeth), (skull, self.upper_teeth)):
             if not (teeth_alpha > 0).any():
                 continue
-            m = rigid.inverse_affine(origin, to)
+            m = rigid.inverse_affine(src_origin, to)
             a = warp_rigid(teeth_alpha, m, size, constant=True)
             layer = layer * (1 - a[..., None]) + warp_rigid(self.crop, m, size) * a[..., None]
-        blend_into(out, box, layer, alpha)
+        blend_into(out, box, layer, alpha, origin)
 
     def _cavity(self, seam: SeamShape, box, opening: np.ndarray) -> np.ndarray:
         """(h, w, C) float32 the cavity over ``box``: the lips' wet inner side (their colour in shadow) at the rim,

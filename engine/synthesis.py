@@ -50,6 +50,7 @@ class SynthesisResult:
     requested_shape: np.ndarray
     warp: "FaceWarpResult"
     delivered: dict[str, float] = field(default_factory=dict)
+    view: "View | None" = None  # a preview's region and scale (``image`` is that view), None for the whole photo
 
     @property
     def damping(self) -> float:
@@ -140,6 +141,7 @@ class SynthesisSession:
         self.eyes = self._eye_sources()
         self.skin = self._skin()
         self._warper = FaceWarper(self.skin, self.shape, self.parts, kernel=kernel)
+        self._levels: dict = {}
 
     def _mouth_source(self):
         from engine.mouth import MouthSource
@@ -180,31 +182,127 @@ class SynthesisSession:
         """The target shape for a blend, in the photo's pixel frame (the model validates the blend)."""
         return self.model.target_shape(self.shape, self.source, targets, mode=self.mode)
 
-    def render(self, targets: Mapping[str, float], *, exact: bool = False) -> SynthesisResult:
-        """Warp the photo to the blend's target shape (fast path for previews, exact for final renders)."""
+    def render(self, targets: Mapping[str, float], *, exact: bool = False, view: "View | None" = None) -> SynthesisResult:
+        """Warp the photo to the blend's target shape (fast path for previews, exact for final renders); ``view``
+        renders only a region of the photo at a scale (what a preview shows), decided as the whole photo is."""
         requested = self.target_shape(targets)
-        return self.render_shape(requested, exact=exact)
+        return self.render_shape(requested, exact=exact, view=view)
 
-    def render_shape(self, requested: np.ndarray, *, exact: bool = False) -> SynthesisResult:
-        """Render the photo for a requested target shape (n, 2) in its frame."""
-        from engine.mouth import skull_and_jaw
+    def render_shape(self, requested: np.ndarray, *, exact: bool = False, view: "View | None" = None) -> SynthesisResult:
+        """Render the photo (or ``view`` of it) for a requested target shape (n, 2) in the photo's frame."""
+        from dataclasses import replace
 
-        warp = self._warper.warp(requested, exact=exact)
-        applied = warp.target_shape
+        decision = self._warper.decide(requested)
+        applied = decision.applied
         delivered = delivered_ratios(self.shape, requested, applied, self.parts.regions())
         if np.abs(applied - self.shape).max() < IDENTITY_PX:  # nothing moves: the photo itself, not a re-render of it
-            from dataclasses import replace
+            decision = replace(decision, applied=self.shape.copy())
+            image = self.image.copy() if view is None else view.crop(self.image)
+            warp = replace(self._warper.render(decision, False, region=(0, 0, 1, 1)), image=image,
+                           target_shape=self.shape.copy(), box=(0, 0, 0, 0), box_map=None)
+            return SynthesisResult(image, self.shape, self.shape.copy(), requested, warp, delivered, view)
+        if view is None:
+            warp = self._warper.render(decision, exact)
+            self._compose(warp.image, warp, applied, (0, 0))
+            return SynthesisResult(warp.image, self.shape, applied, requested, warp, delivered)
+        level, factor = self._level(view.scale)
+        region = view.level_region(factor, level.image.shape)
+        w = level._warper.render(decision if level is self else decision.scaled(factor), exact, region=region)
+        level._compose(w.image, w, w.target_shape, region[:2])
+        image = view.resample(w.image, factor, region[:2])
+        warp = replace(w, image=image, target_shape=applied)
+        return SynthesisResult(image, self.shape, applied, requested, warp, delivered, view)
 
-            warp = replace(warp, image=self.image.copy(), target_shape=self.shape.copy())
-            return SynthesisResult(warp.image, self.shape, warp.target_shape, requested, warp, delivered)
-        image = warp.image
+    def _compose(self, image: np.ndarray, warp, applied: np.ndarray, origin) -> None:
+        """Compose the mouth and eye layers into ``image`` (the warped skin, a crop at ``origin``) in place."""
+        from engine.mouth import skull_and_jaw
+
         skull, jaw = skull_and_jaw(self.shape, applied, self.parts)
         seams = {s.name: s for s in warp.seams}
         if self.mouth is not None:
-            self.mouth.compose(image, seams.get("mouth"), skull, jaw, warp.map_region)
+            self.mouth.compose(image, seams.get("mouth"), skull, jaw, warp.map_region, origin)
         for eye in self.parts.eyes:
             key = f"{eye.name}_eye"
             if key in self.eyes:
                 pupil = applied[eye.pupil] if eye.pupil is not None else None
-                self.eyes[key].compose(image, seams.get(key), skull, pupil)
-        return SynthesisResult(image, self.shape, applied, requested, warp, delivered)
+                self.eyes[key].compose(image, seams.get(key), skull, pupil, origin)
+
+    def _level(self, scale: float) -> tuple["SynthesisSession", np.ndarray]:
+        """(the session rendering at ``scale``, its size over the photo's per axis): the photo itself for scales
+        from ½ up, else a copy halved as often as the scale allows (built once, kept)."""
+        import cv2
+
+        k = 0
+        h, w = self.image.shape[:2]
+        while scale <= 0.5 ** (k + 1) and min(h, w) * 0.5 ** (k + 1) >= MIN_LEVEL_PX:
+            k += 1
+        if k == 0:
+            return self, np.array([1.0, 1.0])
+        if k not in self._levels:
+            size = (max(1, round(w * 0.5 ** k)), max(1, round(h * 0.5 ** k)))
+            small = cv2.resize(self.image, size, interpolation=cv2.INTER_AREA)
+            f = np.array([size[0] / w, size[1] / h])
+            self._levels[k] = (SynthesisSession(small, (self.shape + 0.5) * f - 0.5, self.model, source=self.source,
+                                                mode=self.mode, kernel=self.kernel), f)
+        return self._levels[k]
+
+
+#: The smallest side (px) a preview level of the photo may have.
+MIN_LEVEL_PX = 64
+
+
+@dataclass(frozen=True)
+class View:
+    """A part of the photo as a preview shows it: ``region`` (x0, y0, x1, y1) in photo pixels and ``scale``
+    (output pixels per photo pixel); the output is ``size`` (round((x1 − x0) scale), round((y1 − y0) scale))."""
+
+    region: tuple[int, int, int, int]
+    scale: float
+
+    def __post_init__(self) -> None:
+        x0, y0, x1, y1 = self.region
+        if not (x1 > x0 and y1 > y0) or not (np.isfinite(self.scale) and self.scale > 0):
+            raise MienError(f"a view needs a non-empty region and a positive scale, got {self.region} at {self.scale}")
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) of the output."""
+        x0, y0, x1, y1 = self.region
+        return max(1, round((x1 - x0) * self.scale)), max(1, round((y1 - y0) * self.scale))
+
+    def crop(self, image: np.ndarray) -> np.ndarray:
+        """The view of ``image`` (the photo) itself."""
+        return self.resample(image, np.array([1.0, 1.0]), (0, 0))
+
+    def level_region(self, factor: np.ndarray, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+        """The region in a level's pixels (scaled by ``factor``), grown by 2 px for the resampling, clipped."""
+        x0, y0, x1, y1 = self.region
+        lo = (np.array([x0, y0], float) + 0.5) * factor - 0.5
+        hi = (np.array([x1, y1], float) + 0.5) * factor - 0.5
+        h, w = shape[:2]
+        a = np.clip(np.floor(lo) - 2, 0, [w - 1, h - 1]).astype(int)
+        b = np.clip(np.ceil(hi) + 3, a + 1, [w, h]).astype(int)
+        return int(a[0]), int(a[1]), int(b[0]), int(b[1])
+
+    def resample(self, crop: np.ndarray, factor: np.ndarray, origin) -> np.ndarray:
+        """The view's pixels from ``crop`` (a level of the photo scaled by ``factor``, cut at ``origin``): output
+        pixel (i, j) shows photo point ``region + ((j, i) + ½) / scale − ½``, bilinear (area-averaged when the level
+        is more than 2× the view)."""
+        import cv2
+
+        out_w, out_h = self.size
+        x0, y0 = self.region[:2]
+        # output q ↦ photo p = x0 + (q + ½)/scale − ½ ↦ level crop c = (p + ½) factor − ½ − origin = a q + b
+        ax, ay = factor / self.scale
+        bx = (x0 + 0.5 / self.scale) * factor[0] - 0.5 - origin[0]
+        by = (y0 + 0.5 / self.scale) * factor[1] - 0.5 - origin[1]
+        if abs(ax - 1) < 1e-9 and abs(ay - 1) < 1e-9 and abs(bx - round(bx)) < 1e-9 and abs(by - round(by)) < 1e-9:
+            bx, by = int(round(bx)), int(round(by))
+            return crop[by:by + out_h, bx:bx + out_w].copy()  # 1:1, the pixels as they are
+        src, m = crop, np.array([[ax, 0.0, bx], [0.0, ay, by]])
+        if ax > 2 or ay > 2:  # shrinking more than 2×: average first, so that the bilinear taps do not alias
+            src = cv2.resize(crop, None, fx=1 / max(ax, 1), fy=1 / max(ay, 1), interpolation=cv2.INTER_AREA)
+            sx, sy = src.shape[1] / crop.shape[1], src.shape[0] / crop.shape[0]
+            m = np.array([[ax * sx, 0.0, (bx + 0.5) * sx - 0.5], [0.0, ay * sy, (by + 0.5) * sy - 0.5]])
+        return cv2.warpAffine(src, m, (out_w, out_h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REPLICATE)

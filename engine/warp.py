@@ -102,9 +102,11 @@ class BoxMap:
 
     @cached_property
     def map(self) -> np.ndarray:
-        """(H, W, 2) float32 backward map: output pixel → input (x, y)."""
+        """(H, W, 2) float32 backward map: output pixel → input (x, y) (a region render's ``image`` is a crop at
+        ``origin``: its map covers that crop)."""
         h, w = self.image.shape[:2]
-        return self.map_region((0, 0, w, h))
+        ox, oy = getattr(self, "origin", (0, 0))
+        return self.map_region((ox, oy, ox + w, oy + h))
 
     def map_region(self, box: tuple[int, int, int, int]) -> np.ndarray:
         """(h, w, 2) float32 backward map over an image ``box`` (x0, y0, x1, y1), without building the whole map."""
