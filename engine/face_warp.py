@@ -59,6 +59,9 @@ CONE = 1.0
 CONE_PX = 0.5
 #: Samples per chain of a seam's smoothed outline.
 SEAM_SAMPLES = 33
+#: Rings of check points go only around points whose neighbourhood the target strains by at least this (relative
+#: change of the offset to a neighbour): a fold needs strains near 1.
+STRAIN_CHECK = 0.15
 #: The check points are refined around their worst only where the Jacobian there is below this (a smooth map's
 #: determinant cannot drop from here to the floor within half a ring step).
 REFINE_BELOW = 0.5
@@ -507,6 +510,11 @@ class FaceWarper:
         self._forehead = forehead_points(self.source_shape, parts)
         self._layouts: dict = {}
         self.rules = ShapeRules(self.source_shape, parts)
+        from engine.consistency import delaunay
+
+        tri = delaunay(self.source_shape)
+        edges = np.sort(np.vstack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]]), axis=1)
+        self._edges = np.unique(edges, axis=0) if len(edges) else np.empty((0, 2), int)
         self._active_sets = self._actives()
         self._memo = None
 
@@ -562,7 +570,7 @@ class FaceWarper:
                         vals[i] = 0.5 * (vals[i] + vals[j])
                         drop[j] = True
                 rows, vals = rows[~drop], vals[~drop]
-            w, a = solve_interpolant(kmat[np.ix_(rows, rows)], u[rows], vals)
+            w, a = solve_interpolant(kmat[np.ix_(rows, rows)], u[rows], vals, check_rank=False)  # anchors span
             weights[rows, 2 * v: 2 * v + 2] = w
             affine[:, 2 * v: 2 * v + 2] = a
         return _Variants(self.kernel, centres, weights, affine, offset, norm, self.scale)
@@ -742,6 +750,19 @@ class FaceWarper:
     def _inside(self, pts: np.ndarray) -> np.ndarray:
         return pts[(pts[:, 0] >= 0) & (pts[:, 0] <= self.width - 1) & (pts[:, 1] >= 0) & (pts[:, 1] <= self.height - 1)]
 
+    def _strained(self, target: np.ndarray) -> np.ndarray:
+        """The control points whose neighbourhood the target strains: for some neighbour (an edge of the source's
+        triangulation, seams and pupils included) the change of their offset is at least STRAIN_CHECK of its
+        length. Elsewhere the map is within that of a rigid motion and cannot fold; the grid still checks it."""
+        a, b = self._edges[:, 0], self._edges[:, 1]
+        src = self.source_shape[b] - self.source_shape[a]
+        change = (target[b] - target[a]) - src
+        strain = np.hypot(change[:, 0], change[:, 1]) / np.maximum(np.hypot(src[:, 0], src[:, 1]), 1e-6)
+        hot = np.zeros(len(target), bool)
+        hot[a[strain >= STRAIN_CHECK]] = True
+        hot[b[strain >= STRAIN_CHECK]] = True
+        return self.controls[hot[self.controls]]
+
     def _composite_det(self, maps: _Maps, pts: np.ndarray) -> np.ndarray:
         """(m,) Jacobian determinant of the composite map ``p + w(p) Σ_v c_v(p) d_v(p)`` at ``pts``, all analytic:
         ``J = I + w Σ_v (c_v J_v + d_v ⊗ ∇c_v) + d ⊗ ∇w`` with the variants' weights ``c_0 = 1 − Σ_k (1 − s_k)``,
@@ -769,7 +790,10 @@ class FaceWarper:
     def _check_points(self, maps: _Maps) -> tuple[float, np.ndarray]:
         """Min analytic Jacobian of the composite map at the rings around the target points (seam boxes included:
         the side weights' gradients are analytic too), outside the openings, refined around the worst."""
-        pts, step = self._ring_points(maps.target[self.controls])
+        hot = self._strained(maps.target)
+        if not len(hot):
+            return float("inf"), np.empty((0, 2))
+        pts, step = self._ring_points(maps.target[hot])
         keep = np.ones(len(pts), bool)
         for seam in maps.seams:
             if seam is not None:
@@ -932,7 +956,7 @@ class FaceWarper:
         if ix1 > ix0 and iy1 > iy0:
             part = out[iy0 - ry0:iy1 - ry0, ix0 - rx0:ix1 - rx0]
             keep = ~still[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0]
-            part[keep] = moved[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0][keep]
+            np.copyto(part, moved[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0], where=keep if part.ndim == 2 else keep[..., None])
         return out
 
 

@@ -340,8 +340,8 @@ def _solve(k: Kernel, u: np.ndarray, disp: np.ndarray, h: float, lam: float) -> 
     return solve_interpolant(k.phi(squared_distances(u, u), h), u, disp, lam)
 
 
-def solve_interpolant(kmat: np.ndarray, u: np.ndarray, values: np.ndarray,
-                      lam: float = DEFAULT_REGULARISATION) -> tuple[np.ndarray, np.ndarray]:
+def solve_interpolant(kmat: np.ndarray, u: np.ndarray, values: np.ndarray, lam: float = DEFAULT_REGULARISATION,
+                      *, check_rank: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Weights (n, 2) and affine part (3, 2) of the RBF interpolant with kernel matrix ``kmat`` (n, n) at
     normalised centres ``u`` (n, 2) of ``values`` (n, 2): ``[[K + λI, P], [Pᵀ, 0]] [w; a] = [values; 0]``.
 
@@ -355,6 +355,9 @@ def solve_interpolant(kmat: np.ndarray, u: np.ndarray, values: np.ndarray,
         Displacements to interpolate there.
     lam : float
         Ridge on the kernel matrix's diagonal.
+    check_rank : bool
+        Test first whether the centres span the plane (an SVD); callers that know they do skip it — a singular
+        system still falls back to least squares.
 
     Returns
     -------
@@ -371,7 +374,7 @@ def solve_interpolant(kmat: np.ndarray, u: np.ndarray, values: np.ndarray,
     system[n:, :n] = system[:n, n:].T
     rhs = np.zeros((n + 3, 2))
     rhs[:n] = values
-    if n >= 3 and np.linalg.matrix_rank(system[:n, n:], tol=1e-9) == 3:
+    if n >= 3 and (not check_rank or np.linalg.matrix_rank(system[:n, n:], tol=1e-9) == 3):
         try:
             sol = np.linalg.solve(system, rhs)
             if np.isfinite(sol).all():
