@@ -55,6 +55,7 @@ class PhotoView(QWidget):
     pressed = Signal(float, float)  # image x, y
     dragged = Signal(float, float)
     released = Signal(float, float)
+    viewChanged = Signal()  # the widget's size changed: what part of the picture it shows, at what scale
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -62,14 +63,43 @@ class PhotoView(QWidget):
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
         self.setMouseTracking(False)
         self._image: QImage | None = None
+        self._region: tuple[int, int, int, int] | None = None  # the part of the picture the image shows
+        self._full: tuple[int, int] | None = None  # (w, h) of the whole picture when the image is a part of it
         self._focus: tuple[float, float, float, float] | None = None  # image region to fit (zoom), None = all
         self.overlays: dict[str, Overlay] = {}
         self.message = ""  # drawn in the top-left corner (e.g. "before")
 
-    def set_image(self, image: QImage | None) -> None:
-        """Show ``image`` (keep the QImage alive: it may share a numpy buffer)."""
+    def set_image(self, image: QImage | None, region: tuple[int, int, int, int] | None = None,
+                  full_size: tuple[int, int] | None = None) -> None:
+        """Show ``image`` (keep the QImage alive: it may share a numpy buffer). With ``region`` (x0, y0, x1, y1)
+        it shows only that part of a ``full_size`` (w, h) picture, at whatever resolution it has (a preview
+        rendered at the resolution the widget shows): geometry, overlays and mouse positions stay in the whole
+        picture's pixels."""
         self._image = image
+        self._region = None if region is None else tuple(int(v) for v in region)
+        self._full = None if region is None or full_size is None else (int(full_size[0]), int(full_size[1]))
         self.update()
+
+    def _size(self) -> tuple[float, float]:
+        """(w, h) of the whole picture in its own pixels."""
+        if self._full is not None:
+            return float(self._full[0]), float(self._full[1])
+        return float(self._image.width()), float(self._image.height())
+
+    def visible_region(self, full_size: tuple[int, int]) -> tuple[tuple[int, int, int, int], float]:
+        """(the part (x0, y0, x1, y1) of a ``full_size`` picture the widget shows, widget pixels per picture pixel)
+        — what a preview needs to render and at what resolution."""
+        w, h = full_size
+        x0, y0, iw, ih = self._focus or (0.0, 0.0, float(w), float(h))
+        s = min(self.width() / iw, self.height() / ih) if iw > 0 and ih > 0 else 1.0
+        ox, oy = (self.width() - s * iw) / 2 - s * x0, (self.height() - s * ih) / 2 - s * y0
+        vx0, vy0 = max(0, int(np.floor(-ox / s))), max(0, int(np.floor(-oy / s)))
+        vx1, vy1 = min(w, int(np.ceil((self.width() - ox) / s))), min(h, int(np.ceil((self.height() - oy) / s)))
+        return (vx0, vy0, max(vx1, vx0 + 1), max(vy1, vy0 + 1)), float(s)
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 (Qt override)
+        super().resizeEvent(event)
+        self.viewChanged.emit()
 
     def image(self) -> QImage | None:
         """The image shown."""
@@ -79,6 +109,7 @@ class PhotoView(QWidget):
         """Zoom so the image region ``(x, y, w, h)`` fills the widget (None: the whole image)."""
         self._focus = None if rect is None else tuple(float(v) for v in rect)
         self.update()
+        self.viewChanged.emit()
 
     def set_overlay(self, name: str, overlay: Overlay | None) -> None:
         """Add, replace (or with None remove) the overlay called ``name``."""
@@ -92,7 +123,7 @@ class PhotoView(QWidget):
         """(scale, x offset, y offset) mapping image pixels to widget pixels."""
         if self._image is None or self._image.isNull():
             return 1.0, 0.0, 0.0
-        x0, y0, iw, ih = self._focus or (0.0, 0.0, float(self._image.width()), float(self._image.height()))
+        x0, y0, iw, ih = self._focus or (0.0, 0.0, *self._size())
         s = min(self.width() / iw, self.height() / ih)
         return s, (self.width() - s * iw) / 2 - s * x0, (self.height() - s * ih) / 2 - s * y0
 
@@ -131,11 +162,15 @@ class PhotoView(QWidget):
             return
         s, ox, oy = self._frame()
         p.setRenderHint(QPainter.RenderHint.SmoothPixmapTransform)
+        if self._region is not None:  # a part of the picture, drawn where that part is
+            rx0, ry0, rx1, ry1 = self._region
+            p.drawImage(QRectF(ox + s * rx0, oy + s * ry0, s * (rx1 - rx0), s * (ry1 - ry0)), self._image,
+                        QRectF(0, 0, self._image.width(), self._image.height()))
         # Only the visible part of the image is scaled: map the widget rectangle back to image pixels.
         x0, y0 = max(0.0, -ox / s), max(0.0, -oy / s)
         x1 = min(float(self._image.width()), (self.width() - ox) / s)
         y1 = min(float(self._image.height()), (self.height() - oy) / s)
-        if x1 > x0 and y1 > y0:
+        if self._region is None and x1 > x0 and y1 > y0:
             p.drawImage(QRectF(ox + s * x0, oy + s * y0, s * (x1 - x0), s * (y1 - y0)), self._image,
                         QRectF(x0, y0, x1 - x0, y1 - y0))
         p.setRenderHint(QPainter.RenderHint.Antialiasing)

@@ -69,10 +69,11 @@ class SynthesisPreview:
             self._sessions.move_to_end(key)
             return s
 
-    def render(self, params: SynthesisParams, *, exact: bool = False) -> PreviewFrame:
-        """Render the preview for ``params`` (fast warp path unless ``exact``), ready to paint."""
+    def render(self, params: SynthesisParams, *, exact: bool = False, view: Any = None) -> PreviewFrame:
+        """Render the preview for ``params`` (fast warp path unless ``exact``), ready to paint; ``view`` (an
+        :class:`engine.synthesis.View`) renders only the part of the photo shown, at the resolution shown."""
         t0 = time.perf_counter()
-        result = self.session(params).render(params.targets(), exact=exact)
+        result = self.session(params).render(params.targets(), exact=exact, view=view)
         qimg = qimage_from_array(result.image)
         return PreviewFrame(params, result, qimg, time.perf_counter() - t0)
 
@@ -83,7 +84,8 @@ class SynthesisRequest:
 
     preview: SynthesisPreview
     params: SynthesisParams
+    view: Any = None  # engine.synthesis.View: the part of the photo shown and its scale (None: all, 1:1)
 
     def render(self) -> PreviewFrame:
         """Worker thread: the frame."""
-        return self.preview.render(self.params)
+        return self.preview.render(self.params, view=self.view)

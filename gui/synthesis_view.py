@@ -141,6 +141,7 @@ class SynthesisView(QWidget):
         self.mode_box.currentTextChanged.connect(lambda t: self.state.update(mode=t))
         self.kernel_box.currentTextChanged.connect(lambda t: self.state.update(kernel=t))
         self.zoom_box.toggled.connect(self._update_zoom)
+        self.canvas.viewChanged.connect(self._on_view_changed)
         self.landmarks_box.toggled.connect(self._update_overlays)
         self.grid_box.toggled.connect(self._update_overlays)
         self.before_button.pressed.connect(lambda: self.set_before(True))
@@ -317,9 +318,29 @@ class SynthesisView(QWidget):
         self.state.reset_strengths()
 
     def request_preview(self) -> None:
-        """Ask the worker for a frame of the current controls (returns at once)."""
+        """Ask the worker for a frame of the current controls (returns at once), rendered at the resolution the
+        canvas shows: only the visible part of the photo, never finer than the photo itself."""
         if self.state.preview is not None:
-            self.worker.submit(SynthesisRequest(self.state.preview, self.state.params))
+            self.worker.submit(SynthesisRequest(self.state.preview, self.state.params, self.preview_view()))
+
+    def preview_view(self):
+        """The :class:`engine.synthesis.View` the canvas shows (None: the whole photo at full resolution)."""
+        from engine.synthesis import View
+
+        if self.image is None or self.canvas.width() < 2 or self.canvas.height() < 2:
+            return None
+        h, w = self.image.shape[:2]
+        region, s = self.canvas.visible_region((w, h))
+        if s >= 1.0 and region == (0, 0, w, h):
+            return None
+        return View(region, min(s, 1.0))
+
+    def _on_view_changed(self) -> None:
+        """The canvas shows another part or scale: a frame for it (only when the current one does not fit)."""
+        if self.state.preview is None or self.frame is None:
+            return
+        if self.preview_view() != self.frame.result.view:
+            self.request_preview()
 
     def wait_for_preview(self, timeout_ms: int = 30000) -> PreviewFrame | None:
         """Process events until the frame for the latest request is shown (tests, screenshots)."""
@@ -337,9 +358,18 @@ class SynthesisView(QWidget):
     def _on_failed(self, seq: int, request: SynthesisRequest, message: str) -> None:
         self.state.fail(message)
 
+    def _paint_frame(self, frame: PreviewFrame) -> None:
+        """Put the frame on the canvas (a view is a part of the photo at the resolution shown)."""
+        v = frame.result.view
+        if v is None:
+            self.canvas.set_image(frame.qimage)
+        else:
+            h, w = self.image.shape[:2]
+            self.canvas.set_image(frame.qimage, v.region, (w, h))
+
     def _show_frame(self, frame: PreviewFrame) -> None:
         if not self._before:
-            self.canvas.set_image(frame.qimage)
+            self._paint_frame(frame)
         self.applied_label.setText(self.applied_text())
         self.status.setText(f"preview {1000 * frame.seconds:.1f} ms")
         self._update_overlays()
@@ -369,7 +399,7 @@ class SynthesisView(QWidget):
         if self._before or self.frame is None:
             self.canvas.set_image(self._original)
         else:
-            self.canvas.set_image(self.frame.qimage)
+            self._paint_frame(self.frame)
         self.canvas.message = "before" if self._before else ""
         self._update_overlays()
 

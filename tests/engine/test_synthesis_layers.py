@@ -11,6 +11,7 @@ from engine.face_parts import face_frame
 from engine.face_warp import FaceWarper, SeamShape
 from engine.layers import as_float
 from engine.mouth import MouthSource, _lightness, segment_teeth, skull_and_jaw
+from engine.synthesis import SynthesisSession
 from engine.synthesis_eval import (_find_iris, delivered_ratio, iris_aspect_change, located_points, map_folds,
                                    outside_change, score_render, teeth_ratios)
 
@@ -18,25 +19,24 @@ from tests.engine.synthetic_faces import (PARTS, TEETH, closed_mouth_target, dra
                                           open_mouth_target, wide_eyes_target)
 
 
-class _Session:
-    """The parts of a SynthesisSession the layers and the evaluation need, over a synthetic face (no model)."""
+class _Session(SynthesisSession):
+    """A SynthesisSession over a synthetic face without an expression model (the tests give the target shapes)."""
 
     def __init__(self, image, shape):
         from engine.eyes import EyeSource
-        from engine.synthesis import SynthesisSession
 
-        self.image, self.shape, self.parts = image, shape, PARTS
+        self.image, self.shape, self.parts, self.model = image, shape, PARTS, None
+        self.source, self.mode, self.kernel = "neutral", "transfer", "tps"
         _, rot = face_frame(shape, PARTS)
         self._down = rot[:, 1]
         self.mouth = MouthSource.from_photo(image, shape, PARTS, self._down)
         self.eyes = {f"{e.name}_eye": EyeSource.from_photo(image, shape, e, self._down) for e in PARTS.eyes}
-        self.skin = SynthesisSession._skin(self)
+        self.skin = self._skin()
         self._warper = FaceWarper(self.skin, shape, PARTS)
+        self._levels = {}
 
-    def render_shape(self, target, exact=True):
-        from engine.synthesis import SynthesisSession
-
-        return SynthesisSession.render_shape(self, target, exact=exact)
+    def render_shape(self, target, exact=True, view=None):
+        return super().render_shape(target, exact=exact, view=view)
 
 
 def white(image, box, inside):
@@ -207,3 +207,23 @@ def test_real_faces_the_applied_landmarks_are_where_the_pixels_went(real_session
     s2 = real_sessions["305612849_1"]
     r2 = s2.render({"surprise": 1.0}, exact=True)
     assert outside_change(r2, s2.image) == 0
+
+
+def test_a_view_is_the_render_of_that_region_at_that_scale():
+    from engine.synthesis import View
+
+    shape = face_shape(width=300, centre=(250, 300))
+    s = _Session(draw_face(shape, size=(560, 500), teeth="upper"), shape)
+    target = open_mouth_target(wide_eyes_target(shape, 4.0), 20.0)
+    full = s.render_shape(target, exact=False)
+    same = s.render_shape(target, exact=False, view=View((0, 0, 500, 560), 1.0))
+    np.testing.assert_array_equal(same.image, full.image)  # 1:1 over everything: the full render itself
+    part = s.render_shape(target, exact=False, view=View((120, 200, 380, 460), 1.0))
+    assert np.abs(part.image.astype(int) - full.image[200:460, 120:380]).max() <= 2  # a region: its crop
+    small = s.render_shape(target, exact=False, view=View((0, 0, 500, 560), 0.3))
+    assert small.image.shape[:2] == (168, 150)
+    ref = cv2.resize(full.image, (150, 168), interpolation=cv2.INTER_AREA)
+    assert np.abs(small.image.astype(int) - ref).mean() < 3  # rendered from the halved photo, resampled
+    for r in (same, part, small):  # one decision, whatever the view
+        np.testing.assert_array_equal(r.target_shape, full.target_shape)
+        assert r.damping == full.damping

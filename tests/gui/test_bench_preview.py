@@ -18,8 +18,10 @@ def short_drag(monkeypatch):
 def test_measure_times_real_slider_moves_and_reports_stages(qtbot, expression_model):  # noqa: F811
     out = bench_preview.measure(256, n_frames=5, model=expression_model)
     assert set(out) == ({f"{k}_ms_1mp" for k in ("median", "p95", "target", "render", "warp", "qimage")}
-                        | {"pixels_1mp", "drag_frames_per_s_1mp", "drag_gui_stall_ms_1mp", "drag_moves_1mp"})
+                        | {"pixels_1mp", "drag_frames_per_s_1mp", "drag_gui_stall_ms_1mp", "drag_moves_1mp",
+                           "view_pixels_1mp", "view_scale_1mp"})
     assert abs(out["pixels_1mp"] - 256 * 256) < 600
+    assert 0 < out["view_pixels_1mp"] <= out["pixels_1mp"] and 0 < out["view_scale_1mp"] <= 1  # what is shown
     assert 0 < out["median_ms_1mp"] <= out["p95_ms_1mp"]
     assert out["render_ms_1mp"] >= out["target_ms_1mp"] > 0
     assert out["drag_moves_1mp"] > 10 and 0 < out["drag_frames_per_s_1mp"]
@@ -34,6 +36,7 @@ def test_cli_json_keys(qtbot, expression_model, tmp_path, capsys, monkeypatch): 
     monkeypatch.setattr(bench_preview, "_label", lambda size: {128: "1mp", 192: "4mp"}[size])
     assert main(["bench", "preview", "--frames", "5", "--model", str(path), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
+    assert res["remap_1mp_floor_ms"] > 0 and "load_average_1min" in res  # the machine's floor, beside the timings
     for key in ("median_ms_1mp", "p95_ms_1mp", "median_ms_4mp", "p95_ms_4mp"):
         assert res[key] > 0
 

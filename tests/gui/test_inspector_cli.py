@@ -44,5 +44,8 @@ def test_synthesise_with_this_fit_opens_it_in_the_synthesis_view(qapp, qtbot, tm
     assert window.current_view_name() == "Synthesis"
     assert np.array_equal(synth.shape, inspector.shape) and synth.image is inspector.image
     synth.set_strengths({"happy": 0.5})
-    assert synth.wait_for_preview().result.image.shape == inspector.image.shape
+    result = synth.wait_for_preview().result  # the part of this photo the canvas shows, at its resolution
+    assert result.view == synth.preview_view() and np.array_equal(result.source_shape, inspector.shape)
+    if result.view is None:
+        assert result.image.shape == inspector.image.shape
     window.close()

@@ -58,27 +58,39 @@ def view(qtbot, expression_model, photo, shape):
     v.close()
 
 
-def engine_render(model, photo, shape, params: SynthesisParams):
+def engine_render(model, photo, shape, params: SynthesisParams, view=None):
+    """The engine's own render of these controls (of the same view of the photo as the frame, if it is one)."""
     session = SynthesisSession(photo, shape, model, source=params.source, mode=params.mode, kernel=params.kernel)
-    return session.render(params.targets(), exact=False)
+    return session.render(params.targets(), exact=False, view=view)
+
+
+def frame_view(view, frame):
+    """The frame shows the part of the photo the canvas shows, at the resolution it shows (never finer than 1:1)."""
+    assert frame.result.view == view.preview_view()
+    if frame.result.view is not None:
+        w, h = frame.result.view.size
+        assert frame.result.image.shape[:2] == (h, w) and frame.result.view.scale <= 1.0
+    return frame.result.view
 
 
 def test_moving_a_slider_changes_the_preview_to_the_engines_render(view, expression_model, photo, shape, tmp_path):
     first = view.frame
-    assert np.array_equal(first.result.image, engine_render(expression_model, photo, shape, view.params()).image)
+    v0 = frame_view(view, first)
+    assert np.array_equal(first.result.image, engine_render(expression_model, photo, shape, view.params(), v0).image)
     view.sliders["happy"].setValue(80)  # the real QSlider: valueChanged → worker thread
     frame = view.wait_for_preview()
     assert frame.params.targets()["happy"] == pytest.approx(0.8) and sum(frame.params.targets().values()) == 0.8
-    expected = engine_render(expression_model, photo, shape, frame.params)
+    expected = engine_render(expression_model, photo, shape, frame.params, frame_view(view, frame))
     assert np.array_equal(frame.result.image, expected.image)
     assert np.allclose(frame.result.target_shape, expected.target_shape)
-    # the face moved (the mouth region changed), and what is painted is that frame
-    lo, hi = shape.min(axis=0).astype(int), shape.max(axis=0).astype(int)  # the face (the background stays put)
-    assert np.abs(frame.result.image.astype(int) - first.result.image)[lo[1]:hi[1], lo[0]:hi[0]].mean() > 0.1
+    # the face moved (the mouth changed), and what is painted is that frame
+    assert frame.result.image.shape == first.result.image.shape
+    assert np.abs(frame.result.image.astype(int) - first.result.image).mean() > 0.1
     assert view.canvas.image() is frame.qimage
     painted = frame.qimage
-    c = painted.pixelColor(205, 300)
-    assert (c.blue(), c.green(), c.red()) == tuple(int(v) for v in frame.result.image[300, 205])
+    y, x = frame.result.image.shape[0] // 2, frame.result.image.shape[1] // 2
+    c = painted.pixelColor(x, y)
+    assert (c.blue(), c.green(), c.red()) == tuple(int(v) for v in frame.result.image[y, x])
     view.grab().save(str(tmp_path / "synthesis.png"))
 
 
@@ -90,7 +102,8 @@ def test_blends_master_mode_and_kernel_reach_the_engine(view, expression_model, 
     p = frame.params
     assert (p.kernel, p.mode) == ("gaussian", "paper")
     assert {k: v for k, v in p.targets().items() if v} == pytest.approx({"happy": 0.72, "surprise": 0.6})
-    assert np.array_equal(frame.result.image, engine_render(expression_model, photo, shape, p).image)
+    assert np.array_equal(frame.result.image, engine_render(expression_model, photo, shape, p,
+                                                            frame_view(view, frame)).image)
 
 
 def test_a_drag_is_coalesced_and_ends_on_the_last_value(view):
@@ -297,7 +310,11 @@ def test_synthesis_previews_a_second_photo_at_once(qtbot):
     einstein = resources.path("samples", "einstein.jpg")
     v.open_photo(einstein)
     frame = v.wait_for_preview()  # used to stay None (frames dropped) until the new worker's count caught up
-    assert frame is not None and frame.result.image.shape[:2] == read_image(einstein).shape[:2]
+    assert frame is not None and frame.result.view == v.preview_view()  # this photo's view of it
+    if frame.result.view is None:
+        assert frame.result.image.shape[:2] == read_image(einstein).shape[:2]
+    else:
+        assert frame.result.view.region[2] <= read_image(einstein).shape[1]
     np.testing.assert_allclose(frame.result.source_shape, v.shape)
     assert v.canvas.image() is frame.qimage  # and it is what the user sees
 
