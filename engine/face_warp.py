@@ -52,6 +52,8 @@ MARGIN_FACE = 0.15
 MARGIN_PX = 12.0
 #: Forehead points: the brows raised by this × the brow-to-chin height (the schemes stop at the brows).
 FOREHEAD = 0.35
+#: The window's distance to the hull is a smooth maximum of the edges' distances at this × margin temperature.
+SOFT_EDGE = 0.1
 #: Anchors (zero displacement) on the outer edge of the window.
 ANCHOR_POINTS = 40
 #: Beyond a seam's corner the side weight blends over a band of half-width CONE × distance from the corner (+ CONE_PX).
@@ -64,7 +66,7 @@ SEAM_SAMPLES = 33
 STRAIN_CHECK = 0.15
 #: The check points are refined around their worst only where the Jacobian there is below this (a smooth map's
 #: determinant cannot drop from here to the floor within half a ring step).
-REFINE_BELOW = 0.5
+REFINE_BELOW = 0.3
 #: The fold check leaves out the openings grown by this many px (the map jumps inside them; they are composed).
 OPENING_GROW = 1.5
 #: Local damping: target points within DAMP_RADIUS × face size of a fold move back towards the source by
@@ -332,11 +334,24 @@ class Support:
             n = -n
         return n, (n * a).sum(1)
 
-    def distance(self, points: np.ndarray) -> np.ndarray:
-        """(m,) distance from ``points`` to the hull: the largest signed distance to its edges' lines, 0 inside
-        (the exact distance but near a vertex, where it is less by at most 1 − cos(half the turn) ≈ 1 %)."""
+    def _smooth_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((m,) distance, (m, 2) its gradient): a smooth maximum (log-sum-exp, temperature SOFT_EDGE × margin) of
+        the signed distances to the hull's edge lines — at least their maximum, and smooth across the lines
+        bisecting the hull's corners (a plain maximum kinks there, which no grid interpolates)."""
         n, c = self._planes
-        return np.maximum(np.asarray(points, dtype=np.float64) @ n.T - c, 0.0).max(axis=1)
+        signed = np.asarray(points, dtype=np.float64) @ n.T - c  # (m, k)
+        tau = SOFT_EDGE * self.margin
+        top = signed.max(axis=1, keepdims=True)
+        e = np.exp((signed - top) / tau)
+        total = e.sum(axis=1, keepdims=True)
+        d = top[:, 0] + tau * np.log(total[:, 0])
+        return d, (e / total) @ n
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """(m,) how far ``points`` lie beyond the hull (0 well inside): the smooth maximum of their signed
+        distances to its edges' lines (within ~SOFT_EDGE × margin × log(edges) of the Euclidean distance, never
+        below the largest edge distance)."""
+        return np.maximum(self._smooth_distance(points)[0], 0.0)
 
     def window(self, points: np.ndarray) -> np.ndarray:
         """(m,) the window at ``points``."""
@@ -345,13 +360,10 @@ class Support:
 
     def window_gradient(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """((m,) window, (m, 2) its gradient) at ``points``."""
-        n, c = self._planes
-        signed = np.asarray(points, dtype=np.float64) @ n.T - c
-        k = signed.argmax(axis=1)
-        d = np.maximum(signed[np.arange(len(k)), k], 0.0)
+        d, grad = self._smooth_distance(points)
         t = np.clip((d - self.core) / self.margin, 0.0, 1.0)
         slope = np.where((t > 0) & (t < 1), 6 * t * (1 - t) / self.margin, 0.0)
-        return 1.0 - smoothstep(t), -slope[:, None] * n[k]
+        return 1.0 - smoothstep(t), -slope[:, None] * grad
 
     def ring(self, n: int = ANCHOR_POINTS) -> np.ndarray:
         """(n, 2) points on the window's outer edge (the hull grown by core + margin)."""
@@ -890,18 +902,28 @@ class FaceWarper:
             region = _clip_box(region, self.width, self.height)
         maps = decision.maps
         points = decision.point_check if decision.point_check is not None else (float("inf"), np.empty((0, 2)))
-        if exact or maps is None or region is not None:  # the decided target, rendered on its own grid
+        if exact or maps is None:  # the decided target, rendered on its own grid (a view: over its region only)
             spacing = self.exact_spacing() if exact else FAST_SPACING
             maps = self._evaluate(decision.applied, spacing, EXACT_DTYPE if exact else np.float32, points, region)
         empty = maps.box[2] <= maps.box[0] or maps.box[3] <= maps.box[1]
         box_map = None if empty else self._assemble(maps, exact)
         interpolation = cv2.INTER_CUBIC if exact else cv2.INTER_LINEAR
-        out = self._render(img, maps, box_map, interpolation, region)
+        box = maps.box
+        still = None
+        if box_map is not None:
+            still = maps.grid.upsample(np.ascontiguousarray(maps.window, dtype=np.float32)) <= 0
+            if region is not None:  # the fast maps of the decision cover the whole box: the view's part of it
+                part = _intersect(box, region)
+                sl = np.s_[part[1] - box[1]:part[3] - box[1], part[0] - box[0]:part[2] - box[0]]
+                box_map, still, box = np.ascontiguousarray(box_map[sl]), still[sl], part
+                if box[2] <= box[0] or box[3] <= box[1]:
+                    box_map = None
+        out = self._render(img, box, box_map, still, interpolation, region)
         low = min(maps.min_jacobian, decision.final_min_jacobian)
         return FaceWarpResult(out, maps.target, decision.requested, decision.consistent,
                               tuple(s for s in maps.seams if s is not None), decision.foldover, decision.min_jacobian,
                               decision.foldover_fraction, low, bool(low <= 0), decision.damping, decision.keep,
-                              decision.corrected, maps.box, box_map, maps.support, maps.variants,
+                              decision.corrected, box, box_map, maps.support, maps.variants,
                               (0, 0) if region is None else region[:2])
 
     def _assemble(self, maps: _Maps, exact: bool) -> np.ndarray:
@@ -935,13 +957,15 @@ class FaceWarper:
             box_map[ys - y0, xs - x0] += weight[:, None] * residual[nearest]
         return box_map
 
-    def _render(self, image: np.ndarray, maps: _Maps, box_map: np.ndarray, interpolation: int,
-                region: tuple[int, int, int, int] | None = None) -> np.ndarray:
-        """Remap the box; beyond the window the input pixels as they are (only ``region``'s crop, if given)."""
+    def _render(self, image: np.ndarray, box, box_map: np.ndarray | None, still: np.ndarray | None,
+                interpolation: int, region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """Remap ``box`` through ``box_map``; where ``still`` (beyond the window) the input pixels as they are; only
+        ``region``'s crop of the image, if given."""
         rx0, ry0, rx1, ry1 = region if region is not None else (0, 0, self.width, self.height)
-        x0, y0, x1, y1 = maps.box
-        if x1 <= x0 or y1 <= y0:
-            return image[ry0:ry1, rx0:rx1].copy()
+        out = image[ry0:ry1, rx0:rx1].copy()
+        if box_map is None:
+            return out
+        x0, y0, x1, y1 = box
         key = (id(image), interpolation)
         if key not in self._layouts:
             if len(self._layouts) > 4:
@@ -949,9 +973,7 @@ class FaceWarper:
             self._layouts[key] = (image, _remap_layout(image, interpolation))
         src, restore = self._layouts[key][1]
         moved = restore(_remap(src, box_map, interpolation))
-        win = maps.grid.upsample(np.ascontiguousarray(maps.window, dtype=np.float32))
-        still = (win <= 0).reshape(moved.shape[:2])
-        out = image[ry0:ry1, rx0:rx1].copy()
+        still = still.reshape(moved.shape[:2])
         ix0, iy0, ix1, iy1 = max(x0, rx0), max(y0, ry0), min(x1, rx1), min(y1, ry1)  # the box may start before
         if ix1 > ix0 and iy1 > iy0:
             part = out[iy0 - ry0:iy1 - ry0, ix0 - rx0:ix1 - rx0]

@@ -1,9 +1,12 @@
-"""``mien bench warp``: median time of the fast and exact warp paths at 1 MP and 12 MP, and the fast path's error.
+"""``mien bench warp``: median time of the face-aware warp (fast and exact paths, 1 MP and 12 MP), of a whole export
+at 12 MP, and the paths' deviation from the exact map.
 
 The field is face-like: the bundled Einstein photo's landmarks (iBUG-68 → face78) in a portrait crop (face ≈ a third
 of the width) scaled to the image size, moved by an expression-like displacement (mouth corners up and out with the
-cheeks and lips following smoothly, brows up). Deviations are measured against the RBF evaluated at every pixel in float64
-(:meth:`~engine.warp.Warper.reference`): over the whole 1 MP image, and on a random sample of the face region's pixels at 12 MP.
+cheeks and lips following smoothly, brows up, the jaw dropped so that the mouth opens: the seams are exercised).
+Deviations are measured against the composite map evaluated exactly (:meth:`engine.face_warp.FaceWarper.backward_map`,
+float64) on a random sample of the support's pixels away from the openings (inside them the map jumps, and they are
+composed, not warped). The machine's floor — one full-frame 1 MP bilinear ``cv2.remap`` — is measured in the same run.
 """
 
 from __future__ import annotations
@@ -18,16 +21,17 @@ import numpy as np
 
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import load_shape
-from engine.warp import Warper, warp_image
 
-HELP = "time the RBF warp (fast and exact paths, 1 MP and 12 MP) and the fast path's deviation from exact"
+HELP = "time the face-aware warp (fast and exact paths, 1 MP and 12 MP, a 12 MP export) and its deviation from exact"
 SAMPLES = Path(__file__).resolve().parents[2] / "resources" / "samples"
 SIZES = {"1mp": (866, 1155), "12mp": (3000, 4000)}  # (width, height), 3:4 portrait
+#: Pixels sampled for the deviations.
+SAMPLE_PX = 200_000
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options: repetitions and which sizes to run."""
-    p.add_argument("--repeat", type=int, default=15, help="timed runs of the fast path (exact: a third, ≥ 3)")
+    p.add_argument("--repeat", type=int, default=15, help="timed runs of the fast path (exact: a fifth, ≥ 3)")
     p.add_argument("--quick", action="store_true", help="1 MP only (skip the 12 MP runs)")
 
 
@@ -60,6 +64,11 @@ def expression_target(source: np.ndarray, scheme: LandmarkScheme) -> np.ndarray:
         target += bump[:, None] * np.multiply(push, width)
     brows = np.array(scheme.groups["right_brow"] + scheme.groups["left_brow"])
     target[brows, 1] -= 0.05 * width
+    # The jaw drops by 6 % of the face width: the lower lips and the chin go down, the mouth opens.
+    lower = [scheme.index(n) for n in scheme.names if n.startswith(("lower_lip_", "chin"))]
+    jaw = np.array(scheme.groups["jaw"])
+    target[lower, 1] += 0.06 * width
+    target[jaw, 1] += 0.06 * width * np.clip(1.0 - np.abs(np.arange(len(jaw)) - len(jaw) // 2) / (len(jaw) / 2), 0, 1)
     return target
 
 
@@ -79,63 +88,64 @@ def _time(out: dict, key: str, fn, repeat: int) -> None:
     out[f"{key}_best_ms"] = float(times.min())
 
 
-def _deviation(result, truth_x, truth_y, ys=None, xs=None) -> np.ndarray:
-    if ys is None:
-        return np.hypot(result.map_x - truth_x, result.map_y - truth_y).ravel()
-    return np.hypot(result.map_x[ys, xs] - truth_x, result.map_y[ys, xs] - truth_y)
+def remap_floor_ms(repeat: int = 15) -> float:
+    """This machine's floor: median time of one full-frame 1 MP (1024²) bilinear ``cv2.remap`` of a BGR image."""
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (1024, 1024, 3), dtype=np.uint8)
+    gx, gy = np.meshgrid(np.arange(1024, dtype=np.float32) + 0.3, np.arange(1024, dtype=np.float32) + 0.2)
+    return float(np.median(_times_ms(lambda: cv2.remap(img, gx, gy, cv2.INTER_LINEAR), repeat)))
+
+
+def _samples(result, warper, n: int, rng) -> np.ndarray:
+    """(m, 2) integer pixels of the support's box, away (≥ 3 px) from every opening."""
+    x0, y0, x1, y1 = result.box
+    pts = np.column_stack([rng.integers(x0, x1, n), rng.integers(y0, y1, n)]).astype(np.float64)
+    keep = np.ones(len(pts), bool)
+    for seam in result.seams:
+        keep &= ~seam.contains(pts, 3.0)
+    return pts[keep]
+
+
+def _deviation(result, pts: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    x0, y0 = result.box[:2]
+    got = result.box_map[pts[:, 1].astype(int) - y0, pts[:, 0].astype(int) - x0]
+    return np.hypot(got[:, 0] - truth[:, 0], got[:, 1] - truth[:, 1])
 
 
 def run(args: argparse.Namespace) -> dict:
     """Run the timings and the deviation measurements; return the results."""
+    from engine.face_parts import FaceParts
+    from engine.face_warp import FaceWarper
+    from engine.synthesis import SynthesisSession
+
     repeat = max(int(args.repeat), 1)
-    out: dict = {"load_average_1min": os.getloadavg()[0]}  # other jobs on this machine inflate the medians
+    out: dict = {"load_average_1min": os.getloadavg()[0], "remap_1mp_floor_ms": remap_floor_ms()}
+    parts = FaceParts.from_scheme(load_scheme("face78"))
+    rng = np.random.default_rng(0)
     for label, (w, h) in SIZES.items():
         if args.quick and label != "1mp":
             continue
         image, source, target = face_scene(w, h)
-        warper = Warper(image, source)
+        warper = FaceWarper(image, source, parts)
         fast = warper.warp(target)
-        _time(out, f"fast_{label}", lambda: warper.warp(target), repeat if label == "1mp" else max(3, repeat // 3))
-        _time(out, f"fast_{label}_oneshot", lambda: warp_image(image, source, target), max(3, repeat // 3))
-        exact = warp_image(image, source, target, exact=True)
-        _time(out, f"exact_{label}", lambda: warp_image(image, source, target, exact=True), max(3, repeat // 5))
-        if label == "1mp":
-            truth = warper.reference(target)
-            tx, ty = truth.map_x, truth.map_y
-            dev = _deviation(fast, tx, ty)
-            out["fast_mean_dev_px"] = float(dev.mean())
-            out["fast_p99_dev_px"] = float(np.percentile(dev, 99))
-            out["fast_max_dev_px"] = float(dev.max())
-            ring = _face_mask(source, h, w).ravel()
-            out["fast_face_mean_dev_px"] = float(dev[ring].mean())
-            out["fast_face_p99_dev_px"] = float(np.percentile(dev[ring], 99))
-            edev = _deviation(exact, tx, ty)
-            out["exact_mean_dev_px"] = float(edev.mean())
-            out["exact_max_dev_px"] = float(edev.max())
-            out["min_jacobian"] = float(fast.min_jacobian)
-        else:
-            # Per-pixel truth on samples: 200k pixels of the face region and 100k anywhere in the image.
-            rng = np.random.default_rng(0)
-            fy, fx = np.nonzero(_face_mask(source, h, w))
-            pick = rng.choice(len(fy), size=min(len(fy), 200_000), replace=False)
-            ys = np.concatenate([fy[pick], rng.integers(0, h, 100_000)])
-            xs = np.concatenate([fx[pick], rng.integers(0, w, 100_000)])
-            truth = warper.backward_map(target, np.column_stack([xs, ys]))
-            face = np.arange(len(ys)) < len(pick)
-            dev = _deviation(fast, truth[:, 0], truth[:, 1], ys, xs)
-            out["fast_12mp_face_mean_dev_px"] = float(dev[face].mean())
-            out["fast_12mp_mean_dev_px"] = float(dev[~face].mean())
-            out["fast_12mp_p99_dev_px"] = float(np.percentile(dev[~face], 99))
-            edev = _deviation(exact, truth[:, 0], truth[:, 1], ys, xs)
-            out["exact_12mp_max_dev_px"] = float(edev.max())
+        exact = warper.warp(target, exact=True)
+        runs = repeat if label == "1mp" else max(3, repeat // 3)
+        _time(out, f"fast_{label}", lambda: warper.warp(target), runs)
+        _time(out, f"exact_{label}", lambda: warper.warp(target, exact=True), max(3, repeat // 5))
+        if label == "12mp":  # the whole export: session (mouth and eyes analysed) + exact render with the layers
+            session = SynthesisSession(image, source)
+            _time(out, "export_12mp", lambda: session.render_shape(target, exact=True), 3)
+        truth_pts = _samples(exact, warper, SAMPLE_PX, rng)
+        truth = warper.backward_map(exact.target_shape, truth_pts)
+        edev = _deviation(exact, truth_pts, truth)
+        fpts = truth_pts[(truth_pts[:, 0] >= fast.box[0]) & (truth_pts[:, 0] < fast.box[2])
+                         & (truth_pts[:, 1] >= fast.box[1]) & (truth_pts[:, 1] < fast.box[3])]
+        fdev = _deviation(fast, fpts, warper.backward_map(fast.target_shape, fpts))
+        suffix = "" if label == "1mp" else "_12mp"
+        out[f"fast{suffix}_mean_dev_px"] = float(fdev.mean())
+        out[f"fast{suffix}_p99_dev_px"] = float(np.percentile(fdev, 99))
+        out[f"exact{suffix}_max_dev_px"] = float(edev.max())
+        out[f"exact{suffix}_mean_dev_px"] = float(edev.mean())
+        out[f"min_jacobian{suffix}"] = float(exact.final_min_jacobian)
+        out[f"damping{suffix}"] = float(exact.damping)
     return out
-
-
-def _face_mask(source: np.ndarray, height: int, width: int) -> np.ndarray:
-    """Pixels inside the innermost fixed ring (where the warp moves anything)."""
-    from engine.warp import RING_FACTORS, face_ring
-
-    ring = face_ring(source, factor=RING_FACTORS[0])
-    mask = np.zeros((height, width), dtype=np.uint8)
-    cv2.fillPoly(mask, [np.rint(ring).astype(np.int32)], 1)
-    return mask.astype(bool)
