@@ -107,6 +107,16 @@ class PointDistributionModel:
             x = x + self.components @ self._check_params(b)
         return x.reshape(-1, 2)
 
+    def params_at(self, sigmas: np.ndarray) -> np.ndarray:
+        """Parameters ``b_j = s_j·√λ_j`` of the shape ``s_j`` standard deviations along each of the first
+        ``len(sigmas)`` modes (the other modes at 0)."""
+        s = np.asarray(sigmas, dtype=float).reshape(-1)
+        if len(s) > self.n_modes:
+            raise ShapeError(f"{len(s)} mode positions given, the model has {self.n_modes} modes")
+        b = np.zeros(self.n_modes)
+        b[:len(s)] = s * np.sqrt(self.eigenvalues[:len(s)])
+        return b
+
     def _check_params(self, b) -> np.ndarray:
         """``b`` as a float array of ``n_modes`` parameters, or :class:`ShapeError`."""
         try:

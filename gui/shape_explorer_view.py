@@ -164,9 +164,7 @@ class ShapeExplorerView(QWidget):
 
     def parameters(self) -> np.ndarray:
         """The full parameter vector ``b`` (modes without a slider stay at 0)."""
-        b = np.zeros(self.pdm.n_modes)
-        b[:len(self.sliders)] = self.sigmas() * np.sqrt(self.pdm.eigenvalues[:len(self.sliders)])
-        return b
+        return self.pdm.params_at(self.sigmas())
 
     def shape(self) -> np.ndarray:
         """The shape shown, in the model frame: ``pdm.instance(b)``."""

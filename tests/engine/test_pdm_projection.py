@@ -223,3 +223,12 @@ def test_fit_refuses_a_degenerate_or_malformed_shape(asm_pdm):
         asm_pdm.fit(np.ones((2, 5, 2)))
     with pytest.raises(ShapeError, match="NaN"):
         asm_pdm.fit(np.full((2, asm_pdm.n_points, 2), np.nan))
+
+
+def test_params_at_puts_each_mode_at_its_standard_deviations(expr_pdm):
+    pdm = expr_pdm
+    b = pdm.params_at([1.0, -2.0])
+    np.testing.assert_allclose(b[:2], [np.sqrt(pdm.eigenvalues[0]), -2 * np.sqrt(pdm.eigenvalues[1])])
+    assert not b[2:].any()
+    with pytest.raises(ShapeError, match="modes"):
+        pdm.params_at(np.ones(pdm.n_modes + 1))

@@ -24,33 +24,40 @@ ROOT = Path(__file__).resolve().parents[2]
 SOURCES = [p for d in ("engine", "gui", "resources") for p in (ROOT / d).rglob("*.py")]
 
 
-def _calls(tree: ast.AST, dotted: str):
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Call):
-            f = node.func
-            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
-            base = f.value.id if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) else ""
-            if f"{base}.{name}" == dotted or (not base and name == dotted.split(".")[-1] and "." not in dotted):
-                yield node
+_UNPICKLERS = {f"{mod}.{fn}" for mod in ("pickle", "cPickle", "dill", "joblib", "torch") for fn in ("load", "loads")}
 
 
-def test_sources_never_unpickle():
+def unpickling_calls(path: Path) -> list[str]:
+    """``np.load`` calls whose ``allow_pickle`` is not literally False and pickle-like loads, in one walk of the file."""
+    text = path.read_text(encoding="utf-8")
+    found = []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.ImportFrom) and node.module:  # from pickle import loads
+            found += [f"{path}:{node.lineno} {node.module}.{a.name}" for a in node.names
+                      if f"{node.module}.{a.name}" in _UNPICKLERS]
+        if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Attribute):
+            continue
+        base = node.func.value.id if isinstance(node.func.value, ast.Name) else ""
+        dotted = f"{base}.{node.func.attr}"
+        if dotted in ("np.load", "numpy.load"):
+            found += [f"{path}:{node.lineno} np.load(allow_pickle={ast.unparse(kw.value)})" for kw in node.keywords
+                      if kw.arg == "allow_pickle" and not (isinstance(kw.value, ast.Constant) and kw.value.value is False)]
+        elif dotted in _UNPICKLERS:
+            found.append(f"{path}:{node.lineno} {dotted}")
+    if re.search(r"allow_pickle\s*=\s*True", text):
+        found.append(f"{path}: allow_pickle=True")
+    return found
+
+
+def test_sources_never_unpickle(tmp_path):
     """No np.load with allow_pickle=True, no pickle/joblib/dill load anywhere in the shipped code."""
     assert len(SOURCES) > 20
-    offenders = []
-    for path in SOURCES:
-        text = path.read_text(encoding="utf-8")
-        tree = ast.parse(text)
-        for call in _calls(tree, "np.load"):
-            for kw in call.keywords:
-                if kw.arg == "allow_pickle" and not (isinstance(kw.value, ast.Constant) and kw.value.value is False):
-                    offenders.append(f"{path}:{call.lineno} np.load(allow_pickle={ast.unparse(kw.value)})")
-        for mod in ("pickle", "cPickle", "dill", "joblib", "torch"):
-            for fn in ("load", "loads"):
-                offenders += [f"{path}:{c.lineno} {mod}.{fn}" for c in _calls(tree, f"{mod}.{fn}")]
-        if re.search(r"allow_pickle\s*=\s*True", text):
-            offenders.append(f"{path}: allow_pickle=True")
-    assert offenders == []
+    assert [o for path in SOURCES for o in unpickling_calls(path)] == []
+    # The check itself finds each kind of offence (it would pass vacuously if it matched nothing).
+    bad = tmp_path / "bad.py"
+    bad.write_text("import pickle, numpy as np\nfrom dill import load\nnp.load(f, allow_pickle=flag)\npickle.loads(b)\n"
+                   "x = dict(allow_pickle=True)\n")
+    assert len(unpickling_calls(bad)) == 4
 
 
 def test_loading_models_never_asks_numpy_for_pickles(monkeypatch, tmp_path):
