@@ -1,51 +1,230 @@
-"""Atomic file writing: write a temporary file in the same folder, fsync, rename over the target."""
+"""Atomic file writing: write a temporary file in the same folder, fsync, rename over the target.
+
+Inside :func:`transaction` (the CLI runs every engine command in one) each file replaced keeps a backup until the
+whole block has succeeded: a run that fails half-way (disk full on its second output, Ctrl+C, a bad input found
+late) is rolled back, its new files removed and the replaced ones restored, so it leaves nothing; and no output
+replaces a file the run has read (:func:`note_input`) unless the transaction is forced (``--force``).
+
+Every OS failure (disk full, ``ulimit -f``, read-only target, permissions) becomes one :class:`~engine.errors.MienError`
+naming the target, and the temporary file goes.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import os
+import shutil
+import signal
+import stat
 import tempfile
-from pathlib import Path
 import threading
+from pathlib import Path
 from typing import Callable, Iterator
 
 from engine.errors import MienError
 
 _UMASK_LOCK = threading.Lock()
+#: Bytes per ``os.write`` call.
+CHUNK = 1 << 20
+
+#: Fault-injection point for tests (None in normal use): called as ``stage_hook(stage, target, tmp)`` at each stage
+#: of a write: ``"open"`` (temporary file created, empty), ``"partial"`` (its first chunk written, more to come),
+#: ``"written"``, ``"synced"`` (fsynced, not yet renamed), ``"replaced"`` (the target holds the new content).
+stage_hook: Callable[[str, Path, Path], None] | None = None
+
+
+
+class _Transaction:
+    """The files written (target → backup of what it replaced, None for a new file) and the inputs read, by
+    ``(st_dev, st_ino)``."""
+
+    def __init__(self, force: bool) -> None:
+        self.force = force
+        self.written: dict[Path, Path | None] = {}
+        self.inputs: dict[tuple[int, int], Path] = {}
+
+
+_current: contextvars.ContextVar[_Transaction | None] = contextvars.ContextVar("mien_transaction", default=None)
+
+
+def note_input(path: str | Path, st: os.stat_result | None = None) -> None:
+    """Record ``path`` as read by the running transaction (nothing outside one): it will not be overwritten."""
+    tr = _current.get()
+    if tr is None:
+        return
+    try:
+        st = st or os.stat(path)
+    except OSError:
+        return
+    tr.inputs.setdefault((st.st_dev, st.st_ino), Path(path))
+
+
+def _check_not_input(target: Path) -> None:
+    tr = _current.get()
+    if tr is None or tr.force:
+        return
+    try:
+        st = target.stat()
+    except OSError:
+        return
+    source = tr.inputs.get((st.st_dev, st.st_ino))
+    if source is not None:
+        same = "" if source == target else f" (the same file as {source})"
+        raise MienError(f"{target}: is an input of this run{same}; not overwritten (use --force to replace it)")
+
+
+def _stage(stage: str, target: Path, tmp: Path) -> None:
+    if stage_hook is not None:
+        stage_hook(stage, target, tmp)
+
+
+def _failure(target: Path, exc: OSError) -> MienError:
+    return MienError(f"{target}: cannot write ({exc.strerror or exc})")
+
+
+def check_replaceable(target: str | Path) -> Path:
+    """Raise :class:`MienError` if ``target`` exists and is read-only (no write permission bit, or not writable by
+    this user): it is the user's to protect, and is never replaced."""
+    target = Path(target)
+    try:
+        st = target.stat()
+    except OSError:
+        return target
+    if stat.S_ISREG(st.st_mode) and (not st.st_mode & 0o222 or not os.access(target, os.W_OK)):
+        raise MienError(f"{target}: is read-only; not replaced (make it writable or choose another name)")
+    return target
 
 
 @contextlib.contextmanager
 def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path beside ``target``; on success it is fsynced and renamed onto ``target``."""
-    target = Path(target)
+    """Yield a temporary path beside ``target``; when the block succeeds it is fsynced and renamed onto ``target``
+    (inside a :func:`transaction`, keeping what it replaced until the transaction ends)."""
+    target = check_replaceable(target)
+    _check_not_input(target)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix or ".tmp",
                                    dir=target.parent)
     except OSError as exc:
-        raise MienError(f"{target}: cannot write ({exc.strerror or exc})") from None
+        raise _failure(target, exc) from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
-        os.chmod(tmp_path, _mode_for(target))
-        yield tmp_path
-        with open(tmp_path, "rb+") as fh:
-            fh.flush()
-            os.fsync(fh.fileno())
+        _stage("open", target, tmp_path)
         try:
-            os.replace(tmp_path, target)
-        except OSError as exc:  # e.g. the target is a folder: the old content stays, the temporary file goes
-            raise MienError(f"{target}: cannot write ({exc.strerror or exc})") from None
-        _fsync_dir(target.parent)
+            yield tmp_path
+        except OSError as exc:  # the writer's own failure: disk full, file too large …
+            raise _failure(target, exc) from None
+        _stage("written", target, tmp_path)
+        try:
+            with open(tmp_path, "rb+") as fh:
+                os.fsync(fh.fileno())
+            # The permissions it will have, set only now: a temporary file made 0444 before it was written could
+            # not be written by its owner.
+            os.chmod(tmp_path, _mode_for(target))
+        except OSError as exc:
+            raise _failure(target, exc) from None
+        _stage("synced", target, tmp_path)
+        tr = _current.get()
+        first = tr is not None and target not in tr.written
+        if first:  # recorded before the rename: an interrupt at any point after it is rolled back
+            tr.written[target] = backup = _backup(target)
+        try:
+            _replace(tmp_path, target)
+        except MienError:  # not replaced: nothing to roll back for this target
+            if first:
+                del tr.written[target]
+                if backup is not None:
+                    backup.unlink()
+            raise
     finally:
-        if tmp_path.exists():
+        with contextlib.suppress(OSError):
             tmp_path.unlink()
+
+
+def _backup(target: Path) -> Path | None:
+    """A hidden hard link (or copy) of ``target`` beside it, for a rollback; None if there is no target."""
+    if not target.is_file():
+        return None
+    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".bak", dir=target.parent)
+    os.close(fd)
+    backup = Path(name)
+    try:
+        os.unlink(backup)
+        try:
+            os.link(target, backup)
+        except OSError:  # no hard links here: copy
+            shutil.copy2(target, backup)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            backup.unlink()
+        raise _failure(target, exc) from None
+    return backup
+
+
+def _replace(tmp: Path, target: Path) -> None:
+    try:
+        os.replace(tmp, target)
+    except OSError as exc:  # e.g. the target is a folder: the old content stays, the temporary file goes
+        raise _failure(target, exc) from None
+    _stage("replaced", target, tmp)
+    _fsync_dir(target.parent)
+
+
+@contextlib.contextmanager
+def transaction(*, force: bool = False) -> Iterator[None]:
+    """Keep what every atomic write inside (in this thread) replaces until the block ends: without an exception the
+    backups go; with one, every file written is removed or restored to what it was. A write onto a file read inside
+    (:func:`note_input`) is refused unless ``force``."""
+    tr = _Transaction(force)
+    token = _current.set(tr)
+    ok = False
+    try:
+        yield
+        ok = True
+    finally:
+        _current.reset(token)
+        with _signals_held():
+            for target, backup in reversed(tr.written.items()):
+                with contextlib.suppress(OSError):
+                    if ok:
+                        if backup is not None:
+                            backup.unlink()
+                    elif backup is not None:
+                        os.replace(backup, target)
+                    else:
+                        target.unlink()
+            if not ok:
+                for folder in {t.parent for t in tr.written}:
+                    _fsync_dir(folder)
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT and SIGTERM wait (in the main thread) while a transaction ends, so it is never left half undone."""
+    main = threading.current_thread() is threading.main_thread() and hasattr(signal, "pthread_sigmask")
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM}) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def atomic_write_bytes(target: str | Path, data: bytes) -> None:
     """Write ``data`` to ``target`` atomically."""
     with atomic_path(target) as tmp:
-        tmp.write_bytes(data)
+        view = memoryview(data)
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC)
+        try:
+            done = 0
+            while done < len(view):
+                done += os.write(fd, view[done:done + CHUNK])
+                if done < len(view):
+                    _stage("partial", Path(target), tmp)
+        finally:
+            os.close(fd)
 
 
 def atomic_write_text(target: str | Path, text: str) -> None:

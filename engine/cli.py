@@ -1,20 +1,47 @@
 """The ``mien`` command line: subcommands are modules of :mod:`engine.commands` plus ``mien.commands`` entry points.
 
 Each subcommand module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``. Any
-:class:`~engine.errors.MienError` becomes one line on stderr and exit code 2.
+:class:`~engine.errors.MienError` (and any OS failure or lack of memory) becomes one line on stderr and exit code 2;
+Ctrl+C or SIGTERM, at any moment, one line and 130 / 143.
+
+Engine commands run inside :func:`engine.atomic.transaction`: a run that fails is rolled back (its new files
+removed, the files it replaced restored), and no output replaces a file the run read unless ``--force`` is given
+(added to every such command). A command module opts out with ``ATOMIC_OUTPUTS = False`` (a batch that should keep
+each finished item); plug-in commands opt in with ``ATOMIC_OUTPUTS = True``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import pkgutil
+import signal
 import sys
+import threading
 from importlib.metadata import entry_points
 from types import ModuleType
 
-from engine import __version__, commands
-from engine.errors import MienError
+
+def _interrupted_early(signum, frame):  # pragma: no cover - exercised in a subprocess
+    """Ctrl+C while the ``mien`` script is still importing: one line, no traceback."""
+    sys.stderr.write(f"mien{' ' + sys.argv[1] if len(sys.argv) > 1 else ''}: interrupted\n")
+    os._exit(128 + signal.SIGINT)
+
+
+# Run as the ``mien`` script, a Ctrl+C between here and main() (the imports below) ends quietly too; imported as a
+# library (tests, the GUI), nothing changes.
+if os.path.basename(sys.argv[0] if sys.argv else "") == "mien" and threading.current_thread() is threading.main_thread():
+    signal.signal(signal.SIGINT, _interrupted_early)
+
+from engine import __version__, commands  # noqa: E402
+from engine.atomic import transaction  # noqa: E402
+from engine.errors import MienError  # noqa: E402
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is so that cleanup runs as for Ctrl+C."""
 
 
 def _command_modules() -> dict[str, str]:
@@ -42,8 +69,16 @@ def build_parser(argv: list[str] | None = None) -> tuple[argparse.ArgumentParser
         p = sub.add_parser(name, help=getattr(mod, "HELP", ""), description=getattr(mod, "HELP", ""))
         if argv is None or name == chosen:
             mod.add_arguments(p)
+            if _atomic(mod, modname) and "--force" not in p._option_string_actions:
+                p.add_argument("--force", action="store_true",
+                               help="let an output replace a file this command reads (e.g. -o the input photo)")
         p.set_defaults(_module=modname)
     return parser, mods
+
+
+def _atomic(mod: ModuleType, modname: str) -> bool:
+    """Whether a command's outputs are staged in one transaction (engine commands unless they opt out)."""
+    return bool(getattr(mod, "ATOMIC_OUTPUTS", modname.startswith(f"{commands.__name__}.")))
 
 
 def _import(modname: str) -> ModuleType:
@@ -53,19 +88,70 @@ def _import(modname: str) -> ModuleType:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mien`` script."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), "")
+    with _sigterm_raises():
+        try:
+            return _main(argv)
+        except MienError as exc:
+            print(f"mien {command}: error: {exc}", file=sys.stderr)
+        except OSError as exc:  # a fault outside the engine's own checks (I/O error, disk, permissions)
+            where = f"{exc.filename}: " if exc.filename else ""
+            print(f"mien {command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        except MemoryError:
+            print(f"mien {command}: error: out of memory", file=sys.stderr)
+        except Terminated:
+            print(f"mien {command}: terminated", file=sys.stderr)
+            return 128 + signal.SIGTERM
+        except KeyboardInterrupt:
+            print(f"mien {command}: interrupted", file=sys.stderr)
+            return 128 + signal.SIGINT
+    return 2
+
+
+def _main(argv: list[str]) -> int:
     parser, _ = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "_module", None):
         parser.print_help()
         return 2
+    mod = _import(args._module)
+    if not _atomic(mod, args._module):
+        return int(mod.run(args) or 0)
     try:
-        return int(_import(args._module).run(args) or 0)
-    except MienError as exc:
-        print(f"mien {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"mien {args.command}: interrupted", file=sys.stderr)
-        return 130
+        with transaction(force=bool(getattr(args, "force", False))):
+            rc = int(mod.run(args) or 0)
+            if rc:
+                raise _Failed(rc)
+    except _Failed as failed:
+        return failed.rc
+    return rc
+
+
+class _Failed(Exception):
+    """A command returned a non-zero exit code: its outputs are dropped like those of a command that raised."""
+
+    def __init__(self, rc: int) -> None:
+        super().__init__(rc)
+        self.rc = rc
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """While running, SIGINT raises KeyboardInterrupt and SIGTERM :class:`Terminated` (in the main thread; elsewhere
+    nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler), signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
 
 
 if __name__ == "__main__":  # pragma: no cover
