@@ -21,5 +21,7 @@ PDM_CLAMP_SIGMAS: Final = 3.0
 
 #: Largest image we agree to decode, in pixels (guards against decompression bombs).
 MAX_IMAGE_PIXELS: Final = 200_000_000
+#: Largest image file we agree to read (an uncompressed 8-bit RGB image of MAX_IMAGE_PIXELS is 600 MB).
+MAX_IMAGE_FILE_BYTES: Final = 1 << 30
 
 MODEL_FORMAT_VERSION: Final = 1

@@ -6,6 +6,7 @@ Also flat folders of ``NAME.jpg`` + ``NAME.pts`` (labelled faces for the ASM).
 from __future__ import annotations
 
 import json
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import numpy as np
 
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS, NEUTRAL
 from engine.errors import DatasetError
+from engine.fileio import file_kind, is_inside, read_text
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
 
@@ -112,12 +114,13 @@ class Dataset:
         else:
             for person_dir in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
                 for f in sorted(person_dir.iterdir()):
-                    if f.name.startswith(".") or not f.is_file():
+                    if f.name.startswith(".") or f.is_dir():
                         continue
                     ext = f.suffix.lower()
                     key = "landmarks" if ext in LANDMARK_EXTENSIONS else "image" if ext in IMAGE_EXTENSIONS else None
                     if key is None:
                         continue
+                    _check_data_file(resolved_root, f, root)
                     cell = found.setdefault((person_dir.name, f.stem), {})
                     if key in cell:
                         problems.append(f"{f}: duplicate {key} for {person_dir.name}/{f.stem}; using {cell[key].name}")
@@ -154,9 +157,10 @@ def _read_meta(root: Path) -> dict:
     path = root / DATASET_FILE
     if not path.exists():
         return {}
+    text = read_text(path, what="dataset description", error=DatasetError)  # a regular file, of a sane size
     try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        meta = json.loads(text)
+    except (ValueError, RecursionError) as exc:
         raise DatasetError(f"{path}: unreadable dataset.json ({exc})") from None
     if not isinstance(meta, dict):
         raise DatasetError(f"{path}: dataset.json must hold a JSON object")
@@ -171,10 +175,22 @@ def _read_meta(root: Path) -> dict:
 
 def _inside(resolved_root: Path, rel: str, root: Path) -> Path:
     """Resolve a path from dataset.json, refusing anything outside the dataset folder."""
-    candidate = (resolved_root / rel).resolve()
-    if candidate != resolved_root and resolved_root not in candidate.parents:
+    if not is_inside(resolved_root, rel):
         raise DatasetError(f"{root / DATASET_FILE}: path {rel!r} points outside the dataset folder (refused)")
-    return candidate
+    return (resolved_root / rel).resolve()
+
+
+def _check_data_file(resolved_root: Path, f: Path, root: Path) -> None:
+    """The rule of dataset.json for a file found by the folder scan: a symlink stays inside the dataset folder, and
+    what is there is a regular file (a FIFO would hang the reader, a device never end)."""
+    if not is_inside(resolved_root, f.absolute()):
+        raise DatasetError(f"{f}: a link pointing outside the dataset folder {root} (refused)")
+    try:
+        mode = f.stat().st_mode
+    except OSError as exc:
+        raise DatasetError(f"{f}: cannot be read ({exc.strerror or exc}; a broken link?)") from None
+    if not stat.S_ISREG(mode):
+        raise DatasetError(f"{f}: is {file_kind(mode)}, not a data file (refused)")
 
 
 @dataclass(frozen=True)

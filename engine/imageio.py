@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import contextlib
+import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from engine.atomic import atomic_write_bytes
-from engine.constants import MAX_IMAGE_PIXELS
+from engine.constants import MAX_IMAGE_FILE_BYTES, MAX_IMAGE_PIXELS
 from engine.errors import ImageError
+from engine.fileio import read_bytes
 
 WRITE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
 
@@ -18,14 +20,7 @@ WRITE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
 def read_image(path: str | Path, *, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
     """Read an image as stored (grey, BGR or BGRA; 8/16-bit or float), EXIF orientation applied."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise ImageError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise ImageError(f"{path}: is a folder, not an image") from None
-    except OSError as exc:
-        raise ImageError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    data = read_bytes(path, max_bytes=MAX_IMAGE_FILE_BYTES, what="image", error=ImageError)
     if not data:
         raise ImageError(f"{path}: empty file (0 bytes)")
     buf = np.frombuffer(data, dtype=np.uint8)
@@ -42,6 +37,9 @@ def read_image(path: str | Path, *, max_pixels: int = MAX_IMAGE_PIXELS) -> np.nd
         with _quiet_opencv():  # the reason goes into the one-line error, not into OpenCV's log lines
             image = cv2.imdecode(buf, flags)
     except cv2.error as exc:
+        if "CV_IO_MAX_IMAGE" in str(exc):  # OpenCV's own size check (engine/__init__.py sets its limit)
+            raise ImageError(f"{path}: declared size exceeds the decoder's limit of "
+                             f"{os.environ.get('OPENCV_IO_MAX_IMAGE_PIXELS', 2 ** 30)} pixels") from None
         raise ImageError(f"{path}: cannot decode image ({str(exc).strip().splitlines()[-1]})") from None
     if image is None or image.size == 0:
         raise ImageError(f"{path}: not a readable image (unknown format or corrupt data)")
@@ -118,58 +116,202 @@ def write_image(path: str | Path, image: np.ndarray, *, quality: int = 95) -> No
 
 
 def _declared_size(data: bytes) -> tuple[int, int] | None:
-    """Width and height declared in a PNG/JPEG/GIF/BMP header, read without decoding (bomb guard)."""
-    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
-        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
-    if data[:2] == b"\xff\xd8":
-        i = 2
-        while i + 9 < len(data):
-            if data[i] != 0xFF:
-                i += 1
-                continue
-            marker = data[i + 1]
-            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
-                i += 2
-                continue
-            seg_len = int.from_bytes(data[i + 2:i + 4], "big")
-            if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
-                h = int.from_bytes(data[i + 5:i + 7], "big")
-                w = int.from_bytes(data[i + 7:i + 9], "big")
-                return w, h
-            i += 2 + seg_len
-        return None
-    if data[:4] in (b"II*\x00", b"MM\x00*"):
-        return _tiff_declared_size(data)
-    if data[:4] == b"RIFF" and data[8:12] == b"WEBP" and len(data) >= 30:
-        chunk = data[12:16]
-        if chunk == b"VP8X":
-            return 1 + int.from_bytes(data[24:27], "little"), 1 + int.from_bytes(data[27:30], "little")
-        if chunk == b"VP8 ":
-            return int.from_bytes(data[26:28], "little") & 0x3FFF, int.from_bytes(data[28:30], "little") & 0x3FFF
-        if chunk == b"VP8L":
-            bits = int.from_bytes(data[21:25], "little")
-            return 1 + (bits & 0x3FFF), 1 + ((bits >> 14) & 0x3FFF)
-        return None
-    if data[:2] == b"BM" and len(data) >= 26:
-        return abs(int.from_bytes(data[18:22], "little", signed=True)), abs(int.from_bytes(data[22:26], "little", signed=True))
+    """Width and height an image header declares, read without decoding (the bomb guard), for every format
+    OpenCV decodes: PNG/APNG, JPEG, GIF, TIFF/BigTIFF, WebP, BMP, JPEG 2000, AVIF, Radiance HDR, Sun raster,
+    PBM/PGM/PPM/PAM and PFM. None where the header says nothing (the decoder then refuses or reads it)."""
+    for test, parse in _HEADERS:
+        if test(data):
+            try:
+                return parse(data)
+            except (IndexError, ValueError):
+                return None
     return None
 
 
-def _tiff_declared_size(data: bytes) -> tuple[int, int] | None:
-    """ImageWidth × ImageLength of a (classic) TIFF's first IFD."""
+def _png_size(data: bytes) -> tuple[int, int] | None:
+    return (_be(data, 16, 4), _be(data, 20, 4)) if len(data) >= 24 else None
+
+
+def _jpeg_size(data: bytes) -> tuple[int, int] | None:
+    i = 2
+    while i + 9 < len(data):
+        if data[i] != 0xFF:
+            i += 1
+            continue
+        marker = data[i + 1]
+        if marker in (0xD8, 0x01, 0xFF) or 0xD0 <= marker <= 0xD7:
+            i += 2 if marker != 0xFF else 1
+            continue
+        if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+            return _be(data, i + 7, 2), _be(data, i + 5, 2)
+        i += 2 + _be(data, i + 2, 2)
+    return None
+
+
+def _gif_size(data: bytes) -> tuple[int, int] | None:
+    """The logical screen, widened to every frame's extent (a frame may declare more than the screen)."""
+    w, h = _le(data, 6, 2), _le(data, 8, 2)
+    packed = data[10]
+    i = 13 + (3 << ((packed & 7) + 1) if packed & 0x80 else 0)
+    while i < len(data):
+        block = data[i]
+        if block == 0x3B:  # trailer
+            break
+        if block == 0x21:  # extension: label, then sub-blocks
+            i += 2
+        elif block == 0x2C:  # image descriptor
+            w = max(w, _le(data, i + 1, 2) + _le(data, i + 5, 2))
+            h = max(h, _le(data, i + 3, 2) + _le(data, i + 7, 2))
+            flags = data[i + 9]
+            i += 10 + (3 << ((flags & 7) + 1) if flags & 0x80 else 0) + 1  # + LZW minimum code size
+        else:
+            break
+        while i < len(data) and data[i]:  # sub-blocks up to the terminator
+            i += data[i] + 1
+        i += 1
+    return w, h
+
+
+def _tiff_size(data: bytes) -> tuple[int, int] | None:
+    """ImageWidth × ImageLength of a classic or Big TIFF's first IFD."""
     order = "little" if data[:2] == b"II" else "big"
-    ifd = int.from_bytes(data[4:8], order)
-    if ifd + 2 > len(data):
+    big = int.from_bytes(data[2:4], order) == 43
+    get = (lambda o, n: int.from_bytes(data[o:o + n], order))
+    ifd = get(8, 8) if big else get(4, 4)
+    count_size, entry_size, value_at = (8, 20, 12) if big else (2, 12, 8)
+    if ifd + count_size > len(data):
         return None
     size = {}
-    for k in range(int.from_bytes(data[ifd:ifd + 2], order)):
-        e = ifd + 2 + 12 * k
-        if e + 12 > len(data):
+    for k in range(min(get(ifd, count_size), 4096)):
+        e = ifd + count_size + entry_size * k
+        if e + entry_size > len(data):
             break
-        tag, typ = int.from_bytes(data[e:e + 2], order), int.from_bytes(data[e + 2:e + 4], order)
-        if tag in (256, 257) and typ in (3, 4):
-            size[tag] = int.from_bytes(data[e + 8:e + (10 if typ == 3 else 12)], order)
+        tag, typ = get(e, 2), get(e + 2, 2)
+        if tag in (256, 257) and typ in (3, 4, 16):
+            size[tag] = get(e + value_at, {3: 2, 4: 4, 16: 8}[typ])
     return (size[256], size[257]) if len(size) == 2 else None
+
+
+def _webp_size(data: bytes) -> tuple[int, int] | None:
+    chunk = data[12:16]
+    if chunk == b"VP8X":
+        return 1 + _le(data, 24, 3), 1 + _le(data, 27, 3)
+    if chunk == b"VP8 ":
+        return _le(data, 26, 2) & 0x3FFF, _le(data, 28, 2) & 0x3FFF
+    if chunk == b"VP8L":
+        bits = _le(data, 21, 4)
+        return 1 + (bits & 0x3FFF), 1 + ((bits >> 14) & 0x3FFF)
+    return None
+
+
+def _bmp_size(data: bytes) -> tuple[int, int] | None:
+    if _le(data, 14, 4) == 12:  # OS/2 BITMAPCOREHEADER: 16-bit sizes
+        return _le(data, 18, 2), _le(data, 20, 2)
+    signed = (lambda o: abs(int.from_bytes(data[o:o + 4], "little", signed=True)))
+    return signed(18), signed(22)
+
+
+def _boxes(data: bytes, start: int = 0, end: int | None = None):
+    """ISO base media / JP2 boxes ``(type, content start, content end)`` between ``start`` and ``end``."""
+    end = len(data) if end is None else end
+    i = start
+    while i + 8 <= end:
+        size, kind, head = _be(data, i, 4), data[i + 4:i + 8], 8
+        if size == 1:
+            size, head = _be(data, i + 8, 8), 16
+        elif size == 0:
+            size = end - i
+        if size < head:
+            return
+        yield kind, i + head, min(i + size, end)
+        i += size
+
+
+def _jp2_size(data: bytes) -> tuple[int, int] | None:
+    """JPEG 2000: the JP2 'ihdr' box (height, width), or a raw codestream's SIZ marker."""
+    if data[:4] == b"\xff\x4f\xff\x51":
+        return _be(data, 8, 4) - _be(data, 16, 4), _be(data, 12, 4) - _be(data, 20, 4)
+    for kind, a, b in _boxes(data):
+        if kind == b"jp2h":
+            for sub, c, _ in _boxes(data, a, b):
+                if sub == b"ihdr":
+                    return _be(data, c + 4, 4), _be(data, c, 4)
+        if kind == b"jp2c" and data[a:a + 4] == b"\xff\x4f\xff\x51":
+            return _be(data, a + 8, 4) - _be(data, a + 16, 4), _be(data, a + 12, 4) - _be(data, a + 20, 4)
+    return None
+
+
+def _avif_size(data: bytes) -> tuple[int, int] | None:
+    """AVIF/HEIF: the largest 'ispe' (image spatial extents) property in the 'meta' box."""
+    for kind, a, b in _boxes(data):
+        if kind == b"meta":
+            sizes = []
+            stack = [(a + 4, b)]  # 'meta' is a full box: version and flags first
+            while stack:
+                lo, hi = stack.pop()
+                for sub, c, d in _boxes(data, lo, hi):
+                    if sub == b"ispe":
+                        sizes.append((_be(data, c + 4, 4), _be(data, c + 8, 4)))
+                    elif sub in (b"iprp", b"ipco"):
+                        stack.append((c, d))
+            return (max(w for w, _ in sizes), max(h for _, h in sizes)) if sizes else None
+    return None
+
+
+def _tokens(data: bytes, n: int, start: int = 2) -> list[int]:
+    """The first ``n`` whitespace-separated integers of a Netpbm header (``#`` comments skipped)."""
+    text = data[start:start + 1024].decode("latin-1")
+    words = [w for line in text.splitlines() for w in line.split("#", 1)[0].split()]
+    return [int(w) for w in words[:n]]
+
+
+def _pnm_size(data: bytes) -> tuple[int, int] | None:
+    if data[:2] == b"P7":
+        fields = dict(line.split(None, 1) for line in data[3:1024].decode("latin-1").splitlines()
+                      if len(line.split(None, 1)) == 2)
+        return int(fields["WIDTH"]), int(fields["HEIGHT"])
+    w, h = _tokens(data, 2)
+    return w, h
+
+
+def _hdr_size(data: bytes) -> tuple[int, int] | None:
+    """Radiance: the resolution line after the header's blank line, e.g. ``-Y 480 +X 640``."""
+    end = data.find(b"\n\n", 0, 65536)
+    if end < 0:
+        return None
+    words = data[end + 2:end + 66].split(b"\n", 1)[0].split()
+    if len(words) != 4:
+        return None
+    sizes = {words[0][1:2]: int(words[1]), words[2][1:2]: int(words[3])}
+    return sizes[b"X"], sizes[b"Y"]
+
+
+_HEADERS = (
+    (lambda d: d[:8] == b"\x89PNG\r\n\x1a\n", _png_size),
+    (lambda d: d[:2] == b"\xff\xd8", _jpeg_size),
+    (lambda d: d[:6] in (b"GIF87a", b"GIF89a"), _gif_size),
+    (lambda d: d[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"), _tiff_size),
+    (lambda d: d[:4] == b"RIFF" and d[8:12] == b"WEBP", _webp_size),
+    (lambda d: d[:2] == b"BM", _bmp_size),
+    (lambda d: d[:12] == b"\x00\x00\x00\x0cjP  \r\n\x87\n" or d[:4] == b"\xff\x4f\xff\x51", _jp2_size),
+    (lambda d: d[4:8] == b"ftyp" and d[8:12] in (b"avif", b"avis", b"mif1", b"heic", b"heix", b"msf1"), _avif_size),
+    (lambda d: d[:10] == b"#?RADIANCE" or d[:6] == b"#?RGBE", _hdr_size),
+    (lambda d: d[:4] == b"\x59\xa6\x6a\x95", lambda d: (_be(d, 4, 4), _be(d, 8, 4))),
+    (lambda d: d[:1] == b"P" and d[1:2] in b"1234567" and d[1:2] != b"", _pnm_size),
+    (lambda d: d[:2] in (b"PF", b"Pf"), _pnm_size),
+)
+
+
+def _be(data: bytes, offset: int, n: int) -> int:
+    if offset < 0 or offset + n > len(data):
+        raise IndexError(offset)
+    return int.from_bytes(data[offset:offset + n], "big")
+
+
+def _le(data: bytes, offset: int, n: int) -> int:
+    if offset < 0 or offset + n > len(data):
+        raise IndexError(offset)
+    return int.from_bytes(data[offset:offset + n], "little")
 
 
 def _truncation(data: bytes) -> str | None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+from collections.abc import Collection
 from pathlib import Path
 
 import numpy as np
@@ -12,11 +13,15 @@ import numpy as np
 from engine.atomic import atomic_write_bytes
 from engine.constants import MODEL_FORMAT_VERSION
 from engine.errors import ModelError
+from engine.fileio import read_bytes
 
 MODEL_FORMAT = "mien-model"
 META_KEY = "__meta__"
-#: Uncompressed size a model file may declare (the bundled ASM, the largest model, is about 30 MB).
-MAX_MODEL_BYTES = 1 << 30
+#: Uncompressed size a model file may declare, all arrays together (the bundled ASM, the largest model, holds 8 MB;
+#: one trained on a big dataset a few tens): a 960 MB zero-filled extra member is refused before it is inflated.
+MAX_MODEL_BYTES = 256 << 20
+#: Size of the metadata record.
+MAX_META_BYTES = 16 << 20
 
 
 def save_model(path: str | Path, kind: str, meta: dict, arrays: dict[str, np.ndarray]) -> None:
@@ -31,16 +36,14 @@ def save_model(path: str | Path, kind: str, meta: dict, arrays: dict[str, np.nda
     atomic_write_bytes(path, buf.getvalue())
 
 
-def load_model(path: str | Path, kind: str, *, scheme: str | None = None,
-               max_bytes: int = MAX_MODEL_BYTES) -> tuple[dict, dict[str, np.ndarray]]:
-    """Read a Mien model of ``kind`` (optionally checking its scheme); returns (meta, arrays)."""
+def load_model(path: str | Path, kind: str, *, scheme: str | None = None, max_bytes: int = MAX_MODEL_BYTES,
+               members: Collection[str] | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+    """Read a Mien model of ``kind`` (optionally checking its scheme); returns (meta, arrays).
+
+    ``members``, if given, lists every array the kind may hold: any other is refused before it is inflated.
+    """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise ModelError(f"{path}: no such model file") from None
-    except OSError as exc:
-        raise ModelError(f"{path}: cannot read model ({exc})") from None
+    data = read_bytes(path, max_bytes=max_bytes, what="model", error=ModelError)
     if data[:1] == b"\x80":  # the pickle protocol 2+ opcode PROTO starts every such pickle
         raise ModelError(f"{path}: is a Python pickle, not a Mien model; pickles are never loaded")
     if not zipfile.is_zipfile(io.BytesIO(data)):
@@ -50,11 +53,18 @@ def load_model(path: str | Path, kind: str, *, scheme: str | None = None,
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             if META_KEY not in npz.files:
                 raise ModelError(f"{path}: .npz without Mien metadata (not a Mien model)")
-            meta = json.loads(npz[META_KEY].tobytes().decode("utf-8"))
+            blob = npz[META_KEY]
+            if blob.dtype != np.uint8 or blob.ndim != 1 or blob.size > MAX_META_BYTES:
+                raise ModelError(f"{path}: metadata is not a UTF-8 JSON record")
+            meta = json.loads(blob.tobytes().decode("utf-8"))
+            if members is not None:
+                unknown = sorted(set(npz.files) - set(members) - {META_KEY})
+                if unknown:  # refused before they are inflated
+                    raise ModelError(f"{path}: unknown arrays {unknown[:5]} (tampered, or not written by Mien)")
             arrays = {k: npz[k] for k in npz.files if k != META_KEY}
     except ModelError:
         raise
-    except ValueError as exc:
+    except (ValueError, RecursionError) as exc:  # JSON, UTF-8, numpy header errors
         if "pickle" in str(exc).lower():
             raise ModelError(f"{path}: holds pickled objects; refused") from None
         raise ModelError(f"{path}: corrupt model file ({exc})") from None
@@ -119,6 +129,8 @@ def require(arrays: dict[str, np.ndarray], path, name: str, shape: tuple | None 
     if name not in arrays:
         raise ModelError(f"{path}: model lacks array {name!r}")
     arr = arrays[name]
+    if arr.dtype.kind not in "biuf":  # str, bytes, structured, datetime, complex: not a model's numbers
+        raise ModelError(f"{path}: array {name!r} has dtype {arr.dtype}, expected numbers (tampered or corrupt)")
     if shape is not None and (arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape))):
         raise ModelError(f"{path}: array {name!r} has shape {arr.shape}, expected {shape}")
     if arr.dtype.kind == "f" and not np.isfinite(arr).all():

@@ -304,7 +304,7 @@ class PointDistributionModel:
     @classmethod
     def load(cls, path: str | Path, scheme: str | None = None) -> "PointDistributionModel":
         """Load a model saved by :meth:`save`."""
-        meta, arrays = load_model(path, KIND, scheme=scheme)
+        meta, arrays = load_model(path, KIND, scheme=scheme, members=("mean", "components", "eigenvalues"))
         return cls.from_arrays(arrays, meta, path)
 
     @classmethod

@@ -16,6 +16,7 @@ import numpy as np
 
 from engine.atomic import atomic_write_text
 from engine.errors import ParseError, SchemeError, ShapeError
+from engine.fileio import read_bytes
 from engine.scheme import LandmarkScheme
 from engine.validation import check_nondegenerate, check_shape
 
@@ -83,7 +84,7 @@ def parse_ljson(text: str, source: str = "<ljson>") -> np.ndarray:
     """Parse LJSON v2 (menpo/landmarker.io: points stored as ``[y, x]``, null for missing)."""
     try:
         data = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
         raise ParseError(f"{source}: not JSON ({exc})") from None
     if not isinstance(data, dict) or data.get("version") != 2:
         raise ParseError(f"{source}: not LJSON version 2")
@@ -102,9 +103,13 @@ def parse_ljson(text: str, source: str = "<ljson>") -> np.ndarray:
             continue
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p):
             raise ParseError(f"{source}: point {k} is not numeric")
-        if not all(math.isfinite(v) for v in p):
+        try:  # a JSON integer may have any number of digits; float() says whether a coordinate can hold it
+            y, x = float(p[0]), float(p[1])
+        except OverflowError:
+            raise ParseError(f"{source}: point {k} has a coordinate too large for a number") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
             raise ParseError(f"{source}: point {k} is not finite")
-        pts[k] = [p[1], p[0]]
+        pts[k] = [x, y]
     return pts
 
 
@@ -177,13 +182,10 @@ def read_landmarks(path: str | Path) -> np.ndarray:
     parser = _PARSERS.get(path.suffix.lower())
     if parser is None:
         raise ParseError(f"{path}: unknown landmark format {path.suffix or '(none)'}; use .pts, .ljson or .csv")
+    data = read_bytes(path, max_bytes=MAX_FILE_BYTES, what="landmark", error=ParseError)  # regular files only
     try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise ParseError(f"{path}: file too large for a landmark file")
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise ParseError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
         raise ParseError(f"{path}: cannot read as text ({exc})") from None
     return parser(text, str(path))
 

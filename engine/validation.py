@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.atomic import check_replaceable
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, SYNTHESIS_MODES
 from engine.errors import MienError, ShapeError
 
@@ -59,6 +60,7 @@ def check_output_path(path, what: str = "output") -> Path:
     path = Path(path)
     if path.is_dir():
         raise MienError(f"{path}: {what} path is a folder")
+    check_replaceable(path)
     for parent in path.parents:
         if parent.exists():
             if not parent.is_dir():

@@ -99,6 +99,73 @@ def tiff_declaring(width: int, height: int) -> bytes:
     return bytes(data)
 
 
+def gif_declaring(width: int, height: int) -> bytes:
+    """The 35-byte GIF of the issue: a logical screen and one frame of ``width × height``, two colours, no pixels."""
+    size = struct.pack("<HH", width, height)
+    return (b"GIF89a" + size + b"\x80\x00\x00" + b"\x00\x00\x00\xff\xff\xff"
+            + b"," + struct.pack("<HH", 0, 0) + size + b"\x00" + b"\x02\x02\x44\x01\x00" + b";")
+
+
+def _patch_be(data: bytearray, marker: bytes, offsets: dict[int, int], start: int = 0) -> None:
+    i = data.index(marker, start)
+    for off, value in offsets.items():
+        data[i + off:i + off + 4] = value.to_bytes(4, "big")
+
+
+def jp2_declaring(width: int, height: int) -> bytes:
+    """A small JPEG 2000 file whose 'ihdr' box and codestream SIZ marker both declare ``width × height``."""
+    data = bytearray(cv2.imencode(".jp2", np.full((64, 64, 3), 90, np.uint8))[1].tobytes())
+    _patch_be(data, b"ihdr", {4: height, 8: width})
+    _patch_be(data, b"\xff\x4f\xff\x51", {8: width, 12: height})  # Xsiz, Ysiz (offsets 0)
+    return bytes(data)
+
+
+def avif_declaring(width: int, height: int) -> bytes:
+    """A small AVIF whose 'ispe' property declares ``width × height``."""
+    data = bytearray(cv2.imencode(".avif", np.full((64, 64, 3), 90, np.uint8))[1].tobytes())
+    _patch_be(data, b"ispe", {8: width, 12: height})
+    return bytes(data)
+
+
+def sun_raster_declaring(width: int, height: int) -> bytes:
+    data = bytearray(cv2.imencode(".ras", np.zeros((8, 8, 3), np.uint8))[1].tobytes())
+    data[4:8], data[8:12] = width.to_bytes(4, "big"), height.to_bytes(4, "big")
+    return bytes(data)
+
+
+def text_header_declaring(kind: str, width: int, height: int) -> bytes:
+    """Netpbm (PPM, PAM), PFM and Radiance HDR headers declaring ``width × height`` over a few bytes of pixels."""
+    head = {"ppm": f"P6\n{width} {height}\n255\n",
+            "pgm": f"P5\n# a comment\n{width}\n{height}\n255\n",
+            "pam": f"P7\nWIDTH {width}\nHEIGHT {height}\nDEPTH 3\nMAXVAL 255\nTUPLTYPE RGB\nENDHDR\n",
+            "pfm": f"PF\n{width} {height}\n-1.0\n",
+            "hdr": f"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y {height} +X {width}\n"}[kind]
+    return head.encode() + bytes(64)
+
+
+def bigtiff_declaring(width: int, height: int) -> bytes:
+    """A BigTIFF header whose first IFD declares ``width × height`` (LONG8 values)."""
+    entries = b"".join(struct.pack("<HHQQ", tag, 16, 1, v) for tag, v in ((256, width), (257, height)))
+    return b"II+\x00" + struct.pack("<HHQ", 8, 0, 16) + struct.pack("<Q", 2) + entries + struct.pack("<Q", 0)
+
+
+#: A bomb in every format OpenCV decodes besides those of BAD_IMAGES: (bytes, the size it declares).
+BOMBS = {
+    "bomb.gif": (gif_declaring(32000, 32000), (32000, 32000)),
+    "bomb-frame.gif": (gif_declaring(16, 16)[:24] + struct.pack("<HH", 32000, 32000) + gif_declaring(16, 16)[28:],
+                       (32000, 32000)),  # a small screen, a huge frame
+    "bomb.jp2": (jp2_declaring(BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+    "bomb.avif": (avif_declaring(BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+    "bomb.ras": (sun_raster_declaring(BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+    "bomb.ppm": (text_header_declaring("ppm", BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+    "bomb.pgm": (text_header_declaring("pgm", BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+    "bomb.pam": (text_header_declaring("pam", BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+    "bomb.pfm": (text_header_declaring("pfm", BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+    "bomb.hdr": (text_header_declaring("hdr", BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+    "bomb-big.tiff": (bigtiff_declaring(BOMB_SIDE, BOMB_SIDE), (BOMB_SIDE, BOMB_SIDE)),
+}
+
+
 def read_npz(src: Path) -> tuple[dict, dict[str, np.ndarray]]:
     """A Mien model's JSON metadata and arrays, read without pickle."""
     with np.load(src, allow_pickle=False) as npz:

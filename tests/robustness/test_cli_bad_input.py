@@ -373,3 +373,37 @@ def test_eval_expressions_handles_a_person_without_neutral(bad, capsys):
     assert rc == 0, err
     result = json.loads(out)
     assert all(np.isfinite(v) for v in result["from_any"].values())
+
+
+# ------------------------------------------------------------------------------------------------ overwriting inputs
+
+
+@pytest.mark.parametrize("case", ["synth -o PHOTO", "synth --save-landmarks LANDMARKS", "fit --show PHOTO",
+                                  "synth --save-landmarks a hard link to LANDMARKS", "train-expressions -o a dataset file"])
+def test_an_output_never_silently_replaces_an_input(bad, tmp_path, capsys, case):
+    import os
+    import shutil
+
+    photo, pts, link, out = tmp_path / "photo.png", tmp_path / "photo.pts", tmp_path / "link.pts", tmp_path / "o.png"
+    shutil.copy(bad.face, photo)
+    shutil.copy(bad.face_pts, pts)
+    os.link(pts, link)  # another name for the same landmarks
+    dataset = tmp_path / "ds"
+    shutil.copytree(bad.good_dataset, dataset)
+    synth = ["synth", photo, "--landmarks", pts]
+    args, victim = {
+        "synth -o PHOTO": (synth + ["-o", photo], photo),
+        "synth --save-landmarks LANDMARKS": (synth + ["-o", out, "--save-landmarks", pts], pts),
+        "fit --show PHOTO": (["fit", photo, "--init-box", "60,80,200,200", "--show", photo], photo),
+        "synth --save-landmarks a hard link to LANDMARKS": (synth + ["-o", out, "--save-landmarks", link], link),
+        "train-expressions -o a dataset file": (["train-expressions", dataset, "-o", dataset / "p1" / "neutral.pts",
+                                                 "--regularisation", "1"], dataset / "p1" / "neutral.pts"),
+    }[case]
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    rc, _, err = run_cli(capsys, args)
+    line = error_line(err)
+    assert rc == 2 and str(victim) in line and "is an input of this run" in line and "--force" in line, line
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before  # nothing written at all
+    rc, _, err = run_cli(capsys, args + ["--force"])  # asked for: done
+    assert rc == 0, err
+    assert victim.read_bytes() != before[victim]
