@@ -149,10 +149,12 @@ def _jpeg_size(data: bytes) -> tuple[int, int] | None:
 
 
 def _gif_size(data: bytes) -> tuple[int, int] | None:
-    """The logical screen, widened to every frame's extent (a frame may declare more than the screen)."""
+    """The logical screen, widened to every frame's extent (a frame may declare more than the screen); None for
+    bytes that are not a GIF's block structure (garbage after the magic: the decoder says it is unreadable)."""
     w, h = _le(data, 6, 2), _le(data, 8, 2)
     packed = data[10]
     i = 13 + (3 << ((packed & 7) + 1) if packed & 0x80 else 0)
+    frames = 0
     while i < len(data):
         block = data[i]
         if block == 0x3B:  # trailer
@@ -164,12 +166,13 @@ def _gif_size(data: bytes) -> tuple[int, int] | None:
             h = max(h, _le(data, i + 3, 2) + _le(data, i + 7, 2))
             flags = data[i + 9]
             i += 10 + (3 << ((flags & 7) + 1) if flags & 0x80 else 0) + 1  # + LZW minimum code size
+            frames += 1
         else:
-            break
+            return (w, h) if frames else None
         while i < len(data) and data[i]:  # sub-blocks up to the terminator
             i += data[i] + 1
         i += 1
-    return w, h
+    return (w, h) if frames or i <= len(data) else None
 
 
 def _tiff_size(data: bytes) -> tuple[int, int] | None:

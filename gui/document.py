@@ -429,5 +429,13 @@ class LandmarkDocument:
         if not isinstance(raw, list) or not isinstance(states, list) or len(raw) != scheme.n_points \
                 or len(states) != scheme.n_points:
             raise ValueError(f"labels record must hold {scheme.n_points} points and states")
-        pts = np.array([[np.nan, np.nan] if p is None else [float(p[0]), float(p[1])] for p in raw])
-        return cls(scheme, pts, [PointState(s) for s in states])
+        try:  # a record from disk may hold anything: every malformed point or state is a ValueError
+            if not all(p is None or isinstance(p, list) and len(p) == 2 for p in raw):
+                raise TypeError
+            pts = np.array([[np.nan, np.nan] if p is None else [float(p[0]), float(p[1])] for p in raw], dtype=float)
+            point_states = [PointState(s) for s in states]
+        except (TypeError, ValueError, OverflowError):
+            raise ValueError("labels record holds a malformed point or state") from None
+        if np.isinf(pts).any():
+            raise ValueError("labels record holds an infinite coordinate")
+        return cls(scheme, pts, point_states)

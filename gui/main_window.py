@@ -142,6 +142,8 @@ class MainWindow(QMainWindow):
         self.saved_label.setText("All changes saved")
         if ws.recovered:
             self.say(f"Restored unsaved edits of {len(ws.recovered)} image(s) from the recovery journal.", 15000)
+        if ws.problems:  # damaged records were set aside (the dataset opened without them): say which
+            self.say(f"{len(ws.problems)} damaged record(s) quarantined: {ws.problems[0]}", 30000)
         self.show_view("Dataset")
         return ws
 

@@ -7,6 +7,10 @@ Files (all written atomically, temp + fsync + rename, by the engine):
 - ``.mien/labels/<person>/<expression>.json``: the full labelling state (positions with null, per-point states).
 - ``.mien/journal.jsonl``: one line per edit, appended and fsynced at once; the sidecars are written shortly after
   (debounced by the GUI) and the journal is then emptied. On open, a non-empty journal (a crash) is replayed.
+- ``.mien/quarantine/``: records that could not be used (a journal line naming a path outside the dataset or
+  malformed, a damaged sidecar, a journal that is not a file) are moved here, listed in :attr:`Workspace.problems`,
+  and the dataset opens with everything else. Every path built from data stays inside the dataset folder (the rule
+  of ``dataset.json``).
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ import json
 import os
 import re
 import shutil
+import stat
+import time
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -25,12 +31,17 @@ from engine.atomic import atomic_write_bytes, atomic_write_text
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS
 from engine.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset, Sample
 from engine.errors import DatasetError, MienError
+from engine.fileio import file_kind, is_inside, read_bytes, read_text
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
 from gui.document import LandmarkDocument, PointState
 
 STATE_DIR = ".mien"
 JOURNAL = "journal.jsonl"
+QUARANTINE = "quarantine"
+#: Largest journal and sidecar read back (a journal line is a few kB; a session of edits, a few MB).
+MAX_JOURNAL_BYTES = 256 << 20
+MAX_SIDECAR_BYTES = 16 << 20
 _PERSON_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 Key = tuple[str, str]
@@ -77,6 +88,7 @@ class Workspace:
         self._status_cache: dict[Key, tuple[tuple, CellStatus]] = {}
         self.import_problems: list[str] = []  # files the last import skipped, and why
         self.recovered: list[Key] = []
+        self.problems: list[str] = []  # records quarantined since opening, and why
         self.dataset = Dataset.open(self.root, scheme)
 
     # -- opening -------------------------------------------------------------------------------------------------
@@ -96,6 +108,7 @@ class Workspace:
         if meta_scheme is None and (root / DATASET_FILE).exists():
             meta_scheme = Dataset.open(root).scheme.name
         ws = cls(root, load_scheme(meta_scheme or DEFAULT_SCHEME))
+        ws._check_state_dir()
         ws.recover()
         return ws
 
@@ -120,13 +133,56 @@ class Workspace:
         return None if s is None else s.landmarks
 
     def sidecar_path(self, person: str, expression: str) -> Path:
-        """Where the cell's full labelling state is kept."""
-        return self.root / STATE_DIR / "labels" / person / f"{expression}.json"
+        """Where the cell's full labelling state is kept (refused if it would leave the dataset folder)."""
+        return self._contained(self.root / STATE_DIR / "labels" / person / f"{expression}.json")
 
     @property
     def journal_path(self) -> Path:
         """The recovery journal."""
-        return self.root / STATE_DIR / JOURNAL
+        return self._contained(self.root / STATE_DIR / JOURNAL)
+
+    def _contained(self, path: Path) -> Path:
+        """``path`` if it (links followed) lies inside the dataset folder, else :class:`DatasetError`."""
+        if not is_inside(self.root, path.absolute()):
+            raise DatasetError(f"{path}: leads outside the dataset folder {self.root} (refused)")
+        return path
+
+    # -- quarantine ----------------------------------------------------------------------------------------------
+    def _quarantine_path(self, name: str) -> Path:
+        folder = self.root / STATE_DIR / QUARANTINE
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        for k in range(1000):
+            path = folder / f"{name}.{stamp}{'' if not k else f'-{k}'}"
+            if not os.path.lexists(path):
+                return self._contained(path)
+        raise DatasetError(f"{folder}: too many quarantined files named {name}")
+
+    def _quarantine(self, path: Path, name: str, why: str) -> None:
+        """Move ``path`` (a file, folder, FIFO or link) into the quarantine and say so in :attr:`problems`."""
+        try:
+            target = self._quarantine_path(name)
+            os.replace(path, target)
+            self.problems.append(f"{path}: {why}; moved to {target} (quarantined)")
+        except (OSError, MienError) as exc:
+            self.problems.append(f"{path}: {why}; could not be quarantined ({exc}): move it away by hand")
+
+    def _check_state_dir(self) -> None:
+        """A ``.mien`` that is a link out of the dataset (or not a folder) is moved aside for a fresh one: the
+        journal and sidecars are never written outside the dataset."""
+        state = self.root / STATE_DIR
+        if not os.path.lexists(state):
+            return
+        inside = is_inside(self.root, state.absolute())
+        if inside and state.is_dir() and not state.is_symlink():
+            return
+        why = "leads outside the dataset folder" if not inside else f"is {file_kind(os.lstat(state).st_mode)}"
+        aside = self.root / f"{STATE_DIR}.quarantined-{time.strftime('%Y%m%d-%H%M%S')}"
+        try:
+            os.replace(state, aside)
+        except OSError as exc:
+            raise DatasetError(f"{state}: {why}, and cannot be moved aside ({exc.strerror or exc})") from None
+        self.problems.append(f"{state}: {why}; moved to {aside} (quarantined), a fresh {STATE_DIR} is used")
 
     def document(self, person: str, expression: str) -> LandmarkDocument:
         """The cell's labelling document (loaded once, then kept: switching cells never drops points)."""
@@ -142,12 +198,13 @@ class Workspace:
     def _load(self, person: str, expression: str) -> LandmarkDocument:
         side = self.sidecar_path(person, expression)
         marks = self.landmark_path(person, expression)
-        if side.exists() and (marks is None or side.stat().st_mtime_ns >= marks.stat().st_mtime_ns):
+        if os.path.lexists(side) and (marks is None or side.stat().st_mtime_ns >= marks.stat().st_mtime_ns):
             try:
-                return LandmarkDocument.from_dict(self.scheme, json.loads(side.read_text(encoding="utf-8")))
-            except (ValueError, OSError, json.JSONDecodeError) as exc:
-                if marks is None:
-                    raise DatasetError(f"{side}: unreadable labels ({exc})") from None
+                text = read_text(side, max_bytes=MAX_SIDECAR_BYTES, what="labels", error=DatasetError)
+                return LandmarkDocument.from_dict(self.scheme, json.loads(text))
+            except (MienError, ValueError, RecursionError) as exc:
+                source = f"the cell opens from {marks.name}" if marks is not None else "the cell opens empty"
+                self._quarantine(side, f"labels-{person}-{expression}.json", f"unreadable labels ({exc}); {source}")
         if marks is not None:
             shape, derived = load_shape(marks, self.scheme, allow_missing=True)
             states = [PointState.MISSING if not np.isfinite(p).all() else
@@ -252,27 +309,82 @@ class Workspace:
             self.dataset.samples[(person, expression)] = Sample(person, expression, marks, image)
 
     def recover(self) -> list[Key]:
-        """Replay the journal left by a session that did not flush (a crash): the last state per cell wins."""
+        """Replay the journal left by a session that did not flush (a crash): the last state per cell wins.
+
+        Lines that cannot be used (torn by the crash, malformed, naming a cell outside the dataset) are moved to
+        the quarantine and listed in :attr:`problems`; a journal that is not a regular file is moved there whole.
+        """
         path = self.journal_path
-        if not path.exists() or not path.stat().st_size:
+        try:
+            mode = os.lstat(path).st_mode
+        except FileNotFoundError:
             return []
-        last: dict[Key, dict] = {}
-        for line in path.read_text(encoding="utf-8").splitlines():
-            try:
-                entry = json.loads(line)
-                last[(str(entry["person"]), str(entry["expression"]))] = entry["labels"]
-            except (json.JSONDecodeError, KeyError, TypeError):
-                continue  # a line torn by the crash
-        for (person, expression), data in last.items():
-            try:
-                doc = LandmarkDocument.from_dict(self.scheme, data)
-            except ValueError:
+        if not stat.S_ISREG(mode):
+            self._quarantine(path, JOURNAL, f"is {file_kind(mode)}, not a journal")
+            return []
+        try:
+            data = read_bytes(path, max_bytes=MAX_JOURNAL_BYTES, what="journal", error=DatasetError)
+        except DatasetError as exc:
+            self._quarantine(path, JOURNAL, str(exc).removeprefix(f"{path}: "))
+            return []
+        if not data:
+            return []
+        last: dict[Key, LandmarkDocument] = {}
+        bad: list[bytes] = []
+        reasons: list[str] = []
+        for k, raw in enumerate(data.split(b"\n"), 1):
+            if not raw.strip():
                 continue
-            self.save(person, expression, doc)
+            try:
+                key, doc = self._journal_record(raw)
+            except ValueError as exc:
+                bad.append(raw)
+                reasons.append(f"journal line {k}: {exc}")
+                continue
+            last[key] = doc
+        if bad:
+            try:
+                target = self._quarantine_path(JOURNAL)
+                atomic_write_bytes(target, b"\n".join(bad) + b"\n")
+                where = f"quarantined in {target}"
+            except (OSError, MienError) as exc:
+                where = f"not quarantined ({exc}); dropped"
+            self.problems += [f"{path}: {r}; {where}" for r in reasons]
+        kept = []
+        for (person, expression), doc in last.items():
+            try:
+                self.save(person, expression, doc)
+            except MienError as exc:  # e.g. a read-only landmark file: the edit stays in the journal
+                self.problems.append(f"{path}: {person}/{expression} not restored ({exc}); kept in the journal")
+                kept.append(json.dumps({"person": person, "expression": expression, "labels": doc.to_dict()}))
+                continue
             self._docs.pop((person, expression), None)
-        atomic_write_text(path, "")
-        self.recovered = sorted(last)
+        atomic_write_text(path, "".join(line + "\n" for line in kept))
+        self.recovered = sorted(set(last) - {(json.loads(k)["person"], json.loads(k)["expression"]) for k in kept})
         return self.recovered
+
+    def _journal_record(self, raw: bytes) -> tuple[Key, LandmarkDocument]:
+        """One journal line checked as strictly as the files it would write: ValueError saying what is wrong."""
+        try:
+            entry = json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise ValueError("not UTF-8 text") from None
+        except (ValueError, RecursionError):
+            raise ValueError("not a JSON record (torn by a crash?)") from None
+        if not isinstance(entry, dict) or not isinstance(entry.get("labels"), dict):
+            raise ValueError("not a journal record (person, expression, labels)")
+        person, expression = entry.get("person"), entry.get("expression")
+        if not isinstance(person, str) or not _PERSON_RE.match(person):
+            raise ValueError(f"person {person!r} is not a person id (a folder name inside the dataset)")
+        if expression not in EXPRESSIONS:
+            raise ValueError(f"expression {expression!r} is not one of the 13 expression ids")
+        try:
+            self._contained(self.root / person)
+            self.sidecar_path(person, expression)
+        except DatasetError as exc:
+            raise ValueError(str(exc)) from None
+        doc = LandmarkDocument.from_dict(self.scheme, entry["labels"])
+        return (person, expression), doc
 
     # -- adding content ------------------------------------------------------------------------------------------
     def add_person(self, name: str) -> str:
@@ -310,8 +422,12 @@ class Workspace:
         if not folder.is_dir():
             raise DatasetError(f"{folder}: not a folder")
         found: dict[Key, dict[str, Path]] = {}
+        self.import_problems = []
         for f in sorted(folder.rglob("*")):
             if not f.is_file() or f.name.startswith(".") or STATE_DIR in f.parts:
+                continue
+            if not is_inside(folder, f.absolute()):  # dataset.json's rule: a link may not lead out of the folder
+                self.import_problems.append(f"{f}: skipped (a link pointing outside {folder})")
                 continue
             ext = f.suffix.lower()
             kind = "marks" if ext in LANDMARK_EXTENSIONS and f.name != DATASET_FILE else \
@@ -330,7 +446,6 @@ class Workspace:
                 key = (person, expr)
             found.setdefault(key, {}).setdefault(kind, f)
         imported = []
-        self.import_problems = []
         for (person, expr), files in sorted(found.items()):
             if "marks" not in files:
                 continue
@@ -345,7 +460,7 @@ class Workspace:
             ext = files["marks"].suffix.lower()
             target = self.root / person / f"{expr}{'.ljson' if ext == '.json' else ext}"
             target.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_bytes(target, files["marks"].read_bytes())  # as is: 68-point files stay derivable
+            atomic_write_bytes(target, read_bytes(files["marks"], what="landmark", error=DatasetError))  # as is
             self.refresh()
             if "image" in files and self.image_path(person, expr) is None:
                 self.add_image(person, expr, files["image"])
