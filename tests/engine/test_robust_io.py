@@ -1,16 +1,11 @@
-"""Bad input on the engine's I/O: real bad files made here, fuzzed parsers, models that are not ours, SIGKILL mid-save."""
+"""Bad input on the engine's I/O: real bad files made here, fuzzed parsers, models that are not ours."""
 
 import io
 import json
 import os
 import pickle
-import signal
 import struct
-import subprocess
-import sys
-import time
 import zlib
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -211,36 +206,8 @@ def test_wrong_format_version_is_refused(tmp_path, monkeypatch):
         load_model(tmp_path / "future.npz", "pdm")
 
 
-# ---------------------------------------------------------------- atomic saving under SIGKILL
-
-WRITER = """
-import sys, numpy as np
-from engine.shapes_io import write_landmarks
-path = sys.argv[1]
-k = 0
-print("ready", flush=True)
-while True:
-    write_landmarks(path, np.full((5000, 2), float(k % 2)))
-    k += 1
-"""
-
-
-def test_sigkill_mid_save_leaves_old_or_new_version(tmp_path):
-    from engine.shapes_io import read_landmarks, write_landmarks
-
-    target = tmp_path / "labels.pts"
-    write_landmarks(target, np.full((5000, 2), 0.0))
-    rng = np.random.default_rng(7)
-    root = Path(__file__).resolve().parents[2]
-    for _ in range(8):
-        proc = subprocess.Popen([sys.executable, "-c", WRITER, str(target)], stdout=subprocess.PIPE, cwd=root)
-        assert proc.stdout.readline().strip() == b"ready"
-        time.sleep(rng.uniform(0.02, 0.25))
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-        pts = read_landmarks(target)  # always complete and parseable
-        assert pts.shape == (5000, 2)
-        assert np.unique(pts).size == 1 and pts[0, 0] in (0.0, 1.0)
+# ---------------------------------------------------------------- atomic saving
+# (SIGKILL at each stage of a write: tests/robustness/test_kill_mid_save.py)
 
 
 def test_atomic_write_keeps_usual_permissions(tmp_path):

@@ -1,5 +1,12 @@
-"""SIGKILL in the middle of writing a model or an output image, repeatedly: the file on disk is always the old or the
-new complete version (engine.atomic underneath engine.model_io and engine.imageio)."""
+"""SIGKILL in the middle of writing a model, an image, a landmark file or a whole command's output: the file on disk is
+always the old or the new complete version (engine.atomic underneath engine.model_io, engine.imageio and
+engine.shapes_io).
+
+Deterministic: the writer reports each stage of the atomic write on the pipe (``engine.atomic.stage_hook``) and
+waits there; the test kills it inside the stage it chose — the temporary file just created, half written (the
+writer's chunk is made small so every file has a half), written, fsynced, renamed — and knows which version the
+file must hold: the previous one until the rename, the new one after it. No sleeps, no luck.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +14,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -15,26 +21,32 @@ import pytest
 
 from engine.imageio import read_image
 from engine.model_io import load_model
+from engine.shapes_io import read_landmarks
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# One process imports the engine once, then forks a writer per round; the test SIGKILLs the writer mid-loop.
-# The writer alternates between two versions k = 0, 1 of the file (the first is written before "ready").
+# One process imports the engine once and writes version 0, then forks a writer per round: "go K STAGE" makes the
+# child write version K and stop at STAGE, where it reports and waits to be killed.
 SERVER = r"""
-import contextlib, os, sys
+import contextlib, os, signal, sys
 import numpy as np
+import engine.atomic as atomic
 from engine.cli import main
 from engine.imageio import write_image
 from engine.model_io import save_model
+from engine.shapes_io import write_landmarks
 
 what, target, *extra = sys.argv[1:]
-versions = [np.random.default_rng(k).integers(0, 256, (700, 700, 3), dtype=np.uint8) for k in (0, 1)]
+atomic.CHUNK = 1 << 15  # 32 KiB writes: every file has a "partial" stage
+versions = [np.random.default_rng(k).integers(0, 256, (300, 300, 3), dtype=np.uint8) for k in (0, 1)]
 
 def write(k):
     if what == "model":
         save_model(target, "pdm", {"scheme": "face78", "version": k}, {"a": versions[k]})
     elif what == "image":
         write_image(target, versions[k])
+    elif what == "landmarks":
+        write_landmarks(target, np.full((5000, 2), float(k)))
     elif what == "synth":  # the whole command: photo + landmarks -> output image
         assert main(["synth", extra[0], "--landmarks", extra[1], "--strength", ("0.5", "1.0")[k], "-o", target]) == 0
     elif what == "train-expressions":
@@ -44,15 +56,21 @@ with contextlib.redirect_stdout(sys.stderr):  # stdout is the protocol with the 
     write(0)
 print("ready", flush=True)
 for line in sys.stdin:
+    _, k, stage = line.split()
     pid = os.fork()
     if pid == 0:
+        def hook(at, target_, tmp):
+            if at == stage:
+                os.write(1, f"at {at}\n".encode())
+                while True:
+                    signal.pause()
+        atomic.stage_hook = hook
         quiet = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(quiet, 1)
         os.dup2(quiet, 2)
-        k = 1
-        while True:
-            write(k)
-            k = 1 - k
+        with contextlib.redirect_stdout(sys.stderr):
+            write(int(k))
+        os.write(1, b"finished without reaching the stage\n")
+        os._exit(1)
     print(pid, flush=True)
     os.waitpid(pid, 0)
     print("reaped", flush=True)
@@ -60,7 +78,7 @@ for line in sys.stdin:
 
 
 def random_versions() -> list[np.ndarray]:
-    return [np.random.default_rng(k).integers(0, 256, (700, 700, 3), dtype=np.uint8) for k in (0, 1)]
+    return [np.random.default_rng(k).integers(0, 256, (300, 300, 3), dtype=np.uint8) for k in (0, 1)]
 
 
 def version_on_disk(what: str, target: Path, expected) -> int | None:
@@ -72,6 +90,9 @@ def version_on_disk(what: str, target: Path, expected) -> int | None:
     if what == "image":
         image = read_image(target)
         return next((k for k in (0, 1) if np.array_equal(image, expected[k])), None)
+    if what == "landmarks":
+        pts = read_landmarks(target)
+        return int(pts[0, 0]) if pts.shape == (5000, 2) and np.unique(pts).size == 1 else None
     if what == "synth":
         data = target.read_bytes()
         return next((k for k in (0, 1) if data == expected[k]), None)
@@ -81,9 +102,14 @@ def version_on_disk(what: str, target: Path, expected) -> int | None:
     return {0.5: 0, 2.0: 1}.get(reg)
 
 
-@pytest.mark.parametrize("what,name,rounds", [("model", "model.npz", 10), ("image", "out.png", 10),
-                                              ("synth", "synth.png", 6), ("train-expressions", "expr.npz", 6)])
-def test_sigkill_mid_write_leaves_old_or_new_version(bad, tmp_path, capsys, what, name, rounds):
+STAGES = ("open", "partial", "written", "synced", "replaced")
+
+
+@pytest.mark.parametrize("what,name,stages", [
+    ("model", "model.npz", STAGES), ("image", "out.png", STAGES), ("landmarks", "labels.pts", STAGES),
+    ("synth", "synth.png", ("partial", "synced", "replaced")),  # whole commands: the stages around the rename
+    ("train-expressions", "expr.npz", ("partial", "replaced"))])
+def test_sigkill_mid_write_leaves_old_or_new_version(bad, tmp_path, capsys, what, name, stages):
     from engine.cli import main
 
     target = tmp_path / name
@@ -98,23 +124,26 @@ def test_sigkill_mid_write_leaves_old_or_new_version(bad, tmp_path, capsys, what
         capsys.readouterr()
     proc = subprocess.Popen([sys.executable, "-c", SERVER, what, str(target), *map(str, extra)],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, cwd=ROOT, text=True)
-    rng = np.random.default_rng(11)
-    seen = set()
+    on_disk, killed = 0, []
     try:
         assert proc.stdout.readline().strip() == "ready"
-        for _ in range(rounds):
-            proc.stdin.write("go\n")
+        for round_, stage in enumerate(stages * 2):  # every stage with either version as the new one
+            new = 1 - on_disk
+            proc.stdin.write(f"go {new} {stage}\n")
             proc.stdin.flush()
-            pid = int(proc.stdout.readline())
-            time.sleep(rng.uniform(0.03, 0.3 if what in ("model", "image") else 0.5))
+            lines = [proc.stdout.readline().strip() for _ in range(2)]  # the pid and "at STAGE", in either order
+            assert f"at {stage}" in lines, lines
+            pid = int(next(ln for ln in lines if ln.isdigit()))
             os.kill(pid, signal.SIGKILL)
             assert proc.stdout.readline().strip() == "reaped"
+            if stage == "replaced":
+                on_disk = new
             k = version_on_disk(what, target, expected)
-            assert k is not None, "the file on disk is neither the old nor the new version"
-            seen.add(k)
+            assert k == on_disk, f"killed at {stage!r} (round {round_}): the file holds {k}, expected {on_disk}"
+            killed.append(stage)
     finally:
         proc.kill()
         proc.wait()
-    assert seen == {0, 1}  # the kills landed while new versions were being written
+    assert killed == list(stages * 2)
     # Only the target and (killed writers') hidden temporary files: never a half-written target.
     assert all(p.name == name or p.name.startswith(f".{name}.") for p in tmp_path.iterdir())
