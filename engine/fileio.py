@@ -127,7 +127,13 @@ def inside(root: str | Path, rel: str | Path, *, what: str = "path") -> Path:
 
 
 def is_inside(root: str | Path, path: str | Path) -> bool:
-    """Whether ``path`` (symlinks followed) lies inside ``root``."""
+    """Whether ``path`` (symlinks followed; relative to ``root`` unless absolute) lies inside ``root``.
+
+    >>> is_inside("/srv/dataset", "p1/neutral.pts"), is_inside("/srv/dataset", "p1/../../etc/passwd")
+    (True, False)
+    >>> is_inside("/srv/dataset", "/etc/passwd")
+    False
+    """
     try:
         inside(root, path)
     except MienError:

@@ -3,7 +3,6 @@
 A transform is estimated from point pairs and called on ``(n, 2)`` point arrays, like skimage's transforms::
 
     >>> import numpy as np
-from numpy.typing import ArrayLike, DTypeLike
     >>> src = np.array([[0.0, 0.0], [10, 0], [0, 10], [10, 10], [5, 5]])
     >>> dst = src + [[0, 0], [0, 0], [0, 0], [0, 0], [1, 2]]
     >>> tform = RBFTransform.estimate(src, dst, kernel="tps")
@@ -27,6 +26,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
 
 from engine.errors import MienError, ShapeError
 from engine.validation import check_shape
