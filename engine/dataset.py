@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS, NEUTRAL
-from engine.errors import DatasetError
+from engine.errors import DatasetError, warn
 from engine.fileio import file_kind, is_inside, read_text
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
@@ -136,10 +136,8 @@ class Dataset:
 
     def warn_problems(self, command: str) -> None:
         """Print each skipped file (unknown expression id, duplicate) as one warning line on stderr."""
-        import sys
-
         for problem in self.problems:
-            print(f"mien {command}: warning: {problem}", file=sys.stderr)
+            warn(command, problem)
 
     def check_trainable(self, *, min_people: int = 2) -> None:
         """Raise :class:`DatasetError` if the data cannot train an expression model."""

@@ -1,4 +1,7 @@
-"""The engine's error types: one base class the CLI turns into a one-line message and exit code 2."""
+"""The engine's error types: one base class the CLI turns into a one-line message and exit code 2; and
+:func:`warn`, the one way a command says something went less than right (stderr, so stdout keeps the results)."""
+
+import sys
 
 
 class MienError(Exception):
@@ -31,3 +34,8 @@ class ModelError(MienError):
 
 class FitError(MienError):
     """A fit could not start or failed (e.g. no face found)."""
+
+
+def warn(command: str, message: str) -> None:
+    """Print ``mien COMMAND: warning: MESSAGE`` on stderr (never stdout: that carries results, e.g. ``--json``)."""
+    print(f"mien {command}: warning: {message}", file=sys.stderr)

@@ -36,7 +36,7 @@ from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, ShapeError
 from engine.hosvd import mode_n_product, truncated_hosvd, truncated_reconstruction
-from engine.model_io import load_model, meta_info, require, require_scheme, save_model
+from engine.model_io import load_model, meta_info, require, require_scheme, require_spread, save_model
 from engine.pdm import PointDistributionModel
 from engine.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
@@ -659,6 +659,7 @@ class ExpressionModel:
         if pdm.n_points != n or imputed.dtype != bool or idx.dtype.kind not in "iu" or \
                 (idx.size and (idx.min() < 0 or idx.max() >= n)):
             raise ModelError(f"{path}: inconsistent expression-model arrays (tampered or corrupt)")
+        require_spread(ref[np.unique(idx)], path, "alignment points")  # else the user's face.pts would be blamed
         for name, u in (("person", up), ("expression", ue), ("feature", uf), ("feature basis", basis)):
             if not np.allclose(u.T @ u, np.eye(u.shape[1]), atol=1e-6):
                 raise ModelError(f"{path}: {name} factor is not orthonormal (tampered or corrupt)")

@@ -136,3 +136,13 @@ def require(arrays: dict[str, np.ndarray], path, name: str, shape: tuple | None 
     if arr.dtype.kind == "f" and not np.isfinite(arr).all():
         raise ModelError(f"{path}: array {name!r} holds NaN or inf (tampered or corrupt)")
     return arr
+
+
+def require_spread(points: np.ndarray, path, what: str) -> np.ndarray:
+    """``points`` (n, 2) of a model if they span something (two distinct points at least), else :class:`ModelError`:
+    a similarity estimated on coincident points is undefined, and the error must blame the model, not the photo."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    spread = float(((pts - pts.mean(axis=0)) ** 2).sum()) if len(pts) else 0.0
+    if len(pts) < 2 or not np.isfinite(spread) or spread <= 1e-12 * max(1.0, float(np.abs(pts).max()) ** 2):
+        raise ModelError(f"{path}: the model's {what} coincide (tampered or corrupt)")
+    return points

@@ -9,7 +9,7 @@ import numpy as np
 
 from engine.constants import PDM_CLAMP_SIGMAS, PDM_VARIANCE_KEPT
 from engine.errors import ModelError, ShapeError
-from engine.model_io import load_model, require, save_model
+from engine.model_io import load_model, require, require_spread, save_model
 from engine.procrustes import (SimilarityTransform, _check_weights, apply_similarity, generalised_procrustes,
                                similarity_params)
 from engine.validation import check_shape
@@ -316,6 +316,7 @@ class PointDistributionModel:
         lam = require(arrays, path, prefix + "eigenvalues", (comps.shape[1],))
         if (lam < 0).any():
             raise ModelError(f"{path}: negative eigenvalues (tampered or corrupt)")
+        require_spread(mean, path, f"{prefix}mean shape points")
         return cls(mean, comps, lam, str(meta.get("scheme", "")))
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:

@@ -133,16 +133,23 @@ def parse_csv(text: str, source: str = "<csv>") -> np.ndarray:
         rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
     except csv.Error as exc:
         raise ParseError(f"{source}: bad CSV ({exc})") from None
+    cx, cy = -2, -1  # x and y: the last two columns (after an optional index/name column) …
     if rows and not _numeric_row(rows[0][-2:]):
+        header = [c.strip().lower() for c in rows[0]]
+        if "x" in header and "y" in header:  # … or the columns the header names (x,y,z files keep x and y)
+            cx, cy = header.index("x"), header.index("y")
         rows = rows[1:]
+    elif rows and len(rows[0]) >= 3 and _numeric_row(rows[0][:3]) and not _is_index_column(rows):  # x,y,z?
+        raise ParseError(f"{source}: {len(rows[0])} numeric columns and no header: name the x and y columns "
+                         "(a first row 'x,y,…')")
     if not rows or len(rows) > MAX_POINTS:
         raise ParseError(f"{source}: CSV must hold 1 … {MAX_POINTS} point rows")
     pts = np.empty((len(rows), 2))
     for k, r in enumerate(rows):
         cells = [c.strip() for c in r]
-        if len(cells) < 2:
-            raise ParseError(f"{source}: row {k + 1} has fewer than two columns")
-        x, y = cells[-2], cells[-1]
+        if len(cells) < 2 or len(cells) <= max(cx, cy):
+            raise ParseError(f"{source}: row {k + 1} has fewer than {max(2, max(cx, cy) + 1)} columns")
+        x, y = cells[cx], cells[cy]
         if x.lower() in ("", "nan", "null") and y.lower() in ("", "nan", "null"):
             pts[k] = np.nan
             continue
@@ -163,6 +170,15 @@ def format_csv(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str:
     for i, (p, n) in enumerate(zip(shape, names)):
         out.append(f"{i},{n},," if np.isnan(p).any() else f"{i},{n},{p[0]:.4f},{p[1]:.4f}")
     return "\n".join(out) + "\n"
+
+
+def _is_index_column(rows) -> bool:
+    """Whether the first column counts the rows (0, 1, 2 … or 1, 2, 3 …), as an index column does."""
+    try:
+        first = [int(r[0]) for r in rows]
+    except ValueError:
+        return False
+    return first in (list(range(len(rows))), list(range(1, len(rows) + 1)))
 
 
 def _numeric_row(cells) -> bool:

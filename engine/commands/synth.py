@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
-from engine.errors import FitError, MienError, ShapeError
+from engine.errors import FitError, ImageError, MienError, ShapeError, warn
 from engine.validation import check_output_path
 
 HELP = "synthesise a facial expression on a photo (same photo, new expression)"
@@ -96,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
                             kernel=args.kernel, exact=not args.fast)
     except ShapeError as exc:  # the shape does not suit this photo: name both files
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
+    except ImageError as exc:  # the photo cannot be warped (e.g. a side over 32766 px): name it
+        raise ImageError(f"{args.image}: {exc}") from None
     write_image(args.output, result.image)
     if args.save_landmarks is not None:
         out = result.target_shape
@@ -104,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             out = scheme.project_to(out, "ibug68")  # answer in the scheme the user gave
         write_landmarks(args.save_landmarks, out, scheme if len(out) == scheme.n_points else None)
     if result.warp.foldover:
-        print(f"mien synth: warning: the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
+        warn("synth", f"the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
     print(f"wrote {args.output}")
     return 0
 

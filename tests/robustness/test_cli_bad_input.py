@@ -407,3 +407,58 @@ def test_an_output_never_silently_replaces_an_input(bad, tmp_path, capsys, case)
     rc, _, err = run_cli(capsys, args + ["--force"])  # asked for: done
     assert rc == 0, err
     assert victim.read_bytes() != before[victim]
+
+
+# ------------------------------------------------------------------------------------------------ messages that blame right
+
+
+def test_a_photo_too_large_to_warp_is_named(bad, tmp_path, capsys):
+    tall = tmp_path / "tall.png"
+    cv2.imwrite(str(tall), np.full((100_000, 2, 3), 128, np.uint8))  # valid, 200 kpixels, but 100000 px high
+    rc, _, err = run_cli(capsys, ["synth", tall, "--landmarks", bad.face_pts, "-o", tmp_path / "o.png"])
+    assert_refused(rc, err, tall, "2×100000 too large to warp")
+    assert leftovers(tmp_path) == ["tall.png"]
+
+
+def test_csv_with_x_y_z_columns_reads_x_and_y(bad, tmp_path, capsys):
+    xyz = tmp_path / "face.csv"
+    xyz.write_text("x,y,z\n" + "".join(f"{x},{y},{7.5}\n" for x, y in bad.face_shape))
+    np.testing.assert_allclose(read_landmarks(xyz), bad.face_shape)  # not y,z ("collinear")
+    rc, _, err = run_cli(capsys, ["synth", bad.face, "--landmarks", xyz, "-o", tmp_path / "o.png"])
+    assert rc == 0, err
+    bare = tmp_path / "bare.csv"  # three numeric columns and no header: which two are x and y?
+    bare.write_text("".join(f"{x},{y},{7.5}\n" for x, y in bad.face_shape))
+    rc, _, err = run_cli(capsys, ["synth", bad.face, "--landmarks", bare, "-o", tmp_path / "o2.png"])
+    assert_refused(rc, err, bare, "3 numeric columns and no header")
+
+
+@pytest.mark.parametrize("case", ["coincident reference", "repeated indices", "PDM mean all equal"])
+def test_a_model_with_degenerate_alignment_points_is_blamed_not_the_face(bad, tmp_path, capsys, case):
+    from bad_files import read_npz, write_npz
+
+    import resources
+
+    meta, arrays = read_npz(resources.path("models", "expressions-face78.npz"))
+    idx = arrays["align_indices"]
+    if case == "coincident reference":
+        arrays["reference"] = arrays["reference"].copy()
+        arrays["reference"][idx] = arrays["reference"][idx[0]]
+    elif case == "repeated indices":
+        arrays["align_indices"] = np.full_like(idx, idx[0])
+    else:
+        arrays["pdm_mean"] = np.full_like(arrays["pdm_mean"], 0.1)
+    model = write_npz(tmp_path / "model.npz", meta, arrays)
+    rc, _, err = run_cli(capsys, ["synth", bad.face, "--landmarks", bad.face_pts, "--model", model,
+                                  "-o", tmp_path / "o.png"])
+    assert_refused(rc, err, model, "coincide")
+    assert str(bad.face_pts) not in error_line(err)
+
+
+def test_warnings_go_to_stderr_and_stdout_keeps_the_result(bad, tmp_path, capsys):
+    out = tmp_path / "fold.png"
+    rc, stdout, err = run_cli(capsys, ["synth", bad.face, "--landmarks", bad.face_pts, "--expression", "happy",
+                                       "--strength", "1.5", "--blend", "surprise=1.5", "--blend", "fear=1.5",
+                                       "--fast", "-o", out])
+    assert rc == 0, err
+    assert stdout == f"wrote {out}\n"
+    assert re.fullmatch(r"mien synth: warning: the warp folded over on [\d.]+% of the image\n", err), err
