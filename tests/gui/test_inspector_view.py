@@ -219,10 +219,7 @@ def test_inspector_accept_button_reports_a_failed_write(inspector, monkeypatch):
 
 
 def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
-    import argparse
-
     from engine.asm import ActiveShapeModel, default_model_path
-    from gui import inspector_view
     from gui.main_window import MainWindow
     from gui.training import model_paths
 
@@ -235,10 +232,8 @@ def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
     trained.parent.mkdir()
     shutil.copyfile(default_model_path(), trained)  # a dataset with a model trained earlier
     w.open_dataset(root)
-    args = argparse.Namespace(asm=None, inspect=None, box=None, replay=None)
-    view = inspector_view.install(w, args)
-    explorer = w.view(inspector_view.EXPLORER_VIEW_NAME)
-    assert view.asm is w.models["asm"]  # loaded with the dataset, before the view existed
+    view, explorer = w.inspector, w.explorer
+    assert view.asm is w.models["asm"]  # loaded with the dataset
     view.open_photo(ASTRONAUT)
     assert view.wait_for_fit() is not None
     retrained = ActiveShapeModel.load(trained)  # as if Train models had just finished
@@ -249,11 +244,8 @@ def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
 
 
 def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_points(qtbot, astronaut_window):
-    import argparse
-
     from PySide6.QtTest import QTest
 
-    from gui import inspector_view
     from gui.document import PointState
     from gui.main_window import MainWindow
 
@@ -264,7 +256,7 @@ def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_poi
         QTest.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
                          canvas.viewport_pos(xy))
     hand_pts = np.array(w.labelling.doc.points[:3])
-    view = inspector_view.install(w, argparse.Namespace(asm=None, inspect=None, box=None, replay=None))
+    view = w.inspector
     view.open_photo(w.workspace.image_path("astro", "neutral"))
     assert view.wait_for_fit() is not None
     w.show_view("Inspector")

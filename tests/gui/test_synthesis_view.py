@@ -253,11 +253,8 @@ def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
 
 
 def test_synthesis_follows_the_dataset_models(qtbot, tmp_path):
-    import argparse
-
     from engine.asm import load_default_asm
     from engine.expression import ExpressionModel, default_model_path
-    from gui import synthesis_view
     from gui.main_window import MainWindow
 
     class CountingASM:
@@ -275,7 +272,7 @@ def test_synthesis_follows_the_dataset_models(qtbot, tmp_path):
     qtbot.addWidget(w)
     w.open_dataset(tmp_path / "ds", create=True)
     w.models["asm"] = spy = CountingASM()  # as if trained here
-    view = synthesis_view.install(w, argparse.Namespace(expression_model=None, synth=None))
+    view = w.synthesis
     view.open_photo(ASTRONAUT)  # no landmarks beside it: fitted with the dataset's ASM, not the bundled one
     assert spy.n_fits == 1
     view.set_strengths({"happy": 0.8})
@@ -332,11 +329,11 @@ def test_fold_warning_says_the_preview_is_damped(qtbot):
     v.set_strengths({"happy": 1.5, "surprise": 1.5})
     warp = v.wait_for_preview().result.warp
     assert warp.foldover and warp.damping < 1
-    text = v.foldover_label.text()
+    text = v.applied_label.text()
     assert "folds" in text and f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
     v.reset_strengths()
     v.wait_for_preview()
-    assert v.foldover_label.text() == ""
+    assert v.applied_label.text() == ""
 
 
 def test_export_buttons_propose_a_name_and_add_a_missing_extension(qtbot, tmp_path, monkeypatch):
