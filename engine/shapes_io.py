@@ -16,6 +16,7 @@ import numpy as np
 
 from engine.atomic import atomic_write_text
 from engine.errors import ParseError, SchemeError, ShapeError
+from engine.fileio import read_bytes
 from engine.scheme import LandmarkScheme
 from engine.validation import check_nondegenerate, check_shape
 
@@ -83,7 +84,7 @@ def parse_ljson(text: str, source: str = "<ljson>") -> np.ndarray:
     """Parse LJSON v2 (menpo/landmarker.io: points stored as ``[y, x]``, null for missing)."""
     try:
         data = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
         raise ParseError(f"{source}: not JSON ({exc})") from None
     if not isinstance(data, dict) or data.get("version") != 2:
         raise ParseError(f"{source}: not LJSON version 2")
@@ -102,9 +103,13 @@ def parse_ljson(text: str, source: str = "<ljson>") -> np.ndarray:
             continue
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p):
             raise ParseError(f"{source}: point {k} is not numeric")
-        if not all(math.isfinite(v) for v in p):
+        try:  # a JSON integer may have any number of digits; float() says whether a coordinate can hold it
+            y, x = float(p[0]), float(p[1])
+        except OverflowError:
+            raise ParseError(f"{source}: point {k} has a coordinate too large for a number") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
             raise ParseError(f"{source}: point {k} is not finite")
-        pts[k] = [p[1], p[0]]
+        pts[k] = [x, y]
     return pts
 
 
@@ -128,16 +133,23 @@ def parse_csv(text: str, source: str = "<csv>") -> np.ndarray:
         rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
     except csv.Error as exc:
         raise ParseError(f"{source}: bad CSV ({exc})") from None
+    cx, cy = -2, -1  # x and y: the last two columns (after an optional index/name column) …
     if rows and not _numeric_row(rows[0][-2:]):
+        header = [c.strip().lower() for c in rows[0]]
+        if "x" in header and "y" in header:  # … or the columns the header names (x,y,z files keep x and y)
+            cx, cy = header.index("x"), header.index("y")
         rows = rows[1:]
+    elif rows and len(rows[0]) >= 3 and _numeric_row(rows[0][:3]) and not _is_index_column(rows):  # x,y,z?
+        raise ParseError(f"{source}: {len(rows[0])} numeric columns and no header: name the x and y columns "
+                         "(a first row 'x,y,…')")
     if not rows or len(rows) > MAX_POINTS:
         raise ParseError(f"{source}: CSV must hold 1 … {MAX_POINTS} point rows")
     pts = np.empty((len(rows), 2))
     for k, r in enumerate(rows):
         cells = [c.strip() for c in r]
-        if len(cells) < 2:
-            raise ParseError(f"{source}: row {k + 1} has fewer than two columns")
-        x, y = cells[-2], cells[-1]
+        if len(cells) < 2 or len(cells) <= max(cx, cy):
+            raise ParseError(f"{source}: row {k + 1} has fewer than {max(2, max(cx, cy) + 1)} columns")
+        x, y = cells[cx], cells[cy]
         if x.lower() in ("", "nan", "null") and y.lower() in ("", "nan", "null"):
             pts[k] = np.nan
             continue
@@ -160,6 +172,15 @@ def format_csv(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str:
     return "\n".join(out) + "\n"
 
 
+def _is_index_column(rows) -> bool:
+    """Whether the first column counts the rows (0, 1, 2 … or 1, 2, 3 …), as an index column does."""
+    try:
+        first = [int(r[0]) for r in rows]
+    except ValueError:
+        return False
+    return first in (list(range(len(rows))), list(range(1, len(rows) + 1)))
+
+
 def _numeric_row(cells) -> bool:
     try:
         [float(c) for c in cells]
@@ -177,13 +198,10 @@ def read_landmarks(path: str | Path) -> np.ndarray:
     parser = _PARSERS.get(path.suffix.lower())
     if parser is None:
         raise ParseError(f"{path}: unknown landmark format {path.suffix or '(none)'}; use .pts, .ljson or .csv")
+    data = read_bytes(path, max_bytes=MAX_FILE_BYTES, what="landmark", error=ParseError)  # regular files only
     try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise ParseError(f"{path}: file too large for a landmark file")
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise ParseError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
         raise ParseError(f"{path}: cannot read as text ({exc})") from None
     return parser(text, str(path))
 
