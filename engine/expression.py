@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import resources
-from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL, PDM_CLAMP_SIGMAS
+from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, ShapeError
 from engine.hosvd import mode_n_product, truncated_hosvd, truncated_projection
@@ -723,26 +723,7 @@ class ExpressionModel:
         limit of each mode is widened to the source's ``|b_j|``, so strength 0 never distorts the input.
         """
         pdm = self.pdm
-        params = similarity_params(y, pdm.mean)
-        yp = apply_similarity(y, *params).reshape(y.shape[:-2] + (-1,))
-        k = yp @ pdm.mean.reshape(-1)  # tangent-space scale: b is measured on yp / k, as the PDM was trained
-        b = self._tangent_params(yp)
-        src = apply_similarity(source, *similarity_params(source, pdm.mean)).reshape(yp.shape)
-        limit = np.maximum(PDM_CLAMP_SIGMAS * np.sqrt(pdm.eigenvalues), np.abs(self._tangent_params(src)))
-        bc = np.clip(b, -limit, limit)
-        changed = (b != bc).any(axis=-1)
-        if not changed.any():
-            return y
-        yp = (yp + k[..., None] * ((bc - b) @ pdm.components.T)).reshape(y.shape)
-        z, ca, cb = params
-        return np.where(changed[..., None, None], apply_similarity(yp, 1.0 / z, cb, ca), y)
-
-    def _tangent_params(self, aligned: np.ndarray) -> np.ndarray:
-        """PDM parameters ``b = Pᵀ (y/(y·x̄) − x̄)`` of flattened shapes (..., 2n) aligned onto the PDM mean (Cootes'
-        tangent space: the components are orthogonal to x̄, its rotation and translations, so a change of ``b``
-        made there survives re-alignment)."""
-        mean = self.pdm.mean.reshape(-1)
-        return (aligned / (aligned @ mean)[..., None] - mean) @ self.pdm.components
+        return pdm.clamp_shape(y, limits=pdm.limits(at_least=pdm.tangent_params(source)))
 
     # -- persistence -----------------------------------------------------------------------------------------------
 
