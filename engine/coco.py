@@ -1,14 +1,16 @@
 """COCO keypoints annotation files: one ``face`` category whose keypoints are a scheme's landmarks.
 
 Keypoints are flat ``[x1, y1, v1, x2, y2, v2, …]`` with visibility ``v`` = 0 (no position; x = y = 0),
-1 (positioned but occluded) or 2 (visible), as the COCO format defines. The skeleton lists the scheme's
-contour edges with 1-based keypoint indices.
+1 (positioned but not visible: occluded, or a derived point nobody confirmed) or 2 (visible), as the COCO format
+defines, in 0-indexed pixels (Mien's own convention). The skeleton lists the scheme's contour edges with 1-based
+keypoint indices. Reading keeps the keypoint annotations and counts the rest (CVAT exports boxes and polygons
+beside its skeletons).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -74,21 +76,73 @@ def write_coco(path: str | Path, items: list[CocoItem], scheme: LandmarkScheme) 
     atomic_write_text(path, json.dumps(coco_keypoints(items, scheme), indent=1) + "\n")
 
 
-def read_coco(path: str | Path) -> list[CocoItem]:
-    """Read the face annotations of a COCO keypoints file (v = 0 → NaN), one item per annotation."""
-    path = Path(path)
+@dataclass
+class CocoFile:
+    """The keypoint annotations of a COCO file: one item per annotation read (with its category's keypoint names),
+    how many annotations there were, and one line per annotation skipped."""
+
+    items: list[CocoItem] = field(default_factory=list)
+    names: list[tuple[str, ...]] = field(default_factory=list)
+    found: int = 0
+    skipped: list[str] = field(default_factory=list)
+
+
+def parse_coco(data, source: str = "<coco>") -> CocoFile:
+    """The keypoint annotations of a parsed COCO document (v = 0 → NaN; v = 1 → placed, not visible).
+
+    Annotations without keypoints (CVAT writes boxes, polygons … beside its skeletons), of categories without a
+    keypoint list, or with no keypoint placed are skipped and listed; an annotation whose keypoints do not match its
+    category, or that names an image the file lacks, is an error.
+    """
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
         images = {im["id"]: im for im in data["images"]}
-        out = []
-        for ann in data["annotations"]:
+        cats = {c["id"]: c for c in data.get("categories", [])}
+        anns = data["annotations"]
+        if not isinstance(anns, list):
+            raise TypeError("'annotations' is not a list")
+    except (KeyError, TypeError) as exc:
+        raise ParseError(f"{source}: not a COCO keypoints file ({exc!r})") from None
+    out = CocoFile(found=len(anns))
+    for k, ann in enumerate(anns):
+        try:
+            where = f"{source}: annotation {ann.get('id', k)}"
+            cat = cats.get(ann.get("category_id"))
+            if "keypoints" not in ann:
+                what = "bbox" if "bbox" in ann else "segmentation" if "segmentation" in ann else "annotation"
+                out.skipped.append(f"{where}: a {what} without keypoints (skipped)")
+                continue
             kp = np.asarray(ann["keypoints"], dtype=float).reshape(-1, 3)
+            names = tuple(str(n) for n in cat.get("keypoints", [])) if cat is not None else ()
+            if names and len(names) != len(kp):
+                raise ParseError(f"{where}: {len(kp)} keypoints, its category names {len(names)}")
+            if not (kp[:, 2] > 0).any():
+                out.skipped.append(f"{where}: no keypoint placed (skipped)")
+                continue
+            if ann["image_id"] not in images:
+                raise ParseError(f"{where}: names image {ann['image_id']!r}, not among the COCO file's images")
             im = images[ann["image_id"]]
             shape = kp[:, :2].copy()
-            shape[kp[:, 2] == 0] = np.nan
-            out.append(CocoItem(str(im["file_name"]), int(im["width"]), int(im["height"]), shape, kp[:, 2] == 2))
-        return out
-    except FileNotFoundError:
-        raise ParseError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            if not np.isfinite(shape).all():
+                raise ParseError(f"{where}: keypoints are not finite")
+            shape[kp[:, 2] <= 0] = np.nan
+            out.items.append(CocoItem(str(im["file_name"]), int(im.get("width", 0) or 0), int(im.get("height", 0) or 0),
+                                      shape, kp[:, 2] >= 2))
+            out.names.append(names or tuple(str(i) for i in range(len(kp))))
+        except ParseError:
+            raise
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+            raise ParseError(f"{source}: not a COCO keypoints file ({exc!r})") from None
+    return out
+
+
+def read_coco(path: str | Path) -> list[CocoItem]:
+    """Read the keypoint annotations of a COCO file (v = 0 → NaN), one item per annotation; non-keypoint
+    annotations are skipped (see :func:`parse_coco` for the list of what was skipped)."""
+    from engine.shapes_io import read_text
+
+    path = Path(path)
+    try:
+        data = json.loads(read_text(path))
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise ParseError(f"{path}: not a COCO keypoints file ({exc!r})") from None
+    return parse_coco(data, str(path)).items

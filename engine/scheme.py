@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -15,6 +16,9 @@ from engine.validation import check_shape
 
 SCHEME_FORMAT = "mien-scheme"
 SCHEME_FORMAT_VERSION = 1
+#: How far a point may lie on the wrong side of a layout relation, in units of the normalisation distance (the
+#: outer eye corners): labelling noise on near-level points (closed lips) must pass, another point order not.
+LAYOUT_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,7 @@ class LandmarkScheme:
     stable: tuple[int, ...]
     derivations: dict[str, Derivation] = field(default_factory=dict)
     description: str = ""
+    above: tuple[tuple[int, int], ...] = ()  # layout: (a, b) = point a lies above point b on an upright face
 
     @property
     def n_points(self) -> int:
@@ -99,6 +104,12 @@ class LandmarkScheme:
             if len(normalisation) != 2 or normalisation[0] == normalisation[1]:
                 raise SchemeError("'normalisation' must name two different points")
             stable = idx(data.get("stable", []))
+            above = _layout_pairs(data.get("layout", {}), names)
+            if mirror is not None:
+                for i, j in enumerate(mirror):
+                    a, b = _side(names[i]), _side(names[j])
+                    if i != j and a != 0 and a == b:
+                        raise SchemeError(f"mirror pair {names[i]!r} ↔ {names[j]!r}: both on the same side by name")
             derivations = {}
             for source, spec in data.get("derivations", {}).items():
                 rules = spec["rules"]
@@ -131,6 +142,7 @@ class LandmarkScheme:
             stable=stable,
             derivations=derivations,
             description=str(data.get("description", "")),
+            above=above,
         )
 
     def to_dict(self) -> dict:
@@ -154,6 +166,7 @@ class LandmarkScheme:
             "normalisation": list(self.normalisation),
             "stable": list(self.stable),
             "derivations": derivations,
+            "layout": {"above": [[self.names[a], self.names[b]] for a, b in self.above]},
         }
 
     def derive_from(self, shape: np.ndarray, source: str | int) -> tuple[np.ndarray, np.ndarray]:
@@ -222,6 +235,59 @@ class LandmarkScheme:
         flipped[:, 0] = width - 1 - flipped[:, 0]
         return flipped[list(self.mirror)]
 
+    @property
+    def sides(self) -> np.ndarray:
+        """Per point the side its name gives: −1 the subject's right (``right_…``), +1 the left, 0 neither."""
+        return np.array([_side(n) for n in self.names], dtype=int)
+
+    def layout_problems(self, shape: np.ndarray, tolerance: float = LAYOUT_TOLERANCE) -> list[str]:
+        """Where ``shape`` contradicts the scheme's layout, one sentence each (empty: consistent).
+
+        The face's own axes come from the shape: *across* is the mean vector from each mirror pair's right point
+        to its left point (a subject's right eye is on the image's left in an ordinary photo), *down* is across
+        turned by 90° (image y points down). Then every mirror pair must lie across in its named order and every
+        ``above`` pair (scheme JSON ``layout.above``) down in its order, each within ``tolerance`` × the distance
+        of the normalisation points. A face rotated in the image plane passes; a file in another point order, or
+        mirrored, does not. Missing (NaN) points are not checked.
+        """
+        shape = check_shape(shape, self.n_points, allow_nan=True)
+        ok = np.isfinite(shape).all(axis=1)
+        a, b = self.normalisation
+        if not (ok[a] and ok[b]):
+            return []
+        unit = float(np.linalg.norm(shape[a] - shape[b]))
+        if unit <= 0:
+            return [f"its normalisation points {self.names[a]!r} and {self.names[b]!r} coincide"]
+        sides = self.sides
+        pairs = [] if self.mirror is None else [
+            (i, j) for i, j in enumerate(self.mirror) if sides[i] < 0 < sides[j] and ok[i] and ok[j]]
+        across = np.array([1.0, 0.0])
+        if pairs:
+            r, l = np.array(pairs).T
+            v = (shape[l] - shape[r]).sum(axis=0)
+            if np.linalg.norm(v) > 1e-9 * unit:
+                across = v / np.linalg.norm(v)
+        down = np.array([-across[1], across[0]])
+        out = []
+        for i, j in pairs:
+            if (shape[j] - shape[i]) @ across < -tolerance * unit:
+                out.append(f"{self.names[j]!r} ({j}) lies on the subject's right of {self.names[i]!r} ({i})")
+        for i, j in self.above:
+            if ok[i] and ok[j] and (shape[j] - shape[i]) @ down < -tolerance * unit:
+                out.append(f"{self.names[i]!r} ({i}) lies below {self.names[j]!r} ({j})")
+        return out
+
+    def check_layout(self, shape: np.ndarray, what: str = "") -> np.ndarray:
+        """``shape`` if it agrees with the scheme's layout (:meth:`layout_problems`), else :class:`SchemeError`
+        naming the points (at most five) and suggesting the likely cause (``what`` qualifies the message)."""
+        problems = self.layout_problems(shape)
+        if problems:
+            more = f" and {len(problems) - 5} more" if len(problems) > 5 else ""
+            raise SchemeError(
+                f"points out of place for scheme {self.name!r}{' ' + what if what else ''}: "
+                f"{'; '.join(problems[:5])}{more} (another point order, left and right swapped, or a mirrored photo?)")
+        return shape
+
     def edges(self) -> list[tuple[int, int]]:
         """The contours' segments as point index pairs (a closed contour of 3+ points also joins last to first)."""
         out = []
@@ -254,6 +320,36 @@ class LandmarkScheme:
         out = np.tile([0.0, 1.0], (self.n_points, 1))
         out[ok] = normal[ok] / length[ok, None]
         return out
+
+
+def _side(name: str) -> int:
+    """−1 if a point's name says the subject's right (a ``right`` token), +1 for ``left``, else 0."""
+    tokens = set(re.split(r"[^a-z0-9]+", name.lower()))
+    return (-1 if "right" in tokens else 0) + (1 if "left" in tokens else 0)
+
+
+def _layout_pairs(layout, names: tuple[str, ...]) -> tuple[tuple[int, int], ...]:
+    """``layout.above`` of a scheme's JSON: pairs of point names (or indices), checked."""
+    if not isinstance(layout, dict):
+        raise SchemeError("'layout' must be an object")
+    out = []
+    for pair in layout.get("above", []):
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise SchemeError(f"layout 'above' entries are [upper, lower] point pairs, got {pair!r}")
+        idx = []
+        for p in pair:
+            if isinstance(p, str):
+                if p not in names:
+                    raise SchemeError(f"layout names an unknown point {p!r}")
+                idx.append(names.index(p))
+            elif isinstance(p, int) and not isinstance(p, bool) and 0 <= p < len(names):
+                idx.append(p)
+            else:
+                raise SchemeError(f"layout point {p!r} is neither a point name nor an index")
+        if idx[0] == idx[1]:
+            raise SchemeError(f"layout pair {pair!r} names one point twice")
+        out.append((idx[0], idx[1]))
+    return tuple(out)
 
 
 @lru_cache(maxsize=32)

@@ -1,7 +1,9 @@
-"""Landmark file I/O: iBUG ``.pts`` (with or without header), LJSON v2 (null = missing), CSV.
+"""Landmark file I/O for one face: iBUG ``.pts`` (with or without header), LJSON v2 and v3 (null = missing),
+labelme JSON (point shapes by label), CSV. Files of many faces (COCO keypoints, dlib imglab XML) and the mapping of
+named points into a scheme are in :mod:`engine.annotations`.
 
-Every reader returns an ``(n_points, 2)`` float64 array of pixel ``(x, y)`` with NaN for missing points and raises
-:class:`~engine.errors.ParseError` (never anything else) on malformed input.
+Every reader returns ``(n_points, 2)`` float64 pixel ``(x, y)`` in Mien's convention (0-based pixel centres) with
+NaN for missing points and raises :class:`~engine.errors.ParseError` (never anything else) on malformed input.
 """
 
 from __future__ import annotations
@@ -10,14 +12,15 @@ import csv
 import io
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from engine.atomic import atomic_write_text
-from engine.errors import ParseError, SchemeError, ShapeError
+from engine.errors import ParseError, ShapeError
 from engine.scheme import LandmarkScheme
-from engine.validation import check_nondegenerate, check_shape
+from engine.validation import check_shape
 
 LANDMARK_EXTENSIONS = (".pts", ".ljson", ".json", ".csv")
 MAX_POINTS = 100_000
@@ -80,14 +83,33 @@ def format_pts(shape: np.ndarray) -> str:
 
 
 def parse_ljson(text: str, source: str = "<ljson>") -> np.ndarray:
-    """Parse LJSON v2 (menpo/landmarker.io: points stored as ``[y, x]``, null for missing)."""
+    """Parse LJSON v2 or v3 (menpo / landmarker.io: points stored as ``[y, x]``, 0-based, null for missing); of a
+    v3 file with several groups, the first."""
     try:
         data = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as exc:
         raise ParseError(f"{source}: not JSON ({exc})") from None
-    if not isinstance(data, dict) or data.get("version") != 2:
-        raise ParseError(f"{source}: not LJSON version 2")
-    lm = data.get("landmarks")
+    return next(iter(parse_ljson_groups(data, source).values()))
+
+
+def parse_ljson_groups(data, source: str = "<ljson>") -> dict[str, np.ndarray]:
+    """The landmark groups of a parsed LJSON document: v2 as one group ``"LJSON"`` (menpo's name for it), v3's
+    ``groups`` by name (menpo ≥ 0.9 writes v3: ``{"version": 3, "groups": {NAME: {"landmarks": {"points": …}}}}``)."""
+    if not isinstance(data, dict) or data.get("version") not in (2, 3):
+        raise ParseError(f"{source}: not LJSON version 2 or 3")
+    if data["version"] == 2:
+        return {"LJSON": _ljson_points(data, source)}
+    groups = data.get("groups")
+    if not isinstance(groups, dict) or not groups:
+        raise ParseError(f"{source}: LJSON v3 without groups")
+    if len(groups) > 1000:
+        raise ParseError(f"{source}: LJSON v3 with more than 1000 groups")
+    return {str(k): _ljson_points(g, f"{source}: group {k!r}") for k, g in groups.items()}
+
+
+def _ljson_points(group, source: str) -> np.ndarray:
+    """``group["landmarks"]["points"]`` of an LJSON v2 document or v3 group, as (x, y)."""
+    lm = group.get("landmarks") if isinstance(group, dict) else None
     if not isinstance(lm, dict) or not isinstance(lm.get("points"), list):
         raise ParseError(f"{source}: LJSON without landmarks.points")
     raw = lm["points"]
@@ -100,16 +122,26 @@ def parse_ljson(text: str, source: str = "<ljson>") -> np.ndarray:
         if p[0] is None or p[1] is None:
             pts[k] = np.nan
             continue
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p):
-            raise ParseError(f"{source}: point {k} is not numeric")
-        if not all(math.isfinite(v) for v in p):
-            raise ParseError(f"{source}: point {k} is not finite")
-        pts[k] = [p[1], p[0]]
+        pts[k] = [_number(p[1], source, k), _number(p[0], source, k)]
     return pts
 
 
-def format_ljson(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str:
-    """LJSON v2 text for a shape (NaN → null), with the scheme's groups and contour connectivity."""
+def _number(v, source: str, k) -> float:
+    """A JSON number as a finite float, or :class:`ParseError` (booleans, strings, 400-digit integers refused)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ParseError(f"{source}: point {k} is not numeric")
+    try:
+        f = float(v)
+    except OverflowError:
+        raise ParseError(f"{source}: point {k} is out of range") from None
+    if not math.isfinite(f):
+        raise ParseError(f"{source}: point {k} is not finite")
+    return f
+
+
+def format_ljson(shape: np.ndarray, scheme: LandmarkScheme | None = None, *, version: int = 3) -> str:
+    """LJSON text for a shape (NaN → null, ``[y, x]``, 0-based), with the scheme's groups and contour connectivity:
+    v3 as menpo ≥ 0.9 writes it (one group, named after the scheme), or v2."""
     shape = check_shape(shape, allow_nan=True)
     points = [[None, None] if np.isnan(p).any() else [float(p[1]), float(p[0])] for p in shape]
     labels, connectivity = [], []
@@ -118,8 +150,86 @@ def format_ljson(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str
         connectivity = [list(e) for e in scheme.edges()]
     if not labels:
         labels = [{"label": "all", "mask": list(range(len(shape)))}]
-    return json.dumps({"version": 2, "labels": labels,
-                       "landmarks": {"points": points, "connectivity": connectivity}}, indent=1) + "\n"
+    group = {"labels": labels, "landmarks": {"points": points, "connectivity": connectivity}}
+    if version == 2:
+        return json.dumps({"version": 2, **group}, indent=1) + "\n"
+    if version != 3:
+        raise ParseError(f"LJSON version {version!r} is not written; use 2 or 3")
+    name = scheme.name if scheme is not None and scheme.n_points == len(shape) else "LJSON"
+    return json.dumps({"version": 3, "groups": {name: group}}, indent=1) + "\n"
+
+
+@dataclass(frozen=True, eq=False)
+class LabelmeFace:
+    """A labelme file's point shapes: their labels (point names), positions, the image it names, and what was
+    skipped (other shape types, repeated labels)."""
+
+    names: tuple[str, ...]
+    points: np.ndarray
+    image: str | None
+    size: tuple[int, int] | None
+    skipped: list[str]
+
+
+#: labelme's coordinates start at the image's top-left corner (Qt canvas): the first pixel's centre is (0.5, 0.5).
+LABELME_OFFSET = 0.5
+
+
+def parse_labelme(data, source: str = "<labelme>") -> LabelmeFace:
+    """The ``point`` shapes of a parsed labelme document, one landmark each, named by their ``label``.
+
+    Shapes of other types (polygons, rectangles …) and repeated labels are skipped and listed. Coordinates move by
+    −0.5 px into Mien's convention (labelme measures from the image corner).
+    """
+    if not isinstance(data, dict) or not isinstance(data.get("shapes"), list):
+        raise ParseError(f"{source}: not a labelme file (no 'shapes' list)")
+    shapes = data["shapes"]
+    if len(shapes) > MAX_POINTS:
+        raise ParseError(f"{source}: more than {MAX_POINTS} shapes")
+    names, pts, skipped, seen = [], [], [], set()
+    for k, sh in enumerate(shapes):
+        if not isinstance(sh, dict):
+            raise ParseError(f"{source}: shape {k} is not an object")
+        label = str(sh.get("label", "")).strip()
+        kind = sh.get("shape_type") or "polygon"  # labelme's default shape type
+        if kind != "point":
+            skipped.append(f"{source}: shape {k} ({label or 'no label'}): a {kind}, not a point (skipped)")
+            continue
+        p = sh.get("points")
+        if not isinstance(p, list) or len(p) != 1 or not isinstance(p[0], list) or len(p[0]) != 2:
+            raise ParseError(f"{source}: point shape {k} ({label}) does not hold one [x, y] point")
+        if not label:
+            raise ParseError(f"{source}: point shape {k} has no label (the label names the landmark)")
+        if label in seen:
+            skipped.append(f"{source}: shape {k}: label {label!r} repeated (the first one is kept)")
+            continue
+        seen.add(label)
+        names.append(label)
+        pts.append([_number(p[0][0], source, label) - LABELME_OFFSET, _number(p[0][1], source, label) - LABELME_OFFSET])
+    if not pts:
+        raise ParseError(f"{source}: labelme file without point shapes ({len(shapes)} other shapes)")
+    size = None
+    w, h = data.get("imageWidth"), data.get("imageHeight")
+    if isinstance(w, int) and isinstance(h, int) and not isinstance(w, bool) and w > 0 and h > 0:
+        size = (w, h)
+    image = data.get("imagePath")
+    return LabelmeFace(tuple(names), np.array(pts, dtype=float), str(image) if image else None, size, skipped)
+
+
+def format_labelme(shape: np.ndarray, names, image: str | None = None,
+                   size: tuple[int, int] | None = None) -> str:
+    """labelme JSON for a shape: one ``point`` shape per positioned landmark, labelled by ``names``
+    (missing points are left out; +0.5 px into labelme's corner-origin coordinates)."""
+    shape = check_shape(shape, allow_nan=True)
+    names = list(names)
+    if len(names) != len(shape):
+        raise ShapeError(f"{len(names)} names for {len(shape)} points")
+    shapes = [{"label": str(n), "points": [[float(x) + LABELME_OFFSET, float(y) + LABELME_OFFSET]], "group_id": None,
+               "description": "", "shape_type": "point", "flags": {}, "mask": None}
+              for n, (x, y) in zip(names, shape) if np.isfinite([x, y]).all()]
+    doc = {"version": "5.5.0", "flags": {}, "shapes": shapes, "imagePath": image or "", "imageData": None,
+           "imageHeight": None if size is None else int(size[1]), "imageWidth": None if size is None else int(size[0])}
+    return json.dumps(doc, indent=2) + "\n"
 
 
 def parse_csv(text: str, source: str = "<csv>") -> np.ndarray:
@@ -150,6 +260,21 @@ def parse_csv(text: str, source: str = "<csv>") -> np.ndarray:
     return pts
 
 
+def parse_csv_named(text: str, source: str = "<csv>") -> tuple[np.ndarray, tuple[str, ...] | None]:
+    """:func:`parse_csv` and the point names of a ``index,name,x,y`` file (None when it has no name column)."""
+    pts = parse_csv(text, source)
+    try:
+        rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
+    except csv.Error as exc:
+        raise ParseError(f"{source}: bad CSV ({exc})") from None
+    header = [c.strip().lower() for c in rows[0]] if rows and not _numeric_row(rows[0][-2:]) else None
+    if header is None or "name" not in header:
+        return pts, None
+    col = header.index("name")
+    names = tuple(r[col].strip() if len(r) > col else "" for r in rows[1:])
+    return pts, names if all(names) and len(set(names)) == len(names) else None
+
+
 def format_csv(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str:
     """CSV text ``index,name,x,y`` (empty x,y for missing points)."""
     shape = check_shape(shape, allow_nan=True)
@@ -168,48 +293,83 @@ def _numeric_row(cells) -> bool:
         return cells == [] or all(c.strip().lower() in ("", "nan", "null") for c in cells)
 
 
-_PARSERS = {".pts": parse_pts, ".ljson": parse_ljson, ".json": parse_ljson, ".csv": parse_csv}
-
-
-def read_landmarks(path: str | Path) -> np.ndarray:
-    """Read a landmark file by extension (.pts, .ljson/.json, .csv); NaN marks missing points."""
+def read_text(path: str | Path) -> str:
+    """A landmark or annotation file's text (UTF-8, BOM allowed), at most :data:`MAX_FILE_BYTES`; else ParseError."""
     path = Path(path)
-    parser = _PARSERS.get(path.suffix.lower())
-    if parser is None:
-        raise ParseError(f"{path}: unknown landmark format {path.suffix or '(none)'}; use .pts, .ljson or .csv")
     try:
         if path.stat().st_size > MAX_FILE_BYTES:
             raise ParseError(f"{path}: file too large for a landmark file")
-        text = path.read_text(encoding="utf-8-sig")
+        return path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise ParseError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ParseError(f"{path}: cannot read as text ({exc})") from None
-    return parser(text, str(path))
 
 
-def write_landmarks(path: str | Path, shape: np.ndarray, scheme: LandmarkScheme | None = None) -> None:
-    """Write a landmark file atomically, format by extension."""
+def read_landmarks(path: str | Path) -> np.ndarray:
+    """The points of a one-face landmark file, in the file's order; NaN marks missing points.
+
+    Any format :func:`engine.annotations.read_file` reads (.pts, LJSON v2/v3, labelme, .csv, and COCO or imglab
+    files holding exactly one face); :func:`load_shape` also places named points (labelme, COCO) by name.
+    """
+    return _one_record(path).points
+
+
+def _one_record(path: str | Path):
+    from engine.annotations import read_file
+
+    report = read_file(path)
+    if len(report.records) != 1:
+        raise ParseError(f"{path}: holds {len(report.records)} faces, not one (mien convert splits such files)")
+    return report.records[0]
+
+
+def write_landmarks(path: str | Path, shape: np.ndarray, scheme: LandmarkScheme | None = None, *,
+                    fmt: str | None = None, image: str | None = None, size: tuple[int, int] | None = None) -> None:
+    """Write a one-face landmark file atomically: format ``fmt`` (``pts``, ``ljson``, ``labelme``, ``csv``) or by
+    extension (.pts, .ljson/.json → LJSON v3, .csv). labelme files name the points by the scheme's names (or their
+    numbers) and may name the ``image`` and its ``size``."""
     path = Path(path)
     ext = path.suffix.lower()
-    if ext == ".pts":
+    fmt = fmt or {".pts": "pts", ".ljson": "ljson", ".json": "ljson", ".csv": "csv"}.get(ext)
+    if fmt == "pts":
         text = format_pts(shape)
-    elif ext in (".ljson", ".json"):
+    elif fmt == "ljson":
         text = format_ljson(shape, scheme)
-    elif ext == ".csv":
+    elif fmt == "csv":
         text = format_csv(shape, scheme)
+    elif fmt == "labelme":
+        n = len(check_shape(shape, allow_nan=True))
+        names = scheme.names if scheme is not None and scheme.n_points == n else [str(i) for i in range(n)]
+        text = format_labelme(shape, names, image, size)
     else:
-        raise ParseError(f"{path}: unknown landmark format {ext or '(none)'}; use .pts, .ljson or .csv")
+        raise ParseError(f"{path}: unknown landmark format {fmt or ext or '(none)'}; use .pts, .ljson or .csv")
     atomic_write_text(path, text)
 
 
 def load_shape(path: str | Path, scheme: LandmarkScheme, *, allow_missing: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Read landmarks and bring them into ``scheme`` (68 → face78 derives 68–77); returns (shape, derived mask)."""
-    pts = read_landmarks(path)
-    try:
-        shape, derived = scheme.coerce(pts)
-        if not allow_missing:  # a complete shape must also span an area (all-equal or collinear files are broken)
-            check_nondegenerate(check_shape(shape, scheme.n_points))
-    except (SchemeError, ShapeError) as exc:
-        raise type(exc)(f"{path}: {exc}") from None
-    return shape, derived
+    """Read a one-face landmark file into ``scheme`` (68 → face78 derives 68–77, named points by name); returns
+    (shape, derived mask).
+
+    The points must sit where the scheme's names say (:meth:`LandmarkScheme.check_layout`; a derived shape is also
+    checked in the scheme it comes from when that one is bundled): a file in another point order with the right
+    count is refused, naming the points, instead of being taken by its count.
+    """
+    from engine.annotations import to_scheme
+
+    return to_scheme(_one_record(path), scheme, allow_missing=allow_missing)
+
+
+def check_in_scheme(points: np.ndarray, scheme: LandmarkScheme) -> None:
+    """Check the layout of ``points`` in the bundled scheme they are written in, if not ``scheme`` itself (e.g. a
+    68-point file read into face22 is checked as iBUG-68 first: every point of it counts, not only those kept)."""
+    from engine.scheme import bundled_schemes, load_scheme
+
+    if len(points) == scheme.n_points:
+        return
+    for d in scheme.derivations.values():
+        if d.weights.shape[1] == len(points) and d.source in bundled_schemes():
+            source = load_scheme(d.source)
+            if source.n_points == len(points):
+                source.check_layout(points, f"(read as {d.source})")
+            return

@@ -45,7 +45,8 @@ def test_round_trip(tmp_path, rng):
         np.testing.assert_array_equal(b.visible[has], a.visible[has])
 
 
-@pytest.mark.parametrize("text", ["", "[]", '{"images": [], "annotations": [{"image_id": 3}]}', "{nope"])
+@pytest.mark.parametrize("text", ["", "[]", '{"images": [], "annotations": [{"image_id": 3, "keypoints": [1, 2, 2]}]}',
+                                  '{"images": [], "annotations": 5}', "{nope"])
 def test_malformed_files_raise_parse_error(tmp_path, text):
     (tmp_path / "bad.json").write_text(text)
     with pytest.raises(ParseError, match="COCO"):
@@ -54,8 +55,11 @@ def test_malformed_files_raise_parse_error(tmp_path, text):
 
 def test_ljson_connectivity_is_the_same_edges_zero_based():
     shape = np.array([[1.0, 2.0], [5.0, 2.0], [4.0, 4.0], [3.0, 8.0]])
-    doc = json.loads(format_ljson(shape, TRIANGLE))
-    assert doc["landmarks"]["connectivity"] == [[0, 1], [1, 2], [2, 0], [2, 3]]
+    doc = json.loads(format_ljson(shape, TRIANGLE))  # v3: one group, named after the scheme
+    assert doc["version"] == 3 and list(doc["groups"]) == ["tri"]
+    assert doc["groups"]["tri"]["landmarks"]["connectivity"] == [[0, 1], [1, 2], [2, 0], [2, 3]]
+    assert json.loads(format_ljson(shape, TRIANGLE, version=2))["landmarks"]["connectivity"] == [[0, 1], [1, 2], [2, 0],
+                                                                                                 [2, 3]]
 
 
 def test_items_that_do_not_fit_the_scheme_raise_shape_errors():

@@ -7,11 +7,12 @@ from engine.constants import EXPRESSIONS
 from engine.dataset import Dataset
 from engine.errors import DatasetError
 from engine.shapes_io import write_landmarks
+from tests.faces import face68
 
 
 def write_person(root, person, expressions, rng):
     for e in expressions:
-        write_landmarks(root / person / f"{e}.pts", rng.uniform(0, 100, (68, 2)))
+        write_landmarks(root / person / f"{e}.pts", face68(rng))
 
 
 def test_scan_lists_people_and_problems(tmp_path, rng):

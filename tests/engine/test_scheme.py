@@ -118,3 +118,57 @@ def test_complete_shape_derives_by_point_count_and_refuses_missing_points(rng):
     for bad in (p, full[:50], "x"):
         with pytest.raises(ShapeError):
             s.complete_shape(bad)
+
+
+def test_every_real_shape_fits_the_layout_of_its_schemes(ckplus, helen_test):
+    """CK+ (every expression) and HELEN (in the wild, turned heads) agree with iBUG-68, face78 and face22's layouts."""
+    from engine.shapes_io import read_landmarks
+
+    schemes = [load_scheme(n) for n in ("ibug68", "face78", "face22")]
+    files = sorted(ckplus.glob("*/*.pts")) + sorted(helen_test.glob("*.pts"))[:120]
+    assert len(files) > 500
+    for f in files:
+        p = read_landmarks(f)
+        for s in schemes:
+            shape = p if s.n_points == 68 else s.derive_from(p, "ibug68")[0]
+            assert s.layout_problems(shape) == [], (f, s.name)
+
+
+def test_files_in_another_point_order_are_refused_naming_points(tmp_path, rng):
+    """A 22-point file is not face22 by its count: shuffled, mirrored or in an AR-face-like order it is refused."""
+    from engine.shapes_io import load_shape, write_landmarks
+    from tests.faces import face68
+
+    s = load_scheme("face22")
+    face = s.derive_from(face68(rng), "ibug68")[0]
+    write_landmarks(tmp_path / "ok.pts", face)
+    load_shape(tmp_path / "ok.pts", s)
+    caught = 0
+    for k in range(50):
+        write_landmarks(tmp_path / "x.pts", face[rng.permutation(22)])
+        try:
+            load_shape(tmp_path / "x.pts", s)
+        except SchemeError as exc:
+            caught += 1
+            assert "x.pts" in str(exc) and "lies" in str(exc)
+    assert caught == 50
+    write_landmarks(tmp_path / "m.pts", face[list(s.mirror)])  # left and right labels swapped
+    with pytest.raises(SchemeError, match="points out of place for scheme 'face22'"):
+        load_shape(tmp_path / "m.pts", s)
+    p68 = face68(rng)
+    p68[[36, 45]] = p68[[45, 36]]  # a 68-point file with its outer eye corners swapped, read into face78
+    write_landmarks(tmp_path / "e.pts", p68)
+    with pytest.raises(SchemeError, match=r"read as ibug68.*'right_eye_outer_corner' \(36\)"):
+        load_shape(tmp_path / "e.pts", load_scheme("face78"))
+
+
+def test_layout_survives_json_and_bad_layouts_are_refused():
+    s = load_scheme("face22")
+    assert LandmarkScheme.from_dict(json.loads(json.dumps(s.to_dict()))).above == s.above and len(s.above) >= 10
+    base = {"format": "mien-scheme", "format_version": 1, "names": ["left_a", "right_a", "c"], "normalisation": [0, 1]}
+    with pytest.raises(SchemeError, match="unknown point 'd'"):
+        LandmarkScheme.from_dict({**base, "layout": {"above": [["c", "d"]]}})
+    with pytest.raises(SchemeError, match="same side"):
+        LandmarkScheme.from_dict({**base, "names": ["left_a", "left_b", "c"], "mirror": [1, 0, 2]})
+    ok = LandmarkScheme.from_dict({**base, "mirror": [1, 0, 2], "layout": {"above": [[0, "c"]]}})
+    assert ok.above == ((0, 2),) and ok.sides.tolist() == [1, -1, 0]

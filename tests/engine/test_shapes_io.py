@@ -3,6 +3,7 @@ import pytest
 
 from engine.errors import ParseError, SchemeError
 from engine.scheme import load_scheme
+from tests.faces import face68
 from engine.shapes_io import (format_ljson, load_shape, parse_csv, parse_ljson, parse_pts, read_landmarks,
                               write_landmarks)
 
@@ -54,7 +55,7 @@ def test_csv_with_header_and_missing():
 
 def test_load_shape_derives_face78_from_68(tmp_path, rng):
     s = load_scheme("face78")
-    p68 = rng.uniform(0, 100, (68, 2)).round(3)
+    p68 = face68(rng).round(3)
     path = tmp_path / "x.pts"
     write_landmarks(path, p68)
     shape, derived = load_shape(path, s)

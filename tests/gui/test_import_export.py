@@ -54,8 +54,8 @@ def test_flat_folder_import_with_images_and_ljson_export_keeps_missing_points(tm
     ws.export(tmp_path / "lj", "ljson")
     back = read_landmarks(tmp_path / "lj" / "carol" / "sad-extreme.ljson")
     np.testing.assert_allclose(back, partial, atol=1e-9)
-    data = json.loads((tmp_path / "lj" / "carol" / "sad-extreme.ljson").read_text())
-    assert data["landmarks"]["points"][3] == [None, None]
+    data = json.loads((tmp_path / "lj" / "carol" / "sad-extreme.ljson").read_text())  # LJSON v3, as menpo writes
+    assert data["groups"]["face78"]["landmarks"]["points"][3] == [None, None]
 
 
 def test_coco_export_matches_the_documents(tmp_path, dataset_dir, einstein_shape, face78):
