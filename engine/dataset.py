@@ -89,8 +89,9 @@ class Dataset:
         meta = _read_meta(root)
         if scheme is None:
             scheme = meta.get("scheme", DEFAULT_SCHEME)
-        if isinstance(scheme, str):
-            scheme = load_scheme(scheme)
+            if scheme.endswith(".json"):  # the dataset's own scheme file, inside the dataset
+                scheme = _inside(root.resolve(), scheme, root)
+        scheme = load_scheme(scheme)
         problems: list[str] = []
         found: dict[tuple[str, str], dict[str, Path]] = {}
         resolved_root = root.resolve()
@@ -138,16 +139,23 @@ class Dataset:
         for problem in self.problems:
             print(f"mien {command}: warning: {problem}", file=sys.stderr)
 
+    def present_expressions(self) -> list[str]:
+        """The expressions someone shows with landmarks, in canonical order (what a model trained here knows)."""
+        people = self.labelled_people
+        return [e for e in EXPRESSIONS if any(self.has_landmarks(p, e) for p in people)]
+
     def check_trainable(self, *, min_people: int = 2) -> None:
-        """Raise :class:`DatasetError` if the data cannot train an expression model."""
+        """Raise :class:`DatasetError` if the data cannot train an expression model: two people at least, neutral
+        shapes and at least one other expression (a model knows the expressions its data set has)."""
         people = self.labelled_people
         if len(people) < min_people:
             raise DatasetError(f"{self.root}: {len(people)} people with landmarks; at least {min_people} are needed")
-        for e in EXPRESSIONS:
-            if not any(self.has_landmarks(p, e) for p in people):
-                raise DatasetError(f"{self.root}: nobody shows expression {e!r}; every expression needs one person at least")
-        if not any(self.has_landmarks(p, NEUTRAL) for p in people):
-            raise DatasetError(f"{self.root}: no neutral shapes")
+        present = self.present_expressions()
+        if NEUTRAL not in present:
+            raise DatasetError(f"{self.root}: no neutral shapes (every expression is learnt as a change from neutral)")
+        if len(present) < 2:
+            raise DatasetError(f"{self.root}: only neutral shapes; an expression model needs at least one other "
+                               f"expression ({', '.join(EXPRESSIONS[1:4])} …)")
 
 
 def _read_meta(root: Path) -> dict:
@@ -165,7 +173,7 @@ def _read_meta(root: Path) -> dict:
     if "entries" in meta and not isinstance(meta["entries"], list):
         raise DatasetError(f"{path}: 'entries' must be a list")
     if "scheme" in meta and not isinstance(meta["scheme"], str):
-        raise DatasetError(f"{path}: 'scheme' must be a scheme name")
+        raise DatasetError(f"{path}: 'scheme' must be a bundled scheme's name or a scheme file (.json) in the dataset")
     return meta
 
 

@@ -32,16 +32,16 @@ from pathlib import Path
 import numpy as np
 
 import resources
-from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, N_EXPRESSIONS, NEUTRAL
 from engine.dataset import Dataset
-from engine.errors import DatasetError, MienError, ModelError, ShapeError
+from engine.errors import DatasetError, MienError, ModelError, SchemeError, ShapeError
 from engine.hosvd import mode_n_product, truncated_hosvd, truncated_projection
 from engine.model_io import load_model, meta_info, require, require_scheme, save_model
 from engine.pdm import PointDistributionModel
 from engine.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
-from engine.scheme import LandmarkScheme, load_scheme
-from engine.strength import lagrange_weights
+from engine.scheme import LandmarkScheme, bundled_schemes, load_scheme
+from engine.strength import strength_weights
 from engine.validation import check_expression, check_mode, check_nondegenerate, check_shape, check_targets
 
 KIND = "expression"
@@ -67,6 +67,28 @@ IMPUTATION_SUBSPACE_STEPS = 1
 DEFAULT_LAMBDA = 1.0  # λ and deviation scale when cross-validation is impossible (CK+ chooses 3 and 1)
 DEFAULT_DEVIATION_SCALE = 1.0
 EXPR_INDEX = {e: k for k, e in enumerate(EXPRESSIONS)}
+N0 = 0  # neutral's place in every model's expression list (canonical order, neutral first)
+
+
+def check_expressions(expressions: Sequence[str] | None) -> tuple[str, ...]:
+    """A model's expression list in canonical order: neutral plus at least one other, each known, none twice."""
+    if expressions is None:
+        return EXPRESSIONS
+    out = tuple(str(e) for e in expressions)
+    unknown = [e for e in out if e not in EXPR_INDEX]
+    if unknown:
+        raise DatasetError(f"unknown expression id(s) {', '.join(map(repr, unknown))}; expected some of: "
+                           f"{', '.join(EXPRESSIONS)}")
+    if len(set(out)) != len(out):
+        raise DatasetError(f"an expression is listed twice: {', '.join(out)}")
+    if NEUTRAL not in out or len(out) < 2:
+        raise DatasetError(f"an expression model needs neutral and at least one other expression, got {', '.join(out)}")
+    return tuple(sorted(out, key=EXPR_INDEX.__getitem__))
+
+
+def base_of(expression: str) -> str:
+    """The base expression of an expression id (``happy-extreme`` → ``happy``; ``neutral`` → ``neutral``)."""
+    return expression.split("-")[0]
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -153,16 +175,25 @@ class ImputationStart:
     """Filled shapes of every cell (a whole set's imputation), to start the imputation of a subset of its people."""
 
     reference: np.ndarray  # (n, 2) the frame of ``shapes``
-    shapes: np.ndarray  # (m, 13, 2n) flattened, model frame
+    shapes: np.ndarray  # (m, k, 2n) flattened, model frame
+    expressions: tuple[str, ...] = EXPRESSIONS  # the k columns
 
     def __getitem__(self, rows) -> "ImputationStart":
-        return ImputationStart(self.reference, self.shapes[rows])
+        return ImputationStart(self.reference, self.shapes[rows], self.expressions)
+
+    def select(self, expressions: Sequence[str]) -> "ImputationStart":
+        """The columns of ``expressions`` (each must be among this start's)."""
+        missing = [e for e in expressions if e not in self.expressions]
+        if missing:
+            raise DatasetError(f"imputation start lacks {', '.join(missing)}")
+        cols = [self.expressions.index(e) for e in expressions]
+        return ImputationStart(self.reference, self.shapes[:, cols], tuple(expressions))
 
 
 def _fit_arrays(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme, pdm_mean: np.ndarray,
-                opts: dict, start: ImputationStart | None = None) -> _Fit:
-    """Train the decomposition on a (m, 13, n, 2) shape tensor with an observed mask (``start``: where the
-    imputation of the missing cells begins, instead of person mean + expression mean)."""
+                opts: dict, start: ImputationStart | None = None, expressions: tuple[str, ...] = EXPRESSIONS) -> _Fit:
+    """Train the decomposition on a (m, k, n, 2) shape tensor of ``expressions`` with an observed mask (``start``:
+    where the imputation of the missing cells begins, instead of person mean + expression mean)."""
     idx = alignment_points(scheme)
     shapes = tensor[observed]
     aligned = align_batch(shapes, np.broadcast_to(pdm_mean, shapes.shape), idx).reshape(len(shapes), -1)
@@ -172,20 +203,20 @@ def _fit_arrays(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme
     l = int(np.searchsorted(np.cumsum(var) / var.sum(), opts["feature_variance"] - 1e-12) + 1)
     l = max(1, min(l, int((var > 1e-14 * var[0]).sum())))
     basis = vt[:l].T
-    m = len(tensor)
-    A = np.zeros((m, N_EXPRESSIONS, l))
+    m, k = observed.shape
+    A = np.zeros((m, k, l))
     A[observed] = (aligned - fmean) @ basis
     raw = A.copy()
     # Centre each expression slice on its mean, estimated from displacements paired with the same person's neutral
     # shape (lower variance than raw means over different people); the HOSVD then models person deviations.
     emean = _expression_means(A, observed)
     A = np.where(observed[..., None], A - emean[None], 0.0)
-    ranks = (min(opts["person_rank"], m), min(opts["expression_rank"], N_EXPRESSIONS),
+    ranks = (min(opts["person_rank"], m), min(opts["expression_rank"], k),
              None if opts["feature_rank"] is None else min(opts["feature_rank"], l))
     first = None
     if start is not None:  # the start's frame → this fit's frame, then its features
-        moved = apply_similarity(start.shapes.reshape(m, N_EXPRESSIONS, -1, 2),
-                                 *similarity_params(start.reference, pdm_mean, idx)).reshape(m, N_EXPRESSIONS, -1)
+        moved = apply_similarity(start.shapes.reshape(m, k, -1, 2),
+                                 *similarity_params(start.reference, pdm_mean, idx)).reshape(m, k, -1)
         first = (moved - fmean) @ basis - emean[None]
     filled, n_iter = impute_tensor(A, observed, ranks, n_iter=opts["n_iter"], tol=opts["tol"], start=first)
     core, factors = truncated_hosvd(filled, ranks)
@@ -197,7 +228,7 @@ def _fit_arrays(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme
     noise = max(float((A[observed] ** 2).mean()), 1e-300)
     offsets = fmean[None] + emean @ basis.T
     return _Fit(pdm_mean, fmean, basis, filled, core, tuple(factors), prior_mean, prior_cov, noise, n_iter, offsets,
-                Deviations.from_shapes(raw, observed, basis if opts["robust_means"] else None))
+                Deviations.from_shapes(raw, observed, basis if opts["robust_means"] else None, expressions))
 
 
 @dataclass(frozen=True)
@@ -216,20 +247,21 @@ class Deviations:
     beta: np.ndarray  # (13, 13): regression of deviation t on deviation s for the same base expression
 
     @classmethod
-    def from_shapes(cls, X: np.ndarray, observed: np.ndarray, basis: np.ndarray | None = None) -> "Deviations":
-        """Estimate from feature vectors ``X`` (m, 13, d) with an observed mask.
+    def from_shapes(cls, X: np.ndarray, observed: np.ndarray, basis: np.ndarray | None = None,
+                    expressions: Sequence[str] = EXPRESSIONS) -> "Deviations":
+        """Estimate from feature vectors ``X`` (m, k, d) of ``expressions`` (neutral first) with an observed mask.
 
         With ``basis`` (coordinates = basis @ features), each expression's displacement ``d_e`` is the per-point
         geometric median of the paired displacements (it minimises the mean point distance, the measure of NME)
         rather than their mean.
         """
-        n0 = EXPR_INDEX[NEUTRAL]
+        n0, k = N0, X.shape[1]
         has0 = observed[:, n0]
         neutral = X[has0, n0] if has0.sum() >= 2 else X[observed]
         nbar = neutral.mean(axis=0)
-        d = np.zeros((N_EXPRESSIONS, X.shape[2]))
-        dev_rows: list[np.ndarray] = [np.zeros((0, X.shape[2]))] * N_EXPRESSIONS
-        for e in range(N_EXPRESSIONS):
+        d = np.zeros((k, X.shape[2]))
+        dev_rows: list[np.ndarray] = [np.zeros((0, X.shape[2]))] * k
+        for e in range(k):
             both = has0 & observed[:, e]
             if e == n0:
                 continue
@@ -241,14 +273,14 @@ class Deviations:
                 d[e] = X[observed[:, e], e].mean(axis=0) - nbar
         identity = _factor(neutral - nbar)
         r = max([identity.shape[1]] + [len(v) for v in dev_rows])
-        dev = np.zeros((N_EXPRESSIONS, X.shape[2], r))
+        dev = np.zeros((k, X.shape[2], r))
         for e, rows in enumerate(dev_rows):
             f = _factor(rows)
             dev[e, :, :f.shape[1]] = f
-        beta = np.eye(N_EXPRESSIONS)  # a shape's own deviation is itself
-        for s in range(N_EXPRESSIONS):
-            for t in range(N_EXPRESSIONS):
-                if s == n0 or t == n0 or s == t or EXPRESSIONS[s].split("-")[0] != EXPRESSIONS[t].split("-")[0]:
+        beta = np.eye(k)  # a shape's own deviation is itself
+        for s in range(k):
+            for t in range(k):
+                if s == n0 or t == n0 or s == t or base_of(expressions[s]) != base_of(expressions[t]):
                     continue
                 both = has0 & observed[:, s] & observed[:, t]
                 if both.sum() >= 2:
@@ -268,8 +300,9 @@ class Deviations:
         chol = np.linalg.cholesky(sid)
         cinv = np.linalg.inv(chol)
         d = len(sid)
-        P, mu, Pinv = np.zeros((N_EXPRESSIONS, d, d)), np.zeros((N_EXPRESSIONS, d)), np.zeros((N_EXPRESSIONS, d, d))
-        for e in range(N_EXPRESSIONS):
+        k = len(self.means)
+        P, mu, Pinv = np.zeros((k, d, d)), np.zeros((k, d)), np.zeros((k, d, d))
+        for e in range(k):
             if not self.deviation_factors[e].any():
                 continue
             lam, q = np.linalg.eigh(cinv @ _shrunk(self.deviation_factors[e], deviation_shrinkage) @ cinv.T)
@@ -321,7 +354,7 @@ def _transfer_predictions(dev: Deviations, W: np.ndarray, x: np.ndarray, s: int)
 
 def _expression_means(A: np.ndarray, observed: np.ndarray) -> np.ndarray:
     """(13, l) mean of each expression: neutral mean + mean paired displacement from neutral (raw mean if unpaired)."""
-    n0 = EXPR_INDEX[NEUTRAL]
+    n0 = N0
     out = np.stack([A[observed[:, e], e].mean(axis=0) for e in range(A.shape[1])])
     has0 = observed[:, n0]
     if has0.any():
@@ -384,7 +417,8 @@ def _pair_errors(fit: _Fit, x: np.ndarray, observed: np.ndarray, lams: Sequence[
     return paper, transfer, len(src)
 
 
-def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, done=0, total=1, start=None) -> dict:
+def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, done=0, total=1, start=None,
+                    expressions=EXPRESSIONS) -> dict:
     """Choose λ (paper) and the deviation scale (transfer) by K-fold cross-validation over the training people."""
     lams = tuple(float(v) for v in opts["lambdas"])
     scales = tuple(float(v) for v in opts["deviation_scales"])
@@ -395,9 +429,10 @@ def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, don
     idx = alignment_points(scheme)
     for f in range(folds):
         train, test = assign != f, assign == f
-        if train.sum() < 2 or not all(observed[train][:, e].any() for e in range(N_EXPRESSIONS)):
+        if train.sum() < 2 or not observed[train].any(axis=0).all():
             continue
-        fit = _fit_arrays(tensor[train], observed[train], scheme, pdm_mean, opts, None if start is None else start[train])
+        fit = _fit_arrays(tensor[train], observed[train], scheme, pdm_mean, opts, None if start is None else start[train],
+                          expressions)
         held = tensor[test]
         x = np.zeros(held.shape[:2] + (held.shape[2] * 2,))
         obs_t = observed[test]
@@ -415,19 +450,30 @@ def _cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, don
             "paper": lams[int(paper.argmin())], "deviation_scale": scales[int(transfer.argmin())]}
 
 
-def _check_tensor(tensor, observed, scheme) -> tuple[LandmarkScheme, np.ndarray, np.ndarray]:
-    """The scheme, shapes and mask of training data, checked (or :class:`DatasetError`)."""
-    scheme = load_scheme(scheme) if isinstance(scheme, str) else scheme
+def _check_tensor(tensor, observed, scheme, expressions=None):
+    """The scheme, shapes, mask and expression list of training data, checked (or :class:`DatasetError`); the
+    expressions come back in canonical order, the tensor's columns with them."""
+    scheme = load_scheme(scheme)
     tensor = np.asarray(tensor, dtype=float)
     observed = np.asarray(observed, dtype=bool)
-    if tensor.ndim != 4 or tensor.shape[1:] != (N_EXPRESSIONS, scheme.n_points, 2) or \
-            observed.shape != tensor.shape[:2]:
-        raise DatasetError(f"expected shapes (people, {N_EXPRESSIONS}, {scheme.n_points}, 2) with a matching mask")
+    given = EXPRESSIONS if expressions is None else tuple(str(e) for e in expressions)
+    k = len(given)
+    if tensor.ndim != 4 or tensor.shape[1:] != (k, scheme.n_points, 2) or observed.shape != tensor.shape[:2]:
+        raise DatasetError(f"expected shapes (people, {k}, {scheme.n_points}, 2) with a matching mask "
+                           f"({k} expressions), got {tensor.shape}")
+    ordered = check_expressions(given)
+    if ordered != given:
+        order = [given.index(e) for e in ordered]
+        tensor, observed = tensor[:, order], observed[:, order]
     if not np.isfinite(tensor[observed]).all():
         raise DatasetError("observed training shapes contain NaN or inf")
-    if len(tensor) < 2 or not observed.any(axis=0).all():
-        raise DatasetError("training needs two people at least and every expression shown by someone")
-    return scheme, tensor, observed
+    if len(tensor) < 2:
+        raise DatasetError(f"training needs two people at least, got {len(tensor)}")
+    nobody = [e for e, seen in zip(ordered, observed.any(axis=0)) if not seen]
+    if nobody:
+        raise DatasetError(f"nobody shows {', '.join(nobody)}: train on the expressions the data have "
+                           f"(leave those out of the expression list)")
+    return scheme, tensor, observed, ordered
 
 
 def resolve_options(options: Mapping) -> dict:
@@ -454,19 +500,24 @@ def resolve_options(options: Mapping) -> dict:
 
 @dataclass(frozen=True, eq=False)
 class ExpressionModel:
-    """A trained person × expression decomposition of landmark shapes, with its PDM for clamping."""
+    """A trained person × expression decomposition of landmark shapes, with its PDM for clamping.
 
-    scheme: str
+    The model knows the expressions its data set had (``expressions``: neutral and at least one other, canonical
+    order); every per-expression array has one row per known expression. It carries its whole landmark scheme, so it
+    loads and synthesises where that scheme is not bundled.
+    """
+
+    scheme: LandmarkScheme
     people: tuple[str, ...]
-    imputed: np.ndarray  # (n_people, 13) bool: cells filled by imputation
+    imputed: np.ndarray  # (n_people, k) bool: cells filled by imputation
     pdm: PointDistributionModel
     reference: np.ndarray  # (n_points, 2) model frame (= PDM mean)
     feature_mean: np.ndarray  # (2 n_points,)
     basis: np.ndarray  # (2 n_points, n_features) orthonormal PCA basis of the feature vectors
-    offsets: np.ndarray  # (13, 2 n_points) each expression's shape at the mean person (model frame, flattened)
+    offsets: np.ndarray  # (k, 2 n_points) each expression's shape at the mean person (model frame, flattened)
     core: np.ndarray  # (r_person, r_expr, r_feat)
     person_factor: np.ndarray  # (n_people, r_person)
-    expression_factor: np.ndarray  # (13, r_expr)
+    expression_factor: np.ndarray  # (k, r_expr)
     feature_factor: np.ndarray  # (n_features, r_feat)
     prior_mean: np.ndarray  # (r_person,)
     prior_cov: np.ndarray  # (r_person, r_person)
@@ -475,6 +526,7 @@ class ExpressionModel:
     regularisation: Mapping[str, float]  # "paper": λ; "deviation_scale", "identity_shrinkage", "deviation_shrinkage"
     align_indices: np.ndarray  # points that fix the model frame (stable points), or all points if empty
     info: Mapping  # training record: options, cross-validation errors, imputation iterations
+    expressions: tuple[str, ...] = EXPRESSIONS  # the k expressions the model knows, neutral first
 
     # -- construction -------------------------------------------------------------------------------------------
 
@@ -485,16 +537,20 @@ class ExpressionModel:
         resolve_options(options)
         dataset.check_trainable()
         tensor, observed, people = dataset.shape_tensor()
-        return cls.from_tensor(tensor, observed, dataset.scheme, people, progress=progress, **options)
+        present = observed.any(axis=0)  # the model knows the expressions the data set has
+        return cls.from_tensor(tensor[:, present], observed[:, present], dataset.scheme, people, progress=progress,
+                               expressions=[e for e, p in zip(EXPRESSIONS, present) if p], **options)
 
     @classmethod
     def from_tensor(cls, tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme | str,
                     people: Sequence[str] | None = None, *, progress: ProgressCallback | None = None,
-                    start: ImputationStart | None = None, **options) -> "ExpressionModel":
-        """Train on shapes ``(n_people, 13, n_points, 2)`` (NaN where ``observed`` is False); ``start``
-        (:meth:`imputation_start` of a superset, rows of these people) warm-starts the imputation."""
+                    start: ImputationStart | None = None, expressions: Sequence[str] | None = None,
+                    **options) -> "ExpressionModel":
+        """Train on shapes ``(n_people, k, n_points, 2)`` of ``expressions`` (default all 13; neutral and at least
+        one other, each shown by someone), NaN where ``observed`` is False; ``start`` (:meth:`imputation_start` of a
+        superset, rows of these people) warm-starts the imputation."""
         opts = resolve_options(options)
-        scheme, tensor, observed = _check_tensor(tensor, observed, scheme)
+        scheme, tensor, observed, expressions = _check_tensor(tensor, observed, scheme, expressions)
         people = tuple(people) if people is not None else tuple(f"p{i:03d}" for i in range(len(tensor)))
         if len(people) != len(tensor):
             raise DatasetError(f"{len(people)} person names for {len(tensor)} people")
@@ -507,9 +563,11 @@ class ExpressionModel:
         pdm = PointDistributionModel.from_shapes(tensor[observed], scheme=scheme.name)
         if progress is not None:
             progress(1, total, "imputation and HOSVD")
-        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts, start)
+        if start is not None:
+            start = start.select(expressions)
+        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts, start, expressions)
         if cv:
-            record = _cross_validate(tensor, observed, scheme, pdm.mean, opts, progress, 1, total, start)
+            record = _cross_validate(tensor, observed, scheme, pdm.mean, opts, progress, 1, total, start, expressions)
             reg = {"paper": record["paper"], "deviation_scale": record["deviation_scale"]}
         else:
             record = {}
@@ -519,16 +577,17 @@ class ExpressionModel:
         info = {"options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in opts.items()},
                 "imputation_iterations": fit.n_iter, "cross_validation": record}
         idx = alignment_points(scheme)
-        model = cls(scheme.name, people, ~observed, pdm, fit.reference, fit.feature_mean, fit.basis, fit.offsets,
+        model = cls(scheme, people, ~observed, pdm, fit.reference, fit.feature_mean, fit.basis, fit.offsets,
                     fit.core, fit.factors[0], fit.factors[1], fit.factors[2], fit.prior_mean, fit.prior_cov,
-                    float(fit.noise), fit.deviations, reg, np.asarray([] if idx is None else idx, dtype=int), info)
+                    float(fit.noise), fit.deviations, reg, np.asarray([] if idx is None else idx, dtype=int), info,
+                    expressions)
         if progress is not None:
             progress(total, total, "done")
         return model
 
     @staticmethod
-    def imputation_start(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme | str,
-                         **options) -> ImputationStart:
+    def imputation_start(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme | str, *,
+                         expressions: Sequence[str] | None = None, **options) -> ImputationStart:
         """Every cell of ``tensor`` filled by one imputation over all its people, to warm-start trainings on subsets
         of them (cross-validation: each fold's imputation then starts near where it ends).
 
@@ -542,10 +601,10 @@ class ExpressionModel:
         ImputationStart; index it by people (``start[rows]``) and pass it to :meth:`from_tensor` as ``start``.
         """
         opts = resolve_options(options)
-        scheme, tensor, observed = _check_tensor(tensor, observed, scheme)
+        scheme, tensor, observed, expressions = _check_tensor(tensor, observed, scheme, expressions)
         pdm = PointDistributionModel.from_shapes(tensor[observed], scheme=scheme.name)
-        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts)
-        return ImputationStart(pdm.mean, fit.offsets[None] + fit.filled @ fit.basis.T)
+        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts, None, expressions)
+        return ImputationStart(pdm.mean, fit.offsets[None] + fit.filled @ fit.basis.T, expressions)
 
     # -- precomputation (cached per model: target_shape is called on every slider move) ------------------------------
 
@@ -556,7 +615,7 @@ class ExpressionModel:
 
     @cached_property
     def _fit(self) -> _Fit:
-        return _Fit(self.reference, self.feature_mean, self.basis, np.zeros((0, N_EXPRESSIONS, 0)), self.core,
+        return _Fit(self.reference, self.feature_mean, self.basis, np.zeros((0, len(self.expressions), 0)), self.core,
                     (self.person_factor, self.expression_factor, self.feature_factor), self.prior_mean,
                     self.prior_cov, self.noise, 0, self.offsets, self.deviations)
 
@@ -577,9 +636,30 @@ class ExpressionModel:
     def _idx(self):
         return self.align_indices if len(self.align_indices) else None
 
-    @cached_property
+    @property
     def _scheme(self) -> LandmarkScheme:
-        return load_scheme(self.scheme)
+        return self.scheme
+
+    @cached_property
+    def _index(self) -> dict[str, int]:
+        return {e: k for k, e in enumerate(self.expressions)}
+
+    @property
+    def bases(self) -> tuple[str, ...]:
+        """The base expressions the model knows (at least one of their intensities), in canonical order."""
+        return tuple(b for b in BASE_EXPRESSIONS if self.intensities(b))
+
+    def intensities(self, base: str) -> tuple[str, ...]:
+        """Which of ``moderate`` and ``extreme`` the model knows for ``base`` (empty: not this base at all)."""
+        return tuple(i for i in INTENSITIES if f"{base}-{i}" in self._index)
+
+    def check_expression(self, expression: str, what: str = "expression") -> str:
+        """``expression`` if the model knows it, else :class:`MienError` listing the ones it knows."""
+        check_expression(expression)
+        if expression not in self._index:
+            raise MienError(f"the model knows no {what} {expression!r}; it was trained on: "
+                            f"{', '.join(self.expressions)}")
+        return expression
 
     # -- inference -------------------------------------------------------------------------------------------------
 
@@ -589,33 +669,34 @@ class ExpressionModel:
         return apply_similarity(shape, *params).reshape(-1), params
 
     def _check_input(self, shape, expression: str) -> np.ndarray:
-        check_expression(expression)
-        return check_nondegenerate(self._scheme.complete_shape(shape, f"{self.scheme} shape"))
+        self.check_expression(expression, "source expression")
+        return check_nondegenerate(self.scheme.complete_shape(shape, f"{self.scheme.name} shape"))
 
     def person_vector(self, shape: np.ndarray, expression: str) -> np.ndarray:
         """MAP person vector (HOSVD person mode, Gaussian prior) of an image-frame ``shape`` showing ``expression``."""
         shape = self._check_input(shape, expression)
         x, _ = self._normalise(shape)
         K, k = self._paper_estimator
-        e = EXPR_INDEX[expression]
+        e = self._index[expression]
         return K[e] @ x + k[e]
 
     def cell_shapes(self) -> np.ndarray:
-        """(n_people, 13, n_points, 2) the model's shape for every training cell (model frame); imputed ones included."""
+        """(n_people, k, n_points, 2) the model's shape for every training cell (model frame); imputed ones included."""
         return self.person_shapes(self.person_factor)
 
     def person_shapes(self, u: np.ndarray) -> np.ndarray:
-        """Every expression of HOSVD person vectors ``u`` (..., r_person): shapes (..., 13, n_points, 2), model frame."""
+        """Every known expression of HOSVD person vectors ``u`` (..., r_person): shapes (..., k, n_points, 2), model
+        frame."""
         u = np.asarray(u, dtype=float)
         out = np.einsum("edp,...p->...ed", self._maps, u) + self.offsets
-        return out.reshape(u.shape[:-1] + (N_EXPRESSIONS, -1, 2))
+        return out.reshape(u.shape[:-1] + (len(self.expressions), -1, 2))
 
     def to_model_frame(self, shape: np.ndarray) -> np.ndarray:
         """An image-frame shape moved into the model frame (similarity on the stable points)."""
         return self._normalise(check_shape(shape, self.n_points))[0].reshape(-1, 2)
 
     def _model_frame_all(self, x: np.ndarray, e: int, mode: str) -> np.ndarray:
-        """(13, 2n) every expression of the person in model-frame shape ``x`` (showing ``e``)."""
+        """(k, 2n) every known expression of the person in model-frame shape ``x`` (showing ``e``)."""
         if mode == "paper":
             K, k = self._paper_estimator
             return self._maps @ (K[e] @ x + k[e]) + self.offsets
@@ -623,11 +704,12 @@ class ExpressionModel:
         return x + (_transfer_predictions(self.deviations, self._gains, f, e) - f) @ self.basis.T
 
     def rebuild(self, shape: np.ndarray, expression: str, mode: str = "paper") -> np.ndarray:
-        """All 13 shapes ``(13, n_points, 2)`` of the person in ``shape`` (showing ``expression``), in its frame."""
+        """The shapes ``(k, n_points, 2)`` of every expression the model knows (:attr:`expressions`) for the person in
+        ``shape`` (showing ``expression``), in its frame."""
         shape = self._check_input(shape, expression)
         mode = check_mode(mode)
         x, (z, ca, cb) = self._normalise(shape)
-        out = self._model_frame_all(x, EXPR_INDEX[expression], mode).reshape(N_EXPRESSIONS, -1, 2)
+        out = self._model_frame_all(x, self._index[expression], mode).reshape(len(self.expressions), -1, 2)
         return apply_similarity(out, 1.0 / z, cb, ca)
 
     def target_shape(self, shape: np.ndarray, source: str, targets: Mapping[str, float], *, mode: str = "transfer",
@@ -640,7 +722,7 @@ class ExpressionModel:
         shape = self._check_input(shape, source)
         mode = check_mode(mode)
         weights = self._blend_weights([targets])
-        return self._targets(shape[None], np.array([EXPR_INDEX[source]]), weights, mode, clamp)[0]
+        return self._targets(shape[None], np.array([self._index[source]]), weights, mode, clamp)[0]
 
     def target_shapes(self, shapes: np.ndarray, sources: Sequence[str], targets: Sequence[Mapping[str, float]], *,
                       mode: str = "transfer", clamp: bool = True) -> np.ndarray:
@@ -666,29 +748,35 @@ class ExpressionModel:
             raise MienError(f"{len(arr)} shapes need as many sources and targets ({len(sources)}, {len(targets)})")
         if not np.isfinite(arr).all():
             raise ShapeError("shapes contain NaN or inf")
-        e = np.array([EXPR_INDEX[check_expression(src)] for src in sources], dtype=int)
+        e = np.array([self._index[self.check_expression(src, "source expression")] for src in sources], dtype=int)
         return self._targets(arr, e, self._blend_weights(targets), check_mode(mode), clamp)
 
-    @staticmethod
-    def _blend_weights(blends: Sequence[Mapping[str, float]]) -> np.ndarray:
-        """(B, 13) Lagrange weights of each blend on the moderate and extreme cells of its base expressions."""
-        w = np.zeros((len(blends), N_EXPRESSIONS))
+    def _blend_weights(self, blends: Sequence[Mapping[str, float]]) -> np.ndarray:
+        """(B, k) weights of each blend on the moderate and extreme cells of its base expressions: the Lagrange
+        weights through neutral, moderate and extreme (:func:`engine.strength.strength_weights`, linear through
+        neutral and the one intensity the model knows of a base)."""
+        w = np.zeros((len(blends), len(self.expressions)))
         rows: dict = {}  # a batch repeats few distinct blends: validate and weigh each once
         for k, targets in enumerate(blends):
             key = tuple(targets.items()) if isinstance(targets, Mapping) else id(targets)
             if key not in rows:
-                row = np.zeros(N_EXPRESSIONS)
+                row = np.zeros(len(self.expressions))
                 for base, s in check_targets(targets).items():  # an empty blend is the person's neutral face
-                    _, wm, wf = lagrange_weights(s)
-                    row[EXPR_INDEX[f"{base}-moderate"]] += wm
-                    row[EXPR_INDEX[f"{base}-extreme"]] += wf
+                    known = self.intensities(base)
+                    if not known:
+                        raise MienError(f"the model knows no {base!r} expression; it knows: "
+                                        f"{', '.join(self.bases)} (and neutral)")
+                    wm, wf = strength_weights(s, "moderate" in known, "extreme" in known)
+                    for intensity, weight in (("moderate", wm), ("extreme", wf)):
+                        if intensity in known:
+                            row[self._index[f"{base}-{intensity}"]] += weight
                 rows[key] = row
             w[k] = rows[key]
         return w
 
     def _targets(self, shapes: np.ndarray, e: np.ndarray, w: np.ndarray, mode: str, clamp: bool) -> np.ndarray:
         """The computation behind :meth:`target_shape`: shapes (B, n, 2) showing cells ``e`` (B,) moved by the
-        blend weights ``w`` (B, 13) on the expression cells."""
+        blend weights ``w`` (B, k) on the expression cells."""
         params = similarity_params(shapes, self.reference, self._idx)
         x = apply_similarity(shapes, *params).reshape(len(shapes), -1)  # (B, 2n) model frame
         if mode == "transfer":
@@ -702,7 +790,7 @@ class ExpressionModel:
             K, k = self._paper_estimator
             u = np.einsum("bpd,bd->bp", K[e], x) + k[e]
             G = self._maps
-            n0 = EXPR_INDEX[NEUTRAL]
+            n0 = N0
             y = (1.0 - w.sum(axis=1))[:, None] * (u @ G[n0].T + self.offsets[n0])
             for t in np.flatnonzero(w.any(axis=0)):
                 y += w[:, t, None] * (u @ G[t].T + self.offsets[t])
@@ -729,9 +817,9 @@ class ExpressionModel:
 
     def save(self, path: str | Path) -> None:
         """Save as a versioned ``.npz`` model (kind ``expression``)."""
-        meta = {"scheme": self.scheme, "people": list(self.people), "n_points": self.n_points,
-                "noise": self.noise, "regularisation": dict(self.regularisation), "info": dict(self.info),
-                "expressions": list(EXPRESSIONS)}
+        meta = {"scheme": self.scheme.name, "scheme_definition": self.scheme.to_dict(), "people": list(self.people),
+                "n_points": self.n_points, "noise": self.noise, "regularisation": dict(self.regularisation),
+                "info": dict(self.info), "expressions": list(self.expressions)}
         d = self.deviations
         arrays = {"imputed": self.imputed, "reference": self.reference, "feature_mean": self.feature_mean,
                   "offsets": self.offsets, "basis": self.basis, "core": self.core,
@@ -752,11 +840,15 @@ class ExpressionModel:
             noise = float(meta["noise"])
             reg = {k: float(meta["regularisation"][k])
                    for k in ("paper", "deviation_scale", "identity_shrinkage", "deviation_shrinkage")}
-            if tuple(meta["expressions"]) != EXPRESSIONS:
-                raise ModelError(f"{path}: model's expression list differs from this Mien's")
+            try:
+                expressions = check_expressions([str(e) for e in meta["expressions"]])
+            except DatasetError as exc:
+                raise ModelError(f"{path}: bad expression list ({exc})") from None
+            if list(expressions) != [str(e) for e in meta["expressions"]]:
+                raise ModelError(f"{path}: expression list out of order (tampered or corrupt)")
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"{path}: malformed expression-model metadata ({exc!r})") from None
-        m, d2, ne = len(people), 2 * n, N_EXPRESSIONS
+        m, d2, ne = len(people), 2 * n, len(expressions)
         ref = require(arrays, path, "reference", (n, 2))
         fmean = require(arrays, path, "feature_mean", (d2,))
         basis = require(arrays, path, "basis", (d2, None))
@@ -776,7 +868,7 @@ class ExpressionModel:
                          ident, require(arrays, path, "dev_deviation_factors", (ne, nf, ident.shape[1])),
                          require(arrays, path, "dev_beta", (ne, ne)))
         pdm = PointDistributionModel.from_arrays(arrays, meta, path, prefix="pdm_")
-        require_scheme(meta, path, n)
+        scheme = _model_scheme(meta, path, n)
         if pdm.n_points != n or imputed.dtype != bool or idx.dtype.kind not in "iu" or \
                 (idx.size and (idx.min() < 0 or idx.max() >= n)):
             raise ModelError(f"{path}: inconsistent expression-model arrays (tampered or corrupt)")
@@ -790,8 +882,26 @@ class ExpressionModel:
             np.linalg.cholesky(cov)
         except np.linalg.LinAlgError:
             raise ModelError(f"{path}: prior covariance is not positive definite (tampered or corrupt)") from None
-        return cls(str(meta["scheme"]), people, imputed, pdm, ref, fmean, basis, offsets, core, up, ue, uf, mu, cov,
-                   noise, dev, reg, idx.astype(int), meta_info(meta, path))
+        return cls(scheme, people, imputed, pdm, ref, fmean, basis, offsets, core, up, ue, uf, mu, cov,
+                   noise, dev, reg, idx.astype(int), meta_info(meta, path), expressions)
+
+
+def _model_scheme(meta: dict, path, n_points: int) -> LandmarkScheme:
+    """The scheme a model file carries (``scheme_definition``); a file from before models carried it names a
+    bundled one, or is refused saying to retrain it."""
+    if "scheme_definition" in meta:
+        try:
+            scheme = LandmarkScheme.from_dict(meta["scheme_definition"])
+        except SchemeError as exc:
+            raise ModelError(f"{path}: the model's scheme is unusable ({exc})") from None
+        if scheme.n_points != n_points or scheme.name != str(meta.get("scheme")):
+            raise ModelError(f"{path}: the model's scheme {scheme.name!r} ({scheme.n_points} points) does not match "
+                             f"the model ({meta.get('scheme')!r}, {n_points} points)")
+        return scheme
+    if str(meta.get("scheme")) not in bundled_schemes():
+        raise ModelError(f"{path}: an older expression model that names scheme {meta.get('scheme')!r} without "
+                         f"carrying it, and this Mien has no such scheme; retrain it with `mien train-expressions`")
+    return require_scheme(meta, path, n_points)
 
 
 def default_model_path() -> Path:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
+from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
 from engine.dataset import Dataset
 from engine.errors import DatasetError, MienError
 from engine.expression import ExpressionModel, alignment_points
@@ -67,7 +67,7 @@ def _load(dataset: Dataset) -> _Data:
 def target_of(expression: str) -> dict[str, float]:
     """The ``targets`` mapping for :meth:`ExpressionModel.target_shape` that means expression id ``expression``."""
     if expression == NEUTRAL:
-        return {BASE_EXPRESSIONS[0]: 0.0}
+        return {}  # the empty blend: the person's neutral face
     base, intensity = expression.split("-")
     return {base: 0.5 if intensity == "moderate" else 1.0}
 
@@ -181,8 +181,10 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
 
     Returns
     -------
-    dict as :func:`summarise`, plus ``"folds"``: the number of folds (1 with a test set), and ``"unmeasured"``:
-    the held-out people of folds whose training people miss an expression entirely (no model to measure).
+    dict as :func:`summarise`, plus ``"folds"``: the number of folds (1 with a test set); ``"unmeasured"``: the
+    held-out people of folds whose training people show no neutral or no other expression (no model to measure);
+    ``"unmeasured_pairs"``: held-out pairs with an expression the fold's model does not know (nobody else showed
+    it); ``"expressions"``: the expressions of the data set.
     """
     idx = alignment_points(scheme)
     m = len(tensor)
@@ -197,20 +199,28 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
         plan = [(assign != f, tensor[assign == f], observed[assign == f]) for f in range(int(assign.max()) + 1)]
     # Each fold's imputation starts from the whole training set's filled cells (they converge from there in fewer
     # steps; the held-out people's own cells are not part of the start, their rows being left out).
-    start = None if len(plan) == 1 else ExpressionModel.imputation_start(tensor, observed, scheme, **options)
+    present = observed.any(axis=0)
+    start = None if len(plan) == 1 else ExpressionModel.imputation_start(
+        tensor[:, present], observed[:, present], scheme, expressions=_ids(present), **options)
     errors = {k: [] for k in METHODS}  # arrays (src, tgt, nme)
     unmeasured: list[str] = []
+    unmeasured_pairs = 0
     for f, (keep, h_tensor, h_obs) in enumerate(plan):
         t_obs = observed[keep]
-        if not t_obs.any(axis=0).all():  # this training subset misses an expression entirely
+        known = t_obs.any(axis=0)  # the fold's model knows the expressions its training people show
+        if not known[0] or known.sum() < 2:
             unmeasured += [people[k] for k in np.flatnonzero(~keep)] if test is None else ["(test set)"]
             continue
-        model = ExpressionModel.from_tensor(tensor[keep], t_obs, scheme, [people[k] for k in np.flatnonzero(keep)],
+        model = ExpressionModel.from_tensor(tensor[keep][:, known], t_obs[:, known], scheme,
+                                            [people[k] for k in np.flatnonzero(keep)], expressions=_ids(known),
                                             start=None if start is None else start[keep], **options)
         shapes = tensor[keep][t_obs]
         x = np.zeros(t_obs.shape + (scheme.n_points * 2,))
         x[t_obs] = align_batch(shapes, np.broadcast_to(model.reference, shapes.shape), idx).reshape(len(shapes), -1)
+        unmeasured_pairs += len(_pairs(h_obs)[0])
+        h_obs = h_obs & known  # pairs with an expression the model does not know cannot be predicted
         person, src, tgt = _pairs(h_obs)
+        unmeasured_pairs -= len(person)
         preds = _predict(model, _mean_deltas(x, t_obs), h_tensor, person, src, tgt, idx)
         truth = h_tensor[person, tgt]
         for k in METHODS:
@@ -221,7 +231,14 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
     out = summarise({k: np.concatenate(v) if v else np.zeros((0, 3)) for k, v in errors.items()})
     out["folds"] = len(plan) if test is None else 1
     out["unmeasured"] = unmeasured
+    out["unmeasured_pairs"] = int(unmeasured_pairs)
+    out["expressions"] = list(_ids(present))
     return out
+
+
+def _ids(mask: np.ndarray) -> list[str]:
+    """The expression ids of a (13,) mask."""
+    return [e for e, m in zip(EXPRESSIONS, mask) if m]
 
 
 def summarise(errors: dict[str, np.ndarray]) -> dict:

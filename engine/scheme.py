@@ -59,6 +59,12 @@ class LandmarkScheme:
         """Number of landmarks in the scheme."""
         return len(self.names)
 
+    def __str__(self) -> str:
+        return self.name
+
+    def __repr__(self) -> str:
+        return f"LandmarkScheme({self.name!r}, {self.n_points} points)"
+
     def index(self, name: str) -> int:
         """Index of the landmark called ``name``."""
         try:
@@ -208,11 +214,49 @@ class LandmarkScheme:
 
     def complete_shape(self, shape: np.ndarray, what: str = "shape") -> np.ndarray:
         """``shape`` as a complete ``(n_points, 2)`` array of this scheme, derived from another scheme's point count
-        if need be (iBUG-68 → face78); :class:`ShapeError` if it is malformed or has missing points."""
+        if need be (iBUG-68 → face78), or mapped from the bundled scheme of that count through a scheme both share
+        (:meth:`shape_from`: a face78 ASM fit → face22); :class:`ShapeError` if it is malformed or has missing
+        points. For arrays the program made (fits, results); files are read by name and layout
+        (:func:`engine.shapes_io.load_shape`)."""
         arr = check_shape(shape, allow_nan=True, what=what)
-        if len(arr) != self.n_points and self.can_derive_from(len(arr)):
-            arr = self.coerce(arr)[0]
+        if len(arr) != self.n_points:
+            if self.can_derive_from(len(arr)):
+                arr = self.coerce(arr)[0]
+            else:
+                other = [n for n in bundled_schemes() if n != self.name and _load_bundled(n).n_points == len(arr)]
+                if len(other) == 1:
+                    try:
+                        arr = self.shape_from(arr, _load_bundled(other[0]))[0]
+                    except SchemeError:
+                        pass
         return check_shape(arr, self.n_points, what=what)
+
+    def shape_from(self, shape: np.ndarray, other: "LandmarkScheme") -> tuple[np.ndarray, np.ndarray]:
+        """A shape of scheme ``other`` in this scheme: as it is (the same scheme), derived (this scheme derives
+        from ``other``), or through a scheme both share (``other`` projected onto a scheme it derives from, e.g.
+        face78 → iBUG-68, then derived: how a face78 ASM fit feeds a 22-point model). Returns (shape, derived).
+
+        Raises
+        ------
+        SchemeError
+            Naming both schemes, when no such path exists.
+        """
+        if other.name == self.name and other.n_points == self.n_points:
+            return check_shape(shape, self.n_points, allow_nan=True), np.zeros(self.n_points, bool)
+        if other.name in self.derivations:
+            return self.derive_from(shape, other.name)
+        for via in other.derivations:
+            if via in self.derivations or via == self.name:
+                mid = other.project_to(shape, via)
+                out = (check_shape(mid, self.n_points, allow_nan=True), np.zeros(self.n_points, bool)) \
+                    if via == self.name else self.derive_from(mid, via)
+                if np.isnan(out[0]).any() and not np.isnan(np.asarray(shape, float)).any():
+                    raise SchemeError(f"{other.name!r} shapes lack points scheme {self.name!r} needs "
+                                      f"(through {via!r})")
+                return out
+        raise SchemeError(f"cannot map {other.name!r} shapes into scheme {self.name!r}: it derives from "
+                          f"{' or '.join(map(repr, self.derivations)) or 'no other scheme'}, not from {other.name!r} "
+                          f"or a scheme {other.name!r} derives from")
 
     def project_to(self, shape: np.ndarray, source: str) -> np.ndarray:
         """Export a shape of this scheme to ``source``'s points (e.g. face78 → ibug68 drops 68–77)."""
@@ -382,8 +426,11 @@ def _load_bundled(name: str) -> LandmarkScheme:
     return load_scheme_file(scheme_path(name))
 
 
-def load_scheme(name_or_path: str | Path) -> LandmarkScheme:
-    """Load a bundled scheme by name (``face78``, ``ibug68``, ``face22``) or a scheme JSON file by path."""
+def load_scheme(name_or_path: "str | Path | LandmarkScheme") -> LandmarkScheme:
+    """Load a bundled scheme by name (``face78``, ``ibug68``, ``face22``) or a scheme JSON file by path (a scheme
+    itself is returned as it is, so callers may pass what a model carries)."""
+    if isinstance(name_or_path, LandmarkScheme):
+        return name_or_path
     p = Path(name_or_path)
     if p.suffix == ".json" or p.exists():
         return load_scheme_file(p)

@@ -1,7 +1,8 @@
 """Expression strength by quadratic Lagrange interpolation through neutral (s=0), moderate (½) and extreme (1).
 
 ``s_d = 2(s−½)(s−1)·s0 − 4s(s−1)·sm + 2s(s−½)·sf`` (the paper's printed eq. 15 is garbled). For ``s > 1`` the
-parabola extrapolates (exaggeration, up to ``MAX_STRENGTH``); callers clamp the result to the PDM.
+parabola extrapolates (exaggeration, up to ``MAX_STRENGTH``); callers clamp the result to the PDM. A model that knows
+only one intensity of an expression interpolates linearly through neutral and that one (:func:`strength_weights`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,33 @@ def lagrange_weights(s: float) -> tuple[float, float, float]:
     """Weights ``(w_neutral, w_moderate, w_extreme)`` of the three nodes at strength ``s`` (they sum to 1)."""
     s = check_strength(s)
     return 2.0 * (s - 0.5) * (s - 1.0), -4.0 * s * (s - 1.0), 2.0 * s * (s - 0.5)
+
+
+def strength_weights(s: float, has_moderate: bool = True, has_extreme: bool = True) -> tuple[float, float]:
+    """Weights ``(w_moderate, w_extreme)`` of an expression's displacements from neutral at strength ``s``.
+
+    Parameters
+    ----------
+    s : float
+        Strength 0 … ``MAX_STRENGTH``.
+    has_moderate, has_extreme : bool
+        Which intensities are known (at least one).
+
+    Returns
+    -------
+    (float, float)
+        With both: the quadratic Lagrange weights (:func:`lagrange_weights`). With the extreme only: the line
+        through neutral (0) and extreme (1), ``(0, s)``. With the moderate only: the line through neutral and
+        moderate (½), ``(2s, 0)``.
+    """
+    s = check_strength(s)
+    if has_moderate and has_extreme:
+        return lagrange_weights(s)[1:]
+    if has_extreme:
+        return 0.0, s
+    if has_moderate:
+        return 2.0 * s, 0.0
+    raise ShapeError("strength_weights needs the moderate or the extreme intensity")
 
 
 def interpolate(s0: ArrayLike, sm: ArrayLike, sf: ArrayLike, s: float) -> np.ndarray:

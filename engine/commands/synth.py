@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
@@ -16,8 +17,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Register the synth options."""
     p.add_argument("image", type=Path, help="the photo (any size, grey/colour, 8/16-bit)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--landmarks", type=Path, help="landmarks of the face (.pts/.ljson/.csv; 68-point files are derived to face78)")
-    src.add_argument("--fit", action="store_true", help="fit the landmarks with the bundled Active Shape Model")
+    src.add_argument("--landmarks", type=Path, help="landmarks of the face (.pts/.ljson/.csv/labelme/COCO …; 68-point "
+                     "files are derived to the model's scheme)")
+    src.add_argument("--fit", action="store_true", help="fit the landmarks with the bundled Active Shape Model "
+                     "(face78, mapped into the model's scheme)")
     p.add_argument("--from", dest="source", default="auto", metavar="EXPRESSION",
                    help="expression the photo shows: auto (default: recognised from the landmarks) or one of "
                         f"{', '.join(EXPRESSIONS)}")
@@ -33,7 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
     p.add_argument("--fast", action="store_true", help="use the fast preview warp instead of the exact one")
     p.add_argument("-o", "--output", type=Path, required=True, help="output image (.png, .jpg, .tif …)")
-    p.add_argument("--save-landmarks", type=Path, default=None, help="also write the target landmarks (.pts/.ljson/.csv)")
+    p.add_argument("--save-landmarks", type=Path, default=None,
+                   help="also write the target landmarks (.pts/.ljson/.csv), in the scheme of --landmarks (else the "
+                        "model's)")
 
 
 def parse_targets(expression: str, strength: float | None, blends: list[str]) -> dict[str, float]:
@@ -79,10 +84,9 @@ def run(args: argparse.Namespace) -> int:
     if args.save_landmarks is not None:
         check_output_path(args.save_landmarks, "landmark output")
     model = _load_model(args.model)
+    check_known(model, args.expression, targets, args.source)
     image = read_image(args.image)
-    from engine.scheme import load_scheme
-
-    scheme = load_scheme(model.scheme)
+    scheme = model.scheme
     if args.fit:
         from engine.asm import load_default_asm
 
@@ -105,13 +109,19 @@ def run(args: argparse.Namespace) -> int:
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
     from engine.metadata import read_metadata
 
+    landmarks = None
+    if args.save_landmarks is not None:  # settled before anything is written: both outputs or neither
+        landmarks = landmark_output(result.target_shape, scheme, args.landmarks)
     write_image(args.output, result.image, metadata=read_metadata(args.image))
-    if args.save_landmarks is not None:
-        out = result.target_shape
-        if args.save_landmarks.suffix.lower() == ".pts" and args.landmarks is not None and scheme.can_derive_from(68) \
-                and _n_points(args.landmarks) == 68:
-            out = scheme.project_to(out, "ibug68")  # answer in the scheme the user gave
-        write_landmarks(args.save_landmarks, out, scheme if len(out) == scheme.n_points else None)
+    if landmarks is not None:
+        out, out_scheme, warning = landmarks
+        try:
+            write_landmarks(args.save_landmarks, out, out_scheme)
+        except BaseException:
+            args.output.unlink(missing_ok=True)  # the image alone is not this run's output
+            raise
+        if warning:
+            print(f"mien synth: warning: {warning}", file=sys.stderr)
     if result.warp.foldover:
         print(f"mien synth: warning: the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
     note = "" if found is None else \
@@ -120,10 +130,46 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _n_points(path: Path) -> int:
+def check_known(model, expression: str, targets: dict[str, float], source: str) -> None:
+    """Refuse, before any work, an expression the model does not know (it knows its data set's)."""
+    for base in targets:
+        if base not in model.bases:
+            raise MienError(f"the model knows no {base!r} expression; it knows {', '.join(model.bases)} and neutral "
+                            f"(trained on {', '.join(model.expressions)})")
+    base, _, intensity = expression.partition("-")
+    if intensity and expression not in model.expressions:
+        known = model.intensities(base)
+        raise MienError(f"the model has no {expression} shapes (it knows {base}-{known[0]}); "
+                        f"--expression {base} --strength S interpolates from neutral")
+    if source != "auto":
+        model.check_expression(source, "--from expression")
+
+
+def landmark_output(target, scheme, landmarks: Path | None):
+    """(shape, scheme, warning) to write for ``--save-landmarks``: in the scheme of the input landmark file when
+    the model's shape maps back to it (68 in, face78 model: 68 out), else in the model's scheme (and say why)."""
+    import numpy as np
+
+    from engine.errors import SchemeError
+    from engine.scheme import bundled_schemes, load_scheme
     from engine.shapes_io import read_landmarks
 
-    return len(read_landmarks(path))
+    if landmarks is None:
+        return target, scheme, None
+    n_in = len(read_landmarks(landmarks))
+    if n_in == scheme.n_points:
+        return target, scheme, None
+    for name in bundled_schemes():
+        other = load_scheme(name)
+        if other.n_points == n_in:
+            try:
+                out = other.shape_from(target, scheme)[0]
+            except SchemeError:
+                break
+            if np.isfinite(out).all():
+                return out, other, None
+    return target, scheme, (f"{landmarks} has {n_in} points; the {scheme.name} model's {scheme.n_points} do not map "
+                            f"back to them, so the landmarks are written in {scheme.name}")
 
 
 def _load_model(path: Path | None):

@@ -37,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
     model = ExpressionModel.from_dataset(dataset, progress=text_progress("train-expressions"), **options)
     model.save(args.output)
     n_cells = model.imputed.size
-    print(f"{args.output}: {model.scheme} expression model, {len(model.people)} people, "
+    print(f"{args.output}: {model.scheme.name} expression model over {', '.join(model.expressions)}; "
+          f"{len(model.people)} people, "
           f"{int(model.imputed.sum())}/{n_cells} cells imputed, λ(paper) = {model.regularisation['paper']:g}, "
           f"deviation scale = {model.regularisation['deviation_scale']:g}, {args.output.stat().st_size / 1e6:.2f} MB")
     return 0

@@ -39,7 +39,16 @@ def test_incomplete_dataset_not_trainable(tmp_path, rng):
     with pytest.raises(DatasetError, match="at least 2"):
         Dataset.open(tmp_path).check_trainable()
     write_person(tmp_path, "B", ["neutral"], rng)
-    with pytest.raises(DatasetError, match="nobody shows"):
+    with pytest.raises(DatasetError, match="only neutral shapes"):
+        Dataset.open(tmp_path).check_trainable()
+    write_person(tmp_path, "C", ["happy-extreme"], rng)  # any subset with neutral and one more expression trains
+    ds = Dataset.open(tmp_path)
+    ds.check_trainable()
+    assert ds.present_expressions() == ["neutral", "happy-extreme"]
+    write_person(tmp_path, "B", ["happy-extreme"], rng)
+    for p in ("A", "B"):
+        (tmp_path / p / "neutral.pts").unlink()
+    with pytest.raises(DatasetError, match="no neutral shapes"):
         Dataset.open(tmp_path).check_trainable()
 
 

@@ -254,7 +254,7 @@ def test_bad_inputs_raise_clear_errors(truth, complete):
 def test_default_model_is_bundled_and_cached():
     model = load_default_expression_model()
     assert model is load_default_expression_model()
-    assert model.scheme == "face78" and model.n_points == 78 and model.imputed.shape == (len(model.people), 13)
+    assert model.scheme.name == "face78" and model.n_points == 78 and model.imputed.shape == (len(model.people), 13)
     assert default_model_path().stat().st_size < 5_000_000
     out = model.target_shape(EINSTEIN, "neutral", {"happy": 0.8})  # 68 points: face78 derives the rest
     assert out.shape == (78, 2) and np.isfinite(out).all()

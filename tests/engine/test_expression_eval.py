@@ -47,7 +47,7 @@ def test_mean_deltas_by_hand():
 
 
 def test_target_of_maps_expression_ids_to_strengths():
-    assert target_of("neutral") == {"happy": 0.0}
+    assert target_of("neutral") == {}  # the empty blend: the person's neutral face
     assert target_of("sad-moderate") == {"sad": 0.5}
     assert target_of("surprise-extreme") == {"surprise": 1.0}
 

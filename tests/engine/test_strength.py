@@ -42,3 +42,15 @@ def test_nodes_of_different_shapes_refused():
         interpolate(np.zeros((3, 2)), np.zeros((4, 2)), np.zeros((3, 2)), 0.5)
     with pytest.raises(ShapeError, match="numeric"):
         interpolate("a", "b", "c", 0.5)
+
+
+def test_strength_weights_with_one_intensity_are_the_line_through_neutral_and_it():
+    from engine.strength import strength_weights
+
+    assert strength_weights(0.25) == pytest.approx((0.75, -0.125))  # both: the Lagrange weights above
+    assert strength_weights(0.25, has_moderate=False) == pytest.approx((0.0, 0.25))
+    assert strength_weights(1.5, has_moderate=False) == pytest.approx((0.0, 1.5))
+    assert strength_weights(0.25, has_extreme=False) == pytest.approx((0.5, 0.0))  # moderate at ½: slope 2
+    assert strength_weights(0.5, has_extreme=False) == pytest.approx((1.0, 0.0))
+    with pytest.raises(ShapeError):
+        strength_weights(0.5, False, False)

@@ -336,6 +336,8 @@ def _make_datasets(root: Path, face78: np.ndarray) -> tuple[Path, dict]:
         "duplicate-files": write("duplicate-files", extra=[("p1/happy-extreme.csv", "x,y\n" + "\n".join(
             f"{x},{y}" for x, y in p0[1]))]),
         "nobody-angry": write("nobody-angry", skip={(p, e) for p in people for e in EXPRESSIONS if e.startswith("angry")}),
+        "nobody-neutral": write("nobody-neutral", skip={(p, "neutral") for p in people}),
+        "only-neutral": write("only-neutral", skip={(p, e) for p in people for e in EXPRESSIONS if e != "neutral"}),
         "bad-shape-file": write("bad-shape-file", extra=[("p2/sad-extreme.pts", "version: 1\nn_points: 3\n{\n1 2\n3 4\n5 6\n}\n")]),
         "degenerate-shape": write("degenerate-shape", extra=[("p1/surprise-extreme.pts", "version: 1\nn_points: 78\n{\n"
                                                                   + "5 5\n" * 78 + "}\n")]),

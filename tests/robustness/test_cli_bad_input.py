@@ -297,7 +297,8 @@ def test_bad_shape_in_a_dataset_is_refused_naming_the_file(bad, tmp_path, capsys
 
 
 @pytest.mark.parametrize("name,reason,named", [
-    ("nobody-angry", "nobody shows expression 'angry-moderate'", ""),
+    ("nobody-neutral", "no neutral shapes", ""),
+    ("only-neutral", "only neutral shapes", ""),
     ("bad-shape-file", "3 points", "p2/sad-extreme.pts"),
     ("degenerate-shape", "coincide", "p1/surprise-extreme.pts"),
     ("one-person", "1 people .* at least 2", ""),
@@ -320,6 +321,7 @@ def test_bad_dataset_is_refused(bad, tmp_path, capsys, cmd, name, reason, named)
     ("duplicate-files", r"duplicate landmarks for p1/happy-extreme"),
     ("json-repeated-entry", r"entry 52 repeats the landmarks of p0/neutral; using neutral\.pts"),
     ("bad-image-in-cell", None),  # expression training reads landmarks only
+    ("nobody-angry", None),  # a model of the expressions the data set has
 ])
 def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys, name, warning):
     from engine.constants import EXPRESSIONS
@@ -335,6 +337,10 @@ def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys
         assert any(re.search(warning, ln) for ln in warnings), err
     model = ExpressionModel.load(model_path)
     assert model.people == ("p0", "p1", "p2", "p3")
+    if name == "nobody-angry":
+        assert model.expressions == tuple(e for e in EXPRESSIONS if not e.startswith("angry"))
+        assert not model.imputed.any() and "angry" not in model.bases
+        return
     missing = {"missing-expressions": [("p1", "sad-moderate"), ("p2", "fear-extreme"), ("p3", "angry-moderate")],
                "person-without-neutral": [("p2", "neutral")]}.get(name, [])
     expected = np.zeros((4, len(EXPRESSIONS)), bool)
