@@ -810,8 +810,7 @@ class ExpressionModel:
         A face that is itself outside the training range (a turned head, an odd jaw) keeps its own parameters: the
         limit of each mode is widened to the source's ``|b_j|``, so strength 0 never distorts the input.
         """
-        pdm = self.pdm
-        return pdm.clamp_shape(y, limits=pdm.limits(at_least=pdm.tangent_params(source)))
+        return self.pdm.clamp_shape(y, limits=self.pdm.limits(at_least=self.pdm.tangent_params(source)))
 
     # -- persistence -----------------------------------------------------------------------------------------------
 
