@@ -19,7 +19,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from engine.cli import main
@@ -172,48 +171,72 @@ def test_read_only_targets_as_a_normal_user(bad, tmp_path, what):
 
 # ------------------------------------------------------------------------------------------ signals
 
-# The child reports each stage of the engine's atomic writer on stdout and waits there until the parent has signalled
-# it (the pipe handshake): the signal arrives inside the stage under test, whatever the machine's load.
-CHILD = textwrap.dedent(r"""
-    import os, sys, time
+# One server imports the engine once and forks a child per case; the child reports each stage of the engine's atomic
+# writer on stdout and waits there until the parent has signalled it (the pipe handshake): the signal arrives inside
+# the stage under test, whatever the machine's load.
+SERVER = textwrap.dedent(r"""
+    import json, os, sys, time
     import engine.atomic as atomic
     from engine.cli import main
-    stop_at = sys.argv[1]
-
-    def hook(stage, target, tmp):
-        if stage == stop_at:
-            print(f"at {stage}", flush=True)
-            sys.stdin.readline()  # the signal arrives while we wait here
-
-    atomic.stage_hook = hook
-    sys.exit(main(sys.argv[2:]))
+    from engine.expression import load_default_expression_model
+    atomic.CHUNK = 1 << 12  # 4 KiB writes: every output has a "partial" stage
+    load_default_expression_model()  # loaded once, here: each forked child has it
+    print("ready", flush=True)
+    for line in sys.stdin:
+        stage, err_path, args = json.loads(line)
+        pid = os.fork()
+        if pid == 0:
+            def hook(at, target, tmp):
+                if at == stage:
+                    os.write(1, f"at {at}\n".encode())
+                    while True:  # the signal's handler runs here, whether it came before or during a sleep
+                        time.sleep(0.01)
+            atomic.stage_hook = hook
+            fd = os.open(err_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+            os.dup2(fd, 2)
+            try:
+                rc = main(args)
+            except BaseException as exc:
+                print(f"raised {exc!r}", file=sys.stderr)
+                rc = 99
+            sys.stderr.flush()
+            os._exit(rc)
+        print(pid, flush=True)
+        _, status = os.waitpid(pid, 0)
+        print(os.waitstatus_to_exitcode(status), flush=True)
 """)
+
+
+@pytest.fixture(scope="module")
+def server():
+    proc = subprocess.Popen([sys.executable, "-c", SERVER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            cwd=ROOT)
+    assert proc.stdout.readline().strip() == "ready"
+    yield proc
+    proc.kill()
+    proc.wait()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.parametrize("stage", ["open", "partial", "synced", "replaced"])
-def test_a_signal_at_any_stage_of_writing_leaves_nothing(bad, folders, sig, stage):
+def test_a_signal_at_any_stage_of_writing_leaves_nothing(bad, folders, server, sig, stage):
+    import json
+
     out, _ = folders
     before = snapshot(out)
-    import cv2
-
-    photo = out.parent / "photo.png"  # noise: more than 1 MiB as PNG, so the writer has a "partial" stage
-    cv2.imwrite(str(photo), np.random.default_rng(0).integers(0, 256, (900, 900, 3), np.uint8))
-    pts = out.parent / "photo.pts"
-    pts.write_bytes(bad.face_pts.read_bytes())
-    args = ["synth", photo, "--landmarks", pts, "-o", out / "o.png", "--save-landmarks", out / "o.pts", "--fast"]
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, stage, *map(str, args)], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        assert proc.stdout.readline().strip() == f"at {stage}", proc.stderr.read()
-        proc.send_signal(sig)
-        proc.stdin.close()  # should the signal land just before the child's read, EOF ends the wait at the same point
-        err = proc.stderr.read()
-        proc.wait(60)
-    finally:
-        proc.kill()
+    args = ["synth", bad.face, "--landmarks", bad.face_pts, "-o", out / "o.png", "--save-landmarks", out / "o.pts",
+            "--fast"]
+    err_path = out.parent / "stderr.txt"
+    server.stdin.write(json.dumps([stage, str(err_path), [str(a) for a in args]]) + "\n")
+    server.stdin.flush()
+    lines = [server.stdout.readline().strip() for _ in range(2)]  # the child's pid and "at STAGE", in either order
+    assert f"at {stage}" in lines, lines
+    pid = int(next(ln for ln in lines if ln.lstrip("-").isdigit()))
+    os.kill(pid, sig)
+    rc = int(server.stdout.readline())
     name = "interrupted" if sig == signal.SIGINT else "terminated"
-    assert proc.returncode == 128 + sig and err.strip() == f"mien synth: {name}", err
+    err = err_path.read_text()
+    assert rc == 128 + sig and err.strip() == f"mien synth: {name}", err
     assert snapshot(out) == before
 
 
