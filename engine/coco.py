@@ -15,6 +15,7 @@ import numpy as np
 
 from engine.atomic import atomic_write_text
 from engine.errors import ParseError, ShapeError
+from engine.fileio import read_text
 from engine.scheme import LandmarkScheme
 from engine.validation import check_shape
 
@@ -78,7 +79,7 @@ def read_coco(path: str | Path) -> list[CocoItem]:
     """Read the face annotations of a COCO keypoints file (v = 0 → NaN), one item per annotation."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(read_text(path, what="COCO keypoints", error=ParseError))  # a regular file, size-capped
         images = {im["id"]: im for im in data["images"]}
         out = []
         for ann in data["annotations"]:

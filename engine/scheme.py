@@ -11,6 +11,7 @@ import numpy as np
 
 import resources
 from engine.errors import SchemeError
+from engine.fileio import read_text
 from engine.validation import check_shape
 
 SCHEME_FORMAT = "mien-scheme"
@@ -298,11 +299,10 @@ def load_scheme(name_or_path: str | Path) -> LandmarkScheme:
 
 def load_scheme_file(path: Path) -> LandmarkScheme:
     """Load a scheme JSON file."""
+    text = read_text(path, what="scheme", error=SchemeError)  # a regular file of a sane size, UTF-8
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SchemeError(f"{path}: no such scheme file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        data = json.loads(text)
+    except (ValueError, RecursionError) as exc:
         raise SchemeError(f"{path}: not a readable scheme JSON file ({exc})") from None
     return LandmarkScheme.from_dict(data)
 
