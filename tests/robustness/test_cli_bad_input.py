@@ -456,7 +456,8 @@ def test_a_model_with_degenerate_alignment_points_is_blamed_not_the_face(bad, tm
 
 def test_warnings_go_to_stderr_and_stdout_keeps_the_result(bad, tmp_path, capsys):
     out = tmp_path / "fold.png"
-    rc, stdout, err = run_cli(capsys, ["synth", bad.face, "--landmarks", bad.face_pts, "--expression", "happy",
+    rc, stdout, err = run_cli(capsys, ["synth", bad.face, "--landmarks", bad.face_pts, "--from", "neutral",
+                                       "--expression", "happy",
                                        "--strength", "1.5", "--blend", "surprise=1.5", "--blend", "fear=1.5",
                                        "--fast", "-o", out])
     assert rc == 0, err
