@@ -91,10 +91,11 @@ def _a(word: str) -> str:
 
 def read_text(path: str | Path, *, max_bytes: int = MAX_FILE_BYTES, what: str = "file",
               error: type[MienError] = MienError) -> str:
-    """A regular file's content as UTF-8 text (:func:`read_bytes`), or ``error`` (also for invalid UTF-8)."""
+    """A regular file's content as UTF-8 text (:func:`read_bytes`; a byte-order mark dropped), or ``error`` (also
+    for invalid UTF-8)."""
     data = read_bytes(path, max_bytes=max_bytes, what=what, error=error)
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise error(f"{path}: not UTF-8 text (invalid byte at offset {exc.start})") from None
 
