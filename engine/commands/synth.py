@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -37,8 +38,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fast", action="store_true", help="use the fast preview warp instead of the exact one")
     p.add_argument("-o", "--output", type=Path, required=True, help="output image (.png, .jpg, .tif …)")
     p.add_argument("--save-landmarks", type=Path, default=None,
-                   help="also write the target landmarks (.pts/.ljson/.csv), in the scheme of --landmarks (else the "
-                        "model's)")
+                   help="also write the landmarks the image shows (the applied target; .pts/.ljson/.csv), in the "
+                        "scheme of --landmarks (else the model's)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object: requested and applied landmarks, damping, fold-over, delivered ratios")
 
 
 def parse_targets(expression: str, strength: float | None, blends: list[str]) -> dict[str, float]:
@@ -123,14 +126,45 @@ def run(args: argparse.Namespace) -> int:
             args.output.unlink(missing_ok=True)  # the image alone is not this run's output
             raise
         if warning:
-            print(f"mien synth: warning: {warning}", file=sys.stderr)
-    if result.warp.foldover:
-        warn("synth", f"the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
+            warn("synth", warning)
+    for line in warnings(result):
+        warn("synth", line)
     if found is not None:  # a diagnostic, like the warnings: stdout keeps the result alone
         print(f"mien synth: the photo taken as {source} (recognised, confidence {found.confidence:.2f}; "
               "--from to override)", file=sys.stderr)
-    print(f"wrote {args.output}")
+    if args.json:
+        record = {"output": str(args.output), "expression": targets, "source": source, **result.summary()}
+        if found is not None:
+            record["source_confidence"] = round(float(found.confidence), 4)
+        if args.save_landmarks is not None:
+            record["landmarks_output"] = str(args.save_landmarks)
+        print(json.dumps(record))
+    else:
+        print(f"wrote {args.output}")
     return 0
+
+
+#: Regions delivered below this share of the requested movement are named in a warning.
+DELIVERED_WARNING = 0.95
+
+
+def warnings(result) -> list[str]:
+    """One line per thing the synthesis did not deliver as asked: a global damping factor, points held back near a
+    fold, regions delivered below DELIVERED_WARNING, a map that still folds."""
+    out = []
+    w = result.warp
+    if result.damping < 1:
+        out.append(f"the whole expression was damped to {result.damping:.0%} of its movement (global factor "
+                   f"{result.damping:.3f}) to keep the warp from folding")
+    held = [i for i, k in enumerate(w.keep) if k < 1]
+    if held:
+        out.append(f"{len(held)} points near a fold were held back, down to {min(w.keep):.0%} of their movement")
+    low = {k: v for k, v in result.delivered.items() if v < DELIVERED_WARNING}
+    if low:
+        out.append("delivered less than asked: " + ", ".join(f"{k} {v:.0%}" for k, v in sorted(low.items())))
+    if result.foldover:
+        out.append(f"the warp still folds over (min Jacobian {w.final_min_jacobian:.3f})")
+    return out
 
 
 def check_known(model, expression: str, targets: dict[str, float], source: str) -> None:
