@@ -10,7 +10,8 @@ from pathlib import Path
 from engine.commands._common import add_landmark_arguments, add_model_arguments
 
 HELP = "synthesise expressions on every photo of a folder (process pool or Dask; resumable)"
-#: Each finished photo is kept (the batch is resumable): not one all-or-nothing transaction (engine.cli).
+#: Not one all-or-nothing transaction: a batch is resumable by design, each photo's outputs are written atomically as
+#: it finishes and stay when another photo fails (exit 1), as do the manifest and failures.tsv that resuming reads.
 ATOMIC_OUTPUTS = False
 
 

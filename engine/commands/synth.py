@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
@@ -116,9 +117,10 @@ def run(args: argparse.Namespace) -> int:
         write_landmarks(args.save_landmarks, out, scheme if len(out) == scheme.n_points else None)
     if result.warp.foldover:
         warn("synth", f"the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
-    note = "" if found is None else \
-        f" (the photo taken as {source}: recognised, confidence {found.confidence:.2f}; --from to override)"
-    print(f"wrote {args.output}{note}")
+    if found is not None:  # a diagnostic, like the warnings: stdout keeps the result alone
+        print(f"mien synth: the photo taken as {source} (recognised, confidence {found.confidence:.2f}; "
+              "--from to override)", file=sys.stderr)
+    print(f"wrote {args.output}")
     return 0
 
 

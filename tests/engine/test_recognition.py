@@ -109,6 +109,6 @@ def test_synth_from_auto_is_synth_from_the_recognised_expression(tmp_path, capsy
     found = recognise(read_landmarks(EINSTEIN_PTS))
     common = [str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--expression", "sad", "--fast"]
     assert main(["synth", *common, "-o", str(tmp_path / "auto.png")]) == 0
-    assert f"taken as {found.expression}: recognised" in capsys.readouterr().out
+    assert f"taken as {found.expression} (recognised" in capsys.readouterr().err
     assert main(["synth", *common, "--from", found.expression, "-o", str(tmp_path / "given.png")]) == 0
     assert (tmp_path / "auto.png").read_bytes() == (tmp_path / "given.png").read_bytes()
