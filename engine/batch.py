@@ -203,6 +203,12 @@ def _worker_state(model_path: str | None):
     from engine.commands._common import load_model
 
     cv2.setNumThreads(1)  # one photo per core: the pool is the parallelism
+    try:  # a Dask worker imported numpy before engine could make BLAS single-threaded (engine/__init__.py)
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:
+        pass
     return load_model(Path(model_path) if model_path else None)
 
 
