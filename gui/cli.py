@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRAL
+from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH
 from engine.errors import MienError
 
 HELP = "open the GUI: dataset browser, guided 78-point labelling, training (--screenshot OUT.png renders offscreen)"
@@ -92,8 +92,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="landmarks of the --synth photo (default: PHOTO.pts beside it, else an ASM fit)")
     g.add_argument("--expression", type=_blend, action="append", metavar="NAME=S[,NAME=S…]",
                    help="strengths to set, e.g. happy=0.8 or happy=0.6,surprise=0.4 (repeatable)")
-    g.add_argument("--source", default=NEUTRAL, choices=EXPRESSIONS, metavar="EXPR",
-                   help="expression the --synth photo shows (default neutral)")
+    g.add_argument("--source", default="auto", choices=("auto", *EXPRESSIONS), metavar="EXPR",
+                   help="expression the --synth photo shows (default auto: recognised from its landmarks)")
     g.add_argument("--before", action="store_true", help="with --screenshot: show the original (before) photo")
     g.add_argument("--overlay", choices=("landmarks", "grid", "both"), help="overlays to switch on")
     g.add_argument("--expression-model", type=Path, metavar="FILE",

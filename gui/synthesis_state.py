@@ -21,6 +21,9 @@ from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRA
 from engine.errors import MienError
 from gui.observable import Observable
 
+#: ``source`` that asks for the expression recognised from the landmarks (:mod:`engine.recognition`).
+AUTO = "auto"
+
 
 def offered_expressions(model: Any) -> tuple[str, ...]:
     """The base expressions ``model`` synthesises (one strength slider each)."""
@@ -107,6 +110,7 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.preview: Any = None
         self.frame: Any = None  # the applied frame (gui.synthesis_preview.PreviewFrame) or None
         self.error = ""
+        self.recognition: Any = None  # engine.recognition.Recognition of the subject when its source was "auto"
         self._expressions = offered_expressions(model)
         self._params = SynthesisParams({name: 0.0 for name in self._expressions})
 
@@ -155,15 +159,27 @@ class SynthesisState(Observable[SynthesisEvent]):
         return preview
 
     def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str | None = None, name: str = "") -> None:
-        """Synthesise on ``image`` whose face has landmarks ``shape`` showing ``source`` (default: unchanged);
-        raises MienError (and changes nothing) when the model cannot synthesise on them."""
+        """Synthesise on ``image`` whose face has landmarks ``shape`` showing ``source`` (default: unchanged;
+        ``"auto"``: the expression recognised from ``shape``, kept in :attr:`recognition`); raises MienError (and
+        changes nothing) when the model cannot synthesise on them."""
+        recognition = None
+        if source == AUTO:
+            recognition = self._recognise(shape)
+            source = recognition.expression
         source = self._params.source if source is None else source
         preview = self._make_preview(image, shape, self._model, source)
         self.preview = preview
         self.subject = Subject(image, preview.shape, name)
+        self.recognition = recognition
         self._params = self._params.replace(source=source)
         self.frame, self.error = None, ""
         self._notify(SynthesisEvent.SUBJECT)
+
+    def _recognise(self, shape: np.ndarray):
+        from engine.expression import load_default_expression_model
+        from engine.recognition import Recogniser
+
+        return Recogniser(self._model if self._model is not None else load_default_expression_model()).recognise(shape)
 
     def set_model(self, model: Any) -> None:
         """Synthesise with ``model`` from now on; an open photo is rebuilt with it. Raises MienError (keeping the

@@ -24,7 +24,7 @@ from engine.errors import MienError
 from gui.layout import lay_out_with_panel
 from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
-from gui.synthesis_state import SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
+from gui.synthesis_state import AUTO, SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
 from gui.worker import PreviewWorker
 
 #: Slider ticks per unit of strength (sliders are integers).
@@ -80,8 +80,13 @@ class SynthesisView(QWidget):
         self.kernel_box = QComboBox(self)
         self.kernel_box.addItems(list(_kernel_names()))
         self.kernel_box.setToolTip("radial basis function of the warp")
+        self.recognised_label = QLabel("", self)
+        self.recognised_label.setWordWrap(True)
+        self.recognised_label.setToolTip("what engine.recognition reads from the landmarks; pick another "
+                                         "expression above if it is wrong")
         form = QFormLayout()
         form.addRow("Photo shows", self.source_box)
+        form.addRow("", self.recognised_label)
         form.addRow("Mode", self.mode_box)
         form.addRow("Kernel", self.kernel_box)
 
@@ -236,6 +241,10 @@ class SynthesisView(QWidget):
 
     def _show_subject(self) -> None:
         self.worker.restart()  # whatever is in flight belongs to the previous photo (or model)
+        r = self.state.recognition
+        self.recognised_label.setText("" if r is None else
+                                      f"recognised: {r.expression} (strength {r.strength:.2f}), "
+                                      f"confidence {r.confidence:.0%}")
         self._original = qimage_from_array(self.image)
         self._grid_warper = None
         self.canvas.message = ""
@@ -272,8 +281,9 @@ class SynthesisView(QWidget):
         """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source``."""
         self.state.set_subject(image, shape, source=source, name=name)
 
-    def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = NEUTRAL) -> None:
-        """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit."""
+    def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = AUTO) -> None:
+        """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit; the
+        expression it shows is recognised (pre-selected, with its confidence) unless ``source`` names one."""
         from engine.imageio import read_image
         from engine.scheme import load_scheme
         from engine.shapes_io import load_shape
@@ -474,7 +484,7 @@ class SynthesisView(QWidget):
         if not path:
             return
         try:
-            self.open_photo(path, source=self.source_box.currentText())
+            self.open_photo(path)  # a new photo: its expression recognised again
         except MienError as exc:
             QMessageBox.warning(self, "Open photo", str(exc))
 
