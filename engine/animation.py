@@ -27,6 +27,8 @@ from engine.constants import BASE_EXPRESSIONS, NEUTRAL, STRENGTH_OF
 from engine.errors import ImageError, MienError
 
 ANIMATION_EXTENSIONS = (".gif", ".mp4", ".webm")
+#: Videos ``--like`` reads (whatever OpenCV's FFmpeg decodes; these by name).
+VIDEO_INPUT_EXTENSIONS = (".mp4", ".webm", ".mkv", ".avi", ".mov", ".m4v")
 #: codec name → (FourCC, containers it goes in), in order of preference per container.
 CODECS = {"h264": ("avc1", (".mp4",)), "vp9": ("VP90", (".webm", ".mp4")), "mp4v": ("mp4v", (".mp4",))}
 DEFAULT_CODEC = {".mp4": "h264", ".webm": "vp9"}

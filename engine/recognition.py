@@ -43,6 +43,8 @@ STRENGTH_GRID = np.round(np.arange(0.0, 1.5001, 0.01), 2)
 #: Observation noise added to every class covariance, as a fraction of the mean identity variance per feature:
 #: landmarks on a new photo (an ASM fit) are noisier than CK+'s, and no class may be a near-singular spike.
 OBSERVATION_NOISE = 0.05
+#: Prior weight of neutral against each other class (1 = all classes equally likely).
+NEUTRAL_PRIOR = 2.0  # CK+ leave-one-person-out, 7-way: 1 → 77.4 %, 2 → 77.9 % (neutral recall 54 → 81 %), 4 → 73.3 %
 
 
 @dataclass(frozen=True)
@@ -105,7 +107,7 @@ class Recogniser:
     """Expression recognition with one expression model (precomputed once; :meth:`recognise` per shape)."""
 
     def __init__(self, model: "ExpressionModel", method: str = "transfer",
-                 expressions: Sequence[str] | None = None) -> None:
+                 expressions: Sequence[str] | None = None, *, neutral_prior: float | None = None) -> None:
         if method not in METHODS:
             raise MienError(f"unknown recognition method {method!r}; expected one of {', '.join(METHODS)}")
         self.model = model
@@ -116,6 +118,11 @@ class Recogniser:
         if unknown:
             raise MienError(f"the model has no expression {', '.join(unknown)} (it knows {', '.join(own)})")
         self._index = np.array([own.index(e) for e in self.expressions])
+        prior = NEUTRAL_PRIOR if neutral_prior is None else float(neutral_prior)
+        if not prior > 0:
+            raise MienError(f"neutral prior must be positive, got {prior}")
+        weights = np.array([prior if e == NEUTRAL else 1.0 for e in self.expressions])
+        self._log_prior = np.log(weights / weights.sum())
 
     # -- the model read once -------------------------------------------------------------------------------------
 
@@ -182,7 +189,7 @@ class Recogniser:
         f = self.features(shape)
         if self.method == "nearest-mean":
             return -((self._class_means - f) ** 2).sum(axis=1)
-        ll = self._gaussians.log_likelihoods(f)
+        ll = self._gaussians.log_likelihoods(f) + self._log_prior
         return ll - _logsumexp(ll)
 
     def recognise(self, shape: np.ndarray) -> Recognition:
@@ -193,7 +200,7 @@ class Recogniser:
             post = np.zeros(len(d2))
             post[int(d2.argmin())] = 1.0  # a distance is no probability: the baseline is all or nothing
         else:
-            ll = self._gaussians.log_likelihoods(f)
+            ll = self._gaussians.log_likelihoods(f) + self._log_prior
             post = np.exp(ll - _logsumexp(ll))
         probs = {e: float(p) for e, p in zip(self.expressions, post)}
         best = self.expressions[int(post.argmax())]

@@ -69,6 +69,17 @@ def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | No
     return Photo(path, image, read_metadata(path), shape, how)
 
 
+def reference_shape(path: str | Path, scheme_name: str) -> np.ndarray:
+    """The face shape of a reference: a landmark file, or a photo (its landmarks beside it, else an ASM fit)."""
+    from engine.scheme import load_scheme
+    from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
+
+    path = Path(path)
+    if path.suffix.lower() in LANDMARK_EXTENSIONS:
+        return load_shape(path, load_scheme(scheme_name))[0]
+    return load_photo(path, scheme_name).shape
+
+
 def synthesis_session(photo: Photo, model: "ExpressionModel", source: str, mode: str = "transfer",
                       kernel: str = "tps"):
     """The :class:`engine.synthesis.SynthesisSession` for a photo (its errors name the photo)."""
@@ -82,16 +93,73 @@ def synthesis_session(photo: Photo, model: "ExpressionModel", source: str, mode:
 
 
 AUTO = "auto"
+#: ``--from auto`` takes a recognised expression only this sure of its base; below it the photo is taken as
+#: neutral: taking an expression off that is not there does as much harm as stacking one on top of another, and the
+#: unsure cases are mostly near-neutral faces (CK+: confidence 0.50 on average when wrong, 0.83 when right).
+AUTO_MIN_CONFIDENCE = 0.5
 
 
 def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
-    """The expression a photo shows: ``source`` itself, or for ``"auto"`` the recognised one.
+    """The expression a photo shows: ``source`` itself, or for ``"auto"`` the recognised one (neutral when the
+    recognition is less sure than :data:`AUTO_MIN_CONFIDENCE`).
 
     Returns ``(expression id, Recognition or None)``.
     """
     if source != AUTO:
         return source, None
+    from engine.constants import NEUTRAL
     from engine.recognition import Recogniser
 
     found = Recogniser(model).recognise(shape)
-    return found.expression, found
+    return (found.expression if found.confidence >= AUTO_MIN_CONFIDENCE else NEUTRAL), found
+
+
+class Renderer:
+    """Renders one photo to target shapes: blends through the expression model, copied expressions, a factor
+    per region on top (:mod:`engine.regions`); the warper is built once per photo."""
+
+    def __init__(self, photo: Photo, model: "ExpressionModel", source: str, *, mode: str = "transfer",
+                 kernel: str = "tps", regions: dict[str, float] | None = None) -> None:
+        from engine.errors import ShapeError
+        from engine.scheme import load_scheme
+        from engine.validation import check_in_image, check_mode, check_nondegenerate
+        from engine.warp import Warper
+
+        self.model, self.source, self.mode = model, source, check_mode(mode)
+        try:
+            shape = check_nondegenerate(load_scheme(model.scheme).complete_shape(photo.shape, "source shape"))
+            self.shape = check_in_image(shape, photo.image.shape, "source shape")
+        except ShapeError as exc:
+            raise ShapeError(f"{photo.path}: {exc}") from None
+        self.photo = photo
+        self.weights = None
+        if regions:
+            from engine.regions import region_weights
+
+            self.weights = region_weights(load_scheme(model.scheme), model.reference, regions)
+        self._warper = Warper(photo.image, self.shape, kernel=kernel)
+
+    def blend_target(self, blend: dict[str, float]) -> np.ndarray:
+        """The target shape of a blend, with the region factors applied."""
+        target = self.model.target_shape(self.shape, self.source, blend, mode=self.mode)
+        return self.regional(target)
+
+    def regional(self, target: np.ndarray) -> np.ndarray:
+        """``target`` with each region's movement scaled by its factor."""
+        if self.weights is None:
+            return target
+        from engine.regions import apply_regions
+
+        return apply_regions(self.shape, target, self.weights)
+
+    def render(self, target: np.ndarray, *, exact: bool = True):
+        """The warp of the photo to ``target`` (an :class:`engine.warp.WarpResult`)."""
+        return self._warper.warp(target, exact=exact)
+
+
+def describe(found) -> str:
+    """How ``--from auto`` decided, for the command's output line."""
+    if found.confidence >= AUTO_MIN_CONFIDENCE:
+        return f"recognised, confidence {found.confidence:.2f}"
+    return (f"recognised {found.expression} with confidence {found.confidence:.2f} only "
+            f"(< {AUTO_MIN_CONFIDENCE}), so taken as neutral")

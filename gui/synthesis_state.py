@@ -164,8 +164,7 @@ class SynthesisState(Observable[SynthesisEvent]):
         changes nothing) when the model cannot synthesise on them."""
         recognition = None
         if source == AUTO:
-            recognition = self._recognise(shape)
-            source = recognition.expression
+            source, recognition = self._recognise(shape)
         source = self._params.source if source is None else source
         preview = self._make_preview(image, shape, self._model, source)
         self.preview = preview
@@ -176,10 +175,11 @@ class SynthesisState(Observable[SynthesisEvent]):
         self._notify(SynthesisEvent.SUBJECT)
 
     def _recognise(self, shape: np.ndarray):
+        """(source, Recognition): the recognised expression, or neutral when the recognition is unsure."""
         from engine.expression import load_default_expression_model
-        from engine.recognition import Recogniser
+        from engine.workflow import resolve_source
 
-        return Recogniser(self._model if self._model is not None else load_default_expression_model()).recognise(shape)
+        return resolve_source(AUTO, shape, self._model if self._model is not None else load_default_expression_model())
 
     def set_model(self, model: Any) -> None:
         """Synthesise with ``model`` from now on; an open photo is rebuilt with it. Raises MienError (keeping the

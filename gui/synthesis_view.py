@@ -242,9 +242,12 @@ class SynthesisView(QWidget):
     def _show_subject(self) -> None:
         self.worker.restart()  # whatever is in flight belongs to the previous photo (or model)
         r = self.state.recognition
-        self.recognised_label.setText("" if r is None else
-                                      f"recognised: {r.expression} (strength {r.strength:.2f}), "
-                                      f"confidence {r.confidence:.0%}")
+        if r is None:
+            self.recognised_label.setText("")
+        else:
+            unsure = self.state.params.source != r.expression
+            self.recognised_label.setText(f"recognised: {r.expression} (strength {r.strength:.2f}), confidence "
+                                          f"{r.confidence:.0%}" + (": unsure, taken as neutral" if unsure else ""))
         self._original = qimage_from_array(self.image)
         self._grid_warper = None
         self.canvas.message = ""

@@ -21,6 +21,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=24, help="frames from the photo to the target (default 24)")
     p.add_argument("--fps", type=float, default=12.0, help="frames per second (default 12)")
     p.add_argument("--bounce", action="store_true", help="go back to the photo too (a seamless loop)")
+    p.add_argument("--region", action="append", default=[], metavar="REGION=S",
+                   help="strength per region on top of the expression (brows, eyes, mouth, jaw), e.g. mouth=0.5")
+    p.add_argument("--like", type=Path, default=None, metavar="REF",
+                   help="copy the expression of another face instead: a photo or landmark file (the animation "
+                        "goes there), or a video (one output frame per video frame, each fit from the last)")
     p.add_argument("--codec", choices=("h264", "vp9", "mp4v"), default=None,
                    help="video codec: .mp4 defaults to h264, .webm to vp9 (what this OpenCV can write is probed)")
     p.add_argument("-o", "--output", type=Path, required=True, help="output animation: .mp4, .webm or .gif")
@@ -34,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from engine.imageio import to_bgr8
     from engine.progress import text_progress
     from engine.validation import check_output_path, check_targets
-    from engine.workflow import load_photo, resolve_source, synthesis_session
+    from engine.workflow import Renderer, describe, load_photo, resolve_source
 
     ext = args.output.suffix.lower()
     if ext not in ANIMATION_EXTENSIONS:
@@ -48,22 +53,28 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.fps <= 240:
         raise MienError(f"--fps must be in (0, 240], got {args.fps}")
     check_source(args.source)
-    targets = check_targets(parse_targets(args.expression, args.strength, args.blend))
+    from engine.regions import parse_regions
+
+    regions = parse_regions(args.region)
+    targets = None if args.like is not None else check_targets(parse_targets(args.expression, args.strength, args.blend))
     model = load_model(args.model)
     photo = load_photo(args.image, model.scheme, landmarks=landmarks_choice(args))
     source, found = resolve_source(args.source, photo.shape, model)
-    session = synthesis_session(photo, model, source, args.mode, args.kernel)
-    blends = animation_blends(source, targets, args.frames)
+    renderer = Renderer(photo, model, source, mode=args.mode, kernel=args.kernel, regions=regions)
+    if args.like is None:
+        shapes = [renderer.blend_target(b) for b in animation_blends(source, targets, args.frames)]
+    else:
+        shapes = like_targets(renderer, args.like, args.frames, 1.0 if args.strength is None else args.strength)
     progress = text_progress("rendering", sys.stderr)
 
     def frames():
         rendered = []
-        for k, blend in enumerate(blends):
-            frame = to_bgr8(session.render(blend, exact=not args.fast).image)
+        for k, target in enumerate(shapes):
+            frame = to_bgr8(renderer.render(target, exact=not args.fast).image)
             if args.bounce:
                 rendered.append(frame)
             yield frame
-            progress(k + 1, len(blends), f"frame {k + 1}/{len(blends)}")
+            progress(k + 1, len(shapes), f"frame {k + 1}/{len(shapes)}")
         yield from rendered[-2:0:-1]  # the way back shows the same frames again
 
     n = write_animation(args.output, frames(), args.fps, codec)
@@ -72,6 +83,39 @@ def run(args: argparse.Namespace) -> int:
     if codec is not None and (w % 2 or h % 2):
         note = f", padded to {w + w % 2}×{h + h % 2} (video needs even sides)"
     if found is not None:
-        note += f"; the photo taken as {source}: recognised, confidence {found.confidence:.2f}, --from to override"
+        note += f"; the photo taken as {source}: {describe(found)}, --from to override"
     print(f"wrote {args.output} ({n} frames, {w}×{h}{note}, {codec or 'GIF'})")
     return 0
+
+
+def like_targets(renderer, ref: Path, n_frames: int, strength: float):
+    """Target shapes copying ``ref``'s expression: a still (photo or landmarks) gives ``n_frames`` from the photo to
+    the copy; a video gives one per video frame, each frame's fit started from the previous one."""
+    from engine.animation import VIDEO_INPUT_EXTENSIONS, read_video_frames
+    from engine.copy_expression import copy_expression, face_expression, with_neutral
+    from engine.errors import FitError, MienError
+    from engine.workflow import reference_shape
+
+    model = renderer.model
+    photo_face = face_expression(model, renderer.shape, renderer.source)
+    if ref.suffix.lower() not in VIDEO_INPUT_EXTENSIONS:
+        ref_face = face_expression(model, reference_shape(ref, model.scheme))
+        target = renderer.regional(copy_expression(model, photo_face, ref_face, strength=strength))
+        return [renderer.shape + (k / (n_frames - 1)) * (target - renderer.shape) for k in range(n_frames)]
+    from engine.asm import load_default_asm
+
+    asm = load_default_asm()
+    out, prev, first = [], None, None
+    for k, frame in enumerate(read_video_frames(ref)):
+        try:
+            fit = asm.fit(frame) if prev is None else asm.fit(frame, init=prev)
+        except FitError as exc:
+            raise FitError(f"{ref}: frame {k}: {exc}") from None
+        prev = fit.shape
+        if first is None:  # the reference person's neutral shape, estimated once, from the first frame
+            first = face_expression(model, prev)
+        face = with_neutral(model, prev, first)
+        out.append(renderer.regional(copy_expression(model, photo_face, face, strength=strength)))
+    if not out:
+        raise MienError(f"{ref}: the video has no frames")
+    return out

@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
             raise FitError(f"{args.image}: {exc}") from None
     else:
         shape, _ = load_shape(args.landmarks, scheme)
-    from engine.workflow import resolve_source
+    from engine.workflow import describe, resolve_source
 
     try:
         source, found = resolve_source(args.source, shape, model)
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     if result.warp.foldover:
         print(f"mien synth: warning: the warp folded over on {result.warp.foldover_fraction:.2%} of the image")
     note = "" if found is None else \
-        f" (the photo taken as {source}: recognised, confidence {found.confidence:.2f}; --from to override)"
+        f" (the photo taken as {source}: {describe(found)}; --from to override)"
     print(f"wrote {args.output}{note}")
     return 0
 
