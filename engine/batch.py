@@ -86,6 +86,7 @@ class BatchSettings:
     model: str | None = None  # expression model path; None = the bundled one
     format: str | None = None  # output extension; None = the photo's own
     save_landmarks: bool = False
+    regions: tuple[tuple[str, float], ...] = ()  # strength per face region (engine.regions)
 
     @classmethod
     def build(cls, outputs: Sequence[tuple[str, Mapping[str, float]]], **kw) -> "BatchSettings":
@@ -96,6 +97,7 @@ class BatchSettings:
         """What the manifest stores to recognise the same batch when it is resumed."""
         d = asdict(self)
         d["outputs"] = [[label, [list(i) for i in items]] for label, items in self.outputs]
+        d["regions"] = [list(r) for r in self.regions]
         return d
 
 
@@ -219,22 +221,24 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
     try:
         from engine.imageio import write_image
         from engine.shapes_io import write_landmarks
-        from engine.workflow import load_photo, resolve_source, synthesis_session
+        from engine.workflow import Renderer, load_photo, resolve_source
 
         model = _worker_state(settings.model)
         photo = load_photo(job.photo, model.scheme, landmarks=settings.landmarks)
         how = photo.landmarks_from
         source, _ = resolve_source(settings.source, photo.shape, model)
-        session = synthesis_session(photo, model, source, settings.mode, settings.kernel)
+        renderer = Renderer(photo, model, source, mode=settings.mode, kernel=settings.kernel,
+                            regions=dict(settings.regions))
         written = 0
         pts_files = job.landmark_outputs or (None,) * len(job.outputs)
         for (_, blend), out, pts in zip(settings.outputs, job.outputs, pts_files):
             if out.exists() and (pts is None or pts.exists()):
                 continue  # finished by an earlier run
-            result = session.render(dict(blend), exact=settings.exact)
-            if pts is not None:
-                write_landmarks(pts, result.target_shape)
-            write_image(out, result.image, metadata=photo.metadata)
+            requested = renderer.blend_target(dict(blend))
+            warp = renderer.render(requested, exact=settings.exact)
+            if pts is not None:  # what the image shows (the warp may have held the movement back)
+                write_landmarks(pts, warp.target_shape if warp.target_shape is not None else requested)
+            write_image(out, warp.image, metadata=photo.metadata)
             written += 1
         return JobResult(job.photo, None, time.perf_counter() - start, how, written, source)
     except MienError as exc:

@@ -80,18 +80,6 @@ def reference_shape(path: str | Path, scheme_name: str) -> np.ndarray:
     return load_photo(path, scheme_name).shape
 
 
-def synthesis_session(photo: Photo, model: "ExpressionModel", source: str, mode: str = "transfer",
-                      kernel: str = "tps"):
-    """The :class:`engine.synthesis.SynthesisSession` for a photo (its errors name the photo)."""
-    from engine.errors import ShapeError
-    from engine.synthesis import SynthesisSession
-
-    try:
-        return SynthesisSession(photo.image, photo.shape, model, source=source, mode=mode, kernel=kernel)
-    except ShapeError as exc:
-        raise ShapeError(f"{photo.path}: {exc}") from None
-
-
 AUTO = "auto"
 #: ``--from auto`` takes a recognised expression only this sure of its base; below it the photo is taken as
 #: neutral: taking an expression off that is not there does as much harm as stacking one on top of another, and the

@@ -20,6 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--expressions", default="happy=1",
                    help="outputs per photo, comma-separated; '+' blends: happy=1,surprise=0.8,happy=0.5+sad=0.3, "
                         "happy-moderate, neutral, all (default happy=1)")
+    p.add_argument("--region", action="append", default=[], metavar="REGION=S",
+                   help="strength per region on top of the expressions (brows, eyes, mouth, jaw), e.g. mouth=0.5")
     add_landmark_arguments(p, per_photo=True)
     add_model_arguments(p)
     p.add_argument("--format", choices=("png", "jpg", "tif", "webp"), default=None,
@@ -41,7 +43,10 @@ def run(args: argparse.Namespace) -> int:
     from engine.commands._common import check_source
     from engine.validation import check_targets
 
+    from engine.regions import parse_regions
+
     outputs = parse_expressions(args.expressions)
+    regions = parse_regions(args.region)
     for _, blend in outputs:
         check_targets(blend)
     check_source(args.source)
@@ -57,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
                                    exact=not args.fast, landmarks="fit" if args.fit else "auto",
                                    model=str(args.model.resolve()) if args.model else None,
                                    format=f".{args.format}" if args.format else None,
-                                   save_landmarks=args.save_landmarks)
+                                   save_landmarks=args.save_landmarks, regions=tuple(regions.items()))
     jobs = plan(args.photos, args.output, settings)
     if not jobs:
         raise MienError(f"no photos ({', '.join(e for e in ('.jpg', '.png', '.tif', '.webp', '.bmp'))}) in "

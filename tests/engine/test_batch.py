@@ -148,3 +148,17 @@ def test_dask_unreachable_scheduler_is_one_line(tmp_path, capsys, photo_folder):
     (photo_folder / "broken.jpg").unlink()
     rc = main(["batch", str(photo_folder), "-o", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9"])
     assert rc == 2 and "cannot reach the Dask scheduler" in capsys.readouterr().err
+
+
+def test_batch_regions_hold_the_mouth(photo_folder, tmp_path, capsys):
+    (photo_folder / "broken.jpg").unlink()
+    out = tmp_path / "out"
+    rc = main(["batch", str(photo_folder / "a.png"), "-o", str(out), "--expressions", "surprise=1", "--region",
+               "mouth=0", "--from", "neutral", "--fast", "--workers", "1", "--save-landmarks"])
+    assert rc == 0, capsys.readouterr().err
+    from engine.shapes_io import read_landmarks
+
+    before = read_landmarks(photo_folder / "a.pts")
+    after = read_landmarks(out / "a_surprise1.pts")[:68]
+    moved = np.linalg.norm(after - before, axis=1)
+    assert moved[48:68].max() < 0.25 * moved[17:27].max()  # brows rise, the mouth holds (blend leak < 5 %)
