@@ -35,13 +35,18 @@ def _class_mean_shape(model, expression, scale=1.0, angle=0.0, shift=(0.0, 0.0))
 
 @pytest.mark.parametrize("method", ["transfer", "hosvd", "nearest-mean"])
 def test_class_means_are_recognised_as_their_class(model, method):
-    rec = Recogniser(model, method)
+    rec = Recogniser(model, method, neutral_prior=1.0)  # equal priors: the likelihoods alone decide
     right = [rec.recognise(_class_mean_shape(model, e)).expression == e for e in EXPRESSIONS]
     assert sum(right) >= (13 if method != "hosvd" else 11), dict(zip(EXPRESSIONS, right))
+    # The default prior (neutral weighed 2:1) only ever moves an answer to neutral.
+    prior = Recogniser(model, method)
+    for e, ok in zip(EXPRESSIONS, right):
+        if ok:
+            assert prior.recognise(_class_mean_shape(model, e)).expression in (e, "neutral")
 
 
 def test_strength_follows_the_intensity(model):
-    rec = Recogniser(model)
+    rec = Recogniser(model, neutral_prior=1.0)
     for base in ("happy", "surprise", "sad"):
         moderate = rec.recognise(_class_mean_shape(model, f"{base}-moderate"))
         extreme = rec.recognise(_class_mean_shape(model, f"{base}-extreme"))

@@ -10,7 +10,8 @@ from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QFileDialog
 
 import resources
-from engine.recognition import recognise
+from engine.expression import load_default_expression_model
+from engine.workflow import resolve_source
 from engine.shapes_io import read_landmarks
 from gui.synthesis_view import SynthesisView
 
@@ -29,8 +30,9 @@ def test_open_photo_preselects_the_recognised_expression(view, qtbot, tmp_path, 
     photo = tmp_path / "einstein.jpg"
     shutil.copy(resources.path("samples", "einstein.jpg"), photo)
     shutil.copy(resources.path("samples", "einstein.pts"), tmp_path / "einstein.pts")
-    expected = recognise(read_landmarks(photo.with_suffix(".pts")))
-    assert expected.expression != "neutral"  # else pre-selection could not be told from the old default
+    source, expected = resolve_source("auto", read_landmarks(photo.with_suffix(".pts")),
+                                      load_default_expression_model())
+    assert source == expected.expression != "neutral"  # sure enough, and not the old default
     monkeypatch.setattr(QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (str(photo), "")))
     qtbot.mouseClick(view.open_button, Qt.MouseButton.LeftButton)  # the real button, a stubbed file dialog
     view.wait_for_preview()
