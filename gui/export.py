@@ -9,16 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable
 
-import cv2
 import numpy as np
 
-from engine.atomic import atomic_write_with
-from engine.errors import ImageError, MienError
+from engine.animation import ANIMATION_EXTENSIONS  # noqa: F401  (.gif, .mp4, .webm: the export dialog's choices)
+from engine.errors import MienError
 from engine.imageio import to_bgr8, write_image
 from engine.progress import ProgressCallback
 from engine.shapes_io import write_landmarks
 
-ANIMATION_EXTENSIONS = (".gif", ".mp4")
 DEFAULT_FRAMES = 24
 DEFAULT_FPS = 12
 
@@ -57,34 +55,11 @@ def animation_frames(preview, params, n_frames: int = DEFAULT_FRAMES,
 
 
 def write_animation(path: str | Path, frames: list[np.ndarray], fps: float = DEFAULT_FPS) -> None:
-    """Write frames as an animated GIF (``cv2.imwriteanimation``, looping) or MP4 (``cv2.VideoWriter``, mp4v)."""
-    path = Path(path)
-    ext = path.suffix.lower()
-    if ext not in ANIMATION_EXTENSIONS:
-        raise ImageError(f"{path}: unsupported animation format {ext or '(none)'}; use .gif or .mp4")
-    if not frames:
-        raise ImageError(f"{path}: no frames to write")
-    h, w = frames[0].shape[:2]
+    """Write frames as a GIF (one adaptive palette), WebM (VP9) or MP4 (H.264 where this OpenCV can encode it,
+    else a MienError that says so and offers WebM): :func:`engine.animation.write_animation`."""
+    from engine.animation import write_animation as write
 
-    def write_gif(tmp: Path) -> None:
-        anim = cv2.Animation()
-        anim.frames = list(frames)
-        anim.durations = [int(round(1000 / fps))] * len(frames)
-        anim.loop_count = 0
-        if not cv2.imwriteanimation(str(tmp), anim):
-            raise ImageError(f"{path}: OpenCV could not encode the GIF")
-
-    def write_mp4(tmp: Path) -> None:
-        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-        if not writer.isOpened():
-            raise ImageError(f"{path}: OpenCV cannot write MP4 (mp4v) here")
-        try:
-            for f in frames:
-                writer.write(f)
-        finally:
-            writer.release()
-
-    atomic_write_with(path, write_gif if ext == ".gif" else write_mp4, suffix=ext)
+    write(path, frames, fps)
 
 
 def export_animation(path: str | Path, preview, params, *, n_frames: int = DEFAULT_FRAMES, fps: float = DEFAULT_FPS,

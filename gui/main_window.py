@@ -388,7 +388,7 @@ class MainWindow(QMainWindow):
     def _synthesise_fit(self, image, shape, name: str) -> None:
         """The inspector's "Synthesise with this fit": the photo and its corrected shape in the synthesis view."""
         try:
-            self.synthesis.set_subject(image, shape, name=name)
+            self.synthesis.set_subject(image, shape, source="auto", name=name)  # its expression recognised
         except MienError as exc:
             self.synthesis.status.setText(f"cannot synthesise on this fit: {exc}")
         self.show_view(self.SYNTHESIS)

@@ -518,7 +518,7 @@ class SynthesisView(QWidget):
         self._export_dialog("Export landmarks", "Landmarks (*.pts *.ljson *.csv)", self.export_landmarks, ".pts")
 
     def _export_animation_dialog(self) -> None:
-        self._export_dialog("Export animation", "Animation (*.gif *.mp4)", self.export_animation, ".gif")
+        self._export_dialog("Export animation", "Animation (*.gif *.webm *.mp4)", self.export_animation, ".gif")
 
     def shutdown(self) -> None:
         """Stop the background previews (the window is closing)."""

@@ -8,7 +8,7 @@ import pytest
 from PySide6.QtCore import Qt
 
 import resources
-from engine.errors import ModelError
+from engine.errors import MienError, ModelError
 from engine.imageio import read_image
 from engine.shapes_io import read_landmarks
 from engine.synthesis import SynthesisSession, synthesize
@@ -181,14 +181,23 @@ def test_export_image_landmarks_and_animation(view, expression_model, photo, sha
     assert view.export_animation(tmp_path / "anim.gif", n_frames=5, dialog=False) == 5
     ok, anim = cv2.imreadanimation(str(tmp_path / "anim.gif"))
     assert ok and len(anim.frames) == 5 and anim.frames[0].shape[:2] == photo.shape[:2]
-    assert view.export_animation(tmp_path / "anim.mp4", n_frames=6) == 6  # under the progress dialog
-    cap = cv2.VideoCapture(str(tmp_path / "anim.mp4"))
+    assert view.export_animation(tmp_path / "anim.webm", n_frames=6) == 6  # under the progress dialog
+    cap = cv2.VideoCapture(str(tmp_path / "anim.webm"))
     n = 0
     while cap.read()[0]:
         n += 1
     assert n == 6 and int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) == photo.shape[1]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.gif", "anim.mp4", "out.jpg", "out.png",
-                                                          "target.ljson", "target.pts"]  # no temporaries left
+    from engine.animation import video_codecs
+
+    if ".mp4" in video_codecs().get("h264", ()):
+        assert view.export_animation(tmp_path / "anim.mp4", n_frames=3, dialog=False) == 3
+    else:  # no H.264 encoder in this OpenCV: said, WebM offered, nothing written
+        with pytest.raises(MienError, match=r"cannot encode H\.264.*webm"):
+            view.export_animation(tmp_path / "anim.mp4", n_frames=3, dialog=False)
+    expected = ["anim.gif", "anim.webm", "out.jpg", "out.png", "target.ljson", "target.pts"]
+    if (tmp_path / "anim.mp4").exists():
+        expected.insert(1, "anim.mp4")
+    assert sorted(p.name for p in tmp_path.iterdir()) == expected  # no temporaries left
 
 
 def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo, shape, tmp_path):
@@ -210,7 +219,7 @@ def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo,
 def test_bad_export_paths_are_clear_errors(view, tmp_path):
     from engine.errors import MienError
 
-    with pytest.raises(MienError, match="gif or .mp4"):
+    with pytest.raises(MienError, match="use .gif, .mp4 or .webm"):
         view.export_animation(tmp_path / "a.avi", n_frames=2, dialog=False)
     with pytest.raises(MienError, match="unknown landmark format"):
         view.export_landmarks(tmp_path / "a.txt")
@@ -325,7 +334,7 @@ def test_fold_warning_says_the_preview_is_damped(qtbot):
 
     v = SynthesisView()
     qtbot.addWidget(v)
-    v.open_photo(ASTRONAUT)
+    v.open_photo(ASTRONAUT, source="neutral")  # (auto would take her smile off at strength 0: a movement too)
     v.set_strengths({"happy": 1.5, "surprise": 1.5})
     warp = v.wait_for_preview().result.warp
     assert warp.foldover and warp.damping < 1
