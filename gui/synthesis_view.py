@@ -24,6 +24,7 @@ from engine.errors import MienError
 from gui.layout import lay_out_with_panel
 from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
+from engine.workflow import AUTO_MIN_CONFIDENCE
 from gui.synthesis_state import AUTO, SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
 from gui.worker import PreviewWorker
 
@@ -81,12 +82,13 @@ class SynthesisView(QWidget):
         self.kernel_box.addItems(list(_kernel_names()))
         self.kernel_box.setToolTip("radial basis function of the warp")
         self.recognised_label = QLabel("", self)
-        self.recognised_label.setWordWrap(True)
-        self.recognised_label.setToolTip("what engine.recognition reads from the landmarks; pick another "
-                                         "expression above if it is wrong")
+        self.recognised_label.setVisible(False)  # only when a photo's expression was recognised
+        source_row = QHBoxLayout()
+        source_row.setContentsMargins(0, 0, 0, 0)
+        source_row.addWidget(self.source_box, 1)
+        source_row.addWidget(self.recognised_label)  # beside the choice: the panel has no height to spare
         form = QFormLayout()
-        form.addRow("Photo shows", self.source_box)
-        form.addRow("", self.recognised_label)
+        form.addRow("Photo shows", source_row)
         form.addRow("Mode", self.mode_box)
         form.addRow("Kernel", self.kernel_box)
 
@@ -246,8 +248,12 @@ class SynthesisView(QWidget):
             self.recognised_label.setText("")
         else:
             unsure = self.state.params.source != r.expression
-            self.recognised_label.setText(f"recognised: {r.expression} (strength {r.strength:.2f}), confidence "
-                                          f"{r.confidence:.0%}" + (": unsure, taken as neutral" if unsure else ""))
+            self.recognised_label.setText(f"{'unsure' if unsure else 'recognised'} {r.confidence:.0%}")
+            self.recognised_label.setToolTip(
+                f"{r.expression} (strength {r.strength:.2f}) recognised from the landmarks with confidence "
+                f"{r.confidence:.0%}" + (f"; below {AUTO_MIN_CONFIDENCE:.0%}, so the photo is taken as neutral"
+                                         if unsure else "") + ". Pick another expression above if it is wrong.")
+        self.recognised_label.setVisible(r is not None)
         self._original = qimage_from_array(self.image)
         self._grid_warper = None
         self.canvas.message = ""

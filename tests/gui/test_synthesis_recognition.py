@@ -38,18 +38,19 @@ def test_open_photo_preselects_the_recognised_expression(view, qtbot, tmp_path, 
     view.wait_for_preview()
     assert view.source_box.currentText() == expected.expression
     assert view.state.params.source == expected.expression
-    text = view.recognised_label.text()
-    assert expected.expression in text and f"{expected.confidence:.0%}" in text
+    assert view.recognised_label.isVisible()
+    assert view.recognised_label.text() == f"recognised {expected.confidence:.0%}"
+    assert expected.expression in view.recognised_label.toolTip()
     view.grab().save(str(tmp_path / "recognised.png"))
 
     view.source_box.setFocus()
     qtbot.keyClicks(view.source_box, "neutral")  # the user overrides it from the keyboard
     assert view.state.params.source == "neutral"
-    assert expected.expression in view.recognised_label.text()  # what was recognised stays in view
+    assert expected.expression in view.recognised_label.toolTip()  # what was recognised stays at hand
 
 
 def test_a_named_source_is_not_recognised(view):
     view.open_photo(resources.path("samples", "einstein.jpg"), resources.path("samples", "einstein.pts"),
                     source="sad-moderate")
-    assert view.source_box.currentText() == "sad-moderate" and view.recognised_label.text() == ""
+    assert view.source_box.currentText() == "sad-moderate" and not view.recognised_label.isVisible()
     assert view.state.recognition is None
