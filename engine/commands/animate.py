@@ -82,8 +82,8 @@ def run(args: argparse.Namespace) -> int:
     note = ""
     if codec is not None and (w % 2 or h % 2):
         note = f", padded to {w + w % 2}×{h + h % 2} (video needs even sides)"
-    if found is not None:
-        note += f"; the photo taken as {source}: {describe(found)}, --from to override"
+    if found is not None:  # a diagnostic: stdout keeps the result alone
+        print(f"mien animate: the photo taken as {source} ({describe(found)}; --from to override)", file=sys.stderr)
     print(f"wrote {args.output} ({n} frames, {w}×{h}{note}, {codec or 'GIF'})")
     return 0
 
