@@ -24,7 +24,8 @@ from engine.errors import MienError
 from gui.layout import lay_out_with_panel
 from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
-from gui.synthesis_state import SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
+from engine.workflow import AUTO_MIN_CONFIDENCE
+from gui.synthesis_state import AUTO, SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
 from gui.worker import PreviewWorker
 
 #: Slider ticks per unit of strength (sliders are integers).
@@ -80,8 +81,14 @@ class SynthesisView(QWidget):
         self.kernel_box = QComboBox(self)
         self.kernel_box.addItems(list(_kernel_names()))
         self.kernel_box.setToolTip("radial basis function of the warp")
+        self.recognised_label = QLabel("", self)
+        self.recognised_label.setVisible(False)  # only when a photo's expression was recognised
+        source_row = QHBoxLayout()
+        source_row.setContentsMargins(0, 0, 0, 0)
+        source_row.addWidget(self.source_box, 1)
+        source_row.addWidget(self.recognised_label)  # beside the choice: the panel has no height to spare
         form = QFormLayout()
-        form.addRow("Photo shows", self.source_box)
+        form.addRow("Photo shows", source_row)
         form.addRow("Mode", self.mode_box)
         form.addRow("Kernel", self.kernel_box)
 
@@ -236,6 +243,17 @@ class SynthesisView(QWidget):
 
     def _show_subject(self) -> None:
         self.worker.restart()  # whatever is in flight belongs to the previous photo (or model)
+        r = self.state.recognition
+        if r is None:
+            self.recognised_label.setText("")
+        else:
+            unsure = self.state.params.source != r.expression
+            self.recognised_label.setText(f"{'unsure' if unsure else 'recognised'} {r.confidence:.0%}")
+            self.recognised_label.setToolTip(
+                f"{r.expression} (strength {r.strength:.2f}) recognised from the landmarks with confidence "
+                f"{r.confidence:.0%}" + (f"; below {AUTO_MIN_CONFIDENCE:.0%}, so the photo is taken as neutral"
+                                         if unsure else "") + ". Pick another expression above if it is wrong.")
+        self.recognised_label.setVisible(r is not None)
         self._original = qimage_from_array(self.image)
         self._grid_warper = None
         self.canvas.message = ""
@@ -272,8 +290,9 @@ class SynthesisView(QWidget):
         """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source``."""
         self.state.set_subject(image, shape, source=source, name=name)
 
-    def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = NEUTRAL) -> None:
-        """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit."""
+    def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = AUTO) -> None:
+        """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit; the
+        expression it shows is recognised (pre-selected, with its confidence) unless ``source`` names one."""
         from engine.imageio import read_image
         from engine.scheme import load_scheme
         from engine.shapes_io import load_shape
@@ -474,7 +493,7 @@ class SynthesisView(QWidget):
         if not path:
             return
         try:
-            self.open_photo(path, source=self.source_box.currentText())
+            self.open_photo(path)  # a new photo: its expression recognised again
         except MienError as exc:
             QMessageBox.warning(self, "Open photo", str(exc))
 
@@ -505,7 +524,7 @@ class SynthesisView(QWidget):
         self._export_dialog("Export landmarks", "Landmarks (*.pts *.ljson *.csv)", self.export_landmarks, ".pts")
 
     def _export_animation_dialog(self) -> None:
-        self._export_dialog("Export animation", "Animation (*.gif *.mp4)", self.export_animation, ".gif")
+        self._export_dialog("Export animation", "Animation (*.gif *.webm *.mp4)", self.export_animation, ".gif")
 
     def shutdown(self) -> None:
         """Stop the background previews (the window is closing)."""

@@ -89,8 +89,8 @@ def test_synth_json_says_what_was_asked_and_what_was_done(tmp_path, capsys):
     import json
 
     out, pts = tmp_path / "s.png", tmp_path / "s.pts"
-    rc = main(["synth", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--expression", "surprise", "-o", str(out),
-               "--save-landmarks", str(pts), "--json"])
+    rc = main(["synth", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--from", "neutral", "--expression",
+               "surprise", "-o", str(out), "--save-landmarks", str(pts), "--json"])
     captured = capsys.readouterr()
     assert rc == 0, captured.err
     record = json.loads(captured.out)  # one JSON object, nothing else on stdout
