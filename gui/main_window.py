@@ -158,6 +158,8 @@ class MainWindow(QMainWindow):
         self.saved_label.setText("All changes saved")
         if ws.recovered:
             self.say(f"Restored unsaved edits of {len(ws.recovered)} image(s) from the recovery journal.", 15000)
+        if ws.problems:  # damaged records were set aside (the dataset opened without them): say which
+            self.say(f"{len(ws.problems)} damaged record(s) quarantined: {ws.problems[0]}", 30000)
         self.show_view(self.DATASET)
         return ws
 
@@ -388,7 +390,7 @@ class MainWindow(QMainWindow):
     def _synthesise_fit(self, image, shape, name: str) -> None:
         """The inspector's "Synthesise with this fit": the photo and its corrected shape in the synthesis view."""
         try:
-            self.synthesis.set_subject(image, shape, name=name)
+            self.synthesis.set_subject(image, shape, source="auto", name=name)  # its expression recognised
         except MienError as exc:
             self.synthesis.status.setText(f"cannot synthesise on this fit: {exc}")
         self.show_view(self.SYNTHESIS)
