@@ -65,7 +65,6 @@ def _percentile(values: list[float], q: float) -> float:
 def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> dict[str, float]:
     """Median/p95 slider → frame latency (ms) at ``size²`` pixels, and the stages' medians (the frames render the
     part of the photo the canvas shows, at its resolution: ``view_pixels``, ``view_scale``)."""
-    import numpy as np
     from PySide6.QtWidgets import QApplication
 
     from gui.photo_view import qimage_from_array
@@ -119,27 +118,10 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
         out[f"{name}_ms_{lab}"] = _percentile(v, 50)
     out[f"warp_ms_{lab}"] = out[f"render_ms_{lab}"] - out[f"target_ms_{lab}"]
     out[f"pixels_{lab}"] = int(image.shape[0] * image.shape[1])
-    out[f"view_pixels_{lab}"] = int(np.prod(shown.size)) if shown is not None else out[f"pixels_{lab}"]
+    out[f"view_pixels_{lab}"] = shown.size[0] * shown.size[1] if shown is not None else out[f"pixels_{lab}"]
     out[f"view_scale_{lab}"] = float(shown.scale) if shown is not None else 1.0
     out.update({f"{k}_{lab}": v for k, v in drag.items()})
     return out
-
-
-def remap_floor_ms(repeat: int = 15) -> float:
-    """This machine's floor: the median of one full-frame 1 MP (1024²) bilinear ``cv2.remap`` of a BGR image (what
-    any per-pixel warp of the whole photo costs at least; quote it beside the timings — machines differ 5×)."""
-    import cv2
-    import numpy as np
-
-    rng = np.random.default_rng(0)
-    img = rng.integers(0, 256, (1024, 1024, 3), dtype=np.uint8)
-    gx, gy = np.meshgrid(np.arange(1024, dtype=np.float32) + 0.3, np.arange(1024, dtype=np.float32) + 0.2)
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        cv2.remap(img, gx, gy, cv2.INTER_LINEAR)
-        times.append(1000 * (time.perf_counter() - t0))
-    return _percentile(times, 50)
 
 
 def _drag(view, slider, seconds: float | None = None, hz: float = DRAG_HZ) -> dict[str, float]:
@@ -236,6 +218,8 @@ def run(args) -> dict:
         from engine.expression import ExpressionModel
 
         model = ExpressionModel.load(args.model)
+    from engine.benchmarks.warp import remap_floor_ms
+
     results: dict = {"remap_1mp_floor_ms": remap_floor_ms(), "load_average_1min": os.getloadavg()[0]}
     for s in sizes:
         results.update(measure(s, args.frames, args.photo, model))

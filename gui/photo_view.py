@@ -7,6 +7,7 @@ zoom onto. The labelling canvas (``gui/canvas_view.py``) is a different widget: 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -93,8 +94,8 @@ class PhotoView(QWidget):
         x0, y0, iw, ih = self._focus or (0.0, 0.0, float(w), float(h))
         s = min(self.width() / iw, self.height() / ih) if iw > 0 and ih > 0 else 1.0
         ox, oy = (self.width() - s * iw) / 2 - s * x0, (self.height() - s * ih) / 2 - s * y0
-        vx0, vy0 = max(0, int(np.floor(-ox / s))), max(0, int(np.floor(-oy / s)))
-        vx1, vy1 = min(w, int(np.ceil((self.width() - ox) / s))), min(h, int(np.ceil((self.height() - oy) / s)))
+        vx0, vy0 = max(0, math.floor(-ox / s)), max(0, math.floor(-oy / s))
+        vx1, vy1 = min(w, math.ceil((self.width() - ox) / s)), min(h, math.ceil((self.height() - oy) / s))
         return (vx0, vy0, max(vx1, vx0 + 1), max(vy1, vy0 + 1)), float(s)
 
     def resizeEvent(self, event) -> None:  # noqa: N802 (Qt override)
