@@ -78,6 +78,7 @@ class EyeSource:
     pupil: np.ndarray | None  # (2,) image px
     radius: float
     width: float
+    sclera: np.ndarray | None = None  # (C,) the clean sclera's colour
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, eye: EyeParts, down: np.ndarray) -> "EyeSource | None":
@@ -114,8 +115,8 @@ class EyeSource:
         # the lid's edge), and that shadow would stay in the eyeball as a dark line when the lid moves off it.
         clean = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0 if inside.sum() > 30 else inside > 0
         known = clean & ~disc
-        eyeball = _eyeball(crop, known)
-        return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width)
+        eyeball, sclera = _eyeball(crop, known)
+        return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width, sclera)
 
     def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None,
                 origin=(0, 0)) -> None:
@@ -142,18 +143,18 @@ class EyeSource:
         blend_into(out, box, layer, alpha, origin)
 
 
-def _eyeball(crop: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """The crop where ``known`` (clean sclera), elsewhere the sclera's colour, feathered over ~1.5 px: what
+def _eyeball(crop: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """(eyeball, the sclera's colour): the crop where ``known`` (clean sclera), elsewhere the sclera's colour, feathered over ~1.5 px: what
     a widening eye reveals is plain sclera (inpainting from the few visible pixels would drag the lids' and lashes'
     shadows into it)."""
     if known.sum() < 6:
-        return fill(crop, known)
+        return fill(crop, known), None
     # The sclera's colour from its lighter half: at a few pixels per eye much of it mixes with lashes and iris.
     light = _lightness(crop)
     lit = known & (light >= np.median(light[known]))
     colour = np.median(crop[lit if lit.sum() >= 3 else known], axis=0)
     w = np.where(known, 1.0, cv2.GaussianBlur(known.astype(np.float32), (0, 0), 0.8))  # known pixels stay as they are
-    return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32)
+    return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32), colour
 
 
 def _complete_iris(crop: np.ndarray, visible: np.ndarray, disc: np.ndarray, pupil: np.ndarray,

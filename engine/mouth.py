@@ -55,6 +55,14 @@ EDGE_SOFTNESS = 0.6
 RIM_DE = 18.0
 RIM_LIGHT = 0.7
 RIM_DEPTH_SHARE = 0.4
+#: A hint of upper teeth where the source shows (next to) none — below this share of the mouth width² — and the
+#: opening is at least HINT_MIN_GAP of the width high: a band HINT_HEIGHT of the width (at most HINT_SHARE of the
+#: gap), teeth HINT_TOOTH of the width apart.
+HINT_NO_TEETH = 0.01
+HINT_MIN_GAP = 0.06
+HINT_HEIGHT = 0.09
+HINT_SHARE = 0.4
+HINT_TOOTH = 0.075
 #: The teeth split into two rows along an occlusal line only if at least this share of their columns show a gap.
 OCCLUSAL_SHARE = 0.3
 #: ... or where a dark line crosses a run this much darker (CIELAB L) than the teeth on either side of it.
@@ -159,11 +167,13 @@ class MouthSource:
             mask = cv2.dilate(mask, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
         return self.box, mask & (self.rim < 0.5).astype(np.uint8)
 
-    def compose(self, out: np.ndarray, seam: SeamShape, skull: Rigid, jaw: Rigid, backward=None, origin=(0, 0)) -> None:
+    def compose(self, out: np.ndarray, seam: SeamShape, skull: Rigid, jaw: Rigid, backward=None, origin=(0, 0),
+                hint=None) -> None:
         """Compose the mouth's inside into ``out`` (the warped skin, a crop of the photo at ``origin``) in place,
         over ``seam``'s opening.
         ``backward(box)`` gives the skin's backward map over a box ((h, w, 2) source px): where it brings the source's
-        lip rim into the opening, the lip stays."""
+        lip rim into the opening, the lip stays. ``hint``: a colour for a hint of upper teeth where the source shows
+        none (the photo's own sclera: its lighting and white balance)."""
         if seam is None or seam.area < 0.05:
             return
         box = seam.box(out.shape, 3, origin)
@@ -183,6 +193,8 @@ class MouthSource:
         if not (alpha > 0).any():
             return
         layer = self._cavity(seam, box, opening)
+        if hint is not None and self.teeth_area < HINT_NO_TEETH * self.width ** 2:
+            layer = self._teeth_hint(seam, box, layer, np.asarray(hint, np.float32))
         size = (box[2] - box[0], box[3] - box[1])
         src_origin = np.array(self.box[:2], float)
         to = np.array(box[:2], float)
@@ -195,6 +207,33 @@ class MouthSource:
             a = warp_rigid(teeth_alpha, m, size, constant=True)
             layer = layer * (1 - a[..., None]) + warp_rigid(self.crop, m, size) * a[..., None]
         blend_into(out, box, layer, alpha, origin)
+
+    def _teeth_hint(self, seam: SeamShape, box, layer: np.ndarray, colour: np.ndarray) -> np.ndarray:
+        """``layer`` with a hint of upper teeth hanging from the upper lip where the opening is wide enough: a band
+        HINT_HEIGHT of the mouth width (at most HINT_SHARE of the gap), receding (shorter, darker) towards the
+        corners, faint gaps between teeth of HINT_TOOTH of the width — a suggestion in the photo's own white, not a
+        drawing."""
+        x0, y0, x1, y1 = box
+        ys, xs = np.mgrid[y0:y1, x0:x1]
+        q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
+        u = np.clip(q[:, 0] / seam.length, 0.0, 1.0)
+        yu = np.interp(q[:, 0], seam.xs, seam.yu)
+        yl = np.interp(q[:, 0], seam.xs, seam.yl)
+        gap = np.maximum(yl - yu, 0.0)
+        recede = np.sqrt(np.sin(np.pi * u))
+        height = np.minimum(HINT_SHARE * gap, HINT_HEIGHT * seam.length) * recede
+        depth = q[:, 1] - yu
+        a = np.clip(height - depth, 0.0, 1.0) * (depth >= -0.5) * (gap >= HINT_MIN_GAP * seam.length)
+        if not (a > 0).any():
+            return layer
+        tooth = HINT_TOOTH * seam.length
+        phase = (q[:, 0] - 0.5 * seam.length) / tooth
+        line = np.exp(-((phase - np.round(phase)) * tooth) ** 2 / 0.5)  # a pixel-wide darker line between teeth
+        shade = (0.45 + 0.55 * recede ** 2) * (1.0 - 0.12 * line) * (1.0 - 0.15 * np.clip(1.0 - depth / np.maximum(
+            height, 1e-6), 0.0, 1.0))  # darker up under the lip, receding into the corners
+        teeth = (colour[None] * shade[:, None]).reshape(y1 - y0, x1 - x0, -1)
+        a = cv2.GaussianBlur(a.reshape(y1 - y0, x1 - x0).astype(np.float32), (0, 0), 0.6)[..., None]
+        return layer * (1 - a) + teeth * a
 
     def _cavity(self, seam: SeamShape, box, opening: np.ndarray) -> np.ndarray:
         """(h, w, C) float32 the cavity over ``box``: the lips' wet inner side (their colour in shadow) at the rim,

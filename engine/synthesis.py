@@ -27,6 +27,10 @@ if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are hea
     from engine.expression import ExpressionModel
     from engine.face_warp import FaceWarpResult
 
+#: Teeth hinted in a closed-mouth photo's new opening: its face highlights' colour, HINT_TINT of its tint kept, times
+#: HINT_WHITE.
+HINT_WHITE = 0.8
+HINT_TINT = 0.35
 #: A target within this many px of the source is the source (the model's neutral of a neutral photo is the photo up
 #: to rounding): the photo itself is returned.
 IDENTITY_PX = 1e-6
@@ -123,8 +127,7 @@ class SynthesisSession:
     def __init__(self, image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,
                  source: str = "neutral", mode: str = "transfer", kernel: str = "tps") -> None:
         from engine.expression import load_default_expression_model
-        from engine.face_parts import FaceParts, face_frame
-        from engine.face_warp import FaceWarper
+        from engine.face_parts import FaceParts
         from engine.scheme import load_scheme
         from engine.warp import _check_image
 
@@ -134,13 +137,22 @@ class SynthesisSession:
         self.source = source
         self.mode = mode
         self.kernel = kernel
-        self.parts = FaceParts.from_scheme(load_scheme(self.model.scheme))
+        self._prepare(FaceParts.from_scheme(load_scheme(self.model.scheme)))
+
+    def _prepare(self, parts) -> None:
+        """Everything the sliders do not change, for ``self.image`` and ``self.shape``: the mouth's and eyes'
+        analysis, the skin, the teeth hint's colour, the warper."""
+        from engine.face_parts import face_frame
+        from engine.face_warp import FaceWarper
+
+        self.parts = parts
         _, rot = face_frame(self.shape, self.parts)
         self._down = rot[:, 1]
         self.mouth = self._mouth_source()
         self.eyes = self._eye_sources()
         self.skin = self._skin()
-        self._warper = FaceWarper(self.skin, self.shape, self.parts, kernel=kernel)
+        self._teeth_colour = self._hint_colour()
+        self._warper = FaceWarper(self.skin, self.shape, self.parts, kernel=self.kernel)
         self._levels: dict = {}
 
     def _mouth_source(self):
@@ -159,6 +171,31 @@ class SynthesisSession:
             if src is not None:
                 out[f"{eye.name}_eye"] = src
         return out
+
+    def _hint_colour(self):
+        """The white of this photo for a hint of teeth: the face's highlights (its lightest tenth inside the
+        landmarks' hull), mostly desaturated and a little darker — the photo's own light and white balance (an eye's
+        sclera, in shadow and a few pixels wide, is too unreliable)."""
+        import cv2
+
+        from engine.layers import as_float
+        from engine.mouth import _lightness
+
+        hull = cv2.convexHull(self.shape.astype(np.float32)).reshape(-1, 2)
+        lo = np.floor(hull.min(axis=0)).astype(int).clip(0)
+        hi = np.ceil(hull.max(axis=0)).astype(int) + 1
+        crop = as_float(self.image[lo[1]:hi[1], lo[0]:hi[0]])
+        if crop.size == 0:
+            return None
+        mask = np.zeros(crop.shape[:2], np.uint8)
+        cv2.fillPoly(mask, [np.rint(hull - lo).astype(np.int32)], 1)
+        inside = mask > 0
+        if inside.sum() < 20:
+            return None
+        light = _lightness(crop)
+        top = inside & (light >= np.percentile(light[inside], 90))
+        colour = crop[top].mean(axis=0)
+        return HINT_WHITE * (HINT_TINT * colour + (1 - HINT_TINT) * colour.mean())
 
     def _skin(self) -> np.ndarray:
         """The photo with the mouth's inside (its teeth, its dark back) filled from the lips around it: what the warp
@@ -220,7 +257,7 @@ class SynthesisSession:
         skull, jaw = skull_and_jaw(self.shape, applied, self.parts)
         seams = {s.name: s for s in warp.seams}
         if self.mouth is not None:
-            self.mouth.compose(image, seams.get("mouth"), skull, jaw, warp.map_region, origin)
+            self.mouth.compose(image, seams.get("mouth"), skull, jaw, warp.map_region, origin, self._teeth_colour)
         for eye in self.parts.eyes:
             key = f"{eye.name}_eye"
             if key in self.eyes:

@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 
 from engine.eyes import iris_radius
-from engine.face_parts import face_frame
-from engine.face_warp import FaceWarper, SeamShape
+from engine.face_warp import SeamShape
 from engine.layers import as_float
-from engine.mouth import MouthSource, _lightness, segment_teeth, skull_and_jaw
+from engine.mouth import _lightness, segment_teeth, skull_and_jaw
 from engine.synthesis import SynthesisSession
 from engine.synthesis_eval import (_find_iris, delivered_ratio, iris_aspect_change, located_points, map_folds,
                                    outside_change, score_render, teeth_ratios)
@@ -23,17 +22,9 @@ class _Session(SynthesisSession):
     """A SynthesisSession over a synthetic face without an expression model (the tests give the target shapes)."""
 
     def __init__(self, image, shape):
-        from engine.eyes import EyeSource
-
-        self.image, self.shape, self.parts, self.model = image, shape, PARTS, None
+        self.image, self.shape, self.model = image, shape, None
         self.source, self.mode, self.kernel = "neutral", "transfer", "tps"
-        _, rot = face_frame(shape, PARTS)
-        self._down = rot[:, 1]
-        self.mouth = MouthSource.from_photo(image, shape, PARTS, self._down)
-        self.eyes = {f"{e.name}_eye": EyeSource.from_photo(image, shape, e, self._down) for e in PARTS.eyes}
-        self.skin = self._skin()
-        self._warper = FaceWarper(self.skin, shape, PARTS)
-        self._levels = {}
+        self._prepare(PARTS)
 
     def render_shape(self, target, exact=True, view=None):
         return super().render_shape(target, exact=exact, view=view)
