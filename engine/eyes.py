@@ -79,6 +79,7 @@ class EyeSource:
     radius: float
     width: float
     sclera: np.ndarray | None = None  # (C,) the clean sclera's colour
+    iris_seen: np.ndarray | None = None  # (h, w) bool: the part of the disc the photo shows (not completed)
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, eye: EyeParts, down: np.ndarray) -> "EyeSource | None":
@@ -101,7 +102,7 @@ class EyeSource:
         crop = as_float(image[box[1]:box[3], box[0]:box[2]])
         inside = (seam.opening_mask(box) > 0.5).astype(np.uint8)
         visible = cv2.erode(inside, np.ones((3, 3), np.uint8)).astype(bool) if inside.sum() > 30 else inside > 0
-        iris = alpha = None
+        iris = alpha = seen = None
         disc = np.zeros(visible.shape, bool)
         if pupil is not None:
             p = pupil - lo
@@ -111,12 +112,14 @@ class EyeSource:
             alpha = np.clip(radius + 0.5 - dist, 0.0, 1.0).astype(np.float32)
             disc = dist <= radius + 0.5  # the iris layer's support: at the source pupil it covers exactly this
             iris = _complete_iris(crop, inside > 0, disc, p, seam.axes)
+            seen = disc & visible
         # The eyeball is filled from the sclera a pixel away from the outline: at the lids it is shadowed (lashes,
         # the lid's edge), and that shadow would stay in the eyeball as a dark line when the lid moves off it.
         clean = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0 if inside.sum() > 30 else inside > 0
         known = clean & ~disc
         eyeball, sclera = _eyeball(crop, known)
-        return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width, sclera)
+        return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width, sclera,
+                   seen)
 
     def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None,
                 origin=(0, 0)) -> None:

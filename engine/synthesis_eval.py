@@ -250,8 +250,8 @@ def teeth_ratios(session, result) -> tuple[float | None, float | None]:
 def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float | None:
     """How much the iris in ``image`` is the source's iris scaled vertically (relative to horizontally): the scale
     (of :data:`IRIS_SCALES`, refined by a parabola) whose vertically resized source disc best matches the output
-    around ``pupil`` (masked squared difference over the disc's pixels the output's eye opening shows, the best of
-    ±1 px shifts), as ``|scale − 1|``; None where too little of the iris shows."""
+    around ``pupil`` (masked squared difference over the disc's pixels that both the source photo and the output's
+    eye opening show, the best of ±½ px shifts), as ``|scale − 1|``; None where too little of the iris shows."""
     from engine.layers import as_float
 
     if eye.iris is None or seam is None:
@@ -281,6 +281,10 @@ def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float
                                  for k in range(eye.iris.shape[2])])
                 a = cv2.warpAffine(eye.iris_alpha, m, (size, size), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
                 mask = (a > 0.99) & shown
+                if eye.iris_seen is not None:  # the iris the photo shows (its hidden part is completed, not seen)
+                    seen = cv2.warpAffine(eye.iris_seen.astype(np.float32), m, (size, size),
+                                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP) > 0.99
+                    mask &= seen
                 if mask.sum() < max(8, 0.3 * (a > 0.99).sum()):
                     continue
                 best = min(best, float(((out - tex) ** 2).sum(axis=2)[mask].mean()))
