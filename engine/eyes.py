@@ -80,6 +80,7 @@ class EyeSource:
     width: float
     sclera: np.ndarray | None = None  # (C,) the clean sclera's colour
     iris_seen: np.ndarray | None = None  # (h, w) bool: the part of the disc the photo shows (not completed)
+    rim: np.ndarray | None = None  # (h, w) float32: the source opening's edge band (lid shadow), see compose
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, eye: EyeParts, down: np.ndarray) -> "EyeSource | None":
@@ -116,10 +117,14 @@ class EyeSource:
         # The eyeball is filled from the sclera a pixel away from the outline: at the lids it is shadowed (lashes,
         # the lid's edge), and that shadow would stay in the eyeball as a dark line when the lid moves off it.
         clean = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0 if inside.sum() > 30 else inside > 0
-        known = clean & ~disc
-        eyeball, sclera = _eyeball(crop, known)
+        eyeball, sclera = _eyeball(crop, clean & ~disc)
+        # The rim of the source opening (the lids' shadow, lashes, the iris's edge under them) stays as it is where
+        # the target keeps a lid there; where the target opens past it, it would be a dark line across the eye:
+        # there the sclera's colour shows (see compose).
+        rim = ((inside > 0) & ~clean & ~disc).astype(np.float32)
+        eyeball = np.where(((inside > 0) & ~disc)[..., None], crop, eyeball)
         return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width, sclera,
-                   seen)
+                   seen, rim)
 
     def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None,
                 origin=(0, 0)) -> None:
@@ -137,7 +142,14 @@ class EyeSource:
             return
         size = (box[2] - box[0], box[3] - box[1])
         src_origin, to = np.array(self.box[:2], float), np.array(box[:2], float)
-        layer = warp_rigid(self.eyeball, skull.inverse_affine(src_origin, to), size)
+        m_ball = skull.inverse_affine(src_origin, to)
+        layer = warp_rigid(self.eyeball, m_ball, size)
+        if self.rim is not None and self.sclera is not None and (self.rim > 0).any():
+            # The source's lid rim, where the target's opening runs more than a pixel past it: sclera there.
+            rim = warp_rigid(self.rim, m_ball, size, constant=True)
+            deep = cv2.erode((seam.opening_mask(box) > 0.5).astype(np.uint8), np.ones((5, 5), np.uint8))
+            r = (rim * deep)[..., None]
+            layer = layer * (1 - r) + self.sclera[None, None] * r
         if self.iris is not None and pupil is not None:
             move = Rigid(skull.rotation, np.asarray(pupil, float) - skull.rotation @ self.pupil)
             m = move.inverse_affine(src_origin, to)
