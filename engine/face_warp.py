@@ -337,15 +337,24 @@ class Support:
     def _smooth_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """((m,) distance, (m, 2) its gradient): a smooth maximum (log-sum-exp, temperature SOFT_EDGE × margin) of
         the signed distances to the hull's edge lines — at least their maximum, and smooth across the lines
-        bisecting the hull's corners (a plain maximum kinks there, which no grid interpolates)."""
+        bisecting the hull's corners (a plain maximum kinks there, which no grid interpolates). Computed only where
+        it matters: well inside the core it cannot reach the window's edge, far outside it is past it."""
         n, c = self._planes
         signed = np.asarray(points, dtype=np.float64) @ n.T - c  # (m, k)
         tau = SOFT_EDGE * self.margin
-        top = signed.max(axis=1, keepdims=True)
-        e = np.exp((signed - top) / tau)
-        total = e.sum(axis=1, keepdims=True)
-        d = top[:, 0] + tau * np.log(total[:, 0])
-        return d, (e / total) @ n
+        top = signed.max(axis=1)
+        d = top.copy()
+        grad = n[signed.argmax(axis=1)] if len(signed) else np.zeros((0, 2))
+        spread = tau * np.log(max(len(c), 1))  # the smooth maximum exceeds the plain one by at most this
+        band = np.flatnonzero((top > self.core - spread - 1.0) & (top < self.core + self.margin + 1.0))
+        if len(band):
+            sb = signed[band]
+            e = np.exp((sb - top[band, None]) / tau)
+            total = e.sum(axis=1)
+            d[band] = top[band] + tau * np.log(total)
+            grad = grad.copy()
+            grad[band] = (e / total[:, None]) @ n
+        return d, grad
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(m,) how far ``points`` lie beyond the hull (0 well inside): the smooth maximum of their signed

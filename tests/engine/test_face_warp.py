@@ -250,3 +250,30 @@ def test_the_image_is_the_photo_remapped_through_the_reported_map(exact):
     assert np.abs(r.image.astype(int) - ref).max() <= 1
     moved = np.hypot(r.map_x - np.arange(image.shape[1]), r.map_y - np.arange(image.shape[0])[:, None])
     assert (np.abs(r.image.astype(int) - image).max(axis=2)[moved > 2] > 0).mean() > 0.5  # and it did move
+
+
+def test_the_window_equals_the_full_smooth_maximum_everywhere():
+    """The window's distance is evaluated smoothly only in the band where it can matter; window and gradient
+    must equal those of the full log-sum-exp over every edge, at every pixel, in and out of that band."""
+    from engine.face_warp import SOFT_EDGE, Support, smoothstep
+
+    t = np.linspace(0, 2 * np.pi, 17, endpoint=False)
+    support = Support(np.column_stack([200 + 70 * np.cos(t), 220 + 90 * np.sin(t)]), 12.0, 30.0)
+    ys, xs = np.mgrid[0:440:0.5, 0:400:0.5]
+    pts = np.column_stack([xs.ravel(), ys.ravel()])
+    n, c = support._planes
+    signed = pts @ n.T - c
+    tau = SOFT_EDGE * support.margin
+    e = np.exp((signed - signed.max(1, keepdims=True)) / tau)
+    d = signed.max(1) + tau * np.log(e.sum(1))
+    grad = (e / e.sum(1, keepdims=True)) @ n
+    s = np.clip((d - support.core) / support.margin, 0.0, 1.0)
+    truth = 1.0 - smoothstep(s)
+    slope = np.where((s > 0) & (s < 1), 6 * s * (1 - s) / support.margin, 0.0)[:, None] * -grad
+    win, gw = support.window_gradient(pts)
+    assert 0.05 < (truth == 1).mean() < 0.95 and (truth == 0).any() and ((truth > 0) & (truth < 1)).any()
+    np.testing.assert_allclose(win, truth, atol=1e-12)
+    np.testing.assert_allclose(support.window(pts), truth, atol=1e-12)
+    np.testing.assert_allclose(gw, slope, atol=1e-12)
+    beyond = support.distance(pts) > support.core + support.margin
+    np.testing.assert_array_equal(beyond, d > support.core + support.margin)
