@@ -242,14 +242,15 @@ def _image_beside(f: Path) -> str | None:
 
 
 def _numeric_names(names: tuple[str, ...]) -> np.ndarray | None:
-    """Point numbers from names like ``00`` … ``67`` or ``1`` … ``68`` (0-based if a ``0`` is among them), else None."""
+    """Point numbers from names like ``00`` … ``67`` or ``1`` … ``68`` (0-based if a ``0`` is among them), or None."""
     if not names or not all(re.fullmatch(r"\d{1,6}", n.strip()) for n in names):
         return None
     nums = np.array([int(n) for n in names])
     return nums if nums.min() == 0 else nums - 1
 
 
-def to_scheme(record: FaceRecord, scheme: LandmarkScheme, *, allow_missing: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def to_scheme(record: FaceRecord, scheme: LandmarkScheme, *,
+              allow_missing: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """``record``'s points in ``scheme``: (shape (n, 2), derived mask (n,)).
 
     By name when the file names its points with the scheme's names (missing names are missing points), or with
@@ -265,7 +266,12 @@ def to_scheme(record: FaceRecord, scheme: LandmarkScheme, *, allow_missing: bool
     """
     try:
         pts = _placed(record, scheme)
-        shape, derived = scheme.coerce(pts)
+        other = _bundled_of_count(len(pts), scheme)
+        if other is not None:  # e.g. 78 face78 points into iBUG-68 or face22: through the scheme both share
+            other.check_layout(pts, f"(read as {other.name})")
+            shape, derived = scheme.shape_from(pts, other)
+        else:
+            shape, derived = scheme.coerce(pts)
         if not allow_missing:
             check_nondegenerate(check_shape(shape, scheme.n_points))
         check_in_scheme(pts, scheme)
@@ -296,6 +302,9 @@ def _placed(record: FaceRecord, scheme: LandmarkScheme) -> np.ndarray:
             for n, p in zip(names, pts):
                 out[target.index(n)] = p
             return out
+    if set(scheme.names) <= set(names):  # a scheme of fewer points, named among the file's (face78 → iBUG-68)
+        where = {n: i for i, n in enumerate(names)}
+        return pts[[where[n] for n in scheme.names]]
     if len(names) in (scheme.n_points, *[d.weights.shape[1] for d in scheme.derivations.values()]) and \
             not set(names) & set(scheme.names):
         return pts  # names of the annotator's own (CVAT "1".."n", "p1" …) for every point: by order
@@ -304,7 +313,216 @@ def _placed(record: FaceRecord, scheme: LandmarkScheme) -> np.ndarray:
                       f"{' …' if len(unknown) > 8 else ''}")
 
 
+def _bundled_of_count(n: int, scheme: LandmarkScheme) -> LandmarkScheme | None:
+    """The bundled scheme of ``n`` points when ``n`` is neither ``scheme``'s count nor one it derives from, and
+    ``scheme`` relates to it (:meth:`LandmarkScheme.shape_from`), else None."""
+    if n == scheme.n_points or scheme.can_derive_from(n):
+        return None
+    found = [load_scheme(b) for b in bundled_schemes() if b != scheme.name and load_scheme(b).n_points == n]
+    if len(found) != 1:
+        return None
+    other = found[0]
+    related = other.name in scheme.derivations or any(v in scheme.derivations or v == scheme.name
+                                                       for v in other.derivations)
+    return other if related else None
+
+
 def _sources(scheme: LandmarkScheme) -> list[LandmarkScheme]:
     """The bundled schemes ``scheme`` derives from."""
     bundled = set(bundled_schemes())
     return [load_scheme(d.source) for d in scheme.derivations.values() if d.source in bundled]
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Writing
+
+
+def generic_scheme(names, n_points: int) -> LandmarkScheme:
+    """A bare scheme naming ``n_points`` points (the record's names, else their numbers): what writers need to label
+    points when no scheme was asked for."""
+    names = tuple(names) if names is not None and len(names) == n_points else tuple(str(i) for i in range(n_points))
+    return LandmarkScheme(name="points", names=names, groups={}, contours=(), mirror=None,
+                          normalisation=(0, min(1, n_points - 1)), stable=())
+
+
+def _out_stem(record: FaceRecord) -> str:
+    """The relative output path (without extension) of a record: its folder key, else its image's stem."""
+    if record.key is not None:
+        person, expression = record.key
+        return f"{person}/{expression}" if expression else person
+    if record.image:
+        return Path(record.image).with_suffix("").as_posix().lstrip("/")
+    return Path(record.source.split(": ")[0]).stem
+
+
+def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkScheme | None = None, fmt: str | None = None,
+            folder: bool = False, base: str | Path | None = None) -> list[Path]:
+    """Write ``records`` to ``out`` — one file, or a folder of one file per face — and return the files written.
+
+    Parameters
+    ----------
+    records : list of FaceRecord
+    out : path
+        The output file, or folder when ``folder``.
+    scheme : LandmarkScheme, optional
+        Write the points in this scheme (placed by name or count, layout-checked, derived points marked: COCO
+        v = 1); default: as each record has them.
+    fmt : str, optional
+        One of :data:`FORMATS`; default by ``out``'s extension (``.json``: COCO for several faces, else LJSON;
+        a folder: ``pts``).
+    folder : bool
+        ``out`` is a folder: one file per face, at ``<person>/<expression>``, ``<name>`` or the image's stem.
+    base : path, optional
+        Where the records' images are (to read their sizes for COCO when the records lack them).
+
+    Returns
+    -------
+    list of Path
+        Every file written; on any error none is left (written ones are removed) and the error is raised.
+    """
+    from engine.atomic import atomic_write_text
+    from engine.coco import CocoItem, coco_keypoints
+    from engine.imglab import ImglabFace, format_imglab
+    from engine.shapes_io import format_csv, format_labelme, format_ljson, format_pts
+
+    out = Path(out)
+    faces = []
+    for r in records:
+        if scheme is not None:
+            shape, derived = to_scheme(r, scheme, allow_missing=True)
+            names, target = scheme.names, scheme
+        else:
+            shape = check_shape(r.points, allow_nan=True, what=f"{r.source}: points")
+            derived = np.zeros(len(shape), bool)
+            target = generic_scheme(r.names, len(shape))
+            names = target.names
+        faces.append((r, shape, derived, names, target))
+    if folder:
+        fmt = fmt or "pts"
+        if fmt in ("coco", "imglab"):
+            raise MienError(f"{fmt} holds many faces in one file: give OUT as a file (.json / .xml), not a folder")
+    else:
+        ext = out.suffix.lower()
+        fmt = fmt or {".pts": "pts", ".ljson": "ljson", ".csv": "csv", ".xml": "imglab"}.get(ext) or \
+            ("coco" if ext == ".json" and len(faces) > 1 else "ljson" if ext == ".json" else None)
+        if fmt is None:
+            raise MienError(f"{out}: no format for {ext or 'a name without extension'}; use .pts, .ljson, .json, "
+                            f".csv or .xml, or --format")
+        if fmt not in ("coco", "imglab") and len(faces) != 1:
+            raise MienError(f"{len(faces)} faces do not fit one {fmt} file: write them to a folder, or to one "
+                            f"COCO .json / imglab .xml file")
+    texts: dict[Path, str] = {}
+    if fmt in ("coco", "imglab"):
+        counts = {len(f[1]) for f in faces}
+        if len(counts) > 1:
+            raise MienError(f"the faces have {' and '.join(map(str, sorted(counts)))} points; one {fmt} file needs one "
+                            f"scheme: give --scheme")
+        if fmt == "coco":
+            items = [CocoItem(r.image or _out_stem(r), *(r.size or _image_size(base, r.image)), shape,
+                              ~(derived | (r.occluded if r.occluded is not None else False)))
+                     for r, shape, derived, _, _ in faces]
+            import json
+
+            texts[out] = json.dumps(coco_keypoints(items, faces[0][4]), indent=1) + "\n"
+        else:
+            texts[out] = format_imglab([ImglabFace(r.image or _out_stem(r), None, names, shape)
+                                        for r, shape, _, names, _ in faces])
+    else:
+        ext = {"pts": ".pts", "ljson": ".ljson", "csv": ".csv", "labelme": ".json"}[fmt]
+        for r, shape, derived, names, target in faces:
+            path = out / (_out_stem(r) + ext) if folder else out
+            if folder:
+                from engine.dataset import _inside
+
+                path = _inside(out.resolve(), _out_stem(r) + ext, out)
+            k = 2
+            while path in texts:  # two faces of one image
+                path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{k}{ext}")
+                k += 1
+            if fmt == "pts":
+                if np.isnan(shape).any():
+                    raise MienError(f"{r.source}: has missing points, which .pts cannot hold; use --format ljson")
+                texts[path] = format_pts(shape)
+            elif fmt == "ljson":
+                texts[path] = format_ljson(shape, target)
+            elif fmt == "csv":
+                texts[path] = format_csv(shape, target)
+            else:
+                texts[path] = format_labelme(shape, names, r.image, r.size)
+    written: list[Path] = []
+    try:
+        for path, text in texts.items():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(path, text)
+            written.append(path)
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
+    return written
+
+
+def _image_size(base, image: str | None) -> tuple[int, int]:
+    """(width, height) of a record's image found under ``base``, or (0, 0) when there is none to read."""
+    if base is None or not image:
+        return 0, 0
+    from engine.dataset import _inside
+    from engine.imageio import read_image
+
+    try:
+        h, w = read_image(_inside(Path(base).resolve(), image, Path(base))).shape[:2]
+    except MienError:
+        return 0, 0
+    return int(w), int(h)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# For importers and exporters (the GUI's)
+
+
+def record_key(record: FaceRecord) -> tuple[str, str | None] | None:
+    """(person, expression or None) of a record: from the folder layout, else from its image's name
+    (``alice_happy-extreme.jpg`` → alice, happy-extreme; ``bob.jpg`` → bob, None); None if neither says."""
+    if record.key is not None:
+        return record.key
+    if record.image:
+        return _key_of(Path(Path(record.image).name))
+    return None
+
+
+def placed_points(record: FaceRecord, scheme: LandmarkScheme) -> np.ndarray:
+    """A record's points ordered as ``scheme`` (or the bundled scheme it derives from: a 68-point record stays 68
+    points, so its derived points stay derivable), after checking they fit the scheme (:func:`to_scheme`; missing
+    points allowed)."""
+    to_scheme(record, scheme, allow_missing=True)
+    return _placed(record, scheme)
+
+
+def labelled_scheme_shape(points: np.ndarray, unconfirmed: np.ndarray,
+                          scheme: LandmarkScheme) -> tuple[np.ndarray, LandmarkScheme]:
+    """The scheme a labelling is in, for export: ``scheme``, or the bundled scheme it derives from when every
+    derived point is still unconfirmed (a 68-point file read into face78 goes out as its 68 iBUG points).
+
+    Parameters
+    ----------
+    points : (n, 2) array
+        The shape in ``scheme`` (NaN = no position).
+    unconfirmed : (n,) bool array
+        Points derived or suggested and not confirmed by the user.
+    scheme : LandmarkScheme
+
+    Returns
+    -------
+    (shape, scheme) to write.
+    """
+    points = check_shape(points, scheme.n_points, allow_nan=True)
+    unconfirmed = np.asarray(unconfirmed, bool)
+    bundled = set(bundled_schemes())
+    for d in scheme.derivations.values():
+        derived = list(d.derived)
+        if not derived or d.source not in bundled:
+            continue
+        open_ = unconfirmed[derived] | np.isnan(points[derived]).any(axis=1)
+        if open_.all():
+            return scheme.project_to(points, d.source), load_scheme(d.source)
+    return points, scheme

@@ -645,7 +645,7 @@ class ExpressionModel:
         return {e: k for k, e in enumerate(self.expressions)}
 
     @property
-    def bases(self) -> tuple[str, ...]:
+    def base_expressions(self) -> tuple[str, ...]:
         """The base expressions the model knows (at least one of their intensities), in canonical order."""
         return tuple(b for b in BASE_EXPRESSIONS if self.intensities(b))
 
@@ -765,7 +765,7 @@ class ExpressionModel:
                     known = self.intensities(base)
                     if not known:
                         raise MienError(f"the model knows no {base!r} expression; it knows: "
-                                        f"{', '.join(self.bases)} (and neutral)")
+                                        f"{', '.join(self.base_expressions)} (and neutral)")
                     wm, wf = strength_weights(s, "moderate" in known, "extreme" in known)
                     for intensity, weight in (("moderate", wm), ("extreme", wf)):
                         if intensity in known:

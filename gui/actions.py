@@ -31,7 +31,10 @@ class ActionSpec:
 ACTIONS: tuple[ActionSpec, ...] = (
     ActionSpec("new_dataset", "&New dataset…", ("Ctrl+N",), "Create an empty dataset folder", "&File"),
     ActionSpec("open_dataset_dialog", "&Open dataset…", ("Ctrl+O",), "Open a <person>/<expression> dataset folder", "&File"),
-    ActionSpec("import_folder", "&Import labels…", ("Ctrl+I",), "Import a folder of .pts / LJSON / CK+-style labels", "&File"),
+    ActionSpec("import_folder", "&Import labels…", ("Ctrl+I",), "Import a folder of labels: CK+-style trees, "
+               "<person>_<expression> files, 300-W NAME.jpg + NAME.pts", "&File"),
+    ActionSpec("import_file", "Import annotation &file…", ("Ctrl+Shift+I",), "Import a COCO keypoints, dlib imglab, "
+               "labelme, LJSON, .pts or CSV file", "&File"),
     ActionSpec("export_pts", "Export .&pts…", (), "Export every complete cell as .pts", "&File", method="export", args=("pts",)),
     ActionSpec("export_ljson", "Export &LJSON…", (), "Export every labelled cell as LJSON", "&File", method="export", args=("ljson",)),
     ActionSpec("export_coco", "Export &COCO keypoints…", (), "Export one COCO keypoints JSON file", "&File", method="export", args=("coco",)),

@@ -241,33 +241,63 @@ class MainWindow(QMainWindow):
         return target
 
     def import_folder(self, folder: Path | None = None) -> int:
-        """Import a folder of .pts / LJSON / CK+-style labels (asks for it when None); returns the count."""
-        if (ws := self._need_workspace()) is None:
+        """Import a folder of labels: CK+-style trees, <person>_<expression> files, 300-W NAME.jpg + NAME.pts,
+        annotation files of any supported format (asks for it when None); returns the count."""
+        if self._need_workspace() is None:
             return 0
         if folder is None:
             chosen = QFileDialog.getExistingDirectory(self, "Import labels from a folder")
             if not chosen:
                 return 0
             folder = Path(chosen)
+        return self._import(folder)
+
+    def import_file(self, path: Path | None = None) -> int:
+        """Import an annotation file (COCO keypoints, dlib imglab XML, labelme, LJSON, .pts, CSV); asks for it when
+        None; returns the count."""
+        if self._need_workspace() is None:
+            return 0
+        if path is None:
+            chosen, _ = QFileDialog.getOpenFileName(
+                self, "Import an annotation file", "",
+                "Annotations (*.json *.xml *.pts *.ljson *.csv);;COCO keypoints / labelme / LJSON (*.json *.ljson);;"
+                "dlib imglab (*.xml);;iBUG (*.pts);;CSV (*.csv)")
+            if not chosen:
+                return 0
+            path = Path(chosen)
+        return self._import(path)
+
+    def _import(self, source: Path) -> int:
+        ws = self.workspace
         try:
-            done = ws.import_folder(folder)
+            done = ws.import_folder(source)
         except MienError as exc:
             self._error("Import", exc)
             return 0
         self.browser.refresh()
         skipped = ws.import_problems
-        self.say(f"Imported {len(done)} labelled cell(s) from {folder}"
-                 + (f"; skipped {len(skipped)}: {skipped[0]}" + (" …" if len(skipped) > 1 else "") if skipped else "."),
+        self.say(f"Imported {len(done)} labelled cell(s) from {source} ({ws.import_report.summary()})"
+                 + (f"; skipped: {skipped[0]}" + (" …" if len(skipped) > 1 else "") if skipped else "."),
                  20000)
+        if not done and skipped:  # nothing came in: say why in a box, not only in the status bar
+            self._error("Import", MienError(f"nothing imported from {source}: " + "; ".join(skipped[:3])
+                                            + (" …" if len(skipped) > 3 else "")))
         return len(done)
 
     def export(self, fmt: str, folder: Path | None = None) -> int:
-        """Export the labels as ``pts``, ``ljson`` or ``coco`` (asks for a folder when None); returns the count."""
+        """Export the labels as ``pts`` or ``ljson`` into a folder, or ``coco`` into one file (asks for the folder
+        or the file when None); returns the count."""
         if (ws := self._need_workspace()) is None:
             return 0
         self.flush()
         if folder is None:
-            chosen = QFileDialog.getExistingDirectory(self, f"Export {fmt} into a folder")
+            if fmt == "coco":
+                chosen, _ = QFileDialog.getSaveFileName(self, "Export COCO keypoints to a file",
+                                                        str(ws.root / "keypoints.json"), "COCO keypoints (*.json)")
+                if chosen and not chosen.lower().endswith(".json"):
+                    chosen += ".json"
+            else:
+                chosen = QFileDialog.getExistingDirectory(self, f"Export {fmt} into a folder")
             if not chosen:
                 return 0
             folder = Path(chosen)

@@ -302,55 +302,64 @@ class Workspace:
         self.refresh()
         return target
 
-    def import_folder(self, folder: str | Path) -> list[Key]:
-        """Import landmark files (and images beside them) from a CK+-style tree ``<person>/<expression>.<ext>``
-        or a flat folder of ``<person>_<expression>.<ext>``; cells already labelled here are left alone, unreadable
-        files are skipped (listed in :attr:`import_problems`)."""
+    def import_folder(self, folder: str | Path, *, expression: str = "neutral") -> list[Key]:
+        """Import labels (and the photos beside them) from a folder or an annotation file, through
+        :func:`engine.annotations.read_annotations`: CK+-style trees ``<person>/<expression>.<ext>``, flat
+        ``<person>_<expression>.<ext>`` folders, flat 300-W folders (``NAME.jpg`` + ``NAME.pts``: person ``NAME``
+        showing ``expression``), and COCO / dlib imglab / labelme / LJSON / CSV files. Cells already labelled here are
+        left alone; what was found, read and skipped (and why) is in :attr:`import_report` and
+        :attr:`import_problems`."""
+        from engine.annotations import ReadReport, placed_points, read_annotations, record_key
+
         folder = Path(folder)
-        if not folder.is_dir():
-            raise DatasetError(f"{folder}: not a folder")
-        found: dict[Key, dict[str, Path]] = {}
-        for f in sorted(folder.rglob("*")):
-            if not f.is_file() or f.name.startswith(".") or STATE_DIR in f.parts:
-                continue
-            ext = f.suffix.lower()
-            kind = "marks" if ext in LANDMARK_EXTENSIONS and f.name != DATASET_FILE else \
-                "image" if ext in IMAGE_EXTENSIONS else None
-            if kind is None:
-                continue
-            if f.parent != folder and f.stem in EXPRESSIONS:
-                key = (f.parent.name, f.stem)
-            else:
-                person, _, expr = f.stem.rpartition("_")
-                if expr not in EXPRESSIONS:
-                    m = next((e for e in EXPRESSIONS if f.stem.endswith("_" + e)), None)
-                    if m is None:
-                        continue
-                    person, expr = f.stem[: -len(m) - 1], m
-                key = (person, expr)
-            found.setdefault(key, {}).setdefault(kind, f)
-        imported = []
-        self.import_problems = []
-        for (person, expr), files in sorted(found.items()):
-            if "marks" not in files:
-                continue
+        if not folder.exists():
+            raise DatasetError(f"{folder}: no such folder or file")
+        report = read_annotations(folder)
+        base = folder if folder.is_dir() else folder.parent
+        imported: list[Key] = []
+        problems = list(report.skipped)
+        done: set[Key] = set()
+        for rec in report.records:
+            key = record_key(rec)
             try:
+                if key is None:
+                    raise DatasetError("its name says no person (NAME.pts, <person>_<expression>.pts or a photo name)")
+                person, expr = key
+                if expr is None:
+                    if rec.image is None:  # no expression id, no photo beside: not a face of a 300-W folder
+                        raise DatasetError("no expression id in its name and no photo beside it")
+                    expr = expression
                 person = check_person_id(person)
-                load_shape(files["marks"], self.scheme, allow_missing=True)  # validate before copying
+                if (person, expr) in done:
+                    raise DatasetError(f"a second face for {person}/{expr} (the first is kept)")
+                points = placed_points(rec, self.scheme)  # validates: name, count, layout
             except MienError as exc:
-                self.import_problems.append(f"{files['marks']}: skipped ({exc})")
+                problems.append(f"{rec.source}: skipped ({exc})")
                 continue
+            done.add((person, expr))
             if self.landmark_path(person, expr) is not None or self.sidecar_path(person, expr).exists():
                 continue
-            ext = files["marks"].suffix.lower()
-            target = self.root / person / f"{expr}{'.ljson' if ext == '.json' else ext}"
-            target.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_bytes(target, files["marks"].read_bytes())  # as is: 68-point files stay derivable
+            src = Path(rec.source)
+            if src.is_file() and src.suffix.lower() in (".pts", ".ljson", ".csv") and points.shape == rec.points.shape \
+                    and np.array_equal(points, rec.points, equal_nan=True):
+                target = self.root / person / f"{expr}{src.suffix.lower()}"
+                target.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write_bytes(target, src.read_bytes())  # as is: 68-point files stay derivable
+            else:  # labelme, COCO, imglab …: the points in the scheme's order (or the one it derives from), LJSON
+                target = self.root / person / f"{expr}.ljson"
+                target.parent.mkdir(parents=True, exist_ok=True)
+                write_landmarks(target, points, self.scheme if len(points) == self.scheme.n_points else None)
             self.refresh()
-            if "image" in files and self.image_path(person, expr) is None:
-                self.add_image(person, expr, files["image"])
+            photo = _photo_of(rec, base)
+            if photo is not None and self.image_path(person, expr) is None:
+                try:
+                    self.add_image(person, expr, photo)
+                except MienError as exc:
+                    problems.append(f"{photo}: photo not copied ({exc})")
             imported.append((person, expr))
         self.refresh()
+        self.import_report = ReadReport(report.records, report.found, problems)
+        self.import_problems = problems
         return imported
 
     # -- export --------------------------------------------------------------------------------------------------
@@ -365,30 +374,59 @@ class Workspace:
                 out.append(((person, expr), self.document(person, expr)))
         return out
 
-    def export(self, folder: str | Path, fmt: str) -> int:
-        """Export every labelled cell to ``folder`` as ``pts``, ``ljson`` or ``coco``; returns the count."""
+    def export(self, target: str | Path, fmt: str) -> int:
+        """Export every labelled cell as ``pts`` or ``ljson`` (one file per cell under the folder ``target``) or
+        ``coco`` (one keypoints file: ``target`` itself when it ends in .json, else ``target``/keypoints.json);
+        returns the count.
+
+        Each cell keeps the scheme it was labelled in: a cell read from a 68-point file whose derived points nobody
+        confirmed is written as its 68 iBUG points, not as 78 (:func:`engine.annotations.labelled_scheme_shape`).
+        COCO holds the workspace's scheme; derived points still unconfirmed get v = 1, occluded ones too.
+        """
+        from engine.annotations import labelled_scheme_shape
         from engine.coco import CocoItem, write_coco
         from engine.imageio import read_image
 
-        folder = Path(folder)
+        target = Path(target)
         cells = self.labelled_cells()
         if fmt in ("pts", "ljson"):
             n = 0
             for (person, expr), doc in cells:
-                if fmt == "pts" and not doc.is_complete:
+                points = np.array(doc.points)
+                unconfirmed = np.array([st == PointState.SUGGESTED for st in doc.states])
+                shape, scheme = labelled_scheme_shape(points, unconfirmed, self.scheme)
+                if fmt == "pts" and np.isnan(shape).any():
                     continue  # .pts cannot hold missing points
-                write_landmarks(folder / person / f"{expr}.{fmt}", np.array(doc.points), self.scheme)
+                write_landmarks(target / person / f"{expr}.{fmt}", shape, scheme)
                 n += 1
             return n
         if fmt == "coco":
+            path = target if target.suffix.lower() == ".json" else target / "keypoints.json"
             items = []
             for (person, expr), doc in cells:
                 img = self.image_path(person, expr)
                 if img is None:
                     continue
                 h, w = read_image(img).shape[:2]
-                visible = np.array([s != PointState.OCCLUDED for s in doc.states])
+                visible = np.array([s not in (PointState.OCCLUDED, PointState.SUGGESTED) for s in doc.states])
                 items.append(CocoItem(str(img.relative_to(self.root)), w, h, np.array(doc.points), visible))
-            write_coco(folder / "keypoints.json", items, self.scheme)
+            write_coco(path, items, self.scheme)
             return len(items)
         raise MienError(f"unknown export format {fmt!r}; use pts, ljson or coco")
+
+
+def _photo_of(record, base: Path) -> Path | None:
+    """The photo an imported record names, inside the folder it came from (else None)."""
+    from engine.dataset import _inside
+
+    if not record.image:
+        return None
+    here = Path(record.source.split(": ")[0]).parent
+    for root in (here, base):
+        try:
+            p = _inside(root.resolve(), record.image, root)
+        except MienError:
+            continue
+        if p.is_file():
+            return p
+    return None

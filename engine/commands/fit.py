@@ -15,6 +15,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Register the fit options."""
     p.add_argument("image", type=Path, help="the photo")
     p.add_argument("-o", "--output", type=Path, default=None, help="write the landmarks (.pts/.ljson/.csv)")
+    p.add_argument("--scheme", default=None, metavar="NAME|FILE",
+                   help="scheme of the written landmarks (default ibug68, the 68 points other tools read; face78 "
+                        "for all the ASM's points)")
     p.add_argument("--show", type=Path, default=None, metavar="OUT.png", help="write the photo with the fitted points")
     p.add_argument("--init-box", default=None, metavar="x,y,w,h", help="start from this face box instead of detecting")
     p.add_argument("--model", type=Path, default=None, help="ASM model (.npz); default: the bundled one")
@@ -80,10 +83,18 @@ def run(args: argparse.Namespace) -> int:
         raise type(exc)(f"{args.image}: {exc}") from None
     scheme = load_scheme(model.scheme)
     if args.output is not None:
-        write_landmarks(args.output, result.shape, scheme)
+        write_landmarks(args.output, *output_shape(result.shape, scheme, args.scheme))
     if args.show is not None:
         write_image(args.show, draw_shape(image, result.shape, scheme))
     if args.output is None and args.show is None:
         for x, y in result.shape:
             print(f"{x:.3f} {y:.3f}")
     return 0
+
+
+def output_shape(shape, scheme, asked: str | None):
+    """(shape, scheme) to write: in ``asked``, else iBUG-68 when the fit's scheme derives from it, else as fitted."""
+    from engine.scheme import load_scheme
+
+    out = load_scheme(asked) if asked else load_scheme("ibug68") if "ibug68" in scheme.derivations else scheme
+    return out.shape_from(shape, scheme)[0], out

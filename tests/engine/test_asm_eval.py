@@ -47,8 +47,10 @@ def test_fit_cli_writes_landmarks_and_overlay(helen_test, tmp_path):
     out, show = tmp_path / "face.pts", tmp_path / "face.png"
     assert main(["fit", str(item.image), "-o", str(out), "--show", str(show)]) == 0
     shape, truth = read_landmarks(out), read_landmarks(item.landmarks)
-    assert shape.shape == (78, 2)
-    assert nme(shape[:68], truth) < 0.15
+    assert shape.shape == (68, 2)  # .pts as other tools read it: the 68 iBUG points (--scheme face78: all 78)
+    assert nme(shape, truth) < 0.15
+    assert main(["fit", str(item.image), "-o", str(tmp_path / "f78.ljson"), "--scheme", "face78"]) == 0
+    np.testing.assert_allclose(read_landmarks(tmp_path / "f78.ljson")[:68], shape, atol=1e-3)
     overlay = cv2.imread(str(show))
     assert overlay.shape[:2] == cv2.imread(str(item.image)).shape[:2]
     assert ((overlay[..., 2] > 200) & (overlay[..., 1] < 60)).any()  # red landmark dots drawn
@@ -63,7 +65,7 @@ def test_fit_cli_blank_image_exits_2_unless_a_box_is_given(tmp_path, capsys):
     assert len(err) == 1 and "no face found" in err[0]
     assert not out.exists()
     assert main(["fit", str(blank), "-o", str(out), "--init-box", "40,40,120,120"]) == 0
-    assert read_landmarks(out).shape == (78, 2)
+    assert read_landmarks(out).shape == (68, 2)
     assert main(["fit", str(blank), "--init-box", "40,40,-5,120"]) == 2
 
 

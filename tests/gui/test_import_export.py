@@ -27,8 +27,8 @@ def test_import_ckplus_tree_then_export_pts_round_trip(tmp_path, ckplus, face78)
     assert ws.import_folder(src) == []  # importing again leaves labelled cells alone
     n = ws.export(tmp_path / "out", "pts")
     assert n == len(expected)
-    for person, expr in expected:
-        truth = face78.coerce(read_landmarks(src / person / f"{expr}.pts"))[0]
+    for person, expr in expected:  # 68 in, 68 out: the derived points 68–77 were never confirmed
+        truth = read_landmarks(src / person / f"{expr}.pts")
         np.testing.assert_allclose(read_landmarks(tmp_path / "out" / person / f"{expr}.pts"), truth, atol=1e-4)
 
 
@@ -41,12 +41,13 @@ def test_flat_folder_import_with_images_and_ljson_export_keeps_missing_points(tm
     write_landmarks(flat / "carol_sad-extreme.ljson", partial, face78)
     shutil.copyfile(dataset_dir / "bob" / "neutral.png", flat / "carol_sad-extreme.png")
     write_landmarks(flat / "dave_neutral.pts", einstein_shape[:68])
-    (flat / "notes_whatever.pts").write_text("1 2\n")  # no expression id: ignored
+    (flat / "notes_whatever.pts").write_text("1 2\n")  # no expression id, no photo: not a 300-W face; said
     (flat / "erin_happy-moderate.pts").write_text("version: 1\nn_points: 3\n{\n1 2\n")  # broken: skipped, said
     (flat / "_neutral.pts").write_text("1 2\n3 4\n")  # no person id: skipped, said
     ws = Workspace.open(dataset_dir)
     assert ws.import_folder(flat) == [("carol", "sad-extreme"), ("dave", "neutral")]
-    assert len(ws.import_problems) == 2 and any("erin_happy-moderate.pts" in p for p in ws.import_problems)
+    assert len(ws.import_problems) == 3 and any("erin_happy-moderate.pts" in p for p in ws.import_problems)
+    assert any("notes_whatever.pts" in p for p in ws.import_problems)
     assert ws.image_path("carol", "sad-extreme").name == "sad-extreme.png"
     doc = ws.document("carol", "sad-extreme")
     assert [i for i, s in enumerate(doc.states) if s == PointState.MISSING] == [3, 40, 70]
@@ -85,4 +86,4 @@ def test_coco_export_matches_the_documents(tmp_path, dataset_dir, einstein_shape
     items = {it.file_name: it for it in read_coco(tmp_path / "coco" / "keypoints.json")}
     back = items["bob/neutral.png"]
     np.testing.assert_allclose(back.shape, einstein_shape, atol=1e-9)
-    assert back.visible.all()
+    assert back.visible[:68].all() and not back.visible[68:].any()  # derived, unconfirmed: v = 1

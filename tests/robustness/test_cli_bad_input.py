@@ -147,7 +147,8 @@ def test_train_asm_on_odd_encodings(bad, tmp_path, capsys):
     rc, _, err = run_cli(capsys, ["fit", bad.face, "--model", model_path, "--method", "classic", "--init-box", box,
                                   "-o", tmp_path / "fit.pts"])
     assert rc == 0, err
-    fitted = load_scheme("face78").project_to(read_landmarks(tmp_path / "fit.pts"), "ibug68")
+    fitted = read_landmarks(tmp_path / "fit.pts")  # fit -o .pts writes the 68 iBUG points
+    assert fitted.shape == (68, 2) and load_scheme("face78").can_derive_from(68)
     eye = np.linalg.norm(bad.face_shape[36] - bad.face_shape[45])
     assert np.linalg.norm(fitted - bad.face_shape, axis=1).mean() < 0.1 * eye
 
@@ -339,7 +340,7 @@ def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys
     assert model.people == ("p0", "p1", "p2", "p3")
     if name == "nobody-angry":
         assert model.expressions == tuple(e for e in EXPRESSIONS if not e.startswith("angry"))
-        assert not model.imputed.any() and "angry" not in model.bases
+        assert not model.imputed.any() and "angry" not in model.base_expressions
         return
     missing = {"missing-expressions": [("p1", "sad-moderate"), ("p2", "fear-extreme"), ("p3", "angry-moderate")],
                "person-without-neutral": [("p2", "neutral")]}.get(name, [])

@@ -1,0 +1,58 @@
+"""``mien convert IN OUT [--scheme NAME|FILE] [--format F]``: landmark annotations from one format into another.
+
+IN is any annotation file (.pts, LJSON v2/v3, labelme, COCO keypoints, CSV, dlib imglab XML) or a folder of them
+(dataset trees ``<person>/<expression>.pts``, flat ``<person>_<expression>`` folders, flat 300-W folders of
+``NAME.jpg`` + ``NAME.pts``). OUT is a file (one face, or every face in one COCO / imglab file) or a folder (one
+file per face, named as in IN). The points keep the input's scheme (count, order, names) unless ``--scheme`` names
+one: then they are placed by name (or count), checked against its layout, and derived points are marked (COCO
+v = 1, unconfirmed). What was found, read and skipped goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from engine.errors import MienError
+
+HELP = "convert landmark annotations between formats (.pts, LJSON, labelme, COCO, CSV, dlib XML), files or folders"
+FILE_FORMATS = {".pts": "pts", ".ljson": "ljson", ".csv": "csv", ".xml": "imglab"}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Register the convert options."""
+    p.add_argument("input", type=Path, help="annotation file or folder")
+    p.add_argument("output", type=Path, help="output file (one face, or all faces as COCO .json / imglab .xml) or "
+                   "folder (one file per face)")
+    p.add_argument("--scheme", default=None, metavar="NAME|FILE",
+                   help="write the points in this scheme (bundled name or scheme .json; default: as the input "
+                        "has them)")
+    p.add_argument("--format", dest="fmt", default=None,
+                   choices=("pts", "ljson", "labelme", "coco", "csv", "imglab"),
+                   help="output format (default: by OUT's extension; .json is COCO for several faces, else LJSON; "
+                        "a folder gets .pts)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Read, convert, write every output or none."""
+    from engine.annotations import convert, read_annotations
+    from engine.scheme import load_scheme
+    from engine.validation import check_output_path
+
+    scheme = load_scheme(args.scheme) if args.scheme is not None else None
+    if not args.input.exists():
+        raise MienError(f"{args.input}: no such file or folder")
+    to_folder = args.output.is_dir() or (args.output.suffix == "" and not args.output.exists())
+    if not to_folder:
+        check_output_path(args.output, "output")
+    report = read_annotations(args.input)
+    print(f"mien convert: {args.input}: {report.summary()}", file=sys.stderr)
+    for line in report.skipped:
+        print(f"mien convert: skipped: {line}", file=sys.stderr)
+    if not report.records:
+        raise MienError(f"{args.input}: no landmarks read; nothing to convert")
+    written = convert(report.records, args.output, scheme=scheme, fmt=args.fmt, folder=to_folder,
+                      base=args.input if args.input.is_dir() else args.input.parent)
+    print(f"wrote {len(written)} file(s) for {len(report.records)} face(s) to {args.output}")
+    return 0

@@ -1,0 +1,99 @@
+"""``mien convert``: folders and files through every format, the input's scheme kept unless asked, COCO to the file
+named with unconfirmed derived points v = 1, a report of what was found, read and skipped, nothing half-written."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from engine.annotations import read_annotations
+from engine.cli import main
+from engine.constants import EXPRESSIONS
+from engine.shapes_io import read_landmarks, write_landmarks
+from tests.faces import face68
+
+
+@pytest.fixture
+def w300(tmp_path, rng):
+    """A flat 300-W folder: NAME.jpg + NAME.pts (68 points, 1 decimal), three faces."""
+    root = tmp_path / "w300"
+    root.mkdir()
+    shapes = {}
+    for name in ("alice_01", "bob", "carol"):
+        shapes[name] = face68(rng).round(1)
+        write_landmarks(root / f"{name}.pts", shapes[name])
+        cv2.imwrite(str(root / f"{name}.jpg"), np.zeros((1030, 820, 3), np.uint8))
+    return root, shapes
+
+
+def test_300w_folder_to_coco_and_back(w300, tmp_path, capsys):
+    root, shapes = w300
+    out = tmp_path / "faces.json"
+    assert main(["convert", str(root), str(out), "--scheme", "face78"]) == 0
+    err = capsys.readouterr().err
+    assert "found 3 annotation(s), read 3, skipped 0" in err
+    doc = json.loads(out.read_text())  # the file named, not a folder
+    assert [im["file_name"] for im in doc["images"]] == ["alice_01.jpg", "bob.jpg", "carol.jpg"]
+    assert {(im["width"], im["height"]) for im in doc["images"]} == {(820, 1030)}  # read from the photos
+    kp = np.array(doc["annotations"][1]["keypoints"]).reshape(-1, 3)
+    assert (kp[:68, 2] == 2).all() and (kp[68:, 2] == 1).all()  # face78's derived points: unconfirmed, v = 1
+    np.testing.assert_allclose(kp[:68, :2], shapes["bob"])
+    back = tmp_path / "back"
+    assert main(["convert", str(out), str(back), "--scheme", "ibug68"]) == 0
+    for name, shape in shapes.items():
+        np.testing.assert_allclose(read_landmarks(back / f"{name}.pts"), shape, atol=1e-3)
+
+
+def test_dataset_tree_through_labelme_csv_ljson_and_imglab_keeps_the_input_scheme(tmp_path, rng):
+    src = tmp_path / "ds"
+    truth = {}
+    for person in ("p1", "p2"):
+        for e in EXPRESSIONS[:3]:
+            truth[(person, e)] = face68(rng).round(0)
+            write_landmarks(src / person / f"{e}.pts", truth[(person, e)])
+    last = src
+    for fmt in ("labelme", "csv", "ljson"):
+        out = tmp_path / fmt
+        assert main(["convert", str(last), str(out), "--format", fmt]) == 0
+        report = read_annotations(out)
+        assert len(report.records) == 6 and report.skipped == []
+        for r in report.records:
+            assert r.points.shape == (68, 2)  # no --scheme: the input's 68 points, not face78's 78
+            np.testing.assert_allclose(r.points, truth[r.key], atol=1e-3, err_msg=f"{fmt} {r.key}")
+        last = out
+    assert main(["convert", str(last), str(tmp_path / "all.xml")]) == 0  # dlib imglab: whole pixels
+    faces = read_annotations(tmp_path / "all.xml").records
+    assert len(faces) == 6 and faces[0].names[:2] == ("0", "1")
+
+
+def test_what_cannot_be_read_is_skipped_and_said(tmp_path, rng, capsys):
+    root = tmp_path / "mixed"
+    write_landmarks(root / "good.pts", face68(rng))
+    (root / "broken.pts").write_text("version: 1\nn_points: 3\n{\n1 2\n")
+    (root / "notes.json").write_text('{"hello": 1}')
+    (root / ".mien").mkdir()
+    (root / ".mien" / "hidden.pts").write_text("1 2\n")  # hidden folders are not read
+    assert main(["convert", str(root), str(tmp_path / "out.ljson")]) == 0
+    err = capsys.readouterr().err
+    assert "found 3 annotation(s), read 1, skipped 2" in err
+    assert "broken.pts" in err and "notes.json" in err and "neither LJSON" in err
+    assert read_landmarks(tmp_path / "out.ljson").shape == (68, 2)
+
+
+def test_refusals_write_nothing(w300, tmp_path, capsys):
+    root, _ = w300
+    cases = [(["convert", str(root), str(tmp_path / "one.pts")], "3 faces do not fit one pts file"),
+             (["convert", str(tmp_path / "nope"), str(tmp_path / "x.json")], "no such file or folder"),
+             (["convert", str(root), str(tmp_path / "x.json"), "--scheme", "nope"], "unknown landmark scheme"),
+             (["convert", str(root), str(tmp_path / "folder"), "--format", "coco"], "give OUT as a file")]
+    for args, says in cases:
+        assert main(args) == 2
+        assert says in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["w300"]
+    write_landmarks(root / "dave.ljson", np.r_[face68(np.random.default_rng(1))[:67], [[np.nan, np.nan]]])
+    assert main(["convert", str(root), str(tmp_path / "pts")]) == 2  # .pts cannot hold the missing point
+    assert "missing points, which .pts cannot hold" in capsys.readouterr().err
+    assert not (tmp_path / "pts").exists() or not any((tmp_path / "pts").iterdir())
