@@ -141,7 +141,7 @@ def read_file(path: str | Path) -> ReadReport:
     elif ext in (".json", ".ljson"):
         try:
             data = json.loads(text)
-        except (json.JSONDecodeError, RecursionError) as exc:
+        except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
             raise ParseError(f"{src}: not JSON ({exc})") from None
         try:
             kind = sniff_json(data)

@@ -143,6 +143,6 @@ def read_coco(path: str | Path) -> list[CocoItem]:
     path = Path(path)
     try:
         data = json.loads(read_text(path))
-    except (json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
         raise ParseError(f"{path}: not a COCO keypoints file ({exc!r})") from None
     return parse_coco(data, str(path)).items
