@@ -7,7 +7,7 @@ Ctrl+C or SIGTERM, at any moment, one line and 130 / 143.
 Engine commands run inside :func:`engine.atomic.transaction`: a run that fails is rolled back (its new files
 removed, the files it replaced restored), and no output replaces a file the run read unless ``--force`` is given
 (added to every such command). A command module opts out with ``ATOMIC_OUTPUTS = False`` (a batch that should keep
-each finished item); plug-in commands opt in with ``ATOMIC_OUTPUTS = True``.
+each finished item, as ``batch``); plug-in commands opt in with ``ATOMIC_OUTPUTS = True``.
 """
 
 from __future__ import annotations
@@ -117,22 +117,8 @@ def _main(argv: list[str]) -> int:
     mod = _import(args._module)
     if not _atomic(mod, args._module):
         return int(mod.run(args) or 0)
-    try:
-        with transaction(force=bool(getattr(args, "force", False))):
-            rc = int(mod.run(args) or 0)
-            if rc:
-                raise _Failed(rc)
-    except _Failed as failed:
-        return failed.rc
-    return rc
-
-
-class _Failed(Exception):
-    """A command returned a non-zero exit code: its outputs are dropped like those of a command that raised."""
-
-    def __init__(self, rc: int) -> None:
-        super().__init__(rc)
-        self.rc = rc
+    with transaction(force=bool(getattr(args, "force", False))):  # rolled back if the command raises
+        return int(mod.run(args) or 0)
 
 
 @contextlib.contextmanager

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -11,10 +12,14 @@ import numpy as np
 
 import resources
 from engine.errors import SchemeError
+from engine.fileio import read_text
 from engine.validation import check_shape
 
 SCHEME_FORMAT = "mien-scheme"
 SCHEME_FORMAT_VERSION = 1
+#: How far a point may lie on the wrong side of a layout relation, in units of the normalisation distance (the
+#: outer eye corners): labelling noise on near-level points (closed lips) must pass, another point order not.
+LAYOUT_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True)
@@ -48,11 +53,18 @@ class LandmarkScheme:
     stable: tuple[int, ...]
     derivations: dict[str, Derivation] = field(default_factory=dict)
     description: str = ""
+    above: tuple[tuple[int, int], ...] = ()  # layout: (a, b) = point a lies above point b on an upright face
 
     @property
     def n_points(self) -> int:
         """Number of landmarks in the scheme."""
         return len(self.names)
+
+    def __str__(self) -> str:
+        return self.name
+
+    def __repr__(self) -> str:
+        return f"LandmarkScheme({self.name!r}, {self.n_points} points)"
 
     def index(self, name: str) -> int:
         """Index of the landmark called ``name``."""
@@ -99,6 +111,12 @@ class LandmarkScheme:
             if len(normalisation) != 2 or normalisation[0] == normalisation[1]:
                 raise SchemeError("'normalisation' must name two different points")
             stable = idx(data.get("stable", []))
+            above = _layout_pairs(data.get("layout", {}), names)
+            if mirror is not None:
+                for i, j in enumerate(mirror):
+                    a, b = _side(names[i]), _side(names[j])
+                    if i != j and a != 0 and a == b:
+                        raise SchemeError(f"mirror pair {names[i]!r} ↔ {names[j]!r}: both on the same side by name")
             derivations = {}
             for source, spec in data.get("derivations", {}).items():
                 rules = spec["rules"]
@@ -131,6 +149,7 @@ class LandmarkScheme:
             stable=stable,
             derivations=derivations,
             description=str(data.get("description", "")),
+            above=above,
         )
 
     def to_dict(self) -> dict:
@@ -154,6 +173,7 @@ class LandmarkScheme:
             "normalisation": list(self.normalisation),
             "stable": list(self.stable),
             "derivations": derivations,
+            "layout": {"above": [[self.names[a], self.names[b]] for a, b in self.above]},
         }
 
     def derive_from(self, shape: np.ndarray, source: str | int) -> tuple[np.ndarray, np.ndarray]:
@@ -195,11 +215,49 @@ class LandmarkScheme:
 
     def complete_shape(self, shape: np.ndarray, what: str = "shape") -> np.ndarray:
         """``shape`` as a complete ``(n_points, 2)`` array of this scheme, derived from another scheme's point count
-        if need be (iBUG-68 → face78); :class:`ShapeError` if it is malformed or has missing points."""
+        if need be (iBUG-68 → face78), or mapped from the bundled scheme of that count through a scheme both share
+        (:meth:`shape_from`: a face78 ASM fit → face22); :class:`ShapeError` if it is malformed or has missing
+        points. For arrays the program made (fits, results); files are read by name and layout
+        (:func:`engine.shapes_io.load_shape`)."""
         arr = check_shape(shape, allow_nan=True, what=what)
-        if len(arr) != self.n_points and self.can_derive_from(len(arr)):
-            arr = self.coerce(arr)[0]
+        if len(arr) != self.n_points:
+            if self.can_derive_from(len(arr)):
+                arr = self.coerce(arr)[0]
+            else:
+                other = [n for n in bundled_schemes() if n != self.name and _load_bundled(n).n_points == len(arr)]
+                if len(other) == 1:
+                    try:
+                        arr = self.shape_from(arr, _load_bundled(other[0]))[0]
+                    except SchemeError:
+                        pass
         return check_shape(arr, self.n_points, what=what)
+
+    def shape_from(self, shape: np.ndarray, other: "LandmarkScheme") -> tuple[np.ndarray, np.ndarray]:
+        """A shape of scheme ``other`` in this scheme: as it is (the same scheme), derived (this scheme derives
+        from ``other``), or through a scheme both share (``other`` projected onto a scheme it derives from, e.g.
+        face78 → iBUG-68, then derived: how a face78 ASM fit feeds a 22-point model). Returns (shape, derived).
+
+        Raises
+        ------
+        SchemeError
+            Naming both schemes, when no such path exists.
+        """
+        if other.name == self.name and other.n_points == self.n_points:
+            return check_shape(shape, self.n_points, allow_nan=True), np.zeros(self.n_points, bool)
+        if other.name in self.derivations:
+            return self.derive_from(shape, other.name)
+        for via in other.derivations:
+            if via in self.derivations or via == self.name:
+                mid = other.project_to(shape, via)
+                out = (check_shape(mid, self.n_points, allow_nan=True), np.zeros(self.n_points, bool)) \
+                    if via == self.name else self.derive_from(mid, via)
+                if np.isnan(out[0]).any() and not np.isnan(np.asarray(shape, float)).any():
+                    raise SchemeError(f"{other.name!r} shapes lack points scheme {self.name!r} needs "
+                                      f"(through {via!r})")
+                return out
+        raise SchemeError(f"cannot map {other.name!r} shapes into scheme {self.name!r}: it derives from "
+                          f"{' or '.join(map(repr, self.derivations)) or 'no other scheme'}, not from {other.name!r} "
+                          f"or a scheme {other.name!r} derives from")
 
     def project_to(self, shape: np.ndarray, source: str) -> np.ndarray:
         """Export a shape of this scheme to ``source``'s points (e.g. face78 → ibug68 drops 68–77)."""
@@ -221,6 +279,59 @@ class LandmarkScheme:
         flipped = shape.copy()
         flipped[:, 0] = width - 1 - flipped[:, 0]
         return flipped[list(self.mirror)]
+
+    @property
+    def sides(self) -> np.ndarray:
+        """Per point the side its name gives: −1 the subject's right (``right_…``), +1 the left, 0 neither."""
+        return np.array([_side(n) for n in self.names], dtype=int)
+
+    def layout_problems(self, shape: np.ndarray, tolerance: float = LAYOUT_TOLERANCE) -> list[str]:
+        """Where ``shape`` contradicts the scheme's layout, one sentence each (empty: consistent).
+
+        The face's own axes come from the shape: *across* is the mean vector from each mirror pair's right point
+        to its left point (a subject's right eye is on the image's left in an ordinary photo), *down* is across
+        turned by 90° (image y points down). Then every mirror pair must lie across in its named order and every
+        ``above`` pair (scheme JSON ``layout.above``) down in its order, each within ``tolerance`` × the distance
+        of the normalisation points. A face rotated in the image plane passes; a file in another point order, or
+        mirrored, does not. Missing (NaN) points are not checked.
+        """
+        shape = check_shape(shape, self.n_points, allow_nan=True)
+        ok = np.isfinite(shape).all(axis=1)
+        a, b = self.normalisation
+        if not (ok[a] and ok[b]):
+            return []
+        unit = float(np.linalg.norm(shape[a] - shape[b]))
+        if unit <= 0:
+            return [f"its normalisation points {self.names[a]!r} and {self.names[b]!r} coincide"]
+        sides = self.sides
+        pairs = [] if self.mirror is None else [
+            (i, j) for i, j in enumerate(self.mirror) if sides[i] < 0 < sides[j] and ok[i] and ok[j]]
+        across = np.array([1.0, 0.0])
+        if pairs:
+            r, l = np.array(pairs).T
+            v = (shape[l] - shape[r]).sum(axis=0)
+            if np.linalg.norm(v) > 1e-9 * unit:
+                across = v / np.linalg.norm(v)
+        down = np.array([-across[1], across[0]])
+        out = []
+        for i, j in pairs:
+            if (shape[j] - shape[i]) @ across < -tolerance * unit:
+                out.append(f"{self.names[j]!r} ({j}) lies on the subject's right of {self.names[i]!r} ({i})")
+        for i, j in self.above:
+            if ok[i] and ok[j] and (shape[j] - shape[i]) @ down < -tolerance * unit:
+                out.append(f"{self.names[i]!r} ({i}) lies below {self.names[j]!r} ({j})")
+        return out
+
+    def check_layout(self, shape: np.ndarray, what: str = "") -> np.ndarray:
+        """``shape`` if it agrees with the scheme's layout (:meth:`layout_problems`), else :class:`SchemeError`
+        naming the points (at most five) and suggesting the likely cause (``what`` qualifies the message)."""
+        problems = self.layout_problems(shape)
+        if problems:
+            more = f" and {len(problems) - 5} more" if len(problems) > 5 else ""
+            raise SchemeError(
+                f"points out of place for scheme {self.name!r}{' ' + what if what else ''}: "
+                f"{'; '.join(problems[:5])}{more} (another point order, left and right swapped, or a mirrored photo?)")
+        return shape
 
     def edges(self) -> list[tuple[int, int]]:
         """The contours' segments as point index pairs (a closed contour of 3+ points also joins last to first)."""
@@ -256,6 +367,36 @@ class LandmarkScheme:
         return out
 
 
+def _side(name: str) -> int:
+    """−1 if a point's name says the subject's right (a ``right`` token), +1 for ``left``, else 0."""
+    tokens = set(re.split(r"[^a-z0-9]+", name.lower()))
+    return (-1 if "right" in tokens else 0) + (1 if "left" in tokens else 0)
+
+
+def _layout_pairs(layout, names: tuple[str, ...]) -> tuple[tuple[int, int], ...]:
+    """``layout.above`` of a scheme's JSON: pairs of point names (or indices), checked."""
+    if not isinstance(layout, dict):
+        raise SchemeError("'layout' must be an object")
+    out = []
+    for pair in layout.get("above", []):
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise SchemeError(f"layout 'above' entries are [upper, lower] point pairs, got {pair!r}")
+        idx = []
+        for p in pair:
+            if isinstance(p, str):
+                if p not in names:
+                    raise SchemeError(f"layout names an unknown point {p!r}")
+                idx.append(names.index(p))
+            elif isinstance(p, int) and not isinstance(p, bool) and 0 <= p < len(names):
+                idx.append(p)
+            else:
+                raise SchemeError(f"layout point {p!r} is neither a point name nor an index")
+        if idx[0] == idx[1]:
+            raise SchemeError(f"layout pair {pair!r} names one point twice")
+        out.append((idx[0], idx[1]))
+    return tuple(out)
+
+
 @lru_cache(maxsize=32)
 def _neighbour_table(scheme: LandmarkScheme) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Previous and next contour neighbour of each point, and whether it lies on a contour."""
@@ -286,8 +427,11 @@ def _load_bundled(name: str) -> LandmarkScheme:
     return load_scheme_file(scheme_path(name))
 
 
-def load_scheme(name_or_path: str | Path) -> LandmarkScheme:
-    """Load a bundled scheme by name (``face78``, ``ibug68``, ``face22``) or a scheme JSON file by path."""
+def load_scheme(name_or_path: "str | Path | LandmarkScheme") -> LandmarkScheme:
+    """Load a bundled scheme by name (``face78``, ``ibug68``, ``face22``) or a scheme JSON file by path (a scheme
+    itself is returned as it is, so callers may pass what a model carries)."""
+    if isinstance(name_or_path, LandmarkScheme):
+        return name_or_path
     p = Path(name_or_path)
     if p.suffix == ".json" or p.exists():
         return load_scheme_file(p)
@@ -298,11 +442,10 @@ def load_scheme(name_or_path: str | Path) -> LandmarkScheme:
 
 def load_scheme_file(path: Path) -> LandmarkScheme:
     """Load a scheme JSON file."""
+    text = read_text(path, what="scheme", error=SchemeError)  # a regular file of a sane size, UTF-8
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SchemeError(f"{path}: no such scheme file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        data = json.loads(text)
+    except (ValueError, RecursionError) as exc:
         raise SchemeError(f"{path}: not a readable scheme JSON file ({exc})") from None
     return LandmarkScheme.from_dict(data)
 
