@@ -117,3 +117,21 @@ def test_synth_from_auto_is_synth_from_the_recognised_expression(tmp_path, capsy
     assert f"taken as {found.expression} (recognised" in capsys.readouterr().err
     assert main(["synth", *common, "--from", found.expression, "-o", str(tmp_path / "given.png")]) == 0
     assert (tmp_path / "auto.png").read_bytes() == (tmp_path / "given.png").read_bytes()
+
+
+def test_a_model_trained_on_a_subset_recognises_that_subset(ckplus):
+    """The model's own list of expressions (schemes' subsets): classes, probabilities and strengths follow it."""
+    from engine.dataset import Dataset
+    from engine.expression import ExpressionModel
+
+    ds = Dataset.open(ckplus, "face78")
+    tensor, observed, _ = ds.shape_tensor()
+    subset = ["neutral", "happy-moderate", "happy-extreme", "surprise-moderate", "surprise-extreme"]
+    cols = [EXPRESSIONS.index(e) for e in subset]
+    model = ExpressionModel.from_tensor(tensor[1:, cols], observed[1:, cols], "face78", expressions=subset,
+                                        regularisation=3.0, deviation_scales=(1.0,))
+    rec = Recogniser(model)
+    assert rec.expressions == tuple(subset)
+    happy = rec.recognise(tensor[0, EXPRESSIONS.index("happy-extreme")])  # person 0 was held out
+    assert happy.expression == "happy-extreme" and set(happy.probabilities) == set(subset)
+    assert 0.7 <= happy.strength <= 1.3
