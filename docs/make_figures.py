@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 import resources
-from engine.asm import load_default_asm
+from engine.asm_fitting import fit_face
 from engine.imageio import read_image, write_image
 from engine.scheme import load_scheme
 from engine.shapes_io import load_shape
@@ -40,7 +40,7 @@ def strip(image, shape, source, blends, labels, scale):
 def main() -> None:
     scheme = load_scheme("face78")
     astro = read_image(resources.path("samples", "astronaut.png"))
-    fit = load_default_asm().fit(astro)
+    fit = fit_face(astro)
     blends = [None, {}, {"happy": 1.0}, {"surprise": 1.0}, {"sad": 1.0}, {"angry": 1.0}, {"disgust": 1.0},
               {"fear": 1.0}, {"happy": 0.6, "surprise": 0.6}]
     labels = ["photo", "neutral", "happy", "surprise", "sad", "angry", "disgust", "fear", "happy+surprise"]

@@ -1,24 +1,26 @@
 """Evaluating an ASM on labelled photos: NME on the 68 iBUG points normalised by the outer eye corners (36, 45).
 
-Detector misses are counted and then fitted from :meth:`ActiveShapeModel.centre_box` (the training photos'
-typical face box placed in the image), so every face is scored; figures over detected faces are reported as well.
+Every face is scored. A detector miss is fitted from :meth:`ActiveShapeModel.centre_box` (the training photos'
+typical face box placed in the image); a detection whose box does not hold the labelled face (an ear, a face in the
+background) is a *wrong box*. Both count as detection failures, and a wrong box counts as a fit failure whatever the
+fit's error (the fit was started on something else). The summary holds 300-W's measures besides the means: the
+cumulative error distribution (CED) up to :data:`CED_LIMIT` and its normalised area (AUC@0.08).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
-from engine.asm import ActiveShapeModel
 from engine.dataset import labelled_images
-from engine.detect import detect_face
 from engine.errors import DatasetError
 from engine.imageio import read_image
 from engine.progress import ProgressCallback
-from engine.scheme import load_scheme
 from engine.shapes_io import read_landmarks
 from engine.validation import check_in_image, check_nondegenerate, check_shape
 
@@ -27,6 +29,12 @@ INTERIOR_23 = (31, 33, 35, *range(36, 52), 54, 57, 62, 66)
 #: Eye corners (36, 45) normalising the error.
 EYE_CORNERS = (36, 45)
 FAILURE_NME = 0.10
+#: The CED runs from 0 to this NME (300-W's AUC@0.08), in steps of CED_STEP.
+CED_LIMIT = 0.08
+CED_STEP = 0.001
+#: A detection is right when the labelled face's centre lies in its (turned) box and the box's diagonal is within
+#: this factor of the labelled face's bounding-box diagonal (Haar boxes cover eyes to mouth, YuNet's brow to chin).
+BOX_SIZE_FACTOR = 2.5
 
 
 def nme(predicted: np.ndarray, truth: np.ndarray, indices=None) -> float:
@@ -37,66 +45,182 @@ def nme(predicted: np.ndarray, truth: np.ndarray, indices=None) -> float:
     return float(np.linalg.norm(p[idx] - t[idx], axis=1).mean() / d)
 
 
+def box_holds_face(box, truth: np.ndarray, angle: float = 0.0) -> bool:
+    """Whether a face box ``(x, y, w, h)`` turned by ``angle`` about its centre is on the face ``truth`` marks."""
+    x, y, w, h = box
+    centre = np.array([x + w / 2.0, y + h / 2.0])
+    c, s = np.cos(angle), np.sin(angle)
+    u = np.array([[c, s], [-s, c]]) @ (np.asarray(truth, float).mean(axis=0) - centre)  # into the box's own axes
+    inside = abs(u[0]) <= w / 2.0 and abs(u[1]) <= h / 2.0
+    span = float(np.hypot(*np.ptp(truth, axis=0)))
+    diagonal = float(np.hypot(w, h))
+    return bool(inside and span / BOX_SIZE_FACTOR <= diagonal <= span * BOX_SIZE_FACTOR)
+
+
 @dataclass(frozen=True)
 class FaceScore:
-    """One evaluated face."""
+    """One evaluated face (the columns of ``eval-asm --per-face``)."""
 
     name: str
     nme: float
     nme_interior23: float
-    detected: bool
+    detected: bool  # the detector found a face (right or wrong)
     detect_ms: float
     fit_ms: float
+    box_ok: bool = True  # the detection held the labelled face (a miss is not ok either)
+    detector: str = ""  # which detector's box started the fit ("" for a miss)
+    start_nme: float = float("nan")  # NME of the start shape
+    confidence: float = float("nan")  # the fit's own estimate that it succeeded (NaN if the model has none)
+    start: str = ""  # the start the fit kept
+
+    @property
+    def failed(self) -> bool:
+        """NME over :data:`FAILURE_NME`, or started from a wrong box."""
+        return self.nme > FAILURE_NME or (self.detected and not self.box_ok)
 
 
-def evaluate_faces(model: ActiveShapeModel, folder: str | Path, *, method: str | None = None,
-                   limit: int | None = None, progress: ProgressCallback | None = None) -> list[FaceScore]:
-    """Fit every ``NAME.jpg`` + ``NAME.pts`` (68 points) in ``folder`` and score it."""
+def score_fit(name: str, predicted68: np.ndarray, truth: np.ndarray, *, detection=None, detect_ms: float = 0.0,
+              fit_ms: float = 0.0, start68: np.ndarray | None = None, confidence: float = float("nan"),
+              start: str = "") -> FaceScore:
+    """Score one fit of the 68 iBUG points against the truth (``detection`` None: the detector missed)."""
+    ok = detection is not None and box_holds_face(detection.box, truth, detection.angle)
+    return FaceScore(name, nme(predicted68, truth), nme(predicted68, truth, INTERIOR_23), detection is not None,
+                     detect_ms, fit_ms, ok, "" if detection is None else detection.detector,
+                     float("nan") if start68 is None else nme(start68, truth), float(confidence), start)
+
+
+def read_truth(item) -> tuple[np.ndarray, np.ndarray]:
+    """The photo and its 68 labelled points, checked (NaN, degenerate, off the photo, eye corners coinciding)."""
+    truth = read_landmarks(item.landmarks)
+    if truth.shape[0] != 68:
+        raise DatasetError(f"{item.landmarks}: has {truth.shape[0]} points; evaluation needs the 68 iBUG points")
+    image = read_image(item.image)
+    what = str(item.landmarks)  # a truth with NaN, coinciding eye corners or off the photo gives no score
+    check_in_image(check_nondegenerate(check_shape(truth, 68, what=what), what), image.shape, what)
+    if np.linalg.norm(truth[EYE_CORNERS[0]] - truth[EYE_CORNERS[1]]) < 1e-6:
+        raise DatasetError(f"{item.landmarks}: outer eye corners coincide; the error cannot be normalised")
+    return image, truth
+
+
+def evaluate_faces(model, folder: str | Path, *, method: str | None = None, limit: int | None = None,
+                   progress: ProgressCallback | None = None) -> list[FaceScore]:
+    """Detect and fit every ``NAME.jpg`` + ``NAME.pts`` (68 points) in ``folder`` and score it."""
+    from engine.asm_fitting import AsmFitter
+    from engine.detect import detect_face
+
     items = labelled_images(folder)[:limit]
-    sch = load_scheme(model.scheme)
+    fitter = AsmFitter(model, method=method)
     scores = []
     for j, item in enumerate(items):
         if progress is not None:
             progress(j, len(items), item.name)
-        truth = read_landmarks(item.landmarks)
-        if truth.shape[0] != 68:
-            raise DatasetError(f"{item.landmarks}: has {truth.shape[0]} points; evaluation needs the 68 iBUG points")
-        image = read_image(item.image)
-        what = str(item.landmarks)  # a truth with NaN, coinciding eye corners or off the photo gives no score
-        check_in_image(check_nondegenerate(check_shape(truth, 68, what=what), what), image.shape, what)
-        if np.linalg.norm(truth[EYE_CORNERS[0]] - truth[EYE_CORNERS[1]]) < 1e-6:
-            raise DatasetError(f"{item.landmarks}: outer eye corners coincide; the error cannot be normalised")
+        image, truth = read_truth(item)
         t0 = time.perf_counter()
-        det = detect_face(image)
+        det = detect_face(image, fitter.detector)
         t1 = time.perf_counter()
-        result = model.fit(image, det if det is not None else model.centre_box(image.shape), method=method)
+        result = (fitter.fit_from_detection(image, det) if det is not None
+                  else fitter.fit_from_bb(image, model.centre_box(image.shape)))
         t2 = time.perf_counter()
-        pred = sch.project_to(result.shape, "ibug68") if sch.n_points != 68 else result.shape
-        scores.append(FaceScore(item.name, nme(pred, truth), nme(pred, truth, INTERIOR_23), det is not None,
-                                1000 * (t1 - t0), 1000 * (t2 - t1)))
+        scores.append(score_fit(item.name, fitter.to_ibug68(result.shape), truth, detection=det,
+                                detect_ms=1000 * (t1 - t0), fit_ms=1000 * (t2 - t1),
+                                start68=fitter.to_ibug68(result.init_shape), confidence=result.confidence,
+                                start=result.start))
     if progress is not None:
         progress(len(items), len(items), "done")
     return scores
 
 
+def ced(errors: np.ndarray, limit: float = CED_LIMIT, step: float = CED_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """Cumulative error distribution: thresholds ``0, step, …, limit`` and the fraction of errors ≤ each."""
+    e = np.sort(np.asarray(errors, float))
+    thresholds = np.linspace(0.0, limit, int(round(limit / step)) + 1)
+    return thresholds, np.searchsorted(e, thresholds, side="right") / max(len(e), 1)
+
+
+def auc(errors: np.ndarray, limit: float = CED_LIMIT) -> float:
+    """Area under the CED from 0 to ``limit``, divided by ``limit`` (exact: the mean of ``max(0, limit − e)``)."""
+    e = np.asarray(errors, float)
+    return float(np.maximum(0.0, limit - e).mean() / limit)
+
+
 def summarise(scores: list[FaceScore]) -> dict:
-    """The headline figures (the ``--json`` keys of ``mien eval-asm``) plus figures over detected faces only."""
+    """The headline figures (the ``--json`` keys of ``mien eval-asm``) plus figures over rightly detected faces."""
     if not scores:
         raise DatasetError("no faces evaluated")
     e = np.array([s.nme for s in scores])
     e23 = np.array([s.nme_interior23 for s in scores])
-    det = np.array([s.detected for s in scores])
+    found = np.array([s.detected for s in scores])
+    ok = np.array([s.detected and s.box_ok for s in scores])
+    failed = np.array([s.failed for s in scores])
+    thresholds, fractions = ced(e)
     out = {
         "n": len(scores),
         "nme_mean": float(e.mean()),
         "nme_median": float(np.median(e)),
         "nme_interior23": float(e23.mean()),
-        "failure_rate": float((e > FAILURE_NME).mean()),
-        "detector_misses": int((~det).sum()),
+        "failure_rate": float(failed.mean()),
+        "failures": int(failed.sum()),
+        "detector_misses": int((~found).sum()),
+        "detector_wrong_boxes": int((found & ~ok).sum()),
+        "auc_0.08": auc(e),
+        "ced": {"nme": [round(float(t), 6) for t in thresholds], "fraction": [float(f) for f in fractions]},
         "detect_ms_median": float(np.median([s.detect_ms for s in scores])),
         "fit_ms_median": float(np.median([s.fit_ms for s in scores])),
     }
-    if det.any():
-        out.update({"nme_mean_detected": float(e[det].mean()), "nme_interior23_detected": float(e23[det].mean()),
-                    "failure_rate_detected": float((e[det] > FAILURE_NME).mean())})
+    starts = np.array([s.start_nme for s in scores])
+    if np.isfinite(starts).all():
+        out["start_nme_mean"] = float(starts.mean())
+    conf = np.array([s.confidence for s in scores])
+    if np.isfinite(conf).all():
+        out["confidence_mean"] = float(conf.mean())
+    if ok.any():
+        out.update({"nme_mean_detected": float(e[ok].mean()), "nme_interior23_detected": float(e23[ok].mean()),
+                    "failure_rate_detected": float(failed[ok].mean())})
     return out
+
+
+def per_face_csv(scores: list[FaceScore]) -> str:
+    """One CSV row per face: name, NMEs, detection, timings, start, confidence."""
+    buf = io.StringIO()
+    names = [f.name for f in fields(FaceScore)]
+    writer = csv.DictWriter(buf, fieldnames=names + ["failed"], lineterminator="\n")
+    writer.writeheader()
+    for s in scores:
+        row = {k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in asdict(s).items()}
+        writer.writerow({**row, "failed": s.failed})
+    return buf.getvalue()
+
+
+def plot_ced(curves: dict[str, np.ndarray], size: tuple[int, int] = (640, 480)) -> np.ndarray:
+    """A BGR picture of the CED of each named set of errors (0 … :data:`CED_LIMIT`), drawn with OpenCV."""
+    import cv2
+
+    w, h = size
+    img = np.full((h, w, 3), 255, np.uint8)
+    left, right, top, bottom = 64, 20, 30, 50
+    pw, ph = w - left - right, h - top - bottom
+
+    def to_px(x: float, y: float) -> tuple[int, int]:
+        return int(round(left + x / CED_LIMIT * pw)), int(round(top + (1.0 - y) * ph))
+
+    font, grey = cv2.FONT_HERSHEY_SIMPLEX, (200, 200, 200)
+    for k in range(9):  # NME grid every 0.01
+        x = k * 0.01
+        cv2.line(img, to_px(x, 0), to_px(x, 1), grey, 1)
+        cv2.putText(img, f"{x:.2f}", (to_px(x, 0)[0] - 14, h - bottom + 18), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    for k in range(6):  # fraction grid every 0.2
+        y = k * 0.2
+        cv2.line(img, to_px(0, y), to_px(CED_LIMIT, y), grey, 1)
+        cv2.putText(img, f"{y:.1f}", (left - 32, to_px(0, y)[1] + 4), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.rectangle(img, to_px(0, 1), to_px(CED_LIMIT, 0), (0, 0, 0), 1)
+    cv2.putText(img, "NME (outer eye corners)", (left + pw // 2 - 90, h - 12), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, "fraction", (4, 16), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    colours = [(200, 80, 0), (0, 0, 220), (0, 150, 0), (150, 0, 150)]
+    for k, (label, errors) in enumerate(curves.items()):
+        t, f = ced(errors, step=CED_LIMIT / pw)
+        pts = np.array([to_px(x, y) for x, y in zip(t, f)], np.int32)
+        colour = colours[k % len(colours)]
+        cv2.polylines(img, [pts], False, colour, 2, cv2.LINE_AA)
+        text = f"{label}: AUC@0.08 {auc(errors):.3f}"
+        cv2.putText(img, text, (left + 10, top + 22 + 20 * k), font, 0.5, colour, 1, cv2.LINE_AA)
+    return img

@@ -1,15 +1,30 @@
-"""Face (and eye) detection with OpenCV's bundled Haar cascades (``cv2.data.haarcascades``)."""
+"""Face detection: OpenCV's YuNet CNN (``cv2.FaceDetectorYN``, the bundled ONNX model: a box and five points per
+face), with OpenCV's Haar cascades (``cv2.data.haarcascades``, box plus eye cascade) as the fallback."""
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
 import numpy as np
 
+import resources
 from engine.errors import FitError
-from engine.imageio import to_grey_float
+from engine.imageio import to_bgr8, to_grey_float
+
+#: Detectors :func:`detect_face` can run first; the other one is the fallback.
+DETECTORS = ("yunet", "haar")
+DEFAULT_DETECTOR = "haar"
+#: The bundled YuNet model (OpenCV Zoo, MIT; ``YUNET_LICENSE.txt`` beside it).
+YUNET_MODEL = ("models", "face_detection_yunet_2026may.onnx")
+#: YuNet runs on a copy whose longest side is at most this (its cost grows with the pixels: ~2 ms at 160 px,
+#: ~12 ms at 320, ~50 ms at 640 on this machine); photos where it finds nothing are searched again at the second size.
+YUNET_SIDES = (320, 640)
+YUNET_SCORE = 0.5
+YUNET_NMS = 0.3
+YUNET_TOP_K = 50
 
 #: Images are searched at most this large (longest side, pixels); boxes are scaled back.
 DETECT_MAX_SIDE = 480
@@ -38,13 +53,19 @@ class FaceDetection:
     """A face box ``(x, y, w, h)`` in image pixels, turned by ``angle`` about its centre, and eye centres if found.
 
     ``angle`` (radians, image axes: positive turns x towards y, i.e. clockwise on screen) is the face's in-plane
-    rotation: 0 for upright faces; a face found in a rotated copy of the image carries the rotation it was found at.
-    Eyes are image-left eye first in the face's own frame.
+    rotation: 0 for upright boxes (YuNet's always are); a face found by the Haar cascades in a rotated copy of the image
+    carries the rotation it was found at.
+    Eyes are image-left eye first in the face's own frame. YuNet detections carry its five ``points`` (image-left
+    eye, image-right eye, nose tip, image-left and image-right mouth corner) and ``score``; ``detector`` names the
+    source: ``"yunet"``, ``"haar"`` or ``"user"`` (a box drawn or given by the user).
     """
 
     box: tuple[float, float, float, float]
     eyes: tuple[tuple[float, float], tuple[float, float]] | None = None
     angle: float = 0.0
+    points: tuple[tuple[float, float], ...] | None = None
+    score: float | None = None
+    detector: str = "haar"
 
     @property
     def centre(self) -> np.ndarray:
@@ -66,8 +87,71 @@ def _grey8(image: np.ndarray, equalise: bool = True) -> np.ndarray:
     return cv2.equalizeHist(g) if equalise else g
 
 
-def detect_face(image: np.ndarray) -> FaceDetection | None:
-    """The most face-like frontal face in ``image`` (grey or BGR), with its eyes when both are found; None if none."""
+_YUNET_LOCK = threading.Lock()  # one network, called from the GUI thread and from fit workers
+
+
+@lru_cache(maxsize=1)
+def _yunet():
+    path = resources.path(*YUNET_MODEL)
+    if not path.is_file():
+        raise FitError(f"{path}: the bundled YuNet face detector is missing")
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # OpenCV 5 warns about DNN targets on load
+    try:
+        return cv2.FaceDetectorYN.create(str(path), "", (320, 320), YUNET_SCORE, YUNET_NMS, YUNET_TOP_K)
+    except cv2.error as exc:
+        raise FitError(f"{path}: OpenCV cannot load the YuNet detector ({str(exc).strip().splitlines()[-1]})") from None
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+
+
+def detect_faces_yunet(image: np.ndarray) -> list[FaceDetection]:
+    """Every face YuNet finds in ``image`` (grey or BGR, any size), best score first; boxes and points in image
+    pixels (0-based pixel centres)."""
+    image = np.asarray(image)
+    if image.ndim not in (2, 3) or min(image.shape[:2]) < 16:
+        return []
+    bgr = to_bgr8(image)
+    h, w = bgr.shape[:2]
+    for side in YUNET_SIDES:
+        f = min(1.0, side / max(h, w))
+        small = bgr if f == 1.0 else cv2.resize(bgr, (max(1, round(w * f)), max(1, round(h * f))),
+                                                interpolation=cv2.INTER_AREA)
+        fx, fy = small.shape[1] / w, small.shape[0] / h
+        with _YUNET_LOCK:
+            net = _yunet()
+            net.setInputSize((small.shape[1], small.shape[0]))
+            _, faces = net.detect(np.ascontiguousarray(small))
+        if faces is not None and len(faces):
+            break
+        if f == 1.0:
+            return []
+    else:
+        return []
+    out = []
+    for row in faces[np.argsort(-faces[:, -1])]:
+        # small ← image for pixel centres: u + ½ = (x + ½)·f; boxes scale about the image corner
+        pts = (row[4:14].reshape(5, 2) + 0.5) / [fx, fy] - 0.5
+        box = (float(row[0] / fx), float(row[1] / fy), float(row[2] / fx), float(row[3] / fy))
+        eyes = ((float(pts[0, 0]), float(pts[0, 1])), (float(pts[1, 0]), float(pts[1, 1])))
+        out.append(FaceDetection(box, eyes, 0.0, tuple((float(x), float(y)) for x, y in pts), float(row[-1]), "yunet"))
+    return out
+
+
+def detect_face(image: np.ndarray, detector: str = DEFAULT_DETECTOR) -> FaceDetection | None:
+    """The best face in ``image`` (grey or BGR): by default YuNet's highest-scoring face, else the Haar cascades'
+    most face-like frontal face (with its eyes when both are found); None if neither finds one."""
+    if detector not in DETECTORS:
+        raise FitError(f"unknown face detector {detector!r}; use one of {', '.join(DETECTORS)}")
+    if detector == "yunet":
+        found = detect_faces_yunet(image)
+        if found:
+            return found[0]
+    return detect_face_haar(image)
+
+
+def detect_face_haar(image: np.ndarray) -> FaceDetection | None:
+    """The most face-like frontal face found by the Haar cascades, with its eyes when both are found; None if none."""
     image = np.asarray(image)
     if image.ndim not in (2, 3) or min(image.shape[:2]) < 16:
         return None

@@ -17,6 +17,10 @@ from engine.progress import ProgressCallback
 
 #: Stages whose cells are at least this large (frame pixels) compute descriptors at half resolution.
 COARSE_CELL = 8
+#: Bounds a loaded cascade's layout must respect.
+MAX_GRID = 8
+MAX_BINS = 64
+MAX_STAGES = 32
 
 Constrain = Callable[[np.ndarray], np.ndarray]
 """Maps ``(N, n_points, 2)`` frame shapes to their nearest plausible shapes."""
@@ -110,6 +114,9 @@ class CascadeRegressor:
         """Rebuild from model-file arrays, checking shapes."""
         cells = require(arrays, path, prefix + "cells", (None,))
         grid, n_bins = (int(v) for v in require(arrays, path, prefix + "layout", (2,)))
+        if not (1 <= grid <= MAX_GRID and 1 <= n_bins <= MAX_BINS) or not 1 <= len(cells) <= MAX_STAGES:
+            raise ModelError(f"{path}: refinement layout out of range: grid {grid} (1…{MAX_GRID}), {n_bins} "
+                             f"orientations (1…{MAX_BINS}), {len(cells)} stages (1…{MAX_STAGES})")
         d = n_points * grid * grid * n_bins
         mean = require(arrays, path, prefix + "feature_mean", (len(cells), d))
         w = require(arrays, path, prefix + "weights", (len(cells), d, 2 * n_points))

@@ -1,7 +1,10 @@
 """Landmark file I/O: iBUG ``.pts`` (with or without header), LJSON v2 (null = missing), CSV.
 
 Every reader returns an ``(n_points, 2)`` float64 array of pixel ``(x, y)`` with NaN for missing points and raises
-:class:`~engine.errors.ParseError` (never anything else) on malformed input.
+:class:`~engine.errors.ParseError` (never anything else) on malformed input. Inside Mien, ``(0, 0)`` is the centre
+of the top-left pixel (0-based pixel centres). iBUG ``.pts`` files count from 1 (their MATLAB origin; menpo
+subtracts 1 on import and adds 1 on export): :func:`parse_pts` subtracts :data:`PTS_ORIGIN`, :func:`format_pts`
+adds it back.
 """
 
 from __future__ import annotations
@@ -22,10 +25,13 @@ from engine.validation import check_nondegenerate, check_shape
 LANDMARK_EXTENSIONS = (".pts", ".ljson", ".json", ".csv")
 MAX_POINTS = 100_000
 MAX_FILE_BYTES = 50_000_000
+#: Coordinate of the top-left pixel's centre in iBUG ``.pts`` files (1-based, as menpo reads and writes them).
+PTS_ORIGIN = 1.0
 
 
 def parse_pts(text: str, source: str = "<pts>") -> np.ndarray:
-    """Parse iBUG ``.pts`` text: ``version: 1 / n_points: N / { … }`` or bare ``x y`` lines."""
+    """Parse iBUG ``.pts`` text (``version: 1 / n_points: N / { … }`` or bare ``x y`` lines, 1-based) into 0-based
+    pixel centres."""
     lines = [ln.strip() for ln in text.replace("\r", "\n").split("\n")]
     lines = [ln for ln in lines if ln and not ln.startswith("#")]
     declared = None
@@ -69,12 +75,13 @@ def parse_pts(text: str, source: str = "<pts>") -> np.ndarray:
         raise ParseError(f"{source}: header says {declared} points, file holds {len(pts)}")
     if len(pts) == 0:
         raise ParseError(f"{source}: no points")
-    return pts
+    return pts - PTS_ORIGIN
 
 
 def format_pts(shape: np.ndarray) -> str:
-    """iBUG ``.pts`` text with header for a shape (missing points are not representable)."""
-    shape = check_shape(shape)
+    """iBUG ``.pts`` text with header (1-based, as iBUG and menpo) for a shape of 0-based pixel centres (missing
+    points are not representable)."""
+    shape = check_shape(shape) + PTS_ORIGIN
     body = "\n".join(f"{x:.4f} {y:.4f}" for x, y in shape)
     return f"version: 1\nn_points: {len(shape)}\n{{\n{body}\n}}\n"
 

@@ -258,7 +258,16 @@ class InspectorView(QWidget):
         """Worker thread: the ASM fit and how long it took."""
         timer = QElapsedTimer()
         timer.start()
-        result = self.asm.fit(req.image, init=req.init, pinned=req.pinned)
+        from engine.asm_fitting import AsmFitter
+        from engine.detect import FaceDetection
+
+        fitter = AsmFitter(self.asm)
+        if isinstance(req.init, FaceDetection):
+            result = fitter.fit_from_detection(req.image, req.init)
+        elif np.ndim(req.init) == 1:
+            result = fitter.fit_from_bb(req.image, req.init)
+        else:  # the current shape after a drag or Refit: only the last stage, the pinned points held
+            result = fitter.refine(req.image, req.init, pinned=req.pinned)
         return result, timer.elapsed()
 
     def wait_for_fit(self, timeout_ms: int = 30000):

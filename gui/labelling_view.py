@@ -43,9 +43,7 @@ class AutoFitRequest:
 
     asm: Any
     image: np.ndarray
-    init: np.ndarray | None
-    pinned: dict[int, tuple[float, float]] | None
-    options: dict
+    pinned: dict[int, tuple[float, float]]
     doc: LandmarkDocument
 
 
@@ -227,8 +225,9 @@ class LabellingView(QWidget):
             self.message.emit("Derived points need their neighbours placed first (eyes and brows).")
 
     def auto_fit(self) -> int | None:
-        """Place every open point with the ASM, off the GUI thread: placed points are kept and pinned, and with
-        three or more placed the fit starts from them (else from the face detector). The points land as one undo
+        """Place every open point with the ASM, off the GUI thread: placed points are kept and pinned, the engine
+        chooses the start (``AsmFitter.fit_from_points``: from the detected face and from the placed points, the one
+        that agrees best with them). The points land as one undo
         step when the fit is done (:meth:`wait_for_auto_fit`); returns the request's number, None if not started."""
         if (doc := self._need_doc()) is None or self.image is None:
             return None
@@ -244,11 +243,7 @@ class LabellingView(QWidget):
             return None
         placed = np.array([s in (PointState.PLACED, PointState.OCCLUDED) for s in doc.states])
         pinned = {int(i): (float(doc.points[i, 0]), float(doc.points[i, 1])) for i in np.flatnonzero(placed)}
-        mean = template_shape(doc.scheme.name)
-        init = None if mean is None else initial_shape(mean, np.array(doc.points), placed)
-        # A start aligned from a few points is rough: run the whole search from it, not just the last stage.
-        options = {} if init is None else {"refine_only": False}
-        self._fit_seq = self.fit_worker.submit(AutoFitRequest(asm, self.image, init, pinned or None, options, doc))
+        self._fit_seq = self.fit_worker.submit(AutoFitRequest(asm, self.image, pinned, doc))
         self.actions_by_name["auto_fit"].setEnabled(False)
         self.setCursor(Qt.CursorShape.BusyCursor)  # busy, yet the window takes clicks, pans and zooms meanwhile
         self._update_progress()
@@ -267,7 +262,9 @@ class LabellingView(QWidget):
     @staticmethod
     def _run_fit(req: AutoFitRequest):
         """Worker thread: the ASM fit."""
-        return req.asm.fit(req.image, init=req.init, pinned=req.pinned, **req.options)
+        from engine.asm_fitting import AsmFitter
+
+        return AsmFitter(req.asm).fit_from_points(req.image, req.pinned)
 
     def wait_for_auto_fit(self, timeout_ms: int = 30000) -> bool:
         """Process events until the latest auto-fit has been delivered (tests, scripts); False on timeout."""

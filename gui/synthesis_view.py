@@ -215,10 +215,9 @@ class SynthesisView(QWidget):
         if landmarks or lm.exists():
             shape, _ = load_shape(lm, scheme)
         else:
-            from engine.asm import load_default_asm
+            from engine.asm_fitting import fit_face
 
-            asm = self.asm_provider() if self.asm_provider is not None else load_default_asm()
-            shape = asm.fit(image).shape
+            shape = fit_face(image, self.asm_provider() if self.asm_provider is not None else None).shape
         self.set_subject(image, shape, source=source, name=photo.name)
 
     def set_model(self, model: Any) -> None:

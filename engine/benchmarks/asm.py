@@ -1,4 +1,5 @@
-"""``mien bench asm``: median ASM timings on a 1 MP photo: detection, fit after detection, pinned re-fit.
+"""``mien bench asm``: median ASM timings on a 1 MP photo: detection, fit after detection, detection + fit, pinned
+re-fit, and the machine's floor (one full-frame ``cv2.remap``) to compare machines by.
 
 The photo is the bundled astronaut portrait (NASA, public domain) scaled to 1000×1000. The pinned re-fit is what the
 GUI does on a drag release: start from the current shape, two points pinned (one moved by 6 px), no detection.
@@ -13,11 +14,12 @@ import numpy as np
 
 import resources
 from engine.asm import ActiveShapeModel, load_default_asm
-from engine.detect import detect_face
+from engine.asm_fitting import AsmFitter
 from engine.errors import FitError
 from engine.imageio import read_image
 
-HELP = "time the ASM on a 1 MP photo: face detection, fit (sdm, classic), pinned re-fit from the current shape"
+HELP = ("time the ASM on a 1 MP photo: face detection, fit (sdm, classic), detection + fit, pinned re-fit from the "
+        "current shape, and one full-frame cv2.remap (the machine's floor)")
 
 
 def add_arguments(p) -> None:
@@ -40,14 +42,29 @@ def run(args) -> dict:
     model = load_default_asm() if args.model is None else ActiveShapeModel.load(args.model)
     image = cv2.resize(read_image(resources.path("samples", "astronaut.png")), (1000, 1000),
                        interpolation=cv2.INTER_CUBIC)
-    det = detect_face(image)
+    det = AsmFitter(model).detect(image)
     if det is None:
         raise FitError("the benchmark photo's face was not detected")
-    out = {"megapixels": image.shape[0] * image.shape[1] / 1e6, "detect_ms": _median_ms(lambda: detect_face(image), args.repeat)}
+    out = {"megapixels": image.shape[0] * image.shape[1] / 1e6, "detector": det.detector,
+           "detect_ms": _median_ms(lambda: AsmFitter(model).detect(image), args.repeat)}
     for method in model.methods:
-        shape = model.fit(image, det, method=method).shape
+        fitter = AsmFitter(model, method=method)
+        shape = fitter.fit_from_detection(image, det).shape
         pins = {36: tuple(shape[36]), 8: tuple(shape[8] + [0.0, 6.0])}
-        out[f"fit_{method}_ms"] = _median_ms(lambda: model.fit(image, det, method=method), args.repeat)
-        out[f"pinned_refit_{method}_ms"] = _median_ms(
-            lambda: model.fit(image, shape, pinned=pins, method=method), args.repeat)
+        out[f"fit_{method}_ms"] = _median_ms(lambda: fitter.fit_from_detection(image, det), args.repeat)
+        out[f"detect_and_fit_{method}_ms"] = _median_ms(lambda: fitter.fit(image), args.repeat)
+        out[f"pinned_refit_{method}_ms"] = _median_ms(lambda: fitter.refine(image, shape, pinned=pins), args.repeat)
+    out["floor_remap_ms"] = _median_ms(lambda: _remap(image), args.repeat)
     return out
+
+
+def _remap(image: np.ndarray) -> np.ndarray:
+    """The machine's floor: one full-frame ``cv2.remap`` of the photo (identity map, bilinear)."""
+    h, w = image.shape[:2]
+    if _MAPS.get("shape") != (h, w):
+        xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        _MAPS.update(shape=(h, w), x=xs, y=ys)
+    return cv2.remap(image, _MAPS["x"], _MAPS["y"], cv2.INTER_LINEAR)
+
+
+_MAPS: dict = {}

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from pathlib import Path
 
 from engine.errors import FitError, MienError, ShapeError
@@ -19,6 +21,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init-box", default=None, metavar="x,y,w,h", help="start from this face box instead of detecting")
     p.add_argument("--model", type=Path, default=None, help="ASM model (.npz); default: the bundled one")
     p.add_argument("--method", default=None, help="sdm (default: trained refinement) or classic (Cootes 1995)")
+    p.add_argument("--json", action="store_true",
+                   help="print the fit as one JSON object: points, confidence, predicted NME, start, detection")
 
 
 def parse_box(text: str) -> tuple[float, float, float, float]:
@@ -60,6 +64,7 @@ def draw_shape(image, shape, scheme):
 
 def run(args: argparse.Namespace) -> int:
     """Fit, then write the outputs (nothing written on error)."""
+    from engine.asm_fitting import AsmFitter
     from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
     from engine.scheme import load_scheme
     from engine.shapes_io import LANDMARK_EXTENSIONS, write_landmarks
@@ -71,11 +76,12 @@ def run(args: argparse.Namespace) -> int:
     for path, what in ((args.output, "landmark output"), (args.show, "picture output")):
         if path is not None:
             check_output_path(path, what)
-    init = parse_box(args.init_box) if args.init_box else None
+    box = parse_box(args.init_box) if args.init_box else None
     model = load_asm(args.model)
     image = read_image(args.image)
     try:
-        result = model.fit(image, init, method=args.method)
+        fitter = AsmFitter(model, method=args.method)
+        result = fitter.fit(image) if box is None else fitter.fit_from_bb(image, box)
     except (FitError, ShapeError) as exc:
         raise type(exc)(f"{args.image}: {exc}") from None
     scheme = load_scheme(model.scheme)
@@ -83,7 +89,31 @@ def run(args: argparse.Namespace) -> int:
         write_landmarks(args.output, result.shape, scheme)
     if args.show is not None:
         write_image(args.show, draw_shape(image, result.shape, scheme))
-    if args.output is None and args.show is None:
+    if result.warning is not None:
+        print(f"warning: {args.image}: {result.warning}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(fit_record(result, fitter.method), sort_keys=True))
+    elif args.output is None and args.show is None:
         for x, y in result.shape:
             print(f"{x:.3f} {y:.3f}")
     return 0
+
+
+def fit_record(result, method: str) -> dict:
+    """A fit as JSON-ready data: points (0-based pixel centres), confidence, predicted NME, start and detection."""
+    import math
+
+    def num(v):
+        return None if v is None or not math.isfinite(v) else round(float(v), 6)
+
+    det = result.detection
+    return {
+        "points": [[round(float(x), 3), round(float(y), 3)] for x, y in result.shape],
+        "confidence": num(result.confidence), "predicted_nme": num(result.predicted_nme),
+        "probably_wrong": result.probably_wrong, "warning": result.warning, "start": result.start,
+        "method": method,
+        "detection": None if det is None else {
+            "detector": det.detector, "box": [round(float(v), 2) for v in det.box], "angle": round(det.angle, 5),
+            "score": num(det.score),
+            "points": None if det.points is None else [[round(x, 2), round(y, 2)] for x, y in det.points]},
+    }

@@ -83,10 +83,10 @@ def run(args: argparse.Namespace) -> int:
 
     scheme = load_scheme(model.scheme)
     if args.fit:
-        from engine.asm import load_default_asm
+        from engine.asm_fitting import fit_face
 
         try:
-            shape = load_default_asm().fit(image).shape
+            shape = fit_face(image).shape
         except FitError as exc:
             raise FitError(f"{args.image}: {exc}") from None
     else:

@@ -4,7 +4,9 @@ import cv2
 import numpy as np
 import pytest
 
-from engine.asm import ActiveShapeModel, FitResult, constrain_shapes, load_default_asm
+from engine.asm import ActiveShapeModel, constrain_shapes, load_default_asm
+from engine.asm_fitting import AsmFitter, ClassicFitter, SdmFitter
+from engine.fit_result import FitResult
 from engine.dataset import labelled_images
 from engine.errors import FitError, ModelError
 from engine.imageio import read_image
@@ -56,7 +58,7 @@ def test_classic_search_recovers_a_drawn_shape_from_a_perturbed_start(real_shape
     for truth in shapes[40:50]:
         c = truth.mean(axis=0)
         start = (truth - c) * 1.06 + c + [4.0, -3.0]
-        result = model.fit(_drawn(truth, size), start)
+        result = ClassicFitter(model).refine(_drawn(truth, size), start)
         errors_before.append(np.linalg.norm(start - truth, axis=1).mean())
         errors_after.append(np.linalg.norm(result.shape - truth, axis=1).mean())
     assert np.mean(errors_after) < 0.62 * np.mean(errors_before)  # measured 0.55 (along-normal search only)
@@ -66,7 +68,7 @@ def test_history_is_complete_and_starts_at_the_init(small_model, real_shapes, he
     _, items = real_shapes
     image = read_image(items[45].image)
     box = (40.0, 40.0, 140.0, 140.0)
-    r = small_model.fit(image, box, method="classic")
+    r = ClassicFitter(small_model).fit_from_bb(image, box)
     assert isinstance(r, FitResult) and r.method == "classic"
     np.testing.assert_array_equal(r.history[0].shape, r.init_shape)
     assert r.history[0].iteration == 0
@@ -78,7 +80,7 @@ def test_history_is_complete_and_starts_at_the_init(small_model, real_shapes, he
     assert len(r.converged) == small_model.n_levels
     np.testing.assert_array_equal(r.history[-1].shape, r.shape)
     assert all(s.b.shape == (small_model.pdm.n_modes,) for s in r.history)
-    r2 = small_model.fit(image, box, method="sdm")
+    r2 = SdmFitter(small_model).fit_from_bb(image, box)
     assert [s.level for s in r2.history] == [0] + list(range(small_model.refiner.n_stages))
     np.testing.assert_array_equal(r2.history[-1].shape, r2.shape)
     assert r2.quality.shape == (78,) and (r2.quality >= 0).all()
@@ -89,9 +91,10 @@ def test_pinned_points_stay_exactly_where_pinned(small_model, real_shapes, metho
     shapes, items = real_shapes
     image = read_image(items[50].image)
     truth = shapes[50]
-    free = small_model.fit(image, (40.0, 40.0, 140.0, 140.0), method=method)
+    fitter = AsmFitter(small_model, method=method)
+    free = fitter.fit_from_bb(image, (40.0, 40.0, 140.0, 140.0))
     pinned = {36: tuple(truth[36]), 45: tuple(truth[45]), 8: tuple(truth[8] + [0.0, 3.0])}
-    r = small_model.fit(image, free.shape, pinned=pinned, method=method)
+    r = fitter.refine(image, free.shape, pinned=pinned)
     for i, xy in pinned.items():
         assert tuple(r.shape[i]) == xy
         assert all(tuple(s.shape[i]) == xy for s in r.history)
@@ -103,7 +106,7 @@ def test_pinned_points_stay_exactly_where_pinned(small_model, real_shapes, metho
 
 def test_pinned_index_out_of_range_is_refused(small_model):
     with pytest.raises(FitError, match="pinned"):
-        small_model.fit(np.zeros((100, 100), np.uint8), (10, 10, 80, 80), pinned={78: (1.0, 2.0)})
+        SdmFitter(small_model).fit_from_bb(np.zeros((100, 100), np.uint8), (10, 10, 80, 80), pinned={78: (1.0, 2.0)})
 
 
 def test_constrain_keeps_plausible_shapes_and_fixes_implausible_ones(small_model, real_shapes):
@@ -124,10 +127,10 @@ def test_save_load_round_trip_and_foreign_files(small_model, real_shapes, tmp_pa
     small_model.save(path)
     loaded = ActiveShapeModel.load(path)
     image = read_image(items[46].image)
-    a = small_model.fit(image, (40.0, 40.0, 140.0, 140.0))
-    b = loaded.fit(image, (40.0, 40.0, 140.0, 140.0))
+    a = AsmFitter(small_model).fit_from_bb(image, (40.0, 40.0, 140.0, 140.0))
+    b = AsmFitter(loaded).fit_from_bb(image, (40.0, 40.0, 140.0, 140.0))
     np.testing.assert_allclose(a.shape, b.shape, atol=1e-6)
-    assert loaded.methods == small_model.methods and loaded.use_eyes == small_model.use_eyes
+    assert loaded.methods == small_model.methods and loaded.starts.use_eyes == small_model.starts.use_eyes
     small_model.pdm.save(tmp_path / "pdm.npz")
     with pytest.raises(ModelError, match="expected a 'asm' model"):
         ActiveShapeModel.load(tmp_path / "pdm.npz")
@@ -139,20 +142,19 @@ def test_save_load_round_trip_and_foreign_files(small_model, real_shapes, tmp_pa
 def test_no_face_raises_fit_error():
     model = load_default_asm()
     with pytest.raises(FitError, match="no face"):
-        model.fit(np.full((240, 320, 3), 128, np.uint8))
+        AsmFitter(model).fit(np.full((240, 320, 3), 128, np.uint8))
 
 
 def test_default_model_beats_the_mean_shape_start_on_helen_test(helen_test):
     model = load_default_asm()
+    fitter = AsmFitter(model)
     init_err, fit_err = [], []
     for item in labelled_images(helen_test)[:30]:
         image, truth = read_image(item.image), read_landmarks(item.landmarks)
         d = np.linalg.norm(truth[36] - truth[45])
-        box = model.centre_box(image.shape)
-        from engine.detect import detect_face
-
-        det = detect_face(image)
-        r = model.fit(image, det if det is not None else box)
+        det = fitter.detect(image)
+        r = fitter.fit_from_detection(image, det) if det is not None else \
+            fitter.fit_from_bb(image, model.centre_box(image.shape))
         init_err.append(np.linalg.norm(r.init_shape[:68] - truth, axis=1).mean() / d)
         fit_err.append(np.linalg.norm(r.shape[:68] - truth, axis=1).mean() / d)
     assert np.mean(fit_err) < 0.6 * np.mean(init_err)
@@ -164,8 +166,9 @@ def test_refitting_a_fitted_shape_keeps_it(helen_test, method):
     model = load_default_asm()
     item = labelled_images(helen_test)[5]
     image, truth = read_image(item.image), read_landmarks(item.landmarks)
-    first = model.fit(image, method=method)
-    again = model.fit(image, first.shape, method=method)  # what the GUI does after a drag, without pins
+    fitter = AsmFitter(model, method=method)
+    first = fitter.fit(image)
+    again = fitter.refine(image, first.shape)  # what the GUI does after a drag, without pins
     d = np.linalg.norm(truth[36] - truth[45])
     assert np.linalg.norm(again.shape - first.shape, axis=1).mean() < 0.02 * d
     assert again.history[0].level == (model.refiner.n_stages - 1 if method == "sdm" else 0)
@@ -173,14 +176,15 @@ def test_refitting_a_fitted_shape_keeps_it(helen_test, method):
 
 def test_pinning_the_worst_points_to_the_truth_improves_the_others(helen_test):
     model = load_default_asm()
+    fitter = AsmFitter(model)
     before, after = [], []
     for item in labelled_images(helen_test)[10:22]:
         image, truth68 = read_image(item.image), read_landmarks(item.landmarks)
         truth = load_shape(item.landmarks, SCHEME)[0]
-        fit = model.fit(image, model.centre_box(image.shape))
+        fit = fitter.fit_from_bb(image, model.centre_box(image.shape))
         worst = np.argsort(np.linalg.norm(fit.shape[:68] - truth68, axis=1))[-3:]
         rest = np.setdiff1d(np.arange(68), worst)
-        r = model.fit(image, fit.shape, pinned={int(i): tuple(truth[i]) for i in worst})
+        r = fitter.refine(image, fit.shape, pinned={int(i): tuple(truth[i]) for i in worst})
         np.testing.assert_array_equal(r.shape[worst], truth[worst])
         d = np.linalg.norm(truth68[36] - truth68[45])
         before.append(np.linalg.norm(fit.shape[rest] - truth68[rest], axis=1).mean() / d)
@@ -192,7 +196,64 @@ def test_a_68_point_start_is_derived_to_face78(helen_test):
     model = load_default_asm()
     item = labelled_images(helen_test)[7]
     image, truth = read_image(item.image), read_landmarks(item.landmarks)
-    r = model.fit(image, truth)  # 68 iBUG points as the start
+    r = AsmFitter(model).refine(image, truth)  # 68 iBUG points as the start
     assert r.shape.shape == (78, 2) and r.init_shape.shape == (78, 2)
     np.testing.assert_allclose(r.init_shape[68], truth[36:42].mean(axis=0))  # derived pupil
     assert np.linalg.norm(r.shape[:68] - truth, axis=1).mean() / np.linalg.norm(truth[36] - truth[45]) < 0.04
+
+
+def _edited_model(src, dst, **arrays):
+    """A copy of the model file ``src`` with some arrays replaced."""
+    from engine.model_io import load_model, save_model
+
+    meta, old = load_model(src, "asm")
+    save_model(dst, "asm", meta, {**old, **arrays})
+    return dst
+
+
+@pytest.mark.parametrize("name,value,match", [
+    ("frame_size", np.array([200_000, 200_000], np.int32), "frame size"),
+    ("frame_size", np.array([0, 0], np.int32), "frame size"),
+    ("frame_size", np.array([-180, 200], np.int32), "frame size"),
+    ("frame_size", np.array([180.5, 200.0]), "frame size"),
+    ("sdm_cells", np.array([10**9, 6], np.int32), "cells"),
+    ("sdm_layout", np.array([0, 8], np.int32), "grid|shape"),
+    ("start_box_haar", np.array([0.0, 0.0, 0.0, 0.0]), "box → start"),
+])
+def test_out_of_range_model_values_are_refused_in_one_line(small_model, tmp_path, capsys, name, value, match):
+    from engine.cli import main
+
+    good = tmp_path / "good.npz"
+    small_model.save(good)
+    bad = _edited_model(good, tmp_path / "bad.npz", **{name: value})
+    with pytest.raises(ModelError, match=match):
+        ActiveShapeModel.load(bad)
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((200, 200, 3), 128, np.uint8))
+    assert main(["fit", str(blank), "--model", str(bad), "--init-box", "40,40,120,120"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.npz" in err[0]
+
+
+def test_a_user_box_goes_through_the_default_detectors_map(small_model, real_shapes):
+    from engine.detect import FaceDetection
+
+    _, items = real_shapes
+    image = read_image(items[47].image)
+    fitter = AsmFitter(small_model)
+    box = (40.0, 40.0, 140.0, 140.0)
+    drawn = fitter.fit_from_bb(image, box)
+    detected = fitter.fit_from_detection(image, FaceDetection(box, detector=small_model.detector))
+    np.testing.assert_allclose(drawn.init_shape, detected.init_shape)
+    assert drawn.detection.detector == "user" and drawn.start == "box"
+    # The box a user should draw around a fitted face maps back to that face's scale and position.
+    from engine.procrustes import SimilarityTransform
+
+    again = small_model.starts.from_box(small_model.frame, fitter.expected_box(drawn.shape))
+    t_fit = SimilarityTransform.estimate(small_model.frame.reference, drawn.shape)
+    t_box = SimilarityTransform.estimate(small_model.frame.reference, again)
+    assert t_box.scale == pytest.approx(t_fit.scale)
+    anchor = small_model.frame.centre[None]
+    np.testing.assert_allclose(t_box(anchor), t_fit(anchor), atol=1e-6)
+    with pytest.raises(TypeError):
+        fitter.fit_from_bb(image, box, 0.1)  # angle is keyword-only

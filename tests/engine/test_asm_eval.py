@@ -1,12 +1,13 @@
 """NME, the evaluation summary and the fit / eval-asm / train-asm CLIs (one-line errors, exit 2)."""
 
+import csv
 import json
 
 import cv2
 import numpy as np
 import pytest
 
-from engine.asm_eval import INTERIOR_23, FaceScore, nme, summarise
+from engine.asm_eval import INTERIOR_23, FaceScore, auc, box_holds_face, ced, nme, summarise
 from engine.cli import main
 from engine.dataset import labelled_images
 from engine.errors import DatasetError
@@ -29,17 +30,37 @@ def test_interior_points_are_the_23_named_ones():
     assert {31, 33, 35, 36, 51, 54, 57, 62, 66} <= set(INTERIOR_23) and 0 not in INTERIOR_23
 
 
-def test_summary_counts_failures_and_misses():
-    scores = [FaceScore("a", 0.05, 0.03, True, 10.0, 5.0), FaceScore("b", 0.20, 0.15, False, 12.0, 7.0),
-              FaceScore("c", 0.07, 0.04, True, 11.0, 6.0), FaceScore("d", 0.04, 0.02, True, 30.0, 9.0)]
+def test_summary_counts_failures_misses_and_wrong_boxes():
+    scores = [FaceScore("a", 0.05, 0.03, True, 10.0, 5.0), FaceScore("b", 0.20, 0.15, False, 12.0, 7.0, False),
+              FaceScore("c", 0.07, 0.04, True, 11.0, 6.0), FaceScore("d", 0.04, 0.02, True, 30.0, 9.0),
+              FaceScore("e", 0.06, 0.03, True, 14.0, 8.0, box_ok=False)]  # an ear: a failure whatever its NME
     s = summarise(scores)
-    assert s["n"] == 4 and s["detector_misses"] == 1
-    assert s["failure_rate"] == 0.25 and s["failure_rate_detected"] == 0.0
-    assert s["nme_mean"] == pytest.approx(0.09) and s["nme_median"] == pytest.approx(0.06)
-    assert s["nme_mean_detected"] == pytest.approx(0.16 / 3)
-    assert s["detect_ms_median"] == 11.5 and s["fit_ms_median"] == 6.5
+    assert s["n"] == 5 and s["detector_misses"] == 1 and s["detector_wrong_boxes"] == 1
+    assert s["failures"] == 2 and s["failure_rate"] == 0.4 and s["failure_rate_detected"] == 0.0
+    assert s["nme_mean"] == pytest.approx(0.084) and s["nme_median"] == pytest.approx(0.06)
+    assert s["nme_mean_detected"] == pytest.approx(0.16 / 3)  # a, c, d: the rightly detected faces
+    assert s["detect_ms_median"] == 12.0 and s["fit_ms_median"] == 7.0
     with pytest.raises(DatasetError):
         summarise([])
+
+
+def test_ced_and_auc_by_hand():
+    errors = np.array([0.01, 0.02, 0.04, 0.09])
+    thresholds, fractions = ced(errors)
+    assert len(thresholds) == 81 and thresholds[-1] == pytest.approx(0.08)
+    assert fractions[10] == 0.25 and fractions[19] == 0.25 and fractions[20] == 0.5 and fractions[80] == 0.75
+    # Area under the step function on [0, 0.08], over 0.08: (0.07 + 0.06 + 0.04 + 0) / 4 / 0.08.
+    assert auc(errors) == pytest.approx(0.17 / 4 / 0.08)
+    area = np.trapezoid(*ced(errors, step=1e-5)[::-1]) / 0.08
+    assert auc(errors) == pytest.approx(area, abs=1e-3)
+
+
+def test_box_holds_face_rejects_ears_and_far_faces():
+    truth = np.array([[100.0, 100.0], [180.0, 100.0], [140.0, 200.0], [110, 170], [170, 170]])  # ~80 × 100 face
+    assert box_holds_face((90, 80, 100, 120), truth)
+    assert not box_holds_face((190, 80, 60, 120), truth)  # beside the face
+    assert not box_holds_face((135, 140, 10, 10), truth)  # a tiny box on the nose
+    assert not box_holds_face((-400, -400, 1200, 1200), truth)  # the whole scene
 
 
 def test_fit_cli_writes_landmarks_and_overlay(helen_test, tmp_path):
@@ -67,13 +88,26 @@ def test_fit_cli_blank_image_exits_2_unless_a_box_is_given(tmp_path, capsys):
     assert main(["fit", str(blank), "--init-box", "40,40,-5,120"]) == 2
 
 
-def test_eval_asm_json_keys(helen_test, capsys):
-    assert main(["eval-asm", str(helen_test), "--json", "--limit", "4"]) == 0
-    out = json.loads(capsys.readouterr().out)
+def test_eval_asm_json_per_face_and_plot(helen_test, capsys, tmp_path):
+    per_face, plot = tmp_path / "faces.csv", tmp_path / "ced.png"
+    assert main(["eval-asm", str(helen_test), "--json", "--limit", "4", "--per-face", str(per_face),
+                 "--plot", str(plot)]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)  # stdout holds the JSON alone; progress went to stderr
+    assert "eval-asm [" in captured.err and "done" in captured.err
     for key in ("n", "nme_mean", "nme_median", "nme_interior23", "failure_rate", "detector_misses",
-                "detect_ms_median", "fit_ms_median"):
+                "detector_wrong_boxes", "auc_0.08", "detect_ms_median", "fit_ms_median"):
         assert key in out
     assert out["n"] == 4 and 0 < out["nme_mean"] < 0.2
+    rows = list(csv.DictReader(per_face.open()))
+    assert [r["name"] for r in rows] == [it.name for it in labelled_images(helen_test)[:4]]
+    e = np.array([float(r["nme"]) for r in rows])
+    assert out["nme_mean"] == pytest.approx(e.mean(), abs=1e-6)
+    assert out["auc_0.08"] == pytest.approx(auc(e), abs=1e-5)
+    assert out["ced"]["fraction"][-1] == pytest.approx((e <= 0.08).mean())
+    picture = cv2.imread(str(plot))
+    assert picture is not None and picture.shape == (480, 640, 3)
+    assert ((picture[..., 0] > 150) & (picture[..., 2] < 80)).sum() > 200  # the blue CED curve is drawn
 
 
 def test_train_asm_cli_on_a_small_set(helen_train, tmp_path, capsys):

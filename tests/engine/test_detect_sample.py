@@ -21,9 +21,9 @@ def test_astronaut_detection_is_her_face_not_the_shuttle():
 
 
 def test_astronaut_fit_lands_on_her_eyes():
-    from engine.asm import load_default_asm
+    from engine.asm_fitting import fit_face
 
-    fit = load_default_asm().fit(read_image(resources.path("samples", "astronaut.png")))
+    fit = fit_face(read_image(resources.path("samples", "astronaut.png")))
     pupils = fit.shape[[68, 69]]  # face78 pupils: image-left (her right) first
     assert np.linalg.norm(pupils - ASTRONAUT_EYES, axis=1).max() < 8
 
@@ -50,11 +50,12 @@ def test_einstein_detection_is_his_tilted_face_with_his_eyes():
 def test_einstein_fit_lands_on_his_face():
     from engine.asm import load_default_asm
     from engine.asm_eval import nme
+    from engine.asm_fitting import fit_face
     from engine.scheme import load_scheme
 
     image, truth = _einstein()
     model = load_default_asm()
-    fit = model.fit(image)
+    fit = fit_face(image, model)
     # Measured 0.149 (from the lectern box it was > 3); his open mouth and deep-set eyes keep it above HELEN's 0.045.
     assert nme(load_scheme(model.scheme).project_to(fit.shape, "ibug68"), truth) < 0.20
 
@@ -78,20 +79,20 @@ def test_box_start_turns_with_the_detection_angle():
 
     model = load_default_asm()
     box = (180.0, 65.0, 90.0, 90.0)
-    upright = model.initial_shapes(FaceDetection(box))[0]
+    upright = model.starts.from_box(model.frame, FaceDetection(box).box)
     angle = np.radians(25.0)
-    turned = model.initial_shapes(FaceDetection(box, angle=angle))[0]
+    turned = model.starts.from_box(model.frame, FaceDetection(box, angle=angle).box, angle)
     c, s = np.cos(angle), np.sin(angle)
     centre = np.array([box[0] + box[2] / 2, box[1] + box[3] / 2])
     np.testing.assert_allclose(turned, (upright - centre) @ np.array([[c, -s], [s, c]]).T + centre, atol=1e-9)
 
 
 def test_box_params_invert_the_turned_box_start():
-    from engine.asm import _box_params, _from_box
+    from engine.starts import box_params, from_box
 
     rng = np.random.default_rng(3)
     anchor = np.array([30.0, 40.0])
     for _ in range(5):
         p = np.array([rng.uniform(0.5, 2.0), rng.uniform(-0.3, 0.3), *rng.uniform(-0.2, 0.2, 2)])
         box, angle = tuple(rng.uniform(50, 200, 4)), rng.uniform(-0.6, 0.6)
-        np.testing.assert_allclose(_box_params(_from_box(p, box, anchor, angle), box, anchor, angle), p, atol=1e-9)
+        np.testing.assert_allclose(box_params(from_box(p, box, anchor, angle), box, anchor, angle), p, atol=1e-9)

@@ -10,9 +10,34 @@ from engine.shapes_io import (format_ljson, load_shape, parse_csv, parse_ljson, 
 def test_pts_with_and_without_header():
     with_header = "version: 1\nn_points:  3\n{\n1 2\n3.5 4\n5 6e1\n}\n"
     bare = "1 2\n3.5 4\n5 60\n"
-    expected = np.array([[1, 2], [3.5, 4], [5, 60.0]])
+    expected = np.array([[1, 2], [3.5, 4], [5, 60.0]]) - 1  # iBUG counts pixels from 1, Mien from 0
     np.testing.assert_array_equal(parse_pts(with_header), expected)
     np.testing.assert_array_equal(parse_pts(bare), expected)
+
+
+def test_pts_are_one_based_like_menpo(tmp_path):
+    # menpo's PTS importer subtracts 1 (MATLAB origin) and its exporter adds 1: "1 1" is the top-left pixel centre.
+    img = np.zeros((5, 7), np.uint8)
+    img[3, 4] = 255  # row 3, column 4 (0-based)
+    (tmp_path / "a.pts").write_text("version: 1\nn_points: 1\n{\n5 4\n}\n")
+    x, y = read_landmarks(tmp_path / "a.pts")[0]
+    assert img[int(y), int(x)] == 255
+    write_landmarks(tmp_path / "b.pts", np.array([[4.0, 3.0]]))
+    assert (tmp_path / "b.pts").read_text().splitlines()[3] == "5.0000 4.0000"
+
+
+def test_mirrored_shape_follows_the_flipped_image():
+    # A point on a pixel stays on the same pixel's content when image and shape are mirrored together.
+    s = load_scheme("face78")
+    rng = np.random.default_rng(4)
+    img = rng.integers(0, 255, (40, 31), np.uint8)
+    shape = rng.integers(0, 30, (78, 2)).astype(float)
+    flipped = s.mirror_shape(shape, img.shape[1])
+    mirror = np.asarray(s.mirror)
+    flipped_img = img[:, ::-1]
+    xs, ys = shape[:, 0].astype(int), shape[:, 1].astype(int)
+    fx, fy = flipped[:, 0].astype(int), flipped[:, 1].astype(int)
+    np.testing.assert_array_equal(flipped_img[fy, fx], img[ys, xs][mirror])
 
 
 @pytest.mark.parametrize("text,match", [

@@ -13,23 +13,23 @@ from gui.document import PointState
 
 
 @pytest.fixture
-def slow_asm(window):
-    """The window's ASM, its fit held until the test releases it (so the test controls when the fit ends)."""
+def slow_asm(window, monkeypatch):
+    """The auto-fit held until the test releases it (so the test controls when the fit ends)."""
     from engine.asm import default_model_path
+    from engine.asm_fitting import AsmFitter
 
     if not default_model_path().exists():
         pytest.skip("no bundled ASM model")
-    asm = window.asm()
     release = threading.Event()
     started = threading.Event()
+    original = AsmFitter.fit_from_points
 
-    class Held:
-        def fit(self, *args, **kwargs):
-            started.set()
-            assert release.wait(30)
-            return asm.fit(*args, **kwargs)
+    def held(self, *args, **kwargs):
+        started.set()
+        assert release.wait(30)
+        return original(self, *args, **kwargs)
 
-    window.labelling.asm_provider = Held
+    monkeypatch.setattr(AsmFitter, "fit_from_points", held)
     yield started, release
     release.set()
 
@@ -95,14 +95,14 @@ def test_a_second_click_while_fitting_starts_nothing(qtbot, window, slow_asm):
     assert view.fit_worker.stats[0] == 1  # one fit ran
 
 
-def test_a_failing_fit_is_reported_and_ends_the_busy_state(qtbot, window):
-    from engine.errors import MienError
+def test_a_failing_fit_is_reported_and_ends_the_busy_state(qtbot, window, monkeypatch):
+    from engine.asm_fitting import AsmFitter
+    from engine.errors import FitError
 
-    class Broken:
-        def fit(self, *args, **kwargs):
-            raise MienError("no face found")
+    def broken(self, *args, **kwargs):
+        raise FitError("no face found")
 
-    window.labelling.asm_provider = Broken
+    monkeypatch.setattr(AsmFitter, "fit_from_points", broken)
     window.open_image("einstein", "neutral")
     view = window.labelling
     assert view.auto_fit() is not None

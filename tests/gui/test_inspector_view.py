@@ -10,6 +10,7 @@ from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication
 
+from engine.asm_fitting import AsmFitter
 from engine.errors import ModelError
 from engine.imageio import read_image, write_image
 from engine.scheme import load_scheme
@@ -127,7 +128,7 @@ def test_dragging_a_point_pins_it_and_refits_the_rest(view, qtbot, asm):
     # The refit is the engine's own pinned fit from the corrected shape.
     init = before.copy()
     init[i] = drop
-    expected = asm.fit(read_image(view.photo), init=init, pinned={i: tuple(drop)})
+    expected = AsmFitter(asm).refine(read_image(view.photo), init, pinned={i: tuple(drop)})
     assert np.allclose(after, expected.shape)
     # The rest followed consistently: the neighbouring jaw points moved down with the chin, the shape stayed whole.
     jaw = [i - 2, i - 1, i + 1, i + 2]

@@ -102,6 +102,7 @@ def test_point_numbers_button_shows_whether_numbers_are_shown(qtbot, astronaut_w
 
 def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, tmp_path):
     from engine.asm import load_default_asm
+    from engine.asm_fitting import fit_face
     from engine.imageio import read_image
     from engine.shapes_io import write_landmarks
     from gui.main_window import MainWindow
@@ -112,7 +113,7 @@ def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, 
         shutil.copyfile(photo, src / person / f"neutral{photo.suffix}")
     shutil.copyfile(resources.path("samples", "einstein.pts"), src / "einstein" / "neutral.pts")
     asm = load_default_asm()
-    write_landmarks(src / "astro" / "neutral.pts", asm.fit(read_image(ASTRONAUT)).shape, asm.scheme)
+    write_landmarks(src / "astro" / "neutral.pts", fit_face(read_image(ASTRONAUT), asm).shape, asm.scheme)
     w = MainWindow()
     w.quiet = True
     qtbot.addWidget(w)
@@ -189,32 +190,28 @@ def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
     assert np.abs(truth - flat).max() > 5  # the grid really bends on this blend
 
 
-def test_synthesis_follows_the_dataset_models(qtbot, tmp_path):
+def test_synthesis_follows_the_dataset_models(qtbot, tmp_path, monkeypatch):
     import argparse
 
-    from engine.asm import load_default_asm
+    from engine import asm_fitting
+    from engine.asm import ActiveShapeModel
+    from engine.asm import default_model_path as default_asm_path
     from engine.expression import ExpressionModel, default_model_path
     from gui import synthesis_view
     from gui.main_window import MainWindow
 
-    class CountingASM:
-        """The bundled ASM, counting its fits."""
-
-        def __init__(self):
-            self.asm, self.n_fits = load_default_asm(), 0
-
-        def fit(self, *a, **k):
-            self.n_fits += 1
-            return self.asm.fit(*a, **k)
-
+    fitted_with = []  # the model of every detect-and-fit
+    original = asm_fitting.AsmFitter.fit
+    monkeypatch.setattr(asm_fitting.AsmFitter, "fit", lambda self, image: fitted_with.append(self.model) or
+                        original(self, image))
     w = MainWindow()
     w.quiet = True
     qtbot.addWidget(w)
     w.open_dataset(tmp_path / "ds", create=True)
-    w.models["asm"] = spy = CountingASM()  # as if trained here
+    w.models["asm"] = trained = ActiveShapeModel.load(default_asm_path())  # as if trained here
     view = synthesis_view.install(w, argparse.Namespace(expression_model=None, synth=None))
     view.open_photo(ASTRONAUT)  # no landmarks beside it: fitted with the dataset's ASM, not the bundled one
-    assert spy.n_fits == 1
+    assert len(fitted_with) == 1 and fitted_with[0] is trained
     view.set_strengths({"happy": 0.8})
     assert view.wait_for_preview() is not None
     retrained = ExpressionModel.load(default_model_path())

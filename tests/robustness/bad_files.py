@@ -368,9 +368,9 @@ def make_bad_files(root: Path) -> BadFiles:
 
     big = cv2.imread(str(EINSTEIN), cv2.IMREAD_COLOR)
     face = cv2.resize(big, None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_AREA)
-    shape = read_landmarks(EINSTEIN_PTS) * SCALE
+    shape = (read_landmarks(EINSTEIN_PTS) + 0.5) * SCALE - 0.5  # 0-based pixel centres scale about the corner
     cv2.imwrite(str(root / "face.png"), face)
-    _write_pts(root / "face.pts", shape)
+    write_landmarks(root / "face.pts", shape)  # .pts files are 1-based
     bad_images, odd_images = _make_images(root, face)
     bad_shapes, dup = _make_shapes(root, shape, face.shape[:2])
     face78 = load_scheme("face78").coerce(shape)[0]

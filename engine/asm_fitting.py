@@ -1,0 +1,355 @@
+"""Fitting an :class:`~engine.asm.ActiveShapeModel` to a photo (menpofit-style: the model is data, fitters act).
+
+Two algorithms share one small contract — ``fit_from_shape`` (the whole search from a rough start), ``fit_from_bb``
+(from a face box, through the model's learnt box → start map) and ``refine`` (only the finest level / last stage:
+the GUI after a drag) — and return a :class:`~engine.fit_result.FitResult` with every step:
+
+- :class:`SdmFitter`: the trained cascade of regressions on HOG-like descriptors (the default);
+- :class:`ClassicFitter`: Cootes 1995's multi-resolution grey-level profile search.
+
+:class:`AsmFitter` is what callers use: it detects the face, runs the algorithm from each start the detection gives
+(YuNet's five points, the box, Haar's eyes), keeps the best, and seeds a fit with points a user placed. All searching
+happens in the normalised face frame (:mod:`engine.frame`), so the cost does not depend on the photo's size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Mapping
+
+import cv2
+import numpy as np
+
+from engine.asm import ActiveShapeModel, constrain_shapes, on_contour
+from engine.detect import FaceDetection, detect_face
+from engine.errors import FitError
+from engine.fit_result import FitResult, FitStep
+from engine.imageio import to_grey_float
+from engine.procrustes import SimilarityTransform
+from engine.profiles import profile_windows, profiles_at, tangents
+from engine.scheme import load_scheme
+from engine.starts import check_box
+from engine.validation import check_in_image, check_shape
+
+METHODS = ("sdm", "classic")
+DEFAULT_METHOD = "sdm"
+#: Weight of a pinned point relative to the others in the PDM fit.
+PIN_WEIGHT = 10.0
+#: Classic search: offsets searched each side of a point per iteration (frame pixels at that level), and the most
+#: iterations per level.
+N_SEARCH = 3
+MAX_ITER = 6
+#: A classic level has converged when this fraction of points found their best match within the central half of
+#: the search.
+CONVERGED_FRACTION = 0.9
+
+Pins = tuple[np.ndarray, np.ndarray]  # (indices, (k, 2) image pixels)
+
+
+def prepare_image(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The photo as an array and its float32 grey version, or :class:`FitError` for anything else."""
+    image = np.asarray(image)
+    if image.ndim not in (2, 3) or image.size == 0:
+        raise FitError(f"expected a grey or colour image, got an array of shape {image.shape}")
+    grey = image if image.dtype == np.float32 and image.ndim == 2 else to_grey_float(image)
+    return image, grey
+
+
+def profile_quality(model: ActiveShapeModel, grey: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """Per-point profile distance at the finest level (squared Mahalanobis / profile length; lower = better)."""
+    sch = load_scheme(model.scheme)
+    t = model.frame.to_frame(shape)
+    img = model.frame.warp(grey, t)
+    pts = t(shape)
+    normals = sch.normals(pts)
+    m = model.profiles.half_length
+    q = model.profiles.cost(0, profiles_at(img, pts, normals, m)[:, None, :], 0)[:, 0]
+    free = ~on_contour(sch)
+    q[free] = 0.5 * (q[free] + model.profiles.cost(0, profiles_at(img, pts, tangents(normals), m)[:, None, :],
+                                                    1)[free, 0])
+    return q / (2 * m + 1)
+
+
+class _Algorithm:
+    """What both algorithms share: pins, the PDM constraint, steps, the ``fit_from_…`` entry points."""
+
+    method = ""
+
+    def __init__(self, model: ActiveShapeModel):
+        self.model = model
+
+    # -------------------------------------------------------------------------------------------- public
+    def fit_from_shape(self, image: np.ndarray, shape: np.ndarray, *,
+                       pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
+        """The whole search (every level / stage) from a rough start ``shape`` (image pixels; 68 points are
+        derived to the model's scheme); ``pinned`` points stay exactly where given, the rest follows the model."""
+        return self._run(image, shape, pinned, last_only=False)
+
+    def refine(self, image: np.ndarray, shape: np.ndarray, *,
+               pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
+        """Only the finest level (classic) or the last stage (sdm) from a (nearly) fitted ``shape``: what the GUI
+        runs after a drag (the whole search from a fitted shape pulled it away: 4.6 → 5.7 % on the hold-out)."""
+        return self._run(image, shape, pinned, last_only=True)
+
+    def fit_from_bb(self, image: np.ndarray, box, *, angle: float = 0.0, detector: str = "user",
+                    pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
+        """The whole search from a face box ``(x, y, w, h)`` turned by ``angle``, through the model's box → start
+        map for ``detector``'s boxes (``"user"``: the default detector's)."""
+        start = self.model.starts.from_box(self.model.frame, box, angle, detector)
+        return self._run(image, start, pinned, last_only=False)
+
+    # -------------------------------------------------------------------------------------------- internals
+    def _run(self, image, shape, pinned, *, last_only: bool, grey=None) -> FitResult:
+        if grey is None:
+            image, grey = prepare_image(image)
+        start = self._start_shape(shape)
+        check_in_image(start, np.shape(image), "the start shape (from the box or shape given)")
+        pins = self._pins(pinned)
+        if pins is not None:
+            start[pins[0]] = pins[1]
+        shape, history, converged = self._search(grey, start, pins, last_only)
+        return FitResult(shape, profile_quality(self.model, grey, shape), tuple(history), start, None, converged,
+                         self.method)
+
+    def _start_shape(self, shape) -> np.ndarray:
+        arr = np.asarray(shape, float)
+        if arr.ndim == 2 and arr.shape[0] != self.model.n_points:  # e.g. a 68-point start for a face78 model
+            arr = load_scheme(self.model.scheme).coerce(arr)[0]
+        return check_shape(arr, self.model.n_points, what="initial shape").copy()
+
+    def _search(self, grey, start, pins, last_only):
+        raise NotImplementedError
+
+    def _pins(self, pinned) -> Pins | None:
+        if not pinned:
+            return None
+        idx = np.array([int(i) for i in pinned], dtype=int)
+        if ((idx < 0) | (idx >= self.model.n_points)).any():
+            raise FitError(f"pinned point indices must lie in 0…{self.model.n_points - 1}, got {sorted(pinned)}")
+        xy = check_shape([pinned[i] for i in pinned], what="pinned points")
+        return idx, xy
+
+    def _constrain(self, pts: np.ndarray, pins: Pins | None, to_frame: SimilarityTransform):
+        """PDM-constrain frame points; pinned points (image pixels) are held and then reset exactly."""
+        if pins is None:
+            return constrain_shapes(self.model.pdm, pts)
+        pf = to_frame(pins[1])
+        pts = pts.copy()
+        pts[pins[0]] = pf
+        w = np.ones(self.model.n_points)
+        w[pins[0]] = PIN_WEIGHT
+        out, b = constrain_shapes(self.model.pdm, pts, w)
+        out[pins[0]] = pf
+        return out, b
+
+    @staticmethod
+    def _step(level: int, iteration: int, shape_img: np.ndarray, b, before: np.ndarray, after: np.ndarray,
+              pins: Pins | None) -> FitStep:
+        if pins is not None:
+            shape_img[pins[0]] = pins[1]
+        moved = int((np.linalg.norm(after - before, axis=1) > 0.5).sum())
+        return FitStep(level, iteration, shape_img, np.asarray(b, float), moved)
+
+
+class SdmFitter(_Algorithm):
+    """Supervised descent: the model's trained regression cascade, the PDM constraining every stage."""
+
+    method = "sdm"
+
+    def __init__(self, model: ActiveShapeModel):
+        if model.refiner is None:
+            raise FitError("this model has no trained refinement cascade (trained --classic-only); use classic")
+        super().__init__(model)
+
+    def residual_move(self, image_or_grey: np.ndarray, shape: np.ndarray) -> float:
+        """Mean move (frame pixels) the last stage would still apply to ``shape``: small for a converged fit."""
+        grey = image_or_grey if image_or_grey.ndim == 2 else to_grey_float(image_or_grey)
+        m = self.model
+        t = m.frame.to_frame(shape)
+        pts = t(shape)
+        moved = m.refiner.step(m.refiner.n_stages - 1, m.frame, grey, t, pts)
+        return float(np.linalg.norm(moved - pts, axis=1).mean())
+
+    def _search(self, grey, start, pins, last_only):
+        frame, reg = self.model.frame, self.model.refiner
+        first = reg.n_stages - 1 if last_only else 0
+        t0 = frame.to_frame(start)
+        _, b0 = constrain_shapes(self.model.pdm, t0(start))
+        history = [FitStep(first, 0, start.copy(), b0, 0)]
+        shape = start.copy()
+        converged = []
+        for k in range(first, reg.n_stages):
+            t = frame.to_frame(shape)
+            pts = t(shape)
+            new, b = self._constrain(reg.step(k, frame, grey, t, pts), pins, t)
+            step = self._step(k, 1, t.inverse()(new), b, pts, new, pins)
+            shape = step.shape.copy()
+            history.append(step)
+            converged.append(step.n_moved == 0)
+        return shape, history, tuple(converged)
+
+
+class ClassicFitter(_Algorithm):
+    """Cootes 1995: per level (coarse to fine) profile search along the contour normals (2-D for points off
+    contours, e.g. the pupils), then the PDM fit, until most points stop moving."""
+
+    method = "classic"
+
+    def _search(self, grey, start, pins, last_only):
+        model = self.model
+        frame, prof, sch = model.frame, model.profiles, load_scheme(model.scheme)
+        ns, m = N_SEARCH, prof.half_length
+        free = ~on_contour(sch)
+        t0 = frame.to_frame(start)
+        _, b0 = constrain_shapes(model.pdm, t0(start))
+        history = [FitStep(0 if last_only else model.n_levels - 1, 0, start.copy(), b0, 0)]
+        shape = start.copy()
+        converged = []
+        grid = np.stack(np.meshgrid(np.arange(-ns, ns + 1), np.arange(-ns, ns + 1)), -1).reshape(-1, 2).astype(float)
+        for level in range(0 if last_only else model.n_levels - 1, -1, -1):
+            t = frame.to_frame(shape)
+            img = frame.warp(grey, t)
+            for _ in range(level):
+                img = cv2.pyrDown(img)
+            f = 2.0 ** level
+            pts = t(shape)
+            done = False
+            for it in range(1, MAX_ITER + 1):
+                lp = pts / f
+                normals = sch.normals(lp)
+                tang = tangents(normals)
+                offsets = np.zeros(len(lp))
+                target = lp.copy()
+                on = ~free
+                if on.any():
+                    wins = profile_windows(img, lp[on], normals[on], m, ns)
+                    best = np.argmin(prof.cost(level, wins, 0, on), axis=1) - ns
+                    target[on] += best[:, None] * normals[on]
+                    offsets[on] = best
+                if free.any():
+                    cen = (lp[free][:, None, :] + grid[None, :, 0, None] * normals[free][:, None, :]
+                           + grid[None, :, 1, None] * tang[free][:, None, :]).reshape(-1, 2)
+                    nf = int(free.sum())
+                    rep = lambda a: np.repeat(a, len(grid), axis=0)  # noqa: E731
+                    cost = (prof.cost(level, profiles_at(img, cen, rep(normals[free]), m).reshape(nf, len(grid), -1),
+                                      0, free)
+                            + prof.cost(level, profiles_at(img, cen, rep(tang[free]), m).reshape(nf, len(grid), -1),
+                                        1, free))
+                    g = grid[np.argmin(cost, axis=1)]
+                    target[free] += g[:, :1] * normals[free] + g[:, 1:] * tang[free]
+                    offsets[free] = np.abs(g).max(axis=1)
+                new, b = self._constrain(target * f, pins, t)
+                step = self._step(level, it, t.inverse()(new), b, pts, new, pins)
+                history.append(step)
+                pts = new
+                shape = step.shape.copy()
+                if (np.abs(offsets) <= ns / 2).mean() >= CONVERGED_FRACTION or step.n_moved == 0:
+                    done = True
+                    break
+            converged.append(done)
+        return shape, history, tuple(converged)
+
+
+def algorithm(model: ActiveShapeModel, method: str | None = None) -> _Algorithm:
+    """The fitter for ``method`` (``None``: sdm where the model has its cascade, else classic)."""
+    method = method or (DEFAULT_METHOD if model.refiner is not None else "classic")
+    if method not in model.methods:
+        raise FitError(f"unknown or untrained fitting method {method!r}; this model offers {', '.join(model.methods)}")
+    return SdmFitter(model) if method == "sdm" else ClassicFitter(model)
+
+
+class AsmFitter:
+    """Detection, starts and selection around one algorithm: what the CLI, the GUI and ``eval-asm`` call."""
+
+    def __init__(self, model: ActiveShapeModel, *, method: str | None = None, detector: str | None = None):
+        self.model = model
+        self.algorithm = algorithm(model, method)
+        self.detector = detector or model.detector
+
+    @property
+    def method(self) -> str:
+        """The algorithm's name (``"sdm"`` or ``"classic"``)."""
+        return self.algorithm.method
+
+    def to_ibug68(self, shape: np.ndarray) -> np.ndarray:
+        """A fitted shape as the 68 iBUG points (for scoring against 68-point labels)."""
+        sch = load_scheme(self.model.scheme)
+        return shape if sch.n_points == 68 else sch.project_to(shape, "ibug68")
+
+    def detect(self, image: np.ndarray) -> FaceDetection | None:
+        """The face this fitter would start from (its detector, then the other as the fallback)."""
+        return detect_face(image, self.detector)
+
+    def fit(self, image: np.ndarray) -> FitResult:
+        """Detect the face and fit it; :class:`FitError` when no face is found."""
+        image, _ = prepare_image(image)
+        det = self.detect(image)
+        if det is None:
+            raise FitError("no face found in the image (give a face box or a start shape)")
+        return self.fit_from_detection(image, det)
+
+    def fit_from_detection(self, image: np.ndarray, detection: FaceDetection) -> FitResult:
+        """Fit from every start the detection gives and keep the best (profile distance and, for sdm, how far the
+        last stage would still move it, each relative to the candidates' mean: on the helen-train hold-out this
+        picked better than profiles alone, NME 4.95 → 4.86 %)."""
+        image, grey = prepare_image(image)
+        results = []
+        for name, start in self.model.starts.starts(self.model.frame, detection):
+            r = self.algorithm._run(image, start, None, last_only=False, grey=grey)
+            results.append(_with(r, detection=detection, start=name))
+        if len(results) == 1:
+            return results[0]
+        q = np.array([r.quality.mean() for r in results])
+        score = q / q.mean()
+        if isinstance(self.algorithm, SdmFitter):
+            c = np.array([self.algorithm.residual_move(grey, r.shape) for r in results])
+            score = score + c / max(c.mean(), 1e-9)
+        order = np.argsort(score)
+        best = results[int(order[0])]
+        return _with(best, alternatives=tuple(results[int(i)] for i in order[1:]))
+
+    def fit_from_bb(self, image: np.ndarray, box, *, angle: float = 0.0) -> FitResult:
+        """Fit from a face box ``(x, y, w, h)`` (drawn or given by the user), mapped to a start as the default
+        detector's boxes are: it should frame the face as that detector does (:meth:`expected_box`)."""
+        return self.fit_from_detection(image, FaceDetection(check_box(box), angle=float(angle), detector="user"))
+
+    def fit_from_shape(self, image: np.ndarray, shape: np.ndarray, *,
+                       pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
+        """The whole search from a rough start shape (68 points are derived to the model's scheme)."""
+        return self.algorithm.fit_from_shape(image, shape, pinned=pinned)
+
+    def refine(self, image: np.ndarray, shape: np.ndarray, *,
+               pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
+        """Only the last stage / finest level from a (nearly) fitted shape, ``pinned`` points held exactly."""
+        return self.algorithm.refine(image, shape, pinned=pinned)
+
+    def fit_from_points(self, image: np.ndarray, points: Mapping[int, tuple[float, float]]) -> FitResult:
+        """Fit around points a user placed (index → image position), which stay exactly where placed: with three
+        or more the start is the reference shape aligned onto them, else the detected face's."""
+        image, grey = prepare_image(image)
+        if len(points) < 3:
+            det = self.detect(image)
+            if det is None:
+                raise FitError("no face found in the image (place three or more points to start from)")
+            start = self.model.starts.starts(self.model.frame, det)[0][1]
+        else:
+            pins = self.algorithm._pins(points)
+            t = SimilarityTransform.estimate(self.model.frame.reference[pins[0]], pins[1])
+            start, det = t(self.model.frame.reference), None
+        r = self.algorithm._run(image, start, points, last_only=False, grey=grey)
+        return _with(r, detection=det, start="seeds")
+
+    def expected_box(self, shape: np.ndarray) -> tuple[float, float, float, float]:
+        """The box a user should draw around the face ``shape`` marks (what :meth:`fit_from_bb` expects)."""
+        return self.model.starts.expected_box(self.model.frame, shape)
+
+
+def _with(result: FitResult, **changes) -> FitResult:
+    return replace(result, **changes)
+
+
+def fit_face(image: np.ndarray, model: ActiveShapeModel | None = None) -> FitResult:
+    """Detect the face in ``image`` and fit it with ``model`` (default: the bundled ASM)."""
+    from engine.asm import load_default_asm
+
+    return AsmFitter(model if model is not None else load_default_asm()).fit(image)

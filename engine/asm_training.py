@@ -1,0 +1,171 @@
+"""Training an :class:`~engine.asm.ActiveShapeModel` on labelled photos: PDM, face frame, profile models, the
+detection → start maps and the regression cascade (trained from starts that reproduce the detector's real errors)."""
+
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from engine.asm import ActiveShapeModel, constrain_shapes
+from engine.asm_eval import box_holds_face
+from engine.dataset import LabelledImage
+from engine.detect import DETECTORS, FaceDetection, detect_face_haar, detect_faces_yunet
+from engine.errors import ShapeError
+from engine.frame import FaceFrame
+from engine.imageio import read_image, to_grey_float
+from engine.pdm import PointDistributionModel
+from engine.procrustes import SimilarityTransform
+from engine.profiles import ProfileModel, profiles_at, tangents
+from engine.progress import ProgressCallback
+from engine.refine import CascadeRegressor
+from engine.scheme import LandmarkScheme, load_scheme
+from engine.shapes_io import load_shape
+from engine.starts import learn_starts, pose_from, start_residuals
+from engine.validation import check_in_image, check_nondegenerate, check_shape
+
+TRAIN_DEFAULTS = dict(
+    n_levels=3, half_length=4, eye_distance=60.0, variance_kept=0.99, mirror=True, detector="haar", n_detect=150,
+    n_starts=3, cells=(17, 12, 8, 6, 5), grid=2, n_bins=8, ridge=1.5, refine=True, seed=0,
+)
+
+
+def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.ndarray]], *, scheme: str,
+              progress: ProgressCallback | None = None, **options) -> ActiveShapeModel:
+    """Train on labelled images (``LabelledImage`` or ``(image, shape)`` pairs); ``options`` override
+    :data:`TRAIN_DEFAULTS` (``detector``: whose detections the start maps and the cascade's starts come from;
+    ``n_detect``: on how many training photos the Haar cascades run, 0 for none: they are slow, ~0.3 s a photo,
+    while YuNet, ~15 ms, runs on every photo)."""
+    unknown = set(options) - set(TRAIN_DEFAULTS)
+    if unknown:
+        raise TypeError(f"unknown training options: {', '.join(sorted(unknown))}")
+    opt = {**TRAIN_DEFAULTS, **options}
+    if opt["detector"] not in DETECTORS:
+        raise ValueError(f"unknown detector {opt['detector']!r}; use one of {', '.join(DETECTORS)}")
+    start_time = time.perf_counter()
+    sch = load_scheme(scheme)
+    rng = np.random.default_rng(opt["seed"])
+    colour, greys, shapes = _load_items(items, sch, progress)
+    if len(greys) < 2:
+        raise ShapeError("an ASM needs at least two labelled images")
+    n_orig = len(greys)
+    if opt["mirror"] and sch.mirror is not None:
+        for i in range(n_orig):
+            greys.append(np.ascontiguousarray(greys[i][:, ::-1]))
+            shapes.append(sch.mirror_shape(shapes[i], greys[i].shape[1]))
+    truths = np.stack(shapes)
+    pdm = PointDistributionModel.from_shapes(truths, variance_kept=opt["variance_kept"], scheme=sch.name)
+    frame = FaceFrame.from_mean(pdm.mean, sch.normalisation, eye_distance=opt["eye_distance"])
+    profiles = _train_profiles(sch, frame, greys, truths, opt["n_levels"], opt["half_length"])
+    # Detections → start maps, learnt on a subset of the (unmirrored) training photos.
+    order = rng.permutation(n_orig)
+    records = {name: _detections(name, colour, truths, order if name == "yunet" else order[: opt["n_detect"]],
+                                 progress) for name in _detectors(opt["detector"])}
+    starts = learn_starts(frame, truths[:n_orig], [g.shape for g in greys[:n_orig]], records, opt["detector"])
+    residuals = start_residuals(starts, frame, truths, records[opt["detector"]])
+    refiner = None
+    if opt["refine"]:
+        greys, truths = _prescale(frame, sch, greys, truths)
+        samples = _sample_starts(frame, truths, residuals, opt["n_starts"], rng)
+        refiner = CascadeRegressor.train(
+            frame, greys, truths, samples, cells=opt["cells"], grid=opt["grid"], n_bins=opt["n_bins"],
+            ridge=opt["ridge"], constrain=lambda s: constrain_shapes(pdm, s)[0], progress=progress)
+    info = {"n_images": n_orig, "mirror": bool(opt["mirror"]),
+            "n_detected": {k: len(v) for k, v in records.items()},
+            "seconds": round(time.perf_counter() - start_time, 2),
+            "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in opt.items()}}
+    return ActiveShapeModel(sch.name, pdm, frame, profiles, refiner, starts, info)
+
+
+def _detectors(default: str) -> tuple[str, ...]:
+    """The detectors whose maps a model learns: its default, and Haar (the fallback) besides YuNet."""
+    return (default,) if default == "haar" else (default, "haar")
+
+
+def _detections(name: str, colour: list, truths: np.ndarray, order: np.ndarray,
+                progress) -> list[tuple[int, FaceDetection]]:
+    """(training index, detection) of the photos in ``order`` where ``name`` found the labelled face."""
+    out = []
+    for j, i in enumerate(order):
+        if progress is not None and j % 25 == 0:
+            progress(j, len(order), f"{name} detections")
+        if name == "yunet":
+            found = [d for d in detect_faces_yunet(colour[i]) if box_holds_face(d.box, truths[i], d.angle)]
+            det = found[0] if found else None
+        else:
+            det = detect_face_haar(colour[i])
+        if det is not None and box_holds_face(det.box, truths[i], det.angle):
+            out.append((int(i), det))
+    return out
+
+
+def _load_items(items, sch: LandmarkScheme, progress) -> tuple[list, list, list]:
+    colour, greys, shapes = [], [], []
+    for j, item in enumerate(items):
+        if progress is not None and j % 50 == 0:
+            progress(j, len(items), "loading images")
+        if isinstance(item, LabelledImage):
+            image = read_image(item.image)
+            shape, _ = load_shape(item.landmarks, sch)
+            what = str(item.landmarks)
+        else:
+            image, pts = item
+            shape, _ = sch.coerce(np.asarray(pts, float))
+            what = f"training shape {j}"
+            shape = check_nondegenerate(check_shape(shape, sch.n_points, what=what), what)
+        image = np.asarray(image)
+        check_in_image(shape, image.shape, what)
+        colour.append(image)
+        greys.append(to_grey_float(image))
+        shapes.append(shape)
+    return colour, greys, shapes
+
+
+def _train_profiles(sch, frame, greys, truths, n_levels, m) -> ProfileModel:
+    out = np.empty((len(greys), n_levels, truths.shape[1], 2, 2 * m + 1))
+    for i, (g, s) in enumerate(zip(greys, truths)):
+        t = frame.to_frame(s)
+        img = frame.warp(g, t)
+        pts = t(s)
+        for level in range(n_levels):
+            if level:
+                img = cv2.pyrDown(img)
+            lp = pts / 2.0 ** level
+            normals = sch.normals(lp)
+            out[i, level, :, 0] = profiles_at(img, lp, normals, m)
+            out[i, level, :, 1] = profiles_at(img, lp, tangents(normals), m)
+    return ProfileModel.from_profiles(out, m)
+
+
+def _prescale(frame: FaceFrame, sch: LandmarkScheme, greys: list, truths: np.ndarray) -> tuple[list, np.ndarray]:
+    """Training photos area-resized so the face is about frame-sized (the per-sample frame warps then stay cheap)."""
+    a, b = sch.normalisation
+    ref = float(np.linalg.norm(frame.reference[a] - frame.reference[b]))
+    out_g, out_s = [], truths.copy()
+    for i, g in enumerate(greys):
+        f = ref / float(np.linalg.norm(truths[i, a] - truths[i, b]))
+        if f < 0.8:
+            h, w = g.shape
+            nw, nh = max(2, round(w * f)), max(2, round(h * f))
+            g = cv2.resize(g, (nw, nh), interpolation=cv2.INTER_AREA)
+            out_s[i] = (truths[i] + 0.5) * [nw / w, nh / h] - 0.5
+        out_g.append(g)
+    return out_g, out_s
+
+
+def _sample_starts(frame: FaceFrame, truths: np.ndarray, residuals, n_starts: int, rng) -> list[tuple[int, np.ndarray]]:
+    """Initial shapes for training the cascade: each truth's pose spoilt by a random empirical start error + jitter."""
+    c = frame.centre
+    starts = []
+    for i, s in enumerate(truths):
+        t_true = SimilarityTransform.estimate(frame.reference, s)
+        for _ in range(n_starts):
+            if residuals:
+                e = residuals[int(rng.integers(len(residuals)))]
+            else:
+                e = pose_from(float(np.exp(rng.normal(0, 0.08))), float(rng.normal(0, 0.08)), c + rng.normal(0, 4.0, 2), c)
+            jitter = pose_from(float(np.exp(rng.normal(0, 0.03))), float(rng.normal(0, 0.03)), c + rng.normal(0, 1.5, 2), c)
+            starts.append((i, t_true.compose(e.compose(jitter))(frame.reference)))
+    return starts

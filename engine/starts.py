@@ -1,0 +1,248 @@
+"""Where a fit starts: learnt maps from a face detection (box, eye centres, YuNet's five points) to a start shape.
+
+A start is the model's reference shape (:class:`~engine.frame.FaceFrame`) placed in the photo by a similarity (scale,
+rotation, position). Box maps are medians over training faces of the true pose relative to the box (per detector:
+Haar boxes cover eyes to mouth, YuNet's brow to chin); a drawn box goes through the default detector's map, so it
+should look like that detector's box (:meth:`StartModel.expected_box`). Five points are mapped by the similarity
+that best carries their mean positions in the reference frame (learnt on training faces) onto the detected ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.detect import DEFAULT_DETECTOR, FaceDetection
+from engine.errors import FitError, ModelError
+from engine.frame import FaceFrame
+from engine.model_io import require
+from engine.procrustes import SimilarityTransform
+
+#: Box maps a model file may hold (``"user"`` boxes use the default detector's).
+BOX_DETECTORS = ("haar", "yunet")
+
+
+# ------------------------------------------------------------------------------------------------ pose helpers
+
+def _pose_params(t: SimilarityTransform, anchor: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """(scale, rotation, image position of ``anchor``) of a reference → image transform."""
+    return t.scale, t.rotation, t(anchor[None])[0]
+
+
+def pose_from(scale: float, rotation: float, anchor_image: np.ndarray, anchor: np.ndarray) -> SimilarityTransform:
+    """The reference → image similarity of this scale and rotation that puts ``anchor`` at ``anchor_image``."""
+    c, s = np.cos(rotation), np.sin(rotation)
+    t = anchor_image - scale * np.array([[c, -s], [s, c]]) @ anchor
+    return SimilarityTransform(float(scale), float(rotation), (float(t[0]), float(t[1])))
+
+
+def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+def box_params(t: SimilarityTransform, box, anchor, angle: float = 0.0) -> np.ndarray:
+    """A pose relative to a box turned by ``angle``: (scale / w, rotation − angle, anchor offset / w in its axes)."""
+    x, y, w, h = box
+    s, r, q = _pose_params(t, anchor)
+    off = _rotate(q - np.array([x + w / 2, y + h / 2]), -angle) / w  # in the turned box's frame (inverse of from_box)
+    return np.array([s / w, r - angle, off[0], off[1]])
+
+
+def eye_params(t: SimilarityTransform, eyes, anchor) -> np.ndarray:
+    """A pose relative to the two eye centres (scale / eye distance, rotation − eye line, offset in its axes)."""
+    a, b = np.asarray(eyes[0], float), np.asarray(eyes[1], float)
+    v = b - a
+    de, phi = float(np.hypot(*v)), float(np.arctan2(v[1], v[0]))
+    s, r, q = _pose_params(t, anchor)
+    off = _rotate(q - (a + b) / 2, -phi) / de
+    return np.array([s / de, r - phi, off[0], off[1]])
+
+
+def from_box(p: np.ndarray, box, anchor, angle: float = 0.0) -> SimilarityTransform:
+    """The pose ``p`` (:func:`box_params`) placed on a box turned by ``angle``."""
+    x, y, w, h = box
+    q = np.array([x + w / 2, y + h / 2]) + _rotate(p[2:] * w, angle)  # a box turned by angle turns the pose with it
+    return pose_from(p[0] * w, p[1] + angle, q, anchor)
+
+
+def from_eyes(p: np.ndarray, eyes, anchor) -> SimilarityTransform:
+    """The pose ``p`` (:func:`eye_params`) placed on two eye centres."""
+    a, b = np.asarray(eyes[0], float), np.asarray(eyes[1], float)
+    v = b - a
+    de, phi = float(np.hypot(*v)), float(np.arctan2(v[1], v[0]))
+    q = (a + b) / 2 + _rotate(p[2:] * de, phi)
+    return pose_from(p[0] * de, p[1] + phi, q, anchor)
+
+
+def check_box(box) -> tuple[float, float, float, float]:
+    """``(x, y, w, h)`` as four finite floats with positive size, or :class:`FitError`."""
+    try:
+        arr = np.asarray(box, float)
+    except (TypeError, ValueError):
+        raise FitError(f"a face box must be x, y, w, h numbers, got {box!r}") from None
+    if arr.shape != (4,) or not np.isfinite(arr).all() or arr[2] <= 0 or arr[3] <= 0:
+        raise FitError(f"a face box must be x, y, w, h with positive size, got {np.ravel(arr).tolist()}")
+    return tuple(float(v) for v in arr)  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------------------------------------ the model
+
+@dataclass(frozen=True, eq=False)
+class StartModel:
+    """Detection → start-shape maps learnt on training faces."""
+
+    box_maps: dict[str, np.ndarray]  # detector → (4,) pose relative to its box (box_params)
+    eye_map: np.ndarray  # (4,) pose relative to the Haar eye centres; zeros if not learnt
+    use_eyes: bool  # whether a Haar detection with eyes also starts from its eyes
+    points_reference: np.ndarray | None  # (5, 2) mean frame positions of YuNet's five points; None if not learnt
+    fallback_box: np.ndarray  # (3,) centre x, y (fractions of the image) and side (fraction of the shorter side)
+    box_detector: str = DEFAULT_DETECTOR  # whose box map a user's box goes through
+
+    def box_map(self, detector: str) -> np.ndarray:
+        """The map for boxes from ``detector`` (``"user"``: :attr:`box_detector`'s)."""
+        name = self.box_detector if detector == "user" else detector
+        if name not in self.box_maps:
+            name = next(iter(self.box_maps))
+        return self.box_maps[name]
+
+    def from_box(self, frame: FaceFrame, box, angle: float = 0.0, detector: str = "user") -> np.ndarray:
+        """The start shape (image pixels) for a face box turned by ``angle``."""
+        return from_box(self.box_map(detector), check_box(box), frame.centre, angle)(frame.reference)
+
+    def from_points(self, frame: FaceFrame, points) -> np.ndarray:
+        """The start shape for YuNet's five points (similarity of their learnt frame positions onto them)."""
+        if self.points_reference is None:
+            raise FitError("this model has no five-point start (trained without YuNet detections)")
+        t = SimilarityTransform.estimate(self.points_reference, np.asarray(points, float))
+        return t(frame.reference)
+
+    def from_eyes(self, frame: FaceFrame, eyes) -> np.ndarray:
+        """The start shape for two eye centres."""
+        return from_eyes(self.eye_map, eyes, frame.centre)(frame.reference)
+
+    def starts(self, frame: FaceFrame, detection: FaceDetection) -> list[tuple[str, np.ndarray]]:
+        """Named start shapes for a detection, the preferred first: five points (YuNet), box, eyes (Haar)."""
+        out = []
+        if detection.points is not None and self.points_reference is not None:
+            out.append(("points", self.from_points(frame, detection.points)))
+        out.append(("box", self.from_box(frame, detection.box, detection.angle, detection.detector)))
+        if detection.points is None and self.use_eyes and detection.eyes is not None:
+            out.append(("eyes", self.from_eyes(frame, detection.eyes)))
+        return out
+
+    def expected_box(self, frame: FaceFrame, shape: np.ndarray, detector: str = "user") -> tuple[float, float, float, float]:
+        """The upright box that :meth:`from_box` maps to ``shape``'s pose: the kind of box a user should draw."""
+        t = SimilarityTransform.estimate(frame.reference, shape)
+        p = self.box_map(detector)
+        w = t.scale / p[0]
+        q = t(frame.centre[None])[0] - _rotate(p[2:] * w, 0.0)
+        return (float(q[0] - w / 2), float(q[1] - w / 2), float(w), float(w))
+
+    def centre_box(self, image_shape: tuple[int, ...]) -> tuple[float, float, float, float]:
+        """The face box typical of the training photos, placed in an image of this size (detector-miss fallback)."""
+        h, w = image_shape[:2]
+        side = self.fallback_box[2] * min(h, w)
+        return (self.fallback_box[0] * w - side / 2, self.fallback_box[1] * h - side / 2, side, side)
+
+    # -------------------------------------------------------------------------------------------- files
+    def to_arrays(self, prefix: str = "start_") -> dict[str, np.ndarray]:
+        """Arrays for a model file."""
+        out = {f"{prefix}box_{k}": v for k, v in self.box_maps.items()}
+        out.update({prefix + "eyes": self.eye_map, prefix + "fallback_box": self.fallback_box})
+        if self.points_reference is not None:
+            out[prefix + "points"] = self.points_reference
+        return out
+
+    def meta(self) -> dict:
+        """JSON metadata for a model file."""
+        return {"use_eyes": bool(self.use_eyes), "box_detector": self.box_detector}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, meta: dict, path="<model>", prefix: str = "start_") -> "StartModel":
+        """Rebuild from model-file arrays, checking shapes and values."""
+        if "box_map" in arrays and not any(k.startswith(prefix) for k in arrays):  # Mien before YuNet: Haar only
+            arrays = {f"{prefix}box_haar": arrays["box_map"], prefix + "eyes": require(arrays, path, "eye_map"),
+                      prefix + "fallback_box": require(arrays, path, "fallback_box")}
+            meta = {**meta, "box_detector": "haar"}
+        maps = {k: require(arrays, path, f"{prefix}box_{k}", (4,)) for k in BOX_DETECTORS
+                if f"{prefix}box_{k}" in arrays}
+        if not maps:
+            raise ModelError(f"{path}: model lacks a box → start map ({prefix}box_haar or {prefix}box_yunet)")
+        for k, p in maps.items():
+            if not 1e-3 < p[0] < 1e3 or np.abs(p[1:]).max() > 10:
+                raise ModelError(f"{path}: box → start map for {k} is out of range ({np.round(p, 4).tolist()})")
+        eye_map = require(arrays, path, prefix + "eyes", (4,))
+        points = require(arrays, path, prefix + "points", (5, 2)) if prefix + "points" in arrays else None
+        fallback = require(arrays, path, prefix + "fallback_box", (3,))
+        if not (0 < fallback[2] <= 10 and np.abs(fallback[:2]).max() <= 10):
+            raise ModelError(f"{path}: fallback face box is out of range ({np.round(fallback, 4).tolist()})")
+        box_detector = str(meta.get("box_detector", DEFAULT_DETECTOR))
+        if box_detector not in maps:
+            box_detector = next(iter(maps))
+        return cls({k: np.asarray(v, float) for k, v in maps.items()}, np.asarray(eye_map, float),
+                   bool(meta.get("use_eyes")) and eye_map[0] > 0,
+                   None if points is None else np.asarray(points, float), np.asarray(fallback, float), box_detector)
+
+
+# ------------------------------------------------------------------------------------------------ learning
+
+#: Fewest detections a map is learnt from; with fewer, the truth's bounding box stands in for the detector's box.
+MIN_RECORDS = 5
+
+
+def bounding_box(shape: np.ndarray) -> tuple[float, float, float, float]:
+    """``(x, y, w, h)`` of a shape's points."""
+    lo, hi = shape.min(axis=0), shape.max(axis=0)
+    return float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])
+
+
+def relative_box(box, image_shape) -> np.ndarray:
+    """A box as (centre x / width, centre y / height, side / shorter image side)."""
+    x, y, w, h = box
+    ih, iw = image_shape[:2]
+    return np.array([(x + w / 2) / iw, (y + h / 2) / ih, w / min(ih, iw)])
+
+
+def learn_starts(frame: FaceFrame, truths: np.ndarray, image_shapes: list[tuple[int, ...]],
+                 records: dict[str, list[tuple[int, FaceDetection]]], default: str) -> StartModel:
+    """Medians over training faces: each detector's box map, Haar's eye map, YuNet's five points in the frame.
+
+    ``records[detector]`` lists (training index, detection) of faces that detector found correctly; ``default``
+    is the detector a user's box is likened to.
+    """
+    anchor = frame.centre
+    poses = {i: SimilarityTransform.estimate(frame.reference, truths[i]) for recs in records.values() for i, _ in recs}
+    maps = {}
+    for name in BOX_DETECTORS:
+        recs = records.get(name, [])
+        if len(recs) >= MIN_RECORDS:
+            maps[name] = np.median([box_params(poses[i], d.box, anchor, d.angle) for i, d in recs], axis=0)
+    main = records.get(default, [])
+    if len(main) >= MIN_RECORDS:
+        fallback = np.median([relative_box(d.box, image_shapes[i]) for i, d in main], axis=0)
+    else:  # too few detections: map the truths' bounding boxes instead
+        fallback = np.median([relative_box(bounding_box(s), shp) for s, shp in zip(truths, image_shapes)], axis=0)
+    if default not in maps:
+        bp = [box_params(SimilarityTransform.estimate(frame.reference, s), bounding_box(s), anchor) for s in truths]
+        maps[default] = np.median(bp, axis=0)
+    with_eyes = [(i, d) for i, d in records.get("haar", []) if d.eyes is not None]
+    eye_map = (np.median([eye_params(poses[i], d.eyes, anchor) for i, d in with_eyes], axis=0)
+               if len(with_eyes) >= MIN_RECORDS else np.zeros(4))
+    with_points = [(i, d) for i, d in records.get("yunet", []) if d.points is not None]
+    points = (np.median([poses[i].inverse()(np.asarray(d.points)) for i, d in with_points], axis=0)
+              if len(with_points) >= MIN_RECORDS else None)
+    return StartModel(maps, eye_map, bool(eye_map[0] > 0), points, fallback, default)
+
+
+def start_residuals(model: StartModel, frame: FaceFrame, truths: np.ndarray,
+                    records: list[tuple[int, FaceDetection]]) -> list[SimilarityTransform]:
+    """The pose errors ``E`` (``start = truth ∘ E``, reference → reference) of every start on the training faces
+    the detector found: what the cascade is trained to correct."""
+    out = []
+    for i, det in records:
+        t_true = SimilarityTransform.estimate(frame.reference, truths[i])
+        for _, start in model.starts(frame, det):
+            out.append(t_true.inverse().compose(SimilarityTransform.estimate(frame.reference, start)))
+    return out
