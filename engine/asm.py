@@ -16,6 +16,7 @@ from typing import Sequence
 import numpy as np
 
 import resources
+from engine.confidence import ConfidenceModel
 from engine.constants import DEFAULT_SCHEME, PDM_CLAMP_SIGMAS
 from engine.dataset import LabelledImage
 from engine.errors import ModelError
@@ -96,6 +97,7 @@ class ActiveShapeModel:
     refiner: CascadeRegressor | None
     starts: StartModel
     info: dict
+    confidence: ConfidenceModel | None = None  # how sure a fit is of itself (learnt on held-out faces)
 
     @property
     def n_points(self) -> int:
@@ -138,6 +140,8 @@ class ActiveShapeModel:
                   "reference": self.frame.reference, "frame_size": np.array(self.frame.size, np.int32)}
         if self.refiner is not None:
             arrays.update(self.refiner.to_arrays("sdm_"))
+        if self.confidence is not None:
+            arrays.update(self.confidence.to_arrays("conf_"))
         meta = {"scheme": self.scheme, "n_points": self.n_points, "refined": self.refiner is not None,
                 "info": self.info, **self.starts.meta()}
         save_model(path, KIND, meta, arrays)
@@ -169,7 +173,7 @@ class ActiveShapeModel:
         if sch.n_points != n:
             raise ModelError(f"{path}: scheme {sch.name!r} has {sch.n_points} points, the model {n}")
         return cls(sch.name, pdm, frame, profiles, refiner, StartModel.from_arrays(arrays, meta, path),
-                   meta_info(meta, path))
+                   meta_info(meta, path), ConfidenceModel.from_arrays(arrays, path, "conf_"))
 
 
 def _load_frame(arrays: dict, path, n: int) -> FaceFrame:

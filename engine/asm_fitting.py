@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from engine.asm import ActiveShapeModel, constrain_shapes, on_contour
+from engine.confidence import safe_log
 from engine.detect import FaceDetection, detect_face
 from engine.errors import FitError
 from engine.fit_result import FitResult, FitStep
@@ -39,6 +40,10 @@ PIN_WEIGHT = 10.0
 #: iterations per level.
 N_SEARCH = 3
 MAX_ITER = 6
+#: Below this confidence (probability that the fit succeeded), the mirrored photo and the other detector are tried.
+RETRY_BELOW = 0.9
+#: Below this confidence, the fit comes back with a warning.
+WARN_BELOW = 0.5
 #: A classic level has converged when this fraction of points found their best match within the central half of
 #: the search.
 CONVERGED_FRACTION = 0.9
@@ -259,7 +264,15 @@ def algorithm(model: ActiveShapeModel, method: str | None = None) -> _Algorithm:
 
 
 class AsmFitter:
-    """Detection, starts and selection around one algorithm: what the CLI, the GUI and ``eval-asm`` call."""
+    """Detection, starts, selection and confidence around one algorithm: what the CLI, the GUI and ``eval-asm``
+    call.
+
+    A detection gives one or more starts (YuNet's five points, its box; Haar's box and eyes); each is fitted and
+    the one the model's confidence model (:mod:`engine.confidence`) trusts most is kept. When even that one is below
+    :data:`RETRY_BELOW`, the mirrored photo and the other detector's face are tried too; a fit still more likely
+    failed than not comes back with a ``warning``. Models without a confidence model keep the fit whose profiles
+    match best and, for sdm, that the last stage would move least.
+    """
 
     def __init__(self, model: ActiveShapeModel, *, method: str | None = None, detector: str | None = None):
         self.model = model
@@ -289,24 +302,14 @@ class AsmFitter:
         return self.fit_from_detection(image, det)
 
     def fit_from_detection(self, image: np.ndarray, detection: FaceDetection) -> FitResult:
-        """Fit from every start the detection gives and keep the best (profile distance and, for sdm, how far the
-        last stage would still move it, each relative to the candidates' mean: on the helen-train hold-out this
-        picked better than profiles alone, NME 4.95 → 4.86 %)."""
+        """Fit from every start the detection gives, keep the most trusted; retry from the mirrored photo and the
+        other detector's face when it is doubtful."""
         image, grey = prepare_image(image)
-        results = []
-        for name, start in self.model.starts.starts(self.model.frame, detection):
-            r = self.algorithm._run(image, start, None, last_only=False, grey=grey)
-            results.append(_with(r, detection=detection, start=name))
-        if len(results) == 1:
-            return results[0]
-        q = np.array([r.quality.mean() for r in results])
-        score = q / q.mean()
-        if isinstance(self.algorithm, SdmFitter):
-            c = np.array([self.algorithm.residual_move(grey, r.shape) for r in results])
-            score = score + c / max(c.mean(), 1e-9)
-        order = np.argsort(score)
-        best = results[int(order[0])]
-        return _with(best, alternatives=tuple(results[int(i)] for i in order[1:]))
+        candidates = self._fit_detection(image, grey, detection)
+        if self.model.confidence is not None and candidates[0].confidence < RETRY_BELOW:
+            candidates += self._retries(image, grey, detection)
+            candidates.sort(key=lambda r: -r.confidence)
+        return self._verdict(candidates)
 
     def fit_from_bb(self, image: np.ndarray, box, *, angle: float = 0.0) -> FitResult:
         """Fit from a face box ``(x, y, w, h)`` (drawn or given by the user), mapped to a start as the default
@@ -316,12 +319,16 @@ class AsmFitter:
     def fit_from_shape(self, image: np.ndarray, shape: np.ndarray, *,
                        pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
         """The whole search from a rough start shape (68 points are derived to the model's scheme)."""
-        return self.algorithm.fit_from_shape(image, shape, pinned=pinned)
+        image, grey = prepare_image(image)
+        r = self.algorithm._run(image, shape, pinned, last_only=False, grey=grey)
+        return self._assessed(grey, r, None, None)
 
     def refine(self, image: np.ndarray, shape: np.ndarray, *,
                pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
         """Only the last stage / finest level from a (nearly) fitted shape, ``pinned`` points held exactly."""
-        return self.algorithm.refine(image, shape, pinned=pinned)
+        image, grey = prepare_image(image)
+        r = self.algorithm._run(image, shape, pinned, last_only=True, grey=grey)
+        return self._assessed(grey, r, None, None)
 
     def fit_from_points(self, image: np.ndarray, points: Mapping[int, tuple[float, float]]) -> FitResult:
         """Fit around points a user placed (index → image position), which stay exactly where placed: with three
@@ -337,11 +344,133 @@ class AsmFitter:
             t = SimilarityTransform.estimate(self.model.frame.reference[pins[0]], pins[1])
             start, det = t(self.model.frame.reference), None
         r = self.algorithm._run(image, start, points, last_only=False, grey=grey)
-        return _with(r, detection=det, start="seeds")
+        return _with(self._assessed(grey, r, det, None), detection=det, start="seeds")
 
     def expected_box(self, shape: np.ndarray) -> tuple[float, float, float, float]:
         """The box a user should draw around the face ``shape`` marks (what :meth:`fit_from_bb` expects)."""
         return self.model.starts.expected_box(self.model.frame, shape)
+
+    # -------------------------------------------------------------------------------------------- internals
+    def candidates(self, image: np.ndarray, detection: FaceDetection) -> list[tuple[FitResult, np.ndarray]]:
+        """The fit from each start of ``detection`` with its confidence features (what the confidence model is
+        trained on), in the order of the starts."""
+        image, grey = prepare_image(image)
+        results = self._start_fits(image, grey, detection, "")
+        return [(r, self.features(grey, r, detection, _other(results, k))) for k, r in enumerate(results)]
+
+    def _start_fits(self, image, grey, detection: FaceDetection, prefix: str) -> list[FitResult]:
+        return [_with(self.algorithm._run(image, start, None, last_only=False, grey=grey), detection=detection,
+                      start=prefix + name)
+                for name, start in self.model.starts.starts(self.model.frame, detection)]
+
+    def _fit_detection(self, image, grey, detection: FaceDetection, prefix: str = "") -> list[FitResult]:
+        """The fits from each start of one detection, most trusted first."""
+        results = self._start_fits(image, grey, detection, prefix)
+        if self.model.confidence is None:
+            return self._by_profiles(grey, results)
+        assessed = [self._assessed(grey, r, detection, _other(results, k)) for k, r in enumerate(results)]
+        return sorted(assessed, key=lambda r: -r.confidence)
+
+    def _by_profiles(self, grey, results: list[FitResult]) -> list[FitResult]:
+        """Without a confidence model: profile distance and (sdm) last-stage move, each relative to the candidates'
+        mean (on the helen-train hold-out this picked better than profiles alone, NME 4.95 → 4.86 %)."""
+        if len(results) == 1:
+            return results
+        q = np.array([r.quality.mean() for r in results])
+        score = q / q.mean()
+        if isinstance(self.algorithm, SdmFitter):
+            c = np.array([self.algorithm.residual_move(grey, r.shape) for r in results])
+            score = score + c / max(c.mean(), 1e-9)
+        return [results[int(i)] for i in np.argsort(score)]
+
+    def _retries(self, image, grey, detection: FaceDetection) -> list[FitResult]:
+        """Fits from the mirrored photo and from the other detector's face (when it found another one)."""
+        out = []
+        sch = load_scheme(self.model.scheme)
+        if sch.mirror is not None:
+            width = image.shape[1]
+            flipped = np.ascontiguousarray(image[:, ::-1])
+            _, fgrey = prepare_image(flipped)
+            for r in self._fit_detection(flipped, fgrey, mirror_detection(detection, width), "mirrored "):
+                shape = sch.mirror_shape(r.shape, width)
+                out.append(_with(r, shape=shape, init_shape=sch.mirror_shape(r.init_shape, width),
+                                 detection=detection, quality=r.quality[list(sch.mirror)],
+                                 history=tuple(replace(s, shape=sch.mirror_shape(s.shape, width)) for s in r.history)))
+        other = "haar" if detection.detector != "haar" else "yunet"
+        det = detect_face(image, other)
+        if det is not None and det.detector == other and not _same_face(det, detection):
+            out += self._fit_detection(image, grey, det, f"{other} ")
+        return out
+
+    def _verdict(self, candidates: list[FitResult]) -> FitResult:
+        best = candidates[0]
+        warning = None
+        if self.model.confidence is not None and best.confidence < WARN_BELOW:
+            warning = (f"the fit is probably wrong (confidence {best.confidence:.2f}, expected error "
+                       f"{100 * best.predicted_nme:.0f} % of the eye distance) after {len(candidates)} starts; "
+                       "check the face box or place a few points")
+        return _with(best, warning=warning, alternatives=tuple(candidates[1:]))
+
+    def features(self, grey, result: FitResult, detection: FaceDetection | None,
+                 other: FitResult | None) -> np.ndarray:
+        """The confidence features (:data:`engine.confidence.FEATURES`) of a finished fit."""
+        sch = load_scheme(self.model.scheme)
+        shape = result.shape
+        eye = max(float(np.linalg.norm(shape[sch.normalisation[0]] - shape[sch.normalisation[1]])), 1e-6)
+        residual = self.algorithm.residual_move(grey, shape) if isinstance(self.algorithm, SdmFitter) else 0.0
+        marks = _five_marks(sch, shape)
+        gap = float("nan")
+        if detection is not None and detection.points is not None and marks is not None:
+            gap = float(np.linalg.norm(marks - np.asarray(detection.points), axis=1).mean()) / eye
+        alt = float("nan") if other is None else float(np.linalg.norm(shape - other.shape, axis=1).mean()) / eye
+        b = result.history[-1].b
+        plaus = float(np.mean(b ** 2 / np.maximum(self.model.pdm.eigenvalues, 1e-12))) if b.size else 0.0
+        move = float(np.linalg.norm(shape - result.init_shape, axis=1).mean()) / eye
+        return np.array([safe_log(result.quality.mean()), safe_log(residual),
+                         float(np.isfinite(gap)), safe_log(gap), float(np.isfinite(alt)), safe_log(alt),
+                         safe_log(plaus), safe_log(move)])
+
+    def _assessed(self, grey, result: FitResult, detection, other) -> FitResult:
+        conf = self.model.confidence
+        if conf is None:
+            return result
+        predicted, p_ok = conf.assess(self.features(grey, result, detection, other))
+        return _with(result, confidence=p_ok, predicted_nme=predicted)
+
+
+def mirror_detection(det: FaceDetection, width: int) -> FaceDetection:
+    """The detection of the horizontally flipped photo (x → width − 1 − x; left and right swap)."""
+    x, y, w, h = det.box
+
+    def flip(p):
+        return (float(width - 1 - p[0]), float(p[1]))
+
+    eyes = None if det.eyes is None else (flip(det.eyes[1]), flip(det.eyes[0]))
+    points = None if det.points is None else tuple(flip(det.points[k]) for k in (1, 0, 2, 4, 3))
+    return FaceDetection((float(width - 1 - (x + w)), y, w, h), eyes, -det.angle, points, det.score, det.detector)
+
+
+def _five_marks(sch, shape: np.ndarray) -> np.ndarray | None:
+    """The fit's eye centres, nose tip and mouth corners (YuNet's five points), or None for a foreign scheme."""
+    if sch.n_points == 68:
+        s = shape
+    else:
+        try:
+            s = sch.project_to(shape, "ibug68")
+        except Exception:  # noqa: BLE001 - a scheme without an iBUG-68 derivation has no such marks
+            return None
+    marks = np.array([s[36:42].mean(axis=0), s[42:48].mean(axis=0), s[30], s[48], s[54]])
+    return marks if np.isfinite(marks).all() else None
+
+
+def _other(results: list[FitResult], k: int) -> FitResult | None:
+    """The fit from the other start, when there are exactly two."""
+    return results[1 - k] if len(results) == 2 else None
+
+
+def _same_face(a: FaceDetection, b: FaceDetection) -> bool:
+    """Whether two detections' box centres lie within half a box of each other."""
+    return float(np.linalg.norm(a.centre - b.centre)) < 0.5 * max(a.box[2], b.box[2])
 
 
 def _with(result: FitResult, **changes) -> FitResult:

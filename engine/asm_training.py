@@ -4,6 +4,7 @@ detection → start maps and the regression cascade (trained from starts that re
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Sequence
 
 import cv2
@@ -11,9 +12,11 @@ import numpy as np
 
 from engine.asm import ActiveShapeModel, constrain_shapes
 from engine.asm_eval import box_holds_face
+from engine.asm_fitting import AsmFitter
+from engine.confidence import FEATURES, ConfidenceModel
 from engine.dataset import LabelledImage
 from engine.detect import DETECTORS, FaceDetection, detect_face_haar, detect_faces_yunet
-from engine.errors import ShapeError
+from engine.errors import FitError, ShapeError
 from engine.frame import FaceFrame
 from engine.imageio import read_image, to_grey_float
 from engine.pdm import PointDistributionModel
@@ -27,9 +30,13 @@ from engine.starts import learn_starts, pose_from, start_residuals
 from engine.validation import check_in_image, check_nondegenerate, check_shape
 
 TRAIN_DEFAULTS = dict(
-    n_levels=3, half_length=4, eye_distance=60.0, variance_kept=0.99, mirror=True, detector="haar", n_detect=150,
-    n_starts=3, cells=(17, 12, 8, 6, 5), grid=2, n_bins=8, ridge=1.5, refine=True, seed=0,
+    n_levels=3, half_length=4, eye_distance=60.0, variance_kept=0.99, mirror=True, detector="yunet", n_detect=150,
+    n_starts=3, cells=(17, 12, 8, 6, 5), grid=2, n_bins=8, ridge=1.5, refine=True, calibrate=0.15, seed=0,
 )
+#: Fewest training faces for a confidence model (``calibrate`` holds that fraction out of the cascade).
+MIN_CALIBRATION_FACES = 40
+#: Spread (log-scale, radians, box widths) of the spoilt detections the confidence model also learns from.
+CALIBRATION_SPOILS = (0.12, 0.35)
 
 
 def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.ndarray]], *, scheme: str,
@@ -65,18 +72,80 @@ def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.nda
                                  progress) for name in _detectors(opt["detector"])}
     starts = learn_starts(frame, truths[:n_orig], [g.shape for g in greys[:n_orig]], records, opt["detector"])
     residuals = start_residuals(starts, frame, truths, records[opt["detector"]])
-    refiner = None
+    refiner, confidence, held = None, None, np.zeros(0, int)
     if opt["refine"]:
-        greys, truths = _prescale(frame, sch, greys, truths)
-        samples = _sample_starts(frame, truths, residuals, opt["n_starts"], rng)
+        # Faces held out of the cascade (with their mirrors) calibrate the confidence model.
+        n_held = int(round(opt["calibrate"] * n_orig)) if n_orig >= MIN_CALIBRATION_FACES else 0
+        held = np.sort(rng.choice(n_orig, size=n_held, replace=False)) if n_held else np.zeros(0, int)
+        keep = np.setdiff1d(np.arange(len(greys)), np.concatenate([held, held + n_orig]) if len(greys) > n_orig
+                            else held)
+        small, small_truths = _prescale(frame, sch, [greys[i] for i in keep], truths[keep])
+        samples = _sample_starts(frame, small_truths, residuals, opt["n_starts"], rng)
         refiner = CascadeRegressor.train(
-            frame, greys, truths, samples, cells=opt["cells"], grid=opt["grid"], n_bins=opt["n_bins"],
+            frame, small, small_truths, samples, cells=opt["cells"], grid=opt["grid"], n_bins=opt["n_bins"],
             ridge=opt["ridge"], constrain=lambda s: constrain_shapes(pdm, s)[0], progress=progress)
     info = {"n_images": n_orig, "mirror": bool(opt["mirror"]),
-            "n_detected": {k: len(v) for k, v in records.items()},
-            "seconds": round(time.perf_counter() - start_time, 2),
+            "n_detected": {k: len(v) for k, v in records.items()}, "n_calibration": int(len(held)),
             "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in opt.items()}}
-    return ActiveShapeModel(sch.name, pdm, frame, profiles, refiner, starts, info)
+    model = ActiveShapeModel(sch.name, pdm, frame, profiles, refiner, starts, info)
+    if len(held):
+        found = dict(records[opt["detector"]])
+        confidence = _calibrate(model, sch, [colour[i] for i in held], truths[held], [found.get(int(i)) for i in held],
+                                rng, progress)
+        model = replace(model, confidence=confidence)
+    info["seconds"] = round(time.perf_counter() - start_time, 2)
+    return model
+
+
+def _calibrate(model: ActiveShapeModel, sch: LandmarkScheme, images: list, truths: np.ndarray, detections: list,
+               rng, progress) -> ConfidenceModel | None:
+    """The confidence model learnt from fits of held-out faces: from their detections as found, and (to see
+    failures, rare on these photos) from detections spoilt by random similarities, moved off the face, or reduced
+    to a user's box."""
+    from engine.asm_eval import nme
+
+    fitter = AsmFitter(model)
+    features, errors = [], []
+    for j, (image, truth, det) in enumerate(zip(images, truths, detections)):
+        if progress is not None and j % 10 == 0:
+            progress(j, len(images), "confidence calibration")
+        truth68 = truth if sch.n_points == 68 else sch.project_to(truth, "ibug68")
+        if det is None or not np.isfinite(truth68).all():
+            continue
+        eye = float(np.linalg.norm(truth68[36] - truth68[45]))
+        trials = [det, FaceDetection(det.box, detector="user")]
+        for sigma in CALIBRATION_SPOILS:
+            trials.append(_spoilt(det, rng, sigma, eye))
+        trials.append(_spoilt(det, rng, 0.0, eye, away=float(rng.uniform(0.8, 1.6))))
+        trials.append(FaceDetection(_spoilt(det, rng, CALIBRATION_SPOILS[-1], eye).box, detector="user"))
+        for trial in trials:
+            try:
+                pairs = fitter.candidates(image, trial)
+            except (FitError, ShapeError):  # a start spoilt off the photo
+                continue
+            for r, f in pairs:
+                features.append(f)
+                errors.append(nme(fitter.to_ibug68(r.shape), truth68))
+    if len(errors) < 4 * len(FEATURES):
+        return None
+    return ConfidenceModel.fit(np.array(features), np.array(errors))
+
+
+def _spoilt(det: FaceDetection, rng, sigma: float, eye: float, away: float = 0.0) -> FaceDetection:
+    """``det`` moved by a random similarity about its box centre (log-scale, rotation and shift ~ N(0, sigma), the
+    shift in box widths), and ``away`` box widths in a random direction."""
+    c = det.centre
+    s, a = float(np.exp(rng.normal(0, sigma))), float(rng.normal(0, sigma))
+    theta = float(rng.uniform(0, 2 * np.pi))
+    shift = rng.normal(0, sigma, 2) * det.box[2] + away * det.box[2] * np.array([np.cos(theta), np.sin(theta)])
+    t = SimilarityTransform(s, a).compose(SimilarityTransform(1.0, 0.0, tuple(-c)))
+    t = SimilarityTransform(1.0, 0.0, tuple(c + shift)).compose(t)
+    x, y, w, h = det.box
+    q = t(c[None])[0]
+    points = None if det.points is None else tuple(map(tuple, t(np.asarray(det.points))))
+    eyes = None if det.eyes is None else tuple(map(tuple, t(np.asarray(det.eyes))))
+    return FaceDetection((float(q[0] - s * w / 2), float(q[1] - s * h / 2), s * w, s * h), eyes,
+                         det.angle + (a if det.points is None else 0.0), points, det.score, det.detector)
 
 
 def _detectors(default: str) -> tuple[str, ...]:

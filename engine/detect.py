@@ -16,7 +16,7 @@ from engine.imageio import to_bgr8, to_grey_float
 
 #: Detectors :func:`detect_face` can run first; the other one is the fallback.
 DETECTORS = ("yunet", "haar")
-DEFAULT_DETECTOR = "haar"
+DEFAULT_DETECTOR = "yunet"
 #: The bundled YuNet model (OpenCV Zoo, MIT; ``YUNET_LICENSE.txt`` beside it).
 YUNET_MODEL = ("models", "face_detection_yunet_2026may.onnx")
 #: YuNet runs on a copy whose longest side is at most this (its cost grows with the pixels: ~2 ms at 160 px,

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import resources
-from engine.detect import detect_face
+from engine.detect import detect_face, detect_face_haar, detect_faces_yunet
 from engine.imageio import read_image
 
 # astronaut.png (512×512): her face spans about x 180–270, y 65–165; eyes near (203, 102) and (246, 103).
@@ -13,9 +13,10 @@ ASTRONAUT_FACE_CENTRE = np.array([224.0, 115.0])
 ASTRONAUT_EYES = np.array([[203.0, 102.0], [246.0, 103.0]])
 
 
-def test_astronaut_detection_is_her_face_not_the_shuttle():
-    det = detect_face(read_image(resources.path("samples", "astronaut.png")))
-    assert det is not None
+@pytest.mark.parametrize("detector", ["yunet", "haar"])
+def test_astronaut_detection_is_her_face_not_the_shuttle(detector):
+    det = detect_face(read_image(resources.path("samples", "astronaut.png")), detector)
+    assert det is not None and det.detector == detector
     assert np.linalg.norm(det.centre - ASTRONAUT_FACE_CENTRE) < 25
     assert 60 < det.box[2] < 140
 
@@ -38,7 +39,7 @@ def _einstein():
 
 def test_einstein_detection_is_his_tilted_face_with_his_eyes():
     image, truth = _einstein()
-    det = detect_face(image)
+    det = detect_face_haar(image)
     assert det is not None and det.eyes is not None
     eyes = np.array([truth[36:42].mean(axis=0), truth[42:48].mean(axis=0)])  # eye centres from the hand points
     assert np.linalg.norm(np.array(det.eyes) - eyes, axis=1).max() < 6
@@ -66,7 +67,7 @@ def test_rotated_astronaut_is_found_with_its_rotation(degrees):
     m = cv2.getRotationMatrix2D(tuple(ASTRONAUT_FACE_CENTRE), degrees, 1.0)  # counter-clockwise on screen
     turned = cv2.warpAffine(image, m, image.shape[1::-1], borderMode=cv2.BORDER_REPLICATE)
     eyes = ASTRONAUT_EYES @ m[:, :2].T + m[:, 2]
-    det = detect_face(turned)
+    det = detect_face_haar(turned)
     assert det is not None and det.eyes is not None
     assert np.linalg.norm(np.array(det.eyes) - eyes, axis=1).max() < 5
     tilt = np.degrees(np.arctan2(*(eyes[1] - eyes[0])[::-1]))  # image axes: ≈ -degrees
@@ -96,3 +97,4 @@ def test_box_params_invert_the_turned_box_start():
         p = np.array([rng.uniform(0.5, 2.0), rng.uniform(-0.3, 0.3), *rng.uniform(-0.2, 0.2, 2)])
         box, angle = tuple(rng.uniform(50, 200, 4)), rng.uniform(-0.6, 0.6)
         np.testing.assert_allclose(box_params(from_box(p, box, anchor, angle), box, anchor, angle), p, atol=1e-9)
+

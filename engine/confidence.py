@@ -1,0 +1,97 @@
+"""How sure a fit is of itself: a linear model of log NME on features of the finished fit, learnt on faces the
+regression cascade never saw, and the probability that the fit failed (NME above the failure threshold) that follows
+from it under a log-normal residual.
+
+The features (:data:`FEATURES`) are computed by :mod:`engine.asm_fitting`; this module only holds the numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import erf, sqrt
+
+import numpy as np
+
+from engine.errors import ModelError
+from engine.model_io import require
+
+#: The fit's features, in the model's order (NaN-free: a feature that does not apply is 0 with its indicator 0).
+FEATURES = (
+    "log_quality",  # log mean profile distance of the final shape
+    "log_residual",  # log mean move (frame px) the last cascade stage would still apply (sdm)
+    "has_points",  # 1 when the detector gave five points
+    "log_points_gap",  # log mean distance of the fit's eyes, nose tip, mouth corners from them / eye distance
+    "has_alternative",  # 1 when a second start was fitted
+    "log_alternative_gap",  # log mean distance between the two starts' fits / eye distance
+    "log_plausibility",  # log mean b_j² / λ_j of the final shape
+    "log_move",  # log mean distance from the start / eye distance
+)
+#: Floor inside every log (the features' scale is eye distances and frame pixels).
+LOG_FLOOR = 1e-3
+
+
+def safe_log(v: float) -> float:
+    """``log(max(v, LOG_FLOOR))``, 0 for NaN."""
+    return float(np.log(max(float(v), LOG_FLOOR))) if np.isfinite(v) else 0.0
+
+
+def _phi(z: float) -> float:
+    return 0.5 * (1.0 + erf(z / sqrt(2.0)))
+
+
+@dataclass(frozen=True, eq=False)
+class ConfidenceModel:
+    """``log NME ≈ w₀ + Σ w_k (f_k − μ_k) / s_k``; residual standard deviation ``sigma``."""
+
+    weights: np.ndarray  # (1 + n_features,)
+    mean: np.ndarray  # (n_features,)
+    scale: np.ndarray  # (n_features,)
+    sigma: float
+    failure_nme: float = 0.10
+
+    @classmethod
+    def fit(cls, features: np.ndarray, nme: np.ndarray, *, ridge: float = 1.0,
+            failure_nme: float = 0.10) -> "ConfidenceModel":
+        """Ridge least squares of ``log nme`` on standardised ``(N, n_features)`` features."""
+        X = np.asarray(features, float)
+        y = np.log(np.maximum(np.asarray(nme, float), LOG_FLOOR))
+        if X.ndim != 2 or X.shape[1] != len(FEATURES) or len(X) != len(y) or len(y) < 2 * len(FEATURES):
+            raise ValueError(f"confidence needs (N ≥ {2 * len(FEATURES)}, {len(FEATURES)}) features and N NMEs")
+        mean = X.mean(axis=0)
+        scale = X.std(axis=0)
+        scale[scale < 1e-9] = 1.0
+        Z = np.hstack([np.ones((len(X), 1)), (X - mean) / scale])
+        reg = ridge * np.eye(Z.shape[1])
+        reg[0, 0] = 0.0
+        w = np.linalg.solve(Z.T @ Z + reg, Z.T @ y)
+        sigma = float(np.sqrt(np.mean((Z @ w - y) ** 2)))
+        return cls(w, mean, scale, max(sigma, 1e-3), float(failure_nme))
+
+    def predict_log_nme(self, features: np.ndarray) -> np.ndarray:
+        """Predicted ``log NME`` for ``(N, n_features)`` (or one ``(n_features,)``) feature rows."""
+        X = np.asarray(features, float)
+        return self.weights[0] + ((X - self.mean) / self.scale) @ self.weights[1:]
+
+    def assess(self, features: np.ndarray) -> tuple[float, float]:
+        """(predicted NME, probability that the fit succeeded: NME ≤ ``failure_nme``) of one fit."""
+        z = float(self.predict_log_nme(np.asarray(features, float).reshape(-1)))
+        return float(np.exp(z)), _phi((np.log(self.failure_nme) - z) / self.sigma)
+
+    def to_arrays(self, prefix: str = "conf_") -> dict[str, np.ndarray]:
+        """Arrays for a model file."""
+        return {prefix + "weights": self.weights, prefix + "mean": self.mean, prefix + "scale": self.scale,
+                prefix + "sigma_failure": np.array([self.sigma, self.failure_nme])}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, path="<model>", prefix: str = "conf_") -> "ConfidenceModel | None":
+        """Rebuild from model-file arrays (None when the file has none), checking shapes and values."""
+        if prefix + "weights" not in arrays:
+            return None
+        n = len(FEATURES)
+        w = require(arrays, path, prefix + "weights", (n + 1,))
+        mean = require(arrays, path, prefix + "mean", (n,))
+        scale = require(arrays, path, prefix + "scale", (n,))
+        sigma, failure = (float(v) for v in require(arrays, path, prefix + "sigma_failure", (2,)))
+        if not (scale > 0).all() or not 0 < sigma < 100 or not 0 < failure < 10:
+            raise ModelError(f"{path}: confidence model values out of range")
+        return cls(np.asarray(w, float), np.asarray(mean, float), np.asarray(scale, float), sigma, failure)
