@@ -23,7 +23,7 @@ import numpy as np
 from engine.asm import ActiveShapeModel, constrain_shapes, on_contour
 from engine.confidence import safe_log
 from engine.detect import FaceDetection, detect_face
-from engine.errors import FitError
+from engine.errors import FitError, ShapeError
 from engine.fit_result import FitResult, FitStep
 from engine.imageio import to_grey_float
 from engine.procrustes import SimilarityTransform
@@ -41,9 +41,11 @@ PIN_WEIGHT = 10.0
 N_SEARCH = 3
 MAX_ITER = 6
 #: Below this confidence (probability that the fit succeeded), the mirrored photo and the other detector are tried.
-RETRY_BELOW = 0.9
+RETRY_BELOW = 0.7
 #: Below this confidence, the fit comes back with a warning.
 WARN_BELOW = 0.5
+#: A fit around placed points re-runs only the last stage (classic: the finest level) with them pinned.
+SEEDS_LAST_ONLY = True
 #: A classic level has converged when this fraction of points found their best match within the central half of
 #: the search.
 CONVERGED_FRACTION = 0.9
@@ -321,30 +323,45 @@ class AsmFitter:
         """The whole search from a rough start shape (68 points are derived to the model's scheme)."""
         image, grey = prepare_image(image)
         r = self.algorithm._run(image, shape, pinned, last_only=False, grey=grey)
-        return self._assessed(grey, r, None, None)
+        return self._assessed(grey, r, None)
 
     def refine(self, image: np.ndarray, shape: np.ndarray, *,
                pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
         """Only the last stage / finest level from a (nearly) fitted shape, ``pinned`` points held exactly."""
         image, grey = prepare_image(image)
         r = self.algorithm._run(image, shape, pinned, last_only=True, grey=grey)
-        return self._assessed(grey, r, None, None)
+        return self._assessed(grey, r, None)
 
     def fit_from_points(self, image: np.ndarray, points: Mapping[int, tuple[float, float]]) -> FitResult:
-        """Fit around points a user placed (index → image position), which stay exactly where placed: with three
-        or more the start is the reference shape aligned onto them, else the detected face's."""
+        """Fit around points a user placed (index → image position), which stay exactly where placed.
+
+        Two free fits compete: the plain fit from the detected face, and (two or more points) a fit started from
+        the reference shape aligned onto the points; the one whose points lie nearest the placed ones wins and is
+        fitted again with the points pinned. So a few points on one side of the jaw (a poor alignment) cannot spoil
+        a good detection, and a detection of another face loses to the placed points.
+        """
         image, grey = prepare_image(image)
-        if len(points) < 3:
-            det = self.detect(image)
-            if det is None:
-                raise FitError("no face found in the image (place three or more points to start from)")
-            start = self.model.starts.starts(self.model.frame, det)[0][1]
-        else:
-            pins = self.algorithm._pins(points)
+        pins = self.algorithm._pins(points)
+        if pins is None:
+            return self.fit(image)
+        candidates = []
+        det = self.detect(image)
+        if det is not None:
+            candidates.append(self.fit_from_detection(image, det))
+        if len(pins[0]) >= 2:
             t = SimilarityTransform.estimate(self.model.frame.reference[pins[0]], pins[1])
-            start, det = t(self.model.frame.reference), None
-        r = self.algorithm._run(image, start, points, last_only=False, grey=grey)
-        return _with(self._assessed(grey, r, det, None), detection=det, start="seeds")
+            try:  # points too close together give a start far off the photo
+                r = self.algorithm._run(image, t(self.model.frame.reference), None, last_only=False, grey=grey)
+                candidates.append(_with(r, start="seeds"))
+            except ShapeError:
+                pass
+        if not candidates:
+            raise FitError("no face found in the image (place two or more points to start from)")
+        gaps = [float(np.linalg.norm(r.shape[pins[0]] - pins[1], axis=1).mean()) for r in candidates]
+        best = candidates[int(np.argmin(gaps))]
+        r = self.algorithm._run(image, best.shape, points, last_only=SEEDS_LAST_ONLY, grey=grey)
+        return _with(self._assessed(grey, r, best.detection), detection=best.detection,
+                     start=f"{best.start} + seeds" if best.start != "seeds" else "seeds")
 
     def expected_box(self, shape: np.ndarray) -> tuple[float, float, float, float]:
         """The box a user should draw around the face ``shape`` marks (what :meth:`fit_from_bb` expects)."""
@@ -356,7 +373,7 @@ class AsmFitter:
         trained on), in the order of the starts."""
         image, grey = prepare_image(image)
         results = self._start_fits(image, grey, detection, "")
-        return [(r, self.features(grey, r, detection, _other(results, k))) for k, r in enumerate(results)]
+        return [(r, self.features(grey, r, detection)) for r in results]
 
     def _start_fits(self, image, grey, detection: FaceDetection, prefix: str) -> list[FitResult]:
         return [_with(self.algorithm._run(image, start, None, last_only=False, grey=grey), detection=detection,
@@ -368,7 +385,7 @@ class AsmFitter:
         results = self._start_fits(image, grey, detection, prefix)
         if self.model.confidence is None:
             return self._by_profiles(grey, results)
-        assessed = [self._assessed(grey, r, detection, _other(results, k)) for k, r in enumerate(results)]
+        assessed = [self._assessed(grey, r, detection) for r in results]
         return sorted(assessed, key=lambda r: -r.confidence)
 
     def _by_profiles(self, grey, results: list[FitResult]) -> list[FitResult]:
@@ -384,7 +401,7 @@ class AsmFitter:
         return [results[int(i)] for i in np.argsort(score)]
 
     def _retries(self, image, grey, detection: FaceDetection) -> list[FitResult]:
-        """Fits from the mirrored photo and from the other detector's face (when it found another one)."""
+        """Fits from the mirrored photo and from the other detector's face (not for a user's box)."""
         out = []
         sch = load_scheme(self.model.scheme)
         if sch.mirror is not None:
@@ -396,9 +413,11 @@ class AsmFitter:
                 out.append(_with(r, shape=shape, init_shape=sch.mirror_shape(r.init_shape, width),
                                  detection=detection, quality=r.quality[list(sch.mirror)],
                                  history=tuple(replace(s, shape=sch.mirror_shape(s.shape, width)) for s in r.history)))
+        if detection.detector == "user":  # the user chose this face: never jump to another one
+            return out
         other = "haar" if detection.detector != "haar" else "yunet"
         det = detect_face(image, other)
-        if det is not None and det.detector == other and not _same_face(det, detection):
+        if det is not None and det.detector == other:  # another start on the face, or the face a wrong box missed
             out += self._fit_detection(image, grey, det, f"{other} ")
         return out
 
@@ -411,8 +430,7 @@ class AsmFitter:
                        "check the face box or place a few points")
         return _with(best, warning=warning, alternatives=tuple(candidates[1:]))
 
-    def features(self, grey, result: FitResult, detection: FaceDetection | None,
-                 other: FitResult | None) -> np.ndarray:
+    def features(self, grey, result: FitResult, detection: FaceDetection | None) -> np.ndarray:
         """The confidence features (:data:`engine.confidence.FEATURES`) of a finished fit."""
         sch = load_scheme(self.model.scheme)
         shape = result.shape
@@ -422,19 +440,16 @@ class AsmFitter:
         gap = float("nan")
         if detection is not None and detection.points is not None and marks is not None:
             gap = float(np.linalg.norm(marks - np.asarray(detection.points), axis=1).mean()) / eye
-        alt = float("nan") if other is None else float(np.linalg.norm(shape - other.shape, axis=1).mean()) / eye
         b = result.history[-1].b
         plaus = float(np.mean(b ** 2 / np.maximum(self.model.pdm.eigenvalues, 1e-12))) if b.size else 0.0
-        move = float(np.linalg.norm(shape - result.init_shape, axis=1).mean()) / eye
-        return np.array([safe_log(result.quality.mean()), safe_log(residual),
-                         float(np.isfinite(gap)), safe_log(gap), float(np.isfinite(alt)), safe_log(alt),
-                         safe_log(plaus), safe_log(move)])
+        return np.array([safe_log(result.quality.mean()), safe_log(residual), float(np.isfinite(gap)), safe_log(gap),
+                         safe_log(plaus)])
 
-    def _assessed(self, grey, result: FitResult, detection, other) -> FitResult:
+    def _assessed(self, grey, result: FitResult, detection) -> FitResult:
         conf = self.model.confidence
         if conf is None:
             return result
-        predicted, p_ok = conf.assess(self.features(grey, result, detection, other))
+        predicted, p_ok = conf.assess(self.features(grey, result, detection))
         return _with(result, confidence=p_ok, predicted_nme=predicted)
 
 
@@ -461,16 +476,6 @@ def _five_marks(sch, shape: np.ndarray) -> np.ndarray | None:
             return None
     marks = np.array([s[36:42].mean(axis=0), s[42:48].mean(axis=0), s[30], s[48], s[54]])
     return marks if np.isfinite(marks).all() else None
-
-
-def _other(results: list[FitResult], k: int) -> FitResult | None:
-    """The fit from the other start, when there are exactly two."""
-    return results[1 - k] if len(results) == 2 else None
-
-
-def _same_face(a: FaceDetection, b: FaceDetection) -> bool:
-    """Whether two detections' box centres lie within half a box of each other."""
-    return float(np.linalg.norm(a.centre - b.centre)) < 0.5 * max(a.box[2], b.box[2])
 
 
 def _with(result: FitResult, **changes) -> FitResult:

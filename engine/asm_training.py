@@ -30,11 +30,21 @@ from engine.starts import learn_starts, pose_from, start_residuals
 from engine.validation import check_in_image, check_nondegenerate, check_shape
 
 TRAIN_DEFAULTS = dict(
-    n_levels=3, half_length=4, eye_distance=60.0, variance_kept=0.99, mirror=True, detector="yunet", n_detect=150,
-    n_starts=3, cells=(17, 12, 8, 6, 5), grid=2, n_bins=8, ridge=1.5, refine=True, calibrate=0.15, seed=0,
+    n_levels=3, half_length=4, eye_distance=60.0, variance_kept=0.99, mirror=True, detector="yunet", n_detect=60,
+    n_starts=3, cells=(17, 12, 8, 6, 5), grid=2, n_bins=8, ridge=1.5, refine=True, calibrate=0.15,
+    augment=(), n_augmented=0, seed=0,
 )
+#: Photo augmentations the cascade may also train on (``augment``; ``n_augmented`` extra samples per face, each
+#: one augmentation drawn at random): in-plane rotation, a smaller face, blur, contrast and gamma, JPEG artefacts.
+AUGMENTATIONS = ("rotate", "scale", "blur", "contrast", "jpeg")
+ROTATE_DEGREES = 25.0
+SCALE_RANGE = (0.35, 0.8)
+BLUR_SIGMA = (0.5, 2.0)
+GAIN_RANGE = (0.5, 1.5)
+GAMMA_RANGE = (0.7, 1.4)
+JPEG_QUALITY = (20, 80)
 #: Fewest training faces for a confidence model (``calibrate`` holds that fraction out of the cascade).
-MIN_CALIBRATION_FACES = 40
+MIN_CALIBRATION_FACES = 100
 #: Spread (log-scale, radians, box widths) of the spoilt detections the confidence model also learns from.
 CALIBRATION_SPOILS = (0.12, 0.35)
 
@@ -72,27 +82,39 @@ def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.nda
                                  progress) for name in _detectors(opt["detector"])}
     starts = learn_starts(frame, truths[:n_orig], [g.shape for g in greys[:n_orig]], records, opt["detector"])
     residuals = start_residuals(starts, frame, truths, records[opt["detector"]])
-    refiner, confidence, held = None, None, np.zeros(0, int)
-    if opt["refine"]:
-        # Faces held out of the cascade (with their mirrors) calibrate the confidence model.
-        n_held = int(round(opt["calibrate"] * n_orig)) if n_orig >= MIN_CALIBRATION_FACES else 0
-        held = np.sort(rng.choice(n_orig, size=n_held, replace=False)) if n_held else np.zeros(0, int)
-        keep = np.setdiff1d(np.arange(len(greys)), np.concatenate([held, held + n_orig]) if len(greys) > n_orig
-                            else held)
-        small, small_truths = _prescale(frame, sch, [greys[i] for i in keep], truths[keep])
-        samples = _sample_starts(frame, small_truths, residuals, opt["n_starts"], rng)
-        refiner = CascadeRegressor.train(
-            frame, small, small_truths, samples, cells=opt["cells"], grid=opt["grid"], n_bins=opt["n_bins"],
-            ridge=opt["ridge"], constrain=lambda s: constrain_shapes(pdm, s)[0], progress=progress)
     info = {"n_images": n_orig, "mirror": bool(opt["mirror"]),
-            "n_detected": {k: len(v) for k, v in records.items()}, "n_calibration": int(len(held)),
+            "n_detected": {k: len(v) for k, v in records.items()},
             "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in opt.items()}}
-    model = ActiveShapeModel(sch.name, pdm, frame, profiles, refiner, starts, info)
-    if len(held):
-        found = dict(records[opt["detector"]])
-        confidence = _calibrate(model, sch, [colour[i] for i in held], truths[held], [found.get(int(i)) for i in held],
-                                rng, progress)
-        model = replace(model, confidence=confidence)
+    model = ActiveShapeModel(sch.name, pdm, frame, profiles, None, starts, info)
+    if opt["refine"]:
+        def cascade(keep: np.ndarray, n_starts: int, label: str, gen) -> CascadeRegressor:
+            small, small_truths = _prescale(frame, sch, [greys[i] for i in keep], truths[keep])
+            samples = _sample_starts(frame, small_truths, residuals, n_starts, gen)
+            if opt["n_augmented"] and opt["augment"]:
+                small, small_truths, extra = _augmented(frame, starts, small, small_truths, opt["augment"],
+                                                        opt["n_augmented"], residuals, gen, progress)
+                samples += extra
+            return CascadeRegressor.train(
+                frame, small, small_truths, samples, cells=opt["cells"], grid=opt["grid"], n_bins=opt["n_bins"],
+                ridge=opt["ridge"], constrain=lambda s: constrain_shapes(pdm, s)[0],
+                progress=None if progress is None else lambda d, t, m: progress(d, t, f"{label}{m}"))
+
+        # The confidence model learns from faces a cascade never saw: a lighter cascade (a third of the starts per
+        # face) is trained without a held-out fraction of the faces and their mirrors, those faces are fitted,
+        # then the shipped cascade is trained on every face.
+        n_held = int(round(opt["calibrate"] * n_orig)) if n_orig >= MIN_CALIBRATION_FACES else 0
+        if n_held:
+            cal = np.random.default_rng([opt["seed"], 1])  # its own stream: the shipped cascade is the same without
+            held = np.sort(cal.choice(n_orig, size=n_held, replace=False))
+            out = np.concatenate([held, held + n_orig]) if len(greys) > n_orig else held
+            keep = np.setdiff1d(np.arange(len(greys)), out)
+            trial = replace(model, refiner=cascade(keep, max(1, opt["n_starts"] // 3), "calibration cascade: ", cal))
+            found = dict(records[opt["detector"]])
+            conf = _calibrate(trial, sch, [colour[i] for i in held], truths[held], [found.get(int(i)) for i in held],
+                              cal, progress)
+            model = replace(model, confidence=conf)
+            info["n_calibration"] = n_held
+        model = replace(model, refiner=cascade(np.arange(len(greys)), opt["n_starts"], "", rng))
     info["seconds"] = round(time.perf_counter() - start_time, 2)
     return model
 
@@ -224,11 +246,70 @@ def _prescale(frame: FaceFrame, sch: LandmarkScheme, greys: list, truths: np.nda
     return out_g, out_s
 
 
-def _sample_starts(frame: FaceFrame, truths: np.ndarray, residuals, n_starts: int, rng) -> list[tuple[int, np.ndarray]]:
+def augment_photo(grey: np.ndarray, shape: np.ndarray, kind: str, rng) -> tuple[np.ndarray, np.ndarray]:
+    """A randomly augmented copy of a float32 grey photo (0–255) and its shape (0-based pixel centres)."""
+    if kind == "rotate":
+        c = shape.mean(axis=0)
+        m = cv2.getRotationMatrix2D((float(c[0]), float(c[1])), float(rng.uniform(-ROTATE_DEGREES, ROTATE_DEGREES)),
+                                    1.0)
+        out = cv2.warpAffine(grey, m, grey.shape[::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return out, shape @ m[:, :2].T + m[:, 2]
+    if kind == "scale":
+        f = float(rng.uniform(*SCALE_RANGE))
+        h, w = grey.shape
+        nw, nh = max(8, round(w * f)), max(8, round(h * f))
+        out = cv2.resize(grey, (nw, nh), interpolation=cv2.INTER_AREA)
+        return out, (shape + 0.5) * [nw / w, nh / h] - 0.5
+    if kind == "blur":
+        return cv2.GaussianBlur(grey, (0, 0), float(rng.uniform(*BLUR_SIGMA))), shape
+    if kind == "contrast":
+        g = np.clip(grey / 255.0, 0, 1) ** float(rng.uniform(*GAMMA_RANGE)) * 255.0
+        mean = float(g.mean())
+        return np.clip((g - mean) * float(rng.uniform(*GAIN_RANGE)) + mean, 0, 255).astype(np.float32), shape
+    if kind == "jpeg":
+        ok, data = cv2.imencode(".jpg", np.clip(grey, 0, 255).astype(np.uint8),
+                                [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(*JPEG_QUALITY))])
+        return cv2.imdecode(data, cv2.IMREAD_GRAYSCALE).astype(np.float32), shape
+    raise ValueError(f"unknown augmentation {kind!r}; use one of {', '.join(AUGMENTATIONS)}")
+
+
+def _augmented(frame: FaceFrame, starts, greys: list, truths: np.ndarray, kinds, n_per_face: int, residuals, rng,
+               progress) -> tuple[list, np.ndarray, list]:
+    """Photos and shapes with ``n_per_face`` augmented copies of each appended, and the copies' cascade starts:
+    where YuNet finds the face in the copy, one of its real starts there (plus jitter), else a pooled start error."""
+    for k in kinds:
+        if k not in AUGMENTATIONS:
+            raise ValueError(f"unknown augmentation {k!r}; use one of {', '.join(AUGMENTATIONS)}")
+    out_g, out_s, samples = list(greys), [t for t in truths], []
+    n = len(greys)
+    for j in range(n * n_per_face):
+        if progress is not None and j % 200 == 0:
+            progress(j, n * n_per_face, "augmenting")
+        i = j % n
+        g, s = augment_photo(greys[i], truths[i], kinds[int(rng.integers(len(kinds)))], rng)
+        found = [d for d in detect_faces_yunet(g) if box_holds_face(d.box, s, d.angle)]
+        index = len(out_g)
+        out_g.append(g)
+        out_s.append(s)
+        if found:
+            options = starts.starts(frame, found[0])
+            start = options[int(rng.integers(len(options)))][1]
+            c = frame.centre
+            jitter = pose_from(float(np.exp(rng.normal(0, 0.03))), float(rng.normal(0, 0.03)), c + rng.normal(0, 1.5, 2),
+                               c)
+            t = SimilarityTransform.estimate(frame.reference, start).compose(jitter)
+            samples.append((index, t(frame.reference)))
+        else:
+            samples += _sample_starts(frame, np.array([s]), residuals, 1, rng, first_index=index)
+    return out_g, np.stack(out_s), samples
+
+
+def _sample_starts(frame: FaceFrame, truths: np.ndarray, residuals, n_starts: int, rng,
+                   first_index: int = 0) -> list[tuple[int, np.ndarray]]:
     """Initial shapes for training the cascade: each truth's pose spoilt by a random empirical start error + jitter."""
     c = frame.centre
     starts = []
-    for i, s in enumerate(truths):
+    for i, s in enumerate(truths, start=first_index):
         t_true = SimilarityTransform.estimate(frame.reference, s)
         for _ in range(n_starts):
             if residuals:

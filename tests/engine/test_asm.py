@@ -257,3 +257,42 @@ def test_a_user_box_goes_through_the_default_detectors_map(small_model, real_sha
     np.testing.assert_allclose(t_box(anchor), t_fit(anchor), atol=1e-6)
     with pytest.raises(TypeError):
         fitter.fit_from_bb(image, box, 0.1)  # angle is keyword-only
+
+
+def test_a_few_placed_points_never_spoil_the_plain_fit(helen_test):
+    # The GUI case: points placed on one side of the jaw (an ill-conditioned alignment) or anywhere; pinned exactly,
+    # and the fit is not worse than the plain one from the detector (measured on the hold-out: see README).
+    model = load_default_asm()
+    fitter = AsmFitter(model)
+    rng = np.random.default_rng(5)
+    for item in labelled_images(helen_test)[30:33]:
+        image, truth68 = read_image(item.image), read_landmarks(item.landmarks)
+        truth = load_shape(item.landmarks, SCHEME)[0]
+        plain = np.linalg.norm(fitter.fit(image).shape[:68] - truth68, axis=1).mean()
+        for idx in (np.arange(5), rng.choice(68, 4, replace=False)):
+            points = {int(i): tuple(truth[i]) for i in idx}
+            r = fitter.fit_from_points(image, points)
+            np.testing.assert_array_equal(r.shape[idx], truth[idx])
+            assert "seeds" in r.start
+            err = np.linalg.norm(r.shape[:68] - truth68, axis=1).mean()
+            assert err <= plain + 0.005 * np.linalg.norm(truth68[36] - truth68[45])
+
+
+def test_placed_points_beat_a_detection_of_another_face(helen_test):
+    from engine.detect import FaceDetection
+
+    model = load_default_asm()
+    fitter = AsmFitter(model)
+    item = labelled_images(helen_test)[2]
+    face = read_image(item.image)
+    truth = load_shape(item.landmarks, SCHEME)[0]
+    h, w = face.shape[:2]
+    canvas = np.full((h, 3 * w, 3), 120, np.uint8)
+    canvas[:, :w] = face
+    # As if the detector had picked another face: a face-sized box on the empty part of the photo.
+    fitter.detect = lambda image: FaceDetection((1.8 * w, 0.2 * h, 0.6 * w, 0.6 * h), detector="user")
+    placed = {i: tuple(truth[i]) for i in (36, 45, 30, 48, 54, 8)}
+    r = fitter.fit_from_points(canvas, placed)
+    assert r.start == "seeds"
+    err = np.linalg.norm(r.shape[:68] - truth[:68], axis=1).mean() / np.linalg.norm(truth[36] - truth[45])
+    assert err < 0.08

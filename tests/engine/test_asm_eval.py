@@ -121,3 +121,25 @@ def test_train_asm_cli_on_a_small_set(helen_train, tmp_path, capsys):
     assert main(["train-asm", str(folder), "-o", str(model), "--classic-only"]) == 0
     assert model.exists() and "trained on 12 faces" in capsys.readouterr().out
     assert main(["train-asm", str(tmp_path / "nothing"), "-o", str(model)]) == 2
+
+
+def test_fit_cli_json_gives_confidence_and_a_box_on_nothing_warns(helen_test, tmp_path, capsys):
+    item = labelled_images(helen_test)[3]
+    assert main(["fit", str(item.image), "--json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert len(out["points"]) == 78 and out["detection"]["detector"] == "yunet" and len(out["detection"]["points"]) == 5
+    assert out["confidence"] > 0.7 and not out["probably_wrong"] and "warning" not in captured.err
+    truth = read_landmarks(item.landmarks)
+    assert nme(np.array(out["points"])[:68], truth) < 0.08
+    # The face on the left, an empty wall on the right, the box drawn on the wall: the fit says it is probably wrong.
+    face = cv2.imread(str(item.image))
+    h, w = face.shape[:2]
+    photo = tmp_path / "wall.png"
+    cv2.imwrite(str(photo), np.hstack([face, np.full((h, 2 * w, 3), 140, np.uint8)]))
+    assert main(["fit", str(photo), "--json", "--init-box", f"{1.5 * w:.0f},{0.1 * h:.0f},{0.8 * w:.0f},{0.8 * h:.0f}"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["probably_wrong"] and out["confidence"] < 0.5
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warning:") and "probably wrong" in lines[0]

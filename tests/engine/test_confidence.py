@@ -1,0 +1,55 @@
+"""The confidence model: recovers a known log-linear relation, turns it into a failure probability, round-trips
+through a model file, refuses tampered values; the mirrored detection is the flipped photo's."""
+
+from math import erf, sqrt
+
+import numpy as np
+import pytest
+
+from engine.confidence import FEATURES, ConfidenceModel
+from engine.detect import FaceDetection
+from engine.errors import ModelError
+
+
+def test_fit_recovers_a_log_linear_relation_and_its_spread():
+    rng = np.random.default_rng(2)
+    X = rng.normal(0, 1, (400, len(FEATURES)))
+    w = rng.normal(0, 0.3, len(FEATURES))
+    log_nme = -3.0 + X @ w + rng.normal(0, 0.2, 400)
+    model = ConfidenceModel.fit(X, np.exp(log_nme), ridge=1e-6)
+    np.testing.assert_allclose(model.predict_log_nme(X), -3.0 + X @ w, atol=0.1)
+    assert model.sigma == pytest.approx(0.2, rel=0.15)
+    # P(NME ≤ 0.10) of a fit predicted at exactly 0.10 is one half; far below it, near one.
+    x = np.zeros(len(FEATURES))
+    predicted, p_ok = model.assess(x)
+    z = (np.log(0.10) - np.log(predicted)) / model.sigma
+    assert p_ok == pytest.approx(0.5 * (1 + erf(z / sqrt(2))))
+    assert predicted == pytest.approx(np.exp(model.predict_log_nme(x)))
+
+
+def test_arrays_round_trip_and_tampered_values_are_refused():
+    rng = np.random.default_rng(3)
+    model = ConfidenceModel.fit(rng.normal(0, 1, (50, len(FEATURES))), rng.uniform(0.02, 0.2, 50))
+    arrays = model.to_arrays()
+    again = ConfidenceModel.from_arrays(arrays)
+    x = rng.normal(0, 1, len(FEATURES))
+    assert again.assess(x) == pytest.approx(model.assess(x))
+    assert ConfidenceModel.from_arrays({}) is None  # models trained without calibration have none
+    bad = dict(arrays, conf_sigma_failure=np.array([-1.0, 0.1]))
+    with pytest.raises(ModelError, match="confidence"):
+        ConfidenceModel.from_arrays(bad)
+    with pytest.raises(ModelError, match="shape"):
+        ConfidenceModel.from_arrays(dict(arrays, conf_weights=np.zeros(3)))
+
+
+def test_mirrored_detection_is_the_flipped_photos_and_an_involution():
+    from engine.asm_fitting import mirror_detection
+
+    det = FaceDetection((10.0, 20.0, 30.0, 40.0), ((15.0, 30.0), (32.0, 31.0)), 0.1,
+                        ((15.0, 30.0), (32.0, 31.0), (24.0, 40.0), (17.0, 50.0), (30.0, 51.0)), 0.9, "yunet")
+    m = mirror_detection(det, 100)
+    assert m.box == (100 - 1 - 40.0, 20.0, 30.0, 40.0) and m.angle == -0.1
+    # Image-left eye of the flipped photo is the flip of the image-right eye; the nose stays the nose.
+    assert m.points[0] == (99 - 32.0, 31.0) and m.points[2] == (99 - 24.0, 40.0) and m.points[3] == (99 - 30.0, 51.0)
+    assert m.eyes == (m.points[0], m.points[1])
+    assert mirror_detection(m, 100) == det
