@@ -20,7 +20,7 @@ from typing import Mapping
 import cv2
 import numpy as np
 
-from engine.asm import ActiveShapeModel, constrain_shapes, on_contour
+from engine.asm import PIN_PRIOR, ActiveShapeModel, constrain_shapes, on_contour
 from engine.confidence import safe_log
 from engine.detect import FaceDetection, detect_face
 from engine.errors import FitError, ShapeError
@@ -138,16 +138,9 @@ class _Algorithm:
 
     def _constrain(self, pts: np.ndarray, pins: Pins | None, to_frame: SimilarityTransform):
         """PDM-constrain frame points; pinned points (image pixels) are held and then reset exactly."""
-        if pins is None:
-            return constrain_shapes(self.model.pdm, pts)
-        pf = to_frame(pins[1])
-        pts = pts.copy()
-        pts[pins[0]] = pf
-        w = np.ones(self.model.n_points)
-        w[pins[0]] = PIN_WEIGHT
-        out, b = constrain_shapes(self.model.pdm, pts, w)
-        out[pins[0]] = pf
-        return out, b
+        fit = self.model.pdm.fit(pts, pins=None if pins is None else (pins[0], to_frame(pins[1])),
+                                 pin_weight=PIN_WEIGHT, n_iter=3, prior=PIN_PRIOR)
+        return fit.shape, fit.b
 
     @staticmethod
     def _step(level: int, iteration: int, shape_img: np.ndarray, b, before: np.ndarray, after: np.ndarray,

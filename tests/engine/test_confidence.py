@@ -6,7 +6,7 @@ from math import erf, sqrt
 import numpy as np
 import pytest
 
-from engine.confidence import FEATURES, ConfidenceModel
+from engine.confidence import CAP_NME, FEATURES, ConfidenceModel
 from engine.detect import FaceDetection
 from engine.errors import ModelError
 
@@ -14,10 +14,11 @@ from engine.errors import ModelError
 def test_fit_recovers_a_log_linear_relation_and_its_spread():
     rng = np.random.default_rng(2)
     X = rng.normal(0, 1, (400, len(FEATURES)))
-    w = rng.normal(0, 0.3, len(FEATURES))
-    log_nme = -3.0 + X @ w + rng.normal(0, 0.2, 400)
+    w = rng.normal(0, 0.2, len(FEATURES))
+    log_nme = -4.0 + X @ w + rng.normal(0, 0.2, 400)  # all below the cap (NME 0.2)
+    assert log_nme.max() < np.log(CAP_NME)
     model = ConfidenceModel.fit(X, np.exp(log_nme), ridge=1e-6)
-    np.testing.assert_allclose(model.predict_log_nme(X), -3.0 + X @ w, atol=0.1)
+    np.testing.assert_allclose(model.predict_log_nme(X), -4.0 + X @ w, atol=0.1)
     assert model.sigma == pytest.approx(0.2, rel=0.15)
     # P(NME ≤ 0.10) of a fit predicted at exactly 0.10 is one half; far below it, near one.
     x = np.zeros(len(FEATURES))
@@ -25,6 +26,10 @@ def test_fit_recovers_a_log_linear_relation_and_its_spread():
     z = (np.log(0.10) - np.log(predicted)) / model.sigma
     assert p_ok == pytest.approx(0.5 * (1 + erf(z / sqrt(2))))
     assert predicted == pytest.approx(np.exp(model.predict_log_nme(x)))
+    # Fits far off all count as failed alike: NMEs of 0.5 and 5 teach the model the same as 0.2.
+    y = np.where(np.arange(400) % 2, 0.5, 5.0)
+    a, b = ConfidenceModel.fit(X, y), ConfidenceModel.fit(X, np.full(400, CAP_NME))
+    np.testing.assert_allclose(a.weights, b.weights)
 
 
 def test_arrays_round_trip_and_tampered_values_are_refused():
