@@ -30,6 +30,8 @@ from engine.scheme import LandmarkScheme, load_scheme
 from engine.starts import StartModel
 
 KIND = "asm"
+#: Weight of a pinned point relative to the others in the PDM fit.
+PIN_WEIGHT = 10.0
 #: Prior weight on ``b`` (× 1/λ) in the weighted PDM fit with pinned points, in model-frame units. Weight and prior
 #: were chosen on a helen-train hold-out: pinning the 3 worst points of a fit to the truth brings the other points'
 #: NME from 4.48 % to 3.91 % (weight 200 and a negligible prior made it 6.7 %: the pins dictated the whole shape).

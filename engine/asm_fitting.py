@@ -20,11 +20,12 @@ from typing import Mapping
 import cv2
 import numpy as np
 
-from engine.asm import PIN_PRIOR, ActiveShapeModel, constrain_shapes, on_contour
+from engine.asm import PIN_PRIOR, PIN_WEIGHT, ActiveShapeModel, constrain_shapes, on_contour
 from engine.confidence import safe_log
 from engine.detect import FaceDetection, detect_face
 from engine.errors import FitError, ShapeError
 from engine.fit_result import FitResult, FitStep
+from engine.frame import FRAME_WARP_SCALE
 from engine.imageio import to_grey_float
 from engine.procrustes import SimilarityTransform
 from engine.profiles import profile_windows, profiles_at, tangents
@@ -34,8 +35,6 @@ from engine.validation import check_in_image, check_shape
 
 METHODS = ("sdm", "classic")
 DEFAULT_METHOD = "sdm"
-#: Weight of a pinned point relative to the others in the PDM fit.
-PIN_WEIGHT = 10.0
 #: Classic search: offsets searched each side of a point per iteration (frame pixels at that level), and the most
 #: iterations per level.
 N_SEARCH = 3
@@ -60,6 +59,31 @@ def prepare_image(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raise FitError(f"expected a grey or colour image, got an array of shape {image.shape}")
     grey = image if image.dtype == np.float32 and image.ndim == 2 else to_grey_float(image)
     return image, grey
+
+
+def local_view(frame, grey: np.ndarray, shape: np.ndarray) -> tuple[np.ndarray, SimilarityTransform]:
+    """The photo around ``shape`` (a face-size margin each side) area-resized to the frame's scale when the face is
+    larger than the frame, and the image → view transform (0-based pixel centres); else the photo itself."""
+    f = frame.to_frame(shape).scale
+    if f >= FRAME_WARP_SCALE:
+        return grey, SimilarityTransform()
+    lo, hi = shape.min(axis=0), shape.max(axis=0)
+    pad = float((hi - lo).max())
+    h, w = grey.shape[:2]
+    x0, y0 = (max(0, int(np.floor(v - pad))) for v in lo)
+    x1, y1 = min(w, int(np.ceil(hi[0] + pad)) + 1), min(h, int(np.ceil(hi[1] + pad)) + 1)
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return grey, SimilarityTransform()
+    small = cv2.resize(grey[y0:y1, x0:x1], None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
+    # view ← image: u + ½ = (x − x0 + ½)·f  (cv2.resize with fx = fy = f samples exactly so)
+    return small, SimilarityTransform(f, 0.0, (f * (0.5 - x0) - 0.5, f * (0.5 - y0) - 0.5))
+
+
+def _exact(shape: np.ndarray, pins) -> np.ndarray:
+    """``shape`` with the pinned points put back exactly (the round trip through the view rounds them)."""
+    if pins is not None:
+        shape[pins[0]] = pins[1]
+    return shape
 
 
 def profile_quality(model: ActiveShapeModel, grey: np.ndarray, shape: np.ndarray) -> np.ndarray:
@@ -114,9 +138,15 @@ class _Algorithm:
         pins = self._pins(pinned)
         if pins is not None:
             start[pins[0]] = pins[1]
-        shape, history, converged = self._search(grey, start, pins, last_only)
-        return FitResult(shape, profile_quality(self.model, grey, shape), tuple(history), start, None, converged,
-                         self.method)
+        # The search runs on the face's neighbourhood resized once to the frame's scale (every stage's warp would
+        # otherwise crop and area-resize the photo again: 14 resizes of a 1 MP photo per fit).
+        small, to_small = local_view(self.model.frame, grey, start)
+        back = to_small.inverse()
+        local_pins = None if pins is None else (pins[0], to_small(pins[1]))
+        shape, history, converged = self._search(small, to_small(start), local_pins, last_only)
+        history = [replace(h, shape=_exact(back(h.shape), pins)) for h in history]
+        return FitResult(_exact(back(shape), pins), profile_quality(self.model, small, shape), tuple(history), start,
+                         None, converged, self.method)
 
     def _start_shape(self, shape) -> np.ndarray:
         arr = np.asarray(shape, float)
@@ -165,6 +195,8 @@ class SdmFitter(_Algorithm):
         """Mean move (frame pixels) the last stage would still apply to ``shape``: small for a converged fit."""
         grey = image_or_grey if image_or_grey.ndim == 2 else to_grey_float(image_or_grey)
         m = self.model
+        grey, to_small = local_view(m.frame, grey, shape)
+        shape = to_small(shape)
         t = m.frame.to_frame(shape)
         pts = t(shape)
         moved = m.refiner.step(m.refiner.n_stages - 1, m.frame, grey, t, pts)
@@ -262,11 +294,12 @@ class AsmFitter:
     """Detection, starts, selection and confidence around one algorithm: what the CLI, the GUI and ``eval-asm``
     call.
 
-    A detection gives one or more starts (YuNet's five points, its box; Haar's box and eyes); each is fitted and
-    the one the model's confidence model (:mod:`engine.confidence`) trusts most is kept. When even that one is below
-    :data:`RETRY_BELOW`, the mirrored photo and the other detector's face are tried too; a fit still more likely
-    failed than not comes back with a ``warning``. Models without a confidence model keep the fit whose profiles
-    match best and, for sdm, that the last stage would move least.
+    A YuNet detection is fitted from its five points; a Haar one from its box and its eyes, keeping the start the
+    model's confidence model (:mod:`engine.confidence`) trusts most. When that fit's confidence is below
+    :data:`RETRY_BELOW`, the other starts (YuNet's box), the mirrored photo and the other detector's face are tried
+    too and the most trusted fit wins; one still more likely failed than not comes back with a ``warning``. Models
+    without a confidence model keep the fit whose profiles match best and, for sdm, that the last stage would move
+    least.
     """
 
     def __init__(self, model: ActiveShapeModel, *, method: str | None = None, detector: str | None = None):
@@ -297,8 +330,8 @@ class AsmFitter:
         return self.fit_from_detection(image, det)
 
     def fit_from_detection(self, image: np.ndarray, detection: FaceDetection) -> FitResult:
-        """Fit from every start the detection gives, keep the most trusted; retry from the mirrored photo and the
-        other detector's face when it is doubtful."""
+        """Fit from the detection's first starts, keep the most trusted; when it is doubtful, retry from the other
+        starts, the mirrored photo and the other detector's face."""
         image, grey = prepare_image(image)
         candidates = self._fit_detection(image, grey, detection)
         if self.model.confidence is not None and candidates[0].confidence < RETRY_BELOW:
@@ -362,20 +395,29 @@ class AsmFitter:
 
     # -------------------------------------------------------------------------------------------- internals
     def candidates(self, image: np.ndarray, detection: FaceDetection) -> list[tuple[FitResult, np.ndarray]]:
-        """The fit from each start of ``detection`` with its confidence features (what the confidence model is
-        trained on), in the order of the starts."""
+        """The fits from the first starts of ``detection`` (as :meth:`fit_from_detection` makes them before any retry)
+        with their confidence features: what the confidence model is trained on."""
         image, grey = prepare_image(image)
         results = self._start_fits(image, grey, detection, "")
         return [(r, self.features(grey, r, detection)) for r in results]
 
-    def _start_fits(self, image, grey, detection: FaceDetection, prefix: str) -> list[FitResult]:
+    def _start_fits(self, image, grey, detection: FaceDetection, prefix: str, *, rest: bool = False) -> list[FitResult]:
+        """Fits from the detection's first starts (YuNet: its five points alone; Haar: box and eyes), or with
+        ``rest`` from the others (YuNet's box)."""
+        starts = self.model.starts.starts(self.model.frame, detection)
+        # Without a confidence model nothing would trigger the retries: every start is fitted at once.
+        single = detection.points is not None and self.model.starts.points_reference is not None
+        n_first = 1 if single and self.model.confidence is not None else len(starts)
+        chosen = starts[n_first:] if rest else starts[:n_first]
         return [_with(self.algorithm._run(image, start, None, last_only=False, grey=grey), detection=detection,
-                      start=prefix + name)
-                for name, start in self.model.starts.starts(self.model.frame, detection)]
+                      start=prefix + name) for name, start in chosen]
 
-    def _fit_detection(self, image, grey, detection: FaceDetection, prefix: str = "") -> list[FitResult]:
-        """The fits from each start of one detection, most trusted first."""
-        results = self._start_fits(image, grey, detection, prefix)
+    def _fit_detection(self, image, grey, detection: FaceDetection, prefix: str = "", *,
+                       rest: bool = False) -> list[FitResult]:
+        """The fits from the first starts of one detection (or the others), most trusted first."""
+        results = self._start_fits(image, grey, detection, prefix, rest=rest)
+        if not results:
+            return []
         if self.model.confidence is None:
             return self._by_profiles(grey, results)
         assessed = [self._assessed(grey, r, detection) for r in results]
@@ -394,8 +436,9 @@ class AsmFitter:
         return [results[int(i)] for i in np.argsort(score)]
 
     def _retries(self, image, grey, detection: FaceDetection) -> list[FitResult]:
-        """Fits from the mirrored photo and from the other detector's face (not for a user's box)."""
-        out = []
+        """Fits from the detection's other starts, the mirrored photo and the other detector's face (not for a
+        user's box)."""
+        out = self._fit_detection(image, grey, detection, rest=True)
         sch = load_scheme(self.model.scheme)
         if sch.mirror is not None:
             width = image.shape[1]

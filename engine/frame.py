@@ -46,12 +46,16 @@ class FaceFrame:
         return warp_similarity(grey, to_frame, self.size)
 
 
+#: Below this image → frame scale, a warp first area-resizes the face's part of the photo (anti-aliasing).
+FRAME_WARP_SCALE = 0.8
+
+
 def warp_similarity(grey: np.ndarray, to_frame: SimilarityTransform, size: tuple[int, int]) -> np.ndarray:
     """Backward-warp ``grey`` by the image → frame similarity into a ``size`` (w, h) float32 image."""
     w, h = size
     M = to_frame.matrix
     src = grey
-    if to_frame.scale < 0.8:
+    if to_frame.scale < FRAME_WARP_SCALE:
         inv = np.linalg.inv(M)
         corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], float) @ inv.T
         x0, y0 = np.floor(corners[:, :2].min(axis=0)).astype(int) - 2

@@ -99,6 +99,7 @@ class StartModel:
     points_reference: np.ndarray | None  # (5, 2) mean frame positions of YuNet's five points; None if not learnt
     fallback_box: np.ndarray  # (3,) centre x, y (fractions of the image) and side (fraction of the shorter side)
     box_detector: str = DEFAULT_DETECTOR  # whose box map a user's box goes through
+    box_aspect: float = 1.0  # median height / width of that detector's boxes (the box a user is shown to draw)
 
     def box_map(self, detector: str) -> np.ndarray:
         """The map for boxes from ``detector`` (``"user"``: :attr:`box_detector`'s)."""
@@ -137,8 +138,9 @@ class StartModel:
         t = SimilarityTransform.estimate(frame.reference, shape)
         p = self.box_map(detector)
         w = t.scale / p[0]
+        h = w * self.box_aspect
         q = t(frame.centre[None])[0] - _rotate(p[2:] * w, 0.0)
-        return (float(q[0] - w / 2), float(q[1] - w / 2), float(w), float(w))
+        return (float(q[0] - w / 2), float(q[1] - h / 2), float(w), float(h))
 
     def centre_box(self, image_shape: tuple[int, ...]) -> tuple[float, float, float, float]:
         """The face box typical of the training photos, placed in an image of this size (detector-miss fallback)."""
@@ -157,7 +159,7 @@ class StartModel:
 
     def meta(self) -> dict:
         """JSON metadata for a model file."""
-        return {"use_eyes": bool(self.use_eyes), "box_detector": self.box_detector}
+        return {"use_eyes": bool(self.use_eyes), "box_detector": self.box_detector, "box_aspect": self.box_aspect}
 
     @classmethod
     def from_arrays(cls, arrays: dict, meta: dict, path="<model>", prefix: str = "start_") -> "StartModel":
@@ -181,9 +183,13 @@ class StartModel:
         box_detector = str(meta.get("box_detector", DEFAULT_DETECTOR))
         if box_detector not in maps:
             box_detector = next(iter(maps))
+        aspect = meta.get("box_aspect", 1.0)
+        if not isinstance(aspect, (int, float)) or not 0.2 <= aspect <= 5:
+            raise ModelError(f"{path}: box aspect {aspect!r} out of range (0.2…5)")
         return cls({k: np.asarray(v, float) for k, v in maps.items()}, np.asarray(eye_map, float),
                    bool(meta.get("use_eyes")) and eye_map[0] > 0,
-                   None if points is None else np.asarray(points, float), np.asarray(fallback, float), box_detector)
+                   None if points is None else np.asarray(points, float), np.asarray(fallback, float), box_detector,
+                   float(aspect))
 
 
 # ------------------------------------------------------------------------------------------------ learning
@@ -233,7 +239,8 @@ def learn_starts(frame: FaceFrame, truths: np.ndarray, image_shapes: list[tuple[
     with_points = [(i, d) for i, d in records.get("yunet", []) if d.points is not None]
     points = (np.median([poses[i].inverse()(np.asarray(d.points)) for i, d in with_points], axis=0)
               if len(with_points) >= MIN_RECORDS else None)
-    return StartModel(maps, eye_map, bool(eye_map[0] > 0), points, fallback, default)
+    aspect = float(np.median([d.box[3] / d.box[2] for _, d in main])) if len(main) >= MIN_RECORDS else 1.0
+    return StartModel(maps, eye_map, bool(eye_map[0] > 0), points, fallback, default, aspect)
 
 
 def start_residuals(model: StartModel, frame: FaceFrame, truths: np.ndarray,

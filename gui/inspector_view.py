@@ -46,6 +46,25 @@ class FitRequest:
     start: FitStart = FitStart.REFIT  # a fresh start replaces the session's fits; a refit adds to them
 
 
+EXPECTED_BOX = QColor(60, 220, 110, 220)
+BOX_HINT = ("Drag a box around the face as the face detector frames it: from the eyebrows to the chin, cheek to "
+            "cheek (not the forehead or the ears).")
+#: Confidence (probability that the fit succeeded) at and above which the fit is shown as trusted; below
+#: engine.asm_fitting.WARN_BELOW it is probably wrong.
+TRUSTED = 0.7
+
+
+def confidence_text(fit) -> tuple[str, QColor]:
+    """What the inspector says about a fit's confidence, and in which colour (green / amber / red)."""
+    if fit is None or not np.isfinite(getattr(fit, "confidence", float("nan"))):
+        return ("", QColor(90, 90, 90)) if fit is None else ("confidence: this model has none", QColor(90, 90, 90))
+    text = (f"<b>Confidence {fit.confidence:.2f}</b> (expected error {100 * fit.predicted_nme:.1f} % of the "
+            f"eye-corner distance; start: {fit.start})")
+    if fit.warning is not None:
+        return text + "<br>Probably wrong: draw a face box or drag a few points.", QColor(200, 30, 30)
+    return text, QColor(30, 150, 60) if fit.confidence >= TRUSTED else QColor(200, 120, 0)
+
+
 def _box(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float, float, float]:
     """The box ``(x, y, w, h)`` spanned by two corners."""
     return min(a[0], b[0]), min(a[1], b[1]), abs(a[0] - b[0]), abs(a[1] - b[1])
@@ -124,6 +143,8 @@ class InspectorView(QWidget):
         self.box_box.setChecked(True)
         self.zoom_box = QCheckBox("Zoom to face", self)
         self.zoom_box.setChecked(True)
+        self.confidence = QLabel("", self)  # how sure the fit is of itself (the model's confidence model)
+        self.confidence.setWordWrap(True)
         self.info = QLabel("", self)
         self.info.setWordWrap(True)
         self.info.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
@@ -146,6 +167,7 @@ class InspectorView(QWidget):
         side.addWidget(self.box_box)
         side.addWidget(self.zoom_box)
         side.addWidget(self.legend)
+        side.addWidget(self.confidence)
         side.addWidget(self.info)
         side.addStretch(1)
         side.addWidget(QLabel("Drag a point to correct it; the rest re-fits around it.", self))
@@ -167,6 +189,7 @@ class InspectorView(QWidget):
         self.manual_box.toggled.connect(self._redraw)
         self.error_colour_box.toggled.connect(self._redraw)
         self.box_box.toggled.connect(self._redraw)
+        self.box_button.toggled.connect(self._box_mode)
         self.zoom_box.toggled.connect(self._zoom)
         self.session.add_observer(self._on_session)
         self._set_enabled(False)
@@ -298,7 +321,7 @@ class InspectorView(QWidget):
         detection = detect_face(image)
         self.session.open(photo, image, manual=manual, manual_origin=manual_path.name, detection=detection)
         if detection is None:
-            self.status.setText("No face found by the detector: drag a box around the face to fit.")
+            self.status.setText("No face found by the detector. " + BOX_HINT)
             self.canvas.message = "drag a box around the face"
             self.canvas.update()
             return
@@ -401,6 +424,10 @@ class InspectorView(QWidget):
         c.set_overlay("detection", Overlay(box=box) if box is not None else None)
         self.replay_label.setText(self._replay_text())
         self.info.setText(self._info_text())
+        text, colour = confidence_text(s.fit)
+        self.confidence.setText(text)
+        self.confidence.setStyleSheet(f"color: {colour.name()};")
+        c.set_overlay("expected box", self._expected_box_overlay())
         shape = s.shown_shape()
         if shape is None:
             for name in ("manual", "fit", "pinned"):
@@ -430,6 +457,23 @@ class InspectorView(QWidget):
         pins = np.array([shape[i] for i in s.pinned]) if s.pinned and step is None else None
         c.set_overlay("pinned", Overlay(points=pins, colour=QColor(255, 255, 255, 90), radius=7.0)
                       if pins is not None else None)
+
+    def _box_mode(self, on: bool) -> None:
+        """Drawing a face box: say (and, over a fit, show in green) the kind of box the fit expects."""
+        if on:
+            self.status.setText(BOX_HINT + (" The green box is the one that gives the fit shown." if self.shape is not
+                                            None else ""))
+        self._redraw()
+
+    def _expected_box_overlay(self) -> Overlay | None:
+        """The box a user should draw for the shape shown (while the box button is down), as a green outline."""
+        if not self.box_button.isChecked() or self.shape is None:
+            return None
+        from engine.asm_fitting import AsmFitter
+
+        x, y, w, h = AsmFitter(self.asm).expected_box(self.shape)
+        rect = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h], [x, y]])
+        return Overlay(polylines=[rect], line_colour=EXPECTED_BOX, line_width=2.0)
 
     def _zoom(self) -> None:
         """Zoom onto the face (the fit and the detection box) unless "Zoom to face" is off."""

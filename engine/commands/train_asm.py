@@ -16,6 +16,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheme", default="face78", help="landmark scheme (default face78)")
     p.add_argument("--classic-only", action="store_true", help="train only the classic 1995 model (no refinement)")
     p.add_argument("--limit", type=int, default=None, help="use only the first N faces (sorted by name)")
+    p.add_argument("--augment", default="", metavar="KINDS",
+                   help="also train the cascade on augmented copies: comma-separated rotate,scale,blur,contrast,jpeg")
+    p.add_argument("--n-augmented", type=int, default=1, metavar="N", help="augmented copies per face (with --augment)")
+    p.add_argument("--calibrate", type=float, default=0.15, metavar="FRACTION",
+                   help="faces held out of a calibration cascade to learn the fit confidence (0: no confidence)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,18 +29,28 @@ def run(args: argparse.Namespace) -> int:
     from engine.dataset import labelled_images
     from engine.progress import text_progress
 
-    from engine.errors import DatasetError
+    from engine.errors import DatasetError, MienError
     from engine.validation import check_limit, check_output_path
 
+    from engine.asm_training import AUGMENTATIONS
+
     check_output_path(args.output, "model output")
+    kinds = tuple(k.strip() for k in args.augment.split(",") if k.strip())
+    unknown = [k for k in kinds if k not in AUGMENTATIONS]
+    if unknown:
+        raise MienError(f"--augment: unknown {', '.join(unknown)}; use {', '.join(AUGMENTATIONS)}")
+    if args.n_augmented < 0 or not 0 <= args.calibrate < 1:
+        raise MienError("--n-augmented must be ≥ 0 and --calibrate in [0, 1)")
     items = labelled_images(args.dataset)[: check_limit(args.limit)]
     if len(items) < 2:
         raise DatasetError(f"{args.dataset}: {len(items)} labelled photo; an ASM needs at least two")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model = ActiveShapeModel.from_images(items, scheme=args.scheme, progress=text_progress("train-asm"),
-                                         refine=not args.classic_only)
+                                         refine=not args.classic_only, augment=kinds,
+                                         n_augmented=args.n_augmented if kinds else 0, calibrate=args.calibrate)
     model.save(args.output)
-    print(f"trained on {len(items)} faces in {time.perf_counter() - t0:.1f} s; "
+    print(f"trained on {len(items)} faces in {time.perf_counter() - t0:.1f} s ({time.process_time() - c0:.1f} s CPU); "
           f"{model.pdm.n_modes} shape modes; methods {', '.join(model.methods)}; "
+          f"confidence {'learnt on ' + str(model.info.get('n_calibration')) + ' held-out faces' if model.confidence else 'none'}; "
           f"wrote {args.output} ({args.output.stat().st_size / 1e6:.2f} MB)")
     return 0

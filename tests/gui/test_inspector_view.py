@@ -279,3 +279,28 @@ def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_poi
     w.undo()
     w.undo()  # nudge, accept, suggest: back to the three hand-placed points
     assert w.workspace.document("astro", "neutral").n_done == 3
+
+
+def test_confidence_is_shown_and_the_box_button_shows_the_box_the_fit_expects(view, qtbot, tmp_path):
+    from engine.asm import load_default_asm
+    from gui.inspector_view import BOX_HINT
+
+    if view.asm is not load_default_asm() or view.asm.confidence is None:
+        pytest.skip("needs the bundled ASM with its confidence model")
+    fit = view.fit
+    assert f"Confidence {fit.confidence:.2f}" in view.confidence.text()
+    assert fit.confidence >= 0.7 and view.confidence.styleSheet() == "color: #1e963c;"  # a good fit, shown green
+    qtbot.mouseClick(view.box_button, Qt.MouseButton.LeftButton)
+    assert BOX_HINT in view.status.text()
+    guide = view.canvas.overlays["expected box"].polylines[0]
+    (x0, y0), (x1, y1) = guide.min(axis=0), guide.max(axis=0)
+    eyes = fit.shape[[68, 69]]
+    assert (x0 < eyes[:, 0]).all() and (eyes[:, 0] < x1).all() and y0 < eyes[:, 1].min() and fit.shape[8, 1] < y1 + 10
+    view.canvas.grab().save(str(tmp_path / "inspector-box-hint.png"))
+    # Drawing exactly that box starts the fit over from it and lands where the fit was.
+    with qtbot.waitSignal(view.fitShown, timeout=30000):
+        drag(qtbot, view.canvas, widget_pos(view, x0, y0), widget_pos(view, x1, y1))
+    assert view.fit.detection.detector == "user" and "box" in view.fit.start
+    iod = np.linalg.norm(fit.shape[36] - fit.shape[45])
+    assert np.linalg.norm(view.fit.shape - fit.shape, axis=1).mean() < 0.05 * iod
+    assert view.canvas.overlays.get("expected box") is None  # the guide goes with the box mode
