@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from engine.asm import PIN_PRIOR, PIN_WEIGHT, ActiveShapeModel, constrain_shapes, on_contour
-from engine.confidence import safe_log
+from engine.confidence import CAP_NME, safe_log
 from engine.detect import FaceDetection, detect_face
 from engine.errors import FitError, ShapeError
 from engine.fit_result import FitResult, FitStep
@@ -40,9 +40,18 @@ DEFAULT_METHOD = "sdm"
 N_SEARCH = 3
 MAX_ITER = 6
 #: Below this confidence (probability that the fit succeeded), the mirrored photo and the other detector are tried.
-RETRY_BELOW = 0.7
+RETRY_BELOW = 0.5
+#: Below this mean gradient (grey levels per frame pixel) inside the fitted shape there is no face to fit: the
+#: fit's confidence is 0 (HELEN test faces measure 6 to 20, median 10; a flat wall 0).
+TEXTURELESS = 1.0
+#: Whether a doubtful fit also tries the other detector's face.
+RETRY_OTHER_DETECTOR = False
 #: Below this confidence, the fit comes back with a warning.
 WARN_BELOW = 0.5
+#: A plain fit within this mean distance of the placed points (eye-corner distances) is kept for them.
+SEEDS_GAP = 0.08
+#: Points placed must spread over this fraction of the face's width and height to start a fit of their own.
+SEEDS_SPAN = 0.3
 #: A fit around placed points re-runs only the last stage (classic: the finest level) with them pinned.
 SEEDS_LAST_ONLY = True
 #: A classic level has converged when this fraction of points found their best match within the central half of
@@ -77,6 +86,21 @@ def local_view(frame, grey: np.ndarray, shape: np.ndarray) -> tuple[np.ndarray, 
     small = cv2.resize(grey[y0:y1, x0:x1], None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
     # view ← image: u + ½ = (x − x0 + ½)·f  (cv2.resize with fx = fy = f samples exactly so)
     return small, SimilarityTransform(f, 0.0, (f * (0.5 - x0) - 0.5, f * (0.5 - y0) - 0.5))
+
+
+def texture(frame, grey: np.ndarray, shape: np.ndarray) -> float:
+    """Mean grey-level gradient magnitude (per frame pixel) inside the shape's box, the photo seen in the frame."""
+    small, to_small = local_view(frame, grey, shape)
+    pts = to_small(shape)
+    t = frame.to_frame(pts)
+    img = frame.warp(small, t)
+    lo, hi = np.floor(t(pts).min(axis=0)).astype(int), np.ceil(t(pts).max(axis=0)).astype(int)
+    h, w = img.shape
+    patch = img[max(0, lo[1]):min(h, hi[1]), max(0, lo[0]):min(w, hi[0])]
+    if patch.shape[0] < 3 or patch.shape[1] < 3:
+        return 0.0
+    gy, gx = np.gradient(patch.astype(np.float64))
+    return float(np.hypot(gx, gy).mean())
 
 
 def _exact(shape: np.ndarray, pins) -> np.ndarray:
@@ -145,6 +169,7 @@ class _Algorithm:
         local_pins = None if pins is None else (pins[0], to_small(pins[1]))
         shape, history, converged = self._search(small, to_small(start), local_pins, last_only)
         history = [replace(h, shape=_exact(back(h.shape), pins)) for h in history]
+        history[0] = replace(history[0], shape=start.copy())  # the start exactly, not its round trip
         return FitResult(_exact(back(shape), pins), profile_quality(self.model, small, shape), tuple(history), start,
                          None, converged, self.method)
 
@@ -361,10 +386,13 @@ class AsmFitter:
     def fit_from_points(self, image: np.ndarray, points: Mapping[int, tuple[float, float]]) -> FitResult:
         """Fit around points a user placed (index → image position), which stay exactly where placed.
 
-        Two free fits compete: the plain fit from the detected face, and (two or more points) a fit started from
-        the reference shape aligned onto the points; the one whose points lie nearest the placed ones wins and is
-        fitted again with the points pinned. So a few points on one side of the jaw (a poor alignment) cannot spoil
-        a good detection, and a detection of another face loses to the placed points.
+        The plain fit from the detected face is kept when it lies within :data:`SEEDS_GAP` of the placed points
+        and is not probably wrong. Otherwise a fit started from the reference shape aligned onto the points (when
+        they spread over at least :data:`SEEDS_SPAN` of the face's width and height) replaces a probably wrong plain
+        fit, or competes with a distant one, the nearer to the points winning. The winner is fitted again with the
+        points pinned (the plain fit's last stage, or the whole search from the points' alignment). So a few points
+        on one side of the jaw (a poor alignment) cannot spoil a good detection, and a detection of another face
+        loses to the placed points.
         """
         image, grey = prepare_image(image)
         pins = self.algorithm._pins(points)
@@ -374,18 +402,36 @@ class AsmFitter:
         det = self.detect(image)
         if det is not None:
             candidates.append(self.fit_from_detection(image, det))
-        if len(pins[0]) >= 2:
-            t = SimilarityTransform.estimate(self.model.frame.reference[pins[0]], pins[1])
+        ref = self.model.frame.reference
+        span = np.ptp(ref[pins[0]], axis=0) / np.ptp(ref, axis=0)
+        if len(pins[0]) >= 2 and (span >= SEEDS_SPAN).all():  # a start from points bunched on one side extrapolates
+            t = SimilarityTransform.estimate(ref[pins[0]], pins[1])
+            aligned = t(ref)
             try:  # points too close together give a start far off the photo
-                r = self.algorithm._run(image, t(self.model.frame.reference), None, last_only=False, grey=grey)
+                r = self.algorithm._run(image, aligned, None, last_only=False, grey=grey)
                 candidates.append(_with(r, start="seeds"))
             except ShapeError:
                 pass
         if not candidates:
             raise FitError("no face found in the image (place two or more points to start from)")
-        gaps = [float(np.linalg.norm(r.shape[pins[0]] - pins[1], axis=1).mean()) for r in candidates]
-        best = candidates[int(np.argmin(gaps))]
-        r = self.algorithm._run(image, best.shape, points, last_only=SEEDS_LAST_ONLY, grey=grey)
+        sch = load_scheme(self.model.scheme)
+        gaps = []
+        for r in candidates:
+            eye = max(float(np.linalg.norm(r.shape[sch.normalisation[0]] - r.shape[sch.normalisation[1]])), 1e-6)
+            gaps.append(float(np.linalg.norm(r.shape[pins[0]] - pins[1], axis=1).mean()) / eye)
+        # The fit from the points' own alignment always lies near them (it started there): it replaces the plain
+        # fit only when that one misses the placed points by more than SEEDS_GAP.
+        plain_ok = det is not None and gaps[0] <= SEEDS_GAP and not candidates[0].probably_wrong
+        if plain_ok or len(candidates) == 1:
+            best = candidates[0]
+        elif det is not None and candidates[0].probably_wrong:  # the detector's fit is doubtful: trust the points'
+            best = candidates[-1]
+        else:
+            best = candidates[int(np.argmin(gaps))]
+        if best.start == "seeds":  # the whole search again from the points' alignment, now with them pinned
+            r = self.algorithm._run(image, aligned, points, last_only=False, grey=grey)
+        else:
+            r = self.algorithm._run(image, best.shape, points, last_only=SEEDS_LAST_ONLY, grey=grey)
         return _with(self._assessed(grey, r, best.detection), detection=best.detection,
                      start=f"{best.start} + seeds" if best.start != "seeds" else "seeds")
 
@@ -449,7 +495,7 @@ class AsmFitter:
                 out.append(_with(r, shape=shape, init_shape=sch.mirror_shape(r.init_shape, width),
                                  detection=detection, quality=r.quality[list(sch.mirror)],
                                  history=tuple(replace(s, shape=sch.mirror_shape(s.shape, width)) for s in r.history)))
-        if detection.detector == "user":  # the user chose this face: never jump to another one
+        if detection.detector == "user" or not RETRY_OTHER_DETECTOR:  # the user chose this face: never another one
             return out
         other = "haar" if detection.detector != "haar" else "yunet"
         det = detect_face(image, other)
@@ -485,6 +531,8 @@ class AsmFitter:
         conf = self.model.confidence
         if conf is None:
             return result
+        if texture(self.model.frame, grey, result.shape) < TEXTURELESS:  # no edges, no face (the calibration
+            return _with(result, confidence=0.0, predicted_nme=CAP_NME)  # never saw a blank wall: it would trust it)
         predicted, p_ok = conf.assess(self.features(grey, result, detection))
         return _with(result, confidence=p_ok, predicted_nme=predicted)
 

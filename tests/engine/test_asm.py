@@ -189,7 +189,9 @@ def test_pinning_the_worst_points_to_the_truth_improves_the_others(helen_test):
         d = np.linalg.norm(truth68[36] - truth68[45])
         before.append(np.linalg.norm(fit.shape[rest] - truth68[rest], axis=1).mean() / d)
         after.append(np.linalg.norm(r.shape[rest] - truth68[rest], axis=1).mean() / d)
-    assert np.mean(after) < 0.9 * np.mean(before)  # measured 0.084 → 0.066
+    # Measured 0.034 → 0.031 (with Haar starts, whose fits were worse, 0.084 → 0.066): the better the fit, the less
+    # three pinned points have left to correct.
+    assert np.mean(after) < 0.95 * np.mean(before)
 
 
 def test_a_68_point_start_is_derived_to_face78(helen_test):
