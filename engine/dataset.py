@@ -6,13 +6,15 @@ Also flat folders of ``NAME.jpg`` + ``NAME.pts`` (labelled faces for the ASM).
 from __future__ import annotations
 
 import json
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS, NEUTRAL
-from engine.errors import DatasetError
+from engine.errors import DatasetError, warn
+from engine.fileio import file_kind, is_inside, read_text
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
 
@@ -89,8 +91,9 @@ class Dataset:
         meta = _read_meta(root)
         if scheme is None:
             scheme = meta.get("scheme", DEFAULT_SCHEME)
-        if isinstance(scheme, str):
-            scheme = load_scheme(scheme)
+            if scheme.endswith(".json"):  # the dataset's own scheme file, inside the dataset
+                scheme = _inside(root.resolve(), scheme, root)
+        scheme = load_scheme(scheme)
         problems: list[str] = []
         found: dict[tuple[str, str], dict[str, Path]] = {}
         resolved_root = root.resolve()
@@ -112,12 +115,13 @@ class Dataset:
         else:
             for person_dir in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
                 for f in sorted(person_dir.iterdir()):
-                    if f.name.startswith(".") or not f.is_file():
+                    if f.name.startswith(".") or f.is_dir():
                         continue
                     ext = f.suffix.lower()
                     key = "landmarks" if ext in LANDMARK_EXTENSIONS else "image" if ext in IMAGE_EXTENSIONS else None
                     if key is None:
                         continue
+                    _check_data_file(resolved_root, f, root)
                     cell = found.setdefault((person_dir.name, f.stem), {})
                     if key in cell:
                         problems.append(f"{f}: duplicate {key} for {person_dir.name}/{f.stem}; using {cell[key].name}")
@@ -133,30 +137,36 @@ class Dataset:
 
     def warn_problems(self, command: str) -> None:
         """Print each skipped file (unknown expression id, duplicate) as one warning line on stderr."""
-        import sys
-
         for problem in self.problems:
-            print(f"mien {command}: warning: {problem}", file=sys.stderr)
+            warn(command, problem)
+
+    def present_expressions(self) -> list[str]:
+        """The expressions someone shows with landmarks, in canonical order (what a model trained here knows)."""
+        people = self.labelled_people
+        return [e for e in EXPRESSIONS if any(self.has_landmarks(p, e) for p in people)]
 
     def check_trainable(self, *, min_people: int = 2) -> None:
-        """Raise :class:`DatasetError` if the data cannot train an expression model."""
+        """Raise :class:`DatasetError` if the data cannot train an expression model: two people at least, neutral
+        shapes and at least one other expression (a model knows the expressions its data set has)."""
         people = self.labelled_people
         if len(people) < min_people:
             raise DatasetError(f"{self.root}: {len(people)} people with landmarks; at least {min_people} are needed")
-        for e in EXPRESSIONS:
-            if not any(self.has_landmarks(p, e) for p in people):
-                raise DatasetError(f"{self.root}: nobody shows expression {e!r}; every expression needs one person at least")
-        if not any(self.has_landmarks(p, NEUTRAL) for p in people):
-            raise DatasetError(f"{self.root}: no neutral shapes")
+        present = self.present_expressions()
+        if NEUTRAL not in present:
+            raise DatasetError(f"{self.root}: no neutral shapes (every expression is learnt as a change from neutral)")
+        if len(present) < 2:
+            raise DatasetError(f"{self.root}: only neutral shapes; an expression model needs at least one other "
+                               f"expression ({', '.join(EXPRESSIONS[1:4])} …)")
 
 
 def _read_meta(root: Path) -> dict:
     path = root / DATASET_FILE
     if not path.exists():
         return {}
+    text = read_text(path, what="dataset description", error=DatasetError)  # a regular file, of a sane size
     try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        meta = json.loads(text)
+    except (ValueError, RecursionError) as exc:
         raise DatasetError(f"{path}: unreadable dataset.json ({exc})") from None
     if not isinstance(meta, dict):
         raise DatasetError(f"{path}: dataset.json must hold a JSON object")
@@ -165,16 +175,28 @@ def _read_meta(root: Path) -> dict:
     if "entries" in meta and not isinstance(meta["entries"], list):
         raise DatasetError(f"{path}: 'entries' must be a list")
     if "scheme" in meta and not isinstance(meta["scheme"], str):
-        raise DatasetError(f"{path}: 'scheme' must be a scheme name")
+        raise DatasetError(f"{path}: 'scheme' must be a bundled scheme's name or a scheme file (.json) in the dataset")
     return meta
 
 
 def _inside(resolved_root: Path, rel: str, root: Path) -> Path:
     """Resolve a path from dataset.json, refusing anything outside the dataset folder."""
-    candidate = (resolved_root / rel).resolve()
-    if candidate != resolved_root and resolved_root not in candidate.parents:
+    if not is_inside(resolved_root, rel):
         raise DatasetError(f"{root / DATASET_FILE}: path {rel!r} points outside the dataset folder (refused)")
-    return candidate
+    return (resolved_root / rel).resolve()
+
+
+def _check_data_file(resolved_root: Path, f: Path, root: Path) -> None:
+    """The rule of dataset.json for a file found by the folder scan: a symlink stays inside the dataset folder, and
+    what is there is a regular file (a FIFO would hang the reader, a device never end)."""
+    if not is_inside(resolved_root, f.absolute()):
+        raise DatasetError(f"{f}: a link pointing outside the dataset folder {root} (refused)")
+    try:
+        mode = f.stat().st_mode
+    except OSError as exc:
+        raise DatasetError(f"{f}: cannot be read ({exc.strerror or exc}; a broken link?)") from None
+    if not stat.S_ISREG(mode):
+        raise DatasetError(f"{f}: is {file_kind(mode)}, not a data file (refused)")
 
 
 @dataclass(frozen=True)
