@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             raise FitError(f"{args.image}: {exc}") from None
     else:
         shape, _ = load_shape(args.landmarks, scheme)
-    from engine.workflow import resolve_source
+    from engine.workflow import describe, resolve_source
 
     try:
         source, found = resolve_source(args.source, shape, model)
@@ -130,8 +130,7 @@ def run(args: argparse.Namespace) -> int:
     for line in warnings(result):
         warn("synth", line)
     if found is not None:  # a diagnostic, like the warnings: stdout keeps the result alone
-        print(f"mien synth: the photo taken as {source} (recognised, confidence {found.confidence:.2f}; "
-              "--from to override)", file=sys.stderr)
+        print(f"mien synth: the photo taken as {source} ({describe(found)}; --from to override)", file=sys.stderr)
     if args.json:
         record = {"output": str(args.output), "expression": targets, "source": source, **result.summary()}
         if found is not None:
