@@ -354,8 +354,8 @@ class InspectorView(QWidget):
         fitter = AsmFitter(self.asm)
         if isinstance(req.init, FaceDetection):
             result = fitter.fit_from_detection(req.image, req.init)
-        elif np.ndim(req.init) == 1:
-            result = fitter.fit_from_bb(req.image, req.init)
+        elif req.start is FitStart.BOX:
+            result = fitter.fit_from_bb(req.image, tuple(req.init))
         else:  # the current shape after a drag or Refit: only the last stage, the pinned points held
             result = fitter.refine(req.image, req.init, pinned=req.pinned)
         return result, timer.elapsed()

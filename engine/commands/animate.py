@@ -103,12 +103,13 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float):
         target = renderer.regional(copy_expression(model, photo_face, ref_face, strength=strength))
         return [renderer.shape + (k / (n_frames - 1)) * (target - renderer.shape) for k in range(n_frames)]
     from engine.asm import load_default_asm
+    from engine.asm_fitting import AsmFitter
 
-    asm = load_default_asm()
+    fitter = AsmFitter(load_default_asm())
     out, prev, first = [], None, None
     for k, frame in enumerate(read_video_frames(ref)):
-        try:
-            fit = asm.fit(frame) if prev is None else asm.fit(frame, init=prev)
+        try:  # the first frame detected, the next ones followed from the previous shape (the last stage)
+            fit = fitter.fit(frame) if prev is None else fitter.refine(frame, prev)
         except FitError as exc:
             raise FitError(f"{ref}: frame {k}: {exc}") from None
         prev = fit.shape
