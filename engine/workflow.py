@@ -59,10 +59,10 @@ def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | No
         shape, _ = load_shape(source, scheme)
         how = "file"
     else:
-        from engine.asm import load_default_asm
+        from engine.asm_fitting import fit_face
 
         try:
-            shape = load_default_asm().fit(image).shape
+            shape = fit_face(image).shape
         except FitError as exc:
             raise FitError(f"{path}: {exc}") from None
         how = "fit"

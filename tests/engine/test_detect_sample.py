@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import resources
-from engine.detect import detect_face
+from engine.detect import detect_face, detect_face_haar, detect_faces_yunet
 from engine.imageio import read_image
 
 # astronaut.png (512×512): her face spans about x 180–270, y 65–165; eyes near (203, 102) and (246, 103).
@@ -13,17 +13,18 @@ ASTRONAUT_FACE_CENTRE = np.array([224.0, 115.0])
 ASTRONAUT_EYES = np.array([[203.0, 102.0], [246.0, 103.0]])
 
 
-def test_astronaut_detection_is_her_face_not_the_shuttle():
-    det = detect_face(read_image(resources.path("samples", "astronaut.png")))
-    assert det is not None
+@pytest.mark.parametrize("detector", ["yunet", "haar"])
+def test_astronaut_detection_is_her_face_not_the_shuttle(detector):
+    det = detect_face(read_image(resources.path("samples", "astronaut.png")), detector)
+    assert det is not None and det.detector == detector
     assert np.linalg.norm(det.centre - ASTRONAUT_FACE_CENTRE) < 25
     assert 60 < det.box[2] < 140
 
 
 def test_astronaut_fit_lands_on_her_eyes():
-    from engine.asm import load_default_asm
+    from engine.asm_fitting import fit_face
 
-    fit = load_default_asm().fit(read_image(resources.path("samples", "astronaut.png")))
+    fit = fit_face(read_image(resources.path("samples", "astronaut.png")))
     pupils = fit.shape[[68, 69]]  # face78 pupils: image-left (her right) first
     assert np.linalg.norm(pupils - ASTRONAUT_EYES, axis=1).max() < 8
 
@@ -38,7 +39,7 @@ def _einstein():
 
 def test_einstein_detection_is_his_tilted_face_with_his_eyes():
     image, truth = _einstein()
-    det = detect_face(image)
+    det = detect_face_haar(image)
     assert det is not None and det.eyes is not None
     eyes = np.array([truth[36:42].mean(axis=0), truth[42:48].mean(axis=0)])  # eye centres from the hand points
     assert np.linalg.norm(np.array(det.eyes) - eyes, axis=1).max() < 6
@@ -50,11 +51,12 @@ def test_einstein_detection_is_his_tilted_face_with_his_eyes():
 def test_einstein_fit_lands_on_his_face():
     from engine.asm import load_default_asm
     from engine.asm_eval import nme
+    from engine.asm_fitting import fit_face
     from engine.scheme import load_scheme
 
     image, truth = _einstein()
     model = load_default_asm()
-    fit = model.fit(image)
+    fit = fit_face(image, model)
     # Measured 0.149 (from the lectern box it was > 3); his open mouth and deep-set eyes keep it above HELEN's 0.045.
     assert nme(load_scheme(model.scheme).project_to(fit.shape, "ibug68"), truth) < 0.20
 
@@ -65,7 +67,7 @@ def test_rotated_astronaut_is_found_with_its_rotation(degrees):
     m = cv2.getRotationMatrix2D(tuple(ASTRONAUT_FACE_CENTRE), degrees, 1.0)  # counter-clockwise on screen
     turned = cv2.warpAffine(image, m, image.shape[1::-1], borderMode=cv2.BORDER_REPLICATE)
     eyes = ASTRONAUT_EYES @ m[:, :2].T + m[:, 2]
-    det = detect_face(turned)
+    det = detect_face_haar(turned)
     assert det is not None and det.eyes is not None
     assert np.linalg.norm(np.array(det.eyes) - eyes, axis=1).max() < 5
     tilt = np.degrees(np.arctan2(*(eyes[1] - eyes[0])[::-1]))  # image axes: ≈ -degrees
@@ -78,20 +80,21 @@ def test_box_start_turns_with_the_detection_angle():
 
     model = load_default_asm()
     box = (180.0, 65.0, 90.0, 90.0)
-    upright = model.initial_shapes(FaceDetection(box))[0]
+    upright = model.starts.from_box(model.frame, FaceDetection(box).box)
     angle = np.radians(25.0)
-    turned = model.initial_shapes(FaceDetection(box, angle=angle))[0]
+    turned = model.starts.from_box(model.frame, FaceDetection(box, angle=angle).box, angle)
     c, s = np.cos(angle), np.sin(angle)
     centre = np.array([box[0] + box[2] / 2, box[1] + box[3] / 2])
     np.testing.assert_allclose(turned, (upright - centre) @ np.array([[c, -s], [s, c]]).T + centre, atol=1e-9)
 
 
 def test_box_params_invert_the_turned_box_start():
-    from engine.asm import _box_params, _from_box
+    from engine.starts import box_params, from_box
 
     rng = np.random.default_rng(3)
     anchor = np.array([30.0, 40.0])
     for _ in range(5):
         p = np.array([rng.uniform(0.5, 2.0), rng.uniform(-0.3, 0.3), *rng.uniform(-0.2, 0.2, 2)])
         box, angle = tuple(rng.uniform(50, 200, 4)), rng.uniform(-0.6, 0.6)
-        np.testing.assert_allclose(_box_params(_from_box(p, box, anchor, angle), box, anchor, angle), p, atol=1e-9)
+        np.testing.assert_allclose(box_params(from_box(p, box, anchor, angle), box, anchor, angle), p, atol=1e-9)
+

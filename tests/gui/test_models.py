@@ -27,7 +27,7 @@ def test_the_models_import_no_qt():
 
 
 def fake_fit(shape: np.ndarray, n_steps: int, detection=None):
-    """A stand-in for engine.asm.FitResult: ``n_steps`` history steps walking to ``shape``."""
+    """A stand-in for engine.fit_result.FitResult: ``n_steps`` history steps walking to ``shape``."""
     steps = tuple(SimpleNamespace(level=0, iteration=k, n_moved=n_steps - k, shape=shape + (n_steps - 1 - k))
                   for k in range(n_steps))
     return SimpleNamespace(shape=shape, history=steps, detection=detection, quality=np.zeros(len(shape)))
