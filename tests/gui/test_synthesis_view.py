@@ -8,7 +8,7 @@ import pytest
 from PySide6.QtCore import Qt
 
 import resources
-from engine.errors import ModelError
+from engine.errors import MienError, ModelError
 from engine.imageio import read_image
 from engine.shapes_io import read_landmarks
 from engine.synthesis import SynthesisSession, synthesize
@@ -181,14 +181,23 @@ def test_export_image_landmarks_and_animation(view, expression_model, photo, sha
     assert view.export_animation(tmp_path / "anim.gif", n_frames=5, dialog=False) == 5
     ok, anim = cv2.imreadanimation(str(tmp_path / "anim.gif"))
     assert ok and len(anim.frames) == 5 and anim.frames[0].shape[:2] == photo.shape[:2]
-    assert view.export_animation(tmp_path / "anim.mp4", n_frames=6) == 6  # under the progress dialog
-    cap = cv2.VideoCapture(str(tmp_path / "anim.mp4"))
+    assert view.export_animation(tmp_path / "anim.webm", n_frames=6) == 6  # under the progress dialog
+    cap = cv2.VideoCapture(str(tmp_path / "anim.webm"))
     n = 0
     while cap.read()[0]:
         n += 1
     assert n == 6 and int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) == photo.shape[1]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.gif", "anim.mp4", "out.jpg", "out.png",
-                                                          "target.ljson", "target.pts"]  # no temporaries left
+    from engine.animation import video_codecs
+
+    if ".mp4" in video_codecs().get("h264", ()):
+        assert view.export_animation(tmp_path / "anim.mp4", n_frames=3, dialog=False) == 3
+    else:  # no H.264 encoder in this OpenCV: said, WebM offered, nothing written
+        with pytest.raises(MienError, match=r"cannot encode H\.264.*webm"):
+            view.export_animation(tmp_path / "anim.mp4", n_frames=3, dialog=False)
+    expected = ["anim.gif", "anim.webm", "out.jpg", "out.png", "target.ljson", "target.pts"]
+    if (tmp_path / "anim.mp4").exists():
+        expected.insert(1, "anim.mp4")
+    assert sorted(p.name for p in tmp_path.iterdir()) == expected  # no temporaries left
 
 
 def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo, shape, tmp_path):
@@ -210,7 +219,7 @@ def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo,
 def test_bad_export_paths_are_clear_errors(view, tmp_path):
     from engine.errors import MienError
 
-    with pytest.raises(MienError, match="gif or .mp4"):
+    with pytest.raises(MienError, match="use .gif, .mp4 or .webm"):
         view.export_animation(tmp_path / "a.avi", n_frames=2, dialog=False)
     with pytest.raises(MienError, match="unknown landmark format"):
         view.export_landmarks(tmp_path / "a.txt")
@@ -302,15 +311,19 @@ def test_synthesis_previews_a_second_photo_at_once(qtbot):
     assert v.canvas.image() is frame.qimage  # and it is what the user sees
 
 
-def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path):
+def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path, monkeypatch):
+    import engine.face_warp
     from engine.scheme import load_scheme
     from engine.shapes_io import load_shape
     from gui.synthesis_view import SynthesisView
 
     v = SynthesisView()
     qtbot.addWidget(v)
-    v.open_photo(ASTRONAUT)
-    v.set_strengths({"happy": 1.5, "surprise": 1.5}, master=1.5)  # folds: the warp damps the target
+    v.open_photo(ASTRONAUT, source="neutral")  # (auto takes her smile as happy: less movement to damp)
+    # Every expression at 1.5 at once nearly folds; with local damping switched off the warp's last resort, a
+    # global factor, has to hold it back.
+    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)
+    v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")}, master=1.0)
     result = v.export_image(tmp_path / "out.png")
     assert result.warp.damping < 1
     v.export_landmarks(tmp_path / "out.pts")
@@ -320,17 +333,19 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     assert np.abs(result.requested_shape - result.target_shape).max() > 5  # the request is kept beside it
 
 
-def test_fold_warning_says_the_preview_is_damped(qtbot):
+def test_fold_warning_says_the_preview_is_damped(qtbot, monkeypatch):
+    import engine.face_warp
     from gui.synthesis_view import SynthesisView
 
+    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)  # the global last resort only (see above)
     v = SynthesisView()
     qtbot.addWidget(v)
-    v.open_photo(ASTRONAUT)
-    v.set_strengths({"happy": 1.5, "surprise": 1.5})
+    v.open_photo(ASTRONAUT, source="neutral")  # (auto would take her smile off at strength 0: a movement too)
+    v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")})
     warp = v.wait_for_preview().result.warp
-    assert warp.foldover and warp.damping < 1
+    assert warp.damping < 1  # all six at 1.5 would (nearly) fold: the global last resort damps it
     text = v.applied_label.text()
-    assert "folds" in text and f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
+    assert f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
     v.reset_strengths()
     v.wait_for_preview()
     assert v.applied_label.text() == ""
