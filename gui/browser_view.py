@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from PySide6.QtCore import QRect, QSize, Qt, Signal
+from PySide6.QtCore import QPointF, QRect, QSize, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QIcon, QImageIOHandler, QImageReader, QPixmap
 from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QLabel, QStyledItemDelegate, QStyleOptionViewItem,
                                QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
@@ -29,7 +29,8 @@ CELL_COLOURS = {
 }
 
 
-def cell_text(state: CellState, n_done: int, n_points: int, n_suggested: int = 0, has_image: bool = True) -> str:
+def cell_text(state: CellState, n_done: int, n_points: int, n_suggested: int = 0, has_image: bool = True,
+              n_skipped: int = 0) -> str:
     """The short state text of a cell (two lines at most)."""
     text = {
         CellState.NO_IMAGE: "no image",
@@ -38,7 +39,9 @@ def cell_text(state: CellState, n_done: int, n_points: int, n_suggested: int = 0
         CellState.UNCONFIRMED: f"{n_done}/{n_points}\n{n_suggested} to confirm",
         CellState.LABELLED: f"✓ {n_points}/{n_points}",
     }[state]
-    if state == CellState.PARTIAL and n_suggested:
+    if state == CellState.PARTIAL and n_skipped:
+        text += f"\n{n_skipped} skipped"
+    elif state == CellState.PARTIAL and n_suggested:
         text += f"\n+{n_suggested} suggested"
     if not has_image and state not in (CellState.NO_IMAGE, CellState.UNLABELLED):
         text += " · no image"
@@ -71,6 +74,21 @@ class _DropGridView(QTableWidget):
         self.setAcceptDrops(True)
         self.viewport().setAcceptDrops(True)
         self.setDragDropMode(QAbstractItemView.DragDropMode.DropOnly)
+        self.gesture_at: QPointF | None = None  # global position of the mouse event being handled (or None)
+
+    def _with_gesture(self, event, handler) -> None:
+        """Run ``handler(event)`` with :attr:`gesture_at` set: a cell it opens knows where the mouse was."""
+        self.gesture_at = event.globalPosition()
+        try:
+            handler(event)
+        finally:
+            self.gesture_at = None
+
+    def mouseReleaseEvent(self, event) -> None:  # noqa: N802 (Qt: single-click activation happens here)
+        self._with_gesture(event, super().mouseReleaseEvent)
+
+    def mouseDoubleClickEvent(self, event) -> None:  # noqa: N802
+        self._with_gesture(event, super().mouseDoubleClickEvent)
 
     @staticmethod
     def _image_urls(event) -> list[str]:
@@ -106,6 +124,8 @@ class DatasetBrowserView(QWidget):
         self._thumbs: dict[tuple, QIcon] = {}
         self._people: list[str] = []
         self._labelled: set[tuple[str, str]] = set()  # cells whose state is LABELLED (for the heading's count)
+        #: global mouse position of the click that opened the last cell (None: opened from the keyboard)
+        self.opened_at: QPointF | None = None
         self.heading = QLabel("No dataset open: File ▸ Open dataset… (Ctrl+O) or New dataset… (Ctrl+N)", self)
         self.heading.setStyleSheet("font-size: 12pt; padding: 4px;")
         self.heading.setWordWrap(True)  # a long dataset path wraps instead of widening the whole window
@@ -179,10 +199,11 @@ class DatasetBrowserView(QWidget):
         if item is None:
             item = QTableWidgetItem()
             self.grid.setItem(row, col, item)
-        item.setText(cell_text(st.state, st.n_done, st.n_points, st.n_suggested, st.has_image))
+        item.setText(cell_text(st.state, st.n_done, st.n_points, st.n_suggested, st.has_image, st.n_skipped))
         item.setBackground(QBrush(CELL_COLOURS[st.state]))
         item.setForeground(QBrush(QColor(30, 30, 30)))
-        item.setToolTip(f"{person} / {expr}: {st.state.value}")
+        item.setToolTip(f"{person} / {expr}: {st.state.value}" + (
+            f" ({st.n_skipped} skipped: no position, so training leaves this photo out)" if st.n_skipped else ""))
         item.setIcon(self._thumbnail(ws.image_path(person, expr), st.box))
 
     def refresh_key(self, person: str, expression: str) -> None:
@@ -229,6 +250,7 @@ class DatasetBrowserView(QWidget):
             self.grid.setCurrentCell(people.index(person), EXPRESSIONS.index(expression))
 
     def _activated(self, row: int, col: int) -> None:
+        self.opened_at = self.grid.gesture_at  # where the mouse gesture that opens it is (None: the keyboard)
         self.open_cell.emit(self.people()[row], EXPRESSIONS[col])
 
     def _dropped(self, row: int, col: int, paths: list) -> None:

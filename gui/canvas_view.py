@@ -9,10 +9,10 @@ at any zoom and on HiDPI screens. The canvas draws the document and forwards ges
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtCore import QPoint, QPointF, QRectF, Qt
+from PySide6.QtCore import QPoint, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QImage, QPainter, QPainterPath, QPen, QPixmap
 from PySide6.QtWidgets import (QGraphicsEllipseItem, QGraphicsItem, QGraphicsPathItem, QGraphicsRectItem,
-                               QGraphicsScene, QGraphicsSimpleTextItem, QGraphicsView)
+                               QGraphicsScene, QGraphicsSimpleTextItem, QGraphicsView, QApplication)
 
 from gui import style
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
@@ -60,6 +60,9 @@ class MarkerItem(QGraphicsEllipseItem):
 class LabelCanvasView(QGraphicsView):
     """Shows one photo and its landmark document; turns mouse gestures into document edits."""
 
+    placed = Signal(int)  # a click placed this point
+    ignored = Signal(str)  # a press was not taken as a placement, and why
+
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
         self.setScene(QGraphicsScene(self))
@@ -91,6 +94,8 @@ class LabelCanvasView(QGraphicsView):
         self._pan_from: QPointF | None = None
         self._space = False
         self._fitted = True
+        self._stale_gesture: QPointF | None = None  # global position where the gesture that opened the photo ended
+        self._swallowing = False  # the press (and its double-click and release) being ignored
 
     # -- content -------------------------------------------------------------------------------------------------
     def set_content(self, doc: LandmarkDocument | None, image: QImage | None) -> None:
@@ -101,6 +106,7 @@ class LabelCanvasView(QGraphicsView):
             self.scene().removeItem(item)
         self._markers, self._contours = [], []
         self.doc = doc
+        self._stale_gesture, self._swallowing = None, False
         self._pixmap.setPixmap(QPixmap.fromImage(image) if image is not None else QPixmap())
         rect = self._pixmap.boundingRect()
         self.scene().setSceneRect(rect.adjusted(-rect.width() * 0.5, -rect.height() * 0.5,
@@ -231,11 +237,30 @@ class LabelCanvasView(QGraphicsView):
         super().keyReleaseEvent(event)
 
     # -- gestures ------------------------------------------------------------------------------------------------
+    def ignore_press_at(self, global_pos: QPointF | None) -> None:
+        """The gesture that opened this photo (a double-click in the dataset grid) ended at ``global_pos``: a press
+        there before the pointer moves away is the rest of that gesture, not a placement."""
+        self._stale_gesture = None if global_pos is None else QPointF(global_pos)
+
+    def _stale(self, event) -> bool:
+        """Whether ``event`` is at the opening gesture's position (the pointer has not moved away since)."""
+        if self._stale_gesture is None:
+            return False
+        if (event.globalPosition() - self._stale_gesture).manhattanLength() <= QApplication.startDragDistance():
+            return True
+        self._stale_gesture = None  # the pointer moved on: every press from now on is the user's
+        return False
+
     def _scene_xy(self, event) -> tuple[float, float]:
         p = self.mapToScene(event.position().toPoint())
         return float(p.x()), float(p.y())
 
     def mousePressEvent(self, event) -> None:  # noqa: N802
+        if self._swallowing or self._stale(event):
+            self._swallowing = True  # until its release: the double-click event that follows is ignored too
+            self.ignored.emit("That click ended the double-click that opened this photo: nothing placed. "
+                              "Click again to place.")
+            return
         doc = self.doc
         button = event.button()
         if button == Qt.MouseButton.MiddleButton or (button == Qt.MouseButton.LeftButton and self._space):
@@ -254,7 +279,9 @@ class LabelCanvasView(QGraphicsView):
             self._press_scene = QPointF(*xy)
         elif doc.mode == Mode.PLACE and doc.current is not None and self._pixmap.boundingRect().contains(QPointF(*xy)):
             doc.select([])
-            doc.place_current(xy)
+            placed = doc.current
+            if doc.place_current(xy) is not None:
+                self.placed.emit(placed)
         else:
             if not shift:
                 doc.select([])
@@ -266,6 +293,7 @@ class LabelCanvasView(QGraphicsView):
         self.mousePressEvent(event)  # fast labelling: a second click in quick succession is just another click
 
     def mouseMoveEvent(self, event) -> None:  # noqa: N802
+        self._stale(event)
         if self._pan_from is not None:
             d = event.position() - self._pan_from
             self._pan_from = event.position()
@@ -283,6 +311,9 @@ class LabelCanvasView(QGraphicsView):
             self._band.setRect(QRectF(self._press_scene, QPointF(*xy)).normalized())
 
     def mouseReleaseEvent(self, event) -> None:  # noqa: N802
+        if self._swallowing:
+            self._swallowing, self._stale_gesture = False, None
+            return
         if self._pan_from is not None:
             self._pan_from = None
             self.viewport().setCursor(Qt.CursorShape.OpenHandCursor) if self._space else self.viewport().unsetCursor()

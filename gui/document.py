@@ -61,6 +61,18 @@ class Diff:
         return Diff(f"undo {self.label}", self.indices, self.after_points, self.after_states,
                     self.before_points, self.before_states)
 
+    def merged(self, later: "Diff") -> "Diff | None":
+        """This diff followed by ``later`` as one step, when both nudge the same points (successive arrow presses
+        are one undo step, as a drag is); None when they do not merge."""
+        if self.label != NUDGE or later.label != NUDGE or self.indices != later.indices:
+            return None
+        return Diff(NUDGE, self.indices, self.before_points, self.before_states, later.after_points,
+                    later.after_states)
+
+
+#: The label of nudge diffs (they merge, see :meth:`Diff.merged`).
+NUDGE = "nudge"
+
 
 class History:
     """A plain undo/redo list of diffs for one document (the Qt layer uses a QUndoStack instead)."""
@@ -70,8 +82,12 @@ class History:
         self.undone: list[Diff] = []
 
     def record(self, diff: Diff) -> None:
-        """Remember a new edit (clears the redo list)."""
-        self.done.append(diff)
+        """Remember a new edit (clears the redo list); successive nudges of the same points are one step."""
+        merged = self.done[-1].merged(diff) if self.done and not self.undone else None
+        if merged is not None:
+            self.done[-1] = merged
+        else:
+            self.done.append(diff)
         self.undone.clear()
 
 
@@ -149,8 +165,9 @@ class LandmarkDocument(Observable[str]):
 
     @property
     def n_done(self) -> int:
-        """Points the user has settled: placed, occluded or skipped."""
-        return self.count(PointState.PLACED, PointState.OCCLUDED, PointState.SKIPPED)
+        """Points the user has placed (occluded ones included). A skipped point is not done: it has no position,
+        so the shape stays incomplete (no ``.pts``, not trained on) until it is placed."""
+        return self.count(PointState.PLACED, PointState.OCCLUDED)
 
     @property
     def is_complete(self) -> bool:
@@ -245,8 +262,10 @@ class LandmarkDocument(Observable[str]):
 
     def apply(self, diff: Diff, *, reverse: bool = False) -> None:
         """Apply a recorded diff (``reverse`` = undo it); not recorded again."""
-        states = diff.before_states if reverse else diff.after_states
-        self._write(diff.indices, diff.before_points if reverse else diff.after_points, states)
+        if reverse:
+            diff = diff.inverted()
+        states = diff.after_states
+        self._write(diff.indices, diff.after_points, states)
         reopened = [i for i, s in zip(diff.indices, states) if s == PointState.MISSING]
         if reopened:  # undoing a placement makes that point the next one to place again
             self._current = min(reopened)
@@ -331,7 +350,7 @@ class LandmarkDocument(Observable[str]):
         idx = sorted(self._selection if indices is None else set(indices))
         idx = [i for i in idx if self._states[i] in POSITIONED]
         moved = self._points[idx] + np.asarray(delta, dtype=float)
-        return self._edit("nudge", idx, moved, [self._moved_state(i) for i in idx])
+        return self._edit(NUDGE, idx, moved, [self._moved_state(i) for i in idx])
 
     def _moved_state(self, i: int) -> PointState:
         """Moving a suggestion confirms it; occluded stays occluded."""

@@ -56,6 +56,8 @@ class LabellingView(QWidget):
         super().__init__(parent)
         self.asm_provider = asm_provider
         self.canvas = LabelCanvasView(self)
+        self.canvas.placed.connect(self._placed)
+        self.canvas.ignored.connect(self.message.emit)
         self.template = TemplatePanel(self)
         self.title = QLabel("No photo open", self)
         self.title.setTextFormat(Qt.TextFormat.PlainText)
@@ -138,6 +140,11 @@ class LabellingView(QWidget):
         self._update_ghost()
         self.canvas.setFocus()
 
+    def _placed(self, index: int) -> None:
+        doc = self.doc
+        self.message.emit(f"placed {doc.scheme.names[index]} ({index}"
+                          + (", occluded" if doc.state(index) == PointState.OCCLUDED else "") + ") · Ctrl+Z undoes")
+
     def _on_change(self, what: str) -> None:
         self._update_progress()
         if what in ("points", "current"):
@@ -159,10 +166,13 @@ class LabellingView(QWidget):
         if doc is None:
             self.progress.setText("Double-click a cell of the Dataset tab to label it.")
             return
-        parts = [f"{doc.n_done}/{doc.n_points} done"]
+        parts = [f"{doc.n_done}/{doc.n_points} placed"]
         for st in (PointState.SUGGESTED, PointState.OCCLUDED, PointState.SKIPPED):
             if doc.count(st):
                 parts.append(f"{doc.count(st)} {st.value}")
+        if doc.count(PointState.SKIPPED):  # one truth: no position, so no .pts and no training on this photo
+            parts.append("incomplete: a skipped point has no position, so training leaves this photo out until "
+                         "it is placed (O first for a guessed, occluded position)")
         parts.append("place mode" if doc.mode == Mode.PLACE else "edit mode")
         if self.fitting:
             parts.append("auto-fitting…")
@@ -335,6 +345,9 @@ class LabellingView(QWidget):
         self.canvas.fit_to_points()
 
     def nudge(self, direction: str, fast: bool) -> None:
-        """Move the selection by 1 px (10 px when ``fast``)."""
-        if (doc := self._need_doc()) is not None and doc.selection:
-            doc.nudge(nudge_delta(direction, fast))
+        """Move the selection by 1 px (10 px when ``fast``); successive nudges of the same points are one undo step."""
+        if (doc := self._need_doc()) is None:
+            return
+        if doc.nudge(nudge_delta(direction, fast)) is None:
+            self.message.emit("Nothing to nudge: select points first (click one, Shift+click adds, or E and drag "
+                              "a box).")

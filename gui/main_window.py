@@ -65,7 +65,7 @@ class MainWindow(QMainWindow):
         self._image_cache: tuple[Path, int, object] | None = None
 
         self.browser = DatasetBrowserView(self)
-        self.browser.open_cell.connect(self.open_image)
+        self.browser.open_cell.connect(self._open_from_browser)
         self.browser.image_dropped.connect(lambda p, e, f: self.add_image(p, e, Path(f)))
         self.labelling = LabellingView(self, asm_provider=self.asm)
         self.labelling.message.connect(self.say)
@@ -304,6 +304,13 @@ class MainWindow(QMainWindow):
         self.browser.select_cell(person, expression)
         self.show_view(self.LABEL)
         return True
+
+    def _open_from_browser(self, person: str, expression: str) -> None:
+        """A cell opened from the grid: if by the mouse, the rest of that double-click (whose second click may land
+        on the photo now shown in its place) must not place a point."""
+        at = self.browser.opened_at
+        if self.open_image(person, expression) and at is not None:
+            self.labelling.canvas.ignore_press_at(at)
 
     def _read(self, path: Path):
         stamp = path.stat().st_mtime_ns

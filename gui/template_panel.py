@@ -131,7 +131,13 @@ class TemplatePanel(QWidget):
             return
         cur = doc.current
         if cur is None:
-            head = "All points placed" if not doc.has_unconfirmed else "Accept suggested points (Enter)"
+            n_skipped = doc.count(PointState.SKIPPED)
+            if doc.has_unconfirmed:
+                head = "Accept suggested points (Enter)"
+            elif n_skipped:
+                head = f"{n_skipped} skipped (incomplete): click {'it' if n_skipped == 1 else 'one'} here to place it"
+            else:
+                head = "All points placed"
         else:
             head = f"Next: {cur} · {pretty_name(doc.scheme.names[cur])}" + ("  (occluded)" if doc.occlude_next else "")
         p.setPen(style.CURRENT_COLOUR.lighter(140) if cur is not None else style.STATE_COLOURS[PointState.PLACED])

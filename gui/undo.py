@@ -28,3 +28,20 @@ class DiffCommand(QUndoCommand):
 
     def undo(self) -> None:  # noqa: D102
         self._apply(self.key, self.diff, True)
+
+    def id(self) -> int:  # noqa: D102 (Qt: commands with the same id may merge)
+        return MERGEABLE
+
+    def mergeWith(self, other: QUndoCommand) -> bool:  # noqa: N802, D102 (Qt)
+        """Successive nudges of the same points of the same cell become one step (the document decides)."""
+        if not isinstance(other, DiffCommand) or other.key != self.key:
+            return False
+        merged = self.diff.merged(other.diff)
+        if merged is None:
+            return False
+        self.diff = merged
+        return True
+
+
+#: QUndoCommand id of diff commands: QUndoStack offers each new one to the previous for merging.
+MERGEABLE = 1

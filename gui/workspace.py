@@ -56,6 +56,7 @@ class CellStatus:
     has_image: bool
     n_suggested: int = 0
     box: tuple[float, float, float, float] | None = None  # (x, y, w, h) around the positioned points
+    n_skipped: int = 0  # points skipped: no position, so the cell is incomplete
 
 
 def check_person_id(name: str) -> str:
@@ -189,7 +190,7 @@ class Workspace:
         if doc is None or doc.count(PointState.MISSING) == n and not doc.has_unconfirmed:
             state = CellState.UNLABELLED if has_image else CellState.NO_IMAGE
             return CellStatus(state, 0, n, has_image)
-        if doc.count(PointState.MISSING):
+        if doc.count(PointState.MISSING, PointState.SKIPPED):  # a skipped point has no position: incomplete
             state = CellState.PARTIAL
         elif doc.has_unconfirmed:
             state = CellState.UNCONFIRMED
@@ -201,7 +202,8 @@ class Workspace:
         if len(pts) >= 2:
             (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
             box = (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
-        return CellStatus(state, doc.n_done, n, has_image, doc.count(PointState.SUGGESTED), box)
+        return CellStatus(state, doc.n_done, n, has_image, doc.count(PointState.SUGGESTED), box,
+                          doc.count(PointState.SKIPPED))
 
     # -- autosave ------------------------------------------------------------------------------------------------
     def record(self, person: str, expression: str) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from PySide6.QtCore import QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
-from PySide6.QtWidgets import QApplication
+from PySide6.QtWidgets import QApplication, QProxyStyle, QStyle
 
 from gui.document import PointState
 
@@ -99,7 +99,7 @@ def test_keys_skip_occlude_nudge_delete(qtbot, window):
     assert doc.state(1) == PointState.OCCLUDED
     qtbot.keyClick(canvas, Qt.Key.Key_Delete)
     assert doc.state(1) == PointState.MISSING and doc.current == 1
-    for _ in range(4):
+    for _ in range(3):  # delete, occlude, and the two nudges (successive nudges are one step)
         window.undo()
     np.testing.assert_allclose(doc.points[1], p1)
 
@@ -272,3 +272,103 @@ def test_a_ring_shows_where_the_next_point_probably_goes(qtbot, window, einstein
     assert np.linalg.norm(np.array(canvas.ghost) - einstein_shape[39]) < 0.3 * eye
     doc.set_current(8)  # the chin is further from the anchors: a looser guess, but on the face
     assert np.linalg.norm(np.array(canvas.ghost) - einstein_shape[8]) < 0.6 * eye
+
+
+# -- walkthrough defects (issue 13) ----------------------------------------------------------------------------
+
+
+class _SingleClickStyle(QProxyStyle):
+    """A style that activates items on a single click, as KDE and some platform themes do."""
+
+    def styleHint(self, hint, option=None, widget=None, data=None):  # noqa: N802 (Qt)
+        if hint == QStyle.StyleHint.SH_ItemView_ActivateItemOnSingleClick:
+            return 1
+        return super().styleHint(hint, option, widget, data)
+
+
+def test_the_second_click_of_the_double_click_that_opened_a_cell_places_no_point(qtbot, window, dataset_dir):
+    """Walkthrough #1: the double-click's second click landed on the canvas and placed a stray point."""
+    from engine.constants import EXPRESSIONS
+
+    window.add_image("einstein", "angry-moderate", dataset_dir / "einstein" / "neutral.jpg")  # a cell mid-grid
+    grid = window.browser.grid
+    style = _SingleClickStyle()
+    grid.setStyle(style)
+    index = grid.model().index(window.browser.people().index("einstein"), EXPRESSIONS.index("angry-moderate"))
+    grid.scrollTo(index)
+    at = grid.visualRect(index).center()
+    qtbot.mouseClick(grid.viewport(), Qt.MouseButton.LeftButton, pos=at)  # the first click opens the cell ...
+    assert window.labelling.key == ("einstein", "angry-moderate") and window.current_view_name() == "Label"
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    there = canvas.viewport().mapFromGlobal(grid.viewport().mapToGlobal(at))
+    assert canvas._pixmap.boundingRect().contains(canvas.mapToScene(there))  # ... and the photo is under the mouse
+    qtbot.mousePress(canvas.viewport(), Qt.MouseButton.LeftButton, pos=there)  # the second click of the double
+    qtbot.mouseRelease(canvas.viewport(), Qt.MouseButton.LeftButton, pos=there)
+    assert doc.n_done == 0 and window.undo_stack.count() == 0
+    # A click after the pointer moved onto the face places the point, and the status bar says which.
+    qtbot.mouseMove(canvas.viewport(), there + QPoint(30, 10))
+    qtbot.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, pos=there + QPoint(30, 10))
+    assert doc.state(0) == PointState.PLACED and window.undo_stack.count() == 1
+    assert "placed jaw_00" in window.statusBar().currentMessage()
+
+
+def test_a_skipped_point_leaves_the_cell_incomplete_everywhere(qtbot, window, einstein_shape, dataset_dir):
+    """Walkthrough #2: a skipped point counted as done (78/78, a ✓, "1 of 13 cells labelled") while no .pts was
+    written. One truth now: a skipped point has no position, so the cell is incomplete until it is placed."""
+    window.open_image("einstein", "neutral")
+    view, doc = window.labelling, window.labelling.doc
+    for i in range(8):
+        doc.place(i, tuple(einstein_shape[i]))
+    qtbot.keyClick(view.canvas, Qt.Key.Key_S)  # skip point 8 (the chin)
+    for i in range(9, 78):
+        doc.place(i, tuple(einstein_shape[i]))
+    window.flush()
+    assert doc.state(8) == PointState.SKIPPED
+    assert "78/78" not in view.progress.text() and "incomplete" in view.progress.text()
+    cell = window.browser.grid.item(window.browser.people().index("einstein"), 0)
+    assert not cell.text().startswith("✓") and "skipped" in cell.text()
+    assert "0 of 26 cells labelled" in window.browser.heading.text()
+    assert not (dataset_dir / "einstein" / "neutral.pts").exists()  # training would not see it: say so
+    # Placing it as occluded (a guessed position) completes the cell: written, labelled, counted.
+    panel = view.template
+    panel.grab()  # paints the diagram
+    x, y = panel._screen[8]
+    qtbot.mouseClick(panel, Qt.MouseButton.LeftButton, pos=QPoint(round(x), round(y)))  # back to the skipped point
+    assert doc.current == 8
+    qtbot.keyClick(view.canvas, Qt.Key.Key_O)
+    view.canvas.zoom_by(4.0, view.canvas.viewport_pos(tuple(einstein_shape[8])))  # the jaw points are close
+    qtbot.mouseClick(view.canvas.viewport(), Qt.MouseButton.LeftButton, pos=view.canvas.viewport_pos(
+        tuple(einstein_shape[8])))
+    window.flush()
+    assert doc.state(8) == PointState.OCCLUDED and "78/78" in view.progress.text()
+    assert (dataset_dir / "einstein" / "neutral.pts").exists()
+    assert window.browser.grid.item(window.browser.people().index("einstein"), 0).text().startswith("✓")
+    assert "1 of 26 cells labelled" in window.browser.heading.text()
+
+
+def test_successive_nudges_are_one_undo_step_and_a_nudge_without_selection_says_why(qtbot, window):
+    """Walkthrough #10: every arrow press was its own undo step, and arrows with nothing selected did nothing
+    without a word."""
+    window.open_image("einstein", "neutral")
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    click(qtbot, canvas, (200.0, 200.0))
+    click(qtbot, canvas, (260.0, 200.0))
+    start = doc.points[:2].copy()
+    qtbot.keyClick(canvas, Qt.Key.Key_Right)  # nothing selected
+    assert "select" in window.statusBar().currentMessage().lower()
+    np.testing.assert_array_equal(doc.points[:2], start)
+    click(qtbot, canvas, tuple(start[0]))  # select point 0
+    n = window.undo_stack.count()
+    for key in (Qt.Key.Key_Right, Qt.Key.Key_Right, Qt.Key.Key_Down):
+        qtbot.keyClick(canvas, key)
+    qtbot.keyClick(canvas, Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier)
+    np.testing.assert_allclose(doc.points[0], start[0] + [-8, 1])
+    assert window.undo_stack.count() == n + 1  # four presses, one step
+    click(qtbot, canvas, tuple(doc.points[1]))  # another point: a new step
+    qtbot.keyClick(canvas, Qt.Key.Key_Up)
+    assert window.undo_stack.count() == n + 2
+    window.undo()
+    np.testing.assert_allclose(doc.points[1], start[1])
+    window.undo()
+    np.testing.assert_allclose(doc.points[0], start[0])
+    np.testing.assert_allclose(doc.points[1], start[1])
