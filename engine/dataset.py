@@ -142,7 +142,8 @@ class Dataset:
         """Raise :class:`DatasetError` if the data cannot train an expression model."""
         people = self.labelled_people
         if len(people) < min_people:
-            raise DatasetError(f"{self.root}: {len(people)} people with landmarks; at least {min_people} are needed")
+            who = "1 person" if len(people) == 1 else f"{len(people)} people"
+            raise DatasetError(f"{self.root}: {who} with landmarks; at least {min_people} are needed")
         for e in EXPRESSIONS:
             if not any(self.has_landmarks(p, e) for p in people):
                 raise DatasetError(f"{self.root}: nobody shows expression {e!r}; every expression needs one person at least")

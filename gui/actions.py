@@ -40,7 +40,7 @@ ACTIONS: tuple[ActionSpec, ...] = (
     ActionSpec("redo", "&Redo", ("Ctrl+Shift+Z", "Ctrl+Y"), "Redo", "&Edit"),
     ActionSpec("add_person", "Add &person…", ("Ctrl+P",), "Add a person (a row of the grid)", "&Dataset"),
     ActionSpec("add_photo", "Add p&hoto…", ("Ctrl+Shift+O",), "Add a photo to a person × expression cell", "&Dataset"),
-    ActionSpec("train_models", "&Train models…", ("Ctrl+T",), "Build the ASM and expression models from this dataset", "&Dataset"),
+    ActionSpec("train_models", "&Train models…", ("Ctrl+T",), "Build the ASM and expression models from this dataset", "&Dataset", method="train_models_dialog"),
     ActionSpec("next_image", "&Next image", ("Ctrl+PgDown",), "Label the next cell with a photo", "&Dataset"),
     ActionSpec("previous_image", "Pre&vious image", ("Ctrl+PgUp",), "Label the previous cell with a photo", "&Dataset"),
     # Labelling (active while the labelling view has focus).

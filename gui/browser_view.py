@@ -17,6 +17,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QLabel, QStyledIt
 from engine.constants import EXPRESSIONS
 from engine.dataset import IMAGE_EXTENSIONS
 from gui.workspace import CellState, Workspace
+from gui.worker import PreviewWorker
 
 THUMB = QSize(80, 60)
 ROW_HEIGHT = THUMB.height() + 44  # thumbnail over two lines of state text
@@ -46,6 +47,14 @@ def cell_text(state: CellState, n_done: int, n_points: int, n_suggested: int = 0
     if not has_image and state not in (CellState.NO_IMAGE, CellState.UNLABELLED):
         text += " · no image"
     return text
+
+
+def _detect_faces(request) -> list:
+    """Worker thread: find the faces of these cells' photos (cached by the workspace); returns the cells."""
+    ws, cells = request
+    for person, expression in cells:
+        ws.face_box(person, expression)
+    return cells
 
 
 class _CellDelegate(QStyledItemDelegate):
@@ -117,6 +126,7 @@ class DatasetBrowserView(QWidget):
 
     open_cell = Signal(str, str)
     image_dropped = Signal(str, str, str)  # person, expression, file
+    faces_found = Signal(list)  # cells whose thumbnails were re-cropped to the face the detector found
 
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
@@ -126,6 +136,7 @@ class DatasetBrowserView(QWidget):
         self._labelled: set[tuple[str, str]] = set()  # cells whose state is LABELLED (for the heading's count)
         #: global mouse position of the click that opened the last cell (None: opened from the keyboard)
         self.opened_at: QPointF | None = None
+        self._face_worker: PreviewWorker | None = None  # finds faces for thumbnails (started when first needed)
         self.heading = QLabel("No dataset open: File ▸ Open dataset… (Ctrl+O) or New dataset… (Ctrl+N)", self)
         self.heading.setStyleSheet("font-size: 12pt; padding: 4px;")
         self.heading.setWordWrap(True)  # a long dataset path wraps instead of widening the whole window
@@ -158,7 +169,36 @@ class DatasetBrowserView(QWidget):
         """Show ``ws``'s grid."""
         self.workspace = ws
         self._thumbs.clear()
+        if self._face_worker is not None:
+            self._face_worker.restart()  # faces of the previous dataset are not this one's
         self.refresh()
+
+    def _find_faces(self) -> None:
+        """Detect, off the GUI thread, the faces that partly labelled cells' thumbnails are cropped to."""
+        ws = self.workspace
+        if ws is None or not ws.faces_to_find:
+            return
+        if self._face_worker is None:
+            self._face_worker = PreviewWorker(_detect_faces, self, name="thumbnail-faces")
+            self._face_worker.frameReady.connect(self._faces_found)
+        self._face_worker.submit((ws, sorted(ws.faces_to_find)))
+
+    def _faces_found(self, seq: int, request, cells: list) -> None:
+        if request[0] is not self.workspace:
+            return
+        for person, expression in cells:
+            self.refresh_key(person, expression)
+        self.faces_found.emit(cells)
+
+    def shutdown(self) -> None:
+        """Stop finding faces (the window is closing)."""
+        if self._face_worker is not None:
+            self._face_worker.restart()  # a result still queued for the GUI thread is dropped
+            self._face_worker.close()
+
+    def wait_for_faces(self, timeout_ms: int = 30000) -> bool:
+        """Process events until the faces asked for are found and their cells redrawn (tests, screenshots)."""
+        return self._face_worker is None or self._face_worker.wait_delivered(timeout_ms)
 
     def people(self) -> list[str]:
         """The rows, top to bottom."""
@@ -178,6 +218,7 @@ class DatasetBrowserView(QWidget):
             for c in range(len(EXPRESSIONS)):
                 self.refresh_cell(r, c)
         self._update_heading()
+        self._find_faces()
 
     def _update_heading(self) -> None:
         ws, people, n_labelled = self.workspace, self.people(), len(self._labelled)
@@ -212,12 +253,17 @@ class DatasetBrowserView(QWidget):
         if person in people:
             self.refresh_cell(people.index(person), EXPRESSIONS.index(expression))
             self._update_heading()  # the "n of m cells labelled" count stayed at its value when the grid was built
+            self._find_faces()
 
     def _thumbnail(self, path: Path | None, box: tuple[float, float, float, float] | None = None) -> QIcon:
         """The photo scaled into THUMB, cropped around the landmarks (``box``) when the cell has some."""
-        if path is None:
+        try:
+            stamp = None if path is None else path.stat().st_mtime_ns
+        except OSError:  # the photo went away behind our back: no thumbnail, no traceback
+            stamp = None
+        if stamp is None:
             return QIcon()
-        key = (str(path), path.stat().st_mtime_ns, box)
+        key = (str(path), stamp, box)
         if key not in self._thumbs:
             reader = QImageReader(str(path))
             reader.setAutoTransform(True)

@@ -19,6 +19,8 @@ from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import drag_delta, pick_point, points_in_rect
 
 MIN_ZOOM, MAX_ZOOM = 0.02, 40.0
+#: The framing "the whole photo" (the other framings are scene rectangles).
+FIT_WINDOW = object()
 
 
 def qimage_from_bgr(image: np.ndarray) -> QImage:
@@ -93,7 +95,7 @@ class LabelCanvasView(QGraphicsView):
         self._press_scene: QPointF | None = None
         self._pan_from: QPointF | None = None
         self._space = False
-        self._fitted = True
+        self._framing: QRectF | object | None = FIT_WINDOW  # re-applied on resize until the user zooms or pans
         self._stale_gesture: QPointF | None = None  # global position where the gesture that opened the photo ended
         self._swallowing = False  # the press (and its double-click and release) being ignored
 
@@ -124,7 +126,7 @@ class LabelCanvasView(QGraphicsView):
                 self._markers.append(m)
             doc.add_observer(self._on_change)
             self._refresh()
-        self.fit_to_points()
+        self.fit_to_window()  # the labelling view frames the face once it knows it
 
     def _on_change(self, what: str) -> None:
         if what in ("points", "selection"):
@@ -177,25 +179,48 @@ class LabelCanvasView(QGraphicsView):
         return float(self.transform().m11())
 
     def fit_to_window(self) -> None:
-        """Scale so the whole photo is visible, centred."""
-        rect = self._pixmap.boundingRect()
-        if rect.isEmpty():
-            return
-        self.fitInView(rect, Qt.AspectRatioMode.KeepAspectRatio)
-        self._fitted = True
+        """Scale so the whole photo is visible, centred (kept so when the view is resized)."""
+        self._framing = FIT_WINDOW
+        self._apply_framing()
 
-    def fit_to_points(self, margin: float = 0.35) -> None:
-        """Zoom onto the positioned landmarks (with ``margin`` × their size around); the whole photo if none."""
-        doc = self.doc
-        pts = None if doc is None else np.array(doc.points)[[s in POSITIONED for s in doc.states]]
+    def fit_to_points(self, points: np.ndarray | None = None, margin: float = 0.35) -> None:
+        """Zoom onto ``points`` (default: the positioned landmarks) with ``margin`` × their size around, kept so when
+        the view is resized; the whole photo if there are fewer than two."""
+        if points is None:
+            doc = self.doc
+            points = None if doc is None else np.array(doc.points)[[s in POSITIONED for s in doc.states]]
+        pts = None if points is None else np.asarray(points, dtype=float).reshape(-1, 2)
+        if pts is not None:
+            pts = pts[np.isfinite(pts).all(axis=1)]
         if pts is None or len(pts) < 2:
             self.fit_to_window()
             return
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         pad = max(float((hi - lo).max()) * margin, 20.0)
-        self.fitInView(QRectF(lo[0] - pad, lo[1] - pad, hi[0] - lo[0] + 2 * pad, hi[1] - lo[1] + 2 * pad),
-                       Qt.AspectRatioMode.KeepAspectRatio)
-        self._fitted = False
+        self._framing = QRectF(lo[0] - pad, lo[1] - pad, hi[0] - lo[0] + 2 * pad, hi[1] - lo[1] + 2 * pad)
+        self._apply_framing()
+
+    def show_points(self, points: np.ndarray, fill: float = 0.35) -> None:
+        """Make sure ``points`` are in view and readable: the view stays as it is when they all are and span at
+        least ``fill`` of it (no re-zoom for nothing), else it zooms onto them."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        if len(pts) < 2:
+            return
+        visible = self.mapToScene(self.viewport().rect()).boundingRect()
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        inside = visible.contains(QPointF(*lo)) and visible.contains(QPointF(*hi))
+        span = max((hi[0] - lo[0]) / max(visible.width(), 1e-9), (hi[1] - lo[1]) / max(visible.height(), 1e-9))
+        if not (inside and span >= fill):
+            self.fit_to_points(pts)
+
+    def _apply_framing(self) -> None:
+        framing = self._framing
+        if framing is FIT_WINDOW:
+            framing = self._pixmap.boundingRect()
+        if framing is None or framing.isEmpty():
+            return
+        self.fitInView(framing, Qt.AspectRatioMode.KeepAspectRatio)
 
     def zoom_by(self, factor: float, anchor: QPoint | None = None) -> None:
         """Zoom by ``factor`` (clamped) keeping the scene point under viewport position ``anchor`` in place."""
@@ -211,7 +236,7 @@ class LabelCanvasView(QGraphicsView):
         moved = self.mapFromScene(fixed) - anchor
         self.horizontalScrollBar().setValue(self.horizontalScrollBar().value() + moved.x())
         self.verticalScrollBar().setValue(self.verticalScrollBar().value() + moved.y())
-        self._fitted = False
+        self._framing = None
 
     def wheelEvent(self, event) -> None:  # noqa: N802 (Qt)
         self.zoom_by(1.0015 ** event.angleDelta().y(), event.position().toPoint())
@@ -219,8 +244,7 @@ class LabelCanvasView(QGraphicsView):
 
     def resizeEvent(self, event) -> None:  # noqa: N802
         super().resizeEvent(event)
-        if self._fitted:
-            self.fit_to_window()
+        self._apply_framing()  # a photo opened before the window was laid out was framed for a tiny view
 
     def keyPressEvent(self, event) -> None:  # noqa: N802
         if event.key() == Qt.Key.Key_Space and not event.isAutoRepeat():
@@ -299,7 +323,7 @@ class LabelCanvasView(QGraphicsView):
             self._pan_from = event.position()
             self.horizontalScrollBar().setValue(self.horizontalScrollBar().value() - int(d.x()))
             self.verticalScrollBar().setValue(self.verticalScrollBar().value() - int(d.y()))
-            self._fitted = False
+            self._framing = None
             return
         if self._press_scene is None or self.doc is None:
             return super().mouseMoveEvent(event)

@@ -150,14 +150,14 @@ def build_window(args: argparse.Namespace):
     window.resize(*args.size)
     window.use_fixed_models(**_fixed_models(args))
     if args.demo:
-        from gui.demo import build_demo
-
         if not args.dataset:
             raise MienError("--demo needs a DATASET folder to create")
         if Path(args.dataset).exists() and any(Path(args.dataset).iterdir()):
             raise MienError(f"--demo: {args.dataset} is not empty; give a new folder")
-        build_demo(Path(args.dataset))
-    if args.dataset:
+        # Built off the GUI thread under a progress dialog; the window opens the dataset when it is ready (a
+        # screenshot, --image or --view wait for it).
+        window.build_demo(Path(args.dataset), wait=bool(args.image or args.screenshot or args.view))
+    elif args.dataset:
         window.open_dataset(Path(args.dataset), create=True)
     if args.image:
         window.open_image(*args.image)

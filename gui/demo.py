@@ -14,6 +14,7 @@ import numpy as np
 import resources
 from engine.constants import EXPRESSIONS, NEUTRAL
 from engine.imageio import read_image, write_image
+from engine.progress import ProgressCallback
 from engine.shapes_io import read_landmarks, write_landmarks
 from engine.suggestions import mirror_suggestions
 from gui.workspace import Workspace
@@ -22,9 +23,10 @@ from gui.workspace import Workspace
 DEMO_PLACED = tuple(range(0, 41))
 
 
-def build_demo(root: str | Path) -> Workspace:
-    """Create the demo dataset in ``root`` (an empty or missing folder) and return it opened."""
-    from engine.synthesis import synthesize
+def build_demo(root: str | Path, progress: ProgressCallback | None = None) -> Workspace:
+    """Create the demo dataset in ``root`` (an empty or missing folder) and return it opened; ``progress(done,
+    total, message)`` per photo (it runs off the GUI thread)."""
+    from engine.synthesis import SynthesisSession
 
     root = Path(root)
     ws = Workspace.open(root, create=True)
@@ -32,9 +34,15 @@ def build_demo(root: str | Path) -> Workspace:
     shape = ws.scheme.coerce(read_landmarks(resources.path("samples", "einstein.pts")))[0]
     ws.add_image("einstein", NEUTRAL, resources.path("samples", "einstein.jpg"))
     targets = {}
-    for expr in EXPRESSIONS[1:]:
+    # One session for the twelve photos (the warp's set-up is shared); the fast warp path is within 0.02 px of the
+    # exact one inside the face, far below what a 90 % JPEG keeps, and 4–5× quicker.
+    session = SynthesisSession(photo, shape)
+    n = len(EXPRESSIONS) - 1
+    for k, expr in enumerate(EXPRESSIONS[1:]):
+        if progress is not None:
+            progress(k, n, f"synthesising einstein/{expr}")
         base, intensity = expr.split("-")
-        result = synthesize(photo, shape, targets={base: 0.5 if intensity == "moderate" else 1.0})
+        result = session.render({base: 0.5 if intensity == "moderate" else 1.0}, exact=False)
         write_image(root / "einstein" / f"{expr}.jpg", result.image, quality=90)
         targets[expr] = result.target_shape
     ws.add_image("astronaut", NEUTRAL, resources.path("samples", "astronaut.png"))
@@ -48,4 +56,6 @@ def build_demo(root: str | Path) -> Workspace:
     doc.suggest(mirror_suggestions(ws.scheme, np.array(doc.points)), "mirror")
     ws.record("einstein", NEUTRAL)
     ws.flush()
+    if progress is not None:
+        progress(n, n, "done")
     return ws

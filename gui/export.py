@@ -1,13 +1,13 @@
 """Export from the synthesis view: the full-resolution result (exact warp), the target landmarks, an animation.
 
-The functions are Qt-free and write atomically; :func:`run_with_progress` wraps a long one in a ``QProgressDialog``
-whose Cancel button stops it (nothing is written then).
+The functions are Qt-free and write atomically, so the synthesis view runs them off the GUI thread
+(:mod:`gui.tasks`): a progress callback that raises stops them, and nothing is written then.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import cv2
 import numpy as np
@@ -21,10 +21,6 @@ from engine.shapes_io import write_landmarks
 ANIMATION_EXTENSIONS = (".gif", ".mp4")
 DEFAULT_FRAMES = 24
 DEFAULT_FPS = 12
-
-
-class ExportCancelled(MienError):
-    """The user cancelled an export; nothing was written."""
 
 
 def export_image(path: str | Path, image: np.ndarray, shape: np.ndarray, params, model: Any = None):
@@ -93,30 +89,3 @@ def export_animation(path: str | Path, preview, params, *, n_frames: int = DEFAU
     frames = animation_frames(preview, params, n_frames, progress)
     write_animation(path, frames, fps)
     return len(frames)
-
-
-def run_with_progress(parent, title: str, job: Callable[[ProgressCallback], Any]):
-    """Run ``job(progress)`` on the GUI thread under a modal ``QProgressDialog`` (events keep flowing; Cancel
-    raises :class:`ExportCancelled` inside the job)."""
-    from PySide6.QtCore import Qt
-    from PySide6.QtWidgets import QApplication, QProgressDialog
-
-    dialog = QProgressDialog(title, "Cancel", 0, 100, parent)
-    dialog.setWindowTitle(title)
-    dialog.setWindowModality(Qt.WindowModality.WindowModal)
-    dialog.setMinimumDuration(0)
-    dialog.setValue(0)
-
-    def progress(done: int, total: int, message: str = "") -> None:
-        dialog.setMaximum(max(total, 1))
-        dialog.setValue(done)
-        dialog.setLabelText(f"{title}: {message}")
-        QApplication.processEvents()
-        if dialog.wasCanceled():
-            raise ExportCancelled(f"{title}: cancelled")
-
-    try:
-        return job(progress)
-    finally:
-        dialog.reset()
-        dialog.deleteLater()

@@ -91,6 +91,7 @@ class InspectorView(QWidget):
         #: ``(photo, shape) -> (note, labelling) | None``: takes an accepted fit when the photo is a cell of the open
         #: dataset (the main window's), returning what to say and the cell's labelling now
         self.dataset_sink = None
+        self.start_dir = ""  # where Open photo… starts before a photo is open (the main window's dataset)
         self._drag: int | None = None
         self._box_start: tuple[float, float] | None = None  # dragging a face box (when nothing is fitted)
         self.worker = PreviewWorker(self._run_fit, self, name="asm-fit")
@@ -526,7 +527,8 @@ class InspectorView(QWidget):
             self.synthesiseRequested.emit(self.image, self.shape.copy(), self.photo.name if self.photo else "")
 
     def _open_dialog(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Open photo", "", "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")
+        start = str(self.photo.parent) if self.photo is not None else self.start_dir
+        path, _ = QFileDialog.getOpenFileName(self, "Open photo", start, "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")
         if path:
             try:
                 self.open_photo(path)

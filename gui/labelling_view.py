@@ -64,6 +64,7 @@ class LabellingView(QWidget):
         self.title.setStyleSheet("font-size: 13pt; font-weight: bold; padding: 2px 4px;")
         self.progress = QLabel("", self)
         self.progress.setStyleSheet("padding: 2px 4px;")
+        self.progress.setWordWrap(True)  # a long line must wrap, not widen the window
         self.hint = QLabel(self)
         self.hint.setWordWrap(True)
         self.hint.setText("Click places the next point · drag moves · arrows nudge (Shift ×10) · wheel zooms · "
@@ -138,7 +139,26 @@ class LabellingView(QWidget):
         self.title.setText("No photo open" if key is None else f"{key[0]} / {key[1]}")
         self._update_progress()
         self._update_ghost()
+        self.frame_face()
         self.canvas.setFocus()
+
+    def frame_face(self) -> None:
+        """Frame the face: the positioned points and, with three or more, the template aligned on them (so a few
+        points frame the whole face, not themselves); the whole photo with fewer. Kept when the window resizes."""
+        doc = self.doc
+        if doc is None:
+            self.canvas.fit_to_window()
+            return
+        positioned = np.array([s in POSITIONED for s in doc.states])
+        pts = np.array(doc.points)[positioned]
+        mean = template_shape(doc.scheme.name) if len(pts) >= 3 else None
+        face = None if mean is None else initial_shape(mean, np.array(doc.points), positioned)
+        if face is not None:
+            self.canvas.fit_to_points(np.vstack([pts, face]), margin=0.2)
+        elif len(pts) >= 3:
+            self.canvas.fit_to_points(pts)
+        else:
+            self.canvas.fit_to_window()
 
     def _placed(self, index: int) -> None:
         doc = self.doc
@@ -171,8 +191,7 @@ class LabellingView(QWidget):
             if doc.count(st):
                 parts.append(f"{doc.count(st)} {st.value}")
         if doc.count(PointState.SKIPPED):  # one truth: no position, so no .pts and no training on this photo
-            parts.append("incomplete: a skipped point has no position, so training leaves this photo out until "
-                         "it is placed (O first for a guessed, occluded position)")
+            parts.append("incomplete: not trained on until the skipped points are placed (O: a guessed position)")
         parts.append("place mode" if doc.mode == Mode.PLACE else "edit mode")
         if self.fitting:
             parts.append("auto-fitting…")
@@ -182,7 +201,7 @@ class LabellingView(QWidget):
         """Frame the landmarks (or the photo) before a screenshot, once a running auto-fit has landed."""
         if self.fitting:
             self.wait_for_auto_fit()
-        self.canvas.fit_to_points()
+        self.frame_face()
 
     def _need_doc(self) -> LandmarkDocument | None:
         if self.doc is None:
@@ -294,7 +313,8 @@ class LabellingView(QWidget):
     def _on_fit(self, seq: int, req: AutoFitRequest, result) -> None:
         self._end_fit()
         self.doc.suggest(np.asarray(result.shape), "auto-fit")
-        self.canvas.fit_to_points()  # on a whole photo the 78 suggestions were a tiny, unreadable cluster
+        # On a whole photo the 78 suggestions were a tiny, unreadable cluster; a view that shows them well stays.
+        self.canvas.show_points(np.asarray(result.shape))
         self.message.emit("Auto-fit placed the open points as suggestions: correct them, then Enter accepts.")
 
     def _on_fit_failed(self, seq: int, req: AutoFitRequest, text: str) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QUndoStack
-from PySide6.QtWidgets import (QFileDialog, QInputDialog, QLabel, QMainWindow, QMessageBox, QTabWidget, QToolBar,
+from PySide6.QtWidgets import (QFileDialog, QLabel, QMainWindow, QMessageBox, QTabWidget, QToolBar,
                                QWidget)
 
 from engine.constants import EXPRESSIONS
@@ -21,15 +21,15 @@ from engine.errors import MienError
 from engine.imageio import read_image, to_bgr8
 from gui.actions import ACTIONS, build_actions, menus
 from gui.browser_view import DatasetBrowserView
-from gui.dialogs import AddPhotoDialog
+from gui.dialogs import AddPhotoDialog, PersonDialog
 from gui.document import OPEN, Diff
 from gui.inspector_view import InspectorView
 from gui.labelling_view import LabellingView
 from gui.shape_explorer_view import ShapeExplorerView
 from gui.synthesis_view import SynthesisView
-from gui.training import TrainDialog, TrainingWorker, model_paths
+from gui.training import FEW_ASM_PHOTOS, TrainDialog, TrainingWorker, model_paths
 from gui.undo import DiffCommand
-from gui.workspace import Workspace
+from gui.workspace import MODELS_DIR, Workspace
 
 AUTOSAVE_DELAY_MS = 300
 TOOLBAR = ("new_dataset", "open_dataset_dialog", "add_person", "add_photo", "import_folder", "train_models", None, "undo", "redo")
@@ -63,6 +63,7 @@ class MainWindow(QMainWindow):
         self._autosave.setInterval(AUTOSAVE_DELAY_MS)
         self._autosave.timeout.connect(self.flush)
         self._image_cache: tuple[Path, int, object] | None = None
+        self._photo_dir = ""  # the folder the last photo was added from (Add photo… starts there)
 
         self.browser = DatasetBrowserView(self)
         self.browser.open_cell.connect(self._open_from_browser)
@@ -128,7 +129,9 @@ class MainWindow(QMainWindow):
         return next((n for n, v in self._views.items() if v is w), "")
 
     def prepare_screenshot(self) -> None:
-        """Hook called just before ``--screenshot`` grabs the window (views fit their content)."""
+        """Hook called just before ``--screenshot`` grabs the window (long jobs end, views fit their content)."""
+        self.wait_for_tasks()
+        self.browser.wait_for_faces()
         for w in self._views.values():
             hook = getattr(w, "prepare_screenshot", None)
             if callable(hook):
@@ -149,6 +152,8 @@ class MainWindow(QMainWindow):
         self.flush()
         ws = Workspace.open(Path(path), create=create)
         self.workspace = ws
+        self.statusBar().clearMessage()  # messages about the previous dataset do not belong to this one
+        self.inspector.start_dir = self.synthesis.start_dir = str(ws.root)
         self.undo_stack.clear()
         self.models = {}
         self.labelling.set_cell(None, None, None)
@@ -179,7 +184,7 @@ class MainWindow(QMainWindow):
 
     def new_dataset(self) -> None:
         """Ask for a folder and create an empty dataset there."""
-        path = QFileDialog.getExistingDirectory(self, "Create the dataset in (an empty) folder")
+        path = QFileDialog.getExistingDirectory(self, "Create the dataset in (an empty) folder", self._beside_dataset())
         if path:
             try:
                 self.open_dataset(Path(path), create=True)
@@ -188,7 +193,7 @@ class MainWindow(QMainWindow):
 
     def open_dataset_dialog(self) -> None:
         """Ask for a dataset folder and open it."""
-        path = QFileDialog.getExistingDirectory(self, "Open a dataset folder")
+        path = QFileDialog.getExistingDirectory(self, "Open a dataset folder", self._beside_dataset())
         if path:
             try:
                 self.open_dataset(Path(path))
@@ -205,9 +210,12 @@ class MainWindow(QMainWindow):
         if (ws := self._need_workspace()) is None:
             return None
         if name is None:
-            name, ok = QInputDialog.getText(self, "Add person", "Person id (letters, digits, _ . -):")
-            if not ok or not name.strip():
+            from gui.workspace import check_person_id
+
+            dialog = PersonDialog(check_person_id, self)
+            if not dialog.exec():
                 return None
+            name = dialog.value()
         try:
             name = ws.add_person(name)
         except MienError as exc:
@@ -222,9 +230,11 @@ class MainWindow(QMainWindow):
         if (ws := self._need_workspace()) is None:
             return
         cell = self.browser.current_cell() or (None, None)
-        dlg = AddPhotoDialog(ws.people(), *cell, parent=self)
+        dlg = AddPhotoDialog(ws.people(), *cell, parent=self, start_dir=self._photo_dir or self._beside_dataset())
         if dlg.exec():
-            self.add_image(*dlg.values())
+            person, expression, path = dlg.values()
+            if self.add_image(person, expression, path) is not None:
+                self._photo_dir = str(path.parent)  # the next photo probably comes from the same folder
 
     def add_image(self, person: str, expression: str, path: Path) -> Path | None:
         """Copy a photo into a cell (drag-and-drop and the dialog end here)."""
@@ -240,44 +250,105 @@ class MainWindow(QMainWindow):
         self.say(f"Added {path.name} as {person}/{expression}.")
         return target
 
-    def import_folder(self, folder: Path | None = None) -> int:
-        """Import a folder of .pts / LJSON / CK+-style labels (asks for it when None); returns the count."""
+    def import_folder(self, folder: Path | None = None, *, wait: bool | None = None) -> int | None:
+        """Import a folder of .pts / LJSON / CK+-style labels (asks for it when None) off the GUI thread, with
+        progress. ``wait`` (default: when ``folder`` is given, as scripts and tests do) waits for the count."""
         if (ws := self._need_workspace()) is None:
             return 0
+        wait = folder is not None if wait is None else wait
         if folder is None:
-            chosen = QFileDialog.getExistingDirectory(self, "Import labels from a folder")
+            chosen = QFileDialog.getExistingDirectory(self, "Import labels from a folder", self._dataset_dir())
             if not chosen:
                 return 0
             folder = Path(chosen)
-        try:
-            done = ws.import_folder(folder)
-        except MienError as exc:
-            self._error("Import", exc)
-            return 0
-        self.browser.refresh()
-        skipped = ws.import_problems
-        self.say(f"Imported {len(done)} labelled cell(s) from {folder}"
-                 + (f"; skipped {len(skipped)}: {skipped[0]}" + (" …" if len(skipped) > 1 else "") if skipped else "."),
-                 20000)
-        return len(done)
+        self.flush()
 
-    def export(self, fmt: str, folder: Path | None = None) -> int:
-        """Export the labels as ``pts``, ``ljson`` or ``coco`` (asks for a folder when None); returns the count."""
+        def done(cells: list) -> None:
+            self.browser.refresh()
+            skipped = ws.import_problems
+            n = len(cells)
+            self.say(f"Imported {n} labelled {'cell' if n == 1 else 'cells'} from {folder}"
+                     + (f"; skipped {len(skipped)} {'file' if len(skipped) == 1 else 'files'}: {skipped[0]}"
+                        + (" …" if len(skipped) > 1 else "") if skipped else "."), 20000)
+
+        task = self._run("Importing labels", lambda progress: ws.import_folder(folder, progress), done,
+                         lambda message: (self.browser.refresh(), self._failed("Import", message)))
+        return self._outcome(task, len, wait)
+
+    def export(self, fmt: str, folder: Path | None = None, *, wait: bool | None = None) -> int | None:
+        """Export the labels as ``pts``, ``ljson`` or ``coco`` (asks for a folder when None) off the GUI thread,
+        with progress; says what was written and what was left out. ``wait`` (default: when ``folder`` is given)
+        waits for the number of cells written."""
+        from gui.workspace import EXPORT_FORMATS, write_export
+
         if (ws := self._need_workspace()) is None:
             return 0
         self.flush()
+        what = EXPORT_FORMATS.get(fmt, fmt)
+        wait = folder is not None if wait is None else wait
         if folder is None:
-            chosen = QFileDialog.getExistingDirectory(self, f"Export {fmt} into a folder")
+            chosen = QFileDialog.getExistingDirectory(self, f"Export {what} into a folder", self._dataset_dir())
             if not chosen:
                 return 0
             folder = Path(chosen)
-        try:
-            n = ws.export(folder, fmt)
-        except MienError as exc:
-            self._error("Export", exc)
-            return 0
-        self.say(f"Exported {n} cell(s) as {fmt} to {folder}.")
-        return n
+        items = ws.export_items()  # a snapshot, taken here: the thread only writes
+        task = self._run(f"Exporting {what}",
+                         lambda progress: write_export(items, folder, fmt, ws.scheme, ws.root, progress),
+                         lambda report: self.say(report.summary(), 20000),
+                         lambda message: self._failed("Export", message))
+        return self._outcome(task, lambda report: report.n_written, wait)
+
+    def build_demo(self, root: Path, *, wait: bool = False):
+        """Fill the new folder ``root`` with the demo dataset off the GUI thread (with progress), then open it."""
+        from gui.demo import build_demo
+
+        self.browser.heading.setText(f"Building the demo dataset in {root}: twelve expressions synthesised from "
+                                     "the Einstein sample…")
+        task = self._run("Building the demo dataset", lambda progress: build_demo(root, progress),
+                         lambda _ws: self.open_dataset(root), lambda message: self._failed("Demo", message))
+        if wait:
+            task.wait_done()
+        return task
+
+    # -- long jobs ------------------------------------------------------------------------------------------------
+    def _run(self, title: str, job, on_done, on_error):
+        """Run ``job(progress)`` off the GUI thread under a progress dialog (see gui.tasks)."""
+        from gui.tasks import run_task
+
+        self._tasks = [t for t in getattr(self, "_tasks", []) if t.running]
+        task = run_task(self, title, job, on_done, on_error)
+        self._tasks.append(task)
+        return task
+
+    def _outcome(self, task, value, wait: bool):
+        """``value(result)`` of a finished task when ``wait`` (0 if it failed), else None (the task reports)."""
+        if not wait:
+            return None
+        task.wait_done()
+        return value(task.result) if task.error == "" else 0
+
+    def wait_for_tasks(self, timeout_ms: int = 120_000) -> bool:
+        """Process events until every long job has ended (scripts, tests, screenshots)."""
+        return all(t.wait_done(timeout_ms) for t in list(getattr(self, "_tasks", [])))
+
+    @property
+    def busy(self) -> bool:
+        """Whether a long job (import, export, demo) is running: autosave waits for it."""
+        return any(t.running for t in getattr(self, "_tasks", []))
+
+    def _failed(self, title: str, message: str) -> None:
+        if message == "cancelled":
+            self.say(f"{title} cancelled.")
+        else:
+            self._error(title, MienError(message))
+
+    def _dataset_dir(self) -> str:
+        """Where import and export dialogs start: the open dataset's folder (else the current one)."""
+        return str(self.workspace.root) if self.workspace is not None else ""
+
+    def _beside_dataset(self) -> str:
+        """Where dataset dialogs start: the folder holding the open dataset (its siblings are other datasets)."""
+        return str(self.workspace.root.parent) if self.workspace is not None else ""
 
     # -- labelling -----------------------------------------------------------------------------------------------
     def open_image(self, person: str, expression: str) -> bool:
@@ -286,7 +357,7 @@ class MainWindow(QMainWindow):
             return False
         path = ws.image_path(person, expression)
         if path is None:
-            self.say(f"{person}/{expression} has no photo yet: drop one on the cell or use Dataset ▸ Add photo….")
+            self.say(f"{person}/{expression} has no photo yet: drop one on the cell or use Dataset ▸ Add photo…")
             return False
         try:
             image = self._read(path)
@@ -358,10 +429,13 @@ class MainWindow(QMainWindow):
         self._autosave.start()
 
     def flush(self) -> None:
-        """Save every edited cell now (autosave calls this)."""
+        """Save every edited cell now (autosave calls this; it waits while an import writes to the dataset)."""
         self._autosave.stop()
         ws = self.workspace
         if ws is None:
+            return
+        if self.busy:
+            self._autosave.start()
             return
         dirty = ws.dirty
         try:
@@ -395,7 +469,8 @@ class MainWindow(QMainWindow):
     def _synthesise_fit(self, image, shape, name: str) -> None:
         """The inspector's "Synthesise with this fit": the photo and its corrected shape in the synthesis view."""
         try:
-            self.synthesis.set_subject(image, shape, name=name)
+            photo = self.inspector.photo
+            self.synthesis.set_subject(image, shape, name=name, folder=photo.parent if photo is not None else None)
         except MienError as exc:
             self.synthesis.status.setText(f"cannot synthesise on this fit: {exc}")
         self.show_view(self.SYNTHESIS)
@@ -467,6 +542,20 @@ class MainWindow(QMainWindow):
         except MienError as exc:
             raise MienError(f"no ASM model ({exc}); train one with Dataset ▸ Train models…") from None
 
+    def train_models_dialog(self) -> TrainDialog | None:
+        """Dataset ▸ Train models…: both models, but with fewer than FEW_ASM_PHOTOS labelled photos the user is
+        asked first whether such an ASM should replace the bundled one for auto-fit (or be skipped)."""
+        if (ws := self._need_workspace()) is None:
+            return None
+        jobs = ("asm", "expression")
+        n = sum(s.image is not None and s.landmarks is not None for s in ws.dataset.samples.values())
+        if n < FEW_ASM_PHOTOS:
+            choice = self._ask_few_photos(n)
+            if choice is None:
+                return None
+            jobs = jobs if choice else ("expression",)
+        return self.train_models(jobs)
+
     def train_models(self, jobs: tuple[str, ...] = ("asm", "expression"),
                      options: dict[str, dict] | None = None) -> TrainDialog | None:
         """Train the models from this dataset in a worker thread with a cancellable progress dialog
@@ -482,15 +571,38 @@ class MainWindow(QMainWindow):
         dlg.start()
         return dlg
 
+    def _ask_few_photos(self, n: int) -> bool | None:
+        """Train an ASM from only ``n`` labelled photos? True: train and use it; False: skip the ASM; None: cancel."""
+        photos = "1 labelled photo" if n == 1 else f"{n} labelled photos"
+        box = QMessageBox(QMessageBox.Icon.Question, "Train models",
+                          f"This dataset has only {photos}. An active shape model trained on them will likely fit "
+                          f"worse than the bundled one (trained on 870 faces), and auto-fit in this dataset would use "
+                          f"it from now on.\n\nTrain it anyway, or train only the expression model and keep the "
+                          f"bundled ASM?", parent=self)
+        use = box.addButton("Train the ASM and use it", QMessageBox.ButtonRole.AcceptRole)
+        skip = box.addButton("Skip the ASM", QMessageBox.ButtonRole.AcceptRole)
+        box.addButton(QMessageBox.StandardButton.Cancel)
+        box.setDefaultButton(skip)
+        box.exec()
+        return True if box.clickedButton() is use else False if box.clickedButton() is skip else None
+
     def _trained(self, models: dict, text: str) -> None:
         self.models.update(models)
-        self.say(text, 0)  # stays until the next message: it may carry a warning about the new models
+        names = {"asm": "the ASM", "expression": "the expression model"}
+        done = " and ".join(names[k] for k in models if k in names)
+        # The full outcome (paths, warnings, why a job was skipped) stays in the training dialog; the status bar
+        # has a line that fits.
+        self.say((f"Trained {done}, saved in the dataset's {MODELS_DIR}/ folder" if done else "Nothing trained")
+                 + " — details in the training dialog.", 0)
         if models:
             self.models_changed.emit(dict(self.models))
 
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt)
+        for task in getattr(self, "_tasks", []):  # an import or export still writing: stop it at its next step
+            task.cancel_task()
+            task.wait_done(10_000)
         self.flush()
-        for view in (self.labelling, self.inspector, self.synthesis):
+        for view in (self.browser, self.labelling, self.inspector, self.synthesis):
             view.shutdown()  # their background threads stop
         dlg = getattr(self, "_training", None)
         if dlg is not None and dlg.thread_.isRunning():

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from enum import Enum
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -65,6 +66,7 @@ class Subject:
     image: np.ndarray
     shape: np.ndarray  # (n_points, 2)
     name: str = ""
+    folder: Path | None = None  # where the photo came from (file dialogs start there)
 
 
 @dataclass(frozen=True)
@@ -154,13 +156,14 @@ class SynthesisState(Observable[SynthesisEvent]):
         preview.session(self._params.replace(source=source))  # validates now (raises MienError), not on the worker
         return preview
 
-    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str | None = None, name: str = "") -> None:
+    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str | None = None, name: str = "",
+                    folder: Path | None = None) -> None:
         """Synthesise on ``image`` whose face has landmarks ``shape`` showing ``source`` (default: unchanged);
         raises MienError (and changes nothing) when the model cannot synthesise on them."""
         source = self._params.source if source is None else source
         preview = self._make_preview(image, shape, self._model, source)
         self.preview = preview
-        self.subject = Subject(image, preview.shape, name)
+        self.subject = Subject(image, preview.shape, name, None if folder is None else Path(folder))
         self._params = self._params.replace(source=source)
         self.frame, self.error = None, ""
         self._notify(SynthesisEvent.SUBJECT)

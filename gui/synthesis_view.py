@@ -32,7 +32,9 @@ TICKS = 100
 GRID_LINES = 12  # deformation grid: lines across the face box each way
 GRID_SAMPLES = 40  # points per grid line
 APPLIED = QColor(255, 210, 60)  # landmarks the frame shows
-ASKED = QColor(255, 255, 255, 150)  # landmarks the model asked for, where the frame shows less
+ASKED = QColor(255, 255, 255, 190)  # landmarks the model asked for, where the frame shows less
+EXPORT_TITLES = {"image": "Exporting the image", "landmarks": "Exporting the landmarks",
+                 "animation": "Exporting the animation"}
 
 
 def _kernel_names() -> tuple[str, ...]:
@@ -56,6 +58,7 @@ class SynthesisView(QWidget):
         super().__init__(parent)
         self.state = state if state is not None else SynthesisState(model, preview_factory=SynthesisPreview)
         self.asm_provider = None  # () -> ASM for photos without landmarks (the main window's); None: the bundled one
+        self.start_dir = ""  # where Open photo… starts before a photo is open (the main window's dataset)
         self.worker = PreviewWorker(_render, self, name="synthesis-preview")
         self.worker.frameReady.connect(self._on_frame)
         self.worker.failed.connect(self._on_failed)
@@ -142,6 +145,7 @@ class SynthesisView(QWidget):
         self.kernel_box.currentTextChanged.connect(lambda t: self.state.update(kernel=t))
         self.zoom_box.toggled.connect(self._update_zoom)
         self.landmarks_box.toggled.connect(self._update_overlays)
+        self.landmarks_box.toggled.connect(lambda: self.applied_label.setText(self.applied_text()))
         self.grid_box.toggled.connect(self._update_overlays)
         self.before_button.pressed.connect(lambda: self.set_before(True))
         self.before_button.released.connect(lambda: self.set_before(False))
@@ -268,9 +272,11 @@ class SynthesisView(QWidget):
         """The photo's landmarks."""
         return None if self.state.subject is None else self.state.subject.shape
 
-    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str = NEUTRAL, name: str = "") -> None:
-        """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source``."""
-        self.state.set_subject(image, shape, source=source, name=name)
+    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str = NEUTRAL, name: str = "",
+                    folder: str | Path | None = None) -> None:
+        """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source`` (``name`` and
+        ``folder``: the photo's file name and folder, for exports and file dialogs)."""
+        self.state.set_subject(image, shape, source=source, name=name, folder=folder)
 
     def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = NEUTRAL) -> None:
         """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit."""
@@ -289,7 +295,7 @@ class SynthesisView(QWidget):
 
             asm = self.asm_provider() if self.asm_provider is not None else load_default_asm()
             shape = asm.fit(image).shape
-        self.set_subject(image, shape, source=source, name=photo.name)
+        self.set_subject(image, shape, source=source, name=photo.name, folder=photo.parent)
 
     def set_model(self, model: Any) -> None:
         """Synthesise with expression ``model`` from now on (e.g. one trained from the dataset); an open photo
@@ -358,7 +364,8 @@ class SynthesisView(QWidget):
         if move.differs:
             lines.append(f"Shown damped to {100 * move.fraction:.0f}% of the asked movement: the largest landmark "
                          f"move is {move.applied_px:.1f} px of {move.asked_px:.1f} px asked (more strength may "
-                         "show less).")
+                         "show less)." + (" White dots: the asked landmarks." if self.landmarks_box.isChecked()
+                                          else ""))
         return "\n".join(lines)
 
     def set_before(self, on: bool) -> None:
@@ -396,7 +403,7 @@ class SynthesisView(QWidget):
             move = None if before else self.state.movement()
             if move is not None and move.differs:  # where the frame shows less: the asked points, joined to it
                 req = np.asarray(self.frame.result.requested_shape)
-                asked = Overlay(points=req, radius=2.0, colour=QColor(0, 0, 0, 0),
+                asked = Overlay(points=req, radius=2.0, colour=ASKED,
                                 polylines=[np.array([a, b]) for a, b in zip(shown, req)], line_colour=ASKED,
                                 line_width=1.0)
         self.canvas.set_overlay("asked", asked)
@@ -442,35 +449,68 @@ class SynthesisView(QWidget):
         return list(flat.reshape(len(lines), GRID_SAMPLES, 2))
 
     # -- export -----------------------------------------------------------------------------------------------
-    def export_image(self, path: str | Path):
-        """Write the full-resolution result of the current controls (exact warp)."""
-        from gui.export import export_image
+    def export_image(self, path: str | Path, *, dialog: bool = False):
+        """Write the full-resolution result of the current controls (exact warp); returns the engine result. With
+        ``dialog``, it renders off the GUI thread under a progress dialog (and still returns when written)."""
+        return self._export("image", path, dialog)
 
-        return export_image(path, self.image, self.shape, self.params(), self.preview.model)
-
-    def export_landmarks(self, path: str | Path) -> np.ndarray:
+    def export_landmarks(self, path: str | Path, *, dialog: bool = False) -> np.ndarray:
         """Write the landmarks of the exported image (.pts / .ljson / .csv): the target its exact warp applies."""
-        from engine.scheme import load_scheme
-        from gui.export import export_landmarks
-
-        # The target the exact warp really applies (damped towards the source where the blend would fold), so the
-        # landmarks match the exported image: the raw target was up to 20 px off it on happy + surprise at 1.5.
-        params = self.params()
-        target = self.preview.session(params).render(params.targets(), exact=True).target_shape
-        export_landmarks(path, target, load_scheme(self.preview.model.scheme))
-        return target
+        return self._export("landmarks", path, dialog)
 
     def export_animation(self, path: str | Path, n_frames: int = 24, fps: float = 12, *, dialog: bool = True) -> int:
-        """Write the source → target animation (GIF/MP4), with a progress dialog unless ``dialog`` is False."""
-        from gui.export import export_animation, run_with_progress
+        """Write the source → target animation (GIF/MP4), off the GUI thread under a progress dialog unless
+        ``dialog`` is False; returns the number of frames."""
+        return self._export("animation", path, dialog, n_frames=n_frames, fps=fps)
+
+    def _export_job(self, kind: str, path: str | Path, n_frames: int = 24, fps: float = 12):
+        """``job(progress)`` writing ``kind`` to ``path`` for the current controls. It works on a snapshot (photo,
+        shape, controls, model, its own engine session), so it is safe on a worker thread while previews run."""
+        from gui.export import export_animation, export_image, export_landmarks
+
+        if self.preview is None:
+            raise MienError("nothing to export: open a photo first")
+        image, shape, params, model = self.image, self.shape, self.params(), self.preview.model
 
         def job(progress=None):
-            return export_animation(path, self.preview, self.params(), n_frames=n_frames, fps=fps, progress=progress)
+            if kind == "image":
+                return export_image(path, image, shape, params, model)
+            if kind == "landmarks":
+                from engine.scheme import load_scheme
+                from engine.synthesis import synthesize
 
-        return run_with_progress(self, "Exporting animation", job) if dialog else job()
+                # The target the exact warp really applies, so the landmarks match the exported image.
+                target = synthesize(image, shape, model, source=params.source, targets=params.targets(),
+                                    mode=params.mode, kernel=params.kernel, exact=True).target_shape
+                export_landmarks(path, target, load_scheme(model.scheme))
+                return target
+            return export_animation(path, SynthesisPreview(image, shape, model), params, n_frames=n_frames, fps=fps,
+                                    progress=progress)
+
+        return job
+
+    def _export(self, kind: str, path: str | Path, dialog: bool, **options):
+        job = self._export_job(kind, path, **options)
+        if not dialog:
+            return job()
+        from gui.tasks import TaskCancelled, run_task
+
+        task = run_task(self, EXPORT_TITLES[kind], job)
+        task.wait_done()
+        if task.error == "cancelled":
+            raise TaskCancelled(f"{EXPORT_TITLES[kind]}: cancelled; nothing written")
+        if task.error:
+            raise MienError(task.error)
+        return task.result
+
+    def _start_dir(self) -> str:
+        """Where file dialogs start: the open photo's folder (else the current one)."""
+        subject = self.state.subject
+        return str(subject.folder) if subject is not None and subject.folder is not None else self.start_dir
 
     def _open_dialog(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Open photo", "", "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")
+        path, _ = QFileDialog.getOpenFileName(self, "Open photo", self._start_dir(),
+                                              "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")
         if not path:
             return
         try:
@@ -485,27 +525,40 @@ class SynthesisView(QWidget):
         blend = "-".join(f"{n}{s:.2f}" for n, s in self.params().targets().items() if s > 0) or "unchanged"
         return f"{stem}-{blend}{suffix}"
 
-    def _export_dialog(self, title: str, filters: str, action, suffix: str) -> None:
-        path, _ = QFileDialog.getSaveFileName(self, title, self.default_export_name(suffix), filters)
+    def _export_dialog(self, kind: str, filters: str, suffix: str) -> None:
+        from gui.tasks import run_task
+
+        title = EXPORT_TITLES[kind]
+        start = Path(self._start_dir()) / self.default_export_name(suffix) if self._start_dir() else \
+            Path(self.default_export_name(suffix))
+        path, _ = QFileDialog.getSaveFileName(self, title, str(start), filters)
         if path and not Path(path).suffix:
             path += suffix  # a name typed without an extension gets the default format, not an error
         if not path:
             return
         try:
-            action(path)
+            job = self._export_job(kind, path)
         except MienError as exc:
             QMessageBox.warning(self, title, str(exc))
+            return
+        self._task = run_task(self, title, job, lambda _result: self.status.setText(f"wrote {path}"),
+                              lambda message: self._export_failed(title, message))
+
+    def _export_failed(self, title: str, message: str) -> None:
+        if message == "cancelled":
+            self.status.setText(f"{title}: cancelled, nothing written")
         else:
-            self.status.setText(f"wrote {path}")
+            self.status.setText(f"{title}: {message}")
+            QMessageBox.warning(self, title, message)
 
     def _export_image_dialog(self) -> None:
-        self._export_dialog("Export image", "Images (*.png *.jpg *.jpeg)", self.export_image, ".png")
+        self._export_dialog("image", "Images (*.png *.jpg *.jpeg)", ".png")
 
     def _export_landmarks_dialog(self) -> None:
-        self._export_dialog("Export landmarks", "Landmarks (*.pts *.ljson *.csv)", self.export_landmarks, ".pts")
+        self._export_dialog("landmarks", "Landmarks (*.pts *.ljson *.csv)", ".pts")
 
     def _export_animation_dialog(self) -> None:
-        self._export_dialog("Export animation", "Animation (*.gif *.mp4)", self.export_animation, ".gif")
+        self._export_dialog("animation", "Animation (*.gif *.mp4)", ".gif")
 
     def shutdown(self) -> None:
         """Stop the background previews (the window is closing)."""

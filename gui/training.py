@@ -10,12 +10,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from PySide6.QtCore import QObject, Qt, QThread, Signal, Slot
-from PySide6.QtWidgets import QProgressDialog, QWidget
+from PySide6.QtWidgets import QLabel, QProgressDialog, QWidget
 
 from engine.errors import MienError
 from engine.imageio import read_image
+from gui.workspace import MODELS_DIR
 
-MODELS_DIR = "models"
 #: Fewer labelled photos than this and the trained ASM is saved and used, with a warning that it may fit worse
 #: than the bundled one (trained on 870 HELEN faces): two photos of one person made auto-fit tilt every face.
 FEW_ASM_PHOTOS = 20
@@ -127,7 +127,11 @@ class TrainDialog(QProgressDialog):
     def __init__(self, worker: TrainingWorker, parent: QWidget | None = None) -> None:
         super().__init__("Training models…", "Cancel", 0, 0, parent)
         self.setWindowTitle("Train models")
-        self.setMinimumWidth(460)
+        self.setMinimumWidth(560)
+        self._label = QLabel("Training models…", self)
+        self._label.setWordWrap(True)  # the outcome names files and may carry warnings: it must not be cut off
+        self._label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.setLabel(self._label)
         self.setMinimumDuration(0)
         self.setAutoClose(False)
         self.setAutoReset(False)
@@ -165,11 +169,24 @@ class TrainDialog(QProgressDialog):
         self._end("Training cancelled; models unchanged.")
 
     def _end(self, text: str) -> None:
+        """Show the outcome in full (one line per job) and turn Cancel into Close."""
         self.outcome = text
-        self.close()
+        self.setMaximum(1)
+        self.setValue(1)
+        self.setLabelText(text.replace("; ", "\n"))
+        self.setCancelButtonText("Close")
+        self.adjustSize()
         self.ended.emit(self.models, text)
 
+    def labelText(self) -> str:  # noqa: N802 (Qt)
+        """The text shown (the outcome once training has ended)."""
+        return self._label.text().replace("\n", "; ")
+
     def _cancel(self) -> None:
+        if self.outcome != "running":  # Close
+            self.close()
+            return
+        self.show()  # QProgressDialog hides itself on Cancel; keep showing what happens
         self.setLabelText("Cancelling at the next step…")
         self.worker.cancel()
 

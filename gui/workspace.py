@@ -25,12 +25,16 @@ from engine.atomic import atomic_write_bytes, atomic_write_text
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS
 from engine.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset, Sample
 from engine.errors import DatasetError, MienError
+from engine.progress import ProgressCallback
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
 from gui.document import LandmarkDocument, PointState
 
 STATE_DIR = ".mien"
+#: Where Train models saves the dataset's models; not a person (no person may be called so).
+MODELS_DIR = "models"
 JOURNAL = "journal.jsonl"
+FACES = "faces.json"
 _PERSON_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 Key = tuple[str, str]
@@ -59,11 +63,20 @@ class CellStatus:
     n_skipped: int = 0  # points skipped: no position, so the cell is incomplete
 
 
+def _union(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> tuple[float, ...]:
+    """The box ``(x, y, w, h)`` around two boxes."""
+    x0, y0 = min(a[0], b[0]), min(a[1], b[1])
+    x1, y1 = max(a[0] + a[2], b[0] + b[2]), max(a[1] + a[3], b[1] + b[3])
+    return x0, y0, x1 - x0, y1 - y0
+
+
 def check_person_id(name: str) -> str:
     """Validate a person id (letters, digits, ``_.-``; used as a folder name)."""
     name = name.strip()
     if not _PERSON_RE.match(name):
         raise DatasetError(f"person id {name!r}: use 1–64 letters, digits, '_', '.' or '-', starting with a letter or digit")
+    if name == MODELS_DIR:
+        raise DatasetError(f"person id {name!r} is taken: the {MODELS_DIR}/ folder holds the dataset's trained models")
     return name
 
 
@@ -78,6 +91,8 @@ class Workspace:
         self._status_cache: dict[Key, tuple[tuple, CellStatus]] = {}
         self.import_problems: list[str] = []  # files the last import skipped, and why
         self.recovered: list[Key] = []
+        self._faces: dict | None = None  # person/expression -> detector box of the photo (.mien/faces.json)
+        self.faces_to_find: set[Key] = set()  # cells whose status wants a face box not found yet
         self.dataset = Dataset.open(self.root, scheme)
 
     # -- opening -------------------------------------------------------------------------------------------------
@@ -107,8 +122,8 @@ class Workspace:
     # -- cells ---------------------------------------------------------------------------------------------------
     def people(self) -> list[str]:
         """Person folders, including people without any files yet."""
-        dirs = {p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")}
-        return sorted(dirs | set(self.dataset.people))
+        dirs = {p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".") and p.name != MODELS_DIR}
+        return sorted((dirs | set(self.dataset.people)) - {MODELS_DIR})
 
     def image_path(self, person: str, expression: str) -> Path | None:
         """The cell's photo, if any."""
@@ -202,8 +217,62 @@ class Workspace:
         if len(pts) >= 2:
             (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
             box = (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
+        if len(pts) < n / 2 and has_image:  # a few points span a sliver of the face: take the detector's face too
+            face = self.face_box(person, expression, detect=False)
+            if face is not None:
+                box = face if box is None else _union(box, face)
         return CellStatus(state, doc.n_done, n, has_image, doc.count(PointState.SUGGESTED), box,
                           doc.count(PointState.SKIPPED))
+
+    def face_box(self, person: str, expression: str, *, detect: bool = True) -> tuple[float, float, float, float] | None:
+        """The face detector's box ``(x, y, w, h)`` on the cell's photo (None: no photo, or no face found), cached
+        per photo and modification time in ``.mien/faces.json``: one detection per photo, once. With ``detect``
+        False only the cache is read, and a cell still to detect is added to :attr:`faces_to_find` (the browser
+        finds them off the GUI thread: a detection takes 0.4 s and more)."""
+        image = self.image_path(person, expression)
+        try:
+            stamp = None if image is None else image.stat().st_mtime_ns
+        except OSError:
+            stamp = None
+        if stamp is None:
+            return None
+        key, cache = f"{person}/{expression}", self._face_cache()
+        hit = cache.get(key)
+        if isinstance(hit, dict) and hit.get("name") == image.name and hit.get("stamp") == stamp:
+            box = hit.get("box")
+            if box is None:
+                return None
+            if isinstance(box, list) and len(box) == 4 and all(isinstance(v, (int, float)) for v in box) \
+                    and np.isfinite(box).all():
+                return tuple(float(v) for v in box)
+        if not detect:
+            self.faces_to_find.add((person, expression))
+            return None
+        from engine.detect import detect_face
+        from engine.imageio import read_image
+
+        try:
+            found = detect_face(read_image(image))
+        except MienError:
+            found = None
+        box = None if found is None else [float(v) for v in found.box]
+        cache[key] = {"name": image.name, "stamp": stamp, "box": box}
+        self._status_cache.pop((person, expression), None)  # its box changes
+        self.faces_to_find.discard((person, expression))
+        try:
+            atomic_write_text(self.root / STATE_DIR / FACES, json.dumps(cache) + "\n")
+        except OSError:
+            pass  # a read-only dataset: the box is still used, and found again next time
+        return None if box is None else tuple(box)
+
+    def _face_cache(self) -> dict:
+        if self._faces is None:
+            try:
+                data = json.loads((self.root / STATE_DIR / FACES).read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                data = {}
+            self._faces = data if isinstance(data, dict) else {}
+        return self._faces
 
     # -- autosave ------------------------------------------------------------------------------------------------
     def record(self, person: str, expression: str) -> None:
@@ -283,8 +352,9 @@ class Workspace:
         (self.root / name).mkdir(exist_ok=True)
         return name
 
-    def add_image(self, person: str, expression: str, source: str | Path) -> Path:
-        """Copy a photo into the cell (replacing its previous photo); returns the new path."""
+    def add_image(self, person: str, expression: str, source: str | Path, *, rescan: bool = True) -> Path:
+        """Copy a photo into the cell (replacing its previous photo); returns the new path (``rescan`` False: the
+        caller updates the scanned dataset itself)."""
         source = Path(source)
         if expression not in EXPRESSIONS:
             raise DatasetError(f"unknown expression id {expression!r}; use one of {', '.join(EXPRESSIONS)}")
@@ -301,13 +371,14 @@ class Workspace:
         os.replace(tmp, target)
         if old is not None and old != target:
             old.unlink(missing_ok=True)
-        self.refresh()
+        if rescan:
+            self.refresh()
         return target
 
-    def import_folder(self, folder: str | Path) -> list[Key]:
+    def import_folder(self, folder: str | Path, progress: ProgressCallback | None = None) -> list[Key]:
         """Import landmark files (and images beside them) from a CK+-style tree ``<person>/<expression>.<ext>``
         or a flat folder of ``<person>_<expression>.<ext>``; cells already labelled here are left alone, unreadable
-        files are skipped (listed in :attr:`import_problems`)."""
+        files are skipped (listed in :attr:`import_problems`). ``progress(done, total, message)`` per cell."""
         folder = Path(folder)
         if not folder.is_dir():
             raise DatasetError(f"{folder}: not a folder")
@@ -333,7 +404,9 @@ class Workspace:
             found.setdefault(key, {}).setdefault(kind, f)
         imported = []
         self.import_problems = []
-        for (person, expr), files in sorted(found.items()):
+        for k, ((person, expr), files) in enumerate(sorted(found.items())):
+            if progress is not None:
+                progress(k, len(found), f"{person}/{expr}")
             if "marks" not in files:
                 continue
             try:
@@ -348,9 +421,10 @@ class Workspace:
             target = self.root / person / f"{expr}{'.ljson' if ext == '.json' else ext}"
             target.parent.mkdir(parents=True, exist_ok=True)
             atomic_write_bytes(target, files["marks"].read_bytes())  # as is: 68-point files stay derivable
-            self.refresh()
-            if "image" in files and self.image_path(person, expr) is None:
-                self.add_image(person, expr, files["image"])
+            image = self.image_path(person, expr)
+            if "image" in files and image is None:
+                image = self.add_image(person, expr, files["image"], rescan=False)
+            self._set_sample(person, expr, target, image)  # rescanning the folder per cell made imports O(n²)
             imported.append((person, expr))
         self.refresh()
         return imported
@@ -367,30 +441,82 @@ class Workspace:
                 out.append(((person, expr), self.document(person, expr)))
         return out
 
-    def export(self, folder: str | Path, fmt: str) -> int:
-        """Export every labelled cell to ``folder`` as ``pts``, ``ljson`` or ``coco``; returns the count."""
-        from engine.coco import CocoItem, write_coco
-        from engine.imageio import read_image
+    def export_items(self) -> list["ExportItem"]:
+        """A snapshot of every labelled cell to export (call on the thread that edits; write it on any)."""
+        return [ExportItem(p, e, np.array(doc.points), doc.states, self.image_path(p, e))
+                for (p, e), doc in self.labelled_cells()]
 
-        folder = Path(folder)
-        cells = self.labelled_cells()
-        if fmt in ("pts", "ljson"):
-            n = 0
-            for (person, expr), doc in cells:
-                if fmt == "pts" and not doc.is_complete:
-                    continue  # .pts cannot hold missing points
-                write_landmarks(folder / person / f"{expr}.{fmt}", np.array(doc.points), self.scheme)
-                n += 1
-            return n
-        if fmt == "coco":
-            items = []
-            for (person, expr), doc in cells:
-                img = self.image_path(person, expr)
-                if img is None:
-                    continue
-                h, w = read_image(img).shape[:2]
-                visible = np.array([s != PointState.OCCLUDED for s in doc.states])
-                items.append(CocoItem(str(img.relative_to(self.root)), w, h, np.array(doc.points), visible))
-            write_coco(folder / "keypoints.json", items, self.scheme)
-            return len(items)
-        raise MienError(f"unknown export format {fmt!r}; use pts, ljson or coco")
+    def export(self, folder: str | Path, fmt: str, progress: ProgressCallback | None = None) -> "ExportReport":
+        """Export every labelled cell to ``folder`` as ``pts``, ``ljson`` or ``coco`` (see :func:`write_export`)."""
+        return write_export(self.export_items(), folder, fmt, self.scheme, self.root, progress)
+
+
+#: Export formats: what the user is told they are (titles, messages).
+EXPORT_FORMATS = {"pts": ".pts files", "ljson": "LJSON files", "coco": "COCO keypoints"}
+
+
+@dataclass(frozen=True, eq=False)
+class ExportItem:
+    """One labelled cell to export: its points (NaN where none), point states and photo."""
+
+    person: str
+    expression: str
+    points: np.ndarray
+    states: tuple[PointState, ...]
+    image: Path | None
+
+
+@dataclass(frozen=True)
+class ExportReport:
+    """What an export wrote, and which cells it left out and why."""
+
+    fmt: str
+    folder: Path
+    n_written: int
+    skipped: tuple[tuple[str, int], ...] = ()  # (why, with {cells} for "1 cell" / "n cells"; number of cells)
+
+    def summary(self) -> str:
+        """One line for the user: what was written, where, and what was left out."""
+        def cells(n: int) -> str:
+            return "1 cell" if n == 1 else f"{n} cells"
+
+        text = f"Exported {cells(self.n_written)} as {EXPORT_FORMATS.get(self.fmt, self.fmt)} to {self.folder}"
+        left = [why.format(cells=cells(n)) for why, n in self.skipped if n]
+        return text + ("; skipped " + ", ".join(left) if left else "") + "."
+
+
+def write_export(items: list[ExportItem], folder: str | Path, fmt: str, scheme: LandmarkScheme, root: Path,
+                 progress: ProgressCallback | None = None) -> ExportReport:
+    """Write ``items`` to ``folder`` (atomically, file by file) as ``pts`` (complete cells only: .pts has no
+    missing points), ``ljson`` (missing points as null) or ``coco`` (one keypoints file; cells with a photo only,
+    COCO needs its size); safe on a worker thread."""
+    from engine.coco import CocoItem, write_coco
+    from engine.imageio import read_image
+
+    if fmt not in EXPORT_FORMATS:
+        raise MienError(f"unknown export format {fmt!r}; use {', '.join(EXPORT_FORMATS)}")
+    folder = Path(folder)
+    n, incomplete, no_photo, coco = 0, 0, 0, []
+    for k, item in enumerate(items):
+        if progress is not None:
+            progress(k, len(items), f"{item.person}/{item.expression}")
+        complete = np.isfinite(item.points).all()
+        if fmt == "pts" and not complete:
+            incomplete += 1
+        elif fmt in ("pts", "ljson"):
+            write_landmarks(folder / item.person / f"{item.expression}.{fmt}", item.points, scheme)
+            n += 1
+        elif item.image is None:
+            no_photo += 1
+        else:
+            h, w = read_image(item.image).shape[:2]
+            visible = np.array([s != PointState.OCCLUDED for s in item.states])
+            coco.append(CocoItem(str(item.image.relative_to(root)), w, h, item.points, visible))
+    if fmt == "coco":
+        if progress is not None:
+            progress(len(items), len(items), "keypoints.json")
+        write_coco(folder / "keypoints.json", coco, scheme)
+        n = len(coco)
+    skipped = (("{cells} with points to place (.pts cannot hold missing points; LJSON keeps them)", incomplete),
+               ("{cells} without a photo (COCO needs the photo's size)", no_photo))
+    return ExportReport(fmt, folder, n, tuple((r, c) for r, c in skipped if c))

@@ -59,5 +59,5 @@ def test_people_with_photos_only_are_left_out_of_training(tmp_path, rng):
     assert ds.people == ["A", "B"] and ds.labelled_people == ["A"]
     tensor, observed, people = ds.shape_tensor()
     assert people == ["A"] and tensor.shape[0] == 1 and observed.all(axis=1).tolist() == [False]
-    with pytest.raises(DatasetError, match="1 people with landmarks"):
+    with pytest.raises(DatasetError, match="1 person with landmarks"):
         ds.check_trainable()

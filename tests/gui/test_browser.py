@@ -100,3 +100,70 @@ def test_add_photo_dialog_defaults_to_the_selected_cell(qtbot, window, dataset_d
     assert window.add_image(person, expr, path) == dataset_dir / "einstein" / "fear-extreme.png"
     assert window.add_image("einstein", "fear-extreme", dataset_dir / "nope.png") is None  # refused, said why
     assert "no such file" in window.statusBar().currentMessage()
+
+
+def test_a_partly_labelled_cells_thumbnail_shows_the_face(qtbot, window, einstein_shape, dataset_dir):
+    """Walkthrough #11: a cell with a few points got a thumbnail cropped to those points: a thin sliver."""
+    from engine.detect import detect_face
+    from engine.imageio import read_image
+    from gui.browser_view import THUMB
+
+    window.open_image("einstein", "neutral")
+    canvas = window.labelling.canvas
+    for i in range(3):  # three points down the jaw: a box a few pixels wide
+        qtbot.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, pos=canvas.viewport_pos(tuple(einstein_shape[i])))
+    with qtbot.waitSignal(window.browser.faces_found, timeout=30_000):  # the face is found off the GUI thread
+        window.flush()
+    pm = cell(window, "einstein", "neutral").icon().pixmap(THUMB)
+    assert pm.width() >= 0.6 * pm.height() and pm.height() >= 0.9 * THUMB.height(), (pm.width(), pm.height())
+    x, y, w, h = window.workspace.status("einstein", "neutral").box  # the crop holds the detector's face
+    fx, fy, fw, fh = detect_face(read_image(dataset_dir / "einstein" / "neutral.jpg")).box
+    assert x <= fx + 1 and y <= fy + 1 and x + w >= fx + fw - 1 and y + h >= fy + fh - 1
+
+
+def test_an_invalid_person_id_keeps_the_box_open_with_what_was_typed(qtbot, window):
+    """Walkthrough #9: an invalid person id closed the input box, so the user typed it all again."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QLabel, QLineEdit
+
+    seen = {}
+
+    def type_into_the_box() -> None:
+        box = QApplication.activeModalWidget()
+        edit = box.findChild(QLineEdit)
+        qtbot.keyClicks(edit, "zoe smith")
+        qtbot.keyClick(edit, Qt.Key.Key_Return)
+        seen.update(open=box.isVisible(), text=edit.text(), says=" ".join(lab.text() for lab in box.findChildren(QLabel)))
+        if box.isVisible():  # correct it in place: the space becomes an underscore
+            qtbot.keyClick(edit, Qt.Key.Key_Home)
+            for _ in range(3):
+                qtbot.keyClick(edit, Qt.Key.Key_Right)
+            qtbot.keyClick(edit, Qt.Key.Key_Delete)
+            qtbot.keyClicks(edit, "_")
+            qtbot.keyClick(edit, Qt.Key.Key_Return)
+        if box.isVisible():
+            box.reject()  # never leave a modal box behind
+
+    QTimer.singleShot(0, type_into_the_box)
+    window.actions_by_name["add_person"].trigger()  # Dataset ▸ Add person…
+    assert seen["open"] and seen["text"] == "zoe smith" and "letters, digits" in seen["says"]
+    assert "zoe_smith" in window.browser.people()
+
+
+def test_messages_say_it_once_and_do_not_outlive_their_dataset(qtbot, window, tmp_path, monkeypatch):
+    """Walkthrough #9: "Add photo…." had a double period; status messages survived switching datasets; the
+    dataset dialogs started in the process's working directory."""
+    from PySide6.QtWidgets import QFileDialog
+
+    grid = window.browser.grid
+    index = grid.model().index(window.browser.people().index("einstein"), EXPRESSIONS.index("sad-moderate"))
+    qtbot.mouseClick(grid.viewport(), Qt.MouseButton.LeftButton, pos=grid.visualRect(index).center())  # a double-
+    qtbot.mouseDClick(grid.viewport(), Qt.MouseButton.LeftButton, pos=grid.visualRect(index).center())  # click
+    message = window.statusBar().currentMessage()
+    assert "no photo yet" in message and "…." not in message and message.endswith("Add photo…")
+    other, starts = tmp_path / "other", []
+    monkeypatch.setattr(QFileDialog, "getExistingDirectory",
+                        lambda parent, title, start="": (starts.append(start), str(other))[1])
+    window.actions_by_name["new_dataset"].trigger()  # File ▸ New dataset…
+    assert window.workspace.root == other and "no photo yet" not in window.statusBar().currentMessage()
+    assert starts == [str(window.browser.workspace.root.parent)]  # beside the dataset that was open

@@ -61,6 +61,7 @@ def test_demo_dataset_shows_every_cell_state(qtbot, tmp_path):
 
     w = cli.build_window(parse(str(tmp_path / "demo"), "--demo"))
     qtbot.addWidget(w)
+    assert w.wait_for_tasks()  # built off the GUI thread
     ws = w.workspace
     states = {e: ws.status("einstein", e).state for e in ("neutral", "happy-extreme", "surprise-moderate", "sad-moderate")}
     assert states == {"neutral": CellState.PARTIAL, "happy-extreme": CellState.LABELLED,
@@ -84,3 +85,24 @@ def test_models_named_on_the_command_line_win_over_the_datasets(qtbot, tmp_path)
     qtbot.addWidget(w2)
     w2.models_changed.emit({"asm": trained})
     assert w2.inspector.asm is trained and w2.explorer.pdm is trained.pdm
+
+
+def test_the_demo_is_built_off_the_gui_thread_with_progress(qtbot, tmp_path, monkeypatch):
+    """Walkthrough #7: ``--demo`` showed nothing for 17 s."""
+    import threading
+
+    from PySide6.QtWidgets import QProgressDialog
+
+    import gui.demo as demo
+
+    writers = []
+    real = demo.write_image
+    monkeypatch.setattr(demo, "write_image", lambda *a, **k: (writers.append(threading.current_thread()),
+                                                              real(*a, **k))[1])
+    w = cli.build_window(parse(str(tmp_path / "demo"), "--demo"))
+    qtbot.addWidget(w)
+    w.show()
+    assert [d for d in w.findChildren(QProgressDialog) if d.isVisible()]  # the window is up and says what it does
+    qtbot.waitUntil(lambda: w.workspace is not None, timeout=120_000)
+    assert len(writers) == 12 and threading.main_thread() not in writers
+    assert w.browser.people() == ["astronaut", "einstein", "new-person"]

@@ -25,7 +25,7 @@ def test_import_ckplus_tree_then_export_pts_round_trip(tmp_path, ckplus, face78)
     person, expr = expected[0]
     assert ws.status(person, expr).state == CellState.UNCONFIRMED  # 68 points: 68–77 derived, unconfirmed
     assert ws.import_folder(src) == []  # importing again leaves labelled cells alone
-    n = ws.export(tmp_path / "out", "pts")
+    n = ws.export(tmp_path / "out", "pts").n_written
     assert n == len(expected)
     for person, expr in expected:
         truth = face78.coerce(read_landmarks(src / person / f"{expr}.pts"))[0]
@@ -66,7 +66,7 @@ def test_coco_export_matches_the_documents(tmp_path, dataset_dir, einstein_shape
     doc.toggle_occluded([2])
     ws.record("einstein", "neutral")
     ws.flush()
-    n = ws.export(tmp_path / "coco", "coco")
+    n = ws.export(tmp_path / "coco", "coco").n_written
     assert n == 2  # einstein/neutral (10 points) and bob/neutral (68 + 10 derived)
     data = json.loads((tmp_path / "coco" / "keypoints.json").read_text())
     cat = data["categories"][0]
@@ -86,3 +86,65 @@ def test_coco_export_matches_the_documents(tmp_path, dataset_dir, einstein_shape
     back = items["bob/neutral.png"]
     np.testing.assert_allclose(back.shape, einstein_shape, atol=1e-9)
     assert back.visible.all()
+
+
+def _visible_progress(window):
+    from PySide6.QtWidgets import QProgressDialog
+
+    return [d for d in window.findChildren(QProgressDialog) if d.isVisible()]
+
+
+def test_import_and_export_run_off_the_gui_thread_with_progress(qtbot, window, tmp_path, ckplus, monkeypatch):
+    """Walkthrough #7: exporting 423 cells blocked the window for 4–8 s without progress, and so did importing."""
+    import threading
+
+    from PySide6.QtWidgets import QFileDialog
+
+    import gui.workspace as workspace
+
+    writers = []
+    for name in ("atomic_write_bytes", "write_landmarks"):  # what import and export write with
+        real = getattr(workspace, name)
+        monkeypatch.setattr(workspace, name, lambda *a, _real=real, **k: (writers.append(threading.current_thread()),
+                                                                           _real(*a, **k))[1])
+    src = tmp_path / "ck"
+    for person in sorted(p.name for p in ckplus.iterdir() if p.is_dir())[:2]:
+        shutil.copytree(ckplus / person, src / person)
+    chosen = []
+    monkeypatch.setattr(QFileDialog, "getExistingDirectory",
+                        lambda parent, title, start="": (chosen.append((title, start)), str(folder))[1])
+    folder = src
+    window.actions_by_name["import_folder"].trigger()  # File ▸ Import labels…
+    assert _visible_progress(window)  # the action returned at once, the dialog shows the progress
+    qtbot.waitUntil(lambda: "Imported" in window.statusBar().currentMessage(), timeout=60_000)
+    n = len(list(src.rglob("*.pts")))
+    assert f"Imported {n} labelled cells" in window.statusBar().currentMessage()
+    assert writers and threading.main_thread() not in writers
+    assert len(window.browser.people()) == 4
+    writers.clear()
+    folder = tmp_path / "out"
+    window.actions_by_name["export_ljson"].trigger()  # File ▸ Export LJSON…
+    assert _visible_progress(window)
+    qtbot.waitUntil(lambda: "Exported" in window.statusBar().currentMessage(), timeout=60_000)
+    assert len(writers) == n + 1 and threading.main_thread() not in writers  # + bob/neutral
+    assert len(list(folder.rglob("*.ljson"))) == n + 1
+    # #9: the dialogs start in the dataset's folder and name the format as it is spelt
+    assert [start for _, start in chosen] == [str(window.workspace.root)] * 2
+    assert chosen[1][0] == "Export LJSON files into a folder"
+
+
+def test_export_says_which_cells_it_left_out(qtbot, window, tmp_path, einstein_shape, monkeypatch):
+    """Walkthrough #9: "Exported 3 cell(s)" did not say that 420 cells were skipped, nor why."""
+    from PySide6.QtWidgets import QFileDialog
+
+    doc = window.workspace.document("einstein", "neutral")
+    for i in range(5):
+        doc.place_current(tuple(einstein_shape[i]))
+    window.workspace.record("einstein", "neutral")
+    monkeypatch.setattr(QFileDialog, "getExistingDirectory", lambda *a, **k: str(tmp_path / "pts"))
+    window.actions_by_name["export_pts"].trigger()
+    qtbot.waitUntil(lambda: "Exported" in window.statusBar().currentMessage(), timeout=30_000)
+    message = window.statusBar().currentMessage()
+    # bob/neutral's 68 points + 10 derived ones are all positioned; einstein/neutral has 5 of 78
+    assert message.startswith("Exported 1 cell as .pts files to") and "skipped 1 cell with points to place" in message
+    assert "(.pts cannot hold missing points" in message

@@ -174,3 +174,27 @@ def test_no_face_found_asks_for_a_box_and_fits_in_it(qtbot, asm, photo, tmp_path
         drag(qtbot, v.canvas, start2, end2)
     assert v.canvas.overlays["detection"].box[:2] == pytest.approx(corner2) and not v.box_button.isChecked()
     v.close()
+
+
+def test_a_pinned_refit_keeps_the_whole_search_and_accept_becomes_the_comparison(view, qtbot, monkeypatch):
+    """Walkthrough #6: after a pinned refit the replay kept only the refit's steps (the first fit's history was
+    lost), and after Accept the comparison still used the old labelling."""
+    from PySide6.QtWidgets import QMessageBox
+
+    first = view.fit.history
+    i = 8
+    start, end = widget_pos(view, *view.shape[i]), widget_pos(view, *(view.shape[i] + [0.0, 12.0]))
+    with qtbot.waitSignal(view.fitShown, timeout=30000):
+        drag(qtbot, view.canvas, start, end)
+    refit = view.fit.history
+    assert view.replay.maximum() == len(first) + len(refit)
+    view.replay.setFocus()
+    qtbot.keyClick(view.replay, Qt.Key.Key_Home)  # the very start of the search: the first fit's, not the refit's
+    np.testing.assert_array_equal(view.canvas.overlays["fit"].points, first[0].shape)
+    assert view.replay_label.text().startswith("fit · level")
+    qtbot.keyClick(view.replay, Qt.Key.Key_End)
+    assert "1 refit" in view.replay_label.text()
+    assert view.comparison.nme > 0.005
+    monkeypatch.setattr(QMessageBox, "question", lambda *a: QMessageBox.StandardButton.Yes)  # replace face.pts
+    qtbot.mouseClick(view.accept_button, Qt.MouseButton.LeftButton)
+    assert view.comparison.nme == 0.0 and "NME 0.00%" in view.info.text()  # compared with what was accepted

@@ -372,3 +372,53 @@ def test_successive_nudges_are_one_undo_step_and_a_nudge_without_selection_says_
     window.undo()
     np.testing.assert_allclose(doc.points[0], start[0])
     np.testing.assert_allclose(doc.points[1], start[1])
+
+
+def _points_span(canvas, pts) -> float:
+    """The share of the viewport the points' bounding box spans (the larger of width and height)."""
+    lo, hi = canvas.viewport_pos(tuple(pts.min(axis=0))), canvas.viewport_pos(tuple(pts.max(axis=0)))
+    vp = canvas.viewport().rect()
+    return max((hi.x() - lo.x()) / vp.width(), (hi.y() - lo.y()) / vp.height())
+
+
+def test_photos_open_framed_on_the_face_at_the_windows_size(qtbot, dataset_dir, einstein_shape, face78):
+    """Walkthrough #5: ``--image P/E`` showed the photo about 40 px wide (framed before the window was laid out),
+    and a photo with a few points zoomed onto those points."""
+    from engine.shapes_io import write_landmarks
+    from gui import cli
+    from tests.gui.test_cli import parse
+
+    write_landmarks(dataset_dir / "einstein" / "neutral.pts", einstein_shape, face78)
+    w = cli.build_window(parse(str(dataset_dir), "--image", "einstein/neutral", "--size", "1600x1000"))
+    qtbot.addWidget(w)
+    w.show()
+    qtbot.waitExposed(w)
+    canvas = w.labelling.canvas
+    assert canvas.viewport().width() > 800
+    assert _points_span(canvas, einstein_shape) > 0.6  # the face fills the view
+    # Two points placed (the outer eye corners): the view shows the face around them, not a close-up of two dots.
+    doc = w.workspace.document("einstein", "happy-moderate")
+    for i in (36, 45):
+        doc.place(i, (60.0 + (i - 36) * 8.0, 100.0))
+    w.open_image("einstein", "happy-moderate")
+    visible = canvas.mapToScene(canvas.viewport().rect()).boundingRect()
+    assert visible.contains(canvas._pixmap.boundingRect())  # the whole (200 × 240) photo is in view
+
+
+def test_auto_fit_keeps_a_view_that_already_shows_the_face(qtbot, window, einstein_shape, face78, dataset_dir):
+    """Walkthrough #5: Ctrl+F re-zoomed a view that already framed the face by about 6 %."""
+    from engine.shapes_io import write_landmarks
+
+    write_landmarks(dataset_dir / "einstein" / "neutral.pts", einstein_shape, face78)
+    window.workspace.refresh()
+    window.open_image("einstein", "neutral")
+    view = window.labelling
+    canvas, doc = view.canvas, view.doc
+    doc.select(range(17))  # the jaw
+    qtbot.keyClick(canvas, Qt.Key.Key_Delete)
+    zoom, centre = canvas.zoom, canvas.mapToScene(canvas.viewport().rect().center())
+    qtbot.keyClick(canvas, Qt.Key.Key_F, Qt.KeyboardModifier.ControlModifier)  # auto-fit the jaw
+    assert view.wait_for_auto_fit()
+    assert doc.count(PointState.SUGGESTED) == 17
+    after = canvas.mapToScene(canvas.viewport().rect().center())
+    assert canvas.zoom == zoom and (after.x(), after.y()) == (centre.x(), centre.y())

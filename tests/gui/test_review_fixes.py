@@ -122,9 +122,9 @@ def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, 
                                                          "n_detect": 2, "n_starts": 1}})
     assert dlg.wait(60_000)
     qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
-    assert "saved" in dlg.outcome and w.asm() is w.models["asm"]  # used at once, as before...
-    message = w.statusBar().currentMessage()
-    assert "only 2 labelled photos" in message and "bundled model" in message  # ...but the user is told
+    assert "saved" in dlg.outcome and w.asm() is w.models["asm"]  # used at once, as asked...
+    assert "only 2 labelled photos" in dlg.labelText() and "bundled model" in dlg.labelText()  # ...and told
+    assert "Trained the ASM" in w.statusBar().currentMessage()
 
 
 def test_an_empty_dataset_says_how_to_begin(qtbot, tmp_path):
@@ -343,10 +343,12 @@ def test_export_buttons_propose_a_name_and_add_a_missing_extension(qtbot, tmp_pa
 
     monkeypatch.setattr(QFileDialog, "getSaveFileName", save_dialog)
     v.export_image_button.click()
-    assert proposed == ["astronaut-happy0.80-surprise0.40.png"]
+    assert proposed == [str(ASTRONAUT.parent / "astronaut-happy0.80-surprise0.40.png")]  # beside the photo
+    qtbot.waitUntil(lambda: "wrote" in v.status.text(), timeout=30_000)  # written off the GUI thread
     assert read_image(tmp_path / "mine.png").shape == read_image(ASTRONAUT).shape  # written, as PNG
     v.export_landmarks_button.click()
-    assert proposed[-1].endswith(".pts") and (tmp_path / "mine.pts").exists()
+    qtbot.waitUntil(lambda: (tmp_path / "mine.pts").exists(), timeout=30_000)
+    assert proposed[-1].endswith(".pts")
 
 
 def test_browser_heading_counts_a_cell_labelled_in_this_session(astronaut_window):

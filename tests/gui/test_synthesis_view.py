@@ -191,16 +191,17 @@ def test_export_image_landmarks_and_animation(view, expression_model, photo, sha
 
 
 def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo, shape, tmp_path):
-    from gui.export import ExportCancelled, export_animation
+    from gui.export import export_animation
+    from gui.tasks import TaskCancelled
 
     calls = []
 
     def progress(done, total, message=""):
         calls.append(done)
         if done == 2:
-            raise ExportCancelled("cancelled")
+            raise TaskCancelled("cancelled")
 
-    with pytest.raises(ExportCancelled):
+    with pytest.raises(TaskCancelled):
         export_animation(tmp_path / "a.gif", SynthesisPreview(photo, shape, expression_model),
                          SynthesisParams({"happy": 1.0}), n_frames=8, progress=progress)
     assert calls == [1, 2] and list(tmp_path.iterdir()) == []
@@ -230,3 +231,73 @@ def test_sessions_are_reused_and_the_least_recently_used_dropped(expression_mode
     assert preview.session(SynthesisParams()) is not first  # dropped, rebuilt
     frame = preview.render(SynthesisParams({"happy": 0.5}, source="sad-extreme", kernel="wendland"))
     assert frame.result.image.shape == photo.shape
+
+
+def test_file_dialogs_start_beside_the_photo_and_progress_titles_fit(view, qtbot, tmp_path, monkeypatch, photo,
+                                                                      shape):
+    """Walkthrough #9: file dialogs started in the process's working directory; the progress dialog's title was
+    cut off ("Exportin... imation")."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QApplication, QFileDialog, QProgressDialog
+
+    from engine.imageio import write_image
+    from engine.shapes_io import write_landmarks
+
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    write_image(folder / "face.png", photo)
+    write_landmarks(folder / "face.pts", shape)
+    view.open_photo(folder / "face.png")
+    asked = []
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda parent, title, start="", filters="": (
+        asked.append(start), ("", ""))[1])
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda parent, title, start="", filters="": (
+        asked.append(start), (str(tmp_path / "anim.gif"), filters))[1])
+    qtbot.mouseClick(view.open_button, Qt.MouseButton.LeftButton)
+    widths = []
+
+    def measure() -> None:  # while the export runs
+        for d in QApplication.topLevelWidgets():
+            if isinstance(d, QProgressDialog) and d.isVisible():
+                widths.append((d.width(), d.fontMetrics().horizontalAdvance(d.windowTitle())))
+        if not widths and (tmp_path / "anim.gif").exists() is False:
+            QTimer.singleShot(0, measure)
+
+    QTimer.singleShot(0, measure)
+    qtbot.mouseClick(view.export_animation_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: (tmp_path / "anim.gif").exists(), timeout=60_000)
+    assert asked[0] == str(folder) and asked[1].startswith(str(folder / "face-"))
+    assert widths and all(w >= title + 150 for w, title in widths)  # room for the title beside the WM's buttons
+
+
+def test_the_view_shows_applied_against_asked_whenever_they_differ(qtbot):
+    """Walkthrough #8: more strength could give less expression (the warp damps a folding blend); the view must
+    always show what is applied, and how it differs from what was asked."""
+    from PySide6.QtWidgets import QLabel
+
+    import resources
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.resize(1100, 700)
+    v.show()
+    v.open_photo(resources.path("samples", "astronaut.png"))
+    v.wait_for_preview()
+    qtbot.mouseClick(v.landmarks_box, Qt.MouseButton.LeftButton)
+    for name in ("happy", "surprise"):  # both to the end of their range, with the keyboard
+        v.sliders[name].setFocus()
+        qtbot.keyClick(v.sliders[name], Qt.Key.Key_End)
+    r = v.wait_for_preview().result
+    assert r.warp.damping < 1  # this blend folds at full strength: the warp holds it back
+    applied = np.hypot(*(r.target_shape - r.source_shape).T).max()
+    asked = np.hypot(*(r.requested_shape - r.source_shape).T).max()
+    text = " ".join(lab.text() for lab in v.findChildren(QLabel))
+    assert f"{100 * r.warp.damping:.0f}% of the asked movement" in text
+    assert f"{applied:.1f} px of {asked:.1f} px asked" in text
+    np.testing.assert_allclose(v.canvas.overlays["landmarks"].points, r.target_shape)  # what the photo shows
+    np.testing.assert_allclose(v.canvas.overlays["asked"].points, r.requested_shape)  # beside what was asked
+    qtbot.keyClick(v.sliders["surprise"], Qt.Key.Key_Home)  # back to a blend the warp applies in full
+    qtbot.keyClick(v.sliders["happy"], Qt.Key.Key_PageDown)
+    r = v.wait_for_preview().result
+    assert r.warp.damping == 1 and "asked" not in v.canvas.overlays
+    assert "asked movement" not in " ".join(lab.text() for lab in v.findChildren(QLabel))

@@ -90,3 +90,59 @@ def test_cancel_stops_training_and_keeps_no_model(qtbot, train_dir, tmp_path):
     assert "cancelled" in dlg.outcome
     assert not model_paths(w.workspace.root, "face78")["expression"].exists()
     assert "expression" not in w.models
+
+
+def test_the_models_folder_is_not_a_person(qtbot, tmp_path, dataset_dir):
+    """Walkthrough #3: after training, the dataset's models/ folder appeared as a person (a row of the grid)."""
+    from engine.asm import load_default_asm
+    from tests.gui.widgets import open_window
+
+    saved = model_paths(dataset_dir, "face78")["asm"]
+    saved.parent.mkdir()
+    load_default_asm().save(saved)  # where Train models saves it
+    w = open_window(qtbot, dataset_dir)
+    assert w.browser.people() == ["bob", "einstein"]
+    assert w.add_person("models") is None  # the name is taken by the models folder: refused, said why
+    assert "models" in w.statusBar().currentMessage() and w.browser.people() == ["bob", "einstein"]
+
+
+def test_training_on_a_few_photos_asks_first_and_reports_in_full(qtbot, tmp_path):
+    """Walkthrough #4 (and #9's "1 people"): training on a couple of photos swapped auto-fit's model without asking,
+    and the outcome was cut off in the status bar even at 1600 px."""
+    from PySide6.QtCore import Qt, QTimer
+    from PySide6.QtWidgets import QApplication, QMessageBox
+
+    import resources
+    from engine.asm import load_default_asm
+    from tests.gui.widgets import open_window
+
+    src = tmp_path / "src" / "einstein"
+    src.mkdir(parents=True)
+    shutil.copyfile(resources.path("samples", "einstein.jpg"), src / "neutral.jpg")
+    shutil.copyfile(resources.path("samples", "einstein.pts"), src / "neutral.pts")
+    w = open_window(qtbot, tmp_path / "ds", create=True)
+    w.resize(1600, 1000)
+    assert w.import_folder(tmp_path / "src") == 1
+    bundled = w.asm()
+    asked = []
+
+    def answer() -> None:  # the question is modal: answer it as a user would, by its button
+        box = QApplication.activeModalWidget()
+        asked.append(box.text() if isinstance(box, QMessageBox) else "")
+        if isinstance(box, QMessageBox):
+            skip = next(b for b in box.buttons() if "Skip the ASM" in b.text())
+            qtbot.mouseClick(skip, Qt.MouseButton.LeftButton)
+
+    QTimer.singleShot(0, answer)
+    w.actions_by_name["train_models"].trigger()
+    assert asked and "1 labelled photo" in asked[0] and "bundled" in asked[0]
+    dlg = w._training
+    assert dlg.wait(60_000)
+    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=10_000)
+    assert "asm" not in w.models and type(w.asm()) is type(bundled)  # auto-fit keeps the bundled model
+    assert "1 person with landmarks" in dlg.outcome  # the expression model needs two people
+    assert dlg.isVisible() and dlg.outcome in dlg.labelText()  # the whole outcome stays readable in the dialog
+    bar = w.statusBar()
+    message = bar.currentMessage()
+    room = bar.width() - w.saved_label.width() - 40
+    assert message and bar.fontMetrics().horizontalAdvance(message) <= room, message

@@ -300,7 +300,7 @@ def test_bad_shape_in_a_dataset_is_refused_naming_the_file(bad, tmp_path, capsys
     ("nobody-angry", "nobody shows expression 'angry-moderate'", ""),
     ("bad-shape-file", "3 points", "p2/sad-extreme.pts"),
     ("degenerate-shape", "coincide", "p1/surprise-extreme.pts"),
-    ("one-person", "1 people .* at least 2", ""),
+    ("one-person", "1 person .* at least 2", ""),
     ("outside-path", r"'\.\./secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
     ("outside-absolute", r"secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
 ])
