@@ -254,7 +254,7 @@ def test_bad_inputs_raise_clear_errors(truth, complete):
 def test_default_model_is_bundled_and_cached():
     model = load_default_expression_model()
     assert model is load_default_expression_model()
-    assert model.scheme == "face78" and model.n_points == 78 and model.imputed.shape == (len(model.people), 13)
+    assert model.scheme.name == "face78" and model.n_points == 78 and model.imputed.shape == (len(model.people), 13)
     assert default_model_path().stat().st_size < 5_000_000
     out = model.target_shape(EINSTEIN, "neutral", {"happy": 0.8})  # 68 points: face78 derives the rest
     assert out.shape == (78, 2) and np.isfinite(out).all()
@@ -286,7 +286,7 @@ def test_strength_zero_leaves_an_out_of_range_face_unchanged():
 
     model = load_default_expression_model()
     x, _ = load_shape(resources.path("samples", "einstein.pts"), load_scheme(model.scheme))
-    b, _ = model.pdm.fit(x, sigmas=np.inf)
+    b = model.pdm.fit(x, sigmas=np.inf).b
     assert (np.abs(b) > 3 * np.sqrt(model.pdm.eigenvalues)).any()  # the premise: outside the box
     np.testing.assert_allclose(model.target_shape(x, "neutral", {}), x, atol=1e-6)
     eye = np.linalg.norm(x[36] - x[45])
