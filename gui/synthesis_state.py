@@ -24,8 +24,9 @@ from gui.observable import Observable
 
 
 def offered_expressions(model: Any) -> tuple[str, ...]:
-    """The base expressions ``model`` synthesises (one strength slider each)."""
-    return tuple(getattr(model, "base_expressions", BASE_EXPRESSIONS)) if model is not None else BASE_EXPRESSIONS
+    """The base expressions ``model`` synthesises (one strength slider each; a model trained on a subset of the
+    expressions offers only its own)."""
+    return tuple(getattr(model, "bases", BASE_EXPRESSIONS)) if model is not None else BASE_EXPRESSIONS
 
 
 def source_expressions(model: Any) -> tuple[str, ...]:
@@ -166,7 +167,19 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.subject = Subject(image, preview.shape, name, None if folder is None else Path(folder))
         self._params = self._params.replace(source=source)
         self.frame, self.error = None, ""
+        self._offer(getattr(preview, "model", None) or self._model)  # the default model is known only now
         self._notify(SynthesisEvent.SUBJECT)
+
+    def _offer(self, model: Any) -> bool:
+        """Offer ``model``'s base expressions (strengths kept where still offered); True if they changed."""
+        expressions = offered_expressions(model)
+        if expressions == self._expressions:
+            return False
+        self._expressions = expressions
+        old = self._params.strengths
+        self._params = self._params.replace(strengths={n: float(old.get(n, 0.0)) for n in expressions})
+        self._notify(SynthesisEvent.EXPRESSIONS)
+        return True
 
     def set_model(self, model: Any) -> None:
         """Synthesise with ``model`` from now on; an open photo is rebuilt with it. Raises MienError (keeping the
@@ -174,13 +187,7 @@ class SynthesisState(Observable[SynthesisEvent]):
         if self.subject is not None:
             preview = self._make_preview(self.subject.image, self.subject.shape, model, self._params.source)
         self._model = model
-        expressions = offered_expressions(model)
-        changed = expressions != self._expressions
-        if changed:
-            self._expressions = expressions
-            old = self._params.strengths
-            self._params = self._params.replace(strengths={n: float(old.get(n, 0.0)) for n in expressions})
-            self._notify(SynthesisEvent.EXPRESSIONS)
+        changed = self._offer(model if self.subject is None else preview.model)
         if self.subject is not None:
             self.preview = preview
             self.frame, self.error = None, ""

@@ -198,6 +198,14 @@ class SynthesisView(QWidget):
         for col, w in enumerate((self._name_labels["master"], self.master, self._value_labels["master"])):
             self._slider_grid.addWidget(w, row, col)
 
+    def _offer_sources(self) -> None:
+        """The "Photo shows" choices: the expressions of the model in use."""
+        model = self.state.preview.model if self.state.preview is not None else self.state.model
+        self.source_box.blockSignals(True)
+        self.source_box.clear()
+        self.source_box.addItems(list(source_expressions(model)))
+        self.source_box.blockSignals(False)
+
     def _sync_controls(self) -> None:
         """Show the state's controls (signals blocked: the widgets follow the state, they do not edit it here)."""
         p = self.state.params
@@ -226,6 +234,7 @@ class SynthesisView(QWidget):
     def _on_state(self, event: SynthesisEvent) -> None:
         if event is SynthesisEvent.EXPRESSIONS:
             self._build_sliders()
+            self._offer_sources()
             self._set_enabled(self.state.subject is not None)
             self._sync_controls()
         elif event is SynthesisEvent.SUBJECT:

@@ -130,7 +130,7 @@ def test_a_model_offering_fewer_expressions_offers_fewer_strengths():
     state.set_strengths({"happy": 0.7, "sad": 0.3})
     events = []
     state.add_observer(events.append)
-    state.set_model(SimpleNamespace(base_expressions=("happy", "surprise"), scheme="face78"))
+    state.set_model(SimpleNamespace(bases=("happy", "surprise"), scheme="face78"))
     assert state.expressions == ("happy", "surprise") and events[0] is SynthesisEvent.EXPRESSIONS
     assert dict(state.params.strengths) == {"happy": 0.7, "surprise": 0.0}  # kept where still on offer
 
@@ -149,3 +149,19 @@ def test_movement_says_what_the_frame_applies_against_what_was_asked():
                            warp=SimpleNamespace(damping=1.0))
     state.apply(SimpleNamespace(result=full, params=state.params))
     assert not state.movement().differs
+
+
+def test_a_subset_model_offers_only_its_expressions_in_the_view(qtbot):
+    """A model trained on a subset of the expressions offers sliders and sources for those only."""
+    from gui.synthesis_view import SynthesisView
+
+    subset = SimpleNamespace(bases=("happy", "surprise"), scheme="face78",
+                             expressions=("neutral", "happy-moderate", "happy-extreme", "surprise-extreme"))
+    v = SynthesisView(state=SynthesisState(preview_factory=FakePreview))
+    qtbot.addWidget(v)
+    v.state.set_strengths({"sad": 0.4, "happy": 0.6})
+    v.set_model(subset)
+    assert list(v.sliders) == ["happy", "surprise"] and v.sliders["happy"].value() == 60
+    assert [v.source_box.itemText(k) for k in range(v.source_box.count())] == list(subset.expressions)
+    v.sliders["surprise"].setValue(30)
+    assert v.params().strengths == {"happy": 0.6, "surprise": 0.3}
