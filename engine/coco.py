@@ -138,11 +138,11 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
 def read_coco(path: str | Path) -> list[CocoItem]:
     """Read the keypoint annotations of a COCO file (v = 0 → NaN), one item per annotation; non-keypoint
     annotations are skipped (see :func:`parse_coco` for the list of what was skipped)."""
-    from engine.shapes_io import read_text
+    from engine.shapes_io import read_text  # a regular file, size-capped; ParseError otherwise
 
     path = Path(path)
     try:
         data = json.loads(read_text(path))
-    except (json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
         raise ParseError(f"{path}: not a COCO keypoints file ({exc!r})") from None
     return parse_coco(data, str(path)).items

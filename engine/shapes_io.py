@@ -19,7 +19,7 @@ import numpy as np
 
 from engine.atomic import atomic_write_text
 from engine.errors import ParseError, ShapeError
-from engine.fileio import read_bytes
+from engine import fileio
 from engine.scheme import LandmarkScheme
 from engine.validation import check_shape
 
@@ -312,12 +312,7 @@ def _numeric_row(cells) -> bool:
 
 def read_text(path: str | Path) -> str:
     """A landmark or annotation file's text (UTF-8, BOM allowed), at most :data:`MAX_FILE_BYTES`; else ParseError."""
-    path = Path(path)
-    data = read_bytes(path, max_bytes=MAX_FILE_BYTES, what="landmark", error=ParseError)  # regular files only
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ParseError(f"{path}: cannot read as text ({exc})") from None
+    return fileio.read_text(path, max_bytes=MAX_FILE_BYTES, what="landmark", error=ParseError)  # regular files only
 
 
 def read_landmarks(path: str | Path) -> np.ndarray:

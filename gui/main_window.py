@@ -253,9 +253,10 @@ class MainWindow(QMainWindow):
         return target
 
     def import_folder(self, folder: Path | None = None, *, wait: bool | None = None) -> int | None:
-        """Import a folder of .pts / LJSON / CK+-style labels (asks for it when None) off the GUI thread, with
-        progress. ``wait`` (default: when ``folder`` is given, as scripts and tests do) waits for the count."""
-        if (ws := self._need_workspace()) is None:
+        """Import a folder of labels: CK+-style trees, <person>_<expression> files, 300-W NAME.jpg + NAME.pts,
+        annotation files of any supported format (asks for it when None), off the GUI thread with progress.
+        ``wait`` (default: when ``folder`` is given, as scripts and tests do) waits for the count."""
+        if self._need_workspace() is None:
             return 0
         wait = folder is not None if wait is None else wait
         if folder is None:
@@ -263,24 +264,47 @@ class MainWindow(QMainWindow):
             if not chosen:
                 return 0
             folder = Path(chosen)
+        return self._import(folder, wait)
+
+    def import_file(self, path: Path | None = None, *, wait: bool | None = None) -> int | None:
+        """Import an annotation file (COCO keypoints, dlib imglab XML, labelme, LJSON, .pts, CSV); asks for it when
+        None; off the GUI thread, waiting for the count as :meth:`import_folder` does."""
+        if self._need_workspace() is None:
+            return 0
+        wait = path is not None if wait is None else wait
+        if path is None:
+            chosen, _ = QFileDialog.getOpenFileName(
+                self, "Import an annotation file", self._dataset_dir(),
+                "Annotations (*.json *.xml *.pts *.ljson *.csv);;COCO keypoints / labelme / LJSON (*.json *.ljson);;"
+                "dlib imglab (*.xml);;iBUG (*.pts);;CSV (*.csv)")
+            if not chosen:
+                return 0
+            path = Path(chosen)
+        return self._import(path, wait)
+
+    def _import(self, source: Path, wait: bool) -> int | None:
+        ws = self.workspace
         self.flush()
 
         def done(cells: list) -> None:
             self.browser.refresh()
             skipped = ws.import_problems
             n = len(cells)
-            self.say(f"Imported {n} labelled {'cell' if n == 1 else 'cells'} from {folder}"
-                     + (f"; skipped {len(skipped)} {'file' if len(skipped) == 1 else 'files'}: {skipped[0]}"
-                        + (" …" if len(skipped) > 1 else "") if skipped else "."), 20000)
+            self.say(f"Imported {n} labelled {'cell' if n == 1 else 'cells'} from {source} "
+                     f"({ws.import_report.summary()})"
+                     + (f"; skipped: {skipped[0]}" + (" …" if len(skipped) > 1 else "") if skipped else "."), 20000)
+            if not cells and skipped:  # nothing came in: say why in a box, not only in the status bar
+                self._error("Import", MienError(f"nothing imported from {source}: " + "; ".join(skipped[:3])
+                                                + (" …" if len(skipped) > 3 else "")))
 
-        task = self._run("Importing labels", lambda progress: ws.import_folder(folder, progress), done,
+        task = self._run("Importing labels", lambda progress: ws.import_folder(source, progress=progress), done,
                          lambda message: (self.browser.refresh(), self._failed("Import", message)))
         return self._outcome(task, len, wait)
 
     def export(self, fmt: str, folder: Path | None = None, *, wait: bool | None = None) -> int | None:
-        """Export the labels as ``pts``, ``ljson`` or ``coco`` (asks for a folder when None) off the GUI thread,
-        with progress; says what was written and what was left out. ``wait`` (default: when ``folder`` is given)
-        waits for the number of cells written."""
+        """Export the labels as ``pts`` or ``ljson`` into a folder, or ``coco`` into one file (asks for the folder
+        or the file when None), off the GUI thread with progress; says what was written and what was left out.
+        ``wait`` (default: when ``folder`` is given) waits for the number of cells written."""
         from gui.workspace import EXPORT_FORMATS, write_export
 
         if (ws := self._need_workspace()) is None:
@@ -289,7 +313,13 @@ class MainWindow(QMainWindow):
         what = EXPORT_FORMATS.get(fmt, fmt)
         wait = folder is not None if wait is None else wait
         if folder is None:
-            chosen = QFileDialog.getExistingDirectory(self, f"Export {what} into a folder", self._dataset_dir())
+            if fmt == "coco":
+                chosen, _ = QFileDialog.getSaveFileName(self, "Export COCO keypoints to a file",
+                                                        str(ws.root / "keypoints.json"), "COCO keypoints (*.json)")
+                if chosen and not chosen.lower().endswith(".json"):
+                    chosen += ".json"
+            else:
+                chosen = QFileDialog.getExistingDirectory(self, f"Export {what} into a folder", self._dataset_dir())
             if not chosen:
                 return 0
             folder = Path(chosen)
@@ -472,7 +502,8 @@ class MainWindow(QMainWindow):
         """The inspector's "Synthesise with this fit": the photo and its corrected shape in the synthesis view."""
         try:
             photo = self.inspector.photo
-            self.synthesis.set_subject(image, shape, name=name, folder=photo.parent if photo is not None else None)
+            self.synthesis.set_subject(image, shape, source="auto", name=name,  # its expression recognised
+                                       folder=photo.parent if photo is not None else None)
         except MienError as exc:
             self.synthesis.status.setText(f"cannot synthesise on this fit: {exc}")
         self.show_view(self.SYNTHESIS)

@@ -22,11 +22,14 @@ from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRA
 from engine.errors import MienError
 from gui.observable import Observable
 
+#: ``source`` that asks for the expression recognised from the landmarks (:mod:`engine.recognition`).
+AUTO = "auto"
+
 
 def offered_expressions(model: Any) -> tuple[str, ...]:
     """The base expressions ``model`` synthesises (one strength slider each; a model trained on a subset of the
     expressions offers only its own)."""
-    return tuple(getattr(model, "bases", BASE_EXPRESSIONS)) if model is not None else BASE_EXPRESSIONS
+    return tuple(getattr(model, "base_expressions", BASE_EXPRESSIONS)) if model is not None else BASE_EXPRESSIONS
 
 
 def source_expressions(model: Any) -> tuple[str, ...]:
@@ -70,18 +73,30 @@ class Subject:
     folder: Path | None = None  # where the photo came from (file dialogs start there)
 
 
+#: Landmarks shown further than this from where the blend asked (pixels) make the frame "not what was asked".
+DIFFERS_PX = 1.0
+
+
 @dataclass(frozen=True)
 class AppliedMovement:
-    """How much of the asked movement the shown frame applies: the warp's factor and the largest point moves."""
+    """How the shown frame compares with the asked blend: the engine's global damping and per-region delivered
+    shares, the largest landmark moves, and how far the furthest applied landmark is from its asked place."""
 
-    fraction: float  # the warp's damping: 1 = all of it
+    damping: float  # the warp's last-resort global factor (1: none)
+    delivered: Mapping[str, float]  # per region of the face, the share of the asked movement applied (engine's)
     applied_px: float  # largest landmark move in the frame (pixels)
     asked_px: float  # largest landmark move the model asked for (pixels)
+    deviation_px: float  # largest distance between an applied landmark and its asked place (pixels)
+    worst: int  # the landmark furthest from its asked place
 
     @property
     def differs(self) -> bool:
-        """Whether the frame shows less (or other) than was asked."""
-        return self.fraction < 1.0 or abs(self.applied_px - self.asked_px) > 0.05
+        """Whether the frame visibly shows less (or other) than was asked."""
+        return self.damping < 1.0 or self.deviation_px > DIFFERS_PX
+
+    def short_regions(self, below: float = 0.995) -> list[tuple[str, float]]:
+        """The regions that got less than ``below`` of their asked movement, least first."""
+        return sorted(((k, v) for k, v in self.delivered.items() if k != "all" and v < below), key=lambda kv: kv[1])
 
 
 class SynthesisEvent(Enum):
@@ -110,6 +125,7 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.preview: Any = None
         self.frame: Any = None  # the applied frame (gui.synthesis_preview.PreviewFrame) or None
         self.error = ""
+        self.recognition: Any = None  # engine.recognition.Recognition of the subject when its source was "auto"
         self._expressions = offered_expressions(model)
         self._params = SynthesisParams({name: 0.0 for name in self._expressions})
 
@@ -146,7 +162,9 @@ class SynthesisState(Observable[SynthesisEvent]):
             return None
         applied = np.hypot(*(np.asarray(r.target_shape) - r.source_shape).T)
         asked = np.hypot(*(np.asarray(r.requested_shape) - r.source_shape).T)
-        return AppliedMovement(float(getattr(r.warp, "damping", 1.0)), float(applied.max()), float(asked.max()))
+        apart = np.hypot(*(np.asarray(r.target_shape) - r.requested_shape).T)
+        return AppliedMovement(float(getattr(r.warp, "damping", 1.0)), dict(getattr(r, "delivered", {}) or {}),
+                               float(applied.max()), float(asked.max()), float(apart.max()), int(apart.argmax()))
 
     # -- subject and model ---------------------------------------------------------------------------------------
     def _make_preview(self, image: np.ndarray, shape: np.ndarray, model: Any, source: str):
@@ -159,12 +177,17 @@ class SynthesisState(Observable[SynthesisEvent]):
 
     def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str | None = None, name: str = "",
                     folder: Path | None = None) -> None:
-        """Synthesise on ``image`` whose face has landmarks ``shape`` showing ``source`` (default: unchanged);
-        raises MienError (and changes nothing) when the model cannot synthesise on them."""
+        """Synthesise on ``image`` whose face has landmarks ``shape`` showing ``source`` (default: unchanged;
+        ``"auto"``: the expression recognised from ``shape``, kept in :attr:`recognition`); raises MienError (and
+        changes nothing) when the model cannot synthesise on them."""
+        recognition = None
+        if source == AUTO:
+            source, recognition = self._recognise(shape)
         source = self._params.source if source is None else source
         preview = self._make_preview(image, shape, self._model, source)
         self.preview = preview
         self.subject = Subject(image, preview.shape, name, None if folder is None else Path(folder))
+        self.recognition = recognition
         self._params = self._params.replace(source=source)
         self.frame, self.error = None, ""
         self._offer(getattr(preview, "model", None) or self._model)  # the default model is known only now
@@ -180,6 +203,13 @@ class SynthesisState(Observable[SynthesisEvent]):
         self._params = self._params.replace(strengths={n: float(old.get(n, 0.0)) for n in expressions})
         self._notify(SynthesisEvent.EXPRESSIONS)
         return True
+
+    def _recognise(self, shape: np.ndarray):
+        """(source, Recognition): the recognised expression, or neutral when the recognition is unsure."""
+        from engine.expression import load_default_expression_model
+        from engine.workflow import resolve_source
+
+        return resolve_source(AUTO, shape, self._model if self._model is not None else load_default_expression_model())
 
     def set_model(self, model: Any) -> None:
         """Synthesise with ``model`` from now on; an open photo is rebuilt with it. Raises MienError (keeping the

@@ -24,7 +24,8 @@ from engine.errors import MienError
 from gui.layout import lay_out_with_panel
 from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
-from gui.synthesis_state import SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
+from engine.workflow import AUTO_MIN_CONFIDENCE
+from gui.synthesis_state import AUTO, SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
 from gui.worker import PreviewWorker
 
 #: Slider ticks per unit of strength (sliders are integers).
@@ -83,8 +84,14 @@ class SynthesisView(QWidget):
         self.kernel_box = QComboBox(self)
         self.kernel_box.addItems(list(_kernel_names()))
         self.kernel_box.setToolTip("radial basis function of the warp")
+        self.recognised_label = QLabel("", self)
+        self.recognised_label.setVisible(False)  # only when a photo's expression was recognised
+        source_row = QHBoxLayout()
+        source_row.setContentsMargins(0, 0, 0, 0)
+        source_row.addWidget(self.source_box, 1)
+        source_row.addWidget(self.recognised_label)  # beside the choice: the panel has no height to spare
         form = QFormLayout()
-        form.addRow("Photo shows", self.source_box)
+        form.addRow("Photo shows", source_row)
         form.addRow("Mode", self.mode_box)
         form.addRow("Kernel", self.kernel_box)
 
@@ -249,6 +256,17 @@ class SynthesisView(QWidget):
 
     def _show_subject(self) -> None:
         self.worker.restart()  # whatever is in flight belongs to the previous photo (or model)
+        r = self.state.recognition
+        if r is None:
+            self.recognised_label.setText("")
+        else:
+            unsure = self.state.params.source != r.expression
+            self.recognised_label.setText(f"{'unsure' if unsure else 'recognised'} {r.confidence:.0%}")
+            self.recognised_label.setToolTip(
+                f"{r.expression} (strength {r.strength:.2f}) recognised from the landmarks with confidence "
+                f"{r.confidence:.0%}" + (f"; below {AUTO_MIN_CONFIDENCE:.0%}, so the photo is taken as neutral"
+                                         if unsure else "") + ". Pick another expression above if it is wrong.")
+        self.recognised_label.setVisible(r is not None)
         self._original = qimage_from_array(self.image)
         self._grid_warper = None
         self.canvas.message = ""
@@ -287,8 +305,9 @@ class SynthesisView(QWidget):
         ``folder``: the photo's file name and folder, for exports and file dialogs)."""
         self.state.set_subject(image, shape, source=source, name=name, folder=folder)
 
-    def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = NEUTRAL) -> None:
-        """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit."""
+    def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = AUTO) -> None:
+        """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit; the
+        expression it shows is recognised (pre-selected, with its confidence) unless ``source`` names one."""
         from engine.imageio import read_image
         from engine.scheme import load_scheme
         from engine.shapes_io import load_shape
@@ -365,16 +384,24 @@ class SynthesisView(QWidget):
         frame, move = self.state.frame, self.state.movement()
         if frame is None or move is None:
             return ""
-        w = frame.result.warp
         lines = []
         if frame.foldover:
-            lines.append(f"⚠ This blend folds the warp over ({100 * w.foldover_fraction:.1f}% of the face, min "
-                         f"Jacobian {w.min_jacobian:.2f}). Lower the strengths or try another kernel.")
-        if move.differs:
-            lines.append(f"Shown damped to {100 * move.fraction:.0f}% of the asked movement: the largest landmark "
+            lines.append(f"⚠ The warp shown folds over (min Jacobian {frame.result.warp.final_min_jacobian:.2f}). "
+                         "Lower the strengths or try another kernel.")
+        if move.damping < 1:
+            lines.append(f"Shown damped to {100 * move.damping:.0f}% of the asked movement: the largest landmark "
                          f"move is {move.applied_px:.1f} px of {move.asked_px:.1f} px asked (more strength may "
-                         "show less)." + (" White dots: the asked landmarks." if self.landmarks_box.isChecked()
-                                          else ""))
+                         "show less).")
+        elif move.differs:
+            from engine.scheme import load_scheme
+
+            names = load_scheme(self.preview.model.scheme).names if self.preview is not None else ()
+            where = f" ({names[move.worst]})" if move.worst < len(names) else ""
+            regions = ", ".join(f"{k} {100 * v:.0f}%" for k, v in move.short_regions()[:3])
+            lines.append(f"Shown differs from the asked blend by up to {move.deviation_px:.1f} px{where}"
+                         + (f"; delivered: {regions}" if regions else "") + ".")
+        if move.differs and self.landmarks_box.isChecked():
+            lines.append("White dots: the asked landmarks.")
         return "\n".join(lines)
 
     def set_before(self, on: bool) -> None:
@@ -523,7 +550,7 @@ class SynthesisView(QWidget):
         if not path:
             return
         try:
-            self.open_photo(path, source=self.source_box.currentText())
+            self.open_photo(path)  # a new photo: its expression recognised again
         except MienError as exc:
             QMessageBox.warning(self, "Open photo", str(exc))
 
@@ -567,7 +594,7 @@ class SynthesisView(QWidget):
         self._export_dialog("landmarks", "Landmarks (*.pts *.ljson *.csv)", ".pts")
 
     def _export_animation_dialog(self) -> None:
-        self._export_dialog("animation", "Animation (*.gif *.mp4)", ".gif")
+        self._export_dialog("animation", "Animation (*.gif *.webm *.mp4)", ".gif")
 
     def shutdown(self) -> None:
         """Stop the background previews (the window is closing)."""

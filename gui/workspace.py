@@ -34,7 +34,7 @@ from engine.errors import DatasetError, MienError
 from engine.fileio import file_kind, is_inside, read_bytes, read_text
 from engine.progress import ProgressCallback
 from engine.scheme import LandmarkScheme, load_scheme
-from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
+from engine.shapes_io import load_shape, write_landmarks
 from gui.document import LandmarkDocument, PointState
 
 STATE_DIR = ".mien"
@@ -488,61 +488,68 @@ class Workspace:
             self.refresh()
         return target
 
-    def import_folder(self, folder: str | Path, progress: ProgressCallback | None = None) -> list[Key]:
-        """Import landmark files (and images beside them) from a CK+-style tree ``<person>/<expression>.<ext>``
-        or a flat folder of ``<person>_<expression>.<ext>``; cells already labelled here are left alone, unreadable
-        files are skipped (listed in :attr:`import_problems`). ``progress(done, total, message)`` per cell."""
+    def import_folder(self, folder: str | Path, *, expression: str = "neutral",
+                      progress: ProgressCallback | None = None) -> list[Key]:
+        """Import labels (and the photos beside them) from a folder or an annotation file, through
+        :func:`engine.annotations.read_annotations`: CK+-style trees ``<person>/<expression>.<ext>``, flat
+        ``<person>_<expression>.<ext>`` folders, flat 300-W folders (``NAME.jpg`` + ``NAME.pts``: person ``NAME``
+        showing ``expression``), and COCO / dlib imglab / labelme / LJSON / CSV files. Cells already labelled here are
+        left alone; what was found, read and skipped (and why) is in :attr:`import_report` and
+        :attr:`import_problems`. ``progress(done, total, message)`` per record (it runs off the GUI thread)."""
+        from engine.annotations import ReadReport, placed_points, read_annotations, record_key
+
         folder = Path(folder)
-        if not folder.is_dir():
-            raise DatasetError(f"{folder}: not a folder")
-        found: dict[Key, dict[str, Path]] = {}
-        self.import_problems = []
-        for f in sorted(folder.rglob("*")):
-            if not f.is_file() or f.name.startswith(".") or STATE_DIR in f.parts:
-                continue
-            if not is_inside(folder, f.absolute()):  # dataset.json's rule: a link may not lead out of the folder
-                self.import_problems.append(f"{f}: skipped (a link pointing outside {folder})")
-                continue
-            ext = f.suffix.lower()
-            kind = "marks" if ext in LANDMARK_EXTENSIONS and f.name != DATASET_FILE else \
-                "image" if ext in IMAGE_EXTENSIONS else None
-            if kind is None:
-                continue
-            if f.parent != folder and f.stem in EXPRESSIONS:
-                key = (f.parent.name, f.stem)
-            else:
-                person, _, expr = f.stem.rpartition("_")
-                if expr not in EXPRESSIONS:
-                    m = next((e for e in EXPRESSIONS if f.stem.endswith("_" + e)), None)
-                    if m is None:
-                        continue
-                    person, expr = f.stem[: -len(m) - 1], m
-                key = (person, expr)
-            found.setdefault(key, {}).setdefault(kind, f)
-        imported = []
-        for k, ((person, expr), files) in enumerate(sorted(found.items())):
+        if not folder.exists():
+            raise DatasetError(f"{folder}: no such folder or file")
+        report = read_annotations(folder)
+        base = folder if folder.is_dir() else folder.parent
+        imported: list[Key] = []
+        problems = list(report.skipped)
+        done: set[Key] = set()
+        for k, rec in enumerate(report.records):
             if progress is not None:
-                progress(k, len(found), f"{person}/{expr}")
-            if "marks" not in files:
-                continue
+                progress(k, len(report.records), Path(rec.source).name)
+            key = record_key(rec)
             try:
+                if key is None:
+                    raise DatasetError("its name says no person (NAME.pts, <person>_<expression>.pts or a photo name)")
+                person, expr = key
+                if expr is None:
+                    if rec.image is None:  # no expression id, no photo beside: not a face of a 300-W folder
+                        raise DatasetError("no expression id in its name and no photo beside it")
+                    expr = expression
                 person = check_person_id(person)
-                load_shape(files["marks"], self.scheme, allow_missing=True)  # validate before copying
+                if (person, expr) in done:
+                    raise DatasetError(f"a second face for {person}/{expr} (the first is kept)")
+                points = placed_points(rec, self.scheme)  # validates: name, count, layout
             except MienError as exc:
-                self.import_problems.append(f"{files['marks']}: skipped ({exc})")
+                problems.append(f"{rec.source}: skipped ({exc})")
                 continue
+            done.add((person, expr))
             if self.landmark_path(person, expr) is not None or self.sidecar_path(person, expr).exists():
                 continue
-            ext = files["marks"].suffix.lower()
-            target = self.root / person / f"{expr}{'.ljson' if ext == '.json' else ext}"
-            target.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_bytes(target, read_bytes(files["marks"], what="landmark", error=DatasetError))  # as is
-            image = self.image_path(person, expr)
-            if "image" in files and image is None:
-                image = self.add_image(person, expr, files["image"], rescan=False)
+            src = Path(rec.source)
+            if src.is_file() and src.suffix.lower() in (".pts", ".ljson", ".csv") and points.shape == rec.points.shape \
+                    and np.array_equal(points, rec.points, equal_nan=True):
+                target = self.root / person / f"{expr}{src.suffix.lower()}"
+                target.parent.mkdir(parents=True, exist_ok=True)
+                # As is (68-point files stay derivable); a regular file of a sane size, read once.
+                atomic_write_bytes(target, read_bytes(src, what="landmark", error=DatasetError))
+            else:  # labelme, COCO, imglab …: the points in the scheme's order (or the one it derives from), LJSON
+                target = self.root / person / f"{expr}.ljson"
+                target.parent.mkdir(parents=True, exist_ok=True)
+                write_landmarks(target, points, self.scheme if len(points) == self.scheme.n_points else None)
+            photo, image = _photo_of(rec, base), self.image_path(person, expr)
+            if photo is not None and image is None:
+                try:
+                    image = self.add_image(person, expr, photo, rescan=False)
+                except MienError as exc:
+                    problems.append(f"{photo}: photo not copied ({exc})")
             self._set_sample(person, expr, target, image)  # rescanning the folder per cell made imports O(n²)
             imported.append((person, expr))
         self.refresh()
+        self.import_report = ReadReport(report.records, report.found, problems)
+        self.import_problems = problems
         return imported
 
     # -- export --------------------------------------------------------------------------------------------------
@@ -562,9 +569,10 @@ class Workspace:
         return [ExportItem(p, e, np.array(doc.points), doc.states, self.image_path(p, e))
                 for (p, e), doc in self.labelled_cells()]
 
-    def export(self, folder: str | Path, fmt: str, progress: ProgressCallback | None = None) -> "ExportReport":
-        """Export every labelled cell to ``folder`` as ``pts``, ``ljson`` or ``coco`` (see :func:`write_export`)."""
-        return write_export(self.export_items(), folder, fmt, self.scheme, self.root, progress)
+    def export(self, target: str | Path, fmt: str, progress: ProgressCallback | None = None) -> "ExportReport":
+        """Export every labelled cell under the folder ``target`` as ``pts`` or ``ljson``, or as one ``coco``
+        keypoints file (``target`` itself when it ends in .json); see :func:`write_export`."""
+        return write_export(self.export_items(), target, fmt, self.scheme, self.root, progress)
 
 
 #: Export formats: what the user is told they are (titles, messages).
@@ -587,7 +595,7 @@ class ExportReport:
     """What an export wrote, and which cells it left out and why."""
 
     fmt: str
-    folder: Path
+    folder: Path  # where it went (the keypoints file for COCO)
     n_written: int
     skipped: tuple[tuple[str, int], ...] = ()  # (why, with {cells} for "1 cell" / "n cells"; number of cells)
 
@@ -601,38 +609,65 @@ class ExportReport:
         return text + ("; skipped " + ", ".join(left) if left else "") + "."
 
 
-def write_export(items: list[ExportItem], folder: str | Path, fmt: str, scheme: LandmarkScheme, root: Path,
+def write_export(items: list[ExportItem], target: str | Path, fmt: str, scheme: LandmarkScheme, root: Path,
                  progress: ProgressCallback | None = None) -> ExportReport:
-    """Write ``items`` to ``folder`` (atomically, file by file) as ``pts`` (complete cells only: .pts has no
-    missing points), ``ljson`` (missing points as null) or ``coco`` (one keypoints file; cells with a photo only,
-    COCO needs its size); safe on a worker thread."""
+    """Write ``items`` (atomically, file by file; safe on a worker thread) as ``pts`` (complete cells only: .pts has
+    no missing points) or ``ljson`` (missing points as null), one file per cell under the folder ``target``, or as
+    one ``coco`` keypoints file (``target`` itself when it ends in .json, else ``target``/keypoints.json; cells with
+    a photo only, COCO needs its size).
+
+    Each cell keeps the scheme it was labelled in: a cell read from a 68-point file whose derived points nobody
+    confirmed is written as its 68 iBUG points, not as 78 (:func:`engine.annotations.labelled_scheme_shape`).
+    COCO holds the workspace's scheme; derived points still unconfirmed get v = 1, occluded ones too.
+    """
+    from engine.annotations import labelled_scheme_shape
     from engine.coco import CocoItem, write_coco
     from engine.imageio import read_image
 
     if fmt not in EXPORT_FORMATS:
         raise MienError(f"unknown export format {fmt!r}; use {', '.join(EXPORT_FORMATS)}")
-    folder = Path(folder)
+    target = Path(target)
     n, incomplete, no_photo, coco = 0, 0, 0, []
     for k, item in enumerate(items):
         if progress is not None:
             progress(k, len(items), f"{item.person}/{item.expression}")
-        complete = np.isfinite(item.points).all()
-        if fmt == "pts" and not complete:
-            incomplete += 1
-        elif fmt in ("pts", "ljson"):
-            write_landmarks(folder / item.person / f"{item.expression}.{fmt}", item.points, scheme)
+        unconfirmed = np.array([st == PointState.SUGGESTED for st in item.states])
+        if fmt in ("pts", "ljson"):
+            shape, cell_scheme = labelled_scheme_shape(item.points, unconfirmed, scheme)
+            if fmt == "pts" and np.isnan(shape).any():
+                incomplete += 1
+                continue
+            write_landmarks(target / item.person / f"{item.expression}.{fmt}", shape, cell_scheme)
             n += 1
         elif item.image is None:
             no_photo += 1
         else:
             h, w = read_image(item.image).shape[:2]
-            visible = np.array([s != PointState.OCCLUDED for s in item.states])
+            visible = np.array([s not in (PointState.OCCLUDED, PointState.SUGGESTED) for s in item.states])
             coco.append(CocoItem(str(item.image.relative_to(root)), w, h, item.points, visible))
     if fmt == "coco":
+        path = target if target.suffix.lower() == ".json" else target / "keypoints.json"
         if progress is not None:
-            progress(len(items), len(items), "keypoints.json")
-        write_coco(folder / "keypoints.json", coco, scheme)
-        n = len(coco)
+            progress(len(items), len(items), path.name)
+        write_coco(path, coco, scheme)
+        n, target = len(coco), path
     skipped = (("{cells} with points to place (.pts cannot hold missing points; LJSON keeps them)", incomplete),
                ("{cells} without a photo (COCO needs the photo's size)", no_photo))
-    return ExportReport(fmt, folder, n, tuple((r, c) for r, c in skipped if c))
+    return ExportReport(fmt, target, n, tuple((r, c) for r, c in skipped if c))
+
+
+def _photo_of(record, base: Path) -> Path | None:
+    """The photo an imported record names, inside the folder it came from (else None)."""
+    from engine.dataset import _inside
+
+    if not record.image:
+        return None
+    here = Path(record.source.split(": ")[0]).parent
+    for root in (here, base):
+        try:
+            p = _inside(root.resolve(), record.image, root)
+        except MienError:
+            continue
+        if p.is_file():
+            return p
+    return None

@@ -8,11 +8,10 @@ import pytest
 from PySide6.QtCore import Qt
 
 import resources
-from engine.errors import ModelError
+from engine.errors import MienError, ModelError
 from engine.imageio import read_image
 from engine.shapes_io import read_landmarks
 from engine.synthesis import SynthesisSession, synthesize
-from engine.warp import warp_image
 from gui.photo_view import qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview
 from gui.synthesis_state import SynthesisParams
@@ -138,20 +137,20 @@ def test_overlays_follow_the_target_shape(view):
 
 
 def test_foldover_warning_appears_when_the_warp_folds(view, photo, shape):
-    folded = shape.copy()
-    folded[48], folded[54] = shape[54], shape[48]  # mouth corners swapped: the map must fold
-    warp = warp_image(photo, shape, folded)
-    assert warp.foldover
-    from engine.synthesis import SynthesisResult
+    import dataclasses
 
-    result = SynthesisResult(warp.image, shape, folded, folded, warp)
-    frame = PreviewFrame(view.params(), result, qimage_from_array(warp.image), 0.0)
+    # The engine avoids folds; a frame whose applied map still folds (as an engine could deliver) gets a warning.
+    real = view.frame.result
+    folding = dataclasses.replace(real, warp=dataclasses.replace(real.warp, final_foldover=True,
+                                                                 final_min_jacobian=-0.25))
+    assert folding.foldover
+    frame = PreviewFrame(view.params(), folding, qimage_from_array(real.image), 0.0)
     view.worker.frameReady.emit(view.worker.latest, frame.params, frame)
     view.wait_for_preview()
     from PySide6.QtWidgets import QApplication
 
     QApplication.processEvents()
-    assert "folds" in view.applied_label.text()
+    assert "folds" in view.applied_label.text() and "-0.25" in view.applied_label.text()
     view.sliders["happy"].setValue(20)
     view.wait_for_preview()
     assert view.applied_label.text() == ""
@@ -181,14 +180,23 @@ def test_export_image_landmarks_and_animation(view, expression_model, photo, sha
     assert view.export_animation(tmp_path / "anim.gif", n_frames=5, dialog=False) == 5
     ok, anim = cv2.imreadanimation(str(tmp_path / "anim.gif"))
     assert ok and len(anim.frames) == 5 and anim.frames[0].shape[:2] == photo.shape[:2]
-    assert view.export_animation(tmp_path / "anim.mp4", n_frames=6) == 6  # under the progress dialog
-    cap = cv2.VideoCapture(str(tmp_path / "anim.mp4"))
+    assert view.export_animation(tmp_path / "anim.webm", n_frames=6) == 6  # under the progress dialog
+    cap = cv2.VideoCapture(str(tmp_path / "anim.webm"))
     n = 0
     while cap.read()[0]:
         n += 1
     assert n == 6 and int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) == photo.shape[1]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.gif", "anim.mp4", "out.jpg", "out.png",
-                                                          "target.ljson", "target.pts"]  # no temporaries left
+    from engine.animation import video_codecs
+
+    if ".mp4" in video_codecs().get("h264", ()):
+        assert view.export_animation(tmp_path / "anim.mp4", n_frames=3, dialog=False) == 3
+    else:  # no H.264 encoder in this OpenCV: said, WebM offered, nothing written
+        with pytest.raises(MienError, match=r"cannot encode H\.264.*webm"):
+            view.export_animation(tmp_path / "anim.mp4", n_frames=3, dialog=False)
+    expected = ["anim.gif", "anim.webm", "out.jpg", "out.png", "target.ljson", "target.pts"]
+    if (tmp_path / "anim.mp4").exists():
+        expected.insert(1, "anim.mp4")
+    assert sorted(p.name for p in tmp_path.iterdir()) == expected  # no temporaries left
 
 
 def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo, shape, tmp_path):
@@ -211,7 +219,7 @@ def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo,
 def test_bad_export_paths_are_clear_errors(view, tmp_path):
     from engine.errors import MienError
 
-    with pytest.raises(MienError, match="gif or .mp4"):
+    with pytest.raises(MienError, match="use .gif, .mp4 or .webm"):
         view.export_animation(tmp_path / "a.avi", n_frames=2, dialog=False)
     with pytest.raises(MienError, match="unknown landmark format"):
         view.export_landmarks(tmp_path / "a.txt")
@@ -303,15 +311,19 @@ def test_synthesis_previews_a_second_photo_at_once(qtbot):
     assert v.canvas.image() is frame.qimage  # and it is what the user sees
 
 
-def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path):
+def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path, monkeypatch):
+    import engine.face_warp
     from engine.scheme import load_scheme
     from engine.shapes_io import load_shape
     from gui.synthesis_view import SynthesisView
 
     v = SynthesisView()
     qtbot.addWidget(v)
-    v.open_photo(ASTRONAUT)
-    v.set_strengths({"happy": 1.5, "surprise": 1.5}, master=1.5)  # folds: the warp damps the target
+    v.open_photo(ASTRONAUT, source="neutral")  # (auto takes her smile as happy: less movement to damp)
+    # Every expression at 1.5 at once nearly folds; with local damping switched off the warp's last resort, a
+    # global factor, has to hold it back.
+    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)
+    v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")}, master=1.0)
     result = v.export_image(tmp_path / "out.png")
     assert result.warp.damping < 1
     v.export_landmarks(tmp_path / "out.pts")
@@ -321,17 +333,19 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     assert np.abs(result.requested_shape - result.target_shape).max() > 5  # the request is kept beside it
 
 
-def test_fold_warning_says_the_preview_is_damped(qtbot):
+def test_fold_warning_says_the_preview_is_damped(qtbot, monkeypatch):
+    import engine.face_warp
     from gui.synthesis_view import SynthesisView
 
+    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)  # the global last resort only (see above)
     v = SynthesisView()
     qtbot.addWidget(v)
-    v.open_photo(ASTRONAUT)
-    v.set_strengths({"happy": 1.5, "surprise": 1.5})
+    v.open_photo(ASTRONAUT, source="neutral")  # (auto would take her smile off at strength 0: a movement too)
+    v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")})
     warp = v.wait_for_preview().result.warp
-    assert warp.foldover and warp.damping < 1
+    assert warp.damping < 1  # all six at 1.5 would (nearly) fold: the global last resort damps it
     text = v.applied_label.text()
-    assert "folds" in text and f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
+    assert f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
     v.reset_strengths()
     v.wait_for_preview()
     assert v.applied_label.text() == ""
@@ -401,33 +415,37 @@ def test_file_dialogs_start_beside_the_photo_and_progress_titles_fit(view, qtbot
 
 
 def test_the_view_shows_applied_against_asked_whenever_they_differ(qtbot):
-    """Walkthrough #8: more strength could give less expression (the warp damps a folding blend); the view must
-    always show what is applied, and how it differs from what was asked."""
+    """Walkthrough #8: more strength could give less expression; the view must always show what is applied, and
+    how it differs from what was asked (the engine makes an impossible target consistent, or holds movement back
+    near a fold)."""
     from PySide6.QtWidgets import QLabel
 
     import resources
+    from engine.scheme import load_scheme
 
     v = SynthesisView()
     qtbot.addWidget(v)
     v.resize(1100, 700)
     v.show()
-    v.open_photo(resources.path("samples", "astronaut.png"))
+    v.open_photo(resources.path("samples", "astronaut.png"), source="neutral")
     v.wait_for_preview()
     qtbot.mouseClick(v.landmarks_box, Qt.MouseButton.LeftButton)
     for name in ("happy", "surprise"):  # both to the end of their range, with the keyboard
         v.sliders[name].setFocus()
         qtbot.keyClick(v.sliders[name], Qt.Key.Key_End)
     r = v.wait_for_preview().result
-    assert r.warp.damping < 1  # this blend folds at full strength: the warp holds it back
-    applied = np.hypot(*(r.target_shape - r.source_shape).T).max()
-    asked = np.hypot(*(r.requested_shape - r.source_shape).T).max()
+    apart = np.hypot(*(r.target_shape - r.requested_shape).T)
+    assert apart.max() > 1.0  # this blend cannot be shown exactly as asked
     text = " ".join(lab.text() for lab in v.findChildren(QLabel))
-    assert f"{100 * r.warp.damping:.0f}% of the asked movement" in text
-    assert f"{applied:.1f} px of {asked:.1f} px asked" in text
+    worst = load_scheme(v.preview.model.scheme).names[int(apart.argmax())]
+    if r.damping < 1:
+        assert f"{100 * r.damping:.0f}% of the asked movement" in text
+    else:
+        assert f"differs from the asked blend by up to {apart.max():.1f} px ({worst})" in text
     np.testing.assert_allclose(v.canvas.overlays["landmarks"].points, r.target_shape)  # what the photo shows
     np.testing.assert_allclose(v.canvas.overlays["asked"].points, r.requested_shape)  # beside what was asked
-    qtbot.keyClick(v.sliders["surprise"], Qt.Key.Key_Home)  # back to a blend the warp applies in full
-    qtbot.keyClick(v.sliders["happy"], Qt.Key.Key_PageDown)
+    for name in ("happy", "surprise"):  # back to no blend at all: shown exactly as asked
+        qtbot.keyClick(v.sliders[name], Qt.Key.Key_Home)
     r = v.wait_for_preview().result
-    assert r.warp.damping == 1 and "asked" not in v.canvas.overlays
-    assert "asked movement" not in " ".join(lab.text() for lab in v.findChildren(QLabel))
+    assert np.hypot(*(r.target_shape - r.requested_shape).T).max() <= 1.0 and "asked" not in v.canvas.overlays
+    assert "asked blend" not in " ".join(lab.text() for lab in v.findChildren(QLabel))
