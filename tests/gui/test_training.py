@@ -96,6 +96,7 @@ def test_cancel_stops_training_and_keeps_no_model(qtbot, train_dir, tmp_path):
 
 def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, tmp_path):
     from engine.asm import load_default_asm
+    from engine.asm_fitting import fit_face
     from engine.imageio import read_image
     from engine.shapes_io import write_landmarks
     from gui.main_window import MainWindow
@@ -106,7 +107,7 @@ def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, 
         shutil.copyfile(photo, src / person / f"neutral{photo.suffix}")
     shutil.copyfile(resources.path("samples", "einstein.pts"), src / "einstein" / "neutral.pts")
     asm = load_default_asm()
-    write_landmarks(src / "astro" / "neutral.pts", asm.fit(read_image(ASTRONAUT)).shape, asm.scheme)
+    write_landmarks(src / "astro" / "neutral.pts", fit_face(read_image(ASTRONAUT), asm).shape, asm.scheme)
     w = MainWindow()
     w.quiet = True
     qtbot.addWidget(w)
