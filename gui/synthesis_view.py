@@ -441,6 +441,7 @@ class SynthesisView(QWidget):
                 asked = Overlay(points=req, radius=2.0, colour=ASKED,
                                 polylines=[np.array([a, b]) for a, b in zip(shown, req)], line_colour=ASKED,
                                 line_width=1.0)
+        self.canvas.set_overlay("landmarks", None)  # drawn in insertion order: the applied points over the asked
         self.canvas.set_overlay("asked", asked)
         self.canvas.set_overlay("landmarks", landmarks)
         grid = None

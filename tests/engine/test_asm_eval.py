@@ -144,4 +144,4 @@ def test_fit_cli_json_gives_confidence_and_a_box_on_nothing_warns(helen_test, tm
     out = json.loads(captured.out)
     assert out["probably_wrong"] and out["confidence"] < 0.5
     lines = captured.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("warning:") and "probably wrong" in lines[0]
+    assert len(lines) == 1 and lines[0].startswith("mien fit: warning:") and "probably wrong" in lines[0]
