@@ -36,8 +36,8 @@ class PreviewFrame:
 
     @property
     def foldover(self) -> bool:
-        """Whether the warp folds over somewhere (the preview is then unreliable there)."""
-        return bool(self.result.warp.foldover)
+        """Whether the map applied folds over somewhere (the preview is then unreliable there)."""
+        return bool(self.result.foldover)
 
 
 class SynthesisPreview:

@@ -12,7 +12,6 @@ from engine.errors import MienError, ModelError
 from engine.imageio import read_image
 from engine.shapes_io import read_landmarks
 from engine.synthesis import SynthesisSession, synthesize
-from engine.warp import warp_image
 from gui.photo_view import qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview
 from gui.synthesis_state import SynthesisParams
@@ -138,20 +137,20 @@ def test_overlays_follow_the_target_shape(view):
 
 
 def test_foldover_warning_appears_when_the_warp_folds(view, photo, shape):
-    folded = shape.copy()
-    folded[48], folded[54] = shape[54], shape[48]  # mouth corners swapped: the map must fold
-    warp = warp_image(photo, shape, folded)
-    assert warp.foldover
-    from engine.synthesis import SynthesisResult
+    import dataclasses
 
-    result = SynthesisResult(warp.image, shape, folded, folded, warp)
-    frame = PreviewFrame(view.params(), result, qimage_from_array(warp.image), 0.0)
+    # The engine avoids folds; a frame whose applied map still folds (as an engine could deliver) gets a warning.
+    real = view.frame.result
+    folding = dataclasses.replace(real, warp=dataclasses.replace(real.warp, final_foldover=True,
+                                                                 final_min_jacobian=-0.25))
+    assert folding.foldover
+    frame = PreviewFrame(view.params(), folding, qimage_from_array(real.image), 0.0)
     view.worker.frameReady.emit(view.worker.latest, frame.params, frame)
     view.wait_for_preview()
     from PySide6.QtWidgets import QApplication
 
     QApplication.processEvents()
-    assert "folds" in view.applied_label.text()
+    assert "folds" in view.applied_label.text() and "-0.25" in view.applied_label.text()
     view.sliders["happy"].setValue(20)
     view.wait_for_preview()
     assert view.applied_label.text() == ""
@@ -201,16 +200,17 @@ def test_export_image_landmarks_and_animation(view, expression_model, photo, sha
 
 
 def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo, shape, tmp_path):
-    from gui.export import ExportCancelled, export_animation
+    from gui.export import export_animation
+    from gui.tasks import TaskCancelled
 
     calls = []
 
     def progress(done, total, message=""):
         calls.append(done)
         if done == 2:
-            raise ExportCancelled("cancelled")
+            raise TaskCancelled("cancelled")
 
-    with pytest.raises(ExportCancelled):
+    with pytest.raises(TaskCancelled):
         export_animation(tmp_path / "a.gif", SynthesisPreview(photo, shape, expression_model),
                          SynthesisParams({"happy": 1.0}), n_frames=8, progress=progress)
     assert calls == [1, 2] and list(tmp_path.iterdir()) == []
@@ -365,7 +365,83 @@ def test_export_buttons_propose_a_name_and_add_a_missing_extension(qtbot, tmp_pa
 
     monkeypatch.setattr(QFileDialog, "getSaveFileName", save_dialog)
     v.export_image_button.click()
-    assert proposed == ["astronaut-happy0.80-surprise0.40.png"]
+    assert proposed == [str(ASTRONAUT.parent / "astronaut-happy0.80-surprise0.40.png")]  # beside the photo
+    qtbot.waitUntil(lambda: "wrote" in v.status.text(), timeout=30_000)  # written off the GUI thread
     assert read_image(tmp_path / "mine.png").shape == read_image(ASTRONAUT).shape  # written, as PNG
     v.export_landmarks_button.click()
-    assert proposed[-1].endswith(".pts") and (tmp_path / "mine.pts").exists()
+    qtbot.waitUntil(lambda: (tmp_path / "mine.pts").exists(), timeout=30_000)
+    assert proposed[-1].endswith(".pts")
+
+
+def test_file_dialogs_start_beside_the_photo_and_progress_titles_fit(view, qtbot, tmp_path, monkeypatch, photo,
+                                                                      shape):
+    """Walkthrough #9: file dialogs started in the process's working directory; the progress dialog's title was
+    cut off ("Exportin... imation")."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QApplication, QFileDialog, QProgressDialog
+
+    from engine.imageio import write_image
+    from engine.shapes_io import write_landmarks
+
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    write_image(folder / "face.png", photo)
+    write_landmarks(folder / "face.pts", shape)
+    view.open_photo(folder / "face.png")
+    asked = []
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda parent, title, start="", filters="": (
+        asked.append(start), ("", ""))[1])
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda parent, title, start="", filters="": (
+        asked.append(start), (str(tmp_path / "anim.gif"), filters))[1])
+    qtbot.mouseClick(view.open_button, Qt.MouseButton.LeftButton)
+    widths = []
+
+    def measure() -> None:  # while the export runs
+        for d in QApplication.topLevelWidgets():
+            if isinstance(d, QProgressDialog) and d.isVisible():
+                widths.append((d.width(), d.fontMetrics().horizontalAdvance(d.windowTitle())))
+        if not widths and (tmp_path / "anim.gif").exists() is False:
+            QTimer.singleShot(0, measure)
+
+    QTimer.singleShot(0, measure)
+    qtbot.mouseClick(view.export_animation_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: (tmp_path / "anim.gif").exists(), timeout=60_000)
+    assert asked[0] == str(folder) and asked[1].startswith(str(folder / "face-"))
+    assert widths and all(w >= title + 150 for w, title in widths)  # room for the title beside the WM's buttons
+
+
+def test_the_view_shows_applied_against_asked_whenever_they_differ(qtbot):
+    """Walkthrough #8: more strength could give less expression; the view must always show what is applied, and
+    how it differs from what was asked (the engine makes an impossible target consistent, or holds movement back
+    near a fold)."""
+    from PySide6.QtWidgets import QLabel
+
+    import resources
+    from engine.scheme import load_scheme
+
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.resize(1100, 700)
+    v.show()
+    v.open_photo(resources.path("samples", "astronaut.png"), source="neutral")
+    v.wait_for_preview()
+    qtbot.mouseClick(v.landmarks_box, Qt.MouseButton.LeftButton)
+    for name in ("happy", "surprise"):  # both to the end of their range, with the keyboard
+        v.sliders[name].setFocus()
+        qtbot.keyClick(v.sliders[name], Qt.Key.Key_End)
+    r = v.wait_for_preview().result
+    apart = np.hypot(*(r.target_shape - r.requested_shape).T)
+    assert apart.max() > 1.0  # this blend cannot be shown exactly as asked
+    text = " ".join(lab.text() for lab in v.findChildren(QLabel))
+    worst = load_scheme(v.preview.model.scheme).names[int(apart.argmax())]
+    if r.damping < 1:
+        assert f"{100 * r.damping:.0f}% of the asked movement" in text
+    else:
+        assert f"differs from the asked blend by up to {apart.max():.1f} px ({worst})" in text
+    np.testing.assert_allclose(v.canvas.overlays["landmarks"].points, r.target_shape)  # what the photo shows
+    np.testing.assert_allclose(v.canvas.overlays["asked"].points, r.requested_shape)  # beside what was asked
+    for name in ("happy", "surprise"):  # back to no blend at all: shown exactly as asked
+        qtbot.keyClick(v.sliders[name], Qt.Key.Key_Home)
+    r = v.wait_for_preview().result
+    assert np.hypot(*(r.target_shape - r.requested_shape).T).max() <= 1.0 and "asked" not in v.canvas.overlays
+    assert "asked blend" not in " ".join(lab.text() for lab in v.findChildren(QLabel))
