@@ -17,6 +17,7 @@ import numpy as np
 
 from engine.atomic import atomic_write_text
 from engine.errors import ParseError, ShapeError
+from engine.fileio import read_text
 from engine.scheme import LandmarkScheme
 from engine.validation import check_shape
 
@@ -138,11 +139,9 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
 def read_coco(path: str | Path) -> list[CocoItem]:
     """Read the keypoint annotations of a COCO file (v = 0 → NaN), one item per annotation; non-keypoint
     annotations are skipped (see :func:`parse_coco` for the list of what was skipped)."""
-    from engine.shapes_io import read_text
-
     path = Path(path)
     try:
-        data = json.loads(read_text(path))
-    except (json.JSONDecodeError, RecursionError) as exc:
+        data = json.loads(read_text(path, what="COCO keypoints", error=ParseError))  # a regular file, size-capped
+    except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
         raise ParseError(f"{path}: not a COCO keypoints file ({exc!r})") from None
     return parse_coco(data, str(path)).items

@@ -9,7 +9,7 @@ import numpy as np
 
 from engine.constants import PDM_CLAMP_SIGMAS, PDM_VARIANCE_KEPT
 from engine.errors import ModelError, ShapeError
-from engine.model_io import load_model, require, save_model
+from engine.model_io import load_model, require, require_spread, save_model
 from engine.procrustes import (SimilarityTransform, _check_weights, apply_similarity, generalised_procrustes,
                                similarity_params)
 from engine.validation import check_shape
@@ -106,6 +106,16 @@ class PointDistributionModel:
         if b is not None:
             x = x + self.components @ self._check_params(b)
         return x.reshape(-1, 2)
+
+    def params_at(self, sigmas: np.ndarray) -> np.ndarray:
+        """Parameters ``b_j = s_j·√λ_j`` of the shape ``s_j`` standard deviations along each of the first
+        ``len(sigmas)`` modes (the other modes at 0)."""
+        s = np.asarray(sigmas, dtype=float).reshape(-1)
+        if len(s) > self.n_modes:
+            raise ShapeError(f"{len(s)} mode positions given, the model has {self.n_modes} modes")
+        b = np.zeros(self.n_modes)
+        b[:len(s)] = s * np.sqrt(self.eigenvalues[:len(s)])
+        return b
 
     def _check_params(self, b, *, batch: bool = False) -> np.ndarray:
         """``b`` as a float array of ``n_modes`` parameters (rows of them with ``batch``), or :class:`ShapeError`."""
@@ -296,7 +306,7 @@ class PointDistributionModel:
     @classmethod
     def load(cls, path: str | Path, scheme: str | None = None) -> "PointDistributionModel":
         """Load a model saved by :meth:`save`."""
-        meta, arrays = load_model(path, KIND, scheme=scheme)
+        meta, arrays = load_model(path, KIND, scheme=scheme, members=("mean", "components", "eigenvalues"))
         return cls.from_arrays(arrays, meta, path)
 
     @classmethod
@@ -308,6 +318,7 @@ class PointDistributionModel:
         lam = require(arrays, path, prefix + "eigenvalues", (comps.shape[1],))
         if (lam < 0).any():
             raise ModelError(f"{path}: negative eigenvalues (tampered or corrupt)")
+        require_spread(mean, path, f"{prefix}mean shape points")
         return cls(mean, comps, lam, str(meta.get("scheme", "")))
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:

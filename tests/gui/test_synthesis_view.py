@@ -302,7 +302,8 @@ def test_synthesis_previews_a_second_photo_at_once(qtbot):
     assert v.canvas.image() is frame.qimage  # and it is what the user sees
 
 
-def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path):
+def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path, monkeypatch):
+    import engine.face_warp
     from engine.scheme import load_scheme
     from engine.shapes_io import load_shape
     from gui.synthesis_view import SynthesisView
@@ -310,7 +311,10 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     v = SynthesisView()
     qtbot.addWidget(v)
     v.open_photo(ASTRONAUT)
-    v.set_strengths({"happy": 1.5, "surprise": 1.5}, master=1.5)  # folds: the warp damps the target
+    # Every expression at 1.5 at once nearly folds; with local damping switched off the warp's last resort, a
+    # global factor, has to hold it back.
+    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)
+    v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")}, master=1.0)
     result = v.export_image(tmp_path / "out.png")
     assert result.warp.damping < 1
     v.export_landmarks(tmp_path / "out.pts")
@@ -320,17 +324,19 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     assert np.abs(result.requested_shape - result.target_shape).max() > 5  # the request is kept beside it
 
 
-def test_fold_warning_says_the_preview_is_damped(qtbot):
+def test_fold_warning_says_the_preview_is_damped(qtbot, monkeypatch):
+    import engine.face_warp
     from gui.synthesis_view import SynthesisView
 
+    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)  # the global last resort only (see above)
     v = SynthesisView()
     qtbot.addWidget(v)
     v.open_photo(ASTRONAUT)
-    v.set_strengths({"happy": 1.5, "surprise": 1.5})
+    v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")})
     warp = v.wait_for_preview().result.warp
-    assert warp.foldover and warp.damping < 1
+    assert warp.damping < 1  # all six at 1.5 would (nearly) fold: the global last resort damps it
     text = v.applied_label.text()
-    assert "folds" in text and f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
+    assert f"damped to {100 * warp.damping:.0f}%" in text  # what is shown is not the blend
     v.reset_strengths()
     v.wait_for_preview()
     assert v.applied_label.text() == ""
