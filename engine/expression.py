@@ -645,9 +645,14 @@ class ExpressionModel:
         return {e: k for k, e in enumerate(self.expressions)}
 
     @property
-    def base_expressions(self) -> tuple[str, ...]:
+    def bases(self) -> tuple[str, ...]:
         """The base expressions the model knows (at least one of their intensities), in canonical order."""
         return tuple(b for b in BASE_EXPRESSIONS if self.intensities(b))
+
+    @property
+    def base_expressions(self) -> tuple[str, ...]:
+        """:attr:`bases` by the name main's ``gui.synthesis_state`` asks for (the gui branch reads ``bases``)."""
+        return self.bases
 
     def intensities(self, base: str) -> tuple[str, ...]:
         """Which of ``moderate`` and ``extreme`` the model knows for ``base`` (empty: not this base at all)."""
@@ -765,7 +770,7 @@ class ExpressionModel:
                     known = self.intensities(base)
                     if not known:
                         raise MienError(f"the model knows no {base!r} expression; it knows: "
-                                        f"{', '.join(self.base_expressions)} (and neutral)")
+                                        f"{', '.join(self.bases)} (and neutral)")
                     wm, wf = strength_weights(s, "moderate" in known, "extreme" in known)
                     for intensity, weight in (("moderate", wm), ("extreme", wf)):
                         if intensity in known:

@@ -169,9 +169,9 @@ def warnings(result) -> list[str]:
 def check_known(model, expression: str, targets: dict[str, float], source: str) -> None:
     """Refuse, before any work, an expression the model does not know (it knows its data set's)."""
     for base in targets:
-        if base not in model.base_expressions:
+        if base not in model.bases:
             raise MienError(f"the model knows no {base!r} expression; it knows "
-                            f"{', '.join(model.base_expressions)} and neutral (trained on {', '.join(model.expressions)})")
+                            f"{', '.join(model.bases)} and neutral (trained on {', '.join(model.expressions)})")
     base, _, intensity = expression.partition("-")
     if intensity and expression not in model.expressions:
         known = model.intensities(base)

@@ -48,7 +48,7 @@ def ar22_model(ar22, tmp_path_factory):
 def test_the_model_knows_its_expressions_and_carries_its_scheme(ar22_model):
     assert "ar22" not in bundled_schemes()
     model = ExpressionModel.load(ar22_model)  # loads although no such scheme is bundled
-    assert model.expressions == AR22_EXPRESSIONS and model.base_expressions == ("happy", "angry")
+    assert model.expressions == AR22_EXPRESSIONS and model.bases == ("happy", "angry")
     assert model.scheme.name == "ar22" and model.n_points == 22
     assert model.intensities("happy") == ("extreme",) and model.intensities("sad") == ()
     assert model.imputed.shape == (len(model.people), 3) and model.offsets.shape[0] == 3

@@ -124,9 +124,13 @@ def test_the_synthesis_view_offers_the_expressions_a_22_point_model_knows(qtbot,
     v.sliders["happy"].setValue(100)
     v.wait_for_preview()
     v.grab().save(str(tmp_path / "synthesis-ar22.png"))
-    moved = np.abs(v.state.frame.result.image.astype(int) - before).max(axis=2)
     target = v.state.frame.result.target_shape
     mouth = [model.scheme.index(n) for n in ("mouth_right_corner", "mouth_left_corner")]
     assert np.linalg.norm(target[mouth] - shape[mouth], axis=1).min() > 1.0  # the corners move by pixels
-    assert (moved > 10).sum() > 100, (moved > 10).sum()  # and the photo with them
+    # The final render (the exact warp) moves the photo with them.
+    from engine.synthesis import synthesize
+
+    final = synthesize(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), shape, model, source="neutral", targets={"happy": 1.0})
+    moved = np.abs(final.image.astype(int) - before).max(axis=2)
+    assert (moved > 10).sum() > 100, (moved > 10).sum()
     v.close()

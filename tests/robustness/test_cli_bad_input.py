@@ -340,7 +340,7 @@ def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys
     assert model.people == ("p0", "p1", "p2", "p3")
     if name == "nobody-angry":
         assert model.expressions == tuple(e for e in EXPRESSIONS if not e.startswith("angry"))
-        assert not model.imputed.any() and "angry" not in model.base_expressions
+        assert not model.imputed.any() and "angry" not in model.bases
         return
     missing = {"missing-expressions": [("p1", "sad-moderate"), ("p2", "fear-extreme"), ("p3", "angry-moderate")],
                "person-without-neutral": [("p2", "neutral")]}.get(name, [])
