@@ -432,9 +432,9 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
         for r, shape, derived, names, target in faces:
             path = out / (_out_stem(r) + ext) if folder else out
             if folder:
-                from engine.dataset import _inside
+                from engine.fileio import inside
 
-                path = _inside(out.resolve(), _out_stem(r) + ext, out)
+                path = inside(out, _out_stem(r) + ext, what="output name")
             k = 2
             while path in texts:  # two faces of one image
                 path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{k}{ext}")
@@ -466,11 +466,11 @@ def _image_size(base, image: str | None) -> tuple[int, int]:
     """(width, height) of a record's image found under ``base``, or (0, 0) when there is none to read."""
     if base is None or not image:
         return 0, 0
-    from engine.dataset import _inside
+    from engine.fileio import inside
     from engine.imageio import read_image
 
     try:
-        h, w = read_image(_inside(Path(base).resolve(), image, Path(base))).shape[:2]
+        h, w = read_image(inside(base, image, what="photo")).shape[:2]
     except MienError:
         return 0, 0
     return int(w), int(h)

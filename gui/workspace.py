@@ -658,14 +658,14 @@ def write_export(items: list[ExportItem], target: str | Path, fmt: str, scheme: 
 
 def _photo_of(record, base: Path) -> Path | None:
     """The photo an imported record names, inside the folder it came from (else None)."""
-    from engine.dataset import _inside
+    from engine.fileio import inside
 
     if not record.image:
         return None
     here = Path(record.source.split(": ")[0]).parent
     for root in (here, base):
         try:
-            p = _inside(root.resolve(), record.image, root)
+            p = inside(root, record.image, what="photo")
         except MienError:
             continue
         if p.is_file():
