@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 import resources
-from engine.asm import load_default_asm
+from engine.asm_fitting import fit_face
 from engine.imageio import read_image, write_image
 from engine.scheme import load_scheme
 from engine.shapes_io import load_shape
@@ -96,11 +96,10 @@ def hero(rows: list[tuple[str, np.ndarray, np.ndarray, str]], widths=(200, 300, 
 
 def main() -> None:
     scheme = load_scheme("face78")
-    asm = load_default_asm()
     astro = read_image(resources.path("samples", "astronaut.png"))
-    fit = asm.fit(astro)
+    fit = fit_face(astro)
     biden = read_image(resources.path("samples", "biden.jpg"))
-    biden_fit = asm.fit(biden)
+    biden_fit = fit_face(biden)
     write_image(OUT / "hero.png", hero([("biden", biden, biden_fit.shape, "neutral"),
                                         ("astronaut", astro, fit.shape, "happy-moderate")]))
     blends = [None, {}, {"happy": 1.0}, {"surprise": 1.0}, {"sad": 1.0}, {"angry": 1.0}, {"disgust": 1.0},

@@ -649,6 +649,11 @@ class ExpressionModel:
         """The base expressions the model knows (at least one of their intensities), in canonical order."""
         return tuple(b for b in BASE_EXPRESSIONS if self.intensities(b))
 
+    @property
+    def base_expressions(self) -> tuple[str, ...]:
+        """:attr:`bases` by the name main's ``gui.synthesis_state`` asks for (the gui branch reads ``bases``)."""
+        return self.bases
+
     def intensities(self, base: str) -> tuple[str, ...]:
         """Which of ``moderate`` and ``extreme`` the model knows for ``base`` (empty: not this base at all)."""
         return tuple(i for i in INTENSITIES if f"{base}-{i}" in self._index)

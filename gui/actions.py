@@ -31,7 +31,10 @@ class ActionSpec:
 ACTIONS: tuple[ActionSpec, ...] = (
     ActionSpec("new_dataset", "&New dataset…", ("Ctrl+N",), "Create an empty dataset folder", "&File"),
     ActionSpec("open_dataset_dialog", "&Open dataset…", ("Ctrl+O",), "Open a <person>/<expression> dataset folder", "&File"),
-    ActionSpec("import_folder", "&Import labels…", ("Ctrl+I",), "Import a folder of .pts / LJSON / CK+-style labels", "&File"),
+    ActionSpec("import_folder", "&Import labels…", ("Ctrl+I",), "Import a folder of labels: CK+-style trees, "
+               "<person>_<expression> files, 300-W NAME.jpg + NAME.pts", "&File"),
+    ActionSpec("import_file", "Import annotation &file…", ("Ctrl+Shift+I",), "Import a COCO keypoints, dlib imglab, "
+               "labelme, LJSON, .pts or CSV file", "&File"),
     ActionSpec("export_pts", "Export .&pts…", (), "Export every complete cell as .pts", "&File", method="export", args=("pts",)),
     ActionSpec("export_ljson", "Export &LJSON…", (), "Export every labelled cell as LJSON", "&File", method="export", args=("ljson",)),
     ActionSpec("export_coco", "Export &COCO keypoints…", (), "Export one COCO keypoints JSON file", "&File", method="export", args=("coco",)),
@@ -40,7 +43,7 @@ ACTIONS: tuple[ActionSpec, ...] = (
     ActionSpec("redo", "&Redo", ("Ctrl+Shift+Z", "Ctrl+Y"), "Redo", "&Edit"),
     ActionSpec("add_person", "Add &person…", ("Ctrl+P",), "Add a person (a row of the grid)", "&Dataset"),
     ActionSpec("add_photo", "Add p&hoto…", ("Ctrl+Shift+O",), "Add a photo to a person × expression cell", "&Dataset"),
-    ActionSpec("train_models", "&Train models…", ("Ctrl+T",), "Build the ASM and expression models from this dataset", "&Dataset"),
+    ActionSpec("train_models", "&Train models…", ("Ctrl+T",), "Build the ASM and expression models from this dataset", "&Dataset", method="train_models_dialog"),
     ActionSpec("next_image", "&Next image", ("Ctrl+PgDown",), "Label the next cell with a photo", "&Dataset"),
     ActionSpec("previous_image", "Pre&vious image", ("Ctrl+PgUp",), "Label the previous cell with a photo", "&Dataset"),
     # Labelling (active while the labelling view has focus).

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from PySide6.QtCore import QRect, QSize, Qt, Signal
+from PySide6.QtCore import QPointF, QRect, QSize, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QIcon, QImageIOHandler, QImageReader, QPixmap
 from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QLabel, QStyledItemDelegate, QStyleOptionViewItem,
                                QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
@@ -17,6 +17,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QLabel, QStyledIt
 from engine.constants import EXPRESSIONS
 from engine.dataset import IMAGE_EXTENSIONS
 from gui.workspace import CellState, Workspace
+from gui.worker import PreviewWorker
 
 THUMB = QSize(80, 60)
 ROW_HEIGHT = THUMB.height() + 44  # thumbnail over two lines of state text
@@ -29,7 +30,8 @@ CELL_COLOURS = {
 }
 
 
-def cell_text(state: CellState, n_done: int, n_points: int, n_suggested: int = 0, has_image: bool = True) -> str:
+def cell_text(state: CellState, n_done: int, n_points: int, n_suggested: int = 0, has_image: bool = True,
+              n_skipped: int = 0) -> str:
     """The short state text of a cell (two lines at most)."""
     text = {
         CellState.NO_IMAGE: "no image",
@@ -38,11 +40,21 @@ def cell_text(state: CellState, n_done: int, n_points: int, n_suggested: int = 0
         CellState.UNCONFIRMED: f"{n_done}/{n_points}\n{n_suggested} to confirm",
         CellState.LABELLED: f"✓ {n_points}/{n_points}",
     }[state]
-    if state == CellState.PARTIAL and n_suggested:
+    if state == CellState.PARTIAL and n_skipped:
+        text += f"\n{n_skipped} skipped"
+    elif state == CellState.PARTIAL and n_suggested:
         text += f"\n+{n_suggested} suggested"
     if not has_image and state not in (CellState.NO_IMAGE, CellState.UNLABELLED):
         text += " · no image"
     return text
+
+
+def _detect_faces(request) -> list:
+    """Worker thread: find the faces of these cells' photos (cached by the workspace); returns the cells."""
+    ws, cells = request
+    for person, expression in cells:
+        ws.face_box(person, expression)
+    return cells
 
 
 class _CellDelegate(QStyledItemDelegate):
@@ -71,6 +83,21 @@ class _DropGridView(QTableWidget):
         self.setAcceptDrops(True)
         self.viewport().setAcceptDrops(True)
         self.setDragDropMode(QAbstractItemView.DragDropMode.DropOnly)
+        self.gesture_at: QPointF | None = None  # global position of the mouse event being handled (or None)
+
+    def _with_gesture(self, event, handler) -> None:
+        """Run ``handler(event)`` with :attr:`gesture_at` set: a cell it opens knows where the mouse was."""
+        self.gesture_at = event.globalPosition()
+        try:
+            handler(event)
+        finally:
+            self.gesture_at = None
+
+    def mouseReleaseEvent(self, event) -> None:  # noqa: N802 (Qt: single-click activation happens here)
+        self._with_gesture(event, super().mouseReleaseEvent)
+
+    def mouseDoubleClickEvent(self, event) -> None:  # noqa: N802
+        self._with_gesture(event, super().mouseDoubleClickEvent)
 
     @staticmethod
     def _image_urls(event) -> list[str]:
@@ -99,6 +126,7 @@ class DatasetBrowserView(QWidget):
 
     open_cell = Signal(str, str)
     image_dropped = Signal(str, str, str)  # person, expression, file
+    faces_found = Signal(list)  # cells whose thumbnails were re-cropped to the face the detector found
 
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
@@ -106,6 +134,9 @@ class DatasetBrowserView(QWidget):
         self._thumbs: dict[tuple, QIcon] = {}
         self._people: list[str] = []
         self._labelled: set[tuple[str, str]] = set()  # cells whose state is LABELLED (for the heading's count)
+        #: global mouse position of the click that opened the last cell (None: opened from the keyboard)
+        self.opened_at: QPointF | None = None
+        self._face_worker: PreviewWorker | None = None  # finds faces for thumbnails (started when first needed)
         self.heading = QLabel("No dataset open: File ▸ Open dataset… (Ctrl+O) or New dataset… (Ctrl+N)", self)
         self.heading.setStyleSheet("font-size: 12pt; padding: 4px;")
         self.heading.setWordWrap(True)  # a long dataset path wraps instead of widening the whole window
@@ -138,7 +169,36 @@ class DatasetBrowserView(QWidget):
         """Show ``ws``'s grid."""
         self.workspace = ws
         self._thumbs.clear()
+        if self._face_worker is not None:
+            self._face_worker.restart()  # faces of the previous dataset are not this one's
         self.refresh()
+
+    def _find_faces(self) -> None:
+        """Detect, off the GUI thread, the faces that partly labelled cells' thumbnails are cropped to."""
+        ws = self.workspace
+        if ws is None or not ws.faces_to_find:
+            return
+        if self._face_worker is None:
+            self._face_worker = PreviewWorker(_detect_faces, self, name="thumbnail-faces")
+            self._face_worker.frameReady.connect(self._faces_found)
+        self._face_worker.submit((ws, sorted(ws.faces_to_find)))
+
+    def _faces_found(self, seq: int, request, cells: list) -> None:
+        if request[0] is not self.workspace:
+            return
+        for person, expression in cells:
+            self.refresh_key(person, expression)
+        self.faces_found.emit(cells)
+
+    def shutdown(self) -> None:
+        """Stop finding faces (the window is closing)."""
+        if self._face_worker is not None:
+            self._face_worker.restart()  # a result still queued for the GUI thread is dropped
+            self._face_worker.close()
+
+    def wait_for_faces(self, timeout_ms: int = 30000) -> bool:
+        """Process events until the faces asked for are found and their cells redrawn (tests, screenshots)."""
+        return self._face_worker is None or self._face_worker.wait_delivered(timeout_ms)
 
     def people(self) -> list[str]:
         """The rows, top to bottom."""
@@ -158,6 +218,7 @@ class DatasetBrowserView(QWidget):
             for c in range(len(EXPRESSIONS)):
                 self.refresh_cell(r, c)
         self._update_heading()
+        self._find_faces()
 
     def _update_heading(self) -> None:
         ws, people, n_labelled = self.workspace, self.people(), len(self._labelled)
@@ -179,10 +240,11 @@ class DatasetBrowserView(QWidget):
         if item is None:
             item = QTableWidgetItem()
             self.grid.setItem(row, col, item)
-        item.setText(cell_text(st.state, st.n_done, st.n_points, st.n_suggested, st.has_image))
+        item.setText(cell_text(st.state, st.n_done, st.n_points, st.n_suggested, st.has_image, st.n_skipped))
         item.setBackground(QBrush(CELL_COLOURS[st.state]))
         item.setForeground(QBrush(QColor(30, 30, 30)))
-        item.setToolTip(f"{person} / {expr}: {st.state.value}")
+        item.setToolTip(f"{person} / {expr}: {st.state.value}" + (
+            f" ({st.n_skipped} skipped: no position, so training leaves this photo out)" if st.n_skipped else ""))
         item.setIcon(self._thumbnail(ws.image_path(person, expr), st.box))
 
     def refresh_key(self, person: str, expression: str) -> None:
@@ -191,12 +253,17 @@ class DatasetBrowserView(QWidget):
         if person in people:
             self.refresh_cell(people.index(person), EXPRESSIONS.index(expression))
             self._update_heading()  # the "n of m cells labelled" count stayed at its value when the grid was built
+            self._find_faces()
 
     def _thumbnail(self, path: Path | None, box: tuple[float, float, float, float] | None = None) -> QIcon:
         """The photo scaled into THUMB, cropped around the landmarks (``box``) when the cell has some."""
-        if path is None:
+        try:
+            stamp = None if path is None else path.stat().st_mtime_ns
+        except OSError:  # the photo went away behind our back: no thumbnail, no traceback
+            stamp = None
+        if stamp is None:
             return QIcon()
-        key = (str(path), path.stat().st_mtime_ns, box)
+        key = (str(path), stamp, box)
         if key not in self._thumbs:
             reader = QImageReader(str(path))
             reader.setAutoTransform(True)
@@ -229,6 +296,7 @@ class DatasetBrowserView(QWidget):
             self.grid.setCurrentCell(people.index(person), EXPRESSIONS.index(expression))
 
     def _activated(self, row: int, col: int) -> None:
+        self.opened_at = self.grid.gesture_at  # where the mouse gesture that opens it is (None: the keyboard)
         self.open_cell.emit(self.people()[row], EXPRESSIONS[col])
 
     def _dropped(self, row: int, col: int, paths: list) -> None:

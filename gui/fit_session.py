@@ -34,7 +34,7 @@ class FitStart(Enum):
 class FitRecord:
     """One fit of the session: the engine's result, how it started and the points pinned for it."""
 
-    result: Any  # engine.asm.FitResult
+    result: Any  # engine.fit_result.FitResult
     start: FitStart
     pinned: Mapping[int, tuple[float, float]] = field(default_factory=dict)
 
@@ -45,7 +45,7 @@ class ReplayStep:
 
     fit_index: int
     record: FitRecord
-    step: Any  # engine.asm.FitStep
+    step: Any  # engine.fit_result.FitStep
 
     @property
     def shape(self) -> np.ndarray:

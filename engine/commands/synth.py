@@ -91,10 +91,10 @@ def run(args: argparse.Namespace) -> int:
     image = read_image(args.image)
     scheme = model.scheme
     if args.fit:
-        from engine.asm import load_default_asm
+        from engine.asm_fitting import fit_face
 
         try:
-            shape = load_default_asm().fit(image).shape
+            shape = fit_face(image).shape
         except FitError as exc:
             raise FitError(f"{args.image}: {exc}") from None
     else:
@@ -170,8 +170,8 @@ def check_known(model, expression: str, targets: dict[str, float], source: str) 
     """Refuse, before any work, an expression the model does not know (it knows its data set's)."""
     for base in targets:
         if base not in model.bases:
-            raise MienError(f"the model knows no {base!r} expression; it knows {', '.join(model.bases)} and neutral "
-                            f"(trained on {', '.join(model.expressions)})")
+            raise MienError(f"the model knows no {base!r} expression; it knows "
+                            f"{', '.join(model.bases)} and neutral (trained on {', '.join(model.expressions)})")
     base, _, intensity = expression.partition("-")
     if intensity and expression not in model.expressions:
         known = model.intensities(base)

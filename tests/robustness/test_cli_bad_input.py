@@ -147,7 +147,8 @@ def test_train_asm_on_odd_encodings(bad, tmp_path, capsys):
     rc, _, err = run_cli(capsys, ["fit", bad.face, "--model", model_path, "--method", "classic", "--init-box", box,
                                   "-o", tmp_path / "fit.pts"])
     assert rc == 0, err
-    fitted = load_scheme("face78").project_to(read_landmarks(tmp_path / "fit.pts"), "ibug68")
+    fitted = read_landmarks(tmp_path / "fit.pts")  # fit -o .pts writes the 68 iBUG points
+    assert fitted.shape == (68, 2) and load_scheme("face78").can_derive_from(68)
     eye = np.linalg.norm(bad.face_shape[36] - bad.face_shape[45])
     assert np.linalg.norm(fitted - bad.face_shape, axis=1).mean() < 0.1 * eye
 
@@ -301,7 +302,7 @@ def test_bad_shape_in_a_dataset_is_refused_naming_the_file(bad, tmp_path, capsys
     ("only-neutral", "only neutral shapes", ""),
     ("bad-shape-file", "3 points", "p2/sad-extreme.pts"),
     ("degenerate-shape", "coincide", "p1/surprise-extreme.pts"),
-    ("one-person", "1 people .* at least 2", ""),
+    ("one-person", "1 person .* at least 2", ""),
     ("outside-path", r"'\.\./secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
     ("outside-absolute", r"secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
 ])
