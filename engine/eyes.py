@@ -21,12 +21,19 @@ import numpy as np
 from engine.face_parts import EyeParts
 from engine.face_warp import SeamShape
 from engine.layers import Rigid, as_float, blend_into, fill, warp_rigid
-from engine.mouth import EDGE_SOFTNESS, _lightness
+from engine.mouth import _lightness
 
 #: Iris radius search range and default, as shares of the eye's width (corner to corner).
 IRIS_MIN, IRIS_MAX, IRIS_DEFAULT = 0.12, 0.32, 0.2
 #: Rays (degrees from the eye's horizontal, both sides) along which the iris edge is looked for.
 IRIS_RAYS = (-40, -25, -12, 0, 12, 25, 40)
+#: Revealed sclera in the lids' shadow: this much darker at the target outline, fading over this share of the eye's
+#: width; and this much darker at the corners than in the middle (the eyeball is round).
+LID_SHADOW = 0.15
+LID_SHADOW_FALL = 0.1
+SPHERE_SHADE = 0.1
+#: Gaussian σ (px per 30 px of eye width, at least 0.5 px) softening the eye opening's edge.
+EYE_EDGE_SOFTNESS = 0.3
 #: An edge counts if lightness rises by at least this much (CIELAB L, 0–100) across it.
 IRIS_EDGE = 4.0
 
@@ -81,6 +88,7 @@ class EyeSource:
     sclera: np.ndarray | None = None  # (C,) the clean sclera's colour
     iris_seen: np.ndarray | None = None  # (h, w) bool: the part of the disc the photo shows (not completed)
     rim: np.ndarray | None = None  # (h, w) float32: the source opening's edge band (lid shadow), see compose
+    made: np.ndarray | None = None  # (h, w) float32: how much of the eyeball is made (sclera colour), not seen
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, eye: EyeParts, down: np.ndarray) -> "EyeSource | None":
@@ -110,24 +118,40 @@ class EyeSource:
             radius = iris_radius(crop, visible, p, seam.axes, width)
             ys, xs = np.mgrid[0:crop.shape[0], 0:crop.shape[1]]
             dist = np.hypot(xs - p[0], ys - p[1])
-            alpha = np.clip(radius + 0.5 - dist, 0.0, 1.0).astype(np.float32)
+            # Opaque over the disc, fading over the pixel beyond it: the disc's edge pixels (iris and sclera mixed
+            # as the photo shows them) travel with it. (Fading inside the disc let the sclera colour under it
+            # through: a thin ring round every iris.)
+            alpha = np.clip(radius + 1.5 - dist, 0.0, 1.0).astype(np.float32)
             disc = dist <= radius + 0.5  # the iris layer's support: at the source pupil it covers exactly this
             iris = _complete_iris(crop, inside > 0, disc, p, seam.axes)
             seen = disc & visible
         # The eyeball is filled from the sclera a pixel away from the outline: at the lids it is shadowed (lashes,
         # the lid's edge), and that shadow would stay in the eyeball as a dark line when the lid moves off it.
         clean = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0 if inside.sum() > 30 else inside > 0
-        eyeball, sclera = _eyeball(crop, clean & ~disc)
+        eyeball, sclera, made = _eyeball(crop, clean & ~disc)
         # The rim of the source opening (the lids' shadow, lashes, the iris's edge under them) stays as it is where
         # the target keeps a lid there; where the target opens past it, it would be a dark line across the eye:
         # there the sclera's colour shows (see compose).
         rim = ((inside > 0) & ~clean & ~disc).astype(np.float32)
         eyeball = np.where(((inside > 0) & ~disc)[..., None], crop, eyeball)
+        made = np.where((inside > 0) & ~disc, 0.0, made).astype(np.float32)
         return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width, sclera,
-                   seen, rim)
+                   seen, rim, made)
+
+    def _shade_revealed(self, layer: np.ndarray, seam: SeamShape, box, m_ball: np.ndarray, size, rim) -> np.ndarray:
+        """``layer`` with the sclera it makes (where the photo shows none: revealed by a widening eye, or behind a
+        moving iris) lit as the photo's own is — in the lids' shadow near the target outline, darker towards the
+        corners (:func:`_revealed_shade`) — instead of one flat colour; what the photo shows keeps its pixels."""
+        made = warp_rigid(self.made, m_ball, size)
+        if rim is not None:
+            made = np.maximum(made, rim[..., 0])
+        if not (made > 0.01).any():
+            return layer
+        shade = _revealed_shade(seam.opening_mask(box), seam, box, self.width)
+        return layer * (1.0 - made * (1.0 - shade))[..., None]
 
     def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None,
-                origin=(0, 0)) -> None:
+                origin=(0, 0), backward=None) -> None:
         """Compose this eye into ``out`` (the warped skin, a crop of the photo at ``origin``) in place, inside
         ``seam``'s opening: the eyeball moved
         with ``skull``, the iris disc moved rigidly onto ``pupil`` (the target pupil)."""
@@ -136,8 +160,18 @@ class EyeSource:
         box = seam.box(out.shape, 3, origin)
         if box is None:
             return
-        sigma = max(0.4, 0.5 * EDGE_SOFTNESS * self.width / 30.0)
+        sigma = max(0.5, EYE_EDGE_SOFTNESS * self.width / 30.0)
         alpha = cv2.GaussianBlur(seam.opening_mask(box), (0, 0), sigma)
+        if backward is not None and self.rim is not None and (self.rim > 0).any():
+            # The lids' edge (lashes, their shadow) lies inside the landmarks' outline: where the skin map brings it,
+            # within its own band of the target outline, the skin shows it — it moves with the lid, not the skull.
+            from engine.mouth import _depth
+
+            m = backward(box) - np.array(self.box[:2], np.float32)
+            rim = cv2.remap(self.rim, np.ascontiguousarray(m[..., 0]), np.ascontiguousarray(m[..., 1]),
+                            cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            band = np.clip(2.0 - _depth(seam.opening_mask(box) > 0.5), 0.0, 1.0)
+            alpha = alpha * (1.0 - rim * band)
         if not (alpha > 0).any():
             return
         size = (box[2] - box[0], box[3] - box[1])
@@ -145,11 +179,19 @@ class EyeSource:
         m_ball = skull.inverse_affine(src_origin, to)
         layer = warp_rigid(self.eyeball, m_ball, size)
         if self.rim is not None and self.sclera is not None and (self.rim > 0).any():
-            # The source's lid rim, where the target's opening runs more than a pixel past it: sclera there.
+            # The source's lid rim, where the target's opening runs past it (more than its own pixel-wide band
+            # inside the outline, fully at two): sclera there. (Kept up to two pixels in, the old lash line stayed
+            # beside the new one, every other pixel dark along a lifted lid.)
+            from engine.mouth import _depth
+
             rim = warp_rigid(self.rim, m_ball, size, constant=True)
-            deep = cv2.erode((seam.opening_mask(box) > 0.5).astype(np.uint8), np.ones((5, 5), np.uint8))
+            deep = np.clip(_depth(seam.opening_mask(box) > 0.5) - 1.0, 0.0, 1.0)
             r = (rim * deep)[..., None]
             layer = layer * (1 - r) + self.sclera[None, None] * r
+        else:
+            r = None
+        if self.made is not None:
+            layer = self._shade_revealed(layer, seam, box, m_ball, size, r)
         if self.iris is not None and pupil is not None:
             move = Rigid(skull.rotation, np.asarray(pupil, float) - skull.rotation @ self.pupil)
             m = move.inverse_affine(src_origin, to)
@@ -158,18 +200,34 @@ class EyeSource:
         blend_into(out, box, layer, alpha, origin)
 
 
-def _eyeball(crop: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+def _revealed_shade(opening: np.ndarray, seam: SeamShape, box, width: float) -> np.ndarray:
+    """(h, w) float32 the light on revealed sclera over ``box``: the lids' shadow (LID_SHADOW at the target
+    outline, fading over LID_SHADOW_FALL of the eye's width) and the eyeball's roundness (SPHERE_SHADE darker at the
+    corners than in the middle)."""
+    from engine.mouth import _depth
+
+    depth = _depth(opening > 0.5)
+    lid = 1.0 - LID_SHADOW * np.exp(-depth / max(0.5, LID_SHADOW_FALL * width))
+    x0, y0, x1, y1 = box
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    u = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))[:, 0] / max(seam.length, 1e-6)
+    sphere = 1.0 - SPHERE_SHADE * np.clip(2.0 * u - 1.0, -1.0, 1.0) ** 2
+    return (lid * sphere.reshape(lid.shape)).astype(np.float32)
+
+
+def _eyeball(crop: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """(eyeball, the sclera's colour): the crop where ``known`` (clean sclera), elsewhere the sclera's colour, feathered over ~1.5 px: what
     a widening eye reveals is plain sclera (inpainting from the few visible pixels would drag the lids' and lashes'
     shadows into it)."""
     if known.sum() < 6:
-        return fill(crop, known), None
+        return fill(crop, known), None, (~known).astype(np.float32)
     # The sclera's colour from its lighter half: at a few pixels per eye much of it mixes with lashes and iris.
     light = _lightness(crop)
     lit = known & (light >= np.median(light[known]))
     colour = np.median(crop[lit if lit.sum() >= 3 else known], axis=0)
     w = np.where(known, 1.0, cv2.GaussianBlur(known.astype(np.float32), (0, 0), 0.8))  # known pixels stay as they are
-    return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32), colour
+    return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32), colour, \
+        (1.0 - w).astype(np.float32)
 
 
 def _complete_iris(crop: np.ndarray, visible: np.ndarray, disc: np.ndarray, pupil: np.ndarray,

@@ -40,16 +40,23 @@ CHROMA_WEIGHT = 1.5
 #: The cavity colour where the photo shows no inner mouth: the lips' colour times this (and never lighter than that
 #: where it does: what the photo shows of its inner mouth is mostly the lit part near the lips).
 CAVITY_FROM_LIPS = 0.16
-#: The rim of the cavity (the lips' wet inner side, their colour times RIM_SHADE) darkens to the cavity colour over
-#: this share of the opening's depth.
-RIM_DEPTH = 0.6
-RIM_SHADE = 0.5
+#: The rim of the cavity (the lips' wet inner side, their colour times RIM_SHADE at the outline) darkens to the
+#: cavity colour exponentially, over RIM_FALL of the mouth's width (at most RIM_DEPTH of the opening's depth).
+RIM_DEPTH = 0.3
+RIM_FALL = 0.05
+RIM_SHADE = 0.8
+#: The back of the cavity (its deepest point) is this much darker than the cavity colour.
+BACK_DARK = 0.5
+#: The tongue shows in an opening whose mean height is more than TONGUE_OPEN of its width (fully at twice that):
+#: the lips' colour times TONGUE_SHADE, rising from the lower lip.
+TONGUE_OPEN = 0.12
+TONGUE_SHADE = 0.6
 #: The photo's inner mouth counts as its cavity only if darker than this share of the lips' lightness.
 CAVITY_DARK = 0.6
 #: Fewest dark pixels of the opening (share of its area, and at least 12) to take the cavity colour from the photo.
 CAVITY_MIN_SHARE = 0.08
 #: Gaussian σ (px, per 100 px of mouth width, at least 0.5 px) softening the opening's edge.
-EDGE_SOFTNESS = 0.6
+EDGE_SOFTNESS = 1.0
 #: The lips' edge inside the landmarks' outline: lip-coloured pixels (CIELAB distance below RIM_DE, lightness at
 #: least RIM_LIGHT of the lips') within RIM_DEPTH_SHARE of the opening's depth from its outline stay lip.
 RIM_DE = 18.0
@@ -63,6 +70,8 @@ HINT_MIN_GAP = 0.06
 HINT_HEIGHT = 0.09
 HINT_SHARE = 0.4
 HINT_TOOTH = 0.075
+#: The upper row's side teeth (beyond what the photo shows) darken to this share of its colour at the corners.
+SIDE_SHADE = 0.5
 #: The teeth split into two rows along an occlusal line only if at least this share of their columns show a gap.
 OCCLUSAL_SHARE = 0.3
 #: ... or where a dark line crosses a run this much darker (CIELAB L) than the teeth on either side of it.
@@ -101,6 +110,8 @@ class MouthSource:
     teeth_threshold: tuple  # this photo's teeth thresholds (see segment_teeth)
     seen_upper: np.ndarray  # (h, w) bool: the upper teeth the source shows (without their continuation)
     seen_lower: np.ndarray  # (h, w) bool: the lower teeth the source shows
+    upper_edge: np.ndarray | None = None  # (k, 2) image px: the upper teeth's lower edge, continued to the corners
+    teeth_colour: np.ndarray | None = None  # (C,) the upper teeth's median colour
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, parts: FaceParts, down: np.ndarray) -> "MouthSource":
@@ -154,10 +165,12 @@ class MouthSource:
         # hides is mostly lip and gum behind it, and continued it reads as a grey curtain.)
         crop = crop.copy()
         seen_upper, seen_lower = upper, lower
+        edge = _row_edge(upper, seam, lo) if seam is not None and upper.sum() >= 12 else None
+        teeth_colour = np.median(crop[upper], axis=0).astype(np.float32) if edge is not None else None
         upper = _extend_row(crop, upper, seam, lo, -1, rim_depth) if upper.any() else upper.astype(np.float32)
         return cls(parts, np.asarray(source, float), box, crop, soft(upper), soft(lower), rest, soft(rim), rim_depth,
                    np.asarray(cavity, np.float32), np.asarray(lip, np.float32), seam.area if seam else 0.0, width,
-                   float(teeth.sum()), threshold, seen_upper, seen_lower)
+                   float(teeth.sum()), threshold, seen_upper, seen_lower, edge, teeth_colour)
 
     def fill_mask(self, grow: int = 1) -> tuple[tuple[int, int, int, int], np.ndarray]:
         """(box, (h, w) uint8 mask) of what the skin layer must not show: the source's teeth and inside (its
@@ -192,9 +205,11 @@ class MouthSource:
             alpha = alpha * (1.0 - rim * band)
         if not (alpha > 0).any():
             return
-        layer = self._cavity(seam, box, opening)
+        layer = self._cavity(seam, box, opening, self._lips_around(out, box, opening, origin))
         if hint is not None and self.teeth_area < HINT_NO_TEETH * self.width ** 2:
             layer = self._teeth_hint(seam, box, layer, np.asarray(hint, np.float32))
+        elif self.upper_edge is not None:
+            layer = self._side_teeth(seam, box, layer, skull)
         size = (box[2] - box[0], box[3] - box[1])
         src_origin = np.array(self.box[:2], float)
         to = np.array(box[:2], float)
@@ -207,6 +222,47 @@ class MouthSource:
             a = warp_rigid(teeth_alpha, m, size, constant=True)
             layer = layer * (1 - a[..., None]) + warp_rigid(self.crop, m, size) * a[..., None]
         blend_into(out, box, layer, alpha, origin)
+
+    def side_teeth_alpha(self, seam: SeamShape, box, skull: Rigid) -> tuple[np.ndarray, np.ndarray] | None:
+        """((h, w) float32 alpha, (h, w) float32 receding 0 at the corners … 1 in the middle) of the upper row's
+        side teeth over ``box``: from the target's upper lip down to the upper teeth's lower edge (moved with the
+        skull, continued to the corners along the lip), where the source shows teeth; None where it shows none.
+        What a widening smile reveals beside the teeth the photo shows (the row continues; it is never
+        stretched): synthesised, so :func:`engine.synthesis_eval.teeth_ratios` counts it neither way."""
+        if self.upper_edge is None:
+            return None
+        x0, y0, x1, y1 = box
+        ys, xs = np.mgrid[y0:y1, x0:x1]
+        q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
+        e = seam.local(skull(self.upper_edge))
+        e = e[np.argsort(e[:, 0])]
+        bottom = np.interp(q[:, 0], e[:, 0], e[:, 1])
+        yu = np.interp(q[:, 0], seam.xs, seam.yu)
+        u = np.clip(q[:, 0] / seam.length, 0.0, 1.0)
+        a = np.clip(bottom - q[:, 1] + 0.5, 0.0, 1.0) * np.clip(q[:, 1] - yu + 1.0, 0.0, 1.0)
+        shape = (y1 - y0, x1 - x0)
+        return a.reshape(shape).astype(np.float32), np.sqrt(np.sin(np.pi * u)).reshape(shape).astype(np.float32)
+
+    def _side_teeth(self, seam: SeamShape, box, layer: np.ndarray, skull: Rigid) -> np.ndarray:
+        """``layer`` with the upper row's side teeth (:meth:`side_teeth_alpha`) in the photo's own teeth colour,
+        in shadow towards the corners (SIDE_SHADE there), under the real teeth that go on top."""
+        got = self.side_teeth_alpha(seam, box, skull)
+        if got is None or not (got[0] > 0).any():
+            return layer
+        a, recede = got
+        x0, y0, x1, y1 = box
+        ys, xs = np.mgrid[y0:y1, x0:x1]
+        q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
+        tooth = HINT_TOOTH * seam.length
+        phase = (q[:, 0] - 0.5 * seam.length) / tooth
+        line = np.exp(-((phase - np.round(phase)) * tooth) ** 2 / 0.5).reshape(a.shape)  # between teeth
+        # Fading out into the corners (the dark beside the last teeth), blurred like an edge in the photo.
+        a = cv2.GaussianBlur(a * smoothstep(np.clip((recede - 0.45) / 0.25, 0.0, 1.0)), (0, 0), 0.6)
+        shade = (SIDE_SHADE + (1.0 - SIDE_SHADE) * recede ** 2) * (1.0 - 0.15 * line)
+        teeth = self.teeth_colour[None, None] * shade[..., None]
+        t = (1.0 - shade)[..., None]  # in shadow they take on the cavity's tint
+        teeth = teeth * (1 - 0.5 * t) + self.cavity[None, None] * (0.5 * t)
+        return layer * (1 - a[..., None]) + teeth * a[..., None]
 
     def _teeth_hint(self, seam: SeamShape, box, layer: np.ndarray, colour: np.ndarray) -> np.ndarray:
         """``layer`` with a hint of upper teeth hanging from the upper lip where the opening is wide enough: a band
@@ -235,21 +291,70 @@ class MouthSource:
         a = cv2.GaussianBlur(a.reshape(y1 - y0, x1 - x0).astype(np.float32), (0, 0), 0.6)[..., None]
         return layer * (1 - a) + teeth * a
 
-    def _cavity(self, seam: SeamShape, box, opening: np.ndarray) -> np.ndarray:
+    def _lips_around(self, out: np.ndarray, box, opening: np.ndarray, origin) -> np.ndarray:
+        """(h, w, C) float32 over ``box``: the colour of the warped lips next to each pixel of the opening (a
+        normalised Gaussian of the pixels outside it, σ RIM_FALL × the mouth width), the lips' median colour where
+        none are near — what the cavity's rim continues, so that the lip's edge curls into the dark, not steps."""
+        x0, y0, x1, y1 = box
+        region = as_float(out[y0 - origin[1]:y1 - origin[1], x0 - origin[0]:x1 - origin[0]])
+        known = (opening < 0.5).astype(np.float32)
+        sigma = max(1.0, RIM_FALL * self.width)
+        weight = cv2.GaussianBlur(known, (0, 0), sigma)
+        blur = cv2.GaussianBlur(region * known[..., None], (0, 0), sigma)
+        blur = blur.reshape(region.shape)
+        w = np.clip(weight / 0.05, 0.0, 1.0)[..., None]
+        local = blur / np.maximum(weight, 1e-6)[..., None]
+        return (local * w + self.lip[None, None] * (1 - w)).astype(np.float32)
+
+    def _cavity(self, seam: SeamShape, box, opening: np.ndarray, lips: np.ndarray | None = None) -> np.ndarray:
         """(h, w, C) float32 the cavity over ``box``: the lips' wet inner side (their colour in shadow) at the rim,
         darkening with the depth into the opening (distance from its outline over the deepest distance) to the
-        cavity colour, darker still towards the corners."""
+        cavity colour and darker still at the back (BACK_DARK) and towards the corners; in a tall opening the
+        tongue (TONGUE_SHADE × the lips' colour) rises from the lower lip, lit from the front."""
         depth = _depth(opening > 0.5)
         deepest = max(float(depth.max()), 1.0)
-        t = smoothstep(np.clip(depth / (RIM_DEPTH * deepest + 1.0), 0.0, 1.0))
+        fall = max(0.5, min(RIM_FALL * self.width, RIM_DEPTH * deepest))
+        t = 1.0 - np.exp(-depth / fall)  # the lip curling in: its colour at the outline, darkening quickly
+        back = smoothstep(np.clip(depth / deepest, 0.0, 1.0))
         x0, y0, x1, y1 = box
         ys, xs = np.mgrid[y0:y1, x0:x1]
-        u = np.clip(seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))[:, 0] / seam.length,
-                    0.0, 1.0).reshape(t.shape)
-        corner = 0.65 + 0.35 * np.sqrt(np.sin(np.pi * u))  # darker towards the corners
-        rim = RIM_SHADE * self.lip
-        colour = rim[None, None] * (1 - t[..., None]) + self.cavity[None, None] * t[..., None]
-        return (colour * corner[..., None]).astype(np.float32)
+        q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
+        u = np.clip(q[:, 0] / seam.length, 0.0, 1.0).reshape(t.shape)
+        yu = np.interp(q[:, 0], seam.xs, seam.yu)
+        gap = np.maximum(np.interp(q[:, 0], seam.xs, seam.yl) - yu, 1e-6)
+        v = np.clip((q[:, 1] - yu) / gap, 0.0, 1.0).reshape(t.shape)  # 0 at the upper lip, 1 at the lower
+        arch = np.sqrt(np.sin(np.pi * u))
+        corner = 0.65 + 0.35 * arch  # darker towards the corners
+        rim = RIM_SHADE * (self.lip[None, None] if lips is None else lips)
+        colour = rim * (1 - t[..., None]) + self.cavity[None, None] * t[..., None]
+        colour = colour * (1.0 - BACK_DARK * back)[..., None]
+        tall = smoothstep(np.clip((float(seam.area) / max(seam.length, 1.0) ** 2 - TONGUE_OPEN) / TONGUE_OPEN,
+                                  0.0, 1.0))
+        if tall > 0:
+            tongue = tall * smoothstep(np.clip((v - 0.45) / 0.4, 0.0, 1.0)) * arch * (1.0 - 0.5 * back) * t
+            colour = colour * (1 - tongue[..., None]) + (TONGUE_SHADE * self.lip)[None, None] * tongue[..., None]
+        shade = 1.0 - (1.0 - corner) * t  # the corners darken inside, not at the lips' edge
+        return (colour * shade[..., None]).astype(np.float32)
+
+
+def _row_edge(row: np.ndarray, seam: SeamShape, origin: np.ndarray) -> np.ndarray | None:
+    """(k, 2) image px along the seam: the lower edge of the upper teeth row ``row`` (a quadratic through each
+    column's lowest tooth pixel, over the columns it covers), continued to the corners parallel to the upper lip
+    (the dental arch rises with it); None for a row under a fifth of the mouth wide."""
+    ys, xs = np.nonzero(row)
+    q = seam.local(np.column_stack([xs + origin[0], ys + origin[1]]).astype(np.float64))
+    col = np.rint(q[:, 0]).astype(int)
+    cols = np.unique(col)
+    if len(cols) < 5 or np.ptp(cols) < 0.2 * seam.length:
+        return None
+    low = np.array([q[col == c, 1].max() for c in cols])
+    coef = np.polyfit(cols.astype(float), low, 2 if len(cols) >= 8 else 1)
+    x = seam.xs
+    lo_x, hi_x = float(cols.min()), float(cols.max())
+    inner = np.clip(x, lo_x, hi_x)
+    yu = np.interp(x, seam.xs, seam.yu)
+    y = np.polyval(coef, inner) + (yu - np.interp(inner, seam.xs, seam.yu))
+    return seam.origin + np.column_stack([x, y]) @ seam.axes.T
 
 
 def _lab(crop: np.ndarray) -> np.ndarray:

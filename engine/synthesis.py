@@ -262,7 +262,7 @@ class SynthesisSession:
             key = f"{eye.name}_eye"
             if key in self.eyes:
                 pupil = applied[eye.pupil] if eye.pupil is not None else None
-                self.eyes[key].compose(image, seams.get(key), skull, pupil, origin)
+                self.eyes[key].compose(image, seams.get(key), skull, pupil, origin, warp.map_region)
 
     def _level(self, scale: float) -> tuple["SynthesisSession", np.ndarray]:
         """(the session rendering at ``scale``, its size over the photo's per axis): the photo itself for scales

@@ -9,9 +9,9 @@ default), the session renders the export (exact path) and the output is measured
   points the request moves: ``Σ (p − s)·(r − s) / Σ |r − s|²`` (1 = delivered, a global damping α gives α);
 * ``foldover``: the applied map's finite-difference Jacobian ≤ 0 anywhere outside the openings (grown by 1.5 px);
 * ``teeth_area_ratio``: teeth segmented in the output's mouth opening (the source's own whiteness threshold) over
-  the area a rigid model predicts there — the source's teeth (and their continuation under the upper lip) moved
-  with the skull and the jaw, clipped to that opening (1 = neither stretched, smeared nor lost; a stretched mouth
-  shows > 1); ``teeth_visible_ratio``: the output's teeth over the source's (a closing mouth hides some, a lifting
+  the area a rigid model predicts there — the source's teeth moved with the skull and the jaw (their continuation
+  under the upper lip and to the corners is synthesised and counted neither way), clipped to that opening (1 =
+  neither stretched, smeared nor lost; a stretched mouth shows > 1); ``teeth_visible_ratio``: the output's teeth over the source's (a closing mouth hides some, a lifting
   lip reveals more); only on photos showing teeth (≥ :data:`TEETH_MIN_PX`);
 * ``iris_aspect_change``: the vertical scale (relative to the horizontal) at which the source's iris disc best
   matches the output's iris where the output's eye opening shows it, as ``|scale − 1|`` (the larger of the two
@@ -43,6 +43,9 @@ TEETH_MIN_PX = 20
 TEETH_MIN_SHARE = 0.05
 #: Vertical scales of the source iris tried against the output's (the aspect change is the best one's distance to 1).
 IRIS_SCALES = np.linspace(0.7, 1.4, 36)
+#: The iris is compared only this many px or more inside the output's eye opening (the band along its outline is
+#: the lids' edge).
+IRIS_EDGE_BAND = 1.5
 #: Newton steps when inverting the applied map.
 INVERT_STEPS = 10
 #: The issue's targets, checked by :func:`summarise` (strength 1).
@@ -241,6 +244,9 @@ def teeth_ratios(session, result) -> tuple[float | None, float | None]:
     # clipped to the opening. Their continuation under the upper lip is synthesised: counted neither way.
     seen = (moved(skull, mouth.seen_upper) | moved(jaw, mouth.seen_lower)) & inside
     continued = moved(skull, (mouth.upper_teeth > 0.5) & ~mouth.seen_upper) & ~seen
+    side = mouth.side_teeth_alpha(seam, box, skull)  # the row's side teeth a widening smile reveals: synthesised
+    if side is not None:
+        continued |= (side[0] > 0.5) & ~seen
     expected = float(seen.sum())
     after = float((teeth & ~continued).sum())
     ratio = after / expected if expected >= TEETH_MIN_PX / 2 else None
@@ -251,7 +257,8 @@ def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float
     """How much the iris in ``image`` is the source's iris scaled vertically (relative to horizontally): the scale
     (of :data:`IRIS_SCALES`, refined by a parabola) whose vertically resized source disc best matches the output
     around ``pupil`` (masked squared difference over the disc's pixels that both the source photo and the output's
-    eye opening show, the best of ±½ px shifts), as ``|scale − 1|``; None where too little of the iris shows."""
+    eye opening show, at least IRIS_EDGE_BAND inside its outline, the best of ±½ px shifts), as ``|scale − 1|``;
+    None where too little of the iris shows."""
     from engine.layers import as_float
 
     if eye.iris is None or seam is None:
@@ -266,7 +273,10 @@ def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float
     box = (int(np.floor(p[0])) - r, int(np.floor(p[1])) - r, int(np.floor(p[0])) - r + size,
            int(np.floor(p[1])) - r + size)
     out = as_float(image[box[1]:box[3], box[0]:box[2]])
-    shown = seam.opening_mask(box) > 0.99
+    from engine.mouth import _depth
+
+    # What the output's opening shows of the eye: its edge band is the lids' own (lashes, their shadow), not iris.
+    shown = _depth(seam.opening_mask(box) > 0.5) >= IRIS_EDGE_BAND
     src_c = eye.pupil - [x0, y0]
     scores = []
     for s in IRIS_SCALES:

@@ -14,7 +14,7 @@ from engine.synthesis import SynthesisSession
 from engine.synthesis_eval import (_find_iris, delivered_ratio, iris_aspect_change, located_points, map_folds,
                                    outside_change, score_render, teeth_ratios)
 
-from tests.engine.synthetic_faces import (PARTS, TEETH, closed_mouth_target, draw_face, face_shape,
+from tests.engine.synthetic_faces import (CAVITY, LIP, PARTS, TEETH, closed_mouth_target, draw_face, face_shape,
                                           open_mouth_target, wide_eyes_target)
 
 
@@ -218,3 +218,131 @@ def test_a_view_is_the_render_of_that_region_at_that_scale():
     for r in (same, part, small):  # one decision, whatever the view
         np.testing.assert_array_equal(r.target_shape, full.target_shape)
         assert r.damping == full.damping
+
+
+def test_a_new_cavity_is_soft_edged_shaded_and_darkest_at_the_back():
+    """A wide new opening (a large face, the jaw dropped by 40 px): the lips' edge curls into the dark instead of
+    stepping (the lightness gradient across the outline stays under 30 % of the lip-to-back contrast per pixel, at
+    the 95th percentile), the back is the darkest part, and the tongue rising from the lower lip is lit."""
+    from engine.mouth import _depth
+
+    shape = face_shape(width=300.0, centre=(300.0, 380.0))
+    s = _Session(draw_face(shape, size=(760, 600)), shape)
+    r = s.render_shape(open_mouth_target(shape, 40.0))
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    box = seam.box(r.image.shape, 4)
+    light = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
+    inside = seam.opening_mask(box) > 0.5
+    depth, beyond = _depth(inside), _depth(~inside)
+    ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
+    q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float))
+    yu, yl = np.interp(q[:, 0], seam.xs, seam.yu), np.interp(q[:, 0], seam.xs, seam.yl)
+    v = ((q[:, 1] - yu) / np.maximum(yl - yu, 1e-6)).reshape(inside.shape)  # 0 upper lip … 1 lower lip
+    lip = _lightness(np.array([[LIP]], np.float32))[0, 0]
+    deep = depth.max()
+    back = light[inside & (depth >= 0.8 * deep)].mean()
+    assert deep > 15 and back < 0.15 * lip
+    gy, gx = np.gradient(light)
+    edge = (inside & (depth <= 2.0)) | (~inside & (beyond <= 2.0))
+    assert np.percentile(np.hypot(gx, gy)[edge], 95) <= 0.3 * (lip - back)
+    tongue = inside & (v > 0.6) & (depth >= 0.3 * deep) & (depth <= 0.6 * deep)
+    assert tongue.sum() > 50 and light[tongue].mean() >= 2.0 * back
+
+
+def test_a_widening_smile_continues_the_upper_teeth_into_the_sides_without_stretching_them():
+    """The source shows upper teeth in the middle 3/4 of its opening; a smile pulls the corners out and up and
+    lifts the upper lip. Beside the teeth it showed, the opening shows the row going on (teeth-light, not the dark
+    cavity), while the teeth it showed stay rigid (teeth_area_ratio counts only them)."""
+    shape = face_shape(width=220.0, centre=(220.0, 280.0), gap=30.0)
+    s = _Session(draw_face(shape, size=(560, 440), teeth="upper"), shape)
+    m = s.mouth
+    assert m.upper_edge is not None and m.teeth_colour is not None
+    target = shape.copy()
+    mouth = PARTS.mouth
+    for corners in (mouth.corners, PARTS.outer_lips.corners):
+        left, right = sorted(corners, key=lambda i: shape[i, 0])
+        target[left] += (-9.0, -4.0)
+        target[right] += (9.0, -4.0)
+    target[list(mouth.upper_only), 1] -= 3.0
+    target[list(PARTS.outer_lips.upper_only), 1] -= 3.0
+    r = s.render_shape(target)
+    ratio, _ = teeth_ratios(s, r)
+    assert 0.9 <= ratio <= 1.15
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    box = seam.box(r.image.shape, 2)
+    skull, _ = skull_and_jaw(s.shape, r.target_shape, PARTS)
+    side, _ = m.side_teeth_alpha(seam, box, skull)
+    inside = seam.opening_mask(box) > 0.99
+    moved = np.zeros(inside.shape, bool)  # the teeth the source shows, where the skull puts them
+    from engine.layers import Rigid, warp_rigid
+    mat = Rigid.inverse_affine(skull, np.array(m.box[:2], float), np.array(box[:2], float))
+    moved = warp_rigid(m.seen_upper.astype(np.float32), mat, inside.shape[::-1], constant=True) > 0.01
+    ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
+    u = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float))[:, 0].reshape(inside.shape) / seam.length
+    beside = inside & (side > 0.99) & ~cv2.dilate(moved.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) \
+        & (u > 0.2) & (u < 0.8)
+    light = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
+    teeth_l = _lightness(np.array([[TEETH]], np.float32))[0, 0]
+    cavity_l = _lightness(np.array([[CAVITY]], np.float32))[0, 0]
+    assert beside.sum() >= 10
+    assert np.median(light[beside]) >= 0.55 * teeth_l and np.median(light[beside]) > 2 * cavity_l
+
+
+@pytest.fixture(scope="module")
+def wide_eyes():
+    shape = face_shape(width=220, centre=(200, 220))
+    s = _Session(draw_face(shape, size=(440, 400)), shape)
+    target = wide_eyes_target(shape, 4.0)
+    return s, target, s.render_shape(target)
+
+
+def _eye_frame(seam, box):
+    """(depth inside the opening in px, u along it 0…1) over ``box``."""
+    from engine.mouth import _depth
+
+    ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
+    u = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float))[:, 0].reshape(ys.shape) / seam.length
+    return _depth(seam.opening_mask(box) > 0.5), u
+
+
+def test_an_iris_that_stays_keeps_its_edge_pixels(wide_eyes):
+    """The pupil does not move: the iris disc's edge (iris and sclera as the photo mixes them) is the photo's own,
+    not a ring of the sclera colour under the disc showing through."""
+    s, target, r = wide_eyes
+    for eye in PARTS.eyes:
+        src = s.eyes[f"{eye.name}_eye"]
+        seam_s = SeamShape.from_points("s", s.shape[list(eye.lids.upper)], s.shape[list(eye.lids.lower)], s._down)
+        seam_t = next(x for x in r.warp.seams if x.name == f"{eye.name}_eye")
+        box = seam_s.box(r.image.shape, 0)
+        ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
+        dist = np.hypot(xs - target[eye.pupil, 0], ys - target[eye.pupil, 1])
+        ring = (np.abs(dist - src.radius) <= 1.0) & (_eye_frame(seam_s, box)[0] >= 2) \
+            & (_eye_frame(seam_t, box)[0] >= 2)
+        assert ring.sum() >= 10
+        diff = np.abs(r.image[box[1]:box[3], box[0]:box[2]].astype(int) - s.image[box[1]:box[3], box[0]:box[2]])
+        assert diff.max(axis=2)[ring].max() <= 12
+
+
+def test_revealed_sclera_is_lit_like_an_eyeball_and_the_lashes_move_with_the_lid(wide_eyes):
+    """Lids lifted 4 px: the sclera they reveal is darker towards the eye's corners than in its middle (round, not
+    one flat colour), and the dark lid line drawn along the source's upper lid is along the target's upper lid
+    now, not left behind on the eyeball."""
+    s, target, r = wide_eyes
+    for eye in PARTS.eyes:
+        seam_s = SeamShape.from_points("s", s.shape[list(eye.lids.upper)], s.shape[list(eye.lids.lower)], s._down)
+        seam_t = next(x for x in r.warp.seams if x.name == f"{eye.name}_eye")
+        box = seam_t.box(r.image.shape, 2)
+        depth, u = _eye_frame(seam_t, box)
+        light = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
+        src_inside = seam_s.opening_mask(box) > 0.01
+        ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
+        far = np.hypot(xs - target[eye.pupil, 0], ys - target[eye.pupil, 1]) > s.eyes[f"{eye.name}_eye"].radius + 1.5
+        new = (depth >= 1.5) & ~src_inside & far
+        side, middle = new & (np.abs(2 * u - 1) > 0.45), new & (np.abs(2 * u - 1) < 0.3)
+        assert side.sum() >= 5 and middle.sum() >= 5
+        assert light[side].mean() <= light[middle].mean() - 2.0
+        # The lid line: within a pixel and a half of the target's upper outline (its middle third), dark.
+        q = seam_t.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float))
+        yu = np.interp(q[:, 0], seam_t.xs, seam_t.yu).reshape(u.shape)
+        band = (depth > 0) & (depth <= 1.5) & (q[:, 1].reshape(u.shape) - yu < 2.0) & (np.abs(2 * u - 1) < 0.33)
+        assert band.sum() >= 5 and light[band].mean() <= light[middle].mean() - 15.0
