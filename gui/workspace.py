@@ -33,7 +33,7 @@ from engine.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset, Sample
 from engine.errors import DatasetError, MienError
 from engine.fileio import file_kind, is_inside, read_bytes, read_text
 from engine.scheme import LandmarkScheme, load_scheme
-from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
+from engine.shapes_io import load_shape, write_landmarks
 from gui.document import LandmarkDocument, PointState
 
 STATE_DIR = ".mien"
@@ -456,7 +456,8 @@ class Workspace:
                     and np.array_equal(points, rec.points, equal_nan=True):
                 target = self.root / person / f"{expr}{src.suffix.lower()}"
                 target.parent.mkdir(parents=True, exist_ok=True)
-                atomic_write_bytes(target, read_bytes(src, what="landmark", error=DatasetError))  # as is: 68 stay 68
+                # As is (68-point files stay derivable); a regular file of a sane size, read once.
+                atomic_write_bytes(target, read_bytes(src, what="landmark", error=DatasetError))
             else:  # labelme, COCO, imglab …: the points in the scheme's order (or the one it derives from), LJSON
                 target = self.root / person / f"{expr}.ljson"
                 target.parent.mkdir(parents=True, exist_ok=True)
