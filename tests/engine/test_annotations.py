@@ -106,6 +106,18 @@ IMGLAB = """<?xml version='1.0' encoding='ISO-8859-1'?>
 </dataset>
 """
 
+# iBUG .pts (300-W, menpo): 1-based, so the first pixel's centre is (1, 1).
+PTS = """version: 1
+n_points: 5
+{
+31 41
+71 41
+51 61
+37 81
+65 81
+}
+"""
+
 CSV = """index,name,x,y
 0,right_eye_outer_corner,30.0,40.0
 1,left_eye_outer_corner,70.0,40.0
@@ -116,7 +128,7 @@ CSV = """index,name,x,y
 
 
 @pytest.mark.parametrize("name, text", [("face.json", LABELME), ("face.ljson", LJSON3), ("face.xml", IMGLAB),
-                                        ("face.csv", CSV), ("cvat.json", CVAT_COCO)])
+                                        ("face.csv", CSV), ("cvat.json", CVAT_COCO), ("face.pts", PTS)])
 def test_hand_written_fixtures_give_the_same_face(tmp_path, name, text):
     (tmp_path / name).write_text(text)
     report = read_file(tmp_path / name)
