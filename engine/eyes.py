@@ -117,12 +117,14 @@ class EyeSource:
         eyeball = _eyeball(crop, known)
         return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width)
 
-    def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None) -> None:
-        """Compose this eye into ``out`` (the warped skin) in place, inside ``seam``'s opening: the eyeball moved
+    def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None,
+                origin=(0, 0)) -> None:
+        """Compose this eye into ``out`` (the warped skin, a crop of the photo at ``origin``) in place, inside
+        ``seam``'s opening: the eyeball moved
         with ``skull``, the iris disc moved rigidly onto ``pupil`` (the target pupil)."""
         if seam is None or seam.area < 0.05:
             return
-        box = seam.box(out.shape, 3)
+        box = seam.box(out.shape, 3, origin)
         if box is None:
             return
         sigma = max(0.4, 0.5 * EDGE_SOFTNESS * self.width / 30.0)
@@ -130,23 +132,26 @@ class EyeSource:
         if not (alpha > 0).any():
             return
         size = (box[2] - box[0], box[3] - box[1])
-        origin, to = np.array(self.box[:2], float), np.array(box[:2], float)
-        layer = warp_rigid(self.eyeball, skull.inverse_affine(origin, to), size)
+        src_origin, to = np.array(self.box[:2], float), np.array(box[:2], float)
+        layer = warp_rigid(self.eyeball, skull.inverse_affine(src_origin, to), size)
         if self.iris is not None and pupil is not None:
             move = Rigid(skull.rotation, np.asarray(pupil, float) - skull.rotation @ self.pupil)
-            m = move.inverse_affine(origin, to)
+            m = move.inverse_affine(src_origin, to)
             a = warp_rigid(self.iris_alpha, m, size, constant=True)
             layer = layer * (1 - a[..., None]) + warp_rigid(self.iris, m, size) * a[..., None]
-        blend_into(out, box, layer, alpha)
+        blend_into(out, box, layer, alpha, origin)
 
 
 def _eyeball(crop: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """The crop where ``known`` (clean sclera), elsewhere the sclera's median colour, feathered over ~1.5 px: what
+    """The crop where ``known`` (clean sclera), elsewhere the sclera's colour, feathered over ~1.5 px: what
     a widening eye reveals is plain sclera (inpainting from the few visible pixels would drag the lids' and lashes'
     shadows into it)."""
     if known.sum() < 6:
         return fill(crop, known)
-    colour = np.median(crop[known], axis=0)
+    # The sclera's colour from its lighter half: at a few pixels per eye much of it mixes with lashes and iris.
+    light = _lightness(crop)
+    lit = known & (light >= np.median(light[known]))
+    colour = np.median(crop[lit if lit.sum() >= 3 else known], axis=0)
     w = np.where(known, 1.0, cv2.GaussianBlur(known.astype(np.float32), (0, 0), 0.8))  # known pixels stay as they are
     return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32)
 

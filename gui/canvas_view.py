@@ -9,16 +9,18 @@ at any zoom and on HiDPI screens. The canvas draws the document and forwards ges
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtCore import QPoint, QPointF, QRectF, Qt
+from PySide6.QtCore import QPoint, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QImage, QPainter, QPainterPath, QPen, QPixmap
 from PySide6.QtWidgets import (QGraphicsEllipseItem, QGraphicsItem, QGraphicsPathItem, QGraphicsRectItem,
-                               QGraphicsScene, QGraphicsSimpleTextItem, QGraphicsView)
+                               QGraphicsScene, QGraphicsSimpleTextItem, QGraphicsView, QApplication)
 
 from gui import style
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import drag_delta, pick_point, points_in_rect
 
 MIN_ZOOM, MAX_ZOOM = 0.02, 40.0
+#: The framing "the whole photo" (the other framings are scene rectangles).
+FIT_WINDOW = object()
 
 
 def qimage_from_bgr(image: np.ndarray) -> QImage:
@@ -60,6 +62,9 @@ class MarkerItem(QGraphicsEllipseItem):
 class LabelCanvasView(QGraphicsView):
     """Shows one photo and its landmark document; turns mouse gestures into document edits."""
 
+    placed = Signal(int)  # a click placed this point
+    ignored = Signal(str)  # a press was not taken as a placement, and why
+
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
         self.setScene(QGraphicsScene(self))
@@ -90,7 +95,9 @@ class LabelCanvasView(QGraphicsView):
         self._press_scene: QPointF | None = None
         self._pan_from: QPointF | None = None
         self._space = False
-        self._fitted = True
+        self._framing: QRectF | object | None = FIT_WINDOW  # re-applied on resize until the user zooms or pans
+        self._stale_gesture: QPointF | None = None  # global position where the gesture that opened the photo ended
+        self._swallowing = False  # the press (and its double-click and release) being ignored
 
     # -- content -------------------------------------------------------------------------------------------------
     def set_content(self, doc: LandmarkDocument | None, image: QImage | None) -> None:
@@ -101,6 +108,7 @@ class LabelCanvasView(QGraphicsView):
             self.scene().removeItem(item)
         self._markers, self._contours = [], []
         self.doc = doc
+        self._stale_gesture, self._swallowing = None, False
         self._pixmap.setPixmap(QPixmap.fromImage(image) if image is not None else QPixmap())
         rect = self._pixmap.boundingRect()
         self.scene().setSceneRect(rect.adjusted(-rect.width() * 0.5, -rect.height() * 0.5,
@@ -118,7 +126,7 @@ class LabelCanvasView(QGraphicsView):
                 self._markers.append(m)
             doc.add_observer(self._on_change)
             self._refresh()
-        self.fit_to_points()
+        self.fit_to_window()  # the labelling view frames the face once it knows it
 
     def _on_change(self, what: str) -> None:
         if what in ("points", "selection"):
@@ -171,25 +179,48 @@ class LabelCanvasView(QGraphicsView):
         return float(self.transform().m11())
 
     def fit_to_window(self) -> None:
-        """Scale so the whole photo is visible, centred."""
-        rect = self._pixmap.boundingRect()
-        if rect.isEmpty():
-            return
-        self.fitInView(rect, Qt.AspectRatioMode.KeepAspectRatio)
-        self._fitted = True
+        """Scale so the whole photo is visible, centred (kept so when the view is resized)."""
+        self._framing = FIT_WINDOW
+        self._apply_framing()
 
-    def fit_to_points(self, margin: float = 0.35) -> None:
-        """Zoom onto the positioned landmarks (with ``margin`` × their size around); the whole photo if none."""
-        doc = self.doc
-        pts = None if doc is None else np.array(doc.points)[[s in POSITIONED for s in doc.states]]
+    def fit_to_points(self, points: np.ndarray | None = None, margin: float = 0.35) -> None:
+        """Zoom onto ``points`` (default: the positioned landmarks) with ``margin`` × their size around, kept so when
+        the view is resized; the whole photo if there are fewer than two."""
+        if points is None:
+            doc = self.doc
+            points = None if doc is None else np.array(doc.points)[[s in POSITIONED for s in doc.states]]
+        pts = None if points is None else np.asarray(points, dtype=float).reshape(-1, 2)
+        if pts is not None:
+            pts = pts[np.isfinite(pts).all(axis=1)]
         if pts is None or len(pts) < 2:
             self.fit_to_window()
             return
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         pad = max(float((hi - lo).max()) * margin, 20.0)
-        self.fitInView(QRectF(lo[0] - pad, lo[1] - pad, hi[0] - lo[0] + 2 * pad, hi[1] - lo[1] + 2 * pad),
-                       Qt.AspectRatioMode.KeepAspectRatio)
-        self._fitted = False
+        self._framing = QRectF(lo[0] - pad, lo[1] - pad, hi[0] - lo[0] + 2 * pad, hi[1] - lo[1] + 2 * pad)
+        self._apply_framing()
+
+    def show_points(self, points: np.ndarray, fill: float = 0.35) -> None:
+        """Make sure ``points`` are in view and readable: the view stays as it is when they all are and span at
+        least ``fill`` of it (no re-zoom for nothing), else it zooms onto them."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        if len(pts) < 2:
+            return
+        visible = self.mapToScene(self.viewport().rect()).boundingRect()
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        inside = visible.contains(QPointF(*lo)) and visible.contains(QPointF(*hi))
+        span = max((hi[0] - lo[0]) / max(visible.width(), 1e-9), (hi[1] - lo[1]) / max(visible.height(), 1e-9))
+        if not (inside and span >= fill):
+            self.fit_to_points(pts)
+
+    def _apply_framing(self) -> None:
+        framing = self._framing
+        if framing is FIT_WINDOW:
+            framing = self._pixmap.boundingRect()
+        if framing is None or framing.isEmpty():
+            return
+        self.fitInView(framing, Qt.AspectRatioMode.KeepAspectRatio)
 
     def zoom_by(self, factor: float, anchor: QPoint | None = None) -> None:
         """Zoom by ``factor`` (clamped) keeping the scene point under viewport position ``anchor`` in place."""
@@ -205,7 +236,7 @@ class LabelCanvasView(QGraphicsView):
         moved = self.mapFromScene(fixed) - anchor
         self.horizontalScrollBar().setValue(self.horizontalScrollBar().value() + moved.x())
         self.verticalScrollBar().setValue(self.verticalScrollBar().value() + moved.y())
-        self._fitted = False
+        self._framing = None
 
     def wheelEvent(self, event) -> None:  # noqa: N802 (Qt)
         self.zoom_by(1.0015 ** event.angleDelta().y(), event.position().toPoint())
@@ -213,8 +244,7 @@ class LabelCanvasView(QGraphicsView):
 
     def resizeEvent(self, event) -> None:  # noqa: N802
         super().resizeEvent(event)
-        if self._fitted:
-            self.fit_to_window()
+        self._apply_framing()  # a photo opened before the window was laid out was framed for a tiny view
 
     def keyPressEvent(self, event) -> None:  # noqa: N802
         if event.key() == Qt.Key.Key_Space and not event.isAutoRepeat():
@@ -231,11 +261,30 @@ class LabelCanvasView(QGraphicsView):
         super().keyReleaseEvent(event)
 
     # -- gestures ------------------------------------------------------------------------------------------------
+    def ignore_press_at(self, global_pos: QPointF | None) -> None:
+        """The gesture that opened this photo (a double-click in the dataset grid) ended at ``global_pos``: a press
+        there before the pointer moves away is the rest of that gesture, not a placement."""
+        self._stale_gesture = None if global_pos is None else QPointF(global_pos)
+
+    def _stale(self, event) -> bool:
+        """Whether ``event`` is at the opening gesture's position (the pointer has not moved away since)."""
+        if self._stale_gesture is None:
+            return False
+        if (event.globalPosition() - self._stale_gesture).manhattanLength() <= QApplication.startDragDistance():
+            return True
+        self._stale_gesture = None  # the pointer moved on: every press from now on is the user's
+        return False
+
     def _scene_xy(self, event) -> tuple[float, float]:
         p = self.mapToScene(event.position().toPoint())
         return float(p.x()), float(p.y())
 
     def mousePressEvent(self, event) -> None:  # noqa: N802
+        if self._swallowing or self._stale(event):
+            self._swallowing = True  # until its release: the double-click event that follows is ignored too
+            self.ignored.emit("That click ended the double-click that opened this photo: nothing placed. "
+                              "Click again to place.")
+            return
         doc = self.doc
         button = event.button()
         if button == Qt.MouseButton.MiddleButton or (button == Qt.MouseButton.LeftButton and self._space):
@@ -254,7 +303,9 @@ class LabelCanvasView(QGraphicsView):
             self._press_scene = QPointF(*xy)
         elif doc.mode == Mode.PLACE and doc.current is not None and self._pixmap.boundingRect().contains(QPointF(*xy)):
             doc.select([])
-            doc.place_current(xy)
+            placed = doc.current
+            if doc.place_current(xy) is not None:
+                self.placed.emit(placed)
         else:
             if not shift:
                 doc.select([])
@@ -266,12 +317,13 @@ class LabelCanvasView(QGraphicsView):
         self.mousePressEvent(event)  # fast labelling: a second click in quick succession is just another click
 
     def mouseMoveEvent(self, event) -> None:  # noqa: N802
+        self._stale(event)
         if self._pan_from is not None:
             d = event.position() - self._pan_from
             self._pan_from = event.position()
             self.horizontalScrollBar().setValue(self.horizontalScrollBar().value() - int(d.x()))
             self.verticalScrollBar().setValue(self.verticalScrollBar().value() - int(d.y()))
-            self._fitted = False
+            self._framing = None
             return
         if self._press_scene is None or self.doc is None:
             return super().mouseMoveEvent(event)
@@ -283,6 +335,9 @@ class LabelCanvasView(QGraphicsView):
             self._band.setRect(QRectF(self._press_scene, QPointF(*xy)).normalized())
 
     def mouseReleaseEvent(self, event) -> None:  # noqa: N802
+        if self._swallowing:
+            self._swallowing, self._stale_gesture = False, None
+            return
         if self._pan_from is not None:
             self._pan_from = None
             self.viewport().setCursor(Qt.CursorShape.OpenHandCursor) if self._space else self.viewport().unsetCursor()

@@ -54,12 +54,15 @@ class LabellingView(QWidget):
         super().__init__(parent)
         self.asm_provider = asm_provider
         self.canvas = LabelCanvasView(self)
+        self.canvas.placed.connect(self._placed)
+        self.canvas.ignored.connect(self.message.emit)
         self.template = TemplatePanel(self)
         self.title = QLabel("No photo open", self)
         self.title.setTextFormat(Qt.TextFormat.PlainText)
         self.title.setStyleSheet("font-size: 13pt; font-weight: bold; padding: 2px 4px;")
         self.progress = QLabel("", self)
         self.progress.setStyleSheet("padding: 2px 4px;")
+        self.progress.setWordWrap(True)  # a long line must wrap, not widen the window
         self.hint = QLabel(self)
         self.hint.setWordWrap(True)
         self.hint.setText("Click places the next point · drag moves · arrows nudge (Shift ×10) · wheel zooms · "
@@ -134,7 +137,31 @@ class LabellingView(QWidget):
         self.title.setText("No photo open" if key is None else f"{key[0]} / {key[1]}")
         self._update_progress()
         self._update_ghost()
+        self.frame_face()
         self.canvas.setFocus()
+
+    def frame_face(self) -> None:
+        """Frame the face: the positioned points and, with three or more, the template aligned on them (so a few
+        points frame the whole face, not themselves); the whole photo with fewer. Kept when the window resizes."""
+        doc = self.doc
+        if doc is None:
+            self.canvas.fit_to_window()
+            return
+        positioned = np.array([s in POSITIONED for s in doc.states])
+        pts = np.array(doc.points)[positioned]
+        mean = template_shape(doc.scheme.name) if len(pts) >= 3 else None
+        face = None if mean is None else initial_shape(mean, np.array(doc.points), positioned)
+        if face is not None:
+            self.canvas.fit_to_points(np.vstack([pts, face]), margin=0.2)
+        elif len(pts) >= 3:
+            self.canvas.fit_to_points(pts)
+        else:
+            self.canvas.fit_to_window()
+
+    def _placed(self, index: int) -> None:
+        doc = self.doc
+        self.message.emit(f"placed {doc.scheme.names[index]} ({index}"
+                          + (", occluded" if doc.state(index) == PointState.OCCLUDED else "") + ") · Ctrl+Z undoes")
 
     def _on_change(self, what: str) -> None:
         self._update_progress()
@@ -157,10 +184,12 @@ class LabellingView(QWidget):
         if doc is None:
             self.progress.setText("Double-click a cell of the Dataset tab to label it.")
             return
-        parts = [f"{doc.n_done}/{doc.n_points} done"]
+        parts = [f"{doc.n_done}/{doc.n_points} placed"]
         for st in (PointState.SUGGESTED, PointState.OCCLUDED, PointState.SKIPPED):
             if doc.count(st):
                 parts.append(f"{doc.count(st)} {st.value}")
+        if doc.count(PointState.SKIPPED):  # one truth: no position, so no .pts and no training on this photo
+            parts.append("incomplete: not trained on until the skipped points are placed (O: a guessed position)")
         parts.append("place mode" if doc.mode == Mode.PLACE else "edit mode")
         if self.fitting:
             parts.append("auto-fitting…")
@@ -170,7 +199,7 @@ class LabellingView(QWidget):
         """Frame the landmarks (or the photo) before a screenshot, once a running auto-fit has landed."""
         if self.fitting:
             self.wait_for_auto_fit()
-        self.canvas.fit_to_points()
+        self.frame_face()
 
     def _need_doc(self) -> LandmarkDocument | None:
         if self.doc is None:
@@ -281,7 +310,8 @@ class LabellingView(QWidget):
     def _on_fit(self, seq: int, req: AutoFitRequest, result) -> None:
         self._end_fit()
         self.doc.suggest(np.asarray(result.shape), "auto-fit")
-        self.canvas.fit_to_points()  # on a whole photo the 78 suggestions were a tiny, unreadable cluster
+        # On a whole photo the 78 suggestions were a tiny, unreadable cluster; a view that shows them well stays.
+        self.canvas.show_points(np.asarray(result.shape))
         self.message.emit("Auto-fit placed the open points as suggestions: correct them, then Enter accepts.")
 
     def _on_fit_failed(self, seq: int, req: AutoFitRequest, text: str) -> None:
@@ -332,6 +362,9 @@ class LabellingView(QWidget):
         self.canvas.fit_to_points()
 
     def nudge(self, direction: str, fast: bool) -> None:
-        """Move the selection by 1 px (10 px when ``fast``)."""
-        if (doc := self._need_doc()) is not None and doc.selection:
-            doc.nudge(nudge_delta(direction, fast))
+        """Move the selection by 1 px (10 px when ``fast``); successive nudges of the same points are one undo step."""
+        if (doc := self._need_doc()) is None:
+            return
+        if doc.nudge(nudge_delta(direction, fast)) is None:
+            self.message.emit("Nothing to nudge: select points first (click one, Shift+click adds, or E and drag "
+                              "a box).")

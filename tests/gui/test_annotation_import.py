@@ -32,13 +32,14 @@ def test_300w_folder_imports_from_the_file_menu(qtbot, tmp_path, monkeypatch):
     w = open_window(qtbot, tmp_path / "ds", create=True)
     monkeypatch.setattr(QFileDialog, "getExistingDirectory", staticmethod(lambda *a, **k: str(src)))
     w.actions_by_name["import_folder"].trigger()  # File ▸ Import labels…
+    assert w.wait_for_tasks()  # the import runs off the GUI thread
     ws = w.workspace
     assert ws.people() == ["einstein_a", "einstein_b"]  # imported 0 files before: NAME.pts is not <person>_<expr>
     for person in ws.people():
         assert ws.image_path(person, "neutral").name == "neutral.jpg"
         assert ws.landmark_path(person, "neutral") is not None
     message = w.statusBar().currentMessage()
-    assert "Imported 2 labelled cell(s)" in message and "found 3 annotation(s), read 3, skipped 1" in message
+    assert "Imported 2 labelled cells" in message and "found 3 annotation(s), read 3, skipped 1" in message
     assert "notes.pts" in message and "no photo beside it" in message
     assert w.browser.grid.rowCount() == 2
     w.browser.grab().save(str(tmp_path / "browser-300w.png"))
@@ -67,6 +68,7 @@ def test_a_cvat_coco_file_imports_its_skeletons_and_counts_the_box(qtbot, tmp_pa
     monkeypatch.setattr(QFileDialog, "getOpenFileName",
                         staticmethod(lambda *a, **k: (str(src / "person_keypoints_default.json"), "")))
     w.actions_by_name["import_file"].trigger()  # File ▸ Import annotation file…
+    assert w.wait_for_tasks()
     ws = w.workspace
     assert ws.people() == ["alice"] and ws.image_path("alice", "happy-extreme") is not None
     np.testing.assert_allclose(np.array(ws.document("alice", "happy-extreme").points)[:68], pts, atol=1e-6)
@@ -82,11 +84,13 @@ def test_coco_export_writes_the_file_named_and_68_point_labels_stay_68(qtbot, tm
     (tmp_path / "out").mkdir()
     monkeypatch.setattr(QFileDialog, "getSaveFileName", staticmethod(lambda *a, **k: (str(target), "")))
     w.actions_by_name["export_coco"].trigger()
+    assert w.wait_for_tasks()  # the export runs off the GUI thread
     data = json.loads((tmp_path / "out" / "faces.json").read_text())
     kp = np.array(data["annotations"][0]["keypoints"]).reshape(-1, 3)
     assert kp.shape == (78, 3) and (kp[:68, 2] == 2).all() and (kp[68:, 2] == 1).all()  # derived: unconfirmed
     monkeypatch.setattr(QFileDialog, "getExistingDirectory", staticmethod(lambda *a, **k: str(tmp_path / "pts")))
     w.actions_by_name["export_pts"].trigger()
+    assert w.wait_for_tasks()
     out = read_landmarks(tmp_path / "pts" / "einstein_a" / "neutral.pts")
     np.testing.assert_allclose(out, read_landmarks(EINSTEIN_PTS), atol=1e-4)  # 68 in, 68 out (not 78)
     doc = w.workspace.document("einstein_b", "neutral")  # once a derived point is confirmed, all 78 go out
@@ -94,6 +98,7 @@ def test_coco_export_writes_the_file_named_and_68_point_labels_stay_68(qtbot, tm
     w.workspace.record("einstein_b", "neutral")
     w.flush()
     w.actions_by_name["export_pts"].trigger()
+    assert w.wait_for_tasks()
     assert read_landmarks(tmp_path / "pts" / "einstein_b" / "neutral.pts").shape == (78, 2)
 
 
