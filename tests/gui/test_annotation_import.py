@@ -132,10 +132,11 @@ def test_the_synthesis_view_offers_the_expressions_a_22_point_model_knows(qtbot,
     target = v.state.frame.result.target_shape
     mouth = [model.scheme.index(n) for n in ("mouth_right_corner", "mouth_left_corner")]
     assert np.linalg.norm(target[mouth] - shape[mouth], axis=1).min() > 1.0  # the corners move by pixels
-    # The final render (the exact warp) moves the photo with them.
-    from engine.synthesis import synthesize
+    after = v.state.frame.result.image  # the preview (the view's region) moves the photo with them …
+    assert after.shape == before.shape and (np.abs(after.astype(int) - before).max(axis=2) > 10).sum() > 50
+    from engine.synthesis import synthesize  # … and so does the final render (the exact warp)
 
-    final = synthesize(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), shape, model, source="neutral", targets={"happy": 1.0})
-    moved = np.abs(final.image.astype(int) - before).max(axis=2)
-    assert (moved > 10).sum() > 100, (moved > 10).sum()
+    photo = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    final = synthesize(photo, shape, model, source="neutral", targets={"happy": 1.0})
+    assert (np.abs(final.image.astype(int) - photo).max(axis=2) > 10).sum() > 100
     v.close()
