@@ -203,6 +203,9 @@ def _fit_arrays(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme
     l = int(np.searchsorted(np.cumsum(var) / var.sum(), opts["feature_variance"] - 1e-12) + 1)
     l = max(1, min(l, int((var > 1e-14 * var[0]).sum())))
     basis = vt[:l].T
+    # Fix each component's sign (largest entry positive): LAPACK may return either, and the model file should not
+    # change from one training of the same data to the next.
+    basis = basis * np.where(basis[np.argmax(np.abs(basis), axis=0), np.arange(l)] < 0, -1.0, 1.0)
     m, k = observed.shape
     A = np.zeros((m, k, l))
     A[observed] = (aligned - fmean) @ basis
@@ -554,8 +557,10 @@ class ExpressionModel:
         people = tuple(people) if people is not None else tuple(f"p{i:03d}" for i in range(len(tensor)))
         if len(people) != len(tensor):
             raise DatasetError(f"{len(people)} person names for {len(tensor)} people")
-        if start is not None and start.shapes.shape[:2] != observed.shape:
-            raise DatasetError(f"imputation start for {start.shapes.shape[:2]} cells, the data have {observed.shape}")
+        if start is not None:
+            start = start.select(expressions)
+            if start.shapes.shape[:2] != observed.shape:
+                raise DatasetError(f"imputation start for {start.shapes.shape[:2]} cells, the data have {observed.shape}")
         cv = opts["regularisation"] is None
         total = 2 + (int(opts["cv_folds"]) if cv else 0)
         if progress is not None:
@@ -563,11 +568,13 @@ class ExpressionModel:
         pdm = PointDistributionModel.from_shapes(tensor[observed], scheme=scheme.name)
         if progress is not None:
             progress(1, total, "imputation and HOSVD")
-        if start is not None:
-            start = start.select(expressions)
         fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts, start, expressions)
         if cv:
-            record = _cross_validate(tensor, observed, scheme, pdm.mean, opts, progress, 1, total, start, expressions)
+            # The cross-validation's trainings (subsets of these people) start their imputation from this one's fill:
+            # nearer where they end than person + expression means, and nothing from outside these people.
+            inner = start if start is not None else ImputationStart(pdm.mean, fit.offsets[None] + fit.filled @ fit.basis.T,
+                                                                    expressions)
+            record = _cross_validate(tensor, observed, scheme, pdm.mean, opts, progress, 1, total, inner, expressions)
             reg = {"paper": record["paper"], "deviation_scale": record["deviation_scale"]}
         else:
             record = {}

@@ -14,8 +14,8 @@ The prediction is aligned onto the true target by a similarity estimated on the 
 the mean point error over the *observed* points (points derived from other schemes, e.g. face78's 68–77 from 68-point
 files, are left out) is divided by the distance of the scheme's normalisation points (outer eye corners).
 
-Cost: one training per fold (shapes are read once; each fold's imputation starts from the whole set's), every
-prediction of a fold in one batched call.
+Cost: one training per fold (shapes are read once; the fold's own cross-validation starts its imputations from the
+fold's), every prediction of a fold in one batched call.
 """
 
 from __future__ import annotations
@@ -197,11 +197,10 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
     else:
         assign = person_folds(m, folds)
         plan = [(assign != f, tensor[assign == f], observed[assign == f]) for f in range(int(assign.max()) + 1)]
-    # Each fold's imputation starts from the whole training set's filled cells (they converge from there in fewer
-    # steps; the held-out people's own cells are not part of the start, their rows being left out).
+    # Nothing of a fold's held-out people enters its training: its imputation starts cold (a start from the whole
+    # set's fill would carry them in through the shared person subspace); its own cross-validation starts warm from
+    # the fold's fill (ExpressionModel.from_tensor).
     present = observed.any(axis=0)
-    start = None if len(plan) == 1 else ExpressionModel.imputation_start(
-        tensor[:, present], observed[:, present], scheme, expressions=_ids(present), **options)
     errors = {k: [] for k in METHODS}  # arrays (src, tgt, nme)
     unmeasured: list[str] = []
     unmeasured_pairs = 0
@@ -213,7 +212,7 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
             continue
         model = ExpressionModel.from_tensor(tensor[keep][:, known], t_obs[:, known], scheme,
                                             [people[k] for k in np.flatnonzero(keep)], expressions=_ids(known),
-                                            start=None if start is None else start[keep], **options)
+                                            **options)
         shapes = tensor[keep][t_obs]
         x = np.zeros(t_obs.shape + (scheme.n_points * 2,))
         x[t_obs] = align_batch(shapes, np.broadcast_to(model.reference, shapes.shape), idx).reshape(len(shapes), -1)
