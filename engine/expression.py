@@ -172,22 +172,15 @@ class _Fit:
 
 @dataclass(frozen=True)
 class ImputationStart:
-    """Filled shapes of every cell (a whole set's imputation), to start the imputation of a subset of its people."""
+    """Filled shapes of every cell (a training's imputation), to start the imputations of subsets of its people
+    (its cross-validation's trainings)."""
 
     reference: np.ndarray  # (n, 2) the frame of ``shapes``
     shapes: np.ndarray  # (m, k, 2n) flattened, model frame
-    expressions: tuple[str, ...] = EXPRESSIONS  # the k columns
+    expressions: tuple[str, ...] = EXPRESSIONS  # the k columns (the training's expressions)
 
     def __getitem__(self, rows) -> "ImputationStart":
         return ImputationStart(self.reference, self.shapes[rows], self.expressions)
-
-    def select(self, expressions: Sequence[str]) -> "ImputationStart":
-        """The columns of ``expressions`` (each must be among this start's)."""
-        missing = [e for e in expressions if e not in self.expressions]
-        if missing:
-            raise DatasetError(f"imputation start lacks {', '.join(missing)}")
-        cols = [self.expressions.index(e) for e in expressions]
-        return ImputationStart(self.reference, self.shapes[:, cols], tuple(expressions))
 
 
 def _fit_arrays(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme, pdm_mean: np.ndarray,
@@ -547,20 +540,14 @@ class ExpressionModel:
     @classmethod
     def from_tensor(cls, tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme | str,
                     people: Sequence[str] | None = None, *, progress: ProgressCallback | None = None,
-                    start: ImputationStart | None = None, expressions: Sequence[str] | None = None,
-                    **options) -> "ExpressionModel":
+                    expressions: Sequence[str] | None = None, **options) -> "ExpressionModel":
         """Train on shapes ``(n_people, k, n_points, 2)`` of ``expressions`` (default all 13; neutral and at least
-        one other, each shown by someone), NaN where ``observed`` is False; ``start`` (:meth:`imputation_start` of a
-        superset, rows of these people) warm-starts the imputation."""
+        one other, each shown by someone), NaN where ``observed`` is False."""
         opts = resolve_options(options)
         scheme, tensor, observed, expressions = _check_tensor(tensor, observed, scheme, expressions)
         people = tuple(people) if people is not None else tuple(f"p{i:03d}" for i in range(len(tensor)))
         if len(people) != len(tensor):
             raise DatasetError(f"{len(people)} person names for {len(tensor)} people")
-        if start is not None:
-            start = start.select(expressions)
-            if start.shapes.shape[:2] != observed.shape:
-                raise DatasetError(f"imputation start for {start.shapes.shape[:2]} cells, the data have {observed.shape}")
         cv = opts["regularisation"] is None
         total = 2 + (int(opts["cv_folds"]) if cv else 0)
         if progress is not None:
@@ -568,12 +555,11 @@ class ExpressionModel:
         pdm = PointDistributionModel.from_shapes(tensor[observed], scheme=scheme.name)
         if progress is not None:
             progress(1, total, "imputation and HOSVD")
-        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts, start, expressions)
+        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts, None, expressions)
         if cv:
             # The cross-validation's trainings (subsets of these people) start their imputation from this one's fill:
             # nearer where they end than person + expression means, and nothing from outside these people.
-            inner = start if start is not None else ImputationStart(pdm.mean, fit.offsets[None] + fit.filled @ fit.basis.T,
-                                                                    expressions)
+            inner = ImputationStart(pdm.mean, fit.offsets[None] + fit.filled @ fit.basis.T, expressions)
             record = _cross_validate(tensor, observed, scheme, pdm.mean, opts, progress, 1, total, inner, expressions)
             reg = {"paper": record["paper"], "deviation_scale": record["deviation_scale"]}
         else:
@@ -591,27 +577,6 @@ class ExpressionModel:
         if progress is not None:
             progress(total, total, "done")
         return model
-
-    @staticmethod
-    def imputation_start(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme | str, *,
-                         expressions: Sequence[str] | None = None, **options) -> ImputationStart:
-        """Every cell of ``tensor`` filled by one imputation over all its people, to warm-start trainings on subsets
-        of them (cross-validation: each fold's imputation then starts near where it ends).
-
-        Parameters
-        ----------
-        tensor, observed, scheme, **options
-            As for :meth:`from_tensor`.
-
-        Returns
-        -------
-        ImputationStart; index it by people (``start[rows]``) and pass it to :meth:`from_tensor` as ``start``.
-        """
-        opts = resolve_options(options)
-        scheme, tensor, observed, expressions = _check_tensor(tensor, observed, scheme, expressions)
-        pdm = PointDistributionModel.from_shapes(tensor[observed], scheme=scheme.name)
-        fit = _fit_arrays(tensor, observed, scheme, pdm.mean, opts, None, expressions)
-        return ImputationStart(pdm.mean, fit.offsets[None] + fit.filled @ fit.basis.T, expressions)
 
     # -- precomputation (cached per model: target_shape is called on every slider move) ------------------------------
 
