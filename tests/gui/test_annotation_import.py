@@ -125,7 +125,7 @@ def test_the_synthesis_view_offers_the_expressions_a_22_point_model_knows(qtbot,
     v.wait_for_preview()
     assert list(v.sliders) == ["happy", "angry"]
     assert [v.source_box.itemText(i) for i in range(v.source_box.count())] == list(model.expressions)
-    photo = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    before = v.state.frame.result.image.copy()
     v.sliders["happy"].setValue(100)
     v.wait_for_preview()
     v.grab().save(str(tmp_path / "synthesis-ar22.png"))
