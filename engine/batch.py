@@ -181,12 +181,14 @@ def check_manifest(out: Path, settings: BatchSettings, *, overwrite: bool = Fals
     """Refuse to resume into ``out`` if it holds a batch made with other settings; record these settings."""
     from engine.atomic import atomic_write_text
 
+    from engine.fileio import read_text
+
     path = out / MANIFEST
     record = {"format": 1, "settings": settings.record()}
-    if path.exists() and not overwrite:
-        try:
-            old = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+    if (path.exists() or path.is_symlink()) and not overwrite:
+        try:  # a file from outside: regular files only, size-capped (a FIFO here hung the resume)
+            old = json.loads(read_text(path, max_bytes=1 << 20, what="batch manifest"))
+        except ValueError:
             old = None
         if not isinstance(old, dict) or old.get("settings") != record["settings"]:
             raise MienError(f"{out}: holds a batch made with other settings ({path.name}); resuming would mix "

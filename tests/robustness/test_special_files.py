@@ -238,26 +238,29 @@ def test_huge_ljson_coordinate_in_the_cli_is_one_line(bad, tmp_path, capsys):
     assert not (tmp_path / "o.png").exists()
 
 
-@pytest.mark.parametrize("reader", ["image", "landmarks", "model", "scheme", "coco", "dataset.json"])
+@pytest.mark.parametrize("reader", ["image", "landmarks", "model", "scheme", "coco", "dataset.json", "batch manifest"])
 def test_every_reader_refuses_a_fifo(tmp_path, reader):
     """Library level, each reader of a file from outside: a FIFO is refused with the reader's own error type. (Should
     a reader ever block on one again, a writer opens it after 10 s, so the test fails instead of hanging.)"""
     import threading
     import time
 
+    from engine.batch import MANIFEST, BatchSettings, check_manifest, parse_expressions
     from engine.coco import read_coco
     from engine.dataset import Dataset
-    from engine.errors import DatasetError, SchemeError
+    from engine.errors import DatasetError, MienError, SchemeError
     from engine.scheme import load_scheme_file
     from engine.shapes_io import read_landmarks
 
     name = {"image": "x.png", "landmarks": "x.pts", "model": "x.npz", "scheme": "x.json", "coco": "x.json",
-            "dataset.json": "dataset.json"}[reader]
+            "dataset.json": "dataset.json", "batch manifest": MANIFEST}[reader]
     fifo = tmp_path / name
     os.mkfifo(fifo)
     call, error = {"image": (read_image, ImageError), "landmarks": (read_landmarks, ParseError),
                    "model": (lambda p: load_model(p, "pdm"), ModelError), "scheme": (load_scheme_file, SchemeError),
-                   "coco": (read_coco, ParseError), "dataset.json": (lambda p: Dataset.open(p.parent), DatasetError)}[reader]
+                   "coco": (read_coco, ParseError), "dataset.json": (lambda p: Dataset.open(p.parent), DatasetError),
+                   "batch manifest": (lambda p: check_manifest(p.parent, BatchSettings.build(parse_expressions("happy=1"))),
+                                      MienError)}[reader]
     done = threading.Event()
 
     def rescue():
