@@ -165,6 +165,7 @@ class MainWindow(QMainWindow):
             self.say(f"Restored unsaved edits of {len(ws.recovered)} image(s) from the recovery journal.", 15000)
         if ws.problems:  # damaged records were set aside (the dataset opened without them): say which
             self.say(f"{len(ws.problems)} damaged record(s) quarantined: {ws.problems[0]}", 30000)
+        ws.problem_listeners.append(lambda text: self.say(f"Damaged record set aside: {text}", 30000))  # later ones
         self.show_view(self.DATASET)
         return ws
 

@@ -21,6 +21,7 @@ import re
 import shutil
 import stat
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -105,6 +106,8 @@ class Workspace:
         self._faces: dict | None = None  # person/expression -> detector box of the photo (.mien/faces.json)
         self.faces_to_find: set[Key] = set()  # cells whose status wants a face box not found yet
         self.problems: list[str] = []  # records quarantined since opening, and why
+        #: Called with each problem found after opening (a damaged sidecar met when its cell first loads).
+        self.problem_listeners: list[Callable[[str], None]] = []
         self.dataset = Dataset.open(self.root, scheme)
 
     # -- opening -------------------------------------------------------------------------------------------------
@@ -174,14 +177,20 @@ class Workspace:
                 return self._contained(path)
         raise DatasetError(f"{folder}: too many quarantined files named {name}")
 
+    def _problem(self, text: str) -> None:
+        """Record a problem and tell the listeners."""
+        self.problems.append(text)
+        for listener in list(self.problem_listeners):
+            listener(text)
+
     def _quarantine(self, path: Path, name: str, why: str) -> None:
         """Move ``path`` (a file, folder, FIFO or link) into the quarantine and say so in :attr:`problems`."""
         try:
             target = self._quarantine_path(name)
             os.replace(path, target)
-            self.problems.append(f"{path}: {why}; moved to {target} (quarantined)")
+            self._problem(f"{path}: {why}; moved to {target} (quarantined)")
         except (OSError, MienError) as exc:
-            self.problems.append(f"{path}: {why}; could not be quarantined ({exc}): move it away by hand")
+            self._problem(f"{path}: {why}; could not be quarantined ({exc}): move it away by hand")
 
     def _check_state_dir(self) -> None:
         """A ``.mien`` that is a link out of the dataset (or not a folder) is moved aside for a fresh one: the
@@ -198,7 +207,7 @@ class Workspace:
             os.replace(state, aside)
         except OSError as exc:
             raise DatasetError(f"{state}: {why}, and cannot be moved aside ({exc.strerror or exc})") from None
-        self.problems.append(f"{state}: {why}; moved to {aside} (quarantined), a fresh {STATE_DIR} is used")
+        self._problem(f"{state}: {why}; moved to {aside} (quarantined), a fresh {STATE_DIR} is used")
 
     def document(self, person: str, expression: str) -> LandmarkDocument:
         """The cell's labelling document (loaded once, then kept: switching cells never drops points)."""
@@ -421,13 +430,14 @@ class Workspace:
                 where = f"quarantined in {target}"
             except (OSError, MienError) as exc:
                 where = f"not quarantined ({exc}); dropped"
-            self.problems += [f"{path}: {r}; {where}" for r in reasons]
+            for r in reasons:
+                self._problem(f"{path}: {r}; {where}")
         kept = []
         for (person, expression), doc in last.items():
             try:
                 self.save(person, expression, doc)
             except MienError as exc:  # e.g. a read-only landmark file: the edit stays in the journal
-                self.problems.append(f"{path}: {person}/{expression} not restored ({exc}); kept in the journal")
+                self._problem(f"{path}: {person}/{expression} not restored ({exc}); kept in the journal")
                 kept.append(json.dumps({"person": person, "expression": expression, "labels": doc.to_dict()}))
                 continue
             self._docs.pop((person, expression), None)

@@ -200,3 +200,22 @@ def test_the_main_window_says_what_was_quarantined(qtbot, dataset):
     w.open_dataset(dataset)
     assert "quarantined" in w.statusBar().currentMessage()
     assert np.isfinite(np.array(w.workspace.document("p0", "neutral").points)).all()
+
+
+def test_the_main_window_says_what_it_quarantines_after_opening(qtbot, dataset):
+    """A damaged sidecar is met only when its cell first loads (long after the dataset opened): the window says so."""
+    from gui.main_window import MainWindow
+
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    ws = w.open_dataset(dataset)
+    assert "quarantined" not in w.statusBar().currentMessage()
+    side = ws.sidecar_path("p2", "sad-extreme")
+    side.parent.mkdir(parents=True, exist_ok=True)
+    side.write_bytes(b"\xff\xfe")  # written after opening, before the cell is first loaded
+    w.browser.select_cell("p2", "sad-extreme")
+    doc = ws.document("p2", "sad-extreme")
+    message = w.statusBar().currentMessage()
+    assert "set aside" in message and "sad-extreme" in message and "quarantined" in message, message
+    assert doc.n_done == ws.scheme.n_points and not side.exists()  # the cell opened from its landmark file
