@@ -21,7 +21,7 @@ import numpy as np
 from engine.face_parts import EyeParts
 from engine.face_warp import SeamShape
 from engine.layers import Rigid, as_float, blend_into, fill, warp_rigid
-from engine.mouth import _lightness
+from engine.mouth import _depth, _lightness
 
 #: Iris radius search range and default, as shares of the eye's width (corner to corner).
 IRIS_MIN, IRIS_MAX, IRIS_DEFAULT = 0.12, 0.32, 0.2
@@ -138,7 +138,8 @@ class EyeSource:
         return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width, sclera,
                    seen, rim, made)
 
-    def _shade_revealed(self, layer: np.ndarray, seam: SeamShape, box, m_ball: np.ndarray, size, rim) -> np.ndarray:
+    def _shade_revealed(self, layer: np.ndarray, seam: SeamShape, box, m_ball: np.ndarray, size, rim,
+                        depth: np.ndarray) -> np.ndarray:
         """``layer`` with the sclera it makes (where the photo shows none: revealed by a widening eye, or behind a
         moving iris) lit as the photo's own is — in the lids' shadow near the target outline, darker towards the
         corners (:func:`_revealed_shade`) — instead of one flat colour; what the photo shows keeps its pixels."""
@@ -147,7 +148,7 @@ class EyeSource:
             made = np.maximum(made, rim[..., 0])
         if not (made > 0.01).any():
             return layer
-        shade = _revealed_shade(seam.opening_mask(box), seam, box, self.width)
+        shade = _revealed_shade(depth, seam, box, self.width)
         return layer * (1.0 - made * (1.0 - shade))[..., None]
 
     def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None,
@@ -161,16 +162,16 @@ class EyeSource:
         if box is None:
             return
         sigma = max(0.5, EYE_EDGE_SOFTNESS * self.width / 30.0)
-        alpha = cv2.GaussianBlur(seam.opening_mask(box), (0, 0), sigma)
+        opening = seam.opening_mask(box)
+        alpha = cv2.GaussianBlur(opening, (0, 0), sigma)
+        depth = _depth(opening > 0.5)
         if backward is not None and self.rim is not None and (self.rim > 0).any():
             # The lids' edge (lashes, their shadow) lies inside the landmarks' outline: where the skin map brings it,
             # within its own band of the target outline, the skin shows it — it moves with the lid, not the skull.
-            from engine.mouth import _depth
-
             m = backward(box) - np.array(self.box[:2], np.float32)
             rim = cv2.remap(self.rim, np.ascontiguousarray(m[..., 0]), np.ascontiguousarray(m[..., 1]),
                             cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            band = np.clip(2.0 - _depth(seam.opening_mask(box) > 0.5), 0.0, 1.0)
+            band = np.clip(2.0 - depth, 0.0, 1.0)
             alpha = alpha * (1.0 - rim * band)
         if not (alpha > 0).any():
             return
@@ -182,16 +183,14 @@ class EyeSource:
             # The source's lid rim, where the target's opening runs past it (more than its own pixel-wide band
             # inside the outline, fully at two): sclera there. (Kept up to two pixels in, the old lash line stayed
             # beside the new one, every other pixel dark along a lifted lid.)
-            from engine.mouth import _depth
-
             rim = warp_rigid(self.rim, m_ball, size, constant=True)
-            deep = np.clip(_depth(seam.opening_mask(box) > 0.5) - 1.0, 0.0, 1.0)
+            deep = np.clip(depth - 1.0, 0.0, 1.0)
             r = (rim * deep)[..., None]
             layer = layer * (1 - r) + self.sclera[None, None] * r
         else:
             r = None
         if self.made is not None:
-            layer = self._shade_revealed(layer, seam, box, m_ball, size, r)
+            layer = self._shade_revealed(layer, seam, box, m_ball, size, r, depth)
         if self.iris is not None and pupil is not None:
             move = Rigid(skull.rotation, np.asarray(pupil, float) - skull.rotation @ self.pupil)
             m = move.inverse_affine(src_origin, to)
@@ -200,13 +199,10 @@ class EyeSource:
         blend_into(out, box, layer, alpha, origin)
 
 
-def _revealed_shade(opening: np.ndarray, seam: SeamShape, box, width: float) -> np.ndarray:
+def _revealed_shade(depth: np.ndarray, seam: SeamShape, box, width: float) -> np.ndarray:
     """(h, w) float32 the light on revealed sclera over ``box``: the lids' shadow (LID_SHADOW at the target
     outline, fading over LID_SHADOW_FALL of the eye's width) and the eyeball's roundness (SPHERE_SHADE darker at the
-    corners than in the middle)."""
-    from engine.mouth import _depth
-
-    depth = _depth(opening > 0.5)
+    corners than in the middle); ``depth``: px inside the target opening over ``box``."""
     lid = 1.0 - LID_SHADOW * np.exp(-depth / max(0.5, LID_SHADOW_FALL * width))
     x0, y0, x1, y1 = box
     ys, xs = np.mgrid[y0:y1, x0:x1]

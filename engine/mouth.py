@@ -193,8 +193,8 @@ class MouthSource:
         if box is None:
             return
         sigma = max(0.5, EDGE_SOFTNESS * self.width / 100.0)
-        alpha = cv2.GaussianBlur(seam.opening_mask(box), (0, 0), sigma)
         opening = seam.opening_mask(box)
+        alpha = cv2.GaussianBlur(opening, (0, 0), sigma)
         if backward is not None and (self.rim > 0).any():
             # The source's lip rim, where the skin map brings it, stays lip — near the target's outline only: deeper
             # in a wide opening a side's map runs on into the other lip, which is not there.
@@ -205,11 +205,12 @@ class MouthSource:
             alpha = alpha * (1.0 - rim * band)
         if not (alpha > 0).any():
             return
-        layer = self._cavity(seam, box, opening, self._lips_around(out, box, opening, origin))
+        q = _seam_coords(seam, box)
+        layer = self._cavity(seam, box, opening, self._lips_around(out, box, opening, origin), q)
         if hint is not None and self.teeth_area < HINT_NO_TEETH * self.width ** 2:
-            layer = self._teeth_hint(seam, box, layer, np.asarray(hint, np.float32))
+            layer = self._teeth_hint(seam, box, layer, np.asarray(hint, np.float32), q)
         elif self.upper_edge is not None:
-            layer = self._side_teeth(seam, box, layer, skull)
+            layer = self._side_teeth(seam, box, layer, skull, q)
         size = (box[2] - box[0], box[3] - box[1])
         src_origin = np.array(self.box[:2], float)
         to = np.array(box[:2], float)
@@ -223,7 +224,8 @@ class MouthSource:
             layer = layer * (1 - a[..., None]) + warp_rigid(self.crop, m, size) * a[..., None]
         blend_into(out, box, layer, alpha, origin)
 
-    def side_teeth_alpha(self, seam: SeamShape, box, skull: Rigid) -> tuple[np.ndarray, np.ndarray] | None:
+    def side_teeth_alpha(self, seam: SeamShape, box, skull: Rigid,
+                         q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
         """((h, w) float32 alpha, (h, w) float32 receding 0 at the corners … 1 in the middle) of the upper row's
         side teeth over ``box``: from the target's upper lip down to the upper teeth's lower edge (moved with the
         skull, continued to the corners along the lip), where the source shows teeth; None where it shows none.
@@ -232,8 +234,7 @@ class MouthSource:
         if self.upper_edge is None:
             return None
         x0, y0, x1, y1 = box
-        ys, xs = np.mgrid[y0:y1, x0:x1]
-        q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
+        q = _seam_coords(seam, box) if q is None else q
         e = seam.local(skull(self.upper_edge))
         e = e[np.argsort(e[:, 0])]
         bottom = np.interp(q[:, 0], e[:, 0], e[:, 1])
@@ -243,16 +244,15 @@ class MouthSource:
         shape = (y1 - y0, x1 - x0)
         return a.reshape(shape).astype(np.float32), np.sqrt(np.sin(np.pi * u)).reshape(shape).astype(np.float32)
 
-    def _side_teeth(self, seam: SeamShape, box, layer: np.ndarray, skull: Rigid) -> np.ndarray:
+    def _side_teeth(self, seam: SeamShape, box, layer: np.ndarray, skull: Rigid,
+                    q: np.ndarray | None = None) -> np.ndarray:
         """``layer`` with the upper row's side teeth (:meth:`side_teeth_alpha`) in the photo's own teeth colour,
         in shadow towards the corners (SIDE_SHADE there), under the real teeth that go on top."""
-        got = self.side_teeth_alpha(seam, box, skull)
+        q = _seam_coords(seam, box) if q is None else q
+        got = self.side_teeth_alpha(seam, box, skull, q)
         if got is None or not (got[0] > 0).any():
             return layer
         a, recede = got
-        x0, y0, x1, y1 = box
-        ys, xs = np.mgrid[y0:y1, x0:x1]
-        q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
         tooth = HINT_TOOTH * seam.length
         phase = (q[:, 0] - 0.5 * seam.length) / tooth
         line = np.exp(-((phase - np.round(phase)) * tooth) ** 2 / 0.5).reshape(a.shape)  # between teeth
@@ -264,14 +264,14 @@ class MouthSource:
         teeth = teeth * (1 - 0.5 * t) + self.cavity[None, None] * (0.5 * t)
         return layer * (1 - a[..., None]) + teeth * a[..., None]
 
-    def _teeth_hint(self, seam: SeamShape, box, layer: np.ndarray, colour: np.ndarray) -> np.ndarray:
+    def _teeth_hint(self, seam: SeamShape, box, layer: np.ndarray, colour: np.ndarray,
+                    q: np.ndarray | None = None) -> np.ndarray:
         """``layer`` with a hint of upper teeth hanging from the upper lip where the opening is wide enough: a band
         HINT_HEIGHT of the mouth width (at most HINT_SHARE of the gap), receding (shorter, darker) towards the
         corners, faint gaps between teeth of HINT_TOOTH of the width — a suggestion in the photo's own white, not a
         drawing."""
         x0, y0, x1, y1 = box
-        ys, xs = np.mgrid[y0:y1, x0:x1]
-        q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
+        q = _seam_coords(seam, box) if q is None else q
         u = np.clip(q[:, 0] / seam.length, 0.0, 1.0)
         yu = np.interp(q[:, 0], seam.xs, seam.yu)
         yl = np.interp(q[:, 0], seam.xs, seam.yl)
@@ -306,7 +306,8 @@ class MouthSource:
         local = blur / np.maximum(weight, 1e-6)[..., None]
         return (local * w + self.lip[None, None] * (1 - w)).astype(np.float32)
 
-    def _cavity(self, seam: SeamShape, box, opening: np.ndarray, lips: np.ndarray | None = None) -> np.ndarray:
+    def _cavity(self, seam: SeamShape, box, opening: np.ndarray, lips: np.ndarray | None = None,
+                q: np.ndarray | None = None) -> np.ndarray:
         """(h, w, C) float32 the cavity over ``box``: the lips' wet inner side (their colour in shadow) at the rim,
         darkening with the depth into the opening (distance from its outline over the deepest distance) to the
         cavity colour and darker still at the back (BACK_DARK) and towards the corners; in a tall opening the
@@ -316,9 +317,7 @@ class MouthSource:
         fall = max(0.5, min(RIM_FALL * self.width, RIM_DEPTH * deepest))
         t = 1.0 - np.exp(-depth / fall)  # the lip curling in: its colour at the outline, darkening quickly
         back = smoothstep(np.clip(depth / deepest, 0.0, 1.0))
-        x0, y0, x1, y1 = box
-        ys, xs = np.mgrid[y0:y1, x0:x1]
-        q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
+        q = _seam_coords(seam, box) if q is None else q
         u = np.clip(q[:, 0] / seam.length, 0.0, 1.0).reshape(t.shape)
         yu = np.interp(q[:, 0], seam.xs, seam.yu)
         gap = np.maximum(np.interp(q[:, 0], seam.xs, seam.yl) - yu, 1e-6)
@@ -335,6 +334,13 @@ class MouthSource:
             colour = colour * (1 - tongue[..., None]) + (TONGUE_SHADE * self.lip)[None, None] * tongue[..., None]
         shade = 1.0 - (1.0 - corner) * t  # the corners darken inside, not at the lips' edge
         return (colour * shade[..., None]).astype(np.float32)
+
+
+def _seam_coords(seam: SeamShape, box) -> np.ndarray:
+    """(h·w, 2) every pixel of ``box`` in ``seam``'s frame (row-major)."""
+    x0, y0, x1, y1 = box
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    return seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64))
 
 
 def _row_edge(row: np.ndarray, seam: SeamShape, origin: np.ndarray) -> np.ndarray | None:
