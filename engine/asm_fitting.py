@@ -88,9 +88,10 @@ def local_view(frame, grey: np.ndarray, shape: np.ndarray) -> tuple[np.ndarray, 
     return small, SimilarityTransform(f, 0.0, (f * (0.5 - x0) - 0.5, f * (0.5 - y0) - 0.5))
 
 
-def texture(frame, grey: np.ndarray, shape: np.ndarray) -> float:
-    """Mean grey-level gradient magnitude (per frame pixel) inside the shape's box, the photo seen in the frame."""
-    small, to_small = local_view(frame, grey, shape)
+def texture(frame, grey: np.ndarray, shape: np.ndarray, view=None) -> float:
+    """Mean grey-level gradient magnitude (per frame pixel) inside the shape's box, the photo seen in the frame
+    (``view``: :func:`local_view`'s result for ``shape`` when the caller has it)."""
+    small, to_small = local_view(frame, grey, shape) if view is None else view
     pts = to_small(shape)
     t = frame.to_frame(pts)
     img = frame.warp(small, t)
@@ -216,11 +217,14 @@ class SdmFitter(_Algorithm):
             raise FitError("this model has no trained refinement cascade (trained --classic-only); use classic")
         super().__init__(model)
 
-    def residual_move(self, image_or_grey: np.ndarray, shape: np.ndarray) -> float:
-        """Mean move (frame pixels) the last stage would still apply to ``shape``: small for a converged fit."""
-        grey = image_or_grey if image_or_grey.ndim == 2 else to_grey_float(image_or_grey)
+    def residual_move(self, image_or_grey: np.ndarray, shape: np.ndarray, view=None) -> float:
+        """Mean move (frame pixels) the last stage would still apply to ``shape``: small for a converged fit
+        (``view``: :func:`local_view`'s result for ``shape`` when the caller has it)."""
         m = self.model
-        grey, to_small = local_view(m.frame, grey, shape)
+        if view is None:
+            grey = image_or_grey if image_or_grey.ndim == 2 else to_grey_float(image_or_grey)
+            view = local_view(m.frame, grey, shape)
+        grey, to_small = view
         shape = to_small(shape)
         t = m.frame.to_frame(shape)
         pts = t(shape)
@@ -348,16 +352,18 @@ class AsmFitter:
 
     def fit(self, image: np.ndarray) -> FitResult:
         """Detect the face and fit it; :class:`FitError` when no face is found."""
-        image, _ = prepare_image(image)
+        image, grey = prepare_image(image)
         det = self.detect(image)
         if det is None:
             raise FitError("no face found in the image (give a face box or a start shape)")
-        return self.fit_from_detection(image, det)
+        return self._from_detection(image, grey, det)
 
     def fit_from_detection(self, image: np.ndarray, detection: FaceDetection) -> FitResult:
         """Fit from the detection's first starts, keep the most trusted; when it is doubtful, retry from the other
         starts, the mirrored photo and the other detector's face."""
-        image, grey = prepare_image(image)
+        return self._from_detection(*prepare_image(image), detection)
+
+    def _from_detection(self, image, grey, detection: FaceDetection) -> FitResult:
         candidates = self._fit_detection(image, grey, detection)
         if self.model.confidence is not None and candidates[0].confidence < RETRY_BELOW:
             candidates += self._retries(image, grey, detection)
@@ -401,7 +407,7 @@ class AsmFitter:
         candidates = []
         det = self.detect(image)
         if det is not None:
-            candidates.append(self.fit_from_detection(image, det))
+            candidates.append(self._from_detection(image, grey, det))
         ref = self.model.frame.reference
         span = np.ptp(ref[pins[0]], axis=0) / np.ptp(ref, axis=0)
         if len(pins[0]) >= 2 and (span >= SEEDS_SPAN).all():  # a start from points bunched on one side extrapolates
@@ -512,12 +518,14 @@ class AsmFitter:
                        "check the face box or place a few points")
         return _with(best, warning=warning, alternatives=tuple(candidates[1:]))
 
-    def features(self, grey, result: FitResult, detection: FaceDetection | None) -> np.ndarray:
-        """The confidence features (:data:`engine.confidence.FEATURES`) of a finished fit."""
+    def features(self, grey, result: FitResult, detection: FaceDetection | None, view=None) -> np.ndarray:
+        """The confidence features (:data:`engine.confidence.FEATURES`) of a finished fit (``view``:
+        :func:`local_view` of the photo around it, when the caller has it)."""
         sch = load_scheme(self.model.scheme)
         shape = result.shape
         eye = max(float(np.linalg.norm(shape[sch.normalisation[0]] - shape[sch.normalisation[1]])), 1e-6)
-        residual = self.algorithm.residual_move(grey, shape) if isinstance(self.algorithm, SdmFitter) else 0.0
+        residual = (self.algorithm.residual_move(grey, shape, view) if isinstance(self.algorithm, SdmFitter)
+                    else 0.0)
         marks = _five_marks(sch, shape)
         gap = float("nan")
         if detection is not None and detection.points is not None and marks is not None:
@@ -531,9 +539,10 @@ class AsmFitter:
         conf = self.model.confidence
         if conf is None:
             return result
-        if texture(self.model.frame, grey, result.shape) < TEXTURELESS:  # no edges, no face (the calibration
-            return _with(result, confidence=0.0, predicted_nme=CAP_NME)  # never saw a blank wall: it would trust it)
-        predicted, p_ok = conf.assess(self.features(grey, result, detection))
+        view = local_view(self.model.frame, grey, result.shape)  # one resize for both measures
+        if texture(self.model.frame, grey, result.shape, view) < TEXTURELESS:  # no edges, no face (the
+            return _with(result, confidence=0.0, predicted_nme=CAP_NME)  # calibration never saw a blank wall)
+        predicted, p_ok = conf.assess(self.features(grey, result, detection, view))
         return _with(result, confidence=p_ok, predicted_nme=predicted)
 
 

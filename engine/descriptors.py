@@ -7,6 +7,8 @@ centres of a ``grid × grid`` block of cells around it, L2-normalised per landma
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
@@ -34,11 +36,14 @@ def cell_channels(channels: np.ndarray, cell: int) -> np.ndarray:
     return cv2.blur(channels, (int(cell), int(cell)), borderType=cv2.BORDER_REPLICATE)
 
 
+@lru_cache(maxsize=64)
 def cell_offsets(grid: int, cell: float) -> np.ndarray:
-    """``(grid², 2)`` offsets of cell centres from the landmark (a block centred on it)."""
+    """``(grid², 2)`` offsets of cell centres from the landmark (a block centred on it; read-only, cached)."""
     c = (np.arange(grid) - (grid - 1) / 2.0) * cell
     gx, gy = np.meshgrid(c, c)
-    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+    out = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    out.flags.writeable = False
+    return out
 
 
 def bilinear(channels: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -114,10 +114,8 @@ def detect_faces_yunet(image: np.ndarray) -> list[FaceDetection]:
     bgr = to_bgr8(image)
     h, w = bgr.shape[:2]
     for side in YUNET_SIDES:
-        f = min(1.0, side / max(h, w))
-        small = bgr if f == 1.0 else cv2.resize(bgr, (max(1, round(w * f)), max(1, round(h * f))),
-                                                interpolation=cv2.INTER_AREA)
-        fx, fy = small.shape[1] / w, small.shape[0] / h
+        small, fx, fy = _shrunk(bgr, side)
+        f = min(fx, fy)
         with _YUNET_LOCK:
             net = _yunet()
             net.setInputSize((small.shape[1], small.shape[0]))
@@ -136,6 +134,25 @@ def detect_faces_yunet(image: np.ndarray) -> list[FaceDetection]:
         eyes = ((float(pts[0, 0]), float(pts[0, 1])), (float(pts[1, 0]), float(pts[1, 1])))
         out.append(FaceDetection(box, eyes, 0.0, tuple((float(x), float(y)) for x, y in pts), float(row[-1]), "yunet"))
     return out
+
+
+def _shrunk(bgr: np.ndarray, side: int) -> tuple[np.ndarray, float, float]:
+    """``bgr`` area-resized to at most ``side`` px on its longest side, and the x and y scales (small ← image for
+    pixel centres: u + ½ = (x + ½)·f). An integer reduction first (OpenCV's fast path for whole factors: a 1 MP
+    photo in 2 ms instead of 5), then the rest on the small copy."""
+    h, w = bgr.shape[:2]
+    fx = fy = 1.0
+    k = max(h, w) // side
+    if k >= 2:  # the last (w mod k) columns and (h mod k) rows are dropped: less than one output pixel
+        bgr = cv2.resize(bgr[: h // k * k, : w // k * k], (w // k, h // k), interpolation=cv2.INTER_AREA)
+        fx = fy = 1.0 / k
+    sh, sw = bgr.shape[:2]
+    f = side / max(sh, sw)
+    if f < 1.0:
+        nw, nh = max(1, round(sw * f)), max(1, round(sh * f))
+        bgr = cv2.resize(bgr, (nw, nh), interpolation=cv2.INTER_AREA)
+        fx, fy = fx * nw / sw, fy * nh / sh
+    return bgr, fx, fy
 
 
 def detect_face(image: np.ndarray, detector: str = DEFAULT_DETECTOR) -> FaceDetection | None:

@@ -263,12 +263,10 @@ class LandmarkScheme:
         """Export a shape of this scheme to ``source``'s points (e.g. face78 → ibug68 drops 68–77)."""
         d = self._derivation(source)
         shape = check_shape(shape, self.n_points, allow_nan=True)
-        n_src = d.weights.shape[1]
-        out = np.full((n_src, 2), np.nan)
-        for t in range(self.n_points):
-            nz = np.flatnonzero(d.weights[t])
-            if len(nz) == 1 and np.isclose(d.weights[t, nz[0]], 1.0):
-                out[nz[0]] = shape[t]
+        out = np.full((d.weights.shape[1], 2), np.nan)
+        src = np.abs(d.weights).argmax(axis=1)  # a point copied from one source point has one weight, 1
+        copied = ((d.weights != 0).sum(axis=1) == 1) & np.isclose(d.weights[np.arange(self.n_points), src], 1.0)
+        out[src[copied]] = shape[copied]
         return out
 
     def mirror_shape(self, shape: np.ndarray, width: float) -> np.ndarray:
