@@ -63,7 +63,8 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> dict[str, float]:
-    """Median/p95 slider → frame latency (ms) at ``size²`` pixels, and the stages' medians."""
+    """Median/p95 slider → frame latency (ms) at ``size²`` pixels, and the stages' medians (the frames render the
+    part of the photo the canvas shows, at its resolution: ``view_pixels``, ``view_scale``)."""
     from PySide6.QtWidgets import QApplication
 
     from gui.photo_view import qimage_from_array
@@ -86,20 +87,21 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
             slider.setValue(v)  # valueChanged → submit to the worker
             view.wait_for_preview()
             dt = time.perf_counter() - t0
-            if view.frame.params.strengths["happy"] != v / TICKS or view.frame.result.image.shape != image.shape:
-                raise RuntimeError("the preview frame does not show the slider's value on the whole photo")
+            if view.frame.params.strengths["happy"] != v / TICKS or view.frame.result.view != view.preview_view():
+                raise RuntimeError("the preview frame does not show the slider's value as the canvas shows the photo")
             if k >= 5:  # the first moves warm caches up
                 latencies.append(1000 * dt)
         drag = _drag(view, slider)
         # The stages on their own, same engine objects as the worker uses.
         params = view.params()
         session = view.preview.session(params)
+        shown = view.preview_view()  # what the canvas shows: the frames render that
         stages = {"target": [], "render": [], "qimage": []}
         for _ in range(max(10, n_frames // 3)):
             t0 = time.perf_counter()
             session.target_shape(params.targets())
             t1 = time.perf_counter()
-            warped = session.render(params.targets(), exact=False).image  # target shape + fast warp
+            warped = session.render(params.targets(), exact=False, view=shown).image  # target + fast warp
             t2 = time.perf_counter()
             qimage_from_array(warped)
             t3 = time.perf_counter()
@@ -116,6 +118,8 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
         out[f"{name}_ms_{lab}"] = _percentile(v, 50)
     out[f"warp_ms_{lab}"] = out[f"render_ms_{lab}"] - out[f"target_ms_{lab}"]
     out[f"pixels_{lab}"] = int(image.shape[0] * image.shape[1])
+    out[f"view_pixels_{lab}"] = shown.size[0] * shown.size[1] if shown is not None else out[f"pixels_{lab}"]
+    out[f"view_scale_{lab}"] = float(shown.scale) if shown is not None else 1.0
     out.update({f"{k}_{lab}": v for k, v in drag.items()})
     return out
 
@@ -214,7 +218,9 @@ def run(args) -> dict:
         from engine.expression import ExpressionModel
 
         model = ExpressionModel.load(args.model)
-    results: dict = {}
+    from engine.benchmarks.warp import remap_floor_ms
+
+    results: dict = {"remap_1mp_floor_ms": remap_floor_ms(), "load_average_1min": os.getloadavg()[0]}
     for s in sizes:
         results.update(measure(s, args.frames, args.photo, model))
         if args.refit:

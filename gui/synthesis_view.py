@@ -33,7 +33,9 @@ TICKS = 100
 GRID_LINES = 12  # deformation grid: lines across the face box each way
 GRID_SAMPLES = 40  # points per grid line
 APPLIED = QColor(255, 210, 60)  # landmarks the frame shows
-ASKED = QColor(255, 255, 255, 150)  # landmarks the model asked for, where the frame shows less
+ASKED = QColor(255, 255, 255, 190)  # landmarks the model asked for, where the frame shows less
+EXPORT_TITLES = {"image": "Exporting the image", "landmarks": "Exporting the landmarks",
+                 "animation": "Exporting the animation"}
 
 
 def _kernel_names() -> tuple[str, ...]:
@@ -57,6 +59,7 @@ class SynthesisView(QWidget):
         super().__init__(parent)
         self.state = state if state is not None else SynthesisState(model, preview_factory=SynthesisPreview)
         self.asm_provider = None  # () -> ASM for photos without landmarks (the main window's); None: the bundled one
+        self.start_dir = ""  # where Open photo… starts before a photo is open (the main window's dataset)
         self.worker = PreviewWorker(_render, self, name="synthesis-preview")
         self.worker.frameReady.connect(self._on_frame)
         self.worker.failed.connect(self._on_failed)
@@ -148,7 +151,9 @@ class SynthesisView(QWidget):
         self.mode_box.currentTextChanged.connect(lambda t: self.state.update(mode=t))
         self.kernel_box.currentTextChanged.connect(lambda t: self.state.update(kernel=t))
         self.zoom_box.toggled.connect(self._update_zoom)
+        self.canvas.viewChanged.connect(self._on_view_changed)
         self.landmarks_box.toggled.connect(self._update_overlays)
+        self.landmarks_box.toggled.connect(lambda: self.applied_label.setText(self.applied_text()))
         self.grid_box.toggled.connect(self._update_overlays)
         self.before_button.pressed.connect(lambda: self.set_before(True))
         self.before_button.released.connect(lambda: self.set_before(False))
@@ -201,6 +206,14 @@ class SynthesisView(QWidget):
         for col, w in enumerate((self._name_labels["master"], self.master, self._value_labels["master"])):
             self._slider_grid.addWidget(w, row, col)
 
+    def _offer_sources(self) -> None:
+        """The "Photo shows" choices: the expressions of the model in use."""
+        model = self.state.preview.model if self.state.preview is not None else self.state.model
+        self.source_box.blockSignals(True)
+        self.source_box.clear()
+        self.source_box.addItems(list(source_expressions(model)))
+        self.source_box.blockSignals(False)
+
     def _sync_controls(self) -> None:
         """Show the state's controls (signals blocked: the widgets follow the state, they do not edit it here)."""
         p = self.state.params
@@ -229,6 +242,7 @@ class SynthesisView(QWidget):
     def _on_state(self, event: SynthesisEvent) -> None:
         if event is SynthesisEvent.EXPRESSIONS:
             self._build_sliders()
+            self._offer_sources()
             self._set_enabled(self.state.subject is not None)
             self._sync_controls()
         elif event is SynthesisEvent.SUBJECT:
@@ -286,9 +300,11 @@ class SynthesisView(QWidget):
         """The photo's landmarks."""
         return None if self.state.subject is None else self.state.subject.shape
 
-    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str = NEUTRAL, name: str = "") -> None:
-        """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source``."""
-        self.state.set_subject(image, shape, source=source, name=name)
+    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str = NEUTRAL, name: str = "",
+                    folder: str | Path | None = None) -> None:
+        """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source`` (``name`` and
+        ``folder``: the photo's file name and folder, for exports and file dialogs)."""
+        self.state.set_subject(image, shape, source=source, name=name, folder=folder)
 
     def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = AUTO) -> None:
         """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit; the
@@ -307,7 +323,7 @@ class SynthesisView(QWidget):
             from engine.asm_fitting import fit_face
 
             shape = fit_face(image, self.asm_provider() if self.asm_provider is not None else None).shape
-        self.set_subject(image, shape, source=source, name=photo.name)
+        self.set_subject(image, shape, source=source, name=photo.name, folder=photo.parent)
 
     def set_model(self, model: Any) -> None:
         """Synthesise with expression ``model`` from now on (e.g. one trained from the dataset); an open photo
@@ -335,9 +351,29 @@ class SynthesisView(QWidget):
         self.state.reset_strengths()
 
     def request_preview(self) -> None:
-        """Ask the worker for a frame of the current controls (returns at once)."""
+        """Ask the worker for a frame of the current controls (returns at once), rendered at the resolution the
+        canvas shows: only the visible part of the photo, never finer than the photo itself."""
         if self.state.preview is not None:
-            self.worker.submit(SynthesisRequest(self.state.preview, self.state.params))
+            self.worker.submit(SynthesisRequest(self.state.preview, self.state.params, self.preview_view()))
+
+    def preview_view(self):
+        """The :class:`engine.synthesis.View` the canvas shows (None: the whole photo at full resolution)."""
+        from engine.synthesis import View
+
+        if self.image is None or self.canvas.width() < 2 or self.canvas.height() < 2:
+            return None
+        h, w = self.image.shape[:2]
+        region, s = self.canvas.visible_region((w, h))
+        if s >= 1.0 and region == (0, 0, w, h):
+            return None
+        return View(region, min(s, 1.0))
+
+    def _on_view_changed(self) -> None:
+        """The canvas shows another part or scale: a frame for it (only when the current one does not fit)."""
+        if self.state.preview is None or self.frame is None:
+            return
+        if self.preview_view() != self.frame.result.view:
+            self.request_preview()
 
     def wait_for_preview(self, timeout_ms: int = 30000) -> PreviewFrame | None:
         """Process events until the frame for the latest request is shown (tests, screenshots)."""
@@ -355,9 +391,18 @@ class SynthesisView(QWidget):
     def _on_failed(self, seq: int, request: SynthesisRequest, message: str) -> None:
         self.state.fail(message)
 
+    def _paint_frame(self, frame: PreviewFrame) -> None:
+        """Put the frame on the canvas (a view is a part of the photo at the resolution shown)."""
+        v = frame.result.view
+        if v is None:
+            self.canvas.set_image(frame.qimage)
+        else:
+            h, w = self.image.shape[:2]
+            self.canvas.set_image(frame.qimage, v.region, (w, h))
+
     def _show_frame(self, frame: PreviewFrame) -> None:
         if not self._before:
-            self.canvas.set_image(frame.qimage)
+            self._paint_frame(frame)
         self.applied_label.setText(self.applied_text())
         self.status.setText(f"preview {1000 * frame.seconds:.1f} ms")
         self._update_overlays()
@@ -368,15 +413,24 @@ class SynthesisView(QWidget):
         frame, move = self.state.frame, self.state.movement()
         if frame is None or move is None:
             return ""
-        w = frame.result.warp
         lines = []
         if frame.foldover:
-            lines.append(f"⚠ This blend folds the warp over ({100 * w.foldover_fraction:.1f}% of the face, min "
-                         f"Jacobian {w.min_jacobian:.2f}). Lower the strengths or try another kernel.")
-        if move.differs:
-            lines.append(f"Shown damped to {100 * move.fraction:.0f}% of the asked movement: the largest landmark "
+            lines.append(f"⚠ The warp shown folds over (min Jacobian {frame.result.warp.final_min_jacobian:.2f}). "
+                         "Lower the strengths or try another kernel.")
+        if move.damping < 1:
+            lines.append(f"Shown damped to {100 * move.damping:.0f}% of the asked movement: the largest landmark "
                          f"move is {move.applied_px:.1f} px of {move.asked_px:.1f} px asked (more strength may "
                          "show less).")
+        elif move.differs:
+            from engine.scheme import load_scheme
+
+            names = load_scheme(self.preview.model.scheme).names if self.preview is not None else ()
+            where = f" ({names[move.worst]})" if move.worst < len(names) else ""
+            regions = ", ".join(f"{k} {100 * v:.0f}%" for k, v in move.short_regions()[:3])
+            lines.append(f"Shown differs from the asked blend by up to {move.deviation_px:.1f} px{where}"
+                         + (f"; delivered: {regions}" if regions else "") + ".")
+        if move.differs and self.landmarks_box.isChecked():
+            lines.append("White dots: the asked landmarks.")
         return "\n".join(lines)
 
     def set_before(self, on: bool) -> None:
@@ -387,7 +441,7 @@ class SynthesisView(QWidget):
         if self._before or self.frame is None:
             self.canvas.set_image(self._original)
         else:
-            self.canvas.set_image(self.frame.qimage)
+            self._paint_frame(self.frame)
         self.canvas.message = "before" if self._before else ""
         self._update_overlays()
 
@@ -414,9 +468,10 @@ class SynthesisView(QWidget):
             move = None if before else self.state.movement()
             if move is not None and move.differs:  # where the frame shows less: the asked points, joined to it
                 req = np.asarray(self.frame.result.requested_shape)
-                asked = Overlay(points=req, radius=2.0, colour=QColor(0, 0, 0, 0),
+                asked = Overlay(points=req, radius=2.0, colour=ASKED,
                                 polylines=[np.array([a, b]) for a, b in zip(shown, req)], line_colour=ASKED,
                                 line_width=1.0)
+        self.canvas.set_overlay("landmarks", None)  # drawn in insertion order: the applied points over the asked
         self.canvas.set_overlay("asked", asked)
         self.canvas.set_overlay("landmarks", landmarks)
         grid = None
@@ -460,35 +515,68 @@ class SynthesisView(QWidget):
         return list(flat.reshape(len(lines), GRID_SAMPLES, 2))
 
     # -- export -----------------------------------------------------------------------------------------------
-    def export_image(self, path: str | Path):
-        """Write the full-resolution result of the current controls (exact warp)."""
-        from gui.export import export_image
+    def export_image(self, path: str | Path, *, dialog: bool = False):
+        """Write the full-resolution result of the current controls (exact warp); returns the engine result. With
+        ``dialog``, it renders off the GUI thread under a progress dialog (and still returns when written)."""
+        return self._export("image", path, dialog)
 
-        return export_image(path, self.image, self.shape, self.params(), self.preview.model)
-
-    def export_landmarks(self, path: str | Path) -> np.ndarray:
+    def export_landmarks(self, path: str | Path, *, dialog: bool = False) -> np.ndarray:
         """Write the landmarks of the exported image (.pts / .ljson / .csv): the target its exact warp applies."""
-        from engine.scheme import load_scheme
-        from gui.export import export_landmarks
-
-        # The target the exact warp really applies (damped towards the source where the blend would fold), so the
-        # landmarks match the exported image: the raw target was up to 20 px off it on happy + surprise at 1.5.
-        params = self.params()
-        target = self.preview.session(params).render(params.targets(), exact=True).target_shape
-        export_landmarks(path, target, load_scheme(self.preview.model.scheme))
-        return target
+        return self._export("landmarks", path, dialog)
 
     def export_animation(self, path: str | Path, n_frames: int = 24, fps: float = 12, *, dialog: bool = True) -> int:
-        """Write the source → target animation (GIF/MP4), with a progress dialog unless ``dialog`` is False."""
-        from gui.export import export_animation, run_with_progress
+        """Write the source → target animation (GIF/MP4), off the GUI thread under a progress dialog unless
+        ``dialog`` is False; returns the number of frames."""
+        return self._export("animation", path, dialog, n_frames=n_frames, fps=fps)
+
+    def _export_job(self, kind: str, path: str | Path, n_frames: int = 24, fps: float = 12):
+        """``job(progress)`` writing ``kind`` to ``path`` for the current controls. It works on a snapshot (photo,
+        shape, controls, model, its own engine session), so it is safe on a worker thread while previews run."""
+        from gui.export import export_animation, export_image, export_landmarks
+
+        if self.preview is None:
+            raise MienError("nothing to export: open a photo first")
+        image, shape, params, model = self.image, self.shape, self.params(), self.preview.model
 
         def job(progress=None):
-            return export_animation(path, self.preview, self.params(), n_frames=n_frames, fps=fps, progress=progress)
+            if kind == "image":
+                return export_image(path, image, shape, params, model)
+            if kind == "landmarks":
+                from engine.scheme import load_scheme
+                from engine.synthesis import synthesize
 
-        return run_with_progress(self, "Exporting animation", job) if dialog else job()
+                # The target the exact warp really applies, so the landmarks match the exported image.
+                target = synthesize(image, shape, model, source=params.source, targets=params.targets(),
+                                    mode=params.mode, kernel=params.kernel, exact=True).target_shape
+                export_landmarks(path, target, load_scheme(model.scheme))
+                return target
+            return export_animation(path, SynthesisPreview(image, shape, model), params, n_frames=n_frames, fps=fps,
+                                    progress=progress)
+
+        return job
+
+    def _export(self, kind: str, path: str | Path, dialog: bool, **options):
+        job = self._export_job(kind, path, **options)
+        if not dialog:
+            return job()
+        from gui.tasks import TaskCancelled, run_task
+
+        task = run_task(self, EXPORT_TITLES[kind], job)
+        task.wait_done()
+        if task.error == "cancelled":
+            raise TaskCancelled(f"{EXPORT_TITLES[kind]}: cancelled; nothing written")
+        if task.error:
+            raise MienError(task.error)
+        return task.result
+
+    def _start_dir(self) -> str:
+        """Where file dialogs start: the open photo's folder (else the current one)."""
+        subject = self.state.subject
+        return str(subject.folder) if subject is not None and subject.folder is not None else self.start_dir
 
     def _open_dialog(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Open photo", "", "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")
+        path, _ = QFileDialog.getOpenFileName(self, "Open photo", self._start_dir(),
+                                              "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")
         if not path:
             return
         try:
@@ -503,27 +591,40 @@ class SynthesisView(QWidget):
         blend = "-".join(f"{n}{s:.2f}" for n, s in self.params().targets().items() if s > 0) or "unchanged"
         return f"{stem}-{blend}{suffix}"
 
-    def _export_dialog(self, title: str, filters: str, action, suffix: str) -> None:
-        path, _ = QFileDialog.getSaveFileName(self, title, self.default_export_name(suffix), filters)
+    def _export_dialog(self, kind: str, filters: str, suffix: str) -> None:
+        from gui.tasks import run_task
+
+        title = EXPORT_TITLES[kind]
+        start = Path(self._start_dir()) / self.default_export_name(suffix) if self._start_dir() else \
+            Path(self.default_export_name(suffix))
+        path, _ = QFileDialog.getSaveFileName(self, title, str(start), filters)
         if path and not Path(path).suffix:
             path += suffix  # a name typed without an extension gets the default format, not an error
         if not path:
             return
         try:
-            action(path)
+            job = self._export_job(kind, path)
         except MienError as exc:
             QMessageBox.warning(self, title, str(exc))
+            return
+        self._task = run_task(self, title, job, lambda _result: self.status.setText(f"wrote {path}"),
+                              lambda message: self._export_failed(title, message))
+
+    def _export_failed(self, title: str, message: str) -> None:
+        if message == "cancelled":
+            self.status.setText(f"{title}: cancelled, nothing written")
         else:
-            self.status.setText(f"wrote {path}")
+            self.status.setText(f"{title}: {message}")
+            QMessageBox.warning(self, title, message)
 
     def _export_image_dialog(self) -> None:
-        self._export_dialog("Export image", "Images (*.png *.jpg *.jpeg)", self.export_image, ".png")
+        self._export_dialog("image", "Images (*.png *.jpg *.jpeg)", ".png")
 
     def _export_landmarks_dialog(self) -> None:
-        self._export_dialog("Export landmarks", "Landmarks (*.pts *.ljson *.csv)", self.export_landmarks, ".pts")
+        self._export_dialog("landmarks", "Landmarks (*.pts *.ljson *.csv)", ".pts")
 
     def _export_animation_dialog(self) -> None:
-        self._export_dialog("Export animation", "Animation (*.gif *.webm *.mp4)", self.export_animation, ".gif")
+        self._export_dialog("animation", "Animation (*.gif *.webm *.mp4)", ".gif")
 
     def shutdown(self) -> None:
         """Stop the background previews (the window is closing)."""

@@ -32,12 +32,16 @@ from engine.constants import DEFAULT_SCHEME, EXPRESSIONS
 from engine.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset, Sample
 from engine.errors import DatasetError, MienError
 from engine.fileio import file_kind, is_inside, read_bytes, read_text
+from engine.progress import ProgressCallback
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import load_shape, write_landmarks
 from gui.document import LandmarkDocument, PointState
 
 STATE_DIR = ".mien"
+#: Where Train models saves the dataset's models; not a person (no person may be called so).
+MODELS_DIR = "models"
 JOURNAL = "journal.jsonl"
+FACES = "faces.json"
 QUARANTINE = "quarantine"
 #: Largest journal and sidecar read back (a journal line is a few kB; a session of edits, a few MB).
 MAX_JOURNAL_BYTES = 256 << 20
@@ -67,6 +71,14 @@ class CellStatus:
     has_image: bool
     n_suggested: int = 0
     box: tuple[float, float, float, float] | None = None  # (x, y, w, h) around the positioned points
+    n_skipped: int = 0  # points skipped: no position, so the cell is incomplete
+
+
+def _union(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> tuple[float, ...]:
+    """The box ``(x, y, w, h)`` around two boxes."""
+    x0, y0 = min(a[0], b[0]), min(a[1], b[1])
+    x1, y1 = max(a[0] + a[2], b[0] + b[2]), max(a[1] + a[3], b[1] + b[3])
+    return x0, y0, x1 - x0, y1 - y0
 
 
 def check_person_id(name: str) -> str:
@@ -74,6 +86,8 @@ def check_person_id(name: str) -> str:
     name = name.strip()
     if not _PERSON_RE.match(name):
         raise DatasetError(f"person id {name!r}: use 1–64 letters, digits, '_', '.' or '-', starting with a letter or digit")
+    if name == MODELS_DIR:
+        raise DatasetError(f"person id {name!r} is taken: the {MODELS_DIR}/ folder holds the dataset's trained models")
     return name
 
 
@@ -88,6 +102,8 @@ class Workspace:
         self._status_cache: dict[Key, tuple[tuple, CellStatus]] = {}
         self.import_problems: list[str] = []  # files the last import skipped, and why
         self.recovered: list[Key] = []
+        self._faces: dict | None = None  # person/expression -> detector box of the photo (.mien/faces.json)
+        self.faces_to_find: set[Key] = set()  # cells whose status wants a face box not found yet
         self.problems: list[str] = []  # records quarantined since opening, and why
         self.dataset = Dataset.open(self.root, scheme)
 
@@ -119,8 +135,8 @@ class Workspace:
     # -- cells ---------------------------------------------------------------------------------------------------
     def people(self) -> list[str]:
         """Person folders, including people without any files yet."""
-        dirs = {p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")}
-        return sorted(dirs | set(self.dataset.people))
+        dirs = {p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".") and p.name != MODELS_DIR}
+        return sorted((dirs | set(self.dataset.people)) - {MODELS_DIR})
 
     def image_path(self, person: str, expression: str) -> Path | None:
         """The cell's photo, if any."""
@@ -246,7 +262,7 @@ class Workspace:
         if doc is None or doc.count(PointState.MISSING) == n and not doc.has_unconfirmed:
             state = CellState.UNLABELLED if has_image else CellState.NO_IMAGE
             return CellStatus(state, 0, n, has_image)
-        if doc.count(PointState.MISSING):
+        if doc.count(PointState.MISSING, PointState.SKIPPED):  # a skipped point has no position: incomplete
             state = CellState.PARTIAL
         elif doc.has_unconfirmed:
             state = CellState.UNCONFIRMED
@@ -258,7 +274,63 @@ class Workspace:
         if len(pts) >= 2:
             (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
             box = (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
-        return CellStatus(state, doc.n_done, n, has_image, doc.count(PointState.SUGGESTED), box)
+        if len(pts) < n / 2 and has_image:  # a few points span a sliver of the face: take the detector's face too
+            face = self.face_box(person, expression, detect=False)
+            if face is not None:
+                box = face if box is None else _union(box, face)
+        return CellStatus(state, doc.n_done, n, has_image, doc.count(PointState.SUGGESTED), box,
+                          doc.count(PointState.SKIPPED))
+
+    def face_box(self, person: str, expression: str, *, detect: bool = True) -> tuple[float, float, float, float] | None:
+        """The face detector's box ``(x, y, w, h)`` on the cell's photo (None: no photo, or no face found), cached
+        per photo and modification time in ``.mien/faces.json``: one detection per photo, once. With ``detect``
+        False only the cache is read, and a cell still to detect is added to :attr:`faces_to_find` (the browser
+        finds them off the GUI thread: a detection takes 0.4 s and more)."""
+        image = self.image_path(person, expression)
+        try:
+            stamp = None if image is None else image.stat().st_mtime_ns
+        except OSError:
+            stamp = None
+        if stamp is None:
+            return None
+        key, cache = f"{person}/{expression}", self._face_cache()
+        hit = cache.get(key)
+        if isinstance(hit, dict) and hit.get("name") == image.name and hit.get("stamp") == stamp:
+            box = hit.get("box")
+            if box is None:
+                return None
+            if isinstance(box, list) and len(box) == 4 and all(isinstance(v, (int, float)) for v in box) \
+                    and np.isfinite(box).all():
+                return tuple(float(v) for v in box)
+        if not detect:
+            self.faces_to_find.add((person, expression))
+            return None
+        from engine.detect import detect_face
+        from engine.imageio import read_image
+
+        try:
+            found = detect_face(read_image(image))
+        except MienError:
+            found = None
+        box = None if found is None else [float(v) for v in found.box]
+        cache[key] = {"name": image.name, "stamp": stamp, "box": box}
+        self._status_cache.pop((person, expression), None)  # its box changes
+        self.faces_to_find.discard((person, expression))
+        try:
+            atomic_write_text(self.root / STATE_DIR / FACES, json.dumps(cache) + "\n")
+        except OSError:
+            pass  # a read-only dataset: the box is still used, and found again next time
+        return None if box is None else tuple(box)
+
+    def _face_cache(self) -> dict:
+        if self._faces is None:
+            try:  # a cache: anything wrong with it (not a regular file, huge, not JSON) and it is rebuilt
+                data = json.loads(read_text(self.root / STATE_DIR / FACES, max_bytes=MAX_SIDECAR_BYTES,
+                                            what="face cache"))
+            except (OSError, ValueError, MienError):
+                data = {}
+            self._faces = data if isinstance(data, dict) else {}
+        return self._faces
 
     # -- autosave ------------------------------------------------------------------------------------------------
     def record(self, person: str, expression: str) -> None:
@@ -393,8 +465,9 @@ class Workspace:
         (self.root / name).mkdir(exist_ok=True)
         return name
 
-    def add_image(self, person: str, expression: str, source: str | Path) -> Path:
-        """Copy a photo into the cell (replacing its previous photo); returns the new path."""
+    def add_image(self, person: str, expression: str, source: str | Path, *, rescan: bool = True) -> Path:
+        """Copy a photo into the cell (replacing its previous photo); returns the new path (``rescan`` False: the
+        caller updates the scanned dataset itself)."""
         source = Path(source)
         if expression not in EXPRESSIONS:
             raise DatasetError(f"unknown expression id {expression!r}; use one of {', '.join(EXPRESSIONS)}")
@@ -411,16 +484,18 @@ class Workspace:
         os.replace(tmp, target)
         if old is not None and old != target:
             old.unlink(missing_ok=True)
-        self.refresh()
+        if rescan:
+            self.refresh()
         return target
 
-    def import_folder(self, folder: str | Path, *, expression: str = "neutral") -> list[Key]:
+    def import_folder(self, folder: str | Path, *, expression: str = "neutral",
+                      progress: ProgressCallback | None = None) -> list[Key]:
         """Import labels (and the photos beside them) from a folder or an annotation file, through
         :func:`engine.annotations.read_annotations`: CK+-style trees ``<person>/<expression>.<ext>``, flat
         ``<person>_<expression>.<ext>`` folders, flat 300-W folders (``NAME.jpg`` + ``NAME.pts``: person ``NAME``
         showing ``expression``), and COCO / dlib imglab / labelme / LJSON / CSV files. Cells already labelled here are
         left alone; what was found, read and skipped (and why) is in :attr:`import_report` and
-        :attr:`import_problems`."""
+        :attr:`import_problems`. ``progress(done, total, message)`` per record (it runs off the GUI thread)."""
         from engine.annotations import ReadReport, placed_points, read_annotations, record_key
 
         folder = Path(folder)
@@ -431,7 +506,9 @@ class Workspace:
         imported: list[Key] = []
         problems = list(report.skipped)
         done: set[Key] = set()
-        for rec in report.records:
+        for k, rec in enumerate(report.records):
+            if progress is not None:
+                progress(k, len(report.records), Path(rec.source).name)
             key = record_key(rec)
             try:
                 if key is None:
@@ -462,13 +539,13 @@ class Workspace:
                 target = self.root / person / f"{expr}.ljson"
                 target.parent.mkdir(parents=True, exist_ok=True)
                 write_landmarks(target, points, self.scheme if len(points) == self.scheme.n_points else None)
-            self.refresh()
-            photo = _photo_of(rec, base)
-            if photo is not None and self.image_path(person, expr) is None:
+            photo, image = _photo_of(rec, base), self.image_path(person, expr)
+            if photo is not None and image is None:
                 try:
-                    self.add_image(person, expr, photo)
+                    image = self.add_image(person, expr, photo, rescan=False)
                 except MienError as exc:
                     problems.append(f"{photo}: photo not copied ({exc})")
+            self._set_sample(person, expr, target, image)  # rescanning the folder per cell made imports O(n²)
             imported.append((person, expr))
         self.refresh()
         self.import_report = ReadReport(report.records, report.found, problems)
@@ -487,57 +564,108 @@ class Workspace:
                 out.append(((person, expr), self.document(person, expr)))
         return out
 
-    def export(self, target: str | Path, fmt: str) -> int:
-        """Export every labelled cell as ``pts`` or ``ljson`` (one file per cell under the folder ``target``) or
-        ``coco`` (one keypoints file: ``target`` itself when it ends in .json, else ``target``/keypoints.json);
-        returns the count.
+    def export_items(self) -> list["ExportItem"]:
+        """A snapshot of every labelled cell to export (call on the thread that edits; write it on any)."""
+        return [ExportItem(p, e, np.array(doc.points), doc.states, self.image_path(p, e))
+                for (p, e), doc in self.labelled_cells()]
 
-        Each cell keeps the scheme it was labelled in: a cell read from a 68-point file whose derived points nobody
-        confirmed is written as its 68 iBUG points, not as 78 (:func:`engine.annotations.labelled_scheme_shape`).
-        COCO holds the workspace's scheme; derived points still unconfirmed get v = 1, occluded ones too.
-        """
-        from engine.annotations import labelled_scheme_shape
-        from engine.coco import CocoItem, write_coco
-        from engine.imageio import read_image
+    def export(self, target: str | Path, fmt: str, progress: ProgressCallback | None = None) -> "ExportReport":
+        """Export every labelled cell under the folder ``target`` as ``pts`` or ``ljson``, or as one ``coco``
+        keypoints file (``target`` itself when it ends in .json); see :func:`write_export`."""
+        return write_export(self.export_items(), target, fmt, self.scheme, self.root, progress)
 
-        target = Path(target)
-        cells = self.labelled_cells()
+
+#: Export formats: what the user is told they are (titles, messages).
+EXPORT_FORMATS = {"pts": ".pts files", "ljson": "LJSON files", "coco": "COCO keypoints"}
+
+
+@dataclass(frozen=True, eq=False)
+class ExportItem:
+    """One labelled cell to export: its points (NaN where none), point states and photo."""
+
+    person: str
+    expression: str
+    points: np.ndarray
+    states: tuple[PointState, ...]
+    image: Path | None
+
+
+@dataclass(frozen=True)
+class ExportReport:
+    """What an export wrote, and which cells it left out and why."""
+
+    fmt: str
+    folder: Path  # where it went (the keypoints file for COCO)
+    n_written: int
+    skipped: tuple[tuple[str, int], ...] = ()  # (why, with {cells} for "1 cell" / "n cells"; number of cells)
+
+    def summary(self) -> str:
+        """One line for the user: what was written, where, and what was left out."""
+        def cells(n: int) -> str:
+            return "1 cell" if n == 1 else f"{n} cells"
+
+        text = f"Exported {cells(self.n_written)} as {EXPORT_FORMATS.get(self.fmt, self.fmt)} to {self.folder}"
+        left = [why.format(cells=cells(n)) for why, n in self.skipped if n]
+        return text + ("; skipped " + ", ".join(left) if left else "") + "."
+
+
+def write_export(items: list[ExportItem], target: str | Path, fmt: str, scheme: LandmarkScheme, root: Path,
+                 progress: ProgressCallback | None = None) -> ExportReport:
+    """Write ``items`` (atomically, file by file; safe on a worker thread) as ``pts`` (complete cells only: .pts has
+    no missing points) or ``ljson`` (missing points as null), one file per cell under the folder ``target``, or as
+    one ``coco`` keypoints file (``target`` itself when it ends in .json, else ``target``/keypoints.json; cells with
+    a photo only, COCO needs its size).
+
+    Each cell keeps the scheme it was labelled in: a cell read from a 68-point file whose derived points nobody
+    confirmed is written as its 68 iBUG points, not as 78 (:func:`engine.annotations.labelled_scheme_shape`).
+    COCO holds the workspace's scheme; derived points still unconfirmed get v = 1, occluded ones too.
+    """
+    from engine.annotations import labelled_scheme_shape
+    from engine.coco import CocoItem, write_coco
+    from engine.imageio import read_image
+
+    if fmt not in EXPORT_FORMATS:
+        raise MienError(f"unknown export format {fmt!r}; use {', '.join(EXPORT_FORMATS)}")
+    target = Path(target)
+    n, incomplete, no_photo, coco = 0, 0, 0, []
+    for k, item in enumerate(items):
+        if progress is not None:
+            progress(k, len(items), f"{item.person}/{item.expression}")
+        unconfirmed = np.array([st == PointState.SUGGESTED for st in item.states])
         if fmt in ("pts", "ljson"):
-            n = 0
-            for (person, expr), doc in cells:
-                points = np.array(doc.points)
-                unconfirmed = np.array([st == PointState.SUGGESTED for st in doc.states])
-                shape, scheme = labelled_scheme_shape(points, unconfirmed, self.scheme)
-                if fmt == "pts" and np.isnan(shape).any():
-                    continue  # .pts cannot hold missing points
-                write_landmarks(target / person / f"{expr}.{fmt}", shape, scheme)
-                n += 1
-            return n
-        if fmt == "coco":
-            path = target if target.suffix.lower() == ".json" else target / "keypoints.json"
-            items = []
-            for (person, expr), doc in cells:
-                img = self.image_path(person, expr)
-                if img is None:
-                    continue
-                h, w = read_image(img).shape[:2]
-                visible = np.array([s not in (PointState.OCCLUDED, PointState.SUGGESTED) for s in doc.states])
-                items.append(CocoItem(str(img.relative_to(self.root)), w, h, np.array(doc.points), visible))
-            write_coco(path, items, self.scheme)
-            return len(items)
-        raise MienError(f"unknown export format {fmt!r}; use pts, ljson or coco")
+            shape, cell_scheme = labelled_scheme_shape(item.points, unconfirmed, scheme)
+            if fmt == "pts" and np.isnan(shape).any():
+                incomplete += 1
+                continue
+            write_landmarks(target / item.person / f"{item.expression}.{fmt}", shape, cell_scheme)
+            n += 1
+        elif item.image is None:
+            no_photo += 1
+        else:
+            h, w = read_image(item.image).shape[:2]
+            visible = np.array([s not in (PointState.OCCLUDED, PointState.SUGGESTED) for s in item.states])
+            coco.append(CocoItem(str(item.image.relative_to(root)), w, h, item.points, visible))
+    if fmt == "coco":
+        path = target if target.suffix.lower() == ".json" else target / "keypoints.json"
+        if progress is not None:
+            progress(len(items), len(items), path.name)
+        write_coco(path, coco, scheme)
+        n, target = len(coco), path
+    skipped = (("{cells} with points to place (.pts cannot hold missing points; LJSON keeps them)", incomplete),
+               ("{cells} without a photo (COCO needs the photo's size)", no_photo))
+    return ExportReport(fmt, target, n, tuple((r, c) for r, c in skipped if c))
 
 
 def _photo_of(record, base: Path) -> Path | None:
     """The photo an imported record names, inside the folder it came from (else None)."""
-    from engine.dataset import _inside
+    from engine.fileio import inside
 
     if not record.image:
         return None
     here = Path(record.source.split(": ")[0]).parent
     for root in (here, base):
         try:
-            p = _inside(root.resolve(), record.image, root)
+            p = inside(root, record.image, what="photo")
         except MienError:
             continue
         if p.is_file():

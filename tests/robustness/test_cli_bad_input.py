@@ -302,7 +302,7 @@ def test_bad_shape_in_a_dataset_is_refused_naming_the_file(bad, tmp_path, capsys
     ("only-neutral", "only neutral shapes", ""),
     ("bad-shape-file", "3 points", "p2/sad-extreme.pts"),
     ("degenerate-shape", "coincide", "p1/surprise-extreme.pts"),
-    ("one-person", "1 people .* at least 2", ""),
+    ("one-person", "1 person .* at least 2", ""),
     ("outside-path", r"'\.\./secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
     ("outside-absolute", r"secret\.pts' points outside the dataset folder \(refused\)", "dataset.json"),
 ])
@@ -340,7 +340,7 @@ def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys
     assert model.people == ("p0", "p1", "p2", "p3")
     if name == "nobody-angry":
         assert model.expressions == tuple(e for e in EXPRESSIONS if not e.startswith("angry"))
-        assert not model.imputed.any() and "angry" not in model.base_expressions
+        assert not model.imputed.any() and "angry" not in model.bases
         return
     missing = {"missing-expressions": [("p1", "sad-moderate"), ("p2", "fear-extreme"), ("p3", "angry-moderate")],
                "person-without-neutral": [("p2", "neutral")]}.get(name, [])
