@@ -56,12 +56,13 @@ def animation_blends(source: str, targets: Mapping[str, float], n_frames: int) -
     if n_frames < 2:
         raise MienError(f"an animation needs at least 2 frames, got {n_frames}")
     start = source_blend(source)
-    names = list(dict.fromkeys([*start, *targets]))
-    blends = []
-    for k in range(n_frames):
-        t = k / (n_frames - 1)
-        blends.append({n: (1 - t) * start.get(n, 0.0) + t * float(targets.get(n, 0.0)) for n in names})
-    return blends
+    return [blend_between(start, targets, k / (n_frames - 1)) for k in range(n_frames)]
+
+
+def blend_between(start: Mapping[str, float], end: Mapping[str, float], t: float) -> dict[str, float]:
+    """The blend a fraction ``t`` of the way from ``start`` (t = 0) to ``end`` (t = 1), each strength linearly."""
+    names = list(dict.fromkeys([*start, *end]))
+    return {n: (1 - t) * float(start.get(n, 0.0)) + t * float(end.get(n, 0.0)) for n in names}
 
 
 # -- video ----------------------------------------------------------------------------------------------------------

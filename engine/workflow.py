@@ -103,46 +103,44 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
 
 
 class Renderer:
-    """Renders one photo to target shapes: blends through the expression model, copied expressions, a factor
-    per region on top (:mod:`engine.regions`); the warper is built once per photo."""
+    """Renders one photo to target shapes (:class:`engine.targets.Targets`: blends through the expression model,
+    copied expressions, a factor per region on top) through the face-aware synthesis
+    (:class:`engine.synthesis.SynthesisSession`: lips and lids as seams, the mouth's inside and the eyes as layers),
+    built once per photo."""
 
     def __init__(self, photo: Photo, model: "ExpressionModel", source: str, *, mode: str = "transfer",
                  kernel: str = "tps", regions: dict[str, float] | None = None) -> None:
         from engine.errors import ShapeError
-        from engine.scheme import load_scheme
-        from engine.validation import check_in_image, check_mode, check_nondegenerate
-        from engine.warp import Warper
+        from engine.synthesis import SynthesisSession
+        from engine.targets import Targets
+        from engine.validation import check_mode
 
         self.model, self.source, self.mode = model, source, check_mode(mode)
         try:
-            shape = check_nondegenerate(load_scheme(model.scheme).complete_shape(photo.shape, "source shape"))
-            self.shape = check_in_image(shape, photo.image.shape, "source shape")
+            self.session = SynthesisSession(photo.image, photo.shape, model, source=source, mode=mode,
+                                            kernel=kernel)
         except ShapeError as exc:
             raise ShapeError(f"{photo.path}: {exc}") from None
         self.photo = photo
-        self.weights = None
-        if regions:
-            from engine.regions import region_weights
+        self.shape = self.session.shape
+        self.regions = dict(regions or {})
+        self.targets = Targets(model, self.shape, source, mode)
+        self.targets.weights(self.regions)  # validated now, not at the first frame
 
-            self.weights = region_weights(load_scheme(model.scheme), model.reference, regions)
-        self._warper = Warper(photo.image, self.shape, kernel=kernel)
+    def request(self, blend: dict[str, float] | None = None, like=None, like_strength: float = 1.0):
+        """An :class:`engine.targets.Request` with this renderer's region factors."""
+        from engine.targets import Request
+
+        return Request(dict(blend or {}), like, like_strength, self.regions)
 
     def blend_target(self, blend: dict[str, float]) -> np.ndarray:
         """The target shape of a blend, with the region factors applied."""
-        target = self.model.target_shape(self.shape, self.source, blend, mode=self.mode)
-        return self.regional(target)
-
-    def regional(self, target: np.ndarray) -> np.ndarray:
-        """``target`` with each region's movement scaled by its factor."""
-        if self.weights is None:
-            return target
-        from engine.regions import apply_regions
-
-        return apply_regions(self.shape, target, self.weights)
+        return self.targets.shape_for(self.request(blend))
 
     def render(self, target: np.ndarray, *, exact: bool = True):
-        """The warp of the photo to ``target`` (an :class:`engine.warp.WarpResult`)."""
-        return self._warper.warp(target, exact=exact)
+        """The synthesis of the photo at ``target`` (an :class:`engine.synthesis.SynthesisResult`: ``image``,
+        ``target_shape`` applied, ``requested_shape``)."""
+        return self.session.render_shape(target, exact=exact)
 
 
 def describe(found) -> str:

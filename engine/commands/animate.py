@@ -33,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Check the output first, then render every frame and write the animation atomically."""
-    from engine.animation import ANIMATION_EXTENSIONS, animation_blends, choose_codec, write_animation
+    from engine.animation import ANIMATION_EXTENSIONS, choose_codec, write_animation
     from engine.commands.synth import parse_targets
     from engine.errors import MienError
     from engine.imageio import to_bgr8
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     source, found = resolve_source(args.source, photo.shape, model)
     renderer = Renderer(photo, model, source, mode=args.mode, kernel=args.kernel, regions=regions)
     if args.like is None:
-        shapes = [renderer.blend_target(b) for b in animation_blends(source, targets, args.frames)]
+        shapes = renderer.targets.frames(renderer.request(targets), args.frames)
     else:
         shapes = like_targets(renderer, args.like, args.frames, 1.0 if args.strength is None else args.strength)
     progress = text_progress("rendering", sys.stderr)
@@ -92,16 +92,15 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float):
     """Target shapes copying ``ref``'s expression: a still (photo or landmarks) gives ``n_frames`` from the photo to
     the copy; a video gives one per video frame, each frame's fit started from the previous one."""
     from engine.animation import VIDEO_INPUT_EXTENSIONS, read_video_frames
-    from engine.copy_expression import copy_expression, face_expression, with_neutral
+    from engine.copy_expression import with_neutral
     from engine.errors import FitError, MienError
+    from engine.targets import Reference
     from engine.workflow import reference_shape
 
     model = renderer.model
-    photo_face = face_expression(model, renderer.shape, renderer.source)
     if ref.suffix.lower() not in VIDEO_INPUT_EXTENSIONS:
-        ref_face = face_expression(model, reference_shape(ref, model.scheme))
-        target = renderer.regional(copy_expression(model, photo_face, ref_face, strength=strength))
-        return [renderer.shape + (k / (n_frames - 1)) * (target - renderer.shape) for k in range(n_frames)]
+        like = Reference.from_shape(model, reference_shape(ref, model.scheme), name=ref.name)
+        return renderer.targets.frames(renderer.request(like=like, like_strength=strength), n_frames)
     from engine.asm import load_default_asm
     from engine.asm_fitting import AsmFitter
 
@@ -114,9 +113,9 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float):
             raise FitError(f"{ref}: frame {k}: {exc}") from None
         prev = fit.shape
         if first is None:  # the reference person's neutral shape, estimated once, from the first frame
-            first = face_expression(model, prev)
-        face = with_neutral(model, prev, first)
-        out.append(renderer.regional(copy_expression(model, photo_face, face, strength=strength)))
+            first = Reference.from_shape(model, prev, name=ref.name).face
+        face = Reference(with_neutral(model, prev, first), f"{ref.name} frame {k}")
+        out.append(renderer.targets.shape_for(renderer.request(like=face, like_strength=strength)))
     if not out:
         raise MienError(f"{ref}: the video has no frames")
     return out

@@ -25,12 +25,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--from", dest="source", default="auto", metavar="EXPRESSION",
                    help="expression the photo shows: auto (default: recognised from the landmarks) or one of "
                         f"{', '.join(EXPRESSIONS)}")
-    p.add_argument("--expression", default="happy",
-                   help=f"target expression: {', '.join(BASE_EXPRESSIONS)} (or BASE-moderate/-extreme), or neutral")
+    p.add_argument("--expression", default=None,
+                   help=f"target expression: {', '.join(BASE_EXPRESSIONS)} (or BASE-moderate/-extreme), or neutral; "
+                        "default happy (none with --like)")
     p.add_argument("--strength", type=float, default=None,
-                   help="strength 0 (neutral) … 0.5 (moderate) … 1 (extreme) … 1.5 (exaggerated); default 1")
+                   help="strength 0 (neutral) … 0.5 (moderate) … 1 (extreme) … 1.5 (exaggerated); default 1 (with "
+                        "--like: of the copied expression, 1 = as the reference shows it)")
     p.add_argument("--blend", action="append", default=[], metavar="EXPR=S",
                    help="add another expression at its own strength (repeatable), e.g. surprise=0.3")
+    p.add_argument("--like", type=Path, default=None, metavar="REF",
+                   help="copy the expression another face shows: a photo (its landmarks beside it, else an ASM fit) "
+                        "or a landmark file; its movement from its own estimated neutral, in this photo's frame")
+    p.add_argument("--region", action="append", default=[], metavar="REGION=S",
+                   help="a factor per region on top of the expression (brows, eyes, mouth, jaw; 0 … 2, 1 = as is; "
+                        "repeatable or comma-separated), e.g. mouth=0.5")
     p.add_argument("--mode", choices=("transfer", "paper"), default="transfer",
                    help="transfer: observed shape + model difference (default); paper: rebuild from the model")
     p.add_argument("--kernel", default="tps", help="RBF kernel: tps (default), gaussian, wendland")
@@ -75,10 +83,19 @@ def run(args: argparse.Namespace) -> int:
     """Validate everything, synthesise, then write outputs atomically (nothing is written on error)."""
     from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
-    from engine.synthesis import synthesize
+    from engine.regions import parse_regions
     from engine.validation import check_targets
 
-    targets = check_targets(parse_targets(args.expression, args.strength, args.blend))
+    regions = parse_regions(args.region)
+    check_like(args.like, args.expression)
+    like_strength = 1.0
+    if args.like is not None:  # --strength is the copy's; --blend adds expressions on top of it
+        from engine.validation import check_strength
+
+        like_strength = 1.0 if args.strength is None else check_strength(args.strength, what="--strength")
+        targets = check_targets(parse_targets(NEUTRAL, None, args.blend))
+    else:
+        targets = check_targets(parse_targets(args.expression or "happy", args.strength, args.blend))
     if args.output.suffix.lower() not in WRITE_EXTENSIONS:
         raise MienError(f"{args.output}: unsupported output format; use one of {', '.join(WRITE_EXTENSIONS)}")
     if args.save_landmarks is not None and args.save_landmarks.suffix.lower() not in LANDMARK_EXTENSIONS:
@@ -87,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     if args.save_landmarks is not None:
         check_output_path(args.save_landmarks, "landmark output")
     model = _load_model(args.model)
-    check_known(model, args.expression, targets, args.source)
+    check_known(model, args.expression or NEUTRAL, targets, args.source)
     image = read_image(args.image)
     scheme = model.scheme
     if args.fit:
@@ -105,9 +122,14 @@ def run(args: argparse.Namespace) -> int:
         source, found = resolve_source(args.source, shape, model)
     except ShapeError as exc:
         raise ShapeError(f"{args.landmarks or args.image}: {exc}") from None
+    like = None
+    if args.like is not None:
+        from engine.targets import Reference
+
+        like = Reference.from_file(model, args.like)
     try:
-        result = synthesize(image, shape, model, source=source, targets=targets, mode=args.mode,
-                            kernel=args.kernel, exact=not args.fast)
+        result = render(image, shape, model, source, targets, like=like, like_strength=like_strength,
+                        regions=regions, mode=args.mode, kernel=args.kernel, exact=not args.fast)
     except ShapeError as exc:  # the shape does not suit this photo: name both files
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
     except ImageError as exc:  # the photo cannot be warped (e.g. a side over 32766 px): name it
@@ -131,16 +153,51 @@ def run(args: argparse.Namespace) -> int:
         warn("synth", line)
     if found is not None:  # a diagnostic, like the warnings: stdout keeps the result alone
         print(f"mien synth: the photo taken as {source} ({describe(found)}; --from to override)", file=sys.stderr)
+    if like is not None and like.recognition is not None:
+        print(f"mien synth: the reference {args.like.name} taken as {like.source} ({describe(like.recognition)}), "
+              "its expression measured from that", file=sys.stderr)
     if args.json:
         record = {"output": str(args.output), "expression": targets, "source": source, **result.summary()}
         if found is not None:
             record["source_confidence"] = round(float(found.confidence), 4)
+        if like is not None:
+            record["like"] = {"file": str(args.like), "source": like.source, "strength": like_strength}
+        if regions:
+            record["regions"] = regions
         if args.save_landmarks is not None:
             record["landmarks_output"] = str(args.save_landmarks)
         print(json.dumps(record))
     else:
         print(f"wrote {args.output}")
     return 0
+
+
+def check_like(like: Path | None, expression: str | None) -> None:
+    """Refuse, before any work, what ``--like`` cannot do: a video (that is an animation) or ``--expression``
+    beside it (the copy is the expression; ``--blend`` adds others on top)."""
+    if like is None:
+        return
+    from engine.animation import VIDEO_INPUT_EXTENSIONS
+
+    if like.suffix.lower() in VIDEO_INPUT_EXTENSIONS:
+        raise MienError(f"--like {like}: a video drives an animation, one frame per video frame; synth writes one "
+                        f"image. Use: mien animate PHOTO --like {like} -o OUT.webm (or .gif)")
+    if expression is not None:
+        raise MienError("--like copies the reference's expression instead of --expression; add expressions on top "
+                        "with --blend EXPR=S, set the copy's strength with --strength")
+
+
+def render(image, shape, model, source: str, targets: dict[str, float], *, like=None, like_strength: float = 1.0,
+           regions: dict[str, float] | None = None, mode: str = "transfer", kernel: str = "tps", exact: bool = True):
+    """The synthesis of ``image`` (landmarks ``shape`` showing ``source``): the blend ``targets``, plus the
+    expression copied from ``like`` (an :class:`engine.targets.Reference`) at ``like_strength``, region factors on
+    top (an :class:`engine.synthesis.SynthesisResult`)."""
+    from engine.synthesis import SynthesisSession
+    from engine.targets import Request, Targets
+
+    session = SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel)
+    request = Request(targets, like, like_strength, regions or {})
+    return session.render_shape(Targets(model, session.shape, source, mode).shape_for(request), exact=exact)
 
 
 #: Regions delivered below this share of the requested movement are named in a warning.

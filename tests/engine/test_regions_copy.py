@@ -111,19 +111,28 @@ def test_a_video_drives_the_animation_frame_by_frame(tmp_path, capsys, model):
 
 
 def test_animate_with_regions(tmp_path, capsys):
-    out = tmp_path / "r.gif"
-    rc = main(["animate", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--from", "neutral", "--expression",
-               "surprise", "--region", "mouth=0", "--frames", "2", "--fast", "-o", str(out)])
-    assert rc == 0, capsys.readouterr().err
+    """--region mouth=0 keeps the mouth from following the expression (the brows still rise as without it)."""
     from PIL import Image
 
-    image = cv2.imread(str(EINSTEIN))
-    with Image.open(out) as gif:
-        gif.seek(1)
-        last = cv2.cvtColor(np.asarray(gif.convert("RGB")), cv2.COLOR_RGB2BGR)
+    image = cv2.imread(str(EINSTEIN)).astype(int)
     shape = read_landmarks(EINSTEIN_PTS)
-    def change(points):
+
+    def last_frame(*region):
+        out = tmp_path / f"r{len(region)}.gif"
+        rc = main(["animate", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--from", "neutral", "--expression",
+                   "surprise", *region, "--frames", "2", "--fast", "-o", str(out)])
+        assert rc == 0, capsys.readouterr().err
+        with Image.open(out) as gif:
+            gif.seek(1)
+            return cv2.cvtColor(np.asarray(gif.convert("RGB")), cv2.COLOR_RGB2BGR).astype(int)
+
+    def change(frame, points):
         x0, y0 = (points.min(axis=0) - 3).astype(int)
         x1, y1 = (points.max(axis=0) + 3).astype(int)
-        return np.abs(last[y0:y1, x0:x1].astype(int) - image[y0:y1, x0:x1]).mean()
-    assert change(shape[17:27]) > 2 * change(shape[60:68])  # brows rise, the mouth's inside holds
+        return np.abs(frame[y0:y1, x0:x1] - image[y0:y1, x0:x1]).mean()
+
+    held, free = last_frame("--region", "mouth=0"), last_frame()
+    lips, brows = shape[48:60], shape[17:27]
+    assert change(free, lips) > 15  # surprise opens Einstein's mouth …
+    assert change(held, lips) < 0.3 * change(free, lips)  # … and mouth=0 holds it
+    assert change(held, brows) > 0.5 and abs(change(held, brows) - change(free, brows)) < 0.1  # brows as without

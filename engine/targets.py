@@ -1,0 +1,185 @@
+"""What a synthesis is asked to show, as a target shape: a blend of the model's expressions, an expression copied
+from another face, and a factor per face region on top.
+
+A :class:`Request` is those controls; :class:`Targets` (one per photo, source expression and mode) turns requests
+into target shapes in the photo's pixel frame, for ``mien synth``, ``animate``, ``batch`` and the GUI's previews
+alike. Movements add up as displacements from the photo's estimated neutral shape: the blend's target, plus the
+copied expression's displacement (:func:`engine.copy_expression.copy_expression` at the strength asked minus the same
+at strength 0, so a copy at strength 0 adds nothing), and then every landmark's movement away from the photo is
+scaled by its region's factor (:func:`engine.regions.region_weights`: blended smoothly across region borders).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from engine.errors import MienError
+
+if TYPE_CHECKING:
+    from engine.copy_expression import FaceExpression
+    from engine.expression import ExpressionModel
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """An expression to copy: a face split into its estimated neutral shape and its expression (model frame), and
+    a name for it (e.g. the file it came from). Compared by identity: a reference is one face read once."""
+
+    face: "FaceExpression"
+    name: str = ""
+    recognition: Any = None  # engine.recognition.Recognition when the source was recognised ("auto")
+
+    @classmethod
+    def from_shape(cls, model: "ExpressionModel", shape: np.ndarray, *, source: str = "auto",
+                   name: str = "") -> "Reference":
+        """The reference face with landmarks ``shape`` (image frame) showing ``source`` (``"auto"``: recognised).
+
+        Parameters
+        ----------
+        model : the expression model (its scheme, or one that derives to it)
+        shape : (n_points, 2) landmarks of the reference face in its own image
+        source : the expression the reference shows, or ``"auto"``
+        name : what to call it (shown by the GUI, written in records)
+
+        Returns
+        -------
+        Reference
+        """
+        from engine.copy_expression import face_expression, model_frame
+        from engine.workflow import resolve_source
+
+        source, found = resolve_source(source, model_frame(model, shape)[0], model)
+        return cls(face_expression(model, shape, source), name, found)
+
+    @classmethod
+    def from_file(cls, model: "ExpressionModel", path: str | Path, *, source: str = "auto") -> "Reference":
+        """The reference face of a landmark file, or of a photo (its landmarks beside it, else an ASM fit)."""
+        from engine.errors import ShapeError
+        from engine.workflow import reference_shape
+
+        path = Path(path)
+        shape = reference_shape(path, model.scheme)
+        try:
+            return cls.from_shape(model, shape, source=source, name=path.name)
+        except ShapeError as exc:
+            raise ShapeError(f"{path}: {exc}") from None
+
+    @property
+    def source(self) -> str:
+        """The expression the reference face was taken to show (its neutral estimated from it)."""
+        return self.face.source
+
+
+@dataclass(frozen=True)
+class Request:
+    """The controls of one synthesis: ``blend`` {base expression: strength}, an expression ``like`` copied at
+    ``like_strength`` (1 = as the reference shows it), and ``regions`` {region: factor} on top (1 = as is)."""
+
+    blend: Mapping[str, float] = field(default_factory=dict)
+    like: Reference | None = None
+    like_strength: float = 1.0
+    regions: Mapping[str, float] = field(default_factory=dict)
+
+    def at(self, t: float, source_blend: Mapping[str, float]) -> "Request":
+        """The request a fraction ``t`` of the way from the photo as it is (``source_blend``, no copy: t = 0) to
+        this one (t = 1); region factors stay as they are (they scale movements, and t = 0 moves nothing)."""
+        from engine.animation import blend_between
+
+        return replace(self, blend=blend_between(source_blend, self.blend, t), like_strength=t * self.like_strength)
+
+
+class Targets:
+    """Target shapes for one photo's face (``shape``, showing ``source``) under :class:`Request` s.
+
+    Parameters
+    ----------
+    model : the expression model
+    shape : (n_points, 2) the photo's landmarks, complete in the model's scheme
+    source : the expression the photo shows (an expression id, not ``"auto"``)
+    mode : ``"transfer"`` or ``"paper"`` (how the model builds a blend's target)
+    """
+
+    def __init__(self, model: "ExpressionModel", shape: np.ndarray, source: str, mode: str = "transfer") -> None:
+        from engine.scheme import load_scheme
+
+        self.model, self.source, self.mode = model, source, mode
+        self.shape = np.asarray(shape, dtype=float)
+        self.scheme = load_scheme(model.scheme)
+        self._photo_face = None
+        self._copy_base: np.ndarray | None = None
+        self._weights: dict[tuple, np.ndarray] = {}
+
+    def _photo(self) -> "FaceExpression":
+        if self._photo_face is None:
+            from engine.copy_expression import face_expression
+
+            self._photo_face = face_expression(self.model, self.shape, self.source)
+        return self._photo_face
+
+    def weights(self, regions: Mapping[str, float]) -> np.ndarray | None:
+        """(n_points,) movement factor per landmark for ``regions`` (None when every factor is 1)."""
+        from engine.regions import MAX_REGION_STRENGTH, REGIONS, region_weights
+
+        if not regions or all(float(v) == 1.0 for v in regions.values()):
+            return None
+        for name, v in regions.items():
+            if name not in REGIONS:
+                raise MienError(f"unknown region {name!r}; expected one of {', '.join(REGIONS)}")
+            if not (np.isfinite(v) and 0.0 <= v <= MAX_REGION_STRENGTH):
+                raise MienError(f"region {name}: factor {v!r} outside 0 … {MAX_REGION_STRENGTH}")
+        key = tuple(sorted((k, float(v)) for k, v in regions.items()))
+        if key not in self._weights:
+            self._weights[key] = region_weights(self.scheme, self.model.reference, dict(key))
+        return self._weights[key]
+
+    def copied(self, reference: Reference, strength: float) -> np.ndarray:
+        """(n_points, 2) the copied expression's displacement on this photo at ``strength`` (image frame)."""
+        from engine.copy_expression import copy_expression
+
+        photo = self._photo()
+        if self._copy_base is None:
+            self._copy_base = copy_expression(self.model, photo, photo, strength=0.0)
+        if strength == 0:
+            return np.zeros_like(self.shape)
+        return copy_expression(self.model, photo, reference.face, strength=strength) - self._copy_base
+
+    def shape_for(self, request: Request) -> np.ndarray:
+        """The target shape (n_points, 2) of ``request`` in the photo's frame.
+
+        Parameters
+        ----------
+        request : the blend, copied expression and region factors
+
+        Returns
+        -------
+        (n_points, 2) array: the requested target (the warp may still make it consistent or hold it back)
+        """
+        target = self.model.target_shape(self.shape, self.source, dict(request.blend), mode=self.mode)
+        if request.like is not None:
+            target = target + self.copied(request.like, request.like_strength)
+        w = self.weights(request.regions)
+        if w is not None:
+            from engine.regions import apply_regions
+
+            target = apply_regions(self.shape, target, w)
+        return target
+
+    def frames(self, request: Request, n_frames: int) -> list[np.ndarray]:
+        """Target shapes of ``n_frames`` frames from the photo as it is (frame 0 *is* the photo's shape) to
+        ``request``: each expression's strength and the copy's move linearly (so the way to an extreme passes the
+        moderate shape); where the model does not rebuild the photo's own expression exactly (``paper`` mode),
+        the difference fades out over the frames."""
+        from engine.animation import source_blend
+
+        if n_frames < 2:
+            raise MienError(f"an animation needs at least 2 frames, got {n_frames}")
+        start = source_blend(self.source)
+        ts = np.linspace(0.0, 1.0, n_frames)
+        shapes = [self.shape_for(request.at(float(t), start)) for t in ts]
+        residual = shapes[0] - self.shape
+        return [s - (1.0 - t) * residual for s, t in zip(shapes, ts)]
