@@ -351,10 +351,12 @@ def _quiet_opencv():
 
 
 def _apply_exif_orientation(data: bytes, image: np.ndarray) -> np.ndarray:
-    """Rotate/flip a JPEG's pixels as its EXIF orientation tag says (IMREAD_UNCHANGED ignores it)."""
-    if data[:2] != b"\xff\xd8":
-        return image
-    orientation = _exif_orientation(data)
+    """Rotate/flip the pixels as the EXIF orientation tag of a JPEG, PNG or WebP says (IMREAD_UNCHANGED ignores
+    it)."""
+    if data[:2] == b"\xff\xd8":
+        orientation = _exif_orientation(data)
+    else:
+        orientation = _embedded_exif_orientation(data)
     ops = {
         2: lambda im: cv2.flip(im, 1),
         3: lambda im: cv2.rotate(im, cv2.ROTATE_180),
@@ -366,6 +368,34 @@ def _apply_exif_orientation(data: bytes, image: np.ndarray) -> np.ndarray:
     }
     op = ops.get(orientation)
     return op(image) if op else image
+
+
+def _embedded_exif_orientation(data: bytes) -> int | None:
+    """The EXIF orientation tag (1–8) of a PNG (``eXIf`` chunk) or WebP (``EXIF`` chunk), or None."""
+    block = None
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        i = 8
+        while i + 12 <= len(data):  # length, type, data, CRC
+            n, kind = _be(data, i, 4), data[i + 4:i + 8]
+            if kind == b"eXIf":
+                block = data[i + 8:i + 8 + n]
+                break
+            if kind == b"IEND":
+                break
+            i += 12 + n
+    elif data[:4] == b"RIFF" and data[8:12] == b"WEBP":
+        i = 12
+        while i + 8 <= len(data):  # FourCC, little-endian size, data padded to an even length
+            kind, n = data[i:i + 4], _le(data, i + 4, 4)
+            if kind == b"EXIF":
+                block = data[i + 8:i + 8 + n]
+                break
+            i += 8 + n + (n & 1)
+    if not block:
+        return None
+    from engine.metadata import exif_orientation
+
+    return exif_orientation(block[6:] if block.startswith(b"Exif\x00\x00") else block)
 
 
 def _exif_orientation(data: bytes) -> int | None:

@@ -97,3 +97,29 @@ def test_synth_keeps_the_photos_metadata(tmp_path, capsys):
     assert rc == 0, capsys.readouterr().err
     meta = read_metadata(out)
     assert meta.icc_profile == ICC and meta.dpi == (150, 150) and exif_orientation(meta.exif) == 1
+
+
+@pytest.mark.parametrize("ext", [".png", ".webp", ".jpg"])
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_every_format_is_turned_upright_as_pillow_turns_it(tmp_path, rng, ext, orientation):
+    """PNG (eXIf chunk) and WebP (EXIF chunk) are read upright like JPEG; Pillow's exif_transpose is the truth."""
+    from PIL import ImageOps
+
+    path = tmp_path / f"o{orientation}{ext}"
+    pixels = np.zeros((6, 10, 3), np.uint8)
+    pixels[:3, :4] = (250, 20, 20)  # one corner red, another green: every turn and flip tells apart
+    pixels[4:, 7:] = (20, 240, 20)
+    kw = {"quality": 100, "subsampling": 0} if ext == ".jpg" else {"lossless": True} if ext == ".webp" else {}
+    Image.fromarray(pixels).save(path, exif=_exif(orientation, 10, 6), **kw)
+    with Image.open(path) as im:
+        upright = np.asarray(ImageOps.exif_transpose(im).convert("RGB"))[:, :, ::-1]
+    got = read_image(path)
+    assert got.shape == upright.shape
+    assert np.abs(got.astype(int) - upright).max() <= (40 if ext == ".jpg" else 0)
+
+
+def test_a_png_whose_exif_chunk_is_cut_short_is_read_as_stored(tmp_path):
+    """A broken eXIf chunk (no TIFF header, or an IFD past its end) never turns the pixels, never fails the read."""
+    path = tmp_path / "bad.png"
+    Image.fromarray(np.arange(60, dtype=np.uint8).reshape(6, 10)).save(path, exif=b"MM\x00*\x00\x00\xff\xff")
+    assert np.array_equal(read_image(path), np.arange(60, dtype=np.uint8).reshape(6, 10))
