@@ -150,7 +150,8 @@ class Dataset:
         shapes and at least one other expression (a model knows the expressions its data set has)."""
         people = self.labelled_people
         if len(people) < min_people:
-            raise DatasetError(f"{self.root}: {len(people)} people with landmarks; at least {min_people} are needed")
+            who = "1 person" if len(people) == 1 else f"{len(people)} people"
+            raise DatasetError(f"{self.root}: {who} with landmarks; at least {min_people} are needed")
         present = self.present_expressions()
         if NEUTRAL not in present:
             raise DatasetError(f"{self.root}: no neutral shapes (every expression is learnt as a change from neutral)")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from enum import Enum
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -26,7 +27,8 @@ AUTO = "auto"
 
 
 def offered_expressions(model: Any) -> tuple[str, ...]:
-    """The base expressions ``model`` synthesises (one strength slider each)."""
+    """The base expressions ``model`` synthesises (one strength slider each; a model trained on a subset of the
+    expressions offers only its own)."""
     return tuple(getattr(model, "base_expressions", BASE_EXPRESSIONS)) if model is not None else BASE_EXPRESSIONS
 
 
@@ -68,20 +70,33 @@ class Subject:
     image: np.ndarray
     shape: np.ndarray  # (n_points, 2)
     name: str = ""
+    folder: Path | None = None  # where the photo came from (file dialogs start there)
+
+
+#: Landmarks shown further than this from where the blend asked (pixels) make the frame "not what was asked".
+DIFFERS_PX = 1.0
 
 
 @dataclass(frozen=True)
 class AppliedMovement:
-    """How much of the asked movement the shown frame applies: the warp's factor and the largest point moves."""
+    """How the shown frame compares with the asked blend: the engine's global damping and per-region delivered
+    shares, the largest landmark moves, and how far the furthest applied landmark is from its asked place."""
 
-    fraction: float  # the warp's damping: 1 = all of it
+    damping: float  # the warp's last-resort global factor (1: none)
+    delivered: Mapping[str, float]  # per region of the face, the share of the asked movement applied (engine's)
     applied_px: float  # largest landmark move in the frame (pixels)
     asked_px: float  # largest landmark move the model asked for (pixels)
+    deviation_px: float  # largest distance between an applied landmark and its asked place (pixels)
+    worst: int  # the landmark furthest from its asked place
 
     @property
     def differs(self) -> bool:
-        """Whether the frame shows less (or other) than was asked."""
-        return self.fraction < 1.0 or abs(self.applied_px - self.asked_px) > 0.05
+        """Whether the frame visibly shows less (or other) than was asked."""
+        return self.damping < 1.0 or self.deviation_px > DIFFERS_PX
+
+    def short_regions(self, below: float = 0.995) -> list[tuple[str, float]]:
+        """The regions that got less than ``below`` of their asked movement, least first."""
+        return sorted(((k, v) for k, v in self.delivered.items() if k != "all" and v < below), key=lambda kv: kv[1])
 
 
 class SynthesisEvent(Enum):
@@ -147,7 +162,9 @@ class SynthesisState(Observable[SynthesisEvent]):
             return None
         applied = np.hypot(*(np.asarray(r.target_shape) - r.source_shape).T)
         asked = np.hypot(*(np.asarray(r.requested_shape) - r.source_shape).T)
-        return AppliedMovement(float(getattr(r.warp, "damping", 1.0)), float(applied.max()), float(asked.max()))
+        apart = np.hypot(*(np.asarray(r.target_shape) - r.requested_shape).T)
+        return AppliedMovement(float(getattr(r.warp, "damping", 1.0)), dict(getattr(r, "delivered", {}) or {}),
+                               float(applied.max()), float(asked.max()), float(apart.max()), int(apart.argmax()))
 
     # -- subject and model ---------------------------------------------------------------------------------------
     def _make_preview(self, image: np.ndarray, shape: np.ndarray, model: Any, source: str):
@@ -158,7 +175,8 @@ class SynthesisState(Observable[SynthesisEvent]):
         preview.session(self._params.replace(source=source))  # validates now (raises MienError), not on the worker
         return preview
 
-    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str | None = None, name: str = "") -> None:
+    def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str | None = None, name: str = "",
+                    folder: Path | None = None) -> None:
         """Synthesise on ``image`` whose face has landmarks ``shape`` showing ``source`` (default: unchanged;
         ``"auto"``: the expression recognised from ``shape``, kept in :attr:`recognition`); raises MienError (and
         changes nothing) when the model cannot synthesise on them."""
@@ -168,11 +186,23 @@ class SynthesisState(Observable[SynthesisEvent]):
         source = self._params.source if source is None else source
         preview = self._make_preview(image, shape, self._model, source)
         self.preview = preview
-        self.subject = Subject(image, preview.shape, name)
+        self.subject = Subject(image, preview.shape, name, None if folder is None else Path(folder))
         self.recognition = recognition
         self._params = self._params.replace(source=source)
         self.frame, self.error = None, ""
+        self._offer(getattr(preview, "model", None) or self._model)  # the default model is known only now
         self._notify(SynthesisEvent.SUBJECT)
+
+    def _offer(self, model: Any) -> bool:
+        """Offer ``model``'s base expressions (strengths kept where still offered); True if they changed."""
+        expressions = offered_expressions(model)
+        if expressions == self._expressions:
+            return False
+        self._expressions = expressions
+        old = self._params.strengths
+        self._params = self._params.replace(strengths={n: float(old.get(n, 0.0)) for n in expressions})
+        self._notify(SynthesisEvent.EXPRESSIONS)
+        return True
 
     def _recognise(self, shape: np.ndarray):
         """(source, Recognition): the recognised expression, or neutral when the recognition is unsure."""
@@ -187,13 +217,7 @@ class SynthesisState(Observable[SynthesisEvent]):
         if self.subject is not None:
             preview = self._make_preview(self.subject.image, self.subject.shape, model, self._params.source)
         self._model = model
-        expressions = offered_expressions(model)
-        changed = expressions != self._expressions
-        if changed:
-            self._expressions = expressions
-            old = self._params.strengths
-            self._params = self._params.replace(strengths={n: float(old.get(n, 0.0)) for n in expressions})
-            self._notify(SynthesisEvent.EXPRESSIONS)
+        changed = self._offer(model if self.subject is None else preview.model)
         if self.subject is not None:
             self.preview = preview
             self.frame, self.error = None, ""

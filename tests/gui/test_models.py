@@ -140,12 +140,35 @@ def test_movement_says_what_the_frame_applies_against_what_was_asked():
     source = np.zeros((3, 2))
     asked = np.array([[0.0, 10.0], [3.0, 4.0], [0.0, 0.0]])
     result = SimpleNamespace(source_shape=source, requested_shape=asked, target_shape=0.4 * asked,
-                             warp=SimpleNamespace(damping=0.4))
+                             warp=SimpleNamespace(damping=0.4), delivered={"all": 0.4, "mouth": 0.4})
     state.apply(SimpleNamespace(result=result, params=state.params))
     move = state.movement()
-    assert (move.fraction, move.applied_px, move.asked_px) == (0.4, pytest.approx(4.0), pytest.approx(10.0))
-    assert move.differs
+    assert (move.damping, move.applied_px, move.asked_px) == (0.4, pytest.approx(4.0), pytest.approx(10.0))
+    assert move.deviation_px == pytest.approx(6.0) and move.worst == 0 and move.differs
+    assert move.short_regions() == [("mouth", 0.4)]
+    nudged = asked.copy()
+    nudged[1] += [0.0, 2.0]  # one landmark made consistent, 2 px from where it was asked, no damping
+    state.apply(SimpleNamespace(result=SimpleNamespace(source_shape=source, requested_shape=asked,
+                                                       target_shape=nudged, warp=SimpleNamespace(damping=1.0)),
+                                params=state.params))
+    assert state.movement().differs and state.movement().worst == 1
     full = SimpleNamespace(source_shape=source, requested_shape=asked, target_shape=asked,
-                           warp=SimpleNamespace(damping=1.0))
+                           warp=SimpleNamespace(damping=1.0), delivered={"all": 1.0})
     state.apply(SimpleNamespace(result=full, params=state.params))
     assert not state.movement().differs
+
+
+def test_a_subset_model_offers_only_its_expressions_in_the_view(qtbot):
+    """A model trained on a subset of the expressions offers sliders and sources for those only."""
+    from gui.synthesis_view import SynthesisView
+
+    subset = SimpleNamespace(base_expressions=("happy", "surprise"), scheme="face78",
+                             expressions=("neutral", "happy-moderate", "happy-extreme", "surprise-extreme"))
+    v = SynthesisView(state=SynthesisState(preview_factory=FakePreview))
+    qtbot.addWidget(v)
+    v.state.set_strengths({"sad": 0.4, "happy": 0.6})
+    v.set_model(subset)
+    assert list(v.sliders) == ["happy", "surprise"] and v.sliders["happy"].value() == 60
+    assert [v.source_box.itemText(k) for k in range(v.source_box.count())] == list(subset.expressions)
+    v.sliders["surprise"].setValue(30)
+    assert v.params().strengths == {"happy": 0.6, "surprise": 0.3}
