@@ -57,13 +57,15 @@ class Reference:
         return cls(face_expression(model, shape, source), name, found)
 
     @classmethod
-    def from_file(cls, model: "ExpressionModel", path: str | Path, *, source: str = "auto") -> "Reference":
-        """The reference face of a landmark file, or of a photo (its landmarks beside it, else an ASM fit)."""
+    def from_file(cls, model: "ExpressionModel", path: str | Path, *, source: str = "auto",
+                  asm=None) -> "Reference":
+        """The reference face of a landmark file, or of a photo (its landmarks beside it, else a fit with ``asm``,
+        by default the bundled ASM)."""
         from engine.errors import ShapeError
         from engine.workflow import reference_shape
 
         path = Path(path)
-        shape = reference_shape(path, model.scheme)
+        shape = reference_shape(path, model.scheme, asm=asm)
         try:
             return cls.from_shape(model, shape, source=source, name=path.name)
         except ShapeError as exc:
@@ -183,3 +185,23 @@ class Targets:
         shapes = [self.shape_for(request.at(float(t), start)) for t in ts]
         residual = shapes[0] - self.shape
         return [s - (1.0 - t) * residual for s, t in zip(shapes, ts)]
+
+
+def render_request(session, request: Request, *, exact: bool = True, view=None, targets: Targets | None = None):
+    """Render ``request`` on a :class:`engine.synthesis.SynthesisSession` (its photo, shape, source and mode).
+
+    Parameters
+    ----------
+    session : the synthesis session of the photo
+    request : the blend, copied expression and region factors
+    exact : the exact warp (final renders) or the fast one (previews)
+    view : an :class:`engine.synthesis.View` (only the part of the photo a preview shows), or None
+    targets : the session's :class:`Targets`, when the caller keeps one (else built here)
+
+    Returns
+    -------
+    engine.synthesis.SynthesisResult
+    """
+    if targets is None:
+        targets = Targets(session.model, session.shape, session.source, session.mode)
+    return session.render_shape(targets.shape_for(request), exact=exact, view=view)

@@ -40,10 +40,11 @@ def landmarks_beside(photo: Path) -> Path | None:
     return None
 
 
-def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | None = "auto") -> Photo:
+def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | None = "auto", asm=None) -> Photo:
     """Read ``path`` and find its face's landmarks.
 
-    ``landmarks``: a file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit).
+    ``landmarks``: a file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit);
+    ``asm``: the Active Shape Model to fit with (default: the bundled one).
     Raises the engine's one-line errors (:class:`~engine.errors.ImageError`, ``FitError``, ``ShapeError`` …).
     """
     from engine.imageio import read_image
@@ -62,22 +63,23 @@ def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | No
         from engine.asm_fitting import fit_face
 
         try:
-            shape = fit_face(image).shape
+            shape = fit_face(image, asm).shape
         except FitError as exc:
             raise FitError(f"{path}: {exc}") from None
         how = "fit"
     return Photo(path, image, read_metadata(path), shape, how)
 
 
-def reference_shape(path: str | Path, scheme_name: str) -> np.ndarray:
-    """The face shape of a reference: a landmark file, or a photo (its landmarks beside it, else an ASM fit)."""
+def reference_shape(path: str | Path, scheme_name: str, *, asm=None) -> np.ndarray:
+    """The face shape of a reference: a landmark file, or a photo (its landmarks beside it, else a fit with
+    ``asm``, by default the bundled ASM)."""
     from engine.scheme import load_scheme
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
 
     path = Path(path)
     if path.suffix.lower() in LANDMARK_EXTENSIONS:
         return load_shape(path, load_scheme(scheme_name))[0]
-    return load_photo(path, scheme_name).shape
+    return load_photo(path, scheme_name, asm=asm).shape
 
 
 AUTO = "auto"

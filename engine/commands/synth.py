@@ -193,11 +193,10 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
     expression copied from ``like`` (an :class:`engine.targets.Reference`) at ``like_strength``, region factors on
     top (an :class:`engine.synthesis.SynthesisResult`)."""
     from engine.synthesis import SynthesisSession
-    from engine.targets import Request, Targets
+    from engine.targets import Request, render_request
 
     session = SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel)
-    request = Request(targets, like, like_strength, regions or {})
-    return session.render_shape(Targets(model, session.shape, source, mode).shape_for(request), exact=exact)
+    return render_request(session, Request(targets, like, like_strength, regions or {}), exact=exact)
 
 
 #: Regions delivered below this share of the requested movement are named in a warning.
