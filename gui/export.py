@@ -21,12 +21,19 @@ DEFAULT_FRAMES = 24
 DEFAULT_FPS = 12
 
 
+def render_final(image: np.ndarray, shape: np.ndarray, params, model: Any = None):
+    """The full-resolution render of ``params`` (blend, copied expression, region factors) through the exact warp,
+    on an engine session of its own (safe beside the previews' sessions on other threads)."""
+    from engine.synthesis import SynthesisSession
+    from engine.targets import render_request
+
+    session = SynthesisSession(image, shape, model, source=params.source, mode=params.mode, kernel=params.kernel)
+    return render_request(session, params.request(), exact=True)
+
+
 def export_image(path: str | Path, image: np.ndarray, shape: np.ndarray, params, model: Any = None):
     """Render ``params`` on the full-resolution photo through the exact warp and write it (PNG/JPEG/…)."""
-    from engine.synthesis import synthesize
-
-    result = synthesize(image, shape, model, source=params.source, targets=params.targets(), mode=params.mode,
-                        kernel=params.kernel, exact=True)
+    result = render_final(image, shape, params, model)
     write_image(path, result.image)
     return result
 
@@ -38,13 +45,13 @@ def export_landmarks(path: str | Path, shape: np.ndarray, scheme=None) -> None:
 
 def animation_frames(preview, params, n_frames: int = DEFAULT_FRAMES,
                      progress: ProgressCallback | None = None) -> list[np.ndarray]:
-    """8-bit BGR frames from the source expression (t = 0) to ``params`` (t = 1), through ``preview.render``."""
+    """8-bit BGR frames from the photo as it is (frame 0: its own expression, as ``mien animate`` starts) to
+    ``params`` (the last frame), through ``preview.animation``."""
     if n_frames < 2:
         raise MienError(f"an animation needs at least 2 frames, got {n_frames}")
     frames = []
-    for k in range(n_frames):
-        t = k / (n_frames - 1)
-        frames.append(np.ascontiguousarray(to_bgr8(preview.render(params.scaled(t)).result.image)))
+    for k, result in enumerate(preview.animation(params, n_frames)):
+        frames.append(np.ascontiguousarray(to_bgr8(result.image)))
         if progress is not None:
             progress(k + 1, n_frames, f"frame {k + 1}/{n_frames}")
     return frames

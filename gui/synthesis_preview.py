@@ -51,6 +51,7 @@ class SynthesisPreview:
         self.shape = np.asarray(shape, dtype=float)
         self.model = model if model is not None else load_default_expression_model()
         self._sessions: OrderedDict[tuple[str, str, str], Any] = OrderedDict()  # most recently used last
+        self._targets: dict[tuple[str, str], Any] = {}  # (source, mode) → engine.targets.Targets
         self._lock = threading.Lock()
 
     def session(self, params: SynthesisParams):
@@ -69,13 +70,40 @@ class SynthesisPreview:
             self._sessions.move_to_end(key)
             return s
 
+    def targets(self, params: SynthesisParams):
+        """The cached :class:`engine.targets.Targets` (controls → target shape) for these controls' source and
+        mode."""
+        from engine.targets import Targets
+
+        key = (params.source, params.mode)
+        session = self.session(params)
+        with self._lock:
+            t = self._targets.get(key)
+            if t is None:
+                t = self._targets[key] = Targets(self.model, session.shape, params.source, params.mode)
+            return t
+
+    def result(self, params: SynthesisParams, *, exact: bool = False, view: Any = None):
+        """The engine's render of ``params`` (blend, copied expression, region factors): a ``SynthesisResult``."""
+        from engine.targets import render_request
+
+        return render_request(self.session(params), params.request(), exact=exact, view=view,
+                              targets=self.targets(params))
+
     def render(self, params: SynthesisParams, *, exact: bool = False, view: Any = None) -> PreviewFrame:
         """Render the preview for ``params`` (fast warp path unless ``exact``), ready to paint; ``view`` (an
         :class:`engine.synthesis.View`) renders only the part of the photo shown, at the resolution shown."""
         t0 = time.perf_counter()
-        result = self.session(params).render(params.targets(), exact=exact, view=view)
+        result = self.result(params, exact=exact, view=view)
         qimg = qimage_from_array(result.image)
         return PreviewFrame(params, result, qimg, time.perf_counter() - t0)
+
+    def animation(self, params: SynthesisParams, n_frames: int, *, exact: bool = False):
+        """``n_frames`` engine results from the photo as it is (frame 0) to ``params``
+        (:meth:`engine.targets.Targets.frames`)."""
+        session = self.session(params)
+        for target in self.targets(params).frames(params.request(), n_frames):
+            yield session.render_shape(target, exact=exact)
 
 
 @dataclass(frozen=True, eq=False)

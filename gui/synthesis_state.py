@@ -37,29 +37,54 @@ def source_expressions(model: Any) -> tuple[str, ...]:
     return tuple(getattr(model, "expressions", EXPRESSIONS)) if model is not None else EXPRESSIONS
 
 
+def offered_regions(model: Any) -> tuple[str, ...]:
+    """The face regions ``model``'s scheme has (one factor slider each): brows, eyes, mouth, jaw where named."""
+    from engine.regions import REGIONS, region_points
+
+    if model is None:
+        return tuple(REGIONS)
+    from engine.scheme import load_scheme
+
+    return tuple(region_points(load_scheme(model.scheme)))
+
+
 @dataclass(frozen=True)
 class SynthesisParams:
-    """The synthesis controls: strength per base expression, master strength, source expression, mode and kernel."""
+    """The synthesis controls: strength per base expression, master strength, source expression, mode and kernel;
+    a factor per face region on top (``regions``, missing = 1) and an expression copied from another face
+    (``like``, an :class:`engine.targets.Reference`, at ``like_strength``)."""
 
     strengths: Mapping[str, float] = field(default_factory=dict)
     master: float = 1.0
     source: str = NEUTRAL
     mode: str = "transfer"
     kernel: str = "tps"
+    regions: Mapping[str, float] = field(default_factory=dict)
+    like: Any = None
+    like_strength: float = 1.0
 
     def targets(self) -> dict[str, float]:
         """The blend passed to the engine: each strength times the master, capped at MAX_STRENGTH (zeros included:
         they add nothing to the blend, and all zeros is the neutral face)."""
         return {name: min(float(s) * float(self.master), MAX_STRENGTH) for name, s in self.strengths.items()}
 
+    def request(self):
+        """What the engine renders (:class:`engine.targets.Request`): the blend, the copied expression at its
+        strength times the master (capped like the others), the region factors."""
+        from engine.targets import Request
+
+        like = min(float(self.like_strength) * float(self.master), MAX_STRENGTH) if self.like is not None else 0.0
+        return Request(self.targets(), self.like, like, dict(self.regions))
+
     def scaled(self, t: float) -> "SynthesisParams":
-        """The same controls with the master strength multiplied by ``t`` (animation frames)."""
-        return dataclasses.replace(self, strengths=dict(self.strengths), master=self.master * t)
+        """The same controls with the master strength multiplied by ``t``."""
+        return self.replace(master=self.master * t)
 
     def replace(self, **changes) -> "SynthesisParams":
         """A copy with ``changes`` (field names of this class)."""
-        if "strengths" in changes:
-            changes["strengths"] = dict(changes["strengths"])
+        for key in ("strengths", "regions"):
+            if key in changes:
+                changes[key] = dict(changes[key])
         return dataclasses.replace(self, **changes)
 
 
@@ -217,6 +242,8 @@ class SynthesisState(Observable[SynthesisEvent]):
         if self.subject is not None:
             preview = self._make_preview(self.subject.image, self.subject.shape, model, self._params.source)
         self._model = model
+        if self._params.like is not None:  # the reference was split into neutral + expression by the old model
+            self._params = self._params.replace(like=None, like_strength=1.0)
         changed = self._offer(model if self.subject is None else preview.model)
         if self.subject is not None:
             self.preview = preview
@@ -227,7 +254,8 @@ class SynthesisState(Observable[SynthesisEvent]):
 
     # -- controls ------------------------------------------------------------------------------------------------
     def update(self, **changes) -> None:
-        """Change controls (``master=…``, ``source=…``, ``mode=…``, ``kernel=…``, ``strengths={…}`` merged)."""
+        """Change controls (``master=…``, ``source=…``, ``mode=…``, ``kernel=…``, ``strengths={…}`` merged,
+        ``regions={…}`` replaced, ``like=…``, ``like_strength=…``)."""
         if "strengths" in changes:
             strengths = dict(self._params.strengths)
             for name, s in changes["strengths"].items():
@@ -251,8 +279,56 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.update(**changes)
 
     def reset_strengths(self) -> None:
-        """Every strength to 0, master to 1."""
-        self.set_strengths({n: 0.0 for n in self._expressions}, master=1.0)
+        """Every strength to 0 (the copied expression's too), master and every region factor to 1."""
+        self.update(strengths={n: 0.0 for n in self._expressions}, master=1.0, regions={},
+                    like_strength=0.0 if self._params.like is not None else 1.0)
+
+    # -- regions and a copied expression -------------------------------------------------------------------------
+    @property
+    def regions(self) -> tuple[str, ...]:
+        """The face regions the model in use has (a factor slider each)."""
+        return offered_regions(self.preview.model if self.preview is not None else self._model)
+
+    def set_regions(self, factors: Mapping[str, float]) -> None:
+        """Set some region factors (0 holds the region still, 1 moves it as the expression says, 2 doubles it)."""
+        from engine.regions import MAX_REGION_STRENGTH
+
+        regions = dict(self._params.regions)
+        for name, v in factors.items():
+            if name not in self.regions:
+                raise MienError(f"unknown region {name!r}; this model's scheme has: {', '.join(self.regions)}")
+            v = float(v)
+            if not 0.0 <= v <= MAX_REGION_STRENGTH:
+                raise MienError(f"factor of {name} {v:g} outside 0 … {MAX_REGION_STRENGTH:g}")
+            if v == 1.0:
+                regions.pop(name, None)  # 1 is "as the expression says": the same controls as no factor
+            else:
+                regions[name] = v
+        self.update(regions=regions)
+
+    def set_like(self, reference: Any, strength: float = 1.0) -> None:
+        """Copy the expression of ``reference`` (an :class:`engine.targets.Reference` read with the model in use)
+        at ``strength`` on top of the blend; None removes it."""
+        strength = float(strength)
+        if not 0.0 <= strength <= MAX_STRENGTH:
+            raise MienError(f"strength of the copied expression {strength:g} outside 0 … {MAX_STRENGTH:g}")
+        self.update(like=reference, like_strength=strength if reference is not None else 1.0)
+
+    def set_like_strength(self, strength: float) -> None:
+        """The copied expression's strength (1 = as the reference shows it)."""
+        if self._params.like is None:
+            raise MienError("no copied expression: copy one from a photo first")
+        self.set_like(self._params.like, strength)
+
+    def reference_model(self) -> Any:
+        """The expression model a reference must be read with (the one in use; the bundled one by default)."""
+        if self.preview is not None:
+            return self.preview.model
+        if self._model is not None:
+            return self._model
+        from engine.expression import load_default_expression_model
+
+        return load_default_expression_model()
 
     # -- results -------------------------------------------------------------------------------------------------
     def apply(self, frame: Any) -> None:
