@@ -46,6 +46,8 @@ ACTIONS: tuple[ActionSpec, ...] = (
     ActionSpec("train_models", "&Train models…", ("Ctrl+T",), "Build the ASM and expression models from this dataset", "&Dataset", method="train_models_dialog"),
     ActionSpec("next_image", "&Next image", ("Ctrl+PgDown",), "Label the next cell with a photo", "&Dataset"),
     ActionSpec("previous_image", "Pre&vious image", ("Ctrl+PgUp",), "Label the previous cell with a photo", "&Dataset"),
+    ActionSpec("copy_expression", "&Copy expression from photo…", (), "Give the synthesis photo the expression "
+               "another photo or landmark file shows (measured from its own neutral face)", "&Synthesis"),
     # Labelling (active while the labelling view has focus).
     ActionSpec("skip_point", "&Skip point", ("S",), "Leave the current point without a position and go on", "&Label", "label"),
     ActionSpec("toggle_occluded", "Mark &occluded", ("O",), "Occluded: the selected (or the next placed) point is hidden", "&Label", "label"),

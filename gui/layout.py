@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
-from PySide6.QtWidgets import QHBoxLayout, QLayout, QWidget
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import QFrame, QHBoxLayout, QLayout, QScrollArea, QStyle, QWidget
 
 
-def lay_out_with_panel(owner: QWidget, canvas: QWidget, side: QLayout, *, width: int, fixed: bool = True) -> None:
-    """Give ``owner`` the views' common layout: ``canvas`` stretching on the left, ``side`` in a panel on the right."""
+def lay_out_with_panel(owner: QWidget, canvas: QWidget, side: QLayout, *, width: int, fixed: bool = True,
+                       scroll: bool = False) -> None:
+    """Give ``owner`` the views' common layout: ``canvas`` stretching on the left, ``side`` in a panel on the right
+    (``scroll``: the panel scrolls vertically where the window is shorter than its controls, so a long panel does
+    not set the window's minimum height)."""
     panel = QWidget(owner)
     panel.setLayout(side)
     if fixed:
@@ -15,4 +19,15 @@ def lay_out_with_panel(owner: QWidget, canvas: QWidget, side: QLayout, *, width:
         panel.setMinimumWidth(width)
     layout = QHBoxLayout(owner)
     layout.addWidget(canvas, 1)
-    layout.addWidget(panel)
+    if not scroll:
+        layout.addWidget(panel)
+        return
+    area = QScrollArea(owner)
+    area.setObjectName("side-panel-scroll")
+    area.setWidget(panel)
+    area.setWidgetResizable(True)
+    area.setFrameShape(QFrame.Shape.NoFrame)
+    area.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+    bar = area.style().pixelMetric(QStyle.PixelMetric.PM_ScrollBarExtent)
+    area.setFixedWidth(width + bar) if fixed else area.setMinimumWidth(width + bar)
+    layout.addWidget(area)

@@ -498,6 +498,11 @@ class MainWindow(QMainWindow):
                                                 "over ±3σ."))
         self.models_changed.connect(self._follow_models)
 
+    def copy_expression(self) -> None:
+        """Synthesis ▸ Copy expression from photo…: in the synthesis view, onto its photo."""
+        self.show_view(self.SYNTHESIS)
+        self.synthesis.copy_expression_dialog()
+
     def _synthesise_fit(self, image, shape, name: str) -> None:
         """The inspector's "Synthesise with this fit": the photo and its corrected shape in the synthesis view."""
         try:

@@ -21,6 +21,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, Q
 
 from engine.constants import MAX_STRENGTH, NEUTRAL, SYNTHESIS_MODES
 from engine.errors import MienError
+from engine.regions import MAX_REGION_STRENGTH, REGIONS
 from gui.layout import lay_out_with_panel
 from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
@@ -106,6 +107,54 @@ class SynthesisView(QWidget):
         self.strengths_box = QGroupBox("Strengths (0 neutral · 0.5 moderate · 1 extreme · 1.5)", self)
         self.strengths_box.setLayout(self._slider_grid)
 
+        # -- an expression copied from another face, on top of the blend ----------------------------------------
+        self.copy_button = QPushButton("Copy expression from photo…", self)
+        self.copy_button.setToolTip("a photo (its landmarks from NAME.pts beside it, else an ASM fit) or a landmark "
+                                    "file: the expression it shows, measured from its own estimated neutral face, "
+                                    "given to this face")
+        self.like_remove = QPushButton("Remove", self)
+        self.like_remove.setToolTip("stop copying the expression")
+        self.like_label = QLabel("none", self)
+        self.like_label.setWordWrap(True)
+        self.like_slider = self._slider("like")
+        self._name_labels["like"].setText("strength")
+        self.like_slider.setToolTip("strength of the copied expression: 1 as the reference shows it")
+        self.like_slider.valueChanged.connect(lambda v: self.state.set_like_strength(v / TICKS))
+        like_grid = QGridLayout()
+        like_grid.addWidget(self.copy_button, 0, 0, 1, 2)
+        like_grid.addWidget(self.like_remove, 0, 2)
+        like_grid.addWidget(self.like_label, 1, 0, 1, 3)
+        like_grid.addWidget(self._name_labels["like"], 2, 0)
+        like_grid.addWidget(self.like_slider, 2, 1)
+        like_grid.addWidget(self._value_labels["like"], 2, 2)
+        like_grid.setColumnStretch(1, 1)
+        self.like_box = QGroupBox("Copied expression", self)
+        self.like_box.setLayout(like_grid)
+
+        # -- a factor per face region on top of the expression ----------------------------------------------------
+        self.region_sliders: dict[str, QSlider] = {}
+        self._region_values: dict[str, QLabel] = {}
+        region_grid = QGridLayout()
+        for k, name in enumerate(REGIONS):
+            r = QSlider(Qt.Orientation.Horizontal, self)
+            r.setObjectName(f"region-{name}")
+            r.setRange(0, int(MAX_REGION_STRENGTH * TICKS))
+            r.setSingleStep(5)
+            r.setPageStep(TICKS // 4)
+            r.setValue(TICKS)
+            r.setToolTip(f"{name}: the movement × this factor (0 holds the region still, 1 as the expression "
+                         "says, 2 doubles it), blended smoothly into the neighbouring regions")
+            r.valueChanged.connect(lambda v, n=name: self.state.set_regions({n: v / TICKS}))
+            value = self._region_values[name] = QLabel("1.00", self)
+            value.setMinimumWidth(30)
+            row, col = divmod(k, 2)
+            region_grid.addWidget(QLabel(name, self), row, 3 * col)
+            region_grid.addWidget(r, row, 3 * col + 1)
+            region_grid.addWidget(value, row, 3 * col + 2)
+            self.region_sliders[name] = r
+        self.regions_box = QGroupBox("Regions (× movement: 0 still · 1 as is · 2)", self)
+        self.regions_box.setLayout(region_grid)
+
         self.zoom_box = QCheckBox("Zoom to face", self)
         self.zoom_box.setChecked(True)
         self.landmarks_box = QCheckBox("Landmarks", self)
@@ -114,6 +163,7 @@ class SynthesisView(QWidget):
         self.grid_box = QCheckBox("Deformation grid", self)
         self.before_button = QPushButton("Before (hold Space)", self)
         self.reset_button = QPushButton("Reset strengths", self)
+        self.reset_button.setToolTip("every strength to 0 (the copied expression's too), master and regions to 1")
         self.applied_label = QLabel("", self)
         self.applied_label.setWordWrap(True)
         self.applied_label.setStyleSheet("color: #b00020; font-weight: bold;")
@@ -136,6 +186,8 @@ class SynthesisView(QWidget):
         side.addWidget(self.open_button)
         side.addLayout(form)
         side.addWidget(self.strengths_box)
+        side.addWidget(self.like_box)
+        side.addWidget(self.regions_box)
         side.addLayout(overlays)
         buttons = QHBoxLayout()
         buttons.addWidget(self.before_button)
@@ -145,7 +197,7 @@ class SynthesisView(QWidget):
         side.addStretch(1)
         side.addLayout(exports)
         side.addWidget(self.status)
-        lay_out_with_panel(self, self.canvas, side, width=380)
+        lay_out_with_panel(self, self.canvas, side, width=380, scroll=True)
 
         self.source_box.currentTextChanged.connect(lambda t: self.state.update(source=t))
         self.mode_box.currentTextChanged.connect(lambda t: self.state.update(mode=t))
@@ -159,6 +211,8 @@ class SynthesisView(QWidget):
         self.before_button.released.connect(lambda: self.set_before(False))
         self.reset_button.clicked.connect(self.reset_strengths)
         self.open_button.clicked.connect(self._open_dialog)
+        self.copy_button.clicked.connect(self.copy_expression_dialog)
+        self.like_remove.clicked.connect(lambda: self.state.set_like(None))
         self.export_image_button.clicked.connect(self._export_image_dialog)
         self.export_landmarks_button.clicked.connect(self._export_landmarks_dialog)
         self.export_animation_button.clicked.connect(self._export_animation_dialog)
@@ -231,12 +285,47 @@ class SynthesisView(QWidget):
             box.blockSignals(True)
             box.setCurrentText(text)
             box.blockSignals(False)
+        for name, r in self.region_sliders.items():
+            value = float(p.regions.get(name, 1.0))
+            r.blockSignals(True)
+            r.setValue(int(round(value * TICKS)))
+            r.blockSignals(False)
+            self._region_values[name].setText(f"{value:.2f}")
+        self.like_slider.blockSignals(True)
+        self.like_slider.setValue(int(round(p.like_strength * TICKS)) if p.like is not None else 0)
+        self.like_slider.blockSignals(False)
+        self._value_labels["like"].setText(f"{p.like_strength:.2f}" if p.like is not None else "")
+        self.like_label.setText(self.like_text())
+        self._enable_copy()
+
+    def like_text(self) -> str:
+        """What the copied-expression box says: the reference and the expression it was taken to show."""
+        like = self.state.params.like
+        if like is None:
+            return "none: copy the expression of another photo or landmark file"
+        found = like.recognition
+        how = "" if found is None else (f", recognised {found.confidence:.0%}" if found.expression == like.source
+                                        else f", unsure {found.confidence:.0%}")
+        return f"{like.name or 'reference'}: {like.source}{how}, measured from its own neutral face"
+
+    def _enable_copy(self) -> None:
+        """The copy controls follow the photo (copying needs one) and the reference (its slider needs one); the
+        region sliders follow the regions the model's scheme has."""
+        on = self.state.subject is not None
+        has_like = self.state.params.like is not None
+        self.copy_button.setEnabled(on)
+        self.like_remove.setEnabled(on and has_like)
+        self.like_slider.setEnabled(on and has_like)
+        offered = self.state.regions if on else ()
+        for name, r in self.region_sliders.items():
+            r.setEnabled(name in offered)
 
     def _set_enabled(self, on: bool) -> None:
         for w in (*self.sliders.values(), self.master, self.source_box, self.mode_box, self.kernel_box,
                   self.before_button, self.export_image_button, self.export_landmarks_button,
                   self.export_animation_button):
             w.setEnabled(on)
+        self._enable_copy()
 
     # -- the state's events ---------------------------------------------------------------------------------
     def _on_state(self, event: SynthesisEvent) -> None:
@@ -347,7 +436,7 @@ class SynthesisView(QWidget):
         self.state.set_strengths(strengths, master)
 
     def reset_strengths(self) -> None:
-        """All expression sliders to 0, master to 1."""
+        """All expression sliders (the copied expression's too) to 0, master and the region factors to 1."""
         self.state.reset_strengths()
 
     def request_preview(self) -> None:
@@ -532,7 +621,7 @@ class SynthesisView(QWidget):
     def _export_job(self, kind: str, path: str | Path, n_frames: int = 24, fps: float = 12):
         """``job(progress)`` writing ``kind`` to ``path`` for the current controls. It works on a snapshot (photo,
         shape, controls, model, its own engine session), so it is safe on a worker thread while previews run."""
-        from gui.export import export_animation, export_image, export_landmarks
+        from gui.export import export_animation, export_image, export_landmarks, render_final
 
         if self.preview is None:
             raise MienError("nothing to export: open a photo first")
@@ -543,11 +632,9 @@ class SynthesisView(QWidget):
                 return export_image(path, image, shape, params, model)
             if kind == "landmarks":
                 from engine.scheme import load_scheme
-                from engine.synthesis import synthesize
 
                 # The target the exact warp really applies, so the landmarks match the exported image.
-                target = synthesize(image, shape, model, source=params.source, targets=params.targets(),
-                                    mode=params.mode, kernel=params.kernel, exact=True).target_shape
+                target = render_final(image, shape, params, model).target_shape
                 export_landmarks(path, target, load_scheme(model.scheme))
                 return target
             return export_animation(path, SynthesisPreview(image, shape, model), params, n_frames=n_frames, fps=fps,
@@ -574,6 +661,52 @@ class SynthesisView(QWidget):
         subject = self.state.subject
         return str(subject.folder) if subject is not None and subject.folder is not None else self.start_dir
 
+    # -- copying an expression from another face ------------------------------------------------------------
+    def copy_expression_from(self, path: str | Path, *, wait: bool = False):
+        """Copy the expression of a photo (its landmarks beside it, else an ASM fit) or landmark file onto the open
+        photo at strength 1: read off the GUI thread under a progress dialog; the state gets it when read (a
+        failure is said in the box and the status line). Returns the task (``wait``: once it has ended)."""
+        from engine.targets import Reference
+        from gui.tasks import run_task
+
+        if self.state.subject is None:
+            raise MienError("open a photo first: the expression is copied onto it")
+        path = Path(path)
+        model = self.state.reference_model()
+        asm = self.asm_provider() if self.asm_provider is not None else None
+
+        def job(progress):
+            progress(0, 1, f"reading {path.name}")
+            return Reference.from_file(model, path, asm=asm)
+
+        def done(reference) -> None:
+            if self.state.reference_model() is not model:  # another model arrived meanwhile: read it again
+                self.status.setText(f"{path.name}: the expression model changed meanwhile; copy it again")
+                return
+            self.state.set_like(reference, 1.0)
+            self.status.setText(f"copying the expression of {path.name}")
+
+        def failed(message: str) -> None:
+            if message != "cancelled":
+                self.like_label.setText(f"{path.name}: {message}")
+            self.status.setText(f"could not copy the expression of {path.name}: {message}")
+
+        self._copy_task = run_task(self, "Reading the reference face", job, done, failed)
+        if wait:
+            self._copy_task.wait_done()
+        return self._copy_task
+
+    def copy_expression_dialog(self) -> None:
+        """"Copy expression from photo…": pick the reference (a photo or a landmark file)."""
+        if self.state.subject is None:
+            self.status.setText("open a photo first: the expression is copied onto it")
+            return
+        path, _ = QFileDialog.getOpenFileName(
+            self, "Copy expression from photo", self._start_dir(),
+            "Photos and landmarks (*.png *.jpg *.jpeg *.bmp *.tif *.tiff *.webp *.pts *.ljson *.csv);;All files (*)")
+        if path:
+            self.copy_expression_from(path)
+
     def _open_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open photo", self._start_dir(),
                                               "Images (*.png *.jpg *.jpeg *.bmp *.tif *.tiff)")
@@ -588,7 +721,12 @@ class SynthesisView(QWidget):
         """A file name saying what is exported, e.g. ``astronaut-happy0.80-surprise0.40.png``."""
         subject = self.state.subject
         stem = Path(subject.name if subject is not None else "").stem or "face"
-        blend = "-".join(f"{n}{s:.2f}" for n, s in self.params().targets().items() if s > 0) or "unchanged"
+        p = self.params()
+        parts = [f"{n}{s:.2f}" for n, s in p.targets().items() if s > 0]
+        if p.like is not None and p.request().like_strength > 0:
+            parts.append(f"like-{Path(p.like.name).stem or 'reference'}{p.request().like_strength:.2f}")
+        parts += [f"{r}{v:.2f}" for r, v in sorted(p.regions.items())]
+        blend = "-".join(parts) or "unchanged"
         return f"{stem}-{blend}{suffix}"
 
     def _export_dialog(self, kind: str, filters: str, suffix: str) -> None:
