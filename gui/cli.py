@@ -64,6 +64,16 @@ def _blend(text: str) -> dict[str, float]:
     return out
 
 
+def _like_strength(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--like-strength {text!r} is not a number") from None
+    if not 0 <= value <= MAX_STRENGTH:
+        raise argparse.ArgumentTypeError(f"--like-strength {text!r}: outside 0 … {MAX_STRENGTH:g}")
+    return value
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``mien gui``."""
     p.add_argument("dataset", nargs="?", metavar="DATASET",
@@ -94,6 +104,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="strengths to set, e.g. happy=0.8 or happy=0.6,surprise=0.4 (repeatable)")
     g.add_argument("--source", default="auto", choices=("auto", *EXPRESSIONS), metavar="EXPR",
                    help="expression the --synth photo shows (default auto: recognised from its landmarks)")
+    g.add_argument("--like", type=Path, metavar="REF",
+                   help="copy the expression of REF (a photo, its landmarks beside it or fitted, or a landmark file) "
+                        "onto the --synth photo")
+    g.add_argument("--like-strength", type=_like_strength, default=1.0, metavar="S",
+                   help=f"strength of the copied expression (0 … {MAX_STRENGTH:g}, default 1: as REF shows it)")
+    g.add_argument("--region", action="append", default=[], metavar="REGION=S[,REGION=S…]",
+                   help="factor per face region on top of the expression (brows, eyes, mouth, jaw; 0 … 2), "
+                        "e.g. mouth=0,brows=1.5")
     g.add_argument("--before", action="store_true", help="with --screenshot: show the original (before) photo")
     g.add_argument("--overlay", choices=("landmarks", "grid", "both"), help="overlays to switch on")
     g.add_argument("--expression-model", type=Path, metavar="FILE",
@@ -131,6 +149,15 @@ def _synthesise(window, args: argparse.Namespace) -> None:
     view.open_photo(args.synth, args.landmarks, source=args.source)
     for blend in args.expression or []:
         view.set_strengths(blend)
+    if getattr(args, "like", None) is not None:
+        view.copy_expression_from(args.like, wait=True)
+        if view.state.params.like is None:  # the reason is in the status line: say it as the one-line error
+            raise MienError(view.status.text())
+        view.state.set_like_strength(args.like_strength)
+    if getattr(args, "region", None):
+        from engine.regions import parse_regions
+
+        view.state.set_regions(parse_regions(args.region))
     if args.overlay in ("landmarks", "both"):
         view.landmarks_box.setChecked(True)
     if args.overlay in ("grid", "both"):
@@ -189,6 +216,12 @@ def run(args: argparse.Namespace) -> int:
     """Open the GUI (or render a screenshot and exit)."""
     if args.screenshot is not None and args.screenshot.suffix.lower() != ".png":
         raise MienError(f"--screenshot {args.screenshot}: the output must be a .png file")
+    if getattr(args, "region", None):
+        from engine.regions import parse_regions
+
+        parse_regions(args.region)  # a bad --region is one line before any window opens
+    if getattr(args, "like", None) is not None and not getattr(args, "synth", None):
+        raise MienError("--like copies an expression onto the --synth photo: give --synth PHOTO too")
     if args.screenshot is not None:
         os.environ["QT_QPA_PLATFORM"] = "offscreen"
     from PySide6.QtWidgets import QApplication

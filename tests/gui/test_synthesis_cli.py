@@ -49,3 +49,40 @@ def test_missing_photo_is_one_line_and_exit_2(qapp, tmp_path, capsys, model_file
     assert main(["gui", "--screenshot", str(tmp_path / "x.png"), "--synth", str(tmp_path / "none.jpg"),
                  "--expression-model", str(model_file)]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_like_and_region_options_set_the_views_controls(qtbot, tmp_path, model_file, capsys):
+    """--like REF --like-strength S --region R=S open the synthesis view with the copy and the factors set, and
+    the preview renders them; a reference that cannot be read and a bad region are one line each."""
+    import argparse
+
+    from engine.expression import ExpressionModel
+    from engine.scheme import load_scheme
+    from engine.shapes_io import read_landmarks, write_landmarks
+    from gui import cli
+
+    model = ExpressionModel.load(model_file)
+    scheme = load_scheme(model.scheme)
+    pts = resources.path("samples", "einstein.pts")
+    ref = tmp_path / "surprised.pts"
+    write_landmarks(ref, model.target_shape(scheme.coerce(read_landmarks(pts))[0], "fear-extreme",
+                                            {"surprise": 1.0}), scheme)
+    p = argparse.ArgumentParser()
+    cli.add_arguments(p)
+    w = cli.build_window(p.parse_args(["--synth", str(resources.path("samples", "einstein.jpg")), "--expression-model",
+                                       str(model_file), "--like", str(ref), "--like-strength", "0.6",
+                                       "--region", "mouth=0,brows=1.5"]))
+    qtbot.addWidget(w)
+    params = w.synthesis.state.params
+    assert params.like is not None and params.like.name == "surprised.pts" and params.like_strength == 0.6
+    assert params.regions == {"mouth": 0.0, "brows": 1.5}
+    frame = w.synthesis.wait_for_preview()
+    assert frame.params.like is params.like and frame.params.regions == params.regions
+    assert w.synthesis.region_sliders["brows"].value() == 150 and w.synthesis.like_slider.value() == 60
+    photo = str(resources.path("samples", "einstein.jpg"))
+    assert main(["gui", "--screenshot", str(tmp_path / "x.png"), "--synth", photo, "--expression-model",
+                 str(model_file), "--like", str(tmp_path / "none.pts")]) == 2
+    assert main(["gui", "--screenshot", str(tmp_path / "x.png"), "--region", "nose=1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "none.pts" in err[0] and "nose" in err[1]
+    assert not (tmp_path / "x.png").exists()
