@@ -90,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
 
 def like_targets(renderer, ref: Path, n_frames: int, strength: float):
     """Target shapes copying ``ref``'s expression: a still (photo or landmarks) gives ``n_frames`` from the photo to
-    the copy; a video gives one per video frame, each frame's fit started from the previous one."""
+    the copy; a video gives one per video frame, each frame's fit started from the previous frame's face
+    (:func:`engine.tracking.track_faces`)."""
     from engine.animation import VIDEO_INPUT_EXTENSIONS, read_video_frames
     from engine.copy_expression import with_neutral
     from engine.errors import FitError, MienError
@@ -103,19 +104,24 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float):
         return renderer.targets.frames(renderer.request(like=like, like_strength=strength), n_frames)
     from engine.asm import load_default_asm
     from engine.asm_fitting import AsmFitter
+    from engine.tracking import track_faces
 
     fitter = AsmFitter(load_default_asm())
-    out, prev, first = [], None, None
-    for k, frame in enumerate(read_video_frames(ref)):
-        try:  # the first frame detected, the next ones followed from the previous shape (the last stage)
-            fit = fitter.fit(frame) if prev is None else fitter.refine(frame, prev)
-        except FitError as exc:
-            raise FitError(f"{ref}: frame {k}: {exc}") from None
-        prev = fit.shape
-        if first is None:  # the reference person's neutral shape, estimated once, from the first frame
-            first = Reference.from_shape(model, prev, name=ref.name).face
-        face = Reference(with_neutral(model, prev, first), f"{ref.name} frame {k}")
-        out.append(renderer.targets.shape_for(renderer.request(like=face, like_strength=strength)))
+    out, first, redetected = [], None, 0
+    try:
+        for tracked in track_faces(read_video_frames(ref), fitter):
+            shape = tracked.shape
+            if first is None:  # the reference person's neutral shape, estimated once, from the first frame
+                first = Reference.from_shape(model, shape, name=ref.name).face
+            else:
+                redetected += tracked.start == "detector"
+            face = Reference(with_neutral(model, shape, first), f"{ref.name} frame {tracked.index}")
+            out.append(renderer.targets.shape_for(renderer.request(like=face, like_strength=strength)))
+    except FitError as exc:
+        raise FitError(f"{ref}: {exc}") from None
     if not out:
         raise MienError(f"{ref}: the video has no frames")
+    if redetected:
+        print(f"mien animate: {ref.name}: the face was lost and found again by the detector in {redetected} of "
+              f"{len(out)} frames", file=sys.stderr)
     return out
