@@ -39,6 +39,16 @@ MOVING_PX = 0.5
 
 
 @dataclass(frozen=True)
+class Moves:
+    """Largest landmark moves of a synthesis, in pixels."""
+
+    applied_px: float  # largest applied move from the source shape
+    asked_px: float  # largest requested move from the source shape
+    deviation_px: float  # largest distance between an applied landmark and its requested place
+    worst: int  # the landmark furthest from its requested place
+
+
+@dataclass(frozen=True)
 class SynthesisResult:
     """A synthesised photo with the shapes that produced it (so callers can overlay them) and what was done.
 
@@ -65,6 +75,20 @@ class SynthesisResult:
     def foldover(self) -> bool:
         """Whether the applied map folds anywhere outside the openings."""
         return bool(self.warp.final_foldover)
+
+    def moves(self) -> "Moves":
+        """How far the landmarks moved, were asked to move, and how far the applied ones are from the asked ones.
+
+        Returns
+        -------
+        Moves
+            Largest applied and requested moves from the source shape, the largest applied-to-requested distance
+            (all in pixels) and the landmark where that distance is largest.
+        """
+        applied = np.linalg.norm(np.asarray(self.target_shape) - self.source_shape, axis=1)
+        asked = np.linalg.norm(np.asarray(self.requested_shape) - self.source_shape, axis=1)
+        apart = np.linalg.norm(np.asarray(self.target_shape) - self.requested_shape, axis=1)
+        return Moves(float(applied.max()), float(asked.max()), float(apart.max()), int(apart.argmax()))
 
     def summary(self) -> dict:
         """A JSON-ready record of what was asked and what was done."""

@@ -185,11 +185,9 @@ class SynthesisState(Observable[SynthesisEvent]):
         r = self.result
         if r is None:
             return None
-        applied = np.hypot(*(np.asarray(r.target_shape) - r.source_shape).T)
-        asked = np.hypot(*(np.asarray(r.requested_shape) - r.source_shape).T)
-        apart = np.hypot(*(np.asarray(r.target_shape) - r.requested_shape).T)
+        m = r.moves()
         return AppliedMovement(float(getattr(r.warp, "damping", 1.0)), dict(getattr(r, "delivered", {}) or {}),
-                               float(applied.max()), float(asked.max()), float(apart.max()), int(apart.argmax()))
+                               m.applied_px, m.asked_px, m.deviation_px, m.worst)
 
     # -- subject and model ---------------------------------------------------------------------------------------
     def _make_preview(self, image: np.ndarray, shape: np.ndarray, model: Any, source: str):

@@ -52,9 +52,6 @@ GUI_CV2 = {"Animation", "imwriteanimation", "VideoWriter", "VideoWriter_fourcc"}
 #: Where a file needs more, and why.
 GUI_EXCEPTIONS = {
     "gui/bench_preview.py": {"cv2.resize", "cv2.INTER_CUBIC", "np.random"},  # a benchmark making its 1/4 MP input
-    # Found by this test, left to the gui branch: the applied-vs-asked movement (point displacement norms) is a
-    # property of the synthesis result and belongs in the engine.
-    "gui/synthesis_state.py": {"np.hypot"},
 }
 
 

@@ -218,3 +218,14 @@ def test_a_view_is_the_render_of_that_region_at_that_scale():
     for r in (same, part, small):  # one decision, whatever the view
         np.testing.assert_array_equal(r.target_shape, full.target_shape)
         assert r.damping == full.damping
+
+
+def test_moves_are_the_largest_landmark_distances():
+    """Hand-computed: point 0 moved 5 px (3-4-5) where none was asked, point 1 was asked 1 px and did not move."""
+    from engine.synthesis import SynthesisResult
+
+    source = np.zeros((2, 2))
+    r = SynthesisResult(np.zeros((1, 1, 3), np.uint8), source, target_shape=np.array([[3.0, 4.0], [0.0, 0.0]]),
+                        requested_shape=np.array([[0.0, 0.0], [0.0, 1.0]]), warp=None)
+    m = r.moves()
+    assert (m.applied_px, m.asked_px, m.deviation_px, m.worst) == (5.0, 1.0, 5.0, 0)
