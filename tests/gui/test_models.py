@@ -135,12 +135,19 @@ def test_a_model_offering_fewer_expressions_offers_fewer_strengths():
     assert dict(state.params.strengths) == {"happy": 0.7, "surprise": 0.0}  # kept where still on offer
 
 
+def _result(source, asked, applied, damping, delivered=None):
+    """An engine synthesis result (the warp reduced to its damping factor, all the view reads of it)."""
+    from engine.synthesis import SynthesisResult
+
+    return SynthesisResult(np.zeros((1, 1, 3), np.uint8), source, applied, asked, SimpleNamespace(damping=damping),
+                           delivered or {})
+
+
 def test_movement_says_what_the_frame_applies_against_what_was_asked():
     state = SynthesisState(preview_factory=FakePreview)
     source = np.zeros((3, 2))
     asked = np.array([[0.0, 10.0], [3.0, 4.0], [0.0, 0.0]])
-    result = SimpleNamespace(source_shape=source, requested_shape=asked, target_shape=0.4 * asked,
-                             warp=SimpleNamespace(damping=0.4), delivered={"all": 0.4, "mouth": 0.4})
+    result = _result(source, asked, 0.4 * asked, 0.4, {"all": 0.4, "mouth": 0.4})
     state.apply(SimpleNamespace(result=result, params=state.params))
     move = state.movement()
     assert (move.damping, move.applied_px, move.asked_px) == (0.4, pytest.approx(4.0), pytest.approx(10.0))
@@ -148,12 +155,9 @@ def test_movement_says_what_the_frame_applies_against_what_was_asked():
     assert move.short_regions() == [("mouth", 0.4)]
     nudged = asked.copy()
     nudged[1] += [0.0, 2.0]  # one landmark made consistent, 2 px from where it was asked, no damping
-    state.apply(SimpleNamespace(result=SimpleNamespace(source_shape=source, requested_shape=asked,
-                                                       target_shape=nudged, warp=SimpleNamespace(damping=1.0)),
-                                params=state.params))
+    state.apply(SimpleNamespace(result=_result(source, asked, nudged, 1.0), params=state.params))
     assert state.movement().differs and state.movement().worst == 1
-    full = SimpleNamespace(source_shape=source, requested_shape=asked, target_shape=asked,
-                           warp=SimpleNamespace(damping=1.0), delivered={"all": 1.0})
+    full = _result(source, asked, asked, 1.0, {"all": 1.0})
     state.apply(SimpleNamespace(result=full, params=state.params))
     assert not state.movement().differs
 
