@@ -27,7 +27,7 @@ from gui.inspector_view import InspectorView
 from gui.labelling_view import LabellingView
 from gui.shape_explorer_view import ShapeExplorerView
 from gui.synthesis_view import SynthesisView
-from gui.training import FEW_ASM_PHOTOS, TrainDialog, TrainingWorker, model_paths
+from gui.training import FEW_ASM_PHOTOS, TrainDialog, Training, model_paths
 from gui.undo import DiffCommand
 from gui.workspace import MODELS_DIR, Workspace
 
@@ -602,13 +602,10 @@ class MainWindow(QMainWindow):
         if (ws := self._need_workspace()) is None:
             return None
         self.flush()
-        worker = TrainingWorker(ws.root, ws.scheme.name, jobs, options)
-        dlg = TrainDialog(worker, self)
-        dlg.ended.connect(self._trained)
+        dlg = TrainDialog(Training(ws.root, ws.scheme.name, jobs, options), self)
+        dlg.trained.connect(self._trained)
         self._training = dlg
-        dlg.show()
-        dlg.start()
-        return dlg
+        return dlg.start()
 
     def _ask_few_photos(self, n: int) -> bool | None:
         """Train an ASM from only ``n`` labelled photos? True: train and use it; False: skip the ASM; None: cancel."""
@@ -637,14 +634,12 @@ class MainWindow(QMainWindow):
             self.models_changed.emit(dict(self.models))
 
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt)
-        for task in getattr(self, "_tasks", []):  # an import or export still writing: stop it at its next step
-            task.cancel_task()
-            task.wait_done(10_000)
+        training = getattr(self, "_training", None)
+        for task in [*getattr(self, "_tasks", []), *([training] if training is not None else [])]:
+            if task.running:  # an import, export or training still working: stop it at its next step
+                task.cancel_task()
+                task.wait_done(10_000)
         self.flush()
         for view in (self.browser, self.labelling, self.inspector, self.synthesis):
             view.shutdown()  # their background threads stop
-        dlg = getattr(self, "_training", None)
-        if dlg is not None and dlg.thread_.isRunning():
-            dlg.worker.cancel()
-            dlg.wait(10_000)
         super().closeEvent(event)

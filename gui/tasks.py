@@ -59,11 +59,15 @@ class _TaskWorker(QObject):
 
 class TaskDialog(QProgressDialog):
     """A progress dialog running one job in a worker thread; ``ended(result, error)`` when it is over
-    (``error`` is ``""`` on success, ``"cancelled"`` after Cancel, else the one-line reason)."""
+    (``error`` is ``""`` on success, ``"cancelled"`` after Cancel, else the one-line reason).
+
+    With ``keep_open`` the dialog stays up when the job ends, shows :meth:`outcome_text` in full and turns Cancel
+    into Close (training: the outcome names files and carries warnings)."""
 
     ended = Signal(object, str)
 
-    def __init__(self, title: str, job: Callable[[ProgressCallback], Any], parent: QWidget | None = None) -> None:
+    def __init__(self, title: str, job: Callable[[ProgressCallback], Any], parent: QWidget | None = None, *,
+                 keep_open: bool = False) -> None:
         super().__init__(f"{title}…", "Cancel", 0, 0, parent)
         self.setWindowTitle(title)
         self.setWindowModality(Qt.WindowModality.WindowModal)
@@ -75,6 +79,7 @@ class TaskDialog(QProgressDialog):
         self.setLabel(self._label)
         self.setMinimumWidth(max(MIN_WIDTH, self.fontMetrics().horizontalAdvance(title) + TITLE_ROOM))
         self.title = title
+        self.keep_open = keep_open
         self.result: Any = None
         self.error: str | None = None  # None while running
         self._worker = _TaskWorker(job)
@@ -100,11 +105,14 @@ class TaskDialog(QProgressDialog):
         return self.error is None
 
     def cancel_task(self) -> None:
-        """Stop the job at its next progress report."""
-        if self.running:
-            self._worker.cancel_requested = True
-            self.show()  # QProgressDialog hides on Cancel: keep saying what happens
-            self.setLabelText(f"{self.title}: cancelling…")
+        """Stop the job at its next progress report (Close, once a kept-open dialog's job has ended)."""
+        if not self.running:
+            if self.keep_open:
+                self.close()
+            return
+        self._worker.cancel_requested = True
+        self.show()  # QProgressDialog hides on Cancel: keep saying what happens
+        self.setLabelText(f"{self.title}: cancelling…")
 
     def wait_done(self, timeout_ms: int = 120_000) -> bool:
         """Process GUI events until the job has ended and its result was delivered (scripts, tests, screenshots);
@@ -135,10 +143,26 @@ class TaskDialog(QProgressDialog):
         self.error = message
         self._close()
 
+    def outcome_text(self) -> str:
+        """What a kept-open dialog shows once the job has ended ("; " separates lines)."""
+        return f"{self.title}: {self.error}" if self.error else f"{self.title}: done"
+
+    def labelText(self) -> str:  # noqa: N802 (Qt)
+        """The text shown (the outcome, once a kept-open dialog's job has ended)."""
+        return self._label.text().replace("\n", "; ")
+
     def _close(self) -> None:
         self._thread.wait(5000)
-        self.reset()
-        self.hide()
+        if self.keep_open:
+            self.setMaximum(1)
+            self.setValue(1)
+            self._label.setText(self.outcome_text().replace("; ", "\n"))
+            self.setCancelButtonText("Close")
+            self.show()  # QProgressDialog hides itself on Cancel: the outcome stays readable
+            self.adjustSize()
+        else:
+            self.reset()
+            self.hide()
         self.ended.emit(self.result, self.error)
 
 

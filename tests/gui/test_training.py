@@ -52,8 +52,7 @@ def test_train_models_saves_and_uses_them(qtbot, train_dir, tmp_path):
     heard = []
     w.models_changed.connect(heard.append)
     dlg = w.train_models(options=FAST)
-    assert dlg.wait(60_000)
-    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
+    assert dlg.wait_done(60_000) and dlg.outcome != "running"
     assert dlg.outcome.count("saved") == 2, dlg.outcome  # both jobs
     paths = model_paths(w.workspace.root, "face78")
     assert paths["asm"].exists() and paths["expression"].exists()
@@ -78,6 +77,9 @@ def test_train_models_saves_and_uses_them(qtbot, train_dir, tmp_path):
 
 
 def test_cancel_stops_training_and_keeps_no_model(qtbot, train_dir, tmp_path):
+    from PySide6.QtCore import Qt
+    from PySide6.QtWidgets import QPushButton
+
     from gui.main_window import MainWindow
 
     w = MainWindow()
@@ -86,10 +88,13 @@ def test_cancel_stops_training_and_keeps_no_model(qtbot, train_dir, tmp_path):
     w.open_dataset(tmp_path / "ds", create=True)
     w.import_folder(train_dir)
     dlg = w.train_models(jobs=("expression",), options={"expression": {"regularisation": 1.0}})
-    dlg.worker.cancel()  # as if Cancel was pressed before the first progress report
-    assert dlg.wait(30_000)
-    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
-    assert "cancelled" in dlg.outcome
+    cancel = next(b for b in dlg.findChildren(QPushButton) if b.text() == "Cancel")
+    qtbot.mouseClick(cancel, Qt.MouseButton.LeftButton)  # before the first progress report can arrive
+    assert dlg.wait_done(30_000)
+    assert "cancelled" in dlg.outcome and dlg.isVisible() and "cancelled" in dlg.labelText()
+    assert cancel.text() == "Close"  # the outcome stays up; Close closes it
+    qtbot.mouseClick(cancel, Qt.MouseButton.LeftButton)
+    assert not dlg.isVisible()
     assert not model_paths(w.workspace.root, "face78")["expression"].exists()
     assert "expression" not in w.models
 
@@ -115,8 +120,7 @@ def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, 
     assert w.import_folder(src) == 2
     dlg = w.train_models(jobs=("asm",), options={"asm": {"refine": False, "n_levels": 2, "mirror": False,
                                                          "n_detect": 2, "n_starts": 1}})
-    assert dlg.wait(60_000)
-    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=5000)
+    assert dlg.wait_done(60_000) and dlg.outcome != "running"
     assert "saved" in dlg.outcome and w.asm() is w.models["asm"]  # used at once, as asked...
     assert "only 2 labelled photos" in dlg.labelText() and "bundled model" in dlg.labelText()  # ...and told
     assert "Trained the ASM" in w.statusBar().currentMessage()
@@ -167,8 +171,7 @@ def test_training_on_a_few_photos_asks_first_and_reports_in_full(qtbot, tmp_path
     w.actions_by_name["train_models"].trigger()
     assert asked and "1 labelled photo" in asked[0] and "bundled" in asked[0]
     dlg = w._training
-    assert dlg.wait(60_000)
-    qtbot.waitUntil(lambda: dlg.outcome != "running", timeout=10_000)
+    assert dlg.wait_done(60_000) and dlg.outcome != "running"
     assert "asm" not in w.models and type(w.asm()) is type(bundled)  # auto-fit keeps the bundled model
     assert "1 person with landmarks" in dlg.outcome  # the expression model needs two people
     assert dlg.isVisible() and dlg.outcome in dlg.labelText()  # the whole outcome stays readable in the dialog
