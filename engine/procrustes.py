@@ -27,7 +27,27 @@ class SimilarityTransform:
 
     @classmethod
     def estimate(cls, src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> "SimilarityTransform":
-        """Least-squares similarity mapping ``src`` onto ``dst`` (Umeyama), optionally weighted per point."""
+        """Least-squares similarity mapping ``src`` onto ``dst`` (Umeyama), optionally weighted per point.
+
+        Parameters
+        ----------
+        src : ndarray, shape (n_points, 2)
+            Source points, pixel (x, y).
+        dst : ndarray, shape (n_points, 2)
+            Target points, one per source point.
+        weights : ndarray, shape (n_points,), optional
+            Non-negative per-point weights (normalised to sum 1); None weighs all points equally.
+
+        Returns
+        -------
+        SimilarityTransform
+            The transform taking ``src`` closest to ``dst``.
+
+        Raises
+        ------
+        ShapeError
+            Non-finite or mismatched points, bad weights, coincident source points or a zero scale.
+        """
         src = check_shape(src, what="source points")
         dst = check_shape(dst, len(src), what="target points")
         z, c_src, c_dst = similarity_params(src, dst, weights=_check_weights(weights, len(src)))
@@ -54,7 +74,18 @@ class SimilarityTransform:
         return SimilarityTransform(s, -self.rotation, (float(t[0]), float(t[1])))
 
     def compose(self, other: "SimilarityTransform") -> "SimilarityTransform":
-        """``self ∘ other`` (apply ``other`` first)."""
+        """``self ∘ other`` (apply ``other`` first).
+
+        Parameters
+        ----------
+        other : SimilarityTransform
+            The transform applied first.
+
+        Returns
+        -------
+        SimilarityTransform
+            ``x ↦ self(other(x))``.
+        """
         t = self(np.asarray([other.translation]))[0]
         return SimilarityTransform(self.scale * other.scale, self.rotation + other.rotation, (float(t[0]), float(t[1])))
 
@@ -83,7 +114,33 @@ _COMPLEX = np.array([1.0, 1j])
 def similarity_params(src: np.ndarray, dst: np.ndarray, idx: ArrayLike | None = None, *,
                       weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batched least-squares similarity ``p ↦ z·(p − c_src) + c_dst`` (complex ``z``, Umeyama) mapping
-    ``src[..., idx, :]`` onto ``dst[..., idx, :]`` (leading dimensions broadcast; ``weights`` sum to 1, per point)."""
+    ``src[..., idx, :]`` onto ``dst[..., idx, :]`` (leading dimensions broadcast; ``weights`` sum to 1, per point).
+
+    Parameters
+    ----------
+    src : ndarray, shape (..., n_points, 2)
+        Source shapes.
+    dst : ndarray, shape (..., n_points, 2)
+        Target shapes (leading dimensions broadcast against ``src``).
+    idx : array_like of int, optional
+        Indices of the points to fit on; None uses all points.
+    weights : ndarray, shape (len(idx),), optional
+        Per-point weights summing to 1; None weighs points equally.
+
+    Returns
+    -------
+    z : ndarray of complex, shape (...)
+        Scale times rotation, ``s·e^{iθ}``.
+    c_src : ndarray, shape (..., 1, 2)
+        (Weighted) centroid of the fitted source points.
+    c_dst : ndarray, shape (..., 1, 2)
+        (Weighted) centroid of the fitted target points.
+
+    Raises
+    ------
+    ShapeError
+        The fitted source points coincide.
+    """
     a = src if idx is None else src[..., idx, :]
     b = dst if idx is None else dst[..., idx, :]
     if weights is None:
@@ -100,18 +157,71 @@ def similarity_params(src: np.ndarray, dst: np.ndarray, idx: ArrayLike | None = 
 
 
 def apply_similarity(points: np.ndarray, z: np.ndarray, c_src: np.ndarray, c_dst: np.ndarray) -> np.ndarray:
-    """Apply parameters from :func:`similarity_params` to ``points`` (same leading dimensions)."""
+    """Apply parameters from :func:`similarity_params` to ``points`` (same leading dimensions).
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., n, 2)
+        Points to move.
+    z : ndarray of complex, shape (...)
+        Scale and rotation from :func:`similarity_params`.
+    c_src : ndarray, shape (..., 1, 2)
+        Source centroid from :func:`similarity_params`.
+    c_dst : ndarray, shape (..., 1, 2)
+        Target centroid from :func:`similarity_params`.
+
+    Returns
+    -------
+    ndarray, shape (..., n, 2)
+        ``z·(points − c_src) + c_dst``.
+    """
     zp = np.asarray(z)[..., None] * ((points - c_src) @ _COMPLEX)
     return np.stack([zp.real, zp.imag], axis=-1) + c_dst
 
 
 def align_batch(src: np.ndarray, dst: np.ndarray, idx: ArrayLike | None = None) -> np.ndarray:
-    """``src`` shapes ``(..., n, 2)`` moved onto ``dst`` by the similarity estimated on points ``idx`` (all: None)."""
+    """``src`` shapes ``(..., n, 2)`` moved onto ``dst`` by the similarity estimated on points ``idx`` (all: None).
+
+    Parameters
+    ----------
+    src : ndarray, shape (..., n_points, 2)
+        Shapes to move.
+    dst : ndarray, shape (..., n_points, 2)
+        Target shapes (broadcast against ``src``).
+    idx : array_like of int, optional
+        Points the similarity is estimated on; None uses all.
+
+    Returns
+    -------
+    ndarray, shape (..., n_points, 2)
+        All points of ``src`` after the similarity.
+
+    Raises
+    ------
+    ShapeError
+        The fitted source points coincide.
+    """
     return apply_similarity(src, *similarity_params(src, dst, idx))
 
 
 def normalise_shape(shape: np.ndarray) -> np.ndarray:
-    """Centre a shape at the origin and scale it to unit Frobenius norm."""
+    """Centre a shape at the origin and scale it to unit Frobenius norm.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        Landmarks, (x, y).
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        The shape centred at (0, 0) with Frobenius norm 1.
+
+    Raises
+    ------
+    ShapeError
+        The shape is not a finite ``(n, 2)`` array, or all its points coincide.
+    """
     shape = check_shape(shape)
     centred = shape - shape.mean(axis=0)
     norm = np.linalg.norm(centred)
@@ -121,7 +231,27 @@ def normalise_shape(shape: np.ndarray) -> np.ndarray:
 
 
 def align(shape: np.ndarray, reference: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """``shape`` moved onto ``reference`` by the best similarity transform."""
+    """``shape`` moved onto ``reference`` by the best similarity transform.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        Shape to move.
+    reference : ndarray, shape (n_points, 2)
+        Shape to move onto.
+    weights : ndarray, shape (n_points,), optional
+        Non-negative per-point weights; None weighs all points equally.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        ``shape`` after the least-squares similarity onto ``reference``.
+
+    Raises
+    ------
+    ShapeError
+        As :meth:`SimilarityTransform.estimate`.
+    """
     return SimilarityTransform.estimate(shape, reference, weights)(shape)
 
 
@@ -136,7 +266,27 @@ class ProcrustesResult:
 
 
 def generalised_procrustes(shapes: np.ndarray, *, tol: float = 1e-10, max_iter: int = 100) -> ProcrustesResult:
-    """Align shapes to their iteratively re-estimated mean (centred, unit norm; rotation fixed by the first shape)."""
+    """Align shapes to their iteratively re-estimated mean (centred, unit norm; rotation fixed by the first shape).
+
+    Parameters
+    ----------
+    shapes : ndarray, shape (n_shapes, n_points, 2)
+        Shapes to align, (x, y).
+    tol : float, default 1e-10
+        Stop when the mean moves less than this (Frobenius norm, unit-norm frame).
+    max_iter : int, default 100
+        Most mean re-estimations.
+
+    Returns
+    -------
+    ProcrustesResult
+        Aligned shapes, their mean (centred, unit norm), per-shape transforms and the iterations used.
+
+    Raises
+    ------
+    ShapeError
+        Not a finite ``(n_shapes, n_points, 2)`` array, or a shape whose points coincide.
+    """
     try:
         shapes = np.asarray(shapes, dtype=float)
     except (TypeError, ValueError):
