@@ -39,7 +39,25 @@ class PDMFit:
 
 
 def check_shapes(shapes, n_points: int) -> np.ndarray:
-    """One ``(n, 2)`` shape or a batch ``(N, n, 2)`` as float64, finite, ``n_points`` each, or :class:`ShapeError`."""
+    """One ``(n, 2)`` shape or a batch ``(N, n, 2)`` as float64, finite, ``n_points`` each, or :class:`ShapeError`.
+
+    Parameters
+    ----------
+    shapes : array_like, shape (n_points, 2) or (N, n_points, 2)
+        One shape or a batch, (x, y).
+    n_points : int
+        Landmarks each shape must have.
+
+    Returns
+    -------
+    ndarray of float64
+        ``shapes`` as an array of the same shape.
+
+    Raises
+    ------
+    ShapeError
+        Not numeric, the wrong shape or point count, or NaN/inf.
+    """
     try:
         arr = np.asarray(shapes, dtype=np.float64)
     except (TypeError, ValueError):
@@ -75,7 +93,29 @@ class PointDistributionModel:
     @classmethod
     def from_shapes(cls, shapes: np.ndarray, *, variance_kept: float = PDM_VARIANCE_KEPT, scheme: str = "",
                     max_modes: int | None = None) -> "PointDistributionModel":
-        """Train on ``(n_shapes, n_points, 2)`` shapes: GPA, then PCA keeping ``variance_kept`` of the variance."""
+        """Train on ``(n_shapes, n_points, 2)`` shapes: GPA, then PCA keeping ``variance_kept`` of the variance.
+
+        Parameters
+        ----------
+        shapes : ndarray, shape (n_shapes, n_points, 2)
+            Training shapes in any pose, (x, y); at least two.
+        variance_kept : float, default PDM_VARIANCE_KEPT (0.98)
+            Fraction of the total variance the retained modes explain.
+        scheme : str, default ""
+            Name of the landmark scheme, stored with the model.
+        max_modes : int, optional
+            Most modes to keep; None: as many as ``variance_kept`` needs.
+
+        Returns
+        -------
+        PointDistributionModel
+            The trained model.
+
+        Raises
+        ------
+        ShapeError
+            Fewer than two shapes, not ``(n_shapes, n_points, 2)``, non-finite or degenerate shapes.
+        """
         try:
             shapes = np.asarray(shapes, dtype=float)
         except (TypeError, ValueError):
@@ -101,7 +141,23 @@ class PointDistributionModel:
         return cls(gpa.mean.copy(), vt[:n_modes].T.copy(), lam[:n_modes].copy(), scheme)
 
     def instance(self, b: np.ndarray | None = None) -> np.ndarray:
-        """Shape in the model frame for parameters ``b``: ``x̄ + P b``."""
+        """Shape in the model frame for parameters ``b``: ``x̄ + P b``.
+
+        Parameters
+        ----------
+        b : ndarray, shape (n_modes,), optional
+            Shape parameters; None gives the mean shape.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The shape in the model frame (centred, about unit norm).
+
+        Raises
+        ------
+        ShapeError
+            ``b`` is not ``n_modes`` numbers.
+        """
         x = self.mean.reshape(-1)
         if b is not None:
             x = x + self.components @ self._check_params(b)
@@ -109,7 +165,23 @@ class PointDistributionModel:
 
     def params_at(self, sigmas: np.ndarray) -> np.ndarray:
         """Parameters ``b_j = s_j·√λ_j`` of the shape ``s_j`` standard deviations along each of the first
-        ``len(sigmas)`` modes (the other modes at 0)."""
+        ``len(sigmas)`` modes (the other modes at 0).
+
+        Parameters
+        ----------
+        sigmas : array_like of float
+            Position along each leading mode, in standard deviations; at most ``n_modes`` values.
+
+        Returns
+        -------
+        ndarray, shape (n_modes,)
+            Parameters ``b``.
+
+        Raises
+        ------
+        ShapeError
+            More positions than the model has modes.
+        """
         s = np.asarray(sigmas, dtype=float).reshape(-1)
         if len(s) > self.n_modes:
             raise ShapeError(f"{len(s)} mode positions given, the model has {self.n_modes} modes")
@@ -128,7 +200,23 @@ class PointDistributionModel:
         return b
 
     def project(self, shape_in_model_frame: np.ndarray) -> np.ndarray:
-        """Parameters ``b = Pᵀ (x − x̄)`` of a shape already in the model frame."""
+        """Parameters ``b = Pᵀ (x − x̄)`` of a shape already in the model frame.
+
+        Parameters
+        ----------
+        shape_in_model_frame : ndarray, shape (n_points, 2)
+            A shape already aligned into the model frame.
+
+        Returns
+        -------
+        ndarray, shape (n_modes,)
+            Parameters ``b``, unclamped.
+
+        Raises
+        ------
+        ShapeError
+            Wrong point count or non-finite coordinates.
+        """
         x = check_shape(shape_in_model_frame, self.n_points).reshape(-1)
         return self.components.T @ (x - self.mean.reshape(-1))
 
@@ -154,7 +242,27 @@ class PointDistributionModel:
         return lim if at_least is None else np.maximum(lim, np.abs(self._check_params(at_least, batch=True)))
 
     def clamp(self, b: np.ndarray, sigmas: float = PDM_CLAMP_SIGMAS, *, limits: np.ndarray | None = None) -> np.ndarray:
-        """Clamp each ``b_j`` to ``±limits_j`` (default ``±sigmas·√λ_j``)."""
+        """Clamp each ``b_j`` to ``±limits_j`` (default ``±sigmas·√λ_j``).
+
+        Parameters
+        ----------
+        b : ndarray, shape (n_modes,)
+            Shape parameters.
+        sigmas : float, default PDM_CLAMP_SIGMAS (3)
+            Limit in standard deviations, used when ``limits`` is None.
+        limits : ndarray, shape (n_modes,), optional
+            Per-mode limits (:meth:`limits`).
+
+        Returns
+        -------
+        ndarray, shape (n_modes,)
+            The clamped parameters.
+
+        Raises
+        ------
+        ShapeError
+            ``b`` is not ``n_modes`` numbers.
+        """
         lim = self.limits(sigmas) if limits is None else limits
         return np.clip(self._check_params(b), -lim, lim)
 
@@ -284,7 +392,27 @@ class PointDistributionModel:
         return PDMFit(b, res, a, mum, mux)
 
     def constrain(self, shapes: np.ndarray, weights: np.ndarray | None = None, **options) -> np.ndarray:
-        """The nearest plausible shape(s): :meth:`fit`'s shape (options as there)."""
+        """The nearest plausible shape(s): :meth:`fit`'s shape (options as there).
+
+        Parameters
+        ----------
+        shapes : ndarray, shape (n_points, 2) or (N, n_points, 2)
+            Shapes in any frame.
+        weights : ndarray, shape (n_points,), optional
+            Per-point weights; None: unweighted projection.
+        **options
+            Keyword options of :meth:`fit` (``pins``, ``pin_weight``, ``n_iter``, ``sigmas``, ``limits``, ``prior``).
+
+        Returns
+        -------
+        ndarray, shape like ``shapes``
+            The constrained shape(s) in the input frame.
+
+        Raises
+        ------
+        ShapeError
+            Malformed or degenerate shapes, or bad weights.
+        """
         return self.fit(shapes, weights, **options).shape
 
     def _aligned(self, shapes):
@@ -299,19 +427,65 @@ class PointDistributionModel:
         return (aligned / k[..., None] - mean) @ self.components
 
     def save(self, path: str | Path) -> None:
-        """Save as a versioned ``.npz`` model."""
+        """Save as a versioned ``.npz`` model.
+
+        Parameters
+        ----------
+        path : str or Path
+            File to write (atomically).
+        """
         save_model(path, KIND, {"scheme": self.scheme, "n_points": self.n_points, "n_modes": self.n_modes},
                    {"mean": self.mean, "components": self.components, "eigenvalues": self.eigenvalues})
 
     @classmethod
     def load(cls, path: str | Path, scheme: str | None = None) -> "PointDistributionModel":
-        """Load a model saved by :meth:`save`."""
+        """Load a model saved by :meth:`save`.
+
+        Parameters
+        ----------
+        path : str or Path
+            A file written by :meth:`save`.
+        scheme : str, optional
+            Scheme name the model must be for; None accepts any.
+
+        Returns
+        -------
+        PointDistributionModel
+            The model.
+
+        Raises
+        ------
+        ModelError
+            Missing, foreign, corrupt or tampered file, wrong format version, kind or scheme.
+        """
         meta, arrays = load_model(path, KIND, scheme=scheme, members=("mean", "components", "eigenvalues"))
         return cls.from_arrays(arrays, meta, path)
 
     @classmethod
     def from_arrays(cls, arrays: dict, meta: dict, path="<model>", prefix: str = "") -> "PointDistributionModel":
-        """Rebuild from arrays (``prefix`` lets other models embed a PDM)."""
+        """Rebuild from arrays (``prefix`` lets other models embed a PDM).
+
+        Parameters
+        ----------
+        arrays : dict of str to ndarray
+            Arrays of a loaded model file.
+        meta : dict
+            Its metadata record (``scheme`` is read).
+        path : str or Path, default "<model>"
+            Name used in error messages.
+        prefix : str, default ""
+            Prefix of the PDM's array names inside ``arrays``.
+
+        Returns
+        -------
+        PointDistributionModel
+            The model.
+
+        Raises
+        ------
+        ModelError
+            Missing, misshapen or non-finite arrays, negative eigenvalues, or a mean shape whose points coincide.
+        """
         mean = require(arrays, path, prefix + "mean", (None, 2))
         n = mean.shape[0]
         comps = require(arrays, path, prefix + "components", (2 * n, None))
@@ -322,5 +496,16 @@ class PointDistributionModel:
         return cls(mean, comps, lam, str(meta.get("scheme", "")))
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
-        """Arrays for embedding in another model file."""
+        """Arrays for embedding in another model file.
+
+        Parameters
+        ----------
+        prefix : str, default ""
+            Prefix for the array names (read back by :meth:`from_arrays` with the same prefix).
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``mean``, ``components`` and ``eigenvalues`` under their prefixed names.
+        """
         return {prefix + "mean": self.mean, prefix + "components": self.components, prefix + "eigenvalues": self.eigenvalues}
