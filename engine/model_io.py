@@ -25,7 +25,24 @@ MAX_META_BYTES = 16 << 20
 
 
 def save_model(path: str | Path, kind: str, meta: dict, arrays: dict[str, np.ndarray]) -> None:
-    """Write ``arrays`` and ``meta`` (JSON-serialisable) as a Mien model of ``kind``, atomically."""
+    """Write ``arrays`` and ``meta`` (JSON-serialisable) as a Mien model of ``kind``, atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write.
+    kind : str
+        Model kind stored in the metadata (e.g. ``"pdm"``), checked by :func:`load_model`.
+    meta : dict
+        JSON-serialisable metadata, merged with the format record.
+    arrays : dict of str to ndarray
+        Named numeric arrays.
+
+    Raises
+    ------
+    TypeError
+        An array has dtype object.
+    """
     record = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "kind": kind, **meta}
     blob = np.frombuffer(json.dumps(record, sort_keys=True).encode("utf-8"), dtype=np.uint8)
     for name, arr in arrays.items():
@@ -41,6 +58,31 @@ def load_model(path: str | Path, kind: str, *, scheme: str | None = None, max_by
     """Read a Mien model of ``kind`` (optionally checking its scheme); returns (meta, arrays).
 
     ``members``, if given, lists every array the kind may hold: any other is refused before it is inflated.
+
+    Parameters
+    ----------
+    path : str or Path
+        Model file.
+    kind : str
+        Kind the model must be.
+    scheme : str, optional
+        Scheme name the model must be for; None accepts any.
+    max_bytes : int, default MAX_MODEL_BYTES (256 MiB)
+        Most bytes the file and its uncompressed members may hold.
+    members : collection of str, optional
+        Every array name the kind may hold; None accepts any.
+
+    Returns
+    -------
+    meta : dict
+        The metadata record.
+    arrays : dict of str to ndarray
+        The arrays by name.
+
+    Raises
+    ------
+    ModelError
+        Missing, oversized, pickled, foreign or corrupt file, unknown members, or wrong format version, kind or scheme.
     """
     path = Path(path)
     data = read_bytes(path, max_bytes=max_bytes, what="model", error=ModelError)
@@ -103,7 +145,25 @@ def _check_declared_sizes(data: bytes, path, max_bytes: int) -> None:
 
 
 def meta_info(meta: dict, path) -> dict:
-    """The free-form ``info`` record of a model's metadata (a JSON object, or refused as tampered)."""
+    """The free-form ``info`` record of a model's metadata (a JSON object, or refused as tampered).
+
+    Parameters
+    ----------
+    meta : dict
+        A model's metadata record.
+    path : str or Path
+        Model file, for error messages.
+
+    Returns
+    -------
+    dict
+        A copy of ``meta["info"]`` (empty if absent).
+
+    Raises
+    ------
+    ModelError
+        ``info`` is not a JSON object.
+    """
     info = meta.get("info", {})
     if not isinstance(info, dict):
         raise ModelError(f"{path}: metadata 'info' must be a JSON object, got {type(info).__name__}")
@@ -111,7 +171,27 @@ def meta_info(meta: dict, path) -> dict:
 
 
 def require_scheme(meta: dict, path, n_points: int):
-    """The bundled scheme a model's metadata names, checked to have the model's point count."""
+    """The bundled scheme a model's metadata names, checked to have the model's point count.
+
+    Parameters
+    ----------
+    meta : dict
+        A model's metadata record.
+    path : str or Path
+        Model file, for error messages.
+    n_points : int
+        The model's landmark count.
+
+    Returns
+    -------
+    LandmarkScheme
+        The bundled scheme named by ``meta["scheme"]``.
+
+    Raises
+    ------
+    ModelError
+        Unknown or unusable scheme, or one with a different point count.
+    """
     from engine.errors import SchemeError
     from engine.scheme import load_scheme
 
@@ -125,7 +205,29 @@ def require_scheme(meta: dict, path, n_points: int):
 
 
 def require(arrays: dict[str, np.ndarray], path, name: str, shape: tuple | None = None) -> np.ndarray:
-    """Fetch array ``name`` from a loaded model, checking it is finite and (optionally) its shape."""
+    """Fetch array ``name`` from a loaded model, checking it is finite and (optionally) its shape.
+
+    Parameters
+    ----------
+    arrays : dict of str to ndarray
+        Arrays of a loaded model.
+    path : str or Path
+        Model file, for error messages.
+    name : str
+        Array to fetch.
+    shape : tuple of int or None, optional
+        Expected shape, None entries matching any length; None: any shape.
+
+    Returns
+    -------
+    ndarray
+        The array.
+
+    Raises
+    ------
+    ModelError
+        Missing, not numeric, the wrong shape, or NaN/inf.
+    """
     if name not in arrays:
         raise ModelError(f"{path}: model lacks array {name!r}")
     arr = arrays[name]
@@ -140,7 +242,27 @@ def require(arrays: dict[str, np.ndarray], path, name: str, shape: tuple | None 
 
 def require_spread(points: np.ndarray, path, what: str) -> np.ndarray:
     """``points`` (n, 2) of a model if they span something (two distinct points at least), else :class:`ModelError`:
-    a similarity estimated on coincident points is undefined, and the error must blame the model, not the photo."""
+    a similarity estimated on coincident points is undefined, and the error must blame the model, not the photo.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Points of a model.
+    path : str or Path
+        Model file, for error messages.
+    what : str
+        What the points are, for the message.
+
+    Returns
+    -------
+    ndarray
+        ``points`` unchanged.
+
+    Raises
+    ------
+    ModelError
+        Fewer than two distinct points, or non-finite ones.
+    """
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
     spread = float(((pts - pts.mean(axis=0)) ** 2).sum()) if len(pts) else 0.0
     if len(pts) < 2 or not np.isfinite(spread) or spread <= 1e-12 * max(1.0, float(np.abs(pts).max()) ** 2):
