@@ -37,5 +37,13 @@ class FitError(MienError):
 
 
 def warn(command: str, message: str) -> None:
-    """Print ``mien COMMAND: warning: MESSAGE`` on stderr (never stdout: that carries results, e.g. ``--json``)."""
+    """Print ``mien COMMAND: warning: MESSAGE`` on stderr (never stdout: that carries results, e.g. ``--json``).
+
+    Parameters
+    ----------
+    command : str
+        Command name shown after ``mien``.
+    message : str
+        The warning, one line.
+    """
     print(f"mien {command}: warning: {message}", file=sys.stderr)
