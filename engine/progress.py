@@ -11,7 +11,21 @@ ProgressCallback = Callable[[int, int, str], None]
 
 
 def text_progress(label: str, stream: TextIO | None = None) -> ProgressCallback:
-    """A callback that draws ``label [#####     ] done/total message`` on ``stream``."""
+    """A callback that draws ``label [#####     ] done/total message`` on ``stream``.
+
+    Parameters
+    ----------
+    label : str
+        Text before the bar.
+    stream : TextIO, optional
+        Where to draw; None: ``sys.stderr``. On a terminal the bar redraws in place, elsewhere it prints a line at most
+        every 2 s (and at the end).
+
+    Returns
+    -------
+    ProgressCallback
+        ``callback(done, total, message="")``.
+    """
     stream = stream or sys.stderr
     start = time.perf_counter()
     tty = hasattr(stream, "isatty") and stream.isatty()
