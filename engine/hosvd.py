@@ -46,14 +46,52 @@ def _as_tensor(tensor) -> np.ndarray:
 
 
 def unfold(tensor: np.ndarray, mode: int) -> np.ndarray:
-    """Mode-``mode`` unfolding: an ``(I_mode, ∏ other I)`` matrix whose columns are the mode-``mode`` fibres."""
+    """Mode-``mode`` unfolding: an ``(I_mode, ∏ other I)`` matrix whose columns are the mode-``mode`` fibres.
+
+    Parameters
+    ----------
+    tensor : ndarray
+        Tensor of any order.
+    mode : int
+        Mode to put on the rows (negative counts from the end).
+
+    Returns
+    -------
+    ndarray, shape (I_mode, ∏ other I)
+        The unfolding, remaining modes in order, last varying fastest.
+
+    Raises
+    ------
+    MienError
+        ``mode`` out of range.
+    """
     tensor = np.asarray(tensor)
     mode = _check_mode(tensor.ndim, mode)
     return np.moveaxis(tensor, mode, 0).reshape(tensor.shape[mode], -1)
 
 
 def fold(matrix: np.ndarray, mode: int, shape: Sequence[int]) -> np.ndarray:
-    """Inverse of :func:`unfold`: rebuild the tensor of ``shape`` from its mode-``mode`` unfolding."""
+    """Inverse of :func:`unfold`: rebuild the tensor of ``shape`` from its mode-``mode`` unfolding.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (I_mode, ∏ other I)
+        A mode-``mode`` unfolding.
+    mode : int
+        The mode it unfolds.
+    shape : sequence of int
+        Shape of the tensor to rebuild.
+
+    Returns
+    -------
+    ndarray of ``shape``
+        The tensor.
+
+    Raises
+    ------
+    MienError
+        ``mode`` out of range, or sizes that do not match ``shape``.
+    """
     shape = tuple(int(s) for s in shape)
     mode = _check_mode(len(shape), mode)
     moved = (shape[mode],) + shape[:mode] + shape[mode + 1:]
@@ -64,7 +102,27 @@ def fold(matrix: np.ndarray, mode: int, shape: Sequence[int]) -> np.ndarray:
 
 
 def mode_n_product(tensor: np.ndarray, matrix: np.ndarray, mode: int) -> np.ndarray:
-    """``tensor ×_mode matrix``: replace each mode-``mode`` fibre ``f`` by ``matrix @ f``."""
+    """``tensor ×_mode matrix``: replace each mode-``mode`` fibre ``f`` by ``matrix @ f``.
+
+    Parameters
+    ----------
+    tensor : ndarray
+        Tensor of any order.
+    matrix : ndarray, shape (J, I_mode)
+        Matrix applied to each mode-``mode`` fibre.
+    mode : int
+        The mode (negative counts from the end).
+
+    Returns
+    -------
+    ndarray
+        ``tensor`` with mode ``mode`` of size ``J``.
+
+    Raises
+    ------
+    MienError
+        ``mode`` out of range, or ``matrix`` not 2-D with ``I_mode`` columns.
+    """
     tensor = np.asarray(tensor)
     matrix = np.asarray(matrix)
     mode = _check_mode(tensor.ndim, mode)
@@ -74,13 +132,51 @@ def mode_n_product(tensor: np.ndarray, matrix: np.ndarray, mode: int) -> np.ndar
 
 
 def hosvd(tensor: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Full HOSVD: ``(core, factors)`` with ``tensor == reconstruct(core, factors)``; factor ``n`` is ``I_n × r_n``."""
+    """Full HOSVD: ``(core, factors)`` with ``tensor == reconstruct(core, factors)``; factor ``n`` is ``I_n × r_n``.
+
+    Parameters
+    ----------
+    tensor : ndarray
+        Finite tensor of any order with no empty mode.
+
+    Returns
+    -------
+    core : ndarray
+        All-orthogonal core, mode ``n`` of size ``r_n``.
+    factors : list of ndarray
+        Per mode, the orthonormal ``(I_n, r_n)`` factor (``r_n = min(I_n, ∏ I / I_n)``).
+
+    Raises
+    ------
+    MienError
+        Not numeric, empty, or NaN/inf.
+    """
     tensor = _as_tensor(tensor)
     return truncated_hosvd(tensor, [min(s, int(np.prod(tensor.shape)) // s) for s in tensor.shape])
 
 
 def truncated_hosvd(tensor: np.ndarray, ranks: Sequence[int | None]) -> tuple[np.ndarray, list[np.ndarray]]:
-    """HOSVD keeping ``ranks[n]`` leading singular vectors per mode (None = full rank of that unfolding)."""
+    """HOSVD keeping ``ranks[n]`` leading singular vectors per mode (None = full rank of that unfolding).
+
+    Parameters
+    ----------
+    tensor : ndarray
+        Finite tensor of any order with no empty mode.
+    ranks : sequence of int or None
+        One per mode: vectors kept, 1 … rank of that unfolding; None keeps the full rank.
+
+    Returns
+    -------
+    core : ndarray
+        The core, mode ``n`` of size ``ranks[n]``.
+    factors : list of ndarray
+        Per mode, the orthonormal ``(I_n, ranks[n])`` factor.
+
+    Raises
+    ------
+    MienError
+        Wrong number of ranks, a rank out of range or not whole, or a non-finite tensor.
+    """
     tensor = _as_tensor(tensor)
     if len(ranks) != tensor.ndim:
         raise MienError(f"need {tensor.ndim} ranks, got {len(ranks)}")
@@ -102,7 +198,25 @@ def truncated_hosvd(tensor: np.ndarray, ranks: Sequence[int | None]) -> tuple[np
 
 def truncated_reconstruction(tensor: np.ndarray, ranks: Sequence[int | None]) -> np.ndarray:
     """The sequentially truncated HOSVD approximation of ``tensor``: each mode whose rank is below its size, in
-    turn, projected on the leading left singular vectors of the current unfolding (None or full rank: unchanged)."""
+    turn, projected on the leading left singular vectors of the current unfolding (None or full rank: unchanged).
+
+    Parameters
+    ----------
+    tensor : ndarray
+        The tensor to approximate.
+    ranks : sequence of int or None
+        Rank kept per mode (None or the full size: that mode is left as it is).
+
+    Returns
+    -------
+    ndarray
+        The approximation, same shape as ``tensor``.
+
+    Raises
+    ------
+    MienError
+        Wrong number of ranks, a rank not whole, or an empty or non-numeric tensor.
+    """
     return truncated_projection(tensor, ranks)[0]
 
 
@@ -215,7 +329,25 @@ def _leading_left_singular_vectors(mat: np.ndarray, r: int) -> np.ndarray:
 
 
 def reconstruct(core: np.ndarray, factors: Sequence[np.ndarray]) -> np.ndarray:
-    """``core ×_1 U_1 ×_2 U_2 … ×_N U_N``."""
+    """``core ×_1 U_1 ×_2 U_2 … ×_N U_N``.
+
+    Parameters
+    ----------
+    core : ndarray
+        Core tensor of order N.
+    factors : sequence of ndarray
+        N matrices, factor ``n`` of shape ``(I_n, core.shape[n])``.
+
+    Returns
+    -------
+    ndarray
+        The tensor, mode ``n`` of size ``I_n``.
+
+    Raises
+    ------
+    MienError
+        Not one factor per mode, or a factor that does not match its mode.
+    """
     out = np.asarray(core, dtype=float)
     if len(factors) != out.ndim:
         raise MienError(f"need {out.ndim} factors, got {len(factors)}")
