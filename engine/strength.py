@@ -15,7 +15,23 @@ from engine.validation import check_strength
 
 
 def lagrange_weights(s: float) -> tuple[float, float, float]:
-    """Weights ``(w_neutral, w_moderate, w_extreme)`` of the three nodes at strength ``s`` (they sum to 1)."""
+    """Weights ``(w_neutral, w_moderate, w_extreme)`` of the three nodes at strength ``s`` (they sum to 1).
+
+    Parameters
+    ----------
+    s : float
+        Strength 0 … ``MAX_STRENGTH`` (1.5); 0 neutral, ½ moderate, 1 extreme.
+
+    Returns
+    -------
+    (float, float, float)
+        ``(2(s−½)(s−1), −4s(s−1), 2s(s−½))``.
+
+    Raises
+    ------
+    MienError
+        ``s`` is not a finite number within 0 … ``MAX_STRENGTH``.
+    """
     s = check_strength(s)
     return 2.0 * (s - 0.5) * (s - 1.0), -4.0 * s * (s - 1.0), 2.0 * s * (s - 0.5)
 
@@ -48,7 +64,27 @@ def strength_weights(s: float, has_moderate: bool = True, has_extreme: bool = Tr
 
 
 def interpolate(s0: ArrayLike, sm: ArrayLike, sf: ArrayLike, s: float) -> np.ndarray:
-    """Shape (or any array) at strength ``s`` from the neutral ``s0``, moderate ``sm`` and extreme ``sf`` ones."""
+    """Shape (or any array) at strength ``s`` from the neutral ``s0``, moderate ``sm`` and extreme ``sf`` ones.
+
+    Parameters
+    ----------
+    s0, sm, sf : array_like
+        Neutral, moderate and extreme values, all of one shape (e.g. ``(n_points, 2)`` shapes).
+    s : float
+        Strength 0 … ``MAX_STRENGTH`` (1.5).
+
+    Returns
+    -------
+    ndarray
+        ``w0·s0 + wm·sm + wf·sf`` with the :func:`lagrange_weights` of ``s``, same shape as the inputs.
+
+    Raises
+    ------
+    ShapeError
+        Non-numeric inputs or inputs of different shapes.
+    MienError
+        ``s`` out of range.
+    """
     w0, wm, wf = lagrange_weights(s)
     try:
         nodes = [np.asarray(v, dtype=float) for v in (s0, sm, sf)]
