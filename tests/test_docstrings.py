@@ -19,6 +19,9 @@ DOCUMENTED = [
     "model_io",
     "errors",
     "progress",
+    "hosvd",
+    "strength",
+    "validation",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
