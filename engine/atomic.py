@@ -49,7 +49,15 @@ _current: contextvars.ContextVar[_Transaction | None] = contextvars.ContextVar("
 
 
 def note_input(path: str | Path, st: os.stat_result | None = None) -> None:
-    """Record ``path`` as read by the running transaction (nothing outside one): it will not be overwritten."""
+    """Record ``path`` as read by the running transaction (nothing outside one): it will not be overwritten.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file the running command has read.
+    st : os.stat_result, optional
+        Its stat, if already known; None stats ``path`` (a file that cannot be stat'ed is not recorded).
+    """
     tr = _current.get()
     if tr is None:
         return
@@ -85,7 +93,23 @@ def _failure(target: Path, exc: OSError) -> MienError:
 
 def check_replaceable(target: str | Path) -> Path:
     """Raise :class:`MienError` if ``target`` exists and is read-only (no write permission bit, or not writable by
-    this user): it is the user's to protect, and is never replaced."""
+    this user): it is the user's to protect, and is never replaced.
+
+    Parameters
+    ----------
+    target : str or Path
+        A file about to be written.
+
+    Returns
+    -------
+    Path
+        ``target`` as a :class:`~pathlib.Path`.
+
+    Raises
+    ------
+    MienError
+        ``target`` is an existing regular file this user may not write.
+    """
     target = Path(target)
     try:
         st = target.stat()
@@ -99,7 +123,27 @@ def check_replaceable(target: str | Path) -> Path:
 @contextlib.contextmanager
 def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; when the block succeeds it is fsynced and renamed onto ``target``
-    (inside a :func:`transaction`, keeping what it replaced until the transaction ends)."""
+    (inside a :func:`transaction`, keeping what it replaced until the transaction ends).
+
+    Parameters
+    ----------
+    target : str or Path
+        Final file; its folder is created if missing.
+    suffix : str, optional
+        Suffix of the temporary file (writers that choose a format by suffix need it); None: ``target``'s suffix,
+        or ``.tmp``.
+
+    Yields
+    ------
+    Path
+        The temporary file to write.
+
+    Raises
+    ------
+    MienError
+        ``target`` is read-only or an input of the running transaction (unless forced), or any OS failure while
+        writing, syncing or renaming.
+    """
     target = check_replaceable(target)
     _check_not_input(target)
     try:
@@ -176,7 +220,18 @@ def _replace(tmp: Path, target: Path) -> None:
 def transaction(*, force: bool = False) -> Iterator[None]:
     """Keep what every atomic write inside (in this thread) replaces until the block ends: without an exception the
     backups go; with one, every file written is removed or restored to what it was. A write onto a file read inside
-    (:func:`note_input`) is refused unless ``force``."""
+    (:func:`note_input`) is refused unless ``force``.
+
+    Parameters
+    ----------
+    force : bool, default False
+        Allow writes onto files the transaction has read (``--force``).
+
+    Yields
+    ------
+    None
+        The block runs inside the transaction.
+    """
     tr = _Transaction(force)
     token = _current.set(tr)
     ok = False
@@ -213,7 +268,20 @@ def _signals_held():
 
 
 def atomic_write_bytes(target: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``target`` atomically."""
+    """Write ``data`` to ``target`` atomically.
+
+    Parameters
+    ----------
+    target : str or Path
+        File to write.
+    data : bytes
+        Its whole new content.
+
+    Raises
+    ------
+    MienError
+        As :func:`atomic_path`.
+    """
     with atomic_path(target) as tmp:
         view = memoryview(data)
         fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC)
@@ -228,12 +296,40 @@ def atomic_write_bytes(target: str | Path, data: bytes) -> None:
 
 
 def atomic_write_text(target: str | Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``target`` atomically."""
+    """Write ``text`` (UTF-8) to ``target`` atomically.
+
+    Parameters
+    ----------
+    target : str or Path
+        File to write.
+    text : str
+        Its whole new content.
+
+    Raises
+    ------
+    MienError
+        As :func:`atomic_path`.
+    """
     atomic_write_bytes(target, text.encode("utf-8"))
 
 
 def atomic_write_with(target: str | Path, writer: Callable[[Path], None], suffix: str | None = None) -> None:
-    """Call ``writer(tmp_path)`` and move the result onto ``target`` atomically."""
+    """Call ``writer(tmp_path)`` and move the result onto ``target`` atomically.
+
+    Parameters
+    ----------
+    target : str or Path
+        File to write.
+    writer : callable
+        ``writer(tmp_path)`` writes the content to the temporary file.
+    suffix : str, optional
+        Suffix of the temporary file (as :func:`atomic_path`).
+
+    Raises
+    ------
+    MienError
+        As :func:`atomic_path` (an ``OSError`` from ``writer`` included).
+    """
     with atomic_path(target, suffix=suffix) as tmp:
         writer(tmp)
 
