@@ -25,7 +25,18 @@ _KINDS = ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character de
 
 
 def file_kind(mode: int) -> str:
-    """What a non-regular file is, in words (``"a FIFO (named pipe)"``, ``"a folder"`` …)."""
+    """What a non-regular file is, in words (``"a FIFO (named pipe)"``, ``"a folder"`` …).
+
+    Parameters
+    ----------
+    mode : int
+        ``st_mode`` of a file.
+
+    Returns
+    -------
+    str
+        The kind, with its article.
+    """
     return next((name for test, name in _KINDS if test(mode)), "not a regular file")
 
 
@@ -92,7 +103,24 @@ def _a(word: str) -> str:
 def read_text(path: str | Path, *, max_bytes: int = MAX_FILE_BYTES, what: str = "file",
               error: type[MienError] = MienError) -> str:
     """A regular file's content as UTF-8 text (:func:`read_bytes`; a byte-order mark dropped), or ``error`` (also
-    for invalid UTF-8)."""
+    for invalid UTF-8).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    max_bytes : int, default MAX_FILE_BYTES (64 MiB)
+        Largest size accepted, checked before reading.
+    what : str, default "file"
+        What the file is for, in the message.
+    error : type, default MienError
+        The :class:`~engine.errors.MienError` subclass to raise.
+
+    Returns
+    -------
+    str
+        The decoded text.
+    """
     data = read_bytes(path, max_bytes=max_bytes, what=what, error=error)
     try:
         return data.decode("utf-8-sig")
@@ -129,6 +157,18 @@ def inside(root: str | Path, rel: str | Path, *, what: str = "path") -> Path:
 
 def is_inside(root: str | Path, path: str | Path) -> bool:
     """Whether ``path`` (symlinks followed; relative to ``root`` unless absolute) lies inside ``root``.
+
+    Parameters
+    ----------
+    root : str or Path
+        The folder.
+    path : str or Path
+        The path to test.
+
+    Returns
+    -------
+    bool
+        True if :func:`inside` accepts it.
 
     >>> is_inside("/srv/dataset", "p1/neutral.pts"), is_inside("/srv/dataset", "p1/../../etc/passwd")
     (True, False)
