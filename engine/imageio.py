@@ -22,7 +22,25 @@ WRITE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
 
 
 def read_image(path: str | Path, *, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
-    """Read an image as stored (grey, BGR or BGRA; 8/16-bit or float), EXIF orientation applied."""
+    """Read an image as stored (grey, BGR or BGRA; 8/16-bit or float), EXIF orientation applied.
+
+    Parameters
+    ----------
+    path : str or Path
+        Image file (any format OpenCV decodes), at most ``MAX_IMAGE_FILE_BYTES``.
+    max_pixels : int, default MAX_IMAGE_PIXELS
+        Largest width × height accepted, checked on the header before decoding.
+
+    Returns
+    -------
+    ndarray, shape (H, W) or (H, W, C)
+        The pixels (C = 3 BGR or 4 BGRA), dtype uint8, uint16, float32 or float64.
+
+    Raises
+    ------
+    ImageError
+        Missing, special, empty, oversized, truncated, corrupt or unsupported image.
+    """
     path = Path(path)
     data = read_bytes(path, max_bytes=MAX_IMAGE_FILE_BYTES, what="image", error=ImageError)
     if not data:
@@ -56,7 +74,18 @@ def read_image(path: str | Path, *, max_pixels: int = MAX_IMAGE_PIXELS) -> np.nd
 
 
 def to_grey_float(image: np.ndarray) -> np.ndarray:
-    """Grey-level float32 copy of an image in [0, 255] (any channel count or depth)."""
+    """Grey-level float32 copy of an image in [0, 255] (any channel count or depth).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        Grey, BGR or BGRA; 8/16-bit or float (a float image with maximum ≤ 1 is taken as [0, 1]).
+
+    Returns
+    -------
+    ndarray of float32, shape (H, W)
+        Grey levels in [0, 255].
+    """
     img = image
     if img.ndim == 3 and img.shape[2] == 4:
         img = img[:, :, :3]
@@ -73,7 +102,18 @@ def to_grey_float(image: np.ndarray) -> np.ndarray:
 
 
 def to_bgr8(image: np.ndarray) -> np.ndarray:
-    """8-bit BGR copy of an image, for display and overlays."""
+    """8-bit BGR copy of an image, for display and overlays.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        Grey, BGR or BGRA; 8/16-bit or float (a float image with maximum ≤ 1 is taken as [0, 1]).
+
+    Returns
+    -------
+    ndarray of uint8, shape (H, W, 3)
+        BGR pixels (alpha dropped, grey replicated); an 8-bit BGR input comes back as the same array.
+    """
     img = image
     if img.dtype == np.uint16:
         img = (img / 257.0).round().astype(np.uint8)
@@ -95,7 +135,26 @@ def _unit_range(img: np.ndarray) -> bool:
 def write_image(path: str | Path, image: np.ndarray, *, quality: int = 95,
                 metadata: "PhotoMetadata | None" = None) -> None:
     """Encode ``image`` by the path's extension and write it atomically, with the source photo's ``metadata``
-    (EXIF, ICC, DPI; :mod:`engine.metadata`) where the format carries it."""
+    (EXIF, ICC, DPI; :mod:`engine.metadata`) where the format carries it.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file; its extension (one of ``WRITE_EXTENSIONS``) picks the format.
+    image : ndarray, shape (H, W) or (H, W, C)
+        Grey, BGR or BGRA; converted to 8-bit where the format needs it.
+    quality : int, default 95
+        JPEG quality.
+    metadata : PhotoMetadata, optional
+        EXIF, ICC and DPI to carry over; None writes none.
+
+    Raises
+    ------
+    ImageError
+        Unsupported extension, an empty or non-image array, or one the encoder cannot take.
+    MienError
+        The file cannot be written (as :func:`engine.atomic.atomic_path`).
+    """
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in WRITE_EXTENSIONS:
