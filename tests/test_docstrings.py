@@ -22,6 +22,9 @@ DOCUMENTED = [
     "hosvd",
     "strength",
     "validation",
+    "atomic",
+    "fileio",
+    "imageio",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
