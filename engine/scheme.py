@@ -67,7 +67,23 @@ class LandmarkScheme:
         return f"LandmarkScheme({self.name!r}, {self.n_points} points)"
 
     def index(self, name: str) -> int:
-        """Index of the landmark called ``name``."""
+        """Index of the landmark called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            Landmark name, e.g. ``"nose_tip"``.
+
+        Returns
+        -------
+        int
+            Its index in :attr:`names`.
+
+        Raises
+        ------
+        SchemeError
+            The scheme has no such landmark.
+        """
         try:
             return self.names.index(name)
         except ValueError:
@@ -75,7 +91,25 @@ class LandmarkScheme:
 
     @classmethod
     def from_dict(cls, data: dict) -> "LandmarkScheme":
-        """Build and validate a scheme from its JSON dictionary."""
+        """Build and validate a scheme from its JSON dictionary.
+
+        Parameters
+        ----------
+        data : dict
+            Parsed scheme JSON (``format: "mien-scheme"``, ``format_version``, ``names``, ``normalisation``; optionally
+            ``groups``, ``contours``, ``mirror``, ``stable``, ``derivations``, ``layout``, ``description``, ``name``).
+
+        Returns
+        -------
+        LandmarkScheme
+            The validated scheme.
+
+        Raises
+        ------
+        SchemeError
+            Wrong format or version, or malformed or inconsistent content (indices out of range, a mirror that is not an
+            involution, derivation weights not summing to 1 …).
+        """
         if not isinstance(data, dict) or data.get("format") != SCHEME_FORMAT:
             raise SchemeError("not a Mien landmark scheme (missing 'format': 'mien-scheme')")
         if data.get("format_version") != SCHEME_FORMAT_VERSION:
@@ -177,7 +211,29 @@ class LandmarkScheme:
         }
 
     def derive_from(self, shape: np.ndarray, source: str | int) -> tuple[np.ndarray, np.ndarray]:
-        """Map a shape of another scheme (by name or point count) into this one; returns (shape, derived mask)."""
+        """Map a shape of another scheme (by name or point count) into this one; returns (shape, derived mask).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_source, 2)
+            Shape in the source scheme, pixel (x, y); NaN marks a missing point.
+        source : str or int
+            Source scheme name, or its point count.
+
+        Returns
+        -------
+        shape : ndarray, shape (n_points, 2)
+            The shape in this scheme; NaN where a point uses a missing source point.
+        derived : ndarray of bool, shape (n_points,)
+            True for points the derivation computes rather than observes.
+
+        Raises
+        ------
+        SchemeError
+            No derivation from ``source``.
+        ShapeError
+            ``shape`` has the wrong point count or infinite coordinates.
+        """
         d = self._derivation(source)
         shape = check_shape(shape, d.weights.shape[1], allow_nan=True)
         out = d.weights @ np.nan_to_num(shape, nan=0.0)
@@ -199,11 +255,40 @@ class LandmarkScheme:
         raise SchemeError(f"scheme {self.name!r} has no derivation from {source!r}")
 
     def can_derive_from(self, n_points: int) -> bool:
-        """Whether shapes with ``n_points`` points can be mapped into this scheme."""
+        """Whether shapes with ``n_points`` points can be mapped into this scheme.
+
+        Parameters
+        ----------
+        n_points : int
+            Point count of the other scheme.
+
+        Returns
+        -------
+        bool
+            True if a derivation takes shapes of that count.
+        """
         return any(d.weights.shape[1] == n_points for d in self.derivations.values())
 
     def coerce(self, shape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return ``shape`` in this scheme (deriving from another scheme by point count) and its derived mask."""
+        """Return ``shape`` in this scheme (deriving from another scheme by point count) and its derived mask.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n, 2)
+            Shape of this scheme or of one it derives from (told apart by point count); NaN marks a missing point.
+
+        Returns
+        -------
+        shape : ndarray, shape (n_points, 2)
+            The shape in this scheme.
+        derived : ndarray of bool, shape (n_points,)
+            True for derived points (all False for a shape already in this scheme).
+
+        Raises
+        ------
+        SchemeError
+            No derivation takes that point count.
+        """
         shape = np.asarray(shape, dtype=float)
         if shape.ndim == 2 and shape.shape[0] == self.n_points:
             return check_shape(shape, self.n_points, allow_nan=True), np.zeros(self.n_points, bool)
@@ -218,7 +303,25 @@ class LandmarkScheme:
         if need be (iBUG-68 → face78), or mapped from the bundled scheme of that count through a scheme both share
         (:meth:`shape_from`: a face78 ASM fit → face22); :class:`ShapeError` if it is malformed or has missing
         points. For arrays the program made (fits, results); files are read by name and layout
-        (:func:`engine.shapes_io.load_shape`)."""
+        (:func:`engine.shapes_io.load_shape`).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n, 2)
+            Shape of this scheme, of one it derives from, or of a bundled scheme it shares one with; pixel (x, y).
+        what : str, default "shape"
+            What the shape is, for the message.
+
+        Returns
+        -------
+        ndarray of float64, shape (n_points, 2)
+            The complete shape in this scheme.
+
+        Raises
+        ------
+        ShapeError
+            Malformed, with NaN (missing) points, or a point count that maps into no shape of this scheme.
+        """
         arr = check_shape(shape, allow_nan=True, what=what)
         if len(arr) != self.n_points:
             if self.can_derive_from(len(arr)):
@@ -236,6 +339,20 @@ class LandmarkScheme:
         """A shape of scheme ``other`` in this scheme: as it is (the same scheme), derived (this scheme derives
         from ``other``), or through a scheme both share (``other`` projected onto a scheme it derives from, e.g.
         face78 → iBUG-68, then derived: how a face78 ASM fit feeds a 22-point model). Returns (shape, derived).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (other.n_points, 2)
+            Shape of scheme ``other``; NaN marks a missing point.
+        other : LandmarkScheme
+            The scheme ``shape`` is in.
+
+        Returns
+        -------
+        shape : ndarray, shape (n_points, 2)
+            The shape in this scheme.
+        derived : ndarray of bool, shape (n_points,)
+            True for derived points.
 
         Raises
         ------
@@ -260,7 +377,25 @@ class LandmarkScheme:
                           f"or a scheme {other.name!r} derives from")
 
     def project_to(self, shape: np.ndarray, source: str) -> np.ndarray:
-        """Export a shape of this scheme to ``source``'s points (e.g. face78 → ibug68 drops 68–77)."""
+        """Export a shape of this scheme to ``source``'s points (e.g. face78 → ibug68 drops 68–77).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Shape of this scheme; NaN allowed.
+        source : str or int
+            Name (or point count) of a scheme this one derives from.
+
+        Returns
+        -------
+        ndarray, shape (n_source, 2)
+            The source points this scheme copies one-to-one; NaN for source points it only blends.
+
+        Raises
+        ------
+        SchemeError
+            No derivation from ``source``.
+        """
         d = self._derivation(source)
         shape = check_shape(shape, self.n_points, allow_nan=True)
         n_src = d.weights.shape[1]
@@ -272,7 +407,25 @@ class LandmarkScheme:
         return out
 
     def mirror_shape(self, shape: np.ndarray, width: float) -> np.ndarray:
-        """The shape of the horizontally flipped image (x → width − 1 − x, left/right labels swapped)."""
+        """The shape of the horizontally flipped image (x → width − 1 − x, left/right labels swapped).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Shape, pixel (x, y); NaN allowed.
+        width : float
+            Image width in pixels.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The mirrored shape, points reordered by :attr:`mirror`.
+
+        Raises
+        ------
+        SchemeError
+            The scheme defines no mirror pairs.
+        """
         if self.mirror is None:
             raise SchemeError(f"scheme {self.name!r} defines no mirror pairs")
         shape = check_shape(shape, self.n_points, allow_nan=True)
@@ -294,6 +447,23 @@ class LandmarkScheme:
         ``above`` pair (scheme JSON ``layout.above``) down in its order, each within ``tolerance`` × the distance
         of the normalisation points. A face rotated in the image plane passes; a file in another point order, or
         mirrored, does not. Missing (NaN) points are not checked.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Shape, pixel (x, y); NaN allowed.
+        tolerance : float, default LAYOUT_TOLERANCE (0.05)
+            Allowed violation, as a fraction of the normalisation points' distance.
+
+        Returns
+        -------
+        list of str
+            One sentence per violated relation; empty if consistent (or if a normalisation point is missing).
+
+        Raises
+        ------
+        ShapeError
+            ``shape`` has the wrong point count or infinite coordinates.
         """
         shape = check_shape(shape, self.n_points, allow_nan=True)
         ok = np.isfinite(shape).all(axis=1)
@@ -324,7 +494,25 @@ class LandmarkScheme:
 
     def check_layout(self, shape: np.ndarray, what: str = "") -> np.ndarray:
         """``shape`` if it agrees with the scheme's layout (:meth:`layout_problems`), else :class:`SchemeError`
-        naming the points (at most five) and suggesting the likely cause (``what`` qualifies the message)."""
+        naming the points (at most five) and suggesting the likely cause (``what`` qualifies the message).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Shape, pixel (x, y).
+        what : str, default ""
+            Qualifies the message (e.g. a file name).
+
+        Returns
+        -------
+        ndarray
+            ``shape`` unchanged.
+
+        Raises
+        ------
+        SchemeError
+            The layout is contradicted.
+        """
         problems = self.layout_problems(shape)
         if problems:
             more = f" and {len(problems) - 5} more" if len(problems) > 5 else ""
@@ -355,7 +543,23 @@ class LandmarkScheme:
         return out
 
     def normals(self, shape: np.ndarray) -> np.ndarray:
-        """Unit normals per point from the scheme's contours; points on no contour get (0, 1) (vertical)."""
+        """Unit normals per point from the scheme's contours; points on no contour get (0, 1) (vertical).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Finite shape, pixel (x, y).
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            Unit normals (perpendicular to the chord between each point's contour neighbours).
+
+        Raises
+        ------
+        ShapeError
+            Wrong point count, NaN or inf.
+        """
         shape = check_shape(shape, self.n_points)
         prev_idx, next_idx, on = _neighbour_table(self)
         tangent = shape[next_idx] - shape[prev_idx]
@@ -418,7 +622,18 @@ def _neighbour_table(scheme: LandmarkScheme) -> tuple[np.ndarray, np.ndarray, np
 
 
 def scheme_path(name: str) -> Path:
-    """Path of a bundled scheme's JSON file."""
+    """Path of a bundled scheme's JSON file.
+
+    Parameters
+    ----------
+    name : str
+        Bundled scheme name, e.g. ``"face78"``.
+
+    Returns
+    -------
+    Path
+        ``resources/schemes/<name>.json`` (which may not exist).
+    """
     return resources.path("schemes", f"{name}.json")
 
 
@@ -429,7 +644,23 @@ def _load_bundled(name: str) -> LandmarkScheme:
 
 def load_scheme(name_or_path: "str | Path | LandmarkScheme") -> LandmarkScheme:
     """Load a bundled scheme by name (``face78``, ``ibug68``, ``face22``) or a scheme JSON file by path (a scheme
-    itself is returned as it is, so callers may pass what a model carries)."""
+    itself is returned as it is, so callers may pass what a model carries).
+
+    Parameters
+    ----------
+    name_or_path : str, Path or LandmarkScheme
+        A bundled scheme's name, a scheme JSON file, or a scheme.
+
+    Returns
+    -------
+    LandmarkScheme
+        The scheme (bundled ones are cached).
+
+    Raises
+    ------
+    SchemeError
+        Unknown name, or an unreadable or malformed file.
+    """
     if isinstance(name_or_path, LandmarkScheme):
         return name_or_path
     p = Path(name_or_path)
@@ -441,7 +672,23 @@ def load_scheme(name_or_path: "str | Path | LandmarkScheme") -> LandmarkScheme:
 
 
 def load_scheme_file(path: Path) -> LandmarkScheme:
-    """Load a scheme JSON file."""
+    """Load a scheme JSON file.
+
+    Parameters
+    ----------
+    path : Path
+        Scheme JSON file.
+
+    Returns
+    -------
+    LandmarkScheme
+        The scheme.
+
+    Raises
+    ------
+    SchemeError
+        Unreadable, not JSON, or malformed.
+    """
     text = read_text(path, what="scheme", error=SchemeError)  # a regular file of a sane size, UTF-8
     try:
         data = json.loads(text)
