@@ -35,7 +35,26 @@ PTS_ORIGIN = 1.0
 
 def parse_pts(text: str, source: str = "<pts>") -> np.ndarray:
     """Parse iBUG ``.pts`` text (``version: 1 / n_points: N / { … }`` or bare ``x y`` lines, 1-based) into 0-based
-    pixel centres."""
+    pixel centres.
+
+    Parameters
+    ----------
+    text : str
+        Content of a ``.pts`` file.
+    source : str, default "<pts>"
+        Name used in error messages.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        Pixel (x, y), 0-based (the file's values minus :data:`PTS_ORIGIN`).
+
+    Raises
+    ------
+    ParseError
+        Malformed header or point lines, a count that disagrees with ``n_points``, inf, no points or more than
+        :data:`MAX_POINTS`.
+    """
     lines = [ln.strip() for ln in text.replace("\r", "\n").split("\n")]
     lines = [ln for ln in lines if ln and not ln.startswith("#")]
     declared = None
@@ -84,7 +103,23 @@ def parse_pts(text: str, source: str = "<pts>") -> np.ndarray:
 
 def format_pts(shape: np.ndarray) -> str:
     """iBUG ``.pts`` text with header (1-based, as iBUG and menpo) for a shape of 0-based pixel centres (missing
-    points are not representable)."""
+    points are not representable).
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        Pixel (x, y), 0-based, finite.
+
+    Returns
+    -------
+    str
+        The file's text.
+
+    Raises
+    ------
+    ShapeError
+        NaN or malformed ``shape``.
+    """
     shape = check_shape(shape) + PTS_ORIGIN
     body = "\n".join(f"{x:.4f} {y:.4f}" for x, y in shape)
     return f"version: 1\nn_points: {len(shape)}\n{{\n{body}\n}}\n"
@@ -92,7 +127,25 @@ def format_pts(shape: np.ndarray) -> str:
 
 def parse_ljson(text: str, source: str = "<ljson>") -> np.ndarray:
     """Parse LJSON v2 or v3 (menpo / landmarker.io: points stored as ``[y, x]``, 0-based, null for missing); of a
-    v3 file with several groups, the first."""
+    v3 file with several groups, the first.
+
+    Parameters
+    ----------
+    text : str
+        Content of an LJSON file.
+    source : str, default "<ljson>"
+        Name used in error messages.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        Pixel (x, y), NaN for null points.
+
+    Raises
+    ------
+    ParseError
+        Not JSON, not LJSON v2/v3, or malformed points.
+    """
     try:
         data = json.loads(text)
     except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
@@ -102,7 +155,25 @@ def parse_ljson(text: str, source: str = "<ljson>") -> np.ndarray:
 
 def parse_ljson_groups(data, source: str = "<ljson>") -> dict[str, np.ndarray]:
     """The landmark groups of a parsed LJSON document: v2 as one group ``"LJSON"`` (menpo's name for it), v3's
-    ``groups`` by name (menpo ≥ 0.9 writes v3: ``{"version": 3, "groups": {NAME: {"landmarks": {"points": …}}}}``)."""
+    ``groups`` by name (menpo ≥ 0.9 writes v3: ``{"version": 3, "groups": {NAME: {"landmarks": {"points": …}}}}``).
+
+    Parameters
+    ----------
+    data : object
+        A parsed JSON document.
+    source : str, default "<ljson>"
+        Name used in error messages.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Group name to ``(n_points, 2)`` pixel (x, y), NaN for null points.
+
+    Raises
+    ------
+    ParseError
+        Not LJSON v2/v3, no groups, more than 1000 groups, or malformed points.
+    """
     if not isinstance(data, dict) or data.get("version") not in (2, 3):
         raise ParseError(f"{source}: not LJSON version 2 or 3")
     if data["version"] == 2:
@@ -149,7 +220,28 @@ def _number(v, source: str, k) -> float:
 
 def format_ljson(shape: np.ndarray, scheme: LandmarkScheme | None = None, *, version: int = 3) -> str:
     """LJSON text for a shape (NaN → null, ``[y, x]``, 0-based), with the scheme's groups and contour connectivity:
-    v3 as menpo ≥ 0.9 writes it (one group, named after the scheme), or v2."""
+    v3 as menpo ≥ 0.9 writes it (one group, named after the scheme), or v2.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        Pixel (x, y); NaN for missing points.
+    scheme : LandmarkScheme, optional
+        Supplies groups, connectivity and the v3 group name when it has ``len(shape)`` points; None: one group
+        ``"all"`` named ``"LJSON"``.
+    version : int, default 3
+        LJSON version, 2 or 3.
+
+    Returns
+    -------
+    str
+        The file's text.
+
+    Raises
+    ------
+    ParseError
+        ``version`` is neither 2 nor 3.
+    """
     shape = check_shape(shape, allow_nan=True)
     points = [[None, None] if np.isnan(p).any() else [float(p[1]), float(p[0])] for p in shape]
     labels, connectivity = [], []
@@ -188,6 +280,23 @@ def parse_labelme(data, source: str = "<labelme>") -> LabelmeFace:
 
     Shapes of other types (polygons, rectangles …) and repeated labels are skipped and listed. Coordinates move by
     −0.5 px into Mien's convention (labelme measures from the image corner).
+
+    Parameters
+    ----------
+    data : object
+        A parsed labelme JSON document.
+    source : str, default "<labelme>"
+        Name used in error messages.
+
+    Returns
+    -------
+    LabelmeFace
+        Names, ``(n, 2)`` pixel (x, y) points, the image path and size if given, and the skipped shapes.
+
+    Raises
+    ------
+    ParseError
+        Not labelme, a malformed or unlabelled point shape, or no point shapes.
     """
     if not isinstance(data, dict) or not isinstance(data.get("shapes"), list):
         raise ParseError(f"{source}: not a labelme file (no 'shapes' list)")
@@ -227,7 +336,29 @@ def parse_labelme(data, source: str = "<labelme>") -> LabelmeFace:
 def format_labelme(shape: np.ndarray, names, image: str | None = None,
                    size: tuple[int, int] | None = None) -> str:
     """labelme JSON for a shape: one ``point`` shape per positioned landmark, labelled by ``names``
-    (missing points are left out; +0.5 px into labelme's corner-origin coordinates)."""
+    (missing points are left out; +0.5 px into labelme's corner-origin coordinates).
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        Pixel (x, y); NaN for missing points.
+    names : sequence of str
+        One label per point.
+    image : str, optional
+        ``imagePath`` to record.
+    size : (int, int), optional
+        The image's (width, height).
+
+    Returns
+    -------
+    str
+        The file's text.
+
+    Raises
+    ------
+    ShapeError
+        Malformed ``shape``, or not one name per point.
+    """
     shape = check_shape(shape, allow_nan=True)
     names = list(names)
     if len(names) != len(shape):
@@ -241,7 +372,25 @@ def format_labelme(shape: np.ndarray, names, image: str | None = None,
 
 
 def parse_csv(text: str, source: str = "<csv>") -> np.ndarray:
-    """Parse CSV with one point per row, ``x,y`` (optional header row, optional leading index/name column)."""
+    """Parse CSV with one point per row, ``x,y`` (optional header row, optional leading index/name column).
+
+    Parameters
+    ----------
+    text : str
+        Content of a CSV file.
+    source : str, default "<csv>"
+        Name used in error messages.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        Pixel (x, y); NaN for rows with empty, ``nan`` or ``null`` cells.
+
+    Raises
+    ------
+    ParseError
+        Bad CSV, no or too many rows, short or non-numeric rows, or three numeric columns without a header.
+    """
     try:
         rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
     except csv.Error as exc:
@@ -276,7 +425,27 @@ def parse_csv(text: str, source: str = "<csv>") -> np.ndarray:
 
 
 def parse_csv_named(text: str, source: str = "<csv>") -> tuple[np.ndarray, tuple[str, ...] | None]:
-    """:func:`parse_csv` and the point names of a ``index,name,x,y`` file (None when it has no name column)."""
+    """:func:`parse_csv` and the point names of a ``index,name,x,y`` file (None when it has no name column).
+
+    Parameters
+    ----------
+    text : str
+        Content of a CSV file.
+    source : str, default "<csv>"
+        Name used in error messages.
+
+    Returns
+    -------
+    points : ndarray, shape (n_points, 2)
+        As :func:`parse_csv`.
+    names : tuple of str or None
+        The ``name`` column, or None if absent, with empty or repeated names.
+
+    Raises
+    ------
+    ParseError
+        As :func:`parse_csv`.
+    """
     pts = parse_csv(text, source)
     try:
         rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
@@ -291,7 +460,20 @@ def parse_csv_named(text: str, source: str = "<csv>") -> tuple[np.ndarray, tuple
 
 
 def format_csv(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str:
-    """CSV text ``index,name,x,y`` (empty x,y for missing points)."""
+    """CSV text ``index,name,x,y`` (empty x,y for missing points).
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        Pixel (x, y); NaN for missing points.
+    scheme : LandmarkScheme, optional
+        Fills the name column when it has ``len(shape)`` points; None leaves it empty.
+
+    Returns
+    -------
+    str
+        The file's text, with header.
+    """
     shape = check_shape(shape, allow_nan=True)
     names = scheme.names if scheme is not None and scheme.n_points == len(shape) else [""] * len(shape)
     out = ["index,name,x,y"]
@@ -318,7 +500,23 @@ def _numeric_row(cells) -> bool:
 
 
 def read_text(path: str | Path) -> str:
-    """A landmark or annotation file's text (UTF-8, BOM allowed), at most :data:`MAX_FILE_BYTES`; else ParseError."""
+    """A landmark or annotation file's text (UTF-8, BOM allowed), at most :data:`MAX_FILE_BYTES`; else ParseError.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    str
+        Its text.
+
+    Raises
+    ------
+    ParseError
+        Missing, special, too large or not UTF-8.
+    """
     return fileio.read_text(path, max_bytes=MAX_FILE_BYTES, what="landmark", error=ParseError)  # regular files only
 
 
@@ -327,6 +525,21 @@ def read_landmarks(path: str | Path) -> np.ndarray:
 
     Any format :func:`engine.annotations.read_file` reads (.pts, LJSON v2/v3, labelme, .csv, and COCO or imglab
     files holding exactly one face); :func:`load_shape` also places named points (labelme, COCO) by name.
+
+    Parameters
+    ----------
+    path : str or Path
+        A one-face landmark file.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        Pixel (x, y), 0-based.
+
+    Raises
+    ------
+    ParseError
+        Unreadable, malformed, or not exactly one face.
     """
     return _one_record(path).points
 
@@ -344,7 +557,32 @@ def write_landmarks(path: str | Path, shape: np.ndarray, scheme: LandmarkScheme 
                     fmt: str | None = None, image: str | None = None, size: tuple[int, int] | None = None) -> None:
     """Write a one-face landmark file atomically: format ``fmt`` (``pts``, ``ljson``, ``labelme``, ``csv``) or by
     extension (.pts, .ljson/.json → LJSON v3, .csv). labelme files name the points by the scheme's names (or their
-    numbers) and may name the ``image`` and its ``size``."""
+    numbers) and may name the ``image`` and its ``size``.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write.
+    shape : ndarray, shape (n_points, 2)
+        Pixel (x, y), 0-based; NaN for missing points (not in ``.pts``).
+    scheme : LandmarkScheme, optional
+        Supplies names and groups (LJSON, CSV, labelme) when it has ``len(shape)`` points.
+    fmt : str, optional
+        ``"pts"``, ``"ljson"``, ``"labelme"`` or ``"csv"``; None: by extension.
+    image : str, optional
+        labelme only: the ``imagePath`` to record.
+    size : (int, int), optional
+        labelme only: the image's (width, height).
+
+    Raises
+    ------
+    ParseError
+        Unknown format.
+    ShapeError
+        Malformed ``shape`` (or NaN in a ``.pts``).
+    MienError
+        The file cannot be written.
+    """
     path = Path(path)
     ext = path.suffix.lower()
     fmt = fmt or {".pts": "pts", ".ljson": "ljson", ".json": "ljson", ".csv": "csv"}.get(ext)
@@ -370,6 +608,29 @@ def load_shape(path: str | Path, scheme: LandmarkScheme, *, allow_missing: bool 
     The points must sit where the scheme's names say (:meth:`LandmarkScheme.check_layout`; a derived shape is also
     checked in the scheme it comes from when that one is bundled): a file in another point order with the right
     count is refused, naming the points, instead of being taken by its count.
+
+    Parameters
+    ----------
+    path : str or Path
+        A one-face landmark file.
+    scheme : LandmarkScheme
+        The scheme to bring the points into.
+    allow_missing : bool, default False
+        Accept missing (NaN) points; otherwise the shape must be complete and span an area.
+
+    Returns
+    -------
+    shape : ndarray, shape (scheme.n_points, 2)
+        Pixel (x, y); NaN for missing points.
+    derived : ndarray of bool, shape (scheme.n_points,)
+        True for points derived rather than read.
+
+    Raises
+    ------
+    ParseError
+        Unreadable, malformed, or not exactly one face.
+    SchemeError, ShapeError
+        Points that do not fit ``scheme`` (count, names, layout, missing or degenerate points).
     """
     from engine.annotations import to_scheme
 
@@ -378,7 +639,20 @@ def load_shape(path: str | Path, scheme: LandmarkScheme, *, allow_missing: bool 
 
 def check_in_scheme(points: np.ndarray, scheme: LandmarkScheme) -> None:
     """Check the layout of ``points`` in the bundled scheme they are written in, if not ``scheme`` itself (e.g. a
-    68-point file read into face22 is checked as iBUG-68 first: every point of it counts, not only those kept)."""
+    68-point file read into face22 is checked as iBUG-68 first: every point of it counts, not only those kept).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Points as a file holds them.
+    scheme : LandmarkScheme
+        The scheme they are read into.
+
+    Raises
+    ------
+    SchemeError
+        The points contradict the layout of the bundled scheme of their point count.
+    """
     from engine.scheme import bundled_schemes, load_scheme
 
     if len(points) == scheme.n_points:
