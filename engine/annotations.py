@@ -81,7 +81,13 @@ class ReadReport:
         return f"found {self.found} annotation(s), read {len(self.records)}, skipped {len(self.skipped)}"
 
     def extend(self, other: "ReadReport") -> None:
-        """Add another report's records, counts and skips."""
+        """Add another report's records, counts and skips.
+
+        Parameters
+        ----------
+        other : ReadReport
+            Report to append (this one is changed in place).
+        """
         self.records += other.records
         self.found += other.found
         self.skipped += other.skipped
@@ -92,7 +98,23 @@ class ReadReport:
 
 
 def sniff_json(data) -> str:
-    """Which JSON format a parsed document is: ``ljson``, ``labelme`` or ``coco`` (or :class:`ParseError`)."""
+    """Which JSON format a parsed document is: ``ljson``, ``labelme`` or ``coco`` (or :class:`ParseError`).
+
+    Parameters
+    ----------
+    data : object
+        A parsed JSON document.
+
+    Returns
+    -------
+    str
+        ``"ljson"``, ``"labelme"`` or ``"coco"``.
+
+    Raises
+    ------
+    ParseError
+        None of the three.
+    """
     if isinstance(data, dict):
         if data.get("version") in (1, 2, 3) and ("landmarks" in data or "groups" in data):
             return "ljson"
@@ -178,6 +200,22 @@ def read_annotations(path: str | Path) -> ReadReport:
     ``<person>_<expression>.<ext>``, or a flat 300-W folder (``NAME.jpg`` + ``NAME.pts``: person ``NAME``, no
     expression); multi-face files (COCO, imglab) anywhere in it are read too. Unreadable files are skipped and
     listed, never fatal; hidden files and folders (``.mien``) are not read.
+
+    Parameters
+    ----------
+    path : str or Path
+        An annotation file, or a folder of them.
+
+    Returns
+    -------
+    ReadReport
+        The faces (with their (person, expression) key where the folder layout gives one), the count seen and the
+        skipped files with reasons.
+
+    Raises
+    ------
+    ParseError
+        ``path`` is a single file that cannot be read (files in a folder are skipped instead).
     """
     path = Path(path)
     if not path.is_dir():
@@ -259,6 +297,22 @@ def to_scheme(record: FaceRecord, scheme: LandmarkScheme, *,
     naming them. The result must agree with the scheme's layout; a complete shape (``allow_missing=False``) must
     have every point and span an area.
 
+    Parameters
+    ----------
+    record : FaceRecord
+        A face as read from a file.
+    scheme : LandmarkScheme
+        The scheme to bring it into.
+    allow_missing : bool, default False
+        Accept missing (NaN) points; otherwise the shape must be complete and span an area.
+
+    Returns
+    -------
+    shape : ndarray, shape (scheme.n_points, 2)
+        Pixel (x, y); NaN for missing points.
+    derived : ndarray of bool, shape (scheme.n_points,)
+        True for points derived rather than read.
+
     Raises
     ------
     SchemeError, ShapeError
@@ -339,7 +393,20 @@ def _sources(scheme: LandmarkScheme) -> list[LandmarkScheme]:
 
 def generic_scheme(names, n_points: int) -> LandmarkScheme:
     """A bare scheme naming ``n_points`` points (the record's names, else their numbers): what writers need to label
-    points when no scheme was asked for."""
+    points when no scheme was asked for.
+
+    Parameters
+    ----------
+    names : sequence of str or None
+        Point names; used only if there are ``n_points`` of them.
+    n_points : int
+        Number of points.
+
+    Returns
+    -------
+    LandmarkScheme
+        A scheme named ``"points"`` with those names (else ``"0"``, ``"1"`` …), no groups, contours or mirror.
+    """
     names = tuple(names) if names is not None and len(names) == n_points else tuple(str(i) for i in range(n_points))
     return LandmarkScheme(name="points", names=names, groups={}, contours=(), mirror=None,
                           normalisation=(0, min(1, n_points - 1)), stable=())
@@ -482,7 +549,18 @@ def _image_size(base, image: str | None) -> tuple[int, int]:
 
 def record_key(record: FaceRecord) -> tuple[str, str | None] | None:
     """(person, expression or None) of a record: from the folder layout, else from its image's name
-    (``alice_happy-extreme.jpg`` → alice, happy-extreme; ``bob.jpg`` → bob, None); None if neither says."""
+    (``alice_happy-extreme.jpg`` → alice, happy-extreme; ``bob.jpg`` → bob, None); None if neither says.
+
+    Parameters
+    ----------
+    record : FaceRecord
+        A face as read.
+
+    Returns
+    -------
+    (str, str or None) or None
+        (person, expression) — expression None for a face without one — or None if nothing says.
+    """
     if record.key is not None:
         return record.key
     if record.image:
@@ -493,7 +571,25 @@ def record_key(record: FaceRecord) -> tuple[str, str | None] | None:
 def placed_points(record: FaceRecord, scheme: LandmarkScheme) -> np.ndarray:
     """A record's points ordered as ``scheme`` (or the bundled scheme it derives from: a 68-point record stays 68
     points, so its derived points stay derivable), after checking they fit the scheme (:func:`to_scheme`; missing
-    points allowed)."""
+    points allowed).
+
+    Parameters
+    ----------
+    record : FaceRecord
+        A face as read.
+    scheme : LandmarkScheme
+        The scheme it is for.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Pixel (x, y) in ``scheme``'s order or its bundled source scheme's; NaN for missing points.
+
+    Raises
+    ------
+    SchemeError, ShapeError
+        As :func:`to_scheme`.
+    """
     to_scheme(record, scheme, allow_missing=True)
     return _placed(record, scheme)
 
