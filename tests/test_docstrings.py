@@ -25,6 +25,9 @@ DOCUMENTED = [
     "atomic",
     "fileio",
     "imageio",
+    "scheme",
+    "shapes_io",
+    "annotations",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
