@@ -36,12 +36,42 @@ class CocoItem:
 
 
 def skeleton(scheme: LandmarkScheme) -> list[list[int]]:
-    """The scheme's contour edges as 1-based keypoint index pairs."""
+    """The scheme's contour edges as 1-based keypoint index pairs.
+
+    Parameters
+    ----------
+    scheme : LandmarkScheme
+        The landmark scheme.
+
+    Returns
+    -------
+    list of [int, int]
+        One pair per contour edge.
+    """
     return [[a + 1, b + 1] for a, b in scheme.edges()]
 
 
 def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
-    """The COCO keypoints document for ``items`` (one annotation per image)."""
+    """The COCO keypoints document for ``items`` (one annotation per image).
+
+    Parameters
+    ----------
+    items : list of CocoItem
+        Images with ``(scheme.n_points, 2)`` pixel (x, y) shapes, NaN for points without a position.
+    scheme : LandmarkScheme
+        Names the keypoints and gives the skeleton.
+
+    Returns
+    -------
+    dict
+        JSON-serialisable document with ``images``, ``annotations`` (bbox of the placed points) and one ``face``
+        category.
+
+    Raises
+    ------
+    ShapeError
+        A shape with the wrong point count or inf, visibility flags not one per point, or a size that is not whole.
+    """
     images, annotations = [], []
     for k, item in enumerate(items, start=1):
         shape = check_shape(item.shape, scheme.n_points, allow_nan=True)
@@ -73,7 +103,24 @@ def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
 
 
 def write_coco(path: str | Path, items: list[CocoItem], scheme: LandmarkScheme) -> None:
-    """Write a COCO keypoints JSON file atomically."""
+    """Write a COCO keypoints JSON file atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write.
+    items : list of CocoItem
+        As :func:`coco_keypoints`.
+    scheme : LandmarkScheme
+        As :func:`coco_keypoints`.
+
+    Raises
+    ------
+    ShapeError
+        As :func:`coco_keypoints`.
+    MienError
+        The file cannot be written.
+    """
     atomic_write_text(path, json.dumps(coco_keypoints(items, scheme), indent=1) + "\n")
 
 
@@ -94,6 +141,25 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
     Annotations without keypoints (CVAT writes boxes, polygons … beside its skeletons), of categories without a
     keypoint list, or with no keypoint placed are skipped and listed; an annotation whose keypoints do not match its
     category, or that names an image the file lacks, is an error.
+
+    Parameters
+    ----------
+    data : object
+        A parsed COCO JSON document.
+    source : str, default "<coco>"
+        Name used in messages.
+
+    Returns
+    -------
+    CocoFile
+        Items (``(n, 2)`` pixel (x, y), NaN for v = 0; ``visible`` for v = 2), their keypoint names, the annotation
+        count and the skipped annotations.
+
+    Raises
+    ------
+    ParseError
+        Not a COCO keypoints document, keypoints that disagree with their category or are not finite, or an
+        unknown image id.
     """
     try:
         images = {im["id"]: im for im in data["images"]}
@@ -138,7 +204,23 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
 
 def read_coco(path: str | Path) -> list[CocoItem]:
     """Read the keypoint annotations of a COCO file (v = 0 → NaN), one item per annotation; non-keypoint
-    annotations are skipped (see :func:`parse_coco` for the list of what was skipped)."""
+    annotations are skipped (see :func:`parse_coco` for the list of what was skipped).
+
+    Parameters
+    ----------
+    path : str or Path
+        A COCO keypoints JSON file.
+
+    Returns
+    -------
+    list of CocoItem
+        One per keypoint annotation read.
+
+    Raises
+    ------
+    ParseError
+        Unreadable, not JSON, or as :func:`parse_coco`.
+    """
     path = Path(path)
     try:
         data = json.loads(read_text(path, what="COCO keypoints", error=ParseError))  # a regular file, size-capped
