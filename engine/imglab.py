@@ -109,7 +109,25 @@ def parse_imglab(text: str, source: str = "<imglab>") -> ImglabFile:
 
 def format_imglab(faces: list[ImglabFace], name: str = "Mien landmarks") -> str:
     """imglab XML text for ``faces`` (missing points are left out; the box is the points' bounding box when the
-    face has none)."""
+    face has none).
+
+    Parameters
+    ----------
+    faces : list of ImglabFace
+        Faces with one name per point, pixel (x, y), NaN for missing points.
+    name : str, default "Mien landmarks"
+        The dataset's ``<name>``.
+
+    Returns
+    -------
+    str
+        The XML text (coordinates rounded to whole pixels).
+
+    Raises
+    ------
+    ShapeError
+        Malformed points, not one name per point, or a face with no positioned point.
+    """
     root = ET.Element("dataset")
     ET.SubElement(root, "name").text = name
     ET.SubElement(root, "comment").text = "Written by Mien: part coordinates are 0-based pixels."
@@ -146,5 +164,20 @@ def _num(v: float) -> str:
 
 
 def write_imglab(path: str | Path, faces: list[ImglabFace]) -> None:
-    """Write an imglab XML file atomically."""
+    """Write an imglab XML file atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write.
+    faces : list of ImglabFace
+        As :func:`format_imglab`.
+
+    Raises
+    ------
+    ShapeError
+        As :func:`format_imglab`.
+    MienError
+        The file cannot be written.
+    """
     atomic_write_text(path, format_imglab(faces))
