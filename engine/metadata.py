@@ -44,6 +44,16 @@ def read_metadata(path: str | Path) -> PhotoMetadata:
 
     Metadata never fails a run: the pixels were read and checked by :func:`engine.imageio.read_image`, and a
     photo whose metadata cannot be parsed is written without it.
+
+    Parameters
+    ----------
+    path : str or Path
+        Image file.
+
+    Returns
+    -------
+    PhotoMetadata
+        Its EXIF (TIFF-structured), ICC profile and DPI, each None where absent or unreadable.
     """
     try:
         from PIL import Image
@@ -79,6 +89,18 @@ def normalised_exif(exif: bytes, width: int, height: int) -> bytes | None:
 
     Values are patched in place, so every other tag (maker notes with absolute offsets included) stays byte for
     byte.
+
+    Parameters
+    ----------
+    exif : bytes
+        TIFF-structured EXIF block (no ``Exif\\0\\0`` prefix).
+    width, height : int
+        Pixel dimensions of the output image.
+
+    Returns
+    -------
+    bytes or None
+        The patched block, or None if it cannot be parsed.
     """
     if len(exif) < 8 or exif[:4] not in (b"II*\x00", b"MM\x00*"):
         return None
@@ -121,7 +143,18 @@ def _ifd_entries(data: bytearray, order: str, offset: int) -> list[tuple[int, in
 
 
 def exif_orientation(exif: bytes | None) -> int | None:
-    """The orientation tag (1–8) of a TIFF-structured EXIF block, or None."""
+    """The orientation tag (1–8) of a TIFF-structured EXIF block, or None.
+
+    Parameters
+    ----------
+    exif : bytes or None
+        TIFF-structured EXIF block.
+
+    Returns
+    -------
+    int or None
+        The orientation value, or None if absent or unparseable.
+    """
     if not exif or exif[:4] not in (b"II*\x00", b"MM\x00*"):
         return None
     order = "<" if exif[:2] == b"II" else ">"
@@ -139,7 +172,26 @@ def exif_orientation(exif: bytes | None) -> int | None:
 
 def embed_metadata(data: bytes, ext: str, meta: PhotoMetadata | None, width: int, height: int,
                    *, alpha: bool = False) -> bytes:
-    """``data`` (an image OpenCV encoded as ``ext``, ``width`` × ``height``) with ``meta`` written into it."""
+    """``data`` (an image OpenCV encoded as ``ext``, ``width`` × ``height``) with ``meta`` written into it.
+
+    Parameters
+    ----------
+    data : bytes
+        Encoded image.
+    ext : str
+        Its extension (``.jpg``/``.jpeg``, ``.png`` and ``.webp`` carry metadata; others come back unchanged).
+    meta : PhotoMetadata or None
+        What to embed; None or empty returns ``data`` unchanged.
+    width, height : int
+        The encoded image's pixel dimensions (for the EXIF and WebP headers).
+    alpha : bool, default False
+        WebP only: the image has an alpha channel.
+
+    Returns
+    -------
+    bytes
+        The encoded image with the metadata, not re-encoded.
+    """
     if meta is None or meta.empty:
         return data
     exif = normalised_exif(meta.exif, width, height) if meta.exif else None
