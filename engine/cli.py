@@ -58,6 +58,19 @@ def build_parser(argv: list[str] | None = None) -> tuple[argparse.ArgumentParser
 
     Registering a command's options may be costly (``gui`` imports Qt for its views' options), so the other
     commands are listed with their one-line help alone; ``argv=None`` registers every command fully.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line (without the program name); the first word naming a subcommand picks the one to register
+        fully. None registers all.
+
+    Returns
+    -------
+    parser : argparse.ArgumentParser
+        The parser; each subparser sets ``_module``.
+    commands : dict of str to str
+        Subcommand name to module name.
     """
     parser = argparse.ArgumentParser(prog="mien", description="Facial expression synthesis on real photos.")
     parser.add_argument("--version", action="version", version=f"mien {__version__}")
@@ -86,7 +99,19 @@ def _import(modname: str) -> ModuleType:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``mien`` script."""
+    """Entry point of the ``mien`` script.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name; None: ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: the command's own (0 on success), 2 for an error (one line on stderr) or no command,
+        130 after Ctrl+C, 143 after SIGTERM; argparse itself exits (``SystemExit``) on a usage error or ``--help``.
+    """
     argv = sys.argv[1:] if argv is None else list(argv)
     command = next((a for a in argv if not a.startswith("-")), "")
     with _sigterm_raises():
