@@ -27,7 +27,27 @@ class FitComparison:
 
 def compare_fit(fitted: np.ndarray, manual: np.ndarray, scheme: LandmarkScheme) -> FitComparison:
     """Per-point error of ``fitted`` against ``manual`` and the NME normalised by ``scheme.normalisation``
-    (outer eye corners for face78/iBUG-68: the 300-W inter-ocular convention)."""
+    (outer eye corners for face78/iBUG-68: the 300-W inter-ocular convention).
+
+    Parameters
+    ----------
+    fitted : ndarray, shape (n_points, 2)
+        Fitted shape, pixel (x, y), complete.
+    manual : ndarray, shape (n_points, 2)
+        Manual labelling, pixel (x, y); NaN for points it lacks.
+    scheme : LandmarkScheme
+        The shapes' scheme; its normalisation points give the NME's distance.
+
+    Returns
+    -------
+    FitComparison
+        Per-point errors (pixels, NaN where ``manual`` lacks the point), the normalising distance and the NME.
+
+    Raises
+    ------
+    ShapeError
+        Malformed shapes, missing or coincident normalisation points, or no manual point at all.
+    """
     fitted = check_shape(fitted, scheme.n_points, what="fitted shape")
     manual = check_shape(manual, scheme.n_points, allow_nan=True, what="manual shape")
     errors = np.linalg.norm(fitted - manual, axis=1)
