@@ -28,6 +28,12 @@ DOCUMENTED = [
     "scheme",
     "shapes_io",
     "annotations",
+    "coco",
+    "imglab",
+    "metadata",
+    "cli",
+    "fit_compare",
+    "suggestions",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
