@@ -54,16 +54,64 @@ class Dataset:
         return sorted({p for (p, _), s in self.samples.items() if s.landmarks is not None})
 
     def expressions_of(self, person: str) -> list[str]:
-        """Expression ids present for ``person``, in canonical order."""
+        """Expression ids present for ``person``, in canonical order.
+
+        Parameters
+        ----------
+        person : str
+            Person id.
+
+        Returns
+        -------
+        list of str
+            Expression ids with a cell (landmarks or image) for that person.
+        """
         return [e for e in EXPRESSIONS if (person, e) in self.samples]
 
     def has_landmarks(self, person: str, expression: str) -> bool:
-        """Whether the cell exists with a landmark file."""
+        """Whether the cell exists with a landmark file.
+
+        Parameters
+        ----------
+        person : str
+            Person id.
+        expression : str
+            Expression id.
+
+        Returns
+        -------
+        bool
+            True if the cell has a landmark file.
+        """
         s = self.samples.get((person, expression))
         return s is not None and s.landmarks is not None
 
     def load_shape(self, person: str, expression: str, *, allow_missing: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """The cell's shape in the dataset's scheme and its derived-point mask."""
+        """The cell's shape in the dataset's scheme and its derived-point mask.
+
+        Parameters
+        ----------
+        person : str
+            Person id.
+        expression : str
+            Expression id.
+        allow_missing : bool, default False
+            Accept missing (NaN) points.
+
+        Returns
+        -------
+        shape : ndarray, shape (n_points, 2)
+            Pixel (x, y) in :attr:`scheme`; NaN for missing points.
+        derived : ndarray of bool, shape (n_points,)
+            True for derived points.
+
+        Raises
+        ------
+        DatasetError
+            The cell has no landmark file.
+        ParseError, SchemeError, ShapeError
+            The file is unreadable or does not fit the scheme.
+        """
         s = self.samples.get((person, expression))
         if s is None or s.landmarks is None:
             raise DatasetError(f"{self.root}: no landmarks for {person}/{expression}")
@@ -84,7 +132,28 @@ class Dataset:
 
     @classmethod
     def open(cls, root: str | Path, scheme: LandmarkScheme | str | None = None) -> "Dataset":
-        """Scan a dataset folder; unknown expression ids and stray files are listed in ``problems``."""
+        """Scan a dataset folder; unknown expression ids and stray files are listed in ``problems``.
+
+        Parameters
+        ----------
+        root : str or Path
+            The dataset folder.
+        scheme : LandmarkScheme or str, optional
+            Scheme (or bundled name, or scheme file) of the landmarks; None: ``dataset.json``'s ``scheme``, else
+            ``DEFAULT_SCHEME``.
+
+        Returns
+        -------
+        Dataset
+            The scanned dataset (files are read later, by :meth:`load_shape`).
+
+        Raises
+        ------
+        DatasetError
+            Not a folder, a malformed ``dataset.json``, a path outside the folder, or a special or broken file.
+        SchemeError
+            Unknown or malformed scheme.
+        """
         root = Path(root)
         if not root.is_dir():
             raise DatasetError(f"{root}: not a dataset folder")
@@ -136,7 +205,13 @@ class Dataset:
         return cls(root, scheme, samples, str(meta.get("name", root.name)), problems)
 
     def warn_problems(self, command: str) -> None:
-        """Print each skipped file (unknown expression id, duplicate) as one warning line on stderr."""
+        """Print each skipped file (unknown expression id, duplicate) as one warning line on stderr.
+
+        Parameters
+        ----------
+        command : str
+            Command name for the warning prefix.
+        """
         for problem in self.problems:
             warn(command, problem)
 
@@ -147,7 +222,18 @@ class Dataset:
 
     def check_trainable(self, *, min_people: int = 2) -> None:
         """Raise :class:`DatasetError` if the data cannot train an expression model: two people at least, neutral
-        shapes and at least one other expression (a model knows the expressions its data set has)."""
+        shapes and at least one other expression (a model knows the expressions its data set has).
+
+        Parameters
+        ----------
+        min_people : int, default 2
+            Fewest people with landmarks.
+
+        Raises
+        ------
+        DatasetError
+            Too few people, no neutral shapes, or neutral only.
+        """
         people = self.labelled_people
         if len(people) < min_people:
             who = "1 person" if len(people) == 1 else f"{len(people)} people"
@@ -210,7 +296,23 @@ class LabelledImage:
 
 
 def labelled_images(folder: str | Path) -> list[LabelledImage]:
-    """Pairs ``NAME.<image>`` + ``NAME.pts`` in a flat folder, sorted by name."""
+    """Pairs ``NAME.<image>`` + ``NAME.pts`` in a flat folder, sorted by name.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A flat folder of images and landmark files.
+
+    Returns
+    -------
+    list of LabelledImage
+        One per stem that has both an image and a landmark file.
+
+    Raises
+    ------
+    DatasetError
+        Not a folder, or no pairs.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise DatasetError(f"{folder}: not a folder")

@@ -34,6 +34,7 @@ DOCUMENTED = [
     "cli",
     "fit_compare",
     "suggestions",
+    "dataset",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
