@@ -71,7 +71,23 @@ N0 = 0  # neutral's place in every model's expression list (canonical order, neu
 
 
 def check_expressions(expressions: Sequence[str] | None) -> tuple[str, ...]:
-    """A model's expression list in canonical order: neutral plus at least one other, each known, none twice."""
+    """A model's expression list in canonical order: neutral plus at least one other, each known, none twice.
+
+    Parameters
+    ----------
+    expressions : sequence of str or None
+        Expression ids; None means all 13.
+
+    Returns
+    -------
+    tuple of str
+        The ids in canonical order (neutral first).
+
+    Raises
+    ------
+    DatasetError
+        An unknown or repeated id, no neutral, or neutral alone.
+    """
     if expressions is None:
         return EXPRESSIONS
     out = tuple(str(e) for e in expressions)
@@ -87,7 +103,18 @@ def check_expressions(expressions: Sequence[str] | None) -> tuple[str, ...]:
 
 
 def base_of(expression: str) -> str:
-    """The base expression of an expression id (``happy-extreme`` → ``happy``; ``neutral`` → ``neutral``)."""
+    """The base expression of an expression id (``happy-extreme`` → ``happy``; ``neutral`` → ``neutral``).
+
+    Parameters
+    ----------
+    expression : str
+        Expression id.
+
+    Returns
+    -------
+    str
+        The part before the first ``-``.
+    """
     return expression.split("-")[0]
 
 
@@ -96,7 +123,18 @@ def base_of(expression: str) -> str:
 
 
 def alignment_points(scheme: LandmarkScheme) -> np.ndarray | None:
-    """The points that fix the model frame: the scheme's stable points (all points if it names fewer than 3)."""
+    """The points that fix the model frame: the scheme's stable points (all points if it names fewer than 3).
+
+    Parameters
+    ----------
+    scheme : LandmarkScheme
+        The model's scheme.
+
+    Returns
+    -------
+    ndarray of int or None
+        Indices of the stable points, or None (align on all points) when fewer than 3 are named.
+    """
     return np.asarray(scheme.stable, dtype=int) if len(scheme.stable) >= 3 else None
 
 
@@ -112,6 +150,28 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
     until the filled cells change by less than ``tol`` (relative). Returns (filled tensor, iterations used). The
     reconstruction is :func:`engine.hosvd.truncated_projection` (sequentially truncated HOSVD), each iteration's
     subspaces warm-starting the next.
+
+    Parameters
+    ----------
+    A : ndarray, shape (m, k, l)
+        People × expressions × features; unobserved cells may hold anything.
+    observed : ndarray of bool, shape (m, k)
+        Which cells are data.
+    ranks : sequence of int or None
+        Truncation rank per mode (None or the full size: that mode untruncated).
+    n_iter : int, default 200
+        Most refit iterations.
+    tol : float, default 1e-6
+        Change of the filled cells, relative to the filled tensor's norm, that ends the iteration.
+    start : ndarray, shape (m, k, l), optional
+        Initial values of the unobserved cells; None: person mean + expression mean offset.
+
+    Returns
+    -------
+    filled : ndarray, shape (m, k, l)
+        ``A`` with its unobserved cells filled (observed cells unchanged).
+    n_iter : int
+        Iterations used (0 when nothing was missing).
     """
     m, n_e, _ = A.shape
     F = np.array(A, dtype=float)
@@ -250,6 +310,22 @@ class Deviations:
         With ``basis`` (coordinates = basis @ features), each expression's displacement ``d_e`` is the per-point
         geometric median of the paired displacements (it minimises the mean point distance, the measure of NME)
         rather than their mean.
+
+        Parameters
+        ----------
+        X : ndarray, shape (m, k, d)
+            Feature vectors (or flattened coordinates) of m people × k expressions.
+        observed : ndarray of bool, shape (m, k)
+            Which cells are data.
+        basis : ndarray, shape (2n, d), optional
+            Feature basis; given, displacements are per-point geometric medians, else means.
+        expressions : sequence of str, default EXPRESSIONS
+            The k expression ids (neutral first), to pair intensities of one base expression.
+
+        Returns
+        -------
+        Deviations
+            The neutral mean, mean displacements, identity and deviation factors and the regression ``beta``.
         """
         n0, k = N0, X.shape[1]
         has0 = observed[:, n0]
@@ -291,6 +367,22 @@ class Deviations:
         """Per expression ``(P, μ, P⁻¹)`` with ``W(k) = P diag(kμ / (1 + kμ)) P⁻¹`` for any deviation scale ``k``.
 
         ``W = k Σ_e (Σ_id + k Σ_e)⁻¹``; with ``Σ_id = L Lᵀ`` and ``L⁻¹ Σ_e L⁻ᵀ = Q diag(μ) Qᵀ``, ``P = L Q``.
+
+        Parameters
+        ----------
+        identity_shrinkage : float
+            Shrinkage γ of ``Σ_id`` towards a scaled identity, 0 … 1.
+        deviation_shrinkage : float
+            Shrinkage γ of each ``Σ_e``, 0 … 1.
+
+        Returns
+        -------
+        P : ndarray, shape (k, d, d)
+            Per expression, the generalised eigenvectors ``L Q`` (zero for an expression without deviations).
+        mu : ndarray, shape (k, d)
+            Their eigenvalues, clipped at 0.
+        Pinv : ndarray, shape (k, d, d)
+            ``P⁻¹`` per expression.
         """
         sid = _shrunk(self.identity_factor, identity_shrinkage)
         chol = np.linalg.cholesky(sid)
@@ -307,7 +399,24 @@ class Deviations:
 
     def gains(self, identity_shrinkage: float, deviation_shrinkage: float, scale: float,
               eigen: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
-        """(13, d, d) posterior-mean maps ``W_s``: ``E[v_s | x_s] = W_s (x_s − n̄ − d_s)``."""
+        """(13, d, d) posterior-mean maps ``W_s``: ``E[v_s | x_s] = W_s (x_s − n̄ − d_s)``.
+
+        Parameters
+        ----------
+        identity_shrinkage : float
+            As :meth:`gain_eigen`.
+        deviation_shrinkage : float
+            As :meth:`gain_eigen`.
+        scale : float
+            Prior scale ``k`` of the expression deviations.
+        eigen : tuple of ndarray, optional
+            A :meth:`gain_eigen` result to reuse (the shrinkages are then ignored); None computes it.
+
+        Returns
+        -------
+        ndarray, shape (k, d, d)
+            ``W_s`` per source expression.
+        """
         P, mu, Pinv = eigen if eigen is not None else self.gain_eigen(identity_shrinkage, deviation_shrinkage)
         g = scale * mu / (1.0 + scale * mu)
         return (P * g[:, None, :]) @ Pinv
@@ -473,7 +582,23 @@ def _check_tensor(tensor, observed, scheme, expressions=None):
 
 
 def resolve_options(options: Mapping) -> dict:
-    """Default options updated by ``options``; unknown names raise :class:`MienError`."""
+    """Default options updated by ``options``; unknown names raise :class:`MienError`.
+
+    Parameters
+    ----------
+    options : mapping
+        Option names of :data:`DEFAULT_OPTIONS` to values.
+
+    Returns
+    -------
+    dict
+        All options, defaults filled in.
+
+    Raises
+    ------
+    MienError
+        An unknown option, ranks that are not whole or below 1, or a regularisation that is not positive and finite.
+    """
     unknown = set(options) - set(DEFAULT_OPTIONS)
     if unknown:
         raise MienError(f"unknown expression-model option(s): {', '.join(sorted(unknown))}")
@@ -529,7 +654,29 @@ class ExpressionModel:
     @classmethod
     def from_dataset(cls, dataset: Dataset, *, progress: ProgressCallback | None = None,
                      **options) -> "ExpressionModel":
-        """Train on a ``<person>/<expression>`` dataset (incomplete data are imputed; λ cross-validated)."""
+        """Train on a ``<person>/<expression>`` dataset (incomplete data are imputed; λ cross-validated).
+
+        Parameters
+        ----------
+        dataset : Dataset
+            The training data; its scheme becomes the model's.
+        progress : ProgressCallback, optional
+            Called as ``progress(done, total, message)`` per stage and cross-validation fold.
+        **options
+            Training options (:data:`DEFAULT_OPTIONS`).
+
+        Returns
+        -------
+        ExpressionModel
+            The model, knowing the expressions the dataset shows.
+
+        Raises
+        ------
+        DatasetError
+            The data cannot train a model (:meth:`Dataset.check_trainable`).
+        MienError
+            Unknown or bad options.
+        """
         resolve_options(options)
         dataset.check_trainable()
         tensor, observed, people = dataset.shape_tensor()
@@ -542,7 +689,38 @@ class ExpressionModel:
                     people: Sequence[str] | None = None, *, progress: ProgressCallback | None = None,
                     expressions: Sequence[str] | None = None, **options) -> "ExpressionModel":
         """Train on shapes ``(n_people, k, n_points, 2)`` of ``expressions`` (default all 13; neutral and at least
-        one other, each shown by someone), NaN where ``observed`` is False."""
+        one other, each shown by someone), NaN where ``observed`` is False.
+
+        Parameters
+        ----------
+        tensor : ndarray, shape (n_people, k, n_points, 2)
+            Shapes, pixel (x, y) in each photo's frame; NaN where unobserved.
+        observed : ndarray of bool, shape (n_people, k)
+            Which cells are data.
+        scheme : LandmarkScheme or str
+            The shapes' scheme (or a bundled name / scheme file).
+        people : sequence of str, optional
+            Person names; None: ``p000``, ``p001`` ….
+        progress : ProgressCallback, optional
+            Called as ``progress(done, total, message)`` per stage and cross-validation fold.
+        expressions : sequence of str, optional
+            The k expression ids of the tensor's columns, any order; None: all 13.
+        **options
+            Training options (:data:`DEFAULT_OPTIONS`).
+
+        Returns
+        -------
+        ExpressionModel
+            The model (expressions in canonical order).
+
+        Raises
+        ------
+        DatasetError
+            Wrong tensor or mask shape, a bad expression list, NaN in observed cells, fewer than two people, an
+            expression nobody shows, or not one name per person.
+        MienError
+            Unknown or bad options.
+        """
         opts = resolve_options(options)
         scheme, tensor, observed, expressions = _check_tensor(tensor, observed, scheme, expressions)
         people = tuple(people) if people is not None else tuple(f"p{i:03d}" for i in range(len(tensor)))
@@ -627,11 +805,40 @@ class ExpressionModel:
         return self.bases
 
     def intensities(self, base: str) -> tuple[str, ...]:
-        """Which of ``moderate`` and ``extreme`` the model knows for ``base`` (empty: not this base at all)."""
+        """Which of ``moderate`` and ``extreme`` the model knows for ``base`` (empty: not this base at all).
+
+        Parameters
+        ----------
+        base : str
+            Base expression, e.g. ``"happy"``.
+
+        Returns
+        -------
+        tuple of str
+            ``("moderate", "extreme")``, one of them, or empty.
+        """
         return tuple(i for i in INTENSITIES if f"{base}-{i}" in self._index)
 
     def check_expression(self, expression: str, what: str = "expression") -> str:
-        """``expression`` if the model knows it, else :class:`MienError` listing the ones it knows."""
+        """``expression`` if the model knows it, else :class:`MienError` listing the ones it knows.
+
+        Parameters
+        ----------
+        expression : str
+            Expression id.
+        what : str, default "expression"
+            What it is, for the message.
+
+        Returns
+        -------
+        str
+            ``expression`` unchanged.
+
+        Raises
+        ------
+        MienError
+            Not an expression id, or one the model was not trained on.
+        """
         check_expression(expression)
         if expression not in self._index:
             raise MienError(f"the model knows no {what} {expression!r}; it was trained on: "
@@ -650,7 +857,27 @@ class ExpressionModel:
         return check_nondegenerate(self.scheme.complete_shape(shape, f"{self.scheme.name} shape"))
 
     def person_vector(self, shape: np.ndarray, expression: str) -> np.ndarray:
-        """MAP person vector (HOSVD person mode, Gaussian prior) of an image-frame ``shape`` showing ``expression``."""
+        """MAP person vector (HOSVD person mode, Gaussian prior) of an image-frame ``shape`` showing ``expression``.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Complete shape, pixel (x, y) (or of a scheme it derives from).
+        expression : str
+            The expression ``shape`` shows.
+
+        Returns
+        -------
+        ndarray, shape (r_person,)
+            The person vector.
+
+        Raises
+        ------
+        ShapeError
+            Malformed, incomplete or degenerate shape.
+        MienError
+            An expression the model does not know.
+        """
         shape = self._check_input(shape, expression)
         x, _ = self._normalise(shape)
         K, k = self._paper_estimator
@@ -663,13 +890,40 @@ class ExpressionModel:
 
     def person_shapes(self, u: np.ndarray) -> np.ndarray:
         """Every known expression of HOSVD person vectors ``u`` (..., r_person): shapes (..., k, n_points, 2), model
-        frame."""
+        frame.
+
+        Parameters
+        ----------
+        u : ndarray, shape (..., r_person)
+            Person vectors.
+
+        Returns
+        -------
+        ndarray, shape (..., k, n_points, 2)
+            Shapes in the model frame.
+        """
         u = np.asarray(u, dtype=float)
         out = np.einsum("edp,...p->...ed", self._maps, u) + self.offsets
         return out.reshape(u.shape[:-1] + (len(self.expressions), -1, 2))
 
     def to_model_frame(self, shape: np.ndarray) -> np.ndarray:
-        """An image-frame shape moved into the model frame (similarity on the stable points)."""
+        """An image-frame shape moved into the model frame (similarity on the stable points).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Finite shape, pixel (x, y).
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The shape in the model frame.
+
+        Raises
+        ------
+        ShapeError
+            Wrong point count, NaN or inf.
+        """
         return self._normalise(check_shape(shape, self.n_points))[0].reshape(-1, 2)
 
     def _model_frame_all(self, x: np.ndarray, e: int, mode: str) -> np.ndarray:
@@ -682,7 +936,29 @@ class ExpressionModel:
 
     def rebuild(self, shape: np.ndarray, expression: str, mode: str = "paper") -> np.ndarray:
         """The shapes ``(k, n_points, 2)`` of every expression the model knows (:attr:`expressions`) for the person in
-        ``shape`` (showing ``expression``), in its frame."""
+        ``shape`` (showing ``expression``), in its frame.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Complete shape, pixel (x, y).
+        expression : str
+            The expression ``shape`` shows.
+        mode : str, default "paper"
+            ``"paper"`` (from the person vector) or ``"transfer"`` (the observed shape moved).
+
+        Returns
+        -------
+        ndarray, shape (k, n_points, 2)
+            One shape per :attr:`expressions`, in ``shape``'s frame, unclamped.
+
+        Raises
+        ------
+        ShapeError
+            Malformed, incomplete or degenerate shape.
+        MienError
+            An unknown expression or mode.
+        """
         shape = self._check_input(shape, expression)
         mode = check_mode(mode)
         x, (z, ca, cb) = self._normalise(shape)
@@ -695,6 +971,31 @@ class ExpressionModel:
 
         Each base expression contributes its Lagrange-interpolated displacement from the person's neutral shape; the
         displacements add up. Strengths above 1 extrapolate, then the PDM clamp keeps the shape plausible.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Complete shape, pixel (x, y) (or of a scheme it derives from).
+        source : str
+            The expression ``shape`` shows.
+        targets : mapping of str to float
+            Base expression to strength 0 … 1.5 (0 neutral, ½ moderate, 1 extreme); empty: the person's neutral shape.
+        mode : str, default "transfer"
+            ``"transfer"`` or ``"paper"``.
+        clamp : bool, default True
+            Clamp to the PDM (each mode's limit widened to the source's own ``|b_j|``).
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The target shape in ``shape``'s frame (aligned back onto it on the stable points).
+
+        Raises
+        ------
+        ShapeError
+            Malformed, incomplete or degenerate shape.
+        MienError
+            An unknown expression, base or mode, a strength out of range, or a base the model does not know.
         """
         shape = self._check_input(shape, source)
         mode = check_mode(mode)
@@ -792,7 +1093,13 @@ class ExpressionModel:
     # -- persistence -----------------------------------------------------------------------------------------------
 
     def save(self, path: str | Path) -> None:
-        """Save as a versioned ``.npz`` model (kind ``expression``)."""
+        """Save as a versioned ``.npz`` model (kind ``expression``).
+
+        Parameters
+        ----------
+        path : str or Path
+            File to write (atomically).
+        """
         meta = {"scheme": self.scheme.name, "scheme_definition": self.scheme.to_dict(), "people": list(self.people),
                 "n_points": self.n_points, "noise": self.noise, "regularisation": dict(self.regularisation),
                 "info": dict(self.info), "expressions": list(self.expressions)}
@@ -808,7 +1115,25 @@ class ExpressionModel:
 
     @classmethod
     def load(cls, path: str | Path, scheme: str | None = None) -> "ExpressionModel":
-        """Load a model saved by :meth:`save`; foreign, corrupt or inconsistent files raise :class:`ModelError`."""
+        """Load a model saved by :meth:`save`; foreign, corrupt or inconsistent files raise :class:`ModelError`.
+
+        Parameters
+        ----------
+        path : str or Path
+            A file written by :meth:`save`.
+        scheme : str, optional
+            Scheme name the model must be for; None accepts any.
+
+        Returns
+        -------
+        ExpressionModel
+            The model.
+
+        Raises
+        ------
+        ModelError
+            Missing, foreign, corrupt, tampered or inconsistent file, or the wrong scheme.
+        """
         meta, arrays = load_model(path, KIND, scheme=scheme)
         try:
             people = tuple(str(p) for p in meta["people"])

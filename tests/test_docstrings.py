@@ -35,6 +35,7 @@ DOCUMENTED = [
     "fit_compare",
     "suggestions",
     "dataset",
+    "expression",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
