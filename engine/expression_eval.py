@@ -65,7 +65,18 @@ def _load(dataset: Dataset) -> _Data:
 
 
 def target_of(expression: str) -> dict[str, float]:
-    """The ``targets`` mapping for :meth:`ExpressionModel.target_shape` that means expression id ``expression``."""
+    """The ``targets`` mapping for :meth:`ExpressionModel.target_shape` that means expression id ``expression``.
+
+    Parameters
+    ----------
+    expression : str
+        Expression id, e.g. ``"happy-moderate"``.
+
+    Returns
+    -------
+    dict of str to float
+        ``{}`` for neutral, else ``{base: 0.5}`` (moderate) or ``{base: 1.0}`` (extreme).
+    """
     if expression == NEUTRAL:
         return {}  # the empty blend: the person's neutral face
     base, intensity = expression.split("-")
@@ -74,7 +85,26 @@ def target_of(expression: str) -> dict[str, float]:
 
 def nme(pred: np.ndarray, truth: np.ndarray, stable: np.ndarray | None, measured: np.ndarray,
         normalisation: tuple[int, int]) -> np.ndarray:
-    """NME of ``pred`` against ``truth`` (batched ``(..., n, 2)``): aligned on ``stable`` points, mean over ``measured``."""
+    """NME of ``pred`` against ``truth`` (batched ``(..., n, 2)``): aligned on ``stable``, mean over ``measured``.
+
+    Parameters
+    ----------
+    pred : ndarray, shape (..., n, 2)
+        Predicted shapes, pixel (x, y).
+    truth : ndarray, shape (..., n, 2)
+        True shapes.
+    stable : ndarray of int or None
+        Points the alignment of ``pred`` onto ``truth`` is estimated on; None: all.
+    measured : ndarray of bool, shape (n,)
+        Points the error is averaged over.
+    normalisation : (int, int)
+        The two points whose distance on ``truth`` normalises the error.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Mean point error over ``measured`` divided by the normalisation distance.
+    """
     aligned = align_batch(pred, truth, stable)
     err = np.linalg.norm(aligned[..., measured, :] - truth[..., measured, :], axis=-1).mean(axis=-1)
     a, b = normalisation
@@ -143,6 +173,31 @@ def evaluate(train: Dataset, test: Dataset | None = None, *, folds: int | None =
 
     Without ``test``: cross-validation by person on ``train`` (``folds`` folds; None: leave-one-person-out). With
     ``test``: train once on ``train``, measure on ``test``.
+
+    Parameters
+    ----------
+    train : Dataset
+        Training people (and, without ``test``, the held-out ones).
+    test : Dataset, optional
+        A separate test set in the same scheme; None cross-validates on ``train``.
+    folds : int or None, default DEFAULT_FOLDS (10)
+        Folds by person, at least 2; None: leave-one-person-out. Ignored with ``test``.
+    progress : ProgressCallback, optional
+        ``progress(done, total, message)`` after each fold.
+    **options
+        Expression-model options (:data:`engine.expression.DEFAULT_OPTIONS`).
+
+    Returns
+    -------
+    dict
+        As :func:`evaluate_shapes`.
+
+    Raises
+    ------
+    DatasetError
+        Untrainable data, different schemes, every point derived, or no pairs to evaluate.
+    MienError
+        Bad ``folds`` or options.
     """
     train.check_trainable()
     data = _load(train)
@@ -244,6 +299,22 @@ def summarise(errors: dict[str, np.ndarray]) -> dict:
     """Means over all (person, source, target) pairs: from neutral, from any, and per target expression.
 
     ``errors[method]`` holds rows ``(source index, target index, nme)``.
+
+    Parameters
+    ----------
+    errors : dict of str to ndarray
+        Method to rows ``(source index, target index, nme)``; indices into ``EXPRESSIONS``.
+
+    Returns
+    -------
+    dict
+        ``from_neutral`` and ``from_any`` (method → mean NME; NaN without neutral sources), ``per_expression``
+        (expression → the same two, None where it has no pairs) and ``n_pairs``.
+
+    Raises
+    ------
+    DatasetError
+        A method has no pairs.
     """
     out = {"from_neutral": {}, "from_any": {}, "per_expression": {}, "n_pairs": {}}
     for k, rows in errors.items():
