@@ -71,12 +71,34 @@ class Recognition:
 
 
 def model_expressions(model: "ExpressionModel") -> tuple[str, ...]:
-    """The expressions a model was trained on, in its own order."""
+    """The expressions a model was trained on, in its own order.
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        A trained model.
+
+    Returns
+    -------
+    tuple of str
+        ``model.expressions``, or all 13 for a model without that attribute.
+    """
     return tuple(getattr(model, "expressions", EXPRESSIONS))
 
 
 def base_of(expression: str) -> str:
-    """``happy-extreme`` → ``happy``; ``neutral`` → ``neutral``."""
+    """``happy-extreme`` → ``happy``; ``neutral`` → ``neutral``.
+
+    Parameters
+    ----------
+    expression : str
+        Expression id.
+
+    Returns
+    -------
+    str
+        Its base expression.
+    """
     return expression.partition("-")[0]
 
 
@@ -104,7 +126,24 @@ class _Gaussians:
 
 
 class Recogniser:
-    """Expression recognition with one expression model (precomputed once; :meth:`recognise` per shape)."""
+    """Expression recognition with one expression model (precomputed once; :meth:`recognise` per shape).
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        The trained model.
+    method : str, default "transfer"
+        One of :data:`METHODS`.
+    expressions : sequence of str, optional
+        Classes to choose among, all known to the model; None: every expression the model knows.
+    neutral_prior : float, optional
+        Prior weight of neutral against each other class (> 0); None: :data:`NEUTRAL_PRIOR`.
+
+    Raises
+    ------
+    MienError
+        Unknown method, an expression the model does not know, or a prior that is not positive.
+    """
 
     def __init__(self, model: "ExpressionModel", method: str = "transfer",
                  expressions: Sequence[str] | None = None, *, neutral_prior: float | None = None) -> None:
@@ -177,7 +216,23 @@ class Recogniser:
     # -- per shape -----------------------------------------------------------------------------------------------
 
     def features(self, shape: np.ndarray) -> np.ndarray:
-        """An image-frame shape (the model's scheme, or one it derives from, e.g. iBUG-68) as model features."""
+        """An image-frame shape (the model's scheme, or one it derives from, e.g. iBUG-68) as model features.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Complete shape, pixel (x, y).
+
+        Returns
+        -------
+        ndarray, shape (n_features,)
+            PCA feature coordinates in the model frame.
+
+        Raises
+        ------
+        ShapeError
+            Malformed, incomplete or degenerate shape.
+        """
         from engine.validation import check_nondegenerate
 
         full = check_nondegenerate(self._scheme.complete_shape(shape, f"{self.model.scheme} shape"))
@@ -185,7 +240,23 @@ class Recogniser:
         return self.model.basis.T @ (x - self.model.feature_mean)
 
     def scores(self, shape: np.ndarray) -> np.ndarray:
-        """(k,) class log-posteriors (normalised), or negative squared distances for ``nearest-mean``."""
+        """(k,) class log-posteriors (normalised), or negative squared distances for ``nearest-mean``.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Complete shape, pixel (x, y).
+
+        Returns
+        -------
+        ndarray, shape (k,)
+            One score per class of :attr:`expressions`.
+
+        Raises
+        ------
+        ShapeError
+            Malformed, incomplete or degenerate shape.
+        """
         f = self.features(shape)
         if self.method == "nearest-mean":
             return -((self._class_means - f) ** 2).sum(axis=1)
@@ -193,7 +264,24 @@ class Recogniser:
         return ll - _logsumexp(ll)
 
     def recognise(self, shape: np.ndarray) -> Recognition:
-        """The expression ``shape`` shows, its strength and the posterior confidence."""
+        """The expression ``shape`` shows, its strength and the posterior confidence.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Complete shape, pixel (x, y).
+
+        Returns
+        -------
+        Recognition
+            Best class, its base, strength, confidences and every class's posterior (``nearest-mean``: 1 for the nearest
+            class, 0 for the others).
+
+        Raises
+        ------
+        ShapeError
+            Malformed, incomplete or degenerate shape.
+        """
         f = self.features(shape)
         if self.method == "nearest-mean":
             d2 = ((self._class_means - f) ** 2).sum(axis=1)
@@ -210,7 +298,23 @@ class Recogniser:
         return Recognition(best, base, strength, base_p, probs[best], probs)
 
     def strength(self, f: np.ndarray, base: str, fallback: str) -> float:
-        """The strength in [0, 1.5] along ``base``'s Lagrange curve that best explains features ``f``."""
+        """The strength in [0, 1.5] along ``base``'s Lagrange curve that best explains features ``f``.
+
+        Parameters
+        ----------
+        f : ndarray, shape (n_features,)
+            Features (:meth:`features`).
+        base : str
+            Base expression, e.g. ``"happy"``.
+        fallback : str
+            Expression id whose nominal strength (0, ½, 1) is returned when the model lacks an intensity of
+            ``base``.
+
+        Returns
+        -------
+        float
+            Strength on the grid 0, 0.01 … 1.5.
+        """
         own = model_expressions(self.model)
         mod, ext = f"{base}-moderate", f"{base}-extreme"
         if mod not in own or ext not in own:  # a model without both intensities: the class's nominal strength
@@ -230,7 +334,29 @@ def _logsumexp(v: np.ndarray) -> float:
 
 
 def recognise(shape: np.ndarray, model: "ExpressionModel | None" = None, method: str = "transfer") -> Recognition:
-    """Recognise the expression of one image-frame ``shape`` (the bundled model by default)."""
+    """Recognise the expression of one image-frame ``shape`` (the bundled model by default).
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        Complete shape, pixel (x, y).
+    model : ExpressionModel, optional
+        The model; None: the bundled default.
+    method : str, default "transfer"
+        One of :data:`METHODS`.
+
+    Returns
+    -------
+    Recognition
+        As :meth:`Recogniser.recognise`.
+
+    Raises
+    ------
+    MienError
+        Unknown method; :class:`~engine.errors.ModelError` if the bundled model is missing or unreadable.
+    ShapeError
+        Malformed, incomplete or degenerate shape.
+    """
     from engine.expression import load_default_expression_model
 
     return Recogniser(model if model is not None else load_default_expression_model(), method).recognise(shape)
