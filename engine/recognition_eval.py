@@ -22,14 +22,59 @@ FOLD_OPTIONS = {"regularisation": 3.0, "deviation_scales": (1.0,)}
 
 
 def nominal_strength(expression: str) -> float:
-    """0 for neutral, ½ for moderate, 1 for extreme."""
+    """0 for neutral, ½ for moderate, 1 for extreme.
+
+    Parameters
+    ----------
+    expression : str
+        Expression id.
+
+    Returns
+    -------
+    float
+        Its nominal strength.
+    """
     return STRENGTH_OF[expression.partition("-")[2] or NEUTRAL]
 
 
 def evaluate(tensor: np.ndarray, observed: np.ndarray, scheme, people: Sequence[str] | None = None, *,
              folds: int | None = None, methods: Sequence[str] = METHODS, options: Mapping | None = None,
              expressions: Sequence[str] = EXPRESSIONS, progress: ProgressCallback | None = None) -> dict:
-    """Recognition figures over person folds (``folds=None``: leave one person out)."""
+    """Recognition figures over person folds (``folds=None``: leave one person out).
+
+    Parameters
+    ----------
+    tensor : ndarray, shape (m, 13, n_points, 2)
+        Shapes, pixel (x, y); NaN where unobserved.
+    observed : ndarray of bool, shape (m, 13)
+        Which cells are data.
+    scheme : LandmarkScheme or str
+        The shapes' scheme.
+    people : sequence of str, optional
+        Person names (unused by the figures).
+    folds : int or None, default None
+        Folds by person (clamped to 2 … m); None: leave-one-person-out.
+    methods : sequence of str, default METHODS
+        Recognition methods to measure.
+    options : mapping, optional
+        Expression-model options, over :data:`FOLD_OPTIONS`.
+    expressions : sequence of str, default EXPRESSIONS
+        Classes to recognise (shapes of other expressions are not tested).
+    progress : ProgressCallback, optional
+        ``progress(done, total, message)`` after each fold.
+
+    Returns
+    -------
+    dict
+        As :func:`summarise`.
+
+    Raises
+    ------
+    DatasetError
+        A fold cannot train a model (e.g. nobody in its training people shows an expression).
+    MienError
+        Unknown method or options, or an unknown expression id in ``expressions``.
+    """
     from engine.expression import ExpressionModel
 
     m = len(tensor)
@@ -55,7 +100,26 @@ def evaluate(tensor: np.ndarray, observed: np.ndarray, scheme, people: Sequence[
 
 
 def summarise(truth: Sequence[str], pred: Mapping[str, Sequence], *, n_people: int, n_folds: int) -> dict:
-    """Accuracy, strength error, confidence and the 7-way confusion matrix per method."""
+    """Accuracy, strength error, confidence and the 7-way confusion matrix per method.
+
+    Parameters
+    ----------
+    truth : sequence of str
+        True expression id per shape.
+    pred : mapping of str to sequence of Recognition
+        Method to its recognitions, in the order of ``truth``.
+    n_people : int
+        People evaluated (recorded).
+    n_folds : int
+        Folds used (recorded).
+
+    Returns
+    -------
+    dict
+        ``n_shapes``, ``n_people``, ``n_folds``, ``chance_13``, ``bases`` and per method ``accuracy_13``,
+        ``accuracy_7``, ``strength_mae``, confidences, ``per_base_accuracy_7`` and ``confusion_7`` (rows true, columns
+        predicted, in the order of ``bases``).
+    """
     bases = [NEUTRAL] + sorted({base_of(t) for t in truth} - {NEUTRAL})
     out: dict = {"n_shapes": len(truth), "n_people": n_people, "n_folds": n_folds,
                  "chance_13": 1.0 / max(len(set(truth)), 1), "bases": bases, "methods": {}}
