@@ -36,6 +36,9 @@ DOCUMENTED = [
     "suggestions",
     "dataset",
     "expression",
+    "expression_eval",
+    "recognition",
+    "recognition_eval",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
