@@ -49,6 +49,29 @@ def _section(doc: str, name: str) -> bool:
     return re.search(rf"^\s*{name}\s*\n\s*-{{{len(name)}}}\s*$", doc, re.MULTILINE) is not None
 
 
+def _sections(doc: str) -> list[tuple[str, list[str]]]:
+    """The numpydoc sections of ``doc`` in order: (heading, the lines under its dashes)."""
+    lines = doc.split("\n")
+    heads = [i for i in range(len(lines) - 1)
+             if lines[i].strip() and re.fullmatch(r"-{3,}", lines[i + 1].strip()) and
+             len(lines[i + 1].strip()) == len(lines[i].strip())]
+    return [(lines[i].strip(), lines[i + 2:(heads[k + 1] if k + 1 < len(heads) else len(lines))])
+            for k, i in enumerate(heads)]
+
+
+def _documented_names(body: list[str]) -> list[str]:
+    """Parameter names of a Parameters section: its least-indented lines, ``name : type`` or ``a, b : type``."""
+    entries = [ln for ln in body if ln.strip()]
+    if not entries:
+        return []
+    base = min(len(ln) - len(ln.lstrip()) for ln in entries)
+    heads = [ln.strip().split(" : ")[0] for ln in entries if len(ln) - len(ln.lstrip()) == base]
+    return [name.strip().lstrip("*") for head in heads for name in head.split(",")]
+
+
+_ORDER = ("Parameters", "Returns", "Yields", "Raises", "Warns", "See Also", "Notes", "Examples")
+
+
 def undocumented(source: str) -> list[str]:
     """Public functions and methods of ``source`` that take arguments but lack a Parameters or Returns section.
 
@@ -60,9 +83,10 @@ def undocumented(source: str) -> list[str]:
     Returns
     -------
     list of str
-        ``"qualname: missing Section"`` per offender. Private names (leading ``_``, dunders included), methods of
-        private classes, properties and argument-less functions are exempt; a function annotated ``-> None``
-        needs no Returns, a generator may say Yields instead.
+        One line per problem: a missing Parameters or Returns section, sections out of numpydoc order, or a
+        Parameters section that names an argument the function lacks or leaves one out. Private names (leading
+        ``_``, dunders included), methods of private classes, properties and argument-less functions are exempt;
+        a function annotated ``-> None`` needs no Returns, a generator may say Yields instead.
     """
     problems: list[str] = []
 
@@ -85,6 +109,19 @@ def undocumented(source: str) -> list[str]:
                 name = prefix + node.name
                 if not _section(doc, "Parameters"):
                     problems.append(f"{name}: missing Parameters")
+                sections = _sections(doc)
+                known = [h for h, _ in sections if h in _ORDER]
+                if known != sorted(known, key=_ORDER.index):
+                    problems.append(f"{name}: sections out of numpydoc order ({', '.join(known)})")
+                for heading, body in sections:
+                    if heading == "Parameters":
+                        names = _documented_names(body)
+                        extra = [n for n in names if n not in args]
+                        missing = [n for n in args if n not in names]
+                        if extra:
+                            problems.append(f"{name}: documents no such argument {', '.join(extra)}")
+                        if missing:
+                            problems.append(f"{name}: leaves out argument {', '.join(missing)}")
                 returns_none = node.returns is not None and ast.unparse(node.returns) == "None"
                 if not returns_none and not (_section(doc, "Returns") or _section(doc, "Yields")):
                     problems.append(f"{name}: missing Returns")
@@ -140,6 +177,21 @@ def procedure(x) -> None:
         A number.
     """
 
+def stale(x, y):
+    """Summary.
+
+    Returns
+    -------
+    int
+        ``x``.
+
+    Parameters
+    ----------
+    x, z : int
+        Numbers.
+    """
+    return x
+
 def no_args():
     """Nothing to document."""
 
@@ -168,6 +220,8 @@ class _Hidden:
     assert sorted(undocumented(source)) == [
         "Model.method: missing Parameters", "Model.method: missing Returns",
         "bare: missing Parameters", "bare: missing Returns", "no_returns: missing Returns",
+        "stale: documents no such argument z", "stale: leaves out argument y",
+        "stale: sections out of numpydoc order (Returns, Parameters)",
     ]
 
 
