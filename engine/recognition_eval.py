@@ -51,7 +51,7 @@ def evaluate(tensor: np.ndarray, observed: np.ndarray, scheme, people: Sequence[
     scheme : LandmarkScheme or str
         The shapes' scheme.
     people : sequence of str, optional
-        Person names (unused by the figures).
+        Person names; not used (the figures count people by ``len(tensor)``).
     folds : int or None, default None
         Folds by person (clamped to 2 … m); None: leave-one-person-out.
     methods : sequence of str, default METHODS
