@@ -272,7 +272,8 @@ def leading_subspace(mat: np.ndarray, r: int, start: np.ndarray | None = None, *
 
     Parameters
     ----------
-    mat : (m, n) array
+    mat : ndarray, shape (m, n)
+        The matrix (e.g. an unfolding).
     r : int
         Number of vectors, 1 … min(m, n).
     start : (m, k) array, optional
@@ -285,7 +286,8 @@ def leading_subspace(mat: np.ndarray, r: int, start: np.ndarray | None = None, *
 
     Returns
     -------
-    (m, r) array with orthonormal columns.
+    ndarray, shape (m, r)
+        Orthonormal columns, leading first.
     """
     m, n = mat.shape
     if min(m, n) <= EXACT_SIDE:
