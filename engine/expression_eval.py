@@ -117,12 +117,19 @@ def person_folds(n_people: int, folds: int | None = DEFAULT_FOLDS) -> np.ndarray
     Parameters
     ----------
     n_people : int
+        Number of people.
     folds : int or None
         Number of folds, at least 2; None means leave-one-person-out.
 
     Returns
     -------
-    (n_people,) int array of fold indices 0 … k−1.
+    ndarray of int, shape (n_people,)
+        Fold indices 0 … k−1.
+
+    Raises
+    ------
+    MienError
+        ``folds`` is not a whole number of at least 2 (and below ``n_people``).
     """
     if folds is None or folds >= n_people:
         return np.arange(n_people)
@@ -218,10 +225,11 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
 
     Parameters
     ----------
-    tensor, observed : arrays
-        The training shapes (NaN where not observed) and the mask.
+    tensor, observed : ndarray, shape (m, 13, n, 2) and (m, 13)
+        The training shapes, pixel (x, y) (NaN where not observed), and the mask.
     scheme : LandmarkScheme
-    measured : (n,) bool array, optional
+        The shapes' scheme (alignment and normalisation points).
+    measured : ndarray of bool, shape (n,), optional
         The points the error is measured on (default all).
     test : (tensor, observed, measured), optional
         A separate test set: one model is trained on all of ``tensor`` and measured there.
@@ -236,10 +244,18 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
 
     Returns
     -------
-    dict as :func:`summarise`, plus ``"folds"``: the number of folds (1 with a test set); ``"unmeasured"``: the
-    held-out people of folds whose training people show no neutral or no other expression (no model to measure);
-    ``"unmeasured_pairs"``: held-out pairs with an expression the fold's model does not know (nobody else showed
-    it); ``"expressions"``: the expressions of the data set.
+    dict
+        As :func:`summarise`, plus ``"folds"``: the number of folds (1 with a test set); ``"unmeasured"``: the
+        held-out people of folds whose training people show no neutral or no other expression (no model to
+        measure); ``"unmeasured_pairs"``: held-out pairs with an expression the fold's model does not know (nobody
+        else showed it); ``"expressions"``: the expressions of the data set.
+
+    Raises
+    ------
+    DatasetError
+        No (source, target) pairs to evaluate, or training data a fold's model refuses.
+    MienError
+        Bad ``folds`` or options.
     """
     idx = alignment_points(scheme)
     m = len(tensor)
