@@ -429,6 +429,7 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
     Parameters
     ----------
     records : list of FaceRecord
+        The faces to write (e.g. :attr:`ReadReport.records`).
     out : path
         The output file, or folder when ``folder``.
     scheme : LandmarkScheme, optional
@@ -446,6 +447,14 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
     -------
     list of Path
         Every file written; on any error none is left (written ones are removed) and the error is raised.
+
+    Raises
+    ------
+    MienError
+        No format for ``out``, several faces for a one-face format, COCO/imglab into a folder or with mixed point
+        counts, missing points in ``.pts``, an output name outside ``out``, or a write that fails.
+    SchemeError, ShapeError
+        Points that do not fit ``scheme``.
     """
     from engine.atomic import atomic_write_text
     from engine.coco import CocoItem, coco_keypoints
@@ -601,15 +610,19 @@ def labelled_scheme_shape(points: np.ndarray, unconfirmed: np.ndarray,
 
     Parameters
     ----------
-    points : (n, 2) array
-        The shape in ``scheme`` (NaN = no position).
-    unconfirmed : (n,) bool array
+    points : ndarray, shape (n, 2)
+        The shape in ``scheme``, pixel (x, y) (NaN = no position).
+    unconfirmed : ndarray of bool, shape (n,)
         Points derived or suggested and not confirmed by the user.
     scheme : LandmarkScheme
+        The scheme the labelling is in.
 
     Returns
     -------
-    (shape, scheme) to write.
+    shape : ndarray, shape (n_out, 2)
+        The points to write (projected onto the source scheme when that one is chosen).
+    scheme : LandmarkScheme
+        The scheme to write them in.
     """
     points = check_shape(points, scheme.n_points, allow_nan=True)
     unconfirmed = np.asarray(unconfirmed, bool)
