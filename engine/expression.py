@@ -1009,15 +1009,28 @@ class ExpressionModel:
 
         Parameters
         ----------
-        shapes : (B, n_points, 2) array
-            Complete shapes of the model's scheme, each in its own image frame.
-        sources : sequence of B expression ids
-        targets : sequence of B blends {base expression: strength}
-        mode, clamp : as for :meth:`target_shape`.
+        shapes : ndarray, shape (B, n_points, 2)
+            Complete shapes of the model's scheme, pixel (x, y), each in its own image frame.
+        sources : sequence of str
+            The B expression ids the shapes show.
+        targets : sequence of mapping of str to float
+            The B blends {base expression: strength}.
+        mode : str, default "transfer"
+            As for :meth:`target_shape`.
+        clamp : bool, default True
+            As for :meth:`target_shape`.
 
         Returns
         -------
-        (B, n_points, 2) array: the target shapes, each in its input's frame.
+        ndarray, shape (B, n_points, 2)
+            The target shapes, each in its input's frame.
+
+        Raises
+        ------
+        ShapeError
+            ``shapes`` not ``(B, n_points, 2)`` or not finite.
+        MienError
+            Not one source and one blend per shape, or an unknown expression, base, strength or mode.
         """
         arr = np.asarray(shapes, dtype=float)
         if arr.ndim != 3 or arr.shape[1:] != (self.n_points, 2):
