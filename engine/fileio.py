@@ -59,6 +59,11 @@ def read_bytes(path: str | Path, *, max_bytes: int = MAX_FILE_BYTES, what: str =
     -------
     bytes
         The whole file.
+
+    Raises
+    ------
+    MienError
+        (``error``) Missing, a folder or special file, over ``max_bytes``, or unreadable.
     """
     path = Path(path)
     try:
@@ -144,6 +149,11 @@ def inside(root: str | Path, rel: str | Path, *, what: str = "path") -> Path:
     -------
     Path
         The resolved path.
+
+    Raises
+    ------
+    MienError
+        The path leaves ``root`` or cannot be resolved (a symlink loop, a NUL byte).
     """
     base = Path(root).resolve()
     try:
@@ -170,6 +180,8 @@ def is_inside(root: str | Path, path: str | Path) -> bool:
     bool
         True if :func:`inside` accepts it.
 
+    Examples
+    --------
     >>> is_inside("/srv/dataset", "p1/neutral.pts"), is_inside("/srv/dataset", "p1/../../etc/passwd")
     (True, False)
     >>> is_inside("/srv/dataset", "/etc/passwd")
