@@ -52,6 +52,13 @@ def strength_weights(s: float, has_moderate: bool = True, has_extreme: bool = Tr
         With both: the quadratic Lagrange weights (:func:`lagrange_weights`). With the extreme only: the line
         through neutral (0) and extreme (1), ``(0, s)``. With the moderate only: the line through neutral and
         moderate (½), ``(2s, 0)``.
+
+    Raises
+    ------
+    MienError
+        ``s`` is not a finite number within 0 … ``MAX_STRENGTH``.
+    ShapeError
+        Neither intensity is known.
     """
     s = check_strength(s)
     if has_moderate and has_extreme:
