@@ -63,6 +63,14 @@ def parse_imglab(text: str, source: str = "<imglab>") -> ImglabFile:
     Returns
     -------
     ImglabFile
+        The faces (0-based pixel (x, y) parts, in file order), the boxes seen and the boxes skipped (ignored, or
+        without parts).
+
+    Raises
+    ------
+    ParseError
+        Not XML, a DOCTYPE or entities, not a ``<dataset><images>`` file, an image without a file, more than
+        :data:`MAX_PARTS` parts, missing, non-numeric or non-finite coordinates, or repeated or empty part names.
     """
     if re.search(r"<!(ENTITY|DOCTYPE)", text, re.IGNORECASE):  # no entity expansion (billion laughs)
         raise ParseError(f"{source}: XML with a DOCTYPE or entities is refused")
