@@ -69,6 +69,16 @@ def _documented_names(body: list[str]) -> list[str]:
     return [name.strip().lstrip("*") for head in heads for name in head.split(",")]
 
 
+def _undescribed(body: list[str]) -> list[str]:
+    """Entries of a section (its least-indented lines) not followed by an indented description."""
+    entries = [ln for ln in body if ln.strip()]
+    if not entries:
+        return ["(empty section)"]
+    base = min(len(ln) - len(ln.lstrip()) for ln in entries)
+    return [ln.strip() for ln, nxt in zip(entries, entries[1:] + [""])
+            if len(ln) - len(ln.lstrip()) == base and (not nxt or len(nxt) - len(nxt.lstrip()) <= base)]
+
+
 _ORDER = ("Parameters", "Returns", "Yields", "Raises", "Warns", "See Also", "Notes", "Examples")
 
 
@@ -83,8 +93,9 @@ def undocumented(source: str) -> list[str]:
     Returns
     -------
     list of str
-        One line per problem: a missing Parameters or Returns section, sections out of numpydoc order, or a
-        Parameters section that names an argument the function lacks or leaves one out. Private names (leading
+        One line per problem: a missing Parameters or Returns section, sections out of numpydoc order, an entry
+        without a description, or a Parameters section that names an argument the function lacks or leaves one
+        out. Private names (leading
         ``_``, dunders included), methods of private classes, properties and argument-less functions are exempt;
         a function annotated ``-> None`` needs no Returns, a generator may say Yields instead.
     """
@@ -114,6 +125,10 @@ def undocumented(source: str) -> list[str]:
                 if known != sorted(known, key=_ORDER.index):
                     problems.append(f"{name}: sections out of numpydoc order ({', '.join(known)})")
                 for heading, body in sections:
+                    if heading in ("Parameters", "Returns", "Yields", "Raises"):
+                        bare = _undescribed(body)
+                        if bare:
+                            problems.append(f"{name}: {heading} entry without a description: {bare[0]}")
                     if heading == "Parameters":
                         names = _documented_names(body)
                         extra = [n for n in names if n not in args]
@@ -192,6 +207,20 @@ def stale(x, y):
     """
     return x
 
+def terse(x):
+    """Summary.
+
+    Parameters
+    ----------
+    x : int
+
+    Returns
+    -------
+    int
+        ``x``.
+    """
+    return x
+
 def no_args():
     """Nothing to document."""
 
@@ -222,6 +251,7 @@ class _Hidden:
         "bare: missing Parameters", "bare: missing Returns", "no_returns: missing Returns",
         "stale: documents no such argument z", "stale: leaves out argument y",
         "stale: sections out of numpydoc order (Returns, Parameters)",
+        "terse: Parameters entry without a description: x : int",
     ]
 
 
