@@ -100,7 +100,7 @@ class PointDistributionModel:
         shapes : ndarray, shape (n_shapes, n_points, 2)
             Training shapes in any pose, (x, y); at least two.
         variance_kept : float, default PDM_VARIANCE_KEPT (0.98)
-            Fraction of the total variance the retained modes explain.
+            Fraction of the variance to keep: the fewest modes that explain at least this much.
         scheme : str, default ""
             Name of the landmark scheme, stored with the model.
         max_modes : int, optional
