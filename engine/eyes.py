@@ -78,6 +78,9 @@ class EyeSource:
     pupil: np.ndarray | None  # (2,) image px
     radius: float
     width: float
+    sclera: np.ndarray | None = None  # (C,) the clean sclera's colour
+    iris_seen: np.ndarray | None = None  # (h, w) bool: the part of the disc the photo shows (not completed)
+    rim: np.ndarray | None = None  # (h, w) float32: the source opening's edge band (lid shadow), see compose
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, eye: EyeParts, down: np.ndarray) -> "EyeSource | None":
@@ -100,7 +103,7 @@ class EyeSource:
         crop = as_float(image[box[1]:box[3], box[0]:box[2]])
         inside = (seam.opening_mask(box) > 0.5).astype(np.uint8)
         visible = cv2.erode(inside, np.ones((3, 3), np.uint8)).astype(bool) if inside.sum() > 30 else inside > 0
-        iris = alpha = None
+        iris = alpha = seen = None
         disc = np.zeros(visible.shape, bool)
         if pupil is not None:
             p = pupil - lo
@@ -110,12 +113,18 @@ class EyeSource:
             alpha = np.clip(radius + 0.5 - dist, 0.0, 1.0).astype(np.float32)
             disc = dist <= radius + 0.5  # the iris layer's support: at the source pupil it covers exactly this
             iris = _complete_iris(crop, inside > 0, disc, p, seam.axes)
+            seen = disc & visible
         # The eyeball is filled from the sclera a pixel away from the outline: at the lids it is shadowed (lashes,
         # the lid's edge), and that shadow would stay in the eyeball as a dark line when the lid moves off it.
         clean = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0 if inside.sum() > 30 else inside > 0
-        known = clean & ~disc
-        eyeball = _eyeball(crop, known)
-        return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width)
+        eyeball, sclera = _eyeball(crop, clean & ~disc)
+        # The rim of the source opening (the lids' shadow, lashes, the iris's edge under them) stays as it is where
+        # the target keeps a lid there; where the target opens past it, it would be a dark line across the eye:
+        # there the sclera's colour shows (see compose).
+        rim = ((inside > 0) & ~clean & ~disc).astype(np.float32)
+        eyeball = np.where(((inside > 0) & ~disc)[..., None], crop, eyeball)
+        return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width, sclera,
+                   seen, rim)
 
     def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, pupil: np.ndarray | None,
                 origin=(0, 0)) -> None:
@@ -133,7 +142,14 @@ class EyeSource:
             return
         size = (box[2] - box[0], box[3] - box[1])
         src_origin, to = np.array(self.box[:2], float), np.array(box[:2], float)
-        layer = warp_rigid(self.eyeball, skull.inverse_affine(src_origin, to), size)
+        m_ball = skull.inverse_affine(src_origin, to)
+        layer = warp_rigid(self.eyeball, m_ball, size)
+        if self.rim is not None and self.sclera is not None and (self.rim > 0).any():
+            # The source's lid rim, where the target's opening runs more than a pixel past it: sclera there.
+            rim = warp_rigid(self.rim, m_ball, size, constant=True)
+            deep = cv2.erode((seam.opening_mask(box) > 0.5).astype(np.uint8), np.ones((5, 5), np.uint8))
+            r = (rim * deep)[..., None]
+            layer = layer * (1 - r) + self.sclera[None, None] * r
         if self.iris is not None and pupil is not None:
             move = Rigid(skull.rotation, np.asarray(pupil, float) - skull.rotation @ self.pupil)
             m = move.inverse_affine(src_origin, to)
@@ -142,18 +158,18 @@ class EyeSource:
         blend_into(out, box, layer, alpha, origin)
 
 
-def _eyeball(crop: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """The crop where ``known`` (clean sclera), elsewhere the sclera's colour, feathered over ~1.5 px: what
+def _eyeball(crop: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """(eyeball, the sclera's colour): the crop where ``known`` (clean sclera), elsewhere the sclera's colour, feathered over ~1.5 px: what
     a widening eye reveals is plain sclera (inpainting from the few visible pixels would drag the lids' and lashes'
     shadows into it)."""
     if known.sum() < 6:
-        return fill(crop, known)
+        return fill(crop, known), None
     # The sclera's colour from its lighter half: at a few pixels per eye much of it mixes with lashes and iris.
     light = _lightness(crop)
     lit = known & (light >= np.median(light[known]))
     colour = np.median(crop[lit if lit.sum() >= 3 else known], axis=0)
     w = np.where(known, 1.0, cv2.GaussianBlur(known.astype(np.float32), (0, 0), 0.8))  # known pixels stay as they are
-    return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32)
+    return (crop * w[..., None] + colour[None, None] * (1 - w[..., None])).astype(np.float32), colour
 
 
 def _complete_iris(crop: np.ndarray, visible: np.ndarray, disc: np.ndarray, pupil: np.ndarray,
