@@ -40,10 +40,11 @@ def landmarks_beside(photo: Path) -> Path | None:
     return None
 
 
-def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | None = "auto") -> Photo:
+def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | None = "auto", asm=None) -> Photo:
     """Read ``path`` and find its face's landmarks.
 
-    ``landmarks``: a file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit).
+    ``landmarks``: a file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit);
+    ``asm``: the Active Shape Model to fit with (default: the bundled one).
     Raises the engine's one-line errors (:class:`~engine.errors.ImageError`, ``FitError``, ``ShapeError`` …).
     """
     from engine.imageio import read_image
@@ -62,22 +63,23 @@ def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | No
         from engine.asm_fitting import fit_face
 
         try:
-            shape = fit_face(image).shape
+            shape = fit_face(image, asm).shape
         except FitError as exc:
             raise FitError(f"{path}: {exc}") from None
         how = "fit"
     return Photo(path, image, read_metadata(path), shape, how)
 
 
-def reference_shape(path: str | Path, scheme_name: str) -> np.ndarray:
-    """The face shape of a reference: a landmark file, or a photo (its landmarks beside it, else an ASM fit)."""
+def reference_shape(path: str | Path, scheme_name: str, *, asm=None) -> np.ndarray:
+    """The face shape of a reference: a landmark file, or a photo (its landmarks beside it, else a fit with
+    ``asm``, by default the bundled ASM)."""
     from engine.scheme import load_scheme
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
 
     path = Path(path)
     if path.suffix.lower() in LANDMARK_EXTENSIONS:
         return load_shape(path, load_scheme(scheme_name))[0]
-    return load_photo(path, scheme_name).shape
+    return load_photo(path, scheme_name, asm=asm).shape
 
 
 AUTO = "auto"
@@ -103,46 +105,44 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
 
 
 class Renderer:
-    """Renders one photo to target shapes: blends through the expression model, copied expressions, a factor
-    per region on top (:mod:`engine.regions`); the warper is built once per photo."""
+    """Renders one photo to target shapes (:class:`engine.targets.Targets`: blends through the expression model,
+    copied expressions, a factor per region on top) through the face-aware synthesis
+    (:class:`engine.synthesis.SynthesisSession`: lips and lids as seams, the mouth's inside and the eyes as layers),
+    built once per photo."""
 
     def __init__(self, photo: Photo, model: "ExpressionModel", source: str, *, mode: str = "transfer",
                  kernel: str = "tps", regions: dict[str, float] | None = None) -> None:
         from engine.errors import ShapeError
-        from engine.scheme import load_scheme
-        from engine.validation import check_in_image, check_mode, check_nondegenerate
-        from engine.warp import Warper
+        from engine.synthesis import SynthesisSession
+        from engine.targets import Targets
+        from engine.validation import check_mode
 
         self.model, self.source, self.mode = model, source, check_mode(mode)
         try:
-            shape = check_nondegenerate(load_scheme(model.scheme).complete_shape(photo.shape, "source shape"))
-            self.shape = check_in_image(shape, photo.image.shape, "source shape")
+            self.session = SynthesisSession(photo.image, photo.shape, model, source=source, mode=mode,
+                                            kernel=kernel)
         except ShapeError as exc:
             raise ShapeError(f"{photo.path}: {exc}") from None
         self.photo = photo
-        self.weights = None
-        if regions:
-            from engine.regions import region_weights
+        self.shape = self.session.shape
+        self.regions = dict(regions or {})
+        self.targets = Targets(model, self.shape, source, mode)
+        self.targets.weights(self.regions)  # validated now, not at the first frame
 
-            self.weights = region_weights(load_scheme(model.scheme), model.reference, regions)
-        self._warper = Warper(photo.image, self.shape, kernel=kernel)
+    def request(self, blend: dict[str, float] | None = None, like=None, like_strength: float = 1.0):
+        """An :class:`engine.targets.Request` with this renderer's region factors."""
+        from engine.targets import Request
+
+        return Request(dict(blend or {}), like, like_strength, self.regions)
 
     def blend_target(self, blend: dict[str, float]) -> np.ndarray:
         """The target shape of a blend, with the region factors applied."""
-        target = self.model.target_shape(self.shape, self.source, blend, mode=self.mode)
-        return self.regional(target)
-
-    def regional(self, target: np.ndarray) -> np.ndarray:
-        """``target`` with each region's movement scaled by its factor."""
-        if self.weights is None:
-            return target
-        from engine.regions import apply_regions
-
-        return apply_regions(self.shape, target, self.weights)
+        return self.targets.shape_for(self.request(blend))
 
     def render(self, target: np.ndarray, *, exact: bool = True):
-        """The warp of the photo to ``target`` (an :class:`engine.warp.WarpResult`)."""
-        return self._warper.warp(target, exact=exact)
+        """The synthesis of the photo at ``target`` (an :class:`engine.synthesis.SynthesisResult`: ``image``,
+        ``target_shape`` applied, ``requested_shape``)."""
+        return self.session.render_shape(target, exact=exact)
 
 
 def describe(found) -> str:

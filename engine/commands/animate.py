@@ -33,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Check the output first, then render every frame and write the animation atomically."""
-    from engine.animation import ANIMATION_EXTENSIONS, animation_blends, choose_codec, write_animation
+    from engine.animation import ANIMATION_EXTENSIONS, choose_codec, write_animation
     from engine.commands.synth import parse_targets
     from engine.errors import MienError
     from engine.imageio import to_bgr8
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     source, found = resolve_source(args.source, photo.shape, model)
     renderer = Renderer(photo, model, source, mode=args.mode, kernel=args.kernel, regions=regions)
     if args.like is None:
-        shapes = [renderer.blend_target(b) for b in animation_blends(source, targets, args.frames)]
+        shapes = renderer.targets.frames(renderer.request(targets), args.frames)
     else:
         shapes = like_targets(renderer, args.like, args.frames, 1.0 if args.strength is None else args.strength)
     progress = text_progress("rendering", sys.stderr)
@@ -90,33 +90,38 @@ def run(args: argparse.Namespace) -> int:
 
 def like_targets(renderer, ref: Path, n_frames: int, strength: float):
     """Target shapes copying ``ref``'s expression: a still (photo or landmarks) gives ``n_frames`` from the photo to
-    the copy; a video gives one per video frame, each frame's fit started from the previous one."""
+    the copy; a video gives one per video frame, each frame's fit started from the previous frame's face
+    (:func:`engine.tracking.track_faces`)."""
     from engine.animation import VIDEO_INPUT_EXTENSIONS, read_video_frames
-    from engine.copy_expression import copy_expression, face_expression, with_neutral
+    from engine.copy_expression import with_neutral
     from engine.errors import FitError, MienError
+    from engine.targets import Reference
     from engine.workflow import reference_shape
 
     model = renderer.model
-    photo_face = face_expression(model, renderer.shape, renderer.source)
     if ref.suffix.lower() not in VIDEO_INPUT_EXTENSIONS:
-        ref_face = face_expression(model, reference_shape(ref, model.scheme))
-        target = renderer.regional(copy_expression(model, photo_face, ref_face, strength=strength))
-        return [renderer.shape + (k / (n_frames - 1)) * (target - renderer.shape) for k in range(n_frames)]
+        like = Reference.from_shape(model, reference_shape(ref, model.scheme), name=ref.name)
+        return renderer.targets.frames(renderer.request(like=like, like_strength=strength), n_frames)
     from engine.asm import load_default_asm
     from engine.asm_fitting import AsmFitter
+    from engine.tracking import track_faces
 
     fitter = AsmFitter(load_default_asm())
-    out, prev, first = [], None, None
-    for k, frame in enumerate(read_video_frames(ref)):
-        try:  # the first frame detected, the next ones followed from the previous shape (the last stage)
-            fit = fitter.fit(frame) if prev is None else fitter.refine(frame, prev)
-        except FitError as exc:
-            raise FitError(f"{ref}: frame {k}: {exc}") from None
-        prev = fit.shape
-        if first is None:  # the reference person's neutral shape, estimated once, from the first frame
-            first = face_expression(model, prev)
-        face = with_neutral(model, prev, first)
-        out.append(renderer.regional(copy_expression(model, photo_face, face, strength=strength)))
+    out, first, redetected = [], None, 0
+    try:
+        for tracked in track_faces(read_video_frames(ref), fitter):
+            shape = tracked.shape
+            if first is None:  # the reference person's neutral shape, estimated once, from the first frame
+                first = Reference.from_shape(model, shape, name=ref.name).face
+            else:
+                redetected += tracked.start == "detector"
+            face = Reference(with_neutral(model, shape, first), f"{ref.name} frame {tracked.index}")
+            out.append(renderer.targets.shape_for(renderer.request(like=face, like_strength=strength)))
+    except FitError as exc:
+        raise FitError(f"{ref}: {exc}") from None
     if not out:
         raise MienError(f"{ref}: the video has no frames")
+    if redetected:
+        print(f"mien animate: {ref.name}: the face was lost and found again by the detector in {redetected} of "
+              f"{len(out)} frames", file=sys.stderr)
     return out
