@@ -230,7 +230,24 @@ class MouthSource:
         side teeth over ``box``: from the target's upper lip down to the upper teeth's lower edge (moved with the
         skull, continued to the corners along the lip), where the source shows teeth; None where it shows none.
         What a widening smile reveals beside the teeth the photo shows (the row continues; it is never
-        stretched): synthesised, so :func:`engine.synthesis_eval.teeth_ratios` counts it neither way."""
+        stretched): synthesised, so :func:`engine.synthesis_eval.teeth_ratios` counts it neither way.
+
+        Parameters
+        ----------
+        seam : SeamShape
+            The target's mouth opening.
+        box : tuple of int
+            (x0, y0, x1, y1) photo pixels to evaluate over.
+        skull : Rigid
+            The skull's motion from the source to the target (moves the row's edge).
+        q : ndarray, optional
+            (h·w, 2) the box's pixels in ``seam``'s frame, if already computed.
+
+        Returns
+        -------
+        tuple of ndarray or None
+            (alpha, recede), each (h, w) float32; None if the source shows no upper row to continue.
+        """
         if self.upper_edge is None:
             return None
         x0, y0, x1, y1 = box
