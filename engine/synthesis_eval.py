@@ -14,8 +14,9 @@ default), the session renders the export (exact path) and the output is measured
   neither stretched, smeared nor lost; a stretched mouth shows > 1); ``teeth_visible_ratio``: the output's teeth over the source's (a closing mouth hides some, a lifting
   lip reveals more); only on photos showing teeth (≥ :data:`TEETH_MIN_PX`);
 * ``iris_aspect_change``: the vertical scale (relative to the horizontal) at which the source's iris disc best
-  matches the output's iris where the output's eye opening shows it, as ``|scale − 1|`` (the larger of the two
-  eyes; a stretched iris matches a stretched disc);
+  matches the output's iris where the output's eye opening shows it (1.5 px or more inside it), as ``|scale − 1|``
+  (the larger of the two eyes; a stretched iris matches a stretched disc); unmeasured where what shows spans less
+  than :data:`IRIS_MIN_SPAN` of the disc's height;
 * ``outside_change``: the largest pixel change beyond the warp's support (the hull of the source, target and
   forehead grown by the margin): 0 means bit-identical there.
 """
@@ -46,6 +47,8 @@ IRIS_SCALES = np.linspace(0.7, 1.4, 36)
 #: The iris is compared only this many px or more inside the output's eye opening (the band along its outline is
 #: the lids' edge).
 IRIS_EDGE_BAND = 1.5
+#: ... and only where what shows of it spans at least this share of its diameter.
+IRIS_MIN_SPAN = 0.6
 #: Newton steps when inverting the applied map.
 INVERT_STEPS = 10
 #: The issue's targets, checked by :func:`summarise` (strength 1).
@@ -278,6 +281,17 @@ def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float
     # What the output's opening shows of the eye: its edge band is the lids' own (lashes, their shadow), not iris.
     shown = _depth(seam.opening_mask(box) > 0.5) >= IRIS_EDGE_BAND
     src_c = eye.pupil - [x0, y0]
+    # A strip between narrowed lids cannot tell the disc's height: measure only where what shows of it (at scale 1)
+    # spans IRIS_MIN_SPAN of its diameter.
+    c_out = p - box[:2]
+    m1 = np.array([[1.0, 0.0, src_c[0] - c_out[0]], [0.0, 1.0, src_c[1] - c_out[1]]])
+    a1 = cv2.warpAffine(eye.iris_alpha, m1, (size, size), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP) > 0.99
+    if eye.iris_seen is not None:
+        a1 &= cv2.warpAffine(eye.iris_seen.astype(np.float32), m1, (size, size),
+                             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP) > 0.99
+    rows = np.flatnonzero((a1 & shown).any(axis=1))
+    if len(rows) == 0 or np.ptp(rows) + 1 < IRIS_MIN_SPAN * 2 * eye.radius:
+        return None
     scores = []
     for s in IRIS_SCALES:
         best = np.inf

@@ -357,3 +357,28 @@ def test_revealed_sclera_is_lit_like_an_eyeball_and_the_lashes_move_with_the_lid
         yu = np.interp(q[:, 0], seam_t.xs, seam_t.yu).reshape(u.shape)
         band = (depth > 0) & (depth <= 1.5) & (q[:, 1].reshape(u.shape) - yu < 2.0) & (np.abs(2 * u - 1) < 0.33)
         assert band.sum() >= 5 and light[band].mean() <= light[middle].mean() - 15.0
+
+
+def test_the_iris_measure_declines_a_strip_between_narrowed_lids():
+    """Lids narrowed to a strip across the iris: its height cannot be told from what shows, so the measure says
+    None instead of a number; the same eye open is measured (and, rigid, reads near 0)."""
+    shape = face_shape(width=220, centre=(200, 220))
+    s = _Session(draw_face(shape, size=(440, 400)), shape)
+    for lift, measured in ((-0.35, False), (0.0, True)):
+        target = shape.copy()
+        for eye in PARTS.eyes:
+            up, lo = list(eye.lids.upper_only), list(eye.lids.lower_only)
+            pupil_y = shape[eye.pupil, 1]
+            if lift:  # both lids to within 0.35 of the iris radius of the pupil's line
+                r = s.eyes[f"{eye.name}_eye"].radius
+                target[up, 1] = np.maximum(shape[up, 1], pupil_y + lift * r)
+                target[lo, 1] = np.minimum(shape[lo, 1], pupil_y - lift * r)
+        r = s.render_shape(target)
+        for eye in PARTS.eyes:
+            src = s.eyes[f"{eye.name}_eye"]
+            seam_t = next(x for x in r.warp.seams if x.name == f"{eye.name}_eye")
+            got = iris_aspect_change(src, r.image, seam_t, target[eye.pupil])
+            if measured:
+                assert got is not None and got <= 0.05
+            else:
+                assert got is None
