@@ -44,6 +44,11 @@ RETRY_BELOW = 0.5
 #: Below this mean gradient (grey levels per frame pixel) inside the fitted shape there is no face to fit: the
 #: fit's confidence is 0 (HELEN test faces measure 6 to 20, median 10; a flat wall 0).
 TEXTURELESS = 1.0
+#: When even the most trusted of the retried fits is below this confidence, the confidence no longer tells them
+#: apart: the fit that agrees best with the others (the medoid) is kept. On the helen-train hold-out this took the
+#: failures from 2 to 1 of 170 and the NME from 4.13 to 4.11 % (hard copy: 4.63 → 4.60 %, 8 → 7 failures); at
+#: 0.2 it changed nothing.
+CONSENSUS_BELOW = 0.5
 #: Whether a doubtful fit also tries the other detector's face.
 RETRY_OTHER_DETECTOR = False
 #: Below this confidence, the fit comes back with a warning.
@@ -368,6 +373,8 @@ class AsmFitter:
         if self.model.confidence is not None and candidates[0].confidence < RETRY_BELOW:
             candidates += self._retries(image, grey, detection)
             candidates.sort(key=lambda r: -r.confidence)
+            if candidates[0].confidence < CONSENSUS_BELOW and len(candidates) >= 3:
+                candidates = _by_consensus(self.model, candidates)
         return self._verdict(candidates)
 
     def fit_from_bb(self, image: np.ndarray, box, *, angle: float = 0.0) -> FitResult:
@@ -544,6 +551,17 @@ class AsmFitter:
             return _with(result, confidence=0.0, predicted_nme=CAP_NME)  # calibration never saw a blank wall)
         predicted, p_ok = conf.assess(self.features(grey, result, detection, view))
         return _with(result, confidence=p_ok, predicted_nme=predicted)
+
+
+def _by_consensus(model: ActiveShapeModel, candidates: list[FitResult]) -> list[FitResult]:
+    """The candidates with the one nearest the others first (mean point distance, in eye-corner distances)."""
+    sch = load_scheme(model.scheme)
+    shapes = np.stack([r.shape for r in candidates])
+    i, j = sch.normalisation
+    eye = np.maximum(np.linalg.norm(shapes[:, i] - shapes[:, j], axis=1), 1e-6)
+    gaps = np.linalg.norm(shapes[:, None] - shapes[None], axis=3).mean(axis=2) / eye[:, None]
+    best = int(np.argmin(gaps.sum(axis=1)))
+    return [candidates[best]] + [r for k, r in enumerate(candidates) if k != best]
 
 
 def mirror_detection(det: FaceDetection, width: int) -> FaceDetection:

@@ -298,3 +298,16 @@ def test_placed_points_beat_a_detection_of_another_face(helen_test):
     assert r.start == "seeds"
     err = np.linalg.norm(r.shape[:68] - truth[:68], axis=1).mean() / np.linalg.norm(truth[36] - truth[45])
     assert err < 0.08
+
+
+def test_among_doubtful_fits_the_one_agreeing_with_the_others_is_kept(small_model):
+    # When every retried fit is doubtful, their confidences no longer rank them: the medoid goes first.
+    from types import SimpleNamespace
+
+    from engine.asm_fitting import _by_consensus
+
+    base = small_model.frame.reference
+    near = [SimpleNamespace(shape=base + d) for d in (0.0, 1.0, -1.5)]
+    far = SimpleNamespace(shape=base * 1.4 + 30.0)
+    ranked = _by_consensus(small_model, [far, near[1], near[0], near[2]])
+    assert ranked[0] is near[0] and len(ranked) == 4 and {id(r) for r in ranked} == {id(far), *map(id, near)}
