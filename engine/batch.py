@@ -87,6 +87,8 @@ class BatchSettings:
     format: str | None = None  # output extension; None = the photo's own
     save_landmarks: bool = False
     regions: tuple[tuple[str, float], ...] = ()  # strength per face region (engine.regions)
+    likes: tuple[tuple[str, str], ...] = ()  # (label, reference file): an output copying that face's expression
+    like_strength: float = 1.0  # of every copied expression (1 = as the reference shows it)
 
     @classmethod
     def build(cls, outputs: Sequence[tuple[str, Mapping[str, float]]], **kw) -> "BatchSettings":
@@ -98,7 +100,35 @@ class BatchSettings:
         d = asdict(self)
         d["outputs"] = [[label, [list(i) for i in items]] for label, items in self.outputs]
         d["regions"] = [list(r) for r in self.regions]
+        d["likes"] = [list(r) for r in self.likes]
         return d
+
+    def labels(self) -> list[str]:
+        """Every output's file-name label, blends first, then the copied expressions (``like-<reference>``)."""
+        return [label for label, _ in self.outputs] + [label for label, _ in self.likes]
+
+
+def like_outputs(references: Sequence[str | Path], strength: float = 1.0) -> tuple[tuple[str, str], ...]:
+    """``(label, absolute path)`` per reference to copy: ``like-<stem>``, with the strength where it is not 1.
+
+    Parameters
+    ----------
+    references : photos or landmark files whose expression each photo is to take
+    strength : strength of the copy (1 = as the reference shows it)
+
+    Returns
+    -------
+    tuple of (label, path) pairs for :class:`BatchSettings`
+    """
+    out, seen = [], {}
+    for ref in references:
+        ref = Path(ref)
+        label = f"like-{ref.stem}" + (f"{strength:g}" if strength != 1.0 else "")
+        if label in seen:
+            raise MienError(f"--like {ref} and {seen[label]} would both write {label}: rename one")
+        seen[label] = ref
+        out.append((label, str(ref.resolve())))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -166,7 +196,7 @@ def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> li
     for photo, rel in find_photos(inputs, exclude=out):
         ext = settings.format or photo.suffix.lower()
         stem = out / rel.parent / rel.stem
-        outputs = tuple(stem.with_name(f"{stem.name}_{label}{ext}") for label, _ in settings.outputs)
+        outputs = tuple(stem.with_name(f"{stem.name}_{label}{ext}") for label in settings.labels())
         pts = tuple(p.with_suffix(".pts") for p in outputs) if settings.save_landmarks else ()
         for o in outputs:
             if o in targets:
@@ -216,6 +246,14 @@ def _worker_state(model_path: str | None):
     return load_model(Path(model_path) if model_path else None)
 
 
+@cache
+def _reference(model_path: str | None, path: str):
+    """Per process, once per reference: the face whose expression is copied (an ASM fit for a photo)."""
+    from engine.targets import Reference
+
+    return Reference.from_file(_worker_state(model_path), path)
+
+
 def process(job: Job, settings: BatchSettings) -> JobResult:
     """Fit and render one photo under every output blend; any error becomes the result's one-line reason."""
     start = time.perf_counter()
@@ -233,10 +271,13 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
                             regions=dict(settings.regions))
         written = 0
         pts_files = job.landmark_outputs or (None,) * len(job.outputs)
-        for (_, blend), out, pts in zip(settings.outputs, job.outputs, pts_files):
+        requests = [renderer.request(dict(blend)) for _, blend in settings.outputs]
+        requests += [renderer.request(like=_reference(settings.model, ref), like_strength=settings.like_strength)
+                     for _, ref in settings.likes]
+        for request, out, pts in zip(requests, job.outputs, pts_files):
             if out.exists() and (pts is None or pts.exists()):
                 continue  # finished by an earlier run
-            requested = renderer.blend_target(dict(blend))
+            requested = renderer.targets.shape_for(request)
             warp = renderer.render(requested, exact=settings.exact)
             if pts is not None:  # what the image shows (the warp may have held the movement back)
                 write_landmarks(pts, warp.target_shape if warp.target_shape is not None else requested)

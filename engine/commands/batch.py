@@ -20,9 +20,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("photos", nargs="+", type=Path, help="photos and/or folders of photos (searched recursively)")
     p.add_argument("-o", "--output", type=Path, required=True,
                    help="output folder: OUT/<sub-folder>/<stem>_<expression><ext>, the input's layout kept")
-    p.add_argument("--expressions", default="happy=1",
+    p.add_argument("--expressions", default=None,
                    help="outputs per photo, comma-separated; '+' blends: happy=1,surprise=0.8,happy=0.5+sad=0.3, "
-                        "happy-moderate, neutral, all (default happy=1)")
+                        "happy-moderate, neutral, all (default happy=1; none with --like)")
+    p.add_argument("--like", action="append", default=[], type=Path, metavar="REF",
+                   help="one more output per photo copying REF's expression (a photo, its landmarks beside it or "
+                        "fitted, or a landmark file): OUT/<stem>_like-<REF stem><ext>; repeatable")
+    p.add_argument("--like-strength", type=float, default=1.0, metavar="S",
+                   help="strength of every copied expression (default 1: as the reference shows it)")
     p.add_argument("--region", action="append", default=[], metavar="REGION=S",
                    help="strength per region on top of the expressions (brows, eyes, mouth, jaw), e.g. mouth=0.5")
     add_landmark_arguments(p, per_photo=True)
@@ -48,7 +53,11 @@ def run(args: argparse.Namespace) -> int:
 
     from engine.regions import parse_regions
 
-    outputs = parse_expressions(args.expressions)
+    from engine.batch import like_outputs
+    from engine.validation import check_strength
+
+    outputs = parse_expressions(args.expressions or "happy=1") if args.expressions or not args.like else []
+    likes = like_outputs(args.like, check_strength(args.like_strength, what="--like-strength"))
     regions = parse_regions(args.region)
     for _, blend in outputs:
         check_targets(blend)
@@ -61,11 +70,19 @@ def run(args: argparse.Namespace) -> int:
         from engine.commands._common import load_model
 
         load_model(args.model)  # a bad model is one error now, not one per photo
+    if likes:
+        from engine.commands._common import load_model
+        from engine.targets import Reference
+
+        reference_model = load_model(args.model)
+        for _, ref in likes:  # a reference that cannot be read is one error now, not one per photo
+            Reference.from_file(reference_model, ref)
     settings = BatchSettings.build(outputs, source=args.source, mode=args.mode, kernel=args.kernel,
                                    exact=not args.fast, landmarks="fit" if args.fit else "auto",
                                    model=str(args.model.resolve()) if args.model else None,
                                    format=f".{args.format}" if args.format else None,
-                                   save_landmarks=args.save_landmarks, regions=tuple(regions.items()))
+                                   save_landmarks=args.save_landmarks, regions=tuple(regions.items()),
+                                   likes=likes, like_strength=float(args.like_strength))
     jobs = plan(args.photos, args.output, settings)
     if not jobs:
         raise MienError(f"no photos ({', '.join(e for e in ('.jpg', '.png', '.tif', '.webp', '.bmp'))}) in "
@@ -80,8 +97,8 @@ def run(args: argparse.Namespace) -> int:
     skipped = len(jobs) - len(todo)
     where = f"Dask at {args.scheduler}" if args.scheduler else \
         f"{min(args.workers or os.cpu_count() or 1, max(len(todo), 1))} worker process(es)"
-    print(f"mien batch: {len(jobs)} photos × {len(outputs)} outputs; {skipped} already done, {len(todo)} to do "
-          f"on {where}", file=sys.stderr)
+    print(f"mien batch: {len(jobs)} photos × {len(settings.labels())} outputs; {skipped} already done, "
+          f"{len(todo)} to do on {where}", file=sys.stderr)
     progress = BatchProgress(len(todo))
     try:
         if args.scheduler:

@@ -162,3 +162,33 @@ def test_batch_regions_hold_the_mouth(photo_folder, tmp_path, capsys):
     after = read_landmarks(out / "a_surprise1.pts")[:68]
     moved = np.linalg.norm(after - before, axis=1)
     assert moved[48:68].max() < 0.25 * moved[17:27].max()  # brows rise, the mouth holds (blend leak < 5 %)
+
+
+def test_batch_like_copies_a_references_expression_as_synth_does(photo_folder, tmp_path, capsys):
+    """--like REF adds one output per photo, named for the reference; its landmarks are what `mien synth --like`
+    gives the same photo (an independent path: one call per photo)."""
+    from engine.expression import load_default_expression_model
+    from engine.scheme import load_scheme
+    from engine.shapes_io import read_landmarks, write_landmarks
+
+    (photo_folder / "broken.jpg").unlink()
+    scheme = load_scheme("face78")
+    face = scheme.coerce(read_landmarks(photo_folder / "a.pts"))[0]
+    ref = tmp_path / "surprised.pts"
+    write_landmarks(ref, load_default_expression_model().target_shape(face, "neutral", {"surprise": 1.0}) * 1.4,
+                    scheme)
+    out = tmp_path / "out"
+    rc = main(["batch", str(photo_folder / "a.png"), "-o", str(out), "--like", str(ref), "--like-strength", "0.8",
+               "--from", "neutral", "--fast", "--workers", "1", "--save-landmarks"])
+    assert rc == 0, capsys.readouterr().err
+    assert "1 photos × 1 outputs" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == [".mien-batch.json", "a_like-surprised0.8.png",
+                                                    "a_like-surprised0.8.pts"]
+    got = read_landmarks(out / "a_like-surprised0.8.pts")
+    assert np.abs(got - face).max() > 2  # px: the copy moved the face
+    assert main(["synth", str(photo_folder / "a.png"), "--landmarks", str(photo_folder / "a.pts"), "--from",
+                 "neutral", "--like", str(ref), "--strength", "0.8", "--fast", "-o", str(tmp_path / "one.png"),
+                 "--save-landmarks", str(tmp_path / "one.pts")]) == 0
+    np.testing.assert_allclose(got[:68], read_landmarks(tmp_path / "one.pts"), atol=2e-3)  # synth: the 68 it got
+    assert main(["batch", str(photo_folder), "-o", str(tmp_path / "x"), "--like", str(tmp_path / "none.pts")]) == 2
+    assert "none.pts" in capsys.readouterr().err and not (tmp_path / "x").exists()
