@@ -71,7 +71,7 @@ for line in sys.stdin:
             write(int(k))
         os.write(1, b"finished without reaching the stage\n")
         os._exit(1)
-    print(pid, flush=True)
+    os.write(1, f"{pid}\n".encode())  # one write: the child's "at STAGE" line cannot land inside it
     os.waitpid(pid, 0)
     print("reaped", flush=True)
 """
