@@ -17,6 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("image", type=Path, help="the photo")
     add_landmark_arguments(p)
     add_target_arguments(p)
+    p.set_defaults(expression=None)  # happy, unless --like copies an expression instead
     add_model_arguments(p)
     p.add_argument("--frames", type=int, default=24, help="frames from the photo to the target (default 24)")
     p.add_argument("--fps", type=float, default=12.0, help="frames per second (default 12)")
@@ -56,7 +57,17 @@ def run(args: argparse.Namespace) -> int:
     from engine.regions import parse_regions
 
     regions = parse_regions(args.region)
-    targets = None if args.like is not None else check_targets(parse_targets(args.expression, args.strength, args.blend))
+    if args.like is None:
+        targets = check_targets(parse_targets(args.expression or "happy", args.strength, args.blend))
+    else:  # as in synth: --strength is the copy's, --blend adds expressions on top of it
+        from engine.constants import NEUTRAL
+        from engine.validation import check_strength
+
+        if args.expression is not None:
+            raise MienError("--like copies the reference's expression instead of --expression; add expressions on "
+                            "top with --blend EXPR=S, set the copy's strength with --strength")
+        like_strength = 1.0 if args.strength is None else check_strength(args.strength, what="--strength")
+        targets = check_targets(parse_targets(NEUTRAL, None, args.blend))
     model = load_model(args.model)
     photo = load_photo(args.image, model.scheme, landmarks=landmarks_choice(args))
     source, found = resolve_source(args.source, photo.shape, model)
@@ -64,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if args.like is None:
         shapes = renderer.targets.frames(renderer.request(targets), args.frames)
     else:
-        shapes = like_targets(renderer, args.like, args.frames, 1.0 if args.strength is None else args.strength)
+        shapes = like_targets(renderer, args.like, args.frames, like_strength, targets)
     progress = text_progress("rendering", sys.stderr)
 
     def frames():
@@ -88,10 +99,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def like_targets(renderer, ref: Path, n_frames: int, strength: float):
-    """Target shapes copying ``ref``'s expression: a still (photo or landmarks) gives ``n_frames`` from the photo to
-    the copy; a video gives one per video frame, each frame's fit started from the previous frame's face
-    (:func:`engine.tracking.track_faces`)."""
+def like_targets(renderer, ref: Path, n_frames: int, strength: float, blend: dict[str, float] | None = None):
+    """Target shapes copying ``ref``'s expression (``blend`` on top): a still (photo or landmarks) gives
+    ``n_frames`` from the photo to the copy; a video gives one per video frame, each frame's fit started from the
+    previous frame's face (:func:`engine.tracking.track_faces`)."""
     from engine.animation import VIDEO_INPUT_EXTENSIONS, read_video_frames
     from engine.copy_expression import with_neutral
     from engine.errors import FitError, MienError
@@ -101,7 +112,7 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float):
     model = renderer.model
     if ref.suffix.lower() not in VIDEO_INPUT_EXTENSIONS:
         like = Reference.from_shape(model, reference_shape(ref, model.scheme), name=ref.name)
-        return renderer.targets.frames(renderer.request(like=like, like_strength=strength), n_frames)
+        return renderer.targets.frames(renderer.request(blend, like=like, like_strength=strength), n_frames)
     from engine.asm import load_default_asm
     from engine.asm_fitting import AsmFitter
     from engine.tracking import track_faces
@@ -116,7 +127,7 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float):
             else:
                 redetected += tracked.start == "detector"
             face = Reference(with_neutral(model, shape, first), f"{ref.name} frame {tracked.index}")
-            out.append(renderer.targets.shape_for(renderer.request(like=face, like_strength=strength)))
+            out.append(renderer.targets.shape_for(renderer.request(blend, like=face, like_strength=strength)))
     except FitError as exc:
         raise FitError(f"{ref}: {exc}") from None
     if not out:

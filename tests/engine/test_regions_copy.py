@@ -136,3 +136,30 @@ def test_animate_with_regions(tmp_path, capsys):
     assert change(free, lips) > 15  # surprise opens Einstein's mouth …
     assert change(held, lips) < 0.3 * change(free, lips)  # … and mouth=0 holds it
     assert change(held, brows) > 0.5 and abs(change(held, brows) - change(free, brows)) < 0.1  # brows as without
+
+
+def test_animate_like_takes_a_blend_on_top_and_refuses_what_it_cannot_do(tmp_path, capsys, model):
+    """As in synth: --blend adds to the copy (displacements add), --strength is the copy's; --expression beside
+    --like and a strength out of range are one line before any work."""
+    from engine.commands.animate import like_targets
+    from engine.shapes_io import write_landmarks
+    from engine.workflow import Renderer, load_photo
+
+    scheme = load_scheme("face78")
+    photo = load_photo(EINSTEIN, "face78", landmarks=EINSTEIN_PTS)
+    ref = tmp_path / "surprised.pts"
+    write_landmarks(ref, model.target_shape(photo.shape, "neutral", {"surprise": 1.0}), scheme)
+    renderer = Renderer(photo, model, "neutral")
+    copy = like_targets(renderer, ref, 3, 0.8)
+    both = like_targets(renderer, ref, 3, 0.8, {"happy": 0.5})
+    assert np.abs(copy[0] - photo.shape).max() < 1e-9 and np.abs(both[0] - photo.shape).max() < 1e-9  # the photo
+    happy = model.target_shape(photo.shape, "neutral", {"happy": 0.5}) - photo.shape
+    np.testing.assert_allclose(both[-1] - copy[-1], happy, atol=1e-6)
+    assert np.abs(happy).max() > 2  # px: a real smile on top
+    out = tmp_path / "a.gif"
+    for extra, why in [(["--expression", "happy"], "instead of --expression"), (["--strength", "7"], "--strength")]:
+        assert main(["animate", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--like", str(ref), *extra,
+                     "-o", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and why in err[0]
+    assert not out.exists()
