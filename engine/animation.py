@@ -38,7 +38,23 @@ DEFAULT_CODEC = {".mp4": "h264", ".webm": "vp9"}
 
 
 def source_blend(source: str) -> dict[str, float]:
-    """The blend that reproduces the photo's own expression (``happy-moderate`` → ``{"happy": 0.5}``)."""
+    """The blend that reproduces the photo's own expression (``happy-moderate`` → ``{"happy": 0.5}``).
+
+    Parameters
+    ----------
+    source : str
+        An expression id (``neutral``, ``BASE-moderate``, ``BASE-extreme``).
+
+    Returns
+    -------
+    dict of str to float
+        Empty for neutral, else its base at 0.5 or 1.
+
+    Raises
+    ------
+    MienError
+        For an unknown expression.
+    """
     if source == NEUTRAL:
         return {}
     base, _, intensity = source.partition("-")
@@ -52,6 +68,20 @@ def animation_blends(source: str, targets: Mapping[str, float], n_frames: int) -
 
     Each base expression's strength goes linearly from its value in the source blend to its target, so the
     Lagrange strength curve passes through the moderate shape on the way to the extreme one.
+
+    Parameters
+    ----------
+    source : str
+        The expression the photo shows.
+    targets : mapping of str to float
+        The last frame's blend.
+    n_frames : int
+        At least 2.
+
+    Returns
+    -------
+    list of dict of str to float
+        One blend per frame.
     """
     if n_frames < 2:
         raise MienError(f"an animation needs at least 2 frames, got {n_frames}")
@@ -60,7 +90,22 @@ def animation_blends(source: str, targets: Mapping[str, float], n_frames: int) -
 
 
 def blend_between(start: Mapping[str, float], end: Mapping[str, float], t: float) -> dict[str, float]:
-    """The blend a fraction ``t`` of the way from ``start`` (t = 0) to ``end`` (t = 1), each strength linearly."""
+    """The blend a fraction ``t`` of the way from ``start`` (t = 0) to ``end`` (t = 1), each strength linearly.
+
+    Parameters
+    ----------
+    start : mapping of str to float
+        The blend at t = 0.
+    end : mapping of str to float
+        The blend at t = 1.
+    t : float
+        The fraction of the way.
+
+    Returns
+    -------
+    dict of str to float
+        Every expression of either blend at its interpolated strength.
+    """
     names = list(dict.fromkeys([*start, *end]))
     return {n: (1 - t) * float(start.get(n, 0.0)) + t * float(end.get(n, 0.0)) for n in names}
 
@@ -88,7 +133,25 @@ def video_codecs() -> dict[str, tuple[str, ...]]:
 
 def choose_codec(path: str | Path, codec: str | None = None) -> str:
     """The codec for a video ``path`` (``codec``, else the container's default) or a :class:`MienError` that
-    says what this OpenCV cannot write and what it can."""
+    says what this OpenCV cannot write and what it can.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video to write (``.mp4`` or ``.webm``).
+    codec : str or None
+        ``h264``, ``vp9`` or ``mp4v``; None: the container's default.
+
+    Returns
+    -------
+    str
+        The codec name, one this OpenCV really writes in that container.
+
+    Raises
+    ------
+    MienError
+        Naming what works here when the codec cannot be written.
+    """
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in DEFAULT_CODEC:
@@ -112,12 +175,36 @@ def choose_codec(path: str | Path, codec: str | None = None) -> str:
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:
-    """The frame size a 4:2:0 video needs: odd sides grow by one pixel (padding, never cropping)."""
+    """The frame size a 4:2:0 video needs: odd sides grow by one pixel (padding, never cropping).
+
+    Parameters
+    ----------
+    width : int
+        Frame width.
+    height : int
+        Frame height.
+
+    Returns
+    -------
+    tuple of (int, int)
+        Width and height rounded up to even.
+    """
     return width + width % 2, height + height % 2
 
 
 def pad_to_even(frame: np.ndarray) -> np.ndarray:
-    """``frame`` with a replicated last column / row where its width / height is odd."""
+    """``frame`` with a replicated last column / row where its width / height is odd.
+
+    Parameters
+    ----------
+    frame : ndarray, shape (H, W, 3)
+        An 8-bit BGR frame.
+
+    Returns
+    -------
+    ndarray
+        The frame itself when both sides are even, else padded by one replicated row and/or column.
+    """
     h, w = frame.shape[:2]
     if w % 2 == 0 and h % 2 == 0:
         return frame
@@ -129,6 +216,27 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
 
     The codec must be one :func:`video_codecs` found (else a :class:`MienError` naming what works here); odd sizes
     are padded to even; the written file is decoded back before it replaces ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.mp4`` or ``.webm``.
+    frames : iterable of ndarray
+        8-bit BGR frames of one size.
+    fps : float
+        Frames per second.
+    codec : str or None
+        As :func:`choose_codec` takes it.
+
+    Returns
+    -------
+    int
+        The number of frames written.
+
+    Raises
+    ------
+    ImageError
+        For no frames, frames of mixed sizes or types, or a video that does not decode back.
     """
     path = Path(path)
     name = choose_codec(path, codec)
@@ -222,7 +330,25 @@ def _quiet_ffmpeg() -> Iterator[None]:
 
 
 def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np.ndarray]:
-    """The frames of a video file as 8-bit BGR arrays (a clear :class:`ImageError` if it cannot be opened)."""
+    """The frames of a video file as 8-bit BGR arrays (a clear :class:`ImageError` if it cannot be opened).
+
+    Parameters
+    ----------
+    path : str or Path
+        A video file.
+    limit : int or None
+        Stop after this many frames; None: all.
+
+    Yields
+    ------
+    ndarray, shape (H, W, 3)
+        Each frame, 8-bit BGR.
+
+    Raises
+    ------
+    ImageError
+        When the file is missing or not a readable video.
+    """
     path = Path(path)
     if not path.is_file():
         raise ImageError(f"{path}: no such file")
@@ -248,7 +374,26 @@ def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np
 def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int = 50_000,
                 n_iter: int = 8, seed: int = 0) -> np.ndarray:
     """A (k, 3) uint8 RGB palette for BGR ``frames``: the distinct grey levels if every frame is grey and has at
-    most ``n_colours`` of them, else a median cut of the first and last frames refined by k-means (Lloyd)."""
+    most ``n_colours`` of them, else a median cut of the first and last frames refined by k-means (Lloyd).
+
+    Parameters
+    ----------
+    frames : list of ndarray
+        8-bit BGR frames.
+    n_colours : int, default 256
+        Palette size at most.
+    sample : int, default 50000
+        Pixels the k-means sees.
+    n_iter : int, default 8
+        k-means iterations.
+    seed : int, default 0
+        For the pixel sample.
+
+    Returns
+    -------
+    ndarray of uint8, shape (k, 3)
+        RGB palette colours.
+    """
     from PIL import Image
     from scipy.spatial import cKDTree
 
@@ -278,7 +423,20 @@ def _is_grey(bgr: np.ndarray) -> bool:
 
 
 def palette_indices(frame: np.ndarray, palette: np.ndarray) -> np.ndarray:
-    """(h, w) uint8 index of the nearest palette colour (RGB Euclidean) of each pixel of a BGR frame."""
+    """(h, w) uint8 index of the nearest palette colour (RGB Euclidean) of each pixel of a BGR frame.
+
+    Parameters
+    ----------
+    frame : ndarray, shape (H, W, 3)
+        An 8-bit BGR frame.
+    palette : ndarray of uint8, shape (k, 3)
+        RGB colours (:func:`gif_palette`).
+
+    Returns
+    -------
+    ndarray of uint8, shape (H, W)
+        Palette index per pixel.
+    """
     from scipy.spatial import cKDTree
 
     rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB).reshape(-1, 3)
@@ -290,7 +448,27 @@ def palette_indices(frame: np.ndarray, palette: np.ndarray) -> np.ndarray:
 
 
 def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
-    """Write 8-bit BGR ``frames`` as a looping GIF with one adaptive palette, atomically; returns the frame count."""
+    """Write 8-bit BGR ``frames`` as a looping GIF with one adaptive palette, atomically; returns the frame count.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.gif`` to write.
+    frames : iterable of ndarray
+        8-bit BGR frames of one size.
+    fps : float
+        Frames per second (GIF delays are whole centiseconds).
+
+    Returns
+    -------
+    int
+        The number of frames written.
+
+    Raises
+    ------
+    ImageError
+        For no frames, mixed sizes, or sides over 65535 px.
+    """
     from PIL import Image
 
     path = Path(path)
@@ -321,7 +499,29 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
 
 
 def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None) -> int:
-    """Write frames as ``.gif``, ``.mp4`` or ``.webm`` (by extension); returns the number of frames written."""
+    """Write frames as ``.gif``, ``.mp4`` or ``.webm`` (by extension); returns the number of frames written.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.gif``, ``.mp4`` or ``.webm``.
+    frames : iterable of ndarray
+        8-bit BGR frames of one size.
+    fps : float
+        Frames per second, in (0, 240] (a GIF: at most 50).
+    codec : str or None
+        For video, as :func:`choose_codec` takes it; must be None for a GIF.
+
+    Returns
+    -------
+    int
+        The number of frames written.
+
+    Raises
+    ------
+    MienError
+        For an unsupported format, a frame rate out of range, or a codec given for a GIF.
+    """
     ext = Path(path).suffix.lower()
     if ext not in ANIMATION_EXTENSIONS:
         raise ImageError(f"{path}: unsupported animation format {ext or '(none)'}; use .gif, .mp4 or .webm")

@@ -34,6 +34,21 @@ def parse_expressions(spec: str) -> list[tuple[str, dict[str, float]]]:
 
     Commas separate outputs; ``+`` joins the expressions of one blend; ``happy-moderate`` stands for
     ``happy=0.5``; ``neutral`` is the person's neutral face; ``all`` is every base expression at strength 1.
+
+    Parameters
+    ----------
+    spec : str
+        The ``--expressions`` value.
+
+    Returns
+    -------
+    list of (str, dict of str to float)
+        One file-name label and blend per output, in the order given.
+
+    Raises
+    ------
+    MienError
+        For an unknown expression, a bad strength, or an output asked for twice.
     """
     outputs: list[tuple[str, dict[str, float]]] = []
     for item in (s.strip() for s in spec.split(",")):
@@ -69,7 +84,18 @@ def parse_expressions(spec: str) -> list[tuple[str, dict[str, float]]]:
 
 
 def blend_label(blend: Mapping[str, float]) -> str:
-    """The file-name label of a blend: ``happy1``, ``happy0.5+surprise0.3``, ``neutral``."""
+    """The file-name label of a blend: ``happy1``, ``happy0.5+surprise0.3``, ``neutral``.
+
+    Parameters
+    ----------
+    blend : mapping of str to float
+        Strength per base expression.
+
+    Returns
+    -------
+    str
+        The label (``neutral`` for an empty blend).
+    """
     return "+".join(f"{b}{s:g}" for b, s in blend.items()) or NEUTRAL
 
 
@@ -92,7 +118,20 @@ class BatchSettings:
 
     @classmethod
     def build(cls, outputs: Sequence[tuple[str, Mapping[str, float]]], **kw) -> "BatchSettings":
-        """Settings from ``(label, blend)`` pairs as :func:`parse_expressions` gives them."""
+        """Settings from ``(label, blend)`` pairs as :func:`parse_expressions` gives them.
+
+        Parameters
+        ----------
+        outputs : sequence of (str, mapping of str to float)
+            Label and blend per output.
+        **kw
+            The other fields.
+
+        Returns
+        -------
+        BatchSettings
+            With the blends as tuples (hashable, picklable).
+        """
         return cls(tuple((label, tuple(blend.items())) for label, blend in outputs), **kw)
 
     def record(self) -> dict:
@@ -113,12 +152,20 @@ def like_outputs(references: Sequence[str | Path], strength: float = 1.0) -> tup
 
     Parameters
     ----------
-    references : photos or landmark files whose expression each photo is to take
-    strength : strength of the copy (1 = as the reference shows it)
+    references : sequence of str or Path
+        Photos or landmark files whose expression each photo is to take.
+    strength : float, default 1.0
+        Strength of the copy (1 = as the reference shows it).
 
     Returns
     -------
-    tuple of (label, path) pairs for :class:`BatchSettings`
+    tuple of (str, str)
+        Label and absolute path per reference, for :class:`BatchSettings`.
+
+    Raises
+    ------
+    MienError
+        When two references would give the same label.
     """
     out, seen = [], {}
     for ref in references:
@@ -166,7 +213,20 @@ class JobResult:
 
 def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> list[tuple[Path, Path]]:
     """``(photo, path relative to its input)`` for every photo file given or found in the folders given
-    (recursively, sorted; hidden files and anything under ``exclude`` — the output folder — left out)."""
+    (recursively, sorted; hidden files and anything under ``exclude`` — the output folder — left out).
+
+    Parameters
+    ----------
+    inputs : iterable of str or Path
+        Photos and folders.
+    exclude : Path or None
+        A folder whose files are never taken (the output folder).
+
+    Returns
+    -------
+    list of (Path, Path)
+        Each photo and its path relative to the input it was found in.
+    """
     found: list[tuple[Path, Path]] = []
     seen: set[Path] = set()
     excl = exclude.resolve() if exclude is not None else None
@@ -190,7 +250,27 @@ def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> li
 
 
 def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> list[Job]:
-    """The jobs of a batch: per photo, ``OUT/<relative folder>/<stem>_<label><ext>`` for each output."""
+    """The jobs of a batch: per photo, ``OUT/<relative folder>/<stem>_<label><ext>`` for each output.
+
+    Parameters
+    ----------
+    inputs : iterable of str or Path
+        Photos and folders.
+    out : Path
+        The output folder.
+    settings : BatchSettings
+        The outputs and format asked for.
+
+    Returns
+    -------
+    list of Job
+        One per photo, with the files it is to produce.
+
+    Raises
+    ------
+    MienError
+        When two photos would write the same output.
+    """
     jobs = []
     targets: dict[Path, Path] = {}
     for photo, rel in find_photos(inputs, exclude=out):
@@ -208,7 +288,22 @@ def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> li
 
 
 def check_manifest(out: Path, settings: BatchSettings, *, overwrite: bool = False) -> None:
-    """Refuse to resume into ``out`` if it holds a batch made with other settings; record these settings."""
+    """Refuse to resume into ``out`` if it holds a batch made with other settings; record these settings.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder.
+    settings : BatchSettings
+        This run's settings.
+    overwrite : bool, default False
+        Redo everything: the old manifest is replaced, not compared.
+
+    Raises
+    ------
+    MienError
+        When ``out`` holds a batch made with other settings.
+    """
     from engine.atomic import atomic_write_text
 
     from engine.fileio import read_text
@@ -255,7 +350,20 @@ def _reference(model_path: str | None, path: str):
 
 
 def process(job: Job, settings: BatchSettings) -> JobResult:
-    """Fit and render one photo under every output blend; any error becomes the result's one-line reason."""
+    """Fit and render one photo under every output blend; any error becomes the result's one-line reason.
+
+    Parameters
+    ----------
+    job : Job
+        The photo and its outputs (those that exist are skipped).
+    settings : BatchSettings
+        What to render.
+
+    Returns
+    -------
+    JobResult
+        Its outputs written, or the one-line reason it failed.
+    """
     start = time.perf_counter()
     how = ""
     try:
@@ -297,7 +405,24 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
 
 def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
               on_result: Callable[[JobResult], None] | None = None) -> list[JobResult]:
-    """Process ``jobs`` in this process (``workers=1``) or on a pool of ``workers`` processes."""
+    """Process ``jobs`` in this process (``workers=1``) or on a pool of ``workers`` processes.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The photos to do.
+    settings : BatchSettings
+        What to render.
+    workers : int, default 1
+        1: this process; more: a pool of spawned processes.
+    on_result : callable or None
+        Called with each result as it arrives (the progress line).
+
+    Returns
+    -------
+    list of JobResult
+        One per job.
+    """
     results = []
     if workers <= 1 or len(jobs) <= 1:
         for job in jobs:
@@ -336,6 +461,29 @@ def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result:
 
     At most ``window`` photos are in flight at once, so a batch of 10⁶ photos never floods the scheduler. The
     workers need Mien installed and the photos and the output folder at the same paths (a shared file system).
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The photos to do.
+    settings : BatchSettings
+        What to render (sent to the workers).
+    scheduler : str or distributed.Client
+        ``tcp://HOST:PORT`` or a client.
+    on_result : callable or None
+        Called with each result as it arrives.
+    window : int, default 2000
+        Photos in flight at most.
+
+    Returns
+    -------
+    list of JobResult
+        One per job.
+
+    Raises
+    ------
+    MienError
+        When Dask is not installed or the scheduler cannot be reached.
     """
     try:
         from dask.distributed import Client, as_completed
@@ -431,7 +579,13 @@ class BatchProgress:
                 f"{rate:.2f} photos/s, {_duration(elapsed)} elapsed, ETA {_duration(left)}")
 
     def draw(self, force: bool = False) -> None:
-        """Write the line if it is time to."""
+        """Write the line if it is time to.
+
+        Parameters
+        ----------
+        force : bool, default False
+            Write it now (the last line).
+        """
         now = time.perf_counter()
         tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         end = self.done >= self.total
@@ -450,7 +604,20 @@ def _duration(seconds: float) -> str:
 
 
 def write_failures(out: Path, results: Iterable[JobResult]) -> Path | None:
-    """``OUT/failures.tsv`` (photo, reason) for the failed photos of this run; removed when none failed."""
+    """``OUT/failures.tsv`` (photo, reason) for the failed photos of this run; removed when none failed.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder.
+    results : iterable of JobResult
+        This run's results.
+
+    Returns
+    -------
+    Path or None
+        The file written, or None when nothing failed.
+    """
     from engine.atomic import atomic_write_text
 
     failed = [r for r in results if not r.ok]

@@ -38,7 +38,18 @@ class FaceExpression:
         return self.shape - self.neutral
 
     def to_image(self, model_frame_shape: np.ndarray) -> np.ndarray:
-        """A model-frame shape in this face's image frame."""
+        """A model-frame shape in this face's image frame.
+
+        Parameters
+        ----------
+        model_frame_shape : ndarray, shape (n_points, 2)
+            A shape in the expression model's frame.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The same in this face's image pixels.
+        """
         z, ca, cb = self.params
         return apply_similarity(model_frame_shape, 1.0 / z, cb, ca)
 
@@ -49,7 +60,20 @@ def _align_index(model: "ExpressionModel"):
 
 def model_frame(model: "ExpressionModel", shape: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
     """An image-frame shape (the model's scheme or one it derives from) completed in the model's scheme, the same
-    in the model frame, and the similarity between them."""
+    in the model frame, and the similarity between them.
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        Its scheme, reference shape and alignment points give the frame.
+    shape : ndarray, shape (n, 2)
+        Landmarks in image pixels.
+
+    Returns
+    -------
+    tuple of (ndarray, ndarray, tuple)
+        The completed image-frame shape, the model-frame shape and the similarity parameters (image → model).
+    """
     from engine.scheme import load_scheme
     from engine.validation import check_nondegenerate
 
@@ -59,7 +83,22 @@ def model_frame(model: "ExpressionModel", shape: np.ndarray) -> tuple[np.ndarray
 
 
 def face_expression(model: "ExpressionModel", shape: np.ndarray, source: str = "auto") -> FaceExpression:
-    """Split an image-frame ``shape`` into neutral shape + expression displacement (model frame)."""
+    """Split an image-frame ``shape`` into neutral shape + expression displacement (model frame).
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        Estimates the neutral shape (it takes the face's own expression off).
+    shape : ndarray, shape (n, 2)
+        Landmarks in image pixels.
+    source : str, default "auto"
+        The expression the face shows, or ``"auto"`` (recognised).
+
+    Returns
+    -------
+    FaceExpression
+        The face, its estimated neutral shape and the similarity to the model frame.
+    """
     from engine.workflow import resolve_source
 
     full, x, params = model_frame(model, shape)
@@ -69,15 +108,48 @@ def face_expression(model: "ExpressionModel", shape: np.ndarray, source: str = "
 
 
 def with_neutral(model: "ExpressionModel", shape: np.ndarray, neutral: FaceExpression) -> FaceExpression:
-    """``shape`` (e.g. a later video frame of the same person) against the neutral estimated on ``neutral``."""
+    """``shape`` (e.g. a later video frame of the same person) against the neutral estimated on ``neutral``.
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        Gives the model frame.
+    shape : ndarray, shape (n, 2)
+        Landmarks in image pixels.
+    neutral : FaceExpression
+        The same person's face whose neutral estimate is kept.
+
+    Returns
+    -------
+    FaceExpression
+        ``shape`` in the model frame with that neutral shape.
+    """
     _, x, params = model_frame(model, shape)
     return FaceExpression(x, neutral.neutral, params, neutral.source)
 
 
 def copy_expression(model: "ExpressionModel", photo: FaceExpression, reference: FaceExpression, *,
                     strength: float = 1.0, weights: np.ndarray | None = None) -> np.ndarray:
-    """The photo's target shape (image frame) showing ``reference``'s expression at ``strength`` (1 = as shown;
-    ``weights``: a factor per landmark, e.g. :func:`engine.regions.region_weights`)."""
+    """The photo's target shape (image frame) showing ``reference``'s expression at ``strength``.
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        Its PDM clamps the sum.
+    photo : FaceExpression
+        The face that takes the expression.
+    reference : FaceExpression
+        The face whose expression (displacement from its own neutral) is copied.
+    strength : float, default 1.0
+        1 = as the reference shows it.
+    weights : ndarray, shape (n_points,), or None
+        A factor per landmark (e.g. :func:`engine.regions.region_weights`); None: 1 everywhere.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        The target shape in the photo's pixels.
+    """
     from engine.validation import check_strength
 
     s = check_strength(strength)
@@ -94,7 +166,30 @@ def copy_expression(model: "ExpressionModel", photo: FaceExpression, reference: 
 def copy_target(model: "ExpressionModel", photo_shape: np.ndarray, reference_shape: np.ndarray, *,
                 photo_source: str = "auto", reference_source: str = "auto", strength: float = 1.0,
                 regions: Mapping[str, float] | None = None) -> np.ndarray:
-    """:func:`copy_expression` from image-frame shapes (each face's source expression given or recognised)."""
+    """:func:`copy_expression` from image-frame shapes (each face's source expression given or recognised).
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        The expression model.
+    photo_shape : ndarray, shape (n, 2)
+        The photo's landmarks.
+    reference_shape : ndarray, shape (n, 2)
+        The reference face's landmarks in its own image.
+    photo_source : str, default "auto"
+        The expression the photo shows, or ``"auto"``.
+    reference_source : str, default "auto"
+        The expression the reference shows, or ``"auto"``.
+    strength : float, default 1.0
+        1 = as the reference shows it.
+    regions : mapping of str to float, or None
+        Factor per face region on the copied movement.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        The target shape in the photo's pixels.
+    """
     weights = None
     if regions:
         from engine.regions import region_weights

@@ -24,7 +24,18 @@ BLEND_SIGMA = 0.06  # of the outer-eye-corner distance (0.10 let the nose move t
 
 
 def region_points(scheme) -> dict[str, np.ndarray]:
-    """Region name → the scheme's point indices in it (regions the scheme has no group for are left out)."""
+    """Region name → the scheme's point indices in it (regions the scheme has no group for are left out).
+
+    Parameters
+    ----------
+    scheme : LandmarkScheme
+        Its group names say the regions (``left_brow`` is in *brows*).
+
+    Returns
+    -------
+    dict of str to ndarray of int
+        Point indices per region the scheme has.
+    """
     out = {}
     for region, words in REGIONS.items():
         idx = sorted({i for name, members in scheme.groups.items() if any(w in name.lower() for w in words)
@@ -35,7 +46,23 @@ def region_points(scheme) -> dict[str, np.ndarray]:
 
 
 def parse_regions(items: list[str] | tuple[str, ...]) -> dict[str, float]:
-    """``["mouth=0.5", "brows=1.2"]`` (or ``"mouth=0.5,brows=1.2"`` items) → ``{"mouth": 0.5, "brows": 1.2}``."""
+    """``["mouth=0.5", "brows=1.2"]`` (or ``"mouth=0.5,brows=1.2"`` items) → ``{"mouth": 0.5, "brows": 1.2}``.
+
+    Parameters
+    ----------
+    items : list or tuple of str
+        ``REGION=STRENGTH`` items as ``--region`` gives them.
+
+    Returns
+    -------
+    dict of str to float
+        Factor per region.
+
+    Raises
+    ------
+    MienError
+        For an unknown region, a factor that is no number or out of 0 … 2, or a region given twice.
+    """
     out: dict[str, float] = {}
     for item in (part for it in items for part in it.split(",") if part.strip()):
         name, sep, value = item.strip().partition("=")
@@ -56,7 +83,24 @@ def parse_regions(items: list[str] | tuple[str, ...]) -> dict[str, float]:
 def region_weights(scheme, reference: np.ndarray, strengths: Mapping[str, float]) -> np.ndarray:
     """(n_points,) movement factor per landmark: each region's strength, 1 elsewhere, blended across borders.
 
-    ``reference`` is a shape of the scheme (e.g. the model's mean shape) that gives the landmark distances.
+    Parameters
+    ----------
+    scheme : LandmarkScheme
+        The landmark scheme (its groups give the regions).
+    reference : ndarray, shape (n_points, 2)
+        A shape of the scheme (e.g. the model's mean shape) that gives the landmark distances.
+    strengths : mapping of str to float
+        Factor per region.
+
+    Returns
+    -------
+    ndarray, shape (n_points,)
+        Movement factor per landmark.
+
+    Raises
+    ------
+    MienError
+        When the scheme has no such region.
     """
     pts = region_points(scheme)
     missing = [r for r in strengths if r not in pts]
@@ -86,6 +130,21 @@ def _eye_distance(scheme, ref: np.ndarray) -> float:
 
 
 def apply_regions(source: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """``source`` moved towards ``target`` by each point's factor (1 = the whole movement)."""
+    """``source`` moved towards ``target`` by each point's factor (1 = the whole movement).
+
+    Parameters
+    ----------
+    source : ndarray, shape (n_points, 2)
+        The photo's landmarks.
+    target : ndarray, shape (n_points, 2)
+        The expression's target.
+    weights : ndarray, shape (n_points,)
+        Factor per landmark (:func:`region_weights`).
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        The target with each point's movement scaled.
+    """
     source = np.asarray(source, dtype=float)
     return source + np.asarray(weights, dtype=float)[:, None] * (np.asarray(target, dtype=float) - source)

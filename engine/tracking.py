@@ -43,12 +43,20 @@ def track_faces(frames: Iterable[np.ndarray], fitter) -> Iterator[TrackedFrame]:
 
     Parameters
     ----------
-    frames : images (e.g. :func:`engine.animation.read_video_frames`)
-    fitter : an :class:`engine.asm_fitting.AsmFitter`
+    frames : iterable of ndarray
+        The video's images in order (e.g. :func:`engine.animation.read_video_frames`).
+    fitter : engine.asm_fitting.AsmFitter
+        The ASM fitter (its detector finds the first face and any lost one).
 
-    Returns
-    -------
-    iterator of TrackedFrame, one per frame; a :class:`FitError` naming the frame when no face is found in it
+    Yields
+    ------
+    TrackedFrame
+        One per frame, in order: its fit and whether it started from the detector or the previous face.
+
+    Raises
+    ------
+    FitError
+        Naming the frame, when no face is found in it.
     """
     previous: np.ndarray | None = None
     for k, frame in enumerate(frames):

@@ -32,7 +32,18 @@ class Photo:
 
 
 def landmarks_beside(photo: Path) -> Path | None:
-    """The landmark file with the photo's stem in the photo's folder, if there is one."""
+    """The landmark file with the photo's stem in the photo's folder, if there is one.
+
+    Parameters
+    ----------
+    photo : Path
+        The photo.
+
+    Returns
+    -------
+    Path or None
+        ``NAME.pts`` (or another landmark format) beside it; None when there is none.
+    """
     for ext in BESIDE_EXTENSIONS:
         candidate = photo.with_suffix(ext)
         if candidate.is_file():
@@ -43,9 +54,28 @@ def landmarks_beside(photo: Path) -> Path | None:
 def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | None = "auto", asm=None) -> Photo:
     """Read ``path`` and find its face's landmarks.
 
-    ``landmarks``: a file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit);
-    ``asm``: the Active Shape Model to fit with (default: the bundled one).
-    Raises the engine's one-line errors (:class:`~engine.errors.ImageError`, ``FitError``, ``ShapeError`` …).
+    ``landmarks``: a file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit).
+
+    Parameters
+    ----------
+    path : str or Path
+        The photo.
+    scheme_name : str
+        The scheme the landmarks are wanted in (the expression model's).
+    landmarks : str, Path or None, default "auto"
+        A landmark file, ``"auto"`` or ``"fit"``.
+    asm : ActiveShapeModel or None
+        The ASM to fit with; None: the bundled one.
+
+    Returns
+    -------
+    Photo
+        The pixels (upright), the metadata to keep, the landmarks and where they came from.
+
+    Raises
+    ------
+    MienError
+        The engine's one-line errors (:class:`~engine.errors.ImageError`, ``FitError``, ``ShapeError`` …).
     """
     from engine.imageio import read_image
     from engine.metadata import read_metadata
@@ -72,7 +102,22 @@ def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | No
 
 def reference_shape(path: str | Path, scheme_name: str, *, asm=None) -> np.ndarray:
     """The face shape of a reference: a landmark file, or a photo (its landmarks beside it, else a fit with
-    ``asm``, by default the bundled ASM)."""
+    ``asm``, by default the bundled ASM).
+
+    Parameters
+    ----------
+    path : str or Path
+        A landmark file or a photo.
+    scheme_name : str
+        The scheme the landmarks are wanted in.
+    asm : ActiveShapeModel or None
+        The ASM to fit a photo with; None: the bundled one.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        The reference face's landmarks in its own image.
+    """
     from engine.scheme import load_scheme
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
 
@@ -93,7 +138,19 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
     """The expression a photo shows: ``source`` itself, or for ``"auto"`` the recognised one (neutral when the
     recognition is less sure than :data:`AUTO_MIN_CONFIDENCE`).
 
-    Returns ``(expression id, Recognition or None)``.
+    Parameters
+    ----------
+    source : str
+        An expression id, or ``"auto"``.
+    shape : ndarray, shape (n, 2)
+        The photo's landmarks.
+    model : ExpressionModel
+        Recognises the expression.
+
+    Returns
+    -------
+    tuple of (str, Recognition or None)
+        The expression id taken, and the recognition behind it (None unless ``"auto"``).
     """
     if source != AUTO:
         return source, None
@@ -130,23 +187,73 @@ class Renderer:
         self.targets.weights(self.regions)  # validated now, not at the first frame
 
     def request(self, blend: dict[str, float] | None = None, like=None, like_strength: float = 1.0):
-        """An :class:`engine.targets.Request` with this renderer's region factors."""
+        """An :class:`engine.targets.Request` with this renderer's region factors.
+
+        Parameters
+        ----------
+        blend : dict of str to float, or None
+            Strength per base expression.
+        like : Reference or None
+            An expression to copy.
+        like_strength : float, default 1.0
+            The copy's strength.
+
+        Returns
+        -------
+        Request
+            The controls, with this renderer's region factors.
+        """
         from engine.targets import Request
 
         return Request(dict(blend or {}), like, like_strength, self.regions)
 
     def blend_target(self, blend: dict[str, float]) -> np.ndarray:
-        """The target shape of a blend, with the region factors applied."""
+        """The target shape of a blend, with the region factors applied.
+
+        Parameters
+        ----------
+        blend : dict of str to float
+            Strength per base expression.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The requested target shape.
+        """
         return self.targets.shape_for(self.request(blend))
 
     def render(self, target: np.ndarray, *, exact: bool = True):
         """The synthesis of the photo at ``target`` (an :class:`engine.synthesis.SynthesisResult`: ``image``,
-        ``target_shape`` applied, ``requested_shape``)."""
+        ``target_shape`` applied, ``requested_shape``).
+
+        Parameters
+        ----------
+        target : ndarray, shape (n_points, 2)
+            The target shape.
+        exact : bool, default True
+            The exact warp, or the fast preview one.
+
+        Returns
+        -------
+        engine.synthesis.SynthesisResult
+            The rendered photo and its requested and applied shapes.
+        """
         return self.session.render_shape(target, exact=exact)
 
 
 def describe(found) -> str:
-    """How ``--from auto`` decided, for the command's output line."""
+    """How ``--from auto`` decided, for the command's output line.
+
+    Parameters
+    ----------
+    found : Recognition
+        What ``--from auto`` recognised.
+
+    Returns
+    -------
+    str
+        E.g. ``recognised, confidence 0.93``, or why it was taken as neutral.
+    """
     if found.confidence >= AUTO_MIN_CONFIDENCE:
         return f"recognised, confidence {found.confidence:.2f}"
     return (f"recognised {found.expression} with confidence {found.confidence:.2f} only "

@@ -39,6 +39,13 @@ DOCUMENTED = [
     "expression_eval",
     "recognition",
     "recognition_eval",
+    "animation",
+    "batch",
+    "copy_expression",
+    "regions",
+    "targets",
+    "tracking",
+    "workflow",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
