@@ -914,19 +914,21 @@ class FaceWarper:
         if exact or maps is None:  # the decided target, rendered on its own grid (a view: over its region only)
             spacing = self.exact_spacing() if exact else FAST_SPACING
             maps = self._evaluate(decision.applied, spacing, EXACT_DTYPE if exact else np.float32, points, region)
-        empty = maps.box[2] <= maps.box[0] or maps.box[3] <= maps.box[1]
-        box_map = None if empty else self._assemble(maps, exact)
         interpolation = cv2.INTER_CUBIC if exact else cv2.INTER_LINEAR
-        box = maps.box
-        still = None
-        if box_map is not None:
-            still = maps.grid.upsample(np.ascontiguousarray(maps.window, dtype=np.float32)) <= 0
-            if region is not None:  # the fast maps of the decision cover the whole box: the view's part of it
-                part = _intersect(box, region)
-                sl = np.s_[part[1] - box[1]:part[3] - box[1], part[0] - box[0]:part[2] - box[0]]
-                box_map, still, box = np.ascontiguousarray(box_map[sl]), still[sl], part
-                if box[2] <= box[0] or box[3] <= box[1]:
-                    box_map = None
+        box = maps.box if region is None else _intersect(maps.box, region)  # the decision's maps cover the whole box
+        box_map = still = None
+        if box[2] > box[0] and box[3] > box[1]:
+            # Assembled over the view's part only (grown so that the patches' residuals at the points just outside
+            # it are sampled as in the whole box): the same pixels as the whole box's map cropped.
+            g = FAST_PATCH_RADIUS + 2
+            grown = box if region is None else _intersect(maps.box, (box[0] - g, box[1] - g, box[2] + g, box[3] + g))
+            box_map = self._assemble(maps, exact, grown)
+            if grown != box:
+                sl = np.s_[box[1] - grown[1]:box[3] - grown[1], box[0] - grown[0]:box[2] - grown[0]]
+                box_map = np.ascontiguousarray(box_map[sl])
+            gx0, gy0 = maps.box[:2]
+            still = _upsample_part(np.ascontiguousarray(maps.window[..., None], dtype=np.float32), maps.grid,
+                                   (box[0] - gx0, box[1] - gy0, box[2] - gx0, box[3] - gy0))[..., 0] <= 0
         out = self._render(img, box, box_map, still, interpolation, region)
         low = min(maps.min_jacobian, decision.final_min_jacobian)
         return FaceWarpResult(out, maps.target, decision.requested, decision.consistent,
@@ -935,13 +937,17 @@ class FaceWarper:
                               decision.corrected, box, box_map, maps.support, maps.variants,
                               (0, 0) if region is None else region[:2])
 
-    def _assemble(self, maps: _Maps, exact: bool) -> np.ndarray:
-        """(box h, box w, 2) float32 per-pixel map: the upsampled nodes, the seam boxes per pixel, and the patches
-        around the target points (the grid's known error off, fast; the exact map, exact)."""
-        x0, y0, x1, y1 = maps.box
-        box_map = maps.grid.upsample(maps.coarse).copy()
-        for (bx0, by0, bx1, by1), k in maps.boxed:
-            box_map[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0] = self._box_pixels(maps, (bx0, by0, bx1, by1), k)
+    def _assemble(self, maps: _Maps, exact: bool, part: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """(h, w, 2) float32 per-pixel map over ``part`` of the maps' box (default: all of it): the upsampled nodes,
+        the seam boxes per pixel, and the patches around the target points (the grid's known error off, fast; the
+        exact map, exact)."""
+        x0, y0, x1, y1 = maps.box if part is None else part
+        gx0, gy0 = maps.box[:2]
+        box_map = _upsample_part(maps.coarse, maps.grid, (x0 - gx0, y0 - gy0, x1 - gx0, y1 - gy0)).copy()
+        for seam_box, k in maps.boxed:
+            bx0, by0, bx1, by1 = _intersect(seam_box, (x0, y0, x1, y1))
+            if bx1 > bx0 and by1 > by0:
+                box_map[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0] = self._box_pixels(maps, (bx0, by0, bx1, by1), k)
         pts = maps.target[self.controls]
         if exact:
             radius = EXACT_PATCH_CELLS * maps.grid.spacing

@@ -252,6 +252,27 @@ def test_the_image_is_the_photo_remapped_through_the_reported_map(exact):
     assert (np.abs(r.image.astype(int) - image).max(axis=2)[moved > 2] > 0).mean() > 0.5  # and it did move
 
 
+def test_a_region_of_the_fast_render_is_the_full_render_cropped_bit_for_bit():
+    """A preview renders only the part shown (its map assembled over that part): regions cutting through the mouth's
+    and the eyes' per-pixel boxes and through the patches around the points give exactly the full render's crop."""
+    shape = face_shape(width=300, centre=(250, 300))
+    image = draw_face(shape, size=(560, 500), teeth="upper")
+    warper = FaceWarper(image, shape, PARTS)
+    decision = warper.decide(open_mouth_target(wide_eyes_target(shape, 4.0), 20.0))
+    full = warper.render(decision)
+    mouth, eye = shape[list(PARTS.mouth.upper)].mean(axis=0), shape[list(PARTS.eyes[0].lids.upper)].mean(axis=0)
+    rng = np.random.default_rng(3)
+    regions = [(0, 0, 500, 560), (120, 200, 380, 460), (1, 1, 2, 2)]
+    for centre in (mouth, eye, shape[30]):
+        for _ in range(3):
+            x, y = (centre + rng.uniform(-25, 25, 2)).astype(int)
+            w, h = rng.integers(8, 140, 2)
+            regions.append((int(x), int(y), int(x + w), int(y + h)))
+    for x0, y0, x1, y1 in regions:
+        part = warper.render(decision, region=(x0, y0, x1, y1))
+        np.testing.assert_array_equal(part.image, full.image[y0:y1, x0:x1], err_msg=str((x0, y0, x1, y1)))
+
+
 def test_the_window_equals_the_full_smooth_maximum_everywhere():
     """The window's distance is evaluated smoothly only in the band where it can matter; window and gradient
     must equal those of the full log-sum-exp over every edge, at every pixel, in and out of that band."""
