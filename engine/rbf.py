@@ -120,7 +120,23 @@ DEFAULT_KERNEL = "tps"
 
 
 def get_kernel(name: str) -> Kernel:
-    """The kernel called ``name`` or a :class:`MienError` listing the known ones."""
+    """The kernel called ``name`` or a :class:`MienError` listing the known ones.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`KERNELS`: ``"tps"``, ``"gaussian"`` or ``"wendland"``.
+
+    Returns
+    -------
+    Kernel
+        The kernel's functions of ``r²`` and whether it uses a scale.
+
+    Raises
+    ------
+    MienError
+        ``name`` is not a known kernel (or not a string).
+    """
     try:
         return KERNELS[name]
     except (KeyError, TypeError):
@@ -129,7 +145,24 @@ def get_kernel(name: str) -> Kernel:
 
 def distance_factors(points: np.ndarray, centres: np.ndarray, dtype: DTypeLike = np.float64) -> tuple[np.ndarray, np.ndarray]:
     """``(left (m, 4), right (4, n))`` with ``left @ right`` = the squared distances ``|p|² − 2 p·c + |c|²``
-    (callers that meet the same points many times keep ``left``)."""
+    (callers that meet the same points many times keep ``left``).
+
+    Parameters
+    ----------
+    points : ndarray, shape (m, 2)
+        Points ``p``.
+    centres : ndarray, shape (n, 2)
+        Points ``c``.
+    dtype : data-type, default float64
+        Type of the two factors (computed in float64, then cast).
+
+    Returns
+    -------
+    left : ndarray, shape (m, 4)
+        Rows ``[x, y, |p|², 1]``.
+    right : ndarray, shape (4, n)
+        Columns ``[−2 cx, −2 cy, 1, |c|²]``.
+    """
     p = np.asarray(points, dtype=np.float64)
     c = np.asarray(centres, dtype=np.float64)
     left = np.empty((len(p), 4), dtype=dtype)
@@ -144,7 +177,22 @@ def distance_factors(points: np.ndarray, centres: np.ndarray, dtype: DTypeLike =
 
 
 def squared_distances(points: np.ndarray, centres: np.ndarray, dtype: DTypeLike = np.float64) -> np.ndarray:
-    """``(m, n)`` matrix of squared distances, by one matrix product (``|p|² − 2 p·c + |c|²``), clipped at 0."""
+    """``(m, n)`` matrix of squared distances, by one matrix product (``|p|² − 2 p·c + |c|²``), clipped at 0.
+
+    Parameters
+    ----------
+    points : ndarray, shape (m, 2)
+        Points, one per row of the result.
+    centres : ndarray, shape (n, 2)
+        Points, one per column of the result.
+    dtype : data-type, default float64
+        Type of the product (float32 is faster and less exact).
+
+    Returns
+    -------
+    ndarray, shape (m, n)
+        ``|points_i − centres_j|²``, never negative.
+    """
     left, right = distance_factors(points, centres, dtype)
     r2 = left @ right
     np.maximum(r2, 0.0, out=r2)
@@ -210,14 +258,36 @@ class RBFTransform:
 
         Parameters
         ----------
-        kernel : one of :data:`KERNELS`.
-        regularisation : ridge λ ≥ 0 on the kernel matrix (normalised units); 0 interpolates exactly.
-        scale : Gaussian σ / Wendland support radius in pixels; default: Gaussian σ = the median distance from a
+        src : array_like, shape (n, 2)
+            Control points (pixels, (x, y)); at least one.
+        dst : array_like, shape (n, 2)
+            Where each control point goes.
+        kernel : str, default DEFAULT_KERNEL ("tps")
+            One of :data:`KERNELS`.
+        regularisation : float, default DEFAULT_REGULARISATION (1e-9)
+            Ridge λ ≥ 0 on the kernel matrix (normalised units); 0 interpolates exactly.
+        scale : float, optional
+            Gaussian σ / Wendland support radius in pixels; default: Gaussian σ = the median distance from a
             point to its nearest neighbour (larger σ makes the Gaussian system ill-conditioned), Wendland support =
             the points' RMS radius.
-        merge_tolerance : points closer than this fraction of the RMS radius merge (targets averaged).
-        frame : ``(offset, norm)`` of the normalised frame; default: centroid and RMS radius of ``src``. Callers
+        merge_tolerance : float, default DEFAULT_MERGE_TOLERANCE (1e-3)
+            Points closer than this fraction of the RMS radius merge (targets averaged).
+        frame : (offset, norm), optional
+            ``(offset, norm)`` of the normalised frame; default: centroid and RMS radius of ``src``. Callers
             that evaluate many transforms on the same grid pass a fixed frame to reuse kernel columns.
+
+        Returns
+        -------
+        RBFTransform
+            The fitted transform; ``source_index`` says which input point each centre came from.
+
+        Raises
+        ------
+        MienError
+            An unknown kernel; a regularisation or scale that is not a number, a negative or non-finite
+            regularisation, a kernel that uses a scale given one that is not positive, or a malformed ``frame``.
+        ShapeError
+            ``src`` or ``dst`` not ``(n, 2)`` finite points, different point counts, or no points.
         """
         k = get_kernel(kernel)
         src = check_shape(src, what="source points")
@@ -263,11 +333,42 @@ class RBFTransform:
         return len(self.centres)
 
     def normalised(self, points: ArrayLike) -> np.ndarray:
-        """Points in the transform's normalised frame."""
+        """Points in the transform's normalised frame.
+
+        Parameters
+        ----------
+        points : array_like, shape (m, 2)
+            Points in pixels.
+
+        Returns
+        -------
+        ndarray of float64, shape (m, 2)
+            ``(points − offset) / norm``.
+        """
         return (np.asarray(points, dtype=np.float64) - self.offset) / self.norm
 
     def displacement(self, points: ArrayLike, *, dtype: DTypeLike = np.float64, chunk: int = CHUNK_POINTS) -> np.ndarray:
-        """``d(points)`` in pixels, (m, 2), evaluated in chunks; ``dtype=np.float32`` halves time and memory."""
+        """``d(points)`` in pixels, (m, 2), evaluated in chunks; ``dtype=np.float32`` halves time and memory.
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 2)
+            Points in pixels, (x, y); leading axes are flattened.
+        dtype : data-type, default float64
+            Type of the kernel evaluation and of the result.
+        chunk : int, default CHUNK_POINTS (65536)
+            Points evaluated at once (bounds the temporary kernel matrix).
+
+        Returns
+        -------
+        ndarray, shape (m, 2)
+            The displacement of each point in pixels (the map is ``points + d``).
+
+        Raises
+        ------
+        ShapeError
+            ``points`` not numeric, or its last axis not (x, y).
+        """
         pts = _points(points)
         out = np.empty((len(pts), 2), dtype=dtype)
         k = get_kernel(self.kernel)
@@ -291,7 +392,23 @@ class RBFTransform:
         return pts + self.displacement(pts)
 
     def jacobian(self, points: ArrayLike) -> np.ndarray:
-        """``(m, 2, 2)`` Jacobians ``∂(map)_i/∂x_j`` at ``points`` (analytic; the identity adds 1 on the diagonal)."""
+        """``(m, 2, 2)`` Jacobians ``∂(map)_i/∂x_j`` at ``points`` (analytic; the identity adds 1 on the diagonal).
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 2)
+            Points in pixels, (x, y); leading axes are flattened.
+
+        Returns
+        -------
+        ndarray, shape (m, 2, 2)
+            The Jacobian of ``x ↦ x + d(x)`` at each point, ``[i, j]`` = ``∂(map)_i/∂x_j``.
+
+        Raises
+        ------
+        ShapeError
+            ``points`` not numeric, or its last axis not (x, y).
+        """
         pts = _points(points)
         k = get_kernel(self.kernel)
         c = self.normalised(self.centres)
@@ -362,8 +479,9 @@ def solve_interpolant(kmat: np.ndarray, u: np.ndarray, values: np.ndarray, lam: 
     Returns
     -------
     weights : (n, 2) ndarray
+        Kernel weights, one row per centre.
     affine : (3, 2) ndarray
-        Rows for u, v and 1.
+        Affine part, rows for u, v and 1.
     """
     n = len(u)
     system = np.zeros((n + 3, n + 3))

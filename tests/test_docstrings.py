@@ -39,6 +39,7 @@ DOCUMENTED = [
     "expression_eval",
     "recognition",
     "recognition_eval",
+    "rbf",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
