@@ -109,7 +109,19 @@ class BoxMap:
         return self.map_region((ox, oy, ox + w, oy + h))
 
     def map_region(self, box: tuple[int, int, int, int]) -> np.ndarray:
-        """(h, w, 2) float32 backward map over an image ``box`` (x0, y0, x1, y1), without building the whole map."""
+        """(h, w, 2) float32 backward map over an image ``box`` (x0, y0, x1, y1), without building the whole map.
+
+        Parameters
+        ----------
+        box : (x0, y0, x1, y1) of int
+            Image pixels ``x0 ≤ x < x1``, ``y0 ≤ y < y1`` (may reach beyond the warp's own box).
+
+        Returns
+        -------
+        ndarray of float32, shape (y1 − y0, x1 − x0, 2)
+            The input (x, y) each output pixel samples: the warp's map where it overlaps ``box_map``'s box, the
+            pixel's own coordinates elsewhere.
+        """
         x0, y0, x1, y1 = box
         gx, gy = np.meshgrid(np.arange(x0, x1, dtype=np.float32), np.arange(y0, y1, dtype=np.float32))
         out = np.dstack([gx, gy])
@@ -162,13 +174,55 @@ def warp_image(image: np.ndarray, source_shape: ArrayLike, target_shape: ArrayLi
     ``anchors``: fix the image border and rings around the face (and leave the image beyond the face box as it is).
     Works for grey, BGR, BGRA (any channel count), uint8/uint16/int16/float32/float64 images of any size; the result
     has the input's shape and dtype.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        The photo; uint8, uint16, int16, float32 or float64, at most 32766 px a side.
+    source_shape : array_like, shape (n, 2)
+        Landmarks in ``image`` (pixels, (x, y)); at least one.
+    target_shape : array_like, shape (n, 2)
+        Where each source landmark's content should land.
+    kernel : str, default DEFAULT_KERNEL ("tps")
+        RBF kernel, one of :data:`engine.rbf.KERNELS`.
+    exact : bool, default False
+        False: the fast grid (previews); True: the dense grid and bicubic resampling (final renders).
+    anchors : bool, default True
+        Fix the image border and rings around the face (and leave the image beyond the face box as it is).
+    avoid_foldover : bool, default True
+        Where the map would fold over, damp the displacement until its Jacobian stays ≥ :data:`JACOBIAN_FLOOR`.
+
+    Returns
+    -------
+    WarpResult
+        The warped image (the input's shape and dtype), the fold-over diagnosis, the damping applied and the map.
+
+    Raises
+    ------
+    ImageError
+        Not a numpy array, not (H, W) or (H, W, C), an unsupported pixel type, or too large.
+    ShapeError
+        A shape that is not finite ``(n, 2)`` points, no source points, or a target with another point count.
+    MienError
+        An unknown kernel, or ``exact`` neither False nor True.
     """
     return Warper(image, source_shape, kernel=kernel, anchors=anchors, precompute=False).warp(
         target_shape, exact=exact, avoid_foldover=avoid_foldover)
 
 
 def border_anchors(height: int, width: int) -> np.ndarray:
-    """Fixed points along the image border (corners included), (k, 2): BORDER_ANCHORS_PER_SIDE per side."""
+    """Fixed points along the image border (corners included), (k, 2): BORDER_ANCHORS_PER_SIDE per side.
+
+    Parameters
+    ----------
+    height, width : int
+        Image size in pixels.
+
+    Returns
+    -------
+    ndarray, shape (k, 2)
+        Distinct (x, y) points evenly spaced on the border pixels' centres, sorted; k = 16 for 5 per side.
+    """
     xs = np.linspace(0.0, width - 1.0, BORDER_ANCHORS_PER_SIDE)
     ys = np.linspace(0.0, height - 1.0, BORDER_ANCHORS_PER_SIDE)
     top = np.column_stack([xs, np.zeros_like(xs)])
@@ -180,7 +234,21 @@ def border_anchors(height: int, width: int) -> np.ndarray:
 
 def face_ring(shape: np.ndarray, factor: float | None = None) -> np.ndarray:
     """Fixed points on an ellipse around the shape: ``factor`` × its bounding box's half-size, raised and taller
-    by a fifth (the face78 shape stops at the brows; the forehead moves with them)."""
+    by a fifth (the face78 shape stops at the brows; the forehead moves with them).
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n, 2)
+        Landmarks (pixels, (x, y)).
+    factor : float, optional
+        Ring size relative to the bounding box's half-size (each half-size at least 1 px); default
+        :data:`RING_FACTOR`.
+
+    Returns
+    -------
+    ndarray, shape (RING_POINTS, 2)
+        Points evenly spaced in angle on the ellipse.
+    """
     factor = RING_FACTOR if factor is None else factor
     lo, hi = shape.min(axis=0), shape.max(axis=0)
     half = np.maximum((hi - lo) / 2, 1.0)
@@ -190,12 +258,36 @@ def face_ring(shape: np.ndarray, factor: float | None = None) -> np.ndarray:
 
 
 def anchor_points(height: int, width: int, source_shape: np.ndarray) -> np.ndarray:
-    """The fixed control points of a warp of a ``height``×``width`` image: border anchors and the face rings."""
+    """The fixed control points of a warp of a ``height``×``width`` image: border anchors and the face rings.
+
+    Parameters
+    ----------
+    height, width : int
+        Image size in pixels.
+    source_shape : ndarray, shape (n, 2)
+        The face's landmarks (pixels, (x, y)), around which the rings go.
+
+    Returns
+    -------
+    ndarray, shape (k, 2)
+        :func:`border_anchors`, then one :func:`face_ring` per factor of :data:`RING_FACTORS`.
+    """
     return np.vstack([border_anchors(height, width)] + [face_ring(source_shape, factor=f) for f in RING_FACTORS])
 
 
 def face_size(shape: np.ndarray) -> float:
-    """√ of the shape's bounding-box area (px), at least 1."""
+    """√ of the shape's bounding-box area (px), at least 1.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n, 2)
+        Landmarks (pixels, (x, y)).
+
+    Returns
+    -------
+    float
+        ``√(width · height)`` of the bounding box, each side counted as at least 1 px.
+    """
     extent = shape.max(axis=0) - shape.min(axis=0)
     return float(max(np.sqrt(max(extent[0], 1.0) * max(extent[1], 1.0)), 1.0))
 
@@ -243,13 +335,37 @@ class _Grid:
 
 
 def smoothstep(t: np.ndarray | float) -> np.ndarray | float:
-    """``3t² − 2t³``: 0 at t = 0, 1 at t = 1, flat at both ends (``t`` in [0, 1]; scalar or array)."""
+    """``3t² − 2t³``: 0 at t = 0, 1 at t = 1, flat at both ends (``t`` in [0, 1]; scalar or array).
+
+    Parameters
+    ----------
+    t : float or ndarray
+        Values in [0, 1] (not clipped here).
+
+    Returns
+    -------
+    float or ndarray
+        ``t² (3 − 2t)``, of ``t``'s shape.
+    """
     return t * t * (3.0 - 2.0 * t)
 
 
 def jacobian_determinants(tform: RBFTransform, points: np.ndarray) -> np.ndarray:
     """(m,) analytic Jacobian determinants of ``tform`` at ``points`` (m, 2): ``Σ g_i (u − c_i) w_iᵀ`` as one
-    product ``g @ [w, c_x w, c_y w]`` (no (m, n) difference arrays), then the affine part and the identity."""
+    product ``g @ [w, c_x w, c_y w]`` (no (m, n) difference arrays), then the affine part and the identity.
+
+    Parameters
+    ----------
+    tform : RBFTransform
+        The map ``x ↦ x + d(x)``.
+    points : ndarray, shape (m, 2)
+        Where to evaluate it (pixels, (x, y)).
+
+    Returns
+    -------
+    ndarray of float64, shape (m,)
+        ``det ∂(map)/∂x`` at each point (kernel block in :data:`CHECK_DTYPE`); ≤ 0 where the map folds over.
+    """
     c = tform.normalised(tform.centres)
     u = tform.normalised(points)
     g = get_kernel(tform.kernel).dphi(squared_distances(u, c, CHECK_DTYPE), tform.scale / tform.norm)  # (m, n)
@@ -264,7 +380,22 @@ def jacobian_determinants(tform: RBFTransform, points: np.ndarray) -> np.ndarray
 
 
 def jacobian_stats(coarse: np.ndarray, spacing: float) -> tuple[float, float]:
-    """(min Jacobian determinant, fraction of cells ≤ 0) of a map sampled on a grid (ny, nx, 2), per cell."""
+    """(min Jacobian determinant, fraction of cells ≤ 0) of a map sampled on a grid (ny, nx, 2), per cell.
+
+    Parameters
+    ----------
+    coarse : ndarray, shape (ny, nx, 2)
+        Map values (absolute (x, y)) at grid nodes.
+    spacing : float
+        Distance between neighbouring nodes in pixels.
+
+    Returns
+    -------
+    min_jacobian : float
+        Smallest finite-difference Jacobian determinant over the grid's cells; 1.0 for a grid under 2 × 2 nodes.
+    foldover_fraction : float
+        Fraction of the cells whose determinant is ≤ 0 (0.0 for a grid under 2 × 2 nodes).
+    """
     if coarse.shape[0] < 2 or coarse.shape[1] < 2:
         return 1.0, 0.0
     m = coarse.astype(np.float64)
@@ -501,7 +632,23 @@ class Warper:
 
     def check_points(self, target_shape: ArrayLike) -> np.ndarray:
         """(m, 2) points where every path checks the analytic Jacobian for fold-over: each target point and
-        rings around it (:data:`CHECK_RINGS`, snapped to a lattice of the rings' step), inside the image."""
+        rings around it (:data:`CHECK_RINGS`, snapped to a lattice of the rings' step), inside the image.
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n, 2)
+            Target landmarks (pixels), as many as the source shape.
+
+        Returns
+        -------
+        ndarray of float64, shape (m, 2)
+            The target points and their ring lattice points, those outside the image dropped.
+
+        Raises
+        ------
+        ShapeError
+            Not finite ``(n, 2)`` points, or another point count than the source shape.
+        """
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         return self._check_offsets(target)[0]
 
@@ -540,12 +687,44 @@ class Warper:
 
     # -- public -----------------------------------------------------------------------------------------------------
     def transform(self, target_shape: ArrayLike) -> RBFTransform:
-        """The backward transform (target → source) for ``target_shape``, anchors included."""
+        """The backward transform (target → source) for ``target_shape``, anchors included.
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n, 2)
+            Target landmarks (pixels), as many as the source shape.
+
+        Returns
+        -------
+        RBFTransform
+            Maps the anchors to themselves and each target point to its source point.
+
+        Raises
+        ------
+        ShapeError
+            Not finite ``(n, 2)`` points, or another point count than the source shape.
+        """
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         return self._fit(target, self.source_shape)
 
     def forward(self, target_shape: ArrayLike) -> RBFTransform:
-        """The forward transform (source → target) with the same anchors and kernel, e.g. to draw a deformed grid."""
+        """The forward transform (source → target) with the same anchors and kernel, e.g. to draw a deformed grid.
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n, 2)
+            Target landmarks (pixels), as many as the source shape.
+
+        Returns
+        -------
+        RBFTransform
+            Maps the anchors to themselves and each source point to its target point.
+
+        Raises
+        ------
+        ShapeError
+            Not finite ``(n, 2)`` points, or another point count than the source shape.
+        """
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         return self._fit(self.source_shape, target)
 
@@ -578,7 +757,25 @@ class Warper:
 
     def backward_map(self, target_shape: ArrayLike, points: ArrayLike) -> np.ndarray:
         """The exact backward map for ``target_shape`` at image ``points`` (n, 2): the input point each samples
-        (the RBF, tapered to the identity at the face box's edge), float64 — what :meth:`reference` renders."""
+        (the RBF, tapered to the identity at the face box's edge), float64 — what :meth:`reference` renders.
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n, 2)
+            Target landmarks (pixels), as many as the source shape.
+        points : array_like, shape (m, 2)
+            Output image points (pixels, (x, y)).
+
+        Returns
+        -------
+        ndarray of float64, shape (m, 2)
+            The input point each output point samples (no fold-over damping).
+
+        Raises
+        ------
+        ShapeError
+            ``target_shape`` not finite ``(n, 2)`` points, or another point count than the source shape.
+        """
         target = check_shape(target_shape, len(self.source_shape), what="target shape")
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         region = self._region(target, EXACT_PATCH_CELLS + 1)
@@ -587,14 +784,54 @@ class Warper:
         return pts + (disp if window is None else disp * window[:, None])
 
     def warp(self, target_shape: ArrayLike, exact: bool = False, *, avoid_foldover: bool = True) -> WarpResult:
-        """Warp the image so the source shape's content lands on ``target_shape``; see :func:`warp_image`."""
+        """Warp the image so the source shape's content lands on ``target_shape``; see :func:`warp_image`.
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n, 2)
+            Target landmarks (pixels), as many as the source shape.
+        exact : bool, default False
+            False: the fast grid (previews); True: the dense grid and bicubic resampling (final renders).
+        avoid_foldover : bool, default True
+            Where the map would fold over, damp the displacement until its Jacobian stays ≥ :data:`JACOBIAN_FLOOR`.
+
+        Returns
+        -------
+        WarpResult
+            The warped image, the fold-over diagnosis, the damping applied and the map.
+
+        Raises
+        ------
+        MienError
+            ``exact`` is neither False nor True.
+        ShapeError
+            ``target_shape`` not finite ``(n, 2)`` points, or another point count than the source shape.
+        """
         if exact not in (False, True):
             raise MienError(f"exact must be False or True, got {exact!r}")
         return self._warp(target_shape, "exact" if exact else "fast", avoid_foldover)
 
     def reference(self, target_shape: ArrayLike, *, avoid_foldover: bool = True) -> WarpResult:
         """The reference render: the RBF evaluated at every pixel (float64), bicubic resampling — what the fast and
-        exact paths are measured against; slow on large photos."""
+        exact paths are measured against; slow on large photos.
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n, 2)
+            Target landmarks (pixels), as many as the source shape.
+        avoid_foldover : bool, default True
+            Where the map would fold over, damp the displacement until its Jacobian stays ≥ :data:`JACOBIAN_FLOOR`.
+
+        Returns
+        -------
+        WarpResult
+            The warped image, the fold-over diagnosis, the damping applied and the map.
+
+        Raises
+        ------
+        ShapeError
+            ``target_shape`` not finite ``(n, 2)`` points, or another point count than the source shape.
+        """
         return self._warp(target_shape, "pixel", avoid_foldover)
 
     def _warp(self, target_shape: ArrayLike, quality: str, avoid_foldover: bool) -> WarpResult:
@@ -630,7 +867,22 @@ def check_lattice(points: np.ndarray, size: float) -> tuple[np.ndarray, float]:
     """(m, 2) fold-over check points for a map whose control points are ``points``, and their step (px): the points
     and rings around each (:data:`CHECK_RINGS` × ``size``, :data:`CHECK_DIRECTIONS` each), snapped to a lattice of
     the rings' step (neighbouring points' rings overlap; each lattice point is kept once). Folds that grids miss
-    start there: the kernels are least smooth at their centres, and damped folds sit a few px from them."""
+    start there: the kernels are least smooth at their centres, and damped folds sit a few px from them.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Control points of the map (pixels, (x, y)).
+    size : float
+        Face size in pixels (:func:`face_size`); the rings' radii are fractions of it.
+
+    Returns
+    -------
+    points : ndarray of float64, shape (m, 2)
+        ``points`` themselves, then the lattice points of their rings (not clipped to any image).
+    step : float
+        The lattice step in pixels: ``max(CHECK_MIN_PX, CHECK_RINGS[0] · size)``.
+    """
     step = max(CHECK_MIN_PX, CHECK_RINGS[0] * size)
     radii = np.maximum(np.asarray(CHECK_RINGS) * size, step * np.arange(1, len(CHECK_RINGS) + 1))
     t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False)
@@ -649,7 +901,28 @@ def refine_minimum(pts: np.ndarray, evaluate, step: float, keep=None,
                    below: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """(every point evaluated, its value): ``evaluate(pts)``, then — if the lowest value is under ``below`` —
     CHECK_REFINE rounds, each around the CHECK_WORST lowest values so far on a ring of half the previous step
-    (``keep`` filters new points, e.g. to the image)."""
+    (``keep`` filters new points, e.g. to the image).
+
+    Parameters
+    ----------
+    pts : ndarray, shape (m, 2)
+        Points to evaluate first.
+    evaluate : callable
+        ``evaluate(points (k, 2)) -> (k,)`` values, e.g. Jacobian determinants.
+    step : float
+        Spacing of ``pts`` in pixels; the first refining ring has radius ``step / 2``.
+    keep : callable, optional
+        ``keep(points (k, 2)) -> (k', 2)``: the new points worth evaluating; default all.
+    below : float, default inf
+        Refine only if the lowest first value is under this.
+
+    Returns
+    -------
+    points : ndarray, shape (M, 2)
+        Every point evaluated, ``pts`` first.
+    values : ndarray, shape (M,)
+        Its value.
+    """
     det = evaluate(pts)
     if not len(det) or det.min() >= below:
         return pts, det
@@ -675,7 +948,25 @@ def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *,
                  nearest: bool = False) -> tuple[np.ndarray, ...]:
     """(ys, xs, weight) of the image pixels within ``radius`` of any of ``points``, each once, weight 1 at a point
     falling smoothly to 0 at distance ``radius`` (smoothstep of the distance to the nearest point); with
-    ``nearest``, also the index of that nearest point per pixel."""
+    ``nearest``, also the index of that nearest point per pixel.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Centres (pixels, (x, y)).
+    radius : int
+        Patch radius in pixels; ≤ 0 gives no pixels.
+    height, width : int
+        Image size: pixels outside it are left out.
+    nearest : bool, default False
+        Also return the index of each pixel's nearest point.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(ys, xs, weight)`` (intp, intp, float32), one entry per pixel closer than ``radius`` to a point, plus
+        ``nearest_index`` (intp) with ``nearest``; all empty if there is none.
+    """
     empty = np.empty(0, dtype=np.intp)
     none = (empty, empty, np.empty(0, dtype=np.float32)) + ((empty,) if nearest else ())
     if radius <= 0 or len(points) == 0:

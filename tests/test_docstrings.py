@@ -40,6 +40,7 @@ DOCUMENTED = [
     "recognition",
     "recognition_eval",
     "rbf",
+    "warp",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
