@@ -41,6 +41,7 @@ DOCUMENTED = [
     "recognition_eval",
     "rbf",
     "warp",
+    "fit_result",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
