@@ -21,7 +21,24 @@ class FaceFrame:
     @classmethod
     def from_mean(cls, mean: np.ndarray, eye_pair: tuple[int, int], *, eye_distance: float = 50.0,
                   margin: float = 0.5) -> "FaceFrame":
-        """Rotate ``mean`` so ``eye_pair`` is level, scale it to ``eye_distance`` px, centre it with a margin."""
+        """Rotate ``mean`` so ``eye_pair`` is level, scale it to ``eye_distance`` px, centre it with a margin.
+
+        Parameters
+        ----------
+        mean : array_like, shape (n_points, 2)
+            Mean shape in any frame (e.g. the PDM's).
+        eye_pair : (int, int)
+            Indices of the left and right eye landmarks (or pupils) in ``mean``.
+        eye_distance : float, default 50.0
+            Distance between the two eye landmarks in frame pixels.
+        margin : float, default 0.5
+            Border around the shape's bounding box, in eye distances, on every side.
+
+        Returns
+        -------
+        FaceFrame
+            The reference shape in frame pixels and the frame size ``(width, height)`` (rounded up).
+        """
         mean = np.asarray(mean, float)
         v = mean[eye_pair[1]] - mean[eye_pair[0]]
         rot = SimilarityTransform(eye_distance / float(np.hypot(*v)), -float(np.arctan2(v[1], v[0])))
@@ -38,11 +55,42 @@ class FaceFrame:
         return (self.reference.min(axis=0) + self.reference.max(axis=0)) / 2.0
 
     def to_frame(self, shape: np.ndarray, weights: np.ndarray | None = None) -> SimilarityTransform:
-        """The image → frame similarity that best maps ``shape`` onto the reference."""
+        """The image → frame similarity that best maps ``shape`` onto the reference.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            Landmarks in image pixels, one per reference point.
+        weights : ndarray, shape (n_points,), optional
+            Non-negative per-point weights; None weighs all points equally.
+
+        Returns
+        -------
+        SimilarityTransform
+            Least-squares similarity from image to frame pixels.
+
+        Raises
+        ------
+        ShapeError
+            Non-finite or mismatched points, bad weights or a degenerate shape.
+        """
         return SimilarityTransform.estimate(shape, self.reference, weights)
 
     def warp(self, grey: np.ndarray, to_frame: SimilarityTransform) -> np.ndarray:
-        """``grey`` resampled into the frame (float32), anti-aliased when the frame is smaller than the face."""
+        """``grey`` resampled into the frame (float32), anti-aliased when the frame is smaller than the face.
+
+        Parameters
+        ----------
+        grey : ndarray, shape (H, W)
+            The photo (grey levels; any dtype OpenCV resizes).
+        to_frame : SimilarityTransform
+            Image → frame pixels (:meth:`to_frame`).
+
+        Returns
+        -------
+        ndarray of float32, shape (height, width)
+            The frame image (:func:`warp_similarity`).
+        """
         return warp_similarity(grey, to_frame, self.size)
 
 
@@ -51,7 +99,22 @@ FRAME_WARP_SCALE = 0.8
 
 
 def warp_similarity(grey: np.ndarray, to_frame: SimilarityTransform, size: tuple[int, int]) -> np.ndarray:
-    """Backward-warp ``grey`` by the image → frame similarity into a ``size`` (w, h) float32 image."""
+    """Backward-warp ``grey`` by the image → frame similarity into a ``size`` (w, h) float32 image.
+
+    Parameters
+    ----------
+    grey : ndarray, shape (H, W)
+        The photo (grey levels; any dtype OpenCV resizes).
+    to_frame : SimilarityTransform
+        Image → frame pixels; below :data:`FRAME_WARP_SCALE` the face's part of the photo is area-resized first.
+    size : (int, int)
+        Output ``(width, height)``.
+
+    Returns
+    -------
+    ndarray of float32, shape (height, width)
+        Bilinear samples of ``grey`` (borders replicated).
+    """
     w, h = size
     M = to_frame.matrix
     src = grey

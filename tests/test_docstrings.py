@@ -42,6 +42,7 @@ DOCUMENTED = [
     "rbf",
     "warp",
     "fit_result",
+    "frame",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
