@@ -17,7 +17,20 @@ NORM_FLOOR = 4.0
 
 
 def orientation_channels(grey: np.ndarray, n_bins: int = 8) -> np.ndarray:
-    """``(H, W, n_bins)`` float32 gradient magnitudes soft-assigned to signed orientation bins."""
+    """``(H, W, n_bins)`` float32 gradient magnitudes soft-assigned to signed orientation bins.
+
+    Parameters
+    ----------
+    grey : ndarray, shape (H, W)
+        Grey-level image.
+    n_bins : int, default 8
+        Orientation bins over the full circle (bin k centred on ``2πk / n_bins``).
+
+    Returns
+    -------
+    ndarray of float32, shape (H, W, n_bins)
+        Each pixel's gradient magnitude (central differences) split linearly between its two nearest bins.
+    """
     g = np.asarray(grey, dtype=np.float32)
     gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=1)
     gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=1)
@@ -32,13 +45,39 @@ def orientation_channels(grey: np.ndarray, n_bins: int = 8) -> np.ndarray:
 
 
 def cell_channels(channels: np.ndarray, cell: int) -> np.ndarray:
-    """Mean of each channel over a ``cell × cell`` box around every pixel."""
+    """Mean of each channel over a ``cell × cell`` box around every pixel.
+
+    Parameters
+    ----------
+    channels : ndarray, shape (H, W, C)
+        Orientation channels (:func:`orientation_channels`).
+    cell : int
+        Box side in pixels.
+
+    Returns
+    -------
+    ndarray, shape (H, W, C)
+        The box-filtered channels (borders replicated).
+    """
     return cv2.blur(channels, (int(cell), int(cell)), borderType=cv2.BORDER_REPLICATE)
 
 
 @lru_cache(maxsize=64)
 def cell_offsets(grid: int, cell: float) -> np.ndarray:
-    """``(grid², 2)`` offsets of cell centres from the landmark (a block centred on it; read-only, cached)."""
+    """``(grid², 2)`` offsets of cell centres from the landmark (a block centred on it; read-only, cached).
+
+    Parameters
+    ----------
+    grid : int
+        Cells per side of the block.
+    cell : float
+        Distance between neighbouring cell centres in pixels.
+
+    Returns
+    -------
+    ndarray, shape (grid², 2)
+        (dx, dy) per cell, row by row; not writeable (the array is shared between calls).
+    """
     c = (np.arange(grid) - (grid - 1) / 2.0) * cell
     gx, gy = np.meshgrid(c, c)
     out = np.stack([gx.ravel(), gy.ravel()], axis=1)
@@ -47,7 +86,20 @@ def cell_offsets(grid: int, cell: float) -> np.ndarray:
 
 
 def bilinear(channels: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Sample ``(H, W, C)`` channels at ``(m, 2)`` (x, y) points, clamped to the image: ``(m, C)``."""
+    """Sample ``(H, W, C)`` channels at ``(m, 2)`` (x, y) points, clamped to the image: ``(m, C)``.
+
+    Parameters
+    ----------
+    channels : ndarray, shape (H, W, C)
+        Image channels; H and W at least 2.
+    points : ndarray, shape (m, 2)
+        Where to sample, pixels (x, y); points outside are clamped to the image.
+
+    Returns
+    -------
+    ndarray, shape (m, C)
+        Bilinear interpolation of the channels at each point.
+    """
     h, w = channels.shape[:2]
     x = np.clip(points[:, 0], 0, w - 1.001)
     y = np.clip(points[:, 1], 0, h - 1.001)
@@ -63,7 +115,22 @@ def bilinear(channels: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def describe(cells: np.ndarray, points: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Descriptor vector of all landmarks: ``(n_points · n_cells · n_bins,)``, each landmark L2-normalised."""
+    """Descriptor vector of all landmarks: ``(n_points · n_cells · n_bins,)``, each landmark L2-normalised.
+
+    Parameters
+    ----------
+    cells : ndarray, shape (H, W, n_bins)
+        Box-filtered orientation channels (:func:`cell_channels`).
+    points : ndarray, shape (n_points, 2)
+        Landmarks, pixels (x, y).
+    offsets : ndarray, shape (n_cells, 2)
+        Cell centres relative to each landmark (:func:`cell_offsets`).
+
+    Returns
+    -------
+    ndarray, shape (n_points · n_cells · n_bins,)
+        Each landmark's samples divided by ``√(|d|² + NORM_FLOOR²)``, landmark by landmark.
+    """
     n = len(points)
     where = (points[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
     d = bilinear(cells, where).reshape(n, -1)

@@ -43,6 +43,7 @@ DOCUMENTED = [
     "warp",
     "fit_result",
     "frame",
+    "descriptors",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
