@@ -44,6 +44,7 @@ DOCUMENTED = [
     "fit_result",
     "frame",
     "descriptors",
+    "profiles",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
