@@ -44,12 +44,50 @@ class CascadeRegressor:
 
     def features(self, frame: FaceFrame, grey: np.ndarray, to_frame: SimilarityTransform, points: np.ndarray,
                  stage: int) -> np.ndarray:
-        """Descriptor ``φ_stage`` of frame-pixel ``points`` (the photo seen through the frame transform)."""
+        """Descriptor ``φ_stage`` of frame-pixel ``points`` (the photo seen through the frame transform).
+
+        Parameters
+        ----------
+        frame : FaceFrame
+            The normalised face frame.
+        grey : ndarray, shape (H, W)
+            The photo, grey levels.
+        to_frame : SimilarityTransform
+            Image → frame pixels.
+        points : ndarray, shape (n_points, 2)
+            Landmarks in frame pixels.
+        stage : int
+            Stage index, which picks the cell size.
+
+        Returns
+        -------
+        ndarray, shape (n_points · grid² · n_bins,)
+            The descriptor vector (:func:`stage_features`).
+        """
         return stage_features(frame, grey, to_frame, points, int(self.cells[stage]), self.grid, self.n_bins)
 
     def step(self, stage: int, frame: FaceFrame, grey: np.ndarray, to_frame: SimilarityTransform,
              points: np.ndarray) -> np.ndarray:
-        """Frame points after this stage's regression update (unconstrained)."""
+        """Frame points after this stage's regression update (unconstrained).
+
+        Parameters
+        ----------
+        stage : int
+            Stage index.
+        frame : FaceFrame
+            The normalised face frame.
+        grey : ndarray, shape (H, W)
+            The photo, grey levels.
+        to_frame : SimilarityTransform
+            Image → frame pixels.
+        points : ndarray, shape (n_points, 2)
+            Current landmarks in frame pixels.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            ``points + Δx`` in frame pixels.
+        """
         phi = self.features(frame, grey, to_frame, points, stage) - self.feature_mean[stage]
         delta = phi @ self.weights[stage] + self.bias[stage]
         return points + delta.reshape(-1, 2)
@@ -60,7 +98,36 @@ class CascadeRegressor:
               n_bins: int = 8, ridge: float | Sequence[float] = 1.5, constrain: Constrain | None = None,
               progress: ProgressCallback | None = None) -> "CascadeRegressor":
         """Learn the cascade from ``starts`` = (image index, initial image shape) pairs; ``ridge`` (per stage or one
-        value) scales the mean diagonal of ``ΦᵀΦ`` added to it."""
+        value) scales the mean diagonal of ``ΦᵀΦ`` added to it.
+
+        Parameters
+        ----------
+        frame : FaceFrame
+            The normalised face frame the cascade works in.
+        greys : sequence of ndarray, shape (H, W)
+            Training photos, grey levels.
+        truths : ndarray, shape (n_images, n_points, 2)
+            Their true landmarks, image pixels.
+        starts : sequence of (int, ndarray)
+            Training samples: the index of a photo in ``greys`` and an initial shape on it, image pixels.
+        cells : sequence of int, default (17, 12, 8, 6, 5)
+            Cell size per stage in frame pixels; one stage per entry.
+        grid : int, default 2
+            Cells per side of each landmark's descriptor block.
+        n_bins : int, default 8
+            Orientation bins of the descriptors.
+        ridge : float or sequence of float, default 1.5
+            Ridge per stage (or one for all), in units of the mean diagonal of ``ΦᵀΦ``.
+        constrain : callable, optional
+            Maps ``(N, n_points, 2)`` frame shapes to plausible ones after each stage's update (e.g. the PDM).
+        progress : callable, optional
+            ``progress(done, total, message)``, every 200 samples of each stage and at the end.
+
+        Returns
+        -------
+        CascadeRegressor
+            One regressor per entry of ``cells``.
+        """
         n_samples = len(starts)
         idx = np.array([i for i, _ in starts])
         current = np.stack([np.asarray(s, float) for _, s in starts])
@@ -104,14 +171,48 @@ class CascadeRegressor:
                    np.asarray(cells, np.int32), int(grid), int(n_bins))
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
-        """Arrays for a model file."""
+        """Arrays for a model file.
+
+        Parameters
+        ----------
+        prefix : str, default ""
+            Put before each array name.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``feature_mean``, ``weights``, ``bias``, ``cells`` and ``layout`` (grid, n_bins), prefixed.
+        """
         return {prefix + "feature_mean": self.feature_mean, prefix + "weights": self.weights,
                 prefix + "bias": self.bias, prefix + "cells": self.cells,
                 prefix + "layout": np.array([self.grid, self.n_bins], np.int32)}
 
     @classmethod
     def from_arrays(cls, arrays: dict, n_points: int, path="<model>", prefix: str = "") -> "CascadeRegressor":
-        """Rebuild from model-file arrays, checking shapes."""
+        """Rebuild from model-file arrays, checking shapes.
+
+        Parameters
+        ----------
+        arrays : dict of str to ndarray
+            Arrays of a loaded model file.
+        n_points : int
+            Landmarks of the model the cascade belongs to.
+        path : str or Path, default "<model>"
+            The file, for error messages.
+        prefix : str, default ""
+            As given to :meth:`to_arrays`.
+
+        Returns
+        -------
+        CascadeRegressor
+            The cascade, arrays as stored.
+
+        Raises
+        ------
+        ModelError
+            A missing, non-numeric, non-finite or misshaped array, a layout beyond :data:`MAX_GRID`,
+            :data:`MAX_BINS` or :data:`MAX_STAGES`, or a cell size below 1.
+        """
         cells = require(arrays, path, prefix + "cells", (None,))
         grid, n_bins = (int(v) for v in require(arrays, path, prefix + "layout", (2,)))
         if not (1 <= grid <= MAX_GRID and 1 <= n_bins <= MAX_BINS) or not 1 <= len(cells) <= MAX_STAGES:
@@ -128,7 +229,30 @@ class CascadeRegressor:
 
 def stage_features(frame: FaceFrame, grey: np.ndarray, to_frame: SimilarityTransform, points: np.ndarray,
                    cell: int, grid: int, n_bins: int) -> np.ndarray:
-    """Descriptors of frame ``points``; stages with cells of ≥ ``COARSE_CELL`` px work on a half-resolution frame."""
+    """Descriptors of frame ``points``; stages with cells of ≥ ``COARSE_CELL`` px work on a half-resolution frame.
+
+    Parameters
+    ----------
+    frame : FaceFrame
+        The normalised face frame.
+    grey : ndarray, shape (H, W)
+        The photo, grey levels.
+    to_frame : SimilarityTransform
+        Image → frame pixels.
+    points : ndarray, shape (n_points, 2)
+        Landmarks in frame pixels.
+    cell : int
+        Cell size in frame pixels.
+    grid : int
+        Cells per side of each landmark's block.
+    n_bins : int
+        Orientation bins.
+
+    Returns
+    -------
+    ndarray, shape (n_points · grid² · n_bins,)
+        The landmarks' descriptors (:func:`engine.descriptors.describe`), each L2-normalised.
+    """
     if cell >= COARSE_CELL:
         to_frame = SimilarityTransform(0.5).compose(to_frame)
         size = (int(np.ceil(frame.size[0] / 2)), int(np.ceil(frame.size[1] / 2)))

@@ -45,6 +45,7 @@ DOCUMENTED = [
     "frame",
     "descriptors",
     "profiles",
+    "refine",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
