@@ -32,7 +32,18 @@ LOG_FLOOR = 1e-3
 
 
 def safe_log(v: float) -> float:
-    """``log(max(v, LOG_FLOOR))``, 0 for NaN."""
+    """``log(max(v, LOG_FLOOR))``, 0 for NaN.
+
+    Parameters
+    ----------
+    v : float
+        A feature value.
+
+    Returns
+    -------
+    float
+        Its floored logarithm; 0.0 when ``v`` is NaN or infinite.
+    """
     return float(np.log(max(float(v), LOG_FLOOR))) if np.isfinite(v) else 0.0
 
 
@@ -53,7 +64,29 @@ class ConfidenceModel:
     @classmethod
     def fit(cls, features: np.ndarray, nme: np.ndarray, *, ridge: float = 1.0,
             failure_nme: float = 0.10) -> "ConfidenceModel":
-        """Ridge least squares of ``log min(nme, CAP_NME)`` on standardised ``(N, n_features)`` features."""
+        """Ridge least squares of ``log min(nme, CAP_NME)`` on standardised ``(N, n_features)`` features.
+
+        Parameters
+        ----------
+        features : array_like, shape (N, n_features)
+            One row of :data:`FEATURES` per held-out fit; N at least twice the number of features.
+        nme : array_like, shape (N,)
+            Each fit's true NME (floored at :data:`LOG_FLOOR`, capped at :data:`CAP_NME`).
+        ridge : float, default 1.0
+            Ridge on the standardised weights (not on the intercept).
+        failure_nme : float, default 0.10
+            NME above which a fit counts as failed.
+
+        Returns
+        -------
+        ConfidenceModel
+            Weights, the features' means and scales, and the residual σ (at least 1e-3).
+
+        Raises
+        ------
+        ValueError
+            Features not ``(N, n_features)``, N not matching the NMEs, or too few fits.
+        """
         X = np.asarray(features, float)
         y = np.log(np.clip(np.asarray(nme, float), LOG_FLOOR, CAP_NME))
         if X.ndim != 2 or X.shape[1] != len(FEATURES) or len(X) != len(y) or len(y) < 2 * len(FEATURES):
@@ -69,23 +102,79 @@ class ConfidenceModel:
         return cls(w, mean, scale, max(sigma, 1e-3), float(failure_nme))
 
     def predict_log_nme(self, features: np.ndarray) -> np.ndarray:
-        """Predicted ``log NME`` for ``(N, n_features)`` (or one ``(n_features,)``) feature rows."""
+        """Predicted ``log NME`` for ``(N, n_features)`` (or one ``(n_features,)``) feature rows.
+
+        Parameters
+        ----------
+        features : array_like, shape (N, n_features) or (n_features,)
+            Feature rows in :data:`FEATURES` order.
+
+        Returns
+        -------
+        ndarray, shape (N,), or float
+            ``w₀ + Σ w_k (f_k − μ_k) / s_k`` per row.
+        """
         X = np.asarray(features, float)
         return self.weights[0] + ((X - self.mean) / self.scale) @ self.weights[1:]
 
     def assess(self, features: np.ndarray) -> tuple[float, float]:
-        """(predicted NME, probability that the fit succeeded: NME ≤ ``failure_nme``) of one fit."""
+        """(predicted NME, probability that the fit succeeded: NME ≤ ``failure_nme``) of one fit.
+
+        Parameters
+        ----------
+        features : array_like, shape (n_features,)
+            The fit's features in :data:`FEATURES` order.
+
+        Returns
+        -------
+        predicted_nme : float
+            ``exp`` of the predicted log NME.
+        p_success : float
+            ``Φ((log failure_nme − predicted log NME) / sigma)``, in [0, 1].
+        """
         z = float(self.predict_log_nme(np.asarray(features, float).reshape(-1)))
         return float(np.exp(z)), _phi((np.log(self.failure_nme) - z) / self.sigma)
 
     def to_arrays(self, prefix: str = "conf_") -> dict[str, np.ndarray]:
-        """Arrays for a model file."""
+        """Arrays for a model file.
+
+        Parameters
+        ----------
+        prefix : str, default "conf_"
+            Put before each array name.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``weights``, ``mean``, ``scale`` and ``sigma_failure`` (sigma, failure_nme), prefixed.
+        """
         return {prefix + "weights": self.weights, prefix + "mean": self.mean, prefix + "scale": self.scale,
                 prefix + "sigma_failure": np.array([self.sigma, self.failure_nme])}
 
     @classmethod
     def from_arrays(cls, arrays: dict, path="<model>", prefix: str = "conf_") -> "ConfidenceModel | None":
-        """Rebuild from model-file arrays (None when the file has none), checking shapes and values."""
+        """Rebuild from model-file arrays (None when the file has none), checking shapes and values.
+
+        Parameters
+        ----------
+        arrays : dict of str to ndarray
+            Arrays of a loaded model file.
+        path : str or Path, default "<model>"
+            The file, for error messages.
+        prefix : str, default "conf_"
+            As given to :meth:`to_arrays`.
+
+        Returns
+        -------
+        ConfidenceModel or None
+            The model; None when the file has no ``weights`` array under ``prefix``.
+
+        Raises
+        ------
+        ModelError
+            A missing, non-numeric, non-finite or misshaped array, a scale that is not positive, or sigma
+            outside (0, 100) or failure_nme outside (0, 10).
+        """
         if prefix + "weights" not in arrays:
             return None
         n = len(FEATURES)

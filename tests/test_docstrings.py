@@ -46,6 +46,7 @@ DOCUMENTED = [
     "descriptors",
     "profiles",
     "refine",
+    "confidence",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
