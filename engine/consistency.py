@@ -92,7 +92,19 @@ class ShapeRules:
                             for eye in parts.eyes]
 
     def apply(self, target: np.ndarray) -> Consistency:
-        """``target`` (n, 2) made consistent."""
+        """``target`` (n, 2) made consistent.
+
+        Parameters
+        ----------
+        target : array_like, shape (n, 2)
+            The requested target shape, pixels, one point per source point.
+
+        Returns
+        -------
+        Consistency
+            The corrected shape (points no rule moved keep their coordinates exactly) and, per rule (``seams``,
+            ``corners``, ``pupils``, ``triangles``), the sorted indices of the points it moved.
+        """
         target = np.asarray(target, dtype=np.float64)
         s, parts = self.local_source, self.parts
         f = (target - self.origin) @ self.rot
@@ -223,7 +235,18 @@ def _triangles(s: np.ndarray, parts: FaceParts, seams: list[Seam]) -> np.ndarray
 
 def delaunay(points: np.ndarray) -> np.ndarray:
     """(k, 3) indices of the Delaunay triangles of ``points`` (m, 2) (OpenCV's Subdiv2D; coincident points count
-    once)."""
+    once).
+
+    Parameters
+    ----------
+    points : ndarray, shape (m, 2)
+        Points, (x, y).
+
+    Returns
+    -------
+    ndarray of int, shape (k, 3)
+        Indices into ``points`` of each triangle's corners; ``(0, 3)`` when there is no triangle.
+    """
     lo, hi = points.min(axis=0) - 10, points.max(axis=0) + 10
     sub = cv2.Subdiv2D((float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])))
     for p in points:
@@ -242,7 +265,20 @@ def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """(m,) bool: which ``points`` (m, 2) lie inside the closed ``polygon`` (k, 2) (even-odd rule)."""
+    """(m,) bool: which ``points`` (m, 2) lie inside the closed ``polygon`` (k, 2) (even-odd rule).
+
+    Parameters
+    ----------
+    points : ndarray, shape (m, 2)
+        Points to test, (x, y).
+    polygon : ndarray, shape (k, 2)
+        Vertices in order; the last joins the first.
+
+    Returns
+    -------
+    ndarray of bool, shape (m,)
+        True for the points inside.
+    """
     x, y = points[:, 0:1], points[:, 1:2]
     x0, y0 = polygon[:, 0], polygon[:, 1]
     x1, y1 = np.roll(x0, -1), np.roll(y0, -1)

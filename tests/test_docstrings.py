@@ -47,6 +47,7 @@ DOCUMENTED = [
     "profiles",
     "refine",
     "confidence",
+    "consistency",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
