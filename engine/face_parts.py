@@ -70,7 +70,20 @@ class FaceParts:
 
     @classmethod
     def from_scheme(cls, scheme: LandmarkScheme) -> "FaceParts":
-        """Resolve the parts of ``scheme`` from its contours and point names."""
+        """Resolve the parts of ``scheme`` from its contours and point names.
+
+        Parameters
+        ----------
+        scheme : LandmarkScheme
+            The landmark scheme: closed contours ``inner_lip``, ``outer_lip``, ``right_eye`` and ``left_eye`` with
+            two points named ``…corner…`` and ``upper``/``lower`` points between, points ``right_pupil`` and
+            ``left_pupil``, groups ``jaw`` and ``…brow…``.
+
+        Returns
+        -------
+        FaceParts
+            The parts found; a part the scheme lacks (or whose contour cannot be split so) is None or empty.
+        """
         names = scheme.names
         contours = {c.name: c for c in scheme.contours}
         mouth = _seam(contours.get("inner_lip"), names)
@@ -144,7 +157,23 @@ def _seam(contour: Contour | None, names: tuple[str, ...]) -> Seam | None:
 
 def face_frame(shape: np.ndarray, parts: FaceParts) -> tuple[np.ndarray, np.ndarray]:
     """(origin (2,), rotation (2, 2)) of the face frame: x along the normalisation points (eye line), y down the
-    face. Coordinates in it are ``(p − origin) @ rotation``."""
+    face. Coordinates in it are ``(p − origin) @ rotation``.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n, 2)
+        Landmarks, pixels (x, y).
+    parts : FaceParts
+        Its parts; ``normalisation`` names the two points that set the frame.
+
+    Returns
+    -------
+    origin : ndarray, shape (2,)
+        Midpoint of the two normalisation points.
+    rotation : ndarray, shape (2, 2)
+        Columns: the unit x axis (from the first normalisation point to the second; (1, 0) if they coincide)
+        and the y axis, that turned by +90°.
+    """
     a, b = shape[list(parts.normalisation)]
     d = b - a
     n = float(np.hypot(*d))

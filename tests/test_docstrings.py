@@ -48,6 +48,7 @@ DOCUMENTED = [
     "refine",
     "confidence",
     "consistency",
+    "face_parts",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
