@@ -49,6 +49,7 @@ DOCUMENTED = [
     "confidence",
     "consistency",
     "face_parts",
+    "layers",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
