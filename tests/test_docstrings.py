@@ -50,6 +50,7 @@ DOCUMENTED = [
     "consistency",
     "face_parts",
     "layers",
+    "commands/_common",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
