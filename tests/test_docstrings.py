@@ -51,6 +51,7 @@ DOCUMENTED = [
     "face_parts",
     "layers",
     "commands/_common",
+    "commands/animate",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

@@ -13,7 +13,13 @@ HELP = "animate a photo from its own expression to a target one (.mp4 H.264 / .w
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the animate options."""
+    """Register the animate options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``animate`` subcommand's parser.
+    """
     p.add_argument("image", type=Path, help="the photo")
     add_landmark_arguments(p)
     add_target_arguments(p)
@@ -32,7 +38,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Check the output first, then render every frame and write the animation atomically."""
+    """Check the output first, then render every frame and write the animation atomically.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; the written file's name, frame count, size and codec on stdout.
+
+    Raises
+    ------
+    MienError
+        An output that is not .mp4, .webm or .gif, ``--codec`` with a GIF, ``--frames`` outside 2 … 10000,
+        ``--fps`` outside (0, 240], a bad ``--from``, ``--region`` or target, a video reference with no frames; the
+        engine's own errors (``ImageError``, ``FitError``, ``ModelError`` …) for the photo, reference and model.
+    """
     from engine.animation import ANIMATION_EXTENSIONS, choose_codec, write_animation
     from engine.commands.synth import parse_targets
     from engine.errors import MienError
@@ -91,7 +115,31 @@ def run(args: argparse.Namespace) -> int:
 def like_targets(renderer, ref: Path, n_frames: int, strength: float):
     """Target shapes copying ``ref``'s expression: a still (photo or landmarks) gives ``n_frames`` from the photo to
     the copy; a video gives one per video frame, each frame's fit started from the previous frame's face
-    (:func:`engine.tracking.track_faces`)."""
+    (:func:`engine.tracking.track_faces`).
+
+    Parameters
+    ----------
+    renderer : engine.workflow.Renderer
+        The photo's renderer (its model, source expression and regions).
+    ref : Path
+        The reference face: a photo or landmark file, or a video (by its extension).
+    n_frames : int
+        Frames from the photo to the copy, for a still reference.
+    strength : float
+        Strength of the copied expression.
+
+    Returns
+    -------
+    list of ndarray, shape (n_points, 2)
+        One target shape per output frame, in the photo's pixels.
+
+    Raises
+    ------
+    FitError
+        The reference face cannot be fitted (named in the message).
+    MienError
+        A video with no frames.
+    """
     from engine.animation import VIDEO_INPUT_EXTENSIONS, read_video_frames
     from engine.copy_expression import with_neutral
     from engine.errors import FitError, MienError
