@@ -52,6 +52,7 @@ DOCUMENTED = [
     "layers",
     "commands/_common",
     "commands/animate",
+    "commands/batch",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

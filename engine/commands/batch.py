@@ -16,7 +16,13 @@ ATOMIC_OUTPUTS = False
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the batch options."""
+    """Register the batch options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``batch`` subcommand's parser.
+    """
     p.add_argument("photos", nargs="+", type=Path, help="photos and/or folders of photos (searched recursively)")
     p.add_argument("-o", "--output", type=Path, required=True,
                    help="output folder: OUT/<sub-folder>/<stem>_<expression><ext>, the input's layout kept")
@@ -39,7 +45,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Plan, skip what is finished, process the rest, list the failures; 1 if any photo failed."""
+    """Plan, skip what is finished, process the rest, list the failures; 1 if any photo failed.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        0 when every photo was rendered (or already done), 1 when any failed (listed on stderr and in
+        ``failures.tsv``), 130 when interrupted (finished photos stay; running again resumes).
+
+    Raises
+    ------
+    MienError
+        Bad ``--expressions``, ``--region``, ``--from`` or targets, an output that exists and is not a folder,
+        ``--workers`` below 1, no photos found, or (without ``--overwrite``) a manifest of other settings in the output folder; a bad
+        ``--model`` (``ModelError``) before any photo is processed.
+    """
     from engine.batch import (BatchProgress, BatchSettings, check_manifest, parse_expressions, plan, run_dask,
                               run_local, write_failures)
     from engine.errors import MienError
