@@ -53,6 +53,7 @@ DOCUMENTED = [
     "commands/_common",
     "commands/animate",
     "commands/batch",
+    "commands/bench",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

@@ -19,7 +19,14 @@ def _benchmarks() -> dict[str, str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Register one sub-parser per benchmark."""
+    """Register one sub-parser per benchmark.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The ``bench`` subcommand's parser; each ``mien.benchmarks`` entry point gets a sub-parser with ``--json``
+        and its own options.
+    """
     sub = parser.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
     for name, modname in _benchmarks().items():
         mod = importlib.import_module(modname)
@@ -30,7 +37,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the chosen benchmark and print its results."""
+    """Run the chosen benchmark and print its results.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`; ``_bench_module`` names the benchmark's module.
+
+    Returns
+    -------
+    int
+        Exit code 0; the results on stdout, one ``name  value`` line each (floats to 3 decimals) or, with
+        ``--json``, one JSON object.
+    """
     results = importlib.import_module(args._bench_module).run(args)
     if args.json:
         print(json.dumps(results, sort_keys=True))
