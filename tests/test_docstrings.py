@@ -54,6 +54,7 @@ DOCUMENTED = [
     "commands/animate",
     "commands/batch",
     "commands/bench",
+    "commands/convert",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

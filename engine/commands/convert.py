@@ -21,7 +21,13 @@ FILE_FORMATS = {".pts": "pts", ".ljson": "ljson", ".csv": "csv", ".xml": "imglab
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the convert options."""
+    """Register the convert options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``convert`` subcommand's parser.
+    """
     p.add_argument("input", type=Path, help="annotation file or folder")
     p.add_argument("output", type=Path, help="output file (one face, or all faces as COCO .json / imglab .xml) or "
                    "folder (one file per face)")
@@ -35,7 +41,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Read, convert, write every output or none."""
+    """Read, convert, write every output or none.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; what was read and skipped on stderr, the files written on stdout.
+
+    Raises
+    ------
+    MienError
+        An unknown ``--scheme``, an input that does not exist or yields no landmarks, an output file that may not
+        be written, or what :func:`engine.annotations.convert` refuses (no format for OUT, several faces for a
+        one-face format, mixed point counts …).
+    """
     from engine.annotations import convert, read_annotations
     from engine.scheme import load_scheme
     from engine.validation import check_output_path
