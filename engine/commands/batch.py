@@ -62,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
     ------
     MienError
         Bad ``--expressions``, ``--region``, ``--from`` or targets, an output that exists and is not a folder,
-        ``--workers`` below 1, no photos found, or (without ``--overwrite``) a manifest of other settings in the output folder; a bad
-        ``--model`` (``ModelError``) before any photo is processed.
+        ``--workers`` below 1, no photos found, or (without ``--overwrite``) a manifest of other settings in the
+        output folder; a bad ``--model`` (``ModelError``) before any photo is processed.
     """
     from engine.batch import (BatchProgress, BatchSettings, check_manifest, parse_expressions, plan, run_dask,
                               run_local, write_failures)
