@@ -55,6 +55,7 @@ DOCUMENTED = [
     "commands/batch",
     "commands/bench",
     "commands/convert",
+    "commands/eval_asm",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

@@ -10,7 +10,13 @@ HELP = "evaluate the Active Shape Model on NAME.jpg + NAME.pts faces (NME, failu
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the eval-asm options."""
+    """Register the eval-asm options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``eval-asm`` subcommand's parser.
+    """
     p.add_argument("folder", type=Path, help="folder of NAME.jpg + NAME.pts (68 iBUG points)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     p.add_argument("--model", type=Path, default=None, help="ASM model (.npz); default: the bundled one")
@@ -23,7 +29,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Evaluate and print the summary."""
+    """Evaluate and print the summary.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; the summary on stdout (one ``name  value`` line each, or one JSON object with ``--json``),
+        progress on stderr.
+
+    Raises
+    ------
+    MienError
+        A ``--plot`` extension that cannot be written, an output that may not be written, a bad ``--limit``;
+        a bad ``--model`` (``ModelError``) or folder (the engine's one-line errors).
+    """
     import numpy as np
 
     from engine.asm_eval import evaluate_faces, per_face_csv, plot_ced, summarise
