@@ -56,6 +56,7 @@ DOCUMENTED = [
     "commands/bench",
     "commands/convert",
     "commands/eval_asm",
+    "commands/eval_expressions",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

@@ -11,7 +11,13 @@ HELP = "leave-one-person-out (or train/test) landmark NME of expression predicti
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the eval-expressions options."""
+    """Register the eval-expressions options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``eval-expressions`` subcommand's parser.
+    """
     p.add_argument("dataset", type=Path, help="training dataset <person>/<expression>.pts")
     p.add_argument("--test", type=Path, default=None, help="separate test dataset (default: leave-one-person-out)")
     p.add_argument("--scheme", default=None, help="landmark scheme (default: the dataset's, else face78)")
@@ -35,7 +41,23 @@ def _folds(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    """Evaluate and print a table (or JSON)."""
+    """Evaluate and print a table (or JSON).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; the NME table (or one JSON object with ``--json``) on stdout, progress and warnings on stderr.
+
+    Raises
+    ------
+    DatasetError
+        A dataset that cannot be opened or cannot train the expression model.
+    """
     from engine.dataset import Dataset
     from engine.expression_eval import DEFAULT_FOLDS, METHODS, evaluate
     from engine.progress import text_progress
