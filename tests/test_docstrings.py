@@ -57,6 +57,7 @@ DOCUMENTED = [
     "commands/convert",
     "commands/eval_asm",
     "commands/eval_expressions",
+    "commands/eval_recognition",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

@@ -10,7 +10,13 @@ HELP = "leave-one-person-out accuracy of expression recognition (13-way, 7-way) 
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the eval-recognition options."""
+    """Register the eval-recognition options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``eval-recognition`` subcommand's parser.
+    """
     p.add_argument("dataset", type=Path, help="labelled dataset <person>/<expression>.pts (e.g. CK+)")
     p.add_argument("--folds", type=int, default=None, help="K folds by person (default: leave one person out)")
     p.add_argument("--scheme", default=None, help="landmark scheme (default: the dataset's, else face78)")
@@ -18,7 +24,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Evaluate and print a table (or JSON)."""
+    """Evaluate and print a table (or JSON).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; the accuracy table (or one JSON object with ``--json``) on stdout.
+
+    Raises
+    ------
+    DatasetError
+        A dataset that cannot be opened, or one with fewer than three people to train on.
+    """
     from engine.dataset import Dataset
     from engine.progress import text_progress
     from engine.recognition_eval import evaluate
