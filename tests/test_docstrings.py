@@ -58,6 +58,7 @@ DOCUMENTED = [
     "commands/eval_asm",
     "commands/eval_expressions",
     "commands/eval_recognition",
+    "commands/eval_synthesis",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

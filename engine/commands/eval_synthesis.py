@@ -13,7 +13,13 @@ HELP = ("evaluate synthesis on NAME.jpg + NAME.pts faces: delivered movement, fo
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the eval-synthesis options."""
+    """Register the eval-synthesis options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``eval-synthesis`` subcommand's parser.
+    """
     p.add_argument("folder", type=Path, help="folder of NAME.jpg + NAME.pts (manual landmarks)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     p.add_argument("--all", action="store_true", help="with --json, also every render's own measurements")
@@ -28,7 +34,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Evaluate and print the summary."""
+    """Evaluate and print the summary.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; the per-expression table (or one JSON object with ``--json``) on stdout, progress on stderr.
+
+    Raises
+    ------
+    MienError
+        An unknown base expression in ``--expressions``, ``--strengths`` that are not numbers or out of range,
+        nothing to evaluate, a bad ``--from`` or ``--limit``; a bad ``--model`` (``ModelError``).
+    """
     from engine.commands.synth import _load_model
     from engine.errors import MienError
     from engine.progress import text_progress
