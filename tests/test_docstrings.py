@@ -59,6 +59,7 @@ DOCUMENTED = [
     "commands/eval_expressions",
     "commands/eval_recognition",
     "commands/eval_synthesis",
+    "commands/fit",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

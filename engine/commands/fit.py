@@ -13,7 +13,13 @@ HELP = "fit face landmarks to a photo with the Active Shape Model"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the fit options."""
+    """Register the fit options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``fit`` subcommand's parser.
+    """
     p.add_argument("image", type=Path, help="the photo")
     p.add_argument("-o", "--output", type=Path, default=None, help="write the landmarks (.pts/.ljson/.csv)")
     p.add_argument("--scheme", default=None, metavar="NAME|FILE",
@@ -28,7 +34,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def parse_box(text: str) -> tuple[float, float, float, float]:
-    """``"x,y,w,h"`` → a box with positive size."""
+    """``"x,y,w,h"`` → a box with positive size.
+
+    Parameters
+    ----------
+    text : str
+        The ``--init-box`` value: four comma-separated numbers.
+
+    Returns
+    -------
+    (float, float, float, float)
+        ``(x, y, w, h)`` in pixels.
+
+    Raises
+    ------
+    MienError
+        Not four numbers, or a width or height that is not positive.
+    """
     try:
         box = tuple(float(v) for v in text.split(","))
     except ValueError:
@@ -39,14 +61,45 @@ def parse_box(text: str) -> tuple[float, float, float, float]:
 
 
 def load_asm(path: Path | None):
-    """The model at ``path`` or the bundled default."""
+    """The model at ``path`` or the bundled default.
+
+    Parameters
+    ----------
+    path : Path or None
+        An ASM model file (``--model``); None: the bundled default.
+
+    Returns
+    -------
+    ActiveShapeModel
+        The loaded model.
+
+    Raises
+    ------
+    ModelError
+        A missing, foreign, corrupt or tampered model file.
+    """
     from engine.asm import ActiveShapeModel, load_default_asm
 
     return load_default_asm() if path is None else ActiveShapeModel.load(path)
 
 
 def draw_shape(image, shape, scheme):
-    """An 8-bit BGR copy of ``image`` with the scheme's contours and the points drawn on it."""
+    """An 8-bit BGR copy of ``image`` with the scheme's contours and the points drawn on it.
+
+    Parameters
+    ----------
+    image : ndarray
+        The photo, any layout :func:`engine.imageio.to_bgr8` takes.
+    shape : ndarray, shape (n_points, 2)
+        Landmarks in pixels.
+    scheme : LandmarkScheme
+        The landmarks' scheme, whose contours are drawn.
+
+    Returns
+    -------
+    ndarray of uint8, shape (H, W, 3)
+        The picture: contours in light blue, points as red dots, both sized by the face's diagonal.
+    """
     import cv2
     import numpy as np
 
@@ -65,7 +118,26 @@ def draw_shape(image, shape, scheme):
 
 
 def run(args: argparse.Namespace) -> int:
-    """Fit, then write the outputs (nothing written on error)."""
+    """Fit, then write the outputs (nothing written on error).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; the fit as JSON with ``--json``, else the points as ``x y`` lines when nothing is written;
+        a doubtful fit's warning on stderr.
+
+    Raises
+    ------
+    MienError
+        An unsupported output extension, an output that may not be written, or a bad ``--init-box``.
+    FitError, ShapeError
+        The fit failed (the photo named in the message).
+    """
     from engine.asm_fitting import AsmFitter
     from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
     from engine.scheme import load_scheme
@@ -102,7 +174,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 def output_shape(shape, scheme, asked: str | None):
-    """(shape, scheme) to write: in ``asked``, else iBUG-68 when the fit's scheme derives from it, else as fitted."""
+    """(shape, scheme) to write: in ``asked``, else iBUG-68 when the fit's scheme derives from it, else as fitted.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        The fitted landmarks.
+    scheme : LandmarkScheme
+        Their scheme.
+    asked : str or None
+        The ``--scheme`` value (a bundled name or a scheme file), or None.
+
+    Returns
+    -------
+    shape : ndarray
+        The landmarks in the output scheme.
+    scheme : LandmarkScheme
+        The output scheme.
+    """
     from engine.scheme import load_scheme
 
     out = load_scheme(asked) if asked else load_scheme("ibug68") if "ibug68" in scheme.derivations else scheme
@@ -110,7 +199,21 @@ def output_shape(shape, scheme, asked: str | None):
 
 
 def fit_record(result, method: str) -> dict:
-    """A fit as JSON-ready data: points (0-based pixel centres), confidence, predicted NME, start and detection."""
+    """A fit as JSON-ready data: points (0-based pixel centres), confidence, predicted NME, start and detection.
+
+    Parameters
+    ----------
+    result : FitResult
+        The fit.
+    method : str
+        The fitter's method (``"sdm"`` or ``"classic"``).
+
+    Returns
+    -------
+    dict
+        ``points``, ``confidence``, ``predicted_nme`` (None where NaN), ``probably_wrong``, ``warning``,
+        ``start``, ``method`` and ``detection`` (detector, box, angle, score, points; None without a detection).
+    """
     import math
 
     def num(v):
