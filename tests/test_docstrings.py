@@ -60,6 +60,7 @@ DOCUMENTED = [
     "commands/eval_recognition",
     "commands/eval_synthesis",
     "commands/fit",
+    "commands/recognise",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

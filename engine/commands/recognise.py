@@ -13,7 +13,13 @@ HELP = "recognise the expression (13 classes) and its strength from landmarks or
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the recognise options."""
+    """Register the recognise options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``recognise`` subcommand's parser.
+    """
     p.add_argument("inputs", nargs="+", type=Path,
                    help="landmark files (.pts/.ljson/.csv), photos (their landmarks beside them, else fitted) "
                         "or folders of either (searched recursively)")
@@ -25,7 +31,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def find_inputs(inputs: list[Path]) -> list[Path]:
-    """Files to recognise: those given, and in folders every photo plus every landmark file without a photo."""
+    """Files to recognise: those given, and in folders every photo plus every landmark file without a photo.
+
+    Parameters
+    ----------
+    inputs : list of Path
+        Files and folders from the command line; folders are searched recursively (hidden entries and
+        ``dataset.json`` left out).
+
+    Returns
+    -------
+    list of Path
+        The files given, in order, then each folder's photos and lone landmark files, sorted.
+
+    Raises
+    ------
+    MienError
+        An input that is neither a file nor a folder.
+    """
     from engine.batch import find_photos
     from engine.errors import MienError
     from engine.shapes_io import LANDMARK_EXTENSIONS
@@ -47,7 +70,25 @@ def find_inputs(inputs: list[Path]) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Recognise every input; a file that fails gets its one-line reason and the rest go on (exit 1 then)."""
+    """Recognise every input; a file that fails gets its one-line reason and the rest go on (exit 1 then).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        0 when every input was recognised, 1 when any failed; one line per input on stdout (a JSON object each
+        with ``--json``, failures included), failures on stderr otherwise.
+
+    Raises
+    ------
+    MienError
+        A missing input, nothing to recognise, a bad ``--model`` (``ModelError``), or the failure of a single
+        file given alone.
+    """
     from engine.errors import MienError
     from engine.recognition import Recogniser
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
