@@ -61,6 +61,7 @@ DOCUMENTED = [
     "commands/eval_synthesis",
     "commands/fit",
     "commands/recognise",
+    "commands/train_asm",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

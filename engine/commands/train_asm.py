@@ -10,7 +10,13 @@ HELP = "train an Active Shape Model (profiles + refinement cascade) on labelled 
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the train-asm options."""
+    """Register the train-asm options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``train-asm`` subcommand's parser.
+    """
     p.add_argument("dataset", type=Path, help="folder of NAME.jpg + NAME.pts (68-point files are derived to face78)")
     p.add_argument("-o", "--output", type=Path, required=True, help="model file to write (.npz)")
     p.add_argument("--scheme", default="face78", help="landmark scheme (default face78)")
@@ -24,7 +30,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Train and save; prints the training time and the model's size."""
+    """Train and save; prints the training time and the model's size.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; one summary line on stdout, progress on stderr.
+
+    Raises
+    ------
+    MienError
+        An output that may not be written, an unknown ``--augment`` kind, ``--n-augmented`` below 0,
+        ``--calibrate`` outside [0, 1), or a bad ``--limit``.
+    DatasetError
+        Fewer than two labelled photos.
+    """
     from engine.asm import ActiveShapeModel
     from engine.dataset import labelled_images
     from engine.progress import text_progress
