@@ -62,6 +62,7 @@ DOCUMENTED = [
     "commands/fit",
     "commands/recognise",
     "commands/train_asm",
+    "commands/train_expressions",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

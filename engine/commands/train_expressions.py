@@ -9,7 +9,13 @@ HELP = "train the expression model (HOSVD of person × expression × shape) from
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the train-expressions options."""
+    """Register the train-expressions options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``train-expressions`` subcommand's parser.
+    """
     p.add_argument("dataset", type=Path, help="dataset folder <person>/<expression>.pts (68-point files derive face78)")
     p.add_argument("-o", "--output", type=Path, required=True, help="model file to write (.npz)")
     p.add_argument("--scheme", default=None, help="landmark scheme (default: the dataset's, else face78)")
@@ -19,7 +25,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Train, save atomically and print a one-line summary."""
+    """Train, save atomically and print a one-line summary.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; the summary line on stdout, progress and dataset warnings on stderr.
+
+    Raises
+    ------
+    MienError
+        An output that may not be written, or bad ``--person-rank`` or ``--regularisation`` values.
+    DatasetError
+        A dataset that cannot be opened or cannot train the model.
+    """
     from engine.dataset import Dataset
     from engine.expression import ExpressionModel
     from engine.progress import text_progress
