@@ -63,6 +63,7 @@ DOCUMENTED = [
     "commands/recognise",
     "commands/train_asm",
     "commands/train_expressions",
+    "commands/synth",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

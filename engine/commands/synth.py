@@ -15,7 +15,13 @@ HELP = "synthesise a facial expression on a photo (same photo, new expression)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Register the synth options."""
+    """Register the synth options.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The ``synth`` subcommand's parser.
+    """
     p.add_argument("image", type=Path, help="the photo (any size, grey/colour, 8/16-bit)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--landmarks", type=Path, help="landmarks of the face (.pts/.ljson/.csv/labelme/COCO …; 68-point "
@@ -53,7 +59,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def parse_targets(expression: str, strength: float | None, blends: list[str]) -> dict[str, float]:
-    """Turn ``--expression/--strength/--blend`` into a ``{base: strength}`` blend."""
+    """Turn ``--expression/--strength/--blend`` into a ``{base: strength}`` blend.
+
+    Parameters
+    ----------
+    expression : str
+        ``neutral``, a base expression, or ``BASE-moderate`` / ``BASE-extreme``.
+    strength : float or None
+        ``--strength``; None: 1 for a base expression, its intensity's strength (0.5, 1) for ``BASE-INTENSITY``.
+    blends : list of str
+        ``--blend`` values, each ``EXPRESSION=STRENGTH``.
+
+    Returns
+    -------
+    dict of str to float
+        Strength per base expression; empty for neutral without blends. Names and strengths are not checked
+        here (:func:`engine.validation.check_targets` does).
+
+    Raises
+    ------
+    MienError
+        An unknown expression, a non-zero ``strength`` with neutral, a blend without ``=`` or with a strength
+        that is not a number, or an expression given twice.
+    """
     targets: dict[str, float] = {}
     base, _, intensity = expression.partition("-")
     if expression == NEUTRAL:
@@ -80,7 +108,26 @@ def parse_targets(expression: str, strength: float | None, blends: list[str]) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    """Validate everything, synthesise, then write outputs atomically (nothing is written on error)."""
+    """Validate everything, synthesise, then write outputs atomically (nothing is written on error).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit code 0; ``wrote OUTPUT`` (or one JSON object with ``--json``) on stdout, warnings about what was
+        not delivered and the recognised source expression on stderr.
+
+    Raises
+    ------
+    MienError
+        Bad targets, regions or ``--like`` use, an unsupported output extension, an output that may not be
+        written, or an expression the model does not know; the engine's one-line errors (``ImageError``,
+        ``ShapeError``, ``FitError``, ``ModelError`` …) naming the photo or landmark file they concern.
+    """
     from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
     from engine.regions import parse_regions
@@ -174,7 +221,20 @@ def run(args: argparse.Namespace) -> int:
 
 def check_like(like: Path | None, expression: str | None) -> None:
     """Refuse, before any work, what ``--like`` cannot do: a video (that is an animation) or ``--expression``
-    beside it (the copy is the expression; ``--blend`` adds others on top)."""
+    beside it (the copy is the expression; ``--blend`` adds others on top).
+
+    Parameters
+    ----------
+    like : Path or None
+        The ``--like`` reference; None: nothing to check.
+    expression : str or None
+        ``--expression`` as given (None when absent).
+
+    Raises
+    ------
+    MienError
+        ``like`` is a video, or ``expression`` is given with it.
+    """
     if like is None:
         return
     from engine.animation import VIDEO_INPUT_EXTENSIONS
@@ -191,7 +251,38 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
            regions: dict[str, float] | None = None, mode: str = "transfer", kernel: str = "tps", exact: bool = True):
     """The synthesis of ``image`` (landmarks ``shape`` showing ``source``): the blend ``targets``, plus the
     expression copied from ``like`` (an :class:`engine.targets.Reference`) at ``like_strength``, region factors on
-    top (an :class:`engine.synthesis.SynthesisResult`)."""
+    top (an :class:`engine.synthesis.SynthesisResult`).
+
+    Parameters
+    ----------
+    image : ndarray
+        The photo.
+    shape : ndarray, shape (n_points, 2)
+        Its landmarks in the model's scheme, pixels.
+    model : ExpressionModel
+        The expression model.
+    source : str
+        The expression the photo shows.
+    targets : dict of str to float
+        Strength per base expression.
+    like : engine.targets.Reference, optional
+        A face whose expression is copied.
+    like_strength : float, default 1.0
+        Strength of the copied expression.
+    regions : dict of str to float, optional
+        Factor per region (brows, eyes, mouth, jaw) on top of the expression.
+    mode : str, default "transfer"
+        ``"transfer"`` or ``"paper"``.
+    kernel : str, default "tps"
+        RBF kernel of the warp.
+    exact : bool, default True
+        The exact warp (False: the fast preview warp).
+
+    Returns
+    -------
+    SynthesisResult
+        The synthesised image with its target shape and warp diagnosis.
+    """
     from engine.synthesis import SynthesisSession
     from engine.targets import Request, render_request
 
@@ -205,7 +296,18 @@ DELIVERED_WARNING = 0.95
 
 def warnings(result) -> list[str]:
     """One line per thing the synthesis did not deliver as asked: a global damping factor, points held back near a
-    fold, regions delivered below DELIVERED_WARNING, a map that still folds."""
+    fold, regions delivered below DELIVERED_WARNING, a map that still folds.
+
+    Parameters
+    ----------
+    result : SynthesisResult
+        A synthesis (:func:`render`).
+
+    Returns
+    -------
+    list of str
+        The warning lines, empty when everything was delivered as asked.
+    """
     out = []
     w = result.warp
     if result.damping < 1:
@@ -223,7 +325,24 @@ def warnings(result) -> list[str]:
 
 
 def check_known(model, expression: str, targets: dict[str, float], source: str) -> None:
-    """Refuse, before any work, an expression the model does not know (it knows its data set's)."""
+    """Refuse, before any work, an expression the model does not know (it knows its data set's).
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        The expression model.
+    expression : str
+        The target expression as given (``BASE``, ``BASE-INTENSITY`` or neutral).
+    targets : dict of str to float
+        The blend (:func:`parse_targets`).
+    source : str
+        ``--from``: ``auto`` or an expression id.
+
+    Raises
+    ------
+    MienError
+        A base expression the model lacks, an intensity it has no shapes for, or a source it was not trained on.
+    """
     for base in targets:
         if base not in model.bases:
             raise MienError(f"the model knows no {base!r} expression; it knows "
@@ -239,7 +358,26 @@ def check_known(model, expression: str, targets: dict[str, float], source: str) 
 
 def landmark_output(target, scheme, landmarks: Path | None):
     """(shape, scheme, warning) to write for ``--save-landmarks``: in the scheme of the input landmark file when
-    the model's shape maps back to it (68 in, face78 model: 68 out), else in the model's scheme (and say why)."""
+    the model's shape maps back to it (68 in, face78 model: 68 out), else in the model's scheme (and say why).
+
+    Parameters
+    ----------
+    target : ndarray, shape (n_points, 2)
+        The applied target shape in the model's scheme.
+    scheme : LandmarkScheme
+        The model's scheme.
+    landmarks : Path or None
+        The ``--landmarks`` input file (None with ``--fit``).
+
+    Returns
+    -------
+    shape : ndarray
+        The landmarks to write.
+    scheme : LandmarkScheme
+        Their scheme.
+    warning : str or None
+        Why the landmarks are written in the model's scheme instead of the input's; None when they are not.
+    """
     import numpy as np
 
     from engine.errors import SchemeError
