@@ -64,6 +64,7 @@ DOCUMENTED = [
     "commands/train_asm",
     "commands/train_expressions",
     "commands/synth",
+    "benchmarks/asm",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

@@ -23,7 +23,13 @@ HELP = ("time the ASM on a 1 MP photo: face detection, fit (sdm, classic), detec
 
 
 def add_arguments(p) -> None:
-    """Options: repetitions and model."""
+    """Options: repetitions and model.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The benchmark's sub-parser of ``mien bench``.
+    """
     p.add_argument("--repeat", type=int, default=15, help="timed runs of each measurement")
     p.add_argument("--model", default=None, help="ASM model (.npz); default: the bundled one")
 
@@ -38,7 +44,26 @@ def _median_ms(fn, repeat: int) -> float:
 
 
 def run(args) -> dict:
-    """Medians in milliseconds."""
+    """Medians in milliseconds.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    dict
+        ``megapixels``, ``detector``, ``detect_ms``; per method of the model ``fit_METHOD_ms``,
+        ``detect_and_fit_METHOD_ms`` and ``pinned_refit_METHOD_ms``; ``floor_remap_ms``.
+
+    Raises
+    ------
+    FitError
+        The benchmark photo's face is not detected.
+    ModelError
+        A bad ``--model`` file.
+    """
     model = load_default_asm() if args.model is None else ActiveShapeModel.load(args.model)
     image = cv2.resize(read_image(resources.path("samples", "astronaut.png")), (1000, 1000),
                        interpolation=cv2.INTER_CUBIC)
