@@ -65,6 +65,7 @@ DOCUMENTED = [
     "commands/train_expressions",
     "commands/synth",
     "benchmarks/asm",
+    "benchmarks/expressions",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

@@ -23,7 +23,13 @@ HELP = "time eval-expressions on N synthetic people (default 2000, 10 folds)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Options: number of people, folds."""
+    """Options: number of people, folds.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The benchmark's sub-parser of ``mien bench``.
+    """
     p.add_argument("--people", type=int, default=2000, help="synthetic people (default 2000)")
     p.add_argument("--folds", type=int, default=10, help="cross-validation folds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the synthetic people")
@@ -35,13 +41,18 @@ def synthetic_people(n_people: int, seed: int = 0, complete_every: int = 50) -> 
     Parameters
     ----------
     n_people : int
-    seed : int
-    complete_every : int
+        People to draw.
+    seed : int, default 0
+        Seed of the random generator (the same seed gives the same people).
+    complete_every : int, default 50
         Every this many people (from the first) shows all 13 expressions.
 
     Returns
     -------
-    tensor, observed
+    tensor : ndarray, shape (n_people, 13, 78, 2)
+        Shapes in pixels (eye distance about 100 px, random pose), NaN where unobserved.
+    observed : ndarray of bool, shape (n_people, 13)
+        Which shapes each person shows: neutral and three base expressions (both intensities), or all 13.
     """
     from engine.expression import load_default_expression_model
 
@@ -89,7 +100,19 @@ def _floor_ms() -> float:
 
 
 def run(args: argparse.Namespace) -> dict:
-    """Generate the people, evaluate, return timings and figures."""
+    """Generate the people, evaluate, return timings and figures.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    dict
+        Load averages at start and end, ``floor_remap_1mp_ms``, ``people``, ``folds``, ``wall_s``, ``cpu_s``,
+        ``pairs`` and the NME per method ``from_neutral_METHOD`` / ``from_any_METHOD``.
+    """
     from engine.expression_eval import evaluate_shapes
     from engine.progress import text_progress
     from engine.scheme import load_scheme
