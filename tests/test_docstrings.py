@@ -66,6 +66,7 @@ DOCUMENTED = [
     "commands/synth",
     "benchmarks/asm",
     "benchmarks/expressions",
+    "benchmarks/warp",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")

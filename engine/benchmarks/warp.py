@@ -30,13 +30,34 @@ SAMPLE_PX = 200_000
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Options: repetitions and which sizes to run."""
+    """Options: repetitions and which sizes to run.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The benchmark's sub-parser of ``mien bench``.
+    """
     p.add_argument("--repeat", type=int, default=15, help="timed runs of the fast path (exact: a fifth, ≥ 3)")
     p.add_argument("--quick", action="store_true", help="1 MP only (skip the 12 MP runs)")
 
 
 def face_scene(width: int, height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(image, source shape, target shape): the Einstein portrait at ``width``×``height`` and a smiling target."""
+    """(image, source shape, target shape): the Einstein portrait at ``width``×``height`` and a smiling target.
+
+    Parameters
+    ----------
+    width, height : int
+        Image size in pixels.
+
+    Returns
+    -------
+    image : ndarray of uint8, shape (height, width, 3)
+        The portrait crop (face about a third of the width), borders reflected.
+    source : ndarray, shape (78, 2)
+        Its face78 landmarks in the image.
+    target : ndarray, shape (78, 2)
+        :func:`expression_target` of them.
+    """
     scheme = load_scheme("face78")
     shape, _ = load_shape(SAMPLES / "einstein.pts", scheme)
     photo = cv2.imread(str(SAMPLES / "einstein.jpg"), cv2.IMREAD_COLOR)
@@ -54,7 +75,21 @@ def face_scene(width: int, height: int) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 def expression_target(source: np.ndarray, scheme: LandmarkScheme) -> np.ndarray:
     """A smile with raised brows: every point moves by a Gaussian bump (radius a third of the mouth width) of its
-    distance to each mouth corner, the corners 5 % of the face width out and 7 % up; brows up 5 %."""
+    distance to each mouth corner, the corners 5 % of the face width out and 7 % up; brows up 5 %.
+
+    Parameters
+    ----------
+    source : ndarray, shape (n_points, 2)
+        The face's landmarks, pixels.
+    scheme : LandmarkScheme
+        Their scheme; needs ``mouth_right_corner``, ``mouth_left_corner``, the brow and jaw groups.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        The target: also the lower lips and chin 6 % of the face width down and the jaw with them, most at its
+        middle.
+    """
     width = source[:, 0].max() - source[:, 0].min()
     corners = source[[scheme.index("mouth_right_corner"), scheme.index("mouth_left_corner")]]
     radius = abs(corners[1, 0] - corners[0, 0]) / 3
@@ -89,7 +124,18 @@ def _time(out: dict, key: str, fn, repeat: int) -> None:
 
 
 def remap_floor_ms(repeat: int = 15) -> float:
-    """This machine's floor: median time of one full-frame 1 MP (1024²) bilinear ``cv2.remap`` of a BGR image."""
+    """This machine's floor: median time of one full-frame 1 MP (1024²) bilinear ``cv2.remap`` of a BGR image.
+
+    Parameters
+    ----------
+    repeat : int, default 15
+        Timed runs.
+
+    Returns
+    -------
+    float
+        The median in milliseconds.
+    """
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (1024, 1024, 3), dtype=np.uint8)
     gx, gy = np.meshgrid(np.arange(1024, dtype=np.float32) + 0.3, np.arange(1024, dtype=np.float32) + 0.2)
@@ -113,7 +159,20 @@ def _deviation(result, pts: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> dict:
-    """Run the timings and the deviation measurements; return the results."""
+    """Run the timings and the deviation measurements; return the results.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of :func:`add_arguments`.
+
+    Returns
+    -------
+    dict
+        Load average, ``remap_1mp_floor_ms``; per size the fast and exact medians and bests (``_ms``,
+        ``_best_ms``), the 12 MP export's, the deviations from the exact map (fast mean and p99, exact max and mean,
+        px), the final minimum Jacobian and the damping.
+    """
     from engine.face_parts import FaceParts
     from engine.face_warp import FaceWarper
     from engine.synthesis import SynthesisSession
