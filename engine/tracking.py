@@ -43,12 +43,20 @@ def track_faces(frames: Iterable[np.ndarray], fitter) -> Iterator[TrackedFrame]:
 
     Parameters
     ----------
-    frames : images (e.g. :func:`engine.animation.read_video_frames`)
-    fitter : an :class:`engine.asm_fitting.AsmFitter`
+    frames : iterable of ndarray
+        Images (e.g. :func:`engine.animation.read_video_frames`).
+    fitter : AsmFitter
+        An :class:`engine.asm_fitting.AsmFitter`.
 
-    Returns
-    -------
-    iterator of TrackedFrame, one per frame; a :class:`FitError` naming the frame when no face is found in it
+    Yields
+    ------
+    TrackedFrame
+        One per frame, in order.
+
+    Raises
+    ------
+    FitError
+        No face is found in a frame (the frame named in the message).
     """
     previous: np.ndarray | None = None
     for k, frame in enumerate(frames):

@@ -67,6 +67,7 @@ DOCUMENTED = [
     "benchmarks/asm",
     "benchmarks/expressions",
     "benchmarks/warp",
+    "tracking",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
