@@ -24,7 +24,18 @@ BLEND_SIGMA = 0.06  # of the outer-eye-corner distance (0.10 let the nose move t
 
 
 def region_points(scheme) -> dict[str, np.ndarray]:
-    """Region name → the scheme's point indices in it (regions the scheme has no group for are left out)."""
+    """Region name → the scheme's point indices in it (regions the scheme has no group for are left out).
+
+    Parameters
+    ----------
+    scheme : LandmarkScheme
+        A scheme with named landmark groups.
+
+    Returns
+    -------
+    dict of str to ndarray of int
+        For each region of :data:`REGIONS` with a group whose name holds one of its words, the sorted indices.
+    """
     out = {}
     for region, words in REGIONS.items():
         idx = sorted({i for name, members in scheme.groups.items() if any(w in name.lower() for w in words)
@@ -35,7 +46,24 @@ def region_points(scheme) -> dict[str, np.ndarray]:
 
 
 def parse_regions(items: list[str] | tuple[str, ...]) -> dict[str, float]:
-    """``["mouth=0.5", "brows=1.2"]`` (or ``"mouth=0.5,brows=1.2"`` items) → ``{"mouth": 0.5, "brows": 1.2}``."""
+    """``["mouth=0.5", "brows=1.2"]`` (or ``"mouth=0.5,brows=1.2"`` items) → ``{"mouth": 0.5, "brows": 1.2}``.
+
+    Parameters
+    ----------
+    items : list or tuple of str
+        ``--region`` values, each one or more comma-separated ``REGION=STRENGTH``.
+
+    Returns
+    -------
+    dict of str to float
+        Strength per region, in the order given.
+
+    Raises
+    ------
+    MienError
+        An item that is not ``REGION=STRENGTH`` with a known region, a strength that is not a number or outside
+        0 … :data:`MAX_REGION_STRENGTH`, or a region given twice.
+    """
     out: dict[str, float] = {}
     for item in (part for it in items for part in it.split(",") if part.strip()):
         name, sep, value = item.strip().partition("=")
@@ -57,6 +85,26 @@ def region_weights(scheme, reference: np.ndarray, strengths: Mapping[str, float]
     """(n_points,) movement factor per landmark: each region's strength, 1 elsewhere, blended across borders.
 
     ``reference`` is a shape of the scheme (e.g. the model's mean shape) that gives the landmark distances.
+
+    Parameters
+    ----------
+    scheme : LandmarkScheme
+        The landmarks' scheme.
+    reference : ndarray, shape (n_points, 2)
+        A shape of the scheme, for the landmark distances.
+    strengths : mapping of str to float
+        Strength per region (:func:`parse_regions`).
+
+    Returns
+    -------
+    ndarray, shape (n_points,)
+        The factors: all 1 without strengths, else each point's region strength (1 outside every region)
+        averaged with Gaussian weights (σ = :data:`BLEND_SIGMA` of the eye distance) over the landmarks.
+
+    Raises
+    ------
+    MienError
+        A region the scheme has no group for.
     """
     pts = region_points(scheme)
     missing = [r for r in strengths if r not in pts]
@@ -86,6 +134,21 @@ def _eye_distance(scheme, ref: np.ndarray) -> float:
 
 
 def apply_regions(source: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """``source`` moved towards ``target`` by each point's factor (1 = the whole movement)."""
+    """``source`` moved towards ``target`` by each point's factor (1 = the whole movement).
+
+    Parameters
+    ----------
+    source : array_like, shape (n_points, 2)
+        The shape the movement starts from.
+    target : array_like, shape (n_points, 2)
+        The shape the expression asks for.
+    weights : array_like, shape (n_points,)
+        Factor per point (:func:`region_weights`).
+
+    Returns
+    -------
+    ndarray of float64, shape (n_points, 2)
+        ``source + weights · (target − source)``.
+    """
     source = np.asarray(source, dtype=float)
     return source + np.asarray(weights, dtype=float)[:, None] * (np.asarray(target, dtype=float) - source)

@@ -68,6 +68,7 @@ DOCUMENTED = [
     "benchmarks/expressions",
     "benchmarks/warp",
     "tracking",
+    "regions",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
