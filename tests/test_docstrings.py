@@ -69,6 +69,7 @@ DOCUMENTED = [
     "benchmarks/warp",
     "tracking",
     "regions",
+    "copy_expression",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
