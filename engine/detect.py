@@ -107,7 +107,19 @@ def _yunet():
 
 def detect_faces_yunet(image: np.ndarray) -> list[FaceDetection]:
     """Every face YuNet finds in ``image`` (grey or BGR, any size), best score first; boxes and points in image
-    pixels (0-based pixel centres)."""
+    pixels (0-based pixel centres).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        The photo, grey or BGR.
+
+    Returns
+    -------
+    list of FaceDetection
+        Box, eyes, the five points and the score of each face, best score first; empty when there is none or the
+        image is not 2-D / 3-D or under 16 px a side.
+    """
     image = np.asarray(image)
     if image.ndim not in (2, 3) or min(image.shape[:2]) < 16:
         return []
@@ -157,7 +169,25 @@ def _shrunk(bgr: np.ndarray, side: int) -> tuple[np.ndarray, float, float]:
 
 def detect_face(image: np.ndarray, detector: str = DEFAULT_DETECTOR) -> FaceDetection | None:
     """The best face in ``image`` (grey or BGR): by default YuNet's highest-scoring face, else the Haar cascades'
-    most face-like frontal face (with its eyes when both are found); None if neither finds one."""
+    most face-like frontal face (with its eyes when both are found); None if neither finds one.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        The photo, grey or BGR.
+    detector : str, default DEFAULT_DETECTOR
+        One of :data:`DETECTORS`: ``"yunet"`` (the Haar cascades when it finds nothing) or ``"haar"`` alone.
+
+    Returns
+    -------
+    FaceDetection or None
+        The face found, or None.
+
+    Raises
+    ------
+    FitError
+        An unknown detector.
+    """
     if detector not in DETECTORS:
         raise FitError(f"unknown face detector {detector!r}; use one of {', '.join(DETECTORS)}")
     if detector == "yunet":
@@ -168,7 +198,19 @@ def detect_face(image: np.ndarray, detector: str = DEFAULT_DETECTOR) -> FaceDete
 
 
 def detect_face_haar(image: np.ndarray) -> FaceDetection | None:
-    """The most face-like frontal face found by the Haar cascades, with its eyes when both are found; None if none."""
+    """The most face-like frontal face found by the Haar cascades, with its eyes when both are found; None if none.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        The photo, grey or colour.
+
+    Returns
+    -------
+    FaceDetection or None
+        The candidate with two plausible eyes first, else the largest; a face with eyes found in rotated copies
+        is preferred to one without; None when no face is found (or the image is under 16 px a side).
+    """
     image = np.asarray(image)
     if image.ndim not in (2, 3) or min(image.shape[:2]) < 16:
         return None

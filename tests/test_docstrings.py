@@ -70,6 +70,7 @@ DOCUMENTED = [
     "tracking",
     "regions",
     "copy_expression",
+    "detect",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
