@@ -40,7 +40,27 @@ IRIS_EDGE = 4.0
 
 def iris_radius(crop: np.ndarray, visible: np.ndarray, pupil: np.ndarray, axes: np.ndarray, width: float) -> float:
     """The iris radius (px) around ``pupil`` (crop coordinates): the median over rays of the radius where lightness
-    rises most steeply (iris → sclera), among rays that see such a rise; IRIS_DEFAULT × width if too few do."""
+    rises most steeply (iris → sclera), among rays that see such a rise; IRIS_DEFAULT × width if too few do.
+
+    Parameters
+    ----------
+    crop : ndarray, shape (h, w, C)
+        Float crop of the photo around the eye.
+    visible : ndarray of bool, shape (h, w)
+        Pixels of the crop inside the lids; a ray stops where they end.
+    pupil : ndarray, shape (2,)
+        The pupil in crop coordinates (x, y).
+    axes : ndarray, shape (2, 2)
+        The eye's axes (columns: along the eye, down), the rays' frame.
+    width : float
+        The eye's corner-to-corner width in pixels; the radius is searched in IRIS_MIN … IRIS_MAX × width.
+
+    Returns
+    -------
+    float
+        The radius in pixels: the median over at least three rays with a rise of IRIS_EDGE or more, else
+        IRIS_DEFAULT × width.
+    """
     light = cv2.GaussianBlur(_lightness(crop), (0, 0), max(0.5, 0.01 * width))
     h, w = visible.shape
     radii = np.arange(IRIS_MIN * width * 0.6, IRIS_MAX * width * 1.2, 0.5)
@@ -92,7 +112,26 @@ class EyeSource:
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, eye: EyeParts, down: np.ndarray) -> "EyeSource | None":
-        """Analyse one eye of ``image`` with landmarks ``source``; None if its outline is degenerate."""
+        """Analyse one eye of ``image`` with landmarks ``source``; None if its outline is degenerate.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The source photo.
+        source : ndarray, shape (n_points, 2)
+            Its landmarks, pixels.
+        eye : EyeParts
+            The eye's lid seam and pupil in the scheme.
+        down : ndarray, shape (2,)
+            The face's downward direction.
+
+        Returns
+        -------
+        EyeSource or None
+            The eye's box, eyeball (the photo inside the lids, sclera colour under the iris and beyond), iris
+            layer and radius; None when the lids' outline has corners that coincide, an area under 1 px² or a
+            crop under 3 px a side.
+        """
         lids = eye.lids
         seam = SeamShape.from_points(eye.name, source[list(lids.upper)], source[list(lids.lower)], down)
         if seam is None or seam.area < 1.0:
@@ -154,7 +193,24 @@ class EyeSource:
                 origin=(0, 0), backward=None) -> None:
         """Compose this eye into ``out`` (the warped skin, a crop of the photo at ``origin``) in place, inside
         ``seam``'s opening: the eyeball moved
-        with ``skull``, the iris disc moved rigidly onto ``pupil`` (the target pupil)."""
+        with ``skull``, the iris disc moved rigidly onto ``pupil`` (the target pupil).
+
+        Parameters
+        ----------
+        out : ndarray, shape (H, W) or (H, W, C)
+            The warped image (or a crop of it at ``origin``); changed in place.
+        seam : SeamShape or None
+            The eye's opening in the target; None (or an area under 0.05 px²) composes nothing.
+        skull : Rigid
+            Source → target motion of the head, which carries the eyeball.
+        pupil : ndarray, shape (2,), optional
+            The target pupil, pixels; None leaves the iris where the eyeball takes it.
+        origin : (int, int), default (0, 0)
+            Top-left (x, y) of ``out`` in photo pixels.
+        backward : callable, optional
+            The skin warp's backward map over a box (``map_region(box) -> (h, w, 2)``); with it, the lids' rim
+            shows where the skin map brings it near the target outline.
+        """
         if seam is None or seam.area < 0.05:
             return
         box = seam.box(out.shape, 3, origin)

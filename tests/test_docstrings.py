@@ -71,6 +71,7 @@ DOCUMENTED = [
     "regions",
     "copy_expression",
     "detect",
+    "eyes",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
