@@ -54,7 +54,39 @@ def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.nda
     """Train on labelled images (``LabelledImage`` or ``(image, shape)`` pairs); ``options`` override
     :data:`TRAIN_DEFAULTS` (``detector``: whose detections the start maps and the cascade's starts come from;
     ``n_detect``: on how many training photos the Haar cascades run, 0 for none: they are slow, ~0.3 s a photo,
-    while YuNet, ~15 ms, runs on every photo)."""
+    while YuNet, ~15 ms, runs on every photo).
+
+    Parameters
+    ----------
+    items : sequence of LabelledImage or of (image, shape)
+        Training photos with their landmarks (pixels, in ``scheme`` or one it derives from); at least two.
+    scheme : str
+        Landmark scheme of the model (a bundled name or a scheme file).
+    progress : callable, optional
+        ``progress(done, total, message)`` through loading, detection, calibration and the cascade.
+    **options
+        Keys of :data:`TRAIN_DEFAULTS`: pyramid levels, profile half-length, frame eye distance, PDM variance,
+        mirroring, detector, cascade layout and ridge, ``refine`` (False: the classic model alone), ``calibrate``
+        (the share of faces held out for the confidence model, from :data:`MIN_CALIBRATION_FACES` faces on),
+        augmentation and the seed.
+
+    Returns
+    -------
+    ActiveShapeModel
+        The PDM, face frame, profile models, start maps and, with ``refine``, the cascade (and a confidence model
+        when calibrated); ``info`` records the options, counts and training time.
+
+    Raises
+    ------
+    TypeError
+        An option not in :data:`TRAIN_DEFAULTS`.
+    ValueError
+        An unknown detector or augmentation.
+    ShapeError
+        Fewer than two labelled images, or a shape the scheme cannot take, degenerate or outside its photo.
+    ImageError
+        A photo that cannot be read.
+    """
     unknown = set(options) - set(TRAIN_DEFAULTS)
     if unknown:
         raise TypeError(f"unknown training options: {', '.join(sorted(unknown))}")
@@ -247,7 +279,33 @@ def _prescale(frame: FaceFrame, sch: LandmarkScheme, greys: list, truths: np.nda
 
 
 def augment_photo(grey: np.ndarray, shape: np.ndarray, kind: str, rng) -> tuple[np.ndarray, np.ndarray]:
-    """A randomly augmented copy of a float32 grey photo (0–255) and its shape (0-based pixel centres)."""
+    """A randomly augmented copy of a float32 grey photo (0–255) and its shape (0-based pixel centres).
+
+    Parameters
+    ----------
+    grey : ndarray of float32, shape (H, W)
+        The photo, grey levels 0–255.
+    shape : ndarray, shape (n_points, 2)
+        Its landmarks, pixels.
+    kind : str
+        One of :data:`AUGMENTATIONS`: ``rotate`` (about the shape's centroid, up to ±ROTATE_DEGREES), ``scale``
+        (a smaller photo, SCALE_RANGE), ``blur`` (Gaussian, BLUR_SIGMA), ``contrast`` (gamma and gain) or
+        ``jpeg`` (re-encoded at JPEG_QUALITY).
+    rng : numpy.random.Generator
+        Draws the augmentation's amount.
+
+    Returns
+    -------
+    image : ndarray of float32
+        The augmented photo (another size after ``scale``).
+    shape : ndarray, shape (n_points, 2)
+        The landmarks moved with it.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``kind``.
+    """
     if kind == "rotate":
         c = shape.mean(axis=0)
         m = cv2.getRotationMatrix2D((float(c[0]), float(c[1])), float(rng.uniform(-ROTATE_DEGREES, ROTATE_DEGREES)),

@@ -72,6 +72,7 @@ DOCUMENTED = [
     "copy_expression",
     "detect",
     "eyes",
+    "asm_training",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
