@@ -46,13 +46,52 @@ MAX_HALF_LENGTH = 64
 def constrain_shapes(pdm: PointDistributionModel, shapes: np.ndarray, weights: np.ndarray | None = None, *,
                      n_iter: int = 3, sigmas: float = PDM_CLAMP_SIGMAS, prior: float = PIN_PRIOR) -> tuple[np.ndarray, np.ndarray]:
     """Batch PDM constraint of ``(N, n, 2)`` shapes (:meth:`PointDistributionModel.fit` with the ASM's iterations
-    and prior); returns (shapes, b (N, k))."""
+    and prior); returns (shapes, b (N, k)).
+
+    Parameters
+    ----------
+    pdm : PointDistributionModel
+        The shape model.
+    shapes : ndarray, shape (N, n_points, 2)
+        Shapes in any frame.
+    weights : ndarray, shape (n_points,), optional
+        Per-point weights (a weighted fit with the prior); None: an unweighted projection.
+    n_iter : int, default 3
+        Pose / parameter alternations.
+    sigmas : float, default PDM_CLAMP_SIGMAS (3)
+        Clamp of each ``b_j`` in standard deviations.
+    prior : float, default PIN_PRIOR
+        Weight of the prior on ``b`` in a weighted fit.
+
+    Returns
+    -------
+    shapes : ndarray, shape (N, n_points, 2)
+        The constrained shapes, in the input frame.
+    b : ndarray, shape (N, n_modes)
+        Their clamped parameters.
+
+    Raises
+    ------
+    ShapeError
+        Shapes that are not finite ``(N, n_points, 2)`` or are degenerate.
+    """
     fit = pdm.fit(shapes, weights, n_iter=n_iter, sigmas=sigmas, prior=prior)
     return fit.shape, fit.b
 
 
 def on_contour(sch: LandmarkScheme) -> np.ndarray:
-    """Which points lie on a contour (searched along its normal); the others (pupils) search in 2-D."""
+    """Which points lie on a contour (searched along its normal); the others (pupils) search in 2-D.
+
+    Parameters
+    ----------
+    sch : LandmarkScheme
+        The landmark scheme.
+
+    Returns
+    -------
+    ndarray of bool, shape (n_points,)
+        True for the points on a contour.
+    """
     on = np.zeros(sch.n_points, bool)
     for entry_i, entry in enumerate(sch.contour_of()):
         on[entry_i] = entry is not None
@@ -93,7 +132,18 @@ class ActiveShapeModel:
         return self.starts.box_detector
 
     def centre_box(self, image_shape: tuple[int, ...]) -> tuple[float, float, float, float]:
-        """The face box typical of the training photos, placed in an image of this size (detector-miss fallback)."""
+        """The face box typical of the training photos, placed in an image of this size (detector-miss fallback).
+
+        Parameters
+        ----------
+        image_shape : tuple of int
+            The image's shape, ``(H, W, …)``.
+
+        Returns
+        -------
+        (float, float, float, float)
+            A square box ``(x, y, w, h)`` in pixels.
+        """
         return self.starts.centre_box(image_shape)
 
     @classmethod
@@ -101,14 +151,46 @@ class ActiveShapeModel:
                     scheme: str = DEFAULT_SCHEME, progress: ProgressCallback | None = None,
                     **options) -> "ActiveShapeModel":
         """Train on labelled images (``LabelledImage`` or ``(image, shape)`` pairs); options: see
-        :data:`engine.asm_training.TRAIN_DEFAULTS`."""
+        :data:`engine.asm_training.TRAIN_DEFAULTS`.
+
+        Parameters
+        ----------
+        items : sequence of LabelledImage or of (image, shape)
+            Training photos with their landmarks; at least two.
+        scheme : str, default DEFAULT_SCHEME
+            Landmark scheme of the model.
+        progress : callable, optional
+            ``progress(done, total, message)``.
+        **options
+            Training options (:func:`engine.asm_training.train_asm`).
+
+        Returns
+        -------
+        ActiveShapeModel
+            The trained model.
+
+        Raises
+        ------
+        TypeError
+            An unknown option.
+        ValueError
+            An unknown detector or augmentation.
+        ShapeError
+            Fewer than two labelled images, or a bad shape.
+        """
         from engine.asm_training import train_asm
 
         return train_asm(items, scheme=scheme, progress=progress, **options)
 
     # ---------------------------------------------------------------------------------------------------- files
     def save(self, path: str | Path) -> None:
-        """Save as a versioned ``.npz`` model (no pickle)."""
+        """Save as a versioned ``.npz`` model (no pickle).
+
+        Parameters
+        ----------
+        path : str or Path
+            The model file to write (atomically).
+        """
         arrays = {**self.pdm.to_arrays("pdm_"), **self.profiles.to_arrays("prof_"), **self.starts.to_arrays(),
                   "reference": self.frame.reference, "frame_size": np.array(self.frame.size, np.int32)}
         if self.refiner is not None:
@@ -121,7 +203,26 @@ class ActiveShapeModel:
 
     @classmethod
     def load(cls, path: str | Path, scheme: str | None = None) -> "ActiveShapeModel":
-        """Load a model saved by :meth:`save`, checking every value a fit depends on (one-line ModelError)."""
+        """Load a model saved by :meth:`save`, checking every value a fit depends on (one-line ModelError).
+
+        Parameters
+        ----------
+        path : str or Path
+            The model file.
+        scheme : str, optional
+            The scheme the model must have; None accepts any.
+
+        Returns
+        -------
+        ActiveShapeModel
+            The model.
+
+        Raises
+        ------
+        ModelError
+            A missing, foreign, pickled, corrupt or tampered file, another scheme, or values out of range
+            (frame size, pyramid levels, profile length, cascade layout, confidence model).
+        """
         meta, arrays = load_model(path, KIND, scheme=scheme)
         pdm = PointDistributionModel.from_arrays(arrays, meta, path, "pdm_")
         n = pdm.n_points

@@ -73,6 +73,7 @@ DOCUMENTED = [
     "detect",
     "eyes",
     "asm_training",
+    "asm",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
