@@ -32,7 +32,18 @@ class Photo:
 
 
 def landmarks_beside(photo: Path) -> Path | None:
-    """The landmark file with the photo's stem in the photo's folder, if there is one."""
+    """The landmark file with the photo's stem in the photo's folder, if there is one.
+
+    Parameters
+    ----------
+    photo : Path
+        The photo.
+
+    Returns
+    -------
+    Path or None
+        The first of ``PHOTO.pts``, ``PHOTO.ljson``, ``PHOTO.csv`` that is a file, else None.
+    """
     for ext in BESIDE_EXTENSIONS:
         candidate = photo.with_suffix(ext)
         if candidate.is_file():
@@ -43,9 +54,27 @@ def landmarks_beside(photo: Path) -> Path | None:
 def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | None = "auto", asm=None) -> Photo:
     """Read ``path`` and find its face's landmarks.
 
-    ``landmarks``: a file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit);
-    ``asm``: the Active Shape Model to fit with (default: the bundled one).
-    Raises the engine's one-line errors (:class:`~engine.errors.ImageError`, ``FitError``, ``ShapeError`` …).
+    Parameters
+    ----------
+    path : str or Path
+        The photo.
+    scheme_name : str
+        The expression model's scheme; the landmarks are read or fitted into it.
+    landmarks : str or Path, default "auto"
+        A landmark file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit).
+    asm : ActiveShapeModel, optional
+        The Active Shape Model to fit with (default: the bundled one).
+
+    Returns
+    -------
+    Photo
+        Pixels (EXIF orientation applied), metadata, landmarks and where they came from (``"file"`` or ``"fit"``).
+
+    Raises
+    ------
+    MienError
+        The engine's one-line errors (:class:`~engine.errors.ImageError`, ``FitError`` naming the photo,
+        ``ShapeError``, ``SchemeError`` …).
     """
     from engine.imageio import read_image
     from engine.metadata import read_metadata
@@ -72,7 +101,27 @@ def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | No
 
 def reference_shape(path: str | Path, scheme_name: str, *, asm=None) -> np.ndarray:
     """The face shape of a reference: a landmark file, or a photo (its landmarks beside it, else a fit with
-    ``asm``, by default the bundled ASM)."""
+    ``asm``, by default the bundled ASM).
+
+    Parameters
+    ----------
+    path : str or Path
+        A landmark file (by its extension) or a photo.
+    scheme_name : str
+        The scheme to read or fit the landmarks in.
+    asm : ActiveShapeModel, optional
+        The Active Shape Model to fit a photo with.
+
+    Returns
+    -------
+    ndarray, shape (n_points, 2)
+        The reference face's landmarks in its own pixels.
+
+    Raises
+    ------
+    MienError
+        The engine's one-line errors for the file (``ShapeError``, ``ImageError``, ``FitError`` …).
+    """
     from engine.scheme import load_scheme
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
 
@@ -93,7 +142,21 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
     """The expression a photo shows: ``source`` itself, or for ``"auto"`` the recognised one (neutral when the
     recognition is less sure than :data:`AUTO_MIN_CONFIDENCE`).
 
-    Returns ``(expression id, Recognition or None)``.
+    Parameters
+    ----------
+    source : str
+        An expression id, or ``"auto"``.
+    shape : ndarray, shape (n_points, 2)
+        The photo's landmarks in the model's scheme.
+    model : ExpressionModel
+        The expression model whose recogniser is used.
+
+    Returns
+    -------
+    expression : str
+        ``source`` as given, or the recognised expression (neutral when unsure).
+    recognition : Recognition or None
+        What the recogniser found; None when ``source`` was given.
     """
     if source != AUTO:
         return source, None
@@ -130,23 +193,74 @@ class Renderer:
         self.targets.weights(self.regions)  # validated now, not at the first frame
 
     def request(self, blend: dict[str, float] | None = None, like=None, like_strength: float = 1.0):
-        """An :class:`engine.targets.Request` with this renderer's region factors."""
+        """An :class:`engine.targets.Request` with this renderer's region factors.
+
+        Parameters
+        ----------
+        blend : dict of str to float, optional
+            Strength per base expression; None: none.
+        like : engine.targets.Reference, optional
+            A face whose expression is copied.
+        like_strength : float, default 1.0
+            Strength of the copy.
+
+        Returns
+        -------
+        Request
+            The request, with this renderer's ``regions``.
+        """
         from engine.targets import Request
 
         return Request(dict(blend or {}), like, like_strength, self.regions)
 
     def blend_target(self, blend: dict[str, float]) -> np.ndarray:
-        """The target shape of a blend, with the region factors applied."""
+        """The target shape of a blend, with the region factors applied.
+
+        Parameters
+        ----------
+        blend : dict of str to float
+            Strength per base expression.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The target shape in the photo's pixels.
+        """
         return self.targets.shape_for(self.request(blend))
 
     def render(self, target: np.ndarray, *, exact: bool = True):
         """The synthesis of the photo at ``target`` (an :class:`engine.synthesis.SynthesisResult`: ``image``,
-        ``target_shape`` applied, ``requested_shape``)."""
+        ``target_shape`` applied, ``requested_shape``).
+
+        Parameters
+        ----------
+        target : ndarray, shape (n_points, 2)
+            The target shape in the photo's pixels.
+        exact : bool, default True
+            The exact warp (False: the fast preview warp).
+
+        Returns
+        -------
+        SynthesisResult
+            The rendered photo and what was applied.
+        """
         return self.session.render_shape(target, exact=exact)
 
 
 def describe(found) -> str:
-    """How ``--from auto`` decided, for the command's output line."""
+    """How ``--from auto`` decided, for the command's output line.
+
+    Parameters
+    ----------
+    found : Recognition
+        What :func:`resolve_source` recognised.
+
+    Returns
+    -------
+    str
+        ``"recognised, confidence C"``, or, below :data:`AUTO_MIN_CONFIDENCE`, the expression found and that the
+        photo was taken as neutral.
+    """
     if found.confidence >= AUTO_MIN_CONFIDENCE:
         return f"recognised, confidence {found.confidence:.2f}"
     return (f"recognised {found.expression} with confidence {found.confidence:.2f} only "

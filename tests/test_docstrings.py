@@ -74,6 +74,7 @@ DOCUMENTED = [
     "eyes",
     "asm_training",
     "asm",
+    "workflow",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
