@@ -41,14 +41,24 @@ class Reference:
 
         Parameters
         ----------
-        model : the expression model (its scheme, or one that derives to it)
-        shape : (n_points, 2) landmarks of the reference face in its own image
-        source : the expression the reference shows, or ``"auto"``
-        name : what to call it (shown by the GUI, written in records)
+        model : ExpressionModel
+            The expression model (the shape in its scheme, or one that derives to it).
+        shape : ndarray, shape (n_points, 2)
+            Landmarks of the reference face in its own image.
+        source : str, default "auto"
+            The expression the reference shows, or ``"auto"``: recognised.
+        name : str, default ""
+            What to call it (shown by the GUI, written in records).
 
         Returns
         -------
         Reference
+            The face split into neutral shape and expression, with the recognition when ``source`` was ``"auto"``.
+
+        Raises
+        ------
+        ShapeError
+            A malformed or degenerate shape.
         """
         from engine.copy_expression import face_expression, model_frame
         from engine.workflow import resolve_source
@@ -60,7 +70,29 @@ class Reference:
     def from_file(cls, model: "ExpressionModel", path: str | Path, *, source: str = "auto",
                   asm=None) -> "Reference":
         """The reference face of a landmark file, or of a photo (its landmarks beside it, else a fit with ``asm``,
-        by default the bundled ASM)."""
+        by default the bundled ASM).
+
+        Parameters
+        ----------
+        model : ExpressionModel
+            The expression model.
+        path : str or Path
+            A landmark file or a photo.
+        source : str, default "auto"
+            The expression the reference shows, or ``"auto"``: recognised.
+        asm : ActiveShapeModel, optional
+            The Active Shape Model to fit a photo with.
+
+        Returns
+        -------
+        Reference
+            The reference, named after the file.
+
+        Raises
+        ------
+        MienError
+            The engine's one-line errors for the file (``ShapeError`` naming it, ``ImageError``, ``FitError`` …).
+        """
         from engine.errors import ShapeError
         from engine.workflow import reference_shape
 
@@ -89,7 +121,20 @@ class Request:
 
     def at(self, t: float, source_blend: Mapping[str, float]) -> "Request":
         """The request a fraction ``t`` of the way from the photo as it is (``source_blend``, no copy: t = 0) to
-        this one (t = 1); region factors stay as they are (they scale movements, and t = 0 moves nothing)."""
+        this one (t = 1); region factors stay as they are (they scale movements, and t = 0 moves nothing).
+
+        Parameters
+        ----------
+        t : float
+            Fraction of the way, 0 … 1.
+        source_blend : mapping of str to float
+            The blend that shows the photo's own expression (:func:`engine.animation.source_blend`).
+
+        Returns
+        -------
+        Request
+            A copy with the blend between the two and ``like_strength`` scaled by ``t``.
+        """
         from engine.animation import blend_between
 
         return replace(self, blend=blend_between(source_blend, self.blend, t), like_strength=t * self.like_strength)
@@ -124,7 +169,23 @@ class Targets:
         return self._photo_face
 
     def weights(self, regions: Mapping[str, float]) -> np.ndarray | None:
-        """(n_points,) movement factor per landmark for ``regions`` (None when every factor is 1)."""
+        """(n_points,) movement factor per landmark for ``regions`` (None when every factor is 1).
+
+        Parameters
+        ----------
+        regions : mapping of str to float
+            Factor per region.
+
+        Returns
+        -------
+        ndarray, shape (n_points,), or None
+            :func:`engine.regions.region_weights` on the model's reference shape (cached per set of factors).
+
+        Raises
+        ------
+        MienError
+            An unknown region, a factor outside 0 … MAX_REGION_STRENGTH, or a region the scheme lacks.
+        """
         from engine.regions import MAX_REGION_STRENGTH, REGIONS, region_weights
 
         if not regions or all(float(v) == 1.0 for v in regions.values()):
@@ -140,7 +201,25 @@ class Targets:
         return self._weights[key]
 
     def copied(self, reference: Reference, strength: float) -> np.ndarray:
-        """(n_points, 2) the copied expression's displacement on this photo at ``strength`` (image frame)."""
+        """(n_points, 2) the copied expression's displacement on this photo at ``strength`` (image frame).
+
+        Parameters
+        ----------
+        reference : Reference
+            The face whose expression is copied.
+        strength : float
+            Strength of the copy, 0 … 1.5.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The copy's target minus the same at strength 0 (zeros at strength 0).
+
+        Raises
+        ------
+        MienError
+            A strength that is not a finite number in 0 … 1.5.
+        """
         from engine.copy_expression import copy_expression
 
         photo = self._photo()
@@ -155,11 +234,13 @@ class Targets:
 
         Parameters
         ----------
-        request : the blend, copied expression and region factors
+        request : Request
+            The blend, copied expression and region factors.
 
         Returns
         -------
-        (n_points, 2) array: the requested target (the warp may still make it consistent or hold it back)
+        ndarray, shape (n_points, 2)
+            The requested target (the warp may still make it consistent or hold it back).
         """
         target = self.model.target_shape(self.shape, self.source, dict(request.blend), mode=self.mode)
         if request.like is not None:
@@ -175,7 +256,25 @@ class Targets:
         """Target shapes of ``n_frames`` frames from the photo as it is (frame 0 *is* the photo's shape) to
         ``request``: each expression's strength and the copy's move linearly (so the way to an extreme passes the
         moderate shape); where the model does not rebuild the photo's own expression exactly (``paper`` mode),
-        the difference fades out over the frames."""
+        the difference fades out over the frames.
+
+        Parameters
+        ----------
+        request : Request
+            The last frame's controls.
+        n_frames : int
+            Frames, at least 2.
+
+        Returns
+        -------
+        list of ndarray, shape (n_points, 2)
+            One target shape per frame, the first the photo's own shape.
+
+        Raises
+        ------
+        MienError
+            Fewer than 2 frames.
+        """
         from engine.animation import source_blend
 
         if n_frames < 2:
@@ -192,15 +291,21 @@ def render_request(session, request: Request, *, exact: bool = True, view=None, 
 
     Parameters
     ----------
-    session : the synthesis session of the photo
-    request : the blend, copied expression and region factors
-    exact : the exact warp (final renders) or the fast one (previews)
-    view : an :class:`engine.synthesis.View` (only the part of the photo a preview shows), or None
-    targets : the session's :class:`Targets`, when the caller keeps one (else built here)
+    session : SynthesisSession
+        The synthesis session of the photo.
+    request : Request
+        The blend, copied expression and region factors.
+    exact : bool, default True
+        The exact warp (final renders) or the fast one (previews).
+    view : engine.synthesis.View, optional
+        Only the part of the photo a preview shows; None: the whole photo.
+    targets : Targets, optional
+        The session's :class:`Targets`, when the caller keeps one (else built here).
 
     Returns
     -------
     engine.synthesis.SynthesisResult
+        The rendered photo and what was applied.
     """
     if targets is None:
         targets = Targets(session.model, session.shape, session.source, session.mode)

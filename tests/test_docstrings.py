@@ -75,6 +75,7 @@ DOCUMENTED = [
     "asm_training",
     "asm",
     "workflow",
+    "targets",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
