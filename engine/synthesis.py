@@ -109,7 +109,25 @@ class SynthesisResult:
 def delivered_ratios(source: np.ndarray, requested: np.ndarray, applied: np.ndarray,
                      regions: Mapping[str, tuple[int, ...]]) -> dict[str, float]:
     """Per region (and ``"all"``), the applied displacement projected on the requested one over the points the
-    request moves (> MOVING_PX): ``Σ a·r / Σ r·r`` (1 = delivered; a global damping factor α gives α)."""
+    request moves (> MOVING_PX): ``Σ a·r / Σ r·r`` (1 = delivered; a global damping factor α gives α).
+
+    Parameters
+    ----------
+    source : ndarray, shape (n_points, 2)
+        The photo's shape.
+    requested : ndarray, shape (n_points, 2)
+        The target the expression asked for.
+    applied : ndarray, shape (n_points, 2)
+        The target the image shows.
+    regions : mapping of str to tuple of int
+        Point indices per region (:meth:`engine.face_parts.FaceParts.regions`).
+
+    Returns
+    -------
+    dict of str to float
+        The ratio for ``"all"`` and each region with a moving point; regions the request does not move are left
+        out.
+    """
     r = requested - source
     a = applied - source
     moving = np.hypot(r[:, 0], r[:, 1]) > MOVING_PX
@@ -139,7 +157,38 @@ def _check_inputs(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel"
 def synthesize(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,
                source: str = "neutral", targets: Mapping[str, float] | None = None, mode: str = "transfer",
                kernel: str = "tps", exact: bool = True) -> SynthesisResult:
-    """Render ``image`` (whose face has landmarks ``shape`` showing ``source``) with the blended ``targets``."""
+    """Render ``image`` (whose face has landmarks ``shape`` showing ``source``) with the blended ``targets``.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        The photo.
+    shape : ndarray, shape (n_points, 2)
+        Its face's landmarks, pixels, in the model's scheme (or one whose point count derives to it).
+    model : ExpressionModel, optional
+        The expression model; None: the bundled default.
+    source : str, default "neutral"
+        The expression the photo shows.
+    targets : mapping of str to float, optional
+        Strength per base expression; None: ``{"happy": 1.0}``.
+    mode : str, default "transfer"
+        ``"transfer"`` or ``"paper"``.
+    kernel : str, default "tps"
+        RBF kernel of the warp.
+    exact : bool, default True
+        The exact warp (False: the fast preview warp).
+
+    Returns
+    -------
+    SynthesisResult
+        The synthesised photo, the shapes and what was delivered.
+
+    Raises
+    ------
+    MienError
+        An image that is not a non-empty 2-D / 3-D array or cannot be warped (``ImageError``), a malformed,
+        degenerate or out-of-image shape (``ShapeError``), an unknown source, mode or blend.
+    """
     return SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel).render(
         targets if targets is not None else {"happy": 1.0}, exact=exact)
 
@@ -240,17 +289,69 @@ class SynthesisSession:
         return skin
 
     def target_shape(self, targets: Mapping[str, float]) -> np.ndarray:
-        """The target shape for a blend, in the photo's pixel frame (the model validates the blend)."""
+        """The target shape for a blend, in the photo's pixel frame (the model validates the blend).
+
+        Parameters
+        ----------
+        targets : mapping of str to float
+            Strength per base expression.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The requested target shape.
+
+        Raises
+        ------
+        MienError
+            An unknown expression or base, a strength out of range, or a base the model does not know.
+        """
         return self.model.target_shape(self.shape, self.source, targets, mode=self.mode)
 
     def render(self, targets: Mapping[str, float], *, exact: bool = False, view: "View | None" = None) -> SynthesisResult:
         """Warp the photo to the blend's target shape (fast path for previews, exact for final renders); ``view``
-        renders only a region of the photo at a scale (what a preview shows), decided as the whole photo is."""
+        renders only a region of the photo at a scale (what a preview shows), decided as the whole photo is.
+
+        Parameters
+        ----------
+        targets : mapping of str to float
+            Strength per base expression.
+        exact : bool, default False
+            The exact warp (final renders); False: the fast path (previews).
+        view : View, optional
+            The region and scale to render; None: the whole photo.
+
+        Returns
+        -------
+        SynthesisResult
+            The rendered image (the view's pixels with ``view``) and what was applied.
+
+        Raises
+        ------
+        MienError
+            An unknown expression or base, a strength out of range, or a base the model does not know.
+        """
         requested = self.target_shape(targets)
         return self.render_shape(requested, exact=exact, view=view)
 
     def render_shape(self, requested: np.ndarray, *, exact: bool = False, view: "View | None" = None) -> SynthesisResult:
-        """Render the photo (or ``view`` of it) for a requested target shape (n, 2) in the photo's frame."""
+        """Render the photo (or ``view`` of it) for a requested target shape (n, 2) in the photo's frame.
+
+        Parameters
+        ----------
+        requested : ndarray, shape (n_points, 2)
+            The target shape, photo pixels.
+        exact : bool, default False
+            The exact warp (final renders); False: the fast path (previews).
+        view : View, optional
+            The region and scale to render; None: the whole photo.
+
+        Returns
+        -------
+        SynthesisResult
+            The image (a copy of the photo when nothing moves), the applied target (made consistent, held back
+            near folds), the requested one and the share delivered per region.
+        """
         from dataclasses import replace
 
         decision = self._warper.decide(requested)
@@ -332,11 +433,35 @@ class View:
         return max(1, round((x1 - x0) * self.scale)), max(1, round((y1 - y0) * self.scale))
 
     def crop(self, image: np.ndarray) -> np.ndarray:
-        """The view of ``image`` (the photo) itself."""
+        """The view of ``image`` (the photo) itself.
+
+        Parameters
+        ----------
+        image : ndarray
+            The photo, full size.
+
+        Returns
+        -------
+        ndarray
+            The view's ``size`` pixels (:meth:`resample` at factor 1).
+        """
         return self.resample(image, np.array([1.0, 1.0]), (0, 0))
 
     def level_region(self, factor: np.ndarray, shape: tuple[int, ...]) -> tuple[int, int, int, int]:
-        """The region in a level's pixels (scaled by ``factor``), grown by 2 px for the resampling, clipped."""
+        """The region in a level's pixels (scaled by ``factor``), grown by 2 px for the resampling, clipped.
+
+        Parameters
+        ----------
+        factor : ndarray, shape (2,)
+            The level's size over the photo's, per axis (x, y).
+        shape : tuple of int
+            The level image's shape, ``(h, w, …)``.
+
+        Returns
+        -------
+        (int, int, int, int)
+            ``(x0, y0, x1, y1)`` in the level's pixels, inside it and at least one pixel wide and high.
+        """
         x0, y0, x1, y1 = self.region
         lo = (np.array([x0, y0], float) + 0.5) * factor - 0.5
         hi = (np.array([x1, y1], float) + 0.5) * factor - 0.5
@@ -348,7 +473,22 @@ class View:
     def resample(self, crop: np.ndarray, factor: np.ndarray, origin) -> np.ndarray:
         """The view's pixels from ``crop`` (a level of the photo scaled by ``factor``, cut at ``origin``): output
         pixel (i, j) shows photo point ``region + ((j, i) + ½) / scale − ½``, bilinear (area-averaged when the level
-        is more than 2× the view)."""
+        is more than 2× the view).
+
+        Parameters
+        ----------
+        crop : ndarray
+            Pixels of a level of the photo.
+        factor : ndarray, shape (2,)
+            The level's size over the photo's, per axis (x, y).
+        origin : (int, int)
+            Top-left (x, y) of ``crop`` in the level's pixels.
+
+        Returns
+        -------
+        ndarray
+            The view, ``size`` (width, height) pixels; a plain copy when the mapping is 1:1 on whole pixels.
+        """
         import cv2
 
         out_w, out_h = self.size

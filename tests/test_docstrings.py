@@ -76,6 +76,7 @@ DOCUMENTED = [
     "asm",
     "workflow",
     "targets",
+    "synthesis",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
