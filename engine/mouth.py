@@ -116,7 +116,25 @@ class MouthSource:
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, parts: FaceParts, down: np.ndarray) -> "MouthSource":
         """Analyse the mouth of ``image`` (H, W[, C]) with landmarks ``source``; ``down`` is the face's downward
-        direction."""
+        direction.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The source photo.
+        source : ndarray, shape (n_points, 2)
+            Its landmarks, pixels.
+        parts : FaceParts
+            The scheme's parts; needs a mouth seam (the outer lips are used where the scheme has them).
+        down : ndarray, shape (2,)
+            The face's downward direction.
+
+        Returns
+        -------
+        MouthSource
+            The mouth's crop with the alphas of its upper and lower teeth, the rest of its opening and the lip rim,
+            the cavity and lip colours, and the upper teeth's lower edge when the photo shows enough of them.
+        """
         seam = SeamShape.from_points("mouth", source[list(parts.mouth.upper)], source[list(parts.mouth.lower)], down)
         outer = source[list(parts.outer_lips.polygon)] if parts.outer_lips is not None else seam.polygon
         width = float(np.ptp(outer @ seam.axes[:, 0])) if seam is not None else float(np.ptp(outer[:, 0]))
@@ -174,7 +192,20 @@ class MouthSource:
 
     def fill_mask(self, grow: int = 1) -> tuple[tuple[int, int, int, int], np.ndarray]:
         """(box, (h, w) uint8 mask) of what the skin layer must not show: the source's teeth and inside (its
-        opening less the lip rim), grown by ``grow`` px."""
+        opening less the lip rim), grown by ``grow`` px.
+
+        Parameters
+        ----------
+        grow : int, default 1
+            Dilation in pixels (0: none).
+
+        Returns
+        -------
+        box : (int, int, int, int)
+            The mouth crop's ``(x0, y0, x1, y1)`` in the photo.
+        mask : ndarray of uint8, shape (h, w)
+            1 where the skin layer must be filled.
+        """
         mask = (((self.upper_teeth + self.lower_teeth) > 0.05) | (self.interior > 0.05)).astype(np.uint8)
         if grow > 0 and mask.any():
             mask = cv2.dilate(mask, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
@@ -186,7 +217,25 @@ class MouthSource:
         over ``seam``'s opening.
         ``backward(box)`` gives the skin's backward map over a box ((h, w, 2) source px): where it brings the source's
         lip rim into the opening, the lip stays. ``hint``: a colour for a hint of upper teeth where the source shows
-        none (the photo's own sclera: its lighting and white balance)."""
+        none (the photo's own sclera: its lighting and white balance).
+
+        Parameters
+        ----------
+        out : ndarray, shape (H, W) or (H, W, C)
+            The warped image (or a crop of it at ``origin``); changed in place.
+        seam : SeamShape
+            The mouth's opening in the target; None (or an area under 0.05 px²) composes nothing.
+        skull : Rigid
+            Source → target motion of the upper teeth.
+        jaw : Rigid
+            Source → target motion of the lower teeth and the tongue.
+        backward : callable, optional
+            ``backward(box) -> (h, w, 2)``: the skin warp's backward map in source pixels.
+        origin : (int, int), default (0, 0)
+            Top-left (x, y) of ``out`` in photo pixels.
+        hint : array_like, shape (C,), optional
+            Colour of the teeth hint, used when the source shows (next to) no teeth.
+        """
         if seam is None or seam.area < 0.05:
             return
         box = seam.box(out.shape, 3, origin)
@@ -228,7 +277,22 @@ class MouthSource:
         side teeth over ``box``: from the target's upper lip down to the upper teeth's lower edge (moved with the
         skull, continued to the corners along the lip), where the source shows teeth; None where it shows none.
         What a widening smile reveals beside the teeth the photo shows (the row continues; it is never
-        stretched): synthesised, so :func:`engine.synthesis_eval.teeth_ratios` counts it neither way."""
+        stretched): synthesised, so :func:`engine.synthesis_eval.teeth_ratios` counts it neither way.
+
+        Parameters
+        ----------
+        seam : SeamShape
+            The mouth's opening in the target.
+        box : (int, int, int, int)
+            ``(x0, y0, x1, y1)`` in photo pixels to compute over.
+        skull : Rigid
+            Source → target motion of the upper teeth.
+
+        Returns
+        -------
+        (alpha, recede) or None
+            Two ``(y1 − y0, x1 − x0)`` float32 arrays as above; None when the source has no upper teeth edge.
+        """
         if self.upper_edge is None:
             return None
         x0, y0, x1, y1 = box
@@ -408,7 +472,22 @@ def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> tup
 def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple) -> np.ndarray:
     """(h, w) bool: the teeth in ``inside`` by the hysteresis :func:`_teeth_mask` describes (``threshold``: sure
     whiteness, sure lightness, weak chroma ceiling, weak lightness floor), specks (below 1 % of the region, or 3 px)
-    removed — the segmentation :class:`MouthSource` uses, to apply to an output as well."""
+    removed — the segmentation :class:`MouthSource` uses, to apply to an output as well.
+
+    Parameters
+    ----------
+    crop : ndarray, shape (h, w, C)
+        Float pixels around the mouth.
+    inside : ndarray of bool, shape (h, w)
+        The opening to look in.
+    threshold : tuple of float
+        A photo's thresholds (:attr:`MouthSource.teeth_threshold`); a non-finite first one finds no teeth.
+
+    Returns
+    -------
+    ndarray of bool, shape (h, w)
+        The teeth pixels.
+    """
     if not inside.any() or not np.isfinite(threshold[0]):
         return np.zeros(inside.shape, bool)
     lab = _lab(crop)
@@ -550,7 +629,24 @@ def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np
 
 
 def skull_and_jaw(source: np.ndarray, target: np.ndarray, parts: FaceParts) -> tuple[Rigid, Rigid]:
-    """The rigid motions of the upper teeth (the stable points: skull) and lower teeth (the middle of the jaw)."""
+    """The rigid motions of the upper teeth (the stable points: skull) and lower teeth (the middle of the jaw).
+
+    Parameters
+    ----------
+    source : ndarray, shape (n_points, 2)
+        The photo's shape.
+    target : ndarray, shape (n_points, 2)
+        The applied target.
+    parts : FaceParts
+        The scheme's parts (stable points and jaw).
+
+    Returns
+    -------
+    skull : Rigid
+        Fitted on the stable points (all points if the scheme names none).
+    jaw : Rigid
+        Fitted on the middle :data:`JAW_SHARE` of the jaw contour; the skull's motion with fewer than 3 jaw points.
+    """
     stable = list(parts.stable) or list(range(len(source)))
     skull = Rigid.fit(source[stable], target[stable])
     jaw_idx = list(parts.jaw)

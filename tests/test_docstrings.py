@@ -77,6 +77,7 @@ DOCUMENTED = [
     "workflow",
     "targets",
     "synthesis",
+    "mouth",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
