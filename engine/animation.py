@@ -38,7 +38,23 @@ DEFAULT_CODEC = {".mp4": "h264", ".webm": "vp9"}
 
 
 def source_blend(source: str) -> dict[str, float]:
-    """The blend that reproduces the photo's own expression (``happy-moderate`` → ``{"happy": 0.5}``)."""
+    """The blend that reproduces the photo's own expression (``happy-moderate`` → ``{"happy": 0.5}``).
+
+    Parameters
+    ----------
+    source : str
+        An expression id: ``neutral`` or ``BASE-moderate`` / ``BASE-extreme``.
+
+    Returns
+    -------
+    dict of str to float
+        ``{}`` for neutral, else the base at its intensity's strength (0.5 or 1).
+
+    Raises
+    ------
+    MienError
+        Not one of the 13 expression ids.
+    """
     if source == NEUTRAL:
         return {}
     base, _, intensity = source.partition("-")
@@ -52,6 +68,25 @@ def animation_blends(source: str, targets: Mapping[str, float], n_frames: int) -
 
     Each base expression's strength goes linearly from its value in the source blend to its target, so the
     Lagrange strength curve passes through the moderate shape on the way to the extreme one.
+
+    Parameters
+    ----------
+    source : str
+        The expression the photo shows.
+    targets : mapping of str to float
+        The last frame's blend.
+    n_frames : int
+        Frames, at least 2.
+
+    Returns
+    -------
+    list of dict of str to float
+        One blend per frame, evenly spaced in t.
+
+    Raises
+    ------
+    MienError
+        Fewer than 2 frames, or an unknown source expression.
     """
     if n_frames < 2:
         raise MienError(f"an animation needs at least 2 frames, got {n_frames}")
@@ -60,7 +95,20 @@ def animation_blends(source: str, targets: Mapping[str, float], n_frames: int) -
 
 
 def blend_between(start: Mapping[str, float], end: Mapping[str, float], t: float) -> dict[str, float]:
-    """The blend a fraction ``t`` of the way from ``start`` (t = 0) to ``end`` (t = 1), each strength linearly."""
+    """The blend a fraction ``t`` of the way from ``start`` (t = 0) to ``end`` (t = 1), each strength linearly.
+
+    Parameters
+    ----------
+    start, end : mapping of str to float
+        Blends; a base missing from one counts as 0 there.
+    t : float
+        Fraction of the way.
+
+    Returns
+    -------
+    dict of str to float
+        Every base of either blend, ``start``'s first, at ``(1 − t)·start + t·end``.
+    """
     names = list(dict.fromkeys([*start, *end]))
     return {n: (1 - t) * float(start.get(n, 0.0)) + t * float(end.get(n, 0.0)) for n in names}
 
@@ -88,7 +136,26 @@ def video_codecs() -> dict[str, tuple[str, ...]]:
 
 def choose_codec(path: str | Path, codec: str | None = None) -> str:
     """The codec for a video ``path`` (``codec``, else the container's default) or a :class:`MienError` that
-    says what this OpenCV cannot write and what it can."""
+    says what this OpenCV cannot write and what it can.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video to write; its extension (.mp4 or .webm) is the container.
+    codec : str, optional
+        One of :data:`CODECS` (``h264``, ``vp9``, ``mp4v``); None: the container's default (:data:`DEFAULT_CODEC`).
+
+    Returns
+    -------
+    str
+        The codec name, one :func:`video_codecs` found to work in that container.
+
+    Raises
+    ------
+    MienError
+        Not .mp4 / .webm, an unknown codec, a codec that does not go in the container, or one this OpenCV cannot
+        write (the message says what it can).
+    """
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in DEFAULT_CODEC:
@@ -112,12 +179,34 @@ def choose_codec(path: str | Path, codec: str | None = None) -> str:
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:
-    """The frame size a 4:2:0 video needs: odd sides grow by one pixel (padding, never cropping)."""
+    """The frame size a 4:2:0 video needs: odd sides grow by one pixel (padding, never cropping).
+
+    Parameters
+    ----------
+    width, height : int
+        Frame size in pixels.
+
+    Returns
+    -------
+    (int, int)
+        ``(width, height)``, each rounded up to even.
+    """
     return width + width % 2, height + height % 2
 
 
 def pad_to_even(frame: np.ndarray) -> np.ndarray:
-    """``frame`` with a replicated last column / row where its width / height is odd."""
+    """``frame`` with a replicated last column / row where its width / height is odd.
+
+    Parameters
+    ----------
+    frame : ndarray, shape (h, w) or (h, w, C)
+        A video frame.
+
+    Returns
+    -------
+    ndarray
+        ``frame`` itself when both sides are even, else a padded copy of :func:`even_size`.
+    """
     h, w = frame.shape[:2]
     if w % 2 == 0 and h % 2 == 0:
         return frame
@@ -129,6 +218,30 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
 
     The codec must be one :func:`video_codecs` found (else a :class:`MienError` naming what works here); odd sizes
     are padded to even; the written file is decoded back before it replaces ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video file (.mp4 or .webm).
+    frames : iterable of ndarray, shape (h, w, 3)
+        8-bit BGR frames, all of one size.
+    fps : float
+        Frames per second.
+    codec : str, optional
+        The codec (:func:`choose_codec`); None: the container's default.
+
+    Returns
+    -------
+    int
+        Frames written.
+
+    Raises
+    ------
+    MienError
+        A codec this OpenCV cannot write in that container (:func:`choose_codec`).
+    ImageError
+        No frames, frames that are not 8-bit BGR of one size, a writer that cannot be opened, or a file that does
+        not decode back to the frames written (``path`` then stays as it was).
     """
     path = Path(path)
     name = choose_codec(path, codec)
@@ -222,7 +335,25 @@ def _quiet_ffmpeg() -> Iterator[None]:
 
 
 def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np.ndarray]:
-    """The frames of a video file as 8-bit BGR arrays (a clear :class:`ImageError` if it cannot be opened)."""
+    """The frames of a video file as 8-bit BGR arrays (a clear :class:`ImageError` if it cannot be opened).
+
+    Parameters
+    ----------
+    path : str or Path
+        A video file OpenCV's FFmpeg decodes.
+    limit : int, optional
+        Most frames to read; None: all.
+
+    Yields
+    ------
+    ndarray of uint8, shape (h, w, 3)
+        Each frame in order.
+
+    Raises
+    ------
+    ImageError
+        No such file, or not a readable video (on the first ``next``).
+    """
     path = Path(path)
     if not path.is_file():
         raise ImageError(f"{path}: no such file")
@@ -248,7 +379,26 @@ def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np
 def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int = 50_000,
                 n_iter: int = 8, seed: int = 0) -> np.ndarray:
     """A (k, 3) uint8 RGB palette for BGR ``frames``: the distinct grey levels if every frame is grey and has at
-    most ``n_colours`` of them, else a median cut of the first and last frames refined by k-means (Lloyd)."""
+    most ``n_colours`` of them, else a median cut of the first and last frames refined by k-means (Lloyd).
+
+    Parameters
+    ----------
+    frames : list of ndarray, shape (h, w, 3)
+        8-bit BGR frames; the first and last set the palette.
+    n_colours : int, default 256
+        Most palette entries.
+    sample : int, default 50000
+        Pixels drawn for the k-means refinement.
+    n_iter : int, default 8
+        Lloyd iterations.
+    seed : int, default 0
+        Seed of the pixel sample.
+
+    Returns
+    -------
+    ndarray of uint8, shape (k, 3)
+        Distinct RGB colours, k ≤ ``n_colours``.
+    """
     from PIL import Image
     from scipy.spatial import cKDTree
 
@@ -278,7 +428,20 @@ def _is_grey(bgr: np.ndarray) -> bool:
 
 
 def palette_indices(frame: np.ndarray, palette: np.ndarray) -> np.ndarray:
-    """(h, w) uint8 index of the nearest palette colour (RGB Euclidean) of each pixel of a BGR frame."""
+    """(h, w) uint8 index of the nearest palette colour (RGB Euclidean) of each pixel of a BGR frame.
+
+    Parameters
+    ----------
+    frame : ndarray of uint8, shape (h, w, 3)
+        A BGR frame.
+    palette : ndarray, shape (k, 3)
+        RGB colours, k ≤ 256 (:func:`gif_palette`).
+
+    Returns
+    -------
+    ndarray of uint8, shape (h, w)
+        Palette index per pixel.
+    """
     from scipy.spatial import cKDTree
 
     rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB).reshape(-1, 3)
@@ -290,7 +453,27 @@ def palette_indices(frame: np.ndarray, palette: np.ndarray) -> np.ndarray:
 
 
 def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
-    """Write 8-bit BGR ``frames`` as a looping GIF with one adaptive palette, atomically; returns the frame count."""
+    """Write 8-bit BGR ``frames`` as a looping GIF with one adaptive palette, atomically; returns the frame count.
+
+    Parameters
+    ----------
+    path : str or Path
+        The GIF file.
+    frames : iterable of ndarray, shape (h, w, 3)
+        8-bit BGR frames, all of one size.
+    fps : float
+        Frames per second (delays are whole centiseconds, at least 2).
+
+    Returns
+    -------
+    int
+        Frames written.
+
+    Raises
+    ------
+    ImageError
+        No frames, frames that are not 8-bit BGR of one size, or over 65535 px a side.
+    """
     from PIL import Image
 
     path = Path(path)
@@ -321,7 +504,31 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
 
 
 def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None) -> int:
-    """Write frames as ``.gif``, ``.mp4`` or ``.webm`` (by extension); returns the number of frames written."""
+    """Write frames as ``.gif``, ``.mp4`` or ``.webm`` (by extension); returns the number of frames written.
+
+    Parameters
+    ----------
+    path : str or Path
+        The animation file; its extension picks the format.
+    frames : iterable of ndarray, shape (h, w, 3)
+        8-bit BGR frames, all of one size.
+    fps : float
+        Frames per second, in (0, 240] (a GIF at most 50).
+    codec : str, optional
+        Video codec (:func:`choose_codec`); must be None for a GIF.
+
+    Returns
+    -------
+    int
+        Frames written.
+
+    Raises
+    ------
+    ImageError
+        An unsupported extension, or the frames cannot be written (:func:`write_gif`, :func:`write_video`).
+    MienError
+        A frame rate out of range, ``codec`` with a GIF, or a codec this OpenCV cannot write.
+    """
     ext = Path(path).suffix.lower()
     if ext not in ANIMATION_EXTENSIONS:
         raise ImageError(f"{path}: unsupported animation format {ext or '(none)'}; use .gif, .mp4 or .webm")

@@ -78,6 +78,7 @@ DOCUMENTED = [
     "targets",
     "synthesis",
     "mouth",
+    "animation",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
