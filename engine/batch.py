@@ -34,6 +34,22 @@ def parse_expressions(spec: str) -> list[tuple[str, dict[str, float]]]:
 
     Commas separate outputs; ``+`` joins the expressions of one blend; ``happy-moderate`` stands for
     ``happy=0.5``; ``neutral`` is the person's neutral face; ``all`` is every base expression at strength 1.
+
+    Parameters
+    ----------
+    spec : str
+        The ``--expressions`` value.
+
+    Returns
+    -------
+    list of (str, dict of str to float)
+        One ``(label, blend)`` per output, in order (:func:`blend_label`).
+
+    Raises
+    ------
+    MienError
+        An empty item, an unknown expression, a strength that is not a number, a base twice in one blend, or
+        the same output twice. Strengths are not range-checked here.
     """
     outputs: list[tuple[str, dict[str, float]]] = []
     for item in (s.strip() for s in spec.split(",")):
@@ -69,7 +85,18 @@ def parse_expressions(spec: str) -> list[tuple[str, dict[str, float]]]:
 
 
 def blend_label(blend: Mapping[str, float]) -> str:
-    """The file-name label of a blend: ``happy1``, ``happy0.5+surprise0.3``, ``neutral``."""
+    """The file-name label of a blend: ``happy1``, ``happy0.5+surprise0.3``, ``neutral``.
+
+    Parameters
+    ----------
+    blend : mapping of str to float
+        Strength per base expression.
+
+    Returns
+    -------
+    str
+        ``BASE`` + strength (``%g``) per base, joined by ``+``; ``neutral`` for an empty blend.
+    """
     return "+".join(f"{b}{s:g}" for b, s in blend.items()) or NEUTRAL
 
 
@@ -90,7 +117,21 @@ class BatchSettings:
 
     @classmethod
     def build(cls, outputs: Sequence[tuple[str, Mapping[str, float]]], **kw) -> "BatchSettings":
-        """Settings from ``(label, blend)`` pairs as :func:`parse_expressions` gives them."""
+        """Settings from ``(label, blend)`` pairs as :func:`parse_expressions` gives them.
+
+        Parameters
+        ----------
+        outputs : sequence of (str, mapping of str to float)
+            The outputs per photo.
+        **kw
+            The other fields (``source``, ``mode``, ``kernel``, ``exact``, ``landmarks``, ``model``, ``format``,
+            ``save_landmarks``, ``regions``).
+
+        Returns
+        -------
+        BatchSettings
+            The settings, blends as tuples (picklable, hashable).
+        """
         return cls(tuple((label, tuple(blend.items())) for label, blend in outputs), **kw)
 
     def record(self) -> dict:
@@ -136,7 +177,26 @@ class JobResult:
 
 def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> list[tuple[Path, Path]]:
     """``(photo, path relative to its input)`` for every photo file given or found in the folders given
-    (recursively, sorted; hidden files and anything under ``exclude`` — the output folder — left out)."""
+    (recursively, sorted; hidden files and anything under ``exclude`` — the output folder — left out).
+
+    Parameters
+    ----------
+    inputs : iterable of str or Path
+        Photo files and folders.
+    exclude : Path, optional
+        A folder whose photos are skipped (the output folder).
+
+    Returns
+    -------
+    list of (Path, Path)
+        Each photo once (by resolved path), with its path relative to the folder it was found in (its name for
+        a file given).
+
+    Raises
+    ------
+    MienError
+        An input that is neither a file nor a folder.
+    """
     found: list[tuple[Path, Path]] = []
     seen: set[Path] = set()
     excl = exclude.resolve() if exclude is not None else None
@@ -160,7 +220,27 @@ def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> li
 
 
 def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> list[Job]:
-    """The jobs of a batch: per photo, ``OUT/<relative folder>/<stem>_<label><ext>`` for each output."""
+    """The jobs of a batch: per photo, ``OUT/<relative folder>/<stem>_<label><ext>`` for each output.
+
+    Parameters
+    ----------
+    inputs : iterable of str or Path
+        Photo files and folders.
+    out : Path
+        The output folder.
+    settings : BatchSettings
+        Outputs, format and whether landmarks are written (a ``.pts`` beside each output).
+
+    Returns
+    -------
+    list of Job
+        One per photo found.
+
+    Raises
+    ------
+    MienError
+        A missing input, or two photos that would write the same output file.
+    """
     jobs = []
     targets: dict[Path, Path] = {}
     for photo, rel in find_photos(inputs, exclude=out):
@@ -178,7 +258,22 @@ def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> li
 
 
 def check_manifest(out: Path, settings: BatchSettings, *, overwrite: bool = False) -> None:
-    """Refuse to resume into ``out`` if it holds a batch made with other settings; record these settings."""
+    """Refuse to resume into ``out`` if it holds a batch made with other settings; record these settings.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder (it exists).
+    settings : BatchSettings
+        This batch's settings.
+    overwrite : bool, default False
+        Replace any manifest instead of comparing with it.
+
+    Raises
+    ------
+    MienError
+        The folder's manifest is unreadable or records other settings (without ``overwrite``).
+    """
     from engine.atomic import atomic_write_text
 
     from engine.fileio import read_text
@@ -217,7 +312,21 @@ def _worker_state(model_path: str | None):
 
 
 def process(job: Job, settings: BatchSettings) -> JobResult:
-    """Fit and render one photo under every output blend; any error becomes the result's one-line reason."""
+    """Fit and render one photo under every output blend; any error becomes the result's one-line reason.
+
+    Parameters
+    ----------
+    job : Job
+        The photo and its output files; outputs that exist already are skipped.
+    settings : BatchSettings
+        What to render and how.
+
+    Returns
+    -------
+    JobResult
+        Seconds taken, where the landmarks came from, outputs written and the source expression; or the error
+        (an engine error's message, ``out of memory``, or ``internal error: …``). Never raises.
+    """
     start = time.perf_counter()
     how = ""
     try:
@@ -256,7 +365,24 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
 
 def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
               on_result: Callable[[JobResult], None] | None = None) -> list[JobResult]:
-    """Process ``jobs`` in this process (``workers=1``) or on a pool of ``workers`` processes."""
+    """Process ``jobs`` in this process (``workers=1``) or on a pool of ``workers`` processes.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The photos to process.
+    settings : BatchSettings
+        What to render and how.
+    workers : int, default 1
+        Worker processes (spawned, each loading the models once); 1 or a single job runs here.
+    on_result : callable, optional
+        Called with each :class:`JobResult` as it finishes (e.g. :class:`BatchProgress`).
+
+    Returns
+    -------
+    list of JobResult
+        In the order the photos finished.
+    """
     results = []
     if workers <= 1 or len(jobs) <= 1:
         for job in jobs:
@@ -295,6 +421,29 @@ def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result:
 
     At most ``window`` photos are in flight at once, so a batch of 10⁶ photos never floods the scheduler. The
     workers need Mien installed and the photos and the output folder at the same paths (a shared file system).
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The photos to process.
+    settings : BatchSettings
+        What to render and how.
+    scheduler : str or dask.distributed.Client
+        The scheduler's address, or a client (left open).
+    on_result : callable, optional
+        Called with each :class:`JobResult` as it finishes.
+    window : int, default 2000
+        Most photos submitted at once.
+
+    Returns
+    -------
+    list of JobResult
+        In the order the photos finished.
+
+    Raises
+    ------
+    MienError
+        Dask is not installed, or the scheduler cannot be reached (or its address is malformed).
     """
     try:
         from dask.distributed import Client, as_completed
@@ -390,7 +539,13 @@ class BatchProgress:
                 f"{rate:.2f} photos/s, {_duration(elapsed)} elapsed, ETA {_duration(left)}")
 
     def draw(self, force: bool = False) -> None:
-        """Write the line if it is time to."""
+        """Write the line if it is time to.
+
+        Parameters
+        ----------
+        force : bool, default False
+            Write it now whatever the time (a terminal, the last photo and every 5 s write it anyway).
+        """
         now = time.perf_counter()
         tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         end = self.done >= self.total
@@ -409,7 +564,20 @@ def _duration(seconds: float) -> str:
 
 
 def write_failures(out: Path, results: Iterable[JobResult]) -> Path | None:
-    """``OUT/failures.tsv`` (photo, reason) for the failed photos of this run; removed when none failed."""
+    """``OUT/failures.tsv`` (photo, reason) for the failed photos of this run; removed when none failed.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder.
+    results : iterable of JobResult
+        This run's results.
+
+    Returns
+    -------
+    Path or None
+        The file written (atomically, one tab-separated line per failure), or None when nothing failed.
+    """
     from engine.atomic import atomic_write_text
 
     failed = [r for r in results if not r.ok]

@@ -79,6 +79,7 @@ DOCUMENTED = [
     "synthesis",
     "mouth",
     "animation",
+    "batch",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
