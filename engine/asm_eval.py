@@ -38,7 +38,22 @@ BOX_SIZE_FACTOR = 2.5
 
 
 def nme(predicted: np.ndarray, truth: np.ndarray, indices=None) -> float:
-    """Mean point-to-point error over ``indices`` divided by the truth's outer-eye-corner distance."""
+    """Mean point-to-point error over ``indices`` divided by the truth's outer-eye-corner distance.
+
+    Parameters
+    ----------
+    predicted : array_like, shape (68, 2)
+        The fitted iBUG-68 points.
+    truth : array_like, shape (68, 2)
+        The labelled points.
+    indices : sequence of int, optional
+        The points to average over (e.g. :data:`INTERIOR_23`); None: all.
+
+    Returns
+    -------
+    float
+        The NME (a fraction of the distance between points 36 and 45 of ``truth``).
+    """
     p, t = np.asarray(predicted, float), np.asarray(truth, float)
     idx = slice(None) if indices is None else list(indices)
     d = float(np.linalg.norm(t[EYE_CORNERS[0]] - t[EYE_CORNERS[1]]))
@@ -46,7 +61,23 @@ def nme(predicted: np.ndarray, truth: np.ndarray, indices=None) -> float:
 
 
 def box_holds_face(box, truth: np.ndarray, angle: float = 0.0) -> bool:
-    """Whether a face box ``(x, y, w, h)`` turned by ``angle`` about its centre is on the face ``truth`` marks."""
+    """Whether a face box ``(x, y, w, h)`` turned by ``angle`` about its centre is on the face ``truth`` marks.
+
+    Parameters
+    ----------
+    box : (float, float, float, float)
+        ``(x, y, w, h)`` in pixels.
+    truth : ndarray, shape (n, 2)
+        The labelled face's points.
+    angle : float, default 0.0
+        The box's rotation about its centre, radians.
+
+    Returns
+    -------
+    bool
+        The points' centroid lies in the box and the box's diagonal is within :data:`BOX_SIZE_FACTOR` of the
+        points' bounding-box diagonal.
+    """
     x, y, w, h = box
     centre = np.array([x + w / 2.0, y + h / 2.0])
     c, s = np.cos(angle), np.sin(angle)
@@ -82,7 +113,32 @@ class FaceScore:
 def score_fit(name: str, predicted68: np.ndarray, truth: np.ndarray, *, detection=None, detect_ms: float = 0.0,
               fit_ms: float = 0.0, start68: np.ndarray | None = None, confidence: float = float("nan"),
               start: str = "") -> FaceScore:
-    """Score one fit of the 68 iBUG points against the truth (``detection`` None: the detector missed)."""
+    """Score one fit of the 68 iBUG points against the truth (``detection`` None: the detector missed).
+
+    Parameters
+    ----------
+    name : str
+        The face's name.
+    predicted68 : ndarray, shape (68, 2)
+        The fitted points in iBUG-68.
+    truth : ndarray, shape (68, 2)
+        The labelled points.
+    detection : FaceDetection, optional
+        The detection the fit started from; None for a miss.
+    detect_ms, fit_ms : float, default 0.0
+        Times taken.
+    start68 : ndarray, shape (68, 2), optional
+        The start shape in iBUG-68, for ``start_nme``.
+    confidence : float, default NaN
+        The fit's own estimate that it succeeded.
+    start : str, default ""
+        The start the fit kept.
+
+    Returns
+    -------
+    FaceScore
+        NME over all 68 and the interior 23 points, whether the box held the face, and the rest as given.
+    """
     ok = detection is not None and box_holds_face(detection.box, truth, detection.angle)
     return FaceScore(name, nme(predicted68, truth), nme(predicted68, truth, INTERIOR_23), detection is not None,
                      detect_ms, fit_ms, ok, "" if detection is None else detection.detector,
@@ -90,7 +146,29 @@ def score_fit(name: str, predicted68: np.ndarray, truth: np.ndarray, *, detectio
 
 
 def read_truth(item) -> tuple[np.ndarray, np.ndarray]:
-    """The photo and its 68 labelled points, checked (NaN, degenerate, off the photo, eye corners coinciding)."""
+    """The photo and its 68 labelled points, checked (NaN, degenerate, off the photo, eye corners coinciding).
+
+    Parameters
+    ----------
+    item : LabelledImage
+        A photo and its landmark file.
+
+    Returns
+    -------
+    image : ndarray
+        The photo.
+    truth : ndarray, shape (68, 2)
+        Its labelled points.
+
+    Raises
+    ------
+    DatasetError
+        Not 68 points, or outer eye corners that coincide.
+    ShapeError
+        NaN, degenerate or off-photo points.
+    ImageError
+        A photo that cannot be read.
+    """
     truth = read_landmarks(item.landmarks)
     if truth.shape[0] != 68:
         raise DatasetError(f"{item.landmarks}: has {truth.shape[0]} points; evaluation needs the 68 iBUG points")
@@ -104,7 +182,31 @@ def read_truth(item) -> tuple[np.ndarray, np.ndarray]:
 
 def evaluate_faces(model, folder: str | Path, *, method: str | None = None, limit: int | None = None,
                    progress: ProgressCallback | None = None) -> list[FaceScore]:
-    """Detect and fit every ``NAME.jpg`` + ``NAME.pts`` (68 points) in ``folder`` and score it."""
+    """Detect and fit every ``NAME.jpg`` + ``NAME.pts`` (68 points) in ``folder`` and score it.
+
+    Parameters
+    ----------
+    model : ActiveShapeModel
+        The model to evaluate.
+    folder : str or Path
+        Folder of labelled photos.
+    method : str, optional
+        ``"sdm"`` or ``"classic"``; None: the model's default.
+    limit : int, optional
+        Only the first ``limit`` faces (sorted by name).
+    progress : callable, optional
+        ``progress(done, total, message)`` once per face.
+
+    Returns
+    -------
+    list of FaceScore
+        One per face, a detector miss fitted from :meth:`ActiveShapeModel.centre_box`.
+
+    Raises
+    ------
+    DatasetError
+        A folder without labelled photos, or a truth that cannot be scored (:func:`read_truth`).
+    """
     from engine.asm_fitting import AsmFitter
     from engine.detect import detect_face
 
@@ -131,20 +233,68 @@ def evaluate_faces(model, folder: str | Path, *, method: str | None = None, limi
 
 
 def ced(errors: np.ndarray, limit: float = CED_LIMIT, step: float = CED_STEP) -> tuple[np.ndarray, np.ndarray]:
-    """Cumulative error distribution: thresholds ``0, step, …, limit`` and the fraction of errors ≤ each."""
+    """Cumulative error distribution: thresholds ``0, step, …, limit`` and the fraction of errors ≤ each.
+
+    Parameters
+    ----------
+    errors : array_like
+        NMEs.
+    limit : float, default CED_LIMIT (0.08)
+        The last threshold.
+    step : float, default CED_STEP (0.001)
+        Distance between thresholds.
+
+    Returns
+    -------
+    thresholds : ndarray
+        ``0, step, …, limit``.
+    fractions : ndarray
+        Share of the errors at or below each threshold (0 for no errors).
+    """
     e = np.sort(np.asarray(errors, float))
     thresholds = np.linspace(0.0, limit, int(round(limit / step)) + 1)
     return thresholds, np.searchsorted(e, thresholds, side="right") / max(len(e), 1)
 
 
 def auc(errors: np.ndarray, limit: float = CED_LIMIT) -> float:
-    """Area under the CED from 0 to ``limit``, divided by ``limit`` (exact: the mean of ``max(0, limit − e)``)."""
+    """Area under the CED from 0 to ``limit``, divided by ``limit`` (exact: the mean of ``max(0, limit − e)``).
+
+    Parameters
+    ----------
+    errors : array_like
+        NMEs.
+    limit : float, default CED_LIMIT (0.08)
+        Upper end of the area.
+
+    Returns
+    -------
+    float
+        The normalised area, 0 … 1 (1: every error 0).
+    """
     e = np.asarray(errors, float)
     return float(np.maximum(0.0, limit - e).mean() / limit)
 
 
 def summarise(scores: list[FaceScore]) -> dict:
-    """The headline figures (the ``--json`` keys of ``mien eval-asm``) plus figures over rightly detected faces."""
+    """The headline figures (the ``--json`` keys of ``mien eval-asm``) plus figures over rightly detected faces.
+
+    Parameters
+    ----------
+    scores : list of FaceScore
+        The evaluated faces.
+
+    Returns
+    -------
+    dict
+        ``n``, NME mean / median / interior-23, failure rate and count, detector misses and wrong boxes,
+        ``auc_0.08``, the ``ced``, median timings; ``start_nme_mean`` and ``confidence_mean`` where every face has
+        them; ``*_detected`` figures over the rightly detected faces.
+
+    Raises
+    ------
+    DatasetError
+        No scores.
+    """
     if not scores:
         raise DatasetError("no faces evaluated")
     e = np.array([s.nme for s in scores])
@@ -180,7 +330,18 @@ def summarise(scores: list[FaceScore]) -> dict:
 
 
 def per_face_csv(scores: list[FaceScore]) -> str:
-    """One CSV row per face: name, NMEs, detection, timings, start, confidence."""
+    """One CSV row per face: name, NMEs, detection, timings, start, confidence.
+
+    Parameters
+    ----------
+    scores : list of FaceScore
+        The evaluated faces.
+
+    Returns
+    -------
+    str
+        The CSV text: a header of :class:`FaceScore`'s fields and ``failed``, floats to 6 decimals.
+    """
     buf = io.StringIO()
     names = [f.name for f in fields(FaceScore)]
     writer = csv.DictWriter(buf, fieldnames=names + ["failed"], lineterminator="\n")
@@ -192,7 +353,20 @@ def per_face_csv(scores: list[FaceScore]) -> str:
 
 
 def plot_ced(curves: dict[str, np.ndarray], size: tuple[int, int] = (640, 480)) -> np.ndarray:
-    """A BGR picture of the CED of each named set of errors (0 … :data:`CED_LIMIT`), drawn with OpenCV."""
+    """A BGR picture of the CED of each named set of errors (0 … :data:`CED_LIMIT`), drawn with OpenCV.
+
+    Parameters
+    ----------
+    curves : dict of str to ndarray
+        NMEs per label (one curve each, with its AUC@0.08 in the legend).
+    size : (int, int), default (640, 480)
+        Picture ``(width, height)``.
+
+    Returns
+    -------
+    ndarray of uint8, shape (height, width, 3)
+        The plot.
+    """
     import cv2
 
     w, h = size

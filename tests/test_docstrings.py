@@ -80,6 +80,7 @@ DOCUMENTED = [
     "mouth",
     "animation",
     "batch",
+    "asm_eval",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
