@@ -43,17 +43,17 @@ def source_blend(source: str) -> dict[str, float]:
     Parameters
     ----------
     source : str
-        An expression id: ``neutral`` or ``BASE-moderate`` / ``BASE-extreme``.
+        An expression id (``neutral``, ``BASE-moderate``, ``BASE-extreme``).
 
     Returns
     -------
     dict of str to float
-        ``{}`` for neutral, else the base at its intensity's strength (0.5 or 1).
+        Empty for neutral, else its base at 0.5 or 1.
 
     Raises
     ------
     MienError
-        Not one of the 13 expression ids.
+        For an unknown expression.
     """
     if source == NEUTRAL:
         return {}
@@ -76,17 +76,12 @@ def animation_blends(source: str, targets: Mapping[str, float], n_frames: int) -
     targets : mapping of str to float
         The last frame's blend.
     n_frames : int
-        Frames, at least 2.
+        At least 2.
 
     Returns
     -------
     list of dict of str to float
-        One blend per frame, evenly spaced in t.
-
-    Raises
-    ------
-    MienError
-        Fewer than 2 frames, or an unknown source expression.
+        One blend per frame.
     """
     if n_frames < 2:
         raise MienError(f"an animation needs at least 2 frames, got {n_frames}")
@@ -99,15 +94,17 @@ def blend_between(start: Mapping[str, float], end: Mapping[str, float], t: float
 
     Parameters
     ----------
-    start, end : mapping of str to float
-        Blends; a base missing from one counts as 0 there.
+    start : mapping of str to float
+        The blend at t = 0.
+    end : mapping of str to float
+        The blend at t = 1.
     t : float
-        Fraction of the way.
+        The fraction of the way.
 
     Returns
     -------
     dict of str to float
-        Every base of either blend, ``start``'s first, at ``(1 − t)·start + t·end``.
+        Every expression of either blend at its interpolated strength.
     """
     names = list(dict.fromkeys([*start, *end]))
     return {n: (1 - t) * float(start.get(n, 0.0)) + t * float(end.get(n, 0.0)) for n in names}
@@ -141,20 +138,19 @@ def choose_codec(path: str | Path, codec: str | None = None) -> str:
     Parameters
     ----------
     path : str or Path
-        The video to write; its extension (.mp4 or .webm) is the container.
-    codec : str, optional
-        One of :data:`CODECS` (``h264``, ``vp9``, ``mp4v``); None: the container's default (:data:`DEFAULT_CODEC`).
+        The video to write (``.mp4`` or ``.webm``).
+    codec : str or None
+        ``h264``, ``vp9`` or ``mp4v``; None: the container's default.
 
     Returns
     -------
     str
-        The codec name, one :func:`video_codecs` found to work in that container.
+        The codec name, one this OpenCV really writes in that container.
 
     Raises
     ------
     MienError
-        Not .mp4 / .webm, an unknown codec, a codec that does not go in the container, or one this OpenCV cannot
-        write (the message says what it can).
+        Naming what works here when the codec cannot be written.
     """
     path = Path(path)
     ext = path.suffix.lower()
@@ -183,13 +179,15 @@ def even_size(width: int, height: int) -> tuple[int, int]:
 
     Parameters
     ----------
-    width, height : int
-        Frame size in pixels.
+    width : int
+        Frame width.
+    height : int
+        Frame height.
 
     Returns
     -------
-    (int, int)
-        ``(width, height)``, each rounded up to even.
+    tuple of (int, int)
+        Width and height rounded up to even.
     """
     return width + width % 2, height + height % 2
 
@@ -199,13 +197,13 @@ def pad_to_even(frame: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    frame : ndarray, shape (h, w) or (h, w, C)
-        A video frame.
+    frame : ndarray, shape (H, W, 3)
+        An 8-bit BGR frame.
 
     Returns
     -------
     ndarray
-        ``frame`` itself when both sides are even, else a padded copy of :func:`even_size`.
+        The frame itself when both sides are even, else padded by one replicated row and/or column.
     """
     h, w = frame.shape[:2]
     if w % 2 == 0 and h % 2 == 0:
@@ -222,26 +220,23 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
     Parameters
     ----------
     path : str or Path
-        The video file (.mp4 or .webm).
-    frames : iterable of ndarray, shape (h, w, 3)
-        8-bit BGR frames, all of one size.
+        ``.mp4`` or ``.webm``.
+    frames : iterable of ndarray
+        8-bit BGR frames of one size.
     fps : float
         Frames per second.
-    codec : str, optional
-        The codec (:func:`choose_codec`); None: the container's default.
+    codec : str or None
+        As :func:`choose_codec` takes it.
 
     Returns
     -------
     int
-        Frames written.
+        The number of frames written.
 
     Raises
     ------
-    MienError
-        A codec this OpenCV cannot write in that container (:func:`choose_codec`).
     ImageError
-        No frames, frames that are not 8-bit BGR of one size, a writer that cannot be opened, or a file that does
-        not decode back to the frames written (``path`` then stays as it was).
+        For no frames, frames of mixed sizes or types, or a video that does not decode back.
     """
     path = Path(path)
     name = choose_codec(path, codec)
@@ -340,19 +335,19 @@ def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np
     Parameters
     ----------
     path : str or Path
-        A video file OpenCV's FFmpeg decodes.
-    limit : int, optional
-        Most frames to read; None: all.
+        A video file.
+    limit : int or None
+        Stop after this many frames; None: all.
 
     Yields
     ------
-    ndarray of uint8, shape (h, w, 3)
-        Each frame in order.
+    ndarray, shape (H, W, 3)
+        Each frame, 8-bit BGR.
 
     Raises
     ------
     ImageError
-        No such file, or not a readable video (on the first ``next``).
+        When the file is missing or not a readable video.
     """
     path = Path(path)
     if not path.is_file():
@@ -383,21 +378,21 @@ def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int =
 
     Parameters
     ----------
-    frames : list of ndarray, shape (h, w, 3)
-        8-bit BGR frames; the first and last set the palette.
+    frames : list of ndarray
+        8-bit BGR frames.
     n_colours : int, default 256
-        Most palette entries.
+        Palette size at most.
     sample : int, default 50000
-        Pixels drawn for the k-means refinement.
+        Pixels the k-means sees.
     n_iter : int, default 8
-        Lloyd iterations.
+        k-means iterations.
     seed : int, default 0
-        Seed of the pixel sample.
+        For the pixel sample.
 
     Returns
     -------
     ndarray of uint8, shape (k, 3)
-        Distinct RGB colours, k ≤ ``n_colours``.
+        RGB palette colours.
     """
     from PIL import Image
     from scipy.spatial import cKDTree
@@ -432,14 +427,14 @@ def palette_indices(frame: np.ndarray, palette: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    frame : ndarray of uint8, shape (h, w, 3)
-        A BGR frame.
-    palette : ndarray, shape (k, 3)
-        RGB colours, k ≤ 256 (:func:`gif_palette`).
+    frame : ndarray, shape (H, W, 3)
+        An 8-bit BGR frame.
+    palette : ndarray of uint8, shape (k, 3)
+        RGB colours (:func:`gif_palette`).
 
     Returns
     -------
-    ndarray of uint8, shape (h, w)
+    ndarray of uint8, shape (H, W)
         Palette index per pixel.
     """
     from scipy.spatial import cKDTree
@@ -458,21 +453,21 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
     Parameters
     ----------
     path : str or Path
-        The GIF file.
-    frames : iterable of ndarray, shape (h, w, 3)
-        8-bit BGR frames, all of one size.
+        The ``.gif`` to write.
+    frames : iterable of ndarray
+        8-bit BGR frames of one size.
     fps : float
-        Frames per second (delays are whole centiseconds, at least 2).
+        Frames per second (GIF delays are whole centiseconds).
 
     Returns
     -------
     int
-        Frames written.
+        The number of frames written.
 
     Raises
     ------
     ImageError
-        No frames, frames that are not 8-bit BGR of one size, or over 65535 px a side.
+        For no frames, mixed sizes, or sides over 65535 px.
     """
     from PIL import Image
 
@@ -509,25 +504,23 @@ def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, 
     Parameters
     ----------
     path : str or Path
-        The animation file; its extension picks the format.
-    frames : iterable of ndarray, shape (h, w, 3)
-        8-bit BGR frames, all of one size.
+        ``.gif``, ``.mp4`` or ``.webm``.
+    frames : iterable of ndarray
+        8-bit BGR frames of one size.
     fps : float
-        Frames per second, in (0, 240] (a GIF at most 50).
-    codec : str, optional
-        Video codec (:func:`choose_codec`); must be None for a GIF.
+        Frames per second, in (0, 240] (a GIF: at most 50).
+    codec : str or None
+        For video, as :func:`choose_codec` takes it; must be None for a GIF.
 
     Returns
     -------
     int
-        Frames written.
+        The number of frames written.
 
     Raises
     ------
-    ImageError
-        An unsupported extension, or the frames cannot be written (:func:`write_gif`, :func:`write_video`).
     MienError
-        A frame rate out of range, ``codec`` with a GIF, or a codec this OpenCV cannot write.
+        For an unsupported format, a frame rate out of range, or a codec given for a GIF.
     """
     ext = Path(path).suffix.lower()
     if ext not in ANIMATION_EXTENSIONS:

@@ -43,13 +43,12 @@ def parse_expressions(spec: str) -> list[tuple[str, dict[str, float]]]:
     Returns
     -------
     list of (str, dict of str to float)
-        One ``(label, blend)`` per output, in order (:func:`blend_label`).
+        One file-name label and blend per output, in the order given.
 
     Raises
     ------
     MienError
-        An empty item, an unknown expression, a strength that is not a number, a base twice in one blend, or
-        the same output twice. Strengths are not range-checked here.
+        For an unknown expression, a bad strength, or an output asked for twice.
     """
     outputs: list[tuple[str, dict[str, float]]] = []
     for item in (s.strip() for s in spec.split(",")):
@@ -95,7 +94,7 @@ def blend_label(blend: Mapping[str, float]) -> str:
     Returns
     -------
     str
-        ``BASE`` + strength (``%g``) per base, joined by ``+``; ``neutral`` for an empty blend.
+        The label (``neutral`` for an empty blend).
     """
     return "+".join(f"{b}{s:g}" for b, s in blend.items()) or NEUTRAL
 
@@ -114,6 +113,8 @@ class BatchSettings:
     format: str | None = None  # output extension; None = the photo's own
     save_landmarks: bool = False
     regions: tuple[tuple[str, float], ...] = ()  # strength per face region (engine.regions)
+    likes: tuple[tuple[str, str], ...] = ()  # (label, reference file): an output copying that face's expression
+    like_strength: float = 1.0  # of every copied expression (1 = as the reference shows it)
 
     @classmethod
     def build(cls, outputs: Sequence[tuple[str, Mapping[str, float]]], **kw) -> "BatchSettings":
@@ -122,15 +123,14 @@ class BatchSettings:
         Parameters
         ----------
         outputs : sequence of (str, mapping of str to float)
-            The outputs per photo.
+            Label and blend per output.
         **kw
-            The other fields (``source``, ``mode``, ``kernel``, ``exact``, ``landmarks``, ``model``, ``format``,
-            ``save_landmarks``, ``regions``).
+            The other fields.
 
         Returns
         -------
         BatchSettings
-            The settings, blends as tuples (picklable, hashable).
+            With the blends as tuples (hashable, picklable).
         """
         return cls(tuple((label, tuple(blend.items())) for label, blend in outputs), **kw)
 
@@ -139,7 +139,43 @@ class BatchSettings:
         d = asdict(self)
         d["outputs"] = [[label, [list(i) for i in items]] for label, items in self.outputs]
         d["regions"] = [list(r) for r in self.regions]
+        d["likes"] = [list(r) for r in self.likes]
         return d
+
+    def labels(self) -> list[str]:
+        """Every output's file-name label, blends first, then the copied expressions (``like-<reference>``)."""
+        return [label for label, _ in self.outputs] + [label for label, _ in self.likes]
+
+
+def like_outputs(references: Sequence[str | Path], strength: float = 1.0) -> tuple[tuple[str, str], ...]:
+    """``(label, absolute path)`` per reference to copy: ``like-<stem>``, with the strength where it is not 1.
+
+    Parameters
+    ----------
+    references : sequence of str or Path
+        Photos or landmark files whose expression each photo is to take.
+    strength : float, default 1.0
+        Strength of the copy (1 = as the reference shows it).
+
+    Returns
+    -------
+    tuple of (str, str)
+        Label and absolute path per reference, for :class:`BatchSettings`.
+
+    Raises
+    ------
+    MienError
+        When two references would give the same label.
+    """
+    out, seen = [], {}
+    for ref in references:
+        ref = Path(ref)
+        label = f"like-{ref.stem}" + (f"{strength:g}" if strength != 1.0 else "")
+        if label in seen:
+            raise MienError(f"--like {ref} and {seen[label]} would both write {label}: rename one")
+        seen[label] = ref
+        out.append((label, str(ref.resolve())))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -182,20 +218,14 @@ def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> li
     Parameters
     ----------
     inputs : iterable of str or Path
-        Photo files and folders.
-    exclude : Path, optional
-        A folder whose photos are skipped (the output folder).
+        Photos and folders.
+    exclude : Path or None
+        A folder whose files are never taken (the output folder).
 
     Returns
     -------
     list of (Path, Path)
-        Each photo once (by resolved path), with its path relative to the folder it was found in (its name for
-        a file given).
-
-    Raises
-    ------
-    MienError
-        An input that is neither a file nor a folder.
+        Each photo and its path relative to the input it was found in.
     """
     found: list[tuple[Path, Path]] = []
     seen: set[Path] = set()
@@ -225,28 +255,28 @@ def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> li
     Parameters
     ----------
     inputs : iterable of str or Path
-        Photo files and folders.
+        Photos and folders.
     out : Path
         The output folder.
     settings : BatchSettings
-        Outputs, format and whether landmarks are written (a ``.pts`` beside each output).
+        The outputs and format asked for.
 
     Returns
     -------
     list of Job
-        One per photo found.
+        One per photo, with the files it is to produce.
 
     Raises
     ------
     MienError
-        A missing input, or two photos that would write the same output file.
+        When two photos would write the same output.
     """
     jobs = []
     targets: dict[Path, Path] = {}
     for photo, rel in find_photos(inputs, exclude=out):
         ext = settings.format or photo.suffix.lower()
         stem = out / rel.parent / rel.stem
-        outputs = tuple(stem.with_name(f"{stem.name}_{label}{ext}") for label, _ in settings.outputs)
+        outputs = tuple(stem.with_name(f"{stem.name}_{label}{ext}") for label in settings.labels())
         pts = tuple(p.with_suffix(".pts") for p in outputs) if settings.save_landmarks else ()
         for o in outputs:
             if o in targets:
@@ -263,16 +293,16 @@ def check_manifest(out: Path, settings: BatchSettings, *, overwrite: bool = Fals
     Parameters
     ----------
     out : Path
-        The output folder (it exists).
+        The output folder.
     settings : BatchSettings
-        This batch's settings.
+        This run's settings.
     overwrite : bool, default False
-        Replace any manifest instead of comparing with it.
+        Redo everything: the old manifest is replaced, not compared.
 
     Raises
     ------
     MienError
-        The folder's manifest is unreadable or records other settings (without ``overwrite``).
+        When ``out`` holds a batch made with other settings.
     """
     from engine.atomic import atomic_write_text
 
@@ -311,21 +341,28 @@ def _worker_state(model_path: str | None):
     return load_model(Path(model_path) if model_path else None)
 
 
+@cache
+def _reference(model_path: str | None, path: str):
+    """Per process, once per reference: the face whose expression is copied (an ASM fit for a photo)."""
+    from engine.targets import Reference
+
+    return Reference.from_file(_worker_state(model_path), path)
+
+
 def process(job: Job, settings: BatchSettings) -> JobResult:
     """Fit and render one photo under every output blend; any error becomes the result's one-line reason.
 
     Parameters
     ----------
     job : Job
-        The photo and its output files; outputs that exist already are skipped.
+        The photo and its outputs (those that exist are skipped).
     settings : BatchSettings
-        What to render and how.
+        What to render.
 
     Returns
     -------
     JobResult
-        Seconds taken, where the landmarks came from, outputs written and the source expression; or the error
-        (an engine error's message, ``out of memory``, or ``internal error: …``). Never raises.
+        Its outputs written, or the one-line reason it failed.
     """
     start = time.perf_counter()
     how = ""
@@ -342,10 +379,13 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
                             regions=dict(settings.regions))
         written = 0
         pts_files = job.landmark_outputs or (None,) * len(job.outputs)
-        for (_, blend), out, pts in zip(settings.outputs, job.outputs, pts_files):
+        requests = [renderer.request(dict(blend)) for _, blend in settings.outputs]
+        requests += [renderer.request(like=_reference(settings.model, ref), like_strength=settings.like_strength)
+                     for _, ref in settings.likes]
+        for request, out, pts in zip(requests, job.outputs, pts_files):
             if out.exists() and (pts is None or pts.exists()):
                 continue  # finished by an earlier run
-            requested = renderer.blend_target(dict(blend))
+            requested = renderer.targets.shape_for(request)
             warp = renderer.render(requested, exact=settings.exact)
             if pts is not None:  # what the image shows (the warp may have held the movement back)
                 write_landmarks(pts, warp.target_shape if warp.target_shape is not None else requested)
@@ -370,18 +410,18 @@ def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
     Parameters
     ----------
     jobs : sequence of Job
-        The photos to process.
+        The photos to do.
     settings : BatchSettings
-        What to render and how.
+        What to render.
     workers : int, default 1
-        Worker processes (spawned, each loading the models once); 1 or a single job runs here.
-    on_result : callable, optional
-        Called with each :class:`JobResult` as it finishes (e.g. :class:`BatchProgress`).
+        1: this process; more: a pool of spawned processes.
+    on_result : callable or None
+        Called with each result as it arrives (the progress line).
 
     Returns
     -------
     list of JobResult
-        In the order the photos finished.
+        One per job.
     """
     results = []
     if workers <= 1 or len(jobs) <= 1:
@@ -425,25 +465,25 @@ def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result:
     Parameters
     ----------
     jobs : sequence of Job
-        The photos to process.
+        The photos to do.
     settings : BatchSettings
-        What to render and how.
-    scheduler : str or dask.distributed.Client
-        The scheduler's address, or a client (left open).
-    on_result : callable, optional
-        Called with each :class:`JobResult` as it finishes.
+        What to render (sent to the workers).
+    scheduler : str or distributed.Client
+        ``tcp://HOST:PORT`` or a client.
+    on_result : callable or None
+        Called with each result as it arrives.
     window : int, default 2000
-        Most photos submitted at once.
+        Photos in flight at most.
 
     Returns
     -------
     list of JobResult
-        In the order the photos finished.
+        One per job.
 
     Raises
     ------
     MienError
-        Dask is not installed, or the scheduler cannot be reached (or its address is malformed).
+        When Dask is not installed or the scheduler cannot be reached.
     """
     try:
         from dask.distributed import Client, as_completed
@@ -544,7 +584,7 @@ class BatchProgress:
         Parameters
         ----------
         force : bool, default False
-            Write it now whatever the time (a terminal, the last photo and every 5 s write it anyway).
+            Write it now (the last line).
         """
         now = time.perf_counter()
         tty = hasattr(self.stream, "isatty") and self.stream.isatty()
@@ -576,7 +616,7 @@ def write_failures(out: Path, results: Iterable[JobResult]) -> Path | None:
     Returns
     -------
     Path or None
-        The file written (atomically, one tab-separated line per failure), or None when nothing failed.
+        The file written, or None when nothing failed.
     """
     from engine.atomic import atomic_write_text
 

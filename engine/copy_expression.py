@@ -43,12 +43,12 @@ class FaceExpression:
         Parameters
         ----------
         model_frame_shape : ndarray, shape (n_points, 2)
-            A shape in the model frame.
+            A shape in the expression model's frame.
 
         Returns
         -------
         ndarray, shape (n_points, 2)
-            The shape under the inverse of this face's similarity, in its image's pixels.
+            The same in this face's image pixels.
         """
         z, ca, cb = self.params
         return apply_similarity(model_frame_shape, 1.0 / z, cb, ca)
@@ -65,23 +65,14 @@ def model_frame(model: "ExpressionModel", shape: np.ndarray) -> tuple[np.ndarray
     Parameters
     ----------
     model : ExpressionModel
-        The expression model.
+        Its scheme, reference shape and alignment points give the frame.
     shape : ndarray, shape (n, 2)
-        A face's landmarks in image pixels, in the model's scheme or one it derives from.
+        Landmarks in image pixels.
 
     Returns
     -------
-    full : ndarray, shape (n_points, 2)
-        The shape in the model's scheme, image pixels.
-    model_frame : ndarray, shape (n_points, 2)
-        The same in the model frame (aligned on the model's alignment points, or all).
-    params : tuple
-        ``(z, c_image, c_model)`` of the image → model frame similarity (:func:`engine.procrustes.similarity_params`).
-
-    Raises
-    ------
-    ShapeError
-        A malformed shape, one that maps into no shape of the scheme, or a degenerate one.
+    tuple of (ndarray, ndarray, tuple)
+        The completed image-frame shape, the model-frame shape and the similarity parameters (image → model).
     """
     from engine.scheme import load_scheme
     from engine.validation import check_nondegenerate
@@ -97,21 +88,16 @@ def face_expression(model: "ExpressionModel", shape: np.ndarray, source: str = "
     Parameters
     ----------
     model : ExpressionModel
-        The expression model.
+        Estimates the neutral shape (it takes the face's own expression off).
     shape : ndarray, shape (n, 2)
-        The face's landmarks, image pixels.
+        Landmarks in image pixels.
     source : str, default "auto"
-        The expression the face shows, or ``"auto"``: recognised (:func:`engine.workflow.resolve_source`).
+        The expression the face shows, or ``"auto"`` (recognised).
 
     Returns
     -------
     FaceExpression
-        The shape and its estimated neutral shape in the model frame, the similarity and the source expression.
-
-    Raises
-    ------
-    ShapeError
-        A malformed or degenerate shape.
+        The face, its estimated neutral shape and the similarity to the model frame.
     """
     from engine.workflow import resolve_source
 
@@ -127,21 +113,16 @@ def with_neutral(model: "ExpressionModel", shape: np.ndarray, neutral: FaceExpre
     Parameters
     ----------
     model : ExpressionModel
-        The expression model.
+        Gives the model frame.
     shape : ndarray, shape (n, 2)
-        The face's landmarks, image pixels.
+        Landmarks in image pixels.
     neutral : FaceExpression
-        The same person's face, whose neutral shape and source expression are kept.
+        The same person's face whose neutral estimate is kept.
 
     Returns
     -------
     FaceExpression
-        ``shape`` in the model frame with ``neutral``'s neutral shape and source.
-
-    Raises
-    ------
-    ShapeError
-        A malformed or degenerate shape.
+        ``shape`` in the model frame with that neutral shape.
     """
     _, x, params = model_frame(model, shape)
     return FaceExpression(x, neutral.neutral, params, neutral.source)
@@ -149,32 +130,25 @@ def with_neutral(model: "ExpressionModel", shape: np.ndarray, neutral: FaceExpre
 
 def copy_expression(model: "ExpressionModel", photo: FaceExpression, reference: FaceExpression, *,
                     strength: float = 1.0, weights: np.ndarray | None = None) -> np.ndarray:
-    """The photo's target shape (image frame) showing ``reference``'s expression at ``strength`` (1 = as shown;
-    ``weights``: a factor per landmark, e.g. :func:`engine.regions.region_weights`).
+    """The photo's target shape (image frame) showing ``reference``'s expression at ``strength``.
 
     Parameters
     ----------
     model : ExpressionModel
-        The expression model (its PDM clamps the result).
+        Its PDM clamps the sum.
     photo : FaceExpression
-        The photo's face.
+        The face that takes the expression.
     reference : FaceExpression
-        The face whose expression is copied.
+        The face whose expression (displacement from its own neutral) is copied.
     strength : float, default 1.0
-        Factor on the reference's displacement, 0 … 1.5.
-    weights : ndarray, shape (n_points,), optional
-        Factor per landmark on top.
+        1 = as the reference shows it.
+    weights : ndarray, shape (n_points,), or None
+        A factor per landmark (e.g. :func:`engine.regions.region_weights`); None: 1 everywhere.
 
     Returns
     -------
     ndarray, shape (n_points, 2)
-        The photo's neutral shape plus the displacement, clamped to the PDM (limits widened to the photo's own
-        parameters), aligned onto the photo's shape and mapped into its image.
-
-    Raises
-    ------
-    MienError
-        ``strength`` not a finite number in 0 … 1.5.
+        The target shape in the photo's pixels.
     """
     from engine.validation import check_strength
 
@@ -199,27 +173,22 @@ def copy_target(model: "ExpressionModel", photo_shape: np.ndarray, reference_sha
     model : ExpressionModel
         The expression model.
     photo_shape : ndarray, shape (n, 2)
-        The photo's landmarks, pixels.
+        The photo's landmarks.
     reference_shape : ndarray, shape (n, 2)
-        The reference face's landmarks, its own image's pixels.
-    photo_source, reference_source : str, default "auto"
-        The expression each face shows, or ``"auto"``: recognised.
+        The reference face's landmarks in its own image.
+    photo_source : str, default "auto"
+        The expression the photo shows, or ``"auto"``.
+    reference_source : str, default "auto"
+        The expression the reference shows, or ``"auto"``.
     strength : float, default 1.0
-        Factor on the copied displacement, 0 … 1.5.
-    regions : mapping of str to float, optional
-        Strength per region (:func:`engine.regions.region_weights` on the model's reference shape).
+        1 = as the reference shows it.
+    regions : mapping of str to float, or None
+        Factor per face region on the copied movement.
 
     Returns
     -------
     ndarray, shape (n_points, 2)
-        The photo's target shape in its pixels.
-
-    Raises
-    ------
-    ShapeError
-        A malformed or degenerate shape.
-    MienError
-        A bad strength, or a region the scheme lacks.
+        The target shape in the photo's pixels.
     """
     weights = None
     if regions:

@@ -29,12 +29,12 @@ def region_points(scheme) -> dict[str, np.ndarray]:
     Parameters
     ----------
     scheme : LandmarkScheme
-        A scheme with named landmark groups.
+        Its group names say the regions (``left_brow`` is in *brows*).
 
     Returns
     -------
     dict of str to ndarray of int
-        For each region of :data:`REGIONS` with a group whose name holds one of its words, the sorted indices.
+        Point indices per region the scheme has.
     """
     out = {}
     for region, words in REGIONS.items():
@@ -51,18 +51,17 @@ def parse_regions(items: list[str] | tuple[str, ...]) -> dict[str, float]:
     Parameters
     ----------
     items : list or tuple of str
-        ``--region`` values, each one or more comma-separated ``REGION=STRENGTH``.
+        ``REGION=STRENGTH`` items as ``--region`` gives them.
 
     Returns
     -------
     dict of str to float
-        Strength per region, in the order given.
+        Factor per region.
 
     Raises
     ------
     MienError
-        An item that is not ``REGION=STRENGTH`` with a known region, a strength that is not a number or outside
-        0 … :data:`MAX_REGION_STRENGTH`, or a region given twice.
+        For an unknown region, a factor that is no number or out of 0 … 2, or a region given twice.
     """
     out: dict[str, float] = {}
     for item in (part for it in items for part in it.split(",") if part.strip()):
@@ -84,27 +83,24 @@ def parse_regions(items: list[str] | tuple[str, ...]) -> dict[str, float]:
 def region_weights(scheme, reference: np.ndarray, strengths: Mapping[str, float]) -> np.ndarray:
     """(n_points,) movement factor per landmark: each region's strength, 1 elsewhere, blended across borders.
 
-    ``reference`` is a shape of the scheme (e.g. the model's mean shape) that gives the landmark distances.
-
     Parameters
     ----------
     scheme : LandmarkScheme
-        The landmarks' scheme.
+        The landmark scheme (its groups give the regions).
     reference : ndarray, shape (n_points, 2)
-        A shape of the scheme, for the landmark distances.
+        A shape of the scheme (e.g. the model's mean shape) that gives the landmark distances.
     strengths : mapping of str to float
-        Strength per region (:func:`parse_regions`).
+        Factor per region.
 
     Returns
     -------
     ndarray, shape (n_points,)
-        The factors: all 1 without strengths, else each point's region strength (1 outside every region)
-        averaged with Gaussian weights (σ = :data:`BLEND_SIGMA` of the eye distance) over the landmarks.
+        Movement factor per landmark.
 
     Raises
     ------
     MienError
-        A region the scheme has no group for.
+        When the scheme has no such region.
     """
     pts = region_points(scheme)
     missing = [r for r in strengths if r not in pts]
@@ -138,17 +134,17 @@ def apply_regions(source: np.ndarray, target: np.ndarray, weights: np.ndarray) -
 
     Parameters
     ----------
-    source : array_like, shape (n_points, 2)
-        The shape the movement starts from.
-    target : array_like, shape (n_points, 2)
-        The shape the expression asks for.
-    weights : array_like, shape (n_points,)
-        Factor per point (:func:`region_weights`).
+    source : ndarray, shape (n_points, 2)
+        The photo's landmarks.
+    target : ndarray, shape (n_points, 2)
+        The expression's target.
+    weights : ndarray, shape (n_points,)
+        Factor per landmark (:func:`region_weights`).
 
     Returns
     -------
-    ndarray of float64, shape (n_points, 2)
-        ``source + weights · (target − source)``.
+    ndarray, shape (n_points, 2)
+        The target with each point's movement scaled.
     """
     source = np.asarray(source, dtype=float)
     return source + np.asarray(weights, dtype=float)[:, None] * (np.asarray(target, dtype=float) - source)

@@ -42,23 +42,18 @@ class Reference:
         Parameters
         ----------
         model : ExpressionModel
-            The expression model (the shape in its scheme, or one that derives to it).
+            The expression model (its scheme, or one that derives to it).
         shape : ndarray, shape (n_points, 2)
             Landmarks of the reference face in its own image.
         source : str, default "auto"
-            The expression the reference shows, or ``"auto"``: recognised.
+            The expression the reference shows, or ``"auto"`` (recognised).
         name : str, default ""
             What to call it (shown by the GUI, written in records).
 
         Returns
         -------
         Reference
-            The face split into neutral shape and expression, with the recognition when ``source`` was ``"auto"``.
-
-        Raises
-        ------
-        ShapeError
-            A malformed or degenerate shape.
+            The face split into its estimated neutral shape and its expression.
         """
         from engine.copy_expression import face_expression, model_frame
         from engine.workflow import resolve_source
@@ -75,23 +70,18 @@ class Reference:
         Parameters
         ----------
         model : ExpressionModel
-            The expression model.
+            The expression model the reference is read with.
         path : str or Path
             A landmark file or a photo.
         source : str, default "auto"
-            The expression the reference shows, or ``"auto"``: recognised.
-        asm : ActiveShapeModel, optional
-            The Active Shape Model to fit a photo with.
+            The expression the reference shows, or ``"auto"`` (recognised).
+        asm : ActiveShapeModel or None
+            The ASM that fits a photo without landmarks beside it (None: the bundled one).
 
         Returns
         -------
         Reference
-            The reference, named after the file.
-
-        Raises
-        ------
-        MienError
-            The engine's one-line errors for the file (``ShapeError`` naming it, ``ImageError``, ``FitError`` …).
+            Named after the file.
         """
         from engine.errors import ShapeError
         from engine.workflow import reference_shape
@@ -126,14 +116,14 @@ class Request:
         Parameters
         ----------
         t : float
-            Fraction of the way, 0 … 1.
+            0 (the photo as it is) … 1 (this request).
         source_blend : mapping of str to float
-            The blend that shows the photo's own expression (:func:`engine.animation.source_blend`).
+            The blend that reproduces the photo's own expression (:func:`engine.animation.source_blend`).
 
         Returns
         -------
         Request
-            A copy with the blend between the two and ``like_strength`` scaled by ``t``.
+            Each strength and the copy's strength moved linearly.
         """
         from engine.animation import blend_between
 
@@ -169,22 +159,22 @@ class Targets:
         return self._photo_face
 
     def weights(self, regions: Mapping[str, float]) -> np.ndarray | None:
-        """(n_points,) movement factor per landmark for ``regions`` (None when every factor is 1).
+        """The movement factor per landmark for ``regions`` (cached per set of factors).
 
         Parameters
         ----------
         regions : mapping of str to float
-            Factor per region.
+            Factor per region (brows, eyes, mouth, jaw; 0 … 2).
 
         Returns
         -------
         ndarray, shape (n_points,), or None
-            :func:`engine.regions.region_weights` on the model's reference shape (cached per set of factors).
+            The factors blended across region borders; None when every factor is 1.
 
         Raises
         ------
         MienError
-            An unknown region, a factor outside 0 … MAX_REGION_STRENGTH, or a region the scheme lacks.
+            For an unknown region or a factor out of range.
         """
         from engine.regions import MAX_REGION_STRENGTH, REGIONS, region_weights
 
@@ -201,24 +191,19 @@ class Targets:
         return self._weights[key]
 
     def copied(self, reference: Reference, strength: float) -> np.ndarray:
-        """(n_points, 2) the copied expression's displacement on this photo at ``strength`` (image frame).
+        """The copied expression's displacement on this photo.
 
         Parameters
         ----------
         reference : Reference
             The face whose expression is copied.
         strength : float
-            Strength of the copy, 0 … 1.5.
+            1 = as the reference shows it; 0 adds nothing.
 
         Returns
         -------
         ndarray, shape (n_points, 2)
-            The copy's target minus the same at strength 0 (zeros at strength 0).
-
-        Raises
-        ------
-        MienError
-            A strength that is not a finite number in 0 … 1.5.
+            Displacement in the photo's pixel frame.
         """
         from engine.copy_expression import copy_expression
 
@@ -263,17 +248,12 @@ class Targets:
         request : Request
             The last frame's controls.
         n_frames : int
-            Frames, at least 2.
+            At least 2.
 
         Returns
         -------
         list of ndarray, shape (n_points, 2)
-            One target shape per frame, the first the photo's own shape.
-
-        Raises
-        ------
-        MienError
-            Fewer than 2 frames.
+            One target shape per frame.
         """
         from engine.animation import source_blend
 
@@ -291,21 +271,21 @@ def render_request(session, request: Request, *, exact: bool = True, view=None, 
 
     Parameters
     ----------
-    session : SynthesisSession
+    session : engine.synthesis.SynthesisSession
         The synthesis session of the photo.
     request : Request
         The blend, copied expression and region factors.
     exact : bool, default True
         The exact warp (final renders) or the fast one (previews).
-    view : engine.synthesis.View, optional
-        Only the part of the photo a preview shows; None: the whole photo.
-    targets : Targets, optional
-        The session's :class:`Targets`, when the caller keeps one (else built here).
+    view : engine.synthesis.View or None
+        Only the part of the photo a preview shows, at the resolution shown; None: the whole photo.
+    targets : Targets or None
+        The session's targets, when the caller keeps one (else built here).
 
     Returns
     -------
     engine.synthesis.SynthesisResult
-        The rendered photo and what was applied.
+        The rendered photo with the requested and applied shapes.
     """
     if targets is None:
         targets = Targets(session.model, session.shape, session.source, session.mode)

@@ -44,19 +44,19 @@ def track_faces(frames: Iterable[np.ndarray], fitter) -> Iterator[TrackedFrame]:
     Parameters
     ----------
     frames : iterable of ndarray
-        Images (e.g. :func:`engine.animation.read_video_frames`).
-    fitter : AsmFitter
-        An :class:`engine.asm_fitting.AsmFitter`.
+        The video's images in order (e.g. :func:`engine.animation.read_video_frames`).
+    fitter : engine.asm_fitting.AsmFitter
+        The ASM fitter (its detector finds the first face and any lost one).
 
     Yields
     ------
     TrackedFrame
-        One per frame, in order.
+        One per frame, in order: its fit and whether it started from the detector or the previous face.
 
     Raises
     ------
     FitError
-        No face is found in a frame (the frame named in the message).
+        Naming the frame, when no face is found in it.
     """
     previous: np.ndarray | None = None
     for k, frame in enumerate(frames):

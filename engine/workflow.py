@@ -42,7 +42,7 @@ def landmarks_beside(photo: Path) -> Path | None:
     Returns
     -------
     Path or None
-        The first of ``PHOTO.pts``, ``PHOTO.ljson``, ``PHOTO.csv`` that is a file, else None.
+        ``NAME.pts`` (or another landmark format) beside it; None when there is none.
     """
     for ext in BESIDE_EXTENSIONS:
         candidate = photo.with_suffix(ext)
@@ -54,27 +54,28 @@ def landmarks_beside(photo: Path) -> Path | None:
 def load_photo(path: str | Path, scheme_name: str, *, landmarks: str | Path | None = "auto", asm=None) -> Photo:
     """Read ``path`` and find its face's landmarks.
 
+    ``landmarks``: a file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit).
+
     Parameters
     ----------
     path : str or Path
         The photo.
     scheme_name : str
-        The expression model's scheme; the landmarks are read or fitted into it.
-    landmarks : str or Path, default "auto"
-        A landmark file, ``"auto"`` (a file beside the photo, else an ASM fit) or ``"fit"`` (always fit).
-    asm : ActiveShapeModel, optional
-        The Active Shape Model to fit with (default: the bundled one).
+        The scheme the landmarks are wanted in (the expression model's).
+    landmarks : str, Path or None, default "auto"
+        A landmark file, ``"auto"`` or ``"fit"``.
+    asm : ActiveShapeModel or None
+        The ASM to fit with; None: the bundled one.
 
     Returns
     -------
     Photo
-        Pixels (EXIF orientation applied), metadata, landmarks and where they came from (``"file"`` or ``"fit"``).
+        The pixels (upright), the metadata to keep, the landmarks and where they came from.
 
     Raises
     ------
     MienError
-        The engine's one-line errors (:class:`~engine.errors.ImageError`, ``FitError`` naming the photo,
-        ``ShapeError``, ``SchemeError`` …).
+        The engine's one-line errors (:class:`~engine.errors.ImageError`, ``FitError``, ``ShapeError`` …).
     """
     from engine.imageio import read_image
     from engine.metadata import read_metadata
@@ -106,21 +107,16 @@ def reference_shape(path: str | Path, scheme_name: str, *, asm=None) -> np.ndarr
     Parameters
     ----------
     path : str or Path
-        A landmark file (by its extension) or a photo.
+        A landmark file or a photo.
     scheme_name : str
-        The scheme to read or fit the landmarks in.
-    asm : ActiveShapeModel, optional
-        The Active Shape Model to fit a photo with.
+        The scheme the landmarks are wanted in.
+    asm : ActiveShapeModel or None
+        The ASM to fit a photo with; None: the bundled one.
 
     Returns
     -------
     ndarray, shape (n_points, 2)
-        The reference face's landmarks in its own pixels.
-
-    Raises
-    ------
-    MienError
-        The engine's one-line errors for the file (``ShapeError``, ``ImageError``, ``FitError`` …).
+        The reference face's landmarks in its own image.
     """
     from engine.scheme import load_scheme
     from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
@@ -146,17 +142,15 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
     ----------
     source : str
         An expression id, or ``"auto"``.
-    shape : ndarray, shape (n_points, 2)
-        The photo's landmarks in the model's scheme.
+    shape : ndarray, shape (n, 2)
+        The photo's landmarks.
     model : ExpressionModel
-        The expression model whose recogniser is used.
+        Recognises the expression.
 
     Returns
     -------
-    expression : str
-        ``source`` as given, or the recognised expression (neutral when unsure).
-    recognition : Recognition or None
-        What the recogniser found; None when ``source`` was given.
+    tuple of (str, Recognition or None)
+        The expression id taken, and the recognition behind it (None unless ``"auto"``).
     """
     if source != AUTO:
         return source, None
@@ -197,17 +191,17 @@ class Renderer:
 
         Parameters
         ----------
-        blend : dict of str to float, optional
-            Strength per base expression; None: none.
-        like : engine.targets.Reference, optional
-            A face whose expression is copied.
+        blend : dict of str to float, or None
+            Strength per base expression.
+        like : Reference or None
+            An expression to copy.
         like_strength : float, default 1.0
-            Strength of the copy.
+            The copy's strength.
 
         Returns
         -------
         Request
-            The request, with this renderer's ``regions``.
+            The controls, with this renderer's region factors.
         """
         from engine.targets import Request
 
@@ -224,7 +218,7 @@ class Renderer:
         Returns
         -------
         ndarray, shape (n_points, 2)
-            The target shape in the photo's pixels.
+            The requested target shape.
         """
         return self.targets.shape_for(self.request(blend))
 
@@ -235,14 +229,14 @@ class Renderer:
         Parameters
         ----------
         target : ndarray, shape (n_points, 2)
-            The target shape in the photo's pixels.
+            The target shape.
         exact : bool, default True
-            The exact warp (False: the fast preview warp).
+            The exact warp, or the fast preview one.
 
         Returns
         -------
-        SynthesisResult
-            The rendered photo and what was applied.
+        engine.synthesis.SynthesisResult
+            The rendered photo and its requested and applied shapes.
         """
         return self.session.render_shape(target, exact=exact)
 
@@ -253,13 +247,12 @@ def describe(found) -> str:
     Parameters
     ----------
     found : Recognition
-        What :func:`resolve_source` recognised.
+        What ``--from auto`` recognised.
 
     Returns
     -------
     str
-        ``"recognised, confidence C"``, or, below :data:`AUTO_MIN_CONFIDENCE`, the expression found and that the
-        photo was taken as neutral.
+        E.g. ``recognised, confidence 0.93``, or why it was taken as neutral.
     """
     if found.confidence >= AUTO_MIN_CONFIDENCE:
         return f"recognised, confidence {found.confidence:.2f}"
