@@ -31,7 +31,24 @@ def _pose_params(t: SimilarityTransform, anchor: np.ndarray) -> tuple[float, flo
 
 
 def pose_from(scale: float, rotation: float, anchor_image: np.ndarray, anchor: np.ndarray) -> SimilarityTransform:
-    """The reference → image similarity of this scale and rotation that puts ``anchor`` at ``anchor_image``."""
+    """The reference → image similarity of this scale and rotation that puts ``anchor`` at ``anchor_image``.
+
+    Parameters
+    ----------
+    scale : float
+        Scale of the similarity.
+    rotation : float
+        Its rotation, radians.
+    anchor_image : ndarray, shape (2,)
+        Where the anchor goes in the image.
+    anchor : ndarray, shape (2,)
+        A point of the reference frame (e.g. :attr:`FaceFrame.centre`).
+
+    Returns
+    -------
+    SimilarityTransform
+        Reference frame → image pixels.
+    """
     c, s = np.cos(rotation), np.sin(rotation)
     t = anchor_image - scale * np.array([[c, -s], [s, c]]) @ anchor
     return SimilarityTransform(float(scale), float(rotation), (float(t[0]), float(t[1])))
@@ -43,7 +60,24 @@ def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
 
 
 def box_params(t: SimilarityTransform, box, anchor, angle: float = 0.0) -> np.ndarray:
-    """A pose relative to a box turned by ``angle``: (scale / w, rotation − angle, anchor offset / w in its axes)."""
+    """A pose relative to a box turned by ``angle``: (scale / w, rotation − angle, anchor offset / w in its axes).
+
+    Parameters
+    ----------
+    t : SimilarityTransform
+        A reference → image pose (e.g. of a training face's true shape).
+    box : (float, float, float, float)
+        ``(x, y, w, h)`` in pixels.
+    anchor : ndarray, shape (2,)
+        The reference point whose image position is measured from the box's centre.
+    angle : float, default 0.0
+        The box's rotation about its centre, radians.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        ``[scale / w, rotation − angle, dx / w, dy / w]`` (:func:`from_box` inverts it).
+    """
     x, y, w, h = box
     s, r, q = _pose_params(t, anchor)
     off = _rotate(q - np.array([x + w / 2, y + h / 2]), -angle) / w  # in the turned box's frame (inverse of from_box)
@@ -51,7 +85,23 @@ def box_params(t: SimilarityTransform, box, anchor, angle: float = 0.0) -> np.nd
 
 
 def eye_params(t: SimilarityTransform, eyes, anchor) -> np.ndarray:
-    """A pose relative to the two eye centres (scale / eye distance, rotation − eye line, offset in its axes)."""
+    """A pose relative to the two eye centres (scale / eye distance, rotation − eye line, offset in its axes).
+
+    Parameters
+    ----------
+    t : SimilarityTransform
+        A reference → image pose.
+    eyes : ((float, float), (float, float))
+        The two eye centres, pixels.
+    anchor : ndarray, shape (2,)
+        The reference point whose image position is measured from the eyes' midpoint.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        ``[scale / d, rotation − φ, dx / d, dy / d]`` with d and φ the eye distance and line (:func:`from_eyes`
+        inverts it).
+    """
     a, b = np.asarray(eyes[0], float), np.asarray(eyes[1], float)
     v = b - a
     de, phi = float(np.hypot(*v)), float(np.arctan2(v[1], v[0]))
@@ -61,14 +111,46 @@ def eye_params(t: SimilarityTransform, eyes, anchor) -> np.ndarray:
 
 
 def from_box(p: np.ndarray, box, anchor, angle: float = 0.0) -> SimilarityTransform:
-    """The pose ``p`` (:func:`box_params`) placed on a box turned by ``angle``."""
+    """The pose ``p`` (:func:`box_params`) placed on a box turned by ``angle``.
+
+    Parameters
+    ----------
+    p : ndarray, shape (4,)
+        A pose relative to a box.
+    box : (float, float, float, float)
+        ``(x, y, w, h)`` in pixels.
+    anchor : ndarray, shape (2,)
+        The reference point the pose was measured at.
+    angle : float, default 0.0
+        The box's rotation about its centre, radians.
+
+    Returns
+    -------
+    SimilarityTransform
+        Reference frame → image pixels.
+    """
     x, y, w, h = box
     q = np.array([x + w / 2, y + h / 2]) + _rotate(p[2:] * w, angle)  # a box turned by angle turns the pose with it
     return pose_from(p[0] * w, p[1] + angle, q, anchor)
 
 
 def from_eyes(p: np.ndarray, eyes, anchor) -> SimilarityTransform:
-    """The pose ``p`` (:func:`eye_params`) placed on two eye centres."""
+    """The pose ``p`` (:func:`eye_params`) placed on two eye centres.
+
+    Parameters
+    ----------
+    p : ndarray, shape (4,)
+        A pose relative to the eyes.
+    eyes : ((float, float), (float, float))
+        The two eye centres, pixels.
+    anchor : ndarray, shape (2,)
+        The reference point the pose was measured at.
+
+    Returns
+    -------
+    SimilarityTransform
+        Reference frame → image pixels.
+    """
     a, b = np.asarray(eyes[0], float), np.asarray(eyes[1], float)
     v = b - a
     de, phi = float(np.hypot(*v)), float(np.arctan2(v[1], v[0]))
@@ -77,7 +159,23 @@ def from_eyes(p: np.ndarray, eyes, anchor) -> SimilarityTransform:
 
 
 def check_box(box) -> tuple[float, float, float, float]:
-    """``(x, y, w, h)`` as four finite floats with positive size, or :class:`FitError`."""
+    """``(x, y, w, h)`` as four finite floats with positive size, or :class:`FitError`.
+
+    Parameters
+    ----------
+    box : array_like
+        A face box.
+
+    Returns
+    -------
+    (float, float, float, float)
+        The box.
+
+    Raises
+    ------
+    FitError
+        Not four finite numbers, or a width or height that is not positive.
+    """
     try:
         arr = np.asarray(box, float)
     except (TypeError, ValueError):
@@ -102,29 +200,109 @@ class StartModel:
     box_aspect: float = 1.0  # median height / width of that detector's boxes (the box a user is shown to draw)
 
     def box_map(self, detector: str) -> np.ndarray:
-        """The map for boxes from ``detector`` (``"user"``: :attr:`box_detector`'s)."""
+        """The map for boxes from ``detector`` (``"user"``: :attr:`box_detector`'s).
+
+        Parameters
+        ----------
+        detector : str
+            ``"haar"``, ``"yunet"`` or ``"user"``.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            The pose relative to the box (:func:`box_params`); the first map learnt when there is none for it.
+        """
         name = self.box_detector if detector == "user" else detector
         if name not in self.box_maps:
             name = next(iter(self.box_maps))
         return self.box_maps[name]
 
     def from_box(self, frame: FaceFrame, box, angle: float = 0.0, detector: str = "user") -> np.ndarray:
-        """The start shape (image pixels) for a face box turned by ``angle``."""
+        """The start shape (image pixels) for a face box turned by ``angle``.
+
+        Parameters
+        ----------
+        frame : FaceFrame
+            The model's face frame (its reference shape is placed).
+        box : (float, float, float, float)
+            ``(x, y, w, h)`` in pixels.
+        angle : float, default 0.0
+            The box's rotation, radians.
+        detector : str, default "user"
+            Whose box it is (picks the map, :meth:`box_map`).
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The reference shape placed on the box.
+
+        Raises
+        ------
+        FitError
+            A malformed box (:func:`check_box`).
+        """
         return from_box(self.box_map(detector), check_box(box), frame.centre, angle)(frame.reference)
 
     def from_points(self, frame: FaceFrame, points) -> np.ndarray:
-        """The start shape for YuNet's five points (similarity of their learnt frame positions onto them)."""
+        """The start shape for YuNet's five points (similarity of their learnt frame positions onto them).
+
+        Parameters
+        ----------
+        frame : FaceFrame
+            The model's face frame (its reference shape is placed).
+        points : array_like, shape (5, 2)
+            YuNet's eyes, nose tip and mouth corners, pixels.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The reference shape placed on the points.
+
+        Raises
+        ------
+        FitError
+            The model has no five-point start.
+        ShapeError
+            Non-finite or degenerate points.
+        """
         if self.points_reference is None:
             raise FitError("this model has no five-point start (trained without YuNet detections)")
         t = SimilarityTransform.estimate(self.points_reference, np.asarray(points, float))
         return t(frame.reference)
 
     def from_eyes(self, frame: FaceFrame, eyes) -> np.ndarray:
-        """The start shape for two eye centres."""
+        """The start shape for two eye centres.
+
+        Parameters
+        ----------
+        frame : FaceFrame
+            The model's face frame (its reference shape is placed).
+        eyes : ((float, float), (float, float))
+            The two eye centres, pixels.
+
+        Returns
+        -------
+        ndarray, shape (n_points, 2)
+            The reference shape placed on the eyes.
+        """
         return from_eyes(self.eye_map, eyes, frame.centre)(frame.reference)
 
     def starts(self, frame: FaceFrame, detection: FaceDetection) -> list[tuple[str, np.ndarray]]:
-        """Named start shapes for a detection, the preferred first: five points (YuNet), box, eyes (Haar)."""
+        """Named start shapes for a detection, the preferred first: five points (YuNet), box, eyes (Haar).
+
+        Parameters
+        ----------
+        frame : FaceFrame
+            The model's face frame (its reference shape is placed).
+        detection : FaceDetection
+            A face detection.
+
+        Returns
+        -------
+        list of (str, ndarray)
+            ``("points", …)`` when the detection has five points and the model a five-point map, ``("box", …)``
+            always, ``("eyes", …)`` for a Haar detection with eyes when the model uses them.
+        """
         out = []
         if detection.points is not None and self.points_reference is not None:
             out.append(("points", self.from_points(frame, detection.points)))
@@ -134,7 +312,22 @@ class StartModel:
         return out
 
     def expected_box(self, frame: FaceFrame, shape: np.ndarray, detector: str = "user") -> tuple[float, float, float, float]:
-        """The upright box that :meth:`from_box` maps to ``shape``'s pose: the kind of box a user should draw."""
+        """The upright box that :meth:`from_box` maps to ``shape``'s pose: the kind of box a user should draw.
+
+        Parameters
+        ----------
+        frame : FaceFrame
+            The model's face frame (its reference shape is placed).
+        shape : ndarray, shape (n_points, 2)
+            A face's landmarks, pixels.
+        detector : str, default "user"
+            Whose box map to invert.
+
+        Returns
+        -------
+        (float, float, float, float)
+            ``(x, y, w, h)``, its height :attr:`box_aspect` times its width.
+        """
         t = SimilarityTransform.estimate(frame.reference, shape)
         p = self.box_map(detector)
         w = t.scale / p[0]
@@ -143,14 +336,36 @@ class StartModel:
         return (float(q[0] - w / 2), float(q[1] - h / 2), float(w), float(h))
 
     def centre_box(self, image_shape: tuple[int, ...]) -> tuple[float, float, float, float]:
-        """The face box typical of the training photos, placed in an image of this size (detector-miss fallback)."""
+        """The face box typical of the training photos, placed in an image of this size (detector-miss fallback).
+
+        Parameters
+        ----------
+        image_shape : tuple of int
+            The image's shape, ``(H, W, …)``.
+
+        Returns
+        -------
+        (float, float, float, float)
+            A square box ``(x, y, w, h)`` in pixels.
+        """
         h, w = image_shape[:2]
         side = self.fallback_box[2] * min(h, w)
         return (self.fallback_box[0] * w - side / 2, self.fallback_box[1] * h - side / 2, side, side)
 
     # -------------------------------------------------------------------------------------------- files
     def to_arrays(self, prefix: str = "start_") -> dict[str, np.ndarray]:
-        """Arrays for a model file."""
+        """Arrays for a model file.
+
+        Parameters
+        ----------
+        prefix : str, default "start_"
+            Put before each array name.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``box_<detector>`` per map, ``eyes``, ``fallback_box`` and (when learnt) ``points``, prefixed.
+        """
         out = {f"{prefix}box_{k}": v for k, v in self.box_maps.items()}
         out.update({prefix + "eyes": self.eye_map, prefix + "fallback_box": self.fallback_box})
         if self.points_reference is not None:
@@ -163,7 +378,30 @@ class StartModel:
 
     @classmethod
     def from_arrays(cls, arrays: dict, meta: dict, path="<model>", prefix: str = "start_") -> "StartModel":
-        """Rebuild from model-file arrays, checking shapes and values."""
+        """Rebuild from model-file arrays, checking shapes and values.
+
+        Parameters
+        ----------
+        arrays : dict of str to ndarray
+            Arrays of a loaded model file (files from before YuNet, with ``box_map``, read as Haar-only).
+        meta : dict
+            The file's metadata (``use_eyes``, ``box_detector``, ``box_aspect``).
+        path : str or Path, default "<model>"
+            The file, for error messages.
+        prefix : str, default "start_"
+            As given to :meth:`to_arrays`.
+
+        Returns
+        -------
+        StartModel
+            The start maps.
+
+        Raises
+        ------
+        ModelError
+            A missing, non-numeric, non-finite or misshaped array, no box map, or maps, fallback box or box aspect
+            out of range.
+        """
         if "box_map" in arrays and not any(k.startswith(prefix) for k in arrays):  # Mien before YuNet: Haar only
             arrays = {f"{prefix}box_haar": arrays["box_map"], prefix + "eyes": require(arrays, path, "eye_map"),
                       prefix + "fallback_box": require(arrays, path, "fallback_box")}
@@ -199,13 +437,37 @@ MIN_RECORDS = 5
 
 
 def bounding_box(shape: np.ndarray) -> tuple[float, float, float, float]:
-    """``(x, y, w, h)`` of a shape's points."""
+    """``(x, y, w, h)`` of a shape's points.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n, 2)
+        Points, pixels.
+
+    Returns
+    -------
+    (float, float, float, float)
+        Their axis-aligned bounding box.
+    """
     lo, hi = shape.min(axis=0), shape.max(axis=0)
     return float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])
 
 
 def relative_box(box, image_shape) -> np.ndarray:
-    """A box as (centre x / width, centre y / height, side / shorter image side)."""
+    """A box as (centre x / width, centre y / height, side / shorter image side).
+
+    Parameters
+    ----------
+    box : (float, float, float, float)
+        ``(x, y, w, h)`` in pixels.
+    image_shape : tuple of int
+        The image's shape, ``(H, W, …)``.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The box relative to the image (its width stands for its side).
+    """
     x, y, w, h = box
     ih, iw = image_shape[:2]
     return np.array([(x + w / 2) / iw, (y + h / 2) / ih, w / min(ih, iw)])
@@ -217,6 +479,26 @@ def learn_starts(frame: FaceFrame, truths: np.ndarray, image_shapes: list[tuple[
 
     ``records[detector]`` lists (training index, detection) of faces that detector found correctly; ``default``
     is the detector a user's box is likened to.
+
+    Parameters
+    ----------
+    frame : FaceFrame
+        The model's face frame.
+    truths : ndarray, shape (n_faces, n_points, 2)
+        The training faces' true shapes.
+    image_shapes : list of tuple of int
+        Each training photo's shape.
+    records : dict of str to list of (int, FaceDetection)
+        Correct detections per detector.
+    default : str
+        The detector a user's box is likened to.
+
+    Returns
+    -------
+    StartModel
+        A map per detector with at least :data:`MIN_RECORDS` detections (the truths' bounding boxes stand in for
+        ``default`` with fewer), the eye map and five-point positions when learnt, the fallback box and the
+        default detector's box aspect.
     """
     anchor = frame.centre
     poses = {i: SimilarityTransform.estimate(frame.reference, truths[i]) for recs in records.values() for i, _ in recs}
@@ -246,7 +528,24 @@ def learn_starts(frame: FaceFrame, truths: np.ndarray, image_shapes: list[tuple[
 def start_residuals(model: StartModel, frame: FaceFrame, truths: np.ndarray,
                     records: list[tuple[int, FaceDetection]]) -> list[SimilarityTransform]:
     """The pose errors ``E`` (``start = truth ∘ E``, reference → reference) of every start on the training faces
-    the detector found: what the cascade is trained to correct."""
+    the detector found: what the cascade is trained to correct.
+
+    Parameters
+    ----------
+    model : StartModel
+        The start maps.
+    frame : FaceFrame
+        The model's face frame.
+    truths : ndarray, shape (n_faces, n_points, 2)
+        The training faces' true shapes.
+    records : list of (int, FaceDetection)
+        Training index and detection of each face the detector found.
+
+    Returns
+    -------
+    list of SimilarityTransform
+        One pose error per start of each detection (:meth:`StartModel.starts`).
+    """
     out = []
     for i, det in records:
         t_true = SimilarityTransform.estimate(frame.reference, truths[i])

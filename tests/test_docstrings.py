@@ -81,6 +81,7 @@ DOCUMENTED = [
     "animation",
     "batch",
     "asm_eval",
+    "starts",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
