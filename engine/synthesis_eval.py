@@ -75,7 +75,23 @@ class RenderScore:
 
 def invert_map(mapping: np.ndarray, wanted: np.ndarray, start: np.ndarray) -> np.ndarray:
     """(k, 2) output points p with ``mapping(p) ≈ wanted`` (source points), by Newton steps from ``start`` on the
-    bilinearly sampled (H, W, 2) backward map; the Jacobian by central differences of 1 px."""
+    bilinearly sampled (H, W, 2) backward map; the Jacobian by central differences of 1 px.
+
+    Parameters
+    ----------
+    mapping : ndarray, shape (H, W, 2)
+        Backward map: output pixel → source (x, y).
+    wanted : ndarray, shape (k, 2)
+        Source points to find in the output.
+    start : ndarray, shape (k, 2)
+        First guesses (e.g. the applied target points).
+
+    Returns
+    -------
+    ndarray of float64, shape (k, 2)
+        The output points after at most :data:`INVERT_STEPS` steps (each clipped to ±8 px; a point where the
+        Jacobian is singular stays put).
+    """
     p = np.asarray(start, dtype=np.float64).copy()
     e = np.array([[1.0, 0.0], [0.0, 1.0]])
     for _ in range(INVERT_STEPS):
@@ -107,7 +123,20 @@ def _openings_mask(result, box) -> np.ndarray:
 
 
 def map_folds(result) -> tuple[bool, float]:
-    """(folds anywhere outside the openings, min Jacobian there) of the per-pixel map the render applied."""
+    """(folds anywhere outside the openings, min Jacobian there) of the per-pixel map the render applied.
+
+    Parameters
+    ----------
+    result : SynthesisResult
+        A render.
+
+    Returns
+    -------
+    folds : bool
+        Whether the map's finite-difference Jacobian is ≤ 0 anywhere outside the openings (grown by 2 px).
+    min_jacobian : float
+        Its minimum there; ``(False, 1.0)`` when the render moved no box (or one under 3 px).
+    """
     box = result.warp.box
     if result.warp.box_map is None or box[2] - box[0] < 3 or box[3] - box[1] < 3:
         return False, 1.0
@@ -122,7 +151,22 @@ def map_folds(result) -> tuple[bool, float]:
 def located_points(session, result) -> tuple[np.ndarray, np.ndarray]:
     """(indices, output positions) of the source landmarks as the output shows them: controls by inverting the
     applied map (seam chain points from their own side of an open seam; points of a closed seam are skipped: both
-    sides meet there), pupils by matching the source iris in the output."""
+    sides meet there), pupils by matching the source iris in the output.
+
+    Parameters
+    ----------
+    session : SynthesisSession
+        The photo's session (its shape, parts, mouth and eye layers).
+    result : SynthesisResult
+        A render of it.
+
+    Returns
+    -------
+    indices : ndarray of int
+        The landmarks located.
+    positions : ndarray, shape (len(indices), 2)
+        Where the output shows each, pixels.
+    """
     parts = session.parts
     applied = result.target_shape
     idx, start = [], []
@@ -204,7 +248,26 @@ def _find_iris(eye, image: np.ndarray, near: np.ndarray) -> np.ndarray | None:
 
 def delivered_ratio(source: np.ndarray, requested: np.ndarray, idx: np.ndarray, found: np.ndarray,
                     moving_px: float = 0.5) -> float:
-    """``Σ (p − s)·(r − s) / Σ |r − s|²`` over the points ``idx`` the request moves by more than ``moving_px``."""
+    """``Σ (p − s)·(r − s) / Σ |r − s|²`` over the points ``idx`` the request moves by more than ``moving_px``.
+
+    Parameters
+    ----------
+    source : ndarray, shape (n_points, 2)
+        The photo's shape ``s``.
+    requested : ndarray, shape (n_points, 2)
+        The requested target ``r``.
+    idx : ndarray of int
+        The landmarks located in the output.
+    found : ndarray, shape (len(idx), 2)
+        Their positions ``p`` in the output (:func:`located_points`).
+    moving_px : float, default 0.5
+        Points the request moves less than this are left out.
+
+    Returns
+    -------
+    float
+        The ratio (1 = delivered); 1.0 when the request moves none of the points.
+    """
     r = requested[idx] - source[idx]
     a = found - source[idx]
     moving = np.hypot(r[:, 0], r[:, 1]) > moving_px
@@ -215,7 +278,24 @@ def delivered_ratio(source: np.ndarray, requested: np.ndarray, idx: np.ndarray, 
 
 def teeth_ratios(session, result) -> tuple[float | None, float | None]:
     """(teeth in the output / the source's teeth moved rigidly into the target opening, teeth in the output /
-    the source's teeth), or (None, None) for a photo that shows no teeth."""
+    the source's teeth), or (None, None) for a photo that shows no teeth.
+
+    Parameters
+    ----------
+    session : SynthesisSession
+        The photo's session (its shape, parts, mouth and eye layers).
+    result : SynthesisResult
+        A render of it.
+
+    Returns
+    -------
+    area_ratio : float or None
+        Output teeth (less the synthesised continuation and side teeth) over the rigidly moved source teeth in the
+        target opening; None when that area is under half :data:`TEETH_MIN_PX`; 0.0 when the target has no
+        mouth opening.
+    visible_ratio : float or None
+        The same output teeth over the source's teeth area (0.0 without an opening).
+    """
     from engine.layers import Rigid, warp_rigid
     from engine.mouth import segment_teeth, skull_and_jaw
 
@@ -258,7 +338,25 @@ def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float
     (of :data:`IRIS_SCALES`, refined by a parabola) whose vertically resized source disc best matches the output
     around ``pupil`` (masked squared difference over the disc's pixels that both the source photo and the output's
     eye opening show, at least IRIS_EDGE_BAND inside its outline, the best of ±½ px shifts), as ``|scale − 1|``;
-    None where too little of the iris shows."""
+    None where too little of the iris shows.
+
+    Parameters
+    ----------
+    eye : EyeSource
+        The source eye (its iris layer, radius and pupil).
+    image : ndarray
+        The output image.
+    seam : SeamShape or None
+        The eye's opening in the output.
+    pupil : ndarray, shape (2,)
+        The iris centre found in the output, pixels.
+
+    Returns
+    -------
+    float or None
+        ``|scale − 1|``; None without an iris layer or opening, near the image border, or when no scale sees
+        enough of the iris.
+    """
     from engine.layers import as_float
 
     if eye.iris is None or seam is None:
@@ -312,7 +410,20 @@ def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float
 
 
 def iris_change(session, result) -> float | None:
-    """The larger of the two irises' :func:`iris_aspect_change` in the output (None if neither is measurable)."""
+    """The larger of the two irises' :func:`iris_aspect_change` in the output (None if neither is measurable).
+
+    Parameters
+    ----------
+    session : SynthesisSession
+        The photo's session (its shape, parts, mouth and eye layers).
+    result : SynthesisResult
+        A render of it.
+
+    Returns
+    -------
+    float or None
+        The larger change, or None.
+    """
     changes = []
     for eye in session.parts.eyes:
         key = f"{eye.name}_eye"
@@ -330,7 +441,21 @@ def iris_change(session, result) -> float | None:
 
 
 def outside_change(result, source_image: np.ndarray) -> float:
-    """Largest absolute pixel change beyond the warp's support (0 = bit-identical there)."""
+    """Largest absolute pixel change beyond the warp's support (0 = bit-identical there).
+
+    Parameters
+    ----------
+    result : SynthesisResult
+        A render.
+    source_image : ndarray
+        The photo it was rendered from (same shape).
+
+    Returns
+    -------
+    float
+        The largest change over the channels beyond the support's core plus margin (over the whole image when the
+        render has no support); 0.0 where nothing lies beyond.
+    """
     support = result.warp.support
     diff = np.abs(result.image.astype(np.float64) - source_image.astype(np.float64))
     if diff.ndim == 3:
@@ -345,7 +470,24 @@ def outside_change(result, source_image: np.ndarray) -> float:
 
 
 def score_render(session, targets: dict[str, float], name: str, *, exact: bool = True) -> RenderScore:
-    """Render ``targets`` with ``session`` and measure the output."""
+    """Render ``targets`` with ``session`` and measure the output.
+
+    Parameters
+    ----------
+    session : SynthesisSession
+        The photo's session.
+    targets : dict of str to float
+        The blend; one expression gives the score's expression and strength, more are scored as ``"blend"`` 0.
+    name : str
+        The photo's name.
+    exact : bool, default True
+        Measure the export (False: the fast preview).
+
+    Returns
+    -------
+    RenderScore
+        The render's measurements and its time in ms.
+    """
     (expression, strength), = targets.items() if len(targets) == 1 else (("blend", 0.0),)
     t0 = time.perf_counter()
     result = session.render(targets, exact=exact)
@@ -364,7 +506,37 @@ def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral
                        limit: int | None = None, exact: bool = True,
                        progress: ProgressCallback | None = None) -> list[RenderScore]:
     """Score every ``NAME.<image>`` + ``NAME.<landmarks>`` in ``folder`` (the first ``limit``) under each expression
-    and strength, from ``source``."""
+    and strength, from ``source``.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Folder of labelled photos.
+    model : ExpressionModel, optional
+        The expression model; None: the bundled default.
+    source : str, default "neutral"
+        The expression the photos show.
+    expressions : tuple of str, default BASE_EXPRESSIONS
+        Base expressions to render.
+    strengths : tuple of float, default (1.0, 1.5)
+        Strengths to render each at.
+    limit : int, optional
+        Only the first ``limit`` photos.
+    exact : bool, default True
+        Measure the exports (False: the fast previews).
+    progress : callable, optional
+        ``progress(done, total, message)`` per render.
+
+    Returns
+    -------
+    list of RenderScore
+        One per photo, expression and strength.
+
+    Raises
+    ------
+    DatasetError
+        No labelled photos in ``folder``.
+    """
     from engine.expression import load_default_expression_model
     from engine.synthesis import SynthesisSession
 
@@ -399,7 +571,19 @@ def _stats(values) -> dict:
 
 def summarise(scores: list[RenderScore]) -> dict:
     """Per expression and strength: delivered (median, p10), folds, teeth and iris figures, outside change, damping;
-    overall: the worst of each and whether the strength-1 targets are met."""
+    overall: the worst of each and whether the strength-1 targets are met.
+
+    Parameters
+    ----------
+    scores : list of RenderScore
+        The renders.
+
+    Returns
+    -------
+    dict
+        ``per_expression`` (``EXPR@S`` → figures), ``targets`` (:data:`TARGETS`), ``targets_met`` (per target at
+        strength 1: True, False, or None where nothing was measurable), ``renders`` and ``photos``.
+    """
     groups: dict[str, list[RenderScore]] = {}
     for s in scores:
         groups.setdefault(f"{s.expression}@{s.strength:g}", []).append(s)
@@ -436,5 +620,16 @@ def summarise(scores: list[RenderScore]) -> dict:
 
 
 def scores_as_rows(scores: list[RenderScore]) -> list[dict]:
-    """Every render's measurements as plain dictionaries (for ``--json --all``)."""
+    """Every render's measurements as plain dictionaries (for ``--json --all``).
+
+    Parameters
+    ----------
+    scores : list of RenderScore
+        The renders.
+
+    Returns
+    -------
+    list of dict
+        One :class:`RenderScore` as a dict per render.
+    """
     return [asdict(s) for s in scores]

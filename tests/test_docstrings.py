@@ -82,6 +82,7 @@ DOCUMENTED = [
     "batch",
     "asm_eval",
     "starts",
+    "synthesis_eval",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
