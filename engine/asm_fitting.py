@@ -67,7 +67,25 @@ Pins = tuple[np.ndarray, np.ndarray]  # (indices, (k, 2) image pixels)
 
 
 def prepare_image(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The photo as an array and its float32 grey version, or :class:`FitError` for anything else."""
+    """The photo as an array and its float32 grey version, or :class:`FitError` for anything else.
+
+    Parameters
+    ----------
+    image : array_like, shape (H, W) or (H, W, C)
+        The photo.
+
+    Returns
+    -------
+    image : ndarray
+        The photo as an array.
+    grey : ndarray of float32, shape (H, W)
+        Its grey levels (the photo itself when it is already float32 grey).
+
+    Raises
+    ------
+    FitError
+        Not a non-empty 2-D or 3-D array.
+    """
     image = np.asarray(image)
     if image.ndim not in (2, 3) or image.size == 0:
         raise FitError(f"expected a grey or colour image, got an array of shape {image.shape}")
@@ -77,7 +95,24 @@ def prepare_image(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def local_view(frame, grey: np.ndarray, shape: np.ndarray) -> tuple[np.ndarray, SimilarityTransform]:
     """The photo around ``shape`` (a face-size margin each side) area-resized to the frame's scale when the face is
-    larger than the frame, and the image → view transform (0-based pixel centres); else the photo itself."""
+    larger than the frame, and the image → view transform (0-based pixel centres); else the photo itself.
+
+    Parameters
+    ----------
+    frame : FaceFrame
+        The model's face frame.
+    grey : ndarray, shape (H, W)
+        The photo's grey levels.
+    shape : ndarray, shape (n_points, 2)
+        The face's landmarks, pixels.
+
+    Returns
+    -------
+    view : ndarray
+        The (possibly reduced) crop, or ``grey`` itself.
+    to_view : SimilarityTransform
+        Image → view pixels (the identity for the photo itself).
+    """
     f = frame.to_frame(shape).scale
     if f >= FRAME_WARP_SCALE:
         return grey, SimilarityTransform()
@@ -95,7 +130,24 @@ def local_view(frame, grey: np.ndarray, shape: np.ndarray) -> tuple[np.ndarray, 
 
 def texture(frame, grey: np.ndarray, shape: np.ndarray, view=None) -> float:
     """Mean grey-level gradient magnitude (per frame pixel) inside the shape's box, the photo seen in the frame
-    (``view``: :func:`local_view`'s result for ``shape`` when the caller has it)."""
+    (``view``: :func:`local_view`'s result for ``shape`` when the caller has it).
+
+    Parameters
+    ----------
+    frame : FaceFrame
+        The model's face frame.
+    grey : ndarray, shape (H, W)
+        The photo's grey levels.
+    shape : ndarray, shape (n_points, 2)
+        The fitted landmarks, pixels.
+    view : (ndarray, SimilarityTransform), optional
+        :func:`local_view`'s result for ``shape``; None computes it.
+
+    Returns
+    -------
+    float
+        The mean gradient magnitude; 0.0 when the box covers under 3 × 3 frame pixels.
+    """
     small, to_small = local_view(frame, grey, shape) if view is None else view
     pts = to_small(shape)
     t = frame.to_frame(pts)
@@ -117,7 +169,22 @@ def _exact(shape: np.ndarray, pins) -> np.ndarray:
 
 
 def profile_quality(model: ActiveShapeModel, grey: np.ndarray, shape: np.ndarray) -> np.ndarray:
-    """Per-point profile distance at the finest level (squared Mahalanobis / profile length; lower = better)."""
+    """Per-point profile distance at the finest level (squared Mahalanobis / profile length; lower = better).
+
+    Parameters
+    ----------
+    model : ActiveShapeModel
+        The model whose profile models are used.
+    grey : ndarray, shape (H, W)
+        The photo's grey levels.
+    shape : ndarray, shape (n_points, 2)
+        Landmarks, pixels.
+
+    Returns
+    -------
+    ndarray, shape (n_points,)
+        The normal profile's distance (points off contours: the mean of the normal's and the tangent's).
+    """
     sch = load_scheme(model.scheme)
     t = model.frame.to_frame(shape)
     img = model.frame.warp(grey, t)
@@ -224,7 +291,22 @@ class SdmFitter(_Algorithm):
 
     def residual_move(self, image_or_grey: np.ndarray, shape: np.ndarray, view=None) -> float:
         """Mean move (frame pixels) the last stage would still apply to ``shape``: small for a converged fit
-        (``view``: :func:`local_view`'s result for ``shape`` when the caller has it)."""
+        (``view``: :func:`local_view`'s result for ``shape`` when the caller has it).
+
+        Parameters
+        ----------
+        image_or_grey : ndarray
+            The photo, or its grey levels (2-D).
+        shape : ndarray, shape (n_points, 2)
+            A fitted shape, pixels.
+        view : (ndarray, SimilarityTransform), optional
+            :func:`local_view`'s result for ``shape``; None computes it.
+
+        Returns
+        -------
+        float
+            The mean move in frame pixels.
+        """
         m = self.model
         if view is None:
             grey = image_or_grey if image_or_grey.ndim == 2 else to_grey_float(image_or_grey)
@@ -317,7 +399,25 @@ class ClassicFitter(_Algorithm):
 
 
 def algorithm(model: ActiveShapeModel, method: str | None = None) -> _Algorithm:
-    """The fitter for ``method`` (``None``: sdm where the model has its cascade, else classic)."""
+    """The fitter for ``method`` (``None``: sdm where the model has its cascade, else classic).
+
+    Parameters
+    ----------
+    model : ActiveShapeModel
+        The model.
+    method : str, optional
+        ``"sdm"`` or ``"classic"``.
+
+    Returns
+    -------
+    SdmFitter or ClassicFitter
+        The algorithm.
+
+    Raises
+    ------
+    FitError
+        A method the model does not offer.
+    """
     method = method or (DEFAULT_METHOD if model.refiner is not None else "classic")
     if method not in model.methods:
         raise FitError(f"unknown or untrained fitting method {method!r}; this model offers {', '.join(model.methods)}")
@@ -347,16 +447,54 @@ class AsmFitter:
         return self.algorithm.method
 
     def to_ibug68(self, shape: np.ndarray) -> np.ndarray:
-        """A fitted shape as the 68 iBUG points (for scoring against 68-point labels)."""
+        """A fitted shape as the 68 iBUG points (for scoring against 68-point labels).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            A shape in the model's scheme.
+
+        Returns
+        -------
+        ndarray, shape (68, 2)
+            The shape itself for a 68-point model, else its projection to iBUG-68.
+        """
         sch = load_scheme(self.model.scheme)
         return shape if sch.n_points == 68 else sch.project_to(shape, "ibug68")
 
     def detect(self, image: np.ndarray) -> FaceDetection | None:
-        """The face this fitter would start from (its detector, then the other as the fallback)."""
+        """The face this fitter would start from (its detector, then the other as the fallback).
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The photo, grey or colour.
+
+        Returns
+        -------
+        FaceDetection or None
+            The detection, or None when no face is found.
+        """
         return detect_face(image, self.detector)
 
     def fit(self, image: np.ndarray) -> FitResult:
-        """Detect the face and fit it; :class:`FitError` when no face is found."""
+        """Detect the face and fit it; :class:`FitError` when no face is found.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The photo, grey or colour.
+
+        Returns
+        -------
+        FitResult
+            The fit with its history, confidence and start.
+
+        Raises
+        ------
+        FitError
+            Not an image, or no face found.
+        """
         image, grey = prepare_image(image)
         det = self.detect(image)
         if det is None:
@@ -365,7 +503,25 @@ class AsmFitter:
 
     def fit_from_detection(self, image: np.ndarray, detection: FaceDetection) -> FitResult:
         """Fit from the detection's first starts, keep the most trusted; when it is doubtful, retry from the other
-        starts, the mirrored photo and the other detector's face."""
+        starts, the mirrored photo and the other detector's face.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The photo, grey or colour.
+        detection : FaceDetection
+            The face to start from.
+
+        Returns
+        -------
+        FitResult
+            The fit with its history, confidence and start.
+
+        Raises
+        ------
+        FitError
+            Not an image.
+        """
         return self._from_detection(*prepare_image(image), detection)
 
     def _from_detection(self, image, grey, detection: FaceDetection) -> FitResult:
@@ -379,19 +535,83 @@ class AsmFitter:
 
     def fit_from_bb(self, image: np.ndarray, box, *, angle: float = 0.0) -> FitResult:
         """Fit from a face box ``(x, y, w, h)`` (drawn or given by the user), mapped to a start as the default
-        detector's boxes are: it should frame the face as that detector does (:meth:`expected_box`)."""
+        detector's boxes are: it should frame the face as that detector does (:meth:`expected_box`).
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The photo, grey or colour.
+        box : (float, float, float, float)
+            ``(x, y, w, h)`` in pixels.
+        angle : float, default 0.0
+            The box's rotation about its centre, radians.
+
+        Returns
+        -------
+        FitResult
+            The fit with its history, confidence and start.
+
+        Raises
+        ------
+        FitError
+            Not an image, or a malformed box.
+        """
         return self.fit_from_detection(image, FaceDetection(check_box(box), angle=float(angle), detector="user"))
 
     def fit_from_shape(self, image: np.ndarray, shape: np.ndarray, *,
                        pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
-        """The whole search from a rough start shape (68 points are derived to the model's scheme)."""
+        """The whole search from a rough start shape (68 points are derived to the model's scheme).
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The photo, grey or colour.
+        shape : ndarray, shape (n, 2)
+            The start shape, pixels.
+        pinned : mapping of int to (float, float), optional
+            Point index → image position held exactly.
+
+        Returns
+        -------
+        FitResult
+            The fit with its history, confidence and start.
+
+        Raises
+        ------
+        FitError
+            Not an image.
+        ShapeError
+            A malformed or degenerate start shape or pins.
+        """
         image, grey = prepare_image(image)
         r = self.algorithm._run(image, shape, pinned, last_only=False, grey=grey)
         return self._assessed(grey, r, None)
 
     def refine(self, image: np.ndarray, shape: np.ndarray, *,
                pinned: Mapping[int, tuple[float, float]] | None = None) -> FitResult:
-        """Only the last stage / finest level from a (nearly) fitted shape, ``pinned`` points held exactly."""
+        """Only the last stage / finest level from a (nearly) fitted shape, ``pinned`` points held exactly.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The photo, grey or colour.
+        shape : ndarray, shape (n, 2)
+            The current shape, pixels.
+        pinned : mapping of int to (float, float), optional
+            Point index → image position held exactly.
+
+        Returns
+        -------
+        FitResult
+            The fit with its history, confidence and start.
+
+        Raises
+        ------
+        FitError
+            Not an image.
+        ShapeError
+            A malformed or degenerate shape or pins.
+        """
         image, grey = prepare_image(image)
         r = self.algorithm._run(image, shape, pinned, last_only=True, grey=grey)
         return self._assessed(grey, r, None)
@@ -406,6 +626,23 @@ class AsmFitter:
         points pinned (the plain fit's last stage, or the whole search from the points' alignment). So a few points
         on one side of the jaw (a poor alignment) cannot spoil a good detection, and a detection of another face
         loses to the placed points.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The photo, grey or colour.
+        points : mapping of int to (float, float)
+            Point index → image position; none: a plain :meth:`fit`.
+
+        Returns
+        -------
+        FitResult
+            The fit with the points exactly where placed; ``start`` ends in ``"seeds"``.
+
+        Raises
+        ------
+        FitError
+            No face found and the points too few or too bunched to start from.
         """
         image, grey = prepare_image(image)
         pins = self.algorithm._pins(points)
@@ -449,13 +686,37 @@ class AsmFitter:
                      start=f"{best.start} + seeds" if best.start != "seeds" else "seeds")
 
     def expected_box(self, shape: np.ndarray) -> tuple[float, float, float, float]:
-        """The box a user should draw around the face ``shape`` marks (what :meth:`fit_from_bb` expects)."""
+        """The box a user should draw around the face ``shape`` marks (what :meth:`fit_from_bb` expects).
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            A face's landmarks, pixels.
+
+        Returns
+        -------
+        (float, float, float, float)
+            ``(x, y, w, h)`` in pixels.
+        """
         return self.model.starts.expected_box(self.model.frame, shape)
 
     # -------------------------------------------------------------------------------------------- internals
     def candidates(self, image: np.ndarray, detection: FaceDetection) -> list[tuple[FitResult, np.ndarray]]:
         """The fits from the first starts of ``detection`` (as :meth:`fit_from_detection` makes them before any retry)
-        with their confidence features: what the confidence model is trained on."""
+        with their confidence features: what the confidence model is trained on.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+            The photo, grey or colour.
+        detection : FaceDetection
+            The face to start from.
+
+        Returns
+        -------
+        list of (FitResult, ndarray)
+            Each first start's fit and its features (:meth:`features`).
+        """
         image, grey = prepare_image(image)
         results = self._start_fits(image, grey, detection, "")
         return [(r, self.features(grey, r, detection)) for r in results]
@@ -527,7 +788,25 @@ class AsmFitter:
 
     def features(self, grey, result: FitResult, detection: FaceDetection | None, view=None) -> np.ndarray:
         """The confidence features (:data:`engine.confidence.FEATURES`) of a finished fit (``view``:
-        :func:`local_view` of the photo around it, when the caller has it)."""
+        :func:`local_view` of the photo around it, when the caller has it).
+
+        Parameters
+        ----------
+        grey : ndarray, shape (H, W)
+            The photo's grey levels.
+        result : FitResult
+            A finished fit.
+        detection : FaceDetection or None
+            The detection it started from (its five points give the points gap).
+        view : (ndarray, SimilarityTransform), optional
+            :func:`local_view`'s result for the fit; None computes it.
+
+        Returns
+        -------
+        ndarray, shape (5,)
+            The features in :data:`engine.confidence.FEATURES` order (log-floored; no points gap: 0 and its
+            indicator 0).
+        """
         sch = load_scheme(self.model.scheme)
         shape = result.shape
         eye = max(float(np.linalg.norm(shape[sch.normalisation[0]] - shape[sch.normalisation[1]])), 1e-6)
@@ -565,7 +844,20 @@ def _by_consensus(model: ActiveShapeModel, candidates: list[FitResult]) -> list[
 
 
 def mirror_detection(det: FaceDetection, width: int) -> FaceDetection:
-    """The detection of the horizontally flipped photo (x → width − 1 − x; left and right swap)."""
+    """The detection of the horizontally flipped photo (x → width − 1 − x; left and right swap).
+
+    Parameters
+    ----------
+    det : FaceDetection
+        A detection in the photo.
+    width : int
+        The photo's width in pixels.
+
+    Returns
+    -------
+    FaceDetection
+        The same face in the mirrored photo (box, eyes and five points flipped, angle negated).
+    """
     x, y, w, h = det.box
 
     def flip(p):
@@ -594,7 +886,27 @@ def _with(result: FitResult, **changes) -> FitResult:
 
 
 def fit_face(image: np.ndarray, model: ActiveShapeModel | None = None) -> FitResult:
-    """Detect the face in ``image`` and fit it with ``model`` (default: the bundled ASM)."""
+    """Detect the face in ``image`` and fit it with ``model`` (default: the bundled ASM).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        The photo.
+    model : ActiveShapeModel, optional
+        The model; None: the bundled default.
+
+    Returns
+    -------
+    FitResult
+        The fit (:meth:`AsmFitter.fit`).
+
+    Raises
+    ------
+    FitError
+        Not an image, or no face found.
+    ModelError
+        The bundled model is missing or corrupt.
+    """
     from engine.asm import load_default_asm
 
     return AsmFitter(model if model is not None else load_default_asm()).fit(image)

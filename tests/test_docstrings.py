@@ -83,6 +83,7 @@ DOCUMENTED = [
     "asm_eval",
     "starts",
     "synthesis_eval",
+    "asm_fitting",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
