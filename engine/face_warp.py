@@ -104,7 +104,25 @@ class SeamShape:
     @classmethod
     def from_points(cls, name: str, upper: np.ndarray, lower: np.ndarray, down: np.ndarray) -> "SeamShape | None":
         """The seam through chains ``upper`` and ``lower`` (k, 2) running between shared corners; ``down`` is the
-        face's downward direction. None if its corners coincide."""
+        face's downward direction. None if its corners coincide.
+
+        Parameters
+        ----------
+        name : str
+            The seam's name (``"mouth"``, ``"right_eye"`` …).
+        upper : ndarray, shape (k, 2)
+            The upper chain, corner to corner, pixels.
+        lower : ndarray, shape (k', 2)
+            The lower chain between the same corners, in the same order.
+        down : ndarray, shape (2,)
+            The face's downward direction (orients the frame's y axis).
+
+        Returns
+        -------
+        SeamShape or None
+            Both outlines smoothed (monotone cubics) at :data:`SEAM_SAMPLES` common x, the lower never above the
+            upper; None when the corners are under 1e-6 px apart.
+        """
         c0, c1 = upper[0], upper[-1]
         chord = c1 - c0
         length = float(np.hypot(*chord))
@@ -135,7 +153,22 @@ class SeamShape:
 
     def box(self, image_shape: tuple[int, ...], pad: int, origin=(0, 0)) -> tuple[int, int, int, int] | None:
         """The opening's bounding box grown by ``pad`` px, clipped to an image of ``image_shape`` placed at
-        ``origin`` (a crop of the photo); None if empty."""
+        ``origin`` (a crop of the photo); None if empty.
+
+        Parameters
+        ----------
+        image_shape : tuple of int
+            The image's (or crop's) shape, ``(h, w, …)``.
+        pad : int
+            Growth on every side in pixels.
+        origin : (int, int), default (0, 0)
+            Top-left (x, y) of the image in photo pixels.
+
+        Returns
+        -------
+        (int, int, int, int) or None
+            ``(x0, y0, x1, y1)`` in photo pixels, or None when nothing of it lies in the image.
+        """
         h, w = image_shape[:2]
         ox, oy = origin
         poly = self.polygon
@@ -146,12 +179,36 @@ class SeamShape:
         return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
 
     def local(self, points: np.ndarray) -> np.ndarray:
-        """Points in the seam frame."""
+        """Points in the seam frame.
+
+        Parameters
+        ----------
+        points : ndarray, shape (m, 2)
+            Image points, pixels (x, y).
+
+        Returns
+        -------
+        ndarray, shape (m, 2)
+            (x along the corners, y down the face) from the first corner.
+        """
         return (points - self.origin) @ self.axes
 
     def contains(self, points: np.ndarray, grow: float = 0.0) -> np.ndarray:
         """(m,) bool: which image ``points`` lie in the opening grown by ``grow`` px (in its frame's y, and beyond
-        its corners along x)."""
+        its corners along x).
+
+        Parameters
+        ----------
+        points : ndarray, shape (m, 2)
+            Image points, pixels (x, y).
+        grow : float, default 0.0
+            Growth in pixels.
+
+        Returns
+        -------
+        ndarray of bool, shape (m,)
+            True inside; never where the opening is closed (under 1e-3 px high).
+        """
         q = (points - self.origin) @ self.axes
         x, y = q[:, 0], q[:, 1]
         yu = np.interp(x, self.xs, self.yu)
@@ -160,12 +217,38 @@ class SeamShape:
 
     def side(self, points: np.ndarray) -> np.ndarray:
         """(m,) the upper side's weight at image ``points``: 1 above the opening's middle, 0 below, between the
-        corners; a smooth blend over a widening cone beyond them."""
+        corners; a smooth blend over a widening cone beyond them.
+
+        Parameters
+        ----------
+        points : ndarray, shape (m, 2)
+            Image points, pixels (x, y).
+
+        Returns
+        -------
+        ndarray, shape (m,)
+            The weight, 0 … 1.
+        """
         return self.side_gradient(points, gradient=False)[0]
 
     def side_gradient(self, points: np.ndarray, gradient: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """((m,) side weight, (m, 2) its gradient in image coordinates or None). Between the corners the weight is
-        a step (gradient 0 off the jump, which lies inside the opening)."""
+        a step (gradient 0 off the jump, which lies inside the opening).
+
+        Parameters
+        ----------
+        points : ndarray, shape (m, 2)
+            Image points, pixels (x, y).
+        gradient : bool, default True
+            Also compute the gradient.
+
+        Returns
+        -------
+        weight : ndarray, shape (m,)
+            The side weight (:meth:`side`).
+        gradient : ndarray, shape (m, 2), or None
+            Its gradient in image coordinates; None without ``gradient``.
+        """
         q = (points - self.origin) @ self.axes
         x, y = q[:, 0], q[:, 1]
         mid = np.interp(x, self.xs, 0.5 * (self.yu + self.yl))
@@ -191,7 +274,18 @@ class SeamShape:
         return s, grad
 
     def opening_mask(self, box: tuple[int, int, int, int]) -> np.ndarray:
-        """(h, w) float32 coverage of the opening (anti-aliased) over ``box`` (x0, y0, x1, y1)."""
+        """(h, w) float32 coverage of the opening (anti-aliased) over ``box`` (x0, y0, x1, y1).
+
+        Parameters
+        ----------
+        box : (int, int, int, int)
+            ``(x0, y0, x1, y1)`` in photo pixels.
+
+        Returns
+        -------
+        ndarray of float32, shape (y1 − y0, x1 − x0)
+            0 … 1 per pixel; all 0 for a closed opening.
+        """
         x0, y0, x1, y1 = box
         mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
         if self.area > 1e-3:
@@ -215,6 +309,20 @@ def _smooth_chain(local: np.ndarray, xs: np.ndarray) -> np.ndarray:
 def monotone_cubic(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Piecewise cubic Hermite interpolation of (x, y) (x increasing) at ``at``, with Fritsch–Carlson slopes: it
     keeps every interval's values between its end values (the PCHIP of Fritsch & Carlson, SIAM J. Numer. Anal. 1980).
+
+    Parameters
+    ----------
+    x : ndarray, shape (k,)
+        Knots, strictly increasing; at least two.
+    y : ndarray, shape (k,)
+        Values at the knots.
+    at : ndarray
+        Where to evaluate (beyond the knots the end cubics extrapolate).
+
+    Returns
+    -------
+    ndarray
+        The interpolant at ``at``, of its shape.
     """
     h = np.diff(x)
     delta = np.diff(y) / h
@@ -359,23 +467,69 @@ class Support:
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(m,) how far ``points`` lie beyond the hull (0 well inside): the smooth maximum of their signed
         distances to its edges' lines (within ~SOFT_EDGE × margin × log(edges) of the Euclidean distance, never
-        below the largest edge distance)."""
+        below the largest edge distance).
+
+        Parameters
+        ----------
+        points : ndarray, shape (m, 2)
+            Image points, pixels (x, y).
+
+        Returns
+        -------
+        ndarray, shape (m,)
+            The distance in pixels, ≥ 0.
+        """
         return np.maximum(self._smooth_distance(points)[0], 0.0)
 
     def window(self, points: np.ndarray) -> np.ndarray:
-        """(m,) the window at ``points``."""
+        """(m,) the window at ``points``.
+
+        Parameters
+        ----------
+        points : ndarray, shape (m, 2)
+            Image points, pixels (x, y).
+
+        Returns
+        -------
+        ndarray, shape (m,)
+            1 within ``core`` of the hull, smoothstep down to 0 at ``core + margin``, 0 beyond.
+        """
         t = np.clip((self.distance(points) - self.core) / self.margin, 0.0, 1.0)
         return 1.0 - smoothstep(t)
 
     def window_gradient(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """((m,) window, (m, 2) its gradient) at ``points``."""
+        """((m,) window, (m, 2) its gradient) at ``points``.
+
+        Parameters
+        ----------
+        points : ndarray, shape (m, 2)
+            Image points, pixels (x, y).
+
+        Returns
+        -------
+        window : ndarray, shape (m,)
+            As :meth:`window`.
+        gradient : ndarray, shape (m, 2)
+            Its gradient in image coordinates (0 where the window is flat).
+        """
         d, grad = self._smooth_distance(points)
         t = np.clip((d - self.core) / self.margin, 0.0, 1.0)
         slope = np.where((t > 0) & (t < 1), 6 * t * (1 - t) / self.margin, 0.0)
         return 1.0 - smoothstep(t), -slope[:, None] * grad
 
     def ring(self, n: int = ANCHOR_POINTS) -> np.ndarray:
-        """(n, 2) points on the window's outer edge (the hull grown by core + margin)."""
+        """(n, 2) points on the window's outer edge (the hull grown by core + margin).
+
+        Parameters
+        ----------
+        n : int, default ANCHOR_POINTS
+            Points, evenly spaced in direction.
+
+        Returns
+        -------
+        ndarray, shape (n, 2)
+            For each direction, the hull's support point moved 1.05 × (core + margin) that way.
+        """
         t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
         dirs = np.column_stack([np.cos(t), np.sin(t)])
         far = self.hull[np.argmax(self.hull @ dirs.T, axis=0)]  # support point of the hull in each direction
@@ -389,7 +543,20 @@ class Support:
 
 
 def forehead_points(shape: np.ndarray, parts: FaceParts) -> np.ndarray:
-    """The brows raised by FOREHEAD × their height above the chin (empty if the scheme has no brows or jaw)."""
+    """The brows raised by FOREHEAD × their height above the chin (empty if the scheme has no brows or jaw).
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        Landmarks, pixels.
+    parts : FaceParts
+        The scheme's parts (brows, jaw, normalisation points).
+
+    Returns
+    -------
+    ndarray, shape (len(brows), 2) or (0, 2)
+        The raised brow points.
+    """
     if not parts.brows or not parts.jaw:
         return np.empty((0, 2))
     _, rot = face_frame(shape, parts)
@@ -452,7 +619,18 @@ class Decision:
     maps: "_Maps | None" = None
 
     def scaled(self, scale: np.ndarray) -> "Decision":
-        """The decision at another resolution: shapes mapped by ``p ↦ (p + ½) scale − ½`` (pixel centres), no maps."""
+        """The decision at another resolution: shapes mapped by ``p ↦ (p + ½) scale − ½`` (pixel centres), no maps.
+
+        Parameters
+        ----------
+        scale : ndarray, shape (2,)
+            The other resolution's size over this one's, per axis (x, y).
+
+        Returns
+        -------
+        Decision
+            The same damping and diagnosis with the shapes scaled, no maps and no point check.
+        """
         def f(p):
             return (np.asarray(p) + 0.5) * scale - 0.5
 
@@ -541,13 +719,35 @@ class FaceWarper:
 
     # -- building blocks ------------------------------------------------------------------------------------------
     def support(self, target: np.ndarray) -> Support:
-        """Where the warp to ``target`` may move pixels (hull of source, target and both foreheads + margins)."""
+        """Where the warp to ``target`` may move pixels (hull of source, target and both foreheads + margins).
+
+        Parameters
+        ----------
+        target : ndarray, shape (n_points, 2)
+            A target shape, pixels.
+
+        Returns
+        -------
+        Support
+            The convex hull with the warper's core and margin.
+        """
         pts = np.vstack([self.source_shape, target, self._forehead, forehead_points(target, self.parts)])
         hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
         return Support(hull, self.core, self.margin)
 
     def seam_shapes(self, target: np.ndarray) -> list[SeamShape | None]:
-        """Each seam as the target shows it (None where its corners coincide)."""
+        """Each seam as the target shows it (None where its corners coincide).
+
+        Parameters
+        ----------
+        target : ndarray, shape (n_points, 2)
+            A target shape, pixels.
+
+        Returns
+        -------
+        list of SeamShape or None
+            The mouth first (when the scheme has one), then each eye.
+        """
         down = self.rot[:, 1]
         return [SeamShape.from_points(name, target[list(seam.upper)], target[list(seam.lower)], down)
                 for name, seam in self.seams]
@@ -567,7 +767,20 @@ class FaceWarper:
     def variants(self, target: np.ndarray, anchors: np.ndarray) -> _Variants:
         """The side variants of the backward spline (target → source) with ``anchors`` fixed: one kernel matrix
         over all centres, one bordered solve per variant over its rows (control points closer than MERGE_PX
-        merge, their displacements averaged, as :meth:`engine.rbf.RBFTransform.estimate` does)."""
+        merge, their displacements averaged, as :meth:`engine.rbf.RBFTransform.estimate` does).
+
+        Parameters
+        ----------
+        target : ndarray, shape (n_points, 2)
+            The target shape, pixels (the splines' centres with the anchors).
+        anchors : ndarray, shape (k, 2)
+            Points held fixed (e.g. :meth:`Support.ring`).
+
+        Returns
+        -------
+        _Variants
+            Weights and affine parts of every variant over the shared centres (anchors first).
+        """
         n_a = len(anchors)
         centres = np.vstack([anchors, target])
         offset, norm = np.asarray(self.frame[0]), self.frame[1]
@@ -623,7 +836,25 @@ class FaceWarper:
 
     # -- evaluation ------------------------------------------------------------------------------------------------
     def backward_map(self, target_shape: ArrayLike, points: ArrayLike) -> np.ndarray:
-        """The exact composite backward map for the (applied) ``target_shape`` at image ``points`` (m, 2), float64."""
+        """The exact composite backward map for the (applied) ``target_shape`` at image ``points`` (m, 2), float64.
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n_points, 2)
+            Target landmarks, pixels, one per source point.
+        points : array_like, shape (m, 2)
+            Output image points, pixels.
+
+        Returns
+        -------
+        ndarray of float64, shape (m, 2)
+            The source point each output point samples (no consistency rules or damping applied).
+
+        Raises
+        ------
+        ShapeError
+            Not finite ``(n_points, 2)`` points.
+        """
         target = check_shape(target_shape, self.parts.n_points, what="target shape")
         support = self.support(target)
         variants = self.variants(target, support.ring())
@@ -759,7 +990,24 @@ class FaceWarper:
         maps.folds = np.vstack(folds) if folds else np.empty((0, 2))
 
     def check_points(self, target_shape: ArrayLike) -> np.ndarray:
-        """(m, 2) the points around the target points where every path checks the analytic Jacobian."""
+        """(m, 2) the points around the target points where every path checks the analytic Jacobian.
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n_points, 2)
+            Target landmarks, pixels, one per source point.
+
+        Returns
+        -------
+        ndarray, shape (m, 2)
+            The target's control points and their ring lattice (:func:`engine.warp.check_lattice`), inside the
+            image.
+
+        Raises
+        ------
+        ShapeError
+            Not finite ``(n_points, 2)`` points.
+        """
         target = check_shape(target_shape, self.parts.n_points, what="target shape")
         return self._ring_points(target[self.controls])[0]
 
@@ -885,13 +1133,57 @@ class FaceWarper:
         The target is first made consistent (:func:`engine.consistency.consistent_shape`), folds are then resolved
         locally (and globally as a last resort); ``exact`` renders with dense nodes, exact values near the points
         and bicubic resampling, else the fast path (8 px nodes, bilinear) — both decide the damping alike.
-        ``region`` (x0, y0, x1, y1): render only that part of the image (the result's ``image`` is that crop)."""
+        ``region`` (x0, y0, x1, y1): render only that part of the image (the result's ``image`` is that crop).
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n_points, 2)
+            Target landmarks, pixels, one per source point.
+        exact : bool, default False
+            The exact path (final renders); False: the fast path (previews).
+        avoid_foldover : bool, default True
+            Resolve folds by damping (locally, then globally).
+        image : ndarray, optional
+            An image of the warper's size to warp instead of its own.
+        region : (int, int, int, int), optional
+            The part to render.
+
+        Returns
+        -------
+        FaceWarpResult
+            The warped image and what the warp did (:meth:`decide`, :meth:`render`).
+
+        Raises
+        ------
+        ShapeError
+            A malformed target.
+        MienError
+            ``exact`` neither False nor True, or an image of another size (``ImageError`` for a bad one).
+        """
         return self.render(self.decide(target_shape, avoid_foldover=avoid_foldover), exact, image=image,
                            region=region)
 
     def decide(self, target_shape: ArrayLike, *, avoid_foldover: bool = True) -> "Decision":
         """What the warp will apply for ``target_shape``: consistent, folds resolved (on the fast grid and the
-        analytic check points, whatever the render's path, view or resolution)."""
+        analytic check points, whatever the render's path, view or resolution).
+
+        Parameters
+        ----------
+        target_shape : array_like, shape (n_points, 2)
+            Target landmarks, pixels, one per source point.
+        avoid_foldover : bool, default True
+            Resolve folds by damping (locally, then globally).
+
+        Returns
+        -------
+        Decision
+            The requested, consistent and applied targets, the rules' corrections, the damping and the fast maps.
+
+        Raises
+        ------
+        ShapeError
+            Not finite ``(n_points, 2)`` points.
+        """
         requested = check_shape(target_shape, self.parts.n_points, what="target shape")
         fix = self.rules.apply(requested)
         maps, keep, alpha, first = self._resolve(fix.shape, FAST_SPACING, np.float32, avoid_foldover=avoid_foldover)
@@ -901,7 +1193,29 @@ class FaceWarper:
     def render(self, decision: "Decision", exact: bool = False, *, image: np.ndarray | None = None,
                region: tuple[int, int, int, int] | None = None) -> FaceWarpResult:
         """Render a :meth:`decide`-d target (this warper's own decision, or one scaled from another resolution's:
-        a :class:`Decision` with only ``applied`` known renders as it is, unchecked)."""
+        a :class:`Decision` with only ``applied`` known renders as it is, unchecked).
+
+        Parameters
+        ----------
+        decision : Decision
+            What to apply (:meth:`decide`, or :meth:`Decision.scaled`).
+        exact : bool, default False
+            The exact path (dense nodes, bicubic); False: the fast path (its decided maps reused).
+        image : ndarray, optional
+            An image of the warper's size to warp instead of its own.
+        region : (int, int, int, int), optional
+            ``(x0, y0, x1, y1)``: render only that part (clipped to the image).
+
+        Returns
+        -------
+        FaceWarpResult
+            The warped image (the region's crop with ``region``) and the decision's diagnosis with the map applied.
+
+        Raises
+        ------
+        MienError
+            ``exact`` neither False nor True, or an image of another size (``ImageError`` for a bad one).
+        """
         if exact not in (False, True):
             raise MienError(f"exact must be False or True, got {exact!r}")
         img = self.image if image is None else _check_image(image)
@@ -1011,7 +1325,20 @@ def _upsample_part(coarse: np.ndarray, grid: _Grid, box: tuple[int, int, int, in
 
 
 def bilinear(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """(k, c) bilinear samples of an (h, w, c) array at (k, 2) points (clamped to the array)."""
+    """(k, c) bilinear samples of an (h, w, c) array at (k, 2) points (clamped to the array).
+
+    Parameters
+    ----------
+    m : ndarray, shape (h, w, c)
+        The array (any dtype; sampled in float64).
+    pts : ndarray, shape (k, 2)
+        (x, y) positions.
+
+    Returns
+    -------
+    ndarray of float64, shape (k, c)
+        The samples.
+    """
     h, w = m.shape[:2]
     x = np.clip(pts[:, 0], 0, w - 1.000001)
     y = np.clip(pts[:, 1], 0, h - 1.000001)

@@ -84,6 +84,7 @@ DOCUMENTED = [
     "starts",
     "synthesis_eval",
     "asm_fitting",
+    "face_warp",
 ]
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
