@@ -28,9 +28,10 @@ class FaceFrame:
         mean : array_like, shape (n_points, 2)
             Mean shape in any frame (e.g. the PDM's).
         eye_pair : (int, int)
-            Indices of the left and right eye landmarks (or pupils) in ``mean``.
+            Indices in ``mean`` of the two points put level, first to second along +x (the ASM passes its
+            scheme's normalisation points, the outer eye corners).
         eye_distance : float, default 50.0
-            Distance between the two eye landmarks in frame pixels.
+            Distance between those two points in frame pixels.
         margin : float, default 0.5
             Border around the shape's bounding box, in eye distances, on every side.
 
