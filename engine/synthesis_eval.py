@@ -357,8 +357,8 @@ def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float
     Returns
     -------
     float or None
-        ``|scale − 1|``; None without an iris layer or opening, near the image border, or when no scale sees
-        enough of the iris.
+        ``|scale − 1|``; None without an iris layer or opening, near the image border, where what shows of the
+        iris spans less than :data:`IRIS_MIN_SPAN` of its diameter, or when no scale sees enough of it.
     """
     from engine.layers import as_float
 
