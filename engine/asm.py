@@ -145,8 +145,12 @@ class ActiveShapeModel:
             raise ModelError(f"{path}: unknown scheme {meta.get('scheme')!r} ({exc})") from None
         if sch.n_points != n:
             raise ModelError(f"{path}: scheme {sch.name!r} has {sch.n_points} points, the model {n}")
-        return cls(sch.name, pdm, frame, profiles, refiner, StartModel.from_arrays(arrays, meta, path),
-                   meta_info(meta, path), ConfidenceModel.from_arrays(arrays, path, "conf_"))
+        starts = StartModel.from_arrays(arrays, meta, path)
+        if starts.points_regression is not None and starts.points_regression.shape_mean.shape[0] != n:
+            raise ModelError(f"{path}: the five-point start regression is for "
+                             f"{starts.points_regression.shape_mean.shape[0]} points, the PDM for {n}")
+        return cls(sch.name, pdm, frame, profiles, refiner, starts, meta_info(meta, path),
+                   ConfidenceModel.from_arrays(arrays, path, "conf_"))
 
 
 def _load_frame(arrays: dict, path, n: int) -> FaceFrame:

@@ -12,7 +12,7 @@ import numpy as np
 
 from engine.asm import ActiveShapeModel, constrain_shapes
 from engine.asm_eval import box_holds_face
-from engine.asm_fitting import AsmFitter
+from engine.asm_fitting import AsmFitter, mirror_detection
 from engine.confidence import FEATURES, ConfidenceModel
 from engine.dataset import LabelledImage
 from engine.detect import DETECTORS, FaceDetection, detect_face_haar, detect_faces_yunet
@@ -26,14 +26,20 @@ from engine.progress import ProgressCallback
 from engine.refine import CascadeRegressor
 from engine.scheme import LandmarkScheme, load_scheme
 from engine.shapes_io import load_shape
-from engine.starts import learn_starts, pose_from, start_residuals
+from engine.starts import PointsRegression, learn_starts, point_inputs, pose_from, start_residuals
 from engine.validation import check_in_image, check_nondegenerate, check_shape
 
 TRAIN_DEFAULTS = dict(
     n_levels=3, half_length=4, eye_distance=60.0, variance_kept=0.99, mirror=True, detector="yunet", n_detect=60,
     n_starts=3, cells=(17, 12, 8, 6, 5), grid=2, n_bins=8, ridge=1.5, refine=True, calibrate=0.15,
-    augment=(), n_augmented=0, seed=0,
+    augment=(), n_augmented=0, seed=0, points_regression=True,
 )
+#: Folds of the cross-fitted five-point regression that gives each training face the start a fit would get.
+START_FOLDS = 5
+#: Ridge of the five-point regression (on standardised inputs; ~1700 faces). Chosen on the helen-train hold-out
+#: (NME mean / median): ridge 10 4.14 / 3.67 %, 100 4.13 / 3.65 %, 1000 4.15 / 3.69 %; without the regression
+#: 4.13 / 3.78 %.
+POINTS_RIDGE = 100.0
 #: Photo augmentations the cascade may also train on (``augment``; ``n_augmented`` extra samples per face, each
 #: one augmentation drawn at random): in-plane rotation, a smaller face, blur, contrast and gamma, JPEG artefacts.
 AUGMENTATIONS = ("rotate", "scale", "blur", "contrast", "jpeg")
@@ -81,6 +87,12 @@ def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.nda
     records = {name: _detections(name, colour, truths, order if name == "yunet" else order[: opt["n_detect"]],
                                  progress) for name in _detectors(opt["detector"])}
     starts = learn_starts(frame, truths[:n_orig], [g.shape for g in greys[:n_orig]], records, opt["detector"])
+    own: dict[int, tuple[SimilarityTransform, np.ndarray]] = {}
+    if opt["points_regression"] and starts.points_reference is not None:
+        found = _with_mirrors(records.get("yunet", []), n_orig if len(greys) > n_orig else 0,
+                              [g.shape[1] for g in greys])
+        if len(found) >= 4 * START_FOLDS:
+            starts, own = _points_regression(frame, starts, truths, found, n_orig, rng)
     residuals = start_residuals(starts, frame, truths, records[opt["detector"]])
     info = {"n_images": n_orig, "mirror": bool(opt["mirror"]),
             "n_detected": {k: len(v) for k, v in records.items()},
@@ -89,7 +101,7 @@ def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.nda
     if opt["refine"]:
         def cascade(keep: np.ndarray, n_starts: int, label: str, gen) -> CascadeRegressor:
             small, small_truths = _prescale(frame, sch, [greys[i] for i in keep], truths[keep])
-            samples = _sample_starts(frame, small_truths, residuals, n_starts, gen)
+            samples = _sample_starts(frame, small_truths, residuals, n_starts, gen, own=[own.get(int(i)) for i in keep])
             if opt["n_augmented"] and opt["augment"]:
                 small, small_truths, extra = _augmented(frame, starts, small, small_truths, opt["augment"],
                                                         opt["n_augmented"], residuals, gen, progress)
@@ -304,18 +316,59 @@ def _augmented(frame: FaceFrame, starts, greys: list, truths: np.ndarray, kinds,
     return out_g, np.stack(out_s), samples
 
 
-def _sample_starts(frame: FaceFrame, truths: np.ndarray, residuals, n_starts: int, rng,
-                   first_index: int = 0) -> list[tuple[int, np.ndarray]]:
-    """Initial shapes for training the cascade: each truth's pose spoilt by a random empirical start error + jitter."""
+def _sample_starts(frame: FaceFrame, truths: np.ndarray, residuals, n_starts: int, rng, first_index: int = 0,
+                   own: list | None = None) -> list[tuple[int, np.ndarray]]:
+    """Initial shapes for training the cascade: each truth's pose spoilt by a random empirical start error + jitter.
+
+    ``own[i]`` (when given and not None) is face i's own start from its detection, as (pose error, start shape
+    aligned to the reference): its first sample starts there, the second from that shape with a random start
+    error, the others from the reference shape (as box starts, a user's box and placed points begin: trained only
+    from the regression's shapes, the cascade fitted those worse)."""
     c = frame.centre
     starts = []
     for i, s in enumerate(truths, start=first_index):
         t_true = SimilarityTransform.estimate(frame.reference, s)
-        for _ in range(n_starts):
-            if residuals:
+        mine = None if own is None else own[i - first_index]
+        for k in range(n_starts):
+            if mine is not None and k == 0:
+                e = mine[0]
+            elif residuals:
                 e = residuals[int(rng.integers(len(residuals)))]
             else:
                 e = pose_from(float(np.exp(rng.normal(0, 0.08))), float(rng.normal(0, 0.08)), c + rng.normal(0, 4.0, 2), c)
             jitter = pose_from(float(np.exp(rng.normal(0, 0.03))), float(rng.normal(0, 0.03)), c + rng.normal(0, 1.5, 2), c)
-            starts.append((i, t_true.compose(e.compose(jitter))(frame.reference)))
+            shape = frame.reference if mine is None or k >= 2 else mine[1]  # box starts begin at the reference
+            starts.append((i, t_true.compose(e.compose(jitter))(shape)))
     return starts
+
+
+def _with_mirrors(records: list[tuple[int, FaceDetection]], n_orig: int, widths: list[int]) -> dict[int, FaceDetection]:
+    """Training index → YuNet detection, with each found face's mirrored copy (index + ``n_orig``; 0: no mirrors)."""
+    out = {i: d for i, d in records if d.points is not None}
+    if n_orig:
+        out.update({i + n_orig: mirror_detection(d, widths[i]) for i, d in list(out.items())})
+    return out
+
+
+def _points_regression(frame: FaceFrame, starts, truths: np.ndarray, found: dict[int, FaceDetection], n_orig: int,
+                       rng):
+    """The start model with its five-point shape regression learnt on every detected face (and mirror), and each
+    face's own start as a fit would get it — predicted by a regression fitted without its fold (a face and its
+    mirror share one) — as (pose error relative to the truth, start shape aligned to the reference)."""
+    index = np.array(sorted(found))
+    poses, inputs = zip(*(point_inputs(starts.points_reference, found[int(i)]) for i in index))
+    inputs = np.array(inputs)
+    targets = np.stack([t.inverse()(truths[i]) for t, i in zip(poses, index)])
+    model = PointsRegression.fit(inputs, targets, POINTS_RIDGE)
+    fold = rng.integers(START_FOLDS, size=n_orig)[index % n_orig]
+    own = {}
+    for k in range(START_FOLDS):
+        held = fold == k
+        part = PointsRegression.fit(inputs[~held], targets[~held], POINTS_RIDGE)
+        for j in np.flatnonzero(held):
+            i = int(index[j])
+            start = poses[j](part.predict(inputs[j][None])[0])
+            a = SimilarityTransform.estimate(frame.reference, start)
+            t_true = SimilarityTransform.estimate(frame.reference, truths[i])
+            own[i] = (t_true.inverse().compose(a), a.inverse()(start))
+    return replace(starts, points_regression=model), own

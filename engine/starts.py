@@ -21,6 +21,11 @@ from engine.procrustes import SimilarityTransform
 
 #: Box maps a model file may hold (``"user"`` boxes use the default detector's).
 BOX_DETECTORS = ("haar", "yunet")
+#: Inputs of the five-point shape regression: the five points and the box's top-left and bottom-right corners, all
+#: seen through the points' similarity (so in reference-frame pixels).
+N_POINT_INPUTS = 14
+#: Inputs further than this many standard deviations from their training mean are clipped (no extrapolation).
+POINT_INPUT_CLIP = 3.0
 
 
 # ------------------------------------------------------------------------------------------------ pose helpers
@@ -90,6 +95,46 @@ def check_box(box) -> tuple[float, float, float, float]:
 # ------------------------------------------------------------------------------------------------ the model
 
 @dataclass(frozen=True, eq=False)
+class PointsRegression:
+    """The start shape from YuNet's five points and box, seen through their similarity: ``y = ȳ + ((q − q̄) / s) W``
+    (frame pixels), then placed back by the similarity. ``ȳ`` is the mean shape as the five points see it (each
+    point's mean offset); ``W`` says how the face's shape follows the points' configuration (a turned head's nose
+    and mouth, a long chin)."""
+
+    input_mean: np.ndarray  # (N_POINT_INPUTS,)
+    input_scale: np.ndarray  # (N_POINT_INPUTS,)
+    weights: np.ndarray  # (N_POINT_INPUTS, 2 n_points)
+    shape_mean: np.ndarray  # (n_points, 2)
+
+    def predict(self, inputs: np.ndarray) -> np.ndarray:
+        """Frame shapes ``(N, n, 2)`` for input rows ``(N, N_POINT_INPUTS)`` (:func:`point_inputs`)."""
+        z = np.clip((np.asarray(inputs, float) - self.input_mean) / self.input_scale, -POINT_INPUT_CLIP,
+                    POINT_INPUT_CLIP)
+        return self.shape_mean + (z @ self.weights).reshape(len(z), *self.shape_mean.shape)
+
+    @classmethod
+    def fit(cls, inputs: np.ndarray, shapes: np.ndarray, ridge: float = 1.0) -> "PointsRegression":
+        """Ridge least squares of ``(N, n, 2)`` frame shapes on ``(N, N_POINT_INPUTS)`` standardised inputs."""
+        X, Y = np.asarray(inputs, float), np.asarray(shapes, float).reshape(len(shapes), -1)
+        mean, scale = X.mean(axis=0), X.std(axis=0)
+        scale[scale < 1e-9] = 1.0
+        Z = np.clip((X - mean) / scale, -POINT_INPUT_CLIP, POINT_INPUT_CLIP)
+        y_mean = Y.mean(axis=0)
+        w = np.linalg.solve(Z.T @ Z + ridge * np.eye(Z.shape[1]), Z.T @ (Y - y_mean))
+        return cls(mean, scale, w, y_mean.reshape(-1, 2))
+
+
+def point_inputs(points_reference: np.ndarray, detection: FaceDetection) -> tuple[SimilarityTransform, np.ndarray]:
+    """The similarity carrying the five points' reference positions onto the detected ones, and the regression's
+    inputs: the detected points and box corners seen through it (reference-frame pixels)."""
+    pts = np.asarray(detection.points, float)
+    t = SimilarityTransform.estimate(points_reference, pts)
+    x, y, w, h = detection.box
+    back = t.inverse()
+    return t, np.concatenate([back(pts).ravel(), back(np.array([[x, y], [x + w, y + h]])).ravel()])
+
+
+@dataclass(frozen=True, eq=False)
 class StartModel:
     """Detection → start-shape maps learnt on training faces."""
 
@@ -100,6 +145,7 @@ class StartModel:
     fallback_box: np.ndarray  # (3,) centre x, y (fractions of the image) and side (fraction of the shorter side)
     box_detector: str = DEFAULT_DETECTOR  # whose box map a user's box goes through
     box_aspect: float = 1.0  # median height / width of that detector's boxes (the box a user is shown to draw)
+    points_regression: PointsRegression | None = None  # the shape from the five points and box; None: the reference
 
     def box_map(self, detector: str) -> np.ndarray:
         """The map for boxes from ``detector`` (``"user"``: :attr:`box_detector`'s)."""
@@ -112,12 +158,16 @@ class StartModel:
         """The start shape (image pixels) for a face box turned by ``angle``."""
         return from_box(self.box_map(detector), check_box(box), frame.centre, angle)(frame.reference)
 
-    def from_points(self, frame: FaceFrame, points) -> np.ndarray:
-        """The start shape for YuNet's five points (similarity of their learnt frame positions onto them)."""
+    def from_points(self, frame: FaceFrame, points, box=None) -> np.ndarray:
+        """The start shape for YuNet's five points (and its box): the similarity of the points' learnt frame
+        positions onto them places the shape the points regression predicts (without one, the reference)."""
         if self.points_reference is None:
             raise FitError("this model has no five-point start (trained without YuNet detections)")
-        t = SimilarityTransform.estimate(self.points_reference, np.asarray(points, float))
-        return t(frame.reference)
+        if self.points_regression is None or box is None:
+            t = SimilarityTransform.estimate(self.points_reference, np.asarray(points, float))
+            return t(frame.reference)
+        t, q = point_inputs(self.points_reference, FaceDetection(check_box(box), points=tuple(map(tuple, points))))
+        return t(self.points_regression.predict(q[None])[0])
 
     def from_eyes(self, frame: FaceFrame, eyes) -> np.ndarray:
         """The start shape for two eye centres."""
@@ -127,7 +177,7 @@ class StartModel:
         """Named start shapes for a detection, the preferred first: five points (YuNet), box, eyes (Haar)."""
         out = []
         if detection.points is not None and self.points_reference is not None:
-            out.append(("points", self.from_points(frame, detection.points)))
+            out.append(("points", self.from_points(frame, detection.points, detection.box)))
         out.append(("box", self.from_box(frame, detection.box, detection.angle, detection.detector)))
         if detection.points is None and self.use_eyes and detection.eyes is not None:
             out.append(("eyes", self.from_eyes(frame, detection.eyes)))
@@ -155,6 +205,10 @@ class StartModel:
         out.update({prefix + "eyes": self.eye_map, prefix + "fallback_box": self.fallback_box})
         if self.points_reference is not None:
             out[prefix + "points"] = self.points_reference
+        r = self.points_regression
+        if r is not None:
+            out.update({prefix + "preg_mean": r.input_mean, prefix + "preg_scale": r.input_scale,
+                        prefix + "preg_weights": r.weights, prefix + "preg_shape": r.shape_mean})
         return out
 
     def meta(self) -> dict:
@@ -189,7 +243,21 @@ class StartModel:
         return cls({k: np.asarray(v, float) for k, v in maps.items()}, np.asarray(eye_map, float),
                    bool(meta.get("use_eyes")) and eye_map[0] > 0,
                    None if points is None else np.asarray(points, float), np.asarray(fallback, float), box_detector,
-                   float(aspect))
+                   float(aspect), _load_regression(arrays, path, prefix) if points is not None else None)
+
+
+def _load_regression(arrays: dict, path, prefix: str) -> PointsRegression | None:
+    """The five-point shape regression of a model file (None in models from before it), checked."""
+    if prefix + "preg_weights" not in arrays:
+        return None
+    shape = require(arrays, path, prefix + "preg_shape", (None, 2))
+    n = N_POINT_INPUTS
+    mean = require(arrays, path, prefix + "preg_mean", (n,))
+    scale = require(arrays, path, prefix + "preg_scale", (n,))
+    w = require(arrays, path, prefix + "preg_weights", (n, 2 * len(shape)))
+    if not (scale > 0).all() or np.abs(w).max() > 1e4 or np.abs(mean).max() > 1e4 or np.abs(shape).max() > 1e4:
+        raise ModelError(f"{path}: five-point start regression values out of range")
+    return PointsRegression(*(np.asarray(a, float) for a in (mean, scale, w, shape)))
 
 
 # ------------------------------------------------------------------------------------------------ learning

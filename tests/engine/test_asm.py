@@ -221,6 +221,8 @@ def _edited_model(src, dst, **arrays):
     ("sdm_cells", np.array([10**9, 6], np.int32), "cells"),
     ("sdm_layout", np.array([0, 8], np.int32), "grid|shape"),
     ("start_box_haar", np.array([0.0, 0.0, 0.0, 0.0]), "box → start"),
+    ("start_preg_scale", np.zeros(14), "five-point"),
+    ("start_preg_weights", np.full((14, 156), 1e9), "five-point"),
 ])
 def test_out_of_range_model_values_are_refused_in_one_line(small_model, tmp_path, capsys, name, value, match):
     from engine.cli import main
@@ -298,6 +300,44 @@ def test_placed_points_beat_a_detection_of_another_face(helen_test):
     assert r.start == "seeds"
     err = np.linalg.norm(r.shape[:68] - truth[:68], axis=1).mean() / np.linalg.norm(truth[36] - truth[45])
     assert err < 0.08
+
+
+def test_the_five_point_regression_recovers_a_linear_map_and_clips_outliers():
+    from engine.starts import N_POINT_INPUTS, POINT_INPUT_CLIP, PointsRegression
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.0, 10.0, (300, N_POINT_INPUTS))  # all within 3 standard deviations
+    w = rng.normal(0.0, 1.5, (N_POINT_INPUTS, 2 * 6))
+    mean_shape = rng.normal(0.0, 30.0, (6, 2))
+    z = (x - x.mean(axis=0)) / x.std(axis=0)
+    shapes = mean_shape + (z @ w).reshape(-1, 6, 2)
+    reg = PointsRegression.fit(x, shapes, ridge=1e-8)
+    np.testing.assert_allclose(reg.predict(x), shapes, atol=1e-4)
+    far = x[:1] + 0.0
+    far[0, 2] = x[:, 2].mean() + 50 * x[:, 2].std()  # 50 standard deviations out: read as 3
+    at_clip = far + 0.0
+    at_clip[0, 2] = x[:, 2].mean() + POINT_INPUT_CLIP * x[:, 2].std()
+    np.testing.assert_allclose(reg.predict(far), reg.predict(at_clip), atol=1e-9)
+
+
+def test_the_five_point_start_moves_with_the_face_and_survives_saving(small_model, tmp_path):
+    # Scaling and shifting the five points and their box scales and shifts the start shape alike
+    # (the regression sees them in the reference frame); the saved model predicts the same start.
+    from engine.procrustes import SimilarityTransform
+
+    starts, frame = small_model.starts, small_model.frame
+    assert starts.points_regression is not None
+    points = np.array([[70.0, 80.0], [112.0, 79.0], [92.0, 104.0], [75.0, 124.0], [110.0, 125.0]])
+    box = (52.0, 50.0, 80.0, 96.0)
+    start = starts.from_points(frame, points, box)
+    assert not np.allclose(start, starts.from_points(frame, points))  # the regression changed the plain start
+    t = SimilarityTransform(1.3, 0.0, (15.0, -7.0))
+    corner = t(np.array([box[:2]]))[0]
+    moved = starts.from_points(frame, t(points), (corner[0], corner[1], 1.3 * box[2], 1.3 * box[3]))
+    np.testing.assert_allclose(moved, t(start), atol=1e-6)
+    small_model.save(tmp_path / "m.npz")
+    again = ActiveShapeModel.load(tmp_path / "m.npz").starts.from_points(frame, points, box)
+    np.testing.assert_allclose(again, start, atol=1e-9)
 
 
 def test_among_doubtful_fits_the_one_agreeing_with_the_others_is_kept(small_model):
