@@ -107,14 +107,40 @@ class PointsRegression:
     shape_mean: np.ndarray  # (n_points, 2)
 
     def predict(self, inputs: np.ndarray) -> np.ndarray:
-        """Frame shapes ``(N, n, 2)`` for input rows ``(N, N_POINT_INPUTS)`` (:func:`point_inputs`)."""
+        """Frame shapes for rows of regression inputs.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (N, N_POINT_INPUTS)
+            Rows of :func:`point_inputs`; each is standardised and clipped at :data:`POINT_INPUT_CLIP` first.
+
+        Returns
+        -------
+        ndarray, shape (N, n_points, 2)
+            The predicted shapes in reference-frame pixels.
+        """
         z = np.clip((np.asarray(inputs, float) - self.input_mean) / self.input_scale, -POINT_INPUT_CLIP,
                     POINT_INPUT_CLIP)
         return self.shape_mean + (z @ self.weights).reshape(len(z), *self.shape_mean.shape)
 
     @classmethod
     def fit(cls, inputs: np.ndarray, shapes: np.ndarray, ridge: float = 1.0) -> "PointsRegression":
-        """Ridge least squares of ``(N, n, 2)`` frame shapes on ``(N, N_POINT_INPUTS)`` standardised inputs."""
+        """Ridge least squares of frame shapes on standardised inputs.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (N, N_POINT_INPUTS)
+            Rows of :func:`point_inputs`.
+        shapes : ndarray, shape (N, n_points, 2)
+            The true shapes, seen through the same similarities (reference-frame pixels).
+        ridge : float
+            Ridge on the standardised inputs.
+
+        Returns
+        -------
+        PointsRegression
+            The fitted regression.
+        """
         X, Y = np.asarray(inputs, float), np.asarray(shapes, float).reshape(len(shapes), -1)
         mean, scale = X.mean(axis=0), X.std(axis=0)
         scale[scale < 1e-9] = 1.0
@@ -126,7 +152,20 @@ class PointsRegression:
 
 def point_inputs(points_reference: np.ndarray, detection: FaceDetection) -> tuple[SimilarityTransform, np.ndarray]:
     """The similarity carrying the five points' reference positions onto the detected ones, and the regression's
-    inputs: the detected points and box corners seen through it (reference-frame pixels)."""
+    inputs: the detected points and box corners seen through it (reference-frame pixels).
+
+    Parameters
+    ----------
+    points_reference : ndarray, shape (5, 2)
+        The five points' mean positions in the reference frame (:attr:`StartModel.points_reference`).
+    detection : FaceDetection
+        A detection with five points (YuNet) and its box.
+
+    Returns
+    -------
+    tuple of (SimilarityTransform, ndarray of shape (N_POINT_INPUTS,))
+        Reference frame → photo, and the inputs.
+    """
     pts = np.asarray(detection.points, float)
     t = SimilarityTransform.estimate(points_reference, pts)
     x, y, w, h = detection.box
