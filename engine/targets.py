@@ -82,11 +82,20 @@ class Reference:
         -------
         Reference
             Named after the file.
+
+        Raises
+        ------
+        MienError
+            For a video (that is an animation's reference), or a file that cannot be read as a face.
         """
+        from engine.animation import VIDEO_INPUT_EXTENSIONS
         from engine.errors import ShapeError
         from engine.workflow import reference_shape
 
         path = Path(path)
+        if path.suffix.lower() in VIDEO_INPUT_EXTENSIONS:
+            raise MienError(f"{path}: a video drives an animation, one frame per video frame (mien animate PHOTO "
+                            f"--like {path.name} -o OUT.webm); copy a still from a photo or a landmark file")
         shape = reference_shape(path, model.scheme, asm=asm)
         try:
             return cls.from_shape(model, shape, source=source, name=path.name)

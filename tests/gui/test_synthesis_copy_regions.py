@@ -178,6 +178,10 @@ def test_a_reference_that_cannot_be_read_is_said_in_the_box(qtbot, view, tmp_pat
     view.copy_expression_from(bad, wait=True)
     assert view.state.params.like is None
     assert "bad.pts" in view.like_label.text() and "could not copy" in view.status.text()
+    clip = tmp_path / "clip.mp4"
+    clip.write_bytes(b"\x00" * 64)
+    view.copy_expression_from(clip, wait=True)  # a video is an animation's reference: said so, the way given
+    assert view.state.params.like is None and "mien animate PHOTO --like clip.mp4" in view.status.text()
 
 
 def test_the_exported_animation_starts_from_the_photo(qtbot, view, model, photo, shape, tmp_path):
