@@ -131,7 +131,7 @@ def test_pool_and_single_process_give_the_same_pixels(photo_folder, tmp_path):
 def test_dask_local_cluster_gives_the_same_pixels(photo_folder, tmp_path):
     distributed = pytest.importorskip("dask.distributed", reason="Dask is optional: pip install 'mien[dask]'")
     jobs, settings = _jobs(photo_folder, tmp_path / "dask")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         results = run_dask(jobs, settings, cluster.scheduler_address, window=1)
     assert sorted(r.photo.name for r in results if r.ok) == ["a.png", "b.jpg"]
     for job in jobs:
