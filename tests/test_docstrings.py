@@ -1,6 +1,6 @@
 """Public engine functions document their arguments and results numpydoc-style (``Parameters`` / ``Returns``).
 
-``DOCUMENTED`` is the list of modules held to it; add a module once its functions are done.
+``DOCUMENTED`` is every module of the engine, found on disk.
 """
 
 from __future__ import annotations
@@ -13,79 +13,8 @@ import pytest
 
 ENGINE = Path(__file__).resolve().parents[1] / "engine"
 
-DOCUMENTED = [
-    "procrustes",
-    "pdm",
-    "model_io",
-    "errors",
-    "progress",
-    "hosvd",
-    "strength",
-    "validation",
-    "atomic",
-    "fileio",
-    "imageio",
-    "scheme",
-    "shapes_io",
-    "annotations",
-    "coco",
-    "imglab",
-    "metadata",
-    "cli",
-    "fit_compare",
-    "suggestions",
-    "dataset",
-    "expression",
-    "expression_eval",
-    "recognition",
-    "recognition_eval",
-    "rbf",
-    "warp",
-    "fit_result",
-    "frame",
-    "descriptors",
-    "profiles",
-    "refine",
-    "confidence",
-    "consistency",
-    "face_parts",
-    "layers",
-    "commands/_common",
-    "commands/animate",
-    "commands/batch",
-    "commands/bench",
-    "commands/convert",
-    "commands/eval_asm",
-    "commands/eval_expressions",
-    "commands/eval_recognition",
-    "commands/eval_synthesis",
-    "commands/fit",
-    "commands/recognise",
-    "commands/train_asm",
-    "commands/train_expressions",
-    "commands/synth",
-    "benchmarks/asm",
-    "benchmarks/expressions",
-    "benchmarks/warp",
-    "tracking",
-    "regions",
-    "copy_expression",
-    "detect",
-    "eyes",
-    "asm_training",
-    "asm",
-    "workflow",
-    "targets",
-    "synthesis",
-    "mouth",
-    "animation",
-    "batch",
-    "asm_eval",
-    "starts",
-    "synthesis_eval",
-    "asm_fitting",
-    "face_warp",
-]
+#: Every engine module (paths under engine/ without .py): a new one is held to the rule from its first commit.
+DOCUMENTED = sorted(p.relative_to(ENGINE).with_suffix("").as_posix() for p in ENGINE.rglob("*.py"))
 
 _SKIP_DECORATORS = re.compile(r"^(property|(functools\.)?cached_property|\w+\.(setter|getter|deleter))$")
 
@@ -304,3 +233,9 @@ class _Hidden:
 def test_every_listed_module_exists():
     missing = [m for m in DOCUMENTED if not (ENGINE / f"{m}.py").is_file()]
     assert not missing
+
+
+def test_the_rule_covers_the_whole_engine():
+    """The module list is found on disk: an empty or partial scan would pass every check above vacuously."""
+    on_disk = {p for p in ENGINE.rglob("*.py")}
+    assert len(DOCUMENTED) == len(on_disk) > 60 and "cli" in DOCUMENTED and "commands/synth" in DOCUMENTED
