@@ -10,11 +10,11 @@ import cv2
 import numpy as np
 
 import resources
-from engine.asm_fitting import fit_face
-from engine.imageio import read_image, write_image
-from engine.scheme import load_scheme
-from engine.shapes_io import load_shape
-from engine.synthesis import SynthesisSession
+from engine.fitting.asm_fitting import fit_face
+from engine.files.imageio import read_image, write_image
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import load_shape
+from engine.warping.synthesis import SynthesisSession
 
 OUT = Path(__file__).parent / "figures"
 

@@ -4,7 +4,7 @@ Each subcommand module defines ``HELP`` (one line), ``add_arguments(parser)`` an
 :class:`~engine.errors.MienError` (and any OS failure or lack of memory) becomes one line on stderr and exit code 2;
 Ctrl+C or SIGTERM, at any moment, one line and 130 / 143.
 
-Engine commands run inside :func:`engine.atomic.transaction`: a run that fails is rolled back (its new files
+Engine commands run inside :func:`engine.files.atomic.transaction`: a run that fails is rolled back (its new files
 removed, the files it replaced restored), and no output replaces a file the run read unless ``--force`` is given
 (added to every such command). A command module opts out with ``ATOMIC_OUTPUTS = False`` (a batch that should keep
 each finished item, as ``batch``); plug-in commands opt in with ``ATOMIC_OUTPUTS = True``.
@@ -36,7 +36,7 @@ if os.path.basename(sys.argv[0] if sys.argv else "") == "mien" and threading.cur
     signal.signal(signal.SIGINT, _interrupted_early)
 
 from engine import __version__, commands  # noqa: E402
-from engine.atomic import transaction  # noqa: E402
+from engine.files.atomic import transaction  # noqa: E402
 from engine.errors import MienError  # noqa: E402
 
 

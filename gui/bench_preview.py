@@ -43,9 +43,9 @@ def _subject(photo: Path, size: int):
     """The photo and its face78 shape, resampled to about ``size²`` pixels (aspect kept)."""
     import cv2
 
-    from engine.imageio import read_image
-    from engine.scheme import load_scheme
-    from engine.shapes_io import load_shape
+    from engine.files.imageio import read_image
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import load_shape
 
     image = read_image(photo)
     shape, _ = load_shape(photo.with_suffix(".pts"), load_scheme("face78"))
@@ -168,7 +168,7 @@ def measure_refit(size: int, n_refits: int = 15, photo: Path = PHOTO) -> dict[st
     import numpy as np
     from PySide6.QtWidgets import QApplication
 
-    from engine.imageio import write_image
+    from engine.files.imageio import write_image
     from gui.inspector_view import InspectorView
 
     app = QApplication.instance() or QApplication([])
@@ -215,7 +215,7 @@ def run(args) -> dict:
         raise MienError(f"--frames {args.frames}: expected at least 5")
     model = None
     if args.model is not None:
-        from engine.expression import ExpressionModel
+        from engine.expressions.expression import ExpressionModel
 
         model = ExpressionModel.load(args.model)
     from engine.benchmarks.warp import remap_floor_ms

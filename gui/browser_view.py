@@ -15,7 +15,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QLabel, QStyledIt
                                QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
 from engine.constants import EXPRESSIONS
-from engine.dataset import IMAGE_EXTENSIONS
+from engine.shapes.dataset import IMAGE_EXTENSIONS
 from gui.workspace import CellState, Workspace
 from gui.worker import PreviewWorker
 

@@ -123,11 +123,11 @@ def _fixed_models(args: argparse.Namespace) -> dict[str, object]:
     """The models named on the command line (they win over the dataset's)."""
     models: dict[str, object] = {}
     if getattr(args, "asm", None):
-        from engine.asm import ActiveShapeModel
+        from engine.fitting.asm import ActiveShapeModel
 
         models["asm"] = ActiveShapeModel.load(args.asm)
     if getattr(args, "expression_model", None):
-        from engine.expression import ExpressionModel
+        from engine.expressions.expression import ExpressionModel
 
         models["expression"] = ExpressionModel.load(args.expression_model)
     return models
@@ -155,7 +155,7 @@ def _synthesise(window, args: argparse.Namespace) -> None:
             raise MienError(view.status.text())
         view.state.set_like_strength(args.like_strength)
     if getattr(args, "region", None):
-        from engine.regions import parse_regions
+        from engine.expressions.regions import parse_regions
 
         view.state.set_regions(parse_regions(args.region))
     if args.overlay in ("landmarks", "both"):
@@ -217,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
     if args.screenshot is not None and args.screenshot.suffix.lower() != ".png":
         raise MienError(f"--screenshot {args.screenshot}: the output must be a .png file")
     if getattr(args, "region", None):
-        from engine.regions import parse_regions
+        from engine.expressions.regions import parse_regions
 
         parse_regions(args.region)  # a bad --region is one line before any window opens
     if getattr(args, "like", None) is not None and not getattr(args, "synth", None):

@@ -13,10 +13,10 @@ import numpy as np
 
 import resources
 from engine.constants import EXPRESSIONS, NEUTRAL
-from engine.imageio import read_image, write_image
+from engine.files.imageio import read_image, write_image
 from engine.progress import ProgressCallback
-from engine.shapes_io import read_landmarks, write_landmarks
-from engine.suggestions import mirror_suggestions
+from engine.shapes.shapes_io import read_landmarks, write_landmarks
+from engine.fitting.suggestions import mirror_suggestions
 from gui.workspace import Workspace
 
 #: Einstein's labelling progress on the neutral photo of the demo: the jaw, brows, nose and right eye.
@@ -26,7 +26,7 @@ DEMO_PLACED = tuple(range(0, 41))
 def build_demo(root: str | Path, progress: ProgressCallback | None = None) -> Workspace:
     """Create the demo dataset in ``root`` (an empty or missing folder) and return it opened; ``progress(done,
     total, message)`` per photo (it runs off the GUI thread)."""
-    from engine.synthesis import SynthesisSession
+    from engine.warping.synthesis import SynthesisSession
 
     root = Path(root)
     ws = Workspace.open(root, create=True)

@@ -9,7 +9,7 @@ from PySide6.QtWidgets import (QComboBox, QDialog, QDialogButtonBox, QFileDialog
                                QLineEdit, QPushButton, QVBoxLayout, QWidget)
 
 from engine.constants import EXPRESSIONS
-from engine.dataset import IMAGE_EXTENSIONS
+from engine.shapes.dataset import IMAGE_EXTENSIONS
 from engine.errors import MienError
 
 IMAGE_FILTER = "Images (" + " ".join(f"*{e}" for e in IMAGE_EXTENSIONS) + ")"

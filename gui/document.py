@@ -15,7 +15,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from engine.scheme import LandmarkScheme
+from engine.shapes.scheme import LandmarkScheme
 from gui.observable import Observable
 
 DOCUMENT_FORMAT = "mien-labels"

@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from engine.animation import ANIMATION_EXTENSIONS  # noqa: F401  (.gif, .mp4, .webm: the export dialog's choices)
+from engine.workflows.animation import ANIMATION_EXTENSIONS  # noqa: F401  (the export dialog's choices)
 from engine.errors import MienError
-from engine.imageio import to_bgr8, write_image
+from engine.files.imageio import to_bgr8, write_image
 from engine.progress import ProgressCallback
-from engine.shapes_io import write_landmarks
+from engine.shapes.shapes_io import write_landmarks
 
 DEFAULT_FRAMES = 24
 DEFAULT_FPS = 12
@@ -24,8 +24,8 @@ DEFAULT_FPS = 12
 def render_final(image: np.ndarray, shape: np.ndarray, params, model: Any = None):
     """The full-resolution render of ``params`` (blend, copied expression, region factors) through the exact warp,
     on an engine session of its own (safe beside the previews' sessions on other threads)."""
-    from engine.synthesis import SynthesisSession
-    from engine.targets import render_request
+    from engine.warping.synthesis import SynthesisSession
+    from engine.expressions.targets import render_request
 
     session = SynthesisSession(image, shape, model, source=params.source, mode=params.mode, kernel=params.kernel)
     return render_request(session, params.request(), exact=True)
@@ -59,8 +59,8 @@ def animation_frames(preview, params, n_frames: int = DEFAULT_FRAMES,
 
 def write_animation(path: str | Path, frames: list[np.ndarray], fps: float = DEFAULT_FPS) -> None:
     """Write frames as a GIF (one adaptive palette), WebM (VP9) or MP4 (H.264 where this OpenCV can encode it,
-    else a MienError that says so and offers WebM): :func:`engine.animation.write_animation`."""
-    from engine.animation import write_animation as write
+    else a MienError that says so and offers WebM): :func:`engine.workflows.animation.write_animation`."""
+    from engine.workflows.animation import write_animation as write
 
     write(path, frames, fps)
 

@@ -34,7 +34,7 @@ class FitStart(Enum):
 class FitRecord:
     """One fit of the session: the engine's result, how it started and the points pinned for it."""
 
-    result: Any  # engine.fit_result.FitResult
+    result: Any  # engine.fitting.fit_result.FitResult
     start: FitStart
     pinned: Mapping[int, tuple[float, float]] = field(default_factory=dict)
 
@@ -45,7 +45,7 @@ class ReplayStep:
 
     fit_index: int
     record: FitRecord
-    step: Any  # engine.fit_result.FitStep
+    step: Any  # engine.fitting.fit_result.FitStep
 
     @property
     def shape(self) -> np.ndarray:
@@ -72,16 +72,16 @@ class FitSession(Observable[FitEvent]):
 
     def __init__(self, scheme: Any = None) -> None:
         super().__init__()
-        self.scheme = scheme  # engine.scheme.LandmarkScheme of the fits (for comparisons)
+        self.scheme = scheme  # engine.shapes.scheme.LandmarkScheme of the fits (for comparisons)
         self.photo: Path | None = None
         self.image: np.ndarray | None = None
-        self.detection: Any = None  # engine.detect.FaceDetection
+        self.detection: Any = None  # engine.fitting.detect.FaceDetection
         self.fits: list[FitRecord] = []
         self.shape: np.ndarray | None = None  # the latest fit, with the user's corrections
         self.pinned: dict[int, tuple[float, float]] = {}
         self.manual: np.ndarray | None = None
         self.manual_origin = ""  # where the manual labelling came from ("NAME.pts", "accepted fit")
-        self.comparison = None  # engine.fit_compare.FitComparison of the shown shape, or None
+        self.comparison = None  # engine.fitting.fit_compare.FitComparison of the shown shape, or None
         self.comparison_note = ""  # why there is no comparison
         self._replay: int | None = None  # index into steps(), None = the final (corrected) fit
 
@@ -193,7 +193,7 @@ class FitSession(Observable[FitEvent]):
         self._compare()
 
     def _compare(self) -> None:
-        from engine.fit_compare import compare_fit
+        from engine.fitting.fit_compare import compare_fit
 
         shape = self.shown_shape()
         self.comparison, self.comparison_note = None, ""

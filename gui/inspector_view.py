@@ -50,7 +50,7 @@ EXPECTED_BOX = QColor(60, 220, 110, 220)
 BOX_HINT = ("Drag a box around the face as the face detector frames it: from the eyebrows to the chin, cheek to "
             "cheek (not the forehead or the ears).")
 #: Confidence (probability that the fit succeeded) at and above which the fit is shown as trusted; below
-#: engine.asm_fitting.WARN_BELOW it is probably wrong.
+#: engine.fitting.asm_fitting.WARN_BELOW it is probably wrong.
 TRUSTED = 0.7
 
 
@@ -277,7 +277,7 @@ class InspectorView(QWidget):
     def asm(self):
         """The active shape model (the bundled default unless one was given)."""
         if self._asm is None:
-            from engine.asm import load_default_asm
+            from engine.fitting.asm import load_default_asm
 
             self._asm = load_default_asm()
             self.session.scheme = self.scheme
@@ -296,16 +296,16 @@ class InspectorView(QWidget):
     @property
     def scheme(self):
         """The ASM's landmark scheme."""
-        from engine.scheme import load_scheme
+        from engine.shapes.scheme import load_scheme
 
         return load_scheme(self.asm.scheme)
 
     # -- opening and fitting -----------------------------------------------------------------------------------
     def open_photo(self, photo: str | Path, image: np.ndarray | None = None) -> None:
         """Show ``photo``, load a manual labelling beside it if any, detect the face and start the fit."""
-        from engine.detect import detect_face
-        from engine.imageio import read_image
-        from engine.shapes_io import load_shape
+        from engine.fitting.detect import detect_face
+        from engine.files.imageio import read_image
+        from engine.shapes.shapes_io import load_shape
 
         photo = Path(photo)
         image = read_image(photo) if image is None else image
@@ -330,7 +330,7 @@ class InspectorView(QWidget):
 
     def fit_in_box(self, box: tuple[float, float, float, float]) -> int:
         """Fit starting from a face box ``(x, y, w, h)`` (when the detector found none, or to start over)."""
-        from engine.detect import FaceDetection
+        from engine.fitting.detect import FaceDetection
 
         self.worker.restart()
         self.canvas.message = ""
@@ -349,8 +349,8 @@ class InspectorView(QWidget):
         """Worker thread: the ASM fit and how long it took."""
         timer = QElapsedTimer()
         timer.start()
-        from engine.asm_fitting import AsmFitter
-        from engine.detect import FaceDetection
+        from engine.fitting.asm_fitting import AsmFitter
+        from engine.fitting.detect import FaceDetection
 
         fitter = AsmFitter(self.asm)
         if isinstance(req.init, FaceDetection):
@@ -470,7 +470,7 @@ class InspectorView(QWidget):
         """The box a user should draw for the shape shown (while the box button is down), as a green outline."""
         if not self.box_button.isChecked() or self.shape is None:
             return None
-        from engine.asm_fitting import AsmFitter
+        from engine.fitting.asm_fitting import AsmFitter
 
         x, y, w, h = AsmFitter(self.asm).expected_box(self.shape)
         rect = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h], [x, y]])
@@ -544,7 +544,7 @@ class InspectorView(QWidget):
     def accept(self, path: str | Path | None = None, *, confirm: bool = True) -> Path:
         """Write the shown shape as the photo's labelling (``NAME.pts`` beside it unless ``path``), atomically;
         the comparison then uses it."""
-        from engine.shapes_io import write_landmarks
+        from engine.shapes.shapes_io import write_landmarks
 
         if self.shape is None:
             raise MienError("nothing to accept: no fit yet")

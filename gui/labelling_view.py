@@ -15,7 +15,7 @@ from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import QGridLayout, QLabel, QSizePolicy, QSplitter, QToolButton, QVBoxLayout, QWidget
 
 from engine.errors import MienError
-from engine.suggestions import derived_suggestions, initial_shape, mirror_suggestions
+from engine.fitting.suggestions import derived_suggestions, initial_shape, mirror_suggestions
 from gui import style
 from gui.actions import ACTIONS, build_actions
 from gui.canvas_view import LabelCanvasView, qimage_from_bgr
@@ -289,7 +289,7 @@ class LabellingView(QWidget):
     @staticmethod
     def _run_fit(req: AutoFitRequest):
         """Worker thread: the ASM fit."""
-        from engine.asm_fitting import AsmFitter
+        from engine.fitting.asm_fitting import AsmFitter
 
         return AsmFitter(req.asm).fit_from_points(req.image, req.pinned)
 

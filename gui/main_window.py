@@ -18,7 +18,7 @@ from PySide6.QtWidgets import (QFileDialog, QLabel, QMainWindow, QMessageBox, QT
 
 from engine.constants import EXPRESSIONS
 from engine.errors import MienError
-from engine.imageio import read_image, to_bgr8
+from engine.files.imageio import read_image, to_bgr8
 from gui.actions import ACTIONS, build_actions, menus
 from gui.browser_view import DatasetBrowserView
 from gui.dialogs import AddPhotoDialog, PersonDialog
@@ -176,9 +176,9 @@ class MainWindow(QMainWindow):
                 continue
             try:
                 if kind == "asm":
-                    from engine.asm import ActiveShapeModel as cls
+                    from engine.fitting.asm import ActiveShapeModel as cls
                 else:
-                    from engine.expression import ExpressionModel as cls
+                    from engine.expressions.expression import ExpressionModel as cls
                 self.models[kind] = cls.load(path)
             except (ImportError, MienError) as exc:
                 self.say(f"{path.name}: not loaded ({exc})")
@@ -573,7 +573,7 @@ class MainWindow(QMainWindow):
         if "asm" in self.models:
             return self.models["asm"]
         try:
-            from engine.asm import load_default_asm
+            from engine.fitting.asm import load_default_asm
         except ImportError:
             raise MienError("no ASM model (the engine has no ASM yet)") from None
         try:

@@ -15,7 +15,7 @@ from PySide6.QtCore import QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QColor, QImage, QPainter, QPainterPath, QPen
 from PySide6.QtWidgets import QSizePolicy, QWidget
 
-from engine.imageio import to_bgr8
+from engine.files.imageio import to_bgr8
 
 
 def qimage_from_array(image: np.ndarray) -> QImage:

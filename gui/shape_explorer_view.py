@@ -10,8 +10,8 @@ from PySide6.QtWidgets import (QGridLayout, QLabel, QPushButton, QSizePolicy, QS
 
 from engine.constants import PDM_CLAMP_SIGMAS
 from engine.errors import MienError
-from engine.pdm import PointDistributionModel
-from engine.scheme import LandmarkScheme
+from engine.shapes.pdm import PointDistributionModel
+from engine.shapes.scheme import LandmarkScheme
 from gui.layout import lay_out_with_panel
 
 #: Slider ticks per standard deviation (the slider runs over ±PDM_CLAMP_SIGMAS σ).

@@ -1,7 +1,8 @@
 """Synthesis previews: slider state in, paint-ready frames out (the exact path the GUI paints and
 ``mien bench preview`` times).
 
-:class:`SynthesisPreview` keeps the engine sessions (:class:`engine.synthesis.SynthesisSession`, fast warp path) of
+:class:`SynthesisPreview` keeps the engine sessions (:class:`engine.warping.synthesis.SynthesisSession`, fast warp
+path) of
 one photo and shape and turns :class:`~gui.synthesis_state.SynthesisParams` into a :class:`PreviewFrame`: the engine
 result and its ``QImage``. It runs on a :class:`~gui.worker.PreviewWorker` thread; :class:`SynthesisRequest` is what
 the synthesis view submits (the preview travels with the request, so a frame always belongs to its own photo).
@@ -30,7 +31,7 @@ class PreviewFrame:
     """One rendered preview: the controls it shows, the engine result, the paint-ready image and how long it took."""
 
     params: SynthesisParams
-    result: Any  # engine.synthesis.SynthesisResult
+    result: Any  # engine.warping.synthesis.SynthesisResult
     qimage: QImage
     seconds: float
 
@@ -45,18 +46,18 @@ class SynthesisPreview:
     :data:`MAX_SESSIONS` (source, mode, kernel) combinations used."""
 
     def __init__(self, image: np.ndarray, shape: np.ndarray, model: Any = None) -> None:
-        from engine.expression import load_default_expression_model
+        from engine.expressions.expression import load_default_expression_model
 
         self.image = image
         self.shape = np.asarray(shape, dtype=float)
         self.model = model if model is not None else load_default_expression_model()
         self._sessions: OrderedDict[tuple[str, str, str], Any] = OrderedDict()  # most recently used last
-        self._targets: dict[tuple[str, str], Any] = {}  # (source, mode) → engine.targets.Targets
+        self._targets: dict[tuple[str, str], Any] = {}  # (source, mode) → engine.expressions.targets.Targets
         self._lock = threading.Lock()
 
     def session(self, params: SynthesisParams):
-        """The cached :class:`engine.synthesis.SynthesisSession` for these controls."""
-        from engine.synthesis import SynthesisSession
+        """The cached :class:`engine.warping.synthesis.SynthesisSession` for these controls."""
+        from engine.warping.synthesis import SynthesisSession
 
         key = (params.source, params.mode, params.kernel)
         with self._lock:
@@ -71,9 +72,10 @@ class SynthesisPreview:
             return s
 
     def targets(self, params: SynthesisParams):
-        """The cached :class:`engine.targets.Targets` (controls → target shape) for these controls' source and
+        """The cached :class:`engine.expressions.targets.Targets` (controls → target shape) for these controls' source
+        and
         mode."""
-        from engine.targets import Targets
+        from engine.expressions.targets import Targets
 
         key = (params.source, params.mode)
         session = self.session(params)
@@ -85,14 +87,14 @@ class SynthesisPreview:
 
     def result(self, params: SynthesisParams, *, exact: bool = False, view: Any = None):
         """The engine's render of ``params`` (blend, copied expression, region factors): a ``SynthesisResult``."""
-        from engine.targets import render_request
+        from engine.expressions.targets import render_request
 
         return render_request(self.session(params), params.request(), exact=exact, view=view,
                               targets=self.targets(params))
 
     def render(self, params: SynthesisParams, *, exact: bool = False, view: Any = None) -> PreviewFrame:
         """Render the preview for ``params`` (fast warp path unless ``exact``), ready to paint; ``view`` (an
-        :class:`engine.synthesis.View`) renders only the part of the photo shown, at the resolution shown."""
+        :class:`engine.warping.synthesis.View`) renders only the part of the photo shown, at the resolution shown."""
         t0 = time.perf_counter()
         result = self.result(params, exact=exact, view=view)
         qimg = qimage_from_array(result.image)
@@ -100,7 +102,7 @@ class SynthesisPreview:
 
     def animation(self, params: SynthesisParams, n_frames: int, *, exact: bool = False):
         """``n_frames`` engine results from the photo as it is (frame 0) to ``params``
-        (:meth:`engine.targets.Targets.frames`)."""
+        (:meth:`engine.expressions.targets.Targets.frames`)."""
         session = self.session(params)
         for target in self.targets(params).frames(params.request(), n_frames):
             yield session.render_shape(target, exact=exact)
@@ -112,7 +114,7 @@ class SynthesisRequest:
 
     preview: SynthesisPreview
     params: SynthesisParams
-    view: Any = None  # engine.synthesis.View: the part of the photo shown and its scale (None: all, 1:1)
+    view: Any = None  # engine.warping.synthesis.View: the part of the photo shown and its scale (None: all, 1:1)
 
     def render(self) -> PreviewFrame:
         """Worker thread: the frame."""

@@ -22,7 +22,7 @@ from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRA
 from engine.errors import MienError
 from gui.observable import Observable
 
-#: ``source`` that asks for the expression recognised from the landmarks (:mod:`engine.recognition`).
+#: ``source`` that asks for the expression recognised from the landmarks (:mod:`engine.expressions.recognition`).
 AUTO = "auto"
 
 
@@ -39,11 +39,11 @@ def source_expressions(model: Any) -> tuple[str, ...]:
 
 def offered_regions(model: Any) -> tuple[str, ...]:
     """The face regions ``model``'s scheme has (one factor slider each): brows, eyes, mouth, jaw where named."""
-    from engine.regions import REGIONS, region_points
+    from engine.expressions.regions import REGIONS, region_points
 
     if model is None:
         return tuple(REGIONS)
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     return tuple(region_points(load_scheme(model.scheme)))
 
@@ -52,7 +52,7 @@ def offered_regions(model: Any) -> tuple[str, ...]:
 class SynthesisParams:
     """The synthesis controls: strength per base expression, master strength, source expression, mode and kernel;
     a factor per face region on top (``regions``, missing = 1) and an expression copied from another face
-    (``like``, an :class:`engine.targets.Reference`, at ``like_strength``)."""
+    (``like``, an :class:`engine.expressions.targets.Reference`, at ``like_strength``)."""
 
     strengths: Mapping[str, float] = field(default_factory=dict)
     master: float = 1.0
@@ -69,9 +69,10 @@ class SynthesisParams:
         return {name: min(float(s) * float(self.master), MAX_STRENGTH) for name, s in self.strengths.items()}
 
     def request(self):
-        """What the engine renders (:class:`engine.targets.Request`): the blend, the copied expression at its
+        """What the engine renders (:class:`engine.expressions.targets.Request`): the blend, the copied expression at
+        its
         strength times the master (capped like the others), the region factors."""
-        from engine.targets import Request
+        from engine.expressions.targets import Request
 
         like = min(float(self.like_strength) * float(self.master), MAX_STRENGTH) if self.like is not None else 0.0
         return Request(self.targets(), self.like, like, dict(self.regions))
@@ -150,7 +151,7 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.preview: Any = None
         self.frame: Any = None  # the applied frame (gui.synthesis_preview.PreviewFrame) or None
         self.error = ""
-        self.recognition: Any = None  # engine.recognition.Recognition of the subject when its source was "auto"
+        self.recognition: Any = None  # a Recognition of the subject when its source was "auto"
         self._expressions = offered_expressions(model)
         self._params = SynthesisParams({name: 0.0 for name in self._expressions})
 
@@ -172,7 +173,7 @@ class SynthesisState(Observable[SynthesisEvent]):
 
     @property
     def result(self) -> Any:
-        """The applied engine result (``engine.synthesis.SynthesisResult``) or None."""
+        """The applied engine result (``engine.warping.synthesis.SynthesisResult``) or None."""
         return None if self.frame is None else self.frame.result
 
     @property
@@ -229,8 +230,8 @@ class SynthesisState(Observable[SynthesisEvent]):
 
     def _recognise(self, shape: np.ndarray):
         """(source, Recognition): the recognised expression, or neutral when the recognition is unsure."""
-        from engine.expression import load_default_expression_model
-        from engine.workflow import resolve_source
+        from engine.expressions.expression import load_default_expression_model
+        from engine.workflows.workflow import resolve_source
 
         return resolve_source(AUTO, shape, self._model if self._model is not None else load_default_expression_model())
 
@@ -289,7 +290,7 @@ class SynthesisState(Observable[SynthesisEvent]):
 
     def set_regions(self, factors: Mapping[str, float]) -> None:
         """Set some region factors (0 holds the region still, 1 moves it as the expression says, 2 doubles it)."""
-        from engine.regions import MAX_REGION_STRENGTH
+        from engine.expressions.regions import MAX_REGION_STRENGTH
 
         regions = dict(self._params.regions)
         for name, v in factors.items():
@@ -305,7 +306,8 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.update(regions=regions)
 
     def set_like(self, reference: Any, strength: float = 1.0) -> None:
-        """Copy the expression of ``reference`` (an :class:`engine.targets.Reference` read with the model in use)
+        """Copy the expression of ``reference`` (an :class:`engine.expressions.targets.Reference` read with the model
+        in use)
         at ``strength`` on top of the blend; None removes it."""
         strength = float(strength)
         if not 0.0 <= strength <= MAX_STRENGTH:
@@ -324,7 +326,7 @@ class SynthesisState(Observable[SynthesisEvent]):
             return self.preview.model
         if self._model is not None:
             return self._model
-        from engine.expression import load_default_expression_model
+        from engine.expressions.expression import load_default_expression_model
 
         return load_default_expression_model()
 

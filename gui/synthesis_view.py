@@ -21,11 +21,11 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, Q
 
 from engine.constants import MAX_STRENGTH, NEUTRAL, SYNTHESIS_MODES
 from engine.errors import MienError
-from engine.regions import MAX_REGION_STRENGTH, REGIONS
+from engine.expressions.regions import MAX_REGION_STRENGTH, REGIONS
 from gui.layout import lay_out_with_panel
 from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
-from engine.workflow import AUTO_MIN_CONFIDENCE
+from engine.workflows.workflow import AUTO_MIN_CONFIDENCE
 from gui.synthesis_state import AUTO, SynthesisEvent, SynthesisParams, SynthesisState, source_expressions
 from gui.worker import PreviewWorker
 
@@ -40,7 +40,7 @@ EXPORT_TITLES = {"image": "Exporting the image", "landmarks": "Exporting the lan
 
 
 def _kernel_names() -> tuple[str, ...]:
-    from engine.rbf import KERNELS
+    from engine.warping.rbf import KERNELS
 
     return tuple(KERNELS)
 
@@ -398,9 +398,9 @@ class SynthesisView(QWidget):
     def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = AUTO) -> None:
         """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit; the
         expression it shows is recognised (pre-selected, with its confidence) unless ``source`` names one."""
-        from engine.imageio import read_image
-        from engine.scheme import load_scheme
-        from engine.shapes_io import load_shape
+        from engine.files.imageio import read_image
+        from engine.shapes.scheme import load_scheme
+        from engine.shapes.shapes_io import load_shape
 
         photo = Path(photo)
         image = read_image(photo)
@@ -409,7 +409,7 @@ class SynthesisView(QWidget):
         if landmarks or lm.exists():
             shape, _ = load_shape(lm, scheme)
         else:
-            from engine.asm_fitting import fit_face
+            from engine.fitting.asm_fitting import fit_face
 
             shape = fit_face(image, self.asm_provider() if self.asm_provider is not None else None).shape
         self.set_subject(image, shape, source=source, name=photo.name, folder=photo.parent)
@@ -446,8 +446,8 @@ class SynthesisView(QWidget):
             self.worker.submit(SynthesisRequest(self.state.preview, self.state.params, self.preview_view()))
 
     def preview_view(self):
-        """The :class:`engine.synthesis.View` the canvas shows (None: the whole photo at full resolution)."""
-        from engine.synthesis import View
+        """The :class:`engine.warping.synthesis.View` the canvas shows (None: the whole photo at full resolution)."""
+        from engine.warping.synthesis import View
 
         if self.image is None or self.canvas.width() < 2 or self.canvas.height() < 2:
             return None
@@ -511,7 +511,7 @@ class SynthesisView(QWidget):
                          f"move is {move.applied_px:.1f} px of {move.asked_px:.1f} px asked (more strength may "
                          "show less).")
         elif move.differs:
-            from engine.scheme import load_scheme
+            from engine.shapes.scheme import load_scheme
 
             names = load_scheme(self.preview.model.scheme).names if self.preview is not None else ()
             where = f" ({names[move.worst]})" if move.worst < len(names) else ""
@@ -596,7 +596,7 @@ class SynthesisView(QWidget):
         # here with one face ring instead of the warp's rings drew the grid up to 3 px off on a 12 px smile.
         kernel = self.frame.params.kernel
         if self._grid_warper is None or self._grid_warper[0] != (id(self.image), kernel):
-            from engine.warp import Warper
+            from engine.warping.warp import Warper
 
             self._grid_warper = ((id(self.image), kernel), Warper(self.image, self.shape, kernel=kernel,
                                                                   precompute=False))
@@ -631,7 +631,7 @@ class SynthesisView(QWidget):
             if kind == "image":
                 return export_image(path, image, shape, params, model)
             if kind == "landmarks":
-                from engine.scheme import load_scheme
+                from engine.shapes.scheme import load_scheme
 
                 # The target the exact warp really applies, so the landmarks match the exported image.
                 target = render_final(image, shape, params, model).target_shape
@@ -666,7 +666,7 @@ class SynthesisView(QWidget):
         """Copy the expression of a photo (its landmarks beside it, else an ASM fit) or landmark file onto the open
         photo at strength 1: read off the GUI thread under a progress dialog; the state gets it when read (a
         failure is said in the box and the status line). Returns the task (``wait``: once it has ended)."""
-        from engine.targets import Reference
+        from engine.expressions.targets import Reference
         from gui.tasks import run_task
 
         if self.state.subject is None:

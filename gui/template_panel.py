@@ -36,7 +36,7 @@ def _shipped_template(scheme_name: str) -> np.ndarray | None:
 def _borrowed_template(scheme_name: str) -> np.ndarray | None:
     """A shipped template carried into ``scheme_name`` by the engine's derivation rules (e.g. face78 → iBUG-68)."""
     from engine.errors import MienError
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     try:
         target = load_scheme(scheme_name)
@@ -64,7 +64,7 @@ def template_shape(scheme_name: str) -> np.ndarray | None:
     if mean is not None:
         return mean
     try:  # the ASM's own mean, when the ASM of this scheme is bundled
-        from engine.asm import load_default_asm
+        from engine.fitting.asm import load_default_asm
 
         asm = load_default_asm()
         if asm.scheme == scheme_name:

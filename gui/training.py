@@ -14,7 +14,7 @@ from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import QWidget
 
 from engine.errors import MienError
-from engine.imageio import read_image
+from engine.files.imageio import read_image
 from engine.progress import ProgressCallback
 from gui.tasks import TaskCancelled, TaskDialog
 from gui.workspace import MODELS_DIR
@@ -42,7 +42,7 @@ class Training:
         """Train and save each job; the models by kind and a note per job (saved where, or why it was skipped).
         ``progress`` raises :class:`~gui.tasks.TaskCancelled` once the user cancels, which stops the engine at its
         next report."""
-        from engine.dataset import Dataset
+        from engine.shapes.dataset import Dataset
 
         models, notes = {}, []
         paths = model_paths(self.root, self.scheme)
@@ -75,7 +75,7 @@ class Training:
 
     def _train(self, job: str, dataset, progress: ProgressCallback):
         if job == "asm":
-            from engine.asm import ActiveShapeModel
+            from engine.fitting.asm import ActiveShapeModel
 
             items = []
             for (person, expr), s in sorted(dataset.samples.items()):
@@ -87,7 +87,7 @@ class Training:
             return ActiveShapeModel.from_images(items, scheme=self.scheme, progress=progress,
                                                  **self.options.get("asm", {}))
         if job == "expression":
-            from engine.expression import ExpressionModel
+            from engine.expressions.expression import ExpressionModel
 
             dataset.check_trainable()
             return ExpressionModel.from_dataset(dataset, progress=progress,

@@ -2,7 +2,7 @@
 
 Files (all written atomically, temp + fsync + rename, by the engine):
 - ``<person>/<expression>.pts`` (or the cell's existing landmark file): written whenever every point of the cell
-  has a position, so the engine's :class:`~engine.dataset.Dataset` and training see only complete shapes; while a
+  has a position, so the engine's :class:`~engine.shapes.dataset.Dataset` and training see only complete shapes; while a
   cell is incomplete it is moved to ``.mien/previous/<person>/`` (the sidecar holds the work in progress).
 - ``.mien/labels/<person>/<expression>.json``: the full labelling state (positions with null, per-point states).
 - ``.mien/journal.jsonl``: one line per edit, appended and fsynced at once; the sidecars are written shortly after
@@ -28,14 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.atomic import atomic_write_bytes, atomic_write_text
+from engine.files.atomic import atomic_write_bytes, atomic_write_text
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS
-from engine.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset, Sample
+from engine.shapes.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset, Sample
 from engine.errors import DatasetError, MienError
-from engine.fileio import file_kind, is_inside, read_bytes, read_text
+from engine.files.fileio import file_kind, is_inside, read_bytes, read_text
 from engine.progress import ProgressCallback
-from engine.scheme import LandmarkScheme, load_scheme
-from engine.shapes_io import load_shape, write_landmarks
+from engine.shapes.scheme import LandmarkScheme, load_scheme
+from engine.shapes.shapes_io import load_shape, write_landmarks
 from gui.document import LandmarkDocument, PointState
 
 STATE_DIR = ".mien"
@@ -314,8 +314,8 @@ class Workspace:
         if not detect:
             self.faces_to_find.add((person, expression))
             return None
-        from engine.detect import detect_face
-        from engine.imageio import read_image
+        from engine.fitting.detect import detect_face
+        from engine.files.imageio import read_image
 
         try:
             found = detect_face(read_image(image))
@@ -501,12 +501,12 @@ class Workspace:
     def import_folder(self, folder: str | Path, *, expression: str = "neutral",
                       progress: ProgressCallback | None = None) -> list[Key]:
         """Import labels (and the photos beside them) from a folder or an annotation file, through
-        :func:`engine.annotations.read_annotations`: CK+-style trees ``<person>/<expression>.<ext>``, flat
+        :func:`engine.shapes.annotations.read_annotations`: CK+-style trees ``<person>/<expression>.<ext>``, flat
         ``<person>_<expression>.<ext>`` folders, flat 300-W folders (``NAME.jpg`` + ``NAME.pts``: person ``NAME``
         showing ``expression``), and COCO / dlib imglab / labelme / LJSON / CSV files. Cells already labelled here are
         left alone; what was found, read and skipped (and why) is in :attr:`import_report` and
         :attr:`import_problems`. ``progress(done, total, message)`` per record (it runs off the GUI thread)."""
-        from engine.annotations import ReadReport, placed_points, read_annotations, record_key
+        from engine.shapes.annotations import ReadReport, placed_points, read_annotations, record_key
 
         folder = Path(folder)
         if not folder.exists():
@@ -627,12 +627,12 @@ def write_export(items: list[ExportItem], target: str | Path, fmt: str, scheme: 
     a photo only, COCO needs its size).
 
     Each cell keeps the scheme it was labelled in: a cell read from a 68-point file whose derived points nobody
-    confirmed is written as its 68 iBUG points, not as 78 (:func:`engine.annotations.labelled_scheme_shape`).
+    confirmed is written as its 68 iBUG points, not as 78 (:func:`engine.shapes.annotations.labelled_scheme_shape`).
     COCO holds the workspace's scheme; derived points still unconfirmed get v = 1, occluded ones too.
     """
-    from engine.annotations import labelled_scheme_shape
-    from engine.coco import CocoItem, write_coco
-    from engine.imageio import read_image
+    from engine.shapes.annotations import labelled_scheme_shape
+    from engine.shapes.coco import CocoItem, write_coco
+    from engine.files.imageio import read_image
 
     if fmt not in EXPORT_FORMATS:
         raise MienError(f"unknown export format {fmt!r}; use {', '.join(EXPORT_FORMATS)}")
@@ -668,7 +668,7 @@ def write_export(items: list[ExportItem], target: str | Path, fmt: str, scheme: 
 
 def _photo_of(record, base: Path) -> Path | None:
     """The photo an imported record names, inside the folder it came from (else None)."""
-    from engine.fileio import inside
+    from engine.files.fileio import inside
 
     if not record.image:
         return None

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 import resources
-from engine.shapes_io import read_landmarks
+from engine.shapes.shapes_io import read_landmarks
 
 EINSTEIN68 = read_landmarks(resources.path("samples", "einstein.pts"))
 
@@ -29,7 +29,7 @@ AR22_EXPRESSIONS = ("neutral", "happy-extreme", "angry-extreme")
 
 def ar22_scheme_dict() -> dict:
     """The AR22 scheme's JSON: face22 renumbered by :data:`AR22_ORDER` (groups, contours, mirror, derivation)."""
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     src = load_scheme("face22").to_dict()
     inv = {old: new for new, old in enumerate(AR22_ORDER)}
@@ -54,8 +54,8 @@ def write_ar22_dataset(ckplus, root) -> int:
     import shutil
     from pathlib import Path
 
-    from engine.scheme import LandmarkScheme, load_scheme
-    from engine.shapes_io import write_landmarks
+    from engine.shapes.scheme import LandmarkScheme, load_scheme
+    from engine.shapes.shapes_io import write_landmarks
 
     root, ckplus = Path(root), Path(ckplus)
     scheme = LandmarkScheme.from_dict(ar22_scheme_dict())

@@ -13,10 +13,10 @@ import cv2
 import numpy as np
 
 import resources
-from engine.asm import ActiveShapeModel, load_default_asm
-from engine.asm_fitting import AsmFitter
+from engine.fitting.asm import ActiveShapeModel, load_default_asm
+from engine.fitting.asm_fitting import AsmFitter
 from engine.errors import FitError
-from engine.imageio import read_image
+from engine.files.imageio import read_image
 
 HELP = ("time the ASM on a 1 MP photo: face detection, fit (sdm, classic), detection + fit, pinned re-fit from the "
         "current shape, and one full-frame cv2.remap (the machine's floor)")

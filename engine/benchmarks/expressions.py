@@ -3,7 +3,8 @@
 The people come from the bundled face78 model: person vectors drawn from its prior, every expression rebuilt from
 the HOSVD, each shape moved by its own expression deviation (the model's deviation covariances), 1 % point noise
 and a random pose; each person shows neutral and three base expressions (moderate and extreme) as most CK+ people
-do, one in fifty shows all 13. The evaluation is the CLI's (:func:`engine.expression_eval.evaluate_shapes`, 10 folds
+do, one in fifty shows all 13. The evaluation is the CLI's (:func:`engine.expressions.expression_eval.evaluate_shapes`,
+10 folds
 by default). Reports wall and CPU seconds, the figures, the load and the machine's floor (one full-frame
 ``cv2.remap`` of 1 MP, median of 5).
 """
@@ -54,7 +55,7 @@ def synthetic_people(n_people: int, seed: int = 0, complete_every: int = 50) -> 
     observed : ndarray of bool, shape (n_people, 13)
         Which shapes each person shows: neutral and three base expressions (both intensities), or all 13.
     """
-    from engine.expression import load_default_expression_model
+    from engine.expressions.expression import load_default_expression_model
 
     model = load_default_expression_model()
     rng = np.random.default_rng(seed)
@@ -65,7 +66,7 @@ def synthetic_people(n_people: int, seed: int = 0, complete_every: int = 50) -> 
     z = rng.standard_normal((n_people, N_EXPRESSIONS, dev.shape[2]))
     x = x + np.einsum("dl,elr,ier->ied", model.basis, dev, z)
     x = x.reshape(n_people, N_EXPRESSIONS, -1, 2)
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     a, b = load_scheme("face78").normalisation
     eye = np.linalg.norm(x[:, :, a] - x[:, :, b], axis=-1)
@@ -113,9 +114,9 @@ def run(args: argparse.Namespace) -> dict:
         Load averages at start and end, ``floor_remap_1mp_ms``, ``people``, ``folds``, ``wall_s``, ``cpu_s``,
         ``pairs`` and the NME per method ``from_neutral_METHOD`` / ``from_any_METHOD``.
     """
-    from engine.expression_eval import evaluate_shapes
+    from engine.expressions.expression_eval import evaluate_shapes
     from engine.progress import text_progress
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     out: dict = {"load_average_1min": os.getloadavg()[0], "floor_remap_1mp_ms": _floor_ms()}
     tensor, observed = synthetic_people(int(args.people), int(args.seed))

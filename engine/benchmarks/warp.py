@@ -4,7 +4,8 @@ at 12 MP, and the paths' deviation from the exact map.
 The field is face-like: the bundled Einstein photo's landmarks (iBUG-68 → face78) in a portrait crop (face ≈ a third
 of the width) scaled to the image size, moved by an expression-like displacement (mouth corners up and out with the
 cheeks and lips following smoothly, brows up, the jaw dropped so that the mouth opens: the seams are exercised).
-Deviations are measured against the composite map evaluated exactly (:meth:`engine.face_warp.FaceWarper.backward_map`,
+Deviations are measured against the composite map evaluated exactly
+(:meth:`engine.warping.face_warp.FaceWarper.backward_map`,
 float64) on a random sample of the support's pixels away from the openings (inside them the map jumps, and they are
 composed, not warped). The machine's floor — one full-frame 1 MP bilinear ``cv2.remap`` — is measured in the same run.
 """
@@ -19,8 +20,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from engine.scheme import LandmarkScheme, load_scheme
-from engine.shapes_io import load_shape
+from engine.shapes.scheme import LandmarkScheme, load_scheme
+from engine.shapes.shapes_io import load_shape
 
 HELP = "time the face-aware warp (fast and exact paths, 1 MP and 12 MP, a 12 MP export) and its deviation from exact"
 SAMPLES = Path(__file__).resolve().parents[2] / "resources" / "samples"
@@ -173,9 +174,9 @@ def run(args: argparse.Namespace) -> dict:
         ``_best_ms``), the 12 MP export's, the deviations from the exact map (fast mean and p99, exact max and mean,
         px), the final minimum Jacobian and the damping.
     """
-    from engine.face_parts import FaceParts
-    from engine.face_warp import FaceWarper
-    from engine.synthesis import SynthesisSession
+    from engine.warping.face_parts import FaceParts
+    from engine.warping.face_warp import FaceWarper
+    from engine.warping.synthesis import SynthesisSession
 
     repeat = max(int(args.repeat), 1)
     out: dict = {"load_average_1min": os.getloadavg()[0], "remap_1mp_floor_ms": remap_floor_ms()}

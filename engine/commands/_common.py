@@ -30,7 +30,7 @@ def add_landmark_arguments(p: argparse.ArgumentParser, *, per_photo: bool = Fals
 
 
 def landmarks_choice(args: argparse.Namespace) -> str | Path:
-    """What :func:`engine.workflow.load_photo` takes: a file, ``"fit"`` or ``"auto"``.
+    """What :func:`engine.workflows.workflow.load_photo` takes: a file, ``"fit"`` or ``"auto"``.
 
     Parameters
     ----------
@@ -99,7 +99,7 @@ def load_model(path: Path | None):
     ModelError
         Missing, foreign, corrupt, tampered or inconsistent file.
     """
-    from engine.expression import ExpressionModel, load_default_expression_model
+    from engine.expressions.expression import ExpressionModel, load_default_expression_model
 
     return load_default_expression_model() if path is None else ExpressionModel.load(path)
 
@@ -115,13 +115,13 @@ def check_source(source: str) -> str:
     Returns
     -------
     str
-        ``"auto"``, or the expression id as :func:`engine.validation.check_expression` returns it.
+        ``"auto"``, or the expression id as :func:`engine.shapes.validation.check_expression` returns it.
 
     Raises
     ------
     MienError
         Neither ``auto`` nor one of the 13 expression ids.
     """
-    from engine.validation import check_expression
+    from engine.shapes.validation import check_expression
 
     return source if source == "auto" else check_expression(source)

@@ -59,13 +59,13 @@ def run(args: argparse.Namespace) -> int:
         ``--like``, a video reference with no frames; the engine's own errors (``ImageError``, ``FitError``,
         ``ModelError`` …) for the photo, reference and model.
     """
-    from engine.animation import ANIMATION_EXTENSIONS, choose_codec, write_animation
+    from engine.workflows.animation import ANIMATION_EXTENSIONS, choose_codec, write_animation
     from engine.commands.synth import parse_targets
     from engine.errors import MienError
-    from engine.imageio import to_bgr8
+    from engine.files.imageio import to_bgr8
     from engine.progress import text_progress
-    from engine.validation import check_output_path, check_targets
-    from engine.workflow import Renderer, describe, load_photo, resolve_source
+    from engine.shapes.validation import check_output_path, check_targets
+    from engine.workflows.workflow import Renderer, describe, load_photo, resolve_source
 
     ext = args.output.suffix.lower()
     if ext not in ANIMATION_EXTENSIONS:
@@ -79,14 +79,14 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.fps <= 240:
         raise MienError(f"--fps must be in (0, 240], got {args.fps}")
     check_source(args.source)
-    from engine.regions import parse_regions
+    from engine.expressions.regions import parse_regions
 
     regions = parse_regions(args.region)
     if args.like is None:
         targets = check_targets(parse_targets(args.expression or "happy", args.strength, args.blend))
     else:  # as in synth: --strength is the copy's, --blend adds expressions on top of it
         from engine.constants import NEUTRAL
-        from engine.validation import check_strength
+        from engine.shapes.validation import check_strength
 
         if args.expression is not None:
             raise MienError("--like copies the reference's expression instead of --expression; add expressions on "
@@ -127,11 +127,11 @@ def run(args: argparse.Namespace) -> int:
 def like_targets(renderer, ref: Path, n_frames: int, strength: float, blend: dict[str, float] | None = None):
     """Target shapes copying ``ref``'s expression (``blend`` on top): a still (photo or landmarks) gives
     ``n_frames`` from the photo to the copy; a video gives one per video frame, each frame's fit started from the
-    previous frame's face (:func:`engine.tracking.track_faces`).
+    previous frame's face (:func:`engine.workflows.tracking.track_faces`).
 
     Parameters
     ----------
-    renderer : engine.workflow.Renderer
+    renderer : engine.workflows.workflow.Renderer
         The photo's renderer (its model, source expression and regions).
     ref : Path
         The reference face: a photo or landmark file, or a video (by its extension).
@@ -154,19 +154,19 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float, blend: dic
     MienError
         A video with no frames.
     """
-    from engine.animation import VIDEO_INPUT_EXTENSIONS, read_video_frames
-    from engine.copy_expression import with_neutral
+    from engine.workflows.animation import VIDEO_INPUT_EXTENSIONS, read_video_frames
+    from engine.expressions.copy_expression import with_neutral
     from engine.errors import FitError, MienError
-    from engine.targets import Reference
-    from engine.workflow import reference_shape
+    from engine.expressions.targets import Reference
+    from engine.workflows.workflow import reference_shape
 
     model = renderer.model
     if ref.suffix.lower() not in VIDEO_INPUT_EXTENSIONS:
         like = Reference.from_shape(model, reference_shape(ref, model.scheme), name=ref.name)
         return renderer.targets.frames(renderer.request(blend, like=like, like_strength=strength), n_frames)
-    from engine.asm import load_default_asm
-    from engine.asm_fitting import AsmFitter
-    from engine.tracking import track_faces
+    from engine.fitting.asm import load_default_asm
+    from engine.fitting.asm_fitting import AsmFitter
+    from engine.workflows.tracking import track_faces
 
     fitter = AsmFitter(load_default_asm())
     out, first, redetected = [], None, 0

@@ -70,16 +70,16 @@ def run(args: argparse.Namespace) -> int:
         ``--workers`` below 1, no photos found, or (without ``--overwrite``) a manifest of other settings in the
         output folder; a bad ``--model`` (``ModelError``) before any photo is processed.
     """
-    from engine.batch import (BatchProgress, BatchSettings, check_manifest, parse_expressions, plan, run_dask,
+    from engine.workflows.batch import (BatchProgress, BatchSettings, check_manifest, parse_expressions, plan, run_dask,
                               run_local, write_failures)
     from engine.errors import MienError
     from engine.commands._common import check_source
-    from engine.validation import check_targets
+    from engine.shapes.validation import check_targets
 
-    from engine.regions import parse_regions
+    from engine.expressions.regions import parse_regions
 
-    from engine.batch import like_outputs
-    from engine.validation import check_strength
+    from engine.workflows.batch import like_outputs
+    from engine.shapes.validation import check_strength
 
     outputs = parse_expressions(args.expressions or "happy=1") if args.expressions or not args.like else []
     likes = like_outputs(args.like, check_strength(args.like_strength, what="--like-strength"))
@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         load_model(args.model)  # a bad model is one error now, not one per photo
     if likes:
         from engine.commands._common import load_model
-        from engine.targets import Reference
+        from engine.expressions.targets import Reference
 
         reference_model = load_model(args.model)
         for _, ref in likes:  # a reference that cannot be read is one error now, not one per photo

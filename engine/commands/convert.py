@@ -57,12 +57,12 @@ def run(args: argparse.Namespace) -> int:
     ------
     MienError
         An unknown ``--scheme``, an input that does not exist or yields no landmarks, an output file that may not
-        be written, or what :func:`engine.annotations.convert` refuses (no format for OUT, several faces for a
+        be written, or what :func:`engine.shapes.annotations.convert` refuses (no format for OUT, several faces for a
         one-face format, mixed point counts …).
     """
-    from engine.annotations import convert, read_annotations
-    from engine.scheme import load_scheme
-    from engine.validation import check_output_path
+    from engine.shapes.annotations import convert, read_annotations
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.validation import check_output_path
 
     scheme = load_scheme(args.scheme) if args.scheme is not None else None
     if not args.input.exists():

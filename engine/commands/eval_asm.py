@@ -50,13 +50,13 @@ def run(args: argparse.Namespace) -> int:
     """
     import numpy as np
 
-    from engine.asm_eval import evaluate_faces, per_face_csv, plot_ced, summarise
-    from engine.atomic import atomic_write_text
+    from engine.fitting.asm_eval import evaluate_faces, per_face_csv, plot_ced, summarise
+    from engine.files.atomic import atomic_write_text
     from engine.commands.fit import load_asm
     from engine.errors import MienError
-    from engine.imageio import WRITE_EXTENSIONS, write_image
+    from engine.files.imageio import WRITE_EXTENSIONS, write_image
     from engine.progress import text_progress
-    from engine.validation import check_limit, check_output_path
+    from engine.shapes.validation import check_limit, check_output_path
 
     if args.plot is not None and args.plot.suffix.lower() not in WRITE_EXTENSIONS:
         raise MienError(f"{args.plot}: unsupported image format; use one of {', '.join(WRITE_EXTENSIONS)}")

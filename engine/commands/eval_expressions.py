@@ -58,8 +58,8 @@ def run(args: argparse.Namespace) -> int:
     DatasetError
         A dataset that cannot be opened or cannot train the expression model.
     """
-    from engine.dataset import Dataset
-    from engine.expression_eval import DEFAULT_FOLDS, METHODS, evaluate
+    from engine.shapes.dataset import Dataset
+    from engine.expressions.expression_eval import DEFAULT_FOLDS, METHODS, evaluate
     from engine.progress import text_progress
 
     train = Dataset.open(args.dataset, args.scheme)

@@ -41,9 +41,9 @@ def run(args: argparse.Namespace) -> int:
     DatasetError
         A dataset that cannot be opened, or one with fewer than three people to train on.
     """
-    from engine.dataset import Dataset
+    from engine.shapes.dataset import Dataset
     from engine.progress import text_progress
-    from engine.recognition_eval import evaluate
+    from engine.expressions.recognition_eval import evaluate
 
     ds = Dataset.open(args.dataset, args.scheme)
     ds.warn_problems("eval-recognition")

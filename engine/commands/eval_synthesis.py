@@ -55,8 +55,8 @@ def run(args: argparse.Namespace) -> int:
     from engine.commands.synth import _load_model
     from engine.errors import MienError
     from engine.progress import text_progress
-    from engine.synthesis_eval import evaluate_synthesis, scores_as_rows, summarise
-    from engine.validation import check_expression, check_limit, check_strength
+    from engine.warping.synthesis_eval import evaluate_synthesis, scores_as_rows, summarise
+    from engine.shapes.validation import check_expression, check_limit, check_strength
 
     expressions = tuple(e.strip() for e in args.expressions.split(",") if e.strip())
     for e in expressions:

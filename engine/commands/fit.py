@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from engine.errors import FitError, MienError, ShapeError, warn
-from engine.validation import check_output_path
+from engine.shapes.validation import check_output_path
 
 HELP = "fit face landmarks to a photo with the Active Shape Model"
 
@@ -78,7 +78,7 @@ def load_asm(path: Path | None):
     ModelError
         A missing, foreign, corrupt or tampered model file.
     """
-    from engine.asm import ActiveShapeModel, load_default_asm
+    from engine.fitting.asm import ActiveShapeModel, load_default_asm
 
     return load_default_asm() if path is None else ActiveShapeModel.load(path)
 
@@ -89,7 +89,7 @@ def draw_shape(image, shape, scheme):
     Parameters
     ----------
     image : ndarray
-        The photo, any layout :func:`engine.imageio.to_bgr8` takes.
+        The photo, any layout :func:`engine.files.imageio.to_bgr8` takes.
     shape : ndarray, shape (n_points, 2)
         Landmarks in pixels.
     scheme : LandmarkScheme
@@ -103,7 +103,7 @@ def draw_shape(image, shape, scheme):
     import cv2
     import numpy as np
 
-    from engine.imageio import to_bgr8
+    from engine.files.imageio import to_bgr8
 
     out = to_bgr8(image).copy()
     size = float(np.linalg.norm(shape.max(axis=0) - shape.min(axis=0)))  # face diagonal sets the marks' size
@@ -138,10 +138,10 @@ def run(args: argparse.Namespace) -> int:
     FitError, ShapeError
         The fit failed (the photo named in the message).
     """
-    from engine.asm_fitting import AsmFitter
-    from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
-    from engine.scheme import load_scheme
-    from engine.shapes_io import LANDMARK_EXTENSIONS, write_landmarks
+    from engine.fitting.asm_fitting import AsmFitter
+    from engine.files.imageio import WRITE_EXTENSIONS, read_image, write_image
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, write_landmarks
 
     if args.output is not None and args.output.suffix.lower() not in LANDMARK_EXTENSIONS:
         raise MienError(f"{args.output}: unsupported landmark format; use .pts, .ljson or .csv")
@@ -192,7 +192,7 @@ def output_shape(shape, scheme, asked: str | None):
     scheme : LandmarkScheme
         The output scheme.
     """
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     out = load_scheme(asked) if asked else load_scheme("ibug68") if "ibug68" in scheme.derivations else scheme
     return out.shape_from(shape, scheme)[0], out

@@ -25,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "or folders of either (searched recursively)")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     p.add_argument("--method", choices=("transfer", "hosvd", "nearest-mean"), default="transfer",
-                   help="classifier (default transfer; see engine/recognition.py)")
+                   help="classifier (default transfer; see engine/expressions/recognition.py)")
     p.add_argument("--fit", action="store_true", help="fit photos with the ASM even where landmarks lie beside them")
     p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
 
@@ -49,9 +49,9 @@ def find_inputs(inputs: list[Path]) -> list[Path]:
     MienError
         An input that is neither a file nor a folder.
     """
-    from engine.batch import find_photos
+    from engine.workflows.batch import find_photos
     from engine.errors import MienError
-    from engine.shapes_io import LANDMARK_EXTENSIONS
+    from engine.shapes.shapes_io import LANDMARK_EXTENSIONS
 
     out: list[Path] = []
     for item in inputs:
@@ -90,9 +90,9 @@ def run(args: argparse.Namespace) -> int:
         file given alone.
     """
     from engine.errors import MienError
-    from engine.recognition import Recogniser
-    from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape
-    from engine.workflow import load_photo
+    from engine.expressions.recognition import Recogniser
+    from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, load_shape
+    from engine.workflows.workflow import load_photo
 
     files = find_inputs(args.inputs)
     if not files:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
 from engine.errors import FitError, ImageError, MienError, ShapeError, warn
-from engine.validation import check_output_path
+from engine.shapes.validation import check_output_path
 
 HELP = "synthesise a facial expression on a photo (same photo, new expression)"
 
@@ -74,7 +74,7 @@ def parse_targets(expression: str, strength: float | None, blends: list[str]) ->
     -------
     dict of str to float
         Strength per base expression; empty for neutral without blends. Names and strengths are not checked
-        here (:func:`engine.validation.check_targets` does).
+        here (:func:`engine.shapes.validation.check_targets` does).
 
     Raises
     ------
@@ -128,16 +128,16 @@ def run(args: argparse.Namespace) -> int:
         written, or an expression the model does not know; the engine's one-line errors (``ImageError``,
         ``ShapeError``, ``FitError``, ``ModelError`` …) naming the photo or landmark file they concern.
     """
-    from engine.imageio import WRITE_EXTENSIONS, read_image, write_image
-    from engine.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
-    from engine.regions import parse_regions
-    from engine.validation import check_targets
+    from engine.files.imageio import WRITE_EXTENSIONS, read_image, write_image
+    from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, load_shape, write_landmarks
+    from engine.expressions.regions import parse_regions
+    from engine.shapes.validation import check_targets
 
     regions = parse_regions(args.region)
     check_like(args.like, args.expression)
     like_strength = 1.0
     if args.like is not None:  # --strength is the copy's; --blend adds expressions on top of it
-        from engine.validation import check_strength
+        from engine.shapes.validation import check_strength
 
         like_strength = 1.0 if args.strength is None else check_strength(args.strength, what="--strength")
         targets = check_targets(parse_targets(NEUTRAL, None, args.blend))
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     image = read_image(args.image)
     scheme = model.scheme
     if args.fit:
-        from engine.asm_fitting import fit_face
+        from engine.fitting.asm_fitting import fit_face
 
         try:
             shape = fit_face(image).shape
@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
             raise FitError(f"{args.image}: {exc}") from None
     else:
         shape, _ = load_shape(args.landmarks, scheme)
-    from engine.workflow import describe, resolve_source
+    from engine.workflows.workflow import describe, resolve_source
 
     try:
         source, found = resolve_source(args.source, shape, model)
@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
         raise ShapeError(f"{args.landmarks or args.image}: {exc}") from None
     like = None
     if args.like is not None:
-        from engine.targets import Reference
+        from engine.expressions.targets import Reference
 
         like = Reference.from_file(model, args.like)
     try:
@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
     except ImageError as exc:  # the photo cannot be warped (e.g. a side over 32766 px): name it
         raise ImageError(f"{args.image}: {exc}") from None
-    from engine.metadata import read_metadata
+    from engine.files.metadata import read_metadata
 
     landmarks = None
     if args.save_landmarks is not None:  # settled before anything is written: both outputs or neither
@@ -237,7 +237,7 @@ def check_like(like: Path | None, expression: str | None) -> None:
     """
     if like is None:
         return
-    from engine.animation import VIDEO_INPUT_EXTENSIONS
+    from engine.workflows.animation import VIDEO_INPUT_EXTENSIONS
 
     if like.suffix.lower() in VIDEO_INPUT_EXTENSIONS:
         raise MienError(f"--like {like}: a video drives an animation, one frame per video frame; synth writes one "
@@ -250,8 +250,9 @@ def check_like(like: Path | None, expression: str | None) -> None:
 def render(image, shape, model, source: str, targets: dict[str, float], *, like=None, like_strength: float = 1.0,
            regions: dict[str, float] | None = None, mode: str = "transfer", kernel: str = "tps", exact: bool = True):
     """The synthesis of ``image`` (landmarks ``shape`` showing ``source``): the blend ``targets``, plus the
-    expression copied from ``like`` (an :class:`engine.targets.Reference`) at ``like_strength``, region factors on
-    top (an :class:`engine.synthesis.SynthesisResult`).
+    expression copied from ``like`` (an :class:`engine.expressions.targets.Reference`) at ``like_strength``, region
+    factors on
+    top (an :class:`engine.warping.synthesis.SynthesisResult`).
 
     Parameters
     ----------
@@ -265,7 +266,7 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
         The expression the photo shows.
     targets : dict of str to float
         Strength per base expression.
-    like : engine.targets.Reference, optional
+    like : engine.expressions.targets.Reference, optional
         A face whose expression is copied.
     like_strength : float, default 1.0
         Strength of the copied expression.
@@ -283,8 +284,8 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
     SynthesisResult
         The synthesised image with its target shape and warp diagnosis.
     """
-    from engine.synthesis import SynthesisSession
-    from engine.targets import Request, render_request
+    from engine.warping.synthesis import SynthesisSession
+    from engine.expressions.targets import Request, render_request
 
     session = SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel)
     return render_request(session, Request(targets, like, like_strength, regions or {}), exact=exact)
@@ -381,8 +382,8 @@ def landmark_output(target, scheme, landmarks: Path | None):
     import numpy as np
 
     from engine.errors import SchemeError
-    from engine.scheme import bundled_schemes, load_scheme
-    from engine.shapes_io import read_landmarks
+    from engine.shapes.scheme import bundled_schemes, load_scheme
+    from engine.shapes.shapes_io import read_landmarks
 
     if landmarks is None:
         return target, scheme, None
@@ -403,6 +404,6 @@ def landmark_output(target, scheme, landmarks: Path | None):
 
 
 def _load_model(path: Path | None):
-    from engine.expression import ExpressionModel, load_default_expression_model
+    from engine.expressions.expression import ExpressionModel, load_default_expression_model
 
     return load_default_expression_model() if path is None else ExpressionModel.load(path)

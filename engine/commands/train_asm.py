@@ -50,14 +50,14 @@ def run(args: argparse.Namespace) -> int:
     DatasetError
         Fewer than two labelled photos.
     """
-    from engine.asm import ActiveShapeModel
-    from engine.dataset import labelled_images
+    from engine.fitting.asm import ActiveShapeModel
+    from engine.shapes.dataset import labelled_images
     from engine.progress import text_progress
 
     from engine.errors import DatasetError, MienError
-    from engine.validation import check_limit, check_output_path
+    from engine.shapes.validation import check_limit, check_output_path
 
-    from engine.asm_training import AUGMENTATIONS
+    from engine.fitting.asm_training import AUGMENTATIONS
 
     check_output_path(args.output, "model output")
     kinds = tuple(k.strip() for k in args.augment.split(",") if k.strip())

@@ -1,4 +1,5 @@
-"""``mien train-expressions DATASET -o MODEL.npz``: train the HOSVD expression model on a ``<person>/<expression>`` set."""
+"""``mien train-expressions DATASET -o MODEL.npz``: train the HOSVD expression model on a ``<person>/<expression>``
+set."""
 
 from __future__ import annotations
 
@@ -44,11 +45,11 @@ def run(args: argparse.Namespace) -> int:
     DatasetError
         A dataset that cannot be opened or cannot train the model.
     """
-    from engine.dataset import Dataset
-    from engine.expression import ExpressionModel
+    from engine.shapes.dataset import Dataset
+    from engine.expressions.expression import ExpressionModel
     from engine.progress import text_progress
 
-    from engine.validation import check_output_path
+    from engine.shapes.validation import check_output_path
 
     check_output_path(args.output, "model output")
     dataset = Dataset.open(args.dataset, args.scheme)

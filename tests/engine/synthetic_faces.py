@@ -13,9 +13,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from engine.face_parts import FaceParts, face_frame
-from engine.scheme import load_scheme
-from engine.shapes_io import load_shape
+from engine.warping.face_parts import FaceParts, face_frame
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import load_shape
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEME = load_scheme("face78")
@@ -80,7 +80,7 @@ def draw_face(shape: np.ndarray, size=(380, 300), rng=None, teeth: str = "", iri
     if opening.any():
         img[opening > 0] = CAVITY
         if teeth:  # rows along the mouth: the upper one above its middle, the lower one below, a dark line between
-            from engine.face_warp import SeamShape
+            from engine.warping.face_warp import SeamShape
 
             _, rot = face_frame(shape, PARTS)
             seam = SeamShape.from_points("m", shape[list(m.upper)], shape[list(m.lower)], rot[:, 1])

@@ -7,13 +7,13 @@ import pytest
 from PIL import Image
 
 import resources
-import engine.animation as animation
-from engine.animation import (animation_blends, choose_codec, gif_palette, pad_to_even, read_video_frames,
+import engine.workflows.animation as animation
+from engine.workflows.animation import (animation_blends, choose_codec, gif_palette, pad_to_even, read_video_frames,
                               source_blend, video_codecs, write_animation)
 from engine.cli import main
 from engine.errors import MienError
-from engine.imageio import read_image, to_bgr8
-from engine.shapes_io import read_landmarks
+from engine.files.imageio import read_image, to_bgr8
+from engine.shapes.shapes_io import read_landmarks
 
 EINSTEIN = resources.path("samples", "einstein.jpg")
 EINSTEIN_PTS = resources.path("samples", "einstein.pts")
@@ -45,8 +45,8 @@ def test_blends_go_from_the_photos_own_expression_to_the_target():
 
 
 def test_the_first_frame_is_the_photo():
-    from engine.expression import load_default_expression_model
-    from engine.synthesis import SynthesisSession
+    from engine.expressions.expression import load_default_expression_model
+    from engine.warping.synthesis import SynthesisSession
 
     image = read_image(EINSTEIN)
     session = SynthesisSession(image, read_landmarks(EINSTEIN_PTS), load_default_expression_model(), source="happy-moderate")

@@ -8,12 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from engine.annotations import FaceRecord, read_annotations, read_file, to_scheme
-from engine.coco import CocoItem, write_coco
+from engine.shapes.annotations import FaceRecord, read_annotations, read_file, to_scheme
+from engine.shapes.coco import CocoItem, write_coco
 from engine.errors import ParseError, SchemeError
-from engine.imglab import ImglabFace, write_imglab
-from engine.scheme import LandmarkScheme
-from engine.shapes_io import read_landmarks, write_landmarks
+from engine.shapes.imglab import ImglabFace, write_imglab
+from engine.shapes.scheme import LandmarkScheme
+from engine.shapes.shapes_io import read_landmarks, write_landmarks
 
 #: A five-point face: outer eye corners, nose tip, mouth corners (the subject's right is on the image's left).
 FIVE = LandmarkScheme.from_dict({

@@ -4,14 +4,14 @@ import cv2
 import numpy as np
 import pytest
 
-from engine.asm import ActiveShapeModel, constrain_shapes, load_default_asm
-from engine.asm_fitting import AsmFitter, ClassicFitter, SdmFitter
-from engine.fit_result import FitResult
-from engine.dataset import labelled_images
+from engine.fitting.asm import ActiveShapeModel, constrain_shapes, load_default_asm
+from engine.fitting.asm_fitting import AsmFitter, ClassicFitter, SdmFitter
+from engine.fitting.fit_result import FitResult
+from engine.shapes.dataset import labelled_images
 from engine.errors import FitError, ModelError
-from engine.imageio import read_image
-from engine.scheme import load_scheme
-from engine.shapes_io import load_shape, read_landmarks
+from engine.files.imageio import read_image
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import load_shape, read_landmarks
 
 SCHEME = load_scheme("face78")
 
@@ -206,7 +206,7 @@ def test_a_68_point_start_is_derived_to_face78(helen_test):
 
 def _edited_model(src, dst, **arrays):
     """A copy of the model file ``src`` with some arrays replaced."""
-    from engine.model_io import load_model, save_model
+    from engine.files.model_io import load_model, save_model
 
     meta, old = load_model(src, "asm")
     save_model(dst, "asm", meta, {**old, **arrays})
@@ -240,7 +240,7 @@ def test_out_of_range_model_values_are_refused_in_one_line(small_model, tmp_path
 
 
 def test_a_user_box_goes_through_the_default_detectors_map(small_model, real_shapes):
-    from engine.detect import FaceDetection
+    from engine.fitting.detect import FaceDetection
 
     _, items = real_shapes
     image = read_image(items[47].image)
@@ -251,7 +251,7 @@ def test_a_user_box_goes_through_the_default_detectors_map(small_model, real_sha
     np.testing.assert_allclose(drawn.init_shape, detected.init_shape)
     assert drawn.detection.detector == "user" and drawn.start == "box"
     # The box a user should draw around a fitted face maps back to that face's scale and position.
-    from engine.procrustes import SimilarityTransform
+    from engine.shapes.procrustes import SimilarityTransform
 
     again = small_model.starts.from_box(small_model.frame, fitter.expected_box(drawn.shape))
     t_fit = SimilarityTransform.estimate(small_model.frame.reference, drawn.shape)
@@ -283,7 +283,7 @@ def test_a_few_placed_points_never_spoil_the_plain_fit(helen_test):
 
 
 def test_placed_points_beat_a_detection_of_another_face(helen_test):
-    from engine.detect import FaceDetection
+    from engine.fitting.detect import FaceDetection
 
     model = load_default_asm()
     fitter = AsmFitter(model)
@@ -303,7 +303,7 @@ def test_placed_points_beat_a_detection_of_another_face(helen_test):
 
 
 def test_the_five_point_regression_recovers_a_linear_map_and_clips_outliers():
-    from engine.starts import N_POINT_INPUTS, POINT_INPUT_CLIP, PointsRegression
+    from engine.fitting.starts import N_POINT_INPUTS, POINT_INPUT_CLIP, PointsRegression
 
     rng = np.random.default_rng(3)
     x = rng.uniform(0.0, 10.0, (300, N_POINT_INPUTS))  # all within 3 standard deviations
@@ -323,7 +323,7 @@ def test_the_five_point_regression_recovers_a_linear_map_and_clips_outliers():
 def test_the_five_point_start_moves_with_the_face_and_survives_saving(small_model, tmp_path):
     # Scaling and shifting the five points and their box scales and shifts the start shape alike
     # (the regression sees them in the reference frame); the saved model predicts the same start.
-    from engine.procrustes import SimilarityTransform
+    from engine.shapes.procrustes import SimilarityTransform
 
     starts, frame = small_model.starts, small_model.frame
     assert starts.points_regression is not None
@@ -344,7 +344,7 @@ def test_among_doubtful_fits_the_one_agreeing_with_the_others_is_kept(small_mode
     # When every retried fit is doubtful, their confidences no longer rank them: the medoid goes first.
     from types import SimpleNamespace
 
-    from engine.asm_fitting import _by_consensus
+    from engine.fitting.asm_fitting import _by_consensus
 
     base = small_model.frame.reference
     near = [SimpleNamespace(shape=base + d) for d in (0.0, 1.0, -1.5)]

@@ -7,11 +7,11 @@ import cv2
 import numpy as np
 import pytest
 
-from engine.asm_eval import INTERIOR_23, FaceScore, auc, box_holds_face, ced, nme, summarise
+from engine.fitting.asm_eval import INTERIOR_23, FaceScore, auc, box_holds_face, ced, nme, summarise
 from engine.cli import main
-from engine.dataset import labelled_images
+from engine.shapes.dataset import labelled_images
 from engine.errors import DatasetError
-from engine.shapes_io import read_landmarks
+from engine.shapes.shapes_io import read_landmarks
 
 
 def test_nme_is_mean_error_over_outer_eye_corner_distance(rng):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from engine.asm_training import AUGMENTATIONS, augment_photo
+from engine.fitting.asm_training import AUGMENTATIONS, augment_photo
 
 
 def _dots(rng, size=(120, 160)):

@@ -9,11 +9,11 @@ import pytest
 from PIL import Image
 
 import resources
-from engine.batch import (BatchProgress, BatchSettings, JobResult, find_photos, parse_expressions, plan, process,
-                          run_dask, run_local)
+from engine.workflows.batch import (BatchProgress, BatchSettings, JobResult, find_photos, parse_expressions, plan,
+                                    process, run_dask, run_local)
 from engine.cli import main
 from engine.errors import MienError
-from engine.metadata import read_metadata
+from engine.files.metadata import read_metadata
 
 EINSTEIN = resources.path("samples", "einstein.jpg")
 EINSTEIN_PTS = resources.path("samples", "einstein.pts")
@@ -156,7 +156,7 @@ def test_batch_regions_hold_the_mouth(photo_folder, tmp_path, capsys):
     rc = main(["batch", str(photo_folder / "a.png"), "-o", str(out), "--expressions", "surprise=1", "--region",
                "mouth=0", "--from", "neutral", "--fast", "--workers", "1", "--save-landmarks"])
     assert rc == 0, capsys.readouterr().err
-    from engine.shapes_io import read_landmarks
+    from engine.shapes.shapes_io import read_landmarks
 
     before = read_landmarks(photo_folder / "a.pts")
     after = read_landmarks(out / "a_surprise1.pts")[:68]
@@ -167,9 +167,9 @@ def test_batch_regions_hold_the_mouth(photo_folder, tmp_path, capsys):
 def test_batch_like_copies_a_references_expression_as_synth_does(photo_folder, tmp_path, capsys):
     """--like REF adds one output per photo, named for the reference; its landmarks are what `mien synth --like`
     gives the same photo (an independent path: one call per photo)."""
-    from engine.expression import load_default_expression_model
-    from engine.scheme import load_scheme
-    from engine.shapes_io import read_landmarks, write_landmarks
+    from engine.expressions.expression import load_default_expression_model
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import read_landmarks, write_landmarks
 
     (photo_folder / "broken.jpg").unlink()
     scheme = load_scheme("face78")

@@ -6,8 +6,8 @@ from math import erf, sqrt
 import numpy as np
 import pytest
 
-from engine.confidence import CAP_NME, FEATURES, ConfidenceModel
-from engine.detect import FaceDetection
+from engine.fitting.confidence import CAP_NME, FEATURES, ConfidenceModel
+from engine.fitting.detect import FaceDetection
 from engine.errors import ModelError
 
 
@@ -48,7 +48,7 @@ def test_arrays_round_trip_and_tampered_values_are_refused():
 
 
 def test_mirrored_detection_is_the_flipped_photos_and_an_involution():
-    from engine.asm_fitting import mirror_detection
+    from engine.fitting.asm_fitting import mirror_detection
 
     det = FaceDetection((10.0, 20.0, 30.0, 40.0), ((15.0, 30.0), (32.0, 31.0)), 0.1,
                         ((15.0, 30.0), (32.0, 31.0), (24.0, 40.0), (17.0, 50.0), (30.0, 51.0)), 0.9, "yunet")

@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from engine.annotations import read_annotations
+from engine.shapes.annotations import read_annotations
 from engine.cli import main
 from engine.constants import EXPRESSIONS
-from engine.shapes_io import read_landmarks, write_landmarks
+from engine.shapes.shapes_io import read_landmarks, write_landmarks
 from tests.faces import face68
 
 

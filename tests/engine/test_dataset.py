@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from engine.constants import EXPRESSIONS
-from engine.dataset import Dataset
+from engine.shapes.dataset import Dataset
 from engine.errors import DatasetError
-from engine.shapes_io import write_landmarks
+from engine.shapes.shapes_io import write_landmarks
 from tests.faces import face68
 
 

@@ -5,11 +5,11 @@ import cv2
 import numpy as np
 import pytest
 
-from engine.dataset import labelled_images
-from engine.detect import DETECTORS, FaceDetection, detect_face, detect_faces_yunet
+from engine.shapes.dataset import labelled_images
+from engine.fitting.detect import DETECTORS, FaceDetection, detect_face, detect_faces_yunet
 from engine.errors import FitError
-from engine.imageio import read_image
-from engine.shapes_io import read_landmarks
+from engine.files.imageio import read_image
+from engine.shapes.shapes_io import read_landmarks
 
 
 @pytest.mark.parametrize("detector", DETECTORS)

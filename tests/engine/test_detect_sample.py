@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import resources
-from engine.detect import detect_face, detect_face_haar, detect_faces_yunet
-from engine.imageio import read_image
+from engine.fitting.detect import detect_face, detect_face_haar, detect_faces_yunet
+from engine.files.imageio import read_image
 
 # astronaut.png (512×512): her face spans about x 180–270, y 65–165; eyes near (203, 102) and (246, 103).
 ASTRONAUT_FACE_CENTRE = np.array([224.0, 115.0])
@@ -22,7 +22,7 @@ def test_astronaut_detection_is_her_face_not_the_shuttle(detector):
 
 
 def test_astronaut_fit_lands_on_her_eyes():
-    from engine.asm_fitting import fit_face
+    from engine.fitting.asm_fitting import fit_face
 
     fit = fit_face(read_image(resources.path("samples", "astronaut.png")))
     pupils = fit.shape[[68, 69]]  # face78 pupils: image-left (her right) first
@@ -32,7 +32,7 @@ def test_astronaut_fit_lands_on_her_eyes():
 # einstein.jpg (817×1024): his face is small (outer eye corners ≈ 45 px apart) and tilted ≈ 18° (his left eye lower);
 # the upright cascades found only a false box on the lectern. einstein.pts holds 68 points placed by hand.
 def _einstein():
-    from engine.shapes_io import read_landmarks
+    from engine.shapes.shapes_io import read_landmarks
 
     return read_image(resources.path("samples", "einstein.jpg")), read_landmarks(resources.path("samples", "einstein.pts"))
 
@@ -49,10 +49,10 @@ def test_einstein_detection_is_his_tilted_face_with_his_eyes():
 
 
 def test_einstein_fit_lands_on_his_face():
-    from engine.asm import load_default_asm
-    from engine.asm_eval import nme
-    from engine.asm_fitting import fit_face
-    from engine.scheme import load_scheme
+    from engine.fitting.asm import load_default_asm
+    from engine.fitting.asm_eval import nme
+    from engine.fitting.asm_fitting import fit_face
+    from engine.shapes.scheme import load_scheme
 
     image, truth = _einstein()
     model = load_default_asm()
@@ -75,8 +75,8 @@ def test_rotated_astronaut_is_found_with_its_rotation(degrees):
 
 
 def test_box_start_turns_with_the_detection_angle():
-    from engine.asm import load_default_asm
-    from engine.detect import FaceDetection
+    from engine.fitting.asm import load_default_asm
+    from engine.fitting.detect import FaceDetection
 
     model = load_default_asm()
     box = (180.0, 65.0, 90.0, 90.0)
@@ -89,7 +89,7 @@ def test_box_start_turns_with_the_detection_angle():
 
 
 def test_box_params_invert_the_turned_box_start():
-    from engine.starts import box_params, from_box
+    from engine.fitting.starts import box_params, from_box
 
     rng = np.random.default_rng(3)
     anchor = np.array([30.0, 40.0])

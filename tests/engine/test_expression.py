@@ -7,11 +7,11 @@ import pytest
 
 from engine.constants import EXPRESSIONS, N_EXPRESSIONS
 from engine.errors import MienError, ModelError, ShapeError
-from engine.expression import ExpressionModel, default_model_path, load_default_expression_model
-from engine.model_io import load_model, save_model
-from engine.scheme import load_scheme
-from engine.shapes_io import read_landmarks
-from engine.procrustes import SimilarityTransform, align_batch
+from engine.expressions.expression import ExpressionModel, default_model_path, load_default_expression_model
+from engine.files.model_io import load_model, save_model
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import read_landmarks
+from engine.shapes.procrustes import SimilarityTransform, align_batch
 
 SCHEME = load_scheme("face22")
 STABLE = list(SCHEME.stable)
@@ -278,9 +278,9 @@ def test_tiny_datasets_train_and_synthesise(truth):
 
 def test_strength_zero_leaves_an_out_of_range_face_unchanged():
     """The PDM clamp never distorts the input: Einstein's turned head lies outside CK+'s ±3σ box."""
-    from engine.expression import load_default_expression_model
-    from engine.scheme import load_scheme
-    from engine.shapes_io import load_shape
+    from engine.expressions.expression import load_default_expression_model
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import load_shape
 
     import resources
 

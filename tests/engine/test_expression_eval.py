@@ -8,10 +8,10 @@ import pytest
 
 from engine.cli import main
 from engine.constants import EXPRESSIONS, N_EXPRESSIONS
-from engine.dataset import Dataset
+from engine.shapes.dataset import Dataset
 from engine.errors import MienError
-from engine.expression_eval import METHODS, _mean_deltas, evaluate, nme, person_folds, target_of
-from engine.procrustes import SimilarityTransform
+from engine.expressions.expression_eval import METHODS, _mean_deltas, evaluate, nme, person_folds, target_of
+from engine.shapes.procrustes import SimilarityTransform
 
 #: A 6-point "face": eye corners 0 and 1 (10 apart) and 2, 3 stable; 4, 5 free.
 TRUTH = np.array([[0.0, 0.0], [10.0, 0.0], [3.0, 0.0], [7.0, 0.0], [5.0, 5.0], [5.0, 8.0]])
@@ -102,7 +102,7 @@ def test_leave_one_person_out_and_folds_from_the_cli_on_a_small_set(tmp_path, ca
     """Six synthetic people in a dataset folder: --folds loo trains six models, --folds 3 three; both measure every
     pair of every person once."""
     from engine.benchmarks.expressions import synthetic_people
-    from engine.shapes_io import write_landmarks
+    from engine.shapes.shapes_io import write_landmarks
 
     tensor, observed = synthetic_people(6, seed=3, complete_every=2)  # people 0, 2, 4 show every expression
     for i in range(6):
@@ -122,8 +122,8 @@ def test_leave_one_person_out_and_folds_from_the_cli_on_a_small_set(tmp_path, ca
 
 def test_batched_target_shapes_are_the_single_computation(ckplus):
     """The evaluation's batched predictions are exactly what synthesis computes one shape at a time."""
-    from engine.expression import load_default_expression_model
-    from engine.shapes_io import load_shape
+    from engine.expressions.expression import load_default_expression_model
+    from engine.shapes.shapes_io import load_shape
 
     model = load_default_expression_model()
     rows = [("S010", "neutral", {"happy": 1.0}), ("S011", "surprise-extreme", {"sad": 0.5, "angry": 0.3}),

@@ -10,13 +10,13 @@ import pytest
 
 from engine.cli import main
 from engine.constants import EXPRESSIONS
-from engine.dataset import Dataset
+from engine.shapes.dataset import Dataset
 from engine.errors import MienError, ModelError
-from engine.expression import ExpressionModel
-from engine.expression_eval import evaluate
-from engine.model_io import load_model, save_model
-from engine.scheme import bundled_schemes
-from engine.shapes_io import load_shape, read_landmarks, write_landmarks
+from engine.expressions.expression import ExpressionModel
+from engine.expressions.expression_eval import evaluate
+from engine.files.model_io import load_model, save_model
+from engine.shapes.scheme import bundled_schemes
+from engine.shapes.shapes_io import load_shape, read_landmarks, write_landmarks
 from tests.faces import AR22_EXPRESSIONS, AR22_ORDER, face68, write_ar22_dataset
 
 import resources
@@ -148,7 +148,7 @@ def test_old_model_files_load_or_say_to_retrain(tmp_path, ar22_model):
 
 def test_subsets_train_from_arrays_in_any_column_order(rng):
     """Two expressions given out of canonical order: the model sorts them (and its columns with them)."""
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     s = load_scheme("ibug68")
     faces = np.stack([[face68(rng), face68(rng) + [0.0, 3.0]] for _ in range(6)])  # column 0: surprise-extreme

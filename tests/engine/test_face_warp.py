@@ -5,11 +5,11 @@ import cv2
 import numpy as np
 import pytest
 
-from engine.consistency import MIN_AREA_RATIO, ShapeRules, consistent_shape
-from engine.face_parts import FaceParts, face_frame
-from engine.face_warp import FaceWarper, monotone_cubic
-from engine.scheme import load_scheme
-from engine.synthesis_eval import map_folds
+from engine.warping.consistency import MIN_AREA_RATIO, ShapeRules, consistent_shape
+from engine.warping.face_parts import FaceParts, face_frame
+from engine.warping.face_warp import FaceWarper, monotone_cubic
+from engine.shapes.scheme import load_scheme
+from engine.warping.synthesis_eval import map_folds
 
 from tests.engine.synthetic_faces import PARTS, draw_face, face_shape, open_mouth_target, wide_eyes_target
 
@@ -171,7 +171,7 @@ def test_the_exact_path_follows_the_composite_map_at_every_pixel():
     pts = np.rint(pts)
     outside = np.ones(len(pts), bool)  # away from the openings' jump (it lies inside them)
     for seam in r.seams:
-        from engine.consistency import inside_polygon
+        from engine.warping.consistency import inside_polygon
 
         grown = seam.polygon + 0.0
         outside &= ~inside_polygon(pts, grown)
@@ -276,7 +276,7 @@ def test_a_region_of_the_fast_render_is_the_full_render_cropped_bit_for_bit():
 def test_the_window_equals_the_full_smooth_maximum_everywhere():
     """The window's distance is evaluated smoothly only in the band where it can matter; window and gradient
     must equal those of the full log-sum-exp over every edge, at every pixel, in and out of that band."""
-    from engine.face_warp import SOFT_EDGE, Support, smoothstep
+    from engine.warping.face_warp import SOFT_EDGE, Support, smoothstep
 
     t = np.linspace(0, 2 * np.pi, 17, endpoint=False)
     support = Support(np.column_stack([200 + 70 * np.cos(t), 220 + 90 * np.sin(t)]), 12.0, 30.0)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from engine.errors import ShapeError
-from engine.fit_compare import compare_fit
-from engine.scheme import load_scheme
+from engine.fitting.fit_compare import compare_fit
+from engine.shapes.scheme import load_scheme
 
 
 def test_errors_and_nme_by_hand(rng):

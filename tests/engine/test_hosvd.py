@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from engine.errors import MienError
-from engine.hosvd import fold, hosvd, mode_n_product, reconstruct, truncated_hosvd, truncated_reconstruction, unfold
+from engine.expressions.hosvd import (fold, hosvd, mode_n_product, reconstruct, truncated_hosvd,
+                                      truncated_reconstruction, unfold)
 
 # A 2×2×2 tensor with A[i, j, k] = 4i + 2j + k + 1, i.e. the numbers 1…8 in C order:
 #   A[0] = [[1, 2], [3, 4]]   A[1] = [[5, 6], [7, 8]]
@@ -126,7 +127,7 @@ def test_truncated_reconstruction_keeps_a_tensor_of_that_multilinear_rank_and_sh
 
 def test_leading_subspace_of_a_large_matrix_matches_the_svd(rng):
     """Above EXACT_SIDE rows and columns the subspace iteration runs; its vectors are the SVD's, cold or warm."""
-    from engine.hosvd import EXACT_SIDE, leading_subspace
+    from engine.expressions.hosvd import EXACT_SIDE, leading_subspace
 
     m, n, r = EXACT_SIDE + 60, EXACT_SIDE + 200, 5
     low = rng.normal(size=(m, r)) @ np.diag([50.0, 30.0, 20.0, 12.0, 8.0]) @ rng.normal(size=(r, n))

@@ -8,8 +8,8 @@ from PIL import Image, ImageCms
 
 import resources
 from engine.cli import main
-from engine.imageio import read_image, write_image
-from engine.metadata import PhotoMetadata, exif_orientation, normalised_exif, read_metadata
+from engine.files.imageio import read_image, write_image
+from engine.files.metadata import PhotoMetadata, exif_orientation, normalised_exif, read_metadata
 
 ICC = ImageCms.ImageCmsProfile(ImageCms.createProfile("sRGB")).tobytes()
 

@@ -1,7 +1,7 @@
-"""The one PDM projection (``engine.pdm``) reproduces the three it replaced, number for number.
+"""The one PDM projection (``engine.shapes.pdm``) reproduces the three it replaced, number for number.
 
 The references below are verbatim copies of the code before the merge (commit 4cac999): ``PointDistributionModel.fit``,
-``engine.asm.constrain_shapes`` with its pinned-point wrapper ``ActiveShapeModel._constrain``, and
+``engine.fitting.asm.constrain_shapes`` with its pinned-point wrapper ``ActiveShapeModel._constrain``, and
 ``ExpressionModel._clamp`` / ``_tangent_params``. They run on fixed inputs: the bundled models' own PDMs and the bundled
 Einstein landmarks, moved into each model's frame and pushed in and out of range.
 """
@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 import resources
-from engine.asm import PIN_PRIOR, PIN_WEIGHT, constrain_shapes, load_default_asm
+from engine.fitting.asm import PIN_PRIOR, PIN_WEIGHT, constrain_shapes, load_default_asm
 from engine.errors import ShapeError
-from engine.expression import load_default_expression_model
-from engine.pdm import PointDistributionModel
-from engine.procrustes import SimilarityTransform, apply_similarity, similarity_params
-from engine.scheme import load_scheme
-from engine.shapes_io import load_shape
+from engine.expressions.expression import load_default_expression_model
+from engine.shapes.pdm import PointDistributionModel
+from engine.shapes.procrustes import SimilarityTransform, apply_similarity, similarity_params
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import load_shape
 
 # -- the old code, verbatim but for names ------------------------------------------------------------------------
 

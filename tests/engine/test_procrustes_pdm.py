@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from engine.errors import ModelError, ShapeError
-from engine.pdm import PointDistributionModel
-from engine.procrustes import SimilarityTransform, align_batch, generalised_procrustes, similarity_params
+from engine.shapes.pdm import PointDistributionModel
+from engine.shapes.procrustes import SimilarityTransform, align_batch, generalised_procrustes, similarity_params
 
 
 def random_similarity(rng):
@@ -131,7 +131,7 @@ def test_pdm_save_load_round_trip(tmp_path, rng):
 
 
 def test_real_shapes_pdm(ckplus):
-    from engine.dataset import Dataset
+    from engine.shapes.dataset import Dataset
     ds = Dataset.open(ckplus)
     shapes = np.stack([ds.load_shape(p, "neutral")[0] for p in ds.people if ds.has_landmarks(p, "neutral")])
     pdm = PointDistributionModel.from_shapes(shapes, scheme="face78")
@@ -141,7 +141,7 @@ def test_real_shapes_pdm(ckplus):
 
 
 def test_non_numeric_shapes_raise_shape_errors():
-    from engine.procrustes import normalise_shape
+    from engine.shapes.procrustes import normalise_shape
 
     for call in (generalised_procrustes, PointDistributionModel.from_shapes, normalise_shape):
         with pytest.raises(ShapeError):

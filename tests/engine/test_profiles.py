@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from engine.profiles import ProfileModel, mahalanobis, profile_windows, profiles_at, sample_lines, tangents
+from engine.fitting.profiles import ProfileModel, mahalanobis, profile_windows, profiles_at, sample_lines, tangents
 
 
 def _edge_image(edge_x: float, size: int = 64, blur: float = 0.0) -> np.ndarray:

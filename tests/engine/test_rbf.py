@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from scipy.interpolate import RBFInterpolator
 
 from engine.errors import MienError, ShapeError
-from engine.rbf import KERNELS, RBFTransform, get_kernel
+from engine.warping.rbf import KERNELS, RBFTransform, get_kernel
 
 ALL = sorted(KERNELS)
 

@@ -11,9 +11,9 @@ import resources
 from engine.cli import main
 from engine.constants import EXPRESSIONS
 from engine.errors import MienError
-from engine.expression import load_default_expression_model
-from engine.recognition import Recogniser, recognise
-from engine.shapes_io import read_landmarks
+from engine.expressions.expression import load_default_expression_model
+from engine.expressions.recognition import Recogniser, recognise
+from engine.shapes.shapes_io import read_landmarks
 
 EINSTEIN = resources.path("samples", "einstein.jpg")
 EINSTEIN_PTS = resources.path("samples", "einstein.pts")
@@ -79,8 +79,8 @@ def test_a_subset_of_expressions(model):
 
 def test_unseen_ckplus_people_beat_the_baseline(ckplus):
     """Two person folds (each trained on the other half): the model's classifier against nearest-mean."""
-    from engine.dataset import Dataset
-    from engine.recognition_eval import evaluate
+    from engine.shapes.dataset import Dataset
+    from engine.expressions.recognition_eval import evaluate
 
     ds = Dataset.open(ckplus, "face78")
     tensor, observed, people = ds.shape_tensor()
@@ -121,8 +121,8 @@ def test_synth_from_auto_is_synth_from_the_recognised_expression(tmp_path, capsy
 
 def test_a_model_trained_on_a_subset_recognises_that_subset(ckplus):
     """The model's own list of expressions (schemes' subsets): classes, probabilities and strengths follow it."""
-    from engine.dataset import Dataset
-    from engine.expression import ExpressionModel
+    from engine.shapes.dataset import Dataset
+    from engine.expressions.expression import ExpressionModel
 
     ds = Dataset.open(ckplus, "face78")
     tensor, observed, _ = ds.shape_tensor()

@@ -7,12 +7,12 @@ import pytest
 import resources
 from engine.cli import main
 from engine.constants import EXPRESSIONS
-from engine.copy_expression import copy_target, face_expression, with_neutral
+from engine.expressions.copy_expression import copy_target, face_expression, with_neutral
 from engine.errors import MienError
-from engine.expression import load_default_expression_model
-from engine.regions import apply_regions, parse_regions, region_points, region_weights
-from engine.scheme import load_scheme
-from engine.shapes_io import read_landmarks
+from engine.expressions.expression import load_default_expression_model
+from engine.expressions.regions import apply_regions, parse_regions, region_points, region_weights
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import read_landmarks
 
 EINSTEIN = resources.path("samples", "einstein.jpg")
 EINSTEIN_PTS = resources.path("samples", "einstein.pts")
@@ -58,8 +58,8 @@ def test_copying_a_face_onto_itself_gives_it_back(model):
 def test_a_copied_ckplus_expression_beats_no_change(ckplus, model):
     """Person A's happy-extreme copied onto person B's neutral face lands nearer B's own happy-extreme than B's
     neutral face does (NME over the 68 points after a similarity on the stable points)."""
-    from engine.dataset import Dataset
-    from engine.procrustes import align_batch
+    from engine.shapes.dataset import Dataset
+    from engine.shapes.procrustes import align_batch
 
     ds = Dataset.open(ckplus, "face78")
     tensor, observed, people = ds.shape_tensor()
@@ -78,8 +78,8 @@ def test_a_copied_ckplus_expression_beats_no_change(ckplus, model):
 
 def test_a_video_drives_the_animation_frame_by_frame(tmp_path, capsys, model):
     """A 'video' of Einstein's own photo warped to a smile and back; the fitted frames drive a copy."""
-    from engine.animation import write_animation
-    from engine.synthesis import SynthesisSession
+    from engine.workflows.animation import write_animation
+    from engine.warping.synthesis import SynthesisSession
 
     image = cv2.imread(str(EINSTEIN))[150:600, 200:620]
     shape = read_landmarks(EINSTEIN_PTS) - [200, 150]
@@ -142,8 +142,8 @@ def test_animate_like_takes_a_blend_on_top_and_refuses_what_it_cannot_do(tmp_pat
     """As in synth: --blend adds to the copy (displacements add), --strength is the copy's; --expression beside
     --like and a strength out of range are one line before any work."""
     from engine.commands.animate import like_targets
-    from engine.shapes_io import write_landmarks
-    from engine.workflow import Renderer, load_photo
+    from engine.shapes.shapes_io import write_landmarks
+    from engine.workflows.workflow import Renderer, load_photo
 
     scheme = load_scheme("face78")
     photo = load_photo(EINSTEIN, "face78", landmarks=EINSTEIN_PTS)

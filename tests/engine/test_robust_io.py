@@ -13,11 +13,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from engine.dataset import Dataset
+from engine.shapes.dataset import Dataset
 from engine.errors import DatasetError, ImageError, MienError, ModelError, ParseError
-from engine.imageio import read_image, write_image
-from engine.model_io import load_model, save_model
-from engine.shapes_io import parse_csv, parse_ljson, parse_pts
+from engine.files.imageio import read_image, write_image
+from engine.files.model_io import load_model, save_model
+from engine.shapes.shapes_io import parse_csv, parse_ljson, parse_pts
 
 # ---------------------------------------------------------------- images
 
@@ -158,7 +158,7 @@ def test_dataset_json_gives_dataset_or_dataset_error(tmp_path_factory, text):
 
 
 def test_dataset_of_one_person_and_no_neutral(tmp_path):
-    from engine.shapes_io import write_landmarks
+    from engine.shapes.shapes_io import write_landmarks
 
     write_landmarks(tmp_path / "A" / "happy-extreme.pts", np.random.default_rng(0).uniform(0, 9, (68, 2)))
     ds = Dataset.open(tmp_path)
@@ -197,7 +197,7 @@ def test_model_files_that_are_not_ours_are_refused(tmp_path):
 
 
 def test_wrong_format_version_is_refused(tmp_path, monkeypatch):
-    import engine.model_io as mio
+    import engine.files.model_io as mio
 
     monkeypatch.setattr(mio, "MODEL_FORMAT_VERSION", 99)
     save_model(tmp_path / "future.npz", "pdm", {}, {"a": np.zeros(1)})
@@ -211,7 +211,7 @@ def test_wrong_format_version_is_refused(tmp_path, monkeypatch):
 
 
 def test_atomic_write_keeps_usual_permissions(tmp_path):
-    from engine.atomic import atomic_write_text
+    from engine.files.atomic import atomic_write_text
 
     umask = os.umask(0o022)
     try:
@@ -225,7 +225,7 @@ def test_atomic_write_keeps_usual_permissions(tmp_path):
 
 
 def test_unencodable_images_raise_image_error_and_write_nothing(tmp_path):
-    from engine.imageio import write_image
+    from engine.files.imageio import write_image
 
     for image, ext in ((np.zeros((8, 9, 5), np.uint8), ".png"), (np.zeros((8, 9), np.int16), ".jpg"),
                        (np.zeros((0, 9), np.uint8), ".png"), ([[0, 1]], ".png")):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from engine.errors import SchemeError
-from engine.scheme import LandmarkScheme, bundled_schemes, load_scheme
+from engine.shapes.scheme import LandmarkScheme, bundled_schemes, load_scheme
 
 
 @pytest.mark.parametrize("name", ["face78", "ibug68", "face22"])
@@ -122,7 +122,7 @@ def test_complete_shape_derives_by_point_count_and_refuses_missing_points(rng):
 
 def test_every_real_shape_fits_the_layout_of_its_schemes(ckplus, helen_test):
     """CK+ (every expression) and HELEN (in the wild, turned heads) agree with iBUG-68, face78 and face22's layouts."""
-    from engine.shapes_io import read_landmarks
+    from engine.shapes.shapes_io import read_landmarks
 
     schemes = [load_scheme(n) for n in ("ibug68", "face78", "face22")]
     files = sorted(ckplus.glob("*/*.pts")) + sorted(helen_test.glob("*.pts"))[:120]
@@ -136,7 +136,7 @@ def test_every_real_shape_fits_the_layout_of_its_schemes(ckplus, helen_test):
 
 def test_files_in_another_point_order_are_refused_naming_points(tmp_path, rng):
     """A 22-point file is not face22 by its count: shuffled, mirrored or in an AR-face-like order it is refused."""
-    from engine.shapes_io import load_shape, write_landmarks
+    from engine.shapes.shapes_io import load_shape, write_landmarks
     from tests.faces import face68
 
     s = load_scheme("face22")

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from engine.errors import ParseError, SchemeError
-from engine.scheme import load_scheme
+from engine.shapes.scheme import load_scheme
 from tests.faces import face68
-from engine.shapes_io import (format_ljson, load_shape, parse_csv, parse_ljson, parse_pts, read_landmarks,
+from engine.shapes.shapes_io import (format_ljson, load_shape, parse_csv, parse_ljson, parse_pts, read_landmarks,
                               write_landmarks)
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from engine.errors import MienError, ShapeError
-from engine.strength import interpolate, lagrange_weights
+from engine.expressions.strength import interpolate, lagrange_weights
 
 
 def test_passes_through_the_three_nodes():
@@ -45,7 +45,7 @@ def test_nodes_of_different_shapes_refused():
 
 
 def test_strength_weights_with_one_intensity_are_the_line_through_neutral_and_it():
-    from engine.strength import strength_weights
+    from engine.expressions.strength import strength_weights
 
     assert strength_weights(0.25) == pytest.approx((0.75, -0.125))  # both: the Lagrange weights above
     assert strength_weights(0.25, has_moderate=False) == pytest.approx((0.0, 0.25))

@@ -7,8 +7,8 @@ import resources
 from engine.cli import main
 from engine.commands.synth import parse_targets
 from engine.errors import MienError
-from engine.imageio import read_image
-from engine.shapes_io import read_landmarks
+from engine.files.imageio import read_image
+from engine.shapes.shapes_io import read_landmarks
 
 EINSTEIN = resources.path("samples", "einstein.jpg")
 EINSTEIN_PTS = resources.path("samples", "einstein.pts")
@@ -74,8 +74,8 @@ def test_synth_errors_are_one_line_exit_2_and_write_nothing(tmp_path, capsys, ca
 
 
 def test_synthesize_takes_a_68_point_shape_like_target_shape():
-    from engine.scheme import load_scheme
-    from engine.synthesis import synthesize
+    from engine.shapes.scheme import load_scheme
+    from engine.warping.synthesis import synthesize
 
     image, pts = read_image(EINSTEIN), read_landmarks(EINSTEIN_PTS)
     derived = load_scheme("face78").derive_from(pts, "ibug68")[0]
@@ -100,7 +100,7 @@ def test_synth_json_says_what_was_asked_and_what_was_done(tmp_path, capsys):
     assert record["damping"] == 1.0 and record["foldover"] is False
     assert record["delivered"]["all"] > 0.95 and {"mouth", "eyes", "jaw"} <= set(record["delivered"])
     # The saved landmarks are the applied ones (answered in the user's 68-point scheme).
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     applied = load_scheme("face78").project_to(np.array(record["applied_landmarks"]), "ibug68")
     np.testing.assert_allclose(read_landmarks(pts), applied, atol=2e-3)

@@ -8,11 +8,11 @@ import pytest
 
 import resources
 from engine.cli import main
-from engine.expression import load_default_expression_model
-from engine.imageio import read_image
-from engine.regions import region_points
-from engine.scheme import load_scheme
-from engine.shapes_io import read_landmarks, write_landmarks
+from engine.expressions.expression import load_default_expression_model
+from engine.files.imageio import read_image
+from engine.expressions.regions import region_points
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import read_landmarks, write_landmarks
 
 EINSTEIN = resources.path("samples", "einstein.jpg")
 EINSTEIN_PTS = resources.path("samples", "einstein.pts")

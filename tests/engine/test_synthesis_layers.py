@@ -6,12 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from engine.eyes import iris_radius
-from engine.face_warp import SeamShape
-from engine.layers import as_float
-from engine.mouth import _lightness, segment_teeth, skull_and_jaw
-from engine.synthesis import SynthesisSession
-from engine.synthesis_eval import (_find_iris, delivered_ratio, iris_aspect_change, located_points, map_folds,
+from engine.warping.eyes import iris_radius
+from engine.warping.face_warp import SeamShape
+from engine.warping.layers import as_float
+from engine.warping.mouth import _lightness, segment_teeth, skull_and_jaw
+from engine.warping.synthesis import SynthesisSession
+from engine.warping.synthesis_eval import (_find_iris, delivered_ratio, iris_aspect_change, located_points, map_folds,
                                    outside_change, score_render, teeth_ratios)
 
 from tests.engine.synthetic_faces import (CAVITY, LIP, PARTS, TEETH, closed_mouth_target, draw_face, face_shape,
@@ -66,7 +66,7 @@ def test_opening_wider_moves_the_lower_teeth_with_the_jaw_and_keeps_every_tooth_
     teeth = segment_teeth(as_float(r.image[box[1]:box[3], box[0]:box[2]]), inside, m.teeth_threshold)
     # Where the pixels show teeth is where the rows moved rigidly (upper with the skull, lower with the jaw) put them.
     size = (box[2] - box[0], box[3] - box[1])
-    from engine.layers import warp_rigid
+    from engine.warping.layers import warp_rigid
 
     def moved(rigid, mask):
         return warp_rigid(mask.astype(np.float32), rigid.inverse_affine(np.array([x0, y0], float),
@@ -151,11 +151,11 @@ REAL = ("2968784797_1", "3213270807_4", "305612849_1")  # closed mouth; a toothy
 def real_sessions(request):
     from tests.conftest import shared_path
 
-    from engine.expression import load_default_expression_model
-    from engine.imageio import read_image
-    from engine.scheme import load_scheme
-    from engine.shapes_io import load_shape
-    from engine.synthesis import SynthesisSession
+    from engine.expressions.expression import load_default_expression_model
+    from engine.files.imageio import read_image
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import load_shape
+    from engine.warping.synthesis import SynthesisSession
 
     folder = shared_path("data", "faces", "helen-test")
     model = load_default_expression_model()
@@ -201,7 +201,7 @@ def test_real_faces_the_applied_landmarks_are_where_the_pixels_went(real_session
 
 
 def test_a_view_is_the_render_of_that_region_at_that_scale():
-    from engine.synthesis import View
+    from engine.warping.synthesis import View
 
     shape = face_shape(width=300, centre=(250, 300))
     s = _Session(draw_face(shape, size=(560, 500), teeth="upper"), shape)
@@ -222,7 +222,7 @@ def test_a_view_is_the_render_of_that_region_at_that_scale():
 
 def test_moves_are_the_largest_landmark_distances():
     """Hand-computed: point 0 moved 5 px (3-4-5) where none was asked, point 1 was asked 1 px and did not move."""
-    from engine.synthesis import SynthesisResult
+    from engine.warping.synthesis import SynthesisResult
 
     source = np.zeros((2, 2))
     r = SynthesisResult(np.zeros((1, 1, 3), np.uint8), source, target_shape=np.array([[3.0, 4.0], [0.0, 0.0]]),
@@ -235,7 +235,7 @@ def test_a_new_cavity_is_soft_edged_shaded_and_darkest_at_the_back():
     """A wide new opening (a large face, the jaw dropped by 40 px): the lips' edge curls into the dark instead of
     stepping (the lightness gradient across the outline stays under 30 % of the lip-to-back contrast per pixel, at
     the 95th percentile), the back is the darkest part, and the tongue rising from the lower lip is lit."""
-    from engine.mouth import _depth
+    from engine.warping.mouth import _depth
 
     shape = face_shape(width=300.0, centre=(300.0, 380.0))
     s = _Session(draw_face(shape, size=(760, 600)), shape)
@@ -285,7 +285,7 @@ def test_a_widening_smile_continues_the_upper_teeth_into_the_sides_without_stret
     side, _ = m.side_teeth_alpha(seam, box, skull)
     inside = seam.opening_mask(box) > 0.99
     moved = np.zeros(inside.shape, bool)  # the teeth the source shows, where the skull puts them
-    from engine.layers import Rigid, warp_rigid
+    from engine.warping.layers import Rigid, warp_rigid
     mat = Rigid.inverse_affine(skull, np.array(m.box[:2], float), np.array(box[:2], float))
     moved = warp_rigid(m.seen_upper.astype(np.float32), mat, inside.shape[::-1], constant=True) > 0.01
     ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
@@ -309,7 +309,7 @@ def wide_eyes():
 
 def _eye_frame(seam, box):
     """(depth inside the opening in px, u along it 0…1) over ``box``."""
-    from engine.mouth import _depth
+    from engine.warping.mouth import _depth
 
     ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
     u = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float))[:, 0].reshape(ys.shape) / seam.length

@@ -1,4 +1,4 @@
-"""engine.tracking: a face followed through a video, each frame started from the previous frame's face."""
+"""engine.workflows.tracking: a face followed through a video, each frame started from the previous frame's face."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 import resources
-from engine.asm import load_default_asm
-from engine.asm_fitting import AsmFitter
+from engine.fitting.asm import load_default_asm
+from engine.fitting.asm_fitting import AsmFitter
 from engine.errors import FitError
-from engine.expression import load_default_expression_model
-from engine.scheme import load_scheme
-from engine.synthesis import SynthesisSession
-from engine.tracking import track_faces
+from engine.expressions.expression import load_default_expression_model
+from engine.shapes.scheme import load_scheme
+from engine.warping.synthesis import SynthesisSession
+from engine.workflows.tracking import track_faces
 
 
 @pytest.fixture(scope="module")

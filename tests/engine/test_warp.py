@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from engine.errors import ImageError, MienError, ShapeError
-from engine.rbf import KERNELS
-from engine.scheme import load_scheme
-from engine.shapes_io import load_shape
-from engine.warp import JACOBIAN_FLOOR, RING_FACTORS, Warper, face_ring, warp_image
+from engine.warping.rbf import KERNELS
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import load_shape
+from engine.warping.warp import JACOBIAN_FLOOR, RING_FACTORS, Warper, face_ring, warp_image
 
 ROOT = Path(__file__).resolve().parents[2]
 H, W = 360, 300
@@ -327,7 +327,7 @@ def test_bad_input_raises_specific_errors(face):
 
 
 def test_jacobian_determinants_match_the_transforms_jacobian(face, scheme, rng):
-    from engine.warp import jacobian_determinants
+    from engine.warping.warp import jacobian_determinants
 
     warper = Warper(np.zeros((H, W), np.uint8), face)
     tform = warper.transform(smile(face, scheme, 2.0))
@@ -343,7 +343,7 @@ def test_rbf_module_type_hints_resolve_and_its_example_runs():
     import doctest
     import typing
 
-    import engine.rbf as rbf
+    import engine.warping.rbf as rbf
 
     for name in ("distance_factors", "squared_distances", "get_kernel"):
         typing.get_type_hints(getattr(rbf, name))

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import resources
-from engine.scheme import load_scheme
-from engine.shapes_io import read_landmarks, write_landmarks
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import read_landmarks, write_landmarks
 
 EINSTEIN_JPG = resources.path("samples", "einstein.jpg")
 EINSTEIN_PTS = resources.path("samples", "einstein.pts")

@@ -10,7 +10,7 @@ import numpy as np
 from PySide6.QtWidgets import QFileDialog
 
 import resources
-from engine.shapes_io import read_landmarks
+from engine.shapes.shapes_io import read_landmarks
 from tests.gui.widgets import open_window
 
 EINSTEIN_JPG = resources.path("samples", "einstein.jpg")
@@ -107,9 +107,9 @@ def test_the_synthesis_view_offers_the_expressions_a_22_point_model_knows(qtbot,
     and the real slider moves the preview."""
     import cv2
 
-    from engine.dataset import Dataset
-    from engine.expression import ExpressionModel
-    from engine.imageio import read_image
+    from engine.shapes.dataset import Dataset
+    from engine.expressions.expression import ExpressionModel
+    from engine.files.imageio import read_image
     from gui.synthesis_view import SynthesisView
     from tests.faces import write_ar22_dataset
 
@@ -134,7 +134,7 @@ def test_the_synthesis_view_offers_the_expressions_a_22_point_model_knows(qtbot,
     assert np.linalg.norm(target[mouth] - shape[mouth], axis=1).min() > 1.0  # the corners move by pixels
     after = v.state.frame.result.image  # the preview (the view's region) moves the photo with them …
     assert after.shape == before.shape and (np.abs(after.astype(int) - before).max(axis=2) > 10).sum() > 50
-    from engine.synthesis import synthesize  # … and so does the final render (the exact warp)
+    from engine.warping.synthesis import synthesize  # … and so does the final render (the exact warp)
 
     photo = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
     final = synthesize(photo, shape, model, source="neutral", targets={"happy": 1.0})

@@ -15,8 +15,8 @@ from gui.document import PointState
 @pytest.fixture
 def slow_asm(window, monkeypatch):
     """The auto-fit held until the test releases it (so the test controls when the fit ends)."""
-    from engine.asm import default_model_path
-    from engine.asm_fitting import AsmFitter
+    from engine.fitting.asm import default_model_path
+    from engine.fitting.asm_fitting import AsmFitter
 
     if not default_model_path().exists():
         pytest.skip("no bundled ASM model")
@@ -35,7 +35,7 @@ def slow_asm(window, monkeypatch):
 
 
 def test_window_stays_responsive_while_the_fit_runs_and_the_points_land(qtbot, window, einstein_shape):
-    from engine.asm import default_model_path
+    from engine.fitting.asm import default_model_path
 
     if not default_model_path().exists():
         pytest.skip("no bundled ASM model")
@@ -96,7 +96,7 @@ def test_a_second_click_while_fitting_starts_nothing(qtbot, window, slow_asm):
 
 
 def test_a_failing_fit_is_reported_and_ends_the_busy_state(qtbot, window, monkeypatch):
-    from engine.asm_fitting import AsmFitter
+    from engine.fitting.asm_fitting import AsmFitter
     from engine.errors import FitError
 
     def broken(self, *args, **kwargs):

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.dataset import Dataset
-from engine.shapes_io import read_landmarks
+from engine.shapes.dataset import Dataset
+from engine.shapes.shapes_io import read_landmarks
 from gui.document import PointState
 from gui.workspace import CellState, Workspace
 

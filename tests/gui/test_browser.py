@@ -130,8 +130,8 @@ def test_browser_heading_counts_a_cell_labelled_in_this_session(astronaut_window
 
 def test_a_partly_labelled_cells_thumbnail_shows_the_face(qtbot, window, einstein_shape, dataset_dir):
     """Walkthrough #11: a cell with a few points got a thumbnail cropped to those points: a thin sliver."""
-    from engine.detect import detect_face
-    from engine.imageio import read_image
+    from engine.fitting.detect import detect_face
+    from engine.files.imageio import read_image
     from gui.browser_view import THUMB
 
     window.open_image("einstein", "neutral")

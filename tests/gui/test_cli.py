@@ -72,7 +72,7 @@ def test_demo_dataset_shows_every_cell_state(qtbot, tmp_path):
 
 
 def test_models_named_on_the_command_line_win_over_the_datasets(qtbot, tmp_path):
-    from engine.asm import ActiveShapeModel, default_model_path
+    from engine.fitting.asm import ActiveShapeModel, default_model_path
 
     w = cli.build_window(parse(str(tmp_path / "ds"), "--asm", str(default_model_path())))
     qtbot.addWidget(w)

@@ -117,7 +117,7 @@ def test_round_trip_through_dict(doc, face78):
 
 
 def test_auto_suggestions_join_the_edit_that_enables_them(doc, face78, einstein_shape):
-    from engine.suggestions import derived_suggestions
+    from engine.fitting.suggestions import derived_suggestions
 
     doc.auto_suggest = lambda pts: derived_suggestions(face78, pts)
     right_eye = [36, 37, 38, 39, 40, 41]  # the right pupil (68) is derived from these

@@ -8,8 +8,8 @@ import shutil
 import cv2
 import numpy as np
 
-from engine.coco import read_coco
-from engine.shapes_io import read_landmarks, write_landmarks
+from engine.shapes.coco import read_coco
+from engine.shapes.shapes_io import read_landmarks, write_landmarks
 from gui.document import PointState
 from gui.workspace import CellState, Workspace
 

@@ -6,7 +6,7 @@ import numpy as np
 
 import resources
 from engine.cli import main
-from engine.imageio import read_image
+from engine.files.imageio import read_image
 from tests.gui.test_inspector_view import asm  # noqa: F401  (fixture)
 
 

@@ -10,11 +10,11 @@ from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QMessageBox
 
-from engine.asm_fitting import AsmFitter
+from engine.fitting.asm_fitting import AsmFitter
 from engine.errors import ModelError
-from engine.imageio import read_image, write_image
-from engine.scheme import load_scheme
-from engine.shapes_io import load_shape, read_landmarks
+from engine.files.imageio import read_image, write_image
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import load_shape, read_landmarks
 from gui.inspector_view import InspectorView
 from tests.gui.widgets import ASTRONAUT, open_inspector
 
@@ -22,12 +22,12 @@ from tests.gui.widgets import ASTRONAUT, open_inspector
 @pytest.fixture(scope="module")
 def asm():
     """The bundled ASM, or a small classic one trained on 40 HELEN faces (skips where neither exists)."""
-    from engine.asm import ActiveShapeModel, load_default_asm
+    from engine.fitting.asm import ActiveShapeModel, load_default_asm
 
     try:
         return load_default_asm()
     except ModelError:
-        from engine.dataset import labelled_images
+        from engine.shapes.dataset import labelled_images
         from tests.conftest import shared_path
 
         items = labelled_images(shared_path("data", "faces", "helen-train"))[:40]
@@ -37,7 +37,7 @@ def asm():
 @pytest.fixture
 def photo(helen_test, tmp_path):
     """A HELEN test face with its manual 68-point labelling beside it (copied to tmp)."""
-    from engine.dataset import labelled_images
+    from engine.shapes.dataset import labelled_images
 
     item = labelled_images(helen_test)[0]
     dst = tmp_path / f"face{item.image.suffix}"
@@ -220,7 +220,7 @@ def test_inspector_accept_button_reports_a_failed_write(inspector, monkeypatch):
 
 
 def test_inspector_and_shape_explorer_follow_the_dataset_asm(qtbot, tmp_path):
-    from engine.asm import ActiveShapeModel, default_model_path
+    from engine.fitting.asm import ActiveShapeModel, default_model_path
     from gui.main_window import MainWindow
     from gui.training import model_paths
 
@@ -282,7 +282,7 @@ def test_inspector_accepts_a_dataset_photo_into_its_cell_keeping_hand_placed_poi
 
 
 def test_confidence_is_shown_and_the_box_button_shows_the_box_the_fit_expects(view, qtbot, tmp_path):
-    from engine.asm import load_default_asm
+    from engine.fitting.asm import load_default_asm
     from gui.inspector_view import BOX_HINT
 
     if view.asm is not load_default_asm() or view.asm.confidence is None:

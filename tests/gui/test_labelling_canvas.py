@@ -105,7 +105,7 @@ def test_keys_skip_occlude_nudge_delete(qtbot, window):
 
 
 def test_derived_and_mirror_suggestions_then_accept(qtbot, window, face78, einstein_shape):
-    from engine.procrustes import SimilarityTransform
+    from engine.shapes.procrustes import SimilarityTransform
 
     # An exactly symmetric face: Einstein averaged with his mirror image, then tilted 10° and shifted.
     sym = (einstein_shape + face78.mirror_shape(einstein_shape, width=400.0)) / 2
@@ -149,7 +149,7 @@ def test_wheel_zoom_keeps_the_point_under_the_cursor(qtbot, window):
 
 def test_auto_fit_from_three_clicked_points_with_the_default_asm(qtbot, window, einstein_shape):
     import pytest
-    from engine.asm import default_model_path
+    from engine.fitting.asm import default_model_path
 
     if not default_model_path().exists():
         pytest.skip("no bundled ASM model")
@@ -416,7 +416,7 @@ def _points_span(canvas, pts) -> float:
 def test_photos_open_framed_on_the_face_at_the_windows_size(qtbot, dataset_dir, einstein_shape, face78):
     """Walkthrough #5: ``--image P/E`` showed the photo about 40 px wide (framed before the window was laid out),
     and a photo with a few points zoomed onto those points."""
-    from engine.shapes_io import write_landmarks
+    from engine.shapes.shapes_io import write_landmarks
     from gui import cli
     from tests.gui.test_cli import parse
 
@@ -439,7 +439,7 @@ def test_photos_open_framed_on_the_face_at_the_windows_size(qtbot, dataset_dir, 
 
 def test_auto_fit_keeps_a_view_that_already_shows_the_face(qtbot, window, einstein_shape, face78, dataset_dir):
     """Walkthrough #5: Ctrl+F re-zoomed a view that already framed the face by about 6 %."""
-    from engine.shapes_io import write_landmarks
+    from engine.shapes.shapes_io import write_landmarks
 
     write_landmarks(dataset_dir / "einstein" / "neutral.pts", einstein_shape, face78)
     window.workspace.refresh()

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from engine.errors import MienError
-from engine.scheme import load_scheme
+from engine.shapes.scheme import load_scheme
 from gui.fit_session import FitEvent, FitSession, FitStart
 from gui.synthesis_state import SynthesisEvent, SynthesisParams, SynthesisState
 
@@ -27,7 +27,7 @@ def test_the_models_import_no_qt():
 
 
 def fake_fit(shape: np.ndarray, n_steps: int, detection=None):
-    """A stand-in for engine.fit_result.FitResult: ``n_steps`` history steps walking to ``shape``."""
+    """A stand-in for engine.fitting.fit_result.FitResult: ``n_steps`` history steps walking to ``shape``."""
     steps = tuple(SimpleNamespace(level=0, iteration=k, n_moved=n_steps - k, shape=shape + (n_steps - 1 - k))
                   for k in range(n_steps))
     return SimpleNamespace(shape=shape, history=steps, detection=detection, quality=np.zeros(len(shape)))
@@ -137,7 +137,7 @@ def test_a_model_offering_fewer_expressions_offers_fewer_strengths():
 
 def _result(source, asked, applied, damping, delivered=None):
     """An engine synthesis result (the warp reduced to its damping factor, all the view reads of it)."""
-    from engine.synthesis import SynthesisResult
+    from engine.warping.synthesis import SynthesisResult
 
     return SynthesisResult(np.zeros((1, 1, 3), np.uint8), source, applied, asked, SimpleNamespace(damping=damping),
                            delivered or {})

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.pdm import PointDistributionModel
-from engine.scheme import load_scheme
-from engine.shapes_io import load_shape
+from engine.shapes.pdm import PointDistributionModel
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import load_shape
 from gui.shape_explorer_view import TICKS_PER_SIGMA, ShapeExplorerView
 
 ROOT = Path(__file__).resolve().parents[2]

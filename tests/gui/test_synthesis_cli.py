@@ -7,7 +7,7 @@ import pytest
 
 import resources
 from engine.cli import main
-from engine.imageio import read_image
+from engine.files.imageio import read_image
 from tests.gui.test_synthesis_view import expression_model  # noqa: F401  (fixture)
 
 
@@ -56,9 +56,9 @@ def test_like_and_region_options_set_the_views_controls(qtbot, tmp_path, model_f
     the preview renders them; a reference that cannot be read and a bad region are one line each."""
     import argparse
 
-    from engine.expression import ExpressionModel
-    from engine.scheme import load_scheme
-    from engine.shapes_io import read_landmarks, write_landmarks
+    from engine.expressions.expression import ExpressionModel
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import read_landmarks, write_landmarks
     from gui import cli
 
     model = ExpressionModel.load(model_file)

@@ -13,13 +13,13 @@ from PySide6.QtWidgets import QFileDialog
 
 import resources
 from engine.errors import MienError
-from engine.expression import load_default_expression_model
-from engine.imageio import read_image
-from engine.regions import region_points
-from engine.scheme import load_scheme
-from engine.shapes_io import read_landmarks, write_landmarks
-from engine.synthesis import SynthesisSession
-from engine.targets import Reference, Request, Targets
+from engine.expressions.expression import load_default_expression_model
+from engine.files.imageio import read_image
+from engine.expressions.regions import region_points
+from engine.shapes.scheme import load_scheme
+from engine.shapes.shapes_io import read_landmarks, write_landmarks
+from engine.warping.synthesis import SynthesisSession
+from engine.expressions.targets import Reference, Request, Targets
 from gui.synthesis_state import SynthesisParams, SynthesisState
 from gui.synthesis_view import TICKS, SynthesisView
 

@@ -10,9 +10,9 @@ from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QFileDialog
 
 import resources
-from engine.expression import load_default_expression_model
-from engine.workflow import resolve_source
-from engine.shapes_io import read_landmarks
+from engine.expressions.expression import load_default_expression_model
+from engine.workflows.workflow import resolve_source
+from engine.shapes.shapes_io import read_landmarks
 from gui.synthesis_view import SynthesisView
 
 

@@ -9,9 +9,9 @@ from PySide6.QtCore import Qt
 
 import resources
 from engine.errors import MienError, ModelError
-from engine.imageio import read_image
-from engine.shapes_io import read_landmarks
-from engine.synthesis import SynthesisSession, synthesize
+from engine.files.imageio import read_image
+from engine.shapes.shapes_io import read_landmarks
+from engine.warping.synthesis import SynthesisSession, synthesize
 from gui.photo_view import qimage_from_array
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview
 from gui.synthesis_state import SynthesisParams
@@ -22,12 +22,12 @@ from tests.gui.widgets import ASTRONAUT
 @pytest.fixture(scope="module")
 def expression_model():
     """The bundled expression model, or one trained on CK+ for the test (skips where neither exists)."""
-    from engine.expression import ExpressionModel, load_default_expression_model
+    from engine.expressions.expression import ExpressionModel, load_default_expression_model
 
     try:
         return load_default_expression_model()
     except ModelError:
-        from engine.dataset import Dataset
+        from engine.shapes.dataset import Dataset
         from tests.conftest import shared_path
 
         return ExpressionModel.from_dataset(Dataset.open(shared_path("data", "ckplus-expressions"), "face78"))
@@ -170,8 +170,8 @@ def test_foldover_warning_appears_when_the_warp_folds(view, photo, shape):
 
 
 def test_export_image_landmarks_and_animation(view, expression_model, photo, shape, tmp_path):
-    from engine.scheme import load_scheme
-    from engine.shapes_io import load_shape
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import load_shape
 
     view.set_strengths({"happy": 0.8})
     view.wait_for_preview()
@@ -199,7 +199,7 @@ def test_export_image_landmarks_and_animation(view, expression_model, photo, sha
     while cap.read()[0]:
         n += 1
     assert n == 6 and int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) == photo.shape[1]
-    from engine.animation import video_codecs
+    from engine.workflows.animation import video_codecs
 
     if ".mp4" in video_codecs().get("h264", ()):
         assert view.export_animation(tmp_path / "anim.mp4", n_frames=3, dialog=False) == 3
@@ -257,7 +257,7 @@ def test_sessions_are_reused_and_the_least_recently_used_dropped(expression_mode
 
 @pytest.mark.parametrize("kernel", ["tps", "wendland"])
 def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
-    from engine.warp import Warper
+    from engine.warping.warp import Warper
     from gui.synthesis_view import SynthesisView
 
     v = SynthesisView()
@@ -275,10 +275,10 @@ def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
 
 
 def test_synthesis_follows_the_dataset_models(qtbot, tmp_path, monkeypatch):
-    from engine import asm_fitting
-    from engine.asm import ActiveShapeModel
-    from engine.asm import default_model_path as default_asm_path
-    from engine.expression import ExpressionModel, default_model_path
+    from engine.fitting import asm_fitting
+    from engine.fitting.asm import ActiveShapeModel
+    from engine.fitting.asm import default_model_path as default_asm_path
+    from engine.expressions.expression import ExpressionModel, default_model_path
     from gui.main_window import MainWindow
 
     fitted_with = []  # the model of every detect-and-fit
@@ -303,7 +303,7 @@ def test_synthesis_follows_the_dataset_models(qtbot, tmp_path, monkeypatch):
 
 
 def test_synthesis_previews_a_second_photo_at_once(qtbot):
-    from engine.imageio import read_image
+    from engine.files.imageio import read_image
     from gui.synthesis_view import SynthesisView
 
     v = SynthesisView()
@@ -325,9 +325,9 @@ def test_synthesis_previews_a_second_photo_at_once(qtbot):
 
 
 def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtbot, tmp_path, monkeypatch):
-    import engine.face_warp
-    from engine.scheme import load_scheme
-    from engine.shapes_io import load_shape
+    import engine.warping.face_warp
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import load_shape
     from gui.synthesis_view import SynthesisView
 
     v = SynthesisView()
@@ -335,7 +335,7 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
     v.open_photo(ASTRONAUT, source="neutral")  # (auto takes her smile as happy: less movement to damp)
     # Every expression at 1.5 at once nearly folds; with local damping switched off the warp's last resort, a
     # global factor, has to hold it back.
-    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)
+    monkeypatch.setattr(engine.warping.face_warp, "DAMP_ROUNDS", 0)
     v.set_strengths({name: 1.5 for name in ("happy", "sad", "angry", "fear", "disgust", "surprise")}, master=1.0)
     result = v.export_image(tmp_path / "out.png")
     assert result.warp.damping < 1
@@ -347,10 +347,10 @@ def test_exported_landmarks_match_the_exported_image_when_the_warp_is_damped(qtb
 
 
 def test_fold_warning_says_the_preview_is_damped(qtbot, monkeypatch):
-    import engine.face_warp
+    import engine.warping.face_warp
     from gui.synthesis_view import SynthesisView
 
-    monkeypatch.setattr(engine.face_warp, "DAMP_ROUNDS", 0)  # the global last resort only (see above)
+    monkeypatch.setattr(engine.warping.face_warp, "DAMP_ROUNDS", 0)  # the global last resort only (see above)
     v = SynthesisView()
     qtbot.addWidget(v)
     v.open_photo(ASTRONAUT, source="neutral")  # (auto would take her smile off at strength 0: a movement too)
@@ -367,7 +367,7 @@ def test_fold_warning_says_the_preview_is_damped(qtbot, monkeypatch):
 def test_export_buttons_propose_a_name_and_add_a_missing_extension(qtbot, tmp_path, monkeypatch):
     from PySide6.QtWidgets import QFileDialog
 
-    from engine.imageio import read_image
+    from engine.files.imageio import read_image
     from gui.synthesis_view import SynthesisView
 
     v = SynthesisView()
@@ -397,8 +397,8 @@ def test_file_dialogs_start_beside_the_photo_and_progress_titles_fit(view, qtbot
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication, QFileDialog, QProgressDialog
 
-    from engine.imageio import write_image
-    from engine.shapes_io import write_landmarks
+    from engine.files.imageio import write_image
+    from engine.shapes.shapes_io import write_landmarks
 
     folder = tmp_path / "photos"
     folder.mkdir()
@@ -434,7 +434,7 @@ def test_the_view_shows_applied_against_asked_whenever_they_differ(qtbot):
     from PySide6.QtWidgets import QLabel
 
     import resources
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     v = SynthesisView()
     qtbot.addWidget(v)

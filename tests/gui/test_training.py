@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import resources
-from engine.asm import default_model_path
+from engine.fitting.asm import default_model_path
 from engine.constants import EXPRESSIONS
 from engine.errors import MienError
-from engine.shapes_io import read_landmarks
+from engine.shapes.shapes_io import read_landmarks
 from gui.training import model_paths
 from tests.gui.widgets import ASTRONAUT
 
@@ -100,10 +100,10 @@ def test_cancel_stops_training_and_keeps_no_model(qtbot, train_dir, tmp_path):
 
 
 def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, tmp_path):
-    from engine.asm import load_default_asm
-    from engine.asm_fitting import fit_face
-    from engine.imageio import read_image
-    from engine.shapes_io import write_landmarks
+    from engine.fitting.asm import load_default_asm
+    from engine.fitting.asm_fitting import fit_face
+    from engine.files.imageio import read_image
+    from engine.shapes.shapes_io import write_landmarks
     from gui.main_window import MainWindow
 
     src = tmp_path / "src"
@@ -128,7 +128,7 @@ def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, 
 
 def test_the_models_folder_is_not_a_person(qtbot, tmp_path, dataset_dir):
     """Walkthrough #3: after training, the dataset's models/ folder appeared as a person (a row of the grid)."""
-    from engine.asm import load_default_asm
+    from engine.fitting.asm import load_default_asm
     from tests.gui.widgets import open_window
 
     saved = model_paths(dataset_dir, "face78")["asm"]
@@ -147,7 +147,7 @@ def test_training_on_a_few_photos_asks_first_and_reports_in_full(qtbot, tmp_path
     from PySide6.QtWidgets import QApplication, QMessageBox
 
     import resources
-    from engine.asm import load_default_asm
+    from engine.fitting.asm import load_default_asm
     from tests.gui.widgets import open_window
 
     src = tmp_path / "src" / "einstein"

@@ -20,7 +20,7 @@ import numpy as np
 
 import resources
 from engine.constants import EXPRESSIONS
-from engine.shapes_io import read_landmarks, write_landmarks
+from engine.shapes.shapes_io import read_landmarks, write_landmarks
 
 EINSTEIN = resources.path("samples", "einstein.jpg")
 EINSTEIN_PTS = resources.path("samples", "einstein.pts")
@@ -371,7 +371,7 @@ def _make_models(root: Path) -> dict:
 
 def _make_datasets(root: Path, face78: np.ndarray) -> tuple[Path, dict]:
     """A good 4-person face78 dataset (shapes from the bundled expression model) and broken variants of it."""
-    from engine.expression import load_default_expression_model
+    from engine.expressions.expression import load_default_expression_model
 
     model = load_default_expression_model()
     rng = np.random.default_rng(3)
@@ -433,7 +433,7 @@ def _make_datasets(root: Path, face78: np.ndarray) -> tuple[Path, dict]:
 
 def make_bad_files(root: Path) -> BadFiles:
     """Write every case under ``root``."""
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     big = cv2.imread(str(EINSTEIN), cv2.IMREAD_COLOR)
     face = cv2.resize(big, None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_AREA)

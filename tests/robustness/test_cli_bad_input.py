@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from engine.cli import main
-from engine.imageio import read_image, to_bgr8, to_grey_float
-from engine.shapes_io import read_landmarks
+from engine.files.imageio import read_image, to_bgr8, to_grey_float
+from engine.shapes.shapes_io import read_landmarks
 
 IMAGE_COMMANDS = ("synth", "fit", "eval-asm", "train-asm")
 BAD_IMAGES = ("zero-byte.jpg", "truncated.jpg", "truncated.png", "truncated.tiff", "truncated.webp", "text.jpg",
@@ -130,7 +130,7 @@ def eval_nme(capsys, bad, photo: Path) -> float:
 
 def test_train_asm_on_odd_encodings(bad, tmp_path, capsys):
     """A training folder of 16-bit, float and EXIF-rotated photos trains a model that finds the face again."""
-    from engine.scheme import load_scheme
+    from engine.shapes.scheme import load_scheme
 
     folder = tmp_path / "mixed"
     folder.mkdir()
@@ -195,8 +195,8 @@ def test_duplicated_control_points_are_regularised(bad, tmp_path, capsys):
 @pytest.mark.parametrize("offset", [0.0, 1e-9, 1e-5])
 def test_duplicated_points_in_the_rbf_and_warp(bad, offset):
     """Coinciding (or nearly coinciding) control points sent to two places: finite, moderate, photo preserved."""
-    from engine.rbf import RBFTransform
-    from engine.warp import warp_image
+    from engine.warping.rbf import RBFTransform
+    from engine.warping.warp import warp_image
 
     src = bad.face_shape.copy()
     src[31] = src[30] + offset
@@ -224,9 +224,9 @@ MODEL_CASES = ("future-version", "other-scheme", "unknown-scheme", "other-kind",
 @pytest.mark.parametrize("case", MODEL_CASES)
 @pytest.mark.parametrize("cmd", ("synth", "fit", "eval-asm", "bench-asm"))
 def test_bad_model_is_refused_with_model_error(bad, tmp_path, capsys, cmd, case):
-    from engine.asm import ActiveShapeModel
+    from engine.fitting.asm import ActiveShapeModel
     from engine.errors import ModelError
-    from engine.expression import ExpressionModel
+    from engine.expressions.expression import ExpressionModel
 
     kind = "expression" if cmd == "synth" else "asm"
     path, reason = bad.models[kind][case]
@@ -276,7 +276,7 @@ def test_unwritable_output_is_refused_before_any_work(bad, tmp_path, capsys, cmd
 
 def test_atomic_write_onto_a_folder_is_a_mien_error(tmp_path):
     from engine.errors import MienError
-    from engine.imageio import write_image
+    from engine.files.imageio import write_image
 
     (tmp_path / "x.png").mkdir()
     with pytest.raises(MienError, match="cannot write"):
@@ -326,7 +326,7 @@ def test_bad_dataset_is_refused(bad, tmp_path, capsys, cmd, name, reason, named)
 ])
 def test_imperfect_dataset_trains_and_says_what_it_skipped(bad, tmp_path, capsys, name, warning):
     from engine.constants import EXPRESSIONS
-    from engine.expression import ExpressionModel
+    from engine.expressions.expression import ExpressionModel
 
     model_path = tmp_path / "model.npz"
     rc, _, err = run_cli(capsys, ["train-expressions", bad.datasets[name], "-o", model_path])
@@ -416,7 +416,8 @@ def test_an_output_never_silently_replaces_an_input(bad, tmp_path, capsys, case)
     assert victim.read_bytes() != before[victim]
 
 
-# ------------------------------------------------------------------------------------------------ messages that blame right
+# ------------------------------------------------------------------------------------------------ messages that blame
+# right
 
 
 def test_a_photo_too_large_to_warp_is_named(bad, tmp_path, capsys):

@@ -159,7 +159,7 @@ def test_a_state_folder_linked_outside_the_dataset_is_never_written(dataset, tmp
 
 def test_a_landmark_file_linked_outside_the_dataset_is_refused_by_the_scan(dataset, tmp_path, capsys):
     from engine.cli import main
-    from engine.dataset import Dataset
+    from engine.shapes.dataset import Dataset
 
     secret = tmp_path / "secret.pts"
     shutil.copy(dataset / "p0" / "neutral.pts", secret)

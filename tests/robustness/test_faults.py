@@ -3,7 +3,8 @@ folder as a normal user, SIGINT / SIGTERM at every stage. Each ends in one line,
 written: no output, no temporary file, and an output that existed before is there unchanged.
 
 Faults are injected deterministically: ``os.write``/``os.fsync`` fail for files under a chosen folder (the engine
-writes every output through them, engine/atomic.py), the kernel's own RLIMIT_FSIZE, a 64 kB tmpfs where mounting is
+writes every output through them, engine/files/atomic.py), the kernel's own RLIMIT_FSIZE, a 64 kB tmpfs where mounting
+is
 allowed, and signals sent when the child reports (through a pipe) that it has reached the stage under test.
 """
 
@@ -176,9 +177,9 @@ def test_read_only_targets_as_a_normal_user(bad, tmp_path, what):
 # the stage under test, whatever the machine's load.
 SERVER = textwrap.dedent(r"""
     import json, os, sys, time
-    import engine.atomic as atomic
+    import engine.files.atomic as atomic
     from engine.cli import main
-    from engine.expression import load_default_expression_model
+    from engine.expressions.expression import load_default_expression_model
     atomic.CHUNK = 1 << 12  # 4 KiB writes: every output has a "partial" stage
     load_default_expression_model()  # loaded once, here: each forked child has it
     print("ready", flush=True)

@@ -1,8 +1,9 @@
 """SIGKILL in the middle of writing a model, an image, a landmark file or a whole command's output: the file on disk is
-always the old or the new complete version (engine.atomic underneath engine.model_io, engine.imageio and
-engine.shapes_io).
+always the old or the new complete version (engine.files.atomic underneath engine.files.model_io, engine.files.imageio
+and
+engine.shapes.shapes_io).
 
-Deterministic: the writer reports each stage of the atomic write on the pipe (``engine.atomic.stage_hook``) and
+Deterministic: the writer reports each stage of the atomic write on the pipe (``engine.files.atomic.stage_hook``) and
 waits there; the test kills it inside the stage it chose — the temporary file just created, half written (the
 writer's chunk is made small so every file has a half), written, fsynced, renamed — and knows which version the
 file must hold: the previous one until the rename, the new one after it. No sleeps, no luck.
@@ -19,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.imageio import read_image
-from engine.model_io import load_model
-from engine.shapes_io import read_landmarks
+from engine.files.imageio import read_image
+from engine.files.model_io import load_model
+from engine.shapes.shapes_io import read_landmarks
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -30,11 +31,11 @@ ROOT = Path(__file__).resolve().parents[2]
 SERVER = r"""
 import contextlib, os, signal, sys
 import numpy as np
-import engine.atomic as atomic
+import engine.files.atomic as atomic
 from engine.cli import main
-from engine.imageio import write_image
-from engine.model_io import save_model
-from engine.shapes_io import write_landmarks
+from engine.files.imageio import write_image
+from engine.files.model_io import save_model
+from engine.shapes.shapes_io import write_landmarks
 
 what, target, *extra = sys.argv[1:]
 atomic.CHUNK = 1 << 15  # 32 KiB writes: every file has a "partial" stage
@@ -96,7 +97,7 @@ def version_on_disk(what: str, target: Path, expected) -> int | None:
     if what == "synth":
         data = target.read_bytes()
         return next((k for k in (0, 1) if data == expected[k]), None)
-    from engine.expression import ExpressionModel
+    from engine.expressions.expression import ExpressionModel
 
     reg = ExpressionModel.load(target).regularisation["paper"]
     return {0.5: 0, 2.0: 1}.get(reg)

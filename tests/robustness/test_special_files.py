@@ -24,8 +24,8 @@ import pytest
 import resources
 from bad_files import BOMBS
 from engine.errors import ImageError, ModelError, ParseError
-from engine.imageio import _declared_size, read_image
-from engine.model_io import load_model
+from engine.files.imageio import _declared_size, read_image
+from engine.files.model_io import load_model
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -197,8 +197,8 @@ def test_a_model_with_a_960_mb_extra_member_is_refused_before_inflating(tmp_path
 @pytest.mark.parametrize("dtype", ["<U8", "S8", "[('a', '<f8'), ('b', '<f8')]", "datetime64[s]", "complex128"])
 @pytest.mark.parametrize("kind", ["expression", "asm"])
 def test_model_arrays_that_are_not_numbers_are_refused(tmp_path, dtype, kind):
-    from engine.asm import ActiveShapeModel
-    from engine.expression import ExpressionModel
+    from engine.fitting.asm import ActiveShapeModel
+    from engine.expressions.expression import ExpressionModel
     from bad_files import read_npz, write_npz
 
     src = resources.path("models", "expressions-face78.npz" if kind == "expression" else "asm-face78.npz")
@@ -213,7 +213,7 @@ def test_model_arrays_that_are_not_numbers_are_refused(tmp_path, dtype, kind):
 
 @pytest.mark.parametrize("value", ["1" + "0" * 400, "-" + "9" * 401, "1e400"])
 def test_ljson_coordinates_no_float_holds_are_parse_errors(tmp_path, value):
-    from engine.shapes_io import read_landmarks
+    from engine.shapes.shapes_io import read_landmarks
 
     path = tmp_path / "big.ljson"
     points = ",".join(["[1.0, 2.0]"] * 5 + [f"[{value}, 3.0]"])
@@ -245,12 +245,12 @@ def test_every_reader_refuses_a_fifo(tmp_path, reader):
     import threading
     import time
 
-    from engine.batch import MANIFEST, BatchSettings, check_manifest, parse_expressions
-    from engine.coco import read_coco
-    from engine.dataset import Dataset
+    from engine.workflows.batch import MANIFEST, BatchSettings, check_manifest, parse_expressions
+    from engine.shapes.coco import read_coco
+    from engine.shapes.dataset import Dataset
     from engine.errors import DatasetError, MienError, SchemeError
-    from engine.scheme import load_scheme_file
-    from engine.shapes_io import read_landmarks
+    from engine.shapes.scheme import load_scheme_file
+    from engine.shapes.shapes_io import read_landmarks
 
     name = {"image": "x.png", "landmarks": "x.pts", "model": "x.npz", "scheme": "x.json", "coco": "x.json",
             "dataset.json": "dataset.json", "batch manifest": MANIFEST}[reader]

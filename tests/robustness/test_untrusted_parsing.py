@@ -1,4 +1,5 @@
-"""Nothing is ever unpickled; fuzzed scheme JSON, image bytes and model bytes give a result or the module's own error."""
+"""Nothing is ever unpickled; fuzzed scheme JSON, image bytes and model bytes give a result or the module's own
+error."""
 
 from __future__ import annotations
 
@@ -16,9 +17,9 @@ from hypothesis import strategies as st
 
 import resources
 from engine.errors import ImageError, ModelError, SchemeError
-from engine.imageio import read_image
-from engine.model_io import load_model, save_model
-from engine.scheme import LandmarkScheme
+from engine.files.imageio import read_image
+from engine.files.model_io import load_model, save_model
+from engine.shapes.scheme import LandmarkScheme
 
 ROOT = Path(__file__).resolve().parents[2]
 SOURCES = [p for d in ("engine", "gui", "resources") for p in (ROOT / d).rglob("*.py")]
@@ -28,7 +29,8 @@ _UNPICKLERS = {f"{mod}.{fn}" for mod in ("pickle", "cPickle", "dill", "joblib", 
 
 
 def unpickling_calls(path: Path) -> list[str]:
-    """``np.load`` calls whose ``allow_pickle`` is not literally False and pickle-like loads, in one walk of the file."""
+    """``np.load`` calls whose ``allow_pickle`` is not literally False and pickle-like loads, in one walk of the
+    file."""
     text = path.read_text(encoding="utf-8")
     found = []
     for node in ast.walk(ast.parse(text)):
@@ -64,8 +66,8 @@ def test_loading_models_never_asks_numpy_for_pickles(monkeypatch, tmp_path):
     """At run time too: every np.load while loading the bundled models (and a pickle) passes allow_pickle=False."""
     import pickle
 
-    from engine.asm import ActiveShapeModel
-    from engine.expression import ExpressionModel
+    from engine.fitting.asm import ActiveShapeModel
+    from engine.expressions.expression import ExpressionModel
 
     calls = []
     real = np.load
@@ -196,7 +198,7 @@ CONTENT = st.one_of(st.sampled_from(["version: 1\nn_points: 3\n{\n1 2\n3 4\n5 6\
 @given(st.lists(st.tuples(st.sampled_from(["p0", "p1", "P 2", "..", "é"]), NAMES, EXTS, CONTENT), max_size=8))
 def test_dataset_scan_and_load_give_data_or_mien_error(tmp_path_factory, files):
     """Random person folders of random files: Dataset.open, check_trainable and shape_tensor never crash."""
-    from engine.dataset import Dataset
+    from engine.shapes.dataset import Dataset
     from engine.errors import MienError
 
     root = tmp_path_factory.mktemp("ds")
@@ -221,7 +223,7 @@ def test_dataset_scan_and_load_give_data_or_mien_error(tmp_path_factory, files):
     st.sampled_from(["abc", None, 3.0, [[1, "x"]], [[[1, 2]]], np.zeros((0, 2)), np.zeros((2, 2)), [[1, 2], [3, 5]]])))
 def test_shape_validation_gives_a_shape_or_shape_error(value):
     from engine.errors import ShapeError
-    from engine.validation import check_nondegenerate, check_shape
+    from engine.shapes.validation import check_nondegenerate, check_shape
 
     try:
         shape = check_nondegenerate(check_shape(value))
@@ -243,8 +245,8 @@ def bundled_contents():
 def test_edited_model_metadata_gives_a_model_or_model_error(tmp_path, bundled_contents, kind, data):
     """Any metadata value replaced by any JSON value: the loader answers with a model or a ModelError."""
     from bad_files import write_npz
-    from engine.asm import ActiveShapeModel
-    from engine.expression import ExpressionModel
+    from engine.fitting.asm import ActiveShapeModel
+    from engine.expressions.expression import ExpressionModel
 
     meta, arrays = bundled_contents[kind]
     meta = json.loads(json.dumps(meta))

@@ -1,0 +1,1 @@
+"""Expression decomposition (HOSVD), strength, recognition, copied expressions and regions, and their evaluation."""

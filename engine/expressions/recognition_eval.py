@@ -1,0 +1,144 @@
+"""Expression recognition accuracy, leave-one-person-out (or K folds by person) on a labelled dataset.
+
+Each fold trains an expression model on the other people (the given model options; the regularisation fixed to
+the values given, so folds do not cross-validate again) and recognises every observed shape of the held-out people
+with each method. Reported per method: 13-way accuracy (the exact class), 7-way accuracy (the base expression:
+neutral or one of six), the mean absolute strength error against the class's nominal strength (0, ½, 1) over
+shapes whose base was right, and the mean confidence beside the accuracy (a calibrated confidence matches it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from engine.constants import EXPRESSIONS, NEUTRAL, STRENGTH_OF
+from engine.progress import ProgressCallback
+from engine.expressions.recognition import METHODS, Recogniser, base_of
+
+#: Regularisation used in every fold: what cross-validation chose for the bundled CK+ model.
+FOLD_OPTIONS = {"regularisation": 3.0, "deviation_scales": (1.0,)}
+
+
+def nominal_strength(expression: str) -> float:
+    """0 for neutral, ½ for moderate, 1 for extreme.
+
+    Parameters
+    ----------
+    expression : str
+        Expression id.
+
+    Returns
+    -------
+    float
+        Its nominal strength.
+    """
+    return STRENGTH_OF[expression.partition("-")[2] or NEUTRAL]
+
+
+def evaluate(tensor: np.ndarray, observed: np.ndarray, scheme, people: Sequence[str] | None = None, *,
+             folds: int | None = None, methods: Sequence[str] = METHODS, options: Mapping | None = None,
+             expressions: Sequence[str] = EXPRESSIONS, progress: ProgressCallback | None = None) -> dict:
+    """Recognition figures over person folds (``folds=None``: leave one person out).
+
+    Parameters
+    ----------
+    tensor : ndarray, shape (m, 13, n_points, 2)
+        Shapes, pixel (x, y); NaN where unobserved.
+    observed : ndarray of bool, shape (m, 13)
+        Which cells are data.
+    scheme : LandmarkScheme or str
+        The shapes' scheme.
+    people : sequence of str, optional
+        Person names; not used (the figures count people by ``len(tensor)``).
+    folds : int or None, default None
+        Folds by person (clamped to 2 … m); None: leave-one-person-out.
+    methods : sequence of str, default METHODS
+        Recognition methods to measure.
+    options : mapping, optional
+        Expression-model options, over :data:`FOLD_OPTIONS`.
+    expressions : sequence of str, default EXPRESSIONS
+        Classes to recognise (shapes of other expressions are not tested).
+    progress : ProgressCallback, optional
+        ``progress(done, total, message)`` after each fold.
+
+    Returns
+    -------
+    dict
+        As :func:`summarise`.
+
+    Raises
+    ------
+    DatasetError
+        A fold cannot train a model (e.g. nobody in its training people shows an expression).
+    MienError
+        Unknown method or options, or an unknown expression id in ``expressions``.
+    """
+    from engine.expressions.expression import ExpressionModel
+
+    m = len(tensor)
+    k = m if folds is None else max(2, min(int(folds), m))
+    assign = np.arange(m) % k
+    opts = {**FOLD_OPTIONS, **(options or {})}
+    truth: list[str] = []
+    pred: dict[str, list] = {meth: [] for meth in methods}
+    for f in range(k):
+        train, test = assign != f, assign == f
+        model = ExpressionModel.from_tensor(tensor[train], observed[train], scheme, **opts)
+        recognisers = {meth: Recogniser(model, meth, expressions) for meth in methods}
+        for i in np.flatnonzero(test):
+            for e in np.flatnonzero(observed[i]):
+                if EXPRESSIONS[e] not in expressions:
+                    continue
+                truth.append(EXPRESSIONS[e])
+                for meth, rec in recognisers.items():
+                    pred[meth].append(rec.recognise(tensor[i, e]))
+        if progress is not None:
+            progress(f + 1, k, f"fold {f + 1}/{k}")
+    return summarise(truth, pred, n_people=m, n_folds=k)
+
+
+def summarise(truth: Sequence[str], pred: Mapping[str, Sequence], *, n_people: int, n_folds: int) -> dict:
+    """Accuracy, strength error, confidence and the 7-way confusion matrix per method.
+
+    Parameters
+    ----------
+    truth : sequence of str
+        True expression id per shape.
+    pred : mapping of str to sequence of Recognition
+        Method to its recognitions, in the order of ``truth``.
+    n_people : int
+        People evaluated (recorded).
+    n_folds : int
+        Folds used (recorded).
+
+    Returns
+    -------
+    dict
+        ``n_shapes``, ``n_people``, ``n_folds``, ``chance_13``, ``bases`` and per method ``accuracy_13``,
+        ``accuracy_7``, ``strength_mae``, confidences, ``per_base_accuracy_7`` and ``confusion_7`` (rows true, columns
+        predicted, in the order of ``bases``).
+    """
+    bases = [NEUTRAL] + sorted({base_of(t) for t in truth} - {NEUTRAL})
+    out: dict = {"n_shapes": len(truth), "n_people": n_people, "n_folds": n_folds,
+                 "chance_13": 1.0 / max(len(set(truth)), 1), "bases": bases, "methods": {}}
+    t13 = np.array(truth)
+    t7 = np.array([base_of(t) for t in truth])
+    for meth, rs in pred.items():
+        p13 = np.array([r.expression for r in rs])
+        p7 = np.array([r.base for r in rs])
+        ok7 = p7 == t7
+        strength_err = [abs(r.strength - nominal_strength(t)) for r, t, ok in zip(rs, truth, ok7) if ok]
+        confusion = [[int(((t7 == a) & (p7 == b)).sum()) for b in bases] for a in bases]
+        out["methods"][meth] = {
+            "accuracy_13": float((p13 == t13).mean()), "accuracy_7": float(ok7.mean()),
+            "strength_mae": float(np.mean(strength_err)) if strength_err else None,
+            "mean_confidence_7": float(np.mean([r.confidence for r in rs])),
+            "confidence_when_right_7": float(np.mean([r.confidence for r, ok in zip(rs, ok7) if ok])) if ok7.any() else None,
+            "confidence_when_wrong_7": float(np.mean([r.confidence for r, ok in zip(rs, ok7) if not ok]))
+            if (~ok7).any() else None,
+            "per_base_accuracy_7": {b: float(ok7[t7 == b].mean()) for b in bases if (t7 == b).any()},
+            "confusion_7": confusion,
+        }
+    return out

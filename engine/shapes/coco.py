@@ -1,0 +1,229 @@
+"""COCO keypoints annotation files: one ``face`` category whose keypoints are a scheme's landmarks.
+
+Keypoints are flat ``[x1, y1, v1, x2, y2, v2, …]`` with visibility ``v`` = 0 (no position; x = y = 0),
+1 (positioned but not visible: occluded, or a derived point nobody confirmed) or 2 (visible), as the COCO format
+defines, in 0-indexed pixels (Mien's own convention). The skeleton lists the scheme's contour edges with 1-based
+keypoint indices. Reading keeps the keypoint annotations and counts the rest (CVAT exports boxes and polygons
+beside its skeletons).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from engine.files.atomic import atomic_write_text
+from engine.errors import ParseError, ShapeError
+from engine.files.fileio import read_text
+from engine.shapes.scheme import LandmarkScheme
+from engine.shapes.validation import check_shape
+
+CATEGORY_ID = 1
+
+
+@dataclass(frozen=True, eq=False)
+class CocoItem:
+    """One annotated image: its file name, size, landmarks ``(n, 2)`` (NaN = none) and per-point visibility."""
+
+    file_name: str
+    width: int
+    height: int
+    shape: np.ndarray
+    visible: np.ndarray | None = None  # (n,) bool; None = all positioned points visible
+
+
+def skeleton(scheme: LandmarkScheme) -> list[list[int]]:
+    """The scheme's contour edges as 1-based keypoint index pairs.
+
+    Parameters
+    ----------
+    scheme : LandmarkScheme
+        The landmark scheme.
+
+    Returns
+    -------
+    list of [int, int]
+        One pair per contour edge.
+    """
+    return [[a + 1, b + 1] for a, b in scheme.edges()]
+
+
+def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
+    """The COCO keypoints document for ``items`` (one annotation per image).
+
+    Parameters
+    ----------
+    items : list of CocoItem
+        Images with ``(scheme.n_points, 2)`` pixel (x, y) shapes, NaN for points without a position.
+    scheme : LandmarkScheme
+        Names the keypoints and gives the skeleton.
+
+    Returns
+    -------
+    dict
+        JSON-serialisable document with ``images``, ``annotations`` (bbox of the placed points) and one ``face``
+        category.
+
+    Raises
+    ------
+    ShapeError
+        A shape with the wrong point count or inf, visibility flags not one per point, or a size that is not whole.
+    """
+    images, annotations = [], []
+    for k, item in enumerate(items, start=1):
+        shape = check_shape(item.shape, scheme.n_points, allow_nan=True)
+        has = np.isfinite(shape).all(axis=1)
+        vis = np.ones(len(shape), bool) if item.visible is None else np.asarray(item.visible, bool)
+        if vis.shape != (len(shape),):
+            raise ShapeError(f"{item.file_name}: {vis.size} visibility flags for {len(shape)} points")
+        try:
+            size = {"width": int(item.width), "height": int(item.height)}
+        except (TypeError, ValueError):
+            raise ShapeError(f"{item.file_name}: image size {item.width!r}×{item.height!r} is not whole numbers") from None
+        v = np.where(has, np.where(vis, 2, 1), 0)
+        flat = np.column_stack([np.where(has, shape[:, 0], 0.0), np.where(has, shape[:, 1], 0.0), v])
+        if has.any():
+            lo, hi = shape[has].min(axis=0), shape[has].max(axis=0)
+            bbox = [float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])]
+        else:
+            bbox = [0.0, 0.0, 0.0, 0.0]
+        images.append({"id": k, "file_name": item.file_name, **size})
+        annotations.append({
+            "id": k, "image_id": k, "category_id": CATEGORY_ID, "iscrowd": 0,
+            "keypoints": [float(x) if j < 2 else int(x) for row in flat for j, x in enumerate(row)],
+            "num_keypoints": int(has.sum()), "bbox": bbox, "area": bbox[2] * bbox[3],
+        })
+    category = {"id": CATEGORY_ID, "name": "face", "supercategory": "person",
+                "keypoints": list(scheme.names), "skeleton": skeleton(scheme)}
+    return {"info": {"description": f"Mien landmarks, scheme {scheme.name}"},
+            "images": images, "annotations": annotations, "categories": [category]}
+
+
+def write_coco(path: str | Path, items: list[CocoItem], scheme: LandmarkScheme) -> None:
+    """Write a COCO keypoints JSON file atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write.
+    items : list of CocoItem
+        As :func:`coco_keypoints`.
+    scheme : LandmarkScheme
+        As :func:`coco_keypoints`.
+
+    Raises
+    ------
+    ShapeError
+        As :func:`coco_keypoints`.
+    MienError
+        The file cannot be written.
+    """
+    atomic_write_text(path, json.dumps(coco_keypoints(items, scheme), indent=1) + "\n")
+
+
+@dataclass
+class CocoFile:
+    """The keypoint annotations of a COCO file: one item per annotation read (with its category's keypoint names),
+    how many annotations there were, and one line per annotation skipped."""
+
+    items: list[CocoItem] = field(default_factory=list)
+    names: list[tuple[str, ...]] = field(default_factory=list)
+    found: int = 0
+    skipped: list[str] = field(default_factory=list)
+
+
+def parse_coco(data, source: str = "<coco>") -> CocoFile:
+    """The keypoint annotations of a parsed COCO document (v = 0 → NaN; v = 1 → placed, not visible).
+
+    Annotations without keypoints (CVAT writes boxes, polygons … beside its skeletons), of categories without a
+    keypoint list, or with no keypoint placed are skipped and listed; an annotation whose keypoints do not match its
+    category, or that names an image the file lacks, is an error.
+
+    Parameters
+    ----------
+    data : object
+        A parsed COCO JSON document.
+    source : str, default "<coco>"
+        Name used in messages.
+
+    Returns
+    -------
+    CocoFile
+        Items (``(n, 2)`` pixel (x, y), NaN for v = 0; ``visible`` for v = 2), their keypoint names, the annotation
+        count and the skipped annotations.
+
+    Raises
+    ------
+    ParseError
+        Not a COCO keypoints document, keypoints that disagree with their category or are not finite, or an
+        unknown image id.
+    """
+    try:
+        images = {im["id"]: im for im in data["images"]}
+        cats = {c["id"]: c for c in data.get("categories", [])}
+        anns = data["annotations"]
+        if not isinstance(anns, list):
+            raise TypeError("'annotations' is not a list")
+    except (KeyError, TypeError) as exc:
+        raise ParseError(f"{source}: not a COCO keypoints file ({exc!r})") from None
+    out = CocoFile(found=len(anns))
+    for k, ann in enumerate(anns):
+        try:
+            where = f"{source}: annotation {ann.get('id', k)}"
+            cat = cats.get(ann.get("category_id"))
+            if "keypoints" not in ann:
+                what = "bbox" if "bbox" in ann else "segmentation" if "segmentation" in ann else "annotation"
+                out.skipped.append(f"{where}: a {what} without keypoints (skipped)")
+                continue
+            kp = np.asarray(ann["keypoints"], dtype=float).reshape(-1, 3)
+            names = tuple(str(n) for n in cat.get("keypoints", [])) if cat is not None else ()
+            if names and len(names) != len(kp):
+                raise ParseError(f"{where}: {len(kp)} keypoints, its category names {len(names)}")
+            if not (kp[:, 2] > 0).any():
+                out.skipped.append(f"{where}: no keypoint placed (skipped)")
+                continue
+            if ann["image_id"] not in images:
+                raise ParseError(f"{where}: names image {ann['image_id']!r}, not among the COCO file's images")
+            im = images[ann["image_id"]]
+            shape = kp[:, :2].copy()
+            if not np.isfinite(shape).all():
+                raise ParseError(f"{where}: keypoints are not finite")
+            shape[kp[:, 2] <= 0] = np.nan
+            out.items.append(CocoItem(str(im["file_name"]), int(im.get("width", 0) or 0), int(im.get("height", 0) or 0),
+                                      shape, kp[:, 2] >= 2))
+            out.names.append(names or tuple(str(i) for i in range(len(kp))))
+        except ParseError:
+            raise
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+            raise ParseError(f"{source}: not a COCO keypoints file ({exc!r})") from None
+    return out
+
+
+def read_coco(path: str | Path) -> list[CocoItem]:
+    """Read the keypoint annotations of a COCO file (v = 0 → NaN), one item per annotation; non-keypoint
+    annotations are skipped (see :func:`parse_coco` for the list of what was skipped).
+
+    Parameters
+    ----------
+    path : str or Path
+        A COCO keypoints JSON file.
+
+    Returns
+    -------
+    list of CocoItem
+        One per keypoint annotation read.
+
+    Raises
+    ------
+    ParseError
+        Unreadable, not JSON, or as :func:`parse_coco`.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(read_text(path, what="COCO keypoints", error=ParseError))  # a regular file, size-capped
+    except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
+        raise ParseError(f"{path}: not a COCO keypoints file ({exc!r})") from None
+    return parse_coco(data, str(path)).items
