@@ -39,7 +39,8 @@ from numpy.typing import ArrayLike
 from engine.warping.consistency import ShapeRules, inside_polygon
 from engine.errors import MienError
 from engine.warping.face_parts import FaceParts, Seam, face_frame
-from engine.warping.rbf import DEFAULT_KERNEL, get_kernel, solve_interpolant, squared_distances
+from engine.warping.rbf import (DEFAULT_KERNEL, DEFAULT_REGULARISATION, get_kernel, solve_interpolant,
+                                squared_distances)
 from engine.shapes.validation import check_shape
 from engine.warping.warp import (EXACT_DTYPE, BoxMap, EXACT_FACE_PX_PER_SPACING, EXACT_MAX_SPACING, FAST_SPACING,
                                  JACOBIAN_FLOOR, KERNEL_SCALE, _check_image, _Grid, _remap, _remap_layout,
@@ -123,29 +124,64 @@ class SeamShape:
             Both outlines smoothed (monotone cubics) at :data:`SEAM_SAMPLES` common x, the lower never above the
             upper; None when the corners are under 1e-6 px apart.
         """
-        c0, c1 = upper[0], upper[-1]
-        chord = c1 - c0
-        length = float(np.hypot(*chord))
-        if length < 1e-6:
-            return None
-        ax = chord / length
-        ay = np.array([-ax[1], ax[0]])
-        if ay @ down < 0:
-            ay = -ay
-        axes = np.column_stack([ax, ay])
-        xs = np.linspace(0.0, length, SEAM_SAMPLES)
-        yu = _smooth_chain((upper - c0) @ axes, xs)
-        yl = np.maximum(_smooth_chain((lower - c0) @ axes, xs), yu)
-        return cls(name, c0.copy(), axes, length, xs, yu, yl)
+        return cls.many([(name, upper, lower)], down)[0]
 
-    @property
+    @classmethod
+    def many(cls, seams: list[tuple[str, np.ndarray, np.ndarray]], down: np.ndarray) -> "list[SeamShape | None]":
+        """:meth:`from_points` of every ``(name, upper, lower)`` in ``seams``, their outlines smoothed in one batch
+        (the same values, a few array steps for all chains instead of a score each).
+
+        Parameters
+        ----------
+        seams : list of (str, ndarray, ndarray)
+            Each seam's name, upper and lower chain (as :meth:`from_points`).
+        down : ndarray, shape (2,)
+            The face's downward direction.
+
+        Returns
+        -------
+        list of SeamShape or None
+            One per seam, in order.
+        """
+        frames, chains = [], []
+        for name, upper, lower in seams:
+            c0, c1 = upper[0], upper[-1]
+            chord = c1 - c0
+            length = float(np.hypot(*chord))
+            if length < 1e-6:
+                frames.append(None)
+                continue
+            ax = chord / length
+            ay = np.array([-ax[1], ax[0]])
+            if ay @ down < 0:
+                ay = -ay
+            axes = np.column_stack([ax, ay])
+            xs = np.linspace(0.0, length, SEAM_SAMPLES)
+            frames.append((name, c0, axes, length, xs))
+            chains += [((upper - c0) @ axes, xs), ((lower - c0) @ axes, xs)]
+        ys = _smooth_chains(chains)
+        out, j = [], 0
+        for frame in frames:
+            if frame is None:
+                out.append(None)
+                continue
+            name, c0, axes, length, xs = frame
+            yu, yl = ys[j], np.maximum(ys[j + 1], ys[j])
+            j += 2
+            out.append(cls(name, c0.copy(), axes, length, xs, yu, yl))
+        return out
+
+    @cached_property
     def polygon(self) -> np.ndarray:
-        """(2q − 2, 2) the opening's outline in image px: the upper outline, then the lower one back."""
+        """(2q − 2, 2) the opening's outline in image px: the upper outline, then the lower one back (computed once:
+        a frame asks for it about ten times)."""
         up = np.column_stack([self.xs, self.yu])
         lo = np.column_stack([self.xs, self.yl])[-2:0:-1]
-        return np.vstack([up, lo]) @ self.axes.T + self.origin
+        poly = np.vstack([up, lo]) @ self.axes.T + self.origin
+        poly.flags.writeable = False  # shared by every caller
+        return poly
 
-    @property
+    @cached_property
     def area(self) -> float:
         """Area of the opening (px²)."""
         return float(np.trapezoid(self.yl - self.yu, self.xs)) if hasattr(np, "trapezoid") else float(
@@ -294,16 +330,67 @@ class SeamShape:
         return mask.astype(np.float32) / 255.0
 
 
-def _smooth_chain(local: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """A chain's y at ``xs`` (seam frame): the monotone cubic (Fritsch–Carlson, as PCHIP) through its points sorted by
-    x — smooth, and never beyond its points' own range between them (no overshoot across the opening)."""
-    order = np.argsort(local[:, 0], kind="stable")
-    x, y = local[order, 0], local[order, 1]
-    keep = np.concatenate([[True], np.diff(x) > 1e-6])
-    x, y = x[keep], y[keep]
-    if len(x) < 2:
-        return np.full_like(xs, y.mean() if len(y) else 0.0)
-    return monotone_cubic(x, y, np.clip(xs, x[0], x[-1]))
+def _smooth_chains(chains: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """Each chain's y at its ``xs`` (seam frame), for every ``(local (k, 2), xs)`` in ``chains``: the monotone cubic
+    (:func:`monotone_cubic`, Fritsch–Carlson) through its points sorted by x (nearly equal x merged), evaluated at
+    ``xs`` clipped to their range — smooth, never beyond its points' range (no overshoot across the opening); a
+    single point gives its y. All chains' cubics are evaluated as one padded batch: every step is elementwise, so
+    each row is bit for bit :func:`monotone_cubic` of its own chain."""
+    out: list = [None] * len(chains)
+    knots = []
+    for c, (local, xs) in enumerate(chains):
+        order = np.argsort(local[:, 0], kind="stable")
+        x, y = local[order, 0], local[order, 1]
+        keep = np.concatenate([[True], np.diff(x) > 1e-6])
+        x, y = x[keep], y[keep]
+        if len(x) < 2:
+            out[c] = np.full_like(xs, y.mean() if len(y) else 0.0)
+        else:
+            knots.append((c, x, y, xs))
+    if not knots:
+        return out
+    n = np.array([len(x) for _, x, _, _ in knots])
+    rows, width = np.arange(len(knots)), int(n.max())
+    # Padded beyond each chain's last knot by unit steps at its last value: never reached (the evaluation points
+    # are clipped to the chain's own range and the interval index to its own intervals), harmless (slope 0).
+    x = np.vstack([np.concatenate([kx, kx[-1] + np.arange(1, width - len(kx) + 1)]) for _, kx, _, _ in knots])
+    y = np.vstack([np.concatenate([ky, np.full(width - len(ky), ky[-1])]) for _, _, ky, _ in knots])
+    at = np.vstack([xs for _, _, _, xs in knots])
+    at = np.clip(at, x[:, :1], x[rows, n - 1][:, None])
+    h = np.diff(x, axis=1)
+    delta = np.diff(y, axis=1) / h
+    m = np.zeros_like(y)
+    if width > 2:
+        w1, w2 = 2 * h[:, 1:] + h[:, :-1], h[:, 1:] + 2 * h[:, :-1]
+        same = delta[:, :-1] * delta[:, 1:] > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            harmonic = (w1 + w2) / (w1 / delta[:, :-1] + w2 / delta[:, 1:])
+        m[:, 1:-1] = np.where(same, harmonic, 0.0)
+    two = n == 2
+    last, prev = n - 2, np.maximum(n - 3, 0)
+    m[rows, 0] = np.where(two, delta[:, 0], _end_slopes(h[:, 0], h[rows, np.minimum(1, width - 2)], delta[:, 0],
+                                                        delta[rows, np.minimum(1, width - 2)]))
+    m[rows, n - 1] = np.where(two, delta[rows, last], _end_slopes(h[rows, last], h[rows, prev], delta[rows, last],
+                                                                  delta[rows, prev]))
+    k = np.clip((at[:, :, None] >= x[:, None, :]).sum(axis=2) - 1, 0, (n - 2)[:, None])  # searchsorted, right
+    r = rows[:, None]
+    xk, hk, yk, yk1, mk, mk1 = x[r, k], h[r, k], y[r, k], y[r, k + 1], m[r, k], m[r, k + 1]
+    t = (at - xk) / hk
+    t2, t3 = t * t, t * t * t
+    vals = ((2 * t3 - 3 * t2 + 1) * yk + (t3 - 2 * t2 + t) * hk * mk + (-2 * t3 + 3 * t2) * yk1
+            + (t3 - t2) * hk * mk1)
+    for i, (c, _, _, _) in enumerate(knots):
+        out[c] = vals[i]
+    return out
+
+
+def _end_slopes(h0: np.ndarray, h1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
+    """:func:`_end_slope` elementwise (where ``h1`` and ``d1`` are meaningless, e.g. two-knot chains, the result
+    is not used)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = ((2 * h0 + h1) * d0 - h0 * d1) / (h0 + h1)
+    clamp = (np.sign(d0) != np.sign(d1)) & (np.abs(m) > np.abs(3 * d0))
+    return np.where(np.sign(m) != np.sign(d0), 0.0, np.where(clamp, 3 * d0, m))
 
 
 def monotone_cubic(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -677,6 +764,14 @@ class _Maps:
     boxed: list = field(default_factory=list)
     point_check: tuple = (float("inf"), None)
 
+    @cached_property
+    def node_stack(self) -> np.ndarray:
+        """(ny, nx, 2V + 1 + K) float32 C-contiguous: variants, window and side weights at the nodes (every seam
+        box upsamples from it: stacked once a frame)."""
+        ny, nx = self.grid.ny, self.grid.nx
+        stack = np.concatenate([self.coarse_var.reshape(ny, nx, -1), self.window[..., None], self.sides], axis=2)
+        return np.ascontiguousarray(stack, dtype=np.float32)
+
 
 class FaceWarper:
     """The face-aware warp of one image from one source shape to many targets (live previews cache it).
@@ -748,9 +843,8 @@ class FaceWarper:
         list of SeamShape or None
             The mouth first (when the scheme has one), then each eye.
         """
-        down = self.rot[:, 1]
-        return [SeamShape.from_points(name, target[list(seam.upper)], target[list(seam.lower)], down)
-                for name, seam in self.seams]
+        return SeamShape.many([(name, target[list(seam.upper)], target[list(seam.lower)]) for name, seam in self.seams],
+                              self.rot[:, 1])
 
     def _actives(self) -> list[np.ndarray]:
         """Per variant, the landmarks it interpolates: V0 all controls but every seam's lower chain; V_k all but
@@ -790,13 +884,22 @@ class FaceWarper:
         r2 = squared_distances(u, u)
         kmat = self._kernel.phi(r2.copy(), self.scale / norm)
         tol2 = (MERGE_PX / norm) ** 2
-        n_var = len(self._active_sets)
-        weights = np.zeros((len(centres), 2 * n_var))
-        affine = np.zeros((3, 2 * n_var))
+        n_var, n = len(self._active_sets), len(centres)
+        close_all = np.triu(r2 <= tol2, 1)
+        # All variants in one stacked solve: each variant's bordered system over all centres, the rows it leaves
+        # out (and their columns) replaced by the identity with a zero right-hand side, so their weights are 0 and
+        # the others solve exactly the variant's own system (the same equations, one LAPACK batch).
+        system = np.zeros((n_var, n + 3, n + 3))
+        system[:, :n, :n] = kmat
+        system[:, np.arange(n), np.arange(n)] += DEFAULT_REGULARISATION
+        system[:, :n, n:n + 2] = u
+        system[:, :n, n + 2] = 1.0
+        system[:, n:, :n] = np.swapaxes(system[:, :n, n:], 1, 2)
+        rhs = np.zeros((n_var, n + 3, 2))
         for v, active in enumerate(self._active_sets):
             rows = np.concatenate([np.arange(n_a), n_a + active])
             vals = disp[rows]
-            close = np.argwhere(np.triu(r2[np.ix_(rows, rows)] <= tol2, 1))
+            close = np.argwhere(close_all[np.ix_(rows, rows)])
             if len(close):  # merge near-duplicates onto the first of each pair (their displacements averaged)
                 drop = np.zeros(len(rows), bool)
                 for i, j in close:
@@ -804,9 +907,26 @@ class FaceWarper:
                         vals[i] = 0.5 * (vals[i] + vals[j])
                         drop[j] = True
                 rows, vals = rows[~drop], vals[~drop]
-            w, a = solve_interpolant(kmat[np.ix_(rows, rows)], u[rows], vals, check_rank=False)  # anchors span
-            weights[rows, 2 * v: 2 * v + 2] = w
-            affine[:, 2 * v: 2 * v + 2] = a
+            out = np.ones(n, bool)
+            out[rows] = False
+            left = np.flatnonzero(out)
+            system[v, left, :] = 0.0
+            system[v, :, left] = 0.0
+            system[v, left, left] = 1.0
+            rhs[v, rows] = vals
+        sol = None
+        try:
+            sol = np.linalg.solve(system, rhs)
+        except np.linalg.LinAlgError:
+            pass
+        if sol is None or not np.isfinite(sol).all():  # a singular variant: each on its own (least squares)
+            sol = np.zeros((n_var, n + 3, 2))
+            for v in range(n_var):
+                rows = np.flatnonzero(system[v, :n, n + 2])  # the variant's own rows (the others' border is 0)
+                sol[v, rows], sol[v, n:] = solve_interpolant(kmat[np.ix_(rows, rows)], u[rows], rhs[v, rows],
+                                                             check_rank=False)
+        weights = np.ascontiguousarray(np.moveaxis(sol[:, :n], 0, 1).reshape(n, 2 * n_var))
+        affine = np.ascontiguousarray(np.moveaxis(sol[:, n:], 0, 1).reshape(3, 2 * n_var))
         return _Variants(self.kernel, centres, weights, affine, offset, norm, self.scale)
 
     @staticmethod
@@ -824,7 +944,12 @@ class FaceWarper:
         coef = np.empty((len(disp), disp.shape[1]), dtype=disp.dtype)
         coef[:, 1:] = 1.0 - sides
         coef[:, 0] = 1.0 - coef[:, 1:].sum(axis=1)
-        return np.einsum("mv,mva->ma", coef, disp)
+        # Σ_v coef_v d_v term by term, in einsum's order (bit-identical to ``einsum("mv,mva->ma")``), but a few
+        # whole-array steps: einsum over the strided views the seam boxes pass is ten times slower.
+        out = coef[:, 0, None] * disp[:, 0]
+        for v in range(1, disp.shape[1]):
+            out += coef[:, v, None] * disp[:, v]
+        return out
 
     def _region(self, support: Support, spacing: int) -> tuple[int, int, int, int]:
         lo, hi = support.bounds()
@@ -922,10 +1047,7 @@ class FaceWarper:
         seams' side weights upsampled bilinearly from the nodes (smooth there), this seam's side weight per pixel."""
         x0, y0, x1, y1 = box
         gx0, gy0 = maps.box[:2]
-        ny, nx = maps.grid.ny, maps.grid.nx
-        stack = np.concatenate([maps.coarse_var.reshape(ny, nx, -1), maps.window[..., None], maps.sides], axis=2)
-        up = _upsample_part(np.ascontiguousarray(stack, dtype=np.float32), maps.grid,
-                            (x0 - gx0, y0 - gy0, x1 - gx0, y1 - gy0))
+        up = _upsample_part(maps.node_stack, maps.grid, (x0 - gx0, y0 - gy0, x1 - gx0, y1 - gy0))
         h, w = y1 - y0, x1 - x0
         nv2 = maps.coarse_var.shape[2] * 2
         flat = up.reshape(h * w, -1).astype(np.float64)
@@ -1049,7 +1171,10 @@ class FaceWarper:
         grad[:, 0] = -grad[:, 1:].sum(axis=1)
         win, grad_w = maps.support.window_gradient(pts)
         d = np.einsum("mv,mva->ma", coef, disp)
-        j = np.einsum("mv,mvab->mab", coef, jac) + np.einsum("mva,mvb->mab", disp, grad)
+        outer = disp[:, 0, :, None] * grad[:, 0, None, :]  # Σ_v d_v ⊗ ∇c_v (einsum "mva,mvb->mab" is slow here)
+        for v in range(1, disp.shape[1]):
+            outer += disp[:, v, :, None] * grad[:, v, None, :]
+        j = np.einsum("mv,mvab->mab", coef, jac) + outer
         j00 = 1.0 + win * j[:, 0, 0] + d[:, 0] * grad_w[:, 0]
         j01 = win * j[:, 0, 1] + d[:, 0] * grad_w[:, 1]
         j10 = win * j[:, 1, 0] + d[:, 1] * grad_w[:, 0]
@@ -1282,10 +1407,14 @@ class FaceWarper:
             residual = (self.source_shape[self.controls] - grid_at).astype(np.float32)
             residual[~np.isfinite(residual).all(axis=1)] = 0
             # Seam chain points sit on an opening's edge: their correction would reach across it.
-            chain = np.isin(self.controls, [i for _, s in self.seams for i in s.upper_only + s.lower_only])
-            residual[chain] = 0
+            residual[self._chain_controls] = 0
             box_map[ys - y0, xs - x0] += weight[:, None] * residual[nearest]
         return box_map
+
+    @cached_property
+    def _chain_controls(self) -> np.ndarray:
+        """(n_controls,) bool: the controls on a seam's upper or lower chain."""
+        return np.isin(self.controls, [i for _, s in self.seams for i in s.upper_only + s.lower_only])
 
     def _render(self, image: np.ndarray, box, box_map: np.ndarray | None, still: np.ndarray | None,
                 interpolation: int, region: tuple[int, int, int, int] | None = None) -> np.ndarray:
