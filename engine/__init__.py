@@ -14,8 +14,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 # OpenCV's own decoders refuse images over this many pixels (its default, 2^30, lets a 35-byte GIF declaring
 # 32000×32000 allocate 8 GB): the second line of defence behind the header check in engine.files.imageio. Read once,
-# when
-# OpenCV loads, so it is set here, before any engine module imports cv2.
+# when OpenCV loads, so it is set here, before any engine module imports cv2.
 from engine.constants import MAX_IMAGE_PIXELS as _MAX_PIXELS  # noqa: E402
 
 _os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(_MAX_PIXELS))

@@ -1,11 +1,10 @@
 """Synthesis previews: slider state in, paint-ready frames out (the exact path the GUI paints and
 ``mien bench preview`` times).
 
-:class:`SynthesisPreview` keeps the engine sessions (:class:`engine.warping.synthesis.SynthesisSession`, fast warp
-path) of
-one photo and shape and turns :class:`~gui.synthesis_state.SynthesisParams` into a :class:`PreviewFrame`: the engine
-result and its ``QImage``. It runs on a :class:`~gui.worker.PreviewWorker` thread; :class:`SynthesisRequest` is what
-the synthesis view submits (the preview travels with the request, so a frame always belongs to its own photo).
+:class:`SynthesisPreview` keeps the engine sessions (:class:`engine.warping.synthesis.SynthesisSession`, fast warp path)
+of one photo and shape and turns :class:`~gui.synthesis_state.SynthesisParams` into a :class:`PreviewFrame`: the engine
+result and its ``QImage``. It runs on a :class:`~gui.worker.PreviewWorker` thread; :class:`SynthesisRequest` is what the
+synthesis view submits (the preview travels with the request, so a frame always belongs to its own photo).
 """
 
 from __future__ import annotations

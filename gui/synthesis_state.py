@@ -70,8 +70,7 @@ class SynthesisParams:
 
     def request(self):
         """What the engine renders (:class:`engine.expressions.targets.Request`): the blend, the copied expression at
-        its
-        strength times the master (capped like the others), the region factors."""
+        its strength times the master (capped like the others), the region factors."""
         from engine.expressions.targets import Request
 
         like = min(float(self.like_strength) * float(self.master), MAX_STRENGTH) if self.like is not None else 0.0

@@ -4,8 +4,7 @@ The people come from the bundled face78 model: person vectors drawn from its pri
 the HOSVD, each shape moved by its own expression deviation (the model's deviation covariances), 1 % point noise
 and a random pose; each person shows neutral and three base expressions (moderate and extreme) as most CK+ people
 do, one in fifty shows all 13. The evaluation is the CLI's (:func:`engine.expressions.expression_eval.evaluate_shapes`,
-10 folds
-by default). Reports wall and CPU seconds, the figures, the load and the machine's floor (one full-frame
+10 folds by default). Reports wall and CPU seconds, the figures, the load and the machine's floor (one full-frame
 ``cv2.remap`` of 1 MP, median of 5).
 """
 

@@ -5,9 +5,9 @@ The field is face-like: the bundled Einstein photo's landmarks (iBUG-68 → face
 of the width) scaled to the image size, moved by an expression-like displacement (mouth corners up and out with the
 cheeks and lips following smoothly, brows up, the jaw dropped so that the mouth opens: the seams are exercised).
 Deviations are measured against the composite map evaluated exactly
-(:meth:`engine.warping.face_warp.FaceWarper.backward_map`,
-float64) on a random sample of the support's pixels away from the openings (inside them the map jumps, and they are
-composed, not warped). The machine's floor — one full-frame 1 MP bilinear ``cv2.remap`` — is measured in the same run.
+(:meth:`engine.warping.face_warp.FaceWarper.backward_map`, float64) on a random sample of the support's pixels away from
+the openings (inside them the map jumps, and they are composed, not warped). The machine's floor — one full-frame 1 MP
+bilinear ``cv2.remap`` — is measured in the same run.
 """
 
 from __future__ import annotations

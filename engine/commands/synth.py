@@ -251,8 +251,7 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
            regions: dict[str, float] | None = None, mode: str = "transfer", kernel: str = "tps", exact: bool = True):
     """The synthesis of ``image`` (landmarks ``shape`` showing ``source``): the blend ``targets``, plus the
     expression copied from ``like`` (an :class:`engine.expressions.targets.Reference`) at ``like_strength``, region
-    factors on
-    top (an :class:`engine.warping.synthesis.SynthesisResult`).
+    factors on top (an :class:`engine.warping.synthesis.SynthesisResult`).
 
     Parameters
     ----------

@@ -19,8 +19,7 @@ Synthesis (:meth:`ExpressionModel.target_shape`): ``paper`` rebuilds the target 
 method); ``transfer`` (default) keeps the observed shape and moves it by the predicted displacement: the source's
 own expression (posterior mean) is taken off, the target's mean displacement added. Strengths follow
 :mod:`engine.expressions.strength`, blends add displacements, the result is clamped to the PDM (only the parameters
-beyond
-``±3√λ_j`` move) and aligned back onto the source on its stable points.
+beyond ``±3√λ_j`` move) and aligned back onto the source on its stable points.
 """
 
 from __future__ import annotations
@@ -151,8 +150,7 @@ def impute_tensor(A: np.ndarray, observed: np.ndarray, ranks: Sequence[int | Non
     Starts from person mean + expression mean offset (or ``start``) and alternates low-rank reconstruction ↔ refill
     until the filled cells change by less than ``tol`` (relative). Returns (filled tensor, iterations used). The
     reconstruction is :func:`engine.expressions.hosvd.truncated_projection` (sequentially truncated HOSVD), each
-    iteration's
-    subspaces warm-starting the next.
+    iteration's subspaces warm-starting the next.
 
     Parameters
     ----------

@@ -1,8 +1,7 @@
 """Which expression a face shows, and how strongly, from its landmarks and the expression model.
 
 Two classifiers read the trained :class:`~engine.expressions.expression.ExpressionModel`; both are generative (a
-Gaussian per
-expression class in the model's PCA feature space, equal class priors) and give posteriors:
+Gaussian per expression class in the model's PCA feature space, equal class priors) and give posteriors:
 
 * ``transfer`` (default) — the model's transfer statistics: a shape showing expression ``e`` is
   ``n̄ + d_e + identity + deviation_e`` with ``identity ~ N(0, Σ_id)``, ``deviation_e ~ N(0, k Σ_e)``

@@ -4,9 +4,8 @@ from another face, and a factor per face region on top.
 A :class:`Request` is those controls; :class:`Targets` (one per photo, source expression and mode) turns requests
 into target shapes in the photo's pixel frame, for ``mien synth``, ``animate``, ``batch`` and the GUI's previews
 alike. Movements add up as displacements from the photo's estimated neutral shape: the blend's target, plus the
-copied expression's displacement (:func:`engine.expressions.copy_expression.copy_expression` at the strength asked
-minus the same
-at strength 0, so a copy at strength 0 adds nothing), and then every landmark's movement away from the photo is
+copied expression's displacement (:func:`engine.expressions.copy_expression.copy_expression` at the strength asked minus
+the same at strength 0, so a copy at strength 0 adds nothing), and then every landmark's movement away from the photo is
 scaled by its region's factor (:func:`engine.expressions.regions.region_weights`: blended smoothly across region
 borders).
 """

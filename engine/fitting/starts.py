@@ -1,11 +1,10 @@
 """Where a fit starts: learnt maps from a face detection (box, eye centres, YuNet's five points) to a start shape.
 
 A start is the model's reference shape (:class:`~engine.fitting.frame.FaceFrame`) placed in the photo by a similarity
-(scale,
-rotation, position). Box maps are medians over training faces of the true pose relative to the box (per detector:
-Haar boxes cover eyes to mouth, YuNet's brow to chin); a drawn box goes through the default detector's map, so it
-should look like that detector's box (:meth:`StartModel.expected_box`). Five points are mapped by the similarity
-that best carries their mean positions in the reference frame (learnt on training faces) onto the detected ones.
+(scale, rotation, position). Box maps are medians over training faces of the true pose relative to the box (per
+detector: Haar boxes cover eyes to mouth, YuNet's brow to chin); a drawn box goes through the default detector's map, so
+it should look like that detector's box (:meth:`StartModel.expected_box`). Five points are mapped by the similarity that
+best carries their mean positions in the reference frame (learnt on training faces) onto the detected ones.
 """
 
 from __future__ import annotations

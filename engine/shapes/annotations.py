@@ -22,9 +22,8 @@ A :class:`FaceRecord` is what a file says about one face: its points in Mien's c
 the file gives them, the image it names. :func:`to_scheme` brings a record into a landmark scheme: by name where the
 file's names are the scheme's (or a bundled scheme it derives from), else by point count (deriving, e.g. 68 →
 face78); then the layout check (:meth:`engine.shapes.scheme.LandmarkScheme.check_layout`). :func:`read_annotations`
-reads
-a file or a folder (dataset trees ``<person>/<expression>.pts``, flat ``<person>_<expression>.pts`` folders and flat
-300-W folders of ``NAME.jpg`` + ``NAME.pts``) and reports what it found, read and skipped (:class:`ReadReport`).
+reads a file or a folder (dataset trees ``<person>/<expression>.pts``, flat ``<person>_<expression>.pts`` folders and
+flat 300-W folders of ``NAME.jpg`` + ``NAME.pts``) and reports what it found, read and skipped (:class:`ReadReport`).
 """
 
 from __future__ import annotations

@@ -268,10 +268,9 @@ def _revealed_shade(depth: np.ndarray, seam: SeamShape, box, width: float) -> np
 
 
 def _eyeball(crop: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """(eyeball, the sclera's colour): the crop where ``known`` (clean sclera), elsewhere the sclera's colour,
-    feathered over ~1.5 px: what
-    a widening eye reveals is plain sclera (inpainting from the few visible pixels would drag the lids' and lashes'
-    shadows into it)."""
+    """(eyeball, the sclera's colour): the crop where ``known`` (clean sclera), elsewhere the sclera's colour, feathered
+    over ~1.5 px: what a widening eye reveals is plain sclera (inpainting from the few visible pixels would drag the
+    lids' and lashes' shadows into it)."""
     if known.sum() < 6:
         return fill(crop, known), None, (~known).astype(np.float32)
     # The sclera's colour from its lighter half: at a few pixels per eye much of it mixes with lashes and iris.

@@ -1131,9 +1131,8 @@ class FaceWarper:
         """Warp ``image`` (default: the warper's) so the source shape's content lands on ``target_shape``.
 
         The target is first made consistent (:func:`engine.warping.consistency.consistent_shape`), folds are then
-        resolved
-        locally (and globally as a last resort); ``exact`` renders with dense nodes, exact values near the points
-        and bicubic resampling, else the fast path (8 px nodes, bilinear) — both decide the damping alike.
+        resolved locally (and globally as a last resort); ``exact`` renders with dense nodes, exact values near the
+        points and bicubic resampling, else the fast path (8 px nodes, bilinear) — both decide the damping alike.
         ``region`` (x0, y0, x1, y1): render only that part of the image (the result's ``image`` is that crop).
 
         Parameters

@@ -517,10 +517,9 @@ def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple) -> np.
 def _lip_rim(crop: np.ndarray, inside: np.ndarray, teeth: np.ndarray, lip: np.ndarray,
              width: float) -> tuple[np.ndarray, float]:
     """((h, w) bool, its reach in px): the lips' edge inside the landmarks' outline — pixels of the opening that look
-    like lip (within
-    RIM_DE of the lips' colour in CIELAB, not darker than RIM_LIGHT × theirs), not teeth, and near the outline
-    (within RIM_DEPTH_SHARE of the opening's depth, at least 1.5 px: a thin opening is all rim; a tongue deep in a
-    wide one is not)."""
+    like lip (within RIM_DE of the lips' colour in CIELAB, not darker than RIM_LIGHT × theirs), not teeth, and near the
+    outline (within RIM_DEPTH_SHARE of the opening's depth, at least 1.5 px: a thin opening is all rim; a tongue deep in
+    a wide one is not)."""
     if not inside.any():
         return np.zeros(inside.shape, bool), 0.0
     lab = _lab(crop)

@@ -12,8 +12,8 @@ default), the session renders the export (exact path) and the output is measured
   the area a rigid model predicts there — the source's teeth moved with the skull and the jaw (their continuation
   under the upper lip and to the corners is synthesised and counted neither way), clipped to that opening (1 =
   neither stretched, smeared nor lost; a stretched mouth shows > 1); ``teeth_visible_ratio``: the output's teeth over
-  the source's (a closing mouth hides some, a lifting
-  lip reveals more); only on photos showing teeth (≥ :data:`TEETH_MIN_PX`);
+  the source's (a closing mouth hides some, a lifting lip reveals more); only on photos showing teeth (≥
+  :data:`TEETH_MIN_PX`);
 * ``iris_aspect_change``: the vertical scale (relative to the horizontal) at which the source's iris disc best
   matches the output's iris where the output's eye opening shows it (1.5 px or more inside it), as ``|scale − 1|``
   (the larger of the two eyes; a stretched iris matches a stretched disc); unmeasured where what shows spans less

@@ -1,13 +1,12 @@
 """Image warping by RBF transforms: move the picture content at a source shape to a target shape.
 
 The warp is a backward map (output pixel → input pixel): an :class:`~engine.warping.rbf.RBFTransform` fitted from the
-target
-points to the source points, plus fixed control points (anchors) on the image border and on three rings around the
-face so the background stays put. Beyond the outer ring the map is within ~0.1 px of the identity; it tapers to
-exactly the identity at the edge of the *face box* (the outer ring's bounding box + a margin), and the pixels
-beyond are copied untouched. Inside the box the map is evaluated on a regular grid of nodes, upsampled bilinearly
-with ``cv2.resize`` (nodes placed so the upsampling is exact linear interpolation, no edge clamping) and applied with
-one ``cv2.remap`` of the box (border: replicate).
+target points to the source points, plus fixed control points (anchors) on the image border and on three rings around
+the face so the background stays put. Beyond the outer ring the map is within ~0.1 px of the identity; it tapers to
+exactly the identity at the edge of the *face box* (the outer ring's bounding box + a margin), and the pixels beyond are
+copied untouched. Inside the box the map is evaluated on a regular grid of nodes, upsampled bilinearly with
+``cv2.resize`` (nodes placed so the upsampling is exact linear interpolation, no edge clamping) and applied with one
+``cv2.remap`` of the box (border: replicate).
 
 * fast path (``exact=False``): nodes every :data:`FAST_SPACING` px, float32, the anchors' kernel columns cached;
   around each target point the map is corrected by its (known) error at that point, feathered over

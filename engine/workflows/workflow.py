@@ -163,11 +163,9 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
 
 class Renderer:
     """Renders one photo to target shapes (:class:`engine.expressions.targets.Targets`: blends through the expression
-    model,
-    copied expressions, a factor per region on top) through the face-aware synthesis
+    model, copied expressions, a factor per region on top) through the face-aware synthesis
     (:class:`engine.warping.synthesis.SynthesisSession`: lips and lids as seams, the mouth's inside and the eyes as
-    layers),
-    built once per photo."""
+    layers), built once per photo."""
 
     def __init__(self, photo: Photo, model: "ExpressionModel", source: str, *, mode: str = "transfer",
                  kernel: str = "tps", regions: dict[str, float] | None = None) -> None:

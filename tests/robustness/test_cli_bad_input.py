@@ -416,8 +416,7 @@ def test_an_output_never_silently_replaces_an_input(bad, tmp_path, capsys, case)
     assert victim.read_bytes() != before[victim]
 
 
-# ------------------------------------------------------------------------------------------------ messages that blame
-# right
+# ----------------------------------------------------------------------------------------- messages that blame right
 
 
 def test_a_photo_too_large_to_warp_is_named(bad, tmp_path, capsys):

@@ -4,8 +4,7 @@ written: no output, no temporary file, and an output that existed before is ther
 
 Faults are injected deterministically: ``os.write``/``os.fsync`` fail for files under a chosen folder (the engine
 writes every output through them, engine/files/atomic.py), the kernel's own RLIMIT_FSIZE, a 64 kB tmpfs where mounting
-is
-allowed, and signals sent when the child reports (through a pipe) that it has reached the stage under test.
+is allowed, and signals sent when the child reports (through a pipe) that it has reached the stage under test.
 """
 
 from __future__ import annotations

@@ -1,7 +1,6 @@
 """SIGKILL in the middle of writing a model, an image, a landmark file or a whole command's output: the file on disk is
 always the old or the new complete version (engine.files.atomic underneath engine.files.model_io, engine.files.imageio
-and
-engine.shapes.shapes_io).
+and engine.shapes.shapes_io).
 
 Deterministic: the writer reports each stage of the atomic write on the pipe (``engine.files.atomic.stage_hook``) and
 waits there; the test kills it inside the stage it chose — the temporary file just created, half written (the
