@@ -72,8 +72,7 @@ class SynthesisPreview:
 
     def targets(self, params: SynthesisParams):
         """The cached :class:`engine.expressions.targets.Targets` (controls → target shape) for these controls' source
-        and
-        mode."""
+        and mode."""
         from engine.expressions.targets import Targets
 
         key = (params.source, params.mode)

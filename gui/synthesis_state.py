@@ -305,9 +305,8 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.update(regions=regions)
 
     def set_like(self, reference: Any, strength: float = 1.0) -> None:
-        """Copy the expression of ``reference`` (an :class:`engine.expressions.targets.Reference` read with the model
-        in use)
-        at ``strength`` on top of the blend; None removes it."""
+        """Copy the expression of ``reference`` (an :class:`engine.expressions.targets.Reference` read with the model in
+        use) at ``strength`` on top of the blend; None removes it."""
         strength = float(strength)
         if not 0.0 <= strength <= MAX_STRENGTH:
             raise MienError(f"strength of the copied expression {strength:g} outside 0 … {MAX_STRENGTH:g}")

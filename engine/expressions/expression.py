@@ -62,8 +62,7 @@ DEFAULT_OPTIONS = {
     "deviation_scales": (0.5, 1.0, 2.0),  # candidates for the prior scale of expression deviations (cross-validated)
 }
 #: Large tensors (over :data:`engine.expressions.hosvd.EXACT_SIDE` people): subspace iterations per imputation step,
-# each
-#: started from the previous step's subspace (the imputation is itself iterative; exact solves cost O(people³)).
+#: each started from the previous step's subspace (the imputation is itself iterative; exact solves cost O(people³)).
 IMPUTATION_SUBSPACE_STEPS = 1
 DEFAULT_LAMBDA = 1.0  # λ and deviation scale when cross-validation is impossible (CK+ chooses 3 and 1)
 DEFAULT_DEVIATION_SCALE = 1.0
@@ -1046,8 +1045,7 @@ class ExpressionModel:
     def _blend_weights(self, blends: Sequence[Mapping[str, float]]) -> np.ndarray:
         """(B, k) weights of each blend on the moderate and extreme cells of its base expressions: the Lagrange
         weights through neutral, moderate and extreme (:func:`engine.expressions.strength.strength_weights`, linear
-        through
-        neutral and the one intensity the model knows of a base)."""
+        through neutral and the one intensity the model knows of a base)."""
         w = np.zeros((len(blends), len(self.expressions)))
         rows: dict = {}  # a batch repeats few distinct blends: validate and weigh each once
         for k, targets in enumerate(blends):
