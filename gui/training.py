@@ -108,9 +108,17 @@ class TrainDialog(TaskDialog):
         self._label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
         self.setMinimumWidth(560)
         self.training = training
-        self.models: dict = {}
-        self.outcome = "running"
         self.ended.connect(self._ended)
+
+    @property
+    def models(self) -> dict:
+        """The models trained and saved, by kind (empty while running, after a failure or a cancel)."""
+        return dict(self.result[0]) if self.result and not self.error else {}
+
+    @property
+    def outcome(self) -> str:
+        """``"running"``, then what :meth:`outcome_text` shows."""
+        return "running" if self.running else self.outcome_text()
 
     def outcome_text(self) -> str:
         """One note per job; or why training failed; or that it was cancelled."""
@@ -121,6 +129,4 @@ class TrainDialog(TaskDialog):
         return "; ".join(self.result[1]) or "nothing trained"
 
     def _ended(self, result, error: str) -> None:
-        self.models = dict(result[0]) if result and not error else {}
-        self.outcome = self.outcome_text()
         self.trained.emit(self.models, self.outcome)
