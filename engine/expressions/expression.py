@@ -36,11 +36,11 @@ from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, N_EXPRE
 from engine.shapes.dataset import Dataset
 from engine.errors import DatasetError, MienError, ModelError, SchemeError, ShapeError
 from engine.expressions.hosvd import mode_n_product, truncated_hosvd, truncated_projection
-from engine.files.model_io import load_model, meta_info, require, require_scheme, require_spread, save_model
+from engine.files.model_io import load_model, meta_info, require, require_spread, save_model
 from engine.shapes.pdm import PointDistributionModel
 from engine.shapes.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
-from engine.shapes.scheme import LandmarkScheme, bundled_schemes, load_scheme
+from engine.shapes.scheme import LandmarkScheme, bundled_schemes, load_scheme, require_scheme
 from engine.expressions.strength import strength_weights
 from engine.shapes.validation import check_expression, check_mode, check_nondegenerate, check_shape, check_targets
 

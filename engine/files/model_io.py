@@ -170,40 +170,6 @@ def meta_info(meta: dict, path) -> dict:
     return dict(info)
 
 
-def require_scheme(meta: dict, path, n_points: int):
-    """The bundled scheme a model's metadata names, checked to have the model's point count.
-
-    Parameters
-    ----------
-    meta : dict
-        A model's metadata record.
-    path : str or Path
-        Model file, for error messages.
-    n_points : int
-        The model's landmark count.
-
-    Returns
-    -------
-    LandmarkScheme
-        The bundled scheme named by ``meta["scheme"]``.
-
-    Raises
-    ------
-    ModelError
-        Unknown or unusable scheme, or one with a different point count.
-    """
-    from engine.errors import SchemeError
-    from engine.shapes.scheme import load_scheme
-
-    try:
-        scheme = load_scheme(str(meta.get("scheme")))
-    except SchemeError as exc:
-        raise ModelError(f"{path}: model names an unusable landmark scheme ({exc})") from None
-    if scheme.n_points != n_points:
-        raise ModelError(f"{path}: scheme {scheme.name!r} has {scheme.n_points} points, the model {n_points}")
-    return scheme
-
-
 def require(arrays: dict[str, np.ndarray], path, name: str, shape: tuple | None = None) -> np.ndarray:
     """Fetch array ``name`` from a loaded model, checking it is finite and (optionally) its shape.
 

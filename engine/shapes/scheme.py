@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 import resources
-from engine.errors import SchemeError
+from engine.errors import ModelError, SchemeError
 from engine.files.fileio import read_text
 from engine.shapes.validation import check_shape
 
@@ -698,3 +698,34 @@ def load_scheme_file(path: Path) -> LandmarkScheme:
 def bundled_schemes() -> list[str]:
     """Names of the schemes shipped in ``resources/schemes``."""
     return sorted(p.stem for p in resources.path("schemes").glob("*.json"))
+
+
+def require_scheme(meta: dict, path, n_points: int) -> LandmarkScheme:
+    """The bundled scheme a model's metadata names, checked to have the model's point count.
+
+    Parameters
+    ----------
+    meta : dict
+        A model's metadata record.
+    path : str or Path
+        Model file, for error messages.
+    n_points : int
+        The model's landmark count.
+
+    Returns
+    -------
+    LandmarkScheme
+        The bundled scheme named by ``meta["scheme"]``.
+
+    Raises
+    ------
+    ModelError
+        Unknown or unusable scheme, or one with a different point count.
+    """
+    try:
+        scheme = load_scheme(str(meta.get("scheme")))
+    except SchemeError as exc:
+        raise ModelError(f"{path}: model names an unusable landmark scheme ({exc})") from None
+    if scheme.n_points != n_points:
+        raise ModelError(f"{path}: scheme {scheme.name!r} has {scheme.n_points} points, the model {n_points}")
+    return scheme
