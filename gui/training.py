@@ -75,7 +75,7 @@ class Training:
 
     def _train(self, job: str, dataset, progress: ProgressCallback):
         if job == "asm":
-            from engine.fitting.asm import ActiveShapeModel
+            from engine.fitting.asm_training import train_asm
 
             items = []
             for (person, expr), s in sorted(dataset.samples.items()):
@@ -84,8 +84,7 @@ class Training:
             self.n_asm_photos = len(items)
             if len(items) < 2:
                 raise MienError(f"needs at least 2 labelled photos; the dataset has {len(items)}")
-            return ActiveShapeModel.from_images(items, scheme=self.scheme, progress=progress,
-                                                 **self.options.get("asm", {}))
+            return train_asm(items, scheme=self.scheme, progress=progress, **self.options.get("asm", {}))
         if job == "expression":
             from engine.expressions.expression import ExpressionModel
 

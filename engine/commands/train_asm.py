@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     DatasetError
         Fewer than two labelled photos.
     """
-    from engine.fitting.asm import ActiveShapeModel
+    from engine.fitting.asm_training import train_asm
     from engine.shapes.dataset import labelled_images
     from engine.progress import text_progress
 
@@ -70,9 +70,8 @@ def run(args: argparse.Namespace) -> int:
     if len(items) < 2:
         raise DatasetError(f"{args.dataset}: {len(items)} labelled photo; an ASM needs at least two")
     t0, c0 = time.perf_counter(), time.process_time()
-    model = ActiveShapeModel.from_images(items, scheme=args.scheme, progress=text_progress("train-asm"),
-                                         refine=not args.classic_only, augment=kinds,
-                                         n_augmented=args.n_augmented if kinds else 0, calibrate=args.calibrate)
+    model = train_asm(items, scheme=args.scheme, progress=text_progress("train-asm"), refine=not args.classic_only,
+                      augment=kinds, n_augmented=args.n_augmented if kinds else 0, calibrate=args.calibrate)
     model.save(args.output)
     print(f"trained on {len(items)} faces in {time.perf_counter() - t0:.1f} s ({time.process_time() - c0:.1f} s CPU); "
           f"{model.pdm.n_modes} shape modes; methods {', '.join(model.methods)}; "

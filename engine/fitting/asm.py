@@ -2,7 +2,7 @@
 grey-level profile models (Cootes 1995), an optional trained regression cascade (supervised descent on HOG-like
 descriptors) and the detection → start maps, saved as a versioned ``.npz`` and checked on load.
 
-Training lives in :mod:`engine.fitting.asm_training` (``ActiveShapeModel.from_images``), fitting in
+Training lives in :mod:`engine.fitting.asm_training` (``train_asm(items)``), fitting in
 :mod:`engine.fitting.asm_fitting` (``AsmFitter(model).fit(image)``), results in :mod:`engine.fitting.fit_result`.
 """
 
@@ -11,20 +11,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 import resources
 from engine.fitting.confidence import ConfidenceModel
 from engine.constants import DEFAULT_SCHEME, PDM_CLAMP_SIGMAS
-from engine.shapes.dataset import LabelledImage
 from engine.errors import ModelError
 from engine.fitting.frame import FaceFrame
 from engine.files.model_io import load_model, meta_info, require, save_model
 from engine.shapes.pdm import PointDistributionModel
 from engine.fitting.profiles import ProfileModel
-from engine.progress import ProgressCallback
 from engine.fitting.refine import CascadeRegressor
 from engine.shapes.scheme import LandmarkScheme, load_scheme
 from engine.fitting.starts import StartModel
@@ -145,42 +142,6 @@ class ActiveShapeModel:
             A square box ``(x, y, w, h)`` in pixels.
         """
         return self.starts.centre_box(image_shape)
-
-    @classmethod
-    def from_images(cls, items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.ndarray]], *,
-                    scheme: str = DEFAULT_SCHEME, progress: ProgressCallback | None = None,
-                    **options) -> "ActiveShapeModel":
-        """Train on labelled images (``LabelledImage`` or ``(image, shape)`` pairs); options: see
-        :data:`engine.fitting.asm_training.TRAIN_DEFAULTS`.
-
-        Parameters
-        ----------
-        items : sequence of LabelledImage or of (image, shape)
-            Training photos with their landmarks; at least two.
-        scheme : str, default DEFAULT_SCHEME
-            Landmark scheme of the model.
-        progress : callable, optional
-            ``progress(done, total, message)``.
-        **options
-            Training options (:func:`engine.fitting.asm_training.train_asm`).
-
-        Returns
-        -------
-        ActiveShapeModel
-            The trained model.
-
-        Raises
-        ------
-        TypeError
-            An unknown option.
-        ValueError
-            An unknown detector or augmentation.
-        ShapeError
-            Fewer than two labelled images, or a bad shape.
-        """
-        from engine.fitting.asm_training import train_asm
-
-        return train_asm(items, scheme=scheme, progress=progress, **options)
 
     # ---------------------------------------------------------------------------------------------------- files
     def save(self, path: str | Path) -> None:

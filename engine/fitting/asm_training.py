@@ -13,6 +13,7 @@ import numpy as np
 from engine.fitting.asm import ActiveShapeModel, constrain_shapes
 from engine.fitting.asm_eval import box_holds_face
 from engine.fitting.asm_fitting import AsmFitter, mirror_detection
+from engine.constants import DEFAULT_SCHEME
 from engine.fitting.confidence import FEATURES, ConfidenceModel
 from engine.shapes.dataset import LabelledImage
 from engine.fitting.detect import DETECTORS, FaceDetection, detect_face_haar, detect_faces_yunet
@@ -55,7 +56,8 @@ MIN_CALIBRATION_FACES = 100
 CALIBRATION_SPOILS = (0.12, 0.35)
 
 
-def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.ndarray]], *, scheme: str,
+def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.ndarray]], *,
+              scheme: str = DEFAULT_SCHEME,
               progress: ProgressCallback | None = None, **options) -> ActiveShapeModel:
     """Train on labelled images (``LabelledImage`` or ``(image, shape)`` pairs); ``options`` override
     :data:`TRAIN_DEFAULTS` (``detector``: whose detections the start maps and the cascade's starts come from;
@@ -66,7 +68,7 @@ def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.nda
     ----------
     items : sequence of LabelledImage or of (image, shape)
         Training photos with their landmarks (pixels, in ``scheme`` or one it derives from); at least two.
-    scheme : str
+    scheme : str, default DEFAULT_SCHEME
         Landmark scheme of the model (a bundled name or a scheme file).
     progress : callable, optional
         ``progress(done, total, message)`` through loading, detection, calibration and the cascade.

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from engine.fitting.asm import ActiveShapeModel, constrain_shapes, load_default_asm
+from engine.fitting.asm_training import train_asm
 from engine.fitting.asm_fitting import AsmFitter, ClassicFitter, SdmFitter
 from engine.fitting.fit_result import FitResult
 from engine.shapes.dataset import labelled_images
@@ -44,7 +45,7 @@ def small_model(real_shapes):
     """A small model trained on 40 helen-train faces at reduced settings (a few seconds)."""
     if "model" not in _CACHE:
         _, items = real_shapes
-        _CACHE["model"] = ActiveShapeModel.from_images(items[:40], n_detect=20, n_starts=1, cells=(12, 6), seed=1)
+        _CACHE["model"] = train_asm(items[:40], n_detect=20, n_starts=1, cells=(12, 6), seed=1)
     return _CACHE["model"]
 
 
@@ -52,7 +53,7 @@ def test_classic_search_recovers_a_drawn_shape_from_a_perturbed_start(real_shape
     shapes, _ = real_shapes
     size = 260
     train = [(_drawn(s, size), s) for s in shapes[:40]]
-    model = ActiveShapeModel.from_images(train, refine=False, n_detect=0)
+    model = train_asm(train, refine=False, n_detect=0)
     assert model.methods == ("classic",)
     errors_before, errors_after = [], []
     for truth in shapes[40:50]:

@@ -22,7 +22,8 @@ from tests.gui.widgets import ASTRONAUT, open_inspector
 @pytest.fixture(scope="module")
 def asm():
     """The bundled ASM, or a small classic one trained on 40 HELEN faces (skips where neither exists)."""
-    from engine.fitting.asm import ActiveShapeModel, load_default_asm
+    from engine.fitting.asm import load_default_asm
+    from engine.fitting.asm_training import train_asm
 
     try:
         return load_default_asm()
@@ -31,7 +32,7 @@ def asm():
         from tests.conftest import shared_path
 
         items = labelled_images(shared_path("data", "faces", "helen-train"))[:40]
-        return ActiveShapeModel.from_images(items, refine=False, n_detect=20)
+        return train_asm(items, refine=False, n_detect=20)
 
 
 @pytest.fixture
