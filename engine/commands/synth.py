@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
             raise FitError(f"{args.image}: {exc}") from None
     else:
         shape, _ = load_shape(args.landmarks, scheme)
-    from engine.workflows.workflow import describe, resolve_source
+    from engine.expressions.source import describe, resolve_source
 
     try:
         source, found = resolve_source(args.source, shape, model)
@@ -237,7 +237,7 @@ def check_like(like: Path | None, expression: str | None) -> None:
     """
     if like is None:
         return
-    from engine.workflows.animation import VIDEO_INPUT_EXTENSIONS
+    from engine.files.imageio import VIDEO_INPUT_EXTENSIONS
 
     if like.suffix.lower() in VIDEO_INPUT_EXTENSIONS:
         raise MienError(f"--like {like}: a video drives an animation, one frame per video frame; synth writes one "

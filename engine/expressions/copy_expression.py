@@ -99,7 +99,7 @@ def face_expression(model: "ExpressionModel", shape: np.ndarray, source: str = "
     FaceExpression
         The face, its estimated neutral shape and the similarity to the model frame.
     """
-    from engine.workflows.workflow import resolve_source
+    from engine.expressions.source import resolve_source
 
     full, x, params = model_frame(model, shape)
     source, _ = resolve_source(source, full, model)

@@ -57,7 +57,7 @@ class Reference:
             The face split into its estimated neutral shape and its expression.
         """
         from engine.expressions.copy_expression import face_expression, model_frame
-        from engine.workflows.workflow import resolve_source
+        from engine.expressions.source import resolve_source
 
         source, found = resolve_source(source, model_frame(model, shape)[0], model)
         return cls(face_expression(model, shape, source), name, found)
@@ -89,9 +89,9 @@ class Reference:
         MienError
             For a video (that is an animation's reference), or a file that cannot be read as a face.
         """
-        from engine.workflows.animation import VIDEO_INPUT_EXTENSIONS
         from engine.errors import ShapeError
-        from engine.workflows.workflow import reference_shape
+        from engine.files.imageio import VIDEO_INPUT_EXTENSIONS
+        from engine.fitting.photo import reference_shape
 
         path = Path(path)
         if path.suffix.lower() in VIDEO_INPUT_EXTENSIONS:
@@ -128,14 +128,14 @@ class Request:
         t : float
             0 (the photo as it is) … 1 (this request).
         source_blend : mapping of str to float
-            The blend that reproduces the photo's own expression (:func:`engine.workflows.animation.source_blend`).
+            The blend that reproduces the photo's own expression (:func:`engine.expressions.blends.source_blend`).
 
         Returns
         -------
         Request
             Each strength and the copy's strength moved linearly.
         """
-        from engine.workflows.animation import blend_between
+        from engine.expressions.blends import blend_between
 
         return replace(self, blend=blend_between(source_blend, self.blend, t), like_strength=t * self.like_strength)
 
@@ -265,7 +265,7 @@ class Targets:
         list of ndarray, shape (n_points, 2)
             One target shape per frame.
         """
-        from engine.workflows.animation import source_blend
+        from engine.expressions.blends import source_blend
 
         if n_frames < 2:
             raise MienError(f"an animation needs at least 2 frames, got {n_frames}")

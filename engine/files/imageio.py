@@ -19,6 +19,8 @@ if TYPE_CHECKING:
     from engine.files.metadata import PhotoMetadata
 
 WRITE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
+#: Videos read as a sequence of frames (``--like`` a video; whatever OpenCV's FFmpeg decodes, these by name).
+VIDEO_INPUT_EXTENSIONS = (".mp4", ".webm", ".mkv", ".avi", ".mov", ".m4v")
 
 
 def read_image(path: str | Path, *, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:

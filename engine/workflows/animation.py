@@ -1,4 +1,5 @@
-"""Animations of a synthesis: the blends from the photo's own expression to the target, and their encoders.
+"""Animations of a synthesis: their encoders and video frames read back (the blends from the photo's own
+expression to the target are :mod:`engine.expressions.blends`).
 
 Video goes through OpenCV's FFmpeg backend. Which codecs it can really write depends on how OpenCV was built (the
 pip wheels carry no H.264 encoder), so :func:`video_codecs` probes each one by writing and decoding a tiny clip.
@@ -15,7 +16,7 @@ import contextlib
 import os
 import sys
 import tempfile
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator
 from functools import cache
 from pathlib import Path
 
@@ -23,91 +24,13 @@ import cv2
 import numpy as np
 
 from engine.files.atomic import atomic_write_with
-from engine.constants import BASE_EXPRESSIONS, NEUTRAL, STRENGTH_OF
 from engine.errors import ImageError, MienError
+from engine.files.imageio import VIDEO_INPUT_EXTENSIONS  # noqa: F401 (the videos read_video_frames is for)
 
 ANIMATION_EXTENSIONS = (".gif", ".mp4", ".webm")
-#: Videos ``--like`` reads (whatever OpenCV's FFmpeg decodes; these by name).
-VIDEO_INPUT_EXTENSIONS = (".mp4", ".webm", ".mkv", ".avi", ".mov", ".m4v")
 #: codec name → (FourCC, containers it goes in), in order of preference per container.
 CODECS = {"h264": ("avc1", (".mp4",)), "vp9": ("VP90", (".webm", ".mp4")), "mp4v": ("mp4v", (".mp4",))}
 DEFAULT_CODEC = {".mp4": "h264", ".webm": "vp9"}
-
-
-# -- what the frames show -------------------------------------------------------------------------------------------
-
-
-def source_blend(source: str) -> dict[str, float]:
-    """The blend that reproduces the photo's own expression (``happy-moderate`` → ``{"happy": 0.5}``).
-
-    Parameters
-    ----------
-    source : str
-        An expression id (``neutral``, ``BASE-moderate``, ``BASE-extreme``).
-
-    Returns
-    -------
-    dict of str to float
-        Empty for neutral, else its base at 0.5 or 1.
-
-    Raises
-    ------
-    MienError
-        For an unknown expression.
-    """
-    if source == NEUTRAL:
-        return {}
-    base, _, intensity = source.partition("-")
-    if base not in BASE_EXPRESSIONS or intensity not in STRENGTH_OF:
-        raise MienError(f"unknown source expression {source!r}")
-    return {base: STRENGTH_OF[intensity]}
-
-
-def animation_blends(source: str, targets: Mapping[str, float], n_frames: int) -> list[dict[str, float]]:
-    """Blends for ``n_frames`` frames from the photo as it is (t = 0: its own expression) to ``targets`` (t = 1).
-
-    Each base expression's strength goes linearly from its value in the source blend to its target, so the
-    Lagrange strength curve passes through the moderate shape on the way to the extreme one.
-
-    Parameters
-    ----------
-    source : str
-        The expression the photo shows.
-    targets : mapping of str to float
-        The last frame's blend.
-    n_frames : int
-        At least 2.
-
-    Returns
-    -------
-    list of dict of str to float
-        One blend per frame.
-    """
-    if n_frames < 2:
-        raise MienError(f"an animation needs at least 2 frames, got {n_frames}")
-    start = source_blend(source)
-    return [blend_between(start, targets, k / (n_frames - 1)) for k in range(n_frames)]
-
-
-def blend_between(start: Mapping[str, float], end: Mapping[str, float], t: float) -> dict[str, float]:
-    """The blend a fraction ``t`` of the way from ``start`` (t = 0) to ``end`` (t = 1), each strength linearly.
-
-    Parameters
-    ----------
-    start : mapping of str to float
-        The blend at t = 0.
-    end : mapping of str to float
-        The blend at t = 1.
-    t : float
-        The fraction of the way.
-
-    Returns
-    -------
-    dict of str to float
-        Every expression of either blend at its interpolated strength.
-    """
-    names = list(dict.fromkeys([*start, *end]))
-    return {n: (1 - t) * float(start.get(n, 0.0)) + t * float(end.get(n, 0.0)) for n in names}
 
 
 # -- video ----------------------------------------------------------------------------------------------------------

@@ -329,7 +329,7 @@ def _worker_state(model_path: str | None):
     """Per process, once: the engine imported and the expression model loaded (the ASM loads on first fit)."""
     import cv2
 
-    from engine.commands._common import load_model
+    from engine.expressions.expression import ExpressionModel, load_default_expression_model
 
     cv2.setNumThreads(1)  # one photo per core: the pool is the parallelism
     try:  # a Dask worker imported numpy before engine could make BLAS single-threaded (engine/__init__.py)
@@ -338,7 +338,7 @@ def _worker_state(model_path: str | None):
         threadpool_limits(1)
     except ImportError:
         pass
-    return load_model(Path(model_path) if model_path else None)
+    return ExpressionModel.load(Path(model_path)) if model_path else load_default_expression_model()
 
 
 @cache
@@ -369,7 +369,9 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
     try:
         from engine.files.imageio import write_image
         from engine.shapes.shapes_io import write_landmarks
-        from engine.workflows.workflow import Renderer, load_photo, resolve_source
+        from engine.expressions.source import resolve_source
+        from engine.fitting.photo import load_photo
+        from engine.workflows.workflow import Renderer
 
         model = _worker_state(settings.model)
         photo = load_photo(job.photo, model.scheme, landmarks=settings.landmarks)

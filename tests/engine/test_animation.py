@@ -8,8 +8,9 @@ from PIL import Image
 
 import resources
 import engine.workflows.animation as animation
-from engine.workflows.animation import (animation_blends, choose_codec, gif_palette, pad_to_even, read_video_frames,
-                              source_blend, video_codecs, write_animation)
+from engine.expressions.blends import animation_blends, source_blend
+from engine.workflows.animation import (choose_codec, gif_palette, pad_to_even, read_video_frames, video_codecs,
+                                        write_animation)
 from engine.cli import main
 from engine.errors import MienError
 from engine.files.imageio import read_image, to_bgr8

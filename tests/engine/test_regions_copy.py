@@ -143,7 +143,8 @@ def test_animate_like_takes_a_blend_on_top_and_refuses_what_it_cannot_do(tmp_pat
     --like and a strength out of range are one line before any work."""
     from engine.commands.animate import like_targets
     from engine.shapes.shapes_io import write_landmarks
-    from engine.workflows.workflow import Renderer, load_photo
+    from engine.fitting.photo import load_photo
+    from engine.workflows.workflow import Renderer
 
     scheme = load_scheme("face78")
     photo = load_photo(EINSTEIN, "face78", landmarks=EINSTEIN_PTS)

@@ -11,7 +11,7 @@ from PySide6.QtWidgets import QFileDialog
 
 import resources
 from engine.expressions.expression import load_default_expression_model
-from engine.workflows.workflow import resolve_source
+from engine.expressions.source import resolve_source
 from engine.shapes.shapes_io import read_landmarks
 from gui.synthesis_view import SynthesisView
 
