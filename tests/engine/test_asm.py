@@ -6,7 +6,8 @@ import pytest
 
 from engine.fitting.asm import ActiveShapeModel, constrain_shapes, load_default_asm
 from engine.fitting.asm_training import train_asm
-from engine.fitting.asm_fitting import AsmFitter, ClassicFitter, SdmFitter
+from engine.fitting.asm_fitting import AsmFitter
+from engine.fitting.asm_search import ClassicFitter, SdmFitter
 from engine.fitting.fit_result import FitResult
 from engine.shapes.dataset import labelled_images
 from engine.errors import FitError, ModelError
