@@ -29,20 +29,25 @@ For live previews, :class:`Warper` keeps the image (as BGRA if BGR: OpenCV's bil
 channels than on 3), the source shape, the anchors, the face box, the fast grid and the anchors' kernel columns on
 it, so each new target costs one small linear solve, one kernel block for the shape points, a resize and a remap of
 the box.
+
+The parts it is built from: the anchors and face rings (:mod:`engine.warping.anchors`), the fold-over checks
+(:mod:`engine.warping.folds`), the node grids, patches and remapping (:mod:`engine.warping.remapping`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
-from engine.errors import ImageError, MienError, ShapeError
-from engine.warping.rbf import DEFAULT_KERNEL, RBFTransform, distance_factors, get_kernel, squared_distances
+from engine.errors import MienError, ShapeError
 from engine.shapes.validation import check_shape
+from engine.warping.anchors import RING_FACTORS, anchor_points, face_ring, face_size
+from engine.warping.folds import JACOBIAN_FLOOR, check_lattice, jacobian_determinants, jacobian_stats, refine_minimum
+from engine.warping.rbf import DEFAULT_KERNEL, RBFTransform, distance_factors, get_kernel, squared_distances
+from engine.warping.remapping import BoxMap, _check_image, _Grid, _remap, _remap_layout, patch_pixels, smoothstep
 
 #: Grid spacing (px) of the fast path's map nodes.
 FAST_SPACING = 8
@@ -66,81 +71,10 @@ EXACT_PATCH_CELLS = 4
 #: Control points closer than this (px) are merged (their sources averaged); closer but distinct ones make the map
 #: steep there, which the Jacobian check catches.
 MERGE_PX = 0.25
-#: After damping, the map's Jacobian determinant stays at least this (1 = area-preserving, ≤ 0 = fold-over).
-JACOBIAN_FLOOR = 0.1
 #: Bisection steps when damping a folding displacement (precision 2⁻ⁿ of the displacement).
 DAMPING_STEPS = 7
-#: Fold-over check points, shared by every path so that preview and export damp alike: around each target point,
-#: CHECK_DIRECTIONS points on rings at these fractions of the face size (at least CHECK_MIN_PX px apart; snapped to
-#: a lattice of that step, so that neighbouring points' rings share their check points), then
-#: CHECK_REFINE rounds around the CHECK_WORST lowest Jacobians, each at half the previous step. Folds that the grids
-#: miss start there: the kernels are least smooth at their centres, and damped folds sit a few px from them.
-CHECK_RINGS = (0.02, 0.04, 0.06, 0.08, 0.1)
-CHECK_DIRECTIONS = 6
-CHECK_MIN_PX = 1.0
-CHECK_WORST = 12
-CHECK_REFINE = 3
-#: The check's kernel block in float32: about twice as fast, within ~3e-4 of float64 (far below JACOBIAN_FLOOR).
-CHECK_DTYPE = np.float32
-#: Border anchors per image side, corners included.
-BORDER_ANCHORS_PER_SIDE = 5
-#: The rings of fixed points around the face: points per ring, default size relative to the face's extent, and the
-#: sizes used — three rings, because one ring pinned at zero displacement lets the field bulge out between its points
-#: (up to the face's own displacement), three keep it below ~0.1 px.
-RING_POINTS = 24
-RING_FACTOR = 1.6
-RING_FACTORS = (1.5, 1.8, 2.2)
 #: Gaussian σ and Wendland support radius as fractions of the face size (√ of its bounding-box area).
 KERNEL_SCALE = {"gaussian": 0.1, "wendland": 0.8}  # Gaussian σ ≥ 0.15 folds on smiles (ill-conditioned)
-#: Pixel types cv2.remap handles directly.
-_REMAP_DTYPES = (np.uint8, np.uint16, np.int16, np.float32, np.float64)
-
-
-class BoxMap:
-    """The backward map of a warp result that is the identity outside ``box`` (x0, y0, x1, y1) and ``box_map``
-    (y1−y0, x1−x0, 2) float32 inside it (mixed into result dataclasses that have those fields and ``image``)."""
-
-    @cached_property
-    def map(self) -> np.ndarray:
-        """(H, W, 2) float32 backward map: output pixel → input (x, y) (a region render's ``image`` is a crop at
-        ``origin``: its map covers that crop)."""
-        h, w = self.image.shape[:2]
-        ox, oy = getattr(self, "origin", (0, 0))
-        return self.map_region((ox, oy, ox + w, oy + h))
-
-    def map_region(self, box: tuple[int, int, int, int]) -> np.ndarray:
-        """(h, w, 2) float32 backward map over an image ``box`` (x0, y0, x1, y1), without building the whole map.
-
-        Parameters
-        ----------
-        box : (x0, y0, x1, y1) of int
-            Image pixels ``x0 ≤ x < x1``, ``y0 ≤ y < y1`` (may reach beyond the warp's own box).
-
-        Returns
-        -------
-        ndarray of float32, shape (y1 − y0, x1 − x0, 2)
-            The input (x, y) each output pixel samples: the warp's map where it overlaps ``box_map``'s box, the
-            pixel's own coordinates elsewhere.
-        """
-        x0, y0, x1, y1 = box
-        gx, gy = np.meshgrid(np.arange(x0, x1, dtype=np.float32), np.arange(y0, y1, dtype=np.float32))
-        out = np.dstack([gx, gy])
-        if self.box_map is not None:
-            bx0, by0, bx1, by1 = self.box
-            ix0, iy0, ix1, iy1 = max(x0, bx0), max(y0, by0), min(x1, bx1), min(y1, by1)
-            if ix1 > ix0 and iy1 > iy0:
-                out[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0] = self.box_map[iy0 - by0:iy1 - by0, ix0 - bx0:ix1 - bx0]
-        return out
-
-    @property
-    def map_x(self) -> np.ndarray:
-        """(H, W) float32: the input x each output pixel samples."""
-        return self.map[..., 0]
-
-    @property
-    def map_y(self) -> np.ndarray:
-        """(H, W) float32: the input y each output pixel samples."""
-        return self.map[..., 1]
 
 
 @dataclass(frozen=True)
@@ -164,6 +98,7 @@ class WarpResult(BoxMap):
     transform: RBFTransform | None = field(default=None, repr=False)
     box: tuple[int, int, int, int] = (0, 0, 0, 0)
     box_map: np.ndarray | None = field(default=None, repr=False)
+
 
 def warp_image(image: np.ndarray, source_shape: ArrayLike, target_shape: ArrayLike, *, kernel: str = DEFAULT_KERNEL,
                exact: bool = False, anchors: bool = True, avoid_foldover: bool = True) -> WarpResult:
@@ -208,203 +143,6 @@ def warp_image(image: np.ndarray, source_shape: ArrayLike, target_shape: ArrayLi
     """
     return Warper(image, source_shape, kernel=kernel, anchors=anchors, precompute=False).warp(
         target_shape, exact=exact, avoid_foldover=avoid_foldover)
-
-
-def border_anchors(height: int, width: int) -> np.ndarray:
-    """Fixed points along the image border (corners included), (k, 2): BORDER_ANCHORS_PER_SIDE per side.
-
-    Parameters
-    ----------
-    height, width : int
-        Image size in pixels.
-
-    Returns
-    -------
-    ndarray, shape (k, 2)
-        Distinct (x, y) points evenly spaced on the border pixels' centres, sorted; k = 16 for 5 per side.
-    """
-    xs = np.linspace(0.0, width - 1.0, BORDER_ANCHORS_PER_SIDE)
-    ys = np.linspace(0.0, height - 1.0, BORDER_ANCHORS_PER_SIDE)
-    top = np.column_stack([xs, np.zeros_like(xs)])
-    bottom = np.column_stack([xs, np.full_like(xs, height - 1.0)])
-    left = np.column_stack([np.zeros_like(ys[1:-1]), ys[1:-1]])
-    right = np.column_stack([np.full_like(ys[1:-1], width - 1.0), ys[1:-1]])
-    return np.unique(np.vstack([top, bottom, left, right]), axis=0)
-
-
-def face_ring(shape: np.ndarray, factor: float | None = None) -> np.ndarray:
-    """Fixed points on an ellipse around the shape: ``factor`` × its bounding box's half-size, raised and taller
-    by a fifth (the face78 shape stops at the brows; the forehead moves with them).
-
-    Parameters
-    ----------
-    shape : ndarray, shape (n, 2)
-        Landmarks (pixels, (x, y)).
-    factor : float, optional
-        Ring size relative to the bounding box's half-size (each half-size at least 1 px); default
-        :data:`RING_FACTOR`.
-
-    Returns
-    -------
-    ndarray, shape (RING_POINTS, 2)
-        Points evenly spaced in angle on the ellipse.
-    """
-    factor = RING_FACTOR if factor is None else factor
-    lo, hi = shape.min(axis=0), shape.max(axis=0)
-    half = np.maximum((hi - lo) / 2, 1.0)
-    centre = (lo + hi) / 2 - [0.0, 0.2 * half[1]]
-    t = np.linspace(0.0, 2 * np.pi, RING_POINTS, endpoint=False)
-    return np.column_stack([np.cos(t), np.sin(t)]) * (factor * half * [1.0, 1.2]) + centre
-
-
-def anchor_points(height: int, width: int, source_shape: np.ndarray) -> np.ndarray:
-    """The fixed control points of a warp of a ``height``×``width`` image: border anchors and the face rings.
-
-    Parameters
-    ----------
-    height, width : int
-        Image size in pixels.
-    source_shape : ndarray, shape (n, 2)
-        The face's landmarks (pixels, (x, y)), around which the rings go.
-
-    Returns
-    -------
-    ndarray, shape (k, 2)
-        :func:`border_anchors`, then one :func:`face_ring` per factor of :data:`RING_FACTORS`.
-    """
-    return np.vstack([border_anchors(height, width)] + [face_ring(source_shape, factor=f) for f in RING_FACTORS])
-
-
-def face_size(shape: np.ndarray) -> float:
-    """√ of the shape's bounding-box area (px), at least 1.
-
-    Parameters
-    ----------
-    shape : ndarray, shape (n, 2)
-        Landmarks (pixels, (x, y)).
-
-    Returns
-    -------
-    float
-        ``√(width · height)`` of the bounding box, each side counted as at least 1 px.
-    """
-    extent = shape.max(axis=0) - shape.min(axis=0)
-    return float(max(np.sqrt(max(extent[0], 1.0) * max(extent[1], 1.0)), 1.0))
-
-
-class _Grid:
-    """Map nodes every ``spacing`` px placed so ``cv2.resize`` by ``spacing`` is linear interpolation on the image.
-
-    ``cv2.resize`` puts source sample j at destination ``(j + ½)·s − ½``; with a ``pad = s // 2`` px margin cropped
-    off, node j sits at image coordinate ``j·s + (s − 1)/2 − pad`` ≤ 0 for j = 0, and the last node lies beyond
-    the last pixel, so every pixel is interpolated between nodes, never clamped.
-    """
-
-    def __init__(self, height: int, width: int, spacing: int):
-        self.height, self.width, self.spacing = height, width, int(spacing)
-        s = self.spacing
-        self.pad = s // 2
-        first = (s - 1) / 2 - self.pad
-        self.nx = int(np.ceil((width - 1 - first) / s)) + 1
-        self.ny = int(np.ceil((height - 1 - first) / s)) + 1
-        self.xs = first + s * np.arange(self.nx)
-        self.ys = first + s * np.arange(self.ny)
-
-    def sample(self, coarse: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """Bilinear interpolation of a node map (ny, nx, 2) at image points (n, 2), as the upsampling does."""
-        fx = np.clip((points[:, 0] - self.xs[0]) / self.spacing, 0, self.nx - 1 - 1e-9)
-        fy = np.clip((points[:, 1] - self.ys[0]) / self.spacing, 0, self.ny - 1 - 1e-9)
-        ix, iy = fx.astype(int), fy.astype(int)
-        ix1, iy1 = np.minimum(ix + 1, self.nx - 1), np.minimum(iy + 1, self.ny - 1)
-        tx, ty = (fx - ix)[:, None], (fy - iy)[:, None]
-        c = coarse.astype(np.float64)
-        return ((1 - ty) * ((1 - tx) * c[iy, ix] + tx * c[iy, ix1]) + ty * ((1 - tx) * c[iy1, ix] + tx * c[iy1, ix1]))
-
-    def nodes(self) -> np.ndarray:
-        """(ny·nx, 2) node coordinates, row-major."""
-        gx, gy = np.meshgrid(self.xs, self.ys)
-        return np.column_stack([gx.ravel(), gy.ravel()])
-
-    def upsample(self, coarse: np.ndarray) -> np.ndarray:
-        """(ny, nx, 2) float32 map at the nodes → (H, W, 2) float32 map at every pixel (a view into the resize)."""
-        s = self.spacing
-        if s == 1:
-            return coarse[: self.height, : self.width]
-        full = cv2.resize(coarse, (self.nx * s, self.ny * s), interpolation=cv2.INTER_LINEAR)
-        return full[self.pad: self.pad + self.height, self.pad: self.pad + self.width]
-
-
-def smoothstep(t: np.ndarray | float) -> np.ndarray | float:
-    """``3t² − 2t³``: 0 at t = 0, 1 at t = 1, flat at both ends (``t`` in [0, 1]; scalar or array).
-
-    Parameters
-    ----------
-    t : float or ndarray
-        Values in [0, 1] (not clipped here).
-
-    Returns
-    -------
-    float or ndarray
-        ``t² (3 − 2t)``, of ``t``'s shape.
-    """
-    return t * t * (3.0 - 2.0 * t)
-
-
-def jacobian_determinants(tform: RBFTransform, points: np.ndarray) -> np.ndarray:
-    """(m,) analytic Jacobian determinants of ``tform`` at ``points`` (m, 2): ``Σ g_i (u − c_i) w_iᵀ`` as one
-    product ``g @ [w, c_x w, c_y w]`` (no (m, n) difference arrays), then the affine part and the identity.
-
-    Parameters
-    ----------
-    tform : RBFTransform
-        The map ``x ↦ x + d(x)``.
-    points : ndarray, shape (m, 2)
-        Where to evaluate it (pixels, (x, y)).
-
-    Returns
-    -------
-    ndarray of float64, shape (m,)
-        ``det ∂(map)/∂x`` at each point (kernel block in :data:`CHECK_DTYPE`); ≤ 0 where the map folds over.
-    """
-    c = tform.normalised(tform.centres)
-    u = tform.normalised(points)
-    g = get_kernel(tform.kernel).dphi(squared_distances(u, c, CHECK_DTYPE), tform.scale / tform.norm)  # (m, n)
-    w = tform.weights
-    prod = (g @ np.hstack([w, c[:, :1] * w, c[:, 1:] * w]).astype(CHECK_DTYPE)).astype(np.float64)  # (m, 6)
-    a = tform.affine
-    j00 = u[:, 0] * prod[:, 0] - prod[:, 2] + a[0, 0] + 1.0  # ∂x'/∂x
-    j01 = u[:, 1] * prod[:, 0] - prod[:, 4] + a[1, 0]  # ∂x'/∂y
-    j10 = u[:, 0] * prod[:, 1] - prod[:, 3] + a[0, 1]  # ∂y'/∂x
-    j11 = u[:, 1] * prod[:, 1] - prod[:, 5] + a[1, 1] + 1.0
-    return j00 * j11 - j01 * j10
-
-
-def jacobian_stats(coarse: np.ndarray, spacing: float) -> tuple[float, float]:
-    """(min Jacobian determinant, fraction of cells ≤ 0) of a map sampled on a grid (ny, nx, 2), per cell.
-
-    Parameters
-    ----------
-    coarse : ndarray, shape (ny, nx, 2)
-        Map values (absolute (x, y)) at grid nodes.
-    spacing : float
-        Distance between neighbouring nodes in pixels.
-
-    Returns
-    -------
-    min_jacobian : float
-        Smallest finite-difference Jacobian determinant over the grid's cells; 1.0 for a grid under 2 × 2 nodes.
-    foldover_fraction : float
-        Fraction of the cells whose determinant is ≤ 0 (0.0 for a grid under 2 × 2 nodes).
-    """
-    if coarse.shape[0] < 2 or coarse.shape[1] < 2:
-        return 1.0, 0.0
-    m = coarse.astype(np.float64)
-    dx = np.diff(m, axis=1) / spacing  # (ny, nx-1, 2)
-    dy = np.diff(m, axis=0) / spacing  # (ny-1, nx, 2)
-    dx = 0.5 * (dx[1:] + dx[:-1])  # per cell
-    dy = 0.5 * (dy[:, 1:] + dy[:, :-1])
-    det = dx[..., 0] * dy[..., 1] - dy[..., 0] * dx[..., 1]
-    return float(det.min()), float((det <= 0).mean())
 
 
 @dataclass(frozen=True)
@@ -861,175 +599,3 @@ class Warper:
             image[y0:y1, x0:x1] = moved
         return WarpResult(image, bool(asked.min_jacobian <= 0), asked.min_jacobian, asked.foldover_fraction, damping,
                           maps.min_jacobian, used, maps.tform, maps.region.box, box_map)
-
-
-def check_lattice(points: np.ndarray, size: float) -> tuple[np.ndarray, float]:
-    """(m, 2) fold-over check points for a map whose control points are ``points``, and their step (px): the points
-    and rings around each (:data:`CHECK_RINGS` × ``size``, :data:`CHECK_DIRECTIONS` each), snapped to a lattice of
-    the rings' step (neighbouring points' rings overlap; each lattice point is kept once). Folds that grids miss
-    start there: the kernels are least smooth at their centres, and damped folds sit a few px from them.
-
-    Parameters
-    ----------
-    points : ndarray, shape (n, 2)
-        Control points of the map (pixels, (x, y)).
-    size : float
-        Face size in pixels (:func:`face_size`); the rings' radii are fractions of it.
-
-    Returns
-    -------
-    points : ndarray of float64, shape (m, 2)
-        ``points`` themselves, then the lattice points of their rings (not clipped to any image).
-    step : float
-        The lattice step in pixels: ``max(CHECK_MIN_PX, CHECK_RINGS[0] · size)``.
-    """
-    step = max(CHECK_MIN_PX, CHECK_RINGS[0] * size)
-    radii = np.maximum(np.asarray(CHECK_RINGS) * size, step * np.arange(1, len(CHECK_RINGS) + 1))
-    t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False)
-    ring = np.column_stack([np.cos(t), np.sin(t)])
-    offsets = np.vstack([r * ring for r in radii])
-    rings = (points[:, None, :] + offsets[None]).reshape(-1, 2)
-    cells = np.rint(rings / step).astype(np.int64)
-    lo = cells.min(axis=0)
-    span = int(cells[:, 0].max() - lo[0]) + 1
-    keys = np.unique((cells[:, 1] - lo[1]) * span + (cells[:, 0] - lo[0]))  # one sort of integers
-    lattice = (np.column_stack([keys % span, keys // span]) + lo) * step
-    return np.vstack([points, lattice]).astype(np.float64), step
-
-
-def refine_minimum(pts: np.ndarray, evaluate, step: float, keep=None,
-                   below: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
-    """(every point evaluated, its value): ``evaluate(pts)``, then — if the lowest value is under ``below`` —
-    CHECK_REFINE rounds, each around the CHECK_WORST lowest values so far on a ring of half the previous step
-    (``keep`` filters new points, e.g. to the image).
-
-    Parameters
-    ----------
-    pts : ndarray, shape (m, 2)
-        Points to evaluate first.
-    evaluate : callable
-        ``evaluate(points (k, 2)) -> (k,)`` values, e.g. Jacobian determinants.
-    step : float
-        Spacing of ``pts`` in pixels; the first refining ring has radius ``step / 2``.
-    keep : callable, optional
-        ``keep(points (k, 2)) -> (k', 2)``: the new points worth evaluating; default all.
-    below : float, default inf
-        Refine only if the lowest first value is under this.
-
-    Returns
-    -------
-    points : ndarray, shape (M, 2)
-        Every point evaluated, ``pts`` first.
-    values : ndarray, shape (M,)
-        Its value.
-    """
-    det = evaluate(pts)
-    if not len(det) or det.min() >= below:
-        return pts, det
-    t = np.linspace(0.0, 2 * np.pi, CHECK_DIRECTIONS, endpoint=False) + np.pi / CHECK_DIRECTIONS
-    ring = np.column_stack([np.cos(t), np.sin(t)])
-    seen_pts, seen_det = [pts], [det]
-    for _ in range(CHECK_REFINE):
-        step /= 2
-        worst = np.argpartition(det, CHECK_WORST)[:CHECK_WORST] if len(det) > CHECK_WORST else slice(None)
-        around = (pts[worst][:, None, :] + step * ring[None]).reshape(-1, 2)
-        if keep is not None:
-            around = keep(around)
-        if not len(around):
-            break
-        new = evaluate(around)
-        pts, det = np.vstack([pts[worst], around]), np.concatenate([det[worst], new])
-        seen_pts.append(around)
-        seen_det.append(new)
-    return np.vstack(seen_pts), np.concatenate(seen_det)
-
-
-def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *,
-                 nearest: bool = False) -> tuple[np.ndarray, ...]:
-    """(ys, xs, weight) of the image pixels within ``radius`` of any of ``points``, each once, weight 1 at a point
-    falling smoothly to 0 at distance ``radius`` (smoothstep of the distance to the nearest point); with
-    ``nearest``, also the index of that nearest point per pixel.
-
-    Parameters
-    ----------
-    points : ndarray, shape (n, 2)
-        Centres (pixels, (x, y)).
-    radius : int
-        Patch radius in pixels; ≤ 0 gives no pixels.
-    height, width : int
-        Image size: pixels outside it are left out.
-    nearest : bool, default False
-        Also return the index of each pixel's nearest point.
-
-    Returns
-    -------
-    tuple of ndarray
-        ``(ys, xs, weight)`` (intp, intp, float32), one entry per pixel closer than ``radius`` to a point, plus
-        ``nearest_index`` (intp) with ``nearest``; all empty if there is none.
-    """
-    empty = np.empty(0, dtype=np.intp)
-    none = (empty, empty, np.empty(0, dtype=np.float32)) + ((empty,) if nearest else ())
-    if radius <= 0 or len(points) == 0:
-        return none
-    lo = np.maximum(np.floor(points.min(axis=0)) - radius, 0).astype(int)
-    hi = np.minimum(np.ceil(points.max(axis=0)) + radius, [width - 1, height - 1]).astype(int)
-    if (hi < lo).any():
-        return none
-    off = np.arange(-radius, radius + 1)
-    ox, oy = np.meshgrid(off, off)
-    base = np.rint(points).astype(np.intp)
-    xs = (base[:, 0:1] + ox.ravel()).ravel()
-    ys = (base[:, 1:2] + oy.ravel()).ravel()
-    n_off = off.size ** 2
-    owner = np.repeat(np.arange(len(points)), n_off)
-    dist = np.hypot(xs - points[owner, 0], ys - points[owner, 1])
-    ok = np.flatnonzero((xs >= lo[0]) & (xs <= hi[0]) & (ys >= lo[1]) & (ys <= hi[1]) & (dist < radius))
-    # Rasterise into the points' bounding box, nearest point last so that its write wins (numpy assigns
-    # repeated indices in order), then keep the pixels written.
-    ok = ok[np.argsort(-dist[ok], kind="stable")]
-    shape = (hi[1] - lo[1] + 1, hi[0] - lo[0] + 1)
-    flat = (ys[ok] - lo[1]) * shape[1] + (xs[ok] - lo[0])
-    box_d = np.full(shape[0] * shape[1], np.inf)
-    box_d[flat] = dist[ok]
-    by = np.flatnonzero(np.isfinite(box_d))
-    t = 1.0 - box_d[by] / radius
-    weight = smoothstep(t).astype(np.float32)
-    out = (by // shape[1] + lo[1], by % shape[1] + lo[0], weight)
-    if nearest:
-        box_i = np.empty(shape[0] * shape[1], dtype=np.intp)
-        box_i[flat] = owner[ok]
-        out += (box_i[by],)
-    return out
-
-
-def _check_image(image) -> np.ndarray:
-    if not isinstance(image, np.ndarray):
-        raise ImageError(f"image must be a numpy array, got {type(image).__name__}")
-    if image.ndim not in (2, 3) or image.shape[0] < 1 or image.shape[1] < 1 or (image.ndim == 3 and image.shape[2] < 1):
-        raise ImageError(f"image must be (H, W) or (H, W, C) with H, W, C ≥ 1, got shape {image.shape}")
-    if image.dtype.type not in _REMAP_DTYPES:
-        raise ImageError(f"unsupported pixel type {image.dtype}; expected uint8, uint16, int16, float32 or float64")
-    if image.shape[0] >= 32767 or image.shape[1] >= 32767:
-        raise ImageError(f"image {image.shape[1]}×{image.shape[0]} too large to warp (max 32766 px a side)")
-    return image
-
-
-def _remap_layout(image: np.ndarray, interpolation: int):
-    """The image in the layout cv2.remap is fastest on, and a function turning a remapped result back."""
-    if image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8 and interpolation == cv2.INTER_LINEAR:
-        # OpenCV's bilinear remap has SIMD paths for 1 and 4 channels, not 3: BGRA is ~3× faster, conversions
-        # included (not so for bicubic, where BGR is faster).
-        return cv2.cvtColor(image, cv2.COLOR_BGR2BGRA), lambda out: cv2.cvtColor(out, cv2.COLOR_BGRA2BGR)
-    if image.ndim == 3 and image.shape[2] == 1:
-        return np.ascontiguousarray(image[:, :, 0]), lambda out: out[:, :, None]
-    return np.ascontiguousarray(image), lambda out: out
-
-
-def _remap(image: np.ndarray, full_map: np.ndarray, interpolation: int) -> np.ndarray:
-    if image.ndim == 3 and image.shape[2] > 4:
-        return np.dstack([_remap(image[:, :, k:k + 4], full_map, interpolation) for k in range(0, image.shape[2], 4)])
-    src = np.ascontiguousarray(image)
-    out = cv2.remap(src, full_map, None, interpolation, borderMode=cv2.BORDER_REPLICATE)
-    if image.ndim == 3 and out.ndim == 2:
-        out = out[:, :, None]
-    return out

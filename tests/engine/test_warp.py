@@ -10,7 +10,9 @@ from engine.errors import ImageError, MienError, ShapeError
 from engine.warping.rbf import KERNELS
 from engine.shapes.scheme import load_scheme
 from engine.shapes.shapes_io import load_shape
-from engine.warping.warp import JACOBIAN_FLOOR, RING_FACTORS, Warper, face_ring, warp_image
+from engine.warping.anchors import RING_FACTORS, face_ring
+from engine.warping.folds import JACOBIAN_FLOOR
+from engine.warping.warp import Warper, warp_image
 
 ROOT = Path(__file__).resolve().parents[2]
 H, W = 360, 300
@@ -327,7 +329,7 @@ def test_bad_input_raises_specific_errors(face):
 
 
 def test_jacobian_determinants_match_the_transforms_jacobian(face, scheme, rng):
-    from engine.warping.warp import jacobian_determinants
+    from engine.warping.folds import jacobian_determinants
 
     warper = Warper(np.zeros((H, W), np.uint8), face)
     tform = warper.transform(smile(face, scheme, 2.0))
