@@ -1,4 +1,5 @@
-"""Import contracts: the engine never imports Qt or gui; gui does no numerics of its own."""
+"""Import contracts: the engine never imports Qt or gui; gui does no numerics of its own; imports run one way down
+the pipeline, with no circles."""
 
 import ast
 import pkgutil
