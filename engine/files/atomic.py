@@ -7,13 +7,26 @@ replaces a file the run has read (:func:`note_input`) unless the transaction is 
 
 Every OS failure (disk full, ``ulimit -f``, read-only target, permissions) becomes one :class:`~engine.errors.MienError`
 naming the target, and the temporary file goes.
+
+What an output path may be: a regular file (replaced), nothing yet (created, with the folders it needs; a rolled-back
+transaction removes the folders it made), or a symlink to a regular file, written through (the file it leads to is
+replaced atomically, the link stays). A device node, FIFO, socket or folder is refused, never replaced by a regular
+file (``-o /dev/null`` as root would otherwise turn the device into a file), and so is a link that leads nowhere.
+
+Temporary files and backups are named ``.NAME.<host>-<pid>.XXXXXXXX(.suffix|.bak)``: one left behind by a process
+that was killed (SIGKILL, power loss) is removed by the next write into its folder, of this host, once its process
+is gone (each folder is swept once per process).
 """
 
 from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
+import hashlib
 import os
+import re
+import socket
 import shutil
 import signal
 import stat
@@ -43,6 +56,7 @@ class _Transaction:
         self.force = force
         self.written: dict[Path, Path | None] = {}
         self.inputs: dict[tuple[int, int], Path] = {}
+        self.folders: list[Path] = []  # folders the writes created, in creation order
 
 
 _current: contextvars.ContextVar[_Transaction | None] = contextvars.ContextVar("mien_transaction", default=None)
@@ -92,8 +106,10 @@ def _failure(target: Path, exc: OSError) -> MienError:
 
 
 def check_replaceable(target: str | Path) -> Path:
-    """Raise :class:`MienError` if ``target`` exists and is read-only (no write permission bit, or not writable by
-    this user): it is the user's to protect, and is never replaced.
+    """Raise :class:`MienError` if ``target`` may not be written: it exists and is read-only (no write permission bit,
+    or not writable by this user: it is the user's to protect), or it is not a regular file (a device node, FIFO,
+    socket or folder, or a symlink to one), or it is a symlink that leads nowhere. A symlink to a regular file is
+    fine: it is written through.
 
     Parameters
     ----------
@@ -108,16 +124,146 @@ def check_replaceable(target: str | Path) -> Path:
     Raises
     ------
     MienError
-        ``target`` is an existing regular file this user may not write.
+        ``target`` is read-only, special, a folder or a dangling symlink.
     """
     target = Path(target)
-    try:
-        st = target.stat()
-    except OSError:
-        return target
-    if stat.S_ISREG(st.st_mode) and (not st.st_mode & 0o222 or not os.access(target, os.W_OK)):
-        raise MienError(f"{target}: is read-only; not replaced (make it writable or choose another name)")
+    destination(target)
     return target
+
+
+def destination(target: str | Path) -> Path:
+    """The file a write to ``target`` replaces: ``target`` itself, or for a symlink the regular file it leads to
+    (so the link is kept); refused as :func:`check_replaceable` says.
+
+    Parameters
+    ----------
+    target : str or Path
+        A file about to be written.
+
+    Returns
+    -------
+    Path
+        ``target``, or the absolute path a symlink resolves to.
+
+    Raises
+    ------
+    MienError
+        ``target`` is read-only, special, a folder or a dangling symlink.
+    """
+    from engine.files.fileio import file_kind
+
+    target = Path(target)
+    try:
+        lst = target.lstat()
+    except OSError:
+        return target  # nothing there (or an unreachable folder: the write will say)
+    real = target
+    if stat.S_ISLNK(lst.st_mode):
+        try:
+            real = Path(os.path.realpath(target, strict=True))
+        except (OSError, RuntimeError):  # leads nowhere, or a loop
+            raise MienError(f"{target}: is a symlink to {os.readlink(target)!s}, which leads to no file; not "
+                            "written (remove the link or choose another name)") from None
+    st = real.stat()
+    if not stat.S_ISREG(st.st_mode):
+        via = f" (the symlink leads to {real})" if real is not target else ""
+        raise MienError(f"{target}: is {file_kind(st.st_mode)}{via}, not a regular file; not replaced "
+                        "(choose a file name for the output)")
+    if not st.st_mode & 0o222 or not os.access(real, os.W_OK):
+        raise MienError(f"{target}: is read-only; not replaced (make it writable or choose another name)")
+    return real
+
+
+# -- temporary files: named after their process, swept once it is gone ---------------------------------------------
+
+
+@functools.cache
+def _host_tag() -> str:
+    return hashlib.sha1(socket.gethostname().encode("utf-8", "replace")).hexdigest()[:8]
+
+
+def _owner_tag() -> str:
+    """``<host>-<pid>`` of this process (the pid read each time: a forked child has its own)."""
+    return f"{_host_tag()}-{os.getpid()}"
+
+
+_LEFTOVER = re.compile(r"^\..+\.(?P<host>[0-9a-f]{8})-(?P<pid>[0-9]+)\.[A-Za-z0-9_]{8}(?:\.[^./]*)?$")
+_swept: set[tuple[int, int, int]] = set()
+_SWEPT_LOCK = threading.Lock()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # someone else's process, or no permission to ask: alive as far as we know
+        return True
+    return True
+
+
+def remove_leftovers(folder: str | Path) -> list[Path]:
+    """Remove the temporary files and backups that killed writers left in ``folder``: those of this host whose
+    process is gone (a live process's, another host's, and any other file are kept).
+
+    Parameters
+    ----------
+    folder : str or Path
+        A folder outputs are written to.
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    folder = Path(folder)
+    removed = []
+    host, me = _host_tag(), os.getpid()
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _LEFTOVER.match(entry.name) if entry.name.startswith(".") else None
+        if m is None or m["host"] != host or int(m["pid"]) == me or _alive(int(m["pid"])):
+            continue
+        with contextlib.suppress(OSError):
+            if entry.is_file(follow_symlinks=False):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+    return removed
+
+
+def _sweep_once(folder: Path) -> None:
+    """:func:`remove_leftovers` the first time this process writes into ``folder``."""
+    try:
+        st = folder.stat()
+    except OSError:
+        return
+    key = (os.getpid(), st.st_dev, st.st_ino)
+    with _SWEPT_LOCK:
+        if key in _swept:
+            return
+        _swept.add(key)
+    remove_leftovers(folder)
+
+
+def _make_folders(folder: Path) -> list[Path]:
+    """``folder`` and its missing parents created; returns those it made, outermost first."""
+    missing = []
+    for p in (folder, *folder.parents):
+        if p.exists() or p.is_symlink():
+            break
+        missing.append(p)
+    folder.mkdir(parents=True, exist_ok=True)
+    return missing[::-1]
+
+
+def _remove_folders(folders: list[Path]) -> None:
+    """Remove the folders a write made, innermost first, where they are still empty."""
+    for p in reversed(folders):
+        with contextlib.suppress(OSError):
+            p.rmdir()
 
 
 @contextlib.contextmanager
@@ -128,7 +274,8 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
     Parameters
     ----------
     target : str or Path
-        Final file; its folder is created if missing.
+        Final file; its folder is created if missing. A symlink is written through: the regular file it leads to is
+        replaced, the link stays.
     suffix : str, optional
         Suffix of the temporary file (writers that choose a format by suffix need it); None: ``target``'s suffix,
         or ``.tmp``.
@@ -141,19 +288,26 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
     Raises
     ------
     MienError
-        ``target`` is read-only or an input of the running transaction (unless forced), or any OS failure while
-        writing, syncing or renaming.
+        ``target`` is read-only, not a regular file (a device, FIFO, socket or folder), a dangling symlink or an
+        input of the running transaction (unless forced), or any OS failure while writing, syncing or renaming.
     """
-    target = check_replaceable(target)
+    target = destination(target)  # a symlink: the file it leads to
     _check_not_input(target)
+    made: list[Path] = []
     try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix or ".tmp",
+        made = _make_folders(target.parent)
+        _sweep_once(target.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{_owner_tag()}.", suffix=suffix or target.suffix or ".tmp",
                                    dir=target.parent)
     except OSError as exc:
+        _remove_folders(made)
         raise _failure(target, exc) from None
     os.close(fd)
     tmp_path = Path(tmp)
+    tr = _current.get()
+    if tr is not None:  # removed again if the transaction is rolled back
+        tr.folders += made
+    done = False
     try:
         _stage("open", target, tmp_path)
         try:
@@ -170,7 +324,6 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
         except OSError as exc:
             raise _failure(target, exc) from None
         _stage("synced", target, tmp_path)
-        tr = _current.get()
         first = tr is not None and target not in tr.written
         if first:  # recorded before the rename: an interrupt at any point after it is rolled back
             tr.written[target] = backup = _backup(target)
@@ -182,16 +335,19 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
                 if backup is not None:
                     backup.unlink()
             raise
+        done = True
     finally:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
+        if not done and tr is None:  # outside a transaction, a failed write takes its new folders away at once
+            _remove_folders(made)
 
 
 def _backup(target: Path) -> Path | None:
     """A hidden hard link (or copy) of ``target`` beside it, for a rollback; None if there is no target."""
     if not target.is_file():
         return None
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".bak", dir=target.parent)
+    fd, name = tempfile.mkstemp(prefix=f".{target.name}.{_owner_tag()}.", suffix=".bak", dir=target.parent)
     os.close(fd)
     backup = Path(name)
     try:
@@ -253,6 +409,7 @@ def transaction(*, force: bool = False) -> Iterator[None]:
             if not ok:
                 for folder in {t.parent for t in tr.written}:
                     _fsync_dir(folder)
+                _remove_folders(tr.folders)
 
 
 @contextlib.contextmanager

@@ -528,8 +528,7 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
     written: list[Path] = []
     try:
         for path, text in texts.items():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(path, text)
+            atomic_write_text(path, text)  # makes the folders it needs (and a rolled-back run removes them)
             written.append(path)
     except BaseException:
         for path in written:

@@ -279,7 +279,7 @@ def test_atomic_write_onto_a_folder_is_a_mien_error(tmp_path):
     from engine.files.imageio import write_image
 
     (tmp_path / "x.png").mkdir()
-    with pytest.raises(MienError, match="cannot write"):
+    with pytest.raises(MienError, match="x.png: is a folder, not a regular file; not replaced"):
         write_image(tmp_path / "x.png", np.zeros((4, 4), np.uint8))
     assert [p.name for p in tmp_path.iterdir()] == ["x.png"] and not any((tmp_path / "x.png").iterdir())
 

@@ -147,3 +147,8 @@ def test_sigkill_mid_write_leaves_old_or_new_version(bad, tmp_path, capsys, what
     assert killed == list(stages * 2)
     # Only the target and (killed writers') hidden temporary files: never a half-written target.
     assert all(p.name == name or p.name.startswith(f".{name}.") for p in tmp_path.iterdir())
+    # The next write into the folder (here, by this process) removes what the killed writers left.
+    from engine.files.atomic import atomic_write_text
+
+    atomic_write_text(tmp_path / "after.txt", "x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["after.txt", name])
