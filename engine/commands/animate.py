@@ -10,6 +10,8 @@ from engine.commands._common import (add_landmark_arguments, add_model_arguments
                                      check_source, landmarks_choice, load_model)
 
 HELP = "animate a photo from its own expression to a target one (.mp4 H.264 / .webm VP9 / .gif)"
+#: Frames kept in memory for the way back of ``--bounce`` at most (bytes of 8-bit BGR); past it they are rendered again.
+BOUNCE_BUFFER_BYTES = 1 << 30
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -54,12 +56,14 @@ def run(args: argparse.Namespace) -> int:
     Raises
     ------
     MienError
-        An output that is not .mp4, .webm or .gif, ``--codec`` with a GIF, ``--frames`` outside 2 … 10000,
-        ``--fps`` outside (0, 240], a bad ``--from``, ``--region``, ``--strength`` or target, ``--expression`` with
+        An output that is not .mp4, .webm or .gif or that is one of the inputs (the photo, the reference; unless
+        ``--force``), ``--codec`` with a GIF, ``--frames`` outside 2 … 10000, ``--fps`` outside [0.01, 240] (a GIF:
+        50), a bad ``--from``, ``--region``, ``--strength`` or target, ``--expression`` with
         ``--like``, a video reference with no frames; the engine's own errors (``ImageError``, ``FitError``,
         ``ModelError`` …) for the photo, reference and model.
     """
-    from engine.workflows.animation import ANIMATION_EXTENSIONS, choose_codec, write_animation
+    from engine.files.atomic import check_not_input, note_input
+    from engine.workflows.animation import ANIMATION_EXTENSIONS, check_fps, choose_codec, gif_palette, write_animation
     from engine.commands.synth import parse_targets
     from engine.errors import MienError
     from engine.files.imageio import to_bgr8
@@ -74,10 +78,13 @@ def run(args: argparse.Namespace) -> int:
         raise MienError("--codec applies to .mp4 / .webm, not to a GIF")
     codec = choose_codec(args.output, args.codec) if ext != ".gif" else None  # says now if H.264 is not to be had
     check_output_path(args.output, "animation output")
+    for given in (args.image, args.like, getattr(args, "landmarks", None)):  # read later; never the output
+        if given is not None:
+            note_input(given)
+    check_not_input(args.output)  # -o the photo or its --like video: refused now, not after every frame
     if not 2 <= args.frames <= 10_000:
         raise MienError(f"--frames must be between 2 and 10000, got {args.frames}")
-    if not 0 < args.fps <= 240:
-        raise MienError(f"--fps must be in (0, 240], got {args.fps}")
+    check_fps(args.fps, ext)
     check_source(args.source)
     from engine.expressions.regions import parse_regions
 
@@ -102,19 +109,35 @@ def run(args: argparse.Namespace) -> int:
     else:
         shapes = like_targets(renderer, args.like, args.frames, like_strength, targets)
     progress = text_progress("rendering", sys.stderr)
+    h, w = photo.image.shape[:2]
+    n = len(shapes)
+    # The way back (--bounce) shows the frames again: kept while they fit in BOUNCE_BUFFER_BYTES, else rendered anew
+    # (10000 frames of a 1 MP photo would be 30 GB).
+    keep = args.bounce and (n - 2) * h * w * 3 <= BOUNCE_BUFFER_BYTES
+    total = n + (max(n - 2, 0) if args.bounce and not keep else 0)
+    done = 0
+
+    def render(k: int):
+        nonlocal done
+        frame = to_bgr8(renderer.render(shapes[k], exact=not args.fast).image)
+        done += 1
+        progress(done, total, f"frame {done}/{total}")
+        return frame
+
+    ends = {k: render(k) for k in sorted({0, n - 1})} if ext == ".gif" else {}  # a GIF's palette: from its ends
+    palette = gif_palette([ends[0], ends[n - 1]]) if ends else None
 
     def frames():
-        rendered = []
-        for k, target in enumerate(shapes):
-            frame = to_bgr8(renderer.render(target, exact=not args.fast).image)
-            if args.bounce:
-                rendered.append(frame)
+        kept = []
+        for k in range(n):
+            frame = ends.pop(k) if k in ends else render(k)
+            if keep and 0 < k < n - 1:
+                kept.append(frame)
             yield frame
-            progress(k + 1, len(shapes), f"frame {k + 1}/{len(shapes)}")
-        yield from rendered[-2:0:-1]  # the way back shows the same frames again
+        if args.bounce:  # the way back shows the same frames again, without the ends
+            yield from reversed(kept) if keep else (render(k) for k in range(n - 2, 0, -1))
 
-    n = write_animation(args.output, frames(), args.fps, codec)
-    h, w = photo.image.shape[:2]
+    n = write_animation(args.output, frames(), args.fps, codec, palette=palette)
     note = ""
     if codec is not None and (w % 2 or h % 2):
         note = f", padded to {w + w % 2}×{h + h % 2} (video needs even sides)"

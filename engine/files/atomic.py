@@ -82,6 +82,23 @@ def note_input(path: str | Path, st: os.stat_result | None = None) -> None:
     tr.inputs.setdefault((st.st_dev, st.st_ino), Path(path))
 
 
+def check_not_input(target: str | Path) -> None:
+    """Raise :class:`MienError` if ``target`` is a file the running transaction has read (unless it is forced):
+    what :func:`atomic_path` would refuse, said before the work that would produce it.
+
+    Parameters
+    ----------
+    target : str or Path
+        A file about to be written.
+
+    Raises
+    ------
+    MienError
+        ``target`` is (a link to) an input of the running transaction.
+    """
+    _check_not_input(Path(target))
+
+
 def _check_not_input(target: Path) -> None:
     tr = _current.get()
     if tr is None or tr.force:

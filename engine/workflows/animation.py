@@ -347,11 +347,23 @@ def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np
     Raises
     ------
     ImageError
-        When the file is missing or not a readable video.
+        When the file is missing, not a regular file (a FIFO, a device) or not a readable video.
     """
+    import stat
+
+    from engine.files.atomic import note_input
+    from engine.files.fileio import file_kind
+
     path = Path(path)
-    if not path.is_file():
-        raise ImageError(f"{path}: no such file")
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise ImageError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ImageError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(st.st_mode):  # a FIFO would block the decoder, /dev/zero never end
+        raise ImageError(f"{path}: is {file_kind(st.st_mode)}, not a video file; refused")
+    note_input(path, st)  # never overwritten by this run's output
     with _quiet_ffmpeg():
         cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
@@ -447,8 +459,47 @@ def palette_indices(frame: np.ndarray, palette: np.ndarray) -> np.ndarray:
     return nearest.astype(np.uint8)[inverse.ravel()].reshape(frame.shape[:2])
 
 
-def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
+#: Frame rates an animation is written at: one frame every 100 s at the slowest (the video writers refuse rates
+#: near 0.001 frames/s and a GIF frame shows for at most 655.35 s), 240 at the fastest (a GIF: 50).
+MIN_FPS, MAX_FPS, MAX_GIF_FPS = 0.01, 240.0, 50.0
+
+
+def check_fps(fps: float, ext: str = ".mp4") -> float:
+    """``fps`` if an animation of this kind can be written at it, else a :class:`MienError` giving the range.
+
+    Parameters
+    ----------
+    fps : float
+        Frames per second.
+    ext : str, default ".mp4"
+        The animation's extension (``.gif`` plays at most 50 frames/s).
+
+    Returns
+    -------
+    float
+        ``fps``.
+
+    Raises
+    ------
+    MienError
+        ``fps`` is not a number in [``MIN_FPS``, ``MAX_FPS``] (a GIF: [``MIN_FPS``, ``MAX_GIF_FPS``]).
+    """
+    top = MAX_GIF_FPS if ext.lower() == ".gif" else MAX_FPS
+    if not MIN_FPS <= fps <= top:  # also NaN
+        if ext.lower() == ".gif" and top < fps <= MAX_FPS:
+            raise MienError(f"a GIF plays at most 50 frames/s (browsers show shorter delays at 10/s), got {fps}")
+        raise MienError(f"--fps must be between {MIN_FPS:g} (a frame every {1 / MIN_FPS:g} s) and {top:g} frames/s, "
+                        f"got {fps}")
+    return fps
+
+
+def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float, *,
+              palette: np.ndarray | None = None) -> int:
     """Write 8-bit BGR ``frames`` as a looping GIF with one adaptive palette, atomically; returns the frame count.
+
+    The frames are encoded one at a time as they come (each as the box where it differs from the frame before;
+    nothing is disposed): given a ``palette``, an animation of any length needs the memory of a frame or two.
+    Without one, the palette is made from the first and last frames, so all are held first.
 
     Parameters
     ----------
@@ -457,7 +508,9 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
     frames : iterable of ndarray
         8-bit BGR frames of one size.
     fps : float
-        Frames per second (GIF delays are whole centiseconds).
+        Frames per second (GIF delays are whole centiseconds), in [``MIN_FPS``, ``MAX_GIF_FPS``].
+    palette : ndarray of uint8, shape (k, 3), optional
+        RGB colours, k ≤ 256 (:func:`gif_palette` of the first and last frames); None: made from ``frames``.
 
     Returns
     -------
@@ -468,37 +521,74 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
     ------
     ImageError
         For no frames, mixed sizes, or sides over 65535 px.
+    MienError
+        A frame rate out of range.
     """
-    from PIL import Image
+    from PIL import GifImagePlugin, Image
 
     path = Path(path)
-    frames = [np.ascontiguousarray(f) for f in frames]
-    if not frames:
+    check_fps(fps, ".gif")
+    delay = max(2, int(100.0 / fps + 0.5))  # GIF delays are centiseconds; browsers slow down < 2 cs
+    if palette is None:
+        frames = [np.ascontiguousarray(f) for f in frames]
+        if frames:
+            _check_gif_frame(path, frames[0], frames[0].shape)
+            palette = gif_palette([frames[0], frames[-1]])
+    count = 0
+
+    def write(tmp: Path) -> None:
+        nonlocal count
+        flat = np.zeros((256, 3), np.uint8)
+        flat[:len(palette)] = palette
+        gce = b"\x21\xf9\x04" + bytes([1 << 2]) + delay.to_bytes(2, "little") + b"\x00\x00"  # disposal 1: keep
+        previous, size = None, None
+        with open(tmp, "wb") as fh:
+            for frame in frames:
+                size = size or frame.shape
+                _check_gif_frame(path, frame, size)
+                index = palette_indices(frame, palette)
+                if previous is None:
+                    h, w = index.shape
+                    fh.write(b"GIF89a" + w.to_bytes(2, "little") + h.to_bytes(2, "little") + b"\xf7\x00\x00"
+                             + flat.tobytes() + b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00")  # loop forever
+                    box = (0, 0, w, h)
+                else:
+                    box = _changed_box(previous, index)
+                x0, y0, x1, y1 = box
+                im = Image.fromarray(np.ascontiguousarray(index[y0:y1, x0:x1]), mode="P")
+                im.putpalette(flat.ravel().tobytes())
+                fh.write(gce + b"".join(GifImagePlugin.getdata(im, offset=(x0, y0))))
+                fh.flush()  # on disk now: nothing of the frame stays in this process
+                previous = index
+                count += 1
+            if previous is None:
+                raise ImageError(f"{path}: no frames to write")
+            fh.write(b"\x3b")
+
+    if palette is None:
         raise ImageError(f"{path}: no frames to write")
-    size = frames[0].shape
-    if any(f.shape != size or f.dtype != np.uint8 for f in frames) or len(size) != 3 or size[2] != 3:
+    atomic_write_with(path, write, suffix=".gif")
+    return count
+
+
+def _check_gif_frame(path: Path, frame: np.ndarray, size: tuple[int, ...]) -> None:
+    if frame.shape != size or frame.dtype != np.uint8 or len(size) != 3 or size[2] != 3:
         raise ImageError(f"{path}: frames must all be 8-bit BGR of one size")
     if max(size[:2]) > 65535:
         raise ImageError(f"{path}: {size[1]}×{size[0]} is too large for a GIF (65535 px a side at most)")
-    palette = gif_palette(frames)
-    flat = np.zeros((256, 3), np.uint8)
-    flat[:len(palette)] = palette
-    images = []
-    for f in frames:
-        im = Image.fromarray(palette_indices(f, palette), mode="P")
-        im.putpalette(flat.ravel().tobytes())
-        images.append(im)
-    duration = 10 * max(2, int(100.0 / fps + 0.5))  # GIF delays are centiseconds; browsers slow down < 2 cs
-
-    def write(tmp: Path) -> None:
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0,
-                       optimize=False, disposal=1)
-
-    atomic_write_with(path, write, suffix=".gif")
-    return len(images)
 
 
-def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None) -> int:
+def _changed_box(previous: np.ndarray, index: np.ndarray) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) of the pixels that differ from the frame before (one pixel where none does)."""
+    diff = previous != index
+    rows, cols = np.flatnonzero(diff.any(axis=1)), np.flatnonzero(diff.any(axis=0))
+    if not len(rows):
+        return 0, 0, 1, 1
+    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
+
+
+def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None, *,
+                    palette: np.ndarray | None = None) -> int:
     """Write frames as ``.gif``, ``.mp4`` or ``.webm`` (by extension); returns the number of frames written.
 
     Parameters
@@ -506,11 +596,13 @@ def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, 
     path : str or Path
         ``.gif``, ``.mp4`` or ``.webm``.
     frames : iterable of ndarray
-        8-bit BGR frames of one size.
+        8-bit BGR frames of one size (streamed: video always, a GIF when given its ``palette``).
     fps : float
-        Frames per second, in (0, 240] (a GIF: at most 50).
+        Frames per second, in [``MIN_FPS``, ``MAX_FPS``] (a GIF: at most 50).
     codec : str or None
         For video, as :func:`choose_codec` takes it; must be None for a GIF.
+    palette : ndarray of uint8, shape (k, 3), optional
+        A GIF's palette (:func:`write_gif`); None for video.
 
     Returns
     -------
@@ -525,12 +617,9 @@ def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, 
     ext = Path(path).suffix.lower()
     if ext not in ANIMATION_EXTENSIONS:
         raise ImageError(f"{path}: unsupported animation format {ext or '(none)'}; use .gif, .mp4 or .webm")
-    if not (0 < fps <= 240):
-        raise MienError(f"frame rate must be in (0, 240] frames/s, got {fps}")
+    check_fps(fps, ext)
     if ext == ".gif":
         if codec is not None:
             raise MienError("--codec applies to .mp4 / .webm, not to a GIF")
-        if fps > 50:
-            raise MienError(f"a GIF plays at most 50 frames/s (browsers show shorter delays at 10/s), got {fps}")
-        return write_gif(path, frames, fps)
+        return write_gif(path, frames, fps, palette=palette)
     return write_video(path, frames, fps, codec)
