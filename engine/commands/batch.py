@@ -67,12 +67,14 @@ def run(args: argparse.Namespace) -> int:
     ------
     MienError
         Bad ``--expressions``, ``--region``, ``--from`` or targets, an output that exists and is not a folder,
-        ``--workers`` below 1, no photos found, or (without ``--overwrite``) a manifest of other settings in the
-        output folder; a bad ``--model`` (``ModelError``) before any photo is processed.
+        ``--workers`` below 1, an input folder that is (inside) the output folder, no photos found, a
+        ``--scheduler`` that is malformed, unreachable, silent or no Dask scheduler (said before anything is written
+        into the output folder), or (without ``--overwrite``) a manifest of other settings in the output folder; a
+        bad ``--model`` (``ModelError``) before any photo is processed. ``--workers`` above the cores is capped
+        there (a warning).
     """
-    from engine.workflows.batch import (BatchProgress, BatchSettings, check_manifest, parse_expressions, plan, run_dask,
-                              run_local, write_failures)
-    from engine.errors import MienError
+    from engine.workflows.batch import BatchSettings, parse_expressions, plan
+    from engine.errors import MienError, warn_some
     from engine.commands._common import check_source
     from engine.shapes.validation import check_targets
 
@@ -108,10 +110,35 @@ def run(args: argparse.Namespace) -> int:
                                    format=f".{args.format}" if args.format else None,
                                    save_landmarks=args.save_landmarks, regions=tuple(regions.items()),
                                    likes=likes, like_strength=float(args.like_strength))
-    jobs = plan(args.photos, args.output, settings)
+    out = args.output.resolve()
+    for given in args.photos:  # its photos would all be left out as outputs
+        if given.is_dir() and (given.resolve() == out or out in given.resolve().parents):
+            where = "the" if given.resolve() == out else "inside the"
+            raise MienError(f"{given}: is {where} output folder {args.output}, whose files are never taken as "
+                            "photos; choose an output folder that is not one of the inputs")
+    skipped: list[str] = []
+    jobs = plan(args.photos, args.output, settings, skipped)
+    warn_some("batch", skipped)
     if not jobs:
         raise MienError(f"no photos ({', '.join(e for e in ('.jpg', '.png', '.tif', '.webp', '.bmp'))}) in "
                         + ", ".join(str(p) for p in args.photos))
+    client = None
+    if args.scheduler:  # before anything is written into the output folder: a failed connection leaves nothing
+        from engine.workflows.batch import connect_dask
+
+        client = connect_dask(args.scheduler)
+    try:
+        return _execute(args, jobs, settings, client)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _execute(args: argparse.Namespace, jobs, settings, client) -> int:
+    """Record the settings in the output folder, then process what is not finished (on ``client`` if given)."""
+    from engine.errors import warn
+    from engine.workflows.batch import BatchProgress, check_manifest, run_dask, run_local, write_failures
+
     args.output.mkdir(parents=True, exist_ok=True)
     check_manifest(args.output, settings, overwrite=args.overwrite)
     if args.overwrite:
@@ -120,16 +147,21 @@ def run(args: argparse.Namespace) -> int:
                 f.unlink(missing_ok=True)
     todo = [j for j in jobs if not j.done()]
     skipped = len(jobs) - len(todo)
-    where = f"Dask at {args.scheduler}" if args.scheduler else \
-        f"{min(args.workers or os.cpu_count() or 1, max(len(todo), 1))} worker process(es)"
+    cores = os.cpu_count() or 1
+    workers = args.workers or cores
+    if workers > cores and todo:  # each worker holds a model and a photo: 1000 of them on 2 cores only thrash
+        warn("batch", f"--workers {workers}: capped at the {cores} cores here")
+        workers = cores
+    where = f"Dask at {args.scheduler}" if client is not None else \
+        f"{min(workers, max(len(todo), 1))} worker process(es)"
     print(f"mien batch: {len(jobs)} photos × {len(settings.labels())} outputs; {skipped} already done, "
           f"{len(todo)} to do on {where}", file=sys.stderr)
     progress = BatchProgress(len(todo))
     try:
-        if args.scheduler:
-            results = run_dask(todo, settings, args.scheduler, progress)
+        if client is not None:
+            results = run_dask(todo, settings, client, progress)
         else:
-            results = run_local(todo, settings, args.workers or os.cpu_count() or 1, progress)
+            results = run_local(todo, settings, workers, progress)
     except KeyboardInterrupt:
         print(f"\nmien batch: interrupted after {progress.done} photos; run the same command again to resume",
               file=sys.stderr)

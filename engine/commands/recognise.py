@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
 
 
-def find_inputs(inputs: list[Path]) -> list[Path]:
+def find_inputs(inputs: list[Path], skipped: list[str] | None = None) -> list[Path]:
     """Files to recognise: those given, and in folders every photo plus every landmark file without a photo.
 
     Parameters
@@ -38,6 +38,9 @@ def find_inputs(inputs: list[Path]) -> list[Path]:
     inputs : list of Path
         Files and folders from the command line; folders are searched recursively (hidden entries and
         ``dataset.json`` left out).
+    skipped : list of str, optional
+        Receives one line per symlink found leading out of its folder (never read) and per folder of an earlier
+        batch's outputs left out.
 
     Returns
     -------
@@ -49,9 +52,10 @@ def find_inputs(inputs: list[Path]) -> list[Path]:
     MienError
         An input that is neither a file nor a folder.
     """
-    from engine.workflows.batch import find_photos
     from engine.errors import MienError
+    from engine.files.fileio import files_under
     from engine.shapes.shapes_io import LANDMARK_EXTENSIONS
+    from engine.workflows.batch import find_photos
 
     out: list[Path] = []
     for item in inputs:
@@ -60,12 +64,13 @@ def find_inputs(inputs: list[Path]) -> list[Path]:
             continue
         if not item.is_dir():
             raise MienError(f"{item}: no such file or folder")
-        photos = [p for p, _ in find_photos([item])]
+        photos = [p for p, _ in find_photos([item], skipped=skipped)]
         stems = {p.with_suffix("") for p in photos}
-        shapes = sorted(p for p in item.rglob("*") if p.suffix.lower() in LANDMARK_EXTENSIONS and p.is_file()
-                        and p.with_suffix("") not in stems and p.name != "dataset.json"
-                        and not any(part.startswith(".") for part in p.relative_to(item).parts))
-        out += sorted(photos + shapes)
+        shapes, outside = files_under(item, lambda p: p.suffix.lower() in LANDMARK_EXTENSIONS
+                                      and p.name != "dataset.json")
+        if skipped is not None:
+            skipped += [f"{p}: a link leading out of {item}; skipped" for p in outside]
+        out += sorted(photos + [p for p in shapes if p.with_suffix("") not in stems])
     return out
 
 
@@ -89,12 +94,14 @@ def run(args: argparse.Namespace) -> int:
         A missing input, nothing to recognise, a bad ``--model`` (``ModelError``), or the failure of a single
         file given alone.
     """
-    from engine.errors import MienError
+    from engine.errors import MienError, warn_some
     from engine.expressions.recognition import Recogniser
     from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, load_shape
     from engine.workflows.workflow import load_photo
 
-    files = find_inputs(args.inputs)
+    skipped: list[str] = []
+    files = find_inputs(args.inputs, skipped)
+    warn_some("recognise", skipped)
     if not files:
         raise MienError("nothing to recognise in " + ", ".join(str(p) for p in args.inputs))
     model = load_model(args.model)

@@ -34,7 +34,7 @@ import numpy as np
 import resources
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES, N_EXPRESSIONS, NEUTRAL
 from engine.shapes.dataset import Dataset
-from engine.errors import DatasetError, MienError, ModelError, SchemeError, ShapeError
+from engine.errors import DatasetError, MienError, ModelError, SchemeError, ShapeError, reason
 from engine.expressions.hosvd import mode_n_product, truncated_hosvd, truncated_projection
 from engine.files.model_io import load_model, meta_info, require, require_scheme, require_spread, save_model
 from engine.shapes.pdm import PointDistributionModel
@@ -1161,7 +1161,7 @@ class ExpressionModel:
             if list(expressions) != [str(e) for e in meta["expressions"]]:
                 raise ModelError(f"{path}: expression list out of order (tampered or corrupt)")
         except (KeyError, TypeError, ValueError) as exc:
-            raise ModelError(f"{path}: malformed expression-model metadata ({exc!r})") from None
+            raise ModelError(f"{path}: malformed expression-model metadata ({reason(exc)})") from None
         m, d2, ne = len(people), 2 * n, len(expressions)
         ref = require(arrays, path, "reference", (n, 2))
         fmean = require(arrays, path, "feature_mean", (d2,))

@@ -13,6 +13,7 @@ import errno
 import os
 import stat
 from pathlib import Path
+from typing import Callable
 
 from engine.files.atomic import note_input
 from engine.errors import MienError
@@ -192,3 +193,48 @@ def is_inside(root: str | Path, path: str | Path) -> bool:
     except MienError:
         return False
     return True
+
+
+def files_under(root: str | Path, keep: Callable[[Path], bool] = lambda p: True,
+                skip_folder: Callable[[Path], bool] = lambda p: False) -> tuple[list[Path], list[Path]]:
+    """The regular files below ``root`` (recursively, sorted; hidden files and folders left out) that ``keep``
+    accepts, and apart from them the symlinks that lead out of ``root``: never read, for the caller to name.
+
+    Symlinked folders are not entered; a link to a file inside ``root`` is taken; a link to a FIFO, a device or
+    nothing is left out like any other file that is not a regular one.
+
+    Parameters
+    ----------
+    root : str or Path
+        The folder searched.
+    keep : callable, optional
+        ``keep(path)``: whether a file is wanted (by its name: it is called before the file is looked at).
+    skip_folder : callable, optional
+        ``skip_folder(folder)``: a folder below ``root`` not to enter (``root`` itself is always searched).
+
+    Returns
+    -------
+    files : list of Path
+        ``root / …`` of each file taken, sorted.
+    outside : list of Path
+        The links that leave ``root``, sorted.
+    """
+    root = Path(root)
+    base = root.resolve()
+    files, outside = [], []
+    for folder, dirs, names in os.walk(root):
+        here = Path(folder)
+        dirs[:] = [d for d in dirs if not d.startswith(".") and not skip_folder(here / d)]
+        for name in names:
+            p = here / name
+            if name.startswith(".") or not keep(p):
+                continue
+            if p.is_symlink() and not is_inside(base, p.absolute()):
+                outside.append(p)
+                continue
+            try:
+                if stat.S_ISREG(p.stat().st_mode):
+                    files.append(p)
+            except OSError:  # a dangling link, or gone since
+                continue
+    return sorted(files), sorted(outside)

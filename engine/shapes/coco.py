@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.files.atomic import atomic_write_text
-from engine.errors import ParseError, ShapeError
+from engine.errors import ParseError, ShapeError, reason
 from engine.files.fileio import read_text
 from engine.shapes.scheme import LandmarkScheme
 from engine.shapes.validation import check_shape
@@ -168,7 +168,7 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
         if not isinstance(anns, list):
             raise TypeError("'annotations' is not a list")
     except (KeyError, TypeError) as exc:
-        raise ParseError(f"{source}: not a COCO keypoints file ({exc!r})") from None
+        raise ParseError(f"{source}: not a COCO keypoints file ({reason(exc)})") from None
     out = CocoFile(found=len(anns))
     for k, ann in enumerate(anns):
         try:
@@ -178,7 +178,10 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
                 what = "bbox" if "bbox" in ann else "segmentation" if "segmentation" in ann else "annotation"
                 out.skipped.append(f"{where}: a {what} without keypoints (skipped)")
                 continue
-            kp = np.asarray(ann["keypoints"], dtype=float).reshape(-1, 3)
+            kp = np.asarray(ann["keypoints"], dtype=float)
+            if kp.size % 3:
+                raise ParseError(f"{where}: 'keypoints' must be (x, y, v) triples, got {kp.size} numbers")
+            kp = kp.reshape(-1, 3)
             names = tuple(str(n) for n in cat.get("keypoints", [])) if cat is not None else ()
             if names and len(names) != len(kp):
                 raise ParseError(f"{where}: {len(kp)} keypoints, its category names {len(names)}")
@@ -198,7 +201,7 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
         except ParseError:
             raise
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
-            raise ParseError(f"{source}: not a COCO keypoints file ({exc!r})") from None
+            raise ParseError(f"{source}: not a COCO keypoints file ({reason(exc)})") from None
     return out
 
 
@@ -225,5 +228,5 @@ def read_coco(path: str | Path) -> list[CocoItem]:
     try:
         data = json.loads(read_text(path, what="COCO keypoints", error=ParseError))  # a regular file, size-capped
     except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
-        raise ParseError(f"{path}: not a COCO keypoints file ({exc!r})") from None
+        raise ParseError(f"{path}: not a COCO keypoints file ({reason(exc)})") from None
     return parse_coco(data, str(path)).items

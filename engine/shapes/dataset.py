@@ -15,7 +15,7 @@ import numpy as np
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS, NEUTRAL
 from engine.errors import DatasetError, warn
 from engine.files.fileio import file_kind, is_inside, read_text
-from engine.shapes.scheme import LandmarkScheme, load_scheme
+from engine.shapes.scheme import LandmarkScheme, bundled_schemes, load_scheme, load_scheme_file, scheme_path
 from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, load_shape
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
@@ -159,9 +159,7 @@ class Dataset:
             raise DatasetError(f"{root}: not a dataset folder")
         meta = _read_meta(root)
         if scheme is None:
-            scheme = meta.get("scheme", DEFAULT_SCHEME)
-            if scheme.endswith(".json"):  # the dataset's own scheme file, inside the dataset
-                scheme = _inside(root.resolve(), scheme, root)
+            scheme = _dataset_scheme(root, meta.get("scheme", DEFAULT_SCHEME))
         scheme = load_scheme(scheme)
         problems: list[str] = []
         found: dict[tuple[str, str], dict[str, Path]] = {}
@@ -264,6 +262,18 @@ def _read_meta(root: Path) -> dict:
     if "scheme" in meta and not isinstance(meta["scheme"], str):
         raise DatasetError(f"{path}: 'scheme' must be a bundled scheme's name or a scheme file (.json) in the dataset")
     return meta
+
+
+def _dataset_scheme(root: Path, name: str) -> LandmarkScheme:
+    """dataset.json's ``scheme``: a bundled scheme's name, else a scheme file inside the dataset (whatever its
+    extension: ``"/etc/passwd"`` or ``"../x"`` is refused, never opened)."""
+    if name in bundled_schemes():
+        return load_scheme_file(scheme_path(name))  # the bundled one, never a file of that name in the current folder
+    path = _inside(root.resolve(), name, root)
+    if not path.exists():
+        raise DatasetError(f"{root / DATASET_FILE}: scheme {name!r} is neither a bundled scheme "
+                           f"({', '.join(bundled_schemes())}) nor a file in the dataset folder")
+    return load_scheme_file(path)
 
 
 def _inside(resolved_root: Path, rel: str, root: Path) -> Path:

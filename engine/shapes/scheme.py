@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 import resources
-from engine.errors import SchemeError
+from engine.errors import SchemeError, reason
 from engine.files.fileio import read_text
 from engine.shapes.validation import check_shape
 
@@ -172,7 +172,7 @@ class LandmarkScheme:
         except SchemeError:
             raise
         except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
-            raise SchemeError(f"malformed scheme: {exc!r}") from None
+            raise SchemeError(f"malformed scheme: {reason(exc)}") from None
         return cls(
             name=str(data.get("name", "unnamed")),
             names=names,

@@ -66,7 +66,7 @@ def parse_pts(text: str, source: str = "<pts>") -> np.ndarray:
                 try:
                     declared = int(ln.split(":", 1)[1])
                 except (IndexError, ValueError):
-                    raise ParseError(f"{source}: bad n_points line {ln!r}") from None
+                    raise ParseError(f"{source}: bad n_points line {ln[:40]!r}") from None
                 if declared < 0 or declared > MAX_POINTS:
                     raise ParseError(f"{source}: n_points {declared} out of range")
             if ln == "{":

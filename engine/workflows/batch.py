@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TextIO
 
 from engine.constants import BASE_EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
-from engine.errors import MienError
+from engine.errors import MienError, reason
 
 #: Photo files a batch picks up in the folders it is given.
 PHOTO_EXTENSIONS = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp")
@@ -211,9 +211,13 @@ class JobResult:
 # -- planning ------------------------------------------------------------------------------------------------------
 
 
-def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> list[tuple[Path, Path]]:
+def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None,
+                skipped: list[str] | None = None) -> list[tuple[Path, Path]]:
     """``(photo, path relative to its input)`` for every photo file given or found in the folders given
     (recursively, sorted; hidden files and anything under ``exclude`` — the output folder — left out).
+
+    In a folder, a symlink leading out of it is never read, and a sub-folder holding an earlier batch's outputs (its
+    ``.mien-batch.json``) is not searched: each is said in ``skipped``.
 
     Parameters
     ----------
@@ -221,20 +225,32 @@ def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> li
         Photos and folders.
     exclude : Path or None
         A folder whose files are never taken (the output folder).
+    skipped : list of str, optional
+        Receives one line per link or folder left out (none are said without it).
 
     Returns
     -------
     list of (Path, Path)
         Each photo and its path relative to the input it was found in.
     """
+    from engine.files.fileio import files_under
+
     found: list[tuple[Path, Path]] = []
     seen: set[Path] = set()
+    notes = skipped if skipped is not None else []
     excl = exclude.resolve() if exclude is not None else None
+
+    def earlier_batch(folder: Path) -> bool:
+        if not (folder / MANIFEST).is_file() or (excl is not None and folder.resolve() == excl):
+            return False  # the output folder itself is left out silently, below
+        notes.append(f"{folder}: an earlier batch's outputs ({MANIFEST}); not searched for photos")
+        return True
+
     for item in inputs:
         root = Path(item)
         if root.is_dir():
-            candidates = sorted(p for p in root.rglob("*") if p.suffix.lower() in PHOTO_EXTENSIONS and p.is_file()
-                                and not any(part.startswith(".") for part in p.relative_to(root).parts))
+            candidates, outside = files_under(root, lambda p: p.suffix.lower() in PHOTO_EXTENSIONS, earlier_batch)
+            notes += [f"{p}: a link leading out of {root}; skipped" for p in outside]
             pairs = [(p, p.relative_to(root)) for p in candidates]
         elif root.is_file():
             pairs = [(root, Path(root.name))]
@@ -249,7 +265,8 @@ def find_photos(inputs: Iterable[str | Path], exclude: Path | None = None) -> li
     return found
 
 
-def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> list[Job]:
+def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings,
+         skipped: list[str] | None = None) -> list[Job]:
     """The jobs of a batch: per photo, ``OUT/<relative folder>/<stem>_<label><ext>`` for each output.
 
     Parameters
@@ -260,6 +277,8 @@ def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> li
         The output folder.
     settings : BatchSettings
         The outputs and format asked for.
+    skipped : list of str, optional
+        Receives the links and earlier batches' folders left out (:func:`find_photos`).
 
     Returns
     -------
@@ -273,15 +292,17 @@ def plan(inputs: Iterable[str | Path], out: Path, settings: BatchSettings) -> li
     """
     jobs = []
     targets: dict[Path, Path] = {}
-    for photo, rel in find_photos(inputs, exclude=out):
+    for photo, rel in find_photos(inputs, exclude=out, skipped=skipped):
         ext = settings.format or photo.suffix.lower()
         stem = out / rel.parent / rel.stem
         outputs = tuple(stem.with_name(f"{stem.name}_{label}{ext}") for label in settings.labels())
         pts = tuple(p.with_suffix(".pts") for p in outputs) if settings.save_landmarks else ()
         for o in outputs:
             if o in targets:
-                raise MienError(f"{photo} and {targets[o]} would both write {o} (same name, other extension); "
-                                "use --format or separate folders")
+                other = targets[o]
+                why = "the same name in two inputs" if other.name == photo.name else "same name, other extension"
+                raise MienError(f"{photo} and {other} would both write {o} ({why}); rename one, or give them "
+                                "separate output folders (two batches)")
             targets[o] = photo
         jobs.append(Job(photo, outputs, pts))
     return jobs
@@ -434,7 +455,7 @@ def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     # spawn: a fresh interpreter per worker (forking a process that holds OpenCV's and BLAS's threads can hang)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"),
                              initializer=_init_worker, initargs=(settings.model,)) as pool:
         futures = [pool.submit(process, job, settings) for job in jobs]
         try:
@@ -450,9 +471,95 @@ def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
 
 
 def _init_worker(model_path: str | None) -> None:
+    _exit_with_parent()
     import engine  # noqa: F401  (single-threaded BLAS before numpy loads)
 
     _worker_state(model_path)
+
+
+def _exit_with_parent() -> None:
+    """In a pool worker: end this process as soon as its parent is gone. A parent killed by SIGKILL closes no pipe
+    the worker reads from, so the worker would wait on it for good, holding its model (about 120 MB); the parent's
+    sentinel (the end of a pipe only the parent holds open) becomes readable when it dies."""
+    import multiprocessing as mp
+    import threading
+    from multiprocessing.connection import wait
+
+    parent = mp.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        wait([parent.sentinel])
+        os._exit(1)
+
+    threading.Thread(target=watch, name="mien-exit-with-parent", daemon=True).start()
+
+
+#: Seconds a scheduler has to accept a connection and answer Mien's first question.
+SCHEDULER_TIMEOUT = 10.0
+#: The address schemes of Dask's comms that reach another process (``inproc://`` is inside one process).
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
+
+
+def connect_dask(address: str, timeout: float | None = None):
+    """A ``distributed.Client`` of the Dask scheduler at ``address``, or one line saying why there is none: the
+    address is malformed or of a kind Mien cannot use, nothing listens there, or what listens does not answer
+    as a Dask scheduler within ``timeout`` (an open port that never answers held a batch for good).
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://HOST:PORT`` (or ``tls://``, ``ws://``, ``wss://``; a bare ``HOST:PORT`` is tcp).
+    timeout : float, optional
+        Seconds for the connection and the first answer; None: ``SCHEDULER_TIMEOUT``.
+
+    Returns
+    -------
+    distributed.Client
+        Connected; the caller closes it.
+
+    Raises
+    ------
+    MienError
+        Dask not installed, a bad address, nothing listening, no answer in time, or not a Dask scheduler.
+    """
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise MienError("--scheduler needs Dask: pip install 'mien[dask]'") from None
+    timeout = SCHEDULER_TIMEOUT if timeout is None else timeout
+    address = _check_reachable(str(address), timeout)
+    _ask_identity(address, timeout)
+    try:
+        return Client(address, timeout=timeout)
+    except Exception as exc:  # noqa: BLE001 — whatever Dask raises, the batch ends in one line
+        raise MienError(f"cannot connect to the Dask scheduler at {address}: {reason(exc)}") from None
+
+
+def _ask_identity(address: str, timeout: float) -> None:
+    """Ask the scheduler who it is, giving up after ``timeout`` seconds (Dask's own handshake waits for ever)."""
+    import asyncio
+
+    from distributed.core import rpc
+    from distributed.security import Security
+
+    async def ask():  # with the TLS settings of Dask's configuration, as the Client will use
+        r = rpc(address, timeout=timeout, connection_args=Security().get_connection_args("client"))
+        try:
+            return await asyncio.wait_for(r.identity(), timeout)
+        finally:
+            await r.close_rpc()
+
+    try:
+        answer = asyncio.run(ask())
+    except (TimeoutError, asyncio.TimeoutError):
+        raise MienError(f"the Dask scheduler at {address} accepted the connection but did not answer within "
+                        f"{timeout:g} s (is it a Dask scheduler?)") from None
+    except Exception as exc:  # noqa: BLE001 — a garbage reply can raise anything, even MemoryError
+        raise MienError(f"{address} did not answer as a Dask scheduler ({reason(exc)})") from None
+    if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
+        raise MienError(f"{address} answered, but not as a Dask scheduler")
 
 
 def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result: Callable[[JobResult], None] | None = None,
@@ -469,7 +576,7 @@ def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result:
     settings : BatchSettings
         What to render (sent to the workers).
     scheduler : str or distributed.Client
-        ``tcp://HOST:PORT`` or a client.
+        ``tcp://HOST:PORT`` (connected by :func:`connect_dask`, closed at the end) or a client.
     on_result : callable or None
         Called with each result as it arrives.
     window : int, default 2000
@@ -483,19 +590,12 @@ def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result:
     Raises
     ------
     MienError
-        When Dask is not installed or the scheduler cannot be reached.
+        As :func:`connect_dask`.
     """
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError:
-        raise MienError("--scheduler needs Dask: pip install 'mien[dask]'") from None
-    own = not isinstance(scheduler, Client)
-    if own:
-        _check_reachable(str(scheduler))
-    try:
-        client = Client(scheduler, timeout=30) if own else scheduler
-    except OSError as exc:
-        raise MienError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    from dask.distributed import as_completed
+
+    own = isinstance(scheduler, str)
+    client = connect_dask(scheduler) if own else scheduler
     results: list[JobResult] = []
     try:
         it = iter(jobs)
@@ -516,25 +616,32 @@ def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result:
     return results
 
 
-def _check_reachable(address: str, timeout: float = 5.0) -> None:
-    """Fail at once, in one line, when nothing listens at a ``tcp://HOST:PORT`` scheduler address (Dask itself
-    would retry for its whole connect timeout)."""
+def _check_reachable(address: str, timeout: float = 5.0) -> str:
+    """``address`` with its scheme (a bare ``HOST:PORT`` is tcp), after failing at once, in one line, when it is
+    not ``SCHEME://HOST:PORT`` of a scheme in ``SCHEDULER_SCHEMES`` or nothing listens there (Dask itself would
+    retry for its whole connect timeout, and raises a ValueError for a scheme it does not know)."""
     import socket
     from urllib.parse import urlsplit
 
-    parts = urlsplit(address if "://" in address else f"tcp://{address}")
-    if parts.scheme not in ("tcp", "tls"):
-        return  # inproc:// and friends: Dask's own business
+    address = address if "://" in address else f"tcp://{address}"
+    parts = urlsplit(address)
+    expected = "expected tcp://HOST:PORT (or " + ", ".join(f"{s}://" for s in SCHEDULER_SCHEMES[1:]) + ")"
+    if parts.scheme == "inproc":
+        raise MienError(f"--scheduler {address!r}: an inproc:// scheduler lives inside one process; {expected}")
+    if parts.scheme not in SCHEDULER_SCHEMES:
+        raise MienError(f"--scheduler {address!r}: unknown address scheme {parts.scheme!r}; {expected}")
     try:
         host, port = parts.hostname, parts.port
     except ValueError:
         host, port = None, None
-    if not host or not port:
-        raise MienError(f"--scheduler {address!r}: expected tcp://HOST:PORT")
+    if not host or not port or parts.path.strip("/"):
+        raise MienError(f"--scheduler {address!r}: {expected}")
     try:
         socket.create_connection((host, port), timeout=timeout).close()
-    except OSError as exc:
-        raise MienError(f"cannot reach the Dask scheduler at {address}: {exc.strerror or exc}") from None
+    except (OSError, UnicodeError) as exc:
+        raise MienError(f"cannot reach the Dask scheduler at {address}: {getattr(exc, 'strerror', None) or exc}") \
+            from None
+    return address
 
 
 def _take(it: Iterator, n: int) -> list:

@@ -19,13 +19,6 @@ from engine.errors import MienError
 from engine.workflows.animation import gif_palette, palette_indices, video_codecs, write_animation, write_gif
 
 
-def one_error(capsys) -> str:
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if "error:" in ln]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
-
-
 def gif_frames(path: Path) -> list[np.ndarray]:
     with Image.open(path) as im:
         out = []
@@ -47,14 +40,14 @@ def clip(bad, tmp_path) -> Path:
     return path
 
 
-def test_animate_never_overwrites_its_own_reference_video(bad, clip, tmp_path, capsys):
+def test_animate_never_overwrites_its_own_reference_video(bad, clip, tmp_path, capsys, one_error):
     before = clip.read_bytes()
     link = tmp_path / f"link{clip.suffix}"
     link.symlink_to(clip)
     for out in (clip, link):
         rc = main(["animate", str(bad.face), "--landmarks", str(bad.face_pts), "--from", "neutral", "--like",
                    str(clip), "--fast", "-o", str(out)])
-        line = one_error(capsys)
+        line = one_error()
         assert rc == 2 and "is an input of this run" in line and "--force" in line, line
     assert clip.read_bytes() == before and link.is_symlink()
     rc = main(["animate", str(bad.face), "--landmarks", str(bad.face_pts), "--from", "neutral", "--like", str(clip),
@@ -65,14 +58,14 @@ def test_animate_never_overwrites_its_own_reference_video(bad, clip, tmp_path, c
 
 @pytest.mark.parametrize("ext", [".gif", ".webm", ".mp4"])
 @pytest.mark.parametrize("fps", ["0.001", "1e-9", "nan", "241"])
-def test_frame_rates_no_writer_takes_are_one_line(bad, tmp_path, capsys, ext, fps):
+def test_frame_rates_no_writer_takes_are_one_line(bad, tmp_path, ext, fps, one_error):
     """``--fps 0.001 -o x.gif`` was an OverflowError (GIF delays end at 655.35 s); WebM said 'could not open a
     vp9 writer'."""
     out = tmp_path / f"x{ext}"
     codec = {".gif": [], ".webm": ["--codec", "vp9"], ".mp4": ["--codec", "mp4v"]}[ext]
     rc = main(["animate", str(bad.face), "--landmarks", str(bad.face_pts), "--from", "neutral", "--frames", "2",
                "--fps", fps, "--fast", *codec, "-o", str(out)])
-    line = one_error(capsys)
+    line = one_error()
     top = "50" if ext == ".gif" else "240"
     assert rc == 2 and f"--fps must be between 0.01 (a frame every 100 s) and {top} frames/s, got" in line, line
     assert not out.exists()
@@ -96,7 +89,7 @@ def test_the_slowest_and_fastest_frame_rates_are_written(tmp_path):
 
 
 @pytest.mark.parametrize("kind", ["fifo", "dev-zero"])
-def test_a_special_file_as_the_reference_video_says_what_it_is(bad, tmp_path, capsys, kind):
+def test_a_special_file_as_the_reference_video_says_what_it_is(bad, tmp_path, kind, one_error):
     """A FIFO or a link to /dev/zero said 'no such file'."""
     ref = tmp_path / "ref.webm"
     if kind == "fifo":
@@ -105,7 +98,7 @@ def test_a_special_file_as_the_reference_video_says_what_it_is(bad, tmp_path, ca
         ref.symlink_to("/dev/zero")
     rc = main(["animate", str(bad.face), "--landmarks", str(bad.face_pts), "--from", "neutral", "--like", str(ref),
                "--fast", "-o", str(tmp_path / "x.gif")])
-    line = one_error(capsys)
+    line = one_error()
     words = "a FIFO (named pipe)" if kind == "fifo" else "a character device"
     assert rc == 2 and f"{ref}: is {words}, not a video file" in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ref.webm"]
