@@ -96,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
     """
     from engine.errors import MienError, warn_some
     from engine.expressions.recognition import Recogniser
-    from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, load_shape
+    from engine.shapes.annotations import ANNOTATION_EXTENSIONS
+    from engine.shapes.shapes_io import load_shape
     from engine.workflows.workflow import load_photo
 
     skipped: list[str] = []
@@ -110,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     failed = 0
     for path in files:
         try:
-            if path.suffix.lower() in LANDMARK_EXTENSIONS:
+            if path.suffix.lower() in ANNOTATION_EXTENSIONS:  # as --landmarks reads them (imglab .xml too)
                 shape, _ = load_shape(path, rec._scheme)
             else:
                 shape = load_photo(path, model.scheme, landmarks="fit" if args.fit else "auto").shape

@@ -33,7 +33,7 @@ import numpy as np
 
 from engine.constants import BASE_EXPRESSIONS
 from engine.shapes.dataset import labelled_images
-from engine.errors import DatasetError
+from engine.errors import DatasetError, MienError
 from engine.warping.face_warp import bilinear
 from engine.files.imageio import read_image
 from engine.progress import ProgressCallback
@@ -565,7 +565,10 @@ def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral
     for j, item in enumerate(items):
         image = read_image(item.image)
         shape, _ = load_shape(item.landmarks, scheme)
-        session = SynthesisSession(image, shape, model, source=source)
+        try:
+            session = SynthesisSession(image, shape, model, source=source)
+        except MienError as exc:  # e.g. landmarks far outside the photo: say which photo
+            raise type(exc)(f"{item.image} with {item.landmarks.name}: {exc}") from None
         for k, expr in enumerate(expressions):
             for m, s in enumerate(strengths):
                 if progress is not None:

@@ -118,11 +118,12 @@ def reference_shape(path: str | Path, scheme_name: str, *, asm=None) -> np.ndarr
     ndarray, shape (n_points, 2)
         The reference face's landmarks in its own image.
     """
+    from engine.shapes.annotations import ANNOTATION_EXTENSIONS
     from engine.shapes.scheme import load_scheme
-    from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, load_shape
+    from engine.shapes.shapes_io import load_shape
 
     path = Path(path)
-    if path.suffix.lower() in LANDMARK_EXTENSIONS:
+    if path.suffix.lower() in ANNOTATION_EXTENSIONS:  # every one-face file --landmarks reads (imglab .xml too)
         return load_shape(path, load_scheme(scheme_name))[0]
     return load_photo(path, scheme_name, asm=asm).shape
 
