@@ -443,6 +443,11 @@ def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
     -------
     list of JobResult
         One per job.
+
+    Raises
+    ------
+    MienError
+        A pool worker died (killed by the system or a signal): the pool cannot go on.
     """
     results = []
     if workers <= 1 or len(jobs) <= 1:
@@ -453,6 +458,7 @@ def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
         return results
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     # spawn: a fresh interpreter per worker (forking a process that holds OpenCV's and BLAS's threads can hang)
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"),
@@ -463,6 +469,10 @@ def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
                 results.append(fut.result())
                 if on_result:
                     on_result(results[-1])
+        except BrokenProcessPool:  # a worker was killed (the system out of memory, a kill -9): the pool is gone
+            raise MienError(f"a worker process died (killed, or out of memory?) after {len(results)} of "
+                            f"{len(jobs)} photos; the finished ones are kept: run the same command again to resume "
+                            "(fewer --workers use less memory)") from None
         except BaseException:
             for fut in futures:
                 fut.cancel()

@@ -206,3 +206,38 @@ def test_two_inputs_with_a_photo_of_the_same_name_say_so(bad, photos, tmp_path, 
     rc = main(["batch", str(other), "-o", str(tmp_path / "out"), "--fast", "--format", "png"])
     line = one_error()
     assert rc == 2 and "(same name, other extension); rename one" in line, line
+
+
+# The pool's workers are killed (as the system's OOM killer would) when the first photo is done: the rest cannot be.
+KILLED_WORKERS = r"""
+import multiprocessing, os, signal, sys
+import engine.workflows.batch as batch
+from engine.cli import main
+
+drawn = batch.BatchProgress.__call__
+
+def first_result(self, result):
+    if self.done == 0:
+        for p in multiprocessing.active_children():
+            if p.name.startswith("SpawnProcess"):
+                os.kill(p.pid, signal.SIGKILL)
+    drawn(self, result)
+
+batch.BatchProgress.__call__ = first_result
+sys.exit(main(["batch", sys.argv[1], "-o", sys.argv[2], "--workers", "2", "--fast"]))
+"""
+
+
+def test_a_worker_killed_under_the_batch_is_one_line(bad, tmp_path):
+    """A pool worker killed by the system ended the batch in a BrokenProcessPool traceback."""
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for name in "abcdef":  # real renders: those not started when the workers die cannot finish
+        (folder / f"{name}.png").write_bytes(bad.face.read_bytes())
+        (folder / f"{name}.pts").write_bytes(bad.face_pts.read_bytes())
+    proc = subprocess.run([sys.executable, "-c", KILLED_WORKERS, str(folder), str(tmp_path / "out")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)
+    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert len(errors) == 1 and "a worker process died (killed, or out of memory?) after" in errors[0], proc.stderr
+    assert "run the same command again to resume" in errors[0]
