@@ -112,10 +112,11 @@ def run(args: argparse.Namespace) -> int:
                                    likes=likes, like_strength=float(args.like_strength))
     out = args.output.resolve()
     for given in args.photos:  # its photos would all be left out as outputs
-        if given.is_dir() and (given.resolve() == out or out in given.resolve().parents):
-            where = "the" if given.resolve() == out else "inside the"
-            raise MienError(f"{given}: is {where} output folder {args.output}, whose files are never taken as "
-                            "photos; choose an output folder that is not one of the inputs")
+        real = given.resolve()
+        if real == out or out in real.parents:
+            where = "is the" if real == out else "is inside the" if given.is_dir() else "lies in the"
+            raise MienError(f"{given}: {where} output folder {args.output}, whose files are never taken as "
+                            "photos; choose an output folder that does not hold the photos")
     skipped: list[str] = []
     jobs = plan(args.photos, args.output, settings, skipped)
     warn_some("batch", skipped)

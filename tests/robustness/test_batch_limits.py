@@ -186,11 +186,12 @@ def test_links_leading_out_of_the_input_are_skipped_and_named(bad, photos, tmp_p
 
 def test_the_input_as_the_output_folder_says_so(photos, tmp_path, one_error):
     """``batch good -o good`` said 'no photos in good'."""
-    for out in (photos, tmp_path):  # the input itself, and a folder the input lies in
-        rc = main(["batch", str(photos), "-o", str(out), "--fast"])
+    photo = photos / "a.png"
+    for given, out, where in ((photos, photos, "is the"), (photos, tmp_path, "is inside the"),
+                              (photo, photos, "lies in the")):  # `batch a.png -o .` said 'no photos in a.png'
+        rc = main(["batch", str(given), "-o", str(out), "--fast"])
         line = one_error()
-        where = "the" if out == photos else "inside the"
-        assert rc == 2 and f"{photos}: is {where} output folder {out}, whose files are never taken" in line, line
+        assert rc == 2 and f"{given}: {where} output folder {out}, whose files are never taken" in line, line
     assert sorted(p.name for p in photos.iterdir()) == ["a.png", "a.pts"]
 
 
