@@ -6,7 +6,7 @@ Formats (each read and written; Mien's own convention is 0-based pixel centres, 
 format                 files                          on disk
 =====================  =============================  ============================================================
 iBUG / 300-W ``.pts``  ``NAME.pts``                   ``x y`` per point, 1-based as menpo reads them (see
-                                                      :mod:`engine.shapes.shapes_io`)
+                                                      :mod:`engine.shapes.landmark_formats`)
 LJSON v2 and v3        ``.ljson``, ``.json``          menpo / landmarker.io: ``[y, x]``, 0-based, ``null`` missing;
                                                       v3 (menpo ≥ 0.9) holds named groups
 labelme                ``.json``                      one ``point`` shape per landmark, ``label`` = the point's name
@@ -38,8 +38,8 @@ import numpy as np
 from engine.constants import EXPRESSIONS
 from engine.errors import MienError, ParseError, SchemeError, ShapeError
 from engine.shapes.scheme import LandmarkScheme, bundled_schemes, load_scheme
-from engine.shapes.shapes_io import (LANDMARK_EXTENSIONS, check_in_scheme, parse_csv_named, parse_labelme,
-                                     parse_ljson_groups, parse_pts, read_text)
+from engine.shapes.landmark_formats import (LANDMARK_EXTENSIONS, parse_csv_named, parse_labelme, parse_ljson_groups,
+                                            parse_pts, read_text)
 from engine.shapes.validation import check_nondegenerate, check_shape
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
@@ -367,6 +367,32 @@ def _placed(record: FaceRecord, scheme: LandmarkScheme) -> np.ndarray:
                       f"{' …' if len(unknown) > 8 else ''}")
 
 
+def check_in_scheme(points: np.ndarray, scheme: LandmarkScheme) -> None:
+    """Check the layout of ``points`` in the bundled scheme they are written in, if not ``scheme`` itself (e.g. a
+    68-point file read into face22 is checked as iBUG-68 first: every point of it counts, not only those kept).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Points as a file holds them.
+    scheme : LandmarkScheme
+        The scheme they are read into.
+
+    Raises
+    ------
+    SchemeError
+        The points contradict the layout of the bundled scheme of their point count.
+    """
+    if len(points) == scheme.n_points:
+        return
+    for d in scheme.derivations.values():
+        if d.weights.shape[1] == len(points) and d.source in bundled_schemes():
+            source = load_scheme(d.source)
+            if source.n_points == len(points):
+                source.check_layout(points, f"(read as {d.source})")
+            return
+
+
 def _bundled_of_count(n: int, scheme: LandmarkScheme) -> LandmarkScheme | None:
     """The bundled scheme of ``n`` points when ``n`` is neither ``scheme``'s count nor one it derives from, and
     ``scheme`` relates to it (:meth:`LandmarkScheme.shape_from`), else None."""
@@ -459,7 +485,7 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
     from engine.files.atomic import atomic_write_text
     from engine.shapes.coco import CocoItem, coco_keypoints
     from engine.shapes.imglab import ImglabFace, format_imglab
-    from engine.shapes.shapes_io import format_csv, format_labelme, format_ljson, format_pts
+    from engine.shapes.landmark_formats import format_csv, format_labelme, format_ljson, format_pts
 
     out = Path(out)
     faces = []

@@ -10,7 +10,7 @@ import pytest
 from engine.shapes.coco import CocoItem, coco_keypoints, read_coco, skeleton, write_coco
 from engine.errors import ParseError, ShapeError
 from engine.shapes.scheme import LandmarkScheme
-from engine.shapes.shapes_io import format_ljson
+from engine.shapes.landmark_formats import format_ljson
 
 TRIANGLE = LandmarkScheme.from_dict({
     "format": "mien-scheme", "format_version": 1, "name": "tri", "names": ["a", "b", "c", "d"],

@@ -17,7 +17,7 @@ from engine.shapes.dataset import Dataset
 from engine.errors import DatasetError, ImageError, MienError, ModelError, ParseError
 from engine.files.imageio import read_image, write_image
 from engine.files.model_io import load_model, save_model
-from engine.shapes.shapes_io import parse_csv, parse_ljson, parse_pts
+from engine.shapes.landmark_formats import parse_csv, parse_ljson, parse_pts
 
 # ---------------------------------------------------------------- images
 

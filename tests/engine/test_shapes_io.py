@@ -4,8 +4,8 @@ import pytest
 from engine.errors import ParseError, SchemeError
 from engine.shapes.scheme import load_scheme
 from tests.faces import face68
-from engine.shapes.shapes_io import (format_ljson, load_shape, parse_csv, parse_ljson, parse_pts, read_landmarks,
-                              write_landmarks)
+from engine.shapes.landmark_formats import format_ljson, parse_csv, parse_ljson, parse_pts
+from engine.shapes.shapes_io import load_shape, read_landmarks, write_landmarks
 
 
 def test_pts_with_and_without_header():
