@@ -17,6 +17,8 @@ from pathlib import Path
 from engine.errors import MienError
 
 HELP = "convert landmark annotations between formats (.pts, LJSON, labelme, COCO, CSV, dlib XML), files or folders"
+#: Skipped items named on stderr; the rest are counted in one line.
+SKIP_LINES_SHOWN = 10
 FILE_FORMATS = {".pts": "pts", ".ljson": "ljson", ".csv": "csv", ".xml": "imglab"}
 
 
@@ -72,11 +74,14 @@ def run(args: argparse.Namespace) -> int:
         check_output_path(args.output, "output")
     report = read_annotations(args.input)
     print(f"mien convert: {args.input}: {report.summary()}", file=sys.stderr)
-    for line in report.skipped:
+    for line in report.skipped[:SKIP_LINES_SHOWN]:
         print(f"mien convert: skipped: {line}", file=sys.stderr)
+    if report.n_skipped > SKIP_LINES_SHOWN:
+        print(f"mien convert: skipped: … and {report.n_skipped - SKIP_LINES_SHOWN} more", file=sys.stderr)
     if not report.records:
         raise MienError(f"{args.input}: no landmarks read; nothing to convert")
     written = convert(report.records, args.output, scheme=scheme, fmt=args.fmt, folder=to_folder,
-                      base=args.input if args.input.is_dir() else args.input.parent)
+                      base=args.input if args.input.is_dir() else args.input.parent,
+                      warn=lambda line: print(f"mien convert: note: {line}", file=sys.stderr))
     print(f"wrote {len(written)} file(s) for {len(report.records)} face(s) to {args.output}")
     return 0

@@ -28,24 +28,29 @@ flat 300-W folders of ``NAME.jpg`` + ``NAME.pts``) and reports what it found, re
 
 from __future__ import annotations
 
+import functools
 import json
+import os
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 
 from engine.constants import EXPRESSIONS
 from engine.errors import MienError, ParseError, SchemeError, ShapeError
 from engine.shapes.scheme import LandmarkScheme, bundled_schemes, load_scheme
-from engine.shapes.landmark_formats import (LANDMARK_EXTENSIONS, parse_csv_named, parse_labelme, parse_ljson_groups,
-                                            parse_pts, read_text)
+from engine.shapes.landmark_formats import (LANDMARK_EXTENSIONS, MAX_POINTS, MAX_SKIP_LINES, check_coordinates, parse_csv_named,
+                                            parse_labelme, parse_ljson_groups, parse_pts, read_text)
 from engine.shapes.validation import check_nondegenerate, check_shape
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 #: Files an annotation folder is scanned for.
 ANNOTATION_EXTENSIONS = tuple(sorted(set(LANDMARK_EXTENSIONS) | {".xml"}))
 FORMATS = ("pts", "ljson", "labelme", "coco", "csv", "imglab")
+#: JSON objects a file may hold: counted (an upper bound, ``{`` in the text) before parsing, so a small file of
+#: millions of empty objects is refused instead of taking gigabytes.
+MAX_JSON_OBJECTS = 1_000_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,7 +61,9 @@ class FaceRecord:
     points' names when the file gives them (labelme labels, COCO keypoint names, imglab part names, CSV names);
     ``image`` the photo the file names (relative to the annotation file's folder) and ``size`` its (width, height)
     when written there; ``occluded`` marks points the file says are placed but not seen (COCO v = 1). ``key`` is
-    (person, expression) when the folder layout says it (expression None: a 300-W face, no expression).
+    (person, expression) when the folder layout says it (expression None: a 300-W face, no expression);
+    ``origin`` the folder ``image`` is relative to (the annotation file's own), so writers can name the photo
+    relative to the file they write.
     """
 
     points: np.ndarray
@@ -66,6 +73,7 @@ class FaceRecord:
     size: tuple[int, int] | None = None
     occluded: np.ndarray | None = None
     key: tuple[str, str | None] | None = None
+    origin: Path | None = None  # the folder ``image`` is relative to (the annotation file's)
 
 
 @dataclass
@@ -74,11 +82,29 @@ class ReadReport:
 
     records: list[FaceRecord] = field(default_factory=list)
     found: int = 0  # annotations seen (faces, files that could be one)
-    skipped: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # the first MAX_SKIP_LINES or so, word for word
+    n_skipped: int = 0  # all skipped, listed or not
+
+    def __post_init__(self) -> None:
+        self.n_skipped = max(self.n_skipped, len(self.skipped))
+
+    def skip(self, line: str, count: int = 1) -> None:
+        """Note a skipped item (its line kept while fewer than :data:`MAX_SKIP_LINES` are).
+
+        Parameters
+        ----------
+        line : str
+            Why, naming the item.
+        count : int, default 1
+            Items this line stands for.
+        """
+        self.n_skipped += count
+        if len(self.skipped) < MAX_SKIP_LINES:
+            self.skipped.append(line)
 
     def summary(self) -> str:
         """``found N, read R, skipped S`` in words."""
-        return f"found {self.found} annotation(s), read {len(self.records)}, skipped {len(self.skipped)}"
+        return f"found {self.found} annotation(s), read {len(self.records)}, skipped {self.n_skipped}"
 
     def extend(self, other: "ReadReport") -> None:
         """Add another report's records, counts and skips.
@@ -90,7 +116,8 @@ class ReadReport:
         """
         self.records += other.records
         self.found += other.found
-        self.skipped += other.skipped
+        self.skipped += other.skipped[:max(0, MAX_SKIP_LINES - len(self.skipped))]
+        self.n_skipped += other.n_skipped
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -147,20 +174,26 @@ def read_file(path: str | Path) -> ReadReport:
                          f"{', '.join(ANNOTATION_EXTENSIONS)}")
     text = read_text(path)
     report = ReadReport()
+    origin = path.parent
     if ext == ".pts":
         report.found = 1
-        report.records.append(FaceRecord(parse_pts(text, src), src))
+        report.records.append(FaceRecord(parse_pts(text, src), src, origin=origin))
     elif ext == ".csv":
         report.found = 1
         pts, names = parse_csv_named(text, src)
-        report.records.append(FaceRecord(pts, src, names))
+        report.records.append(FaceRecord(pts, src, names, origin=origin))
     elif ext == ".xml":
         from engine.shapes.imglab import parse_imglab
 
         parsed = parse_imglab(text, src)
-        report.found, report.skipped = parsed.found, list(parsed.skipped)
-        report.records += [FaceRecord(f.points, f"{src}: {f.image}", f.names, f.image) for f in parsed.faces]
+        report.found, report.skipped, report.n_skipped = parsed.found, list(parsed.skipped), parsed.n_skipped
+        report.records += [FaceRecord(f.points, f"{src}: {f.image}", f.names, f.image, origin=origin)
+                           for f in parsed.faces]
     elif ext in (".json", ".ljson"):
+        objects = text.count("{")
+        if objects > MAX_JSON_OBJECTS:
+            raise ParseError(f"{src}: about {objects} JSON objects, more than the {MAX_JSON_OBJECTS} an annotation "
+                             "file may hold")
         try:
             data = json.loads(text)
         except (ValueError, RecursionError) as exc:  # also an integer of more than 4300 digits
@@ -173,22 +206,25 @@ def read_file(path: str | Path) -> ReadReport:
             groups = parse_ljson_groups(data, src)
             report.found = 1
             name, pts = next(iter(groups.items()))
-            report.records.append(FaceRecord(pts, src if len(groups) == 1 else f"{src}: group {name}"))
-            report.skipped += [f"{src}: group {g!r}: another annotation of the same face (only the first group, "
-                               f"{name!r}, is read)" for g in list(groups)[1:]]
+            report.records.append(FaceRecord(pts, src if len(groups) == 1 else f"{src}: group {name}", origin=origin))
+            for g in list(groups)[1:]:
+                report.skip(f"{src}: group {g!r}: another annotation of the same face (only the first group, "
+                            f"{name!r}, is read)")
         elif kind == "labelme":
-            face = parse_labelme(data, src)
-            report.found = 1
-            report.skipped += face.skipped
-            report.records.append(FaceRecord(face.points, src, face.names, face.image, face.size))
+            faces = parse_labelme(data, src)
+            report.found = len(faces)
+            for line in faces[0].skipped:
+                report.skip(line)
+            report.records += [FaceRecord(f.points, src if len(faces) == 1 else f"{src}: group {f.group}", f.names,
+                                          f.image, f.size, origin=origin) for f in faces]
         else:
             from engine.shapes.coco import parse_coco
 
             parsed = parse_coco(data, src)
-            report.found, report.skipped = parsed.found, list(parsed.skipped)
+            report.found, report.skipped, report.n_skipped = parsed.found, list(parsed.skipped), parsed.n_skipped
             report.records += [FaceRecord(it.shape, f"{src}: {it.file_name}", names, it.file_name,
                                           (it.width, it.height) if it.width and it.height else None,
-                                          ~it.visible & np.isfinite(it.shape).all(axis=1))
+                                          ~it.visible & np.isfinite(it.shape).all(axis=1), origin=origin)
                                for it, names in zip(parsed.items, parsed.names)]
     return report
 
@@ -219,7 +255,12 @@ def read_annotations(path: str | Path) -> ReadReport:
     """
     path = Path(path)
     if not path.is_dir():
-        return read_file(path)
+        got = read_file(path)
+        if len(got.records) == 1 and got.records[0].image is None:
+            r = got.records[0]
+            got.records = [FaceRecord(r.points, r.source, r.names, _image_beside(path), r.size, r.occluded, r.key,
+                                      r.origin)]
+        return got
     report = ReadReport()
     root = path.resolve()
     for f in sorted(path.rglob("*")):
@@ -228,7 +269,7 @@ def read_annotations(path: str | Path) -> ReadReport:
             continue
         if f.is_symlink() and root not in f.resolve().parents:
             report.found += 1
-            report.skipped.append(f"{f}: a link leading outside {path} (skipped)")
+            report.skip(f"{f}: a link leading outside {path} (skipped)")
             continue
         if not f.is_file() or f.name == "dataset.json":
             continue
@@ -236,13 +277,13 @@ def read_annotations(path: str | Path) -> ReadReport:
             got = read_file(f)
         except MienError as exc:
             report.found += 1
-            report.skipped.append(f"{f}: {_strip(str(exc), f)} (skipped)")
+            report.skip(f"{f}: {_strip(str(exc), f)} (skipped)")
             continue
         key = _key_of(rel)
         if len(got.records) == 1 and key is not None:
             r = got.records[0]
             got.records = [FaceRecord(r.points, r.source, r.names, r.image or _image_beside(f), r.size, r.occluded,
-                                      key)]
+                                      key, r.origin)]
         report.extend(got)
     return report
 
@@ -439,18 +480,118 @@ def generic_scheme(names, n_points: int) -> LandmarkScheme:
 
 
 def _out_stem(record: FaceRecord) -> str:
-    """The relative output path (without extension) of a record: its folder key, else its image's stem."""
+    """The relative output path (without extension) of a record: its folder key, else its image's path without
+    extension (``.``, ``..`` and a root left out), else its file's stem."""
     if record.key is not None:
         person, expression = record.key
         return f"{person}/{expression}" if expression else person
     if record.image:
-        return Path(record.image).with_suffix("").as_posix().lstrip("/")
-    return Path(record.source.split(": ")[0]).stem
+        parts = [p for p in PurePosixPath(record.image.replace("\\", "/")).parts if p not in ("/", ".", "..")]
+        if parts and PurePosixPath(parts[-1]).stem not in ("", "."):
+            return PurePosixPath(*parts[:-1], PurePosixPath(parts[-1]).stem).as_posix()
+    return Path(record.source.split(": ")[0]).stem or "face"
+
+
+def _placement(record: FaceRecord) -> tuple[np.ndarray, LandmarkScheme | None, str | None]:
+    """Without a scheme asked for: where each output point comes from in ``record`` (index, −1 = missing), the
+    bundled scheme the points are then in (None: the record's own names), and a note when nothing named the points.
+
+    By number when the names are point numbers (``00`` … ``67``, ``1`` … ``68``), by name when they are a bundled
+    scheme's names, else in file order (the file's own names kept, or, for unnamed points, a bundled scheme of that
+    point count named, in file order: the note says so).
+    """
+    n = len(record.points)
+    names = record.names if record.names and any(record.names) else None
+    if names is None:
+        found = _bundled_names_of(n)
+        return np.arange(n), load_scheme(found[0]) if len(found) == 1 else None, \
+            f"points in file order (the file names none){f', read as {found[0]}' if len(found) == 1 else ''}"
+    nums = _numeric_names(names)
+    if nums is not None and nums.min() >= 0 and len(set(nums.tolist())) == len(nums) and nums.max() < MAX_POINTS:
+        index = np.full(int(nums.max()) + 1, -1)
+        index[nums] = np.arange(n)
+        found = _bundled_names_of(len(index))
+        return index, load_scheme(found[0]) if len(found) == 1 else None, None
+    for sch in _bundled():
+        if set(names) <= set(sch.names):
+            index = np.full(sch.n_points, -1)
+            index[[sch.index(nm) for nm in names]] = np.arange(n)
+            return index, sch, None
+    return np.arange(n), None, None
+
+
+@functools.lru_cache(maxsize=1)
+def _bundled() -> tuple[LandmarkScheme, ...]:
+    """The bundled schemes, loaded once (they are data that ships with Mien), fewest points first (names that
+    iBUG-68 and face78 share are placed in iBUG-68)."""
+    return tuple(sorted((load_scheme(b) for b in bundled_schemes()), key=lambda s: s.n_points))
+
+
+def _bundled_names_of(n: int) -> list[str]:
+    """Names of the bundled schemes of ``n`` points."""
+    return [s.name for s in _bundled() if s.n_points == n]
+
+
+def _take(values: np.ndarray, index: np.ndarray, fill) -> np.ndarray:
+    """``values[index]`` with ``fill`` where ``index`` is −1."""
+    out = values[np.maximum(index, 0)].copy()
+    out[index < 0] = fill
+    return out
+
+
+def _occluded_in(record: FaceRecord, scheme: LandmarkScheme) -> np.ndarray:
+    """The record's occluded flags (COCO v = 1) carried into ``scheme`` as its points are (:func:`to_scheme`):
+    placed by name or number, through a derivation where one is needed (a derived point is never occluded: it is
+    marked derived instead)."""
+    if record.occluded is None or not np.any(record.occluded):
+        return np.zeros(scheme.n_points, bool)
+    flags = np.repeat(np.asarray(record.occluded, float)[:, None], 2, axis=1)
+    flags[np.isnan(record.points).any(axis=1)] = np.nan
+    pts = _placed(FaceRecord(flags, record.source, record.names), scheme)
+    other = _bundled_of_count(len(pts), scheme)
+    shape, derived = scheme.shape_from(pts, other) if other is not None else scheme.coerce(pts)
+    return (np.nan_to_num(shape[:, 0]) > 0.5) & ~derived
+
+
+def _image_for(record: FaceRecord, folder: Path) -> str | None:
+    """The record's image named relative to ``folder`` (where the file naming it is written), as dlib, labelme and
+    COCO loaders look for it; absolute names stay absolute."""
+    if not record.image:
+        return None
+    if record.origin is None or PurePosixPath(record.image).is_absolute() or Path(record.image).is_absolute():
+        return record.image
+    return Path(os.path.relpath(os.path.abspath(record.origin / record.image), os.path.abspath(folder))).as_posix()
+
+
+def dlib_part_names(n_points: int) -> tuple[str, ...]:
+    """Part names for an imglab file: the point numbers zero-padded (``00`` … ``67``), as dlib's own files have them.
+
+    dlib numbers a shape predictor's parts in the sorted order of their names, so names must sort as the points do
+    (``0`` … ``67`` or iBUG's names do not: ``10`` sorts before ``2``).
+
+    Parameters
+    ----------
+    n_points : int
+        Number of points.
+
+    Returns
+    -------
+    tuple of str
+        ``n_points`` names whose string order is their numeric order.
+    """
+    width = max(2, len(str(n_points - 1)))
+    return tuple(f"{i:0{width}d}" for i in range(n_points))
 
 
 def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkScheme | None = None, fmt: str | None = None,
-            folder: bool = False, base: str | Path | None = None) -> list[Path]:
+            folder: bool = False, base: str | Path | None = None, warn=None) -> list[Path]:
     """Write ``records`` to ``out`` — one file, or a folder of one file per face — and return the files written.
+
+    Points are placed by name or number where the records have them (:func:`to_scheme` with ``scheme``, else by
+    the names' numbers or a bundled scheme's names), in file order only where they have none (and ``warn`` says
+    so). Photos are named relative to the file written (as dlib, labelme and COCO loaders resolve them); labelme
+    and COCO get the photo's size, read from the photo when the record lacks it (``warn`` names a face whose photo
+    is not found).
 
     Parameters
     ----------
@@ -460,14 +601,17 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
         The output file, or folder when ``folder``.
     scheme : LandmarkScheme, optional
         Write the points in this scheme (placed by name or count, layout-checked, derived points marked: COCO
-        v = 1); default: as each record has them.
+        v = 1); default: as each record names or numbers them.
     fmt : str, optional
         One of :data:`FORMATS`; default by ``out``'s extension (``.json``: COCO for several faces, else LJSON;
         a folder: ``pts``).
     folder : bool
-        ``out`` is a folder: one file per face, at ``<person>/<expression>``, ``<name>`` or the image's stem.
+        ``out`` is a folder: one file per face, at ``<person>/<expression>``, ``<name>`` or the image's stem
+        (``~2``, ``~3`` … for further faces of one name).
     base : path, optional
-        Where the records' images are (to read their sizes for COCO when the records lack them).
+        Where records without an ``origin`` have their images (to read their sizes).
+    warn : callable, optional
+        Called with one line per note (points in file order, photos not found), at most a few lines each.
 
     Returns
     -------
@@ -478,27 +622,39 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
     ------
     MienError
         No format for ``out``, several faces for a one-face format, COCO/imglab into a folder or with mixed point
-        counts, missing points in ``.pts``, an output name outside ``out``, or a write that fails.
+        counts, missing points in ``.pts``, coordinates beyond ±1e7 px, an output name outside ``out``, or a write
+        that fails.
     SchemeError, ShapeError
         Points that do not fit ``scheme``.
     """
     from engine.files.atomic import atomic_write_text
+    from engine.files.fileio import inside
     from engine.shapes.coco import CocoItem, coco_keypoints
     from engine.shapes.imglab import ImglabFace, format_imglab
     from engine.shapes.landmark_formats import format_csv, format_labelme, format_ljson, format_pts
 
     out = Path(out)
+    notes: dict[str, int] = {}
     faces = []
     for r in records:
+        check_coordinates(r.points, r.source)
         if scheme is not None:
             shape, derived = to_scheme(r, scheme, allow_missing=True)
-            names, target = scheme.names, scheme
+            target, occluded = scheme, _occluded_in(r, scheme)
+            if not r.names or not any(r.names):
+                notes["points in file order (the file names none)"] = notes.get(
+                    "points in file order (the file names none)", 0) + 1
         else:
-            shape = check_shape(r.points, allow_nan=True, what=f"{r.source}: points")
+            index, bundled, note = _placement(r)
+            shape = _take(check_shape(r.points, allow_nan=True, what=f"{r.source}: points"), index, np.nan)
             derived = np.zeros(len(shape), bool)
-            target = generic_scheme(r.names, len(shape))
-            names = target.names
-        faces.append((r, shape, derived, names, target))
+            occluded = np.zeros(len(shape), bool) if r.occluded is None else \
+                _take(np.asarray(r.occluded, bool), index, False)
+            target = bundled if bundled is not None else \
+                generic_scheme(None if len(index) != len(r.points) else r.names, len(shape))
+            if note:
+                notes[note] = notes.get(note, 0) + 1
+        faces.append((r, shape, derived, occluded, target))
     if folder:
         fmt = fmt or "pts"
         if fmt in ("coco", "imglab"):
@@ -513,34 +669,54 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
         if fmt not in ("coco", "imglab") and len(faces) != 1:
             raise MienError(f"{len(faces)} faces do not fit one {fmt} file: write them to a folder, or to one "
                             f"COCO .json / imglab .xml file")
+    no_photo: list[str] = []
+
+    def size_of(r: FaceRecord) -> tuple[int, int]:
+        if r.size:
+            return r.size
+        got = _image_size(r.origin if r.origin is not None else base, r.image)
+        if got == (0, 0):
+            no_photo.append(r.image or r.source)
+        return got
+
     texts: dict[Path, str] = {}
     if fmt in ("coco", "imglab"):
         counts = {len(f[1]) for f in faces}
         if len(counts) > 1:
             raise MienError(f"the faces have {' and '.join(map(str, sorted(counts)))} points; one {fmt} file needs one "
                             f"scheme: give --scheme")
+        here = out.parent
         if fmt == "coco":
-            items = [CocoItem(r.image or _out_stem(r), *(r.size or _image_size(base, r.image)), shape,
-                              ~(derived | (r.occluded if r.occluded is not None else False)))
-                     for r, shape, derived, _, _ in faces]
-            import json
-
-            texts[out] = json.dumps(coco_keypoints(items, faces[0][4]), indent=1) + "\n"
+            items = [CocoItem(_image_for(r, here) or _out_stem(r), *size_of(r), shape, ~(derived | occluded))
+                     for r, shape, derived, occluded, _ in faces]
+            texts[out] = json.dumps(coco_keypoints(items, faces[0][4]), indent=1, allow_nan=False) + "\n"
         else:
-            texts[out] = format_imglab([ImglabFace(r.image or _out_stem(r), None, names, shape)
-                                        for r, shape, _, names, _ in faces])
+            for r, *_ in faces:
+                if not r.image or _image_size(r.origin if r.origin is not None else base, r.image) == (0, 0):
+                    no_photo.append(r.image or r.source)
+            texts[out] = format_imglab([ImglabFace(_image_for(r, here) or _out_stem(r), None,
+                                                   dlib_part_names(len(shape)), shape)
+                                        for r, shape, _, _, _ in faces])
     else:
         ext = {"pts": ".pts", "ljson": ".ljson", "csv": ".csv", "labelme": ".json"}[fmt]
-        for r, shape, derived, names, target in faces:
-            path = out / (_out_stem(r) + ext) if folder else out
+        last: dict[Path, int] = {}  # the last ~k given to each name: renaming stays linear
+        folders: dict[str, Path] = {}  # each output folder checked once (names are clean: no "..", no root)
+        for r, shape, derived, occluded, target in faces:
             if folder:
-                from engine.files.fileio import inside
-
-                path = inside(out, _out_stem(r) + ext, what="output name")
-            k = 2
-            while path in texts:  # two faces of one image
-                path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{k}{ext}")
-                k += 1
+                stem = PurePosixPath(_out_stem(r) + ext)
+                where = str(stem.parent)
+                if where not in folders:
+                    folders[where] = inside(out, where, what="output name")
+                path = inside(folders[where], stem.name, what="output name") if stem.name.startswith(".") or \
+                    (folders[where] / stem.name).is_symlink() else folders[where] / stem.name
+            else:
+                path = out
+            if path in texts:  # another face of one image
+                first, k = path, last.get(path, 1)
+                while path in texts:
+                    k += 1
+                    path = first.with_name(f"{first.stem}~{k}{ext}")
+                last[first] = k
             if fmt == "pts":
                 if np.isnan(shape).any():
                     raise MienError(f"{r.source}: has missing points, which .pts cannot hold; use --format ljson")
@@ -550,7 +726,14 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
             elif fmt == "csv":
                 texts[path] = format_csv(shape, target)
             else:
-                texts[path] = format_labelme(shape, names, r.image, r.size)
+                texts[path] = format_labelme(shape, target.names, _image_for(r, path.parent),
+                                             size_of(r) if r.image else r.size)
+    if warn is not None:
+        for note, n in notes.items():
+            warn(f"{note}: {n} face(s)")
+        if no_photo:
+            warn(f"no photo found for {len(no_photo)} face(s) (e.g. {', '.join(map(repr, no_photo[:3]))}): "
+                 f"{'the file names the image without a size' if fmt != 'imglab' else 'dlib will not find it'}")
     written: list[Path] = []
     try:
         for path, text in texts.items():
@@ -572,7 +755,7 @@ def _image_size(base, image: str | None) -> tuple[int, int]:
     from engine.files.imageio import read_image
 
     try:
-        h, w = read_image(inside(base, image, what="photo")).shape[:2]
+        h, w = read_image(inside(base, image, what="photo")).shape[:2]  # as shown (EXIF orientation applied)
     except MienError:
         return 0, 0
     return int(w), int(h)

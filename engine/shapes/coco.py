@@ -52,7 +52,7 @@ def skeleton(scheme: LandmarkScheme) -> list[list[int]]:
 
 
 def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
-    """The COCO keypoints document for ``items`` (one annotation per image).
+    """The COCO keypoints document for ``items``: one annotation per item, one image entry per file name.
 
     Parameters
     ----------
@@ -73,6 +73,7 @@ def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
         A shape with the wrong point count or inf, visibility flags not one per point, or a size that is not whole.
     """
     images, annotations = [], []
+    image_ids: dict[str, int] = {}  # one image entry per photo, however many faces it shows
     for k, item in enumerate(items, start=1):
         shape = check_shape(item.shape, scheme.n_points, allow_nan=True)
         has = np.isfinite(shape).all(axis=1)
@@ -90,9 +91,11 @@ def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
             bbox = [float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])]
         else:
             bbox = [0.0, 0.0, 0.0, 0.0]
-        images.append({"id": k, "file_name": item.file_name, **size})
+        if item.file_name not in image_ids:
+            image_ids[item.file_name] = len(images) + 1
+            images.append({"id": image_ids[item.file_name], "file_name": item.file_name, **size})
         annotations.append({
-            "id": k, "image_id": k, "category_id": CATEGORY_ID, "iscrowd": 0,
+            "id": k, "image_id": image_ids[item.file_name], "category_id": CATEGORY_ID, "iscrowd": 0,
             "keypoints": [float(x) if j < 2 else int(x) for row in flat for j, x in enumerate(row)],
             "num_keypoints": int(has.sum()), "bbox": bbox, "area": bbox[2] * bbox[3],
         })
@@ -132,15 +135,17 @@ class CocoFile:
     items: list[CocoItem] = field(default_factory=list)
     names: list[tuple[str, ...]] = field(default_factory=list)
     found: int = 0
-    skipped: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # the first MAX_SKIP_LINES
+    n_skipped: int = 0
 
 
 def parse_coco(data, source: str = "<coco>") -> CocoFile:
     """The keypoint annotations of a parsed COCO document (v = 0 → NaN; v = 1 → placed, not visible).
 
-    Annotations without keypoints (CVAT writes boxes, polygons … beside its skeletons), of categories without a
-    keypoint list, or with no keypoint placed are skipped and listed; an annotation whose keypoints do not match its
-    category, or that names an image the file lacks, is an error.
+    Annotations without keypoints (CVAT writes boxes, polygons … beside its skeletons), with no keypoint placed, or
+    with a coordinate beyond :data:`~engine.shapes.landmark_formats.MAX_COORDINATE` are skipped and listed (the
+    first :data:`~engine.shapes.landmark_formats.MAX_SKIP_LINES` word for word, the rest counted); an annotation
+    whose keypoints do not match its category, or that names an image the file lacks, is an error.
 
     Parameters
     ----------
@@ -159,47 +164,97 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
     ------
     ParseError
         Not a COCO keypoints document, keypoints that disagree with their category or are not finite, or an
-        unknown image id.
+        unknown image id; the message says which key or entry, in words.
     """
-    try:
-        images = {im["id"]: im for im in data["images"]}
-        cats = {c["id"]: c for c in data.get("categories", [])}
-        anns = data["annotations"]
-        if not isinstance(anns, list):
-            raise TypeError("'annotations' is not a list")
-    except (KeyError, TypeError) as exc:
-        raise ParseError(f"{source}: not a COCO keypoints file ({exc!r})") from None
+    from engine.shapes.landmark_formats import MAX_SKIP_LINES, check_coordinates
+
+    if not isinstance(data, dict):
+        raise ParseError(f"{source}: not a COCO keypoints file (not a JSON object)")
+    for key in ("images", "annotations"):
+        if not isinstance(data.get(key), list):
+            raise ParseError(f"{source}: not a COCO keypoints file ('{key}' is {'missing' if key not in data else 'not a list'})")
+    cats_raw = data.get("categories", [])
+    if not isinstance(cats_raw, list):
+        raise ParseError(f"{source}: 'categories' is not a list")
+    images: dict = {}
+    for k, im in enumerate(data["images"]):
+        if not isinstance(im, dict):
+            raise ParseError(f"{source}: image entry {k} is not an object")
+        if "id" not in im or "file_name" not in im:
+            raise ParseError(f"{source}: image entry {k} lacks {'id' if 'id' not in im else 'file_name'}")
+        if not isinstance(im["id"], (int, str)) or isinstance(im["id"], bool):
+            raise ParseError(f"{source}: image entry {k} has an id that is neither a number nor a string")
+        images[im["id"]] = im
+    cats = {}
+    for k, c in enumerate(cats_raw):
+        if not isinstance(c, dict) or not isinstance(c.get("id"), (int, str)):
+            raise ParseError(f"{source}: category entry {k} is not an object with an id")
+        if not isinstance(c.get("keypoints", []), list):
+            raise ParseError(f"{source}: category {c['id']!r}: 'keypoints' is not a list of names")
+        cats[c["id"]] = c
+    anns = data["annotations"]
     out = CocoFile(found=len(anns))
+    n_skipped = 0
+
+    def skip(line: str) -> None:
+        nonlocal n_skipped
+        n_skipped += 1
+        if len(out.skipped) < MAX_SKIP_LINES:
+            out.skipped.append(line)
+
     for k, ann in enumerate(anns):
+        if not isinstance(ann, dict):
+            raise ParseError(f"{source}: annotation entry {k} is not an object")
+        ident = ann.get("id", k)
+        where = f"{source}: annotation {ident if isinstance(ident, (int, str)) else k}"
+        cid = ann.get("category_id")
+        cat = cats.get(cid) if isinstance(cid, (int, str)) else None
+        if "keypoints" not in ann:
+            what = "bbox" if "bbox" in ann else "segmentation" if "segmentation" in ann else "annotation"
+            skip(f"{where}: a {what} without keypoints (skipped)")
+            continue
+        raw = ann["keypoints"]
+        if not isinstance(raw, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in raw):
+            raise ParseError(f"{where}: 'keypoints' is not a list of numbers")
+        if len(raw) % 3:
+            raise ParseError(f"{where}: {len(raw)} keypoint values, not a multiple of 3 (x, y, v per point)")
         try:
-            where = f"{source}: annotation {ann.get('id', k)}"
-            cat = cats.get(ann.get("category_id"))
-            if "keypoints" not in ann:
-                what = "bbox" if "bbox" in ann else "segmentation" if "segmentation" in ann else "annotation"
-                out.skipped.append(f"{where}: a {what} without keypoints (skipped)")
-                continue
-            kp = np.asarray(ann["keypoints"], dtype=float).reshape(-1, 3)
-            names = tuple(str(n) for n in cat.get("keypoints", [])) if cat is not None else ()
-            if names and len(names) != len(kp):
-                raise ParseError(f"{where}: {len(kp)} keypoints, its category names {len(names)}")
-            if not (kp[:, 2] > 0).any():
-                out.skipped.append(f"{where}: no keypoint placed (skipped)")
-                continue
-            if ann["image_id"] not in images:
-                raise ParseError(f"{where}: names image {ann['image_id']!r}, not among the COCO file's images")
-            im = images[ann["image_id"]]
-            shape = kp[:, :2].copy()
-            if not np.isfinite(shape).all():
-                raise ParseError(f"{where}: keypoints are not finite")
-            shape[kp[:, 2] <= 0] = np.nan
-            out.items.append(CocoItem(str(im["file_name"]), int(im.get("width", 0) or 0), int(im.get("height", 0) or 0),
-                                      shape, kp[:, 2] >= 2))
-            out.names.append(names or tuple(str(i) for i in range(len(kp))))
-        except ParseError:
-            raise
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
-            raise ParseError(f"{source}: not a COCO keypoints file ({exc!r})") from None
+            kp = np.asarray(raw, dtype=float).reshape(-1, 3)
+        except OverflowError:
+            kp = np.full((len(raw) // 3, 3), np.inf)
+        names = tuple(str(n) for n in cat.get("keypoints", [])) if cat is not None else ()
+        if names and len(names) != len(kp):
+            raise ParseError(f"{where}: {len(kp)} keypoints, its category names {len(names)}")
+        if not (kp[:, 2] > 0).any():
+            skip(f"{where}: no keypoint placed (skipped)")
+            continue
+        if "image_id" not in ann:
+            raise ParseError(f"{where}: no image_id")
+        image_id = ann["image_id"]
+        if not isinstance(image_id, (int, str)) or isinstance(image_id, bool) or image_id not in images:
+            raise ParseError(f"{where}: names image {str(image_id)[:40]!r}, not among the COCO file's images")
+        im = images[image_id]
+        shape = kp[:, :2].copy()
+        shape[kp[:, 2] <= 0] = np.nan
+        try:
+            check_coordinates(shape, where)
+        except ParseError as exc:
+            skip(f"{exc} (skipped)")
+            continue
+        out.items.append(CocoItem(str(im["file_name"]), _whole(im.get("width"), where), _whole(im.get("height"), where),
+                                  shape, kp[:, 2] >= 2))
+        out.names.append(names or tuple(str(i) for i in range(len(kp))))
+    out.n_skipped = n_skipped
     return out
+
+
+def _whole(v, where: str) -> int:
+    """An image's width or height as an int (0 when absent), or :class:`ParseError`."""
+    if v is None:
+        return 0
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1e7 or v != int(v):
+        raise ParseError(f"{where}: its image's width or height {str(v)[:20]!r} is not a whole number of pixels")
+    return int(v)
 
 
 def read_coco(path: str | Path) -> list[CocoItem]:

@@ -30,8 +30,46 @@ from engine.shapes.validation import check_shape
 LANDMARK_EXTENSIONS = (".pts", ".ljson", ".json", ".csv")
 MAX_POINTS = 100_000
 MAX_FILE_BYTES = 50_000_000
+#: Coordinates beyond ±this many pixels are refused: no photo is that large, and beyond it writers overflow (whole
+#: pixels in imglab XML, bounding boxes in COCO that become ``Infinity``).
+MAX_COORDINATE = 1e7
+#: Skipped items a report keeps word for word; the rest are counted (a file of millions of empty annotations must
+#: not make millions of lines).
+MAX_SKIP_LINES = 100
 #: Coordinate of the top-left pixel's centre in iBUG ``.pts`` files (1-based, as menpo reads and writes them).
 PTS_ORIGIN = 1.0
+
+
+def check_coordinates(points: np.ndarray, source: str) -> np.ndarray:
+    """``points`` if every finite coordinate lies within ±:data:`MAX_COORDINATE` px, else :class:`ParseError`
+    naming the first point beyond.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Pixel (x, y); NaN for missing points.
+    source : str
+        Name used in the message.
+
+    Returns
+    -------
+    ndarray
+        ``points`` unchanged.
+
+    Raises
+    ------
+    ParseError
+        A coordinate that is infinite or beyond the bound.
+    """
+    pts = np.asarray(points, dtype=float)
+    bad = np.isinf(pts) | (np.abs(np.nan_to_num(pts)) > MAX_COORDINATE)
+    if bad.any():
+        k, j = np.argwhere(bad)[0]
+        if np.isinf(pts[k, j]):
+            raise ParseError(f"{source}: point {k} has an infinite coordinate")
+        raise ParseError(f"{source}: point {k} has coordinate {pts[k, j]:.3g}, beyond ±{MAX_COORDINATE:.0e} px "
+                         "(no photo is that large)")
+    return points
 
 
 def parse_pts(text: str, source: str = "<pts>") -> np.ndarray:
@@ -93,8 +131,7 @@ def parse_pts(text: str, source: str = "<pts>") -> np.ndarray:
             pts[k] = [float(parts[0]), float(parts[1])]
         except ValueError:
             raise ParseError(f"{source}: point line {k + 1} {ln[:40]!r} is not numeric") from None
-    if np.isinf(pts).any():
-        raise ParseError(f"{source}: infinite coordinate")
+    check_coordinates(pts, source)
     if declared is not None and declared != len(pts):
         raise ParseError(f"{source}: header says {declared} points, file holds {len(pts)}")
     if len(pts) == 0:
@@ -203,7 +240,7 @@ def _ljson_points(group, source: str) -> np.ndarray:
             pts[k] = np.nan
             continue
         pts[k] = [_number(p[1], source, k), _number(p[0], source, k)]
-    return pts
+    return check_coordinates(pts, source)
 
 
 def _number(v, source: str, k) -> float:
@@ -262,25 +299,27 @@ def format_ljson(shape: np.ndarray, scheme: LandmarkScheme | None = None, *, ver
 
 @dataclass(frozen=True, eq=False)
 class LabelmeFace:
-    """A labelme file's point shapes: their labels (point names), positions, the image it names, and what was
-    skipped (other shape types, repeated labels)."""
+    """One face of a labelme file (its point shapes of one ``group_id``): their labels (point names), positions,
+    the group, the image the file names and its size, and what was skipped (other shape types, repeated labels)."""
 
     names: tuple[str, ...]
     points: np.ndarray
     image: str | None
     size: tuple[int, int] | None
     skipped: list[str]
+    group: int | str | None = None
 
 
 #: labelme's coordinates start at the image's top-left corner (Qt canvas): the first pixel's centre is (0.5, 0.5).
 LABELME_OFFSET = 0.5
 
 
-def parse_labelme(data, source: str = "<labelme>") -> LabelmeFace:
-    """The ``point`` shapes of a parsed labelme document, one landmark each, named by their ``label``.
+def parse_labelme(data, source: str = "<labelme>") -> list[LabelmeFace]:
+    """The faces of a parsed labelme document: its ``point`` shapes, one landmark each, named by their ``label``,
+    one face per ``group_id`` (labelme's way of telling instances apart; shapes without one form one face).
 
-    Shapes of other types (polygons, rectangles …) and repeated labels are skipped and listed. Coordinates move by
-    −0.5 px into Mien's convention (labelme measures from the image corner).
+    Shapes of other types (polygons, rectangles …) and labels repeated within a face are skipped and listed.
+    Coordinates move by −0.5 px into Mien's convention (labelme measures from the image corner).
 
     Parameters
     ----------
@@ -291,8 +330,9 @@ def parse_labelme(data, source: str = "<labelme>") -> LabelmeFace:
 
     Returns
     -------
-    LabelmeFace
-        Names, ``(n, 2)`` pixel (x, y) points, the image path and size if given, and the skipped shapes.
+    list of LabelmeFace
+        Per face (in the order of their first shapes): names, ``(n, 2)`` pixel (x, y) points, the image path and
+        size if given, the skipped shapes (all with the first face) and the ``group_id``.
 
     Raises
     ------
@@ -304,7 +344,8 @@ def parse_labelme(data, source: str = "<labelme>") -> LabelmeFace:
     shapes = data["shapes"]
     if len(shapes) > MAX_POINTS:
         raise ParseError(f"{source}: more than {MAX_POINTS} shapes")
-    names, pts, skipped, seen = [], [], [], set()
+    groups: dict[object, tuple[list, list, set]] = {}
+    skipped: list[str] = []
     for k, sh in enumerate(shapes):
         if not isinstance(sh, dict):
             raise ParseError(f"{source}: shape {k} is not an object")
@@ -318,20 +359,28 @@ def parse_labelme(data, source: str = "<labelme>") -> LabelmeFace:
             raise ParseError(f"{source}: point shape {k} ({label}) does not hold one [x, y] point")
         if not label:
             raise ParseError(f"{source}: point shape {k} has no label (the label names the landmark)")
+        gid = sh.get("group_id")
+        if not isinstance(gid, (int, str)) or isinstance(gid, bool):
+            gid = None
+        names, pts, seen = groups.setdefault(gid, ([], [], set()))
         if label in seen:
-            skipped.append(f"{source}: shape {k}: label {label!r} repeated (the first one is kept)")
+            skipped.append(f"{source}: shape {k}: label {label!r} repeated"
+                           f"{'' if gid is None else f' in group {gid}'} (the first one is kept)")
             continue
         seen.add(label)
         names.append(label)
         pts.append([_number(p[0][0], source, label) - LABELME_OFFSET, _number(p[0][1], source, label) - LABELME_OFFSET])
-    if not pts:
+    if not groups:
         raise ParseError(f"{source}: labelme file without point shapes ({len(shapes)} other shapes)")
     size = None
     w, h = data.get("imageWidth"), data.get("imageHeight")
     if isinstance(w, int) and isinstance(h, int) and not isinstance(w, bool) and w > 0 and h > 0:
         size = (w, h)
     image = data.get("imagePath")
-    return LabelmeFace(tuple(names), np.array(pts, dtype=float), str(image) if image else None, size, skipped)
+    image = str(image) if image else None
+    return [LabelmeFace(tuple(names), check_coordinates(np.array(pts, dtype=float), source), image, size,
+                        skipped if k == 0 else [], gid)
+            for k, (gid, (names, pts, _)) in enumerate(groups.items())]
 
 
 def format_labelme(shape: np.ndarray, names, image: str | None = None,
@@ -422,7 +471,7 @@ def parse_csv(text: str, source: str = "<csv>") -> np.ndarray:
             raise ParseError(f"{source}: row {k + 1} is not numeric: {','.join(cells)[:40]!r}") from None
         if not np.isfinite(pts[k]).all():
             raise ParseError(f"{source}: row {k + 1} is not a finite point")
-    return pts
+    return check_coordinates(pts, source)
 
 
 def parse_csv_named(text: str, source: str = "<csv>") -> tuple[np.ndarray, tuple[str, ...] | None]:
@@ -440,7 +489,8 @@ def parse_csv_named(text: str, source: str = "<csv>") -> tuple[np.ndarray, tuple
     points : ndarray, shape (n_points, 2)
         As :func:`parse_csv`.
     names : tuple of str or None
-        The ``name`` column, or None if absent, with empty or repeated names.
+        The ``name`` column, else the ``index`` column (point numbers); None if neither is there with distinct,
+        non-empty values.
 
     Raises
     ------
@@ -453,11 +503,16 @@ def parse_csv_named(text: str, source: str = "<csv>") -> tuple[np.ndarray, tuple
     except csv.Error as exc:
         raise ParseError(f"{source}: bad CSV ({exc})") from None
     header = [c.strip().lower() for c in rows[0]] if rows and not _numeric_row(rows[0][-2:]) else None
-    if header is None or "name" not in header:
+    if header is None:
         return pts, None
-    col = header.index("name")
-    names = tuple(r[col].strip() if len(r) > col else "" for r in rows[1:])
-    return pts, names if all(names) and len(set(names)) == len(names) else None
+    for col_name in ("name", "index"):  # the points' names, else their numbers
+        if col_name in header:
+            col = header.index(col_name)
+            names = tuple(r[col].strip() if len(r) > col else "" for r in rows[1:])
+            if all(names) and len(set(names)) == len(names) and \
+                    (col_name == "name" or all(n.isdigit() for n in names)):
+                return pts, names
+    return pts, None
 
 
 def format_csv(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str:
@@ -477,10 +532,12 @@ def format_csv(shape: np.ndarray, scheme: LandmarkScheme | None = None) -> str:
     """
     shape = check_shape(shape, allow_nan=True)
     names = scheme.names if scheme is not None and scheme.n_points == len(shape) else [""] * len(shape)
-    out = ["index,name,x,y"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")  # quotes names with commas, quotes or line breaks
+    w.writerow(["index", "name", "x", "y"])
     for i, (p, n) in enumerate(zip(shape, names)):
-        out.append(f"{i},{n},," if np.isnan(p).any() else f"{i},{n},{p[0]:.4f},{p[1]:.4f}")
-    return "\n".join(out) + "\n"
+        w.writerow([i, n, "", ""] if np.isnan(p).any() else [i, n, f"{p[0]:.4f}", f"{p[1]:.4f}"])
+    return buf.getvalue()
 
 
 def _is_index_column(rows) -> bool:

@@ -36,15 +36,18 @@ def test_300w_folder_to_coco_and_back(w300, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "found 3 annotation(s), read 3, skipped 0" in err
     doc = json.loads(out.read_text())  # the file named, not a folder
-    assert [im["file_name"] for im in doc["images"]] == ["alice_01.jpg", "bob.jpg", "carol.jpg"]
+    # photos named relative to the written file's folder, as COCO loaders join them to an image root
+    assert [im["file_name"] for im in doc["images"]] == [f"{root.name}/{n}" for n in ("alice_01.jpg", "bob.jpg",
+                                                                                       "carol.jpg")]
+    assert all((out.parent / im["file_name"]).is_file() for im in doc["images"])
     assert {(im["width"], im["height"]) for im in doc["images"]} == {(820, 1030)}  # read from the photos
     kp = np.array(doc["annotations"][1]["keypoints"]).reshape(-1, 3)
     assert (kp[:68, 2] == 2).all() and (kp[68:, 2] == 1).all()  # face78's derived points: unconfirmed, v = 1
     np.testing.assert_allclose(kp[:68, :2], shapes["bob"])
     back = tmp_path / "back"
     assert main(["convert", str(out), str(back), "--scheme", "ibug68"]) == 0
-    for name, shape in shapes.items():
-        np.testing.assert_allclose(read_landmarks(back / f"{name}.pts"), shape, atol=1e-3)
+    for name, shape in shapes.items():  # one file per face, laid out as the photos the COCO file names
+        np.testing.assert_allclose(read_landmarks(back / root.name / f"{name}.pts"), shape, atol=1e-3)
 
 
 def test_dataset_tree_through_labelme_csv_ljson_and_imglab_keeps_the_input_scheme(tmp_path, rng):
@@ -66,7 +69,9 @@ def test_dataset_tree_through_labelme_csv_ljson_and_imglab_keeps_the_input_schem
         last = out
     assert main(["convert", str(last), str(tmp_path / "all.xml")]) == 0  # dlib imglab: whole pixels
     faces = read_annotations(tmp_path / "all.xml").records
-    assert len(faces) == 6 and faces[0].names[:2] == ("0", "1")
+    # dlib numbers parts in sorted name order: zero-padded numbers sort as the points do
+    assert len(faces) == 6 and faces[0].names[:3] == ("00", "01", "02") and list(faces[0].names) == \
+        sorted(faces[0].names)
 
 
 def test_what_cannot_be_read_is_skipped_and_said(tmp_path, rng, capsys):
