@@ -35,6 +35,29 @@ class CocoItem:
     visible: np.ndarray | None = None  # (n,) bool; None = all positioned points visible
 
 
+#: The per-keypoint OKS sigma Mien documents for face landmarks in ``COCOeval`` (its 17 defaults are the body's):
+#: every landmark as precise as COCO's eyes (σ = 0.025, the smallest body sigma), so a 200 px face scores an error
+#: of 5 px at OKS 0.88 and 10 px at 0.61. A choice for comparing fits, not a measured annotator spread.
+FACE_OKS_SIGMA = 0.025
+
+
+def oks_sigmas(n_points: int) -> np.ndarray:
+    """Per-keypoint sigmas for ``COCOeval(…, iouType="keypoints")`` on face landmarks: set
+    ``evaluator.params.kpt_oks_sigmas = oks_sigmas(68)`` (pycocotools' 17 body sigmas fail on 68 points).
+
+    Parameters
+    ----------
+    n_points : int
+        Keypoints per face.
+
+    Returns
+    -------
+    ndarray, shape (n_points,)
+        :data:`FACE_OKS_SIGMA` for every point.
+    """
+    return np.full(int(n_points), FACE_OKS_SIGMA)
+
+
 def skeleton(scheme: LandmarkScheme) -> list[list[int]]:
     """The scheme's contour edges as 1-based keypoint index pairs.
 
