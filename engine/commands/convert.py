@@ -1,11 +1,13 @@
-"""``mien convert IN OUT [--scheme NAME|FILE] [--format F]``: landmark annotations from one format into another.
+"""``mien convert IN OUT [--scheme NAME|FILE] [--format F] [--skip-incomplete]``: landmark annotations from one
+format into another.
 
 IN is any annotation file (.pts, LJSON v2/v3, labelme, COCO keypoints, CSV, dlib imglab XML) or a folder of them
 (dataset trees ``<person>/<expression>.pts``, flat ``<person>_<expression>`` folders, flat 300-W folders of
 ``NAME.jpg`` + ``NAME.pts``). OUT is a file (one face, or every face in one COCO / imglab file) or a folder (one
-file per face, named as in IN). The points keep the input's scheme (count, order, names) unless ``--scheme`` names
-one: then they are placed by name (or count), checked against its layout, and derived points are marked (COCO
-v = 1, unconfirmed). What was found, read and skipped goes to stderr.
+file per face, named as in IN). The points keep the input's scheme (placed by their names or numbers; in file
+order only where the file names none, and then said) unless ``--scheme`` names one: then they are placed by name
+(or count), checked against its layout, and derived points are marked (COCO v = 1, unconfirmed). Photos are named
+relative to the file written. What was found, read and skipped goes to stderr.
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheme", default=None, metavar="NAME|FILE",
                    help="write the points in this scheme (bundled name or scheme .json; default: as the input "
                         "has them)")
+    p.add_argument("--skip-incomplete", action="store_true",
+                   help="into a folder of .pts: skip (and name) faces with missing points and write the others, "
+                        "instead of refusing the run")
     p.add_argument("--format", dest="fmt", default=None,
                    choices=("pts", "ljson", "labelme", "coco", "csv", "imglab"),
                    help="output format (default: by OUT's extension; .json is COCO for several faces, else LJSON; "
@@ -82,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         raise MienError(f"{args.input}: no landmarks read; nothing to convert")
     written = convert(report.records, args.output, scheme=scheme, fmt=args.fmt, folder=to_folder,
                       base=args.input if args.input.is_dir() else args.input.parent,
-                      warn=lambda line: print(f"mien convert: note: {line}", file=sys.stderr))
+                      warn=lambda line: print(f"mien convert: note: {line}", file=sys.stderr),
+                      skip_incomplete=args.skip_incomplete)
     print(f"wrote {len(written)} file(s) for {len(report.records)} face(s) to {args.output}")
     return 0

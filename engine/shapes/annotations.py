@@ -584,7 +584,8 @@ def dlib_part_names(n_points: int) -> tuple[str, ...]:
 
 
 def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkScheme | None = None, fmt: str | None = None,
-            folder: bool = False, base: str | Path | None = None, warn=None) -> list[Path]:
+            folder: bool = False, base: str | Path | None = None, warn=None,
+            skip_incomplete: bool = False) -> list[Path]:
     """Write ``records`` to ``out`` — one file, or a folder of one file per face — and return the files written.
 
     Points are placed by name or number where the records have them (:func:`to_scheme` with ``scheme``, else by
@@ -611,7 +612,10 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
     base : path, optional
         Where records without an ``origin`` have their images (to read their sizes).
     warn : callable, optional
-        Called with one line per note (points in file order, photos not found), at most a few lines each.
+        Called with one line per note (points in file order, photos not found, faces skipped), a few lines each.
+    skip_incomplete : bool, default False
+        Into a folder of ``.pts``: skip the faces with missing points (``warn`` names them) and write the others,
+        instead of refusing the whole run.
 
     Returns
     -------
@@ -670,6 +674,7 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
             raise MienError(f"{len(faces)} faces do not fit one {fmt} file: write them to a folder, or to one "
                             f"COCO .json / imglab .xml file")
     no_photo: list[str] = []
+    incomplete: list[str] = []
 
     def size_of(r: FaceRecord) -> tuple[int, int]:
         if r.size:
@@ -719,7 +724,11 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
                 last[first] = k
             if fmt == "pts":
                 if np.isnan(shape).any():
-                    raise MienError(f"{r.source}: has missing points, which .pts cannot hold; use --format ljson")
+                    if skip_incomplete and folder:
+                        incomplete.append(r.source)
+                        continue
+                    raise MienError(f"{r.source}: has missing points, which .pts cannot hold; use --format ljson, "
+                                    f"or --skip-incomplete to write the other faces")
                 texts[path] = format_pts(shape)
             elif fmt == "ljson":
                 texts[path] = format_ljson(shape, target)
@@ -728,12 +737,18 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
             else:
                 texts[path] = format_labelme(shape, target.names, _image_for(r, path.parent),
                                              size_of(r) if r.image else r.size)
+    if not texts:
+        raise MienError(f"none of the {len(faces)} face(s) could be written: all have missing points, which .pts "
+                        "cannot hold; use --format ljson")
     if warn is not None:
         for note, n in notes.items():
             warn(f"{note}: {n} face(s)")
         if no_photo:
             warn(f"no photo found for {len(no_photo)} face(s) (e.g. {', '.join(map(repr, no_photo[:3]))}): "
                  f"{'the file names the image without a size' if fmt != 'imglab' else 'dlib will not find it'}")
+        if incomplete:
+            warn(f"skipped {len(incomplete)} face(s) with missing points, which .pts cannot hold: "
+                 f"{', '.join(incomplete[:5])}{' …' if len(incomplete) > 5 else ''}")
     written: list[Path] = []
     try:
         for path, text in texts.items():

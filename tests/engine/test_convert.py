@@ -102,3 +102,62 @@ def test_refusals_write_nothing(w300, tmp_path, capsys):
     assert main(["convert", str(root), str(tmp_path / "pts")]) == 2  # .pts cannot hold the missing point
     assert "missing points, which .pts cannot hold" in capsys.readouterr().err
     assert not (tmp_path / "pts").exists() or not any((tmp_path / "pts").iterdir())
+
+
+# -- issue 21: points placed by their names or numbers without --scheme; photos; skipping incomplete faces --------
+
+def _labelme_doc(points, labels, image="a.jpg") -> dict:
+    return {"version": "5.5.0", "flags": {}, "imagePath": image, "imageData": None, "imageHeight": None,
+            "imageWidth": None, "shapes": [{"label": lab, "points": [[float(x) + 0.5, float(y) + 0.5]],
+                                            "group_id": None, "shape_type": "point", "flags": {}}
+                                           for lab, (x, y) in zip(labels, points)]}
+
+
+@pytest.mark.parametrize("labels", ["numbers", "ibug names", "1-based"])
+def test_shuffled_labelme_converts_to_the_ordered_pts_without_a_scheme(tmp_path, rng, labels):
+    from engine.shapes.scheme import load_scheme
+
+    truth = face68(rng)
+    names = {"numbers": [str(i) for i in range(68)], "ibug names": list(load_scheme("ibug68").names),
+             "1-based": [str(i + 1) for i in range(68)]}[labels]
+    order = rng.permutation(68)
+    (tmp_path / "a.json").write_text(json.dumps(_labelme_doc(truth[order], [names[i] for i in order])))
+    assert main(["convert", str(tmp_path / "a.json"), str(tmp_path / "a.pts")]) == 0
+    np.testing.assert_allclose(read_landmarks(tmp_path / "a.pts"), truth, atol=1e-4)  # before: 127–131 px off
+
+
+def test_a_dlib_file_resaved_in_sorted_part_order_converts_to_the_ordered_pts(tmp_path, rng):
+    truth = face68(rng).round()
+    parts = sorted(range(68), key=str)  # dlib re-saves parts named 0 … 67 in string order: 0, 1, 10, 11 …
+    box = "".join(f"<part name='{i}' x='{int(truth[i, 0])}' y='{int(truth[i, 1])}'/>" for i in parts)
+    (tmp_path / "d.xml").write_text(f"<dataset><images><image file='a.jpg'><box top='1' left='1' width='9' "
+                                    f"height='9'>{box}</box></image></images></dataset>")
+    assert main(["convert", str(tmp_path / "d.xml"), str(tmp_path / "out")]) == 0
+    np.testing.assert_allclose(read_landmarks(tmp_path / "out" / "a.pts"), truth, atol=1e-4)  # before: 160 px
+
+
+def test_shuffled_csv_keeps_its_index_through_csv_and_into_pts(tmp_path, rng):
+    truth = face68(rng)
+    order = rng.permutation(68)
+    (tmp_path / "s.csv").write_text("index,name,x,y\n" + "".join(f"{i},,{truth[i, 0]:.4f},{truth[i, 1]:.4f}\n"
+                                                                  for i in order))
+    assert main(["convert", str(tmp_path / "s.csv"), str(tmp_path / "t.csv")]) == 0
+    assert main(["convert", str(tmp_path / "t.csv"), str(tmp_path / "t.pts")]) == 0
+    np.testing.assert_allclose(read_landmarks(tmp_path / "t.pts"), truth, atol=1e-4)  # before: 121 px
+
+
+def test_unnamed_points_are_said_to_be_in_file_order_and_a_missing_photo_is_said(tmp_path, rng, capsys):
+    write_landmarks(tmp_path / "lone.pts", face68(rng))
+    assert main(["convert", str(tmp_path / "lone.pts"), str(tmp_path / "lone.xml")]) == 0
+    err = capsys.readouterr().err
+    assert "points in file order" in err and "read as ibug68" in err
+    assert "no photo found" in err and "lone" in err  # before: file='lone' and not a word
+
+
+def test_skip_incomplete_writes_the_other_faces(w300, tmp_path, capsys):
+    root, shapes = w300
+    write_landmarks(root / "dave.ljson", np.r_[face68(np.random.default_rng(1))[:67], [[np.nan, np.nan]]])
+    assert main(["convert", str(root), str(tmp_path / "pts"), "--skip-incomplete"]) == 0
+    err = capsys.readouterr().err
+    assert "skipped 1 face(s) with missing points" in err and "dave.ljson" in err
+    assert sorted(p.name for p in (tmp_path / "pts").iterdir()) == sorted(f"{n}.pts" for n in shapes)
