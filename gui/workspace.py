@@ -624,7 +624,7 @@ def write_export(items: list[ExportItem], target: str | Path, fmt: str, scheme: 
     """Write ``items`` (atomically, file by file; safe on a worker thread) as ``pts`` (complete cells only: .pts has
     no missing points) or ``ljson`` (missing points as null), one file per cell under the folder ``target``, or as
     one ``coco`` keypoints file (``target`` itself when it ends in .json, else ``target``/keypoints.json; cells with
-    a photo only, COCO needs its size).
+    a photo only, COCO needs its size; photos named relative to that file's folder).
 
     Each cell keeps the scheme it was labelled in: a cell read from a 68-point file whose derived points nobody
     confirmed is written as its 68 iBUG points, not as 78 (:func:`engine.shapes.annotations.labelled_scheme_shape`).
@@ -637,6 +637,7 @@ def write_export(items: list[ExportItem], target: str | Path, fmt: str, scheme: 
     if fmt not in EXPORT_FORMATS:
         raise MienError(f"unknown export format {fmt!r}; use {', '.join(EXPORT_FORMATS)}")
     target = Path(target)
+    coco_path = target if target.suffix.lower() == ".json" else target / "keypoints.json"
     n, incomplete, no_photo, coco = 0, 0, 0, []
     for k, item in enumerate(items):
         if progress is not None:
@@ -654,9 +655,11 @@ def write_export(items: list[ExportItem], target: str | Path, fmt: str, scheme: 
         else:
             h, w = read_image(item.image).shape[:2]
             visible = np.array([s not in (PointState.OCCLUDED, PointState.SUGGESTED) for s in item.states])
-            coco.append(CocoItem(str(item.image.relative_to(root)), w, h, item.points, visible))
+            # named relative to the COCO file's folder, where loaders (pycocotools, detectron2) are pointed
+            name = Path(os.path.relpath(os.path.abspath(item.image), os.path.abspath(coco_path.parent))).as_posix()
+            coco.append(CocoItem(name, w, h, item.points, visible))
     if fmt == "coco":
-        path = target if target.suffix.lower() == ".json" else target / "keypoints.json"
+        path = coco_path
         if progress is not None:
             progress(len(items), len(items), path.name)
         write_coco(path, coco, scheme)

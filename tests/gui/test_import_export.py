@@ -73,18 +73,20 @@ def test_coco_export_matches_the_documents(tmp_path, dataset_dir, einstein_shape
     cat = data["categories"][0]
     assert cat["keypoints"] == list(face78.names)
     assert [1, 2] in cat["skeleton"] and [60, 49] in cat["skeleton"]  # jaw edge; outer lip closed (1-based)
-    images = {im["file_name"]: im for im in data["images"]}
-    h, w = cv2.imread(str(dataset_dir / "einstein" / "neutral.jpg")).shape[:2]
-    assert (images["einstein/neutral.jpg"]["width"], images["einstein/neutral.jpg"]["height"]) == (w, h)
-    ann = next(a for a in data["annotations"] if images["einstein/neutral.jpg"]["id"] == a["image_id"])
+    # photos named relative to the COCO file's folder (where COCO loaders look), not to the dataset
+    images = {(tmp_path / "coco" / im["file_name"]).resolve(): im for im in data["images"]}
+    photo = (dataset_dir / "einstein" / "neutral.jpg").resolve()
+    h, w = cv2.imread(str(photo)).shape[:2]
+    assert (images[photo]["width"], images[photo]["height"]) == (w, h)
+    ann = next(a for a in data["annotations"] if images[photo]["id"] == a["image_id"])
     kp = np.array(ann["keypoints"]).reshape(-1, 3)
     np.testing.assert_allclose(kp[:10, :2], einstein_shape[:10], atol=1e-9)
     assert list(kp[:10, 2]) == [2, 2, 1, 2, 2, 2, 2, 2, 2, 2] and (kp[10:] == 0).all()
     assert ann["num_keypoints"] == 10
     lo, hi = einstein_shape[:10].min(0), einstein_shape[:10].max(0)
     np.testing.assert_allclose(ann["bbox"], [lo[0], lo[1], *(hi - lo)])
-    items = {it.file_name: it for it in read_coco(tmp_path / "coco" / "keypoints.json")}
-    back = items["bob/neutral.png"]
+    items = {(tmp_path / "coco" / it.file_name).resolve(): it for it in read_coco(tmp_path / "coco" / "keypoints.json")}
+    back = items[(dataset_dir / "bob" / "neutral.png").resolve()]
     np.testing.assert_allclose(back.shape, einstein_shape, atol=1e-9)
     assert back.visible[:68].all() and not back.visible[68:].any()  # derived, unconfirmed: v = 1
 
