@@ -1,5 +1,6 @@
 """``mien convert`` on hostile annotation files (issue 23's format classes): each ends in a correct result or one
-line, in bounded work, memory and stderr; each test reproduced its failure on the code before the fix."""
+line, in bounded work, memory and stderr. Every test failed on the code before the fix (d032b5e) but two cases it
+already handled, kept as guards: an empty image name, and a COCO file without ``images``."""
 
 from __future__ import annotations
 
