@@ -88,6 +88,6 @@ def run(args: argparse.Namespace) -> int:
     written = convert(report.records, args.output, scheme=scheme, fmt=args.fmt, folder=to_folder,
                       base=args.input if args.input.is_dir() else args.input.parent,
                       warn=lambda line: print(f"mien convert: note: {line}", file=sys.stderr),
-                      skip_incomplete=args.skip_incomplete)
+                      skip_incomplete=args.skip_incomplete, unannotated=report.unannotated)
     print(f"wrote {len(written)} file(s) for {len(report.records)} face(s) to {args.output}")
     return 0

@@ -74,6 +74,7 @@ class FaceRecord:
     occluded: np.ndarray | None = None
     key: tuple[str, str | None] | None = None
     origin: Path | None = None  # the folder ``image`` is relative to (the annotation file's)
+    edges: tuple[tuple[int, int], ...] = ()  # point pairs the file connects (a COCO skeleton), 0-based
 
 
 @dataclass
@@ -84,6 +85,8 @@ class ReadReport:
     found: int = 0  # annotations seen (faces, files that could be one)
     skipped: list[str] = field(default_factory=list)  # the first MAX_SKIP_LINES or so, word for word
     n_skipped: int = 0  # all skipped, listed or not
+    #: Photos a file lists without a face (COCO images without annotations): (origin, file name, width, height).
+    unannotated: list[tuple[Path, str, int, int]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.n_skipped = max(self.n_skipped, len(self.skipped))
@@ -115,6 +118,7 @@ class ReadReport:
             Report to append (this one is changed in place).
         """
         self.records += other.records
+        self.unannotated += other.unannotated
         self.found += other.found
         self.skipped += other.skipped[:max(0, MAX_SKIP_LINES - len(self.skipped))]
         self.n_skipped += other.n_skipped
@@ -224,8 +228,10 @@ def read_file(path: str | Path) -> ReadReport:
             report.found, report.skipped, report.n_skipped = parsed.found, list(parsed.skipped), parsed.n_skipped
             report.records += [FaceRecord(it.shape, f"{src}: {it.file_name}", names, it.file_name,
                                           (it.width, it.height) if it.width and it.height else None,
-                                          ~it.visible & np.isfinite(it.shape).all(axis=1), origin=origin)
-                               for it, names in zip(parsed.items, parsed.names)]
+                                          ~it.visible & np.isfinite(it.shape).all(axis=1), origin=origin,
+                                          edges=edges)
+                               for it, names, edges in zip(parsed.items, parsed.names, parsed.skeletons)]
+            report.unannotated += [(origin, *im) for im in parsed.unannotated]
     return report
 
 
@@ -259,7 +265,7 @@ def read_annotations(path: str | Path) -> ReadReport:
         if len(got.records) == 1 and got.records[0].image is None:
             r = got.records[0]
             got.records = [FaceRecord(r.points, r.source, r.names, _image_beside(path), r.size, r.occluded, r.key,
-                                      r.origin)]
+                                      r.origin, r.edges)]
         return got
     report = ReadReport()
     root = path.resolve()
@@ -283,7 +289,7 @@ def read_annotations(path: str | Path) -> ReadReport:
         if len(got.records) == 1 and key is not None:
             r = got.records[0]
             got.records = [FaceRecord(r.points, r.source, r.names, r.image or _image_beside(f), r.size, r.occluded,
-                                      key, r.origin)]
+                                      key, r.origin, r.edges)]
         report.extend(got)
     return report
 
@@ -458,7 +464,7 @@ def _sources(scheme: LandmarkScheme) -> list[LandmarkScheme]:
 # Writing
 
 
-def generic_scheme(names, n_points: int) -> LandmarkScheme:
+def generic_scheme(names, n_points: int, edges=()) -> LandmarkScheme:
     """A bare scheme naming ``n_points`` points (the record's names, else their numbers): what writers need to label
     points when no scheme was asked for.
 
@@ -468,14 +474,21 @@ def generic_scheme(names, n_points: int) -> LandmarkScheme:
         Point names; used only if there are ``n_points`` of them.
     n_points : int
         Number of points.
+    edges : sequence of (int, int), optional
+        Point pairs to connect (a COCO file's skeleton, 0-based), one two-point contour each.
 
     Returns
     -------
     LandmarkScheme
-        A scheme named ``"points"`` with those names (else ``"0"``, ``"1"`` …), no groups, contours or mirror.
+        A scheme named ``"points"`` with those names (else ``"0"``, ``"1"`` …), no groups or mirror, the edges as
+        contours.
     """
+    from engine.shapes.scheme import Contour
+
     names = tuple(names) if names is not None and len(names) == n_points else tuple(str(i) for i in range(n_points))
-    return LandmarkScheme(name="points", names=names, groups={}, contours=(), mirror=None,
+    contours = tuple(Contour(f"edge{k}", (int(a), int(b)), False) for k, (a, b) in enumerate(edges)
+                     if 0 <= a < n_points and 0 <= b < n_points and a != b)
+    return LandmarkScheme(name="points", names=names, groups={}, contours=contours, mirror=None,
                           normalisation=(0, min(1, n_points - 1)), stable=())
 
 
@@ -585,7 +598,7 @@ def dlib_part_names(n_points: int) -> tuple[str, ...]:
 
 def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkScheme | None = None, fmt: str | None = None,
             folder: bool = False, base: str | Path | None = None, warn=None,
-            skip_incomplete: bool = False) -> list[Path]:
+            skip_incomplete: bool = False, unannotated=()) -> list[Path]:
     """Write ``records`` to ``out`` — one file, or a folder of one file per face — and return the files written.
 
     Points are placed by name or number where the records have them (:func:`to_scheme` with ``scheme``, else by
@@ -616,6 +629,8 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
     skip_incomplete : bool, default False
         Into a folder of ``.pts``: skip the faces with missing points (``warn`` names them) and write the others,
         instead of refusing the whole run.
+    unannotated : sequence of (Path, str, int, int), optional
+        Photos without faces (:attr:`ReadReport.unannotated`) that a COCO output lists too, as COCO files do.
 
     Returns
     -------
@@ -654,8 +669,9 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
             derived = np.zeros(len(shape), bool)
             occluded = np.zeros(len(shape), bool) if r.occluded is None else \
                 _take(np.asarray(r.occluded, bool), index, False)
+            own = len(index) == len(r.points) and (index == np.arange(len(index))).all()  # the file's own order
             target = bundled if bundled is not None else \
-                generic_scheme(None if len(index) != len(r.points) else r.names, len(shape))
+                generic_scheme(r.names if own else None, len(shape), r.edges if own else ())
             if note:
                 notes[note] = notes.get(note, 0) + 1
         faces.append((r, shape, derived, occluded, target))
@@ -694,7 +710,9 @@ def convert(records: list[FaceRecord], out: str | Path, *, scheme: LandmarkSchem
         if fmt == "coco":
             items = [CocoItem(_image_for(r, here) or _out_stem(r), *size_of(r), shape, ~(derived | occluded))
                      for r, shape, derived, occluded, _ in faces]
-            texts[out] = json.dumps(coco_keypoints(items, faces[0][4]), indent=1, allow_nan=False) + "\n"
+            empty = [(_image_for(FaceRecord(np.zeros((1, 2)), "", image=name, origin=origin), here) or name, w, h)
+                     for origin, name, w, h in unannotated]
+            texts[out] = json.dumps(coco_keypoints(items, faces[0][4], empty), indent=1, allow_nan=False) + "\n"
         else:
             for r, *_ in faces:
                 if not r.image or _image_size(r.origin if r.origin is not None else base, r.image) == (0, 0):

@@ -74,7 +74,8 @@ def skeleton(scheme: LandmarkScheme) -> list[list[int]]:
     return [[a + 1, b + 1] for a, b in scheme.edges()]
 
 
-def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
+def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme,
+                   unannotated: list[tuple[str, int, int]] = ()) -> dict:
     """The COCO keypoints document for ``items``: one annotation per item, one image entry per file name.
 
     Parameters
@@ -83,6 +84,8 @@ def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
         Images with ``(scheme.n_points, 2)`` pixel (x, y) shapes, NaN for points without a position.
     scheme : LandmarkScheme
         Names the keypoints and gives the skeleton.
+    unannotated : list of (str, int, int), optional
+        Images without faces to list too: (file_name, width, height).
 
     Returns
     -------
@@ -122,6 +125,11 @@ def coco_keypoints(items: list[CocoItem], scheme: LandmarkScheme) -> dict:
             "keypoints": [float(x) if j < 2 else int(x) for row in flat for j, x in enumerate(row)],
             "num_keypoints": int(has.sum()), "bbox": bbox, "area": bbox[2] * bbox[3],
         })
+    for file_name, width, height in unannotated:
+        if file_name not in image_ids:
+            image_ids[file_name] = len(images) + 1
+            images.append({"id": image_ids[file_name], "file_name": file_name, "width": int(width),
+                           "height": int(height)})
     category = {"id": CATEGORY_ID, "name": "face", "supercategory": "person",
                 "keypoints": list(scheme.names), "skeleton": skeleton(scheme)}
     return {"info": {"description": f"Mien landmarks, scheme {scheme.name}"},
@@ -160,6 +168,8 @@ class CocoFile:
     found: int = 0
     skipped: list[str] = field(default_factory=list)  # the first MAX_SKIP_LINES
     n_skipped: int = 0
+    skeletons: list[tuple[tuple[int, int], ...]] = field(default_factory=list)  # per item, 0-based point pairs
+    unannotated: list[tuple[str, int, int]] = field(default_factory=list)  # (file_name, width, height)
 
 
 def parse_coco(data, source: str = "<coco>") -> CocoFile:
@@ -218,6 +228,7 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
     anns = data["annotations"]
     out = CocoFile(found=len(anns))
     n_skipped = 0
+    annotated: set = set()
 
     def skip(line: str) -> None:
         nonlocal n_skipped
@@ -267,8 +278,22 @@ def parse_coco(data, source: str = "<coco>") -> CocoFile:
         out.items.append(CocoItem(str(im["file_name"]), _whole(im.get("width"), where), _whole(im.get("height"), where),
                                   shape, kp[:, 2] >= 2))
         out.names.append(names or tuple(str(i) for i in range(len(kp))))
+        out.skeletons.append(_skeleton_of(cat, len(kp)))
+        annotated.add(image_id)
     out.n_skipped = n_skipped
+    out.unannotated = [(str(im["file_name"]), _whole(im.get("width"), f"{source}: image {i!r}"),
+                        _whole(im.get("height"), f"{source}: image {i!r}"))
+                       for i, im in images.items() if i not in annotated]
     return out
+
+
+def _skeleton_of(cat, n: int) -> tuple[tuple[int, int], ...]:
+    """A category's ``skeleton`` (1-based keypoint pairs) as 0-based pairs; pairs out of range are left out."""
+    raw = cat.get("skeleton") if isinstance(cat, dict) else None
+    if not isinstance(raw, list):
+        return ()
+    return tuple((int(e[0]) - 1, int(e[1]) - 1) for e in raw
+                 if isinstance(e, list) and len(e) == 2 and all(isinstance(v, int) and 1 <= v <= n for v in e))
 
 
 def _whole(v, where: str) -> int:

@@ -161,3 +161,23 @@ def test_skip_incomplete_writes_the_other_faces(w300, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "skipped 1 face(s) with missing points" in err and "dave.ljson" in err
     assert sorted(p.name for p in (tmp_path / "pts").iterdir()) == sorted(f"{n}.pts" for n in shapes)
+
+
+def test_coco_to_coco_keeps_the_skeleton_and_the_images_without_faces(tmp_path, capsys):
+    five = [[10.0, 10.0], [30.0, 10.0], [20.0, 20.0], [12.0, 30.0], [28.0, 30.0]]
+    names = ["p1", "p2", "p3", "p4", "p5"]  # an annotator's own labels: no bundled scheme
+    doc = {"images": [{"id": 7, "file_name": "a.jpg", "width": 50, "height": 40},
+                      {"id": 8, "file_name": "empty.jpg", "width": 60, "height": 30}],
+           "annotations": [{"id": 1, "image_id": 7, "category_id": 3, "iscrowd": 0,
+                            "keypoints": [v for x, y in five for v in (x, y, 2)], "num_keypoints": 5}],
+           "categories": [{"id": 3, "name": "face", "keypoints": names, "skeleton": [[1, 2], [2, 3], [4, 5]]}]}
+    (tmp_path / "in.json").write_text(json.dumps(doc))
+    out = tmp_path / "sub" / "out.json"
+    assert main(["convert", str(tmp_path / "in.json"), str(out), "--format", "coco"]) == 0, capsys.readouterr().err
+    got = json.loads(out.read_text())
+    assert sorted(im["file_name"] for im in got["images"]) == ["../a.jpg", "../empty.jpg"]  # before: empty dropped
+    assert {(im["width"], im["height"]) for im in got["images"]} == {(50, 40), (60, 30)}
+    cat = got["categories"][0]
+    assert cat["keypoints"] == names
+    assert sorted(map(sorted, cat["skeleton"])) == [[1, 2], [2, 3], [4, 5]]  # before: []
+    np.testing.assert_allclose(np.array(got["annotations"][0]["keypoints"]).reshape(-1, 3)[:, :2], five)
