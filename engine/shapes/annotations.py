@@ -494,12 +494,15 @@ def generic_scheme(names, n_points: int, edges=()) -> LandmarkScheme:
 
 def _out_stem(record: FaceRecord) -> str:
     """The relative output path (without extension) of a record: its folder key, else its image's path without
-    extension (``.``, ``..`` and a root left out), else its file's stem."""
+    extension (``.`` and a root left out; the name alone for a photo outside the file's folder), else its file's
+    stem."""
     if record.key is not None:
         person, expression = record.key
         return f"{person}/{expression}" if expression else person
     if record.image:
-        parts = [p for p in PurePosixPath(record.image.replace("\\", "/")).parts if p not in ("/", ".", "..")]
+        parts = [p for p in PurePosixPath(record.image.replace("\\", "/")).parts if p not in ("/", ".")]
+        if ".." in parts:  # a photo outside the annotation file's folder: its name alone
+            parts = parts[-1:] if parts[-1] != ".." else []
         if parts and PurePosixPath(parts[-1]).stem not in ("", "."):
             return PurePosixPath(*parts[:-1], PurePosixPath(parts[-1]).stem).as_posix()
     return Path(record.source.split(": ")[0]).stem or "face"

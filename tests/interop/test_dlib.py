@@ -12,7 +12,7 @@ import numpy as np
 
 from engine.cli import main
 from engine.shapes.shapes_io import read_landmarks
-from tests.interop.conftest import client
+from tests.interop.clients import client
 
 N_FACES = 12
 

@@ -16,7 +16,7 @@ from engine.cli import main
 from engine.shapes.annotations import read_file
 from engine.shapes.shapes_io import write_landmarks
 from tests.faces import face68
-from tests.interop.conftest import client
+from tests.interop.clients import client
 
 LOAD = """
 import json, sys

@@ -9,7 +9,7 @@ import numpy as np
 from engine.shapes.scheme import load_scheme
 from engine.shapes.shapes_io import read_landmarks, write_landmarks
 from tests.faces import face68
-from tests.interop.conftest import client
+from tests.interop.clients import client
 
 
 def test_menpo_reads_mien_pts_and_ljson_as_mien_does(tmp_path, rng):

@@ -16,7 +16,7 @@ from engine.shapes.coco import oks_sigmas
 from engine.shapes.landmark_formats import format_labelme
 from engine.shapes.shapes_io import write_landmarks
 from tests.faces import face68
-from tests.interop.conftest import client
+from tests.interop.clients import client
 
 
 def faces_in_photos(tmp_path, rng):
