@@ -128,7 +128,6 @@ BASE_MODULES = {"engine", "engine.constants", "engine.errors", "engine.progress"
 #: Import circles that other branches are removing, each allowed only as exactly this set of modules. The lead
 #: deletes an entry when merging the branch that fixes it; a circle that is gone fails here until its entry is.
 KNOWN_CIRCLES = {
-    frozenset({"engine.shapes.annotations", "engine.shapes.shapes_io"}): "branch interop",
     frozenset({"gui.synthesis_preview", "gui.synthesis_state"}): "branch gui",
 }
 
