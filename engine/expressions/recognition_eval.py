@@ -142,3 +142,85 @@ def summarise(truth: Sequence[str], pred: Mapping[str, Sequence], *, n_people: i
             "confusion_7": confusion,
         }
     return out
+
+
+#: Confidence from which a wrong answer counts as a confident mistake (the failure recognition on photos designs out).
+SURE = 0.8
+
+
+def read_photo_labels(path) -> dict[str, str]:
+    """By-eye expression labels of photos: a tab-separated file with a ``photo`` and an ``expression`` column
+    (``#`` lines are comments), e.g. ``tests/data/helen-test-expressions.tsv``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The labels file.
+
+    Returns
+    -------
+    dict of str to str
+        Photo file name to base expression, in the file's order.
+
+    Raises
+    ------
+    DatasetError
+        A file that cannot be read, lacks the columns, or names an unknown expression.
+    """
+    import csv
+    from pathlib import Path
+
+    from engine.errors import DatasetError
+    from engine.expressions.face_cnn import CLASSES
+
+    try:
+        lines = [ln for ln in Path(path).read_text(encoding="utf-8").splitlines() if ln.strip() and not ln.startswith("#")]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: cannot read the labels ({exc.strerror or exc})") from None
+    rows = list(csv.DictReader(lines, delimiter="\t"))
+    if not rows or not {"photo", "expression"} <= set(rows[0]):
+        raise DatasetError(f"{path}: expected a tab-separated table with 'photo' and 'expression' columns")
+    out = {}
+    for r in rows:
+        e = (r["expression"] or "").strip()
+        if base_of(e) not in CLASSES:
+            raise DatasetError(f"{path}: {r['photo']}: unknown expression {e!r} (expected one of {', '.join(CLASSES)})")
+        out[r["photo"].strip()] = base_of(e)
+    return out
+
+
+def summarise_photos(labels: Sequence[str], results: Sequence) -> dict:
+    """Accuracy of fused recognitions on labelled photos, beside each reader alone, and the confident mistakes.
+
+    Parameters
+    ----------
+    labels : sequence of str
+        True base expression per photo.
+    results : sequence of FusedRecognition
+        The recognitions, in the order of ``labels``.
+
+    Returns
+    -------
+    dict
+        ``n_photos``; ``per_class`` (label → count, accuracy of the fused answer, of the appearance alone, of the shape
+        alone, of what ``--from auto`` takes); ``accuracy`` (fused, all photos); ``wrong_sure`` (wrong fused answers
+        with confidence ≥ :data:`SURE`); ``mean_confidence_right`` / ``_wrong``; ``auto_non_neutral_on_neutral``
+        (neutral photos ``--from auto`` takes as showing an expression).
+    """
+    y = np.array(labels)
+    fused = np.array([r.base for r in results])
+    app = np.array([r.appearance_base for r in results])
+    shp = np.array([r.shape.base for r in results])
+    auto = np.array([base_of(r.taken()[0]) for r in results])
+    conf = np.array([r.confidence for r in results])
+    right = fused == y
+    per_class = {}
+    for c in sorted(set(labels), key=lambda c: (-int((y == c).sum()), c)):
+        m = y == c
+        per_class[c] = {"n": int(m.sum()), "fused": float(right[m].mean()), "appearance": float((app[m] == c).mean()),
+                        "shape": float((shp[m] == c).mean()), "auto": float((auto[m] == c).mean())}
+    return {"n_photos": len(y), "per_class": per_class, "accuracy": float(right.mean()) if len(y) else 0.0,
+            "wrong_sure": int((~right & (conf >= SURE)).sum()),
+            "mean_confidence_right": float(conf[right].mean()) if right.any() else None,
+            "mean_confidence_wrong": float(conf[~right].mean()) if (~right).any() else None,
+            "auto_non_neutral_on_neutral": int(((y == NEUTRAL) & (auto != NEUTRAL)).sum())}
