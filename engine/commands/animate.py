@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         targets = check_targets(parse_targets(NEUTRAL, None, args.blend))
     model = load_model(args.model)
     photo = load_photo(args.image, model.scheme, landmarks=landmarks_choice(args))
-    source, found = resolve_source(args.source, photo.shape, model)
+    source, found = resolve_source(args.source, photo.shape, model, photo.image)
     renderer = Renderer(photo, model, source, mode=args.mode, kernel=args.kernel, regions=regions)
     if args.like is None:
         shapes = renderer.targets.frames(renderer.request(targets), args.frames)

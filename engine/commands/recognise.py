@@ -9,7 +9,8 @@ from pathlib import Path
 
 from engine.commands._common import load_model
 
-HELP = "recognise the expression (13 classes) and its strength from landmarks or a photo"
+HELP = ("recognise the expression (13 classes) and its strength from landmarks, or from a photo's face and "
+        "landmarks together")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -90,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         file given alone.
     """
     from engine.errors import MienError
+    from engine.expressions.fusion import Fusion
     from engine.expressions.recognition import Recogniser
     from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, load_shape
     from engine.workflows.workflow import load_photo
@@ -99,15 +101,18 @@ def run(args: argparse.Namespace) -> int:
         raise MienError("nothing to recognise in " + ", ".join(str(p) for p in args.inputs))
     model = load_model(args.model)
     rec = Recogniser(model, args.method)
+    fusion = Fusion(rec) if args.method != "nearest-mean" else None
     single = len(files) == 1 and args.inputs[0].is_file()
     failed = 0
     for path in files:
         try:
             if path.suffix.lower() in LANDMARK_EXTENSIONS:
                 shape, _ = load_shape(path, rec._scheme)
-            else:
-                shape = load_photo(path, model.scheme, landmarks="fit" if args.fit else "auto").shape
-            result = rec.recognise(shape)
+                result = rec.recognise(shape)
+            else:  # a photo: its face's appearance read with its landmarks
+                photo = load_photo(path, model.scheme, landmarks="fit" if args.fit else "auto")
+                result = (rec.recognise(photo.shape) if fusion is None
+                          else fusion.recognise(photo.image, photo.shape))
         except MienError as exc:
             if single:
                 raise
@@ -120,6 +125,12 @@ def run(args: argparse.Namespace) -> int:
             continue
         if args.json:
             print(json.dumps({"file": str(path), **result.as_dict()}))
+        elif hasattr(result, "taken"):
+            taken, why = result.taken()
+            print(f"{path}: {result.expression} ({result.base}, strength {result.strength:.2f}, "
+                  f"confidence {result.confidence:.2f}; appearance {result.appearance_base}, shape "
+                  f"{result.shape.expression}; --from auto takes {taken}"
+                  + ("" if taken == result.expression else f": {why}") + ")")
         else:
             print(f"{path}: {result.expression} ({result.base}, strength {result.strength:.2f}, "
                   f"confidence {result.confidence:.2f})")

@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     from engine.workflows.workflow import describe, resolve_source
 
     try:
-        source, found = resolve_source(args.source, shape, model)
+        source, found = resolve_source(args.source, shape, model, image)
     except ShapeError as exc:
         raise ShapeError(f"{args.landmarks or args.image}: {exc}") from None
     like = None

@@ -256,6 +256,7 @@ class FusedRecognition:
         taken, why = self.taken()
         return {"expression": self.expression, "base": self.base, "strength": round(self.strength, 2),
                 "confidence": round(self.confidence, 3), "auto": taken, "auto_reason": why,
+                "probabilities": {k: round(v, 3) for k, v in self.probabilities.items()},
                 "appearance": {"base": self.appearance_base,
                                "probabilities": {k: round(v, 3) for k, v in self.appearance.items()}},
                 "shape": self.shape.as_dict()}

@@ -37,7 +37,7 @@ class Reference:
 
     @classmethod
     def from_shape(cls, model: "ExpressionModel", shape: np.ndarray, *, source: str = "auto",
-                   name: str = "") -> "Reference":
+                   name: str = "", image: np.ndarray | None = None) -> "Reference":
         """The reference face with landmarks ``shape`` (image frame) showing ``source`` (``"auto"``: recognised).
 
         Parameters
@@ -50,6 +50,8 @@ class Reference:
             The expression the reference shows, or ``"auto"`` (recognised).
         name : str, default ""
             What to call it (shown by the GUI, written in records).
+        image : ndarray, optional
+            The reference's photo, which ``shape`` lies on: ``"auto"`` then reads its face's appearance too.
 
         Returns
         -------
@@ -59,7 +61,13 @@ class Reference:
         from engine.expressions.copy_expression import face_expression, model_frame
         from engine.workflows.workflow import resolve_source
 
-        source, found = resolve_source(source, model_frame(model, shape)[0], model)
+        if image is not None and source == "auto":
+            from engine.shapes.scheme import load_scheme
+
+            full = load_scheme(model.scheme).complete_shape(shape, "reference shape")
+            source, found = resolve_source(source, full, model, image)
+        else:
+            source, found = resolve_source(source, model_frame(model, shape)[0], model)
         return cls(face_expression(model, shape, source), name, found)
 
     @classmethod
@@ -98,8 +106,9 @@ class Reference:
             raise MienError(f"{path}: a video drives an animation, one frame per video frame (mien animate PHOTO "
                             f"--like {path.name} -o OUT.webm); copy a still from a photo or a landmark file")
         shape = reference_shape(path, model.scheme, asm=asm)
+        image = _photo_of(path) if source == "auto" else None
         try:
-            return cls.from_shape(model, shape, source=source, name=path.name)
+            return cls.from_shape(model, shape, source=source, name=path.name, image=image)
         except ShapeError as exc:
             raise ShapeError(f"{path}: {exc}") from None
 
@@ -107,6 +116,24 @@ class Reference:
     def source(self) -> str:
         """The expression the reference face was taken to show (its neutral estimated from it)."""
         return self.face.source
+
+
+def _photo_of(path: Path) -> np.ndarray | None:
+    """The pixels of a reference: the photo itself, or the photo beside a landmark file (same stem); None if there
+    is none or it cannot be read (the landmarks alone are read then)."""
+    from engine.errors import ImageError
+    from engine.files.imageio import read_image
+    from engine.shapes.dataset import IMAGE_EXTENSIONS
+
+    candidates = [path] if path.suffix.lower() in IMAGE_EXTENSIONS else [
+        path.with_suffix(ext) for ext in IMAGE_EXTENSIONS + tuple(e.upper() for e in IMAGE_EXTENSIONS)]
+    for photo in candidates:
+        if photo.is_file():
+            try:
+                return read_image(photo)
+            except ImageError:
+                return None
+    return None
 
 
 @dataclass(frozen=True)

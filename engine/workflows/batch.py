@@ -374,7 +374,7 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
         model = _worker_state(settings.model)
         photo = load_photo(job.photo, model.scheme, landmarks=settings.landmarks)
         how = photo.landmarks_from
-        source, _ = resolve_source(settings.source, photo.shape, model)
+        source, _ = resolve_source(settings.source, photo.shape, model, photo.image)
         renderer = Renderer(photo, model, source, mode=settings.mode, kernel=settings.kernel,
                             regions=dict(settings.regions))
         written = 0

@@ -134,9 +134,13 @@ AUTO = "auto"
 AUTO_MIN_CONFIDENCE = 0.5
 
 
-def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
-    """The expression a photo shows: ``source`` itself, or for ``"auto"`` the recognised one (neutral when the
-    recognition is less sure than :data:`AUTO_MIN_CONFIDENCE`).
+def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel", image: np.ndarray | None = None):
+    """The expression a photo shows: ``source`` itself, or for ``"auto"`` the recognised one.
+
+    With the photo's ``image`` the face's appearance and shape are read together
+    (:class:`engine.expressions.fusion.Fusion`); the photo is taken as neutral unless that answer is sure enough and
+    the landmarks show it (:meth:`engine.expressions.fusion.FusedRecognition.taken`). Without it (landmarks alone,
+    e.g. a reference shape) the shape recogniser decides, neutral when less sure than :data:`AUTO_MIN_CONFIDENCE`.
 
     Parameters
     ----------
@@ -146,10 +150,12 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
         The photo's landmarks.
     model : ExpressionModel
         Recognises the expression.
+    image : ndarray, optional
+        The photo (pixels the landmarks lie on).
 
     Returns
     -------
-    tuple of (str, Recognition or None)
+    tuple of (str, Recognition or FusedRecognition or None)
         The expression id taken, and the recognition behind it (None unless ``"auto"``).
     """
     if source != AUTO:
@@ -157,6 +163,11 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel"):
     from engine.constants import NEUTRAL
     from engine.expressions.recognition import Recogniser
 
+    if image is not None:
+        from engine.expressions.fusion import Fusion
+
+        found = Fusion(Recogniser(model)).recognise(image, shape)
+        return found.taken()[0], found
     found = Recogniser(model).recognise(shape)
     return (found.expression if found.confidence >= AUTO_MIN_CONFIDENCE else NEUTRAL), found
 
@@ -254,6 +265,8 @@ def describe(found) -> str:
     str
         E.g. ``recognised, confidence 0.93``, or why it was taken as neutral.
     """
+    if hasattr(found, "taken"):  # appearance and shape fused: the decision gives its own reason
+        return found.taken()[1]
     if found.confidence >= AUTO_MIN_CONFIDENCE:
         return f"recognised, confidence {found.confidence:.2f}"
     return (f"recognised {found.expression} with confidence {found.confidence:.2f} only "

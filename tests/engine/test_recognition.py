@@ -111,11 +111,18 @@ def test_recognise_cli(tmp_path, capsys, model):
 
 
 def test_synth_from_auto_is_synth_from_the_recognised_expression(tmp_path, capsys):
-    found = recognise(read_landmarks(EINSTEIN_PTS))
+    """On a photo, --from auto reads the face and its landmarks together and synthesises from what it took."""
+    from engine.expressions.expression import load_default_expression_model
+    from engine.expressions.fusion import Fusion
+    from engine.files.imageio import read_image
+
+    model = load_default_expression_model()
+    found = Fusion(Recogniser(model)).recognise(read_image(EINSTEIN), read_landmarks(EINSTEIN_PTS))
+    taken, why = found.taken()
     common = [str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--expression", "sad", "--fast"]
     assert main(["synth", *common, "-o", str(tmp_path / "auto.png")]) == 0
-    assert f"taken as {found.expression} (recognised" in capsys.readouterr().err
-    assert main(["synth", *common, "--from", found.expression, "-o", str(tmp_path / "given.png")]) == 0
+    assert f"taken as {taken} ({why}" in capsys.readouterr().err
+    assert main(["synth", *common, "--from", taken, "-o", str(tmp_path / "given.png")]) == 0
     assert (tmp_path / "auto.png").read_bytes() == (tmp_path / "given.png").read_bytes()
 
 
