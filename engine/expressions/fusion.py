@@ -41,9 +41,9 @@ from engine.expressions.recognition import Recogniser, Recognition, base_of, mod
 #: iBUG points 36–41, 42–47, 30, 48, 54; spread 0.06 per coordinate).
 TEMPLATE = np.array([[-0.174, -0.110], [0.164, -0.116], [-0.002, 0.071], [-0.148, 0.239], [0.146, 0.234]])
 #: Fitted on helen-train (see the module docstring): the appearance's and the shape's weights, and the class biases.
-APPEARANCE_WEIGHT = 0.996
-SHAPE_WEIGHT = 0.407
-CLASS_BIAS = {"happy": 3.843, "neutral": 3.026}
+APPEARANCE_WEIGHT = 0.953
+SHAPE_WEIGHT = 0.412
+CLASS_BIAS = {"happy": 3.703, "neutral": 2.925}
 #: Where the two readers' most probable classes differ, the confidence is at most this (a sure answer needs both).
 DISAGREE_CAP = 0.79
 #: ``--from auto`` takes a non-neutral answer only this sure (helen-train: neutral faces taken as neutral 95.5 % →
@@ -273,13 +273,42 @@ class Fusion:
         The appearance network; None: the bundled ``"fer"``.
     parameters : FusionParameters, optional
         The fusion's weights; None: the calibrated defaults.
+    frontalise : bool, default True
+        Take the head's yaw out of the landmarks before the shape is read (:mod:`engine.expressions.pose`; face78
+        models only, others read the landmarks as they are).
     """
 
     def __init__(self, recogniser: Recogniser, cnn: ExpressionCNN | None = None,
-                 parameters: FusionParameters | None = None) -> None:
+                 parameters: FusionParameters | None = None, *, frontalise: bool = True) -> None:
         self.recogniser = recogniser
         self.cnn = cnn if cnn is not None else ExpressionCNN.bundled("fer")
         self.parameters = parameters if parameters is not None else FusionParameters()
+        self.yaw = None
+        if frontalise and getattr(recogniser.model.scheme, "name", recogniser.model.scheme) == "face78":
+            from engine.expressions.pose import bundled_yaw
+
+            self.yaw = bundled_yaw()
+
+    def shape_to_read(self, shape: np.ndarray) -> np.ndarray:
+        """The landmarks the shape reading sees: completed to the model's scheme, the head's yaw taken out.
+
+        Parameters
+        ----------
+        shape : ndarray, shape (n_points, 2)
+            The face's landmarks (the model's scheme or one it derives from).
+
+        Returns
+        -------
+        ndarray, shape (n_model_points, 2)
+            The shape to recognise.
+
+        Raises
+        ------
+        ShapeError
+            Malformed, incomplete or degenerate shape.
+        """
+        full = self.recogniser._scheme.complete_shape(shape, f"{self.recogniser.model.scheme} shape")
+        return full if self.yaw is None else self.yaw.frontalise(full)
 
     def appearance(self, image: np.ndarray, shape: np.ndarray) -> np.ndarray:
         """The CNN's probabilities (:data:`CLASSES` order) on the face's aligned crop.
@@ -318,7 +347,8 @@ class Fusion:
         ShapeError
             Malformed, incomplete or degenerate shape.
         """
-        return self.combine(self.appearance(image, shape), self.recogniser.recognise(shape), shape)
+        frontal = self.shape_to_read(shape)
+        return self.combine(self.appearance(image, shape), self.recogniser.recognise(frontal), frontal)
 
     def combine(self, appearance: np.ndarray, found: Recognition, shape: np.ndarray) -> FusedRecognition:
         """Fuse an appearance reading with the shape recogniser's result on ``shape``.
@@ -330,7 +360,7 @@ class Fusion:
         found : Recognition
             The shape recogniser's result on ``shape``.
         shape : ndarray, shape (n_points, 2)
-            The landmarks (for the strength along the fused base's curve).
+            The landmarks ``found`` was read from (for the strength along the fused base's curve).
 
         Returns
         -------

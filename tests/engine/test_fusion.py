@@ -43,6 +43,7 @@ def _read(folder: str, labels: str):
         photo = Path(folder) / name
         image, shape = read_image(photo), read_landmarks(photo.with_suffix(".pts"))
         a = fusion.appearance(image, shape)
+        shape = fusion.shape_to_read(shape)
         s = fusion.recogniser.recognise(shape)
         truth.append(label)
         app.append(a)
@@ -84,7 +85,7 @@ def test_the_calibration_is_what_helen_train_gives(helen_train):
 def test_clear_smiles_and_neutral_faces_are_recognised_on_helen_test(helen_test):
     """On the by-eye labelled helen-test faces (never calibrated on): ≥ 85 % right on smiles and on neutral faces,
     no wrong answer with confidence ≥ 0.8, and better than either reader alone. Measured at commit: happy 96.0 %,
-    neutral 93.7 % (appearance alone 94.7 / 69.5 %, shape alone 71.3 / 70.5 %), 0 wrong at ≥ 0.8."""
+    neutral 95.8 % (appearance alone 94.7 / 69.5 %, shape alone, frontalised, 75.3 / 81.1 %), 0 wrong at ≥ 0.8."""
     truth, _, _, fused = _read(str(helen_test), str(TEST_LABELS))
     s = summarise_photos(truth, fused)
     pc = s["per_class"]
