@@ -77,14 +77,11 @@ def five_points(shape: np.ndarray) -> np.ndarray:
 
 
 def _similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The least-squares similarity (2, 3) taking points ``src`` to ``dst``."""
-    ms, md = src.mean(0), dst.mean(0)
-    s, d = src - ms, dst - md
-    n = max(float((s ** 2).sum()), 1e-12)
-    a = float((s * d).sum()) / n
-    b = float((s[:, 0] * d[:, 1] - s[:, 1] * d[:, 0]).sum()) / n
-    r = np.array([[a, -b], [b, a]])
-    return np.hstack([r, (md - r @ ms)[:, None]])
+    """The least-squares similarity (2, 3) taking points ``src`` to ``dst``, as ``cv2.warpAffine`` takes it."""
+    from engine.expressions.pose import similarity
+
+    r, t = similarity(src, dst)
+    return np.hstack([r, t[:, None]])
 
 
 def aligned_crop(cnn: ExpressionCNN, image: np.ndarray, shape: np.ndarray) -> np.ndarray:

@@ -32,8 +32,19 @@ SCHEME = "face78"
 NOSE_TIP, OUTER_EYE = 30, (36, 45)
 
 
-def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R, t): the least-squares similarity x ↦ R x + t taking ``src`` to ``dst``."""
+def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least-squares similarity ``x ↦ R x + t`` taking points ``src`` to ``dst``.
+
+    Parameters
+    ----------
+    src, dst : ndarray, shape (n, 2)
+        Corresponding points.
+
+    Returns
+    -------
+    tuple of (ndarray (2, 2), ndarray (2,))
+        ``R`` (rotation times scale) and ``t``.
+    """
     ms, md = src.mean(0), dst.mean(0)
     s, d = src - ms, dst - md
     n = max(float((s ** 2).sum()), 1e-12)
@@ -98,7 +109,7 @@ class YawModel:
         if s.shape != self.mean.shape:
             raise ValueError(f"expected a {self.mean.shape} shape, got {s.shape}")
         idx = list(self.stable)
-        r, t = _similarity(s[idx], self.mean[idx])
+        r, t = similarity(s[idx], self.mean[idx])
         x = s @ r.T + t
         u = yaw_indicator(x)
         x = x - u * self.beta - u * u * self.gamma
@@ -179,9 +190,9 @@ def fit_yaw(shapes) -> YawModel:
     x = np.array(shapes, float)
     ref = _upright(x[0])
     for _ in range(4):  # generalised Procrustes on the stable points (similarity), a few rounds suffice
-        aligned = np.array([s @ r.T + t for s in x for r, t in [_similarity(s[idx], ref[idx])]])
+        aligned = np.array([s @ r.T + t for s in x for r, t in [similarity(s[idx], ref[idx])]])
         ref = _upright(aligned.mean(0))
-    aligned = np.array([s @ r.T + t for s in x for r, t in [_similarity(s[idx], ref[idx])]])
+    aligned = np.array([s @ r.T + t for s in x for r, t in [similarity(s[idx], ref[idx])]])
     u = np.array([yaw_indicator(a) for a in aligned])
     d = (aligned - ref).reshape(len(x), -1)
     design = np.column_stack([u, u * u, np.ones_like(u)])
