@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         file given alone.
     """
     from engine.errors import MienError
-    from engine.expressions.fusion import Fusion
+    from engine.expressions.fusion import Fusion, supports
     from engine.expressions.recognition import Recogniser
     from engine.shapes.shapes_io import LANDMARK_EXTENSIONS, load_shape
     from engine.workflows.workflow import load_photo
@@ -101,10 +101,11 @@ def run(args: argparse.Namespace) -> int:
         raise MienError("nothing to recognise in " + ", ".join(str(p) for p in args.inputs))
     model = load_model(args.model)
     rec = Recogniser(model, args.method)
-    fusion = Fusion(rec) if args.method != "nearest-mean" else None
+    fusion = Fusion(rec) if args.method != "nearest-mean" and supports(model) else None
     single = len(files) == 1 and args.inputs[0].is_file()
     failed = 0
     for path in files:
+        face = None
         try:
             if path.suffix.lower() in LANDMARK_EXTENSIONS:
                 shape, _ = load_shape(path, rec._scheme)
@@ -113,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
                 photo = load_photo(path, model.scheme, landmarks="fit" if args.fit else "auto")
                 result = (rec.recognise(photo.shape) if fusion is None
                           else fusion.recognise(photo.image, photo.shape))
+                face = which_face(photo) if photo.landmarks_from == "fit" else None
         except MienError as exc:
             if single:
                 raise
@@ -124,14 +126,41 @@ def run(args: argparse.Namespace) -> int:
                 print(f"{path}: error: {reason}", file=sys.stderr)
             continue
         if args.json:
-            print(json.dumps({"file": str(path), **result.as_dict()}))
-        elif hasattr(result, "taken"):
+            print(json.dumps({"file": str(path), **result.as_dict(), **({"face": face} if face else {})}))
+            continue
+        where = "" if not face else f" [the face at {face['box']}, one of {face['faces']} found]"
+        if hasattr(result, "taken"):
             taken, why = result.taken()
-            print(f"{path}: {result.expression} ({result.base}, strength {result.strength:.2f}, "
+            print(f"{path}{where}: {result.expression} ({result.base}, strength {result.strength:.2f}, "
                   f"confidence {result.confidence:.2f}; appearance {result.appearance_base}, shape "
                   f"{result.shape.expression}; --from auto takes {taken}"
                   + ("" if taken == result.expression else f": {why}") + ")")
         else:
-            print(f"{path}: {result.expression} ({result.base}, strength {result.strength:.2f}, "
+            print(f"{path}{where}: {result.expression} ({result.base}, strength {result.strength:.2f}, "
                   f"confidence {result.confidence:.2f})")
     return 1 if failed else 0
+
+
+def which_face(photo) -> dict | None:
+    """Which face a fitted photo's landmarks lie on, when the photo shows several.
+
+    Parameters
+    ----------
+    photo : Photo
+        A photo whose landmarks were fitted (:func:`engine.workflows.workflow.load_photo`).
+
+    Returns
+    -------
+    dict or None
+        ``{"box": [x, y, w, h], "faces": n}``: the landmarks' bounding box (pixels, rounded) and how many faces the
+        detector finds; None when it finds one or none.
+    """
+    import numpy as np
+
+    from engine.fitting.detect import detect_faces_yunet
+
+    faces = detect_faces_yunet(photo.image)
+    if len(faces) < 2:
+        return None
+    lo, hi = photo.shape.min(axis=0), photo.shape.max(axis=0)
+    return {"box": [int(round(v)) for v in (*lo, *(hi - lo))], "faces": len(faces)}

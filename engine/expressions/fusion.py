@@ -57,6 +57,26 @@ MIN_STRENGTH = 0.2
 EXTREME_FROM = 0.75
 
 
+#: Schemes whose first 68 points are iBUG's (the crop needs the eyes, nose tip and mouth corners).
+IBUG_SCHEMES = ("face78", "ibug68")
+
+
+def supports(model) -> bool:
+    """Whether photos can be read with ``model``'s landmarks (its scheme one of :data:`IBUG_SCHEMES`).
+
+    Parameters
+    ----------
+    model : ExpressionModel
+        The expression model.
+
+    Returns
+    -------
+    bool
+        True for a face78 or iBUG-68 model; otherwise only the shape recogniser applies.
+    """
+    return getattr(model.scheme, "name", model.scheme) in IBUG_SCHEMES
+
+
 def five_points(shape: np.ndarray) -> np.ndarray:
     """Eye centres, nose tip and mouth corners of an iBUG-68 (or face78) shape, in :data:`TEMPLATE`'s order.
 
@@ -273,10 +293,20 @@ class Fusion:
     frontalise : bool, default True
         Take the head's yaw out of the landmarks before the shape is read (:mod:`engine.expressions.pose`; face78
         models only, others read the landmarks as they are).
+
+    Raises
+    ------
+    MienError
+        A model whose landmarks are not iBUG's (:func:`supports`).
     """
 
     def __init__(self, recogniser: Recogniser, cnn: ExpressionCNN | None = None,
                  parameters: FusionParameters | None = None, *, frontalise: bool = True) -> None:
+        if not supports(recogniser.model):
+            from engine.errors import MienError
+
+            raise MienError(f"photos are read with iBUG-68 or face78 landmarks; this model's scheme is "
+                            f"{getattr(recogniser.model.scheme, 'name', recogniser.model.scheme)}")
         self.recogniser = recogniser
         self.cnn = cnn if cnn is not None else ExpressionCNN.bundled("fer")
         self.parameters = parameters if parameters is not None else FusionParameters()

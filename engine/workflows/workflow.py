@@ -137,10 +137,11 @@ AUTO_MIN_CONFIDENCE = 0.5
 def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel", image: np.ndarray | None = None):
     """The expression a photo shows: ``source`` itself, or for ``"auto"`` the recognised one.
 
-    With the photo's ``image`` the face's appearance and shape are read together
-    (:class:`engine.expressions.fusion.Fusion`); the photo is taken as neutral unless that answer is sure enough and
-    the landmarks show it (:meth:`engine.expressions.fusion.FusedRecognition.taken`). Without it (landmarks alone,
-    e.g. a reference shape) the shape recogniser decides, neutral when less sure than :data:`AUTO_MIN_CONFIDENCE`.
+    With the photo's ``image`` (and a model on iBUG-68 / face78 landmarks) the face's appearance and shape are read
+    together (:class:`engine.expressions.fusion.Fusion`); the photo is taken as neutral unless that answer is sure
+    enough and the landmarks show it (:meth:`engine.expressions.fusion.FusedRecognition.taken`). Without it
+    (landmarks alone, e.g. a reference shape) the shape recogniser decides, neutral when less sure than
+    :data:`AUTO_MIN_CONFIDENCE`.
 
     Parameters
     ----------
@@ -163,9 +164,9 @@ def resolve_source(source: str, shape: np.ndarray, model: "ExpressionModel", ima
     from engine.constants import NEUTRAL
     from engine.expressions.recognition import Recogniser
 
-    if image is not None:
-        from engine.expressions.fusion import Fusion
+    from engine.expressions.fusion import Fusion, supports
 
+    if image is not None and supports(model):
         found = Fusion(Recogniser(model)).recognise(image, shape)
         return found.taken()[0], found
     found = Recogniser(model).recognise(shape)

@@ -171,3 +171,33 @@ def test_eval_recognition_on_labelled_photos(helen_test, tmp_path, capsys):
     bad.write_text("photo\texpression\nx.jpg\tsmug\n")
     assert main(["eval-recognition", "--photos", str(helen_test), "--labels", str(bad)]) == 2
     assert "smug" in capsys.readouterr().err
+
+
+def test_recognise_says_which_face_it_read_when_there_are_several(helen_test, tmp_path, capsys):
+    """Two helen-test faces side by side, no landmarks: fitted, and the output names the face read."""
+    a = cv2.imread(str(helen_test / "2978322154_1.jpg"))
+    b = cv2.imread(str(helen_test / "2985256877_1.jpg"))
+    h = max(a.shape[0], b.shape[0])
+    pad = lambda im: cv2.copyMakeBorder(im, 0, h - im.shape[0], 0, 0, cv2.BORDER_REPLICATE)  # noqa: E731
+    cv2.imwrite(str(tmp_path / "two.png"), np.hstack([pad(a), pad(b)]))
+    assert main(["recognise", str(tmp_path / "two.png"), "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["face"]["faces"] == 2
+    x, y, w, hh = row["face"]["box"]
+    assert w > 40 and hh > 40 and (x + w <= a.shape[1] + 5 or x >= a.shape[1] - 5)  # on one face, not across both
+    assert main(["recognise", str(tmp_path / "two.png")]) == 0
+    assert "one of 2 found" in capsys.readouterr().out
+
+
+def test_a_model_without_ibug_points_is_not_fused():
+    """A face22 model cannot place the crop (no eye corners, nose tip, mouth corners of iBUG's): the fusion says so
+    in one line, and ``supports`` (which resolve_source and recognise ask first) tells it apart."""
+    from engine.expressions.fusion import supports
+    from engine.errors import MienError
+
+    class Face22:
+        scheme = "face22"
+
+    assert supports(load_default_expression_model()) and not supports(Face22())
+    with pytest.raises(MienError, match="iBUG-68 or face78"):
+        Fusion(type("R", (), {"model": Face22()})())
