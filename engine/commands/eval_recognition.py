@@ -28,6 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="tab-separated labels of --photos: columns photo, expression (e.g. tests/data/"
                         "helen-test-expressions.tsv)")
     p.add_argument("--model", type=Path, default=None, help="expression model for --photos (default: the bundled one)")
+    p.add_argument("--fit", action="store_true",
+                   help="with --photos: fit every photo with the ASM even where landmarks lie beside it")
     p.add_argument("--folds", type=int, default=None, help="K folds by person (default: leave one person out)")
     p.add_argument("--scheme", default=None, help="landmark scheme (default: the dataset's, else face78)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
@@ -91,7 +93,7 @@ def run_photos(args: argparse.Namespace) -> int:
     Parameters
     ----------
     args : argparse.Namespace
-        The options of :func:`add_arguments` (``photos``, ``labels``, ``model``, ``json``).
+        The options of :func:`add_arguments` (``photos``, ``labels``, ``model``, ``fit``, ``json``).
 
     Returns
     -------
@@ -122,7 +124,7 @@ def run_photos(args: argparse.Namespace) -> int:
     progress = None if args.json else text_progress("eval-recognition")
     for k, (name, label) in enumerate(labels.items()):
         try:
-            photo = load_photo(args.photos / name, model.scheme)
+            photo = load_photo(args.photos / name, model.scheme, landmarks="fit" if args.fit else "auto")
             results.append(fusion.recognise(photo.image, photo.shape))
             truth.append(label)
         except MienError as exc:
@@ -138,6 +140,7 @@ def run_photos(args: argparse.Namespace) -> int:
         print(json.dumps(summary, sort_keys=True))
         return 0
     print(f"expression recognition on {summary['n_photos']} labelled photos in {args.photos}"
+          + (" (landmarks fitted)" if args.fit else "")
           + (f" ({len(failed)} could not be read)" if failed else ""))
     print(f"{'label':<10}{'photos':>7}{'fused':>8}{'appearance':>12}{'shape':>8}{'auto takes':>12}")
     for c, r in summary["per_class"].items():
