@@ -50,12 +50,13 @@ def shape(einstein_shape):
 
 @pytest.fixture
 def surprised_ref(tmp_path, model, scheme, shape, photo):
-    """A reference photo with its landmarks beside it: Einstein again, his landmarks moved to surprise by the
-    model and the whole drawn 1.5× larger (the copy must not care where the face lies in its photo)."""
+    """A reference landmark file: Einstein again, his landmarks moved to surprise by the model and drawn 1.5×
+    larger (the copy must not care where the face lies in its photo). No photo beside it: Einstein's photo shows his
+    neutral face, and a reference photo's pixels are read too (``--from auto`` fuses appearance and shape), so it
+    would be taken as neutral."""
     ref = model.target_shape(shape, "neutral", {"surprise": 1.0}) * 1.5
     write_landmarks(tmp_path / "ref.pts", ref, scheme)
-    cv2.imwrite(str(tmp_path / "ref.png"), cv2.resize(photo, None, fx=1.5, fy=1.5))
-    return tmp_path / "ref.png"
+    return tmp_path / "ref.pts"
 
 
 @pytest.fixture
@@ -128,8 +129,8 @@ def test_copy_expression_through_the_menu_with_the_dialog_stubbed(qtbot, monkeyp
     assert v._copy_task.wait_done()
     frame = v.wait_for_preview()
     like = v.state.params.like
-    assert like is not None and like.name == "ref.png" and like.source == "surprise-extreme"
-    assert "ref.png: surprise-extreme" in v.like_label.text() and v.like_slider.isEnabled()
+    assert like is not None and like.name == "ref.pts" and like.source == "surprise-extreme"
+    assert "ref.pts: surprise-extreme" in v.like_label.text() and v.like_slider.isEnabled()
     assert frame.params.like is like and frame.params.request().like_strength == 1.0
     # the photo takes the reference's surprise: the way the model's own surprise moves this very face (the
     # reference *is* this face surprised, drawn larger) and by about as much (the reference's neutral face is the
