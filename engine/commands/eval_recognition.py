@@ -147,6 +147,6 @@ def run_photos(args: argparse.Namespace) -> int:
         print(f"{c:<10}{r['n']:>7}{100 * r['fused']:>7.1f}%{100 * r['appearance']:>11.1f}%{100 * r['shape']:>7.1f}%"
               f"{100 * r['auto']:>11.1f}%")
     print(f"fused accuracy {100 * summary['accuracy']:.1f}%; wrong with confidence >= {SURE}: "
-          f"{summary['wrong_sure']}; neutral photos auto takes as an expression: "
-          f"{summary['auto_non_neutral_on_neutral']}")
+          f"{summary['wrong_sure']}; auto takes an expression the photo does not show: "
+          f"{summary['auto_wrong_expression']} (on neutral photos {summary['auto_non_neutral_on_neutral']})")
     return 0

@@ -20,8 +20,10 @@ box (the box the CNN's training crops were framed by), measured on helen-train.
 
 A confident answer needs both readers: where the appearance's and the shape's most probable classes differ, the
 confidence is capped below 0.8 (:data:`DISAGREE_CAP`). ``--from auto`` takes a non-neutral answer only when it is at
-least :data:`UNSURE_BELOW` sure and the landmarks show at least :data:`MIN_STRENGTH` of it; otherwise the photo is
-taken as neutral, and the reason is given (:meth:`FusedRecognition.taken`).
+least :data:`UNSURE_BELOW` sure, one of the two readings alone says it too (the class biases must not turn a
+grimace the CNN reads as anger and the shape as fear into a smile to take off), and the landmarks show at least
+:data:`MIN_STRENGTH` of it; otherwise the photo is taken as neutral, and the reason is given
+(:meth:`FusedRecognition.taken`).
 """
 
 from __future__ import annotations
@@ -263,6 +265,10 @@ class FusedRecognition:
         if self.confidence < UNSURE_BELOW:
             return NEUTRAL, (f"recognised {self.expression} with confidence {self.confidence:.2f} only "
                              f"(< {UNSURE_BELOW}), so taken as neutral")
+        if self.base not in (self.appearance_base, self.shape.base):
+            return NEUTRAL, (f"recognised {self.expression} (confidence {self.confidence:.2f}) but neither reading "
+                             f"alone says {self.base} (appearance {self.appearance_base}, shape {self.shape.base}), "
+                             f"so taken as neutral")
         if self.strength < MIN_STRENGTH:
             return NEUTRAL, (f"recognised {self.base} (confidence {self.confidence:.2f}) but the landmarks show "
                              f"strength {self.strength:.2f} only (< {MIN_STRENGTH}), so taken as neutral")

@@ -205,7 +205,8 @@ def summarise_photos(labels: Sequence[str], results: Sequence) -> dict:
         ``n_photos``; ``per_class`` (label → count, accuracy of the fused answer, of the appearance alone, of the shape
         alone, of what ``--from auto`` takes); ``accuracy`` (fused, all photos); ``wrong_sure`` (wrong fused answers
         with confidence ≥ :data:`SURE`); ``mean_confidence_right`` / ``_wrong``; ``auto_non_neutral_on_neutral``
-        (neutral photos ``--from auto`` takes as showing an expression).
+        (neutral photos ``--from auto`` takes as showing an expression); ``auto_wrong_expression`` (photos it takes as
+        showing an expression they do not show: the harmful mistake, an expression taken off that is not there).
     """
     y = np.array(labels)
     fused = np.array([r.base for r in results])
@@ -223,4 +224,5 @@ def summarise_photos(labels: Sequence[str], results: Sequence) -> dict:
             "wrong_sure": int((~right & (conf >= SURE)).sum()),
             "mean_confidence_right": float(conf[right].mean()) if right.any() else None,
             "mean_confidence_wrong": float(conf[~right].mean()) if (~right).any() else None,
-            "auto_non_neutral_on_neutral": int(((y == NEUTRAL) & (auto != NEUTRAL)).sum())}
+            "auto_non_neutral_on_neutral": int(((y == NEUTRAL) & (auto != NEUTRAL)).sum()),
+            "auto_wrong_expression": int(((auto != NEUTRAL) & (auto != y)).sum())}
