@@ -201,3 +201,18 @@ def test_a_model_without_ibug_points_is_not_fused():
     assert supports(load_default_expression_model()) and not supports(Face22())
     with pytest.raises(MienError, match="iBUG-68 or face78"):
         Fusion(type("R", (), {"model": Face22()})())
+
+
+def test_the_fixed_design_on_faces_labelled_after_it(helen_train):
+    """helen-train faces labelled by eye only after the design was fixed (never fitted on,
+    ``tests/data/helen-check-expressions.tsv``): smiles and neutral faces still ≥ 85 % right, and --from auto takes
+    an expression off that is not there on at most 2 of the 201. Measured at commit: happy 94.2 %, neutral 94.6 %,
+    3 wrong answers at confidence ≥ 0.8 (two slight smiles read neutral, a neutral face read angry by both readers),
+    2 photos auto takes as showing an expression they do not show (that angry one, a sneer taken as anger)."""
+    truth, _, _, fused = _read(str(helen_train), str(DATA / "helen-check-expressions.tsv"))
+    s = summarise_photos(truth, fused)
+    assert s["n_photos"] == 201
+    assert s["per_class"]["happy"]["fused"] >= 0.85 and s["per_class"]["neutral"]["fused"] >= 0.85
+    assert s["auto_wrong_expression"] <= 2 and s["wrong_sure"] <= 4
+    train = set(read_photo_labels(TRAIN_LABELS))
+    assert not train & set(read_photo_labels(DATA / "helen-check-expressions.tsv"))  # disjoint from the fitting set
