@@ -207,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
         record = {"output": str(args.output), "expression": targets, "source": source, **result.summary()}
         if found is not None:
             record["source_confidence"] = round(float(found.confidence), 4)
+            record["recognition"] = found.as_dict()  # the fused answer, both readings, why auto took what it took
         if like is not None:
             record["like"] = {"file": str(args.like), "source": like.source, "strength": like_strength}
         if regions:

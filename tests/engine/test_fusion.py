@@ -109,7 +109,7 @@ def test_auto_never_takes_an_expression_off_a_neutral_helen_face(helen_test):
     assert np.mean(smiles) >= 0.8  # and it is not neutral by default: most smiles are taken as smiles
 
 
-def test_synth_from_auto_is_synth_from_neutral_on_neutral_photos(helen_test, tmp_path):
+def test_synth_from_auto_is_synth_from_neutral_on_neutral_photos(helen_test, tmp_path, capsys):
     names = [n for n, e in read_photo_labels(TEST_LABELS).items() if e == "neutral"][:4]
     model = load_default_expression_model()
     for name in names:
@@ -120,6 +120,11 @@ def test_synth_from_auto_is_synth_from_neutral_on_neutral_photos(helen_test, tmp
         assert main(["synth", *common, "-o", str(tmp_path / "auto.png")]) == 0
         assert main(["synth", *common, "--from", "neutral", "-o", str(tmp_path / "neutral.png")]) == 0
         assert (tmp_path / "auto.png").read_bytes() == (tmp_path / "neutral.png").read_bytes(), name
+    capsys.readouterr()
+    assert main(["synth", *common, "-o", str(tmp_path / "auto.png"), "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["source"] == "neutral" and record["recognition"]["auto"] == "neutral"
+    assert {"appearance", "shape", "strength", "confidence"} <= set(record["recognition"])
 
 
 def test_biden_reads_neutral_whatever_his_shape_says():
