@@ -22,7 +22,7 @@ from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, MAX_STRENGTH, NEUTRA
 from engine.errors import MienError
 from gui.observable import Observable
 
-#: ``source`` that asks for the expression recognised from the landmarks (:mod:`engine.expressions.recognition`).
+#: ``source`` that asks for the expression recognised on the face (:func:`engine.expressions.source.resolve_source`).
 AUTO = "auto"
 
 
@@ -201,11 +201,11 @@ class SynthesisState(Observable[SynthesisEvent]):
     def set_subject(self, image: np.ndarray, shape: np.ndarray, *, source: str | None = None, name: str = "",
                     folder: Path | None = None) -> None:
         """Synthesise on ``image`` whose face has landmarks ``shape`` showing ``source`` (default: unchanged;
-        ``"auto"``: the expression recognised from ``shape``, kept in :attr:`recognition`); raises MienError (and
+        ``"auto"``: the expression recognised from the face, kept in :attr:`recognition`); raises MienError (and
         changes nothing) when the model cannot synthesise on them."""
         recognition = None
         if source == AUTO:
-            source, recognition = self._recognise(shape)
+            source, recognition = self._recognise(image, shape)
         source = self._params.source if source is None else source
         preview = self._make_preview(image, shape, self._model, source)
         self.preview = preview
@@ -227,12 +227,14 @@ class SynthesisState(Observable[SynthesisEvent]):
         self._notify(SynthesisEvent.EXPRESSIONS)
         return True
 
-    def _recognise(self, shape: np.ndarray):
-        """(source, Recognition): the recognised expression, or neutral when the recognition is unsure."""
+    def _recognise(self, image: np.ndarray, shape: np.ndarray):
+        """(source, recognition): the expression the face shows, read from its pixels and landmarks together (as
+        ``mien synth --from auto`` reads it), or neutral when the recognition is unsure."""
         from engine.expressions.expression import load_default_expression_model
-        from engine.workflows.workflow import resolve_source
+        from engine.expressions.source import resolve_source
 
-        return resolve_source(AUTO, shape, self._model if self._model is not None else load_default_expression_model())
+        model = self._model if self._model is not None else load_default_expression_model()
+        return resolve_source(AUTO, shape, model, image)
 
     def set_model(self, model: Any) -> None:
         """Synthesise with ``model`` from now on; an open photo is rebuilt with it. Raises MienError (keeping the

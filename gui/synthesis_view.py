@@ -352,10 +352,17 @@ class SynthesisView(QWidget):
         else:
             unsure = self.state.params.source != r.expression
             self.recognised_label.setText(f"{'unsure' if unsure else 'recognised'} {r.confidence:.0%}")
-            self.recognised_label.setToolTip(
-                f"{r.expression} (strength {r.strength:.2f}) recognised from the landmarks with confidence "
-                f"{r.confidence:.0%}" + (f"; below {AUTO_MIN_CONFIDENCE:.0%}, so the photo is taken as neutral"
-                                         if unsure else "") + ". Pick another expression above if it is wrong.")
+            if hasattr(r, "taken"):  # read from the face's pixels and landmarks together: it says why
+                why = r.taken()[1]
+                self.recognised_label.setToolTip(
+                    f"{r.expression} (strength {r.strength:.2f}) read from the face (appearance "
+                    f"{r.appearance_base}, landmarks {r.shape.expression}): {why}. "
+                    "Pick another expression above if it is wrong.")
+            else:
+                self.recognised_label.setToolTip(
+                    f"{r.expression} (strength {r.strength:.2f}) recognised from the landmarks with confidence "
+                    f"{r.confidence:.0%}" + (f"; below {AUTO_MIN_CONFIDENCE:.0%}, so the photo is taken as neutral"
+                                             if unsure else "") + ". Pick another expression above if it is wrong.")
         self.recognised_label.setVisible(r is not None)
         self._original = qimage_from_array(self.image)
         self._grid_warper = None
