@@ -31,6 +31,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strengths", default="1,1.5", help="comma-separated strengths (default 1,1.5)")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N photos")
     p.add_argument("--fast", action="store_true", help="measure the preview (fast) renders instead of the exports")
+    p.add_argument("--judge", action="store_true",
+                   help="also report, per expression, the share of outputs an independent appearance-based "
+                        "recogniser (PyEmotion's network, never tuned against) reads as intended, beside the sources'")
+    p.add_argument("--labels", type=Path, default=None, metavar="TSV",
+                   help="by-eye labels (columns photo, expression): evaluate only the photos labelled as --from, "
+                        "e.g. tests/data/helen-test-expressions.tsv")
+    p.add_argument("--detail", type=float, default=1.0,
+                   help="strength of the skin detail (creases, folds) on top of the warp; 0 = the warp alone")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     ------
     MienError
         An unknown base expression in ``--expressions``, ``--strengths`` that are not numbers or out of range,
-        nothing to evaluate, a bad ``--from`` or ``--limit``; a bad ``--model`` (``ModelError``).
+        nothing to evaluate, a bad ``--from``, ``--limit`` or ``--detail``, unreadable ``--labels``
+        (``DatasetError``); a bad ``--model`` (``ModelError``).
     """
     from engine.commands.synth import _load_model
     from engine.errors import MienError
@@ -69,10 +78,22 @@ def run(args: argparse.Namespace) -> int:
     if not expressions or not strengths:
         raise MienError("nothing to evaluate: give at least one expression and one strength")
     check_expression(args.source)
+    photos = None
+    if args.labels is not None:
+        from engine.warping.judge_eval import read_photo_labels
+
+        photos = {name for name, e in read_photo_labels(args.labels).items() if e == args.source}
+    from engine.warping.skin_detail import check_detail
+
     scores = evaluate_synthesis(args.folder, model=_load_model(args.model), source=args.source,
                                 expressions=expressions, strengths=strengths, limit=check_limit(args.limit),
-                                exact=not args.fast, progress=text_progress("eval-synthesis"))
+                                exact=not args.fast, judge=args.judge, photos=photos,
+                                detail=check_detail(args.detail), progress=text_progress("eval-synthesis"))
     summary = summarise(scores)
+    if args.judge:
+        from engine.warping.judge_eval import judge_table
+
+        summary["judge"] = judge_table(scores)
     if args.json:
         if args.all:
             summary["renders_scored"] = scores_as_rows(scores)
@@ -89,6 +110,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"{key:<14}{d.get('median', float('nan')):>9.3f}/{d.get('p10', float('nan')):<8.3f}"
               f"{v['foldover_photos']:>7}{v['damped_photos']:>8}{teeth:>12}{iris:>13}"
               f"{v['outside_change']:>9.0f}{v['ms'].get('median', 0):>8.0f}")
+    if args.judge:
+        _print_judge(summary["judge"])
     print("targets met (strength 1): " + ", ".join(f"{k} {'yes' if ok else ('—' if ok is None else 'NO')}"
                                                     for k, ok in summary["targets_met"].items()))
     return 0
+
+
+def _print_judge(table: dict) -> None:
+    """The judge's table: per expression and strength, outputs read as intended beside the sources read so."""
+    src = table["sources"]
+    print(f"independent judge (PyEmotion), {src['n']} sources read as: "
+          + ", ".join(f"{c} {v:.2f}" for c, v in src.items() if c != "n"))
+    print(f"{'expression':<14}{'read as intended':>18}{'sources read so':>17}{'n':>6}")
+    for key, v in table.items():
+        if key != "sources":
+            print(f"{key:<14}{v['read']:>18.2f}{v['sources']:>17.2f}{v['n']:>6}")

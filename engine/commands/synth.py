@@ -50,6 +50,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--kernel", default="tps", help="RBF kernel: tps (default), gaussian, wendland")
     p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
     p.add_argument("--fast", action="store_true", help="use the fast preview warp instead of the exact one")
+    p.add_argument("--detail", type=float, default=1.0,
+                   help="strength of the skin detail the expression compresses into the skin (folds, furrows, "
+                        "forehead lines) on top of the warp: 0 = off, 1 = default, up to 3")
     p.add_argument("-o", "--output", type=Path, required=True, help="output image (.png, .jpg, .tif …)")
     p.add_argument("--save-landmarks", type=Path, default=None,
                    help="also write the landmarks the image shows (the applied target; .pts/.ljson/.csv), in the "
@@ -148,6 +151,9 @@ def run(args: argparse.Namespace) -> int:
     if args.save_landmarks is not None and args.save_landmarks.suffix.lower() not in LANDMARK_EXTENSIONS:
         raise MienError(f"{args.save_landmarks}: unsupported landmark format; use .pts, .ljson or .csv")
     check_output_path(args.output, "image output")
+    from engine.warping.skin_detail import check_detail
+
+    detail = check_detail(args.detail)
     if args.save_landmarks is not None:
         check_output_path(args.save_landmarks, "landmark output")
     model = _load_model(args.model)
@@ -176,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         like = Reference.from_file(model, args.like)
     try:
         result = render(image, shape, model, source, targets, like=like, like_strength=like_strength,
-                        regions=regions, mode=args.mode, kernel=args.kernel, exact=not args.fast)
+                        regions=regions, mode=args.mode, kernel=args.kernel, exact=not args.fast, detail=detail)
     except ShapeError as exc:  # the shape does not suit this photo: name both files
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
     except ImageError as exc:  # the photo cannot be warped (e.g. a side over 32766 px): name it
@@ -248,7 +254,8 @@ def check_like(like: Path | None, expression: str | None) -> None:
 
 
 def render(image, shape, model, source: str, targets: dict[str, float], *, like=None, like_strength: float = 1.0,
-           regions: dict[str, float] | None = None, mode: str = "transfer", kernel: str = "tps", exact: bool = True):
+           regions: dict[str, float] | None = None, mode: str = "transfer", kernel: str = "tps", exact: bool = True,
+           detail: float = 1.0):
     """The synthesis of ``image`` (landmarks ``shape`` showing ``source``): the blend ``targets``, plus the
     expression copied from ``like`` (an :class:`engine.expressions.targets.Reference`) at ``like_strength``, region
     factors on top (an :class:`engine.warping.synthesis.SynthesisResult`).
@@ -277,6 +284,8 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
         RBF kernel of the warp.
     exact : bool, default True
         The exact warp (False: the fast preview warp).
+    detail : float, default 1.0
+        Strength of the skin detail (:mod:`engine.warping.skin_detail`); 0: the warp alone.
 
     Returns
     -------
@@ -286,7 +295,7 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
     from engine.warping.synthesis import SynthesisSession
     from engine.expressions.targets import Request, render_request
 
-    session = SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel)
+    session = SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel, detail=detail)
     return render_request(session, Request(targets, like, like_strength, regions or {}), exact=exact)
 
 

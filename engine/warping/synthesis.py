@@ -198,7 +198,7 @@ class SynthesisSession:
     the parts of the face, the mouth and eye layers' analysis of the photo, the skin image and the warper."""
 
     def __init__(self, image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,
-                 source: str = "neutral", mode: str = "transfer", kernel: str = "tps") -> None:
+                 source: str = "neutral", mode: str = "transfer", kernel: str = "tps", detail: float = 1.0) -> None:
         from engine.expressions.expression import load_default_expression_model
         from engine.warping.face_parts import FaceParts
         from engine.shapes.scheme import load_scheme
@@ -210,6 +210,9 @@ class SynthesisSession:
         self.source = source
         self.mode = mode
         self.kernel = kernel
+        from engine.warping.skin_detail import check_detail
+
+        self.detail = check_detail(detail)  # strength of the skin's folds (engine.warping.skin_detail); 0: off
         self._prepare(FaceParts.from_scheme(load_scheme(self.model.scheme)))
 
     def _prepare(self, parts) -> None:
@@ -365,15 +368,27 @@ class SynthesisSession:
             return SynthesisResult(image, self.shape, self.shape.copy(), requested, warp, delivered, view)
         if view is None:
             warp = self._warper.render(decision, exact)
+            self._fold(warp.image, warp, applied, (0, 0))
             self._compose(warp.image, warp, applied, (0, 0))
             return SynthesisResult(warp.image, self.shape, applied, requested, warp, delivered)
         level, factor = self._level(view.scale)
         region = view.level_region(factor, level.image.shape)
         w = level._warper.render(decision if level is self else decision.scaled(factor), exact, region=region)
+        level._fold(w.image, w, w.target_shape, region[:2])
         level._compose(w.image, w, w.target_shape, region[:2])
         image = view.resample(w.image, factor, region[:2])
         warp = replace(w, image=image, target_shape=applied)
         return SynthesisResult(image, self.shape, applied, requested, warp, delivered, view)
+
+    def _fold(self, image: np.ndarray, warp, applied: np.ndarray, origin) -> None:
+        """Shade the folds the expression compresses into the skin (:mod:`engine.warping.skin_detail`) into
+        ``image`` (the warped skin, a crop at ``origin``) in place, before the mouth and eye layers cover their
+        openings; nothing with ``detail`` 0."""
+        if self.detail <= 0:
+            return
+        from engine.warping.skin_detail import apply_detail, folds
+
+        apply_detail(image, folds(self.shape, applied, self.detail), origin, warp.support)
 
     def _compose(self, image: np.ndarray, warp, applied: np.ndarray, origin) -> None:
         """Compose the mouth and eye layers into ``image`` (the warped skin, a crop at ``origin``) in place."""
@@ -405,7 +420,7 @@ class SynthesisSession:
             small = cv2.resize(self.image, size, interpolation=cv2.INTER_AREA)
             f = np.array([size[0] / w, size[1] / h])
             self._levels[k] = (SynthesisSession(small, (self.shape + 0.5) * f - 0.5, self.model, source=self.source,
-                                                mode=self.mode, kernel=self.kernel), f)
+                                                mode=self.mode, kernel=self.kernel, detail=self.detail), f)
         return self._levels[k]
 
 

@@ -75,6 +75,8 @@ class RenderScore:
     iris_aspect_change: float | None
     outside_change: float
     ms: float
+    judged: str | None = None  # the class the independent judge reads on the output (None: not judged / no face)
+    source_judged: str | None = None  # ... and on the untouched photo
 
 
 def invert_map(mapping: np.ndarray, wanted: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -484,7 +486,8 @@ def outside_change(result, source_image: np.ndarray) -> float:
     return float(diff[beyond].max()) if beyond.any() else 0.0
 
 
-def score_render(session, targets: dict[str, float], name: str, *, exact: bool = True) -> RenderScore:
+def score_render(session, targets: dict[str, float], name: str, *, exact: bool = True, judge: bool = False,
+                 source_judged: str | None = None) -> RenderScore:
     """Render ``targets`` with ``session`` and measure the output.
 
     Parameters
@@ -497,6 +500,10 @@ def score_render(session, targets: dict[str, float], name: str, *, exact: bool =
         The photo's name.
     exact : bool, default True
         Measure the export (False: the fast preview).
+    judge : bool, default False
+        Also record what the independent judge reads on the output (:mod:`engine.warping.judge_eval`).
+    source_judged : str, optional
+        What it reads on the untouched photo, recorded beside.
 
     Returns
     -------
@@ -511,14 +518,20 @@ def score_render(session, targets: dict[str, float], name: str, *, exact: bool =
     delivered = delivered_ratio(session.shape, result.requested_shape, idx, found)
     fold, low = map_folds(result)
     teeth, visible = teeth_ratios(session, result)
+    judged = None
+    if judge:
+        from engine.warping.judge_eval import judge_reading, judged_class
+
+        judged = judged_class(judge_reading(result.image, result.target_shape))
     return RenderScore(name, expression, float(strength), delivered, result.delivered.get("all", 1.0), fold, low,
                        result.damping, int((result.warp.keep < 1).sum()), teeth, visible,
-                       iris_change(session, result), outside_change(result, session.image), ms)
+                       iris_change(session, result), outside_change(result, session.image), ms, judged, source_judged)
 
 
 def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral",
                        expressions: tuple[str, ...] = BASE_EXPRESSIONS, strengths: tuple[float, ...] = (1.0, 1.5),
-                       limit: int | None = None, exact: bool = True,
+                       limit: int | None = None, exact: bool = True, judge: bool = False,
+                       photos: set[str] | None = None, detail: float = 1.0,
                        progress: ProgressCallback | None = None) -> list[RenderScore]:
     """Score every ``NAME.<image>`` + ``NAME.<landmarks>`` in ``folder`` (the first ``limit``) under each expression
     and strength, from ``source``.
@@ -539,6 +552,12 @@ def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral
         Only the first ``limit`` photos.
     exact : bool, default True
         Measure the exports (False: the fast previews).
+    judge : bool, default False
+        Also record what the independent judge reads on each output and on each untouched photo.
+    photos : set of str, optional
+        Only the photos of these names (stems); None: all.
+    detail : float, default 1.0
+        Skin detail strength of the renders (0: the warp alone).
     progress : callable, optional
         ``progress(done, total, message)`` per render.
 
@@ -557,20 +576,28 @@ def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral
 
     model = model if model is not None else load_default_expression_model()
     scheme = load_scheme(model.scheme)
-    items = labelled_images(folder)[:limit]
+    items = labelled_images(folder)
+    if photos is not None:
+        items = [it for it in items if it.name in photos]
+    items = items[:limit]
     if not items:
-        raise DatasetError(f"{folder}: no labelled photos")
+        raise DatasetError(f"{folder}: no labelled photos" + (" of those named" if photos is not None else ""))
     out = []
     total = len(items) * len(expressions) * len(strengths)
     for j, item in enumerate(items):
         image = read_image(item.image)
         shape, _ = load_shape(item.landmarks, scheme)
-        session = SynthesisSession(image, shape, model, source=source)
+        session = SynthesisSession(image, shape, model, source=source, detail=detail)
+        seen = None
+        if judge:
+            from engine.warping.judge_eval import judge_reading, judged_class
+
+            seen = judged_class(judge_reading(image, session.shape))
         for k, expr in enumerate(expressions):
             for m, s in enumerate(strengths):
                 if progress is not None:
                     progress((j * len(expressions) + k) * len(strengths) + m, total, item.name)
-                out.append(score_render(session, {expr: s}, item.name, exact=exact))
+                out.append(score_render(session, {expr: s}, item.name, exact=exact, judge=judge, source_judged=seen))
     if progress is not None:
         progress(total, total, "done")
     return out

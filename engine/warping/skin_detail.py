@@ -1,0 +1,329 @@
+"""Expression detail on the skin that a warp cannot produce: the folds and creases the expression's geometry
+compresses into the skin, shaded into the warped photo's own pixels.
+
+Where the expression compresses the skin across a line where faces fold, the fold deepens: the nasolabial fold as
+the mouth corners and the upper lip rise towards the nose (happy, disgust), the vertical furrows between the brows as
+they draw together (angry), lines across the forehead as the brows lift (surprise, fear; the middle ones only when
+only the inner brows lift, sad), the crease at the root of the nose and the wrinkles across its sides as its root
+comes down and the upper lip rises (angry, disgust), the shadow under a brow as it closes on the eye (angry). Each
+fold is a path placed by the *applied* target's landmarks (so it moves with the warp); its depth along the path is
+the skin's compression across it, measured as the warp's strain between the landmarks that span it (source distance
+over target distance, minus 1: the warp interpolates the landmarks, so the strain between them is the warp's, and
+the same in a preview and in the export). Stretched or unmoved skin gets no fold. No fold is drawn where this face
+has no skin to fold: paths stay between the landmarks of the skin they cross, and the shade is confined to the
+warp's support (nothing outside the face changes).
+
+A fold is a shadow in the photo's own light: the warped skin is *multiplied* by ``1 − shade`` per channel (skin
+darkens towards its own, more saturated tone: red keeps more), so its grain, pores and noise stay and scale with
+it — no line is painted over the skin. The bulge beside a fold (the cheek over the nasolabial fold) catches a
+little light. Everything scales with the strain, hence with the expression's strength (strength 0 moves nothing
+and changes nothing), and with ``detail`` (0 turns it off).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from engine.errors import MienError
+
+#: Largest ``detail`` accepted (the folds' depth scales with it).
+MAX_DETAIL = 3.0
+#: Darkening per unit of compression at ``detail`` 1, per fold kind (by eye on Biden and helen-train faces).
+GAIN = {"nasolabial": 1.2, "glabella": 0.9, "forehead": 2.0, "nose_root": 1.0, "nose": 0.8, "brow_shadow": 0.5}
+#: The deepest shade a fold may reach (share of the skin's light taken).
+MAX_SHADE = 0.3
+#: The upper lip's rise towards the nose (its compression) that deepens no fold (most expressions lift it a little).
+LIP_RISE_FREE = 0.15
+#: The forehead's height over the eyes' width: how much skin a brow's lift compresses.
+FOREHEAD = 0.9
+#: Compression below this is no fold (the rounding of a warp that barely moves).
+MIN_COMPRESSION = 0.01
+#: Per channel (B, G, R) weight of the darkening: a shadow on skin keeps more of its red.
+TINT = np.array([1.12, 1.04, 0.86], np.float32)
+#: Light the bulge beside a fold catches, over the fold's own shade.
+BULGE = 0.35
+
+
+def check_detail(detail: float) -> float:
+    """``detail`` checked: a finite number from 0 to :data:`MAX_DETAIL`.
+
+    Parameters
+    ----------
+    detail : float
+        The skin detail's strength (0: off, 1: as measured).
+
+    Returns
+    -------
+    float
+        The value.
+
+    Raises
+    ------
+    MienError
+        Not a number in range.
+    """
+    try:
+        d = float(detail)
+    except (TypeError, ValueError):
+        raise MienError(f"--detail {detail!r}: expected a number from 0 to {MAX_DETAIL:g}") from None
+    if not (np.isfinite(d) and 0.0 <= d <= MAX_DETAIL):
+        raise MienError(f"--detail {detail!r}: expected a number from 0 to {MAX_DETAIL:g}")
+    return d
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One fold to shade: a path in output pixels, the shade along it, its width, and the side its bulge is on."""
+
+    kind: str
+    path: np.ndarray  # (k, 2) output pixels
+    shade: np.ndarray  # (k,) 0 … MAX_SHADE along the path
+    width: float  # Gaussian sigma of the groove, px
+    bulge: np.ndarray | None = None  # (2,) unit direction of the bulge beside the fold, or None
+
+
+def _compression(src: np.ndarray, tgt: np.ndarray, a, b) -> float:
+    """Source distance over target distance between two points (or point means) minus 1: > 0 where the warp
+    compresses the skin between them."""
+    def at(shape, i):
+        return shape[list(i)].mean(axis=0) if isinstance(i, (tuple, list)) else shape[i]
+
+    ds = float(np.linalg.norm(at(src, a) - at(src, b)))
+    dt = float(np.linalg.norm(at(tgt, a) - at(tgt, b)))
+    return ds / dt - 1.0 if dt > 1e-6 else 0.0
+
+
+def _depth(kind: str, compression, detail: float) -> np.ndarray:
+    c = np.maximum(np.asarray(compression, float) - MIN_COMPRESSION, 0.0)
+    return np.minimum(GAIN[kind] * detail * c, MAX_SHADE)
+
+
+def _curve(points: np.ndarray, n: int = 24) -> np.ndarray:
+    """A quadratic Bézier through three control points (start, pull, end), ``n`` samples."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    p0, p1, p2 = points
+    return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t ** 2 * p2
+
+
+def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[Fold]:
+    """The folds an expression compresses into the skin, from the photo's landmarks to the applied target's.
+
+    Parameters
+    ----------
+    source : ndarray, shape (78, 2)
+        The photo's landmarks (face78 scheme), pixels of the frame drawn in.
+    target : ndarray, shape (78, 2)
+        The applied target, same frame.
+    detail : float, default 1.0
+        Scales every fold's depth.
+
+    Returns
+    -------
+    list of Fold
+        The folds deep enough to show (none for a shape of another scheme, for ``detail`` 0, or when nothing
+        compresses).
+    """
+    s, t = np.asarray(source, float), np.asarray(target, float)
+    if s.shape != (78, 2) or t.shape != (78, 2) or detail <= 0:
+        return []
+    right, down = t[45] - t[36], None
+    e = float(np.linalg.norm(right))  # the eyes' outer corners apart: the face's scale
+    if e < 8:
+        return []
+    right = right / e
+    down = np.array([-right[1], right[0]])
+    out: list[Fold] = []
+
+    def add(kind, path, shade, width, bulge=None):
+        shade = np.broadcast_to(np.asarray(shade, float), (len(path),)).copy()
+        if shade.max() > 0.004:
+            out.append(Fold(kind, np.asarray(path, float), shade, width, bulge))
+
+    # Nasolabial folds: from above and beside the nose wing, bowing out round the mouth corner to beside and below
+    # it. The cheek bunches against them as the corner rises towards the wing (happy) or the upper lip rises
+    # towards the nose (happy, disgust; the lip's short span rises a little in most expressions: only beyond
+    # LIP_RISE_FREE does it count).
+    lip_rise = max(_compression(s, t, 33, 51) - LIP_RISE_FREE, 0.0)
+    for wing, corner, sign in ((31, 48, -1.0), (35, 54, 1.0)):
+        c = max(_compression(s, t, wing, corner), 0.0) + 0.5 * lip_rise
+        depth = float(_depth("nasolabial", c, detail))
+        out_dir = sign * right
+        start = t[wing] + 0.07 * e * out_dir - 0.05 * e * down
+        end = t[corner] + 0.09 * e * out_dir + 0.10 * e * down
+        pull = 0.5 * (start + end) + 0.07 * e * out_dir
+        path = _curve(np.array([start, pull, end]))
+        profile = np.sin(np.linspace(0.12, 0.92, len(path)) * np.pi) ** 0.7  # deepest in its middle, fading out
+        add("nasolabial", path, depth * profile, 0.028 * e, out_dir)
+
+    # The furrows between the brows: a short, near-vertical line beside each inner brow head, as they draw
+    # together (its top a little further out than its foot).
+    c = _compression(s, t, 21, 22)
+    depth = float(_depth("glabella", c, detail))
+    mid = 0.5 * (t[21] + t[22])
+    gap = float(np.linalg.norm(t[22] - t[21]))
+    for side in (-1.0, 1.0):
+        foot = mid + side * 0.28 * gap * right + 0.06 * e * down
+        top = foot + side * 0.03 * e * right - 0.24 * e * down
+        path = _curve(np.array([foot, 0.5 * (foot + top) + 0.01 * side * e * right, top]), 12)
+        add("glabella", path, depth * np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi) ** 0.7, 0.02 * e,
+            side * right)
+
+    # The crease across the root of the nose as the brows come down towards it.
+    c = _compression(s, t, (21, 22), 30)
+    depth = float(_depth("nose_root", c, detail))
+    root = 0.5 * (t[27] + t[28])
+    path = _curve(np.array([root - 0.08 * e * right, root - 0.015 * e * down, root + 0.08 * e * right]), 12)
+    add("nose_root", path, depth * np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi), 0.016 * e, -down)
+
+    # Wrinkles across the sides of the nose as its root is pulled down and the upper lip up (disgust).
+    c = _compression(s, t, (21, 22), 30) + 0.3 * lip_rise
+    depth = float(_depth("nose", c, detail))
+    for side in (-1.0, 1.0):
+        slant = _unit(side * right + 0.5 * down)
+        for k, f in enumerate((0.35, 0.65)):
+            centre = t[28] + f * (t[29] - t[28]) + side * 0.085 * e * right
+            path = _curve(np.array([centre - 0.055 * e * slant, centre - 0.012 * e * down, centre + 0.055 * e * slant]),
+                          10)
+            add("nose", path, depth * (1.0 - 0.25 * k) * np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi),
+                0.012 * e, -down)
+
+    # The skin between brow and upper lid bunches as the brow comes down towards the eye: its shadow deepens
+    # under the brow, each point as the brow above it closes on the lid (angry, disgust).
+    for brow_i, lid_i in (((17, 18, 19, 20, 21), (36, 37, 70, 38, 39)), ((22, 23, 24, 25, 26), (42, 43, 72, 44, 45))):
+        c = np.array([_compression(s, t, b, lid) for b, lid in zip(brow_i, lid_i)])
+        path = t[list(brow_i)] + 0.4 * (t[list(lid_i)] - t[list(brow_i)])
+        dense = _resample(path, 14)
+        sh = np.interp(np.linspace(0, 1, 14), np.linspace(0, 1, 5), _depth("brow_shadow", c, detail))
+        add("brow_shadow", dense, sh * np.sin(np.linspace(0.1, 0.9, 14) * np.pi) ** 0.5, 0.06 * e)
+
+    # Lines across the forehead as the brows lift: following the brows' arch, each point as deep as the brow below
+    # it lifts (against the nose's root) over the forehead's height (the hairline stays).
+    brow = np.vstack([t[17:22], t[22:27]])
+    # each brow point's height above the nose's root in eye widths (a face that only scales or moves lifts none)
+    e_s = float(np.linalg.norm(s[45] - s[36]))
+    lift = (((t[27] - t[17:27]) @ down) / e - ((s[27] - s[17:27]) @ down) / max(e_s, 1e-9)) / FOREHEAD
+    for k, height in enumerate((0.22, 0.38, 0.54)):
+        path = brow - (height * e) * down
+        path = path[1:-1] if k == 2 else path  # the top line is shorter
+        c = lift[1:-1] if k == 2 else lift
+        shade = _depth("forehead", c, detail) * (1.0 - 0.18 * k)
+        for half in (slice(0, len(path) // 2), slice(len(path) // 2, len(path))):  # one line over each brow
+            p, sh = path[half], shade[half]
+            dense = _resample(p, 16)
+            add("forehead", dense, np.interp(np.linspace(0, 1, 16), np.linspace(0, 1, len(sh)), sh)
+                * np.sin(np.linspace(0.12, 0.88, 16) * np.pi) ** 0.5, 0.013 * e, -down)
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-12 else v
+
+
+def _resample(path: np.ndarray, n: int) -> np.ndarray:
+    d = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    if d[-1] < 1e-9:
+        return np.repeat(path[:1], n, axis=0)
+    q = np.linspace(0.0, d[-1], n)
+    return np.column_stack([np.interp(q, d, path[:, 0]), np.interp(q, d, path[:, 1])])
+
+
+def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample: int = 4) -> np.ndarray:
+    """The shade (0 = untouched, > 0 darker, < 0 lighter) the folds cast over an image ``box`` (x0, y0, x1, y1).
+
+    Parameters
+    ----------
+    fold_list : list of Fold
+        :func:`folds`.
+    box : (int, int, int, int)
+        Pixels ``x0 ≤ x < x1``, ``y0 ≤ y < y1`` of the output.
+    supersample : int, default 4
+        Sub-pixel precision of the drawn paths (cv2's fixed-point shift).
+
+    Returns
+    -------
+    ndarray of float32, shape (y1 − y0, x1 − x0)
+        The shade.
+    """
+    x0, y0, x1, y1 = box
+    out = np.zeros((max(y1 - y0, 0), max(x1 - x0, 0)), np.float32)
+    if out.size == 0:
+        return out
+    shift = int(np.log2(supersample))
+    for f in fold_list:
+        for sign, offset, sigma, amount in ((1.0, 0.0, f.width, 1.0),
+                                            (-1.0, 2.2 * f.width, 2.2 * f.width, BULGE)):
+            if sign < 0 and f.bulge is None:
+                continue
+            path = f.path + (offset * f.bulge if sign < 0 else 0.0)
+            r = int(np.ceil(3 * sigma)) + 2
+            lo = np.floor(path.min(axis=0)).astype(int) - r
+            hi = np.ceil(path.max(axis=0)).astype(int) + r + 1
+            a0, b0 = max(lo[0], x0), max(lo[1], y0)
+            a1, b1 = min(hi[0], x1), min(hi[1], y1)
+            if a1 <= a0 or b1 <= b0:
+                continue
+            # The path's ridge, one pixel wide with its shade, then spread as a groove of its width: the peak of a
+            # Gaussian-blurred 1-px line is 1/(sqrt(2π) sigma) of its value, so that is undone to keep the depth.
+            canvas = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.float32)
+            pts = np.rint((path - lo) * (1 << shift)).astype(np.int32)
+            for i in range(len(pts) - 1):
+                v = float(0.5 * (f.shade[i] + f.shade[i + 1]))
+                cv2.line(canvas, tuple(pts[i]), tuple(pts[i + 1]), v, 1, cv2.LINE_8, shift)
+            canvas = cv2.GaussianBlur(canvas, (0, 0), max(sigma, 0.5)) * (np.sqrt(2 * np.pi) * max(sigma, 0.5))
+            out[b0 - y0:b1 - y0, a0 - x0:a1 - x0] += sign * amount * canvas[b0 - lo[1]:b1 - lo[1], a0 - lo[0]:a1 - lo[0]]
+    return out
+
+
+def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), support=None) -> None:
+    """Shade the folds into ``image`` (a warped skin, or a crop of one at ``origin``) in place: each channel
+    multiplied by ``1 − shade × TINT`` (the skin's own grain kept), only within the warp's ``support``.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        The skin, any dtype cv2 handles (uint8/uint16/float).
+    fold_list : list of Fold
+        :func:`folds`, in the frame ``image`` is a crop of.
+    origin : (int, int)
+        Where ``image`` sits in that frame.
+    support : Support, optional
+        The warp's support (:class:`engine.warping.face_warp.Support`): the shade fades out over its margin, and no
+        pixel beyond it changes.
+    """
+    if not fold_list:
+        return
+    h, w = image.shape[:2]
+    ox, oy = int(origin[0]), int(origin[1])
+    r = int(np.ceil(max(4 * f.width for f in fold_list))) + 2
+    pts = np.vstack([f.path for f in fold_list])
+    lo = np.maximum(np.floor(pts.min(axis=0)).astype(int) - 3 * r, [ox, oy])
+    hi = np.minimum(np.ceil(pts.max(axis=0)).astype(int) + 3 * r + 1, [ox + w, oy + h])
+    if (hi <= lo).any():
+        return
+    box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+    shade = shade_map(fold_list, box)
+    if support is not None:
+        ys, xs = np.nonzero(shade)
+        if len(ys):
+            d = support.distance(np.column_stack([xs + box[0], ys + box[1]]).astype(np.float64))
+            keep = np.clip((support.core + support.margin - d) / max(support.margin, 1e-6), 0.0, 1.0)
+            shade[ys, xs] *= keep.astype(np.float32)
+    region = image[box[1] - oy:box[3] - oy, box[0] - ox:box[2] - ox]
+    dtype = region.dtype
+    f = region.astype(np.float32)
+    if f.ndim == 2:
+        factor = 1.0 - shade
+    else:
+        tint = TINT[:f.shape[2]] if f.shape[2] >= 3 else np.ones(f.shape[2], np.float32)
+        if f.shape[2] == 4:
+            tint = np.r_[TINT, 0.0].astype(np.float32)  # alpha untouched
+        factor = 1.0 - shade[..., None] * tint
+    f *= np.clip(factor, 0.0, 2.0)
+    if np.issubdtype(dtype, np.integer):
+        info = np.iinfo(dtype)
+        f = np.clip(np.rint(f), info.min, info.max)
+    region[...] = f.astype(dtype)

@@ -1,0 +1,228 @@
+"""Skin detail (folds from the expression's compression) and the independent judge in eval-synthesis."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from engine.errors import DatasetError, MienError
+from engine.warping.skin_detail import (GAIN, MAX_SHADE, MIN_COMPRESSION, TINT, apply_detail, check_detail, folds,
+                                        shade_map)
+from tests.conftest import shared_path
+
+LABELS = Path(__file__).resolve().parents[1] / "data" / "helen-test-expressions.tsv"
+FACE = "2975463532_1"  # a helen-test face labelled neutral
+
+
+def _helen(name: str = FACE):
+    from engine.files.imageio import read_image
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import load_shape
+
+    folder = shared_path("data", "faces", "helen-test")
+    shape, _ = load_shape(folder / f"{name}.pts", load_scheme("face78"))
+    return read_image(folder / f"{name}.jpg"), shape
+
+
+def _about(shape: np.ndarray, factor: float) -> np.ndarray:
+    c = shape.mean(axis=0)
+    return c + factor * (shape - c)
+
+
+@pytest.fixture(scope="module")
+def face():
+    return _helen()
+
+
+@pytest.fixture(scope="module")
+def shape78(face):
+    return face[1]
+
+
+def test_no_move_no_fold_and_stretch_no_fold(shape78):
+    assert folds(shape78, shape78) == []
+    # the whole face stretched by 10 %: every span longer, nothing compressed
+    assert folds(shape78, _about(shape78, 1.1)) == []
+    # another scheme or detail 0: nothing
+    assert folds(shape78[:68], shape78[:68] * 0.9) == []
+    assert folds(shape78, _about(shape78, 0.9), detail=0.0) == []
+
+
+def test_uniform_compression_gives_the_hand_computed_depth(shape78):
+    # every span shrinks by 0.9: compression 1/0.9 − 1 across every fold; the lip-rise share is past LIP_RISE_FREE
+    c = 1 / 0.9 - 1
+    out = folds(shape78, _about(shape78, 0.9))
+    glabella = [f for f in out if f.kind == "glabella"]
+    assert len(glabella) == 2
+    expected = min(GAIN["glabella"] * (c - MIN_COMPRESSION), MAX_SHADE)
+    assert max(f.shade.max() for f in glabella) == pytest.approx(expected, rel=0.03)  # the profile's peak ≈ 1
+    # detail scales the depth linearly below the cap
+    half = folds(shape78, _about(shape78, 0.9), detail=0.5)
+    g_half = [f for f in half if f.kind == "glabella"]
+    assert np.allclose(g_half[0].shade * 2, glabella[0].shade)
+
+
+def test_brows_lifting_line_the_forehead_lowering_shadows_the_lids(shape78):
+    up = shape78.copy()
+    up[17:27, 1] -= 6.0
+    kinds = {f.kind for f in folds(shape78, up)}
+    assert "forehead" in kinds and "brow_shadow" not in kinds
+    down = shape78.copy()
+    down[17:27, 1] += 4.0
+    kinds = {f.kind for f in folds(shape78, down)}
+    assert "brow_shadow" in kinds and "forehead" not in kinds
+    # the forehead lines sit above the target's brows: each point above the brow point nearest it
+    e = np.linalg.norm(up[45] - up[36])
+    for f in (f for f in folds(shape78, up) if f.kind == "forehead"):
+        brow = up[17:27]
+        nearest = brow[np.argmin(np.linalg.norm(f.path[:, None] - brow[None], axis=2), axis=1)]
+        assert (nearest[:, 1] - f.path[:, 1] > 0.08 * e).all()
+
+
+def test_shade_map_peak_is_the_folds_shade():
+    from engine.warping.skin_detail import Fold
+
+    path = np.column_stack([np.linspace(20, 80, 30), np.full(30, 50.0)])
+    f = Fold("glabella", path, np.full(30, 0.2), 2.0)
+    m = shade_map([f], (0, 0, 100, 100))
+    assert m.max() == pytest.approx(0.2, rel=0.05)
+    assert m[50, 50] == pytest.approx(0.2, rel=0.05)
+    assert abs(m[60, 50]) < 1e-3  # 5 sigma off the line: nothing
+    assert m[:, :10].max() == 0.0  # beyond the path's ends and its blur
+
+
+def test_apply_detail_keeps_the_grain(rng):
+    """The skin is multiplied, not painted: output / input is 1 − shade·tint wherever it is shaded, texture kept."""
+    from engine.warping.skin_detail import Fold
+
+    grain = np.clip(rng.normal(150, 25, (100, 100, 3)), 1, 255).astype(np.uint8)
+    path = np.column_stack([np.linspace(20, 80, 30), np.full(30, 50.0)])
+    f = Fold("glabella", path, np.full(30, 0.25), 3.0)
+    out = grain.copy()
+    apply_detail(out, [f])
+    shade = shade_map([f], (0, 0, 100, 100))
+    expected = grain.astype(float) * (1 - shade[..., None] * TINT)
+    assert np.abs(out.astype(float) - expected).max() <= 0.5 + 1e-9  # rounding only
+    assert (out[shade == 0] == grain[shade == 0]).all()
+    # the grain is still there: the fold's core keeps the texture's relative spread
+    core = np.abs(shade - shade.max()) < 0.02
+    ratio = out[core].astype(float).std() / out[core].astype(float).mean()
+    assert ratio == pytest.approx(grain[core].astype(float).std() / grain[core].astype(float).mean(), rel=0.1)
+
+
+def test_check_detail():
+    assert check_detail(0) == 0.0 and check_detail("1.5") == 1.5
+    for bad in (-0.1, 3.5, float("nan"), "x"):
+        with pytest.raises(MienError, match="--detail"):
+            check_detail(bad)
+
+
+@pytest.fixture(scope="module")
+def renders(face):
+    from engine.warping.synthesis import SynthesisSession
+
+    image, shape = face
+    with_detail = SynthesisSession(image, shape, detail=1.0)
+    without = SynthesisSession(image, shape, detail=0.0)
+    return image, with_detail, without
+
+
+@pytest.mark.parametrize("expression", ["angry", "surprise"])
+def test_detail_only_darkens_where_the_folds_shade(renders, expression):
+    """With detail the output is the warp alone times (1 − shade): equal elsewhere, within rounding where shaded,
+    and never changed beyond the face."""
+    from engine.warping.synthesis_eval import outside_change
+
+    image, with_detail, without = renders
+    a = with_detail.render({expression: 1.0}, exact=True)
+    b = without.render({expression: 1.0}, exact=True)
+    assert np.array_equal(a.target_shape, b.target_shape)
+    fl = folds(with_detail.shape, a.target_shape, 1.0)
+    assert fl, "the expression compresses some skin"
+    shade = shade_map(fl, (0, 0, image.shape[1], image.shape[0]))
+    diff = np.abs(a.image.astype(int) - b.image.astype(int)).max(axis=2)
+    assert diff.max() > 3  # the folds show
+    assert (diff[np.abs(shade) < 1e-6] == 0).all()  # nothing but the folds changed
+    assert outside_change(a, image) == 0.0
+
+
+def test_strength_zero_is_the_photo(renders):
+    image, with_detail, _ = renders
+    for e in ("angry", "disgust", "surprise"):
+        assert np.array_equal(with_detail.render({e: 0.0}, exact=True).image, image)
+
+
+def test_preview_shows_the_folds_of_the_export(renders):
+    """The fast preview gets the same folds (the same depth at the same landmarks) as the export."""
+    _, with_detail, without = renders
+    fast = with_detail.render({"angry": 1.0}, exact=False)
+    plain = without.render({"angry": 1.0}, exact=False)
+    exact = with_detail.render({"angry": 1.0}, exact=True)
+    assert [f.kind for f in folds(with_detail.shape, fast.target_shape)] == \
+        [f.kind for f in folds(with_detail.shape, exact.target_shape)]
+    assert np.abs(fast.image.astype(int) - plain.image.astype(int)).max() > 3
+
+
+def test_judge_table_shares():
+    from engine.warping.judge_eval import judge_table
+    from engine.warping.synthesis_eval import RenderScore
+
+    def score(name, expr, judged, source):
+        return RenderScore(name, expr, 1.0, 1, 1, False, 1, 1, 0, None, None, None, 0, 1, judged, source)
+
+    scores = [score("a", "angry", "angry", "neutral"), score("b", "angry", "sad", "angry"),
+              score("c", "angry", None, "neutral"), score("a", "sad", "sad", "neutral"),
+              score("b", "sad", "neutral", "angry"), score("c", "sad", "neutral", "neutral")]
+    t = judge_table(scores)
+    assert t["angry@1"] == {"read": 0.5, "n": 2, "sources": 0.5}  # c's output found no face
+    assert t["sad@1"]["read"] == pytest.approx(1 / 3) and t["sad@1"]["sources"] == 0.0
+    assert t["sources"]["angry"] == pytest.approx(1 / 3) and t["sources"]["neutral"] == pytest.approx(2 / 3)
+    assert t["sources"]["n"] == 3
+
+
+def test_read_photo_labels(tmp_path):
+    from engine.warping.judge_eval import read_photo_labels
+
+    labels = read_photo_labels(LABELS)
+    raw = [ln.split("\t") for ln in LABELS.read_text().splitlines()[1:] if ln and not ln.startswith("#")]
+    assert len(labels) == len(raw) - 1  # less the header
+    assert labels[FACE] == "neutral"
+    bad = tmp_path / "bad.tsv"
+    bad.write_text("name\tlabel\nx\ty\n")
+    with pytest.raises(DatasetError, match="columns"):
+        read_photo_labels(bad)
+    with pytest.raises(DatasetError, match="cannot read"):
+        read_photo_labels(tmp_path / "missing.tsv")
+
+
+def test_judge_reads_the_real_photo(face):
+    from engine.warping.judge_eval import judge_reading, judged_class
+
+    image, shape = face
+    p = judge_reading(image, shape)
+    assert p is not None and p.shape == (7,) and p.sum() == pytest.approx(1.0)
+    assert judged_class(p) is not None and judged_class(None) is None
+    # landmarks far from any face: no reading
+    assert judge_reading(image, shape * 0.05) is None
+
+
+def test_eval_synthesis_judge_cli(capsys, tmp_path):
+    import shutil
+
+    from engine.cli import main
+
+    folder = shared_path("data", "faces", "helen-test")
+    for ext in ("jpg", "pts"):
+        shutil.copy(folder / f"{FACE}.{ext}", tmp_path / f"{FACE}.{ext}")
+        shutil.copy(folder / f"296814969_3.{ext}", tmp_path / f"296814969_3.{ext}")  # labelled happy: left out
+    code = main(["eval-synthesis", str(tmp_path), "--judge", "--labels", str(LABELS), "--expressions", "surprise",
+                 "--strengths", "1", "--json"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["photos"] == 1
+    j = out["judge"]
+    assert j["surprise@1"]["n"] == 1 and j["sources"]["n"] == 1
+    assert 0.0 <= j["surprise@1"]["read"] <= 1.0
