@@ -32,7 +32,7 @@ from engine.errors import MienError
 #: Largest ``detail`` accepted (the folds' depth scales with it).
 MAX_DETAIL = 3.0
 #: Darkening per unit of compression at ``detail`` 1, per fold kind (by eye on Biden and helen-train faces).
-GAIN = {"nasolabial": 1.2, "glabella": 0.9, "forehead": 2.0, "nose_root": 1.0, "nose": 0.8, "brow_shadow": 0.5}
+GAIN = {"nasolabial": 1.2, "glabella": 0.75, "forehead": 2.0, "nose_root": 1.0, "nose": 0.8, "brow_shadow": 0.5}
 #: The deepest shade a fold may reach (share of the skin's light taken).
 MAX_SHADE = 0.3
 #: The upper lip's rise towards the nose (its compression) that deepens no fold (most expressions lift it a little).
@@ -168,7 +168,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         foot = mid + side * 0.28 * gap * right + 0.06 * e * down
         top = foot + side * 0.03 * e * right - 0.24 * e * down
         path = _curve(np.array([foot, 0.5 * (foot + top) + 0.01 * side * e * right, top]), 12)
-        add("glabella", path, depth * np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi) ** 0.7, 0.02 * e,
+        add("glabella", path, depth * np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi) ** 0.7, 0.026 * e,
             side * right)
 
     # The crease across the root of the nose as the brows come down towards it.
