@@ -42,6 +42,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--like", type=Path, default=None, metavar="REF",
                    help="copy the expression another face shows: a photo (its landmarks beside it, else an ASM fit) "
                         "or a landmark file; its movement from its own estimated neutral, in this photo's frame")
+    p.add_argument("--like-neutral", type=Path, default=None, metavar="REF0",
+                   help="with a --like photo: the same person neutral (a second photo); the reference's expression "
+                        "ratio image (its folds and creases, REF over REF0) is carried onto the output instead of the "
+                        "model's skin detail, at --strength times --detail")
     p.add_argument("--region", action="append", default=[], metavar="REGION=S",
                    help="a factor per region on top of the expression (brows, eyes, mouth, jaw; 0 … 2, 1 = as is; "
                         "repeatable or comma-separated), e.g. mouth=0.5")
@@ -138,6 +142,10 @@ def run(args: argparse.Namespace) -> int:
 
     regions = parse_regions(args.region)
     check_like(args.like, args.expression)
+    if args.like_neutral is not None and (args.like is None or args.like.suffix.lower() in LANDMARK_EXTENSIONS
+                                          or args.like_neutral.suffix.lower() in LANDMARK_EXTENSIONS):
+        raise MienError("--like-neutral REF0.jpg needs --like REF.jpg: two photos of the reference, expressive and "
+                        "neutral (their ratio image is the expression's detail)")
     like_strength = 1.0
     if args.like is not None:  # --strength is the copy's; --blend adds expressions on top of it
         from engine.shapes.validation import check_strength
@@ -179,14 +187,32 @@ def run(args: argparse.Namespace) -> int:
     if args.like is not None:
         from engine.expressions.targets import Reference
 
-        like = Reference.from_file(model, args.like)
+        if args.like_neutral is None:
+            like = Reference.from_file(model, args.like)
+        else:  # the reference's own landmarks are needed again for its ratio image: read them once
+            from engine.workflows.workflow import reference_shape
+
+            like_shape = reference_shape(args.like, scheme)
+            neutral_shape = reference_shape(args.like_neutral, scheme)
+            try:
+                like = Reference.from_shape(model, like_shape, name=args.like.name)
+            except ShapeError as exc:
+                raise ShapeError(f"{args.like}: {exc}") from None
     try:
         result = render(image, shape, model, source, targets, like=like, like_strength=like_strength,
-                        regions=regions, mode=args.mode, kernel=args.kernel, exact=not args.fast, detail=detail)
+                        regions=regions, mode=args.mode, kernel=args.kernel, exact=not args.fast,
+                        detail=0.0 if args.like_neutral is not None else detail)
     except ShapeError as exc:  # the shape does not suit this photo: name both files
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
     except ImageError as exc:  # the photo cannot be warped (e.g. a side over 32766 px): name it
         raise ImageError(f"{args.image}: {exc}") from None
+    if args.like_neutral is not None:  # the reference's own folds instead of the model's
+        from engine.shapes.scheme import load_scheme
+        from engine.warping.face_parts import FaceParts
+        from engine.warping.ratio_image import transfer
+
+        transfer(result, read_image(args.like), like_shape, read_image(args.like_neutral), neutral_shape,
+                 FaceParts.from_scheme(load_scheme(scheme)), detail * like_strength)
     from engine.files.metadata import read_metadata
 
     landmarks = None

@@ -226,3 +226,98 @@ def test_eval_synthesis_judge_cli(capsys, tmp_path):
     j = out["judge"]
     assert j["surprise@1"]["n"] == 1 and j["sources"]["n"] == 1
     assert 0.0 <= j["surprise@1"]["read"] <= 1.0
+
+
+@pytest.fixture(scope="module")
+def happy_render(face):
+    from engine.warping.synthesis import SynthesisSession
+
+    image, shape = face
+    return SynthesisSession(image, shape, detail=0.0).render({"happy": 1.0}, exact=True)
+
+
+def _other_face():
+    return _helen("296961468_1")
+
+
+def test_ratio_image_of_a_pair_with_itself_changes_nothing(face, happy_render):
+    from engine.warping.face_parts import FaceParts
+    from engine.shapes.scheme import load_scheme
+    from engine.warping.ratio_image import transfer
+
+    ref, ref_shape = _other_face()
+    parts = FaceParts.from_scheme(load_scheme("face78"))
+    before = happy_render.image.copy()
+    transfer(happy_render, ref, ref_shape, ref, ref_shape, parts, 1.0)
+    assert np.array_equal(happy_render.image, before)
+
+
+def test_ratio_image_changes_only_the_face_and_scales_with_strength(face, happy_render):
+    from dataclasses import replace
+
+    from engine.shapes.scheme import load_scheme
+    from engine.warping.face_parts import FaceParts
+    from engine.warping.ratio_image import transfer
+
+    import cv2
+
+    other, other_shape = _other_face()
+    parts = FaceParts.from_scheme(load_scheme("face78"))
+    # a "reference" pair: the other face neutral, and the same photo darkened across its cheeks (a fold it shows)
+    expressive = other.copy()
+    e = np.linalg.norm(other_shape[45] - other_shape[36])
+    c = other_shape[[2, 31, 48]].mean(axis=0)
+    cv2.line(expressive, tuple(np.rint(c - [0, 0.15 * e]).astype(int)), tuple(np.rint(c + [0, 0.15 * e]).astype(int)),
+             (60, 60, 60), 2)
+    zero = replace(happy_render, image=happy_render.image.copy())
+    transfer(zero, expressive, other_shape, other, other_shape, parts, 0.0)
+    assert np.array_equal(zero.image, happy_render.image)
+    out = {}
+    for s in (0.5, 1.0):
+        r = replace(happy_render, image=happy_render.image.copy())
+        transfer(r, expressive, other_shape, other, other_shape, parts, s)
+        out[s] = r.image.astype(float) - happy_render.image.astype(float)
+    changed = np.abs(out[1.0]).max(axis=2) > 0
+    assert changed.any()
+    # only within the target's hull
+    hull = np.zeros(changed.shape, np.uint8)
+    cv2.fillPoly(hull, [cv2.convexHull(np.rint(happy_render.target_shape).astype(np.int32))], 1)
+    assert not (changed & (hull == 0)).any()
+    # the darkening sits on the face's right cheek (image left), where the line was drawn on the reference
+    t = happy_render.target_shape
+    ys, xs = np.nonzero(out[1.0].mean(axis=2) < -3)
+    assert len(xs) and np.median(xs) < t[30, 0]
+    # half the strength, about half the change (ratio ** strength)
+    big = np.abs(out[1.0]) > 6
+    assert np.median(out[0.5][big] / out[1.0][big]) == pytest.approx(0.5, abs=0.1)
+
+
+def test_like_neutral_needs_two_photos(tmp_path, capsys):
+    from engine.cli import main
+
+    folder = shared_path("data", "faces", "helen-test")
+    code = main(["synth", str(folder / f"{FACE}.jpg"), "--landmarks", str(folder / f"{FACE}.pts"),
+                 "--like", str(folder / f"{FACE}.pts"), "--like-neutral", str(folder / "296961468_1.jpg"),
+                 "-o", str(tmp_path / "o.png")])
+    assert code == 2 and "--like-neutral" in capsys.readouterr().err
+    assert not (tmp_path / "o.png").exists()
+
+
+def test_like_neutral_cli(tmp_path):
+    """--like-neutral carries the reference's ratio image (its landmarks beside each photo); --detail 0 gives the
+    copy's warp alone, the same as --like without a neutral and no detail."""
+    import cv2
+
+    from engine.cli import main
+
+    folder = shared_path("data", "faces", "helen-test")
+    base = ["synth", str(folder / f"{FACE}.jpg"), "--landmarks", str(folder / f"{FACE}.pts"), "--from", "neutral",
+            "--like", str(folder / "296814969_3.jpg")]  # a smiling face, its own neutral taken from another photo
+    runs = {"plain": ["--detail", "0"], "ratio0": ["--like-neutral", str(folder / "296961468_1.jpg"), "--detail", "0"],
+            "ratio": ["--like-neutral", str(folder / "296961468_1.jpg")]}
+    images = {}
+    for name, extra in runs.items():
+        assert main(base + extra + ["-o", str(tmp_path / f"{name}.png")]) == 0
+        images[name] = cv2.imread(str(tmp_path / f"{name}.png"))
+    assert np.array_equal(images["plain"], images["ratio0"])
+    assert np.abs(images["ratio"].astype(int) - images["plain"].astype(int)).max() > 2
