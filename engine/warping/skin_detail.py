@@ -298,15 +298,18 @@ def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), suppor
         return
     h, w = image.shape[:2]
     ox, oy = int(origin[0]), int(origin[1])
-    r = int(np.ceil(max(4 * f.width for f in fold_list))) + 2
+    r = int(np.ceil(max(9 * f.width for f in fold_list))) + 2  # a bulge: 2.2 widths out, blurred 2.2 widths (3σ)
     pts = np.vstack([f.path for f in fold_list])
-    lo = np.maximum(np.floor(pts.min(axis=0)).astype(int) - 3 * r, [ox, oy])
-    hi = np.minimum(np.ceil(pts.max(axis=0)).astype(int) + 3 * r + 1, [ox + w, oy + h])
+    lo = np.maximum(np.floor(pts.min(axis=0)).astype(int) - r, [ox, oy])
+    hi = np.minimum(np.ceil(pts.max(axis=0)).astype(int) + r + 1, [ox + w, oy + h])
     if (hi <= lo).any():
         return
     box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
     shade = shade_map(fold_list, box)
-    if support is not None:
+    corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]], np.float64)
+    if support is not None and support.distance(corners).max() > support.core:
+        # some of the box reaches past the support's core (which is convex: a box whose corners lie within it lies
+        # within it): fade the shade out over its margin, per pixel
         ys, xs = np.nonzero(shade)
         if len(ys):
             d = support.distance(np.column_stack([xs + box[0], ys + box[1]]).astype(np.float64))

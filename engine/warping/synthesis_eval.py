@@ -19,7 +19,9 @@ default), the session renders the export (exact path) and the output is measured
   (the larger of the two eyes; a stretched iris matches a stretched disc); unmeasured where what shows spans less
   than :data:`IRIS_MIN_SPAN` of the disc's height;
 * ``outside_change``: the largest pixel change beyond the warp's support (the hull of the source, target and
-  forehead grown by the margin): 0 means bit-identical there.
+  forehead grown by the margin): 0 means bit-identical there;
+* ``judged`` / ``source_judged`` (with ``judge=True``): the class an independent appearance-based recogniser reads on
+  the output and on the untouched photo (:mod:`engine.warping.judge_eval`; nothing is tuned against it).
 """
 
 from __future__ import annotations
