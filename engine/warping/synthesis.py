@@ -197,6 +197,9 @@ class SynthesisSession:
     """Synthesis for one photo and shape, caching everything that does not depend on the sliders (live previews):
     the parts of the face, the mouth and eye layers' analysis of the photo, the skin image and the warper."""
 
+    #: Strength of the skin's folds (:mod:`engine.warping.skin_detail`); 0: the warp alone.
+    detail: float = 1.0
+
     def __init__(self, image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,
                  source: str = "neutral", mode: str = "transfer", kernel: str = "tps", detail: float = 1.0) -> None:
         from engine.expressions.expression import load_default_expression_model
