@@ -11,7 +11,9 @@ the skin's compression across it, measured as the warp's strain between the land
 over target distance, minus 1: the warp interpolates the landmarks, so the strain between them is the warp's, and
 the same in a preview and in the export). Stretched or unmoved skin gets no fold. No fold is drawn where this face
 has no skin to fold: paths stay between the landmarks of the skin they cross, and the shade is confined to the
-warp's support (nothing outside the face changes).
+warp's support (nothing outside the face changes). Where the expression instead *stretches* the skin across a
+nasolabial fold, a brow furrow or the forehead's lines (a smiling photo made sad, a frowning one surprised), the fold
+the photo itself shows there is smoothed: its darkness against its surroundings lifted, its finer grain kept.
 
 A fold is a shadow in the photo's own light: the warped skin is *multiplied* by ``1 − shade`` per channel (skin
 darkens towards its own, more saturated tone: red keeps more), so its grain, pores and noise stay and scale with
@@ -45,6 +47,9 @@ MIN_COMPRESSION = 0.01
 TINT = np.array([1.12, 1.04, 0.86], np.float32)
 #: Light the bulge beside a fold catches, over the fold's own shade.
 BULGE = 0.35
+#: Share of a fold the photo shows smoothed away per unit of stretch across it, at ``detail`` 1, and at most.
+RELAX_GAIN = 5.0
+MAX_RELAX = 0.8
 
 
 def check_detail(detail: float) -> float:
@@ -83,6 +88,7 @@ class Fold:
     shade: np.ndarray  # (k,) 0 … MAX_SHADE along the path
     width: float  # Gaussian sigma of the groove, px
     bulge: np.ndarray | None = None  # (2,) unit direction of the bulge beside the fold, or None
+    relax: np.ndarray | None = None  # (k,) 0 … MAX_RELAX: how much of the photo's own fold here is smoothed away
 
 
 def _compression(src: np.ndarray, tgt: np.ndarray, a, b) -> float:
@@ -99,6 +105,12 @@ def _compression(src: np.ndarray, tgt: np.ndarray, a, b) -> float:
 def _depth(kind: str, compression, detail: float) -> np.ndarray:
     c = np.maximum(np.asarray(compression, float) - MIN_COMPRESSION, 0.0)
     return np.minimum(GAIN[kind] * detail * c, MAX_SHADE)
+
+
+def _relax(stretch, detail: float) -> np.ndarray:
+    """How much of a fold the photo shows is smoothed away where the expression stretches the skin across it."""
+    st = np.maximum(np.asarray(stretch, float) - MIN_COMPRESSION, 0.0)
+    return np.minimum(RELAX_GAIN * detail * st, MAX_RELAX)
 
 
 def _curve(points: np.ndarray, n: int = 24) -> np.ndarray:
@@ -137,10 +149,11 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
     down = np.array([-right[1], right[0]])
     out: list[Fold] = []
 
-    def add(kind, path, shade, width, bulge=None):
+    def add(kind, path, shade, width, bulge=None, relax=0.0):
         shade = np.broadcast_to(np.asarray(shade, float), (len(path),)).copy()
-        if shade.max() > 0.004:
-            out.append(Fold(kind, np.asarray(path, float), shade, width, bulge))
+        relax = np.broadcast_to(np.asarray(relax, float), (len(path),)).copy()
+        if shade.max() > 0.004 or relax.max() > 0.02:
+            out.append(Fold(kind, np.asarray(path, float), shade, width, bulge, relax))
 
     # Nasolabial folds: from above and beside the nose wing, bowing out round the mouth corner to beside and below
     # it. The cheek bunches against them as the corner rises towards the wing (happy) or the upper lip rises
@@ -148,7 +161,8 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
     # LIP_RISE_FREE does it count).
     lip_rise = max(_compression(s, t, 33, 51) - LIP_RISE_FREE, 0.0)
     for wing, corner, sign in ((31, 48, -1.0), (35, 54, 1.0)):
-        c = max(_compression(s, t, wing, corner), 0.0) + 0.5 * lip_rise
+        span = _compression(s, t, wing, corner)
+        c = max(span, 0.0) + 0.5 * lip_rise
         depth = float(_depth("nasolabial", c, detail))
         out_dir = sign * right
         start = t[wing] + 0.07 * e * out_dir - 0.05 * e * down
@@ -156,7 +170,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         pull = 0.5 * (start + end) + 0.07 * e * out_dir
         path = _curve(np.array([start, pull, end]))
         profile = np.sin(np.linspace(0.12, 0.92, len(path)) * np.pi) ** 0.7  # deepest in its middle, fading out
-        add("nasolabial", path, depth * profile, 0.028 * e, out_dir)
+        add("nasolabial", path, depth * profile, 0.028 * e, out_dir, _relax(-span, detail) * profile)
 
     # The furrows between the brows: a short, near-vertical line beside each inner brow head, as they draw
     # together (its top a little further out than its foot).
@@ -168,8 +182,8 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         foot = mid + side * 0.28 * gap * right + 0.06 * e * down
         top = foot + side * 0.03 * e * right - 0.24 * e * down
         path = _curve(np.array([foot, 0.5 * (foot + top) + 0.01 * side * e * right, top]), 12)
-        add("glabella", path, depth * np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi) ** 0.7, 0.026 * e,
-            side * right)
+        profile = np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi) ** 0.7
+        add("glabella", path, depth * profile, 0.026 * e, side * right, _relax(-c, detail) * profile)
 
     # The crease across the root of the nose as the brows come down towards it.
     c = _compression(s, t, (21, 22), 30)
@@ -210,11 +224,13 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         path = path[1:-1] if k == 2 else path  # the top line is shorter
         c = lift[1:-1] if k == 2 else lift
         shade = _depth("forehead", c, detail) * (1.0 - 0.18 * k)
+        relax = _relax(-c, detail)
         for half in (slice(0, len(path) // 2), slice(len(path) // 2, len(path))):  # one line over each brow
-            p, sh = path[half], shade[half]
+            p, sh, rl = path[half], shade[half], relax[half]
             dense = _resample(p, 16)
-            add("forehead", dense, np.interp(np.linspace(0, 1, 16), np.linspace(0, 1, len(sh)), sh)
-                * np.sin(np.linspace(0.12, 0.88, 16) * np.pi) ** 0.5, 0.013 * e, -down)
+            u, v = np.linspace(0, 1, 16), np.linspace(0, 1, len(sh))
+            profile = np.sin(np.linspace(0.12, 0.88, 16) * np.pi) ** 0.5
+            add("forehead", dense, np.interp(u, v, sh) * profile, 0.013 * e, -down, np.interp(u, v, rl) * profile)
     return out
 
 
@@ -231,7 +247,8 @@ def _resample(path: np.ndarray, n: int) -> np.ndarray:
     return np.column_stack([np.interp(q, d, path[:, 0]), np.interp(q, d, path[:, 1])])
 
 
-def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample: int = 4) -> np.ndarray:
+def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample: int = 4, *,
+              relax: bool = False) -> np.ndarray:
     """The shade (0 = untouched, > 0 darker, < 0 lighter) the folds cast over an image ``box`` (x0, y0, x1, y1).
 
     Parameters
@@ -242,6 +259,9 @@ def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample
         Pixels ``x0 ≤ x < x1``, ``y0 ≤ y < y1`` of the output.
     supersample : int, default 4
         Sub-pixel precision of the drawn paths (cv2's fixed-point shift).
+    relax : bool, default False
+        Instead, how much of the photo's own folds is smoothed away (each fold's ``relax`` along its path, spread
+        over 1.5 widths, no bulge).
 
     Returns
     -------
@@ -254,8 +274,12 @@ def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample
         return out
     shift = int(np.log2(supersample))
     for f in fold_list:
-        for sign, offset, sigma, amount in ((1.0, 0.0, f.width, 1.0),
-                                            (-1.0, 2.2 * f.width, 2.2 * f.width, BULGE)):
+        values = f.relax if relax else f.shade
+        if values is None or values.max() <= 0:
+            continue
+        passes = ((1.0, 0.0, 1.5 * f.width, 1.0),) if relax else (
+            (1.0, 0.0, f.width, 1.0), (-1.0, 2.2 * f.width, 2.2 * f.width, BULGE))
+        for sign, offset, sigma, amount in passes:
             if sign < 0 and f.bulge is None:
                 continue
             path = f.path + (offset * f.bulge if sign < 0 else 0.0)
@@ -271,7 +295,7 @@ def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample
             canvas = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.float32)
             pts = np.rint((path - lo) * (1 << shift)).astype(np.int32)
             for i in range(len(pts) - 1):
-                v = float(0.5 * (f.shade[i] + f.shade[i + 1]))
+                v = float(0.5 * (values[i] + values[i + 1]))
                 cv2.line(canvas, tuple(pts[i]), tuple(pts[i + 1]), v, 1, cv2.LINE_8, shift)
             canvas = cv2.GaussianBlur(canvas, (0, 0), max(sigma, 0.5)) * (np.sqrt(2 * np.pi) * max(sigma, 0.5))
             out[b0 - y0:b1 - y0, a0 - x0:a1 - x0] += sign * amount * canvas[b0 - lo[1]:b1 - lo[1], a0 - lo[0]:a1 - lo[0]]
@@ -280,7 +304,8 @@ def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample
 
 def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), support=None) -> None:
     """Shade the folds into ``image`` (a warped skin, or a crop of one at ``origin``) in place: each channel
-    multiplied by ``1 − shade × TINT`` (the skin's own grain kept), only within the warp's ``support``.
+    multiplied by ``1 − shade × TINT`` (the skin's own grain kept); where a fold relaxes, the photo's own fold there
+    lifted towards its surroundings; only within the warp's ``support``.
 
     Parameters
     ----------
@@ -306,15 +331,19 @@ def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), suppor
         return
     box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
     shade = shade_map(fold_list, box)
+    relax = shade_map(fold_list, box, relax=True) if any(f.relax is not None and f.relax.max() > 0
+                                                         for f in fold_list) else None
     corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]], np.float64)
     if support is not None and support.distance(corners).max() > support.core:
         # some of the box reaches past the support's core (which is convex: a box whose corners lie within it lies
         # within it): fade the shade out over its margin, per pixel
-        ys, xs = np.nonzero(shade)
+        ys, xs = np.nonzero(shade if relax is None else (shade != 0) | (relax != 0))
         if len(ys):
             d = support.distance(np.column_stack([xs + box[0], ys + box[1]]).astype(np.float64))
             keep = np.clip((support.core + support.margin - d) / max(support.margin, 1e-6), 0.0, 1.0)
             shade[ys, xs] *= keep.astype(np.float32)
+            if relax is not None:
+                relax[ys, xs] *= keep.astype(np.float32)
     region = image[box[1] - oy:box[3] - oy, box[0] - ox:box[2] - ox]
     dtype = region.dtype
     f = region.astype(np.float32)
@@ -325,6 +354,20 @@ def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), suppor
         if f.shape[2] == 4:
             tint = np.r_[TINT, 0.0].astype(np.float32)  # alpha untouched
         factor = 1.0 - shade[..., None] * tint
+    if relax is not None:
+        # Where the skin stretches across a fold the photo shows, the fold's own darkness (its grey against its
+        # surroundings, fine over coarse) is lifted by that share; the grain finer than the fold stays.
+        grey = f if f.ndim == 2 else f[..., :3].mean(axis=2)
+        widths = [g.width for g in fold_list if g.relax is not None and g.relax.max() > 0]
+        fine = cv2.GaussianBlur(grey, (0, 0), max(0.5 * min(widths), 0.5))
+        coarse = cv2.GaussianBlur(grey, (0, 0), 6.0 * max(widths))
+        dark = np.clip((fine + 1.0) / (coarse + 1.0), 0.5, 1.0)
+        lift = np.power(dark, -relax)
+        if f.ndim == 3:
+            lift = np.repeat(lift[..., None], f.shape[2], axis=2)
+            if f.shape[2] == 4:
+                lift[..., 3] = 1.0
+        factor = factor * lift
     f *= np.clip(factor, 0.0, 2.0)
     if np.issubdtype(dtype, np.integer):
         info = np.iinfo(dtype)

@@ -44,8 +44,16 @@ def shape78(face):
 
 def test_no_move_no_fold_and_stretch_no_fold(shape78):
     assert folds(shape78, shape78) == []
-    # the whole face stretched by 10 %: every span longer, nothing compressed
-    assert folds(shape78, _about(shape78, 1.1)) == []
+    # the whole face stretched by 10 %: every span longer, nothing compressed — no shade; the folds across which
+    # it stretches (nasolabial, brow furrows) relax by RELAX_GAIN × (1 − 1/1.1 − MIN_COMPRESSION), the forehead's
+    # lines (measured against the nose's root, scale-free) not at all
+    from engine.warping.skin_detail import RELAX_GAIN
+
+    stretched = folds(shape78, _about(shape78, 1.1))
+    assert stretched and all(f.shade.max() == 0 for f in stretched)
+    assert {f.kind for f in stretched} == {"nasolabial", "glabella"}
+    glabella = max(f.relax.max() for f in stretched if f.kind == "glabella")
+    assert glabella == pytest.approx(RELAX_GAIN * (1 - 1 / 1.1 - MIN_COMPRESSION), rel=0.03)
     # another scheme or detail 0: nothing
     assert folds(shape78[:68], shape78[:68] * 0.9) == []
     assert folds(shape78, _about(shape78, 0.9), detail=0.0) == []
@@ -72,8 +80,11 @@ def test_brows_lifting_line_the_forehead_lowering_shadows_the_lids(shape78):
     assert "forehead" in kinds and "brow_shadow" not in kinds
     down = shape78.copy()
     down[17:27, 1] += 4.0
-    kinds = {f.kind for f in folds(shape78, down)}
-    assert "brow_shadow" in kinds and "forehead" not in kinds
+    lowered = folds(shape78, down)
+    assert "brow_shadow" in {f.kind for f in lowered}
+    # the forehead stretches as the brows come down: its lines relax, none is drawn
+    forehead = [f for f in lowered if f.kind == "forehead"]
+    assert forehead and all(f.shade.max() == 0 and f.relax.max() > 0 for f in forehead)
     # the forehead lines sit above the target's brows: each point above the brow point nearest it
     e = np.linalg.norm(up[45] - up[36])
     for f in (f for f in folds(shape78, up) if f.kind == "forehead"):
@@ -131,9 +142,9 @@ def renders(face):
 
 
 @pytest.mark.parametrize("expression", ["angry", "surprise"])
-def test_detail_only_darkens_where_the_folds_shade(renders, expression):
-    """With detail the output is the warp alone times (1 − shade): equal elsewhere, within rounding where shaded,
-    and never changed beyond the face."""
+def test_detail_only_changes_the_folds(renders, expression):
+    """With detail the output is the warp alone but for its folds (drawn or relaxed): equal elsewhere, and never
+    changed beyond the face."""
     from engine.warping.synthesis_eval import outside_change
 
     image, with_detail, without = renders
@@ -142,10 +153,11 @@ def test_detail_only_darkens_where_the_folds_shade(renders, expression):
     assert np.array_equal(a.target_shape, b.target_shape)
     fl = folds(with_detail.shape, a.target_shape, 1.0)
     assert fl, "the expression compresses some skin"
-    shade = shade_map(fl, (0, 0, image.shape[1], image.shape[0]))
+    box = (0, 0, image.shape[1], image.shape[0])
+    touched = (np.abs(shade_map(fl, box)) > 1e-6) | (shade_map(fl, box, relax=True) > 1e-6)
     diff = np.abs(a.image.astype(int) - b.image.astype(int)).max(axis=2)
     assert diff.max() > 3  # the folds show
-    assert (diff[np.abs(shade) < 1e-6] == 0).all()  # nothing but the folds changed
+    assert (diff[~touched] == 0).all()  # nothing but the folds (drawn or relaxed) changed
     assert outside_change(a, image) == 0.0
 
 
@@ -321,3 +333,27 @@ def test_like_neutral_cli(tmp_path):
         images[name] = cv2.imread(str(tmp_path / f"{name}.png"))
     assert np.array_equal(images["plain"], images["ratio0"])
     assert np.abs(images["ratio"].astype(int) - images["plain"].astype(int)).max() > 2
+
+
+def test_a_relaxing_fold_is_lifted_towards_its_surroundings(rng):
+    """Where skin stretches across a fold the photo shows, its darkness is lifted by the relax share: the groove
+    comes closer to its surroundings, the grain finer than it stays, nothing away from the path changes."""
+    import cv2
+
+    from engine.warping.skin_detail import Fold
+
+    base = np.full((120, 120), 160.0)
+    groove = base - 50 * np.exp(-((np.arange(120) - 60.0) ** 2) / (2 * 3.0 ** 2))[:, None]  # a dark row at y 60
+    image = np.clip(groove + rng.normal(0, 4, groove.shape), 0, 255).astype(np.uint8)
+    image = cv2.merge([image, image, image])
+    path = np.column_stack([np.linspace(20, 100, 30), np.full(30, 60.0)])
+    f = Fold("nasolabial", path, np.zeros(30), 3.0, None, np.full(30, 0.8))
+    out = image.copy()
+    apply_detail(out, [f])
+    before = image[55:66, 40:80].astype(float).mean()
+    after = out[55:66, 40:80].astype(float).mean()
+    assert after - before > (160 - before) / 3  # the groove lifted a good part of the way towards 160
+    assert after < 165
+    assert np.array_equal(out[:30], image[:30])  # far from the path: untouched
+    relax = shade_map([f], (0, 0, 120, 120), relax=True)
+    assert relax.max() == pytest.approx(0.8, rel=0.05)
