@@ -42,6 +42,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--like", type=Path, default=None, metavar="REF",
                    help="copy the expression another face shows: a photo (its landmarks beside it, else an ASM fit) "
                         "or a landmark file; its movement from its own estimated neutral, in this photo's frame")
+    p.add_argument("--like-neutral", type=Path, default=None, metavar="REF0",
+                   help="with a --like photo: the same person neutral (a second photo); the reference's expression "
+                        "ratio image (its folds and creases, REF over REF0) is carried onto the output instead of the "
+                        "model's skin detail, at --strength times --detail")
     p.add_argument("--region", action="append", default=[], metavar="REGION=S",
                    help="a factor per region on top of the expression (brows, eyes, mouth, jaw; 0 … 2, 1 = as is; "
                         "repeatable or comma-separated), e.g. mouth=0.5")
@@ -50,6 +54,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--kernel", default="tps", help="RBF kernel: tps (default), gaussian, wendland")
     p.add_argument("--model", type=Path, default=None, help="expression model (.npz); default: the bundled one")
     p.add_argument("--fast", action="store_true", help="use the fast preview warp instead of the exact one")
+    p.add_argument("--detail", type=float, default=1.0,
+                   help="strength of the skin detail the expression compresses into the skin (folds, furrows, "
+                        "forehead lines) on top of the warp: 0 = off, 1 = default, up to 3")
     p.add_argument("-o", "--output", type=Path, required=True, help="output image (.png, .jpg, .tif …)")
     p.add_argument("--save-landmarks", type=Path, default=None,
                    help="also write the landmarks the image shows (the applied target; .pts/.ljson/.csv), in the "
@@ -135,6 +142,10 @@ def run(args: argparse.Namespace) -> int:
 
     regions = parse_regions(args.region)
     check_like(args.like, args.expression)
+    if args.like_neutral is not None and (args.like is None or args.like.suffix.lower() in LANDMARK_EXTENSIONS
+                                          or args.like_neutral.suffix.lower() in LANDMARK_EXTENSIONS):
+        raise MienError("--like-neutral REF0.jpg needs --like REF.jpg: two photos of the reference, expressive and "
+                        "neutral (their ratio image is the expression's detail)")
     like_strength = 1.0
     if args.like is not None:  # --strength is the copy's; --blend adds expressions on top of it
         from engine.shapes.validation import check_strength
@@ -148,6 +159,9 @@ def run(args: argparse.Namespace) -> int:
     if args.save_landmarks is not None and args.save_landmarks.suffix.lower() not in LANDMARK_EXTENSIONS:
         raise MienError(f"{args.save_landmarks}: unsupported landmark format; use .pts, .ljson or .csv")
     check_output_path(args.output, "image output")
+    from engine.warping.skin_detail import check_detail
+
+    detail = check_detail(args.detail)
     if args.save_landmarks is not None:
         check_output_path(args.save_landmarks, "landmark output")
     model = _load_model(args.model)
@@ -173,14 +187,32 @@ def run(args: argparse.Namespace) -> int:
     if args.like is not None:
         from engine.expressions.targets import Reference
 
-        like = Reference.from_file(model, args.like)
+        if args.like_neutral is None:
+            like = Reference.from_file(model, args.like)
+        else:  # the reference's own landmarks are needed again for its ratio image: read them once
+            from engine.workflows.workflow import reference_shape
+
+            like_shape = reference_shape(args.like, scheme)
+            neutral_shape = reference_shape(args.like_neutral, scheme)
+            try:
+                like = Reference.from_shape(model, like_shape, name=args.like.name)
+            except ShapeError as exc:
+                raise ShapeError(f"{args.like}: {exc}") from None
     try:
         result = render(image, shape, model, source, targets, like=like, like_strength=like_strength,
-                        regions=regions, mode=args.mode, kernel=args.kernel, exact=not args.fast)
+                        regions=regions, mode=args.mode, kernel=args.kernel, exact=not args.fast,
+                        detail=0.0 if args.like_neutral is not None else detail)
     except ShapeError as exc:  # the shape does not suit this photo: name both files
         raise ShapeError(f"{args.landmarks or args.image} on {args.image}: {exc}") from None
     except ImageError as exc:  # the photo cannot be warped (e.g. a side over 32766 px): name it
         raise ImageError(f"{args.image}: {exc}") from None
+    if args.like_neutral is not None:  # the reference's own folds instead of the model's
+        from engine.shapes.scheme import load_scheme
+        from engine.warping.face_parts import FaceParts
+        from engine.warping.ratio_image import transfer
+
+        transfer(result, read_image(args.like), like_shape, read_image(args.like_neutral), neutral_shape,
+                 FaceParts.from_scheme(load_scheme(scheme)), detail * like_strength)
     from engine.files.metadata import read_metadata
 
     landmarks = None
@@ -249,7 +281,8 @@ def check_like(like: Path | None, expression: str | None) -> None:
 
 
 def render(image, shape, model, source: str, targets: dict[str, float], *, like=None, like_strength: float = 1.0,
-           regions: dict[str, float] | None = None, mode: str = "transfer", kernel: str = "tps", exact: bool = True):
+           regions: dict[str, float] | None = None, mode: str = "transfer", kernel: str = "tps", exact: bool = True,
+           detail: float = 1.0):
     """The synthesis of ``image`` (landmarks ``shape`` showing ``source``): the blend ``targets``, plus the
     expression copied from ``like`` (an :class:`engine.expressions.targets.Reference`) at ``like_strength``, region
     factors on top (an :class:`engine.warping.synthesis.SynthesisResult`).
@@ -278,6 +311,8 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
         RBF kernel of the warp.
     exact : bool, default True
         The exact warp (False: the fast preview warp).
+    detail : float, default 1.0
+        Strength of the skin detail (:mod:`engine.warping.skin_detail`); 0: the warp alone.
 
     Returns
     -------
@@ -287,7 +322,7 @@ def render(image, shape, model, source: str, targets: dict[str, float], *, like=
     from engine.warping.synthesis import SynthesisSession
     from engine.expressions.targets import Request, render_request
 
-    session = SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel)
+    session = SynthesisSession(image, shape, model, source=source, mode=mode, kernel=kernel, detail=detail)
     return render_request(session, Request(targets, like, like_strength, regions or {}), exact=exact)
 
 
