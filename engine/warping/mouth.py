@@ -1,20 +1,20 @@
-"""The inside of the mouth as a layer: rigid teeth and a shaded cavity, composed in the target's opening.
-
-What the source shows between its inner lips is taken apart once per photo (:class:`MouthSource`):
+"""What a photo shows of its mouth, taken apart once per photo (:class:`MouthSource`), for composing any target's
+opening (:mod:`engine.warping.mouth_inside`):
 
 * **teeth**: pixels clearly whiter than the lips — the brighter class of an Otsu split of a whiteness score
   (lightness less chroma, CIELAB) inside the opening, kept only where it is whiter than the lips by
   :data:`TEETH_MARGIN` — split into an upper and a lower row at the darkest gap between them per column (or, where
   there is none, by which lip the run touches);
-* **cavity colour**: the median of the opening's dark, non-teeth pixels where the photo shows enough of them, else
-  the lips' colour darkened (:data:`CAVITY_FROM_LIPS`);
+* **the rows continued**: the upper row under its lip (each column's edge pixels going on, darkening), and each row
+  beyond its ends where it reaches its corner (its outermost teeth mirrored, :func:`extend_sideways`): what a lip
+  lifting off them or a widening opening reveals is more of the *same* teeth;
+* **the rest of the opening** (tongue, its dark back) in solid pieces, the lips' rim inside the landmarks' outline,
+  the lips' and the cavity's colours;
 * **skin**: the photo with the opening (and the teeth next to it) filled from the lips around it, so that a
   closing mouth shows lips, never teeth dragged into them.
 
-For a target (:meth:`MouthSource.compose`) the upper teeth move rigidly with the skull (rotation and translation of
-the stable points, never scaled), the lower teeth with the jaw (the same, from the lower jaw points), over a cavity
-that darkens towards the corners and the back; everything is clipped to the target opening with an anti-aliased,
-slightly soft edge (:data:`EDGE_SOFTNESS`).
+The upper teeth move rigidly with the skull (rotation and translation of the stable points, never scaled), the
+lower teeth with the jaw (:func:`skull_and_jaw`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 
 from engine.warping.face_parts import FaceParts
 from engine.warping.face_warp import SeamShape, smoothstep
-from engine.warping.layers import Rigid, as_float, blend_into, warp_rigid
+from engine.warping.layers import Rigid, as_float
 
 #: Teeth must be whiter than the lips by this much (whiteness units ≈ CIELAB lightness, 0–255).
 TEETH_MARGIN = 12.0
@@ -40,53 +40,42 @@ CHROMA_WEIGHT = 1.5
 #: The cavity colour where the photo shows no inner mouth: the lips' colour times this (and never lighter than that
 #: where it does: what the photo shows of its inner mouth is mostly the lit part near the lips).
 CAVITY_FROM_LIPS = 0.16
-#: The rim of the cavity (the lips' wet inner side, their colour times RIM_SHADE at the outline) darkens to the
-#: cavity colour exponentially, over RIM_FALL of the mouth's width (at most RIM_DEPTH of the opening's depth).
-RIM_DEPTH = 0.3
-RIM_FALL = 0.05
-RIM_SHADE = 0.8
-#: The back of the cavity (its deepest point) is this much darker than the cavity colour.
-BACK_DARK = 0.5
-#: The tongue shows in an opening whose mean height is more than TONGUE_OPEN of its width (fully at twice that):
-#: the lips' colour times TONGUE_SHADE, rising from the lower lip.
-TONGUE_OPEN = 0.12
-TONGUE_SHADE = 0.6
 #: The photo's inner mouth counts as its cavity only if darker than this share of the lips' lightness.
 CAVITY_DARK = 0.6
 #: Fewest dark pixels of the opening (share of its area, and at least 12) to take the cavity colour from the photo.
 CAVITY_MIN_SHARE = 0.08
-#: Gaussian σ (px, per 100 px of mouth width, at least 0.5 px) softening the opening's edge.
-EDGE_SOFTNESS = 1.0
 #: The lips' edge inside the landmarks' outline: lip-coloured pixels (CIELAB distance below RIM_DE, lightness at
 #: least RIM_LIGHT of the lips') within RIM_DEPTH_SHARE of the opening's depth from its outline stay lip.
 RIM_DE = 18.0
 RIM_LIGHT = 0.7
 RIM_DEPTH_SHARE = 0.4
-#: A hint of upper teeth where the source shows (next to) none — below this share of the mouth width² — and the
-#: opening is at least HINT_MIN_GAP of the width high: a band HINT_HEIGHT of the width (at most HINT_SHARE of the
-#: gap), teeth HINT_TOOTH of the width apart.
-HINT_NO_TEETH = 0.01
-HINT_MIN_GAP = 0.06
-HINT_HEIGHT = 0.09
-HINT_SHARE = 0.4
-HINT_TOOTH = 0.075
-#: The upper row's side teeth (beyond what the photo shows) darken to this share of its colour at the corners.
-SIDE_SHADE = 0.5
 #: The teeth split into two rows along an occlusal line only if at least this share of their columns show a gap.
 OCCLUSAL_SHARE = 0.3
 #: ... or where a dark line crosses a run this much darker (CIELAB L) than the teeth on either side of it.
 OCCLUSAL_DIP = 12.0
 #: A split is kept only if each row holds at least this share of the teeth.
 ROW_MIN_SHARE = 0.2
+#: One row of teeth is the lower row only if its top (10th percentile) lies this low in the opening (0 at the upper
+#: lip, 1 at the lower): a single row is much more often the upper one (a smile), whose top the lip's shadow hides.
+ONE_ROW_LOWER = 0.7
 #: The source's inside beyond its teeth is carried over only in pieces at least this share of the mouth width thick.
 INTERIOR_SOLID = 0.04
 #: A row of teeth is continued under its lip by this share of its own height, darkening to TEETH_EXTEND_SHADE.
-TEETH_EXTEND = 0.6
+TEETH_EXTEND = 1.0
 TEETH_EXTEND_SHADE = 0.6
 #: The source's inside (beyond teeth) counts only where its opening is this many px high on average.
 MIN_GAP_PX = 2.0
 #: Jaw points that carry the lower teeth: the middle of the jaw contour (this share of its points around the chin).
 JAW_SHARE = 0.55
+#: A row is continued beyond an end only if that end is within SIDE_REACH of the mouth's width of its corner (else
+#: the photo shows its own dark corner there); its outermost SIDE_TOOTH of the width is mirrored, darkening by
+#: SIDE_DARK over SIDE_FALL of the width (the teeth further back are in the cheeks' shadow).
+SIDE_REACH = 0.15
+SIDE_TOOTH = 0.09
+SIDE_DARK = 0.55
+SIDE_FALL = 0.2
+#: The rows' edges at the middle are read over the columns within this share of the opening's length of it.
+MIDDLE = 0.15
 
 
 @dataclass(frozen=True)
@@ -112,6 +101,15 @@ class MouthSource:
     seen_lower: np.ndarray  # (h, w) bool: the lower teeth the source shows
     upper_edge: np.ndarray | None = None  # (k, 2) image px: the upper teeth's lower edge, continued to the corners
     teeth_colour: np.ndarray | None = None  # (C,) the upper teeth's median colour
+    seam: SeamShape | None = None  # the source's inner lips
+    pixels: np.ndarray | None = None  # (h, w, C) float32: the photo's own pixels over ``box`` (no continuations)
+    outer: np.ndarray | None = None  # (k, 2) image px: the outer lips' polygon
+    face: float = 0.0  # face size: px between the scheme's normalisation points
+    upper_y: float | None = None  # seam-frame y of the upper row's lower edge at the middle (None: not shown there)
+    lower_y: float | None = None  # seam-frame y of the lower row's upper edge at the middle
+    side: np.ndarray | None = None  # (h, w, C) float32: the rows continued sideways beyond their ends (texture)
+    side_upper: np.ndarray | None = None  # (h, w) float32 alpha of the upper row's continuation beyond its ends
+    side_lower: np.ndarray | None = None  # (h, w) float32 alpha of the lower row's
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, parts: FaceParts, down: np.ndarray) -> "MouthSource":
@@ -181,14 +179,32 @@ class MouthSource:
         # The upper teeth go on under the upper lip: where the row meets the lip, each column continues (darkening),
         # so that a lip lifting off them shows more teeth, not a dark band. (Not the lower row: what the lower lip
         # hides is mostly lip and gum behind it, and continued it reads as a grey curtain.)
+        pixels = crop
         crop = crop.copy()
         seen_upper, seen_lower = upper, lower
         edge = _row_edge(upper, seam, lo) if seam is not None and upper.sum() >= 12 else None
         teeth_colour = np.median(crop[upper], axis=0).astype(np.float32) if edge is not None else None
-        upper = _extend_row(crop, upper, seam, lo, -1, rim_depth) if upper.any() else upper.astype(np.float32)
+        upper = extend_row(crop, upper, seam, lo, -1, rim_depth) if upper.any() else upper.astype(np.float32)
+        upper_y = row_edge_at_middle(seen_upper, seam, lo, lowest=True) if seam is not None else None
+        lower_y = row_edge_at_middle(seen_lower, seam, lo, lowest=False) if seam is not None else None
+        # Where a wider opening reveals more of a row, the same teeth go on: each row's outermost teeth mirrored
+        # beyond its ends, in the photo's frame (they move with their row).
+        side = np.zeros_like(crop)
+        sides = []
+        for row, is_upper in ((upper > 0.5, True), (lower, False)):
+            got = extend_sideways(crop, row, seam, lo, width, is_upper) if seam is not None else None
+            if got is None:
+                sides.append(None)
+                continue
+            tex, a = got
+            side = side * (1 - a[..., None]) + tex * a[..., None]
+            sides.append(a)
+        a, b = np.asarray(parts.normalisation[:2], int) if len(parts.normalisation) >= 2 else (0, 0)
+        face = float(np.hypot(*(source[b] - source[a]))) if a != b else width
         return cls(parts, np.asarray(source, float), box, crop, soft(upper), soft(lower), rest, soft(rim), rim_depth,
                    np.asarray(cavity, np.float32), np.asarray(lip, np.float32), seam.area if seam else 0.0, width,
-                   float(teeth.sum()), threshold, seen_upper, seen_lower, edge, teeth_colour)
+                   float(teeth.sum()), threshold, seen_upper, seen_lower, edge, teeth_colour, seam, pixels, outer, face,
+                   upper_y, lower_y, side if any(x is not None for x in sides) else None, sides[0], sides[1])
 
     def fill_mask(self, grow: int = 1) -> tuple[tuple[int, int, int, int], np.ndarray]:
         """(box, (h, w) uint8 mask) of what the skin layer must not show: the source's teeth and inside (its
@@ -211,195 +227,38 @@ class MouthSource:
             mask = cv2.dilate(mask, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
         return self.box, mask & (self.rim < 0.5).astype(np.uint8)
 
-    def compose(self, out: np.ndarray, seam: SeamShape, skull: Rigid, jaw: Rigid, backward=None, origin=(0, 0),
-                hint=None) -> None:
-        """Compose the mouth's inside into ``out`` (the warped skin, a crop of the photo at ``origin``) in place,
-        over ``seam``'s opening.
-        ``backward(box)`` gives the skin's backward map over a box ((h, w, 2) source px): where it brings the source's
-        lip rim into the opening, the lip stays. ``hint``: a colour for a hint of upper teeth where the source shows
-        none (the photo's own sclera: its lighting and white balance).
-
-        Parameters
-        ----------
-        out : ndarray, shape (H, W) or (H, W, C)
-            The warped image (or a crop of it at ``origin``); changed in place.
-        seam : SeamShape
-            The mouth's opening in the target; None (or an area under 0.05 px²) composes nothing.
-        skull : Rigid
-            Source → target motion of the upper teeth.
-        jaw : Rigid
-            Source → target motion of the lower teeth and the tongue.
-        backward : callable, optional
-            ``backward(box) -> (h, w, 2)``: the skin warp's backward map in source pixels.
-        origin : (int, int), default (0, 0)
-            Top-left (x, y) of ``out`` in photo pixels.
-        hint : array_like, shape (C,), optional
-            Colour of the teeth hint, used when the source shows (next to) no teeth.
-        """
-        if seam is None or seam.area < 0.05:
-            return
-        box = seam.box(out.shape, 3, origin)
-        if box is None:
-            return
-        sigma = max(0.5, EDGE_SOFTNESS * self.width / 100.0)
-        opening = seam.opening_mask(box)
-        alpha = cv2.GaussianBlur(opening, (0, 0), sigma)
-        if backward is not None and (self.rim > 0).any():
-            # The source's lip rim, where the skin map brings it, stays lip — near the target's outline only: deeper
-            # in a wide opening a side's map runs on into the other lip, which is not there.
-            m = backward(box) - np.array(self.box[:2], np.float32)
-            rim = cv2.remap(self.rim, np.ascontiguousarray(m[..., 0]), np.ascontiguousarray(m[..., 1]),
-                            cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            band = np.clip(self.rim_depth + 1.0 - _depth(opening > 0.5), 0.0, 1.0)
-            alpha = alpha * (1.0 - rim * band)
-        if not (alpha > 0).any():
-            return
-        q = _seam_coords(seam, box)
-        layer = self._cavity(seam, box, opening, self._lips_around(out, box, opening, origin), q)
-        if hint is not None and self.teeth_area < HINT_NO_TEETH * self.width ** 2:
-            layer = self._teeth_hint(seam, box, layer, np.asarray(hint, np.float32), q)
-        elif self.upper_edge is not None:
-            layer = self._side_teeth(seam, box, layer, skull, q)
-        size = (box[2] - box[0], box[3] - box[1])
-        src_origin = np.array(self.box[:2], float)
-        to = np.array(box[:2], float)
-        # Back to front: what else the source's opening shows (its tongue rests on the jaw), the lower teeth
-        # (jaw), the upper teeth (skull), which a bite puts in front of the lower ones.
-        for rigid, teeth_alpha in ((jaw, self.interior), (jaw, self.lower_teeth), (skull, self.upper_teeth)):
-            if not (teeth_alpha > 0).any():
-                continue
-            m = rigid.inverse_affine(src_origin, to)
-            a = warp_rigid(teeth_alpha, m, size, constant=True)
-            layer = layer * (1 - a[..., None]) + warp_rigid(self.crop, m, size) * a[..., None]
-        blend_into(out, box, layer, alpha, origin)
-
-    def side_teeth_alpha(self, seam: SeamShape, box, skull: Rigid,
-                         q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
-        """((h, w) float32 alpha, (h, w) float32 receding 0 at the corners … 1 in the middle) of the upper row's
-        side teeth over ``box``: from the target's upper lip down to the upper teeth's lower edge (moved with the
-        skull, continued to the corners along the lip), where the source shows teeth; None where it shows none.
-        What a widening smile reveals beside the teeth the photo shows (the row continues; it is never
-        stretched): synthesised, so :func:`engine.warping.synthesis_eval.teeth_ratios` counts it neither way.
-
-        Parameters
-        ----------
-        seam : SeamShape
-            The target's mouth opening.
-        box : tuple of int
-            (x0, y0, x1, y1) photo pixels to evaluate over.
-        skull : Rigid
-            The skull's motion from the source to the target (moves the row's edge).
-        q : ndarray, optional
-            (h·w, 2) the box's pixels in ``seam``'s frame, if already computed.
+    def lip_mask(self) -> np.ndarray:
+        """(h, w) bool over ``box``: the lips (inside the outer lips, outside the inner lips' opening and its rim).
 
         Returns
         -------
-        tuple of ndarray or None
-            (alpha, recede), each (h, w) float32; None if the source shows no upper row to continue.
+        ndarray of bool, shape (h, w)
+            The lip pixels.
         """
-        if self.upper_edge is None:
-            return None
-        x0, y0, x1, y1 = box
-        q = _seam_coords(seam, box) if q is None else q
-        e = seam.local(skull(self.upper_edge))
-        e = e[np.argsort(e[:, 0])]
-        bottom = np.interp(q[:, 0], e[:, 0], e[:, 1])
-        yu = np.interp(q[:, 0], seam.xs, seam.yu)
-        u = np.clip(q[:, 0] / seam.length, 0.0, 1.0)
-        a = np.clip(bottom - q[:, 1] + 0.5, 0.0, 1.0) * np.clip(q[:, 1] - yu + 1.0, 0.0, 1.0)
-        shape = (y1 - y0, x1 - x0)
-        return a.reshape(shape).astype(np.float32), np.sqrt(np.sin(np.pi * u)).reshape(shape).astype(np.float32)
+        lips = np.zeros(self.crop.shape[:2], np.uint8)
+        lo = np.array(self.box[:2])
+        outer = self.outer if self.outer is not None else (self.seam.polygon if self.seam is not None else None)
+        if outer is None:
+            return lips > 0
+        cv2.fillPoly(lips, [np.rint((outer - lo) * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+        opening = self.seam.opening_mask(self.box) if self.seam is not None else np.zeros(lips.shape, np.float32)
+        return (lips > 0) & (opening < 0.5)
 
-    def _side_teeth(self, seam: SeamShape, box, layer: np.ndarray, skull: Rigid,
-                    q: np.ndarray | None = None) -> np.ndarray:
-        """``layer`` with the upper row's side teeth (:meth:`side_teeth_alpha`) in the photo's own teeth colour,
-        in shadow towards the corners (SIDE_SHADE there), under the real teeth that go on top."""
-        q = _seam_coords(seam, box) if q is None else q
-        got = self.side_teeth_alpha(seam, box, skull, q)
-        if got is None or not (got[0] > 0).any():
-            return layer
-        a, recede = got
-        tooth = HINT_TOOTH * seam.length
-        phase = (q[:, 0] - 0.5 * seam.length) / tooth
-        line = np.exp(-((phase - np.round(phase)) * tooth) ** 2 / 0.5).reshape(a.shape)  # between teeth
-        # Fading out into the corners (the dark beside the last teeth), blurred like an edge in the photo.
-        a = cv2.GaussianBlur(a * smoothstep(np.clip((recede - 0.45) / 0.25, 0.0, 1.0)), (0, 0), 0.6)
-        shade = (SIDE_SHADE + (1.0 - SIDE_SHADE) * recede ** 2) * (1.0 - 0.15 * line)
-        teeth = self.teeth_colour[None, None] * shade[..., None]
-        t = (1.0 - shade)[..., None]  # in shadow they take on the cavity's tint
-        teeth = teeth * (1 - 0.5 * t) + self.cavity[None, None] * (0.5 * t)
-        return layer * (1 - a[..., None]) + teeth * a[..., None]
+    def skin_mask(self) -> np.ndarray:
+        """(h, w) bool over ``box``: the skin around the lips (outside the outer lips grown by 2 px, within a
+        fifth of the mouth's width of them).
 
-    def _teeth_hint(self, seam: SeamShape, box, layer: np.ndarray, colour: np.ndarray,
-                    q: np.ndarray | None = None) -> np.ndarray:
-        """``layer`` with a hint of upper teeth hanging from the upper lip where the opening is wide enough: a band
-        HINT_HEIGHT of the mouth width (at most HINT_SHARE of the gap), receding (shorter, darker) towards the
-        corners, faint gaps between teeth of HINT_TOOTH of the width — a suggestion in the photo's own white, not a
-        drawing."""
-        x0, y0, x1, y1 = box
-        q = _seam_coords(seam, box) if q is None else q
-        u = np.clip(q[:, 0] / seam.length, 0.0, 1.0)
-        yu = np.interp(q[:, 0], seam.xs, seam.yu)
-        yl = np.interp(q[:, 0], seam.xs, seam.yl)
-        gap = np.maximum(yl - yu, 0.0)
-        recede = np.sqrt(np.sin(np.pi * u))
-        height = np.minimum(HINT_SHARE * gap, HINT_HEIGHT * seam.length) * recede
-        depth = q[:, 1] - yu
-        a = np.clip(height - depth, 0.0, 1.0) * (depth >= -0.5) * (gap >= HINT_MIN_GAP * seam.length)
-        if not (a > 0).any():
-            return layer
-        tooth = HINT_TOOTH * seam.length
-        phase = (q[:, 0] - 0.5 * seam.length) / tooth
-        line = np.exp(-((phase - np.round(phase)) * tooth) ** 2 / 0.5)  # a pixel-wide darker line between teeth
-        shade = (0.45 + 0.55 * recede ** 2) * (1.0 - 0.12 * line) * (1.0 - 0.15 * np.clip(1.0 - depth / np.maximum(
-            height, 1e-6), 0.0, 1.0))  # darker up under the lip, receding into the corners
-        teeth = (colour[None] * shade[:, None]).reshape(y1 - y0, x1 - x0, -1)
-        a = cv2.GaussianBlur(a.reshape(y1 - y0, x1 - x0).astype(np.float32), (0, 0), 0.6)[..., None]
-        return layer * (1 - a) + teeth * a
-
-    def _lips_around(self, out: np.ndarray, box, opening: np.ndarray, origin) -> np.ndarray:
-        """(h, w, C) float32 over ``box``: the colour of the warped lips next to each pixel of the opening (a
-        normalised Gaussian of the pixels outside it, σ RIM_FALL × the mouth width), the lips' median colour where
-        none are near — what the cavity's rim continues, so that the lip's edge curls into the dark, not steps."""
-        x0, y0, x1, y1 = box
-        region = as_float(out[y0 - origin[1]:y1 - origin[1], x0 - origin[0]:x1 - origin[0]])
-        known = (opening < 0.5).astype(np.float32)
-        sigma = max(1.0, RIM_FALL * self.width)
-        weight = cv2.GaussianBlur(known, (0, 0), sigma)
-        blur = cv2.GaussianBlur(region * known[..., None], (0, 0), sigma)
-        blur = blur.reshape(region.shape)
-        w = np.clip(weight / 0.05, 0.0, 1.0)[..., None]
-        local = blur / np.maximum(weight, 1e-6)[..., None]
-        return (local * w + self.lip[None, None] * (1 - w)).astype(np.float32)
-
-    def _cavity(self, seam: SeamShape, box, opening: np.ndarray, lips: np.ndarray | None = None,
-                q: np.ndarray | None = None) -> np.ndarray:
-        """(h, w, C) float32 the cavity over ``box``: the lips' wet inner side (their colour in shadow) at the rim,
-        darkening with the depth into the opening (distance from its outline over the deepest distance) to the
-        cavity colour and darker still at the back (BACK_DARK) and towards the corners; in a tall opening the
-        tongue (TONGUE_SHADE × the lips' colour) rises from the lower lip, lit from the front."""
-        depth = _depth(opening > 0.5)
-        deepest = max(float(depth.max()), 1.0)
-        fall = max(0.5, min(RIM_FALL * self.width, RIM_DEPTH * deepest))
-        t = 1.0 - np.exp(-depth / fall)  # the lip curling in: its colour at the outline, darkening quickly
-        back = smoothstep(np.clip(depth / deepest, 0.0, 1.0))
-        q = _seam_coords(seam, box) if q is None else q
-        u = np.clip(q[:, 0] / seam.length, 0.0, 1.0).reshape(t.shape)
-        yu = np.interp(q[:, 0], seam.xs, seam.yu)
-        gap = np.maximum(np.interp(q[:, 0], seam.xs, seam.yl) - yu, 1e-6)
-        v = np.clip((q[:, 1] - yu) / gap, 0.0, 1.0).reshape(t.shape)  # 0 at the upper lip, 1 at the lower
-        arch = np.sqrt(np.sin(np.pi * u))
-        corner = 0.65 + 0.35 * arch  # darker towards the corners
-        rim = RIM_SHADE * (self.lip[None, None] if lips is None else lips)
-        colour = rim * (1 - t[..., None]) + self.cavity[None, None] * t[..., None]
-        colour = colour * (1.0 - BACK_DARK * back)[..., None]
-        tall = smoothstep(np.clip((float(seam.area) / max(seam.length, 1.0) ** 2 - TONGUE_OPEN) / TONGUE_OPEN,
-                                  0.0, 1.0))
-        if tall > 0:
-            tongue = tall * smoothstep(np.clip((v - 0.45) / 0.4, 0.0, 1.0)) * arch * (1.0 - 0.5 * back) * t
-            colour = colour * (1 - tongue[..., None]) + (TONGUE_SHADE * self.lip)[None, None] * tongue[..., None]
-        shade = 1.0 - (1.0 - corner) * t  # the corners darken inside, not at the lips' edge
-        return (colour * shade[..., None]).astype(np.float32)
+        Returns
+        -------
+        ndarray of bool, shape (h, w)
+            The skin pixels.
+        """
+        lips = np.zeros(self.crop.shape[:2], np.uint8)
+        if self.outer is None:
+            return lips > 0
+        cv2.fillPoly(lips, [np.rint((self.outer - self.box[:2]) * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+        near = _depth(lips == 0)
+        return (near >= 2.0) & (near <= max(3.0, 0.2 * self.width))
 
 
 def _seam_coords(seam: SeamShape, box) -> np.ndarray:
@@ -537,12 +396,33 @@ def _depth(inside: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
 
 
-def _extend_row(crop: np.ndarray, row: np.ndarray, seam: SeamShape, origin: np.ndarray, direction: int,
+def extend_row(crop: np.ndarray, row: np.ndarray, seam: SeamShape, origin: np.ndarray, direction: int,
                 slack: float = 0.0) -> np.ndarray:
     """(h, w) float32 alpha of a teeth row continued beyond the edge where it meets its lip (``direction`` −1: up,
     for the upper row; +1: down): per image column that reaches within 2 px of the lip's outline, its edge pixel
     replicated over TEETH_EXTEND × the row's median height, darkening to TEETH_EXTEND_SHADE. Writes the texture into
-    ``crop`` there (under the lip, so nothing shows until a lip moves away)."""
+    ``crop`` there (under the lip, so nothing shows until a lip moves away).
+
+    Parameters
+    ----------
+    crop : ndarray of float32, shape (h, w, C)
+        The photo's pixels around the mouth; the continuation's texture is written into it.
+    row : ndarray of bool, shape (h, w)
+        The row's teeth.
+    seam : SeamShape
+        The inner lips (the lip the row meets).
+    origin : ndarray, shape (2,)
+        Top-left (x, y) of ``crop`` in image pixels.
+    direction : int
+        −1: continue upwards (the upper row), +1: downwards.
+    slack : float, default 0.0
+        Extra px within which a column's edge counts as meeting the lip.
+
+    Returns
+    -------
+    ndarray of float32, shape (h, w)
+        The row's alpha with its continuation.
+    """
     alpha = row.astype(np.float32)
     h, w = row.shape
     cols = np.flatnonzero(row.any(axis=0))
@@ -577,6 +457,122 @@ def _extend_row(crop: np.ndarray, row: np.ndarray, seam: SeamShape, origin: np.n
             crop[y, c] = smooth[c] * shade
             alpha[y, c] = 1.0
     return alpha
+
+
+def row_edge_at_middle(row: np.ndarray, seam: SeamShape | None, origin: np.ndarray, lowest: bool) -> float | None:
+    """The seam-frame y of a row's edge facing the other row over the middle columns of the opening (the median of
+    each column's lowest or highest tooth pixel, within :data:`MIDDLE` of the middle).
+
+    Parameters
+    ----------
+    row : ndarray of bool, shape (h, w)
+        The row's teeth over a crop.
+    seam : SeamShape or None
+        The inner lips.
+    origin : ndarray, shape (2,)
+        Top-left (x, y) of the crop in image pixels.
+    lowest : bool
+        True: the row's lower edge (the upper row's); False: its upper edge (the lower row's).
+
+    Returns
+    -------
+    float or None
+        The edge's y in the seam frame; None when the row does not reach the middle (or there is no seam).
+    """
+    ys, xs = np.nonzero(row)
+    if seam is None or len(ys) < 6:
+        return None
+    q = seam.local(np.column_stack([xs + origin[0], ys + origin[1]]).astype(np.float64))
+    mid = np.abs(q[:, 0] - 0.5 * seam.length) <= MIDDLE * seam.length
+    if mid.sum() < 3:
+        return None
+    col = np.rint(q[mid, 0]).astype(int)
+    y = q[mid, 1]
+    order = np.lexsort((y, col))
+    col, y = col[order], y[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(col)) + 1]
+    ends = np.r_[starts[1:], len(col)]
+    ext = y[ends - 1] if lowest else y[starts]
+    return float(np.median(ext))
+
+
+def extend_sideways(crop: np.ndarray, row: np.ndarray, seam: SeamShape, origin: np.ndarray, width: float,
+                    upper: bool) -> tuple[np.ndarray, np.ndarray] | None:
+    """A row of teeth continued beyond its ends: at each end that comes within :data:`SIDE_REACH` of the mouth's
+    width of its corner, its outermost :data:`SIDE_TOOTH` of the width mirrored outwards again and again (the
+    same teeth, never a drawn one), following the row's edge (a quadratic through its columns, continued parallel
+    to its lip), darkening by :data:`SIDE_DARK` over :data:`SIDE_FALL` of the width.
+
+    Parameters
+    ----------
+    crop : ndarray of float32, shape (h, w, C)
+        The photo's pixels around the mouth.
+    row : ndarray of bool, shape (h, w)
+        The row's teeth (with their continuation under the lip).
+    seam : SeamShape
+        The inner lips.
+    origin : ndarray, shape (2,)
+        Top-left (x, y) of ``crop`` in image pixels.
+    width : float
+        The mouth's width (outer corners), px.
+    upper : bool
+        The upper row (its lower edge continues along the upper lip) or the lower one.
+
+    Returns
+    -------
+    (texture, alpha) or None
+        (h, w, C) float32 pixels and (h, w) float32 alpha of the continuation beyond the row's ends (0 on the row
+        itself); None for a row under a fifth of the opening long or with no end near its corner.
+    """
+    if seam is None or row.sum() < 12:
+        return None
+    h, w = row.shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    q = seam.local(np.column_stack([xs.ravel() + origin[0], ys.ravel() + origin[1]]).astype(np.float64))
+    qx, qy = q[:, 0].reshape(h, w), q[:, 1].reshape(h, w)
+    rx, ry = qx[row], qy[row]
+    x_lo, x_hi = float(np.percentile(rx, 1)), float(np.percentile(rx, 99))
+    if x_hi - x_lo < 0.2 * seam.length:
+        return None
+    col = np.rint(rx).astype(int)
+    order = np.lexsort((ry, col))
+    col, yy = col[order], ry[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(col)) + 1]
+    ends = np.r_[starts[1:], len(col)]
+    cols = col[starts].astype(float)
+    edge_y = yy[ends - 1] if upper else yy[starts]
+    coef = np.polyfit(cols, edge_y, 2 if len(cols) >= 8 else 1)
+    lip = seam.yu if upper else seam.yl
+
+    def edge(x):
+        xc = np.clip(x, x_lo, x_hi)
+        return np.polyval(coef, xc) + np.interp(x, seam.xs, lip) - np.interp(xc, seam.xs, lip)
+
+    tooth = max(2.0, SIDE_TOOTH * width)
+    src_x = np.full((h, w), np.nan)
+    beyond = np.zeros((h, w))
+    for end, sign, corner in ((x_lo, -1.0, 0.0), (x_hi, 1.0, seam.length)):
+        if abs(corner - end) > SIDE_REACH * width:
+            continue  # the photo shows its own dark corner beside this end
+        d = sign * (qx - end)
+        sel = d > 0
+        r = np.mod(d[sel], 2 * tooth)
+        back = np.where(r <= tooth, r, 2 * tooth - r)  # mirrored into the outermost tooth's strip
+        src_x[sel] = end - sign * back
+        beyond[sel] = d[sel]
+    sel = np.isfinite(src_x)
+    if not sel.any():
+        return None
+    src_y = qy + edge(np.where(sel, src_x, qx)) - edge(qx)
+    p = seam.origin + np.column_stack([np.where(sel, src_x, -1e4).ravel(), src_y.ravel()]) @ seam.axes.T - origin
+    mx = p[:, 0].reshape(h, w).astype(np.float32)
+    my = p[:, 1].reshape(h, w).astype(np.float32)
+    tex = np.dstack([cv2.remap(np.ascontiguousarray(crop[..., c]), mx, my, cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REPLICATE) for c in range(crop.shape[2])])
+    alpha = cv2.remap(row.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    alpha = np.where(sel, alpha, 0.0)
+    shade = 1.0 - SIDE_DARK * smoothstep(np.clip(beyond / max(SIDE_FALL * width, 1e-6), 0.0, 1.0))
+    return (tex * shade[..., None]).astype(np.float32), alpha.astype(np.float32)
 
 
 def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np.ndarray):
@@ -626,9 +622,9 @@ def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np
             keep = res <= max(2.5 * np.median(res[keep]), 0.05)
         upper = v < np.polyval(coef, q[:, 0])
         if not ROW_MIN_SHARE <= upper.mean() <= 1 - ROW_MIN_SHARE:  # a sliver of a row: no split after all
-            upper = np.full(len(v), bool(np.percentile(v, 10) < 0.5))
-    else:  # one row: the upper teeth unless even its top lies in the opening's lower half
-        upper = np.full(len(v), bool(np.percentile(v, 10) < 0.5))
+            upper = np.full(len(v), bool(np.percentile(v, 10) < ONE_ROW_LOWER))
+    else:  # one row: the upper teeth (what a smile shows) unless even its top lies low in the opening
+        upper = np.full(len(v), bool(np.percentile(v, 10) < ONE_ROW_LOWER))
     up = np.zeros((h, w), bool)
     lo = np.zeros((h, w), bool)
     up[ys[upper], xs[upper]] = True

@@ -7,7 +7,8 @@ The pipeline (:class:`SynthesisSession`, one per photo and shape; each slider mo
 2. :class:`engine.warping.face_warp.FaceWarper` makes it consistent, warps the *skin* — the photo with its mouth opening
    and eye openings filled from the lips and lids around them — with the lips and lids as seams, confined to this
    face, resolving folds locally; its applied target is ``target_shape``;
-3. :class:`engine.warping.mouth.MouthSource` composes the target's mouth opening (rigid teeth, shaded cavity) and
+3. :class:`engine.warping.mouth_inside.MouthInside` fills the target's mouth opening from real photographs (an
+   exemplar of the mouth gallery matched to the photo, the photo's own teeth rigid on top) and
    :class:`engine.warping.eyes.EyeSource` each eye opening (eyeball, rigid iris disc under the lids).
 
 A strength-0 blend gives back the photo itself, bit for bit.
@@ -26,11 +27,8 @@ from engine.shapes.validation import check_expression, check_in_image, check_mod
 if TYPE_CHECKING:  # imported lazily at run time: the warp and the model are heavy
     from engine.expressions.expression import ExpressionModel
     from engine.warping.face_warp import FaceWarpResult
+    from engine.warping.mouth_gallery import MouthGallery
 
-#: Teeth hinted in a closed-mouth photo's new opening: its face highlights' colour, HINT_TINT of its tint kept, times
-#: HINT_WHITE.
-HINT_WHITE = 0.8
-HINT_TINT = 0.35
 #: A target within this many px of the source is the source (the model's neutral of a neutral photo is the photo up
 #: to rounding): the photo itself is returned.
 IDENTITY_PX = 1e-6
@@ -198,7 +196,8 @@ class SynthesisSession:
     the parts of the face, the mouth and eye layers' analysis of the photo, the skin image and the warper."""
 
     def __init__(self, image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,
-                 source: str = "neutral", mode: str = "transfer", kernel: str = "tps") -> None:
+                 source: str = "neutral", mode: str = "transfer", kernel: str = "tps",
+                 gallery: "MouthGallery | None" = None) -> None:
         from engine.expressions.expression import load_default_expression_model
         from engine.warping.face_parts import FaceParts
         from engine.shapes.scheme import load_scheme
@@ -210,11 +209,12 @@ class SynthesisSession:
         self.source = source
         self.mode = mode
         self.kernel = kernel
+        self.gallery = gallery
         self._prepare(FaceParts.from_scheme(load_scheme(self.model.scheme)))
 
     def _prepare(self, parts) -> None:
         """Everything the sliders do not change, for ``self.image`` and ``self.shape``: the mouth's and eyes'
-        analysis, the skin, the teeth hint's colour, the warper."""
+        analysis (with the mouth gallery's exemplars), the skin, the warper."""
         from engine.warping.face_parts import face_frame
         from engine.warping.face_warp import FaceWarper
 
@@ -224,7 +224,7 @@ class SynthesisSession:
         self.mouth = self._mouth_source()
         self.eyes = self._eye_sources()
         self.skin = self._skin()
-        self._teeth_colour = self._hint_colour()
+        self.inside = self._mouth_inside()
         self._warper = FaceWarper(self.skin, self.shape, self.parts, kernel=self.kernel)
         self._levels: dict = {}
 
@@ -245,30 +245,14 @@ class SynthesisSession:
                 out[f"{eye.name}_eye"] = src
         return out
 
-    def _hint_colour(self):
-        """The white of this photo for a hint of teeth: the face's highlights (its lightest tenth inside the
-        landmarks' hull), mostly desaturated and a little darker — the photo's own light and white balance (an eye's
-        sclera, in shadow and a few pixels wide, is too unreliable)."""
-        import cv2
+    def _mouth_inside(self):
+        from engine.warping.mouth_gallery import default_gallery
+        from engine.warping.mouth_inside import MouthInside
 
-        from engine.warping.layers import as_float
-        from engine.warping.mouth import _lightness
-
-        hull = cv2.convexHull(self.shape.astype(np.float32)).reshape(-1, 2)
-        lo = np.floor(hull.min(axis=0)).astype(int).clip(0)
-        hi = np.ceil(hull.max(axis=0)).astype(int) + 1
-        crop = as_float(self.image[lo[1]:hi[1], lo[0]:hi[0]])
-        if crop.size == 0:
+        if self.mouth is None:
             return None
-        mask = np.zeros(crop.shape[:2], np.uint8)
-        cv2.fillPoly(mask, [np.rint(hull - lo).astype(np.int32)], 1)
-        inside = mask > 0
-        if inside.sum() < 20:
-            return None
-        light = _lightness(crop)
-        top = inside & (light >= np.percentile(light[inside], 90))
-        colour = crop[top].mean(axis=0)
-        return HINT_WHITE * (HINT_TINT * colour + (1 - HINT_TINT) * colour.mean())
+        gallery = self.gallery if self.gallery is not None else default_gallery()
+        return MouthInside(self.mouth, self.image, gallery.exemplars())
 
     def _skin(self) -> np.ndarray:
         """The photo with the mouth's inside (its teeth, its dark back) filled from the lips around it: what the warp
@@ -382,7 +366,7 @@ class SynthesisSession:
         skull, jaw = skull_and_jaw(self.shape, applied, self.parts)
         seams = {s.name: s for s in warp.seams}
         if self.mouth is not None:
-            self.mouth.compose(image, seams.get("mouth"), skull, jaw, warp.map_region, origin, self._teeth_colour)
+            self.inside.compose(image, seams.get("mouth"), skull, jaw, warp.map_region, origin)
         for eye in self.parts.eyes:
             key = f"{eye.name}_eye"
             if key in self.eyes:
@@ -405,7 +389,7 @@ class SynthesisSession:
             small = cv2.resize(self.image, size, interpolation=cv2.INTER_AREA)
             f = np.array([size[0] / w, size[1] / h])
             self._levels[k] = (SynthesisSession(small, (self.shape + 0.5) * f - 0.5, self.model, source=self.source,
-                                                mode=self.mode, kernel=self.kernel), f)
+                                                mode=self.mode, kernel=self.kernel, gallery=self.gallery), f)
         return self._levels[k]
 
 

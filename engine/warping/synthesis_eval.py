@@ -328,9 +328,11 @@ def teeth_ratios(session, result) -> tuple[float | None, float | None]:
     # clipped to the opening. Their continuation under the upper lip is synthesised: counted neither way.
     seen = (moved(skull, mouth.seen_upper) | moved(jaw, mouth.seen_lower)) & inside
     continued = moved(skull, (mouth.upper_teeth > 0.5) & ~mouth.seen_upper) & ~seen
-    side = mouth.side_teeth_alpha(seam, box, skull)  # the row's side teeth a widening smile reveals: synthesised
-    if side is not None:
-        continued |= (side[0] > 0.5) & ~seen
+    # The rows continued beyond their ends (what a widening smile reveals, from their own outermost teeth):
+    # synthesised, counted neither way.
+    for rigid, side in ((skull, mouth.side_upper), (jaw, mouth.side_lower)):
+        if side is not None:
+            continued |= moved(rigid, side > 0.5) & ~seen
     expected = float(seen.sum())
     after = float((teeth & ~continued).sum())
     ratio = after / expected if expected >= TEETH_MIN_PX / 2 else None

@@ -1,6 +1,8 @@
 """The composed layers on synthetic faces (exact truth: we drew them) and synthesis on real HELEN faces: teeth
-segmented, rigid and never smeared, a dark cavity in a new opening, a rigid iris disc, and the whole session's
-promises — strength 0 is the photo, no fold, nothing moves beyond the face."""
+segmented, rigid and never smeared, the rows continued from their own teeth, a rigid iris disc, and the whole
+session's promises — strength 0 is the photo, no fold, nothing moves beyond the face. (The synthetic sessions have
+an empty mouth gallery: what they test is the photo's own teeth; the exemplars are tested on real photos in
+test_mouth_inside.py.)"""
 
 import cv2
 import numpy as np
@@ -10,6 +12,7 @@ from engine.warping.eyes import iris_radius
 from engine.warping.face_warp import SeamShape
 from engine.warping.layers import as_float
 from engine.warping.mouth import _lightness, segment_teeth, skull_and_jaw
+from engine.warping.mouth_gallery import MouthGallery
 from engine.warping.synthesis import SynthesisSession
 from engine.warping.synthesis_eval import (_find_iris, delivered_ratio, iris_aspect_change, located_points, map_folds,
                                    outside_change, score_render, teeth_ratios)
@@ -23,7 +26,7 @@ class _Session(SynthesisSession):
 
     def __init__(self, image, shape):
         self.image, self.shape, self.model = image, shape, None
-        self.source, self.mode, self.kernel = "neutral", "transfer", "tps"
+        self.source, self.mode, self.kernel, self.gallery = "neutral", "transfer", "tps", MouthGallery(())
         self._prepare(PARTS)
 
     def render_shape(self, target, exact=True, view=None):
@@ -92,19 +95,6 @@ def test_closing_an_open_mouth_hides_the_teeth_under_the_lips(toothy):
     assert white(r.image, m.box, everywhere).sum() <= 2  # no tooth smeared onto the lips
     lips = np.abs(r.image[y0:y1, x0:x1].astype(int) - (90, 90, 190)).max(axis=2) < 40
     assert lips.sum() > 0.5 * (np.abs(toothy.image[y0:y1, x0:x1].astype(int) - (90, 90, 190)).max(axis=2) < 40).sum()
-
-
-def test_a_closed_mouth_opens_onto_a_dark_cavity():
-    shape = face_shape()
-    s = _Session(draw_face(shape), shape)
-    r = s.render_shape(open_mouth_target(shape, 14.0))
-    seam = next(x for x in r.warp.seams if x.name == "mouth")
-    box = seam.box(r.image.shape, 0)
-    inside = seam.opening_mask(box) > 0.99
-    light = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
-    lip = _lightness(np.array([[[90, 90, 190]]], np.float32))[0, 0]
-    assert inside.sum() > 200 and np.median(light[inside]) < 0.5 * lip
-    assert not map_folds(r)[0]
 
 
 def test_the_iris_radius_is_measured_from_the_photo():
@@ -231,35 +221,6 @@ def test_moves_are_the_largest_landmark_distances():
     assert (m.applied_px, m.asked_px, m.deviation_px, m.worst) == (5.0, 1.0, 5.0, 0)
 
 
-def test_a_new_cavity_is_soft_edged_shaded_and_darkest_at_the_back():
-    """A wide new opening (a large face, the jaw dropped by 40 px): the lips' edge curls into the dark instead of
-    stepping (the lightness gradient across the outline stays under 30 % of the lip-to-back contrast per pixel, at
-    the 95th percentile), the back is the darkest part, and the tongue rising from the lower lip is lit."""
-    from engine.warping.mouth import _depth
-
-    shape = face_shape(width=300.0, centre=(300.0, 380.0))
-    s = _Session(draw_face(shape, size=(760, 600)), shape)
-    r = s.render_shape(open_mouth_target(shape, 40.0))
-    seam = next(x for x in r.warp.seams if x.name == "mouth")
-    box = seam.box(r.image.shape, 4)
-    light = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
-    inside = seam.opening_mask(box) > 0.5
-    depth, beyond = _depth(inside), _depth(~inside)
-    ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
-    q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float))
-    yu, yl = np.interp(q[:, 0], seam.xs, seam.yu), np.interp(q[:, 0], seam.xs, seam.yl)
-    v = ((q[:, 1] - yu) / np.maximum(yl - yu, 1e-6)).reshape(inside.shape)  # 0 upper lip … 1 lower lip
-    lip = _lightness(np.array([[LIP]], np.float32))[0, 0]
-    deep = depth.max()
-    back = light[inside & (depth >= 0.8 * deep)].mean()
-    assert deep > 15 and back < 0.15 * lip
-    gy, gx = np.gradient(light)
-    edge = (inside & (depth <= 2.0)) | (~inside & (beyond <= 2.0))
-    assert np.percentile(np.hypot(gx, gy)[edge], 95) <= 0.3 * (lip - back)
-    tongue = inside & (v > 0.6) & (depth >= 0.3 * deep) & (depth <= 0.6 * deep)
-    assert tongue.sum() > 50 and light[tongue].mean() >= 2.0 * back
-
-
 def test_a_widening_smile_continues_the_upper_teeth_into_the_sides_without_stretching_them():
     """The source shows upper teeth in the middle 3/4 of its opening; a smile pulls the corners out and up and
     lifts the upper lip. Beside the teeth it showed, the opening shows the row going on (teeth-light, not the dark
@@ -267,7 +228,7 @@ def test_a_widening_smile_continues_the_upper_teeth_into_the_sides_without_stret
     shape = face_shape(width=220.0, centre=(220.0, 280.0), gap=30.0)
     s = _Session(draw_face(shape, size=(560, 440), teeth="upper"), shape)
     m = s.mouth
-    assert m.upper_edge is not None and m.teeth_colour is not None
+    assert m.side_upper is not None
     target = shape.copy()
     mouth = PARTS.mouth
     for corners in (mouth.corners, PARTS.outer_lips.corners):
@@ -282,16 +243,16 @@ def test_a_widening_smile_continues_the_upper_teeth_into_the_sides_without_stret
     seam = next(x for x in r.warp.seams if x.name == "mouth")
     box = seam.box(r.image.shape, 2)
     skull, _ = skull_and_jaw(s.shape, r.target_shape, PARTS)
-    side, _ = m.side_teeth_alpha(seam, box, skull)
     inside = seam.opening_mask(box) > 0.99
     moved = np.zeros(inside.shape, bool)  # the teeth the source shows, where the skull puts them
     from engine.warping.layers import Rigid, warp_rigid
     mat = Rigid.inverse_affine(skull, np.array(m.box[:2], float), np.array(box[:2], float))
     moved = warp_rigid(m.seen_upper.astype(np.float32), mat, inside.shape[::-1], constant=True) > 0.01
+    side = warp_rigid(m.side_upper, mat, inside.shape[::-1], constant=True)  # the row mirrored beyond its ends
     ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
     u = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float))[:, 0].reshape(inside.shape) / seam.length
-    beside = inside & (side > 0.99) & ~cv2.dilate(moved.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) \
-        & (u > 0.2) & (u < 0.8)
+    beside = inside & (side > 0.9) & ~cv2.dilate(moved.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) \
+        & (np.abs(2 * u - 1) < 0.95)
     light = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
     teeth_l = _lightness(np.array([[TEETH]], np.float32))[0, 0]
     cavity_l = _lightness(np.array([[CAVITY]], np.float32))[0, 0]

@@ -1,0 +1,388 @@
+"""A target's mouth opening filled from real photographs: an exemplar's inside, matched to the photo, under its lips.
+
+For one photo (:class:`MouthInside`, built once per synthesis session):
+
+* an exemplar of the gallery (:mod:`engine.warping.mouth_gallery`) is chosen per target opening by
+  :func:`choose` (the opening's height and width against the exemplar's, both in face units, and the exemplar's
+  resolution: an exemplar enlarged beyond the photo's own is blurrier than it);
+* once per exemplar (:meth:`MouthInside.prepared`, cached) its mouth crop is scaled to the photo's face size, its
+  colours moved onto the photo's (:class:`engine.warping.appearance.LabTransfer` from the exemplar's lips and skin
+  to the photo's), blurred to the photo's edge sharpness and given the photo's grain (what its noise lacks);
+* per frame (:meth:`MouthInside.compose`) one ``cv2.remap`` carries that crop into the target opening, column by
+  column in the inner lips' frame (corner to corner), row by row: the exemplar's upper row hangs from the target's
+  upper lip at the photo's scale (never stretched), its lower row stands on the lower lip, and only the cavity
+  between them (the dark, the tongue) stretches or shrinks with the opening; where the opening is too low for both
+  rows the upper one goes in front (a bite). The photo's own teeth, where it shows them, go on top, rigid (upper
+  with the skull, lower with the jaw), with the rows continued beyond their ends from their own outermost teeth;
+* the layer is blended under the lips with an edge as soft as the photo's own edges.
+
+Nothing is drawn: every pixel of the opening is a pixel of a photograph, moved.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from engine.warping.appearance import LabTransfer, edge_blur, from_lab, match_blur, noise_sigma, to_lab
+from engine.warping.face_warp import SeamShape
+from engine.warping.layers import Rigid, as_float, blend_into, warp_rigid
+
+#: The photo shows its own teeth (composed rigidly on top) above this share of its mouth's width squared.
+OWN_TEETH = 0.01
+#: The rows' visible heights (share of the opening's height at the middle) never add up to more than this: some
+#: cavity is always left to stretch.
+ROWS_MAX = 0.9
+#: How much of the target lip's bending (relative to the exemplar's) a row follows (0: none, the row moves with
+#: its lip's middle; 1: each column hangs from its lip).
+FOLLOW = 0.35
+#: Weights of :func:`choose`'s cost: the opening's width mismatch (log ratio) and the exemplar enlarged (log scale).
+WIDTH_WEIGHT = 0.5
+ENLARGE_WEIGHT = 0.6
+#: Openings lower than this share of the face size count as this high when exemplars are compared.
+GAP_FLOOR = 0.01
+#: Gains of the colour transfer: lightness (a gain only: the ratio of the lips' and skin's mean lightness, bounded),
+#: chroma (a, b).
+L_GAIN = (0.7, 1.4)
+AB_GAIN = (0.6, 1.6)
+#: Exemplar pixels lighter than TEETH_L (CIELAB L, from … to) keep up to TEETH_KEEP of their own lightness.
+TEETH_L = (50.0, 75.0)
+TEETH_KEEP = 0.75
+#: Size of the grain tile (px): the grain added is fixed to the photo's pixels, so it does not crawl as the mouth
+#: moves.
+GRAIN_TILE = 256
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """An exemplar at one photo's scale, colour, sharpness: what :meth:`MouthInside.compose` remaps per frame."""
+
+    name: str
+    pixels: np.ndarray  # (h, w, C) float32: the exemplar's mouth crop, scaled, colour-matched, blurred
+    plate: np.ndarray  # (h, w, C) float32: the same with its teeth taken out (what goes under the photo's own)
+    seam: SeamShape  # its inner lips, in ``pixels``' frame
+    upper: float  # its upper row's visible height over the opening's height at the middle
+    lower: float  # its lower row's
+    grain: float  # σ of the noise to add (the photo's less what the crop keeps of its own)
+    scale: float  # photo face size over the exemplar's
+    colour: LabTransfer  # exemplar → photo CIELAB transfer applied
+
+
+def _descriptor(seam: SeamShape, face: float) -> tuple[float, float]:
+    """(opening height at the middle, corner-to-corner length), in units of the face size."""
+    mid = 0.5 * seam.length
+    gap = float(np.interp(mid, seam.xs, seam.yl) - np.interp(mid, seam.xs, seam.yu))
+    return max(gap, 0.0) / face, seam.length / face
+
+
+def choose(seam: SeamShape, face: float, exemplars, width_px: float, cavity_only: bool = False) -> int | None:
+    """The index of the exemplar whose opening best fits a target's.
+
+    Parameters
+    ----------
+    seam : SeamShape
+        The target's mouth opening.
+    face : float
+        The photo's face size (px between the scheme's normalisation points).
+    exemplars : sequence of Exemplar
+        The gallery's analysed exemplars.
+    width_px : float
+        The photo's mouth width (px): its resolution.
+    cavity_only : bool, default False
+        Only the exemplar's cavity (between its rows) is used: compare the target's opening with that.
+
+    Returns
+    -------
+    int or None
+        The exemplar minimising ``|log(gap_t / gap_e)| + WIDTH_WEIGHT |log(len_t / len_e)| + ENLARGE_WEIGHT
+        max(0, log(width_px / width_e))`` (gaps floored at :data:`GAP_FLOOR`); None without exemplars.
+    """
+    if not exemplars:
+        return None
+    gap_t, len_t = _descriptor(seam, face)
+    best, cost = None, np.inf
+    for k, ex in enumerate(exemplars):
+        gap_e, len_e = _descriptor(ex.seam, ex.face)
+        if cavity_only:
+            gap_e = ex.rows()[2]
+        c = abs(np.log(max(gap_t, GAP_FLOOR) / max(gap_e, GAP_FLOOR))) + WIDTH_WEIGHT * abs(np.log(len_t / len_e)) \
+            + ENLARGE_WEIGHT * max(0.0, np.log(width_px / max(ex.width_px, 1.0)))
+        if c < cost:
+            best, cost = k, c
+    return best
+
+
+def _scaled_seam(ex, scale: float, origin: np.ndarray) -> SeamShape:
+    """The exemplar's inner lips in the frame of its crop scaled by ``scale`` (pixel centres kept)."""
+    seam = ex.seam
+    return SeamShape(seam.name, (seam.origin - origin + 0.5) * scale - 0.5, seam.axes, seam.length * scale,
+                     seam.xs * scale, seam.yu * scale, seam.yl * scale)
+
+
+def _channels(pixels: np.ndarray, channels: int, peak: float) -> np.ndarray:
+    """An 8-bit-range BGR crop as ``channels`` channels of a photo whose white is ``peak``."""
+    p = pixels[..., :3] * (peak / 255.0)
+    if channels == 1:
+        return p.mean(axis=2, keepdims=True).astype(np.float32)
+    if channels == 4:
+        return np.dstack([p, np.full(p.shape[:2], peak, np.float32)]).astype(np.float32)
+    return p.astype(np.float32)
+
+
+class MouthInside:
+    """The inside of one photo's mouth for any target opening (see the module's docstring).
+
+    Parameters
+    ----------
+    mouth : MouthSource
+        The photo's mouth analysis (its teeth, lips, skin, scale).
+    image : ndarray
+        The photo (its dtype sets the white value).
+    exemplars : sequence of Exemplar
+        The gallery's analysed exemplars (:meth:`engine.warping.mouth_gallery.MouthGallery.exemplars`).
+    """
+
+    def __init__(self, mouth, image: np.ndarray, exemplars) -> None:
+        self.mouth = mouth
+        self.exemplars = list(exemplars)
+        self.channels = 1 if image.ndim == 2 else image.shape[2]
+        self.peak = float(np.iinfo(image.dtype).max) if np.issubdtype(image.dtype, np.integer) else \
+            max(1.0, float(np.max(image))) if image.size else 1.0
+        if image.dtype == np.uint8:
+            self.peak = 255.0
+        self.face = mouth.face if mouth.face > 0 else mouth.width
+        crop = mouth.pixels
+        self.lips_lab = to_lab(crop[..., :3] if crop.shape[2] >= 3 else crop, self.peak)[mouth.lip_mask()]
+        skin = mouth.skin_mask()
+        self.skin_lab = to_lab(crop[..., :3] if crop.shape[2] >= 3 else crop, self.peak)[skin]
+        self.blur = edge_blur(crop)
+        self.noise = noise_sigma(crop, skin)
+        self.own_teeth = mouth.teeth_area >= OWN_TEETH * mouth.width ** 2
+        self._prepared: dict[int, Prepared] = {}
+        rng = np.random.default_rng(0)
+        self._grain = rng.standard_normal((GRAIN_TILE, GRAIN_TILE)).astype(np.float32)
+        self.last: str | None = None  # the exemplar the last frame used
+
+    def prepared(self, k: int) -> Prepared:
+        """Exemplar ``k`` at this photo's scale, colour, sharpness and grain (computed once, kept).
+
+        Parameters
+        ----------
+        k : int
+            Index into ``exemplars``.
+
+        Returns
+        -------
+        Prepared
+            The exemplar ready to be remapped into this photo's openings.
+        """
+        if k in self._prepared:
+            return self._prepared[k]
+        ex = self.exemplars[k]
+        scale = self.face / ex.face
+        transfer = self._transfer(ex)
+        px, sigma = self._match(ex.mouth.pixels, scale, transfer)
+        plate, _ = self._match(ex.plate, scale, transfer, sigma)
+        own = noise_sigma(px) or 0.0
+        want = (self.noise or 0.0) * 255.0 / self.peak
+        grain = float(np.sqrt(max(0.0, want ** 2 - own ** 2)))
+        seam = _scaled_seam(ex, scale, np.array(ex.mouth.box[:2], float))
+        mid = 0.5 * ex.seam.length
+        yu, yl = ex.lips_at(mid)
+        gap = max(yl - yu, 1e-6)
+        up = 0.0 if ex.upper_y is None else float(np.clip((ex.upper_y - yu) / gap, 0.0, 1.0))
+        lo = 0.0 if ex.lower_y is None else float(np.clip((yl - ex.lower_y) / gap, 0.0, 1.0))
+        if up + lo > ROWS_MAX:
+            f = ROWS_MAX / (up + lo)
+            up, lo = up * f, lo * f
+        out = Prepared(ex.name, np.ascontiguousarray(_channels(px, self.channels, self.peak)),
+                       np.ascontiguousarray(_channels(plate, self.channels, self.peak)), seam, up, lo,
+                       grain * self.peak / 255.0, scale, transfer)
+        self._prepared[k] = out
+        return out
+
+    def _transfer(self, ex) -> LabTransfer:
+        """The CIELAB transfer of the exemplar's lips and skin onto the photo's: chroma by mean and spread, lightness
+        by the ratio of the means (see :data:`L_GAIN`)."""
+        src = np.vstack([ex.lips_lab, ex.skin_lab])
+        dst = np.vstack([self.lips_lab, self.skin_lab])
+        t = LabTransfer.between(src, dst, AB_GAIN)
+        gain, offset = t.gain.copy(), t.offset.copy()
+        # Lightness by a gain alone (an exposure: the dark of a cavity stays dark in a bright photo).
+        gain[0] = np.clip(dst[:, 0].mean() / max(src[:, 0].mean(), 1e-3), *L_GAIN) if len(src) and len(dst) else 1
+        offset[0] = 0.0
+        if self.channels == 1:  # a grey photo: the exemplar's lightness only
+            gain[1:], offset[1:] = 0.0, 0.0
+        return LabTransfer(gain, offset)
+
+    def _match(self, crop: np.ndarray, scale: float, transfer: LabTransfer,
+               sigma: float | None = None) -> tuple[np.ndarray, float]:
+        """(An exemplar crop at the photo's scale, its colours moved by ``transfer`` (teeth keeping most of their
+        lightness), blurred to the photo's sharpness — by ``sigma`` if given —, the blur's σ)."""
+        h, w = crop.shape[:2]
+        size = (max(2, int(round(w * scale))), max(2, int(round(h * scale))))
+        px = cv2.resize(crop[..., :3] if crop.shape[2] >= 3 else np.repeat(crop, 3, axis=2), size,
+                        interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC)
+        lab0 = to_lab(np.clip(px, 0, 255), 255.0)
+        lab = transfer(lab0)
+        # Teeth are not skin: their lightness keeps most of its own (TEETH_KEEP), only their tint follows the photo.
+        k = np.clip((lab0[..., 0] - TEETH_L[0]) / (TEETH_L[1] - TEETH_L[0]), 0.0, 1.0)
+        k = k * k * (3 - 2 * k) * TEETH_KEEP
+        lab[..., 0] = np.clip(lab[..., 0] * (1 - k) + lab0[..., 0] * k, 0.0, 100.0)
+        px = from_lab(lab, 255.0, 3)
+        if sigma is None:  # blurred until its edges are as soft as the photo's (never sharpened)
+            return match_blur(px, self.blur)
+        if sigma > 0:
+            px = cv2.GaussianBlur(px, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+        return px, sigma
+
+    def layer(self, seam: SeamShape, box) -> np.ndarray | None:
+        """(h, w, C) float32 over ``box`` (photo px): the chosen exemplar carried into the target opening ``seam``
+        (see the module's docstring), with the photo's grain; None without exemplars.
+
+        Parameters
+        ----------
+        seam : SeamShape
+            The target's mouth opening.
+        box : (int, int, int, int)
+            ``(x0, y0, x1, y1)`` photo pixels.
+
+        Returns
+        -------
+        ndarray of float32 or None
+            The layer's pixels.
+        """
+        k = choose(seam, self.face, self.exemplars, self.mouth.width, self.own_teeth)
+        if k is None:
+            return None
+        ex = self.prepared(k)
+        self.last = ex.name
+        x0, y0, x1, y1 = box
+        h, w = y1 - y0, x1 - x0
+        # The box's pixels in the target seam's frame (an affine function of the pixel: two planes).
+        ax, ay = seam.axes[:, 0], seam.axes[:, 1]
+        gx = np.arange(x0, x1, dtype=np.float64) - seam.origin[0]
+        gy = np.arange(y0, y1, dtype=np.float64) - seam.origin[1]
+        qx = gx[None, :] * ax[0] + gy[:, None] * ax[1]
+        qy = gx[None, :] * ay[0] + gy[:, None] * ay[1]
+        e = ex.seam
+        xe = np.clip(qx / max(seam.length, 1e-6), 0.0, 1.0) * e.length
+        yu_t = np.interp(qx, seam.xs, seam.yu)
+        yl_t = np.interp(qx, seam.xs, seam.yl)
+        yu_e = np.interp(xe, e.xs, e.yu)
+        yl_e = np.interp(xe, e.xs, e.yl)
+        gap_e = yl_e - yu_e
+        a_e = yu_e + ex.upper * gap_e  # the cavity's band in the exemplar (between its rows)
+        b_e = yl_e - ex.lower * gap_e
+        # Each row moves with its lip: by the lips' offset at the middle, and by FOLLOW of how the target's lip
+        # bends away from the exemplar's along the opening (a row keeps its own arch; the lip hides what it covers).
+        mid_t, mid_e = 0.5 * seam.length, 0.5 * e.length
+        du0 = np.interp(mid_t, seam.xs, seam.yu) - np.interp(mid_e, e.xs, e.yu)
+        dl0 = np.interp(mid_t, seam.xs, seam.yl) - np.interp(mid_e, e.xs, e.yl)
+        du = du0 + FOLLOW * (yu_t - yu_e - du0)
+        dl = dl0 + FOLLOW * (yl_t - yl_e - dl0)
+        top, bottom = a_e + du, b_e + dl  # the rows' edges in the target
+        t = np.clip((qy - top) / np.maximum(bottom - top, 1e-6), 0.0, 1.0)
+        if self.own_teeth:  # the photo's own rows go on top: the exemplar's plate (its teeth taken out), lip to lip
+            ye = yu_e + np.clip((qy - yu_t) / np.maximum(yl_t - yu_t, 1e-6), 0.0, 1.0) * gap_e
+        else:
+            ye = np.where(qy <= top, qy - du, np.where(qy >= bottom, qy - dl, a_e + t * (b_e - a_e)))
+        ye = np.clip(ye, yu_e + 0.5, yl_e - 0.5)  # never the exemplar's lips: its inside's edge goes on
+        # Beyond the corners the exemplar's own corner goes on (its lips' meeting point, dark).
+        over = qx - np.clip(qx, 0.0, seam.length)
+        xe = xe + over
+        px = e.origin[0] + xe * e.axes[0, 0] + ye * e.axes[0, 1]
+        py = e.origin[1] + xe * e.axes[1, 0] + ye * e.axes[1, 1]
+        out = cv2.remap(ex.plate if self.own_teeth else ex.pixels, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        out = out.reshape(h, w, -1)
+        if ex.grain > 0:
+            g = np.take(np.take(self._grain, np.arange(y0, y1) % GRAIN_TILE, axis=0), np.arange(x0, x1) % GRAIN_TILE,
+                        axis=1)
+            out[..., :3] += (ex.grain * g)[..., None]
+        return out
+
+    def compose_teeth(self, layer: np.ndarray, box, skull: Rigid, jaw: Rigid) -> np.ndarray:
+        """``layer`` with what the photo's own opening shows on top: its inside beyond the teeth (with the jaw), each
+        row's continuation beyond its ends, then the lower row (with the jaw), then the upper row (with the skull),
+        all rigid.
+
+        Parameters
+        ----------
+        layer : ndarray of float32, shape (h, w, C)
+            The inside so far over ``box``.
+        box : (int, int, int, int)
+            Photo pixels.
+        skull, jaw : Rigid
+            Source → target motions of the upper and lower teeth.
+
+        Returns
+        -------
+        ndarray of float32, shape (h, w, C)
+            The layer with the photo's teeth.
+        """
+        m = self.mouth
+        size = (box[2] - box[0], box[3] - box[1])
+        src_origin = np.array(m.box[:2], float)
+        to = np.array(box[:2], float)
+        steps = [(jaw, m.interior, m.crop)]  # what else its opening shows (its tongue, its dark), on the jaw
+        if self.own_teeth and m.side is not None:
+            for rigid, a in ((jaw, m.side_lower), (skull, m.side_upper)):
+                if a is not None:
+                    steps.append((rigid, a, m.side))
+        steps += [(jaw, m.lower_teeth, m.crop), (skull, m.upper_teeth, m.crop)]
+        for rigid, alpha, pixels in steps:
+            if not (alpha > 0).any():
+                continue
+            mat = rigid.inverse_affine(src_origin, to)
+            a = warp_rigid(alpha, mat, size, constant=True)
+            layer = layer * (1 - a[..., None]) + warp_rigid(pixels, mat, size) * a[..., None]
+        return layer
+
+    def compose(self, out: np.ndarray, seam: SeamShape | None, skull: Rigid, jaw: Rigid, backward=None,
+                origin=(0, 0)) -> None:
+        """Compose the inside of the mouth into ``out`` (the warped skin, a crop of the photo at ``origin``) in
+        place, over ``seam``'s opening.
+
+        Parameters
+        ----------
+        out : ndarray, shape (H, W) or (H, W, C)
+            The warped image (or a crop of it at ``origin``); changed in place.
+        seam : SeamShape or None
+            The mouth's opening in the target; None (or an area under 0.05 px²) composes nothing.
+        skull, jaw : Rigid
+            Source → target motions of the upper and the lower teeth.
+        backward : callable, optional
+            ``backward(box) -> (h, w, 2)``: the skin warp's backward map in source pixels: where it brings the
+            photo's own lip rim into the opening, the lip stays.
+        origin : (int, int), default (0, 0)
+            Top-left (x, y) of ``out`` in photo pixels.
+        """
+        from engine.warping.mouth import _depth
+
+        if seam is None or seam.area < 0.05:
+            return
+        box = seam.box(out.shape, 3, origin)
+        if box is None:
+            return
+        m = self.mouth
+        opening = seam.opening_mask(box)
+        sigma = max(0.5, float(self.blur or 0.0))
+        alpha = cv2.GaussianBlur(opening, (0, 0), sigma)
+        if backward is not None and (m.rim > 0).any():
+            # The photo's lip rim, where the skin map brings it, stays lip — near the target's outline only.
+            mp = backward(box) - np.array(m.box[:2], np.float32)
+            rim = cv2.remap(m.rim, np.ascontiguousarray(mp[..., 0]), np.ascontiguousarray(mp[..., 1]),
+                            cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            band = np.clip(m.rim_depth + 1.0 - _depth(opening > 0.5), 0.0, 1.0)
+            alpha = alpha * (1.0 - rim * band)
+        if not (alpha > 0).any():
+            return
+        x0, y0, x1, y1 = box
+        layer = self.layer(seam, box)
+        if layer is None:  # no gallery: the warped skin under the photo's own teeth
+            layer = as_float(out[y0 - origin[1]:y1 - origin[1], x0 - origin[0]:x1 - origin[0]])
+        layer = self.compose_teeth(layer, box, skull, jaw)
+        blend_into(out, box, layer, alpha, origin)
