@@ -46,9 +46,8 @@ GAP_FLOOR = 0.01
 #: Gains of the colour transfer: lightness (a gain only: the ratio of the lips' and skin's mean lightness, bounded),
 #: chroma (a, b).
 L_GAIN = (0.7, 1.4)
-AB_GAIN = (0.6, 1.6)
-#: Exemplar pixels lighter than TEETH_L (CIELAB L, from … to) keep up to TEETH_KEEP of their own lightness.
-TEETH_L = (50.0, 75.0)
+AB_GAIN = (0.7, 1.25)
+#: An exemplar's teeth keep this share of their own colour (the rest follows the photo's lips and skin).
 TEETH_KEEP = 0.75
 #: Size of the grain tile (px): the grain added is fixed to the photo's pixels, so it does not crawl as the mouth
 #: moves.
@@ -183,8 +182,8 @@ class MouthInside:
         ex = self.exemplars[k]
         scale = self.face / ex.face
         transfer = self._transfer(ex)
-        px, sigma = self._match(ex.mouth.pixels, scale, transfer)
-        plate, _ = self._match(ex.plate, scale, transfer, sigma)
+        px, sigma = self._match(ex.mouth.pixels, scale, transfer, ex.teeth)
+        plate, _ = self._match(ex.plate, scale, transfer, None, sigma)
         own = noise_sigma(px) or 0.0
         want = (self.noise or 0.0) * 255.0 / self.peak
         grain = float(np.sqrt(max(0.0, want ** 2 - own ** 2)))
@@ -217,20 +216,22 @@ class MouthInside:
             gain[1:], offset[1:] = 0.0, 0.0
         return LabTransfer(gain, offset)
 
-    def _match(self, crop: np.ndarray, scale: float, transfer: LabTransfer,
+    def _match(self, crop: np.ndarray, scale: float, transfer: LabTransfer, teeth: np.ndarray | None = None,
                sigma: float | None = None) -> tuple[np.ndarray, float]:
-        """(An exemplar crop at the photo's scale, its colours moved by ``transfer`` (teeth keeping most of their
-        lightness), blurred to the photo's sharpness — by ``sigma`` if given —, the blur's σ)."""
+        """(An exemplar crop at the photo's scale, its colours moved by ``transfer`` — its ``teeth`` (weights over
+        the crop) keeping :data:`TEETH_KEEP` of their own —, blurred to the photo's sharpness, or by ``sigma`` if
+        given; the blur's σ)."""
         h, w = crop.shape[:2]
         size = (max(2, int(round(w * scale))), max(2, int(round(h * scale))))
+        interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC
         px = cv2.resize(crop[..., :3] if crop.shape[2] >= 3 else np.repeat(crop, 3, axis=2), size,
-                        interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC)
+                        interpolation=interp)
         lab0 = to_lab(np.clip(px, 0, 255), 255.0)
         lab = transfer(lab0)
-        # Teeth are not skin: their lightness keeps most of its own (TEETH_KEEP), only their tint follows the photo.
-        k = np.clip((lab0[..., 0] - TEETH_L[0]) / (TEETH_L[1] - TEETH_L[0]), 0.0, 1.0)
-        k = k * k * (3 - 2 * k) * TEETH_KEEP
-        lab[..., 0] = np.clip(lab[..., 0] * (1 - k) + lab0[..., 0] * k, 0.0, 100.0)
+        if teeth is not None:  # teeth are not skin: they keep most of their own colour, a little of the photo's
+            k = np.clip(cv2.resize(teeth, size, interpolation=interp), 0.0, 1.0)[..., None] * TEETH_KEEP
+            lab = lab * (1 - k) + lab0 * k
+        lab[..., 0] = np.clip(lab[..., 0], 0.0, 100.0)
         px = from_lab(lab, 255.0, 3)
         if sigma is None:  # blurred until its edges are as soft as the photo's (never sharpened)
             return match_blur(px, self.blur)
