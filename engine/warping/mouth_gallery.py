@@ -7,14 +7,15 @@ mouth (:meth:`MouthGallery.from_dataset`: found from their landmarks, by the gap
 Each exemplar is analysed once (:class:`Exemplar`, cached per file): its mouth as :class:`engine.warping.mouth.
 MouthSource` sees it (teeth split into rows), the rows' edges at the middle of the mouth in its inner lips' frame,
 a *plate* (its inside with the teeth taken out: the cavity, the tongue, the dark corners) and what matching it to a
-photo needs (its lips' and skin's colours, the white of its teeth and eyes, its sharpness and grain).
+photo needs (its lips' and skin's colours; its sharpness and grain are measured at the photo's scale, by
+:mod:`engine.warping.mouth_inside`).
 """
 
 from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -22,7 +23,7 @@ import cv2
 import numpy as np
 
 from engine.errors import MienError
-from engine.warping.appearance import edge_blur, noise_sigma, to_lab
+from engine.warping.appearance import to_lab
 from engine.warping.face_parts import FaceParts, face_frame
 from engine.warping.face_warp import SeamShape
 from engine.warping.layers import as_float
@@ -35,8 +36,6 @@ GALLERY_VERSION = 1
 OPEN_GAP = 0.12
 #: ... and its opening is at least this many pixels high on average.
 OPEN_MIN_PX = 4.0
-#: Inter-tooth lines are closed in a row's alpha by this share of the mouth's width.
-ROW_CLOSE = 0.03
 
 
 @dataclass(frozen=True)
@@ -62,17 +61,11 @@ class Exemplar:
     seam: SeamShape  # its inner lips
     face: float  # its face size (px between the scheme's normalisation points)
     plate: np.ndarray  # (h, w, C) float32 over mouth.box: the crop with the teeth taken out (inpainted)
-    upper: np.ndarray  # (h, w) float32 alpha of its upper row (inter-tooth lines closed, continued under the lip)
-    lower: np.ndarray  # (h, w) float32 alpha of its lower row
     teeth: np.ndarray  # (h, w) float32: how much each pixel is tooth (its rows, softened): the colour match's weight
     upper_y: float | None  # the upper row's lower edge at the middle
     lower_y: float | None  # the lower row's upper edge at the middle
     lips_lab: np.ndarray  # (k, 3) CIELAB of its lips
     skin_lab: np.ndarray  # (m, 3) CIELAB of the skin around them
-    whites: dict = field(default_factory=dict)  # kind ("teeth", "sclera", "highlights") → (3,) CIELAB
-    blur: float | None = None  # edge σ (px) at its own resolution
-    noise: float | None = None  # grain σ at its own resolution
-    peak: float = 255.0
 
     @property
     def middle(self) -> float:
@@ -121,17 +114,6 @@ class Exemplar:
         return float(self.mouth.width)
 
 
-def _row_alpha(row: np.ndarray, width: float) -> np.ndarray:
-    """A row's alpha: its teeth with the dark lines between them closed, a pixel grown, softened."""
-    if not row.any():
-        return np.zeros(row.shape, np.float32)
-    k = 2 * max(1, int(round(ROW_CLOSE * width / 2))) + 1
-    closed = cv2.morphologyEx(row.astype(np.uint8), cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
-                                                                                                 (k, k)))
-    grown = cv2.dilate(closed, np.ones((3, 3), np.uint8))
-    return cv2.GaussianBlur(grown.astype(np.float32), (0, 0), 0.7)
-
-
 def analyse(name: str, image: np.ndarray, shape: np.ndarray, parts: FaceParts) -> Exemplar | None:
     """Analyse one exemplar photo's mouth (:class:`Exemplar`); None where it shows no opening to take from.
 
@@ -159,7 +141,6 @@ def analyse(name: str, image: np.ndarray, shape: np.ndarray, parts: FaceParts) -
     seam = mouth.seam
     if seam is None or seam.area < OPEN_MIN_PX * seam.length:
         return None
-    lo = np.array(mouth.box[:2])
     a, b = shape[list(parts.normalisation)]
     face = float(np.hypot(*(b - a)))
     upper_y, lower_y = mouth.upper_y, mouth.lower_y
@@ -170,94 +151,10 @@ def analyse(name: str, image: np.ndarray, shape: np.ndarray, parts: FaceParts) -
     gone = cv2.dilate(teeth.astype(np.uint8), np.ones((5, 5), np.uint8))
     plate = np.dstack([cv2.inpaint(np.ascontiguousarray(crop[..., c]), gone, max(3.0, 0.03 * mouth.width),
                                    cv2.INPAINT_TELEA) for c in range(crop.shape[2])]).astype(np.float32)
-    # The upper row goes on under its lip (the same teeth continued), so that a target lip lifting higher than this
-    # exemplar's shows teeth, not the plate.
-    upper_row = mouth.seen_upper
-    up_alpha = _row_alpha(upper_row, mouth.width)
-    if upper_row.sum() >= 12:
-        up_alpha = np.maximum(up_alpha, cv2.GaussianBlur(mouth.upper_teeth, (0, 0), 0.7))
-    low_alpha = _row_alpha(mouth.seen_lower, mouth.width)
     weight = cv2.GaussianBlur(teeth.astype(np.float32), (0, 0), 1.0)
-    peak = 255.0 if image.dtype == np.uint8 or crop.max() <= 255 else float(np.iinfo(image.dtype).max) \
-        if np.issubdtype(image.dtype, np.integer) else 1.0
-    lab = to_lab(crop, peak)
-    lips = mouth.lip_mask()
-    skin = mouth.skin_mask()
-    whites = white_reference(image, shape, parts, mouth, peak)
-    region = np.ones(crop.shape[:2], bool)
-    return Exemplar(name, mouth, seam, face, plate, up_alpha, low_alpha, weight, upper_y, lower_y, lab[lips],
-                    lab[skin], whites, edge_blur(crop, region), noise_sigma(crop, skin), peak)
-
-
-def white_reference(image: np.ndarray, shape: np.ndarray, parts: FaceParts, mouth: MouthSource | None,
-                    peak: float) -> dict:
-    """What is white in a photo, by kind (CIELAB medians): its teeth (where it shows at least a few dozen pixels of
-    them), its sclera (each eye's opening less the iris, its lighter half) and its face's highlights (the lightest
-    tenth inside the landmarks' hull, a last resort: skin's own colour weighs in). Two photos' whites of the same
-    kind tell how their light and white balance differ, whatever their skin.
-
-    Parameters
-    ----------
-    image : ndarray, shape (H, W) or (H, W, C)
-        The photo.
-    shape : ndarray, shape (n_points, 2)
-        Its landmarks.
-    parts : FaceParts
-        The scheme's parts.
-    mouth : MouthSource or None
-        Its mouth's analysis (its teeth).
-    peak : float
-        The photo's white value.
-
-    Returns
-    -------
-    dict of str to ndarray
-        ``"teeth"``, ``"sclera"``, ``"highlights"`` → (3,) float32 CIELAB, for the kinds the photo shows.
-    """
-    from engine.warping.eyes import IRIS_DEFAULT
-
-    out = {}
-    if mouth is not None and (mouth.seen_upper | mouth.seen_lower).sum() >= 30:
-        lab = to_lab(mouth.pixels, peak)
-        teeth = mouth.seen_upper | mouth.seen_lower
-        light = lab[..., 0]
-        lit = teeth & (light >= np.median(light[teeth]))  # the lit half: shadowed side teeth are not the white
-        out["teeth"] = np.median(lab[lit], axis=0).astype(np.float32)
-    sclera = []
-    _, rot = face_frame(shape, parts)
-    for eye in parts.eyes:
-        seam = SeamShape.from_points(eye.name, shape[list(eye.lids.upper)], shape[list(eye.lids.lower)], rot[:, 1])
-        if seam is None or seam.area < 4:
-            continue
-        box = seam.box(image.shape, 1)
-        if box is None:
-            continue
-        inside = cv2.erode((seam.opening_mask(box) > 0.5).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        if eye.pupil is not None:
-            ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
-            p = shape[eye.pupil]
-            inside &= np.hypot(xs - p[0], ys - p[1]) > 1.3 * IRIS_DEFAULT * seam.length + 1.0
-        if inside.sum() < 4:
-            continue
-        lab = to_lab(as_float(image[box[1]:box[3], box[0]:box[2]]), peak)
-        light = lab[..., 0]
-        sclera.append(lab[inside & (light >= np.percentile(light[inside], 50))])
-    if sclera and sum(len(x) for x in sclera) >= 8:
-        out["sclera"] = np.median(np.vstack(sclera), axis=0).astype(np.float32)
-    hull = cv2.convexHull(shape.astype(np.float32)).reshape(-1, 2)
-    lo = np.floor(hull.min(axis=0)).astype(int).clip(0)
-    hi = np.ceil(hull.max(axis=0)).astype(int) + 1
-    crop = as_float(image[lo[1]:hi[1], lo[0]:hi[0]])
-    if crop.size:
-        mask = np.zeros(crop.shape[:2], np.uint8)
-        cv2.fillPoly(mask, [np.rint(hull - lo).astype(np.int32)], 1)
-        if mask.sum() >= 20:
-            lab = to_lab(crop, peak)
-            light = lab[..., 0]
-            inside = mask > 0
-            out["highlights"] = np.median(lab[inside & (light >= np.percentile(light[inside], 90))],
-                                          axis=0).astype(np.float32)
-    return out
+    lab = to_lab(crop, 255.0)
+    return Exemplar(name, mouth, seam, face, plate, weight, upper_y, lower_y,
+                    lab[mouth.lip_mask()], lab[mouth.skin_mask()])
 
 
 # -- the gallery ------------------------------------------------------------------------------------------------------

@@ -193,7 +193,10 @@ def synthesize(image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | N
 
 class SynthesisSession:
     """Synthesis for one photo and shape, caching everything that does not depend on the sliders (live previews):
-    the parts of the face, the mouth and eye layers' analysis of the photo, the skin image and the warper."""
+    the parts of the face, the mouth and eye layers' analysis of the photo, the skin image and the warper.
+    ``gallery`` (:class:`engine.warping.mouth_gallery.MouthGallery`) gives the open mouths a new opening is filled
+    from; None: the bundled one (add a data set's own with ``MouthGallery.from_dataset(folder) + default_gallery()``).
+    """
 
     def __init__(self, image: np.ndarray, shape: np.ndarray, model: "ExpressionModel | None" = None, *,
                  source: str = "neutral", mode: str = "transfer", kernel: str = "tps",
