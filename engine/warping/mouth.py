@@ -61,7 +61,7 @@ ONE_ROW_LOWER = 0.7
 #: The source's inside beyond its teeth is carried over only in pieces at least this share of the mouth width thick.
 INTERIOR_SOLID = 0.04
 #: A row of teeth is continued under its lip by this share of its own height, darkening to TEETH_EXTEND_SHADE.
-TEETH_EXTEND = 1.0
+TEETH_EXTEND = 0.6
 TEETH_EXTEND_SHADE = 0.6
 #: The source's inside (beyond teeth) counts only where its opening is this many px high on average.
 MIN_GAP_PX = 2.0
@@ -74,6 +74,8 @@ SIDE_REACH = 0.15
 SIDE_TOOTH = 0.09
 SIDE_DARK = 0.55
 SIDE_FALL = 0.2
+#: A piece of the upper row under this share of its largest piece, lying below that piece's middle, is lower teeth.
+STRAY_SHARE = 0.2
 #: The rows' edges at the middle are read over the columns within this share of the opening's length of it.
 MIDDLE = 0.15
 
@@ -151,6 +153,7 @@ class MouthSource:
         inside = opening > 0.5
         teeth, threshold = _teeth_mask(crop, inside, lip_px)
         upper, lower = _split_rows(teeth, crop, seam, lo) if teeth.any() else (teeth, teeth)
+        upper, lower = _stray_to_lower(upper, lower)
         rim, rim_depth = _lip_rim(crop, inside, teeth, lip, width)
         inside &= ~rim
         dark = inside & ~teeth
@@ -575,6 +578,24 @@ def extend_sideways(crop: np.ndarray, row: np.ndarray, seam: SeamShape, origin: 
     return (tex * shade[..., None]).astype(np.float32), alpha.astype(np.float32)
 
 
+def _stray_to_lower(upper: np.ndarray, lower: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(upper, lower) with the upper row's stray pieces given to the lower row: pieces under STRAY_SHARE of the
+    row's largest whose top lies below that piece's middle (lower teeth the split missed; on the skull they would
+    float in an opening that drops the jaw)."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(upper.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return upper, lower
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    main = 1 + int(np.argmax(areas))
+    middle = stats[main, cv2.CC_STAT_TOP] + 0.5 * stats[main, cv2.CC_STAT_HEIGHT]
+    stray = [k for k in range(1, n) if k != main and stats[k, cv2.CC_STAT_AREA] < STRAY_SHARE * areas.max()
+             and stats[k, cv2.CC_STAT_TOP] > middle]
+    if not stray:
+        return upper, lower
+    moved = np.isin(labels, stray)
+    return upper & ~moved, lower | moved
+
+
 def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np.ndarray):
     """(upper, lower) bool masks, split along one smooth occlusal line: in the columns (seam frame) where the teeth
     show two runs with a gap between them, the gap's middle, or one run crossed in its middle by a dark line
@@ -633,7 +654,8 @@ def _split_rows(teeth: np.ndarray, crop: np.ndarray, seam: SeamShape, origin: np
 
 
 def skull_and_jaw(source: np.ndarray, target: np.ndarray, parts: FaceParts) -> tuple[Rigid, Rigid]:
-    """The rigid motions of the upper teeth (the stable points: skull) and lower teeth (the middle of the jaw).
+    """The rigid motions of the upper teeth (the stable points: skull) and lower teeth (the middle of the jaw with
+    the lower lip).
 
     Parameters
     ----------
@@ -649,16 +671,23 @@ def skull_and_jaw(source: np.ndarray, target: np.ndarray, parts: FaceParts) -> t
     skull : Rigid
         Fitted on the stable points (all points if the scheme names none).
     jaw : Rigid
-        Fitted on the middle :data:`JAW_SHARE` of the jaw contour; the skull's motion with fewer than 3 jaw points.
+        Fitted on the middle :data:`JAW_SHARE` of the jaw contour and the lower lip (inner and outer, corners left
+        out); the skull's motion with fewer than 3 such points.
     """
     stable = list(parts.stable) or list(range(len(source)))
     skull = Rigid.fit(source[stable], target[stable])
+    lip = []
+    if parts.mouth is not None and parts.outer_lips is not None:
+        # The lower teeth sit on the jaw, behind the lower lip: fitted on both (the jaw contour alone, further off,
+        # lags behind a lip the expression drops, and teeth left behind float in the opening).
+        lip = list(parts.mouth.lower_only) + list(parts.outer_lips.lower_only)
     jaw_idx = list(parts.jaw)
     if len(jaw_idx) >= 3:
         k = max(3, int(round(JAW_SHARE * len(jaw_idx))))
         mid = len(jaw_idx) // 2
         jaw_idx = jaw_idx[max(0, mid - k // 2): mid - k // 2 + k]
-        jaw = Rigid.fit(source[jaw_idx], target[jaw_idx])
     else:
-        jaw = skull
+        jaw_idx = []
+    idx = jaw_idx + lip
+    jaw = Rigid.fit(source[idx], target[idx]) if len(idx) >= 3 else skull
     return skull, jaw

@@ -130,6 +130,22 @@ def _channels(pixels: np.ndarray, channels: int, peak: float) -> np.ndarray:
     return p.astype(np.float32)
 
 
+def _lower_reach(mouth) -> float | None:
+    """How high (px, seam frame) above its lower lip the photo shows what rides on its jaw (its lower teeth, its
+    inside beyond the teeth): the 98th percentile over those pixels; None without a seam or any such pixel."""
+    seam = mouth.seam
+    if seam is None:
+        return None
+    ride = (mouth.lower_teeth > 0.5) | (mouth.interior > 0.5)
+    if mouth.side_lower is not None:
+        ride |= mouth.side_lower > 0.5
+    ys, xs = np.nonzero(ride)
+    if len(ys) == 0:
+        return None
+    q = seam.local(np.column_stack([xs + mouth.box[0], ys + mouth.box[1]]).astype(np.float64))
+    return float(np.percentile(np.interp(q[:, 0], seam.xs, seam.yl) - q[:, 1], 98))
+
+
 class MouthInside:
     """The inside of one photo's mouth for any target opening (see the module's docstring).
 
@@ -160,6 +176,7 @@ class MouthInside:
         self.noise = noise_sigma(crop, skin)
         self.own_teeth = mouth.teeth_area >= OWN_TEETH * mouth.width ** 2
         self._prepared: dict[int, Prepared] = {}
+        self._lower_reach = _lower_reach(mouth)
         rng = np.random.default_rng(0)
         self._grain = rng.standard_normal((GRAIN_TILE, GRAIN_TILE)).astype(np.float32)
         self.last: str | None = None  # the exemplar the last frame used
@@ -305,7 +322,8 @@ class MouthInside:
             out[..., :3] += (ex.grain * g)[..., None]
         return out
 
-    def compose_teeth(self, layer: np.ndarray, box, skull: Rigid, jaw: Rigid) -> np.ndarray:
+    def compose_teeth(self, layer: np.ndarray, box, skull: Rigid, jaw: Rigid,
+                      seam: SeamShape | None = None) -> np.ndarray:
         """``layer`` with what the photo's own opening shows on top: its inside beyond the teeth (with the jaw), each
         row's continuation beyond its ends, then the lower row (with the jaw), then the upper row (with the skull),
         all rigid.
@@ -318,6 +336,8 @@ class MouthInside:
             Photo pixels.
         skull, jaw : Rigid
             Source → target motions of the upper and lower teeth.
+        seam : SeamShape, optional
+            The target's opening: what rides on the jaw stays within the photo's reach of its lower lip.
 
         Returns
         -------
@@ -328,17 +348,29 @@ class MouthInside:
         size = (box[2] - box[0], box[3] - box[1])
         src_origin = np.array(m.box[:2], float)
         to = np.array(box[:2], float)
-        steps = [(jaw, m.interior, m.crop)]  # what else its opening shows (its tongue, its dark), on the jaw
+        # What rides on the jaw is kept only as high above the target's lower lip as it was above the photo's: a
+        # lower lip the expression drops further than the jaw's rigid motion must not leave teeth floating.
+        near = None
+        if seam is not None and self._lower_reach is not None:
+            gx = np.arange(box[0], box[2], dtype=np.float64) - seam.origin[0]
+            gy = np.arange(box[1], box[3], dtype=np.float64) - seam.origin[1]
+            qx = gx[None, :] * seam.axes[0, 0] + gy[:, None] * seam.axes[1, 0]
+            qy = gx[None, :] * seam.axes[0, 1] + gy[:, None] * seam.axes[1, 1]
+            above = np.interp(qx, seam.xs, seam.yl) - qy
+            near = np.clip(self._lower_reach + 1.0 - above, 0.0, 1.0).astype(np.float32)
+        steps = [(jaw, m.interior, m.crop, True)]  # what else its opening shows (its tongue, its dark), on the jaw
         if self.own_teeth and m.side is not None:
             for rigid, a in ((jaw, m.side_lower), (skull, m.side_upper)):
                 if a is not None:
-                    steps.append((rigid, a, m.side))
-        steps += [(jaw, m.lower_teeth, m.crop), (skull, m.upper_teeth, m.crop)]
-        for rigid, alpha, pixels in steps:
+                    steps.append((rigid, a, m.side, rigid is jaw))
+        steps += [(jaw, m.lower_teeth, m.crop, True), (skull, m.upper_teeth, m.crop, False)]
+        for rigid, alpha, pixels, lower in steps:
             if not (alpha > 0).any():
                 continue
             mat = rigid.inverse_affine(src_origin, to)
             a = warp_rigid(alpha, mat, size, constant=True)
+            if lower and near is not None:
+                a = a * near
             layer = layer * (1 - a[..., None]) + warp_rigid(pixels, mat, size) * a[..., None]
         return layer
 
@@ -385,5 +417,5 @@ class MouthInside:
         layer = self.layer(seam, box)
         if layer is None:  # no gallery: the warped skin under the photo's own teeth
             layer = as_float(out[y0 - origin[1]:y1 - origin[1], x0 - origin[0]:x1 - origin[0]])
-        layer = self.compose_teeth(layer, box, skull, jaw)
+        layer = self.compose_teeth(layer, box, skull, jaw, seam)
         blend_into(out, box, layer, alpha, origin)
