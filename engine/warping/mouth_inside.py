@@ -180,6 +180,9 @@ class MouthInside:
         rng = np.random.default_rng(0)
         self._grain = rng.standard_normal((GRAIN_TILE, GRAIN_TILE)).astype(np.float32)
         self.last: str | None = None  # the exemplar the last frame used
+        #: The mouth width (px) the exemplars are chosen for: the full photo's, also in a preview's smaller copy of
+        #: it (so that preview and export show the same mouth).
+        self.resolution = float(mouth.width)
 
     def prepared(self, k: int) -> Prepared:
         """Exemplar ``k`` at this photo's scale, colour, sharpness and grain (computed once, kept).
@@ -272,7 +275,7 @@ class MouthInside:
         ndarray of float32 or None
             The layer's pixels.
         """
-        k = choose(seam, self.face, self.exemplars, self.mouth.width, self.own_teeth)
+        k = choose(seam, self.face, self.exemplars, self.resolution, self.own_teeth)
         if k is None:
             return None
         ex = self.prepared(k)

@@ -391,8 +391,11 @@ class SynthesisSession:
             size = (max(1, round(w * 0.5 ** k)), max(1, round(h * 0.5 ** k)))
             small = cv2.resize(self.image, size, interpolation=cv2.INTER_AREA)
             f = np.array([size[0] / w, size[1] / h])
-            self._levels[k] = (SynthesisSession(small, (self.shape + 0.5) * f - 0.5, self.model, source=self.source,
-                                                mode=self.mode, kernel=self.kernel, gallery=self.gallery), f)
+            level = SynthesisSession(small, (self.shape + 0.5) * f - 0.5, self.model, source=self.source,
+                                     mode=self.mode, kernel=self.kernel, gallery=self.gallery)
+            if level.inside is not None and self.inside is not None:  # the same exemplars as the photo's export
+                level.inside.resolution = self.inside.resolution
+            self._levels[k] = (level, f)
         return self._levels[k]
 
 

@@ -200,3 +200,31 @@ def test_the_exemplars_rows_are_moved_never_stretched(closed_faces):
                      - np.interp(0.5 * e_seam.length, e_seam.xs, e_seam.yu))
     assert abs(heights[0] - heights[1]) < 1.5, heights
     assert abs(heights[0] - row) < 3.0, (heights, row)
+
+
+def test_a_preview_shows_the_mouth_the_export_shows(closed_faces):
+    """A preview at a quarter of Biden's size renders from a smaller copy of the photo: it picks the same exemplar
+    as the full-size render, and its mouth is the full render's, resampled (mean difference over the opening under
+    10 grey levels — the smaller copy's own sharpness — and under a quarter of the closed mouth's to the opened)."""
+    from engine.warping.synthesis import View
+
+    name, s = closed_faces[0]
+    h, w = s.image.shape[:2]
+    for expression in ("happy", "surprise"):
+        full = s.render({expression: 1.0}, exact=True)
+        chosen = s.inside.last
+        view = View((0, 0, w, h), 0.25)
+        preview = s.render({expression: 1.0}, view=view)
+        level, _ = s._level(0.25)
+        assert level is not s and level.inside.last == chosen
+        seam = next(x for x in full.warp.seams if x.name == "mouth")
+        box = seam.box(full.image.shape, 0)
+        inside = cv2.erode((seam.opening_mask(box) > 0.99).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+        small = cv2.resize(full.image, view.size, interpolation=cv2.INTER_AREA)
+        up = cv2.resize(preview.image, (w, h), interpolation=cv2.INTER_LINEAR).astype(float)
+        ref = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR).astype(float)
+        region = (slice(box[1], box[3]), slice(box[0], box[2]))
+        diff = np.abs(up[region] - ref[region]).mean(axis=2)[inside].mean()
+        opened = np.abs(ref[region] - cv2.resize(cv2.resize(s.image, view.size, interpolation=cv2.INTER_AREA),
+                                                 (w, h)).astype(float)[region]).mean(axis=2)[inside].mean()
+        assert diff < 10 and diff < 0.25 * opened, (expression, diff, opened)
