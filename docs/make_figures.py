@@ -17,6 +17,8 @@ from engine.shapes.shapes_io import load_shape
 from engine.warping.synthesis import SynthesisSession
 
 OUT = Path(__file__).parent / "figures"
+#: helen-test faces in the hero figure: a closed mouth, a smile showing its teeth.
+HELEN = ("2968784797_1", "3213270807_4")
 
 
 def strip(image, shape, source, blends, labels, scale):
@@ -100,8 +102,13 @@ def main() -> None:
     fit = fit_face(astro)
     biden = read_image(resources.path("samples", "biden.jpg"))
     biden_fit = fit_face(biden)
-    write_image(OUT / "hero.png", hero([("biden", biden, biden_fit.shape, "neutral"),
-                                        ("astronaut", astro, fit.shape, "happy-moderate")]))
+    rows = [("biden", biden, biden_fit.shape, "neutral"), ("astronaut", astro, fit.shape, "happy-moderate")]
+    helen = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "faces" / "helen-test"
+    for name in HELEN:  # two small faces (a mouth ~45 px wide), where the developers' data is at hand
+        if (helen / f"{name}.jpg").is_file():
+            shape, _ = load_shape(helen / f"{name}.pts", scheme)
+            rows.append((f"helen {name}", read_image(helen / f"{name}.jpg"), shape, "neutral"))
+    write_image(OUT / "hero.png", hero(rows))
     blends = [None, {}, {"happy": 1.0}, {"surprise": 1.0}, {"sad": 1.0}, {"angry": 1.0}, {"disgust": 1.0},
               {"fear": 1.0}, {"happy": 0.6, "surprise": 0.6}]
     labels = ["photo", "neutral", "happy", "surprise", "sad", "angry", "disgust", "fear", "happy+surprise"]

@@ -76,7 +76,7 @@ def _descriptor(seam: SeamShape, face: float) -> tuple[float, float]:
     return max(gap, 0.0) / face, seam.length / face
 
 
-def choose(seam: SeamShape, face: float, exemplars, width_px: float, cavity_only: bool = False) -> int | None:
+def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
     """The index of the exemplar whose opening best fits a target's.
 
     Parameters
@@ -89,8 +89,6 @@ def choose(seam: SeamShape, face: float, exemplars, width_px: float, cavity_only
         The gallery's analysed exemplars.
     width_px : float
         The photo's mouth width (px): its resolution.
-    cavity_only : bool, default False
-        Only the exemplar's cavity (between its rows) is used: compare the target's opening with that.
 
     Returns
     -------
@@ -104,8 +102,6 @@ def choose(seam: SeamShape, face: float, exemplars, width_px: float, cavity_only
     best, cost = None, np.inf
     for k, ex in enumerate(exemplars):
         gap_e, len_e = _descriptor(ex.seam, ex.face)
-        if cavity_only:
-            gap_e = ex.rows()[2]
         c = abs(np.log(max(gap_t, GAP_FLOOR) / max(gap_e, GAP_FLOOR))) + WIDTH_WEIGHT * abs(np.log(len_t / len_e)) \
             + ENLARGE_WEIGHT * max(0.0, np.log(width_px / max(ex.width_px, 1.0)))
         if c < cost:
@@ -275,7 +271,7 @@ class MouthInside:
         ndarray of float32 or None
             The layer's pixels.
         """
-        k = choose(seam, self.face, self.exemplars, self.resolution, self.own_teeth)
+        k = choose(seam, self.face, self.exemplars, self.resolution)
         if k is None:
             return None
         ex = self.prepared(k)
