@@ -6,8 +6,7 @@ mouth (:meth:`MouthGallery.from_dataset`: found from their landmarks, by the gap
 
 Each exemplar is analysed once (:class:`Exemplar`, cached per file): its mouth as :class:`engine.warping.mouth.
 MouthSource` sees it (teeth split into rows), the rows' edges at the middle of the mouth in its inner lips' frame,
-a *plate* (its inside with the teeth taken out: the cavity, the tongue, the dark corners) and what matching it to a
-photo needs (its lips' and skin's colours; its sharpness and grain are measured at the photo's scale, by
+and what matching it to a photo needs (its lips' and skin's colours; its sharpness and grain are measured at the photo's scale, by
 :mod:`engine.warping.mouth_inside`).
 """
 
@@ -60,7 +59,6 @@ class Exemplar:
     mouth: MouthSource  # its mouth as a source photo's would be analysed (box, crop, rows)
     seam: SeamShape  # its inner lips
     face: float  # its face size (px between the scheme's normalisation points)
-    plate: np.ndarray  # (h, w, C) float32 over mouth.box: the crop with the teeth taken out (inpainted)
     teeth: np.ndarray  # (h, w) float32: how much each pixel is tooth (its rows, softened): the colour match's weight
     upper_y: float | None  # the upper row's lower edge at the middle
     lower_y: float | None  # the lower row's upper edge at the middle
@@ -146,14 +144,9 @@ def analyse(name: str, image: np.ndarray, shape: np.ndarray, parts: FaceParts) -
     upper_y, lower_y = mouth.upper_y, mouth.lower_y
     teeth = mouth.seen_upper | mouth.seen_lower
     crop = mouth.pixels
-    # The plate: the opening with its teeth taken out, so that what is stretched into a target's opening is the
-    # cavity, the tongue and the dark corners, never a stretched tooth.
-    gone = cv2.dilate(teeth.astype(np.uint8), np.ones((5, 5), np.uint8))
-    plate = np.dstack([cv2.inpaint(np.ascontiguousarray(crop[..., c]), gone, max(3.0, 0.03 * mouth.width),
-                                   cv2.INPAINT_TELEA) for c in range(crop.shape[2])]).astype(np.float32)
     weight = cv2.GaussianBlur(teeth.astype(np.float32), (0, 0), 1.0)
     lab = to_lab(crop, 255.0)
-    return Exemplar(name, mouth, seam, face, plate, weight, upper_y, lower_y,
+    return Exemplar(name, mouth, seam, face, weight, upper_y, lower_y,
                     lab[mouth.lip_mask()], lab[mouth.skin_mask()])
 
 

@@ -12,8 +12,9 @@ For one photo (:class:`MouthInside`, built once per synthesis session):
   column in the inner lips' frame (corner to corner), row by row: the exemplar's upper row hangs from the target's
   upper lip at the photo's scale (never stretched), its lower row stands on the lower lip, and only the cavity
   between them (the dark, the tongue) stretches or shrinks with the opening; where the opening is too low for both
-  rows the upper one goes in front (a bite). The photo's own teeth, where it shows them, go on top, rigid (upper
-  with the skull, lower with the jaw), with the rows continued beyond their ends from their own outermost teeth;
+  rows the upper one goes in front (a bite). Where the photo shows its own teeth, only the exemplar's cavity (the
+  band between its rows) fills the opening, and the photo's teeth go on top, rigid (upper with the skull, lower with
+  the jaw), with the rows continued beyond their ends from their own outermost teeth;
 * the layer is blended under the lips with an edge as soft as the photo's own edges.
 
 Nothing is drawn: every pixel of the opening is a pixel of a photograph, moved.
@@ -35,6 +36,9 @@ OWN_TEETH = 0.01
 #: The rows' visible heights (share of the opening's height at the middle) never add up to more than this: some
 #: cavity is always left to stretch.
 ROWS_MAX = 0.9
+#: With the photo's own teeth, the exemplar's cavity band less this share of it at either edge (its rows' edges)
+#: fills the opening.
+CAVITY_INNER = 0.15
 #: How much of the target lip's bending (relative to the exemplar's) a row follows (0: none, the row moves with
 #: its lip's middle; 1: each column hangs from its lip).
 FOLLOW = 0.35
@@ -49,6 +53,9 @@ L_GAIN = (0.7, 1.4)
 AB_GAIN = (0.7, 1.25)
 #: An exemplar's teeth keep this share of their own colour (the rest follows the photo's lips and skin).
 TEETH_KEEP = 0.75
+#: ... and so do its pixels greyer than this (CIELAB chroma: fully below the first, not above the second): teeth
+#: in shadow, which the segmentation leaves out (lips and skin are far more saturated).
+GREY_CHROMA = (6.0, 12.0)
 #: Size of the grain tile (px): the grain added is fixed to the photo's pixels, so it does not crawl as the mouth
 #: moves.
 GRAIN_TILE = 256
@@ -60,7 +67,6 @@ class Prepared:
 
     name: str
     pixels: np.ndarray  # (h, w, C) float32: the exemplar's mouth crop, scaled, colour-matched, blurred
-    plate: np.ndarray  # (h, w, C) float32: the same with its teeth taken out (what goes under the photo's own)
     seam: SeamShape  # its inner lips, in ``pixels``' frame
     upper: float  # its upper row's visible height over the opening's height at the middle
     lower: float  # its lower row's
@@ -76,7 +82,7 @@ def _descriptor(seam: SeamShape, face: float) -> tuple[float, float]:
     return max(gap, 0.0) / face, seam.length / face
 
 
-def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
+def choose(seam: SeamShape, face: float, exemplars, width_px: float, cavity_only: bool = False) -> int | None:
     """The index of the exemplar whose opening best fits a target's.
 
     Parameters
@@ -89,6 +95,8 @@ def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | No
         The gallery's analysed exemplars.
     width_px : float
         The photo's mouth width (px): its resolution.
+    cavity_only : bool, default False
+        Only the exemplar's cavity (between its rows) is used: compare the target's opening with that.
 
     Returns
     -------
@@ -102,6 +110,8 @@ def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | No
     best, cost = None, np.inf
     for k, ex in enumerate(exemplars):
         gap_e, len_e = _descriptor(ex.seam, ex.face)
+        if cavity_only:
+            gap_e = ex.rows()[2]
         c = abs(np.log(max(gap_t, GAP_FLOOR) / max(gap_e, GAP_FLOOR))) + WIDTH_WEIGHT * abs(np.log(len_t / len_e)) \
             + ENLARGE_WEIGHT * max(0.0, np.log(width_px / max(ex.width_px, 1.0)))
         if c < cost:
@@ -198,8 +208,7 @@ class MouthInside:
         ex = self.exemplars[k]
         scale = self.face / ex.face
         transfer = self._transfer(ex)
-        px, sigma = self._match(ex.mouth.pixels, scale, transfer, ex.teeth)
-        plate, _ = self._match(ex.plate, scale, transfer, None, sigma)
+        px, _ = self._match(ex.mouth.pixels, scale, transfer, ex.teeth)
         own = noise_sigma(px) or 0.0
         want = (self.noise or 0.0) * 255.0 / self.peak
         grain = float(np.sqrt(max(0.0, want ** 2 - own ** 2)))
@@ -212,8 +221,7 @@ class MouthInside:
         if up + lo > ROWS_MAX:
             f = ROWS_MAX / (up + lo)
             up, lo = up * f, lo * f
-        out = Prepared(ex.name, np.ascontiguousarray(_channels(px, self.channels, self.peak)),
-                       np.ascontiguousarray(_channels(plate, self.channels, self.peak)), seam, up, lo,
+        out = Prepared(ex.name, np.ascontiguousarray(_channels(px, self.channels, self.peak)), seam, up, lo,
                        grain * self.peak / 255.0, scale, transfer)
         self._prepared[k] = out
         return out
@@ -232,11 +240,11 @@ class MouthInside:
             gain[1:], offset[1:] = 0.0, 0.0
         return LabTransfer(gain, offset)
 
-    def _match(self, crop: np.ndarray, scale: float, transfer: LabTransfer, teeth: np.ndarray | None = None,
-               sigma: float | None = None) -> tuple[np.ndarray, float]:
+    def _match(self, crop: np.ndarray, scale: float, transfer: LabTransfer,
+               teeth: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """(An exemplar crop at the photo's scale, its colours moved by ``transfer`` — its ``teeth`` (weights over
-        the crop) keeping :data:`TEETH_KEEP` of their own —, blurred to the photo's sharpness, or by ``sigma`` if
-        given; the blur's σ)."""
+        the crop) and its grey pixels keeping :data:`TEETH_KEEP` of their own —, blurred to the photo's sharpness;
+        the blur's σ)."""
         h, w = crop.shape[:2]
         size = (max(2, int(round(w * scale))), max(2, int(round(h * scale))))
         interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC
@@ -245,15 +253,14 @@ class MouthInside:
         lab0 = to_lab(np.clip(px, 0, 255), 255.0)
         lab = transfer(lab0)
         if teeth is not None:  # teeth are not skin: they keep most of their own colour, a little of the photo's
-            k = np.clip(cv2.resize(teeth, size, interpolation=interp), 0.0, 1.0)[..., None] * TEETH_KEEP
-            lab = lab * (1 - k) + lab0 * k
+            # (the segmented rows, and whatever is as grey as teeth: the side teeth in the cheeks' shadow)
+            grey = np.clip((GREY_CHROMA[1] - np.hypot(lab0[..., 1], lab0[..., 2])) / (GREY_CHROMA[1] - GREY_CHROMA[0]),
+                           0.0, 1.0)
+            k = np.maximum(np.clip(cv2.resize(teeth, size, interpolation=interp), 0.0, 1.0), grey)[..., None]
+            lab = lab * (1 - k * TEETH_KEEP) + lab0 * (k * TEETH_KEEP)
         lab[..., 0] = np.clip(lab[..., 0], 0.0, 100.0)
         px = from_lab(lab, 255.0, 3)
-        if sigma is None:  # blurred until its edges are as soft as the photo's (never sharpened)
-            return match_blur(px, self.blur)
-        if sigma > 0:
-            px = cv2.GaussianBlur(px, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
-        return px, sigma
+        return match_blur(px, self.blur)  # blurred until its edges are as soft as the photo's (never sharpened)
 
     def layer(self, seam: SeamShape, box) -> np.ndarray | None:
         """(h, w, C) float32 over ``box`` (photo px): the chosen exemplar carried into the target opening ``seam``
@@ -271,7 +278,7 @@ class MouthInside:
         ndarray of float32 or None
             The layer's pixels.
         """
-        k = choose(seam, self.face, self.exemplars, self.resolution)
+        k = choose(seam, self.face, self.exemplars, self.resolution, self.own_teeth)
         if k is None:
             return None
         ex = self.prepared(k)
@@ -302,8 +309,10 @@ class MouthInside:
         dl = dl0 + FOLLOW * (yl_t - yl_e - dl0)
         top, bottom = a_e + du, b_e + dl  # the rows' edges in the target
         t = np.clip((qy - top) / np.maximum(bottom - top, 1e-6), 0.0, 1.0)
-        if self.own_teeth:  # the photo's own rows go on top: the exemplar's plate (its teeth taken out), lip to lip
-            ye = yu_e + np.clip((qy - yu_t) / np.maximum(yl_t - yu_t, 1e-6), 0.0, 1.0) * gap_e
+        if self.own_teeth:  # the photo's own rows go on top: of the exemplar only its cavity (between its rows)
+            band = b_e - a_e
+            lo_e, hi_e = a_e + CAVITY_INNER * band, b_e - CAVITY_INNER * band
+            ye = lo_e + np.clip((qy - yu_t) / np.maximum(yl_t - yu_t, 1e-6), 0.0, 1.0) * (hi_e - lo_e)
         else:
             ye = np.where(qy <= top, qy - du, np.where(qy >= bottom, qy - dl, a_e + t * (b_e - a_e)))
         ye = np.clip(ye, yu_e + 0.5, yl_e - 0.5)  # never the exemplar's lips: its inside's edge goes on
@@ -312,7 +321,7 @@ class MouthInside:
         xe = xe + over
         px = e.origin[0] + xe * e.axes[0, 0] + ye * e.axes[0, 1]
         py = e.origin[1] + xe * e.axes[1, 0] + ye * e.axes[1, 1]
-        out = cv2.remap(ex.plate if self.own_teeth else ex.pixels, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
+        out = cv2.remap(ex.pixels, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_REPLICATE)
         out = out.reshape(h, w, -1)
         if ex.grain > 0:
