@@ -18,6 +18,9 @@ default), the session renders the export (exact path) and the output is measured
   matches the output's iris where the output's eye opening shows it (1.5 px or more inside it), as ``|scale − 1|``
   (the larger of the two eyes; a stretched iris matches a stretched disc); unmeasured where what shows spans less
   than :data:`IRIS_MIN_SPAN` of the disc's height;
+* ``mouth_flat``: the share of the output's mouth opening (2 px inside its outline, where it holds at least
+  :data:`FLAT_MIN_PX` such pixels) whose 3×3 neighbourhood varies by less than :data:`FLAT_STD` grey levels (standard
+  deviation): a drawn band or fill reads near 1, a photographed inside near 0;
 * ``outside_change``: the largest pixel change beyond the warp's support (the hull of the source, target and
   forehead grown by the margin): 0 means bit-identical there.
 """
@@ -54,7 +57,11 @@ IRIS_MIN_SPAN = 0.6
 INVERT_STEPS = 10
 #: The issue's targets, checked by :func:`summarise` (strength 1).
 TARGETS = {"delivered_median": 0.98, "delivered_p10": 0.9, "foldover_photos": 0, "teeth_area_ratio": (0.9, 1.15),
-           "iris_aspect_change": 0.05, "outside_change": 0.0}
+           "iris_aspect_change": 0.05, "mouth_flat": 0.02, "outside_change": 0.0}
+#: ``mouth_flat``: a 3×3 neighbourhood is flat below this standard deviation (grey levels of 8-bit pixels); openings
+#: with fewer than FLAT_MIN_PX pixels 2 px inside their outline are not measured.
+FLAT_STD = 0.5
+FLAT_MIN_PX = 30
 
 
 @dataclass(frozen=True)
@@ -75,6 +82,7 @@ class RenderScore:
     iris_aspect_change: float | None
     outside_change: float
     ms: float
+    mouth_flat: float | None = None
 
 
 def invert_map(mapping: np.ndarray, wanted: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -339,6 +347,37 @@ def teeth_ratios(session, result) -> tuple[float | None, float | None]:
     return ratio, after / mouth.teeth_area
 
 
+def mouth_flat(result) -> float | None:
+    """The share of the output's mouth opening (2 px inside its outline) whose 3×3 neighbourhood is flat (standard
+    deviation under :data:`FLAT_STD` grey levels, 8-bit scale): what a drawn fill shows.
+
+    Parameters
+    ----------
+    result : SynthesisResult
+        A render (its seams and image).
+
+    Returns
+    -------
+    float or None
+        0 … 1; None without a mouth opening of at least :data:`FLAT_MIN_PX` pixels 2 px inside its outline.
+    """
+    seam = next((s for s in result.warp.seams if s.name == "mouth"), None)
+    if seam is None or seam.area < FLAT_MIN_PX:
+        return None
+    box = seam.box(result.image.shape, 2)
+    if box is None:
+        return None
+    inside = cv2.erode((seam.opening_mask(box) > 0.99).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    if inside.sum() < FLAT_MIN_PX:
+        return None
+    crop = result.image[box[1]:box[3], box[0]:box[2]].astype(np.float32)
+    if np.issubdtype(result.image.dtype, np.integer) and np.iinfo(result.image.dtype).max > 255:
+        crop = crop * (255.0 / np.iinfo(result.image.dtype).max)
+    grey = crop.mean(axis=2) if crop.ndim == 3 else crop
+    var = cv2.blur(grey * grey, (3, 3)) - cv2.blur(grey, (3, 3)) ** 2
+    return float((np.sqrt(np.maximum(var, 0.0))[inside] < FLAT_STD).mean())
+
+
 def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float | None:
     """How much the iris in ``image`` is the source's iris scaled vertically (relative to horizontally): the scale
     (of :data:`IRIS_SCALES`, refined by a parabola) whose vertically resized source disc best matches the output
@@ -515,7 +554,7 @@ def score_render(session, targets: dict[str, float], name: str, *, exact: bool =
     teeth, visible = teeth_ratios(session, result)
     return RenderScore(name, expression, float(strength), delivered, result.delivered.get("all", 1.0), fold, low,
                        result.damping, int((result.warp.keep < 1).sum()), teeth, visible,
-                       iris_change(session, result), outside_change(result, session.image), ms)
+                       iris_change(session, result), outside_change(result, session.image), ms, mouth_flat(result))
 
 
 def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral",
@@ -616,6 +655,7 @@ def summarise(scores: list[RenderScore]) -> dict:
             "teeth_area_ratio": _stats(x.teeth_area_ratio for x in g),
             "teeth_visible_ratio": _stats(x.teeth_visible_ratio for x in g),
             "iris_aspect_change": _stats(x.iris_aspect_change for x in g),
+            "mouth_flat": _stats(x.mouth_flat for x in g),
             "outside_change": float(max(x.outside_change for x in g)),
             "ms": _stats(x.ms for x in g),
         }
@@ -630,6 +670,8 @@ def summarise(scores: list[RenderScore]) -> dict:
         met["teeth_area_ratio"] = all(lo <= t["median"] <= hi for t in teeth) if teeth else None
         iris = [v["iris_aspect_change"] for v in at1 if v["iris_aspect_change"]]
         met["iris_aspect_change"] = all(t["median"] <= TARGETS["iris_aspect_change"] for t in iris) if iris else None
+        flat = [v["mouth_flat"] for v in at1 if v["mouth_flat"]]
+        met["mouth_flat"] = all(t["median"] <= TARGETS["mouth_flat"] for t in flat) if flat else None
         met["outside_change"] = all(v["outside_change"] <= TARGETS["outside_change"] for v in at1)
     return {"per_expression": per, "targets": {k: (list(v) if isinstance(v, tuple) else v)
                                                for k, v in TARGETS.items()}, "targets_met": met,

@@ -228,3 +228,27 @@ def test_a_preview_shows_the_mouth_the_export_shows(closed_faces):
         opened = np.abs(ref[region] - cv2.resize(cv2.resize(s.image, view.size, interpolation=cv2.INTER_AREA),
                                                  (w, h)).astype(float)[region]).mean(axis=2)[inside].mean()
         assert diff < 10 and diff < 0.25 * opened, (expression, diff, opened)
+
+
+def test_mouth_flat_tells_a_drawn_fill_from_a_photographed_inside(closed_faces):
+    """eval-synthesis's ``mouth_flat``: Biden's new opening reads as photographed (≤ 2 % flat), the same render with
+    its opening painted one colour reads as drawn (≥ 90 %), one with a flat band over its upper third in between."""
+    from dataclasses import replace
+
+    from engine.warping.synthesis_eval import mouth_flat
+
+    name, s = closed_faces[0]
+    r = s.render({"surprise": 1.0}, exact=True)
+    assert mouth_flat(r) <= 0.02
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    box = seam.box(r.image.shape, 0)
+    inside = seam.opening_mask(box) > 0.5
+    painted = r.image.copy()
+    painted[box[1]:box[3], box[0]:box[2]][inside] = (40, 30, 60)
+    assert mouth_flat(replace(r, image=painted)) >= 0.9
+    band = r.image.copy()
+    rows = np.zeros_like(inside)
+    ys = np.nonzero(inside)[0]
+    rows[ys.min():ys.min() + (ys.max() - ys.min()) // 3] = True
+    band[box[1]:box[3], box[0]:box[2]][inside & rows] = (200, 200, 200)
+    assert 0.1 <= mouth_flat(replace(r, image=band)) <= 0.6
