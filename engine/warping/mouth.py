@@ -458,7 +458,7 @@ def extend_row(crop: np.ndarray, row: np.ndarray, seam: SeamShape, origin: np.nd
                 break
             shade = 1.0 - (1.0 - TEETH_EXTEND_SHADE) * k / extent
             crop[y, c] = smooth[c] * shade
-            alpha[y, c] = 1.0 - smoothstep(np.clip((k - 0.5 * extent) / (0.5 * extent), 0.0, 1.0))  # fading out
+            alpha[y, c] = 1.0
     return alpha
 
 

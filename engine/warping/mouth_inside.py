@@ -38,7 +38,7 @@ OWN_TEETH = 0.01
 ROWS_MAX = 0.9
 #: With the photo's own teeth, the exemplar's cavity band less this share of it at either edge (its rows' edges)
 #: fills the opening.
-CAVITY_INNER = 0.15
+CAVITY_INNER = 0.3
 #: How much of the target lip's bending (relative to the exemplar's) a row follows (0: none, the row moves with
 #: its lip's middle; 1: each column hangs from its lip).
 FOLLOW = 0.35

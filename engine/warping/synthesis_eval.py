@@ -10,7 +10,8 @@ default), the session renders the export (exact path) and the output is measured
 * ``foldover``: the applied map's finite-difference Jacobian ≤ 0 anywhere outside the openings (grown by 1.5 px);
 * ``teeth_area_ratio``: teeth segmented in the output's mouth opening (the source's own whiteness threshold) over
   the area a rigid model predicts there — the source's teeth moved with the skull and the jaw (their continuation
-  under the upper lip and to the corners is synthesised and counted neither way), clipped to that opening (1 =
+  under the upper lip and to the corners is synthesised, what lies more than 2 px from anything the photo's own
+  teeth layers can place is the exemplar's: both counted neither way), clipped to that opening (1 =
   neither stretched, smeared nor lost; a stretched mouth shows > 1); ``teeth_visible_ratio``: the output's teeth over
   the source's (a closing mouth hides some, a lifting lip reveals more); only on photos showing teeth (≥
   :data:`TEETH_MIN_PX`);
@@ -341,6 +342,13 @@ def teeth_ratios(session, result) -> tuple[float | None, float | None]:
     for rigid, side in ((skull, mouth.side_upper), (jaw, mouth.side_lower)):
         if side is not None:
             continued |= moved(rigid, side > 0.5) & ~seen
+    # Beyond 2 px of where the photo's own teeth layers can put anything, the opening shows the exemplar (another
+    # photo's cavity, its tongue): not the photo's teeth, counted neither way.
+    own = moved(skull, mouth.upper_teeth > 0.05) | moved(jaw, mouth.lower_teeth > 0.05)
+    for rigid, side in ((skull, mouth.side_upper), (jaw, mouth.side_lower)):
+        if side is not None:
+            own |= moved(rigid, side > 0.05)
+    continued |= ~cv2.dilate(own.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & ~seen
     expected = float(seen.sum())
     after = float((teeth & ~continued).sum())
     ratio = after / expected if expected >= TEETH_MIN_PX / 2 else None
