@@ -9,7 +9,7 @@ statistics (CIELAB), its sharpness (the blur of its edges) and its grain (the no
   ``σ = √(π/2) · mean|I ∗ N| / 6``) over the flatter half of a region;
 * :class:`LabTransfer`: a per-channel gain and offset in CIELAB mapping one region's colour statistics (mean, spread)
   onto another's (Reinhard et al., *Color transfer between images*, 2001, with the gains bounded);
-* :func:`match_blur` and :func:`grain`: what makes a sharper, cleaner crop as blurred and as grainy as a photo.
+* :func:`match_blur`: what makes a sharper crop as blurred as a photo (the grain it lacks is added by the caller).
 
 The estimates measure the same operator on both photos, so their intrinsic offsets (the sampling's own half pixel
 of blur, the mask's response to texture) cancel in the differences that are applied.
@@ -55,8 +55,8 @@ def edge_blur(pixels: np.ndarray, mask: np.ndarray | None = None) -> float | Non
     Returns
     -------
     float or None
-        The median σ over the strongest :data:`EDGE_TOP` of the gradients there (it includes the ~0.5 px every
-        sampled edge has); None where there are fewer than 8 edge pixels or no contrast.
+        The median σ over the strongest :data:`EDGE_TOP` of the gradients there (it includes the ~0.8 px a
+        pixel-sharp step reads: σ of a blurred step reads √(σ² + 0.8²)); None where there are fewer than 8 edge pixels or no contrast.
     """
     g = _grey(pixels)
     if min(g.shape) < 7:
@@ -158,29 +158,6 @@ def match_blur(pixels: np.ndarray, want: float | None, mask: np.ndarray | None =
             lo = mid
     sigma = 0.5 * (lo + hi)
     return blur(sigma), sigma
-
-
-def grain(shape: tuple[int, int], sigma: float, seed: int) -> np.ndarray:
-    """(h, w) float32 white Gaussian noise of standard deviation ``sigma`` (the same for every channel: luminance
-    grain), reproducible from ``seed``.
-
-    Parameters
-    ----------
-    shape : (int, int)
-        ``(h, w)``.
-    sigma : float
-        Standard deviation (pixel units); 0 gives zeros.
-    seed : int
-        The generator's seed.
-
-    Returns
-    -------
-    ndarray of float32, shape (h, w)
-        The noise field.
-    """
-    if sigma <= 0:
-        return np.zeros(shape, np.float32)
-    return (np.random.default_rng(seed).standard_normal(shape) * sigma).astype(np.float32)
 
 
 def to_lab(pixels: np.ndarray, peak: float) -> np.ndarray:

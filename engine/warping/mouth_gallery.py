@@ -25,7 +25,6 @@ from engine.errors import MienError
 from engine.warping.appearance import to_lab
 from engine.warping.face_parts import FaceParts, face_frame
 from engine.warping.face_warp import SeamShape
-from engine.warping.layers import as_float
 from engine.warping.mouth import MouthSource
 
 #: The gallery file's format and version.
