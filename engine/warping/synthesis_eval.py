@@ -10,7 +10,8 @@ default), the session renders the export (exact path) and the output is measured
 * ``foldover``: the applied map's finite-difference Jacobian ≤ 0 anywhere outside the openings (grown by 1.5 px);
 * ``teeth_area_ratio``: teeth segmented in the output's mouth opening (the source's own whiteness threshold) over
   the area a rigid model predicts there — the source's teeth moved with the skull and the jaw (their continuation
-  under the upper lip and to the corners is synthesised and counted neither way), clipped to that opening (1 =
+  under the upper lip and to the corners is synthesised, what lies more than 2 px from anything the photo's own
+  teeth layers can place is the exemplar's: both counted neither way), clipped to that opening (1 =
   neither stretched, smeared nor lost; a stretched mouth shows > 1); ``teeth_visible_ratio``: the output's teeth over
   the source's (a closing mouth hides some, a lifting lip reveals more); only on photos showing teeth (≥
   :data:`TEETH_MIN_PX`);
@@ -18,6 +19,9 @@ default), the session renders the export (exact path) and the output is measured
   matches the output's iris where the output's eye opening shows it (1.5 px or more inside it), as ``|scale − 1|``
   (the larger of the two eyes; a stretched iris matches a stretched disc); unmeasured where what shows spans less
   than :data:`IRIS_MIN_SPAN` of the disc's height;
+* ``mouth_flat``: the share of the output's mouth opening (2 px inside its outline, where it holds at least
+  :data:`FLAT_MIN_PX` such pixels) whose 3×3 neighbourhood varies by less than :data:`FLAT_STD` grey levels (standard
+  deviation): a drawn band or fill reads near 1, a photographed inside near 0;
 * ``outside_change``: the largest pixel change beyond the warp's support (the hull of the source, target and
   forehead grown by the margin): 0 means bit-identical there;
 * ``judged`` / ``source_judged`` (with ``judge=True``): the class an independent appearance-based recogniser reads on
@@ -56,7 +60,11 @@ IRIS_MIN_SPAN = 0.6
 INVERT_STEPS = 10
 #: The issue's targets, checked by :func:`summarise` (strength 1).
 TARGETS = {"delivered_median": 0.98, "delivered_p10": 0.9, "foldover_photos": 0, "teeth_area_ratio": (0.9, 1.15),
-           "iris_aspect_change": 0.05, "outside_change": 0.0}
+           "iris_aspect_change": 0.05, "mouth_flat": 0.02, "outside_change": 0.0}
+#: ``mouth_flat``: a 3×3 neighbourhood is flat below this standard deviation (grey levels of 8-bit pixels); openings
+#: with fewer than FLAT_MIN_PX pixels 2 px inside their outline are not measured.
+FLAT_STD = 0.5
+FLAT_MIN_PX = 30
 
 
 @dataclass(frozen=True)
@@ -79,6 +87,7 @@ class RenderScore:
     ms: float
     judged: str | None = None  # the class the independent judge reads on the output (None: not judged / no face)
     source_judged: str | None = None  # ... and on the untouched photo
+    mouth_flat: float | None = None
 
 
 def invert_map(mapping: np.ndarray, wanted: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -332,13 +341,53 @@ def teeth_ratios(session, result) -> tuple[float | None, float | None]:
     # clipped to the opening. Their continuation under the upper lip is synthesised: counted neither way.
     seen = (moved(skull, mouth.seen_upper) | moved(jaw, mouth.seen_lower)) & inside
     continued = moved(skull, (mouth.upper_teeth > 0.5) & ~mouth.seen_upper) & ~seen
-    side = mouth.side_teeth_alpha(seam, box, skull)  # the row's side teeth a widening smile reveals: synthesised
-    if side is not None:
-        continued |= (side[0] > 0.5) & ~seen
+    # The rows continued beyond their ends (what a widening smile reveals, from their own outermost teeth):
+    # synthesised, counted neither way.
+    for rigid, side in ((skull, mouth.side_upper), (jaw, mouth.side_lower)):
+        if side is not None:
+            continued |= moved(rigid, side > 0.5) & ~seen
+    # Beyond 2 px of where the photo's own teeth layers can put anything, the opening shows the exemplar (another
+    # photo's cavity, its tongue): not the photo's teeth, counted neither way.
+    own = moved(skull, mouth.upper_teeth > 0.05) | moved(jaw, mouth.lower_teeth > 0.05)
+    for rigid, side in ((skull, mouth.side_upper), (jaw, mouth.side_lower)):
+        if side is not None:
+            own |= moved(rigid, side > 0.05)
+    continued |= ~cv2.dilate(own.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & ~seen
     expected = float(seen.sum())
     after = float((teeth & ~continued).sum())
     ratio = after / expected if expected >= TEETH_MIN_PX / 2 else None
     return ratio, after / mouth.teeth_area
+
+
+def mouth_flat(result) -> float | None:
+    """The share of the output's mouth opening (2 px inside its outline) whose 3×3 neighbourhood is flat (standard
+    deviation under :data:`FLAT_STD` grey levels, 8-bit scale): what a drawn fill shows.
+
+    Parameters
+    ----------
+    result : SynthesisResult
+        A render (its seams and image).
+
+    Returns
+    -------
+    float or None
+        0 … 1; None without a mouth opening of at least :data:`FLAT_MIN_PX` pixels 2 px inside its outline.
+    """
+    seam = next((s for s in result.warp.seams if s.name == "mouth"), None)
+    if seam is None or seam.area < FLAT_MIN_PX:
+        return None
+    box = seam.box(result.image.shape, 2)
+    if box is None:
+        return None
+    inside = cv2.erode((seam.opening_mask(box) > 0.99).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    if inside.sum() < FLAT_MIN_PX:
+        return None
+    crop = result.image[box[1]:box[3], box[0]:box[2]].astype(np.float32)
+    if np.issubdtype(result.image.dtype, np.integer) and np.iinfo(result.image.dtype).max > 255:
+        crop = crop * (255.0 / np.iinfo(result.image.dtype).max)
+    grey = crop.mean(axis=2) if crop.ndim == 3 else crop
+    var = cv2.blur(grey * grey, (3, 3)) - cv2.blur(grey, (3, 3)) ** 2
+    return float((np.sqrt(np.maximum(var, 0.0))[inside] < FLAT_STD).mean())
 
 
 def iris_aspect_change(eye, image: np.ndarray, seam, pupil: np.ndarray) -> float | None:
@@ -527,7 +576,8 @@ def score_render(session, targets: dict[str, float], name: str, *, exact: bool =
         judged = judged_class(judge_reading(result.image, result.target_shape))
     return RenderScore(name, expression, float(strength), delivered, result.delivered.get("all", 1.0), fold, low,
                        result.damping, int((result.warp.keep < 1).sum()), teeth, visible,
-                       iris_change(session, result), outside_change(result, session.image), ms, judged, source_judged)
+                       iris_change(session, result), outside_change(result, session.image), ms, judged, source_judged,
+                       mouth_flat(result))
 
 
 def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral",
@@ -646,6 +696,7 @@ def summarise(scores: list[RenderScore]) -> dict:
             "teeth_area_ratio": _stats(x.teeth_area_ratio for x in g),
             "teeth_visible_ratio": _stats(x.teeth_visible_ratio for x in g),
             "iris_aspect_change": _stats(x.iris_aspect_change for x in g),
+            "mouth_flat": _stats(x.mouth_flat for x in g),
             "outside_change": float(max(x.outside_change for x in g)),
             "ms": _stats(x.ms for x in g),
         }
@@ -660,6 +711,8 @@ def summarise(scores: list[RenderScore]) -> dict:
         met["teeth_area_ratio"] = all(lo <= t["median"] <= hi for t in teeth) if teeth else None
         iris = [v["iris_aspect_change"] for v in at1 if v["iris_aspect_change"]]
         met["iris_aspect_change"] = all(t["median"] <= TARGETS["iris_aspect_change"] for t in iris) if iris else None
+        flat = [v["mouth_flat"] for v in at1 if v["mouth_flat"]]
+        met["mouth_flat"] = all(t["median"] <= TARGETS["mouth_flat"] for t in flat) if flat else None
         met["outside_change"] = all(v["outside_change"] <= TARGETS["outside_change"] for v in at1)
     return {"per_expression": per, "targets": {k: (list(v) if isinstance(v, tuple) else v)
                                                for k, v in TARGETS.items()}, "targets_met": met,
