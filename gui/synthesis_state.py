@@ -139,10 +139,11 @@ class SynthesisState(Observable[SynthesisEvent]):
     """Subject, controls and applied result of the synthesis view.
 
     ``preview_factory(image, shape, model)`` builds the object that renders frames (the GUI passes
-    :class:`~gui.synthesis_preview.SynthesisPreview`); it must offer ``session(params)``, which validates.
+    :class:`~gui.synthesis_preview.SynthesisPreview`, which depends on this module, never the other way round);
+    it must offer ``session(params)``, which validates, and ``model``, the expression model in use.
     """
 
-    def __init__(self, model: Any = None, *, preview_factory: Callable[..., Any] | None = None) -> None:
+    def __init__(self, model: Any = None, *, preview_factory: Callable[..., Any]) -> None:
         super().__init__()
         self._model = model
         self._factory = preview_factory
@@ -191,10 +192,7 @@ class SynthesisState(Observable[SynthesisEvent]):
 
     # -- subject and model ---------------------------------------------------------------------------------------
     def _make_preview(self, image: np.ndarray, shape: np.ndarray, model: Any, source: str):
-        factory = self._factory
-        if factory is None:
-            from gui.synthesis_preview import SynthesisPreview as factory
-        preview = factory(image, shape, model)
+        preview = self._factory(image, shape, model)
         preview.session(self._params.replace(source=source))  # validates now (raises MienError), not on the worker
         return preview
 

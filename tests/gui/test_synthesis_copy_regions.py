@@ -20,6 +20,7 @@ from engine.shapes.scheme import load_scheme
 from engine.shapes.shapes_io import read_landmarks, write_landmarks
 from engine.warping.synthesis import SynthesisSession
 from engine.expressions.targets import Reference, Request, Targets
+from gui.synthesis_preview import SynthesisPreview
 from gui.synthesis_state import SynthesisParams, SynthesisState
 from gui.synthesis_view import TICKS, SynthesisView
 
@@ -98,7 +99,7 @@ def test_region_sliders_scale_each_regions_movement(qtbot, view, model, photo, s
     held = view.wait_for_preview()
     assert view.state.params.regions == {"mouth": 0.0, "brows": 1.5}
     assert held.params.regions == {"mouth": 0.0, "brows": 1.5}
-    assert view._region_values["mouth"].text() == "0.00"
+    assert view.controls._region_values["mouth"].text() == "0.00"
     assert moves(held, pts["mouth"]) < 0.05 * moves(free, pts["mouth"])  # the mouth holds …
     assert moves(held, pts["brows"]) == pytest.approx(1.5 * moves(free, pts["brows"]), rel=0.08)  # brows × 1.5
     np.testing.assert_allclose(held.result.requested_shape, engine_target(model, photo, shape, held.params))
@@ -152,7 +153,7 @@ def test_copy_button_strength_slider_and_remove(qtbot, monkeypatch, view, model,
     full = view.wait_for_preview()
     view.like_slider.setValue(TICKS // 2)
     half = view.wait_for_preview()
-    assert view.state.params.like_strength == 0.5 and view._value_labels["like"].text() == "0.50"
+    assert view.state.params.like_strength == 0.5 and view.controls._value_labels["like"].text() == "0.50"
     np.testing.assert_allclose(half.result.requested_shape, engine_target(model, photo, shape, half.params))
     d_full = (np.asarray(full.result.requested_shape) - shape).ravel()
     d_half = (np.asarray(half.result.requested_shape) - shape).ravel()
@@ -211,7 +212,7 @@ def test_the_exported_animation_starts_from_the_photo(qtbot, view, model, photo,
 
 
 def test_state_regions_and_copies_without_qt(model, shape, photo):
-    state = SynthesisState(model)
+    state = SynthesisState(model, preview_factory=SynthesisPreview)
     state.set_subject(photo, shape, source="neutral")
     assert state.regions == ("brows", "eyes", "mouth", "jaw")
     state.set_regions({"mouth": 0.25, "eyes": 1.0})

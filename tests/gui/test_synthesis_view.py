@@ -268,7 +268,7 @@ def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
     v.set_strengths({"happy": 1.0, "surprise": 0.8})
     assert v.wait_for_preview() is not None
     drawn = np.concatenate(v.canvas.overlays["grid"].polylines)
-    flat = np.concatenate(v._grid_lines(None))
+    flat = np.concatenate(v.grid.lines(v.image, v.shape, kernel, None))
     truth = Warper(v.image, v.shape, kernel=kernel).forward(v._applied_target())(flat)
     np.testing.assert_allclose(drawn, truth, atol=1e-6)
     assert np.abs(truth - flat).max() > 5  # the grid really bends on this blend
