@@ -9,18 +9,15 @@ at any zoom and on HiDPI screens. The canvas draws the document and forwards ges
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtCore import QPoint, QPointF, QRectF, Qt, Signal
-from PySide6.QtGui import QBrush, QImage, QPainter, QPainterPath, QPen, QPixmap
-from PySide6.QtWidgets import (QGraphicsEllipseItem, QGraphicsItem, QGraphicsPathItem, QGraphicsRectItem,
-                               QGraphicsScene, QGraphicsSimpleTextItem, QGraphicsView, QApplication)
+from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtGui import QBrush, QImage, QPainterPath, QPen, QPixmap
+from PySide6.QtWidgets import (QApplication, QGraphicsEllipseItem, QGraphicsItem, QGraphicsPathItem,
+                               QGraphicsRectItem, QGraphicsSimpleTextItem)
 
 from gui import style
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import drag_delta, pick_point, points_in_rect
-
-MIN_ZOOM, MAX_ZOOM = 0.02, 40.0
-#: The framing "the whole photo" (the other framings are scene rectangles).
-FIT_WINDOW = object()
+from gui.zoom_view import ZoomPanView
 
 
 def qimage_from_bgr(image: np.ndarray) -> QImage:
@@ -59,23 +56,17 @@ class MarkerItem(QGraphicsEllipseItem):
         self.setPen(pen)
 
 
-class LabelCanvasView(QGraphicsView):
-    """Shows one photo and its landmark document; turns mouse gestures into document edits."""
+class LabelCanvasView(ZoomPanView):
+    """Shows one photo and its landmark document; turns mouse gestures into document edits (zoom and pan:
+    :class:`~gui.zoom_view.ZoomPanView`, Space + drag pans)."""
 
     placed = Signal(int)  # a click placed this point
     ignored = Signal(str)  # a press was not taken as a placement, and why
 
     def __init__(self, parent=None) -> None:
-        super().__init__(parent)
-        self.setScene(QGraphicsScene(self))
-        self.setRenderHints(QPainter.RenderHint.Antialiasing | QPainter.RenderHint.SmoothPixmapTransform)
-        self.setTransformationAnchor(QGraphicsView.ViewportAnchor.AnchorUnderMouse)
-        self.setResizeAnchor(QGraphicsView.ViewportAnchor.AnchorViewCenter)
+        super().__init__(parent, space_pans=True)
         self.setBackgroundBrush(style.CANVAS_BACKGROUND)
         self.setMouseTracking(True)
-        self.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)  # pan with Space/middle-drag
-        self.setVerticalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
-        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         self._pixmap = self.scene().addPixmap(QPixmap())
         self._pixmap.setTransformationMode(Qt.TransformationMode.SmoothTransformation)
         self._contours: list[QGraphicsPathItem] = []
@@ -93,9 +84,6 @@ class LabelCanvasView(QGraphicsView):
         self.doc: LandmarkDocument | None = None
         self.labels_visible = True
         self._press_scene: QPointF | None = None
-        self._pan_from: QPointF | None = None
-        self._space = False
-        self._framing: QRectF | object | None = FIT_WINDOW  # re-applied on resize until the user zooms or pans
         self._stale_gesture: QPointF | None = None  # global position where the gesture that opened the photo ended
         self._swallowing = False  # the press (and its double-click and release) being ignored
 
@@ -110,9 +98,7 @@ class LabelCanvasView(QGraphicsView):
         self.doc = doc
         self._stale_gesture, self._swallowing = None, False
         self._pixmap.setPixmap(QPixmap.fromImage(image) if image is not None else QPixmap())
-        rect = self._pixmap.boundingRect()
-        self.scene().setSceneRect(rect.adjusted(-rect.width() * 0.5, -rect.height() * 0.5,
-                                                rect.width() * 0.5, rect.height() * 0.5))
+        self.set_content_rect(self._pixmap.boundingRect())
         if doc is not None:
             pen = QPen(style.CONTOUR_COLOUR, style.CONTOUR_WIDTH_PX)
             pen.setCosmetic(True)
@@ -172,93 +158,18 @@ class LabelCanvasView(QGraphicsView):
         if self.doc is not None:
             self._refresh()
 
-    # -- zoom and pan --------------------------------------------------------------------------------------------
-    @property
-    def zoom(self) -> float:
-        """Screen pixels per image pixel."""
-        return float(self.transform().m11())
+    # -- zoom and pan (gui.zoom_view) -------------------------------------------------------------------------
+    def content_rect(self) -> QRectF:
+        """The photo's rectangle (scene coordinates are its pixels)."""
+        return self._pixmap.boundingRect()
 
-    def fit_to_window(self) -> None:
-        """Scale so the whole photo is visible, centred (kept so when the view is resized)."""
-        self._framing = FIT_WINDOW
-        self._apply_framing()
-
-    def fit_to_points(self, points: np.ndarray | None = None, margin: float = 0.35) -> None:
+    def fit_to_points(self, points: np.ndarray | None = None, margin: float = 0.35, min_pad: float = 20.0) -> None:
         """Zoom onto ``points`` (default: the positioned landmarks) with ``margin`` × their size around, kept so when
         the view is resized; the whole photo if there are fewer than two."""
         if points is None:
             doc = self.doc
-            points = None if doc is None else np.array(doc.points)[[s in POSITIONED for s in doc.states]]
-        pts = None if points is None else np.asarray(points, dtype=float).reshape(-1, 2)
-        if pts is not None:
-            pts = pts[np.isfinite(pts).all(axis=1)]
-        if pts is None or len(pts) < 2:
-            self.fit_to_window()
-            return
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        pad = max(float((hi - lo).max()) * margin, 20.0)
-        self._framing = QRectF(lo[0] - pad, lo[1] - pad, hi[0] - lo[0] + 2 * pad, hi[1] - lo[1] + 2 * pad)
-        self._apply_framing()
-
-    def show_points(self, points: np.ndarray, fill: float = 0.35) -> None:
-        """Make sure ``points`` are in view and readable: the view stays as it is when they all are and span at
-        least ``fill`` of it (no re-zoom for nothing), else it zooms onto them."""
-        pts = np.asarray(points, dtype=float).reshape(-1, 2)
-        pts = pts[np.isfinite(pts).all(axis=1)]
-        if len(pts) < 2:
-            return
-        visible = self.mapToScene(self.viewport().rect()).boundingRect()
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        inside = visible.contains(QPointF(*lo)) and visible.contains(QPointF(*hi))
-        span = max((hi[0] - lo[0]) / max(visible.width(), 1e-9), (hi[1] - lo[1]) / max(visible.height(), 1e-9))
-        if not (inside and span >= fill):
-            self.fit_to_points(pts)
-
-    def _apply_framing(self) -> None:
-        framing = self._framing
-        if framing is FIT_WINDOW:
-            framing = self._pixmap.boundingRect()
-        if framing is None or framing.isEmpty():
-            return
-        self.fitInView(framing, Qt.AspectRatioMode.KeepAspectRatio)
-
-    def zoom_by(self, factor: float, anchor: QPoint | None = None) -> None:
-        """Zoom by ``factor`` (clamped) keeping the scene point under viewport position ``anchor`` in place."""
-        target = min(max(self.zoom * factor, MIN_ZOOM), MAX_ZOOM)
-        f = target / self.zoom
-        if abs(f - 1.0) < 1e-9:
-            return
-        anchor = anchor if anchor is not None else self.viewport().rect().center()
-        fixed = self.mapToScene(anchor)
-        self.setTransformationAnchor(QGraphicsView.ViewportAnchor.NoAnchor)
-        self.scale(f, f)
-        self.setTransformationAnchor(QGraphicsView.ViewportAnchor.AnchorUnderMouse)
-        moved = self.mapFromScene(fixed) - anchor
-        self.horizontalScrollBar().setValue(self.horizontalScrollBar().value() + moved.x())
-        self.verticalScrollBar().setValue(self.verticalScrollBar().value() + moved.y())
-        self._framing = None
-
-    def wheelEvent(self, event) -> None:  # noqa: N802 (Qt)
-        self.zoom_by(1.0015 ** event.angleDelta().y(), event.position().toPoint())
-        event.accept()
-
-    def resizeEvent(self, event) -> None:  # noqa: N802
-        super().resizeEvent(event)
-        self._apply_framing()  # a photo opened before the window was laid out was framed for a tiny view
-
-    def keyPressEvent(self, event) -> None:  # noqa: N802
-        if event.key() == Qt.Key.Key_Space and not event.isAutoRepeat():
-            self._space = True
-            self.viewport().setCursor(Qt.CursorShape.OpenHandCursor)
-            return
-        super().keyPressEvent(event)
-
-    def keyReleaseEvent(self, event) -> None:  # noqa: N802
-        if event.key() == Qt.Key.Key_Space and not event.isAutoRepeat():
-            self._space = False
-            self.viewport().unsetCursor()
-            return
-        super().keyReleaseEvent(event)
+            points = np.empty((0, 2)) if doc is None else np.array(doc.points)[[s in POSITIONED for s in doc.states]]
+        super().fit_to_points(points, margin, min_pad)
 
     # -- gestures ------------------------------------------------------------------------------------------------
     def ignore_press_at(self, global_pos: QPointF | None) -> None:
@@ -287,9 +198,7 @@ class LabelCanvasView(QGraphicsView):
             return
         doc = self.doc
         button = event.button()
-        if button == Qt.MouseButton.MiddleButton or (button == Qt.MouseButton.LeftButton and self._space):
-            self._pan_from = event.position()
-            self.viewport().setCursor(Qt.CursorShape.ClosedHandCursor)
+        if self.pan_press(event):
             return
         if doc is None or button != Qt.MouseButton.LeftButton:
             return super().mousePressEvent(event)
@@ -318,12 +227,7 @@ class LabelCanvasView(QGraphicsView):
 
     def mouseMoveEvent(self, event) -> None:  # noqa: N802
         self._stale(event)
-        if self._pan_from is not None:
-            d = event.position() - self._pan_from
-            self._pan_from = event.position()
-            self.horizontalScrollBar().setValue(self.horizontalScrollBar().value() - int(d.x()))
-            self.verticalScrollBar().setValue(self.verticalScrollBar().value() - int(d.y()))
-            self._framing = None
+        if self.pan_move(event):
             return
         if self._press_scene is None or self.doc is None:
             return super().mouseMoveEvent(event)
@@ -338,9 +242,7 @@ class LabelCanvasView(QGraphicsView):
         if self._swallowing:
             self._swallowing, self._stale_gesture = False, None
             return
-        if self._pan_from is not None:
-            self._pan_from = None
-            self.viewport().setCursor(Qt.CursorShape.OpenHandCursor) if self._space else self.viewport().unsetCursor()
+        if self.pan_release(event):
             return
         doc = self.doc
         if doc is not None and doc.dragging:

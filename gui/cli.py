@@ -113,6 +113,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="factor per face region on top of the expression (brows, eyes, mouth, jaw; 0 … 2), "
                         "e.g. mouth=0,brows=1.5")
     g.add_argument("--before", action="store_true", help="with --screenshot: show the original (before) photo")
+    g.add_argument("--zoom", choices=("fit", "face", "mouth", "eyes", "100%", "200%"),
+                   help="how the --synth photo is framed (default face)")
+    g.add_argument("--split", action="store_true", help="the original left of a divider, the synthesis right of it")
     g.add_argument("--overlay", choices=("landmarks", "grid", "both"), help="overlays to switch on")
     g.add_argument("--expression-model", type=Path, metavar="FILE",
                    help="expression model to use (default: the dataset's, else the bundled "
@@ -162,10 +165,15 @@ def _synthesise(window, args: argparse.Namespace) -> None:
         view.landmarks_box.setChecked(True)
     if args.overlay in ("grid", "both"):
         view.grid_box.setChecked(True)
+    window.show_view(window.SYNTHESIS)
+    if getattr(args, "zoom", None):
+        view.wait_for_preview()  # the mouth and the eyes are framed as asked and as the frame shows them
+        view.zoom_to(args.zoom)
+    if getattr(args, "split", False):
+        view.set_split(True)
     view.wait_for_preview()
     if args.before:
         view.set_before(True)
-    window.show_view(window.SYNTHESIS)
 
 
 def build_window(args: argparse.Namespace):

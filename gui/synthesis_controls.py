@@ -20,6 +20,10 @@ from gui.synthesis_state import SynthesisEvent, SynthesisState, source_expressio
 
 #: Slider ticks per unit of strength (sliders are integers).
 TICKS = 100
+#: The zoom buttons: name → (key, what it shows).
+ZOOMS = {"fit": ("F", "the whole photo"), "face": ("Z", "the face"), "mouth": ("M", "the mouth, as asked and as shown"),
+         "eyes": ("E", "both eyes and brows"), "100%": ("1", "one screen pixel per photo pixel"),
+         "200%": ("2", "two screen pixels per photo pixel (pixels drawn as blocks)")}
 
 
 def _kernel_names() -> tuple[str, ...]:
@@ -34,9 +38,9 @@ class SynthesisControlsPanel(QWidget):
     #: The panel's widgets the view offers under the same names (the window, the CLI and scripts use them).
     WIDGETS = ("open_button", "source_box", "mode_box", "kernel_box", "recognised_label", "sliders", "master",
                "strengths_box", "copy_button", "like_remove", "like_label", "like_slider", "like_box",
-               "region_sliders", "regions_box", "zoom_box", "landmarks_box", "grid_box", "before_button",
-               "reset_button", "applied_label", "status", "export_image_button", "export_landmarks_button",
-               "export_animation_button")
+               "region_sliders", "regions_box", "zoom_buttons", "zoom_label", "split_box", "landmarks_box",
+               "grid_box", "before_button", "reset_button", "applied_label", "status", "export_image_button",
+               "export_landmarks_button", "export_animation_button")
 
     def __init__(self, state: SynthesisState, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -123,8 +127,23 @@ class SynthesisControlsPanel(QWidget):
         self.regions_box = QGroupBox("Regions (× movement: 0 still · 1 as is · 2)", self)
         self.regions_box.setLayout(region_grid)
 
-        self.zoom_box = QCheckBox("Zoom to face", self)
-        self.zoom_box.setChecked(True)
+        # -- how the photo is shown: zoom, split, overlays -----------------------------------------------------
+        self.zoom_buttons: dict[str, QPushButton] = {}
+        zoom_row = QHBoxLayout()
+        zoom_row.setSpacing(2)
+        for name, (key, tip) in ZOOMS.items():
+            b = self.zoom_buttons[name] = QPushButton(name.capitalize() if name[0].isalpha() else name, self)
+            b.setObjectName(f"zoom-{name}")
+            b.setToolTip(f"{tip} ({key})")
+            b.setMinimumWidth(10)
+            zoom_row.addWidget(b)
+        self.zoom_label = QLabel("", self)
+        self.zoom_label.setMinimumWidth(44)
+        self.zoom_label.setAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
+        self.zoom_label.setToolTip("screen pixels per photo pixel; the wheel zooms at the cursor, a drag pans")
+        zoom_row.addWidget(self.zoom_label)
+        self.split_box = QCheckBox("Split", self)
+        self.split_box.setToolTip("the original left of a divider, the synthesis right of it (drag the divider; S)")
         self.landmarks_box = QCheckBox("Landmarks", self)
         self.landmarks_box.setToolTip("the landmarks the frame shows; where it shows less than asked, the asked "
                                       "ones as white rings")
@@ -142,7 +161,7 @@ class SynthesisControlsPanel(QWidget):
         self.export_landmarks_button = QPushButton("Export landmarks…", self)
         self.export_animation_button = QPushButton("Export animation…", self)
         overlays = QHBoxLayout()
-        overlays.addWidget(self.zoom_box)
+        overlays.addWidget(self.split_box)
         overlays.addWidget(self.landmarks_box)
         overlays.addWidget(self.grid_box)
         exports = QGridLayout()
@@ -156,6 +175,7 @@ class SynthesisControlsPanel(QWidget):
         side.addWidget(self.strengths_box)
         side.addWidget(self.like_box)
         side.addWidget(self.regions_box)
+        side.addLayout(zoom_row)
         side.addLayout(overlays)
         buttons = QHBoxLayout()
         buttons.addWidget(self.before_button)
@@ -267,9 +287,9 @@ class SynthesisControlsPanel(QWidget):
 
     def set_enabled(self, on: bool) -> None:
         """Enable the controls that need a photo (``on``: one is open)."""
-        for w in (*self.sliders.values(), self.master, self.source_box, self.mode_box, self.kernel_box,
-                  self.before_button, self.export_image_button, self.export_landmarks_button,
-                  self.export_animation_button):
+        for w in (*self.sliders.values(), *self.zoom_buttons.values(), self.master, self.source_box,
+                  self.mode_box, self.kernel_box, self.split_box, self.before_button, self.export_image_button,
+                  self.export_landmarks_button, self.export_animation_button):
             w.setEnabled(on)
         self._enable_copy()
 

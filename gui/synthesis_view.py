@@ -22,8 +22,8 @@ from PySide6.QtWidgets import QFileDialog, QMessageBox, QVBoxLayout, QWidget
 from engine.constants import NEUTRAL
 from engine.errors import MienError
 from gui.layout import lay_out_with_panel
-from gui.photo_view import PhotoView, face_rect, qimage_from_array
-from gui.synthesis_controls import TICKS, SynthesisControlsPanel  # noqa: F401  (TICKS: the sliders' scale)
+from gui.photo_view import PhotoView, frame_rect, qimage_from_array
+from gui.synthesis_controls import TICKS, ZOOMS, SynthesisControlsPanel  # noqa: F401  (TICKS: the sliders' scale)
 from gui.synthesis_export import EXPORT_TITLES, SynthesisExports  # noqa: F401
 from gui.synthesis_overlays import DeformationGrid, applied_text, landmark_overlays
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
@@ -56,8 +56,9 @@ class SynthesisView(QWidget):
         self._before = False
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
 
-        self.canvas = PhotoView(self)
+        self.canvas = PhotoView(self, left_pans=True)  # nothing to drag on the preview: a drag pans
         self.canvas.setFocusProxy(self)
+        self.framing = "face"  # the zoom chosen last (a new photo is framed so; a level "100%"/"200%": the face)
         self.canvas.message = "open a photo with landmarks (or fit them in the Inspector)"
         self.controls = SynthesisControlsPanel(self.state, self)
         self.controls.key_filter = self
@@ -68,7 +69,9 @@ class SynthesisView(QWidget):
         side.addWidget(self.controls)
         lay_out_with_panel(self, self.canvas, side, width=380, scroll=True)
 
-        self.zoom_box.toggled.connect(self._update_zoom)
+        for name, button in self.zoom_buttons.items():
+            button.clicked.connect(lambda _=False, n=name: self.zoom_to(n))
+        self.split_box.toggled.connect(self.set_split)
         self.canvas.viewChanged.connect(self._on_view_changed)
         self.landmarks_box.toggled.connect(self._update_overlays)
         self.landmarks_box.toggled.connect(lambda: self.applied_label.setText(self.applied_text()))
@@ -110,8 +113,9 @@ class SynthesisView(QWidget):
         self.grid.reset()
         self.canvas.message = ""
         self.canvas.set_image(self._original)
+        self.canvas.set_base(self._original)
         self.applied_label.setText("")
-        self._update_zoom()
+        self.zoom_to(self.framing if not self.framing.endswith("%") else "face")
         self._update_overlays()
         self.request_preview()
 
@@ -196,8 +200,9 @@ class SynthesisView(QWidget):
         """The :class:`engine.warping.synthesis.View` the canvas shows (None: the whole photo at full resolution)."""
         from engine.warping.synthesis import View
 
-        if self.image is None or self.canvas.width() < 2 or self.canvas.height() < 2:
-            return None
+        if self.image is None or not self.canvas.isVisible() or min(self.canvas.viewport().width(),
+                                                                    self.canvas.viewport().height()) < 2:
+            return None  # a hidden canvas has no real size yet: the whole photo
         h, w = self.image.shape[:2]
         region, s = self.canvas.visible_region((w, h))
         if s >= 1.0 and region == (0, 0, w, h):
@@ -206,6 +211,7 @@ class SynthesisView(QWidget):
 
     def _on_view_changed(self) -> None:
         """The canvas shows another part or scale: a frame for it (only when the current one does not fit)."""
+        self.zoom_label.setText(f"{100 * self.canvas.zoom:.0f} %" if self.shape is not None else "")
         if self.state.preview is None or self.frame is None:
             return
         if self.preview_view() != self.frame.result.view:
@@ -243,6 +249,7 @@ class SynthesisView(QWidget):
         self.status.setText(f"preview {1000 * frame.seconds:.1f} ms")
         self._update_overlays()
         self.frameShown.emit(frame)
+
     def applied_text(self) -> str:
         """What the frame shows when it is not what was asked (empty when it is)."""
         from engine.shapes.scheme import load_scheme
@@ -266,6 +273,8 @@ class SynthesisView(QWidget):
         if event.key() == Qt.Key.Key_Space and not event.isAutoRepeat():
             self.set_before(True)
             return
+        if not event.modifiers() & ~Qt.KeyboardModifier.KeypadModifier and self._zoom_keys(event.key()):
+            return
         super().keyPressEvent(event)
 
     def keyReleaseEvent(self, event) -> None:  # noqa: N802
@@ -273,6 +282,7 @@ class SynthesisView(QWidget):
             self.set_before(False)
             return
         super().keyReleaseEvent(event)
+
     def _update_overlays(self) -> None:
         if self.shape is None:
             return
@@ -292,11 +302,62 @@ class SynthesisView(QWidget):
                                      None if before else self._applied_target())
         self.canvas.set_overlay("grid", grid)
 
-    def _update_zoom(self) -> None:
-        if self.shape is None or not self.zoom_box.isChecked():
-            self.canvas.set_focus_rect(None)
+    # -- zoom, pan and the split (gui.zoom_view: the labelling canvas's zoom) -------------------------------
+    def zoom_to(self, what: str) -> None:
+        """Frame the photo: ``"fit"`` (all of it), ``"face"``, ``"mouth"``, ``"eyes"`` (as asked and as shown;
+        kept as the window resizes) or zoom to ``"100%"`` / ``"200%"`` at the view's centre. The wheel zooms at
+        the cursor and a drag pans from there; every framing renders live (only what is shown, at its
+        resolution)."""
+        if what not in ZOOMS:
+            raise MienError(f"unknown zoom {what!r}; expected one of: {', '.join(ZOOMS)}")
+        self.framing = what
+        if self.shape is None:
             return
-        self.canvas.set_focus_rect(face_rect(self.shape, self.image.shape))
+        if what == "fit":
+            self.canvas.fit_to_window()
+        elif what.endswith("%"):
+            self.canvas.set_zoom(float(what[:-1]) / 100.0)
+        else:
+            self.canvas.fit_to_rect(self.zoom_rect(what))
+
+    def zoom_rect(self, what: str) -> tuple[float, float, float, float]:
+        """The photo region ``(x, y, w, h)`` the ``"face"``, ``"mouth"`` or ``"eyes"`` framing shows: the part's
+        landmarks, where the photo has them and where the frame shows them, with a margin (a scheme without the
+        part: the face)."""
+        from engine.expressions.regions import region_points
+        from engine.shapes.scheme import load_scheme
+
+        shapes = [self.shape] + ([self._applied_target()] if self.frame is not None else [])
+        idx = None
+        if what != "face" and self.preview is not None:
+            regions = region_points(load_scheme(self.preview.model.scheme))
+            parts = [regions[r] for r in (("eyes", "brows") if what == "eyes" else (what,)) if r in regions]
+            idx = np.unique(np.concatenate(parts)) if parts else None
+        if idx is None:
+            return frame_rect(np.vstack(shapes), margin=0.06, top=0.3)
+        pts = np.vstack([s[idx] for s in shapes])
+        return frame_rect(pts, margin=0.6 if what == "mouth" else 0.12)
+
+    def set_split(self, on: bool, at: float = 0.5) -> None:
+        """Split the view (``on``): the original photo left of a divider at ``at`` of the width (drag it), the
+        synthesis right of it, at any zoom."""
+        self.split_box.blockSignals(True)
+        self.split_box.setChecked(bool(on))
+        self.split_box.blockSignals(False)
+        self.canvas.set_split(at if on else None)
+
+    def _zoom_keys(self, key) -> bool:
+        """F, Z, M, E, 1, 2: the zoom buttons; S: the split. True if ``key`` was one."""
+        for name, (k, _) in ZOOMS.items():
+            if key == getattr(Qt.Key, f"Key_{k}"):
+                if self.shape is not None:
+                    self.zoom_to(name)
+                return True
+        if key == Qt.Key.Key_S:
+            if self.shape is not None:
+                self.set_split(self.canvas.split is None)
+            return True
+        return False
 
     def _applied_target(self) -> np.ndarray:
         """The target the shown frame's warp really applied (what the photo shows)."""
@@ -343,6 +404,7 @@ class SynthesisView(QWidget):
             self.open_photo(path)  # a new photo: its expression recognised again
         except MienError as exc:
             QMessageBox.warning(self, "Open photo", str(exc))
+
     def shutdown(self) -> None:
         """Stop the background previews (the window is closing)."""
         self.worker.close()

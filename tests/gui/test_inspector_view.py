@@ -6,7 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+from PySide6.QtCore import QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QMessageBox
 
@@ -16,7 +16,8 @@ from engine.files.imageio import read_image, write_image
 from engine.shapes.scheme import load_scheme
 from engine.shapes.shapes_io import load_shape, read_landmarks
 from gui.inspector_view import InspectorView
-from tests.gui.widgets import ASTRONAUT, open_inspector
+from tests.gui import widgets
+from tests.gui.widgets import ASTRONAUT, open_inspector, wheel
 
 
 @pytest.fixture(scope="module")
@@ -58,14 +59,8 @@ def widget_pos(view, x, y) -> QPoint:
 
 
 def drag(qtbot, canvas, start: QPoint, end: QPoint) -> None:
-    """A real left-button drag: press, two moves with the button held, release."""
-    qtbot.mousePress(canvas, Qt.MouseButton.LeftButton, pos=start)
-    for t in (0.5, 1.0):
-        p = QPointF(start + (end - start) * t)
-        ev = QMouseEvent(QEvent.Type.MouseMove, p, canvas.mapToGlobal(p), Qt.MouseButton.NoButton,
-                         Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier)
-        QApplication.sendEvent(canvas, ev)
-    qtbot.mouseRelease(canvas, Qt.MouseButton.LeftButton, pos=end)
+    """A real left-button drag on a PhotoView's viewport: press, two moves with the button held, release."""
+    widgets.drag(qtbot, canvas.viewport(), start, end)
 
 
 def test_fit_is_drawn_with_quality_colours_and_detection_box(view, tmp_path):
@@ -137,6 +132,29 @@ def test_dragging_a_point_pins_it_and_refits_the_rest(view, qtbot, asm):
     assert np.linalg.norm(after[others] - before[others], axis=1).max() < 0.5 * face_h
 
 
+def test_the_canvas_zooms_at_the_wheel_and_pans_with_the_middle_button(view, qtbot):
+    """Issue 22 #2: the inspector's photo zooms and pans like the labelling canvas (gui.zoom_view); a point dragged
+    while zoomed lands where it is dropped."""
+    canvas, i = view.canvas, 8
+    at = widget_pos(view, *view.fit.shape[i])
+    z0 = canvas.zoom
+    vp = canvas.viewport()
+    wheel(vp, at, 3)
+    assert canvas.zoom == pytest.approx(z0 * 1.0015 ** 360)
+    assert np.allclose(canvas.widget_to_image(QPointF(at)), view.fit.shape[i], atol=1.0 / canvas.zoom + 1e-6)
+    start, end = QPoint(300, 300), QPoint(250, 340)
+    grabbed = canvas.widget_to_image(QPointF(start))
+    widgets.drag(qtbot, vp, start, end, Qt.MouseButton.MiddleButton)
+    assert np.allclose(canvas.widget_to_image(QPointF(end)), grabbed, atol=1.0 / canvas.zoom + 1e-6)
+    assert view.pinned == {}  # panning is no edit
+    point = widget_pos(view, *view.fit.shape[i])
+    drop_at = point + QPoint(0, 40)
+    drop = np.array(canvas.widget_to_image(QPointF(drop_at)))
+    with qtbot.waitSignal(view.fitShown, timeout=30000):
+        drag(qtbot, canvas, point, drop_at)
+    assert np.allclose(view.fit.shape[i], drop, atol=1e-9)
+
+
 def test_accept_writes_the_labelling_atomically(view, photo):
     view.move_point(30, *(view.shape[30] + [2.0, 0.0]))
     view.wait_for_fit()
@@ -182,7 +200,7 @@ def send(canvas, kind, xy, buttons=Qt.MouseButton.LeftButton):
     pos = canvas.image_to_widget(*xy)
     button = Qt.MouseButton.NoButton if kind == QMouseEvent.Type.MouseMove else Qt.MouseButton.LeftButton
     ev = QMouseEvent(kind, pos, canvas.mapToGlobal(pos), button, buttons, Qt.KeyboardModifier.NoModifier)
-    QApplication.sendEvent(canvas, ev)
+    QApplication.sendEvent(canvas.viewport(), ev)
 
 
 @pytest.fixture

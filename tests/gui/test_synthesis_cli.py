@@ -86,3 +86,29 @@ def test_like_and_region_options_set_the_views_controls(qtbot, tmp_path, model_f
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "none.pts" in err[0] and "nose" in err[1]
     assert not (tmp_path / "x.png").exists()
+
+
+def test_zoom_and_split_options_frame_the_screenshot(qtbot, tmp_path, model_file):
+    """--zoom mouth --split: the synthesis view opens on the mouth, split into before and after, its preview
+    rendered for just that part."""
+    import argparse
+
+    from gui import cli
+
+    p = argparse.ArgumentParser()
+    cli.add_arguments(p)
+    w = cli.build_window(p.parse_args(["--synth", str(resources.path("samples", "einstein.jpg")), "--expression-model",
+                                       str(model_file), "--expression", "happy=1", "--zoom", "mouth", "--split"]))
+    qtbot.addWidget(w)
+    w.resize(1000, 640)
+    w.show()
+    qtbot.waitExposed(w)
+    v = w.synthesis
+    frame = v.wait_for_preview()
+    assert v.framing == "mouth" and v.canvas.split == 0.5 and v.split_box.isChecked()
+    x, y, mw, mh = v.zoom_rect("mouth")
+    x0, y0, x1, y1 = frame.result.view.region
+    assert x0 <= x + 1 and y0 <= y + 1 and x1 >= x + mw - 1 and y1 >= y + mh - 1  # the whole mouth is rendered
+    assert (x1 - x0) * (y1 - y0) < 0.1 * 817 * 1024  # ... and little else
+    with pytest.raises(SystemExit):
+        p.parse_args(["--zoom", "nose"])

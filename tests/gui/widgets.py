@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+from PySide6.QtGui import QMouseEvent, QWheelEvent
+from PySide6.QtWidgets import QApplication
+
 import resources
 
 #: The bundled astronaut photo (no landmarks beside it).
@@ -36,3 +40,20 @@ def open_window(qtbot, dataset: Path, *, create: bool = False):
     w.show()
     qtbot.waitExposed(w)
     return w
+
+
+def drag(qtbot, widget, start: QPoint, end: QPoint, button=Qt.MouseButton.LeftButton) -> None:
+    """A real drag on ``widget`` (a view's viewport): press, two moves with ``button`` held, release."""
+    qtbot.mousePress(widget, button, pos=start)
+    for t in (0.5, 1.0):
+        p = QPointF(start + (end - start) * t)
+        QApplication.sendEvent(widget, QMouseEvent(QEvent.Type.MouseMove, p, widget.mapToGlobal(p),
+                                                   Qt.MouseButton.NoButton, button, Qt.KeyboardModifier.NoModifier))
+    qtbot.mouseRelease(widget, button, pos=end)
+
+
+def wheel(widget, at: QPoint, notches: float) -> None:
+    """A real wheel turn of ``notches`` 15° notches (positive: away from the user, zoom in) on ``widget`` at ``at``."""
+    ev = QWheelEvent(QPointF(at), QPointF(widget.mapToGlobal(at)), QPoint(0, 0), QPoint(0, int(120 * notches)),
+                     Qt.MouseButton.NoButton, Qt.KeyboardModifier.NoModifier, Qt.ScrollPhase.NoScrollPhase, False)
+    QApplication.sendEvent(widget, ev)
