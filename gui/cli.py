@@ -234,6 +234,12 @@ def run(args: argparse.Namespace) -> int:
         os.environ["QT_QPA_PLATFORM"] = "offscreen"
     from PySide6.QtWidgets import QApplication
 
+    if QApplication.instance() is None and args.screenshot is None:
+        from gui.platform_check import platform_problem
+
+        problem = platform_problem()  # Qt would print its own plugin message and abort
+        if problem:
+            raise MienError(problem)
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("Mien")
     window = build_window(args)
