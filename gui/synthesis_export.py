@@ -115,8 +115,12 @@ class SynthesisExports:
         except MienError as exc:
             QMessageBox.warning(view, title, str(exc))
             return
-        self.task = run_task(view, title, job, lambda _result: view.status.setText(f"wrote {path}"),
+        self.task = run_task(view, title, job, lambda _result: self._written(path),
                              lambda message: self._failed(title, message))
+
+    def _written(self, path: str) -> None:
+        late = " (it was complete before Cancel took effect)" if self.task.cancel_requested else ""
+        self.view.status.setText(f"wrote {path}{late}")
 
     def _failed(self, title: str, message: str) -> None:
         if message == "cancelled":

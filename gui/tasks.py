@@ -100,6 +100,11 @@ class TaskDialog(QProgressDialog):
         return self
 
     @property
+    def cancel_requested(self) -> bool:
+        """Whether Cancel was pressed (a job that completed before its next report still ends with its result)."""
+        return self._worker.cancel_requested
+
+    @property
     def running(self) -> bool:
         """Whether the job has not ended yet (its result not yet delivered)."""
         return self.error is None

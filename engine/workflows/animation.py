@@ -6,7 +6,9 @@ Frames of odd width or height are padded by one replicated row/column (4:2:0 vid
 otherwise crop them). GIFs are written by Pillow with one adaptive 256-colour palette for all frames (k-means
 refined from a median cut over the first and last frames, exact nearest-colour mapping, no dithering), so the
 background stays identical from frame to frame and frame 0 matches the photo to about 2 grey levels; grey photos
-get the 256 grey levels themselves, i.e. exactly.
+get the 256 grey levels themselves, i.e. exactly. The writers report their encoding through an optional
+:data:`~engine.progress.ProgressCallback`, the last time once the file is complete but not yet in place: a callback
+that raises then (a cancelled export) leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 from engine.files.atomic import atomic_write_with
 from engine.constants import BASE_EXPRESSIONS, NEUTRAL, STRENGTH_OF
 from engine.errors import ImageError, MienError
+from engine.progress import ProgressCallback
 
 ANIMATION_EXTENSIONS = (".gif", ".mp4", ".webm")
 #: Videos ``--like`` reads (whatever OpenCV's FFmpeg decodes; these by name).
@@ -211,7 +214,8 @@ def pad_to_even(frame: np.ndarray) -> np.ndarray:
     return cv2.copyMakeBorder(frame, 0, h % 2, 0, w % 2, cv2.BORDER_REPLICATE)
 
 
-def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None) -> int:
+def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None,
+                progress: ProgressCallback | None = None) -> int:
     """Write 8-bit BGR ``frames`` as ``path`` (.mp4 / .webm) atomically; returns the number of frames written.
 
     The codec must be one :func:`video_codecs` found (else a :class:`MienError` naming what works here); odd sizes
@@ -227,6 +231,9 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
         Frames per second.
     codec : str or None
         As :func:`choose_codec` takes it.
+    progress : ProgressCallback or None
+        Told ``(k, n, "encoding frame k/n")`` per frame (``n`` 0 when ``frames`` has no length), then once the
+        video is written and decoded back, before it replaces ``path``; raising there writes nothing.
 
     Returns
     -------
@@ -242,6 +249,8 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
     name = choose_codec(path, codec)
     fourcc = CODECS[name][0]
     count = [0]
+    total = len(frames) if hasattr(frames, "__len__") else 0
+    report = progress or (lambda done, n, message="": None)
 
     def write(tmp: Path) -> None:
         it = iter(frames)
@@ -256,6 +265,7 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
                     raise ImageError(f"{path}: frames must all be 8-bit BGR of one size ({size[0]}×{size[1]})")
                 count[0] += 1
                 yield np.ascontiguousarray(pad_to_even(f))
+                report(count[0], total, f"encoding frame {count[0]}/{total or '?'}")
 
         if not _write_frames(str(tmp), fourcc, fps, padded()):
             raise ImageError(f"{path}: OpenCV could not open a {name} writer")
@@ -263,6 +273,7 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
             n, shape = _decoded_frames(str(tmp), limit=count[0] + 1)
         if n != count[0] or shape != even_size(*size)[::-1]:
             raise ImageError(f"{path}: the written {name} video does not decode back ({n} of {count[0]} frames)")
+        report(count[0], count[0], f"{name} video checked, moving it into place")
 
     atomic_write_with(path, write, suffix=path.suffix)
     return count[0]
@@ -372,7 +383,7 @@ def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np
 
 
 def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int = 50_000,
-                n_iter: int = 8, seed: int = 0) -> np.ndarray:
+                n_iter: int = 8, seed: int = 0, progress: ProgressCallback | None = None) -> np.ndarray:
     """A (k, 3) uint8 RGB palette for BGR ``frames``: the distinct grey levels if every frame is grey and has at
     most ``n_colours`` of them, else a median cut of the first and last frames refined by k-means (Lloyd).
 
@@ -388,6 +399,8 @@ def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int =
         k-means iterations.
     seed : int, default 0
         For the pixel sample.
+    progress : ProgressCallback or None
+        Told ``(k, n_iter + 1, …)`` after the median cut and after each k-means iteration.
 
     Returns
     -------
@@ -403,18 +416,21 @@ def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int =
         if len(levels) <= n_colours:
             return np.repeat(levels[:, None], 3, axis=1).astype(np.uint8)
     rgb = np.concatenate([cv2.cvtColor(f, cv2.COLOR_BGR2RGB) for f in ends], axis=0)
+    report = progress or (lambda done, n, message="": None)
     start = Image.fromarray(rgb).quantize(n_colours, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    report(1, n_iter + 1, "palette: median cut")
     k = len(set(start.getdata())) if rgb.shape[0] * rgb.shape[1] < n_colours else n_colours
     centres = np.asarray(start.getpalette()[:3 * k], float).reshape(-1, 3)
     px = rgb.reshape(-1, 3).astype(np.float64)
     rng = np.random.default_rng(seed)
     pts = px[rng.choice(len(px), min(len(px), sample), replace=False)]
-    for _ in range(n_iter):
+    for it in range(n_iter):
         _, lab = cKDTree(centres).query(pts)
         counts = np.bincount(lab, minlength=len(centres))
         used = counts > 0
         for c in range(3):
             centres[used, c] = np.bincount(lab, weights=pts[:, c], minlength=len(centres))[used] / counts[used]
+        report(it + 2, n_iter + 1, f"palette: refinement {it + 1}/{n_iter}")
     return np.unique(np.clip(np.round(centres), 0, 255).astype(np.uint8), axis=0)
 
 
@@ -447,7 +463,8 @@ def palette_indices(frame: np.ndarray, palette: np.ndarray) -> np.ndarray:
     return nearest.astype(np.uint8)[inverse.ravel()].reshape(frame.shape[:2])
 
 
-def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int:
+def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float,
+              progress: ProgressCallback | None = None) -> int:
     """Write 8-bit BGR ``frames`` as a looping GIF with one adaptive palette, atomically; returns the frame count.
 
     Parameters
@@ -458,6 +475,9 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
         8-bit BGR frames of one size.
     fps : float
         Frames per second (GIF delays are whole centiseconds).
+    progress : ProgressCallback or None
+        Told how the encoding goes (the palette, each frame mapped to it, the file written), the last time once
+        the file is complete, before it replaces ``path``; raising there writes nothing.
 
     Returns
     -------
@@ -480,25 +500,31 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float) -> int
         raise ImageError(f"{path}: frames must all be 8-bit BGR of one size")
     if max(size[:2]) > 65535:
         raise ImageError(f"{path}: {size[1]}×{size[0]} is too large for a GIF (65535 px a side at most)")
-    palette = gif_palette(frames)
+    n_iter = 8
+    steps = n_iter + 1 + len(frames) + 1  # the palette, each frame mapped to it, the file
+    report = progress or (lambda done, n, message="": None)
+    palette = gif_palette(frames, n_iter=n_iter, progress=lambda k, n, message="": report(k, steps, message))
     flat = np.zeros((256, 3), np.uint8)
     flat[:len(palette)] = palette
     images = []
-    for f in frames:
+    for k, f in enumerate(frames):
         im = Image.fromarray(palette_indices(f, palette), mode="P")
         im.putpalette(flat.ravel().tobytes())
         images.append(im)
+        report(n_iter + 1 + k + 1, steps, f"encoding frame {k + 1}/{len(frames)}")
     duration = 10 * max(2, int(100.0 / fps + 0.5))  # GIF delays are centiseconds; browsers slow down < 2 cs
 
     def write(tmp: Path) -> None:
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0,
                        optimize=False, disposal=1)
+        report(steps, steps, "GIF written, moving it into place")
 
     atomic_write_with(path, write, suffix=".gif")
     return len(images)
 
 
-def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None) -> int:
+def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None,
+                    progress: ProgressCallback | None = None) -> int:
     """Write frames as ``.gif``, ``.mp4`` or ``.webm`` (by extension); returns the number of frames written.
 
     Parameters
@@ -511,6 +537,8 @@ def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, 
         Frames per second, in (0, 240] (a GIF: at most 50).
     codec : str or None
         For video, as :func:`choose_codec` takes it; must be None for a GIF.
+    progress : ProgressCallback or None
+        The encoding's progress (:func:`write_gif`, :func:`write_video`); raising stops it and writes nothing.
 
     Returns
     -------
@@ -532,5 +560,5 @@ def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, 
             raise MienError("--codec applies to .mp4 / .webm, not to a GIF")
         if fps > 50:
             raise MienError(f"a GIF plays at most 50 frames/s (browsers show shorter delays at 10/s), got {fps}")
-        return write_gif(path, frames, fps)
-    return write_video(path, frames, fps, codec)
+        return write_gif(path, frames, fps, progress)
+    return write_video(path, frames, fps, codec, progress)

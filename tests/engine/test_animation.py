@@ -145,3 +145,39 @@ def test_animate_cli_refuses_before_rendering(tmp_path, capsys, monkeypatch):
     assert main(["animate", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--frames", "1",
                  "-o", str(tmp_path / "a.gif")]) == 2
     assert "--frames" in capsys.readouterr().err and not list(tmp_path.iterdir())
+
+
+def _encoders():
+    """(extension, codec) pairs this OpenCV writes, and the GIF."""
+    return [(".gif", None)] + [(ext, name) for name, exts in video_codecs().items() for ext in exts]
+
+
+@pytest.mark.parametrize("ext, codec", _encoders())
+def test_encoding_reports_progress_and_a_raise_at_any_report_writes_nothing(tmp_path, ext, codec):
+    """Issue 22 #3: a cancelled GUI export (its progress callback raises) wrote the GIF anyway, because encoding
+    never reported. Every report of the encoder, the last one (the file complete, not yet in place) included, must
+    be a point where raising leaves the folder as it was."""
+    base = cv2.resize(to_bgr8(read_image(ASTRONAUT)), (48, 32), interpolation=cv2.INTER_AREA)
+    frames = [np.roll(base, 3 * k, axis=1) for k in range(5)]
+    reports = []
+    out = tmp_path / f"a{ext}"
+    assert write_animation(out, frames, 10.0, codec, progress=lambda d, n, m="": reports.append((d, n, m))) == 5
+    done = [d for d, _, _ in reports]
+    assert done == sorted(done) and reports[-1][0] == reports[-1][1] and "into place" in reports[-1][2]
+    assert sum("encoding frame" in m for _, _, m in reports) == 5  # each frame, with its own count
+    out.unlink()
+
+    class Stop(Exception):
+        pass
+
+    for k in range(len(reports)):
+        seen = []
+
+        def stop_at(d, n, m="", k=k):
+            seen.append(d)
+            if len(seen) == k + 1:
+                raise Stop
+
+        with pytest.raises(Stop):
+            write_animation(out, frames, 10.0, codec, progress=stop_at)
+        assert list(tmp_path.iterdir()) == [], f"raising at report {k + 1} of {len(reports)} left a file"

@@ -229,6 +229,41 @@ def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo,
     assert calls == [1, 2] and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("phase", ["rendering", "palette", "encoding frame"])
+def test_cancel_during_the_animation_export_leaves_nothing(view, qtbot, tmp_path, monkeypatch, phase):
+    """Walkthrough (issue 22 #3): Cancel 1.5 s into an animation export still wrote the whole GIF and said "wrote",
+    the bar at "frame 24/24 · 100 %" while encoding went on. The real Cancel button, pressed while the dialog shows
+    each phase, must leave no file; encoding shows its own progress."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QFileDialog, QPushButton
+
+    from gui.tasks import TaskDialog
+
+    out = tmp_path / "out" / "anim.gif"
+    out.parent.mkdir()
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: (str(out), ""))
+    seen = []
+
+    def watch() -> None:
+        task = view.exports.task
+        if isinstance(task, TaskDialog) and task.running:
+            label = task.labelText()
+            seen.append((label, task.value(), task.maximum()))
+            if phase in label and not task.cancel_requested:
+                qtbot.mouseClick(task.findChild(QPushButton), Qt.MouseButton.LeftButton)
+        if task is None or task.running:
+            QTimer.singleShot(5, watch)
+
+    QTimer.singleShot(0, watch)
+    qtbot.mouseClick(view.export_animation_button, Qt.MouseButton.LeftButton)
+    assert view.exports.task.wait_done()
+    assert view.exports.task.error == "cancelled", seen[-3:]
+    assert list(out.parent.iterdir()) == [] and "cancelled, nothing written" in view.status.text()
+    encoding = [(v, m) for label, v, m in seen if "encoding frame" in label or "palette" in label]
+    if phase != "rendering":
+        assert encoding and all(v < m for v, m in encoding)  # not "100 %" while encoding goes on
+
+
 def test_bad_export_paths_are_clear_errors(view, tmp_path):
     from engine.errors import MienError
 
