@@ -31,9 +31,15 @@ def render_final(image: np.ndarray, shape: np.ndarray, params, model: Any = None
     return render_request(session, params.request(), exact=True)
 
 
-def export_image(path: str | Path, image: np.ndarray, shape: np.ndarray, params, model: Any = None):
-    """Render ``params`` on the full-resolution photo through the exact warp and write it (PNG/JPEG/…)."""
+def export_image(path: str | Path, image: np.ndarray, shape: np.ndarray, params, model: Any = None,
+                 progress: ProgressCallback | None = None):
+    """Render ``params`` on the full-resolution photo through the exact warp and write it (PNG/JPEG/…);
+    ``progress`` hears the render begin and end, before anything is written (raising there writes nothing)."""
+    if progress is not None:
+        progress(0, 2, "rendering at full resolution")
     result = render_final(image, shape, params, model)
+    if progress is not None:
+        progress(1, 2, "writing")
     write_image(path, result.image)
     return result
 

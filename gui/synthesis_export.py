@@ -53,12 +53,16 @@ class SynthesisExports:
 
         def job(progress=None):
             if kind == "image":
-                return export_image(path, image, shape, params, model)
+                return export_image(path, image, shape, params, model, progress)
             if kind == "landmarks":
                 from engine.shapes.scheme import load_scheme
 
                 # The target the exact warp really applies, so the landmarks match the exported image.
+                if progress is not None:
+                    progress(0, 2, "rendering at full resolution")
                 target = render_final(image, shape, params, model).target_shape
+                if progress is not None:
+                    progress(1, 2, "writing")  # a Cancel pressed while rendering stops here
                 export_landmarks(path, target, load_scheme(model.scheme))
                 return target
             return export_animation(path, SynthesisPreview(image, shape, model), params, n_frames=n_frames, fps=fps,

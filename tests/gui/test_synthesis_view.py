@@ -229,17 +229,19 @@ def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo,
     assert calls == [1, 2] and list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("phase", ["rendering", "palette", "encoding frame"])
-def test_cancel_during_the_animation_export_leaves_nothing(view, qtbot, tmp_path, monkeypatch, phase):
+@pytest.mark.parametrize("kind, phase", [("animation", "rendering"), ("animation", "palette"),
+                                         ("animation", "encoding frame"), ("image", ""), ("landmarks", "")])
+def test_cancel_during_an_export_leaves_nothing(view, qtbot, tmp_path, monkeypatch, kind, phase):
     """Walkthrough (issue 22 #3): Cancel 1.5 s into an animation export still wrote the whole GIF and said "wrote",
     the bar at "frame 24/24 · 100 %" while encoding went on. The real Cancel button, pressed while the dialog shows
-    each phase, must leave no file; encoding shows its own progress."""
+    each phase (an image or landmarks: as soon as the dialog is up, while it renders), must leave no file;
+    encoding shows its own progress."""
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QFileDialog, QPushButton
 
     from gui.tasks import TaskDialog
 
-    out = tmp_path / "out" / "anim.gif"
+    out = tmp_path / "out" / {"animation": "anim.gif", "image": "face.png", "landmarks": "face.pts"}[kind]
     out.parent.mkdir()
     monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: (str(out), ""))
     seen = []
@@ -255,12 +257,12 @@ def test_cancel_during_the_animation_export_leaves_nothing(view, qtbot, tmp_path
             QTimer.singleShot(5, watch)
 
     QTimer.singleShot(0, watch)
-    qtbot.mouseClick(view.export_animation_button, Qt.MouseButton.LeftButton)
+    qtbot.mouseClick(getattr(view, f"export_{kind}_button"), Qt.MouseButton.LeftButton)
     assert view.exports.task.wait_done()
     assert view.exports.task.error == "cancelled", seen[-3:]
     assert list(out.parent.iterdir()) == [] and "cancelled, nothing written" in view.status.text()
     encoding = [(v, m) for label, v, m in seen if "encoding frame" in label or "palette" in label]
-    if phase != "rendering":
+    if kind == "animation" and phase != "rendering":
         assert encoding and all(v < m for v, m in encoding)  # not "100 %" while encoding goes on
 
 
