@@ -298,8 +298,15 @@ class MainWindow(QMainWindow):
                 self._error("Import", MienError(f"nothing imported from {source}: " + "; ".join(skipped[:3])
                                                 + (" …" if len(skipped) > 3 else "")))
 
+        def failed(message: str) -> None:
+            self.browser.refresh()
+            if message == "cancelled":  # the workspace took back everything the import had written
+                self.say("Import cancelled: nothing was kept, the dataset is as it was before.", 20000)
+            else:
+                self._error("Import", MienError(f"{message} (nothing was kept, the dataset is as it was before)"))
+
         task = self._run("Importing labels", lambda progress: ws.import_folder(source, progress=progress), done,
-                         lambda message: (self.browser.refresh(), self._failed("Import", message)))
+                         failed)
         return self._outcome(task, len, wait)
 
     def export(self, fmt: str, folder: Path | None = None, *, wait: bool | None = None) -> int | None:

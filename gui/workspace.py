@@ -15,6 +15,7 @@ Files (all written atomically, temp + fsync + rename, by the engine):
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.files.atomic import atomic_write_bytes, atomic_write_text
+from engine.files.atomic import atomic_write_bytes, atomic_write_text, atomic_write_with, transaction
 from engine.constants import DEFAULT_SCHEME, EXPRESSIONS
 from engine.shapes.dataset import DATASET_FILE, IMAGE_EXTENSIONS, Dataset, Sample
 from engine.errors import DatasetError, MienError
@@ -489,9 +490,7 @@ class Workspace:
         person = self.add_person(person)
         old = self.image_path(person, expression)
         target = self.root / person / f"{expression}{ext}"
-        tmp = target.with_name(f".{target.name}.copy")
-        shutil.copyfile(source, tmp)
-        os.replace(tmp, target)
+        atomic_write_with(target, lambda tmp: shutil.copyfile(source, tmp))  # an import's transaction sees it
         if old is not None and old != target:
             old.unlink(missing_ok=True)
         if rescan:
@@ -505,12 +504,28 @@ class Workspace:
         ``<person>_<expression>.<ext>`` folders, flat 300-W folders (``NAME.jpg`` + ``NAME.pts``: person ``NAME``
         showing ``expression``), and COCO / dlib imglab / labelme / LJSON / CSV files. Cells already labelled here are
         left alone; what was found, read and skipped (and why) is in :attr:`import_report` and
-        :attr:`import_problems`. ``progress(done, total, message)`` per record (it runs off the GUI thread)."""
-        from engine.shapes.annotations import ReadReport, placed_points, read_annotations, record_key
+        :attr:`import_problems`. ``progress(done, total, message)`` per record (it runs off the GUI thread).
 
+        The import is all or nothing: when it fails or ``progress`` raises (Cancel), every file it wrote and every
+        person folder it made are removed again (:func:`engine.files.atomic.transaction`) and the dataset is as
+        before."""
         folder = Path(folder)
         if not folder.exists():
             raise DatasetError(f"{folder}: no such folder or file")
+        folders = {p for p in self.root.iterdir() if p.is_dir()}
+        try:
+            with transaction():
+                return self._import(folder, expression, progress)
+        except BaseException:
+            for made in sorted({p for p in self.root.iterdir() if p.is_dir()} - folders, reverse=True):
+                with contextlib.suppress(OSError):
+                    made.rmdir()  # empty again now the transaction has taken its files back
+            self.refresh()  # the cells the import had added to the scanned dataset
+            raise
+
+    def _import(self, folder: Path, expression: str, progress: ProgressCallback | None) -> list[Key]:
+        from engine.shapes.annotations import ReadReport, placed_points, read_annotations, record_key
+
         report = read_annotations(folder)
         base = folder if folder.is_dir() else folder.parent
         imported: list[Key] = []

@@ -6,6 +6,7 @@ import json
 import shutil
 
 import cv2
+from PySide6.QtCore import Qt
 import numpy as np
 
 from engine.shapes.coco import read_coco
@@ -149,3 +150,49 @@ def test_export_says_which_cells_it_left_out(qtbot, window, tmp_path, einstein_s
     # bob/neutral's 68 points + 10 derived ones are all positioned; einstein/neutral has 5 of 78
     assert message.startswith("Exported 1 cell as .pts files to") and "skipped 1 cell with points to place" in message
     assert "(.pts cannot hold missing points" in message
+
+
+def _tree(root):
+    """Every file and folder under ``root`` with its size and modification time."""
+    return {str(p.relative_to(root)): (p.is_dir(), p.stat().st_size if p.is_file() else 0, p.stat().st_mtime_ns)
+            for p in root.rglob("*")}
+
+
+def test_a_cancelled_import_is_rolled_back(qtbot, window, helen_test, monkeypatch, tmp_path):
+    """Walkthrough (issue 22 #4): cancelling an import of helen-test after 0.4 s kept 98 people (196 files) and
+    said only "Import cancelled."; Cancel, pressed on the real progress dialog mid-import, must leave the dataset
+    exactly as it was, and say so."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QFileDialog, QPushButton
+
+    from gui.tasks import TaskDialog
+
+    from engine.shapes.dataset import labelled_images
+
+    src = tmp_path / "helen"
+    src.mkdir()
+    for item in labelled_images(helen_test)[:80]:  # a flat 300-W folder: NAME.jpg + NAME.pts
+        shutil.copyfile(item.image, src / item.image.name)
+        shutil.copyfile(item.landmarks, src / item.landmarks.name)
+    root = window.workspace.root
+    before, people = _tree(root), window.browser.people()
+    monkeypatch.setattr(QFileDialog, "getExistingDirectory", staticmethod(lambda *a, **k: str(src)))
+    pressed = []
+
+    def watch() -> None:
+        tasks = [t for t in getattr(window, "_tasks", []) if isinstance(t, TaskDialog) and t.running]
+        if tasks and tasks[0].value() >= 40 and not pressed:  # 40 faces in: people and photos written
+            pressed.append(len([p for p in root.iterdir() if p.is_dir()]))
+            qtbot.mouseClick(tasks[0].findChild(QPushButton), Qt.MouseButton.LeftButton)
+        elif not pressed:
+            QTimer.singleShot(2, watch)
+
+    QTimer.singleShot(0, watch)
+    window.actions_by_name["import_folder"].trigger()  # File ▸ Import labels…
+    assert window.wait_for_tasks()
+    assert pressed and pressed[0] > len(people)  # the import had written people when Cancel was pressed
+    assert _tree(root) == before and window.browser.people() == people
+    assert window.statusBar().currentMessage() == "Import cancelled: nothing was kept, the dataset is as it was before."
+    window.grab().save(str(tmp_path / "import-cancelled.png"))
+    window.flush()
+    assert _tree(root) == before
