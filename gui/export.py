@@ -64,20 +64,20 @@ def animation_frames(preview, params, n_frames: int = DEFAULT_FRAMES,
 
 
 def write_animation(path: str | Path, frames: list[np.ndarray], fps: float = DEFAULT_FPS,
-                    progress: ProgressCallback | None = None) -> None:
+                    progress: ProgressCallback | None = None, codec: str | None = None) -> None:
     """Write frames as a GIF (one adaptive palette), WebM (VP9) or MP4 (H.264 where this OpenCV can encode it,
     else a MienError that says so and offers WebM): :func:`engine.workflows.animation.write_animation`, which
     reports its encoding to ``progress`` (raising there, up to the moment the file is complete, writes nothing)."""
     from engine.workflows.animation import write_animation as write
 
-    write(path, frames, fps, progress=progress)
+    write(path, frames, fps, codec, progress=progress)
 
 
 def export_animation(path: str | Path, preview, params, *, n_frames: int = DEFAULT_FRAMES, fps: float = DEFAULT_FPS,
-                     progress: ProgressCallback | None = None) -> int:
+                     codec: str | None = None, progress: ProgressCallback | None = None) -> int:
     """Render and write the source → target animation; returns the number of frames written. ``progress`` hears
     the rendering ("rendering frame k/n") and then the encoding, each with its own count."""
     render = None if progress is None else (lambda k, n, message="": progress(k, n, f"rendering {message}"))
     frames = animation_frames(preview, params, n_frames, render)
-    write_animation(path, frames, fps, progress)
+    write_animation(path, frames, fps, progress, codec)
     return len(frames)

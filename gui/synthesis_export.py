@@ -17,6 +17,44 @@ from engine.errors import MienError
 
 EXPORT_TITLES = {"image": "Exporting the image", "landmarks": "Exporting the landmarks",
                  "animation": "Exporting the animation"}
+#: How the save dialog names each video codec, and where its files play.
+CODEC_NAMES = {"h264": ("H.264", "plays everywhere"), "vp9": ("VP9", "plays in browsers"),
+               "mp4v": ("MPEG-4 Part 2", "desktop players, not browsers")}
+
+
+def animation_formats() -> list[tuple[str, str, str | None]]:
+    """The animation formats this machine writes, as the save dialog offers them: ``(filter, suffix, codec)``,
+    the GIF always, WebM and each MP4 codec only where this OpenCV really writes it
+    (:func:`engine.workflows.animation.video_codecs`), H.264 first."""
+    from engine.workflows.animation import CODECS, video_codecs
+
+    have = video_codecs()
+    out: list[tuple[str, str, str | None]] = [("GIF, one palette (*.gif)", ".gif", None)]
+    for suffix in (".mp4", ".webm"):
+        for codec in CODECS:
+            if suffix in have.get(codec, ()):
+                name, plays = CODEC_NAMES.get(codec, (codec, ""))
+                container = {".mp4": "MP4", ".webm": "WebM"}[suffix]
+                out.append((f"{container} · {name}, {plays} (*{suffix})", suffix, codec))
+    return out
+
+
+def pick_format(path: str, chosen_filter: str, formats: list[tuple[str, str, str | None]]
+                ) -> tuple[str, str | None]:
+    """``(path, codec)`` for a name typed in the save dialog under ``chosen_filter``: a name without a suffix gets
+    the filter's; the codec is the filter's where the suffixes agree, else the first offered for the suffix typed
+    (a MienError naming what this machine writes when none is)."""
+    chosen = next((f for f in formats if f[0] == chosen_filter), formats[0])
+    if not Path(path).suffix:
+        path += chosen[1]
+    suffix = Path(path).suffix.lower()
+    if suffix == chosen[1]:
+        return path, chosen[2]
+    for _, s, codec in formats:
+        if s == suffix:
+            return path, codec
+    raise MienError(f"{Path(path).name}: this machine cannot write {suffix} animations; it writes "
+                    + ", ".join(dict.fromkeys(s for _, s, _ in formats)))
 
 
 class SynthesisExports:
@@ -35,12 +73,13 @@ class SynthesisExports:
         """Write the landmarks of the exported image (.pts / .ljson / .csv): the target its exact warp applies."""
         return self._export("landmarks", path, dialog)
 
-    def export_animation(self, path: str | Path, n_frames: int = 24, fps: float = 12, *, dialog: bool = True) -> int:
-        """Write the source → target animation (GIF/MP4), off the GUI thread under a progress dialog unless
-        ``dialog`` is False; returns the number of frames."""
-        return self._export("animation", path, dialog, n_frames=n_frames, fps=fps)
+    def export_animation(self, path: str | Path, n_frames: int = 24, fps: float = 12, *, dialog: bool = True,
+                         codec: str | None = None) -> int:
+        """Write the source → target animation (GIF, WebM, MP4; a video in ``codec``, default the container's),
+        off the GUI thread under a progress dialog unless ``dialog`` is False; returns the number of frames."""
+        return self._export("animation", path, dialog, n_frames=n_frames, fps=fps, codec=codec)
 
-    def job(self, kind: str, path: str | Path, n_frames: int = 24, fps: float = 12):
+    def job(self, kind: str, path: str | Path, n_frames: int = 24, fps: float = 12, codec: str | None = None):
         """``job(progress)`` writing ``kind`` to ``path`` for the current controls. It works on a snapshot (photo,
         shape, controls, model, its own engine session), so it is safe on a worker thread while previews run."""
         from gui.export import export_animation, export_image, export_landmarks, render_final
@@ -66,7 +105,7 @@ class SynthesisExports:
                 export_landmarks(path, target, load_scheme(model.scheme))
                 return target
             return export_animation(path, SynthesisPreview(image, shape, model), params, n_frames=n_frames, fps=fps,
-                                    progress=progress)
+                                    codec=codec, progress=progress)
 
         return job
 
@@ -101,21 +140,26 @@ class SynthesisExports:
         blend = "-".join(parts) or "unchanged"
         return f"{stem}-{blend}{suffix}"
 
-    def dialog(self, kind: str, filters: str, suffix: str) -> None:
-        """Ask where to export ``kind`` and export it there off the GUI thread (the status line says how it went)."""
+    def dialog(self, kind: str, filters: str, suffix: str,
+               formats: list[tuple[str, str, str | None]] | None = None) -> None:
+        """Ask where to export ``kind`` and export it there off the GUI thread (the status line says how it went);
+        ``formats`` (animations): the filters offered with their suffix and codec, the chosen one decides."""
         from gui.tasks import run_task
 
         view = self.view
         title = EXPORT_TITLES[kind]
         start = Path(self.start_dir()) / self.default_name(suffix) if self.start_dir() else \
             Path(self.default_name(suffix))
-        path, _ = QFileDialog.getSaveFileName(view, title, str(start), filters)
-        if path and not Path(path).suffix:
-            path += suffix  # a name typed without an extension gets the default format, not an error
+        path, chosen = QFileDialog.getSaveFileName(view, title, str(start), filters)
         if not path:
             return
         try:
-            job = self.job(kind, path)
+            options = {}
+            if formats:
+                path, options["codec"] = pick_format(path, chosen, formats)
+            elif not Path(path).suffix:
+                path += suffix  # a name typed without an extension gets the default format, not an error
+            job = self.job(kind, path, **options)
         except MienError as exc:
             QMessageBox.warning(view, title, str(exc))
             return
@@ -125,12 +169,15 @@ class SynthesisExports:
     def _written(self, path: str) -> None:
         late = " (it was complete before Cancel took effect)" if self.task.cancel_requested else ""
         self.view.status.setText(f"wrote {path}{late}")
+        self.view.status.setToolTip("")
 
     def _failed(self, title: str, message: str) -> None:
         if message == "cancelled":
             self.view.status.setText(f"{title}: cancelled, nothing written")
-        else:
-            self.view.status.setText(f"{title}: {message}")
+            self.view.status.setToolTip("")
+        else:  # the whole reason in the box and the tooltip; one short line in the side panel
+            self.view.status.setText(f"{title} failed (hover for why)")
+            self.view.status.setToolTip(message)
             QMessageBox.warning(self.view, title, message)
 
     def image_dialog(self) -> None:
@@ -142,5 +189,6 @@ class SynthesisExports:
         self.dialog("landmarks", "Landmarks (*.pts *.ljson *.csv)", ".pts")
 
     def animation_dialog(self) -> None:
-        """"Export animation…"."""
-        self.dialog("animation", "Animation (*.gif *.webm *.mp4)", ".gif")
+        """"Export animation…": the formats this machine writes, each video codec a choice of its own."""
+        formats = animation_formats()
+        self.dialog("animation", ";;".join(f for f, _, _ in formats), ".gif", formats)

@@ -373,10 +373,11 @@ class SynthesisView(QWidget):
         """Write the landmarks of the exported image (.pts / .ljson / .csv): the target its exact warp applies."""
         return self.exports.export_landmarks(path, dialog=dialog)
 
-    def export_animation(self, path: str | Path, n_frames: int = 24, fps: float = 12, *, dialog: bool = True) -> int:
-        """Write the source → target animation (GIF/MP4), off the GUI thread under a progress dialog unless
-        ``dialog`` is False; returns the number of frames."""
-        return self.exports.export_animation(path, n_frames, fps, dialog=dialog)
+    def export_animation(self, path: str | Path, n_frames: int = 24, fps: float = 12, *, dialog: bool = True,
+                         codec: str | None = None) -> int:
+        """Write the source → target animation (GIF, WebM, MP4 in ``codec``), off the GUI thread under a progress
+        dialog unless ``dialog`` is False; returns the number of frames."""
+        return self.exports.export_animation(path, n_frames, fps, dialog=dialog, codec=codec)
 
     def default_export_name(self, suffix: str) -> str:
         """A file name saying what is exported, e.g. ``astronaut-happy0.80-surprise0.40.png``."""

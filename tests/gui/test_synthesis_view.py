@@ -236,15 +236,21 @@ def test_cancel_during_an_export_leaves_nothing(view, qtbot, tmp_path, monkeypat
     the bar at "frame 24/24 · 100 %" while encoding went on. The real Cancel button, pressed while the dialog shows
     each phase (an image or landmarks: as soon as the dialog is up, while it renders), must leave no file;
     encoding shows its own progress."""
+    import threading
+
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QFileDialog, QPushButton
 
+    import gui.export
     from gui.tasks import TaskDialog
 
     out = tmp_path / "out" / {"animation": "anim.gif", "image": "face.png", "landmarks": "face.pts"}[kind]
     out.parent.mkdir()
     monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: (str(out), ""))
-    seen = []
+    seen, pressed = [], threading.Event()
+    if kind != "animation":  # the render of a small photo is quick: it ends once Cancel is pressed, not before
+        real = gui.export.render_final
+        monkeypatch.setattr(gui.export, "render_final", lambda *a, **k: (pressed.wait(30), real(*a, **k))[1])
 
     def watch() -> None:
         task = view.exports.task
@@ -253,6 +259,7 @@ def test_cancel_during_an_export_leaves_nothing(view, qtbot, tmp_path, monkeypat
             seen.append((label, task.value(), task.maximum()))
             if phase in label and not task.cancel_requested:
                 qtbot.mouseClick(task.findChild(QPushButton), Qt.MouseButton.LeftButton)
+                pressed.set()
         if task is None or task.running:
             QTimer.singleShot(5, watch)
 
@@ -264,6 +271,55 @@ def test_cancel_during_an_export_leaves_nothing(view, qtbot, tmp_path, monkeypat
     encoding = [(v, m) for label, v, m in seen if "encoding frame" in label or "palette" in label]
     if kind == "animation" and phase != "rendering":
         assert encoding and all(v < m for v, m in encoding)  # not "100 %" while encoding goes on
+
+
+def test_the_animation_dialog_offers_what_this_machine_writes_and_the_chosen_codec_is_used(view, qtbot, tmp_path,
+                                                                                             monkeypatch):
+    """Walkthrough (issue 22 #5): the save dialog offered *.mp4, then refused it with advice about ``-o`` and
+    ``--codec`` options the GUI does not have. Each format offered must really be written here, in the codec its
+    filter names; every codec/container pair left out must be one the engine refuses here."""
+    from PySide6.QtWidgets import QFileDialog, QMessageBox
+
+    from engine.workflows.animation import CODECS, read_video_frames, write_animation
+
+    offered, warnings = [], []
+    monkeypatch.setattr(QMessageBox, "warning", lambda *a, **k: warnings.append(a[2]))
+    frames = [np.full((16, 16, 3), v, np.uint8) for v in (0, 255)]
+    for ext, codec in [(e, c) for c, (_, exts) in CODECS.items() for e in exts]:
+        try:
+            write_animation(tmp_path / f"probe{ext}", frames, 5.0, codec)
+        except MienError:
+            continue
+        offered.append((ext, codec))
+    fourcc = {name: {code.lower()} for name, (code, _) in CODECS.items()}
+    fourcc["mp4v"].add("fmp4")  # FFmpeg reads MPEG-4 Part 2 back under its own tag
+    seen_filters = []
+
+    def save_as(name):
+        def ask(parent, title, start="", filters=""):
+            seen_filters.append(filters.split(";;"))
+            pick = next((f for f in filters.split(";;") if name[1] and CODEC_NAMES[name[1]][0] in f
+                         and f"*{name[0]}" in f), filters.split(";;")[0])
+            return str(tmp_path / "out" / f"anim-{name[1]}"), pick  # typed without a suffix: the filter's
+        return ask
+
+    from gui.synthesis_export import CODEC_NAMES
+
+    view.exports.task = None
+    for ext, codec in offered:
+        monkeypatch.setattr(QFileDialog, "getSaveFileName", save_as((ext, codec)))
+        qtbot.mouseClick(view.export_animation_button, Qt.MouseButton.LeftButton)
+        assert view.exports.task.wait_done() and view.exports.task.error == ""
+        out = tmp_path / "out" / f"anim-{codec}{ext}"
+        cap = cv2.VideoCapture(str(out))
+        code = int(cap.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little").decode("latin-1")
+        cap.release()
+        assert code.lower() in fourcc[codec] and len(list(read_video_frames(out))) == 24
+        assert view.status.text() == f"wrote {out}"
+    filters = seen_filters[0]
+    assert filters[0].endswith("(*.gif)") and len(filters) == 1 + len(offered)  # the GIF and each pair that works
+    assert not warnings and all("--codec" not in f and "-o " not in f for f in filters)
+    view.grab().save(str(tmp_path / "after-exports.png"))
 
 
 def test_bad_export_paths_are_clear_errors(view, tmp_path):
