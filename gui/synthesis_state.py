@@ -6,6 +6,13 @@ their own. The controls are one frozen :class:`SynthesisParams` whose ``strength
 expressions to strengths (a model that offers fewer expressions offers fewer sliders). The applied result is the
 last rendered frame: what the photo on screen shows (``result.target_shape``), beside what was asked
 (``result.requested_shape``).
+
+What belongs to the photo and what to the whole run of the app: a new photo (:meth:`SynthesisState.set_subject`)
+brings its own expression (``source``, recognised again) and drops the copied expression (``like``: it was
+copied *onto that photo*; kept, the next photo — possibly the reference itself — would silently carry it); the
+strengths, master, region factors, mode and kernel are the user's request and stay for every photo, so photos can
+be compared under one expression. (The view keeps its overlays, the split and the kind of framing — face, mouth,
+eyes — for the run; the zoom itself is framed anew on each photo.)
 """
 
 from __future__ import annotations
@@ -209,7 +216,7 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.preview = preview
         self.subject = Subject(image, preview.shape, name, None if folder is None else Path(folder))
         self.recognition = recognition
-        self._params = self._params.replace(source=source)
+        self._params = self._params.replace(source=source, like=None, like_strength=1.0)  # the copy was onto that photo
         self.frame, self.error = None, ""
         self._offer(getattr(preview, "model", None) or self._model)  # the default model is known only now
         self._notify(SynthesisEvent.SUBJECT)

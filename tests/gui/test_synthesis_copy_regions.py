@@ -232,3 +232,34 @@ def test_state_regions_and_copies_without_qt(model, shape, photo):
     assert isinstance(request, Request)
     state.set_model(model)  # a model (even the same one again) splits references anew: the copy is dropped
     assert state.params.like is None
+
+
+def test_a_new_photo_drops_the_copy_and_keeps_the_request(qtbot, monkeypatch, view, model, surprised_ref, tmp_path):
+    """Walkthrough (issue 22 #6): after copying the astronaut's expression onto Biden and opening the astronaut, the
+    "Copied expression" box still named the astronaut, Remove enabled. What was taken from a face for this photo
+    (the copy, the photo's own expression) goes with the photo; the request (strengths, master, region factors,
+    mode, kernel) and the view's ways of showing (overlays, split, kind of framing) stay for the run."""
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (str(surprised_ref), "")))
+    qtbot.mouseClick(view.copy_button, Qt.MouseButton.LeftButton)
+    assert view._copy_task.wait_done() and view.state.params.like is not None and view.like_remove.isEnabled()
+    view.sliders["happy"].setValue(40)
+    view.master.setValue(120)
+    view.region_sliders["mouth"].setValue(150)
+    view.kernel_box.setCurrentText("wendland")
+    qtbot.mouseClick(view.landmarks_box, Qt.MouseButton.LeftButton)
+    qtbot.keyClick(view, Qt.Key.Key_M)
+    qtbot.keyClick(view, Qt.Key.Key_S)
+    view.wait_for_preview()
+    qtbot.mouseClick(view.open_button, Qt.MouseButton.LeftButton)  # Open photo…: the reference itself
+    frame = view.wait_for_preview()
+    p = view.state.params
+    assert p.like is None and frame.params.like is None and frame.result.requested_shape is not None
+    assert "none" in view.like_label.text() and "ref" not in view.like_label.text()
+    assert not view.like_remove.isEnabled() and not view.like_slider.isEnabled()
+    assert view.state.subject.name == "ref.png" and view.recognised_label.isVisible()  # its own expression, anew
+    assert (p.strengths["happy"], p.master, p.regions, p.kernel) == (0.4, 1.2, {"mouth": 1.5}, "wendland")
+    assert view.landmarks_box.isChecked() and view.canvas.split == 0.5 and view.framing == "mouth"
+    mouth = region_points(load_scheme("face78"))["mouth"]
+    shown = view.canvas.visible_rect()
+    assert all(shown.contains(*map(float, xy)) for xy in view.shape[mouth])  # the new photo's mouth, framed
+    view.grab().save(str(tmp_path / "new-photo.png"))
