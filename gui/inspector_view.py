@@ -49,17 +49,44 @@ class FitRequest:
 EXPECTED_BOX = QColor(60, 220, 110, 220)
 BOX_HINT = ("Drag a box around the face as the face detector frames it: from the eyebrows to the chin, cheek to "
             "cheek (not the forehead or the ears).")
+REPLAY_HINT = "Replaying the search: move the replay slider to the end (final fit) to correct points."
 #: Confidence (probability that the fit succeeded) at and above which the fit is shown as trusted; below
 #: engine.fitting.asm_fitting.WARN_BELOW it is probably wrong.
 TRUSTED = 0.7
 
 
-def confidence_text(fit) -> tuple[str, QColor]:
-    """What the inspector says about a fit's confidence, and in which colour (green / amber / red)."""
+#: The engine's starts (FitResult.start) in the user's words.
+START_WORDS = {"points": "the face detector's five points (eyes, nose tip, mouth corners)",
+               "box": "the face box", "eyes": "the detected eyes", "shape": "the corrected shape",
+               "seeds": "the points you placed"}
+
+
+def start_text(fit, how: FitStart | None = None) -> str:
+    """How the kept fit started, in words: the engine's start (``fit.start``), the box named as the user's where
+    the user drew it (``how``), "on the mirrored photo" where the mirrored fit won."""
+    engine_start = str(getattr(fit, "start", ""))
+    mirrored = engine_start.startswith("mirrored ")
+    key = engine_start.removeprefix("mirrored ")
+    words = START_WORDS.get(key, key)
+    if key == "box":
+        words = "the box you drew" if how is FitStart.BOX else "the face detector's box"
+    return words + (", on the mirrored photo" if mirrored else "")
+
+
+def confidence_text(fit, how: FitStart | None = None, asm=None) -> tuple[str, QColor]:
+    """What the inspector says about a fit's confidence, and in which colour (green / amber / red); ``how``: how
+    the session started the fit, ``asm``: the model (to say why it has no confidence)."""
     if fit is None or not np.isfinite(getattr(fit, "confidence", float("nan"))):
-        return ("", QColor(90, 90, 90)) if fit is None else ("confidence: this model has none", QColor(90, 90, 90))
+        if fit is None:
+            return "", QColor(90, 90, 90)
+        from engine.fitting.asm_training import MIN_CALIBRATION_FACES
+
+        n = (getattr(asm, "info", None) or {}).get("n_images")
+        why = (f"it was trained on {n} faces, and learns one from {MIN_CALIBRATION_FACES} on (Train models)"
+               if isinstance(n, int) and n < MIN_CALIBRATION_FACES else "it was trained without one")
+        return f"Confidence: none — this model has no confidence model: {why}.", QColor(90, 90, 90)
     text = (f"<b>Confidence {fit.confidence:.2f}</b> (expected error {100 * fit.predicted_nme:.1f} % of the "
-            f"eye-corner distance; start: {fit.start})")
+            f"eye-corner distance; started from {start_text(fit, how)})")
     if fit.warning is not None:
         return text + "<br>Probably wrong: draw a face box or drag a few points.", QColor(200, 30, 30)
     return text, QColor(30, 150, 60) if fit.confidence >= TRUSTED else QColor(200, 120, 0)
@@ -255,6 +282,8 @@ class InspectorView(QWidget):
             self._enable_manual()
         elif event is FitEvent.REPLAY:
             self._sync_replay()
+            if self.replay_step() is None and self.status.text() == REPLAY_HINT:  # back at the final fit
+                self.status.setText("Final fit: drag a point to correct it.")
         elif event in (FitEvent.COMPARISON, FitEvent.PINS, FitEvent.DETECTION):
             self._redraw()
 
@@ -425,7 +454,7 @@ class InspectorView(QWidget):
         c.set_overlay("detection", Overlay(box=box) if box is not None else None)
         self.replay_label.setText(self._replay_text())
         self.info.setText(self._info_text())
-        text, colour = confidence_text(s.fit)
+        text, colour = confidence_text(s.fit, s.fits[-1].start if s.fits else None, self._asm)
         self.confidence.setText(text)
         self.confidence.setStyleSheet(f"color: {colour.name()};")
         c.set_overlay("expected box", self._expected_box_overlay())
@@ -502,8 +531,7 @@ class InspectorView(QWidget):
         if self.image is None:
             return
         if self.replay_step() is not None:
-            self.status.setText("Replaying the search: move the replay slider to the end (final fit) to correct "
-                                "points.")
+            self.status.setText(REPLAY_HINT)
             return
         if self.shape is None or self.box_button.isChecked():
             self._box_start = (x, y)

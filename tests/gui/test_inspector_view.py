@@ -346,3 +346,54 @@ def test_a_pinned_refit_keeps_the_whole_search_and_accept_becomes_the_comparison
     monkeypatch.setattr(QMessageBox, "question", lambda *a: QMessageBox.StandardButton.Yes)  # replace face.pts
     qtbot.mouseClick(view.accept_button, Qt.MouseButton.LeftButton)
     assert view.comparison.nme == 0.0 and "NME 0.00%" in view.info.text()  # compared with what was accepted
+
+
+def test_the_replay_hint_goes_when_the_slider_is_back_at_the_end(inspector, qtbot):
+    """Walkthrough (issue 22 #7): "move the replay slider to the end" stayed after the slider was back there."""
+    from gui.inspector_view import REPLAY_HINT
+
+    slider = inspector.replay
+    slider.setFocus()
+    qtbot.keyClick(slider, Qt.Key.Key_Home)  # the start of the search
+    assert inspector.replay_step() is not None
+    point = inspector.session.shown_shape()[8]
+    send(inspector.canvas, QMouseEvent.Type.MouseButtonPress, point)
+    send(inspector.canvas, QMouseEvent.Type.MouseButtonRelease, point, Qt.MouseButton.NoButton)
+    assert inspector.status.text() == REPLAY_HINT
+    qtbot.keyClick(slider, Qt.Key.Key_End)  # back at the final fit
+    assert inspector.replay_step() is None and inspector.status.text() != REPLAY_HINT
+    assert "drag a point" in inspector.status.text()
+
+
+def test_the_confidence_line_says_how_the_fit_started_in_words(inspector):
+    """Walkthrough: with the bundled model the inspector said "start: points" for a fit that started from the
+    detector (its five points): the words must say what the engine's start was."""
+    from gui.inspector_view import START_WORDS
+
+    fit = inspector.fit
+    text = inspector.confidence.text()
+    start = fit.start.removeprefix("mirrored ")
+    assert f"start: {fit.start}" not in text
+    expected = START_WORDS[start] if start != "box" else "the face detector's box"
+    assert f"started from {expected}" in text.replace("&#x27;", "'")
+    assert ("mirrored photo" in text) == fit.start.startswith("mirrored ")
+
+
+def test_a_model_without_confidence_says_why(qtbot, tmp_path, helen_train):
+    """Walkthrough: an ASM trained in the app said only "this model has none"; the panel says it was trained on
+    too few faces for one, and from how many on it learns one."""
+    from engine.fitting.asm import ActiveShapeModel
+    from engine.fitting.asm_training import MIN_CALIBRATION_FACES
+    from engine.shapes.dataset import labelled_images
+
+    items = labelled_images(helen_train)[:12]
+    asm = ActiveShapeModel.from_images(items, refine=False, n_levels=2, mirror=False, n_detect=12, n_starts=1)
+    assert asm.confidence is None
+    photo = tmp_path / "face.jpg"
+    shutil.copyfile(labelled_images(helen_train)[20].image, photo)
+    v = open_inspector(qtbot, photo, (1000, 700), asm)
+    text = v.confidence.text()
+    assert "trained on 12 faces" in text and f"from {MIN_CALIBRATION_FACES} on" in text
+    QApplication.processEvents()  # the panel lays out the new text
+    v.grab().save(str(tmp_path / "no-confidence.png"))
+    v.close()
