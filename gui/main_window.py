@@ -73,6 +73,11 @@ class MainWindow(QMainWindow):
         self.inspector = InspectorView(self)
         self.explorer = ShapeExplorerView(parent=self)
         self.synthesis = SynthesisView(self)
+        from gui.file_dialogs import ExportFolders, install_column_fit
+
+        install_column_fit()  # every Qt file dialog of the run fits its Size / Type / Date columns
+        self.export_folders = ExportFolders()  # where the next export starts: the last one's folder
+        self.synthesis.exports.folders = self.export_folders
         self.add_view(self.DATASET, self.browser)
         self.add_view(self.LABEL, self.labelling)
         self.add_view(self.INSPECTOR, self.inspector)
@@ -187,10 +192,13 @@ class MainWindow(QMainWindow):
 
     def new_dataset(self) -> None:
         """Ask for a folder and create an empty dataset there."""
-        path = QFileDialog.getExistingDirectory(self, "Create the dataset in (an empty) folder", self._beside_dataset())
+        from gui.file_dialogs import ask_new_folder
+
+        path = ask_new_folder(self, "New dataset: type a new folder's name (or pick an empty folder)",
+                              self._beside_dataset())
         if path:
             try:
-                self.open_dataset(Path(path), create=True)
+                self.open_dataset(path, create=True)
             except MienError as exc:
                 self._error("New dataset", exc)
 
@@ -321,20 +329,22 @@ class MainWindow(QMainWindow):
         what = EXPORT_FORMATS.get(fmt, fmt)
         wait = folder is not None if wait is None else wait
         if folder is None:
+            start = self.export_folders.start(ws.root.parent)  # the last export's folder, else beside the dataset
             if fmt == "coco":
                 chosen, _ = QFileDialog.getSaveFileName(self, "Export COCO keypoints to a file",
-                                                        str(ws.root / "keypoints.json"), "COCO keypoints (*.json)")
+                                                        str(Path(start) / f"{ws.root.name}-keypoints.json"),
+                                                        "COCO keypoints (*.json)")
                 if chosen and not chosen.lower().endswith(".json"):
                     chosen += ".json"
             else:
-                chosen = QFileDialog.getExistingDirectory(self, f"Export {what} into a folder", self._dataset_dir())
+                chosen = QFileDialog.getExistingDirectory(self, f"Export {what} into a folder", start)
             if not chosen:
                 return 0
             folder = Path(chosen)
         items = ws.export_items()  # a snapshot, taken here: the thread only writes
         task = self._run(f"Exporting {what}",
                          lambda progress: write_export(items, folder, fmt, ws.scheme, ws.root, progress),
-                         lambda report: self.say(report.summary(), 20000),
+                         lambda report: (self.export_folders.used(folder), self.say(report.summary(), 20000)),
                          lambda message: self._failed("Export", message))
         return self._outcome(task, lambda report: report.n_written, wait)
 

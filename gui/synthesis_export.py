@@ -61,8 +61,11 @@ class SynthesisExports:
     """Exports of a :class:`~gui.synthesis_view.SynthesisView`'s current result."""
 
     def __init__(self, view: Any) -> None:
+        from gui.file_dialogs import ExportFolders
+
         self.view = view
         self.task = None  # the running (or last) export's TaskDialog
+        self.folders = ExportFolders()  # the main window shares its own: the last export folder of the run
 
     def export_image(self, path: str | Path, *, dialog: bool = False):
         """Write the full-resolution result of the current controls (exact warp); returns the engine result. With
@@ -148,8 +151,8 @@ class SynthesisExports:
 
         view = self.view
         title = EXPORT_TITLES[kind]
-        start = Path(self.start_dir()) / self.default_name(suffix) if self.start_dir() else \
-            Path(self.default_name(suffix))
+        folder = self.folders.start(self.start_dir())  # the last export's folder, else the photo's
+        start = Path(folder) / self.default_name(suffix) if folder else Path(self.default_name(suffix))
         path, chosen = QFileDialog.getSaveFileName(view, title, str(start), filters)
         if not path:
             return
@@ -167,6 +170,7 @@ class SynthesisExports:
                              lambda message: self._failed(title, message))
 
     def _written(self, path: str) -> None:
+        self.folders.used(path)
         late = " (it was complete before Cancel took effect)" if self.task.cancel_requested else ""
         self.view.status.setText(f"wrote {path}{late}")
         self.view.status.setToolTip("")

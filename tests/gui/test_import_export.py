@@ -131,7 +131,8 @@ def test_import_and_export_run_off_the_gui_thread_with_progress(qtbot, window, t
     assert len(writers) == n + 1 and threading.main_thread() not in writers  # + bob/neutral
     assert len(list(folder.rglob("*.ljson"))) == n + 1
     # #9: the dialogs start in the dataset's folder and name the format as it is spelt
-    assert [start for _, start in chosen] == [str(window.workspace.root)] * 2
+    # (issue 22 #8: an export starts beside the dataset, then where the last export went)
+    assert [start for _, start in chosen] == [str(window.workspace.root), str(window.workspace.root.parent)]
     assert chosen[1][0] == "Export LJSON files into a folder"
 
 
