@@ -16,6 +16,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from engine.shapes.scheme import LandmarkScheme
+from gui.names import point_name
 from gui.observable import Observable
 
 DOCUMENT_FORMAT = "mien-labels"
@@ -297,7 +298,7 @@ class LandmarkDocument(Observable[str]):
             raise ValueError(f"position {xy} is not finite")
         state = PointState.OCCLUDED if self.occlude_next else PointState.PLACED
         self.occlude_next = False
-        diff = self._edit(f"place {self.scheme.names[i]}", [i], [xy], [state])
+        diff = self._edit(f"place {point_name(self.scheme.names[i])}", [i], [xy], [state])
         if advance:
             self._current = self._next_missing(i + 1)
             self._notify("current")
@@ -314,7 +315,7 @@ class LandmarkDocument(Observable[str]):
         i = self._current
         if i is None:
             return None
-        diff = self._edit(f"skip {self.scheme.names[i]}", [i], [(np.nan, np.nan)], [PointState.SKIPPED])
+        diff = self._edit(f"skip {point_name(self.scheme.names[i])}", [i], [(np.nan, np.nan)], [PointState.SKIPPED])
         self._current = self._next_missing(i + 1)
         self._notify("current")
         return diff

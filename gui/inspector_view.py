@@ -26,6 +26,7 @@ from engine.errors import MienError
 from gui.fit_session import FitEvent, FitSession, FitStart
 from gui.hit_test import pick_point
 from gui.layout import lay_out_with_panel
+from gui.names import point_name
 from gui.photo_view import Overlay, PhotoView, face_rect, qimage_from_array
 from gui.worker import PreviewWorker
 
@@ -423,7 +424,7 @@ class InspectorView(QWidget):
         worst = int(np.nanargmax(c.errors))
         return (f"<b>{what} vs {against}</b><br>NME {100 * c.nme:.2f}% (of the outer-eye-corner<br>"
                 f"distance, {c.normaliser:.0f} px)<br>mean error {c.mean_error:.1f} px<br>worst point: "
-                f"{s.scheme.names[worst]} ({c.errors[worst]:.1f} px)")
+                f"{point_name(s.scheme.names[worst])} ({c.errors[worst]:.1f} px)")
 
     # -- replay and drawing ----------------------------------------------------------------------------------
     def replay_step(self):

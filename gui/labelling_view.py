@@ -21,6 +21,7 @@ from gui.actions import ACTIONS, build_actions
 from gui.canvas_view import LabelCanvasView, qimage_from_bgr
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import nudge_delta
+from gui.names import point_name
 from gui.worker import PreviewWorker
 from gui.template_panel import TemplatePanel, template_shape
 
@@ -160,7 +161,7 @@ class LabellingView(QWidget):
 
     def _placed(self, index: int) -> None:
         doc = self.doc
-        self.message.emit(f"placed {doc.scheme.names[index]} ({index}"
+        self.message.emit(f"placed {point_name(doc.scheme.names[index])} ({index}"
                           + (", occluded" if doc.state(index) == PointState.OCCLUDED else "") + ") · Ctrl+Z undoes")
 
     def _on_change(self, what: str) -> None:

@@ -153,7 +153,6 @@ class SynthesisControlsPanel(QWidget):
         self.reset_button.setToolTip("every strength to 0 (the copied expression's too), master and regions to 1")
         self.applied_label = QLabel("", self)
         self.applied_label.setWordWrap(True)
-        self.applied_label.setStyleSheet("color: #b00020; font-weight: bold;")
         self.status = QLabel("", self)
         self.status.setStyleSheet("color: #555;")
         self.status.setWordWrap(True)

@@ -138,7 +138,7 @@ class SynthesisExports:
         p = self.view.params()
         parts = [f"{n}{s:.2f}" for n, s in p.targets().items() if s > 0]
         if p.like is not None and p.request().like_strength > 0:
-            parts.append(f"like-{Path(p.like.name).stem or 'reference'}{p.request().like_strength:.2f}")
+            parts.append(f"like-{Path(p.like.name).stem or 'reference'}-{p.request().like_strength:.2f}")
         parts += [f"{r}{v:.2f}" for r, v in sorted(p.regions.items())]
         blend = "-".join(parts) or "unchanged"
         return f"{stem}-{blend}{suffix}"

@@ -15,6 +15,7 @@ import numpy as np
 from PySide6.QtGui import QColor
 
 from gui.photo_view import Overlay
+from gui.names import point_name
 
 GRID_LINES = 12  # deformation grid: lines across the face box each way
 GRID_SAMPLES = 40  # points per grid line
@@ -72,6 +73,18 @@ class DeformationGrid:
         return list(flat.reshape(len(lines), GRID_SAMPLES, 2))
 
 
+#: How the applied-vs-asked note looks: a warning (bold red) for a fold-over or a damped warp, a note (amber) for
+#: a frame that is consistent but a few pixels from the asked blend.
+APPLIED_STYLES = {"warning": "color: #b00020; font-weight: bold;", "note": "color: #8a5a00;"}
+
+
+def applied_severity(frame: Any, move: Any) -> str:
+    """``"warning"`` when ``frame`` folds or was damped, else ``"note"`` (see :data:`APPLIED_STYLES`)."""
+    if frame is not None and (frame.foldover or (move is not None and move.damping < 1)):
+        return "warning"
+    return "note"
+
+
 def applied_text(frame: Any, move: Any, names: tuple[str, ...], landmarks_shown: bool) -> str:
     """What ``frame`` shows when it is not what was asked (empty when it is): a fold-over, the engine's damping,
     or how far the furthest landmark is from its asked place (``names``: the scheme's point names) and which
@@ -87,9 +100,10 @@ def applied_text(frame: Any, move: Any, names: tuple[str, ...], landmarks_shown:
                      f"move is {move.applied_px:.1f} px of {move.asked_px:.1f} px asked (more strength may "
                      "show less).")
     elif move.differs:
-        where = f" ({names[move.worst]})" if move.worst < len(names) else ""
+        where = f" ({point_name(names[move.worst])})" if move.worst < len(names) else ""
         regions = ", ".join(f"{k} {100 * v:.0f}%" for k, v in move.short_regions()[:3])
-        lines.append(f"Shown differs from the asked blend by up to {move.deviation_px:.1f} px{where}"
+        px = f"{move.deviation_px:.2f}" if move.deviation_px < 2 else f"{move.deviation_px:.1f}"  # never "1.0" > 1
+        lines.append(f"Shown differs from the asked blend by up to {px} px{where}"
                      + (f"; delivered: {regions}" if regions else "") + ".")
     if move.differs and landmarks_shown:
         lines.append("White dots: the asked landmarks.")

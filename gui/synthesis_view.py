@@ -25,7 +25,7 @@ from gui.layout import lay_out_with_panel
 from gui.photo_view import PhotoView, frame_rect, qimage_from_array
 from gui.synthesis_controls import TICKS, ZOOMS, SynthesisControlsPanel  # noqa: F401  (TICKS: the sliders' scale)
 from gui.synthesis_export import EXPORT_TITLES, SynthesisExports  # noqa: F401
-from gui.synthesis_overlays import DeformationGrid, applied_text, landmark_overlays
+from gui.synthesis_overlays import APPLIED_STYLES, DeformationGrid, applied_severity, applied_text, landmark_overlays
 from gui.synthesis_preview import PreviewFrame, SynthesisPreview, SynthesisRequest
 from gui.synthesis_state import AUTO, SynthesisEvent, SynthesisParams, SynthesisState
 from gui.worker import PreviewWorker
@@ -74,7 +74,7 @@ class SynthesisView(QWidget):
         self.split_box.toggled.connect(self.set_split)
         self.canvas.viewChanged.connect(self._on_view_changed)
         self.landmarks_box.toggled.connect(self._update_overlays)
-        self.landmarks_box.toggled.connect(lambda: self.applied_label.setText(self.applied_text()))
+        self.landmarks_box.toggled.connect(self._show_applied)
         self.grid_box.toggled.connect(self._update_overlays)
         self.before_button.pressed.connect(lambda: self.set_before(True))
         self.before_button.released.connect(lambda: self.set_before(False))
@@ -245,10 +245,15 @@ class SynthesisView(QWidget):
     def _show_frame(self, frame: PreviewFrame) -> None:
         if not self._before:
             self._paint_frame(frame)
-        self.applied_label.setText(self.applied_text())
+        self._show_applied()
         self.status.setText(f"preview {1000 * frame.seconds:.1f} ms")
         self._update_overlays()
         self.frameShown.emit(frame)
+
+    def _show_applied(self) -> None:
+        """The applied-vs-asked note, as a warning (fold-over, damping) or a plain note (a few pixels off)."""
+        self.applied_label.setText(self.applied_text())
+        self.applied_label.setStyleSheet(APPLIED_STYLES[applied_severity(self.state.frame, self.state.movement())])
 
     def applied_text(self) -> str:
         """What the frame shows when it is not what was asked (empty when it is)."""

@@ -17,6 +17,7 @@ from PySide6.QtWidgets import QSizePolicy, QWidget
 
 import resources
 from gui import style
+from gui.names import point_name
 from gui.document import LandmarkDocument, PointState
 from gui.hit_test import pick_point
 
@@ -75,9 +76,7 @@ def template_shape(scheme_name: str) -> np.ndarray | None:
     return None
 
 
-def pretty_name(name: str) -> str:
-    """A landmark name for people: ``right_eye_upper_lid_1`` → ``right eye upper lid 1``."""
-    return name.replace("_", " ")
+pretty_name = point_name  # (the name this module gave it first)
 
 
 class TemplatePanel(QWidget):

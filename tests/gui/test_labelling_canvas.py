@@ -341,7 +341,7 @@ def test_the_second_click_of_the_double_click_that_opened_a_cell_places_no_point
     qtbot.mouseMove(canvas.viewport(), there + QPoint(30, 10))
     qtbot.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, pos=there + QPoint(30, 10))
     assert doc.state(0) == PointState.PLACED and window.undo_stack.count() == 1
-    assert "placed jaw_00" in window.statusBar().currentMessage()
+    assert "placed jaw 00" in window.statusBar().currentMessage()  # one spelling of point names (issue 22 #8)
 
 
 def test_a_skipped_point_leaves_the_cell_incomplete_everywhere(qtbot, window, einstein_shape, dataset_dir):

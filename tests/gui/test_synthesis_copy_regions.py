@@ -164,7 +164,8 @@ def test_copy_button_strength_slider_and_remove(qtbot, monkeypatch, view, model,
     view.sliders["happy"].setValue(50)  # a blend adds on top of the copy
     both = view.wait_for_preview()
     np.testing.assert_allclose(both.result.requested_shape, engine_target(model, photo, shape, both.params))
-    assert "like-ref0.50" in view.default_export_name(".png")
+    # issue 22 #8: a separator between the reference's name and its strength ("like-astronaut1.00" read as a name)
+    assert view.default_export_name(".png") == "einstein-happy0.50-like-ref-0.50.png"
     view.grab().save(str(tmp_path / "copy-half.png"))
     qtbot.mouseClick(view.like_remove, Qt.MouseButton.LeftButton)
     gone = view.wait_for_preview()

@@ -543,11 +543,16 @@ def test_the_view_shows_applied_against_asked_whenever_they_differ(qtbot):
     apart = np.hypot(*(r.target_shape - r.requested_shape).T)
     assert apart.max() > 1.0  # this blend cannot be shown exactly as asked
     text = " ".join(lab.text() for lab in v.findChildren(QLabel))
-    worst = load_scheme(v.preview.model.scheme).names[int(apart.argmax())]
+    worst = load_scheme(v.preview.model.scheme).names[int(apart.argmax())].replace("_", " ")  # as people read it
     if r.damping < 1:
         assert f"{100 * r.damping:.0f}% of the asked movement" in text
     else:
-        assert f"differs from the asked blend by up to {apart.max():.1f} px ({worst})" in text
+        px = f"{apart.max():.2f}" if apart.max() < 2 else f"{apart.max():.1f}"
+        assert f"differs from the asked blend by up to {px} px ({worst})" in text
+    from gui.synthesis_overlays import APPLIED_STYLES
+
+    severe = r.damping < 1 or v.frame.foldover
+    assert v.applied_label.styleSheet() == APPLIED_STYLES["warning" if severe else "note"]
     np.testing.assert_allclose(v.canvas.overlays["landmarks"].points, r.target_shape)  # what the photo shows
     np.testing.assert_allclose(v.canvas.overlays["asked"].points, r.requested_shape)  # beside what was asked
     for name in ("happy", "surprise"):  # back to no blend at all: shown exactly as asked
@@ -555,3 +560,26 @@ def test_the_view_shows_applied_against_asked_whenever_they_differ(qtbot):
     r = v.wait_for_preview().result
     assert np.hypot(*(r.target_shape - r.requested_shape).T).max() <= 1.0 and "asked" not in v.canvas.overlays
     assert "asked blend" not in " ".join(lab.text() for lab in v.findChildren(QLabel))
+
+
+@pytest.mark.parametrize("deviation, damping, foldover, expected, severity", [
+    (1.04, 1.0, False, "by up to 1.04 px (lip)", "note"),  # over the 1 px threshold: never shown as "1.0 px"
+    (3.46, 1.0, False, "by up to 3.5 px (lip)", "note"),
+    (0.6, 0.8, False, "damped to 80% of the asked movement", "warning"),
+    (0.5, 1.0, True, "folds over", "warning"),
+])
+def test_the_applied_note_never_contradicts_its_threshold_and_warns_only_for_real_trouble(
+        qtbot, deviation, damping, foldover, expected, severity):
+    """Walkthrough (issue 22 #8): a bold red warning for a frame "up to 1.0 px" from the asked blend, at the 1 px
+    threshold itself: the number is shown so it is over the threshold, and only a fold-over or damping is a
+    (bold red) warning; a consistent frame a few pixels off is a plain note."""
+    from types import SimpleNamespace
+
+    from gui.synthesis_overlays import APPLIED_STYLES, applied_severity, applied_text
+    from gui.synthesis_state import AppliedMovement
+
+    move = AppliedMovement(damping, {}, 10.0, 12.0, deviation, 1)
+    frame = SimpleNamespace(foldover=foldover, result=SimpleNamespace(warp=SimpleNamespace(final_min_jacobian=-0.1)))
+    assert expected in applied_text(frame, move, ("jaw", "lip"), False)
+    assert applied_severity(frame, move) == severity
+    assert ("bold" in APPLIED_STYLES[severity]) == (severity == "warning")
