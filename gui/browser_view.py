@@ -227,8 +227,11 @@ class DatasetBrowserView(QWidget):
                                  f"(Ctrl+P) or File ▸ Import labels… (Ctrl+I)   ·   scheme {ws.scheme.name}")
             return
         who = "1 person" if len(people) == 1 else f"{len(people)} people"
+        n_photos = ws.photos_with_landmarks()
+        with_landmarks = "1 photo" if n_photos == 1 else f"{n_photos} photos"
         self.heading.setText(f"{ws.dataset.name} — {ws.root}   ·   {who}, {n_labelled} of "
-                             f"{len(people) * len(EXPRESSIONS)} cells labelled   ·   scheme {ws.scheme.name}")
+                             f"{len(people) * len(EXPRESSIONS)} cells fully labelled, {with_landmarks} with landmarks "
+                             f"(training uses these)   ·   scheme {ws.scheme.name}")
 
     def refresh_cell(self, row: int, col: int) -> None:
         """Re-read one cell."""

@@ -604,7 +604,7 @@ class MainWindow(QMainWindow):
         if (ws := self._need_workspace()) is None:
             return None
         jobs = ("asm", "expression")
-        n = sum(s.image is not None and s.landmarks is not None for s in ws.dataset.samples.values())
+        n = ws.photos_with_landmarks()
         if n < FEW_ASM_PHOTOS:
             choice = self._ask_few_photos(n)
             if choice is None:
@@ -626,7 +626,7 @@ class MainWindow(QMainWindow):
 
     def _ask_few_photos(self, n: int) -> bool | None:
         """Train an ASM from only ``n`` labelled photos? True: train and use it; False: skip the ASM; None: cancel."""
-        photos = "1 labelled photo" if n == 1 else f"{n} labelled photos"
+        photos = "1 photo with landmarks" if n == 1 else f"{n} photos with landmarks"
         box = QMessageBox(QMessageBox.Icon.Question, "Train models",
                           f"This dataset has only {photos}. An active shape model trained on them will likely fit "
                           f"worse than the bundled one (trained on 870 faces), and auto-fit in this dataset would use "

@@ -69,9 +69,9 @@ class Training:
         n = self.n_asm_photos
         if job != "asm" or n is None or n >= FEW_ASM_PHOTOS:
             return ""
-        return (f" — trained on only {n} labelled photos: auto-fit in this dataset now uses it and may fit worse "
-                f"than the bundled model until about {FEW_ASM_PHOTOS} faces are labelled (delete that file to go "
-                "back to the bundled model)")
+        return (f" — trained on only {n} photos with landmarks: auto-fit in this dataset now uses it and may fit "
+                f"worse than the bundled model until about {FEW_ASM_PHOTOS} faces are labelled (delete that file to "
+                "go back to the bundled model)")
 
     def _train(self, job: str, dataset, progress: ProgressCallback):
         if job == "asm":

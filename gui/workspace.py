@@ -578,6 +578,11 @@ class Workspace:
         return imported
 
     # -- export --------------------------------------------------------------------------------------------------
+    def photos_with_landmarks(self) -> int:
+        """Photos that have a landmark file beside them, whatever its state: what training learns from (the
+        browser's heading and the Train dialog count these alike)."""
+        return sum(s.image is not None and s.landmarks is not None for s in self.dataset.samples.values())
+
     def labelled_cells(self) -> list[tuple[Key, LandmarkDocument]]:
         """Cells with at least one positioned point, in people × expression order."""
         out = []

@@ -117,15 +117,15 @@ def test_an_empty_dataset_says_how_to_begin(qtbot, tmp_path):
 
 def test_browser_heading_counts_a_cell_labelled_in_this_session(astronaut_window):
     w = astronaut_window
-    assert "0 of 13 cells labelled" in w.browser.heading.text()
+    assert "0 of 13 cells fully labelled" in w.browser.heading.text()
     w.labelling.auto_fit()
     assert w.labelling.wait_for_auto_fit()  # the fit runs off the GUI thread
     w.labelling.accept_suggestions()
     w.flush()  # autosave
-    assert "1 of 13 cells labelled" in w.browser.heading.text()
+    assert "1 of 13 cells fully labelled" in w.browser.heading.text()
     w.undo()  # back to suggestions only
     w.flush()
-    assert "0 of 13 cells labelled" in w.browser.heading.text()
+    assert "0 of 13 cells fully labelled" in w.browser.heading.text()
 
 
 def test_a_partly_labelled_cells_thumbnail_shows_the_face(qtbot, window, einstein_shape, dataset_dir):
@@ -179,17 +179,34 @@ def test_an_invalid_person_id_keeps_the_box_open_with_what_was_typed(qtbot, wind
 def test_messages_say_it_once_and_do_not_outlive_their_dataset(qtbot, window, tmp_path, monkeypatch):
     """Walkthrough #9: "Add photo…." had a double period; status messages survived switching datasets; the
     dataset dialogs started in the process's working directory."""
-    from PySide6.QtWidgets import QFileDialog
-
     grid = window.browser.grid
     index = grid.model().index(window.browser.people().index("einstein"), EXPRESSIONS.index("sad-moderate"))
     qtbot.mouseClick(grid.viewport(), Qt.MouseButton.LeftButton, pos=grid.visualRect(index).center())  # a double-
     qtbot.mouseDClick(grid.viewport(), Qt.MouseButton.LeftButton, pos=grid.visualRect(index).center())  # click
     message = window.statusBar().currentMessage()
     assert "no photo yet" in message and "…." not in message and message.endswith("Add photo…")
+    import gui.file_dialogs
+
     other, starts = tmp_path / "other", []
-    monkeypatch.setattr(QFileDialog, "getExistingDirectory",
-                        lambda parent, title, start="": (starts.append(start), str(other))[1])
+    monkeypatch.setattr(gui.file_dialogs, "ask_new_folder",  # (the real dialog: tests/gui/test_file_dialogs.py)
+                        lambda parent, title, start="": (starts.append(start), other)[1])
     window.actions_by_name["new_dataset"].trigger()  # File ▸ New dataset…
     assert window.workspace.root == other and "no photo yet" not in window.statusBar().currentMessage()
     assert starts == [str(window.browser.workspace.root.parent)]  # beside the dataset that was open
+
+
+def test_the_heading_and_the_train_dialog_count_the_same_photos(qtbot, window, monkeypatch):
+    """Walkthrough (issue 22 #8): the heading said "0 of 169 cells labelled" while the Train dialog said "11
+    labelled photos": the heading also counts the photos with landmarks, as training (and its dialog) does."""
+    from PySide6.QtWidgets import QMessageBox
+
+    ws = window.workspace
+    truth = sum(1 for p in ws.people() for e in EXPRESSIONS
+                if ws.image_path(p, e) is not None and ws.landmark_path(p, e) is not None)
+    assert truth == 1  # bob/neutral: 68 points, the derived ones unconfirmed
+    heading = window.browser.heading.text()
+    assert "0 of 26 cells fully labelled, 1 photo with landmarks" in heading
+    asked = []
+    monkeypatch.setattr(QMessageBox, "exec", lambda box: asked.append(box.text()) or 0)
+    assert window.train_models_dialog() is None  # no button clicked: cancelled
+    assert "only 1 photo with landmarks" in asked[0]

@@ -345,7 +345,7 @@ def test_the_second_click_of_the_double_click_that_opened_a_cell_places_no_point
 
 
 def test_a_skipped_point_leaves_the_cell_incomplete_everywhere(qtbot, window, einstein_shape, dataset_dir):
-    """Walkthrough #2: a skipped point counted as done (78/78, a ✓, "1 of 13 cells labelled") while no .pts was
+    """Walkthrough #2: a skipped point counted as done (78/78, a ✓, "1 of 13 cells fully labelled") while no .pts was
     written. One truth now: a skipped point has no position, so the cell is incomplete until it is placed."""
     window.open_image("einstein", "neutral")
     view, doc = window.labelling, window.labelling.doc
@@ -359,7 +359,7 @@ def test_a_skipped_point_leaves_the_cell_incomplete_everywhere(qtbot, window, ei
     assert "78/78" not in view.progress.text() and "incomplete" in view.progress.text()
     cell = window.browser.grid.item(window.browser.people().index("einstein"), 0)
     assert not cell.text().startswith("✓") and "skipped" in cell.text()
-    assert "0 of 26 cells labelled" in window.browser.heading.text()
+    assert "0 of 26 cells fully labelled" in window.browser.heading.text()
     assert not (dataset_dir / "einstein" / "neutral.pts").exists()  # training would not see it: say so
     # Placing it as occluded (a guessed position) completes the cell: written, labelled, counted.
     panel = view.template
@@ -375,7 +375,7 @@ def test_a_skipped_point_leaves_the_cell_incomplete_everywhere(qtbot, window, ei
     assert doc.state(8) == PointState.OCCLUDED and "78/78" in view.progress.text()
     assert (dataset_dir / "einstein" / "neutral.pts").exists()
     assert window.browser.grid.item(window.browser.people().index("einstein"), 0).text().startswith("✓")
-    assert "1 of 26 cells labelled" in window.browser.heading.text()
+    assert "1 of 26 cells fully labelled" in window.browser.heading.text()
 
 
 def test_successive_nudges_are_one_undo_step_and_a_nudge_without_selection_says_why(qtbot, window):

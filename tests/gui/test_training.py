@@ -122,7 +122,7 @@ def test_training_an_asm_on_a_few_photos_warns_that_auto_fit_now_uses_it(qtbot, 
                                                          "n_detect": 2, "n_starts": 1}})
     assert dlg.wait_done(60_000) and dlg.outcome != "running"
     assert "saved" in dlg.outcome and w.asm() is w.models["asm"]  # used at once, as asked...
-    assert "only 2 labelled photos" in dlg.labelText() and "bundled model" in dlg.labelText()  # ...and told
+    assert "only 2 photos with landmarks" in dlg.labelText() and "bundled model" in dlg.labelText()  # ...and told
     assert "Trained the ASM" in w.statusBar().currentMessage()
 
 
@@ -169,7 +169,7 @@ def test_training_on_a_few_photos_asks_first_and_reports_in_full(qtbot, tmp_path
 
     QTimer.singleShot(0, answer)
     w.actions_by_name["train_models"].trigger()
-    assert asked and "1 labelled photo" in asked[0] and "bundled" in asked[0]
+    assert asked and "1 photo with landmarks" in asked[0] and "bundled" in asked[0]
     dlg = w._training
     assert dlg.wait_done(60_000) and dlg.outcome != "running"
     assert "asm" not in w.models and type(w.asm()) is type(bundled)  # auto-fit keeps the bundled model
