@@ -67,6 +67,7 @@ class LabelCanvasView(ZoomPanView):
         super().__init__(parent, space_pans=True)
         self.setBackgroundBrush(style.CANVAS_BACKGROUND)
         self.setMouseTracking(True)
+        self.viewChanged.connect(self._place_labels)  # at another zoom the numbers have more (or less) room
         self._pixmap = self.scene().addPixmap(QPixmap())
         self._pixmap.setTransformationMode(Qt.TransformationMode.SmoothTransformation)
         self._contours: list[QGraphicsPathItem] = []
@@ -127,7 +128,7 @@ class LabelCanvasView(ZoomPanView):
             if positioned:
                 m.setPos(float(pts[i, 0]), float(pts[i, 1]))
                 m.show_state(states[i], i in sel)
-                m.label.setVisible(self.labels_visible)
+        self._place_labels()
         for c, item in zip(doc.scheme.contours, self._contours):
             idx = list(c.indices) + ([c.indices[0]] if c.closed and len(c.indices) > 2 else [])
             path = QPainterPath()
@@ -140,6 +141,30 @@ class LabelCanvasView(ZoomPanView):
                 else:
                     pen_down = False
             item.setPath(path)
+
+    def _place_labels(self) -> None:
+        """Each shown marker's number where it covers no other number or marker (gui.label_layout); the selected
+        points' first; a number with no free place waits until the user zooms in."""
+        if getattr(self, "doc", None) is None:  # (the view moves while it is being built)
+            return
+        from gui.label_layout import place_labels
+
+        shown = [m.isVisible() and self.labels_visible for m in self._markers]
+        centres = np.full((len(self._markers), 2), np.nan)
+        sizes = np.zeros((len(self._markers), 2))
+        for i, m in enumerate(self._markers):
+            if shown[i]:
+                p = self.mapFromScene(m.pos())
+                centres[i] = (p.x(), p.y())
+            r = m.label.boundingRect()
+            sizes[i] = (r.width(), r.height())
+        sel = self.doc.selection
+        order = sorted(range(len(self._markers)), key=lambda i: (i not in sel, i))
+        for m, place in zip(self._markers, place_labels(centres, sizes, marker_radius=style.MARKER_RADIUS_PX + 1,
+                                                        order=order)):
+            if place is not None:
+                m.label.setPos(*place)
+            m.label.setVisible(place is not None)
 
     def set_ghost(self, xy: tuple[float, float] | None) -> None:
         """Show a dashed ring where the next point is expected (None hides it)."""

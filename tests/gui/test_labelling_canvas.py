@@ -298,12 +298,14 @@ def test_point_numbers_button_shows_whether_numbers_are_shown(qtbot, astronaut_w
     assert view.wait_for_auto_fit()  # the fit runs off the GUI thread
     button = next(b for b in view.findChildren(QToolButton) if b.defaultAction() is view.actions_by_name["toggle_labels"])
     assert button.isCheckable() and button.isChecked() == view.canvas.labels_visible is True
+    shown = [m.label.isVisible() for m in view.canvas._markers]  # (those with room beside their marker)
+    assert sum(shown) > len(shown) / 2
     qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
     assert view.canvas.labels_visible is False and not button.isChecked()
     assert not any(m.label.isVisible() for m in view.canvas._markers)
     qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
     assert view.canvas.labels_visible is True and button.isChecked()
-    assert all(m.label.isVisible() for m in view.canvas._markers)
+    assert [m.label.isVisible() for m in view.canvas._markers] == shown
 
 
 # -- walkthrough defects (issue 13) ----------------------------------------------------------------------------
@@ -454,3 +456,38 @@ def test_auto_fit_keeps_a_view_that_already_shows_the_face(qtbot, window, einste
     assert doc.count(PointState.SUGGESTED) == 17
     after = canvas.mapToScene(canvas.viewport().rect().center())
     assert canvas.zoom == zoom and (after.x(), after.y()) == (centre.x(), centre.y())
+
+
+def test_point_numbers_never_cover_each_other_or_other_points(qtbot, window, einstein_shape, tmp_path):
+    """Walkthrough (issue 22 #8): around the eyes the numbers piled up (37/70/38/68 over each other on Einstein).
+    A number is drawn only where it covers no other number and no other marker; zoomed onto an eye, every number
+    of that eye is there."""
+    from PySide6.QtCore import QRectF
+
+    window.open_image("einstein", "neutral")
+    view = window.labelling
+    doc, canvas = view.doc, view.canvas
+    for i in range(78):
+        doc.place(i, tuple(einstein_shape[i]))
+    canvas.fit_to_points()
+
+    def screen_rects():
+        labels, markers = {}, {}
+        for i, m in enumerate(canvas._markers):
+            p = canvas.mapFromScene(m.pos())
+            markers[i] = QRectF(p.x() - 4.5, p.y() - 4.5, 9, 9)  # style.MARKER_RADIUS_PX
+            if m.label.isVisible():
+                labels[i] = m.label.boundingRect().translated(QPointF(p) + m.label.pos())
+        return labels, markers
+
+    labels, markers = screen_rects()
+    assert len(labels) > 40  # most numbers are shown at the zoom that frames the face
+    for i, r in labels.items():
+        assert not any(r.intersects(o) for j, o in labels.items() if j != i), i
+        assert not any(r.intersects(o) for j, o in markers.items() if j != i), i
+    canvas.grab().save(str(tmp_path / "numbers-face.png"))
+    eye = [36, 37, 38, 39, 40, 41]
+    canvas.fit_to_points(einstein_shape[eye], margin=1.0)  # zoomed onto the right eye
+    labels, _ = screen_rects()
+    assert set(eye) <= set(labels)
+    canvas.grab().save(str(tmp_path / "numbers-eye.png"))
