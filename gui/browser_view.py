@@ -217,6 +217,7 @@ class DatasetBrowserView(QWidget):
         for r in range(len(people)):
             for c in range(len(EXPRESSIONS)):
                 self.refresh_cell(r, c)
+        self.grid.updateGeometries()  # the headers sized for the new rows now, not a frame later ("neutr", cut ids)
         self._update_heading()
         self._find_faces()
 

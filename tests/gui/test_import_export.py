@@ -197,3 +197,31 @@ def test_a_cancelled_import_is_rolled_back(qtbot, window, helen_test, monkeypatc
     window.grab().save(str(tmp_path / "import-cancelled.png"))
     window.flush()
     assert _tree(root) == before
+
+
+def test_right_after_an_import_the_grid_shows_whole_ids_and_titles(qtbot, window, helen_test, tmp_path):
+    """Walkthrough (issue 22 #8): right after an import the grid briefly showed "neutr" over "neutral" and cut-off
+    person ids: the headers were sized a frame after the rows came. Measured the moment the import says it is
+    done."""
+    from engine.shapes.dataset import labelled_images
+
+    src = tmp_path / "helen"
+    src.mkdir()
+    for item in labelled_images(helen_test)[:12]:
+        shutil.copyfile(item.image, src / item.image.name)
+        shutil.copyfile(item.landmarks, src / item.landmarks.name)
+    grid, seen = window.browser.grid, []
+
+    def measure(message: str) -> None:
+        if message.startswith("Imported"):
+            v, h = grid.verticalHeader(), grid.horizontalHeader()
+            widest = max(v.fontMetrics().horizontalAdvance(p) for p in window.browser.people())
+            titles = [max(h.fontMetrics().horizontalAdvance(line) for line in
+                          grid.horizontalHeaderItem(c).text().split("\n")) for c in range(grid.columnCount())]
+            seen.append((v.width(), widest, [h.sectionSize(c) - t for c, t in enumerate(titles)]))
+
+    window.statusBar().messageChanged.connect(measure)
+    assert window.import_folder(src) == 12
+    assert seen, "no 'Imported' message"
+    width, widest, room = seen[0]
+    assert width >= widest and min(room) >= 0, seen[0]
