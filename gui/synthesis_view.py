@@ -337,7 +337,7 @@ class SynthesisView(QWidget):
         if what != "face" and self.preview is not None:
             regions = region_points(load_scheme(self.preview.model.scheme))
             parts = [regions[r] for r in (("eyes", "brows") if what == "eyes" else (what,)) if r in regions]
-            idx = np.unique(np.concatenate(parts)) if parts else None
+            idx = sorted({int(i) for part in parts for i in part}) or None
         if idx is None:
             return frame_rect(np.vstack(shapes), margin=0.06, top=0.3)
         pts = np.vstack([s[idx] for s in shapes])
