@@ -73,6 +73,11 @@ class MainWindow(QMainWindow):
         self.inspector = InspectorView(self)
         self.explorer = ShapeExplorerView(parent=self)
         self.synthesis = SynthesisView(self)
+        from gui.file_dialogs import ExportFolders, install_column_fit
+
+        install_column_fit()  # every Qt file dialog of the run fits its Size / Type / Date columns
+        self.export_folders = ExportFolders()  # where the next export starts: the last one's folder
+        self.synthesis.exports.folders = self.export_folders
         self.add_view(self.DATASET, self.browser)
         self.add_view(self.LABEL, self.labelling)
         self.add_view(self.INSPECTOR, self.inspector)
@@ -187,10 +192,13 @@ class MainWindow(QMainWindow):
 
     def new_dataset(self) -> None:
         """Ask for a folder and create an empty dataset there."""
-        path = QFileDialog.getExistingDirectory(self, "Create the dataset in (an empty) folder", self._beside_dataset())
+        from gui.file_dialogs import ask_new_folder
+
+        path = ask_new_folder(self, "New dataset: type a new folder's name (or pick an empty folder)",
+                              self._beside_dataset())
         if path:
             try:
-                self.open_dataset(Path(path), create=True)
+                self.open_dataset(path, create=True)
             except MienError as exc:
                 self._error("New dataset", exc)
 
@@ -298,8 +306,15 @@ class MainWindow(QMainWindow):
                 self._error("Import", MienError(f"nothing imported from {source}: " + "; ".join(skipped[:3])
                                                 + (" …" if len(skipped) > 3 else "")))
 
+        def failed(message: str) -> None:
+            self.browser.refresh()
+            if message == "cancelled":  # the workspace took back everything the import had written
+                self.say("Import cancelled: nothing was kept, the dataset is as it was before.", 20000)
+            else:
+                self._error("Import", MienError(f"{message} (nothing was kept, the dataset is as it was before)"))
+
         task = self._run("Importing labels", lambda progress: ws.import_folder(source, progress=progress), done,
-                         lambda message: (self.browser.refresh(), self._failed("Import", message)))
+                         failed)
         return self._outcome(task, len, wait)
 
     def export(self, fmt: str, folder: Path | None = None, *, wait: bool | None = None) -> int | None:
@@ -314,20 +329,22 @@ class MainWindow(QMainWindow):
         what = EXPORT_FORMATS.get(fmt, fmt)
         wait = folder is not None if wait is None else wait
         if folder is None:
+            start = self.export_folders.start(ws.root.parent)  # the last export's folder, else beside the dataset
             if fmt == "coco":
                 chosen, _ = QFileDialog.getSaveFileName(self, "Export COCO keypoints to a file",
-                                                        str(ws.root / "keypoints.json"), "COCO keypoints (*.json)")
+                                                        str(Path(start) / f"{ws.root.name}-keypoints.json"),
+                                                        "COCO keypoints (*.json)")
                 if chosen and not chosen.lower().endswith(".json"):
                     chosen += ".json"
             else:
-                chosen = QFileDialog.getExistingDirectory(self, f"Export {what} into a folder", self._dataset_dir())
+                chosen = QFileDialog.getExistingDirectory(self, f"Export {what} into a folder", start)
             if not chosen:
                 return 0
             folder = Path(chosen)
         items = ws.export_items()  # a snapshot, taken here: the thread only writes
         task = self._run(f"Exporting {what}",
                          lambda progress: write_export(items, folder, fmt, ws.scheme, ws.root, progress),
-                         lambda report: self.say(report.summary(), 20000),
+                         lambda report: (self.export_folders.used(folder), self.say(report.summary(), 20000)),
                          lambda message: self._failed("Export", message))
         return self._outcome(task, lambda report: report.n_written, wait)
 
@@ -587,7 +604,7 @@ class MainWindow(QMainWindow):
         if (ws := self._need_workspace()) is None:
             return None
         jobs = ("asm", "expression")
-        n = sum(s.image is not None and s.landmarks is not None for s in ws.dataset.samples.values())
+        n = ws.photos_with_landmarks()
         if n < FEW_ASM_PHOTOS:
             choice = self._ask_few_photos(n)
             if choice is None:
@@ -609,7 +626,7 @@ class MainWindow(QMainWindow):
 
     def _ask_few_photos(self, n: int) -> bool | None:
         """Train an ASM from only ``n`` labelled photos? True: train and use it; False: skip the ASM; None: cancel."""
-        photos = "1 labelled photo" if n == 1 else f"{n} labelled photos"
+        photos = "1 photo with landmarks" if n == 1 else f"{n} photos with landmarks"
         box = QMessageBox(QMessageBox.Icon.Question, "Train models",
                           f"This dataset has only {photos}. An active shape model trained on them will likely fit "
                           f"worse than the bundled one (trained on 870 faces), and auto-fit in this dataset would use "

@@ -6,6 +6,13 @@ their own. The controls are one frozen :class:`SynthesisParams` whose ``strength
 expressions to strengths (a model that offers fewer expressions offers fewer sliders). The applied result is the
 last rendered frame: what the photo on screen shows (``result.target_shape``), beside what was asked
 (``result.requested_shape``).
+
+What belongs to the photo and what to the whole run of the app: a new photo (:meth:`SynthesisState.set_subject`)
+brings its own expression (``source``, recognised again) and drops the copied expression (``like``: it was
+copied *onto that photo*; kept, the next photo — possibly the reference itself — would silently carry it); the
+strengths, master, region factors, mode and kernel are the user's request and stay for every photo, so photos can
+be compared under one expression. (The view keeps its overlays, the split and the kind of framing — face, mouth,
+eyes — for the run; the zoom itself is framed anew on each photo.)
 """
 
 from __future__ import annotations
@@ -139,10 +146,11 @@ class SynthesisState(Observable[SynthesisEvent]):
     """Subject, controls and applied result of the synthesis view.
 
     ``preview_factory(image, shape, model)`` builds the object that renders frames (the GUI passes
-    :class:`~gui.synthesis_preview.SynthesisPreview`); it must offer ``session(params)``, which validates.
+    :class:`~gui.synthesis_preview.SynthesisPreview`, which depends on this module, never the other way round);
+    it must offer ``session(params)``, which validates, and ``model``, the expression model in use.
     """
 
-    def __init__(self, model: Any = None, *, preview_factory: Callable[..., Any] | None = None) -> None:
+    def __init__(self, model: Any = None, *, preview_factory: Callable[..., Any]) -> None:
         super().__init__()
         self._model = model
         self._factory = preview_factory
@@ -191,10 +199,7 @@ class SynthesisState(Observable[SynthesisEvent]):
 
     # -- subject and model ---------------------------------------------------------------------------------------
     def _make_preview(self, image: np.ndarray, shape: np.ndarray, model: Any, source: str):
-        factory = self._factory
-        if factory is None:
-            from gui.synthesis_preview import SynthesisPreview as factory
-        preview = factory(image, shape, model)
+        preview = self._factory(image, shape, model)
         preview.session(self._params.replace(source=source))  # validates now (raises MienError), not on the worker
         return preview
 
@@ -211,7 +216,7 @@ class SynthesisState(Observable[SynthesisEvent]):
         self.preview = preview
         self.subject = Subject(image, preview.shape, name, None if folder is None else Path(folder))
         self.recognition = recognition
-        self._params = self._params.replace(source=source)
+        self._params = self._params.replace(source=source, like=None, like_strength=1.0)  # the copy was onto that photo
         self.frame, self.error = None, ""
         self._offer(getattr(preview, "model", None) or self._model)  # the default model is known only now
         self._notify(SynthesisEvent.SUBJECT)

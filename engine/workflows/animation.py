@@ -7,7 +7,9 @@ Frames of odd width or height are padded by one replicated row/column (4:2:0 vid
 otherwise crop them). GIFs are written by Pillow with one adaptive 256-colour palette for all frames (k-means
 refined from a median cut over the first and last frames, exact nearest-colour mapping, no dithering), so the
 background stays identical from frame to frame and frame 0 matches the photo to about 2 grey levels; grey photos
-get the 256 grey levels themselves, i.e. exactly.
+get the 256 grey levels themselves, i.e. exactly. The writers report their encoding through an optional
+:data:`~engine.progress.ProgressCallback`, the last time once the file is complete but not yet in place: a callback
+that raises then (a cancelled export) leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 from engine.files.atomic import atomic_write_with
 from engine.errors import ImageError, MienError
 from engine.files.imageio import VIDEO_INPUT_EXTENSIONS  # noqa: F401 (the videos read_video_frames is for)
+from engine.progress import ProgressCallback
 
 ANIMATION_EXTENSIONS = (".gif", ".mp4", ".webm")
 #: codec name → (FourCC, containers it goes in), in order of preference per container.
@@ -134,7 +137,8 @@ def pad_to_even(frame: np.ndarray) -> np.ndarray:
     return cv2.copyMakeBorder(frame, 0, h % 2, 0, w % 2, cv2.BORDER_REPLICATE)
 
 
-def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None) -> int:
+def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None,
+                progress: ProgressCallback | None = None) -> int:
     """Write 8-bit BGR ``frames`` as ``path`` (.mp4 / .webm) atomically; returns the number of frames written.
 
     The codec must be one :func:`video_codecs` found (else a :class:`MienError` naming what works here); odd sizes
@@ -150,6 +154,9 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
         Frames per second.
     codec : str or None
         As :func:`choose_codec` takes it.
+    progress : ProgressCallback or None
+        Told ``(k, n, "encoding frame k/n")`` per frame (``n`` 0 when ``frames`` has no length), then once the
+        video is written and decoded back, before it replaces ``path``; raising there writes nothing.
 
     Returns
     -------
@@ -165,6 +172,8 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
     name = choose_codec(path, codec)
     fourcc = CODECS[name][0]
     count = [0]
+    total = len(frames) if hasattr(frames, "__len__") else 0
+    report = progress or (lambda done, n, message="": None)
 
     def write(tmp: Path) -> None:
         it = iter(frames)
@@ -179,6 +188,7 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
                     raise ImageError(f"{path}: frames must all be 8-bit BGR of one size ({size[0]}×{size[1]})")
                 count[0] += 1
                 yield np.ascontiguousarray(pad_to_even(f))
+                report(count[0], total, f"encoding frame {count[0]}/{total or '?'}")
 
         if not _write_frames(str(tmp), fourcc, fps, padded()):
             raise ImageError(f"{path}: OpenCV could not open a {name} writer")
@@ -186,6 +196,7 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray], fps: float, code
             n, shape = _decoded_frames(str(tmp), limit=count[0] + 1)
         if n != count[0] or shape != even_size(*size)[::-1]:
             raise ImageError(f"{path}: the written {name} video does not decode back ({n} of {count[0]} frames)")
+        report(count[0], count[0], f"{name} video checked, moving it into place")
 
     atomic_write_with(path, write, suffix=path.suffix)
     return count[0]
@@ -307,7 +318,7 @@ def read_video_frames(path: str | Path, limit: int | None = None) -> Iterator[np
 
 
 def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int = 50_000,
-                n_iter: int = 8, seed: int = 0) -> np.ndarray:
+                n_iter: int = 8, seed: int = 0, progress: ProgressCallback | None = None) -> np.ndarray:
     """A (k, 3) uint8 RGB palette for BGR ``frames``: the distinct grey levels if every frame is grey and has at
     most ``n_colours`` of them, else a median cut of the first and last frames refined by k-means (Lloyd).
 
@@ -323,6 +334,8 @@ def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int =
         k-means iterations.
     seed : int, default 0
         For the pixel sample.
+    progress : ProgressCallback or None
+        Told ``(k, n_iter + 1, …)`` after the median cut and after each k-means iteration.
 
     Returns
     -------
@@ -338,18 +351,21 @@ def gif_palette(frames: list[np.ndarray], n_colours: int = 256, *, sample: int =
         if len(levels) <= n_colours:
             return np.repeat(levels[:, None], 3, axis=1).astype(np.uint8)
     rgb = np.concatenate([cv2.cvtColor(f, cv2.COLOR_BGR2RGB) for f in ends], axis=0)
+    report = progress or (lambda done, n, message="": None)
     start = Image.fromarray(rgb).quantize(n_colours, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    report(1, n_iter + 1, "palette: median cut")
     k = len(set(start.getdata())) if rgb.shape[0] * rgb.shape[1] < n_colours else n_colours
     centres = np.asarray(start.getpalette()[:3 * k], float).reshape(-1, 3)
     px = rgb.reshape(-1, 3).astype(np.float64)
     rng = np.random.default_rng(seed)
     pts = px[rng.choice(len(px), min(len(px), sample), replace=False)]
-    for _ in range(n_iter):
+    for it in range(n_iter):
         _, lab = cKDTree(centres).query(pts)
         counts = np.bincount(lab, minlength=len(centres))
         used = counts > 0
         for c in range(3):
             centres[used, c] = np.bincount(lab, weights=pts[:, c], minlength=len(centres))[used] / counts[used]
+        report(it + 2, n_iter + 1, f"palette: refinement {it + 1}/{n_iter}")
     return np.unique(np.clip(np.round(centres), 0, 255).astype(np.uint8), axis=0)
 
 
@@ -417,7 +433,7 @@ def check_fps(fps: float, ext: str = ".mp4") -> float:
 
 
 def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float, *,
-              palette: np.ndarray | None = None) -> int:
+              palette: np.ndarray | None = None, progress: ProgressCallback | None = None) -> int:
     """Write 8-bit BGR ``frames`` as a looping GIF with one adaptive palette, atomically; returns the frame count.
 
     The frames are encoded one at a time as they come (each as the box where it differs from the frame before;
@@ -434,6 +450,9 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float, *,
         Frames per second (GIF delays are whole centiseconds), in [``MIN_FPS``, ``MAX_GIF_FPS``].
     palette : ndarray of uint8, shape (k, 3), optional
         RGB colours, k ≤ 256 (:func:`gif_palette` of the first and last frames); None: made from ``frames``.
+    progress : ProgressCallback or None
+        Told how the encoding goes (the palette when it is made here, each frame written, the file complete), the
+        last time once the file is complete, before it replaces ``path``; raising there writes nothing.
 
     Returns
     -------
@@ -452,11 +471,18 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float, *,
     path = Path(path)
     check_fps(fps, ".gif")
     delay = max(2, int(100.0 / fps + 0.5))  # GIF delays are centiseconds; browsers slow down < 2 cs
-    if palette is None:
+    report = progress or (lambda done, n, message="": None)
+    n_iter = 8
+    made = palette is None
+    if made:
         frames = [np.ascontiguousarray(f) for f in frames]
-        if frames:
-            _check_gif_frame(path, frames[0], frames[0].shape)
-            palette = gif_palette([frames[0], frames[-1]])
+    total = len(frames) if hasattr(frames, "__len__") else 0  # 0: not known ahead (a stream)
+    steps = (n_iter + 1 if made else 0) + total + 1 if total else 0  # the palette, each frame, the file
+    if made and frames:
+        _check_gif_frame(path, frames[0], frames[0].shape)
+        palette = gif_palette([frames[0], frames[-1]], n_iter=n_iter,
+                              progress=lambda k, n, message="": report(k, steps, message))
+    first = n_iter + 1 if made else 0
     count = 0
 
     def write(tmp: Path) -> None:
@@ -484,9 +510,11 @@ def write_gif(path: str | Path, frames: Iterable[np.ndarray], fps: float, *,
                 fh.flush()  # on disk now: nothing of the frame stays in this process
                 previous = index
                 count += 1
+                report(first + count, steps, f"encoding frame {count}/{total or '?'}")
             if previous is None:
                 raise ImageError(f"{path}: no frames to write")
             fh.write(b"\x3b")
+        report(steps or first + count + 1, steps or first + count + 1, "GIF written, moving it into place")
 
     if palette is None:
         raise ImageError(f"{path}: no frames to write")
@@ -511,7 +539,7 @@ def _changed_box(previous: np.ndarray, index: np.ndarray) -> tuple[int, int, int
 
 
 def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, codec: str | None = None, *,
-                    palette: np.ndarray | None = None) -> int:
+                    palette: np.ndarray | None = None, progress: ProgressCallback | None = None) -> int:
     """Write frames as ``.gif``, ``.mp4`` or ``.webm`` (by extension); returns the number of frames written.
 
     Parameters
@@ -526,6 +554,8 @@ def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, 
         For video, as :func:`choose_codec` takes it; must be None for a GIF.
     palette : ndarray of uint8, shape (k, 3), optional
         A GIF's palette (:func:`write_gif`); None for video.
+    progress : ProgressCallback or None
+        The encoding's progress (:func:`write_gif`, :func:`write_video`); raising stops it and writes nothing.
 
     Returns
     -------
@@ -544,5 +574,5 @@ def write_animation(path: str | Path, frames: Iterable[np.ndarray], fps: float, 
     if ext == ".gif":
         if codec is not None:
             raise MienError("--codec applies to .mp4 / .webm, not to a GIF")
-        return write_gif(path, frames, fps, palette=palette)
-    return write_video(path, frames, fps, codec)
+        return write_gif(path, frames, fps, palette=palette, progress=progress)
+    return write_video(path, frames, fps, codec, progress)

@@ -6,6 +6,7 @@ import json
 import shutil
 
 import cv2
+from PySide6.QtCore import Qt
 import numpy as np
 
 from engine.shapes.coco import read_coco
@@ -132,7 +133,8 @@ def test_import_and_export_run_off_the_gui_thread_with_progress(qtbot, window, t
     assert len(writers) == n + 1 and threading.main_thread() not in writers  # + bob/neutral
     assert len(list(folder.rglob("*.ljson"))) == n + 1
     # #9: the dialogs start in the dataset's folder and name the format as it is spelt
-    assert [start for _, start in chosen] == [str(window.workspace.root)] * 2
+    # (issue 22 #8: an export starts beside the dataset, then where the last export went)
+    assert [start for _, start in chosen] == [str(window.workspace.root), str(window.workspace.root.parent)]
     assert chosen[1][0] == "Export LJSON files into a folder"
 
 
@@ -151,3 +153,77 @@ def test_export_says_which_cells_it_left_out(qtbot, window, tmp_path, einstein_s
     # bob/neutral's 68 points + 10 derived ones are all positioned; einstein/neutral has 5 of 78
     assert message.startswith("Exported 1 cell as .pts files to") and "skipped 1 cell with points to place" in message
     assert "(.pts cannot hold missing points" in message
+
+
+def _tree(root):
+    """Every file and folder under ``root`` with its size and modification time."""
+    return {str(p.relative_to(root)): (p.is_dir(), p.stat().st_size if p.is_file() else 0, p.stat().st_mtime_ns)
+            for p in root.rglob("*")}
+
+
+def test_a_cancelled_import_is_rolled_back(qtbot, window, helen_test, monkeypatch, tmp_path):
+    """Walkthrough (issue 22 #4): cancelling an import of helen-test after 0.4 s kept 98 people (196 files) and
+    said only "Import cancelled."; Cancel, pressed on the real progress dialog mid-import, must leave the dataset
+    exactly as it was, and say so."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QFileDialog, QPushButton
+
+    from gui.tasks import TaskDialog
+
+    from engine.shapes.dataset import labelled_images
+
+    src = tmp_path / "helen"
+    src.mkdir()
+    for item in labelled_images(helen_test)[:80]:  # a flat 300-W folder: NAME.jpg + NAME.pts
+        shutil.copyfile(item.image, src / item.image.name)
+        shutil.copyfile(item.landmarks, src / item.landmarks.name)
+    root = window.workspace.root
+    before, people = _tree(root), window.browser.people()
+    monkeypatch.setattr(QFileDialog, "getExistingDirectory", staticmethod(lambda *a, **k: str(src)))
+    pressed = []
+
+    def watch() -> None:
+        tasks = [t for t in getattr(window, "_tasks", []) if isinstance(t, TaskDialog) and t.running]
+        if tasks and tasks[0].value() >= 40 and not pressed:  # 40 faces in: people and photos written
+            pressed.append(len([p for p in root.iterdir() if p.is_dir()]))
+            qtbot.mouseClick(tasks[0].findChild(QPushButton), Qt.MouseButton.LeftButton)
+        elif not pressed:
+            QTimer.singleShot(2, watch)
+
+    QTimer.singleShot(0, watch)
+    window.actions_by_name["import_folder"].trigger()  # File ▸ Import labels…
+    assert window.wait_for_tasks()
+    assert pressed and pressed[0] > len(people)  # the import had written people when Cancel was pressed
+    assert _tree(root) == before and window.browser.people() == people
+    assert window.statusBar().currentMessage() == "Import cancelled: nothing was kept, the dataset is as it was before."
+    window.grab().save(str(tmp_path / "import-cancelled.png"))
+    window.flush()
+    assert _tree(root) == before
+
+
+def test_right_after_an_import_the_grid_shows_whole_ids_and_titles(qtbot, window, helen_test, tmp_path):
+    """Walkthrough (issue 22 #8): right after an import the grid briefly showed "neutr" over "neutral" and cut-off
+    person ids: the headers were sized a frame after the rows came. Measured the moment the import says it is
+    done."""
+    from engine.shapes.dataset import labelled_images
+
+    src = tmp_path / "helen"
+    src.mkdir()
+    for item in labelled_images(helen_test)[:12]:
+        shutil.copyfile(item.image, src / item.image.name)
+        shutil.copyfile(item.landmarks, src / item.landmarks.name)
+    grid, seen = window.browser.grid, []
+
+    def measure(message: str) -> None:
+        if message.startswith("Imported"):
+            v, h = grid.verticalHeader(), grid.horizontalHeader()
+            widest = max(v.fontMetrics().horizontalAdvance(p) for p in window.browser.people())
+            titles = [max(h.fontMetrics().horizontalAdvance(line) for line in
+                          grid.horizontalHeaderItem(c).text().split("\n")) for c in range(grid.columnCount())]
+            seen.append((v.width(), widest, [h.sectionSize(c) - t for c, t in enumerate(titles)]))
+
+    window.statusBar().messageChanged.connect(measure)
+    assert window.import_folder(src) == 12
+    assert seen, "no 'Imported' message"
+    width, widest, room = seen[0]
+    assert width >= widest and min(room) >= 0, seen[0]

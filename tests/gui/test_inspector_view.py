@@ -6,7 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
+from PySide6.QtCore import QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QMessageBox
 
@@ -16,7 +16,8 @@ from engine.files.imageio import read_image, write_image
 from engine.shapes.scheme import load_scheme
 from engine.shapes.shapes_io import load_shape, read_landmarks
 from gui.inspector_view import InspectorView
-from tests.gui.widgets import ASTRONAUT, open_inspector
+from tests.gui import widgets
+from tests.gui.widgets import ASTRONAUT, open_inspector, wheel
 
 
 @pytest.fixture(scope="module")
@@ -59,14 +60,8 @@ def widget_pos(view, x, y) -> QPoint:
 
 
 def drag(qtbot, canvas, start: QPoint, end: QPoint) -> None:
-    """A real left-button drag: press, two moves with the button held, release."""
-    qtbot.mousePress(canvas, Qt.MouseButton.LeftButton, pos=start)
-    for t in (0.5, 1.0):
-        p = QPointF(start + (end - start) * t)
-        ev = QMouseEvent(QEvent.Type.MouseMove, p, canvas.mapToGlobal(p), Qt.MouseButton.NoButton,
-                         Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier)
-        QApplication.sendEvent(canvas, ev)
-    qtbot.mouseRelease(canvas, Qt.MouseButton.LeftButton, pos=end)
+    """A real left-button drag on a PhotoView's viewport: press, two moves with the button held, release."""
+    widgets.drag(qtbot, canvas.viewport(), start, end)
 
 
 def test_fit_is_drawn_with_quality_colours_and_detection_box(view, tmp_path):
@@ -138,6 +133,29 @@ def test_dragging_a_point_pins_it_and_refits_the_rest(view, qtbot, asm):
     assert np.linalg.norm(after[others] - before[others], axis=1).max() < 0.5 * face_h
 
 
+def test_the_canvas_zooms_at_the_wheel_and_pans_with_the_middle_button(view, qtbot):
+    """Issue 22 #2: the inspector's photo zooms and pans like the labelling canvas (gui.zoom_view); a point dragged
+    while zoomed lands where it is dropped."""
+    canvas, i = view.canvas, 8
+    at = widget_pos(view, *view.fit.shape[i])
+    z0 = canvas.zoom
+    vp = canvas.viewport()
+    wheel(vp, at, 3)
+    assert canvas.zoom == pytest.approx(z0 * 1.0015 ** 360)
+    assert np.allclose(canvas.widget_to_image(QPointF(at)), view.fit.shape[i], atol=1.0 / canvas.zoom + 1e-6)
+    start, end = QPoint(300, 300), QPoint(250, 340)
+    grabbed = canvas.widget_to_image(QPointF(start))
+    widgets.drag(qtbot, vp, start, end, Qt.MouseButton.MiddleButton)
+    assert np.allclose(canvas.widget_to_image(QPointF(end)), grabbed, atol=1.0 / canvas.zoom + 1e-6)
+    assert view.pinned == {}  # panning is no edit
+    point = widget_pos(view, *view.fit.shape[i])
+    drop_at = point + QPoint(0, 40)
+    drop = np.array(canvas.widget_to_image(QPointF(drop_at)))
+    with qtbot.waitSignal(view.fitShown, timeout=30000):
+        drag(qtbot, canvas, point, drop_at)
+    assert np.allclose(view.fit.shape[i], drop, atol=1e-9)
+
+
 def test_accept_writes_the_labelling_atomically(view, photo):
     view.move_point(30, *(view.shape[30] + [2.0, 0.0]))
     view.wait_for_fit()
@@ -183,7 +201,7 @@ def send(canvas, kind, xy, buttons=Qt.MouseButton.LeftButton):
     pos = canvas.image_to_widget(*xy)
     button = Qt.MouseButton.NoButton if kind == QMouseEvent.Type.MouseMove else Qt.MouseButton.LeftButton
     ev = QMouseEvent(kind, pos, canvas.mapToGlobal(pos), button, buttons, Qt.KeyboardModifier.NoModifier)
-    QApplication.sendEvent(canvas, ev)
+    QApplication.sendEvent(canvas.viewport(), ev)
 
 
 @pytest.fixture
@@ -329,3 +347,55 @@ def test_a_pinned_refit_keeps_the_whole_search_and_accept_becomes_the_comparison
     monkeypatch.setattr(QMessageBox, "question", lambda *a: QMessageBox.StandardButton.Yes)  # replace face.pts
     qtbot.mouseClick(view.accept_button, Qt.MouseButton.LeftButton)
     assert view.comparison.nme == 0.0 and "NME 0.00%" in view.info.text()  # compared with what was accepted
+
+
+def test_the_replay_hint_goes_when_the_slider_is_back_at_the_end(inspector, qtbot):
+    """Walkthrough (issue 22 #7): "move the replay slider to the end" stayed after the slider was back there."""
+    from gui.inspector_view import REPLAY_HINT
+
+    slider = inspector.replay
+    slider.setFocus()
+    qtbot.keyClick(slider, Qt.Key.Key_Home)  # the start of the search
+    assert inspector.replay_step() is not None
+    point = inspector.session.shown_shape()[8]
+    send(inspector.canvas, QMouseEvent.Type.MouseButtonPress, point)
+    send(inspector.canvas, QMouseEvent.Type.MouseButtonRelease, point, Qt.MouseButton.NoButton)
+    assert inspector.status.text() == REPLAY_HINT
+    qtbot.keyClick(slider, Qt.Key.Key_End)  # back at the final fit
+    assert inspector.replay_step() is None and inspector.status.text() != REPLAY_HINT
+    assert "drag a point" in inspector.status.text()
+
+
+def test_the_confidence_line_says_how_the_fit_started_in_words(inspector):
+    """Walkthrough: with the bundled model the inspector said "start: points" for a fit that started from the
+    detector (its five points): the words must say what the engine's start was."""
+    from gui.inspector_view import START_WORDS
+
+    fit = inspector.fit
+    text = inspector.confidence.text()
+    start = fit.start.removeprefix("mirrored ")
+    assert f"start: {fit.start}" not in text
+    expected = START_WORDS[start] if start != "box" else "the face detector's box"
+    assert f"started from {expected}" in text.replace("&#x27;", "'")
+    assert ("mirrored photo" in text) == fit.start.startswith("mirrored ")
+
+
+def test_a_model_without_confidence_says_why(qtbot, tmp_path, helen_train):
+    """Walkthrough: an ASM trained in the app said only "this model has none"; the panel says it was trained on
+    too few faces for one, and from how many on it learns one."""
+    from engine.fitting.asm import ActiveShapeModel
+    from engine.fitting.asm_training import MIN_CALIBRATION_FACES
+    from engine.fitting.asm_training import train_asm
+    from engine.shapes.dataset import labelled_images
+
+    items = labelled_images(helen_train)[:12]
+    asm = train_asm(items, refine=False, n_levels=2, mirror=False, n_detect=12, n_starts=1)
+    assert asm.confidence is None
+    photo = tmp_path / "face.jpg"
+    shutil.copyfile(labelled_images(helen_train)[20].image, photo)
+    v = open_inspector(qtbot, photo, (1000, 700), asm)
+    text = v.confidence.text()
+    assert "trained on 12 faces" in text and f"from {MIN_CALIBRATION_FACES} on" in text
+    QApplication.processEvents()  # the panel lays out the new text
+    v.grab().save(str(tmp_path / "no-confidence.png"))
+    v.close()

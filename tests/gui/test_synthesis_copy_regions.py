@@ -20,6 +20,7 @@ from engine.shapes.scheme import load_scheme
 from engine.shapes.shapes_io import read_landmarks, write_landmarks
 from engine.warping.synthesis import SynthesisSession
 from engine.expressions.targets import Reference, Request, Targets
+from gui.synthesis_preview import SynthesisPreview
 from gui.synthesis_state import SynthesisParams, SynthesisState
 from gui.synthesis_view import TICKS, SynthesisView
 
@@ -99,7 +100,7 @@ def test_region_sliders_scale_each_regions_movement(qtbot, view, model, photo, s
     held = view.wait_for_preview()
     assert view.state.params.regions == {"mouth": 0.0, "brows": 1.5}
     assert held.params.regions == {"mouth": 0.0, "brows": 1.5}
-    assert view._region_values["mouth"].text() == "0.00"
+    assert view.controls._region_values["mouth"].text() == "0.00"
     assert moves(held, pts["mouth"]) < 0.05 * moves(free, pts["mouth"])  # the mouth holds …
     assert moves(held, pts["brows"]) == pytest.approx(1.5 * moves(free, pts["brows"]), rel=0.08)  # brows × 1.5
     np.testing.assert_allclose(held.result.requested_shape, engine_target(model, photo, shape, held.params))
@@ -153,7 +154,7 @@ def test_copy_button_strength_slider_and_remove(qtbot, monkeypatch, view, model,
     full = view.wait_for_preview()
     view.like_slider.setValue(TICKS // 2)
     half = view.wait_for_preview()
-    assert view.state.params.like_strength == 0.5 and view._value_labels["like"].text() == "0.50"
+    assert view.state.params.like_strength == 0.5 and view.controls._value_labels["like"].text() == "0.50"
     np.testing.assert_allclose(half.result.requested_shape, engine_target(model, photo, shape, half.params))
     d_full = (np.asarray(full.result.requested_shape) - shape).ravel()
     d_half = (np.asarray(half.result.requested_shape) - shape).ravel()
@@ -164,7 +165,8 @@ def test_copy_button_strength_slider_and_remove(qtbot, monkeypatch, view, model,
     view.sliders["happy"].setValue(50)  # a blend adds on top of the copy
     both = view.wait_for_preview()
     np.testing.assert_allclose(both.result.requested_shape, engine_target(model, photo, shape, both.params))
-    assert "like-ref0.50" in view.default_export_name(".png")
+    # issue 22 #8: a separator between the reference's name and its strength ("like-astronaut1.00" read as a name)
+    assert view.default_export_name(".png") == "einstein-happy0.50-like-ref-0.50.png"
     view.grab().save(str(tmp_path / "copy-half.png"))
     qtbot.mouseClick(view.like_remove, Qt.MouseButton.LeftButton)
     gone = view.wait_for_preview()
@@ -212,7 +214,7 @@ def test_the_exported_animation_starts_from_the_photo(qtbot, view, model, photo,
 
 
 def test_state_regions_and_copies_without_qt(model, shape, photo):
-    state = SynthesisState(model)
+    state = SynthesisState(model, preview_factory=SynthesisPreview)
     state.set_subject(photo, shape, source="neutral")
     assert state.regions == ("brows", "eyes", "mouth", "jaw")
     state.set_regions({"mouth": 0.25, "eyes": 1.0})
@@ -232,3 +234,38 @@ def test_state_regions_and_copies_without_qt(model, shape, photo):
     assert isinstance(request, Request)
     state.set_model(model)  # a model (even the same one again) splits references anew: the copy is dropped
     assert state.params.like is None
+
+
+def test_a_new_photo_drops_the_copy_and_keeps_the_request(qtbot, monkeypatch, view, model, surprised_ref, photo,
+                                                          tmp_path):
+    """Walkthrough (issue 22 #6): after copying the astronaut's expression onto Biden and opening the astronaut, the
+    "Copied expression" box still named the astronaut, Remove enabled. What was taken from a face for this photo
+    (the copy, the photo's own expression) goes with the photo; the request (strengths, master, region factors,
+    mode, kernel) and the view's ways of showing (overlays, split, kind of framing) stay for the run."""
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (str(surprised_ref), "")))
+    qtbot.mouseClick(view.copy_button, Qt.MouseButton.LeftButton)
+    assert view._copy_task.wait_done() and view.state.params.like is not None and view.like_remove.isEnabled()
+    view.sliders["happy"].setValue(40)
+    view.master.setValue(120)
+    view.region_sliders["mouth"].setValue(150)
+    view.kernel_box.setCurrentText("wendland")
+    qtbot.mouseClick(view.landmarks_box, Qt.MouseButton.LeftButton)
+    qtbot.keyClick(view, Qt.Key.Key_M)
+    qtbot.keyClick(view, Qt.Key.Key_S)
+    view.wait_for_preview()
+    ref_photo = surprised_ref.with_suffix(".png")  # the reference's photo beside its landmarks, opened next
+    cv2.imwrite(str(ref_photo), cv2.resize(photo, None, fx=1.5, fy=1.5))
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (str(ref_photo), "")))
+    qtbot.mouseClick(view.open_button, Qt.MouseButton.LeftButton)  # Open photo…: the reference itself
+    frame = view.wait_for_preview()
+    p = view.state.params
+    assert p.like is None and frame.params.like is None and frame.result.requested_shape is not None
+    assert "none" in view.like_label.text() and "ref" not in view.like_label.text()
+    assert not view.like_remove.isEnabled() and not view.like_slider.isEnabled()
+    assert view.state.subject.name == "ref.png" and view.recognised_label.isVisible()  # its own expression, anew
+    assert (p.strengths["happy"], p.master, p.regions, p.kernel) == (0.4, 1.2, {"mouth": 1.5}, "wendland")
+    assert view.landmarks_box.isChecked() and view.canvas.split == 0.5 and view.framing == "mouth"
+    mouth = region_points(load_scheme("face78"))["mouth"]
+    shown = view.canvas.visible_rect()
+    assert all(shown.contains(*map(float, xy)) for xy in view.shape[mouth])  # the new photo's mouth, framed
+    view.grab().save(str(tmp_path / "new-photo.png"))

@@ -229,6 +229,99 @@ def test_cancelling_the_animation_writes_nothing(qtbot, expression_model, photo,
     assert calls == [1, 2] and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("kind, phase", [("animation", "rendering"), ("animation", "palette"),
+                                         ("animation", "encoding frame"), ("image", ""), ("landmarks", "")])
+def test_cancel_during_an_export_leaves_nothing(view, qtbot, tmp_path, monkeypatch, kind, phase):
+    """Walkthrough (issue 22 #3): Cancel 1.5 s into an animation export still wrote the whole GIF and said "wrote",
+    the bar at "frame 24/24 · 100 %" while encoding went on. The real Cancel button, pressed while the dialog shows
+    each phase (an image or landmarks: as soon as the dialog is up, while it renders), must leave no file;
+    encoding shows its own progress."""
+    import threading
+
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QFileDialog, QPushButton
+
+    import gui.export
+    from gui.tasks import TaskDialog
+
+    out = tmp_path / "out" / {"animation": "anim.gif", "image": "face.png", "landmarks": "face.pts"}[kind]
+    out.parent.mkdir()
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: (str(out), ""))
+    seen, pressed = [], threading.Event()
+    if kind != "animation":  # the render of a small photo is quick: it ends once Cancel is pressed, not before
+        real = gui.export.render_final
+        monkeypatch.setattr(gui.export, "render_final", lambda *a, **k: (pressed.wait(30), real(*a, **k))[1])
+
+    def watch() -> None:
+        task = view.exports.task
+        if isinstance(task, TaskDialog) and task.running:
+            label = task.labelText()
+            seen.append((label, task.value(), task.maximum()))
+            if phase in label and not task.cancel_requested:
+                qtbot.mouseClick(task.findChild(QPushButton), Qt.MouseButton.LeftButton)
+                pressed.set()
+        if task is None or task.running:
+            QTimer.singleShot(5, watch)
+
+    QTimer.singleShot(0, watch)
+    qtbot.mouseClick(getattr(view, f"export_{kind}_button"), Qt.MouseButton.LeftButton)
+    assert view.exports.task.wait_done()
+    assert view.exports.task.error == "cancelled", seen[-3:]
+    assert list(out.parent.iterdir()) == [] and "cancelled, nothing written" in view.status.text()
+    encoding = [(v, m) for label, v, m in seen if "encoding frame" in label or "palette" in label]
+    if kind == "animation" and phase != "rendering":
+        assert encoding and all(v < m for v, m in encoding)  # not "100 %" while encoding goes on
+
+
+def test_the_animation_dialog_offers_what_this_machine_writes_and_the_chosen_codec_is_used(view, qtbot, tmp_path,
+                                                                                             monkeypatch):
+    """Walkthrough (issue 22 #5): the save dialog offered *.mp4, then refused it with advice about ``-o`` and
+    ``--codec`` options the GUI does not have. Each format offered must really be written here, in the codec its
+    filter names; every codec/container pair left out must be one the engine refuses here."""
+    from PySide6.QtWidgets import QFileDialog, QMessageBox
+
+    from engine.workflows.animation import CODECS, read_video_frames, write_animation
+
+    offered, warnings = [], []
+    monkeypatch.setattr(QMessageBox, "warning", lambda *a, **k: warnings.append(a[2]))
+    frames = [np.full((16, 16, 3), v, np.uint8) for v in (0, 255)]
+    for ext, codec in [(e, c) for c, (_, exts) in CODECS.items() for e in exts]:
+        try:
+            write_animation(tmp_path / f"probe{ext}", frames, 5.0, codec)
+        except MienError:
+            continue
+        offered.append((ext, codec))
+    fourcc = {name: {code.lower()} for name, (code, _) in CODECS.items()}
+    fourcc["mp4v"].add("fmp4")  # FFmpeg reads MPEG-4 Part 2 back under its own tag
+    seen_filters = []
+
+    def save_as(name):
+        def ask(parent, title, start="", filters=""):
+            seen_filters.append(filters.split(";;"))
+            pick = next((f for f in filters.split(";;") if name[1] and CODEC_NAMES[name[1]][0] in f
+                         and f"*{name[0]}" in f), filters.split(";;")[0])
+            return str(tmp_path / "out" / f"anim-{name[1]}"), pick  # typed without a suffix: the filter's
+        return ask
+
+    from gui.synthesis_export import CODEC_NAMES
+
+    view.exports.task = None
+    for ext, codec in offered:
+        monkeypatch.setattr(QFileDialog, "getSaveFileName", save_as((ext, codec)))
+        qtbot.mouseClick(view.export_animation_button, Qt.MouseButton.LeftButton)
+        assert view.exports.task.wait_done() and view.exports.task.error == ""
+        out = tmp_path / "out" / f"anim-{codec}{ext}"
+        cap = cv2.VideoCapture(str(out))
+        code = int(cap.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little").decode("latin-1")
+        cap.release()
+        assert code.lower() in fourcc[codec] and len(list(read_video_frames(out))) == 24
+        assert view.status.text() == f"wrote {out}"
+    filters = seen_filters[0]
+    assert filters[0].endswith("(*.gif)") and len(filters) == 1 + len(offered)  # the GIF and each pair that works
+    assert not warnings and all("--codec" not in f and "-o " not in f for f in filters)
+    view.grab().save(str(tmp_path / "after-exports.png"))
+
+
 def test_bad_export_paths_are_clear_errors(view, tmp_path):
     from engine.errors import MienError
 
@@ -268,7 +361,7 @@ def test_deformation_grid_is_the_warps_own_forward_map(qtbot, kernel):
     v.set_strengths({"happy": 1.0, "surprise": 0.8})
     assert v.wait_for_preview() is not None
     drawn = np.concatenate(v.canvas.overlays["grid"].polylines)
-    flat = np.concatenate(v._grid_lines(None))
+    flat = np.concatenate(v.grid.lines(v.image, v.shape, kernel, None))
     truth = Warper(v.image, v.shape, kernel=kernel).forward(v._applied_target())(flat)
     np.testing.assert_allclose(drawn, truth, atol=1e-6)
     assert np.abs(truth - flat).max() > 5  # the grid really bends on this blend
@@ -450,11 +543,16 @@ def test_the_view_shows_applied_against_asked_whenever_they_differ(qtbot):
     apart = np.hypot(*(r.target_shape - r.requested_shape).T)
     assert apart.max() > 1.0  # this blend cannot be shown exactly as asked
     text = " ".join(lab.text() for lab in v.findChildren(QLabel))
-    worst = load_scheme(v.preview.model.scheme).names[int(apart.argmax())]
+    worst = load_scheme(v.preview.model.scheme).names[int(apart.argmax())].replace("_", " ")  # as people read it
     if r.damping < 1:
         assert f"{100 * r.damping:.0f}% of the asked movement" in text
     else:
-        assert f"differs from the asked blend by up to {apart.max():.1f} px ({worst})" in text
+        px = f"{apart.max():.2f}" if apart.max() < 2 else f"{apart.max():.1f}"
+        assert f"differs from the asked blend by up to {px} px ({worst})" in text
+    from gui.synthesis_overlays import APPLIED_STYLES
+
+    severe = r.damping < 1 or v.frame.foldover
+    assert v.applied_label.styleSheet() == APPLIED_STYLES["warning" if severe else "note"]
     np.testing.assert_allclose(v.canvas.overlays["landmarks"].points, r.target_shape)  # what the photo shows
     np.testing.assert_allclose(v.canvas.overlays["asked"].points, r.requested_shape)  # beside what was asked
     for name in ("happy", "surprise"):  # back to no blend at all: shown exactly as asked
@@ -462,3 +560,26 @@ def test_the_view_shows_applied_against_asked_whenever_they_differ(qtbot):
     r = v.wait_for_preview().result
     assert np.hypot(*(r.target_shape - r.requested_shape).T).max() <= 1.0 and "asked" not in v.canvas.overlays
     assert "asked blend" not in " ".join(lab.text() for lab in v.findChildren(QLabel))
+
+
+@pytest.mark.parametrize("deviation, damping, foldover, expected, severity", [
+    (1.04, 1.0, False, "by up to 1.04 px (lip)", "note"),  # over the 1 px threshold: never shown as "1.0 px"
+    (3.46, 1.0, False, "by up to 3.5 px (lip)", "note"),
+    (0.6, 0.8, False, "damped to 80% of the asked movement", "warning"),
+    (0.5, 1.0, True, "folds over", "warning"),
+])
+def test_the_applied_note_never_contradicts_its_threshold_and_warns_only_for_real_trouble(
+        qtbot, deviation, damping, foldover, expected, severity):
+    """Walkthrough (issue 22 #8): a bold red warning for a frame "up to 1.0 px" from the asked blend, at the 1 px
+    threshold itself: the number is shown so it is over the threshold, and only a fold-over or damping is a
+    (bold red) warning; a consistent frame a few pixels off is a plain note."""
+    from types import SimpleNamespace
+
+    from gui.synthesis_overlays import APPLIED_STYLES, applied_severity, applied_text
+    from gui.synthesis_state import AppliedMovement
+
+    move = AppliedMovement(damping, {}, 10.0, 12.0, deviation, 1)
+    frame = SimpleNamespace(foldover=foldover, result=SimpleNamespace(warp=SimpleNamespace(final_min_jacobian=-0.1)))
+    assert expected in applied_text(frame, move, ("jaw", "lip"), False)
+    assert applied_severity(frame, move) == severity
+    assert ("bold" in APPLIED_STYLES[severity]) == (severity == "warning")
