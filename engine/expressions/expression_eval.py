@@ -27,7 +27,8 @@ import numpy as np
 from engine.constants import EXPRESSIONS, N_EXPRESSIONS, NEUTRAL
 from engine.shapes.dataset import Dataset
 from engine.errors import DatasetError, MienError
-from engine.expressions.expression import ExpressionModel, alignment_points
+from engine.expressions.expression import ExpressionModel
+from engine.expressions.expression_training import alignment_points
 from engine.shapes.procrustes import align_batch, apply_similarity, similarity_params
 from engine.progress import ProgressCallback
 from engine.shapes.scheme import LandmarkScheme
@@ -192,7 +193,7 @@ def evaluate(train: Dataset, test: Dataset | None = None, *, folds: int | None =
     progress : ProgressCallback, optional
         ``progress(done, total, message)`` after each fold.
     **options
-        Expression-model options (:data:`engine.expressions.expression.DEFAULT_OPTIONS`).
+        Expression-model options (:data:`engine.expressions.expression_training.DEFAULT_OPTIONS`).
 
     Returns
     -------
@@ -240,7 +241,7 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
     people : list of str, optional
         Names of the training people (recorded in the models).
     **options
-        Expression-model options (:data:`engine.expressions.expression.DEFAULT_OPTIONS`).
+        Expression-model options (:data:`engine.expressions.expression_training.DEFAULT_OPTIONS`).
 
     Returns
     -------

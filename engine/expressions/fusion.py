@@ -36,7 +36,8 @@ import numpy as np
 
 from engine.constants import NEUTRAL
 from engine.expressions.face_cnn import CLASSES, ExpressionCNN
-from engine.expressions.recognition import Recogniser, Recognition, base_of, model_expressions
+from engine.expressions.expression_ids import base_of
+from engine.expressions.recognition import Recogniser, Recognition, model_expressions
 
 #: Where the image-left eye centre, image-right eye centre, nose tip and image-left / image-right mouth corners sit in
 #: YuNet's face box, as offsets from its centre in units of its longer side (means over the 870 helen-train faces,

@@ -5,7 +5,7 @@ Gaussian per expression class in the model's PCA feature space, equal class prio
 
 * ``transfer`` (default) — the model's transfer statistics: a shape showing expression ``e`` is
   ``n̄ + d_e + identity + deviation_e`` with ``identity ~ N(0, Σ_id)``, ``deviation_e ~ N(0, k Σ_e)``
-  (:class:`engine.expressions.expression.Deviations`, shrunk as for synthesis), so ``x | e ~ N(n̄ + d_e, Σ)`` with one
+  (:class:`engine.expressions.deviations.Deviations`, shrunk as for synthesis), so ``x | e ~ N(n̄ + d_e, Σ)`` with one
   covariance ``Σ = Σ_id + mean_e(k Σ_e) + τI`` shared by the classes (a linear discriminant).
 * ``hosvd`` — the paper's decomposition, as Wang & Ahuja recognise expressions: under expression ``e`` the shape is
   ``G_e u + o_e`` for a person vector ``u ~ N(μ, C)`` plus isotropic noise ``λσ²``; the class score is the marginal
@@ -33,6 +33,8 @@ import numpy as np
 
 from engine.constants import EXPRESSIONS, NEUTRAL, STRENGTH_OF
 from engine.errors import MienError
+from engine.expressions.deviations import shrunk
+from engine.expressions.expression_ids import base_of
 from engine.expressions.strength import lagrange_weights
 
 if TYPE_CHECKING:
@@ -84,27 +86,6 @@ def model_expressions(model: "ExpressionModel") -> tuple[str, ...]:
         ``model.expressions``, or all 13 for a model without that attribute.
     """
     return tuple(getattr(model, "expressions", EXPRESSIONS))
-
-
-def base_of(expression: str) -> str:
-    """``happy-extreme`` → ``happy``; ``neutral`` → ``neutral``.
-
-    Parameters
-    ----------
-    expression : str
-        Expression id.
-
-    Returns
-    -------
-    str
-        Its base expression.
-    """
-    return expression.partition("-")[0]
-
-
-def _shrunk(factor: np.ndarray, shrinkage: float) -> np.ndarray:
-    cov = factor @ factor.T
-    return (1.0 - shrinkage) * cov + shrinkage * max(np.trace(cov) / len(cov), 1e-300) * np.eye(len(cov))
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,7 +155,7 @@ class Recogniser:
     @cached_property
     def _identity_cov(self) -> np.ndarray:
         r = self.model.regularisation
-        return _shrunk(self.model.deviations.identity_factor, r["identity_shrinkage"])
+        return shrunk(self.model.deviations.identity_factor, r["identity_shrinkage"])
 
     @cached_property
     def _noise(self) -> float:
@@ -190,7 +171,7 @@ class Recogniser:
                 mean = dev.neutral_mean + dev.means[e]
                 cov = self._identity_cov + self._noise * np.eye(d)
                 if dev.deviation_factors[e].any():
-                    cov = cov + r["deviation_scale"] * _shrunk(dev.deviation_factors[e], r["deviation_shrinkage"])
+                    cov = cov + r["deviation_scale"] * shrunk(dev.deviation_factors[e], r["deviation_shrinkage"])
             else:  # hosvd: x = G_e u + o_e + noise, u ~ N(μ, C), in feature coordinates
                 G = m.basis.T @ m._maps[e]  # (d, r_person)
                 mean = G @ m.prior_mean + m.basis.T @ (m.offsets[e] - m.feature_mean)

@@ -15,7 +15,8 @@ import numpy as np
 
 from engine.constants import EXPRESSIONS, NEUTRAL, STRENGTH_OF
 from engine.progress import ProgressCallback
-from engine.expressions.recognition import METHODS, Recogniser, base_of
+from engine.expressions.expression_ids import base_of
+from engine.expressions.recognition import METHODS, Recogniser
 
 #: Regularisation used in every fold: what cross-validation chose for the bundled CK+ model.
 FOLD_OPTIONS = {"regularisation": 3.0, "deviation_scales": (1.0,)}
