@@ -20,7 +20,7 @@ from engine.fitting.asm_search import SdmFitter, algorithm, local_view, prepare_
 from engine.fitting.confidence import CAP_NME, safe_log
 from engine.fitting.detect import FaceDetection, detect_face
 from engine.fitting.fit_result import FitResult
-from engine.fitting.starts import check_box
+from engine.fitting.start_poses import check_box
 from engine.shapes.procrustes import SimilarityTransform
 from engine.shapes.scheme import load_scheme
 

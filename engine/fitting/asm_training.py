@@ -27,7 +27,9 @@ from engine.progress import ProgressCallback
 from engine.fitting.refine import CascadeRegressor
 from engine.shapes.scheme import LandmarkScheme, load_scheme
 from engine.shapes.shapes_io import load_shape
-from engine.fitting.starts import PointsRegression, learn_starts, point_inputs, pose_from, start_residuals
+from engine.fitting.points_regression import PointsRegression, point_inputs
+from engine.fitting.start_learning import learn_starts, start_residuals
+from engine.fitting.start_poses import pose_from
 from engine.shapes.validation import check_in_image, check_nondegenerate, check_shape
 
 TRAIN_DEFAULTS = dict(

@@ -305,7 +305,7 @@ def test_placed_points_beat_a_detection_of_another_face(helen_test):
 
 
 def test_the_five_point_regression_recovers_a_linear_map_and_clips_outliers():
-    from engine.fitting.starts import N_POINT_INPUTS, POINT_INPUT_CLIP, PointsRegression
+    from engine.fitting.points_regression import N_POINT_INPUTS, POINT_INPUT_CLIP, PointsRegression
 
     rng = np.random.default_rng(3)
     x = rng.uniform(0.0, 10.0, (300, N_POINT_INPUTS))  # all within 3 standard deviations

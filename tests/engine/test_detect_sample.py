@@ -89,7 +89,7 @@ def test_box_start_turns_with_the_detection_angle():
 
 
 def test_box_params_invert_the_turned_box_start():
-    from engine.fitting.starts import box_params, from_box
+    from engine.fitting.start_poses import box_params, from_box
 
     rng = np.random.default_rng(3)
     anchor = np.array([30.0, 40.0])
