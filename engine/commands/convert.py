@@ -64,10 +64,11 @@ def run(args: argparse.Namespace) -> int:
     ------
     MienError
         An unknown ``--scheme``, an input that does not exist or yields no landmarks, an output file that may not
-        be written, or what :func:`engine.shapes.annotations.convert` refuses (no format for OUT, several faces for a
+        be written, or what :func:`engine.shapes.annotation_writing.convert` refuses (no format for OUT, several faces for a
         one-face format, mixed point counts …).
     """
-    from engine.shapes.annotations import convert, read_annotations
+    from engine.shapes.annotation_reading import read_annotations
+    from engine.shapes.annotation_writing import convert
     from engine.shapes.scheme import load_scheme
     from engine.shapes.validation import check_output_path
 

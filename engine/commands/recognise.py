@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     from engine.errors import MienError, warn_some
     from engine.expressions.fusion import Fusion, supports
     from engine.expressions.recognition import Recogniser
-    from engine.shapes.annotations import ANNOTATION_EXTENSIONS
+    from engine.shapes.annotation_reading import ANNOTATION_EXTENSIONS
     from engine.shapes.shapes_io import load_shape
     from engine.workflows.workflow import load_photo
 

@@ -118,7 +118,7 @@ def reference_shape(path: str | Path, scheme_name: str, *, asm=None) -> np.ndarr
         The reference face's landmarks in its own image.
     """
     from engine.shapes.scheme import load_scheme
-    from engine.shapes.annotations import ANNOTATION_EXTENSIONS
+    from engine.shapes.annotation_reading import ANNOTATION_EXTENSIONS
     from engine.shapes.shapes_io import load_shape
 
     path = Path(path)

@@ -14,7 +14,8 @@ import numpy as np
 
 from engine.errors import ParseError
 from engine.files.atomic import atomic_write_text
-from engine.shapes.annotations import FaceRecord, read_file, to_scheme
+from engine.shapes.annotation_reading import FaceRecord, read_file
+from engine.shapes.annotation_schemes import to_scheme
 from engine.shapes.landmark_formats import (LANDMARK_EXTENSIONS, format_csv, format_labelme, format_ljson,
                                             format_pts)
 from engine.shapes.scheme import LandmarkScheme
