@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
                         + ", ".join(str(p) for p in args.photos))
     client = None
     if args.scheduler:  # before anything is written into the output folder: a failed connection leaves nothing
-        from engine.workflows.batch import connect_dask
+        from engine.workflows.batch_dask import connect_dask
 
         client = connect_dask(args.scheduler)
     try:
@@ -138,7 +138,9 @@ def run(args: argparse.Namespace) -> int:
 def _execute(args: argparse.Namespace, jobs, settings, client) -> int:
     """Record the settings in the output folder, then process what is not finished (on ``client`` if given)."""
     from engine.errors import warn
-    from engine.workflows.batch import BatchProgress, check_manifest, run_dask, run_local, write_failures
+    from engine.workflows.batch import BatchProgress, check_manifest, write_failures
+    from engine.workflows.batch_dask import run_dask
+    from engine.workflows.batch_local import run_local
 
     args.output.mkdir(parents=True, exist_ok=True)
     check_manifest(args.output, settings, overwrite=args.overwrite)

@@ -1,8 +1,11 @@
 """Batch synthesis: every photo of a folder fitted and rendered under several expressions, on a process pool or a
 Dask cluster; per-photo failures collected, never fatal; finished outputs skipped, so a stopped batch resumes.
 
-Each worker process imports the engine and loads the models once (:func:`_worker_state`) and then serves many
+Each worker process imports the engine and loads the models once (:func:`worker_state`) and then serves many
 photos: the ~0.6 s a ``mien synth`` call spends starting up is paid once per worker, not once per photo.
+
+This module plans a batch and renders one photo (:func:`process`); :mod:`engine.workflows.batch_local` runs the
+photos here or on a process pool, :mod:`engine.workflows.batch_dask` on a Dask cluster.
 """
 
 from __future__ import annotations
@@ -11,14 +14,14 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from functools import cache
 from pathlib import Path
 from typing import TextIO
 
 from engine.constants import BASE_EXPRESSIONS, INTENSITIES, NEUTRAL, STRENGTH_OF
-from engine.errors import MienError, reason
+from engine.errors import MienError
 
 #: Photo files a batch picks up in the folders it is given.
 PHOTO_EXTENSIONS = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp")
@@ -346,7 +349,7 @@ def check_manifest(out: Path, settings: BatchSettings, *, overwrite: bool = Fals
 
 
 @cache
-def _worker_state(model_path: str | None):
+def worker_state(model_path: str | None):
     """Per process, once: the engine imported and the expression model loaded (the ASM loads on first fit)."""
     import cv2
 
@@ -367,7 +370,7 @@ def _reference(model_path: str | None, path: str):
     """Per process, once per reference: the face whose expression is copied (an ASM fit for a photo)."""
     from engine.expressions.targets import Reference
 
-    return Reference.from_file(_worker_state(model_path), path)
+    return Reference.from_file(worker_state(model_path), path)
 
 
 def process(job: Job, settings: BatchSettings) -> JobResult:
@@ -394,7 +397,7 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
         from engine.fitting.photo import load_photo
         from engine.workflows.workflow import Renderer
 
-        model = _worker_state(settings.model)
+        model = worker_state(settings.model)
         photo = load_photo(job.photo, model.scheme, landmarks=settings.landmarks)
         how = photo.landmarks_from
         source, _ = resolve_source(settings.source, photo.shape, model, photo.image)
@@ -421,248 +424,6 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
         return JobResult(job.photo, "out of memory", time.perf_counter() - start, how)
     except Exception as exc:  # noqa: BLE001 — one photo's bug must not stop a batch of 10⁵; its reason is kept
         return JobResult(job.photo, f"internal error: {type(exc).__name__}: {exc}", time.perf_counter() - start, how)
-
-
-# -- runners -------------------------------------------------------------------------------------------------------
-
-
-def run_local(jobs: Sequence[Job], settings: BatchSettings, workers: int = 1,
-              on_result: Callable[[JobResult], None] | None = None) -> list[JobResult]:
-    """Process ``jobs`` in this process (``workers=1``) or on a pool of ``workers`` processes.
-
-    Parameters
-    ----------
-    jobs : sequence of Job
-        The photos to do.
-    settings : BatchSettings
-        What to render.
-    workers : int, default 1
-        1: this process; more: a pool of spawned processes.
-    on_result : callable or None
-        Called with each result as it arrives (the progress line).
-
-    Returns
-    -------
-    list of JobResult
-        One per job.
-
-    Raises
-    ------
-    MienError
-        A pool worker died (killed by the system or a signal): the pool cannot go on.
-    """
-    results = []
-    if workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            results.append(process(job, settings))
-            if on_result:
-                on_result(results[-1])
-        return results
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
-    # spawn: a fresh interpreter per worker (forking a process that holds OpenCV's and BLAS's threads can hang)
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"),
-                             initializer=_init_worker, initargs=(settings.model,)) as pool:
-        futures = [pool.submit(process, job, settings) for job in jobs]
-        try:
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                if on_result:
-                    on_result(results[-1])
-        except BrokenProcessPool:  # a worker was killed (the system out of memory, a kill -9): the pool is gone
-            raise MienError(f"a worker process died (killed, or out of memory?) after {len(results)} of "
-                            f"{len(jobs)} photos; the finished ones are kept: run the same command again to resume "
-                            "(fewer --workers use less memory)") from None
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
-    return results
-
-
-def _init_worker(model_path: str | None) -> None:
-    _exit_with_parent()
-    import engine  # noqa: F401  (single-threaded BLAS before numpy loads)
-
-    _worker_state(model_path)
-
-
-def _exit_with_parent() -> None:
-    """In a pool worker: end this process as soon as its parent is gone. A parent killed by SIGKILL closes no pipe
-    the worker reads from, so the worker would wait on it for good, holding its model (about 120 MB); the parent's
-    sentinel (the end of a pipe only the parent holds open) becomes readable when it dies."""
-    import multiprocessing as mp
-    import threading
-    from multiprocessing.connection import wait
-
-    parent = mp.parent_process()
-    if parent is None:
-        return
-
-    def watch() -> None:
-        wait([parent.sentinel])
-        os._exit(1)
-
-    threading.Thread(target=watch, name="mien-exit-with-parent", daemon=True).start()
-
-
-#: Seconds a scheduler has to accept a connection and answer Mien's first question.
-SCHEDULER_TIMEOUT = 10.0
-#: The address schemes of Dask's comms that reach another process (``inproc://`` is inside one process).
-SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
-
-
-def connect_dask(address: str, timeout: float | None = None):
-    """A ``distributed.Client`` of the Dask scheduler at ``address``, or one line saying why there is none: the
-    address is malformed or of a kind Mien cannot use, nothing listens there, or what listens does not answer
-    as a Dask scheduler within ``timeout`` (an open port that never answers held a batch for good).
-
-    Parameters
-    ----------
-    address : str
-        ``tcp://HOST:PORT`` (or ``tls://``, ``ws://``, ``wss://``; a bare ``HOST:PORT`` is tcp).
-    timeout : float, optional
-        Seconds for the connection and the first answer; None: ``SCHEDULER_TIMEOUT``.
-
-    Returns
-    -------
-    distributed.Client
-        Connected; the caller closes it.
-
-    Raises
-    ------
-    MienError
-        Dask not installed, a bad address, nothing listening, no answer in time, or not a Dask scheduler.
-    """
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise MienError("--scheduler needs Dask: pip install 'mien[dask]'") from None
-    timeout = SCHEDULER_TIMEOUT if timeout is None else timeout
-    address = _check_reachable(str(address), timeout)
-    _ask_identity(address, timeout)
-    try:
-        return Client(address, timeout=timeout)
-    except Exception as exc:  # noqa: BLE001 — whatever Dask raises, the batch ends in one line
-        raise MienError(f"cannot connect to the Dask scheduler at {address}: {reason(exc)}") from None
-
-
-def _ask_identity(address: str, timeout: float) -> None:
-    """Ask the scheduler who it is, giving up after ``timeout`` seconds (Dask's own handshake waits for ever)."""
-    import asyncio
-
-    from distributed.core import rpc
-    from distributed.security import Security
-
-    async def ask():  # with the TLS settings of Dask's configuration, as the Client will use
-        r = rpc(address, timeout=timeout, connection_args=Security().get_connection_args("client"))
-        try:
-            return await asyncio.wait_for(r.identity(), timeout)
-        finally:
-            await r.close_rpc()
-
-    try:
-        answer = asyncio.run(ask())
-    except (TimeoutError, asyncio.TimeoutError):
-        raise MienError(f"the Dask scheduler at {address} accepted the connection but did not answer within "
-                        f"{timeout:g} s (is it a Dask scheduler?)") from None
-    except Exception as exc:  # noqa: BLE001 — a garbage reply can raise anything, even MemoryError
-        raise MienError(f"{address} did not answer as a Dask scheduler ({reason(exc)})") from None
-    if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
-        raise MienError(f"{address} answered, but not as a Dask scheduler")
-
-
-def run_dask(jobs: Sequence[Job], settings: BatchSettings, scheduler, on_result: Callable[[JobResult], None] | None = None,
-             *, window: int = 2000) -> list[JobResult]:
-    """Process ``jobs`` on a Dask cluster (``scheduler``: an address ``tcp://HOST:PORT`` or a ``Client``).
-
-    At most ``window`` photos are in flight at once, so a batch of 10⁶ photos never floods the scheduler. The
-    workers need Mien installed and the photos and the output folder at the same paths (a shared file system).
-
-    Parameters
-    ----------
-    jobs : sequence of Job
-        The photos to do.
-    settings : BatchSettings
-        What to render (sent to the workers).
-    scheduler : str or distributed.Client
-        ``tcp://HOST:PORT`` (connected by :func:`connect_dask`, closed at the end) or a client.
-    on_result : callable or None
-        Called with each result as it arrives.
-    window : int, default 2000
-        Photos in flight at most.
-
-    Returns
-    -------
-    list of JobResult
-        One per job.
-
-    Raises
-    ------
-    MienError
-        As :func:`connect_dask`.
-    """
-    from dask.distributed import as_completed
-
-    own = isinstance(scheduler, str)
-    client = connect_dask(scheduler) if own else scheduler
-    results: list[JobResult] = []
-    try:
-        it = iter(jobs)
-        pending = as_completed()
-        for job in _take(it, window):
-            pending.add(client.submit(process, job, settings, pure=False))
-        for fut in pending:
-            results.append(fut.result())
-            fut.release()
-            if on_result:
-                on_result(results[-1])
-            nxt = next(it, None)
-            if nxt is not None:
-                pending.add(client.submit(process, nxt, settings, pure=False))
-    finally:
-        if own:
-            client.close()
-    return results
-
-
-def _check_reachable(address: str, timeout: float = 5.0) -> str:
-    """``address`` with its scheme (a bare ``HOST:PORT`` is tcp), after failing at once, in one line, when it is
-    not ``SCHEME://HOST:PORT`` of a scheme in ``SCHEDULER_SCHEMES`` or nothing listens there (Dask itself would
-    retry for its whole connect timeout, and raises a ValueError for a scheme it does not know)."""
-    import socket
-    from urllib.parse import urlsplit
-
-    address = address if "://" in address else f"tcp://{address}"
-    parts = urlsplit(address)
-    expected = "expected tcp://HOST:PORT (or " + ", ".join(f"{s}://" for s in SCHEDULER_SCHEMES[1:]) + ")"
-    if parts.scheme == "inproc":
-        raise MienError(f"--scheduler {address!r}: an inproc:// scheduler lives inside one process; {expected}")
-    if parts.scheme not in SCHEDULER_SCHEMES:
-        raise MienError(f"--scheduler {address!r}: unknown address scheme {parts.scheme!r}; {expected}")
-    try:
-        host, port = parts.hostname, parts.port
-    except ValueError:
-        host, port = None, None
-    if not host or not port or parts.path.strip("/"):
-        raise MienError(f"--scheduler {address!r}: {expected}")
-    try:
-        socket.create_connection((host, port), timeout=timeout).close()
-    except (OSError, UnicodeError) as exc:
-        raise MienError(f"cannot reach the Dask scheduler at {address}: {getattr(exc, 'strerror', None) or exc}") \
-            from None
-    return address
-
-
-def _take(it: Iterator, n: int) -> list:
-    out = []
-    for item in it:
-        out.append(item)
-        if len(out) >= n:
-            break
-    return out
 
 
 # -- progress ------------------------------------------------------------------------------------------------------

@@ -9,8 +9,9 @@ import pytest
 from PIL import Image
 
 import resources
-from engine.workflows.batch import (BatchProgress, BatchSettings, JobResult, find_photos, parse_expressions, plan,
-                                    process, run_dask, run_local)
+from engine.workflows.batch import BatchProgress, BatchSettings, JobResult, find_photos, parse_expressions, plan, process
+from engine.workflows.batch_dask import run_dask
+from engine.workflows.batch_local import run_local
 from engine.cli import main
 from engine.errors import MienError
 from engine.files.metadata import read_metadata

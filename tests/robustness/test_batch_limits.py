@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-import engine.workflows.batch as batch
+import engine.workflows.batch_dask as batch_dask
 from engine.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -88,7 +88,7 @@ def test_a_listener_that_is_no_scheduler_fails_in_time_and_leaves_nothing(photos
     """Something listening that never answers held the batch past 120 s despite its timeout; garbage was reported as
     'out of memory' or a traceback. Either way OUT/.mien-batch.json was written first, so a corrected rerun with
     other settings was refused."""
-    monkeypatch.setattr(batch, "SCHEDULER_TIMEOUT", 0.5)
+    monkeypatch.setattr(batch_dask, "SCHEDULER_TIMEOUT", 0.5)
     address = listener(reply)
     out = tmp_path / "out"
     out.mkdir()  # it exists already, empty: it stays so
