@@ -1,9 +1,11 @@
-"""Landmark schemes: named points, groups, contours, mirror pairs and derivation rules, loaded from JSON data."""
+"""Landmark schemes: named points, groups, contours, mirror pairs and derivation rules, loaded from JSON data.
+
+The layout check (does a shape's point order agree with the scheme's?) is :mod:`engine.shapes.scheme_layout`.
+"""
 
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -13,13 +15,11 @@ import numpy as np
 import resources
 from engine.errors import ModelError, SchemeError, reason
 from engine.files.fileio import read_text
+from engine.shapes.scheme_layout import LAYOUT_TOLERANCE, layout_pairs, layout_problems, side_of, sides_of
 from engine.shapes.validation import check_shape
 
 SCHEME_FORMAT = "mien-scheme"
 SCHEME_FORMAT_VERSION = 1
-#: How far a point may lie on the wrong side of a layout relation, in units of the normalisation distance (the
-#: outer eye corners): labelling noise on near-level points (closed lips) must pass, another point order not.
-LAYOUT_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True)
@@ -145,10 +145,10 @@ class LandmarkScheme:
             if len(normalisation) != 2 or normalisation[0] == normalisation[1]:
                 raise SchemeError("'normalisation' must name two different points")
             stable = idx(data.get("stable", []))
-            above = _layout_pairs(data.get("layout", {}), names)
+            above = layout_pairs(data.get("layout", {}), names)
             if mirror is not None:
                 for i, j in enumerate(mirror):
-                    a, b = _side(names[i]), _side(names[j])
+                    a, b = side_of(names[i]), side_of(names[j])
                     if i != j and a != 0 and a == b:
                         raise SchemeError(f"mirror pair {names[i]!r} ↔ {names[j]!r}: both on the same side by name")
             derivations = {}
@@ -434,7 +434,7 @@ class LandmarkScheme:
     @property
     def sides(self) -> np.ndarray:
         """Per point the side its name gives: −1 the subject's right (``right_…``), +1 the left, 0 neither."""
-        return np.array([_side(n) for n in self.names], dtype=int)
+        return sides_of(self.names)
 
     def layout_problems(self, shape: np.ndarray, tolerance: float = LAYOUT_TOLERANCE) -> list[str]:
         """Where ``shape`` contradicts the scheme's layout, one sentence each (empty: consistent).
@@ -464,31 +464,7 @@ class LandmarkScheme:
             ``shape`` has the wrong point count or infinite coordinates.
         """
         shape = check_shape(shape, self.n_points, allow_nan=True)
-        ok = np.isfinite(shape).all(axis=1)
-        a, b = self.normalisation
-        if not (ok[a] and ok[b]):
-            return []
-        unit = float(np.linalg.norm(shape[a] - shape[b]))
-        if unit <= 0:
-            return [f"its normalisation points {self.names[a]!r} and {self.names[b]!r} coincide"]
-        sides = self.sides
-        pairs = [] if self.mirror is None else [
-            (i, j) for i, j in enumerate(self.mirror) if sides[i] < 0 < sides[j] and ok[i] and ok[j]]
-        across = np.array([1.0, 0.0])
-        if pairs:
-            r, l = np.array(pairs).T
-            v = (shape[l] - shape[r]).sum(axis=0)
-            if np.linalg.norm(v) > 1e-9 * unit:
-                across = v / np.linalg.norm(v)
-        down = np.array([-across[1], across[0]])
-        out = []
-        for i, j in pairs:
-            if (shape[j] - shape[i]) @ across < -tolerance * unit:
-                out.append(f"{self.names[j]!r} ({j}) lies on the subject's right of {self.names[i]!r} ({i})")
-        for i, j in self.above:
-            if ok[i] and ok[j] and (shape[j] - shape[i]) @ down < -tolerance * unit:
-                out.append(f"{self.names[i]!r} ({i}) lies below {self.names[j]!r} ({j})")
-        return out
+        return layout_problems(shape, self.names, self.mirror, self.normalisation, self.above, tolerance)
 
     def check_layout(self, shape: np.ndarray, what: str = "") -> np.ndarray:
         """``shape`` if it agrees with the scheme's layout (:meth:`layout_problems`), else :class:`SchemeError`
@@ -567,36 +543,6 @@ class LandmarkScheme:
         out = np.tile([0.0, 1.0], (self.n_points, 1))
         out[ok] = normal[ok] / length[ok, None]
         return out
-
-
-def _side(name: str) -> int:
-    """−1 if a point's name says the subject's right (a ``right`` token), +1 for ``left``, else 0."""
-    tokens = set(re.split(r"[^a-z0-9]+", name.lower()))
-    return (-1 if "right" in tokens else 0) + (1 if "left" in tokens else 0)
-
-
-def _layout_pairs(layout, names: tuple[str, ...]) -> tuple[tuple[int, int], ...]:
-    """``layout.above`` of a scheme's JSON: pairs of point names (or indices), checked."""
-    if not isinstance(layout, dict):
-        raise SchemeError("'layout' must be an object")
-    out = []
-    for pair in layout.get("above", []):
-        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
-            raise SchemeError(f"layout 'above' entries are [upper, lower] point pairs, got {pair!r}")
-        idx = []
-        for p in pair:
-            if isinstance(p, str):
-                if p not in names:
-                    raise SchemeError(f"layout names an unknown point {p!r}")
-                idx.append(names.index(p))
-            elif isinstance(p, int) and not isinstance(p, bool) and 0 <= p < len(names):
-                idx.append(p)
-            else:
-                raise SchemeError(f"layout point {p!r} is neither a point name nor an index")
-        if idx[0] == idx[1]:
-            raise SchemeError(f"layout pair {pair!r} names one point twice")
-        out.append((idx[0], idx[1]))
-    return tuple(out)
 
 
 @lru_cache(maxsize=32)
