@@ -22,7 +22,8 @@ own expression (posterior mean) is taken off, the target's mean displacement add
 beyond ``±3√λ_j`` move) and aligned back onto the source on its stable points.
 
 The array-level training (steps 1–4 and the cross-validation) is :mod:`engine.expressions.expression_training`,
-the statistics of step 5 :mod:`engine.expressions.deviations`; this module holds the model they build.
+the statistics of step 5 :mod:`engine.expressions.deviations`, reading a model file
+:mod:`engine.expressions.expression_io`; this module holds the model they build.
 """
 
 
@@ -37,22 +38,22 @@ import numpy as np
 
 import resources
 from engine.constants import BASE_EXPRESSIONS, EXPRESSIONS, INTENSITIES
-from engine.errors import DatasetError, MienError, ModelError, SchemeError, ShapeError, reason
+from engine.errors import DatasetError, MienError, ModelError, ShapeError
 from engine.expressions.deviations import Deviations, transfer_predictions
 from engine.expressions.expression_ids import EXPR_INDEX, N0, base_of, check_expressions  # noqa: F401 (re-exported)
 from engine.expressions.expression_training import (  # noqa: F401 (DEFAULT_OPTIONS, impute_tensor: re-exported)
     DEFAULT_OPTIONS, ImputationStart, TensorFit, alignment_points, check_tensor, cross_validate, fit_tensor,
     impute_tensor, resolve_options)
-from engine.files.model_io import load_model, meta_info, require, require_spread, save_model
+from engine.expressions.expression_io import KIND, read_expression_model
+from engine.files.model_io import save_model
 from engine.progress import ProgressCallback
 from engine.shapes.dataset import Dataset
 from engine.shapes.pdm import PointDistributionModel
 from engine.shapes.procrustes import align_batch, apply_similarity, similarity_params
-from engine.shapes.scheme import LandmarkScheme, bundled_schemes, require_scheme
+from engine.shapes.scheme import LandmarkScheme
 from engine.expressions.strength import strength_weights
 from engine.shapes.validation import check_expression, check_mode, check_nondegenerate, check_shape, check_targets
 
-KIND = "expression"
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -587,76 +588,7 @@ class ExpressionModel:
         ModelError
             Missing, foreign, corrupt, tampered or inconsistent file, or the wrong scheme.
         """
-        meta, arrays = load_model(path, KIND, scheme=scheme)
-        try:
-            people = tuple(str(p) for p in meta["people"])
-            n = int(meta["n_points"])
-            noise = float(meta["noise"])
-            reg = {k: float(meta["regularisation"][k])
-                   for k in ("paper", "deviation_scale", "identity_shrinkage", "deviation_shrinkage")}
-            try:
-                expressions = check_expressions([str(e) for e in meta["expressions"]])
-            except DatasetError as exc:
-                raise ModelError(f"{path}: bad expression list ({exc})") from None
-            if list(expressions) != [str(e) for e in meta["expressions"]]:
-                raise ModelError(f"{path}: expression list out of order (tampered or corrupt)")
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ModelError(f"{path}: malformed expression-model metadata ({reason(exc)})") from None
-        m, d2, ne = len(people), 2 * n, len(expressions)
-        ref = require(arrays, path, "reference", (n, 2))
-        fmean = require(arrays, path, "feature_mean", (d2,))
-        basis = require(arrays, path, "basis", (d2, None))
-        offsets = require(arrays, path, "offsets", (ne, d2))
-        core = require(arrays, path, "core", (None, None, None))
-        rp, re_, rf = core.shape
-        up = require(arrays, path, "person_factor", (m, rp))
-        ue = require(arrays, path, "expression_factor", (ne, re_))
-        uf = require(arrays, path, "feature_factor", (basis.shape[1], rf))
-        mu = require(arrays, path, "prior_mean", (rp,))
-        cov = require(arrays, path, "prior_cov", (rp, rp))
-        imputed = require(arrays, path, "imputed", (m, ne))
-        idx = require(arrays, path, "align_indices", (None,))
-        nf = basis.shape[1]
-        ident = require(arrays, path, "dev_identity_factor", (nf, None))
-        dev = Deviations(require(arrays, path, "dev_neutral_mean", (nf,)), require(arrays, path, "dev_means", (ne, nf)),
-                         ident, require(arrays, path, "dev_deviation_factors", (ne, nf, ident.shape[1])),
-                         require(arrays, path, "dev_beta", (ne, ne)))
-        pdm = PointDistributionModel.from_arrays(arrays, meta, path, prefix="pdm_")
-        scheme = _model_scheme(meta, path, n)
-        if pdm.n_points != n or imputed.dtype != bool or idx.dtype.kind not in "iu" or \
-                (idx.size and (idx.min() < 0 or idx.max() >= n)):
-            raise ModelError(f"{path}: inconsistent expression-model arrays (tampered or corrupt)")
-        require_spread(ref[np.unique(idx)], path, "alignment points")  # else the user's face.pts would be blamed
-        for name, u in (("person", up), ("expression", ue), ("feature", uf), ("feature basis", basis)):
-            if not np.allclose(u.T @ u, np.eye(u.shape[1]), atol=1e-6):
-                raise ModelError(f"{path}: {name} factor is not orthonormal (tampered or corrupt)")
-        if not (noise > 0 and np.isfinite(noise)) or not all(np.isfinite(v) and v >= 0 for v in reg.values()) \
-                or reg["paper"] <= 0 or reg["deviation_scale"] <= 0:
-            raise ModelError(f"{path}: bad noise or regularisation values")
-        try:
-            np.linalg.cholesky(cov)
-        except np.linalg.LinAlgError:
-            raise ModelError(f"{path}: prior covariance is not positive definite (tampered or corrupt)") from None
-        return cls(scheme, people, imputed, pdm, ref, fmean, basis, offsets, core, up, ue, uf, mu, cov,
-                   noise, dev, reg, idx.astype(int), meta_info(meta, path), expressions)
-
-
-def _model_scheme(meta: dict, path, n_points: int) -> LandmarkScheme:
-    """The scheme a model file carries (``scheme_definition``); a file from before models carried it names a
-    bundled one, or is refused saying to retrain it."""
-    if "scheme_definition" in meta:
-        try:
-            scheme = LandmarkScheme.from_dict(meta["scheme_definition"])
-        except SchemeError as exc:
-            raise ModelError(f"{path}: the model's scheme is unusable ({exc})") from None
-        if scheme.n_points != n_points or scheme.name != str(meta.get("scheme")):
-            raise ModelError(f"{path}: the model's scheme {scheme.name!r} ({scheme.n_points} points) does not match "
-                             f"the model ({meta.get('scheme')!r}, {n_points} points)")
-        return scheme
-    if str(meta.get("scheme")) not in bundled_schemes():
-        raise ModelError(f"{path}: an older expression model that names scheme {meta.get('scheme')!r} without "
-                         f"carrying it, and this Mien has no such scheme; retrain it with `mien train-expressions`")
-    return require_scheme(meta, path, n_points)
+        return cls(*read_expression_model(path, scheme))
 
 
 def default_model_path() -> Path:
