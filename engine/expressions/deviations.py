@@ -164,7 +164,20 @@ def _point_medians(rows: np.ndarray, n_iter: int = 20) -> np.ndarray:
 
 
 def shrunk(factor: np.ndarray, shrinkage: float) -> np.ndarray:
-    """``(1 − γ) F Fᵀ + γ (tr / d) I``: a covariance from its factor, shrunk towards a scaled identity."""
+    """``(1 − γ) F Fᵀ + γ (tr / d) I``: a covariance from its factor, shrunk towards a scaled identity.
+
+    Parameters
+    ----------
+    factor : ndarray, shape (d, r)
+        ``F`` with covariance ``F Fᵀ``.
+    shrinkage : float
+        ``γ``, 0 … 1.
+
+    Returns
+    -------
+    ndarray, shape (d, d)
+        The shrunk covariance.
+    """
     cov = factor @ factor.T
     tau = np.trace(cov) / len(cov)
     return (1.0 - shrinkage) * cov + shrinkage * max(tau, 1e-300) * np.eye(len(cov))
@@ -180,7 +193,24 @@ def _factor(rows: np.ndarray) -> np.ndarray:
 
 
 def transfer_predictions(dev: Deviations, W: np.ndarray, x: np.ndarray, s: int) -> np.ndarray:
-    """(13, 2n) transfer prediction of every expression from a model-frame shape ``x`` showing expression ``s``."""
+    """The transfer prediction of every expression from a model-frame shape ``x`` showing expression ``s``.
+
+    Parameters
+    ----------
+    dev : Deviations
+        The model's statistics.
+    W : ndarray, shape (k, d, d)
+        Posterior-mean maps per source expression (:meth:`Deviations.gains`).
+    x : ndarray, shape (d,)
+        The shape (features or flattened model-frame coordinates, as ``dev``).
+    s : int
+        Index of the expression ``x`` shows.
+
+    Returns
+    -------
+    ndarray, shape (k, d)
+        One predicted shape per expression.
+    """
     r = x - dev.neutral_mean - dev.means[s]
     v = W[s] @ r
     neutral = x - dev.means[s] - v

@@ -141,7 +141,20 @@ class TensorFit:
         return np.einsum("dl,pel->edp", self.basis, t)
 
     def estimators(self, lam: float) -> tuple[np.ndarray, np.ndarray]:
-        """Per source expression, ``(K_s, k_s)`` with MAP person vector ``u = K_s x + k_s`` at noise ``λσ²``."""
+        """Per source expression, ``(K_s, k_s)`` with MAP person vector ``u = K_s x + k_s`` at noise ``λσ²``.
+
+        Parameters
+        ----------
+        lam : float
+            ``λ``, the noise's scale.
+
+        Returns
+        -------
+        K : ndarray, shape (k, r_person, 2n)
+            Gain per source expression.
+        k : ndarray, shape (k, r_person)
+            Offset per source expression.
+        """
         G = self.person_maps
         Ci = np.linalg.inv(self.prior_cov)
         s2 = lam * self.noise
@@ -167,8 +180,30 @@ class ImputationStart:
 
 def fit_tensor(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkScheme, pdm_mean: np.ndarray,
                 opts: dict, start: ImputationStart | None = None, expressions: tuple[str, ...] = EXPRESSIONS) -> TensorFit:
-    """Train the decomposition on a (m, k, n, 2) shape tensor of ``expressions`` with an observed mask (``start``:
-    where the imputation of the missing cells begins, instead of person mean + expression mean)."""
+    """Train the decomposition on a shape tensor of ``expressions`` with an observed mask.
+
+    Parameters
+    ----------
+    tensor : ndarray, shape (m, k, n, 2)
+        Checked shapes (:func:`check_tensor`), anything in unobserved cells.
+    observed : ndarray of bool, shape (m, k)
+        Which cells are data.
+    scheme : LandmarkScheme
+        Their scheme (its stable points fix the model frame).
+    pdm_mean : ndarray, shape (n, 2)
+        The model frame.
+    opts : dict
+        Resolved options (:func:`resolve_options`).
+    start : ImputationStart, optional
+        Where the imputation of the missing cells begins; None: person mean + expression mean.
+    expressions : tuple of str, default EXPRESSIONS
+        The k expressions, canonical order.
+
+    Returns
+    -------
+    TensorFit
+        Everything the model and the evaluation need.
+    """
     idx = alignment_points(scheme)
     shapes = tensor[observed]
     aligned = align_batch(shapes, np.broadcast_to(pdm_mean, shapes.shape), idx).reshape(len(shapes), -1)
@@ -276,7 +311,37 @@ def _pair_errors(fit: TensorFit, x: np.ndarray, observed: np.ndarray, lams: Sequ
 
 def cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, done=0, total=1, start=None,
                     expressions=EXPRESSIONS) -> dict:
-    """Choose λ (paper) and the deviation scale (transfer) by K-fold cross-validation over the training people."""
+    """Choose λ (paper) and the deviation scale (transfer) by K-fold cross-validation over the training people.
+
+    Parameters
+    ----------
+    tensor : ndarray, shape (m, k, n, 2)
+        Checked shapes, as for :func:`fit_tensor`.
+    observed : ndarray of bool, shape (m, k)
+        Which cells are data.
+    scheme : LandmarkScheme
+        Their scheme.
+    pdm_mean : ndarray, shape (n, 2)
+        The model frame.
+    opts : dict
+        Resolved options (the candidates ``lambdas``, ``deviation_scales``, ``cv_folds``).
+    progress : ProgressCallback, optional
+        Called after each fold.
+    done : int, default 0
+        Progress steps already done before the folds.
+    total : int, default 1
+        Progress steps in all.
+    start : ImputationStart, optional
+        The whole training's fill, to start each fold's imputation.
+    expressions : tuple of str, default EXPRESSIONS
+        The k expressions.
+
+    Returns
+    -------
+    dict
+        The candidates, their mean errors per held-out pair, the pair count, the chosen ``paper`` λ and
+        ``deviation_scale`` (defaults and a ``note`` when too few people for any fold).
+    """
     lams = tuple(float(v) for v in opts["lambdas"])
     scales = tuple(float(v) for v in opts["deviation_scales"])
     m = len(tensor)
@@ -308,8 +373,30 @@ def cross_validate(tensor, observed, scheme, pdm_mean, opts, progress=None, done
 
 
 def check_tensor(tensor, observed, scheme, expressions=None):
-    """The scheme, shapes, mask and expression list of training data, checked (or :class:`DatasetError`); the
-    expressions come back in canonical order, the tensor's columns with them."""
+    """The scheme, shapes, mask and expression list of training data, checked; the expressions come back in
+    canonical order, the tensor's columns with them.
+
+    Parameters
+    ----------
+    tensor : array_like, shape (m, k, n, 2)
+        Shapes, NaN where unobserved.
+    observed : array_like of bool, shape (m, k)
+        Which cells are data.
+    scheme : LandmarkScheme or str
+        The scheme (or a bundled name / scheme file).
+    expressions : sequence of str, optional
+        The k expression ids of the columns; None: all 13.
+
+    Returns
+    -------
+    tuple
+        ``(scheme, tensor, observed, expressions)``, checked and in canonical order.
+
+    Raises
+    ------
+    DatasetError
+        Wrong shapes, a bad expression list, NaN in observed cells, fewer than two people, an expression nobody shows.
+    """
     scheme = load_scheme(scheme)
     tensor = np.asarray(tensor, dtype=float)
     observed = np.asarray(observed, dtype=bool)

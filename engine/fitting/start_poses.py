@@ -40,7 +40,20 @@ def pose_from(scale: float, rotation: float, anchor_image: np.ndarray, anchor: n
 
 
 def rotate(v: np.ndarray, angle: float) -> np.ndarray:
-    """The 2-vector ``v`` turned by ``angle`` radians."""
+    """The 2-vector ``v`` turned by ``angle`` radians.
+
+    Parameters
+    ----------
+    v : ndarray, shape (2,)
+        A vector.
+    angle : float
+        Radians, counter-clockwise in (x, y).
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        The turned vector.
+    """
     c, s = np.cos(angle), np.sin(angle)
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 

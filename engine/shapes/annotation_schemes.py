@@ -15,7 +15,18 @@ from engine.shapes.validation import check_nondegenerate, check_shape
 
 
 def numeric_names(names: tuple[str, ...]) -> np.ndarray | None:
-    """Point numbers from names like ``00`` … ``67`` or ``1`` … ``68`` (0-based if a ``0`` is among them), or None."""
+    """Point numbers from names like ``00`` … ``67`` or ``1`` … ``68`` (0-based if a ``0`` is among them).
+
+    Parameters
+    ----------
+    names : tuple of str
+        A file's point names.
+
+    Returns
+    -------
+    ndarray of int or None
+        0-based point numbers, or None when the names are not all numbers.
+    """
     if not names or not all(re.fullmatch(r"\d{1,6}", n.strip()) for n in names):
         return None
     nums = np.array([int(n) for n in names])
@@ -71,7 +82,25 @@ def to_scheme(record: FaceRecord, scheme: LandmarkScheme, *,
 
 
 def scheme_order(record: FaceRecord, scheme: LandmarkScheme) -> np.ndarray:
-    """The record's points ordered as ``scheme`` (or a bundled source scheme of it) expects them."""
+    """The record's points ordered as ``scheme`` (or a bundled source scheme of it) expects them.
+
+    Parameters
+    ----------
+    record : FaceRecord
+        A face as read.
+    scheme : LandmarkScheme
+        The scheme it goes into.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        The points by name or number where the file gives them (NaN where missing), else in file order.
+
+    Raises
+    ------
+    SchemeError
+        Point numbers neither 0- nor 1-based, or names the scheme does not know.
+    """
     pts = check_shape(record.points, allow_nan=True, what="points")
     names = record.names
     if not names or all(not n for n in names):
@@ -130,7 +159,20 @@ def check_in_scheme(points: np.ndarray, scheme: LandmarkScheme) -> None:
 
 def bundled_of_count(n: int, scheme: LandmarkScheme) -> LandmarkScheme | None:
     """The bundled scheme of ``n`` points when ``n`` is neither ``scheme``'s count nor one it derives from, and
-    ``scheme`` relates to it (:meth:`LandmarkScheme.shape_from`), else None."""
+    ``scheme`` relates to it (:meth:`LandmarkScheme.shape_from`).
+
+    Parameters
+    ----------
+    n : int
+        A file's point count.
+    scheme : LandmarkScheme
+        The scheme the points go into.
+
+    Returns
+    -------
+    LandmarkScheme or None
+        That bundled scheme, or None.
+    """
     if n == scheme.n_points or scheme.can_derive_from(n):
         return None
     found = [load_scheme(b) for b in bundled_schemes() if b != scheme.name and load_scheme(b).n_points == n]

@@ -16,18 +16,58 @@ LAYOUT_TOLERANCE = 0.05
 
 
 def side_of(name: str) -> int:
-    """−1 if a point's name says the subject's right (a ``right`` token), +1 for ``left``, else 0."""
+    """The side a point's name says: −1 the subject's right (a ``right`` token), +1 the left, else 0.
+
+    Parameters
+    ----------
+    name : str
+        A point name, e.g. ``right_eye_outer``.
+
+    Returns
+    -------
+    int
+        −1, +1 or 0.
+    """
     tokens = set(re.split(r"[^a-z0-9]+", name.lower()))
     return (-1 if "right" in tokens else 0) + (1 if "left" in tokens else 0)
 
 
 def sides_of(names: tuple[str, ...]) -> np.ndarray:
-    """Per point the side its name gives (:func:`side_of`), as an int array."""
+    """Per point the side its name gives (:func:`side_of`).
+
+    Parameters
+    ----------
+    names : tuple of str
+        A scheme's point names.
+
+    Returns
+    -------
+    ndarray of int, shape (n_points,)
+        −1, +1 or 0 per point.
+    """
     return np.array([side_of(n) for n in names], dtype=int)
 
 
 def layout_pairs(layout, names: tuple[str, ...]) -> tuple[tuple[int, int], ...]:
-    """``layout.above`` of a scheme's JSON: pairs of point names (or indices), checked."""
+    """``layout.above`` of a scheme's JSON: pairs of point names (or indices), checked.
+
+    Parameters
+    ----------
+    layout : dict
+        The JSON's ``layout`` object.
+    names : tuple of str
+        The scheme's point names.
+
+    Returns
+    -------
+    tuple of (int, int)
+        (upper, lower) point indices.
+
+    Raises
+    ------
+    SchemeError
+        Not an object, a pair that is not two points, an unknown name or index, one point twice.
+    """
     if not isinstance(layout, dict):
         raise SchemeError("'layout' must be an object")
     out = []

@@ -350,7 +350,18 @@ def check_manifest(out: Path, settings: BatchSettings, *, overwrite: bool = Fals
 
 @cache
 def worker_state(model_path: str | None):
-    """Per process, once: the engine imported and the expression model loaded (the ASM loads on first fit)."""
+    """Per process, once: the engine imported and the expression model loaded (the ASM loads on first fit).
+
+    Parameters
+    ----------
+    model_path : str or None
+        An expression model file; None: the bundled one.
+
+    Returns
+    -------
+    ExpressionModel
+        The model, cached for the process.
+    """
     import cv2
 
     from engine.expressions.expression import ExpressionModel, load_default_expression_model
