@@ -12,9 +12,12 @@ For one photo (:class:`MouthInside`, built once per synthesis session):
   column in the inner lips' frame (corner to corner), row by row: the exemplar's upper row hangs from the target's
   upper lip at the photo's scale (never stretched), its lower row stands on the lower lip, and only the cavity
   between them (the dark, the tongue) stretches or shrinks with the opening; where the opening is too low for both
-  rows the upper one goes in front (a bite). Where the photo shows its own teeth, only the exemplar's cavity (the
-  band between its rows) fills the opening, and the photo's teeth go on top, rigid (upper with the skull, lower with
-  the jaw), with the rows continued beyond their ends from their own outermost teeth;
+  rows the upper one goes in front (a bite). Where the photo shows a coherent row of its own teeth (:func:`row_extent`:
+  across most of the opening, more than a sliver high), that row goes on top, rigid (upper with the skull, lower with
+  the jaw), continued beyond its ends from its own outermost teeth, and the exemplar's same row lies behind it, its
+  edge at the own row's edge (what a lip lifting off the own row, or a wider opening, reveals is the exemplar's
+  teeth and gum, never a dark band); a row the photo shows only in fragments (a few teeth, a thin strip) is the
+  exemplar's, its teeth coloured as the photo's own;
 * the layer is blended under the lips with an edge as soft as the photo's own edges.
 
 Nothing is drawn: every pixel of the opening is a pixel of a photograph, moved.
@@ -30,15 +33,26 @@ import numpy as np
 from engine.warping.appearance import LabTransfer, edge_blur, from_lab, match_blur, noise_sigma, to_lab
 from engine.warping.face_warp import SeamShape
 from engine.warping.layers import Rigid, as_float, blend_into, warp_rigid
+from engine.warping.mouth import TEETH_EXTEND_SHADE
 
 #: The photo shows its own teeth (composed rigidly on top) above this share of its mouth's width squared.
 OWN_TEETH = 0.01
 #: The rows' visible heights (share of the opening's height at the middle) never add up to more than this: some
 #: cavity is always left to stretch.
 ROWS_MAX = 0.9
-#: With the photo's own teeth, the exemplar's cavity band less this share of it at either edge (its rows' edges)
-#: fills the opening.
-CAVITY_INNER = 0.3
+#: A row of the photo's own teeth is kept (composed rigidly on top) only if its columns cover at least this share of
+#: the target opening's length ...
+ROW_COVER = 0.55
+#: ... and its columns are at least this share of the mouth's width high (median): else it is fragments or a thin
+#: strip, and the exemplar's row replaces it.
+ROW_THIN = 0.06
+#: The exemplar's teeth take the photo's own teeth's lightness by a gain in these bounds (and their chroma's mean).
+TEETH_L_GAIN = (0.7, 1.2)
+#: Fewest pixels of the photo's own teeth to match the exemplar's teeth to.
+TEETH_MIN_PX = 12
+#: Behind a kept own row, what lies beyond the exemplar's row towards its lip is its row this share of the row's
+#: height inside its edge, continued.
+ANCHORED_INSET = 0.3
 #: How much of the target lip's bending (relative to the exemplar's) a row follows (0: none, the row moves with
 #: its lip's middle; 1: each column hangs from its lip).
 FOLLOW = 0.35
@@ -82,7 +96,7 @@ def _descriptor(seam: SeamShape, face: float) -> tuple[float, float]:
     return max(gap, 0.0) / face, seam.length / face
 
 
-def choose(seam: SeamShape, face: float, exemplars, width_px: float, cavity_only: bool = False) -> int | None:
+def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
     """The index of the exemplar whose opening best fits a target's.
 
     Parameters
@@ -95,8 +109,6 @@ def choose(seam: SeamShape, face: float, exemplars, width_px: float, cavity_only
         The gallery's analysed exemplars.
     width_px : float
         The photo's mouth width (px): its resolution.
-    cavity_only : bool, default False
-        Only the exemplar's cavity (between its rows) is used: compare the target's opening with that.
 
     Returns
     -------
@@ -110,13 +122,37 @@ def choose(seam: SeamShape, face: float, exemplars, width_px: float, cavity_only
     best, cost = None, np.inf
     for k, ex in enumerate(exemplars):
         gap_e, len_e = _descriptor(ex.seam, ex.face)
-        if cavity_only:
-            gap_e = ex.rows()[2]
         c = abs(np.log(max(gap_t, GAP_FLOOR) / max(gap_e, GAP_FLOOR))) + WIDTH_WEIGHT * abs(np.log(len_t / len_e)) \
             + ENLARGE_WEIGHT * max(0.0, np.log(width_px / max(ex.width_px, 1.0)))
         if c < cost:
             best, cost = k, c
     return best
+
+
+def row_extent(row: np.ndarray, seam: SeamShape | None, origin) -> tuple[float, float]:
+    """(the length a row of teeth covers along the opening, px: its seam-frame columns holding a tooth pixel; its
+    median column height, px).
+
+    Parameters
+    ----------
+    row : ndarray of bool, shape (h, w)
+        The row's teeth over a crop.
+    seam : SeamShape or None
+        The inner lips.
+    origin : (float, float)
+        Top-left (x, y) of the crop in image pixels.
+
+    Returns
+    -------
+    (float, float)
+        (0, 0) for an empty row or without a seam.
+    """
+    ys, xs = np.nonzero(row)
+    if seam is None or len(ys) == 0:
+        return 0.0, 0.0
+    q = seam.local(np.column_stack([xs + origin[0], ys + origin[1]]).astype(np.float64))
+    _, counts = np.unique(np.rint(q[:, 0]).astype(int), return_counts=True)
+    return float(len(counts)), float(np.median(counts))
 
 
 def _scaled_seam(ex, scale: float, origin: np.ndarray) -> SeamShape:
@@ -152,6 +188,33 @@ def _lower_reach(mouth) -> float | None:
     return float(np.percentile(np.interp(q[:, 0], seam.xs, seam.yl) - q[:, 1], 98))
 
 
+def _rim_reach(mouth) -> tuple[float, float]:
+    """How far (px) the photo's lip rim (lip inside the landmarks' opening, which stays lip in any target: see
+    :meth:`MouthInside.compose`) reaches into the opening from its upper and its lower lip over the middle of the
+    mouth (the median over the columns within :data:`engine.warping.mouth.MIDDLE` of the middle, bounded by the depth
+    it is kept to); (0, 0) without a seam or a rim there."""
+    from engine.warping.mouth import MIDDLE
+
+    seam = mouth.seam
+    ys, xs = np.nonzero(mouth.rim > 0.5)
+    if seam is None or len(ys) == 0:
+        return 0.0, 0.0
+    q = seam.local(np.column_stack([xs + mouth.box[0], ys + mouth.box[1]]).astype(np.float64))
+    yu = np.interp(q[:, 0], seam.xs, seam.yu)
+    yl = np.interp(q[:, 0], seam.xs, seam.yl)
+    mid = np.abs(q[:, 0] - 0.5 * seam.length) <= MIDDLE * seam.length
+    col = np.rint(q[:, 0]).astype(int)
+    out = []
+    for sel, depth in ((mid & (q[:, 1] - yu <= yl - q[:, 1]), q[:, 1] - yu), (mid & (q[:, 1] - yu > yl - q[:, 1]),
+                                                                           yl - q[:, 1])):
+        if not sel.any():
+            out.append(0.0)
+            continue
+        per = [depth[sel][col[sel] == c].max() + 0.5 for c in np.unique(col[sel])]
+        out.append(float(min(np.median(per), mouth.rim_depth + 1.0)))
+    return out[0], out[1]
+
+
 class MouthInside:
     """The inside of one photo's mouth for any target opening (see the module's docstring).
 
@@ -181,14 +244,45 @@ class MouthInside:
         self.blur = edge_blur(crop)
         self.noise = noise_sigma(crop, skin)
         self.own_teeth = mouth.teeth_area >= OWN_TEETH * mouth.width ** 2
+        origin = mouth.box[:2]
+        #: Each own row's (covered length, median height) in px (see :meth:`kept_rows`).
+        self.rows = (row_extent(mouth.seen_upper, mouth.seam, origin), row_extent(mouth.seen_lower, mouth.seam, origin))
+        seen = mouth.seen_upper | mouth.seen_lower
+        self.teeth_lab = to_lab(crop[..., :3] if crop.shape[2] >= 3 else crop, self.peak)[seen] \
+            if self.own_teeth and seen.sum() >= TEETH_MIN_PX else None
+        self._seen_upper = cv2.GaussianBlur(mouth.seen_upper.astype(np.float32), (0, 0), 0.5)
+        #: The photo shows some of its upper teeth (a smile): an opening shows an upper row.
+        self.shows_upper = bool(self.own_teeth and mouth.seen_upper.sum() >= TEETH_MIN_PX)
         self._prepared: dict[int, Prepared] = {}
         self._lower_reach = _lower_reach(mouth)
+        self._rim = _rim_reach(mouth)  # the photo's lip rim that stays lip: a row hangs from below it
         rng = np.random.default_rng(0)
         self._grain = rng.standard_normal((GRAIN_TILE, GRAIN_TILE)).astype(np.float32)
         self.last: str | None = None  # the exemplar the last frame used
+        self.last_rows: np.ndarray | None = None  # (h, w) float32 over the last layer's box: where its rows show
         #: The mouth width (px) the exemplars are chosen for: the full photo's, also in a preview's smaller copy of
         #: it (so that preview and export show the same mouth).
         self.resolution = float(mouth.width)
+
+    def kept_rows(self, seam: SeamShape) -> tuple[bool, bool]:
+        """Which of the photo's own rows (upper, lower) are composed on top in the target opening ``seam``: those
+        covering at least :data:`ROW_COVER` of its length, at least :data:`ROW_THIN` of the mouth's width high.
+
+        Parameters
+        ----------
+        seam : SeamShape
+            The target's opening.
+
+        Returns
+        -------
+        (bool, bool)
+            Upper row kept, lower row kept.
+        """
+        if not self.own_teeth:
+            return False, False
+        length = max(seam.length, 1e-6)
+        thin = ROW_THIN * self.mouth.width
+        return tuple(bool(cover >= ROW_COVER * length and height >= thin) for cover, height in self.rows)
 
     def prepared(self, k: int) -> Prepared:
         """Exemplar ``k`` at this photo's scale, colour, sharpness and grain (computed once, kept).
@@ -253,16 +347,46 @@ class MouthInside:
         lab0 = to_lab(np.clip(px, 0, 255), 255.0)
         lab = transfer(lab0)
         if teeth is not None:  # teeth are not skin: they keep most of their own colour, a little of the photo's
-            # (the segmented rows, and whatever is as grey as teeth: the side teeth in the cheeks' shadow)
+            # (the segmented rows, and whatever is as grey as teeth: the side teeth in the cheeks' shadow) — or, where
+            # the photo shows its own teeth, take theirs
             grey = np.clip((GREY_CHROMA[1] - np.hypot(lab0[..., 1], lab0[..., 2])) / (GREY_CHROMA[1] - GREY_CHROMA[0]),
                            0.0, 1.0)
-            k = np.maximum(np.clip(cv2.resize(teeth, size, interpolation=interp), 0.0, 1.0), grey)[..., None]
-            lab = lab * (1 - k * TEETH_KEEP) + lab0 * (k * TEETH_KEEP)
+            weight = np.clip(cv2.resize(teeth, size, interpolation=interp), 0.0, 1.0)
+            k = np.maximum(weight, grey)[..., None]
+            if self.teeth_lab is not None and (weight > 0.5).sum() >= TEETH_MIN_PX:
+                lab = lab * (1 - k) + self._teeth_transfer(lab0[weight > 0.5])(lab0) * k
+            else:
+                lab = lab * (1 - k * TEETH_KEEP) + lab0 * (k * TEETH_KEEP)
         lab[..., 0] = np.clip(lab[..., 0], 0.0, 100.0)
         px = from_lab(lab, 255.0, 3)
         return match_blur(px, self.blur)  # blurred until its edges are as soft as the photo's (never sharpened)
 
-    def layer(self, seam: SeamShape, box) -> np.ndarray | None:
+    def _teeth_transfer(self, exemplar_teeth: np.ndarray) -> LabTransfer:
+        """The CIELAB transfer of an exemplar's teeth onto the photo's own: lightness by the ratio of the means of
+        their lit halves (bounded by :data:`TEETH_L_GAIN`), chroma (a, b) by the difference of those means."""
+        def lit(lab):  # the lit half of the teeth (edge pixels mixed with lip or shadow left out)
+            return lab[lab[:, 0] >= np.median(lab[:, 0])].mean(axis=0)
+
+        own, ex = lit(self.teeth_lab), lit(exemplar_teeth)
+        gain = np.ones(3, np.float32)
+        gain[0] = np.clip(own[0] / max(ex[0], 1e-3), *TEETH_L_GAIN)
+        offset = np.zeros(3, np.float32)
+        offset[1:] = own[1:] - ex[1:]
+        if self.channels == 1:
+            gain[1:], offset[1:] = 0.0, 0.0
+        return LabTransfer(gain, offset)
+
+    def _own_edge(self, seam: SeamShape, y: float | None, rigid: Rigid | None) -> float | None:
+        """The target-seam-frame y of the photo's own row edge at seam-frame y ``y`` of its middle, moved by
+        ``rigid``; None without either."""
+        src = self.mouth.seam
+        if y is None or rigid is None or src is None:
+            return None
+        p = src.origin + src.axes @ np.array([0.5 * src.length, y])
+        return float(seam.local(rigid(p[None, :]))[0, 1])
+
+    def layer(self, seam: SeamShape, box, skull: Rigid | None = None, jaw: Rigid | None = None,
+              keep: tuple[bool, bool] = (False, False)) -> np.ndarray | None:
         """(h, w, C) float32 over ``box`` (photo px): the chosen exemplar carried into the target opening ``seam``
         (see the module's docstring), with the photo's grain; None without exemplars.
 
@@ -272,13 +396,19 @@ class MouthInside:
             The target's mouth opening.
         box : (int, int, int, int)
             ``(x0, y0, x1, y1)`` photo pixels.
+        skull, jaw : Rigid, optional
+            Source → target motions of the photo's own upper and lower teeth.
+        keep : (bool, bool), default (False, False)
+            The photo's own upper and lower rows go on top (:meth:`kept_rows`): the exemplar's same row lies behind
+            each, its edge facing the other row at the own row's (moved by ``skull`` or ``jaw``), never leaving its
+            lip.
 
         Returns
         -------
         ndarray of float32 or None
             The layer's pixels.
         """
-        k = choose(seam, self.face, self.exemplars, self.resolution, self.own_teeth)
+        k = choose(seam, self.face, self.exemplars, self.resolution)
         if k is None:
             return None
         ex = self.prepared(k)
@@ -291,6 +421,74 @@ class MouthInside:
         gy = np.arange(y0, y1, dtype=np.float64) - seam.origin[1]
         qx = gx[None, :] * ax[0] + gy[:, None] * ax[1]
         qy = gx[None, :] * ay[0] + gy[:, None] * ay[1]
+        own_u = self._own_edge(seam, self.mouth.upper_y, skull) if keep[0] else None
+        own_l = self._own_edge(seam, self.mouth.lower_y, jaw) if keep[1] else None
+        out, top, bottom = self._carry(ex, seam, qx, qy, own_u, own_l)
+        # Where the exemplar's rows show (the photo's own inside beyond its teeth must not cover them).
+        rows = np.zeros((h, w), np.float32)
+        if ex.upper > 0:
+            rows[qy <= top] = 1.0
+        if ex.lower > 0:
+            rows[qy >= bottom] = 1.0
+        # A photo that shows some of its upper teeth shows the upper row of the exemplar with the most of one (when
+        # the chosen one shows less) over the chosen one's inside: hanging from its lip, or behind a kept own row
+        # (what a lip lifting off it reveals is a whole row's worth of teeth).
+        r = self._row_exemplar() if self.shows_upper else None
+        if r is not None and self.exemplars[r].rows()[0] > self.exemplars[k].rows()[0]:
+            row_ex = self.prepared(r)
+            more, top_r, _ = self._carry(row_ex, seam, qx, qy, own_u, None)
+            a = np.clip((top_r - qy) / max(1.0, 2.0 * float(self.blur or 0.0)) + 0.5, 0.0, 1.0).astype(np.float32)
+            out = out * (1.0 - a[..., None]) + more * a[..., None]
+            rows = np.maximum(rows, a)
+        self.last_rows = rows
+        if ex.grain > 0:
+            g = np.take(np.take(self._grain, np.arange(y0, y1) % GRAIN_TILE, axis=0), np.arange(x0, x1) % GRAIN_TILE,
+                        axis=1)
+            out[..., :3] += (ex.grain * g)[..., None]
+        return out
+
+    def rows_shown(self, seam: SeamShape, box, skull: Rigid, jaw: Rigid) -> np.ndarray:
+        """(h, w) float32 over ``box``: where the layer :meth:`compose` puts into the target opening ``seam`` shows an
+        exemplar's rows (under the photo's own kept rows, or instead of them); zeros without exemplars.
+
+        Parameters
+        ----------
+        seam : SeamShape
+            The target's opening.
+        box : (int, int, int, int)
+            Photo pixels.
+        skull, jaw : Rigid
+            Source → target motions of the photo's own teeth.
+
+        Returns
+        -------
+        ndarray of float32, shape (h, w)
+            1 on the exemplar's rows.
+        """
+        if self.layer(seam, box, skull, jaw, self.kept_rows(seam)) is None:
+            return np.zeros((box[3] - box[1], box[2] - box[0]), np.float32)
+        return self.last_rows
+
+    def _row_exemplar(self) -> int | None:
+        """The exemplar showing the most of its upper row (face units), less :data:`ENLARGE_WEIGHT` × its
+        enlargement (log) beyond its own resolution; None without one showing an upper row."""
+        best, cost = None, np.inf
+        for k, ex in enumerate(self.exemplars):
+            up = ex.rows()[0]
+            if up <= 0:
+                continue
+            c = -np.log(up) + ENLARGE_WEIGHT * max(0.0, np.log(self.resolution / max(ex.width_px, 1.0)))
+            if c < cost:
+                best, cost = k, c
+        return best
+
+    def _carry(self, ex: Prepared, seam: SeamShape, qx: np.ndarray, qy: np.ndarray, own_u: float | None,
+               own_l: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(pixels, the upper row's lower edge, the lower row's upper edge) over a box whose pixels are at
+        ``(qx, qy)`` in the target seam's frame: the prepared exemplar ``ex`` carried into the target opening (see
+        the module's docstring); ``own_u``, ``own_l``: the target-frame y of the photo's own kept rows' edges at the
+        middle (the exemplar's rows' edges go there), None for a row hanging from its lip."""
+        h, w = qx.shape
         e = ex.seam
         xe = np.clip(qx / max(seam.length, 1e-6), 0.0, 1.0) * e.length
         yu_t = np.interp(qx, seam.xs, seam.yu)
@@ -300,41 +498,47 @@ class MouthInside:
         gap_e = yl_e - yu_e
         a_e = yu_e + ex.upper * gap_e  # the cavity's band in the exemplar (between its rows)
         b_e = yl_e - ex.lower * gap_e
-        # Each row moves with its lip: by the lips' offset at the middle, and by FOLLOW of how the target's lip
-        # bends away from the exemplar's along the opening (a row keeps its own arch; the lip hides what it covers).
+        # Each row moves with its lip: by the lips' offset at the middle (below the photo's lip rim, which stays
+        # lip), and by FOLLOW of how the target's lip bends away from the exemplar's along the opening (a row keeps
+        # its own arch; the lip hides what it covers) — or, behind a kept own row, with its edge at the own row's.
         mid_t, mid_e = 0.5 * seam.length, 0.5 * e.length
-        du0 = np.interp(mid_t, seam.xs, seam.yu) - np.interp(mid_e, e.xs, e.yu)
-        dl0 = np.interp(mid_t, seam.xs, seam.yl) - np.interp(mid_e, e.xs, e.yl)
+        yu_m, yl_m = np.interp(mid_e, e.xs, e.yu), np.interp(mid_e, e.xs, e.yl)
+        du0 = np.interp(mid_t, seam.xs, seam.yu) - yu_m + self._rim[0]
+        dl0 = np.interp(mid_t, seam.xs, seam.yl) - yl_m - self._rim[1]
+        if own_u is not None:
+            du0 = own_u - (yu_m + ex.upper * (yl_m - yu_m))
+        if own_l is not None:
+            dl0 = own_l - (yl_m - ex.lower * (yl_m - yu_m))
         du = du0 + FOLLOW * (yu_t - yu_e - du0)
         dl = dl0 + FOLLOW * (yl_t - yl_e - dl0)
         top, bottom = a_e + du, b_e + dl  # the rows' edges in the target
         t = np.clip((qy - top) / np.maximum(bottom - top, 1e-6), 0.0, 1.0)
-        if self.own_teeth:  # the photo's own rows go on top: of the exemplar only its cavity (between its rows)
-            band = b_e - a_e
-            lo_e, hi_e = a_e + CAVITY_INNER * band, b_e - CAVITY_INNER * band
-            ye = lo_e + np.clip((qy - yu_t) / np.maximum(yl_t - yu_t, 1e-6), 0.0, 1.0) * (hi_e - lo_e)
-        else:
-            ye = np.where(qy <= top, qy - du, np.where(qy >= bottom, qy - dl, a_e + t * (b_e - a_e)))
-        ye = np.clip(ye, yu_e + 0.5, yl_e - 0.5)  # never the exemplar's lips: its inside's edge goes on
+        ye = np.where(qy <= top, qy - du, np.where(qy >= bottom, qy - dl, a_e + t * (b_e - a_e)))
+        # Never the exemplar's lips: its inside's edge goes on — behind an own row whose lip lifts beyond the
+        # exemplar's row, its teeth a little inside their edge under its lip (not the lip's shadow) go on upwards.
+        inset_u = ANCHORED_INSET * ex.upper * gap_e if own_u is not None else 0.0
+        inset_l = ANCHORED_INSET * ex.lower * gap_e if own_l is not None else 0.0
+        lo_u, hi_l = yu_e + np.maximum(0.5, inset_u), yl_e - np.maximum(0.5, inset_l)
+        # ... darkening into the lip's shadow as they go (TEETH_EXTEND_SHADE over the row's height).
+        over = np.maximum(lo_u - ye, 0.0) / np.maximum(ex.upper * gap_e, 1.0) if own_u is not None else None
+        ye = np.clip(ye, lo_u, hi_l)
         # Beyond the corners the exemplar's own corner goes on (its lips' meeting point, dark).
-        over = qx - np.clip(qx, 0.0, seam.length)
-        xe = xe + over
+        xe = xe + (qx - np.clip(qx, 0.0, seam.length))
         px = e.origin[0] + xe * e.axes[0, 0] + ye * e.axes[0, 1]
         py = e.origin[1] + xe * e.axes[1, 0] + ye * e.axes[1, 1]
         out = cv2.remap(ex.pixels, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
-        out = out.reshape(h, w, -1)
-        if ex.grain > 0:
-            g = np.take(np.take(self._grain, np.arange(y0, y1) % GRAIN_TILE, axis=0), np.arange(x0, x1) % GRAIN_TILE,
-                        axis=1)
-            out[..., :3] += (ex.grain * g)[..., None]
-        return out
+                        borderMode=cv2.BORDER_REPLICATE).reshape(h, w, -1)
+        if over is not None:
+            shade = 1.0 - (1.0 - TEETH_EXTEND_SHADE) * np.clip(over, 0.0, 1.0)
+            out[..., :3] *= shade[..., None].astype(np.float32)
+        return out, top, bottom
 
     def compose_teeth(self, layer: np.ndarray, box, skull: Rigid, jaw: Rigid,
-                      seam: SeamShape | None = None) -> np.ndarray:
+                      seam: SeamShape | None = None, keep: tuple[bool, bool] = (True, True),
+                      cover: np.ndarray | None = None) -> np.ndarray:
         """``layer`` with what the photo's own opening shows on top: its inside beyond the teeth (with the jaw), each
-        row's continuation beyond its ends, then the lower row (with the jaw), then the upper row (with the skull),
-        all rigid.
+        kept row's continuation beyond its ends, then the lower row (with the jaw), then the upper row (with the
+        skull), all rigid.
 
         Parameters
         ----------
@@ -346,6 +550,10 @@ class MouthInside:
             Source → target motions of the upper and lower teeth.
         seam : SeamShape, optional
             The target's opening: what rides on the jaw stays within the photo's reach of its lower lip.
+        keep : (bool, bool), default (True, True)
+            Which own rows (upper, lower) go on (:meth:`kept_rows`).
+        cover : ndarray of float32, shape (h, w), optional
+            Where the layer shows an exemplar's rows: the photo's inside beyond its teeth is left out there.
 
         Returns
         -------
@@ -367,11 +575,14 @@ class MouthInside:
             above = np.interp(qx, seam.xs, seam.yl) - qy
             near = np.clip(self._lower_reach + 1.0 - above, 0.0, 1.0).astype(np.float32)
         steps = [(jaw, m.interior, m.crop, True)]  # what else its opening shows (its tongue, its dark), on the jaw
-        if self.own_teeth and m.side is not None:
-            for rigid, a in ((jaw, m.side_lower), (skull, m.side_upper)):
-                if a is not None:
+        if m.side is not None:
+            for rigid, a, kept in ((jaw, m.side_lower, keep[1]), (skull, m.side_upper, keep[0])):
+                if a is not None and kept:
                     steps.append((rigid, a, m.side, rigid is jaw))
-        steps += [(jaw, m.lower_teeth, m.crop, True), (skull, m.upper_teeth, m.crop, False)]
+        if keep[1]:
+            steps.append((jaw, m.lower_teeth, m.crop, True))
+        if keep[0]:  # with an exemplar's row behind it, the row as the photo shows it (not continued under its lip)
+            steps.append((skull, m.upper_teeth if cover is None else self._seen_upper, m.crop, False))
         for rigid, alpha, pixels, lower in steps:
             if not (alpha > 0).any():
                 continue
@@ -379,6 +590,8 @@ class MouthInside:
             a = warp_rigid(alpha, mat, size, constant=True)
             if lower and near is not None:
                 a = a * near
+            if alpha is m.interior and cover is not None:
+                a = a * (1.0 - cover)
             layer = layer * (1 - a[..., None]) + warp_rigid(pixels, mat, size) * a[..., None]
         return layer
 
@@ -422,8 +635,11 @@ class MouthInside:
         if not (alpha > 0).any():
             return
         x0, y0, x1, y1 = box
-        layer = self.layer(seam, box)
-        if layer is None:  # no gallery: the warped skin under the photo's own teeth
+        keep = self.kept_rows(seam)
+        layer = self.layer(seam, box, skull, jaw, keep)
+        cover = self.last_rows
+        if layer is None:  # no gallery: the warped skin under the photo's own teeth, all of them
             layer = as_float(out[y0 - origin[1]:y1 - origin[1], x0 - origin[0]:x1 - origin[0]])
-        layer = self.compose_teeth(layer, box, skull, jaw, seam)
+            keep, cover = (self.own_teeth, self.own_teeth), None
+        layer = self.compose_teeth(layer, box, skull, jaw, seam, keep, cover)
         blend_into(out, box, layer, alpha, origin)

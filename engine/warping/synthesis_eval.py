@@ -9,9 +9,10 @@ default), the session renders the export (exact path) and the output is measured
   points the request moves: ``Σ (p − s)·(r − s) / Σ |r − s|²`` (1 = delivered, a global damping α gives α);
 * ``foldover``: the applied map's finite-difference Jacobian ≤ 0 anywhere outside the openings (grown by 1.5 px);
 * ``teeth_area_ratio``: teeth segmented in the output's mouth opening (the source's own whiteness threshold) over
-  the area a rigid model predicts there — the source's teeth moved with the skull and the jaw (their continuation
-  under the upper lip and to the corners is synthesised, what lies more than 2 px from anything the photo's own
-  teeth layers can place is the exemplar's: both counted neither way), clipped to that opening (1 =
+  the area a rigid model predicts there — the source's teeth the mouth layer keeps (its coherent rows) moved with
+  the skull and the jaw (their continuation under the upper lip and to the corners is synthesised, what lies more
+  than 2 px from anything the photo's own teeth layers can place or on an exemplar's rows is the exemplar's: both
+  counted neither way), clipped to that opening (1 =
   neither stretched, smeared nor lost; a stretched mouth shows > 1); ``teeth_visible_ratio``: the output's teeth over
   the source's (a closing mouth hides some, a lifting lip reveals more); only on photos showing teeth (≥
   :data:`TEETH_MIN_PX`);
@@ -339,20 +340,29 @@ def teeth_ratios(session, result) -> tuple[float | None, float | None]:
 
     # What a rigid model shows of the teeth the source shows: moved with the skull (upper) and the jaw (lower),
     # clipped to the opening. Their continuation under the upper lip is synthesised: counted neither way.
-    seen = (moved(skull, mouth.seen_upper) | moved(jaw, mouth.seen_lower)) & inside
-    continued = moved(skull, (mouth.upper_teeth > 0.5) & ~mouth.seen_upper) & ~seen
+    # Only the rows the mouth layer keeps (a row the photo shows in fragments is the exemplar's).
+    keep = session.inside.kept_rows(seam) if session.inside is not None else (True, True)
+    none = np.zeros(mouth.seen_upper.shape, bool)
+    rows = [(skull, mouth.seen_upper if keep[0] else none, mouth.upper_teeth if keep[0] else none,
+             mouth.side_upper if keep[0] else None),
+            (jaw, mouth.seen_lower if keep[1] else none, mouth.lower_teeth if keep[1] else none,
+             mouth.side_lower if keep[1] else None)]
+    seen = (moved(skull, rows[0][1]) | moved(jaw, rows[1][1])) & inside
+    continued = moved(skull, (rows[0][2] > 0.5) & ~rows[0][1]) & ~seen
     # The rows continued beyond their ends (what a widening smile reveals, from their own outermost teeth):
     # synthesised, counted neither way.
-    for rigid, side in ((skull, mouth.side_upper), (jaw, mouth.side_lower)):
+    for rigid, _, _, side in rows:
         if side is not None:
             continued |= moved(rigid, side > 0.5) & ~seen
-    # Beyond 2 px of where the photo's own teeth layers can put anything, the opening shows the exemplar (another
-    # photo's cavity, its tongue): not the photo's teeth, counted neither way.
-    own = moved(skull, mouth.upper_teeth > 0.05) | moved(jaw, mouth.lower_teeth > 0.05)
-    for rigid, side in ((skull, mouth.side_upper), (jaw, mouth.side_lower)):
+    # Beyond 2 px of where the photo's own teeth layers can put anything, and wherever an exemplar's rows show, the
+    # opening shows the exemplar (another photo's teeth, cavity, tongue): not the photo's teeth, counted neither way.
+    own = moved(skull, rows[0][2] > 0.05) | moved(jaw, rows[1][2] > 0.05)
+    for rigid, _, _, side in rows:
         if side is not None:
             own |= moved(rigid, side > 0.05)
     continued |= ~cv2.dilate(own.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & ~seen
+    if session.inside is not None:
+        continued |= (session.inside.rows_shown(seam, box, skull, jaw) > 0.5) & ~seen
     expected = float(seen.sum())
     after = float((teeth & ~continued).sum())
     ratio = after / expected if expected >= TEETH_MIN_PX / 2 else None
