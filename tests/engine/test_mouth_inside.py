@@ -252,3 +252,124 @@ def test_mouth_flat_tells_a_drawn_fill_from_a_photographed_inside(closed_faces):
     rows[ys.min():ys.min() + (ys.max() - ys.min()) // 3] = True
     band[box[1]:box[3], box[0]:box[2]][inside & rows] = (200, 200, 200)
     assert 0.1 <= mouth_flat(replace(r, image=band)) <= 0.6
+
+
+def _helen(name):
+    from tests.conftest import shared_path
+
+    from engine.files.imageio import read_image
+    from engine.shapes.scheme import load_scheme
+    from engine.shapes.shapes_io import load_shape
+    from engine.warping.synthesis import SynthesisSession
+
+    folder = shared_path("data", "faces", "helen-test")
+    shape, _ = load_shape(folder / f"{name}.pts", load_scheme("face78"))
+    return SynthesisSession(read_image(folder / f"{name}.jpg"), shape)
+
+
+SLIVER = "2973812451_1"  # helen-test: a smile showing only a sliver of its upper teeth (2–3 fragments segmented)
+
+
+@pytest.mark.parametrize("expression, share", [("surprise", 0.8), ("happy", 0.5)])
+def test_a_sliver_of_own_teeth_opens_onto_a_whole_upper_row(expression, share):
+    """A face showing only fragments of its teeth: the opened mouth's upper-row band (the upper third of the opening
+    below its upper lip, over its middle 70 %) has tooth-bright pixels (lighter than the lips by 10 CIELAB L and less
+    saturated than them, measured here on the photo) in most of its columns — not a few stray teeth in a dark
+    cavity (before: 37 % of the columns at surprise, none at happy)."""
+    s = _helen(SLIVER)
+    r = s.render({expression: 1.0}, exact=True)
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    assert s.inside.kept_rows(seam) == (False, False)  # fragments: the exemplar's rows instead
+    box = seam.box(r.image.shape, 0)
+    ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
+    q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float)).reshape(*ys.shape, 2)
+    yu = np.interp(q[..., 0], seam.xs, seam.yu)
+    yl = np.interp(q[..., 0], seam.xs, seam.yl)
+    band = (seam.opening_mask(box) > 0.99) & (q[..., 1] - yu <= 0.35 * (yl - yu)) \
+        & (np.abs(q[..., 0] - 0.5 * seam.length) <= 0.35 * seam.length)
+    lips = to_lab(s.mouth.pixels, 255.0)[s.mouth.lip_mask()]
+    lab = to_lab(r.image[box[1]:box[3], box[0]:box[2]].astype(np.float32), 255.0)
+    bright = band & (lab[..., 0] > np.median(lips[:, 0]) + 10) \
+        & (np.hypot(lab[..., 1], lab[..., 2]) < np.median(np.hypot(lips[:, 1], lips[:, 2])))
+    col = np.rint(q[..., 0]).astype(int)
+    columns = np.unique(col[band])
+    assert len(columns) > 20
+    assert len(np.unique(col[bright])) >= share * len(columns), (len(np.unique(col[bright])), len(columns))
+
+
+@pytest.mark.parametrize("name", ["30427236_2", "3213231361_1"])
+def test_a_coherent_own_row_is_kept_rigid(name):
+    """A face showing a whole upper row (across the mouth, several px high): at surprise the row is kept, and where
+    it shows (3 px inside the opening, 1 px inside the row) the output is the photo's own pixels moved by the
+    skull's rigid motion — sampled here bilinearly at the inverse motion (scipy), within OpenCV's fixed-point
+    interpolation (2 grey levels)."""
+    from scipy.ndimage import map_coordinates
+
+    from engine.warping.mouth import skull_and_jaw
+
+    s = _helen(name)
+    r = s.render({"surprise": 1.0}, exact=True)
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    assert s.inside.kept_rows(seam)[0]
+    skull, _ = skull_and_jaw(s.shape, r.target_shape, s.parts)
+    box = seam.box(r.image.shape, 0)
+    ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
+    pts = np.column_stack([xs.ravel(), ys.ravel()]).astype(float)
+    back = (pts - skull.translation) @ skull.rotation  # the source point each output pixel shows (R⁻¹ = Rᵀ)
+    m = s.mouth
+    core = cv2.erode(m.seen_upper.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    bx, by = np.rint(back[:, 0] - m.box[0]).astype(int), np.rint(back[:, 1] - m.box[1]).astype(int)
+    ok = (bx >= 0) & (by >= 0) & (bx < core.shape[1]) & (by < core.shape[0])
+    on_row = np.zeros(len(pts), bool)
+    on_row[ok] = core[by[ok], bx[ok]]
+    deep = cv2.erode((seam.opening_mask(box) > 0.99).astype(np.uint8), np.ones((7, 7), np.uint8)).ravel() > 0
+    sel = on_row & deep
+    assert sel.sum() >= 40, sel.sum()
+    photo = s.image.astype(float)
+    want = np.stack([map_coordinates(photo[..., c], [back[sel, 1], back[sel, 0]], order=1) for c in range(3)], axis=1)
+    got = r.image[box[1]:box[3], box[0]:box[2]].reshape(-1, 3)[sel].astype(float)
+    assert np.abs(got - want).max() <= 2.0
+
+
+@pytest.mark.parametrize("name", ["3213270807_4", "3059914145_1"])
+def test_a_lip_lifting_off_its_own_teeth_shows_teeth_not_a_dark_band(name):
+    """Smiles showing their upper row, at happy 1: the lip lifts above the (rigid) row; what the opening shows above
+    the row (per column, above its moved top, 1 px inside the opening) is under 8 % darker than half the lips'
+    lightness (before: 44 % and 39 %, a dark band with a ragged edge)."""
+    from engine.warping.layers import warp_rigid
+    from engine.warping.mouth import skull_and_jaw
+
+    s = _helen(name)
+    r = s.render({"happy": 1.0}, exact=True)
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    skull, _ = skull_and_jaw(s.shape, r.target_shape, s.parts)
+    box = seam.box(r.image.shape, 0)
+    m = s.mouth
+    mat = skull.inverse_affine(np.array(m.box[:2], float), np.array(box[:2], float))
+    row = warp_rigid(m.seen_upper.astype(np.float32), mat, (box[2] - box[0], box[3] - box[1]), constant=True) > 0.5
+    inside = cv2.erode((seam.opening_mask(box) > 0.99).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    above = np.zeros_like(inside)
+    for c in np.flatnonzero(row.any(axis=0)):
+        above[:np.flatnonzero(row[:, c]).min(), c] = True
+    band = above & inside
+    assert band.sum() > 150
+    lab = to_lab(r.image[box[1]:box[3], box[0]:box[2]].astype(np.float32), 255.0)
+    lips = to_lab(m.pixels, 255.0)[m.lip_mask()]
+    dark = band & (lab[..., 0] < 0.5 * np.median(lips[:, 0]))
+    assert dark.sum() < 0.08 * band.sum(), dark.sum() / band.sum()
+
+
+def test_an_exemplars_teeth_take_the_photos_own_teeth_colour():
+    """The exemplar prepared for a photo showing (some of) its teeth: the lit half of its teeth has the chroma of the
+    lit half of the photo's own (a, b within 3 CIELAB units, measured here on the segmented teeth of both)."""
+    s = _helen(SLIVER)
+    inside = s.inside
+    own = to_lab(s.mouth.pixels, 255.0)[s.mouth.seen_upper | s.mouth.seen_lower]
+    own = own[own[:, 0] >= np.median(own[:, 0])].mean(axis=0)
+    for k, ex in enumerate(inside.exemplars):
+        p = inside.prepared(k)
+        h, w = p.pixels.shape[:2]
+        teeth = cv2.resize(ex.teeth, (w, h), interpolation=cv2.INTER_AREA) > 0.5
+        lab = to_lab(p.pixels, 255.0)[teeth]
+        lit = lab[lab[:, 0] >= np.median(lab[:, 0])].mean(axis=0)
+        assert np.abs(lit[1:] - own[1:]).max() < 3.0, (ex.name, lit, own)
