@@ -48,6 +48,9 @@ ROW_COVER = 0.55
 ROW_THIN = 0.06
 #: The exemplar's teeth take the photo's own teeth's lightness by a gain in these bounds (and their chroma's mean).
 TEETH_L_GAIN = (0.7, 1.2)
+#: ... and their chroma (a, b) moves by at most this much (CIELAB): what a blurred photo segments as its teeth may
+#: be a lit tongue or lip, and teeth are never pink.
+TEETH_AB_SHIFT = 8.0
 #: Fewest pixels of the photo's own teeth to match the exemplar's teeth to.
 TEETH_MIN_PX = 12
 #: Behind a kept own row, what lies beyond the exemplar's row towards its lip is its row this share of the row's
@@ -363,7 +366,8 @@ class MouthInside:
 
     def _teeth_transfer(self, exemplar_teeth: np.ndarray) -> LabTransfer:
         """The CIELAB transfer of an exemplar's teeth onto the photo's own: lightness by the ratio of the means of
-        their lit halves (bounded by :data:`TEETH_L_GAIN`), chroma (a, b) by the difference of those means."""
+        their lit halves (bounded by :data:`TEETH_L_GAIN`), chroma (a, b) by the difference of those means (bounded
+        by :data:`TEETH_AB_SHIFT`)."""
         def lit(lab):  # the lit half of the teeth (edge pixels mixed with lip or shadow left out)
             return lab[lab[:, 0] >= np.median(lab[:, 0])].mean(axis=0)
 
@@ -371,7 +375,7 @@ class MouthInside:
         gain = np.ones(3, np.float32)
         gain[0] = np.clip(own[0] / max(ex[0], 1e-3), *TEETH_L_GAIN)
         offset = np.zeros(3, np.float32)
-        offset[1:] = own[1:] - ex[1:]
+        offset[1:] = np.clip(own[1:] - ex[1:], -TEETH_AB_SHIFT, TEETH_AB_SHIFT)
         if self.channels == 1:
             gain[1:], offset[1:] = 0.0, 0.0
         return LabTransfer(gain, offset)
