@@ -16,7 +16,8 @@ For one photo (:class:`MouthInside`, built once per synthesis session):
   across most of the opening, more than a sliver high), that row goes on top, rigid (upper with the skull, lower with
   the jaw), continued beyond its ends from its own outermost teeth, and the exemplar's same row lies behind it, its
   edge at the own row's edge (what a lip lifting off the own row, or a wider opening, reveals is the exemplar's
-  teeth and gum, never a dark band); a row the photo shows only in fragments (a few teeth, a thin strip) is the
+  teeth and gum, never a dark band; as a lip coming down hides the own row, the exemplar's hangs from it again); a
+  row the photo shows only in fragments (a few teeth, a thin strip) is the
   exemplar's, its teeth coloured as the photo's own;
 * the layer is blended under the lips with an edge as soft as the photo's own edges.
 
@@ -51,6 +52,9 @@ TEETH_L_GAIN = (0.7, 1.2)
 #: ... and their chroma (a, b) moves by at most this much (CIELAB): what a blurred photo segments as its teeth may
 #: be a lit tongue or lip, and teeth are never pink.
 TEETH_AB_SHIFT = 8.0
+#: A kept own row hidden by the target's upper lip beyond the first share of its height (at the middle) lets the
+#: exemplar's row behind it hang from the lip instead, fully beyond the second.
+HIDDEN = (0.5, 0.85)
 #: Fewest pixels of the photo's own teeth to match the exemplar's teeth to.
 TEETH_MIN_PX = 12
 #: Behind a kept own row, what lies beyond the exemplar's row towards its lip is its row this share of the row's
@@ -510,7 +514,12 @@ class MouthInside:
         du0 = np.interp(mid_t, seam.xs, seam.yu) - yu_m + self._rim[0]
         dl0 = np.interp(mid_t, seam.xs, seam.yl) - yl_m - self._rim[1]
         if own_u is not None:
-            du0 = own_u - (yu_m + ex.upper * (yl_m - yu_m))
+            # ... unless the target's lip comes down over the own row: as it hides it (HIDDEN), the exemplar's row
+            # goes back to hanging from the lip (a surprise from a smile shows the upper teeth under the lip).
+            anchored = own_u - (yu_m + ex.upper * (yl_m - yu_m))
+            shown = (own_u - np.interp(mid_t, seam.xs, seam.yu) - self._rim[0]) / max(self.rows[0][1], 1.0)
+            hide = float(np.clip((1.0 - shown - HIDDEN[0]) / (HIDDEN[1] - HIDDEN[0]), 0.0, 1.0))
+            du0 = anchored + hide * max(0.0, du0 - anchored)
         if own_l is not None:
             dl0 = own_l - (yl_m - ex.lower * (yl_m - yu_m))
         du = du0 + FOLLOW * (yu_t - yu_e - du0)

@@ -270,16 +270,11 @@ def _helen(name):
 SLIVER = "2973812451_1"  # helen-test: a smile showing only a sliver of its upper teeth (2–3 fragments segmented)
 
 
-@pytest.mark.parametrize("expression, share", [("surprise", 0.8), ("happy", 0.5)])
-def test_a_sliver_of_own_teeth_opens_onto_a_whole_upper_row(expression, share):
-    """A face showing only fragments of its teeth: the opened mouth's upper-row band (the upper third of the opening
-    below its upper lip, over its middle 70 %) has tooth-bright pixels (lighter than the lips by 10 CIELAB L and less
-    saturated than them, measured here on the photo) in most of its columns — not a few stray teeth in a dark
-    cavity (before: 37 % of the columns at surprise, none at happy)."""
-    s = _helen(SLIVER)
-    r = s.render({expression: 1.0}, exact=True)
+def _upper_row_share(s, r):
+    """(columns of the opening's upper-row band, the share of them holding a tooth-bright pixel): the band is the
+    upper 35 % of the opening below its upper lip over its middle 70 %; tooth-bright is lighter than the photo's lips
+    by 10 CIELAB L and less saturated than them."""
     seam = next(x for x in r.warp.seams if x.name == "mouth")
-    assert s.inside.kept_rows(seam) == (False, False)  # fragments: the exemplar's rows instead
     box = seam.box(r.image.shape, 0)
     ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
     q = seam.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float)).reshape(*ys.shape, 2)
@@ -293,8 +288,40 @@ def test_a_sliver_of_own_teeth_opens_onto_a_whole_upper_row(expression, share):
         & (np.hypot(lab[..., 1], lab[..., 2]) < np.median(np.hypot(lips[:, 1], lips[:, 2])))
     col = np.rint(q[..., 0]).astype(int)
     columns = np.unique(col[band])
-    assert len(columns) > 20
-    assert len(np.unique(col[bright])) >= share * len(columns), (len(np.unique(col[bright])), len(columns))
+    return len(columns), len(np.unique(col[bright])) / max(len(columns), 1)
+
+
+@pytest.mark.parametrize("expression, share", [("surprise", 0.8), ("happy", 0.5)])
+def test_a_sliver_of_own_teeth_opens_onto_a_whole_upper_row(expression, share):
+    """A face showing only fragments of its teeth: the opened mouth's upper-row band has tooth-bright pixels in most
+    of its columns — not a few stray teeth in a dark cavity (before: 37 % of the columns at surprise, none at
+    happy)."""
+    s = _helen(SLIVER)
+    r = s.render({expression: 1.0}, exact=True)
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    assert s.inside.kept_rows(seam) == (False, False)  # fragments: the exemplar's rows instead
+    columns, got = _upper_row_share(s, r)
+    assert columns > 20 and got >= share, (columns, got)
+
+
+@pytest.mark.parametrize("strength", [1.0, 1.5])
+def test_a_lip_coming_down_over_its_own_row_still_shows_upper_teeth(strength):
+    """The smiling astronaut (fitted, taken as happy-extreme) at surprise: the upper lip comes down over her own
+    (kept) row; the exemplar's row behind it then hangs from the lip, so the upper-row band shows teeth in most of its
+    columns (before: 39 % and 26 %, a dark hole under a ragged edge of tips)."""
+    from engine.files.imageio import read_image
+    from engine.fitting.asm_fitting import fit_face
+    from engine.warping.synthesis import SynthesisSession
+
+    import resources
+
+    image = read_image(resources.path("samples", "astronaut.png"))[..., :3]
+    s = SynthesisSession(image, fit_face(image).shape, source="happy-extreme")
+    r = s.render({"surprise": strength}, exact=True)
+    seam = next(x for x in r.warp.seams if x.name == "mouth")
+    assert s.inside.kept_rows(seam)[0]
+    columns, got = _upper_row_share(s, r)
+    assert columns > 12 and got >= 0.6, (columns, got)
 
 
 @pytest.mark.parametrize("name", ["30427236_2", "3213231361_1"])
