@@ -24,7 +24,9 @@ and changes nothing), and with ``detail`` (0 turns it off).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -97,9 +99,9 @@ def _compression(src: np.ndarray, tgt: np.ndarray, a, b) -> float:
     def at(shape, i):
         return shape[list(i)].mean(axis=0) if isinstance(i, (tuple, list)) else shape[i]
 
-    ds = float(np.linalg.norm(at(src, a) - at(src, b)))
-    dt = float(np.linalg.norm(at(tgt, a) - at(tgt, b)))
-    return ds / dt - 1.0 if dt > 1e-6 else 0.0
+    (sx, sy), (tx, ty) = at(src, a) - at(src, b), at(tgt, a) - at(tgt, b)
+    dt = math.hypot(tx, ty)
+    return math.hypot(sx, sy) / dt - 1.0 if dt > 1e-6 else 0.0
 
 
 def _depth(kind: str, compression, detail: float) -> np.ndarray:
@@ -113,9 +115,26 @@ def _relax(stretch, detail: float) -> np.ndarray:
     return np.minimum(RELAX_GAIN * detail * st, MAX_RELAX)
 
 
+@lru_cache(maxsize=None)
+def _ramp(n: int) -> np.ndarray:
+    """(n, 1) evenly spaced 0 … 1 (read-only, shared)."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    t.flags.writeable = False
+    return t
+
+
+@lru_cache(maxsize=None)
+def _profile(n: int, a: float, b: float, power: float = 1.0) -> np.ndarray:
+    """(n,) ``sin(π t) ** power`` for t evenly from ``a`` to ``b``: a fold's depth along it, fading at its ends
+    (read-only, shared)."""
+    p = np.sin(np.linspace(a, b, n) * np.pi) ** power
+    p.flags.writeable = False
+    return p
+
+
 def _curve(points: np.ndarray, n: int = 24) -> np.ndarray:
     """A quadratic Bézier through three control points (start, pull, end), ``n`` samples."""
-    t = np.linspace(0.0, 1.0, n)[:, None]
+    t = _ramp(n)
     p0, p1, p2 = points
     return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t ** 2 * p2
 
@@ -169,7 +188,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         end = t[corner] + 0.09 * e * out_dir + 0.10 * e * down
         pull = 0.5 * (start + end) + 0.07 * e * out_dir
         path = _curve(np.array([start, pull, end]))
-        profile = np.sin(np.linspace(0.12, 0.92, len(path)) * np.pi) ** 0.7  # deepest in its middle, fading out
+        profile = _profile(len(path), 0.12, 0.92, 0.7)  # deepest in its middle, fading out
         add("nasolabial", path, depth * profile, 0.028 * e, out_dir, _relax(-span, detail) * profile)
 
     # The furrows between the brows: a short, near-vertical line beside each inner brow head, as they draw
@@ -182,7 +201,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         foot = mid + side * 0.28 * gap * right + 0.06 * e * down
         top = foot + side * 0.03 * e * right - 0.24 * e * down
         path = _curve(np.array([foot, 0.5 * (foot + top) + 0.01 * side * e * right, top]), 12)
-        profile = np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi) ** 0.7
+        profile = _profile(len(path), 0.1, 0.9, 0.7)
         add("glabella", path, depth * profile, 0.026 * e, side * right, _relax(-c, detail) * profile)
 
     # The crease across the root of the nose as the brows come down towards it.
@@ -190,7 +209,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
     depth = float(_depth("nose_root", c, detail))
     root = 0.5 * (t[27] + t[28])
     path = _curve(np.array([root - 0.08 * e * right, root - 0.015 * e * down, root + 0.08 * e * right]), 12)
-    add("nose_root", path, depth * np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi), 0.016 * e, -down)
+    add("nose_root", path, depth * _profile(len(path), 0.1, 0.9), 0.016 * e, -down)
 
     # Wrinkles across the sides of the nose as its root is pulled down and the upper lip up (disgust).
     c = _compression(s, t, (21, 22), 30) + 0.3 * lip_rise
@@ -201,7 +220,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
             centre = t[28] + f * (t[29] - t[28]) + side * 0.085 * e * right
             path = _curve(np.array([centre - 0.055 * e * slant, centre - 0.012 * e * down, centre + 0.055 * e * slant]),
                           10)
-            add("nose", path, depth * (1.0 - 0.25 * k) * np.sin(np.linspace(0.1, 0.9, len(path)) * np.pi),
+            add("nose", path, depth * (1.0 - 0.25 * k) * _profile(len(path), 0.1, 0.9),
                 0.012 * e, -down)
 
     # The skin between brow and upper lid bunches as the brow comes down towards the eye: its shadow deepens
@@ -211,7 +230,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         path = t[list(brow_i)] + 0.4 * (t[list(lid_i)] - t[list(brow_i)])
         dense = _resample(path, 14)
         sh = np.interp(np.linspace(0, 1, 14), np.linspace(0, 1, 5), _depth("brow_shadow", c, detail))
-        add("brow_shadow", dense, sh * np.sin(np.linspace(0.1, 0.9, 14) * np.pi) ** 0.5, 0.06 * e)
+        add("brow_shadow", dense, sh * _profile(14, 0.1, 0.9, 0.5), 0.06 * e)
 
     # Lines across the forehead as the brows lift: following the brows' arch, each point as deep as the brow below
     # it lifts (against the nose's root) over the forehead's height (the hairline stays).
@@ -229,7 +248,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
             p, sh, rl = path[half], shade[half], relax[half]
             dense = _resample(p, 16)
             u, v = np.linspace(0, 1, 16), np.linspace(0, 1, len(sh))
-            profile = np.sin(np.linspace(0.12, 0.88, 16) * np.pi) ** 0.5
+            profile = _profile(16, 0.12, 0.88, 0.5)
             add("forehead", dense, np.interp(u, v, sh) * profile, 0.013 * e, -down, np.interp(u, v, rl) * profile)
     return out
 
@@ -247,9 +266,82 @@ def _resample(path: np.ndarray, n: int) -> np.ndarray:
     return np.column_stack([np.interp(q, d, path[:, 0]), np.interp(q, d, path[:, 1])])
 
 
-def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample: int = 4, *,
-              relax: bool = False) -> np.ndarray:
+#: Samples per pixel of path length when a path is splatted onto the pixel grid (bilinear: its mass per unit length
+#: is the path's value, whatever its direction).
+SPLAT_STEP = 0.5
+
+
+def _splat(canvas: np.ndarray, lo, paths: list[np.ndarray], values: list[np.ndarray]) -> None:
+    """Add each path's values into ``canvas`` (whose pixel (0, 0) is ``lo``) as a line of that mass per unit length:
+    sampled every :data:`SPLAT_STEP` px along each segment, its value interpolated, spread bilinearly."""
+    p = np.vstack([q[:-1] for q in paths])
+    seg = np.vstack([np.diff(q, axis=0) for q in paths])
+    v0 = np.concatenate([v[:-1] for v in values])
+    dv = np.concatenate([np.diff(v) for v in values])
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    n = np.maximum(np.ceil(length / SPLAT_STEP), 1).astype(np.int64)
+    idx = np.repeat(np.arange(len(n)), n)
+    t = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + 0.5) / n[idx]
+    x = p[idx, 0] + t * seg[idx, 0] - lo[0]
+    y = p[idx, 1] + t * seg[idx, 1] - lo[1]
+    mass = (v0[idx] + t * dv[idx]) * (length / n)[idx]
+    h, w = canvas.shape
+    ix, iy = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    fx, fy = x - ix, y - iy
+    ok = (ix >= 0) & (iy >= 0) & (ix + 1 < w) & (iy + 1 < h)
+    ix, iy, fx, fy, mass = ix[ok], iy[ok], fx[ok], fy[ok], mass[ok]
+    flat = iy * w + ix
+    at = np.concatenate([flat, flat + 1, flat + w, flat + w + 1])
+    weight = np.concatenate([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy]) * np.tile(mass, 4)
+    canvas += np.bincount(at, weight, minlength=h * w).reshape(h, w).astype(np.float32)
+
+
+def _passes(fold_list: list[Fold], relax: bool) -> dict[float, tuple[list, list, float]]:
+    """The lines to blur, grouped by their blur's sigma: {sigma: (paths, values, sign × amount)}."""
+    groups: dict = {}
+    for f in fold_list:
+        values = f.relax if relax else f.shade
+        if values is None or values.max() <= 0:
+            continue
+        if relax:
+            entries = ((f.path, 1.5 * f.width, 1.0),)
+        else:
+            entries = ((f.path, f.width, 1.0),) + (
+                ((f.path + 2.2 * f.width * f.bulge, 2.2 * f.width, -BULGE),) if f.bulge is not None else ())
+        for path, sigma, amount in entries:
+            key = (round(max(sigma, 0.5), 6), amount)
+            g = groups.setdefault(key, ([], []))
+            g[0].append(path)
+            g[1].append(np.asarray(values, np.float64))
+    return groups
+
+
+#: A Gaussian wider than this (px) is blurred on a grid coarser by an integer factor (σ / BLUR_RATIO cells of
+#: it), then interpolated back: under 2 % of a line's peak apart from the full blur, a twentieth of its cost at 40 px.
+BLUR_FULL_PX = 4.0
+BLUR_RATIO = 4.0
+
+
+def _blur(canvas: np.ndarray, sigma: float) -> np.ndarray:
+    """``canvas`` (float32, 2-D) blurred by a Gaussian of ``sigma`` px: directly up to :data:`BLUR_FULL_PX`, else
+    area-averaged down by k, blurred by what the averaging and the bilinear way back up leave of the variance, up."""
+    k = int(sigma // BLUR_RATIO)
+    if sigma <= BLUR_FULL_PX or k < 2:
+        return cv2.GaussianBlur(canvas, (0, 0), sigma)
+    h, w = canvas.shape
+    hh, ww = -(-h // k) * k, -(-w // k) * k
+    c = cv2.copyMakeBorder(canvas, 0, hh - h, 0, ww - w, cv2.BORDER_REPLICATE) if (hh, ww) != (h, w) else canvas
+    small = cv2.resize(c, (ww // k, hh // k), interpolation=cv2.INTER_AREA)
+    var = sigma ** 2 - (k * k - 1) / 12.0 - k * k / 6.0  # the k×k box and the bilinear tent add theirs
+    small = cv2.GaussianBlur(small, (0, 0), np.sqrt(max(var, 0.25 * k * k)) / k)
+    return cv2.resize(small, (ww, hh), interpolation=cv2.INTER_LINEAR)[:h, :w]
+
+
+def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], *, relax: bool = False) -> np.ndarray:
     """The shade (0 = untouched, > 0 darker, < 0 lighter) the folds cast over an image ``box`` (x0, y0, x1, y1).
+
+    Each fold's path is a line of its shade per unit length, spread as a Gaussian groove of its width (peak: the
+    shade), beside it its bulge's light; the folds of one width share one canvas and one blur.
 
     Parameters
     ----------
@@ -257,8 +349,6 @@ def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample
         :func:`folds`.
     box : (int, int, int, int)
         Pixels ``x0 ≤ x < x1``, ``y0 ≤ y < y1`` of the output.
-    supersample : int, default 4
-        Sub-pixel precision of the drawn paths (cv2's fixed-point shift).
     relax : bool, default False
         Instead, how much of the photo's own folds is smoothed away (each fold's ``relax`` along its path, spread
         over 1.5 widths, no bulge).
@@ -272,34 +362,57 @@ def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], supersample
     out = np.zeros((max(y1 - y0, 0), max(x1 - x0, 0)), np.float32)
     if out.size == 0:
         return out
-    shift = int(np.log2(supersample))
-    for f in fold_list:
-        values = f.relax if relax else f.shade
-        if values is None or values.max() <= 0:
+    for (sigma, amount), (paths, values) in _passes(fold_list, relax).items():
+        pts = np.vstack(paths)
+        r = int(np.ceil(3 * sigma)) + 2
+        lo = np.floor(pts.min(axis=0)).astype(int) - r
+        hi = np.ceil(pts.max(axis=0)).astype(int) + r + 1
+        a0, b0 = max(lo[0], x0), max(lo[1], y0)
+        a1, b1 = min(hi[0], x1), min(hi[1], y1)
+        if a1 <= a0 or b1 <= b0:
             continue
-        passes = ((1.0, 0.0, 1.5 * f.width, 1.0),) if relax else (
-            (1.0, 0.0, f.width, 1.0), (-1.0, 2.2 * f.width, 2.2 * f.width, BULGE))
-        for sign, offset, sigma, amount in passes:
-            if sign < 0 and f.bulge is None:
-                continue
-            path = f.path + (offset * f.bulge if sign < 0 else 0.0)
-            r = int(np.ceil(3 * sigma)) + 2
-            lo = np.floor(path.min(axis=0)).astype(int) - r
-            hi = np.ceil(path.max(axis=0)).astype(int) + r + 1
-            a0, b0 = max(lo[0], x0), max(lo[1], y0)
-            a1, b1 = min(hi[0], x1), min(hi[1], y1)
-            if a1 <= a0 or b1 <= b0:
-                continue
-            # The path's ridge, one pixel wide with its shade, then spread as a groove of its width: the peak of a
-            # Gaussian-blurred 1-px line is 1/(sqrt(2π) sigma) of its value, so that is undone to keep the depth.
-            canvas = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.float32)
-            pts = np.rint((path - lo) * (1 << shift)).astype(np.int32)
-            for i in range(len(pts) - 1):
-                v = float(0.5 * (values[i] + values[i + 1]))
-                cv2.line(canvas, tuple(pts[i]), tuple(pts[i + 1]), v, 1, cv2.LINE_8, shift)
-            canvas = cv2.GaussianBlur(canvas, (0, 0), max(sigma, 0.5)) * (np.sqrt(2 * np.pi) * max(sigma, 0.5))
-            out[b0 - y0:b1 - y0, a0 - x0:a1 - x0] += sign * amount * canvas[b0 - lo[1]:b1 - lo[1], a0 - lo[0]:a1 - lo[0]]
+        # The paths' lines, then spread as grooves of the width: a Gaussian-blurred line of unit mass per length
+        # peaks at 1/(sqrt(2π) sigma), so that is undone to keep the depth.
+        canvas = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.float32)
+        _splat(canvas, lo, paths, values)
+        canvas = _blur(canvas, sigma)
+        out[b0 - y0:b1 - y0, a0 - x0:a1 - x0] += np.float32(amount * np.sqrt(2 * np.pi) * sigma) * \
+            canvas[b0 - lo[1]:b1 - lo[1], a0 - lo[0]:a1 - lo[0]]
     return out
+
+
+def _support_keep(support, box: tuple[int, int, int, int], touched: np.ndarray) -> np.ndarray | None:
+    """The share of the shade kept at each ``touched`` pixel of ``box``: 1 within the support's core, down to 0 over
+    its margin (None: all kept). The support's distance is evaluated only at touched pixels that may lie past the
+    core: those outside its hull rasterised and eroded by what the distance's smoothing may add to it."""
+    corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]], np.float64)
+    if support is None or support.distance(corners).max() <= support.core:
+        return None  # the core is convex: a box whose corners lie within it lies within it
+    from engine.warping.face_warp import SOFT_EDGE
+
+    h, w = touched.shape
+    inside = np.zeros((h, w), np.uint8)
+    cv2.fillConvexPoly(inside, np.rint((support.hull - box[:2]) * 16).astype(np.int32), 1, cv2.LINE_8, 4)
+    # within the hull the plain distance is ≤ 0 (≤ 1 px as rasterised); the smooth one adds at most `spread`
+    spread = SOFT_EDGE * support.margin * np.log(max(len(support.hull), 1))
+    erode = int(np.ceil(spread + 2.0 - support.core))
+    if erode > 0:
+        inside = cv2.erode(inside, np.ones((2 * erode + 1, 2 * erode + 1), np.uint8))
+    ys, xs = np.nonzero(touched & (inside == 0))
+    keep = np.ones((h, w), np.float32)
+    if len(ys):
+        d = support.distance(np.column_stack([xs + box[0], ys + box[1]]).astype(np.float64))
+        keep[ys, xs] = np.clip((support.core + support.margin - d) / max(support.margin, 1e-6), 0.0, 1.0)
+    return keep
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    """float32 (H, W): the mean of the first three channels (the image itself if grey)."""
+    if image.ndim == 2:
+        return image.astype(np.float32)
+    if image.shape[2] < 3:
+        return image[..., 0].astype(np.float32)
+    return cv2.transform(image[..., :3].astype(np.float32), np.full((1, 3), 1.0 / 3.0))
 
 
 def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), support=None) -> None:
@@ -323,53 +436,73 @@ def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), suppor
         return
     h, w = image.shape[:2]
     ox, oy = int(origin[0]), int(origin[1])
-    r = int(np.ceil(max(9 * f.width for f in fold_list))) + 2  # a bulge: 2.2 widths out, blurred 2.2 widths (3σ)
-    pts = np.vstack([f.path for f in fold_list])
-    lo = np.maximum(np.floor(pts.min(axis=0)).astype(int) - r, [ox, oy])
-    hi = np.minimum(np.ceil(pts.max(axis=0)).astype(int) + r + 1, [ox + w, oy + h])
+    # what any fold's canvas may reach: its groove 3 widths (a relaxing one 4.5), its bulge 2.2 out and 6.6 more
+    lo = np.array([ox + w, oy + h])
+    hi = np.array([ox, oy])
+    for f in fold_list:
+        r = int(np.ceil((8.8 if f.bulge is not None else 4.5) * max(f.width, 0.5))) + 3
+        lo = np.minimum(lo, np.floor(f.path.min(axis=0)).astype(int) - r)
+        hi = np.maximum(hi, np.ceil(f.path.max(axis=0)).astype(int) + r + 1)
+    lo, hi = np.maximum(lo, [ox, oy]), np.minimum(hi, [ox + w, oy + h])
     if (hi <= lo).any():
         return
     box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
     shade = shade_map(fold_list, box)
-    relax = shade_map(fold_list, box, relax=True) if any(f.relax is not None and f.relax.max() > 0
-                                                         for f in fold_list) else None
-    corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]], np.float64)
-    if support is not None and support.distance(corners).max() > support.core:
-        # some of the box reaches past the support's core (which is convex: a box whose corners lie within it lies
-        # within it): fade the shade out over its margin, per pixel
-        ys, xs = np.nonzero(shade if relax is None else (shade != 0) | (relax != 0))
-        if len(ys):
-            d = support.distance(np.column_stack([xs + box[0], ys + box[1]]).astype(np.float64))
-            keep = np.clip((support.core + support.margin - d) / max(support.margin, 1e-6), 0.0, 1.0)
-            shade[ys, xs] *= keep.astype(np.float32)
-            if relax is not None:
-                relax[ys, xs] *= keep.astype(np.float32)
-    region = image[box[1] - oy:box[3] - oy, box[0] - ox:box[2] - ox]
-    dtype = region.dtype
-    f = region.astype(np.float32)
-    if f.ndim == 2:
-        factor = 1.0 - shade
-    else:
-        tint = TINT[:f.shape[2]] if f.shape[2] >= 3 else np.ones(f.shape[2], np.float32)
-        if f.shape[2] == 4:
-            tint = np.r_[TINT, 0.0].astype(np.float32)  # alpha untouched
-        factor = 1.0 - shade[..., None] * tint
+    relaxing = [f for f in fold_list if f.relax is not None and f.relax.max() > 0]
+    relax = shade_map(relaxing, box, relax=True) if relaxing else None
+    # a shade this faint changes no pixel (a quarter of the image's last level): the Gaussians' tails are dropped
+    eps = 0.25 / float(np.iinfo(image.dtype).max) if np.issubdtype(image.dtype, np.integer) else 1e-7
+    touched = np.abs(shade) > eps
     if relax is not None:
+        touched |= relax > eps
+    rows, cols = np.flatnonzero(touched.any(axis=1)), np.flatnonzero(touched.any(axis=0))
+    if not len(rows):
+        return
+    # from here on only the touched pixels (a fold's band, not its box)
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    sub = touched[r0:r1, c0:c1]
+    keep = _support_keep(support, (box[0] + c0, box[1] + r0, box[0] + c1, box[1] + r1), sub)
+    ys, xs = np.nonzero(sub)
+    sh = shade[ys + r0, xs + c0]
+    rl = relax[ys + r0, xs + c0] if relax is not None else None
+    if keep is not None:
+        k = keep[ys, xs]
+        sh = sh * k
+        rl = rl * k if rl is not None else None
+    region = image[box[1] + r0 - oy:box[1] + r1 - oy, box[0] + c0 - ox:box[0] + c1 - ox]
+    dtype = region.dtype
+    f = region[ys, xs].astype(np.float32)  # (m,) or (m, C)
+    if f.ndim == 1:
+        factor = 1.0 - sh
+    else:
+        tint = TINT[:f.shape[1]] if f.shape[1] >= 3 else np.ones(f.shape[1], np.float32)
+        if f.shape[1] == 4:
+            tint = np.r_[TINT, 0.0].astype(np.float32)  # alpha untouched
+        factor = 1.0 - sh[:, None] * tint
+    if rl is not None and rl.max() > 0:
         # Where the skin stretches across a fold the photo shows, the fold's own darkness (its grey against its
         # surroundings, fine over coarse) is lifted by that share; the grain finer than the fold stays.
-        grey = f if f.ndim == 2 else f[..., :3].mean(axis=2)
-        widths = [g.width for g in fold_list if g.relax is not None and g.relax.max() > 0]
-        fine = cv2.GaussianBlur(grey, (0, 0), max(0.5 * min(widths), 0.5))
-        coarse = cv2.GaussianBlur(grey, (0, 0), 6.0 * max(widths))
-        dark = np.clip((fine + 1.0) / (coarse + 1.0), 0.5, 1.0)
-        lift = np.power(dark, -relax)
-        if f.ndim == 3:
-            lift = np.repeat(lift[..., None], f.shape[2], axis=2)
-            if f.shape[2] == 4:
-                lift[..., 3] = 1.0
+        widths = [g.width for g in relaxing]
+        sf, sc = max(0.5 * min(widths), 0.5), 6.0 * max(widths)
+        # the touched box (image pixels) and the reach of the coarse blur around it, within the image
+        tx0, ty0, tx1, ty1 = box[0] + c0 - ox, box[1] + r0 - oy, box[0] + c1 - ox, box[1] + r1 - oy
+        g = int(np.ceil(3 * sc)) + 1
+        a0, b0, a1, b1 = max(tx0 - g, 0), max(ty0 - g, 0), min(tx1 + g, w), min(ty1 + g, h)
+        grey = _grey(image[b0:b1, a0:a1])
+        coarse = _blur(grey, sc)
+        g = int(np.ceil(4 * sf)) + 1  # the fine blur only over the touched box and its reach (same pixels)
+        f0, e0 = max(tx0 - g, a0), max(ty0 - g, b0)
+        fine = cv2.GaussianBlur(grey[e0 - b0:min(ty1 + g, b1) - b0, f0 - a0:min(tx1 + g, a1) - a0], (0, 0), sf)
+        dark = np.clip((fine[ys + ty0 - e0, xs + tx0 - f0] + 1.0) / (coarse[ys + ty0 - b0, xs + tx0 - a0] + 1.0),
+                       0.5, 1.0)
+        lift = np.power(dark, -rl)
+        if f.ndim == 2:
+            lift = np.repeat(lift[:, None], f.shape[1], axis=1)
+            if f.shape[1] == 4:
+                lift[:, 3] = 1.0
         factor = factor * lift
     f *= np.clip(factor, 0.0, 2.0)
     if np.issubdtype(dtype, np.integer):
         info = np.iinfo(dtype)
         f = np.clip(np.rint(f), info.min, info.max)
-    region[...] = f.astype(dtype)
+    region[ys, xs] = f.astype(dtype)

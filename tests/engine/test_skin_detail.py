@@ -116,7 +116,7 @@ def test_apply_detail_keeps_the_grain(rng):
     apply_detail(out, [f])
     shade = shade_map([f], (0, 0, 100, 100))
     expected = grain.astype(float) * (1 - shade[..., None] * TINT)
-    assert np.abs(out.astype(float) - expected).max() <= 0.5 + 1e-9  # rounding only
+    assert np.abs(out.astype(float) - expected).max() <= 0.5 + 0.25 * TINT.max()  # rounding (a shade under a quarter level is dropped)
     assert (out[shade == 0] == grain[shade == 0]).all()
     # the grain is still there: the fold's core keeps the texture's relative spread
     core = np.abs(shade - shade.max()) < 0.02
