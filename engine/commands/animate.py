@@ -35,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--like", type=Path, default=None, metavar="REF",
                    help="copy the expression of another face instead: a photo or landmark file (the animation "
                         "goes there), or a video (one output frame per video frame, each fit from the last)")
+    p.add_argument("--detail", type=float, default=1.0, metavar="S",
+                   help="strength of the skin detail the expression compresses into the skin (folds, furrows, "
+                        "creases), 0 … 3; 0 = the warp alone (default 1)")
     p.add_argument("--codec", choices=("h264", "vp9", "mp4v"), default=None,
                    help="video codec: .mp4 defaults to h264, .webm to vp9 (what this OpenCV can write is probed)")
     p.add_argument("-o", "--output", type=Path, required=True, help="output animation: .mp4, .webm or .gif")
@@ -58,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     MienError
         An output that is not .mp4, .webm or .gif or that is one of the inputs (the photo, the reference; unless
         ``--force``), ``--codec`` with a GIF, ``--frames`` outside 2 … 10000, ``--fps`` outside [0.01, 240] (a GIF:
-        50), a bad ``--from``, ``--region``, ``--strength`` or target, ``--expression`` with
+        50), a bad ``--from``, ``--region``, ``--strength``, ``--detail`` or target, ``--expression`` with
         ``--like``, a video reference with no frames; the engine's own errors (``ImageError``, ``FitError``,
         ``ModelError`` …) for the photo, reference and model.
     """
@@ -86,6 +89,9 @@ def run(args: argparse.Namespace) -> int:
         raise MienError(f"--frames must be between 2 and 10000, got {args.frames}")
     check_fps(args.fps, ext)
     check_source(args.source)
+    from engine.warping.skin_detail import check_detail
+
+    detail = check_detail(args.detail)
     from engine.expressions.regions import parse_regions
 
     regions = parse_regions(args.region)
@@ -103,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     photo = load_photo(args.image, model.scheme, landmarks=landmarks_choice(args))
     source, found = resolve_source(args.source, photo.shape, model, photo.image)
-    renderer = Renderer(photo, model, source, mode=args.mode, kernel=args.kernel, regions=regions)
+    renderer = Renderer(photo, model, source, mode=args.mode, kernel=args.kernel, regions=regions, detail=detail)
     if args.like is None:
         shapes = renderer.targets.frames(renderer.request(targets), args.frames)
     else:

@@ -38,6 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="strength per region on top of the expressions (brows, eyes, mouth, jaw), e.g. mouth=0.5")
     add_landmark_arguments(p, per_photo=True)
     add_model_arguments(p)
+    p.add_argument("--detail", type=float, default=1.0, metavar="S",
+                   help="strength of the skin detail the expressions compress into the skin (folds, furrows, "
+                        "creases), 0 … 3; 0 = the warp alone (default 1)")
     p.add_argument("--format", choices=("png", "jpg", "tif", "webp"), default=None,
                    help="output format (default: each photo's own, which keeps JPEGs small and their EXIF)")
     p.add_argument("--save-landmarks", action="store_true", help="also write each output's landmarks (.pts)")
@@ -66,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     Raises
     ------
     MienError
-        Bad ``--expressions``, ``--region``, ``--from`` or targets, an output that exists and is not a folder,
+        Bad ``--expressions``, ``--region``, ``--from``, ``--detail`` or targets, an output that exists and is not a folder,
         ``--workers`` below 1, an input folder that is (inside) the output folder, no photos found, a
         ``--scheduler`` that is malformed, unreachable, silent or no Dask scheduler (said before anything is written
         into the output folder), or (without ``--overwrite``) a manifest of other settings in the output folder; a
@@ -82,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     from engine.workflows.batch import like_outputs
     from engine.shapes.validation import check_strength
+    from engine.warping.skin_detail import check_detail
 
     outputs = parse_expressions(args.expressions or "happy=1") if args.expressions or not args.like else []
     likes = like_outputs(args.like, check_strength(args.like_strength, what="--like-strength"))
@@ -109,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
                                    model=str(args.model.resolve()) if args.model else None,
                                    format=f".{args.format}" if args.format else None,
                                    save_landmarks=args.save_landmarks, regions=tuple(regions.items()),
-                                   likes=likes, like_strength=float(args.like_strength))
+                                   likes=likes, like_strength=float(args.like_strength),
+                                   detail=check_detail(args.detail))
     out = args.output.resolve()
     for given in args.photos:  # its photos would all be left out as outputs
         real = given.resolve()

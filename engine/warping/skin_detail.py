@@ -45,10 +45,22 @@ LIP_RISE_FREE = 0.15
 FOREHEAD = 0.9
 #: Compression below this is no fold (the rounding of a warp that barely moves).
 MIN_COMPRESSION = 0.01
-#: Per channel (B, G, R) weight of the darkening: a shadow on skin keeps more of its red.
-TINT = np.array([1.12, 1.04, 0.86], np.float32)
+#: A fold darkens by a share of the skin's light around it, but by no more than this × the pixel's own (a dark hair
+#: or a mole in a fold keeps its detail, a pore is not blacked out).
+LOCAL_CAP = 1.25
 #: Light the bulge beside a fold catches, over the fold's own shade.
 BULGE = 0.35
+#: Share of a crease's depth in its narrow bottom (CREASE_WIDTH of its width), the rest in its soft walls: a fold's
+#: bottom is sharp, a band of even shade reads as painted. Folds of the SOFT kinds are a shadow only.
+CREASE = 0.4
+CREASE_WIDTH = 0.45
+SOFT = frozenset({"brow_shadow"})
+#: A crease no sharper than this (px): a photo resolves no finer fold, a sharper one reads as a pen line.
+CREASE_MIN_PX = 0.9
+#: A bulge's light per unit of the photo's light gradient towards it (relative luma per eye width), and the most it
+#: may gain or lose.
+LIGHT_GAIN = 2.5
+MAX_LIGHT = 0.7
 #: Share of a fold the photo shows smoothed away per unit of stretch across it, at ``detail`` 1, and at most.
 RELAX_GAIN = 5.0
 MAX_RELAX = 0.8
@@ -91,6 +103,7 @@ class Fold:
     width: float  # Gaussian sigma of the groove, px
     bulge: np.ndarray | None = None  # (2,) unit direction of the bulge beside the fold, or None
     relax: np.ndarray | None = None  # (k,) 0 … MAX_RELAX: how much of the photo's own fold here is smoothed away
+    lit: float = 1.0  # the bulge's light over BULGE's: more on the side the photo's light comes from
 
 
 def _compression(src: np.ndarray, tgt: np.ndarray, a, b) -> float:
@@ -139,7 +152,7 @@ def _curve(points: np.ndarray, n: int = 24) -> np.ndarray:
     return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t ** 2 * p2
 
 
-def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[Fold]:
+def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0, light=None) -> list[Fold]:
     """The folds an expression compresses into the skin, from the photo's landmarks to the applied target's.
 
     Parameters
@@ -150,6 +163,9 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         The applied target, same frame.
     detail : float, default 1.0
         Scales every fold's depth.
+    light : ndarray, shape (2,), optional
+        The photo's light (:func:`light_direction`): a bulge on the side it comes from catches more of it, one on
+        the far side less; None: as if from straight ahead.
 
     Returns
     -------
@@ -172,7 +188,10 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
         shade = np.broadcast_to(np.asarray(shade, float), (len(path),)).copy()
         relax = np.broadcast_to(np.asarray(relax, float), (len(path),)).copy()
         if shade.max() > 0.004 or relax.max() > 0.02:
-            out.append(Fold(kind, np.asarray(path, float), shade, width, bulge, relax))
+            lit = 1.0
+            if bulge is not None and light is not None:
+                lit = float(np.clip(1.0 + LIGHT_GAIN * float(np.dot(bulge, light)), 1 - MAX_LIGHT, 1 + MAX_LIGHT))
+            out.append(Fold(kind, np.asarray(path, float), shade, width, bulge, relax, lit))
 
     # Nasolabial folds: from above and beside the nose wing, bowing out round the mouth corner to beside and below
     # it. The cheek bunches against them as the corner rises towards the wing (happy) or the upper lip rises
@@ -253,6 +272,60 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0) -> list[F
     return out
 
 
+def light_direction(image: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """Where the photo's light comes from across the face: the gradient of its skin's luma (a plane fitted to the
+    smoothed luma at the forehead, the cheeks, beside the nose and the chin), relative to its mean, per eye width.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+        The photo.
+    shape : ndarray, shape (78, 2)
+        Its face's landmarks (face78).
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        Image (x, y) direction towards the light, its length how strongly the light falls off across the face
+        (0 for a face lit evenly, a shape of another scheme or a face too small); at most 1.
+    """
+    s = np.asarray(shape, float)
+    if s.shape != (78, 2):
+        return np.zeros(2)
+    right = s[45] - s[36]
+    e = float(np.hypot(*right))
+    if e < 8:
+        return np.zeros(2)
+    right = right / e
+    down = np.array([-right[1], right[0]])
+    brow = 0.5 * (s[19] + s[24])
+    pts = np.array([brow - 0.3 * e * down, s[19] - 0.25 * e * down, s[24] - 0.25 * e * down,
+                    0.5 * (s[2] + s[31]), 0.5 * (s[14] + s[35]), 0.5 * (s[3] + s[48]), 0.5 * (s[13] + s[54]),
+                    s[8] - 0.15 * e * down])
+    h, w = image.shape[:2]
+    inside = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
+    if inside.sum() < 5:
+        return np.zeros(2)
+    pts = pts[inside]
+    # each point's luma averaged over a patch of a tenth of the eye width (on a copy shrunk to that scale)
+    k = max(1, int(0.05 * e))
+    lo = np.floor(pts.min(axis=0) - 0.1 * e).astype(int).clip(0)
+    hi = np.minimum(np.ceil(pts.max(axis=0) + 0.1 * e).astype(int) + 1, [w, h])
+    crop = _luma(image[lo[1]:hi[1], lo[0]:hi[0]])
+    small = cv2.resize(crop, (max(1, crop.shape[1] // k), max(1, crop.shape[0] // k)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), max(0.06 * e / k, 0.5))
+    q = np.clip(np.rint((pts - lo + 0.5) / k - 0.5).astype(int), 0, [small.shape[1] - 1, small.shape[0] - 1])
+    y = small[q[:, 1], q[:, 0]].astype(np.float64)
+    if y.mean() <= 0:
+        return np.zeros(2)
+    centre = pts.mean(axis=0)
+    uv = np.column_stack([(pts - centre) @ right, (pts - centre) @ down]) / e
+    coef = np.linalg.lstsq(np.column_stack([np.ones(len(uv)), uv]), y, rcond=None)[0]
+    g = (coef[1] * right + coef[2] * down) / y.mean()
+    n = float(np.hypot(*g))
+    return g / n if n > 1.0 else g
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v / n if n > 1e-12 else v
@@ -271,29 +344,47 @@ def _resample(path: np.ndarray, n: int) -> np.ndarray:
 SPLAT_STEP = 0.5
 
 
-def _splat(canvas: np.ndarray, lo, paths: list[np.ndarray], values: list[np.ndarray]) -> None:
-    """Add each path's values into ``canvas`` (whose pixel (0, 0) is ``lo``) as a line of that mass per unit length:
-    sampled every :data:`SPLAT_STEP` px along each segment, its value interpolated, spread bilinearly."""
-    p = np.vstack([q[:-1] for q in paths])
-    seg = np.vstack([np.diff(q, axis=0) for q in paths])
-    v0 = np.concatenate([v[:-1] for v in values])
-    dv = np.concatenate([np.diff(v) for v in values])
+def _splat(canvases: list[np.ndarray], origins: list, cells: list[int], paths: list[list[np.ndarray]],
+           values: list[list[np.ndarray]]) -> None:
+    """Add each path's values into its canvas as a line of that mass per unit length, all canvases in one pass:
+    sampled every :data:`SPLAT_STEP` cells along each segment, its value interpolated, spread bilinearly.
+    Canvas i's cells are ``cells[i]`` px wide, its cell (0, 0) centred on pixel ``origins[i] + (k − 1)/2`` (the
+    value is the mass per cell of length)."""
+    flat_paths = [q for ps in paths for q in ps]
+    lengths = np.array([len(q) for q in flat_paths])
+    ends = np.cumsum(lengths)
+    first = np.ones(int(ends[-1]), bool)  # every point but a path's last starts a segment
+    first[ends - 1] = False
+    pts, vals = np.vstack(flat_paths), np.concatenate([v for vs in values for v in vs])
+    g = np.repeat(np.repeat(np.arange(len(canvases)), [len(ps) for ps in paths]), lengths - 1)
+    k = np.asarray(cells, float)[g]
+    o = np.array([np.asarray(lo, float) for lo in origins])[g] + 0.5 * (k[:, None] - 1)
+    start_of = np.flatnonzero(first)
+    p = (pts[start_of] - o) / k[:, None]
+    seg = (pts[start_of + 1] - pts[start_of]) / k[:, None]
+    v0 = vals[start_of]
+    dv = vals[start_of + 1] - v0
     length = np.hypot(seg[:, 0], seg[:, 1])
     n = np.maximum(np.ceil(length / SPLAT_STEP), 1).astype(np.int64)
     idx = np.repeat(np.arange(len(n)), n)
     t = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + 0.5) / n[idx]
-    x = p[idx, 0] + t * seg[idx, 0] - lo[0]
-    y = p[idx, 1] + t * seg[idx, 1] - lo[1]
+    x = p[idx, 0] + t * seg[idx, 0]
+    y = p[idx, 1] + t * seg[idx, 1]
     mass = (v0[idx] + t * dv[idx]) * (length / n)[idx]
-    h, w = canvas.shape
+    shapes = np.array([c.shape for c in canvases])
+    start = np.r_[0, np.cumsum(shapes[:, 0] * shapes[:, 1])]
+    gi = g[idx]
+    h, w = shapes[gi, 0], shapes[gi, 1]
     ix, iy = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
     fx, fy = x - ix, y - iy
     ok = (ix >= 0) & (iy >= 0) & (ix + 1 < w) & (iy + 1 < h)
-    ix, iy, fx, fy, mass = ix[ok], iy[ok], fx[ok], fy[ok], mass[ok]
-    flat = iy * w + ix
+    ix, iy, fx, fy, mass, w, gi = ix[ok], iy[ok], fx[ok], fy[ok], mass[ok], w[ok], gi[ok]
+    flat = start[gi] + iy * w + ix
     at = np.concatenate([flat, flat + 1, flat + w, flat + w + 1])
     weight = np.concatenate([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy]) * np.tile(mass, 4)
-    canvas += np.bincount(at, weight, minlength=h * w).reshape(h, w).astype(np.float32)
+    total = np.bincount(at, weight, minlength=int(start[-1])).astype(np.float32)
+    for i, c in enumerate(canvases):
+        c += total[start[i]:start[i + 1]].reshape(c.shape)
 
 
 def _passes(fold_list: list[Fold], relax: bool) -> dict[float, tuple[list, list, float]]:
@@ -306,35 +397,24 @@ def _passes(fold_list: list[Fold], relax: bool) -> dict[float, tuple[list, list,
         if relax:
             entries = ((f.path, 1.5 * f.width, 1.0),)
         else:
-            entries = ((f.path, f.width, 1.0),) + (
+            # a crease: its narrow bottom and the groove's soft walls (a shadow under a brow: the walls alone),
+            # then the bulge beside it catching light
+            groove = ((f.path, f.width, 1.0),) if f.kind in SOFT else (
+                (f.path, f.width, 1.0 - CREASE), (f.path, max(CREASE_WIDTH * f.width, CREASE_MIN_PX), CREASE))
+            entries = groove + (
                 ((f.path + 2.2 * f.width * f.bulge, 2.2 * f.width, -BULGE),) if f.bulge is not None else ())
         for path, sigma, amount in entries:
             key = (round(max(sigma, 0.5), 6), amount)
             g = groups.setdefault(key, ([], []))
             g[0].append(path)
-            g[1].append(np.asarray(values, np.float64))
+            g[1].append(np.asarray(values, np.float64) * (f.lit if amount < 0 else 1.0))
     return groups
 
 
-#: A Gaussian wider than this (px) is blurred on a grid coarser by an integer factor (σ / BLUR_RATIO cells of
-#: it), then interpolated back: under 2 % of a line's peak apart from the full blur, a twentieth of its cost at 40 px.
+#: A Gaussian wider than this (px) is taken on cells of an integer k px (σ / BLUR_RATIO cells of it), then
+#: interpolated back: within 2 % of a line's peak of the full-resolution blur, a twentieth of its cost at 40 px.
 BLUR_FULL_PX = 4.0
 BLUR_RATIO = 4.0
-
-
-def _blur(canvas: np.ndarray, sigma: float) -> np.ndarray:
-    """``canvas`` (float32, 2-D) blurred by a Gaussian of ``sigma`` px: directly up to :data:`BLUR_FULL_PX`, else
-    area-averaged down by k, blurred by what the averaging and the bilinear way back up leave of the variance, up."""
-    k = int(sigma // BLUR_RATIO)
-    if sigma <= BLUR_FULL_PX or k < 2:
-        return cv2.GaussianBlur(canvas, (0, 0), sigma)
-    h, w = canvas.shape
-    hh, ww = -(-h // k) * k, -(-w // k) * k
-    c = cv2.copyMakeBorder(canvas, 0, hh - h, 0, ww - w, cv2.BORDER_REPLICATE) if (hh, ww) != (h, w) else canvas
-    small = cv2.resize(c, (ww // k, hh // k), interpolation=cv2.INTER_AREA)
-    var = sigma ** 2 - (k * k - 1) / 12.0 - k * k / 6.0  # the k×k box and the bilinear tent add theirs
-    small = cv2.GaussianBlur(small, (0, 0), np.sqrt(max(var, 0.25 * k * k)) / k)
-    return cv2.resize(small, (ww, hh), interpolation=cv2.INTER_LINEAR)[:h, :w]
 
 
 def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], *, relax: bool = False) -> np.ndarray:
@@ -362,22 +442,33 @@ def shade_map(fold_list: list[Fold], box: tuple[int, int, int, int], *, relax: b
     out = np.zeros((max(y1 - y0, 0), max(x1 - x0, 0)), np.float32)
     if out.size == 0:
         return out
+    jobs = []
     for (sigma, amount), (paths, values) in _passes(fold_list, relax).items():
         pts = np.vstack(paths)
         r = int(np.ceil(3 * sigma)) + 2
         lo = np.floor(pts.min(axis=0)).astype(int) - r
         hi = np.ceil(pts.max(axis=0)).astype(int) + r + 1
-        a0, b0 = max(lo[0], x0), max(lo[1], y0)
-        a1, b1 = min(hi[0], x1), min(hi[1], y1)
-        if a1 <= a0 or b1 <= b0:
+        if min(hi[0], x1) <= max(lo[0], x0) or min(hi[1], y1) <= max(lo[1], y0):
             continue
+        # A wide groove on cells of k px (the bilinear splat and the bilinear way back up each add a tent's k²/6 to
+        # the variance), interpolated back.
+        k = int(sigma // BLUR_RATIO) if sigma > BLUR_FULL_PX else 1
+        k = k if k >= 2 else 1
+        cells = (-(-(hi - lo) // k) + (1 if k > 1 else 0)).astype(int)
+        jobs.append((sigma, amount, lo, hi, k, np.zeros((cells[1], cells[0]), np.float32), paths, values))
+    if not jobs:
+        return out
+    _splat([j[5] for j in jobs], [j[2] for j in jobs], [j[4] for j in jobs], [j[6] for j in jobs],
+           [j[7] for j in jobs])
+    for sigma, amount, lo, hi, k, canvas, _, _ in jobs:
         # The paths' lines, then spread as grooves of the width: a Gaussian-blurred line of unit mass per length
         # peaks at 1/(sqrt(2π) sigma), so that is undone to keep the depth.
-        canvas = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.float32)
-        _splat(canvas, lo, paths, values)
-        canvas = _blur(canvas, sigma)
-        out[b0 - y0:b1 - y0, a0 - x0:a1 - x0] += np.float32(amount * np.sqrt(2 * np.pi) * sigma) * \
-            canvas[b0 - lo[1]:b1 - lo[1], a0 - lo[0]:a1 - lo[0]]
+        sk = sigma if k == 1 else np.sqrt((sigma / k) ** 2 - 1.0 / 3.0)
+        canvas = cv2.GaussianBlur(canvas, (0, 0), sk) * np.float32(amount * np.sqrt(2 * np.pi) * sk)
+        if k > 1:
+            canvas = cv2.resize(canvas, (canvas.shape[1] * k, canvas.shape[0] * k), interpolation=cv2.INTER_LINEAR)
+        a0, b0, a1, b1 = max(lo[0], x0), max(lo[1], y0), min(hi[0], x1), min(hi[1], y1)
+        out[b0 - y0:b1 - y0, a0 - x0:a1 - x0] += canvas[b0 - lo[1]:b1 - lo[1], a0 - lo[0]:a1 - lo[0]]
     return out
 
 
@@ -404,15 +495,6 @@ def _support_keep(support, box: tuple[int, int, int, int], touched: np.ndarray) 
         d = support.distance(np.column_stack([xs + box[0], ys + box[1]]).astype(np.float64))
         keep[ys, xs] = np.clip((support.core + support.margin - d) / max(support.margin, 1e-6), 0.0, 1.0)
     return keep
-
-
-def _grey(image: np.ndarray) -> np.ndarray:
-    """float32 (H, W): the mean of the first three channels (the image itself if grey)."""
-    if image.ndim == 2:
-        return image.astype(np.float32)
-    if image.shape[2] < 3:
-        return image[..., 0].astype(np.float32)
-    return cv2.transform(image[..., :3].astype(np.float32), np.full((1, 3), 1.0 / 3.0))
 
 
 def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), support=None) -> None:
@@ -458,51 +540,97 @@ def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), suppor
     rows, cols = np.flatnonzero(touched.any(axis=1)), np.flatnonzero(touched.any(axis=0))
     if not len(rows):
         return
-    # from here on only the touched pixels (a fold's band, not its box)
+    # from here on only the touched pixels' box
     r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
     sub = touched[r0:r1, c0:c1]
     keep = _support_keep(support, (box[0] + c0, box[1] + r0, box[0] + c1, box[1] + r1), sub)
-    ys, xs = np.nonzero(sub)
-    sh = shade[ys + r0, xs + c0]
-    rl = relax[ys + r0, xs + c0] if relax is not None else None
+    sh = np.where(sub, shade[r0:r1, c0:c1], np.float32(0))
+    rl = np.where(sub, relax[r0:r1, c0:c1], np.float32(0)) if relax is not None else None
     if keep is not None:
-        k = keep[ys, xs]
-        sh = sh * k
-        rl = rl * k if rl is not None else None
-    region = image[box[1] + r0 - oy:box[1] + r1 - oy, box[0] + c0 - ox:box[0] + c1 - ox]
-    dtype = region.dtype
-    f = region[ys, xs].astype(np.float32)  # (m,) or (m, C)
-    if f.ndim == 1:
-        factor = 1.0 - sh
-    else:
-        tint = TINT[:f.shape[1]] if f.shape[1] >= 3 else np.ones(f.shape[1], np.float32)
-        if f.shape[1] == 4:
-            tint = np.r_[TINT, 0.0].astype(np.float32)  # alpha untouched
-        factor = 1.0 - sh[:, None] * tint
+        sh *= keep
+        if rl is not None:
+            rl *= keep
+    tx0, ty0, tx1, ty1 = box[0] + c0 - ox, box[1] + r0 - oy, box[0] + c1 - ox, box[1] + r1 - oy
+    region = image[ty0:ty1, tx0:tx1]
+    # The photo's own light at each pixel: its luma, and the skin's around it (the grain averaged away; no more than
+    # a little over the pixel's own, so that a dark hair in a fold is not blacked out).
+    unit = float(np.iinfo(image.dtype).max) if np.issubdtype(image.dtype, np.integer) else 1.0
+    widths = [f.width for f in fold_list]
+    relaxed = [f.width for f in relaxing]
+    sl = max(0.5 * min(widths), 0.7)
+    sf = max(0.5 * min(relaxed), 0.5) if relaxed else sl
+    g = int(np.ceil(4 * max(sl, sf))) + 1  # the fine blurs' reach around the touched box, within the image
+    e0, f0, e1, f1 = max(ty0 - g, 0), max(tx0 - g, 0), min(ty1 + g, h), min(tx1 + g, w)
+    grown = _luma(image[e0:e1, f0:f1])
+    inner = (slice(ty0 - e0, ty1 - e0), slice(tx0 - f0, tx1 - f0))
+    local = np.minimum(cv2.GaussianBlur(grown, (0, 0), sl)[inner], LOCAL_CAP * grown[inner])
+    # A fold's shade takes that share of the local skin's light, the same amount from every channel: only the
+    # luma changes (the chroma stays, so the shadow reads as deeper skin, not grey); a bulge's light adds it.
+    delta = -sh * local
     if rl is not None and rl.max() > 0:
-        # Where the skin stretches across a fold the photo shows, the fold's own darkness (its grey against its
+        # Where the skin stretches across a fold the photo shows, the fold's own darkness (its luma against its
         # surroundings, fine over coarse) is lifted by that share; the grain finer than the fold stays.
-        widths = [g.width for g in relaxing]
-        sf, sc = max(0.5 * min(widths), 0.5), 6.0 * max(widths)
-        # the touched box (image pixels) and the reach of the coarse blur around it, within the image
-        tx0, ty0, tx1, ty1 = box[0] + c0 - ox, box[1] + r0 - oy, box[0] + c1 - ox, box[1] + r1 - oy
-        g = int(np.ceil(3 * sc)) + 1
-        a0, b0, a1, b1 = max(tx0 - g, 0), max(ty0 - g, 0), min(tx1 + g, w), min(ty1 + g, h)
-        grey = _grey(image[b0:b1, a0:a1])
-        coarse = _blur(grey, sc)
-        g = int(np.ceil(4 * sf)) + 1  # the fine blur only over the touched box and its reach (same pixels)
-        f0, e0 = max(tx0 - g, a0), max(ty0 - g, b0)
-        fine = cv2.GaussianBlur(grey[e0 - b0:min(ty1 + g, b1) - b0, f0 - a0:min(tx1 + g, a1) - a0], (0, 0), sf)
-        dark = np.clip((fine[ys + ty0 - e0, xs + tx0 - f0] + 1.0) / (coarse[ys + ty0 - b0, xs + tx0 - a0] + 1.0),
-                       0.5, 1.0)
-        lift = np.power(dark, -rl)
-        if f.ndim == 2:
-            lift = np.repeat(lift[:, None], f.shape[1], axis=1)
-            if f.shape[1] == 4:
-                lift[:, 3] = 1.0
-        factor = factor * lift
-    f *= np.clip(factor, 0.0, 2.0)
-    if np.issubdtype(dtype, np.integer):
-        info = np.iinfo(dtype)
-        f = np.clip(np.rint(f), info.min, info.max)
-    region[ys, xs] = f.astype(dtype)
+        fine = cv2.GaussianBlur(grown, (0, 0), sf)[inner]
+        coarse = _coarse_luma(image, (tx0, ty0, tx1, ty1), 6.0 * max(relaxed))
+        eps = unit / 255.0
+        dark = np.clip((fine + eps) / (coarse + eps), 0.5, 1.0)
+        delta += fine * (np.power(dark, -rl) - 1.0)
+    _add_luma(region, delta, unit)
+
+
+def _coarse_luma(image: np.ndarray, box: tuple[int, int, int, int], sigma: float) -> np.ndarray:
+    """The image's luma blurred by a Gaussian of ``sigma`` px over ``box`` (x0, y0, x1, y1), from the image around it
+    within the blur's reach: a wide blur taken on the image area-averaged by k (σ / BLUR_RATIO cells of it, the box
+    and the bilinear way back up allowed for), interpolated back."""
+    x0, y0, x1, y1 = box
+    h, w = image.shape[:2]
+    g = int(np.ceil(3 * sigma)) + 1
+    k = int(sigma // BLUR_RATIO) if sigma > BLUR_FULL_PX else 1
+    if k < 2:
+        a0, b0 = max(x0 - g, 0), max(y0 - g, 0)
+        around = _luma(image[b0:min(y1 + g, h), a0:min(x1 + g, w)])
+        return cv2.GaussianBlur(around, (0, 0), sigma)[y0 - b0:y1 - b0, x0 - a0:x1 - a0]
+    # cells of k px aligned on the box's corner, as many as the reach needs on each side and the image holds
+    a0, b0 = x0 - min(-(-g // k), x0 // k) * k, y0 - min(-(-g // k), y0 // k) * k
+    a1, b1 = a0 + ((min(x1 + g, w) - a0) // k) * k, b0 + ((min(y1 + g, h) - b0) // k) * k
+    crop = image[b0:b1, a0:a1]
+    small = _luma(cv2.resize(crop, ((a1 - a0) // k, (b1 - b0) // k), interpolation=cv2.INTER_AREA))
+    small = cv2.GaussianBlur(small, (0, 0), np.sqrt(max((sigma / k) ** 2 - 1.0 / 12.0 - 1.0 / 6.0, 0.25)))
+    up = cv2.resize(small, ((a1 - a0), (b1 - b0)), interpolation=cv2.INTER_LINEAR)
+    out = up[y0 - b0:y1 - b0, x0 - a0:x1 - a0]
+    if out.shape != (y1 - y0, x1 - x0):  # the box's far edge beyond the last whole cell: held at the edge
+        out = cv2.copyMakeBorder(out, 0, y1 - y0 - out.shape[0], 0, x1 - x0 - out.shape[1], cv2.BORDER_REPLICATE)
+    return out
+
+
+def _luma(image: np.ndarray) -> np.ndarray:
+    """float32 (H, W): the luma (Rec. 601) of a BGR(A) image, the image itself if grey (its first channel if grey
+    with alpha)."""
+    if image.ndim == 2:
+        return image.astype(np.float32)
+    if image.shape[2] < 3:
+        return image[..., 0].astype(np.float32)
+    if image.dtype in (np.uint8, np.uint16, np.float32):  # cv2's own (Rec. 601), to the image's last level
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY).astype(np.float32)
+    return cv2.transform(image[..., :3].astype(np.float32), np.array([[0.114, 0.587, 0.299]], np.float32))
+
+
+def _add_luma(region: np.ndarray, delta: np.ndarray, unit: float) -> None:
+    """Add ``delta`` (H, W) to every colour channel of ``region`` in place (not to alpha), rounded and saturated to
+    its dtype (floats kept within 0 … ``unit`` where they were)."""
+    c = 1 if region.ndim == 2 else region.shape[2]
+    colours = 1 if c < 3 else 3
+    planes = [delta] * colours + [np.zeros_like(delta)] * (c - colours)
+    d = planes[0] if c == 1 else cv2.merge(planes)
+    if np.issubdtype(region.dtype, np.integer) and region.dtype.itemsize <= 2:
+        depth = {np.dtype(np.uint8): cv2.CV_8U, np.dtype(np.uint16): cv2.CV_16U, np.dtype(np.int16): cv2.CV_16S,
+                 np.dtype(np.int8): cv2.CV_8S}[region.dtype]
+        region[...] = cv2.add(region, d, dtype=depth).reshape(region.shape)
+    else:
+        out = region.astype(np.float64) + d.reshape(region.shape)
+        if np.issubdtype(region.dtype, np.integer):
+            info = np.iinfo(region.dtype)
+            out = np.clip(np.rint(out), info.min, info.max)
+        else:
+            out = np.maximum(out, 0.0)
+        region[...] = out.astype(region.dtype)

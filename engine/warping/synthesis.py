@@ -233,6 +233,7 @@ class SynthesisSession:
         self._teeth_colour = self._hint_colour()
         self._warper = FaceWarper(self.skin, self.shape, self.parts, kernel=self.kernel)
         self._levels: dict = {}
+        self._light = None  # the photo's light across the face (skin_detail.light_direction), on the first fold
 
     def _mouth_source(self):
         from engine.warping.mouth import MouthSource
@@ -389,9 +390,11 @@ class SynthesisSession:
         openings; nothing with ``detail`` 0."""
         if self.detail <= 0:
             return
-        from engine.warping.skin_detail import apply_detail, folds
+        from engine.warping.skin_detail import apply_detail, folds, light_direction
 
-        apply_detail(image, folds(self.shape, applied, self.detail), origin, warp.support)
+        if self._light is None:  # the photo's light, once per photo
+            self._light = light_direction(self.image, self.shape)
+        apply_detail(image, folds(self.shape, applied, self.detail, self._light), origin, warp.support)
 
     def _compose(self, image: np.ndarray, warp, applied: np.ndarray, origin) -> None:
         """Compose the mouth and eye layers into ``image`` (the warped skin, a crop at ``origin``) in place."""

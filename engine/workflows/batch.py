@@ -115,6 +115,7 @@ class BatchSettings:
     regions: tuple[tuple[str, float], ...] = ()  # strength per face region (engine.expressions.regions)
     likes: tuple[tuple[str, str], ...] = ()  # (label, reference file): an output copying that face's expression
     like_strength: float = 1.0  # of every copied expression (1 = as the reference shows it)
+    detail: float = 1.0  # strength of the skin detail (engine.warping.skin_detail); 0: the warp alone
 
     @classmethod
     def build(cls, outputs: Sequence[tuple[str, Mapping[str, float]]], **kw) -> "BatchSettings":
@@ -140,6 +141,8 @@ class BatchSettings:
         d["outputs"] = [[label, [list(i) for i in items]] for label, items in self.outputs]
         d["regions"] = [list(r) for r in self.regions]
         d["likes"] = [list(r) for r in self.likes]
+        if d["detail"] == 1.0:  # the default, as batches before the option rendered: their manifests still resume
+            del d["detail"]
         return d
 
     def labels(self) -> list[str]:
@@ -399,7 +402,7 @@ def process(job: Job, settings: BatchSettings) -> JobResult:
         how = photo.landmarks_from
         source, _ = resolve_source(settings.source, photo.shape, model, photo.image)
         renderer = Renderer(photo, model, source, mode=settings.mode, kernel=settings.kernel,
-                            regions=dict(settings.regions))
+                            regions=dict(settings.regions), detail=settings.detail)
         written = 0
         pts_files = job.landmark_outputs or (None,) * len(job.outputs)
         requests = [renderer.request(dict(blend)) for _, blend in settings.outputs]

@@ -23,7 +23,7 @@ class Renderer:
     layers), built once per photo."""
 
     def __init__(self, photo: Photo, model: "ExpressionModel", source: str, *, mode: str = "transfer",
-                 kernel: str = "tps", regions: dict[str, float] | None = None) -> None:
+                 kernel: str = "tps", regions: dict[str, float] | None = None, detail: float = 1.0) -> None:
         from engine.errors import ShapeError
         from engine.warping.synthesis import SynthesisSession
         from engine.expressions.targets import Targets
@@ -32,7 +32,7 @@ class Renderer:
         self.model, self.source, self.mode = model, source, check_mode(mode)
         try:
             self.session = SynthesisSession(photo.image, photo.shape, model, source=source, mode=mode,
-                                            kernel=kernel)
+                                            kernel=kernel, detail=detail)
         except ShapeError as exc:
             raise ShapeError(f"{photo.path}: {exc}") from None
         self.photo = photo

@@ -146,3 +146,11 @@ def test_animate_cli_refuses_before_rendering(tmp_path, capsys, monkeypatch):
     assert main(["animate", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--frames", "1",
                  "-o", str(tmp_path / "a.gif")]) == 2
     assert "--frames" in capsys.readouterr().err and not list(tmp_path.iterdir())
+
+
+def test_animate_detail_is_checked_before_rendering(tmp_path, capsys):
+    out = tmp_path / "a.gif"
+    assert main(["animate", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--frames", "2", "--detail", "-1",
+                 "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--detail" in err and len(err.strip().splitlines()) == 1 and not out.exists()

@@ -192,3 +192,26 @@ def test_batch_like_copies_a_references_expression_as_synth_does(photo_folder, t
     np.testing.assert_allclose(got[:68], read_landmarks(tmp_path / "one.pts"), atol=2e-3)  # synth: the 68 it got
     assert main(["batch", str(photo_folder), "-o", str(tmp_path / "x"), "--like", str(tmp_path / "none.pts")]) == 2
     assert "none.pts" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_batch_detail_zero_is_the_warp_alone_and_a_setting_of_its_own(photo_folder, tmp_path, capsys):
+    """--detail 0 renders the warp alone: the same landmarks as the default, pixels apart only on the folds; it is a
+    setting (a folder rendered with one is not resumed with another); the default keeps the manifests of before."""
+    (photo_folder / "broken.jpg").unlink()
+    out = {}
+    for d in ("0", "1"):
+        folder = tmp_path / f"d{d}"
+        assert main(["batch", str(photo_folder / "a.png"), "-o", str(folder), "--expressions", "angry=1", "--from",
+                     "neutral", "--fast", "--workers", "1", "--detail", d, "--save-landmarks"]) == 0
+        out[d] = (cv2.imread(str(folder / "a_angry1.png")).astype(int), (folder / "a_angry1.pts").read_text())
+    assert out["0"][1] == out["1"][1]  # the same geometry
+    diff = np.abs(out["0"][0] - out["1"][0]).max(axis=2)
+    assert diff.max() > 3 and (diff > 0).mean() < 0.2  # the folds show, and only there
+    capsys.readouterr()
+    assert main(["batch", str(photo_folder / "a.png"), "-o", str(tmp_path / "d0"), "--expressions", "angry=1",
+                 "--from", "neutral", "--fast", "--workers", "1", "--save-landmarks"]) == 2
+    assert "other settings" in capsys.readouterr().err
+    assert "detail" not in BatchSettings.build(parse_expressions("sad=1")).record()
+    assert BatchSettings.build(parse_expressions("sad=1"), detail=0.0).record()["detail"] == 0.0
+    assert main(["batch", str(photo_folder / "a.png"), "-o", str(tmp_path / "bad"), "--detail", "4"]) == 2
+    assert "--detail" in capsys.readouterr().err

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from engine.errors import DatasetError, MienError
-from engine.warping.skin_detail import (GAIN, MAX_SHADE, MIN_COMPRESSION, TINT, apply_detail, check_detail, folds,
-                                        shade_map)
+from engine.warping.skin_detail import (GAIN, MAX_SHADE, MIN_COMPRESSION, Fold, apply_detail, check_detail, folds,
+                                        light_direction, shade_map)
 from tests.conftest import shared_path
 
 LABELS = Path(__file__).resolve().parents[1] / "data" / "helen-test-expressions.tsv"
@@ -105,23 +105,63 @@ def test_shade_map_peak_is_the_folds_shade():
     assert m[:, :10].max() == 0.0  # beyond the path's ends and its blur
 
 
-def test_apply_detail_keeps_the_grain(rng):
-    """The skin is multiplied, not painted: output / input is 1 − shade·tint wherever it is shaded, texture kept."""
-    from engine.warping.skin_detail import Fold
+def test_shade_map_depth_and_width_do_not_depend_on_direction_or_size():
+    """A straight fold peaks at its shade and falls off as a Gaussian of its width across it, drawn in any direction,
+    narrow (full resolution) or wide (on a coarser grid)."""
+    for width in (2.0, 12.0, 20.0):
+        for angle in (0.0, 30.0, 45.0, 80.0):
+            d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
+            path = 200.3 + np.linspace(-100, 100, 30)[:, None] * d
+            m = shade_map([Fold("brow_shadow", path, np.full(30, 0.2), width)], (0, 0, 400, 400))
+            across = np.array([-d[1], d[0]])
+            for k, expected in ((0, 1.0), (1, np.exp(-0.5)), (2, np.exp(-2.0))):
+                x, y = np.rint(np.array([200.3, 200.3]) + k * width * across).astype(int)
+                assert m[y, x] == pytest.approx(0.2 * expected, abs=0.2 * 0.03 + 0.2 * (1 - np.exp(-0.5 / width ** 2)))
 
-    grain = np.clip(rng.normal(150, 25, (100, 100, 3)), 1, 255).astype(np.uint8)
+
+def test_apply_detail_darkens_the_luma_only(rng):
+    """The shade takes its share of the skin's light from every channel alike: the chroma (the channels'
+    differences) stays, so a fold reads as deeper skin, not grey; the grain stays; nothing else changes."""
+    grain = np.clip(rng.normal(140, 12, (100, 100, 3)) + [-30, 0, 35], 1, 254).astype(np.uint8)  # warm skin
     path = np.column_stack([np.linspace(20, 80, 30), np.full(30, 50.0)])
     f = Fold("glabella", path, np.full(30, 0.25), 3.0)
     out = grain.copy()
     apply_detail(out, [f])
     shade = shade_map([f], (0, 0, 100, 100))
-    expected = grain.astype(float) * (1 - shade[..., None] * TINT)
-    assert np.abs(out.astype(float) - expected).max() <= 0.5 + 0.25 * TINT.max()  # rounding (a shade under a quarter level is dropped)
-    assert (out[shade == 0] == grain[shade == 0]).all()
-    # the grain is still there: the fold's core keeps the texture's relative spread
-    core = np.abs(shade - shade.max()) < 0.02
-    ratio = out[core].astype(float).std() / out[core].astype(float).mean()
-    assert ratio == pytest.approx(grain[core].astype(float).std() / grain[core].astype(float).mean(), rel=0.1)
+    diff = out.astype(int) - grain.astype(int)
+    assert (np.ptp(diff, axis=2) <= 1).all()  # the same from B, G and R, rounding aside
+    assert (diff[np.abs(shade) < 1e-6] == 0).all()
+    luma = grain.astype(float) @ [0.114, 0.587, 0.299]
+    core = shade > 0.95 * shade.max()
+    assert -diff[core].mean() == pytest.approx(0.25 * luma[core].mean(), rel=0.1)
+    # the grain is still there at its own amplitude (the shade is smooth, the texture added back unchanged)
+    lum_out = out.astype(float) @ [0.114, 0.587, 0.299]
+    assert (lum_out[core] - luma[core]).std() < 0.25 * luma[core].std()
+
+
+def test_light_direction_points_to_the_brighter_side(shape78):
+    """A face lit from one side (its luma rising across the image that way) has its light from that side; an evenly
+    lit one none."""
+    h, w = 400, 400
+    s = shape78 - shape78.mean(axis=0) + [w / 2, h / 2]
+    flat = np.full((h, w, 3), 128, np.uint8)
+    assert np.linalg.norm(light_direction(flat, s)) < 1e-6
+    ramp = np.clip(60 + np.arange(w)[None, :, None] * 0.4 + np.zeros((h, 1, 3)), 0, 255).astype(np.uint8)
+    d = light_direction(ramp, s)
+    assert d[0] > 0.05 and abs(d[1]) < 0.3 * d[0]
+    assert light_direction(ramp[:, ::-1].copy(), s)[0] < -0.05
+    assert np.linalg.norm(light_direction(ramp, s[:68])) == 0.0  # another scheme: none
+
+
+def test_the_bulge_catches_the_light_on_its_side(shape78):
+    lowered = shape78.copy()
+    lowered[17:27] += [0.0, 4.0]  # the brows come down and together: furrows with bulges out to each side
+    lowered[17:22] += [3.0, 0.0]
+    lowered[22:27] -= [3.0, 0.0]
+    lit = {f.kind + str(np.sign(f.bulge[0])): f.lit for f in folds(shape78, lowered, light=np.array([0.3, 0.0]))
+           if f.kind == "glabella"}
+    assert lit["glabella1.0"] > 1.2 and lit["glabella-1.0"] < 0.8
+    assert all(f.lit == 1.0 for f in folds(shape78, lowered))
 
 
 def test_check_detail():
