@@ -15,11 +15,12 @@ warp's support (nothing outside the face changes). Where the expression instead 
 nasolabial fold, a brow furrow or the forehead's lines (a smiling photo made sad, a frowning one surprised), the fold
 the photo itself shows there is smoothed: its darkness against its surroundings lifted, its finer grain kept.
 
-A fold is a shadow in the photo's own light: the warped skin is *multiplied* by ``1 − shade`` per channel (skin
-darkens towards its own, more saturated tone: red keeps more), so its grain, pores and noise stay and scale with
-it — no line is painted over the skin. The bulge beside a fold (the cheek over the nasolabial fold) catches a
-little light. Everything scales with the strain, hence with the expression's strength (strength 0 moves nothing
-and changes nothing), and with ``detail`` (0 turns it off).
+A fold is a shadow in the photo's own light: it takes a share of the local skin's luma from every channel alike
+(only the luma changes; the chroma stays, so the fold reads as deeper skin, not as a grey line), the grain, pores and
+noise staying on top at their own amplitude — no line is painted over the skin. Its profile is a crease's: a sharp
+bottom in soft walls. The bulge beside a fold (the cheek over the nasolabial fold) catches a little light, more on
+the side the photo's light comes from (:func:`light_direction`). Everything scales with the strain, hence with the
+expression's strength (strength 0 moves nothing and changes nothing), and with ``detail`` (0 turns it off).
 """
 
 from __future__ import annotations
@@ -498,9 +499,10 @@ def _support_keep(support, box: tuple[int, int, int, int], touched: np.ndarray) 
 
 
 def apply_detail(image: np.ndarray, fold_list: list[Fold], origin=(0, 0), support=None) -> None:
-    """Shade the folds into ``image`` (a warped skin, or a crop of one at ``origin``) in place: each channel
-    multiplied by ``1 − shade × TINT`` (the skin's own grain kept); where a fold relaxes, the photo's own fold there
-    lifted towards its surroundings; only within the warp's ``support``.
+    """Shade the folds into ``image`` (a warped skin, or a crop of one at ``origin``) in place: ``shade`` × the local
+    skin's luma taken from every colour channel alike (the luma changes, the chroma and the grain stay; alpha
+    untouched); where a fold relaxes, the photo's own fold there lifted towards its surroundings; only within the
+    warp's ``support``.
 
     Parameters
     ----------
@@ -611,7 +613,8 @@ def _luma(image: np.ndarray) -> np.ndarray:
     if image.shape[2] < 3:
         return image[..., 0].astype(np.float32)
     if image.dtype in (np.uint8, np.uint16, np.float32):  # cv2's own (Rec. 601), to the image's last level
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY).astype(np.float32)
+        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        return cv2.cvtColor(image, code).astype(np.float32)
     return cv2.transform(image[..., :3].astype(np.float32), np.array([[0.114, 0.587, 0.299]], np.float32))
 
 
