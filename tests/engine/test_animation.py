@@ -182,3 +182,11 @@ def test_encoding_reports_progress_and_a_raise_at_any_report_writes_nothing(tmp_
         with pytest.raises(Stop):
             write_animation(out, frames, 10.0, codec, progress=stop_at)
         assert list(tmp_path.iterdir()) == [], f"raising at report {k + 1} of {len(reports)} left a file"
+
+
+def test_animate_detail_is_checked_before_rendering(tmp_path, capsys):
+    out = tmp_path / "a.gif"
+    assert main(["animate", str(EINSTEIN), "--landmarks", str(EINSTEIN_PTS), "--frames", "2", "--detail", "-1",
+                 "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--detail" in err and len(err.strip().splitlines()) == 1 and not out.exists()
