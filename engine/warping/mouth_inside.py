@@ -231,13 +231,15 @@ class MouthInside:
         The photo's mouth analysis (its teeth, lips, skin, scale).
     image : ndarray
         The photo (its dtype sets the white value).
-    exemplars : sequence of Exemplar
-        The gallery's analysed exemplars (:meth:`engine.warping.mouth_gallery.MouthGallery.exemplars`).
+    exemplars : sequence of Exemplar, or callable
+        The gallery's analysed exemplars, or what gives them (e.g. the bound
+        :meth:`engine.warping.mouth_gallery.MouthGallery.exemplars`), called the first time an opening needs one: a
+        render that opens no mouth never analyses the gallery.
     """
 
     def __init__(self, mouth, image: np.ndarray, exemplars) -> None:
         self.mouth = mouth
-        self.exemplars = list(exemplars)
+        self._exemplars = exemplars
         self.channels = 1 if image.ndim == 2 else image.shape[2]
         self.peak = float(np.iinfo(image.dtype).max) if np.issubdtype(image.dtype, np.integer) else \
             max(1.0, float(np.max(image))) if image.size else 1.0
@@ -270,6 +272,13 @@ class MouthInside:
         #: The mouth width (px) the exemplars are chosen for: the full photo's, also in a preview's smaller copy of
         #: it (so that preview and export show the same mouth).
         self.resolution = float(mouth.width)
+
+    @property
+    def exemplars(self) -> list:
+        """The gallery's analysed exemplars (the gallery is analysed here, on first use)."""
+        if not isinstance(self._exemplars, list):
+            self._exemplars = list(self._exemplars() if callable(self._exemplars) else self._exemplars)
+        return self._exemplars
 
     def kept_rows(self, seam: SeamShape) -> tuple[bool, bool]:
         """Which of the photo's own rows (upper, lower) are composed on top in the target opening ``seam``: those

@@ -262,7 +262,7 @@ class SynthesisSession:
         if self.mouth is None:
             return None
         gallery = self.gallery if self.gallery is not None else default_gallery()
-        return MouthInside(self.mouth, self.image, gallery.exemplars())
+        return MouthInside(self.mouth, self.image, gallery.exemplars)  # analysed when an opening needs it
 
     def _skin(self) -> np.ndarray:
         """The photo with the mouth's inside (its teeth, its dark back) filled from the lips around it: what the warp

@@ -400,3 +400,26 @@ def test_an_exemplars_teeth_take_the_photos_own_teeth_colour():
         lab = to_lab(p.pixels, 255.0)[teeth]
         lit = lab[lab[:, 0] >= np.median(lab[:, 0])].mean(axis=0)
         assert np.abs(lit[1:] - own[1:]).max() < 3.0, (ex.name, lit, own)
+
+
+def test_the_gallery_is_analysed_only_when_an_opening_needs_it(closed_faces):
+    """A render that opens no mouth (sad on a closed mouth) never analyses the gallery; the first opening does, once,
+    and gets the same mouth as a session given the analysed exemplars up front."""
+    from engine.warping.synthesis import SynthesisSession
+
+    calls = []
+
+    class Counting:
+        def exemplars(self):
+            calls.append(1)
+            return default_gallery().exemplars()
+
+    _, base = closed_faces[0]
+    s = SynthesisSession(base.image, base.shape, gallery=Counting())
+    s.render({"sad": 1.0})
+    assert calls == []
+    opened = s.render({"surprise": 1.0})
+    assert calls == [1]
+    s.render({"happy": 1.0})
+    assert calls == [1]
+    assert np.array_equal(opened.image, base.render({"surprise": 1.0}).image)
