@@ -76,21 +76,43 @@ def start_text(fit, how: FitStart | None = None) -> str:
 
 def confidence_text(fit, how: FitStart | None = None, asm=None) -> tuple[str, QColor]:
     """What the inspector says about a fit's confidence, and in which colour (green / amber / red); ``how``: how
-    the session started the fit, ``asm``: the model (to say why it has no confidence)."""
+    the session started the fit, ``asm``: the model (to say what its confidence rests on, or why it has none)."""
     if fit is None or not np.isfinite(getattr(fit, "confidence", float("nan"))):
         if fit is None:
             return "", QColor(90, 90, 90)
-        from engine.fitting.asm_training import MIN_CALIBRATION_FACES
+        from engine.fitting.asm_training import MIN_CV_FACES
 
         n = (getattr(asm, "info", None) or {}).get("n_images")
-        why = (f"it was trained on {n} faces, and learns one from {MIN_CALIBRATION_FACES} on (Train models)"
-               if isinstance(n, int) and n < MIN_CALIBRATION_FACES else "it was trained without one")
+        why = (f"it was trained on {n} faces, and learns one from {MIN_CV_FACES} on (Train models)"
+               if isinstance(n, int) and n < MIN_CV_FACES else "it was trained without one")
         return f"Confidence: none — this model has no confidence model: {why}.", QColor(90, 90, 90)
     text = (f"<b>Confidence {fit.confidence:.2f}</b> (expected error {100 * fit.predicted_nme:.1f} % of the "
             f"eye-corner distance; started from {start_text(fit, how)})")
+    basis = support_text(asm)
+    if basis:
+        text += f"<br><small>{basis}</small>"
     if fit.warning is not None:
         return text + "<br>Probably wrong: draw a face box or drag a few points.", QColor(200, 30, 30)
     return text, QColor(30, 150, 60) if fit.confidence >= TRUSTED else QColor(200, 120, 0)
+
+
+def support_text(asm) -> str:
+    """What the model's confidence rests on, in words ("" without a confidence model): fits and faces, held out or
+    cross-validated, and how well it ranks fits of faces it was learnt without (ρ and its 95 % interval)."""
+    conf = getattr(asm, "confidence", None)
+    if conf is None:
+        return ""
+    sup = conf.support
+    if sup is None:  # a model file from before supports were recorded
+        n = (getattr(asm, "info", None) or {}).get("n_calibration")
+        return f"Confidence learnt on {n} held-out faces." if isinstance(n, int) else ""
+    how = (f"{sup.n_folds}-fold cross-validated fits of its {sup.n_faces} training faces" if sup.n_folds
+           else f"fits of {sup.n_faces} held-out faces")
+    text = f"Confidence learnt from {sup.n_samples} {how}"
+    if np.isfinite(sup.rank):
+        text += (f"; it ranks fits of faces it never saw with ρ {sup.rank:.2f} (95&nbsp;%: {sup.rank_low:.2f} to "
+                 f"{sup.rank_high:.2f}){' — few faces: a rough guide' if sup.n_faces < 50 else ''}")
+    return text + "."
 
 
 def _box(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float, float, float]:

@@ -26,7 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also train the cascade on augmented copies: comma-separated rotate,scale,blur,contrast,jpeg")
     p.add_argument("--n-augmented", type=int, default=1, metavar="N", help="augmented copies per face (with --augment)")
     p.add_argument("--calibrate", type=float, default=0.15, metavar="FRACTION",
-                   help="faces held out of a calibration cascade to learn the fit confidence (0: no confidence)")
+                   help="faces held out of a calibration cascade to learn the fit confidence (0: no confidence); "
+                        "below 100 faces the confidence learns from cross-validated fits of every face instead")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,6 +76,18 @@ def run(args: argparse.Namespace) -> int:
     model.save(args.output)
     print(f"trained on {len(items)} faces in {time.perf_counter() - t0:.1f} s ({time.process_time() - c0:.1f} s CPU); "
           f"{model.pdm.n_modes} shape modes; methods {', '.join(model.methods)}; "
-          f"confidence {'learnt on ' + str(model.info.get('n_calibration')) + ' held-out faces' if model.confidence else 'none'}; "
+          f"confidence {_confidence_words(model)}; "
           f"wrote {args.output} ({args.output.stat().st_size / 1e6:.2f} MB)")
     return 0
+
+
+def _confidence_words(model) -> str:
+    """What the model's confidence rests on, for the summary line."""
+    conf = model.confidence
+    if conf is None:
+        return "none"
+    sup = conf.support
+    how = (f"{sup.n_folds}-fold cross-validated fits of {sup.n_faces} faces" if sup.n_folds
+           else f"fits of {sup.n_faces} held-out faces")
+    rank = f", ranks unseen fits with rho {sup.rank:.2f} ({sup.rank_low:.2f} to {sup.rank_high:.2f})" if sup.rank == sup.rank else ""
+    return f"learnt from {sup.n_samples} {how}{rank}"

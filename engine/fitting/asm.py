@@ -27,6 +27,9 @@ from engine.shapes.scheme import LandmarkScheme, load_scheme
 from engine.fitting.starts import StartModel
 
 KIND = "asm"
+#: Version of the ASM's own record inside the model format (``meta["asm_version"]``; files without one are 1).
+#: 2: a confidence model always carries its support (how many fits of how many faces, how well it ranks them).
+ASM_VERSION = 2
 #: Weight of a pinned point relative to the others in the PDM fit.
 PIN_WEIGHT = 10.0
 #: Prior weight on ``b`` (× 1/λ) in the weighted PDM fit with pinned points, in model-frame units. Weight and prior
@@ -159,7 +162,7 @@ class ActiveShapeModel:
         if self.confidence is not None:
             arrays.update(self.confidence.to_arrays("conf_"))
         meta = {"scheme": self.scheme, "n_points": self.n_points, "refined": self.refiner is not None,
-                "info": self.info, **self.starts.meta()}
+                "info": self.info, "asm_version": ASM_VERSION, **self.starts.meta()}
         save_model(path, KIND, meta, arrays)
 
     @classmethod
@@ -181,10 +184,14 @@ class ActiveShapeModel:
         Raises
         ------
         ModelError
-            A missing, foreign, pickled, corrupt or tampered file, another scheme, or values out of range
-            (frame size, pyramid levels, profile length, cascade layout, confidence model).
+            A missing, foreign, pickled, corrupt or tampered file, another scheme, an ASM version newer than
+            :data:`ASM_VERSION`, or values out of range (frame size, pyramid levels, profile length, cascade layout,
+            confidence model; from version 2 a confidence without its support).
         """
         meta, arrays = load_model(path, KIND, scheme=scheme)
+        version = meta.get("asm_version", 1)
+        if version not in range(1, ASM_VERSION + 1) or isinstance(version, bool):
+            raise ModelError(f"{path}: ASM version {version!r}; this Mien reads versions 1 to {ASM_VERSION}")
         pdm = PointDistributionModel.from_arrays(arrays, meta, path, "pdm_")
         n = pdm.n_points
         frame = _load_frame(arrays, path, n)
@@ -212,7 +219,7 @@ class ActiveShapeModel:
             raise ModelError(f"{path}: the five-point start regression is for "
                              f"{starts.points_regression.shape_mean.shape[0]} points, the PDM for {n}")
         return cls(sch.name, pdm, frame, profiles, refiner, starts, meta_info(meta, path),
-                   ConfidenceModel.from_arrays(arrays, path, "conf_"))
+                   ConfidenceModel.from_arrays(arrays, path, "conf_", require_support=version >= 2))
 
 
 def _load_frame(arrays: dict, path, n: int) -> FaceFrame:

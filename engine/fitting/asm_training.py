@@ -52,8 +52,12 @@ BLUR_SIGMA = (0.5, 2.0)
 GAIN_RANGE = (0.5, 1.5)
 GAMMA_RANGE = (0.7, 1.4)
 JPEG_QUALITY = (20, 80)
-#: Fewest training faces for a confidence model (``calibrate`` holds that fraction out of the cascade).
+#: Fewest training faces for a held-out confidence model (``calibrate`` holds that fraction out of the cascade);
+#: below, from :data:`MIN_CV_FACES` on, the confidence learns from cross-validated fits of every training face.
 MIN_CALIBRATION_FACES = 100
+#: Fewest training faces for a cross-validated confidence model, and its folds.
+MIN_CV_FACES = 8
+CV_FOLDS = 5
 #: Spread (log-scale, radians, box widths) of the spoilt detections the confidence model also learns from.
 CALIBRATION_SPOILS = (0.12, 0.35)
 
@@ -77,14 +81,15 @@ def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.nda
     **options
         Keys of :data:`TRAIN_DEFAULTS`: pyramid levels, profile half-length, frame eye distance, PDM variance,
         mirroring, detector, cascade layout and ridge, ``refine`` (False: the classic model alone), ``calibrate``
-        (the share of faces held out for the confidence model, from :data:`MIN_CALIBRATION_FACES` faces on),
-        augmentation and the seed.
+        (the share of faces held out for the confidence model, from :data:`MIN_CALIBRATION_FACES` faces on; with
+        fewer, from :data:`MIN_CV_FACES` on, the confidence learns from :data:`CV_FOLDS`-fold cross-validated fits
+        of every face; 0: no confidence), augmentation and the seed.
 
     Returns
     -------
     ActiveShapeModel
         The PDM, face frame, profile models, start maps and, with ``refine``, the cascade (and a confidence model
-        when calibrated); ``info`` records the options, counts and training time.
+        when calibrated: ``info["n_calibration"]`` faces, ``info["calibration_folds"]`` when cross-validated); ``info`` records the options, counts and training time.
 
     Raises
     ------
@@ -134,54 +139,89 @@ def train_asm(items: Sequence[LabelledImage] | Sequence[tuple[np.ndarray, np.nda
             "n_detected": {k: len(v) for k, v in records.items()},
             "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in opt.items()}}
     model = ActiveShapeModel(sch.name, pdm, frame, profiles, None, starts, info)
-    if opt["refine"]:
-        def cascade(keep: np.ndarray, n_starts: int, label: str, gen) -> CascadeRegressor:
-            small, small_truths = _prescale(frame, sch, [greys[i] for i in keep], truths[keep])
-            samples = _sample_starts(frame, small_truths, residuals, n_starts, gen, own=[own.get(int(i)) for i in keep])
-            if opt["n_augmented"] and opt["augment"]:
-                small, small_truths, extra = _augmented(frame, starts, small, small_truths, opt["augment"],
-                                                        opt["n_augmented"], residuals, gen, progress)
-                samples += extra
-            return CascadeRegressor.train(
-                frame, small, small_truths, samples, cells=opt["cells"], grid=opt["grid"], n_bins=opt["n_bins"],
-                ridge=opt["ridge"], constrain=lambda s: constrain_shapes(pdm, s)[0],
-                progress=None if progress is None else lambda d, t, m: progress(d, t, f"{label}{m}"))
+    def cascade(keep: np.ndarray, n_starts: int, label: str, gen, shape_model=pdm) -> CascadeRegressor:
+        small, small_truths = _prescale(frame, sch, [greys[i] for i in keep], truths[keep])
+        samples = _sample_starts(frame, small_truths, residuals, n_starts, gen, own=[own.get(int(i)) for i in keep])
+        if opt["n_augmented"] and opt["augment"]:
+            small, small_truths, extra = _augmented(frame, starts, small, small_truths, opt["augment"],
+                                                    opt["n_augmented"], residuals, gen, progress)
+            samples += extra
+        return CascadeRegressor.train(
+            frame, small, small_truths, samples, cells=opt["cells"], grid=opt["grid"], n_bins=opt["n_bins"],
+            ridge=opt["ridge"], constrain=lambda s: constrain_shapes(shape_model, s)[0],
+            progress=None if progress is None else lambda d, t, m: progress(d, t, f"{label}{m}"))
 
+    found = dict(records[opt["detector"]])
+    cal = np.random.default_rng([opt["seed"], 1])  # its own stream: the shipped model is the same without
+    if opt["calibrate"] > 0 and opt["refine"] and n_orig >= MIN_CALIBRATION_FACES:
         # The confidence model learns from faces a cascade never saw: a lighter cascade (a third of the starts per
         # face) is trained without a held-out fraction of the faces and their mirrors, those faces are fitted,
         # then the shipped cascade is trained on every face.
-        n_held = int(round(opt["calibrate"] * n_orig)) if n_orig >= MIN_CALIBRATION_FACES else 0
-        if n_held:
-            cal = np.random.default_rng([opt["seed"], 1])  # its own stream: the shipped cascade is the same without
-            held = np.sort(cal.choice(n_orig, size=n_held, replace=False))
+        n_held = int(round(opt["calibrate"] * n_orig))
+        held = np.sort(cal.choice(n_orig, size=n_held, replace=False))
+        out = np.concatenate([held, held + n_orig]) if len(greys) > n_orig else held
+        keep = np.setdiff1d(np.arange(len(greys)), out)
+        trial = replace(model, refiner=cascade(keep, max(1, opt["n_starts"] // 3), "calibration cascade: ", cal))
+        pairs = _calibration_pairs(trial, sch, [colour[i] for i in held], truths[held],
+                                   [found.get(int(i)) for i in held], cal, progress, groups=held)
+        model = replace(model, confidence=_confidence(*pairs, n_folds=0))
+        info["n_calibration"] = n_held
+    elif opt["calibrate"] > 0 and n_orig >= MIN_CV_FACES:
+        # Too few faces to hold some out: every face is fitted by a model (PDM, profiles, cascade) trained
+        # without its fold, from its detection and from spoilt ones, and all those fits teach the confidence.
+        k_folds = min(CV_FOLDS, n_orig)
+        fold = cal.permutation(n_orig) % k_folds
+        features, errors, groups = [], [], []
+        for k in range(k_folds):
+            held = np.flatnonzero(fold == k)
             out = np.concatenate([held, held + n_orig]) if len(greys) > n_orig else held
             keep = np.setdiff1d(np.arange(len(greys)), out)
-            trial = replace(model, refiner=cascade(keep, max(1, opt["n_starts"] // 3), "calibration cascade: ", cal))
-            found = dict(records[opt["detector"]])
-            conf = _calibrate(trial, sch, [colour[i] for i in held], truths[held], [found.get(int(i)) for i in held],
-                              cal, progress)
-            model = replace(model, confidence=conf)
-            info["n_calibration"] = n_held
+            fold_pdm = PointDistributionModel.from_shapes(truths[keep], variance_kept=opt["variance_kept"],
+                                                          scheme=sch.name)
+            fold_profiles = _train_profiles(sch, frame, [greys[i] for i in keep], truths[keep], opt["n_levels"],
+                                            opt["half_length"])
+            label = f"confidence fold {k + 1}/{k_folds}: "
+            fold_refiner = (cascade(keep, max(1, opt["n_starts"] // 3), label, cal, fold_pdm) if opt["refine"]
+                            else None)
+            trial = replace(model, pdm=fold_pdm, profiles=fold_profiles, refiner=fold_refiner)
+            f, e, g = _calibration_pairs(trial, sch, [colour[i] for i in held], truths[held],
+                                         [found.get(int(i)) for i in held], cal, progress, groups=held)
+            features += f
+            errors += e
+            groups += g
+        model = replace(model, confidence=_confidence(features, errors, groups, n_folds=k_folds))
+        info["n_calibration"] = n_orig
+        info["calibration_folds"] = k_folds
+    if opt["refine"]:
         model = replace(model, refiner=cascade(np.arange(len(greys)), opt["n_starts"], "", rng))
     info["seconds"] = round(time.perf_counter() - start_time, 2)
     return model
 
 
-def _calibrate(model: ActiveShapeModel, sch: LandmarkScheme, images: list, truths: np.ndarray, detections: list,
-               rng, progress) -> ConfidenceModel | None:
-    """The confidence model learnt from fits of held-out faces: from their detections as found, and (to see
-    failures, rare on these photos) from detections spoilt by random similarities, moved off the face, or reduced
-    to a user's box."""
+def _confidence(features: list, errors: list, groups: list, n_folds: int) -> ConfidenceModel | None:
+    """The confidence model of calibration fits (None when there are too few to learn one)."""
+    if len(errors) < 4 * len(FEATURES):
+        return None
+    return ConfidenceModel.fit(np.array(features), np.array(errors), groups=np.array(groups), n_folds=n_folds)
+
+
+def _calibration_pairs(model: ActiveShapeModel, sch: LandmarkScheme, images: list, truths: np.ndarray,
+                       detections: list, rng, progress, groups) -> tuple[list, list, list]:
+    """(features, true NMEs, face of each fit) of fits of faces ``model`` never saw: from their detections as found
+    (where the detector missed, the box a user would draw), and (to see failures, rare on these photos) from
+    detections spoilt by random similarities, moved off the face, or reduced to a user's box."""
     from engine.fitting.asm_eval import nme
 
     fitter = AsmFitter(model)
-    features, errors = [], []
-    for j, (image, truth, det) in enumerate(zip(images, truths, detections)):
+    features, errors, faces = [], [], []
+    for j, (image, truth, det, face) in enumerate(zip(images, truths, detections, groups)):
         if progress is not None and j % 10 == 0:
             progress(j, len(images), "confidence calibration")
         truth68 = truth if sch.n_points == 68 else sch.project_to(truth, "ibug68")
-        if det is None or not np.isfinite(truth68).all():
+        if not np.isfinite(truth68).all():
             continue
+        if det is None:
+            det = FaceDetection(model.starts.expected_box(model.frame, truth), detector="user")
         eye = float(np.linalg.norm(truth68[36] - truth68[45]))
         trials = [det, FaceDetection(det.box, detector="user")]
         for sigma in CALIBRATION_SPOILS:
@@ -196,9 +236,8 @@ def _calibrate(model: ActiveShapeModel, sch: LandmarkScheme, images: list, truth
             for r, f in pairs:
                 features.append(f)
                 errors.append(nme(fitter.to_ibug68(r.shape), truth68))
-    if len(errors) < 4 * len(FEATURES):
-        return None
-    return ConfidenceModel.fit(np.array(features), np.array(errors))
+                faces.append(int(face))
+    return features, errors, faces
 
 
 def _spoilt(det: FaceDetection, rng, sigma: float, eye: float, away: float = 0.0) -> FaceDetection:

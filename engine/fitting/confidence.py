@@ -2,6 +2,11 @@
 regression cascade never saw, and the probability that the fit failed (NME above the failure threshold) that follows
 from it under a log-normal residual.
 
+A model also states what it rests on (:class:`Support`): how many fits of how many faces, and, when its fits came
+in groups (the fits of one face), how well it ranks the fits of faces left out of it (Spearman ρ of predicted
+against true NME, fitted without each face's group, with a 95 % interval from the number of faces) — the residual
+``sigma`` then is that out-of-group one too, so a model learnt on 20 faces says how unsure it is.
+
 The features (:data:`FEATURES`) are computed by :mod:`engine.fitting.asm_fitting`; this module only holds the numbers.
 """
 
@@ -51,6 +56,87 @@ def _phi(z: float) -> float:
     return 0.5 * (1.0 + erf(z / sqrt(2.0)))
 
 
+#: Folds over the groups (faces) when a model checks how it ranks the fits of faces it was not fitted on.
+CHECK_FOLDS = 5
+
+
+@dataclass(frozen=True)
+class Support:
+    """What a confidence model rests on: ``n_samples`` fits of ``n_faces`` faces, learnt from a hold-out
+    (``n_folds`` 0) or ``n_folds``-fold cross-validated fits of the training faces; ``rank`` is the Spearman ρ
+    between predicted and true NME on fits of faces the model was fitted without, ``rank_low``–``rank_high`` its
+    95 % interval (Fisher z over the faces; NaN when unknown)."""
+
+    n_samples: int
+    n_faces: int
+    n_folds: int = 0
+    rank: float = float("nan")
+    rank_low: float = float("nan")
+    rank_high: float = float("nan")
+
+    def to_array(self) -> np.ndarray:
+        """``[n_samples, n_faces, n_folds, rank, rank_low, rank_high]`` as float64."""
+        return np.array([self.n_samples, self.n_faces, self.n_folds, self.rank, self.rank_low, self.rank_high], float)
+
+    @classmethod
+    def from_array(cls, a: np.ndarray, path="<model>") -> "Support":
+        """Rebuild from :meth:`to_array`, checking the counts and the ranks' range.
+
+        Parameters
+        ----------
+        a : ndarray, shape (6,)
+            As :meth:`to_array` wrote it.
+        path : str or Path, default "<model>"
+            The file, for error messages.
+
+        Returns
+        -------
+        Support
+            The counts and the ranking.
+
+        Raises
+        ------
+        ModelError
+            Counts that are not non-negative integers below 10⁹, or ranks outside [−1, 1] (NaN allowed).
+        """
+        n = a[:3]
+        ranks = a[3:]
+        if not np.isfinite(n).all() or (n < 0).any() or (n > 1e9).any() or (n != np.round(n)).any():
+            raise ModelError(f"{path}: confidence support counts out of range")
+        if (np.abs(ranks[np.isfinite(ranks)]) > 1).any() or np.isinf(ranks).any():
+            raise ModelError(f"{path}: confidence ranking out of range")
+        return cls(int(n[0]), int(n[1]), int(n[2]), float(ranks[0]), float(ranks[1]), float(ranks[2]))
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation of two equally long vectors (average ranks for ties; NaN if either is constant).
+
+    Parameters
+    ----------
+    a, b : array_like, shape (N,)
+        The paired values.
+
+    Returns
+    -------
+    float
+        The Pearson correlation of their ranks, in [−1, 1], or NaN.
+    """
+    from scipy.stats import rankdata
+
+    ra, rb = rankdata(np.asarray(a, float)), rankdata(np.asarray(b, float))
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    den = float(np.sqrt((ra ** 2).sum() * (rb ** 2).sum()))
+    return float((ra * rb).sum() / den) if den > 0 else float("nan")
+
+
+def _rank_interval(rho: float, n: int) -> tuple[float, float]:
+    """The 95 % interval of a rank correlation over ``n`` independent units (Fisher z, SE 1.03/√(n−3))."""
+    if not np.isfinite(rho) or n <= 3:
+        return float("nan"), float("nan")
+    z, half = float(np.arctanh(np.clip(rho, -0.999999, 0.999999))), 1.96 * 1.03 / sqrt(n - 3)
+    return float(np.tanh(z - half)), float(np.tanh(z + half))
+
+
 @dataclass(frozen=True, eq=False)
 class ConfidenceModel:
     """``log NME ≈ w₀ + Σ w_k (f_k − μ_k) / s_k``; residual standard deviation ``sigma``."""
@@ -60,11 +146,17 @@ class ConfidenceModel:
     scale: np.ndarray  # (n_features,)
     sigma: float
     failure_nme: float = 0.10
+    support: Support | None = None  # None: a model file from before supports were recorded
 
     @classmethod
-    def fit(cls, features: np.ndarray, nme: np.ndarray, *, ridge: float = 1.0,
-            failure_nme: float = 0.10) -> "ConfidenceModel":
+    def fit(cls, features: np.ndarray, nme: np.ndarray, *, ridge: float = 1.0, failure_nme: float = 0.10,
+            groups: np.ndarray | None = None, n_folds: int = 0) -> "ConfidenceModel":
         """Ridge least squares of ``log min(nme, CAP_NME)`` on standardised ``(N, n_features)`` features.
+
+        With ``groups`` (one label per fit: the face it fitted), the model is also refitted without each of
+        :data:`CHECK_FOLDS` folds of the groups and predicts the fits left out: their Spearman ρ against the true
+        NMEs and its interval go into :attr:`support`, and ``sigma`` is the residual of those predictions (never
+        smaller than the in-sample one).
 
         Parameters
         ----------
@@ -76,11 +168,15 @@ class ConfidenceModel:
             Ridge on the standardised weights (not on the intercept).
         failure_nme : float, default 0.10
             NME above which a fit counts as failed.
+        groups : array_like, shape (N,), optional
+            The face of each fit; None: every fit its own face, no ranking check.
+        n_folds : int, default 0
+            Recorded in :attr:`support`: the folds the training fits were cross-validated over (0: a hold-out).
 
         Returns
         -------
         ConfidenceModel
-            Weights, the features' means and scales, and the residual σ (at least 1e-3).
+            Weights, the features' means and scales, the residual σ (at least 1e-3) and the support.
 
         Raises
         ------
@@ -91,15 +187,25 @@ class ConfidenceModel:
         y = np.log(np.clip(np.asarray(nme, float), LOG_FLOOR, CAP_NME))
         if X.ndim != 2 or X.shape[1] != len(FEATURES) or len(X) != len(y) or len(y) < 2 * len(FEATURES):
             raise ValueError(f"confidence needs (N ≥ {2 * len(FEATURES)}, {len(FEATURES)}) features and N NMEs")
-        mean = X.mean(axis=0)
-        scale = X.std(axis=0)
-        scale[scale < 1e-9] = 1.0
-        Z = np.hstack([np.ones((len(X), 1)), (X - mean) / scale])
-        reg = ridge * np.eye(Z.shape[1])
-        reg[0, 0] = 0.0
-        w = np.linalg.solve(Z.T @ Z + reg, Z.T @ y)
-        sigma = float(np.sqrt(np.mean((Z @ w - y) ** 2)))
-        return cls(w, mean, scale, max(sigma, 1e-3), float(failure_nme))
+        w, mean, scale = _ridge(X, y, ridge)
+        sigma = float(np.sqrt(np.mean((_predict(X, w, mean, scale) - y) ** 2)))
+        g = np.arange(len(y)) if groups is None else np.asarray(groups)
+        if len(g) != len(y):
+            raise ValueError("confidence groups: one per fit")
+        faces = np.unique(g)
+        support = Support(len(y), len(faces), int(n_folds))
+        if groups is not None and len(faces) >= CHECK_FOLDS:
+            fold = np.searchsorted(faces, g) % CHECK_FOLDS  # faces in their given order, dealt round the folds
+            pred = np.empty_like(y)
+            for k in range(CHECK_FOLDS):
+                out = fold == k
+                if out.all() or np.count_nonzero(~out) < 2 * len(FEATURES):
+                    continue
+                pred[out] = _predict(X[out], *_ridge(X[~out], y[~out], ridge))
+            rho = spearman(pred, y)
+            sigma = max(sigma, float(np.sqrt(np.mean((pred - y) ** 2))))
+            support = Support(len(y), len(faces), int(n_folds), rho, *_rank_interval(rho, len(faces)))
+        return cls(w, mean, scale, max(sigma, 1e-3), float(failure_nme), support)
 
     def predict_log_nme(self, features: np.ndarray) -> np.ndarray:
         """Predicted ``log NME`` for ``(N, n_features)`` (or one ``(n_features,)``) feature rows.
@@ -148,11 +254,15 @@ class ConfidenceModel:
         dict of str to ndarray
             ``weights``, ``mean``, ``scale`` and ``sigma_failure`` (sigma, failure_nme), prefixed.
         """
-        return {prefix + "weights": self.weights, prefix + "mean": self.mean, prefix + "scale": self.scale,
-                prefix + "sigma_failure": np.array([self.sigma, self.failure_nme])}
+        out = {prefix + "weights": self.weights, prefix + "mean": self.mean, prefix + "scale": self.scale,
+               prefix + "sigma_failure": np.array([self.sigma, self.failure_nme])}
+        if self.support is not None:
+            out[prefix + "support"] = self.support.to_array()
+        return out
 
     @classmethod
-    def from_arrays(cls, arrays: dict, path="<model>", prefix: str = "conf_") -> "ConfidenceModel | None":
+    def from_arrays(cls, arrays: dict, path="<model>", prefix: str = "conf_", *,
+                    require_support: bool = False) -> "ConfidenceModel | None":
         """Rebuild from model-file arrays (None when the file has none), checking shapes and values.
 
         Parameters
@@ -163,6 +273,8 @@ class ConfidenceModel:
             The file, for error messages.
         prefix : str, default "conf_"
             As given to :meth:`to_arrays`.
+        require_support : bool, default False
+            Refuse a model without its ``support`` array (files of a format that always writes one).
 
         Returns
         -------
@@ -172,8 +284,8 @@ class ConfidenceModel:
         Raises
         ------
         ModelError
-            A missing, non-numeric, non-finite or misshaped array, a scale that is not positive, or sigma
-            outside (0, 100) or failure_nme outside (0, 10).
+            A missing, non-numeric, non-finite or misshaped array, a scale that is not positive, sigma
+            outside (0, 100), failure_nme outside (0, 10), or a support out of range.
         """
         if prefix + "weights" not in arrays:
             return None
@@ -184,4 +296,25 @@ class ConfidenceModel:
         sigma, failure = (float(v) for v in require(arrays, path, prefix + "sigma_failure", (2,)))
         if not (scale > 0).all() or not 0 < sigma < 100 or not 0 < failure < 10:
             raise ModelError(f"{path}: confidence model values out of range")
-        return cls(np.asarray(w, float), np.asarray(mean, float), np.asarray(scale, float), sigma, failure)
+        support = None
+        if prefix + "support" in arrays or require_support:
+            a = arrays.get(prefix + "support")
+            if a is None or a.dtype.kind != "f" or a.shape != (6,):  # its ranks may be NaN: not :func:`require`
+                raise ModelError(f"{path}: confidence model lacks its support (6 floats)")
+            support = Support.from_array(np.asarray(a, float), path)
+        return cls(np.asarray(w, float), np.asarray(mean, float), np.asarray(scale, float), sigma, failure, support)
+
+
+def _ridge(X: np.ndarray, y: np.ndarray, ridge: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(weights, mean, scale) of the ridge fit of ``y`` on standardised ``X`` (no ridge on the intercept)."""
+    mean = X.mean(axis=0)
+    scale = X.std(axis=0)
+    scale[scale < 1e-9] = 1.0
+    Z = np.hstack([np.ones((len(X), 1)), (X - mean) / scale])
+    reg = ridge * np.eye(Z.shape[1])
+    reg[0, 0] = 0.0
+    return np.linalg.solve(Z.T @ Z + reg, Z.T @ y), mean, scale
+
+
+def _predict(X: np.ndarray, w: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    return w[0] + ((X - mean) / scale) @ w[1:]

@@ -26,6 +26,21 @@ Constrain = Callable[[np.ndarray], np.ndarray]
 """Maps ``(N, n_points, 2)`` frame shapes to their nearest plausible shapes."""
 
 
+def _ridge_weights(phi: np.ndarray, target: np.ndarray, ridge: float) -> np.ndarray:
+    """``(ΦᵀΦ + λI)⁻¹ Φᵀ T`` with ``λ = ridge · trace(ΦᵀΦ) / d``; with fewer samples than features (a data set of a
+    few dozen faces) as the identical ``Φᵀ (ΦΦᵀ + λI)⁻¹ T``, an N×N solve instead of a d×d one."""
+    n, d = phi.shape
+    if n < d:
+        gram = phi.astype(np.float64) @ phi.T.astype(np.float64)
+        lam = ridge * float(np.trace(gram)) / d
+        gram[np.diag_indices_from(gram)] += lam
+        return (phi.T.astype(np.float64) @ np.linalg.solve(gram, target.astype(np.float64))).astype(np.float32)
+    gram = phi.T @ phi
+    lam = ridge * float(np.trace(gram)) / d
+    gram[np.diag_indices_from(gram)] += lam
+    return np.linalg.solve(gram.astype(np.float64), (phi.T @ target).astype(np.float64)).astype(np.float32)
+
+
 @dataclass(frozen=True, eq=False)
 class CascadeRegressor:
     """Per stage ``k``: ``Δx = (φ_k(x) − μ_k) W_k + δ̄_k`` in frame pixels; ``φ_k`` uses cells of ``cells[k]`` px."""
@@ -152,11 +167,7 @@ class CascadeRegressor:
             mu = phi.mean(axis=0)
             phi -= mu
             bias = target.mean(axis=0)
-            gram = phi.T @ phi
-            lam = (ridge[k] if np.ndim(ridge) else ridge) * float(np.trace(gram)) / d
-            gram[np.diag_indices_from(gram)] += lam
-            w = np.linalg.solve(gram.astype(np.float64), (phi.T @ (target - bias)).astype(np.float64))
-            w = w.astype(np.float32)
+            w = _ridge_weights(phi, target - bias, ridge[k] if np.ndim(ridge) else ridge)
             moved = in_frame + (phi @ w + bias).reshape(n_samples, n_points, 2)
             if constrain is not None:
                 moved = constrain(moved)

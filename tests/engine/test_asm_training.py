@@ -1,8 +1,10 @@
-"""Training augmentations move the shape with the photo: a bright dot under each point stays under it."""
+"""Training: augmentations move the shape with the photo (a bright dot under each point stays under it); a small
+set learns a cross-validated confidence that its model file keeps; the cascade's ridge solve."""
 
 import numpy as np
 import pytest
 
+from engine.errors import ModelError
 from engine.fitting.asm_training import AUGMENTATIONS, augment_photo
 
 
@@ -31,3 +33,62 @@ def test_each_augmentation_keeps_the_points_on_their_pixels(kind):
 def test_unknown_augmentation_is_refused():
     with pytest.raises(ValueError, match="unknown augmentation"):
         augment_photo(np.zeros((10, 10), np.float32), np.zeros((1, 2)), "warp", np.random.default_rng(0))
+
+
+def test_a_small_set_learns_its_confidence_by_cross_validation_and_the_file_keeps_it(helen_train, tmp_path):
+    """Below the 100 faces a held-out confidence needs, every face is fitted by a model trained without its fold:
+    the confidence rests on those fits (several per face: its detection and spoilt starts). Saved as ASM version 2;
+    a version-1 file (no support) still reads; a newer version, or a version-2 confidence without its support, is
+    refused."""
+    from engine.files.model_io import load_model, save_model
+    from engine.fitting.asm import ASM_VERSION, KIND, ActiveShapeModel
+    from engine.fitting.asm_training import CV_FOLDS, MIN_CV_FACES, train_asm
+    from engine.shapes.dataset import labelled_images
+
+    items = labelled_images(helen_train)[:10]
+    assert MIN_CV_FACES <= len(items)
+    asm = train_asm(items, refine=False, n_levels=2, mirror=False, n_detect=0, n_starts=1)
+    sup = asm.confidence.support
+    assert (sup.n_faces, sup.n_folds) == (10, CV_FOLDS) and sup.n_samples >= 3 * 10
+    assert asm.info["n_calibration"] == 10 and asm.info["calibration_folds"] == CV_FOLDS
+    assert train_asm(items[:MIN_CV_FACES - 1], refine=False, n_levels=2, mirror=False, n_detect=0,
+                     n_starts=1).confidence is None
+    assert train_asm(items, refine=False, n_levels=2, mirror=False, n_detect=0, n_starts=1,
+                     calibrate=0).confidence is None  # asked for none
+    path = tmp_path / "asm.npz"
+    asm.save(path)
+    meta, arrays = load_model(path, KIND)
+    assert meta["asm_version"] == ASM_VERSION == 2
+    again = ActiveShapeModel.load(path)
+    assert again.confidence.support == sup
+    np.testing.assert_array_equal(again.confidence.weights, asm.confidence.weights)
+
+    def rewritten(name, meta_update, drop=()):
+        m = {k: v for k, v in meta.items() if k not in ("format", "format_version", "kind")} | meta_update
+        m = {k: v for k, v in m.items() if v is not None}
+        save_model(tmp_path / name, KIND, m, {k: v for k, v in arrays.items() if k not in drop})
+        return tmp_path / name
+
+    old = ActiveShapeModel.load(rewritten("v1.npz", {"asm_version": None}, drop=("conf_support",)))
+    assert old.confidence is not None and old.confidence.support is None  # read as before
+    np.testing.assert_array_equal(old.confidence.weights, asm.confidence.weights)
+    with pytest.raises(ModelError, match="ASM version 3"):
+        ActiveShapeModel.load(rewritten("v3.npz", {"asm_version": 3}))
+    with pytest.raises(ModelError, match="support"):
+        ActiveShapeModel.load(rewritten("v2-bare.npz", {}, drop=("conf_support",)))
+
+
+def test_the_cascade_ridge_solve_is_the_same_with_few_samples_as_with_many():
+    """The cascade's ridge regression solves the N×N dual when there are fewer samples than features: the same
+    weights as the d×d normal equations (hand-built here), for N below and above d."""
+    from engine.fitting.refine import _ridge_weights
+
+    rng = np.random.default_rng(8)
+    for n in (40, 300):
+        phi = rng.normal(size=(n, 120)).astype(np.float32)
+        phi -= phi.mean(axis=0)
+        target = rng.normal(size=(n, 6)).astype(np.float32)
+        gram = phi.T.astype(float) @ phi.astype(float)
+        lam = 1.5 * np.trace(gram) / 120
+        w = np.linalg.solve(gram + lam * np.eye(120), phi.T.astype(float) @ target)
+        np.testing.assert_allclose(_ridge_weights(phi, target, 1.5), w, rtol=1e-4, atol=1e-6)

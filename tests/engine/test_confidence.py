@@ -58,3 +58,39 @@ def test_mirrored_detection_is_the_flipped_photos_and_an_involution():
     assert m.points[0] == (99 - 32.0, 31.0) and m.points[2] == (99 - 24.0, 40.0) and m.points[3] == (99 - 30.0, 51.0)
     assert m.eyes == (m.points[0], m.points[1])
     assert mirror_detection(m, 100) == det
+
+
+def test_support_counts_fits_and_faces_and_the_check_ranks_only_what_carries_over():
+    """With groups (the fits of one face), the model checks itself on fits of faces left out of it: a relation
+    that holds across faces ranks them well; features that are noise rank them near 0 and widen sigma beyond the
+    in-sample spread. The interval narrows with the number of faces."""
+    from engine.fitting.confidence import spearman
+
+    rng = np.random.default_rng(4)
+    n_faces, per = 40, 6
+    X = rng.normal(0, 1, (n_faces * per, len(FEATURES)))
+    groups = np.repeat(np.arange(n_faces), per)
+    y = np.exp(-3.5 + 0.4 * X[:, 0] + rng.normal(0, 0.1, len(X)))
+    real = ConfidenceModel.fit(X, y, groups=groups, n_folds=5)
+    s = real.support
+    assert (s.n_samples, s.n_faces, s.n_folds) == (n_faces * per, n_faces, 5)
+    assert s.rank > 0.9 and s.rank_low < s.rank < s.rank_high
+    noise = ConfidenceModel.fit(X, np.exp(-3.5 + rng.normal(0, 0.3, len(X))), groups=groups)
+    assert abs(noise.support.rank) < 0.25 and noise.support.rank_low < 0 < noise.support.rank_high
+    in_sample = ConfidenceModel.fit(X, np.exp(-3.5 + rng.normal(0, 0.3, len(X))))
+    assert np.isnan(in_sample.support.rank) and in_sample.support.n_faces == len(X)  # no groups: no check
+    few = ConfidenceModel.fit(X[: 8 * per], y[: 8 * per], groups=groups[: 8 * per])
+    assert few.support.rank_high - few.support.rank_low > s.rank_high - s.rank_low
+    # Round trip, and what a model file may not claim.
+    again = ConfidenceModel.from_arrays(real.to_arrays())
+    assert again.support == s
+    with pytest.raises(ModelError, match="ranking"):
+        ConfidenceModel.from_arrays(dict(real.to_arrays(), conf_support=np.array([10, 5, 0, 1.5, 0, 1])))
+    with pytest.raises(ModelError, match="counts"):
+        ConfidenceModel.from_arrays(dict(real.to_arrays(), conf_support=np.array([10.5, 5, 0, 0.5, 0, 1])))
+    with pytest.raises(ModelError, match="support"):
+        ConfidenceModel.from_arrays({k: v for k, v in real.to_arrays().items() if k != "conf_support"},
+                                    require_support=True)
+    # The rank correlation itself against a hand count: a reversed order is -1, ties share their rank.
+    assert spearman([1, 2, 3, 4], [8, 6, 4, 2]) == pytest.approx(-1.0)
+    assert spearman([1, 1, 2], [1, 2, 3]) == pytest.approx(np.sqrt(3) / 2)

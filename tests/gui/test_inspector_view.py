@@ -381,21 +381,20 @@ def test_the_confidence_line_says_how_the_fit_started_in_words(inspector):
 
 
 def test_a_model_without_confidence_says_why(qtbot, tmp_path, helen_train):
-    """Walkthrough: an ASM trained in the app said only "this model has none"; the panel says it was trained on
-    too few faces for one, and from how many on it learns one."""
-    from engine.fitting.asm import ActiveShapeModel
-    from engine.fitting.asm_training import MIN_CALIBRATION_FACES
+    """Walkthrough: an ASM trained in the app said only "this model has none"; a model trained on fewer faces than
+    a confidence can be learnt from says so, and from how many on it learns one."""
+    from engine.fitting.asm_training import MIN_CV_FACES
     from engine.fitting.asm_training import train_asm
     from engine.shapes.dataset import labelled_images
 
-    items = labelled_images(helen_train)[:12]
-    asm = train_asm(items, refine=False, n_levels=2, mirror=False, n_detect=12, n_starts=1)
+    items = labelled_images(helen_train)[:MIN_CV_FACES - 2]
+    asm = train_asm(items, refine=False, n_levels=2, mirror=False, n_detect=6, n_starts=1)
     assert asm.confidence is None
     photo = tmp_path / "face.jpg"
     shutil.copyfile(labelled_images(helen_train)[20].image, photo)
     v = open_inspector(qtbot, photo, (1000, 700), asm)
     text = v.confidence.text()
-    assert "trained on 12 faces" in text and f"from {MIN_CALIBRATION_FACES} on" in text
+    assert f"trained on {MIN_CV_FACES - 2} faces" in text and f"from {MIN_CV_FACES} on" in text
     QApplication.processEvents()  # the panel lays out the new text
     v.grab().save(str(tmp_path / "no-confidence.png"))
     v.close()

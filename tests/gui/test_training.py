@@ -179,3 +179,83 @@ def test_training_on_a_few_photos_asks_first_and_reports_in_full(qtbot, tmp_path
     message = bar.currentMessage()
     room = bar.width() - w.saved_label.width() - 40
     assert message and bar.fontMetrics().horizontalAdvance(message) <= room, message
+
+
+def _auc(good: np.ndarray, score: np.ndarray) -> float:
+    """Probability that a good fit's score beats a bad one's (ties half): the Mann–Whitney AUC."""
+    a, b = score[good], score[~good]
+    return float(((a[:, None] > b[None]).sum() + 0.5 * (a[:, None] == b[None]).sum()) / (len(a) * len(b)))
+
+
+def test_an_asm_trained_in_the_app_on_a_small_set_has_a_confidence_that_ranks_fits(qtbot, tmp_path, helen_train,
+                                                                                   helen_test):
+    """Walkthrough #7: an ASM trained in the app (a few dozen faces, far below the 100 a held-out confidence
+    needs) had no confidence ("this model has none"). Trained on 24 helen-train faces it has one, learnt from
+    cross-validated fits of those faces; the inspector says what it rests on; and on held-out helen-test faces,
+    fitted from their detections and from spoilt ones, its confidence is lower for the fits that are truly off."""
+    from engine.files.imageio import read_image
+    from engine.fitting.asm_eval import nme
+    from engine.fitting.asm_fitting import AsmFitter
+    from engine.fitting.asm_training import _spoilt
+    from engine.fitting.confidence import spearman
+    from engine.fitting.detect import FaceDetection, detect_faces_yunet
+    from engine.shapes.dataset import labelled_images
+    from gui.main_window import MainWindow
+
+    src = tmp_path / "src"
+    for k, item in enumerate(labelled_images(helen_train)[:24]):  # 68-point files: the dataset derives face78
+        (src / f"h{k:02d}").mkdir(parents=True)
+        shutil.copyfile(item.image, src / f"h{k:02d}" / f"neutral{item.image.suffix}")
+        shutil.copyfile(item.landmarks, src / f"h{k:02d}" / "neutral.pts")
+    w = MainWindow()
+    w.quiet = True
+    qtbot.addWidget(w)
+    w.resize(1200, 800)
+    w.show()
+    w.open_dataset(tmp_path / "ds", create=True)
+    assert w.import_folder(src) == 24
+    dlg = w.train_models(jobs=("asm",))  # the app's own options
+    assert dlg.wait_done(180_000) and "saved" in dlg.outcome, dlg.outcome
+    asm = w.models["asm"]
+    assert asm.confidence is not None
+    sup = asm.confidence.support
+    assert (sup.n_faces, sup.n_folds) == (24, 5) and sup.n_samples >= 24 * 5
+    assert -1 <= sup.rank_low < sup.rank < sup.rank_high <= 1
+    from engine.fitting.asm import ActiveShapeModel
+
+    again = ActiveShapeModel.load(model_paths(w.workspace.root, "face78")["asm"])  # saved with the model
+    assert again.confidence.support == sup
+    # The inspector (switched to the trained model) states the confidence and what it rests on.
+    test_items = labelled_images(helen_test)[:30]
+    w.show_view(w.INSPECTOR)
+    w.inspector.open_photo(test_items[0].image)
+    assert w.inspector.wait_for_fit() is not None
+    text = w.inspector.confidence.text()
+    assert "Confidence 0." in text or "Confidence 1.00" in text, text
+    assert f"from {sup.n_samples} 5-fold cross-validated fits of its 24 training faces" in text, text
+    import os
+
+    from PySide6.QtWidgets import QApplication
+
+    os.makedirs("/tmp/gui3", exist_ok=True)
+    QApplication.processEvents()
+    w.grab().save("/tmp/gui3/inspector-small-set-confidence.png")
+    # Held-out faces: fits from the detection and from two spoilt starts each; true error against confidence.
+    fitter, rng = AsmFitter(asm), np.random.default_rng(7)
+    conf, err = [], []
+    for item in test_items:
+        image, truth = read_image(item.image), read_landmarks(item.landmarks)
+        found = detect_faces_yunet(image)
+        if not found:
+            continue
+        eye = float(np.linalg.norm(truth[36] - truth[45]))
+        for det in (found[0], _spoilt(found[0], rng, 0.3, eye),
+                    FaceDetection(_spoilt(found[0], rng, 0.35, eye).box, detector="user")):
+            r = fitter.fit_from_detection(image, det)
+            conf.append(r.confidence)
+            err.append(nme(fitter.to_ibug68(r.shape), truth))
+    conf, err = np.array(conf), np.array(err)
+    good = err <= asm.confidence.failure_nme
+    assert len(conf) >= 60 and 10 <= good.sum() <= len(conf) - 10, (len(conf), good.sum())
+    assert spearman(conf, err) < -0.4
+    assert _auc(good, conf) > 0.8
