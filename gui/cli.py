@@ -249,4 +249,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.screenshot}")
         return 0
     window.show()
-    return int(app.exec())
+    from gui.signals import quit_on_signals
+
+    quitter = quit_on_signals(app, window)  # Ctrl+C / kill: save and quit with one line
+    try:
+        return int(app.exec())
+    finally:
+        quitter.uninstall()

@@ -106,3 +106,61 @@ def test_the_demo_is_built_off_the_gui_thread_with_progress(qtbot, tmp_path, mon
     qtbot.waitUntil(lambda: w.workspace is not None, timeout=120_000)
     assert len(writers) == 12 and threading.main_thread() not in writers
     assert w.browser.people() == ["astronaut", "einstein", "new-person"]
+
+
+GUI_UNDER_SIGNAL = """
+import sys
+from PySide6.QtCore import QTimer, Qt
+from PySide6.QtTest import QTest
+from PySide6.QtWidgets import QApplication
+import gui.main_window as mw
+mw.AUTOSAVE_DELAY_MS = 3_600_000  # the debounced autosave never runs by itself: only the quit can save
+app = QApplication([])
+
+def place():
+    w = next(x for x in app.topLevelWidgets() if isinstance(x, mw.MainWindow))
+    canvas = w.labelling.canvas
+    QTest.mouseClick(canvas.viewport(), Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
+                     canvas.viewport_pos((300.0, 420.0)))
+    print("placed", w.labelling.doc.points[0], w.saved_label.text(), flush=True)
+
+QTimer.singleShot(300, place)
+from engine.cli import main
+sys.exit(main(["gui", sys.argv[1], "--image", "einstein/neutral"]))
+"""
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
+def test_mien_gui_saves_and_quits_with_one_line_on_sigterm_and_ctrl_c(dataset_dir, signame):
+    """Walkthrough: `mien gui` ignored Ctrl+C and SIGTERM. Started in a child process on a dataset, a label placed
+    with the mouse (autosave far off), the signal: the label is flushed to the dataset's files, the process ends
+    by itself with 128 + signal and says so in one line."""
+    import json
+    import signal
+
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    proc = subprocess.Popen([sys.executable, "-c", GUI_UNDER_SIGNAL, str(dataset_dir)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("placed"), proc.stderr.read()
+        assert "Saving" in line  # recorded in the journal, not yet in the files
+        sidecar = dataset_dir / ".mien" / "labels" / "einstein" / "neutral.json"
+        assert not sidecar.exists()
+        proc.send_signal(getattr(signal, signame))
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    sig = getattr(signal, signame)
+    assert proc.returncode == 128 + sig, err
+    lines = [ln for ln in err.splitlines() if ln.strip() and "propagateSizeHints" not in ln]  # offscreen's own note
+    assert lines == [f"mien gui: {signame} received: every label saved, quitting"], err
+    saved = json.loads(sidecar.read_text())
+    assert saved["points"][0] == pytest.approx([300.0, 420.0], abs=1.0)
+    from gui.workspace import Workspace
+
+    again = Workspace.open(dataset_dir)
+    assert again.recovered == []  # the files hold it: nothing was left for the journal to restore
+    assert again.document("einstein", "neutral").points[0] == pytest.approx((300.0, 420.0), abs=1.0)
