@@ -54,6 +54,7 @@ class SynthesisView(QWidget):
         self.grid = DeformationGrid()
         self.exports = SynthesisExports(self)
         self._before = False
+        self._open_error: str | None = None  # why the last photo could not be opened (None: it was)
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
 
         self.canvas = PhotoView(self, left_pans=True)  # nothing to drag on the preview: a drag pans
@@ -145,6 +146,7 @@ class SynthesisView(QWidget):
         """Synthesise on ``image`` whose face has landmarks ``shape`` showing expression ``source`` (``name`` and
         ``folder``: the photo's file name and folder, for exports and file dialogs)."""
         self.state.set_subject(image, shape, source=source, name=name, folder=folder)
+        self._open_error = None
 
     def open_photo(self, photo: str | Path, landmarks: str | Path | None = None, *, source: str = AUTO) -> None:
         """Open a photo with its landmarks: ``landmarks``, else a ``.pts`` beside it, else an ASM fit; the
@@ -154,16 +156,22 @@ class SynthesisView(QWidget):
         from engine.shapes.shapes_io import load_shape
 
         photo = Path(photo)
-        image = read_image(photo)
-        scheme = load_scheme(self._scheme_name())
-        lm = Path(landmarks) if landmarks else photo.with_suffix(".pts")
-        if landmarks or lm.exists():
-            shape, _ = load_shape(lm, scheme)
-        else:
-            from engine.fitting.asm_fitting import fit_face
+        try:
+            image = read_image(photo)
+            scheme = load_scheme(self._scheme_name())
+            lm = Path(landmarks) if landmarks else photo.with_suffix(".pts")
+            if landmarks or lm.exists():
+                shape, _ = load_shape(lm, scheme)
+            else:
+                from engine.fitting.asm_fitting import fit_face
 
-            shape = fit_face(image, self.asm_provider() if self.asm_provider is not None else None).shape
-        self.set_subject(image, shape, source=source, name=photo.name, folder=photo.parent)
+                shape = fit_face(image, self.asm_provider() if self.asm_provider is not None else None).shape
+            self.set_subject(image, shape, source=source, name=photo.name, folder=photo.parent)
+        except MienError as exc:
+            self._open_error = str(exc)  # wait_for_preview says so instead of handing out the last photo's frame
+            self.status.setText(f"could not open {photo.name}: {exc}")
+            raise
+        self._open_error = None
 
     def set_model(self, model: Any) -> None:
         """Synthesise with expression ``model`` from now on (e.g. one trained from the dataset); an open photo
@@ -218,13 +226,32 @@ class SynthesisView(QWidget):
             self.request_preview()
 
     def wait_for_preview(self, timeout_ms: int = 30000) -> PreviewFrame | None:
-        """Process events until the frame for the latest request is shown (tests, screenshots)."""
-        self.worker.wait_delivered(timeout_ms)
+        """Process events until the frame for the latest request is shown (tests, screenshots) and return it (None
+        when no photo was ever opened).
+
+        Raises
+        ------
+        MienError
+            Opening the last photo failed (its frame would be the previous photo's), the latest render failed, or
+            no frame arrived within ``timeout_ms`` (or the previews were shut down) — each with its reason.
+        """
+        if self._open_error is not None:
+            raise MienError(f"no preview: {self._open_error}")
+        if self.state.preview is None:
+            return None
+        if not self.worker.wait_delivered(timeout_ms):
+            raise MienError("no preview: the previews were shut down" if self.worker.closed else
+                            f"no preview within {timeout_ms / 1000:g} s")
+        if self.state.error:
+            raise MienError(f"preview failed: {self.state.error}")
         return self.frame
 
     def prepare_screenshot(self) -> None:
-        """Main-window hook before a screenshot: show the latest frame."""
-        self.wait_for_preview()
+        """Main-window hook before a screenshot: show the latest frame (a failure stays in the status line)."""
+        try:
+            self.wait_for_preview()
+        except MienError as exc:
+            self.status.setText(str(exc))
 
     # -- frames -----------------------------------------------------------------------------------------------
     def _on_frame(self, seq: int, request: SynthesisRequest, frame: PreviewFrame) -> None:

@@ -52,6 +52,11 @@ class LatestWins:
         """Sequence number of the last submitted request."""
         return self._seq
 
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` was called."""
+        return self._closed
+
     def wait_idle(self, timeout: float | None = None) -> bool:
         """Block until nothing is pending or running (tests, benchmarks, shutdown); False on timeout."""
         with self._cond:
@@ -147,7 +152,7 @@ class PreviewWorker(QObject):
         timer = QElapsedTimer()
         timer.start()
         while self._settled < self.latest:
-            if timer.elapsed() > timeout_ms:
+            if timer.elapsed() > timeout_ms or self.closed:  # closed: what is pending never comes
                 return False
             self._core.wait_idle(0.02)
             QApplication.processEvents()
@@ -156,6 +161,11 @@ class PreviewWorker(QObject):
     def close(self) -> None:
         """Stop the background thread."""
         self._core.close()
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` was called (nothing submitted is rendered any more)."""
+        return self._core.closed
 
     def _deliver(self, seq: int, request: Any, payload: Any, ok: bool) -> None:
         self._settled = max(self._settled, seq)

@@ -583,3 +583,57 @@ def test_the_applied_note_never_contradicts_its_threshold_and_warns_only_for_rea
     assert expected in applied_text(frame, move, ("jaw", "lip"), False)
     assert applied_severity(frame, move) == severity
     assert ("bold" in APPLIED_STYLES[severity]) == (severity == "warning")
+
+
+def test_wait_for_preview_says_why_when_a_photo_fails_to_open_or_to_render(view, qtbot, tmp_path, monkeypatch):
+    """Walkthrough: after opening a photo failed, ``wait_for_preview`` waited (and then handed out the previous
+    photo's frame as if it were the new one's). Through the real Open button it now raises at once with the
+    reason; a render that fails raises with the engine's message; shut-down previews do not wait out the timeout;
+    a good photo afterwards waits as before."""
+    import os
+    import time
+
+    from PySide6.QtWidgets import QFileDialog, QMessageBox
+
+    bad = tmp_path / "cut.jpg"
+    bad.write_bytes(resources.path("samples", "einstein.jpg").read_bytes()[:3000])  # truncated JPEG
+    chosen = [str(bad)]
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (chosen[0], "")))
+    warned = []
+    monkeypatch.setattr(QMessageBox, "warning", staticmethod(lambda parent, title, text, *a: warned.append(text)))
+    old_frame = view.frame
+    assert old_frame is not None
+    qtbot.mouseClick(view.open_button, Qt.MouseButton.LeftButton)
+    assert warned and "truncated" in warned[0]
+    t0 = time.perf_counter()
+    with pytest.raises(MienError, match="truncated"):
+        view.wait_for_preview(20_000)
+    assert time.perf_counter() - t0 < 1.0
+    assert "cut.jpg" in view.status.text()
+    os.makedirs("/tmp/gui3", exist_ok=True)
+    view.grab().save("/tmp/gui3/synthesis-open-failed.png")
+    # A render that fails on the worker: the engine's message, not the last good frame.
+    import gui.synthesis_preview as sp
+
+    def broken(self):
+        raise MienError("the warp folded over")
+
+    monkeypatch.setattr(sp.SynthesisRequest, "render", broken)
+    good = tmp_path / "face.jpg"
+    cv2.imwrite(str(good), cv2.resize(read_image(resources.path("samples", "einstein.jpg")), (410, 512)))
+    write = __import__("engine.shapes.shapes_io", fromlist=["write_landmarks"]).write_landmarks
+    write(tmp_path / "face.pts", read_landmarks(resources.path("samples", "einstein.pts")) * [410 / 817, 512 / 1024])
+    chosen[0] = str(good)
+    qtbot.mouseClick(view.open_button, Qt.MouseButton.LeftButton)
+    with pytest.raises(MienError, match="preview failed: .*folded over"):
+        view.wait_for_preview(20_000)
+    monkeypatch.undo()
+    view.set_strengths({"happy": 0.5})
+    frame = view.wait_for_preview(20_000)
+    assert frame is not None and frame is not old_frame and view.frame is frame
+    view.set_strengths({"happy": 0.8})
+    view.shutdown()
+    t0 = time.perf_counter()
+    with pytest.raises(MienError, match="shut down"):
+        view.wait_for_preview(20_000)
+    assert time.perf_counter() - t0 < 2.0
