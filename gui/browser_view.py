@@ -11,8 +11,8 @@ from pathlib import Path
 
 from PySide6.QtCore import QPointF, QRect, QSize, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QIcon, QImageIOHandler, QImageReader, QPixmap
-from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QLabel, QStyledItemDelegate, QStyleOptionViewItem,
-                               QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QAbstractItemView, QHeaderView, QLabel, QStyle, QStyledItemDelegate,
+                               QStyleOptionViewItem, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
 from engine.constants import EXPRESSIONS
 from engine.shapes.dataset import IMAGE_EXTENSIONS
@@ -21,6 +21,8 @@ from gui.worker import PreviewWorker
 
 THUMB = QSize(80, 60)
 ROW_HEIGHT = THUMB.height() + 44  # thumbnail over two lines of state text
+#: Narrowest column (px), whatever the font; wider where the header's font needs it for a title line.
+MIN_COLUMN = 84
 CELL_COLOURS = {
     CellState.NO_IMAGE: QColor(236, 236, 236),
     CellState.UNLABELLED: QColor(255, 255, 255),
@@ -147,7 +149,7 @@ class DatasetBrowserView(QWidget):
         self.grid.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.grid.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         self.grid.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
-        self.grid.horizontalHeader().setMinimumSectionSize(84)
+        self.grid.horizontalHeader().setMinimumSectionSize(MIN_COLUMN)
         self.grid.verticalHeader().setDefaultSectionSize(ROW_HEIGHT)
         self.grid.setItemDelegate(_CellDelegate(self.grid))
         self.grid.setWordWrap(True)
@@ -217,9 +219,24 @@ class DatasetBrowserView(QWidget):
         for r in range(len(people)):
             for c in range(len(EXPRESSIONS)):
                 self.refresh_cell(r, c)
+        self._fit_headers()
         self.grid.updateGeometries()  # the headers sized for the new rows now, not a frame later ("neutr", cut ids)
         self._update_heading()
         self._find_faces()
+
+    def _fit_headers(self) -> None:
+        """No header narrower than its text in the header's own font: every column at least as wide as its widest
+        title line ("moderate", "surprise") and the two lines tall, the row header as wide as the longest person
+        id. The stretched columns otherwise shrank to a fixed 84 px however large the font ("neutr" over
+        "neutral", cut ids)."""
+        h, v = self.grid.horizontalHeader(), self.grid.verticalHeader()
+        fm = h.fontMetrics()
+        margin = 2 * (h.style().pixelMetric(QStyle.PixelMetric.PM_HeaderMargin, None, h) + 4)
+        widest = max(fm.horizontalAdvance(line) for e in EXPRESSIONS for line in column_title(e).split("\n"))
+        h.setMinimumSectionSize(max(MIN_COLUMN, widest + margin))
+        h.setMinimumHeight(2 * fm.lineSpacing() + margin // 2)
+        ids = [v.fontMetrics().horizontalAdvance(p) for p in self._people]
+        v.setMinimumWidth(max(ids) + margin if ids else 0)
 
     def _update_heading(self) -> None:
         ws, people, n_labelled = self.workspace, self.people(), len(self._labelled)

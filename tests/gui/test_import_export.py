@@ -8,6 +8,7 @@ import shutil
 import cv2
 from PySide6.QtCore import Qt
 import numpy as np
+import pytest
 
 from engine.shapes.coco import read_coco
 from engine.shapes.shapes_io import read_landmarks, write_landmarks
@@ -227,3 +228,91 @@ def test_right_after_an_import_the_grid_shows_whole_ids_and_titles(qtbot, window
     assert seen, "no 'Imported' message"
     width, widest, room = seen[0]
     assert width >= widest and min(room) >= 0, seen[0]
+
+
+@pytest.mark.parametrize("points", [9, 15])
+def test_after_an_import_no_header_is_narrower_than_its_text_in_a_large_font(qtbot, tmp_path, helen_test, points):
+    """Walkthrough (issue 22 #8), with a real font: in a desktop font larger than the default the stretched columns
+    stopped at a fixed 84 px, narrower than "moderate" / "surprise" (the "neutr" over "neutral" look), and the
+    titles' two lines need their height. Every header section is at least its text (QFontMetrics of the header's
+    own font) wide, rows' ids whole, the header two lines tall, right when the import says it is done."""
+    import os
+
+    from PySide6.QtGui import QFont
+    from PySide6.QtWidgets import QApplication
+
+    from engine.shapes.dataset import labelled_images
+    from gui.main_window import MainWindow
+
+    app = QApplication.instance()
+    old_font = app.font()
+    font = QFont(old_font)
+    font.setPointSize(points)
+    app.setFont(font)
+    try:
+        src = tmp_path / "helen"
+        src.mkdir()
+        for item in labelled_images(helen_test)[:6]:
+            shutil.copyfile(item.image, src / item.image.name)
+            shutil.copyfile(item.landmarks, src / item.landmarks.name)
+        w = MainWindow()
+        w.quiet = True
+        qtbot.addWidget(w)
+        w.resize(1000, 700)
+        w.open_dataset(tmp_path / "ds", create=True)
+        w.show()
+        qtbot.waitExposed(w)
+        grid, seen = w.browser.grid, []
+
+        def measure(message: str) -> None:
+            if message.startswith("Imported"):
+                h, v = grid.horizontalHeader(), grid.verticalHeader()
+                fm = h.fontMetrics()
+                assert fm.height() > 0 and h.font().pointSize() == points
+                lines = [grid.horizontalHeaderItem(c).text().split("\n") for c in range(grid.columnCount())]
+                room = [h.sectionSize(c) - max(fm.horizontalAdvance(t) for t in ls) for c, ls in enumerate(lines)]
+                ids = max(v.fontMetrics().horizontalAdvance(p) for p in w.browser.people())
+                seen.append((min(room), v.width() - ids, h.height() - 2 * fm.lineSpacing()))
+                w.grab().save(str(tmp_path / "grid.png"))
+
+        w.statusBar().messageChanged.connect(measure)
+        assert w.import_folder(src) == 6
+        assert seen, "no 'Imported' message"
+        assert min(seen[0]) >= 0, seen[0]
+        os.makedirs("/tmp/gui3", exist_ok=True)
+        shutil.copyfile(tmp_path / "grid.png", f"/tmp/gui3/grid-after-import-{points}pt.png")
+        w.close()
+    finally:
+        app.setFont(old_font)
+
+
+def test_on_a_screen_too_small_for_the_grid_no_title_is_cut(qtbot, tmp_path, dataset_dir):
+    """The grid as a small screen shows it (the window manager keeps the window narrower than its layout asks): in
+    a 15 pt header font the 13 stretched columns stopped at a fixed 84 px, less than "moderate" needs, so titles
+    were clipped ("neutr"); now no column is narrower than its widest title line, and the grid scrolls instead."""
+    from PySide6.QtGui import QFont
+
+    from gui.browser_view import DatasetBrowserView
+
+    b = DatasetBrowserView()
+    qtbot.addWidget(b)
+    font = QFont(b.font())
+    font.setPointSize(15)
+    b.grid.horizontalHeader().setFont(font)
+    b.grid.verticalHeader().setFont(font)
+    b.resize(640, 480)
+    b.show()
+    qtbot.waitExposed(b)
+    b.set_workspace(Workspace.open(dataset_dir))
+    h, v = b.grid.horizontalHeader(), b.grid.verticalHeader()
+    fm = h.fontMetrics()
+    for c in range(b.grid.columnCount()):
+        lines = b.grid.horizontalHeaderItem(c).text().split("\n")
+        assert h.sectionSize(c) >= max(fm.horizontalAdvance(t) for t in lines), (c, lines, h.sectionSize(c))
+    assert v.width() >= max(v.fontMetrics().horizontalAdvance(p) for p in b.people())
+    assert h.height() >= 2 * fm.lineSpacing()
+    assert b.grid.horizontalScrollBar().maximum() > 0  # the rest is a scroll away, not squeezed
+    import os
+
+    os.makedirs("/tmp/gui3", exist_ok=True)
+    b.grab().save("/tmp/gui3/grid-small-screen-15pt.png")
