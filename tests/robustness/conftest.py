@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from bad_files import BadFiles, make_bad_files
+from tests.robustness.bad_files import BadFiles, make_bad_files
 
 
 @pytest.fixture(scope="session")

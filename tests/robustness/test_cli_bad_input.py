@@ -441,7 +441,7 @@ def test_csv_with_x_y_z_columns_reads_x_and_y(bad, tmp_path, capsys):
 
 @pytest.mark.parametrize("case", ["coincident reference", "repeated indices", "PDM mean all equal"])
 def test_a_model_with_degenerate_alignment_points_is_blamed_not_the_face(bad, tmp_path, capsys, case):
-    from bad_files import read_npz, write_npz
+    from tests.robustness.bad_files import read_npz, write_npz
 
     import resources
 

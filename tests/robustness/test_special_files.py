@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import resources
-from bad_files import BOMBS
+from tests.robustness.bad_files import BOMBS
 from engine.errors import ImageError, ModelError, ParseError
 from engine.files.imageio import _declared_size, read_image
 from engine.files.model_io import load_model
@@ -199,7 +199,7 @@ def test_a_model_with_a_960_mb_extra_member_is_refused_before_inflating(tmp_path
 def test_model_arrays_that_are_not_numbers_are_refused(tmp_path, dtype, kind):
     from engine.fitting.asm import ActiveShapeModel
     from engine.expressions.expression import ExpressionModel
-    from bad_files import read_npz, write_npz
+    from tests.robustness.bad_files import read_npz, write_npz
 
     src = resources.path("models", "expressions-face78.npz" if kind == "expression" else "asm-face78.npz")
     meta, arrays = read_npz(src)

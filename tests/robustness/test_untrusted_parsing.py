@@ -234,7 +234,7 @@ def test_shape_validation_gives_a_shape_or_shape_error(value):
 
 @pytest.fixture(scope="module")
 def bundled_contents():
-    from bad_files import read_npz
+    from tests.robustness.bad_files import read_npz
 
     return {kind: read_npz(resources.path("models", name))
             for kind, name in (("expression", "expressions-face78.npz"), ("asm", "asm-face78.npz"))}
@@ -244,7 +244,7 @@ def bundled_contents():
 @given(st.sampled_from(["expression", "expression", "expression", "asm"]), st.data())
 def test_edited_model_metadata_gives_a_model_or_model_error(tmp_path, bundled_contents, kind, data):
     """Any metadata value replaced by any JSON value: the loader answers with a model or a ModelError."""
-    from bad_files import write_npz
+    from tests.robustness.bad_files import write_npz
     from engine.fitting.asm import ActiveShapeModel
     from engine.expressions.expression import ExpressionModel
 
