@@ -28,7 +28,8 @@ from engine.fitting.starts import StartModel
 
 KIND = "asm"
 #: Version of the ASM's own record inside the model format (``meta["asm_version"]``; files without one are 1).
-#: 2: a confidence model always carries its support (how many fits of how many faces, how well it ranks them).
+#: 2: a confidence model may carry its support (how many fits of how many faces, how well it ranks them); one
+#: loaded from a version-1 file has none and is saved without.
 ASM_VERSION = 2
 #: Weight of a pinned point relative to the others in the PDM fit.
 PIN_WEIGHT = 10.0
@@ -186,7 +187,7 @@ class ActiveShapeModel:
         ModelError
             A missing, foreign, pickled, corrupt or tampered file, another scheme, an ASM version newer than
             :data:`ASM_VERSION`, or values out of range (frame size, pyramid levels, profile length, cascade layout,
-            confidence model; from version 2 a confidence without its support).
+            confidence model and its support).
         """
         meta, arrays = load_model(path, KIND, scheme=scheme)
         version = meta.get("asm_version", 1)
@@ -219,7 +220,7 @@ class ActiveShapeModel:
             raise ModelError(f"{path}: the five-point start regression is for "
                              f"{starts.points_regression.shape_mean.shape[0]} points, the PDM for {n}")
         return cls(sch.name, pdm, frame, profiles, refiner, starts, meta_info(meta, path),
-                   ConfidenceModel.from_arrays(arrays, path, "conf_", require_support=version >= 2))
+                   ConfidenceModel.from_arrays(arrays, path, "conf_"))
 
 
 def _load_frame(arrays: dict, path, n: int) -> FaceFrame:

@@ -261,8 +261,7 @@ class ConfidenceModel:
         return out
 
     @classmethod
-    def from_arrays(cls, arrays: dict, path="<model>", prefix: str = "conf_", *,
-                    require_support: bool = False) -> "ConfidenceModel | None":
+    def from_arrays(cls, arrays: dict, path="<model>", prefix: str = "conf_") -> "ConfidenceModel | None":
         """Rebuild from model-file arrays (None when the file has none), checking shapes and values.
 
         Parameters
@@ -273,8 +272,6 @@ class ConfidenceModel:
             The file, for error messages.
         prefix : str, default "conf_"
             As given to :meth:`to_arrays`.
-        require_support : bool, default False
-            Refuse a model without its ``support`` array (files of a format that always writes one).
 
         Returns
         -------
@@ -297,10 +294,10 @@ class ConfidenceModel:
         if not (scale > 0).all() or not 0 < sigma < 100 or not 0 < failure < 10:
             raise ModelError(f"{path}: confidence model values out of range")
         support = None
-        if prefix + "support" in arrays or require_support:
-            a = arrays.get(prefix + "support")
-            if a is None or a.dtype.kind != "f" or a.shape != (6,):  # its ranks may be NaN: not :func:`require`
-                raise ModelError(f"{path}: confidence model lacks its support (6 floats)")
+        if prefix + "support" in arrays:
+            a = arrays[prefix + "support"]
+            if a.dtype.kind != "f" or a.shape != (6,):  # its ranks may be NaN: not :func:`require`
+                raise ModelError(f"{path}: confidence support is not 6 floats")
             support = Support.from_array(np.asarray(a, float), path)
         return cls(np.asarray(w, float), np.asarray(mean, float), np.asarray(scale, float), sigma, failure, support)
 

@@ -38,8 +38,7 @@ def test_unknown_augmentation_is_refused():
 def test_a_small_set_learns_its_confidence_by_cross_validation_and_the_file_keeps_it(helen_train, tmp_path):
     """Below the 100 faces a held-out confidence needs, every face is fitted by a model trained without its fold:
     the confidence rests on those fits (several per face: its detection and spoilt starts). Saved as ASM version 2;
-    a version-1 file (no support) still reads; a newer version, or a version-2 confidence without its support, is
-    refused."""
+    a version-1 file (no support) still reads, and saved again stays readable; a newer version is refused."""
     from engine.files.model_io import load_model, save_model
     from engine.fitting.asm import ASM_VERSION, KIND, ActiveShapeModel
     from engine.fitting.asm_training import CV_FOLDS, MIN_CV_FACES, train_asm
@@ -74,8 +73,10 @@ def test_a_small_set_learns_its_confidence_by_cross_validation_and_the_file_keep
     np.testing.assert_array_equal(old.confidence.weights, asm.confidence.weights)
     with pytest.raises(ModelError, match="ASM version 3"):
         ActiveShapeModel.load(rewritten("v3.npz", {"asm_version": 3}))
-    with pytest.raises(ModelError, match="support"):
-        ActiveShapeModel.load(rewritten("v2-bare.npz", {}, drop=("conf_support",)))
+    old.save(tmp_path / "resaved.npz")  # a version-1 model saved again: version 2, still without a support
+    resaved = ActiveShapeModel.load(tmp_path / "resaved.npz")
+    assert resaved.confidence.support is None
+    np.testing.assert_array_equal(resaved.confidence.weights, asm.confidence.weights)
 
 
 def test_the_cascade_ridge_solve_is_the_same_with_few_samples_as_with_many():
@@ -92,3 +93,26 @@ def test_the_cascade_ridge_solve_is_the_same_with_few_samples_as_with_many():
         lam = 1.5 * np.trace(gram) / 120
         w = np.linalg.solve(gram + lam * np.eye(120), phi.T.astype(float) @ target)
         np.testing.assert_allclose(_ridge_weights(phi, target, 1.5), w, rtol=1e-4, atol=1e-6)
+
+
+def test_train_asm_on_a_small_folder_says_what_its_confidence_rests_on(helen_train, tmp_path, capsys):
+    """`mien train-asm` on 8 faces (below the 100 a hold-out needs) writes a model with a cross-validated
+    confidence, and its summary line says on how many fits of how many faces it rests and how well it ranks."""
+    import shutil
+
+    from engine.cli import main
+    from engine.fitting.asm import ActiveShapeModel
+    from engine.shapes.dataset import labelled_images
+
+    src = tmp_path / "faces"
+    src.mkdir()
+    for item in labelled_images(helen_train)[:8]:
+        shutil.copyfile(item.image, src / item.image.name)
+        shutil.copyfile(item.landmarks, src / item.landmarks.name)
+    out = tmp_path / "asm.npz"
+    assert main(["train-asm", str(src), "-o", str(out), "--classic-only"]) == 0
+    line = capsys.readouterr().out
+    sup = ActiveShapeModel.load(out).confidence.support
+    assert sup.n_faces == 8 and sup.n_folds == 5
+    assert f"confidence learnt from {sup.n_samples} 5-fold cross-validated fits of 8 faces" in line, line
+    assert f"rho {sup.rank:.2f}" in line

@@ -89,8 +89,9 @@ def test_support_counts_fits_and_faces_and_the_check_ranks_only_what_carries_ove
     with pytest.raises(ModelError, match="counts"):
         ConfidenceModel.from_arrays(dict(real.to_arrays(), conf_support=np.array([10.5, 5, 0, 0.5, 0, 1])))
     with pytest.raises(ModelError, match="support"):
-        ConfidenceModel.from_arrays({k: v for k, v in real.to_arrays().items() if k != "conf_support"},
-                                    require_support=True)
+        ConfidenceModel.from_arrays(dict(real.to_arrays(), conf_support=np.array([10, 5, 0], np.int64)))
+    bare = ConfidenceModel.from_arrays({k: v for k, v in real.to_arrays().items() if k != "conf_support"})
+    assert bare.support is None and "conf_support" not in bare.to_arrays()  # as a version-1 file holds it
     # The rank correlation itself against a hand count: a reversed order is -1, ties share their rank.
     assert spearman([1, 2, 3, 4], [8, 6, 4, 2]) == pytest.approx(-1.0)
     assert spearman([1, 1, 2], [1, 2, 3]) == pytest.approx(np.sqrt(3) / 2)
