@@ -17,7 +17,7 @@ from PySide6.QtWidgets import (QApplication, QGraphicsEllipseItem, QGraphicsItem
 from gui import style
 from gui.document import POSITIONED, LandmarkDocument, Mode, PointState
 from gui.hit_test import drag_delta, pick_point, points_in_rect
-from gui.zoom_view import ZoomPanView
+from gui.zoom_view import PIXEL_ORIGIN, PIXEL_ZOOM, ZoomPanView
 
 
 def qimage_from_bgr(image: np.ndarray) -> QImage:
@@ -69,7 +69,9 @@ class LabelCanvasView(ZoomPanView):
         self.setMouseTracking(True)
         self.viewChanged.connect(self._place_labels)  # at another zoom the numbers have more (or less) room
         self._pixmap = self.scene().addPixmap(QPixmap())
+        self._pixmap.setOffset(PIXEL_ORIGIN, PIXEL_ORIGIN)  # pixel (i, j) centred on its landmark coordinates
         self._pixmap.setTransformationMode(Qt.TransformationMode.SmoothTransformation)
+        self.viewChanged.connect(self._pixel_mode)
         self._contours: list[QGraphicsPathItem] = []
         self._markers: list[MarkerItem] = []
         self._band = QGraphicsRectItem()
@@ -87,6 +89,13 @@ class LabelCanvasView(ZoomPanView):
         self._press_scene: QPointF | None = None
         self._stale_gesture: QPointF | None = None  # global position where the gesture that opened the photo ended
         self._swallowing = False  # the press (and its double-click and release) being ignored
+
+    def _pixel_mode(self) -> None:
+        """Smooth below :data:`~gui.zoom_view.PIXEL_ZOOM`, the picture's own pixels as blocks from there on."""
+        mode = (Qt.TransformationMode.FastTransformation if self.zoom >= PIXEL_ZOOM
+                else Qt.TransformationMode.SmoothTransformation)
+        if self._pixmap.transformationMode() != mode:
+            self._pixmap.setTransformationMode(mode)
 
     # -- content -------------------------------------------------------------------------------------------------
     def set_content(self, doc: LandmarkDocument | None, image: QImage | None) -> None:

@@ -19,11 +19,9 @@ from PySide6.QtGui import QColor, QImage, QPainter, QPainterPath, QPen
 from PySide6.QtWidgets import QFrame, QGraphicsView, QSizePolicy, QWidget
 
 from engine.files.imageio import to_bgr8
-from gui.zoom_view import ZoomPanView
+from gui.zoom_view import PIXEL_ORIGIN, PIXEL_ZOOM, ZoomPanView, picture_rect
 
 BACKGROUND = QColor(24, 26, 30)
-#: From this zoom on, pixels are drawn as blocks (nearest neighbour), so what is seen is what the picture holds.
-PIXEL_ZOOM = 2.0
 #: How close to the split's divider (screen pixels) a press takes the divider.
 DIVIDER_GRIP = 8
 
@@ -138,13 +136,13 @@ class PhotoView(ZoomPanView):
         """The whole picture's rectangle in its own pixels (empty without one)."""
         if self._image is None or self._image.isNull():
             return QRectF()
-        return QRectF(0.0, 0.0, *self._size())
+        return picture_rect(*self._size())
 
     def visible_region(self, full_size: tuple[int, int]) -> tuple[tuple[int, int, int, int], float]:
         """(the part (x0, y0, x1, y1) of a ``full_size`` picture the widget shows, widget pixels per picture pixel)
         — what a preview needs to render and at what resolution."""
         w, h = full_size
-        r = self.visible_rect()
+        r = self.visible_rect().translated(-PIXEL_ORIGIN, -PIXEL_ORIGIN)  # scene → pixel edges
         vx0, vy0 = max(0, math.floor(r.left())), max(0, math.floor(r.top()))
         vx1, vy1 = min(w, math.ceil(r.right())), min(h, math.ceil(r.bottom()))
         vx0, vy0 = min(vx0, w - 1), min(vy0, h - 1)
@@ -232,7 +230,7 @@ class PhotoView(ZoomPanView):
             self._draw_whole(p, self._base, rect)  # under the part the frame covers (while a new one renders)
         if self._region is not None:  # a part of the picture, drawn where that part is
             rx0, ry0, rx1, ry1 = self._region
-            p.drawImage(QRectF(rx0, ry0, rx1 - rx0, ry1 - ry0), self._image,
+            p.drawImage(QRectF(rx0 + PIXEL_ORIGIN, ry0 + PIXEL_ORIGIN, rx1 - rx0, ry1 - ry0), self._image,
                         QRectF(0, 0, self._image.width(), self._image.height()))
         else:
             self._draw_whole(p, self._image, rect)
@@ -247,11 +245,13 @@ class PhotoView(ZoomPanView):
     @staticmethod
     def _draw_whole(p: QPainter, image: QImage, rect: QRectF) -> None:
         """Draw the part of a whole-picture ``image`` inside the scene rectangle ``rect`` (only that part is
-        scaled)."""
-        x0, y0 = max(0.0, rect.left()), max(0.0, rect.top())
-        x1, y1 = min(float(image.width()), rect.right()), min(float(image.height()), rect.bottom())
+        scaled; pixel (i, j) centred on scene point (i, j))."""
+        r = rect.translated(-PIXEL_ORIGIN, -PIXEL_ORIGIN)  # in pixel edges
+        x0, y0 = max(0.0, r.left()), max(0.0, r.top())
+        x1, y1 = min(float(image.width()), r.right()), min(float(image.height()), r.bottom())
         if x1 > x0 and y1 > y0:
-            p.drawImage(QRectF(x0, y0, x1 - x0, y1 - y0), image, QRectF(x0, y0, x1 - x0, y1 - y0))
+            p.drawImage(QRectF(x0 + PIXEL_ORIGIN, y0 + PIXEL_ORIGIN, x1 - x0, y1 - y0), image,
+                        QRectF(x0, y0, x1 - x0, y1 - y0))
 
     def drawForeground(self, p: QPainter, rect: QRectF) -> None:  # noqa: N802 (Qt override)
         p.save()

@@ -17,6 +17,7 @@ from engine.constants import MAX_STRENGTH, SYNTHESIS_MODES
 from engine.expressions.regions import MAX_REGION_STRENGTH, REGIONS
 from engine.workflows.workflow import AUTO_MIN_CONFIDENCE
 from gui.synthesis_state import SynthesisEvent, SynthesisState, source_expressions
+from gui.zoom_view import MAX_ZOOM
 
 #: Slider ticks per unit of strength (sliders are integers).
 TICKS = 100
@@ -138,7 +139,8 @@ class SynthesisControlsPanel(QWidget):
             b.setMinimumWidth(10)
             zoom_row.addWidget(b)
         self.zoom_label = QLabel("", self)
-        self.zoom_label.setMinimumWidth(44)
+        # as wide as the widest zoom it can say ("4000 %" ran into the 200 % button)
+        self.zoom_label.setMinimumWidth(self.zoom_label.fontMetrics().horizontalAdvance(f"{100 * MAX_ZOOM:.0f} %") + 4)
         self.zoom_label.setAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
         self.zoom_label.setToolTip("screen pixels per photo pixel; the wheel zooms at the cursor, a drag pans")
         zoom_row.addWidget(self.zoom_label)

@@ -17,6 +17,18 @@ from PySide6.QtGui import QPainter
 from PySide6.QtWidgets import QGraphicsScene, QGraphicsView
 
 MIN_ZOOM, MAX_ZOOM = 0.02, 40.0
+#: From this zoom on, pixels are drawn as blocks (nearest neighbour), so what is seen is what the picture holds.
+PIXEL_ZOOM = 2.0
+#: Where a picture's first pixel starts in scene coordinates. The scene's coordinates are the engine's: 0-based
+#: pixel *centres*, pixel (i, j) covering [i − ½, i + ½] × [j − ½, j + ½]; drawn from 0, every landmark sat on its
+#: pixel's top-left corner (half a pixel up-left: 20 screen px at the highest zoom) and clicks landed half a pixel
+#: down-right of the pixel clicked.
+PIXEL_ORIGIN = -0.5
+
+
+def picture_rect(width: float, height: float) -> QRectF:
+    """The scene rectangle a ``width`` × ``height`` picture covers (its pixels' outer edges)."""
+    return QRectF(PIXEL_ORIGIN, PIXEL_ORIGIN, float(width), float(height))
 #: The framing "the whole picture" (the other framings are scene rectangles).
 FIT_WINDOW = object()
 #: Wheel zoom per 1/8° of wheel rotation (a 15° notch, 120 units: × 1.20).

@@ -491,3 +491,43 @@ def test_point_numbers_never_cover_each_other_or_other_points(qtbot, window, ein
     labels, _ = screen_rects()
     assert set(eye) <= set(labels)
     canvas.grab().save(str(tmp_path / "numbers-eye.png"))
+
+
+def test_at_high_zoom_the_labelling_canvas_shows_crisp_pixels_centred_on_their_coordinates(qtbot, window):
+    """Zoomed far in to place a point precisely: the photo's pixels are uniform blocks (smooth scaling blurred
+    them into each other at every zoom), pixel (x, y)'s block is centred on scene point (x, y) — the engine's
+    0-based pixel centres (it began there, so a click on a block's centre stored x + ½) — and a click on a block's
+    centre places the point on that pixel's coordinates."""
+    import os
+
+    from engine.files.imageio import read_image
+    from gui.zoom_view import MAX_ZOOM, PIXEL_ZOOM
+
+    assert window.open_image("einstein", "neutral")
+    canvas, doc = window.labelling.canvas, window.labelling.doc
+    photo = read_image(window.workspace.image_path("einstein", "neutral"))
+    rgb = np.repeat(photo[..., None], 3, axis=2) if photo.ndim == 2 else photo[..., ::-1]
+    target = (412, 300)  # between Einstein's eyes
+    for zoom in (PIXEL_ZOOM * 4, MAX_ZOOM):
+        canvas.set_zoom(zoom, canvas.viewport_pos(target))
+        canvas.centerOn(QPointF(*target))
+        QApplication.processEvents()
+        grab = canvas.viewport().grab().toImage()
+        ok = n = 0
+        for x in range(target[0] - 2, target[0] + 3):
+            for y in range(target[1] - 2, target[1] + 3):
+                for dx, dy in ((0, 0), (0.35, 0.35), (-0.35, -0.35), (0.35, -0.35), (-0.35, 0.35)):
+                    p = canvas.viewport_pos((x + dx, y + dy))
+                    if not canvas.viewport().rect().contains(p):
+                        continue
+                    c = grab.pixelColor(p)
+                    n += 1
+                    ok += (c.red(), c.green(), c.blue()) == tuple(int(v) for v in rgb[y, x])
+        assert n >= 25 and ok == n, (zoom, ok, n)
+    os.makedirs("/tmp/gui3", exist_ok=True)
+    click(qtbot, canvas, target)
+    np.testing.assert_allclose(doc.points[0], target, atol=1.0 / canvas.zoom + 1e-6)
+    window.grab().save("/tmp/gui3/labelling-40x.png")
+    canvas.set_zoom(PIXEL_ZOOM * 4, canvas.viewport_pos(target))
+    QApplication.processEvents()
+    window.grab().save("/tmp/gui3/labelling-8x.png")

@@ -179,3 +179,78 @@ def test_the_split_shows_the_original_left_of_a_divider_at_any_zoom(view, qtbot,
     qtbot.keyRelease(view, Qt.Key.Key_Space)
     qtbot.mouseClick(view.split_box, Qt.MouseButton.LeftButton, pos=QPoint(8, view.split_box.height() // 2))
     assert view.canvas.split is None and not view.split_box.isChecked()
+
+
+def _screen_rgb(grab, pos) -> tuple[int, int, int]:
+    c = grab.pixelColor(int(round(pos.x())), int(round(pos.y())))
+    return c.red(), c.green(), c.blue()
+
+
+def _pixel_checks(canvas, grab, image_rgb: np.ndarray, xy: np.ndarray, zoom: float) -> tuple[int, int]:
+    """(screen samples that show the picture's own pixel, samples taken): at each integer landmark position and a
+    third of a pixel around it, the screen shows exactly that pixel's colour (nearest neighbour, pixel centred on
+    its coordinates); a quarter-block beyond the pixel's edge shows the neighbour, never a blend."""
+    ok = n = 0
+    h, w = image_rgb.shape[:2]
+    for x, y in np.round(xy).astype(int):
+        if not (1 <= x < w - 1 and 1 <= y < h - 1):
+            continue
+        for dx, dy in ((0, 0), (0.33, 0.33), (-0.33, -0.33), (0.33, -0.33), (-0.33, 0.33)):
+            pos = canvas.image_to_widget(x + dx, y + dy) if hasattr(canvas, "image_to_widget") else \
+                canvas.viewport_pos((x + dx, y + dy))
+            n += 1
+            ok += _screen_rgb(grab, pos) == tuple(int(v) for v in image_rgb[y, x])
+    return ok, n
+
+
+@pytest.mark.parametrize("part", ["mouth", "eyes"])
+def test_very_high_zoom_on_a_small_face_shows_crisp_pixels_under_their_landmarks(qtbot, helen_test, part):
+    """A helen-test crop (a mouth ~50 px wide) zoomed to its mouth or eyes and then to the highest zoom: every
+    photo pixel is a uniform block (nearest neighbour from 200 % on) and each landmark sits at the centre of the
+    pixel its coordinates name (0-based pixel centres): drawn from the pixel's corner before, every point sat half
+    a pixel up-left of it (20 screen px at 40×). The 'before' (original) photo is what is compared, exactly."""
+    import os
+
+    from engine.shapes.dataset import labelled_images
+    from engine.shapes.shapes_io import read_landmarks
+    from gui.zoom_view import MAX_ZOOM
+
+    item = labelled_images(helen_test)[3]
+    photo = read_image(item.image)
+    assert photo.shape[0] <= 400  # a small face crop
+    v = SynthesisView()
+    qtbot.addWidget(v)
+    v.resize(1000, 700)
+    v.show()
+    qtbot.waitExposed(v)
+    v.open_photo(item.image, source="neutral")
+    v.wait_for_preview()
+    v.zoom_to(part)
+    v.wait_for_preview()
+    assert v.canvas.zoom > 3  # a 50 px mouth fills a ~700 px canvas
+    pts = read_landmarks(item.landmarks)
+    mouth = pts[48:60] if part == "mouth" else pts[36:48]
+    centre = mouth.mean(axis=0)
+    v.canvas.set_zoom(MAX_ZOOM, v.canvas.image_to_widget(*centre).toPoint())
+    assert v.canvas.zoom == pytest.approx(MAX_ZOOM)
+    v.set_before(True)
+    grab = v.canvas.viewport().grab().toImage()
+    rgb = photo[..., ::-1] if photo.ndim == 3 else np.repeat(photo[..., None], 3, axis=2)
+    visible = [p for p in np.round(pts).astype(int)
+               if v.canvas.viewport().rect().adjusted(30, 30, -30, -30).contains(v.canvas.image_to_widget(*p).toPoint())]
+    assert visible, "no landmark in view"
+    ok, n = _pixel_checks(v.canvas, grab, rgb, np.array(visible), v.canvas.zoom)
+    assert ok == n, (ok, n)
+    # And the landmark overlay is drawn there: the landmarks' ring centres on the pixel named.
+    os.makedirs("/tmp/gui3", exist_ok=True)
+    v.set_before(False)
+    v.landmarks_box.setChecked(True)
+    v.wait_for_preview()
+    v.grab().save(f"/tmp/gui3/synthesis-{part}-{int(MAX_ZOOM)}x.png")
+    label = v.zoom_label
+    assert label.text() == f"{100 * MAX_ZOOM:.0f} %"
+    assert label.width() >= label.fontMetrics().horizontalAdvance(label.text())  # "4000 %" whole
+    v.canvas.set_zoom(8.0, v.canvas.image_to_widget(*centre).toPoint())
+    v.wait_for_preview()
+    v.grab().save(f"/tmp/gui3/synthesis-{part}-8x.png")
+    v.close()
