@@ -440,7 +440,7 @@ class ExpressionModel:
         """
         shape = self._check_input(shape, source)
         mode = check_mode(mode)
-        weights = self._blend_weights([targets])
+        weights = self._weights([targets])
         return self._targets(shape[None], np.array([self._index[source]]), weights, mode, clamp)[0]
 
     def target_shapes(self, shapes: np.ndarray, sources: Sequence[str], targets: Sequence[Mapping[str, float]], *,
@@ -481,68 +481,119 @@ class ExpressionModel:
         if not np.isfinite(arr).all():
             raise ShapeError("shapes contain NaN or inf")
         e = np.array([self._index[self.check_expression(src, "source expression")] for src in sources], dtype=int)
-        return self._targets(arr, e, self._blend_weights(targets), check_mode(mode), clamp)
+        return self._targets(arr, e, self._weights(targets), check_mode(mode), clamp)
 
     def _blend_weights(self, blends: Sequence[Mapping[str, float]]) -> np.ndarray:
         """(B, k) weights of each blend on the moderate and extreme cells of its base expressions: the Lagrange
         weights through neutral, moderate and extreme (:func:`engine.expressions.strength.strength_weights`, linear
         through neutral and the one intensity the model knows of a base)."""
+        return self._weights(blends)[0]
+
+    def _weights(self, blends: Sequence[Mapping[str, float]]) -> tuple[np.ndarray, np.ndarray]:
+        """(B, k) blend weights (:meth:`_blend_weights`) and (B, m, k) the weights of each blend's base expressions
+        one at a time at ``min(s, 1)`` (:meth:`_clamp`'s references), NaN rows padding a blend of fewer than ``m``
+        bases (an empty blend, the person's neutral face, has no reference: it is clamped as the source allows)."""
         w = np.zeros((len(blends), len(self.expressions)))
+        singles: list[list[np.ndarray]] = []
         rows: dict = {}  # a batch repeats few distinct blends: validate and weigh each once
         for k, targets in enumerate(blends):
             key = tuple(targets.items()) if isinstance(targets, Mapping) else id(targets)
             if key not in rows:
                 row = np.zeros(len(self.expressions))
+                own = []
                 for base, s in check_targets(targets).items():  # an empty blend is the person's neutral face
                     known = self.intensities(base)
                     if not known:
                         raise MienError(f"the model knows no {base!r} expression; it knows: "
                                         f"{', '.join(self.bases)} (and neutral)")
-                    wm, wf = strength_weights(s, "moderate" in known, "extreme" in known)
-                    for intensity, weight in (("moderate", wm), ("extreme", wf)):
-                        if intensity in known:
-                            row[self._index[f"{base}-{intensity}"]] += weight
-                rows[key] = row
-            w[k] = rows[key]
-        return w
+                    one = np.zeros(len(self.expressions))
+                    for target, strength in ((row, s), (one, min(s, 1.0))):
+                        wm, wf = strength_weights(strength, "moderate" in known, "extreme" in known)
+                        for intensity, weight in (("moderate", wm), ("extreme", wf)):
+                            if intensity in known:
+                                target[self._index[f"{base}-{intensity}"]] += weight
+                    own.append(one)
+                rows[key] = (row, own)
+            w[k] = rows[key][0]
+            singles.append(rows[key][1])
+        m = max([len(o) for o in singles] + [1])
+        single = np.full((len(blends), m, len(self.expressions)), np.nan)
+        for k, own in enumerate(singles):
+            if own:
+                single[k, :len(own)] = own
+        return w, single
 
-    def _targets(self, shapes: np.ndarray, e: np.ndarray, w: np.ndarray, mode: str, clamp: bool) -> np.ndarray:
+    def _targets(self, shapes: np.ndarray, e: np.ndarray, w: np.ndarray | tuple[np.ndarray, np.ndarray], mode: str,
+                 clamp: bool) -> np.ndarray:
         """The computation behind :meth:`target_shape`: shapes (B, n, 2) showing cells ``e`` (B,) moved by the
-        blend weights ``w`` (B, k) on the expression cells."""
+        blend weights ``w`` (B, k) on the expression cells (or by ``(w, singles)`` as :meth:`_weights` gives them:
+        the clamp's references)."""
+        w, single = w if isinstance(w, tuple) else (w, None)
         params = similarity_params(shapes, self.reference, self._idx)
         x = apply_similarity(shapes, *params).reshape(len(shapes), -1)  # (B, 2n) model frame
-        if mode == "transfer":
-            dev = self.deviations
-            f = (x - self.feature_mean) @ self.basis
-            v = np.einsum("bij,bj->bi", self._gains[e], f - dev.neutral_mean - dev.means[e])
-            # To the person's neutral shape, then each base expression's displacement.
-            change = -dev.means[e] - v + w @ dev.means + (w * dev.beta[e]).sum(axis=1)[:, None] * v
-            y = x + change @ self.basis.T
-        else:
-            K, k = self._paper_estimator
-            u = np.einsum("bpd,bd->bp", K[e], x) + k[e]
-            G = self._maps
-            n0 = N0
-            y = (1.0 - w.sum(axis=1))[:, None] * (u @ G[n0].T + self.offsets[n0])
-            for t in np.flatnonzero(w.any(axis=0)):
-                y += w[:, t, None] * (u @ G[t].T + self.offsets[t])
-        y = y.reshape(shapes.shape)
+        move = self._mover(x, e, mode)
+        y = move(w, slice(None)).reshape(shapes.shape)
         xs = x.reshape(shapes.shape)
         if clamp:
-            y = self._clamp(y, xs)
+            # The clamp's references: the source and each base expression of the blend on its own at min(s, 1).
+            refs = None
+            if single is not None:
+                B, m = single.shape[:2]
+                real = ~np.isnan(single[..., 0])  # (B, m): a base expression of the blend, not padding
+                refs = np.repeat(xs[:, None], m, axis=1)  # padding: the source itself (the limits it gives anyway)
+                if real.any():
+                    rows = np.repeat(np.arange(B), m).reshape(B, m)[real]
+                    refs[real] = move(single[real], rows).reshape((-1,) + shapes.shape[1:])
+            y = self._clamp(y, xs, refs)
         # Align back onto the source (in the model frame) on the stable points, then to the image frame.
         y = align_batch(y, xs, self._idx)
         z, ca, cb = params
         return apply_similarity(y, 1.0 / z, cb, ca)
 
-    def _clamp(self, y: np.ndarray, source: np.ndarray) -> np.ndarray:
+    def _mover(self, x: np.ndarray, e: np.ndarray, mode: str):
+        """``move(w, rows)``: the model-frame shapes (len(w), 2n) of the people in rows ``rows`` of ``x`` (B, 2n),
+        showing cells ``e[rows]``, moved by blend weights ``w`` (len(w), k)."""
+        if mode == "transfer":
+            dev = self.deviations
+            f = (x - self.feature_mean) @ self.basis
+            v = np.einsum("bij,bj->bi", self._gains[e], f - dev.neutral_mean - dev.means[e])
+
+            def move(w, rows):
+                ee, vv = e[rows], v[rows]
+                # To the person's neutral shape, then each base expression's displacement.
+                change = -dev.means[ee] - vv + w @ dev.means + (w * dev.beta[ee]).sum(axis=1)[:, None] * vv
+                return x[rows] + change @ self.basis.T
+            return move
+        K, k = self._paper_estimator
+        u = np.einsum("bpd,bd->bp", K[e], x) + k[e]
+        G = self._maps
+
+        def move(w, rows):
+            uu = u[rows]
+            y = (1.0 - w.sum(axis=1))[:, None] * (uu @ G[N0].T + self.offsets[N0])
+            for t in np.flatnonzero(w.any(axis=0)):
+                y += w[:, t, None] * (uu @ G[t].T + self.offsets[t])
+            return y
+        return move
+
+    def _clamp(self, y: np.ndarray, source: np.ndarray, references: np.ndarray | None = None) -> np.ndarray:
         """Move only the PDM parameters beyond ``±3√λ_j`` back to the limit (the residual detail stays); batched
         over leading dimensions of ``y`` and ``source`` (..., n, 2).
 
         A face that is itself outside the training range (a turned head, an odd jaw) keeps its own parameters: the
-        limit of each mode is widened to the source's ``|b_j|``, so strength 0 never distorts the input.
+        limit of each mode is widened to the source's ``|b_j|``, so strength 0 never distorts the input. And what
+        the model predicts for this face from its data, each expression of the blend on its own at strength up to
+        1 (``references`` (..., m, n, 2)), is never cut either: the limits are widened to those shapes' ``|b_j|``
+        too, so the clamp bounds only extrapolation (strength above 1) and sums of expressions beyond what any one
+        of them reaches. (A PDM's box judges identity and expression as one population: a face near the edge of
+        the training identities lost 2-8 % of an expression's displacement to it, up to 8 % of the eye distance at
+        a point, on helen-test; measured in the README.)
         """
-        return self.pdm.clamp_shape(y, limits=self.pdm.limits(at_least=self.pdm.tangent_params(source)))
+        at_least = np.abs(self.pdm.tangent_params(source))
+        if references is not None:
+            b = self.pdm.tangent_params(references.reshape((-1,) + references.shape[-2:]))
+            at_least = np.maximum(at_least, np.abs(b).reshape(references.shape[:-2] + b.shape[-1:]).max(axis=-2))
+        return self.pdm.clamp_shape(y, limits=self.pdm.limits(at_least=at_least))
 
     # -- persistence -----------------------------------------------------------------------------------------------
 

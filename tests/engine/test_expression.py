@@ -141,20 +141,27 @@ def test_strengths_and_blends_follow_the_rebuilt_shapes(truth, complete):
     blend = model.target_shape(shape, "neutral", {"happy": 1.0, "surprise": 0.5}, clamp=False)
     summed = rebuilt[idx["happy-extreme"]] + rebuilt[idx["surprise-moderate"]] - rebuilt[0]
     np.testing.assert_allclose(blend, align_batch(summed, shape, STABLE), atol=1e-8)
-    # Exaggeration s = 1.5 leaves the PDM's ±3√λ box (or the source's own |b|, if larger); the clamp puts back
-    # exactly the parameters beyond it, measured as Cootes defines b: tangent space of the aligned shape.
+    # Exaggeration s = 1.5 leaves the PDM's ±3√λ box, widened to the source's own |b| and to each expression of
+    # the blend on its own at strength 1 (what the model's data show for this face); the clamp puts back exactly
+    # the parameters beyond that, measured as Cootes defines b: tangent space of the aligned shape.
     mean = model.pdm.mean.reshape(-1)
 
     def params(y):
         a = align_batch(y, model.pdm.mean).reshape(-1)
         return model.pdm.components.T @ (a / (a @ mean) - mean)
 
-    limit = np.maximum(3 * np.sqrt(model.pdm.eigenvalues), np.abs(params(shape)))
     blend = {"happy": 1.5, "surprise": 1.5, "angry": 1.5}
+    singles = [params(model.target_shape(shape, "neutral", {b: 1.0}, clamp=False)) for b in blend]
+    limit = np.maximum(3 * np.sqrt(model.pdm.eigenvalues), np.abs(np.vstack([params(shape)] + singles)).max(axis=0))
     wild = params(model.target_shape(shape, "neutral", blend, clamp=False))
     assert (np.abs(wild) > 1.5 * limit).any()  # the premise: the exaggeration does leave the box
     np.testing.assert_allclose(params(model.target_shape(shape, "neutral", blend)), np.clip(wild, -limit, limit),
                                atol=1e-9)
+    # Each expression at strength up to 1, alone, is what the data show: the clamp leaves it as it is.
+    for b in blend:
+        for s in (0.5, 1.0):
+            np.testing.assert_allclose(model.target_shape(shape, "neutral", {b: s}),
+                                       model.target_shape(shape, "neutral", {b: s}, clamp=False), atol=1e-12)
 
 
 def test_target_shape_is_in_the_image_frame_of_its_input(truth, complete):

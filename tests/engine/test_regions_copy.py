@@ -135,7 +135,8 @@ def test_animate_with_regions(tmp_path, capsys):
     lips, brows = shape[48:60], shape[17:27]
     assert change(free, lips) > 15  # surprise opens Einstein's mouth …
     assert change(held, lips) < 0.3 * change(free, lips)  # … and mouth=0 holds it
-    assert change(held, brows) > 0.5 and abs(change(held, brows) - change(free, brows)) < 0.1  # brows as without
+    # brows as without (within 2 % of their change: the warp couples the held mouth to the brows a little)
+    assert change(held, brows) > 0.5 and abs(change(held, brows) - change(free, brows)) < 0.02 * change(free, brows)
 
 
 def test_animate_like_takes_a_blend_on_top_and_refuses_what_it_cannot_do(tmp_path, capsys, model):
