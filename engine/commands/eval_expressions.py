@@ -23,6 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheme", default=None, help="landmark scheme (default: the dataset's, else face78)")
     p.add_argument("--folds", type=_folds, default=None, metavar="K|loo",
                    help="cross-validation folds by person (default 10; 'loo': leave-one-person-out)")
+    p.add_argument("--magnitude", action="store_true",
+                   help="also print how large the transfer synthesis from neutral is against the held-out truth "
+                        "(gain of the truth onto it, per region; NME at larger gains)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object (NME as fractions); "
                    "progress still goes to stderr")
 
@@ -87,4 +90,18 @@ def run(args: argparse.Namespace) -> int:
         if row["none"] is None:
             continue
         print(f"  → {e:<18}" + "".join(f"{100 * row[m]:>11.2f}%" for m in METHODS))
+    if args.magnitude:
+        _print_magnitude(result["magnitude"])
     return 0
+
+
+def _print_magnitude(table: dict) -> None:
+    """The magnitude table: per target expression from neutral, the gain of the truth onto the synthesis."""
+    print("transfer from neutral against the truth: gain Σs·r/Σs·s (1 = as large as real faces along it; "
+          "per region: gain @ synthesised RMS move, % eye distance), NME at gain 1 / 1.25 / 1.5, best gain")
+    for e, row in table.items():
+        parts = " ".join(f"{k} {v['gain']:.2f}@{100 * v['moves']:.1f}%" for k, v in row["regions"].items()
+                         if k != "all")
+        nme = " / ".join(f"{100 * row['nme_at_gain'][g]:.2f}" for g in ("1", "1.25", "1.5"))
+        print(f"  {e:<18} n={row['n']:<3} gain {row['gain']:.2f}  rms {row['rms_ratio']:.2f}  {parts}  "
+              f"NME {nme} %  best {row['best_gain']:.2f}")

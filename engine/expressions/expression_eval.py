@@ -14,6 +14,10 @@ The prediction is aligned onto the true target by a similarity estimated on the 
 the mean point error over the *observed* points (points derived from other schemes, e.g. face78's 68–77 from 68-point
 files, are left out) is divided by the distance of the scheme's normalisation points (outer eye corners).
 
+Beside the errors, how large the ``transfer`` synthesis is against the truth (:func:`magnitude_summary`): for every
+pair from neutral, the synthesised and the real displacement of each observed point from the neutral shape (the
+truth aligned onto it on the stable points, as synthesis aligns its target), in eye distances.
+
 Cost: one training per fold (shapes are read once; the fold's own cross-validation starts its imputations from the
 fold's), every prediction of a fold in one batched call.
 """
@@ -274,6 +278,7 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
     # the fold's fill (ExpressionModel.from_tensor).
     present = observed.any(axis=0)
     errors = {k: [] for k in METHODS}  # arrays (src, tgt, nme)
+    moves: dict[int, list] = {}  # target index -> [(synth, real)] displacements from neutral, eye distances
     unmeasured: list[str] = []
     unmeasured_pairs = 0
     for f, (keep, h_tensor, h_obs) in enumerate(plan):
@@ -296,6 +301,8 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
         truth = h_tensor[person, tgt]
         for k in METHODS:
             errors[k].append(np.stack([src, tgt, nme(preds[k], truth, idx, measured, scheme.normalisation)], axis=1))
+        _collect_moves(moves, h_tensor[person, src], preds["transfer"], truth, src, tgt, idx, measured,
+                       scheme.normalisation)
         if progress is not None:
             progress(f + 1, len(plan), "train/test" if test is not None else
                      f"fold {f + 1}/{len(plan)}" + (" (leave-one-person-out)" if len(plan) == m else ""))
@@ -304,6 +311,83 @@ def evaluate_shapes(tensor: np.ndarray, observed: np.ndarray, scheme: LandmarkSc
     out["unmeasured"] = unmeasured
     out["unmeasured_pairs"] = int(unmeasured_pairs)
     out["expressions"] = list(_ids(present))
+    out["magnitude"] = magnitude_summary({EXPRESSIONS[t]: (np.concatenate([m[0] for m in v]),
+                                                           np.concatenate([m[1] for m in v]))
+                                          for t, v in sorted(moves.items())},
+                                         _measured_regions(scheme, measured))
+    return out
+
+
+def _collect_moves(moves: dict, source: np.ndarray, pred: np.ndarray, truth: np.ndarray, src: np.ndarray,
+                   tgt: np.ndarray, idx, measured: np.ndarray, normalisation: tuple[int, int]) -> None:
+    """Append the pairs from neutral's (synthesised, real) displacements over ``measured`` points, in eye distances
+    of the source, to ``moves[target]``."""
+    keep = src == 0
+    if not keep.any():
+        return
+    s, p, t = source[keep], pred[keep], truth[keep]
+    real = align_batch(t, s, idx) - s
+    a, b = normalisation
+    eye = np.linalg.norm(s[:, a] - s[:, b], axis=-1)[:, None, None]
+    synth, real = ((p - s) / eye)[:, measured], (real / eye)[:, measured]
+    for target in np.unique(tgt[keep]):
+        sel = tgt[keep] == target
+        moves.setdefault(int(target), []).append((synth[sel], real[sel]))
+
+
+def _measured_regions(scheme: LandmarkScheme, measured: np.ndarray) -> dict[str, np.ndarray]:
+    """Region name -> positions among the measured points (engine.expressions.regions), and ``all``."""
+    from engine.expressions.regions import region_points
+
+    where = np.cumsum(measured) - 1
+    out = {r: where[p[measured[p]]] for r, p in region_points(scheme).items() if measured[p].any()}
+    out["all"] = np.arange(int(measured.sum()))
+    return out
+
+
+#: Gains tried for the NME-minimising gain of :func:`magnitude_summary`.
+GAINS = np.round(np.arange(0.5, 2.0001, 0.01), 2)
+
+
+def magnitude_summary(moves: dict[str, tuple[np.ndarray, np.ndarray]], regions: dict[str, np.ndarray]) -> dict:
+    """How large synthesised displacements ``s`` are against real ones ``r`` of the same people, per expression.
+
+    Parameters
+    ----------
+    moves : dict of str to (ndarray, ndarray)
+        Expression -> (synthesised, real) displacements, each (pairs, points, 2), in eye distances.
+    regions : dict of str to ndarray of int
+        Region -> point positions (the second axis of the displacements).
+
+    Returns
+    -------
+    dict
+        Per expression: ``n`` pairs; ``gain`` ``Σ s·r / Σ s·s`` over all points (the least-squares gain of the truth
+        onto the synthesis: 1 = as large as the truth along its own direction, above 1 = too small); ``rms_ratio``
+        ``√(Σ s² / Σ r²)`` (below 1 also from the truth's spread around the average); ``regions`` {region: ``gain``
+        and ``moves``, the synthesis's RMS point displacement}; ``nme_at_gain`` {"1", "1.25", "1.5"}: mean point error
+        of ``g·s`` against ``r`` (no re-alignment); ``best_gain``: the :data:`GAINS` value minimising it.
+    """
+    def gain(s, r):
+        ss = float((s * s).sum())
+        return float((s * r).sum() / ss) if ss > 0 else float("nan")
+
+    def err(g, s, r):
+        return float(np.linalg.norm(g * s - r, axis=-1).mean())
+
+    out = {}
+    for e, (s, r) in moves.items():
+        if not len(s):
+            continue
+        rr = float((r * r).sum())
+        errs = [err(g, s, r) for g in GAINS]
+        out[e] = {"n": int(len(s)), "gain": gain(s, r),
+                  "rms_ratio": float(np.sqrt((s * s).sum() / rr)) if rr > 0 else float("nan"),
+                  "regions": {k: {"gain": gain(s[:, p], r[:, p]),
+                                  "moves": float(np.sqrt((s[:, p] ** 2).sum(axis=-1).mean()))}
+                              for k, p in regions.items()},
+                  "nme_at_gain": {f"{g:g}": err(g, s, r) for g in (1.0, 1.25, 1.5)},
+                  "best_gain": float(GAINS[int(np.argmin(errs))])}
     return out
 
 

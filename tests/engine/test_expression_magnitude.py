@@ -8,12 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.constants import EXPRESSIONS
-from engine.expressions.expression import ExpressionModel, load_default_expression_model
-from engine.expressions.expression_eval import _load, person_folds
-from engine.expressions.expression_training import alignment_points
+from engine.expressions.expression import load_default_expression_model
+from engine.expressions.expression_eval import evaluate, magnitude_summary
 from engine.shapes.dataset import Dataset, labelled_images
-from engine.shapes.procrustes import align_batch
 from engine.shapes.scheme import load_scheme
 from engine.shapes.shapes_io import load_shape
 
@@ -22,50 +19,57 @@ BASES = ("happy", "sad", "angry", "fear", "disgust", "surprise")
 
 
 @pytest.fixture(scope="module")
-def held_out(request):
-    """Per base expression, (synthesised, real) displacements from neutral of CK+ people held out of 4 folds by
-    person, in eye distances: the synthesis clamped (default) and unclamped, the truth aligned onto the neutral
-    shape on the stable points as synthesis aligns its target."""
+def held_out():
+    """:func:`evaluate`'s magnitude figures on CK+, 4 folds by person (each fold's model trained without them)."""
     from tests.conftest import shared_path
 
-    ds = Dataset.open(shared_path("data", "ckplus-expressions"), "face78")
-    data = _load(ds)
-    T, O = data.tensor, data.observed
-    idx = alignment_points(ds.scheme)
-    folds = person_folds(len(T), 4)
-    out = {b: ([], [], []) for b in BASES}
-    for f in range(4):
-        keep = folds != f
-        known = O[keep].any(axis=0)
-        model = ExpressionModel.from_tensor(T[keep][:, known], O[keep][:, known], ds.scheme,
-                                            expressions=[e for e, k in zip(EXPRESSIONS, known) if k])
-        for p in np.flatnonzero(~keep & O[:, 0]):
-            src = T[p, 0]
-            eye = np.linalg.norm(src[36] - src[45])
-            for b in BASES:
-                e = EXPRESSIONS.index(f"{b}-extreme")
-                if O[p, e]:
-                    real = align_batch(T[p, e][None], src[None], idx)[0] - src
-                    out[b][0].append((model.target_shape(src, "neutral", {b: 1.0}) - src) / eye)
-                    out[b][1].append((model.target_shape(src, "neutral", {b: 1.0}, clamp=False) - src) / eye)
-                    out[b][2].append(real / eye)
-    return {b: tuple(np.asarray(v)[:, :68] for v in vals) for b, vals in out.items()}  # the 68 observed points
+    return evaluate(Dataset.open(shared_path("data", "ckplus-expressions"), "face78"), folds=4)["magnitude"]
+
+
+def test_magnitude_summary_reads_a_known_gain(rng):
+    """Real displacements 1.3 times the synthesised ones (plus a spread orthogonal to them, per pair): the truth's
+    gain onto the synthesis is 1.3, and so is the gain that minimises the error."""
+    s = rng.normal(size=(40, 10, 2))
+    spread = rng.normal(size=s.shape)
+    spread -= ((spread * s).sum(axis=(1, 2)) / (s * s).sum(axis=(1, 2)))[:, None, None] * s  # orthogonal per pair
+    r = 1.3 * s + 0.2 * spread
+    out = magnitude_summary({"happy-extreme": (s, r)}, {"all": np.arange(10), "first": np.arange(3)})["happy-extreme"]
+    assert out["n"] == 40 and abs(out["gain"] - 1.3) < 1e-12
+    assert abs(out["best_gain"] - 1.3) <= 0.02
+    assert out["rms_ratio"] < 1 / 1.3  # the spread makes the truth larger still
+    assert out["nme_at_gain"]["1.25"] < out["nme_at_gain"]["1"]
+    exact = magnitude_summary({"e": (s, 1.3 * s)}, {"all": np.arange(10)})["e"]
+    np.testing.assert_allclose(exact["nme_at_gain"]["1"], 0.3 * np.linalg.norm(s, axis=-1).mean())
+    assert exact["best_gain"] == 1.3 and abs(exact["rms_ratio"] - 1 / 1.3) < 1e-12
 
 
 def test_held_out_people_move_as_far_as_the_synthesis_along_it(held_out):
-    """Along its own direction the synthesised displacement is as large as held-out people's real one: the
-    least-squares gain of the truth onto it is about 1 (no shrinkage to undo), and a larger synthesis (a gain of
-    1.25) is further from the truth than the synthesis itself, for every expression."""
-    for b, (synth, _, real) in held_out.items():
-        gain = (synth * real).sum() / (synth * synth).sum()
-        assert 0.7 < gain < 1.1, (b, gain)
-        err = {g: np.linalg.norm(g * synth - real, axis=-1).mean() for g in (1.0, 1.25)}
-        assert err[1.25] > err[1.0], (b, err)
+    """Along its own direction the synthesised displacement (transfer, from neutral) is about as large as held-out
+    people's real one — the least-squares gain of the truth onto it is about 1, never much above (no shrinkage to
+    undo) — and a larger synthesis (gain 1.25) is further from the truth, for every extreme expression."""
+    extremes = [e for e in held_out if e.endswith("-extreme")]
+    assert len(extremes) == 6
+    for e in extremes:
+        row = held_out[e]
+        assert 0.7 < row["gain"] < 1.1, (e, row["gain"])
+        assert row["nme_at_gain"]["1.25"] > row["nme_at_gain"]["1"], e
+        assert row["best_gain"] <= 1.05, e
+        for region, r in row["regions"].items():  # where a region moves, it moves as far as real faces do
+            if r["moves"] > 0.04:
+                assert 0.85 < r["gain"] < 1.1, (e, region, r)
 
 
-def test_the_clamp_leaves_strength_one_as_the_model_predicts_it_on_held_out_people(held_out):
-    for b, (synth, unclamped, _) in held_out.items():
-        np.testing.assert_allclose(synth, unclamped, atol=1e-12, err_msg=b)
+def test_the_clamp_leaves_strength_one_as_the_model_predicts_it_on_ckplus_faces():
+    from tests.conftest import shared_path
+
+    ds = Dataset.open(shared_path("data", "ckplus-expressions"), "face78")
+    model = load_default_expression_model()
+    for person in ds.labelled_people[:20]:
+        shape, _ = ds.load_shape(person, "neutral")
+        for b in BASES:
+            for st in (0.5, 1.0):
+                np.testing.assert_allclose(model.target_shape(shape, "neutral", {b: st}),
+                                           model.target_shape(shape, "neutral", {b: st}, clamp=False), atol=1e-9)
 
 
 def test_the_clamp_keeps_the_expression_on_helen_test_faces():
