@@ -194,7 +194,9 @@ def test_detail_only_changes_the_folds(renders, expression):
     fl = folds(with_detail.shape, a.target_shape, 1.0)
     assert fl, "the expression compresses some skin"
     box = (0, 0, image.shape[1], image.shape[0])
-    touched = (np.abs(shade_map(fl, box)) > 1e-6) | (shade_map(fl, box, relax=True) > 1e-6)
+    # Any shade at all can round a pixel by one level (angry on this face: 7.6e-7 changed one pixel by 1).
+    touched = (np.abs(shade_map(fl, box)) > 0) | (shade_map(fl, box, relax=True) > 0)
+    assert touched.mean() < 0.5  # the folds' area, not the whole photo
     diff = np.abs(a.image.astype(int) - b.image.astype(int)).max(axis=2)
     assert diff.max() > 3  # the folds show
     assert (diff[~touched] == 0).all()  # nothing but the folds (drawn or relaxed) changed
