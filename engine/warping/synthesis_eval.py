@@ -23,6 +23,14 @@ default), the session renders the export (exact path) and the output is measured
 * ``mouth_flat``: the share of the output's mouth opening (2 px inside its outline, where it holds at least
   :data:`FLAT_MIN_PX` such pixels) whose 3×3 neighbourhood varies by less than :data:`FLAT_STD` grey levels (standard
   deviation): a drawn band or fill reads near 1, a photographed inside near 0;
+* ``sclera_delta_e``: the colour (median CIELAB, CIE76 ΔE) of the sclera a widened eye reveals — the output's
+  opening 1.5 px or more inside its outline, beyond the source's opening and :data:`RING_GAP` px off the moved iris
+  disc — against the photo's own visible sclera (the lighter half of the source opening there), the worse eye;
+  unmeasured where either has fewer than :data:`SCLERA_MIN_PX` pixels;
+* ``iris_ring_drop``: how much darker (CIELAB L, median) the ring :data:`RING_GAP` … :data:`RING_GAP` + 2 px
+  beyond the moved iris disc is in the output than around the disc in the photo (both 1.5 px inside their
+  openings, the output's where the photo's opening had it or its lid has left it by a pixel or more): a rim of the iris left on the eyeball, or a grey fill, reads positive, a light halo negative; the eye
+  further from 0;
 * ``outside_change``: the largest pixel change beyond the warp's support (the hull of the source, target and
   forehead grown by the margin): 0 means bit-identical there;
 * ``judged`` / ``source_judged`` (with ``judge=True``): the class an independent appearance-based recogniser reads on
@@ -89,6 +97,8 @@ class RenderScore:
     judged: str | None = None  # the class the independent judge reads on the output (None: not judged / no face)
     source_judged: str | None = None  # ... and on the untouched photo
     mouth_flat: float | None = None
+    sclera_delta_e: float | None = None  # revealed sclera's colour against the photo's own (CIE76 ΔE, worse eye)
+    iris_ring_drop: float | None = None  # how much darker the ring round the moved iris is than the photo's (L)
 
 
 def invert_map(mapping: np.ndarray, wanted: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -217,8 +227,12 @@ def located_points(session, result) -> tuple[np.ndarray, np.ndarray]:
     for eye in parts.eyes:
         key = f"{eye.name}_eye"
         if eye.pupil is not None and key in session.eyes:
-            p = _find_iris(session.eyes[key], result.image, applied[eye.pupil])
+            src_eye = session.eyes[key]
+            p = _find_iris(src_eye, result.image, applied[eye.pupil])
             if p is not None:
+                offset = getattr(src_eye, "offset", None)
+                if offset is not None:  # the disc is centred on the iris, the landmark this far off it
+                    p = p - offset
                 idx.append(eye.pupil)
                 found.append(p[None])
     return np.asarray(idx, dtype=int), np.vstack(found)
@@ -518,6 +532,84 @@ def iris_change(session, result) -> float | None:
     return max(changes) if changes else None
 
 
+#: The sclera and ring measures: px off the iris disc's radius where the ring starts; the fewest pixels to measure on.
+RING_GAP = 1.0
+SCLERA_MIN_PX = 3
+
+
+def sclera_and_ring(session, result) -> tuple[float | None, float | None]:
+    """(``sclera_delta_e``, ``iris_ring_drop``) of a render: see the module's description; each the worse of the
+    eyes where measurable, else None.
+
+    Parameters
+    ----------
+    session : SynthesisSession
+        The photo's session (its shape, parts and eye layers).
+    result : SynthesisResult
+        A render of it.
+
+    Returns
+    -------
+    (float or None, float or None)
+        The revealed sclera's ΔE to the photo's own, and the ring's darkening in L (the eye with the larger
+        change, signed).
+    """
+    from engine.warping.eyes import iris_circle
+    from engine.warping.face_warp import SeamShape
+    from engine.warping.layers import as_float
+    from engine.warping.mouth import _depth, _lab
+
+    deltas, drops = [], []
+    for eye in session.parts.eyes:
+        key = f"{eye.name}_eye"
+        src = session.eyes.get(key)
+        seam_t = next((x for x in result.warp.seams if x.name == key), None)
+        if src is None or src.iris is None or seam_t is None or eye.pupil is None:
+            continue
+        seam_s = SeamShape.from_points("s", session.shape[list(eye.lids.upper)], session.shape[list(eye.lids.lower)],
+                                       session._down)
+        box = seam_t.box(result.image.shape, 4)
+        box_s = seam_s.box(session.image.shape, 4) if seam_s is not None else None
+        if box is None or box_s is None:
+            continue
+        box = (min(box[0], box_s[0]), min(box[1], box_s[1]), max(box[2], box_s[2]), max(box[3], box_s[3]))
+        found = _find_iris(src, result.image, result.target_shape[eye.pupil])
+        if found is None:
+            continue
+        # The same circle in the photo whatever the layer assumes: the iris the photo shows (fitted to it), carried
+        # to the output where the layer's disc was found.
+        x0, y0 = src.box[:2]
+        visible = cv2.erode((seam_s.opening_mask(src.box) > 0.5).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        landmark = session.shape[eye.pupil]
+        circle = iris_circle(as_float(session.image[y0:src.box[3], x0:src.box[2]]), visible, landmark - [x0, y0],
+                             seam_s.axes, seam_s.length)
+        c_src = circle.centre + [x0, y0]
+        c_out = found + (c_src - src.pupil)
+        ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
+        d_out = np.hypot(xs - c_out[0], ys - c_out[1]) - circle.radius
+        d_src = np.hypot(xs - c_src[0], ys - c_src[1]) - circle.radius
+        open_t, open_s = seam_t.opening_mask(box) > 0.5, seam_s.opening_mask(box) > 0.5
+        deep_t = _depth(open_t) >= 1.5
+        deep_s = _depth(open_s) >= 1.5
+        lab_out = _lab(as_float(result.image[box[1]:box[3], box[0]:box[2]]))
+        lab_src = _lab(as_float(session.image[box[1]:box[3], box[0]:box[2]]))
+        seen = deep_s & (d_src > RING_GAP + 1.0)
+        if seen.sum() >= SCLERA_MIN_PX:
+            light = lab_src[..., 0]
+            seen &= light >= np.median(light[seen])
+        revealed = (_depth(open_t) >= 1.0) & ~open_s & (d_out > RING_GAP + 1.0)
+        if seen.sum() >= SCLERA_MIN_PX and revealed.sum() >= SCLERA_MIN_PX:
+            deltas.append(float(np.linalg.norm(np.median(lab_out[revealed], axis=0)
+                                               - np.median(lab_src[seen], axis=0))))
+        # Not where a lid that moved under a pixel still shades the eye: its shadow is the lid's, not a ring.
+        left = deep_s | (_depth(open_t) - _depth(open_s) >= 1.0)
+        ring_out = deep_t & left & (d_out >= RING_GAP) & (d_out <= RING_GAP + 2.0)
+        ring_src = deep_s & (d_src >= RING_GAP) & (d_src <= RING_GAP + 2.0)
+        if ring_out.sum() >= SCLERA_MIN_PX and ring_src.sum() >= SCLERA_MIN_PX:
+            drops.append(float(np.median(lab_src[..., 0][ring_src]) - np.median(lab_out[..., 0][ring_out])))
+    return (max(deltas) if deltas else None), (max(drops, key=abs) if drops else None)
+
+
 def outside_change(result, source_image: np.ndarray) -> float:
     """Largest absolute pixel change beyond the warp's support (0 = bit-identical there).
 
@@ -584,10 +676,11 @@ def score_render(session, targets: dict[str, float], name: str, *, exact: bool =
         from engine.warping.judge_eval import judge_reading, judged_class
 
         judged = judged_class(judge_reading(result.image, result.target_shape))
+    sclera, ring = sclera_and_ring(session, result)
     return RenderScore(name, expression, float(strength), delivered, result.delivered.get("all", 1.0), fold, low,
                        result.damping, int((result.warp.keep < 1).sum()), teeth, visible,
                        iris_change(session, result), outside_change(result, session.image), ms, judged, source_judged,
-                       mouth_flat(result))
+                       mouth_flat(result), sclera, ring)
 
 
 def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral",
@@ -707,6 +800,8 @@ def summarise(scores: list[RenderScore]) -> dict:
             "teeth_visible_ratio": _stats(x.teeth_visible_ratio for x in g),
             "iris_aspect_change": _stats(x.iris_aspect_change for x in g),
             "mouth_flat": _stats(x.mouth_flat for x in g),
+            "sclera_delta_e": _stats(x.sclera_delta_e for x in g),
+            "iris_ring_drop": _stats(x.iris_ring_drop for x in g),
             "outside_change": float(max(x.outside_change for x in g)),
             "ms": _stats(x.ms for x in g),
         }

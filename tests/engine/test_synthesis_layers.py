@@ -118,7 +118,8 @@ def test_the_iris_stays_a_rigid_disc_when_the_eyes_widen():
     for eye in PARTS.eyes:
         src = s.eyes[f"{eye.name}_eye"]
         found = _find_iris(src, r.image, target[eye.pupil])
-        np.testing.assert_allclose(found, target[eye.pupil], atol=0.5)  # the disc sits on the target pupil…
+        np.testing.assert_allclose(found, target[eye.pupil] + getattr(src, "offset", 0), atol=0.5)  # the disc sits on the target
+        # pupil (where the iris sits off its landmark, that far off it)…
         seam_s = SeamShape.from_points("s", shape[list(eye.lids.upper)], shape[list(eye.lids.lower)], s._down)
         seam_t = next(x for x in r.warp.seams if x.name == f"{eye.name}_eye")
         assert iris_aspect_change(src, s.image, seam_s, shape[eye.pupil]) <= 0.02  # the measure: 0 on the source
@@ -295,10 +296,10 @@ def test_an_iris_that_stays_keeps_its_edge_pixels(wide_eyes):
         assert diff.max(axis=2)[ring].max() <= 12
 
 
-def test_revealed_sclera_is_lit_like_an_eyeball_and_the_lashes_move_with_the_lid(wide_eyes):
-    """Lids lifted 4 px: the sclera they reveal is darker towards the eye's corners than in its middle (round, not
-    one flat colour), and the dark lid line drawn along the source's upper lid is along the target's upper lid
-    now, not left behind on the eyeball."""
+def test_revealed_sclera_is_the_photos_and_the_lashes_move_with_the_lid(wide_eyes):
+    """Lids lifted 4 px: the sclera they reveal is the photo's own (here drawn flat: no darker towards the corners
+    than in its middle, by more than the lids' shadow; test_eye_layer.py has a photo that is), and the dark lid line
+    drawn along the source's upper lid is along the target's upper lid now, not left behind on the eyeball."""
     s, target, r = wide_eyes
     for eye in PARTS.eyes:
         seam_s = SeamShape.from_points("s", s.shape[list(eye.lids.upper)], s.shape[list(eye.lids.lower)], s._down)
@@ -308,11 +309,11 @@ def test_revealed_sclera_is_lit_like_an_eyeball_and_the_lashes_move_with_the_lid
         light = _lightness(as_float(r.image[box[1]:box[3], box[0]:box[2]]))
         src_inside = seam_s.opening_mask(box) > 0.01
         ys, xs = np.mgrid[box[1]:box[3], box[0]:box[2]]
-        far = np.hypot(xs - target[eye.pupil, 0], ys - target[eye.pupil, 1]) > s.eyes[f"{eye.name}_eye"].radius + 1.5
+        far = np.hypot(xs - target[eye.pupil, 0], ys - target[eye.pupil, 1]) > s.eyes[f"{eye.name}_eye"].radius + 2.5
         new = (depth >= 1.5) & ~src_inside & far
         side, middle = new & (np.abs(2 * u - 1) > 0.45), new & (np.abs(2 * u - 1) < 0.3)
         assert side.sum() >= 5 and middle.sum() >= 5
-        assert light[side].mean() <= light[middle].mean() - 2.0
+        assert abs(light[side].mean() - light[middle].mean()) <= 4.0
         # The lid line: within a pixel and a half of the target's upper outline (its middle third), dark.
         q = seam_t.local(np.column_stack([xs.ravel(), ys.ravel()]).astype(float))
         yu = np.interp(q[:, 0], seam_t.xs, seam_t.yu).reshape(u.shape)
