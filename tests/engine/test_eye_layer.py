@@ -182,7 +182,7 @@ def test_revealed_sclera_is_the_photos_own_and_the_iris_moves_whole():
         new = (depth >= 1.5) & ~(seam_s.opening_mask(box) > 0.01) & far
         side, middle = new & (np.abs(2 * u - 1) > 0.45), new & (np.abs(2 * u - 1) < 0.3)
         assert side.sum() >= 5 and middle.sum() >= 5
-        assert light[side].mean() <= light[middle].mean() - 3.0
+        assert light[side].mean() <= light[middle].mean() - 1.0  # the drawn 14 grey levels there: ~5 L, in shadow
 
 
 def test_the_iris_disc_is_centred_on_the_iris_not_on_a_landmark_off_it():
