@@ -277,6 +277,7 @@ class EyeSource:
     sclera_fit: "Sclera | None" = None  # the visible sclera it was measured from
     rim_depth: np.ndarray | None = None  # (h, w) float32: the rim's depth inside the source opening, px (0 elsewhere)
     lid: np.ndarray | None = None  # (h, w) float32: the lids as the photo shows them (beyond the opening, and its rim)
+    carry: np.ndarray | None = None  # (h, w) float32: the alpha the iris layer moves with, its rim included
 
     @classmethod
     def from_photo(cls, image: np.ndarray, source: np.ndarray, eye: EyeParts, down: np.ndarray) -> "EyeSource | None":
@@ -318,7 +319,7 @@ class EyeSource:
         crop = as_float(image[box[1]:box[3], box[0]:box[2]])
         inside = (seam.opening_mask(box) > 0.5).astype(np.uint8)
         visible = cv2.erode(inside, np.ones((3, 3), np.uint8)).astype(bool) if inside.sum() > 30 else inside > 0
-        iris = alpha = seen = offset = circle = None
+        iris = alpha = seen = offset = circle = carry = None
         disc = np.zeros(visible.shape, bool)
         if pupil is not None:
             p = pupil - lo
@@ -347,9 +348,11 @@ class EyeSource:
             iris, unknown = _complete_iris(crop, deep_in if use_deep else inside > 0, disc, p, seam.axes)
             # Where neither the photo nor its mirror shows the disc, beyond its radius it is sclera, not iris: the disc
             # ends there (filled with the iris's colour, a lifted lid showed a dark ring over the iris's top).
-            alpha = np.where(unknown, np.minimum(alpha, np.clip(radius + 1.0 - dist, 0.0, 1.0)),
+            carry = np.where(unknown, np.minimum(alpha, np.clip(radius + 1.0 - dist, 0.0, 1.0)),
                              alpha).astype(np.float32)
-            seen = disc & visible
+            # The disc itself (what the measures of the iris look at): up to its radius, fading over the next pixel.
+            alpha = np.clip(radius + 1.5 - dist, 0.0, 1.0).astype(np.float32)
+            seen = (dist <= radius + 0.5) & visible
         # The eyeball is filled from the sclera a pixel away from the outline: at the lids it is shadowed (lashes,
         # the lid's edge), and that shadow would stay in the eyeball as a dark line when the lid moves off it.
         clean = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0 if inside.sum() > 30 else inside > 0
@@ -377,7 +380,7 @@ class EyeSource:
         made = np.where((inside > 0) & ~disc, 0.0, made).astype(np.float32)
         return cls(eye.name, box, eyeball, iris, alpha, None if pupil is None else pupil.copy(), radius, width, sclera,
                    seen, rim, made, offset, circle, filled, model, rim_depth,
-                   np.maximum(rim, 1.0 - seam.opening_mask(box)).astype(np.float32))
+                   np.maximum(rim, 1.0 - seam.opening_mask(box)).astype(np.float32), carry)
 
     def _shade_revealed(self, layer: np.ndarray, seam: SeamShape, box, m_ball: np.ndarray, size, rim,
                         depth: np.ndarray) -> np.ndarray:
@@ -471,7 +474,7 @@ class EyeSource:
                 centre = centre + skull.rotation @ self.offset
             move = Rigid(skull.rotation, centre - skull.rotation @ self.pupil)
             m = move.inverse_affine(src_origin, to)
-            a = warp_rigid(self.iris_alpha, m, size, constant=True)
+            a = warp_rigid(self.iris_alpha if self.carry is None else self.carry, m, size, constant=True)
             layer = layer * (1 - a[..., None]) + warp_rigid(self.iris, m, size) * a[..., None]
         x0, y0 = clipped[0] - box[0], clipped[1] - box[1]
         x1, y1 = x0 + clipped[2] - clipped[0], y0 + clipped[3] - clipped[1]
