@@ -66,6 +66,7 @@ CIRCLE_FULL_RIM = 0.45
 CIRCLE_BALANCE = 0.2
 CIRCLE_PRIOR_HEIGHT, CIRCLE_PRIOR_SIZE = 0.5, 2.0
 CIRCLE_EDGE_PX = 0.75
+CIRCLE_COARSE = 0.04
 CIRCLE_MIN_WIDTH = 9.0
 CIRCLE_MIN_OPEN = 0.12
 CIRCLE_EDGE = 12.0
@@ -136,7 +137,7 @@ def _prior(centres: np.ndarray, radii: np.ndarray, pupil: np.ndarray, axes: np.n
 
 
 def iris_circle(crop: np.ndarray, visible: np.ndarray, pupil: np.ndarray, axes: np.ndarray, width: float,
-                fallback_radius: float | None = None) -> IrisCircle:
+                fallback_radius: float | None = None, lightness: np.ndarray | None = None) -> IrisCircle:
     """The iris's centre and radius in an eye crop, from the photo: the circle whose visible rim (the part of it
     the lids do not cover) sees the largest lightness rise from inside (iris) to outside (sclera) — Daugman's
     integro-differential operator restricted to the opening — searched over centres anywhere in the opening (a
@@ -157,6 +158,8 @@ def iris_circle(crop: np.ndarray, visible: np.ndarray, pupil: np.ndarray, axes: 
         The eye's corner-to-corner width in pixels.
     fallback_radius : float, optional
         The radius to fall back on (default IRIS_DEFAULT × width).
+    lightness : ndarray, shape (h, w), optional
+        The crop's CIELAB lightness, if already computed.
 
     Returns
     -------
@@ -175,21 +178,25 @@ def iris_circle(crop: np.ndarray, visible: np.ndarray, pupil: np.ndarray, axes: 
     depth = cv2.distanceTransform(np.pad(visible.astype(np.uint8), 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
     if 2 * depth.max() < CIRCLE_MIN_OPEN * width:
         return fallback(f"eye open {2 * depth.max():.1f} px, under {CIRCLE_MIN_OPEN:g} of its width (closed)")
-    light = cv2.GaussianBlur(_lightness(crop), (0, 0), 0.5).astype(np.float32)
+    light = cv2.GaussianBlur(_lightness(crop) if lightness is None else lightness, (0, 0), 0.5).astype(np.float32)
     vis = visible.astype(np.uint8)
     step = max(0.75, 0.04 * width)  # half the rise's span: the iris's edge is a pixel or two soft
+    # Coarse to fine: centres every CIRCLE_COARSE × width px (rounded, at least 1) over the opening, radii every
+    # half of that (at least ½ px); then a coarse step either way about the best at ¼ px.
+    cell = max(1, int(round(CIRCLE_COARSE * width)))
     ys, xs = np.nonzero(visible)
-    centres = np.column_stack([xs, ys]).astype(np.float64)
-    radii = np.arange(CIRCLE_MIN * width, CIRCLE_MAX * width + 0.5, 0.5)
+    keep = (xs % cell == 0) & (ys % cell == 0)
+    centres = np.column_stack([xs[keep], ys[keep]]).astype(np.float64)
+    radii = np.arange(CIRCLE_MIN * width, CIRCLE_MAX * width + 0.5, max(0.5, cell / 2))
     score, shown = _rim_scores(light, vis, centres, radii, step, axes)
     score = np.where(shown >= CIRCLE_MIN_RIM, score * _prior(centres, radii, pupil, axes, width), -np.inf)
-    k = int(np.argmax(score))
-    if not np.isfinite(score.flat[k]):
+    k = int(np.argmax(score)) if score.size else 0
+    if not score.size or not np.isfinite(score.flat[k]):
         return fallback("no circle in the opening shows enough of its rim")
     c, r = centres[k // len(radii)], radii[k % len(radii)]
-    g = np.arange(-1.0, 1.01, 0.25)
+    g = np.arange(-float(cell), cell + 1e-9, 0.25)
     fine = c[None] + np.column_stack([np.repeat(g, len(g)), np.tile(g, len(g))])
-    radii = np.arange(max(r - 0.75, CIRCLE_MIN * width), r + 0.76, 0.25)
+    radii = np.arange(max(r - 0.75 * cell, CIRCLE_MIN * width), r + 0.75 * cell + 1e-9, 0.25)
     rise, shown = _rim_scores(light, vis, fine, radii, step, axes)
     score = np.where(shown >= CIRCLE_MIN_RIM, rise * _prior(fine, radii, pupil, axes, width), -np.inf)
     k = int(np.argmax(score))
@@ -317,13 +324,14 @@ class EyeSource:
             return None
         box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
         crop = as_float(image[box[1]:box[3], box[0]:box[2]])
+        light = _lightness(crop)
         inside = (seam.opening_mask(box) > 0.5).astype(np.uint8)
         visible = cv2.erode(inside, np.ones((3, 3), np.uint8)).astype(bool) if inside.sum() > 30 else inside > 0
         iris = alpha = seen = offset = circle = carry = None
         disc = np.zeros(visible.shape, bool)
         if pupil is not None:
             p = pupil - lo
-            circle = iris_circle(crop, visible, p, seam.axes, width)
+            circle = iris_circle(crop, visible, p, seam.axes, width, lightness=light)
             if not circle.fitted:  # the landmark pupil, and the radius from the edge along rays from it
                 circle = replace(circle, radius=iris_radius(crop, visible, p, seam.axes, width))
             radius = circle.radius
@@ -362,7 +370,7 @@ class EyeSource:
         known = clean & ~disc
         eyeball, model, made, filled = _eyeball(crop, known, u, seed=box[0] * 7919 + box[1],
                                                 measure=known if known.sum() >= 2 * SCLERA_MIN_PX else
-                                                (inside > 0) & ~disc)
+                                                (inside > 0) & ~disc, lightness=light)
         sclera = None if model is None else model.colour
         # The rim of the source opening (the lids' shadow, lashes, the iris's edge under them) stays as it is where
         # the target keeps a lid there; where the target opens past it, it would be a dark line across the eye:
@@ -372,7 +380,7 @@ class EyeSource:
         depth_s = _depth(inside > 0)
         rim = (inside > 0) & ~clean  # over the iris too: the lid's edge is the lid's wherever it lies
         if model is not None:
-            darker = _lightness(crop) < _lightness(model.field) - RIM_DARK
+            darker = light < _lightness(model.field) - RIM_DARK
             rim |= (inside > 0) & ~disc & (depth_s <= RIM_REACH * width) & darker
         rim = rim.astype(np.float32)
         rim_depth = (depth_s * rim).astype(np.float32)
@@ -499,7 +507,8 @@ class Sclera:
     samples: int  # how many pixels it was measured on
 
 
-def sclera_model(crop: np.ndarray, known: np.ndarray, u: np.ndarray) -> Sclera | None:
+def sclera_model(crop: np.ndarray, known: np.ndarray, u: np.ndarray,
+                 lightness: np.ndarray | None = None) -> Sclera | None:
     """The visible sclera of ``crop`` as a smooth colour along the eye plus grain; None with fewer than
     SCLERA_MIN_PX sclera pixels.
 
@@ -518,6 +527,8 @@ def sclera_model(crop: np.ndarray, known: np.ndarray, u: np.ndarray) -> Sclera |
         Pixels that may show sclera.
     u : ndarray, shape (h, w)
         Each pixel's position along the eye (0 at one corner, 1 at the other).
+    lightness : ndarray, shape (h, w), optional
+        The crop's CIELAB lightness, if already computed.
 
     Returns
     -------
@@ -525,7 +536,7 @@ def sclera_model(crop: np.ndarray, known: np.ndarray, u: np.ndarray) -> Sclera |
     """
     if known.sum() < SCLERA_MIN_PX:
         return None
-    light = _lightness(crop)
+    light = _lightness(crop) if lightness is None else lightness
     # The lightest share per stretch along the eye (up to SCLERA_BINS of at least 3 × SCLERA_MIN_PX pixels each):
     # over the whole eye the lightest would all lie where it is lightest, and its shading towards the corners be lost.
     ys, xs = np.nonzero(known)
@@ -572,14 +583,14 @@ def _grain(shape: tuple[int, int], std: np.ndarray, seed: int) -> np.ndarray:
     return n[..., None] * std[None, None]
 
 
-def _eyeball(crop: np.ndarray, known: np.ndarray, u: np.ndarray, seed: int = 0,
-             measure: np.ndarray | None = None) -> tuple[np.ndarray, Sclera | None, np.ndarray, np.ndarray]:
+def _eyeball(crop: np.ndarray, known: np.ndarray, u: np.ndarray, seed: int = 0, measure: np.ndarray | None = None,
+             lightness: np.ndarray | None = None) -> tuple[np.ndarray, Sclera | None, np.ndarray, np.ndarray]:
     """(eyeball, sclera, made, fill): the crop where ``known`` (clean sclera), elsewhere the photo's own sclera
     (:func:`sclera_model`: its colour along the eye, with its grain), feathered over ~1.5 px; ``made`` how much of
     each pixel is filled, not seen; ``fill`` the filled sclera over the whole crop. What a widening eye reveals is
     plain sclera (inpainting from the few visible pixels would drag the lids' and lashes' shadows into it).
     ``measure``: where to measure the sclera (default ``known``; on a small eye, the whole opening)."""
-    sclera = sclera_model(crop, known if measure is None else measure, u)
+    sclera = sclera_model(crop, known if measure is None else measure, u, lightness)
     if sclera is None:
         filled = fill(crop, known)
         return filled, None, (~known).astype(np.float32), filled
