@@ -1,14 +1,19 @@
 """The eyes as layers under the lids: a rigid iris disc on the eyeball, composed in each target eye opening.
 
-Per eye, once per photo (:class:`EyeSource`): the iris radius is measured from the photo (the dark-to-light edge
-along rays from the pupil landmark to either side, :func:`iris_radius`), the iris disc is cut out and completed
-where the lids hide it (mirrored across the eye's horizontal through the pupil, then its median colour), and the
-eyeball — the sclera with the iris taken out — is filled from the visible sclera beyond the eye's outline, so that
-widening the eye has something to reveal.
+Per eye, once per photo (:class:`EyeSource`): the iris is found in the photo itself (:func:`iris_circle`: the circle
+whose rim beside the iris — the lids hide its top and bottom — rises most from iris to sclera, anywhere in the
+opening; a landmark pupil is often a pixel or more off the iris, on a 68-point file the lids' centroid; the
+landmark and the radius along rays from it, :func:`iris_radius`, when the eye is too small or closed or shows no
+such edge). The iris disc, centred there, is cut out with its soft dark rim and completed where the lids hide it
+(mirrored across the eye's horizontal, then its median colour); the eyeball — the sclera with the iris taken out —
+is filled from the photo's own visible sclera (:func:`sclera_model`: its colour along the eye and its grain), so
+that widening the eye reveals this photo's sclera, not a flat grey.
 
 For a target (:meth:`EyeSource.compose`) the eyeball moves rigidly with the skull and the iris disc rigidly to the
-target pupil: never scaled, never stretched; both are clipped to the target eye opening (the lids cover what
-they cover) with an anti-aliased, slightly soft edge.
+target pupil (plus the landmark's offset from the iris): never scaled, never stretched; both are clipped to the
+target eye opening (the lids cover what they cover) with an anti-aliased, slightly soft edge inside it. The lids'
+rim — their shadow and lashes inside the outline — gives way to sclera where the target's lid has left it; what
+the skin map brings near the target outline from the lids shows as the skin has it (the lid's own sharpness).
 """
 
 from __future__ import annotations
@@ -46,8 +51,8 @@ IRIS_DEEP_WIDTH = 30.0
 #: The iris disc carries this many px beyond its fitted radius (the edge's midpoint): the soft dark rim outside it.
 IRIS_RIM = 1.0
 #: The photo's sclera (:func:`sclera_model`): the fewest pixels to measure it on; the lightest share of the opening's
-#: pixels (iris taken out) that it is, in each of so many stretches along the eye; its grain's softness (Gaussian σ, px); how far (px) from the opening the skin
-#: whose grain caps it lies.
+#: pixels (iris taken out) that it is, in each of so many stretches along the eye; its grain's softness (Gaussian σ,
+#: px); how far (px) from the opening the skin whose grain caps it lies.
 SCLERA_MIN_PX = 6
 SCLERA_LIGHT = 0.4
 SCLERA_BINS = 8
@@ -128,8 +133,8 @@ def _rim_scores(light: np.ndarray, visible: np.ndarray, centres: np.ndarray, rad
 def _prior(centres: np.ndarray, radii: np.ndarray, pupil: np.ndarray, axes: np.ndarray, width: float) -> np.ndarray:
     """(n_centres, n_radii) weights in (0, 1]: what the rim beside the iris cannot tell well — how high the iris
     sits (the lids hide its top and bottom) and, on a small eye, its size against the pupil's edge — leans on the
-    landmark pupil's height and the usual iris (IRIS_DEFAULT × width): 1 − CIRCLE_PRIOR_HEIGHT × (height off / radius)²
-    − CIRCLE_PRIOR_SIZE × (radius / usual − 1)²."""
+    landmark pupil's height and the usual iris (IRIS_DEFAULT × width):
+    1 − CIRCLE_PRIOR_HEIGHT × (height off / radius)² − CIRCLE_PRIOR_SIZE × (radius / usual − 1)²."""
     dv = (centres - pupil) @ axes[:, 1]
     high = dv[:, None] / radii[None, :]
     size = (radii / (IRIS_DEFAULT * width) - 1.0)[None, :]
@@ -345,7 +350,7 @@ class EyeSource:
             # Opaque over the disc, fading over the pixel beyond it: the disc's edge pixels (iris and sclera mixed
             # as the photo shows them) travel with it. (Fading inside the disc let the sclera colour under it
             # through: a thin ring round every iris.)
-            rim_px = IRIS_RIM if circle.fitted else 0.0  # a fallback radius is the edge found on rays, not a fit's middle
+            rim_px = IRIS_RIM if circle.fitted else 0.0  # a fallback's radius is the edge on rays, not a fit's middle
             alpha = np.clip(radius + rim_px + 1.5 - dist, 0.0, 1.0).astype(np.float32)
             disc = dist <= radius + rim_px + 0.5  # the iris layer's support: at the source pupil it covers exactly this
             # Completed from the iris a pixel and a half in from the lids (their edge is shadow, lashes, skin: mirrored,
@@ -514,10 +519,10 @@ def sclera_model(crop: np.ndarray, known: np.ndarray, u: np.ndarray,
 
     The sclera is the lighter part of ``known`` (the opening without the iris disc and the lids' edge): in each of
     up to SCLERA_BINS stretches along the eye, its SCLERA_LIGHT share of lightest pixels — lashes, their shadow and
-    the iris's edge mix into the rest, and on a small eye that is most of it. Per channel, a quadratic in ``u`` (a line with under 3 ×
-    SCLERA_MIN_PX pixels) fitted to them by least squares, held constant beyond the ``u`` they span and kept
-    within their range; the grain is the robust (MAD) spread of ``known``'s pixels about their 1 px blur, at most
-    the skin's around the eye.
+    the iris's edge mix into the rest, and on a small eye that is most of it. Per channel, a quadratic in ``u`` (a
+    line with under 3 × SCLERA_MIN_PX pixels) fitted to them by least squares, held constant beyond the ``u`` they
+    span and kept within their range; the grain is the robust (MAD) spread of ``known``'s pixels about their 1 px
+    blur, at most the skin's around the eye.
 
     Parameters
     ----------

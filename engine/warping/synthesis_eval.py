@@ -24,13 +24,15 @@ default), the session renders the export (exact path) and the output is measured
   :data:`FLAT_MIN_PX` such pixels) whose 3×3 neighbourhood varies by less than :data:`FLAT_STD` grey levels (standard
   deviation): a drawn band or fill reads near 1, a photographed inside near 0;
 * ``sclera_delta_e``: the colour (median CIELAB, CIE76 ΔE) of the sclera a widened eye reveals — the output's
-  opening 1.5 px or more inside its outline, beyond the source's opening and :data:`RING_GAP` px off the moved iris
-  disc — against the photo's own visible sclera (the lighter half of the source opening there), the worse eye;
-  unmeasured where either has fewer than :data:`SCLERA_MIN_PX` pixels;
+  opening a pixel or more inside its outline, outside the source's opening and :data:`RING_GAP` + 1 px off the moved
+  iris — against the photo's own visible sclera (the lighter half of its opening 1.5 px in, as far off the iris),
+  the worse eye; unmeasured where either has fewer than :data:`SCLERA_MIN_PX` pixels. The iris is the same circle
+  for any layer: fitted to the photo (:func:`engine.warping.eyes.iris_circle`), carried to where the layer's disc
+  is found in the output;
 * ``iris_ring_drop``: how much darker (CIELAB L, median) the ring :data:`RING_GAP` … :data:`RING_GAP` + 2 px
-  beyond the moved iris disc is in the output than around the disc in the photo (both 1.5 px inside their
-  openings, the output's where the photo's opening had it or its lid has left it by a pixel or more): a rim of the iris left on the eyeball, or a grey fill, reads positive, a light halo negative; the eye
-  further from 0;
+  beyond that iris is in the output than in the photo (both 1.5 px inside their openings, the output's where the
+  photo's opening had it or its lid has left it by a pixel or more): a rim of the iris left on the eyeball, or a
+  grey fill, reads positive, a light halo negative; the eye further from 0;
 * ``outside_change``: the largest pixel change beyond the warp's support (the hull of the source, target and
   forehead grown by the margin): 0 means bit-identical there;
 * ``judged`` / ``source_judged`` (with ``judge=True``): the class an independent appearance-based recogniser reads on

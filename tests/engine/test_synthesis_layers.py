@@ -118,8 +118,8 @@ def test_the_iris_stays_a_rigid_disc_when_the_eyes_widen():
     for eye in PARTS.eyes:
         src = s.eyes[f"{eye.name}_eye"]
         found = _find_iris(src, r.image, target[eye.pupil])
-        np.testing.assert_allclose(found, target[eye.pupil] + getattr(src, "offset", 0), atol=0.5)  # the disc sits on the target
-        # pupil (where the iris sits off its landmark, that far off it)…
+        # The disc sits on the target pupil (where the iris sits off its landmark, that far off it)…
+        np.testing.assert_allclose(found, target[eye.pupil] + src.offset, atol=0.5)
         seam_s = SeamShape.from_points("s", shape[list(eye.lids.upper)], shape[list(eye.lids.lower)], s._down)
         seam_t = next(x for x in r.warp.seams if x.name == f"{eye.name}_eye")
         assert iris_aspect_change(src, s.image, seam_s, shape[eye.pupil]) <= 0.02  # the measure: 0 on the source
