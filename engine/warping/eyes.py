@@ -538,6 +538,7 @@ def sclera_model(crop: np.ndarray, known: np.ndarray, u: np.ndarray,
     Returns
     -------
     Sclera or None
+        Its smooth colour over the whole crop, its grain and median colour, and how many pixels it was measured on.
     """
     if known.sum() < SCLERA_MIN_PX:
         return None
