@@ -220,3 +220,18 @@ def test_the_iris_disc_is_centred_on_the_iris_not_on_a_landmark_off_it():
         sclera_l = np.median(lab_src[..., 0][np.all(np.abs(image.astype(int) - SCLERA) < 3, axis=2)])
         out_l = _lightness(as_float(r.image))[band]
         assert np.median(out_l) >= sclera_l - 6.0, (np.median(out_l), sclera_l)
+
+
+def test_the_eyes_are_analysed_once_per_photo_not_per_frame(monkeypatch):
+    """The iris circle and the sclera are measured when the session is made; rendering frames (three strengths of
+    widened eyes) measures nothing again."""
+    import engine.warping.eyes as eyes
+
+    shape = face_shape(width=220, centre=(200, 220))
+    s = _Session(draw_face(shape, size=(440, 400)), shape)
+    calls = []
+    monkeypatch.setattr(eyes, "iris_circle", lambda *a, **k: calls.append("circle"))
+    monkeypatch.setattr(eyes, "sclera_model", lambda *a, **k: calls.append("sclera"))
+    for lift in (1.0, 3.0, 5.0):
+        s.render_shape(wide_eyes_target(shape, lift))
+    assert calls == []
