@@ -158,6 +158,7 @@ class DatasetBrowserView(QWidget):
         self.grid.dropped.connect(self._dropped)
         self.legend = QLabel(self)
         self.legend.setTextFormat(Qt.TextFormat.RichText)
+        self.legend.setWordWrap(True)  # one line of it was 979 px: a half-screen window on a 1920 px screen cuts it
         self.legend.setText(" &nbsp; ".join(
             f"<span style='color:{CELL_COLOURS[s].darker(112).name()}; font-size:15pt'>■</span> {s.value}"
             for s in CellState) + " &nbsp;·&nbsp; double-click a cell to label it; drop a photo on a cell "

@@ -316,3 +316,24 @@ def test_on_a_screen_too_small_for_the_grid_no_title_is_cut(qtbot, tmp_path, dat
 
     os.makedirs("/tmp/gui3", exist_ok=True)
     b.grab().save("/tmp/gui3/grid-small-screen-15pt.png")
+
+
+def test_the_dataset_view_fits_a_half_screen_window_with_every_line_whole(qtbot, tmp_path, dataset_dir):
+    """The legend was one unwrapped line 979 px wide, so the view could not be narrower than that (a window tiled to
+    half of a 1920 px screen is 960): it wraps now, and at 640 px the heading and the legend get the height their
+    wrapped text needs (nothing clipped at the top or bottom)."""
+    from gui.browser_view import DatasetBrowserView
+
+    b = DatasetBrowserView()
+    qtbot.addWidget(b)
+    b.resize(640, 480)
+    b.show()
+    qtbot.waitExposed(b)
+    b.set_workspace(Workspace.open(dataset_dir))
+    qtbot.wait(50)
+    assert b.minimumSizeHint().width() <= 640, b.minimumSizeHint()
+    assert b.width() == 640
+    for label in (b.heading, b.legend):
+        assert label.height() >= label.heightForWidth(label.width()), (label.text()[:40], label.height())
+    assert b.legend.heightForWidth(b.legend.width()) > b.legend.fontMetrics().lineSpacing()  # it did wrap
+    b.grab().save(str(tmp_path / "dataset-view-640.png"))
