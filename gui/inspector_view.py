@@ -106,13 +106,7 @@ def support_text(asm) -> str:
     if sup is None:  # a model file from before supports were recorded
         n = (getattr(asm, "info", None) or {}).get("n_calibration")
         return f"Confidence learnt on {n} held-out faces." if isinstance(n, int) else ""
-    how = (f"{sup.n_folds}-fold cross-validated fits of its {sup.n_faces} training faces" if sup.n_folds
-           else f"fits of {sup.n_faces} held-out faces")
-    text = f"Confidence learnt from {sup.n_samples} {how}"
-    if np.isfinite(sup.rank):
-        text += (f"; it ranks fits of faces it never saw with ρ {sup.rank:.2f} (95&nbsp;%: {sup.rank_low:.2f} to "
-                 f"{sup.rank_high:.2f}){' — few faces: a rough guide' if sup.n_faces < 50 else ''}")
-    return text + "."
+    return "Confidence " + sup.describe().replace(" %", "&nbsp;%") + "."
 
 
 def _box(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float, float, float]:

@@ -18,6 +18,7 @@ from engine.files.imageio import read_image
 from engine.progress import ProgressCallback
 from gui.tasks import TaskCancelled, TaskDialog
 from gui.workspace import MODELS_DIR
+from engine.fitting.asm_training import MIN_CV_FACES
 
 #: Fewer labelled photos than this and the trained ASM is saved and used, with a warning that it may fit worse
 #: than the bundled one (trained on 870 HELEN faces): two photos of one person made auto-fit tilt every face.
@@ -62,8 +63,18 @@ class Training:
                 continue
             model.save(paths[job])
             models[job] = model
-            notes.append(f"{job}: saved {paths[job]}" + self._caution(job))
+            notes.append(f"{job}: saved {paths[job]}" + self._confidence(job, model) + self._caution(job))
         return models, notes
+
+    @staticmethod
+    def _confidence(job: str, model) -> str:
+        """For an ASM, what its fit confidence rests on (or that it has none, and why)."""
+        if job != "asm":
+            return ""
+        conf = getattr(model, "confidence", None)
+        if conf is None:
+            return f" — no fit confidence (it learns one from {MIN_CV_FACES} labelled faces on)"
+        return f" — fit confidence {conf.support.describe()}" if conf.support is not None else ""
 
     def _caution(self, job: str) -> str:
         n = self.n_asm_photos

@@ -86,8 +86,4 @@ def _confidence_words(model) -> str:
     conf = model.confidence
     if conf is None:
         return "none"
-    sup = conf.support
-    how = (f"{sup.n_folds}-fold cross-validated fits of {sup.n_faces} faces" if sup.n_folds
-           else f"fits of {sup.n_faces} held-out faces")
-    rank = f", ranks unseen fits with rho {sup.rank:.2f} ({sup.rank_low:.2f} to {sup.rank_high:.2f})" if sup.rank == sup.rank else ""
-    return f"learnt from {sup.n_samples} {how}{rank}"
+    return conf.support.describe() if conf.support is not None else "learnt (no support recorded)"

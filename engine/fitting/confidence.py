@@ -74,6 +74,21 @@ class Support:
     rank_low: float = float("nan")
     rank_high: float = float("nan")
 
+    #: Below this many faces the words call the confidence a rough guide.
+    FEW_FACES = 50
+
+    def describe(self) -> str:
+        """What it rests on, in words (no trailing full stop): the fits, held out or cross-validated, and how well it
+        ranks fits of faces it was learnt without, e.g. "learnt from 240 5-fold cross-validated fits of 24 training
+        faces, ranking fits of faces it never saw with ρ 0.69 (95 %: 0.39 to 0.86) — few faces: a rough guide"."""
+        how = (f"{self.n_folds}-fold cross-validated fits of {self.n_faces} training faces" if self.n_folds
+               else f"fits of {self.n_faces} held-out faces")
+        text = f"learnt from {self.n_samples} {how}"
+        if np.isfinite(self.rank):
+            text += (f", ranking fits of faces it never saw with ρ {self.rank:.2f} (95 %: {self.rank_low:.2f} to "
+                     f"{self.rank_high:.2f}){' — few faces: a rough guide' if self.n_faces < self.FEW_FACES else ''}")
+        return text
+
     def to_array(self) -> np.ndarray:
         """``[n_samples, n_faces, n_folds, rank, rank_low, rank_high]`` as float64."""
         return np.array([self.n_samples, self.n_faces, self.n_folds, self.rank, self.rank_low, self.rank_high], float)

@@ -114,5 +114,5 @@ def test_train_asm_on_a_small_folder_says_what_its_confidence_rests_on(helen_tra
     line = capsys.readouterr().out
     sup = ActiveShapeModel.load(out).confidence.support
     assert sup.n_faces == 8 and sup.n_folds == 5
-    assert f"confidence learnt from {sup.n_samples} 5-fold cross-validated fits of 8 faces" in line, line
-    assert f"rho {sup.rank:.2f}" in line
+    assert f"confidence learnt from {sup.n_samples} 5-fold cross-validated fits of 8 training faces" in line, line
+    assert f"ρ {sup.rank:.2f}" in line

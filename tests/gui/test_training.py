@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 
 import numpy as np
@@ -219,6 +220,11 @@ def test_an_asm_trained_in_the_app_on_a_small_set_has_a_confidence_that_ranks_fi
     asm = w.models["asm"]
     assert asm.confidence is not None
     sup = asm.confidence.support
+    # The training dialog's outcome says it has a confidence and what it rests on.
+    assert f"fit confidence learnt from {sup.n_samples} 5-fold cross-validated fits of 24 training faces" in \
+        dlg.outcome, dlg.outcome
+    os.makedirs("/tmp/gui3", exist_ok=True)
+    dlg.grab().save("/tmp/gui3/train-dialog-confidence.png")
     assert (sup.n_faces, sup.n_folds) == (24, 5) and sup.n_samples >= 24 * 5
     assert -1 <= sup.rank_low < sup.rank < sup.rank_high <= 1
     from engine.fitting.asm import ActiveShapeModel
@@ -232,9 +238,7 @@ def test_an_asm_trained_in_the_app_on_a_small_set_has_a_confidence_that_ranks_fi
     assert w.inspector.wait_for_fit() is not None
     text = w.inspector.confidence.text()
     assert "Confidence 0." in text or "Confidence 1.00" in text, text
-    assert f"from {sup.n_samples} 5-fold cross-validated fits of its 24 training faces" in text, text
-    import os
-
+    assert f"from {sup.n_samples} 5-fold cross-validated fits of 24 training faces" in text, text
     from PySide6.QtWidgets import QApplication
 
     os.makedirs("/tmp/gui3", exist_ok=True)
