@@ -318,10 +318,10 @@ class FaceWarper:
         system[:, :n, n + 2] = 1.0
         system[:, n:, :n] = np.swapaxes(system[:, :n, n:], 1, 2)
         rhs = np.zeros((n_var, n + 3, 2))
-        for v, active in enumerate(self._active_sets):
-            rows = np.concatenate([np.arange(n_a), n_a + active])
+        any_close = bool(close_all.any())  # near-duplicate centres are rare: the rows then are the variants' own
+        for v, (rows, left) in enumerate(self._variant_rows(n_a)):
             vals = disp[rows]
-            close = np.argwhere(close_all[np.ix_(rows, rows)])
+            close = np.argwhere(close_all[np.ix_(rows, rows)]) if any_close else ()
             if len(close):  # merge near-duplicates onto the first of each pair (their displacements averaged)
                 drop = np.zeros(len(rows), bool)
                 for i, j in close:
@@ -329,9 +329,9 @@ class FaceWarper:
                         vals[i] = 0.5 * (vals[i] + vals[j])
                         drop[j] = True
                 rows, vals = rows[~drop], vals[~drop]
-            out = np.ones(n, bool)
-            out[rows] = False
-            left = np.flatnonzero(out)
+                out = np.ones(n, bool)
+                out[rows] = False
+                left = np.flatnonzero(out)
             system[v, left, :] = 0.0
             system[v, :, left] = 0.0
             system[v, left, left] = 1.0
@@ -350,6 +350,21 @@ class FaceWarper:
         weights = np.ascontiguousarray(np.moveaxis(sol[:, :n], 0, 1).reshape(n, 2 * n_var))
         affine = np.ascontiguousarray(np.moveaxis(sol[:, n:], 0, 1).reshape(3, 2 * n_var))
         return _Variants(self.kernel, centres, weights, affine, offset, norm, self.scale)
+
+    def _variant_rows(self, n_anchors: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per variant, (its rows among ``n_anchors`` anchors + the landmarks: the anchors and its active points, the
+        rows it leaves out); the same every frame for a warper, so built once per anchor count."""
+        cache = self.__dict__.setdefault("_rows_cache", {})
+        if n_anchors not in cache:
+            n = n_anchors + self.parts.n_points
+            out = []
+            for active in self._active_sets:
+                rows = np.concatenate([np.arange(n_anchors), n_anchors + active])
+                left = np.ones(n, bool)
+                left[rows] = False
+                out.append((rows, np.flatnonzero(left)))
+            cache[n_anchors] = out
+        return cache[n_anchors]
 
     @staticmethod
     def _sides(seams: list, points: np.ndarray) -> np.ndarray:

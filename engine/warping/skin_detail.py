@@ -623,7 +623,7 @@ def _add_luma(region: np.ndarray, delta: np.ndarray, unit: float) -> None:
     its dtype (floats kept within 0 … ``unit`` where they were)."""
     c = 1 if region.ndim == 2 else region.shape[2]
     colours = 1 if c < 3 else 3
-    planes = [delta] * colours + [np.zeros_like(delta)] * (c - colours)
+    planes = [delta] * colours + ([np.zeros_like(delta)] * (c - colours) if c > colours else [])
     d = planes[0] if c == 1 else cv2.merge(planes)
     if np.issubdtype(region.dtype, np.integer) and region.dtype.itemsize <= 2:
         depth = {np.dtype(np.uint8): cv2.CV_8U, np.dtype(np.uint16): cv2.CV_16U, np.dtype(np.int16): cv2.CV_16S,

@@ -367,7 +367,7 @@ class SynthesisSession:
         w = level._warper.render(decision if level is self else decision.scaled(factor), exact, region=region)
         level._fold(w.image, w, w.target_shape, region[:2])
         level._compose(w.image, w, w.target_shape, region[:2])
-        image = view.resample(w.image, factor, region[:2])
+        image = view.resample(w.image, factor, region[:2], copy=False)  # w.image is this frame's own
         warp = replace(w, image=image, target_shape=applied)
         return SynthesisResult(image, self.shape, applied, requested, warp, delivered, view)
 
@@ -481,7 +481,7 @@ class View:
         b = np.clip(np.ceil(hi) + 3, a + 1, [w, h]).astype(int)
         return int(a[0]), int(a[1]), int(b[0]), int(b[1])
 
-    def resample(self, crop: np.ndarray, factor: np.ndarray, origin) -> np.ndarray:
+    def resample(self, crop: np.ndarray, factor: np.ndarray, origin, *, copy: bool = True) -> np.ndarray:
         """The view's pixels from ``crop`` (a level of the photo scaled by ``factor``, cut at ``origin``): output
         pixel (i, j) shows photo point ``region + ((j, i) + ½) / scale − ½``, bilinear (area-averaged when the level
         is more than 2× the view).
@@ -494,11 +494,15 @@ class View:
             The level's size over the photo's, per axis (x, y).
         origin : (int, int)
             Top-left (x, y) of ``crop`` in the level's pixels.
+        copy : bool, default True
+            False: when the mapping is 1:1 on whole pixels and the view is all of ``crop``, ``crop`` itself (a
+            frame's own pixels need no second copy).
 
         Returns
         -------
         ndarray
-            The view, ``size`` (width, height) pixels; a plain copy when the mapping is 1:1 on whole pixels.
+            The view, ``size`` (width, height) pixels; a plain copy (or ``crop`` itself, see ``copy``) when the
+            mapping is 1:1 on whole pixels.
         """
         import cv2
 
@@ -510,7 +514,9 @@ class View:
         by = (y0 + 0.5 / self.scale) * factor[1] - 0.5 - origin[1]
         if abs(ax - 1) < 1e-9 and abs(ay - 1) < 1e-9 and abs(bx - round(bx)) < 1e-9 and abs(by - round(by)) < 1e-9:
             bx, by = int(round(bx)), int(round(by))
-            return crop[by:by + out_h, bx:bx + out_w].copy()  # 1:1, the pixels as they are
+            part = crop[by:by + out_h, bx:bx + out_w]  # 1:1, the pixels as they are
+            whole = bx == 0 and by == 0 and part.shape[:2] == crop.shape[:2]
+            return part if whole and not copy else part.copy()
         src, m = crop, np.array([[ax, 0.0, bx], [0.0, ay, by]])
         if ax > 2 or ay > 2:  # shrinking more than 2×: average first, so that the bilinear taps do not alias
             src = cv2.resize(crop, None, fx=1 / max(ax, 1), fy=1 / max(ay, 1), interpolation=cv2.INTER_AREA)
