@@ -481,21 +481,45 @@ class FaceWarper:
 
     def _box_pixels(self, maps: _Maps, box: tuple[int, int, int, int], own: int) -> np.ndarray:
         """(h, w, 2) float32 composite map over ``box`` around seam ``own``: the variants, window and the other
-        seams' side weights upsampled bilinearly from the nodes (smooth there), this seam's side weight per pixel."""
+        seams' side weights upsampled bilinearly from the nodes (smooth there), this seam's side weight per pixel.
+
+        The composite of :meth:`_combine` plane by plane (each channel a contiguous float64 plane): the same
+        operations on every pixel, in the same order, so the same values; a few times fewer memory passes than over
+        the interleaved channels."""
         x0, y0, x1, y1 = box
         gx0, gy0 = maps.box[:2]
         up = _upsample_part(maps.node_stack, maps.grid, (x0 - gx0, y0 - gy0, x1 - gx0, y1 - gy0))
         h, w = y1 - y0, x1 - x0
-        nv2 = maps.coarse_var.shape[2] * 2
-        flat = up.reshape(h * w, -1).astype(np.float64)
-        disp = flat[:, :nv2].reshape(h * w, -1, 2)
-        win = flat[:, nv2]
-        sides = flat[:, nv2 + 1:]
+        n_var = maps.coarse_var.shape[2]
+        nv2 = n_var * 2
+        planes = cv2.split(np.ascontiguousarray(up)) if up.shape[2] <= 512 else list(np.moveaxis(up, 2, 0))
         ys, xs = np.mgrid[y0:y1, x0:x1]
         pts = np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64)
-        sides[:, own] = maps.seams[own].side(pts)
-        d = self._combine(disp, sides) * win[:, None]
-        return (pts + d).astype(np.float32).reshape(h, w, 2)
+        k_seams = n_var - 1
+        if k_seams >= 8:  # numpy sums 8 or more terms pairwise: the interleaved path keeps its order
+            flat = up.reshape(h * w, -1).astype(np.float64)
+            sides = flat[:, nv2 + 1:]
+            sides[:, own] = maps.seams[own].side(pts)
+            d = self._combine(flat[:, :nv2].reshape(h * w, -1, 2), sides) * flat[:, nv2, None]
+            return (pts + d).astype(np.float32).reshape(h, w, 2)
+        # coef_k = 1 − s_k (this seam's s per pixel), coef_0 = 1 − Σ_k coef_k summed in order (as numpy's reduce
+        # over fewer than 8 terms), composite = Σ_v coef_v d_v, times the window, plus the pixel.
+        coef = [1.0 - (maps.seams[own].side(pts) if k == own else planes[nv2 + 1 + k].reshape(-1).astype(np.float64))
+                for k in range(k_seams)]
+        total = coef[0].copy() if coef else np.zeros(h * w)
+        for c in coef[1:]:
+            total += c
+        coef.insert(0, 1.0 - total)
+        win = planes[nv2].reshape(-1).astype(np.float64)
+        out = []
+        for a in range(2):
+            acc = coef[0] * planes[a].reshape(-1).astype(np.float64)
+            for v in range(1, n_var):
+                acc += coef[v] * planes[2 * v + a].reshape(-1).astype(np.float64)
+            acc *= win
+            acc += pts[:, a]
+            out.append(acc.astype(np.float32).reshape(h, w))
+        return cv2.merge(out)
 
     # -- fold check -------------------------------------------------------------------------------------------------
     def _openings_mask(self, maps: _Maps, box, grow: float) -> np.ndarray:
@@ -873,8 +897,17 @@ class FaceWarper:
         if ix1 > ix0 and iy1 > iy0:
             part = out[iy0 - ry0:iy1 - ry0, ix0 - rx0:ix1 - rx0]
             keep = ~still[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0]
-            np.copyto(part, moved[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0], where=keep if part.ndim == 2 else keep[..., None])
+            _masked_copy(part, moved[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0], keep)
         return out
+
+
+def _masked_copy(dst: np.ndarray, src: np.ndarray, mask: np.ndarray) -> None:
+    """``dst[mask] = src[mask]`` in place (``mask`` (h, w) bool, the images (h, w) or (h, w, c)): OpenCV's masked copy
+    (~50× numpy's ``copyto(where=…)`` on a 1 MP face box), numpy's where OpenCV cannot write into ``dst``."""
+    if dst.size and dst.dtype == src.dtype and dst.shape == src.shape and (dst.ndim == 2 or dst.shape[2] <= 4):
+        if cv2.copyTo(src, np.ascontiguousarray(mask).view(np.uint8), dst) is dst:
+            return
+    np.copyto(dst, src, where=mask if dst.ndim == 2 else mask[..., None])
 
 
 def _upsample_part(coarse: np.ndarray, grid: _Grid, box: tuple[int, int, int, int]) -> np.ndarray:

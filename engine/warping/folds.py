@@ -110,7 +110,14 @@ def check_lattice(points: np.ndarray, size: float) -> tuple[np.ndarray, float]:
     cells = np.rint(rings / step).astype(np.int64)
     lo = cells.min(axis=0)
     span = int(cells[:, 0].max() - lo[0]) + 1
-    keys = np.unique((cells[:, 1] - lo[1]) * span + (cells[:, 0] - lo[0]))  # one sort of integers
+    flat = (cells[:, 1] - lo[1]) * span + (cells[:, 0] - lo[0])
+    rows = int(cells[:, 1].max() - lo[1]) + 1
+    if span * rows <= 64 * len(flat) + 65536:  # the lattice's cells as a mask: its set cells in order, no sort
+        mask = np.zeros(span * rows, bool)
+        mask[flat] = True
+        keys = np.flatnonzero(mask)
+    else:
+        keys = np.unique(flat)  # one sort of integers
     lattice = (np.column_stack([keys % span, keys // span]) + lo) * step
     return np.vstack([points, lattice]).astype(np.float64), step
 
