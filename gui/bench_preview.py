@@ -5,7 +5,9 @@ An offscreen :class:`~gui.synthesis_view.SynthesisView` on the bundled Einstein 
 worker thread: expression model target shape, fast warp, ``QImage``) and waits until the view has received the frame
 for that value on the GUI thread. Reports the median and 95th percentile, plus the median of each stage measured
 on its own (``target_ms``: expression model, ``render_ms``: engine session render = target + fast warp, ``warp_ms``:
-their difference, ``qimage_ms``: wrapping the pixels) so a slow run says where the time goes, and a continuous
+their difference, ``qimage_ms``: wrapping the pixels) so a slow run says where the time goes, the machine's floor
+of the same moments (``floor_ms``: one full-frame 1 MP ``cv2.remap`` before each slider move; ``median_floors``,
+``render_floors``: the medians over it), and a continuous
 125 Hz drag (``drag_frames_per_s``: frames shown; ``drag_gui_stall_ms``: the GUI thread's longest delay serving the
 drag timer beyond its period — a frozen GUI shows here).
 """
@@ -67,6 +69,7 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
     part of the photo the canvas shows, at its resolution: ``view_pixels``, ``view_scale``)."""
     from PySide6.QtWidgets import QApplication
 
+    from engine.benchmarks.warp import floor_remap
     from gui.photo_view import qimage_from_array
     from gui.synthesis_view import TICKS, SynthesisView
 
@@ -79,10 +82,14 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
         view.wait_for_preview()
         slider = view.sliders["happy"]
         values = [round(TICKS * (0.05 + 1.4 * abs((k % 20) - 10) / 10)) for k in range(n_frames + 5)]
-        latencies = []
+        latencies, floors = [], []
+        floor = floor_remap()
         for k, v in enumerate(values):
             if v == slider.value():
                 v += 1
+            t0 = time.perf_counter()
+            floor()  # the machine's floor at this moment, beside each frame
+            floors.append(1000 * (time.perf_counter() - t0))
             t0 = time.perf_counter()
             slider.setValue(v)  # valueChanged → submit to the worker
             view.wait_for_preview()
@@ -117,6 +124,10 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
     for name, v in stages.items():
         out[f"{name}_ms_{lab}"] = _percentile(v, 50)
     out[f"warp_ms_{lab}"] = out[f"render_ms_{lab}"] - out[f"target_ms_{lab}"]
+    # the floor of the same moments (one full-frame 1 MP remap before each slider move) and the ratios to it
+    out[f"floor_ms_{lab}"] = _percentile(floors[5:], 50)
+    out[f"median_floors_{lab}"] = out[f"median_ms_{lab}"] / out[f"floor_ms_{lab}"]
+    out[f"render_floors_{lab}"] = out[f"render_ms_{lab}"] / out[f"floor_ms_{lab}"]
     out[f"pixels_{lab}"] = int(image.shape[0] * image.shape[1])
     out[f"view_pixels_{lab}"] = shown.size[0] * shown.size[1] if shown is not None else out[f"pixels_{lab}"]
     out[f"view_scale_{lab}"] = float(shown.scale) if shown is not None else 1.0
@@ -218,11 +229,12 @@ def run(args) -> dict:
         from engine.expressions.expression import ExpressionModel
 
         model = ExpressionModel.load(args.model)
-    from engine.benchmarks.warp import remap_floor_ms
+    from engine.benchmarks.warp import machine, remap_floor_ms
 
-    results: dict = {"remap_1mp_floor_ms": remap_floor_ms(), "load_average_1min": os.getloadavg()[0]}
+    results: dict = {"remap_1mp_floor_ms": remap_floor_ms(), **machine()}
     for s in sizes:
         results.update(measure(s, args.frames, args.photo, model))
         if args.refit:
             results.update(measure_refit(s, max(5, args.frames // 4), args.photo))
+    results["load_average_1min_end"] = os.getloadavg()[0]
     return results

@@ -137,10 +137,63 @@ def remap_floor_ms(repeat: int = 15) -> float:
     float
         The median in milliseconds.
     """
+    return float(np.median(_times_ms(floor_remap(), repeat)))
+
+
+def floor_remap():
+    """A callable doing one floor remap (:func:`remap_floor_ms`'s), to interleave with the timed runs.
+
+    Returns
+    -------
+    callable
+        No arguments; one full-frame 1 MP bilinear ``cv2.remap`` of a random BGR image.
+    """
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (1024, 1024, 3), dtype=np.uint8)
     gx, gy = np.meshgrid(np.arange(1024, dtype=np.float32) + 0.3, np.arange(1024, dtype=np.float32) + 0.2)
-    return float(np.median(_times_ms(lambda: cv2.remap(img, gx, gy, cv2.INTER_LINEAR), repeat)))
+    return lambda: cv2.remap(img, gx, gy, cv2.INTER_LINEAR)
+
+
+def time_beside_floor(out: dict, key: str, fn, repeat: int, floor_key: str = "remap_1mp_floor_ms") -> None:
+    """Time ``fn`` as :func:`_time` does, each run right after one floor remap, so that a machine whose load
+    changes during the run gives the floor of the same moments: ``key_ms``, ``key_best_ms``, ``floor_key`` (the
+    median of the interleaved floors) and ``key_floors`` (``key_ms`` over it).
+
+    Parameters
+    ----------
+    out : dict
+        Results, updated.
+    key : str
+        Name of the timing.
+    fn : callable
+        What to time (no arguments).
+    repeat : int
+        Timed runs.
+    floor_key : str, default "remap_1mp_floor_ms"
+        Where the interleaved floor goes.
+    """
+    floor = floor_remap()
+    times, floors = [], []
+    for _ in range(repeat):
+        floors.append(float(_times_ms(floor, 1)[0]))
+        times.append(float(_times_ms(fn, 1)[0]))
+    out[f"{key}_ms"] = float(np.median(times))
+    out[f"{key}_best_ms"] = float(min(times))
+    out[floor_key] = float(np.median(floors))
+    out[f"{key}_floors"] = out[f"{key}_ms"] / out[floor_key]
+
+
+def machine() -> dict:
+    """What a timing depends on besides the code: the 1-minute load average and the BLAS threads.
+
+    Returns
+    -------
+    dict
+        ``load_average_1min``, ``cpus``, ``blas_threads`` (``OPENBLAS_NUM_THREADS`` as the process runs with it; the
+        engine sets 1 unless told otherwise).
+    """
+    return {"load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count(),
+            "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default")}
 
 
 def _samples(result, warper, n: int, rng) -> np.ndarray:
@@ -170,8 +223,8 @@ def run(args: argparse.Namespace) -> dict:
     Returns
     -------
     dict
-        Load average, ``remap_1mp_floor_ms``; per size the fast and exact medians and bests (``_ms``,
-        ``_best_ms``), the 12 MP export's, the deviations from the exact map (fast mean and p99, exact max and mean,
+        Load average, BLAS threads, ``remap_1mp_floor_ms``; per size the fast and exact medians and bests (``_ms``,
+        ``_best_ms``; the fast 1 MP runs each after a floor remap: ``fast_1mp_floor_ms``, ``fast_1mp_floors``), the 12 MP export's, the deviations from the exact map (fast mean and p99, exact max and mean,
         px), the final minimum Jacobian and the damping.
     """
     from engine.warping.face_parts import FaceParts
@@ -179,7 +232,7 @@ def run(args: argparse.Namespace) -> dict:
     from engine.warping.synthesis import SynthesisSession
 
     repeat = max(int(args.repeat), 1)
-    out: dict = {"load_average_1min": os.getloadavg()[0], "remap_1mp_floor_ms": remap_floor_ms()}
+    out: dict = {**machine(), "remap_1mp_floor_ms": remap_floor_ms()}
     parts = FaceParts.from_scheme(load_scheme("face78"))
     rng = np.random.default_rng(0)
     for label, (w, h) in SIZES.items():
@@ -190,7 +243,10 @@ def run(args: argparse.Namespace) -> dict:
         fast = warper.warp(target)
         exact = warper.warp(target, exact=True)
         runs = repeat if label == "1mp" else max(3, repeat // 3)
-        _time(out, f"fast_{label}", lambda: warper.warp(target), runs)
+        if label == "1mp":  # beside the floor of the same moments (fast_1mp_floors: the ratio)
+            time_beside_floor(out, "fast_1mp", lambda: warper.warp(target), runs, "fast_1mp_floor_ms")
+        else:
+            _time(out, f"fast_{label}", lambda: warper.warp(target), runs)
         _time(out, f"exact_{label}", lambda: warper.warp(target, exact=True), max(3, repeat // 5))
         if label == "12mp":  # the whole export: session (mouth and eyes analysed) + exact render with the layers
             session = SynthesisSession(image, source)
@@ -208,4 +264,5 @@ def run(args: argparse.Namespace) -> dict:
         out[f"exact{suffix}_mean_dev_px"] = float(edev.mean())
         out[f"min_jacobian{suffix}"] = float(exact.final_min_jacobian)
         out[f"damping{suffix}"] = float(exact.damping)
+    out["load_average_1min_end"] = os.getloadavg()[0]
     return out
