@@ -6,7 +6,7 @@ worker thread: expression model target shape, fast warp, ``QImage``) and waits u
 for that value on the GUI thread. Reports the median and 95th percentile, plus the median of each stage measured
 on its own (``target_ms``: expression model, ``render_ms``: engine session render = target + fast warp, ``warp_ms``:
 their difference, ``qimage_ms``: wrapping the pixels) so a slow run says where the time goes, the machine's floor
-of the same moments (``floor_ms``: one full-frame 1 MP ``cv2.remap`` before each slider move; ``median_floors``,
+of the same moments (``floor_ms``: one full-frame 1 MP ``cv2.remap`` before each slider move, the second of two; ``median_floors``,
 ``render_floors``: the medians over it), and a continuous
 125 Hz drag (``drag_frames_per_s``: frames shown; ``drag_gui_stall_ms``: the GUI thread's longest delay serving the
 drag timer beyond its period — a frozen GUI shows here).
@@ -87,8 +87,9 @@ def measure(size: int, n_frames: int = 60, photo: Path = PHOTO, model=None) -> d
         for k, v in enumerate(values):
             if v == slider.value():
                 v += 1
+            floor()  # the machine's floor at this moment, beside each frame (the second remap: its data cached)
             t0 = time.perf_counter()
-            floor()  # the machine's floor at this moment, beside each frame
+            floor()
             floors.append(1000 * (time.perf_counter() - t0))
             t0 = time.perf_counter()
             slider.setValue(v)  # valueChanged → submit to the worker

@@ -155,8 +155,9 @@ def floor_remap():
 
 
 def time_beside_floor(out: dict, key: str, fn, repeat: int, floor_key: str = "remap_1mp_floor_ms") -> None:
-    """Time ``fn`` as :func:`_time` does, each run right after one floor remap, so that a machine whose load
-    changes during the run gives the floor of the same moments: ``key_ms``, ``key_best_ms``, ``floor_key`` (the
+    """Time ``fn`` as :func:`_time` does, each run right after a floor remap (the second of two: with its data in the
+    caches, as a floor measured on its own), so that a machine whose load changes during the run gives the floor of
+    the same moments: ``key_ms``, ``key_best_ms``, ``floor_key`` (the
     median of the interleaved floors) and ``key_floors`` (``key_ms`` over it).
 
     Parameters
@@ -175,6 +176,7 @@ def time_beside_floor(out: dict, key: str, fn, repeat: int, floor_key: str = "re
     floor = floor_remap()
     times, floors = [], []
     for _ in range(repeat):
+        floor()  # warms the floor's image and maps up again (the timed run before evicted them from the caches)
         floors.append(float(_times_ms(floor, 1)[0]))
         times.append(float(_times_ms(fn, 1)[0]))
     out[f"{key}_ms"] = float(np.median(times))
