@@ -466,9 +466,9 @@ class FaceWarper:
         h, w = y1 - y0, x1 - x0
         n_var = maps.coarse_var.shape[2]
         nv2 = n_var * 2
-        planes = cv2.split(np.ascontiguousarray(up)) if up.shape[2] <= 512 else list(np.moveaxis(up, 2, 0))
-        ys, xs = np.mgrid[y0:y1, x0:x1]
-        pts = np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64)
+        pts = np.empty((h * w, 2))  # the box's pixels, row by row
+        pts[:, 0] = np.tile(np.arange(x0, x1, dtype=np.float64), h)
+        pts[:, 1] = np.repeat(np.arange(y0, y1, dtype=np.float64), w)
         k_seams = n_var - 1
         if k_seams >= 8:  # numpy sums 8 or more terms pairwise: the interleaved path keeps its order
             flat = up.reshape(h * w, -1).astype(np.float64)
@@ -478,18 +478,20 @@ class FaceWarper:
             return (pts + d).astype(np.float32).reshape(h, w, 2)
         # coef_k = 1 − s_k (this seam's s per pixel), coef_0 = 1 − Σ_k coef_k summed in order (as numpy's reduce
         # over fewer than 8 terms), composite = Σ_v coef_v d_v, times the window, plus the pixel.
-        coef = [1.0 - (maps.seams[own].side(pts) if k == own else planes[nv2 + 1 + k].reshape(-1).astype(np.float64))
-                for k in range(k_seams)]
+        def plane(c: int) -> np.ndarray:  # one channel, widened in one pass from the interleaved upsampling
+            return up[..., c].astype(np.float64).reshape(-1)
+
+        coef = [1.0 - (maps.seams[own].side(pts) if k == own else plane(nv2 + 1 + k)) for k in range(k_seams)]
         total = coef[0].copy() if coef else np.zeros(h * w)
         for c in coef[1:]:
             total += c
         coef.insert(0, 1.0 - total)
-        win = planes[nv2].reshape(-1).astype(np.float64)
+        win = plane(nv2)
         out = []
         for a in range(2):
-            acc = coef[0] * planes[a].reshape(-1).astype(np.float64)
+            acc = coef[0] * plane(a)
             for v in range(1, n_var):
-                acc += coef[v] * planes[2 * v + a].reshape(-1).astype(np.float64)
+                acc += coef[v] * plane(2 * v + a)
             acc *= win
             acc += pts[:, a]
             out.append(acc.astype(np.float32).reshape(h, w))
