@@ -696,7 +696,9 @@ class FaceWarper:
         exact map, exact)."""
         x0, y0, x1, y1 = maps.box if part is None else part
         gx0, gy0 = maps.box[:2]
-        box_map = _upsample_part(maps.coarse, maps.grid, (x0 - gx0, y0 - gy0, x1 - gx0, y1 - gy0)).copy()
+        box_map = _upsample_part(maps.coarse, maps.grid, (x0 - gx0, y0 - gy0, x1 - gx0, y1 - gy0))
+        if maps.grid.spacing == 1 or not box_map.flags.writeable:  # a view of the nodes themselves: not to be changed
+            box_map = box_map.copy()  # (else a crop of this call's own upsampling, written in place)
         for seam_box, k in maps.boxed:
             bx0, by0, bx1, by1 = _intersect(seam_box, (x0, y0, x1, y1))
             if bx1 > bx0 and by1 > by0:
