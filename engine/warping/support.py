@@ -49,17 +49,20 @@ class Support:
             n = -n
         return n, (n * a).sum(1)
 
-    def _smooth_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _smooth_distance(self, points: np.ndarray, gradient: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """((m,) distance, (m, 2) its gradient): a smooth maximum (log-sum-exp, temperature SOFT_EDGE × margin) of
         the signed distances to the hull's edge lines — at least their maximum, and smooth across the lines
         bisecting the hull's corners (a plain maximum kinks there, which no grid interpolates). Computed only where
-        it matters: well inside the core it cannot reach the window's edge, far outside it is past it."""
+        it matters: well inside the core it cannot reach the window's edge, far outside it is past it (the gradient
+        only with ``gradient``, else None)."""
         n, c = self._planes
         signed = np.asarray(points, dtype=np.float64) @ n.T - c  # (m, k)
         tau = SOFT_EDGE * self.margin
         top = signed.max(axis=1)
         d = top.copy()
-        grad = n[signed.argmax(axis=1)] if len(signed) else np.zeros((0, 2))
+        grad = None
+        if gradient:
+            grad = n[signed.argmax(axis=1)] if len(signed) else np.zeros((0, 2))
         spread = tau * np.log(max(len(c), 1))  # the smooth maximum exceeds the plain one by at most this
         band = np.flatnonzero((top > self.core - spread - 1.0) & (top < self.core + self.margin + 1.0))
         if len(band):
@@ -67,8 +70,9 @@ class Support:
             e = np.exp((sb - top[band, None]) / tau)
             total = e.sum(axis=1)
             d[band] = top[band] + tau * np.log(total)
-            grad = grad.copy()
-            grad[band] = (e / total[:, None]) @ n
+            if gradient:
+                grad = grad.copy()
+                grad[band] = (e / total[:, None]) @ n
         return d, grad
 
     def distance(self, points: np.ndarray) -> np.ndarray:
@@ -86,7 +90,7 @@ class Support:
         ndarray, shape (m,)
             The distance in pixels, ≥ 0.
         """
-        return np.maximum(self._smooth_distance(points)[0], 0.0)
+        return np.maximum(self._smooth_distance(points, gradient=False)[0], 0.0)
 
     def window(self, points: np.ndarray) -> np.ndarray:
         """(m,) the window at ``points``.
