@@ -185,9 +185,12 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0, light=Non
     down = np.array([-right[1], right[0]])
     out: list[Fold] = []
 
+    def along(v, n):  # the value along a path of n points: a copy (a scalar repeated)
+        v = np.asarray(v, float)
+        return v.copy() if v.shape == (n,) else np.broadcast_to(v, (n,)).copy()
+
     def add(kind, path, shade, width, bulge=None, relax=0.0):
-        shade = np.broadcast_to(np.asarray(shade, float), (len(path),)).copy()
-        relax = np.broadcast_to(np.asarray(relax, float), (len(path),)).copy()
+        shade, relax = along(shade, len(path)), along(relax, len(path))
         if shade.max() > 0.004 or relax.max() > 0.02:
             lit = 1.0
             if bulge is not None and light is not None:
@@ -249,7 +252,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0, light=Non
         c = np.array([_compression(s, t, b, lid) for b, lid in zip(brow_i, lid_i)])
         path = t[list(brow_i)] + 0.4 * (t[list(lid_i)] - t[list(brow_i)])
         dense = _resample(path, 14)
-        sh = np.interp(np.linspace(0, 1, 14), np.linspace(0, 1, 5), _depth("brow_shadow", c, detail))
+        sh = np.interp(_steps(14), _steps(5), _depth("brow_shadow", c, detail))
         add("brow_shadow", dense, sh * _profile(14, 0.1, 0.9, 0.5), 0.06 * e)
 
     # Lines across the forehead as the brows lift: following the brows' arch, each point as deep as the brow below
@@ -267,7 +270,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0, light=Non
         for half in (slice(0, len(path) // 2), slice(len(path) // 2, len(path))):  # one line over each brow
             p, sh, rl = path[half], shade[half], relax[half]
             dense = _resample(p, 16)
-            u, v = np.linspace(0, 1, 16), np.linspace(0, 1, len(sh))
+            u, v = _steps(16), _steps(len(sh))
             profile = _profile(16, 0.12, 0.88, 0.5)
             add("forehead", dense, np.interp(u, v, sh) * profile, 0.013 * e, -down, np.interp(u, v, rl) * profile)
     return out
@@ -333,11 +336,25 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def _resample(path: np.ndarray, n: int) -> np.ndarray:
-    d = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    seg = path[1:] - path[:-1]
+    d = np.empty(len(path))
+    d[0] = 0.0
+    np.cumsum(np.sqrt(np.add.reduce(seg * seg, axis=1)), out=d[1:])  # np.linalg.norm's own steps, fewer calls
     if d[-1] < 1e-9:
         return np.repeat(path[:1], n, axis=0)
     q = np.linspace(0.0, d[-1], n)
-    return np.column_stack([np.interp(q, d, path[:, 0]), np.interp(q, d, path[:, 1])])
+    out = np.empty((n, 2))
+    out[:, 0] = np.interp(q, d, path[:, 0])
+    out[:, 1] = np.interp(q, d, path[:, 1])
+    return out
+
+
+@lru_cache(maxsize=None)
+def _steps(n: int) -> np.ndarray:
+    """(n,) evenly spaced 0 … 1 (read-only, shared)."""
+    t = np.linspace(0.0, 1.0, n)
+    t.flags.writeable = False
+    return t
 
 
 #: Samples per pixel of path length when a path is splatted onto the pixel grid (bilinear: its mass per unit length
