@@ -90,6 +90,7 @@ class ShapeRules:
         self.seam_slack = [_seam_overlaps(self.local_source, seam) for seam in self.seams]
         self.pupil_slack = [_pupil_outside(self.local_source, eye) if eye.pupil is not None else None
                             for eye in parts.eyes]
+        self.corner_needs = _corner_needs(self.local_source, parts)
 
     def apply(self, target: np.ndarray) -> Consistency:
         """``target`` (n, 2) made consistent.
@@ -114,7 +115,7 @@ class ShapeRules:
             before = f.copy()
             for seam, slack in zip(self.seams, self.seam_slack):
                 _close_seam(f, seam, moved["seams"], slack)
-            _corners_inside(f, s, parts, moved["corners"])
+            _corners_inside(f, self.corner_needs, moved["corners"])
             for eye, slack in zip(parts.eyes, self.pupil_slack):
                 if slack is not None:
                     _pupil_inside(f, eye, moved["pupils"], slack)
@@ -169,17 +170,26 @@ def _close_seam(f: np.ndarray, seam: Seam, moved: set[int], slack: tuple[np.ndar
     f[lower[bad], 1] += over[bad]
 
 
-def _corners_inside(f: np.ndarray, s: np.ndarray, parts: FaceParts, moved: set[int]) -> None:
-    """Inner mouth corners at least CORNER_KEEP of the source's inward distance from their outer corners."""
+def _corner_needs(s: np.ndarray, parts: FaceParts) -> list[tuple[int, int, float, float]]:
+    """Per inner mouth corner of the source ``s``: (inner, nearest outer corner, inward sign, the inward distance the
+    target must keep: CORNER_KEEP of the source's) — the source's, so computed once per source."""
     if parts.mouth is None or parts.outer_lips is None:
-        return
+        return []
     inner, outer = parts.mouth.corners, parts.outer_lips.corners
     mid = s[list(outer), 0].mean()
+    out = []
     for i in inner:
         o = min(outer, key=lambda j: float(np.hypot(*(s[j] - s[i]))))
         inward = 1.0 if s[o, 0] < mid else -1.0
         offset = inward * (s[i, 0] - s[o, 0])  # source's inward distance (normally > 0)
-        need = CORNER_KEEP * offset if offset > 0 else offset
+        out.append((i, o, inward, CORNER_KEEP * offset if offset > 0 else offset))
+    return out
+
+
+def _corners_inside(f: np.ndarray, needs: list[tuple[int, int, float, float]], moved: set[int]) -> None:
+    """Inner mouth corners at least CORNER_KEEP of the source's inward distance from their outer corners
+    (``needs``: :func:`_corner_needs` of the source)."""
+    for i, o, inward, need in needs:
         have = inward * (f[i, 0] - f[o, 0])
         if have < need - 1e-9:
             f[i, 0] = f[o, 0] + inward * need
