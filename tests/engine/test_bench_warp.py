@@ -25,6 +25,19 @@ def test_time_beside_floor_reports_the_ratio_to_the_interleaved_floor():
 
 
 def test_machine_names_the_load_and_the_blas_threads():
+    """The engine runs its small solves single-threaded unless the environment says otherwise, and the bench says
+    which (checked in fresh interpreters, so whatever this process's environment holds does not matter)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
     m = machine()
     assert m["load_average_1min"] >= 0 and m["cpus"] >= 1
-    assert m["blas_threads"] == "1"  # the engine runs its small solves single-threaded unless told otherwise
+    code = "import json, engine.benchmarks.warp as w; print(json.dumps(w.machine()))"
+    for given, expected in ((None, "1"), ("3", "3")):
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+        if given is not None:
+            env["OPENBLAS_NUM_THREADS"] = given
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        assert json.loads(out.stdout)["blas_threads"] == expected, (given, out.stdout)
