@@ -4,7 +4,7 @@ outside its box), and ``cv2.remap`` in the layout it is fastest on, for every pi
 
 from __future__ import annotations
 
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
@@ -120,6 +120,19 @@ def smoothstep(t: np.ndarray | float) -> np.ndarray | float:
     return t * t * (3.0 - 2.0 * t)
 
 
+@lru_cache(maxsize=32)
+def _patch_offsets(radius: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x offsets, y offsets, owner) of :func:`patch_pixels`' square of side 2 radius + 1 around each of ``n`` points
+    (read-only, shared: they depend on the radius and the number of points only)."""
+    off = np.arange(-radius, radius + 1)
+    ox, oy = np.meshgrid(off, off)
+    ox, oy = ox.ravel(), oy.ravel()
+    owner = np.repeat(np.arange(n), off.size ** 2)
+    for a in (ox, oy, owner):
+        a.flags.writeable = False
+    return ox, oy, owner
+
+
 def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *,
                  nearest: bool = False) -> tuple[np.ndarray, ...]:
     """(ys, xs, weight) of the image pixels within ``radius`` of any of ``points``, each once, weight 1 at a point
@@ -151,29 +164,28 @@ def patch_pixels(points: np.ndarray, radius: int, height: int, width: int, *,
     hi = np.minimum(np.ceil(points.max(axis=0)) + radius, [width - 1, height - 1]).astype(int)
     if (hi < lo).any():
         return none
-    off = np.arange(-radius, radius + 1)
-    ox, oy = np.meshgrid(off, off)
+    ox, oy, owner = _patch_offsets(int(radius), len(points))
     base = np.rint(points).astype(np.intp)
-    xs = (base[:, 0:1] + ox.ravel()).ravel()
-    ys = (base[:, 1:2] + oy.ravel()).ravel()
-    n_off = off.size ** 2
-    owner = np.repeat(np.arange(len(points)), n_off)
+    xs = (base[:, 0:1] + ox).ravel()
+    ys = (base[:, 1:2] + oy).ravel()
     dist = np.hypot(xs - points[owner, 0], ys - points[owner, 1])
     ok = np.flatnonzero((xs >= lo[0]) & (xs <= hi[0]) & (ys >= lo[1]) & (ys <= hi[1]) & (dist < radius))
-    # Rasterise into the points' bounding box, nearest point last so that its write wins (numpy assigns
-    # repeated indices in order), then keep the pixels written.
-    ok = ok[np.argsort(-dist[ok], kind="stable")]
+    # Rasterise into the points' bounding box: each pixel's distance to its nearest point (an unbuffered minimum, no
+    # sort), then the nearest point's index written by the entries at that minimum in order (numpy assigns repeated
+    # indices in order: of equal distances the last point wins, as a stable sort by falling distance had it).
     shape = (hi[1] - lo[1] + 1, hi[0] - lo[0] + 1)
     flat = (ys[ok] - lo[1]) * shape[1] + (xs[ok] - lo[0])
+    d = dist[ok]
     box_d = np.full(shape[0] * shape[1], np.inf)
-    box_d[flat] = dist[ok]
+    np.minimum.at(box_d, flat, d)
     by = np.flatnonzero(np.isfinite(box_d))
     t = 1.0 - box_d[by] / radius
     weight = smoothstep(t).astype(np.float32)
     out = (by // shape[1] + lo[1], by % shape[1] + lo[0], weight)
     if nearest:
+        win = d == box_d[flat]
         box_i = np.empty(shape[0] * shape[1], dtype=np.intp)
-        box_i[flat] = owner[ok]
+        box_i[flat[win]] = owner[ok[win]]
         out += (box_i[by],)
     return out
 
