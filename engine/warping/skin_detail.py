@@ -190,12 +190,16 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0, light=Non
         return v.copy() if v.shape == (n,) else np.broadcast_to(v, (n,)).copy()
 
     def add(kind, path, shade, width, bulge=None, relax=0.0):
+        # A fold too faint to show is left out before its path is placed (``path``: the points, or a callable
+        # placing them): its shade and relax along the path are already known.
+        if not (np.max(shade) > 0.004 or np.max(relax) > 0.02):
+            return
+        path = np.asarray(path() if callable(path) else path, float)
         shade, relax = along(shade, len(path)), along(relax, len(path))
-        if shade.max() > 0.004 or relax.max() > 0.02:
-            lit = 1.0
-            if bulge is not None and light is not None:
-                lit = float(np.clip(1.0 + LIGHT_GAIN * float(np.dot(bulge, light)), 1 - MAX_LIGHT, 1 + MAX_LIGHT))
-            out.append(Fold(kind, np.asarray(path, float), shade, width, bulge, relax, lit))
+        lit = 1.0
+        if bulge is not None and light is not None:
+            lit = float(np.clip(1.0 + LIGHT_GAIN * float(np.dot(bulge, light)), 1 - MAX_LIGHT, 1 + MAX_LIGHT))
+        out.append(Fold(kind, path, shade, width, bulge, relax, lit))
 
     # Nasolabial folds: from above and beside the nose wing, bowing out round the mouth corner to beside and below
     # it. The cheek bunches against them as the corner rises towards the wing (happy) or the upper lip rises
@@ -223,16 +227,18 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0, light=Non
     for side in (-1.0, 1.0):
         foot = mid + side * 0.28 * gap * right + 0.06 * e * down
         top = foot + side * 0.03 * e * right - 0.24 * e * down
-        path = _curve(np.array([foot, 0.5 * (foot + top) + 0.01 * side * e * right, top]), 12)
-        profile = _profile(len(path), 0.1, 0.9, 0.7)
+        path = lambda foot=foot, top=top, side=side: _curve(  # noqa: E731
+            np.array([foot, 0.5 * (foot + top) + 0.01 * side * e * right, top]), 12)
+        profile = _profile(12, 0.1, 0.9, 0.7)
         add("glabella", path, depth * profile, 0.026 * e, side * right, _relax(-c, detail) * profile)
 
     # The crease across the root of the nose as the brows come down towards it.
     c = _compression(s, t, (21, 22), 30)
     depth = float(_depth("nose_root", c, detail))
     root = 0.5 * (t[27] + t[28])
-    path = _curve(np.array([root - 0.08 * e * right, root - 0.015 * e * down, root + 0.08 * e * right]), 12)
-    add("nose_root", path, depth * _profile(len(path), 0.1, 0.9), 0.016 * e, -down)
+    path = lambda: _curve(np.array([root - 0.08 * e * right, root - 0.015 * e * down, root + 0.08 * e * right]),  # noqa: E731
+                          12)
+    add("nose_root", path, depth * _profile(12, 0.1, 0.9), 0.016 * e, -down)
 
     # Wrinkles across the sides of the nose as its root is pulled down and the upper lip up (disgust).
     c = _compression(s, t, (21, 22), 30) + 0.3 * lip_rise
@@ -240,19 +246,19 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0, light=Non
     for side in (-1.0, 1.0):
         slant = _unit(side * right + 0.5 * down)
         for k, f in enumerate((0.35, 0.65)):
-            centre = t[28] + f * (t[29] - t[28]) + side * 0.085 * e * right
-            path = _curve(np.array([centre - 0.055 * e * slant, centre - 0.012 * e * down, centre + 0.055 * e * slant]),
-                          10)
-            add("nose", path, depth * (1.0 - 0.25 * k) * _profile(len(path), 0.1, 0.9),
-                0.012 * e, -down)
+            def path(f=f, side=side, slant=slant):
+                centre = t[28] + f * (t[29] - t[28]) + side * 0.085 * e * right
+                return _curve(np.array([centre - 0.055 * e * slant, centre - 0.012 * e * down,
+                                        centre + 0.055 * e * slant]), 10)
+            add("nose", path, depth * (1.0 - 0.25 * k) * _profile(10, 0.1, 0.9), 0.012 * e, -down)
 
     # The skin between brow and upper lid bunches as the brow comes down towards the eye: its shadow deepens
     # under the brow, each point as the brow above it closes on the lid (angry, disgust).
     for brow_i, lid_i in (((17, 18, 19, 20, 21), (36, 37, 70, 38, 39)), ((22, 23, 24, 25, 26), (42, 43, 72, 44, 45))):
         c = np.array([_compression(s, t, b, lid) for b, lid in zip(brow_i, lid_i)])
-        path = t[list(brow_i)] + 0.4 * (t[list(lid_i)] - t[list(brow_i)])
-        dense = _resample(path, 14)
         sh = np.interp(_steps(14), _steps(5), _depth("brow_shadow", c, detail))
+        dense = lambda brow_i=brow_i, lid_i=lid_i: _resample(  # noqa: E731
+            t[list(brow_i)] + 0.4 * (t[list(lid_i)] - t[list(brow_i)]), 14)
         add("brow_shadow", dense, sh * _profile(14, 0.1, 0.9, 0.5), 0.06 * e)
 
     # Lines across the forehead as the brows lift: following the brows' arch, each point as deep as the brow below
@@ -269,7 +275,7 @@ def folds(source: np.ndarray, target: np.ndarray, detail: float = 1.0, light=Non
         relax = _relax(-c, detail)
         for half in (slice(0, len(path) // 2), slice(len(path) // 2, len(path))):  # one line over each brow
             p, sh, rl = path[half], shade[half], relax[half]
-            dense = _resample(p, 16)
+            dense = lambda p=p: _resample(p, 16)  # noqa: E731
             u, v = _steps(16), _steps(len(sh))
             profile = _profile(16, 0.12, 0.88, 0.5)
             add("forehead", dense, np.interp(u, v, sh) * profile, 0.013 * e, -down, np.interp(u, v, rl) * profile)
