@@ -126,6 +126,12 @@ def warp_rigid(img: np.ndarray, matrix: np.ndarray, size: tuple[int, int], *, co
     border = cv2.BORDER_CONSTANT if constant else cv2.BORDER_REPLICATE
     if img.ndim == 2:
         return cv2.warpAffine(img, matrix, size, flags=flags, borderMode=border, borderValue=0)
+    if img.shape[2] == 1:  # a grey layer: one plane, no stacking
+        return cv2.warpAffine(np.ascontiguousarray(img[..., 0]), matrix, size, flags=flags, borderMode=border,
+                              borderValue=0)[..., None]
+    # Channel by channel: OpenCV's SIMD paths for 3 and 4 float32 channels round differently from its 1-channel one
+    # (in the last bit) and its 2-channel one differs by up to 2 % of the range, so one call over the channels would
+    # change the layers' pixels.
     return np.dstack([cv2.warpAffine(np.ascontiguousarray(img[..., c]), matrix, size, flags=flags, borderMode=border,
                                      borderValue=0) for c in range(img.shape[2])])
 
