@@ -146,21 +146,29 @@ class FoldCheck:
         ``c_k = 1 − s_k``."""
         disp, jac = maps.variants.jacobians(pts)
         m = len(pts)
-        coef = np.ones((m, disp.shape[1]))
-        grad = np.zeros((m, disp.shape[1], 2))
-        for k, seam in enumerate(maps.seams):
-            if seam is not None:
-                side, g = seam.side_gradient(pts)
-                coef[:, k + 1] = 1.0 - side
-                grad[:, k + 1] = -g
-        coef[:, 0] = 1.0 - coef[:, 1:].sum(axis=1)
-        grad[:, 0] = -grad[:, 1:].sum(axis=1)
+        # Per variant its weight and the weight's gradient as planes of their own (a missing seam's: 1 and 0), the
+        # sums term by term in the order of numpy's reduce and einsum over these few terms (the same values): no
+        # (m, V) stacks filled column by column, reduced, then contracted over strided views.
+        coef, grad = [None], [None]
+        for seam in maps.seams:
+            side, g = seam.side_gradient(pts) if seam is not None else (np.zeros(m), np.zeros((m, 2)))
+            coef.append((1.0 - side)[:, None])
+            grad.append(-g)
+        total = coef[1] if len(coef) > 1 else np.zeros((m, 1))
+        g_total = grad[1] if len(grad) > 1 else np.zeros((m, 2))
+        for c, g in zip(coef[2:], grad[2:]):
+            total = total + c
+            g_total = g_total + g
+        coef[0], grad[0] = 1.0 - total, -g_total
         win, grad_w = maps.support.window_gradient(pts)
-        d = np.einsum("mv,mva->ma", coef, disp)
-        outer = disp[:, 0, :, None] * grad[:, 0, None, :]  # Σ_v d_v ⊗ ∇c_v (einsum "mva,mvb->mab" is slow here)
+        d = coef[0] * disp[:, 0]
+        j = coef[0][:, :, None] * jac[:, 0]
+        outer = disp[:, 0, :, None] * grad[0][:, None, :]  # Σ_v d_v ⊗ ∇c_v
         for v in range(1, disp.shape[1]):
-            outer += disp[:, v, :, None] * grad[:, v, None, :]
-        j = np.einsum("mv,mvab->mab", coef, jac) + outer
+            d += coef[v] * disp[:, v]
+            j += coef[v][:, :, None] * jac[:, v]
+            outer += disp[:, v, :, None] * grad[v][:, None, :]
+        j += outer
         j00 = 1.0 + win * j[:, 0, 0] + d[:, 0] * grad_w[:, 0]
         j01 = win * j[:, 0, 1] + d[:, 0] * grad_w[:, 1]
         j10 = win * j[:, 1, 0] + d[:, 1] * grad_w[:, 0]
