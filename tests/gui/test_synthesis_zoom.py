@@ -154,7 +154,7 @@ def test_the_split_shows_the_original_left_of_a_divider_at_any_zoom(view, qtbot,
                 continue
             c = shot.pixelColor(x, y)
             seen = np.array([c.blue(), c.green(), c.red()], int)
-            ix, iy = (int(np.floor(v)) for v in view.canvas.widget_to_image(QPointF(x + 0.5, y + 0.5)))
+            ix, iy = (int(np.floor(v + 0.5)) for v in view.canvas.widget_to_image(QPointF(x + 0.5, y + 0.5)))
             original = photo[iy, ix].astype(int)
             if x < x_div:
                 left.append(np.abs(seen - original).max())
