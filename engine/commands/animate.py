@@ -34,7 +34,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="strength per region on top of the expression (brows, eyes, mouth, jaw), e.g. mouth=0.5")
     p.add_argument("--like", type=Path, default=None, metavar="REF",
                    help="copy the expression of another face instead: a photo or landmark file (the animation "
-                        "goes there), or a video (one output frame per video frame, each fit from the last)")
+                        "goes there), or a video (one output frame per video frame, each fit from the last; its "
+                        "skin detail too: each frame's ratio image over its neutral frame, at --strength times "
+                        "--detail, instead of the model's folds)")
+    p.add_argument("--like-neutral-frame", type=int, default=None, metavar="N",
+                   help="with a --like video: its neutral frame (from 0) for the detail's ratio image; default the "
+                        "frame the expression recogniser finds the most neutral")
     p.add_argument("--detail", type=float, default=1.0, metavar="S",
                    help="strength of the skin detail the expression compresses into the skin (folds, furrows, "
                         "creases), 0 … 3; 0 = the warp alone (default 1)")
@@ -95,6 +100,11 @@ def run(args: argparse.Namespace) -> int:
     from engine.expressions.regions import parse_regions
 
     regions = parse_regions(args.region)
+    from engine.workflows.animation import VIDEO_INPUT_EXTENSIONS
+
+    video = args.like is not None and args.like.suffix.lower() in VIDEO_INPUT_EXTENSIONS
+    if args.like_neutral_frame is not None and not video:
+        raise MienError("--like-neutral-frame N names the neutral frame of a --like video")
     if args.like is None:
         targets = check_targets(parse_targets(args.expression or "happy", args.strength, args.blend))
     else:  # as in synth: --strength is the copy's, --blend adds expressions on top of it
@@ -109,11 +119,30 @@ def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     photo = load_photo(args.image, model.scheme, landmarks=landmarks_choice(args))
     source, found = resolve_source(args.source, photo.shape, model, photo.image)
-    renderer = Renderer(photo, model, source, mode=args.mode, kernel=args.kernel, regions=regions, detail=detail)
+    # a video reference brings its own detail (its ratio images): the model's folds are left out then
+    renderer = Renderer(photo, model, source, mode=args.mode, kernel=args.kernel, regions=regions,
+                        detail=0.0 if video else detail)
+    tracked: list = []
     if args.like is None:
         shapes = renderer.targets.frames(renderer.request(targets), args.frames)
     else:
-        shapes = like_targets(renderer, args.like, args.frames, like_strength, targets)
+        shapes = like_targets(renderer, args.like, args.frames, like_strength, targets, tracked=tracked)
+    skin = None
+    if video and detail * like_strength > 0:
+        from engine.shapes.scheme import load_scheme
+        from engine.warping.face_parts import FaceParts
+        from engine.workflows.video_detail import VideoDetail, most_neutral_frame
+
+        frames, ref_shapes, first = tracked
+        neutral = args.like_neutral_frame
+        if neutral is None:
+            neutral = most_neutral_frame(model, frames, ref_shapes)
+            print(f"mien animate: {args.like.name}: frame {neutral} taken as its neutral frame "
+                  f"(--like-neutral-frame N to choose)", file=sys.stderr)
+        skin = VideoDetail(frames, ref_shapes, neutral, FaceParts.from_scheme(load_scheme(model.scheme)),
+                           detail * like_strength)
+    elif video and args.like_neutral_frame is not None and not 0 <= args.like_neutral_frame < len(shapes):
+        raise MienError(f"--like-neutral-frame {args.like_neutral_frame}: the video has frames 0 … {len(shapes) - 1}")
     progress = text_progress("rendering", sys.stderr)
     h, w = photo.image.shape[:2]
     n = len(shapes)
@@ -125,7 +154,10 @@ def run(args: argparse.Namespace) -> int:
 
     def render(k: int):
         nonlocal done
-        frame = to_bgr8(renderer.render(shapes[k], exact=not args.fast).image)
+        result = renderer.render(shapes[k], exact=not args.fast)
+        if skin is not None:
+            skin.apply(result, k)
+        frame = to_bgr8(result.image)
         done += 1
         progress(done, total, f"frame {done}/{total}")
         return frame
@@ -153,7 +185,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def like_targets(renderer, ref: Path, n_frames: int, strength: float, blend: dict[str, float] | None = None):
+def like_targets(renderer, ref: Path, n_frames: int, strength: float, blend: dict[str, float] | None = None,
+                 tracked: list | None = None):
     """Target shapes copying ``ref``'s expression (``blend`` on top): a still (photo or landmarks) gives
     ``n_frames`` from the photo to the copy; a video gives one per video frame, each frame's fit started from the
     previous frame's face (:func:`engine.workflows.tracking.track_faces`).
@@ -170,6 +203,9 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float, blend: dic
         Strength of the copied expression.
     blend : dict of str to float, optional
         Expressions added on top of the copy (``--blend``); None: none.
+    tracked : list, optional
+        For a video: filled with the video's grey frames, their landmarks and the reference's first
+        :class:`~engine.expressions.copy_expression.FaceExpression` (its fitted neutral), for its skin detail.
 
     Returns
     -------
@@ -197,16 +233,20 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float, blend: dic
     from engine.fitting.asm_fitting import AsmFitter
     from engine.workflows.tracking import track_faces
 
+    import numpy as np
+
     fitter = AsmFitter(load_default_asm())
     out, first, redetected = [], None, 0
+    frames, shapes = [], []
     try:
-        for tracked in track_faces(read_video_frames(ref), fitter):
-            shape = tracked.shape
+        for tracked_frame in track_faces(_kept(read_video_frames(ref), frames, tracked is not None), fitter):
+            shape = tracked_frame.shape
+            shapes.append(np.asarray(shape, float))
             if first is None:  # the reference person's neutral shape, estimated once, from the first frame
                 first = Reference.from_shape(model, shape, name=ref.name).face
             else:
-                redetected += tracked.start == "detector"
-            face = Reference(with_neutral(model, shape, first), f"{ref.name} frame {tracked.index}")
+                redetected += tracked_frame.start == "detector"
+            face = Reference(with_neutral(model, shape, first), f"{ref.name} frame {tracked_frame.index}")
             out.append(renderer.targets.shape_for(renderer.request(blend, like=face, like_strength=strength)))
     except FitError as exc:
         raise FitError(f"{ref}: {exc}") from None
@@ -215,4 +255,17 @@ def like_targets(renderer, ref: Path, n_frames: int, strength: float, blend: dic
     if redetected:
         print(f"mien animate: {ref.name}: the face was lost and found again by the detector in {redetected} of "
               f"{len(out)} frames", file=sys.stderr)
+    if tracked is not None:
+        tracked[:] = [frames, shapes, first]
     return out
+
+
+def _kept(frames, into: list, keep: bool):
+    """``frames`` passed on, each also appended to ``into`` (grey, :func:`engine.workflows.video_detail.grey`) when
+    ``keep``."""
+    from engine.workflows.video_detail import grey
+
+    for f in frames:
+        if keep:
+            into.append(grey(f))
+        yield f

@@ -122,8 +122,39 @@ def expression_ratio(expressive: np.ndarray, expressive_shape: np.ndarray, neutr
     weight : ndarray of float32, same shape
         0 … 1: the face's hull feathered at its edge, 0 over the openings.
     """
+    return expression_ratio_mean([(expressive, expressive_shape)], neutral, neutral_shape, target, box, openings)
+
+
+def expression_ratio_mean(expressives, neutral: np.ndarray, neutral_shape: np.ndarray, target: np.ndarray,
+                          box: tuple[int, int, int, int], openings: list[np.ndarray] = (),
+                          weights=None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`expression_ratio` of the (weighted) mean of several expressive images, each aligned by its own
+    landmarks onto ``target`` first: e.g. a video's frames around one instant, so that the detail does not flicker
+    with each frame's landmark noise. One pair gives :func:`expression_ratio` exactly.
+
+    Parameters
+    ----------
+    expressives : sequence of (ndarray, ndarray)
+        ``(image, landmarks)`` of each expressive image of the reference.
+    neutral, neutral_shape, target, box, openings
+        As :func:`expression_ratio`.
+    weights : sequence of float, optional
+        Each expressive image's weight (None: equal).
+
+    Returns
+    -------
+    ratio, weight : ndarray of float32
+        As :func:`expression_ratio`.
+    """
     e = float(np.linalg.norm(target[45] - target[36])) if len(target) > 45 else float(np.ptp(target[:, 0]) / 2)
-    a, inside = align(expressive, expressive_shape, target, box)
+    weights = np.ones(len(expressives)) if weights is None else np.asarray(weights, float)
+    if len(expressives) == 1:  # bit for bit the single pair's
+        a, inside = align(expressives[0][0], expressives[0][1], target, box)
+    else:
+        a, inside = None, None
+        for (image, shape), wk in zip(expressives, weights / weights.sum()):
+            ak, inside = align(image, shape, target, box)
+            a = ak * np.float32(wk) if a is None else a + ak * np.float32(wk)
     n, _ = align(neutral, neutral_shape, target, box)
     fine = max(FINE_SIGMA * e, 0.6)
     a = cv2.GaussianBlur(a, (0, 0), fine)
@@ -206,6 +237,27 @@ def feature_polygons(target: np.ndarray, parts) -> list[np.ndarray]:
     return out
 
 
+def face_box(target: np.ndarray, image_shape: tuple) -> tuple[int, int, int, int]:
+    """The box a ratio image covers on an output: its face's landmarks' bounds, within the image.
+
+    Parameters
+    ----------
+    target : ndarray, shape (n, 2)
+        The output's face landmarks (pixels).
+    image_shape : tuple
+        The output's ``shape`` (height, width, …).
+
+    Returns
+    -------
+    tuple of int
+        ``(x0, y0, x1, y1)``.
+    """
+    h, w = image_shape[:2]
+    lo = np.clip(np.floor(np.asarray(target).min(axis=0)).astype(int), 0, [w - 1, h - 1])
+    hi = np.clip(np.ceil(np.asarray(target).max(axis=0)).astype(int) + 1, lo + 1, [w, h])
+    return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+
 def transfer(result, expressive: np.ndarray, expressive_shape: np.ndarray, neutral: np.ndarray,
              neutral_shape: np.ndarray, parts, strength: float = 1.0) -> None:
     """Carry a reference's expression detail onto a synthesis ``result`` in place (its ``image``, at its applied
@@ -227,10 +279,7 @@ def transfer(result, expressive: np.ndarray, expressive_shape: np.ndarray, neutr
     if strength <= 0:
         return
     target = np.asarray(result.target_shape, float)
-    h, w = result.image.shape[:2]
-    lo = np.clip(np.floor(target.min(axis=0)).astype(int), 0, [w - 1, h - 1])
-    hi = np.clip(np.ceil(target.max(axis=0)).astype(int) + 1, lo + 1, [w, h])
-    box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+    box = face_box(target, result.image.shape)
     ratio, weight = expression_ratio(expressive, expressive_shape, neutral, neutral_shape, target, box,
                                      feature_polygons(target, parts))
     apply_ratio(result.image, ratio, weight, box, strength)
