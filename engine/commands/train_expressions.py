@@ -36,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        Exit code 0; the summary line on stdout, progress and dataset warnings on stderr.
+        Exit code 0; the summary line on stdout (and a second one for the skin detail learnt from the dataset's
+        photos, where it has a neutral photo and another of the same person), progress and dataset warnings on
+        stderr.
 
     Raises
     ------
@@ -60,10 +62,20 @@ def run(args: argparse.Namespace) -> int:
     if args.regularisation is not None:
         options["regularisation"] = args.regularisation
     model = ExpressionModel.from_dataset(dataset, progress=text_progress("train-expressions"), **options)
+    from dataclasses import replace
+
+    from engine.warping.learnt_detail import learn_skin_ratios
+
+    skin = learn_skin_ratios(model, dataset, progress=text_progress("train-expressions"))
+    if skin is not None:  # photos beside the landmarks: the expressions' skin detail, learnt
+        model = replace(model, skin=skin)
     model.save(args.output)
     n_cells = model.imputed.size
     print(f"{args.output}: {model.scheme.name} expression model over {', '.join(model.expressions)}; "
           f"{len(model.people)} people, "
           f"{int(model.imputed.sum())}/{n_cells} cells imputed, λ(paper) = {model.regularisation['paper']:g}, "
           f"deviation scale = {model.regularisation['deviation_scale']:g}, {args.output.stat().st_size / 1e6:.2f} MB")
+    if skin is not None:
+        learnt = ", ".join(f"{e} ({n})" for e, n in zip(skin.expressions, skin.people))
+        print(f"{args.output}: skin detail learnt from photos (people per expression): {learnt}")
     return 0

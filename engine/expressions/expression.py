@@ -89,6 +89,7 @@ class ExpressionModel:
     align_indices: np.ndarray  # points that fix the model frame (stable points), or all points if empty
     info: Mapping  # training record: options, cross-validation errors, imputation iterations
     expressions: tuple[str, ...] = EXPRESSIONS  # the k expressions the model knows, neutral first
+    skin: "SkinRatios | None" = None  # learnt skin detail (engine.expressions.skin_ratios), from photos; None: none
 
     # -- construction -------------------------------------------------------------------------------------------
 
@@ -616,6 +617,10 @@ class ExpressionModel:
                   "align_indices": self.align_indices, "dev_neutral_mean": d.neutral_mean, "dev_means": d.means,
                   "dev_identity_factor": d.identity_factor, "dev_deviation_factors": d.deviation_factors,
                   "dev_beta": d.beta, **self.pdm.to_arrays("pdm_")}
+        if self.skin is not None:  # an optional block: a model without it is written as before
+            record, skin_arrays = self.skin.to_record()
+            meta["skin_ratio"] = record
+            arrays.update(skin_arrays)
         save_model(path, KIND, meta, arrays)
 
     @classmethod

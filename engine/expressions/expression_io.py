@@ -34,7 +34,8 @@ def read_expression_model(path: str | Path, scheme: str | None = None) -> tuple:
     tuple
         ``(scheme, people, imputed, pdm, reference, feature_mean, basis, offsets, core, person_factor,
         expression_factor, feature_factor, prior_mean, prior_cov, noise, deviations, regularisation,
-        align_indices, info, expressions)``.
+        align_indices, info, expressions, skin)``; ``skin`` the learnt skin detail
+        (:class:`~engine.expressions.skin_ratios.SkinRatios`) or None.
 
     Raises
     ------
@@ -91,8 +92,11 @@ def read_expression_model(path: str | Path, scheme: str | None = None) -> tuple:
         np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:
         raise ModelError(f"{path}: prior covariance is not positive definite (tampered or corrupt)") from None
+    from engine.expressions.skin_ratios import SkinRatios
+
+    skin = SkinRatios.from_record(meta, arrays, path, n, expressions)
     return (scheme, people, imputed, pdm, ref, fmean, basis, offsets, core, up, ue, uf, mu, cov, noise, dev, reg,
-            idx.astype(int), meta_info(meta, path), expressions)
+            idx.astype(int), meta_info(meta, path), expressions, skin)
 
 
 def _model_scheme(meta: dict, path, n_points: int) -> LandmarkScheme:

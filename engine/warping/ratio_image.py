@@ -28,6 +28,23 @@ RATIO_RANGE = (0.88, 1.12)
 FEATHER = 0.06
 
 
+def eyes_distance(shape: np.ndarray) -> float:
+    """The outer eye corners' distance of a face78 / iBUG-68 shape (else half its width), pixels.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n, 2)
+        Landmarks.
+
+    Returns
+    -------
+    float
+        The distance (pixels).
+    """
+    shape = np.asarray(shape, float)
+    return float(np.linalg.norm(shape[45] - shape[36])) if len(shape) > 45 else float(np.ptp(shape[:, 0]) / 2)
+
+
 def _grey(image: np.ndarray) -> np.ndarray:
     from engine.files.imageio import to_bgr8
 
@@ -53,6 +70,26 @@ def align(image: np.ndarray, shape: np.ndarray, target: np.ndarray, box: tuple[i
     ----------
     image : ndarray
         The reference image (grey or colour).
+    shape, target, box
+        As :func:`warp_values`.
+
+    Returns
+    -------
+    aligned, inside : ndarray
+        The grey reference in the output's frame (0 outside the target's hull), and the hull.
+    """
+    return warp_values(_grey(image), shape, target, box)
+
+
+def warp_values(values: np.ndarray, shape: np.ndarray, target: np.ndarray, box: tuple[int, int, int, int]):
+    """A float image ``values`` whose face's landmarks are ``shape`` in the frame of ``target``, over ``box``: each
+    triangle of a Delaunay triangulation of ``target`` sampled (bilinear) from the same triangle of ``shape``,
+    brought to the output's scale first (area-averaged) where it is larger.
+
+    Parameters
+    ----------
+    values : ndarray of float32, shape (h, w)
+        The image (grey levels, a ratio …).
     shape : ndarray, shape (n, 2)
         Its face's landmarks.
     target : ndarray, shape (n, 2)
@@ -62,13 +99,13 @@ def align(image: np.ndarray, shape: np.ndarray, target: np.ndarray, box: tuple[i
 
     Returns
     -------
-    aligned : ndarray of float32, shape (y1 − y0, x1 − x0)
-        The grey reference in the output's frame (0 outside the target's hull).
+    warped : ndarray of float32, shape (y1 − y0, x1 − x0)
+        ``values`` in the output's frame (0 outside the target's hull).
     inside : ndarray of bool, same shape
         The pixels within the target's hull.
     """
     x0, y0, x1, y1 = box
-    grey = _grey(image)
+    grey = np.asarray(values, np.float32)
     shape = np.asarray(shape, float)
     # brought to the output's scale first (area-averaged), so that the map's taps do not alias its fine texture
     scale = _scale(target) / max(_scale(shape), 1e-9)
@@ -146,7 +183,7 @@ def expression_ratio_mean(expressives, neutral: np.ndarray, neutral_shape: np.nd
     ratio, weight : ndarray of float32
         As :func:`expression_ratio`.
     """
-    e = float(np.linalg.norm(target[45] - target[36])) if len(target) > 45 else float(np.ptp(target[:, 0]) / 2)
+    e = eyes_distance(target)
     weights = np.ones(len(expressives)) if weights is None else np.asarray(weights, float)
     if len(expressives) == 1:  # bit for bit the single pair's
         a, inside = align(expressives[0][0], expressives[0][1], target, box)
@@ -166,16 +203,37 @@ def expression_ratio_mean(expressives, neutral: np.ndarray, neutral_shape: np.nd
     low = cv2.GaussianBlur(ratio * m, (0, 0), light) / np.maximum(cv2.GaussianBlur(m, (0, 0), light), 1e-6)
     ratio = np.where(inside, ratio / np.maximum(low, 1e-6), 1.0).astype(np.float32)
     ratio = np.clip(ratio, *RATIO_RANGE)
-    # weight: the hull shrunk by the feather, smoothed; the openings cut out (grown a little) and smoothed
-    f = max(FEATHER * e, 1.0)
+    return ratio, ratio_weight(inside, openings, box, e)
+
+
+def ratio_weight(inside: np.ndarray, openings, box: tuple[int, int, int, int], eyes: float) -> np.ndarray:
+    """How much of a ratio image applies per pixel: the face's hull shrunk by the feather and smoothed, the
+    openings cut out (grown a little) and smoothed.
+
+    Parameters
+    ----------
+    inside : ndarray of bool, shape (h, w)
+        The target's hull over ``box``.
+    openings : list of ndarray, each (k, 2)
+        Polygons (output pixels) left out (:func:`feature_polygons`).
+    box : (int, int, int, int)
+        ``(x0, y0, x1, y1)`` of the output ``inside`` covers.
+    eyes : float
+        The output's eyes' distance, pixels (the feather's scale).
+
+    Returns
+    -------
+    ndarray of float32, shape (h, w)
+        0 … 1.
+    """
+    f = max(FEATHER * eyes, 1.0)
     k = int(2 * np.ceil(f) + 1)
     weight = cv2.erode(inside.astype(np.uint8), np.ones((k, k), np.uint8)).astype(np.float32)
     holes = np.zeros_like(weight)
     for poly in openings:
         cv2.fillPoly(holes, [np.rint(np.asarray(poly) - box[:2]).astype(np.int32)], 1.0)
     holes = cv2.dilate(holes, np.ones((2 * k + 1, 2 * k + 1), np.uint8))
-    weight = cv2.GaussianBlur(weight * (1 - holes), (0, 0), f / 2)
-    return ratio, weight
+    return cv2.GaussianBlur(weight * (1 - holes), (0, 0), f / 2)
 
 
 def apply_ratio(image: np.ndarray, ratio: np.ndarray, weight: np.ndarray, box, strength: float = 1.0) -> None:

@@ -374,8 +374,14 @@ class SynthesisSession:
     def _fold(self, image: np.ndarray, warp, applied: np.ndarray, origin) -> None:
         """Shade the folds the expression compresses into the skin (:mod:`engine.warping.skin_detail`) into
         ``image`` (the warped skin, a crop at ``origin``) in place, before the mouth and eye layers cover their
-        openings; nothing with ``detail`` 0."""
+        openings — or, with a model that learnt its skin detail from photos, its expressions' ratio images
+        (:mod:`engine.warping.learnt_detail`); nothing with ``detail`` 0."""
         if self.detail <= 0:
+            return
+        if getattr(self.model, "skin", None) is not None:  # a model that learnt its detail from photos: that instead
+            from engine.warping.learnt_detail import apply_learnt
+
+            apply_learnt(image, origin, self.shape, applied, self.model, self.parts, self.detail)
             return
         from engine.warping.skin_detail import apply_detail, folds, light_direction
 

@@ -29,13 +29,6 @@ FRAME_WEIGHTS = (1.0, 2.0, 1.0)
 SAME_FACE = 0.05
 
 
-def _iod(shape: np.ndarray) -> float:
-    shape = np.asarray(shape, float)
-    if len(shape) > 45:
-        return float(np.linalg.norm(shape[45] - shape[36]))
-    return float(np.ptp(shape[:, 0]) / 2)
-
-
 def neighbour_weights(shapes: list[np.ndarray], k: int, base) -> tuple[list[int], np.ndarray]:
     """The frames around ``k`` (``len(base)`` of them, centred) within the video, each weighted by ``base`` times
     how alike its landmarks are to frame ``k``'s: ``exp(−(d / (SAME_FACE · iod))²)``, ``d`` the RMS distance of the
@@ -57,7 +50,9 @@ def neighbour_weights(shapes: list[np.ndarray], k: int, base) -> tuple[list[int]
     """
     r = len(base) // 2
     ks = [j for j in range(k - r, k + r + 1) if 0 <= j < len(shapes)]
-    scale = SAME_FACE * max(_iod(shapes[k]), 1e-9)
+    from engine.warping.ratio_image import eyes_distance
+
+    scale = SAME_FACE * max(eyes_distance(shapes[k]), 1e-9)
     d = [float(np.sqrt(((np.asarray(shapes[j]) - shapes[k]) ** 2).sum(axis=1).mean())) for j in ks]
     return ks, np.array([base[j - k + r] * np.exp(-(dj / scale) ** 2) for j, dj in zip(ks, d)])
 
