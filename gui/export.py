@@ -27,7 +27,8 @@ def render_final(image: np.ndarray, shape: np.ndarray, params, model: Any = None
     from engine.warping.synthesis import SynthesisSession
     from engine.expressions.targets import render_request
 
-    session = SynthesisSession(image, shape, model, source=params.source, mode=params.mode, kernel=params.kernel)
+    session = SynthesisSession(image, shape, model, source=params.source, mode=params.mode, kernel=params.kernel,
+                               detail=params.detail)
     return render_request(session, params.request(), exact=True)
 
 

@@ -1,6 +1,6 @@
 """The synthesis view's side panel: every control of a :class:`~gui.synthesis_state.SynthesisState`.
 
-:class:`SynthesisControlsPanel` holds the photo's expression, mode and kernel, one strength slider per base
+:class:`SynthesisControlsPanel` holds the photo's expression, mode, kernel and skin detail, one strength slider per base
 expression *of the model* (rebuilt when the model changes) and the master strength, the copied expression's box,
 a factor slider per face region, the overlay switches, the view's buttons and its status lines. Sliders and choices
 write to the state; the panel follows the state's events (its widgets never hold state of their own). Buttons that
@@ -15,6 +15,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGridLayout, Q
 
 from engine.constants import MAX_STRENGTH, SYNTHESIS_MODES
 from engine.expressions.regions import MAX_REGION_STRENGTH, REGIONS
+from engine.warping.skin_detail import MAX_DETAIL
 from engine.workflows.workflow import AUTO_MIN_CONFIDENCE
 from gui.synthesis_state import SynthesisEvent, SynthesisState, source_expressions
 from gui.zoom_view import MAX_ZOOM
@@ -37,7 +38,7 @@ class SynthesisControlsPanel(QWidget):
     """The controls of a :class:`SynthesisState`, in the synthesis view's side panel."""
 
     #: The panel's widgets the view offers under the same names (the window, the CLI and scripts use them).
-    WIDGETS = ("open_button", "source_box", "mode_box", "kernel_box", "recognised_label", "sliders", "master",
+    WIDGETS = ("open_button", "source_box", "mode_box", "kernel_box", "detail_slider", "detail_value", "recognised_label", "sliders", "master",
                "strengths_box", "copy_button", "like_remove", "like_label", "like_slider", "like_box",
                "region_sliders", "regions_box", "zoom_buttons", "zoom_label", "split_box", "landmarks_box",
                "grid_box", "before_button", "reset_button", "applied_label", "status", "export_image_button",
@@ -68,6 +69,26 @@ class SynthesisControlsPanel(QWidget):
         form.addRow("Photo shows", source_row)
         form.addRow("Mode", self.mode_box)
         form.addRow("Kernel", self.kernel_box)
+        # the skin detail's strength: the preview and every export render at it
+        self.detail_slider = QSlider(Qt.Orientation.Horizontal, self)
+        self.detail_slider.setObjectName("detail")
+        self.detail_slider.setRange(0, int(MAX_DETAIL * TICKS))
+        self.detail_slider.setSingleStep(5)
+        self.detail_slider.setPageStep(TICKS // 4)
+        self.detail_slider.setTickInterval(TICKS)
+        self.detail_slider.setTickPosition(QSlider.TickPosition.TicksBelow)
+        self.detail_slider.setValue(TICKS)
+        self.detail_slider.setToolTip("skin detail: the folds, furrows and creases the expression puts in the skin "
+                                      "(learnt from photos where the model has them), × this; 0 the warp alone, "
+                                      "1 as measured, up to 3; the exports use it too")
+        self.detail_value = QLabel("1.00", self)
+        self.detail_value.setMinimumWidth(30)
+        self.detail_slider.valueChanged.connect(lambda v: self.state.update(detail=v / TICKS))
+        detail_row = QHBoxLayout()
+        detail_row.setContentsMargins(0, 0, 0, 0)
+        detail_row.addWidget(self.detail_slider, 1)
+        detail_row.addWidget(self.detail_value)
+        form.addRow("Skin detail", detail_row)
 
         self.sliders: dict[str, QSlider] = {}
         self._value_labels: dict[str, QLabel] = {}
@@ -247,6 +268,10 @@ class SynthesisControlsPanel(QWidget):
         self.master.setValue(int(round(p.master * TICKS)))
         self.master.blockSignals(False)
         self._value_labels["master"].setText(f"{p.master:.2f}")
+        self.detail_slider.blockSignals(True)
+        self.detail_slider.setValue(int(round(p.detail * TICKS)))
+        self.detail_slider.blockSignals(False)
+        self.detail_value.setText(f"{p.detail:.2f}")
         for box, text in ((self.source_box, p.source), (self.mode_box, p.mode), (self.kernel_box, p.kernel)):
             box.blockSignals(True)
             box.setCurrentText(text)
@@ -289,7 +314,7 @@ class SynthesisControlsPanel(QWidget):
     def set_enabled(self, on: bool) -> None:
         """Enable the controls that need a photo (``on``: one is open)."""
         for w in (*self.sliders.values(), *self.zoom_buttons.values(), self.master, self.source_box,
-                  self.mode_box, self.kernel_box, self.split_box, self.before_button, self.export_image_button,
+                  self.mode_box, self.kernel_box, self.detail_slider, self.split_box, self.before_button, self.export_image_button,
                   self.export_landmarks_button, self.export_animation_button):
             w.setEnabled(on)
         self._enable_copy()

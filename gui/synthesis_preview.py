@@ -52,10 +52,12 @@ class SynthesisPreview:
         self.model = model if model is not None else load_default_expression_model()
         self._sessions: OrderedDict[tuple[str, str, str], Any] = OrderedDict()  # most recently used last
         self._targets: dict[tuple[str, str], Any] = {}  # (source, mode) → engine.expressions.targets.Targets
+        self._twins: dict[tuple[str, str, str], tuple[Any, Any]] = {}  # key → (session, its twin at another detail)
         self._lock = threading.Lock()
 
     def session(self, params: SynthesisParams):
-        """The cached :class:`engine.warping.synthesis.SynthesisSession` for these controls."""
+        """The cached :class:`engine.warping.synthesis.SynthesisSession` for these controls (at their skin detail:
+        a twin of the session sharing its set-up, :meth:`~engine.warping.synthesis.SynthesisSession.with_detail`)."""
         from engine.warping.synthesis import SynthesisSession
 
         key = (params.source, params.mode, params.kernel)
@@ -66,8 +68,14 @@ class SynthesisPreview:
                                      kernel=params.kernel)
                 self._sessions[key] = s
                 while len(self._sessions) > MAX_SESSIONS:  # each holds a warp grid (tens of MB at 12 MP)
-                    self._sessions.popitem(last=False)
+                    old, _ = self._sessions.popitem(last=False)
+                    self._twins.pop(old, None)
             self._sessions.move_to_end(key)
+            if s.detail != params.detail:
+                twin = self._twins.get(key)
+                if twin is None or twin[0] is not s or twin[1].detail != params.detail:
+                    self._twins[key] = twin = (s, s.with_detail(params.detail))
+                s = twin[1]
             return s
 
     def targets(self, params: SynthesisParams):

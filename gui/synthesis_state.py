@@ -59,7 +59,8 @@ def offered_regions(model: Any) -> tuple[str, ...]:
 class SynthesisParams:
     """The synthesis controls: strength per base expression, master strength, source expression, mode and kernel;
     a factor per face region on top (``regions``, missing = 1) and an expression copied from another face
-    (``like``, an :class:`engine.expressions.targets.Reference`, at ``like_strength``)."""
+    (``like``, an :class:`engine.expressions.targets.Reference`, at ``like_strength``); the skin detail's strength
+    (``detail``, 0 … 3: 0 the warp alone) the preview and every export render at."""
 
     strengths: Mapping[str, float] = field(default_factory=dict)
     master: float = 1.0
@@ -69,6 +70,7 @@ class SynthesisParams:
     regions: Mapping[str, float] = field(default_factory=dict)
     like: Any = None
     like_strength: float = 1.0
+    detail: float = 1.0  # strength of the skin detail (engine.warping.skin_detail / learnt_detail); 0: the warp alone
 
     def targets(self) -> dict[str, float]:
         """The blend passed to the engine: each strength times the master, capped at MAX_STRENGTH (zeros included:
@@ -260,7 +262,11 @@ class SynthesisState(Observable[SynthesisEvent]):
     # -- controls ------------------------------------------------------------------------------------------------
     def update(self, **changes) -> None:
         """Change controls (``master=…``, ``source=…``, ``mode=…``, ``kernel=…``, ``strengths={…}`` merged,
-        ``regions={…}`` replaced, ``like=…``, ``like_strength=…``)."""
+        ``regions={…}`` replaced, ``like=…``, ``like_strength=…``, ``detail=…`` 0 … 3)."""
+        if "detail" in changes:
+            from engine.warping.skin_detail import check_detail
+
+            changes["detail"] = check_detail(changes["detail"])
         if "strengths" in changes:
             strengths = dict(self._params.strengths)
             for name, s in changes["strengths"].items():

@@ -238,6 +238,33 @@ class SynthesisSession:
         self._levels: dict = {}
         self._light = None  # the photo's light across the face (skin_detail.light_direction), on the first fold
 
+    def with_detail(self, detail: float) -> "SynthesisSession":
+        """This session at another skin-detail strength, sharing everything the detail does not change (the
+        analysis, the skin, the warper, the reduced levels built so far): a preview's detail control, without the
+        session's set-up again.
+
+        Parameters
+        ----------
+        detail : float
+            The skin detail's strength, 0 … :data:`engine.warping.skin_detail.MAX_DETAIL`.
+
+        Returns
+        -------
+        SynthesisSession
+            ``self`` when the detail is the same, else a twin (levels it builds later are its own).
+        """
+        import copy
+
+        from engine.warping.skin_detail import check_detail
+
+        detail = check_detail(detail)
+        if detail == self.detail:
+            return self
+        twin = copy.copy(self)
+        twin.detail = detail
+        twin._levels = {k: (level.with_detail(detail), f) for k, (level, f) in self._levels.items()}
+        return twin
+
     def _mouth_source(self):
         from engine.warping.mouth import MouthSource
 
