@@ -114,23 +114,59 @@ def warp_values(values: np.ndarray, shape: np.ndarray, target: np.ndarray, box: 
         size = (max(1, round(w0 * scale)), max(1, round(h0 * scale)))
         grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
         shape = (shape + 0.5) * [size[0] / w0, size[1] / h0] - 0.5
-    tri = Delaunay(np.asarray(target, float))
-    gx, gy = np.meshgrid(np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64))
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    simplex = tri.find_simplex(pts)
-    inside = simplex >= 0
-    s = np.where(inside, simplex, 0)
-    t = tri.transform[s]  # (m, 3, 2): barycentric affine per point's triangle
-    b = np.einsum("mij,mj->mi", t[:, :2], pts - t[:, 2])
-    bary = np.column_stack([b, 1.0 - b.sum(axis=1)])
-    corners = np.asarray(shape, float)[tri.simplices[s]]  # (m, 3, 2)
-    src = np.einsum("mk,mkd->md", bary, corners).astype(np.float32)
     h, w = y1 - y0, x1 - x0
-    out = cv2.remap(grey, src[:, 0].reshape(h, w), src[:, 1].reshape(h, w), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
-    inside = inside.reshape(h, w)
+    mx, my, inside = piecewise_affine_map(shape, target, box)
+    out = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     out[~inside] = 0
     return out, inside
+
+
+def piecewise_affine_map(shape: np.ndarray, target: np.ndarray, box: tuple[int, int, int, int]):
+    """For each pixel of ``box`` in the output, where it comes from in the image whose landmarks are ``shape``: each
+    triangle of a Delaunay triangulation of ``target`` by its own affine map onto the same triangle of ``shape``
+    (triangles rasterised into an index image, the affine maps applied to their pixels; the pixels of the hull).
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n, 2)
+        The landmarks in the source image.
+    target : ndarray, shape (n, 2)
+        Where they are in the output.
+    box : (int, int, int, int)
+        ``(x0, y0, x1, y1)`` of the output.
+
+    Returns
+    -------
+    map_x, map_y : ndarray of float32, shape (y1 − y0, x1 − x0)
+        Source coordinates (for ``cv2.remap``); −1 outside the hull.
+    inside : ndarray of bool, same shape
+        The pixels within the target's hull.
+    """
+    x0, y0, x1, y1 = box
+    h, w = y1 - y0, x1 - x0
+    target = np.asarray(target, float)
+    tri = Delaunay(target).simplices  # (t, 3)
+    index = np.full((h, w), -1.0, np.float32)
+    corners = np.rint((target[tri] - [x0, y0]) * 16).astype(np.int32)  # 4 bits of sub-pixel precision
+    for k, poly in enumerate(corners):
+        cv2.fillConvexPoly(index, poly, float(k), lineType=cv2.LINE_8, shift=4)
+    # each triangle's affine map, output (x, y, 1) → source (x, y): [D 1] A = S
+    d = np.concatenate([target[tri], np.ones(tri.shape + (1,))], axis=2)  # (t, 3, 3)
+    src = np.asarray(shape, float)[tri]  # (t, 3, 2)
+    ok = np.abs(np.linalg.det(d)) > 1e-9
+    a = np.zeros((len(tri), 3, 2))
+    a[ok] = np.linalg.solve(d[ok], src[ok])
+    k = index.astype(np.int32)
+    k[~ok[np.maximum(k, 0)] & (k >= 0)] = -1
+    inside = k >= 0
+    ys, xs = np.nonzero(inside)
+    ak = a[k[ys, xs]]
+    px, py = xs + float(x0), ys + float(y0)
+    map_x = np.full((h, w), -1.0, np.float32)
+    map_y = np.full((h, w), -1.0, np.float32)
+    map_x[ys, xs] = px * ak[:, 0, 0] + py * ak[:, 1, 0] + ak[:, 2, 0]
+    map_y[ys, xs] = px * ak[:, 0, 1] + py * ak[:, 1, 1] + ak[:, 2, 1]
+    return map_x, map_y, inside
 
 
 def expression_ratio(expressive: np.ndarray, expressive_shape: np.ndarray, neutral: np.ndarray,
