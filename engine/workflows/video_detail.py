@@ -9,9 +9,14 @@ frame). Not the frame closest in shape to the reference's *fitted* neutral: that
 video that starts smiling it picked the smile.
 
 Against flicker (each frame's landmarks carry a pixel or two of fitting noise), the ratio of frame ``k`` is that of
-the video's frames ``k − 1 … k + 1`` aligned and averaged (weights 1, 2, 1) by landmarks that are themselves a
-centred moving mean over :data:`SMOOTH_RADIUS` frames on either side; both weigh a neighbour down by how far its
-landmarks are from the frame's (:data:`SAME_FACE`), so a cut or a fast movement is not averaged across.
+the video's frames ``k − 2 … k + 2`` aligned and averaged (weights 1, 2, 3, 2, 1) by landmarks that are themselves
+a centred moving mean over :data:`SMOOTH_RADIUS` frames on either side; both weigh a neighbour down by how far its
+landmarks are from the frame's (:data:`SAME_FACE`), so a cut or a fast movement is not averaged across. Measured
+(`--like` a lossless clip, the output held at one target so that only the detail can change): on a still clip of
+one helen photo (8 frames, the tracker's landmarks 1.5 px apart) the landmarks' mean takes the largest change of a
+pixel from 8 to 3 grey levels (mean 0.032 → 0.004); on a shaken clip of Biden's smile (16 frames, ±1.5 px, ±0.6°)
+the frame-to-frame change of the detail is 16 % of its size frame by frame, 12 % with the 3-frame average, 7 %
+with the 5-frame one.
 """
 
 from __future__ import annotations
@@ -23,8 +28,8 @@ import numpy as np
 
 #: Frames on either side of the centred moving mean of the reference's landmarks.
 SMOOTH_RADIUS = 2
-#: Weights of the frames k − 1, k, k + 1 averaged before the ratio.
-FRAME_WEIGHTS = (1.0, 2.0, 1.0)
+#: Weights of the frames k − 2 … k + 2 averaged before the ratio.
+FRAME_WEIGHTS = (1.0, 2.0, 3.0, 2.0, 1.0)
 #: Landmarks further apart than about this share of the eyes' distance (RMS) are not averaged together.
 SAME_FACE = 0.05
 
@@ -131,10 +136,11 @@ class VideoDetail:
             from engine.errors import MienError
 
             raise MienError(f"--like-neutral-frame {self.neutral}: the video has frames 0 … {len(self.frames) - 1}")
-        self.smoothed = smooth_shapes(self.shapes)
+        self.smoothed = smooth_shapes(self.shapes, SMOOTH_RADIUS)
 
     def apply(self, result, k: int) -> None:
-        """Multiply the ratio image of video frame ``k`` over the neutral frame into ``result`` (in place).
+        """Multiply the ratio image of video frame ``k`` (its neighbours averaged in) over the neutral frame into
+        ``result`` (in place).
 
         Parameters
         ----------

@@ -83,21 +83,44 @@ def test_smoothing_keeps_equal_shapes_and_cuts_and_averages_jitter(rng):
     assert SAME_FACE == 0.05
 
 
-def test_a_still_video_changes_nothing_beyond_the_warp(tmp_path):
-    """Every frame the same photo: each frame's ratio over the neutral frame is 1 but for the tracker's landmark
-    noise (≈ 1.5 px between frames, the first fitted from the detector), which moves no pixel by more than 3 levels
-    (8-bit) and the face by 0.006 on average."""
+@pytest.fixture(scope="module")
+def still_run(tmp_path_factory):
     image = cv2.imread(str(shared_path("data", "faces", "helen-test", "296961468_1.jpg")))
-    model, renderer, targets, tracked = _run(_clip(tmp_path / "still.avi", [image] * 5))
-    frames, shapes, _ = tracked
-    assert len(frames) == 5 and all(np.array_equal(f, frames[0]) for f in frames)
+    return _run(_clip(tmp_path_factory.mktemp("still") / "still.avi", [image] * 6))
+
+
+def _still_changes(still_run):
+    model, renderer, targets, tracked = still_run
     detail = _detail(model, tracked, 0)
+    out = []
     for k, target in enumerate(targets):
         plain = renderer.render(target).image
-        out = renderer.render(target)
-        detail.apply(out, k)
-        d = np.abs(out.image.astype(int) - plain.astype(int))
+        result = renderer.render(target)
+        detail.apply(result, k)
+        out.append(np.abs(result.image.astype(int) - plain.astype(int)))
+    return out
+
+
+def test_a_still_video_changes_nothing_beyond_the_warp(still_run):
+    """Every frame the same photo: each frame's ratio over the neutral frame is 1 but for the tracker's landmark
+    noise (≈ 1.5 px between frames, the first fitted from the detector), which moves no pixel by more than 3 levels
+    (8-bit) and the face by about 0.005 on average."""
+    frames, shapes, _ = still_run[3]
+    assert len(frames) == 6 and all(np.array_equal(f, frames[0]) for f in frames)
+    assert max(np.abs(s - shapes[0]).max() for s in shapes) > 0.5  # the landmarks do differ
+    for k, d in enumerate(_still_changes(still_run)):
         assert d.max() <= 3 and d.mean() < 0.02, (k, d.max(), d.mean())
+
+
+def test_without_the_temporal_smoothing_the_landmark_noise_shows(still_run, monkeypatch):
+    """The smoothing is what keeps the still clip still: each frame's ratio alone, by its own landmarks, moves
+    pixels by several levels."""
+    import engine.workflows.video_detail as video_detail
+
+    monkeypatch.setattr(video_detail, "SMOOTH_RADIUS", 0)
+    monkeypatch.setattr(video_detail, "FRAME_WEIGHTS", (0.0, 0.0, 1.0, 0.0, 0.0))
+    changes = _still_changes(still_run)
+    assert max(d.max() for d in changes) >= 5 and np.mean([d.mean() for d in changes]) > 0.01
 
 
 def test_the_recogniser_picks_the_neutral_frames(biden_run):
