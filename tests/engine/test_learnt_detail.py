@@ -243,9 +243,9 @@ def test_preview_shows_the_learnt_detail_of_the_export(sessions):
     plain = warp.render({"happy": 1.0}, exact=True).image.astype(int)
     fast = learnt.render({"happy": 1.0}).image.astype(int)
     fast_plain = warp.render({"happy": 1.0}).image.astype(int)
-    assert np.corrcoef((exact - plain).ravel(), (fast - fast_plain).ravel())[0, 1] > 0.9
+    assert np.corrcoef((exact - plain).ravel(), (fast - fast_plain).ravel())[0, 1] > 0.98
     view = View((w // 4, h // 4, w, h), 1.0)  # the face's lower right, cut by the view's edge
     part = learnt.render({"happy": 1.0}, view=view).image.astype(int)
     part_plain = warp.render({"happy": 1.0}, view=view).image.astype(int)
     ref = (exact - plain)[h // 4:, w // 4:]
-    assert np.corrcoef(ref.ravel(), (part - part_plain).ravel())[0, 1] > 0.8
+    assert np.corrcoef(ref.ravel(), (part - part_plain).ravel())[0, 1] > 0.98
