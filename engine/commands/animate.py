@@ -126,9 +126,11 @@ def run(args: argparse.Namespace) -> int:
     if args.like is None:
         shapes = renderer.targets.frames(renderer.request(targets), args.frames)
     else:
-        shapes = like_targets(renderer, args.like, args.frames, like_strength, targets, tracked=tracked)
+        keep = video and detail * like_strength > 0  # the frames are kept (grey) only for the detail
+        shapes = like_targets(renderer, args.like, args.frames, like_strength, targets,
+                              tracked=tracked if keep else None)
     skin = None
-    if video and detail * like_strength > 0:
+    if tracked:
         from engine.shapes.scheme import load_scheme
         from engine.warping.face_parts import FaceParts
         from engine.workflows.video_detail import VideoDetail, most_neutral_frame
