@@ -28,6 +28,23 @@ RATIO_RANGE = (0.88, 1.12)
 FEATHER = 0.06
 
 
+def eyes_distance(shape: np.ndarray) -> float:
+    """The outer eye corners' distance of a face78 / iBUG-68 shape (else half its width), pixels.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n, 2)
+        Landmarks.
+
+    Returns
+    -------
+    float
+        The distance (pixels).
+    """
+    shape = np.asarray(shape, float)
+    return float(np.linalg.norm(shape[45] - shape[36])) if len(shape) > 45 else float(np.ptp(shape[:, 0]) / 2)
+
+
 def _grey(image: np.ndarray) -> np.ndarray:
     from engine.files.imageio import to_bgr8
 
@@ -53,6 +70,26 @@ def align(image: np.ndarray, shape: np.ndarray, target: np.ndarray, box: tuple[i
     ----------
     image : ndarray
         The reference image (grey or colour).
+    shape, target, box
+        As :func:`warp_values`.
+
+    Returns
+    -------
+    aligned, inside : ndarray
+        The grey reference in the output's frame (0 outside the target's hull), and the hull.
+    """
+    return warp_values(_grey(image), shape, target, box)
+
+
+def warp_values(values: np.ndarray, shape: np.ndarray, target: np.ndarray, box: tuple[int, int, int, int]):
+    """A float image ``values`` whose face's landmarks are ``shape`` in the frame of ``target``, over ``box``: each
+    triangle of a Delaunay triangulation of ``target`` sampled (bilinear) from the same triangle of ``shape``,
+    brought to the output's scale first (area-averaged) where it is larger.
+
+    Parameters
+    ----------
+    values : ndarray of float32, shape (h, w)
+        The image (grey levels, a ratio …).
     shape : ndarray, shape (n, 2)
         Its face's landmarks.
     target : ndarray, shape (n, 2)
@@ -62,13 +99,13 @@ def align(image: np.ndarray, shape: np.ndarray, target: np.ndarray, box: tuple[i
 
     Returns
     -------
-    aligned : ndarray of float32, shape (y1 − y0, x1 − x0)
-        The grey reference in the output's frame (0 outside the target's hull).
+    warped : ndarray of float32, shape (y1 − y0, x1 − x0)
+        ``values`` in the output's frame (0 outside the target's hull).
     inside : ndarray of bool, same shape
         The pixels within the target's hull.
     """
     x0, y0, x1, y1 = box
-    grey = _grey(image)
+    grey = np.asarray(values, np.float32)
     shape = np.asarray(shape, float)
     # brought to the output's scale first (area-averaged), so that the map's taps do not alias its fine texture
     scale = _scale(target) / max(_scale(shape), 1e-9)
@@ -77,23 +114,59 @@ def align(image: np.ndarray, shape: np.ndarray, target: np.ndarray, box: tuple[i
         size = (max(1, round(w0 * scale)), max(1, round(h0 * scale)))
         grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
         shape = (shape + 0.5) * [size[0] / w0, size[1] / h0] - 0.5
-    tri = Delaunay(np.asarray(target, float))
-    gx, gy = np.meshgrid(np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64))
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    simplex = tri.find_simplex(pts)
-    inside = simplex >= 0
-    s = np.where(inside, simplex, 0)
-    t = tri.transform[s]  # (m, 3, 2): barycentric affine per point's triangle
-    b = np.einsum("mij,mj->mi", t[:, :2], pts - t[:, 2])
-    bary = np.column_stack([b, 1.0 - b.sum(axis=1)])
-    corners = np.asarray(shape, float)[tri.simplices[s]]  # (m, 3, 2)
-    src = np.einsum("mk,mkd->md", bary, corners).astype(np.float32)
     h, w = y1 - y0, x1 - x0
-    out = cv2.remap(grey, src[:, 0].reshape(h, w), src[:, 1].reshape(h, w), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
-    inside = inside.reshape(h, w)
+    mx, my, inside = piecewise_affine_map(shape, target, box)
+    out = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     out[~inside] = 0
     return out, inside
+
+
+def piecewise_affine_map(shape: np.ndarray, target: np.ndarray, box: tuple[int, int, int, int]):
+    """For each pixel of ``box`` in the output, where it comes from in the image whose landmarks are ``shape``: each
+    triangle of a Delaunay triangulation of ``target`` by its own affine map onto the same triangle of ``shape``
+    (triangles rasterised into an index image, the affine maps applied to their pixels; the pixels of the hull).
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n, 2)
+        The landmarks in the source image.
+    target : ndarray, shape (n, 2)
+        Where they are in the output.
+    box : (int, int, int, int)
+        ``(x0, y0, x1, y1)`` of the output.
+
+    Returns
+    -------
+    map_x, map_y : ndarray of float32, shape (y1 − y0, x1 − x0)
+        Source coordinates (for ``cv2.remap``); −1 outside the hull.
+    inside : ndarray of bool, same shape
+        The pixels within the target's hull.
+    """
+    x0, y0, x1, y1 = box
+    h, w = y1 - y0, x1 - x0
+    target = np.asarray(target, float)
+    tri = Delaunay(target).simplices  # (t, 3)
+    index = np.full((h, w), -1.0, np.float32)
+    corners = np.rint((target[tri] - [x0, y0]) * 16).astype(np.int32)  # 4 bits of sub-pixel precision
+    for k, poly in enumerate(corners):
+        cv2.fillConvexPoly(index, poly, float(k), lineType=cv2.LINE_8, shift=4)
+    # each triangle's affine map, output (x, y, 1) → source (x, y): [D 1] A = S
+    d = np.concatenate([target[tri], np.ones(tri.shape + (1,))], axis=2)  # (t, 3, 3)
+    src = np.asarray(shape, float)[tri]  # (t, 3, 2)
+    ok = np.abs(np.linalg.det(d)) > 1e-9
+    a = np.zeros((len(tri), 3, 2))
+    a[ok] = np.linalg.solve(d[ok], src[ok])
+    k = index.astype(np.int32)
+    k[~ok[np.maximum(k, 0)] & (k >= 0)] = -1
+    inside = k >= 0
+    ys, xs = np.nonzero(inside)
+    ak = a[k[ys, xs]]
+    px, py = xs + float(x0), ys + float(y0)
+    map_x = np.full((h, w), -1.0, np.float32)
+    map_y = np.full((h, w), -1.0, np.float32)
+    map_x[ys, xs] = px * ak[:, 0, 0] + py * ak[:, 1, 0] + ak[:, 2, 0]
+    map_y[ys, xs] = px * ak[:, 0, 1] + py * ak[:, 1, 1] + ak[:, 2, 1]
+    return map_x, map_y, inside
 
 
 def expression_ratio(expressive: np.ndarray, expressive_shape: np.ndarray, neutral: np.ndarray,
@@ -122,8 +195,39 @@ def expression_ratio(expressive: np.ndarray, expressive_shape: np.ndarray, neutr
     weight : ndarray of float32, same shape
         0 … 1: the face's hull feathered at its edge, 0 over the openings.
     """
-    e = float(np.linalg.norm(target[45] - target[36])) if len(target) > 45 else float(np.ptp(target[:, 0]) / 2)
-    a, inside = align(expressive, expressive_shape, target, box)
+    return expression_ratio_mean([(expressive, expressive_shape)], neutral, neutral_shape, target, box, openings)
+
+
+def expression_ratio_mean(expressives, neutral: np.ndarray, neutral_shape: np.ndarray, target: np.ndarray,
+                          box: tuple[int, int, int, int], openings: list[np.ndarray] = (),
+                          weights=None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`expression_ratio` of the (weighted) mean of several expressive images, each aligned by its own
+    landmarks onto ``target`` first: e.g. a video's frames around one instant, so that the detail does not flicker
+    with each frame's landmark noise. One pair gives :func:`expression_ratio` exactly.
+
+    Parameters
+    ----------
+    expressives : sequence of (ndarray, ndarray)
+        ``(image, landmarks)`` of each expressive image of the reference.
+    neutral, neutral_shape, target, box, openings
+        As :func:`expression_ratio`.
+    weights : sequence of float, optional
+        Each expressive image's weight (None: equal).
+
+    Returns
+    -------
+    ratio, weight : ndarray of float32
+        As :func:`expression_ratio`.
+    """
+    e = eyes_distance(target)
+    weights = np.ones(len(expressives)) if weights is None else np.asarray(weights, float)
+    if len(expressives) == 1:  # bit for bit the single pair's
+        a, inside = align(expressives[0][0], expressives[0][1], target, box)
+    else:
+        a, inside = None, None
+        for (image, shape), wk in zip(expressives, weights / weights.sum()):
+            ak, inside = align(image, shape, target, box)
+            a = ak * np.float32(wk) if a is None else a + ak * np.float32(wk)
     n, _ = align(neutral, neutral_shape, target, box)
     fine = max(FINE_SIGMA * e, 0.6)
     a = cv2.GaussianBlur(a, (0, 0), fine)
@@ -135,16 +239,37 @@ def expression_ratio(expressive: np.ndarray, expressive_shape: np.ndarray, neutr
     low = cv2.GaussianBlur(ratio * m, (0, 0), light) / np.maximum(cv2.GaussianBlur(m, (0, 0), light), 1e-6)
     ratio = np.where(inside, ratio / np.maximum(low, 1e-6), 1.0).astype(np.float32)
     ratio = np.clip(ratio, *RATIO_RANGE)
-    # weight: the hull shrunk by the feather, smoothed; the openings cut out (grown a little) and smoothed
-    f = max(FEATHER * e, 1.0)
+    return ratio, ratio_weight(inside, openings, box, e)
+
+
+def ratio_weight(inside: np.ndarray, openings, box: tuple[int, int, int, int], eyes: float) -> np.ndarray:
+    """How much of a ratio image applies per pixel: the face's hull shrunk by the feather and smoothed, the
+    openings cut out (grown a little) and smoothed.
+
+    Parameters
+    ----------
+    inside : ndarray of bool, shape (h, w)
+        The target's hull over ``box``.
+    openings : list of ndarray, each (k, 2)
+        Polygons (output pixels) left out (:func:`feature_polygons`).
+    box : (int, int, int, int)
+        ``(x0, y0, x1, y1)`` of the output ``inside`` covers.
+    eyes : float
+        The output's eyes' distance, pixels (the feather's scale).
+
+    Returns
+    -------
+    ndarray of float32, shape (h, w)
+        0 … 1.
+    """
+    f = max(FEATHER * eyes, 1.0)
     k = int(2 * np.ceil(f) + 1)
     weight = cv2.erode(inside.astype(np.uint8), np.ones((k, k), np.uint8)).astype(np.float32)
     holes = np.zeros_like(weight)
     for poly in openings:
         cv2.fillPoly(holes, [np.rint(np.asarray(poly) - box[:2]).astype(np.int32)], 1.0)
     holes = cv2.dilate(holes, np.ones((2 * k + 1, 2 * k + 1), np.uint8))
-    weight = cv2.GaussianBlur(weight * (1 - holes), (0, 0), f / 2)
-    return ratio, weight
+    return cv2.GaussianBlur(weight * (1 - holes), (0, 0), f / 2)
 
 
 def apply_ratio(image: np.ndarray, ratio: np.ndarray, weight: np.ndarray, box, strength: float = 1.0) -> None:
@@ -206,6 +331,27 @@ def feature_polygons(target: np.ndarray, parts) -> list[np.ndarray]:
     return out
 
 
+def face_box(target: np.ndarray, image_shape: tuple) -> tuple[int, int, int, int]:
+    """The box a ratio image covers on an output: its face's landmarks' bounds, within the image.
+
+    Parameters
+    ----------
+    target : ndarray, shape (n, 2)
+        The output's face landmarks (pixels).
+    image_shape : tuple
+        The output's ``shape`` (height, width, …).
+
+    Returns
+    -------
+    tuple of int
+        ``(x0, y0, x1, y1)``.
+    """
+    h, w = image_shape[:2]
+    lo = np.clip(np.floor(np.asarray(target).min(axis=0)).astype(int), 0, [w - 1, h - 1])
+    hi = np.clip(np.ceil(np.asarray(target).max(axis=0)).astype(int) + 1, lo + 1, [w, h])
+    return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+
 def transfer(result, expressive: np.ndarray, expressive_shape: np.ndarray, neutral: np.ndarray,
              neutral_shape: np.ndarray, parts, strength: float = 1.0) -> None:
     """Carry a reference's expression detail onto a synthesis ``result`` in place (its ``image``, at its applied
@@ -227,10 +373,7 @@ def transfer(result, expressive: np.ndarray, expressive_shape: np.ndarray, neutr
     if strength <= 0:
         return
     target = np.asarray(result.target_shape, float)
-    h, w = result.image.shape[:2]
-    lo = np.clip(np.floor(target.min(axis=0)).astype(int), 0, [w - 1, h - 1])
-    hi = np.clip(np.ceil(target.max(axis=0)).astype(int) + 1, lo + 1, [w, h])
-    box = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+    box = face_box(target, result.image.shape)
     ratio, weight = expression_ratio(expressive, expressive_shape, neutral, neutral_shape, target, box,
                                      feature_polygons(target, parts))
     apply_ratio(result.image, ratio, weight, box, strength)

@@ -238,6 +238,33 @@ class SynthesisSession:
         self._levels: dict = {}
         self._light = None  # the photo's light across the face (skin_detail.light_direction), on the first fold
 
+    def with_detail(self, detail: float) -> "SynthesisSession":
+        """This session at another skin-detail strength, sharing everything the detail does not change (the
+        analysis, the skin, the warper, the reduced levels built so far): a preview's detail control, without the
+        session's set-up again.
+
+        Parameters
+        ----------
+        detail : float
+            The skin detail's strength, 0 … :data:`engine.warping.skin_detail.MAX_DETAIL`.
+
+        Returns
+        -------
+        SynthesisSession
+            ``self`` when the detail is the same, else a twin (levels it builds later are its own).
+        """
+        import copy
+
+        from engine.warping.skin_detail import check_detail
+
+        detail = check_detail(detail)
+        if detail == self.detail:
+            return self
+        twin = copy.copy(self)
+        twin.detail = detail
+        twin._levels = {k: (level.with_detail(detail), f) for k, (level, f) in self._levels.items()}
+        return twin
+
     def _mouth_source(self):
         from engine.warping.mouth import MouthSource
 
@@ -374,8 +401,14 @@ class SynthesisSession:
     def _fold(self, image: np.ndarray, warp, applied: np.ndarray, origin) -> None:
         """Shade the folds the expression compresses into the skin (:mod:`engine.warping.skin_detail`) into
         ``image`` (the warped skin, a crop at ``origin``) in place, before the mouth and eye layers cover their
-        openings; nothing with ``detail`` 0."""
+        openings — or, with a model that learnt its skin detail from photos, its expressions' ratio images
+        (:mod:`engine.warping.learnt_detail`); nothing with ``detail`` 0."""
         if self.detail <= 0:
+            return
+        if getattr(self.model, "skin", None) is not None:  # a model that learnt its detail from photos: that instead
+            from engine.warping.learnt_detail import apply_learnt
+
+            apply_learnt(image, origin, self.shape, applied, self.model, self.parts, self.detail)
             return
         from engine.warping.skin_detail import apply_detail, folds, light_direction
 
