@@ -2,9 +2,12 @@
 
 For one photo (:class:`MouthInside`, built once per synthesis session):
 
-* an exemplar of the gallery (:mod:`engine.warping.mouth_gallery`) is chosen per target opening by
-  :func:`choose` (the opening's height and width against the exemplar's, both in face units, and the exemplar's
-  resolution: an exemplar enlarged beyond the photo's own is blurrier than it);
+* the exemplars of the gallery (:mod:`engine.warping.mouth_gallery`) are weighed per target opening by
+  :func:`costs` (the opening's height and width against the exemplar's, both in face units, and the exemplar's
+  resolution: an exemplar enlarged beyond the photo's own is blurrier than it); the best is used, cross-faded with
+  those nearly as good (:func:`blend_weights`: weights continuous in the opening, so that a slider drag or an
+  animation fades from one exemplar to the next instead of jumping; the cross-fade mixes their shading and keeps
+  their detail's contrast);
 * once per exemplar (:meth:`MouthInside.prepared`, cached) its mouth crop is scaled to the photo's face size, its
   colours moved onto the photo's (:class:`engine.warping.appearance.LabTransfer` from the exemplar's lips and skin
   to the photo's), blurred to the photo's edge sharpness and given the photo's grain (what its noise lacks);
@@ -68,6 +71,14 @@ WIDTH_WEIGHT = 0.5
 ENLARGE_WEIGHT = 0.6
 #: Openings lower than this share of the face size count as this high when exemplars are compared.
 GAP_FLOOR = 0.01
+#: Exemplars whose match cost is within this of the best one's are cross-faded with it (weight falling smoothly to 0
+#: at this difference): the mouth never jumps from one exemplar to another as an opening changes.
+FADE_BAND = 0.45
+#: ... each of weight at least this (before normalising; what is left out is at most this share of a difference).
+FADE_MIN = 0.01
+#: A cross-fade mixes what is coarser than this share of the mouth's width (Gaussian σ) and keeps the contrast of
+#: what is finer (the teeth's edges): two exemplars mixed never look washed out.
+DETAIL_SCALE = 0.03
 #: Gains of the colour transfer: lightness (a gain only: the ratio of the lips' and skin's mean lightness, bounded),
 #: chroma (a, b).
 L_GAIN = (0.7, 1.4)
@@ -103,8 +114,8 @@ def _descriptor(seam: SeamShape, face: float) -> tuple[float, float]:
     return max(gap, 0.0) / face, seam.length / face
 
 
-def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
-    """The index of the exemplar whose opening best fits a target's.
+def costs(seam: SeamShape, face: float, exemplars, width_px: float) -> np.ndarray:
+    """Each exemplar's match cost for a target's opening (lower fits better).
 
     Parameters
     ----------
@@ -119,21 +130,54 @@ def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | No
 
     Returns
     -------
-    int or None
-        The exemplar minimising ``|log(gap_t / gap_e)| + WIDTH_WEIGHT |log(len_t / len_e)| + ENLARGE_WEIGHT
-        max(0, log(width_px / width_e))`` (gaps floored at :data:`GAP_FLOOR`); None without exemplars.
+    ndarray of float, shape (len(exemplars),)
+        ``|log(gap_t / gap_e)| + WIDTH_WEIGHT |log(len_t / len_e)| + ENLARGE_WEIGHT max(0, log(width_px /
+        width_e))`` (gaps floored at :data:`GAP_FLOOR`): continuous in the opening.
     """
-    if not exemplars:
-        return None
     gap_t, len_t = _descriptor(seam, face)
-    best, cost = None, np.inf
+    out = np.empty(len(exemplars))
     for k, ex in enumerate(exemplars):
         gap_e, len_e = _descriptor(ex.seam, ex.face)
-        c = abs(np.log(max(gap_t, GAP_FLOOR) / max(gap_e, GAP_FLOOR))) + WIDTH_WEIGHT * abs(np.log(len_t / len_e)) \
+        out[k] = abs(np.log(max(gap_t, GAP_FLOOR) / max(gap_e, GAP_FLOOR))) \
+            + WIDTH_WEIGHT * abs(np.log(max(len_t, 1e-6) / max(len_e, 1e-6))) \
             + ENLARGE_WEIGHT * max(0.0, np.log(width_px / max(ex.width_px, 1.0)))
-        if c < cost:
-            best, cost = k, c
-    return best
+    return out
+
+
+def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
+    """The index of the exemplar whose opening best fits a target's (the least of :func:`costs`); None without
+    exemplars."""
+    if not exemplars:
+        return None
+    return int(np.argmin(costs(seam, face, exemplars, width_px)))
+
+
+def blend_weights(seam: SeamShape, face: float, exemplars, width_px: float) -> list[tuple[int, float]]:
+    """The exemplars a target's opening is cross-faded from, with their weights: each whose :func:`costs` is within
+    :data:`FADE_BAND` of the best one's, weighted by the smoothstep of ``1 - (c - c_best) / FADE_BAND`` (normalised).
+
+    The weights are continuous in the opening (so in an expression's strength and blend): as one exemplar overtakes
+    another the mouth fades from one to the other instead of jumping; they depend on the request alone (preview and
+    export show the same mouth).
+
+    Parameters
+    ----------
+    seam, face, exemplars, width_px
+        As :func:`costs`.
+
+    Returns
+    -------
+    list of (int, float)
+        ``(index, weight)``, the best first, weights summing to 1; empty without exemplars.
+    """
+    if not exemplars:
+        return []
+    c = costs(seam, face, exemplars, width_px)
+    t = np.clip(1.0 - (c - c.min()) / FADE_BAND, 0.0, 1.0)
+    w = t * t * (3.0 - 2.0 * t)  # smoothstep: no kink where an exemplar comes in or leaves
+    order = [int(k) for k in np.argsort(c, kind="stable") if w[k] >= FADE_MIN]
+    total = float(w[order].sum())
+    return [(k, float(w[k]) / total) for k in order]
 
 
 def row_extent(row: np.ndarray, seam: SeamShape | None, origin) -> tuple[float, float]:
@@ -425,11 +469,10 @@ class MouthInside:
         ndarray of float32 or None
             The layer's pixels.
         """
-        k = choose(seam, self.face, self.exemplars, self.resolution)
-        if k is None:
+        blend = blend_weights(seam, self.face, self.exemplars, self.resolution)
+        if not blend:
             return None
-        ex = self.prepared(k)
-        self.last = ex.name
+        self.last = self.exemplars[blend[0][0]].name
         x0, y0, x1, y1 = box
         h, w = y1 - y0, x1 - x0
         # The box's pixels in the target seam's frame (an affine function of the pixel: two planes).
@@ -440,29 +483,52 @@ class MouthInside:
         qy = gx[None, :] * ay[0] + gy[:, None] * ay[1]
         own_u = self._own_edge(seam, self.mouth.upper_y, skull) if keep[0] else None
         own_l = self._own_edge(seam, self.mouth.lower_y, jaw) if keep[1] else None
+        r = self._row_exemplar() if self.shows_upper else None
+        out, rows, grain = None, np.zeros((h, w), np.float32), 0.0
+        if len(blend) > 1:  # cross-faded (see blend_weights): the shading mixed, the detail (tooth edges) kept at
+            # full contrast — a mix of two textures' detail scaled by 1 / sqrt(sum of squared weights)
+            sigma = max(1.0, DETAIL_SCALE * float(self.mouth.width))
+            low, detail = None, None
+            for k, weight in blend:
+                px, rows_k = self._one(k, r, seam, qx, qy, own_u, own_l)
+                lo = cv2.GaussianBlur(px, (0, 0), sigma).reshape(px.shape)
+                low = lo * weight if low is None else low + lo * weight
+                detail = (px - lo) * weight if detail is None else detail + (px - lo) * weight
+                rows += rows_k * weight
+                grain += self.prepared(k).grain * weight
+            out = low + detail / float(np.sqrt(sum(x * x for _, x in blend)))
+        else:
+            out, rows = self._one(blend[0][0], r, seam, qx, qy, own_u, own_l)
+            grain = self.prepared(blend[0][0]).grain
+        self.last_rows = rows
+        if grain > 0:
+            g = np.take(np.take(self._grain, np.arange(y0, y1) % GRAIN_TILE, axis=0), np.arange(x0, x1) % GRAIN_TILE,
+                        axis=1)
+            out[..., :3] += (grain * g)[..., None]
+        return out
+
+    def _one(self, k: int, r: int | None, seam: SeamShape, qx: np.ndarray, qy: np.ndarray, own_u: float | None,
+             own_l: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """(pixels, where its rows show) of exemplar ``k`` carried into the target opening (see :meth:`layer`);
+        ``r``: the exemplar showing the most of its upper row (:meth:`_row_exemplar`), or None."""
+        ex = self.prepared(k)
         out, top, bottom = self._carry(ex, seam, qx, qy, own_u, own_l)
         # Where the exemplar's rows show (the photo's own inside beyond its teeth must not cover them).
-        rows = np.zeros((h, w), np.float32)
+        rows = np.zeros(qx.shape, np.float32)
         if ex.upper > 0:
             rows[qy <= top] = 1.0
         if ex.lower > 0:
             rows[qy >= bottom] = 1.0
         # A photo that shows some of its upper teeth shows the upper row of the exemplar with the most of one (when
-        # the chosen one shows less) over the chosen one's inside: hanging from its lip, or behind a kept own row
-        # (what a lip lifting off it reveals is a whole row's worth of teeth).
-        r = self._row_exemplar() if self.shows_upper else None
+        # this one shows less) over this one's inside: hanging from its lip, or behind a kept own row (what a lip
+        # lifting off it reveals is a whole row's worth of teeth).
         if r is not None and self.exemplars[r].rows()[0] > self.exemplars[k].rows()[0]:
             row_ex = self.prepared(r)
             more, top_r, _ = self._carry(row_ex, seam, qx, qy, own_u, None)
             a = np.clip((top_r - qy) / max(1.0, 2.0 * float(self.blur or 0.0)) + 0.5, 0.0, 1.0).astype(np.float32)
             out = out * (1.0 - a[..., None]) + more * a[..., None]
             rows = np.maximum(rows, a)
-        self.last_rows = rows
-        if ex.grain > 0:
-            g = np.take(np.take(self._grain, np.arange(y0, y1) % GRAIN_TILE, axis=0), np.arange(x0, x1) % GRAIN_TILE,
-                        axis=1)
-            out[..., :3] += (ex.grain * g)[..., None]
-        return out
+        return out, rows
 
     def rows_shown(self, seam: SeamShape, box, skull: Rigid, jaw: Rigid) -> np.ndarray:
         """(h, w) float32 over ``box``: where the layer :meth:`compose` puts into the target opening ``seam`` shows an

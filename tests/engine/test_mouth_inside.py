@@ -423,3 +423,40 @@ def test_the_gallery_is_analysed_only_when_an_opening_needs_it(closed_faces):
     s.render({"happy": 1.0})
     assert calls == [1]
     assert np.array_equal(opened.image, base.render({"surprise": 1.0}).image)
+
+
+def _sweep_steps(s, expression, view=None, step=0.02, top=1.5):
+    """The mean change (grey levels) of the inner mouth's pixels between consecutive strengths of a fine sweep:
+    over the pixels inside both frames' openings (1 px in), for each pair where they share more than 20."""
+    prev, steps = None, []
+    for v in np.arange(0.0, top + 1e-9, step):
+        r = s.render({expression: float(v)}, view=view) if view is not None else \
+            s.render({expression: float(v)}, exact=True)
+        mask = np.zeros(r.image.shape[:2], bool)
+        seam = next((x for x in r.warp.seams if x.name == "mouth"), None)
+        box = seam.box(r.image.shape, 0) if seam is not None and seam.area > 0.05 else None
+        if box is not None:
+            inside = cv2.erode((seam.opening_mask(box) > 0.99).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+            mask[box[1]:box[3], box[0]:box[2]] = inside
+        image = r.image.astype(np.float32)
+        if prev is not None and (mask & prev[1]).sum() > 20:
+            steps.append(float(np.abs(image - prev[0]).mean(axis=2)[mask & prev[1]].mean()))
+        prev = (image, mask)
+    return np.array(steps)
+
+
+@pytest.mark.parametrize("expression", ["surprise", "happy"])
+def test_the_mouth_never_jumps_from_one_exemplar_to_another(closed_faces, expression):
+    """Along a fine sweep (0 → 1.5 in 0.02 steps; the opening grows through several exemplars') the inner mouth
+    changes by a bounded amount from one strength to the next: no step over 8× the median step (before the
+    cross-fade, one exemplar swapped for another between two strengths: surprise Biden 37×, the girl 26×; happy 25×,
+    29×; now 6.8, 5.3; 3.5, 1.8). Biden is swept as a half-size preview shows it (what a slider drag shows), the
+    girl at full size."""
+    from engine.warping.synthesis import View
+
+    for name, s in closed_faces:
+        h, w = s.image.shape[:2]
+        view = View((0, 0, w, h), 0.5) if name == "biden" else None
+        steps = _sweep_steps(s, expression, view)
+        assert len(steps) > 50, name
+        assert steps.max() <= 8.0 * np.median(steps), (name, steps.max(), np.median(steps), int(steps.argmax()))
