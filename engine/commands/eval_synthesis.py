@@ -101,15 +101,17 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"{summary['photos']} photos, {summary['renders']} renders (from {args.source})")
     head = f"{'expression':<14}{'delivered med/p10':>18}{'folds':>7}{'damped':>8}{'teeth area':>12}" \
-           f"{'iris aspect':>13}{'mouth flat':>12}{'outside':>9}{'ms':>8}"
+           f"{'iris aspect':>13}{'mouth flat':>12}{'seam':>6}{'ΔE':>6}{'outside':>9}{'ms':>8}"
     print(head)
     for key, v in summary["per_expression"].items():
         d = v["delivered"]
         teeth = f"{v['teeth_area_ratio']['median']:.2f}" if v["teeth_area_ratio"] else "—"
         iris = f"{100 * v['iris_aspect_change']['median']:.1f}%" if v["iris_aspect_change"] else "—"
         flat = f"{100 * v['mouth_flat']['median']:.1f}%" if v["mouth_flat"] else "—"
+        seam = f"{v['mouth_seam']['median']:.2f}" if v.get("mouth_seam") else "—"
+        de = f"{v['mouth_colour']['median']:.1f}" if v.get("mouth_colour") else "—"
         print(f"{key:<14}{d.get('median', float('nan')):>9.3f}/{d.get('p10', float('nan')):<8.3f}"
-              f"{v['foldover_photos']:>7}{v['damped_photos']:>8}{teeth:>12}{iris:>13}{flat:>12}"
+              f"{v['foldover_photos']:>7}{v['damped_photos']:>8}{teeth:>12}{iris:>13}{flat:>12}{seam:>6}{de:>6}"
               f"{v['outside_change']:>9.0f}{v['ms'].get('median', 0):>8.0f}")
     if args.judge:
         _print_judge(summary["judge"])

@@ -311,7 +311,8 @@ class MouthInside:
         self._rim = _rim_reach(mouth)  # the photo's lip rim that stays lip: a row hangs from below it
         rng = np.random.default_rng(0)
         self._grain = rng.standard_normal((GRAIN_TILE, GRAIN_TILE)).astype(np.float32)
-        self.last: str | None = None  # the exemplar the last frame used
+        self.last: str | None = None  # the exemplar the last frame used (the most weighted)
+        self.last_blend: list[tuple[int, float]] = []  # ... and all it cross-faded, with their weights
         self.last_rows: np.ndarray | None = None  # (h, w) float32 over the last layer's box: where its rows show
         #: The mouth width (px) the exemplars are chosen for: the full photo's, also in a preview's smaller copy of
         #: it (so that preview and export show the same mouth).
@@ -473,6 +474,7 @@ class MouthInside:
         if not blend:
             return None
         self.last = self.exemplars[blend[0][0]].name
+        self.last_blend = blend
         x0, y0, x1, y1 = box
         h, w = y1 - y0, x1 - x0
         # The box's pixels in the target seam's frame (an affine function of the pixel: two planes).
@@ -481,6 +483,7 @@ class MouthInside:
         gy = np.arange(y0, y1, dtype=np.float64) - seam.origin[1]
         qx = gx[None, :] * ax[0] + gy[:, None] * ax[1]
         qy = gx[None, :] * ay[0] + gy[:, None] * ay[1]
+        lips = (np.interp(qx, seam.xs, seam.yu), np.interp(qx, seam.xs, seam.yl))  # the target's, shared
         own_u = self._own_edge(seam, self.mouth.upper_y, skull) if keep[0] else None
         own_l = self._own_edge(seam, self.mouth.lower_y, jaw) if keep[1] else None
         r = self._row_exemplar() if self.shows_upper else None
@@ -490,7 +493,7 @@ class MouthInside:
             sigma = max(1.0, DETAIL_SCALE * float(self.mouth.width))
             low, detail = None, None
             for k, weight in blend:
-                px, rows_k = self._one(k, r, seam, qx, qy, own_u, own_l)
+                px, rows_k = self._one(k, r, seam, qx, qy, own_u, own_l, lips)
                 lo = cv2.GaussianBlur(px, (0, 0), sigma).reshape(px.shape)
                 low = lo * weight if low is None else low + lo * weight
                 detail = (px - lo) * weight if detail is None else detail + (px - lo) * weight
@@ -498,7 +501,7 @@ class MouthInside:
                 grain += self.prepared(k).grain * weight
             out = low + detail / float(np.sqrt(sum(x * x for _, x in blend)))
         else:
-            out, rows = self._one(blend[0][0], r, seam, qx, qy, own_u, own_l)
+            out, rows = self._one(blend[0][0], r, seam, qx, qy, own_u, own_l, lips)
             grain = self.prepared(blend[0][0]).grain
         self.last_rows = rows
         if grain > 0:
@@ -508,11 +511,11 @@ class MouthInside:
         return out
 
     def _one(self, k: int, r: int | None, seam: SeamShape, qx: np.ndarray, qy: np.ndarray, own_u: float | None,
-             own_l: float | None) -> tuple[np.ndarray, np.ndarray]:
+             own_l: float | None, lips=None) -> tuple[np.ndarray, np.ndarray]:
         """(pixels, where its rows show) of exemplar ``k`` carried into the target opening (see :meth:`layer`);
         ``r``: the exemplar showing the most of its upper row (:meth:`_row_exemplar`), or None."""
         ex = self.prepared(k)
-        out, top, bottom = self._carry(ex, seam, qx, qy, own_u, own_l)
+        out, top, bottom = self._carry(ex, seam, qx, qy, own_u, own_l, lips)
         # Where the exemplar's rows show (the photo's own inside beyond its teeth must not cover them).
         rows = np.zeros(qx.shape, np.float32)
         if ex.upper > 0:
@@ -524,7 +527,7 @@ class MouthInside:
         # lifting off it reveals is a whole row's worth of teeth).
         if r is not None and self.exemplars[r].rows()[0] > self.exemplars[k].rows()[0]:
             row_ex = self.prepared(r)
-            more, top_r, _ = self._carry(row_ex, seam, qx, qy, own_u, None)
+            more, top_r, _ = self._carry(row_ex, seam, qx, qy, own_u, None, lips)
             a = np.clip((top_r - qy) / max(1.0, 2.0 * float(self.blur or 0.0)) + 0.5, 0.0, 1.0).astype(np.float32)
             out = out * (1.0 - a[..., None]) + more * a[..., None]
             rows = np.maximum(rows, a)
@@ -566,16 +569,16 @@ class MouthInside:
         return best
 
     def _carry(self, ex: Prepared, seam: SeamShape, qx: np.ndarray, qy: np.ndarray, own_u: float | None,
-               own_l: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               own_l: float | None, lips=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(pixels, the upper row's lower edge, the lower row's upper edge) over a box whose pixels are at
         ``(qx, qy)`` in the target seam's frame: the prepared exemplar ``ex`` carried into the target opening (see
         the module's docstring); ``own_u``, ``own_l``: the target-frame y of the photo's own kept rows' edges at the
-        middle (the exemplar's rows' edges go there), None for a row hanging from its lip."""
+        middle (the exemplar's rows' edges go there), None for a row hanging from its lip; ``lips``: the target's
+        (upper, lower) inner lips' y at ``qx`` when already known."""
         h, w = qx.shape
         e = ex.seam
         xe = np.clip(qx / max(seam.length, 1e-6), 0.0, 1.0) * e.length
-        yu_t = np.interp(qx, seam.xs, seam.yu)
-        yl_t = np.interp(qx, seam.xs, seam.yl)
+        yu_t, yl_t = lips if lips is not None else (np.interp(qx, seam.xs, seam.yu), np.interp(qx, seam.xs, seam.yl))
         yu_e = np.interp(xe, e.xs, e.yu)
         yl_e = np.interp(xe, e.xs, e.yl)
         gap_e = yl_e - yu_e
@@ -704,6 +707,7 @@ class MouthInside:
         """
         from engine.warping.mouth import _depth
 
+        self.last_blend = []
         if seam is None or seam.area < 0.05:
             return
         box = seam.box(out.shape, 3, origin)

@@ -23,6 +23,14 @@ default), the session renders the export (exact path) and the output is measured
 * ``mouth_flat``: the share of the output's mouth opening (2 px inside its outline, where it holds at least
   :data:`FLAT_MIN_PX` such pixels) whose 3×3 neighbourhood varies by less than :data:`FLAT_STD` grey levels (standard
   deviation): a drawn band or fill reads near 1, a photographed inside near 0;
+* ``mouth_seam``: how much sharper the output's mouth outline is than the photo's own edges: the photo's edge σ
+  (:func:`engine.warping.appearance.edge_blur` over its mouth crop) over the output's across the outline (within
+  :data:`SEAM_BAND` px of it); ≈ 1 where the inside is blended in as soft as the photo's edges, > 1 at a visible cut
+  (on openings of at least :data:`FLAT_MIN_PX` px; the estimator is the one the layer softens its edge by, so this
+  reads what the layer aimed at, not an independent judge);
+* ``mouth_colour``: the CIELAB distance (ΔE of the means) of the exemplars' lips and skin, after their matching to
+  the photo, to the photo's own (weighted as the render cross-fades them): how far the matched exemplar's colours
+  are from the photo's; None where no exemplar is used;
 * ``outside_change``: the largest pixel change beyond the warp's support (the hull of the source, target and
   forehead grown by the margin): 0 means bit-identical there;
 * ``judged`` / ``source_judged`` (with ``judge=True``): the class an independent appearance-based recogniser reads on
@@ -66,6 +74,8 @@ TARGETS = {"delivered_median": 0.98, "delivered_p10": 0.9, "foldover_photos": 0,
 #: with fewer than FLAT_MIN_PX pixels 2 px inside their outline are not measured.
 FLAT_STD = 0.5
 FLAT_MIN_PX = 30
+#: ``mouth_seam`` measures the output's edges within this many px of its mouth opening's outline.
+SEAM_BAND = 1.5
 
 
 @dataclass(frozen=True)
@@ -89,6 +99,8 @@ class RenderScore:
     judged: str | None = None  # the class the independent judge reads on the output (None: not judged / no face)
     source_judged: str | None = None  # ... and on the untouched photo
     mouth_flat: float | None = None
+    mouth_seam: float | None = None
+    mouth_colour: float | None = None
 
 
 def invert_map(mapping: np.ndarray, wanted: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -547,6 +559,77 @@ def outside_change(result, source_image: np.ndarray) -> float:
     return float(diff[beyond].max()) if beyond.any() else 0.0
 
 
+def mouth_seam(session, result) -> float | None:
+    """How much sharper the output's mouth outline is than the photo's own edges (see the module's docstring).
+
+    Parameters
+    ----------
+    session : SynthesisSession
+        The photo's session (its mouth crop).
+    result : SynthesisResult
+        A render.
+
+    Returns
+    -------
+    float or None
+        The photo's edge σ over the output's along the outline; None without a mouth opening of
+        :data:`FLAT_MIN_PX` px or where either has too few edges to measure.
+    """
+    from engine.warping.appearance import edge_blur
+
+    seam = next((s for s in result.warp.seams if s.name == "mouth"), None)
+    mouth = getattr(session, "mouth", None)
+    if seam is None or seam.area < FLAT_MIN_PX or mouth is None:
+        return None
+    box = seam.box(result.image.shape, 4)
+    if box is None:
+        return None
+    inside = seam.opening_mask(box) > 0.5
+    k = np.ones((2 * int(np.ceil(SEAM_BAND)) + 1,) * 2, np.uint8)
+    band = (cv2.dilate(inside.astype(np.uint8), k) > 0) & ~(cv2.erode(inside.astype(np.uint8), k) > 0)
+    out = edge_blur(result.image[box[1]:box[3], box[0]:box[2]], band)
+    own = edge_blur(mouth.pixels)
+    if out is None or own is None or out <= 0:
+        return None
+    return float(own / out)
+
+
+def mouth_colour(session) -> float | None:
+    """The CIELAB distance of the matched exemplars' lips and skin to the photo's own, after the last render (see
+    the module's docstring); None where it used no exemplar or the photo is grey.
+
+    Parameters
+    ----------
+    session : SynthesisSession
+        The photo's session, after a render.
+
+    Returns
+    -------
+    float or None
+        ΔE of the means, weighted by the render's cross-fade.
+    """
+    from engine.warping.appearance import to_lab
+
+    inside = getattr(session, "inside", None)
+    blend = getattr(inside, "last_blend", None) if inside is not None else None
+    if not blend or inside.channels < 3:
+        return None
+    m = inside.mouth
+    crop = m.pixels[..., :3]
+    own = to_lab(crop, inside.peak)[m.lip_mask() | m.skin_mask()].mean(axis=0)
+    total = 0.0
+    for k, weight in blend:
+        ex, prep = inside.exemplars[k], inside.prepared(k)
+        h, w = prep.pixels.shape[:2]
+        mask = ex.mouth.lip_mask() | ex.mouth.skin_mask()
+        mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        if not mask.any():
+            return None
+        lab = to_lab(prep.pixels[..., :3], inside.peak)[mask].mean(axis=0)
+        total += weight * float(np.linalg.norm(lab - own))
+    return total
+
+
 def score_render(session, targets: dict[str, float], name: str, *, exact: bool = True, judge: bool = False,
                  source_judged: str | None = None) -> RenderScore:
     """Render ``targets`` with ``session`` and measure the output.
@@ -587,7 +670,14 @@ def score_render(session, targets: dict[str, float], name: str, *, exact: bool =
     return RenderScore(name, expression, float(strength), delivered, result.delivered.get("all", 1.0), fold, low,
                        result.damping, int((result.warp.keep < 1).sum()), teeth, visible,
                        iris_change(session, result), outside_change(result, session.image), ms, judged, source_judged,
-                       mouth_flat(result))
+                       mouth_flat(result), mouth_seam(session, result),
+                       mouth_colour(session) if _opened(result) else None)
+
+
+def _opened(result) -> bool:
+    """The render has a mouth opening (the layer ran on it)."""
+    seam = next((s for s in result.warp.seams if s.name == "mouth"), None)
+    return seam is not None and seam.area >= 0.05
 
 
 def evaluate_synthesis(folder: str | Path, *, model=None, source: str = "neutral",
@@ -707,6 +797,8 @@ def summarise(scores: list[RenderScore]) -> dict:
             "teeth_visible_ratio": _stats(x.teeth_visible_ratio for x in g),
             "iris_aspect_change": _stats(x.iris_aspect_change for x in g),
             "mouth_flat": _stats(x.mouth_flat for x in g),
+            "mouth_seam": _stats(x.mouth_seam for x in g),
+            "mouth_colour": _stats(x.mouth_colour for x in g),
             "outside_change": float(max(x.outside_change for x in g)),
             "ms": _stats(x.ms for x in g),
         }

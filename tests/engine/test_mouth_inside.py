@@ -460,3 +460,41 @@ def test_the_mouth_never_jumps_from_one_exemplar_to_another(closed_faces, expres
         steps = _sweep_steps(s, expression, view)
         assert len(steps) > 50, name
         assert steps.max() <= 8.0 * np.median(steps), (name, steps.max(), np.median(steps), int(steps.argmax()))
+
+
+def test_mouth_seam_tells_a_hard_cut_from_a_soft_blend(closed_faces):
+    """eval-synthesis's ``mouth_seam``: a new opening blended under the lips reads about as soft as the photo's own
+    edges (0.5 … 1.5), the same render with its opening pasted hard (the inside's pixels set without any softening,
+    from a bright copy: a step at the outline) reads sharper than the blended one."""
+    from dataclasses import replace
+
+    from engine.warping.synthesis_eval import mouth_seam
+
+    for name, s in closed_faces:
+        r = s.render({"surprise": 1.0}, exact=True)
+        soft = mouth_seam(s, r)
+        assert soft is not None and 0.5 <= soft <= 1.5, (name, soft)
+        seam = next(x for x in r.warp.seams if x.name == "mouth")
+        box = seam.box(r.image.shape, 0)
+        inside = seam.opening_mask(box) > 0.5
+        cut = r.image.copy()
+        region = cut[box[1]:box[3], box[0]:box[2]]
+        region[inside] = np.clip(region[inside].astype(int) + 80, 0, 255).astype(cut.dtype)
+        hard = mouth_seam(s, replace(r, image=cut))
+        assert hard is not None and hard > 1.2 * soft, (name, soft, hard)
+
+
+def test_mouth_colour_is_the_matched_exemplars_distance_to_the_photo(closed_faces):
+    """eval-synthesis's ``mouth_colour``: after matching, the exemplar's lips and skin lie closer to the photo's
+    (CIELAB means) than they did before it (their own colours, measured here from the exemplar's photo), and within
+    a few ΔE."""
+    from engine.warping.synthesis_eval import mouth_colour
+
+    for name, s in closed_faces:
+        s.render({"surprise": 1.0}, exact=True)
+        got = mouth_colour(s)
+        m = s.mouth
+        own = to_lab(m.pixels, 255.0)[m.lip_mask() | m.skin_mask()].mean(axis=0)
+        before = sum(w * np.linalg.norm(np.vstack([s.inside.exemplars[k].lips_lab, s.inside.exemplars[k].skin_lab])
+                                        .mean(axis=0) - own) for k, w in s.inside.last_blend)
+        assert got is not None and got < 6.0 and got < before, (name, got, before)
