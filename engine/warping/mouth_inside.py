@@ -314,6 +314,7 @@ class MouthInside:
         self.last: str | None = None  # the exemplar the last frame used (the most weighted)
         self.last_blend: list[tuple[int, float]] = []  # ... and all it cross-faded, with their weights
         self.last_rows: np.ndarray | None = None  # (h, w) float32 over the last layer's box: where its rows show
+        self.last_shown: np.ndarray | None = None  # ... where any cross-faded exemplar's rows show (at any weight)
         #: The mouth width (px) the exemplars are chosen for: the full photo's, also in a preview's smaller copy of
         #: it (so that preview and export show the same mouth).
         self.resolution = float(mouth.width)
@@ -488,6 +489,7 @@ class MouthInside:
         own_l = self._own_edge(seam, self.mouth.lower_y, jaw) if keep[1] else None
         r = self._row_exemplar() if self.shows_upper else None
         out, rows, grain = None, np.zeros((h, w), np.float32), 0.0
+        shown = np.zeros((h, w), np.float32)
         if len(blend) > 1:  # cross-faded (see blend_weights): the shading mixed, the detail (tooth edges) kept at
             # full contrast — a mix of two textures' detail scaled by 1 / sqrt(sum of squared weights)
             sigma = max(1.0, DETAIL_SCALE * float(self.mouth.width))
@@ -498,12 +500,14 @@ class MouthInside:
                 low = lo * weight if low is None else low + lo * weight
                 detail = (px - lo) * weight if detail is None else detail + (px - lo) * weight
                 rows += rows_k * weight
+                shown = np.maximum(shown, rows_k)
                 grain += self.prepared(k).grain * weight
             out = low + detail / float(np.sqrt(sum(x * x for _, x in blend)))
         else:
             out, rows = self._one(blend[0][0], r, seam, qx, qy, own_u, own_l, lips)
-            grain = self.prepared(blend[0][0]).grain
+            grain, shown = self.prepared(blend[0][0]).grain, rows
         self.last_rows = rows
+        self.last_shown = shown
         if grain > 0:
             g = np.take(np.take(self._grain, np.arange(y0, y1) % GRAIN_TILE, axis=0), np.arange(x0, x1) % GRAIN_TILE,
                         axis=1)
@@ -549,11 +553,11 @@ class MouthInside:
         Returns
         -------
         ndarray of float32, shape (h, w)
-            1 on the exemplar's rows.
+            1 on the rows of any exemplar the layer mixes.
         """
         if self.layer(seam, box, skull, jaw, self.kept_rows(seam)) is None:
             return np.zeros((box[3] - box[1], box[2] - box[0]), np.float32)
-        return self.last_rows
+        return self.last_shown
 
     def _row_exemplar(self) -> int | None:
         """The exemplar showing the most of its upper row (face units), less :data:`ENLARGE_WEIGHT` × its
