@@ -145,8 +145,18 @@ def costs(seam: SeamShape, face: float, exemplars, width_px: float) -> np.ndarra
 
 
 def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
-    """The index of the exemplar whose opening best fits a target's (the least of :func:`costs`); None without
-    exemplars."""
+    """The index of the exemplar whose opening best fits a target's.
+
+    Parameters
+    ----------
+    seam, face, exemplars, width_px
+        As :func:`costs`.
+
+    Returns
+    -------
+    int or None
+        The exemplar of the least :func:`costs`; None without exemplars.
+    """
     if not exemplars:
         return None
     return int(np.argmin(costs(seam, face, exemplars, width_px)))
