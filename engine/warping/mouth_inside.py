@@ -4,10 +4,9 @@ For one photo (:class:`MouthInside`, built once per synthesis session):
 
 * the exemplars of the gallery (:mod:`engine.warping.mouth_gallery`) are weighed per target opening by
   :func:`costs` (the opening's height and width against the exemplar's, both in face units, and the exemplar's
-  resolution: an exemplar enlarged beyond the photo's own is blurrier than it); the best is used, cross-faded with
-  those nearly as good (:func:`blend_weights`: weights continuous in the opening, so that a slider drag or an
-  animation fades from one exemplar to the next instead of jumping; the cross-fade mixes their shading and keeps
-  their detail's contrast);
+  resolution: an exemplar enlarged beyond the photo's own is blurrier than it); the best is used (:func:`blend_weights` can
+  cross-fade it with those nearly as good, weights continuous in the opening, mixing their shading and keeping
+  their detail's contrast; off by default, see :data:`FADE_BAND`);
 * once per exemplar (:meth:`MouthInside.prepared`, cached) its mouth crop is scaled to the photo's face size, its
   colours moved onto the photo's (:class:`engine.warping.appearance.LabTransfer` from the exemplar's lips and skin
   to the photo's), blurred to the photo's edge sharpness and given the photo's grain (what its noise lacks);
@@ -72,8 +71,12 @@ ENLARGE_WEIGHT = 0.6
 #: Openings lower than this share of the face size count as this high when exemplars are compared.
 GAP_FLOOR = 0.01
 #: Exemplars whose match cost is within this of the best one's are cross-faded with it (weight falling smoothly to 0
-#: at this difference): the mouth never jumps from one exemplar to another as an opening changes.
-FADE_BAND = 0.45
+#: at this difference), so the mouth never jumps from one exemplar to another as an opening changes. 0 (the
+#: default): the best one alone. A band of 0.45 removes the jump (a strength sweep's largest step 25-37x -> 2-7x the
+#: median step) but two gallery mouths often fit about equally well over a long stretch (Biden's smile at happy
+#: 0.6-1.3), and mixing two differently shaped rows reads, in a still, as a double exposure (teeth doubled, ghosted);
+#: looked at on Biden and helen-test faces, that is worse than the jump a drag shows once.
+FADE_BAND = 0.0
 #: ... each of weight at least this (before normalising; what is left out is at most this share of a difference).
 FADE_MIN = 0.01
 #: A cross-fade mixes what is coarser than this share of the mouth's width (Gaussian σ) and keeps the contrast of
@@ -183,6 +186,8 @@ def blend_weights(seam: SeamShape, face: float, exemplars, width_px: float) -> l
     if not exemplars:
         return []
     c = costs(seam, face, exemplars, width_px)
+    if FADE_BAND <= 0.0:
+        return [(int(np.argmin(c)), 1.0)]
     t = np.clip(1.0 - (c - c.min()) / FADE_BAND, 0.0, 1.0)
     w = t * t * (3.0 - 2.0 * t)  # smoothstep: no kink where an exemplar comes in or leaves
     order = [int(k) for k in np.argsort(c, kind="stable") if w[k] >= FADE_MIN]

@@ -446,13 +446,17 @@ def _sweep_steps(s, expression, view=None, step=0.02, top=1.5):
 
 
 @pytest.mark.parametrize("expression", ["surprise", "happy"])
-def test_the_mouth_never_jumps_from_one_exemplar_to_another(closed_faces, expression):
+def test_with_a_fade_band_the_mouth_never_jumps_from_one_exemplar_to_another(closed_faces, expression, monkeypatch):
     """Along a fine sweep (0 → 1.5 in 0.02 steps; the opening grows through several exemplars') the inner mouth
     changes by a bounded amount from one strength to the next: no step over 8× the median step (before the
     cross-fade, one exemplar swapped for another between two strengths: surprise Biden 37×, the girl 26×; happy 25×,
     29×; now 6.8, 5.3; 3.5, 1.8). Biden is swept as a half-size preview shows it (what a slider drag shows), the
-    girl at full size."""
+    girl at full size. The band is off by default (a mix of two differently shaped rows reads as a double exposure
+    in a still); this checks the cross-fade does what it says when it is set."""
+    from engine.warping import mouth_inside
     from engine.warping.synthesis import View
+
+    monkeypatch.setattr(mouth_inside, "FADE_BAND", 0.45)
 
     for name, s in closed_faces:
         h, w = s.image.shape[:2]
@@ -498,3 +502,18 @@ def test_mouth_colour_is_the_matched_exemplars_distance_to_the_photo(closed_face
         before = sum(w * np.linalg.norm(np.vstack([s.inside.exemplars[k].lips_lab, s.inside.exemplars[k].skin_lab])
                                         .mean(axis=0) - own) for k, w in s.inside.last_blend)
         assert got is not None and got < 6.0 and got < before, (name, got, before)
+
+
+def test_without_a_fade_band_one_exemplar_fills_the_opening(closed_faces):
+    """The default (no band): the best exemplar alone, whatever the others' costs (a still never mixes two)."""
+    from engine.warping.mouth_inside import blend_weights, costs
+
+    for name, s in closed_faces:
+        for expression in ("happy", "surprise"):
+            for strength in (0.6, 1.0, 1.2):
+                r = s.render({expression: strength}, exact=False)
+                seams = [x for x in r.warp.seams if x.name == "mouth"]
+                if not seams:
+                    continue
+                args = (seams[0], s.inside.face, s.inside.exemplars, s.inside.resolution)
+                assert blend_weights(*args) == [(int(np.argmin(costs(*args))), 1.0)], (name, expression, strength)
