@@ -2,9 +2,11 @@
 
 For one photo (:class:`MouthInside`, built once per synthesis session):
 
-* an exemplar of the gallery (:mod:`engine.warping.mouth_gallery`) is chosen per target opening by
-  :func:`choose` (the opening's height and width against the exemplar's, both in face units, and the exemplar's
-  resolution: an exemplar enlarged beyond the photo's own is blurrier than it);
+* the exemplars of the gallery (:mod:`engine.warping.mouth_gallery`) are weighed per target opening by
+  :func:`costs` (the opening's height and width against the exemplar's, both in face units, and the exemplar's
+  resolution: an exemplar enlarged beyond the photo's own is blurrier than it); the best is used (:func:`blend_weights` can
+  cross-fade it with those nearly as good, weights continuous in the opening, mixing their shading and keeping
+  their detail's contrast; off by default, see :data:`FADE_BAND`);
 * once per exemplar (:meth:`MouthInside.prepared`, cached) its mouth crop is scaled to the photo's face size, its
   colours moved onto the photo's (:class:`engine.warping.appearance.LabTransfer` from the exemplar's lips and skin
   to the photo's), blurred to the photo's edge sharpness and given the photo's grain (what its noise lacks);
@@ -68,6 +70,18 @@ WIDTH_WEIGHT = 0.5
 ENLARGE_WEIGHT = 0.6
 #: Openings lower than this share of the face size count as this high when exemplars are compared.
 GAP_FLOOR = 0.01
+#: Exemplars whose match cost is within this of the best one's are cross-faded with it (weight falling smoothly to 0
+#: at this difference), so the mouth never jumps from one exemplar to another as an opening changes. 0 (the
+#: default): the best one alone. A band of 0.45 removes the jump (a strength sweep's largest step 25-37x -> 2-7x the
+#: median step) but two gallery mouths often fit about equally well over a long stretch (Biden's smile at happy
+#: 0.6-1.3), and mixing two differently shaped rows reads, in a still, as a double exposure (teeth doubled, ghosted);
+#: looked at on Biden and helen-test faces, that is worse than the jump a drag shows once.
+FADE_BAND = 0.0
+#: ... each of weight at least this (before normalising; what is left out is at most this share of a difference).
+FADE_MIN = 0.01
+#: A cross-fade mixes what is coarser than this share of the mouth's width (Gaussian σ) and keeps the contrast of
+#: what is finer (the teeth's edges): two exemplars mixed never look washed out.
+DETAIL_SCALE = 0.03
 #: Gains of the colour transfer: lightness (a gain only: the ratio of the lips' and skin's mean lightness, bounded),
 #: chroma (a, b).
 L_GAIN = (0.7, 1.4)
@@ -103,8 +117,8 @@ def _descriptor(seam: SeamShape, face: float) -> tuple[float, float]:
     return max(gap, 0.0) / face, seam.length / face
 
 
-def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
-    """The index of the exemplar whose opening best fits a target's.
+def costs(seam: SeamShape, face: float, exemplars, width_px: float) -> np.ndarray:
+    """Each exemplar's match cost for a target's opening (lower fits better).
 
     Parameters
     ----------
@@ -119,21 +133,66 @@ def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | No
 
     Returns
     -------
+    ndarray of float, shape (len(exemplars),)
+        ``|log(gap_t / gap_e)| + WIDTH_WEIGHT |log(len_t / len_e)| + ENLARGE_WEIGHT max(0, log(width_px /
+        width_e))`` (gaps floored at :data:`GAP_FLOOR`): continuous in the opening.
+    """
+    gap_t, len_t = _descriptor(seam, face)
+    out = np.empty(len(exemplars))
+    for k, ex in enumerate(exemplars):
+        gap_e, len_e = _descriptor(ex.seam, ex.face)
+        out[k] = abs(np.log(max(gap_t, GAP_FLOOR) / max(gap_e, GAP_FLOOR))) \
+            + WIDTH_WEIGHT * abs(np.log(max(len_t, 1e-6) / max(len_e, 1e-6))) \
+            + ENLARGE_WEIGHT * max(0.0, np.log(width_px / max(ex.width_px, 1.0)))
+    return out
+
+
+def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
+    """The index of the exemplar whose opening best fits a target's.
+
+    Parameters
+    ----------
+    seam, face, exemplars, width_px
+        As :func:`costs`.
+
+    Returns
+    -------
     int or None
-        The exemplar minimising ``|log(gap_t / gap_e)| + WIDTH_WEIGHT |log(len_t / len_e)| + ENLARGE_WEIGHT
-        max(0, log(width_px / width_e))`` (gaps floored at :data:`GAP_FLOOR`); None without exemplars.
+        The exemplar of the least :func:`costs`; None without exemplars.
     """
     if not exemplars:
         return None
-    gap_t, len_t = _descriptor(seam, face)
-    best, cost = None, np.inf
-    for k, ex in enumerate(exemplars):
-        gap_e, len_e = _descriptor(ex.seam, ex.face)
-        c = abs(np.log(max(gap_t, GAP_FLOOR) / max(gap_e, GAP_FLOOR))) + WIDTH_WEIGHT * abs(np.log(len_t / len_e)) \
-            + ENLARGE_WEIGHT * max(0.0, np.log(width_px / max(ex.width_px, 1.0)))
-        if c < cost:
-            best, cost = k, c
-    return best
+    return int(np.argmin(costs(seam, face, exemplars, width_px)))
+
+
+def blend_weights(seam: SeamShape, face: float, exemplars, width_px: float) -> list[tuple[int, float]]:
+    """The exemplars a target's opening is cross-faded from, with their weights: each whose :func:`costs` is within
+    :data:`FADE_BAND` of the best one's, weighted by the smoothstep of ``1 - (c - c_best) / FADE_BAND`` (normalised).
+
+    The weights are continuous in the opening (so in an expression's strength and blend): as one exemplar overtakes
+    another the mouth fades from one to the other instead of jumping; they depend on the request alone (preview and
+    export show the same mouth).
+
+    Parameters
+    ----------
+    seam, face, exemplars, width_px
+        As :func:`costs`.
+
+    Returns
+    -------
+    list of (int, float)
+        ``(index, weight)``, the best first, weights summing to 1; empty without exemplars.
+    """
+    if not exemplars:
+        return []
+    c = costs(seam, face, exemplars, width_px)
+    if FADE_BAND <= 0.0:
+        return [(int(np.argmin(c)), 1.0)]
+    t = np.clip(1.0 - (c - c.min()) / FADE_BAND, 0.0, 1.0)
+    w = t * t * (3.0 - 2.0 * t)  # smoothstep: no kink where an exemplar comes in or leaves
+    order = [int(k) for k in np.argsort(c, kind="stable") if w[k] >= FADE_MIN]
+    total = float(w[order].sum())
+    return [(k, float(w[k]) / total) for k in order]
 
 
 def row_extent(row: np.ndarray, seam: SeamShape | None, origin) -> tuple[float, float]:
@@ -267,8 +326,10 @@ class MouthInside:
         self._rim = _rim_reach(mouth)  # the photo's lip rim that stays lip: a row hangs from below it
         rng = np.random.default_rng(0)
         self._grain = rng.standard_normal((GRAIN_TILE, GRAIN_TILE)).astype(np.float32)
-        self.last: str | None = None  # the exemplar the last frame used
+        self.last: str | None = None  # the exemplar the last frame used (the most weighted)
+        self.last_blend: list[tuple[int, float]] = []  # ... and all it cross-faded, with their weights
         self.last_rows: np.ndarray | None = None  # (h, w) float32 over the last layer's box: where its rows show
+        self.last_shown: np.ndarray | None = None  # ... where any cross-faded exemplar's rows show (at any weight)
         #: The mouth width (px) the exemplars are chosen for: the full photo's, also in a preview's smaller copy of
         #: it (so that preview and export show the same mouth).
         self.resolution = float(mouth.width)
@@ -425,11 +486,11 @@ class MouthInside:
         ndarray of float32 or None
             The layer's pixels.
         """
-        k = choose(seam, self.face, self.exemplars, self.resolution)
-        if k is None:
+        blend = blend_weights(seam, self.face, self.exemplars, self.resolution)
+        if not blend:
             return None
-        ex = self.prepared(k)
-        self.last = ex.name
+        self.last = self.exemplars[blend[0][0]].name
+        self.last_blend = blend
         x0, y0, x1, y1 = box
         h, w = y1 - y0, x1 - x0
         # The box's pixels in the target seam's frame (an affine function of the pixel: two planes).
@@ -438,31 +499,58 @@ class MouthInside:
         gy = np.arange(y0, y1, dtype=np.float64) - seam.origin[1]
         qx = gx[None, :] * ax[0] + gy[:, None] * ax[1]
         qy = gx[None, :] * ay[0] + gy[:, None] * ay[1]
+        lips = (np.interp(qx, seam.xs, seam.yu), np.interp(qx, seam.xs, seam.yl))  # the target's, shared
         own_u = self._own_edge(seam, self.mouth.upper_y, skull) if keep[0] else None
         own_l = self._own_edge(seam, self.mouth.lower_y, jaw) if keep[1] else None
-        out, top, bottom = self._carry(ex, seam, qx, qy, own_u, own_l)
+        r = self._row_exemplar() if self.shows_upper else None
+        out, rows, grain = None, np.zeros((h, w), np.float32), 0.0
+        shown = np.zeros((h, w), np.float32)
+        if len(blend) > 1:  # cross-faded (see blend_weights): the shading mixed, the detail (tooth edges) kept at
+            # full contrast — a mix of two textures' detail scaled by 1 / sqrt(sum of squared weights)
+            sigma = max(1.0, DETAIL_SCALE * float(self.mouth.width))
+            low, detail = None, None
+            for k, weight in blend:
+                px, rows_k = self._one(k, r, seam, qx, qy, own_u, own_l, lips)
+                lo = cv2.GaussianBlur(px, (0, 0), sigma).reshape(px.shape)
+                low = lo * weight if low is None else low + lo * weight
+                detail = (px - lo) * weight if detail is None else detail + (px - lo) * weight
+                rows += rows_k * weight
+                shown = np.maximum(shown, rows_k)
+                grain += self.prepared(k).grain * weight
+            out = low + detail / float(np.sqrt(sum(x * x for _, x in blend)))
+        else:
+            out, rows = self._one(blend[0][0], r, seam, qx, qy, own_u, own_l, lips)
+            grain, shown = self.prepared(blend[0][0]).grain, rows
+        self.last_rows = rows
+        self.last_shown = shown
+        if grain > 0:
+            g = np.take(np.take(self._grain, np.arange(y0, y1) % GRAIN_TILE, axis=0), np.arange(x0, x1) % GRAIN_TILE,
+                        axis=1)
+            out[..., :3] += (grain * g)[..., None]
+        return out
+
+    def _one(self, k: int, r: int | None, seam: SeamShape, qx: np.ndarray, qy: np.ndarray, own_u: float | None,
+             own_l: float | None, lips=None) -> tuple[np.ndarray, np.ndarray]:
+        """(pixels, where its rows show) of exemplar ``k`` carried into the target opening (see :meth:`layer`);
+        ``r``: the exemplar showing the most of its upper row (:meth:`_row_exemplar`), or None."""
+        ex = self.prepared(k)
+        out, top, bottom = self._carry(ex, seam, qx, qy, own_u, own_l, lips)
         # Where the exemplar's rows show (the photo's own inside beyond its teeth must not cover them).
-        rows = np.zeros((h, w), np.float32)
+        rows = np.zeros(qx.shape, np.float32)
         if ex.upper > 0:
             rows[qy <= top] = 1.0
         if ex.lower > 0:
             rows[qy >= bottom] = 1.0
         # A photo that shows some of its upper teeth shows the upper row of the exemplar with the most of one (when
-        # the chosen one shows less) over the chosen one's inside: hanging from its lip, or behind a kept own row
-        # (what a lip lifting off it reveals is a whole row's worth of teeth).
-        r = self._row_exemplar() if self.shows_upper else None
+        # this one shows less) over this one's inside: hanging from its lip, or behind a kept own row (what a lip
+        # lifting off it reveals is a whole row's worth of teeth).
         if r is not None and self.exemplars[r].rows()[0] > self.exemplars[k].rows()[0]:
             row_ex = self.prepared(r)
-            more, top_r, _ = self._carry(row_ex, seam, qx, qy, own_u, None)
+            more, top_r, _ = self._carry(row_ex, seam, qx, qy, own_u, None, lips)
             a = np.clip((top_r - qy) / max(1.0, 2.0 * float(self.blur or 0.0)) + 0.5, 0.0, 1.0).astype(np.float32)
             out = out * (1.0 - a[..., None]) + more * a[..., None]
             rows = np.maximum(rows, a)
-        self.last_rows = rows
-        if ex.grain > 0:
-            g = np.take(np.take(self._grain, np.arange(y0, y1) % GRAIN_TILE, axis=0), np.arange(x0, x1) % GRAIN_TILE,
-                        axis=1)
-            out[..., :3] += (ex.grain * g)[..., None]
-        return out
+        return out, rows
 
     def rows_shown(self, seam: SeamShape, box, skull: Rigid, jaw: Rigid) -> np.ndarray:
         """(h, w) float32 over ``box``: where the layer :meth:`compose` puts into the target opening ``seam`` shows an
@@ -480,11 +568,11 @@ class MouthInside:
         Returns
         -------
         ndarray of float32, shape (h, w)
-            1 on the exemplar's rows.
+            1 on the rows of any exemplar the layer mixes.
         """
         if self.layer(seam, box, skull, jaw, self.kept_rows(seam)) is None:
             return np.zeros((box[3] - box[1], box[2] - box[0]), np.float32)
-        return self.last_rows
+        return self.last_shown
 
     def _row_exemplar(self) -> int | None:
         """The exemplar showing the most of its upper row (face units), less :data:`ENLARGE_WEIGHT` × its
@@ -500,16 +588,16 @@ class MouthInside:
         return best
 
     def _carry(self, ex: Prepared, seam: SeamShape, qx: np.ndarray, qy: np.ndarray, own_u: float | None,
-               own_l: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               own_l: float | None, lips=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(pixels, the upper row's lower edge, the lower row's upper edge) over a box whose pixels are at
         ``(qx, qy)`` in the target seam's frame: the prepared exemplar ``ex`` carried into the target opening (see
         the module's docstring); ``own_u``, ``own_l``: the target-frame y of the photo's own kept rows' edges at the
-        middle (the exemplar's rows' edges go there), None for a row hanging from its lip."""
+        middle (the exemplar's rows' edges go there), None for a row hanging from its lip; ``lips``: the target's
+        (upper, lower) inner lips' y at ``qx`` when already known."""
         h, w = qx.shape
         e = ex.seam
         xe = np.clip(qx / max(seam.length, 1e-6), 0.0, 1.0) * e.length
-        yu_t = np.interp(qx, seam.xs, seam.yu)
-        yl_t = np.interp(qx, seam.xs, seam.yl)
+        yu_t, yl_t = lips if lips is not None else (np.interp(qx, seam.xs, seam.yu), np.interp(qx, seam.xs, seam.yl))
         yu_e = np.interp(xe, e.xs, e.yu)
         yl_e = np.interp(xe, e.xs, e.yl)
         gap_e = yl_e - yu_e
@@ -638,6 +726,7 @@ class MouthInside:
         """
         from engine.warping.mouth import _depth
 
+        self.last_blend = []
         if seam is None or seam.area < 0.05:
             return
         box = seam.box(out.shape, 3, origin)

@@ -423,3 +423,97 @@ def test_the_gallery_is_analysed_only_when_an_opening_needs_it(closed_faces):
     s.render({"happy": 1.0})
     assert calls == [1]
     assert np.array_equal(opened.image, base.render({"surprise": 1.0}).image)
+
+
+def _sweep_steps(s, expression, view=None, step=0.02, top=1.5):
+    """The mean change (grey levels) of the inner mouth's pixels between consecutive strengths of a fine sweep:
+    over the pixels inside both frames' openings (1 px in), for each pair where they share more than 20."""
+    prev, steps = None, []
+    for v in np.arange(0.0, top + 1e-9, step):
+        r = s.render({expression: float(v)}, view=view) if view is not None else \
+            s.render({expression: float(v)}, exact=True)
+        mask = np.zeros(r.image.shape[:2], bool)
+        seam = next((x for x in r.warp.seams if x.name == "mouth"), None)
+        box = seam.box(r.image.shape, 0) if seam is not None and seam.area > 0.05 else None
+        if box is not None:
+            inside = cv2.erode((seam.opening_mask(box) > 0.99).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+            mask[box[1]:box[3], box[0]:box[2]] = inside
+        image = r.image.astype(np.float32)
+        if prev is not None and (mask & prev[1]).sum() > 20:
+            steps.append(float(np.abs(image - prev[0]).mean(axis=2)[mask & prev[1]].mean()))
+        prev = (image, mask)
+    return np.array(steps)
+
+
+@pytest.mark.parametrize("expression", ["surprise", "happy"])
+def test_with_a_fade_band_the_mouth_never_jumps_from_one_exemplar_to_another(closed_faces, expression, monkeypatch):
+    """Along a fine sweep (0 → 1.5 in 0.02 steps; the opening grows through several exemplars') the inner mouth
+    changes by a bounded amount from one strength to the next: no step over 8× the median step (before the
+    cross-fade, one exemplar swapped for another between two strengths: surprise Biden 37×, the girl 26×; happy 25×,
+    29×; now 6.8, 5.3; 3.5, 1.8). Biden is swept as a half-size preview shows it (what a slider drag shows), the
+    girl at full size. The band is off by default (a mix of two differently shaped rows reads as a double exposure
+    in a still); this checks the cross-fade does what it says when it is set."""
+    from engine.warping import mouth_inside
+    from engine.warping.synthesis import View
+
+    monkeypatch.setattr(mouth_inside, "FADE_BAND", 0.45)
+
+    for name, s in closed_faces:
+        h, w = s.image.shape[:2]
+        view = View((0, 0, w, h), 0.5) if name == "biden" else None
+        steps = _sweep_steps(s, expression, view)
+        assert len(steps) > 50, name
+        assert steps.max() <= 8.0 * np.median(steps), (name, steps.max(), np.median(steps), int(steps.argmax()))
+
+
+def test_mouth_seam_tells_a_hard_cut_from_a_soft_blend(closed_faces):
+    """eval-synthesis's ``mouth_seam``: a new opening blended under the lips reads about as soft as the photo's own
+    edges (0.5 … 1.5), the same render with its opening pasted hard (the inside's pixels set without any softening,
+    from a bright copy: a step at the outline) reads sharper than the blended one."""
+    from dataclasses import replace
+
+    from engine.warping.synthesis_eval import mouth_seam
+
+    for name, s in closed_faces:
+        r = s.render({"surprise": 1.0}, exact=True)
+        soft = mouth_seam(s, r)
+        assert soft is not None and 0.5 <= soft <= 1.5, (name, soft)
+        seam = next(x for x in r.warp.seams if x.name == "mouth")
+        box = seam.box(r.image.shape, 0)
+        inside = seam.opening_mask(box) > 0.5
+        cut = r.image.copy()
+        region = cut[box[1]:box[3], box[0]:box[2]]
+        region[inside] = np.clip(region[inside].astype(int) + 80, 0, 255).astype(cut.dtype)
+        hard = mouth_seam(s, replace(r, image=cut))
+        assert hard is not None and hard > 1.2 * soft, (name, soft, hard)
+
+
+def test_mouth_colour_is_the_matched_exemplars_distance_to_the_photo(closed_faces):
+    """eval-synthesis's ``mouth_colour``: after matching, the exemplar's lips and skin lie closer to the photo's
+    (CIELAB means) than they did before it (their own colours, measured here from the exemplar's photo), and within
+    a few ΔE."""
+    from engine.warping.synthesis_eval import mouth_colour
+
+    for name, s in closed_faces:
+        s.render({"surprise": 1.0}, exact=True)
+        got = mouth_colour(s)
+        m = s.mouth
+        own = to_lab(m.pixels, 255.0)[m.lip_mask() | m.skin_mask()].mean(axis=0)
+        before = sum(w * np.linalg.norm(np.vstack([s.inside.exemplars[k].lips_lab, s.inside.exemplars[k].skin_lab])
+                                        .mean(axis=0) - own) for k, w in s.inside.last_blend)
+        assert got is not None and got < 6.0 and got < before, (name, got, before)
+
+
+def test_without_a_fade_band_one_exemplar_fills_the_opening(closed_faces):
+    """The default (no band): the best exemplar alone, whatever the others' costs (a still never mixes two)."""
+    from engine.warping.mouth_inside import blend_weights, costs
+
+    for name, s in closed_faces:
+        for expression in ("happy", "surprise"):
+            for strength in (0.6, 1.0, 1.2):
+                r = s.render({expression: strength}, exact=False)
+                seams = [x for x in r.warp.seams if x.name == "mouth"]
+                if not seams:
+                    continue
+                args = (seams[0], s.inside.face, s.inside.exemplars, s.inside.resolution)
+                assert blend_weights(*args) == [(int(np.argmin(costs(*args))), 1.0)], (name, expression, strength)
