@@ -101,7 +101,7 @@ def main(argv: list[str]) -> int:
         print("\n".join(compare(Path(argv[1]), Path(argv[2]))))
         return 0
     args = [a for a in argv if a != "--quick"]
-    if len(args) != 1:
+    if len(args) != 1 or args[0].startswith("-"):  # "--help", or an option taken for the output folder
         print(__doc__)
         return 2
     print(f"{dump(Path(args[0]), quick='--quick' in argv)} cases written to {args[0]}")
