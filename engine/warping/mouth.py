@@ -30,13 +30,29 @@ from engine.warping.layers import Rigid, as_float
 
 #: Teeth must be whiter than the lips by this much (whiteness units ≈ CIELAB lightness, 0–255).
 TEETH_MARGIN = 12.0
-#: ... and lighter than the lips by this much (CIELAB L).
+#: ... and lighter than the lips by this much (CIELAB L); a row of teeth, at its median, lighter than its own lip (the
+#: upper row than the upper lip, the lower than the lower) by as much (a grey photo's light lower lip, joined to the
+#: teeth by lightness alone, is no row) ...
 TEETH_LIGHTER = 5.0
+#: ... unless it is much less saturated than that lip: its median chroma under this share of the lip's (and the lip
+#: at least GREY_CHROMA: in a grey photo only lightness tells).
+ROW_DESATURATED = 0.6
+GREY_CHROMA = 3.0
 #: Teeth in shadow, joined to sure teeth: chroma below this share of the lips', lightness above this share of theirs.
 TEETH_WEAK_CHROMA = 0.6
 TEETH_WEAK_LIGHT = 0.55
 #: Weight of chroma in the whiteness score ``L − k·C``.
 CHROMA_WEIGHT = 1.5
+#: Teeth are never as red as this photo's lips: a pixel's redness is its CIELAB a (red–green) less the skin's, over the
+#: lips' less the skin's (0 at the skin's, 1 at the lips'; a colour cast shifts all three alike, and b is left out:
+#: lips and teeth are both often less yellow than skin). A pixel redder than RED_PIXEL, a piece of teeth whose median
+#: is redder than RED_PIECE (a lip's or the tongue's highlight), is no tooth. On helen-test: teeth pieces −3 … 0.05,
+#: lip and tongue highlights segmented as teeth 1.0–2.2.
+RED_PIXEL = 0.75
+RED_PIECE = 0.5
+#: The skin → lips step of a is taken at least this long (CIELAB units): lips hardly redder than their skin (or a
+#: photo nearly grey) rule out only what is far redder than the skin.
+RED_STEP = 6.0
 #: The cavity colour where the photo shows no inner mouth: the lips' colour times this (and never lighter than that
 #: where it does: what the photo shows of its inner mouth is mostly the lit part near the lips).
 CAVITY_FROM_LIPS = 0.16
@@ -151,9 +167,14 @@ class MouthSource:
         lip = np.median(crop[lip_px], axis=0) if lip_px.sum() >= 4 else np.median(crop.reshape(-1, crop.shape[2]),
                                                                                       axis=0)
         inside = opening > 0.5
-        teeth, threshold = _teeth_mask(crop, inside, lip_px)
+        near = _depth(lips == 0)
+        skin_px = (near >= 2.0) & (near <= max(3.0, 0.2 * width))
+        teeth, threshold = _teeth_mask(crop, inside, lip_px, skin_px)
         upper, lower = _split_rows(teeth, crop, seam, lo) if teeth.any() else (teeth, teeth)
         upper, lower = _stray_to_lower(upper, lower)
+        if seam is not None:
+            upper, lower = _rows_lighter_than_their_lips(crop, upper, lower, lip_px, seam, lo)
+            teeth = upper | lower
         rim, rim_depth = _lip_rim(crop, inside, teeth, lip, width)
         inside &= ~rim
         dark = inside & ~teeth
@@ -312,13 +333,60 @@ def _whiteness(crop: np.ndarray) -> np.ndarray:
     return 2.55 * (lab[..., 0] - CHROMA_WEIGHT * np.hypot(lab[..., 1], lab[..., 2]))
 
 
-def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> tuple[np.ndarray, tuple]:
+def _redness(lab: np.ndarray, red: tuple) -> np.ndarray:
+    """(h, w) float32 redness (see :data:`RED_PIXEL`) of CIELAB pixels, ``red`` = (the skin's a, the step from it to
+    the lips' a, at least :data:`RED_STEP`; a zero step: no redness)."""
+    skin, step = red
+    if step <= 0.0:
+        return np.zeros(lab.shape[:2], np.float32)
+    return ((lab[..., 1] - skin) / step).astype(np.float32)
+
+
+def _red_reference(lab: np.ndarray, lip_px: np.ndarray, skin_px: np.ndarray) -> tuple:
+    """(the skin's median CIELAB a, the step to the lips' median a, at least :data:`RED_STEP`); (0, 0): no lips or
+    skin to read, or a grey photo (no a at all)."""
+    if lip_px.sum() < 4 or skin_px.sum() < 4 or not np.any(lab[..., 1]):
+        return (0.0, 0.0)
+    skin = float(np.median(lab[skin_px][:, 1]))
+    return (skin, max(float(np.median(lab[lip_px][:, 1])) - skin, RED_STEP))
+
+
+def _rows_lighter_than_their_lips(crop: np.ndarray, upper: np.ndarray, lower: np.ndarray, lip_px: np.ndarray,
+                                  seam: SeamShape, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(upper, lower) with a row dropped that is neither lighter than its own lip (the lip pixels on its side of the
+    opening's middle line) by TEETH_LIGHTER nor much less saturated (median chroma under ROW_DESATURATED of the
+    lip's, a lip of at least GREY_CHROMA) at its median: what lightness alone joins to the teeth in a grey photo (a light lower lip)
+    is lip; teeth in shadow are grey."""
+    h, w = upper.shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    q = seam.local(np.column_stack([xs.ravel() + origin[0], ys.ravel() + origin[1]]).astype(np.float64))
+    below = (q[:, 1] > np.interp(q[:, 0], seam.xs, 0.5 * (seam.yu + seam.yl))).reshape(h, w)
+    lab = _lab(crop)
+    light, chroma = lab[..., 0], np.hypot(lab[..., 1], lab[..., 2])
+    out = []
+    for row, side in ((upper, ~below), (lower, below)):
+        ref = lip_px & side
+        if not row.any() or ref.sum() < 4:
+            out.append(row)
+            continue
+        lip_chroma = float(np.median(chroma[ref]))
+        grey = lip_chroma >= GREY_CHROMA and np.median(chroma[row]) < ROW_DESATURATED * lip_chroma
+        if np.median(light[row]) < np.median(light[ref]) + TEETH_LIGHTER and not grey:
+            row = np.zeros_like(row)
+        out.append(row)
+    return out[0], out[1]
+
+
+def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray,
+                skin_px: np.ndarray | None = None) -> tuple[np.ndarray, tuple]:
     """((h, w) bool, thresholds): the teeth in the opening, by hysteresis. Sure teeth: the whiter class of an Otsu
     split of the whiteness inside the opening, at least TEETH_MARGIN above the lips' median whiteness and lighter
     than the lips by TEETH_LIGHTER (saturated lips score low on whiteness, and so does a dark cavity: lightness
     tells teeth from both). Then the teeth in shadow (the side teeth, the top under the lip) joined to them: pixels
-    with less than TEETH_WEAK_CHROMA of the lips' chroma and more than TEETH_WEAK_LIGHT of their lightness."""
-    none = (float("inf"), float("inf"), 0.0, float("inf"))
+    with less than TEETH_WEAK_CHROMA of the lips' chroma and more than TEETH_WEAK_LIGHT of their lightness. Neither
+    may be redder than RED_PIXEL, nor a piece of them redder than RED_PIECE at its median (:data:`RED_PIXEL`: lips
+    and tongue, lit, are light and may be pale, but they are red relative to this photo's skin)."""
+    none = (float("inf"), float("inf"), 0.0, float("inf"), (0.0, 0.0))
     if inside.sum() < 8:
         return np.zeros(inside.shape, bool), none
     white = _whiteness(crop)
@@ -334,8 +402,9 @@ def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray) -> tup
         return np.zeros(inside.shape, bool), none
     scaled = np.clip((vals - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
     t, _ = cv2.threshold(scaled.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    red = _red_reference(lab, lip_px, skin_px) if skin_px is not None else (0.0, 0.0)
     thr = (max(lo + t / 255.0 * (hi - lo), lip_white + TEETH_MARGIN), lip_light + TEETH_LIGHTER,
-           TEETH_WEAK_CHROMA * max(lip_chroma, 1.0), TEETH_WEAK_LIGHT * lip_light)
+           TEETH_WEAK_CHROMA * max(lip_chroma, 1.0), TEETH_WEAK_LIGHT * lip_light, red)
     return segment_teeth(crop, inside, thr), thr
 
 
@@ -351,7 +420,9 @@ def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple) -> np.
     inside : ndarray of bool, shape (h, w)
         The opening to look in.
     threshold : tuple of float
-        A photo's thresholds (:attr:`MouthSource.teeth_threshold`); a non-finite first one finds no teeth.
+        A photo's thresholds (:attr:`MouthSource.teeth_threshold`); a non-finite first one finds no teeth. An
+        optional fifth, (the skin's CIELAB a, the step to the lips'), rules out what is red like the lips
+        (:data:`RED_PIXEL`).
 
     Returns
     -------
@@ -362,8 +433,10 @@ def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple) -> np.
         return np.zeros(inside.shape, bool)
     lab = _lab(crop)
     light, chroma = lab[..., 0], np.hypot(lab[..., 1], lab[..., 2])
-    sure = inside & (_whiteness(crop) > threshold[0]) & (light > threshold[1])
-    weak = inside & (chroma < threshold[2]) & (light > threshold[3])
+    red = _redness(lab, threshold[4]) if len(threshold) > 4 else np.zeros(light.shape, np.float32)
+    pale = red <= RED_PIXEL
+    sure = inside & (_whiteness(crop) > threshold[0]) & (light > threshold[1]) & pale
+    weak = inside & (chroma < threshold[2]) & (light > threshold[3]) & pale
     sure = cv2.morphologyEx(sure.astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) > 0
     n, labels = cv2.connectedComponents((sure | weak).astype(np.uint8), connectivity=8)
     seeded = np.zeros(n, bool)
@@ -373,6 +446,11 @@ def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple) -> np.
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= max(3, 0.01 * inside.sum())
+    if keep.any() and len(threshold) > 4:  # a piece as red as the lips at its median: their highlight, or the tongue's
+        sel = labels > 0
+        for k in np.flatnonzero(keep):
+            if np.median(red[sel][labels[sel] == k]) > RED_PIECE:
+                keep[k] = False
     return keep[labels]
 
 
