@@ -30,9 +30,8 @@ from engine.warping.layers import Rigid, as_float
 
 #: Teeth must be whiter than the lips by this much (whiteness units ≈ CIELAB lightness, 0–255).
 TEETH_MARGIN = 12.0
-#: ... and lighter than the lips by this much (CIELAB L); a row of teeth, at its median, lighter than its own lip (the
-#: upper row than the upper lip, the lower than the lower) by as much (a grey photo's light lower lip, joined to the
-#: teeth by lightness alone, is no row) ...
+#: ... and lighter than the lips by this much (CIELAB L); a lower row, at its median, lighter than the lower lip by
+#: as much (a grey photo's light lower lip, joined to the teeth by lightness alone, is no row) ...
 TEETH_LIGHTER = 5.0
 #: ... unless it is much less saturated than that lip: its median chroma under this share of the lip's (and the lip
 #: at least GREY_CHROMA: in a grey photo only lightness tells).
@@ -362,28 +361,27 @@ def _red_reference(crop: np.ndarray, lip_px: np.ndarray, skin_px: np.ndarray) ->
 
 def _rows_lighter_than_their_lips(crop: np.ndarray, upper: np.ndarray, lower: np.ndarray, lip_px: np.ndarray,
                                   seam: SeamShape, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(upper, lower) with a row dropped that is neither lighter than its own lip (the lip pixels on its side of the
-    opening's middle line) by TEETH_LIGHTER nor much less saturated (median chroma under ROW_DESATURATED of the
-    lip's, a lip of at least GREY_CHROMA) at its median: what lightness alone joins to the teeth in a grey photo (a light lower lip)
-    is lip; teeth in shadow are grey."""
+    """(upper, lower) with the lower row dropped if it is neither lighter than the lower lip (the lip pixels below
+    the opening's middle line) by TEETH_LIGHTER nor much less saturated (median chroma under ROW_DESATURATED of the
+    lip's, a lip of at least GREY_CHROMA) at its median: what lightness alone joins to the teeth in a grey photo (a
+    light lower lip) is lip; teeth in shadow are grey. (The upper row is left: an upper lip is seldom lit like its
+    teeth, and where the segmentation spills over it, what it keeps is still mostly the photo's teeth.)"""
+    if not lower.any():
+        return upper, lower
     h, w = upper.shape
     ys, xs = np.mgrid[0:h, 0:w]
     q = seam.local(np.column_stack([xs.ravel() + origin[0], ys.ravel() + origin[1]]).astype(np.float64))
     below = (q[:, 1] > np.interp(q[:, 0], seam.xs, 0.5 * (seam.yu + seam.yl))).reshape(h, w)
+    ref = lip_px & below
+    if ref.sum() < 4:
+        return upper, lower
     lab = _lab(crop)
     light, chroma = lab[..., 0], np.hypot(lab[..., 1], lab[..., 2])
-    out = []
-    for row, side in ((upper, ~below), (lower, below)):
-        ref = lip_px & side
-        if not row.any() or ref.sum() < 4:
-            out.append(row)
-            continue
-        lip_chroma = float(np.median(chroma[ref]))
-        grey = lip_chroma >= GREY_CHROMA and np.median(chroma[row]) < ROW_DESATURATED * lip_chroma
-        if np.median(light[row]) < np.median(light[ref]) + TEETH_LIGHTER and not grey:
-            row = np.zeros_like(row)
-        out.append(row)
-    return out[0], out[1]
+    lip_chroma = float(np.median(chroma[ref]))
+    grey = lip_chroma >= GREY_CHROMA and np.median(chroma[lower]) < ROW_DESATURATED * lip_chroma
+    if np.median(light[lower]) < np.median(light[ref]) + TEETH_LIGHTER and not grey:
+        return upper, np.zeros_like(lower)
+    return upper, lower
 
 
 def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray,
