@@ -647,8 +647,10 @@ class MouthInside:
                       seam: SeamShape | None = None, keep: tuple[bool, bool] = (True, True),
                       cover: np.ndarray | None = None) -> np.ndarray:
         """``layer`` with what the photo's own opening shows on top: its inside beyond the teeth (with the jaw), each
-        kept row's continuation beyond its ends, then the lower row (with the jaw), then the upper row (with the
-        skull), all rigid.
+        kept row's continuation beyond its ends (only with no exemplar's rows behind: where there are, their own
+        side teeth and the dark of the corners show there — the photo's outermost teeth mirrored and darkened read
+        as grey-black blobs with a dark rim, helen-test 3213270807_4, 3059914145_1, 3052865023_4 at happy 1), then
+        the lower row (with the jaw), then the upper row (with the skull), all rigid.
 
         Parameters
         ----------
@@ -685,7 +687,7 @@ class MouthInside:
             above = np.interp(qx, seam.xs, seam.yl) - qy
             near = np.clip(self._lower_reach + 1.0 - above, 0.0, 1.0).astype(np.float32)
         steps = [(jaw, m.interior, m.crop, True)]  # what else its opening shows (its tongue, its dark), on the jaw
-        if m.side is not None:
+        if m.side is not None and cover is None:  # (an exemplar's row behind shows the sides, see below)
             for rigid, a, kept in ((jaw, m.side_lower, keep[1]), (skull, m.side_upper, keep[0])):
                 if a is not None and kept:
                     steps.append((rigid, a, m.side, rigid is jaw))
