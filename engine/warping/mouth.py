@@ -43,8 +43,10 @@ TEETH_WEAK_LIGHT = 0.55
 #: Weight of chroma in the whiteness score ``L − k·C``.
 CHROMA_WEIGHT = 1.5
 #: Teeth are never as red as this photo's lips: a pixel's redness is its CIELAB a (red–green) less the skin's, over the
-#: lips' less the skin's (0 at the skin's, 1 at the lips'), in the photo balanced to make its skin grey (a colour cast
-#: scales the channels; the balance undoes it); b is left out: lips and teeth are both often less yellow than skin. A pixel redder than RED_PIXEL, a piece of teeth whose median
+#: lips' less the skin's (0 at the skin's, 1 at the lips'; a colour cast moves all three about alike; b is left out:
+#: lips and teeth are both often less yellow than skin). Balancing the photo to make its skin grey first was tried: it
+#: lost the teeth of a strongly cast photo and a sepia one (3231797341_1, 3253427659_1), whose bright teeth carry
+#: less of the cast than the skin. A pixel redder than RED_PIXEL, a piece of teeth whose median
 #: is redder than RED_PIECE (a lip's or the tongue's highlight), is no tooth. On helen-test: teeth pieces −3 … 0.05,
 #: lip and tongue highlights segmented as teeth 1.0–2.2.
 RED_PIXEL = 0.75
@@ -332,31 +334,22 @@ def _whiteness(crop: np.ndarray) -> np.ndarray:
     return 2.55 * (lab[..., 0] - CHROMA_WEIGHT * np.hypot(lab[..., 1], lab[..., 2]))
 
 
-def _redness(crop: np.ndarray, red: tuple) -> np.ndarray:
-    """(h, w) float32 redness (see :data:`RED_PIXEL`) of a float crop, ``red`` = (the skin's channel gains, the
-    balanced skin's CIELAB a, the step from it to the lips' a, at least :data:`RED_STEP`; a zero step: no redness)."""
-    gains, skin, step = red
+def _redness(lab: np.ndarray, red: tuple) -> np.ndarray:
+    """(h, w) float32 redness (see :data:`RED_PIXEL`) of CIELAB pixels, ``red`` = (the skin's a, the step from it to
+    the lips' a, at least :data:`RED_STEP`; a zero step: no redness)."""
+    skin, step = red
     if step <= 0.0:
-        return np.zeros(crop.shape[:2], np.float32)
-    lab = _lab(crop[..., :3] * np.asarray(gains, np.float32))
+        return np.zeros(lab.shape[:2], np.float32)
     return ((lab[..., 1] - skin) / step).astype(np.float32)
 
 
-def _red_reference(crop: np.ndarray, lip_px: np.ndarray, skin_px: np.ndarray) -> tuple:
-    """(channel gains, skin a, step): the gains that make this photo's skin (its median colour) as grey as it is light
-    — a colour cast, which scales the channels, is undone by them —, the balanced skin's median CIELAB a and the step
-    to the balanced lips' median a (at least :data:`RED_STEP`); a zero step: no lips or skin to read, or a grey
-    photo."""
-    none = ((1.0, 1.0, 1.0), 0.0, 0.0)
-    if crop.shape[2] < 3 or lip_px.sum() < 4 or skin_px.sum() < 4:
-        return none
-    skin_bgr = np.median(crop[skin_px][:, :3], axis=0).astype(np.float64)
-    if np.ptp(skin_bgr) < 1e-6 * max(float(skin_bgr.max()), 1.0) and np.ptp(crop[..., :3], axis=2).max() < 1e-6:
-        return none  # grey
-    gains = tuple(float(g) for g in skin_bgr.mean() / np.maximum(skin_bgr, 1e-6))
-    a = _lab(crop[..., :3] * np.asarray(gains, np.float32))[..., 1]
-    skin = float(np.median(a[skin_px]))
-    return (gains, skin, max(float(np.median(a[lip_px])) - skin, RED_STEP))
+def _red_reference(lab: np.ndarray, lip_px: np.ndarray, skin_px: np.ndarray) -> tuple:
+    """(the skin's median CIELAB a, the step to the lips' median a, at least :data:`RED_STEP`); (0, 0): no lips or
+    skin to read, or a grey photo (no a at all)."""
+    if lip_px.sum() < 4 or skin_px.sum() < 4 or not np.any(lab[..., 1]):
+        return (0.0, 0.0)
+    skin = float(np.median(lab[skin_px][:, 1]))
+    return (skin, max(float(np.median(lab[lip_px][:, 1])) - skin, RED_STEP))
 
 
 def _rows_lighter_than_their_lips(crop: np.ndarray, upper: np.ndarray, lower: np.ndarray, lip_px: np.ndarray,
@@ -393,7 +386,7 @@ def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray,
     with less than TEETH_WEAK_CHROMA of the lips' chroma and more than TEETH_WEAK_LIGHT of their lightness. Neither
     may be redder than RED_PIXEL, nor a piece of them redder than RED_PIECE at its median (:data:`RED_PIXEL`: lips
     and tongue, lit, are light and may be pale, but they are red relative to this photo's skin)."""
-    none = (float("inf"), float("inf"), 0.0, float("inf"), ((1.0, 1.0, 1.0), 0.0, 0.0))
+    none = (float("inf"), float("inf"), 0.0, float("inf"), (0.0, 0.0))
     if inside.sum() < 8:
         return np.zeros(inside.shape, bool), none
     white = _whiteness(crop)
@@ -409,7 +402,7 @@ def _teeth_mask(crop: np.ndarray, inside: np.ndarray, lip_px: np.ndarray,
         return np.zeros(inside.shape, bool), none
     scaled = np.clip((vals - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
     t, _ = cv2.threshold(scaled.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    red = _red_reference(crop, lip_px, skin_px) if skin_px is not None else ((1.0, 1.0, 1.0), 0.0, 0.0)
+    red = _red_reference(lab, lip_px, skin_px) if skin_px is not None else (0.0, 0.0)
     thr = (max(lo + t / 255.0 * (hi - lo), lip_white + TEETH_MARGIN), lip_light + TEETH_LIGHTER,
            TEETH_WEAK_CHROMA * max(lip_chroma, 1.0), TEETH_WEAK_LIGHT * lip_light, red)
     return segment_teeth(crop, inside, thr), thr
@@ -428,8 +421,8 @@ def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple) -> np.
         The opening to look in.
     threshold : tuple of float
         A photo's thresholds (:attr:`MouthSource.teeth_threshold`); a non-finite first one finds no teeth. An
-        optional fifth, (the skin's channel gains, its balanced CIELAB a, the step to the lips'), rules out what is
-        red like the lips (:data:`RED_PIXEL`).
+        optional fifth, (the skin's CIELAB a, the step to the lips'), rules out what is red like the lips
+        (:data:`RED_PIXEL`).
 
     Returns
     -------
@@ -440,7 +433,7 @@ def segment_teeth(crop: np.ndarray, inside: np.ndarray, threshold: tuple) -> np.
         return np.zeros(inside.shape, bool)
     lab = _lab(crop)
     light, chroma = lab[..., 0], np.hypot(lab[..., 1], lab[..., 2])
-    red = _redness(crop, threshold[4]) if len(threshold) > 4 else np.zeros(light.shape, np.float32)
+    red = _redness(lab, threshold[4]) if len(threshold) > 4 else np.zeros(light.shape, np.float32)
     pale = red <= RED_PIXEL
     sure = inside & (_whiteness(crop) > threshold[0]) & (light > threshold[1]) & pale
     weak = inside & (chroma < threshold[2]) & (light > threshold[3]) & pale

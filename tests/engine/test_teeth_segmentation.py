@@ -95,7 +95,7 @@ def test_drawn_teeth_are_found_and_lit_lips_and_tongue_are_not(scene, variant):
     """The drawn teeth (lit and shadowed) are found and no lit spot of the tongue or lip is taken for a tooth — with
     a colour cast and blurred too (before: 38 % of the spots in the drawn row's mouth, 38–51 % of them on the
     tongue, plain, cast or blurred). Under the cast the shadowed side teeth are partly lost (73 % of the row found,
-    as before: the shadow's criterion reads chroma unbalanced)."""
+    as before: the shadow's criterion reads absolute chroma)."""
     image, inside, lip_px, skin_px, labels = _drawn_mouth() if scene == "teeth" else _tongue_out()
     if "cast" in variant:
         image = _cast(image)
@@ -115,7 +115,7 @@ def test_a_grey_photo_without_a_colour_reference_still_finds_its_teeth():
     image, inside, lip_px, skin_px, labels = _drawn_mouth()
     grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)[..., None].astype(np.float32)
     teeth, thr = _teeth_mask(grey, inside, lip_px, skin_px)
-    assert thr[4][2] == 0.0  # no redness step in a grey photo
+    assert thr[4][1] == 0.0  # no redness step in a grey photo
     assert teeth[labels == 1].mean() >= 0.8
 
 
@@ -141,12 +141,11 @@ def _seam_x(m, mask):
 #   2980607773_1  a grey photo: its light lower lip read as a 130 px lower row, joined to the upper teeth by lightness;
 #                 it shows the upper row only;
 #   323855036_4   a grey photo: the light edge of the lower lip read as a lower row under the upper teeth; upper only.
-@pytest.mark.parametrize("name, left", [("3051471764_1", 10), ("3156458544_1", 0)])
-def test_lit_lips_and_tongue_are_not_teeth(name, left):
-    """Before: 101 and 15 px of teeth. 3051471764_1 keeps a 9 px pale speck at its right corner, a 'lower row' too
-    small for the rows to keep (a row is kept only where coherent)."""
+@pytest.mark.parametrize("name", ["3051471764_1", "3156458544_1"])
+def test_lit_lips_and_tongue_are_not_teeth(name):
+    """Before: 101 and 15 px of teeth."""
     m = _mouth(name)
-    assert m.seen_upper.sum() + m.seen_lower.sum() <= left
+    assert not m.seen_upper.any() and not m.seen_lower.any()
 
 
 def test_a_tongue_between_the_teeth_keeps_only_the_teeth():
