@@ -65,7 +65,7 @@ ANCHORED_INSET = 0.3
 #: How much of the target lip's bending (relative to the exemplar's) a row follows (0: none, the row moves with
 #: its lip's middle; 1: each column hangs from its lip).
 FOLLOW = 0.35
-#: Weights of :func:`choose`'s cost: the opening's width mismatch (log ratio) and the exemplar enlarged (log scale).
+#: Weights of :func:`costs`: the opening's width mismatch (log ratio) and the exemplar enlarged (log scale).
 WIDTH_WEIGHT = 0.5
 ENLARGE_WEIGHT = 0.6
 #: Openings lower than this share of the face size count as this high when exemplars are compared.
@@ -147,31 +147,14 @@ def costs(seam: SeamShape, face: float, exemplars, width_px: float) -> np.ndarra
     return out
 
 
-def choose(seam: SeamShape, face: float, exemplars, width_px: float) -> int | None:
-    """The index of the exemplar whose opening best fits a target's.
-
-    Parameters
-    ----------
-    seam, face, exemplars, width_px
-        As :func:`costs`.
-
-    Returns
-    -------
-    int or None
-        The exemplar of the least :func:`costs`; None without exemplars.
-    """
-    if not exemplars:
-        return None
-    return int(np.argmin(costs(seam, face, exemplars, width_px)))
-
-
 def blend_weights(seam: SeamShape, face: float, exemplars, width_px: float) -> list[tuple[int, float]]:
     """The exemplars a target's opening is cross-faded from, with their weights: each whose :func:`costs` is within
-    :data:`FADE_BAND` of the best one's, weighted by the smoothstep of ``1 - (c - c_best) / FADE_BAND`` (normalised).
+    :data:`FADE_BAND` of the best one's, weighted by the smoothstep of ``1 - (c - c_best) / FADE_BAND`` (normalised);
+    with no band (the default) the best one alone, weight 1.
 
-    The weights are continuous in the opening (so in an expression's strength and blend): as one exemplar overtakes
-    another the mouth fades from one to the other instead of jumping; they depend on the request alone (preview and
-    export show the same mouth).
+    With a band the weights are continuous in the opening (so in an expression's strength and blend): as one exemplar
+    overtakes another the mouth fades from one to the other instead of jumping; they depend on the request alone
+    (preview and export show the same mouth).
 
     Parameters
     ----------
