@@ -19,10 +19,8 @@ TONGUE = (50.0, 30.0, 12.0)
 HIGHLIGHT = (80.0, 29.0, 10.0)  # a lit spot on the tongue or the lower lip
 
 
-def _drawn_mouth(h=60, w=120):
-    """(BGR uint8 image, inside, lip_px, skin_px, labels): a mouth with an upper row of teeth (its side teeth in
-    shadow), a dark cavity, a tongue with lit spots and a lit spot on the lower lip inside the opening.
-    ``labels``: 1 teeth, 2 tongue or lip highlight, 0 the rest."""
+def _lips_around(h, w, inside_colour):
+    """(CIELAB float32 image, lips, inside): skin, an elliptic mouth's lips and its opening in ``inside_colour``."""
     lab = np.empty((h, w, 3), np.float32)
     lab[:] = SKIN
     lips = np.zeros((h, w), np.uint8)
@@ -30,7 +28,24 @@ def _drawn_mouth(h=60, w=120):
     inside = np.zeros((h, w), np.uint8)
     cv2.ellipse(inside, (w // 2, h // 2), (42, 12), 0, 0, 360, 1, -1)
     lab[lips > 0] = LIPS
-    lab[inside > 0] = CAVITY
+    lab[inside > 0] = inside_colour
+    return lab, lips, inside
+
+
+def _photographed(lab, lips, inside, labels, seed):
+    """(BGR uint8 image, inside, lip_px, skin_px, labels) of a drawn CIELAB mouth with grain added (``seed``)."""
+    rng = np.random.default_rng(seed)
+    lab[..., 0] += rng.normal(0, 1.5, lab.shape[:2])  # grain
+    image = np.clip(cv2.cvtColor(lab, cv2.COLOR_LAB2BGR) * 255, 0, 255).astype(np.uint8)
+    near = cv2.distanceTransform((lips == 0).astype(np.uint8), cv2.DIST_L2, 3)
+    return image, inside > 0, (lips > 0) & (inside == 0), (near >= 2) & (near <= 20), labels
+
+
+def _drawn_mouth(h=60, w=120):
+    """(BGR uint8 image, inside, lip_px, skin_px, labels): a mouth with an upper row of teeth (its side teeth in
+    shadow), a dark cavity, a tongue with lit spots and a lit spot on the lower lip inside the opening.
+    ``labels``: 1 teeth, 2 tongue or lip highlight, 0 the rest."""
+    lab, lips, inside = _lips_around(h, w, CAVITY)
     labels = np.zeros((h, w), np.uint8)
     ys, xs = np.mgrid[0:h, 0:w]
     teeth = (inside > 0) & (ys < h // 2 - 1)
@@ -46,37 +61,20 @@ def _drawn_mouth(h=60, w=120):
         spot = ((xs - cx) ** 2 + (ys - cy) ** 2 <= r * r) & (inside > 0)
         lab[spot] = HIGHLIGHT
         labels[spot] = 2
-    rng = np.random.default_rng(3)
-    lab[..., 0] += rng.normal(0, 1.5, (h, w))  # grain
-    bgr = cv2.cvtColor(np.stack([lab[..., 0], lab[..., 1], lab[..., 2]], axis=2), cv2.COLOR_LAB2BGR)
-    image = np.clip(bgr * 255, 0, 255).astype(np.uint8)
-    near = cv2.distanceTransform((lips == 0).astype(np.uint8), cv2.DIST_L2, 3)
-    skin_px = (near >= 2) & (near <= 20)
-    return image, inside > 0, (lips > 0) & (inside == 0), skin_px, labels
+    return _photographed(lab, lips, inside, labels, seed=3)
 
 
 def _tongue_out(h=60, w=120):
     """(BGR uint8 image, inside, lip_px, skin_px, labels): an opening filled by a tongue with lit spots on it (as
     light over the lips as helen-test's, +10–14 L, and as red), no teeth (3156458544_1); labels as above."""
-    lab = np.empty((h, w, 3), np.float32)
-    lab[:] = SKIN
-    lips = np.zeros((h, w), np.uint8)
-    cv2.ellipse(lips, (w // 2, h // 2), (50, 20), 0, 0, 360, 1, -1)
-    inside = np.zeros((h, w), np.uint8)
-    cv2.ellipse(inside, (w // 2, h // 2), (42, 12), 0, 0, 360, 1, -1)
-    lab[lips > 0] = LIPS
-    lab[inside > 0] = TONGUE
+    lab, lips, inside = _lips_around(h, w, TONGUE)
     ys, xs = np.mgrid[0:h, 0:w]
     labels = np.zeros((h, w), np.uint8)
     for cx, cy, r in ((w // 2 - 20, h // 2 - 2, 3), (w // 2 - 4, h // 2 + 2, 3), (w // 2 + 10, h // 2 - 3, 2)):
         spot = ((xs - cx) ** 2 + (ys - cy) ** 2 <= r * r) & (inside > 0)
         lab[spot] = (LIPS[0] + 13, LIPS[1], LIPS[2] + 3)
         labels[spot] = 2
-    rng = np.random.default_rng(4)
-    lab[..., 0] += rng.normal(0, 1.5, (h, w))
-    image = np.clip(cv2.cvtColor(lab, cv2.COLOR_LAB2BGR) * 255, 0, 255).astype(np.uint8)
-    near = cv2.distanceTransform((lips == 0).astype(np.uint8), cv2.DIST_L2, 3)
-    return image, inside > 0, (lips > 0) & (inside == 0), (near >= 2) & (near <= 20), labels
+    return _photographed(lab, lips, inside, labels, seed=4)
 
 
 def _cast(image):
